@@ -1,0 +1,207 @@
+"""Typed, validated configuration records (PyBaMM-style: units in key names).
+
+A parameter record is an immutable :class:`typing.NamedTuple` whose field names carry
+their units (``pressure_pa``, ``arm_m``, ``vcas_kt``).  NamedTuples of floats are also what
+the compiled simulator kernel receives, so the same object travels from the TOML file to
+the inner loop without conversion.
+
+Each record class may declare a class attribute ``BOUNDS: dict[str, tuple[lo, hi]]``
+(closed interval, ``None`` for an open side).  :func:`build_record` rejects unknown keys
+(with a "did you mean ..." suggestion), missing keys, wrong types and values out of range,
+naming the file and the dotted key.  :func:`record_to_toml` writes a record back, so that
+load -> save -> load gives the same object.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+from clearance.errors import ConfigError, MissingKeyError, RangeError, UnknownKeyError
+
+T = TypeVar("T")
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+def default_config_path(name: str) -> Path:
+    """Path of a shipped config file, e.g. ``default_config_path("actuator.toml")``.
+
+    Looks in the repository's ``configs/`` first, then in the package data copy.
+    """
+    p = CONFIG_DIR / name
+    if p.exists():
+        return p
+    q = Path(__file__).resolve().parent / "data" / name
+    if q.exists():
+        return q
+    raise ConfigError(f"shipped config {name!r} not found in {CONFIG_DIR}")
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML file, turning I/O and syntax errors into :class:`ConfigError`."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"file not found: {path}") from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read {path}: {exc.strerror}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+
+
+def did_you_mean(word: str, choices: list[str] | tuple[str, ...]) -> str:
+    """Return ``" (did you mean 'x'?)"`` for the closest choice, or a list of the choices."""
+    close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.5)
+    if close:
+        return f" (did you mean {close[0]!r}?)"
+    return f" (expected one of: {', '.join(sorted(choices))})"
+
+
+def check_keys(
+    table: Mapping[str, Any],
+    allowed: list[str] | tuple[str, ...],
+    *,
+    required: list[str] | tuple[str, ...] = (),
+    source: str | None = None,
+    prefix: str = "",
+) -> None:
+    """Reject unknown keys and report missing required ones."""
+    for key in table:
+        if key not in allowed:
+            raise UnknownKeyError(
+                f"unknown key {key!r}{did_you_mean(key, allowed)}",
+                source=source,
+                key=f"{prefix}{key}",
+            )
+    for key in required:
+        if key not in table:
+            raise MissingKeyError(
+                f"missing required key {key!r}", source=source, key=f"{prefix}{key}"
+            )
+
+
+def check_number(
+    value: Any,
+    *,
+    key: str,
+    source: str | None = None,
+    lo: float | None = None,
+    hi: float | None = None,
+    integer: bool = False,
+) -> float:
+    """Validate a scalar number (bool rejected) and its range; return it as float/int."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        kind = "an integer" if integer else "a number"
+        raise ConfigError(f"expected {kind}, got {value!r}", source=source, key=key)
+    if integer and not isinstance(value, int):
+        raise ConfigError(f"expected an integer, got {value!r}", source=source, key=key)
+    if not math.isfinite(value):
+        raise RangeError(f"expected a finite number, got {value!r}", source=source, key=key)
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        lo_s = "-inf" if lo is None else f"{lo:g}"
+        hi_s = "inf" if hi is None else f"{hi:g}"
+        raise RangeError(
+            f"value {value!r} out of range, expected {lo_s} <= value <= {hi_s}",
+            source=source,
+            key=key,
+        )
+    return int(value) if integer else float(value)
+
+
+def build_record(
+    cls: type[T],
+    table: Mapping[str, Any],
+    *,
+    source: str | None = None,
+    prefix: str = "",
+    defaults: Mapping[str, Any] | None = None,
+) -> T:
+    """Build a NamedTuple record from a TOML table, validating every key.
+
+    Parameters
+    ----------
+    cls
+        NamedTuple class; optional class attributes ``BOUNDS`` (field -> (lo, hi)),
+        ``CHOICES`` (field -> tuple of allowed strings) and ``INTEGERS`` (set of fields).
+    table
+        The TOML table.
+    source, prefix
+        File name and dotted prefix used in error messages.
+    defaults
+        Values used for absent keys (fields that have a NamedTuple default are optional too).
+    """
+    fields = cls._fields  # type: ignore[attr-defined]
+    field_defaults = dict(getattr(cls, "_field_defaults", {}))
+    if defaults:
+        field_defaults.update(defaults)
+    bounds = getattr(cls, "BOUNDS", {})
+    choices = getattr(cls, "CHOICES", {})
+    integers = getattr(cls, "INTEGERS", frozenset())
+    required = [f for f in fields if f not in field_defaults]
+    check_keys(table, fields, required=required, source=source, prefix=prefix)
+    values = {}
+    for f in fields:
+        v = table.get(f, field_defaults.get(f))
+        key = f"{prefix}{f}"
+        if f in choices:
+            if not isinstance(v, str) or v not in choices[f]:
+                raise ConfigError(
+                    f"invalid value {v!r}{did_you_mean(str(v), choices[f])}",
+                    source=source,
+                    key=key,
+                )
+            values[f] = v
+        elif isinstance(field_defaults.get(f), str) and f not in bounds:
+            if not isinstance(v, str):
+                raise ConfigError(f"expected a string, got {v!r}", source=source, key=key)
+            values[f] = v
+        else:
+            lo, hi = bounds.get(f, (None, None))
+            values[f] = check_number(
+                v, key=key, source=source, lo=lo, hi=hi, integer=f in integers
+            )
+    return cls(**values)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def dict_to_toml(tables: Mapping[str, Mapping[str, Any]], header: str = "") -> str:
+    """Write ``{table: {key: value}}`` as TOML text (floats with full precision)."""
+    lines = [f"# {line}" for line in header.splitlines()] if header else []
+    for name, table in tables.items():
+        if lines:
+            lines.append("")
+        lines.append(f"[{name}]")
+        for k, v in table.items():
+            lines.append(f"{k} = {_toml_value(v)}")
+    return "\n".join(lines) + "\n"
+
+
+def record_to_dict(rec: Any) -> dict[str, Any]:
+    """NamedTuple -> plain dict (for TOML output and HDF5 attributes)."""
+    return dict(rec._asdict())

@@ -1,0 +1,457 @@
+"""Identification of an OFC with a bank of recursive DFTs (paper section 6, eq. 18-20).
+
+Frequency grid (eq. 19, corrected)
+----------------------------------
+The band [f_min, f_max] is covered by M non-overlapping bins, highest first.  Bin l has
+``N_l`` samples, full width ``1/(N_l Ts)`` Hz, centre ``f_l`` and edges ``[lower_l, upper_l]``:
+
+- ``upper_1 = f_max``, ``upper_l = lower_{l-1}``;
+- ``N_l Ts = 2 / upper_l`` (two periods of the highest frequency of the bin), hence
+  ``N_1 = 2/(f_max Ts)``, ``N_l = 2 N_{l-1}`` and ``lower_l = upper_l / 2 = lower_{l-1} / 2``
+  (the printed eq. 19, ``lower_l = omega_{l-1}/2``, has a typo: the recursion is on the edges);
+- ``f_l = (lower_l + upper_l)/2 = 0.75 upper_l``, so ``f_l N_l Ts = 1.5`` for every bin:
+  a window holds exactly 1.5 periods of the bin centre, ``W^N = e^{-j 3 pi} = -1`` and the
+  centre is bin 3 of a 2N-point FFT.
+
+``N_1`` must be an integer, so ``f_max`` must satisfy ``2/(f_max Ts)`` integer (checked; the
+error message offers the nearest admissible values).  ``M = max(1, round(log2(f_max/f_min)))``
+(the paper's choice: [0.15, 10] Hz, Ts = 0.01 s gives M = 6, centres 7.5 ... 0.234375 Hz,
+N = 20 ... 640).  The lowest covered frequency, ``covered_min_hz = f_max / 2^M`` (0.15625 Hz
+there), can then lie slightly *above* f_min; ``strict=True`` uses ``ceil`` so that f_min is
+covered.
+
+Per-bin threshold
+-----------------
+``J_th,freq = A_id (N/2) J_n`` with ``J_n = 2/pi`` (paper).  The paper's bound
+``|X|/(N/2) > 2/pi`` holds for the positive-frequency term ``(1/2)|sin(dw N Ts/2)/sin(dw Ts/2)|``
+of a real sinusoid anywhere in the bin.  For a *real* sinusoid the negative-frequency image
+adds a phase-dependent term: at a bin edge and worst phase, the full-window ``|Y_N|`` is only
+about 0.80 of the threshold for unit amplitude, and the best partial sum ``max_{K<=N} |Y_K|``
+over all bins about 0.951 (numerically, for the paper's grid, over the whole band and all
+phases).  So an oscillation of residual amplitude ``>= A_id / 0.95`` anywhere in the covered
+band exceeds some bin's threshold within that bin's first window, whatever its phase (not
+necessarily its own bin: see below).
+
+Selectivity of partial sums (``min_fill``)
+------------------------------------------
+A partial sum over K << N samples has a bandwidth ~1/(K Ts), much wider than the bin, and a
+1.5-period window does not reject a constant: ``|sum_{i<K} W^i| = |1 - W^K|/|1 - W|`` reaches
+``1/sin(3 pi/(2N)) ~ 2N/(3 pi)`` at K = N (``W^N = -1``; nearly so at K ~ N/3), 2/3 of the
+unit-amplitude threshold ``N/pi``.  Hence any quasi-static residual component (slow compared
+with the bin) above ``~1.5 A_id`` (1.49 A_id for N = 20) exceeds the threshold of the highest
+bin.  With the paper's rule (identify on any partial sum: ``min_fill = 0``, the default) a
+low-frequency oscillation well above A_id is identified quickly but in a wrong, higher bin (a
+1.5 Hz sinusoid of amplitude 2 A_id fires the 7.5 or 3.75 Hz bin for most phases), and a large
+non-oscillatory residual (a bias) is classified as an OFC.  ``min_fill = 1`` (full windows
+only, :func:`dft_grid`) makes a sinusoid fire its own bin (1.5 Hz at 2 A_id: the 1.875 Hz bin
+after its N = 80 samples), at the price of waiting N samples; it still does not reject a
+constant >= 1.5 A_id.
+
+Recursion (eq. 18, 20) and window policies
+------------------------------------------
+The bank of a scenario starts at the first step where ``start_mask`` is true (paper: the first
+alarm, eq. 14) with ``Y = 0``, ``s = 1``.  Each step, for every bin, ``Y <- Y + r s`` then
+``s <- W s`` with ``W = e^{-j 2 pi f Ts}``: the first sample is weighted by ``s = 1``, as the
+paper's initialisation ``Y_1 = r(t_0)``, ``s_1 = 1``.  After ``K`` samples
+``Y = sum_{i<K} r_i W^i``.
+
+- ``"restart"``: once a bin holds ``N`` samples, the next update starts it again
+  (``Y = 0``, ``s = 1``) before adding the new sample, so that the state right after the N-th
+  sample still holds the complete window.  Noise never accumulates beyond N samples.
+- ``"sliding"``: sliding DFT over the last ``N`` samples, ``Y <- Y + r_n s_n - r_{n-N}
+  s_n W^{-N}``, from a ring buffer of the last ``N_max`` residual samples; ``s`` is re-normalised
+  to unit modulus every step.
+
+A scenario is *identified* at the first step where some bin has ``|Y| > J_th,freq``; the step
+index and bin (largest ``|Y|/J_th,freq`` when several exceed at once) are recorded, and the
+bank stops updating that scenario (its ``Y`` keeps the values at identification).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+
+from clearance.errors import RangeError
+
+if TYPE_CHECKING:
+    from clearance.fdd.params import FddParams
+
+__all__ = [
+    "DftBankState",
+    "DftGrid",
+    "MAX_SAMPLES",
+    "check_grid_inputs",
+    "dft_bank_init",
+    "dft_bank_update",
+    "dft_grid",
+    "dft_grid_from_params",
+]
+
+#: Largest admissible window length N_max (samples); bounds the sliding ring buffer.
+MAX_SAMPLES = 2**22
+
+_WINDOWS = ("restart", "sliding")
+
+
+class DftGrid(NamedTuple):
+    """Frequency grid of the DFT bank (eq. 19), M bins, highest frequency first.
+
+    Attributes
+    ----------
+    freq_hz : ndarray, shape (M,)
+        Bin centres f_l [Hz].
+    n_samples : ndarray of int64, shape (M,)
+        Window lengths N_l (N_1 = 2/(f_max Ts), doubling).
+    lower_hz, upper_hz : ndarray, shape (M,)
+        Bin edges [Hz]; ``upper_hz[l] == lower_hz[l-1]``.
+    w_re, w_im : ndarray, shape (M,)
+        ``W = exp(-j 2 pi f_l Ts)`` (eq. 20).
+    wn_re, wn_im : ndarray, shape (M,)
+        ``W^{-N_l}`` (the sliding-window correction; -1 + 0j for the bin centres).
+    threshold_mm : ndarray, shape (M,)
+        ``J_th,freq = A_id (N_l/2) J_n`` [mm].
+    min_count : ndarray of int64, shape (M,)
+        Samples a bin's current window must hold before it may identify,
+        ``max(1, ceil(min_fill N_l))`` (1: the paper's partial sums, ``N_l``: full windows only).
+    covered_min_hz : float
+        Lowest covered frequency, ``lower_hz[-1]`` [Hz] (may exceed f_min unless ``strict``).
+    ts_s : float
+        Sampling period [s].
+    """
+
+    freq_hz: np.ndarray
+    n_samples: np.ndarray
+    lower_hz: np.ndarray
+    upper_hz: np.ndarray
+    w_re: np.ndarray
+    w_im: np.ndarray
+    wn_re: np.ndarray
+    wn_im: np.ndarray
+    threshold_mm: np.ndarray
+    min_count: np.ndarray
+    covered_min_hz: float
+    ts_s: float
+
+
+def check_grid_inputs(
+    f_min_hz: float,
+    f_max_hz: float,
+    ts_s: float,
+    a_id_mm: float,
+    j_n: float,
+    *,
+    strict: bool = False,
+    source: str | None = None,
+    prefix: str = "",
+) -> tuple[int, int]:
+    """Validate the inputs of :func:`dft_grid`; return ``(N_1, M)``.
+
+    Raises
+    ------
+    RangeError
+        Naming the offending key (``f_min_hz``, ``f_max_hz``, ``ts_s``, ``a_id_mm``, ``j_n``,
+        with ``prefix``): non-positive or non-finite values, ``f_min >= f_max``, ``f_max`` not
+        below the Nyquist frequency ``1/(2 Ts)``, ``2/(f_max Ts)`` not an integer >= 2, or a
+        longest window above :data:`MAX_SAMPLES`.
+    """
+
+    def err(key: str, msg: str) -> RangeError:
+        return RangeError(msg, source=source, key=f"{prefix}{key}")
+
+    for key, v in (
+        ("f_min_hz", f_min_hz),
+        ("f_max_hz", f_max_hz),
+        ("ts_s", ts_s),
+        ("a_id_mm", a_id_mm),
+        ("j_n", j_n),
+    ):
+        if not (math.isfinite(v) and v > 0.0):
+            raise err(key, f"expected a finite positive number, got {v!r}")
+    if not f_min_hz < f_max_hz:
+        raise err("f_min_hz", f"f_min_hz = {f_min_hz!r} must be below f_max_hz = {f_max_hz!r}")
+    nyq = 0.5 / ts_s
+    if not f_max_hz < nyq:
+        raise err("f_max_hz", f"f_max_hz = {f_max_hz!r} must be below Nyquist 1/(2 Ts) = {nyq!r}")
+    n1_real = 2.0 / (f_max_hz * ts_s)
+    n1 = int(round(n1_real))
+    if n1 < 2 or abs(n1_real - n1) > 1e-9 * n1_real:
+        lo, hi = max(int(math.floor(n1_real)), 2), max(int(math.ceil(n1_real)), 2)
+        alts = sorted({2.0 / (n * ts_s) for n in (lo, hi) if 2.0 / (n * ts_s) < nyq})
+        raise err(
+            "f_max_hz",
+            f"2/(f_max_hz*ts_s) = {n1_real:.6g} must be an integer N_1 >= 2 (window of the top "
+            f"bin = two periods of f_max); nearest admissible f_max_hz: "
+            + ", ".join(f"{a:.10g}" for a in alts),
+        )
+    x = math.log2(f_max_hz / f_min_hz)
+    m = max(1, int(math.ceil(x - 1e-9)) if strict else int(math.floor(x + 0.5)))
+    if n1 * 2 ** (m - 1) > MAX_SAMPLES:
+        raise err(
+            "f_min_hz",
+            f"f_min_hz = {f_min_hz!r} needs a window of {n1 * 2 ** (m - 1)} samples "
+            f"(limit {MAX_SAMPLES})",
+        )
+    if not j_n <= 1.0:
+        raise err("j_n", f"j_n = {j_n!r} must be <= 1 (normalised threshold)")
+    return n1, m
+
+
+def dft_grid(
+    f_min_hz: float,
+    f_max_hz: float,
+    ts_s: float,
+    a_id_mm: float,
+    j_n: float = 2.0 / math.pi,
+    *,
+    strict: bool = False,
+    min_fill: float = 0.0,
+) -> DftGrid:
+    """Frequency grid of eq. (19) covering [f_min, f_max] (see the module docstring).
+
+    Parameters
+    ----------
+    f_min_hz, f_max_hz
+        Band to cover [Hz]; ``2/(f_max_hz ts_s)`` must be an integer.
+    ts_s
+        Sampling period [s].
+    a_id_mm
+        Smallest residual oscillation amplitude to identify [mm].
+    j_n
+        Normalised threshold (paper: 2/pi).
+    strict
+        ``False`` (paper): ``M = round(log2(f_max/f_min))``, the lowest covered frequency may
+        lie slightly above f_min; ``True``: ``M = ceil(...)``, f_min is covered.
+    min_fill
+        Fraction of its window N a bin must have accumulated before it may identify, in
+        [0, 1].  0 (default) is the paper's rule (any partial sum ``|Y_K|``, K << N); 1 allows
+        full windows only (frequency-selective, see the module docstring).
+
+    Returns
+    -------
+    DftGrid
+        M bins, highest first.
+    """
+    n1, m = check_grid_inputs(f_min_hz, f_max_hz, ts_s, a_id_mm, j_n, strict=strict)
+    if not (math.isfinite(min_fill) and 0.0 <= min_fill <= 1.0):
+        raise RangeError(f"min_fill = {min_fill!r} must lie in [0, 1]", key="min_fill")
+    ell = np.arange(m)
+    n = (n1 * 2**ell).astype(np.int64)
+    upper = 2.0 / (n * ts_s)
+    lower = 0.5 * upper
+    freq = 0.75 * upper
+    w = freq * (2.0 * np.pi * ts_s)
+    wn = w * n  # = 3 pi for every centre, computed generally
+    return DftGrid(
+        freq_hz=freq,
+        n_samples=n,
+        lower_hz=lower,
+        upper_hz=upper,
+        w_re=np.cos(w),
+        w_im=-np.sin(w),
+        wn_re=np.cos(wn),
+        wn_im=np.sin(wn),
+        threshold_mm=a_id_mm * 0.5 * n * j_n,
+        min_count=np.maximum(1, np.ceil(min_fill * n - 1e-9)).astype(np.int64),
+        covered_min_hz=float(lower[-1]),
+        ts_s=float(ts_s),
+    )
+
+
+def dft_grid_from_params(p: FddParams, *, strict: bool = False) -> DftGrid:
+    """:func:`dft_grid` from an :class:`~clearance.fdd.params.FddParams` record
+    (``min_fill`` = ``p.dft_min_fill``)."""
+    return dft_grid(
+        p.f_min_hz, p.f_max_hz, p.ts_s, p.a_id_mm, p.j_n, strict=strict,
+        min_fill=p.dft_min_fill,
+    )
+
+
+class DftBankState(NamedTuple):
+    """Mutable state of the DFT banks of B scenarios (arrays updated in place).
+
+    Attributes
+    ----------
+    Y_re, Y_im : ndarray, shape (B, M)
+        Partial DFT sums Y (eq. 18).
+    s_re, s_im : ndarray, shape (B, M)
+        Phase factor to apply to the *next* sample (``s = W^K`` after K samples).
+    count : ndarray of int64, shape (B, M)
+        Samples in the current window (restart: 1..N after an update; sliding: min(n, N)).
+    active : ndarray of bool, shape (B,)
+        Bank running (started, not yet identified).
+    identified : ndarray of bool, shape (B,)
+        OFC identified (class c = 1).
+    id_step : ndarray of int64, shape (B,)
+        ``step_index`` of the identification, -1 if none.
+    id_bin : ndarray of int64, shape (B,)
+        Bin of the identification (index into the grid), -1 if none.
+    start_step : ndarray of int64, shape (B,)
+        ``step_index`` at which the bank started (first ``start_mask``), -1 if not started.
+    n_seen : ndarray of int64, shape (B,)
+        Samples processed since the start.
+    buf : ndarray, shape (B, N_max) for ``"sliding"``, (B, 0) for ``"restart"``
+        Ring buffer of past residual samples; sample ``i`` (since start) at ``i % N_max``.
+    """
+
+    Y_re: np.ndarray
+    Y_im: np.ndarray
+    s_re: np.ndarray
+    s_im: np.ndarray
+    count: np.ndarray
+    active: np.ndarray
+    identified: np.ndarray
+    id_step: np.ndarray
+    id_bin: np.ndarray
+    start_step: np.ndarray
+    n_seen: np.ndarray
+    buf: np.ndarray
+
+
+def _check_window(window: str) -> None:
+    if window not in _WINDOWS:
+        raise RangeError(
+            f"unknown window policy {window!r}, expected one of {_WINDOWS}", key="window"
+        )
+
+
+def dft_bank_init(n_batch: int, grid: DftGrid, window: str = "restart") -> DftBankState:
+    """Idle DFT banks for ``n_batch`` scenarios (nothing started).
+
+    Parameters
+    ----------
+    n_batch
+        Number of scenarios B.
+    grid
+        Frequency grid (M bins).
+    window
+        ``"restart"`` or ``"sliding"`` (the latter allocates a (B, N_max) ring buffer).
+    """
+    _check_window(window)
+    b, m = int(n_batch), len(grid.freq_hz)
+    n_buf = int(grid.n_samples.max()) if window == "sliding" else 0
+    return DftBankState(
+        Y_re=np.zeros((b, m)),
+        Y_im=np.zeros((b, m)),
+        s_re=np.ones((b, m)),
+        s_im=np.zeros((b, m)),
+        count=np.zeros((b, m), dtype=np.int64),
+        active=np.zeros(b, dtype=bool),
+        identified=np.zeros(b, dtype=bool),
+        id_step=np.full(b, -1, dtype=np.int64),
+        id_bin=np.full(b, -1, dtype=np.int64),
+        start_step=np.full(b, -1, dtype=np.int64),
+        n_seen=np.zeros(b, dtype=np.int64),
+        buf=np.zeros((b, n_buf)),
+    )
+
+
+def dft_bank_update(
+    state: DftBankState,
+    r: np.ndarray,
+    start_mask: np.ndarray,
+    step_index: int,
+    grid: DftGrid,
+    window: str = "restart",
+) -> np.ndarray:
+    """Advance the DFT banks by one sample, in place (eq. 18, 20).
+
+    Parameters
+    ----------
+    state
+        Bank state from :func:`dft_bank_init` (same ``window``).
+    r : array_like, shape (B,)
+        Residual samples r_n [mm].
+    start_mask : array_like of bool, shape (B,)
+        Start condition (decision i_n of eq. 14); only its first true value per scenario
+        matters.  The sample ``r_n`` of the start step is the first sample of the window.
+    step_index
+        Time index n, recorded in ``start_step`` / ``id_step``.
+    grid
+        Frequency grid.
+    window
+        ``"restart"`` or ``"sliding"``.
+
+    Returns
+    -------
+    ndarray of bool, shape (B,)
+        Scenarios identified at this step.
+    """
+    _check_window(window)
+    b = state.active.shape[0]
+    r = np.broadcast_to(np.asarray(r, dtype=float), (b,))
+    start_mask = np.broadcast_to(np.asarray(start_mask, dtype=bool), (b,))
+    newly = np.zeros(b, dtype=bool)
+
+    start = start_mask & (state.start_step < 0)
+    if start.any():
+        rows = np.flatnonzero(start)
+        state.Y_re[rows] = 0.0
+        state.Y_im[rows] = 0.0
+        state.s_re[rows] = 1.0
+        state.s_im[rows] = 0.0
+        state.count[rows] = 0
+        state.n_seen[rows] = 0
+        state.buf[rows] = 0.0
+        state.active[rows] = True
+        state.start_step[rows] = step_index
+
+    idx = np.flatnonzero(state.active)
+    if idx.size == 0:
+        return newly
+    n_win = grid.n_samples[None, :]
+    rr = r[idx][:, None]
+    yr, yi = state.Y_re[idx], state.Y_im[idx]
+    sr, si = state.s_re[idx], state.s_im[idx]
+    n = state.n_seen[idx]
+
+    if window == "restart":
+        cnt = state.count[idx]
+        full = cnt >= n_win
+        yr[full] = 0.0
+        yi[full] = 0.0
+        sr[full] = 1.0
+        si[full] = 0.0
+        cnt[full] = 0
+        yr += rr * sr
+        yi += rr * si
+        cnt += 1
+    else:
+        if state.buf.shape[1] < int(grid.n_samples.max()):
+            raise RangeError("bank state was not initialised for the sliding window", key="window")
+        n_buf = state.buf.shape[1]
+        old_pos = (n[:, None] - n_win) % n_buf
+        r_old = state.buf[idx[:, None], old_pos] * (n[:, None] >= n_win)
+        # phase of the leaving sample r_{n-N}: s_n W^{-N}
+        so_r = sr * grid.wn_re - si * grid.wn_im
+        so_i = sr * grid.wn_im + si * grid.wn_re
+        yr += rr * sr - r_old * so_r
+        yi += rr * si - r_old * so_i
+        state.buf[idx, n % n_buf] = r[idx]
+        cnt = np.minimum(n[:, None] + 1, n_win)
+
+    # s <- W s (eq. 20)
+    sr, si = sr * grid.w_re - si * grid.w_im, sr * grid.w_im + si * grid.w_re
+    if window == "sliding":
+        inv = 1.0 / np.hypot(sr, si)
+        sr *= inv
+        si *= inv
+
+    state.Y_re[idx], state.Y_im[idx] = yr, yi
+    state.s_re[idx], state.s_im[idx] = sr, si
+    state.count[idx] = cnt
+    state.n_seen[idx] = n + 1
+
+    ratio = (yr * yr + yi * yi) / (grid.threshold_mm * grid.threshold_mm)
+    ratio = np.where(cnt >= grid.min_count, ratio, 0.0)
+    hit = (ratio > 1.0).any(axis=1)
+    if hit.any():
+        rows = idx[hit]
+        state.identified[rows] = True
+        state.active[rows] = False
+        state.id_step[rows] = step_index
+        state.id_bin[rows] = np.argmax(ratio[hit], axis=1)
+        newly[rows] = True
+    return newly

@@ -1,0 +1,136 @@
+"""Parameters of the FDD chain: residual generator, Narendra evaluation, decision, DFT bank.
+
+One record, :class:`FddParams`, holds every tuning value of the chain of paper Fig. 1
+(eq. 7, 12-14, 18-20).  It is read from ``configs/fdd.toml`` (table ``[fdd]``) by
+:func:`load_fdd` and written back by :func:`fdd_to_toml` (load -> save -> load round-trips).
+
+Units: time in s, rates in s^-1, frequencies in Hz, residual amplitudes in mm of rod.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from clearance.config import (
+    build_record,
+    check_keys,
+    default_config_path,
+    dict_to_toml,
+    load_toml,
+    record_to_dict,
+)
+from clearance.errors import ConfigError
+from clearance.fdd.dft import check_grid_inputs
+
+__all__ = ["FddParams", "fdd_from_table", "fdd_to_toml", "load_fdd", "WINDOW_POLICIES"]
+
+#: Window policies of the recursive DFT bank (see :mod:`clearance.fdd.dft`).
+WINDOW_POLICIES = ("restart", "sliding")
+
+
+class FddParams(NamedTuple):
+    """Tuning of the FDD chain.
+
+    Attributes
+    ----------
+    a_per_s
+        Detector pole a [s^-1] of eq. (7), (11).
+    k0_per_s
+        Nominal actuator gain k0 [s^-1] of eq. (7) (paper: 14).
+    alpha, beta
+        Narendra weights of eq. (12), (13) (>= 0, dimensionless resp. [s^-1]).
+    gamma_per_s
+        Continuous-time forgetting factor gamma [s^-1] of eq. (12), (13) (> 0).
+    threshold
+        Decision threshold J_th of eq. (14), in units of theta [mm].
+    f_min_hz, f_max_hz
+        Frequency band of the OFC to identify [Hz] (eq. 19).
+    a_id_mm
+        Smallest residual oscillation amplitude A_id [mm] that the DFT bank must identify;
+        the per-bin threshold is J_th,freq = A_id * (N/2) * J_n.
+    j_n
+        Normalised DFT threshold J_n (paper: 2/pi).
+    window
+        DFT window policy, ``"restart"`` (paper) or ``"sliding"``.
+    dft_min_fill
+        Fraction of its window N a bin must have accumulated before it may identify
+        (0: the paper's partial sums; 1: full windows only).  See :mod:`clearance.fdd.dft`.
+    ts_s
+        Sampling period Ts [s] of the FDD chain (0.01).
+    """
+
+    a_per_s: float
+    k0_per_s: float
+    alpha: float
+    beta: float
+    gamma_per_s: float
+    threshold: float
+    f_min_hz: float
+    f_max_hz: float
+    a_id_mm: float
+    j_n: float = 2.0 / math.pi
+    window: str = "restart"
+    dft_min_fill: float = 0.0
+    ts_s: float = 0.01
+
+    BOUNDS = {  # class attributes read by build_record (not fields)
+        "a_per_s": (1e-3, 1e4),
+        "k0_per_s": (1e-3, 1e4),
+        "alpha": (0.0, 1e6),
+        "beta": (0.0, 1e6),
+        "gamma_per_s": (1e-9, 1e4),
+        "threshold": (0.0, 1e9),
+        "f_min_hz": (1e-6, 1e4),
+        "f_max_hz": (1e-6, 1e4),
+        "a_id_mm": (1e-9, 1e6),
+        "j_n": (1e-6, 1.0),
+        "dft_min_fill": (0.0, 1.0),
+        "ts_s": (1e-6, 1.0),
+    }
+    CHOICES = {"window": WINDOW_POLICIES}
+
+
+def _check_cross(p: FddParams, source: str | None, prefix: str) -> None:
+    """Cross-field checks: f_min < f_max < Nyquist and a buildable DFT grid (eq. 19)."""
+    check_grid_inputs(
+        p.f_min_hz, p.f_max_hz, p.ts_s, p.a_id_mm, p.j_n, source=source, prefix=prefix
+    )
+
+
+def fdd_from_table(
+    table: dict[str, Any], *, source: str | None = None, prefix: str = "fdd."
+) -> FddParams:
+    """Build and validate an :class:`FddParams` from the ``[fdd]`` TOML table.
+
+    Raises
+    ------
+    ConfigError, RangeError
+        Unknown, missing or out-of-range key (the message names ``source`` and the key).
+    """
+    p = build_record(FddParams, table, source=source, prefix=prefix)
+    _check_cross(p, source, prefix)
+    return p
+
+
+def load_fdd(path: str | Path | None = None) -> FddParams:
+    """Read the FDD parameters from a TOML file (default: the shipped ``configs/fdd.toml``).
+
+    The file must contain exactly one table, ``[fdd]``.
+    """
+    path = Path(path) if path is not None else default_config_path("fdd.toml")
+    doc = load_toml(path)
+    check_keys(doc, ("fdd",), required=("fdd",), source=str(path))
+    if not isinstance(doc["fdd"], dict):
+        raise ConfigError("expected a table", source=str(path), key="fdd")
+    return fdd_from_table(doc["fdd"], source=str(path))
+
+
+def fdd_to_toml(p: FddParams, header: str = "FDD parameters (written by clearance)") -> str:
+    """TOML text of ``p`` (table ``[fdd]``, floats at full precision).
+
+    ``fdd_from_table(tomllib.loads(fdd_to_toml(p))["fdd"]) == p``.
+    """
+    table = {k: v if isinstance(v, str) else float(v) for k, v in record_to_dict(p).items()}
+    return dict_to_toml({"fdd": table}, header=header)

@@ -1,0 +1,195 @@
+"""LPV residual generator (paper eq. 7, 10, 11), discretised so that it decouples u exactly.
+
+Continuous time
+---------------
+The detector (7) with the realisation (10), (11),
+
+    x_Q' = -a x_Q + a ((k - a)/k0) y - a (k/k0) u,        r = x_Q + (a/k0) y,
+
+gives ``r' = -a r + (a/k0) (y' + k y - k u)``.  For the LPV plant (1), ``y' + k (y - u)``
+vanishes identically, even with ``k(t)`` varying, so ``r' = -a r``: u is decoupled exactly;
+an input fault (``u -> u + f``) gives ``r' = -a r + (a k/k0) f``, ``R_f = (k/k0) a/(s + a)``.
+
+Discrete time (this module), Ts, time index n
+---------------------------------------------
+``u_n`` is held over ``[t_n, t_{n+1})`` (ZOH), ``y_n`` is sampled at ``t_n`` and ``k_n`` is frozen
+over the step.  The ZOH-discretised LPV plant is ``y_{n+1} = phi_n y_n + (1 - phi_n) u_n``,
+``phi_n = exp(-k_n Ts)``.  The detector is driven by that plant's one-step equation error:
+
+    r_{n+1} = e_a r_n + g_n (y_{n+1} - phi_n y_n - (1 - phi_n) u_n),
+    e_a = exp(-a Ts),   g_n = (k_n/k0) (1 - e_a)/(1 - phi_n),
+
+so the decoupling of u is exact up to round-off, for any u and any sequence k_n (sign jumps
+included).  An input fault adds ``(1 - phi_n) f_n`` to the equation error (f held over the
+step), hence ``R_f(z) = (k/k0) (1 - e_a)/(z - e_a)``: the ZOH equivalent of ``(k/k0) a/(s + a)``.
+It is evaluated in the form
+
+    r_{n+1} = e_a r_n + g_n (y_{n+1} - y_n) + (k_n/k0)(1 - e_a)(y_n - u_n),
+
+with ``g_n = ((1 - e_a)/(k0 Ts)) psi(k_n Ts)``, ``psi(x) = x/(1 - e^{-x})`` computed with
+``expm1`` (accurate for all x > 0, psi -> 1 as k -> 0: no division by zero) and ``k_n`` clipped
+at :data:`K_MIN_PER_S` > 0.
+
+Relation to (10), (11): with ``x_{Q,n+1} = r_{n+1} - g_n y_{n+1}`` the recursion reads
+
+    x_{Q,n+1} = e_a r_n - g_n phi_n y_n - g_n (1 - phi_n) u_n,   r_{n+1} = x_{Q,n+1} + g_n y_{n+1}:
+
+a direct feed-through ``g_n`` on y, which tends to the constant ``D_Q = a/k0`` of (11) as
+``Ts -> 0`` (``g_n = a/k0 (1 + O(Ts))``).  As in the continuous case, it is this feed-through
+that keeps the jumps of k (sign(x') in eq. 3, from the noisy measured y) out of r: r depends on
+k_n only through the products ``g_n (y_{n+1} - y_n)`` and ``(k_n/k0)(1 - e_a)(y_n - u_n)``, so a
+jump ``dk`` moves ``r_{n+1}`` by ``O(Ts) dk/k0`` times (rod increment, tracking error), never by
+a multiple of the rod position itself.
+
+Functions
+---------
+:func:`residual_step` is *ufunc-only* (arithmetic, ``np.exp``/``np.expm1``/``np.maximum``; no
+branches, no allocation): it works on scalars (also inside ``numba.njit``) and on arrays of
+shape (B,).  :func:`residual_signal` evaluates whole time histories (time on the last axis).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import numpy as np
+from scipy.signal import lfilter
+
+__all__ = [
+    "K_MIN_PER_S",
+    "ResidualConstants",
+    "residual_constants",
+    "residual_signal",
+    "residual_step",
+]
+
+#: Gains below this value [s^-1] are clipped (the plant model needs k > 0).
+K_MIN_PER_S = 1e-9
+
+
+class ResidualConstants(NamedTuple):
+    """Precomputed constants of the discrete residual generator.
+
+    Attributes
+    ----------
+    e_a
+        ``exp(-a Ts)``.
+    q_s
+        ``(1 - e_a)/k0`` [s].
+    ts_s
+        Sampling period Ts [s].
+    k_min_per_s
+        Lower clip of k [s^-1].
+    """
+
+    e_a: float
+    q_s: float
+    ts_s: float
+    k_min_per_s: float
+
+
+def residual_constants(a_per_s: float, k0_per_s: float, ts_s: float) -> ResidualConstants:
+    """Constants of :func:`residual_step` for detector pole a, nominal gain k0 and period Ts.
+
+    Parameters
+    ----------
+    a_per_s
+        Detector pole a > 0 [s^-1] (eq. 7).
+    k0_per_s
+        Nominal gain k0 > 0 [s^-1] (eq. 7).
+    ts_s
+        Sampling period Ts > 0 [s].
+
+    Returns
+    -------
+    ResidualConstants
+        ``(e_a, q_s, ts_s, k_min_per_s)``, a tuple of floats (numba-friendly).
+    """
+    for name, v in (("a_per_s", a_per_s), ("k0_per_s", k0_per_s), ("ts_s", ts_s)):
+        if not (math.isfinite(v) and v > 0.0):
+            raise ValueError(f"{name} must be finite and > 0, got {v!r}")
+    e_a = math.exp(-a_per_s * ts_s)
+    return ResidualConstants(
+        e_a=e_a,
+        q_s=-math.expm1(-a_per_s * ts_s) / k0_per_s,
+        ts_s=float(ts_s),
+        k_min_per_s=K_MIN_PER_S,
+    )
+
+
+def residual_step(
+    r: Any, y_prev: Any, y: Any, u_prev: Any, k: Any, consts: ResidualConstants
+) -> Any:
+    """One step ``r_n -> r_{n+1}`` of the discrete residual generator (ufunc-only).
+
+    Parameters
+    ----------
+    r : float or ndarray, shape (B,)
+        Residual r_n [mm].
+    y_prev, y : float or ndarray, shape (B,)
+        Measured rod positions y_n and y_{n+1} [mm].
+    u_prev : float or ndarray, shape (B,)
+        Rod command u_n [mm], held over [t_n, t_{n+1}).
+    k : float or ndarray, shape (B,)
+        Scheduled LPV gain k_n [s^-1] (eq. 3 at step n), clipped at ``consts.k_min_per_s``.
+    consts
+        From :func:`residual_constants`.
+
+    Returns
+    -------
+    float or ndarray, shape (B,)
+        r_{n+1} [mm].
+    """
+    kc = np.maximum(k, consts.k_min_per_s)
+    x = kc * consts.ts_s
+    psi = x / (-np.expm1(-x))  # k Ts / (1 - phi), in [1, inf), -> 1 as k -> 0
+    return consts.e_a * r + consts.q_s * (
+        kc * (y_prev - u_prev) + (psi / consts.ts_s) * (y - y_prev)
+    )
+
+
+def residual_signal(
+    u: np.ndarray,
+    y: np.ndarray,
+    k: np.ndarray,
+    a_per_s: float,
+    k0_per_s: float,
+    ts_s: float,
+    r0: float | np.ndarray = 0.0,
+) -> np.ndarray:
+    """Residual time history from command, measurement and gain histories (offline).
+
+    Same recursion as :func:`residual_step` (vectorised: the driving term is formed for all
+    steps at once, then the first-order recursion is run by ``scipy.signal.lfilter``).
+
+    Parameters
+    ----------
+    u, y, k : array_like, broadcastable to shape (..., T)
+        Command u_n [mm], measured rod position y_n [mm], gain k_n [s^-1]; time on the last
+        axis.  ``u[..., -1]`` and ``k[..., -1]`` are not used.
+    a_per_s, k0_per_s, ts_s
+        Detector pole, nominal gain, sampling period.
+    r0 : float or array_like, shape (...)
+        Initial residual r_0 (default 0).
+
+    Returns
+    -------
+    ndarray, shape (..., T)
+        r_n, with ``r[..., 0] = r0``.
+    """
+    c = residual_constants(a_per_s, k0_per_s, ts_s)
+    u, y, k = np.broadcast_arrays(
+        np.asarray(u, dtype=float), np.asarray(y, dtype=float), np.asarray(k, dtype=float)
+    )
+    kc = np.maximum(k[..., :-1], c.k_min_per_s)
+    x = kc * c.ts_s
+    psi = x / (-np.expm1(-x))
+    drive = c.q_s * (kc * (y[..., :-1] - u[..., :-1]) + (psi / c.ts_s) * np.diff(y, axis=-1))
+    r = np.empty(y.shape)
+    r0 = np.broadcast_to(np.asarray(r0, dtype=float), y.shape[:-1])
+    r[..., 0] = r0
+    if y.shape[-1] > 1:
+        zi = (c.e_a * r0)[..., None]
+        r[..., 1:], _ = lfilter([1.0], [1.0, -c.e_a], drive, axis=-1, zi=zi)
+    return r

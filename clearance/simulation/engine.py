@@ -1,0 +1,454 @@
+"""Batch simulation of the closed loop with the FDD chain.
+
+One call simulates B scenarios.  Two interchangeable execution paths share the same
+preparation (trim, seeds, constants) and the same per-step physics functions:
+
+* ``backend="kernel"`` (default): the fused numba kernel of :mod:`clearance.simulation.kernel`;
+* ``backend="numpy"``: numpy over the batch with a Python time loop (the reference path and
+  the "numpy-vectorised" baseline of ``clearance bench``).
+
+Signal chain of one 10 ms step n (t_n = n·Ts), DESIGN §1:
+
+1. airframe derivatives at (state_n, rod x_n, engine thrust) give the load factor nz_n;
+2. manoeuvre inputs at t_n; control law → elevator command → rod command u_n [mm]
+   (clipped to the stops); auto-thrust → engine thrust applied from the next step;
+3. OFC: u_eff = u_n + f_n (liquid) or offset + f_n (solid), f_n = A·sin(2πf(t_n − t_f) + φ),
+   t_f rounded up to the sample grid; a solid OFC without offset oscillates around u at t_f;
+4. Dryden gusts at t_n; hinge-load condition (q̄, α_t) at state_n, held over the step;
+5. actuator: ``n_substeps`` explicit-midpoint sub-steps of eq. (2) over [t_n, t_{n+1}];
+6. airframe: Heun step with the elevator at x_n (stage 1) and x_{n+1} (stage 2);
+7. sensor: y_{n+1} = x_{n+1} + σ·noise(n+1) (counter-based: a function of the scenario);
+8. FDD at t_{n+1}: LPV gain k_n = k(ρ2 at t_n) with sign(ẋ) = sign(u_n − y_n) (in eq. 2 the
+   rod moves towards the command), residual r_{n+1} (eq. 10/11, exact discretisation),
+   Narendra θ_{n+1} = ξ_{n+1} + α|r_{n+1}| (eq. 13), decision (eq. 14), DFT bank
+   (eq. 18–20) started at the first alarm, identification.
+
+The detector's scheduling parameters are the *measured* V_cas and h and the *estimated* m
+and X_cg: the true values plus the scenario's ``errors`` (ρ1 of the paper).  The aircraft
+sensors of the control law are ideal.
+
+Open-loop mode (``mode="open_loop"``): the actuator and the FDD chain alone, with the rod
+command prescribed as u(t) = x_trim + ``open_loop_gain_mm``·stick(t) (the manoeuvre's stick
+signal, e.g. a ``profile``) and the hinge load held at the trim condition (gusts move α_t).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+from clearance.errors import SimulationError
+from clearance.fdd.dft import DftGrid, dft_bank_init, dft_bank_update, dft_grid_from_params
+from clearance.fdd.evaluation import narendra_constants, narendra_step
+from clearance.fdd.lpv import lpv_coefficients_at, lpv_gain
+from clearance.fdd.params import FddParams
+from clearance.fdd.residual import residual_constants, residual_step
+from clearance.models.actuator import actuator_step
+from clearance.models.aircraft import (
+    TrimPoint,
+    airframe_derivs,
+    fcs_initial_state,
+    fcs_step,
+    hinge_condition,
+    trim,
+)
+from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, tas_to_cas
+from clearance.models.turbulence import dryden_coefficients, dryden_initial_state, dryden_step
+from clearance.rng import STREAM_SENSOR, STREAM_TURBULENCE, normal_pair, scenario_keys
+from clearance.simulation.maneuvers import (
+    MAX_BREAKPOINTS,
+    NO_FAULT,
+    SOLID,
+    apply_fault,
+    maneuver_inputs,
+    profile_value,
+)
+from clearance.simulation.plant import Plant
+from clearance.simulation.result import SimulationResult, TimeHistory
+from clearance.simulation.scenario import ScenarioBatch
+
+#: Counter-space stream for the stationary initial state of the turbulence filters.
+STREAM_TURBULENCE_INIT = 2
+#: Default rod command per unit stick in open-loop mode [mm].
+OPEN_LOOP_GAIN_MM = 10.0
+#: Default scenarios per kernel block (the SIMD-friendly inner loop).
+BLOCK_SIZE = 64
+
+REC_NAMES = ("stick", "u_mm", "u_eff_mm", "x_mm", "y_mm", "fault_mm", "r_mm", "theta", "k_lpv",
+             "v_tas_ms", "alpha_rad", "q_rad_s", "pitch_rad", "h_m", "nz", "ug_ms", "wg_ms")
+#: Channels that are inputs of step n (the others are states at t_{n+1}).
+_INPUT_CHANNELS = ("stick", "u_mm", "u_eff_mm", "fault_mm", "k_lpv", "nz", "ug_ms", "wg_ms")
+
+
+class Setup(NamedTuple):
+    """Everything both execution paths need, computed once per call (arrays (B,))."""
+
+    ts: float
+    n_steps: np.ndarray
+    T: int
+    n_f: np.ndarray
+    has_fault: np.ndarray
+    t_detec: np.ndarray
+    win_steps: np.ndarray
+    tp: TrimPoint
+    x0: np.ndarray
+    rod_per_rad: float
+    qbar_hinge0: np.ndarray
+    alpha_t0: np.ndarray
+    fcs0: tuple
+    dry_c: tuple
+    dry0: tuple
+    noise_key: np.ndarray
+    wind_key: np.ndarray
+    m_est: np.ndarray
+    xcg_est: np.ndarray
+    grid: DftGrid
+    rc: tuple
+    nc: tuple
+
+
+def step_counts(duration_s: np.ndarray, ts_s: float) -> np.ndarray:
+    """Number of FDD steps of each scenario (durations rounded to the sample grid)."""
+    return np.maximum(np.round(np.asarray(duration_s) / ts_s).astype(np.int64), 1)
+
+
+def onset_steps(batch: ScenarioBatch, ts_s: float) -> np.ndarray:
+    """First step index n with t_n ≥ t_f (a huge number for fault-free scenarios)."""
+    big = np.iinfo(np.int64).max // 4
+    n_f = np.ceil(batch.fault.onset_s / ts_s - 1e-9).astype(np.int64)
+    return np.where(batch.fault.kind == NO_FAULT, big, n_f)
+
+
+def prepare(batch: ScenarioBatch, plant: Plant, fdd: FddParams, campaign_seed: int = 0) -> Setup:
+    """Trim every scenario and derive seeds, constants and per-scenario arrays.
+
+    Raises
+    ------
+    FlightPointError
+        A flight point outside Π or that cannot be trimmed.
+    """
+    B = batch.size
+    ts = float(fdd.ts_s)
+    Pa, Pact = plant.aircraft, plant.actuator
+    n_steps = step_counts(batch.duration_s, ts)
+    n_f = onset_steps(batch, ts)
+    fault = batch.fault
+    has_fault = fault.kind != NO_FAULT
+    with np.errstate(divide="ignore"):
+        t_detec = np.where(has_fault, 3.0 / np.maximum(fault.frequency_hz, 1e-12), np.nan)
+    win_steps = np.where(has_fault, np.ceil(np.nan_to_num(t_detec) / ts - 1e-9), 0).astype(
+        np.int64)
+    tp = trim(Pa, plant.envelope, batch.vcas_kt, batch.altitude_ft, batch.mass_kg,
+              batch.xcg_frac_mac)
+    rod_per_rad = 1000.0 * Pact.lever_arm_m
+    x0 = tp.de_rad * rod_per_rad
+    zeros = np.zeros(B)
+    qbar_h, alpha_t = hinge_condition(Pa, tp.v_tas_ms, tp.alpha_rad, zeros, tp.h_m, zeros, zeros)
+    dry_c = dryden_coefficients(tp.v_tas_ms, tp.h_m, batch.wind_intensity, ts)
+    wind_key = scenario_keys(campaign_seed, batch.wind_seed, purpose=STREAM_TURBULENCE)
+    with np.errstate(over="ignore"):
+        n0, n1 = normal_pair(wind_key, STREAM_TURBULENCE_INIT, np.uint64(0))
+        n2, _ = normal_pair(wind_key, STREAM_TURBULENCE_INIT, np.uint64(1))
+    dry0 = dryden_initial_state(dry_c, n0, n1, n2)
+    return Setup(
+        ts=ts, n_steps=n_steps, T=int(n_steps.max()), n_f=n_f, has_fault=has_fault,
+        t_detec=t_detec, win_steps=win_steps, tp=tp, x0=x0, rod_per_rad=rod_per_rad,
+        qbar_hinge0=np.asarray(qbar_h, float), alpha_t0=np.asarray(alpha_t, float),
+        fcs0=fcs_initial_state(Pa, tp), dry_c=tuple(dry_c[:8]), dry0=tuple(dry0),
+        noise_key=scenario_keys(campaign_seed, batch.noise_seed, purpose=STREAM_SENSOR),
+        wind_key=wind_key,
+        m_est=batch.mass_kg + batch.err_mass_kg, xcg_est=batch.xcg_frac_mac + batch.err_xcg_frac_mac,
+        grid=dft_grid_from_params(fdd),
+        rc=residual_constants(fdd.a_per_s, fdd.k0_per_s, ts),
+        nc=narendra_constants(fdd.alpha, fdd.beta, fdd.gamma_per_s, ts),
+    )
+
+
+class RawOutputs(NamedTuple):
+    """What an execution path returns, before it is turned into a SimulationResult."""
+
+    max_theta: np.ndarray
+    max_theta_win: np.ndarray
+    t_det_step: np.ndarray
+    id_step: np.ndarray
+    id_bin: np.ndarray
+    div_step: np.ndarray
+    rec: np.ndarray | None  # (H, NREC, T+1)
+    rec_y: np.ndarray | None  # (H, M, T+1)
+
+
+def simulate(
+    batch: ScenarioBatch,
+    plant: Plant,
+    fdd: FddParams,
+    *,
+    campaign_seed: int = 0,
+    history: Sequence[int] = (),
+    backend: str = "kernel",
+    mode: str = "closed_loop",
+    open_loop_gain_mm: float = OPEN_LOOP_GAIN_MM,
+    threads: int | None = None,
+    block: int = BLOCK_SIZE,
+) -> SimulationResult:
+    """Simulate a batch of scenarios with the FDD chain.
+
+    Parameters
+    ----------
+    batch
+        B scenarios (:class:`ScenarioBatch`).
+    plant, fdd
+        Plant models and FDD parameters.
+    campaign_seed
+        Mixed with each scenario's seeds (through ``SeedSequence``) into the keys of its
+        counter-based noise and turbulence streams.
+    history
+        Indices of the scenarios whose time histories are recorded (only those).
+    backend
+        ``"kernel"`` (compiled, default) or ``"numpy"`` (reference path).
+    mode
+        ``"closed_loop"`` (aircraft, control law, actuator, FDD) or ``"open_loop"``
+        (actuator and FDD with a prescribed rod command, see the module docstring).
+    threads
+        Threads of the kernel (default: numba's default, all cores).
+    block
+        Scenarios per kernel block.
+
+    Returns
+    -------
+    SimulationResult
+        Per-scenario summaries (arrays (B,)) and the requested histories.
+    """
+    if backend not in ("kernel", "numpy"):
+        raise SimulationError(f"unknown backend {backend!r}, expected 'kernel' or 'numpy'")
+    if mode not in ("closed_loop", "open_loop"):
+        raise SimulationError(f"unknown mode {mode!r}, expected 'closed_loop' or 'open_loop'")
+    B = batch.size
+    hist_idx = np.asarray(list(history), dtype=np.int64)
+    if hist_idx.size and (hist_idx.min() < 0 or hist_idx.max() >= B):
+        raise SimulationError(f"history indices must lie in [0, {B - 1}]")
+    if len(set(hist_idx.tolist())) != hist_idx.size:
+        raise SimulationError("history indices must be distinct")
+    setup = prepare(batch, plant, fdd, campaign_seed)
+    ol = mode == "open_loop"
+    if backend == "numpy":
+        raw = _run_numpy(batch, plant, fdd, setup, hist_idx, ol, open_loop_gain_mm)
+    else:
+        from clearance.simulation.kernel_driver import run_kernel
+
+        raw = run_kernel(batch, plant, fdd, setup, hist_idx, ol, open_loop_gain_mm,
+                         threads=threads, block=block)
+    return _finish(batch, fdd, setup, raw, hist_idx)
+
+
+def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
+               hist_idx: np.ndarray, open_loop: bool, ol_gain: float) -> RawOutputs:
+    """numpy over the batch, Python loop over time (reference path)."""
+    B = batch.size
+    ts = S.ts
+    Pa, Pact, Pl, Ps = plant.aircraft, plant.actuator, plant.lpv, plant.sensor
+    tp = S.tp
+    V, alpha, theta, h = (tp.v_tas_ms.copy(), tp.alpha_rad.copy(), tp.theta_rad.copy(),
+                          tp.h_m.copy())
+    q = np.zeros(B)
+    mass, xcg = batch.mass_kg.astype(float), batch.xcg_frac_mac.astype(float)
+    fcs = tuple(a.copy() for a in S.fcs0)
+    rpr = S.rod_per_rad
+    x = S.x0.copy()
+    thrust = tp.thrust_n.copy()
+    dry = tuple(a.copy() for a in S.dry0)
+    sigma, quant = Ps.rod_noise_std_mm, Ps.rod_quantization_mm
+
+    def measure(xr, n):
+        z, _ = normal_pair(S.noise_key, STREAM_SENSOR, np.uint64(n))
+        yv = xr + sigma * z
+        if quant > 0.0:
+            yv = quant * np.round(yv / quant)
+        return yv
+
+    y = measure(x, 0)
+    bank = dft_bank_init(B, S.grid, fdd.window)
+    r = np.zeros(B)
+    xi = np.zeros(B)
+    man, fault = batch.maneuver, batch.fault
+    offset = fault.offset_mm.copy()
+    n_steps, n_f = S.n_steps, S.n_f
+
+    alarm = np.zeros(B, bool)
+    t_det_step = np.full(B, -1, np.int64)
+    max_theta = np.zeros(B)
+    max_theta_win = np.full(B, -np.inf)
+    diverged = np.zeros(B, bool)
+    div_step = np.full(B, -1, np.int64)
+    H, M, T = hist_idx.size, len(S.grid.freq_hz), S.T
+    rec = np.zeros((H, len(REC_NAMES), T + 1)) if H else None
+    rec_y = np.zeros((H, M, T + 1)) if H else None
+    ch = {name: k for k, name in enumerate(REC_NAMES)}
+    if H:
+        hi = hist_idx
+        for name, val in (("x_mm", x), ("y_mm", y), ("u_mm", x), ("u_eff_mm", x),
+                          ("v_tas_ms", V), ("alpha_rad", alpha), ("pitch_rad", theta),
+                          ("h_m", h)):
+            rec[:, ch[name], 0] = val[hi]
+
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        for n in range(T):
+            t = n * ts
+            live = (n < n_steps) & ~diverged
+            zu, zw = normal_pair(S.wind_key, STREAM_TURBULENCE, np.uint64(n))
+            dry, ug, wg = dryden_step(dry, S.dry_c, zu, zw)
+            prof = profile_value(t - man.start_s, man.bp_t_s, man.bp_v, MAX_BREAKPOINTS)
+            stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs(
+                man.kind, man.start_s, man.p1, man.p2, man.p3, prof, t)
+            k1 = airframe_derivs(Pa, V, alpha, q, theta, h, x / rpr, thrust, mass, xcg, ug, wg,
+                                 phi)
+            nz = k1[5]
+            vcas = tas_to_cas(V, h)
+            if open_loop:
+                u = S.x0 + ol_gain * stick
+                thrust_next = thrust
+            else:
+                fcs, de_cmd, thrust_next = fcs_step(
+                    Pa, fcs, tp.de_rad, tp.thrust_n, tp.vcas_ms, tp.qbar_pa, V, alpha, q, theta,
+                    h, nz, vcas, stick, fpa_mode, gamma_cmd, phi, dvcas, ts)
+                u = de_cmd * rpr
+            u = np.minimum(np.maximum(u, Pact.rod_min_mm), Pact.rod_max_mm)
+            act = 1.0 * (n >= n_f)
+            first = (n == n_f) & (fault.kind == SOLID) & (fault.offset_hold > 0)
+            offset = np.where(first, u, offset)
+            f = act * fault.amplitude_mm * np.sin(
+                2.0 * np.pi * fault.frequency_hz * (n - n_f) * ts + fault.phase_rad)
+            u_eff = apply_fault(fault.kind, u, f, act, offset)
+            if open_loop:
+                qb, at = S.qbar_hinge0, S.alpha_t0 + wg / V
+            else:
+                qb, at = hinge_condition(Pa, V, alpha, q, h, ug, wg)
+            x_new = actuator_step(Pact, x, u_eff, qb, at, ts)
+            h_old = h
+            if not open_loop:
+                s0 = (V, alpha, q, theta, h)
+                sp = tuple(s0[j] + ts * k1[j] for j in range(5))
+                k2 = airframe_derivs(Pa, sp[0], sp[1], sp[2], sp[3], sp[4], x_new / rpr,
+                                     thrust, mass, xcg, ug, wg, phi)
+                V, alpha, q, theta, h = (s0[j] + 0.5 * ts * (k1[j] + k2[j]) for j in range(5))
+                thrust = thrust_next
+            y_new = measure(x_new, n + 1)
+            vkt = vcas / KT_TO_MS + batch.err_vcas_kt
+            hft = h_old / FT_TO_M + batch.err_altitude_ft
+            c0, c1, c2 = lpv_coefficients_at(Pl, vkt, hft, S.m_est, S.xcg_est)
+            k = lpv_gain(c0, c1, c2, y, np.sign(u - y))
+            r_abs_old = np.abs(r)
+            r = residual_step(r, y, y_new, u, k, S.rc)
+            xi, _ = narendra_step(xi, r_abs_old, S.nc)
+            theta_e = xi + fdd.alpha * np.abs(r)
+            x, y = x_new, y_new
+
+            bad = live & ~(np.isfinite(V) & np.isfinite(alpha) & np.isfinite(q)
+                           & np.isfinite(theta) & np.isfinite(h) & np.isfinite(x)
+                           & np.isfinite(r) & np.isfinite(xi))
+            if bad.any():
+                diverged |= bad
+                div_step = np.where(bad, n + 1, div_step)
+                live = live & ~bad
+                # freeze the diverged scenarios at their trim: no NaN propagates further
+                V = np.where(bad, tp.v_tas_ms, V)
+                alpha = np.where(bad, tp.alpha_rad, alpha)
+                q = np.where(bad, 0.0, q)
+                theta = np.where(bad, tp.theta_rad, theta)
+                h = np.where(bad, tp.h_m, h)
+                x = np.where(bad, S.x0, x)
+                y = np.where(bad, x, y)
+                r = np.where(bad, 0.0, r)
+                xi = np.where(bad, 0.0, xi)
+                theta_e = np.where(bad, 0.0, theta_e)
+
+            m1 = n + 1
+            max_theta = np.where(live, np.maximum(max_theta, theta_e), max_theta)
+            in_win = live & (m1 >= n_f) & (m1 <= n_f + S.win_steps)
+            max_theta_win = np.where(in_win, np.maximum(max_theta_win, theta_e), max_theta_win)
+            fire = live & (theta_e >= fdd.threshold)
+            t_det_step = np.where(fire & ~alarm, m1, t_det_step)
+            alarm |= fire
+            dft_bank_update(bank, r, alarm & live, m1, S.grid, fdd.window)
+
+            if H:
+                hi = hist_idx
+                for name, val in (("stick", stick), ("u_mm", u), ("u_eff_mm", u_eff),
+                                  ("fault_mm", f), ("k_lpv", k), ("nz", nz), ("ug_ms", ug),
+                                  ("wg_ms", wg)):
+                    rec[:, ch[name], n] = np.broadcast_to(val, (B,))[hi]
+                keep = m1 <= n_steps[hi]
+                for name, val in (("x_mm", x), ("y_mm", y), ("r_mm", r), ("theta", theta_e),
+                                  ("v_tas_ms", V), ("alpha_rad", alpha), ("q_rad_s", q),
+                                  ("pitch_rad", theta), ("h_m", h)):
+                    rec[:, ch[name], m1] = np.where(keep, val[hi], rec[:, ch[name], m1])
+                rec_y[:, :, m1] = np.where(keep[:, None],
+                                           np.hypot(bank.Y_re[hi], bank.Y_im[hi]),
+                                           rec_y[:, :, m1])
+
+    ident = bank.identified & (bank.id_step <= n_steps) & ~diverged
+    return RawOutputs(
+        max_theta=max_theta,
+        max_theta_win=max_theta_win,
+        t_det_step=t_det_step,
+        id_step=np.where(ident, bank.id_step, -1),
+        id_bin=np.where(ident, bank.id_bin, -1),
+        div_step=div_step,
+        rec=rec,
+        rec_y=rec_y,
+    )
+
+
+def _finish(batch: ScenarioBatch, fdd: FddParams, S: Setup, raw: RawOutputs,
+            hist_idx: np.ndarray) -> SimulationResult:
+    """Turn raw per-scenario outputs into a :class:`SimulationResult`."""
+    ts = S.ts
+    diverged = raw.div_step >= 0
+    has_fault = S.has_fault
+    ident = (raw.id_step >= 0) & ~diverged
+    t_identify = np.where(ident, raw.id_step * ts, np.nan)
+    t_fault = np.where(has_fault, S.n_f * ts, np.nan)
+    with np.errstate(invalid="ignore"):
+        theta_det = np.where(has_fault, np.where(ident, (t_identify - t_fault) / S.t_detec,
+                                                 np.inf), np.nan)
+    theta_det = np.where(diverged & has_fault, np.inf, theta_det)
+    id_bin = np.where(ident, raw.id_bin, -1)
+    freq = np.where(ident, S.grid.freq_hz[np.maximum(id_bin, 0)], np.nan)
+    alarm = (raw.t_det_step >= 0) | diverged  # a diverged run is never a "no alarm"
+    max_theta = np.where(diverged, np.inf, raw.max_theta)
+    mtw = np.where(has_fault & ~diverged & np.isfinite(raw.max_theta_win), raw.max_theta_win,
+                   np.nan)
+    histories = {}
+    if raw.rec is not None:
+        for j, i in enumerate(hist_idx.tolist()):
+            Ti = int(S.n_steps[i]) + 1
+            ser = {name: raw.rec[j, k, :Ti].copy() for k, name in enumerate(REC_NAMES)}
+            for name in _INPUT_CHANNELS:  # inputs of the last step repeat to length T+1
+                ser[name][Ti - 1] = ser[name][Ti - 2] if Ti > 1 else ser[name][0]
+            histories[int(i)] = TimeHistory(t_s=np.arange(Ti) * ts,
+                                            abs_y=raw.rec_y[j, :, :Ti].T.copy(), **ser)
+    return SimulationResult(
+        alarm=alarm,
+        t_detect_s=np.where(raw.t_det_step >= 0, raw.t_det_step * ts, np.nan),
+        identified=ident,
+        t_identify_s=t_identify,
+        id_bin=id_bin,
+        frequency_hz=freq,
+        max_theta=max_theta,
+        max_theta_window=mtw,
+        t_fault_s=t_fault,
+        t_detec_s=S.t_detec,
+        theta_det=theta_det,
+        diverged=diverged,
+        diverged_step=raw.div_step,
+        threshold=float(fdd.threshold),
+        grid_hz=np.asarray(S.grid.freq_hz, float),
+        grid_threshold_mm=np.asarray(S.grid.threshold_mm, float),
+        duration_s=S.n_steps * ts,
+        ts_s=ts,
+        histories=histories,
+    )
+
+
+__all__ = ["simulate", "prepare", "Setup", "RawOutputs", "step_counts", "onset_steps"]

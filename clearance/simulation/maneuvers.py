@@ -1,0 +1,230 @@
+"""Pilot manoeuvres (the class U of the paper) and OFC faults (the class F), as batch arrays.
+
+A manoeuvre is a kind plus bounded parameters; every kind maps to the same five parameter
+slots so that a batch mixes kinds freely and an optimizer can search inside a class.  The
+per-step evaluation :func:`maneuver_inputs` is ufunc-only and branch-free (kinds are
+selected by masks), so it runs on (B,) arrays and inside the compiled kernel.
+
+Outputs per step, for the flight control law:
+stick [-1, 1] (positive = pull), fpa_mode (0/1), gamma_cmd [rad], bank angle phi [rad],
+speed-target offset dvcas_cmd [m/s].
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+KT = 0.514444  # m/s per knot
+DEG = np.pi / 180.0
+
+#: Codes of the manoeuvre kinds (the order is part of the results-file format).
+MANEUVER_KINDS = (
+    "level",
+    "pitch_doublet",
+    "pull_up",
+    "push_over",
+    "fpa_capture",
+    "speed_change",
+    "turn",
+    "profile",
+)
+LEVEL, DOUBLET, PULL_UP, PUSH_OVER, FPA, SPEED, TURN, PROFILE = range(8)
+
+#: Maximum number of breakpoints of a ``profile`` manoeuvre.
+MAX_BREAKPOINTS = 32
+
+
+class ManeuverKey(NamedTuple):
+    """One parameter of a manoeuvre kind: name in the TOML file, slot, unit, bounds, default."""
+
+    name: str
+    slot: int  # 1, 2 or 3 (slot 0 is start_s)
+    unit: str
+    lo: float
+    hi: float
+    default: float | None
+    help: str
+
+
+_START = ManeuverKey("start_s", 0, "s", 0.0, 600.0, 1.0, "time at which the manoeuvre begins")
+
+#: Keys of each kind (besides ``kind``); slot 0 is always ``start_s``.
+MANEUVER_KEYS: dict[str, tuple[ManeuverKey, ...]] = {
+    "level": (_START,),
+    "pitch_doublet": (
+        _START,
+        ManeuverKey("amplitude", 1, "stick", 0.0, 1.0, None, "stick deflection of each half"),
+        ManeuverKey("half_period_s", 2, "s", 0.2, 10.0, 1.0, "duration of each half"),
+    ),
+    "pull_up": (
+        _START,
+        ManeuverKey("amplitude", 1, "stick", 0.0, 1.0, None, "nose-up stick (1 = +1.5 g)"),
+        ManeuverKey("duration_s", 2, "s", 0.0, 60.0, 3.0, "hold time at full amplitude"),
+        ManeuverKey("ramp_s", 3, "s", 0.05, 10.0, 0.5, "ramp-in and ramp-out time"),
+    ),
+    "push_over": (
+        _START,
+        ManeuverKey("amplitude", 1, "stick", 0.0, 1.0, None, "nose-down stick (1 = -1 g)"),
+        ManeuverKey("duration_s", 2, "s", 0.0, 60.0, 3.0, "hold time at full amplitude"),
+        ManeuverKey("ramp_s", 3, "s", 0.05, 10.0, 0.5, "ramp-in and ramp-out time"),
+    ),
+    "fpa_capture": (
+        _START,
+        ManeuverKey("gamma_deg", 1, "deg", -6.0, 6.0, None, "flight-path angle to capture"),
+    ),
+    "speed_change": (
+        _START,
+        ManeuverKey("delta_vcas_kt", 1, "kt", -60.0, 60.0, None, "change of the speed target"),
+        ManeuverKey("rate_kt_per_s", 2, "kt/s", 0.1, 5.0, 1.0, "rate of the target change"),
+    ),
+    "turn": (
+        _START,
+        ManeuverKey("bank_deg", 1, "deg", -33.0, 33.0, None, "bank angle (normal-law limit)"),
+        ManeuverKey("duration_s", 2, "s", 0.0, 300.0, 10.0, "time held at the bank angle"),
+        ManeuverKey("roll_rate_deg_s", 3, "deg/s", 1.0, 15.0, 5.0, "roll-in / roll-out rate"),
+    ),
+    "profile": (
+        ManeuverKey("start_s", 0, "s", 0.0, 600.0, 0.0, "time shift of the breakpoints"),
+    ),
+}
+
+
+class ManeuverBatch(NamedTuple):
+    """Manoeuvres of B scenarios: arrays with a leading batch axis.
+
+    kind : (B,) int codes into MANEUVER_KINDS; start_s, p1, p2, p3 : (B,) parameters in the
+    internal units (stick, s, rad, m/s) of each kind; bp_t_s, bp_v : (B, MAX_BREAKPOINTS)
+    profile breakpoints, padded by repeating the last one (times relative to start_s).
+    """
+
+    kind: np.ndarray
+    start_s: np.ndarray
+    p1: np.ndarray
+    p2: np.ndarray
+    p3: np.ndarray
+    bp_t_s: np.ndarray
+    bp_v: np.ndarray
+
+
+def to_internal(kind: str, name: str, value: float) -> float:
+    """Convert a manoeuvre key from its file unit to the internal unit."""
+    if name in ("gamma_deg", "bank_deg", "roll_rate_deg_s"):
+        return value * DEG
+    if name in ("delta_vcas_kt", "rate_kt_per_s"):
+        return value * KT
+    return value
+
+
+def from_internal(kind: str, name: str, value: float) -> float:
+    """Inverse of :func:`to_internal`."""
+    if name in ("gamma_deg", "bank_deg", "roll_rate_deg_s"):
+        return value / DEG
+    if name in ("delta_vcas_kt", "rate_kt_per_s"):
+        return value / KT
+    return value
+
+
+def _ramp(t, t0, t1):
+    """0 before t0, linear to 1 at t1, 1 after (ufunc-only; t1 > t0)."""
+    return np.minimum(np.maximum((t - t0) / (t1 - t0), 0.0), 1.0)
+
+
+def _trapezoid(t, t0, ramp, hold):
+    """0 → 1 over [t0, t0+ramp], hold, 1 → 0 over the next ramp."""
+    return _ramp(t, t0, t0 + ramp) - _ramp(t, t0 + ramp + hold, t0 + 2.0 * ramp + hold)
+
+
+def profile_value(t_rel, bp_t, bp_v, n_bp: int):
+    """Piecewise-linear interpolation through breakpoints, constant outside (ufunc-only).
+
+    value = v_0 + Σ_j (v_{j+1} − v_j)·ramp(t, t_j, t_{j+1}); zero-length (padding) segments
+    contribute nothing.  ``bp_t``, ``bp_v`` are indexable on their last axis.
+    """
+    val = bp_v[..., 0] + 0.0 * t_rel
+    for j in range(n_bp - 1):
+        dtj = bp_t[..., j + 1] - bp_t[..., j]
+        w = np.minimum(np.maximum((t_rel - bp_t[..., j]) / np.maximum(dtj, 1e-12), 0.0), 1.0)
+        val = val + (bp_v[..., j + 1] - bp_v[..., j]) * w
+    return val
+
+
+def maneuver_inputs(kind, start_s, p1, p2, p3, prof, t):
+    """Pilot/auto-pilot inputs at time t for a batch of manoeuvres (ufunc-only).
+
+    Parameters
+    ----------
+    kind, start_s, p1, p2, p3 : (B,) see :class:`ManeuverBatch`.
+    prof : (B,) value of the profile stick at t (from :func:`profile_value`), used where
+        kind == profile.
+    t : time [s].
+
+    Returns
+    -------
+    stick, fpa_mode, gamma_cmd_rad, phi_rad, dvcas_cmd_ms : (B,) each.
+    """
+    is_d = 1.0 * (kind == DOUBLET)
+    is_pu = 1.0 * (kind == PULL_UP)
+    is_po = 1.0 * (kind == PUSH_OVER)
+    is_f = 1.0 * (kind == FPA)
+    is_s = 1.0 * (kind == SPEED)
+    is_t = 1.0 * (kind == TURN)
+    is_p = 1.0 * (kind == PROFILE)
+    # doublet: +A over [t0, t0+T], -A over [t0+T, t0+2T]
+    first = 1.0 * (t >= start_s) * (t < start_s + p2)
+    second = 1.0 * (t >= start_s + p2) * (t < start_s + 2.0 * p2)
+    doublet = p1 * (first - second)
+    # pull-up / push-over trapezoids (p1 amplitude, p2 hold, p3 ramp)
+    trap = p1 * _trapezoid(t, start_s, np.maximum(p3, 1e-3), p2)
+    stick = is_d * doublet + is_pu * trap - is_po * trap + is_p * prof
+    # flight-path angle capture: the FPA mode holds gamma = 0 before start, then p1
+    fpa_mode = is_f
+    gamma_cmd = is_f * p1 * (t >= start_s)
+    # speed change: target ramps by p1 at rate p2
+    dv = is_s * p1 * _ramp(t, start_s, start_s + np.abs(p1) / np.maximum(p2, 1e-6) + 1e-9)
+    # turn: roll in at rate p3 to bank p1, hold p2, roll out
+    roll_t = np.abs(p1) / np.maximum(p3, 1e-6) + 1e-9
+    phi = is_t * p1 * _trapezoid(t, start_s, roll_t, p2)
+    return stick, fpa_mode, gamma_cmd, phi, dv
+
+
+# --------------------------------------------------------------------------------------
+# Faults (DESIGN §2.3)
+
+FAULT_KINDS = ("none", "liquid", "solid")
+NO_FAULT, LIQUID, SOLID = range(3)
+
+
+class FaultBatch(NamedTuple):
+    """OFC faults of B scenarios, arrays (B,).
+
+    kind : int codes into FAULT_KINDS; amplitude_mm, frequency_hz, phase_rad, onset_s;
+    offset_mm : solid-fault offset; offset_hold : 1 where the solid fault oscillates around
+    the rod command held at the onset (the default), 0 where around ``offset_mm``.
+    """
+
+    kind: np.ndarray
+    amplitude_mm: np.ndarray
+    frequency_hz: np.ndarray
+    phase_rad: np.ndarray
+    onset_s: np.ndarray
+    offset_mm: np.ndarray
+    offset_hold: np.ndarray
+
+
+def ofc_signal(amplitude_mm, frequency_hz, phase_rad, onset_s, t):
+    """Sinusoidal OFC f(t) = A·sin(2πf(t − t_f) + φ) for t ≥ t_f, else 0 (ufunc-only)."""
+    on = 1.0 * (t >= onset_s)
+    return on * amplitude_mm * np.sin(2.0 * np.pi * frequency_hz * (t - onset_s) + phase_rad)
+
+
+def apply_fault(kind, u_mm, f_mm, active, offset_mm):
+    """Effective rod command inside the positioning loop (ufunc-only).
+
+    liquid: u_eff = u + f;  solid: u_eff = offset + f (replaces the command) once active.
+    ``offset_mm`` is the solid fault's centre (the held command or the configured offset).
+    """
+    liquid = 1.0 * (kind == LIQUID)
+    solid = 1.0 * (kind == SOLID) * active
+    return u_mm + liquid * f_mm + solid * (offset_mm + f_mm - u_mm)

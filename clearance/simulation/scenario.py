@@ -1,0 +1,352 @@
+"""Scenario files (TOML) and scenario batches.
+
+A scenario file has these tables (units in the key names; unknown keys are an error)::
+
+    [flight]   vcas_kt, altitude_ft, mass_kg, xcg_frac_mac          (required)
+    [errors]   vcas_kt, altitude_ft, mass_kg, xcg_frac_mac            (optional, default 0)
+    [maneuver] kind, start_s, kind-specific keys (``clearance maneuvers`` lists them);
+               profile: t_s = [...], stick = [...]                    (optional, default level)
+    [wind]     kind = none|dryden, intensity = light|moderate|severe, seed   (optional)
+    [fault]    kind = none|liquid|solid, amplitude_mm, frequency_hz, phase_deg, onset_s,
+               offset_mm (solid only, optional)                       (optional, default none)
+    [run]      duration_s, seed (sensor-noise seed)                   (required)
+
+The ``[errors]`` are measurement (V_cas, h) and estimation (m, X_cg) errors of the
+scheduling parameters seen by the LPV detector (the unmeasured ρ1 of the paper, §4).
+A solid OFC without ``offset_mm`` oscillates around the rod command held at the onset.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from clearance.config import (
+    check_keys,
+    check_number,
+    dict_to_toml,
+    did_you_mean,
+    load_toml,
+)
+from clearance.errors import ConfigError, RangeError
+from clearance.simulation.maneuvers import (
+    FAULT_KINDS,
+    MANEUVER_KEYS,
+    MANEUVER_KINDS,
+    MAX_BREAKPOINTS,
+    PROFILE,
+    FaultBatch,
+    ManeuverBatch,
+    to_internal,
+)
+
+WIND_KINDS = ("none", "dryden")
+INTENSITIES = ("light", "moderate", "severe")
+TABLES = ("flight", "errors", "maneuver", "wind", "fault", "run")
+
+FLIGHT_KEYS = ("vcas_kt", "altitude_ft", "mass_kg", "xcg_frac_mac")
+ERROR_BOUNDS = {
+    "vcas_kt": (-50.0, 50.0),
+    "altitude_ft": (-5000.0, 5000.0),
+    "mass_kg": (-50000.0, 50000.0),
+    "xcg_frac_mac": (-0.2, 0.2),
+}
+FLIGHT_BOUNDS = {
+    "vcas_kt": (50.0, 500.0),
+    "altitude_ft": (-2000.0, 60000.0),
+    "mass_kg": (10000.0, 1.0e6),
+    "xcg_frac_mac": (-0.5, 1.5),
+}
+FAULT_BOUNDS = {
+    "amplitude_mm": (0.0, 50.0),
+    "frequency_hz": (0.01, 25.0),
+    "phase_deg": (-360.0, 360.0),
+    "onset_s": (0.0, 3600.0),
+    "offset_mm": (-100.0, 100.0),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """One flight scenario, values in the file's units (see module docstring)."""
+
+    flight: Mapping[str, float]
+    errors: Mapping[str, float]
+    maneuver: Mapping[str, Any]
+    wind: Mapping[str, Any]
+    fault: Mapping[str, Any]
+    run: Mapping[str, Any]
+    source: str = "<scenario>"
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """Plain nested dict, as in the TOML file."""
+        return {name: dict(getattr(self, name)) for name in TABLES}
+
+    def to_toml(self, header: str = "") -> str:
+        """TOML text; :func:`parse_scenario` of it gives an equal scenario."""
+        return dict_to_toml(self.to_dict(), header=header)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Scenario) and self.to_dict() == other.to_dict()
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+def _table(data: Mapping[str, Any], name: str, source: str) -> Mapping[str, Any]:
+    t = data.get(name, {})
+    if not isinstance(t, Mapping):
+        raise ConfigError(f"[{name}] must be a table", source=source, key=name)
+    return t
+
+
+def parse_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
+    """Validate a scenario given as nested dict (from TOML) and return a :class:`Scenario`.
+
+    Raises
+    ------
+    UnknownKeyError, MissingKeyError, RangeError, ConfigError
+        With the file and dotted key named in the message.
+    """
+    check_keys(data, TABLES, required=("flight", "run"), source=source)
+
+    fl = _table(data, "flight", source)
+    check_keys(fl, FLIGHT_KEYS, required=FLIGHT_KEYS, source=source, prefix="flight.")
+    flight = {
+        k: check_number(fl[k], key=f"flight.{k}", source=source, lo=lo, hi=hi)
+        for k, (lo, hi) in FLIGHT_BOUNDS.items()
+    }
+
+    er = _table(data, "errors", source)
+    check_keys(er, FLIGHT_KEYS, source=source, prefix="errors.")
+    errors = {
+        k: check_number(er.get(k, 0.0), key=f"errors.{k}", source=source, lo=lo, hi=hi)
+        for k, (lo, hi) in ERROR_BOUNDS.items()
+    }
+
+    run_t = _table(data, "run", source)
+    check_keys(run_t, ("duration_s", "seed"), required=("duration_s",), source=source,
+               prefix="run.")
+    run = {
+        "duration_s": check_number(run_t["duration_s"], key="run.duration_s", source=source,
+                                   lo=0.1, hi=3600.0),
+        "seed": check_number(run_t.get("seed", 0), key="run.seed", source=source, lo=0,
+                             hi=2**63 - 1, integer=True),
+    }
+
+    maneuver = _parse_maneuver(_table(data, "maneuver", source), source)
+    wind = _parse_wind(_table(data, "wind", source), source)
+    fault = _parse_fault(_table(data, "fault", source), source, run["duration_s"])
+    return Scenario(flight, errors, maneuver, wind, fault, run, source)
+
+
+def _parse_maneuver(m: Mapping[str, Any], source: str) -> dict[str, Any]:
+    kind = m.get("kind", "level")
+    if kind not in MANEUVER_KINDS:
+        raise ConfigError(f"unknown manoeuvre kind {kind!r}{did_you_mean(str(kind), MANEUVER_KINDS)}",
+                          source=source, key="maneuver.kind")
+    keys = MANEUVER_KEYS[kind]
+    allowed = ["kind"] + [k.name for k in keys]
+    if kind == "profile":
+        allowed += ["t_s", "stick"]
+    required = [k.name for k in keys if k.default is None]
+    if kind == "profile":
+        required += ["t_s", "stick"]
+    check_keys(m, allowed, required=required, source=source, prefix="maneuver.")
+    out: dict[str, Any] = {"kind": kind}
+    for k in keys:
+        out[k.name] = check_number(m.get(k.name, k.default), key=f"maneuver.{k.name}",
+                                   source=source, lo=k.lo, hi=k.hi)
+    if kind == "profile":
+        t, v = m["t_s"], m["stick"]
+        for name, arr in (("t_s", t), ("stick", v)):
+            if not isinstance(arr, list) or not arr:
+                raise ConfigError("expected a non-empty list of numbers", source=source,
+                                  key=f"maneuver.{name}")
+        if len(t) != len(v):
+            raise ConfigError(f"t_s has {len(t)} breakpoints but stick has {len(v)}",
+                              source=source, key="maneuver.stick")
+        if not 2 <= len(t) <= MAX_BREAKPOINTS:
+            raise RangeError(f"expected 2..{MAX_BREAKPOINTS} breakpoints, got {len(t)}",
+                             source=source, key="maneuver.t_s")
+        tt = [check_number(x, key=f"maneuver.t_s[{i}]", source=source, lo=0.0, hi=3600.0)
+              for i, x in enumerate(t)]
+        vv = [check_number(x, key=f"maneuver.stick[{i}]", source=source, lo=-1.0, hi=1.0)
+              for i, x in enumerate(v)]
+        for i in range(1, len(tt)):
+            if not tt[i] > tt[i - 1]:
+                raise ConfigError(
+                    f"breakpoints must be strictly increasing: t_s[{i}] = {tt[i]:g} "
+                    f"follows t_s[{i - 1}] = {tt[i - 1]:g}",
+                    source=source, key="maneuver.t_s")
+        out["t_s"], out["stick"] = tt, vv
+    return out
+
+
+def _parse_wind(w: Mapping[str, Any], source: str) -> dict[str, Any]:
+    kind = w.get("kind", "none")
+    if kind not in WIND_KINDS:
+        raise ConfigError(f"unknown wind kind {kind!r}{did_you_mean(str(kind), WIND_KINDS)}",
+                          source=source, key="wind.kind")
+    if kind == "none":
+        check_keys(w, ("kind", "seed"), source=source, prefix="wind.")
+        return {"kind": "none", "seed": check_number(w.get("seed", 0), key="wind.seed",
+                                                     source=source, lo=0, hi=2**63 - 1,
+                                                     integer=True)}
+    check_keys(w, ("kind", "intensity", "seed"), required=("intensity",), source=source,
+               prefix="wind.")
+    inten = w["intensity"]
+    if inten not in INTENSITIES:
+        raise ConfigError(f"unknown intensity {inten!r}{did_you_mean(str(inten), INTENSITIES)}",
+                          source=source, key="wind.intensity")
+    seed = check_number(w.get("seed", 0), key="wind.seed", source=source, lo=0,
+                        hi=2**63 - 1, integer=True)
+    return {"kind": kind, "intensity": inten, "seed": seed}
+
+
+def _parse_fault(f: Mapping[str, Any], source: str, duration_s: float) -> dict[str, Any]:
+    kind = f.get("kind", "none")
+    if kind not in FAULT_KINDS:
+        raise ConfigError(f"unknown fault kind {kind!r}{did_you_mean(str(kind), FAULT_KINDS)}",
+                          source=source, key="fault.kind")
+    if kind == "none":
+        check_keys(f, ("kind",), source=source, prefix="fault.")
+        return {"kind": "none"}
+    keys = ["kind", "amplitude_mm", "frequency_hz", "phase_deg", "onset_s"]
+    if kind == "solid":
+        keys.append("offset_mm")
+    check_keys(f, keys, required=("amplitude_mm", "frequency_hz", "onset_s"), source=source,
+               prefix="fault.")
+    out: dict[str, Any] = {"kind": kind}
+    for k in keys[1:]:
+        if k in ("phase_deg",) or k in f:
+            lo, hi = FAULT_BOUNDS[k]
+            out[k] = check_number(f.get(k, 0.0), key=f"fault.{k}", source=source, lo=lo, hi=hi)
+    if out["onset_s"] >= duration_s:
+        raise RangeError(f"onset_s = {out['onset_s']:g} s must lie before run.duration_s = "
+                         f"{duration_s:g} s", source=source, key="fault.onset_s")
+    return out
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario TOML file."""
+    return parse_scenario(load_toml(path), source=str(path))
+
+
+# --------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class ScenarioBatch:
+    """B scenarios as arrays with a leading batch axis (what the simulator consumes).
+
+    Attributes
+    ----------
+    vcas_kt, altitude_ft, mass_kg, xcg_frac_mac : (B,) true flight point.
+    err_vcas_kt, err_altitude_ft, err_mass_kg, err_xcg_frac_mac : (B,) scheduling errors.
+    maneuver : ManeuverBatch; fault : FaultBatch.
+    wind_intensity : (B,) int, 0 none, 1 light, 2 moderate, 3 severe.
+    wind_seed, noise_seed : (B,) int64 seeds of the turbulence and the sensor noise.
+    duration_s : (B,) run length.
+    """
+
+    vcas_kt: np.ndarray
+    altitude_ft: np.ndarray
+    mass_kg: np.ndarray
+    xcg_frac_mac: np.ndarray
+    err_vcas_kt: np.ndarray
+    err_altitude_ft: np.ndarray
+    err_mass_kg: np.ndarray
+    err_xcg_frac_mac: np.ndarray
+    maneuver: ManeuverBatch
+    fault: FaultBatch
+    wind_intensity: np.ndarray
+    wind_seed: np.ndarray
+    noise_seed: np.ndarray
+    duration_s: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return int(self.vcas_kt.shape[0])
+
+    def __len__(self) -> int:
+        return self.size
+
+    def take(self, idx: Sequence[int] | np.ndarray) -> ScenarioBatch:
+        """Sub-batch of the given indices (any order, repeats allowed)."""
+        idx = np.asarray(idx, dtype=np.int64)
+        fields = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, tuple):
+                fields[f.name] = type(v)(*(a[idx] for a in v))
+            else:
+                fields[f.name] = v[idx]
+        return ScenarioBatch(**fields)
+
+    @staticmethod
+    def concatenate(batches: Sequence[ScenarioBatch]) -> ScenarioBatch:
+        """Join batches along the batch axis."""
+        fields = {}
+        for f in dataclasses.fields(ScenarioBatch):
+            vals = [getattr(b, f.name) for b in batches]
+            if isinstance(vals[0], tuple):
+                fields[f.name] = type(vals[0])(
+                    *(np.concatenate(parts) for parts in zip(*vals))
+                )
+            else:
+                fields[f.name] = np.concatenate(vals)
+        return ScenarioBatch(**fields)
+
+    @staticmethod
+    def from_scenarios(scenarios: Sequence[Scenario]) -> ScenarioBatch:
+        """Stack parsed scenarios into a batch."""
+        if not scenarios:
+            raise ConfigError("a batch needs at least one scenario")
+        B = len(scenarios)
+        col = {k: np.array([s.flight[k] for s in scenarios], float) for k in FLIGHT_KEYS}
+        err = {k: np.array([s.errors[k] for s in scenarios], float) for k in FLIGHT_KEYS}
+        mk = np.zeros(B, np.int64)
+        mp = np.zeros((4, B))
+        bp_t = np.zeros((B, MAX_BREAKPOINTS))
+        bp_v = np.zeros((B, MAX_BREAKPOINTS))
+        for i, s in enumerate(scenarios):
+            kind = s.maneuver["kind"]
+            mk[i] = MANEUVER_KINDS.index(kind)
+            for key in MANEUVER_KEYS[kind]:
+                mp[key.slot, i] = to_internal(kind, key.name, s.maneuver[key.name])
+            if mk[i] == PROFILE:
+                t = np.asarray(s.maneuver["t_s"], float)
+                v = np.asarray(s.maneuver["stick"], float)
+                n = len(t)
+                bp_t[i, :n], bp_v[i, :n] = t, v
+                bp_t[i, n:], bp_v[i, n:] = t[-1], v[-1]
+        man = ManeuverBatch(mk, mp[0], mp[1], mp[2], mp[3], bp_t, bp_v)
+        fk = np.array([FAULT_KINDS.index(s.fault["kind"]) for s in scenarios], np.int64)
+
+        def fget(key, default=0.0):
+            return np.array([float(s.fault.get(key, default)) for s in scenarios])
+
+        fault = FaultBatch(
+            kind=fk,
+            amplitude_mm=fget("amplitude_mm"),
+            frequency_hz=fget("frequency_hz", 1.0),
+            phase_rad=np.deg2rad(fget("phase_deg")),
+            onset_s=fget("onset_s", 1e9),
+            offset_mm=fget("offset_mm"),
+            offset_hold=np.array([0.0 if "offset_mm" in s.fault else 1.0 for s in scenarios]),
+        )
+        inten = np.array(
+            [0 if s.wind["kind"] == "none" else 1 + INTENSITIES.index(s.wind["intensity"])
+             for s in scenarios], np.int64)
+        return ScenarioBatch(
+            col["vcas_kt"], col["altitude_ft"], col["mass_kg"], col["xcg_frac_mac"],
+            err["vcas_kt"], err["altitude_ft"], err["mass_kg"], err["xcg_frac_mac"],
+            man, fault, inten,
+            np.array([s.wind["seed"] for s in scenarios], np.int64),
+            np.array([s.run["seed"] for s in scenarios], np.int64),
+            np.array([s.run["duration_s"] for s in scenarios], float),
+        )

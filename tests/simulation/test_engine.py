@@ -1,0 +1,130 @@
+"""The closed loop with the FDD chain: shipped scenarios, determinism, batch independence."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from clearance.fdd.params import load_fdd
+from clearance.simulation.engine import simulate
+from clearance.simulation.plant import load_plant
+from clearance.simulation.scenario import ScenarioBatch, load_scenario, parse_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+SCEN = ROOT / "configs" / "scenarios"
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return load_plant()
+
+
+@pytest.fixture(scope="module")
+def fdd():
+    return load_fdd()
+
+
+def _scenario(fault=None, maneuver=None, wind=None, duration=12.0, seed=1, flight=None):
+    d = {
+        "flight": flight or {"vcas_kt": 280.0, "altitude_ft": 25000.0, "mass_kg": 120000.0,
+                             "xcg_frac_mac": 0.25},
+        "run": {"duration_s": duration, "seed": seed},
+    }
+    if fault:
+        d["fault"] = fault
+    if maneuver:
+        d["maneuver"] = maneuver
+    if wind:
+        d["wind"] = wind
+    return parse_scenario(d)
+
+
+def test_fault_free_shipped_no_alarm(plant, fdd):
+    s = load_scenario(SCEN / "fault-free-doublet.toml")
+    res = simulate(ScenarioBatch.from_scenarios([s]), plant, fdd)
+    out = res.summary(0)
+    assert out["alarm"] is False, out
+    assert out["max_theta"] < fdd.threshold
+    assert out["normalized_detection_time"] is None
+    assert not res.diverged[0]
+
+
+def test_liquid_ofc_1p5hz_identified_in_right_bin(plant, fdd):
+    """A liquid OFC of a few mm at 1.5 Hz: detected, identified in the 1.875 Hz bin
+    (whose band is [1.25, 2.5] Hz), within three periods (2 s)."""
+    f = {"kind": "liquid", "amplitude_mm": 2.0, "frequency_hz": 1.5, "onset_s": 4.0}
+    res = simulate(ScenarioBatch.from_scenarios([_scenario(fault=f)]), plant, fdd)
+    out = res.summary(0)
+    assert out["alarm"] and out["identified"], out
+    assert out["frequency_hz"] == pytest.approx(1.875)
+    assert out["t_detect_s"] >= 4.0
+    assert out["t_identify_s"] - 4.0 <= 2.0
+    assert 0 < out["normalized_detection_time"] <= 1.0
+
+
+def test_solid_ofc_shipped_identified(plant, fdd):
+    s = load_scenario(SCEN / "solid-1p5hz.toml")
+    out = simulate(ScenarioBatch.from_scenarios([s]), plant, fdd).summary(0)
+    assert out["identified"], out
+    assert out["frequency_hz"] == pytest.approx(1.875)
+
+
+def _mixed():
+    return [
+        _scenario(),
+        _scenario(maneuver={"kind": "pitch_doublet", "amplitude": 0.3, "start_s": 1.0},
+                  wind={"kind": "dryden", "intensity": "moderate", "seed": 4}),
+        _scenario(fault={"kind": "liquid", "amplitude_mm": 1.5, "frequency_hz": 0.5,
+                         "onset_s": 3.0}, seed=9),
+        _scenario(fault={"kind": "solid", "amplitude_mm": 1.0, "frequency_hz": 7.0,
+                         "onset_s": 5.0},
+                  maneuver={"kind": "turn", "bank_deg": 25.0, "start_s": 1.0}),
+        _scenario(maneuver={"kind": "speed_change", "delta_vcas_kt": -20.0, "start_s": 0.5},
+                  duration=8.0),
+    ]
+
+
+def _fields(res, i):
+    return {f.name: getattr(res, f.name)[i] for f in dataclasses.fields(res)
+            if isinstance(getattr(res, f.name), np.ndarray) and getattr(res, f.name).ndim == 1
+            and f.name not in ("grid_hz", "grid_threshold_mm")}
+
+
+def _same(a, b):
+    for k in a:
+        assert np.array_equal(a[k], b[k], equal_nan=True), (k, a[k], b[k])
+
+
+def test_determinism_same_seed_identical(plant, fdd):
+    b = ScenarioBatch.from_scenarios(_mixed())
+    r1 = simulate(b, plant, fdd, history=[1, 3])
+    r2 = simulate(b, plant, fdd, history=[1, 3])
+    for i in range(len(b)):
+        _same(_fields(r1, i), _fields(r2, i))
+    for i in (1, 3):
+        for f in dataclasses.fields(r1.histories[i]):
+            assert np.array_equal(getattr(r1.histories[i], f.name),
+                                  getattr(r2.histories[i], f.name))
+
+
+def test_batch_independence(plant, fdd):
+    """A scenario's result does not depend on the batch it is in, its position or the size."""
+    scen = _mixed()
+    full = simulate(ScenarioBatch.from_scenarios(scen), plant, fdd)
+    rev = simulate(ScenarioBatch.from_scenarios(scen[::-1]), plant, fdd)
+    n = len(scen)
+    for i in range(n):
+        alone = simulate(ScenarioBatch.from_scenarios([scen[i]]), plant, fdd)
+        _same(_fields(full, i), _fields(alone, 0))
+        _same(_fields(full, i), _fields(rev, n - 1 - i))
+
+
+def test_different_noise_seed_changes_noise(plant, fdd):
+    b = ScenarioBatch.from_scenarios([_scenario(seed=1), _scenario(seed=2)])
+    res = simulate(b, plant, fdd, history=[0, 1])
+    assert not np.array_equal(res.histories[0].y_mm, res.histories[1].y_mm)
+    noise = res.histories[0].y_mm - res.histories[0].x_mm
+    assert np.std(noise) == pytest.approx(plant.sensor.rod_noise_std_mm, rel=0.1)
