@@ -54,6 +54,6 @@ def jitted(fn: types.FunctionType, *, fastmath: bool = False, parallel: bool = F
     if top:
         out = numba.njit(fastmath=fastmath, parallel=parallel, cache=False, nogil=True)(clone)
     else:
-        out = numba.njit(inline="always", fastmath=fastmath, cache=False)(clone)
+        out = numba.njit(fastmath=fastmath, cache=False)(clone)
     _CACHE[key] = out
     return out

@@ -26,7 +26,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     fdd = load_fdd(args.fdd)
     batch = ScenarioBatch.from_scenarios([scen])
     want_hist = [0] if args.plot else []
-    res = simulate(batch, plant, fdd, history=want_hist)
+    res = simulate(batch, plant, fdd, history=want_hist, backend=args.backend)
     summ = res.summary(0)
     if args.plot:
         from clearance.plot import plot_history
@@ -93,6 +93,47 @@ def _cmd_maneuvers(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_fit_lpv(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from clearance.fdd.lpv import lpv_to_toml
+    from clearance.lpv_fit import regression_fit
+    from clearance.simulation.plant import load_plant
+
+    plant = load_plant(args.plant)
+    coef, rep, held = regression_fit(plant, n_points=args.samples, seed=args.seed)
+    out = {
+        "method": "regression",
+        "n_points": args.samples,
+        "seed": args.seed,
+        "fit_rms_per_s": rep.rms_per_s,
+        "fit_max_per_s": rep.max_per_s,
+        "heldout_rms_per_s": held["rms_per_s"],
+        "heldout_max_per_s": held["max_per_s"],
+        "heldout_rms_constant_gain_per_s": held["rms_constant_per_s"],
+        "heldout_max_constant_gain_per_s": held["max_constant_per_s"],
+        "heldout_samples": held["n_samples"],
+    }
+    if args.write_config:
+        header = (
+            "LPV gain coefficients of eq. (3), k = C0(p) + C1(p) sign(xdot) (x + C2(p)), each C_i\n"
+            "affine in the normalised p = ((V_cas - ref)/scale, (h - ref)/scale, (m - ref)/scale,\n"
+            "(X_cg - ref)/scale).  Written by: clearance fit-lpv --method regression "
+            f"--samples {args.samples} --seed {args.seed}\n"
+            "(direct least-squares regression on the nonlinear gain K of eq. (2) at Sobol points\n"
+            "of the envelope; held-out RMS of k - K: "
+            f"{held['rms_per_s']:.4f} 1/s, constant k0: {held['rms_constant_per_s']:.4f} 1/s)."
+        )
+        Path(args.write_config).write_text(lpv_to_toml(coef, header=header), encoding="utf-8")
+        out["written"] = str(args.write_config)
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        for k, v in out.items():
+            print(f"{k:<34} {v:.5g}" if isinstance(v, float) else f"{k:<34} {v}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``clearance`` command."""
     p = argparse.ArgumentParser(
@@ -108,7 +149,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--fdd", default=None, help="FDD TOML (default configs/fdd.toml)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("--plot", metavar="OUT.png", default=None, help="write a Fig. 2/3-style plot")
+    s.add_argument("--backend", choices=["numpy", "kernel"], default="numpy",
+                   help="numpy (no compile time, best for one scenario) or the compiled kernel")
     s.set_defaults(func=_cmd_simulate)
+
+    f = sub.add_parser("fit-lpv", help="fit the LPV gain model C_i(p) of eq. (3)")
+    f.add_argument("--method", choices=["regression"], default="regression",
+                   help="regression: least squares on the nonlinear gain of eq. (2)")
+    f.add_argument("--plant", default=None, help="plant TOML (default configs/plant.toml)")
+    f.add_argument("--samples", type=int, default=256, help="flight points of the design")
+    f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--write-config", metavar="LPV.toml", default=None,
+                   help="write the coefficients as the config the simulator reads")
+    f.add_argument("--json", action="store_true")
+    f.set_defaults(func=_cmd_fit_lpv)
 
     m = sub.add_parser("maneuvers", help="list the manoeuvre kinds, their keys and bounds")
     m.add_argument("--json", action="store_true")

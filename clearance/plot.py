@@ -61,13 +61,14 @@ def plot_history(result: SimulationResult, i: int = 0, path: str | None = None,
     ax.legend(loc="upper left", fontsize=7, ncol=4)
     marks = [("t_f", s["t_fault_s"], "C7"), ("t_d", s["t_detect_s"], "C1"),
              ("t_id", s["t_identify_s"], "C4")]
-    for name, tm, color in marks:
+    for k, (name, tm, color) in enumerate(marks):
         if tm is None or not math.isfinite(tm):
             continue
         for a in axes:
             a.axvline(tm, color=color, lw=0.9, ls=":")
         axes[0].annotate(name, (tm, 1.0), xycoords=("data", "axes fraction"),
-                         xytext=(2, -12), textcoords="offset points", color=color, fontsize=9)
+                         xytext=(3, -11 - 11 * k), textcoords="offset points", color=color,
+                         fontsize=9)
     for a in axes:
         a.grid(True, lw=0.3, alpha=0.6)
     if title is None:

@@ -45,6 +45,19 @@ Sign conventions: elevator ``de`` positive = trailing edge down = nose-down mome
 ``nz`` = minus the body-z specific force over g (``cos(theta)`` in steady straight flight, 1 in
 level flight at small attitude).
 
+Flight control law
+------------------
+:func:`fcs_step`: a C*-like pitch law (load-factor demand with pitch-rate reference, integral
+action, elevator feedforward, alpha protection), gains scheduled on dynamic pressure, sampled at
+10 ms; an auto-thrust PI on V_cas with a first-order engine lag.  Pilot stick in [-1, 1]
+(+1 = pull = +1.5 g, -1 = -1 g) through a first-order prefilter; flight-path-angle mode; turn
+compensation ``1/cos(phi) - 1``; speed-target offset.  The load-factor demand is an increment
+above ``cos(theta)`` (the load factor of steady straight flight at that attitude), so a zero
+demand holds the flight path.  Tuned by discrete linearisation of the closed loop (10 ms
+sampling, first-order actuator 14 1/s) at the corners of Pi and along its Mach limit: every
+oscillatory mode has a damping ratio >= 0.59 (pitch modes 0.9-2.8 rad/s, actuator/pitch-rate
+mode 6-9 rad/s, speed mode >= 0.7); a 0.6 g pull settles within 10 % in about 4 s.
+
 All functions meant for the time step (``airframe_derivs``, ``hinge_condition``,
 ``thrust_limits``, ``fcs_step``) are *ufunc-only*: they work on arrays of shape ``(B,)`` and on
 floats inside ``numba.njit`` (registered with ``register_jitable``).
@@ -76,6 +89,7 @@ __all__ = [
     "TrimPoint",
     "FCS_STATE_SIZE",
     "FCS_STATE_FIELDS",
+    "G",
     "load_aircraft",
     "load_envelope",
     "airframe_derivs",
@@ -892,7 +906,9 @@ def fcs_step(
 ) -> tuple[tuple, FloatArray, FloatArray]:
     """One sample of the pitch control law and the auto-thrust.
 
-    Pitch law (C*-like load-factor / pitch-rate command with integral action)::
+    Pitch law (C*-like load-factor / pitch-rate command with integral action); ``stick`` is
+    clipped to [-1, 1], ``gamma = theta - alpha cos(phi)`` and ``cos(phi)`` is floored at
+    ``cos(bank_max_rad)``::
 
         dnz_dem  = stick shaping (+1 -> +stick_pull_g, -1 -> -stick_push_g)   if fpa_mode == 0
                  = clip(gamma_gain * V/g * (gamma_cmd - gamma), -push, +pull)  if fpa_mode == 1
@@ -905,9 +921,11 @@ def fcs_step(
                    - r kff (nz_ref - cos(theta) cos(phi)) + I,      I += r**n_i ki e dt
         r = qbar_ref / max(qbar, qbar_min),  n_nz = sched_exponent_nz,  n_i = sched_exponent_i
 
-    with the integrator clamped so that ``de_cmd`` stays within the elevator stops.  Auto-thrust:
+    with anti-windup: the integrator is not allowed to move further into a saturated stop (it
+    is frozen, never pushed back) and stays within ``[de_min - trim_de, de_max - trim_de]``;
+    ``de_cmd`` is limited to the elevator stops.  Auto-thrust:
     PI on the calibrated-airspeed error to the (prefiltered) target ``vcas_trim + dvcas_cmd``,
-    gains per unit ``mass_ref_kg``, integrator clamped to the thrust limits, then a first-order
+    gains per unit ``mass_ref_kg``, same anti-windup against the thrust limits, then a first-order
     engine lag (``engine_tau_s``).
 
     Parameters
@@ -978,8 +996,15 @@ def fcs_step(
         + k_nz * err_p
         - ratio * P.fcs_kff_rad * (nz_ref - ct * cphi)
     )
+    # anti-windup: the integrator may not move further into the stops (it is never pushed)
     integ_new = integ + k_i * err * dt
-    integ_new = np.minimum(np.maximum(integ_new, P.de_min_rad - prop), P.de_max_rad - prop)
+    integ_new = np.minimum(
+        np.maximum(integ_new, np.minimum(integ, P.de_min_rad - prop)),
+        np.maximum(integ, P.de_max_rad - prop),
+    )
+    integ_new = np.minimum(
+        np.maximum(integ_new, P.de_min_rad - trim_de_rad), P.de_max_rad - trim_de_rad
+    )
     de_cmd = np.minimum(np.maximum(prop + integ_new, P.de_min_rad), P.de_max_rad)
     # --- auto-thrust ----------------------------------------------------------------------
     a_v = 1.0 - np.exp(-dt / P.athr_speed_tau_s)
@@ -989,7 +1014,11 @@ def fcs_step(
     k = P.mass_ref_kg
     t_prop = trim_thrust_n + k * P.athr_kp_per_s * ev
     t_int_new = t_int + k * P.athr_ki_per_s2 * ev * dt
-    t_int_new = np.minimum(np.maximum(t_int_new, t_min - t_prop), t_max - t_prop)
+    t_int_new = np.minimum(
+        np.maximum(t_int_new, np.minimum(t_int, t_min - t_prop)),
+        np.maximum(t_int, t_max - t_prop),
+    )
+    t_int_new = np.minimum(np.maximum(t_int_new, t_min - trim_thrust_n), t_max - trim_thrust_n)
     t_cmd = np.minimum(np.maximum(t_prop + t_int_new, t_min), t_max)
     a_e = 1.0 - np.exp(-dt / P.engine_tau_s)
     t_act_new = t_act + a_e * (t_cmd - t_act)

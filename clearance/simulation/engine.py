@@ -407,8 +407,8 @@ def _finish(batch: ScenarioBatch, fdd: FddParams, S: Setup, raw: RawOutputs,
     diverged = raw.div_step >= 0
     has_fault = S.has_fault
     ident = (raw.id_step >= 0) & ~diverged
-    t_identify = np.where(ident, raw.id_step * ts, np.nan)
-    t_fault = np.where(has_fault, S.n_f * ts, np.nan)
+    t_identify = np.where(ident, np.round(raw.id_step * ts, 9), np.nan)
+    t_fault = np.where(has_fault, np.round(S.n_f * ts, 9), np.nan)
     with np.errstate(invalid="ignore"):
         theta_det = np.where(has_fault, np.where(ident, (t_identify - t_fault) / S.t_detec,
                                                  np.inf), np.nan)
@@ -430,7 +430,7 @@ def _finish(batch: ScenarioBatch, fdd: FddParams, S: Setup, raw: RawOutputs,
                                             abs_y=raw.rec_y[j, :, :Ti].T.copy(), **ser)
     return SimulationResult(
         alarm=alarm,
-        t_detect_s=np.where(raw.t_det_step >= 0, raw.t_det_step * ts, np.nan),
+        t_detect_s=np.where(raw.t_det_step >= 0, np.round(raw.t_det_step * ts, 9), np.nan),
         identified=ident,
         t_identify_s=t_identify,
         id_bin=id_bin,

@@ -207,7 +207,7 @@ def test_points_outside_pi_are_rejected():
 def test_trim_infeasibility_reasons():
     pt = (300.0, 20000.0, 140000.0, 0.2)
     with pytest.raises(FlightPointError, match="stall margin"):
-        trim(P._replace(alpha_stall_rad=0.02), ENV, *pt)
+        trim(P._replace(alpha_stall_rad=0.0, alpha_margin_rad=0.3), ENV, *pt)
     with pytest.raises(FlightPointError, match="elevator .* beyond its stops"):
         trim(P._replace(de_min_rad=-0.01), ENV, *pt)
     with pytest.raises(FlightPointError, match="thrust .* beyond the maximum"):
@@ -341,18 +341,20 @@ def test_commands_respect_limits():
         for _ in range(500):
             st, de, thr = fcs_step(
                 P, st, tp.de_rad, tp.thrust_n, tp.vcas_ms, tp.qbar_pa, tp.v_tas_ms,
-                tp.alpha_rad, z, tp.theta_rad, tp.h_m, z + nz, tp.vcas_ms - 20.0, z + 1.0, z, z,
-                z, z, DT,
+                tp.alpha_rad, z, tp.theta_rad, tp.h_m, z + nz, tp.vcas_ms - 20.0, z, z, z, z, z,
+                DT,
             )  # fmt: skip
             assert np.all((de >= P.de_min_rad) & (de <= P.de_max_rad))
             t_min, t_max = thrust_limits(P, tp.h_m)
             assert np.all((thr >= t_min - 1e-6) & (thr <= t_max + 1e-6))
-        # integrator clamped: the command comes off the stop at once when the error reverses
+        # anti-windup: the command comes off the stop at once when the error vanishes
         st2, de2, _ = fcs_step(
             P, st, tp.de_rad, tp.thrust_n, tp.vcas_ms, tp.qbar_pa, tp.v_tas_ms, tp.alpha_rad, z,
             tp.theta_rad, tp.h_m, np.cos(tp.theta_rad), tp.vcas_ms, z, z, z, z, z, DT,
         )  # fmt: skip
         assert np.all((de2 > P.de_min_rad) & (de2 < P.de_max_rad))
+        # the integrator stopped where the command reached the stop (it did not wind up)
+        assert np.all(np.abs(st[1]) <= P.de_max_rad - P.de_min_rad)
 
 
 # --------------------------------------------------------------------------------------------
