@@ -11,10 +11,34 @@ without any decorator on the source.
 
 from __future__ import annotations
 
+import hashlib
+import os
 import types
+from pathlib import Path
 from typing import Any
 
-_CACHE: dict[tuple[int, bool], Any] = {}
+_CACHE: dict[tuple, Any] = {}
+
+
+def source_hash() -> str:
+    """Hash of every source file of the package (the compiled kernel depends on all of them)."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        h.update(str(p.relative_to(root)).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cache_dir() -> Path:
+    """On-disk cache of compiled kernels: ``$CLEARANCE_CACHE_DIR`` or the user cache folder,
+    one sub-folder per source hash (numba's own staleness check only looks at the kernel's
+    file, not at the physics it inlines)."""
+    base = os.environ.get("CLEARANCE_CACHE_DIR")
+    if base is None:
+        xdg = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        base = os.path.join(xdg, "clearance")
+    return Path(base) / "numba" / source_hash()
 
 
 def _is_package_function(obj: Any) -> bool:
@@ -22,7 +46,7 @@ def _is_package_function(obj: Any) -> bool:
 
 
 def jitted(fn: types.FunctionType, *, fastmath: bool = False, parallel: bool = False,
-           top: bool = False) -> Any:
+           top: bool = False, inline: str = "always") -> Any:
     """numba ``njit`` version of a ufunc-only package function (cached per process).
 
     Parameters
@@ -34,26 +58,34 @@ def jitted(fn: types.FunctionType, *, fastmath: bool = False, parallel: bool = F
     parallel
         Compile ``prange`` loops for threads (top-level kernels only).
     top
-        A kernel called from Python: not inlined, compiled eagerly on first call.
+        A kernel called from Python.  Its direct callees are compiled as separate functions
+        (numba's parfor analysis cannot see through inlined tuple-returning functions); all
+        deeper callees are inlined into them at the numba IR level, so that LLVM can
+        vectorise the loops over a block of scenarios.
+    inline
+        numba ``inline`` option for a non-top function.
     """
     import numba
 
-    key = (id(fn), fastmath, parallel, top)
+    key = (id(fn), fastmath, parallel, top, inline)
     if key in _CACHE:
         return _CACHE[key]
     ns = dict(fn.__globals__)
     for name in fn.__code__.co_names:
         obj = ns.get(name)
         if _is_package_function(obj) and obj is not fn:
-            ns[name] = jitted(obj, fastmath=fastmath)
+            ns[name] = jitted(obj, fastmath=fastmath, inline="never" if top else "always")
     if parallel:
         ns["prange"] = numba.prange
     clone = types.FunctionType(fn.__code__, ns, fn.__name__, fn.__defaults__, fn.__closure__)
     clone.__module__ = fn.__module__
     clone.__qualname__ = fn.__qualname__
     if top:
-        out = numba.njit(fastmath=fastmath, parallel=parallel, cache=False, nogil=True)(clone)
+        numba.config.CACHE_DIR = str(cache_dir())
+        out = numba.njit(fastmath=fastmath, parallel=parallel, cache=True, nogil=True,
+                         error_model="numpy")(clone)
     else:
-        out = numba.njit(fastmath=fastmath, cache=False)(clone)
+        out = numba.njit(inline=inline, fastmath=fastmath, cache=False,
+                         error_model="numpy")(clone)
     _CACHE[key] = out
     return out

@@ -1,12 +1,38 @@
 """Generation of the LPV gain model k(ρ) of eq. (3) from the nonlinear actuator (paper §3).
 
-This module holds the *direct regression* on the nonlinear gain: flight points of Π are drawn
-from a scrambled Sobol sequence (seeded), each is trimmed, and the nonlinear gain
-K(p, x, ẋ) of eq. (2) is sampled at rod positions around the trimmed deflection, both motion
-directions, and tail angles of attack around the trimmed one (manoeuvres and gusts move α_t).
-A linear least-squares fit of eq. (3) (C1·C2 written as one affine term) gives the
-coefficients.  The output-error fit (comparing output responses, as the paper does) starts
-from these coefficients.
+Two methods (``clearance fit-lpv --method``):
+
+* ``regression`` (:func:`regression_fit`): flight points of Π are drawn from a scrambled
+  Sobol sequence (seeded), each is trimmed, and the nonlinear gain K(p, x, ẋ) of eq. (2) is
+  sampled at rod positions around the trimmed deflection, both motion directions, and tail
+  angles of attack around the trimmed one (manoeuvres and gusts move α_t).  A linear
+  least-squares fit of eq. (3) (C1·C2 written as one affine term) gives the coefficients.
+* ``output-error`` (:func:`output_error_fit`, the paper's method): a design of experiments
+  over Π (Sobol flight points, seeded) and a set of excitation inputs of the rod command
+  (steps, doublets, chirps, the manoeuvres' own rod commands from closed-loop runs) under the
+  hinge loads of each flight point; the nonlinear actuator (eq. 2, :func:`actuator_step`) is
+  simulated on them, and the 15 affine coefficients are fitted with CasADi/IPOPT so that the
+  LPV model (eq. 1), simulated inside the NLP, reproduces the nonlinear rod positions:
+  ``min Σ (x_nl − x_lpv)²``.  It starts from a regression on the nonlinear gain along the
+  same trajectories (:func:`regression_on_trajectories`) and is validated on held-out flight
+  points and held-out inputs (:func:`evaluate_models`), against the regression start and the
+  constant gain k0 ("no LPV"), including the effect that matters: the fault-free residual of
+  the detector with each model.
+
+Conventions of the output-error method
+--------------------------------------
+* Time: Ts (default 0.01 s), the command ``u_n`` held over ``[t_n, t_{n+1})`` (ZOH), as in the
+  simulator.  Arrays of a trajectory set have shape (R, T): R trajectories, T samples,
+  ``x[:, 0]`` the initial (rest) position, ``u[:, -1]`` unused.
+* The LPV model is discretised exactly as the detector assumes it (ZOH, k frozen over the
+  step): ``x_{n+1} = x_n + (1 − exp(−k_n Ts)) (u_n − x_n)``, ``k_n = k(p, x_n, sign(u_n − x_n))``,
+  so the residual generator decouples u exactly on it.  Inside the NLP sign is replaced by
+  ``tanh(e/ε)`` (ε = ``smooth_mm``); every evaluation uses the true sign.
+* Current saturation (the rate limit, ``|u − x| > i_max/Kp``) is kept **out of the data**: the
+  largest command jump of the designed inputs is ``amplitude_frac`` (0.7) times ``i_max/Kp``,
+  the trajectories are checked after the nonlinear simulation, and any trajectory that
+  saturates the valve current or touches a rod stop is excluded from the fit and from the
+  validation (and counted).  The LPV model has no rate limit; it is not meant for that regime.
 """
 
 from __future__ import annotations

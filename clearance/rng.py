@@ -74,6 +74,17 @@ def random_word(key, stream, counter):
     return mix64(key + (c + _ONE) * _GOLDEN)
 
 
+def sensor_normal(key, stream, n):
+    """Standard normal number n of a stream that uses both halves of each Box-Muller pair.
+
+    Draw n is the cosine half of pair n // 2 for even n and the sine half for odd n, so a
+    stream of one normal per step costs half a pair per step.  Returns a float (or array).
+    """
+    c, s = normal_pair(key, stream, np.uint64(n) >> _ONE)
+    odd = 1.0 * ((np.uint64(n) & _ONE) == _ONE)
+    return c + odd * (s - c)
+
+
 def normal_pair(key, stream, counter):
     """Two independent standard normals (Box-Muller) for (key, stream, counter)."""
     w = random_word(key, stream, counter)

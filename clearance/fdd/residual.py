@@ -66,6 +66,38 @@ __all__ = [
 
 #: Gains below this value [s^-1] are clipped (the plant model needs k > 0).
 K_MIN_PER_S = 1e-9
+#: Largest k·Ts the residual generator accepts (k ≤ 60 s⁻¹ at Ts = 0.01 s, four times the
+#: nominal gain): beyond it the LPV gain is not physical for this actuator, and the
+#: polynomial :func:`_psi` below is exact to round-off only up to here.
+K_MAX_TS = 0.6
+
+# x/(1 - e^-x) = sum_n B_n^+ x^n/n! (Bernoulli numbers), |x| < 2π; through x^16 the
+# truncation error at x = 0.6 is below 3e-17 relative.
+_PSI_COEF = (
+    1.0, 0.5, 1.0 / 12.0, 0.0, -1.0 / 720.0, 0.0, 1.0 / 30240.0, 0.0, -1.0 / 1209600.0, 0.0,
+    1.0 / 47900160.0, 0.0, -691.0 / 1307674368000.0, 0.0, 1.0 / 74724249600.0, 0.0,
+    -3617.0 / 10670622842880000.0,
+)
+
+
+def _psi(x: Any) -> Any:
+    """x / (1 − e^{−x}) for 0 ≤ x ≤ K_MAX_TS by its Bernoulli series (Horner, ufunc-only).
+
+    Arithmetic only, so that the compiled kernel vectorises it; checked against
+    ``x / -expm1(-x)`` in tests/fdd/test_residual.py.
+    """
+    x2 = x * x
+    # odd part: only the x term (0.5 x); even part in x^2
+    even = _PSI_COEF[16]
+    even = even * x2 + _PSI_COEF[14]
+    even = even * x2 + _PSI_COEF[12]
+    even = even * x2 + _PSI_COEF[10]
+    even = even * x2 + _PSI_COEF[8]
+    even = even * x2 + _PSI_COEF[6]
+    even = even * x2 + _PSI_COEF[4]
+    even = even * x2 + _PSI_COEF[2]
+    even = even * x2 + _PSI_COEF[0]
+    return even + 0.5 * x
 
 
 class ResidualConstants(NamedTuple):
@@ -141,9 +173,9 @@ def residual_step(
     float or ndarray, shape (B,)
         r_{n+1} [mm].
     """
-    kc = np.maximum(k, consts.k_min_per_s)
+    kc = np.minimum(np.maximum(k, consts.k_min_per_s), K_MAX_TS / consts.ts_s)
     x = kc * consts.ts_s
-    psi = x / (-np.expm1(-x))  # k Ts / (1 - phi), in [1, inf), -> 1 as k -> 0
+    psi = _psi(x)  # k Ts / (1 - phi), in [1, inf), -> 1 as k -> 0
     return consts.e_a * r + consts.q_s * (
         kc * (y_prev - u_prev) + (psi / consts.ts_s) * (y - y_prev)
     )

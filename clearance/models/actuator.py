@@ -112,14 +112,15 @@ def resisting_force(P: ActuatorParams, qbar_pa, alpha_tail_rad, x_mm):
     alpha_tail_rad : (B,) tail angle of attack without the elevator term.
     x_mm : (B,) rod position.
     """
-    delta = x_mm * (0.001 / P.lever_arm_m)
+    inv_arm = 1.0 / P.lever_arm_m  # loop-invariant: one multiply per call in the kernel
+    delta = x_mm * (0.001 * inv_arm)
     hinge = (
         qbar_pa
         * P.surface_area_m2
         * P.surface_chord_m
         * (P.ch0 + P.ch_alpha_per_rad * alpha_tail_rad + P.ch_delta_per_rad * delta)
     )
-    return -hinge / P.lever_arm_m
+    return -hinge * inv_arm
 
 
 def rod_speed(P: ActuatorParams, x_mm, u_mm, f_res_n):
@@ -135,8 +136,9 @@ def rod_speed(P: ActuatorParams, x_mm, u_mm, f_res_n):
     cur = np.minimum(np.maximum(P.kp_ma_per_mm * e, -P.current_max_ma), P.current_max_ma)
     c = P.kci_mm_per_s_per_ma * cur  # mm/s at reference pressure
     c_m = c * 0.001
-    num = np.maximum(P.supply_pressure_pa - sgn * f_res_n / P.piston_area_m2, 0.0)
-    den = P.reference_pressure_pa + c_m * c_m * (P.damping_kd_n_s2_per_m2 / P.piston_area_m2)
+    inv_area = 1.0 / P.piston_area_m2
+    num = np.maximum(P.supply_pressure_pa - sgn * f_res_n * inv_area, 0.0)
+    den = P.reference_pressure_pa + c_m * c_m * (P.damping_kd_n_s2_per_m2 * inv_area)
     return c * np.sqrt(num / den)
 
 
@@ -150,6 +152,14 @@ def nonlinear_gain(P: ActuatorParams, x_mm, sgn, f_res_n):
     """
     num = np.maximum(P.supply_pressure_pa - sgn * f_res_n / P.piston_area_m2, 0.0)
     return P.kci_mm_per_s_per_ma * P.kp_ma_per_mm * np.sqrt(num / P.reference_pressure_pa)
+
+
+def actuator_substep(P: ActuatorParams, x_mm, u_mm, qbar_pa, alpha_tail_rad, h_s):
+    """One explicit-midpoint sub-step of eq. (2) of length ``h_s``, then the stops (ufunc-only)."""
+    v1 = rod_speed(P, x_mm, u_mm, resisting_force(P, qbar_pa, alpha_tail_rad, x_mm))
+    xm = x_mm + 0.5 * h_s * v1
+    v2 = rod_speed(P, xm, u_mm, resisting_force(P, qbar_pa, alpha_tail_rad, xm))
+    return np.minimum(np.maximum(x_mm + h_s * v2, P.rod_min_mm), P.rod_max_mm)
 
 
 def actuator_step(P: ActuatorParams, x_mm, u_mm, qbar_pa, alpha_tail_rad, dt_s):
@@ -171,13 +181,8 @@ def actuator_step(P: ActuatorParams, x_mm, u_mm, qbar_pa, alpha_tail_rad, dt_s):
     x_mm : (B,) rod position at t_{n+1}.
     """
     h = dt_s / P.n_substeps
-    lo = P.rod_min_mm
-    hi = P.rod_max_mm
     for _ in range(P.n_substeps):
-        v1 = rod_speed(P, x_mm, u_mm, resisting_force(P, qbar_pa, alpha_tail_rad, x_mm))
-        xm = x_mm + 0.5 * h * v1
-        v2 = rod_speed(P, xm, u_mm, resisting_force(P, qbar_pa, alpha_tail_rad, xm))
-        x_mm = np.minimum(np.maximum(x_mm + h * v2, lo), hi)
+        x_mm = actuator_substep(P, x_mm, u_mm, qbar_pa, alpha_tail_rad, h)
     return x_mm
 
 

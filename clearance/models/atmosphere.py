@@ -164,5 +164,6 @@ def tas_to_cas(vtas_ms: FloatArray, h_m: FloatArray) -> FloatArray:
     """
     _, p, _, a = isa(h_m)
     mach = vtas_ms / a
-    qc = p * ((1.0 + _HALF_GM1 * mach * mach) ** _INV_KAPPA - 1.0)
+    z = 1.0 + _HALF_GM1 * mach * mach
+    qc = p * (z * z * z * np.sqrt(z) - 1.0)  # z ** 3.5, without a pow call
     return A0_MS * np.sqrt(np.maximum((qc / P0_PA + 1.0) ** _KAPPA - 1.0, 0.0) / _HALF_GM1)

@@ -56,7 +56,13 @@ from clearance.models.aircraft import (
 )
 from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, tas_to_cas
 from clearance.models.turbulence import dryden_coefficients, dryden_initial_state, dryden_step
-from clearance.rng import STREAM_SENSOR, STREAM_TURBULENCE, normal_pair, scenario_keys
+from clearance.rng import (
+    STREAM_SENSOR,
+    STREAM_TURBULENCE,
+    normal_pair,
+    scenario_keys,
+    sensor_normal,
+)
 from clearance.simulation.maneuvers import (
     MAX_BREAKPOINTS,
     NO_FAULT,
@@ -261,7 +267,7 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
     sigma, quant = Ps.rod_noise_std_mm, Ps.rod_quantization_mm
 
     def measure(xr, n):
-        z, _ = normal_pair(S.noise_key, STREAM_SENSOR, np.uint64(n))
+        z = sensor_normal(S.noise_key, STREAM_SENSOR, n)
         yv = xr + sigma * z
         if quant > 0.0:
             yv = quant * np.round(yv / quant)
@@ -301,14 +307,15 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
             prof = profile_value(t - man.start_s, man.bp_t_s, man.bp_v, MAX_BREAKPOINTS)
             stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs(
                 man.kind, man.start_s, man.p1, man.p2, man.p3, prof, t)
-            k1 = airframe_derivs(Pa, V, alpha, q, theta, h, x / rpr, thrust, mass, xcg, ug, wg,
-                                 phi)
-            nz = k1[5]
-            vcas = tas_to_cas(V, h)
             if open_loop:
                 u = S.x0 + ol_gain * stick
-                thrust_next = thrust
+                nz = np.full(B, np.nan)  # no aircraft in open-loop mode
+                vcas = tp.vcas_ms
             else:
+                k1 = airframe_derivs(Pa, V, alpha, q, theta, h, x / rpr, thrust, mass, xcg, ug,
+                                     wg, phi)
+                nz = k1[5]
+                vcas = tas_to_cas(V, h)
                 fcs, de_cmd, thrust_next = fcs_step(
                     Pa, fcs, tp.de_rad, tp.thrust_n, tp.vcas_ms, tp.qbar_pa, V, alpha, q, theta,
                     h, nz, vcas, stick, fpa_mode, gamma_cmd, phi, dvcas, ts)

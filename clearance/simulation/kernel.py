@@ -18,9 +18,9 @@ from numba.np.unsafe.ndarray import to_fixed_tuple
 from clearance.fdd.evaluation import narendra_step
 from clearance.fdd.lpv import lpv_coefficients_at, lpv_gain
 from clearance.fdd.residual import residual_step
-from clearance.models.actuator import actuator_step
+from clearance.models.actuator import actuator_substep
 from clearance.models.aircraft import FCS_STATE_SIZE, airframe_derivs, fcs_step, hinge_condition
-from clearance.models.atmosphere import tas_to_cas
+from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, tas_to_cas
 from clearance.models.turbulence import DRYDEN_STATE_SIZE, dryden_step
 from clearance.rng import STREAM_SENSOR, STREAM_TURBULENCE, normal_pair
 from clearance.simulation.maneuvers import apply_fault, maneuver_inputs
@@ -52,7 +52,9 @@ def _profile_at(bp_t, bp_v, i, t_rel):
     val = bp_v[i, 0]
     for j in range(bp_t.shape[1] - 1):
         dtj = bp_t[i, j + 1] - bp_t[i, j]
-        w = (t_rel - bp_t[i, j]) / max(dtj, 1e-12)
+        if dtj <= 0.0:
+            break  # padding: the remaining breakpoints repeat the last one
+        w = (t_rel - bp_t[i, j]) / dtj
         w = min(max(w, 0.0), 1.0)
         val += (bp_v[i, j + 1] - bp_v[i, j]) * w
     return val
@@ -61,259 +63,296 @@ def _profile_at(bp_t, bp_v, i, t_rel):
 def run_blocks(Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts, open_loop,
                ol_gain_mm, fin, iin, fcs0, dry0, dryc, bp_t, bp_v, nkey, wkey, T, w_re, w_im,
                wn_re, wn_im, n_win, thr2, min_count, sliding, block, rec, rec_y, fout, iout):
-    """Advance every scenario through T steps (compiled with numba, ``prange`` over blocks).
+    """Advance every scenario through T steps: ``prange`` over blocks of ``block`` scenarios.
 
-    Parameters are the prepared arrays of :func:`clearance.simulation.engine.prepare`;
-    outputs are written into ``fout`` (NFOUT, B), ``iout`` (NIOUT, B) and, for the scenarios
-    whose ``hist_slot`` ≥ 0, into ``rec`` (H, NREC, T+1) and ``rec_y`` (H, M, T+1).
+    Parameters are the prepared arrays of :mod:`clearance.simulation.kernel_driver`; outputs
+    are written into ``fout`` (NFOUT, B), ``iout`` (NIOUT, B) and, for the scenarios whose
+    ``hist_slot`` >= 0, into ``rec`` (H, NREC, T+1) and ``rec_y`` (H, M, T+1).
     """
     B = fin.shape[1]
-    M = n_win.shape[0]
-    nmax = 1
-    for m in range(M):
-        nmax = max(nmax, n_win[m])
     nblk = (B + block - 1) // block
     for bk in prange(nblk):  # noqa: F821 (numba.prange, injected by clearance._jit)
         i0 = bk * block
         nb = min(B, i0 + block) - i0
-        V = np.empty(nb)
-        al = np.empty(nb)
-        q = np.zeros(nb)
-        th = np.empty(nb)
-        h = np.empty(nb)
-        x = np.empty(nb)
-        y = np.empty(nb)
-        thrust = np.empty(nb)
-        r = np.zeros(nb)
-        xi = np.zeros(nb)
-        theta_e = np.zeros(nb)
-        offset = np.empty(nb)
-        alarm = np.zeros(nb, np.bool_)
-        live = np.ones(nb, np.bool_)
-        fcs = np.empty((FCS_STATE_SIZE, nb))
-        dry = np.empty((DRYDEN_STATE_SIZE, nb))
-        y_re = np.zeros((nb, M))
-        y_im = np.zeros((nb, M))
-        s_re = np.ones((nb, M))
-        s_im = np.zeros((nb, M))
-        cnt = np.zeros((nb, M), np.int64)
-        started = np.zeros(nb, np.bool_)
-        active = np.zeros(nb, np.bool_)
-        n_seen = np.zeros(nb, np.int64)
-        buf = np.zeros((nb, nmax if sliding else 1))
+        run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts,
+                  open_loop, ol_gain_mm, fin, iin, fcs0, dry0, dryc, bp_t, bp_v, nkey, wkey, T,
+                  w_re, w_im, wn_re, wn_im, n_win, thr2, min_count, sliding, rec, rec_y, fout,
+                  iout)
+
+
+def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts, open_loop,
+              ol_gain_mm, fin, iin, fcs0, dry0, dryc, bp_t, bp_v, nkey, wkey, T, w_re, w_im,
+              wn_re, wn_im, n_win, thr2, min_count, sliding, rec, rec_y, fout, iout):
+    """Scenarios i0 .. i0+nb-1 through all T steps (one thread).
+
+    Each step runs in phases, each a loop over the block: (1) inputs, control law, fault and
+    load condition; (2) the actuator sub-steps, sub-step loop outside and the block inside so
+    that the arithmetic vectorises; (3) the airframe update; (4) sensor, residual and
+    evaluation; (5) bookkeeping, decision and the DFT bank for the scenarios where it runs.
+    """
+    M = n_win.shape[0]
+    nmax = 1
+    for m in range(M):
+        nmax = max(nmax, n_win[m])
+    nsub = Pact.n_substeps
+    hsub = ts / nsub
+    V = np.empty(nb)
+    al = np.empty(nb)
+    q = np.zeros(nb)
+    th = np.empty(nb)
+    h = np.empty(nb)
+    x = np.empty(nb)
+    y = np.empty(nb)
+    thrust = np.empty(nb)
+    r = np.zeros(nb)
+    xi = np.zeros(nb)
+    theta_e = np.zeros(nb)
+    offset = np.empty(nb)
+    u_a = np.empty(nb)
+    ue_a = np.empty(nb)
+    qb_a = np.empty(nb)
+    at_a = np.empty(nb)
+    xn = np.empty(nb)
+    vcas_a = np.empty(nb)
+    k1 = np.empty((6, nb))
+    gust = np.empty((2, nb))
+    phi_a = np.empty(nb)
+    spare = np.empty(nb)
+    zs = np.empty(nb)
+    kl_a = np.empty(nb)
+    thr_next = np.empty(nb)
+    alarm = np.zeros(nb, np.bool_)
+    live = np.ones(nb, np.bool_)
+    fcs = np.empty((FCS_STATE_SIZE, nb))
+    dry = np.empty((DRYDEN_STATE_SIZE, nb))
+    y_re = np.zeros((nb, M))
+    y_im = np.zeros((nb, M))
+    s_re = np.ones((nb, M))
+    s_im = np.zeros((nb, M))
+    cnt = np.zeros((nb, M), np.int64)
+    started = np.zeros(nb, np.bool_)
+    active = np.zeros(nb, np.bool_)
+    n_seen = np.zeros(nb, np.int64)
+    buf = np.zeros((nb, nmax if sliding else 1))
+    any_hist = False
+    for j in range(nb):
+        i = i0 + j
+        V[j] = fin[0, i]
+        al[j] = fin[1, i]
+        th[j] = fin[2, i]
+        h[j] = fin[3, i]
+        x[j] = fin[4, i]
+        thrust[j] = fin[6, i]
+        offset[j] = fin[22, i]
+        for k in range(FCS_STATE_SIZE):
+            fcs[k, j] = fcs0[k, i]
+        for k in range(DRYDEN_STATE_SIZE):
+            dry[k, j] = dry0[k, i]
+        z0, z1 = normal_pair(nkey[i], STREAM_SENSOR, np.uint64(0))
+        spare[j] = z1  # sensor draw 1 (the sine half of pair 0), see rng.sensor_normal
+        y[j] = x[j] + sigma * z0
+        if quant > 0.0:
+            y[j] = quant * np.round(y[j] / quant)
+        fout[0, i] = 0.0
+        fout[1, i] = -np.inf
+        for k in range(4):
+            iout[k, i] = -1
+        hs = iin[5, i]
+        if hs >= 0:
+            any_hist = True
+            rec[hs, 3, 0] = x[j]
+            rec[hs, 4, 0] = y[j]
+            rec[hs, 1, 0] = x[j]
+            rec[hs, 2, 0] = x[j]
+            rec[hs, 9, 0] = V[j]
+            rec[hs, 10, 0] = al[j]
+            rec[hs, 12, 0] = th[j]
+            rec[hs, 13, 0] = h[j]
+    n_live = nb
+
+    for n in range(T):
+        if n_live == 0:
+            break
+        t = n * ts
+        un = np.uint64(n)
+        # ---- phase 1: inputs, control law, fault, load condition ---------------------
         for j in range(nb):
             i = i0 + j
-            V[j] = fin[0, i]
-            al[j] = fin[1, i]
-            th[j] = fin[2, i]
-            h[j] = fin[3, i]
-            x[j] = fin[4, i]
-            thrust[j] = fin[6, i]
-            offset[j] = fin[22, i]
-            for k in range(FCS_STATE_SIZE):
-                fcs[k, j] = fcs0[k, i]
-            for k in range(DRYDEN_STATE_SIZE):
-                dry[k, j] = dry0[k, i]
-            z0, _ = normal_pair(nkey[i], STREAM_SENSOR, np.uint64(0))
-            y[j] = x[j] + sigma * z0
-            if quant > 0.0:
-                y[j] = quant * np.round(y[j] / quant)
-            fout[0, i] = 0.0
-            fout[1, i] = -np.inf
-            for k in range(4):
-                iout[k, i] = -1
+            zu, zw = normal_pair(wkey[i], STREAM_TURBULENCE, un)
+            ds, ug, wg = dryden_step((dry[0, j], dry[1, j], dry[2, j]),
+                                     to_fixed_tuple(dryc[:, i], DRYDEN_COEF_SIZE), zu, zw)
+            dry[0, j] = ds[0]
+            dry[1, j] = ds[1]
+            dry[2, j] = ds[2]
+            gust[0, j] = ug
+            gust[1, j] = wg
+            mk = iin[0, i]
+            prof = 0.0
+            if mk == 7:
+                prof = _profile_at(bp_t, bp_v, i, t - fin[15, i])
+            stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs(
+                mk, fin[15, i], fin[16, i], fin[17, i], fin[18, i], prof, t)
+            phi_a[j] = phi
+            rpr = fin[24, i]
+            if open_loop:
+                u = fin[4, i] + ol_gain_mm * stick
+                nz = np.nan  # no aircraft in open-loop mode
+                qb = fin[25, i]
+                at = fin[26, i] + wg / V[j]
+            else:
+                d = airframe_derivs(Pa, V[j], al[j], q[j], th[j], h[j], x[j] / rpr, thrust[j],
+                                    fin[9, i], fin[10, i], ug, wg, phi)
+                for k in range(6):
+                    k1[k, j] = d[k]
+                nz = d[5]
+                vcas = tas_to_cas(V[j], h[j])
+                vcas_a[j] = vcas
+                fs, de_cmd, thrust_next = fcs_step(
+                    Pa, to_fixed_tuple(fcs[:, j], FCS_STATE_SIZE), fin[5, i], fin[6, i],
+                    fin[7, i], fin[8, i], V[j], al[j], q[j], th[j], h[j], nz, vcas, stick,
+                    fpa_mode, gamma_cmd, phi, dvcas, ts)
+                for k in range(FCS_STATE_SIZE):
+                    fcs[k, j] = fs[k]
+                thr_next[j] = thrust_next
+                u = de_cmd * rpr
+                qb, at = hinge_condition(Pa, V[j], al[j], q[j], h[j], ug, wg)
+            u = min(max(u, Pact.rod_min_mm), Pact.rod_max_mm)
+            nf = iin[2, i]
+            act = 1.0 * (n >= nf)
+            if n == nf and iin[1, i] == 2 and fin[23, i] > 0.0:
+                offset[j] = u
+            f = 0.0
+            if act > 0.0:
+                f = fin[19, i] * np.sin(2.0 * np.pi * fin[20, i] * (n - nf) * ts + fin[21, i])
+            u_a[j] = u
+            ue_a[j] = apply_fault(iin[1, i], u, f, act, offset[j])
+            qb_a[j] = qb
+            at_a[j] = at
+            xn[j] = x[j]
             hs = iin[5, i]
             if hs >= 0:
-                rec[hs, 3, 0] = x[j]
-                rec[hs, 4, 0] = y[j]
-                rec[hs, 1, 0] = x[j]
-                rec[hs, 2, 0] = x[j]
-                rec[hs, 9, 0] = V[j]
-                rec[hs, 10, 0] = al[j]
-                rec[hs, 12, 0] = th[j]
-                rec[hs, 13, 0] = h[j]
-
-        for n in range(T):
-            t = n * ts
-            un = np.uint64(n)
-            # ---- pass 1: plant, residual and evaluation (branch-free per scenario) ----
+                rec[hs, 0, n] = stick
+                rec[hs, 1, n] = u
+                rec[hs, 2, n] = ue_a[j]
+                rec[hs, 5, n] = f
+                rec[hs, 14, n] = nz
+                rec[hs, 15, n] = ug
+                rec[hs, 16, n] = wg
+        # ---- phase 2: actuator sub-steps (vectorisable over the block) -----------------
+        for _ in range(nsub):
+            for j in range(nb):
+                xn[j] = actuator_substep(Pact, xn[j], ue_a[j], qb_a[j], at_a[j], hsub)
+        # ---- phase 3: airframe (Heun, elevator at x_n then x_{n+1}) --------------------
+        if not open_loop:
             for j in range(nb):
                 i = i0 + j
-                zu, zw = normal_pair(wkey[i], STREAM_TURBULENCE, un)
-                ds, ug, wg = dryden_step(to_fixed_tuple(dry[:, j], DRYDEN_STATE_SIZE),
-                                         to_fixed_tuple(dryc[:, i], DRYDEN_COEF_SIZE), zu, zw)
-                for k in range(DRYDEN_STATE_SIZE):
-                    dry[k, j] = ds[k]
-                mk = iin[0, i]
-                prof = _profile_at(bp_t, bp_v, i, t - fin[15, i])
-                stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs(
-                    mk, fin[15, i], fin[16, i], fin[17, i], fin[18, i], prof, t)
                 rpr = fin[24, i]
-                de = x[j] / rpr
-                k1 = airframe_derivs(Pa, V[j], al[j], q[j], th[j], h[j], de, thrust[j],
-                                     fin[9, i], fin[10, i], ug, wg, phi)
-                nz = k1[5]
-                vcas = tas_to_cas(V[j], h[j])
-                if open_loop:
-                    u = fin[4, i] + ol_gain_mm * stick
-                    thrust_next = thrust[j]
-                else:
-                    fs, de_cmd, thrust_next = fcs_step(
-                        Pa, to_fixed_tuple(fcs[:, j], FCS_STATE_SIZE), fin[5, i], fin[6, i],
-                        fin[7, i], fin[8, i], V[j], al[j], q[j], th[j], h[j], nz, vcas, stick,
-                        fpa_mode, gamma_cmd, phi, dvcas, ts)
-                    for k in range(FCS_STATE_SIZE):
-                        fcs[k, j] = fs[k]
-                    u = de_cmd * rpr
-                u = min(max(u, Pact.rod_min_mm), Pact.rod_max_mm)
-                nf = iin[2, i]
-                act = 1.0 * (n >= nf)
-                first = (n == nf) and (iin[1, i] == 2) and (fin[23, i] > 0.0)
-                if first:
-                    offset[j] = u
-                f = act * fin[19, i] * np.sin(2.0 * np.pi * fin[20, i] * (n - nf) * ts
-                                              + fin[21, i])
-                u_eff = apply_fault(iin[1, i], u, f, act, offset[j])
-                if open_loop:
-                    qb = fin[25, i]
-                    at = fin[26, i] + wg / V[j]
-                else:
-                    qb, at = hinge_condition(Pa, V[j], al[j], q[j], h[j], ug, wg)
-                x_new = actuator_step(Pact, x[j], u_eff, qb, at, ts)
-                if not open_loop:
-                    sp0 = V[j] + ts * k1[0]
-                    sp1 = al[j] + ts * k1[1]
-                    sp2 = q[j] + ts * k1[2]
-                    sp3 = th[j] + ts * k1[3]
-                    sp4 = h[j] + ts * k1[4]
-                    k2 = airframe_derivs(Pa, sp0, sp1, sp2, sp3, sp4, x_new / rpr, thrust[j],
-                                         fin[9, i], fin[10, i], ug, wg, phi)
-                    h_old = h[j]
-                    V[j] = V[j] + 0.5 * ts * (k1[0] + k2[0])
-                    al[j] = al[j] + 0.5 * ts * (k1[1] + k2[1])
-                    q[j] = q[j] + 0.5 * ts * (k1[2] + k2[2])
-                    th[j] = th[j] + 0.5 * ts * (k1[3] + k2[3])
-                    h[j] = h[j] + 0.5 * ts * (k1[4] + k2[4])
-                    thrust[j] = thrust_next
-                else:
-                    h_old = h[j]
-                z, _ = normal_pair(nkey[i], STREAM_SENSOR, un + np.uint64(1))
-                y_new = x_new + sigma * z
-                if quant > 0.0:
-                    y_new = quant * np.round(y_new / quant)
-                vkt = vcas / 0.514444 + fin[13, i]
-                hft = h_old / 0.3048 + fin[14, i]
-                c0, c1, c2 = lpv_coefficients_at(Pl, vkt, hft, fin[11, i], fin[12, i])
-                kl = lpv_gain(c0, c1, c2, y[j], np.sign(u - y[j]))
-                r_abs_old = abs(r[j])
-                r_new = residual_step(r[j], y[j], y_new, u, kl, rc)
-                xi_new, _ = narendra_step(xi[j], r_abs_old, nc)
-                r[j] = r_new
-                xi[j] = xi_new
-                theta_e[j] = xi_new + alpha_n * abs(r_new)
-                x[j] = x_new
-                y[j] = y_new
-                hs = iin[5, i]
-                if hs >= 0:
-                    rec[hs, 0, n] = stick
-                    rec[hs, 1, n] = u
-                    rec[hs, 2, n] = u_eff
-                    rec[hs, 5, n] = f
-                    rec[hs, 8, n] = kl
-                    rec[hs, 14, n] = nz
-                    rec[hs, 15, n] = ug
-                    rec[hs, 16, n] = wg
-
-            # ---- pass 2: bookkeeping, decision and the DFT bank ----------------------
-            m1 = n + 1
+                sp0 = V[j] + ts * k1[0, j]
+                sp1 = al[j] + ts * k1[1, j]
+                sp2 = q[j] + ts * k1[2, j]
+                sp3 = th[j] + ts * k1[3, j]
+                sp4 = h[j] + ts * k1[4, j]
+                k2 = airframe_derivs(Pa, sp0, sp1, sp2, sp3, sp4, xn[j] / rpr, thrust[j],
+                                     fin[9, i], fin[10, i], gust[0, j], gust[1, j], phi_a[j])
+                V[j] = V[j] + 0.5 * ts * (k1[0, j] + k2[0])
+                al[j] = al[j] + 0.5 * ts * (k1[1, j] + k2[1])
+                q[j] = q[j] + 0.5 * ts * (k1[2, j] + k2[2])
+                th[j] = th[j] + 0.5 * ts * (k1[3, j] + k2[3])
+                h_new = h[j] + 0.5 * ts * (k1[4, j] + k2[4])
+                # scheduling uses V_cas and h at t_n: keep h_n until phase 4
+                k1[4, j] = h[j]
+                h[j] = h_new
+                thrust[j] = thr_next[j]
+        else:
             for j in range(nb):
-                i = i0 + j
-                if not live[j]:
-                    continue
-                if m1 > iin[4, i]:
-                    live[j] = False
-                    continue
-                ok = (np.isfinite(V[j]) and np.isfinite(al[j]) and np.isfinite(q[j])
-                      and np.isfinite(th[j]) and np.isfinite(h[j]) and np.isfinite(x[j])
-                      and np.isfinite(r[j]) and np.isfinite(xi[j]))
-                if not ok:
-                    live[j] = False
-                    iout[3, i] = m1
-                    V[j] = fin[0, i]
-                    al[j] = fin[1, i]
-                    q[j] = 0.0
-                    th[j] = fin[2, i]
-                    h[j] = fin[3, i]
-                    x[j] = fin[4, i]
-                    y[j] = x[j]
-                    r[j] = 0.0
-                    xi[j] = 0.0
-                    theta_e[j] = 0.0
-                    continue
-                te = theta_e[j]
-                if te > fout[0, i]:
-                    fout[0, i] = te
-                nf = iin[2, i]
-                if m1 >= nf and m1 <= nf + iin[3, i] and te > fout[1, i]:
-                    fout[1, i] = te
-                if te >= threshold and not alarm[j]:
-                    alarm[j] = True
-                    iout[0, i] = m1
-                if alarm[j] and not started[j] and iout[1, i] < 0:
-                    started[j] = True
-                    active[j] = True
-                if active[j]:
-                    rr = r[j]
-                    ns = n_seen[j]
-                    best = 0.0
-                    best_m = -1
-                    for m in range(M):
-                        yr = y_re[j, m]
-                        yi = y_im[j, m]
-                        sr = s_re[j, m]
-                        si = s_im[j, m]
-                        if sliding:
-                            r_old = 0.0
-                            if ns >= n_win[m]:
-                                r_old = buf[j, (ns - n_win[m]) % nmax]
-                            so_r = sr * wn_re[m] - si * wn_im[m]
-                            so_i = sr * wn_im[m] + si * wn_re[m]
-                            yr += rr * sr - r_old * so_r
-                            yi += rr * si - r_old * so_i
-                            c = min(ns + 1, n_win[m])
-                        else:
-                            c = cnt[j, m]
-                            if c >= n_win[m]:
-                                yr = 0.0
-                                yi = 0.0
-                                sr = 1.0
-                                si = 0.0
-                                c = 0
-                            yr += rr * sr
-                            yi += rr * si
-                            c += 1
-                        sr2 = sr * w_re[m] - si * w_im[m]
-                        si2 = sr * w_im[m] + si * w_re[m]
-                        if sliding:
-                            inv = 1.0 / np.hypot(sr2, si2)
-                            sr2 *= inv
-                            si2 *= inv
-                        y_re[j, m] = yr
-                        y_im[j, m] = yi
-                        s_re[j, m] = sr2
-                        s_im[j, m] = si2
-                        cnt[j, m] = c
-                        ratio = (yr * yr + yi * yi) / thr2[m]
-                        if c >= min_count[m] and ratio > 1.0 and ratio > best:
-                            best = ratio
-                            best_m = m
-                    if sliding:
-                        buf[j, ns % nmax] = rr
-                    n_seen[j] = ns + 1
-                    if best_m >= 0:
-                        active[j] = False
-                        iout[1, i] = m1
-                        iout[2, i] = best_m
+                k1[4, j] = h[j]
+                vcas_a[j] = fin[7, i0 + j]
+        # ---- phase 4a: sensor noise (draw n+1: a new pair when n+1 is even) ------------
+        if (n + 1) % 2 == 0:
+            c_pair = np.uint64((n + 1) // 2)
+            for j in range(nb):
+                z, z1 = normal_pair(nkey[i0 + j], STREAM_SENSOR, c_pair)
+                zs[j] = z
+                spare[j] = z1
+        else:
+            for j in range(nb):
+                zs[j] = spare[j]
+        # ---- phase 4b: measurement, LPV gain, residual, evaluation (vectorisable) -------
+        for j in range(nb):
+            i = i0 + j
+            y_new = xn[j] + sigma * zs[j]
+            if quant > 0.0:
+                y_new = quant * np.round(y_new / quant)
+            vkt = vcas_a[j] / KT_TO_MS + fin[13, i]
+            hft = k1[4, j] / FT_TO_M + fin[14, i]
+            c0, c1, c2 = lpv_coefficients_at(Pl, vkt, hft, fin[11, i], fin[12, i])
+            u = u_a[j]
+            kl = lpv_gain(c0, c1, c2, y[j], np.sign(u - y[j]))
+            r_abs_old = abs(r[j])
+            r_new = residual_step(r[j], y[j], y_new, u, kl, rc)
+            xi_new, _ = narendra_step(xi[j], r_abs_old, nc)
+            r[j] = r_new
+            xi[j] = xi_new
+            theta_e[j] = xi_new + alpha_n * abs(r_new)
+            x[j] = xn[j]
+            y[j] = y_new
+            kl_a[j] = kl
+        if any_hist:
+            for j in range(nb):
+                hs = iin[5, i0 + j]
+                if hs >= 0:
+                    rec[hs, 8, n] = kl_a[j]
+        # ---- phase 5: bookkeeping, decision and the DFT bank ---------------------------
+        m1 = n + 1
+        for j in range(nb):
+            i = i0 + j
+            if not live[j]:
+                continue
+            if m1 > iin[4, i]:
+                live[j] = False
+                n_live -= 1
+                continue
+            ok = (np.isfinite(V[j]) and np.isfinite(al[j]) and np.isfinite(q[j])
+                  and np.isfinite(th[j]) and np.isfinite(h[j]) and np.isfinite(x[j])
+                  and np.isfinite(r[j]) and np.isfinite(xi[j]))
+            if not ok:
+                live[j] = False
+                n_live -= 1
+                iout[3, i] = m1
+                V[j] = fin[0, i]
+                al[j] = fin[1, i]
+                q[j] = 0.0
+                th[j] = fin[2, i]
+                h[j] = fin[3, i]
+                x[j] = fin[4, i]
+                y[j] = x[j]
+                r[j] = 0.0
+                xi[j] = 0.0
+                theta_e[j] = 0.0
+                for k in range(FCS_STATE_SIZE):
+                    fcs[k, j] = fcs0[k, i]
+                thrust[j] = fin[6, i]
+                continue
+            te = theta_e[j]
+            if te > fout[0, i]:
+                fout[0, i] = te
+            nf = iin[2, i]
+            if m1 >= nf and m1 <= nf + iin[3, i] and te > fout[1, i]:
+                fout[1, i] = te
+            if te >= threshold and not alarm[j]:
+                alarm[j] = True
+                iout[0, i] = m1
+            if alarm[j] and not started[j]:
+                started[j] = True
+                active[j] = True
+            if active[j]:
+                best_m = _dft_update(j, r[j], y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax,
+                                     w_re, w_im, wn_re, wn_im, n_win, thr2, min_count, sliding)
+                if best_m >= 0:
+                    active[j] = False
+                    iout[1, i] = m1
+                    iout[2, i] = best_m
+        if any_hist:
             for j in range(nb):
                 i = i0 + j
                 hs = iin[5, i]
@@ -329,3 +368,59 @@ def run_blocks(Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts, open_
                     rec[hs, 13, m1] = h[j]
                     for m in range(M):
                         rec_y[hs, m, m1] = np.hypot(y_re[j, m], y_im[j, m])
+
+
+def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_im, wn_re,
+                wn_im, n_win, thr2, min_count, sliding):
+    """One sample into scenario j's DFT bank (eq. 18, 20); the identified bin or -1.
+
+    Same order of operations as :func:`clearance.fdd.dft.dft_bank_update`.
+    """
+    M = n_win.shape[0]
+    ns = n_seen[j]
+    best = 0.0
+    best_m = -1
+    for m in range(M):
+        yr = y_re[j, m]
+        yi = y_im[j, m]
+        sr = s_re[j, m]
+        si = s_im[j, m]
+        if sliding:
+            r_old = 0.0
+            if ns >= n_win[m]:
+                r_old = buf[j, (ns - n_win[m]) % nmax]
+            so_r = sr * wn_re[m] - si * wn_im[m]
+            so_i = sr * wn_im[m] + si * wn_re[m]
+            yr += rr * sr - r_old * so_r
+            yi += rr * si - r_old * so_i
+            c = min(ns + 1, n_win[m])
+        else:
+            c = cnt[j, m]
+            if c >= n_win[m]:
+                yr = 0.0
+                yi = 0.0
+                sr = 1.0
+                si = 0.0
+                c = 0
+            yr += rr * sr
+            yi += rr * si
+            c += 1
+        sr2 = sr * w_re[m] - si * w_im[m]
+        si2 = sr * w_im[m] + si * w_re[m]
+        if sliding:
+            inv = 1.0 / np.hypot(sr2, si2)
+            sr2 *= inv
+            si2 *= inv
+        y_re[j, m] = yr
+        y_im[j, m] = yi
+        s_re[j, m] = sr2
+        s_im[j, m] = si2
+        cnt[j, m] = c
+        ratio = (yr * yr + yi * yi) / thr2[m]
+        if c >= min_count[m] and ratio > 1.0 and ratio > best:
+            best = ratio
+            best_m = m
+    if sliding:
+        buf[j, ns % nmax] = rr
+    n_seen[j] = ns + 1
+    return best_m

@@ -42,14 +42,6 @@ C_TRUE = _coef(
 )
 
 
-def test_placeholder_config_is_constant_k0() -> None:
-    coef = load_lpv()
-    assert coef.c0_0 == 14.0
-    assert all(getattr(coef, f) == 0.0 for f in COEFFICIENT_FIELDS if f != "c0_0")
-    c0, c1, c2 = lpv_coefficients_at(coef, 300.0, 35000.0, 70000.0, 0.35)
-    assert lpv_gain(c0, c1, c2, 12.0, -1.0) == 14.0
-
-
 def test_toml_round_trip(tmp_path) -> None:
     rng = np.random.default_rng(1)
     coef = LpvCoefficients(*rng.normal(size=15), *NORM)

@@ -257,7 +257,9 @@ def test_residual_signal_matches_step_loop_and_initial_state() -> None:
 
 def test_njit_compiled_step_matches_numpy() -> None:
     numba = pytest.importorskip("numba")
-    step = numba.njit(residual_step)
+    from clearance._jit import jitted
+
+    step = jitted(residual_step)
     c = residual_constants(A, K0, TS)
     rng = np.random.default_rng(15)
     args = rng.normal(size=(5, 4))
@@ -266,3 +268,12 @@ def test_njit_compiled_step_matches_numpy() -> None:
     for i in range(5):
         got = step(args[i, 0], args[i, 1], args[i, 2], args[i, 3], ks[i], c)
         assert got == pytest.approx(ref[i], rel=1e-14, abs=1e-15)
+
+
+def test_psi_series_matches_expm1() -> None:
+    """The vectorisable Bernoulli series of x/(1 - e^-x) equals the libm form to 2 ulp."""
+    from clearance.fdd.residual import K_MAX_TS, _psi
+
+    x = np.linspace(1e-12, K_MAX_TS, 200001)
+    exact = x / (-np.expm1(-x))
+    np.testing.assert_allclose(_psi(x), exact, rtol=5e-16, atol=0)
