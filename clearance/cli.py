@@ -94,37 +94,151 @@ def _cmd_maneuvers(args: argparse.Namespace) -> int:
 
 
 def _cmd_fit_lpv(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from clearance.fdd.lpv import lpv_to_toml
-    from clearance.lpv_fit import regression_fit
+    from clearance.errors import ConfigError
     from clearance.simulation.plant import load_plant
 
+    if args.samples is not None and args.samples < 1:
+        raise ConfigError(f"--samples must be a positive integer, got {args.samples}")
+    if not args.duration > 0.0:
+        raise ConfigError(f"--duration must be > 0, got {args.duration:g}")
+    if args.max_iter < 1:
+        raise ConfigError(f"--max-iter must be >= 1, got {args.max_iter}")
+    if args.method == "regression":
+        return _fit_lpv_regression(args, load_plant(args.plant))
+    if not args.output:
+        raise ConfigError("fit-lpv --method output-error needs -o RESULTS.h5 (the fit data and "
+                          "coefficients are stored there)")
+    from clearance.fdd.params import load_fdd
+    from clearance.io.storage import create_results
+    from clearance.lpv_fit import output_error_fit, write_fit_results, write_lpv_config
+
     plant = load_plant(args.plant)
-    coef, rep, held = regression_fit(plant, n_points=args.samples, seed=args.seed)
-    out = {
-        "method": "regression",
-        "n_points": args.samples,
-        "seed": args.seed,
-        "fit_rms_per_s": rep.rms_per_s,
-        "fit_max_per_s": rep.max_per_s,
-        "heldout_rms_per_s": held["rms_per_s"],
-        "heldout_max_per_s": held["max_per_s"],
-        "heldout_rms_constant_gain_per_s": held["rms_constant_per_s"],
-        "heldout_max_constant_gain_per_s": held["max_constant_per_s"],
-        "heldout_samples": held["n_samples"],
-    }
+    fdd = load_fdd(args.fdd)
+    n = args.samples if args.samples is not None else 64
+    command = (f"clearance fit-lpv --method output-error --samples {n} --seed {args.seed} "
+               f"--duration {args.duration:g} --max-iter {args.max_iter}"
+               + (f" --heldout-samples {args.heldout_samples}" if args.heldout_samples else "")
+               + (f" --plant {args.plant}" if args.plant else "")
+               + (f" --fdd {args.fdd}" if args.fdd else ""))
+
+    def progress(msg: str) -> None:
+        if not args.quiet:
+            print(msg, file=sys.stderr, flush=True)
+
+    # the results file is created first (refuses an existing file before any work) under a
+    # temporary name; it is moved into place only once everything is written
+    with create_results(args.output, "lpv-fit", overwrite=args.overwrite) as rf:
+        result = output_error_fit(plant, n, args.seed, n_heldout=args.heldout_samples,
+                                  duration_s=args.duration, max_iter=args.max_iter,
+                                  a_per_s=fdd.a_per_s, k0_per_s=fdd.k0_per_s, ts_s=fdd.ts_s,
+                                  progress=progress)
+        write_fit_results(rf, result, plant, command=command)
+        rf.mark_complete()
+    out = result.summary()
+    out["output"] = str(args.output)
+    if args.write_config:
+        header = (
+            "LPV gain coefficients of eq. (3), k = C0(p) + C1(p) sign(xdot) (x + C2(p)), each C_i\n"
+            "affine in the normalised p = ((V_cas - ref)/scale, (h - ref)/scale, (m - ref)/scale,\n"
+            f"(X_cg - ref)/scale).  Written by: {command}\n"
+            "(output-error fit with CasADi/IPOPT: the LPV model of eq. (1) simulated against the\n"
+            "nonlinear actuator of eq. (2) over a Sobol design of the envelope; fit data in\n"
+            f"{args.output}).  Held-out: RMS of y_nl - y_lpv {out['rms_fit_mm']:.3e} mm\n"
+            f"(regression start {out['rms_regression_mm']:.3e}, constant k0 "
+            f"{out['rms_constant_gain_mm']:.3e}); fault-free residual RMS (noise-free)\n"
+            f"{out['residual_rms_fit_mm']:.3e} mm (regression {out['residual_rms_regression_mm']:.3e}"
+            f", constant k0 {out['residual_rms_constant_gain_mm']:.3e})."
+        )
+        write_lpv_config(args.write_config, result.coef, header=header)
+        out["written"] = str(args.write_config)
+    if not (out["beats_regression"] and out["beats_constant_gain"]):
+        print("clearance: warning: the fitted model does not beat "
+              + ("the regression start" if not out["beats_regression"] else "the constant gain")
+              + " on the held-out data", file=sys.stderr)
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        _print_fit(out)
+    return 0
+
+
+def _print_fit(o: dict) -> None:
+    print(f"LPV output-error fit: {o['n_points']} flight points, {o['n_trajectories']} "
+          f"trajectories of {o['duration_s']:g} s; IPOPT {o['ipopt_status']} after "
+          f"{o['iterations']} iterations ({o['seconds']:.1f} s)")
+    print(f"held-out: {o['n_heldout_points']} flight points, {o['n_heldout_trajectories']} "
+          f"trajectories (held-out inputs); excluded (saturation/stop): "
+          f"{o['n_excluded_saturation']}/{o['n_excluded_stop']}")
+    rows = [
+        ("RMS  y_nl - y_model [mm]", "rms_fit_mm", "rms_regression_mm", "rms_constant_gain_mm"),
+        ("max |y_nl - y_model| [mm]", "max_fit_mm", "max_regression_mm", "max_constant_gain_mm"),
+        ("RMS  k - K [1/s]", "gain_rms_fit_per_s", "gain_rms_regression_per_s",
+         "gain_rms_constant_gain_per_s"),
+        ("residual RMS, noise-free [mm]", "residual_rms_fit_mm", "residual_rms_regression_mm",
+         "residual_rms_constant_gain_mm"),
+        (f"residual RMS, noise {o['noise_std_mm']:g} mm", "residual_rms_fit_noisy_mm",
+         "residual_rms_regression_noisy_mm", "residual_rms_constant_gain_noisy_mm"),
+    ]
+    print(f"{'':34} {'fit':>11} {'regression':>11} {'constant k0':>11}")
+    for label, a, b, c in rows:
+        print(f"  {label:<32} {o[a]:11.4e} {o[b]:11.4e} {o[c]:11.4e}")
+    print(f"fit vs regression: output RMS {o['improvement_rms_vs_regression_pct']:+.1f} %, "
+          f"residual RMS {o['improvement_residual_vs_regression_pct']:+.1f} %;  vs constant k0: "
+          f"{o['improvement_rms_vs_constant_gain_pct']:+.1f} %, "
+          f"{o['improvement_residual_vs_constant_gain_pct']:+.1f} %  (reductions)")
+    print(f"results            {o['output']}")
+    if "written" in o:
+        print(f"config             {o['written']}")
+
+
+def _fit_lpv_regression(args: argparse.Namespace, plant) -> int:
+    from clearance.lpv_fit import regression_fit, write_lpv_config
+
+    n = args.samples if args.samples is not None else 256
+    if n < 15:
+        from clearance.errors import ConfigError
+
+        raise ConfigError(f"--samples must be at least 15 for the regression, got {n}")
+    rf = None
+    if args.output:
+        from clearance.io.storage import create_results
+
+        rf = create_results(args.output, "lpv-fit", overwrite=args.overwrite)
+    try:
+        coef, rep, held = regression_fit(plant, n_points=n, seed=args.seed)
+        out = {
+            "method": "regression",
+            "n_points": n,
+            "seed": args.seed,
+            "fit_rms_per_s": rep.rms_per_s,
+            "fit_max_per_s": rep.max_per_s,
+            "heldout_rms_per_s": held["rms_per_s"],
+            "heldout_max_per_s": held["max_per_s"],
+            "heldout_rms_constant_gain_per_s": held["rms_constant_per_s"],
+            "heldout_max_constant_gain_per_s": held["max_constant_per_s"],
+            "heldout_samples": held["n_samples"],
+        }
+        if rf is not None:
+            rf.write_attrs("/", {"method": "regression", "n_points": n, "seed": args.seed})
+            rf.write_attrs("coefficients/regression", {k: float(v) for k, v in
+                                                       coef._asdict().items()})
+            rf.write_attrs("validation", {k: v for k, v in out.items() if k != "method"})
+            rf.mark_complete()
+            out["output"] = str(args.output)
+    finally:
+        if rf is not None:
+            rf.close()
     if args.write_config:
         header = (
             "LPV gain coefficients of eq. (3), k = C0(p) + C1(p) sign(xdot) (x + C2(p)), each C_i\n"
             "affine in the normalised p = ((V_cas - ref)/scale, (h - ref)/scale, (m - ref)/scale,\n"
             "(X_cg - ref)/scale).  Written by: clearance fit-lpv --method regression "
-            f"--samples {args.samples} --seed {args.seed}\n"
+            f"--samples {n} --seed {args.seed}\n"
             "(direct least-squares regression on the nonlinear gain K of eq. (2) at Sobol points\n"
             "of the envelope; held-out RMS of k - K: "
             f"{held['rms_per_s']:.4f} 1/s, constant k0: {held['rms_constant_per_s']:.4f} 1/s)."
         )
-        Path(args.write_config).write_text(lpv_to_toml(coef, header=header), encoding="utf-8")
+        write_lpv_config(args.write_config, coef, header=header)
         out["written"] = str(args.write_config)
     if args.json:
         print(json.dumps(out, indent=2))
@@ -154,15 +268,40 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_simulate)
 
     f = sub.add_parser("fit-lpv", help="fit the LPV gain model C_i(p) of eq. (3)")
-    f.add_argument("--method", choices=["regression"], default="regression",
-                   help="regression: least squares on the nonlinear gain of eq. (2)")
+    f.add_argument("--method", choices=["output-error", "regression"], default="output-error",
+                   help="output-error (default): CasADi/IPOPT fit of the LPV output responses to "
+                        "the nonlinear actuator's; regression: least squares on the nonlinear "
+                        "gain of eq. (2)")
     f.add_argument("--plant", default=None, help="plant TOML (default configs/plant.toml)")
-    f.add_argument("--samples", type=int, default=256, help="flight points of the design")
+    f.add_argument("--fdd", default=None,
+                   help="FDD TOML for the residual comparison (default configs/fdd.toml)")
+    f.add_argument("--samples", type=int, default=None,
+                   help="flight points of the design (default 64; regression: 256)")
+    f.add_argument("--heldout-samples", type=int, default=None,
+                   help="held-out flight points (default max(16, samples/2))")
     f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--duration", type=float, default=4.0,
+                   help="length of each experiment [s] (output-error)")
+    f.add_argument("--max-iter", type=int, default=50, help="IPOPT iteration limit")
+    f.add_argument("-o", "--output", metavar="RESULTS.h5", default=None,
+                   help="HDF5 results file for the coefficients and the fit data "
+                        "(required for output-error)")
+    f.add_argument("--overwrite", action="store_true", help="replace an existing results file")
     f.add_argument("--write-config", metavar="LPV.toml", default=None,
-                   help="write the coefficients as the config the simulator reads")
-    f.add_argument("--json", action="store_true")
+                   help="write the coefficients as the config the simulator reads (only after a "
+                        "converged fit)")
+    f.add_argument("--json", action="store_true", help="print one JSON object")
+    f.add_argument("--quiet", action="store_true", help="no progress display on stderr")
     f.set_defaults(func=_cmd_fit_lpv)
+
+    b = sub.add_parser("bench", help="simulator throughput against its baselines")
+    b.add_argument("--batch", type=int, default=4096, help="scenarios per batch")
+    b.add_argument("--duration", type=float, default=30.0, help="scenario length [s]")
+    b.add_argument("--repeats", type=int, default=3, help="timed runs (the median is kept)")
+    b.add_argument("--scaling", action="store_true",
+                   help="also measure batch 1024..65536 and 10..120 s scenarios (minutes)")
+    b.add_argument("--json", action="store_true")
+    b.set_defaults(func=_cmd_bench)
 
     m = sub.add_parser("maneuvers", help="list the manoeuvre kinds, their keys and bounds")
     m.add_argument("--json", action="store_true")

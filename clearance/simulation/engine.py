@@ -324,8 +324,8 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
             act = 1.0 * (n >= n_f)
             first = (n == n_f) & (fault.kind == SOLID) & (fault.offset_hold > 0)
             offset = np.where(first, u, offset)
-            f = act * fault.amplitude_mm * np.sin(
-                2.0 * np.pi * fault.frequency_hz * (n - n_f) * ts + fault.phase_rad)
+            f = np.where(act > 0.0, fault.amplitude_mm * np.sin(
+                2.0 * np.pi * fault.frequency_hz * (n - n_f) * ts + fault.phase_rad), 0.0)
             u_eff = apply_fault(fault.kind, u, f, act, offset)
             if open_loop:
                 qb, at = S.qbar_hinge0, S.alpha_t0 + wg / V

@@ -1,0 +1,166 @@
+"""``clearance bench``: throughput of the simulator, with its baselines measured in the same run.
+
+Throughput is counted in *scenario-steps per second*: one 10 ms step of one scenario with all
+actuator sub-steps, the FDD chain and the DFT bank.  The benchmark batch mixes the manoeuvre
+kinds and OFC cases, with sensor noise and moderate Dryden turbulence on.
+
+* full closed loop, compiled kernel (median of ``repeats`` runs after a warm-up);
+* open loop (actuator + FDD with a prescribed rod command), compiled kernel;
+* baselines, same scenarios: the numpy-vectorised-over-the-batch loop (same batch, a shorter
+  duration: its cost per step does not depend on the duration) and the per-scenario
+  ``solve_ivp`` + Python-FDD path (a few scenarios, a few seconds); the speed-ups are the
+  ratios of the throughputs.
+"""
+
+from __future__ import annotations
+
+import platform
+import resource
+import statistics
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from clearance.fdd.params import FddParams, load_fdd
+from clearance.simulation.engine import simulate
+from clearance.simulation.plant import Plant, load_plant
+from clearance.simulation.scenario import ScenarioBatch, parse_scenario
+
+_MANEUVERS = [
+    {"kind": "level"},
+    {"kind": "pitch_doublet", "start_s": 2.0, "amplitude": 0.3, "half_period_s": 1.5},
+    {"kind": "pull_up", "start_s": 2.0, "amplitude": 0.4, "duration_s": 3.0},
+    {"kind": "push_over", "start_s": 2.0, "amplitude": 0.3, "duration_s": 3.0},
+    {"kind": "fpa_capture", "start_s": 2.0, "gamma_deg": 2.0},
+    {"kind": "speed_change", "start_s": 2.0, "delta_vcas_kt": 10.0},
+    {"kind": "turn", "start_s": 2.0, "bank_deg": 25.0, "duration_s": 5.0},
+    {"kind": "profile", "t_s": [0.0, 2.0, 4.0, 6.0], "stick": [0.0, 0.3, -0.2, 0.0]},
+]
+_FAULTS = [
+    {"kind": "none"}, {"kind": "none"},
+    {"kind": "liquid", "amplitude_mm": 1.0, "frequency_hz": 1.5, "onset_s": 5.0},
+    {"kind": "solid", "amplitude_mm": 2.0, "frequency_hz": 7.0, "onset_s": 5.0},
+]
+
+
+def bench_batch(n: int, duration_s: float, seed: int = 0) -> ScenarioBatch:
+    """A mixed batch of ``n`` scenarios of ``duration_s`` (Sobol-free, deterministic)."""
+    rng = np.random.default_rng(seed)
+    base = []
+    for i in range(64):
+        v = float(rng.uniform(220.0, 320.0))
+        h = float(rng.uniform(10000.0, 28000.0))
+        d = {
+            "flight": {"vcas_kt": v, "altitude_ft": h, "mass_kg": float(rng.uniform(1e5, 1.5e5)),
+                       "xcg_frac_mac": float(rng.uniform(0.16, 0.34))},
+            "maneuver": _MANEUVERS[i % len(_MANEUVERS)],
+            "fault": dict(_FAULTS[i % len(_FAULTS)]),
+            "wind": {"kind": "dryden", "intensity": "moderate", "seed": i},
+            "run": {"duration_s": float(duration_s), "seed": i},
+        }
+        if d["fault"]["kind"] != "none":
+            d["fault"]["onset_s"] = min(d["fault"]["onset_s"], 0.5 * duration_s)
+        base.append(parse_scenario(d, source="bench"))
+    b = ScenarioBatch.from_scenarios(base)
+    idx = np.arange(n) % len(base)
+    out = b.take(idx)
+    # distinct noise per copy
+    return out.__class__(**{**out.__dict__, "noise_seed": np.arange(n, dtype=np.int64),
+                            "wind_seed": np.arange(n, dtype=np.int64)})
+
+
+def _time(fn) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
+
+
+def run_bench(batch: int = 4096, duration_s: float = 30.0, repeats: int = 3,
+              plant: Plant | None = None, fdd: FddParams | None = None,
+              baseline_numpy_s: float = 2.0, baseline_ivp_scenarios: int = 2,
+              baseline_ivp_s: float = 2.0, progress=None) -> dict[str, Any]:
+    """Measure the throughputs and ratios; returns a JSON-ready dict (see module docstring)."""
+    import numba
+
+    plant = plant or load_plant()
+    fdd = fdd or load_fdd()
+    say = progress or (lambda msg: None)
+    steps = int(round(duration_s / fdd.ts_s))
+    b = bench_batch(batch, duration_s)
+
+    say("compiling (warm-up)")
+    tiny = b.take([0, 1])
+    compile_s = _time(lambda: simulate(tiny, plant, fdd))
+    simulate(tiny, plant, fdd, mode="open_loop")
+
+    def med(mode):
+        ts = []
+        for k in range(repeats):
+            say(f"{mode}: run {k + 1}/{repeats}")
+            ts.append(_time(lambda: simulate(b, plant, fdd, mode=mode)))
+        return statistics.median(ts), ts
+
+    full_t, full_all = med("closed_loop")
+    ol_t, ol_all = med("open_loop")
+    full_sps = batch * steps / full_t
+    ol_sps = batch * steps / ol_t
+
+    say("baseline: numpy over the batch")
+    bn = bench_batch(batch, baseline_numpy_s)
+    n_steps_np = int(round(baseline_numpy_s / fdd.ts_s))
+    np_t = _time(lambda: simulate(bn, plant, fdd, backend="numpy"))
+    np_sps = batch * n_steps_np / np_t
+
+    say("baseline: per-scenario solve_ivp + Python FDD")
+    from clearance.simulation.reference import simulate_reference
+
+    bi = bench_batch(baseline_ivp_scenarios, baseline_ivp_s)
+    ivp_t = _time(lambda: simulate_reference(bi, plant, fdd))
+    ivp_sps = baseline_ivp_scenarios * int(round(baseline_ivp_s / fdd.ts_s)) / ivp_t
+
+    rss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return {
+        "batch": batch,
+        "duration_s": duration_s,
+        "repeats": repeats,
+        "full_steps_per_s": full_sps,
+        "open_loop_steps_per_s": ol_sps,
+        "full_run_s": full_all,
+        "open_loop_run_s": ol_all,
+        "numpy_steps_per_s": np_sps,
+        "solve_ivp_steps_per_s": ivp_sps,
+        "speedup_vs_numpy": full_sps / np_sps,
+        "speedup_vs_solve_ivp": full_sps / ivp_sps,
+        "compile_s": compile_s,
+        "peak_rss_mb": rss_kb / 1024.0,
+        "threads": numba.get_num_threads(),
+        "numba_version": numba.__version__,
+        "numpy_version": np.__version__,
+        "python_version": sys.version.split()[0],
+        "machine": platform.machine(),
+    }
+
+
+def run_scaling(plant: Plant | None = None, fdd: FddParams | None = None,
+                batches=(1024, 65536), durations=(10.0, 120.0), progress=None
+                ) -> dict[str, Any]:
+    """Throughput (closed loop) across batch sizes at 10 s and across durations at batch 4096,
+    with the peak RSS of a fresh measurement at each duration (no histories)."""
+    plant = plant or load_plant()
+    fdd = fdd or load_fdd()
+    say = progress or (lambda msg: None)
+    simulate(bench_batch(2, 1.0), plant, fdd)
+    out: dict[str, Any] = {"by_batch": {}, "by_duration": {}}
+    for n in batches:
+        say(f"scaling: batch {n}")
+        b = bench_batch(n, 10.0)
+        t = _time(lambda: simulate(b, plant, fdd))
+        out["by_batch"][str(n)] = n * 1000 / t
+    for d in durations:
+        say(f"scaling: duration {d:g} s")
+        b = bench_batch(4096, d)
+        t = _time(lambda: simulate(b, plant, fdd))
+        out["by_duration"][f"{d:g}"] = 4096 * int(round(d / fdd.ts_s)) / t
+    return out

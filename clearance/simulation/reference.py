@@ -1,0 +1,202 @@
+"""The slow reference path: per-scenario ``solve_ivp`` for the continuous parts, the FDD in a
+Python loop.
+
+This is the model written the way a user would write it without this project, kept as an
+oracle for the compiled kernel and as the baseline of ``clearance bench``.  Per scenario and
+per 10 ms step: the discrete inputs (manoeuvre, control law, turbulence, OFC, sensor noise --
+the same counter-based random numbers as the other paths) are computed in Python, then the
+continuous airframe and actuator (states V, α, q, θ, h, x) are integrated over the step by
+:func:`scipy.integrate.solve_ivp` with the inputs held, the hinge load following the state
+continuously; then the FDD chain runs on scalars, with its own scalar DFT bank.
+
+Differences to the kernel are the kernel's discretisation errors (Heun for the airframe,
+explicit-midpoint sub-steps for the actuator, the hinge load held over the step).
+"""
+
+from __future__ import annotations
+
+import cmath
+import math
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from clearance.fdd.evaluation import narendra_step
+from clearance.fdd.lpv import lpv_coefficients_at, lpv_gain
+from clearance.fdd.params import FddParams
+from clearance.fdd.residual import residual_step
+from clearance.models.actuator import actuator_rhs
+from clearance.models.aircraft import airframe_derivs, fcs_step, hinge_condition
+from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, tas_to_cas
+from clearance.models.turbulence import dryden_step
+from clearance.rng import STREAM_SENSOR, STREAM_TURBULENCE, normal_pair, sensor_normal
+from clearance.simulation.maneuvers import (
+    MAX_BREAKPOINTS,
+    SOLID,
+    apply_fault,
+    maneuver_inputs,
+    profile_value,
+)
+from clearance.simulation.plant import Plant
+from clearance.simulation.scenario import ScenarioBatch
+
+
+class ScalarDftBank:
+    """The recursive DFT bank of one scenario, written plainly with complex numbers."""
+
+    def __init__(self, freq_hz, n_samples, threshold_mm, min_count, ts_s, window):
+        self.w = [cmath.exp(-2j * math.pi * f * ts_s) for f in freq_hz]
+        self.n = [int(v) for v in n_samples]
+        self.thr = [float(v) for v in threshold_mm]
+        self.min_count = [int(v) for v in min_count]
+        self.window = window
+        self.Y = [0j] * len(self.n)
+        self.s = [1 + 0j] * len(self.n)
+        self.count = [0] * len(self.n)
+        self.history: list[float] = []
+
+    def update(self, r: float) -> int:
+        """Add one sample; return the identified bin or -1 (eq. 18, 20)."""
+        self.history.append(r)
+        best, best_m = 0.0, -1
+        for m in range(len(self.n)):
+            if self.window == "sliding":
+                N = self.n[m]
+                seg = self.history[-N:]
+                k0 = len(self.history) - len(seg)
+                self.Y[m] = sum(v * self.w[m] ** (k0 + k) for k, v in enumerate(seg))
+                c = len(seg)
+            else:
+                if self.count[m] >= self.n[m]:
+                    self.Y[m], self.s[m], self.count[m] = 0j, 1 + 0j, 0
+                self.Y[m] += r * self.s[m]
+                self.s[m] *= self.w[m]
+                self.count[m] += 1
+                c = self.count[m]
+            ratio = abs(self.Y[m]) ** 2 / self.thr[m] ** 2
+            if c >= self.min_count[m] and ratio > 1.0 and ratio > best:
+                best, best_m = ratio, m
+        return best_m
+
+
+def simulate_reference(batch: ScenarioBatch, plant: Plant, fdd: FddParams, *,
+                       campaign_seed: int = 0, rtol: float = 1e-8, atol: float = 1e-10,
+                       method: str = "RK45"):
+    """Simulate each scenario of the batch with solve_ivp + a Python FDD loop.
+
+    Returns
+    -------
+    engine.RawOutputs
+        Same fields as the fast paths (no time histories).
+    """
+    from clearance.simulation.engine import RawOutputs, prepare
+
+    S = prepare(batch, plant, fdd, campaign_seed)
+    B = batch.size
+    out = {k: np.full(B, -1, np.int64) for k in ("t_det_step", "id_step", "id_bin", "div_step")}
+    max_theta = np.zeros(B)
+    max_theta_win = np.full(B, -np.inf)
+    for i in range(B):
+        res = _one(batch, plant, fdd, S, i, rtol, atol, method)
+        max_theta[i], max_theta_win[i] = res[0], res[1]
+        for k, v in zip(("t_det_step", "id_step", "id_bin", "div_step"), res[2:]):
+            out[k][i] = v
+    return RawOutputs(max_theta=max_theta, max_theta_win=max_theta_win, rec=None, rec_y=None,
+                      **out)
+
+
+def _one(batch, plant, fdd, S, i, rtol, atol, method):
+    Pa, Pact, Pl, Ps = plant.aircraft, plant.actuator, plant.lpv, plant.sensor
+    ts = S.ts
+    tp = S.tp
+    g = S.grid
+    fl = lambda a: float(np.asarray(a)[i])  # noqa: E731
+    mass, xcg = fl(batch.mass_kg), fl(batch.xcg_frac_mac)
+    state = np.array([fl(tp.v_tas_ms), fl(tp.alpha_rad), 0.0, fl(tp.theta_rad), fl(tp.h_m),
+                      fl(S.x0)])
+    fcs = tuple(fl(a) for a in S.fcs0)
+    dry = tuple(fl(a) for a in S.dry0)
+    dry_c = tuple(fl(a) for a in S.dry_c)
+    thrust = fl(tp.thrust_n)
+    rpr = S.rod_per_rad
+    nkey, wkey = S.noise_key[i], S.wind_key[i]
+    sigma, quant = Ps.rod_noise_std_mm, Ps.rod_quantization_mm
+
+    def measure(xr, n):
+        with np.errstate(over="ignore"):
+            v = xr + sigma * float(sensor_normal(nkey, STREAM_SENSOR, n))
+        return quant * round(v / quant) if quant > 0.0 else v
+
+    y = measure(state[5], 0)
+    man, fault = batch.maneuver, batch.fault
+    kind, start = int(man.kind[i]), fl(man.start_s)
+    p1, p2, p3 = fl(man.p1), fl(man.p2), fl(man.p3)
+    fk, n_f = int(fault.kind[i]), int(S.n_f[i])
+    offset = fl(fault.offset_mm)
+    bank = ScalarDftBank(g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, ts, fdd.window)
+    r = xi = 0.0
+    alarm, started, active = False, False, False
+    t_det = id_step = id_bin = div_step = -1
+    max_theta, max_win = 0.0, -math.inf
+    n_steps, win = int(S.n_steps[i]), int(S.win_steps[i])
+    for n in range(n_steps):
+        t = n * ts
+        with np.errstate(over="ignore"):
+            zu, zw = normal_pair(wkey, STREAM_TURBULENCE, np.uint64(n))
+        dry, ug, wg = dryden_step(dry, dry_c, float(zu), float(zw))
+        prof = float(profile_value(np.float64(t - start), man.bp_t_s[i], man.bp_v[i],
+                                   MAX_BREAKPOINTS))
+        stick, fpa_mode, gamma_cmd, phi, dvcas = (float(v) for v in maneuver_inputs(
+            kind, start, p1, p2, p3, prof, t))
+        V, al, q, th, h, x = state
+        nz = float(airframe_derivs(Pa, V, al, q, th, h, x / rpr, thrust, mass, xcg, ug, wg,
+                                   phi)[5])
+        vcas = float(tas_to_cas(V, h))
+        fcs, de_cmd, thrust_next = fcs_step(
+            Pa, fcs, fl(tp.de_rad), fl(tp.thrust_n), fl(tp.vcas_ms), fl(tp.qbar_pa), V, al, q,
+            th, h, nz, vcas, stick, fpa_mode, gamma_cmd, phi, dvcas, ts)
+        u = min(max(float(de_cmd) * rpr, Pact.rod_min_mm), Pact.rod_max_mm)
+        act = 1.0 if n >= n_f else 0.0
+        if n == n_f and fk == SOLID and fl(fault.offset_hold) > 0:
+            offset = u
+        f = act * fl(fault.amplitude_mm) * math.sin(
+            2.0 * math.pi * fl(fault.frequency_hz) * (n - n_f) * ts + fl(fault.phase_rad))
+        u_eff = float(apply_fault(fk, u, f, act, offset))
+
+        def rhs(_t, s, u_eff=u_eff, ug=ug, wg=wg, phi=phi):
+            d = airframe_derivs(Pa, s[0], s[1], s[2], s[3], s[4], s[5] / rpr, thrust, mass, xcg,
+                                ug, wg, phi)
+            qb, at = hinge_condition(Pa, s[0], s[1], s[2], s[4], ug, wg)
+            return [d[0], d[1], d[2], d[3], d[4], float(actuator_rhs(Pact, s[5], u_eff, qb, at))]
+
+        sol = solve_ivp(rhs, (0.0, ts), state, method=method, rtol=rtol, atol=atol)
+        h_old = state[4]
+        state = sol.y[:, -1].copy()
+        state[5] = min(max(state[5], Pact.rod_min_mm), Pact.rod_max_mm)
+        thrust = float(thrust_next)
+        y_new = measure(state[5], n + 1)
+        c0, c1, c2 = lpv_coefficients_at(Pl, vcas / KT_TO_MS + fl(batch.err_vcas_kt),
+                                         h_old / FT_TO_M + fl(batch.err_altitude_ft),
+                                         fl(S.m_est), fl(S.xcg_est))
+        k = float(lpv_gain(c0, c1, c2, y, np.sign(u - y)))
+        r_old = abs(r)
+        r = float(residual_step(r, y, y_new, u, k, S.rc))
+        xi = float(narendra_step(xi, r_old, S.nc)[0])
+        theta = xi + fdd.alpha * abs(r)
+        y = y_new
+        m1 = n + 1
+        if not (np.all(np.isfinite(state)) and math.isfinite(r) and math.isfinite(xi)):
+            div_step = m1
+            break
+        max_theta = max(max_theta, theta)
+        if n_f <= m1 <= n_f + win:
+            max_win = max(max_win, theta)
+        if theta >= fdd.threshold and not alarm:
+            alarm, t_det = True, m1
+        if alarm and not started:
+            started = active = True
+        if active:
+            b = bank.update(r)
+            if b >= 0:
+                active, id_step, id_bin = False, m1, b
+    return max_theta, max_win, t_det, id_step, id_bin, div_step

@@ -1,0 +1,174 @@
+"""The compiled kernel against the reference paths; determinism and batch independence."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from clearance.fdd.params import load_fdd
+from clearance.simulation.engine import _finish, prepare, simulate
+from clearance.simulation.plant import load_plant
+from clearance.simulation.reference import simulate_reference
+from clearance.simulation.scenario import ScenarioBatch, parse_scenario
+
+FLIGHTS = [
+    {"vcas_kt": 300.0, "altitude_ft": 30000.0, "mass_kg": 130000.0, "xcg_frac_mac": 0.30},
+    {"vcas_kt": 230.0, "altitude_ft": 12000.0, "mass_kg": 105000.0, "xcg_frac_mac": 0.18},
+    {"vcas_kt": 330.0, "altitude_ft": 20000.0, "mass_kg": 145000.0, "xcg_frac_mac": 0.34},
+]
+MANEUVERS = [
+    {"kind": "level"},
+    {"kind": "pitch_doublet", "start_s": 0.5, "amplitude": 0.4, "half_period_s": 1.0},
+    {"kind": "pull_up", "start_s": 0.5, "amplitude": 0.5, "duration_s": 1.5},
+    {"kind": "push_over", "start_s": 0.5, "amplitude": 0.4, "duration_s": 1.5},
+    {"kind": "fpa_capture", "start_s": 0.5, "gamma_deg": 3.0},
+    {"kind": "speed_change", "start_s": 0.5, "delta_vcas_kt": 15.0, "rate_kt_per_s": 3.0},
+    {"kind": "turn", "start_s": 0.5, "bank_deg": 30.0, "duration_s": 3.0},
+    {"kind": "profile", "t_s": [0.0, 1.0, 2.0, 3.0], "stick": [0.0, 0.6, -0.4, 0.0]},
+]
+FAULTS = [
+    {"kind": "none"},
+    {"kind": "liquid", "amplitude_mm": 2.0, "frequency_hz": 1.5, "onset_s": 1.5},
+    {"kind": "solid", "amplitude_mm": 1.5, "frequency_hz": 7.0, "onset_s": 2.0},
+    {"kind": "liquid", "amplitude_mm": 1.2, "frequency_hz": 0.5, "onset_s": 1.0,
+     "phase_deg": 90.0},
+]
+WINDS = [{"kind": "none"}, {"kind": "dryden", "intensity": "light", "seed": 3},
+         {"kind": "dryden", "intensity": "severe", "seed": 8}]
+
+
+def mixed(n: int, duration: float = 6.0) -> list:
+    out = []
+    for i in range(n):
+        d = {
+            "flight": FLIGHTS[i % len(FLIGHTS)],
+            "maneuver": MANEUVERS[i % len(MANEUVERS)],
+            "fault": FAULTS[i % len(FAULTS)],
+            "wind": WINDS[i % len(WINDS)],
+            "errors": {"vcas_kt": 2.0 * (i % 3 - 1), "altitude_ft": 50.0 * (i % 2)},
+            "run": {"duration_s": duration, "seed": 100 + i},
+        }
+        out.append(parse_scenario(d, source=f"mixed[{i}]"))
+    return out
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return load_plant()
+
+
+@pytest.fixture(scope="module")
+def fdd():
+    return load_fdd()
+
+
+@pytest.fixture(scope="module")
+def batch():
+    return ScenarioBatch.from_scenarios(mixed(24))
+
+
+ARRAYS = ("alarm", "t_detect_s", "identified", "t_identify_s", "id_bin", "frequency_hz",
+          "max_theta", "max_theta_window", "theta_det", "diverged", "diverged_step")
+DECISIONS = ("alarm", "identified", "id_bin", "diverged")
+
+
+def _bytes(res, idx=None):
+    return {k: np.asarray(getattr(res, k) if idx is None else getattr(res, k)[idx]).tobytes()
+            for k in ARRAYS}
+
+
+def test_kernel_equals_numpy_path(plant, fdd, batch):
+    """Same equations, two executions: differences are transcendental-function round-off
+    (numpy's SIMD libm vs glibc, ~1 ulp) carried through stable closed-loop dynamics; we
+    require 1e-9 relative on θ (measured: ~1e-14) and identical decisions and event steps."""
+    k = simulate(batch, plant, fdd, backend="kernel")
+    n = simulate(batch, plant, fdd, backend="numpy")
+    for name in DECISIONS:
+        np.testing.assert_array_equal(getattr(k, name), getattr(n, name), err_msg=name)
+    for name in ("t_detect_s", "t_identify_s"):
+        np.testing.assert_array_equal(getattr(k, name), getattr(n, name), err_msg=name)
+    np.testing.assert_allclose(k.max_theta, n.max_theta, rtol=1e-9)
+    np.testing.assert_allclose(k.max_theta_window, n.max_theta_window, rtol=1e-9)
+    assert k.alarm.any() and (~k.alarm).any() and k.identified.any()
+
+
+def test_kernel_equals_solve_ivp_reference(plant, fdd):
+    """Against per-scenario solve_ivp (RK45, rtol 1e-8) + Python FDD, same random numbers.
+
+    The kernel's own errors are discretisation errors: explicit-midpoint actuator
+    sub-steps (≤ 3e-4 mm on a saturated 50 mm slew, tests/models/test_actuator.py), Heun on
+    the airframe (O(Ts²) ≈ 1e-4 relative for the 1–3 rad/s short period) and the hinge load
+    held over 10 ms.  Residual errors of ~1e-4 mm against a θ of order 0.3–5 give θ errors
+    of a few 1e-4 relative; we allow 3e-3 relative and one sample on the event times.
+    """
+    scen = ScenarioBatch.from_scenarios(mixed(10, duration=5.0))
+    k = simulate(scen, plant, fdd)
+    raw = simulate_reference(scen, plant, fdd)
+    ref = _finish(scen, fdd, prepare(scen, plant, fdd), raw, np.zeros(0, np.int64))
+    for name in DECISIONS:
+        np.testing.assert_array_equal(getattr(k, name), getattr(ref, name), err_msg=name)
+    np.testing.assert_allclose(k.max_theta, ref.max_theta, rtol=3e-3)
+    for name in ("t_detect_s", "t_identify_s"):
+        a, b = getattr(k, name), getattr(ref, name)
+        assert np.array_equal(np.isnan(a), np.isnan(b)), name
+        assert np.nanmax(np.abs(a - b), initial=0.0) <= 0.0100001, name
+
+
+def test_determinism_bitwise(plant, fdd, batch):
+    r1 = simulate(batch, plant, fdd, history=[3])
+    r2 = simulate(batch, plant, fdd, history=[3])
+    assert _bytes(r1) == _bytes(r2)
+    for f in dataclasses.fields(r1.histories[3]):
+        assert getattr(r1.histories[3], f.name).tobytes() == \
+            getattr(r2.histories[3], f.name).tobytes()
+
+
+def test_batch_position_size_block_and_threads(plant, fdd, batch):
+    """A scenario's result is bit-identical whatever batch it is in, its position, the batch
+    size, the block size and the number of threads."""
+    full = simulate(batch, plant, fdd)
+    ref = _bytes(full)
+    B = batch.size
+    perm = np.random.default_rng(5).permutation(B)
+    shuffled = simulate(batch.take(perm), plant, fdd, block=7)
+    big = simulate(batch.take(np.r_[np.arange(B), np.arange(B)[::-1], np.arange(B)]), plant,
+                   fdd, block=64, threads=2)
+    one_thread = simulate(batch, plant, fdd, threads=1, block=3)
+    for i in range(B):
+        want = {k: np.asarray(getattr(full, k)[i]).tobytes() for k in ARRAYS}
+        pos = int(np.flatnonzero(perm == i)[0])
+        assert _bytes(shuffled, pos) == want
+        assert _bytes(big, i) == want and _bytes(big, 2 * B - 1 - i) == want
+        assert _bytes(one_thread, i) == want
+    for i in (0, 5, 11):
+        alone = simulate(batch.take([i]), plant, fdd)
+        assert _bytes(alone, 0) == {k: np.asarray(getattr(full, k)[i]).tobytes()
+                                    for k in ARRAYS}
+    assert ref == _bytes(full)
+
+
+def test_divergence_flagged_and_isolated(plant, fdd, batch):
+    """A NaN injected into one scenario is reported with its step; the others are unchanged
+    and the diverged one is never a fake 'no alarm'."""
+    f = batch.fault
+    amp = f.amplitude_mm.copy()
+    kind = f.kind.copy()
+    onset = f.onset_s.copy()
+    j = 4  # a fault-free scenario of the mixed batch
+    assert kind[j] == 0
+    kind[j], amp[j], onset[j] = 1, np.nan, 2.0
+    bad = dataclasses.replace(batch, fault=f._replace(kind=kind, amplitude_mm=amp,
+                                                      onset_s=onset))
+    for backend in ("kernel", "numpy"):
+        clean = simulate(batch, plant, fdd, backend=backend)
+        res = simulate(bad, plant, fdd, backend=backend)
+        assert res.diverged[j] and res.diverged_step[j] == 201, backend
+        assert res.alarm[j] and np.isinf(res.max_theta[j])
+        assert res.summary(j)["diverged"] and res.summary(j)["diverged_at_s"] == \
+            pytest.approx(2.01)
+        others = np.arange(batch.size) != j
+        for k in ARRAYS:
+            np.testing.assert_array_equal(np.asarray(getattr(res, k))[others],
+                                          np.asarray(getattr(clean, k))[others], err_msg=k)
