@@ -100,6 +100,9 @@ __all__ = [
     "check_flight_point",
     "fcs_initial_state",
     "fcs_step",
+    "fcs_step_scheduled",
+    "fcs_schedule",
+    "FCS_SCHEDULE_SIZE",
 ]
 
 #: Standard gravity used throughout the aircraft model [m/s2].
@@ -964,30 +967,85 @@ def fcs_step(
     de_cmd_rad : elevator command [rad], within [de_min_rad, de_max_rad]
     thrust_n : total thrust [N] (engine output), within the thrust limits at ``h``
     """
+    sched = fcs_schedule(P, qbar_pa, h, dt)
+    return fcs_step_scheduled(P, sched, state, trim_de_rad, trim_thrust_n, vcas_trim_ms, V,
+                              alpha, q, theta, h, nz, vcas_ms, stick, fpa_mode, gamma_cmd_rad,
+                              phi, dvcas_cmd_ms, dt)
+
+
+@register_jitable
+def fcs_schedule(P: AircraftParams, qbar_pa: FloatArray, h: FloatArray, dt: float) -> tuple:
+    """The control law's gain schedule and filter constants (ufunc-only).
+
+    Returns the 9-tuple ``(k_nz, k_i, ratio, thrust_min_n, thrust_max_n, a_f, a_v, a_e,
+    cos_bank_max)``: the q̄-scheduled gains (ratio = q̄_ref / max(q̄, q̄_min)), the thrust
+    limits at altitude ``h`` and the discrete filter factors 1 − e^{−dt/τ}.  The simulators
+    evaluate it once per scenario (at the trim q̄ and altitude: the schedule is frozen over a
+    scenario, and the thrust limits change by < 2 % over the few hundred feet a scenario
+    climbs or descends), which removes six transcendental functions per step.
+    """
+    ratio = P.fcs_qbar_ref_pa / np.maximum(qbar_pa, P.fcs_qbar_min_pa)
+    k_nz = ratio**P.fcs_sched_exponent_nz * P.fcs_knz_rad
+    k_i = ratio**P.fcs_sched_exponent_i * P.fcs_ki_rad_per_s
+    t_min, t_max = thrust_limits(P, h)
+    a_f = 1.0 - np.exp(-dt / P.fcs_nz_prefilter_tau_s) + 0.0 * ratio
+    a_v = 1.0 - np.exp(-dt / P.athr_speed_tau_s) + 0.0 * ratio
+    a_e = 1.0 - np.exp(-dt / P.engine_tau_s) + 0.0 * ratio
+    cbm = np.cos(P.fcs_bank_max_rad) + 0.0 * ratio
+    return (k_nz, k_i, ratio, t_min, t_max, a_f, a_v, a_e, cbm)
+
+
+#: Length of the tuple returned by :func:`fcs_schedule`.
+FCS_SCHEDULE_SIZE = 9
+
+
+@register_jitable
+def fcs_step_scheduled(
+    P: AircraftParams,
+    sched: tuple,
+    state: tuple,
+    trim_de_rad: FloatArray,
+    trim_thrust_n: FloatArray,
+    vcas_trim_ms: FloatArray,
+    V: FloatArray,
+    alpha: FloatArray,
+    q: FloatArray,
+    theta: FloatArray,
+    h: FloatArray,
+    nz: FloatArray,
+    vcas_ms: FloatArray,
+    stick: FloatArray,
+    fpa_mode: FloatArray,
+    gamma_cmd_rad: FloatArray,
+    phi: FloatArray,
+    dvcas_cmd_ms: FloatArray,
+    dt: float,
+) -> tuple[tuple, FloatArray, FloatArray]:
+    """:func:`fcs_step` with a precomputed :func:`fcs_schedule` (same arithmetic otherwise)."""
     f_nz, integ, dv_tgt, t_int, t_act = state
     pull = P.fcs_stick_pull_g
     push = P.fcs_stick_push_g
     # --- demand -------------------------------------------------------------------------
     s = np.minimum(np.maximum(stick, -1.0), 1.0)
     dnz_stick = pull * np.maximum(s, 0.0) + push * np.minimum(s, 0.0)
-    cphi = np.maximum(np.cos(phi), np.cos(P.fcs_bank_max_rad))
+    cphi = np.maximum(np.cos(phi), sched[8])
     gamma = theta - alpha * cphi
     dnz_fpa = P.fcs_gamma_gain_per_s * V / G * (gamma_cmd_rad - gamma)
     dnz_fpa = np.minimum(np.maximum(dnz_fpa, -push), pull)
     mode = np.minimum(np.maximum(fpa_mode, 0.0), 1.0)
     dnz_dem = dnz_stick + mode * (dnz_fpa - dnz_stick)
-    a_f = 1.0 - np.exp(-dt / P.fcs_nz_prefilter_tau_s)
+    a_f = sched[5]
     f_new = f_nz + a_f * (dnz_dem - f_nz)
     # --- pitch law ----------------------------------------------------------------------
     ct = np.cos(theta)
     nz_ref = ct + (1.0 / cphi - 1.0) + f_new
     q_ref = G / V * (nz_ref - ct * cphi)
-    ratio = P.fcs_qbar_ref_pa / np.maximum(qbar_pa, P.fcs_qbar_min_pa)
+    ratio = sched[2]
     # alpha protection: alpha above alpha_prot counts as excess load factor (nose-down)
     a_excess = np.maximum(alpha - P.fcs_alpha_prot_rad, 0.0)
     err = nz - nz_ref + P.fcs_alpha_prot_gain_per_rad * a_excess
-    k_nz = ratio**P.fcs_sched_exponent_nz * P.fcs_knz_rad
-    k_i = ratio**P.fcs_sched_exponent_i * P.fcs_ki_rad_per_s
+    k_nz = sched[0]
+    k_i = sched[1]
     # proportional path sees only the weighted demand (set-point weighting: smooth elevator)
     err_p = err + (1.0 - P.fcs_nz_setpoint_weight) * f_new
     prop = (
@@ -1007,10 +1065,11 @@ def fcs_step(
     )
     de_cmd = np.minimum(np.maximum(prop + integ_new, P.de_min_rad), P.de_max_rad)
     # --- auto-thrust ----------------------------------------------------------------------
-    a_v = 1.0 - np.exp(-dt / P.athr_speed_tau_s)
+    a_v = sched[6]
     dv_new = dv_tgt + a_v * (dvcas_cmd_ms - dv_tgt)
     ev = vcas_trim_ms + dv_new - vcas_ms
-    t_min, t_max = thrust_limits(P, h)
+    t_min = sched[3]
+    t_max = sched[4]
     k = P.mass_ref_kg
     t_prop = trim_thrust_n + k * P.athr_kp_per_s * ev
     t_int_new = t_int + k * P.athr_ki_per_s2 * ev * dt
@@ -1020,6 +1079,6 @@ def fcs_step(
     )
     t_int_new = np.minimum(np.maximum(t_int_new, t_min - trim_thrust_n), t_max - trim_thrust_n)
     t_cmd = np.minimum(np.maximum(t_prop + t_int_new, t_min), t_max)
-    a_e = 1.0 - np.exp(-dt / P.engine_tau_s)
+    a_e = sched[7]
     t_act_new = t_act + a_e * (t_cmd - t_act)
     return (f_new, integ_new, dv_new, t_int_new, t_act_new), de_cmd, t_act_new

@@ -50,7 +50,8 @@ from clearance.models.aircraft import (
     TrimPoint,
     airframe_derivs,
     fcs_initial_state,
-    fcs_step,
+    fcs_schedule,
+    fcs_step_scheduled,
     hinge_condition,
     trim,
 )
@@ -104,6 +105,7 @@ class Setup(NamedTuple):
     qbar_hinge0: np.ndarray
     alpha_t0: np.ndarray
     fcs0: tuple
+    fcs_sched: tuple
     dry_c: tuple
     dry0: tuple
     noise_key: np.ndarray
@@ -162,7 +164,10 @@ def prepare(batch: ScenarioBatch, plant: Plant, fdd: FddParams, campaign_seed: i
         ts=ts, n_steps=n_steps, T=int(n_steps.max()), n_f=n_f, has_fault=has_fault,
         t_detec=t_detec, win_steps=win_steps, tp=tp, x0=x0, rod_per_rad=rod_per_rad,
         qbar_hinge0=np.asarray(qbar_h, float), alpha_t0=np.asarray(alpha_t, float),
-        fcs0=fcs_initial_state(Pa, tp), dry_c=tuple(dry_c[:8]), dry0=tuple(dry0),
+        fcs0=fcs_initial_state(Pa, tp),
+        fcs_sched=tuple(np.broadcast_to(np.asarray(a, float), (B,)).copy()
+                        for a in fcs_schedule(Pa, tp.qbar_pa, tp.h_m, ts)),
+        dry_c=tuple(dry_c[:8]), dry0=tuple(dry0),
         noise_key=scenario_keys(campaign_seed, batch.noise_seed, purpose=STREAM_SENSOR),
         wind_key=wind_key,
         m_est=batch.mass_kg + batch.err_mass_kg, xcg_est=batch.xcg_frac_mac + batch.err_xcg_frac_mac,
@@ -316,8 +321,8 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
                                      wg, phi)
                 nz = k1[5]
                 vcas = tas_to_cas(V, h)
-                fcs, de_cmd, thrust_next = fcs_step(
-                    Pa, fcs, tp.de_rad, tp.thrust_n, tp.vcas_ms, tp.qbar_pa, V, alpha, q, theta,
+                fcs, de_cmd, thrust_next = fcs_step_scheduled(
+                    Pa, S.fcs_sched, fcs, tp.de_rad, tp.thrust_n, tp.vcas_ms, V, alpha, q, theta,
                     h, nz, vcas, stick, fpa_mode, gamma_cmd, phi, dvcas, ts)
                 u = de_cmd * rpr
             u = np.minimum(np.maximum(u, Pact.rod_min_mm), Pact.rod_max_mm)

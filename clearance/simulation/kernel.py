@@ -19,7 +19,13 @@ from clearance.fdd.evaluation import narendra_step
 from clearance.fdd.lpv import lpv_coefficients_at, lpv_gain
 from clearance.fdd.residual import residual_step
 from clearance.models.actuator import actuator_substep
-from clearance.models.aircraft import FCS_STATE_SIZE, airframe_derivs, fcs_step, hinge_condition
+from clearance.models.aircraft import (
+    FCS_SCHEDULE_SIZE,
+    FCS_STATE_SIZE,
+    airframe_derivs,
+    fcs_step_scheduled,
+    hinge_condition,
+)
 from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, tas_to_cas
 from clearance.models.turbulence import DRYDEN_STATE_SIZE, dryden_step
 from clearance.rng import STREAM_SENSOR, STREAM_TURBULENCE, normal_pair
@@ -61,7 +67,7 @@ def _profile_at(bp_t, bp_v, i, t_rel):
 
 
 def run_blocks(Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts, open_loop,
-               ol_gain_mm, fin, iin, fcs0, dry0, dryc, bp_t, bp_v, nkey, wkey, T, w_re, w_im,
+               ol_gain_mm, fin, iin, fcs0, fsch, dry0, dryc, bp_t, bp_v, nkey, wkey, T, w_re, w_im,
                wn_re, wn_im, n_win, thr2, min_count, sliding, block, rec, rec_y, fout, iout):
     """Advance every scenario through T steps: ``prange`` over blocks of ``block`` scenarios.
 
@@ -75,13 +81,13 @@ def run_blocks(Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts, open_
         i0 = bk * block
         nb = min(B, i0 + block) - i0
         run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts,
-                  open_loop, ol_gain_mm, fin, iin, fcs0, dry0, dryc, bp_t, bp_v, nkey, wkey, T,
+                  open_loop, ol_gain_mm, fin, iin, fcs0, fsch, dry0, dryc, bp_t, bp_v, nkey, wkey, T,
                   w_re, w_im, wn_re, wn_im, n_win, thr2, min_count, sliding, rec, rec_y, fout,
                   iout)
 
 
 def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts, open_loop,
-              ol_gain_mm, fin, iin, fcs0, dry0, dryc, bp_t, bp_v, nkey, wkey, T, w_re, w_im,
+              ol_gain_mm, fin, iin, fcs0, fsch, dry0, dryc, bp_t, bp_v, nkey, wkey, T, w_re, w_im,
               wn_re, wn_im, n_win, thr2, min_count, sliding, rec, rec_y, fout, iout):
     """Scenarios i0 .. i0+nb-1 through all T steps (one thread).
 
@@ -207,9 +213,10 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
                 nz = d[5]
                 vcas = tas_to_cas(V[j], h[j])
                 vcas_a[j] = vcas
-                fs, de_cmd, thrust_next = fcs_step(
-                    Pa, to_fixed_tuple(fcs[:, j], FCS_STATE_SIZE), fin[5, i], fin[6, i],
-                    fin[7, i], fin[8, i], V[j], al[j], q[j], th[j], h[j], nz, vcas, stick,
+                fs, de_cmd, thrust_next = fcs_step_scheduled(
+                    Pa, to_fixed_tuple(fsch[:, i], FCS_SCHEDULE_SIZE),
+                    to_fixed_tuple(fcs[:, j], FCS_STATE_SIZE), fin[5, i], fin[6, i],
+                    fin[7, i], V[j], al[j], q[j], th[j], h[j], nz, vcas, stick,
                     fpa_mode, gamma_cmd, phi, dvcas, ts)
                 for k in range(FCS_STATE_SIZE):
                     fcs[k, j] = fs[k]

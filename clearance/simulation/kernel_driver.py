@@ -60,6 +60,7 @@ def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, 
     fin, iin = pack(batch, plant, fdd, S, hist_idx, open_loop)
     fcs0 = np.ascontiguousarray(np.vstack([np.broadcast_to(a, (B,)) for a in S.fcs0]))
     dry0 = np.ascontiguousarray(np.vstack([np.broadcast_to(a, (B,)) for a in S.dry0]))
+    fsch = np.ascontiguousarray(np.vstack([np.broadcast_to(a, (B,)) for a in S.fcs_sched]))
     dryc = np.ascontiguousarray(np.vstack([np.broadcast_to(a, (B,)) for a in S.dry_c]))
     g = S.grid
     H, M, T = hist_idx.size, len(g.freq_hz), S.T
@@ -75,7 +76,7 @@ def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, 
         fn(plant.aircraft, plant.actuator, plant.lpv, S.rc, S.nc, float(fdd.alpha),
            float(fdd.threshold), float(plant.sensor.rod_noise_std_mm),
            float(plant.sensor.rod_quantization_mm), float(S.ts), bool(open_loop),
-           float(ol_gain), fin, iin, fcs0, dry0, dryc,
+           float(ol_gain), fin, iin, fcs0, fsch, dry0, dryc,
            np.ascontiguousarray(batch.maneuver.bp_t_s, dtype=float),
            np.ascontiguousarray(batch.maneuver.bp_v, dtype=float),
            S.noise_key, S.wind_key, int(T),

@@ -26,7 +26,7 @@ from clearance.fdd.lpv import lpv_coefficients_at, lpv_gain
 from clearance.fdd.params import FddParams
 from clearance.fdd.residual import residual_step
 from clearance.models.actuator import actuator_rhs
-from clearance.models.aircraft import airframe_derivs, fcs_step, hinge_condition
+from clearance.models.aircraft import airframe_derivs, fcs_step_scheduled, hinge_condition
 from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, tas_to_cas
 from clearance.models.turbulence import dryden_step
 from clearance.rng import STREAM_SENSOR, STREAM_TURBULENCE, normal_pair, sensor_normal
@@ -115,6 +115,7 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
     state = np.array([fl(tp.v_tas_ms), fl(tp.alpha_rad), 0.0, fl(tp.theta_rad), fl(tp.h_m),
                       fl(S.x0)])
     fcs = tuple(fl(a) for a in S.fcs0)
+    sched = tuple(fl(a) for a in S.fcs_sched)
     dry = tuple(fl(a) for a in S.dry0)
     dry_c = tuple(fl(a) for a in S.dry_c)
     thrust = fl(tp.thrust_n)
@@ -152,8 +153,8 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
         nz = float(airframe_derivs(Pa, V, al, q, th, h, x / rpr, thrust, mass, xcg, ug, wg,
                                    phi)[5])
         vcas = float(tas_to_cas(V, h))
-        fcs, de_cmd, thrust_next = fcs_step(
-            Pa, fcs, fl(tp.de_rad), fl(tp.thrust_n), fl(tp.vcas_ms), fl(tp.qbar_pa), V, al, q,
+        fcs, de_cmd, thrust_next = fcs_step_scheduled(
+            Pa, sched, fcs, fl(tp.de_rad), fl(tp.thrust_n), fl(tp.vcas_ms), V, al, q,
             th, h, nz, vcas, stick, fpa_mode, gamma_cmd, phi, dvcas, ts)
         u = min(max(float(de_cmd) * rpr, Pact.rod_min_mm), Pact.rod_max_mm)
         act = 1.0 if n >= n_f else 0.0
