@@ -64,8 +64,9 @@ def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, 
     dryc = np.ascontiguousarray(np.vstack([np.broadcast_to(a, (B,)) for a in S.dry_c]))
     g = S.grid
     H, M, T = hist_idx.size, len(g.freq_hz), S.T
-    rec = np.zeros((max(H, 1), len(REC_NAMES), T + 1))
-    rec_y = np.zeros((max(H, 1), M, T + 1))
+    # no (batch x time) or even (time) arrays unless histories are asked for
+    rec = np.zeros((H, len(REC_NAMES), T + 1)) if H else np.zeros((1, len(REC_NAMES), 1))
+    rec_y = np.zeros((H, M, T + 1)) if H else np.zeros((1, M, 1))
     fout = np.zeros((len(K.FOUT_ROWS), B))
     iout = np.zeros((len(K.IOUT_ROWS), B), np.int64)
     fn = compiled_kernel(fastmath)

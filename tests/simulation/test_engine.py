@@ -128,3 +128,25 @@ def test_different_noise_seed_changes_noise(plant, fdd):
     assert not np.array_equal(res.histories[0].y_mm, res.histories[1].y_mm)
     noise = res.histories[0].y_mm - res.histories[0].x_mm
     assert np.std(noise) == pytest.approx(plant.sensor.rod_noise_std_mm, rel=0.1)
+
+
+def test_closed_loop_stable_over_envelope(plant, fdd):
+    """60 s of level flight at 96 Sobol points of Π (Mach limit respected) with the full
+    simulator (nonlinear actuator, control law, auto-thrust): no divergence, the aircraft
+    stays trimmed (pitch rate, altitude and speed drifts bounded) and no false alarm."""
+    from clearance.lpv_fit import sample_flight_points
+    from clearance.simulation.maneuvers import MAX_BREAKPOINTS
+
+    pts = sample_flight_points(plant, 96, seed=11)
+    scen = [_scenario(flight={"vcas_kt": float(p[0]), "altitude_ft": float(p[1]),
+                              "mass_kg": float(p[2]), "xcg_frac_mac": float(p[3])},
+                      duration=60.0, seed=k) for k, p in enumerate(pts)]
+    batch = ScenarioBatch.from_scenarios(scen)
+    assert batch.maneuver.bp_t_s.shape[1] == MAX_BREAKPOINTS
+    res = simulate(batch, plant, fdd, history=list(range(0, 96, 8)))
+    assert not res.diverged.any()
+    assert not res.alarm.any(), res.max_theta.max()
+    for i, h in res.histories.items():
+        assert np.max(np.abs(h.q_rad_s)) < 0.01
+        assert np.ptp(h.h_m) < 30.0
+        assert np.ptp(h.v_tas_ms) < 1.0
