@@ -146,8 +146,9 @@ def _cmd_fit_lpv(args: argparse.Namespace) -> int:
             f"{args.output}).  Held-out: RMS of y_nl - y_lpv {out['rms_fit_mm']:.3e} mm\n"
             f"(regression start {out['rms_regression_mm']:.3e}, constant k0 "
             f"{out['rms_constant_gain_mm']:.3e}); fault-free residual RMS (noise-free)\n"
-            f"{out['residual_rms_fit_mm']:.3e} mm (regression {out['residual_rms_regression_mm']:.3e}"
-            f", constant k0 {out['residual_rms_constant_gain_mm']:.3e})."
+            f"{out['residual_rms_fit_mm']:.3e} mm (regression "
+            f"{out['residual_rms_regression_mm']:.3e}, constant k0 "
+            f"{out['residual_rms_constant_gain_mm']:.3e})."
         )
         write_lpv_config(args.write_config, result.coef, header=header)
         out["written"] = str(args.write_config)
@@ -245,6 +246,44 @@ def _fit_lpv_regression(args: argparse.Namespace, plant) -> int:
     else:
         for k, v in out.items():
             print(f"{k:<34} {v:.5g}" if isinstance(v, float) else f"{k:<34} {v}")
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from clearance.bench import run_bench, run_scaling
+    from clearance.errors import ConfigError
+
+    if args.batch < 1 or not args.duration > 0.0 or args.repeats < 1:
+        raise ConfigError("--batch and --repeats must be >= 1 and --duration > 0")
+
+    def say(msg: str) -> None:
+        if not args.json:
+            print(f"  ... {msg}", file=sys.stderr, flush=True)
+
+    out = run_bench(batch=args.batch, duration_s=args.duration, repeats=args.repeats,
+                    progress=say)
+    if args.scaling:
+        out["scaling"] = run_scaling(progress=say)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    m = 1e6
+    print(f"batch {out['batch']} x {out['duration_s']:g} s, noise + moderate turbulence, "
+          f"{out['threads']} threads (numba {out['numba_version']}, "
+          f"numpy {out['numpy_version']})")
+    print(f"  JIT compile (or cache load)   {out['compile_s']:8.2f} s")
+    print(f"  full closed loop              {out['full_steps_per_s'] / m:8.2f} M steps/s")
+    print(f"  open loop (actuator + FDD)    {out['open_loop_steps_per_s'] / m:8.2f} M steps/s")
+    print(f"  numpy over the batch          {out['numpy_steps_per_s'] / m:8.3f} M steps/s"
+          f"   -> kernel is {out['speedup_vs_numpy']:.1f}x")
+    print(f"  per-scenario solve_ivp        {out['solve_ivp_steps_per_s'] / m:8.5f} M steps/s"
+          f"   -> kernel is {out['speedup_vs_solve_ivp']:.0f}x")
+    print(f"  peak RSS                      {out['peak_rss_mb']:8.0f} MB")
+    if "scaling" in out:
+        for k, v in out["scaling"]["by_batch"].items():
+            print(f"  scaling: batch {k:>6} (10 s)     {v / m:8.2f} M steps/s")
+        for k, v in out["scaling"]["by_duration"].items():
+            print(f"  scaling: {k:>5} s (batch 4096)  {v / m:8.2f} M steps/s")
     return 0
 
 
