@@ -156,11 +156,11 @@ def run_scaling(plant: Plant | None = None, fdd: FddParams | None = None,
     for n in batches:
         say(f"scaling: batch {n}")
         b = bench_batch(n, 10.0)
-        t = _time(lambda: simulate(b, plant, fdd))
+        t = _time(lambda b=b: simulate(b, plant, fdd))
         out["by_batch"][str(n)] = n * 1000 / t
     for d in durations:
         say(f"scaling: duration {d:g} s")
         b = bench_batch(4096, d)
-        t = _time(lambda: simulate(b, plant, fdd))
+        t = _time(lambda b=b: simulate(b, plant, fdd))
         out["by_duration"][f"{d:g}"] = 4096 * int(round(d / fdd.ts_s)) / t
     return out

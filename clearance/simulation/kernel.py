@@ -81,7 +81,8 @@ def run_blocks(Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts, open_
         i0 = bk * block
         nb = min(B, i0 + block) - i0
         run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts,
-                  open_loop, ol_gain_mm, fin, iin, fcs0, fsch, dry0, dryc, bp_t, bp_v, nkey, wkey, T,
+                  open_loop, ol_gain_mm, fin, iin, fcs0, fsch, dry0, dryc, bp_t, bp_v, nkey, wkey,
+                  T,
                   w_re, w_im, wn_re, wn_im, n_win, thr2, min_count, sliding, rec, rec_y, fout,
                   iout)
 

@@ -164,7 +164,7 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
             2.0 * math.pi * fl(fault.frequency_hz) * (n - n_f) * ts + fl(fault.phase_rad))
         u_eff = float(apply_fault(fk, u, f, act, offset))
 
-        def rhs(_t, s, u_eff=u_eff, ug=ug, wg=wg, phi=phi):
+        def rhs(_t, s, u_eff=u_eff, ug=ug, wg=wg, phi=phi, thrust=thrust):
             d = airframe_derivs(Pa, s[0], s[1], s[2], s[3], s[4], s[5] / rpr, thrust, mass, xcg,
                                 ug, wg, phi)
             qb, at = hinge_condition(Pa, s[0], s[1], s[2], s[4], ug, wg)

@@ -146,7 +146,8 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scena
 def _parse_maneuver(m: Mapping[str, Any], source: str) -> dict[str, Any]:
     kind = m.get("kind", "level")
     if kind not in MANEUVER_KINDS:
-        raise ConfigError(f"unknown manoeuvre kind {kind!r}{did_you_mean(str(kind), MANEUVER_KINDS)}",
+        hint = did_you_mean(str(kind), MANEUVER_KINDS)
+        raise ConfigError(f"unknown manoeuvre kind {kind!r}{hint}",
                           source=source, key="maneuver.kind")
     keys = MANEUVER_KEYS[kind]
     allowed = ["kind"] + [k.name for k in keys]

@@ -256,7 +256,7 @@ def test_residual_signal_matches_step_loop_and_initial_state() -> None:
 
 
 def test_njit_compiled_step_matches_numpy() -> None:
-    numba = pytest.importorskip("numba")
+    pytest.importorskip("numba")
     from clearance._jit import jitted
 
     step = jitted(residual_step)

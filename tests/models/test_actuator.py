@@ -50,7 +50,7 @@ def _reference(x0, u_seq, q_seq, a_seq):
     x = [x0]
     for u, q, a in zip(u_seq, q_seq, a_seq):
         sol = solve_ivp(
-            lambda t, s: [actuator_rhs(P, s[0], u, q, a)],
+            lambda t, s, u=u, q=q, a=a: [actuator_rhs(P, s[0], u, q, a)],
             (0.0, TS),
             [x[-1]],
             method="Radau",

@@ -146,7 +146,7 @@ def test_closed_loop_stable_over_envelope(plant, fdd):
     res = simulate(batch, plant, fdd, history=list(range(0, 96, 8)))
     assert not res.diverged.any()
     assert not res.alarm.any(), res.max_theta.max()
-    for i, h in res.histories.items():
+    for h in res.histories.values():
         assert np.max(np.abs(h.q_rad_s)) < 0.01
         assert np.ptp(h.h_m) < 30.0
         assert np.ptp(h.v_tas_ms) < 1.0
