@@ -189,6 +189,7 @@ class RawOutputs(NamedTuple):
     div_step: np.ndarray
     rec: np.ndarray | None  # (H, NREC, T+1)
     rec_y: np.ndarray | None  # (H, M, T+1)
+    residuals: np.ndarray | None = None  # (B, T+1), r_0 .. r_T of every scenario
 
 
 def simulate(
@@ -203,6 +204,7 @@ def simulate(
     open_loop_gain_mm: float = OPEN_LOOP_GAIN_MM,
     threads: int | None = None,
     block: int = BLOCK_SIZE,
+    record_residuals: bool = False,
 ) -> SimulationResult:
     """Simulate a batch of scenarios with the FDD chain.
 
@@ -226,6 +228,10 @@ def simulate(
         Threads of the kernel (default: numba's default, all cores).
     block
         Scenarios per kernel block.
+    record_residuals
+        Keep the residual r(t) of every scenario (``result.residuals``, shape (B, T+1), zero
+        after a scenario's end): the residual library of the tuning stage (r does not
+        depend on α, β, γ, J_th).
 
     Returns
     -------
@@ -245,17 +251,19 @@ def simulate(
     setup = prepare(batch, plant, fdd, campaign_seed)
     ol = mode == "open_loop"
     if backend == "numpy":
-        raw = _run_numpy(batch, plant, fdd, setup, hist_idx, ol, open_loop_gain_mm)
+        raw = _run_numpy(batch, plant, fdd, setup, hist_idx, ol, open_loop_gain_mm,
+                         record_residuals)
     else:
         from clearance.simulation.kernel_driver import run_kernel
 
         raw = run_kernel(batch, plant, fdd, setup, hist_idx, ol, open_loop_gain_mm,
-                         threads=threads, block=block)
+                         threads=threads, block=block, record_residuals=record_residuals)
     return _finish(batch, fdd, setup, raw, hist_idx)
 
 
 def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
-               hist_idx: np.ndarray, open_loop: bool, ol_gain: float) -> RawOutputs:
+               hist_idx: np.ndarray, open_loop: bool, ol_gain: float,
+               record_residuals: bool = False) -> RawOutputs:
     """numpy over the batch, Python loop over time (reference path)."""
     B = batch.size
     ts = S.ts
@@ -296,6 +304,7 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
     H, M, T = hist_idx.size, len(S.grid.freq_hz), S.T
     rec = np.zeros((H, len(REC_NAMES), T + 1)) if H else None
     rec_y = np.zeros((H, M, T + 1)) if H else None
+    rres = np.zeros((B, T + 1)) if record_residuals else None
     ch = {name: k for k, name in enumerate(REC_NAMES)}
     if H:
         hi = hist_idx
@@ -354,7 +363,9 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
             r_abs_old = np.abs(r)
             r = residual_step(r, y, y_new, u, k, S.rc)
             xi, _ = narendra_step(xi, r_abs_old, S.nc)
-            theta_e = xi + fdd.alpha * np.abs(r)
+            theta_e = xi + fdd.alpha * np.abs(r)  # θ_{n+1} = ξ_{n+1} + α|r_{n+1}| (eq. 13)
+            if rres is not None:
+                rres[:, n + 1] = np.where(n < n_steps, r, 0.0)
             x, y = x_new, y_new
 
             bad = live & ~(np.isfinite(V) & np.isfinite(alpha) & np.isfinite(q)
@@ -410,6 +421,7 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
         div_step=div_step,
         rec=rec,
         rec_y=rec_y,
+        residuals=rres,
     )
 
 
@@ -461,6 +473,7 @@ def _finish(batch: ScenarioBatch, fdd: FddParams, S: Setup, raw: RawOutputs,
         duration_s=S.n_steps * ts,
         ts_s=ts,
         histories=histories,
+        residuals=raw.residuals,
     )
 
 

@@ -68,7 +68,7 @@ def _profile_at(bp_t, bp_v, i, t_rel):
 
 def run_blocks(Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts, open_loop,
                ol_gain_mm, fin, iin, fcs0, fsch, dry0, dryc, bp_t, bp_v, nkey, wkey, T, w_re, w_im,
-               wn_re, wn_im, n_win, thr2, min_count, sliding, block, rec, rec_y, fout, iout):
+               wn_re, wn_im, n_win, thr2, min_count, sliding, block, rec, rec_y, rres, fout, iout):
     """Advance every scenario through T steps: ``prange`` over blocks of ``block`` scenarios.
 
     Parameters are the prepared arrays of :mod:`clearance.simulation.kernel_driver`; outputs
@@ -83,13 +83,13 @@ def run_blocks(Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts, open_
         run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts,
                   open_loop, ol_gain_mm, fin, iin, fcs0, fsch, dry0, dryc, bp_t, bp_v, nkey, wkey,
                   T,
-                  w_re, w_im, wn_re, wn_im, n_win, thr2, min_count, sliding, rec, rec_y, fout,
-                  iout)
+                  w_re, w_im, wn_re, wn_im, n_win, thr2, min_count, sliding, rec, rec_y, rres,
+                  fout, iout)
 
 
 def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts, open_loop,
               ol_gain_mm, fin, iin, fcs0, fsch, dry0, dryc, bp_t, bp_v, nkey, wkey, T, w_re, w_im,
-              wn_re, wn_im, n_win, thr2, min_count, sliding, rec, rec_y, fout, iout):
+              wn_re, wn_im, n_win, thr2, min_count, sliding, rec, rec_y, rres, fout, iout):
     """Scenarios i0 .. i0+nb-1 through all T steps (one thread).
 
     Each step runs in phases, each a loop over the block: (1) inputs, control law, fault and
@@ -142,6 +142,7 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
     n_seen = np.zeros(nb, np.int64)
     buf = np.zeros((nb, nmax if sliding else 1))
     any_hist = False
+    keep_r = rres.shape[1] > 1  # residual histories of every scenario (residual library)
     for j in range(nb):
         i = i0 + j
         V[j] = fin[0, i]
@@ -302,6 +303,8 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
             r[j] = r_new
             xi[j] = xi_new
             theta_e[j] = xi_new + alpha_n * abs(r_new)
+            if keep_r and n < iin[4, i]:
+                rres[i, n + 1] = r_new
             x[j] = xn[j]
             y[j] = y_new
             kl_a[j] = kl

@@ -50,7 +50,8 @@ def pack(batch, plant, fdd, S, hist_idx, open_loop: bool):
 
 
 def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, *,
-               threads: int | None = None, block: int = 64, fastmath: bool = False):
+               threads: int | None = None, block: int = 64, fastmath: bool = False,
+               record_residuals: bool = False):
     """Run the compiled kernel on a prepared batch; returns engine.RawOutputs."""
     import numba
 
@@ -67,6 +68,7 @@ def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, 
     # no (batch x time) or even (time) arrays unless histories are asked for
     rec = np.zeros((H, len(REC_NAMES), T + 1)) if H else np.zeros((1, len(REC_NAMES), 1))
     rec_y = np.zeros((H, M, T + 1)) if H else np.zeros((1, M, 1))
+    rres = np.zeros((B, T + 1)) if record_residuals else np.zeros((1, 1))
     fout = np.zeros((len(K.FOUT_ROWS), B))
     iout = np.zeros((len(K.IOUT_ROWS), B), np.int64)
     fn = compiled_kernel(fastmath)
@@ -85,12 +87,12 @@ def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, 
            np.asarray(g.wn_re, float), np.asarray(g.wn_im, float),
            np.asarray(g.n_samples, np.int64), np.asarray(g.threshold_mm, float) ** 2,
            np.asarray(g.min_count, np.int64), fdd.window == "sliding", int(block),
-           rec, rec_y, fout, iout)
+           rec, rec_y, rres, fout, iout)
     finally:
         if threads is not None:
             numba.set_num_threads(old)
     return RawOutputs(
         max_theta=fout[0], max_theta_win=fout[1], t_det_step=iout[0], id_step=iout[1],
         id_bin=iout[2], div_step=iout[3], rec=rec[:H] if H else None,
-        rec_y=rec_y[:H] if H else None,
+        rec_y=rec_y[:H] if H else None, residuals=rres if record_residuals else None,
     )

@@ -76,6 +76,8 @@ class SimulationResult:
         J_th,freq = A_id·(N/2)·J_n.
     duration_s : (B,) run lengths; ts_s : sample time.
     histories : scenario index -> :class:`TimeHistory`, for the scenarios asked for.
+    residuals : (B, T+1) residual r of every scenario when ``record_residuals`` was asked
+        (zero after a scenario's end), else None.
     """
 
     alarm: np.ndarray
@@ -97,6 +99,7 @@ class SimulationResult:
     duration_s: np.ndarray
     ts_s: float
     histories: dict[int, TimeHistory] = dataclasses.field(default_factory=dict)
+    residuals: np.ndarray | None = None
 
     @property
     def size(self) -> int:

@@ -172,3 +172,19 @@ def test_divergence_flagged_and_isolated(plant, fdd, batch):
         for k in ARRAYS:
             np.testing.assert_array_equal(np.asarray(getattr(res, k))[others],
                                           np.asarray(getattr(clean, k))[others], err_msg=k)
+
+
+def test_residual_library_recording(plant, fdd):
+    """record_residuals keeps r(t) of every scenario: equal to the recorded history, to the
+    numpy path (round-off), and zero after each scenario's end."""
+    scen = mixed(8)
+    scen[3] = parse_scenario({**scen[3].to_dict(), "run": {"duration_s": 3.0, "seed": 1}})
+    b = ScenarioBatch.from_scenarios(scen)
+    k = simulate(b, plant, fdd, record_residuals=True, history=[2, 3])
+    n = simulate(b, plant, fdd, backend="numpy", record_residuals=True)
+    assert k.residuals.shape == (8, 601)
+    np.testing.assert_array_equal(k.residuals[2], k.histories[2].r_mm)
+    np.testing.assert_array_equal(k.residuals[3, :301], k.histories[3].r_mm)
+    assert not k.residuals[3, 301:].any()
+    np.testing.assert_allclose(k.residuals, n.residuals, rtol=0, atol=1e-11)
+    assert simulate(b, plant, fdd).residuals is None
