@@ -28,7 +28,8 @@ from clearance.models.aircraft import (
 )
 from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, tas_to_cas
 from clearance.models.turbulence import DRYDEN_STATE_SIZE, dryden_step
-from clearance.rng import STREAM_SENSOR, STREAM_TURBULENCE, normal_pair
+from clearance._vrng import fill_normal_pairs, sin_cycles
+from clearance.rng import STREAM_SENSOR, STREAM_TURBULENCE
 from clearance.simulation.maneuvers import apply_fault, maneuver_inputs
 
 #: Rows of the per-scenario float inputs ``fin`` (shape (NFIN, B)).
@@ -127,8 +128,16 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
     spare = np.empty(nb)
     zs = np.empty(nb)
     kl_a = np.empty(nb)
+    zu_a = np.empty(nb)
+    zw_a = np.empty(nb)
+    f_buf = np.empty(nb)
+    prof_a = np.zeros(nb)
+    stick_a = np.empty(nb)
+    f_a = np.empty(nb)
+    b_buf = np.empty(nb, np.uint64)
     thr_next = np.empty(nb)
     alarm = np.zeros(nb, np.bool_)
+    bad_a = np.zeros(nb, np.bool_)
     live = np.ones(nb, np.bool_)
     fcs = np.empty((FCS_STATE_SIZE, nb))
     dry = np.empty((DRYDEN_STATE_SIZE, nb))
@@ -142,6 +151,8 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
     n_seen = np.zeros(nb, np.int64)
     buf = np.zeros((nb, nmax if sliding else 1))
     any_hist = False
+    any_profile = False
+    fill_normal_pairs(nkey, i0, nb, STREAM_SENSOR, np.uint64(0), f_buf, b_buf, zs, spare)
     keep_r = rres.shape[1] > 1  # residual histories of every scenario (residual library)
     for j in range(nb):
         i = i0 + j
@@ -156,15 +167,16 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
             fcs[k, j] = fcs0[k, i]
         for k in range(DRYDEN_STATE_SIZE):
             dry[k, j] = dry0[k, i]
-        z0, z1 = normal_pair(nkey[i], STREAM_SENSOR, np.uint64(0))
-        spare[j] = z1  # sensor draw 1 (the sine half of pair 0), see rng.sensor_normal
-        y[j] = x[j] + sigma * z0
+        # sensor draw 0 is the cosine half of pair 0, draw 1 its sine half (rng.sensor_normal)
+        y[j] = x[j] + sigma * zs[j]
         if quant > 0.0:
             y[j] = quant * np.round(y[j] / quant)
         fout[0, i] = 0.0
         fout[1, i] = -np.inf
         for k in range(4):
             iout[k, i] = -1
+        if iin[0, i] == 7:
+            any_profile = True
         hs = iin[5, i]
         if hs >= 0:
             any_hist = True
@@ -184,69 +196,94 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
         t = n * ts
         un = np.uint64(n)
         # ---- phase 1: inputs, control law, fault, load condition ---------------------
-        for j in range(nb):
-            i = i0 + j
-            zu, zw = normal_pair(wkey[i], STREAM_TURBULENCE, un)
-            ds, ug, wg = dryden_step((dry[0, j], dry[1, j], dry[2, j]),
-                                     to_fixed_tuple(dryc[:, i], DRYDEN_COEF_SIZE), zu, zw)
-            dry[0, j] = ds[0]
-            dry[1, j] = ds[1]
-            dry[2, j] = ds[2]
-            gust[0, j] = ug
-            gust[1, j] = wg
-            mk = iin[0, i]
-            prof = 0.0
-            if mk == 7:
-                prof = _profile_at(bp_t, bp_v, i, t - fin[15, i])
-            stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs(
-                mk, fin[15, i], fin[16, i], fin[17, i], fin[18, i], prof, t)
-            phi_a[j] = phi
-            rpr = fin[24, i]
-            if open_loop:
+        fill_normal_pairs(wkey, i0, nb, STREAM_TURBULENCE, un, f_buf, b_buf, zu_a, zw_a)
+        if any_profile:
+            for j in range(nb):
+                i = i0 + j
+                prof_a[j] = 0.0
+                if iin[0, i] == 7:
+                    prof_a[j] = _profile_at(bp_t, bp_v, i, t - fin[15, i])
+        if open_loop:
+            # branch-free over the block: vectorises
+            for j in range(nb):
+                i = i0 + j
+                ds, ug, wg = dryden_step((dry[0, j], dry[1, j], dry[2, j]),
+                                         to_fixed_tuple(dryc[:, i], DRYDEN_COEF_SIZE),
+                                         zu_a[j], zw_a[j])
+                dry[0, j] = ds[0]
+                dry[1, j] = ds[1]
+                dry[2, j] = ds[2]
+                gust[0, j] = ug
+                gust[1, j] = wg
+                stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs(
+                    iin[0, i], fin[15, i], fin[16, i], fin[17, i], fin[18, i], prof_a[j], t)
+                stick_a[j] = stick
                 u = fin[4, i] + ol_gain_mm * stick
-                nz = np.nan  # no aircraft in open-loop mode
-                qb = fin[25, i]
-                at = fin[26, i] + wg / V[j]
-            else:
+                u = min(max(u, Pact.rod_min_mm), Pact.rod_max_mm)
+                u_a[j] = u
+                qb_a[j] = fin[25, i]
+                at_a[j] = fin[26, i] + wg / V[j]
+                k1[5, j] = np.nan  # no aircraft in open-loop mode
+        else:
+            for j in range(nb):
+                i = i0 + j
+                ds, ug, wg = dryden_step((dry[0, j], dry[1, j], dry[2, j]),
+                                         to_fixed_tuple(dryc[:, i], DRYDEN_COEF_SIZE),
+                                         zu_a[j], zw_a[j])
+                dry[0, j] = ds[0]
+                dry[1, j] = ds[1]
+                dry[2, j] = ds[2]
+                gust[0, j] = ug
+                gust[1, j] = wg
+                stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs(
+                    iin[0, i], fin[15, i], fin[16, i], fin[17, i], fin[18, i], prof_a[j], t)
+                stick_a[j] = stick
+                phi_a[j] = phi
+                rpr = fin[24, i]
                 d = airframe_derivs(Pa, V[j], al[j], q[j], th[j], h[j], x[j] / rpr, thrust[j],
                                     fin[9, i], fin[10, i], ug, wg, phi)
                 for k in range(6):
                     k1[k, j] = d[k]
-                nz = d[5]
                 vcas = tas_to_cas(V[j], h[j])
                 vcas_a[j] = vcas
                 fs, de_cmd, thrust_next = fcs_step_scheduled(
                     Pa, to_fixed_tuple(fsch[:, i], FCS_SCHEDULE_SIZE),
                     to_fixed_tuple(fcs[:, j], FCS_STATE_SIZE), fin[5, i], fin[6, i],
-                    fin[7, i], V[j], al[j], q[j], th[j], h[j], nz, vcas, stick,
+                    fin[7, i], V[j], al[j], q[j], th[j], h[j], d[5], vcas, stick,
                     fpa_mode, gamma_cmd, phi, dvcas, ts)
                 for k in range(FCS_STATE_SIZE):
                     fcs[k, j] = fs[k]
                 thr_next[j] = thrust_next
                 u = de_cmd * rpr
+                u_a[j] = min(max(u, Pact.rod_min_mm), Pact.rod_max_mm)
                 qb, at = hinge_condition(Pa, V[j], al[j], q[j], h[j], ug, wg)
-            u = min(max(u, Pact.rod_min_mm), Pact.rod_max_mm)
+                qb_a[j] = qb
+                at_a[j] = at
+        # OFC (branch-free; the sinusoid from the cycle fraction, exact range reduction)
+        for j in range(nb):
+            i = i0 + j
             nf = iin[2, i]
             act = 1.0 * (n >= nf)
-            if n == nf and iin[1, i] == 2 and fin[23, i] > 0.0:
-                offset[j] = u
-            f = 0.0
-            if act > 0.0:
-                f = fin[19, i] * np.sin(2.0 * np.pi * fin[20, i] * (n - nf) * ts + fin[21, i])
-            u_a[j] = u
-            ue_a[j] = apply_fault(iin[1, i], u, f, act, offset[j])
-            qb_a[j] = qb
-            at_a[j] = at
+            first = 1.0 * (n == nf) * (iin[1, i] == 2) * (fin[23, i] > 0.0)
+            offset[j] = offset[j] + first * (u_a[j] - offset[j])
+            cyc = fin[20, i] * ((n - nf) * ts) + fin[21, i] * (0.5 / np.pi)
+            sv = fin[19, i] * sin_cycles(cyc - np.floor(cyc))
+            f = sv if act > 0.0 else 0.0  # a select: before the onset nothing (even NaN) leaks
+            f_a[j] = f
+            ue_a[j] = apply_fault(iin[1, i], u_a[j], f, act, offset[j])
             xn[j] = x[j]
-            hs = iin[5, i]
-            if hs >= 0:
-                rec[hs, 0, n] = stick
-                rec[hs, 1, n] = u
-                rec[hs, 2, n] = ue_a[j]
-                rec[hs, 5, n] = f
-                rec[hs, 14, n] = nz
-                rec[hs, 15, n] = ug
-                rec[hs, 16, n] = wg
+        if any_hist:
+            for j in range(nb):
+                i = i0 + j
+                hs = iin[5, i]
+                if hs >= 0:
+                    rec[hs, 0, n] = stick_a[j]
+                    rec[hs, 1, n] = u_a[j]
+                    rec[hs, 2, n] = ue_a[j]
+                    rec[hs, 5, n] = f_a[j]
+                    rec[hs, 14, n] = k1[5, j]
+                    rec[hs, 15, n] = gust[0, j]
+                    rec[hs, 16, n] = gust[1, j]
         # ---- phase 2: actuator sub-steps (vectorisable over the block) -----------------
         for _ in range(nsub):
             for j in range(nb):
@@ -278,11 +315,8 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
                 vcas_a[j] = fin[7, i0 + j]
         # ---- phase 4a: sensor noise (draw n+1: a new pair when n+1 is even) ------------
         if (n + 1) % 2 == 0:
-            c_pair = np.uint64((n + 1) // 2)
-            for j in range(nb):
-                z, z1 = normal_pair(nkey[i0 + j], STREAM_SENSOR, c_pair)
-                zs[j] = z
-                spare[j] = z1
+            fill_normal_pairs(nkey, i0, nb, STREAM_SENSOR, np.uint64((n + 1) // 2), f_buf, b_buf,
+                              zs, spare)
         else:
             for j in range(nb):
                 zs[j] = spare[j]
@@ -313,56 +347,67 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
                 hs = iin[5, i0 + j]
                 if hs >= 0:
                     rec[hs, 8, n] = kl_a[j]
-        # ---- phase 5: bookkeeping, decision and the DFT bank ---------------------------
+        # ---- phase 5: bookkeeping and decision (branch-free), then the DFT bank ---------
         m1 = n + 1
+        n_bad = 0
+        n_live = 0
+        n_act = 0
         for j in range(nb):
             i = i0 + j
-            if not live[j]:
-                continue
-            if m1 > iin[4, i]:
-                live[j] = False
-                n_live -= 1
-                continue
-            ok = (np.isfinite(V[j]) and np.isfinite(al[j]) and np.isfinite(q[j])
-                  and np.isfinite(th[j]) and np.isfinite(h[j]) and np.isfinite(x[j])
-                  and np.isfinite(r[j]) and np.isfinite(xi[j]))
-            if not ok:
-                live[j] = False
-                n_live -= 1
-                iout[3, i] = m1
-                V[j] = fin[0, i]
-                al[j] = fin[1, i]
-                q[j] = 0.0
-                th[j] = fin[2, i]
-                h[j] = fin[3, i]
-                x[j] = fin[4, i]
-                y[j] = x[j]
-                r[j] = 0.0
-                xi[j] = 0.0
-                theta_e[j] = 0.0
-                for k in range(FCS_STATE_SIZE):
-                    fcs[k, j] = fcs0[k, i]
-                thrust[j] = fin[6, i]
-                continue
+            lv = live[j] & (m1 <= iin[4, i])
+            total = V[j] + al[j] + q[j] + th[j] + h[j] + x[j] + r[j] + xi[j]
+            ok = np.isfinite(total)  # a sum is finite only if every term is
+            bad = lv & ~ok
+            lv = lv & ok
+            bad_a[j] = bad
+            n_bad += bad
+            live[j] = lv
+            n_live += lv
             te = theta_e[j]
-            if te > fout[0, i]:
-                fout[0, i] = te
+            mt = fout[0, i]
+            fout[0, i] = max(mt, te) if lv else mt
             nf = iin[2, i]
-            if m1 >= nf and m1 <= nf + iin[3, i] and te > fout[1, i]:
-                fout[1, i] = te
-            if te >= threshold and not alarm[j]:
-                alarm[j] = True
-                iout[0, i] = m1
-            if alarm[j] and not started[j]:
-                started[j] = True
-                active[j] = True
-            if active[j]:
-                best_m = _dft_update(j, r[j], y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax,
-                                     w_re, w_im, wn_re, wn_im, n_win, thr2, min_count, sliding)
-                if best_m >= 0:
-                    active[j] = False
-                    iout[1, i] = m1
-                    iout[2, i] = best_m
+            inwin = lv & (m1 >= nf) & (m1 <= nf + iin[3, i])
+            mw = fout[1, i]
+            fout[1, i] = max(mw, te) if inwin else mw
+            fire = lv & (te >= threshold)
+            first_alarm = fire & ~alarm[j]
+            iout[0, i] = m1 if first_alarm else iout[0, i]
+            alarm[j] = alarm[j] | fire
+            start = first_alarm & ~started[j]
+            started[j] = started[j] | start
+            ac = (active[j] | start) & lv
+            active[j] = ac
+            n_act += ac
+        if n_bad > 0:
+            for j in range(nb):
+                if bad_a[j]:
+                    i = i0 + j
+                    iout[3, i] = m1
+                    V[j] = fin[0, i]
+                    al[j] = fin[1, i]
+                    q[j] = 0.0
+                    th[j] = fin[2, i]
+                    h[j] = fin[3, i]
+                    x[j] = fin[4, i]
+                    y[j] = x[j]
+                    r[j] = 0.0
+                    xi[j] = 0.0
+                    theta_e[j] = 0.0
+                    for k in range(FCS_STATE_SIZE):
+                        fcs[k, j] = fcs0[k, i]
+                    thrust[j] = fin[6, i]
+        if n_act > 0:
+            for j in range(nb):
+                if active[j]:
+                    i = i0 + j
+                    best_m = _dft_update(j, r[j], y_re, y_im, s_re, s_im, cnt, n_seen, buf,
+                                         nmax, w_re, w_im, wn_re, wn_im, n_win, thr2,
+                                         min_count, sliding)
+                    if best_m >= 0:
+                        active[j] = False
+                        iout[1, i] = m1
+                        iout[2, i] = best_m
         if any_hist:
             for j in range(nb):
                 i = i0 + j

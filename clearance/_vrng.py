@@ -1,0 +1,132 @@
+"""Vectorisable Box-Muller for the compiled kernel (arithmetic and integer ops only).
+
+:func:`clearance.rng.normal_pair` calls ``log``, ``sqrt``, ``cos`` and ``sin`` from libm,
+which LLVM cannot vectorise without a vector math library.  The kernel instead fills the
+normals of a whole block of scenarios at once with :func:`fill_normal_pairs`: the same
+random words (so the same uniforms), the logarithm from the float's exponent and an
+atanh series of its mantissa, and sine/cosine of 2πu from a quadrant split and Taylor
+polynomials, all in loops over the block that vectorise.  Results agree with the libm
+version to a few ulp (checked in tests/test_vrng.py); like every draw here they are a
+function of (key, stream, counter) alone.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from clearance.rng import random_word
+
+_LOW32 = np.uint64(0xFFFFFFFF)
+_S32 = np.uint64(32)
+_S52 = np.uint64(52)
+_MANT = np.uint64(0x000FFFFFFFFFFFFF)
+_ONE_BITS = np.uint64(0x3FF0000000000000)
+_LN2 = 0.6931471805599453
+_TWO_M32 = 2.0**-32
+_SQRT2 = 1.4142135623730951
+_HALF_PI = 0.5 * np.pi
+# atanh series 2(s + s^3/3 + ...), |s| <= (sqrt2-1)/(sqrt2+1) = 0.1716: through s^21 the
+# truncation is below 1e-17 relative.
+_INV_ODD = tuple(1.0 / (2 * k + 1) for k in range(11))
+
+
+def _log_mantissa(m):
+    """log(m) for m in [1/sqrt2, sqrt2] (atanh series, Horner in s^2)."""
+    s = (m - 1.0) / (m + 1.0)
+    s2 = s * s
+    p = _INV_ODD[10]
+    p = p * s2 + _INV_ODD[9]
+    p = p * s2 + _INV_ODD[8]
+    p = p * s2 + _INV_ODD[7]
+    p = p * s2 + _INV_ODD[6]
+    p = p * s2 + _INV_ODD[5]
+    p = p * s2 + _INV_ODD[4]
+    p = p * s2 + _INV_ODD[3]
+    p = p * s2 + _INV_ODD[2]
+    p = p * s2 + _INV_ODD[1]
+    p = p * s2 + _INV_ODD[0]
+    return 2.0 * s * p
+
+
+def _sin_poly(r):
+    """sin(r), |r| <= π/4 (Taylor through r^17, error < 1e-18)."""
+    r2 = r * r
+    p = 1.0 / 355687428096000.0
+    p = p * r2 - 1.0 / 1307674368000.0
+    p = p * r2 + 1.0 / 6227020800.0
+    p = p * r2 - 1.0 / 39916800.0
+    p = p * r2 + 1.0 / 362880.0
+    p = p * r2 - 1.0 / 5040.0
+    p = p * r2 + 1.0 / 120.0
+    p = p * r2 - 1.0 / 6.0
+    return r * (1.0 + r2 * p)
+
+
+def _cos_poly(r):
+    """cos(r), |r| <= π/4 (Taylor through r^18, error < 1e-18)."""
+    r2 = r * r
+    p = -1.0 / 6402373705728000.0
+    p = p * r2 + 1.0 / 20922789888000.0
+    p = p * r2 - 1.0 / 87178291200.0
+    p = p * r2 + 1.0 / 479001600.0
+    p = p * r2 - 1.0 / 3628800.0
+    p = p * r2 + 1.0 / 40320.0
+    p = p * r2 - 1.0 / 720.0
+    p = p * r2 + 1.0 / 24.0
+    p = p * r2 - 0.5
+    return 1.0 + r2 * p
+
+
+def fill_normal_pairs(keys, i0, nb, stream, counter, f_buf, b_buf, out_c, out_s):
+    """Box-Muller normals (cos and sin halves) of scenarios i0..i0+nb-1 for one counter.
+
+    ``f_buf`` (nb,) float64 and ``b_buf`` (nb,) uint64 are scratch arrays; results go to
+    ``out_c[:nb]`` and ``out_s[:nb]``.  Same uniforms as :func:`clearance.rng.normal_pair`.
+    """
+    # pass 1: random words -> u2 (kept in out_s for now) and b1 + 0.5 as a float
+    for j in range(nb):
+        w = random_word(keys[i0 + j], stream, counter)
+        f_buf[j] = np.float64(w >> _S32) + 0.5
+        out_s[j] = (np.float64(w & _LOW32) + 0.5) * _TWO_M32
+    bits = f_buf.view(np.uint64)
+    # pass 2: split b1 + 0.5 = 2^e * m with m in [1, 2)
+    for j in range(nb):
+        bj = bits[j]
+        b_buf[j] = (bj & _MANT) | _ONE_BITS
+        out_c[j] = np.float64(np.int64(bj >> _S52) - 1023)
+    mant = b_buf.view(np.float64)
+    # pass 3: log(u1) = (e ln2 + log m) - 32 ln2, radius, angle 2πu2 by quadrants
+    for j in range(nb):
+        m = mant[j]
+        e = out_c[j]
+        big = 1.0 * (m > _SQRT2)
+        m = m * (1.0 - 0.5 * big)
+        e = e + big
+        log_u1 = (e - 32.0) * _LN2 + _log_mantissa(m)
+        rad = np.sqrt(-2.0 * log_u1)
+        u2 = out_s[j]
+        qf = np.floor(4.0 * u2)  # quadrant 0..3 of the angle 2π u2
+        r = (u2 - 0.25 * qf - 0.125) * (2.0 * np.pi)  # offset from the quadrant centre
+        sr = _sin_poly(r)
+        cr = _cos_poly(r)
+        # angle = π/4 + q π/2 + r:  cos/sin of (π/4 + q π/2) are ±sqrt(1/2)
+        odd = qf - 2.0 * np.floor(0.5 * qf)  # q mod 2
+        hi = np.floor(0.5 * qf)  # q >= 2
+        # (c0, s0) for q = 0, 1, 2, 3: (+,+), (-,+), (-,-), (+,-) times sqrt(1/2)
+        c0 = (1.0 - 2.0 * odd) * (1.0 - 2.0 * hi) * 0.7071067811865476
+        s0 = (1.0 - 2.0 * hi) * 0.7071067811865476
+        out_c[j] = rad * (c0 * cr - s0 * sr)
+        out_s[j] = rad * (s0 * cr + c0 * sr)
+
+
+def sin_cycles(u):
+    """sin(2πu) for u in [0, 1) (quadrant split + Taylor polynomials; arithmetic only)."""
+    qf = np.floor(4.0 * u)
+    r = (u - 0.25 * qf - 0.125) * (2.0 * np.pi)
+    sr = _sin_poly(r)
+    cr = _cos_poly(r)
+    odd = qf - 2.0 * np.floor(0.5 * qf)
+    hi = np.floor(0.5 * qf)
+    c0 = (1.0 - 2.0 * odd) * (1.0 - 2.0 * hi) * 0.7071067811865476
+    s0 = (1.0 - 2.0 * hi) * 0.7071067811865476
+    return s0 * cr + c0 * sr
