@@ -286,6 +286,96 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             print(f"  scaling: {k:>5} s (batch 4096)  {v / m:8.2f} M steps/s")
     return 0
 
+# --------------------------------------------------------------------------- campaigns
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    import signal
+
+    from clearance.campaign import format_summary, load_campaign, run_campaign
+
+    campaign = load_campaign(args.campaign)
+    out = args.output or f"results/{campaign.name}.h5"
+
+    def _terminate(signum, frame):  # kill (SIGTERM): stop like Ctrl-C, the file stays resumable
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        info = run_campaign(campaign, out, resume=args.resume, overwrite=args.overwrite,
+                            scheduler=args.scheduler, quiet=args.quiet)
+    except KeyboardInterrupt:
+        print(f"clearance: stopped; continue with: clearance run {args.campaign} -o {out} "
+              "--resume", file=sys.stderr)
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        print(format_summary(info))
+    return 0
+
+
+def _cmd_inspect(args: argparse.Namespace) -> int:
+    from clearance.campaign import format_summary, inspect_results
+
+    info = inspect_results(args.results)
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        print(format_summary(info))
+        partial = [k for k, v in info["stages"].items() if v != "complete"]
+        if partial:
+            print(f"unfinished stages: {', '.join(partial)}")
+    return 0
+
+
+def _cmd_export_scenario(args: argparse.Namespace) -> int:
+    from clearance.campaign import export_scenario
+
+    out = export_scenario(args.results, args.which, args.output)
+    print(f"{out['criterion']}: worst case (value {out['value']!r}, noise seed "
+          f"{out['noise_seed']}) written to {out['output']}")
+    if out.get("fdd_output"):
+        print(f"FDD parameters of the campaign (J_th = {out['threshold']!r}) written to "
+              f"{out['fdd_output']}; replay with: clearance simulate {out['output']} --fdd "
+              f"{out['fdd_output']} --backend kernel")
+    else:
+        print(f"replay with: clearance simulate {out['output']} --backend kernel")
+    for note in out.get("notes", []):
+        print(f"note: {note}")
+    return 0
+
+
+def _add_campaign_commands(sub) -> None:
+    r = sub.add_parser("run", help="run (or resume) a clearance campaign into an HDF5 file")
+    r.add_argument("campaign", help="campaign TOML file (see campaigns/)")
+    r.add_argument("-o", "--output", metavar="RESULTS.h5", default=None,
+                   help="results file (default results/NAME.h5)")
+    r.add_argument("--resume", action="store_true",
+                   help="continue an unfinished run of the same campaign in the file")
+    r.add_argument("--overwrite", action="store_true", help="replace an existing results file")
+    r.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run on a Dask cluster (e.g. tcp://host:8786) through joblib")
+    r.add_argument("--quiet", action="store_true", help="no progress bars")
+    r.add_argument("--json", action="store_true",
+                   help="print the final summary as one JSON object (as inspect --json)")
+    r.set_defaults(func=_cmd_run)
+
+    i = sub.add_parser("inspect", help="what a campaign results file holds")
+    i.add_argument("results", help="results file (HDF5)")
+    i.add_argument("--json", action="store_true", help="print one JSON object")
+    i.set_defaults(func=_cmd_inspect)
+
+    e = sub.add_parser("export-scenario",
+                       help="write a stored worst case as a scenario TOML for clearance simulate")
+    e.add_argument("results", help="results file (HDF5)")
+    e.add_argument("which", help="criterion: J_f, J_d or theta_det/<case> (e.g. "
+                                 "theta_det/liquid-0.5)")
+    e.add_argument("-o", "--output", metavar="SCENARIO.toml", required=True)
+    e.set_defaults(func=_cmd_export_scenario)
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``clearance`` command."""
@@ -345,6 +435,7 @@ def build_parser() -> argparse.ArgumentParser:
     m = sub.add_parser("maneuvers", help="list the manoeuvre kinds, their keys and bounds")
     m.add_argument("--json", action="store_true")
     m.set_defaults(func=_cmd_maneuvers)
+    _add_campaign_commands(sub)
     return p
 
 

@@ -333,6 +333,29 @@ class ResultsFile:
         self.flush()
         return int(ds.shape[0])
 
+    def truncate_rows(self, group_path: str, name: str, n_rows: int) -> int:
+        """Shrink the appendable dataset ``group_path/name`` to its first ``n_rows`` rows (no-op
+        when it holds no more) and flush; returns the number of rows kept.
+
+        Used when resuming: rows appended by a run that was killed before it recorded them as
+        committed are dropped and computed again.
+        """
+        what = f"{_norm_group(group_path).rstrip('/')}/{name}"
+        g = self._group(group_path, create=False)
+        if name not in g:
+            raise self._err(f"no dataset {what}")
+        ds = g[name]
+        if not isinstance(ds, h5py.Dataset) or ds.maxshape[0] is not None:
+            raise self._err(f"{what} is not an appendable dataset")
+        n = int(n_rows)
+        if n < 0:
+            raise ValueError("n_rows must be >= 0")
+        if ds.shape[0] > n:
+            self._wfile()
+            ds.resize(n, axis=0)
+            self.flush()
+        return int(min(n, ds.shape[0]))
+
     def flush(self) -> None:
         """Write buffered data and metadata to disk."""
         self._file().flush()

@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
+from clearance._vrng import fill_normal_pairs, sin_cycles
 from clearance.fdd.evaluation import narendra_step
 from clearance.fdd.lpv import lpv_coefficients_at, lpv_gain
 from clearance.fdd.residual import residual_step
@@ -28,7 +29,6 @@ from clearance.models.aircraft import (
 )
 from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, tas_to_cas
 from clearance.models.turbulence import DRYDEN_STATE_SIZE, dryden_step
-from clearance._vrng import fill_normal_pairs, sin_cycles
 from clearance.rng import STREAM_SENSOR, STREAM_TURBULENCE
 from clearance.simulation.maneuvers import apply_fault, maneuver_inputs
 
