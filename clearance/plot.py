@@ -87,5 +87,8 @@ def plot_history(result: SimulationResult, i: int = 0, path: str | None = None,
             title = "OFC: " + ", ".join(parts)
     fig.suptitle(title, fontsize=10)
     if path is not None:
+        from pathlib import Path
+
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path, dpi=110)
     return fig
