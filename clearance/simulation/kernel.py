@@ -133,6 +133,7 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
     f_buf = np.empty(nb)
     prof_a = np.zeros(nb)
     stick_a = np.empty(nb)
+    man_a = np.empty((3, nb))
     f_a = np.empty(nb)
     b_buf = np.empty(nb, np.uint64)
     thr_next = np.empty(nb)
@@ -203,45 +204,40 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
                 prof_a[j] = 0.0
                 if iin[0, i] == 7:
                     prof_a[j] = _profile_at(bp_t, bp_v, i, t - fin[15, i])
+        # turbulence and manoeuvre inputs (branch-free over the block)
+        for j in range(nb):
+            i = i0 + j
+            ds, ug, wg = dryden_step((dry[0, j], dry[1, j], dry[2, j]),
+                                     to_fixed_tuple(dryc[:, i], DRYDEN_COEF_SIZE),
+                                     zu_a[j], zw_a[j])
+            dry[0, j] = ds[0]
+            dry[1, j] = ds[1]
+            dry[2, j] = ds[2]
+            gust[0, j] = ug
+            gust[1, j] = wg
+            stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs(
+                iin[0, i], fin[15, i], fin[16, i], fin[17, i], fin[18, i], prof_a[j], t)
+            stick_a[j] = stick
+            man_a[0, j] = fpa_mode
+            man_a[1, j] = gamma_cmd
+            man_a[2, j] = dvcas
+            phi_a[j] = phi
         if open_loop:
-            # branch-free over the block: vectorises
             for j in range(nb):
                 i = i0 + j
-                ds, ug, wg = dryden_step((dry[0, j], dry[1, j], dry[2, j]),
-                                         to_fixed_tuple(dryc[:, i], DRYDEN_COEF_SIZE),
-                                         zu_a[j], zw_a[j])
-                dry[0, j] = ds[0]
-                dry[1, j] = ds[1]
-                dry[2, j] = ds[2]
-                gust[0, j] = ug
-                gust[1, j] = wg
-                stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs(
-                    iin[0, i], fin[15, i], fin[16, i], fin[17, i], fin[18, i], prof_a[j], t)
-                stick_a[j] = stick
-                u = fin[4, i] + ol_gain_mm * stick
-                u = min(max(u, Pact.rod_min_mm), Pact.rod_max_mm)
-                u_a[j] = u
+                u = fin[4, i] + ol_gain_mm * stick_a[j]
+                u_a[j] = min(max(u, Pact.rod_min_mm), Pact.rod_max_mm)
                 qb_a[j] = fin[25, i]
-                at_a[j] = fin[26, i] + wg / V[j]
+                at_a[j] = fin[26, i] + gust[1, j] / V[j]
                 k1[5, j] = np.nan  # no aircraft in open-loop mode
         else:
             for j in range(nb):
                 i = i0 + j
-                ds, ug, wg = dryden_step((dry[0, j], dry[1, j], dry[2, j]),
-                                         to_fixed_tuple(dryc[:, i], DRYDEN_COEF_SIZE),
-                                         zu_a[j], zw_a[j])
-                dry[0, j] = ds[0]
-                dry[1, j] = ds[1]
-                dry[2, j] = ds[2]
-                gust[0, j] = ug
-                gust[1, j] = wg
-                stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs(
-                    iin[0, i], fin[15, i], fin[16, i], fin[17, i], fin[18, i], prof_a[j], t)
-                stick_a[j] = stick
-                phi_a[j] = phi
                 rpr = fin[24, i]
+                ug = gust[0, j]
+                wg = gust[1, j]
                 d = airframe_derivs(Pa, V[j], al[j], q[j], th[j], h[j], x[j] / rpr, thrust[j],
-                                    fin[9, i], fin[10, i], ug, wg, phi)
+                                    fin[9, i], fin[10, i], ug, wg, phi_a[j])
                 for k in range(6):
                     k1[k, j] = d[k]
                 vcas = tas_to_cas(V[j], h[j])
@@ -249,8 +245,8 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
                 fs, de_cmd, thrust_next = fcs_step_scheduled(
                     Pa, to_fixed_tuple(fsch[:, i], FCS_SCHEDULE_SIZE),
                     to_fixed_tuple(fcs[:, j], FCS_STATE_SIZE), fin[5, i], fin[6, i],
-                    fin[7, i], V[j], al[j], q[j], th[j], h[j], d[5], vcas, stick,
-                    fpa_mode, gamma_cmd, phi, dvcas, ts)
+                    fin[7, i], V[j], al[j], q[j], th[j], h[j], d[5], vcas, stick_a[j],
+                    man_a[0, j], man_a[1, j], phi_a[j], man_a[2, j], ts)
                 for k in range(FCS_STATE_SIZE):
                     fcs[k, j] = fs[k]
                 thr_next[j] = thrust_next
