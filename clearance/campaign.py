@@ -1,0 +1,1239 @@
+"""Clearance campaigns: J_f (eq. 15), J_d (eq. 16), the threshold and ϑ_det (eq. 21) by
+worst-case search, stored incrementally in an HDF5 results file (DESIGN §5, §6, §8).
+
+A campaign file (``campaigns/NAME.toml``) says what to search and how; see
+``campaigns/quick.toml`` for a commented example of every table.  Tables::
+
+    [campaign]        name, seed, description, plant, fdd, noise_seeds, wind_seeds, kappa,
+                      threshold, missed_penalty, diverged_theta
+    [parallel]        backend (serial|loky|dask), n_jobs, scheduler, min_chunk
+    [envelope]        vcas_kt, altitude_ft, mass_kg, xcg_frac_mac (a number fixes, [lo, hi]
+                      bounds; default the plant's envelope box), errors (true|false|table)
+    [maneuvers]       start_s, and one table per kind with bounds of its parameters
+    [[faults]]        the fault class F: kind, frequency_hz, amplitude_mm (number or [lo, hi])
+    [false_alarm]     J_f: duration_s, maneuvers, wind, searches, validation
+    [detection]       J_d: maneuvers, onset_s, phase_deg, faults, searches, validation
+    [detection_time]  ϑ_det per fault case: maneuvers, wind, onset_s, phase_deg,
+                      periods_after, cases, searches, validation
+    [search.NAME]     method and its options (clearance.search.optimizers.METHOD_OPTIONS)
+
+Stages (each a group ``stages/<criterion>/<stage>`` of the results file): for every criterion
+(``J_f``, ``J_d``, ``theta_det/<case>``) its searches in the listed order, the Monte Carlo
+``validation`` and the ``worst`` case (the most critical point of all its stages, simulated
+again with time histories).  The threshold J_th = J_f + κ (J_d − J_f) is fixed after J_f and
+J_d and used for the ϑ_det stages (``threshold = "derived"``; or ``"fdd"``: the FDD file's,
+or a number).
+
+Results file layout (plain datasets and attributes, readable with h5py alone):
+
+``/`` attrs
+    format, schema_version, package_version, created_utc, completed_utc, status, kind
+    (``"campaign"``) -- from :mod:`clearance.io.storage` -- and campaign_name, campaign_source,
+    campaign_toml, fdd_toml, plant_toml_<part>, campaign_seed, host, python/numpy/numba
+    versions, stages (planned), criteria, started_utc, finished_utc, elapsed_s, resumes.
+``/stages/<criterion>`` attrs
+    kind, sense, label, variables and their bounds, fixed parameters, noise_seeds,
+    wind_seeds, value (the criterion's worst case), search_bound, validation report,
+    warnings.
+``/stages/<criterion>/<stage>``
+    ``evaluations`` (every evaluated point, see :mod:`clearance.search.stage`), ``history``
+    (best so far per generation), attrs (method, options, seed, status, best_*, counts).
+``/stages/<criterion>/worst``
+    attrs (value, replay_value, stage, index, noise_seed, x, t_* of the run),
+    ``scenario_toml`` (replayable with ``clearance simulate``), ``history/<channel>``.
+``/results`` attrs
+    J_f, J_d, gap, kappa, threshold, threshold_mode, negative_gap, warnings;
+    ``/results/theta_det/<case>`` attrs (type, frequency_hz, amplitude_mm, t_detec_s,
+    t_id_minus_tf_s, theta_det, identified).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import platform
+import re
+import socket
+import sys
+import time
+import zlib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from clearance.config import check_keys, check_number, did_you_mean, load_toml
+from clearance.errors import ConfigError, StorageError
+from clearance.search.criteria import (
+    DIVERGED_THETA,
+    MISSED_PENALTY,
+    Criterion,
+    CriterionEvaluator,
+    noise_seed_set,
+)
+from clearance.search.optimizers import (
+    METHOD_OPTIONS,
+    METHODS,
+    expected_evaluations,
+    grid_size,
+    run_search,
+)
+from clearance.search.space import FaultCase, SearchSpace, SpaceSpec
+from clearance.simulation.maneuvers import MANEUVER_KEYS, MANEUVER_KINDS
+from clearance.simulation.scenario import (
+    FAULT_BOUNDS,
+    FLIGHT_KEYS,
+    INTENSITIES,
+)
+
+__all__ = [
+    "Campaign",
+    "export_scenario",
+    "inspect_results",
+    "load_campaign",
+    "parse_campaign",
+    "run_campaign",
+]
+
+RESULTS_KIND = "campaign"
+TOP_TABLES = ("campaign", "parallel", "envelope", "maneuvers", "faults", "false_alarm",
+              "detection", "detection_time", "search")
+CAMPAIGN_KEYS = ("name", "description", "seed", "plant", "fdd", "noise_seeds", "wind_seeds",
+                 "kappa", "threshold", "missed_penalty", "diverged_theta")
+PARALLEL_KEYS = ("backend", "n_jobs", "scheduler", "min_chunk")
+SEARCHABLE_KINDS = tuple(k for k in MANEUVER_KINDS if k != "profile")
+WIND_CLASSES = ("none",) + INTENSITIES
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+
+
+# ==================================================================================== parsing
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchConfig:
+    """A search stage of a criterion: stage name (the ``[search.NAME]`` table), method, options."""
+
+    name: str
+    method: str
+    options: dict[str, Any]
+
+
+@dataclasses.dataclass(frozen=True)
+class CriterionConfig:
+    """A criterion of the campaign with its space, searches and validation."""
+
+    criterion: Criterion
+    searches: tuple[SearchConfig, ...]
+    validation: int
+    validation_seed: int
+    validation_batch: int
+    search_seeds: dict[str, int]
+    case: FaultCase | None = None
+
+    @property
+    def name(self) -> str:
+        return self.criterion.name
+
+    def stage_names(self) -> list[str]:
+        out = [f"{self.name}/{s.name}" for s in self.searches]
+        if self.validation > 0:
+            out.append(f"{self.name}/validation")
+        out.append(f"{self.name}/worst")
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class ParallelConfig:
+    backend: str = "loky"
+    n_jobs: int = -1
+    scheduler: str | None = None
+    min_chunk: int = 32
+
+
+@dataclasses.dataclass(frozen=True)
+class Campaign:
+    """A parsed, validated campaign (see the module docstring)."""
+
+    name: str
+    description: str
+    seed: int
+    source: str
+    text: str
+    plant: Any
+    fdd: Any
+    fdd_text: str
+    kappa: float
+    threshold: str | float
+    parallel: ParallelConfig
+    criteria: tuple[CriterionConfig, ...]
+
+    def stage_names(self) -> list[str]:
+        out: list[str] = []
+        for c in self.criteria:
+            out += c.stage_names()
+        return out
+
+    def criterion(self, name: str) -> CriterionConfig:
+        for c in self.criteria:
+            if c.name == name:
+                return c
+        raise KeyError(name)
+
+
+def _seq(seed: int, *words: str) -> np.random.SeedSequence:
+    return np.random.SeedSequence([int(seed)] + [zlib.crc32(w.encode()) for w in words])
+
+
+def _seed32(seed: int, *words: str) -> int:
+    return int(_seq(seed, *words).generate_state(1, dtype=np.uint32)[0])
+
+
+def _table(data: Mapping[str, Any], key: str, source: str, default=None) -> Any:
+    t = data.get(key, {} if default is None else default)
+    if not isinstance(t, Mapping):
+        raise ConfigError("expected a table", source=source, key=key)
+    return t
+
+
+def _bounds(value: Any, key: str, source: str, lo: float | None = None,
+            hi: float | None = None) -> tuple[float, float]:
+    """A number (fixed) or [lo, hi] (bounds) inside [lo, hi]."""
+    if isinstance(value, (list, tuple)):
+        if len(value) != 2:
+            raise ConfigError(f"expected a number or [lo, hi], got a list of {len(value)}",
+                              source=source, key=key)
+        a = check_number(value[0], key=key, source=source, lo=lo, hi=hi)
+        b = check_number(value[1], key=key, source=source, lo=lo, hi=hi)
+        if b < a:
+            raise ConfigError(f"bounds [{a:g}, {b:g}] are reversed", source=source, key=key)
+        return (a, b)
+    v = check_number(value, key=key, source=source, lo=lo, hi=hi)
+    return (v, v)
+
+
+def _int(t: Mapping, key: str, default: int, source: str, prefix: str, lo=None, hi=None) -> int:
+    return int(check_number(t.get(key, default), key=f"{prefix}{key}", source=source, lo=lo,
+                            hi=hi, integer=True))
+
+
+def _str_list(v: Any, key: str, source: str, allowed: tuple[str, ...] | list[str]) -> list[str]:
+    if not isinstance(v, list) or not all(isinstance(s, str) for s in v):
+        raise ConfigError("expected a list of strings", source=source, key=key)
+    for s in v:
+        if s not in allowed:
+            raise ConfigError(f"unknown value {s!r}{did_you_mean(s, list(allowed))}",
+                              source=source, key=key)
+    if len(set(v)) != len(v):
+        raise ConfigError("repeated values", source=source, key=key)
+    return list(v)
+
+
+def load_campaign(path: str | Path) -> Campaign:
+    """Read and validate a campaign file (plant and FDD files included).
+
+    Raises
+    ------
+    ConfigError (UnknownKeyError, MissingKeyError, RangeError)
+        Any problem, with the file and the dotted key named, "did you mean" for a typo, and an
+        empty search space reported as such.
+    """
+    path = Path(path)
+    data = load_toml(path)
+    text = path.read_text(encoding="utf-8")
+    return parse_campaign(data, text=text, source=str(path), base_dir=path.parent)
+
+
+def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<campaign>",
+                   base_dir: str | Path = ".") -> Campaign:
+    """Validate a campaign given as nested dict; see :func:`load_campaign`."""
+    from clearance.fdd.params import load_fdd
+    from clearance.simulation.plant import load_plant
+
+    check_keys(data, TOP_TABLES, required=("campaign",), source=source)
+    base = Path(base_dir)
+    c = _table(data, "campaign", source)
+    check_keys(c, CAMPAIGN_KEYS, required=("name", "seed"), source=source, prefix="campaign.")
+    name = c["name"]
+    if not isinstance(name, str) or not _NAME_RE.match(name):
+        raise ConfigError("expected a name of letters, digits, '.', '_' or '-'", source=source,
+                          key="campaign.name")
+    desc = c.get("description", "")
+    if not isinstance(desc, str):
+        raise ConfigError("expected a string", source=source, key="campaign.description")
+    seed = _int(c, "seed", 0, source, "campaign.", 0, 2**63 - 1)
+    n_noise = _int(c, "noise_seeds", 3, source, "campaign.", 1, 1000)
+    n_wind = _int(c, "wind_seeds", 4, source, "campaign.", 1, 100000)
+    kappa = check_number(c.get("kappa", 0.5), key="campaign.kappa", source=source, lo=0.0,
+                         hi=1.0)
+    thr = c.get("threshold", "derived")
+    if isinstance(thr, str):
+        if thr not in ("derived", "fdd"):
+            raise ConfigError(f"expected \"derived\", \"fdd\" or a number, got {thr!r}"
+                              f"{did_you_mean(thr, ['derived', 'fdd'])}", source=source,
+                              key="campaign.threshold")
+    else:
+        thr = check_number(thr, key="campaign.threshold", source=source, lo=0.0, hi=1e9)
+    missed = check_number(c.get("missed_penalty", MISSED_PENALTY), key="campaign.missed_penalty",
+                          source=source, lo=1.0, hi=1e6)
+    div_theta = check_number(c.get("diverged_theta", DIVERGED_THETA),
+                             key="campaign.diverged_theta", source=source, lo=1.0, hi=1e12)
+    paths = {}
+    for k in ("plant", "fdd"):
+        v = c.get(k)
+        if v is not None and not isinstance(v, str):
+            raise ConfigError("expected a path", source=source, key=f"campaign.{k}")
+        paths[k] = (base / v) if v else None
+    plant = load_plant(paths["plant"])
+    fdd = load_fdd(paths["fdd"])
+    if paths["fdd"] is not None:
+        fdd_text = Path(paths["fdd"]).read_text(encoding="utf-8")
+    else:
+        from clearance.config import default_config_path
+
+        fdd_text = default_config_path("fdd.toml").read_text(encoding="utf-8")
+
+    par = _table(data, "parallel", source)
+    check_keys(par, PARALLEL_KEYS, source=source, prefix="parallel.")
+    backend = par.get("backend", "loky")
+    from clearance.search.parallel import BACKENDS
+
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r}{did_you_mean(str(backend), BACKENDS)}",
+                          source=source, key="parallel.backend")
+    sched = par.get("scheduler")
+    if sched is not None and not isinstance(sched, str):
+        raise ConfigError("expected an address string", source=source, key="parallel.scheduler")
+    parallel = ParallelConfig(backend=backend,
+                              n_jobs=_int(par, "n_jobs", -1, source, "parallel.", -1, 4096),
+                              scheduler=sched or None,
+                              min_chunk=_int(par, "min_chunk", 32, source, "parallel.", 1, 10**6))
+    if parallel.n_jobs == 0:
+        raise ConfigError("n_jobs must be >= 1 or -1 (all cores)", source=source,
+                          key="parallel.n_jobs")
+
+    env = plant.envelope
+    flight, errors = _parse_envelope(_table(data, "envelope", source), env, source)
+    start_s, man_bounds = _parse_maneuvers(_table(data, "maneuvers", source), source)
+    faults = _parse_faults(data.get("faults", []), source)
+    searches = _parse_searches(_table(data, "search", source), source)
+
+    crits: list[CriterionConfig] = []
+    common = dict(flight=flight, errors=errors, start_s=start_s, maneuver_bounds=man_bounds)
+    opts = dict(seed=seed, n_noise=n_noise, n_wind=n_wind, missed=missed, div=div_theta,
+                searches=searches, source=source, env=env)
+    if "false_alarm" in data:
+        t = _table(data, "false_alarm", source)
+        check_keys(t, ("duration_s", "maneuvers", "wind", "searches", "validation"),
+                   required=("duration_s", "searches"), source=source, prefix="false_alarm.")
+        dur = check_number(t["duration_s"], key="false_alarm.duration_s", source=source,
+                           lo=0.5, hi=3600.0)
+        spec = SpaceSpec(maneuvers=_kinds(t, "false_alarm", source, list(SEARCHABLE_KINDS)),
+                         wind_max=_wind(t, "false_alarm", source, "severe"),
+                         wind_seeds=noise_seed_set(_seq(seed, "J_f", "wind"), n_wind),
+                         duration_s=dur, **common)
+        crits.append(_criterion("J_f", "false_alarm", spec, t, "false_alarm", opts))
+    case_names = [f.name for f in faults]
+    if "detection" in data:
+        t = _table(data, "detection", source)
+        check_keys(t, ("maneuvers", "onset_s", "phase_deg", "faults", "searches", "validation"),
+                   required=("searches",), source=source, prefix="detection.")
+        if not faults:
+            raise ConfigError("[detection] needs the fault class: at least one [[faults]]",
+                              source=source, key="detection")
+        sel = _str_list(t.get("faults", case_names), "detection.faults", source, case_names)
+        if not sel:
+            raise ConfigError("empty fault class", source=source, key="detection.faults")
+        spec = SpaceSpec(maneuvers=_kinds(t, "detection", source, ["level"]), wind_max=0,
+                         wind_seeds=(0,), faults=tuple(f for f in faults if f.name in sel),
+                         phase_deg=_bounds(t.get("phase_deg", [0.0, 360.0]),
+                                           "detection.phase_deg", source, -360.0, 360.0),
+                         onset_s=_onset(t, "detection", source), periods_after=1.0,
+                         extra_s=0.5, **common)
+        crits.append(_criterion("J_d", "detection", spec, t, "detection", opts))
+    if "detection_time" in data:
+        t = _table(data, "detection_time", source)
+        check_keys(t, ("maneuvers", "wind", "onset_s", "phase_deg", "periods_after", "cases",
+                       "searches", "validation"), required=("searches",), source=source,
+                   prefix="detection_time.")
+        if not faults:
+            raise ConfigError("[detection_time] needs at least one [[faults]] case",
+                              source=source, key="detection_time")
+        sel = _str_list(t.get("cases", case_names), "detection_time.cases", source, case_names)
+        kinds = _kinds(t, "detection_time", source, ["level"])
+        wind = _wind(t, "detection_time", source, "none")
+        per = check_number(t.get("periods_after", 2.0), key="detection_time.periods_after",
+                           source=source, lo=1.0, hi=100.0)
+        phase = _bounds(t.get("phase_deg", [0.0, 360.0]), "detection_time.phase_deg", source,
+                        -360.0, 360.0)
+        onset = _onset(t, "detection_time", source)
+        for f in faults:
+            if f.name not in sel:
+                continue
+            cname = f"theta_det/{f.name}"
+            spec = SpaceSpec(maneuvers=kinds, wind_max=wind,
+                             wind_seeds=noise_seed_set(_seq(seed, cname, "wind"), n_wind),
+                             faults=(f,), phase_deg=phase, onset_s=onset, periods_after=per,
+                             extra_s=0.5, **common)
+            crits.append(_criterion(cname, "detection_time", spec, t, "detection_time", opts,
+                                    case=f))
+    if not crits:
+        raise ConfigError("nothing to do: give at least one of [false_alarm], [detection], "
+                          "[detection_time]", source=source)
+    has = {cc.criterion.kind for cc in crits}
+    if "detection_time" in has and thr == "derived" and not {"false_alarm", "detection"} <= has:
+        raise ConfigError("threshold = \"derived\" needs [false_alarm] and [detection] (J_th "
+                          "comes from J_f and J_d); or set threshold = \"fdd\" or a number",
+                          source=source, key="campaign.threshold")
+    return Campaign(name=name, description=desc, seed=seed, source=source, text=text,
+                    plant=plant, fdd=fdd, fdd_text=fdd_text, kappa=kappa, threshold=thr,
+                    parallel=parallel, criteria=tuple(crits))
+
+
+def _parse_envelope(t: Mapping, env: Any, source: str):
+    check_keys(t, list(FLIGHT_KEYS) + ["errors"], source=source, prefix="envelope.")
+    box = {"vcas_kt": (env.vcas_min_kt, env.vcas_max_kt),
+           "altitude_ft": (env.altitude_min_ft, env.altitude_max_ft),
+           "mass_kg": (env.mass_min_kg, env.mass_max_kg),
+           "xcg_frac_mac": (env.xcg_min_frac_mac, env.xcg_max_frac_mac)}
+    flight = {}
+    for k in FLIGHT_KEYS:
+        lo, hi = box[k]
+        flight[k] = _bounds(t.get(k, [lo, hi]), f"envelope.{k}", source, lo, hi)
+    emax = {"vcas_kt": env.vcas_error_max_kt, "altitude_ft": env.altitude_error_max_ft,
+            "mass_kg": env.mass_error_max_kg, "xcg_frac_mac": env.xcg_error_max_frac_mac}
+    e = t.get("errors", True)
+    errors = {}
+    if isinstance(e, bool):
+        for k in FLIGHT_KEYS:
+            errors[k] = (-emax[k], emax[k]) if e else (0.0, 0.0)
+    elif isinstance(e, Mapping):
+        check_keys(e, FLIGHT_KEYS, source=source, prefix="envelope.errors.")
+        for k in FLIGHT_KEYS:
+            errors[k] = _bounds(e.get(k, 0.0), f"envelope.errors.{k}", source, -emax[k], emax[k])
+    else:
+        raise ConfigError("expected true, false or a table of error bounds", source=source,
+                          key="envelope.errors")
+    # the Mach limit cuts the box; the lowest speed at the lowest altitude has the lowest Mach
+    from clearance.models.aircraft import envelope_margin
+
+    m = envelope_margin(env, flight["vcas_kt"][0], flight["altitude_ft"][0],
+                        flight["mass_kg"][0], flight["xcg_frac_mac"][0])
+    if float(np.max(m)) > 0.0:
+        raise ConfigError("the [envelope] box lies entirely above the Mach limit of the plant's "
+                          "envelope", source=source, key="envelope")
+    return flight, errors
+
+
+def _parse_maneuvers(t: Mapping, source: str):
+    check_keys(t, ["start_s"] + list(SEARCHABLE_KINDS), source=source, prefix="maneuvers.")
+    start = _bounds(t.get("start_s", 1.0), "maneuvers.start_s", source, 0.0, 600.0)
+    bounds: dict[str, dict[str, tuple[float, float]]] = {}
+    for kind in SEARCHABLE_KINDS:
+        kt = t.get(kind, {})
+        if not isinstance(kt, Mapping):
+            raise ConfigError("expected a table", source=source, key=f"maneuvers.{kind}")
+        keys = [k for k in MANEUVER_KEYS[kind] if k.slot != 0]
+        check_keys(kt, [k.name for k in keys], source=source, prefix=f"maneuvers.{kind}.")
+        bounds[kind] = {k.name: _bounds(kt.get(k.name, [k.lo, k.hi]),
+                                        f"maneuvers.{kind}.{k.name}", source, k.lo, k.hi)
+                        for k in keys}
+    return start, bounds
+
+
+def _parse_faults(v: Any, source: str) -> tuple[FaultCase, ...]:
+    if not isinstance(v, list):
+        raise ConfigError("expected an array of tables [[faults]]", source=source, key="faults")
+    out = []
+    for i, f in enumerate(v):
+        key = f"faults[{i}]"
+        if not isinstance(f, Mapping):
+            raise ConfigError("expected a table", source=source, key=key)
+        check_keys(f, ("kind", "frequency_hz", "amplitude_mm"),
+                   required=("kind", "frequency_hz", "amplitude_mm"), source=source,
+                   prefix=f"{key}.")
+        kind = f["kind"]
+        if kind not in ("liquid", "solid"):
+            raise ConfigError(f"unknown fault kind {kind!r}"
+                              f"{did_you_mean(str(kind), ['liquid', 'solid'])}",
+                              source=source, key=f"{key}.kind")
+        fr = _bounds(f["frequency_hz"], f"{key}.frequency_hz", source,
+                     *FAULT_BOUNDS["frequency_hz"])
+        am = _bounds(f["amplitude_mm"], f"{key}.amplitude_mm", source,
+                     *FAULT_BOUNDS["amplitude_mm"])
+        out.append(FaultCase(kind, fr, am))
+    names = [c.name for c in out]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ConfigError(f"repeated fault cases {dup}", source=source, key="faults")
+    return tuple(out)
+
+
+def _parse_searches(t: Mapping, source: str) -> dict[str, tuple[str, dict]]:
+    out = {}
+    for name, s in t.items():
+        key = f"search.{name}"
+        if not isinstance(s, Mapping):
+            raise ConfigError("expected a table", source=source, key=key)
+        if not _NAME_RE.match(name) or name in ("validation", "worst"):
+            raise ConfigError("a search name of letters, digits, '.', '_' or '-' (not "
+                              "'validation' or 'worst')", source=source, key=key)
+        method = s.get("method")
+        if method not in METHODS:
+            raise ConfigError(f"unknown method {method!r}{did_you_mean(str(method), METHODS)}",
+                              source=source, key=f"{key}.method")
+        spec = METHOD_OPTIONS[method]
+        check_keys(s, ["method"] + list(spec), source=source, prefix=f"{key}.")
+        opts = {}
+        for k, o in spec.items():
+            if k not in s:
+                continue
+            v = s[k]
+            kk = f"{key}.{k}"
+            if o.kind is bool:
+                if not isinstance(v, bool):
+                    raise ConfigError(f"expected true or false, got {v!r}", source=source, key=kk)
+            elif o.kind is str:
+                if v not in o.choices:
+                    raise ConfigError(f"invalid value {v!r}{did_you_mean(str(v), o.choices)}",
+                                      source=source, key=kk)
+            elif o.kind is list:
+                if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+                    raise ConfigError("expected a list of variable names", source=source, key=kk)
+            else:
+                v = check_number(v, key=kk, source=source, lo=o.lo, hi=o.hi,
+                                 integer=o.kind is int)
+            opts[k] = v
+        if method == "differential_evolution":
+            lo = opts.get("mutation_min", spec["mutation_min"].default)
+            hi = opts.get("mutation_max", spec["mutation_max"].default)
+            if hi < lo:
+                raise ConfigError("mutation_max < mutation_min", source=source,
+                                  key=f"{key}.mutation_max")
+        out[name] = (method, opts)
+    return out
+
+
+def _kinds(t: Mapping, prefix: str, source: str, default: list[str]) -> tuple[str, ...]:
+    k = _str_list(t.get("maneuvers", default), f"{prefix}.maneuvers", source, SEARCHABLE_KINDS)
+    if not k:
+        raise ConfigError("empty manoeuvre class", source=source, key=f"{prefix}.maneuvers")
+    return tuple(k)
+
+
+def _wind(t: Mapping, prefix: str, source: str, default: str) -> int:
+    w = t.get("wind", default)
+    if w not in WIND_CLASSES:
+        raise ConfigError(f"unknown wind class {w!r}{did_you_mean(str(w), WIND_CLASSES)}",
+                          source=source, key=f"{prefix}.wind")
+    return WIND_CLASSES.index(w)
+
+
+def _onset(t: Mapping, prefix: str, source: str) -> tuple[float, float]:
+    return _bounds(t.get("onset_s", [2.0, 3.0]), f"{prefix}.onset_s", source, 0.0, 3000.0)
+
+
+def _criterion(name: str, kind: str, spec: SpaceSpec, t: Mapping, prefix: str, o: dict,
+               case: FaultCase | None = None) -> CriterionConfig:
+    source = o["source"]
+    try:
+        space = SearchSpace(spec, o["env"])
+    except ValueError as exc:
+        raise ConfigError(str(exc), source=source, key=prefix) from None
+    if space.n_var == 0:
+        raise ConfigError(f"{name}: empty search space (every parameter is fixed); give "
+                          "bounds [lo, hi] to at least one parameter", source=source, key=prefix)
+    crit = Criterion(name=name, kind=kind, space=space,
+                     noise_seeds=noise_seed_set(_seq(o["seed"], name, "noise"), o["n_noise"]),
+                     missed_penalty=o["missed"], diverged_theta=o["div"])
+    names = _str_list(t["searches"], f"{prefix}.searches", source, list(o["searches"]))
+    searches = []
+    for s in names:
+        method, opts = o["searches"][s]
+        if method == "grid":
+            bad = [v for v in opts.get("variables", []) if v not in space.names]
+            if bad:
+                raise ConfigError(f"grid variables {bad} are not variables of {name} "
+                                  f"({', '.join(space.names)})", source=source,
+                                  key=f"search.{s}.variables")
+            lv = opts.get("levels", METHOD_OPTIONS["grid"]["levels"].default)
+            mx = opts.get("max_points", METHOD_OPTIONS["grid"]["max_points"].default)
+            n = grid_size(space, lv, opts.get("variables", []))
+            if n > mx:
+                raise ConfigError(f"grid of {n} points for {name} exceeds max_points = {mx}; "
+                                  "reduce levels or list the gridded variables", source=source,
+                                  key=f"search.{s}")
+        searches.append(SearchConfig(s, method, dict(opts)))
+    if not searches:
+        raise ConfigError("at least one search", source=source, key=f"{prefix}.searches")
+    v = t.get("validation", 0)
+    vseed = _seed32(o["seed"], name, "validation")
+    vbatch = 256
+    if isinstance(v, Mapping):
+        check_keys(v, ("samples", "seed", "batch"), required=("samples",), source=source,
+                   prefix=f"{prefix}.validation.")
+        vseed = _int(v, "seed", vseed, source, f"{prefix}.validation.", 0, 2**32 - 1)
+        vbatch = _int(v, "batch", vbatch, source, f"{prefix}.validation.", 1, 10**7)
+        v = v["samples"]
+    nval = int(check_number(v, key=f"{prefix}.validation", source=source, lo=0, hi=10**9,
+                            integer=True))
+    seeds = {s.name: _seed32(o["seed"], name, s.name) for s in searches}
+    return CriterionConfig(crit, tuple(searches), nval, vseed, vbatch, seeds, case)
+
+
+# ==================================================================================== running
+
+
+class _NullBar:
+    def update(self, n: int) -> None:
+        pass
+
+    def close(self, note: str = "") -> None:
+        pass
+
+
+def _texts(campaign: Campaign) -> dict[str, str]:
+    out = {"campaign_toml": campaign.text, "fdd_toml": campaign.fdd_text}
+    for part, text in campaign.plant.texts:
+        out[f"plant_toml_{part}"] = text
+    return out
+
+
+def _root_attrs(campaign: Campaign) -> dict[str, Any]:
+    import numba
+
+    a: dict[str, Any] = {
+        "campaign_name": campaign.name, "campaign_source": campaign.source,
+        "campaign_seed": int(campaign.seed), "host": socket.gethostname(),
+        "python_version": sys.version.split()[0], "numpy_version": np.__version__,
+        "numba_version": numba.__version__, "platform": platform.platform(),
+        "stages": campaign.stage_names(), "criteria": [c.name for c in campaign.criteria],
+        "started_utc": _now(), "resumes": 0,
+        "seeds_json": json.dumps({cc.name: {
+            "noise": list(cc.criterion.noise_seeds),
+            "wind": list(cc.criterion.space.spec.wind_seeds),
+            "searches": cc.search_seeds, "validation": cc.validation_seed}
+            for cc in campaign.criteria}),
+    }
+    a.update(_texts(campaign))
+    return a
+
+
+def _now() -> str:
+    import datetime as dt
+
+    return dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def _open_for_run(path: Path, campaign: Campaign, resume: bool, overwrite: bool, say):
+    from clearance.io.storage import create_results, open_results
+
+    if resume and overwrite:
+        raise ConfigError("--resume and --overwrite exclude each other")
+    if path.exists() and not overwrite:
+        if not resume:
+            try:
+                with _open_read(path) as rf:
+                    st = rf.status
+            except StorageError as exc:
+                raise StorageError(f"{exc}; it is left as it is (pass --overwrite to replace "
+                                   "it)") from None
+            if st == "complete":
+                raise StorageError(f"{path}: holds a finished run; pass --overwrite to replace "
+                                   "it, or -o another file")
+            raise StorageError(f"{path}: holds an unfinished run; pass --resume to continue "
+                               "it or --overwrite to start again")
+        # check it read-only first: a file that is not ours is never opened for writing
+        with _open_read(path) as rf:
+            a = rf.read_attrs("/")
+            st = rf.status
+        for k, text in _texts(campaign).items():
+            if a.get(k) != text:
+                what = k.replace("_toml", "").replace("_", " ")
+                raise StorageError(f"{path}: was written by another campaign or configuration "
+                                   f"({what} differs); cannot resume it (use --overwrite or "
+                                   "-o another file)")
+        if st == "complete":
+            say(f"{path}: the run is complete already; nothing to resume")
+            return None
+        rf = open_results(path, "a", kind=RESULTS_KIND, allow_incomplete=True)
+        rf.write_attrs("/", {"resumes": int(a.get("resumes", 0)) + 1,
+                             "last_resumed_utc": _now()})
+        rf.flush()
+        say(f"resuming {path}")
+        return rf
+    if resume and not path.exists():
+        say(f"{path}: no file to resume, starting a new run")
+    return create_results(path, RESULTS_KIND, overwrite=overwrite, incremental=True,
+                          attrs=_root_attrs(campaign))
+
+
+def run_campaign(campaign: Campaign, output: str | Path | None = None, *, resume: bool = False,
+                 overwrite: bool = False, scheduler: str | None = None, quiet: bool = False,
+                 stream: Any = None) -> dict[str, Any]:
+    """Run (or resume) a campaign into ``output`` (default ``results/<name>.h5``).
+
+    Parameters
+    ----------
+    campaign
+        From :func:`load_campaign`.
+    output
+        Results file.  An existing file is refused unless ``resume`` (continue an unfinished
+        run of the same campaign) or ``overwrite`` (start again).
+    scheduler
+        Dask scheduler address: overrides ``[parallel]`` with the Dask backend.
+    quiet
+        No progress bars (messages still go to ``stream``).
+    stream
+        Where progress and messages go (default stderr).
+
+    Returns
+    -------
+    dict
+        :func:`inspect_results` of the finished file.
+    """
+    from clearance.search.parallel import BatchRunner
+    from clearance.search.progress import ProgressBar
+
+    stream = stream if stream is not None else sys.stderr
+    path = Path(output) if output is not None else Path("results") / f"{campaign.name}.h5"
+
+    def say(msg: str) -> None:
+        print(msg, file=stream, flush=True)
+
+    def bar(label: str, total: int):
+        if quiet:
+            return _NullBar()
+        return ProgressBar(label, total, stream=stream)
+
+    rf = _open_for_run(path, campaign, resume, overwrite, say)
+    if rf is None:
+        return inspect_results(path)
+    par = campaign.parallel
+    backend, sched = par.backend, par.scheduler
+    if scheduler:
+        backend, sched = "dask", scheduler
+    t0 = time.perf_counter()
+    cost = campaign_cost(campaign)
+    say(f"campaign {campaign.name}: {len(campaign.stage_names())} stages, at most "
+        f"{sum(cost.values()) / 1e6:.4g} M scenario-steps of 10 ms ({campaign.source})")
+    try:
+        _warm_up(campaign, say)
+        with BatchRunner(campaign.plant, backend=backend, n_jobs=par.n_jobs, scheduler=sched,
+                         min_chunk=par.min_chunk) as runner:
+            rf.write_attrs("/", {"parallel_backend": backend,
+                                 "parallel_workers": int(runner.n_workers)})
+            warnings: list[str] = []
+            threshold = None
+            for cc in campaign.criteria:
+                if cc.criterion.kind == "detection_time" and threshold is None:
+                    threshold = _threshold(rf, campaign, say)
+                fdd = campaign.fdd
+                if cc.criterion.kind == "detection_time":
+                    fdd = fdd._replace(threshold=float(threshold["threshold"]))
+                warnings += _run_criterion(rf, campaign, cc, fdd, runner, bar, say)
+            if threshold is None:
+                threshold = _threshold(rf, campaign, say, final=True)
+            _write_results(rf, campaign, threshold, warnings)
+            rf.write_attrs("/", {"finished_utc": _now(),
+                                 "elapsed_s": float(time.perf_counter() - t0)})
+            rf.mark_complete()
+    finally:
+        rf.close()
+    return inspect_results(path)
+
+
+def campaign_cost(campaign: Campaign) -> dict[str, int]:
+    """Upper bound of the simulated scenario-steps of each stage (candidates x noise seeds x
+    the longest run of the criterion), for the budget message and the docs."""
+    out = {}
+    for cc in campaign.criteria:
+        c = cc.criterion
+        per = len(c.noise_seeds) * int(round(c.space.max_duration_s() / campaign.fdd.ts_s))
+        for s in cc.searches:
+            out[f"{c.name}/{s.name}"] = expected_evaluations(s.method, s.options, c.space) * per
+        if cc.validation:
+            out[f"{c.name}/validation"] = cc.validation * per
+    return out
+
+
+def _warm_up(campaign: Campaign, say) -> None:
+    """Load (or compile, after an update of the package: about 15 s) the simulation kernel in
+    this process, so that the worker processes find it in the disk cache."""
+    from clearance.simulation.engine import simulate
+
+    t = time.perf_counter()
+    sp = campaign.criteria[0].criterion.space
+    x = sp.xl.copy()  # the lowest speed at the lowest altitude: inside Π (checked on loading)
+    b = dataclasses.replace(sp.decode(x[None, :]), duration_s=np.array([0.1]))
+    simulate(b, campaign.plant, campaign.fdd)
+    dt = time.perf_counter() - t
+    if dt > 2.0:
+        say(f"compiled the simulation kernel in {dt:.1f} s (cached for the next runs)")
+
+
+def _stage_attrs(rf: Any, group: str) -> dict[str, Any]:
+    return rf.read_attrs(group) if rf.has(group) else {}
+
+
+def _criterion_group_attrs(cc: CriterionConfig) -> dict[str, Any]:
+    c = cc.criterion
+    sp = c.space
+    fixed = {k: v for k, v in sp.fixed.items()}
+    return {
+        "kind": c.kind, "label": c.label, "sense": int(c.sense),
+        "variables": sp.names, "lower": sp.xl, "upper": sp.xu,
+        "integer": sp.integrality.astype(np.int64),
+        "fixed_json": json.dumps(fixed, sort_keys=True, default=str),
+        "space_json": json.dumps(dataclasses.asdict(sp.spec), default=str),
+        "noise_seeds": np.asarray(c.noise_seeds, np.int64),
+        "wind_seeds": np.asarray(sp.spec.wind_seeds, np.int64),
+        "missed_penalty": float(c.missed_penalty), "diverged_theta": float(c.diverged_theta),
+        "validation_seed": int(cc.validation_seed), "validation_samples": int(cc.validation),
+        "max_duration_s": float(sp.max_duration_s()),
+    }
+
+
+def _run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, runner: Any,
+                   bar, say) -> list[str]:
+    """Run the stages of one criterion (skipping complete ones) and its worst case."""
+    from clearance.search.stage import RecordedProblem, stage_rows
+    from clearance.search.validation import compare_searches, exceedance_report, run_validation
+
+    c = cc.criterion
+    cg = f"stages/{c.name}"
+    if not rf.has(cg):
+        rf.write_attrs(cg, _criterion_group_attrs(cc))
+    rf.write_attrs(cg, {"threshold_used": float(fdd.threshold)})
+    evaluator = CriterionEvaluator(c, campaign.plant, fdd, runner)
+    done: list[tuple[str, str, float | None]] = []
+    for s in cc.searches:
+        g = f"{cg}/{s.name}"
+        a = _stage_attrs(rf, g)
+        if a.get("status") != "complete":
+            total = expected_evaluations(s.method, s.options, c.space)
+            pb = bar(f"{c.name}/{s.name}", total)
+            prob = RecordedProblem(c, evaluator, rf, g, progress=pb, attrs={
+                "method": s.method, "options_json": json.dumps(s.options, sort_keys=True),
+                "seed": int(cc.search_seeds[s.name])})
+            out = run_search(s.method, prob, s.options, cc.search_seeds[s.name])
+            a = prob.finish(out)
+            pb.close(_best_note(a))
+        done.append((s.name, s.method, a.get("best_value") if a.get("best_index", -1) >= 0
+                     else None))
+    bounds = [v for _, _, v in done if v is not None]
+    if not bounds:
+        raise ConfigError(f"{c.name}: no search found a feasible point inside the envelope")
+    search_bound = max(bounds) if c.sense > 0 else min(bounds)
+    report = None
+    if cc.validation > 0:
+        g = f"{cg}/validation"
+        a = _stage_attrs(rf, g)
+        if a.get("status") != "complete":
+            pb = bar(f"{c.name}/validation", cc.validation)
+            prob = RecordedProblem(c, evaluator, rf, g, progress=pb, attrs={
+                "method": "validation", "seed": int(cc.validation_seed),
+                "samples": int(cc.validation)})
+            out = run_validation(prob, cc.validation, cc.validation_seed, cc.validation_batch)
+            a = prob.finish(out)
+            pb.close(_best_note(a))
+        rows = stage_rows(rf, g)
+        vals = rows["value"][rows["feasible"] == 1]
+        report = exceedance_report(vals, search_bound, c.sense)
+        done.append(("validation", "validation", report["worst"]))
+    warnings = compare_searches(c.name, c.sense, done)
+    for s in [x.name for x in cc.searches] + (["validation"] if cc.validation > 0 else []):
+        sa = _stage_attrs(rf, f"{cg}/{s}")
+        if sa.get("n_diverged", 0):
+            warnings.append(f"{c.name}: {sa['n_diverged']} simulations DIVERGED in stage {s} "
+                            "(each counted as the worst value)")
+        if sa.get("n_untrimmable", 0):
+            warnings.append(f"{c.name}: {sa['n_untrimmable']} points of stage {s} inside the "
+                            "envelope box could not be trimmed (not simulated)")
+    if report is not None and report["exceedances"] > 0:
+        warnings.append(f"{c.name}: validation: {report['text']}")
+    # the criterion's worst case over all its stages (the validation included)
+    best_stage, best_val = None, None
+    for name, _m, v in done:
+        if v is not None and (best_val is None or c.worse(v, best_val)):
+            best_stage, best_val = name, v
+    attrs: dict[str, Any] = {"value": float(best_val), "worst_stage": best_stage,
+                             "search_bound": float(search_bound), "warnings": warnings or [""]}
+    if report is not None:
+        attrs.update({"validation_n": report["n"], "validation_exceedances": report["exceedances"],
+                      "validation_worst": float(report["worst"]),
+                      "validation_p95_upper": float(report["p95_upper"] or np.nan),
+                      "validation_text": report["text"]})
+    rf.write_attrs(cg, attrs)
+    rf.flush()
+    for w in warnings:
+        say(f"WARNING: {w}")
+    _worst_case(rf, campaign, cc, fdd, best_stage, say)
+    return warnings
+
+
+def _best_note(a: Mapping[str, Any]) -> str:
+    if a.get("best_index", -1) < 0:
+        return "no feasible point"
+    return f"worst {a['best_value']:.6g}"
+
+
+def _worst_case(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, stage: str,
+                say) -> None:
+    """Simulate the criterion's worst case again with time histories and store it."""
+    from clearance.simulation.engine import simulate
+    from clearance.simulation.result import TimeHistory
+
+    c = cc.criterion
+    g = f"stages/{c.name}/worst"
+    if _stage_attrs(rf, g).get("status") == "complete":
+        return
+    sa = rf.read_attrs(f"stages/{c.name}/{stage}")
+    x = np.asarray(sa["best_x"], float)
+    seed_idx = int(sa["best_worst_seed"])
+    noise_seed = int(c.noise_seeds[seed_idx])
+    batch = SearchSpace.with_noise(c.space.decode(x[None, :]), [noise_seed])
+    res = simulate(batch, campaign.plant, fdd, history=[0])
+    replay = float(c.scenario_values(res)[0])
+    stored = float(sa["best_value"])
+    if replay != stored:
+        say(f"WARNING: {c.name}: the worst case replays to {replay!r}, stored {stored!r}")
+    scen = c.space.scenario(x, noise_seed)
+    header = (f"Worst case of {c.name} ({c.label}) of campaign {campaign.name}\n"
+              f"value {stored!r} (stage {stage}); replay with: clearance simulate FILE "
+              "--backend kernel")
+    if c.kind == "detection_time":
+        header += f"\nsimulate with the campaign's threshold J_th = {fdd.threshold!r} (--fdd)"
+    rf.write_text(g, "scenario_toml", scen.to_toml(header=header), replace=True)
+    h = res.histories[0]
+    for f in dataclasses.fields(TimeHistory):
+        rf.write_array(f"{g}/history", f.name, np.asarray(getattr(h, f.name), float),
+                       replace=True)
+    summ = res.summary(0)
+    rf.write_attrs(g, {
+        "status": "complete", "value": stored, "replay_value": replay, "stage": stage,
+        "index": int(sa["best_index"]), "noise_seed": noise_seed, "noise_seed_index": seed_idx,
+        "x": x, "variables": c.space.names, "threshold": float(fdd.threshold),
+        "summary_json": json.dumps(summ),
+        "t_fault_s": float(res.t_fault_s[0]), "t_detec_s": float(res.t_detec_s[0]),
+        "t_identify_s": float(res.t_identify_s[0]), "identified": bool(res.identified[0]),
+        "max_theta": float(res.max_theta[0]), "theta_det": float(res.theta_det[0]),
+        "frequency_hz": float(batch.fault.frequency_hz[0]),
+        "amplitude_mm": float(batch.fault.amplitude_mm[0]),
+    })
+    rf.flush()
+
+
+def _threshold(rf: Any, campaign: Campaign, say, final: bool = False) -> dict[str, Any]:
+    """J_f, J_d, the gap and J_th (stored in /results)."""
+    vals = {}
+    for name in ("J_f", "J_d"):
+        g = f"stages/{name}"
+        vals[name] = float(rf.read_attrs(g)["value"]) if rf.has(g) else None
+    jf, jd = vals["J_f"], vals["J_d"]
+    gap = jd - jf if jf is not None and jd is not None else None
+    if campaign.threshold == "derived" and gap is not None:
+        thr, mode = jf + campaign.kappa * gap, "derived"
+    elif campaign.threshold == "derived" or campaign.threshold == "fdd":
+        thr, mode = float(campaign.fdd.threshold), "fdd"
+    else:
+        thr, mode = float(campaign.threshold), "fixed"
+    out = {"J_f": jf, "J_d": jd, "gap": gap, "kappa": campaign.kappa, "threshold": thr,
+           "threshold_mode": mode, "negative_gap": bool(gap is not None and gap <= 0.0)}
+    rf.write_attrs("results", {k: (np.nan if v is None else v) for k, v in out.items()})
+    rf.flush()
+    if gap is not None and gap <= 0.0:
+        say(f"WARNING: NEGATIVE DETECTION GAP J_d - J_f = {gap:.6g} (J_f = {jf:.6g}, J_d = "
+            f"{jd:.6g}): no constant threshold avoids both false alarms and missed detections")
+    if not final and gap is not None:
+        say(f"J_f = {jf:.6g}, J_d = {jd:.6g}, gap = {gap:.6g}, J_th = {thr:.6g} "
+            f"(kappa = {campaign.kappa:g})")
+    return out
+
+
+def _write_results(rf: Any, campaign: Campaign, thr: dict, warnings: list[str]) -> None:
+    if thr.get("negative_gap"):
+        warnings = warnings + [f"NEGATIVE DETECTION GAP J_d - J_f = {thr['gap']:.6g}"]
+    for cc in campaign.criteria:
+        c = cc.criterion
+        if c.kind != "detection_time":
+            continue
+        w = rf.read_attrs(f"stages/{c.name}/worst")
+        v = float(rf.read_attrs(f"stages/{c.name}")["value"])
+        ident = bool(w["identified"])
+        td = float(w["t_detec_s"])
+        ident_hz = json.loads(w["summary_json"]).get("frequency_hz")
+        rf.write_attrs(f"results/{c.name}", {
+            "identified_hz": float(ident_hz) if ident_hz is not None else np.nan,
+            "type": cc.case.kind, "frequency_hz": float(w["frequency_hz"]),
+            "amplitude_mm": float(w["amplitude_mm"]), "t_detec_s": td,
+            "t_id_minus_tf_s": (round(float(w["t_identify_s"]) - float(w["t_fault_s"]), 9)
+                                if ident else np.nan), "theta_det": v,
+            "identified": ident, "violation": bool(v > 1.0)})
+        if not ident:
+            warnings.append(f"{c.name}: the OFC was NOT IDENTIFIED in its worst case (counted "
+                            f"as ϑ = {v:g})")
+        elif v > 1.0:
+            warnings.append(f"{c.name}: ϑ_det = {v:.4g} > 1 violates the detection-time "
+                            "requirement")
+    rf.write_attrs("results", {"warnings": warnings or [""], "status": "complete"})
+    rf.flush()
+
+
+# ==================================================================================== reading
+
+
+def _num(v: Any) -> float | None:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def _open_read(path: Path) -> Any:
+    """Open a campaign results file for reading (a partial one too)."""
+    from clearance.io.storage import open_results
+
+    try:
+        return open_results(path, "r", kind=RESULTS_KIND, allow_incomplete=True)
+    except StorageError as exc:
+        if "unable to lock file" in str(exc):
+            raise StorageError(f"{path}: is open for writing by another process (a running "
+                               "campaign shows its progress itself; inspect the file once it "
+                               "has stopped or finished)") from None
+        raise
+
+
+def inspect_results(path: str | Path) -> dict[str, Any]:
+    """What a campaign results file holds, as one JSON-ready dict (partial files too).
+
+    Keys: ``file``, ``status``, ``campaign``, ``schema_version``, ``package_version``,
+    ``created_utc``, ``completed_utc``, ``host``, ``seed``, ``stages`` (name -> ``complete`` |
+    ``partial`` | ``missing``), ``J_f``, ``J_d``, ``gap``, ``threshold``, ``kappa``,
+    ``evaluations`` (per criterion), ``montecarlo`` (J_f's validation: ``n``,
+    ``exceedances``, ``max_theta``, ``p95_upper``), ``validation`` (per criterion),
+    ``theta_det`` (list of ``{type, frequency_hz, t_detec_s, t_id_minus_tf_s, theta_det}``),
+    ``criteria`` (per criterion: value, worst stage, per-stage bests), ``warnings``.
+    """
+    path = Path(path)
+    with _open_read(path) as rf:
+        root = rf.read_attrs("/")
+        planned = list(root.get("stages", []))
+        stages = {}
+        for s in planned:
+            g = f"stages/{s}"
+            if not rf.has(g):
+                stages[s] = "missing"
+            else:
+                st = rf.read_attrs(g).get("status")
+                stages[s] = "complete" if st == "complete" else "partial"
+        res = rf.read_attrs("results") if rf.has("results") else {}
+        crits = {}
+        evaluations = {}
+        validation = {}
+        theta = []
+        for name in root.get("criteria", []):
+            g = f"stages/{name}"
+            if not rf.has(g):
+                evaluations[name] = 0
+                continue
+            ca = rf.read_attrs(g)
+            n_ev = 0
+            per = {}
+            for s in [p.split("/")[-1] for p in planned if p.rsplit("/", 1)[0] == name]:
+                sg = f"{g}/{s}"
+                if s == "worst" or not rf.has(sg):
+                    continue
+                sa = rf.read_attrs(sg)
+                n = int(sa.get("n_committed", 0))
+                n_ev += n
+                worst = _num(sa.get("best_value"))
+                if sa.get("status") != "complete" and n > 0:  # best so far of a partial stage
+                    rows = rf.read_array(sg, "evaluations")[:n]
+                    ok = rows["feasible"] == 1
+                    if ok.any():
+                        worst = float(rows["value"][ok][np.argmin(rows["objective"][ok])])
+                per[s] = {"method": sa.get("method"), "status": stages.get(f"{name}/{s}"),
+                          "evaluations": n, "worst": worst,
+                          "elapsed_s": _num(sa.get("elapsed_s"))}
+            evaluations[name] = n_ev
+            crits[name] = {"kind": ca.get("kind"), "value": _num(ca.get("value")),
+                           "worst_stage": ca.get("worst_stage"),
+                           "search_bound": _num(ca.get("search_bound")), "stages": per,
+                           "variables": list(ca.get("variables", []))}
+            if "validation_n" in ca:
+                validation[name] = {"n": int(ca["validation_n"]),
+                                    "exceedances": int(ca["validation_exceedances"]),
+                                    "worst": _num(ca["validation_worst"]),
+                                    "p95_upper": _num(ca.get("validation_p95_upper")),
+                                    "text": ca.get("validation_text")}
+            if ca.get("kind") == "detection_time":
+                rg = f"results/{name}"
+                wg = f"{g}/worst"
+                if rf.has(rg):
+                    ra = rf.read_attrs(rg)
+                    theta.append({"case": name.split("/", 1)[1], "type": ra["type"],
+                                  "frequency_hz": ra["frequency_hz"],
+                                  "amplitude_mm": ra["amplitude_mm"],
+                                  "t_detec_s": ra["t_detec_s"],
+                                  "t_id_minus_tf_s": _num(ra["t_id_minus_tf_s"]),
+                                  "theta_det": ra["theta_det"],
+                                  "identified": bool(ra["identified"]),
+                                  "identified_hz": _num(ra.get("identified_hz"))})
+                elif rf.has(wg) and rf.read_attrs(wg).get("status") == "complete":
+                    wa = rf.read_attrs(wg)
+                    v = float(ca["value"])
+                    theta.append({"case": name.split("/", 1)[1], "type": name.split("/")[1]
+                                  .split("-")[0], "frequency_hz": wa["frequency_hz"],
+                                  "amplitude_mm": wa["amplitude_mm"],
+                                  "t_detec_s": wa["t_detec_s"],
+                                  "t_id_minus_tf_s": round(wa["t_identify_s"]
+                                                           - wa["t_fault_s"], 9)
+                                  if wa["identified"] else None, "theta_det": v,
+                                  "identified": bool(wa["identified"]),
+                                  "identified_hz": _num(json.loads(wa["summary_json"])
+                                                        .get("frequency_hz"))})
+        mc = validation.get("J_f")
+        out = {
+            "file": str(path), "status": root.get("status"), "kind": root.get("kind"),
+            "campaign": root.get("campaign_name"),
+            "schema_version": root.get("schema_version"),
+            "package_version": root.get("package_version"),
+            "created_utc": root.get("created_utc"), "completed_utc": root.get("completed_utc"),
+            "elapsed_s": _num(root.get("elapsed_s")), "host": root.get("host"),
+            "seed": root.get("campaign_seed"),
+            "parallel_backend": root.get("parallel_backend"),
+            "stages": stages,
+            "J_f": _num(res.get("J_f", crits.get("J_f", {}).get("value"))),
+            "J_d": _num(res.get("J_d", crits.get("J_d", {}).get("value"))),
+            "gap": _num(res.get("gap")),
+            "threshold": _num(res.get("threshold")),
+            "threshold_mode": res.get("threshold_mode"),
+            "kappa": _num(res.get("kappa")),
+            "negative_gap": bool(res.get("negative_gap", False)),
+            "evaluations": evaluations,
+            "montecarlo": ({"n": mc["n"], "exceedances": mc["exceedances"],
+                            "max_theta": mc["worst"], "p95_upper": mc["p95_upper"]}
+                           if mc else None),
+            "validation": validation,
+            "theta_det": theta,
+            "criteria": crits,
+            "warnings": [w for w in res.get("warnings", []) if w],
+        }
+        if out["gap"] is None and out["J_f"] is not None and out["J_d"] is not None:
+            out["gap"] = out["J_d"] - out["J_f"]
+    return out
+
+
+def format_summary(info: Mapping[str, Any]) -> str:
+    """The summary table printed at the end of ``clearance run`` and by ``clearance inspect``."""
+    lines = [f"campaign {info.get('campaign')}  ({info.get('file')}, status {info.get('status')})"]
+    lines.append(f"{'criterion':<22} {'stage':<14} {'method':<24} {'evals':>7} {'worst':>12} "
+                 f"{'time':>8}")
+    for name, c in info.get("criteria", {}).items():
+        first = True
+        for s, d in c["stages"].items():
+            w = "—" if d["worst"] is None else f"{d['worst']:.6g}"
+            t = "" if d["elapsed_s"] is None else f"{d['elapsed_s']:.1f} s"
+            mark = " *" if s == c.get("worst_stage") else ""
+            if d["status"] != "complete":
+                mark += f" ({d['status']})"
+            lines.append(f"{name if first else '':<22} {s:<14} {str(d['method']):<24} "
+                         f"{d['evaluations']:>7} {w:>12} {t:>8}{mark}")
+            first = False
+        v = info.get("validation", {}).get(name)
+        if v:
+            lines.append(f"{'':<22} {'':<14} {v['text']}")
+    f = info.get("J_f"), info.get("J_d"), info.get("gap"), info.get("threshold")
+
+    def s(v):
+        return "—" if v is None else f"{v:.6g}"
+
+    lines.append("")
+    mode = (f" ({info.get('threshold_mode')}, kappa = {s(info.get('kappa'))})"
+            if info.get("threshold_mode") else "")
+    lines.append(f"J_f = {s(f[0])}   J_d = {s(f[1])}   gap J_d - J_f = {s(f[2])}"
+                 f"{'  (NEGATIVE)' if info.get('negative_gap') else ''}   J_th = {s(f[3])}"
+                 f"{mode}")
+    if info.get("theta_det"):
+        lines.append("")
+        lines.append(f"{'OFC type':<9} {'frequency':>10} {'amplitude':>10} {'t_detec':>9} "
+                     f"{'t_id - t_f':>11} {'theta_det':>10}  identified bin")
+        for r in info["theta_det"]:
+            tid = "MISSED" if not r["identified"] else f"{r['t_id_minus_tf_s']:.2f} s"
+            hz = r.get("identified_hz")
+            lines.append(f"{r['type']:<9} {r['frequency_hz']:>7.3g} Hz "
+                         f"{r['amplitude_mm']:>7.3g} mm "
+                         f"{r['t_detec_s']:>7.3g} s {tid:>11} {r['theta_det']:>10.3f}  "
+                         f"{'—' if hz is None else f'{hz:g} Hz'}")
+    for w in info.get("warnings", []):
+        lines.append(f"WARNING: {w}")
+    if info.get("elapsed_s") is not None:
+        lines.append(f"run time {info['elapsed_s']:.1f} s")
+    return "\n".join(lines)
+
+
+def export_scenario(path: str | Path, which: str, output: str | Path) -> dict[str, Any]:
+    """Write the stored worst case ``which`` (``J_f``, ``J_d``, ``theta_det/<case>``) of a
+    results file as a scenario TOML file that ``clearance simulate`` replays.
+
+    Returns a dict with the criterion, its stored value, the noise seed and the output path.
+    """
+    from clearance.config import tomllib
+    from clearance.simulation.scenario import parse_scenario
+
+    with _open_read(Path(path)) as rf:
+        names = list(rf.read_attrs("/").get("criteria", []))
+        if which not in names:
+            raise ConfigError(f"{path}: no criterion {which!r}{did_you_mean(which, names)}")
+        g = f"stages/{which}/worst"
+        if not rf.has(g) or rf.read_attrs(g).get("status") != "complete":
+            raise StorageError(f"{path}: the worst case of {which} is not in the file yet (the "
+                               "run stopped before it)")
+        text = rf.read_array(g, "scenario_toml")
+        a = rf.read_attrs(g)
+        root = rf.read_attrs("/")
+    if not isinstance(text, str):
+        raise StorageError(f"{path}: {g}/scenario_toml is not a text")
+    try:
+        parse_scenario(tomllib.loads(text), source=f"{path}:{g}")
+    except tomllib.TOMLDecodeError as exc:
+        raise StorageError(f"{path}: {g}/scenario_toml is not valid TOML ({exc})") from None
+    out = Path(output)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot write {out}: {exc.strerror}") from None
+    info = {"criterion": which, "value": a.get("value"), "noise_seed": a.get("noise_seed"),
+            "threshold": a.get("threshold"), "output": str(out), "fdd_output": None,
+            "notes": []}
+    # the FDD parameters of the run, when `clearance simulate` would not use them by default
+    from clearance.config import default_config_path
+    from clearance.fdd.params import fdd_from_table, fdd_to_toml, load_fdd
+
+    fdd_text = root.get("fdd_toml", "")
+    try:
+        fdd = fdd_from_table(tomllib.loads(fdd_text)["fdd"], source=f"{path}:fdd_toml")
+    except (tomllib.TOMLDecodeError, KeyError, TypeError):
+        raise StorageError(f"{path}: the stored FDD configuration (fdd_toml) is not readable"
+                           ) from None
+    fdd = fdd._replace(threshold=float(a.get("threshold", fdd.threshold)))
+    if fdd != load_fdd():
+        fout = out.with_name(out.stem + ".fdd.toml")
+        fout.write_text(fdd_to_toml(fdd, header=f"FDD parameters of the worst case {which} of "
+                                                f"{path} (J_th of the run)"), encoding="utf-8")
+        info["fdd_output"] = str(fout)
+    for k, v in root.items():
+        if k.startswith("plant_toml_") and k != "plant_toml_plant":
+            part = k[len("plant_toml_"):]
+            try:
+                same = default_config_path(f"{part}.toml").read_text(encoding="utf-8") == v
+            except (ConfigError, OSError):
+                same = False
+            if not same:
+                info["notes"].append(f"the run used its own {part} configuration (attribute "
+                                     f"{k} of {path}): pass the same files with --plant")
+    return info

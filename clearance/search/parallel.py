@@ -1,0 +1,176 @@
+"""Batched simulation across cores (joblib) or a Dask cluster (joblib's Dask backend).
+
+A :class:`BatchRunner` takes one :class:`ScenarioBatch`, splits it into contiguous chunks,
+simulates each chunk with :func:`clearance.simulation.engine.simulate` (``threads=1`` in a
+worker) and concatenates the per-scenario summaries in order.  Because the compiled kernel
+gives a scenario the same result whatever batch, chunk, thread count or process it runs in
+(counter-based noise keyed by the scenario's own seeds), the concatenated arrays are bit for
+bit those of one in-process call: the backend and the number of workers never change a result.
+
+Backends:
+
+* ``"serial"`` -- in-process, numba threads (all cores);
+* ``"loky"`` -- joblib's default process backend, ``n_jobs`` workers;
+* ``"dask"`` -- ``joblib.parallel_config(backend="dask")`` with a ``distributed.Client``
+  connected to ``scheduler`` (e.g. ``tcp://10.0.0.5:8786``).
+
+Worker processes compile the kernel once or, with a warm disk cache
+(:func:`clearance._jit.cache_dir`), load it in well under a second.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from clearance.errors import ConfigError
+from clearance.simulation.scenario import ScenarioBatch
+
+__all__ = ["BACKENDS", "BatchOutputs", "BatchRunner", "simulate_summary"]
+
+BACKENDS = ("serial", "loky", "dask")
+#: Summary arrays carried back from a worker.
+FIELDS = ("alarm", "identified", "t_identify_s", "max_theta", "max_theta_window", "t_fault_s",
+          "t_detec_s", "theta_det", "diverged")
+
+
+@dataclasses.dataclass(frozen=True)
+class BatchOutputs:
+    """Per-scenario summaries of a batch (arrays (B,)), the fields of :data:`FIELDS`."""
+
+    alarm: np.ndarray
+    identified: np.ndarray
+    t_identify_s: np.ndarray
+    max_theta: np.ndarray
+    max_theta_window: np.ndarray
+    t_fault_s: np.ndarray
+    t_detec_s: np.ndarray
+    theta_det: np.ndarray
+    diverged: np.ndarray
+
+    @staticmethod
+    def concatenate(parts: list[BatchOutputs]) -> BatchOutputs:
+        return BatchOutputs(**{f: np.concatenate([getattr(p, f) for p in parts])
+                               for f in FIELDS})
+
+
+def simulate_summary(batch: ScenarioBatch, plant: Any, fdd: Any,
+                     threads: int | None = 1) -> BatchOutputs:
+    """Simulate a batch (kernel backend) and keep the summary arrays (the worker task)."""
+    from clearance.simulation.engine import simulate
+
+    res = simulate(batch, plant, fdd, threads=threads)
+    return BatchOutputs(**{f: np.asarray(getattr(res, f)) for f in FIELDS})
+
+
+class BatchRunner:
+    """Callable ``runner(batch, fdd) -> BatchOutputs`` on the chosen backend.
+
+    Parameters
+    ----------
+    plant
+        The plant (sent once per task; it is small).
+    backend
+        ``"serial"``, ``"loky"`` or ``"dask"``.
+    n_jobs
+        Workers (loky: processes, -1 = all cores; dask: ignored, the cluster decides).
+    scheduler
+        Dask scheduler address (backend ``"dask"``).
+    min_chunk
+        Smallest chunk sent to a worker; batches smaller than this run in-process.
+    """
+
+    def __init__(self, plant: Any, *, backend: str = "serial", n_jobs: int = 1,
+                 scheduler: str | None = None, min_chunk: int = 32):
+        if backend not in BACKENDS:
+            raise ConfigError(f"unknown parallel backend {backend!r} (expected one of: "
+                              f"{', '.join(BACKENDS)})")
+        if backend == "dask" and not scheduler:
+            raise ConfigError("the dask backend needs a scheduler address (--scheduler ADDRESS "
+                              "or [parallel] scheduler)")
+        self.plant = plant
+        self.backend = backend
+        self.n_jobs = int(n_jobs)
+        self.scheduler = scheduler
+        self.min_chunk = max(1, int(min_chunk))
+        self._client = None
+        self._parallel = None
+        self._config = None
+        self.n_workers = 1
+
+    # -- lifecycle -----------------------------------------------------------------------
+
+    def __enter__(self) -> BatchRunner:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def start(self) -> None:
+        if self.backend == "serial" or self._parallel is not None:
+            return
+        import joblib
+
+        if self.backend == "loky":
+            n = self.n_jobs if self.n_jobs > 0 else (joblib.cpu_count() or 1)
+            self.n_workers = max(1, n)
+            self._parallel = joblib.Parallel(n_jobs=self.n_workers, backend="loky")
+            self._parallel.__enter__()
+            return
+        try:
+            from distributed import Client
+        except ImportError:  # pragma: no cover - depends on the installation
+            raise ConfigError("the dask backend needs 'dask' and 'distributed' "
+                              "(pip install 'clearance[dask]')") from None
+        try:
+            self._client = Client(self.scheduler, timeout="20s", set_as_default=False)
+        except (OSError, TimeoutError) as exc:
+            raise ConfigError(f"cannot connect to the Dask scheduler {self.scheduler}: "
+                              f"{exc}") from None
+        info = self._client.scheduler_info()
+        self.n_workers = max(1, sum(int(w.get("nthreads", 1))
+                                    for w in info.get("workers", {}).values()))
+        self._config = joblib.parallel_config(backend="dask", client=self._client,
+                                              wait_for_workers_timeout=20)
+        self._config.__enter__()
+        self._parallel = joblib.Parallel(n_jobs=-1)
+        self._parallel.__enter__()
+
+    def close(self) -> None:
+        if self._parallel is not None:
+            try:
+                self._parallel.__exit__(None, None, None)
+            finally:
+                self._parallel = None
+        if self._config is not None:
+            self._config.__exit__(None, None, None)
+            self._config = None
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+
+    # -- running -------------------------------------------------------------------------
+
+    def chunks(self, size: int) -> list[tuple[int, int]]:
+        """Contiguous ``(start, stop)`` chunks of a batch of ``size`` scenarios."""
+        n = max(1, min(self.n_workers, -(-size // self.min_chunk)))
+        edges = np.linspace(0, size, n + 1).round().astype(int)
+        return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+    def __call__(self, batch: ScenarioBatch, fdd: Any) -> BatchOutputs:
+        if batch.size == 0:
+            return BatchOutputs(**{f: np.zeros(0) for f in FIELDS})
+        if self.backend == "serial" or batch.size < self.min_chunk:
+            return simulate_summary(batch, self.plant, fdd, threads=None)
+        self.start()
+        from joblib import delayed
+
+        parts = self.chunks(batch.size)
+        if len(parts) == 1:
+            return simulate_summary(batch, self.plant, fdd, threads=None)
+        tasks = [delayed(simulate_summary)(batch.take(np.arange(a, b)), self.plant, fdd, 1)
+                 for a, b in parts]
+        return BatchOutputs.concatenate(list(self._parallel(tasks)))

@@ -1,0 +1,520 @@
+"""Search spaces: the free parameters of Π, U, D and F of a criterion as one vector (DESIGN §6).
+
+A :class:`SearchSpace` maps a matrix ``X`` of shape (n, n_var) -- one candidate per row,
+continuous and integer parts side by side -- to a :class:`ScenarioBatch` of n scenarios
+(:meth:`SearchSpace.decode`) and back (:meth:`SearchSpace.encode`).  What is free, and within
+which bounds, comes from a :class:`SpaceSpec` (built by :mod:`clearance.campaign` from the
+campaign file); every parameter with equal bounds is fixed and does not appear in ``X``.
+
+Variables, in this order (each only when it is free):
+
+===========================  =======  ==========================================================
+name                         type     meaning
+===========================  =======  ==========================================================
+``flight.<key>``             real     true flight point (V_cas [kt], h [ft], m [kg], X_cg [MAC])
+``errors.<key>``             real     measurement/estimation errors seen by the detector (ρ1)
+``maneuver.kind``            integer  index into the criterion's manoeuvre kinds
+``maneuver.start_s``         real     start of the manoeuvre [s]
+``maneuver.p1..p3``          real     fraction in [0, 1] of the chosen kind's range of the
+                                      parameter in slot 1..3 (see ``clearance maneuvers``)
+``wind.intensity``           integer  0 none, 1 light, 2 moderate, 3 severe (≤ the class bound)
+``wind.seed_index``          integer  index into the criterion's turbulence seeds
+``fault.case``               integer  index into the fault cases (kind, frequency, amplitude)
+``fault.amplitude``          real     fraction in [0, 1] of the case's amplitude range
+``fault.frequency``          real     fraction in [0, 1] of the case's frequency range
+``fault.phase_deg``          real     OFC phase [deg]
+``fault.onset_s``            real     OFC onset t_f [s]
+===========================  =======  ==========================================================
+
+Integer variables take integer values in ``X`` (a method that works on a continuous
+relaxation rounds them, see :meth:`SearchSpace.quantize`).  ``decode`` refuses a point outside
+the bounds or with a non-integral integer part: nothing is clipped.  The envelope's Mach limit
+cuts the box of the flight point: it is returned by :meth:`SearchSpace.margin` as a constraint
+``g(x) <= 0`` for the optimizers (never clipped, never silently projected).
+
+The sensor-noise seed is not a variable: a criterion evaluates every candidate with a fixed
+set of noise seeds (:mod:`clearance.search.criteria`), so ``decode`` leaves ``noise_seed`` at 0
+and :meth:`SearchSpace.with_noise` repeats a batch over the seeds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from clearance.models.aircraft import EnvelopeParams, envelope_margin
+from clearance.simulation.maneuvers import (
+    FAULT_KINDS,
+    MANEUVER_KEYS,
+    MANEUVER_KINDS,
+    MAX_BREAKPOINTS,
+    FaultBatch,
+    ManeuverBatch,
+    from_internal,
+    to_internal,
+)
+from clearance.simulation.scenario import (
+    FLIGHT_KEYS,
+    INTENSITIES,
+    Scenario,
+    ScenarioBatch,
+    parse_scenario,
+)
+
+__all__ = ["FaultCase", "SearchSpace", "SpaceSpec", "Variable", "SLOTS"]
+
+#: Manoeuvre parameter slots searched as fractions (slot 0 is ``start_s``).
+SLOTS = (1, 2, 3)
+#: Scenario durations are rounded up to 1/_DURATION_PER_S s (the 10 ms FDD sample time).
+_DURATION_PER_S = 100.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Variable:
+    """One component of the search vector: name, bounds (inclusive), integer or real, unit."""
+
+    name: str
+    lo: float
+    hi: float
+    integer: bool = False
+    unit: str = ""
+    choices: tuple[str, ...] = ()
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name, "lo": self.lo, "hi": self.hi, "integer": self.integer,
+                "unit": self.unit, "choices": list(self.choices)}
+
+
+@dataclasses.dataclass(frozen=True)
+class FaultCase:
+    """An OFC of the fault class F: kind, frequency range [Hz], amplitude range [mm].
+
+    Fixed values have ``lo == hi``.  ``name`` (e.g. ``liquid-0.5``) labels the ϑ_det case.
+    """
+
+    kind: str
+    frequency_hz: tuple[float, float]
+    amplitude_mm: tuple[float, float]
+
+    @property
+    def name(self) -> str:
+        lo, hi = self.frequency_hz
+        f = f"{lo:g}" if lo == hi else f"{lo:g}-{hi:g}"
+        return f"{self.kind}-{f}"
+
+    @property
+    def t_detec_max_s(self) -> float:
+        """Longest detection window 3/f of the case [s]."""
+        return 3.0 / self.frequency_hz[0]
+
+
+@dataclasses.dataclass(frozen=True)
+class SpaceSpec:
+    """What a criterion searches, in the units of the scenario files.
+
+    Bounds are ``(lo, hi)`` pairs (``lo == hi``: fixed).  ``faults`` empty means fault-free
+    scenarios of ``duration_s``; otherwise each scenario lasts
+    ``onset_s[1] + periods_after * 3/f + extra_s`` (rounded up to 10 ms), so that the detection
+    window [t_f, t_f + t_detec] (and, for ϑ_det, the identification) fits in the run.
+    """
+
+    flight: Mapping[str, tuple[float, float]]
+    errors: Mapping[str, tuple[float, float]]
+    maneuvers: tuple[str, ...]
+    maneuver_bounds: Mapping[str, Mapping[str, tuple[float, float]]]
+    start_s: tuple[float, float]
+    wind_max: int = 0
+    wind_seeds: tuple[int, ...] = (0,)
+    faults: tuple[FaultCase, ...] = ()
+    phase_deg: tuple[float, float] = (0.0, 0.0)
+    onset_s: tuple[float, float] = (0.0, 0.0)
+    duration_s: float = 10.0
+    periods_after: float = 1.0
+    extra_s: float = 0.5
+
+
+def _range_of(b: tuple[float, float]) -> bool:
+    return float(b[1]) > float(b[0])
+
+
+class SearchSpace:
+    """Encoding of a criterion's scenarios as vectors (see the module docstring).
+
+    Attributes
+    ----------
+    variables : tuple of Variable
+    names : list of str
+    xl, xu : ndarray (n_var,)
+        Bounds (inclusive; integer variables: their smallest and largest value).
+    integrality : ndarray of bool (n_var,)
+    fixed : dict
+        Parameters that are not free, name -> value (for the record).
+    """
+
+    def __init__(self, spec: SpaceSpec, envelope: EnvelopeParams):
+        self.spec = spec
+        self.envelope = envelope
+        if not spec.maneuvers:
+            raise ValueError("a search space needs at least one manoeuvre kind")
+        for k in spec.maneuvers:
+            if k not in MANEUVER_KINDS or k == "profile":
+                raise ValueError(f"manoeuvre kind {k!r} cannot be searched")
+        if not spec.wind_seeds:
+            raise ValueError("a search space needs at least one turbulence seed")
+        variables: list[Variable] = []
+        fixed: dict[str, Any] = {}
+
+        def add(name, b, unit, integer=False, choices=()):
+            lo, hi = float(b[0]), float(b[1])
+            if hi > lo:
+                variables.append(Variable(name, lo, hi, integer, unit, tuple(choices)))
+            else:
+                fixed[name] = lo
+
+        for k in FLIGHT_KEYS:
+            add(f"flight.{k}", spec.flight[k], k.rsplit("_", 1)[-1] if k != "xcg_frac_mac"
+                else "MAC")
+        for k in FLIGHT_KEYS:
+            add(f"errors.{k}", spec.errors[k], k.rsplit("_", 1)[-1] if k != "xcg_frac_mac"
+                else "MAC")
+        kinds = tuple(spec.maneuvers)
+        if len(kinds) > 1:
+            variables.append(Variable("maneuver.kind", 0.0, float(len(kinds) - 1), True, "",
+                                      kinds))
+        else:
+            fixed["maneuver.kind"] = kinds[0]
+        if any(k != "level" for k in kinds):  # level flight has no start
+            add("maneuver.start_s", spec.start_s, "s")
+        else:
+            fixed["maneuver.start_s"] = float(spec.start_s[0])
+        self._slot_keys: dict[str, dict[int, tuple[str, float, float]]] = {}
+        live_slots = set()
+        for kind in kinds:
+            bounds = spec.maneuver_bounds.get(kind, {})
+            sk = {}
+            for key in MANEUVER_KEYS[kind]:
+                if key.slot == 0:
+                    continue
+                lo, hi = bounds.get(key.name, (key.lo, key.hi))
+                sk[key.slot] = (key.name, float(lo), float(hi))
+                if hi > lo:
+                    live_slots.add(key.slot)
+            self._slot_keys[kind] = sk
+        for s in SLOTS:
+            if s in live_slots:
+                variables.append(Variable(f"maneuver.p{s}", 0.0, 1.0, False, "fraction"))
+        if spec.wind_max > 0:
+            variables.append(Variable("wind.intensity", 0.0, float(spec.wind_max), True, "",
+                                      ("none",) + INTENSITIES[: spec.wind_max]))
+            if len(spec.wind_seeds) > 1:
+                variables.append(Variable("wind.seed_index", 0.0,
+                                          float(len(spec.wind_seeds) - 1), True, ""))
+            else:
+                fixed["wind.seed"] = int(spec.wind_seeds[0])
+        else:
+            fixed["wind.intensity"] = 0
+        self.faulty = bool(spec.faults)
+        if self.faulty:
+            cases = spec.faults
+            if len(cases) > 1:
+                variables.append(Variable("fault.case", 0.0, float(len(cases) - 1), True, "",
+                                          tuple(c.name for c in cases)))
+            else:
+                fixed["fault.case"] = cases[0].name
+            if any(_range_of(c.amplitude_mm) for c in cases):
+                variables.append(Variable("fault.amplitude", 0.0, 1.0, False, "fraction"))
+            if any(_range_of(c.frequency_hz) for c in cases):
+                variables.append(Variable("fault.frequency", 0.0, 1.0, False, "fraction"))
+            add("fault.phase_deg", spec.phase_deg, "deg")
+            add("fault.onset_s", spec.onset_s, "s")
+        self.variables = tuple(variables)
+        self.names = [v.name for v in variables]
+        self._index = {n: i for i, n in enumerate(self.names)}
+        self.xl = np.array([v.lo for v in variables], float)
+        self.xu = np.array([v.hi for v in variables], float)
+        self.integrality = np.array([v.integer for v in variables], bool)
+        self.fixed = fixed
+
+    # ------------------------------------------------------------------------------ basics
+
+    @property
+    def n_var(self) -> int:
+        return len(self.variables)
+
+    def describe(self) -> list[dict[str, Any]]:
+        """The variables as plain dicts (for results files and reports)."""
+        return [v.describe() for v in self.variables]
+
+    def check(self, X: np.ndarray) -> np.ndarray:
+        """``X`` as a float (n, n_var) array; raises ValueError outside the bounds or with a
+        non-integral integer component (nothing is clipped)."""
+        X = np.asarray(X, float)
+        if X.ndim == 1:
+            X = X[None, :]
+        if X.ndim != 2 or X.shape[1] != self.n_var:
+            raise ValueError(f"expected points of shape (n, {self.n_var}), got {X.shape}")
+        if not np.isfinite(X).all():
+            raise ValueError("points must be finite")
+        bad = (X < self.xl) | (X > self.xu)
+        if bad.any():
+            i, j = np.argwhere(bad)[0]
+            raise ValueError(f"point {i}: {self.names[j]} = {X[i, j]!r} outside "
+                             f"[{self.xl[j]:g}, {self.xu[j]:g}]")
+        ints = X[:, self.integrality]
+        if ints.size and not np.array_equal(ints, np.round(ints)):
+            raise ValueError("integer variables must take integer values (use quantize)")
+        return X
+
+    def quantize(self, Y: np.ndarray) -> np.ndarray:
+        """Map a point of the continuous relaxation (integer variables in
+        ``[lo - 0.5, hi + 0.5]``) to the space: integer components rounded to the nearest
+        value (``hi + 0.5`` itself counts as ``hi``); real components unchanged."""
+        Y = np.array(Y, float, copy=True)
+        if Y.ndim == 1:
+            Y = Y[None, :]
+        j = self.integrality
+        if j.any():
+            Y[:, j] = np.minimum(np.floor(Y[:, j] + 0.5), self.xu[j])
+        return Y
+
+    def relaxed_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of the continuous relaxation (integer variables widened by 0.5)."""
+        lo, hi = self.xl.copy(), self.xu.copy()
+        j = self.integrality
+        lo[j] -= 0.5
+        hi[j] += 0.5
+        return lo, hi
+
+    def from_unit(self, U: np.ndarray) -> np.ndarray:
+        """Points of the unit cube (n, n_var) to the space: real parts affinely, integer parts
+        to equally likely values (``lo + floor(u (hi - lo + 1))``)."""
+        U = np.asarray(U, float)
+        X = self.xl + U * (self.xu - self.xl)
+        j = self.integrality
+        if j.any():
+            X[:, j] = np.minimum(self.xl[j] + np.floor(U[:, j] * (self.xu[j] - self.xl[j] + 1)),
+                                 self.xu[j])
+        return X
+
+    def margin(self, X: np.ndarray) -> np.ndarray:
+        """Envelope constraint ``g(x) <= 0`` (the Mach limit cuts the flight-point box), (n,)."""
+        X = self.check(X)
+        v, a, m, x = (self._col(X, f"flight.{k}") for k in FLIGHT_KEYS)
+        return np.asarray(envelope_margin(self.envelope, v, a, m, x), float).reshape(-1)
+
+    def _col(self, X: np.ndarray, name: str) -> np.ndarray:
+        if name in self._index:
+            return X[:, self._index[name]]
+        val = self.fixed[name]
+        return np.full(X.shape[0], val if not isinstance(val, str) else np.nan, float)
+
+    # ------------------------------------------------------------------------------ decode
+
+    def _choice(self, X: np.ndarray, name: str) -> np.ndarray:
+        if name in self._index:
+            return X[:, self._index[name]].astype(np.int64)
+        return np.zeros(X.shape[0], np.int64)
+
+    def decode(self, X: np.ndarray) -> ScenarioBatch:
+        """Scenarios of the points ``X`` (n, n_var); noise seeds 0 (see :meth:`with_noise`)."""
+        X = self.check(X)
+        n = X.shape[0]
+        sp = self.spec
+        col = {f"flight.{k}": self._col(X, f"flight.{k}") for k in FLIGHT_KEYS}
+        err = {k: self._col(X, f"errors.{k}") for k in FLIGHT_KEYS}
+        kinds = sp.maneuvers
+        ki = self._choice(X, "maneuver.kind")
+        codes = np.array([MANEUVER_KINDS.index(k) for k in kinds], np.int64)[ki]
+        mp = np.zeros((4, n))
+        mp[0] = self._col(X, "maneuver.start_s")
+        for j, kind in enumerate(kinds):
+            mask = ki == j
+            if not mask.any():
+                continue
+            for slot, (key, lo, hi) in self._slot_keys[kind].items():
+                frac = self._frac(X, f"maneuver.p{slot}")[mask]
+                mp[slot, mask] = to_internal(kind, key, lo + frac * (hi - lo))
+        man = ManeuverBatch(codes, mp[0], mp[1], mp[2], mp[3],
+                            np.zeros((n, MAX_BREAKPOINTS)), np.zeros((n, MAX_BREAKPOINTS)))
+        if sp.wind_max > 0:
+            inten = self._choice(X, "wind.intensity")
+            wseed = np.asarray(sp.wind_seeds, np.int64)[self._choice(X, "wind.seed_index")]
+        else:
+            inten = np.zeros(n, np.int64)
+            wseed = np.full(n, int(sp.wind_seeds[0]), np.int64)
+        if self.faulty:
+            case = self._choice(X, "fault.case")
+            amp, freq = self._fault_values(X, case)
+            kind = np.array([FAULT_KINDS.index(c.kind) for c in sp.faults], np.int64)[case]
+            phase = np.deg2rad(self._col(X, "fault.phase_deg"))
+            onset = self._col(X, "fault.onset_s")
+            dur = self._durations(freq)
+            fault = FaultBatch(kind, amp, freq, phase, onset, np.zeros(n), np.ones(n))
+        else:
+            fault = FaultBatch(np.zeros(n, np.int64), np.zeros(n), np.ones(n),
+                               np.deg2rad(np.zeros(n)), np.full(n, 1e9), np.zeros(n),
+                               np.ones(n))
+            dur = np.full(n, float(sp.duration_s))
+        return ScenarioBatch(
+            col["flight.vcas_kt"], col["flight.altitude_ft"], col["flight.mass_kg"],
+            col["flight.xcg_frac_mac"], err["vcas_kt"], err["altitude_ft"], err["mass_kg"],
+            err["xcg_frac_mac"], man, fault, inten, wseed, np.zeros(n, np.int64), dur)
+
+    def _frac(self, X: np.ndarray, name: str) -> np.ndarray:
+        if name in self._index:
+            return X[:, self._index[name]]
+        return np.zeros(X.shape[0])
+
+    def _fault_values(self, X: np.ndarray, case: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cases = self.spec.faults
+        a_lo = np.array([c.amplitude_mm[0] for c in cases])[case]
+        a_hi = np.array([c.amplitude_mm[1] for c in cases])[case]
+        f_lo = np.array([c.frequency_hz[0] for c in cases])[case]
+        f_hi = np.array([c.frequency_hz[1] for c in cases])[case]
+        amp = a_lo + self._frac(X, "fault.amplitude") * (a_hi - a_lo)
+        freq = f_lo + self._frac(X, "fault.frequency") * (f_hi - f_lo)
+        return amp, freq
+
+    def _durations(self, freq: np.ndarray) -> np.ndarray:
+        sp = self.spec
+        d = sp.onset_s[1] + sp.periods_after * 3.0 / freq + sp.extra_s
+        return np.ceil(np.round(d * _DURATION_PER_S, 6)) / _DURATION_PER_S
+
+    def max_duration_s(self) -> float:
+        """Longest scenario of the space [s]."""
+        if not self.faulty:
+            return float(self.spec.duration_s)
+        fmin = min(c.frequency_hz[0] for c in self.spec.faults)
+        return float(self._durations(np.array([fmin]))[0])
+
+    @staticmethod
+    def with_noise(batch: ScenarioBatch, noise_seeds: Sequence[int]) -> ScenarioBatch:
+        """Each scenario once per noise seed, candidate-major: row ``i*S + s`` is scenario i with
+        seed ``noise_seeds[s]``."""
+        S = len(noise_seeds)
+        rep = batch.take(np.repeat(np.arange(batch.size), S))
+        seeds = np.tile(np.asarray(noise_seeds, np.int64), batch.size)
+        return dataclasses.replace(rep, noise_seed=seeds)
+
+    # ------------------------------------------------------------------------------ encode
+
+    def encode(self, batch: ScenarioBatch) -> np.ndarray:
+        """Points of the scenarios of ``batch`` (inverse of :meth:`decode` up to round-off).
+
+        Raises ValueError for a scenario the space cannot represent (a fixed parameter at
+        another value, a manoeuvre kind, turbulence seed or fault case not in the space).
+        """
+        n = batch.size
+        X = np.zeros((n, self.n_var))
+        sp = self.spec
+
+        def put(name, values, fixed_name=None, tol=1e-9):
+            values = np.asarray(values, float)
+            if name in self._index:
+                X[:, self._index[name]] = values
+                return
+            ref = self.fixed.get(fixed_name or name)
+            if isinstance(ref, (int, float)) and not np.allclose(values, ref, rtol=tol,
+                                                                 atol=tol):
+                raise ValueError(f"{name} is fixed at {ref!r} in this space")
+
+        for k in FLIGHT_KEYS:
+            put(f"flight.{k}", getattr(batch, k))
+            put(f"errors.{k}", getattr(batch, f"err_{k}"))
+        kinds = [MANEUVER_KINDS[c] for c in batch.maneuver.kind]
+        try:
+            ki = np.array([sp.maneuvers.index(k) for k in kinds], float)
+        except ValueError:
+            raise ValueError(f"manoeuvre kinds {sorted(set(kinds))} not all in "
+                             f"{list(sp.maneuvers)}") from None
+        put("maneuver.kind", ki)
+        put("maneuver.start_s", batch.maneuver.start_s)
+        slots = {1: batch.maneuver.p1, 2: batch.maneuver.p2, 3: batch.maneuver.p3}
+        for s in SLOTS:
+            name = f"maneuver.p{s}"
+            if name not in self._index:
+                continue
+            frac = np.zeros(n)
+            for i, kind in enumerate(kinds):
+                if s in self._slot_keys[kind]:
+                    key, lo, hi = self._slot_keys[kind][s]
+                    v = from_internal(kind, key, float(slots[s][i]))
+                    frac[i] = (v - lo) / (hi - lo) if hi > lo else 0.0
+            X[:, self._index[name]] = frac
+        if sp.wind_max > 0:
+            put("wind.intensity", batch.wind_intensity)
+            if "wind.seed_index" in self._index:
+                lut = {int(s): i for i, s in enumerate(sp.wind_seeds)}
+                try:
+                    X[:, self._index["wind.seed_index"]] = [lut[int(s)] for s in batch.wind_seed]
+                except KeyError as exc:
+                    raise ValueError(f"turbulence seed {exc.args[0]} not in the space") from None
+        elif np.any(batch.wind_intensity != 0):
+            raise ValueError("this space has no wind")
+        if self.faulty:
+            cases = sp.faults
+            idx = np.zeros(n)
+            afr = np.zeros(n)
+            ffr = np.zeros(n)
+            for i in range(n):
+                kind = FAULT_KINDS[int(batch.fault.kind[i])]
+                a, f = float(batch.fault.amplitude_mm[i]), float(batch.fault.frequency_hz[i])
+                for j, c in enumerate(cases):
+                    if (c.kind == kind and c.amplitude_mm[0] - 1e-12 <= a <= c.amplitude_mm[1]
+                            + 1e-12 and c.frequency_hz[0] - 1e-12 <= f
+                            <= c.frequency_hz[1] + 1e-12):
+                        idx[i] = j
+                        afr[i] = ((a - c.amplitude_mm[0]) / (c.amplitude_mm[1] - c.amplitude_mm[0])
+                                  if _range_of(c.amplitude_mm) else 0.0)
+                        ffr[i] = ((f - c.frequency_hz[0]) / (c.frequency_hz[1] - c.frequency_hz[0])
+                                  if _range_of(c.frequency_hz) else 0.0)
+                        break
+                else:
+                    raise ValueError(f"scenario {i}: {kind} OFC of {a:g} mm at {f:g} Hz is not a "
+                                     "fault case of this space")
+            put("fault.case", idx)
+            if "fault.amplitude" in self._index:
+                X[:, self._index["fault.amplitude"]] = afr
+            if "fault.frequency" in self._index:
+                X[:, self._index["fault.frequency"]] = ffr
+            put("fault.phase_deg", np.rad2deg(batch.fault.phase_rad))
+            put("fault.onset_s", batch.fault.onset_s)
+        elif np.any(batch.fault.kind != 0):
+            raise ValueError("this space is fault-free")
+        return X
+
+    # ------------------------------------------------------------------------------ export
+
+    def scenario(self, x: np.ndarray, noise_seed: int) -> Scenario:
+        """The scenario of one point as a validated :class:`Scenario` (file units), with its
+        noise seed: ``ScenarioBatch.from_scenarios([s])`` equals ``with_noise(decode(x))``
+        exactly, so ``clearance simulate`` of its TOML replays the point."""
+        b = self.decode(np.asarray(x, float).reshape(1, -1))
+        flight = {k: float(getattr(b, k)[0]) for k in FLIGHT_KEYS}
+        errors = {k: float(getattr(b, f"err_{k}")[0]) for k in FLIGHT_KEYS}
+        kind = MANEUVER_KINDS[int(b.maneuver.kind[0])]
+        man: dict[str, Any] = {"kind": kind, "start_s": float(b.maneuver.start_s[0])}
+        X1 = self.check(x)
+        for slot, (key, lo, hi) in self._slot_keys[kind].items():
+            frac = float(self._frac(X1, f"maneuver.p{slot}")[0])
+            man[key] = float(lo + frac * (hi - lo))
+        inten = int(b.wind_intensity[0])
+        wseed = int(b.wind_seed[0])
+        wind = ({"kind": "none", "seed": wseed} if inten == 0 else
+                {"kind": "dryden", "intensity": INTENSITIES[inten - 1], "seed": wseed})
+        if self.faulty:
+            fault = {"kind": FAULT_KINDS[int(b.fault.kind[0])],
+                     "amplitude_mm": float(b.fault.amplitude_mm[0]),
+                     "frequency_hz": float(b.fault.frequency_hz[0]),
+                     "phase_deg": float(self._col(X1, "fault.phase_deg")[0]),
+                     "onset_s": float(b.fault.onset_s[0])}
+        else:
+            fault = {"kind": "none"}
+        run = {"duration_s": float(b.duration_s[0]), "seed": int(noise_seed)}
+        return parse_scenario({"flight": flight, "errors": errors, "maneuver": man,
+                               "wind": wind, "fault": fault, "run": run},
+                              source="<search space>")
+

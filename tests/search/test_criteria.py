@@ -1,0 +1,180 @@
+"""The criteria as batch functions: values, penalties (never NaN), noise reduction, signs;
+and on the simulator: the worst over the noise seeds, one batch per population, a scenario
+space whose worst case is known."""
+
+from __future__ import annotations
+
+import types
+
+import numpy as np
+import pytest
+
+from clearance.search.criteria import (
+    Criterion,
+    CriterionEvaluator,
+    detection_time_values,
+    detection_values,
+    false_alarm_values,
+)
+from clearance.search.optimizers import METHODS, run_search
+from clearance.search.parallel import BatchRunner
+from clearance.search.space import FaultCase, SearchSpace
+from clearance.search.stage import RecordedProblem
+from tests.search.helpers import faulty_spec
+
+NAN, INF = np.nan, np.inf
+
+
+def _res(**kw):
+    base = dict(max_theta=np.array([0.3, 0.5, INF, 0.2]),
+                max_theta_window=np.array([1.2, NAN, 0.9, 2.0]),
+                theta_det=np.array([0.6, INF, INF, 0.4]),
+                diverged=np.array([False, False, True, False]))
+    base.update(kw)
+    return types.SimpleNamespace(**base)
+
+
+def test_value_functions_never_nan():
+    r = _res()
+    np.testing.assert_array_equal(false_alarm_values(r, 1e3), [0.3, 0.5, 1e3, 0.2])
+    np.testing.assert_array_equal(detection_values(r), [1.2, 0.0, 0.0, 2.0])
+    np.testing.assert_array_equal(detection_time_values(r, 10.0), [0.6, 10.0, 10.0, 0.4])
+    for f in (false_alarm_values(r), detection_values(r), detection_time_values(r)):
+        assert np.all(np.isfinite(f))
+
+
+def test_reduce_and_signs(space, fspace):
+    jf = Criterion("J_f", "false_alarm", space, (1, 2))
+    jd = Criterion("J_d", "detection", fspace, (1, 2))
+    sv = np.array([[0.2, 0.4], [0.7, 0.1]])
+    v, i = jf.reduce(sv)
+    np.testing.assert_array_equal(v, [0.4, 0.7])
+    np.testing.assert_array_equal(i, [1, 0])
+    v, i = jd.reduce(sv)
+    np.testing.assert_array_equal(v, [0.2, 0.1])
+    assert jf.sense == 1 and jd.sense == -1
+    np.testing.assert_array_equal(jf.objective([0.4]), [-0.4])
+    np.testing.assert_array_equal(jd.objective([0.4]), [0.4])
+    assert jf.worse(0.5, 0.4) and jd.worse(0.3, 0.4)
+    with pytest.raises(ValueError):
+        Criterion("x", "detection", space, (1,))  # a detection criterion needs faults
+
+
+def test_evaluator_one_batch_worst_seed(plant, fdd, space):
+    calls = []
+
+    class Spy:
+        def __init__(self):
+            self.inner = BatchRunner(plant, backend="serial")
+
+        def __call__(self, batch, f):
+            calls.append(batch.size)
+            return self.inner(batch, f)
+
+    crit = Criterion("J_f", "false_alarm", space, (101, 202, 303))
+    ev = CriterionEvaluator(crit, plant, fdd, Spy())
+    X = space.from_unit(np.random.default_rng(0).random((40, space.n_var)))
+    X = X[space.margin(X) <= 0][:8]
+    out = ev(X)
+    assert calls == [3 * len(X)]  # population x noise seeds in one simulation
+    # each seed on its own gives the same per-seed values: deterministic, batch-independent
+    for s, seed in enumerate(crit.noise_seeds):
+        one = CriterionEvaluator(Criterion("J_f", "false_alarm", space, (seed,)), plant, fdd,
+                                 BatchRunner(plant))(X)
+        np.testing.assert_array_equal(one.values, out.seed_values[:, s])
+    np.testing.assert_array_equal(out.values, out.seed_values.max(axis=1))
+    assert np.all(out.values > 0.1) and np.all(out.values < 1.0)
+
+
+def _amplitude_space(plant):
+    """J_d over a liquid 7 Hz OFC of 1..3 mm at a fixed flight point, vcas free: the detection
+    bound is reached at the smallest amplitude (θ grows with the OFC)."""
+    fixed = {"vcas_kt": (260.0, 300.0), "altitude_ft": (30000.0, 30000.0),
+             "mass_kg": (120000.0, 120000.0), "xcg_frac_mac": (0.25, 0.25)}
+    zero = {k: (0.0, 0.0) for k in fixed}
+    spec = faulty_spec(flight=fixed, errors=zero, maneuvers=("level",),
+                       faults=(FaultCase("liquid", (7.0, 7.0), (1.0, 3.0)),),
+                       phase_deg=(0.0, 0.0), onset_s=(1.0, 1.0))
+    return SearchSpace(spec, plant.envelope)
+
+
+class _Rows:
+    """A tiny stand-in for a results file (RecordedProblem records into it)."""
+
+    path = "<memory>"
+
+    def __init__(self):
+        self.data, self.attrs = {}, {}
+
+    def has(self, p):
+        return p in self.data
+
+    def write_attrs(self, g, a):
+        self.attrs.setdefault(g, {}).update(a)
+
+    def read_attrs(self, g):
+        return self.attrs.get(g, {})
+
+    def flush(self):
+        pass
+
+    def append_rows(self, g, name, rows):
+        key = f"{g}/{name}"
+        self.data[key] = rows if key not in self.data else np.concatenate([self.data[key], rows])
+        return len(self.data[key])
+
+    def read_array(self, g, name):
+        return self.data[f"{g}/{name}"]
+
+    def write_array(self, g, name, a, replace=False):
+        self.data[f"{g}/{name}"] = a
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_simulated_known_worst_case(method, plant, fdd):
+    sp = _amplitude_space(plant)
+    assert sp.names == ["flight.vcas_kt", "fault.amplitude"]
+    crit = Criterion("J_d", "detection", sp, (7,))
+    ev = CriterionEvaluator(crit, plant, fdd, BatchRunner(plant))
+    budget = {"differential_evolution": {"population": 10, "generations": 6},
+              "direct": {"evaluations": 40},
+              "pymoo_ga": {"population": 10, "generations": 6},
+              "pymoo_de": {"population": 10, "generations": 6},
+              "multistart": {"starts": 8, "refine": 2, "iterations": 5, "step": 0.2},
+              "grid": {"levels": 5},
+              "montecarlo": {"samples": 60}}[method]
+    rec = RecordedProblem(crit, ev, _Rows(), "s")
+    out = run_search(method, rec, budget, seed=1)
+    amp = float(sp.decode(out.x[None, :]).fault.amplitude_mm[0])
+    assert amp <= 1.0 + (0.1 if method != "montecarlo" else 0.2), (method, amp)
+    # the value at the worst point is θ of a 1 mm OFC: well below that of a 3 mm one
+    x3 = out.x.copy()
+    x3[1] = 1.0
+    v3 = ev(x3[None, :]).values[0]
+    assert crit.value_of(out.f) < 0.6 * v3
+
+
+def test_untrimmable_points_are_not_simulated(plant, fdd, space, monkeypatch):
+    """A point inside Π that the trim refuses is marked, penalised and never stops a run."""
+    from clearance.errors import FlightPointError
+    from clearance.search import criteria as C
+
+    X = space.from_unit(np.random.default_rng(2).random((30, space.n_var)))
+    X = X[space.margin(X) <= 0][:5]
+    bad_mass = X[1, space.names.index("flight.mass_kg")]
+    inner = BatchRunner(plant)
+
+    def runner(batch, f):
+        if np.any(batch.mass_kg == bad_mass):
+            raise FlightPointError("cannot trim")
+        return inner(batch, f)
+
+    monkeypatch.setattr(C, "trimmable", lambda b, p: b.mass_kg != bad_mass)
+    crit = Criterion("J_f", "false_alarm", space, (1, 2))
+    rec = RecordedProblem(crit, CriterionEvaluator(crit, plant, fdd, runner), _Rows(), "s")
+    F = rec.evaluate(X)
+    rows = rec.rf.data["s/evaluations"]
+    assert rows["feasible"].tolist() == [1, 0, 1, 1, 1]
+    assert rows["worst_seed"][1] == -2 and np.isnan(rows["value"][1])
+    assert F[1] > F[[0, 2, 3, 4]].max()  # worse than every simulated point
+    assert np.all(np.isfinite(rows["value"][[0, 2, 3, 4]]))
