@@ -129,7 +129,7 @@ class SimulationResult:
                 self.t_detec_s[i]
             )
         else:
-            ntd = float(self.theta_det[i])
+            ntd = round(float(self.theta_det[i]), 12)
         div = bool(self.diverged[i])
         return {
             "alarm": bool(self.alarm[i]),
