@@ -1019,111 +1019,121 @@ def inspect_results(path: str | Path) -> dict[str, Any]:
     """
     path = Path(path)
     with _open_read(path) as rf:
-        root = rf.read_attrs("/")
-        planned = list(root.get("stages", []))
-        stages = {}
-        for s in planned:
-            g = f"stages/{s}"
-            if not rf.has(g):
-                stages[s] = "missing"
-            else:
-                st = rf.read_attrs(g).get("status")
-                stages[s] = "complete" if st == "complete" else "partial"
-        res = rf.read_attrs("results") if rf.has("results") else {}
-        crits = {}
-        evaluations = {}
-        validation = {}
-        theta = []
-        for name in root.get("criteria", []):
-            g = f"stages/{name}"
-            if not rf.has(g):
-                evaluations[name] = 0
+        if rf.read_attrs("/").get("campaign_type") == "tuning":  # clearance.tuning.campaign
+            from clearance.tuning.campaign import inspect_tuning
+
+            return inspect_tuning(rf, path)
+        return inspect_file(rf, path)
+
+
+def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
+    """:func:`inspect_results` of an open file (or of a clearance sub-tree of one, see
+    :class:`clearance.tuning.campaign.SubFile`)."""
+    root = rf.read_attrs("/")
+    planned = list(root.get("stages", []))
+    stages = {}
+    for s in planned:
+        g = f"stages/{s}"
+        if not rf.has(g):
+            stages[s] = "missing"
+        else:
+            st = rf.read_attrs(g).get("status")
+            stages[s] = "complete" if st == "complete" else "partial"
+    res = rf.read_attrs("results") if rf.has("results") else {}
+    crits = {}
+    evaluations = {}
+    validation = {}
+    theta = []
+    for name in root.get("criteria", []):
+        g = f"stages/{name}"
+        if not rf.has(g):
+            evaluations[name] = 0
+            continue
+        ca = rf.read_attrs(g)
+        n_ev = 0
+        per = {}
+        for s in [p.split("/")[-1] for p in planned if p.rsplit("/", 1)[0] == name]:
+            sg = f"{g}/{s}"
+            if s == "worst" or not rf.has(sg):
                 continue
-            ca = rf.read_attrs(g)
-            n_ev = 0
-            per = {}
-            for s in [p.split("/")[-1] for p in planned if p.rsplit("/", 1)[0] == name]:
-                sg = f"{g}/{s}"
-                if s == "worst" or not rf.has(sg):
-                    continue
-                sa = rf.read_attrs(sg)
-                n = int(sa.get("n_committed", 0))
-                n_ev += n
-                worst = _num(sa.get("best_value"))
-                if sa.get("status") != "complete" and n > 0:  # best so far of a partial stage
-                    rows = rf.read_array(sg, "evaluations")[:n]
-                    ok = rows["feasible"] == 1
-                    if ok.any():
-                        worst = float(rows["value"][ok][np.argmin(rows["objective"][ok])])
-                per[s] = {"method": sa.get("method"), "status": stages.get(f"{name}/{s}"),
-                          "evaluations": n, "worst": worst,
-                          "elapsed_s": _num(sa.get("elapsed_s"))}
-            evaluations[name] = n_ev
-            crits[name] = {"kind": ca.get("kind"), "value": _num(ca.get("value")),
-                           "worst_stage": ca.get("worst_stage"),
-                           "search_bound": _num(ca.get("search_bound")), "stages": per,
-                           "variables": list(ca.get("variables", []))}
-            if "validation_n" in ca:
-                validation[name] = {"n": int(ca["validation_n"]),
-                                    "exceedances": int(ca["validation_exceedances"]),
-                                    "worst": _num(ca["validation_worst"]),
-                                    "p95_upper": _num(ca.get("validation_p95_upper")),
-                                    "text": ca.get("validation_text")}
-            if ca.get("kind") == "detection_time":
-                rg = f"results/{name}"
-                wg = f"{g}/worst"
-                if rf.has(rg):
-                    ra = rf.read_attrs(rg)
-                    theta.append({"case": name.split("/", 1)[1], "type": ra["type"],
-                                  "frequency_hz": ra["frequency_hz"],
-                                  "amplitude_mm": ra["amplitude_mm"],
-                                  "t_detec_s": ra["t_detec_s"],
-                                  "t_id_minus_tf_s": _num(ra["t_id_minus_tf_s"]),
-                                  "theta_det": ra["theta_det"],
-                                  "identified": bool(ra["identified"]),
-                                  "identified_hz": _num(ra.get("identified_hz"))})
-                elif rf.has(wg) and rf.read_attrs(wg).get("status") == "complete":
-                    wa = rf.read_attrs(wg)
-                    v = float(ca["value"])
-                    theta.append({"case": name.split("/", 1)[1], "type": name.split("/")[1]
-                                  .split("-")[0], "frequency_hz": wa["frequency_hz"],
-                                  "amplitude_mm": wa["amplitude_mm"],
-                                  "t_detec_s": wa["t_detec_s"],
-                                  "t_id_minus_tf_s": round(wa["t_identify_s"]
-                                                           - wa["t_fault_s"], 9)
-                                  if wa["identified"] else None, "theta_det": v,
-                                  "identified": bool(wa["identified"]),
-                                  "identified_hz": _num(json.loads(wa["summary_json"])
-                                                        .get("frequency_hz"))})
-        mc = validation.get("J_f")
-        out = {
-            "file": str(path), "status": root.get("status"), "kind": root.get("kind"),
-            "campaign": root.get("campaign_name"),
-            "schema_version": root.get("schema_version"),
-            "package_version": root.get("package_version"),
-            "created_utc": root.get("created_utc"), "completed_utc": root.get("completed_utc"),
-            "elapsed_s": _num(root.get("elapsed_s")), "host": root.get("host"),
-            "seed": root.get("campaign_seed"),
-            "parallel_backend": root.get("parallel_backend"),
-            "stages": stages,
-            "J_f": _num(res.get("J_f", crits.get("J_f", {}).get("value"))),
-            "J_d": _num(res.get("J_d", crits.get("J_d", {}).get("value"))),
-            "gap": _num(res.get("gap")),
-            "threshold": _num(res.get("threshold")),
-            "threshold_mode": res.get("threshold_mode"),
-            "kappa": _num(res.get("kappa")),
-            "negative_gap": bool(res.get("negative_gap", False)),
-            "evaluations": evaluations,
-            "montecarlo": ({"n": mc["n"], "exceedances": mc["exceedances"],
-                            "max_theta": mc["worst"], "p95_upper": mc["p95_upper"]}
-                           if mc else None),
-            "validation": validation,
-            "theta_det": theta,
-            "criteria": crits,
-            "warnings": [w for w in res.get("warnings", []) if w],
-        }
-        if out["gap"] is None and out["J_f"] is not None and out["J_d"] is not None:
-            out["gap"] = out["J_d"] - out["J_f"]
+            sa = rf.read_attrs(sg)
+            n = int(sa.get("n_committed", 0))
+            n_ev += n
+            worst = _num(sa.get("best_value"))
+            if sa.get("status") != "complete" and n > 0:  # best so far of a partial stage
+                rows = rf.read_array(sg, "evaluations")[:n]
+                ok = rows["feasible"] == 1
+                if ok.any():
+                    worst = float(rows["value"][ok][np.argmin(rows["objective"][ok])])
+            per[s] = {"method": sa.get("method"), "status": stages.get(f"{name}/{s}"),
+                      "evaluations": n, "worst": worst,
+                      "elapsed_s": _num(sa.get("elapsed_s"))}
+        evaluations[name] = n_ev
+        crits[name] = {"kind": ca.get("kind"), "value": _num(ca.get("value")),
+                       "worst_stage": ca.get("worst_stage"),
+                       "search_bound": _num(ca.get("search_bound")), "stages": per,
+                       "variables": list(ca.get("variables", []))}
+        if "validation_n" in ca:
+            validation[name] = {"n": int(ca["validation_n"]),
+                                "exceedances": int(ca["validation_exceedances"]),
+                                "worst": _num(ca["validation_worst"]),
+                                "p95_upper": _num(ca.get("validation_p95_upper")),
+                                "text": ca.get("validation_text")}
+        if ca.get("kind") == "detection_time":
+            rg = f"results/{name}"
+            wg = f"{g}/worst"
+            if rf.has(rg):
+                ra = rf.read_attrs(rg)
+                theta.append({"case": name.split("/", 1)[1], "type": ra["type"],
+                              "frequency_hz": ra["frequency_hz"],
+                              "amplitude_mm": ra["amplitude_mm"],
+                              "t_detec_s": ra["t_detec_s"],
+                              "t_id_minus_tf_s": _num(ra["t_id_minus_tf_s"]),
+                              "theta_det": ra["theta_det"],
+                              "identified": bool(ra["identified"]),
+                              "identified_hz": _num(ra.get("identified_hz"))})
+            elif rf.has(wg) and rf.read_attrs(wg).get("status") == "complete":
+                wa = rf.read_attrs(wg)
+                v = float(ca["value"])
+                theta.append({"case": name.split("/", 1)[1], "type": name.split("/")[1]
+                              .split("-")[0], "frequency_hz": wa["frequency_hz"],
+                              "amplitude_mm": wa["amplitude_mm"],
+                              "t_detec_s": wa["t_detec_s"],
+                              "t_id_minus_tf_s": round(wa["t_identify_s"]
+                                                       - wa["t_fault_s"], 9)
+                              if wa["identified"] else None, "theta_det": v,
+                              "identified": bool(wa["identified"]),
+                              "identified_hz": _num(json.loads(wa["summary_json"])
+                                                    .get("frequency_hz"))})
+    mc = validation.get("J_f")
+    out = {
+        "file": str(path), "status": root.get("status"), "kind": root.get("kind"),
+        "campaign": root.get("campaign_name"),
+        "schema_version": root.get("schema_version"),
+        "package_version": root.get("package_version"),
+        "created_utc": root.get("created_utc"), "completed_utc": root.get("completed_utc"),
+        "elapsed_s": _num(root.get("elapsed_s")), "host": root.get("host"),
+        "seed": root.get("campaign_seed"),
+        "parallel_backend": root.get("parallel_backend"),
+        "stages": stages,
+        "J_f": _num(res.get("J_f", crits.get("J_f", {}).get("value"))),
+        "J_d": _num(res.get("J_d", crits.get("J_d", {}).get("value"))),
+        "gap": _num(res.get("gap")),
+        "threshold": _num(res.get("threshold")),
+        "threshold_mode": res.get("threshold_mode"),
+        "kappa": _num(res.get("kappa")),
+        "negative_gap": bool(res.get("negative_gap", False)),
+        "evaluations": evaluations,
+        "montecarlo": ({"n": mc["n"], "exceedances": mc["exceedances"],
+                        "max_theta": mc["worst"], "p95_upper": mc["p95_upper"]}
+                       if mc else None),
+        "validation": validation,
+        "theta_det": theta,
+        "criteria": crits,
+        "warnings": [w for w in res.get("warnings", []) if w],
+    }
+    if out["gap"] is None and out["J_f"] is not None and out["J_d"] is not None:
+        out["gap"] = out["J_d"] - out["J_f"]
     return out
 
 

@@ -293,8 +293,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
     import signal
 
     from clearance.campaign import format_summary, load_campaign, run_campaign
+    from clearance.tuning.campaign import (
+        format_tuning_summary,
+        is_tuning_campaign,
+        load_tuning_campaign,
+        run_tuning,
+    )
 
-    campaign = load_campaign(args.campaign)
+    tuning = is_tuning_campaign(args.campaign)  # a [tuning] table: clearance.tuning.campaign
+    campaign = load_tuning_campaign(args.campaign) if tuning else load_campaign(args.campaign)
     out = args.output or f"results/{campaign.name}.h5"
 
     def _terminate(signum, frame):  # kill (SIGTERM): stop like Ctrl-C, the file stays resumable
@@ -302,8 +309,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     old = signal.signal(signal.SIGTERM, _terminate)
     try:
-        info = run_campaign(campaign, out, resume=args.resume, overwrite=args.overwrite,
-                            scheduler=args.scheduler, quiet=args.quiet)
+        run = run_tuning if tuning else run_campaign
+        info = run(campaign, out, resume=args.resume, overwrite=args.overwrite,
+                   scheduler=args.scheduler, quiet=args.quiet)
     except KeyboardInterrupt:
         print(f"clearance: stopped; continue with: clearance run {args.campaign} -o {out} "
               "--resume", file=sys.stderr)
@@ -313,7 +321,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(info, indent=2))
     else:
-        print(format_summary(info))
+        print(format_tuning_summary(info) if "tuning" in info else format_summary(info))
     return 0
 
 
@@ -323,6 +331,10 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     info = inspect_results(args.results)
     if args.json:
         print(json.dumps(info, indent=2))
+    elif "tuning" in info:
+        from clearance.tuning.campaign import format_tuning_summary
+
+        print(format_tuning_summary(info))
     else:
         print(format_summary(info))
         partial = [k for k, v in info["stages"].items() if v != "complete"]
@@ -348,8 +360,24 @@ def _cmd_export_scenario(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export_fdd(args: argparse.Namespace) -> int:
+    from clearance.tuning.campaign import export_fdd
+
+    cmd = f"clearance export-fdd {args.results} -o {args.output}" + (
+        " --allow-unverified" if args.allow_unverified else "")
+    out = export_fdd(args.results, args.output, allow_unverified=args.allow_unverified,
+                     command=cmd)
+    tag = "" if out["verified"] else " (NOT VERIFIED)"
+    print(f"tuned FDD parameters{tag}: alpha = {out['alpha']:.6g}, beta = {out['beta']:.6g}, "
+          f"gamma = {out['gamma_per_s']:.6g} 1/s, J_th = {out['threshold']:.6g} written to "
+          f"{out['output']}")
+    print(f"use with: clearance simulate SCENARIO.toml --fdd {out['output']}")
+    return 0
+
+
 def _add_campaign_commands(sub) -> None:
-    r = sub.add_parser("run", help="run (or resume) a clearance campaign into an HDF5 file")
+    r = sub.add_parser("run", help="run (or resume) a clearance or tuning campaign into an HDF5 "
+                                   "file")
     r.add_argument("campaign", help="campaign TOML file (see campaigns/)")
     r.add_argument("-o", "--output", metavar="RESULTS.h5", default=None,
                    help="results file (default results/NAME.h5)")
@@ -375,6 +403,109 @@ def _add_campaign_commands(sub) -> None:
                                  "theta_det/liquid-0.5)")
     e.add_argument("-o", "--output", metavar="SCENARIO.toml", required=True)
     e.set_defaults(func=_cmd_export_scenario)
+
+    x = sub.add_parser("export-fdd",
+                       help="write the tuned (and verified) design of a tuning results file as "
+                            "an FDD TOML file")
+    x.add_argument("results", help="results file of a tuning campaign (HDF5)")
+    x.add_argument("-o", "--output", metavar="FDD.toml", required=True)
+    x.add_argument("--allow-unverified", action="store_true",
+                   help="export a design that the fresh clearance did not verify")
+    x.set_defaults(func=_cmd_export_fdd)
+
+
+# --------------------------------------------------------------------------- reports
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from clearance.report import build_report
+
+    def say(msg: str) -> None:
+        if not args.quiet:
+            print(f"  ... {msg}", file=sys.stderr, flush=True)
+
+    out = build_report(args.results, args.output, lpv=args.lpv, tuning=args.tuning,
+                       baseline=not args.no_baseline, baseline_points=args.baseline_points,
+                       baseline_config=args.baseline_config, say=say)
+    if args.json:
+        print(json.dumps(out, indent=2, ensure_ascii=False))
+        return 0
+    for v in out["verdicts"]:
+        print(f"{v['status']:<13} {v['requirement']}: {v['text']}")
+    missing = [k for k, v in out["missing"].items() if v != "complete"]
+    if missing:
+        print(f"unfinished stages: {', '.join(missing)}")
+    print(f"report   {out['html']}")
+    print(f"summary  {out['markdown']}")
+    print(f"figures  {len(out['figures'])} PNG files next to it")
+    return 0
+
+
+def _cmd_table(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from clearance.errors import ConfigError
+    from clearance.report.table import golden_document, markdown_table, run_table, write_golden
+
+    t = run_table(args.campaign, args.results, quiet=args.quiet)
+    rows = [{k: r[k] for k in r} for r in t["rows"]]
+    text = (json.dumps(rows, indent=2, ensure_ascii=False) + "\n" if args.json
+            else markdown_table(rows, t["info"]))
+    if args.output:
+        out = Path(args.output)
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text(text, encoding="utf-8")
+        except OSError as exc:
+            raise ConfigError(f"cannot write {out}: {exc.strerror}") from None
+        print(f"Table 1 ({len(rows)} rows, from {t['file']}) written to {out}")
+    else:
+        print(text, end="")
+    if args.write_golden:
+        g = write_golden(args.write_golden, golden_document(rows, t["info"], t["campaign_toml"]))
+        print(f"golden table written to {g}")
+    for p in t["problems"]:
+        print(f"clearance: warning: {p}", file=sys.stderr)
+    return 0
+
+
+def _add_report_commands(sub) -> None:
+    r = sub.add_parser("report", help="HTML report and Markdown summary of a campaign results "
+                                      "file")
+    r.add_argument("results", help="campaign results file (HDF5; an unfinished one too)")
+    r.add_argument("-o", "--output", metavar="DIR", default=None,
+                   help="output directory (default reports/<file stem>/)")
+    r.add_argument("--lpv", metavar="LPV.h5", default=None,
+                   help="LPV-fit results file (clearance fit-lpv -o ...) for the LPV section")
+    r.add_argument("--tuning", metavar="FILE.h5", default=None,
+                   help="results file with a /tuning group, if the campaign file has none")
+    r.add_argument("--no-baseline", action="store_true",
+                   help="skip the comparison with the oscillation-counting baseline")
+    r.add_argument("--baseline-points", type=int, default=256, metavar="N",
+                   help="points per criterion simulated again for the baseline (default 256)")
+    r.add_argument("--baseline-config", metavar="BASELINE.toml", default=None,
+                   help="baseline monitor tuning (default configs/baseline.toml)")
+    r.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
+    r.add_argument("--quiet", action="store_true", help="no progress messages")
+    r.set_defaults(func=_cmd_report)
+
+    t = sub.add_parser("table", help="the paper's Table 1 reproduced, beside the paper's values")
+    src = t.add_mutually_exclusive_group()
+    src.add_argument("--campaign", metavar="CAMPAIGN.toml", default=None,
+                     help="run (or resume, or reuse) this campaign into results/NAME.h5 "
+                          "(default campaigns/quick.toml)")
+    src.add_argument("--results", metavar="RESULTS.h5", default=None,
+                     help="take the table from an existing results file")
+    t.add_argument("-o", "--output", metavar="FILE", default=None,
+                   help="write the table there (Markdown, or JSON with --json) instead of "
+                        "printing it")
+    t.add_argument("--json", action="store_true",
+                   help="a JSON list of rows {type, frequency_hz, t_detec_s, t_id_minus_tf_s, "
+                        "theta_det, paper_theta_det, ...}")
+    t.add_argument("--write-golden", metavar="GOLDEN.json", default=None,
+                   help="also write the golden file of the tests (only on purpose)")
+    t.add_argument("--quiet", action="store_true", help="no progress bars if a campaign runs")
+    t.set_defaults(func=_cmd_table)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -436,6 +567,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--json", action="store_true")
     m.set_defaults(func=_cmd_maneuvers)
     _add_campaign_commands(sub)
+    _add_report_commands(sub)
     return p
 
 

@@ -129,7 +129,7 @@ class SimulationResult:
                 self.t_detec_s[i]
             )
         else:
-            ntd = round(float(self.theta_det[i]), 12)
+            ntd = float(self.theta_det[i])  # unrounded: a replay must match bit for bit
         div = bool(self.diverged[i])
         return {
             "alarm": bool(self.alarm[i]),

@@ -8,8 +8,16 @@ weight w = α/(α + β) ∈ [0, 1] and log10 γ; a design is reported with (α, 
 its threshold equals ``threshold_scale`` (the paper's J_th = 0.7 by default), which makes
 the numbers comparable with the paper's without changing any decision.
 
-Objectives (minimised): −gap_normalized and the worst normalised identification time
-ϑ_det over the fault cases (eq. 21).  Constraint: J_f − J_d ≤ 0 (a positive gap).
+Objectives (minimised), chosen by name (:data:`OBJECTIVES`): ``gap`` −gap_normalized (always
+first), ``theta_det`` the worst normalised identification time ϑ_det over the fault cases
+(eq. 21), ``detection_time`` the worst normalised detection delay (t_d − t_f)/t_detec over the
+faulty scenarios (eq. 17; both are ratios of times, so they too are invariant to the scale of
+(α, β)).  Constraint: J_f − J_d ≤ 0 (a positive gap).
+
+Library growth: with ``grow_every = k`` and a ``grow`` callback, every k generations the
+designs of the current front are handed to ``grow`` (which runs worst-case searches for them
+and returns the library with the new worst cases); the population is then re-evaluated on
+the grown library and re-ranked, and the search goes on.
 """
 
 from __future__ import annotations
@@ -36,73 +44,201 @@ def encode(alpha: float, beta: float, gamma_per_s: float) -> np.ndarray:
     return np.array([alpha / (alpha + beta), np.log10(gamma_per_s)])
 
 
+#: Objective names and their column of a :class:`TuningEvaluation` (minimised).
+OBJECTIVES = ("gap", "theta_det", "detection_time")
+
+
+def objective_matrix(ev: TuningEvaluation, objectives: tuple[str, ...]) -> np.ndarray:
+    """F (P, n_obj) of the named objectives (see the module docstring)."""
+    cols = {"gap": lambda: -ev.gap_normalized, "theta_det": lambda: ev.theta_det_worst,
+            "detection_time": lambda: ev.tdn_worst}
+    bad = [o for o in objectives if o not in cols]
+    if bad:
+        raise ValueError(f"unknown objectives {bad} (expected some of {OBJECTIVES})")
+    F = np.column_stack([np.asarray(cols[o](), float) for o in objectives])
+    return np.where(np.isfinite(F), F, 1e9)
+
+
 @dataclasses.dataclass(frozen=True)
 class TuningResult:
     """Outcome of :func:`tune`: the Pareto front, the history and the chosen design."""
 
     front_X: np.ndarray  # (K, 2) search vectors of the front
-    front_F: np.ndarray  # (K, 2) objectives (−gap_norm, ϑ_det worst)
+    front_F: np.ndarray  # (K, n_obj) objectives (−gap_norm, ϑ_det worst, ...)
     history_F: list[np.ndarray]  # per generation, the population's objectives
     history_X: list[np.ndarray]
     chosen: dict  # alpha, beta, gamma_per_s, threshold, gap_normalized, theta_det_worst, J_f, J_d
     rule: str
     evaluations: int
+    objectives: tuple[str, ...] = ("gap", "theta_det")
+    library: ResidualLibrary | None = None  # the (grown) library the front is evaluated on
+    front_ev: TuningEvaluation | None = None
+    population_X: np.ndarray | None = None  # final population (a warm start for a re-tune)
+    grown_at: tuple[int, ...] = ()  # generations after which the library grew
+    eval_seconds: float = 0.0  # time spent evaluating tunings on the library
 
 
-def make_problem(lib: ResidualLibrary, fdd: FddParams, kappa: float, n_cases: int):
-    """The pymoo Problem: ``_evaluate`` receives the whole population (n, 2)."""
+def make_problem(lib: ResidualLibrary, fdd: FddParams, kappa: float, n_cases: int,
+                 objectives: tuple[str, ...] = ("gap", "theta_det"),
+                 gamma_range: tuple[float, float] = GAMMA_RANGE):
+    """The pymoo Problem: ``_evaluate`` receives the whole population (n, 2).
+
+    ``problem.lib`` may be replaced (library growth); ``problem.last`` keeps the latest
+    evaluation (X, TuningEvaluation) and ``problem.eval_seconds`` the time spent.
+    """
+    import time
+
     from pymoo.core.problem import Problem
 
     class TuningProblem(Problem):
         def __init__(self):
-            super().__init__(n_var=2, n_obj=2, n_ieq_constr=1,
-                             xl=np.array([0.0, np.log10(GAMMA_RANGE[0])]),
-                             xu=np.array([1.0, np.log10(GAMMA_RANGE[1])]))
+            super().__init__(n_var=2, n_obj=len(objectives), n_ieq_constr=1,
+                             xl=np.array([0.0, np.log10(gamma_range[0])]),
+                             xu=np.array([1.0, np.log10(gamma_range[1])]))
             self.n_evals = 0
+            self.lib = lib
+            self.last = None
+            self.eval_seconds = 0.0
+            self.cache: dict[bytes, TuningEvaluation] = {}  # on the current library
+
+        def evaluate_pop(self, X: np.ndarray) -> TuningEvaluation:
+            """Evaluation of the points X on the current library (cached)."""
+            X = np.asarray(X, float)
+            miss = [i for i in range(X.shape[0]) if X[i].tobytes() not in self.cache]
+            if miss:
+                out: dict = {}
+                self._evaluate(X[miss], out)
+            return _stack([self.cache[X[i].tobytes()] for i in range(X.shape[0])])
 
         def _evaluate(self, X, out, *args, **kwargs):
-            ev = evaluate_tunings(lib, decode(X), fdd, kappa=kappa, n_cases=n_cases)
+            t = time.perf_counter()
+            ev = evaluate_tunings(self.lib, decode(X), fdd, kappa=kappa, n_cases=n_cases)
+            self.eval_seconds += time.perf_counter() - t
             self.n_evals += X.shape[0]
-            out["F"] = np.column_stack([-ev.gap_normalized, ev.theta_det_worst])
+            self.last = (np.array(X, float), ev)
+            for i in range(X.shape[0]):
+                self.cache[np.asarray(X[i], float).tobytes()] = _take(ev, [i])
+            out["F"] = objective_matrix(ev, objectives)
             out["G"] = (ev.J_f - ev.J_d)[:, None]
 
     return TuningProblem()
 
 
-def choose(front_X: np.ndarray, ev: TuningEvaluation, threshold_scale: float
-           ) -> tuple[dict, str]:
-    """The documented choice rule: among front designs with ϑ_det ≤ 1 and a positive gap,
-    the largest normalised gap (ties: the smaller ϑ_det); if none meets ϑ_det ≤ 1, the one
-    with the smallest ϑ_det.  (α, β) are then scaled so that J_th = ``threshold_scale``."""
-    ok = (ev.theta_det_worst <= 1.0) & (ev.gap > 0)
-    if ok.any():
-        idx = np.flatnonzero(ok)
-        order = np.lexsort((ev.theta_det_worst[idx], -ev.gap_normalized[idx]))
-        k = int(idx[order[0]])
-        rule = "largest normalised gap among designs with theta_det <= 1"
-    else:
-        k = int(np.argmin(ev.theta_det_worst))
-        rule = "no design meets theta_det <= 1: smallest theta_det"
+def choose(front_X: np.ndarray, ev: TuningEvaluation, threshold_scale: float, *,
+           theta_max: float = 1.0) -> tuple[dict, str]:
+    """The documented choice rule: among front designs with ϑ_det ≤ ``theta_max`` and a
+    positive gap, the largest normalised gap (ties: the smaller ϑ_det); if none meets
+    ``theta_max``, the same with the requirement ϑ_det ≤ 1 (eq. 21); if none meets that
+    either, the largest gap among the designs of the smallest ϑ_det.  (α, β) are then scaled
+    so that J_th = ``threshold_scale``."""
+    th = np.where(np.isfinite(ev.theta_det_worst), ev.theta_det_worst, np.inf)
+    limits = [theta_max] + ([1.0] if theta_max < 1.0 else [])
+    k, rule = None, ""
+    for i, lim in enumerate(limits):
+        ok = (th <= lim) & (ev.gap > 0)
+        if ok.any():
+            idx = np.flatnonzero(ok)
+            order = np.lexsort((th[idx], -ev.gap_normalized[idx]))
+            k = int(idx[order[0]])
+            rule = f"largest normalised gap among designs with theta_det <= {lim:g}"
+            if i > 0:
+                rule = f"no design meets theta_det <= {theta_max:g}: {rule}"
+            break
+    if k is None:
+        best = np.flatnonzero(th <= th.min())
+        k = int(best[np.argmax(ev.gap_normalized[best])])
+        rule = (f"no design meets theta_det <= {max(limits):g}: the largest normalised gap "
+                "among the designs of the smallest theta_det")
+    return design(front_X, ev, k, threshold_scale), rule
+
+
+def design(front_X: np.ndarray, ev: TuningEvaluation, k: int, threshold_scale: float) -> dict:
+    """Design ``k`` of a front with (α, β) scaled so that its J_th = ``threshold_scale``
+    (J_f, J_d and J_th scale alike; nothing else changes)."""
     t = decode(front_X[k:k + 1])[0]
     c = threshold_scale / ev.threshold[k] if ev.threshold[k] > 0 else 1.0
-    chosen = {
+    return {
         "alpha": float(c * t[0]), "beta": float(c * t[1]), "gamma_per_s": float(t[2]),
         "threshold": float(c * ev.threshold[k]), "J_f": float(c * ev.J_f[k]),
         "J_d": float(c * ev.J_d[k]), "gap_normalized": float(ev.gap_normalized[k]),
         "theta_det_worst": float(ev.theta_det_worst[k]), "td_worst_s": float(ev.td_worst[k]),
-        "index": k,
+        "tdn_worst": float(ev.tdn_worst[k]) if ev.tdn_worst is not None else None,
+        "theta_det": [float(v) for v in ev.theta_det[k]],
+        "w": float(front_X[k, 0]), "log10_gamma": float(front_X[k, 1]), "index": int(k),
     }
-    return chosen, rule
+
+
+def pick_designs(front_X: np.ndarray, ev: TuningEvaluation, n: int, threshold_scale: float,
+                 *, theta_max: float = 1.0) -> list[dict]:
+    """``n`` designs of a front for the worst-case searches that grow the library: the one
+    :func:`choose` picks, then designs spread evenly along the front in the order of their
+    normalised gap."""
+    first, _ = choose(front_X, ev, threshold_scale, theta_max=theta_max)
+    out = [first]
+    order = np.argsort(-ev.gap_normalized, kind="stable")
+    if n > 1 and order.size > 1:
+        for q in np.linspace(0, order.size - 1, n):
+            k = int(order[int(round(q))])
+            if all(d["index"] != k for d in out) and len(out) < n:
+                out.append(design(front_X, ev, k, threshold_scale))
+    return out[:n]
+
+
+def _take(ev: TuningEvaluation, idx) -> TuningEvaluation:
+    return TuningEvaluation(**{f.name: (None if getattr(ev, f.name) is None
+                                        else getattr(ev, f.name)[idx])
+                               for f in dataclasses.fields(TuningEvaluation)})
+
+
+def _stack(parts: list[TuningEvaluation]) -> TuningEvaluation:
+    return TuningEvaluation(**{f.name: (None if getattr(parts[0], f.name) is None else
+                                        np.concatenate([getattr(p, f.name) for p in parts]))
+                               for f in dataclasses.fields(TuningEvaluation)})
+
+
+def _front(X: np.ndarray, F: np.ndarray, G: np.ndarray) -> np.ndarray:
+    """Indices of the non-dominated feasible points (all points when none is feasible),
+    unique in X."""
+    from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
+
+    feas = np.flatnonzero(G[:, 0] <= 0)
+    if feas.size == 0:
+        feas = np.array([int(np.argmin(G[:, 0]))])
+    nd = feas[NonDominatedSorting().do(F[feas], only_non_dominated_front=True)]
+    _, first = np.unique(X[nd], axis=0, return_index=True)
+    return np.sort(nd[first])
 
 
 def tune(lib: ResidualLibrary, fdd: FddParams, *, kappa: float = 0.5, n_cases: int,
          pop_size: int = 24, generations: int = 12, seed: int = 0,
-         threshold_scale: float = 0.7, initial: np.ndarray | None = None) -> TuningResult:
-    """NSGA-II over (w, log10 γ) on the library; the chosen design per :func:`choose`."""
-    from pymoo.algorithms.moo.nsga2 import NSGA2
-    from pymoo.optimize import minimize
+         threshold_scale: float = 0.7, initial: np.ndarray | None = None,
+         objectives: tuple[str, ...] = ("gap", "theta_det"), theta_max: float = 1.0,
+         grow_every: int = 0, grow=None, grow_designs: int = 1,
+         on_generation=None, gamma_range: tuple[float, float] = GAMMA_RANGE) -> TuningResult:
+    """NSGA-II over (w, log10 γ) on the library; the chosen design per :func:`choose`.
 
-    problem = make_problem(lib, fdd, kappa, n_cases)
+    Parameters (besides the obvious)
+    --------------------------------
+    initial
+        Search vectors (k, 2) put first in the initial population (the rest uniform).
+    objectives
+        Names from :data:`OBJECTIVES`; ``"gap"`` must be first.
+    grow_every, grow, grow_designs
+        Every ``grow_every`` generations (not after the last), ``grow(designs, generation)``
+        gets ``grow_designs`` designs of the current front (:func:`pick_designs`) and
+        returns the grown library (or None: unchanged).
+    on_generation
+        ``on_generation(generation, X, F, G, ev, lib)`` after every generation, with the
+        population after survival and its evaluation on the current library.
+    gamma_range
+        Bounds of γ [1/s] (searched in log10).
+    """
+    from pymoo.algorithms.moo.nsga2 import NSGA2
+
+    objectives = tuple(objectives)
+    if not objectives or objectives[0] != "gap":
+        raise ValueError("the first objective must be 'gap'")
+    problem = make_problem(lib, fdd, kappa, n_cases, objectives, gamma_range)
     kw = {}
     if initial is not None:  # seed the first population with known designs (e.g. the paper's)
         rng = np.random.default_rng(np.random.SeedSequence([seed, 7]))
@@ -111,17 +247,50 @@ def tune(lib: ResidualLibrary, fdd: FddParams, *, kappa: float = 0.5, n_cases: i
         base[: len(init)] = np.clip(init, problem.xl, problem.xu)
         kw["sampling"] = base
     algo = NSGA2(pop_size=pop_size, **kw)
+    algo.setup(problem, termination=("n_gen", generations), seed=seed, verbose=False)
     hist_F, hist_X = [], []
+    grown: list[int] = []
+    gen = 0
 
-    def cb(algorithm):
-        hist_F.append(algorithm.pop.get("F").copy())
-        hist_X.append(algorithm.pop.get("X").copy())
+    def pop_eval():
+        X = np.array(algo.pop.get("X"), float)
+        return X, problem.evaluate_pop(X)
 
-    res = minimize(problem, algo, ("n_gen", generations), seed=seed, callback=cb,
-                   verbose=False)
-    fx = np.atleast_2d(res.X) if res.X is not None else hist_X[-1]
-    ev = evaluate_tunings(lib, decode(fx), fdd, kappa=kappa, n_cases=n_cases)
-    fF = np.column_stack([-ev.gap_normalized, ev.theta_det_worst])
-    chosen, rule = choose(fx, ev, threshold_scale)
+    while algo.has_next():
+        algo.next()
+        gen += 1
+        X, ev = pop_eval()
+        F = objective_matrix(ev, objectives)
+        G = (ev.J_f - ev.J_d)[:, None]
+        hist_F.append(F.copy())
+        hist_X.append(np.array(X, float))
+        if on_generation is not None:
+            on_generation(gen, np.array(X, float), F, G, ev, problem.lib)
+        if grow is not None and grow_every > 0 and gen % grow_every == 0 and gen < generations:
+            front = _front(X, F, G)
+            sub = _take(ev, front)
+            designs = pick_designs(X[front], sub, grow_designs, threshold_scale,
+                                   theta_max=theta_max)
+            new = grow(designs, gen)
+            if new is not None:
+                problem.lib = new
+                problem.cache = {}
+                grown.append(gen)
+                algo.evaluator.eval(problem, algo.pop, skip_already_evaluated=False,
+                                    algorithm=algo)
+                algo.pop = algo.survival.do(problem, algo.pop, n_survive=len(algo.pop),
+                                            algorithm=algo, random_state=algo.random_state)
+                algo._set_optimum()
+    X, ev = pop_eval()
+    F = objective_matrix(ev, objectives)
+    G = (ev.J_f - ev.J_d)[:, None]
+    fr = _front(X, F, G)
+    fx = np.array(X[fr], float)
+    fev = _take(ev, fr)
+    fF = F[fr]
+    chosen, rule = choose(fx, fev, threshold_scale, theta_max=theta_max)
     return TuningResult(front_X=fx, front_F=fF, history_F=hist_F, history_X=hist_X,
-                        chosen=chosen, rule=rule, evaluations=problem.n_evals)
+                        chosen=chosen, rule=rule, evaluations=problem.n_evals,
+                        objectives=objectives, library=problem.lib, front_ev=fev,
+                        population_X=np.array(X, float), grown_at=tuple(grown),
+                        eval_seconds=problem.eval_seconds)

@@ -1,0 +1,441 @@
+"""The in-service oscillation-counting monitor through the same clearance (DESIGN §4.4).
+
+The baseline (:mod:`clearance.fdd.baseline`: sub-band filtering, alternating threshold
+crossings, a confirmation count, a time-out) runs on the same LPV residual r as the DFT bank,
+so both methods are compared on the same scenarios:
+
+1. **Scenarios.**  For each criterion of the campaign (J_f, J_d, ϑ_det per fault case), the
+   points its searches and its Monte Carlo validation evaluated (``evaluations`` of every
+   stage, feasible and simulated rows, repeated points once) are mapped back to scenarios
+   through the criterion's search space -- rebuilt from the campaign, plant and FDD texts
+   stored in the results file -- and simulated again with every noise seed of the criterion
+   and ``record_residuals=True``.  At most ``points`` points per criterion: the
+   ``points // 2`` most critical ones for the DFT monitor, and an evenly spaced selection
+   (in the order of criticality) of the others.  The DFT monitor's values are recomputed from
+   the same runs; they reproduce the stored ones (``replay_max_diff``).
+2. **False alarms** (the J_f scenarios, fault free): the baseline's margin is the largest
+   filtered-residual peak over its crossing threshold, max over scenarios, bands and time of
+   ``|y_b(t)|/A_b`` (below 1: no crossing at all), and its alarms are the scenarios where it
+   confirmed an OFC.
+3. **Missed detections** (the J_d scenarios): the baseline detects an OFC when it confirms it
+   within [t_f, t_f + t_detec]; crossings are counted from t_f on (alarms before the fault
+   are the J_f scenarios' business).  The DFT monitor misses when max θ over the window stays
+   below J_th.
+4. **Detection times** (the ϑ_det scenarios of each fault case): the baseline's
+   (t_conf − t_f)/t_detec, worst over the points and noise seeds, against the DFT monitor's
+   (t_id − t_f)/t_detec on the same runs and the campaign's worst case.
+5. **Smallest detectable amplitude**, at the stored worst-case scenario of each ϑ_det case
+   (its point and noise seed): the smallest OFC amplitude that each method detects (DFT:
+   identified, baseline: confirmed) within t_detec of the onset.  A scan of 25 amplitudes
+   (a/16 .. 4a, a the case's amplitude, geometric) brackets the amplitude above which every
+   scanned amplitude is detected; a bisection of 8 steps refines it.
+6. **Cost per step**: the DFT bank's 8M flops (paper §6, M bins) against
+   :func:`clearance.fdd.baseline.baseline_flops_per_step`.
+
+The worst cases of the baseline are taken over scenarios that the searches chose for the DFT
+monitor: they are lower bounds of the baseline's own worst cases (no search was run for it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tempfile
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from clearance.errors import StorageError
+
+__all__ = ["METHOD_TEXT", "baseline_clearance", "campaign_of_file", "select_points"]
+
+METHOD_TEXT = (
+    "The in-service monitor (sub-band Butterworth band-pass filters, alternating threshold "
+    "crossings, a confirmation count, a time-out; configs/baseline.toml) runs on the same "
+    "LPV residual as the DFT bank.  The points that the campaign's searches and Monte Carlo "
+    "validation evaluated for each criterion (at most {points} per criterion: the most "
+    "critical half for the DFT monitor and an evenly spaced selection of the others) were "
+    "simulated again from the stored campaign, plant and FDD texts with every noise seed and "
+    "the residuals recorded; both monitors were evaluated on these same runs.  Baseline "
+    "false-alarm margin: max over the fault-free scenarios, bands and time of |y_b|/A_b "
+    "(< 1: no threshold crossing).  Detection: confirmation within [t_f, t_f + t_detec], "
+    "crossings counted from t_f.  Smallest detectable amplitude: at the stored worst-case "
+    "scenario of each ϑ_det case, a scan of 25 amplitudes (a/16 to 4a) and an 8-step "
+    "bisection.  The baseline's worst cases are taken over scenarios chosen for the DFT "
+    "monitor, so they are lower bounds of its own worst cases (no search was run for it).")
+
+
+def _say_nothing(_msg: str) -> None:
+    pass
+
+
+# ------------------------------------------------------------------------------ campaign
+
+
+def campaign_of_file(root: Mapping[str, Any]) -> Any:
+    """The :class:`~clearance.campaign.Campaign` of a results file, from the campaign, plant
+    and FDD texts stored in its root attributes (not from the files on disk now)."""
+    from clearance.campaign import parse_campaign
+    from clearance.config import tomllib
+    from clearance.simulation.plant import PLANT_PARTS
+
+    text = root.get("campaign_toml")
+    fdd_text = root.get("fdd_toml")
+    if not isinstance(text, str) or not isinstance(fdd_text, str):
+        raise StorageError("the results file holds no campaign or FDD text")
+    missing = [p for p in PLANT_PARTS if not isinstance(root.get(f"plant_toml_{p}"), str)]
+    if missing:
+        raise StorageError(f"the results file holds no plant text for {', '.join(missing)}")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise StorageError(f"the stored campaign text is not valid TOML ({exc})") from None
+    with tempfile.TemporaryDirectory(prefix="clearance-report-") as d:
+        base = Path(d)
+        lines = ["[plant]"] + [f'{p} = "{p}.toml"' for p in PLANT_PARTS]
+        (base / "plant.toml").write_text("\n".join(lines) + "\n", encoding="utf-8")
+        for p in PLANT_PARTS:
+            (base / f"{p}.toml").write_text(root[f"plant_toml_{p}"], encoding="utf-8")
+        (base / "fdd.toml").write_text(fdd_text, encoding="utf-8")
+        camp_table = dict(data.get("campaign", {}))
+        camp_table["plant"] = str(base / "plant.toml")
+        camp_table["fdd"] = str(base / "fdd.toml")
+        data = dict(data, campaign=camp_table)
+        return parse_campaign(data, text=text, source=str(root.get("campaign_source", "")),
+                              base_dir=base)
+
+
+# ------------------------------------------------------------------------------ points
+
+
+def select_points(rows_list: list[np.ndarray], n: int) -> tuple[np.ndarray, np.ndarray]:
+    """At most ``n`` distinct simulated points of a criterion's stages, most critical first.
+
+    Returns ``(X (k, n_var), stored values (k,))``: the ``n // 2`` points of smallest
+    objective and an evenly spaced selection of the others (in order of objective).
+    """
+    parts = [r[(r["feasible"] == 1) & (r["simulated"] == 1)] for r in rows_list if r is not None]
+    parts = [p for p in parts if len(p)]
+    if not parts:
+        return np.zeros((0, 0)), np.zeros(0)
+    rows = np.concatenate(parts)
+    order = np.argsort(rows["objective"], kind="stable")
+    rows = rows[order]
+    _, first = np.unique(np.ascontiguousarray(rows["x"]).view(
+        np.dtype((np.void, rows["x"].dtype.itemsize * rows["x"].shape[1]))).ravel(),
+        return_index=True)
+    rows = rows[np.sort(first)]
+    if len(rows) > n:
+        top = n // 2
+        rest = np.arange(top, len(rows))
+        pick = np.unique(np.round(np.linspace(0, rest.size - 1, n - top)).astype(int))
+        rows = np.concatenate([rows[:top], rows[rest[pick]]])
+    return np.asarray(rows["x"], float), np.asarray(rows["value"], float)
+
+
+# ------------------------------------------------------------------------------ monitors
+
+
+def _band_peaks(r: np.ndarray, filt: Any, start: np.ndarray, end: np.ndarray,
+                chunk_elements: int = 2**22) -> np.ndarray:
+    """max over bands and steps start..end (inclusive) of |y_b|/A_b per scenario (B,)."""
+    from scipy import signal
+
+    b, t = r.shape
+    nb = filt.sos.shape[0]
+    out = np.zeros(b)
+    idx = np.arange(t)[None, :]
+    chunk = max(1, int(chunk_elements) // max(1, t))
+    for c0 in range(0, b, chunk):
+        rc = r[c0:c0 + chunk]
+        mask = (idx >= start[c0:c0 + chunk, None]) & (idx <= end[c0:c0 + chunk, None])
+        for k in range(nb):
+            zi = filt.zi[k][:, None, :] * rc[None, :, 0, None]
+            y = signal.sosfilt(filt.sos[k], rc, axis=-1, zi=zi)[0]
+            peak = np.max(np.where(mask, np.abs(y), 0.0), axis=1) / filt.threshold_mm[k]
+            out[c0:c0 + chunk] = np.maximum(out[c0:c0 + chunk], peak)
+    return out
+
+
+def _simulate(batch: Any, plant: Any, fdd: Any) -> Any:
+    from clearance.simulation.engine import simulate
+
+    return simulate(batch, plant, fdd, record_residuals=True)
+
+
+def _steps(batch: Any, ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Run length, onset step and window length (steps) per scenario."""
+    from clearance.simulation.engine import onset_steps, step_counts
+
+    n = step_counts(batch.duration_s, ts)
+    nf = onset_steps(batch, ts)
+    f = np.asarray(batch.fault.frequency_hz, float)
+    win = np.ceil(3.0 / np.maximum(f, 1e-12) / ts - 1e-9).astype(np.int64)
+    return n, nf, win
+
+
+def _criterion_runs(c: Any, X: np.ndarray, plant: Any, fdd: Any, params: Any
+                    ) -> dict[str, np.ndarray]:
+    """Simulate the points X with every noise seed; both monitors' per-run outputs."""
+    from clearance.fdd.baseline import baseline_detect, baseline_filters
+    from clearance.search.space import SearchSpace
+
+    batch = SearchSpace.with_noise(c.space.decode(X), c.noise_seeds)
+    res = _simulate(batch, plant, fdd)
+    ts = float(fdd.ts_s)
+    n, nf, win = _steps(batch, ts)
+    faulty = c.space.faulty
+    start = np.minimum(nf, n) if faulty else np.zeros(batch.size, np.int64)
+    det = baseline_detect(res.residuals, ts, params, start_step=start)
+    ok = det.detected & (det.detect_step <= n)
+    out = {"values": c.scenario_values(res), "baseline_detected": ok,
+           "baseline_step": np.where(ok, det.detect_step, -1),
+           "baseline_band_hz": np.where(ok, det.band_freq_hz, np.nan),
+           "n_f": nf, "n": n, "win": win, "max_theta": np.asarray(res.max_theta, float),
+           "max_theta_window": np.asarray(res.max_theta_window, float),
+           "t_identify_s": np.asarray(res.t_identify_s, float),
+           "t_fault_s": np.asarray(res.t_fault_s, float),
+           "t_detec_s": np.asarray(res.t_detec_s, float),
+           "identified": np.asarray(res.identified, bool)}
+    if not faulty:
+        filt = baseline_filters(params, ts)
+        out["baseline_peak"] = _band_peaks(res.residuals, filt, start, n)
+    elif c.kind == "detection":
+        filt = baseline_filters(params, ts)
+        out["baseline_peak"] = _band_peaks(res.residuals, filt, start, np.minimum(nf + win, n))
+    return out
+
+
+def _reduce_points(v: np.ndarray, n_pts: int, S: int, worst_max: bool) -> np.ndarray:
+    v = v.reshape(n_pts, S)
+    return v.max(axis=1) if worst_max else v.min(axis=1)
+
+
+# ------------------------------------------------------------------------------ amplitudes
+
+
+def _detects(res: Any, batch: Any, det: Any, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """(DFT identified within t_detec, baseline confirmed within t_detec) per scenario."""
+    n, nf, win = _steps(batch, ts)
+    dft = np.asarray(res.identified, bool) & (np.asarray(res.theta_det, float) <= 1.0 + 1e-12)
+    bl = det.detected & (det.detect_step >= nf) & (det.detect_step - nf <= win) & \
+        (det.detect_step <= n)
+    return dft, bl
+
+
+def smallest_amplitudes(cases: list[dict[str, Any]], plant: Any, params: Any,
+                        scan: int = 25, steps: int = 8) -> list[dict[str, Any]]:
+    """Smallest detectable OFC amplitude of both methods at each case's worst scenario.
+
+    ``cases``: dicts with ``batch`` (one scenario, its noise seed set), ``fdd`` and
+    ``amplitude_mm``.  Returns per case ``dft_mm``, ``baseline_mm`` (None: not detected up to
+    the largest scanned amplitude), ``dft_bound`` / ``baseline_bound`` (``"="``, ``"<="`` when
+    even the smallest scanned amplitude is detected, ``">"`` when none is), and the scan.
+    """
+    from clearance.fdd.baseline import baseline_detect
+    from clearance.simulation.scenario import FAULT_BOUNDS
+
+    out = []
+    amax = FAULT_BOUNDS["amplitude_mm"][1]
+    for case in cases:
+        b1, fdd, a0 = case["batch"], case["fdd"], float(case["amplitude_mm"])
+        ts = float(fdd.ts_s)
+        grid = np.minimum(a0 * 2.0 ** (np.arange(scan) / 4.0 - 4.0), amax)
+
+        def run(amps: np.ndarray, b1=b1, fdd=fdd, ts=ts):
+            b = b1.take(np.zeros(amps.size, np.int64))
+            b = dataclasses.replace(b, fault=b.fault._replace(amplitude_mm=np.asarray(amps,
+                                                                                      float)))
+            res = _simulate(b, plant, fdd)
+            n, nf, _ = _steps(b, ts)
+            det = baseline_detect(res.residuals, ts, params, start_step=np.minimum(nf, n))
+            return _detects(res, b, det, ts)
+
+        dft, bl = run(grid)
+        entry: dict[str, Any] = {"scan_mm": grid.tolist(), "scan_dft": dft.tolist(),
+                                 "scan_baseline": bl.tolist()}
+        brackets = []
+        for name, ok in (("dft", dft), ("baseline", bl)):
+            if not ok[-1]:
+                brackets.append((name, None, None))
+                entry[f"{name}_mm"], entry[f"{name}_bound"] = None, ">"
+                continue
+            k = len(ok) - 1
+            while k > 0 and ok[k - 1]:
+                k -= 1
+            if k == 0:
+                brackets.append((name, None, None))
+                entry[f"{name}_mm"], entry[f"{name}_bound"] = float(grid[0]), "<="
+                continue
+            brackets.append((name, float(grid[k - 1]), float(grid[k])))
+        live = [(nm, lo, hi) for nm, lo, hi in brackets if lo is not None]
+        for _ in range(steps if live else 0):
+            mids = np.array([0.5 * (lo + hi) for _, lo, hi in live])
+            d, b = run(mids)
+            nxt = []
+            for j, (nm, lo, hi) in enumerate(live):
+                hit = d[j] if nm == "dft" else b[j]
+                nxt.append((nm, lo, mids[j]) if hit else (nm, mids[j], hi))
+            live = nxt
+        for nm, _lo, hi in live:
+            entry[f"{nm}_mm"], entry[f"{nm}_bound"] = float(hi), "="
+        out.append(entry)
+    return out
+
+
+# ------------------------------------------------------------------------------ main
+
+
+def _f(v: Any) -> float | None:
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) else None
+
+
+def baseline_clearance(rf: Any, *, params: Any = None, points: int = 256,
+                       amplitudes: bool = True, say: Callable[[str], None] | None = None
+                       ) -> dict[str, Any]:
+    """Both monitors on the scenarios of a campaign results file (see the module docstring).
+
+    Parameters
+    ----------
+    rf
+        An open campaign results file (:func:`clearance.io.storage.open_results`); partial
+        files too (criteria without evaluations are left out).
+    params
+        Baseline tuning (default :func:`clearance.fdd.baseline.load_baseline`).
+    points
+        Points per criterion re-simulated (× its noise seeds).
+    amplitudes
+        Also the smallest detectable amplitudes (a few small batches per case).
+
+    Returns
+    -------
+    dict
+        JSON-ready: ``params``, ``params_toml``, ``flops``, ``false_alarm``, ``detection``,
+        ``cases`` (per ϑ_det case), ``replay_max_diff``, ``notes``, ``method``.
+    """
+    from clearance.fdd.baseline import baseline_flops_per_step, baseline_to_toml, load_baseline
+    from clearance.fdd.dft import dft_grid_from_params
+    from clearance.search.stage import stage_rows
+
+    say = say or _say_nothing
+    params = params if params is not None else load_baseline()
+    root = rf.read_attrs("/")
+    camp = campaign_of_file(root)
+    grid = dft_grid_from_params(camp.fdd)
+    m = int(len(grid.freq_hz))
+    out: dict[str, Any] = {
+        "method": METHOD_TEXT.format(points=points),
+        "points_per_criterion": int(points),
+        "params": {"band_edges_hz": [float(x) for x in params.band_edges_hz],
+                   "threshold_mm": (float(params.threshold_mm)
+                                    if np.ndim(params.threshold_mm) == 0
+                                    else [float(x) for x in params.threshold_mm]),
+                   "confirm_half_periods": int(params.confirm_half_periods),
+                   "timeout_factor": float(params.timeout_factor),
+                   "filter_order": int(params.filter_order)},
+        "params_toml": baseline_to_toml(params),
+        "flops": {"dft_bins": m, "dft": 8 * m, "baseline": int(baseline_flops_per_step(params)),
+                  "baseline_bands": len(params.band_edges_hz) - 1},
+        "false_alarm": None, "detection": None, "cases": [], "replay_max_diff": 0.0,
+        "notes": [],
+    }
+    res_attrs = rf.read_attrs("results") if rf.has("results") else {}
+    j_th = _f(res_attrs.get("threshold"))
+    amp_cases = []
+    for cc in camp.criteria:
+        c = cc.criterion
+        g = f"stages/{c.name}"
+        if not rf.has(g):
+            out["notes"].append(f"{c.name}: no evaluations in the file (stage missing)")
+            continue
+        ga = rf.read_attrs(g)
+        if list(ga.get("variables", [])) != list(c.space.names) or \
+                [int(s) for s in ga.get("noise_seeds", [])] != [int(s) for s in c.noise_seeds]:
+            out["notes"].append(f"{c.name}: the stored search space does not match the stored "
+                                "campaign text; left out")
+            continue
+        stages = [s.name for s in cc.searches] + (["validation"] if cc.validation else [])
+        rows = [stage_rows(rf, f"{g}/{s}") if rf.has(f"{g}/{s}") else None for s in stages]
+        X, stored = select_points(rows, points)
+        if X.shape[0] == 0:
+            out["notes"].append(f"{c.name}: no simulated point in the file yet")
+            continue
+        fdd = camp.fdd._replace(threshold=float(ga.get("threshold_used", camp.fdd.threshold)))
+        say(f"baseline: {c.name}: {X.shape[0]} points x {len(c.noise_seeds)} noise seeds")
+        runs = _criterion_runs(c, X, camp.plant, fdd, params)
+        n_pts, S = X.shape[0], len(c.noise_seeds)
+        vals = runs["values"].reshape(n_pts, S)
+        red = vals.max(axis=1) if c.sense > 0 else vals.min(axis=1)
+        diff = float(np.max(np.abs(red - stored))) if n_pts else 0.0
+        out["replay_max_diff"] = max(out["replay_max_diff"], diff)
+        common = {"n_points": int(n_pts), "n_scenarios": int(n_pts * S)}
+        if c.kind == "false_alarm":
+            peak = runs["baseline_peak"]
+            i = int(np.argmax(peak))
+            thr = j_th if j_th is not None else float(fdd.threshold)
+            out["false_alarm"] = dict(
+                common, dft_max_theta=float(np.max(runs["max_theta"])), dft_threshold=thr,
+                dft_alarms=int(np.sum(runs["values"] >= thr)),
+                baseline_margin=float(peak[i]),
+                baseline_alarms=int(np.sum(runs["baseline_detected"])),
+                baseline_margin_point=X[i // S].tolist(),
+                baseline_margin_noise_seed=int(c.noise_seeds[i % S]))
+        elif c.kind == "detection":
+            thr = j_th if j_th is not None else float(fdd.threshold)
+            bl_ok = runs["baseline_detected"] & (runs["baseline_step"] - runs["n_f"]
+                                                 <= runs["win"])
+            out["detection"] = dict(
+                common, dft_min_window_theta=float(np.min(runs["values"])), dft_threshold=thr,
+                dft_missed=int(np.sum(runs["values"] < thr)),
+                baseline_missed=int(np.sum(~bl_ok)),
+                baseline_min_margin=float(np.min(runs["baseline_peak"])))
+        else:
+            td = runs["t_detec_s"]
+            bl_theta = np.where(runs["baseline_detected"],
+                                (runs["baseline_step"] - runs["n_f"]) * float(fdd.ts_s) / td,
+                                np.inf)
+            k = int(np.argmax(bl_theta))
+            kd = int(np.argmax(runs["values"]))
+            case = cc.case
+            w = rf.read_attrs(f"{g}/worst") if rf.has(f"{g}/worst") else {}
+            entry = dict(
+                common, case=case.name, type=case.kind,
+                frequency_hz=float(case.frequency_hz[0]),
+                amplitude_mm=float(case.amplitude_mm[0]), t_detec_s=float(td[0]),
+                dft_theta_det_campaign=_f(ga.get("value")),
+                dft_theta_det=float(runs["values"][kd]),
+                dft_missed=int(np.sum(~runs["identified"])),
+                baseline_theta_det=_f(bl_theta[k]),
+                baseline_t_minus_tf_s=(_f(bl_theta[k] * td[k])),
+                baseline_missed=int(np.sum(~runs["baseline_detected"])),
+                baseline_late=int(np.sum(bl_theta > 1.0)),
+                baseline_band_hz=_f(runs["baseline_band_hz"][k]),
+                dft_min_amplitude_mm=None, baseline_min_amplitude_mm=None)
+            out["cases"].append(entry)
+            if amplitudes and w.get("status") == "complete":
+                from clearance.search.space import SearchSpace
+
+                b1 = SearchSpace.with_noise(c.space.decode(np.asarray(w["x"], float)[None, :]),
+                                            [int(w["noise_seed"])])
+                amp_cases.append((entry, {"batch": b1, "amplitude_mm": float(w["amplitude_mm"]),
+                                          "fdd": camp.fdd._replace(
+                                              threshold=float(w["threshold"]))}))
+    if amp_cases:
+        say(f"baseline: smallest detectable amplitudes of {len(amp_cases)} cases")
+        amps = smallest_amplitudes([a for _, a in amp_cases], camp.plant, params)
+        for (entry, _), a in zip(amp_cases, amps):
+            entry["dft_min_amplitude_mm"] = a["dft_mm"]
+            entry["dft_min_amplitude_bound"] = a["dft_bound"]
+            entry["baseline_min_amplitude_mm"] = a["baseline_mm"]
+            entry["baseline_min_amplitude_bound"] = a["baseline_bound"]
+            entry["amplitude_scan"] = {k: a[k] for k in ("scan_mm", "scan_dft",
+                                                          "scan_baseline")}
+    json.dumps(out)  # JSON-ready, or fail here rather than in the writer
+    return out

@@ -1,0 +1,637 @@
+"""HTML page and Markdown summary of a clearance report (see :mod:`clearance.report`).
+
+The page is self-contained: the figures are embedded as base64 PNG data URIs and the
+stylesheet is inline, so the file opens offline in any browser.  Every text taken from the
+results file (names, configuration texts, warnings, scenario files) is escaped with
+:func:`html.escape`: the file may come from someone else.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["CSS", "present_sections", "render_html", "render_markdown"]
+
+CSS = """
+body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, Helvetica, Arial, sans-serif;
+       max-width: 1080px; margin: 1.5em auto; padding: 0 1em; color: #222; line-height: 1.45; }
+h1 { font-size: 1.6em; border-bottom: 2px solid #345; padding-bottom: .2em; }
+h2 { font-size: 1.25em; margin-top: 2em; border-bottom: 1px solid #bbb; }
+h3 { font-size: 1.05em; }
+nav a { margin-right: .8em; }
+table { border-collapse: collapse; margin: .6em 0 1em; font-size: .92em; }
+th, td { border: 1px solid #ccc; padding: .25em .55em; text-align: left; vertical-align: top; }
+th { background: #eef1f5; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; }
+pre { background: #f6f7f9; border: 1px solid #ddd; padding: .6em; overflow-x: auto;
+      font-size: .82em; }
+figure { margin: 1em 0 1.6em; }
+figure img { max-width: 100%; height: auto; border: 1px solid #ddd; }
+figcaption { font-size: .88em; color: #444; margin-top: .3em; }
+.pass { color: #11692b; font-weight: 600; }
+.fail { color: #b00020; font-weight: 700; }
+.na { color: #8a5a00; font-weight: 600; }
+.box { border: 1px solid #d9b44a; background: #fff8e1; padding: .5em .8em; margin: 1em 0; }
+.bad { border-color: #b00020; background: #fdecee; }
+.muted { color: #666; font-size: .9em; }
+"""
+
+_TITLES = {
+    "verdict": "Verdict",
+    "provenance": "Provenance",
+    "stages": "Stages",
+    "lpv": "LPV model of the residual generator",
+    "tuning": "Tuning of the residual evaluation",
+    "bounds": "Clearance bounds J_f, J_d and the threshold J_th",
+    "table1": "Table 1: worst-case normalised detection times",
+    "montecarlo": "Monte Carlo validation",
+    "convergence": "Convergence of the worst-case searches",
+    "baseline": "Comparison with the in-service baseline monitor",
+}
+
+
+def e(v: Any) -> str:
+    """Escaped text of any value."""
+    return html.escape("" if v is None else str(v), quote=True)
+
+
+def _num(v: Any) -> float | None:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def _fmt(v: Any, fmt: str = ".4g", unit: str = "") -> str:
+    x = _num(v)
+    return "—" if x is None else f"{x:{fmt}}{unit}"
+
+
+def present_sections(data: Mapping[str, Any]) -> list[str]:
+    """The section ids the data allows, in order."""
+    info = data["info"]
+    out = ["verdict", "provenance", "stages"]
+    if data.get("lpv") or "plant_toml_lpv" in data.get("texts", {}):
+        out.append("lpv")
+    if data.get("tuning") is not None:
+        out.append("tuning")
+    if any(info.get(k) is not None for k in ("J_f", "J_d", "threshold")) or any(
+            data["criterion_attrs"].get(n, {}).get("kind") in ("false_alarm", "detection")
+            for n in data["worst"]):
+        out.append("bounds")
+    if data["rows"] or any(s.startswith("theta_det/") for s in info["stages"]):
+        out.append("table1")
+    if data["validation"]:
+        out.append("montecarlo")
+    if any(data["convergence"].values()):
+        out.append("convergence")
+    if data.get("baseline") is not None:
+        out.append("baseline")
+    return out
+
+
+# ------------------------------------------------------------------------------ helpers
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[Any]], num_cols: Sequence[int] = ()
+           ) -> str:
+    """An HTML table; cells are escaped unless they are :class:`_Raw`."""
+    h = "".join(f"<th>{e(c)}</th>" for c in header)
+    body = []
+    for r in rows:
+        cells = []
+        for j, c in enumerate(r):
+            cls = ' class="num"' if j in num_cols else ""
+            cells.append(f"<td{cls}>{c.html if isinstance(c, _Raw) else e(c)}</td>")
+        body.append("<tr>" + "".join(cells) + "</tr>")
+    return f"<table><thead><tr>{h}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+
+
+class _Raw:
+    """Markup built here (escaped pieces only), not to be escaped again."""
+
+    def __init__(self, markup: str):
+        self.html = markup
+
+
+def _status(s: str) -> _Raw:
+    cls = {"PASS": "pass", "FAIL": "fail", "complete": "pass", "missing": "fail"}.get(s, "na")
+    return _Raw(f'<span class="{cls}">{e(s)}</span>')
+
+
+def _figure(fig: Mapping[str, str], out_dir: Path) -> str:
+    p = out_dir / fig["file"]
+    data = base64.b64encode(p.read_bytes()).decode("ascii")
+    return (f'<figure id="fig-{e(Path(fig["file"]).stem)}"><img src="data:image/png;base64,'
+            f'{data}" alt="{e(fig["title"])}" data-file="{e(fig["file"])}">'
+            f'<figcaption><b>{e(fig["title"])}.</b> {e(fig["caption"])} '
+            f'(<code>{e(fig["file"])}</code>)</figcaption></figure>')
+
+
+def _figs(data: Mapping[str, Any], section: str, out_dir: Path) -> str:
+    return "".join(_figure(f, out_dir) for f in data["figures"] if f["section"] == section)
+
+
+def _pre(text: Any) -> str:
+    return f"<pre>{e(text)}</pre>"
+
+
+def _details(summary: str, inner: str) -> str:
+    return f"<details><summary>{e(summary)}</summary>{inner}</details>"
+
+
+# ------------------------------------------------------------------------------ sections
+
+
+def _verdict(data: Mapping[str, Any]) -> str:
+    info = data["info"]
+    parts = ["<ul>"]
+    for v in data["verdicts"]:
+        parts.append(f"<li>{_status(v['status']).html} <b>{e(v['requirement'])}</b>: "
+                     f"{e(v['text'])}</li>")
+    parts.append("</ul>")
+    bl = data.get("baseline")
+    if bl is not None:
+        parts.append(f"<p>{e(baseline_verdict(bl))}</p>")
+    if info.get("status") != "complete" or data["missing"]:
+        miss = [k for k, v in data["missing"].items() if v == "missing"]
+        part = [k for k, v in data["missing"].items() if v == "partial"]
+        parts.append('<div class="box bad"><b>Unfinished campaign</b> (file status '
+                     f'{e(info.get("status"))}). '
+                     + (f"Missing stages: {e(', '.join(miss))}. " if miss else "")
+                     + (f"Partial stages: {e(', '.join(part))}. " if part else "")
+                     + "Sections below show what the file holds; continue the run with "
+                     "<code>clearance run CAMPAIGN.toml -o FILE --resume</code>.</div>")
+    warns = list(info.get("warnings", []))
+    if warns:
+        parts.append('<div class="box"><b>Warnings of the run</b><ul>'
+                     + "".join(f"<li>{e(w)}</li>" for w in warns) + "</ul></div>")
+    if data["notes"]:
+        parts.append('<div class="box"><b>Notes of the report</b><ul>'
+                     + "".join(f"<li>{e(n)}</li>" for n in data["notes"]) + "</ul></div>")
+    return "".join(parts)
+
+
+def _campaign_description(data: Mapping[str, Any]) -> str:
+    from clearance.config import tomllib
+
+    try:
+        d = tomllib.loads(data["texts"].get("campaign_toml", ""))
+        return str(d.get("campaign", {}).get("description", ""))
+    except (tomllib.TOMLDecodeError, AttributeError, TypeError):
+        return ""
+
+
+def _provenance(data: Mapping[str, Any]) -> str:
+    from clearance import __version__
+
+    info, root = data["info"], data["root"]
+    el = _num(root.get("elapsed_s"))
+    rows = [
+        ("results file", info.get("file")),
+        ("campaign", root.get("campaign_name")),
+        ("description", _campaign_description(data)),
+        ("campaign file", root.get("campaign_source")),
+        ("status", root.get("status")),
+        ("package version (clearance, run)", root.get("package_version")),
+        ("package version (clearance, report)", __version__),
+        ("schema version", root.get("schema_version")),
+        ("created (UTC)", root.get("created_utc")),
+        ("started (UTC)", root.get("started_utc")),
+        ("finished (UTC)", root.get("finished_utc")),
+        ("completed (UTC)", root.get("completed_utc")),
+        ("run time", "—" if el is None else f"{el:.1f} s"),
+        ("resumes", root.get("resumes")),
+        ("campaign seed", root.get("campaign_seed")),
+        ("host / platform", f"{root.get('host')} / {root.get('platform')}"),
+        ("python / numpy / numba", f"{root.get('python_version')} / "
+                                   f"{root.get('numpy_version')} / {root.get('numba_version')}"),
+        ("parallel backend", f"{root.get('parallel_backend')} "
+                             f"({root.get('parallel_workers')} workers)"),
+        ("report generated in", f"{data.get('report_seconds', 0.0):.1f} s"),
+    ]
+    out = [_table(["item", "value"], rows)]
+    seeds = data.get("seeds") or {}
+    if seeds:
+        srows = []
+        for name, s in seeds.items():
+            if not isinstance(s, Mapping):
+                continue
+            srows.append((name, ", ".join(str(x) for x in s.get("noise", [])),
+                          ", ".join(str(x) for x in s.get("wind", [])),
+                          ", ".join(f"{k}: {v}" for k, v in dict(s.get("searches", {})).items()),
+                          s.get("validation")))
+        out.append("<h3>Seeds (all derived from the campaign seed)</h3>")
+        out.append(_table(["criterion", "noise seeds", "turbulence seeds", "search seeds",
+                           "validation seed"], srows))
+    out.append("<h3>Configurations of the run (as stored in the file)</h3>")
+    for k in sorted(data.get("texts", {})):
+        out.append(_details(k, _pre(data["texts"][k])))
+    bl = data.get("baseline")
+    if bl is not None:
+        out.append(_details("baseline monitor (configs/baseline.toml used by the report)",
+                            _pre(bl.get("params_toml", ""))))
+    return "".join(out)
+
+
+def _stages(data: Mapping[str, Any]) -> str:
+    info = data["info"]
+    rows = []
+    for s, st in info["stages"].items():
+        crit, _, stage = s.rpartition("/")
+        d = info.get("criteria", {}).get(crit, {}).get("stages", {}).get(stage, {})
+        mark = " (worst)" if info.get("criteria", {}).get(crit, {}).get("worst_stage") == stage \
+            else ""
+        rows.append((crit, stage + mark, _status(st), d.get("method", "—" if stage != "worst"
+                                                              else "replay"),
+                     d.get("evaluations", "—"), _fmt(d.get("worst"), ".6g"),
+                     _fmt(d.get("elapsed_s"), ".1f", " s")))
+    n_miss = sum(1 for v in info["stages"].values() if v != "complete")
+    head = (f"<p>{len(info['stages'])} planned stages, "
+            f"{len(info['stages']) - n_miss} complete"
+            + (f", <span class=\"fail\">{n_miss} not complete</span>" if n_miss else "")
+            + ".  “worst” is the most critical value the stage found.</p>")
+    return head + _table(["criterion", "stage", "status", "method", "evaluations", "worst",
+                          "time"], rows, num_cols=(4, 5, 6))
+
+
+def _lpv_header(text: str) -> str:
+    lines = []
+    for ln in text.splitlines():
+        if not ln.startswith("#"):
+            break
+        lines.append(ln.lstrip("# ").rstrip())
+    return " ".join(lines)
+
+
+def _lpv(data: Mapping[str, Any]) -> str:
+    out = []
+    text = data.get("texts", {}).get("plant_toml_lpv")
+    if text:
+        hdr = _lpv_header(text)
+        out.append("<p>The detector's LPV gain model C_i(p) of eq. (3) used by the campaign "
+                   "(plant part <code>lpv</code>); its configuration header says:</p>")
+        out.append(f"<blockquote>{e(hdr) if hdr else '(no header)'}</blockquote>")
+        out.append(_details("LPV coefficients of the run", _pre(text)))
+    lp = data.get("lpv")
+    if lp:
+        out.append(f"<p>Fit results file <code>{e(lp.get('file'))}</code> "
+                   f"(method {e(lp.get('method'))}, written {e(lp.get('created_utc'))} by "
+                   f"clearance {e(lp.get('package_version'))}): <code>{e(lp.get('command'))}"
+                   "</code></p>")
+        fit = lp.get("fit", {})
+        if fit:
+            out.append(f"<p>IPOPT status {e(fit.get('status'))} after "
+                       f"{e(fit.get('iterations'))} iterations ({_fmt(fit.get('seconds'), '.1f')}"
+                       f" s); objective {_fmt(fit.get('objective_start_mm2'), '.3e')} → "
+                       f"{_fmt(fit.get('objective_mm2'), '.3e')} mm².</p>")
+        metrics = [("rms_mm", "RMS y_nl − y [mm]"), ("max_mm", "max |y_nl − y| [mm]"),
+                   ("residual_rms_mm", "residual RMS, noise-free [mm]"),
+                   ("residual_rms_noisy_mm", "residual RMS with noise [mm]"),
+                   ("gain_rms_per_s", "RMS k − K [1/s]")]
+        rows = [[m] + [_fmt(v.get(k), ".3e") for k, _ in metrics]
+                for m, v in lp.get("models", {}).items()]
+        out.append("<h3>Held-out quality (flight points and inputs not used in the fit)</h3>")
+        out.append(_table(["model"] + [t for _, t in metrics], rows, num_cols=(1, 2, 3, 4, 5)))
+        same = _lpv_same(lp.get("coefficients"), text)
+        if same is not None:
+            out.append(f"<p>The campaign's LPV coefficients are {'' if same else '<b>not</b> '}"
+                       "those of this fit.</p>")
+    out.append(_figs(data, "lpv", data["_out"]))
+    return "".join(out)
+
+
+def _lpv_same(coef: Mapping[str, Any] | None, text: str | None) -> bool | None:
+    from clearance.config import tomllib
+
+    if not coef or not text:
+        return None
+    try:
+        t = tomllib.loads(text)["lpv"]
+    except (tomllib.TOMLDecodeError, KeyError, TypeError):
+        return None
+    try:
+        return all(abs(float(t[k]) - float(v)) <= 1e-12 * max(1.0, abs(float(v)))
+                   for k, v in coef.items())
+    except (KeyError, TypeError, ValueError):
+        return False
+
+
+def _tuning(data: Mapping[str, Any]) -> str:
+    t = data["tuning"]
+    rows = []
+    for label, d in (("chosen design", t.get("chosen")), ("paper's design", t.get("paper"))):
+        if not d:
+            continue
+        ver = d.get("verified")
+        rows.append((label, _fmt(d.get("alpha"), ".4g"), _fmt(d.get("beta"), ".4g"),
+                     _fmt(d.get("gamma"), ".4g"), _fmt(d.get("J_th"), ".4g"),
+                     _fmt(d.get("J_f"), ".4g"), _fmt(d.get("J_d"), ".4g"),
+                     _fmt(d.get("gap_normalized"), ".4g"), _fmt(d.get("theta_det_worst"), ".3f"),
+                     "—" if ver is None else ("yes" if ver else "NO")))
+    out = [f"<p>Tuning status {e(t.get('status'))}; {len(t['front'])} designs on the Pareto "
+           f"front, {t.get('evaluations', 0)} evaluated; objectives "
+           f"{e(', '.join(t.get('objectives', [])))}.  Choice rule: {e(t.get('rule') or '—')}"
+           ".  The bounds are the worse of the residual library's and the fresh verification "
+           "clearance's.</p>"]
+    if rows:
+        out.append(_table(["design", "α", "β", "γ [1/s]", "J_th", "J_f", "J_d",
+                           "(J_d − J_f)/J_d", "worst ϑ_det", "verified"], rows,
+                          num_cols=(1, 2, 3, 4, 5, 6, 7, 8)))
+    out.append(_figs(data, "tuning", data["_out"]))
+    return "".join(out)
+
+
+def _scenario_summary(w: Mapping[str, Any]) -> str:
+    a = w["attrs"]
+    return (f"value {_fmt(a.get('value'), '.6g')} (stage {a.get('stage')}, replay "
+            f"{_fmt(a.get('replay_value'), '.6g')}), noise seed {a.get('noise_seed')}, run with "
+            f"J_th = {_fmt(a.get('threshold'), '.4g')}")
+
+
+def _bounds(data: Mapping[str, Any]) -> str:
+    info = data["info"]
+    rows = [("J_f (eq. 15): sup max θ, fault free", _fmt(info.get("J_f"), ".6g")),
+            ("J_d (eq. 16): inf max θ over [t_f, t_f + t_detec]", _fmt(info.get("J_d"), ".6g")),
+            ("gap J_d − J_f", _fmt(info.get("gap"), ".6g")
+             + ("  NEGATIVE" if info.get("negative_gap") else "")),
+            ("J_th = J_f + κ (J_d − J_f)", _fmt(info.get("threshold"), ".6g")),
+            ("κ", _fmt(info.get("kappa"), ".3g")),
+            ("threshold mode", info.get("threshold_mode") or "—")]
+    out = [_table(["quantity", "value"], rows, num_cols=(1,))]
+    for name, w in data["worst"].items():
+        kind = data["criterion_attrs"].get(name, {}).get("kind")
+        if kind not in ("false_alarm", "detection"):
+            continue
+        out.append(f"<h3>Worst case of {e(name)}</h3><p>{e(_scenario_summary(w))}; replay "
+                   f"with <code>clearance export-scenario {e(info.get('file'))} {e(name)} -o "
+                   "wc.toml</code>.</p>")
+        if w.get("scenario_toml"):
+            out.append(_details(f"scenario of the worst case of {name}",
+                                _pre(w["scenario_toml"])))
+        out.append("".join(_figure(f, data["_out"]) for f in data["figures"]
+                           if f["file"] == f"worst_{_safe(name)}.png"))
+    for name in ("J_f", "J_d"):
+        if name in info.get("stages", {}) or any(s.startswith(f"{name}/") for s in
+                                                  info["stages"]):
+            if name not in data["worst"]:
+                out.append(f"<p class=\"na\">The worst case of {e(name)} is not in the file "
+                           "(stage missing).</p>")
+    return "".join(out)
+
+
+def _safe(name: str) -> str:
+    from clearance.report import safe_name
+
+    return safe_name(name)
+
+
+def _table1(data: Mapping[str, Any]) -> str:
+    from clearance.report.table import PAPER_CITATION, planned_cases
+
+    rows = []
+    for r in data["rows"]:
+        ok = r["identified"] and r["theta_det"] <= 1.0
+        rows.append((str(r["type"]).capitalize(), f"{r['frequency_hz']:g} Hz",
+                     _fmt(r.get("amplitude_mm"), "g", " mm"),
+                     _fmt(r["t_detec_s"], ".3g", " s"), _fmt(r.get("paper_t_detec_s"), "g", " s"),
+                     "MISSED" if not r["identified"] else _fmt(r["t_id_minus_tf_s"], ".2f", " s"),
+                     _fmt(r.get("paper_t_id_minus_tf_s"), ".2f", " s"),
+                     _fmt(r["theta_det"], ".3f"), _fmt(r.get("paper_theta_det"), ".2f"),
+                     _status("PASS" if ok else "FAIL")))
+    have = {r["case"] for r in data["rows"]}
+    for c in planned_cases(data["info"]):
+        if c not in have:
+            rows.append((c, "", "", "", "", _Raw('<span class="fail">not computed (stage '
+                                                 'missing)</span>'), "", "", "", ""))
+    out = [f"<p>Ours: worst case over the searched envelope, manoeuvres, wind, OFC phase and "
+           f"onset with J_th = {_fmt(data['info'].get('threshold'), '.4g')}.  Paper: "
+           f"{e(PAPER_CITATION)}.  The OFC amplitudes are ours (the paper does not give them); "
+           "t_detec = 3/f.</p>",
+           _table(["OFC type", "frequency", "amplitude", "t_detec ours", "t_detec paper",
+                   "t_id − t_f ours", "t_id − t_f paper", "ϑ_det ours", "ϑ_det paper",
+                   "ϑ_det ≤ 1"], rows, num_cols=(1, 2, 3, 4, 5, 6, 7, 8)),
+           "".join(_figure(f, data["_out"]) for f in data["figures"] if f["file"] == "table1.png")]
+    for name, w in data["worst"].items():
+        if data["criterion_attrs"].get(name, {}).get("kind") != "detection_time":
+            continue
+        out.append(f"<h3>Worst case of {e(name)}</h3><p>{e(_scenario_summary(w))}.</p>")
+        if w.get("scenario_toml"):
+            out.append(_details(f"scenario of the worst case of {name}",
+                                _pre(w["scenario_toml"])))
+        out.append("".join(_figure(f, data["_out"]) for f in data["figures"]
+                           if f["file"] == f"worst_{_safe(name)}.png"))
+    return "".join(out)
+
+
+def _montecarlo(data: Mapping[str, Any]) -> str:
+    info = data["info"]
+    rows = []
+    for name, v in info.get("validation", {}).items():
+        b = _num(data["criterion_attrs"].get(name, {}).get("search_bound"))
+        n = v.get("n") or 0
+        exc = v.get("exceedances")
+        rows.append((name, v.get("n"), _Raw('<span class="pass">0</span>') if exc == 0 else
+                     _Raw(f'<span class="fail">{e(exc)}</span>'),
+                     _fmt(v.get("worst"), ".6g"), _fmt(b, ".6g"),
+                     _fmt(3.0 / n if n else None, ".3g"), v.get("text")))
+    out = ["<p>An independent Monte Carlo sample of each criterion's space (its own seed) "
+           "must never beat the bound of the searches; with n samples and 0 exceedances, "
+           "P(exceedance) < 3/n at 95 % confidence.</p>",
+           _table(["criterion", "n", "exceedances", "worst sample", "search bound", "3/n",
+                   "report"], rows, num_cols=(1, 2, 3, 4, 5)),
+           _figs(data, "montecarlo", data["_out"])]
+    return "".join(out)
+
+
+def _convergence(data: Mapping[str, Any]) -> str:
+    warns = [w for w in data["info"].get("warnings", []) if "BEATEN" in w]
+    out = [_figs(data, "convergence", data["_out"])]
+    if warns:
+        out.append("<p>Searches beaten by another stage (the criterion keeps the most critical "
+                   "value of all):</p><ul>" + "".join(f"<li>{e(w)}</li>" for w in warns)
+                   + "</ul>")
+    return "".join(out)
+
+
+def baseline_verdict(bl: Mapping[str, Any]) -> str:
+    """One line on the baseline monitor's clearance on the re-simulated scenarios."""
+    parts = []
+    fa = bl.get("false_alarm")
+    if fa:
+        parts.append(f"{fa['baseline_alarms']} false alarms in {fa['n_scenarios']} fault-free "
+                     f"runs (margin {fa['baseline_margin']:.3g})")
+    de = bl.get("detection")
+    if de:
+        parts.append(f"{de['baseline_missed']} missed detections in {de['n_scenarios']} OFC "
+                     "runs")
+    cases = bl.get("cases", [])
+    if cases:
+        worst = [c["baseline_theta_det"] for c in cases]
+        if any(w is None for w in worst):
+            parts.append("an OFC case not detected")
+        else:
+            parts.append(f"worst (t_det − t_f)/t_detec = {max(worst):.3f}")
+    return "Baseline (oscillation counting, same scenarios): " + ("; ".join(parts) or "—") + "."
+
+
+def _baseline(data: Mapping[str, Any]) -> str:
+    bl = data["baseline"]
+    out = [f"<p>{e(bl['method'])}</p>"]
+    fl = bl["flops"]
+    out.append(_table(["cost per step (one scenario)", "DFT bank", "baseline"],
+                      [("arithmetic operations",
+                        f"8M = 8 × {fl['dft_bins']} = {fl['dft']}",
+                        f"{fl['baseline_bands']} bands × (9 per section × "
+                        f"{bl['params']['filter_order']} + 7 counting) = {fl['baseline']}")]))
+    rows = []
+    fa, de = bl.get("false_alarm"), bl.get("detection")
+    if fa:
+        rows.append(("false alarms (J_f scenarios)", f"{fa['n_points']} points × seeds = "
+                     f"{fa['n_scenarios']} runs",
+                     f"{fa['dft_alarms']} (max θ = {fa['dft_max_theta']:.4g}, J_th = "
+                     f"{fa['dft_threshold']:.4g}, θ/J_th = "
+                     f"{fa['dft_max_theta'] / fa['dft_threshold']:.3g})",
+                     f"{fa['baseline_alarms']} (max |y_b|/A = {fa['baseline_margin']:.3g})"))
+    if de:
+        rows.append(("missed detections within t_detec (J_d scenarios)",
+                     f"{de['n_points']} points × seeds = {de['n_scenarios']} runs",
+                     f"{de['dft_missed']} (min window max θ = {de['dft_min_window_theta']:.4g})",
+                     f"{de['baseline_missed']} (min window max |y_b|/A = "
+                     f"{de['baseline_min_margin']:.3g})"))
+    if rows:
+        out.append(_table(["criterion", "scenarios", "DFT bank", "baseline"], rows))
+    crow = []
+    for c in bl.get("cases", []):
+        def amp(v, bound):
+            if v is None:
+                return "not detected up to 4a"
+            return ("≤ " if bound == "<=" else "") + f"{v:.3g} mm"
+
+        crow.append((str(c["type"]).capitalize(), f"{c['frequency_hz']:g} Hz",
+                     f"{c['amplitude_mm']:g} mm", c["n_scenarios"],
+                     _fmt(c.get("dft_theta_det_campaign"), ".3f"),
+                     _fmt(c.get("dft_theta_det"), ".3f"),
+                     "MISSED" if c.get("baseline_theta_det") is None
+                     else f"{c['baseline_theta_det']:.3f}",
+                     _fmt(c.get("baseline_t_minus_tf_s"), ".2f", " s"),
+                     _fmt(c.get("baseline_band_hz"), ".3g", " Hz"),
+                     f"{c['dft_missed']} / {c['baseline_missed']}",
+                     amp(c.get("dft_min_amplitude_mm"), c.get("dft_min_amplitude_bound")),
+                     amp(c.get("baseline_min_amplitude_mm"),
+                         c.get("baseline_min_amplitude_bound"))))
+    if crow:
+        out.append("<h3>Detection times and smallest detectable amplitudes</h3>")
+        out.append(_table(["OFC type", "frequency", "amplitude", "runs",
+                           "DFT ϑ_det (campaign)", "DFT ϑ (these runs)",
+                           "baseline (t_det − t_f)/t_detec", "baseline t_det − t_f",
+                           "baseline band (centre)", "missed DFT / baseline",
+                           "smallest amplitude DFT", "smallest amplitude baseline"], crow,
+                          num_cols=(2, 3, 4, 5, 6, 7, 8, 10, 11)))
+    out.append(f"<p class=\"muted\">Replay check: the DFT monitor's values recomputed from "
+               f"these runs differ from the stored ones by at most "
+               f"{bl.get('replay_max_diff', 0.0):.3g}.</p>")
+    for n in bl.get("notes", []):
+        out.append(f"<p class=\"na\">{e(n)}</p>")
+    out.append(_figs(data, "baseline", data["_out"]))
+    return "".join(out)
+
+
+_RENDER = {"verdict": _verdict, "provenance": _provenance, "stages": _stages, "lpv": _lpv,
+           "tuning": _tuning, "bounds": _bounds, "table1": _table1, "montecarlo": _montecarlo,
+           "convergence": _convergence, "baseline": _baseline}
+
+
+def render_html(data: dict[str, Any], out_dir: str | Path) -> str:
+    """The report page (figures read from ``out_dir`` and embedded)."""
+    data["_out"] = Path(out_dir)
+    try:
+        secs = data.get("sections") or present_sections(data)
+        info = data["info"]
+        body = []
+        for s in secs:
+            body.append(f'<section id="{s}"><h2>{e(_TITLES[s])}</h2>{_RENDER[s](data)}'
+                        "</section>")
+        nav = " ".join(f'<a href="#{s}">{e(_TITLES[s])}</a>' for s in secs)
+        title = f"Clearance report — {info.get('campaign')}"
+        return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+                f"<title>{e(title)}</title><meta name=\"viewport\" content=\"width=device-width"
+                f", initial-scale=1\"><style>{CSS}</style></head><body>"
+                f"<h1>{e(title)}</h1><p class=\"muted\">Worst-case clearance of the OFC monitor "
+                "(Varga &amp; Ossmann, LPV-model based identification of oscillatory failure "
+                f"cases) from <code>{e(info.get('file'))}</code>, status "
+                f"<b>{e(info.get('status'))}</b>.</p><nav>{nav}</nav>{''.join(body)}"
+                "</body></html>\n")
+    finally:
+        data.pop("_out", None)
+
+
+# ------------------------------------------------------------------------------ Markdown
+
+
+def _md(v: Any) -> str:
+    return str("" if v is None else v).replace("|", "\\|").replace("\n", " ")
+
+
+def render_markdown(data: Mapping[str, Any]) -> str:
+    """``summary.md``: verdicts, bounds, Table 1, validation, baseline, missing stages."""
+    from clearance.report.table import markdown_table
+
+    info = data["info"]
+    L = [f"# Clearance report — {_md(info.get('campaign'))}", "",
+         f"Results file `{_md(info.get('file'))}`, status **{_md(info.get('status'))}**, "
+         f"clearance {_md(info.get('package_version'))}, run time "
+         f"{_fmt(info.get('elapsed_s'), '.1f', ' s')}.  Full report: `report.html`.", "",
+         "## Verdict", ""]
+    for v in data["verdicts"]:
+        L.append(f"- **{v['status']}** {_md(v['requirement'])}: {_md(v['text'])}")
+    if data.get("baseline") is not None:
+        L.append(f"- {_md(baseline_verdict(data['baseline']))}")
+    L.append("")
+    if data["missing"]:
+        L += ["## Unfinished stages", ""]
+        for k, v in data["missing"].items():
+            L.append(f"- `{_md(k)}`: {v}")
+        L.append("")
+    if info.get("warnings"):
+        L += ["## Warnings", ""] + [f"- {_md(w)}" for w in info["warnings"]] + [""]
+    L += ["## Bounds", "", "| quantity | value |", "|---|---:|",
+          f"| J_f | {_fmt(info.get('J_f'), '.6g')} |",
+          f"| J_d | {_fmt(info.get('J_d'), '.6g')} |",
+          f"| gap J_d − J_f | {_fmt(info.get('gap'), '.6g')} |",
+          f"| J_th | {_fmt(info.get('threshold'), '.6g')} |", ""]
+    if data["rows"] or any(s.startswith("theta_det/") for s in info["stages"]):
+        L += ["## Table 1", "", markdown_table(data["rows"], info, title=False)]
+    if info.get("validation"):
+        L += ["## Monte Carlo validation", ""]
+        for name, v in info["validation"].items():
+            L.append(f"- {_md(name)}: {_md(v.get('text'))}")
+        L.append("")
+    bl = data.get("baseline")
+    if bl is not None and bl.get("cases"):
+        L += ["## Baseline (oscillation counting) against the DFT bank", "",
+              f"Cost per step: DFT bank 8M = {bl['flops']['dft']} flops, baseline "
+              f"{bl['flops']['baseline']} flops.", "",
+              "| case | DFT ϑ_det | baseline (t_det − t_f)/t_detec | smallest amplitude DFT "
+              "| smallest amplitude baseline |", "|---|---:|---:|---:|---:|"]
+        for c in bl["cases"]:
+            b = c.get("baseline_theta_det")
+            L.append(f"| {_md(c['case'])} | {_fmt(c.get('dft_theta_det'), '.3f')} | "
+                     f"{'MISSED' if b is None else f'{b:.3f}'} | "
+                     f"{_fmt(c.get('dft_min_amplitude_mm'), '.3g', ' mm')} | "
+                     f"{_fmt(c.get('baseline_min_amplitude_mm'), '.3g', ' mm')} |")
+        L.append("")
+    if data["figures"]:
+        L += ["## Figures", ""]
+        for f in data["figures"]:
+            L.append(f"- [{_md(f['title'])}]({f['file']})")
+        L.append("")
+    if data["notes"]:
+        L += ["## Notes", ""] + [f"- {_md(n)}" for n in data["notes"]] + [""]
+    return "\n".join(L) + "\n"

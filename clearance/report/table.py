@@ -1,0 +1,410 @@
+"""The paper's Table 1 reproduced on our plant, beside the paper's numbers (DESIGN §8, §9).
+
+Varga & Ossmann, *LPV-model based identification approach of oscillatory failure cases*,
+§7, Table 1 "Worst-case analysis results": the worst-case normalised detection time ϑ_det
+(eq. 21) of three liquid and three solid OFCs at 0.5, 1.5 and 7 Hz in cruise.  Our rows come
+from the ``/results/theta_det/<case>`` groups of a campaign results file (through
+:func:`clearance.campaign.inspect_results`).
+
+A row (:func:`table_rows`, the JSON of ``clearance table --json``)::
+
+    {"type", "frequency_hz", "t_detec_s", "t_id_minus_tf_s", "theta_det",   # ours
+     "paper_theta_det", "paper_t_detec_s", "paper_t_id_minus_tf_s",         # the paper's
+     "case", "amplitude_mm", "identified"}
+
+``t_id_minus_tf_s`` is ``None`` for an OFC that was not identified (ϑ_det is then the
+campaign's missed-identification penalty, a violation); the paper's values are ``None`` for a
+case the paper does not list.
+
+Golden file (``tests/golden/table1_quick.json``)
+------------------------------------------------
+The rows computed from the quick campaign, the bounds J_f, J_d, J_th, and the
+:data:`TOLERANCES` with which :func:`compare_golden` compares a new table to it.  It is
+written only by the explicit command::
+
+    clearance table --results results/quick.h5 --write-golden tests/golden/table1_quick.json
+
+never by a test.  The tolerances and why (Ts = 0.01 s is the FDD sample time):
+
+* ``type``, ``frequency_hz``, the set of rows: exact (a missing or extra row fails);
+* ``identified``: exact (a missed identification is never "close" to a hit);
+* ``t_detec_s`` = 3/f: 1e-9 s (computed, no simulation involved);
+* ``t_id_minus_tf_s``: 2 samples = 0.02 s.  t_id and t_f are sample instants, so the value
+  moves in steps of Ts; floating-point differences between CPUs (numba ``fastmath``, other
+  SIMD widths, other libm) can move a threshold crossing of θ or of |Y(ω)| by a sample or two;
+* ``theta_det`` = (t_id − t_f)/t_detec: the same 2 samples over t_detec, i.e.
+  2·0.01/0.4286 = 0.047 at 7 Hz, 0.010 at 1.5 Hz, 0.0033 at 0.5 Hz (its resolution is one
+  sample over t_detec: 0.023, 0.005, 0.0017);
+* ``J_f``, ``J_d``, ``threshold``: 5 % relative.  They are maxima/minima of the continuous
+  θ(t), so round-off changes them by far less; 5 % is a change of the model or the search,
+  and J_th moves the ϑ_det crossings.
+
+On the machine that wrote the golden file a rerun reproduces it exactly (seeded, and a
+scenario's result does not depend on its batch).  A difference beyond these tolerances means
+that the plant, the FDD chain or the searches changed (or a search took another path): look
+at it, then regenerate the file on purpose with the command above.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from clearance.errors import ConfigError, StorageError
+
+__all__ = [
+    "GOLDEN_COMMAND",
+    "PAPER_CITATION",
+    "PAPER_TABLE1",
+    "TOLERANCES",
+    "check_requirements",
+    "compare_golden",
+    "golden_document",
+    "load_golden",
+    "markdown_table",
+    "resolve_results",
+    "run_table",
+    "table_rows",
+    "write_golden",
+]
+
+#: Where the paper's numbers come from.
+PAPER_CITATION = ("A. Varga, D. Ossmann, \"LPV-model based identification approach of "
+                  "oscillatory failure cases\", §7, Table 1 (worst-case analysis results, "
+                  "cruise flight)")
+
+#: Table 1 of the paper: (type, OFC frequency [Hz]) -> t_detec [s], t_id − t_f [s], ϑ_det.
+PAPER_TABLE1: dict[tuple[str, float], dict[str, float]] = {
+    ("liquid", 0.5): {"t_detec_s": 6.0, "t_id_minus_tf_s": 3.72, "theta_det": 0.62},
+    ("solid", 0.5): {"t_detec_s": 6.0, "t_id_minus_tf_s": 3.54, "theta_det": 0.59},
+    ("liquid", 1.5): {"t_detec_s": 2.0, "t_id_minus_tf_s": 1.36, "theta_det": 0.68},
+    ("solid", 1.5): {"t_detec_s": 2.0, "t_id_minus_tf_s": 1.26, "theta_det": 0.63},
+    ("liquid", 7.0): {"t_detec_s": 0.42, "t_id_minus_tf_s": 0.34, "theta_det": 0.82},
+    ("solid", 7.0): {"t_detec_s": 0.42, "t_id_minus_tf_s": 0.32, "theta_det": 0.75},
+}
+
+#: Tolerances of :func:`compare_golden` (see the module docstring for the argument).
+TOLERANCES: dict[str, Any] = {
+    "ts_s": 0.01,
+    "samples": 2,
+    "t_detec_s_abs": 1e-9,
+    "t_id_minus_tf_s_abs": 0.02,
+    "theta_det_abs": "samples * ts_s / t_detec_s (per row)",
+    "bounds_rel": 0.05,
+    "exact": ["type", "frequency_hz", "identified", "the set of rows"],
+}
+
+GOLDEN_COMMAND = ("clearance table --results results/quick.h5 --write-golden "
+                  "tests/golden/table1_quick.json")
+
+ROW_KEYS = ("type", "frequency_hz", "t_detec_s", "t_id_minus_tf_s", "theta_det",
+            "paper_theta_det")
+
+
+def _num(v: Any) -> float | None:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def paper_row(kind: str, frequency_hz: float) -> dict[str, float] | None:
+    """The paper's Table 1 entry of an OFC (None if the paper does not list it)."""
+    for (k, f), v in PAPER_TABLE1.items():
+        if k == str(kind).lower() and abs(f - float(frequency_hz)) < 1e-9:
+            return v
+    return None
+
+
+def table_rows(info: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """Table 1 rows of a results file, in the campaign's order.
+
+    Parameters
+    ----------
+    info
+        :func:`clearance.campaign.inspect_results` of the file.
+    """
+    rows = []
+    for r in info.get("theta_det", []):
+        kind = str(r["type"]).lower()
+        f = float(r["frequency_hz"])
+        p = paper_row(kind, f)
+        ident = bool(r.get("identified", True))
+        rows.append({
+            "type": kind,
+            "frequency_hz": f,
+            "t_detec_s": float(r["t_detec_s"]),
+            "t_id_minus_tf_s": _num(r.get("t_id_minus_tf_s")) if ident else None,
+            "theta_det": float(r["theta_det"]),
+            "paper_theta_det": p["theta_det"] if p else None,
+            "paper_t_detec_s": p["t_detec_s"] if p else None,
+            "paper_t_id_minus_tf_s": p["t_id_minus_tf_s"] if p else None,
+            "case": str(r.get("case", f"{kind}-{f:g}")),
+            "amplitude_mm": _num(r.get("amplitude_mm")),
+            "identified": ident,
+        })
+    return rows
+
+
+def planned_cases(info: Mapping[str, Any]) -> list[str]:
+    """The ϑ_det cases the campaign planned (from its stage list), in order."""
+    out: list[str] = []
+    for s in info.get("stages", {}):
+        parts = s.split("/")
+        if len(parts) >= 3 and parts[0] == "theta_det" and parts[1] not in out:
+            out.append(parts[1])
+    return out
+
+
+def check_requirements(info: Mapping[str, Any], rows: Sequence[Mapping[str, Any]] | None = None
+                       ) -> list[str]:
+    """Violations of the clearance requirements shown by the table (empty: all met).
+
+    A ϑ_det > 1 (or a missed identification), J_d ≤ J_f (no constant threshold separates
+    faulty from fault-free), a missing J_f or J_d, and a planned ϑ_det case without a row.
+    """
+    rows = table_rows(info) if rows is None else rows
+    out = []
+    for r in rows:
+        if not r.get("identified", True):
+            out.append(f"{r['type']} {r['frequency_hz']:g} Hz: the OFC was NOT IDENTIFIED in its "
+                       f"worst case (ϑ_det = {r['theta_det']:g})")
+        elif r["theta_det"] > 1.0:
+            out.append(f"{r['type']} {r['frequency_hz']:g} Hz: ϑ_det = {r['theta_det']:.4g} > 1 "
+                       "violates the detection-time requirement")
+    jf, jd = _num(info.get("J_f")), _num(info.get("J_d"))
+    if jf is None or jd is None:
+        out.append(f"J_f = {jf}, J_d = {jd}: the detection gap is not known (stage missing)")
+    elif jd <= jf:
+        out.append(f"J_d = {jd:.6g} <= J_f = {jf:.6g}: negative detection gap")
+    have = {r.get("case") for r in rows}
+    for c in planned_cases(info):
+        if c not in have:
+            out.append(f"row {c}: missing (its stages did not finish)")
+    return out
+
+
+# ------------------------------------------------------------------------------ formatting
+
+
+def _f(v: Any, fmt: str, unit: str = "") -> str:
+    x = _num(v)
+    return "—" if x is None else f"{x:{fmt}}{unit}"
+
+
+def markdown_table(rows: Sequence[Mapping[str, Any]], info: Mapping[str, Any] | None = None,
+                   *, title: bool = True) -> str:
+    """Table 1 as Markdown: our values and the paper's side by side, with a header naming the
+    results file, the bounds and the paper."""
+    lines = []
+    if title:
+        lines.append("# Table 1 — worst-case analysis results, ours beside the paper's")
+        lines.append("")
+    if info is not None:
+        lines.append(f"Results file `{info.get('file')}` (campaign `{info.get('campaign')}`, "
+                     f"status {info.get('status')}, clearance {info.get('package_version')}).  "
+                     f"J_f = {_f(info.get('J_f'), '.4g')}, J_d = {_f(info.get('J_d'), '.4g')}, "
+                     f"gap = {_f(info.get('gap'), '.4g')}, J_th = "
+                     f"{_f(info.get('threshold'), '.4g')}.")
+        lines.append("")
+    lines.append(f"Paper: {PAPER_CITATION}.")
+    lines.append("")
+    lines.append("| OFC type | frequency | amplitude (ours) | t_detec ours | t_detec paper "
+                 "| t_id − t_f ours | t_id − t_f paper | ϑ_det ours | ϑ_det paper | ϑ_det ≤ 1 |")
+    lines.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|:---:|")
+    for r in rows:
+        ok = r.get("identified", True) and r["theta_det"] <= 1.0
+        tid = ("MISSED" if not r.get("identified", True)
+               else _f(r["t_id_minus_tf_s"], ".2f", " s"))
+        lines.append(
+            f"| {str(r['type']).capitalize()} | {r['frequency_hz']:g} Hz "
+            f"| {_f(r.get('amplitude_mm'), 'g', ' mm')} "
+            f"| {_f(r['t_detec_s'], '.3g', ' s')} | {_f(r.get('paper_t_detec_s'), 'g', ' s')} "
+            f"| {tid} | {_f(r.get('paper_t_id_minus_tf_s'), '.2f', ' s')} "
+            f"| {_f(r['theta_det'], '.3f')} | {_f(r.get('paper_theta_det'), '.2f')} "
+            f"| {'yes' if ok else '**NO**'} |")
+    if info is not None:
+        have = {(r["type"], r["frequency_hz"]) for r in rows}
+        miss = [c for c in planned_cases(info) if c not in {r.get("case") for r in rows}]
+        for c in miss:
+            lines.append(f"| {c} | | | | | not computed (stage missing) | | | | |")
+        absent = [k for k in PAPER_TABLE1 if k not in have]
+        if absent:
+            lines.append("")
+            lines.append("Paper rows not in this campaign: "
+                         + ", ".join(f"{k} {f:g} Hz" for k, f in absent) + ".")
+    lines.append("")
+    lines.append("t_detec = 3/f (three periods of the OFC); ϑ_det = sup (t_id − t_f)/t_detec "
+                 "(eq. 21) over the searched envelope, manoeuvres, wind, OFC phase and onset; "
+                 "ϑ_det > 1 violates the requirement.  The OFC amplitudes are ours (the paper "
+                 "does not give them).")
+    return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------ golden file
+
+
+def _sha256(text: Any) -> str | None:
+    if not isinstance(text, str):
+        return None
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def golden_document(rows: Sequence[Mapping[str, Any]], info: Mapping[str, Any],
+                    campaign_toml: str | None = None) -> dict[str, Any]:
+    """What a golden file holds: rows, bounds, tolerances and where they came from."""
+    problems = check_requirements(info, rows)
+    if problems:
+        raise ConfigError("refusing to write a golden table that violates the requirements: "
+                          + "; ".join(problems))
+    return {
+        "description": "Table 1 reproduced by the quick campaign (clearance table); compared "
+                       "by tests/report/test_table.py with the tolerances below (argued in "
+                       "clearance/report/table.py).  Regenerate ONLY on purpose with the "
+                       "command below, never from a test.",
+        "regenerate": GOLDEN_COMMAND,
+        "written_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "source_file": str(info.get("file")),
+        "campaign": info.get("campaign"),
+        "campaign_toml_sha256": _sha256(campaign_toml),
+        "package_version": info.get("package_version"),
+        "host": info.get("host"),
+        "tolerances": dict(TOLERANCES),
+        "bounds": {"J_f": info.get("J_f"), "J_d": info.get("J_d"),
+                   "threshold": info.get("threshold")},
+        "rows": [{k: r.get(k) for k in ROW_KEYS + ("case", "identified")} for r in rows],
+    }
+
+
+def write_golden(path: str | Path, document: Mapping[str, Any]) -> Path:
+    """Write a golden file (JSON, sorted rows as given)."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(document, indent=2, ensure_ascii=False) + "\n",
+                        encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot write {path}: {exc.strerror}") from None
+    return path
+
+
+def load_golden(path: str | Path) -> dict[str, Any]:
+    """Read a golden file written by :func:`write_golden`."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"cannot read {path}: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{path}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("rows"), list) \
+            or not isinstance(doc.get("tolerances"), dict):
+        raise ConfigError(f"{path}: not a golden table (expected 'rows' and 'tolerances')")
+    return doc
+
+
+def compare_golden(rows: Sequence[Mapping[str, Any]], golden: Mapping[str, Any],
+                   info: Mapping[str, Any] | None = None) -> list[str]:
+    """Differences between ``rows`` (and the bounds of ``info``) and a golden document beyond
+    its tolerances; empty when they agree.  See the module docstring."""
+    tol = golden["tolerances"]
+    ts = float(tol.get("ts_s", 0.01))
+    ns = float(tol.get("samples", 2))
+    out = []
+    key = {(str(r["type"]), round(float(r["frequency_hz"]), 9)): r for r in rows}
+    gkey = {(str(g["type"]), round(float(g["frequency_hz"]), 9)): g for g in golden["rows"]}
+    for k in gkey:
+        if k not in key:
+            out.append(f"row {k[0]} {k[1]:g} Hz: missing")
+    for k in key:
+        if k not in gkey:
+            out.append(f"row {k[0]} {k[1]:g} Hz: not in the golden file")
+    for k, g in gkey.items():
+        r = key.get(k)
+        if r is None:
+            continue
+        name = f"row {k[0]} {k[1]:g} Hz"
+        if bool(r.get("identified", True)) != bool(g.get("identified", True)):
+            out.append(f"{name}: identified {r.get('identified')} != golden "
+                       f"{g.get('identified')}")
+            continue
+        td = float(g["t_detec_s"])
+        if abs(float(r["t_detec_s"]) - td) > float(tol.get("t_detec_s_abs", 1e-9)):
+            out.append(f"{name}: t_detec {r['t_detec_s']!r} != golden {td!r}")
+        a, b = _num(r.get("t_id_minus_tf_s")), _num(g.get("t_id_minus_tf_s"))
+        ttol = float(tol.get("t_id_minus_tf_s_abs", ns * ts)) + 1e-9
+        if (a is None) != (b is None) or (a is not None and abs(a - b) > ttol):
+            out.append(f"{name}: t_id - t_f {a!r} s differs from golden {b!r} s by more than "
+                       f"{ttol:.3g} s")
+        thtol = ns * ts / td + 1e-9
+        if abs(float(r["theta_det"]) - float(g["theta_det"])) > thtol:
+            out.append(f"{name}: theta_det {float(r['theta_det']):.6g} differs from golden "
+                       f"{float(g['theta_det']):.6g} by more than {thtol:.3g} "
+                       f"({ns:g} samples / t_detec)")
+    if info is not None and isinstance(golden.get("bounds"), dict):
+        rel = float(tol.get("bounds_rel", 0.05))
+        for b, gv in golden["bounds"].items():
+            gv, v = _num(gv), _num(info.get(b))
+            if gv is None:
+                continue
+            if v is None:
+                out.append(f"{b}: missing (golden {gv:.6g})")
+            elif abs(v - gv) > rel * abs(gv):
+                out.append(f"{b} = {v:.6g} differs from golden {gv:.6g} by more than "
+                           f"{100 * rel:g} %")
+    return out
+
+
+# ------------------------------------------------------------------------------ results
+
+
+def default_campaign() -> Path:
+    """``campaigns/quick.toml`` of the working directory, else of the repository."""
+    p = Path("campaigns") / "quick.toml"
+    if p.exists():
+        return p
+    from clearance.config import CONFIG_DIR
+
+    return CONFIG_DIR.parent / "campaigns" / "quick.toml"
+
+
+def resolve_results(campaign: str | Path | None = None, results: str | Path | None = None, *,
+                    quiet: bool = False, stream: Any = None) -> Path:
+    """The results file of ``clearance table``: ``results`` if given (it must exist), else the
+    campaign's ``results/<name>.h5``, run now if absent, resumed if unfinished, reused as it
+    is when complete (a file of another campaign text is refused, not overwritten)."""
+    if results is not None:
+        p = Path(results)
+        if not p.exists():
+            raise StorageError(f"{p}: no such results file")
+        return p
+    from clearance.campaign import load_campaign, run_campaign
+
+    camp = load_campaign(campaign if campaign is not None else default_campaign())
+    out = Path("results") / f"{camp.name}.h5"
+    run_campaign(camp, out, resume=out.exists(), quiet=quiet, stream=stream)
+    return out
+
+
+def run_table(campaign: str | Path | None = None, results: str | Path | None = None, *,
+              quiet: bool = False, stream: Any = None) -> dict[str, Any]:
+    """What ``clearance table`` shows: ``rows``, ``info``, ``file``, ``problems``
+    (:func:`check_requirements`) and ``campaign_toml`` of the results file (see
+    :func:`resolve_results` for which file)."""
+    from clearance.campaign import inspect_results
+    from clearance.io.storage import open_results
+
+    path = resolve_results(campaign, results, quiet=quiet, stream=stream)
+    info = inspect_results(path)
+    with open_results(path, "r", kind="campaign", allow_incomplete=True) as rf:
+        text = rf.read_attrs("/").get("campaign_toml")
+    rows = table_rows(info)
+    return {"rows": rows, "info": info, "file": str(path),
+            "problems": check_requirements(info, rows),
+            "campaign_toml": text if isinstance(text, str) else None}

@@ -1,0 +1,1294 @@
+"""Tuning campaigns: (α, β, γ, J_th) of the residual evaluation by NSGA-II on a residual
+library, verified by a fresh worst-case clearance (paper §5.3, §7; DESIGN §7, §8).
+
+A tuning campaign file is a clearance campaign file (:mod:`clearance.campaign`: the classes
+Π, U, D, F, the criteria J_f, J_d, ϑ_det and their searches) plus a ``[tuning]`` table; see
+``campaigns/quick-tuning.toml`` for every key.  ``clearance run FILE`` runs it:
+
+1. **Library** (:mod:`clearance.tuning.library`).  r(t) does not depend on (α, β, γ, J_th), so
+   the residuals of a Sobol sample of each criterion's search space (the clearance
+   campaign's own :class:`~clearance.search.space.SearchSpace`, points above the Mach limit
+   dropped, each point × the criterion's noise seeds) are simulated once.  Each scenario
+   counts only for its criterion (J_f, J_d or ϑ_det of its fault case).
+2. **Search** (:func:`clearance.tuning.nsga.tune`).  NSGA-II over (w = α/(α + β), log10 γ),
+   ``_evaluate`` receiving the whole population, which is evaluated on the library in one
+   compiled pass.  Objectives (minimised): ``gap`` −(J_d − J_f)/J_d — the gap normalised by
+   J_d, invariant to scaling (α, β) by a common factor (θ, J_f, J_d and J_th all scale by it,
+   no decision changes) —, ``theta_det`` the worst ϑ_det over the fault cases (eq. 21) and,
+   optionally, ``detection_time`` the worst (t_d − t_f)/t_detec (eq. 17).  Constraint
+   J_f ≤ J_d.  Every ``grow_every`` generations, worst-case searches (``grow_search``, the
+   clearance machinery, recorded) for ``grow_designs`` designs of the current front add
+   their ``grow_points`` worst points per criterion (× noise seeds) to the library, and the
+   population is re-evaluated on it.
+3. **Choice**: among the front designs with ϑ_det ≤ ``theta_max`` and a positive gap, the
+   largest normalised gap (:func:`clearance.tuning.nsga.choose`);
+   J_th = J_f + κ (J_d − J_f) (κ = ``[campaign] kappa``), and (α, β) are scaled so that
+   J_th = ``threshold_scale``.
+4. **Verification**: a full, fresh clearance of the chosen design (every criterion, search and
+   Monte Carlo validation of the campaign file, at the design's J_th).  It is *verified* when
+   the fresh J_f, J_d and every ϑ_det are no worse than the library predicted (up to
+   ``tolerance``, round-off only).  Otherwise the campaign says so, adds the verification's
+   worst points to the library and re-tunes (warm start), up to ``max_iterations``
+   verifications; the reported bounds are always the worse of library and verification,
+   never the optimistic ones.
+5. **Paper design** (``[tuning.paper]``, default α = 0.85, β = 0.8, γ = 0.08 s⁻¹, J_th = 0.7):
+   evaluated on the final library and by the same verification, shown beside the tuned one.
+
+The speed-up of the library is measured once: evaluating a population of P tunings on the
+library against P re-simulations of the library's scenarios (one timed simulation × P).
+
+Results file layout (the campaign results file of :mod:`clearance.campaign`, root attribute
+``campaign_type = "tuning"``):
+
+``/tuning`` attrs
+    status, objectives, kappa, threshold_scale, iterations, verified, speedup_* (population,
+    simulate_s, evaluate_s, ratio, library_size), summary_json (what ``inspect`` shows).
+``/tuning/library/<part>``
+    the scenarios of one library part (``sample``, ``grow-<it>-<gen>``, ``verify-<it>``):
+    ``x`` (candidates × padded search vector of their criterion), ``criterion``,
+    ``n_seeds``; per scenario ``scenarios`` (flight point, manoeuvre, wind, fault, noise
+    seed, duration, case, role, kept); ``residuals`` only with ``store_residuals``.
+    A resumed run re-simulates a stored part (bit for bit the same residuals).
+``/tuning/iterations/<it>``
+    ``generations`` (every individual of every generation: X, F, G, J_f, J_d, ...),
+    ``front_X``, ``front_F``, ``front_tunings``, attrs (chosen design, rule, predictions,
+    verification verdict, failed criteria); ``grow/<gen>/<k>/<criterion>`` the growth
+    searches (stages as in a clearance); ``verification`` a clearance sub-tree
+    (``stages/<criterion>/<stage>``, ``results``) of the chosen design.
+``/tuning/front_X``, ``/tuning/front_F``
+    the final front; ``/tuning/paper/verification`` the paper design's clearance.
+
+A killed run resumes with ``--resume``: the search is replayed (each stored generation is
+checked point by point), recorded stages continue from their rows, complete ones are skipped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from clearance import campaign as C
+from clearance.config import check_keys, check_number, did_you_mean, load_toml
+from clearance.errors import ConfigError, StorageError
+from clearance.search.optimizers import expected_evaluations, run_search
+from clearance.search.space import SearchSpace
+from clearance.tuning.library import (
+    ROLE_J_D,
+    ROLE_J_F,
+    ROLE_THETA,
+    ResidualLibrary,
+    evaluate_tunings,
+)
+from clearance.tuning.nsga import GAMMA_RANGE, OBJECTIVES, decode, design, encode, tune
+
+__all__ = [
+    "PAPER_DESIGN",
+    "SubFile",
+    "TuningCampaign",
+    "TuningConfig",
+    "export_fdd",
+    "format_tuning_summary",
+    "inspect_tuning",
+    "is_tuning_campaign",
+    "load_tuning_campaign",
+    "parse_tuning_campaign",
+    "read_verification",
+    "run_tuning",
+]
+
+CAMPAIGN_TYPE = "tuning"
+TUNING_KEYS = ("objectives", "population", "generations", "seed", "threshold_scale",
+               "theta_max", "gamma_range", "keep_tolerance", "grow_every", "grow_designs",
+               "grow_points", "grow_search",
+               "max_iterations", "tolerance", "store_residuals", "speedup", "library", "paper")
+LIBRARY_KEYS = ("samples", "sampler", "noise_seeds")
+PAPER_KEYS = ("enabled", "alpha", "beta", "gamma_per_s", "threshold")
+#: The paper's design (sec. 7): α, β, γ [1/s], J_th.
+PAPER_DESIGN = {"alpha": 0.85, "beta": 0.8, "gamma_per_s": 0.08, "threshold": 0.7}
+_KIND_KEY = {"false_alarm": "J_f", "detection": "J_d", "detection_time": "theta_det"}
+
+
+# ==================================================================================== parsing
+
+
+@dataclasses.dataclass(frozen=True)
+class TuningConfig:
+    """The ``[tuning]`` table (see the module docstring and campaigns/quick-tuning.toml)."""
+
+    objectives: tuple[str, ...]
+    population: int
+    generations: int
+    seed: int
+    threshold_scale: float
+    theta_max: float
+    gamma_range: tuple[float, float]
+    keep_tolerance: float
+    grow_every: int
+    grow_designs: int
+    grow_points: int
+    grow_search: C.SearchConfig | None
+    max_iterations: int
+    tolerance: float
+    store_residuals: bool
+    speedup: bool
+    samples: dict[str, int]
+    sampler: str
+    library_noise_seeds: int | None
+    paper: dict[str, float] | None
+
+
+@dataclasses.dataclass(frozen=True)
+class TuningCampaign:
+    """A parsed tuning campaign: the clearance campaign and its ``[tuning]`` table."""
+
+    campaign: C.Campaign
+    tuning: TuningConfig
+    case_names: tuple[str, ...]
+
+    @property
+    def name(self) -> str:
+        return self.campaign.name
+
+
+def is_tuning_campaign(path: str | Path) -> bool:
+    """Whether a campaign file has a ``[tuning]`` table."""
+    return "tuning" in load_toml(Path(path))
+
+
+def load_tuning_campaign(path: str | Path) -> TuningCampaign:
+    """Read and validate a tuning campaign file (errors as in
+    :func:`clearance.campaign.load_campaign`)."""
+    path = Path(path)
+    data = load_toml(path)
+    return parse_tuning_campaign(data, text=path.read_text(encoding="utf-8"), source=str(path),
+                                 base_dir=path.parent)
+
+
+def parse_tuning_campaign(data: Mapping[str, Any], *, text: str = "",
+                          source: str = "<campaign>", base_dir: str | Path = ".") -> TuningCampaign:
+    """Validate a tuning campaign given as nested dict."""
+    data = dict(data)
+    if "tuning" not in data:
+        raise ConfigError("a tuning campaign needs a [tuning] table", source=source, key="tuning")
+    t = data.pop("tuning")
+    if not isinstance(t, Mapping):
+        raise ConfigError("expected a table", source=source, key="tuning")
+    camp = C.parse_campaign(data, text=text, source=source, base_dir=base_dir)
+    kinds = {cc.criterion.kind for cc in camp.criteria}
+    if not {"false_alarm", "detection"} <= kinds:
+        raise ConfigError("a tuning campaign needs [false_alarm] and [detection] (the gap "
+                          "J_d - J_f is its objective)", source=source, key="tuning")
+    check_keys(t, TUNING_KEYS, source=source, prefix="tuning.")
+
+    def num(key, default, lo, hi, integer=False):
+        return check_number(t.get(key, default), key=f"tuning.{key}", source=source, lo=lo,
+                            hi=hi, integer=integer)
+
+    objs = t.get("objectives", ["gap", "theta_det"])
+    objs = C._str_list(objs, "tuning.objectives", source, OBJECTIVES)
+    if not objs or objs[0] != "gap":
+        raise ConfigError("the first objective must be \"gap\"", source=source,
+                          key="tuning.objectives")
+    if "detection_time" not in kinds and "theta_det" in objs:
+        raise ConfigError("objective \"theta_det\" needs [detection_time]", source=source,
+                          key="tuning.objectives")
+    searches = C._parse_searches(C._table(data, "search", source), source)
+    ge = int(num("grow_every", 0, 0, 10**6, True))
+    gs = t.get("grow_search")
+    grow_search = None
+    if gs is not None:
+        if not isinstance(gs, str) or gs not in searches:
+            raise ConfigError(f"unknown search {gs!r}{did_you_mean(str(gs), list(searches))}",
+                              source=source, key="tuning.grow_search")
+        grow_search = C.SearchConfig(gs, searches[gs][0], dict(searches[gs][1]))
+    elif ge > 0:
+        raise ConfigError("grow_every > 0 needs grow_search (a [search.NAME] table)",
+                          source=source, key="tuning.grow_search")
+    lt = C._table(t, "library", source)
+    check_keys(lt, LIBRARY_KEYS, source=source, prefix="tuning.library.")
+    sm = lt.get("samples", 64)
+    samples: dict[str, int] = {}
+    if isinstance(sm, Mapping):
+        check_keys(sm, ("J_f", "J_d", "theta_det"), source=source,
+                   prefix="tuning.library.samples.")
+        for k in ("J_f", "J_d", "theta_det"):
+            samples[k] = int(check_number(sm.get(k, 64), key=f"tuning.library.samples.{k}",
+                                          source=source, lo=0, hi=10**6, integer=True))
+    else:
+        v = int(check_number(sm, key="tuning.library.samples", source=source, lo=0, hi=10**6,
+                             integer=True))
+        samples = {"J_f": v, "J_d": v, "theta_det": v}
+    sampler = lt.get("sampler", "sobol")
+    if sampler not in ("sobol", "lhs", "random"):
+        raise ConfigError(f"unknown sampler {sampler!r}"
+                          f"{did_you_mean(str(sampler), ['sobol', 'lhs', 'random'])}",
+                          source=source, key="tuning.library.sampler")
+    lns = lt.get("noise_seeds")
+    if lns is not None:
+        lns = int(check_number(lns, key="tuning.library.noise_seeds", source=source, lo=1,
+                               hi=1000, integer=True))
+    pt = t.get("paper", {})
+    paper: dict[str, float] | None
+    if isinstance(pt, bool):
+        paper = dict(PAPER_DESIGN) if pt else None
+    elif isinstance(pt, Mapping):
+        check_keys(pt, PAPER_KEYS, source=source, prefix="tuning.paper.")
+        if not pt.get("enabled", True):
+            paper = None
+        else:
+            paper = {k: check_number(pt.get(k, v), key=f"tuning.paper.{k}", source=source,
+                                     lo=1e-9 if k == "gamma_per_s" else 0.0, hi=1e6)
+                     for k, v in PAPER_DESIGN.items()}
+    else:
+        raise ConfigError("expected true, false or a table", source=source, key="tuning.paper")
+    for k in ("store_residuals", "speedup"):
+        if k in t and not isinstance(t[k], bool):
+            raise ConfigError("expected true or false", source=source, key=f"tuning.{k}")
+    gr = t.get("gamma_range", list(GAMMA_RANGE))
+    if C._bounds(gr, "tuning.gamma_range", source, 1e-4, 1e3)[0] >= \
+            C._bounds(gr, "tuning.gamma_range", source, 1e-4, 1e3)[1]:
+        raise ConfigError("expected [lo, hi] with lo < hi", source=source,
+                          key="tuning.gamma_range")
+    cfg = TuningConfig(
+        objectives=tuple(objs),
+        population=int(num("population", 24, 4, 10**5, True)),
+        generations=int(num("generations", 12, 1, 10**5, True)),
+        seed=int(num("seed", C._seed32(camp.seed, "tuning"), 0, 2**32 - 1, True)),
+        threshold_scale=num("threshold_scale", 0.7, 1e-6, 1e6),
+        theta_max=num("theta_max", 1.0, 0.0, 100.0),
+        gamma_range=C._bounds(t.get("gamma_range", list(GAMMA_RANGE)), "tuning.gamma_range",
+                              source, 1e-4, 1e3),
+        keep_tolerance=num("keep_tolerance", 0.01, 0.0, 1.0),
+        grow_every=ge,
+        grow_designs=int(num("grow_designs", 1, 1, 100, True)),
+        grow_points=int(num("grow_points", 2, 1, 10**4, True)),
+        grow_search=grow_search,
+        max_iterations=int(num("max_iterations", 3, 1, 100, True)),
+        tolerance=num("tolerance", 1e-9, 0.0, 0.1),
+        store_residuals=bool(t.get("store_residuals", False)),
+        speedup=bool(t.get("speedup", True)),
+        samples=samples, sampler=sampler, library_noise_seeds=lns, paper=paper,
+    )
+    names: list[str] = []
+    for cc in camp.criteria:
+        for f in cc.criterion.space.spec.faults:
+            if f.name not in names:
+                names.append(f.name)
+    return TuningCampaign(campaign=camp, tuning=cfg, case_names=tuple(names))
+
+
+# ==================================================================================== storage
+
+
+class SubFile:
+    """A results file seen from one of its groups: every path is relative to ``prefix``, so
+    the clearance stage machinery (:mod:`clearance.campaign`, :mod:`clearance.search.stage`)
+    writes a complete clearance below it."""
+
+    def __init__(self, rf: Any, prefix: str):
+        self._rf = rf
+        self._p = prefix.strip("/")
+
+    @property
+    def path(self) -> Path:
+        return self._rf.path
+
+    def _g(self, group: str) -> str:
+        g = str(group).strip("/")
+        return f"{self._p}/{g}" if g else self._p
+
+    def has(self, path: str) -> bool:
+        return self._rf.has(self._g(path))
+
+    def read_attrs(self, group: str = "/") -> dict[str, Any]:
+        return self._rf.read_attrs(self._g(group))
+
+    def write_attrs(self, group: str, mapping: Mapping[str, Any]) -> None:
+        self._rf.write_attrs(self._g(group), mapping)
+
+    def read_array(self, group: str, name: str) -> Any:
+        return self._rf.read_array(self._g(group), name)
+
+    def write_array(self, group: str, name: str, array: Any, **kw: Any) -> None:
+        self._rf.write_array(self._g(group), name, array, **kw)
+
+    def write_text(self, group: str, name: str, text: str, **kw: Any) -> None:
+        self._rf.write_text(self._g(group), name, text, **kw)
+
+    def append_rows(self, group: str, name: str, rows: Any) -> int:
+        return self._rf.append_rows(self._g(group), name, rows)
+
+    def truncate_rows(self, group: str, name: str, n_rows: int) -> int:
+        return self._rf.truncate_rows(self._g(group), name, n_rows)
+
+    def list(self, group: str = "/") -> list[str]:
+        return self._rf.list(self._g(group))
+
+    def flush(self) -> None:
+        self._rf.flush()
+
+
+def _attrs(rf: Any, group: str) -> dict[str, Any]:
+    return rf.read_attrs(group) if rf.has(group) else {}
+
+
+def _scenario_table(batch: Any, case: np.ndarray, role: np.ndarray,
+                    kept: np.ndarray) -> np.ndarray:
+    """The scenarios of a library part as plain numeric rows (for the record)."""
+    cols = {
+        "vcas_kt": batch.vcas_kt, "altitude_ft": batch.altitude_ft, "mass_kg": batch.mass_kg,
+        "xcg_frac_mac": batch.xcg_frac_mac, "err_vcas_kt": batch.err_vcas_kt,
+        "err_altitude_ft": batch.err_altitude_ft, "err_mass_kg": batch.err_mass_kg,
+        "err_xcg_frac_mac": batch.err_xcg_frac_mac,
+        "maneuver_kind": batch.maneuver.kind, "maneuver_start_s": batch.maneuver.start_s,
+        "maneuver_p1": batch.maneuver.p1, "maneuver_p2": batch.maneuver.p2,
+        "maneuver_p3": batch.maneuver.p3, "wind_intensity": batch.wind_intensity,
+        "wind_seed": batch.wind_seed, "fault_kind": batch.fault.kind,
+        "fault_amplitude_mm": batch.fault.amplitude_mm,
+        "fault_frequency_hz": batch.fault.frequency_hz,
+        "fault_phase_rad": batch.fault.phase_rad, "fault_onset_s": batch.fault.onset_s,
+        "noise_seed": batch.noise_seed, "duration_s": batch.duration_s,
+        "case": case, "role": role, "kept": kept.astype(np.int64),
+    }
+    dt = np.dtype([(k, "<i8" if np.asarray(v).dtype.kind in "biu" else "<f8")
+                   for k, v in cols.items()])
+    out = np.zeros(batch.size, dt)
+    for k, v in cols.items():
+        out[k] = v
+    return out
+
+
+def _gen_dtype(n_obj: int, n_cases: int) -> np.dtype:
+    return np.dtype([
+        ("generation", "<i8"), ("library_size", "<i8"), ("x", "<f8", (2,)),
+        ("alpha", "<f8"), ("beta", "<f8"), ("gamma_per_s", "<f8"), ("F", "<f8", (n_obj,)),
+        ("G", "<f8"), ("J_f", "<f8"), ("J_d", "<f8"), ("gap_normalized", "<f8"),
+        ("threshold", "<f8"), ("theta_det_worst", "<f8"), ("tdn_worst", "<f8"),
+        ("theta_det", "<f8", (max(n_cases, 1),)),
+    ])
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k: _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, (np.floating, float)):
+        f = float(v)
+        return f if math.isfinite(f) else None
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, np.ndarray):
+        return _jsonable(v.tolist())
+    return v
+
+
+# ==================================================================================== running
+
+
+class _Run:
+    """One run (or resumption) of a tuning campaign into an open results file."""
+
+    def __init__(self, rf: Any, tc: TuningCampaign, runner: Any, say, bar):
+        self.rf = rf
+        self.tc = tc
+        self.camp = tc.campaign
+        self.cfg = tc.tuning
+        self.runner = runner
+        self.say = say
+        self.bar = bar
+        self.fdd0 = self.camp.fdd
+        self.crits = list(self.camp.criteria)
+        self.case_index = {n: i for i, n in enumerate(tc.case_names)}
+        self.n_cases = len(tc.case_names)
+        self.nv_max = max(cc.criterion.space.n_var for cc in self.crits)
+        self.parts: list[str] = []
+        self.lib: ResidualLibrary | None = None
+        self.warnings: list[str] = []
+
+    # ------------------------------------------------------------------ library parts
+
+    def _expand(self, crit: np.ndarray, X: np.ndarray, n_seeds: np.ndarray):
+        """Scenarios (batch, case, role) of candidates (criterion index, x, noise seeds)."""
+        from clearance.simulation.scenario import ScenarioBatch
+
+        batches, case, role = [], [], []
+        for ci in np.unique(crit):
+            sel = np.flatnonzero(crit == ci)
+            cc = self.crits[int(ci)]
+            c = cc.criterion
+            sp = c.space
+            for ns in np.unique(n_seeds[sel]):
+                s2 = sel[n_seeds[sel] == ns]
+                Xc = X[s2][:, :sp.n_var]
+                seeds = c.noise_seeds[:int(ns)]
+                b = SearchSpace.with_noise(sp.decode(Xc), seeds)
+                S = len(seeds)
+                if c.kind == "false_alarm":
+                    cs = np.full(len(s2), -1)
+                    rl = ROLE_J_F
+                else:
+                    names = [f.name for f in sp.spec.faults]
+                    j = (Xc[:, sp.names.index("fault.case")].astype(int)
+                         if "fault.case" in sp.names else np.zeros(len(s2), int))
+                    cs = np.array([self.case_index[names[k]] for k in j])
+                    rl = ROLE_J_D if c.kind == "detection" else ROLE_THETA
+                batches.append(b)
+                case.append(np.repeat(cs, S))
+                role.append(np.full(len(s2) * S, rl))
+        return (ScenarioBatch.concatenate(batches), np.concatenate(case).astype(np.int64),
+                np.concatenate(role).astype(np.int64))
+
+    def _simulate(self, batch, case, role, chunk: int = 2048):
+        """Residual library of a batch (diverged scenarios dropped) and the time taken."""
+        from clearance.simulation.engine import prepare, simulate
+
+        libs, kept_all, dt = [], [], 0.0
+        for a in range(0, batch.size, chunk):
+            idx = np.arange(a, min(a + chunk, batch.size))
+            b = batch.take(idx)
+            t = time.perf_counter()
+            res = simulate(b, self.camp.plant, self.fdd0, record_residuals=True)
+            dt += time.perf_counter() - t
+            S = prepare(b, self.camp.plant, self.fdd0, 0)
+            kept = ~np.asarray(res.diverged, bool)
+            kept_all.append(kept)
+            libs.append(ResidualLibrary(
+                residuals=res.residuals[kept], n_steps=S.n_steps[kept].copy(),
+                n_f=S.n_f[kept].copy(), win_steps=S.win_steps[kept].copy(),
+                t_detec_s=np.asarray(S.t_detec, float)[kept], case=case[idx][kept],
+                ts_s=S.ts, role=role[idx][kept]))
+        kept = np.concatenate(kept_all)
+        return ResidualLibrary.concatenate(libs), kept, dt
+
+    def part(self, name: str, candidates) -> ResidualLibrary:
+        """Library part ``name`` from ``candidates`` (callable returning (crit, X, n_seeds));
+        a complete stored part is re-simulated from its stored scenarios (or read)."""
+        g = f"tuning/library/{name}"
+        done = _attrs(self.rf, g).get("status") == "complete"
+        if done:
+            crit = np.asarray(self.rf.read_array(g, "criterion"), np.int64)
+            X = np.asarray(self.rf.read_array(g, "x"), float)
+            ns = np.asarray(self.rf.read_array(g, "n_seeds"), np.int64)
+        else:
+            crit, X, ns = candidates()
+            self.rf.write_attrs(g, {"status": "partial",
+                                    "criteria": [cc.name for cc in self.crits]})
+            self.rf.write_array(g, "criterion", crit, replace=True)
+            self.rf.write_array(g, "x", X, replace=True)
+            self.rf.write_array(g, "n_seeds", ns, replace=True)
+            self.rf.flush()
+        lib = None
+        if len(crit) and done and self.rf.has(f"{g}/residuals"):
+            tab = self.rf.read_array(g, "scenarios")
+            lib = self._stored_residuals(g, tab, tab["kept"] == 1)
+            self.say(f"library part {name}: {len(crit)} points (stored residuals read)")
+        elif len(crit):
+            batch, case, role = self._expand(crit, X, ns)
+            lib, kept, dt = self._simulate(batch, case, role)
+            if done:
+                tab = self.rf.read_array(g, "scenarios")
+                if not np.array_equal(tab["kept"] == 1, kept):
+                    raise StorageError(f"{self.rf.path}: library part {name} does not replay "
+                                       "(another version?); start again with --overwrite")
+                self.say(f"library part {name}: {len(crit)} points (stored; re-simulated in "
+                         f"{dt:.1f} s)")
+            else:
+                self.rf.write_array(g, "scenarios", _scenario_table(batch, case, role, kept),
+                                    replace=True)
+                if self.cfg.store_residuals:
+                    self.rf.write_array(g, "residuals", lib.residuals, replace=True)
+                    for f in ("n_steps", "n_f", "win_steps", "t_detec_s"):
+                        self.rf.write_array(g, f, getattr(lib, f), replace=True)
+                n_drop = int((~kept).sum())
+                if n_drop:
+                    self.warnings.append(f"library part {name}: {n_drop} scenarios DIVERGED "
+                                         "and were left out")
+                self.rf.write_attrs(g, {"n_candidates": int(len(crit)),
+                                        "n_scenarios": int(batch.size),
+                                        "n_kept": int(kept.sum()), "simulate_s": float(dt),
+                                        "scenario_steps": int(lib.n_steps.sum())})
+                self.say(f"library part {name}: {len(crit)} points, {int(kept.sum())} "
+                         f"scenarios simulated in {dt:.1f} s")
+        if not done:
+            self.rf.write_attrs(g, {"status": "complete"})
+        if name not in self.parts:
+            self.parts.append(name)
+        if lib is not None:
+            self.lib = lib if self.lib is None else ResidualLibrary.concatenate([self.lib, lib])
+        self.rf.write_attrs("tuning/library", {"parts": self.parts,
+                                               "size": int(self.lib.size if self.lib else 0)})
+        self.rf.flush()
+        return self.lib
+
+    def _stored_residuals(self, g: str, tab: np.ndarray, kept: np.ndarray) -> ResidualLibrary:
+        rd = self.rf.read_array
+        return ResidualLibrary(
+            residuals=np.asarray(rd(g, "residuals"), float),
+            n_steps=np.asarray(rd(g, "n_steps"), np.int64),
+            n_f=np.asarray(rd(g, "n_f"), np.int64),
+            win_steps=np.asarray(rd(g, "win_steps"), np.int64),
+            t_detec_s=np.asarray(rd(g, "t_detec_s"), float),
+            case=np.asarray(tab["case"][kept], np.int64), ts_s=float(self.fdd0.ts_s),
+            role=np.asarray(tab["role"][kept], np.int64))
+
+    def _pad(self, X: np.ndarray) -> np.ndarray:
+        out = np.full((X.shape[0], self.nv_max), np.nan)
+        out[:, :X.shape[1]] = X
+        return out
+
+    def sample_candidates(self):
+        """The space-filling sample: ``samples`` points per criterion (Sobol by default) in
+        its search space, those above the Mach limit dropped."""
+        from clearance.search.optimizers import sample_unit
+
+        crit, X, ns = [], [], []
+        for ci, cc in enumerate(self.crits):
+            c = cc.criterion
+            n = self.cfg.samples[_KIND_KEY[c.kind]]
+            if n <= 0:
+                continue
+            sp = c.space
+            seed = C._seed32(self.camp.seed, "tuning", "library", c.name)
+            m = n
+            while True:  # the first n points of the sequence that lie inside Π
+                Xc = sp.from_unit(sample_unit(self.cfg.sampler, sp.n_var, m, seed))
+                Xc = Xc[sp.margin(Xc) <= 0.0]
+                if len(Xc) >= n or m >= 64 * n:
+                    break
+                m *= 2
+            Xc = Xc[:n]
+            S = len(c.noise_seeds) if self.cfg.library_noise_seeds is None else \
+                min(self.cfg.library_noise_seeds, len(c.noise_seeds))
+            crit.append(np.full(len(Xc), ci))
+            X.append(self._pad(Xc))
+            ns.append(np.full(len(Xc), S))
+        return (np.concatenate(crit).astype(np.int64), np.concatenate(X),
+                np.concatenate(ns).astype(np.int64))
+
+    def _top_points(self, rf: Any, groups: list[str], k: int, nv: int) -> np.ndarray:
+        """The ``k`` worst distinct feasible points over the stages ``groups``."""
+        from clearance.search.stage import stage_rows
+
+        xs, fs = [], []
+        for g in groups:
+            rows = stage_rows(rf, g) if rf.has(g) else None
+            if rows is None or len(rows) == 0:
+                continue
+            ok = rows["feasible"] == 1
+            xs.append(np.asarray(rows["x"][ok], float).reshape(-1, nv))
+            fs.append(np.asarray(rows["objective"][ok], float))
+        if not xs:
+            return np.zeros((0, nv))
+        X = np.concatenate(xs)
+        F = np.concatenate(fs)
+        out, seen = [], set()
+        for i in np.argsort(F, kind="stable"):
+            key = X[i].tobytes()
+            if key in seen:
+                continue
+            seen.add(key)
+            out.append(X[i])
+            if len(out) >= k:
+                break
+        return np.array(out).reshape(-1, nv)
+
+    # ------------------------------------------------------------------ designs
+
+    def fdd_of(self, d: Mapping[str, float]):
+        return self.fdd0._replace(alpha=float(d["alpha"]), beta=float(d["beta"]),
+                                  gamma_per_s=float(d["gamma_per_s"]),
+                                  threshold=float(d["threshold"]))
+
+    def grow(self, it: int, gen: int, designs: list[dict]) -> ResidualLibrary:
+        """Worst-case searches for ``designs`` (recorded stages) and their worst points as a
+        new library part."""
+        from clearance.search.criteria import CriterionEvaluator
+        from clearance.search.stage import RecordedProblem
+
+        s = self.cfg.grow_search
+        found: dict[int, list[np.ndarray]] = {}
+        for k, d in enumerate(designs):
+            fdd = self.fdd_of(d)
+            for ci, cc in enumerate(self.crits):
+                c = cc.criterion
+                g = f"tuning/iterations/{it}/grow/{gen}/{k}/{c.name}"
+                if _attrs(self.rf, g).get("status") != "complete":
+                    seed = C._seed32(self.camp.seed, "tuning", "grow", str(it), str(gen),
+                                     str(k), c.name)
+                    ev = CriterionEvaluator(c, self.camp.plant, fdd, self.runner)
+                    pb = self.bar(f"grow {it}/{gen}/{k} {c.name}",
+                                  expected_evaluations(s.method, s.options, c.space))
+                    prob = RecordedProblem(c, ev, self.rf, g, progress=pb, attrs={
+                        "method": s.method, "options_json": json.dumps(s.options,
+                                                                       sort_keys=True),
+                        "seed": int(seed), "design_json": json.dumps(_jsonable(d))})
+                    out = run_search(s.method, prob, s.options, seed)
+                    a = prob.finish(out)
+                    pb.close(C._best_note(a))
+                found.setdefault(ci, []).append(
+                    self._top_points(self.rf, [g], self.cfg.grow_points, c.space.n_var))
+        return self.part(f"grow-{it}-{gen}", lambda: self._candidates(found))
+
+    def _candidates(self, found: dict[int, list[np.ndarray]]):
+        crit, X, ns = [], [], []
+        for ci, lst in found.items():
+            Xc = np.concatenate(lst) if lst else np.zeros((0, 1))
+            if len(Xc) == 0:
+                continue
+            _, first = np.unique(Xc, axis=0, return_index=True)
+            Xc = Xc[np.sort(first)]
+            crit.append(np.full(len(Xc), ci))
+            X.append(self._pad(Xc))
+            ns.append(np.full(len(Xc), len(self.crits[ci].criterion.noise_seeds)))
+        if not crit:
+            return np.zeros(0, np.int64), np.zeros((0, self.nv_max)), np.zeros(0, np.int64)
+        return (np.concatenate(crit).astype(np.int64), np.concatenate(X),
+                np.concatenate(ns).astype(np.int64))
+
+    # ------------------------------------------------------------------ verification
+
+    def verify(self, prefix: str, fdd: Any, label: str) -> dict[str, Any]:
+        """A full fresh clearance of ``fdd`` (threshold = its J_th) under ``prefix``."""
+        from clearance.fdd.params import fdd_to_toml
+
+        sub = SubFile(self.rf, prefix)
+        camp = dataclasses.replace(self.camp, fdd=fdd, fdd_text=fdd_to_toml(fdd),
+                                   threshold="fdd", name=f"{self.camp.name}.{label}")
+        a = _attrs(self.rf, prefix)
+        if a.get("status") != "complete":
+            self.say(f"verification of {label}: alpha = {fdd.alpha:.6g}, beta = "
+                     f"{fdd.beta:.6g}, gamma = {fdd.gamma_per_s:.6g} 1/s, J_th = "
+                     f"{fdd.threshold:.6g}")
+            t0 = time.perf_counter()
+            sub.write_attrs("/", {"status": "running", "campaign_name": camp.name,
+                                  "stages": camp.stage_names(),
+                                  "criteria": [cc.name for cc in camp.criteria],
+                                  "fdd_toml": camp.fdd_text, "label": label})
+            warnings: list[str] = []
+            for cc in camp.criteria:
+                warnings += C._run_criterion(sub, camp, cc, fdd, self.runner, self.bar,
+                                             self.say)
+            thr = C._threshold(sub, camp, self.say, final=True)
+            C._write_results(sub, camp, thr, warnings)
+            sub.write_attrs("/", {"status": "complete",
+                                  "elapsed_s": float(time.perf_counter() - t0)})
+            self.rf.flush()
+        return self.read_verification(prefix)
+
+    def read_verification(self, prefix: str) -> dict[str, Any]:
+        return read_verification(self.rf, prefix, self.tc.case_names)
+
+    def compare(self, pred: Mapping[str, Any], ver: Mapping[str, Any]) -> list[str]:
+        """Criteria whose fresh value is worse than the library's prediction."""
+        tol = self.cfg.tolerance
+
+        def t(v):
+            return tol * max(1.0, abs(v))
+
+        fails = []
+        if ver["J_f"] > pred["J_f"] + t(pred["J_f"]):
+            fails.append("J_f")
+        if ver["J_d"] < pred["J_d"] - t(pred["J_d"]):
+            fails.append("J_d")
+        for c, name in enumerate(self.tc.case_names):
+            v = ver["theta_det"].get(name)
+            if v is None:
+                continue
+            p = pred["theta_det"][c] if c < len(pred["theta_det"]) else None
+            if p is None or not math.isfinite(p) or v > p + t(p):
+                fails.append(f"theta_det/{name}")
+        return fails
+
+    def verification_points(self, prefix: str):
+        """The worst points of every criterion of a verification (all its stages)."""
+        found: dict[int, list[np.ndarray]] = {}
+        sub = SubFile(self.rf, prefix)
+        for ci, cc in enumerate(self.crits):
+            c = cc.criterion
+            groups = [f"stages/{c.name}/{s.name}" for s in cc.searches]
+            if cc.validation > 0:
+                groups.append(f"stages/{c.name}/validation")
+            found[ci] = [self._top_points(sub, groups, self.cfg.grow_points, c.space.n_var)]
+        return found
+
+    # ------------------------------------------------------------------ speed-up
+
+    def speedup(self, X: np.ndarray) -> None:
+        """Evaluate P tunings on the library vs re-simulate the library's scenarios P times
+        (one timed simulation of them × P)."""
+        if "speedup_ratio" in _attrs(self.rf, "tuning") or not self.cfg.speedup:
+            return
+        from clearance.simulation.engine import simulate
+
+        g = "tuning/library/sample"
+        crit = np.asarray(self.rf.read_array(g, "criterion"), np.int64)
+        Xs = np.asarray(self.rf.read_array(g, "x"), float)
+        ns = np.asarray(self.rf.read_array(g, "n_seeds"), np.int64)
+        batch, _, _ = self._expand(crit, Xs, ns)
+        lib = self.lib
+        T = decode(X)
+        evaluate_tunings(lib, T[:2], self.fdd0, kappa=self.camp.kappa,
+                         n_cases=self.n_cases)  # compile / warm up
+        t = time.perf_counter()
+        evaluate_tunings(lib, T, self.fdd0, kappa=self.camp.kappa, n_cases=self.n_cases)
+        t_eval = time.perf_counter() - t
+        fdd = self.fdd0._replace(alpha=float(T[0, 0]), beta=float(T[0, 1]),
+                                 gamma_per_s=float(T[0, 2]))
+        t = time.perf_counter()
+        simulate(batch, self.camp.plant, fdd)
+        t_sim = time.perf_counter() - t
+        P = T.shape[0]
+        ratio = P * t_sim / t_eval
+        self.rf.write_attrs("tuning", {
+            "speedup_population": int(P), "speedup_evaluate_s": float(t_eval),
+            "speedup_simulate_s": float(t_sim), "speedup_ratio": float(ratio),
+            "speedup_library_size": int(lib.size),
+            "speedup_scenario_steps": int(lib.n_steps.sum())})
+        self.rf.flush()
+        self.say(f"library speed-up: {P} tunings on {lib.size} scenarios evaluated in "
+                 f"{t_eval:.3f} s; re-simulating them would take {P} x {t_sim:.2f} s = "
+                 f"{P * t_sim:.1f} s: {ratio:.0f}x")
+
+    # ------------------------------------------------------------------ the campaign
+
+    def run(self) -> None:
+        cfg = self.cfg
+        self.rf.write_attrs("tuning", {"status": "running", "objectives": list(cfg.objectives),
+                                       "kappa": float(self.camp.kappa),
+                                       "threshold_scale": float(cfg.threshold_scale),
+                                       "case_names": list(self.tc.case_names) or [""],
+                                       "max_iterations": int(cfg.max_iterations)})
+        self.part("sample", self.sample_candidates)
+        if self.lib is None:
+            raise ConfigError("the library is empty: give [tuning.library] samples > 0")
+        paper_x = None
+        if cfg.paper is not None:
+            p = cfg.paper
+            paper_x = encode(p["alpha"], p["beta"], p["gamma_per_s"])[None, :]
+        initial = paper_x
+        chosen = None
+        verified = False
+        history: list[dict] = []
+        it = 0
+        for it in range(cfg.max_iterations):
+            res, chosen = self.tune_iteration(it, initial, chosen)
+            ig = f"tuning/iterations/{it}"
+            fdd = self.fdd_of(chosen)
+            ver = self.verify(f"{ig}/verification", fdd, f"iteration-{it}")
+            fails = self.compare(chosen, ver)
+            verified = not fails
+            rec = {"iteration": it, "design": chosen, "verification": ver, "fails": fails,
+                   "verified": verified, "library_size": int(res.library.size)}
+            history.append(rec)
+            self.rf.write_attrs(ig, {"verified": verified, "fails": fails or [""],
+                                     "verification_json": json.dumps(_jsonable(ver)),
+                                     "status": "complete"})
+            self.rf.flush()
+            if verified:
+                self.say(f"iteration {it}: VERIFIED: the fresh clearance confirms the "
+                         f"library's bounds (J_f {ver['J_f']:.6g} <= {chosen['J_f']:.6g}, "
+                         f"J_d {ver['J_d']:.6g} >= {chosen['J_d']:.6g})")
+                break
+            msg = "; ".join(_fail_text(f, chosen, ver, self.tc.case_names) for f in fails)
+            self.say(f"iteration {it}: the library was OPTIMISTIC: {msg}")
+            if it + 1 < cfg.max_iterations:
+                self.say(f"iteration {it}: adding the verification's worst cases to the "
+                         "library and tuning again")
+                vg = f"{ig}/verification"
+                self.part(f"verify-{it}",
+                          lambda vg=vg: self._candidates(self.verification_points(vg)))
+            else:
+                self.warnings.append(
+                    f"NOT VERIFIED after {cfg.max_iterations} iterations: the fresh clearance "
+                    f"found worse bounds than the library ({msg}); the reported bounds are the "
+                    "fresh (worse) ones")
+            initial = res.population_X
+        self.rf.write_array("tuning", "front_X", res.front_X, replace=True)
+        self.rf.write_array("tuning", "front_F", res.front_F, replace=True)
+        paper = None
+        if cfg.paper is not None:
+            paper = self.paper_design()
+        summary = self.summary(chosen, history, verified, paper)
+        for w in self.warnings:
+            self.say(f"WARNING: {w}")
+        self.rf.write_attrs("tuning", {"status": "complete", "iterations": len(history),
+                                       "verified": bool(verified),
+                                       "summary_json": json.dumps(_jsonable(summary)),
+                                       "warnings": self.warnings or [""]})
+        self.rf.flush()
+
+    def tune_iteration(self, it: int, initial: np.ndarray | None,
+                       previous: Mapping[str, Any] | None = None):
+        cfg = self.cfg
+        ig = f"tuning/iterations/{it}"
+        lib0 = self.lib.size
+        dt = _gen_dtype(len(cfg.objectives), self.n_cases)
+        stored = None
+        if self.rf.has(f"{ig}/generations"):
+            n = int(_attrs(self.rf, ig).get("n_committed", 0))
+            self.rf.truncate_rows(ig, "generations", n)
+            stored = self.rf.read_array(ig, "generations")[:n]
+        self.rf.write_attrs(ig, {"status": "partial", "library_size_start": int(lib0)})
+        pb = self.bar(f"tuning {it}: NSGA-II", cfg.generations)
+
+        def on_generation(gen, X, F, G, ev, lib):
+            T = decode(X)
+            rows = np.zeros(X.shape[0], dt)
+            rows["generation"] = gen
+            rows["library_size"] = lib.size
+            rows["x"] = X
+            rows["alpha"], rows["beta"], rows["gamma_per_s"] = T[:, 0], T[:, 1], T[:, 2]
+            rows["F"] = F
+            rows["G"] = G[:, 0]
+            rows["J_f"], rows["J_d"] = ev.J_f, ev.J_d
+            rows["gap_normalized"] = ev.gap_normalized
+            rows["threshold"] = ev.threshold
+            rows["theta_det_worst"] = ev.theta_det_worst
+            rows["tdn_worst"] = ev.tdn_worst
+            if self.n_cases:
+                rows["theta_det"] = ev.theta_det
+            if stored is not None and np.any(stored["generation"] == gen):
+                old = stored[stored["generation"] == gen]
+                if old["x"].tobytes() != rows["x"].tobytes():
+                    raise StorageError(f"{self.rf.path}: resuming {ig}: generation {gen} "
+                                       "differs from the stored one (another version?); "
+                                       "start again with --overwrite")
+            else:
+                total = self.rf.append_rows(ig, "generations", rows)
+                self.rf.write_attrs(ig, {"n_committed": int(total)})
+                self.rf.flush()
+            pb.update(1)
+            if gen == 1 and it == 0:
+                self.speedup(X)
+
+        def grow(designs, gen):
+            return self.grow(it, gen, designs)
+
+        seed = C._seed32(cfg.seed, "nsga", str(it))
+        res = tune(self.lib, self.fdd0, kappa=self.camp.kappa, n_cases=self.n_cases,
+                   pop_size=cfg.population, generations=cfg.generations, seed=seed,
+                   threshold_scale=cfg.threshold_scale, initial=initial,
+                   objectives=cfg.objectives, theta_max=cfg.theta_max,
+                   grow_every=cfg.grow_every if cfg.grow_search else 0, grow=grow,
+                   grow_designs=cfg.grow_designs, on_generation=on_generation,
+                   gamma_range=cfg.gamma_range)
+        pb.close(f"front of {len(res.front_X)}")
+        self.lib = res.library
+        ch = res.chosen
+        rule = res.rule
+        if previous is not None:
+            ch, rule = self.keep_previous(previous, ch, rule)
+        ev = res.front_ev
+        tun = decode(res.front_X)  # (alpha, beta) of each front design scaled to its J_th
+        tun[:, :2] *= np.where(ev.threshold > 0, cfg.threshold_scale / ev.threshold, 1.0)[:, None]
+        self.rf.write_array(ig, "front_X", res.front_X, replace=True)
+        self.rf.write_array(ig, "front_F", res.front_F, replace=True)
+        self.rf.write_array(ig, "front_tunings", tun, replace=True)
+        self.rf.write_attrs(ig, {"chosen_json": json.dumps(_jsonable(ch)), "rule": rule,
+                                 "library_size": int(self.lib.size),
+                                 "evaluations": int(res.evaluations),
+                                 "evaluate_s": float(res.eval_seconds),
+                                 "grown_at": list(res.grown_at) or [0],
+                                 "seed": int(seed)})
+        self.rf.flush()
+        self.say(f"tuning {it}: {rule}: alpha = {ch['alpha']:.6g}, beta = "
+                 f"{ch['beta']:.6g}, gamma = {ch['gamma_per_s']:.6g} 1/s, J_th = "
+                 f"{ch['threshold']:.6g}; library J_f = {ch['J_f']:.6g}, J_d = "
+                 f"{ch['J_d']:.6g}, normalised gap {ch['gap_normalized']:.4f}, "
+                 f"theta_det {ch['theta_det_worst']:.3f} ({self.lib.size} scenarios)")
+        return res, ch
+
+    def keep_previous(self, prev: Mapping[str, Any], ch: dict, rule: str) -> tuple[dict, str]:
+        """The re-tune's choice, or the previous (unverified) design when it still meets the
+        rule on the grown library and its normalised gap is within ``keep_tolerance`` of the
+        new choice's: its worst cases are now in the library, so its next verification
+        repeats the same searches (the same seeds) and can confirm it, instead of chasing a
+        neighbour with marginally more gap and new worst cases."""
+        cfg = self.cfg
+        x = np.array([[prev["w"], prev["log10_gamma"]]])
+        ev = evaluate_tunings(self.lib, decode(x), self.fdd0, kappa=self.camp.kappa,
+                              n_cases=self.n_cases)
+        ok = bool(ev.theta_det_worst[0] <= cfg.theta_max and ev.gap[0] > 0)
+        if ok and ev.gap_normalized[0] >= ch["gap_normalized"] - cfg.keep_tolerance:
+            d = design(x, ev, 0, cfg.threshold_scale)
+            return d, (f"{rule}; the previous design kept (normalised gap "
+                       f"{ev.gap_normalized[0]:.4f}, within {cfg.keep_tolerance:g} of the new "
+                       f"choice's {ch['gap_normalized']:.4f})")
+        return ch, rule
+
+    def paper_design(self) -> dict[str, Any]:
+        p = self.cfg.paper
+        ev = evaluate_tunings(self.lib, np.array([[p["alpha"], p["beta"], p["gamma_per_s"]]]),
+                              self.fdd0, kappa=self.camp.kappa, n_cases=self.n_cases,
+                              thresholds=np.array([p["threshold"]]))
+        pred = ev.row(0)
+        fdd = self.fdd0._replace(alpha=p["alpha"], beta=p["beta"],
+                                 gamma_per_s=p["gamma_per_s"], threshold=p["threshold"])
+        ver = self.verify("tuning/paper/verification", fdd, "paper")
+        fails = self.compare(pred, ver)
+        self.rf.write_attrs("tuning/paper", {"prediction_json": json.dumps(_jsonable(pred)),
+                                             "fails": fails or [""],
+                                             "verified": not fails})
+        self.rf.flush()
+        return {"design": {**p, "J_f": pred["J_f"], "J_d": pred["J_d"],
+                           "gap_normalized": pred["gap_normalized"],
+                           "theta_det": pred["theta_det"],
+                           "theta_det_worst": pred["theta_det_worst"]},
+                "verification": ver, "fails": fails, "verified": not fails,
+                "library_size": int(self.lib.size)}
+
+    def summary(self, chosen, history, verified, paper) -> dict[str, Any]:
+        a = _attrs(self.rf, "tuning")
+        last = history[-1]
+        out = _design_summary(chosen, last["verification"], verified, len(history),
+                              int(self.lib.size), self.tc.case_names)
+        out["history"] = [{"iteration": h["iteration"], "verified": h["verified"],
+                           "fails": h["fails"], "library_size": h["library_size"],
+                           "alpha": h["design"]["alpha"], "beta": h["design"]["beta"],
+                           "gamma": h["design"]["gamma_per_s"],
+                           "library": _pred(h["design"], self.tc.case_names),
+                           "verification": _ver_short(h["verification"])}
+                          for h in history]
+        out["objectives"] = list(self.cfg.objectives)
+        out["rule"] = _attrs(self.rf, f"tuning/iterations/{last['iteration']}").get("rule")
+        out["kappa"] = float(self.camp.kappa)
+        out["parts"] = list(self.parts)
+        out["speedup"] = ({"population": a["speedup_population"],
+                           "library_size": a["speedup_library_size"],
+                           "scenario_steps": a["speedup_scenario_steps"],
+                           "evaluate_s": a["speedup_evaluate_s"],
+                           "simulate_s": a["speedup_simulate_s"],
+                           "ratio": a["speedup_ratio"]} if "speedup_ratio" in a else None)
+        if paper is not None:
+            out["paper_design"] = _design_summary(paper["design"], paper["verification"],
+                                                  paper["verified"], 1,
+                                                  paper["library_size"], self.tc.case_names)
+        out["warnings"] = list(self.warnings)
+        return out
+
+
+def _fail_text(f: str, pred: Mapping, ver: Mapping, names) -> str:
+    if f in ("J_f", "J_d"):
+        return f"{f}: verification {ver[f]:.6g} vs library {pred[f]:.6g}"
+    name = f.split("/", 1)[1]
+    c = list(names).index(name)
+    p = pred["theta_det"][c]
+    return f"{f}: verification {ver['theta_det'][name]:.4g} vs library {p:.4g}"
+
+
+def _pred(d: Mapping, names) -> dict[str, Any]:
+    th = list(d.get("theta_det", []))
+    return {"J_f": d["J_f"], "J_d": d["J_d"], "gap_normalized": d["gap_normalized"],
+            "theta_det_worst": d["theta_det_worst"],
+            "theta_det": {n: (th[i] if i < len(th) else None) for i, n in enumerate(names)}}
+
+
+def _ver_short(v: Mapping) -> dict[str, Any]:
+    return {k: v.get(k) for k in ("J_f", "J_d", "gap_normalized", "theta_det_worst",
+                                  "theta_det", "threshold", "requirements_met")}
+
+
+def _design_summary(d: Mapping, ver: Mapping, verified: bool, iterations: int,
+                    library_size: int, names) -> dict[str, Any]:
+    """The reported numbers of a design: the worse of library and verification."""
+    pred = _pred(d, names)
+    jf = max(pred["J_f"], ver["J_f"])
+    jd = min(pred["J_d"], ver["J_d"])
+    ths = {}
+    for n in names:
+        vals = [v for v in (pred["theta_det"].get(n), ver["theta_det"].get(n))
+                if v is not None and math.isfinite(v)]
+        ths[n] = max(vals) if vals else None
+    tw = [v for v in ths.values() if v is not None]
+    thr = float(d["threshold"])
+    return {
+        "alpha": float(d["alpha"]), "beta": float(d["beta"]), "gamma": float(d["gamma_per_s"]),
+        "J_th": thr, "gap_normalized": (jd - jf) / jd if jd > 0 else None,
+        "verified": bool(verified), "iterations": int(iterations),
+        "library_size": int(library_size), "J_f": jf, "J_d": jd,
+        "gap": jd - jf, "theta_det_worst": max(tw) if tw else None, "theta_det": ths,
+        "kappa_effective": (thr - jf) / (jd - jf) if jd != jf else None,
+        "requirements_met": bool(jf < thr < jd and (not tw or max(tw) <= 1.0)),
+        "library": pred, "verification": _ver_short(ver),
+    }
+
+
+def read_verification(rf: Any, prefix: str, case_names) -> dict[str, Any]:
+    """J_f, J_d, ϑ_det per case (and the worst) of a stored verification clearance."""
+    sub = SubFile(rf, prefix)
+    res = _attrs(rf, f"{prefix}/results")
+
+    def val(name):
+        a = _attrs(rf, f"{prefix}/stages/{name}")
+        return C._num(a.get("value"))
+
+    jf, jd = val("J_f"), val("J_d")
+    th = {}
+    for n in case_names:
+        v = val(f"theta_det/{n}")
+        if v is not None:
+            th[n] = v
+    thr = C._num(res.get("threshold"))
+    out = {"J_f": jf, "J_d": jd, "gap": (jd - jf) if jf is not None and jd is not None
+           else None, "gap_normalized": ((jd - jf) / jd if jf is not None and jd else None),
+           "threshold": thr, "theta_det": th,
+           "theta_det_worst": max(th.values()) if th else None,
+           "status": _attrs(rf, prefix).get("status"),
+           "elapsed_s": C._num(_attrs(rf, prefix).get("elapsed_s")),
+           "warnings": [w for w in res.get("warnings", []) if w]}
+    out["requirements_met"] = bool(jf is not None and jd is not None and thr is not None
+                                   and jf < thr < jd and (not th or max(th.values()) <= 1.0))
+    del sub
+    return out
+
+
+def run_tuning(tc: TuningCampaign, output: str | Path | None = None, *, resume: bool = False,
+               overwrite: bool = False, scheduler: str | None = None, quiet: bool = False,
+               stream: Any = None) -> dict[str, Any]:
+    """Run (or resume) a tuning campaign into ``output`` (default ``results/<name>.h5``);
+    returns :func:`inspect_tuning` of the file (see :func:`clearance.campaign.run_campaign`
+    for the parameters)."""
+    from clearance.search.parallel import BatchRunner
+    from clearance.search.progress import ProgressBar
+
+    stream = stream if stream is not None else sys.stderr
+    camp = tc.campaign
+    path = Path(output) if output is not None else Path("results") / f"{camp.name}.h5"
+
+    def say(msg: str) -> None:
+        print(msg, file=stream, flush=True)
+
+    def bar(label: str, total: int):
+        if quiet:
+            return C._NullBar()
+        return ProgressBar(label, total, stream=stream)
+
+    rf = C._open_for_run(path, camp, resume, overwrite, say)
+    if rf is None:
+        return C.inspect_results(path)
+    rf.write_attrs("/", {"campaign_type": CAMPAIGN_TYPE})
+    rf.flush()
+    par = camp.parallel
+    backend, sched = par.backend, par.scheduler
+    if scheduler:
+        backend, sched = "dask", scheduler
+    t0 = time.perf_counter()
+    say(f"tuning campaign {camp.name}: library of {tc.tuning.samples} points per criterion, "
+        f"NSGA-II {tc.tuning.population} x {tc.tuning.generations}, up to "
+        f"{tc.tuning.max_iterations} verifications ({camp.source})")
+    try:
+        C._warm_up(camp, say)
+        with BatchRunner(camp.plant, backend=backend, n_jobs=par.n_jobs, scheduler=sched,
+                         min_chunk=par.min_chunk) as runner:
+            rf.write_attrs("/", {"parallel_backend": backend,
+                                 "parallel_workers": int(runner.n_workers)})
+            _Run(rf, tc, runner, say, bar).run()
+            rf.write_attrs("/", {"finished_utc": C._now(),
+                                 "elapsed_s": float(time.perf_counter() - t0)})
+            rf.mark_complete()
+    finally:
+        rf.close()
+    return C.inspect_results(path)
+
+
+# ==================================================================================== reading
+
+
+def inspect_tuning(rf: Any, path: Path) -> dict[str, Any]:
+    """What a tuning results file holds (``clearance inspect``): the keys of
+    :func:`clearance.campaign.inspect_results` for the clearance of the final design (its
+    last verification), ``stages`` of the whole campaign, and the ``tuning`` object."""
+    root = rf.read_attrs("/")
+    t = _attrs(rf, "tuning")
+    its = sorted(int(n) for n in rf.list("tuning/iterations")) \
+        if rf.has("tuning/iterations") else []
+    last = None
+    for i in reversed(its):
+        if rf.has(f"tuning/iterations/{i}/verification"):
+            last = f"tuning/iterations/{i}/verification"
+            break
+    base = C.inspect_file(SubFile(rf, last), path) if last else {}
+    stages: dict[str, str] = {}
+    if rf.has("tuning/library"):
+        for p in rf.list("tuning/library"):
+            stages[f"library/{p}"] = _attrs(rf, f"tuning/library/{p}").get("status", "partial")
+    for i in its:
+        ig = f"tuning/iterations/{i}"
+        st = _attrs(rf, ig).get("status", "partial")
+        stages[f"iterations/{i}/nsga"] = "complete" if "chosen_json" in _attrs(rf, ig) \
+            else "partial"
+        if rf.has(f"{ig}/verification"):
+            stages[f"iterations/{i}/verification"] = _attrs(
+                rf, f"{ig}/verification").get("status", "partial")
+        stages[f"iterations/{i}"] = st
+    if rf.has("tuning/paper/verification"):
+        stages["paper/verification"] = _attrs(rf, "tuning/paper/verification").get(
+            "status", "partial")
+    summary = json.loads(t["summary_json"]) if "summary_json" in t else None
+    if summary is None:  # a partial run: what is known so far
+        summary = {"status": t.get("status", "missing"), "iterations": len(its),
+                   "verified": None, "library_size": _attrs(rf, "tuning/library").get("size")}
+        for i in reversed(its):
+            a = _attrs(rf, f"tuning/iterations/{i}")
+            if "chosen_json" in a:
+                d = json.loads(a["chosen_json"])
+                summary.update({"alpha": d["alpha"], "beta": d["beta"],
+                                "gamma": d["gamma_per_s"], "J_th": d["threshold"],
+                                "gap_normalized": d["gap_normalized"], "verified": None,
+                                "library": _pred(d, list(t.get("case_names", [])))})
+                break
+    summary["status"] = t.get("status", "missing")
+    out = dict(base)
+    out.update({
+        "file": str(path), "status": root.get("status"), "kind": root.get("kind"),
+        "campaign_type": CAMPAIGN_TYPE, "campaign": root.get("campaign_name"),
+        "schema_version": root.get("schema_version"),
+        "package_version": root.get("package_version"),
+        "created_utc": root.get("created_utc"), "completed_utc": root.get("completed_utc"),
+        "elapsed_s": C._num(root.get("elapsed_s")), "host": root.get("host"),
+        "seed": root.get("campaign_seed"), "parallel_backend": root.get("parallel_backend"),
+        "stages": stages, "tuning": summary,
+        "warnings": ([w for w in t.get("warnings", []) if w]
+                     + list(base.get("warnings", []))),
+    })
+    return out
+
+
+def format_tuning_summary(info: Mapping[str, Any]) -> str:
+    """The text summary of a tuning results file (``clearance run`` / ``clearance inspect``)."""
+    t = info.get("tuning") or {}
+    lines = [f"tuning campaign {info.get('campaign')}  ({info.get('file')}, status "
+             f"{info.get('status')})"]
+
+    def f(v, fmt=".6g"):
+        return "—" if v is None else format(v, fmt)
+
+    rows = [("tuned", t)]
+    if t.get("paper_design"):
+        rows.append(("paper", t["paper_design"]))
+    lines.append(f"{'design':<7} {'alpha':>9} {'beta':>9} {'gamma':>8} {'J_th':>8} {'J_f':>9} "
+                 f"{'J_d':>9} {'gap/J_d':>8} {'theta_det':>9} {'verified':>8} {'iter':>4} "
+                 f"{'library':>7}")
+    for name, d in rows:
+        if not d or d.get("alpha") is None:
+            continue
+        ver = d.get("verified")
+        lines.append(f"{name:<7} {f(d.get('alpha')):>9} {f(d.get('beta')):>9} "
+                     f"{f(d.get('gamma'), '.4g'):>8} {f(d.get('J_th'), '.4g'):>8} "
+                     f"{f(d.get('J_f')):>9} {f(d.get('J_d')):>9} "
+                     f"{f(d.get('gap_normalized'), '.4f'):>8} "
+                     f"{f(d.get('theta_det_worst'), '.3f'):>9} "
+                     f"{'—' if ver is None else ('yes' if ver else 'NO'):>8} "
+                     f"{f(d.get('iterations'), 'd'):>4} {f(d.get('library_size'), 'd'):>7}")
+    lines.append("(J_f, J_d, gap and theta_det: the worse of the library's prediction and the "
+                 "fresh verification clearance)")
+    for h in t.get("history", []):
+        lib, ver = h["library"], h["verification"]
+        lines.append(f"iteration {h['iteration']}: library J_f {f(lib['J_f'])}, J_d "
+                     f"{f(lib['J_d'])}; verification J_f {f(ver['J_f'])}, J_d "
+                     f"{f(ver['J_d'])}, theta_det {f(ver['theta_det_worst'], '.3f')} -> "
+                     + ("verified" if h["verified"] else
+                        "OPTIMISTIC library (" + ", ".join(h["fails"]) + ")"))
+    sp = t.get("speedup")
+    if sp:
+        lines.append(f"library speed-up: {sp['population']} tunings on {sp['library_size']} "
+                     f"scenarios in {sp['evaluate_s']:.3f} s vs {sp['population']} x "
+                     f"{sp['simulate_s']:.2f} s of re-simulation: {sp['ratio']:.0f}x")
+    if t.get("rule"):
+        lines.append(f"choice rule: {t['rule']}; J_th = J_f + kappa (J_d - J_f), kappa = "
+                     f"{f(t.get('kappa'), 'g')}")
+    for w in info.get("warnings", []):
+        lines.append(f"WARNING: {w}")
+    if info.get("elapsed_s") is not None:
+        lines.append(f"run time {info['elapsed_s']:.1f} s")
+    return "\n".join(lines)
+
+
+def export_fdd(path: str | Path, output: str | Path, *, allow_unverified: bool = False,
+               command: str | None = None) -> dict[str, Any]:
+    """Write the chosen design of a finished tuning results file as an FDD TOML file
+    (``clearance simulate --fdd``, ``[campaign] fdd``): the campaign's FDD parameters with the
+    tuned α, β, γ and J_th.  An unverified design is refused unless ``allow_unverified``."""
+    from clearance.config import tomllib
+    from clearance.fdd.params import fdd_from_table, fdd_to_toml
+
+    path = Path(path)
+    with C._open_read(path) as rf:
+        root = rf.read_attrs("/")
+        if root.get("campaign_type") != CAMPAIGN_TYPE:
+            raise StorageError(f"{path}: not the results of a tuning campaign")
+        t = _attrs(rf, "tuning")
+        if t.get("status") != "complete" or "summary_json" not in t:
+            raise StorageError(f"{path}: the tuning is not finished (no chosen design yet)")
+        s = json.loads(t["summary_json"])
+        fdd_text = root.get("fdd_toml", "")
+    if not s.get("verified") and not allow_unverified:
+        raise StorageError(f"{path}: the chosen design is NOT VERIFIED (the fresh clearance "
+                           "found worse bounds than the library); pass --allow-unverified to "
+                           "export it anyway")
+    try:
+        base = fdd_from_table(tomllib.loads(fdd_text)["fdd"], source=f"{path}:fdd_toml")
+    except (tomllib.TOMLDecodeError, KeyError, TypeError):
+        raise StorageError(f"{path}: the stored FDD configuration is not readable") from None
+    fdd = base._replace(alpha=s["alpha"], beta=s["beta"], gamma_per_s=s["gamma"],
+                        threshold=s["J_th"])
+    p = s.get("paper_design") or {}
+    cmd = command or f"clearance export-fdd {path} -o {output}"
+
+    def g(v, fmt=".6g"):
+        return "—" if v is None else format(v, fmt)
+
+    header = "\n".join([
+        "FDD chain parameters: residual generator (eq. 7, 11), Narendra evaluation (eq. 12,",
+        "13), decision (eq. 14), recursive DFT bank (eq. 18-20).  Read by",
+        "clearance.fdd.params.load_fdd.",
+        "Units: s, s^-1, Hz; residuals, thresholds and amplitudes in mm of rod.",
+        "",
+        f"Written by: {cmd}",
+        f"from the tuning campaign {root.get('campaign_name')} ({root.get('campaign_source')}),",
+        f"finished {root.get('completed_utc')} (clearance {root.get('package_version')}).",
+        "Tuned (NSGA-II on a residual library, paper sec. 5 and 7, DESIGN.md section 7):",
+        "alpha, beta (Narendra weights, eq. 12), gamma_per_s (forgetting factor [1/s], eq. 13)",
+        "and threshold J_th = J_f + kappa (J_d - J_f) (eq. 14), with (alpha, beta) scaled so that",
+        f"J_th = {g(s['J_th'])}.  Choice rule: {s.get('rule')}.",
+        f"Verified by a fresh worst-case clearance: {'yes' if s.get('verified') else 'NO'} "
+        f"({s.get('iterations')} iteration(s), library of {s.get('library_size')} scenarios):",
+        f"J_f = {g(s.get('J_f'))}, J_d = {g(s.get('J_d'))}, (J_d - J_f)/J_d = "
+        f"{g(s.get('gap_normalized'), '.4f')}, worst theta_det = "
+        f"{g(s.get('theta_det_worst'), '.3f')}.",
+        f"The paper's design (alpha = {g(p.get('alpha'))}, beta = {g(p.get('beta'))}, gamma = "
+        f"{g(p.get('gamma'))} 1/s, J_th = {g(p.get('J_th'))}) on the same plant: J_f = "
+        f"{g(p.get('J_f'))}, J_d = {g(p.get('J_d'))},",
+        f"(J_d - J_f)/J_d = {g(p.get('gap_normalized'), '.4f')}, worst theta_det = "
+        f"{g(p.get('theta_det_worst'), '.3f')}." if p else "",
+        "All other parameters are those of the campaign's FDD file (stored in the results file):",
+        "a_per_s detector pole a [1/s] (eq. 7; chosen here, trade-off 7 Hz pass-band vs noise",
+        "gain a/k0), k0_per_s nominal actuator gain (paper sec. 3: 14), f_min_hz/f_max_hz DFT",
+        "band [Hz] (paper sec. 6: [0.15, 10]), a_id_mm smallest residual oscillation amplitude to",
+        "identify [mm] (ours), j_n normalised DFT threshold (paper: 2/pi), window DFT policy",
+        "(restart | sliding), dft_min_fill (1.0: a bin identifies only with a full window),",
+        "ts_s FCS sampling period [s] (paper sec. 6: 0.01).",
+    ])
+    import textwrap
+
+    header = "\n".join(textwrap.fill(line, 90) if line else "" for line in header.split("\n"))
+    text = fdd_to_toml(fdd, header=header)
+    out = Path(output)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot write {out}: {exc.strerror}") from None
+    return {"output": str(out), "alpha": fdd.alpha, "beta": fdd.beta,
+            "gamma_per_s": fdd.gamma_per_s, "threshold": fdd.threshold,
+            "verified": bool(s.get("verified"))}
+
