@@ -146,8 +146,8 @@ def run_bench(batch: int = 4096, duration_s: float = 30.0, repeats: int = 3,
 def run_scaling(plant: Plant | None = None, fdd: FddParams | None = None,
                 batches=(1024, 65536), durations=(10.0, 120.0), progress=None
                 ) -> dict[str, Any]:
-    """Throughput (closed loop) across batch sizes at 10 s and across durations at batch 4096,
-    with the peak RSS of a fresh measurement at each duration (no histories)."""
+    """Throughput (closed loop, median of 3 runs, the per-call preparation included) across
+    batch sizes at 10 s and across durations at batch 4096 (no histories)."""
     plant = plant or load_plant()
     fdd = fdd or load_fdd()
     say = progress or (lambda msg: None)
@@ -156,11 +156,11 @@ def run_scaling(plant: Plant | None = None, fdd: FddParams | None = None,
     for n in batches:
         say(f"scaling: batch {n}")
         b = bench_batch(n, 10.0)
-        t = _time(lambda b=b: simulate(b, plant, fdd))
+        t = statistics.median(_time(lambda b=b: simulate(b, plant, fdd)) for _ in range(3))
         out["by_batch"][str(n)] = n * 1000 / t
     for d in durations:
         say(f"scaling: duration {d:g} s")
         b = bench_batch(4096, d)
-        t = _time(lambda b=b: simulate(b, plant, fdd))
+        t = statistics.median(_time(lambda b=b: simulate(b, plant, fdd)) for _ in range(3))
         out["by_duration"][f"{d:g}"] = 4096 * int(round(d / fdd.ts_s)) / t
     return out

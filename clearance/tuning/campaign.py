@@ -20,10 +20,14 @@ A tuning campaign file is a clearance campaign file (:mod:`clearance.campaign`: 
    clearance machinery, recorded) for ``grow_designs`` designs of the current front add
    their ``grow_points`` worst points per criterion (× noise seeds) to the library, and the
    population is re-evaluated on it.
-3. **Choice**: among the front designs with ϑ_det ≤ ``theta_max`` and a positive gap, the
-   largest normalised gap (:func:`clearance.tuning.nsga.choose`);
-   J_th = J_f + κ (J_d − J_f) (κ = ``[campaign] kappa``), and (α, β) are scaled so that
-   J_th = ``threshold_scale``.
+3. **Choice** (:func:`clearance.tuning.nsga.choose`): among the front designs with a
+   positive gap and ϑ_det ≤ ``theta_max``, the largest normalised gap; if none meets
+   ``theta_max``, the same with the requirement ϑ_det ≤ 1; if none meets that, the largest
+   gap among those of the smallest ϑ_det.  J_th = J_f + κ (J_d − J_f) (κ =
+   ``[campaign] kappa``), and (α, β) are scaled so that J_th = ``threshold_scale``.  A
+   re-tune keeps the previous design when it is still in the same tier of this rule and
+   within ``keep_tolerance`` of the new choice's normalised gap (its worst cases are in the
+   library now, so its next verification can confirm it).
 4. **Verification**: a full, fresh clearance of the chosen design (every criterion, search and
    Monte Carlo validation of the campaign file, at the design's J_th).  It is *verified* when
    the fresh J_f, J_d and every ϑ_det are no worse than the library predicted (up to
@@ -811,7 +815,8 @@ class _Run:
                     f"NOT VERIFIED after {cfg.max_iterations} iterations: the fresh clearance "
                     f"found worse bounds than the library ({msg}); the reported bounds are the "
                     "fresh (worse) ones")
-            initial = res.population_X
+            initial = np.vstack([x for x in (paper_x, res.front_X, res.population_X)
+                                 if x is not None])
         self.rf.write_array("tuning", "front_X", res.front_X, replace=True)
         self.rf.write_array("tuning", "front_F", res.front_F, replace=True)
         paper = None
@@ -887,6 +892,10 @@ class _Run:
         rule = res.rule
         if previous is not None:
             ch, rule = self.keep_previous(previous, ch, rule)
+        exc = list(ch.get("excluded_cases", []))
+        if exc:
+            rule = rule.replace(f"fault cases {exc}",
+                                "fault cases " + ", ".join(self.tc.case_names[i] for i in exc))
         ev = res.front_ev
         tun = decode(res.front_X)  # (alpha, beta) of each front design scaled to its J_th
         tun[:, :2] *= np.where(ev.threshold > 0, cfg.threshold_scale / ev.threshold, 1.0)[:, None]
@@ -908,21 +917,34 @@ class _Run:
         return res, ch
 
     def keep_previous(self, prev: Mapping[str, Any], ch: dict, rule: str) -> tuple[dict, str]:
-        """The re-tune's choice, or the previous (unverified) design when it still meets the
-        rule on the grown library and its normalised gap is within ``keep_tolerance`` of the
-        new choice's: its worst cases are now in the library, so its next verification
-        repeats the same searches (the same seeds) and can confirm it, instead of chasing a
-        neighbour with marginally more gap and new worst cases."""
+        """The re-tune's choice, or the previous (unverified) design when, on the grown
+        library, it is in the same tier of the choice rule as the new choice (ϑ_det ≤
+        ``theta_max``, ≤ 1, or neither: then its ϑ_det within ``keep_tolerance`` of the
+        new choice's) and its normalised gap within ``keep_tolerance`` of the new choice's:
+        its worst cases are now in the library, so its next verification repeats the same
+        searches (the same seeds) and can confirm it, instead of chasing a neighbour with
+        marginally more gap and new worst cases."""
+        from clearance.tuning.nsga import effective_theta, rule_tier
+
         cfg = self.cfg
-        x = np.array([[prev["w"], prev["log10_gamma"]]])
+        x = np.array([[prev["w"], prev["log10_gamma"]], [ch["w"], ch["log10_gamma"]]])
         ev = evaluate_tunings(self.lib, decode(x), self.fdd0, kappa=self.camp.kappa,
                               n_cases=self.n_cases)
-        ok = bool(ev.theta_det_worst[0] <= cfg.theta_max and ev.gap[0] > 0)
-        if ok and ev.gap_normalized[0] >= ch["gap_normalized"] - cfg.keep_tolerance:
+        cases = np.ones(self.n_cases, bool)
+        cases[list(ch.get("excluded_cases", []))] = False
+        tier = rule_tier(ev, cfg.theta_max, cases)
+        th = effective_theta(ev, cases)
+        ok = tier[0] <= tier[1] and ev.gap_normalized[0] >= ev.gap_normalized[1] - \
+            cfg.keep_tolerance
+        if ok and tier[1] == 2:
+            ok = bool(th[0] <= th[1] + cfg.keep_tolerance)
+        if ok:
             d = design(x, ev, 0, cfg.threshold_scale)
+            d["excluded_cases"] = list(ch.get("excluded_cases", []))
             return d, (f"{rule}; the previous design kept (normalised gap "
-                       f"{ev.gap_normalized[0]:.4f}, within {cfg.keep_tolerance:g} of the new "
-                       f"choice's {ch['gap_normalized']:.4f})")
+                       f"{ev.gap_normalized[0]:.4f}, theta_det {th[0]:.3f}, against the new "
+                       f"choice's {ev.gap_normalized[1]:.4f}, {th[1]:.3f}: within "
+                       f"keep_tolerance = {cfg.keep_tolerance:g})")
         return ch, rule
 
     def paper_design(self) -> dict[str, Any]:
@@ -1018,6 +1040,7 @@ def _design_summary(d: Mapping, ver: Mapping, verified: bool, iterations: int,
         "gap": jd - jf, "theta_det_worst": max(tw) if tw else None, "theta_det": ths,
         "kappa_effective": (thr - jf) / (jd - jf) if jd != jf else None,
         "requirements_met": bool(jf < thr < jd and (not tw or max(tw) <= 1.0)),
+        "excluded_cases": [list(names)[i] for i in d.get("excluded_cases", [])],
         "library": pred, "verification": _ver_short(ver),
     }
 

@@ -124,32 +124,71 @@ def make_problem(lib: ResidualLibrary, fdd: FddParams, kappa: float, n_cases: in
     return TuningProblem()
 
 
+def achievable_cases(ev: TuningEvaluation, limit: float = 1.0) -> np.ndarray:
+    """(C,) bool: the fault cases whose ϑ_det at least one of the designs meets (≤
+    ``limit``, the requirement of eq. 21).  A case no design meets is a property of the rest
+    of the chain (e.g. the DFT bank), not of (α, β, γ): the choice does not chase it (it is
+    reported, never hidden)."""
+    th = np.where(np.isfinite(ev.theta_det), ev.theta_det, np.inf)
+    if th.size == 0:
+        return np.zeros(th.shape[1] if th.ndim == 2 else 0, bool)
+    return th.min(axis=0) <= limit
+
+
+def effective_theta(ev: TuningEvaluation, cases: np.ndarray | None = None) -> np.ndarray:
+    """(P,) worst ϑ_det over the fault cases ``cases`` (all by default; 0 without cases)."""
+    th = np.where(np.isfinite(ev.theta_det), ev.theta_det, -np.inf)
+    if cases is not None:
+        th = th[:, np.asarray(cases, bool)]
+    if th.shape[1] == 0:
+        return np.zeros(th.shape[0])
+    out = th.max(axis=1)
+    return np.where(np.isfinite(out), out, 0.0)
+
+
+def rule_tier(ev: TuningEvaluation, theta_max: float = 1.0,
+              cases: np.ndarray | None = None) -> np.ndarray:
+    """Tier of each design under :func:`choose`: 0 meets ϑ_det ≤ ``theta_max`` (over the
+    fault cases ``cases``, with a positive gap), 1 meets only the requirement ϑ_det ≤ 1,
+    2 neither."""
+    th = effective_theta(ev, cases)
+    pos = ev.gap > 0
+    return np.where(pos & (th <= theta_max), 0, np.where(pos & (th <= 1.0), 1, 2))
+
+
 def choose(front_X: np.ndarray, ev: TuningEvaluation, threshold_scale: float, *,
            theta_max: float = 1.0) -> tuple[dict, str]:
-    """The documented choice rule: among front designs with ϑ_det ≤ ``theta_max`` and a
-    positive gap, the largest normalised gap (ties: the smaller ϑ_det); if none meets
-    ``theta_max``, the same with the requirement ϑ_det ≤ 1 (eq. 21); if none meets that
-    either, the largest gap among the designs of the smallest ϑ_det.  (α, β) are then scaled
-    so that J_th = ``threshold_scale``."""
-    th = np.where(np.isfinite(ev.theta_det_worst), ev.theta_det_worst, np.inf)
-    limits = [theta_max] + ([1.0] if theta_max < 1.0 else [])
-    k, rule = None, ""
-    for i, lim in enumerate(limits):
-        ok = (th <= lim) & (ev.gap > 0)
-        if ok.any():
-            idx = np.flatnonzero(ok)
-            order = np.lexsort((th[idx], -ev.gap_normalized[idx]))
-            k = int(idx[order[0]])
-            rule = f"largest normalised gap among designs with theta_det <= {lim:g}"
-            if i > 0:
-                rule = f"no design meets theta_det <= {theta_max:g}: {rule}"
-            break
-    if k is None:
+    """The documented choice rule.  ϑ_det counts over the fault cases that at least one
+    front design meets (:func:`achievable_cases`; the others are listed in the design's
+    ``excluded_cases`` and the rule text).  Among the front designs with a positive gap and
+    ϑ_det ≤ ``theta_max``, the largest normalised gap (ties: the smaller ϑ_det); if none
+    meets ``theta_max``, the same with the requirement ϑ_det ≤ 1 (eq. 21); if none meets
+    that either, the largest gap among the designs of the smallest ϑ_det.  (α, β) are then
+    scaled so that J_th = ``threshold_scale``."""
+    cases = achievable_cases(ev)
+    th = effective_theta(ev, cases)
+    tier = rule_tier(ev, theta_max, cases)
+    t = int(tier.min())
+    if t < 2:
+        idx = np.flatnonzero(tier == t)
+        order = np.lexsort((th[idx], -ev.gap_normalized[idx]))
+        k = int(idx[order[0]])
+        lim = theta_max if t == 0 else 1.0
+        rule = f"largest normalised gap among designs with theta_det <= {lim:g}"
+        if t == 1:
+            rule = f"no design meets theta_det <= {theta_max:g}: {rule}"
+    else:
         best = np.flatnonzero(th <= th.min())
         k = int(best[np.argmax(ev.gap_normalized[best])])
-        rule = (f"no design meets theta_det <= {max(limits):g}: the largest normalised gap "
-                "among the designs of the smallest theta_det")
-    return design(front_X, ev, k, threshold_scale), rule
+        rule = (f"no design meets theta_det <= {max(theta_max, 1.0):g}: the largest normalised "
+                "gap among the designs of the smallest theta_det")
+    excluded = [int(c) for c in np.flatnonzero(~cases)]
+    if excluded:
+        rule += (f" (fault cases {excluded} excluded: no front design meets theta_det <= 1 "
+                 "there)")
+    d = design(front_X, ev, k, threshold_scale)
+    d["excluded_cases"] = excluded
+    return d, rule
 
 
 def design(front_X: np.ndarray, ev: TuningEvaluation, k: int, threshold_scale: float) -> dict:

@@ -131,7 +131,7 @@ def _ev(gap_n, theta):
 @pytest.mark.parametrize("theta, want, words", [
     ([0.5, 0.85, 0.95], 1, "theta_det <= 0.9"),             # the largest gap within theta_max
     ([0.95, 0.97, 0.99], 2, "no design meets theta_det <= 0.9: largest"),  # then within 1
-    ([1.2, 1.1, 1.1], 2, "smallest theta_det"),             # then the best of the smallest
+    ([1.2, 1.1, 1.1], 2, "fault cases [0] excluded"),       # a case no design meets
 ])
 def test_choice_rule(theta, want, words):
     from clearance.tuning.nsga import choose
@@ -141,3 +141,19 @@ def test_choice_rule(theta, want, words):
     assert d["index"] == want and words in rule, rule
     assert d["threshold"] == pytest.approx(0.7)
     assert d["alpha"] / d["beta"] == pytest.approx(X[want, 0] / (1 - X[want, 0]))
+
+
+def test_choice_ignores_a_case_no_design_meets():
+    """ϑ_det of a case that no front design meets (here case 1) does not steer the choice;
+    the other case does, and the excluded case is named."""
+    from clearance.tuning.nsga import choose
+
+    X = np.array([[0.2, -1.0], [0.5, -0.5], [0.8, 0.0]])
+    ev = _ev([0.5, 0.6, 0.7], [0.5, 0.8, 0.95])
+    th = np.column_stack([[0.5, 0.8, 0.95], [2.0, 1.5, 3.0]])
+    ev = dataclasses.replace(ev, theta_det=th, theta_det_worst=th.max(axis=1))
+    d, rule = choose(X, ev, 0.7, theta_max=0.9)
+    assert d["index"] == 1 and d["excluded_cases"] == [1] and "[1] excluded" in rule
+    th[2, 0] = 1.5  # now case 0 too is only met by designs 0 and 1; design 2 falls out
+    ev = dataclasses.replace(ev, theta_det=th, theta_det_worst=th.max(axis=1))
+    assert choose(X, ev, 0.7, theta_max=0.9)[0]["index"] == 1
