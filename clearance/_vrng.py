@@ -104,29 +104,27 @@ def fill_normal_pairs(keys, i0, nb, stream, counter, f_buf, b_buf, out_c, out_s)
         e = e + big
         log_u1 = (e - 32.0) * _LN2 + _log_mantissa(m)
         rad = np.sqrt(-2.0 * log_u1)
-        u2 = out_s[j]
-        qf = np.floor(4.0 * u2)  # quadrant 0..3 of the angle 2π u2
-        r = (u2 - 0.25 * qf - 0.125) * (2.0 * np.pi)  # offset from the quadrant centre
-        sr = _sin_poly(r)
-        cr = _cos_poly(r)
-        # angle = π/4 + q π/2 + r:  cos/sin of (π/4 + q π/2) are ±sqrt(1/2)
-        odd = qf - 2.0 * np.floor(0.5 * qf)  # q mod 2
-        hi = np.floor(0.5 * qf)  # q >= 2
-        # (c0, s0) for q = 0, 1, 2, 3: (+,+), (-,+), (-,-), (+,-) times sqrt(1/2)
-        c0 = (1.0 - 2.0 * odd) * (1.0 - 2.0 * hi) * 0.7071067811865476
-        s0 = (1.0 - 2.0 * hi) * 0.7071067811865476
-        out_c[j] = rad * (c0 * cr - s0 * sr)
-        out_s[j] = rad * (s0 * cr + c0 * sr)
+        c, sn = _sincos_cycles(out_s[j])
+        out_c[j] = rad * c
+        out_s[j] = rad * sn
 
 
-def sin_cycles(u):
-    """sin(2πu) for u in [0, 1) (quadrant split + Taylor polynomials; arithmetic only)."""
+def _sincos_cycles(u):
+    """(cos 2πu, sin 2πu) for u in [0, 1): the angle is π/4 + qπ/2 + r with the quadrant
+    q = floor(4u) and |r| <= π/4, whose sine and cosine come from Taylor polynomials; the
+    quadrant centre's cosine and sine are ±sqrt(1/2) (arithmetic only, vectorises)."""
     qf = np.floor(4.0 * u)
     r = (u - 0.25 * qf - 0.125) * (2.0 * np.pi)
     sr = _sin_poly(r)
     cr = _cos_poly(r)
-    odd = qf - 2.0 * np.floor(0.5 * qf)
-    hi = np.floor(0.5 * qf)
+    odd = qf - 2.0 * np.floor(0.5 * qf)  # q mod 2
+    hi = np.floor(0.5 * qf)  # q >= 2
+    # (c0, s0) for q = 0, 1, 2, 3: (+,+), (-,+), (-,-), (+,-) times sqrt(1/2)
     c0 = (1.0 - 2.0 * odd) * (1.0 - 2.0 * hi) * 0.7071067811865476
     s0 = (1.0 - 2.0 * hi) * 0.7071067811865476
-    return s0 * cr + c0 * sr
+    return c0 * cr - s0 * sr, s0 * cr + c0 * sr
+
+
+def sin_cycles(u):
+    """sin(2πu) for u in [0, 1) (see :func:`_sincos_cycles`)."""
+    return _sincos_cycles(u)[1]

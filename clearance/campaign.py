@@ -51,7 +51,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import platform
 import re
 import socket
@@ -64,7 +63,7 @@ from typing import Any
 
 import numpy as np
 
-from clearance.config import check_keys, check_number, did_you_mean, load_toml
+from clearance.config import check_keys, check_number, did_you_mean, finite_or_none, load_toml
 from clearance.errors import ConfigError, StorageError
 from clearance.search.criteria import (
     DIVERGED_THETA,
@@ -984,12 +983,7 @@ def _write_results(rf: Any, campaign: Campaign, thr: dict, warnings: list[str]) 
 # ==================================================================================== reading
 
 
-def _num(v: Any) -> float | None:
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        return None
-    return f if math.isfinite(f) else None
+_num = finite_or_none
 
 
 def _open_read(path: Path) -> Any:

@@ -176,6 +176,15 @@ def build_record(
     return cls(**values)
 
 
+def finite_or_none(v: Any) -> float | None:
+    """``float(v)`` if it is a finite number, else None (attributes read back from files)."""
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
 def _toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"

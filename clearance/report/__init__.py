@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from clearance.config import finite_or_none
 from clearance.errors import ClearanceError, StorageError
 
 __all__ = ["build_report", "collect", "verdicts"]
@@ -54,12 +55,7 @@ SECTIONS = ("verdict", "provenance", "stages", "lpv", "tuning", "bounds", "table
             "montecarlo", "convergence", "baseline")
 
 
-def _num(v: Any) -> float | None:
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        return None
-    return f if math.isfinite(f) else None
+_num = finite_or_none
 
 
 def safe_name(name: str) -> str:

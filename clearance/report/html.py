@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import base64
 import html
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
+
+from clearance.config import finite_or_none
 
 __all__ = ["CSS", "present_sections", "render_html", "render_markdown"]
 
@@ -60,12 +61,7 @@ def e(v: Any) -> str:
     return html.escape("" if v is None else str(v), quote=True)
 
 
-def _num(v: Any) -> float | None:
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        return None
-    return f if math.isfinite(f) else None
+_num = finite_or_none
 
 
 def _fmt(v: Any, fmt: str = ".4g", unit: str = "") -> str:

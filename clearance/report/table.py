@@ -50,11 +50,11 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from clearance.config import finite_or_none
 from clearance.errors import ConfigError, StorageError
 
 __all__ = [
@@ -106,12 +106,7 @@ ROW_KEYS = ("type", "frequency_hz", "t_detec_s", "t_id_minus_tf_s", "theta_det",
             "paper_theta_det")
 
 
-def _num(v: Any) -> float | None:
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        return None
-    return f if math.isfinite(f) else None
+_num = finite_or_none
 
 
 def paper_row(kind: str, frequency_hz: float) -> dict[str, float] | None:
