@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from clearance.errors import ConfigError
+
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
@@ -54,11 +56,77 @@ def scenario_key(campaign_seed: int, scenario_seed: int, purpose: int = 0) -> np
 
 
 def scenario_keys(campaign_seed: int, scenario_seeds: np.ndarray, purpose: int = 0) -> np.ndarray:
-    """Vector of :func:`scenario_key` for an array of scenario seeds, shape (B,) uint64."""
+    """Vector of :func:`scenario_key` for an array of scenario seeds, shape (B,) uint64.
+
+    Bit-identical to calling :func:`scenario_key` per seed (tests/test_rng.py checks it
+    against :class:`numpy.random.SeedSequence`), but for the usual case -- every seed and
+    the campaign seed and purpose below 2**32, i.e. one 32-bit entropy word each -- the
+    SeedSequence hash is evaluated over the whole array at once (:func:`_seedseq_keys_32`):
+    a Python loop of B SeedSequence objects costs ~10 µs per scenario, a noticeable part of a
+    short simulation of a large batch.  Other seeds take the per-seed path.
+    """
     seeds = np.asarray(scenario_seeds).reshape(-1)
+    if seeds.size == 0:
+        return np.zeros(0, np.uint64)
+    if seeds.dtype.kind not in "iu":
+        raise ConfigError(f"scenario seeds must be integers, got dtype {seeds.dtype}")
+    lo, hi = int(seeds.min()), int(seeds.max())
+    if lo < 0:
+        raise ConfigError(f"scenario seeds must be non-negative, got {lo}")
+    small = max(hi, int(campaign_seed), int(purpose)) < 2**32 and min(
+        int(campaign_seed), int(purpose)) >= 0
+    if small:
+        return _seedseq_keys_32(int(campaign_seed), seeds.astype(np.uint32), int(purpose))
     return np.array(
         [scenario_key(campaign_seed, int(s), purpose) for s in seeds], dtype=np.uint64
     )
+
+
+# The hash of numpy.random.SeedSequence (O'Neill's seed_seq mixing, pool of 4 words; see
+# the numpy documentation of SeedSequence), for entropy = [campaign, scenario, purpose] of one
+# 32-bit word each and no spawn key: the pool is mixed from the three words and one zero
+# word, then two output words are drawn.  All arithmetic modulo 2**32 on uint32 arrays.
+_SS_INIT_A = 0x43B0D7E5
+_SS_MULT_A = 0x931E8875
+_SS_INIT_B = 0x8B51F9DD
+_SS_MULT_B = 0x58F38DED
+_SS_MIX_L = 0xCA01F9DD
+_SS_MIX_R = 0x4973F715
+_SS_POOL = 4
+
+
+def _seedseq_keys_32(campaign_seed: int, seeds: np.ndarray, purpose: int) -> np.ndarray:
+    """:func:`scenario_key` for uint32 scenario seeds (B,), vectorised; returns (B,) uint64."""
+    u32 = np.uint32
+    mask = 0xFFFFFFFF
+    n = seeds.shape[0]
+    hc = _SS_INIT_A  # the hash constant advances identically for every scenario: a Python int
+
+    def hashmix(v: np.ndarray) -> np.ndarray:
+        nonlocal hc
+        v = v ^ u32(hc)
+        hc = (hc * _SS_MULT_A) & mask
+        v = v * u32(hc)
+        return v ^ (v >> u32(16))
+
+    with np.errstate(over="ignore"):
+        entropy = [np.full(n, campaign_seed, u32), seeds.astype(u32),
+                   np.full(n, purpose, u32), np.zeros(n, u32)]
+        pool = [hashmix(e) for e in entropy]
+        for src in range(_SS_POOL):
+            for dst in range(_SS_POOL):
+                if src != dst:
+                    h = hashmix(pool[src])
+                    r = u32(_SS_MIX_L) * pool[dst] - u32(_SS_MIX_R) * h
+                    pool[dst] = r ^ (r >> u32(16))
+        out = []
+        hb = _SS_INIT_B
+        for k in range(2):
+            v = pool[k] ^ u32(hb)
+            hb = (hb * _SS_MULT_B) & mask
+            v = v * u32(hb)
+            out.append(v ^ (v >> u32(16)))
+    return (out[0].astype(np.uint64) << np.uint64(32)) | out[1].astype(np.uint64)
 
 
 def mix64(z):

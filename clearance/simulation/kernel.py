@@ -30,7 +30,12 @@ from clearance.models.aircraft import (
 from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, tas_to_cas
 from clearance.models.turbulence import DRYDEN_STATE_SIZE, dryden_step
 from clearance.rng import STREAM_SENSOR, STREAM_TURBULENCE
-from clearance.simulation.maneuvers import apply_fault, maneuver_inputs
+from clearance.simulation.maneuvers import (
+    MANEUVER_CONSTANTS,
+    apply_fault,
+    maneuver_constants,
+    maneuver_inputs_at,
+)
 
 #: Rows of the per-scenario float inputs ``fin`` (shape (NFIN, B)).
 FIN_ROWS = (
@@ -134,6 +139,7 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
     prof_a = np.zeros(nb)
     stick_a = np.empty(nb)
     man_a = np.empty((3, nb))
+    man_c = np.empty((MANEUVER_CONSTANTS, nb))
     f_a = np.empty(nb)
     b_buf = np.empty(nb, np.uint64)
     thr_next = np.empty(nb)
@@ -164,6 +170,9 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
         x[j] = fin[4, i]
         thrust[j] = fin[6, i]
         offset[j] = fin[22, i]
+        mc = maneuver_constants(fin[16, i], fin[17, i], fin[18, i])
+        for k in range(MANEUVER_CONSTANTS):
+            man_c[k, j] = mc[k]
         for k in range(FCS_STATE_SIZE):
             fcs[k, j] = fcs0[k, i]
         for k in range(DRYDEN_STATE_SIZE):
@@ -215,8 +224,11 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
             dry[2, j] = ds[2]
             gust[0, j] = ug
             gust[1, j] = wg
-            stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs(
-                iin[0, i], fin[15, i], fin[16, i], fin[17, i], fin[18, i], prof_a[j], t)
+        for j in range(nb):
+            i = i0 + j
+            stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs_at(
+                iin[0, i], fin[15, i], fin[16, i], fin[17, i], man_c[0, j], man_c[1, j],
+                man_c[2, j], man_c[3, j], man_c[4, j], prof_a[j], t)
             stick_a[j] = stick
             man_a[0, j] = fpa_mode
             man_a[1, j] = gamma_cmd

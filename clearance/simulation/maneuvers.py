@@ -126,14 +126,14 @@ def from_internal(kind: str, name: str, value: float) -> float:
     return value
 
 
-def _ramp(t, t0, t1):
-    """0 before t0, linear to 1 at t1, 1 after (ufunc-only; t1 > t0)."""
-    return np.minimum(np.maximum((t - t0) / (t1 - t0), 0.0), 1.0)
+def _ramp(t, t0, inv_len):
+    """0 before t0, linear to 1 at t0 + 1/inv_len, 1 after (ufunc-only; inv_len > 0)."""
+    return np.minimum(np.maximum((t - t0) * inv_len, 0.0), 1.0)
 
 
-def _trapezoid(t, t0, ramp, hold):
-    """0 → 1 over [t0, t0+ramp], hold, 1 → 0 over the next ramp."""
-    return _ramp(t, t0, t0 + ramp) - _ramp(t, t0 + ramp + hold, t0 + 2.0 * ramp + hold)
+def _trapezoid(t, t0, ramp, inv_ramp, hold):
+    """0 → 1 over [t0, t0+ramp], hold, 1 → 0 over the next ramp (``inv_ramp`` = 1/ramp)."""
+    return _ramp(t, t0, inv_ramp) - _ramp(t, t0 + ramp + hold, inv_ramp)
 
 
 def profile_value(t_rel, bp_t, bp_v, n_bp: int):
@@ -150,6 +150,28 @@ def profile_value(t_rel, bp_t, bp_v, n_bp: int):
     return val
 
 
+#: Number of per-scenario constants of :func:`maneuver_constants`.
+MANEUVER_CONSTANTS = 5
+
+
+def maneuver_constants(p1, p2, p3):
+    """Per-scenario constants of :func:`maneuver_inputs_at` (ufunc-only, (B,) arrays).
+
+    The ramp lengths and their reciprocals do not change during a run, so the compiled
+    kernel computes them once per scenario instead of dividing at every step.
+
+    Returns
+    -------
+    ramp_s, inv_ramp : the pull-up/push-over ramp max(p3, 1 ms) and its reciprocal;
+    roll_s, inv_roll : the turn's roll-in time |p1|/max(p3, 1e-6) + 1 ns and its reciprocal;
+    inv_dv : reciprocal of the speed-change ramp time |p1|/max(p2, 1e-6) + 1 ns.
+    """
+    ramp = np.maximum(p3, 1e-3)
+    roll = np.abs(p1) / np.maximum(p3, 1e-6) + 1e-9
+    tdv = np.abs(p1) / np.maximum(p2, 1e-6) + 1e-9
+    return ramp, 1.0 / ramp, roll, 1.0 / roll, 1.0 / tdv
+
+
 def maneuver_inputs(kind, start_s, p1, p2, p3, prof, t):
     """Pilot/auto-pilot inputs at time t for a batch of manoeuvres (ufunc-only).
 
@@ -163,6 +185,20 @@ def maneuver_inputs(kind, start_s, p1, p2, p3, prof, t):
     Returns
     -------
     stick, fpa_mode, gamma_cmd_rad, phi_rad, dvcas_cmd_ms : (B,) each.
+
+    Equal (bit for bit) to :func:`maneuver_inputs_at` with :func:`maneuver_constants`.
+    """
+    ramp, inv_ramp, roll, inv_roll, inv_dv = maneuver_constants(p1, p2, p3)
+    return maneuver_inputs_at(kind, start_s, p1, p2, ramp, inv_ramp, roll, inv_roll, inv_dv,
+                              prof, t)
+
+
+def maneuver_inputs_at(kind, start_s, p1, p2, ramp, inv_ramp, roll, inv_roll, inv_dv, prof, t):
+    """:func:`maneuver_inputs` from the per-scenario :func:`maneuver_constants` (no division).
+
+    Kinds are selected by masks (branch-free): doublet ±p1 over [t0, t0+p2], [t0+p2,
+    t0+2p2]; pull-up/push-over a trapezoid of amplitude p1, ramp p3, hold p2; FPA capture
+    of p1 from t0; speed change of p1 at rate p2; turn to bank p1 at roll rate p3, held p2.
     """
     is_d = 1.0 * (kind == DOUBLET)
     is_pu = 1.0 * (kind == PULL_UP)
@@ -176,16 +212,15 @@ def maneuver_inputs(kind, start_s, p1, p2, p3, prof, t):
     second = 1.0 * (t >= start_s + p2) * (t < start_s + 2.0 * p2)
     doublet = p1 * (first - second)
     # pull-up / push-over trapezoids (p1 amplitude, p2 hold, p3 ramp)
-    trap = p1 * _trapezoid(t, start_s, np.maximum(p3, 1e-3), p2)
+    trap = p1 * _trapezoid(t, start_s, ramp, inv_ramp, p2)
     stick = is_d * doublet + is_pu * trap - is_po * trap + is_p * prof
     # flight-path angle capture: the FPA mode holds gamma = 0 before start, then p1
     fpa_mode = is_f
     gamma_cmd = is_f * p1 * (t >= start_s)
     # speed change: target ramps by p1 at rate p2
-    dv = is_s * p1 * _ramp(t, start_s, start_s + np.abs(p1) / np.maximum(p2, 1e-6) + 1e-9)
+    dv = is_s * p1 * _ramp(t, start_s, inv_dv)
     # turn: roll in at rate p3 to bank p1, hold p2, roll out
-    roll_t = np.abs(p1) / np.maximum(p3, 1e-6) + 1e-9
-    phi = is_t * p1 * _trapezoid(t, start_s, roll_t, p2)
+    phi = is_t * p1 * _trapezoid(t, start_s, roll, inv_roll, p2)
     return stick, fpa_mode, gamma_cmd, phi, dv
 
 
