@@ -65,7 +65,8 @@ METHOD_TEXT = (
     "crossings counted from t_f.  Smallest detectable amplitude: at the stored worst-case "
     "scenario of each ϑ_det case, a scan of 25 amplitudes (a/16 to 4a) and an 8-step "
     "bisection.  The baseline's worst cases are taken over scenarios chosen for the DFT "
-    "monitor, so they are lower bounds of its own worst cases (no search was run for it).")
+    "monitor, so they are lower bounds of its own worst cases (no search was run for it)."
+)
 
 
 def _say_nothing(_msg: str) -> None:
@@ -77,7 +78,13 @@ def _say_nothing(_msg: str) -> None:
 
 def campaign_of_file(root: Mapping[str, Any]) -> Any:
     """The :class:`~clearance.campaign.Campaign` of a results file, from the campaign, plant
-    and FDD texts stored in its root attributes (not from the files on disk now)."""
+    and FDD texts stored in its root attributes (not from the files on disk now).
+
+    The ``[tuning]`` table of a tuning campaign's text is left out: its clearance part is
+    the campaign whose verification clearances the file holds.  ``root`` may be the root
+    attributes of a :class:`clearance.report.ClearanceView` of such a verification (their
+    ``fdd_toml`` is the verified design's).
+    """
     from clearance.campaign import parse_campaign
     from clearance.config import tomllib
     from clearance.simulation.plant import PLANT_PARTS
@@ -93,6 +100,7 @@ def campaign_of_file(root: Mapping[str, Any]) -> Any:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise StorageError(f"the stored campaign text is not valid TOML ({exc})") from None
+    data = {k: v for k, v in data.items() if k != "tuning"}
     with tempfile.TemporaryDirectory(prefix="clearance-report-") as d:
         base = Path(d)
         lines = ["[plant]"] + [f'{p} = "{p}.toml"' for p in PLANT_PARTS]
@@ -104,8 +112,9 @@ def campaign_of_file(root: Mapping[str, Any]) -> Any:
         camp_table["plant"] = str(base / "plant.toml")
         camp_table["fdd"] = str(base / "fdd.toml")
         data = dict(data, campaign=camp_table)
-        return parse_campaign(data, text=text, source=str(root.get("campaign_source", "")),
-                              base_dir=base)
+        return parse_campaign(
+            data, text=text, source=str(root.get("campaign_source", "")), base_dir=base
+        )
 
 
 # ------------------------------------------------------------------------------ points
@@ -124,9 +133,12 @@ def select_points(rows_list: list[np.ndarray], n: int) -> tuple[np.ndarray, np.n
     rows = np.concatenate(parts)
     order = np.argsort(rows["objective"], kind="stable")
     rows = rows[order]
-    _, first = np.unique(np.ascontiguousarray(rows["x"]).view(
-        np.dtype((np.void, rows["x"].dtype.itemsize * rows["x"].shape[1]))).ravel(),
-        return_index=True)
+    _, first = np.unique(
+        np.ascontiguousarray(rows["x"])
+        .view(np.dtype((np.void, rows["x"].dtype.itemsize * rows["x"].shape[1])))
+        .ravel(),
+        return_index=True,
+    )
     rows = rows[np.sort(first)]
     if len(rows) > n:
         top = n // 2
@@ -139,8 +151,9 @@ def select_points(rows_list: list[np.ndarray], n: int) -> tuple[np.ndarray, np.n
 # ------------------------------------------------------------------------------ monitors
 
 
-def _band_peaks(r: np.ndarray, filt: Any, start: np.ndarray, end: np.ndarray,
-                chunk_elements: int = 2**22) -> np.ndarray:
+def _band_peaks(
+    r: np.ndarray, filt: Any, start: np.ndarray, end: np.ndarray, chunk_elements: int = 2**22
+) -> np.ndarray:
     """max over bands and steps start..end (inclusive) of |y_b|/A_b per scenario (B,)."""
     from scipy import signal
 
@@ -150,13 +163,13 @@ def _band_peaks(r: np.ndarray, filt: Any, start: np.ndarray, end: np.ndarray,
     idx = np.arange(t)[None, :]
     chunk = max(1, int(chunk_elements) // max(1, t))
     for c0 in range(0, b, chunk):
-        rc = r[c0:c0 + chunk]
-        mask = (idx >= start[c0:c0 + chunk, None]) & (idx <= end[c0:c0 + chunk, None])
+        rc = r[c0 : c0 + chunk]
+        mask = (idx >= start[c0 : c0 + chunk, None]) & (idx <= end[c0 : c0 + chunk, None])
         for k in range(nb):
             zi = filt.zi[k][:, None, :] * rc[None, :, 0, None]
             y = signal.sosfilt(filt.sos[k], rc, axis=-1, zi=zi)[0]
             peak = np.max(np.where(mask, np.abs(y), 0.0), axis=1) / filt.threshold_mm[k]
-            out[c0:c0 + chunk] = np.maximum(out[c0:c0 + chunk], peak)
+            out[c0 : c0 + chunk] = np.maximum(out[c0 : c0 + chunk], peak)
     return out
 
 
@@ -177,8 +190,9 @@ def _steps(batch: Any, ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return n, nf, win
 
 
-def _criterion_runs(c: Any, X: np.ndarray, plant: Any, fdd: Any, params: Any
-                    ) -> dict[str, np.ndarray]:
+def _criterion_runs(
+    c: Any, X: np.ndarray, plant: Any, fdd: Any, params: Any
+) -> dict[str, np.ndarray]:
     """Simulate the points X with every noise seed; both monitors' per-run outputs."""
     from clearance.fdd.baseline import baseline_detect, baseline_filters
     from clearance.search.space import SearchSpace
@@ -191,15 +205,21 @@ def _criterion_runs(c: Any, X: np.ndarray, plant: Any, fdd: Any, params: Any
     start = np.minimum(nf, n) if faulty else np.zeros(batch.size, np.int64)
     det = baseline_detect(res.residuals, ts, params, start_step=start)
     ok = det.detected & (det.detect_step <= n)
-    out = {"values": c.scenario_values(res), "baseline_detected": ok,
-           "baseline_step": np.where(ok, det.detect_step, -1),
-           "baseline_band_hz": np.where(ok, det.band_freq_hz, np.nan),
-           "n_f": nf, "n": n, "win": win, "max_theta": np.asarray(res.max_theta, float),
-           "max_theta_window": np.asarray(res.max_theta_window, float),
-           "t_identify_s": np.asarray(res.t_identify_s, float),
-           "t_fault_s": np.asarray(res.t_fault_s, float),
-           "t_detec_s": np.asarray(res.t_detec_s, float),
-           "identified": np.asarray(res.identified, bool)}
+    out = {
+        "values": c.scenario_values(res),
+        "baseline_detected": ok,
+        "baseline_step": np.where(ok, det.detect_step, -1),
+        "baseline_band_hz": np.where(ok, det.band_freq_hz, np.nan),
+        "n_f": nf,
+        "n": n,
+        "win": win,
+        "max_theta": np.asarray(res.max_theta, float),
+        "max_theta_window": np.asarray(res.max_theta_window, float),
+        "t_identify_s": np.asarray(res.t_identify_s, float),
+        "t_fault_s": np.asarray(res.t_fault_s, float),
+        "t_detec_s": np.asarray(res.t_detec_s, float),
+        "identified": np.asarray(res.identified, bool),
+    }
     if not faulty:
         filt = baseline_filters(params, ts)
         out["baseline_peak"] = _band_peaks(res.residuals, filt, start, n)
@@ -221,13 +241,18 @@ def _detects(res: Any, batch: Any, det: Any, ts: float) -> tuple[np.ndarray, np.
     """(DFT identified within t_detec, baseline confirmed within t_detec) per scenario."""
     n, nf, win = _steps(batch, ts)
     dft = np.asarray(res.identified, bool) & (np.asarray(res.theta_det, float) <= 1.0 + 1e-12)
-    bl = det.detected & (det.detect_step >= nf) & (det.detect_step - nf <= win) & \
-        (det.detect_step <= n)
+    bl = (
+        det.detected
+        & (det.detect_step >= nf)
+        & (det.detect_step - nf <= win)
+        & (det.detect_step <= n)
+    )
     return dft, bl
 
 
-def smallest_amplitudes(cases: list[dict[str, Any]], plant: Any, params: Any,
-                        scan: int = 25, steps: int = 8) -> list[dict[str, Any]]:
+def smallest_amplitudes(
+    cases: list[dict[str, Any]], plant: Any, params: Any, scan: int = 25, steps: int = 8
+) -> list[dict[str, Any]]:
     """Smallest detectable OFC amplitude of both methods at each case's worst scenario.
 
     ``cases``: dicts with ``batch`` (one scenario, its noise seed set), ``fdd`` and
@@ -247,16 +272,18 @@ def smallest_amplitudes(cases: list[dict[str, Any]], plant: Any, params: Any,
 
         def run(amps: np.ndarray, b1=b1, fdd=fdd, ts=ts):
             b = b1.take(np.zeros(amps.size, np.int64))
-            b = dataclasses.replace(b, fault=b.fault._replace(amplitude_mm=np.asarray(amps,
-                                                                                      float)))
+            b = dataclasses.replace(b, fault=b.fault._replace(amplitude_mm=np.asarray(amps, float)))
             res = _simulate(b, plant, fdd)
             n, nf, _ = _steps(b, ts)
             det = baseline_detect(res.residuals, ts, params, start_step=np.minimum(nf, n))
             return _detects(res, b, det, ts)
 
         dft, bl = run(grid)
-        entry: dict[str, Any] = {"scan_mm": grid.tolist(), "scan_dft": dft.tolist(),
-                                 "scan_baseline": bl.tolist()}
+        entry: dict[str, Any] = {
+            "scan_mm": grid.tolist(),
+            "scan_dft": dft.tolist(),
+            "scan_baseline": bl.tolist(),
+        }
         brackets = []
         for name, ok in (("dft", dft), ("baseline", bl)):
             if not ok[-1]:
@@ -297,16 +324,22 @@ def _f(v: Any) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def baseline_clearance(rf: Any, *, params: Any = None, points: int = 256,
-                       amplitudes: bool = True, say: Callable[[str], None] | None = None
-                       ) -> dict[str, Any]:
+def baseline_clearance(
+    rf: Any,
+    *,
+    params: Any = None,
+    points: int = 256,
+    amplitudes: bool = True,
+    say: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
     """Both monitors on the scenarios of a campaign results file (see the module docstring).
 
     Parameters
     ----------
     rf
         An open campaign results file (:func:`clearance.io.storage.open_results`); partial
-        files too (criteria without evaluations are left out).
+        files too (criteria without evaluations are left out); or a
+        :class:`clearance.report.ClearanceView` of a tuning file's verification clearance.
     params
         Baseline tuning (default :func:`clearance.fdd.baseline.load_baseline`).
     points
@@ -333,17 +366,28 @@ def baseline_clearance(rf: Any, *, params: Any = None, points: int = 256,
     out: dict[str, Any] = {
         "method": METHOD_TEXT.format(points=points),
         "points_per_criterion": int(points),
-        "params": {"band_edges_hz": [float(x) for x in params.band_edges_hz],
-                   "threshold_mm": (float(params.threshold_mm)
-                                    if np.ndim(params.threshold_mm) == 0
-                                    else [float(x) for x in params.threshold_mm]),
-                   "confirm_half_periods": int(params.confirm_half_periods),
-                   "timeout_factor": float(params.timeout_factor),
-                   "filter_order": int(params.filter_order)},
+        "params": {
+            "band_edges_hz": [float(x) for x in params.band_edges_hz],
+            "threshold_mm": (
+                float(params.threshold_mm)
+                if np.ndim(params.threshold_mm) == 0
+                else [float(x) for x in params.threshold_mm]
+            ),
+            "confirm_half_periods": int(params.confirm_half_periods),
+            "timeout_factor": float(params.timeout_factor),
+            "filter_order": int(params.filter_order),
+        },
         "params_toml": baseline_to_toml(params),
-        "flops": {"dft_bins": m, "dft": 8 * m, "baseline": int(baseline_flops_per_step(params)),
-                  "baseline_bands": len(params.band_edges_hz) - 1},
-        "false_alarm": None, "detection": None, "cases": [], "replay_max_diff": 0.0,
+        "flops": {
+            "dft_bins": m,
+            "dft": 8 * m,
+            "baseline": int(baseline_flops_per_step(params)),
+            "baseline_bands": len(params.band_edges_hz) - 1,
+        },
+        "false_alarm": None,
+        "detection": None,
+        "cases": [],
+        "replay_max_diff": 0.0,
         "notes": [],
     }
     res_attrs = rf.read_attrs("results") if rf.has("results") else {}
@@ -356,10 +400,13 @@ def baseline_clearance(rf: Any, *, params: Any = None, points: int = 256,
             out["notes"].append(f"{c.name}: no evaluations in the file (stage missing)")
             continue
         ga = rf.read_attrs(g)
-        if list(ga.get("variables", [])) != list(c.space.names) or \
-                [int(s) for s in ga.get("noise_seeds", [])] != [int(s) for s in c.noise_seeds]:
-            out["notes"].append(f"{c.name}: the stored search space does not match the stored "
-                                "campaign text; left out")
+        if list(ga.get("variables", [])) != list(c.space.names) or [
+            int(s) for s in ga.get("noise_seeds", [])
+        ] != [int(s) for s in c.noise_seeds]:
+            out["notes"].append(
+                f"{c.name}: the stored search space does not match the stored "
+                "campaign text; left out"
+            )
             continue
         stages = [s.name for s in cc.searches] + (["validation"] if cc.validation else [])
         rows = [stage_rows(rf, f"{g}/{s}") if rf.has(f"{g}/{s}") else None for s in stages]
@@ -381,34 +428,44 @@ def baseline_clearance(rf: Any, *, params: Any = None, points: int = 256,
             i = int(np.argmax(peak))
             thr = j_th if j_th is not None else float(fdd.threshold)
             out["false_alarm"] = dict(
-                common, dft_max_theta=float(np.max(runs["max_theta"])), dft_threshold=thr,
+                common,
+                dft_max_theta=float(np.max(runs["max_theta"])),
+                dft_threshold=thr,
                 dft_alarms=int(np.sum(runs["values"] >= thr)),
                 baseline_margin=float(peak[i]),
                 baseline_alarms=int(np.sum(runs["baseline_detected"])),
                 baseline_margin_point=X[i // S].tolist(),
-                baseline_margin_noise_seed=int(c.noise_seeds[i % S]))
+                baseline_margin_noise_seed=int(c.noise_seeds[i % S]),
+            )
         elif c.kind == "detection":
             thr = j_th if j_th is not None else float(fdd.threshold)
-            bl_ok = runs["baseline_detected"] & (runs["baseline_step"] - runs["n_f"]
-                                                 <= runs["win"])
+            bl_ok = runs["baseline_detected"] & (runs["baseline_step"] - runs["n_f"] <= runs["win"])
             out["detection"] = dict(
-                common, dft_min_window_theta=float(np.min(runs["values"])), dft_threshold=thr,
+                common,
+                dft_min_window_theta=float(np.min(runs["values"])),
+                dft_threshold=thr,
                 dft_missed=int(np.sum(runs["values"] < thr)),
                 baseline_missed=int(np.sum(~bl_ok)),
-                baseline_min_margin=float(np.min(runs["baseline_peak"])))
+                baseline_min_margin=float(np.min(runs["baseline_peak"])),
+            )
         else:
             td = runs["t_detec_s"]
-            bl_theta = np.where(runs["baseline_detected"],
-                                (runs["baseline_step"] - runs["n_f"]) * float(fdd.ts_s) / td,
-                                np.inf)
+            bl_theta = np.where(
+                runs["baseline_detected"],
+                (runs["baseline_step"] - runs["n_f"]) * float(fdd.ts_s) / td,
+                np.inf,
+            )
             k = int(np.argmax(bl_theta))
             kd = int(np.argmax(runs["values"]))
             case = cc.case
             w = rf.read_attrs(f"{g}/worst") if rf.has(f"{g}/worst") else {}
             entry = dict(
-                common, case=case.name, type=case.kind,
+                common,
+                case=case.name,
+                type=case.kind,
                 frequency_hz=float(case.frequency_hz[0]),
-                amplitude_mm=float(case.amplitude_mm[0]), t_detec_s=float(td[0]),
+                amplitude_mm=float(case.amplitude_mm[0]),
+                t_detec_s=float(td[0]),
                 dft_theta_det_campaign=_f(ga.get("value")),
                 dft_theta_det=float(runs["values"][kd]),
                 dft_missed=int(np.sum(~runs["identified"])),
@@ -417,16 +474,26 @@ def baseline_clearance(rf: Any, *, params: Any = None, points: int = 256,
                 baseline_missed=int(np.sum(~runs["baseline_detected"])),
                 baseline_late=int(np.sum(bl_theta > 1.0)),
                 baseline_band_hz=_f(runs["baseline_band_hz"][k]),
-                dft_min_amplitude_mm=None, baseline_min_amplitude_mm=None)
+                dft_min_amplitude_mm=None,
+                baseline_min_amplitude_mm=None,
+            )
             out["cases"].append(entry)
             if amplitudes and w.get("status") == "complete":
                 from clearance.search.space import SearchSpace
 
-                b1 = SearchSpace.with_noise(c.space.decode(np.asarray(w["x"], float)[None, :]),
-                                            [int(w["noise_seed"])])
-                amp_cases.append((entry, {"batch": b1, "amplitude_mm": float(w["amplitude_mm"]),
-                                          "fdd": camp.fdd._replace(
-                                              threshold=float(w["threshold"]))}))
+                b1 = SearchSpace.with_noise(
+                    c.space.decode(np.asarray(w["x"], float)[None, :]), [int(w["noise_seed"])]
+                )
+                amp_cases.append(
+                    (
+                        entry,
+                        {
+                            "batch": b1,
+                            "amplitude_mm": float(w["amplitude_mm"]),
+                            "fdd": camp.fdd._replace(threshold=float(w["threshold"])),
+                        },
+                    )
+                )
     if amp_cases:
         say(f"baseline: smallest detectable amplitudes of {len(amp_cases)} cases")
         amps = smallest_amplitudes([a for _, a in amp_cases], camp.plant, params)
@@ -435,7 +502,6 @@ def baseline_clearance(rf: Any, *, params: Any = None, points: int = 256,
             entry["dft_min_amplitude_bound"] = a["dft_bound"]
             entry["baseline_min_amplitude_mm"] = a["baseline_mm"]
             entry["baseline_min_amplitude_bound"] = a["baseline_bound"]
-            entry["amplitude_scan"] = {k: a[k] for k in ("scan_mm", "scan_dft",
-                                                          "scan_baseline")}
+            entry["amplitude_scan"] = {k: a[k] for k in ("scan_mm", "scan_dft", "scan_baseline")}
     json.dumps(out)  # JSON-ready, or fail here rather than in the writer
     return out

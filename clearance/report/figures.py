@@ -36,8 +36,9 @@ def _pyplot():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    plt.rcParams.update({"font.size": 10, "axes.titlesize": 10, "axes.labelsize": 10,
-                         "legend.fontsize": 8})
+    plt.rcParams.update(
+        {"font.size": 10, "axes.titlesize": 10, "axes.labelsize": 10, "legend.fontsize": 8}
+    )
     return plt
 
 
@@ -57,8 +58,14 @@ class _StoredRun:
     """What :func:`clearance.plot.plot_history` reads of a SimulationResult, from a stored
     worst case (its history channels, its summary and the FDD grid of the run)."""
 
-    def __init__(self, history: Any, summary: Mapping[str, Any], threshold: float,
-                 grid_hz: np.ndarray, grid_threshold_mm: np.ndarray):
+    def __init__(
+        self,
+        history: Any,
+        summary: Mapping[str, Any],
+        threshold: float,
+        grid_hz: np.ndarray,
+        grid_threshold_mm: np.ndarray,
+    ):
         self.histories = {0: history}
         self._summary = dict(summary)
         self.threshold = float(threshold)
@@ -69,19 +76,25 @@ class _StoredRun:
         return self._summary
 
 
-def history_figure(channels: Mapping[str, np.ndarray], summary: Mapping[str, Any],
-                   threshold: float, grid_hz: np.ndarray, grid_threshold_mm: np.ndarray,
-                   title: str, path: str | Path) -> Path:
+def history_figure(
+    channels: Mapping[str, np.ndarray],
+    summary: Mapping[str, Any],
+    threshold: float,
+    grid_hz: np.ndarray,
+    grid_threshold_mm: np.ndarray,
+    title: str,
+    path: str | Path,
+) -> Path:
     """Fig. 2 (fault free) / Fig. 3 (OFC) style plot of a stored worst case: u and y, r,
     θ with J_th, |Y(ω)|/J_th,freq, with t_f, t_d, t_id marked (:func:`clearance.plot.plot_history`).
     """
     from clearance.plot import plot_history
     from clearance.simulation.result import TimeHistory
 
-    h = TimeHistory(**{k: np.asarray(channels[k], float) for k in
-                       TimeHistory.__dataclass_fields__})
-    fig = plot_history(_StoredRun(h, summary, threshold, grid_hz, grid_threshold_mm), 0,
-                       title=title)
+    h = TimeHistory(**{k: np.asarray(channels[k], float) for k in TimeHistory.__dataclass_fields__})
+    fig = plot_history(
+        _StoredRun(h, summary, threshold, grid_hz, grid_threshold_mm), 0, title=title
+    )
     return _save(fig, path)
 
 
@@ -89,22 +102,36 @@ def history_figure(channels: Mapping[str, np.ndarray], summary: Mapping[str, Any
 
 
 def table1_figure(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path:
-    """ϑ_det of each OFC case, ours beside the paper's, with the requirement ϑ_det = 1."""
+    """ϑ_det of each OFC case, ours beside the paper's, with the requirement ϑ_det = 1.
+
+    Rows with a ``paper_design_theta_det`` key (the report of a tuning file) get a third bar:
+    the paper's design verified on our plant (empty where that verification is missing).
+    """
     plt = _pyplot()
+
+    def vals(key: str) -> list[float]:
+        return [np.nan if r.get(key) is None else float(r[key]) for r in rows]
+
     labels = [f"{str(r['type']).capitalize()}\n{r['frequency_hz']:g} Hz" for r in rows]
     ours = [float(r["theta_det"]) for r in rows]
-    paper = [np.nan if r.get("paper_theta_det") is None else float(r["paper_theta_det"])
-             for r in rows]
+    paper = vals("paper_theta_det")
+    series = [(ours, "ours (worst-case search)", "C0")]
+    if any("paper_design_theta_det" in r for r in rows):
+        series = [
+            (ours, "tuned design (worst-case search)", "C0"),
+            (vals("paper_design_theta_det"), "paper's design on our plant", "C2"),
+        ]
+    series.append((paper, "paper, Table 1", "C7"))
     x = np.arange(len(rows))
+    w = 0.8 / len(series)
     fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
-    b1 = ax.bar(x - 0.2, ours, 0.4, label="ours (worst-case search)", color="C0")
-    b2 = ax.bar(x + 0.2, paper, 0.4, label="paper, Table 1", color="C7")
-    ax.bar_label(b1, fmt="%.2f", fontsize=8)
-    ax.bar_label(b2, labels=["" if math.isnan(p) else f"{p:.2f}" for p in paper], fontsize=8)
+    for j, (v, label, color) in enumerate(series):
+        b = ax.bar(x + (j - (len(series) - 1) / 2) * w, v, w, label=label, color=color)
+        ax.bar_label(b, labels=["" if math.isnan(p) else f"{p:.2f}" for p in v], fontsize=8)
     ax.axhline(1.0, color="C3", ls="--", lw=1.2, label="requirement ϑ_det = 1")
     ax.set_xticks(x, labels)
     ax.set_ylabel("normalised detection time ϑ_det [-]")
-    top = max([1.0] + [v for v in ours + paper if np.isfinite(v)])
+    top = max([1.0] + [p for v, _, _ in series for p in v if np.isfinite(p)])
     ax.set_ylim(0.0, 1.15 * top)
     ax.set_title("Worst-case normalised detection time ϑ_det = (t_id − t_f)/t_detec (eq. 21)")
     ax.legend(loc="upper left")
@@ -126,8 +153,7 @@ def montecarlo_figure(panels: Sequence[Mapping[str, Any]], path: str | Path) -> 
     from matplotlib.ticker import MaxNLocator
 
     n = len(panels)
-    fig, axes = plt.subplots(n, 1, figsize=(8, 3.2 * n), constrained_layout=True,
-                             squeeze=False)
+    fig, axes = plt.subplots(n, 1, figsize=(8, 3.2 * n), constrained_layout=True, squeeze=False)
     for ax, p in zip(axes[:, 0], panels):
         if p["kind"] == "hist":
             v = np.asarray(p["values"], float)
@@ -136,14 +162,23 @@ def montecarlo_figure(panels: Sequence[Mapping[str, Any]], path: str | Path) -> 
             lo, hi = float(min(v.min(), *marks)), float(max(v.max(), *marks))
             log = lo > 0 and hi / lo > 20.0
             nb = min(40, max(8, v.size // 6))
-            bins = (np.geomspace(v.min(), v.max(), nb + 1) if log and v.min() > 0
-                    else np.histogram_bin_edges(v, nb))
-            ax.hist(v, bins=bins, color="C0", alpha=0.8,
-                    label=f"Monte Carlo samples (n = {v.size})")
+            bins = (
+                np.geomspace(v.min(), v.max(), nb + 1)
+                if log and v.min() > 0
+                else np.histogram_bin_edges(v, nb)
+            )
+            ax.hist(
+                v, bins=bins, color="C0", alpha=0.8, label=f"Monte Carlo samples (n = {v.size})"
+            )
             ax.axvline(p["bound"], color="C1", lw=1.6, label=p["bound_label"])
             if p.get("threshold") is not None:
-                ax.axvline(p["threshold"], color="C3", lw=1.4, ls="--",
-                           label=f"J_th = {p['threshold']:.4g}")
+                ax.axvline(
+                    p["threshold"],
+                    color="C3",
+                    lw=1.4,
+                    ls="--",
+                    label=f"J_th = {p['threshold']:.4g}",
+                )
             if log:
                 ax.set_xscale("log")
             spread = max(v.max(), p["bound"]) - min(v.min(), p["bound"])
@@ -191,8 +226,9 @@ def convergence_figure(criteria: Sequence[Mapping[str, Any]], path: str | Path) 
     n = len(criteria)
     cols = 2 if n > 1 else 1
     rows = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(10, 2.9 * rows), constrained_layout=True,
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(10, 2.9 * rows), constrained_layout=True, squeeze=False
+    )
     for k, ax in enumerate(axes.ravel()):
         if k >= n:
             ax.set_visible(False)
@@ -202,8 +238,16 @@ def convergence_figure(criteria: Sequence[Mapping[str, Any]], path: str | Path) 
             ev, best = np.asarray(ev, float), np.asarray(best, float)
             if ev.size == 0:
                 continue
-            ax.step(ev, best, where="post", color=f"C{j}", lw=1.4, label=label,
-                    marker="o" if ev.size < 3 else None, ms=4)
+            ax.step(
+                ev,
+                best,
+                where="post",
+                color=f"C{j}",
+                lw=1.4,
+                label=label,
+                marker="o" if ev.size < 3 else None,
+                ms=4,
+            )
         ax.set_title(c["name"])
         ax.set_xlabel("evaluations in the stage [-]")
         ax.set_ylabel(c["ylabel"])
@@ -215,9 +259,13 @@ def convergence_figure(criteria: Sequence[Mapping[str, Any]], path: str | Path) 
 # ------------------------------------------------------------------------------ tuning
 
 
-def pareto_figure(front: np.ndarray, chosen: tuple[float, float] | None,
-                  paper: tuple[float, float] | None, population: np.ndarray | None,
-                  path: str | Path) -> Path:
+def pareto_figure(
+    front: np.ndarray,
+    chosen: tuple[float, float] | None,
+    paper: tuple[float, float] | None,
+    population: np.ndarray | None,
+    path: str | Path,
+) -> Path:
     """Tuning Pareto front: normalised gap (J_d − J_f)/J_d against the worst ϑ_det, with the
     chosen design and the paper's design marked.  ``front`` (K, 2) = (gap_norm, ϑ_det)."""
     plt = _pyplot()
@@ -232,8 +280,15 @@ def pareto_figure(front: np.ndarray, chosen: tuple[float, float] | None,
     if chosen is not None:
         ax.plot(*chosen, "*", color="C3", ms=16, label="chosen design")
     if paper is not None:
-        ax.plot(*paper, "s", color="C2", ms=10, mfc="none", mew=2,
-                label="paper's design (α 0.85, β 0.8, γ 0.08)")
+        ax.plot(
+            *paper,
+            "s",
+            color="C2",
+            ms=10,
+            mfc="none",
+            mew=2,
+            label="paper's design (α 0.85, β 0.8, γ 0.08)",
+        )
     ax.axhline(1.0, color="C3", ls="--", lw=1.0)
     ax.set_xlabel("normalised detection gap (J_d − J_f)/J_d [-]")
     ax.set_ylabel("worst normalised detection time ϑ_det [-]")
@@ -275,8 +330,15 @@ def baseline_figure(cases: Sequence[Mapping[str, Any]], path: str | Path) -> Pat
     r4 = a2.bar(x + 0.2, ba, 0.4, color="C1", label="baseline")
     a2.bar_label(r3, fmt="%.2f", fontsize=8)
     a2.bar_label(r4, fmt="%.2f", fontsize=8)
-    a2.plot(x, [val(c.get("amplitude_mm")) for c in cases], "_", color="k", ms=30, mew=2,
-            label="amplitude of the clearance case")
+    a2.plot(
+        x,
+        [val(c.get("amplitude_mm")) for c in cases],
+        "_",
+        color="k",
+        ms=30,
+        mew=2,
+        label="amplitude of the clearance case",
+    )
     a2.set_xticks(x, labels)
     a2.set_ylabel("smallest OFC amplitude detected\nwithin t_detec [mm]")
     a2.set_title("Smallest detectable amplitude at the worst-case scenario")
@@ -294,8 +356,11 @@ def lpv_figure(models: Mapping[str, Mapping[str, float]], path: str | Path) -> P
     RMS for the fit, the regression start and the constant gain k0 (log scale)."""
     plt = _pyplot()
     names = list(models)
-    metrics = [("rms_mm", "RMS y_nl − y_model"), ("max_mm", "max |y_nl − y_model|"),
-               ("residual_rms_mm", "fault-free residual RMS")]
+    metrics = [
+        ("rms_mm", "RMS y_nl − y_model"),
+        ("max_mm", "max |y_nl − y_model|"),
+        ("residual_rms_mm", "fault-free residual RMS"),
+    ]
     x = np.arange(len(metrics))
     w = 0.8 / max(1, len(names))
     fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)

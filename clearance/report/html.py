@@ -75,11 +75,17 @@ def present_sections(data: Mapping[str, Any]) -> list[str]:
     out = ["verdict", "provenance", "stages"]
     if data.get("lpv") or "plant_toml_lpv" in data.get("texts", {}):
         out.append("lpv")
-    if data.get("tuning") is not None:
+    tuning_file = data.get("source") is not None
+    if data.get("tuning") is not None or tuning_file:
         out.append("tuning")
-    if any(info.get(k) is not None for k in ("J_f", "J_d", "threshold")) or any(
+    if (
+        tuning_file
+        or any(info.get(k) is not None for k in ("J_f", "J_d", "threshold"))
+        or any(
             data["criterion_attrs"].get(n, {}).get("kind") in ("false_alarm", "detection")
-            for n in data["worst"]):
+            for n in data["worst"]
+        )
+    ):
         out.append("bounds")
     if data["rows"] or any(s.startswith("theta_det/") for s in info["stages"]):
         out.append("table1")
@@ -95,8 +101,9 @@ def present_sections(data: Mapping[str, Any]) -> list[str]:
 # ------------------------------------------------------------------------------ helpers
 
 
-def _table(header: Sequence[str], rows: Sequence[Sequence[Any]], num_cols: Sequence[int] = ()
-           ) -> str:
+def _table(
+    header: Sequence[str], rows: Sequence[Sequence[Any]], num_cols: Sequence[int] = ()
+) -> str:
     """An HTML table; cells are escaped unless they are :class:`_Raw`."""
     h = "".join(f"<th>{e(c)}</th>" for c in header)
     body = []
@@ -124,10 +131,12 @@ def _status(s: str) -> _Raw:
 def _figure(fig: Mapping[str, str], out_dir: Path) -> str:
     p = out_dir / fig["file"]
     data = base64.b64encode(p.read_bytes()).decode("ascii")
-    return (f'<figure id="fig-{e(Path(fig["file"]).stem)}"><img src="data:image/png;base64,'
-            f'{data}" alt="{e(fig["title"])}" data-file="{e(fig["file"])}">'
-            f'<figcaption><b>{e(fig["title"])}.</b> {e(fig["caption"])} '
-            f'(<code>{e(fig["file"])}</code>)</figcaption></figure>')
+    return (
+        f'<figure id="fig-{e(Path(fig["file"]).stem)}"><img src="data:image/png;base64,'
+        f'{data}" alt="{e(fig["title"])}" data-file="{e(fig["file"])}">'
+        f"<figcaption><b>{e(fig['title'])}.</b> {e(fig['caption'])} "
+        f"(<code>{e(fig['file'])}</code>)</figcaption></figure>"
+    )
 
 
 def _figs(data: Mapping[str, Any], section: str, out_dir: Path) -> str:
@@ -142,15 +151,40 @@ def _details(summary: str, inner: str) -> str:
     return f"<details><summary>{e(summary)}</summary>{inner}</details>"
 
 
+def _source(data: Mapping[str, Any]) -> str:
+    """For a tuning file: which verification clearance a section shows (a warning box when
+    it is missing, unfinished or not verified); nothing for a clearance file."""
+    src = data.get("source")
+    if src is None:
+        return ""
+    ok = (
+        src.get("iteration") is not None
+        and src.get("status") == "complete"
+        and src.get("verified") is True
+        and src.get("final_iteration") == src.get("iteration")
+    )
+    if ok:
+        return f'<p class="muted">{e(src["text"])}</p>'
+    return (
+        f'<div class="box{"" if src.get("iteration") is not None else " bad"}">'
+        f"{e(src['text'])}</div>"
+    )
+
+
+def _verdict_word(v: bool | None) -> str:
+    return "—" if v is None else ("yes" if v else "NO")
+
+
 # ------------------------------------------------------------------------------ sections
 
 
 def _verdict(data: Mapping[str, Any]) -> str:
     info = data["info"]
-    parts = ["<ul>"]
+    parts = [_source(data), "<ul>"]
     for v in data["verdicts"]:
-        parts.append(f"<li>{_status(v['status']).html} <b>{e(v['requirement'])}</b>: "
-                     f"{e(v['text'])}</li>")
+        parts.append(
+            f"<li>{_status(v['status']).html} <b>{e(v['requirement'])}</b>: {e(v['text'])}</li>"
+        )
     parts.append("</ul>")
     bl = data.get("baseline")
     if bl is not None:
@@ -158,19 +192,27 @@ def _verdict(data: Mapping[str, Any]) -> str:
     if info.get("status") != "complete" or data["missing"]:
         miss = [k for k, v in data["missing"].items() if v == "missing"]
         part = [k for k, v in data["missing"].items() if v == "partial"]
-        parts.append('<div class="box bad"><b>Unfinished campaign</b> (file status '
-                     f'{e(info.get("status"))}). '
-                     + (f"Missing stages: {e(', '.join(miss))}. " if miss else "")
-                     + (f"Partial stages: {e(', '.join(part))}. " if part else "")
-                     + "Sections below show what the file holds; continue the run with "
-                     "<code>clearance run CAMPAIGN.toml -o FILE --resume</code>.</div>")
+        parts.append(
+            '<div class="box bad"><b>Unfinished campaign</b> (file status '
+            f"{e(info.get('status'))}). "
+            + (f"Missing stages: {e(', '.join(miss))}. " if miss else "")
+            + (f"Partial stages: {e(', '.join(part))}. " if part else "")
+            + "Sections below show what the file holds; continue the run with "
+            "<code>clearance run CAMPAIGN.toml -o FILE --resume</code>.</div>"
+        )
     warns = list(info.get("warnings", []))
     if warns:
-        parts.append('<div class="box"><b>Warnings of the run</b><ul>'
-                     + "".join(f"<li>{e(w)}</li>" for w in warns) + "</ul></div>")
+        parts.append(
+            '<div class="box"><b>Warnings of the run</b><ul>'
+            + "".join(f"<li>{e(w)}</li>" for w in warns)
+            + "</ul></div>"
+        )
     if data["notes"]:
-        parts.append('<div class="box"><b>Notes of the report</b><ul>'
-                     + "".join(f"<li>{e(n)}</li>" for n in data["notes"]) + "</ul></div>")
+        parts.append(
+            '<div class="box"><b>Notes of the report</b><ul>'
+            + "".join(f"<li>{e(n)}</li>" for n in data["notes"])
+            + "</ul></div>"
+        )
     return "".join(parts)
 
 
@@ -206,10 +248,15 @@ def _provenance(data: Mapping[str, Any]) -> str:
         ("resumes", root.get("resumes")),
         ("campaign seed", root.get("campaign_seed")),
         ("host / platform", f"{root.get('host')} / {root.get('platform')}"),
-        ("python / numpy / numba", f"{root.get('python_version')} / "
-                                   f"{root.get('numpy_version')} / {root.get('numba_version')}"),
-        ("parallel backend", f"{root.get('parallel_backend')} "
-                             f"({root.get('parallel_workers')} workers)"),
+        (
+            "python / numpy / numba",
+            f"{root.get('python_version')} / "
+            f"{root.get('numpy_version')} / {root.get('numba_version')}",
+        ),
+        (
+            "parallel backend",
+            f"{root.get('parallel_backend')} ({root.get('parallel_workers')} workers)",
+        ),
         ("report generated in", f"{data.get('report_seconds', 0.0):.1f} s"),
     ]
     out = [_table(["item", "value"], rows)]
@@ -219,42 +266,96 @@ def _provenance(data: Mapping[str, Any]) -> str:
         for name, s in seeds.items():
             if not isinstance(s, Mapping):
                 continue
-            srows.append((name, ", ".join(str(x) for x in s.get("noise", [])),
-                          ", ".join(str(x) for x in s.get("wind", [])),
-                          ", ".join(f"{k}: {v}" for k, v in dict(s.get("searches", {})).items()),
-                          s.get("validation")))
+            srows.append(
+                (
+                    name,
+                    ", ".join(str(x) for x in s.get("noise", [])),
+                    ", ".join(str(x) for x in s.get("wind", [])),
+                    ", ".join(f"{k}: {v}" for k, v in dict(s.get("searches", {})).items()),
+                    s.get("validation"),
+                )
+            )
         out.append("<h3>Seeds (all derived from the campaign seed)</h3>")
-        out.append(_table(["criterion", "noise seeds", "turbulence seeds", "search seeds",
-                           "validation seed"], srows))
+        out.append(
+            _table(
+                ["criterion", "noise seeds", "turbulence seeds", "search seeds", "validation seed"],
+                srows,
+            )
+        )
     out.append("<h3>Configurations of the run (as stored in the file)</h3>")
     for k in sorted(data.get("texts", {})):
         out.append(_details(k, _pre(data["texts"][k])))
     bl = data.get("baseline")
     if bl is not None:
-        out.append(_details("baseline monitor (configs/baseline.toml used by the report)",
-                            _pre(bl.get("params_toml", ""))))
+        out.append(
+            _details(
+                "baseline monitor (configs/baseline.toml used by the report)",
+                _pre(bl.get("params_toml", "")),
+            )
+        )
     return "".join(out)
+
+
+def _tuning_stages(data: Mapping[str, Any]) -> str:
+    """The stages of a tuning campaign (library parts, iterations, verifications)."""
+    st = data.get("inspect", {}).get("stages", {})
+    rows = [(k, _status(str(v))) for k, v in st.items()]
+    if not rows:
+        return (
+            '<p class="fail">The tuning has not started: no library, no iteration in the file.</p>'
+        )
+    n_miss = sum(1 for v in st.values() if v != "complete")
+    return (
+        f"<p>Tuning campaign: {len(rows)} stages, {len(rows) - n_miss} complete"
+        + (f', <span class="fail">{n_miss} not complete</span>' if n_miss else "")
+        + ".</p>"
+        + _table(["tuning stage", "status"], rows)
+    )
 
 
 def _stages(data: Mapping[str, Any]) -> str:
     info = data["info"]
+    pre = ""
+    src = data.get("source")
+    if src is not None:
+        pre = (
+            _tuning_stages(data) + "<h3>Verification clearance of the final design "
+            f"({e(src['prefix'])})</h3>" + _source(data)
+        )
     rows = []
     for s, st in info["stages"].items():
         crit, _, stage = s.rpartition("/")
         d = info.get("criteria", {}).get(crit, {}).get("stages", {}).get(stage, {})
-        mark = " (worst)" if info.get("criteria", {}).get(crit, {}).get("worst_stage") == stage \
-            else ""
-        rows.append((crit, stage + mark, _status(st), d.get("method", "—" if stage != "worst"
-                                                              else "replay"),
-                     d.get("evaluations", "—"), _fmt(d.get("worst"), ".6g"),
-                     _fmt(d.get("elapsed_s"), ".1f", " s")))
+        mark = (
+            " (worst)" if info.get("criteria", {}).get(crit, {}).get("worst_stage") == stage else ""
+        )
+        rows.append(
+            (
+                crit,
+                stage + mark,
+                _status(st),
+                d.get("method", "—" if stage != "worst" else "replay"),
+                d.get("evaluations", "—"),
+                _fmt(d.get("worst"), ".6g"),
+                _fmt(d.get("elapsed_s"), ".1f", " s"),
+            )
+        )
     n_miss = sum(1 for v in info["stages"].values() if v != "complete")
-    head = (f"<p>{len(info['stages'])} planned stages, "
-            f"{len(info['stages']) - n_miss} complete"
-            + (f", <span class=\"fail\">{n_miss} not complete</span>" if n_miss else "")
-            + ".  “worst” is the most critical value the stage found.</p>")
-    return head + _table(["criterion", "stage", "status", "method", "evaluations", "worst",
-                          "time"], rows, num_cols=(4, 5, 6))
+    head = (
+        f"<p>{len(info['stages'])} planned stages, "
+        f"{len(info['stages']) - n_miss} complete"
+        + (f', <span class="fail">{n_miss} not complete</span>' if n_miss else "")
+        + ".  “worst” is the most critical value the stage found.</p>"
+    )
+    return (
+        pre
+        + head
+        + _table(
+            ["criterion", "stage", "status", "method", "evaluations", "worst", "time"],
+            rows,
+            num_cols=(4, 5, 6),
+        )
+    )
 
 
 def _lpv_header(text: str) -> str:
@@ -271,34 +372,47 @@ def _lpv(data: Mapping[str, Any]) -> str:
     text = data.get("texts", {}).get("plant_toml_lpv")
     if text:
         hdr = _lpv_header(text)
-        out.append("<p>The detector's LPV gain model C_i(p) of eq. (3) used by the campaign "
-                   "(plant part <code>lpv</code>); its configuration header says:</p>")
+        out.append(
+            "<p>The detector's LPV gain model C_i(p) of eq. (3) used by the campaign "
+            "(plant part <code>lpv</code>); its configuration header says:</p>"
+        )
         out.append(f"<blockquote>{e(hdr) if hdr else '(no header)'}</blockquote>")
         out.append(_details("LPV coefficients of the run", _pre(text)))
     lp = data.get("lpv")
     if lp:
-        out.append(f"<p>Fit results file <code>{e(lp.get('file'))}</code> "
-                   f"(method {e(lp.get('method'))}, written {e(lp.get('created_utc'))} by "
-                   f"clearance {e(lp.get('package_version'))}): <code>{e(lp.get('command'))}"
-                   "</code></p>")
+        out.append(
+            f"<p>Fit results file <code>{e(lp.get('file'))}</code> "
+            f"(method {e(lp.get('method'))}, written {e(lp.get('created_utc'))} by "
+            f"clearance {e(lp.get('package_version'))}): <code>{e(lp.get('command'))}"
+            "</code></p>"
+        )
         fit = lp.get("fit", {})
         if fit:
-            out.append(f"<p>IPOPT status {e(fit.get('status'))} after "
-                       f"{e(fit.get('iterations'))} iterations ({_fmt(fit.get('seconds'), '.1f')}"
-                       f" s); objective {_fmt(fit.get('objective_start_mm2'), '.3e')} → "
-                       f"{_fmt(fit.get('objective_mm2'), '.3e')} mm².</p>")
-        metrics = [("rms_mm", "RMS y_nl − y [mm]"), ("max_mm", "max |y_nl − y| [mm]"),
-                   ("residual_rms_mm", "residual RMS, noise-free [mm]"),
-                   ("residual_rms_noisy_mm", "residual RMS with noise [mm]"),
-                   ("gain_rms_per_s", "RMS k − K [1/s]")]
-        rows = [[m] + [_fmt(v.get(k), ".3e") for k, _ in metrics]
-                for m, v in lp.get("models", {}).items()]
+            out.append(
+                f"<p>IPOPT status {e(fit.get('status'))} after "
+                f"{e(fit.get('iterations'))} iterations ({_fmt(fit.get('seconds'), '.1f')}"
+                f" s); objective {_fmt(fit.get('objective_start_mm2'), '.3e')} → "
+                f"{_fmt(fit.get('objective_mm2'), '.3e')} mm².</p>"
+            )
+        metrics = [
+            ("rms_mm", "RMS y_nl − y [mm]"),
+            ("max_mm", "max |y_nl − y| [mm]"),
+            ("residual_rms_mm", "residual RMS, noise-free [mm]"),
+            ("residual_rms_noisy_mm", "residual RMS with noise [mm]"),
+            ("gain_rms_per_s", "RMS k − K [1/s]"),
+        ]
+        rows = [
+            [m] + [_fmt(v.get(k), ".3e") for k, _ in metrics]
+            for m, v in lp.get("models", {}).items()
+        ]
         out.append("<h3>Held-out quality (flight points and inputs not used in the fit)</h3>")
         out.append(_table(["model"] + [t for _, t in metrics], rows, num_cols=(1, 2, 3, 4, 5)))
         same = _lpv_same(lp.get("coefficients"), text)
         if same is not None:
-            out.append(f"<p>The campaign's LPV coefficients are {'' if same else '<b>not</b> '}"
-                       "those of this fit.</p>")
+            out.append(
+                f"<p>The campaign's LPV coefficients are {'' if same else '<b>not</b> '}"
+                "those of this fit.</p>"
+            )
     out.append(_figs(data, "lpv", data["_out"]))
     return "".join(out)
 
@@ -313,73 +427,278 @@ def _lpv_same(coef: Mapping[str, Any] | None, text: str | None) -> bool | None:
     except (tomllib.TOMLDecodeError, KeyError, TypeError):
         return None
     try:
-        return all(abs(float(t[k]) - float(v)) <= 1e-12 * max(1.0, abs(float(v)))
-                   for k, v in coef.items())
+        return all(
+            abs(float(t[k]) - float(v)) <= 1e-12 * max(1.0, abs(float(v))) for k, v in coef.items()
+        )
     except (KeyError, TypeError, ValueError):
         return False
 
 
 def _tuning(data: Mapping[str, Any]) -> str:
-    t = data["tuning"]
+    t = data.get("tuning") or {"front": [], "status": "missing", "objectives": []}
     rows = []
     for label, d in (("chosen design", t.get("chosen")), ("paper's design", t.get("paper"))):
         if not d:
             continue
-        ver = d.get("verified")
-        rows.append((label, _fmt(d.get("alpha"), ".4g"), _fmt(d.get("beta"), ".4g"),
-                     _fmt(d.get("gamma"), ".4g"), _fmt(d.get("J_th"), ".4g"),
-                     _fmt(d.get("J_f"), ".4g"), _fmt(d.get("J_d"), ".4g"),
-                     _fmt(d.get("gap_normalized"), ".4g"), _fmt(d.get("theta_det_worst"), ".3f"),
-                     "—" if ver is None else ("yes" if ver else "NO")))
-    out = [f"<p>Tuning status {e(t.get('status'))}; {len(t['front'])} designs on the Pareto "
-           f"front, {t.get('evaluations', 0)} evaluated; objectives "
-           f"{e(', '.join(t.get('objectives', [])))}.  Choice rule: {e(t.get('rule') or '—')}"
-           ".  The bounds are the worse of the residual library's and the fresh verification "
-           "clearance's.</p>"]
+        rows.append(
+            (
+                label,
+                _fmt(d.get("alpha"), ".4g"),
+                _fmt(d.get("beta"), ".4g"),
+                _fmt(d.get("gamma"), ".4g"),
+                _fmt(d.get("J_th"), ".4g"),
+                _fmt(d.get("J_f"), ".4g"),
+                _fmt(d.get("J_d"), ".4g"),
+                _fmt(d.get("gap_normalized"), ".4g"),
+                _fmt(d.get("theta_det_worst"), ".3f"),
+                _verdict_word(d.get("verified")),
+            )
+        )
+    front = (
+        f"{len(t['front'])} designs on the Pareto front"
+        if t.get("final_front", True)
+        else (
+            "the final Pareto front is not in the file yet; "
+            + (
+                f"{len(t['front'])} designs on the front of iteration {t.get('front_iteration')}"
+                if t.get("front_iteration") is not None
+                else "no iteration has a front yet"
+            )
+        )
+    )
+    out = [
+        f"<p>Tuning status {e(t.get('status'))}; {e(front)}, {t.get('evaluations', 0)} "
+        f"evaluated; objectives {e(', '.join(t.get('objectives', [])))}.  Choice rule: "
+        f"{e(t.get('rule') or '—')}.  "
+        + (
+            "The bounds are the worse of the residual library's and the fresh verification "
+            "clearance's."
+            if t.get("final_summary", True)
+            else "The campaign has not finished: the chosen design's numbers are the residual "
+            "library's prediction only (no verdict yet)."
+        )
+        + "</p>"
+    ]
     if rows:
-        out.append(_table(["design", "α", "β", "γ [1/s]", "J_th", "J_f", "J_d",
-                           "(J_d − J_f)/J_d", "worst ϑ_det", "verified"], rows,
-                          num_cols=(1, 2, 3, 4, 5, 6, 7, 8)))
+        out.append(
+            _table(
+                [
+                    "design",
+                    "α",
+                    "β",
+                    "γ [1/s]",
+                    "J_th",
+                    "J_f",
+                    "J_d",
+                    "(J_d − J_f)/J_d",
+                    "worst ϑ_det",
+                    "library confirmed by its verification",
+                ],
+                rows,
+                num_cols=(1, 2, 3, 4, 5, 6, 7, 8),
+            )
+        )
+    elif data.get("source") is not None:
+        out.append(
+            '<p class="na">No design has been chosen yet (the tuning search of the '
+            "first iteration did not finish).</p>"
+        )
+    sp = t.get("speedup")
+    if sp:
+        out.append(
+            f"<p>Library speed-up: {e(sp.get('population'))} tunings evaluated on "
+            f"{e(sp.get('library_size'))} library scenarios in "
+            f"{_fmt(sp.get('evaluate_s'), '.3f', ' s')}, against "
+            f"{e(sp.get('population'))} × {_fmt(sp.get('simulate_s'), '.2f', ' s')} "
+            f"of re-simulation: {_fmt(sp.get('ratio'), '.0f')}×.</p>"
+        )
+    out.append(_iterations_table(data))
+    out.append(_paper_note(data))
     out.append(_figs(data, "tuning", data["_out"]))
     return "".join(out)
 
 
+def _iterations_table(data: Mapping[str, Any]) -> str:
+    """The tuning iterations: design, the library's and the verification's bounds, verdict."""
+    its = data.get("iterations") or []
+    if data.get("source") is None:
+        return ""
+    if not its:
+        return '<p class="na">No tuning iteration is in the file yet.</p>'
+    rows = []
+    for h in its:
+        lib, ver = h["library"], h["verification"]
+        res = h["result"]
+        cls = "pass" if h["verified"] is True else ("fail" if h["verified"] is False else "na")
+        rows.append(
+            (
+                h["iteration"],
+                _fmt(h.get("alpha"), ".4g"),
+                _fmt(h.get("beta"), ".4g"),
+                _fmt(h.get("gamma"), ".4g"),
+                _fmt(h.get("J_th"), ".4g"),
+                _fmt(lib.get("J_f"), ".5g"),
+                _fmt(lib.get("J_d"), ".5g"),
+                _fmt(ver.get("J_f"), ".5g"),
+                _fmt(ver.get("J_d"), ".5g"),
+                _fmt(lib.get("theta_det_worst"), ".3f"),
+                _fmt(ver.get("theta_det_worst"), ".3f"),
+                "—" if h.get("library_size") is None else h["library_size"],
+                _Raw(f'<span class="{cls}">{e(res)}</span>'),
+            )
+        )
+    return (
+        "<h3>Iterations (tune on the library, verify by a fresh clearance)</h3>"
+        "<p>Each iteration chooses a design on the residual library, then clears it "
+        "afresh; a verification worse than the library's prediction (OPTIMISTIC) adds its "
+        "worst cases to the library and the next iteration tunes again.</p>"
+        + _table(
+            [
+                "iteration",
+                "α",
+                "β",
+                "γ [1/s]",
+                "J_th",
+                "J_f library",
+                "J_d library",
+                "J_f verification",
+                "J_d verification",
+                "worst ϑ_det library",
+                "worst ϑ_det verification",
+                "library size",
+                "result",
+            ],
+            rows,
+            num_cols=tuple(range(1, 12)),
+        )
+    )
+
+
+def _paper_note(data: Mapping[str, Any]) -> str:
+    """Where the paper design's verification stands (its numbers are in the bounds and
+    Table 1 sections)."""
+    pv = data.get("paper_verification")
+    if data.get("source") is None:
+        return ""
+    if pv is None:
+        return (
+            '<p class="muted">The campaign does not verify the paper\'s design '
+            "(<code>[tuning] paper = false</code>).</p>"
+        )
+    if pv["status"] == "missing":
+        return (
+            '<p class="na">The paper design\'s verification clearance '
+            f"(<code>{e(pv['prefix'])}</code>) is not in the file yet: its column in the "
+            "bounds and Table 1 is empty.</p>"
+        )
+    d = pv.get("design") or {}
+    return (
+        f"<p>The paper's design (α = {_fmt(d.get('alpha'), '.4g')}, β = "
+        f"{_fmt(d.get('beta'), '.4g')}, γ = {_fmt(d.get('gamma'), '.4g')} 1/s, J_th = "
+        f"{_fmt(d.get('J_th'), '.4g')}) was cleared afresh on our plant "
+        f"(<code>{e(pv['prefix'])}</code>, status {e(pv['status'])}"
+        + (f", missing stages: {e(', '.join(pv['missing']))}" if pv["missing"] else "")
+        + f"): J_f = {_fmt(pv.get('J_f'), '.4g')}, J_d = {_fmt(pv.get('J_d'), '.4g')}, "
+        f"gap = {_fmt(pv.get('gap'), '.4g')}, worst ϑ_det = "
+        f"{_fmt(pv.get('theta_det_worst'), '.3f')}; beside the tuned design in the bounds "
+        "and Table 1 sections.</p>"
+    )
+
+
 def _scenario_summary(w: Mapping[str, Any]) -> str:
     a = w["attrs"]
-    return (f"value {_fmt(a.get('value'), '.6g')} (stage {a.get('stage')}, replay "
-            f"{_fmt(a.get('replay_value'), '.6g')}), noise seed {a.get('noise_seed')}, run with "
-            f"J_th = {_fmt(a.get('threshold'), '.4g')}")
+    return (
+        f"value {_fmt(a.get('value'), '.6g')} (stage {a.get('stage')}, replay "
+        f"{_fmt(a.get('replay_value'), '.6g')}), noise seed {a.get('noise_seed')}, run with "
+        f"J_th = {_fmt(a.get('threshold'), '.4g')}"
+    )
+
+
+def _bound_rows(info: Mapping[str, Any]) -> list[str]:
+    """J_f, J_d, gap, normalised gap, J_th, κ and threshold mode of one clearance."""
+    jf, jd = _num(info.get("J_f")), _num(info.get("J_d"))
+    gap = _num(info.get("gap"))
+    neg = info.get("negative_gap") or (gap is not None and gap < 0)
+    return [
+        _fmt(jf, ".6g"),
+        _fmt(jd, ".6g"),
+        _fmt(gap, ".6g") + ("  NEGATIVE" if neg else ""),
+        _fmt((jd - jf) / jd if jf is not None and jd else None, ".4f"),
+        _fmt(info.get("threshold"), ".6g"),
+        _fmt(info.get("kappa"), ".3g"),
+        info.get("threshold_mode") or "—",
+    ]
+
+
+_BOUND_NAMES = (
+    "J_f (eq. 15): sup max θ, fault free",
+    "J_d (eq. 16): inf max θ over [t_f, t_f + t_detec]",
+    "gap J_d − J_f",
+    "normalised gap (J_d − J_f)/J_d",
+    "J_th = J_f + κ (J_d − J_f)",
+    "κ",
+    "threshold mode",
+)
 
 
 def _bounds(data: Mapping[str, Any]) -> str:
     info = data["info"]
-    rows = [("J_f (eq. 15): sup max θ, fault free", _fmt(info.get("J_f"), ".6g")),
-            ("J_d (eq. 16): inf max θ over [t_f, t_f + t_detec]", _fmt(info.get("J_d"), ".6g")),
-            ("gap J_d − J_f", _fmt(info.get("gap"), ".6g")
-             + ("  NEGATIVE" if info.get("negative_gap") else "")),
-            ("J_th = J_f + κ (J_d − J_f)", _fmt(info.get("threshold"), ".6g")),
-            ("κ", _fmt(info.get("kappa"), ".3g")),
-            ("threshold mode", info.get("threshold_mode") or "—")]
-    out = [_table(["quantity", "value"], rows, num_cols=(1,))]
+    src, pv = data.get("source"), data.get("paper_verification")
+    cols = [_bound_rows(info)]
+    header = ["quantity", "value"]
+    if src is not None:
+        it = src.get("iteration")
+        header = [
+            "quantity",
+            "tuned design" + ("" if it is None else f" (verification of iteration {it})"),
+        ]
+        if pv is not None:
+            cols.append(_bound_rows(pv))
+            header.append("paper design (our plant, verification)")
+    rows = [(n, *(c[i] for c in cols)) for i, n in enumerate(_BOUND_NAMES)]
+    out = [_source(data), _table(header, rows, num_cols=tuple(range(1, len(header))))]
+    if pv is not None and pv["status"] == "missing":
+        out.append('<p class="na">The paper design\'s verification is not in the file yet.</p>')
     for name, w in data["worst"].items():
         kind = data["criterion_attrs"].get(name, {}).get("kind")
         if kind not in ("false_alarm", "detection"):
             continue
-        out.append(f"<h3>Worst case of {e(name)}</h3><p>{e(_scenario_summary(w))}; replay "
-                   f"with <code>clearance export-scenario {e(info.get('file'))} {e(name)} -o "
-                   "wc.toml</code>.</p>")
+        out.append(
+            f"<h3>Worst case of {e(name)}</h3><p>{e(_scenario_summary(w))}; "
+            + _replay_hint(data, name)
+            + ".</p>"
+        )
         if w.get("scenario_toml"):
-            out.append(_details(f"scenario of the worst case of {name}",
-                                _pre(w["scenario_toml"])))
-        out.append("".join(_figure(f, data["_out"]) for f in data["figures"]
-                           if f["file"] == f"worst_{_safe(name)}.png"))
+            out.append(_details(f"scenario of the worst case of {name}", _pre(w["scenario_toml"])))
+        out.append(
+            "".join(
+                _figure(f, data["_out"])
+                for f in data["figures"]
+                if f["file"] == f"worst_{_safe(name)}.png"
+            )
+        )
     for name in ("J_f", "J_d"):
-        if name in info.get("stages", {}) or any(s.startswith(f"{name}/") for s in
-                                                  info["stages"]):
+        if name in info.get("stages", {}) or any(s.startswith(f"{name}/") for s in info["stages"]):
             if name not in data["worst"]:
-                out.append(f"<p class=\"na\">The worst case of {e(name)} is not in the file "
-                           "(stage missing).</p>")
+                out.append(
+                    f'<p class="na">The worst case of {e(name)} is not in the file '
+                    "(stage missing).</p>"
+                )
     return "".join(out)
+
+
+def _replay_hint(data: Mapping[str, Any], name: str) -> str:
+    """How to get the scenario of a worst case out of the file (markup)."""
+    src = data.get("source")
+    if src is not None:
+        return (
+            f"its scenario is stored at <code>{e(src['prefix'])}/stages/{e(name)}/worst/"
+            "scenario_toml</code> (below)"
+        )
+    return (
+        f"replay with <code>clearance export-scenario {e(data['info'].get('file'))} "
+        f"{e(name)} -o wc.toml</code>"
+    )
 
 
 def _safe(name: str) -> str:
@@ -389,40 +708,89 @@ def _safe(name: str) -> str:
 
 
 def _table1(data: Mapping[str, Any]) -> str:
-    from clearance.report.table import PAPER_CITATION, planned_cases
+    from clearance.report.table import PAPER_CITATION, paper_design_cell, planned_cases
 
+    pv = data.get("paper_verification")
+    pd = pv is not None
     rows = []
     for r in data["rows"]:
         ok = r["identified"] and r["theta_det"] <= 1.0
-        rows.append((str(r["type"]).capitalize(), f"{r['frequency_hz']:g} Hz",
-                     _fmt(r.get("amplitude_mm"), "g", " mm"),
-                     _fmt(r["t_detec_s"], ".3g", " s"), _fmt(r.get("paper_t_detec_s"), "g", " s"),
-                     "MISSED" if not r["identified"] else _fmt(r["t_id_minus_tf_s"], ".2f", " s"),
-                     _fmt(r.get("paper_t_id_minus_tf_s"), ".2f", " s"),
-                     _fmt(r["theta_det"], ".3f"), _fmt(r.get("paper_theta_det"), ".2f"),
-                     _status("PASS" if ok else "FAIL")))
+        rows.append(
+            (
+                str(r["type"]).capitalize(),
+                f"{r['frequency_hz']:g} Hz",
+                _fmt(r.get("amplitude_mm"), "g", " mm"),
+                _fmt(r["t_detec_s"], ".3g", " s"),
+                _fmt(r.get("paper_t_detec_s"), "g", " s"),
+                "MISSED" if not r["identified"] else _fmt(r["t_id_minus_tf_s"], ".2f", " s"),
+                _fmt(r.get("paper_t_id_minus_tf_s"), ".2f", " s"),
+                _fmt(r["theta_det"], ".3f"),
+                *((paper_design_cell(r),) if pd else ()),
+                _fmt(r.get("paper_theta_det"), ".2f"),
+                _status("PASS" if ok else "FAIL"),
+            )
+        )
     have = {r["case"] for r in data["rows"]}
     for c in planned_cases(data["info"]):
         if c not in have:
-            rows.append((c, "", "", "", "", _Raw('<span class="fail">not computed (stage '
-                                                 'missing)</span>'), "", "", "", ""))
-    out = [f"<p>Ours: worst case over the searched envelope, manoeuvres, wind, OFC phase and "
-           f"onset with J_th = {_fmt(data['info'].get('threshold'), '.4g')}.  Paper: "
-           f"{e(PAPER_CITATION)}.  The OFC amplitudes are ours (the paper does not give them); "
-           "t_detec = 3/f.</p>",
-           _table(["OFC type", "frequency", "amplitude", "t_detec ours", "t_detec paper",
-                   "t_id − t_f ours", "t_id − t_f paper", "ϑ_det ours", "ϑ_det paper",
-                   "ϑ_det ≤ 1"], rows, num_cols=(1, 2, 3, 4, 5, 6, 7, 8)),
-           "".join(_figure(f, data["_out"]) for f in data["figures"] if f["file"] == "table1.png")]
+            rows.append(
+                (
+                    c,
+                    "",
+                    "",
+                    "",
+                    "",
+                    _Raw('<span class="fail">not computed (stage missing)</span>'),
+                    "",
+                    "",
+                    "",
+                    "",
+                )
+                + (("",) if pd else ())
+            )
+    header = [
+        "OFC type",
+        "frequency",
+        "amplitude",
+        "t_detec ours",
+        "t_detec paper",
+        "t_id − t_f ours",
+        "t_id − t_f paper",
+        "ϑ_det ours",
+        "ϑ_det paper",
+        "ϑ_det ≤ 1",
+    ]
+    intro = ""
+    if pd:
+        header.insert(8, "ϑ_det paper design (our plant)")
+        intro = (
+            "  Ours is the tuned design; “paper design (our plant)” is the paper's "
+            "design (α, β, γ, J_th of §7) cleared afresh on our plant with the same "
+            f"searches ({e(pv['prefix'])}, status {e(pv['status'])}); “paper” is the "
+            "paper's own Table 1."
+        )
+    out = [
+        _source(data),
+        f"<p>Ours: worst case over the searched envelope, manoeuvres, wind, OFC phase and "
+        f"onset with J_th = {_fmt(data['info'].get('threshold'), '.4g')}.  Paper: "
+        f"{e(PAPER_CITATION)}.  The OFC amplitudes are ours (the paper does not give them); "
+        f"t_detec = 3/f.{intro}</p>",
+        _table(header, rows, num_cols=tuple(range(1, len(header) - 1))),
+        "".join(_figure(f, data["_out"]) for f in data["figures"] if f["file"] == "table1.png"),
+    ]
     for name, w in data["worst"].items():
         if data["criterion_attrs"].get(name, {}).get("kind") != "detection_time":
             continue
         out.append(f"<h3>Worst case of {e(name)}</h3><p>{e(_scenario_summary(w))}.</p>")
         if w.get("scenario_toml"):
-            out.append(_details(f"scenario of the worst case of {name}",
-                                _pre(w["scenario_toml"])))
-        out.append("".join(_figure(f, data["_out"]) for f in data["figures"]
-                           if f["file"] == f"worst_{_safe(name)}.png"))
+            out.append(_details(f"scenario of the worst case of {name}", _pre(w["scenario_toml"])))
+        out.append(
+            "".join(
+                _figure(f, data["_out"])
+                for f in data["figures"]
+                if f["file"] == f"worst_{_safe(name)}.png"
+            )
+        )
     return "".join(out)
 
 
@@ -433,26 +801,42 @@ def _montecarlo(data: Mapping[str, Any]) -> str:
         b = _num(data["criterion_attrs"].get(name, {}).get("search_bound"))
         n = v.get("n") or 0
         exc = v.get("exceedances")
-        rows.append((name, v.get("n"), _Raw('<span class="pass">0</span>') if exc == 0 else
-                     _Raw(f'<span class="fail">{e(exc)}</span>'),
-                     _fmt(v.get("worst"), ".6g"), _fmt(b, ".6g"),
-                     _fmt(3.0 / n if n else None, ".3g"), v.get("text")))
-    out = ["<p>An independent Monte Carlo sample of each criterion's space (its own seed) "
-           "must never beat the bound of the searches; with n samples and 0 exceedances, "
-           "P(exceedance) < 3/n at 95 % confidence.</p>",
-           _table(["criterion", "n", "exceedances", "worst sample", "search bound", "3/n",
-                   "report"], rows, num_cols=(1, 2, 3, 4, 5)),
-           _figs(data, "montecarlo", data["_out"])]
+        rows.append(
+            (
+                name,
+                v.get("n"),
+                _Raw('<span class="pass">0</span>')
+                if exc == 0
+                else _Raw(f'<span class="fail">{e(exc)}</span>'),
+                _fmt(v.get("worst"), ".6g"),
+                _fmt(b, ".6g"),
+                _fmt(3.0 / n if n else None, ".3g"),
+                v.get("text"),
+            )
+        )
+    out = [
+        _source(data),
+        "<p>An independent Monte Carlo sample of each criterion's space (its own seed) "
+        "must never beat the bound of the searches; with n samples and 0 exceedances, "
+        "P(exceedance) < 3/n at 95 % confidence.</p>",
+        _table(
+            ["criterion", "n", "exceedances", "worst sample", "search bound", "3/n", "report"],
+            rows,
+            num_cols=(1, 2, 3, 4, 5),
+        ),
+        _figs(data, "montecarlo", data["_out"]),
+    ]
     return "".join(out)
 
 
 def _convergence(data: Mapping[str, Any]) -> str:
     warns = [w for w in data["info"].get("warnings", []) if "BEATEN" in w]
-    out = [_figs(data, "convergence", data["_out"])]
+    out = [_source(data), _figs(data, "convergence", data["_out"])]
     if warns:
-        out.append("<p>Searches beaten by another stage (the criterion keeps the most critical "
-                   "value of all):</p><ul>" + "".join(f"<li>{e(w)}</li>" for w in warns)
-                   + "</ul>")
+        out.append(
+            "<p>Searches beaten by another stage (the criterion keeps the most critical "
+            "value of all):</p><ul>" + "".join(f"<li>{e(w)}</li>" for w in warns) + "</ul>"
+        )
     return "".join(out)
 
 
@@ -461,12 +845,13 @@ def baseline_verdict(bl: Mapping[str, Any]) -> str:
     parts = []
     fa = bl.get("false_alarm")
     if fa:
-        parts.append(f"{fa['baseline_alarms']} false alarms in {fa['n_scenarios']} fault-free "
-                     f"runs (margin {fa['baseline_margin']:.3g})")
+        parts.append(
+            f"{fa['baseline_alarms']} false alarms in {fa['n_scenarios']} fault-free "
+            f"runs (margin {fa['baseline_margin']:.3g})"
+        )
     de = bl.get("detection")
     if de:
-        parts.append(f"{de['baseline_missed']} missed detections in {de['n_scenarios']} OFC "
-                     "runs")
+        parts.append(f"{de['baseline_missed']} missed detections in {de['n_scenarios']} OFC runs")
     cases = bl.get("cases", [])
     if cases:
         worst = [c["baseline_theta_det"] for c in cases]
@@ -479,69 +864,117 @@ def baseline_verdict(bl: Mapping[str, Any]) -> str:
 
 def _baseline(data: Mapping[str, Any]) -> str:
     bl = data["baseline"]
-    out = [f"<p>{e(bl['method'])}</p>"]
+    out = [_source(data), f"<p>{e(bl['method'])}</p>"]
     fl = bl["flops"]
-    out.append(_table(["cost per step (one scenario)", "DFT bank", "baseline"],
-                      [("arithmetic operations",
-                        f"8M = 8 × {fl['dft_bins']} = {fl['dft']}",
-                        f"{fl['baseline_bands']} bands × (9 per section × "
-                        f"{bl['params']['filter_order']} + 7 counting) = {fl['baseline']}")]))
+    out.append(
+        _table(
+            ["cost per step (one scenario)", "DFT bank", "baseline"],
+            [
+                (
+                    "arithmetic operations",
+                    f"8M = 8 × {fl['dft_bins']} = {fl['dft']}",
+                    f"{fl['baseline_bands']} bands × (9 per section × "
+                    f"{bl['params']['filter_order']} + 7 counting) = {fl['baseline']}",
+                )
+            ],
+        )
+    )
     rows = []
     fa, de = bl.get("false_alarm"), bl.get("detection")
     if fa:
-        rows.append(("false alarms (J_f scenarios)", f"{fa['n_points']} points × seeds = "
-                     f"{fa['n_scenarios']} runs",
-                     f"{fa['dft_alarms']} (max θ = {fa['dft_max_theta']:.4g}, J_th = "
-                     f"{fa['dft_threshold']:.4g}, θ/J_th = "
-                     f"{fa['dft_max_theta'] / fa['dft_threshold']:.3g})",
-                     f"{fa['baseline_alarms']} (max |y_b|/A = {fa['baseline_margin']:.3g})"))
+        rows.append(
+            (
+                "false alarms (J_f scenarios)",
+                f"{fa['n_points']} points × seeds = {fa['n_scenarios']} runs",
+                f"{fa['dft_alarms']} (max θ = {fa['dft_max_theta']:.4g}, J_th = "
+                f"{fa['dft_threshold']:.4g}, θ/J_th = "
+                f"{fa['dft_max_theta'] / fa['dft_threshold']:.3g})",
+                f"{fa['baseline_alarms']} (max |y_b|/A = {fa['baseline_margin']:.3g})",
+            )
+        )
     if de:
-        rows.append(("missed detections within t_detec (J_d scenarios)",
-                     f"{de['n_points']} points × seeds = {de['n_scenarios']} runs",
-                     f"{de['dft_missed']} (min window max θ = {de['dft_min_window_theta']:.4g})",
-                     f"{de['baseline_missed']} (min window max |y_b|/A = "
-                     f"{de['baseline_min_margin']:.3g})"))
+        rows.append(
+            (
+                "missed detections within t_detec (J_d scenarios)",
+                f"{de['n_points']} points × seeds = {de['n_scenarios']} runs",
+                f"{de['dft_missed']} (min window max θ = {de['dft_min_window_theta']:.4g})",
+                f"{de['baseline_missed']} (min window max |y_b|/A = "
+                f"{de['baseline_min_margin']:.3g})",
+            )
+        )
     if rows:
         out.append(_table(["criterion", "scenarios", "DFT bank", "baseline"], rows))
     crow = []
     for c in bl.get("cases", []):
+
         def amp(v, bound):
             if v is None:
                 return "not detected up to 4a"
             return ("≤ " if bound == "<=" else "") + f"{v:.3g} mm"
 
-        crow.append((str(c["type"]).capitalize(), f"{c['frequency_hz']:g} Hz",
-                     f"{c['amplitude_mm']:g} mm", c["n_scenarios"],
-                     _fmt(c.get("dft_theta_det_campaign"), ".3f"),
-                     _fmt(c.get("dft_theta_det"), ".3f"),
-                     "MISSED" if c.get("baseline_theta_det") is None
-                     else f"{c['baseline_theta_det']:.3f}",
-                     _fmt(c.get("baseline_t_minus_tf_s"), ".2f", " s"),
-                     _fmt(c.get("baseline_band_hz"), ".3g", " Hz"),
-                     f"{c['dft_missed']} / {c['baseline_missed']}",
-                     amp(c.get("dft_min_amplitude_mm"), c.get("dft_min_amplitude_bound")),
-                     amp(c.get("baseline_min_amplitude_mm"),
-                         c.get("baseline_min_amplitude_bound"))))
+        crow.append(
+            (
+                str(c["type"]).capitalize(),
+                f"{c['frequency_hz']:g} Hz",
+                f"{c['amplitude_mm']:g} mm",
+                c["n_scenarios"],
+                _fmt(c.get("dft_theta_det_campaign"), ".3f"),
+                _fmt(c.get("dft_theta_det"), ".3f"),
+                "MISSED"
+                if c.get("baseline_theta_det") is None
+                else f"{c['baseline_theta_det']:.3f}",
+                _fmt(c.get("baseline_t_minus_tf_s"), ".2f", " s"),
+                _fmt(c.get("baseline_band_hz"), ".3g", " Hz"),
+                f"{c['dft_missed']} / {c['baseline_missed']}",
+                amp(c.get("dft_min_amplitude_mm"), c.get("dft_min_amplitude_bound")),
+                amp(c.get("baseline_min_amplitude_mm"), c.get("baseline_min_amplitude_bound")),
+            )
+        )
     if crow:
         out.append("<h3>Detection times and smallest detectable amplitudes</h3>")
-        out.append(_table(["OFC type", "frequency", "amplitude", "runs",
-                           "DFT ϑ_det (campaign)", "DFT ϑ (these runs)",
-                           "baseline (t_det − t_f)/t_detec", "baseline t_det − t_f",
-                           "baseline band (centre)", "missed DFT / baseline",
-                           "smallest amplitude DFT", "smallest amplitude baseline"], crow,
-                          num_cols=(2, 3, 4, 5, 6, 7, 8, 10, 11)))
-    out.append(f"<p class=\"muted\">Replay check: the DFT monitor's values recomputed from "
-               f"these runs differ from the stored ones by at most "
-               f"{bl.get('replay_max_diff', 0.0):.3g}.</p>")
+        out.append(
+            _table(
+                [
+                    "OFC type",
+                    "frequency",
+                    "amplitude",
+                    "runs",
+                    "DFT ϑ_det (campaign)",
+                    "DFT ϑ (these runs)",
+                    "baseline (t_det − t_f)/t_detec",
+                    "baseline t_det − t_f",
+                    "baseline band (centre)",
+                    "missed DFT / baseline",
+                    "smallest amplitude DFT",
+                    "smallest amplitude baseline",
+                ],
+                crow,
+                num_cols=(2, 3, 4, 5, 6, 7, 8, 10, 11),
+            )
+        )
+    out.append(
+        f'<p class="muted">Replay check: the DFT monitor\'s values recomputed from '
+        f"these runs differ from the stored ones by at most "
+        f"{bl.get('replay_max_diff', 0.0):.3g}.</p>"
+    )
     for n in bl.get("notes", []):
-        out.append(f"<p class=\"na\">{e(n)}</p>")
+        out.append(f'<p class="na">{e(n)}</p>')
     out.append(_figs(data, "baseline", data["_out"]))
     return "".join(out)
 
 
-_RENDER = {"verdict": _verdict, "provenance": _provenance, "stages": _stages, "lpv": _lpv,
-           "tuning": _tuning, "bounds": _bounds, "table1": _table1, "montecarlo": _montecarlo,
-           "convergence": _convergence, "baseline": _baseline}
+_RENDER = {
+    "verdict": _verdict,
+    "provenance": _provenance,
+    "stages": _stages,
+    "lpv": _lpv,
+    "tuning": _tuning,
+    "bounds": _bounds,
+    "table1": _table1,
+    "montecarlo": _montecarlo,
+    "convergence": _convergence,
+    "baseline": _baseline,
+}
 
 
 def render_html(data: dict[str, Any], out_dir: str | Path) -> str:
@@ -552,18 +985,19 @@ def render_html(data: dict[str, Any], out_dir: str | Path) -> str:
         info = data["info"]
         body = []
         for s in secs:
-            body.append(f'<section id="{s}"><h2>{e(_TITLES[s])}</h2>{_RENDER[s](data)}'
-                        "</section>")
+            body.append(f'<section id="{s}"><h2>{e(_TITLES[s])}</h2>{_RENDER[s](data)}</section>')
         nav = " ".join(f'<a href="#{s}">{e(_TITLES[s])}</a>' for s in secs)
         title = f"Clearance report — {info.get('campaign')}"
-        return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-                f"<title>{e(title)}</title><meta name=\"viewport\" content=\"width=device-width"
-                f", initial-scale=1\"><style>{CSS}</style></head><body>"
-                f"<h1>{e(title)}</h1><p class=\"muted\">Worst-case clearance of the OFC monitor "
-                "(Varga &amp; Ossmann, LPV-model based identification of oscillatory failure "
-                f"cases) from <code>{e(info.get('file'))}</code>, status "
-                f"<b>{e(info.get('status'))}</b>.</p><nav>{nav}</nav>{''.join(body)}"
-                "</body></html>\n")
+        return (
+            '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+            f'<title>{e(title)}</title><meta name="viewport" content="width=device-width'
+            f', initial-scale=1"><style>{CSS}</style></head><body>'
+            f'<h1>{e(title)}</h1><p class="muted">Worst-case clearance of the OFC monitor '
+            "(Varga &amp; Ossmann, LPV-model based identification of oscillatory failure "
+            f"cases) from <code>{e(info.get('file'))}</code>, status "
+            f"<b>{e(info.get('status'))}</b>.</p><nav>{nav}</nav>{''.join(body)}"
+            "</body></html>\n"
+        )
     finally:
         data.pop("_out", None)
 
@@ -575,16 +1009,76 @@ def _md(v: Any) -> str:
     return str("" if v is None else v).replace("|", "\\|").replace("\n", " ")
 
 
+def _markdown_tuning(data: Mapping[str, Any]) -> list[str]:
+    """The ``## Tuning`` part of ``summary.md``: the designs, the iterations, what is
+    missing."""
+    t = data.get("tuning") or {}
+    L = [
+        "## Tuning",
+        "",
+        f"Tuning status {_md(t.get('status', 'missing'))}; choice rule: "
+        f"{_md(t.get('rule') or '—')}.",
+        "",
+    ]
+    designs = [(n, d) for n, d in (("chosen", t.get("chosen")), ("paper", t.get("paper"))) if d]
+    if designs:
+        L += [
+            "| design | α | β | γ [1/s] | J_th | J_f | J_d | (J_d − J_f)/J_d | worst ϑ_det "
+            "| library confirmed by its verification |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|:---:|",
+        ]
+        for n, d in designs:
+            L.append(
+                f"| {n} | {_fmt(d.get('alpha'))} | {_fmt(d.get('beta'))} | "
+                f"{_fmt(d.get('gamma'))} | {_fmt(d.get('J_th'))} | {_fmt(d.get('J_f'))} | "
+                f"{_fmt(d.get('J_d'))} | {_fmt(d.get('gap_normalized'))} | "
+                f"{_fmt(d.get('theta_det_worst'), '.3f')} | "
+                f"{_verdict_word(d.get('verified'))} |"
+            )
+        L.append("")
+    its = data.get("iterations") or []
+    if its:
+        L += [
+            "| iteration | α | β | γ [1/s] | J_th | J_f library | J_d library "
+            "| J_f verification | J_d verification | result |",
+            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+        ]
+        for h in its:
+            lib, ver = h["library"], h["verification"]
+            L.append(
+                f"| {h['iteration']} | {_fmt(h.get('alpha'))} | {_fmt(h.get('beta'))} | "
+                f"{_fmt(h.get('gamma'))} | {_fmt(h.get('J_th'))} | "
+                f"{_fmt(lib.get('J_f'), '.5g')} | {_fmt(lib.get('J_d'), '.5g')} | "
+                f"{_fmt(ver.get('J_f'), '.5g')} | {_fmt(ver.get('J_d'), '.5g')} | "
+                f"{_md(h['result'])} |"
+            )
+        L.append("")
+    else:
+        L += ["No tuning iteration is in the file yet.", ""]
+    pv = data.get("paper_verification")
+    if pv is not None and pv["status"] == "missing":
+        L += [f"The paper design's verification (`{pv['prefix']}`) is missing.", ""]
+    return L
+
+
 def render_markdown(data: Mapping[str, Any]) -> str:
     """``summary.md``: verdicts, bounds, Table 1, validation, baseline, missing stages."""
     from clearance.report.table import markdown_table
 
     info = data["info"]
-    L = [f"# Clearance report — {_md(info.get('campaign'))}", "",
-         f"Results file `{_md(info.get('file'))}`, status **{_md(info.get('status'))}**, "
-         f"clearance {_md(info.get('package_version'))}, run time "
-         f"{_fmt(info.get('elapsed_s'), '.1f', ' s')}.  Full report: `report.html`.", "",
-         "## Verdict", ""]
+    L = [
+        f"# Clearance report — {_md(info.get('campaign'))}",
+        "",
+        f"Results file `{_md(info.get('file'))}`, status **{_md(info.get('status'))}**, "
+        f"clearance {_md(info.get('package_version'))}, run time "
+        f"{_fmt(info.get('elapsed_s'), '.1f', ' s')}.  Full report: `report.html`.",
+        "",
+        "## Verdict",
+        "",
+    ]
+    src = data.get("source")
+    if src is not None:
+        L += [_md(src["text"]), ""]
     for v in data["verdicts"]:
         L.append(f"- **{v['status']}** {_md(v['requirement'])}: {_md(v['text'])}")
     if data.get("baseline") is not None:
@@ -597,13 +1091,47 @@ def render_markdown(data: Mapping[str, Any]) -> str:
         L.append("")
     if info.get("warnings"):
         L += ["## Warnings", ""] + [f"- {_md(w)}" for w in info["warnings"]] + [""]
-    L += ["## Bounds", "", "| quantity | value |", "|---|---:|",
-          f"| J_f | {_fmt(info.get('J_f'), '.6g')} |",
-          f"| J_d | {_fmt(info.get('J_d'), '.6g')} |",
-          f"| gap J_d − J_f | {_fmt(info.get('gap'), '.6g')} |",
-          f"| J_th | {_fmt(info.get('threshold'), '.6g')} |", ""]
+    if src is not None:
+        L += _markdown_tuning(data)
+    cols = [info]
+    head = "| quantity | value |"
+    pv = data.get("paper_verification")
+    if src is not None:
+        it = src.get("iteration")
+        head = (
+            "| quantity | tuned design"
+            + ("" if it is None else f" (verification of iteration {it})")
+            + " |"
+        )
+        if pv is not None:
+            cols.append(pv)
+            head += " paper design (our plant, verification) |"
+    L += (
+        ["## Bounds", ""]
+        + ([_md(src["text"]), ""] if src is not None else [])
+        + [head, "|---|" + "---:|" * len(cols)]
+    )
+    for label, key in (
+        ("J_f", "J_f"),
+        ("J_d", "J_d"),
+        ("gap J_d − J_f", "gap"),
+        ("J_th", "threshold"),
+    ):
+        L.append(f"| {label} | " + " | ".join(_fmt(c.get(key), ".6g") for c in cols) + " |")
+    L.append("")
     if data["rows"] or any(s.startswith("theta_det/") for s in info["stages"]):
-        L += ["## Table 1", "", markdown_table(data["rows"], info, title=False)]
+        L += (
+            ["## Table 1", ""]
+            + ([_md(src["text"]), ""] if src is not None else [])
+            + [
+                markdown_table(
+                    data["rows"],
+                    info,
+                    title=False,
+                    paper_design=data.get("paper_verification") is not None,
+                )
+            ]
+        )
     if info.get("validation"):
         L += ["## Monte Carlo validation", ""]
         for name, v in info["validation"].items():
@@ -611,17 +1139,24 @@ def render_markdown(data: Mapping[str, Any]) -> str:
         L.append("")
     bl = data.get("baseline")
     if bl is not None and bl.get("cases"):
-        L += ["## Baseline (oscillation counting) against the DFT bank", "",
-              f"Cost per step: DFT bank 8M = {bl['flops']['dft']} flops, baseline "
-              f"{bl['flops']['baseline']} flops.", "",
-              "| case | DFT ϑ_det | baseline (t_det − t_f)/t_detec | smallest amplitude DFT "
-              "| smallest amplitude baseline |", "|---|---:|---:|---:|---:|"]
+        L += [
+            "## Baseline (oscillation counting) against the DFT bank",
+            "",
+            f"Cost per step: DFT bank 8M = {bl['flops']['dft']} flops, baseline "
+            f"{bl['flops']['baseline']} flops.",
+            "",
+            "| case | DFT ϑ_det | baseline (t_det − t_f)/t_detec | smallest amplitude DFT "
+            "| smallest amplitude baseline |",
+            "|---|---:|---:|---:|---:|",
+        ]
         for c in bl["cases"]:
             b = c.get("baseline_theta_det")
-            L.append(f"| {_md(c['case'])} | {_fmt(c.get('dft_theta_det'), '.3f')} | "
-                     f"{'MISSED' if b is None else f'{b:.3f}'} | "
-                     f"{_fmt(c.get('dft_min_amplitude_mm'), '.3g', ' mm')} | "
-                     f"{_fmt(c.get('baseline_min_amplitude_mm'), '.3g', ' mm')} |")
+            L.append(
+                f"| {_md(c['case'])} | {_fmt(c.get('dft_theta_det'), '.3f')} | "
+                f"{'MISSED' if b is None else f'{b:.3f}'} | "
+                f"{_fmt(c.get('dft_min_amplitude_mm'), '.3g', ' mm')} | "
+                f"{_fmt(c.get('baseline_min_amplitude_mm'), '.3g', ' mm')} |"
+            )
         L.append("")
     if data["figures"]:
         L += ["## Figures", ""]

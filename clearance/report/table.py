@@ -67,6 +67,7 @@ __all__ = [
     "golden_document",
     "load_golden",
     "markdown_table",
+    "paper_design_cell",
     "resolve_results",
     "run_table",
     "table_rows",
@@ -74,9 +75,11 @@ __all__ = [
 ]
 
 #: Where the paper's numbers come from.
-PAPER_CITATION = ("A. Varga, D. Ossmann, \"LPV-model based identification approach of "
-                  "oscillatory failure cases\", §7, Table 1 (worst-case analysis results, "
-                  "cruise flight)")
+PAPER_CITATION = (
+    'A. Varga, D. Ossmann, "LPV-model based identification approach of '
+    'oscillatory failure cases", §7, Table 1 (worst-case analysis results, '
+    "cruise flight)"
+)
 
 #: Table 1 of the paper: (type, OFC frequency [Hz]) -> t_detec [s], t_id − t_f [s], ϑ_det.
 PAPER_TABLE1: dict[tuple[str, float], dict[str, float]] = {
@@ -99,11 +102,11 @@ TOLERANCES: dict[str, Any] = {
     "exact": ["type", "frequency_hz", "identified", "the set of rows"],
 }
 
-GOLDEN_COMMAND = ("clearance table --results results/quick.h5 --write-golden "
-                  "tests/golden/table1_quick.json")
+GOLDEN_COMMAND = (
+    "clearance table --results results/quick.h5 --write-golden tests/golden/table1_quick.json"
+)
 
-ROW_KEYS = ("type", "frequency_hz", "t_detec_s", "t_id_minus_tf_s", "theta_det",
-            "paper_theta_det")
+ROW_KEYS = ("type", "frequency_hz", "t_detec_s", "t_id_minus_tf_s", "theta_det", "paper_theta_det")
 
 
 _num = finite_or_none
@@ -131,19 +134,21 @@ def table_rows(info: Mapping[str, Any]) -> list[dict[str, Any]]:
         f = float(r["frequency_hz"])
         p = paper_row(kind, f)
         ident = bool(r.get("identified", True))
-        rows.append({
-            "type": kind,
-            "frequency_hz": f,
-            "t_detec_s": float(r["t_detec_s"]),
-            "t_id_minus_tf_s": _num(r.get("t_id_minus_tf_s")) if ident else None,
-            "theta_det": float(r["theta_det"]),
-            "paper_theta_det": p["theta_det"] if p else None,
-            "paper_t_detec_s": p["t_detec_s"] if p else None,
-            "paper_t_id_minus_tf_s": p["t_id_minus_tf_s"] if p else None,
-            "case": str(r.get("case", f"{kind}-{f:g}")),
-            "amplitude_mm": _num(r.get("amplitude_mm")),
-            "identified": ident,
-        })
+        rows.append(
+            {
+                "type": kind,
+                "frequency_hz": f,
+                "t_detec_s": float(r["t_detec_s"]),
+                "t_id_minus_tf_s": _num(r.get("t_id_minus_tf_s")) if ident else None,
+                "theta_det": float(r["theta_det"]),
+                "paper_theta_det": p["theta_det"] if p else None,
+                "paper_t_detec_s": p["t_detec_s"] if p else None,
+                "paper_t_id_minus_tf_s": p["t_id_minus_tf_s"] if p else None,
+                "case": str(r.get("case", f"{kind}-{f:g}")),
+                "amplitude_mm": _num(r.get("amplitude_mm")),
+                "identified": ident,
+            }
+        )
     return rows
 
 
@@ -157,8 +162,9 @@ def planned_cases(info: Mapping[str, Any]) -> list[str]:
     return out
 
 
-def check_requirements(info: Mapping[str, Any], rows: Sequence[Mapping[str, Any]] | None = None
-                       ) -> list[str]:
+def check_requirements(
+    info: Mapping[str, Any], rows: Sequence[Mapping[str, Any]] | None = None
+) -> list[str]:
     """Violations of the clearance requirements shown by the table (empty: all met).
 
     A ϑ_det > 1 (or a missed identification), J_d ≤ J_f (no constant threshold separates
@@ -168,11 +174,15 @@ def check_requirements(info: Mapping[str, Any], rows: Sequence[Mapping[str, Any]
     out = []
     for r in rows:
         if not r.get("identified", True):
-            out.append(f"{r['type']} {r['frequency_hz']:g} Hz: the OFC was NOT IDENTIFIED in its "
-                       f"worst case (ϑ_det = {r['theta_det']:g})")
+            out.append(
+                f"{r['type']} {r['frequency_hz']:g} Hz: the OFC was NOT IDENTIFIED in its "
+                f"worst case (ϑ_det = {r['theta_det']:g})"
+            )
         elif r["theta_det"] > 1.0:
-            out.append(f"{r['type']} {r['frequency_hz']:g} Hz: ϑ_det = {r['theta_det']:.4g} > 1 "
-                       "violates the detection-time requirement")
+            out.append(
+                f"{r['type']} {r['frequency_hz']:g} Hz: ϑ_det = {r['theta_det']:.4g} > 1 "
+                "violates the detection-time requirement"
+            )
     jf, jd = _num(info.get("J_f")), _num(info.get("J_d"))
     if jf is None or jd is None:
         out.append(f"J_f = {jf}, J_d = {jd}: the detection gap is not known (stage missing)")
@@ -193,52 +203,93 @@ def _f(v: Any, fmt: str, unit: str = "") -> str:
     return "—" if x is None else f"{x:{fmt}}{unit}"
 
 
-def markdown_table(rows: Sequence[Mapping[str, Any]], info: Mapping[str, Any] | None = None,
-                   *, title: bool = True) -> str:
+def paper_design_cell(r: Mapping[str, Any]) -> str:
+    """The paper design's ϑ_det cell of a row (MISSED when it did not identify the OFC)."""
+    if r.get("paper_design_identified") is False:
+        return "MISSED"
+    return _f(r.get("paper_design_theta_det"), ".3f")
+
+
+def markdown_table(
+    rows: Sequence[Mapping[str, Any]],
+    info: Mapping[str, Any] | None = None,
+    *,
+    title: bool = True,
+    paper_design: bool | None = None,
+) -> str:
     """Table 1 as Markdown: our values and the paper's side by side, with a header naming the
-    results file, the bounds and the paper."""
+    results file, the bounds and the paper.
+
+    ``paper_design`` adds the column "ϑ_det paper design (our plant)" (the report of a tuning
+    file: the paper's design verified on our plant, ``paper_design_theta_det`` of the rows)
+    before the paper's own numbers; None: when a row has that key.
+    """
+    pd = (
+        any("paper_design_theta_det" in r for r in rows)
+        if paper_design is None
+        else bool(paper_design)
+    )
     lines = []
     if title:
         lines.append("# Table 1 — worst-case analysis results, ours beside the paper's")
         lines.append("")
     if info is not None:
-        lines.append(f"Results file `{info.get('file')}` (campaign `{info.get('campaign')}`, "
-                     f"status {info.get('status')}, clearance {info.get('package_version')}).  "
-                     f"J_f = {_f(info.get('J_f'), '.4g')}, J_d = {_f(info.get('J_d'), '.4g')}, "
-                     f"gap = {_f(info.get('gap'), '.4g')}, J_th = "
-                     f"{_f(info.get('threshold'), '.4g')}.")
+        lines.append(
+            f"Results file `{info.get('file')}` (campaign `{info.get('campaign')}`, "
+            f"status {info.get('status')}, clearance {info.get('package_version')}).  "
+            f"J_f = {_f(info.get('J_f'), '.4g')}, J_d = {_f(info.get('J_d'), '.4g')}, "
+            f"gap = {_f(info.get('gap'), '.4g')}, J_th = "
+            f"{_f(info.get('threshold'), '.4g')}."
+        )
         lines.append("")
     lines.append(f"Paper: {PAPER_CITATION}.")
     lines.append("")
-    lines.append("| OFC type | frequency | amplitude (ours) | t_detec ours | t_detec paper "
-                 "| t_id − t_f ours | t_id − t_f paper | ϑ_det ours | ϑ_det paper | ϑ_det ≤ 1 |")
-    lines.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|:---:|")
+    lines.append(
+        "| OFC type | frequency | amplitude (ours) | t_detec ours | t_detec paper "
+        "| t_id − t_f ours | t_id − t_f paper | ϑ_det ours "
+        + ("| ϑ_det paper design (our plant) " if pd else "")
+        + "| ϑ_det paper | ϑ_det ≤ 1 |"
+    )
+    lines.append(
+        "|---|---:|---:|---:|---:|---:|---:|---:|" + ("---:|" if pd else "") + "---:|:---:|"
+    )
     for r in rows:
         ok = r.get("identified", True) and r["theta_det"] <= 1.0
-        tid = ("MISSED" if not r.get("identified", True)
-               else _f(r["t_id_minus_tf_s"], ".2f", " s"))
+        tid = "MISSED" if not r.get("identified", True) else _f(r["t_id_minus_tf_s"], ".2f", " s")
         lines.append(
             f"| {str(r['type']).capitalize()} | {r['frequency_hz']:g} Hz "
             f"| {_f(r.get('amplitude_mm'), 'g', ' mm')} "
             f"| {_f(r['t_detec_s'], '.3g', ' s')} | {_f(r.get('paper_t_detec_s'), 'g', ' s')} "
             f"| {tid} | {_f(r.get('paper_t_id_minus_tf_s'), '.2f', ' s')} "
-            f"| {_f(r['theta_det'], '.3f')} | {_f(r.get('paper_theta_det'), '.2f')} "
-            f"| {'yes' if ok else '**NO**'} |")
+            f"| {_f(r['theta_det'], '.3f')} "
+            + (f"| {paper_design_cell(r)} " if pd else "")
+            + f"| {_f(r.get('paper_theta_det'), '.2f')} "
+            f"| {'yes' if ok else '**NO**'} |"
+        )
     if info is not None:
         have = {(r["type"], r["frequency_hz"]) for r in rows}
         miss = [c for c in planned_cases(info) if c not in {r.get("case") for r in rows}]
         for c in miss:
-            lines.append(f"| {c} | | | | | not computed (stage missing) | | | | |")
+            lines.append(
+                f"| {c} | | | | | not computed (stage missing) | | |"
+                + (" |" if pd else "")
+                + " | |"
+            )
         absent = [k for k in PAPER_TABLE1 if k not in have]
         if absent:
             lines.append("")
-            lines.append("Paper rows not in this campaign: "
-                         + ", ".join(f"{k} {f:g} Hz" for k, f in absent) + ".")
+            lines.append(
+                "Paper rows not in this campaign: "
+                + ", ".join(f"{k} {f:g} Hz" for k, f in absent)
+                + "."
+            )
     lines.append("")
-    lines.append("t_detec = 3/f (three periods of the OFC); ϑ_det = sup (t_id − t_f)/t_detec "
-                 "(eq. 21) over the searched envelope, manoeuvres, wind, OFC phase and onset; "
-                 "ϑ_det > 1 violates the requirement.  The OFC amplitudes are ours (the paper "
-                 "does not give them).")
+    lines.append(
+        "t_detec = 3/f (three periods of the OFC); ϑ_det = sup (t_id − t_f)/t_detec "
+        "(eq. 21) over the searched envelope, manoeuvres, wind, OFC phase and onset; "
+        "ϑ_det > 1 violates the requirement.  The OFC amplitudes are ours (the paper "
+        "does not give them)."
+    )
     return "\n".join(lines) + "\n"
 
 
@@ -251,18 +302,21 @@ def _sha256(text: Any) -> str | None:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
-def golden_document(rows: Sequence[Mapping[str, Any]], info: Mapping[str, Any],
-                    campaign_toml: str | None = None) -> dict[str, Any]:
+def golden_document(
+    rows: Sequence[Mapping[str, Any]], info: Mapping[str, Any], campaign_toml: str | None = None
+) -> dict[str, Any]:
     """What a golden file holds: rows, bounds, tolerances and where they came from."""
     problems = check_requirements(info, rows)
     if problems:
-        raise ConfigError("refusing to write a golden table that violates the requirements: "
-                          + "; ".join(problems))
+        raise ConfigError(
+            "refusing to write a golden table that violates the requirements: "
+            + "; ".join(problems)
+        )
     return {
         "description": "Table 1 reproduced by the quick campaign (clearance table); compared "
-                       "by tests/report/test_table.py with the tolerances below (argued in "
-                       "clearance/report/table.py).  Regenerate ONLY on purpose with the "
-                       "command below, never from a test.",
+        "by tests/report/test_table.py with the tolerances below (argued in "
+        "clearance/report/table.py).  Regenerate ONLY on purpose with the "
+        "command below, never from a test.",
         "regenerate": GOLDEN_COMMAND,
         "written_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "source_file": str(info.get("file")),
@@ -271,8 +325,11 @@ def golden_document(rows: Sequence[Mapping[str, Any]], info: Mapping[str, Any],
         "package_version": info.get("package_version"),
         "host": info.get("host"),
         "tolerances": dict(TOLERANCES),
-        "bounds": {"J_f": info.get("J_f"), "J_d": info.get("J_d"),
-                   "threshold": info.get("threshold")},
+        "bounds": {
+            "J_f": info.get("J_f"),
+            "J_d": info.get("J_d"),
+            "threshold": info.get("threshold"),
+        },
         "rows": [{k: r.get(k) for k in ROW_KEYS + ("case", "identified")} for r in rows],
     }
 
@@ -282,8 +339,7 @@ def write_golden(path: str | Path, document: Mapping[str, Any]) -> Path:
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(document, indent=2, ensure_ascii=False) + "\n",
-                        encoding="utf-8")
+        path.write_text(json.dumps(document, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot write {path}: {exc.strerror}") from None
     return path
@@ -298,14 +354,20 @@ def load_golden(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"cannot read {path}: {exc.strerror}") from None
     except json.JSONDecodeError as exc:
         raise ConfigError(f"{path}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
-    if not isinstance(doc, dict) or not isinstance(doc.get("rows"), list) \
-            or not isinstance(doc.get("tolerances"), dict):
+    if (
+        not isinstance(doc, dict)
+        or not isinstance(doc.get("rows"), list)
+        or not isinstance(doc.get("tolerances"), dict)
+    ):
         raise ConfigError(f"{path}: not a golden table (expected 'rows' and 'tolerances')")
     return doc
 
 
-def compare_golden(rows: Sequence[Mapping[str, Any]], golden: Mapping[str, Any],
-                   info: Mapping[str, Any] | None = None) -> list[str]:
+def compare_golden(
+    rows: Sequence[Mapping[str, Any]],
+    golden: Mapping[str, Any],
+    info: Mapping[str, Any] | None = None,
+) -> list[str]:
     """Differences between ``rows`` (and the bounds of ``info``) and a golden document beyond
     its tolerances; empty when they agree.  See the module docstring."""
     tol = golden["tolerances"]
@@ -326,8 +388,7 @@ def compare_golden(rows: Sequence[Mapping[str, Any]], golden: Mapping[str, Any],
             continue
         name = f"row {k[0]} {k[1]:g} Hz"
         if bool(r.get("identified", True)) != bool(g.get("identified", True)):
-            out.append(f"{name}: identified {r.get('identified')} != golden "
-                       f"{g.get('identified')}")
+            out.append(f"{name}: identified {r.get('identified')} != golden {g.get('identified')}")
             continue
         td = float(g["t_detec_s"])
         if abs(float(r["t_detec_s"]) - td) > float(tol.get("t_detec_s_abs", 1e-9)):
@@ -335,13 +396,16 @@ def compare_golden(rows: Sequence[Mapping[str, Any]], golden: Mapping[str, Any],
         a, b = _num(r.get("t_id_minus_tf_s")), _num(g.get("t_id_minus_tf_s"))
         ttol = float(tol.get("t_id_minus_tf_s_abs", ns * ts)) + 1e-9
         if (a is None) != (b is None) or (a is not None and abs(a - b) > ttol):
-            out.append(f"{name}: t_id - t_f {a!r} s differs from golden {b!r} s by more than "
-                       f"{ttol:.3g} s")
+            out.append(
+                f"{name}: t_id - t_f {a!r} s differs from golden {b!r} s by more than {ttol:.3g} s"
+            )
         thtol = ns * ts / td + 1e-9
         if abs(float(r["theta_det"]) - float(g["theta_det"])) > thtol:
-            out.append(f"{name}: theta_det {float(r['theta_det']):.6g} differs from golden "
-                       f"{float(g['theta_det']):.6g} by more than {thtol:.3g} "
-                       f"({ns:g} samples / t_detec)")
+            out.append(
+                f"{name}: theta_det {float(r['theta_det']):.6g} differs from golden "
+                f"{float(g['theta_det']):.6g} by more than {thtol:.3g} "
+                f"({ns:g} samples / t_detec)"
+            )
     if info is not None and isinstance(golden.get("bounds"), dict):
         rel = float(tol.get("bounds_rel", 0.05))
         for b, gv in golden["bounds"].items():
@@ -351,8 +415,9 @@ def compare_golden(rows: Sequence[Mapping[str, Any]], golden: Mapping[str, Any],
             if v is None:
                 out.append(f"{b}: missing (golden {gv:.6g})")
             elif abs(v - gv) > rel * abs(gv):
-                out.append(f"{b} = {v:.6g} differs from golden {gv:.6g} by more than "
-                           f"{100 * rel:g} %")
+                out.append(
+                    f"{b} = {v:.6g} differs from golden {gv:.6g} by more than {100 * rel:g} %"
+                )
     return out
 
 
@@ -369,8 +434,13 @@ def default_campaign() -> Path:
     return CONFIG_DIR.parent / "campaigns" / "quick.toml"
 
 
-def resolve_results(campaign: str | Path | None = None, results: str | Path | None = None, *,
-                    quiet: bool = False, stream: Any = None) -> Path:
+def resolve_results(
+    campaign: str | Path | None = None,
+    results: str | Path | None = None,
+    *,
+    quiet: bool = False,
+    stream: Any = None,
+) -> Path:
     """The results file of ``clearance table``: ``results`` if given (it must exist), else the
     campaign's ``results/<name>.h5``, run now if absent, resumed if unfinished, reused as it
     is when complete (a file of another campaign text is refused, not overwritten)."""
@@ -387,8 +457,13 @@ def resolve_results(campaign: str | Path | None = None, results: str | Path | No
     return out
 
 
-def run_table(campaign: str | Path | None = None, results: str | Path | None = None, *,
-              quiet: bool = False, stream: Any = None) -> dict[str, Any]:
+def run_table(
+    campaign: str | Path | None = None,
+    results: str | Path | None = None,
+    *,
+    quiet: bool = False,
+    stream: Any = None,
+) -> dict[str, Any]:
     """What ``clearance table`` shows: ``rows``, ``info``, ``file``, ``problems``
     (:func:`check_requirements`) and ``campaign_toml`` of the results file (see
     :func:`resolve_results` for which file)."""
@@ -400,6 +475,10 @@ def run_table(campaign: str | Path | None = None, results: str | Path | None = N
     with open_results(path, "r", kind="campaign", allow_incomplete=True) as rf:
         text = rf.read_attrs("/").get("campaign_toml")
     rows = table_rows(info)
-    return {"rows": rows, "info": info, "file": str(path),
-            "problems": check_requirements(info, rows),
-            "campaign_toml": text if isinstance(text, str) else None}
+    return {
+        "rows": rows,
+        "info": info,
+        "file": str(path),
+        "problems": check_requirements(info, rows),
+        "campaign_toml": text if isinstance(text, str) else None,
+    }
