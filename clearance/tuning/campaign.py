@@ -692,8 +692,15 @@ class _Run:
         return read_verification(self.rf, prefix, self.tc.case_names)
 
     def compare(self, pred: Mapping[str, Any], ver: Mapping[str, Any]) -> list[str]:
-        """Criteria whose fresh value is worse than the library's prediction."""
+        """Criteria whose fresh value is worse than the library's prediction.
+
+        The fault cases of the design's ``excluded_cases`` (no design of the front meets
+        ϑ_det ≤ 1 there on the library, so the choice rule ignored them) are not compared:
+        a worse fresh ϑ_det there is a violation of the requirement, which re-tuning cannot
+        remove, not an optimistic library; :meth:`unachievable` lists them and the campaign
+        reports them as violations (``requirements_met`` is false)."""
         tol = self.cfg.tolerance
+        excluded = set(int(c) for c in pred.get("excluded_cases", []))
 
         def t(v):
             return tol * max(1.0, abs(v))
@@ -705,12 +712,26 @@ class _Run:
             fails.append("J_d")
         for c, name in enumerate(self.tc.case_names):
             v = ver["theta_det"].get(name)
-            if v is None:
+            if v is None or c in excluded:
                 continue
             p = pred["theta_det"][c] if c < len(pred["theta_det"]) else None
             if p is None or not math.isfinite(p) or v > p + t(p):
                 fails.append(f"theta_det/{name}")
         return fails
+
+    def unachievable(self, pred: Mapping[str, Any], ver: Mapping[str, Any]) -> list[str]:
+        """Text per excluded fault case (see :meth:`compare`): library and fresh ϑ_det."""
+        out = []
+        for c in pred.get("excluded_cases", []):
+            name = self.tc.case_names[int(c)]
+            p = pred["theta_det"][int(c)] if int(c) < len(pred["theta_det"]) else None
+            v = ver["theta_det"].get(name)
+            out.append(f"theta_det/{name}: no design of the front meets theta_det <= 1 on the "
+                       f"library (library {p if p is None else format(p, '.4g')}, fresh "
+                       f"clearance {v if v is None else format(v, '.4g')}): excluded from the "
+                       "choice and from the verification's comparison; the requirement "
+                       "theta_det <= 1 is VIOLATED for this case by the chosen design")
+        return out
 
     def verification_points(self, prefix: str):
         """The worst points of every criterion of a verification (all its stages)."""
@@ -801,6 +822,8 @@ class _Run:
                 self.say(f"iteration {it}: VERIFIED: the fresh clearance confirms the "
                          f"library's bounds (J_f {ver['J_f']:.6g} <= {chosen['J_f']:.6g}, "
                          f"J_d {ver['J_d']:.6g} >= {chosen['J_d']:.6g})")
+                for w in self.unachievable(chosen, ver):
+                    self.warnings.append(w)
                 break
             msg = "; ".join(_fail_text(f, chosen, ver, self.tc.case_names) for f in fails)
             self.say(f"iteration {it}: the library was OPTIMISTIC: {msg}")

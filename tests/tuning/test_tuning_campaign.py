@@ -266,3 +266,23 @@ def test_shipped_tuning_campaigns_parse():
         assert {cc.criterion.kind for cc in tc.campaign.criteria} == {
             "false_alarm", "detection", "detection_time"}
         assert len(tc.case_names) == 6
+
+
+def test_compare_skips_unachievable_cases_and_reports_them():
+    """A fault case that no front design meets (excluded from the choice) is not an
+    optimistic library, but its violation is reported; the other cases still compare."""
+    from types import SimpleNamespace
+
+    run = object.__new__(TC._Run)
+    run.cfg = SimpleNamespace(tolerance=1e-9)
+    run.tc = SimpleNamespace(case_names=("liquid-1.5", "solid-1.5"))
+    pred = {"J_f": 0.2, "J_d": 1.2, "theta_det": [0.5, 2.5], "excluded_cases": [1]}
+    ver = {"J_f": 0.2, "J_d": 1.2, "theta_det": {"liquid-1.5": 0.5, "solid-1.5": 10.0}}
+    assert run.compare(pred, ver) == []
+    (msg,) = run.unachievable(pred, ver)
+    assert "theta_det/solid-1.5" in msg and "VIOLATED" in msg and "10" in msg
+    # without the exclusion the same numbers are an optimistic library
+    assert run.compare({**pred, "excluded_cases": []}, ver) == ["theta_det/solid-1.5"]
+    # an included case that got worse still fails, J_f / J_d too
+    worse = {**ver, "J_f": 0.21, "theta_det": {"liquid-1.5": 0.6, "solid-1.5": 10.0}}
+    assert run.compare(pred, worse) == ["J_f", "theta_det/liquid-1.5"]
