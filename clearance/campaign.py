@@ -1188,17 +1188,35 @@ def export_scenario(path: str | Path, which: str, output: str | Path) -> dict[st
     from clearance.config import tomllib
     from clearance.simulation.scenario import parse_scenario
 
+    asked = which
     with _open_read(Path(path)) as rf:
-        names = list(rf.read_attrs("/").get("criteria", []))
-        if which not in names:
-            raise ConfigError(f"{path}: no criterion {which!r}{did_you_mean(which, names)}")
-        g = f"stages/{which}/worst"
-        if not rf.has(g) or rf.read_attrs(g).get("status") != "complete":
-            raise StorageError(f"{path}: the worst case of {which} is not in the file yet (the "
-                               "run stopped before it)")
-        text = rf.read_array(g, "scenario_toml")
-        a = rf.read_attrs(g)
         root = rf.read_attrs("/")
+        view = rf
+        if root.get("campaign_type") == "tuning":
+            # a tuning campaign: the final design's verification clearance, or the paper
+            # design's with the prefix "paper/"
+            from clearance.tuning.campaign import SubFile, final_verification_prefix
+
+            if which.startswith("paper/"):
+                prefix, which = "tuning/paper/verification", which[len("paper/"):]
+            else:
+                prefix = final_verification_prefix(rf)
+            if prefix is None or not rf.has(prefix):
+                raise StorageError(f"{path}: the tuning campaign has no verification clearance "
+                                   f"{'of the paper design ' if asked != which else ''}yet")
+            view = SubFile(rf, prefix)
+            root = {**root, **view.read_attrs("/")}
+        names = list(root.get("criteria", []))
+        if which not in names:
+            pre = asked[:len(asked) - len(which)]
+            raise ConfigError(f"{path}: no criterion {asked!r}"
+                              f"{did_you_mean(asked, [pre + n for n in names])}")
+        g = f"stages/{which}/worst"
+        if not view.has(g) or view.read_attrs(g).get("status") != "complete":
+            raise StorageError(f"{path}: the worst case of {asked} is not in the file yet (the "
+                               "run stopped before it)")
+        text = view.read_array(g, "scenario_toml")
+        a = view.read_attrs(g)
     if not isinstance(text, str):
         raise StorageError(f"{path}: {g}/scenario_toml is not a text")
     try:
@@ -1211,7 +1229,7 @@ def export_scenario(path: str | Path, which: str, output: str | Path) -> dict[st
         out.write_text(text, encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot write {out}: {exc.strerror}") from None
-    info = {"criterion": which, "value": a.get("value"), "noise_seed": a.get("noise_seed"),
+    info = {"criterion": asked, "value": a.get("value"), "noise_seed": a.get("noise_seed"),
             "threshold": a.get("threshold"), "output": str(out), "fdd_output": None,
             "notes": []}
     # the FDD parameters of the run, when `clearance simulate` would not use them by default
@@ -1227,7 +1245,7 @@ def export_scenario(path: str | Path, which: str, output: str | Path) -> dict[st
     fdd = fdd._replace(threshold=float(a.get("threshold", fdd.threshold)))
     if fdd != load_fdd():
         fout = out.with_name(out.stem + ".fdd.toml")
-        fout.write_text(fdd_to_toml(fdd, header=f"FDD parameters of the worst case {which} of "
+        fout.write_text(fdd_to_toml(fdd, header=f"FDD parameters of the worst case {asked} of "
                                                 f"{path} (J_th of the run)"), encoding="utf-8")
         info["fdd_output"] = str(fout)
     for k, v in root.items():

@@ -400,7 +400,9 @@ def _add_campaign_commands(sub) -> None:
                        help="write a stored worst case as a scenario TOML for clearance simulate")
     e.add_argument("results", help="results file (HDF5)")
     e.add_argument("which", help="criterion: J_f, J_d or theta_det/<case> (e.g. "
-                                 "theta_det/liquid-0.5)")
+                                 "theta_det/liquid-0.5); of a tuning campaign: of the final "
+                                 "design's verification, or paper/<criterion> for the paper "
+                                 "design's")
     e.add_argument("-o", "--output", metavar="SCENARIO.toml", required=True)
     e.set_defaults(func=_cmd_export_scenario)
 

@@ -292,6 +292,19 @@ def parse_tuning_campaign(data: Mapping[str, Any], *, text: str = "",
 # ==================================================================================== storage
 
 
+def final_verification_prefix(rf: Any) -> str | None:
+    """Group of the verification clearance of the last iteration that has one (the final,
+    chosen design's once the campaign is complete), or None."""
+    if not rf.has("tuning/iterations"):
+        return None
+    its = sorted(int(i) for i in rf.list("tuning/iterations") if str(i).isdigit())
+    for it in reversed(its):
+        g = f"tuning/iterations/{it}/verification"
+        if rf.has(g):
+            return g
+    return None
+
+
 class SubFile:
     """A results file seen from one of its groups: every path is relative to ``prefix``, so
     the clearance stage machinery (:mod:`clearance.campaign`, :mod:`clearance.search.stage`)

@@ -169,6 +169,28 @@ def test_export_fdd(optimistic, tmp_path, capsys):
     assert "Written by: clearance export-fdd" in dst.read_text()
 
 
+def test_export_scenario_of_a_tuning_file_replays(optimistic, tmp_path, capsys):
+    """export-scenario reads the final design's verification (and, with paper/, the paper
+    design's); the exported worst case replays to its stored value."""
+    _, out, info, _ = optimistic
+    with h5py.File(out, "r") as f:
+        its = sorted(int(i) for i in f["tuning/iterations"])
+        want = f[f"tuning/iterations/{its[-1]}/verification/stages/J_f/worst"].attrs["value"]
+        want_p = f["tuning/paper/verification/stages/J_f/worst"].attrs["value"]
+    for which, value in (("J_f", want), ("paper/J_f", want_p)):
+        dst = tmp_path / f"{which.replace('/', '_')}.toml"
+        assert main(["export-scenario", str(out), which, "-o", str(dst)]) == 0
+        capsys.readouterr()
+        args = ["simulate", str(dst), "--backend", "kernel", "--json"]
+        fdd = dst.with_name(dst.stem + ".fdd.toml")
+        if fdd.exists():
+            args += ["--fdd", str(fdd)]
+        assert main(args) == 0
+        assert json.loads(capsys.readouterr().out)["max_theta"] == value
+    assert main(["export-scenario", str(out), "paper/J_x", "-o", str(tmp_path / "x.toml")]) == 2
+    assert "did you mean 'paper/J_f'" in capsys.readouterr().err
+
+
 def test_unverified_is_reported_and_refused(tmp_path, capsys):
     """One verification only: an optimistic library cannot be repaired, the campaign says so,
     reports the fresh (worse) bounds and export-fdd refuses the design."""
