@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,6 +24,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 TS = 0.01
 ALPHA, BETA, GAMMA = 0.85, 0.8, 0.08
 
@@ -118,9 +120,14 @@ def test_njit_compiled_matches_numpy() -> None:
 # ------------------------------------------------------------------------- FddParams
 
 
-def test_shipped_fdd_config_has_paper_values() -> None:
-    p = load_fdd()
+def test_shipped_paper_fdd_config_has_paper_values() -> None:
+    p = load_fdd(CONFIGS / "fdd-paper.toml")
     assert (p.alpha, p.beta, p.gamma_per_s, p.threshold) == (0.85, 0.8, 0.08, 0.7)
+    # the shipped default (the tuned design) differs from it in the tuned values only
+    d = load_fdd()
+    assert d._replace(alpha=p.alpha, beta=p.beta, gamma_per_s=p.gamma_per_s,
+                      threshold=p.threshold) == p
+    assert d.alpha > 0 and d.beta > 0 and d.gamma_per_s > 0 and d.threshold > 0
     assert (p.f_min_hz, p.f_max_hz, p.ts_s, p.k0_per_s) == (0.15, 10.0, 0.01, 14.0)
     assert p.window in ("restart", "sliding") and p.a_id_mm > 0
     assert p.j_n == pytest.approx(2 / math.pi, rel=1e-15)
