@@ -789,7 +789,9 @@ def verdicts(data: Mapping[str, Any]) -> list[dict[str, str]]:
     rows = data["rows"]
     have = {r["case"] for r in rows}
     miss = [c for c in planned_cases(info) if c not in have]
-    bad = [r for r in rows if not r["identified"] or r["theta_det"] > 1.0]
+    worse = dict(library_worse(data))
+    bad = [r for r in rows if not r["identified"] or r["theta_det"] > 1.0
+           or worse.get(r["case"], 0.0) > 1.0]
     if not rows and not miss:
         out.append(
             {
@@ -806,6 +808,8 @@ def verdicts(data: Mapping[str, Any]) -> list[dict[str, str]]:
                 "text": "; ".join(
                     f"{r['case']}: "
                     + ("NOT IDENTIFIED" if not r["identified"] else f"ϑ_det = {r['theta_det']:.3f}")
+                    + (f" (the residual library: {_theta_text(worse[r['case']])})"
+                       if r["case"] in worse else "")
                     for r in bad
                 ),
             }
@@ -829,6 +833,28 @@ def verdicts(data: Mapping[str, Any]) -> list[dict[str, str]]:
                 f"ϑ_det = {w['theta_det']:.3f} ({w['case']})",
             }
         )
+    return out
+
+
+def _theta_text(v: float) -> str:
+    from clearance.search.criteria import MISSED_PENALTY
+
+    return "NOT IDENTIFIED" if v >= MISSED_PENALTY else f"ϑ_det = {v:.3f}"
+
+
+def library_worse(data: Mapping[str, Any]) -> list[tuple[str, float]]:
+    """Fault cases of a tuning file where the residual library's ϑ_det of the chosen design
+    is worse than its verification clearance's (the library holds worst cases of earlier
+    verifications): (case, library ϑ_det).  The campaign reports the worse of both; the
+    report's Table 1 shows the verification's row and this list beside it."""
+    t = data.get("tuning") or {}
+    ch = t.get("chosen") or {}
+    lib = ((ch.get("library") or {}).get("theta_det")) or {}
+    out = []
+    for r in data.get("rows", []):
+        v = _num(lib.get(r["case"]))
+        if v is not None and r["identified"] and v > r["theta_det"] + 1e-9:
+            out.append((r["case"], v))
     return out
 
 

@@ -776,6 +776,7 @@ def _table1(data: Mapping[str, Any]) -> str:
         f"{e(PAPER_CITATION)}.  The OFC amplitudes are ours (the paper does not give them); "
         f"t_detec = 3/f.{intro}</p>",
         _table(header, rows, num_cols=tuple(range(1, len(header) - 1))),
+        _library_worse_note(data),
         "".join(_figure(f, data["_out"]) for f in data["figures"] if f["file"] == "table1.png"),
     ]
     for name, w in data["worst"].items():
@@ -792,6 +793,23 @@ def _table1(data: Mapping[str, Any]) -> str:
             )
         )
     return "".join(out)
+
+
+def _library_worse_text(data: Mapping[str, Any]) -> str:
+    from clearance.report import _theta_text, library_worse
+
+    w = library_worse(data)
+    if not w:
+        return ""
+    return ("The residual library holds worse cases for the chosen design than its "
+            "verification's searches found (worst cases of earlier verifications); the "
+            "campaign reports the worse of both: "
+            + "; ".join(f"{c}: {_theta_text(v)}" for c, v in w) + ".")
+
+
+def _library_worse_note(data: Mapping[str, Any]) -> str:
+    t = _library_worse_text(data)
+    return f'<p class="fail">{e(t)}</p>' if t else ""
 
 
 def _montecarlo(data: Mapping[str, Any]) -> str:
@@ -1131,6 +1149,7 @@ def render_markdown(data: Mapping[str, Any]) -> str:
                     paper_design=data.get("paper_verification") is not None,
                 )
             ]
+            + (["", _md(_library_worse_text(data))] if _library_worse_text(data) else [])
         )
     if info.get("validation"):
         L += ["## Monte Carlo validation", ""]

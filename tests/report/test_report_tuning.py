@@ -265,3 +265,23 @@ def test_report_of_a_tuning_file_with_an_unfinished_verification(tuning_results,
     assert rep["iterations"][-1]["result"] == "verification running"
     v = {x["requirement"]: x["status"] for x in rep["verdicts"]}
     assert v["ϑ_det ≤ 1"] == "NOT ASSESSED"
+
+
+def test_library_worse_than_verification_fails_the_verdict():
+    """A case the verification found within 1 but the library (earlier verifications' worst
+    cases) says is missed must not pass the ϑ_det verdict."""
+    from clearance.report import library_worse, verdicts
+
+    rows = [{"case": "solid-1.5", "identified": True, "theta_det": 0.8},
+            {"case": "liquid-7", "identified": True, "theta_det": 0.6}]
+    data = {"info": {"J_f": 0.1, "J_d": 1.2, "threshold": 0.7, "validation": {},
+                     "stages": {"theta_det/solid-1.5/de": "complete",
+                                "theta_det/liquid-7/de": "complete"}},
+            "rows": rows,
+            "tuning": {"chosen": {"library": {"theta_det": {"solid-1.5": 10.0,
+                                                            "liquid-7": 0.5}}}}}
+    assert library_worse(data) == [("solid-1.5", 10.0)]
+    v = {d["requirement"]: d for d in verdicts(data)}["ϑ_det ≤ 1"]
+    assert v["status"] == "FAIL" and "NOT IDENTIFIED" in v["text"]
+    data["tuning"]["chosen"]["library"]["theta_det"]["solid-1.5"] = 0.85
+    assert {d["requirement"]: d for d in verdicts(data)}["ϑ_det ≤ 1"]["status"] == "PASS"
