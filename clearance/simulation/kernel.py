@@ -133,6 +133,9 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
     spare = np.empty(nb)
     zs = np.empty(nb)
     kl_a = np.empty(nb)
+    lc0 = np.empty(nb)  # LPV coefficients C0, C1, C2 (eq. 3) at the scheduling point
+    lc1 = np.empty(nb)
+    lc2 = np.empty(nb)
     zu_a = np.empty(nb)
     zw_a = np.empty(nb)
     f_buf = np.empty(nb)
@@ -329,16 +332,24 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
             for j in range(nb):
                 zs[j] = spare[j]
         # ---- phase 4b: measurement, LPV gain, residual, evaluation (vectorisable) -------
+        # the scheduling point (V_cas, h at t_n with their errors); in open-loop mode it is
+        # the trim point throughout, so the coefficients were computed once (same values)
+        if n == 0 or not open_loop:
+            for j in range(nb):
+                i = i0 + j
+                vkt = vcas_a[j] / KT_TO_MS + fin[13, i]
+                hft = k1[4, j] / FT_TO_M + fin[14, i]
+                c0, c1, c2 = lpv_coefficients_at(Pl, vkt, hft, fin[11, i], fin[12, i])
+                lc0[j] = c0
+                lc1[j] = c1
+                lc2[j] = c2
         for j in range(nb):
             i = i0 + j
             y_new = xn[j] + sigma * zs[j]
             if quant > 0.0:
                 y_new = quant * np.round(y_new / quant)
-            vkt = vcas_a[j] / KT_TO_MS + fin[13, i]
-            hft = k1[4, j] / FT_TO_M + fin[14, i]
-            c0, c1, c2 = lpv_coefficients_at(Pl, vkt, hft, fin[11, i], fin[12, i])
             u = u_a[j]
-            kl = lpv_gain(c0, c1, c2, y[j], np.sign(u - y[j]))
+            kl = lpv_gain(lc0[j], lc1[j], lc2[j], y[j], np.sign(u - y[j]))
             r_abs_old = abs(r[j])
             r_new = residual_step(r[j], y[j], y_new, u, kl, rc)
             xi_new, _ = narendra_step(xi[j], r_abs_old, nc)

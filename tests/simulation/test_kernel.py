@@ -188,3 +188,39 @@ def test_residual_library_recording(plant, fdd):
     assert not k.residuals[3, 301:].any()
     np.testing.assert_allclose(k.residuals, n.residuals, rtol=0, atol=1e-11)
     assert simulate(b, plant, fdd).residuals is None
+
+
+def test_open_loop_kernel_equals_numpy_path(plant, fdd, batch):
+    """Open-loop mode (actuator and FDD, u = x_trim + gain·stick, the load condition at trim
+    with the gusts): kernel and numpy path agree as in closed loop (1e-9 on θ, identical
+    decisions and event steps); the rod command follows the stick exactly; the aircraft
+    stays at trim; and a scenario's result does not depend on its batch."""
+    from clearance.simulation.engine import OPEN_LOOP_GAIN_MM
+
+    hist = [1, 7, 9]
+    k = simulate(batch, plant, fdd, mode="open_loop", history=hist)
+    n = simulate(batch, plant, fdd, mode="open_loop", backend="numpy", history=hist)
+    for name in DECISIONS:
+        np.testing.assert_array_equal(getattr(k, name), getattr(n, name), err_msg=name)
+    for name in ("t_detect_s", "t_identify_s"):
+        np.testing.assert_array_equal(getattr(k, name), getattr(n, name), err_msg=name)
+    np.testing.assert_allclose(k.max_theta, n.max_theta, rtol=1e-9)
+    assert k.alarm.any() and (~k.alarm).any() and k.identified.any()
+    for i in hist:
+        h = k.histories[i]
+        T = len(h.t_s) - 1
+        x0 = h.x_mm[0]
+        want = np.clip(x0 + OPEN_LOOP_GAIN_MM * h.stick[:T], plant.actuator.rod_min_mm,
+                       plant.actuator.rod_max_mm)
+        np.testing.assert_array_equal(h.u_mm[:T], want)
+        assert np.ptp(h.v_tas_ms) == 0.0 and np.ptp(h.h_m) == 0.0
+        np.testing.assert_allclose(h.r_mm, n.histories[i].r_mm, rtol=1e-9, atol=1e-12)
+    # batch independence: the reversed batch gives the same bytes per scenario
+    idx = np.arange(batch.size)[::-1]
+    kr = simulate(batch.take(idx), plant, fdd, mode="open_loop")
+    for name in ARRAYS:
+        np.testing.assert_array_equal(np.asarray(getattr(kr, name))[::-1],
+                                      np.asarray(getattr(k, name)), err_msg=name)
+    # the open loop differs from the closed loop (the aircraft is not flown)
+    c = simulate(batch, plant, fdd)
+    assert not np.array_equal(c.max_theta, k.max_theta)
