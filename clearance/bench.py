@@ -77,7 +77,7 @@ def _time(fn) -> float:
     return time.perf_counter() - t
 
 
-def run_bench(batch: int = 4096, duration_s: float = 30.0, repeats: int = 3,
+def run_bench(batch: int = 4096, duration_s: float = 30.0, repeats: int = 5,
               plant: Plant | None = None, fdd: FddParams | None = None,
               baseline_numpy_s: float = 2.0, baseline_ivp_scenarios: int = 2,
               baseline_ivp_s: float = 2.0, progress=None) -> dict[str, Any]:

@@ -559,7 +559,9 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="simulator throughput against its baselines")
     b.add_argument("--batch", type=int, default=4096, help="scenarios per batch")
     b.add_argument("--duration", type=float, default=30.0, help="scenario length [s]")
-    b.add_argument("--repeats", type=int, default=3, help="timed runs (the median is kept)")
+    b.add_argument("--repeats", type=int, default=5,
+                   help="timed runs per mode (the median is kept; on a shared machine single "
+                        "runs vary by up to ±30 %%)")
     b.add_argument("--scaling", action="store_true",
                    help="also measure batch 1024..65536 and 10..120 s scenarios (minutes)")
     b.add_argument("--json", action="store_true")
