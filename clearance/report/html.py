@@ -450,7 +450,7 @@ def _tuning(data: Mapping[str, Any]) -> str:
                 _fmt(d.get("J_f"), ".4g"),
                 _fmt(d.get("J_d"), ".4g"),
                 _fmt(d.get("gap_normalized"), ".4g"),
-                _fmt(d.get("theta_det_worst"), ".3f"),
+                _theta_fmt(d.get("theta_det_worst")),
                 _verdict_word(d.get("verified")),
             )
         )
@@ -541,8 +541,8 @@ def _iterations_table(data: Mapping[str, Any]) -> str:
                 _fmt(lib.get("J_d"), ".5g"),
                 _fmt(ver.get("J_f"), ".5g"),
                 _fmt(ver.get("J_d"), ".5g"),
-                _fmt(lib.get("theta_det_worst"), ".3f"),
-                _fmt(ver.get("theta_det_worst"), ".3f"),
+                _theta_fmt(lib.get("theta_det_worst")),
+                _theta_fmt(ver.get("theta_det_worst")),
                 "—" if h.get("library_size") is None else h["library_size"],
                 _Raw(f'<span class="{cls}">{e(res)}</span>'),
             )
@@ -600,7 +600,7 @@ def _paper_note(data: Mapping[str, Any]) -> str:
         + (f", missing stages: {e(', '.join(pv['missing']))}" if pv["missing"] else "")
         + f"): J_f = {_fmt(pv.get('J_f'), '.4g')}, J_d = {_fmt(pv.get('J_d'), '.4g')}, "
         f"gap = {_fmt(pv.get('gap'), '.4g')}, worst ϑ_det = "
-        f"{_fmt(pv.get('theta_det_worst'), '.3f')}; beside the tuned design in the bounds "
+        f"{_theta_fmt(pv.get('theta_det_worst'))}; beside the tuned design in the bounds "
         "and Table 1 sections.</p>"
     )
 
@@ -793,6 +793,17 @@ def _table1(data: Mapping[str, Any]) -> str:
             )
         )
     return "".join(out)
+
+
+def _theta_fmt(v: Any) -> str:
+    """ϑ_det for a table: a missed identification (the campaign's penalty value, ≥ 10) as
+    "missed (ϑ = …)" instead of a bare number."""
+    from clearance.search.criteria import MISSED_PENALTY
+
+    f = _num(v)
+    if f is not None and f >= MISSED_PENALTY:
+        return f"missed (ϑ = {f:g})"
+    return _fmt(v, ".3f")
 
 
 def _library_worse_text(data: Mapping[str, Any]) -> str:
@@ -1050,7 +1061,7 @@ def _markdown_tuning(data: Mapping[str, Any]) -> list[str]:
                 f"| {n} | {_fmt(d.get('alpha'))} | {_fmt(d.get('beta'))} | "
                 f"{_fmt(d.get('gamma'))} | {_fmt(d.get('J_th'))} | {_fmt(d.get('J_f'))} | "
                 f"{_fmt(d.get('J_d'))} | {_fmt(d.get('gap_normalized'))} | "
-                f"{_fmt(d.get('theta_det_worst'), '.3f')} | "
+                f"{_theta_fmt(d.get('theta_det_worst'))} | "
                 f"{_verdict_word(d.get('verified'))} |"
             )
         L.append("")
