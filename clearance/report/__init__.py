@@ -1042,9 +1042,17 @@ def _make_figures(
             "tuning",
             "pareto.png",
             "Tuning Pareto front",
-            "Normalised detection gap against the worst ϑ_det of the designs on the Pareto "
-            "front (and every evaluated design, grey), with the chosen design (star) and the "
-            "paper's (square).",
+            "Normalised detection gap against the worst ϑ_det over all fault cases of the "
+            "designs on the Pareto front (and every evaluated design, grey), with the chosen "
+            "design (star) and the paper's (square); a missed identification counts as the "
+            "campaign's penalty (10)."
+            + (
+                f"  No design meets ϑ_det ≤ 1 for {', '.join(excl)}: that case sets the worst "
+                "ϑ_det of every design here, and the choice rule ranks the designs by the "
+                "other cases."
+                if (excl := list((t.get("chosen") or {}).get("excluded_cases") or []))
+                else ""
+            ),
             F.pareto_figure,
             t["front"],
             point(t["chosen"]),
