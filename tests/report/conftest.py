@@ -60,43 +60,17 @@ def quick_report(quick_results, tmp_path_factory) -> dict:
     return build_report(quick_results, out, baseline_points=96)
 
 
-#: The [tuning] table of the tiny tuning campaign of the report tests (appended to the tiny
-#: clearance campaign of tests/test_campaign.py): one fault-free library scenario and no
-#: growth, so the first verification finds the library optimistic and the campaign iterates;
-#: the paper design is verified too.
-TUNING_TABLE = """
-[search.grow]
-method = "differential_evolution"
-population = 6
-generations = 1
-
-[tuning]
-population = 8
-generations = 4
-grow_every = 0
-grow_search = "grow"
-grow_points = 1
-max_iterations = 3
-keep_tolerance = 0.01
-paper = true
-
-[tuning.library]
-samples = { J_f = 1, J_d = 2, theta_det = 2 }
-"""
-
-
 @pytest.fixture(scope="session")
 def tuning_results(tmp_path_factory) -> Path:
-    """A complete results file of a tiny tuning campaign (a few seconds once compiled)."""
+    """A complete results file of a tiny tuning campaign (a few seconds once compiled): the
+    tiny tuning campaign of tests/tuning/test_tuning_campaign.py, whose library holds one
+    fault-free scenario and no growth, so the first verification finds the library
+    optimistic and the campaign iterates; the paper design is verified too."""
     from clearance.tuning.campaign import load_tuning_campaign, run_tuning
-    from tests.test_campaign import TINY
+    from tests.tuning.test_tuning_campaign import tiny_tuning
 
     d = tmp_path_factory.mktemp("tuning")
-    text = TINY.format(backend="serial", mc=24, mc_batch=8, validation=16)
-    camp = d / "report-tuning.toml"
-    camp.write_text(
-        text.replace('name = "tiny"', 'name = "report-tuning"') + TUNING_TABLE, encoding="utf-8"
-    )
+    camp = tiny_tuning(d, name="report-tuning.toml", paper="true")
     out = d / "report-tuning.h5"
     with open(os.devnull, "w") as devnull:
         run_tuning(load_tuning_campaign(camp), out, quiet=True, stream=devnull)
