@@ -1172,11 +1172,15 @@ def format_summary(info: Mapping[str, Any]) -> str:
                          f"{r['amplitude_mm']:>7.3g} mm "
                          f"{r['t_detec_s']:>7.3g} s {tid:>11} {r['theta_det']:>10.3f}  "
                          f"{'—' if hz is None else f'{hz:g} Hz'}")
-    for w in info.get("warnings", []):
-        lines.append(f"WARNING: {w}")
+    return "\n".join(lines + summary_tail(info))
+
+
+def summary_tail(info: Mapping[str, Any]) -> list[str]:
+    """The closing lines of a printed summary: the warnings and the run time."""
+    lines = [f"WARNING: {w}" for w in info.get("warnings", [])]
     if info.get("elapsed_s") is not None:
         lines.append(f"run time {info['elapsed_s']:.1f} s")
-    return "\n".join(lines)
+    return lines
 
 
 def export_scenario(path: str | Path, which: str, output: str | Path) -> dict[str, Any]:
@@ -1195,10 +1199,14 @@ def export_scenario(path: str | Path, which: str, output: str | Path) -> dict[st
         if root.get("campaign_type") == "tuning":
             # a tuning campaign: the final design's verification clearance, or the paper
             # design's with the prefix "paper/"
-            from clearance.tuning.campaign import SubFile, final_verification_prefix
+            from clearance.tuning.campaign import (
+                PAPER_VERIFICATION,
+                SubFile,
+                final_verification_prefix,
+            )
 
             if which.startswith("paper/"):
-                prefix, which = "tuning/paper/verification", which[len("paper/"):]
+                prefix, which = PAPER_VERIFICATION, which[len("paper/"):]
             else:
                 prefix = final_verification_prefix(rf)
             if prefix is None or not rf.has(prefix):

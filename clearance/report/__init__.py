@@ -168,7 +168,6 @@ FILE_KEYS = (
 )
 
 #: Where a tuning file keeps the paper design's verification clearance.
-PAPER_PREFIX = "tuning/paper/verification"
 
 
 class ClearanceView:
@@ -269,12 +268,6 @@ def _read_lpv(path: str | Path) -> dict[str, Any]:
     return out
 
 
-def _iteration_numbers(rf: Any) -> list[int]:
-    if not rf.has("tuning/iterations"):
-        return []
-    return sorted(int(n) for n in rf.list("tuning/iterations") if str(n).isdigit())
-
-
 def _read_tuning(rf: Any, fallback: Mapping[str, Any] | None = None) -> dict[str, Any] | None:
     """The tuning front, the chosen and the paper's design, every evaluated design, from the
     ``/tuning`` group of a tuning campaign (:mod:`clearance.tuning.campaign`); None without.
@@ -285,10 +278,12 @@ def _read_tuning(rf: Any, fallback: Mapping[str, Any] | None = None) -> dict[str
     object of :func:`clearance.tuning.campaign.inspect_tuning`).  A tuning file always gives
     a dict (``status`` ``"missing"`` before its ``/tuning`` group exists).
     """
+    from clearance.tuning.campaign import iteration_numbers
+
     is_tuning = rf.read_attrs("/").get("campaign_type") == "tuning"
     if not rf.has("tuning") and not is_tuning:
         return None
-    its = _iteration_numbers(rf)
+    its = iteration_numbers(rf)
     a = rf.read_attrs("tuning") if rf.has("tuning") else {}
     objs = [str(o) for o in a.get("objectives", ["gap", "theta_det"])]
     front_group, front_it = "tuning", None
@@ -490,10 +485,10 @@ def _source_text(src: Mapping[str, Any]) -> str:
 def _iterations(rf: Any, case_names: list[str]) -> list[dict[str, Any]]:
     """One entry per tuning iteration: the chosen design (α, β, γ, J_th), the library's
     J_f, J_d and worst ϑ_det, the verification's, and the verdict (verified or not)."""
-    from clearance.tuning.campaign import read_verification
+    from clearance.tuning.campaign import iteration_numbers, read_verification
 
     out = []
-    for it in _iteration_numbers(rf):
+    for it in iteration_numbers(rf):
         ig = f"tuning/iterations/{it}"
         vg = f"{ig}/verification"
         a = rf.read_attrs(ig)
@@ -550,17 +545,18 @@ def _paper_verification(rf: Any, path: Path, enabled: bool) -> dict[str, Any] | 
     case; ``status`` ``"missing"`` when the file does not hold it (yet), None when the
     campaign does not verify the paper design."""
     from clearance.campaign import inspect_file
+    from clearance.tuning.campaign import PAPER_VERIFICATION
 
-    if not rf.has(PAPER_PREFIX) and not enabled:
+    if not rf.has(PAPER_VERIFICATION) and not enabled:
         return None
-    view = ClearanceView(rf, PAPER_PREFIX)
+    view = ClearanceView(rf, PAPER_VERIFICATION)
     pinfo = inspect_file(view, path)
     pa = rf.read_attrs("tuning/paper") if rf.has("tuning/paper") else {}
     rows = {r["case"]: r for r in pinfo.get("theta_det", [])}
     th = [float(r["theta_det"]) for r in rows.values()]
     jf, jd = pinfo.get("J_f"), pinfo.get("J_d")
     return {
-        "prefix": PAPER_PREFIX,
+        "prefix": PAPER_VERIFICATION,
         "status": view.read_attrs("/").get("status"),
         "design": _fdd_design(view.read_attrs("/").get("fdd_toml")) if view.exists else None,
         "J_f": jf,
@@ -584,14 +580,18 @@ def _tuning_clearance(rf: Any, path: Path, data: dict[str, Any]) -> ClearanceVie
     final design; set ``info``, ``source``, ``missing``, ``iterations``,
     ``paper_verification`` and the stored FDD texts of the designs.  Returns the view."""
     from clearance.campaign import inspect_file
+    from clearance.tuning.campaign import (
+        PAPER_VERIFICATION,
+        final_verification_iteration,
+        iteration_numbers,
+    )
 
     tinfo = data["inspect"]
     root = rf.read_attrs("/")
     ta = rf.read_attrs("tuning") if rf.has("tuning") else {}
     cases = [str(c) for c in ta.get("case_names", []) if c]
-    its = _iteration_numbers(rf)
-    verified_its = [i for i in its if rf.has(f"tuning/iterations/{i}/verification")]
-    it = verified_its[-1] if verified_its else None
+    its = iteration_numbers(rf)
+    it = final_verification_iteration(rf)
     final = its[-1] if its else None
     where = it if it is not None else (final if final is not None else 0)
     view = ClearanceView(rf, f"tuning/iterations/{where}/verification")
@@ -632,7 +632,7 @@ def _tuning_clearance(rf: Any, path: Path, data: dict[str, Any]) -> ClearanceVie
         missing["paper/verification"] = "missing"
     elif pv is not None:
         data["texts"]["paper/verification/fdd_toml"] = (
-            ClearanceView(rf, PAPER_PREFIX).read_attrs("/").get("fdd_toml", "")
+            ClearanceView(rf, PAPER_VERIFICATION).read_attrs("/").get("fdd_toml", "")
         )
     data["paper_verification"] = pv
     return view
@@ -836,10 +836,16 @@ def verdicts(data: Mapping[str, Any]) -> list[dict[str, str]]:
     return out
 
 
-def _theta_text(v: float) -> str:
+def is_missed(v: Any) -> bool:
+    """Whether a stored ϑ_det is a missed identification (the campaign's penalty value)."""
     from clearance.search.criteria import MISSED_PENALTY
 
-    return "NOT IDENTIFIED" if v >= MISSED_PENALTY else f"ϑ_det = {v:.3f}"
+    f = _num(v)
+    return f is not None and f >= MISSED_PENALTY
+
+
+def _theta_text(v: float) -> str:
+    return "NOT IDENTIFIED" if is_missed(v) else f"ϑ_det = {v:.3f}"
 
 
 def library_worse(data: Mapping[str, Any]) -> list[tuple[str, float]]:

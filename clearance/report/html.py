@@ -798,12 +798,9 @@ def _table1(data: Mapping[str, Any]) -> str:
 def _theta_fmt(v: Any) -> str:
     """ϑ_det for a table: a missed identification (the campaign's penalty value, ≥ 10) as
     "missed (ϑ = …)" instead of a bare number."""
-    from clearance.search.criteria import MISSED_PENALTY
+    from clearance.report import is_missed
 
-    f = _num(v)
-    if f is not None and f >= MISSED_PENALTY:
-        return f"missed (ϑ = {f:g})"
-    return _fmt(v, ".3f")
+    return f"missed (ϑ = {float(v):g})" if is_missed(v) else _fmt(v, ".3f")
 
 
 def _library_worse_text(data: Mapping[str, Any]) -> str:

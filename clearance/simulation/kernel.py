@@ -176,6 +176,11 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
         mc = maneuver_constants(fin[16, i], fin[17, i], fin[18, i])
         for k in range(MANEUVER_CONSTANTS):
             man_c[k, j] = mc[k]
+        if open_loop:  # the trim condition throughout: set once, not per step
+            qb_a[j] = fin[25, i]
+            k1[5, j] = np.nan  # no aircraft in open-loop mode
+            k1[4, j] = h[j]  # scheduling altitude
+            vcas_a[j] = fin[7, i]
         for k in range(FCS_STATE_SIZE):
             fcs[k, j] = fcs0[k, i]
         for k in range(DRYDEN_STATE_SIZE):
@@ -242,9 +247,7 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
                 i = i0 + j
                 u = fin[4, i] + ol_gain_mm * stick_a[j]
                 u_a[j] = min(max(u, Pact.rod_min_mm), Pact.rod_max_mm)
-                qb_a[j] = fin[25, i]
                 at_a[j] = fin[26, i] + gust[1, j] / V[j]
-                k1[5, j] = np.nan  # no aircraft in open-loop mode
         else:
             for j in range(nb):
                 i = i0 + j
@@ -320,10 +323,6 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
                 k1[4, j] = h[j]
                 h[j] = h_new
                 thrust[j] = thr_next[j]
-        else:
-            for j in range(nb):
-                k1[4, j] = h[j]
-                vcas_a[j] = fin[7, i0 + j]
         # ---- phase 4a: sensor noise (draw n+1: a new pair when n+1 is even) ------------
         if (n + 1) % 2 == 0:
             fill_normal_pairs(nkey, i0, nb, STREAM_SENSOR, np.uint64((n + 1) // 2), f_buf, b_buf,
@@ -333,7 +332,8 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
                 zs[j] = spare[j]
         # ---- phase 4b: measurement, LPV gain, residual, evaluation (vectorisable) -------
         # the scheduling point (V_cas, h at t_n with their errors); in open-loop mode it is
-        # the trim point throughout, so the coefficients were computed once (same values)
+        # the trim point throughout (set before the loop), so the coefficients are computed
+        # once
         if n == 0 or not open_loop:
             for j in range(nb):
                 i = i0 + j

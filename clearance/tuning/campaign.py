@@ -292,17 +292,28 @@ def parse_tuning_campaign(data: Mapping[str, Any], *, text: str = "",
 # ==================================================================================== storage
 
 
-def final_verification_prefix(rf: Any) -> str | None:
-    """Group of the verification clearance of the last iteration that has one (the final,
-    chosen design's once the campaign is complete), or None."""
+#: Group of the paper design's verification clearance in a tuning results file.
+PAPER_VERIFICATION = "tuning/paper/verification"
+
+
+def iteration_numbers(rf: Any) -> list[int]:
+    """The tuning iterations stored in a results file, in order."""
     if not rf.has("tuning/iterations"):
-        return None
-    its = sorted(int(i) for i in rf.list("tuning/iterations") if str(i).isdigit())
-    for it in reversed(its):
-        g = f"tuning/iterations/{it}/verification"
-        if rf.has(g):
-            return g
-    return None
+        return []
+    return sorted(int(i) for i in rf.list("tuning/iterations") if str(i).isdigit())
+
+
+def final_verification_iteration(rf: Any) -> int | None:
+    """The last iteration that has a verification clearance (the final, chosen design's
+    once the campaign is complete), or None."""
+    its = [i for i in iteration_numbers(rf) if rf.has(f"tuning/iterations/{i}/verification")]
+    return its[-1] if its else None
+
+
+def final_verification_prefix(rf: Any) -> str | None:
+    """Group of :func:`final_verification_iteration`'s verification clearance, or None."""
+    it = final_verification_iteration(rf)
+    return None if it is None else f"tuning/iterations/{it}/verification"
 
 
 class SubFile:
@@ -991,7 +1002,7 @@ class _Run:
         pred = ev.row(0)
         fdd = self.fdd0._replace(alpha=p["alpha"], beta=p["beta"],
                                  gamma_per_s=p["gamma_per_s"], threshold=p["threshold"])
-        ver = self.verify("tuning/paper/verification", fdd, "paper")
+        ver = self.verify(PAPER_VERIFICATION, fdd, "paper")
         fails = self.compare(pred, ver)
         self.rf.write_attrs("tuning/paper", {"prediction_json": json.dumps(_jsonable(pred)),
                                              "fails": fails or [""],
@@ -1189,8 +1200,8 @@ def inspect_tuning(rf: Any, path: Path) -> dict[str, Any]:
             stages[f"iterations/{i}/verification"] = _attrs(
                 rf, f"{ig}/verification").get("status", "partial")
         stages[f"iterations/{i}"] = st
-    if rf.has("tuning/paper/verification"):
-        stages["paper/verification"] = _attrs(rf, "tuning/paper/verification").get(
+    if rf.has(PAPER_VERIFICATION):
+        stages["paper/verification"] = _attrs(rf, PAPER_VERIFICATION).get(
             "status", "partial")
     summary = json.loads(t["summary_json"]) if "summary_json" in t else None
     if summary is None:  # a partial run: what is known so far
@@ -1265,11 +1276,7 @@ def format_tuning_summary(info: Mapping[str, Any]) -> str:
     if t.get("rule"):
         lines.append(f"choice rule: {t['rule']}; J_th = J_f + kappa (J_d - J_f), kappa = "
                      f"{f(t.get('kappa'), 'g')}")
-    for w in info.get("warnings", []):
-        lines.append(f"WARNING: {w}")
-    if info.get("elapsed_s") is not None:
-        lines.append(f"run time {info['elapsed_s']:.1f} s")
-    return "\n".join(lines)
+    return "\n".join(lines + C.summary_tail(info))
 
 
 def export_fdd(path: str | Path, output: str | Path, *, allow_unverified: bool = False,
