@@ -1,0 +1,7 @@
+"""``python -m clearance``: the command-line interface."""
+
+import sys
+
+from clearance.cli import main
+
+sys.exit(main())
