@@ -4,7 +4,7 @@ worst-case search, stored incrementally in an HDF5 results file (DESIGN §5, §6
 A campaign file (``campaigns/NAME.toml``) says what to search and how; see
 ``campaigns/quick.toml`` for a commented example of every table.  Tables::
 
-    [campaign]        name, seed, description, plant, fdd, noise_seeds, wind_seeds, kappa,
+    [campaign]        name, seed, description, plant, fdd, noise_seeds, noise_quantile, noise_confidence, kappa,
                       threshold, missed_penalty, diverged_theta
     [parallel]        backend (serial|loky|dask), n_jobs, scheduler, min_chunk
     [envelope]        vcas_kt, altitude_ft, mass_kg, xcg_frac_mac (a number fixes, [lo, hi]
@@ -33,7 +33,7 @@ Results file layout (plain datasets and attributes, readable with h5py alone):
     versions, stages (planned), criteria, started_utc, finished_utc, elapsed_s, resumes.
 ``/stages/<criterion>`` attrs
     kind, sense, label, variables and their bounds, fixed parameters, noise_seeds,
-    wind_seeds, value (the criterion's worst case), search_bound, validation report,
+    noise_quantile, noise_confidence, noise_rank, value (the criterion's worst case), search_bound, validation report,
     warnings.
 ``/stages/<criterion>/<stage>``
     ``evaluations`` (every evaluated point, see :mod:`clearance.search.stage`), ``history``
@@ -64,13 +64,14 @@ from typing import Any
 import numpy as np
 
 from clearance.config import check_keys, check_number, did_you_mean, finite_or_none, load_toml
-from clearance.errors import ConfigError, StorageError
+from clearance.errors import ConfigError, RangeError, StorageError
 from clearance.search.criteria import (
     DIVERGED_THETA,
     MISSED_PENALTY,
     Criterion,
     CriterionEvaluator,
     noise_seed_set,
+    order_rank,
 )
 from clearance.search.optimizers import (
     METHOD_OPTIONS,
@@ -99,7 +100,8 @@ __all__ = [
 RESULTS_KIND = "campaign"
 TOP_TABLES = ("campaign", "parallel", "envelope", "maneuvers", "faults", "false_alarm",
               "detection", "detection_time", "search")
-CAMPAIGN_KEYS = ("name", "description", "seed", "plant", "fdd", "noise_seeds", "wind_seeds",
+CAMPAIGN_KEYS = ("name", "description", "seed", "plant", "fdd", "noise_seeds", "noise_quantile",
+                 "noise_confidence",
                  "kappa", "threshold", "missed_penalty", "diverged_theta")
 PARALLEL_KEYS = ("backend", "n_jobs", "scheduler", "min_chunk")
 SEARCHABLE_KINDS = tuple(k for k in MANEUVER_KINDS if k != "profile")
@@ -263,7 +265,20 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
         raise ConfigError("expected a string", source=source, key="campaign.description")
     seed = _int(c, "seed", 0, source, "campaign.", 0, 2**63 - 1)
     n_noise = _int(c, "noise_seeds", 3, source, "campaign.", 1, 1000)
-    n_wind = _int(c, "wind_seeds", 4, source, "campaign.", 1, 100000)
+    quant = check_number(c.get("noise_quantile", 0.5), key="campaign.noise_quantile",
+                         source=source, lo=-1e9, hi=1e9)
+    conf = check_number(c.get("noise_confidence", 0.9), key="campaign.noise_confidence",
+                        source=source, lo=-1e9, hi=1e9)
+    if not 0.0 < quant < 1.0:
+        raise RangeError(f"expected a quantile in (0, 1), got {quant:g}", source=source,
+                         key="campaign.noise_quantile")
+    if not 0.0 < conf < 1.0:
+        raise RangeError(f"expected a confidence in (0, 1), got {conf:g}", source=source,
+                         key="campaign.noise_confidence")
+    try:
+        order_rank(n_noise, quant, conf)
+    except ValueError as exc:
+        raise RangeError(str(exc), source=source, key="campaign.noise_seeds") from None
     kappa = check_number(c.get("kappa", 0.5), key="campaign.kappa", source=source, lo=0.0,
                          hi=1.0)
     thr = c.get("threshold", "derived")
@@ -320,18 +335,20 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
 
     crits: list[CriterionConfig] = []
     common = dict(flight=flight, errors=errors, start_s=start_s, maneuver_bounds=man_bounds)
-    opts = dict(seed=seed, n_noise=n_noise, n_wind=n_wind, missed=missed, div=div_theta,
+    opts = dict(seed=seed, n_noise=n_noise, quantile=quant, confidence=conf, missed=missed,
+                div=div_theta,
                 searches=searches, source=source, env=env)
     if "false_alarm" in data:
         t = _table(data, "false_alarm", source)
-        check_keys(t, ("duration_s", "maneuvers", "wind", "searches", "validation"),
+        check_keys(t, ("duration_s", "maneuvers", "wind", "gust", "searches", "validation",
+                       "noise_check"),
                    required=("duration_s", "searches"), source=source, prefix="false_alarm.")
         dur = check_number(t["duration_s"], key="false_alarm.duration_s", source=source,
                            lo=0.5, hi=3600.0)
+        gust, allev = _gust(t, "false_alarm", source, dur)
         spec = SpaceSpec(maneuvers=_kinds(t, "false_alarm", source, list(SEARCHABLE_KINDS)),
                          wind_max=_wind(t, "false_alarm", source, "severe"),
-                         wind_seeds=noise_seed_set(_seq(seed, "J_f", "wind"), n_wind),
-                         duration_s=dur, **common)
+                         gust=gust, gust_alleviation=allev, duration_s=dur, **common)
         crits.append(_criterion("J_f", "false_alarm", spec, t, "false_alarm", opts))
     case_names = [f.name for f in faults]
     if "detection" in data:
@@ -345,7 +362,7 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
         if not sel:
             raise ConfigError("empty fault class", source=source, key="detection.faults")
         spec = SpaceSpec(maneuvers=_kinds(t, "detection", source, ["level"]), wind_max=0,
-                         wind_seeds=(0,), faults=tuple(f for f in faults if f.name in sel),
+                         faults=tuple(f for f in faults if f.name in sel),
                          phase_deg=_bounds(t.get("phase_deg", [0.0, 360.0]),
                                            "detection.phase_deg", source, -360.0, 360.0),
                          onset_s=_onset(t, "detection", source), periods_after=1.0,
@@ -372,7 +389,6 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
                 continue
             cname = f"theta_det/{f.name}"
             spec = SpaceSpec(maneuvers=kinds, wind_max=wind,
-                             wind_seeds=noise_seed_set(_seq(seed, cname, "wind"), n_wind),
                              faults=(f,), phase_deg=phase, onset_s=onset, periods_after=per,
                              extra_s=0.5, **common)
             crits.append(_criterion(cname, "detection_time", spec, t, "detection_time", opts,
@@ -529,6 +545,41 @@ def _wind(t: Mapping, prefix: str, source: str, default: str) -> int:
     return WIND_CLASSES.index(w)
 
 
+#: Keys of a criterion's discrete-gust class ``gust = {...}`` (CS-25.341 1-cosine gusts).
+GUST_CLASS_KEYS = ("length_m", "onset_s", "vertical", "longitudinal", "alleviation")
+
+
+def _gust(t: Mapping, prefix: str, source: str, duration_s: float
+          ) -> tuple[dict[str, tuple[float, float]] | None, float]:
+    """The criterion's discrete-gust class: bounds of H, onset and the signed fractions of
+    U_ds (CS-25.341), and the alleviation factor F_g; (None, 1) without a gust class."""
+    g = t.get("gust")
+    if g is None:
+        return None, 1.0
+    key = f"{prefix}.gust"
+    if not isinstance(g, Mapping):
+        raise ConfigError("expected a table { length_m = [lo, hi], onset_s = [lo, hi], ... }",
+                          source=source, key=key)
+    check_keys(g, GUST_CLASS_KEYS, required=("onset_s",), source=source, prefix=f"{key}.")
+    out = {
+        "length_m": _bounds(g.get("length_m", [9.0, 107.0]), f"{key}.length_m", source, 9.0,
+                            107.0),
+        "onset_s": _bounds(g["onset_s"], f"{key}.onset_s", source, 0.0, 3600.0),
+        "vertical": _bounds(g.get("vertical", [-1.0, 1.0]), f"{key}.vertical", source, -1.0,
+                            1.0),
+        "longitudinal": _bounds(g.get("longitudinal", [0.0, 0.0]), f"{key}.longitudinal",
+                                source, -1.0, 1.0),
+    }
+    if out["onset_s"][1] >= duration_s:
+        raise RangeError(f"gust onsets up to {out['onset_s'][1]:g} s must lie before the end of "
+                         f"the run ({duration_s:g} s)", source=source, key=f"{key}.onset_s")
+    allev = check_number(g.get("alleviation", 1.0), key=f"{key}.alleviation", source=source,
+                         lo=0.0, hi=1.0)
+    if not allev > 0.0:
+        raise RangeError("expected F_g in (0, 1]", source=source, key=f"{key}.alleviation")
+    return out, float(allev)
+
+
 def _onset(t: Mapping, prefix: str, source: str) -> tuple[float, float]:
     return _bounds(t.get("onset_s", [2.0, 3.0]), f"{prefix}.onset_s", source, 0.0, 3000.0)
 
@@ -545,7 +596,8 @@ def _criterion(name: str, kind: str, spec: SpaceSpec, t: Mapping, prefix: str, o
                           "bounds [lo, hi] to at least one parameter", source=source, key=prefix)
     crit = Criterion(name=name, kind=kind, space=space,
                      noise_seeds=noise_seed_set(_seq(o["seed"], name, "noise"), o["n_noise"]),
-                     missed_penalty=o["missed"], diverged_theta=o["div"])
+                     missed_penalty=o["missed"], diverged_theta=o["div"],
+                     quantile=o["quantile"], confidence=o["confidence"])
     names = _str_list(t["searches"], f"{prefix}.searches", source, list(o["searches"]))
     searches = []
     for s in names:
@@ -611,7 +663,8 @@ def _root_attrs(campaign: Campaign) -> dict[str, Any]:
         "started_utc": _now(), "resumes": 0,
         "seeds_json": json.dumps({cc.name: {
             "noise": list(cc.criterion.noise_seeds),
-            "wind": list(cc.criterion.space.spec.wind_seeds),
+            "noise_quantile": cc.criterion.quantile,
+            "noise_confidence": cc.criterion.confidence, "noise_rank": cc.criterion.rank,
             "searches": cc.search_seeds, "validation": cc.validation_seed}
             for cc in campaign.criteria}),
     }
@@ -787,7 +840,9 @@ def _criterion_group_attrs(cc: CriterionConfig) -> dict[str, Any]:
         "fixed_json": json.dumps(fixed, sort_keys=True, default=str),
         "space_json": json.dumps(dataclasses.asdict(sp.spec), default=str),
         "noise_seeds": np.asarray(c.noise_seeds, np.int64),
-        "wind_seeds": np.asarray(sp.spec.wind_seeds, np.int64),
+        "noise_quantile": float(c.quantile) if c.quantile is not None else float("nan"),
+        "noise_confidence": float(c.confidence) if c.confidence is not None else float("nan"),
+        "noise_rank": int(c.rank),
         "missed_penalty": float(c.missed_penalty), "diverged_theta": float(c.diverged_theta),
         "validation_seed": int(cc.validation_seed), "validation_samples": int(cc.validation),
         "max_duration_s": float(sp.max_duration_s()),
@@ -891,7 +946,7 @@ def _worst_case(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, stag
     sa = rf.read_attrs(f"stages/{c.name}/{stage}")
     x = np.asarray(sa["best_x"], float)
     seed_idx = int(sa["best_worst_seed"])
-    noise_seed = int(c.noise_seeds[seed_idx])
+    noise_seed = int(c.seeds_of(x[None, :])[0, seed_idx])
     batch = SearchSpace.with_noise(c.space.decode(x[None, :]), [noise_seed])
     res = simulate(batch, campaign.plant, fdd, history=[0])
     replay = float(c.scenario_values(res)[0])

@@ -26,7 +26,8 @@ TINY = """
 name = "tiny"
 seed = 7
 noise_seeds = 2
-wind_seeds = 2
+noise_quantile = 0.5
+noise_confidence = 0.7
 kappa = 0.5
 
 [parallel]

@@ -59,6 +59,13 @@ class FddParams(NamedTuple):
         (0: the paper's partial sums; 1: full windows only).  See :mod:`clearance.fdd.dft`.
     ts_s
         Sampling period Ts [s] of the FDD chain (0.01).
+    saturation_gate_mm
+        Saturation-aware residual generation: while the monitor's own signals show the
+        servo-valve current saturated, ``|u_n - y_n| >= saturation_gate_mm``, the LPV model
+        (which has no rate or current limit) does not describe the actuator, and its equation
+        error is not fed to the residual generator (r decays freely, eq. 10 with zero input);
+        see :func:`clearance.fdd.residual.residual_step`.  0 disables the gate (the paper's
+        generator).
     """
 
     a_per_s: float
@@ -74,6 +81,7 @@ class FddParams(NamedTuple):
     window: str = "restart"
     dft_min_fill: float = 0.0
     ts_s: float = 0.01
+    saturation_gate_mm: float = 0.0
 
     BOUNDS = {  # class attributes read by build_record (not fields)
         "a_per_s": (1e-3, 1e4),
@@ -88,6 +96,7 @@ class FddParams(NamedTuple):
         "j_n": (1e-6, 1.0),
         "dft_min_fill": (0.0, 1.0),
         "ts_s": (1e-6, 1.0),
+        "saturation_gate_mm": (0.0, 1e3),
     }
     CHOICES = {"window": WINDOW_POLICIES}
 

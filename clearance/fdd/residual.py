@@ -119,9 +119,11 @@ class ResidualConstants(NamedTuple):
     q_s: float
     ts_s: float
     k_min_per_s: float
+    gate_mm: float = math.inf
 
 
-def residual_constants(a_per_s: float, k0_per_s: float, ts_s: float) -> ResidualConstants:
+def residual_constants(a_per_s: float, k0_per_s: float, ts_s: float,
+                       saturation_gate_mm: float = 0.0) -> ResidualConstants:
     """Constants of :func:`residual_step` for detector pole a, nominal gain k0 and period Ts.
 
     Parameters
@@ -132,11 +134,14 @@ def residual_constants(a_per_s: float, k0_per_s: float, ts_s: float) -> Residual
         Nominal gain k0 > 0 [s^-1] (eq. 7).
     ts_s
         Sampling period Ts > 0 [s].
+    saturation_gate_mm
+        Tracking error ``|u - y|`` [mm] from which the equation error is gated off (the
+        servo-valve current saturates); 0: no gate.
 
     Returns
     -------
     ResidualConstants
-        ``(e_a, q_s, ts_s, k_min_per_s)``, a tuple of floats (numba-friendly).
+        ``(e_a, q_s, ts_s, k_min_per_s, gate_mm)``, a tuple of floats (numba-friendly).
     """
     for name, v in (("a_per_s", a_per_s), ("k0_per_s", k0_per_s), ("ts_s", ts_s)):
         if not (math.isfinite(v) and v > 0.0):
@@ -147,6 +152,7 @@ def residual_constants(a_per_s: float, k0_per_s: float, ts_s: float) -> Residual
         q_s=-math.expm1(-a_per_s * ts_s) / k0_per_s,
         ts_s=float(ts_s),
         k_min_per_s=K_MIN_PER_S,
+        gate_mm=float(saturation_gate_mm) if saturation_gate_mm > 0.0 else math.inf,
     )
 
 
@@ -172,13 +178,25 @@ def residual_step(
     -------
     float or ndarray, shape (B,)
         r_{n+1} [mm].
+
+    Notes
+    -----
+    Saturation gate: the driving term is the one-step equation error of the LPV model,
+    which has neither the servo-valve current limit nor the resulting rate limit of the
+    actuator (eq. 2: ``i = Kp (u - x)`` clipped at ``i_max``, rod rate ``<= Kci i_max``).  While
+    the measured tracking error is at or beyond ``consts.gate_mm`` (set just below the
+    current-saturation error ``i_max / Kp``), the model does not apply, and the equation
+    error is not fed in: ``r_{n+1} = e_a r_n``.  The gate uses only the monitor's own signals
+    (u_n and y_n).  An OFC (liquid: a command the monitor never sees; solid: the rod
+    oscillates around a held command) makes ``|u - y|`` as large as its residual amplitude,
+    well below the gate for the OFCs of the fault class, so it stays visible.
     """
     kc = np.minimum(np.maximum(k, consts.k_min_per_s), K_MAX_TS / consts.ts_s)
     x = kc * consts.ts_s
     psi = _psi(x)  # k Ts / (1 - phi), in [1, inf), -> 1 as k -> 0
-    return consts.e_a * r + consts.q_s * (
-        kc * (y_prev - u_prev) + (psi / consts.ts_s) * (y - y_prev)
-    )
+    e = y_prev - u_prev
+    w = 1.0 * (np.abs(e) < consts.gate_mm)
+    return consts.e_a * r + w * consts.q_s * (kc * e + (psi / consts.ts_s) * (y - y_prev))
 
 
 def residual_signal(
@@ -189,6 +207,7 @@ def residual_signal(
     k0_per_s: float,
     ts_s: float,
     r0: float | np.ndarray = 0.0,
+    saturation_gate_mm: float = 0.0,
 ) -> np.ndarray:
     """Residual time history from command, measurement and gain histories (offline).
 
@@ -204,20 +223,23 @@ def residual_signal(
         Detector pole, nominal gain, sampling period.
     r0 : float or array_like, shape (...)
         Initial residual r_0 (default 0).
+    saturation_gate_mm : float
+        The saturation gate of :func:`residual_step` (0: none).
 
     Returns
     -------
     ndarray, shape (..., T)
         r_n, with ``r[..., 0] = r0``.
     """
-    c = residual_constants(a_per_s, k0_per_s, ts_s)
+    c = residual_constants(a_per_s, k0_per_s, ts_s, saturation_gate_mm)
     u, y, k = np.broadcast_arrays(
         np.asarray(u, dtype=float), np.asarray(y, dtype=float), np.asarray(k, dtype=float)
     )
     kc = np.maximum(k[..., :-1], c.k_min_per_s)
     x = kc * c.ts_s
     psi = x / (-np.expm1(-x))
-    drive = c.q_s * (kc * (y[..., :-1] - u[..., :-1]) + (psi / c.ts_s) * np.diff(y, axis=-1))
+    e = y[..., :-1] - u[..., :-1]
+    drive = (np.abs(e) < c.gate_mm) * c.q_s * (kc * e + (psi / c.ts_s) * np.diff(y, axis=-1))
     r = np.empty(y.shape)
     r0 = np.broadcast_to(np.asarray(r0, dtype=float), y.shape[:-1])
     r[..., 0] = r0

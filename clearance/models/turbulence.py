@@ -50,7 +50,7 @@ from typing import NamedTuple
 import numpy as np
 from numba.extending import register_jitable
 
-from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, FloatArray
+from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, FloatArray, isa
 
 __all__ = [
     "DRYDEN_STATE_SIZE",
@@ -63,6 +63,9 @@ __all__ = [
     "dryden_step",
     "dryden_psd",
     "dryden_discrete_variance",
+    "gust_reference_velocity",
+    "gust_design_velocity",
+    "discrete_gust",
 ]
 
 #: Intensity codes: 0 none, 1 light, 2 moderate, 3 severe.
@@ -377,3 +380,76 @@ def dryden_psd(
     phi_w = sigma_w_ms**2 * (tw / np.pi) * (1.0 + 3.0 * (tw * omega) ** 2)
     phi_w = phi_w / (1.0 + (tw * omega) ** 2) ** 2
     return 2.0 * np.pi * phi_u, 2.0 * np.pi * phi_w
+
+
+# --------------------------------------------------------------------------------------------
+# discrete 1-cosine gusts (CS-25.341(a))
+# --------------------------------------------------------------------------------------------
+
+#: CS-25.341(a)(5) reference gust velocity U_ref [m/s EAS] at its breakpoint altitudes [ft]:
+#: 17.07 at sea level, linear to 13.41 at 15 000 ft, then linear to 6.36 at 60 000 ft.
+GUST_UREF_ALT_FT = np.array([0.0, 15000.0, 60000.0])
+GUST_UREF_EAS_MS = np.array([17.07, 13.41, 6.36])
+#: CS-25.341(a)(2) gust gradient distance H (half the gust length) [m]: 9 .. 107 m.
+GUST_H_MIN_M = 9.0
+GUST_H_MAX_M = 107.0
+#: Sea-level ISA density [kg/m3] (EAS -> TAS).
+RHO0 = 1.225
+
+
+def gust_reference_velocity(h_m: FloatArray) -> np.ndarray:
+    """CS-25.341(a)(5) reference gust velocity U_ref at altitude h, as TAS [m/s].
+
+    ``U_ref`` is defined in equivalent airspeed (linear in altitude between 0, 15 000 and
+    60 000 ft); the true-airspeed value is ``U_ref sqrt(rho0 / rho(h))``.
+
+    Parameters
+    ----------
+    h_m : float or ndarray, shape (B,)
+        Altitude [m].
+    """
+    h = np.asarray(h_m, dtype=float)
+    u_eas = np.interp(h / FT_TO_M, GUST_UREF_ALT_FT, GUST_UREF_EAS_MS)
+    _, _, rho, _ = isa(h)
+    return u_eas * np.sqrt(RHO0 / rho)
+
+
+def gust_design_velocity(h_m: FloatArray, length_m: FloatArray,
+                         alleviation: FloatArray) -> np.ndarray:
+    """CS-25.341(a)(4) design gust velocity ``U_ds = U_ref F_g (H / 107 m)^(1/6)`` as TAS [m/s].
+
+    Parameters
+    ----------
+    h_m, length_m, alleviation : float or ndarray, shape (B,)
+        Altitude [m], gradient distance H [m] (9 .. 107 m) and flight-profile alleviation
+        factor F_g (0 < F_g <= 1; 1 is the conservative value at the maximum operating
+        altitude).
+    """
+    H = np.asarray(length_m, dtype=float)
+    return gust_reference_velocity(h_m) * np.asarray(alleviation, float) * (
+        H / GUST_H_MAX_M) ** (1.0 / 6.0)
+
+
+@register_jitable
+def discrete_gust(t: FloatArray, onset_s: FloatArray, rate_per_s: FloatArray,
+                  amplitude_ms: FloatArray) -> FloatArray:
+    """One-minus-cosine gust of CS-25.341(a)(1) at time t (ufunc-only).
+
+    ``U = (U_ds / 2) (1 - cos(pi s / H))`` for a penetration distance ``0 <= s = V (t - t_g)
+    <= 2 H``, zero outside; written with the cycle count ``c = (t - t_g) rate``,
+    ``rate = V / (2 H)`` [1/s], as ``U = (A / 2)(1 - cos(2 pi c))`` for ``0 <= c <= 1``.
+
+    Parameters
+    ----------
+    t, onset_s, rate_per_s, amplitude_ms : float or ndarray, shape (B,)
+        Time [s], gust onset t_g [s], ``V / (2 H)`` [1/s] and signed amplitude A = U_ds [m/s]
+        (zero: no gust).
+
+    Returns
+    -------
+    Gust velocity [m/s], same shape.
+    """
+    c = (t - onset_s) * rate_per_s
+    inside = 1.0 * (c >= 0.0) * (c <= 1.0)
+    cc = np.minimum(np.maximum(c, 0.0), 1.0)
+    return inside * (0.5 * amplitude_ms) * (1.0 - np.cos(2.0 * np.pi * cc))

@@ -12,9 +12,22 @@ A run that diverged (a state became non-finite) is given the value that is worst
 criterion (``diverged_theta`` for J_f, 0 for J_d, ``missed_penalty`` for ϑ_det) and is counted,
 so that a broken simulation can never make a bound look better.
 
-Sensor noise makes θ random.  A :class:`Criterion` evaluates every candidate with the same
-fixed, finite set of noise seeds and keeps the worst (max for the sup criteria J_f and ϑ_det,
-min for the inf criterion J_d): the objective is a deterministic function of the candidate.
+Sensor noise makes θ random: the criteria are stated over the noise as a quantile.  A
+:class:`Criterion` evaluates every candidate with ``S`` sensor-noise realisations of its own
+(seeds derived from the criterion's seed set and the candidate's coordinates,
+:func:`candidate_noise_seeds`: fresh for every candidate, so no search can tune itself to a
+handful of fixed draws, yet a deterministic function of the candidate for resumes and
+replays) and keeps an *order statistic*: for a sup criterion (J_f, ϑ_det) the k-th largest of
+the S values, for the inf criterion J_d the k-th smallest.  With the campaign's quantile q and
+confidence c, ``k`` is the largest rank with
+
+    P(Binomial(S, 1 - q) >= k) >= c                                    (order statistics)
+
+so that the k-th largest of S independent draws lies above the q-quantile of the noise
+distribution with probability >= c (for J_d: the k-th smallest below the (1 - q)-quantile);
+:func:`order_rank` computes k and refuses an S too small for (q, c).  ``k = 1`` (the worst of
+the S draws) bounds the q-quantile with confidence ``1 - q^S``.  The criterion over the whole
+class is then the worst case over (Π, U, D) of that quantile bound.
 
 Optimizers minimise: the objective of a candidate is ``F = -sense * value`` with ``sense = +1``
 for a sup criterion and ``-1`` for an inf criterion.
@@ -82,8 +95,13 @@ class Criterion:
     name : ``"J_f"``, ``"J_d"`` or ``"theta_det/<case>"``.
     kind : one of :data:`CRITERION_KINDS`.
     space : the :class:`SearchSpace` of its scenarios.
-    noise_seeds : sensor-noise seeds of every candidate (the worst is kept).
+    noise_seeds : the base seeds of the S noise realisations of every candidate (mixed with
+        the candidate's coordinates by :func:`candidate_noise_seeds`).
     missed_penalty, diverged_theta : see the module docstring.
+    quantile, confidence : the noise quantile q and the confidence c of its order-statistic
+        bound (module docstring); ``quantile = None``: the worst of the S draws (k = 1).
+    fresh_noise : False: every candidate uses the base seeds themselves (common random
+        numbers; used by the tuning's residual library).
     """
 
     name: str
@@ -92,12 +110,17 @@ class Criterion:
     noise_seeds: tuple[int, ...]
     missed_penalty: float = MISSED_PENALTY
     diverged_theta: float = DIVERGED_THETA
+    quantile: float | None = None
+    confidence: float | None = None
+    fresh_noise: bool = True
 
     def __post_init__(self) -> None:
         if self.kind not in CRITERION_KINDS:
             raise ValueError(f"unknown criterion kind {self.kind!r}")
         if not self.noise_seeds:
             raise ValueError("a criterion needs at least one noise seed")
+        if self.quantile is not None:
+            order_rank(len(self.noise_seeds), self.quantile, float(self.confidence or 0.0))
         if (self.kind == "false_alarm") == self.space.faulty:
             what = "faulty" if self.space.faulty else "fault-free"
             raise ValueError(f"{self.kind} criterion on a {what} space")
@@ -121,11 +144,32 @@ class Criterion:
             return detection_values(res)
         return detection_time_values(res, self.missed_penalty)
 
+    @property
+    def rank(self) -> int:
+        """Rank k of the order statistic kept over the S noise draws (1: the worst)."""
+        if self.quantile is None:
+            return 1
+        return order_rank(len(self.noise_seeds), self.quantile, float(self.confidence or 0.0))
+
     def reduce(self, seed_values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Worst over the noise seeds: (values (n,), index of the worst seed (n,))."""
+        """The k-th worst over the noise draws: (values (n,), index of its draw (n,)).
+
+        ``seed_values`` has shape (n, S).  For k = 1 this is the max (sup criteria) or the min
+        (J_d), ties resolved to the first draw.
+        """
         sv = np.asarray(seed_values, float)
-        idx = np.argmax(sv, axis=1) if self.sense > 0 else np.argmin(sv, axis=1)
+        key = -sv if self.sense > 0 else sv
+        order = np.argsort(key, axis=1, kind="stable")
+        idx = order[:, self.rank - 1] if sv.shape[0] else np.zeros(0, np.int64)
         return sv[np.arange(sv.shape[0]), idx], idx
+
+    def seeds_of(self, X: np.ndarray) -> np.ndarray:
+        """Noise seeds of the candidates ``X`` (n, n_var): (n, S) int64."""
+        X = np.asarray(X, float).reshape(-1, self.space.n_var)
+        base = np.asarray(self.noise_seeds, np.int64)
+        if not self.fresh_noise:
+            return np.tile(base, (X.shape[0], 1))
+        return candidate_noise_seeds(X, base)
 
     def objective(self, values: np.ndarray) -> np.ndarray:
         """Minimisation objective F = -sense * value."""
@@ -212,7 +256,7 @@ class CriterionEvaluator:
     def _evaluate(self, X: np.ndarray) -> Evaluation:
         c = self.criterion
         n, S = X.shape[0], len(c.noise_seeds)
-        batch = SearchSpace.with_noise(c.space.decode(X), c.noise_seeds)
+        batch = SearchSpace.with_noise(c.space.decode(X), c.seeds_of(X))
         out = self.runner(batch, self.fdd)
         sv = c.scenario_values(out).reshape(n, S)
         values, worst = c.reduce(sv)
@@ -237,6 +281,75 @@ def trimmable(batch: Any, plant: Any) -> np.ndarray:
         except FlightPointError:
             ok[i] = False
     return ok
+
+
+def order_rank(n: int, quantile: float, confidence: float) -> int:
+    """Largest k with ``P(Binomial(n, 1 - q) >= k) >= c`` (module docstring).
+
+    Raises
+    ------
+    ValueError
+        ``q`` or ``c`` outside (0, 1), or ``n`` too small: even the worst of n draws (k = 1,
+        confidence ``1 - q^n``) does not reach c.
+    """
+    from scipy.stats import binom
+
+    q, c = float(quantile), float(confidence)
+    if not 0.0 < q < 1.0:
+        raise ValueError(f"the noise quantile must lie in (0, 1), got {q:g}")
+    if not 0.0 < c < 1.0:
+        raise ValueError(f"the confidence must lie in (0, 1), got {c:g}")
+    k = 0
+    for j in range(1, int(n) + 1):
+        if binom.sf(j - 1, int(n), 1.0 - q) >= c:
+            k = j
+        else:
+            break
+    if k == 0:
+        need = int(np.ceil(np.log(1.0 - c) / np.log(q)))
+        raise ValueError(f"{n} noise seeds are too few for the {q:g} quantile at {c:g} "
+                         f"confidence (the worst of {n} draws gives only {1.0 - q ** n:.3g}); "
+                         f"need at least {need}")
+    return k
+
+
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+
+
+def _mix64(z: np.ndarray) -> np.ndarray:
+    """SplitMix64 finaliser (a bijection of uint64), vectorised."""
+    with np.errstate(over="ignore"):
+        z = (z ^ (z >> np.uint64(30))) * _M1
+        z = (z ^ (z >> np.uint64(27))) * _M2
+        return z ^ (z >> np.uint64(31))
+
+
+def candidate_noise_seeds(X: np.ndarray, base: np.ndarray) -> np.ndarray:
+    """Sensor-noise seeds of each candidate: the base seeds mixed with the candidate's bits.
+
+    ``seed[i, s] = mix(h(x_i) + base[s]) >> 1`` (non-negative int63), with ``h`` a SplitMix64
+    chain over the IEEE-754 bits of the row ``x_i``: a deterministic function of the
+    candidate (resumes and replays reproduce it), different for every candidate.
+
+    Parameters
+    ----------
+    X : ndarray (n, n_var)
+    base : ndarray (S,) int64
+
+    Returns
+    -------
+    ndarray (n, S) int64
+    """
+    X = np.ascontiguousarray(np.asarray(X, np.float64))
+    bits = X.view(np.uint64).reshape(X.shape)
+    h = np.full(X.shape[0], np.uint64(0x5DEECE66D), np.uint64)
+    with np.errstate(over="ignore"):
+        for j in range(X.shape[1]):
+            h = _mix64(h + _GOLDEN + bits[:, j])
+        z = _mix64(h[:, None] + np.asarray(base, np.int64).astype(np.uint64)[None, :] * _GOLDEN)
+    return (z >> np.uint64(1)).astype(np.int64)
 
 
 def noise_seed_set(seed_sequence: Any, n: int) -> tuple[int, ...]:

@@ -18,7 +18,14 @@ name                         type     meaning
 ``maneuver.p1..p3``          real     fraction in [0, 1] of the chosen kind's range of the
                                       parameter in slot 1..3 (see ``clearance maneuvers``)
 ``wind.intensity``           integer  0 none, 1 light, 2 moderate, 3 severe (≤ the class bound)
-``wind.seed_index``          integer  index into the criterion's turbulence seeds
+``wind.seed``                integer  turbulence realisation (seed of its counter-based
+                                      stream), 0 .. ``wind_seed_max``: every value is a fresh
+                                      realisation, so the optimizers and samplers search the
+                                      wind class, not a handful of draws
+``gust.length_m``            real     1-cosine gust gradient distance H [m] (CS-25.341)
+``gust.onset_s``             real     time the gust front reaches the aircraft [s]
+``gust.vertical``            real     vertical gust, signed fraction of U_ds (0: none)
+``gust.longitudinal``        real     longitudinal gust, signed fraction of U_ds (0: none)
 ``fault.case``               integer  index into the fault cases (kind, frequency, amplitude)
 ``fault.amplitude``          real     fraction in [0, 1] of the case's amplitude range
 ``fault.frequency``          real     fraction in [0, 1] of the case's frequency range
@@ -32,9 +39,11 @@ the bounds or with a non-integral integer part: nothing is clipped.  The envelop
 cuts the box of the flight point: it is returned by :meth:`SearchSpace.margin` as a constraint
 ``g(x) <= 0`` for the optimizers (never clipped, never silently projected).
 
-The sensor-noise seed is not a variable: a criterion evaluates every candidate with a fixed
-set of noise seeds (:mod:`clearance.search.criteria`), so ``decode`` leaves ``noise_seed`` at 0
-and :meth:`SearchSpace.with_noise` repeats a batch over the seeds.
+The sensor-noise seed is not a variable: sensor noise is stochastic by nature, and a
+criterion evaluates every candidate with ``S`` noise seeds of its own, derived from the
+candidate (:mod:`clearance.search.criteria`), and keeps an order statistic of the ``S`` values;
+``decode`` leaves ``noise_seed`` at 0 and :meth:`SearchSpace.with_noise` repeats a batch over
+the seeds.
 """
 
 from __future__ import annotations
@@ -52,6 +61,7 @@ from clearance.simulation.maneuvers import (
     MANEUVER_KINDS,
     MAX_BREAKPOINTS,
     FaultBatch,
+    GustBatch,
     ManeuverBatch,
     from_internal,
     to_internal,
@@ -68,6 +78,8 @@ __all__ = ["FaultCase", "SearchSpace", "SpaceSpec", "Variable", "SLOTS"]
 
 #: Manoeuvre parameter slots searched as fractions (slot 0 is ``start_s``).
 SLOTS = (1, 2, 3)
+#: Largest turbulence seed of a search space: 2^31 - 1 realisations (as good as unbounded).
+WIND_SEED_MAX = 2**31 - 1
 #: Scenario durations are rounded up to 1/_DURATION_PER_S s (the 10 ms FDD sample time).
 _DURATION_PER_S = 100.0
 
@@ -127,7 +139,9 @@ class SpaceSpec:
     maneuver_bounds: Mapping[str, Mapping[str, tuple[float, float]]]
     start_s: tuple[float, float]
     wind_max: int = 0
-    wind_seeds: tuple[int, ...] = (0,)
+    wind_seed_max: int = WIND_SEED_MAX
+    gust: Mapping[str, tuple[float, float]] | None = None
+    gust_alleviation: float = 1.0
     faults: tuple[FaultCase, ...] = ()
     phase_deg: tuple[float, float] = (0.0, 0.0)
     onset_s: tuple[float, float] = (0.0, 0.0)
@@ -162,8 +176,8 @@ class SearchSpace:
         for k in spec.maneuvers:
             if k not in MANEUVER_KINDS or k == "profile":
                 raise ValueError(f"manoeuvre kind {k!r} cannot be searched")
-        if not spec.wind_seeds:
-            raise ValueError("a search space needs at least one turbulence seed")
+        if not 0 <= int(spec.wind_seed_max) <= WIND_SEED_MAX:
+            raise ValueError(f"wind_seed_max must lie in [0, {WIND_SEED_MAX}]")
         variables: list[Variable] = []
         fixed: dict[str, Any] = {}
 
@@ -209,13 +223,18 @@ class SearchSpace:
         if spec.wind_max > 0:
             variables.append(Variable("wind.intensity", 0.0, float(spec.wind_max), True, "",
                                       ("none",) + INTENSITIES[: spec.wind_max]))
-            if len(spec.wind_seeds) > 1:
-                variables.append(Variable("wind.seed_index", 0.0,
-                                          float(len(spec.wind_seeds) - 1), True, ""))
-            else:
-                fixed["wind.seed"] = int(spec.wind_seeds[0])
         else:
             fixed["wind.intensity"] = 0
+        if spec.wind_max > 0 or spec.gust is not None:
+            if spec.wind_seed_max > 0 and spec.wind_max > 0:
+                variables.append(Variable("wind.seed", 0.0, float(spec.wind_seed_max), True,
+                                          ""))
+            else:
+                fixed["wind.seed"] = 0
+        if spec.gust is not None:
+            for k, unit in (("length_m", "m"), ("onset_s", "s"), ("vertical", "fraction"),
+                            ("longitudinal", "fraction")):
+                add(f"gust.{k}", spec.gust[k], unit)
         self.faulty = bool(spec.faults)
         if self.faulty:
             cases = spec.faults
@@ -339,12 +358,16 @@ class SearchSpace:
                 mp[slot, mask] = to_internal(kind, key, lo + frac * (hi - lo))
         man = ManeuverBatch(codes, mp[0], mp[1], mp[2], mp[3],
                             np.zeros((n, MAX_BREAKPOINTS)), np.zeros((n, MAX_BREAKPOINTS)))
-        if sp.wind_max > 0:
-            inten = self._choice(X, "wind.intensity")
-            wseed = np.asarray(sp.wind_seeds, np.int64)[self._choice(X, "wind.seed_index")]
+        inten = self._choice(X, "wind.intensity")
+        wseed = self._choice(X, "wind.seed")
+        if sp.gust is not None:
+            gust = GustBatch(self._col(X, "gust.length_m"), self._col(X, "gust.onset_s"),
+                             self._col(X, "gust.vertical"), self._col(X, "gust.longitudinal"),
+                             np.full(n, float(sp.gust_alleviation)))
+            none = (gust.vertical == 0.0) & (gust.longitudinal == 0.0)
+            gust = gust._replace(onset_s=np.where(none, 1e9, gust.onset_s))
         else:
-            inten = np.zeros(n, np.int64)
-            wseed = np.full(n, int(sp.wind_seeds[0]), np.int64)
+            gust = GustBatch.none(n)
         if self.faulty:
             case = self._choice(X, "fault.case")
             amp, freq = self._fault_values(X, case)
@@ -361,7 +384,7 @@ class SearchSpace:
         return ScenarioBatch(
             col["flight.vcas_kt"], col["flight.altitude_ft"], col["flight.mass_kg"],
             col["flight.xcg_frac_mac"], err["vcas_kt"], err["altitude_ft"], err["mass_kg"],
-            err["xcg_frac_mac"], man, fault, inten, wseed, np.zeros(n, np.int64), dur)
+            err["xcg_frac_mac"], man, fault, inten, wseed, np.zeros(n, np.int64), dur, gust)
 
     def _frac(self, X: np.ndarray, name: str) -> np.ndarray:
         if name in self._index:
@@ -391,13 +414,21 @@ class SearchSpace:
         return float(self._durations(np.array([fmin]))[0])
 
     @staticmethod
-    def with_noise(batch: ScenarioBatch, noise_seeds: Sequence[int]) -> ScenarioBatch:
+    def with_noise(batch: ScenarioBatch, noise_seeds: Sequence[int] | np.ndarray
+                   ) -> ScenarioBatch:
         """Each scenario once per noise seed, candidate-major: row ``i*S + s`` is scenario i with
-        seed ``noise_seeds[s]``."""
-        S = len(noise_seeds)
+        seed ``noise_seeds[s]`` (a sequence (S,): the same seeds for every scenario) or
+        ``noise_seeds[i, s]`` (an array (B, S): seeds of each scenario)."""
+        seeds = np.asarray(noise_seeds, np.int64)
+        S = seeds.shape[-1]
         rep = batch.take(np.repeat(np.arange(batch.size), S))
-        seeds = np.tile(np.asarray(noise_seeds, np.int64), batch.size)
-        return dataclasses.replace(rep, noise_seed=seeds)
+        if seeds.ndim == 1:
+            flat = np.tile(seeds, batch.size)
+        else:
+            if seeds.shape[0] != batch.size:
+                raise ValueError(f"noise seeds of shape {seeds.shape} for {batch.size} scenarios")
+            flat = seeds.reshape(-1)
+        return dataclasses.replace(rep, noise_seed=flat)
 
     # ------------------------------------------------------------------------------ encode
 
@@ -446,14 +477,21 @@ class SearchSpace:
             X[:, self._index[name]] = frac
         if sp.wind_max > 0:
             put("wind.intensity", batch.wind_intensity)
-            if "wind.seed_index" in self._index:
-                lut = {int(s): i for i, s in enumerate(sp.wind_seeds)}
-                try:
-                    X[:, self._index["wind.seed_index"]] = [lut[int(s)] for s in batch.wind_seed]
-                except KeyError as exc:
-                    raise ValueError(f"turbulence seed {exc.args[0]} not in the space") from None
+            if "wind.seed" in self._index:
+                if np.any((batch.wind_seed < 0) | (batch.wind_seed > sp.wind_seed_max)):
+                    raise ValueError("turbulence seed outside the space")
+                X[:, self._index["wind.seed"]] = batch.wind_seed
         elif np.any(batch.wind_intensity != 0):
-            raise ValueError("this space has no wind")
+            raise ValueError("this space has no Dryden turbulence")
+        g = batch.gust
+        has = (g.vertical != 0.0) | (g.longitudinal != 0.0)
+        if sp.gust is not None:
+            put("gust.length_m", g.length_m)
+            put("gust.onset_s", np.where(has, g.onset_s, float(sp.gust["onset_s"][0])))
+            put("gust.vertical", g.vertical)
+            put("gust.longitudinal", g.longitudinal)
+        elif np.any(has):
+            raise ValueError("this space has no discrete gust")
         if self.faulty:
             cases = sp.faults
             idx = np.zeros(n)
@@ -503,8 +541,19 @@ class SearchSpace:
             man[key] = float(lo + frac * (hi - lo))
         inten = int(b.wind_intensity[0])
         wseed = int(b.wind_seed[0])
-        wind = ({"kind": "none", "seed": wseed} if inten == 0 else
-                {"kind": "dryden", "intensity": INTENSITIES[inten - 1], "seed": wseed})
+        g = b.gust
+        has_gust = bool(g.vertical[0] != 0.0 or g.longitudinal[0] != 0.0)
+        wind: dict[str, Any] = {"kind": ("dryden" if inten else "none")
+                                + ("+gust" if inten and has_gust else "")}
+        if has_gust and not inten:
+            wind["kind"] = "gust"
+        if inten:
+            wind["intensity"] = INTENSITIES[inten - 1]
+        wind["seed"] = wseed
+        if has_gust:
+            wind.update(length_m=float(g.length_m[0]), onset_s=float(g.onset_s[0]),
+                        vertical=float(g.vertical[0]), longitudinal=float(g.longitudinal[0]),
+                        alleviation=float(g.alleviation[0]))
         if self.faulty:
             fault = {"kind": FAULT_KINDS[int(b.fault.kind[0])],
                      "amplitude_mm": float(b.fault.amplitude_mm[0]),

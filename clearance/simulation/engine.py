@@ -56,7 +56,13 @@ from clearance.models.aircraft import (
     trim,
 )
 from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, tas_to_cas
-from clearance.models.turbulence import dryden_coefficients, dryden_initial_state, dryden_step
+from clearance.models.turbulence import (
+    discrete_gust,
+    dryden_coefficients,
+    dryden_initial_state,
+    dryden_step,
+    gust_design_velocity,
+)
 from clearance.rng import (
     STREAM_SENSOR,
     STREAM_TURBULENCE,
@@ -108,6 +114,12 @@ class Setup(NamedTuple):
     fcs_sched: tuple
     dry_c: tuple
     dry0: tuple
+    v0: np.ndarray
+    alpha0: np.ndarray
+    gust_onset: np.ndarray
+    gust_rate: np.ndarray
+    gust_amp_u: np.ndarray
+    gust_amp_w: np.ndarray
     noise_key: np.ndarray
     wind_key: np.ndarray
     m_est: np.ndarray
@@ -127,6 +139,37 @@ def onset_steps(batch: ScenarioBatch, ts_s: float) -> np.ndarray:
     big = np.iinfo(np.int64).max // 4
     n_f = np.ceil(batch.fault.onset_s / ts_s - 1e-9).astype(np.int64)
     return np.where(batch.fault.kind == NO_FAULT, big, n_f)
+
+
+def wind_equilibrium_state(tp: TrimPoint, dry_c, dry0: tuple, gust_onset: np.ndarray,
+                           gust_rate: np.ndarray, gust_amp_u: np.ndarray,
+                           gust_amp_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Initial inertial speed and angle of attack in equilibrium with the initial wind.
+
+    The trim is computed in still air; the wind at t = 0 (the Dryden filters start in their
+    stationary state, and a discrete gust may already be acting) is ``(ug0, wg0)``.  The
+    aerodynamic model sees ``V_a = V + ug`` and ``alpha_a = alpha + wg / V``
+    (:func:`clearance.models.aircraft.airframe_derivs`), so the inertial state
+
+        V0 = V_trim - ug0,      alpha0 = alpha_trim - wg0 / V0,      theta0 = theta_trim,
+
+    with the trim's q = 0, elevator and thrust, gives the trimmed aerodynamic forces and
+    moment exactly; the body-axis accelerations vanish, so it is an equilibrium for the wind
+    frozen at its initial value: the aircraft rides the air mass it starts in (it climbs
+    inertially with an updraft) and t = 0 is not special.  (Starting from the still-air trim
+    instead is a gust *step* at t = 0 - up to ~28 m/s in severe turbulence - that saturates
+    the actuator and fakes an alarm.)
+
+    Returns
+    -------
+    v0, alpha0 : ndarray, shape (B,)
+        [m/s], [rad].
+    """
+    ug0 = np.asarray(dry0[0], float) + discrete_gust(0.0, gust_onset, gust_rate, gust_amp_u)
+    wg0 = (np.asarray(dry_c.c_w1) * dry0[1] + np.asarray(dry_c.c_w2) * dry0[2]
+           + discrete_gust(0.0, gust_onset, gust_rate, gust_amp_w))
+    v0 = np.asarray(tp.v_tas_ms, float) - ug0
+    return v0, np.asarray(tp.alpha_rad, float) - wg0 / v0
 
 
 def prepare(batch: ScenarioBatch, plant: Plant, fdd: FddParams, campaign_seed: int = 0) -> Setup:
@@ -160,6 +203,13 @@ def prepare(batch: ScenarioBatch, plant: Plant, fdd: FddParams, campaign_seed: i
         n0, n1 = normal_pair(wind_key, STREAM_TURBULENCE_INIT, np.uint64(0))
         n2, _ = normal_pair(wind_key, STREAM_TURBULENCE_INIT, np.uint64(1))
     dry0 = dryden_initial_state(dry_c, n0, n1, n2)
+    g = batch.gust
+    u_ds = gust_design_velocity(tp.h_m, g.length_m, g.alleviation)
+    gust_rate = tp.v_tas_ms / (2.0 * g.length_m)
+    gust_amp_u = u_ds * g.longitudinal
+    gust_amp_w = u_ds * g.vertical
+    v0, alpha0 = wind_equilibrium_state(tp, dry_c, dry0, g.onset_s, gust_rate, gust_amp_u,
+                                        gust_amp_w)
     return Setup(
         ts=ts, n_steps=n_steps, T=int(n_steps.max()), n_f=n_f, has_fault=has_fault,
         t_detec=t_detec, win_steps=win_steps, tp=tp, x0=x0, rod_per_rad=rod_per_rad,
@@ -167,13 +217,15 @@ def prepare(batch: ScenarioBatch, plant: Plant, fdd: FddParams, campaign_seed: i
         fcs0=fcs_initial_state(Pa, tp),
         fcs_sched=tuple(np.broadcast_to(np.asarray(a, float), (B,)).copy()
                         for a in fcs_schedule(Pa, tp.qbar_pa, tp.h_m, ts)),
-        dry_c=tuple(dry_c[:8]), dry0=tuple(dry0),
+        dry_c=tuple(dry_c[:8]), dry0=tuple(dry0), v0=v0, alpha0=alpha0,
+        gust_onset=np.asarray(g.onset_s, float), gust_rate=gust_rate, gust_amp_u=gust_amp_u,
+        gust_amp_w=gust_amp_w,
         noise_key=scenario_keys(campaign_seed, batch.noise_seed, purpose=STREAM_SENSOR),
         wind_key=wind_key,
         m_est=batch.mass_kg + batch.err_mass_kg,
         xcg_est=batch.xcg_frac_mac + batch.err_xcg_frac_mac,
         grid=dft_grid_from_params(fdd),
-        rc=residual_constants(fdd.a_per_s, fdd.k0_per_s, ts),
+        rc=residual_constants(fdd.a_per_s, fdd.k0_per_s, ts, fdd.saturation_gate_mm),
         nc=narendra_constants(fdd.alpha, fdd.beta, fdd.gamma_per_s, ts),
     )
 
@@ -269,7 +321,7 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
     ts = S.ts
     Pa, Pact, Pl, Ps = plant.aircraft, plant.actuator, plant.lpv, plant.sensor
     tp = S.tp
-    V, alpha, theta, h = (tp.v_tas_ms.copy(), tp.alpha_rad.copy(), tp.theta_rad.copy(),
+    V, alpha, theta, h = (S.v0.copy(), S.alpha0.copy(), tp.theta_rad.copy(),
                           tp.h_m.copy())
     q = np.zeros(B)
     mass, xcg = batch.mass_kg.astype(float), batch.xcg_frac_mac.astype(float)
@@ -319,6 +371,8 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
             live = (n < n_steps) & ~diverged
             zu, zw = normal_pair(S.wind_key, STREAM_TURBULENCE, np.uint64(n))
             dry, ug, wg = dryden_step(dry, S.dry_c, zu, zw)
+            ug = ug + discrete_gust(t, S.gust_onset, S.gust_rate, S.gust_amp_u)
+            wg = wg + discrete_gust(t, S.gust_onset, S.gust_rate, S.gust_amp_w)
             prof = profile_value(t - man.start_s, man.bp_t_s, man.bp_v, MAX_BREAKPOINTS)
             stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs(
                 man.kind, man.start_s, man.p1, man.p2, man.p3, prof, t)
@@ -330,7 +384,7 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
                 k1 = airframe_derivs(Pa, V, alpha, q, theta, h, x / rpr, thrust, mass, xcg, ug,
                                      wg, phi)
                 nz = k1[5]
-                vcas = tas_to_cas(V, h)
+                vcas = tas_to_cas(V + ug, h)  # the air data measure the air-relative speed
                 fcs, de_cmd, thrust_next = fcs_step_scheduled(
                     Pa, S.fcs_sched, fcs, tp.de_rad, tp.thrust_n, tp.vcas_ms, V, alpha, q, theta,
                     h, nz, vcas, stick, fpa_mode, gamma_cmd, phi, dvcas, ts)
@@ -376,8 +430,8 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
                 div_step = np.where(bad, n + 1, div_step)
                 live = live & ~bad
                 # freeze the diverged scenarios at their trim: no NaN propagates further
-                V = np.where(bad, tp.v_tas_ms, V)
-                alpha = np.where(bad, tp.alpha_rad, alpha)
+                V = np.where(bad, S.v0, V)
+                alpha = np.where(bad, S.alpha0, alpha)
                 q = np.where(bad, 0.0, q)
                 theta = np.where(bad, tp.theta_rad, theta)
                 h = np.where(bad, tp.h_m, h)

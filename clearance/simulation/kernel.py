@@ -28,7 +28,7 @@ from clearance.models.aircraft import (
     hinge_condition,
 )
 from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, tas_to_cas
-from clearance.models.turbulence import DRYDEN_STATE_SIZE, dryden_step
+from clearance.models.turbulence import DRYDEN_STATE_SIZE, discrete_gust, dryden_step
 from clearance.rng import STREAM_SENSOR, STREAM_TURBULENCE
 from clearance.simulation.maneuvers import (
     MANEUVER_CONSTANTS,
@@ -42,7 +42,7 @@ FIN_ROWS = (
     "v0", "alpha0", "theta0", "h0", "x0", "de_trim", "thrust_trim", "vcas_trim", "qbar_trim",
     "mass", "xcg", "m_est", "xcg_est", "err_vcas_kt", "err_h_ft", "man_start", "man_p1",
     "man_p2", "man_p3", "f_amp", "f_freq", "f_phase", "f_offset", "f_hold", "rod_per_rad",
-    "qbar_hinge0", "alpha_t0",
+    "qbar_hinge0", "alpha_t0", "g_onset", "g_rate", "g_amp_u", "g_amp_w",
 )
 #: Rows of the per-scenario integer inputs ``iin`` (shape (NIIN, B)).
 IIN_ROWS = ("man_kind", "f_kind", "n_f", "win", "n_steps", "hist_slot")
@@ -230,8 +230,8 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
             dry[0, j] = ds[0]
             dry[1, j] = ds[1]
             dry[2, j] = ds[2]
-            gust[0, j] = ug
-            gust[1, j] = wg
+            gust[0, j] = ug + discrete_gust(t, fin[27, i], fin[28, i], fin[29, i])
+            gust[1, j] = wg + discrete_gust(t, fin[27, i], fin[28, i], fin[30, i])
         for j in range(nb):
             i = i0 + j
             stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs_at(
@@ -258,7 +258,7 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
                                     fin[9, i], fin[10, i], ug, wg, phi_a[j])
                 for k in range(6):
                     k1[k, j] = d[k]
-                vcas = tas_to_cas(V[j], h[j])
+                vcas = tas_to_cas(V[j] + ug, h[j])  # air data: the air-relative speed
                 vcas_a[j] = vcas
                 fs, de_cmd, thrust_next = fcs_step_scheduled(
                     Pa, to_fixed_tuple(fsch[:, i], FCS_SCHEDULE_SIZE),

@@ -26,7 +26,7 @@ def pack(batch, plant, fdd, S, hist_idx, open_loop: bool):
     fault: FaultBatch = batch.fault
     tp = S.tp
     rows = {
-        "v0": tp.v_tas_ms, "alpha0": tp.alpha_rad, "theta0": tp.theta_rad, "h0": tp.h_m,
+        "v0": S.v0, "alpha0": S.alpha0, "theta0": tp.theta_rad, "h0": tp.h_m,
         "x0": S.x0, "de_trim": tp.de_rad, "thrust_trim": tp.thrust_n, "vcas_trim": tp.vcas_ms,
         "qbar_trim": tp.qbar_pa, "mass": batch.mass_kg, "xcg": batch.xcg_frac_mac,
         "m_est": S.m_est, "xcg_est": S.xcg_est, "err_vcas_kt": batch.err_vcas_kt,
@@ -34,7 +34,8 @@ def pack(batch, plant, fdd, S, hist_idx, open_loop: bool):
         "man_p2": man.p2, "man_p3": man.p3, "f_amp": fault.amplitude_mm,
         "f_freq": fault.frequency_hz, "f_phase": fault.phase_rad, "f_offset": fault.offset_mm,
         "f_hold": fault.offset_hold, "rod_per_rad": np.full(B, S.rod_per_rad),
-        "qbar_hinge0": S.qbar_hinge0, "alpha_t0": S.alpha_t0,
+        "qbar_hinge0": S.qbar_hinge0, "alpha_t0": S.alpha_t0, "g_onset": S.gust_onset,
+        "g_rate": S.gust_rate, "g_amp_u": S.gust_amp_u, "g_amp_w": S.gust_amp_w,
     }
     fin = np.empty((K.NFIN, B))
     for k, name in enumerate(K.FIN_ROWS):

@@ -248,6 +248,28 @@ class FaultBatch(NamedTuple):
     offset_hold: np.ndarray
 
 
+class GustBatch(NamedTuple):
+    """Discrete 1-cosine gusts (CS-25.341) of B scenarios, arrays (B,).
+
+    length_m : gradient distance H [m] (9 .. 107 m); onset_s : time the gust front reaches
+    the aircraft [s]; vertical, longitudinal : signed fractions of the design gust velocity
+    U_ds (vertical > 0 updraft, longitudinal > 0 headwind; 0 and 0 = no gust);
+    alleviation : flight-profile alleviation factor F_g (0 < F_g <= 1).
+    """
+
+    length_m: np.ndarray
+    onset_s: np.ndarray
+    vertical: np.ndarray
+    longitudinal: np.ndarray
+    alleviation: np.ndarray
+
+    @staticmethod
+    def none(B: int) -> GustBatch:
+        """No gust for B scenarios."""
+        return GustBatch(np.full(B, 107.0), np.full(B, 1e9), np.zeros(B), np.zeros(B),
+                         np.ones(B))
+
+
 def ofc_signal(amplitude_mm, frequency_hz, phase_rad, onset_s, t):
     """Sinusoidal OFC f(t) = A·sin(2πf(t − t_f) + φ) for t ≥ t_f, else 0 (ufunc-only)."""
     on = 1.0 * (t >= onset_s)

@@ -28,7 +28,7 @@ from clearance.fdd.residual import residual_step
 from clearance.models.actuator import actuator_rhs
 from clearance.models.aircraft import airframe_derivs, fcs_step_scheduled, hinge_condition
 from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, tas_to_cas
-from clearance.models.turbulence import dryden_step
+from clearance.models.turbulence import discrete_gust, dryden_step
 from clearance.rng import STREAM_SENSOR, STREAM_TURBULENCE, normal_pair, sensor_normal
 from clearance.simulation.maneuvers import (
     MAX_BREAKPOINTS,
@@ -112,7 +112,7 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
     g = S.grid
     fl = lambda a: float(np.asarray(a)[i])  # noqa: E731
     mass, xcg = fl(batch.mass_kg), fl(batch.xcg_frac_mac)
-    state = np.array([fl(tp.v_tas_ms), fl(tp.alpha_rad), 0.0, fl(tp.theta_rad), fl(tp.h_m),
+    state = np.array([fl(S.v0), fl(S.alpha0), 0.0, fl(tp.theta_rad), fl(tp.h_m),
                       fl(S.x0)])
     fcs = tuple(fl(a) for a in S.fcs0)
     sched = tuple(fl(a) for a in S.fcs_sched)
@@ -145,6 +145,8 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
         with np.errstate(over="ignore"):
             zu, zw = normal_pair(wkey, STREAM_TURBULENCE, np.uint64(n))
         dry, ug, wg = dryden_step(dry, dry_c, float(zu), float(zw))
+        ug = ug + float(discrete_gust(t, fl(S.gust_onset), fl(S.gust_rate), fl(S.gust_amp_u)))
+        wg = wg + float(discrete_gust(t, fl(S.gust_onset), fl(S.gust_rate), fl(S.gust_amp_w)))
         prof = float(profile_value(np.float64(t - start), man.bp_t_s[i], man.bp_v[i],
                                    MAX_BREAKPOINTS))
         stick, fpa_mode, gamma_cmd, phi, dvcas = (float(v) for v in maneuver_inputs(
@@ -152,7 +154,7 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
         V, al, q, th, h, x = state
         nz = float(airframe_derivs(Pa, V, al, q, th, h, x / rpr, thrust, mass, xcg, ug, wg,
                                    phi)[5])
-        vcas = float(tas_to_cas(V, h))
+        vcas = float(tas_to_cas(V + ug, h))  # air data: the air-relative speed
         fcs, de_cmd, thrust_next = fcs_step_scheduled(
             Pa, sched, fcs, fl(tp.de_rad), fl(tp.thrust_n), fl(tp.vcas_ms), V, al, q,
             th, h, nz, vcas, stick, fpa_mode, gamma_cmd, phi, dvcas, ts)

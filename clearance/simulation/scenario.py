@@ -6,7 +6,10 @@ A scenario file has these tables (units in the key names; unknown keys are an er
     [errors]   vcas_kt, altitude_ft, mass_kg, xcg_frac_mac            (optional, default 0)
     [maneuver] kind, start_s, kind-specific keys (``clearance maneuvers`` lists them);
                profile: t_s = [...], stick = [...]                    (optional, default level)
-    [wind]     kind = none|dryden, intensity = light|moderate|severe, seed   (optional)
+    [wind]     kind = none|dryden|gust|dryden+gust                        (optional)
+               dryden: intensity = light|moderate|severe, seed
+               gust (CS-25.341 1-cosine): length_m (H, 9 .. 107), onset_s, vertical,
+               longitudinal (signed fractions of U_ds, -1 .. 1), alleviation (F_g, 0 .. 1)
     [fault]    kind = none|liquid|solid, amplitude_mm, frequency_hz, phase_deg, onset_s,
                offset_mm (solid only, optional)                       (optional, default none)
     [run]      duration_s, seed (sensor-noise seed)                   (required)
@@ -40,11 +43,21 @@ from clearance.simulation.maneuvers import (
     MAX_BREAKPOINTS,
     PROFILE,
     FaultBatch,
+    GustBatch,
     ManeuverBatch,
     to_internal,
 )
 
-WIND_KINDS = ("none", "dryden")
+WIND_KINDS = ("none", "dryden", "gust", "dryden+gust")
+#: Keys of the discrete gust ([wind] kind = "gust" or "dryden+gust"): (lo, hi, default, help).
+GUST_KEYS = {
+    "length_m": (9.0, 107.0, 107.0, "gust gradient distance H [m] (CS-25.341: 9 .. 107 m)"),
+    "onset_s": (0.0, 3600.0, None, "time the gust front reaches the aircraft [s]"),
+    "vertical": (-1.0, 1.0, 1.0, "vertical gust as a signed fraction of U_ds (> 0 updraft)"),
+    "longitudinal": (-1.0, 1.0, 0.0,
+                     "longitudinal gust as a signed fraction of U_ds (> 0 headwind)"),
+    "alleviation": (0.0, 1.0, 1.0, "flight-profile alleviation factor F_g (0 < F_g <= 1)"),
+}
 INTENSITIES = ("light", "moderate", "severe")
 TABLES = ("flight", "errors", "maneuver", "wind", "fault", "run")
 
@@ -138,7 +151,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scena
     }
 
     maneuver = _parse_maneuver(_table(data, "maneuver", source), source)
-    wind = _parse_wind(_table(data, "wind", source), source)
+    wind = _parse_wind(_table(data, "wind", source), source, run["duration_s"])
     fault = _parse_fault(_table(data, "fault", source), source, run["duration_s"])
     return Scenario(flight, errors, maneuver, wind, fault, run, source)
 
@@ -187,25 +200,40 @@ def _parse_maneuver(m: Mapping[str, Any], source: str) -> dict[str, Any]:
     return out
 
 
-def _parse_wind(w: Mapping[str, Any], source: str) -> dict[str, Any]:
+def _parse_wind(w: Mapping[str, Any], source: str, duration_s: float) -> dict[str, Any]:
     kind = w.get("kind", "none")
     if kind not in WIND_KINDS:
         raise ConfigError(f"unknown wind kind {kind!r}{did_you_mean(str(kind), WIND_KINDS)}",
                           source=source, key="wind.kind")
-    if kind == "none":
-        check_keys(w, ("kind", "seed"), source=source, prefix="wind.")
-        return {"kind": "none", "seed": check_number(w.get("seed", 0), key="wind.seed",
-                                                     source=source, lo=0, hi=2**63 - 1,
-                                                     integer=True)}
-    check_keys(w, ("kind", "intensity", "seed"), required=("intensity",), source=source,
-               prefix="wind.")
-    inten = w["intensity"]
-    if inten not in INTENSITIES:
-        raise ConfigError(f"unknown intensity {inten!r}{did_you_mean(str(inten), INTENSITIES)}",
-                          source=source, key="wind.intensity")
-    seed = check_number(w.get("seed", 0), key="wind.seed", source=source, lo=0,
-                        hi=2**63 - 1, integer=True)
-    return {"kind": kind, "intensity": inten, "seed": seed}
+    dryden = kind in ("dryden", "dryden+gust")
+    gust = kind in ("gust", "dryden+gust")
+    keys = ["kind", "seed"] + (["intensity"] if dryden else []) + (list(GUST_KEYS) if gust
+                                                                   else [])
+    required = (("intensity",) if dryden else ()) + (("onset_s",) if gust else ())
+    check_keys(w, keys, required=required, source=source, prefix="wind.")
+    out: dict[str, Any] = {"kind": kind}
+    if dryden:
+        inten = w["intensity"]
+        if inten not in INTENSITIES:
+            raise ConfigError(
+                f"unknown intensity {inten!r}{did_you_mean(str(inten), INTENSITIES)}",
+                source=source, key="wind.intensity")
+        out["intensity"] = inten
+    out["seed"] = check_number(w.get("seed", 0), key="wind.seed", source=source, lo=0,
+                               hi=2**63 - 1, integer=True)
+    if gust:
+        for k, (lo, hi, dflt, _) in GUST_KEYS.items():
+            out[k] = check_number(w.get(k, dflt), key=f"wind.{k}", source=source, lo=lo, hi=hi)
+        if not out["alleviation"] > 0.0:
+            raise RangeError("alleviation must be > 0 (F_g of CS-25.341, 0 < F_g <= 1)",
+                             source=source, key="wind.alleviation")
+        if out["vertical"] == 0.0 and out["longitudinal"] == 0.0:
+            raise RangeError("a gust needs vertical or longitudinal != 0 (fractions of U_ds)",
+                             source=source, key="wind.vertical")
+        if out["onset_s"] >= duration_s:
+            raise RangeError(f"onset_s = {out['onset_s']:g} s must lie before run.duration_s = "
+                             f"{duration_s:g} s", source=source, key="wind.onset_s")
+    return out
 
 
 def _parse_fault(f: Mapping[str, Any], source: str, duration_s: float) -> dict[str, Any]:
@@ -252,6 +280,7 @@ class ScenarioBatch:
     wind_intensity : (B,) int, 0 none, 1 light, 2 moderate, 3 severe.
     wind_seed, noise_seed : (B,) int64 seeds of the turbulence and the sensor noise.
     duration_s : (B,) run length.
+    gust : GustBatch, the discrete gusts (``GustBatch.none(B)`` when not given).
     """
 
     vcas_kt: np.ndarray
@@ -268,6 +297,11 @@ class ScenarioBatch:
     wind_seed: np.ndarray
     noise_seed: np.ndarray
     duration_s: np.ndarray
+    gust: GustBatch | None = None
+
+    def __post_init__(self) -> None:
+        if self.gust is None:
+            object.__setattr__(self, "gust", GustBatch.none(int(self.vcas_kt.shape[0])))
 
     @property
     def size(self) -> int:
@@ -341,8 +375,22 @@ class ScenarioBatch:
             offset_hold=np.array([0.0 if "offset_mm" in s.fault else 1.0 for s in scenarios]),
         )
         inten = np.array(
-            [0 if s.wind["kind"] == "none" else 1 + INTENSITIES.index(s.wind["intensity"])
+            [1 + INTENSITIES.index(s.wind["intensity"]) if "intensity" in s.wind else 0
              for s in scenarios], np.int64)
+
+        def gget(key):
+            return np.array([float(s.wind.get(key, GUST_KEYS[key][2] or 0.0))
+                             if "onset_s" in s.wind else float(GUST_KEYS[key][2] or 0.0)
+                             for s in scenarios])
+
+        has_gust = np.array(["onset_s" in s.wind for s in scenarios])
+        gust = GustBatch(
+            length_m=gget("length_m"),
+            onset_s=np.where(has_gust, gget("onset_s"), 1e9),
+            vertical=np.where(has_gust, gget("vertical"), 0.0),
+            longitudinal=np.where(has_gust, gget("longitudinal"), 0.0),
+            alleviation=gget("alleviation"),
+        )
         return ScenarioBatch(
             col["vcas_kt"], col["altitude_ft"], col["mass_kg"], col["xcg_frac_mac"],
             err["vcas_kt"], err["altitude_ft"], err["mass_kg"], err["xcg_frac_mac"],
@@ -350,4 +398,5 @@ class ScenarioBatch:
             np.array([s.wind["seed"] for s in scenarios], np.int64),
             np.array([s.run["seed"] for s in scenarios], np.int64),
             np.array([s.run["duration_s"] for s in scenarios], float),
+            gust,
         )

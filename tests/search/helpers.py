@@ -17,7 +17,7 @@ def cruise_spec(**kw) -> SpaceSpec:
                                            "half_period_s": (0.5, 2.0)},
                          "turn": {"bank_deg": (-30.0, 30.0), "duration_s": (1.0, 3.0),
                                   "roll_rate_deg_s": (3.0, 10.0)}},
-        start_s=(0.5, 2.0), wind_max=3, wind_seeds=(11, 22, 33), duration_s=4.0,
+        start_s=(0.5, 2.0), wind_max=3, duration_s=4.0,
     )
     base.update(kw)
     return SpaceSpec(**base)
@@ -27,6 +27,6 @@ def faulty_spec(**kw) -> SpaceSpec:
     cases = (FaultCase("liquid", (0.5, 0.5), (1.0, 1.0)),
              FaultCase("solid", (1.5, 7.0), (1.0, 2.0)))
     base = dict(faults=cases, phase_deg=(0.0, 360.0), onset_s=(1.0, 2.0), wind_max=0,
-                wind_seeds=(0,), periods_after=1.0)
+                periods_after=1.0)
     base.update(kw)
     return cruise_spec(**base)

@@ -30,7 +30,7 @@ def _sample(space: SearchSpace, n: int, seed: int = 0) -> np.ndarray:
 def test_variables_and_fixed(space, fspace):
     assert space.names[:4] == ["flight.vcas_kt", "flight.altitude_ft", "flight.mass_kg",
                                "flight.xcg_frac_mac"]
-    for n in ("maneuver.kind", "wind.intensity", "wind.seed_index"):
+    for n in ("maneuver.kind", "wind.intensity", "wind.seed"):
         assert space.integrality[space.names.index(n)]
     assert "fault.case" not in space.names and not space.faulty
     assert {"fault.case", "fault.amplitude", "fault.frequency", "fault.phase_deg",
@@ -73,7 +73,9 @@ def test_decode_semantics(space, fspace):
     b = space.decode(X)
     j = space.names.index("wind.intensity")
     np.testing.assert_array_equal(b.wind_intensity, X[:, j].astype(int))
-    assert set(np.unique(b.wind_seed)) <= {11, 22, 33}
+    js = space.names.index("wind.seed")
+    np.testing.assert_array_equal(b.wind_seed, X[:, js].astype(np.int64))
+    assert space.xu[js] == 2**31 - 1 and len(np.unique(b.wind_seed)) == len(X)
     assert np.all(b.fault.kind == 0) and np.all(b.duration_s == 4.0)
     Xf = _sample(fspace, 100, seed=4)
     bf = fspace.decode(Xf)
@@ -124,7 +126,9 @@ def test_from_unit_integers_equally_likely(space):
     k = X[:, space.names.index("maneuver.kind")]
     counts = np.bincount(k.astype(int))
     assert counts.size == 4 and counts.min() > 0.23 * len(k)
-    assert X[:, space.integrality].max(axis=0).tolist() == space.xu[space.integrality].tolist()
+    small = space.integrality & (space.xu - space.xl < 100)  # reachable in 40 000 draws
+    assert X[:, small].max(axis=0).tolist() == space.xu[small].tolist()
+    assert np.all(X[:, space.integrality] <= space.xu[space.integrality])
 
 
 def test_scenario_export_is_exact(space, fspace):
