@@ -4,8 +4,8 @@ worst-case search, stored incrementally in an HDF5 results file (DESIGN §5, §6
 A campaign file (``campaigns/NAME.toml``) says what to search and how; see
 ``campaigns/quick.toml`` for a commented example of every table.  Tables::
 
-    [campaign]        name, seed, description, plant, fdd, noise_seeds, noise_quantile, noise_confidence, kappa,
-                      threshold, missed_penalty, diverged_theta
+    [campaign]        name, seed, description, plant, fdd, noise_seeds, noise_quantile,
+                      noise_confidence, kappa, threshold, missed_penalty, diverged_theta
     [parallel]        backend (serial|loky|dask), n_jobs, scheduler, min_chunk
     [envelope]        vcas_kt, altitude_ft, mass_kg, xcg_frac_mac (a number fixes, [lo, hi]
                       bounds; default the plant's envelope box), errors (true|false|table)
@@ -33,8 +33,8 @@ Results file layout (plain datasets and attributes, readable with h5py alone):
     versions, stages (planned), criteria, started_utc, finished_utc, elapsed_s, resumes.
 ``/stages/<criterion>`` attrs
     kind, sense, label, variables and their bounds, fixed parameters, noise_seeds,
-    noise_quantile, noise_confidence, noise_rank, value (the criterion's worst case), search_bound, validation report,
-    warnings.
+    noise_quantile, noise_confidence, noise_rank, value (the criterion's worst case),
+    search_bound, validation report, warnings.
 ``/stages/<criterion>/<stage>``
     ``evaluations`` (every evaluated point, see :mod:`clearance.search.stage`), ``history``
     (best so far per generation), attrs (method, options, seed, status, best_*, counts).
