@@ -132,10 +132,16 @@ class CriterionConfig:
     validation_batch: int
     search_seeds: dict[str, int]
     case: FaultCase | None = None
+    noise_check: int = 0
 
     @property
     def name(self) -> str:
         return self.criterion.name
+
+    @property
+    def noise_check_seed(self) -> int:
+        """Seed of the fresh noise draws of the worst-case noise check (no search's)."""
+        return _seed32(self.validation_seed, self.name, "noise_check")
 
     def stage_names(self) -> list[str]:
         out = [f"{self.name}/{s.name}" for s in self.searches]
@@ -353,7 +359,8 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
     case_names = [f.name for f in faults]
     if "detection" in data:
         t = _table(data, "detection", source)
-        check_keys(t, ("maneuvers", "onset_s", "phase_deg", "faults", "searches", "validation"),
+        check_keys(t, ("maneuvers", "onset_s", "phase_deg", "faults", "searches", "validation",
+                       "noise_check"),
                    required=("searches",), source=source, prefix="detection.")
         if not faults:
             raise ConfigError("[detection] needs the fault class: at least one [[faults]]",
@@ -630,7 +637,9 @@ def _criterion(name: str, kind: str, spec: SpaceSpec, t: Mapping, prefix: str, o
     nval = int(check_number(v, key=f"{prefix}.validation", source=source, lo=0, hi=10**9,
                             integer=True))
     seeds = {s.name: _seed32(o["seed"], name, s.name) for s in searches}
-    return CriterionConfig(crit, tuple(searches), nval, vseed, vbatch, seeds, case)
+    nchk = int(check_number(t.get("noise_check", 0), key=f"{prefix}.noise_check",
+                            source=source, lo=0, hi=10**7, integer=True))
+    return CriterionConfig(crit, tuple(searches), nval, vseed, vbatch, seeds, case, nchk)
 
 
 # ==================================================================================== running
@@ -924,7 +933,38 @@ def _run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, r
     for w in warnings:
         say(f"WARNING: {w}")
     _worst_case(rf, campaign, cc, fdd, best_stage, say)
+    if cc.noise_check > 0:
+        warnings += _noise_check(rf, cc, fdd, runner, best_stage, say)
     return warnings
+
+
+def _noise_check(rf: Any, cc: CriterionConfig, fdd: Any, runner: Any, stage: str,
+                 say) -> list[str]:
+    """The worst case again with fresh noise draws (:func:`clearance.search.noise.noise_check`)."""
+    from clearance.search.noise import noise_check
+
+    c = cc.criterion
+    g = f"stages/{c.name}/noise_check"
+    a = _stage_attrs(rf, g)
+    if a.get("status") != "complete":
+        sa = rf.read_attrs(f"stages/{c.name}/{stage}")
+        bound = float(rf.read_attrs(f"stages/{c.name}")["value"])
+        res = noise_check(c, np.asarray(sa["best_x"], float), bound, cc.noise_check,
+                          cc.noise_check_seed, runner, fdd)
+        rf.write_attrs(g, {"json": json.dumps(res), "status": "complete"})
+        rf.flush()
+        a = _stage_attrs(rf, g)
+    res = json.loads(a["json"])
+    b = res["beyond_bound"]
+    say(f"{c.name}: noise check at the worst case, {res['draws']} fresh noise draws: "
+        f"{b['count']} beyond the bound ({100 * b['fraction']:.2f} %, 95 % CI "
+        f"{100 * b['ci95'][0]:.2f}-{100 * b['ci95'][1]:.2f} %; the stated quantile allows "
+        f"{100 * (res['expected_at_most'] or 0):.0f} %)")
+    if not res["consistent"]:
+        return [f"{c.name}: noise check: {100 * b['fraction']:.2f} % of fresh noise draws at the "
+                f"worst case exceed the bound, more than the stated quantile allows "
+                f"({100 * res['expected_at_most']:.0f} %)"]
+    return []
 
 
 def _best_note(a: Mapping[str, Any]) -> str:
@@ -1007,8 +1047,27 @@ def _threshold(rf: Any, campaign: Campaign, say, final: bool = False) -> dict[st
 
 
 def _write_results(rf: Any, campaign: Campaign, thr: dict, warnings: list[str]) -> None:
+    from clearance.search.noise import run_statistics
+    from clearance.search.stage import stage_rows
+
     if thr.get("negative_gap"):
         warnings = warnings + [f"NEGATIVE DETECTION GAP J_d - J_f = {thr['gap']:.6g}"]
+    for cc in campaign.criteria:
+        c = cc.criterion
+        if c.kind == "detection_time" or cc.validation <= 0:
+            continue
+        rows = stage_rows(rf, f"stages/{c.name}/validation")
+        if rows is None:
+            continue
+        ok = rows["feasible"] == 1
+        st = run_statistics(rows["seed_values"][ok], float(rf.read_attrs(
+            f"stages/{c.name}")["value"]), float(thr["threshold"]), c.sense)
+        rf.write_attrs(f"results/{c.name}", {"run_statistics_json": json.dumps(st)})
+        k = st["beyond_threshold"]["count"]
+        if k:
+            what = "FALSE ALARMS" if c.sense > 0 else "MISSED DETECTIONS"
+            warnings.append(f"{c.name}: {k} {what} at J_th = {thr['threshold']:.4g} in "
+                            f"{st['runs']} fresh validation runs")
     for cc in campaign.criteria:
         c = cc.criterion
         if c.kind != "detection_time":
@@ -1128,6 +1187,16 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
                                 "worst": _num(ca["validation_worst"]),
                                 "p95_upper": _num(ca.get("validation_p95_upper")),
                                 "text": ca.get("validation_text")}
+        q = _num(ca.get("noise_quantile"))
+        crits[name]["noise"] = {"seeds": len(ca.get("noise_seeds", [])), "quantile": q,
+                                "confidence": _num(ca.get("noise_confidence")),
+                                "rank": int(ca.get("noise_rank", 1))}
+        nc = _stage_attrs(rf, f"{g}/noise_check")
+        if nc.get("status") == "complete":
+            crits[name]["noise_check"] = json.loads(nc["json"])
+        ra = _stage_attrs(rf, f"results/{name}")
+        if "run_statistics_json" in ra:
+            crits[name]["run_statistics"] = json.loads(ra["run_statistics_json"])
         if ca.get("kind") == "detection_time":
             rg = f"results/{name}"
             wg = f"{g}/worst"
