@@ -10,32 +10,66 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from clearance import __version__
 from clearance.errors import ClearanceError
 
 
+def _scenario_paths(items: Sequence[str]) -> list[Path]:
+    """Scenario files from the command line: files as given, directories as their *.toml in
+    name order."""
+    from clearance.errors import ConfigError
+
+    out: list[Path] = []
+    for it in items:
+        p = Path(it)
+        if p.is_dir():
+            found = sorted(q for q in p.glob("*.toml") if q.is_file())
+            if not found:
+                raise ConfigError(f"{p}: no scenario files (*.toml) in this directory")
+            out += found
+        else:
+            out.append(p)
+    return out
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from clearance.fdd.params import load_fdd
+    from clearance.campaign import in_cleared_domain
+    from clearance.errors import ConfigError
+    from clearance.fdd.params import load_cleared, load_fdd
     from clearance.simulation.engine import simulate
     from clearance.simulation.plant import load_plant
     from clearance.simulation.scenario import ScenarioBatch, load_scenario
 
-    scen = load_scenario(args.scenario)
+    paths = _scenario_paths(args.scenario)
+    if args.plot and len(paths) != 1:
+        raise ConfigError("--plot needs exactly one scenario")
+    scens = [load_scenario(p) for p in paths]
     plant = load_plant(args.plant)
     fdd = load_fdd(args.fdd)
-    batch = ScenarioBatch.from_scenarios([scen])
+    cleared = load_cleared(args.fdd)
+    batch = ScenarioBatch.from_scenarios(scens)
     want_hist = [0] if args.plot else []
     res = simulate(batch, plant, fdd, history=want_hist, backend=args.backend)
-    summ = res.summary(0)
     if args.plot:
         from clearance.plot import plot_history
 
         plot_history(res, 0, path=args.plot)
-    if args.json:
-        print(json.dumps(summ, indent=2))
-    else:
-        _print_summary(args.scenario, summ, args.plot)
+    for i, (p, sc) in enumerate(zip(paths, scens)):
+        summ = res.summary(i)
+        inside, why = in_cleared_domain(cleared, sc, plant.envelope)
+        summ["in_cleared_domain"] = inside
+        if inside is False:
+            print(f"clearance: warning: {p}: outside the domain the FDD design was cleared for "
+                  f"(campaign {cleared.get('campaign')}): {why[0]}"
+                  + (f" (+{len(why) - 1} more)" if len(why) > 1 else ""), file=sys.stderr)
+        if args.json:
+            print(json.dumps(summ, indent=2) if len(paths) == 1 else json.dumps(summ))
+        else:
+            if i:
+                print()
+            _print_summary(str(p), summ, args.plot)
     return 0
 
 
@@ -519,14 +553,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"clearance {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
-    s = sub.add_parser("simulate", help="simulate one scenario file with the FDD chain")
-    s.add_argument("scenario", help="scenario TOML file (see configs/scenarios/)")
+    s = sub.add_parser("simulate", help="simulate scenario files with the FDD chain (several "
+                                        "files or directories: one batch)")
+    s.add_argument("scenario", nargs="+",
+                   help="scenario TOML files or directories of them (see configs/scenarios/)")
     s.add_argument("--plant", default=None, help="plant TOML (default configs/plant.toml)")
     s.add_argument("--fdd", default=None, help="FDD TOML (default configs/fdd.toml)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("--plot", metavar="OUT.png", default=None, help="write a Fig. 2/3-style plot")
-    s.add_argument("--backend", choices=["numpy", "kernel"], default="numpy",
-                   help="numpy (no compile time, best for one scenario) or the compiled kernel")
+    s.add_argument("--backend", choices=["numpy", "kernel"], default="kernel",
+                   help="kernel (default: the compiled batch kernel) or numpy (the same "
+                        "functions over the batch, no compile time)")
     s.set_defaults(func=_cmd_simulate)
 
     f = sub.add_parser("fit-lpv", help="fit the LPV gain model C_i(p) of eq. (3)")

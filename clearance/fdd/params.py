@@ -130,16 +130,40 @@ def load_fdd(path: str | Path | None = None) -> FddParams:
     """
     path = Path(path) if path is not None else default_config_path("fdd.toml")
     doc = load_toml(path)
-    check_keys(doc, ("fdd",), required=("fdd",), source=str(path))
+    check_keys(doc, ("fdd", "cleared"), required=("fdd",), source=str(path))
     if not isinstance(doc["fdd"], dict):
         raise ConfigError("expected a table", source=str(path), key="fdd")
     return fdd_from_table(doc["fdd"], source=str(path))
 
 
-def fdd_to_toml(p: FddParams, header: str = "FDD parameters (written by clearance)") -> str:
-    """TOML text of ``p`` (table ``[fdd]``, floats at full precision).
+def load_cleared(path: str | Path | None = None) -> dict[str, Any] | None:
+    """The ``[cleared]`` record of an FDD file (what the design was cleared for, written by
+    ``clearance export-fdd``), or None when the file has none.
+
+    See :func:`clearance.campaign.cleared_record` for its keys.
+    """
+    path = Path(path) if path is not None else default_config_path("fdd.toml")
+    doc = load_toml(path)
+    c = doc.get("cleared")
+    if c is None:
+        return None
+    if not isinstance(c, dict):
+        raise ConfigError("expected a table", source=str(path), key="cleared")
+    return c
+
+
+def fdd_to_toml(p: FddParams, header: str = "FDD parameters (written by clearance)",
+                cleared: dict[str, Any] | None = None) -> str:
+    """TOML text of ``p`` (table ``[fdd]``, floats at full precision), with the ``[cleared]``
+    record when given.
 
     ``fdd_from_table(tomllib.loads(fdd_to_toml(p))["fdd"]) == p``.
     """
     table = {k: v if isinstance(v, str) else float(v) for k, v in record_to_dict(p).items()}
-    return dict_to_toml({"fdd": table}, header=header)
+    if not cleared:
+        return dict_to_toml({"fdd": table}, header=header)
+    import tomli_w
+
+    head = "".join(f"# {line}\n".replace("# \n", "#\n") for line in header.splitlines())
+    return head + ("\n" if head else "") + tomli_w.dumps({"fdd": table,
+                                                          "cleared": dict(cleared)})

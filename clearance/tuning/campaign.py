@@ -1289,14 +1289,24 @@ def export_fdd(path: str | Path, output: str | Path, *, allow_unverified: bool =
 
     path = Path(path)
     with C._open_read(path) as rf:
+        is_tuning = rf.read_attrs("/").get("campaign_type") == CAMPAIGN_TYPE
+    if not is_tuning:
+        return C.export_clearance_fdd(path, output, command=command)
+    with C._open_read(path) as rf:
         root = rf.read_attrs("/")
-        if root.get("campaign_type") != CAMPAIGN_TYPE:
-            raise StorageError(f"{path}: not the results of a tuning campaign")
         t = _attrs(rf, "tuning")
         if t.get("status") != "complete" or "summary_json" not in t:
             raise StorageError(f"{path}: the tuning is not finished (no chosen design yet)")
         s = json.loads(t["summary_json"])
         fdd_text = root.get("fdd_toml", "")
+        prefix = final_verification_prefix(rf)
+        cleared = None
+        if prefix is not None:
+            try:
+                cleared = C.cleared_record(SubFile(rf, prefix), path,
+                                           str(root.get("campaign_name")))
+            except StorageError:
+                cleared = None
     if not s.get("verified") and not allow_unverified:
         raise StorageError(f"{path}: the chosen design is NOT VERIFIED (the fresh clearance "
                            "found worse bounds than the library); pass --allow-unverified to "
@@ -1347,7 +1357,7 @@ def export_fdd(path: str | Path, output: str | Path, *, allow_unverified: bool =
     import textwrap
 
     header = "\n".join(textwrap.fill(line, 90) if line else "" for line in header.split("\n"))
-    text = fdd_to_toml(fdd, header=header)
+    text = fdd_to_toml(fdd, header=header, cleared=cleared)
     out = Path(output)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
