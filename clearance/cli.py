@@ -96,6 +96,31 @@ def _print_summary(name: str, s: dict, plot: str | None) -> None:
         print(f"plot              {plot}")
 
 
+def _cmd_winds(args: argparse.Namespace) -> int:
+    from clearance.simulation.scenario import GUST_KEYS, INTENSITIES, WIND_KINDS
+
+    seed = {"key": "seed", "unit": "", "min": 0, "max": 2**63 - 1, "default": 0,
+            "help": "turbulence realisation (seed of its counter-based stream)"}
+    inten = {"key": "intensity", "unit": "", "choices": list(INTENSITIES), "default": None,
+             "help": "Dryden (MIL-F-8785C) intensity: probability of exceedance 1e-2/1e-3/1e-5"}
+    gust = [{"key": k, "unit": k.rsplit("_", 1)[-1] if "_" in k else "", "min": lo, "max": hi,
+             "default": d, "help": h} for k, (lo, hi, d, h) in GUST_KEYS.items()]
+    out = {"none": [seed], "dryden": [inten, seed], "gust": [seed] + gust,
+           "dryden+gust": [inten, seed] + gust}
+    assert set(out) == set(WIND_KINDS)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    for kind, keys in out.items():
+        print(kind)
+        for k in keys:
+            rng = (" | ".join(k["choices"]) if "choices" in k
+                   else f"{k['min']:g} .. {k['max']:g}")
+            dflt = "required" if k["default"] is None else f"default {k['default']:g}"
+            print(f"    {k['key']:<14} [{k['unit']}]  {rng}  ({dflt})  {k['help']}")
+    return 0
+
+
 def _cmd_maneuvers(args: argparse.Namespace) -> int:
     from clearance.simulation.maneuvers import MANEUVER_KEYS
 
@@ -607,6 +632,10 @@ def build_parser() -> argparse.ArgumentParser:
     m = sub.add_parser("maneuvers", help="list the manoeuvre kinds, their keys and bounds")
     m.add_argument("--json", action="store_true")
     m.set_defaults(func=_cmd_maneuvers)
+    w = sub.add_parser("winds", help="list the wind kinds ([wind] of a scenario), their keys and "
+                                     "bounds")
+    w.add_argument("--json", action="store_true")
+    w.set_defaults(func=_cmd_winds)
     _add_campaign_commands(sub)
     _add_report_commands(sub)
     return p

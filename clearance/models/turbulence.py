@@ -393,15 +393,14 @@ GUST_UREF_EAS_MS = np.array([17.07, 13.41, 6.36])
 #: CS-25.341(a)(2) gust gradient distance H (half the gust length) [m]: 9 .. 107 m.
 GUST_H_MIN_M = 9.0
 GUST_H_MAX_M = 107.0
-#: Sea-level ISA density [kg/m3] (EAS -> TAS).
-RHO0 = 1.225
 
 
 def gust_reference_velocity(h_m: FloatArray) -> np.ndarray:
     """CS-25.341(a)(5) reference gust velocity U_ref at altitude h, as TAS [m/s].
 
     ``U_ref`` is defined in equivalent airspeed (linear in altitude between 0, 15 000 and
-    60 000 ft); the true-airspeed value is ``U_ref sqrt(rho0 / rho(h))``.
+    60 000 ft); the true-airspeed value is ``U_ref sqrt(rho0 / rho(h))`` with the ISA
+    densities of :func:`clearance.models.atmosphere.isa` (rho0 at sea level).
 
     Parameters
     ----------
@@ -411,7 +410,8 @@ def gust_reference_velocity(h_m: FloatArray) -> np.ndarray:
     h = np.asarray(h_m, dtype=float)
     u_eas = np.interp(h / FT_TO_M, GUST_UREF_ALT_FT, GUST_UREF_EAS_MS)
     _, _, rho, _ = isa(h)
-    return u_eas * np.sqrt(RHO0 / rho)
+    _, _, rho0, _ = isa(0.0)
+    return u_eas * np.sqrt(rho0 / rho)
 
 
 def gust_design_velocity(h_m: FloatArray, length_m: FloatArray,
