@@ -87,7 +87,8 @@ def test_cs25_design_gust_velocity():
     assert gust_reference_velocity(0.0) == pytest.approx(17.07, rel=1e-12)
     h = 15000.0 * FT_TO_M
     rho = isa(h)[2]
-    assert gust_reference_velocity(h) == pytest.approx(13.41 * np.sqrt(isa(0.0)[2] / rho), rel=1e-12)
+    want = 13.41 * np.sqrt(isa(0.0)[2] / rho)
+    assert gust_reference_velocity(h) == pytest.approx(want, rel=1e-12)
     h2 = 37500.0 * FT_TO_M  # halfway between 15 000 and 60 000 ft
     assert gust_reference_velocity(h2) == pytest.approx(
         0.5 * (13.41 + 6.36) * np.sqrt(isa(0.0)[2] / isa(h2)[2]), rel=1e-12)
