@@ -850,9 +850,62 @@ def _montecarlo(data: Mapping[str, Any]) -> str:
             rows,
             num_cols=(1, 2, 3, 4, 5),
         ),
+        _run_statistics_html(info),
         _figs(data, "montecarlo", data["_out"]),
     ]
     return "".join(out)
+
+
+def _pct_ci(d: Mapping[str, Any] | None) -> str:
+    """'k of N (p %, 95 % CI lo-hi %)' of a count/runs/ci95 record."""
+    if not d or not d.get("runs"):
+        return "—"
+    lo, hi = d["ci95"]
+    return (f"{d['count']} of {d['runs']} ({100 * d['fraction']:.3g} %, 95 % CI "
+            f"{100 * lo:.2g}–{100 * hi:.2g} %)")
+
+
+def run_statistics_rows(info: Mapping[str, Any]) -> list[tuple[Any, ...]]:
+    """Rows (criterion, noise quantile, runs, beyond J_th, beyond the bound, noise check at
+    the worst case) of the per-run statistics of a results file's :func:`inspect` dict."""
+    rows = []
+    for name, c in info.get("criteria", {}).items():
+        st, nc, nz = c.get("run_statistics"), c.get("noise_check"), c.get("noise") or {}
+        if not st and not nc:
+            continue
+        q = nz.get("quantile")
+        qtxt = (f"q = {q:g} at {100 * nz['confidence']:g} % ({nz['seeds']} draws, rank "
+                f"{nz['rank']})" if q is not None else f"worst of {nz.get('seeds')} draws")
+        chk = "—"
+        if nc:
+            allowed = nc.get("expected_at_most")
+            chk = _pct_ci(nc["beyond_bound"]) + (
+                f"; allowed ≤ {100 * allowed:.3g} %" if allowed is not None else "") + (
+                "" if nc.get("consistent") else " — INCONSISTENT")
+        rows.append((name, qtxt, st["runs"] if st else "—",
+                     _pct_ci(st["beyond_threshold"]) if st else "—",
+                     _pct_ci(st["beyond_bound"]) if st else "—", chk))
+    return rows
+
+
+def _run_statistics_html(info: Mapping[str, Any]) -> str:
+    rows = run_statistics_rows(info)
+    if not rows:
+        return ""
+    return (
+        "<h3>Per run, over fresh wind and noise realisations</h3>"
+        "<p>Each bound is the worst case over (Π, U, D) of a quantile of the sensor noise "
+        "(an order statistic of the noise draws of every candidate, which lie above that "
+        "quantile with the stated confidence).  The validation runs above are independent "
+        "flights: every point has a fresh turbulence realisation and fresh noise draws, never "
+        "the searches' seeds.  <em>Beyond J_th</em> counts false alarms (J_f) or missed "
+        "detections (J_d) per run at the campaign's threshold, with the exact (Clopper–Pearson) "
+        "95 % interval of the probability per run; <em>beyond the bound</em> counts runs more "
+        "critical than the bound itself.  The <em>noise check</em> simulates the worst case "
+        "again with fresh noise draws: the fraction beyond the bound may not exceed 1 − q.</p>"
+        + _table(["criterion", "noise quantile", "runs", "beyond J_th (per run)",
+                  "beyond the bound", "noise check at the worst case"], rows, num_cols=(2,))
+    )
 
 
 def _convergence(data: Mapping[str, Any]) -> str:
@@ -1163,6 +1216,15 @@ def render_markdown(data: Mapping[str, Any]) -> str:
         L += ["## Monte Carlo validation", ""]
         for name, v in info["validation"].items():
             L.append(f"- {_md(name)}: {_md(v.get('text'))}")
+        L.append("")
+    rs = run_statistics_rows(info)
+    if rs:
+        L += ["Per run, over fresh wind and noise realisations (validation runs; noise check "
+              "at the worst case):", "",
+              "| criterion | noise quantile | runs | beyond J_th | beyond the bound "
+              "| noise check |",
+              "|---|---|---:|---|---|---|"]
+        L += ["| " + " | ".join(_md(str(x)) for x in r) + " |" for r in rs]
         L.append("")
     bl = data.get("baseline")
     if bl is not None and bl.get("cases"):
