@@ -1060,8 +1060,10 @@ def _write_results(rf: Any, campaign: Campaign, thr: dict, warnings: list[str]) 
         if rows is None:
             continue
         ok = rows["feasible"] == 1
+        # against the searches' bound: the validation is part of the final bound, so runs
+        # beyond that are not informative
         st = run_statistics(rows["seed_values"][ok], float(rf.read_attrs(
-            f"stages/{c.name}")["value"]), float(thr["threshold"]), c.sense)
+            f"stages/{c.name}")["search_bound"]), float(thr["threshold"]), c.sense)
         rf.write_attrs(f"results/{c.name}", {"run_statistics_json": json.dumps(st)})
         k = st["beyond_threshold"]["count"]
         if k:

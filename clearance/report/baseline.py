@@ -197,7 +197,7 @@ def _criterion_runs(
     from clearance.fdd.baseline import baseline_detect, baseline_filters
     from clearance.search.space import SearchSpace
 
-    batch = SearchSpace.with_noise(c.space.decode(X), c.noise_seeds)
+    batch = SearchSpace.with_noise(c.space.decode(X), c.seeds_of(X))
     res = _simulate(batch, plant, fdd)
     ts = float(fdd.ts_s)
     n, nf, win = _steps(batch, ts)
@@ -419,7 +419,7 @@ def baseline_clearance(
         runs = _criterion_runs(c, X, camp.plant, fdd, params)
         n_pts, S = X.shape[0], len(c.noise_seeds)
         vals = runs["values"].reshape(n_pts, S)
-        red = vals.max(axis=1) if c.sense > 0 else vals.min(axis=1)
+        red = c.reduce(vals)[0]
         diff = float(np.max(np.abs(red - stored))) if n_pts else 0.0
         out["replay_max_diff"] = max(out["replay_max_diff"], diff)
         common = {"n_points": int(n_pts), "n_scenarios": int(n_pts * S)}
@@ -435,7 +435,7 @@ def baseline_clearance(
                 baseline_margin=float(peak[i]),
                 baseline_alarms=int(np.sum(runs["baseline_detected"])),
                 baseline_margin_point=X[i // S].tolist(),
-                baseline_margin_noise_seed=int(c.noise_seeds[i % S]),
+                baseline_margin_noise_seed=int(c.seeds_of(X[i // S])[0, i % S]),
             )
         elif c.kind == "detection":
             thr = j_th if j_th is not None else float(fdd.threshold)

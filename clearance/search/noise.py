@@ -10,7 +10,8 @@ single flight:
   the number of runs whose max θ reaches J_th (false alarms), the estimated false-alarm
   probability per run with its two-sided 95 % Clopper-Pearson interval, and the fraction of
   runs above J_f itself.  For J_d: the runs whose max θ in the detection window stays below
-  J_th (missed detections) and the fraction below J_d.
+  J_th (missed detections) and the fraction below J_d.  The bound compared is the one of the
+  searches alone (the validation sample is itself part of the final bound).
 * **Noise check at the worst case** (:func:`noise_check`): the worst point of (Π, U, D) is
   simulated again with M fresh noise realisations; the fraction of runs more critical than
   the bound estimates ``1 - F(bound)`` of the noise distribution there.  The bound claims to

@@ -457,9 +457,11 @@ class _Run:
             for ns in np.unique(n_seeds[sel]):
                 s2 = sel[n_seeds[sel] == ns]
                 Xc = X[s2][:, :sp.n_var]
-                seeds = c.noise_seeds[:int(ns)]
+                # the criterion's own noise draws of each point (fresh per candidate), so a
+                # library scenario is the run the clearance evaluated
+                seeds = c.seeds_of(Xc)[:, :int(ns)]
                 b = SearchSpace.with_noise(sp.decode(Xc), seeds)
-                S = len(seeds)
+                S = seeds.shape[1]
                 if c.kind == "false_alarm":
                     cs = np.full(len(s2), -1)
                     rl = ROLE_J_F
