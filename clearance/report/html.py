@@ -901,10 +901,12 @@ def _run_statistics_html(info: Mapping[str, Any]) -> str:
         "the searches' seeds.  <em>Beyond J_th</em> counts false alarms (J_f) or missed "
         "detections (J_d) per run at the campaign's threshold, with the exact (Clopper–Pearson) "
         "95 % interval of the probability per run; <em>beyond the bound</em> counts runs more "
-        "critical than the searches' bound (before the validation joined it).  The <em>noise check</em> simulates the worst case "
+        "critical than the searches' bound (before the validation joined it).  The "
+        "<em>noise check</em> simulates the worst case "
         "again with fresh noise draws: the fraction beyond the bound may not exceed 1 − q.</p>"
         + _table(["criterion", "noise quantile", "runs", "beyond J_th (per run)",
-                  "beyond the searches' bound", "noise check at the worst case"], rows, num_cols=(2,))
+                  "beyond the searches' bound", "noise check at the worst case"], rows,
+                 num_cols=(2,))
     )
 
 
