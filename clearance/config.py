@@ -21,6 +21,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
+import numpy as np
+import tomli_w
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
@@ -185,30 +188,43 @@ def finite_or_none(v: Any) -> float | None:
     return f if math.isfinite(f) else None
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+def _plain(v: Any, key: str = "") -> Any:
+    """``v`` with numpy scalars/arrays and tuples turned into TOML-serialisable values."""
+    if isinstance(v, Mapping):
+        return {str(k): _plain(x, f"{key}.{k}" if key else str(k)) for k, x in v.items()}
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        f = float(v)
+        if not math.isfinite(f):
+            raise ConfigError(f"cannot write the non-finite number {f!r} to TOML", key=key)
+        return f
+    if isinstance(v, np.ndarray):
+        return [_plain(x, key) for x in v.tolist()]
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+        return [_plain(x, key) for x in v]
+    if isinstance(v, str):
+        return v
+    raise ConfigError(f"cannot write a {type(v).__name__} to TOML", key=key)
 
 
-def dict_to_toml(tables: Mapping[str, Mapping[str, Any]], header: str = "") -> str:
-    """Write ``{table: {key: value}}`` as TOML text (floats with full precision)."""
-    lines = [f"# {line}" for line in header.splitlines()] if header else []
-    for name, table in tables.items():
-        if lines:
-            lines.append("")
-        lines.append(f"[{name}]")
-        for k, v in table.items():
-            lines.append(f"{k} = {_toml_value(v)}")
-    return "\n".join(lines) + "\n"
+def dict_to_toml(tables: Mapping[str, Any], header: str = "") -> str:
+    """Write ``{table: {key: value}}`` (any nesting) as TOML text with :mod:`tomli_w`.
+
+    Floats keep full precision, numpy scalars and arrays are written as plain numbers and
+    lists, keys that are not bare (``liquid-0.5``) are quoted and strings are escaped, so
+    ``tomllib.loads(dict_to_toml(d)) == d`` for every such ``d``.  ``header`` becomes
+    ``#`` comment lines on top (each line of it, so a newline cannot end the comment).
+    NaN and infinities are rejected (:class:`ConfigError`): they are never valid inputs of
+    the project's files.
+    """
+    body = tomli_w.dumps(_plain(tables))
+    lines = [f"# {line}".rstrip() for line in header.splitlines()] if header else []
+    if lines:
+        return "\n".join(lines) + "\n\n" + body
+    return body
 
 
 def record_to_dict(rec: Any) -> dict[str, Any]:

@@ -103,8 +103,10 @@ def campaign_of_file(root: Mapping[str, Any]) -> Any:
     data = {k: v for k, v in data.items() if k != "tuning"}
     with tempfile.TemporaryDirectory(prefix="clearance-report-") as d:
         base = Path(d)
-        lines = ["[plant]"] + [f'{p} = "{p}.toml"' for p in PLANT_PARTS]
-        (base / "plant.toml").write_text("\n".join(lines) + "\n", encoding="utf-8")
+        from clearance.config import dict_to_toml
+
+        (base / "plant.toml").write_text(
+            dict_to_toml({"plant": {p: f"{p}.toml" for p in PLANT_PARTS}}), encoding="utf-8")
         for p in PLANT_PARTS:
             (base / f"{p}.toml").write_text(root[f"plant_toml_{p}"], encoding="utf-8")
         (base / "fdd.toml").write_text(fdd_text, encoding="utf-8")
