@@ -76,9 +76,12 @@ def _cmd_maneuvers(args: argparse.Namespace) -> int:
         }
         out["profile"] += [
             {"key": "t_s", "unit": "s", "min": 0.0, "max": 3600.0, "default": None,
-             "help": "breakpoint times, strictly increasing (2..32 values)"},
+             "help": "breakpoint times, strictly increasing (2..10^6 values)"},
             {"key": "stick", "unit": "stick", "min": -1.0, "max": 1.0, "default": None,
              "help": "stick value at each breakpoint (piecewise linear)"},
+            {"key": "file", "unit": "path", "min": None, "max": None, "default": None,
+             "help": "instead of t_s and stick: a CSV trace with columns t_s, stick "
+                     "(relative to the scenario file)"},
         ]
         print(json.dumps(out, indent=2))
         return 0
@@ -88,8 +91,10 @@ def _cmd_maneuvers(args: argparse.Namespace) -> int:
             dflt = "required" if k.default is None else f"default {k.default:g}"
             print(f"    {k.name:<16} [{k.unit}]  {k.lo:g} .. {k.hi:g}  ({dflt})  {k.help}")
         if kind == "profile":
-            print("    t_s              [s]  list, strictly increasing, 2..32 breakpoints")
+            print("    t_s              [s]  list, strictly increasing, 2..10^6 breakpoints")
             print("    stick            [-]  list, each in -1 .. 1 (piecewise linear)")
+            print("    file             [path]  or a CSV trace with columns t_s, stick "
+                  "(relative to the scenario file)")
     return 0
 
 

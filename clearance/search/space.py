@@ -50,7 +50,6 @@ from clearance.simulation.maneuvers import (
     FAULT_KINDS,
     MANEUVER_KEYS,
     MANEUVER_KINDS,
-    MAX_BREAKPOINTS,
     FaultBatch,
     ManeuverBatch,
     from_internal,
@@ -338,7 +337,7 @@ class SearchSpace:
                 frac = self._frac(X, f"maneuver.p{slot}")[mask]
                 mp[slot, mask] = to_internal(kind, key, lo + frac * (hi - lo))
         man = ManeuverBatch(codes, mp[0], mp[1], mp[2], mp[3],
-                            np.zeros((n, MAX_BREAKPOINTS)), np.zeros((n, MAX_BREAKPOINTS)))
+                            np.zeros((n, 2)), np.zeros((n, 2)))
         if sp.wind_max > 0:
             inten = self._choice(X, "wind.intensity")
             wseed = np.asarray(sp.wind_seeds, np.int64)[self._choice(X, "wind.seed_index")]

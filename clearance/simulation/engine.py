@@ -65,7 +65,6 @@ from clearance.rng import (
     sensor_normal,
 )
 from clearance.simulation.maneuvers import (
-    MAX_BREAKPOINTS,
     NO_FAULT,
     SOLID,
     apply_fault,
@@ -313,13 +312,14 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
                           ("h_m", h)):
             rec[:, ch[name], 0] = val[hi]
 
+    prof_cur = np.zeros(B, np.int64)  # profile cursors (segment index per scenario)
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         for n in range(T):
             t = n * ts
             live = (n < n_steps) & ~diverged
             zu, zw = normal_pair(S.wind_key, STREAM_TURBULENCE, np.uint64(n))
             dry, ug, wg = dryden_step(dry, S.dry_c, zu, zw)
-            prof = profile_value(t - man.start_s, man.bp_t_s, man.bp_v, MAX_BREAKPOINTS)
+            prof = profile_value(t - man.start_s, man.bp_t_s, man.bp_v, prof_cur)
             stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs(
                 man.kind, man.start_s, man.p1, man.p2, man.p3, prof, t)
             if open_loop:

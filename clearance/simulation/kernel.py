@@ -59,17 +59,25 @@ NFIN, NIIN = len(FIN_ROWS), len(IIN_ROWS)
 DRYDEN_COEF_SIZE = 8
 
 
-def _profile_at(bp_t, bp_v, i, t_rel):
-    """Piecewise-linear stick profile of scenario i at t_rel (scalar)."""
-    val = bp_v[i, 0]
-    for j in range(bp_t.shape[1] - 1):
-        dtj = bp_t[i, j + 1] - bp_t[i, j]
-        if dtj <= 0.0:
-            break  # padding: the remaining breakpoints repeat the last one
-        w = (t_rel - bp_t[i, j]) / dtj
-        w = min(max(w, 0.0), 1.0)
-        val += (bp_v[i, j + 1] - bp_v[i, j]) * w
-    return val
+def _profile_at(bp_t, bp_v, cur, j, i, t_rel):
+    """Piecewise-linear stick profile of scenario i at t_rel (scalar), with a cursor.
+
+    ``cur[j]`` is the segment of the previous step (0 at the start); it is advanced past the
+    breakpoints t_rel has reached, so a step costs O(1) amortised however many breakpoints
+    the profile has.  The arithmetic of :func:`clearance.simulation.maneuvers.profile_segment`
+    (and so of the numpy path's ``profile_value``), bit for bit.
+    """
+    c = cur[j]
+    last = bp_t.shape[1] - 2
+    while c < last and t_rel >= bp_t[i, c + 1]:
+        c += 1
+    cur[j] = c
+    t0, t1, v0, v1 = bp_t[i, c], bp_t[i, c + 1], bp_v[i, c], bp_v[i, c + 1]
+    if t_rel <= t0:
+        return v0
+    if t_rel >= t1:
+        return v1
+    return v0 + (v1 - v0) * ((t_rel - t0) / (t1 - t0))
 
 
 def run_blocks(Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts, open_loop,
@@ -140,6 +148,7 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
     zw_a = np.empty(nb)
     f_buf = np.empty(nb)
     prof_a = np.zeros(nb)
+    prof_cur = np.zeros(nb, np.int64)  # profile cursors (segment index per scenario)
     stick_a = np.empty(nb)
     man_a = np.empty((3, nb))
     man_c = np.empty((MANEUVER_CONSTANTS, nb))
@@ -220,7 +229,7 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
                 i = i0 + j
                 prof_a[j] = 0.0
                 if iin[0, i] == 7:
-                    prof_a[j] = _profile_at(bp_t, bp_v, i, t - fin[15, i])
+                    prof_a[j] = _profile_at(bp_t, bp_v, prof_cur, j, i, t - fin[15, i])
         # turbulence and manoeuvre inputs (branch-free over the block)
         for j in range(nb):
             i = i0 + j

@@ -32,8 +32,10 @@ MANEUVER_KINDS = (
 )
 LEVEL, DOUBLET, PULL_UP, PUSH_OVER, FPA, SPEED, TURN, PROFILE = range(8)
 
-#: Maximum number of breakpoints of a ``profile`` manoeuvre.
-MAX_BREAKPOINTS = 32
+#: Largest number of breakpoints of a ``profile`` manoeuvre (a sanity bound on the input,
+#: not a truncation: 10^6 breakpoints are 2.8 h of a trace sampled at 100 Hz; the batch
+#: arrays are as wide as the widest profile of the batch, so memory is B x width x 16 bytes).
+MAX_BREAKPOINTS = 1_000_000
 
 
 class ManeuverKey(NamedTuple):
@@ -95,8 +97,9 @@ class ManeuverBatch(NamedTuple):
     """Manoeuvres of B scenarios: arrays with a leading batch axis.
 
     kind : (B,) int codes into MANEUVER_KINDS; start_s, p1, p2, p3 : (B,) parameters in the
-    internal units (stick, s, rad, m/s) of each kind; bp_t_s, bp_v : (B, MAX_BREAKPOINTS)
-    profile breakpoints, padded by repeating the last one (times relative to start_s).
+    internal units (stick, s, rad, m/s) of each kind; bp_t_s, bp_v : (B, W) profile
+    breakpoints, W >= 2 the widest profile of the batch, each row padded by repeating its
+    last breakpoint (times relative to start_s; rows of other kinds are zeros).
     """
 
     kind: np.ndarray
@@ -136,18 +139,63 @@ def _trapezoid(t, t0, ramp, inv_ramp, hold):
     return _ramp(t, t0, inv_ramp) - _ramp(t, t0 + ramp + hold, inv_ramp)
 
 
-def profile_value(t_rel, bp_t, bp_v, n_bp: int):
-    """Piecewise-linear interpolation through breakpoints, constant outside (ufunc-only).
+def pad_breakpoints(a: np.ndarray, width: int) -> np.ndarray:
+    """(B, W) breakpoint rows widened to (B, width) by repeating each row's last column."""
+    a = np.asarray(a, float)
+    if a.shape[1] >= width:
+        return a
+    return np.concatenate([a, np.repeat(a[:, -1:], width - a.shape[1], axis=1)], axis=1)
 
-    value = v_0 + Σ_j (v_{j+1} − v_j)·ramp(t, t_j, t_{j+1}); zero-length (padding) segments
-    contribute nothing.  ``bp_t``, ``bp_v`` are indexable on their last axis.
+
+def profile_segment(t0, t1, v0, v1, t_rel):
+    """Linear interpolation on one segment [t0, t1], held outside it (scalars).
+
+    ``v0`` for t_rel <= t0, ``v1`` for t_rel >= t1, else v0 + (v1 − v0)·((t_rel − t0)/(t1 − t0)).
+    The compiled kernel (:func:`clearance.simulation.kernel._profile_at`) and
+    :func:`profile_value` evaluate exactly these operations, so every backend gets the same
+    bits.
     """
-    val = bp_v[..., 0] + 0.0 * t_rel
-    for j in range(n_bp - 1):
-        dtj = bp_t[..., j + 1] - bp_t[..., j]
-        w = np.minimum(np.maximum((t_rel - bp_t[..., j]) / np.maximum(dtj, 1e-12), 0.0), 1.0)
-        val = val + (bp_v[..., j + 1] - bp_v[..., j]) * w
-    return val
+    if t_rel <= t0:
+        return v0
+    if t_rel >= t1:
+        return v1
+    return v0 + (v1 - v0) * ((t_rel - t0) / (t1 - t0))
+
+
+def profile_value(t_rel, bp_t, bp_v, cursor):
+    """Piecewise-linear stick profile of a batch at t_rel, with a cursor (numpy path).
+
+    Parameters
+    ----------
+    t_rel : (B,) time since the manoeuvre start [s]; non-decreasing from call to call.
+    bp_t, bp_v : (B, W) breakpoints (W >= 2), rows padded by repeating their last one.
+    cursor : (B,) int64, the segment index of the previous call (zeros at the start);
+        advanced in place, never moved back.
+
+    Returns
+    -------
+    (B,) stick values: bp_v[:, 0] before the first breakpoint, the last value after the last
+    one, linear in between (the same arithmetic as :func:`profile_segment`).
+
+    Each call advances the cursor past the breakpoints that t_rel has reached, so a run of T
+    steps over W breakpoints costs O(T + W) per scenario, O(1) amortised per step, whatever
+    the number of breakpoints.
+    """
+    t_rel = np.broadcast_to(np.asarray(t_rel, float), cursor.shape)
+    W = bp_t.shape[1]
+    rows = np.arange(cursor.shape[0])
+    while True:
+        nxt = np.minimum(cursor + 1, W - 1)
+        adv = (cursor < W - 2) & (t_rel >= bp_t[rows, nxt])
+        if not adv.any():
+            break
+        cursor[adv] += 1
+    t0, t1 = bp_t[rows, cursor], bp_t[rows, cursor + 1]
+    v0, v1 = bp_v[rows, cursor], bp_v[rows, cursor + 1]
+    inside = (t_rel > t0) & (t_rel < t1)
+    span = np.where(inside, t1 - t0, 1.0)
+    lin = v0 + (v1 - v0) * ((t_rel - t0) / span)
+    return np.where(t_rel <= t0, v0, np.where(t_rel >= t1, v1, lin))
 
 
 #: Number of per-scenario constants of :func:`maneuver_constants`.

@@ -31,7 +31,6 @@ from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, tas_to_cas
 from clearance.models.turbulence import dryden_step
 from clearance.rng import STREAM_SENSOR, STREAM_TURBULENCE, normal_pair, sensor_normal
 from clearance.simulation.maneuvers import (
-    MAX_BREAKPOINTS,
     SOLID,
     apply_fault,
     maneuver_inputs,
@@ -140,13 +139,14 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
     t_det = id_step = id_bin = div_step = -1
     max_theta, max_win = 0.0, -math.inf
     n_steps, win = int(S.n_steps[i]), int(S.win_steps[i])
+    prof_cur = np.zeros(1, np.int64)  # profile cursor (segment index)
     for n in range(n_steps):
         t = n * ts
         with np.errstate(over="ignore"):
             zu, zw = normal_pair(wkey, STREAM_TURBULENCE, np.uint64(n))
         dry, ug, wg = dryden_step(dry, dry_c, float(zu), float(zw))
-        prof = float(profile_value(np.float64(t - start), man.bp_t_s[i], man.bp_v[i],
-                                   MAX_BREAKPOINTS))
+        prof = float(profile_value(np.float64(t - start), man.bp_t_s[i:i + 1],
+                                   man.bp_v[i:i + 1], prof_cur)[0])
         stick, fpa_mode, gamma_cmd, phi, dvcas = (float(v) for v in maneuver_inputs(
             kind, start, p1, p2, p3, prof, t))
         V, al, q, th, h, x = state

@@ -5,7 +5,9 @@ A scenario file has these tables (units in the key names; unknown keys are an er
     [flight]   vcas_kt, altitude_ft, mass_kg, xcg_frac_mac          (required)
     [errors]   vcas_kt, altitude_ft, mass_kg, xcg_frac_mac            (optional, default 0)
     [maneuver] kind, start_s, kind-specific keys (``clearance maneuvers`` lists them);
-               profile: t_s = [...], stick = [...]                    (optional, default level)
+               profile: t_s = [...], stick = [...] or file = "trace.csv" (columns
+               t_s, stick; relative to the scenario file), 2..10^6 breakpoints
+                                                                      (optional, default level)
     [wind]     kind = none|dryden, intensity = light|moderate|severe, seed   (optional)
     [fault]    kind = none|liquid|solid, amplitude_mm, frequency_hz, phase_deg, onset_s,
                offset_mm (solid only, optional)                       (optional, default none)
@@ -18,6 +20,7 @@ A solid OFC without ``offset_mm`` oscillates around the rod command held at the 
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -32,7 +35,7 @@ from clearance.config import (
     did_you_mean,
     load_toml,
 )
-from clearance.errors import ConfigError, RangeError
+from clearance.errors import ConfigError, MissingKeyError, RangeError
 from clearance.simulation.maneuvers import (
     FAULT_KINDS,
     MANEUVER_KEYS,
@@ -41,6 +44,7 @@ from clearance.simulation.maneuvers import (
     PROFILE,
     FaultBatch,
     ManeuverBatch,
+    pad_breakpoints,
     to_internal,
 )
 
@@ -103,8 +107,13 @@ def _table(data: Mapping[str, Any], name: str, source: str) -> Mapping[str, Any]
     return t
 
 
-def parse_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
+def parse_scenario(data: Mapping[str, Any], source: str = "<scenario>",
+                   base_dir: Path | None = None) -> Scenario:
     """Validate a scenario given as nested dict (from TOML) and return a :class:`Scenario`.
+
+    A profile's ``file`` is read relative to ``base_dir`` (default: the folder of
+    ``source`` when it is a path, else the working directory); the parsed scenario holds its
+    breakpoints inline (``t_s``, ``stick``), so :meth:`Scenario.to_toml` is self-contained.
 
     Raises
     ------
@@ -137,13 +146,16 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scena
                              hi=2**63 - 1, integer=True),
     }
 
-    maneuver = _parse_maneuver(_table(data, "maneuver", source), source)
+    if base_dir is None and not source.startswith("<"):
+        base_dir = Path(source).parent
+    maneuver = _parse_maneuver(_table(data, "maneuver", source), source, base_dir)
     wind = _parse_wind(_table(data, "wind", source), source)
     fault = _parse_fault(_table(data, "fault", source), source, run["duration_s"])
     return Scenario(flight, errors, maneuver, wind, fault, run, source)
 
 
-def _parse_maneuver(m: Mapping[str, Any], source: str) -> dict[str, Any]:
+def _parse_maneuver(m: Mapping[str, Any], source: str,
+                    base_dir: Path | None = None) -> dict[str, Any]:
     kind = m.get("kind", "level")
     if kind not in MANEUVER_KINDS:
         hint = did_you_mean(str(kind), MANEUVER_KINDS)
@@ -152,16 +164,33 @@ def _parse_maneuver(m: Mapping[str, Any], source: str) -> dict[str, Any]:
     keys = MANEUVER_KEYS[kind]
     allowed = ["kind"] + [k.name for k in keys]
     if kind == "profile":
-        allowed += ["t_s", "stick"]
+        allowed += ["t_s", "stick", "file"]
     required = [k.name for k in keys if k.default is None]
-    if kind == "profile":
-        required += ["t_s", "stick"]
     check_keys(m, allowed, required=required, source=source, prefix="maneuver.")
     out: dict[str, Any] = {"kind": kind}
     for k in keys:
         out[k.name] = check_number(m.get(k.name, k.default), key=f"maneuver.{k.name}",
                                    source=source, lo=k.lo, hi=k.hi)
     if kind == "profile":
+        out["t_s"], out["stick"] = _parse_profile(m, source, base_dir)
+    return out
+
+
+def _parse_profile(m: Mapping[str, Any], source: str,
+                   base_dir: Path | None) -> tuple[list[float], list[float]]:
+    """The breakpoints of a ``profile`` manoeuvre: inline ``t_s``/``stick`` or ``file``."""
+    has_file, has_lists = "file" in m, ("t_s" in m or "stick" in m)
+    if has_file and has_lists:
+        raise ConfigError("give either file or t_s and stick, not both", source=source,
+                          key="maneuver.file")
+    if has_file:
+        t, v, where = _read_trace(m["file"], source, base_dir)
+    else:
+        for name in ("t_s", "stick"):
+            if name not in m:
+                raise MissingKeyError(f"missing required key {name!r} (or give file = "
+                                      f"\"trace.csv\" with columns t_s, stick)",
+                                      source=source, key=f"maneuver.{name}")
         t, v = m["t_s"], m["stick"]
         for name, arr in (("t_s", t), ("stick", v)):
             if not isinstance(arr, list) or not arr:
@@ -170,21 +199,80 @@ def _parse_maneuver(m: Mapping[str, Any], source: str) -> dict[str, Any]:
         if len(t) != len(v):
             raise ConfigError(f"t_s has {len(t)} breakpoints but stick has {len(v)}",
                               source=source, key="maneuver.stick")
-        if not 2 <= len(t) <= MAX_BREAKPOINTS:
-            raise RangeError(f"expected 2..{MAX_BREAKPOINTS} breakpoints, got {len(t)}",
-                             source=source, key="maneuver.t_s")
-        tt = [check_number(x, key=f"maneuver.t_s[{i}]", source=source, lo=0.0, hi=3600.0)
-              for i, x in enumerate(t)]
-        vv = [check_number(x, key=f"maneuver.stick[{i}]", source=source, lo=-1.0, hi=1.0)
-              for i, x in enumerate(v)]
-        for i in range(1, len(tt)):
-            if not tt[i] > tt[i - 1]:
-                raise ConfigError(
-                    f"breakpoints must be strictly increasing: t_s[{i}] = {tt[i]:g} "
-                    f"follows t_s[{i - 1}] = {tt[i - 1]:g}",
-                    source=source, key="maneuver.t_s")
-        out["t_s"], out["stick"] = tt, vv
-    return out
+        where = None
+    if not 2 <= len(t) <= MAX_BREAKPOINTS:
+        raise RangeError(f"expected 2..{MAX_BREAKPOINTS} breakpoints, got {len(t)}",
+                         source=source, key="maneuver.file" if where else "maneuver.t_s")
+
+    def at(name: str, i: int) -> str:
+        return f"maneuver.{name}[{i}]" if where is None else f"maneuver.file {where[i]}"
+
+    tt = [check_number(x, key=at("t_s", i), source=source, lo=0.0, hi=3600.0)
+          for i, x in enumerate(t)]
+    vv = [check_number(x, key=at("stick", i), source=source, lo=-1.0, hi=1.0)
+          for i, x in enumerate(v)]
+    for i in range(1, len(tt)):
+        if not tt[i] > tt[i - 1]:
+            raise ConfigError(
+                f"breakpoints must be strictly increasing: t_s[{i}] = {tt[i]:g} "
+                f"follows t_s[{i - 1}] = {tt[i - 1]:g}",
+                source=source, key=at("t_s", i) if where else "maneuver.t_s")
+    return tt, vv
+
+
+def _read_trace(name: Any, source: str,
+                base_dir: Path | None) -> tuple[list[Any], list[Any], list[str]]:
+    """Read a recorded stick trace: CSV with a header naming the columns ``t_s`` and
+    ``stick`` (others ignored; ``#`` lines are comments), relative to the scenario file.
+
+    Returns the raw cells (validated by the caller) and, per row, ``"FILE line N"``.
+    """
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"expected a file name, got {name!r}", source=source,
+                          key="maneuver.file")
+    path = Path(name)
+    if not path.is_absolute() and base_dir is not None:
+        path = base_dir / path
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read the trace {path}: {exc.strerror or exc}",
+                          source=source, key="maneuver.file") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"the trace {path} is not UTF-8 text", source=source,
+                          key="maneuver.file") from None
+    rows = [(n, line) for n, line in enumerate(text.splitlines(), 1)
+            if line.strip() and not line.lstrip().startswith("#")]
+    if not rows:
+        raise ConfigError(f"the trace {path} is empty, expected a header 't_s,stick' and "
+                          f"rows of numbers", source=source, key="maneuver.file")
+    header = [c.strip() for c in next(csv.reader([rows[0][1]]))]
+    for col in ("t_s", "stick"):
+        if col not in header:
+            raise ConfigError(f"{path} line {rows[0][0]}: no column {col!r} in the header "
+                              f"{rows[0][1].strip()!r}, expected columns t_s, stick",
+                              source=source, key="maneuver.file")
+    it, iv = header.index("t_s"), header.index("stick")
+    t: list[Any] = []
+    v: list[Any] = []
+    where: list[str] = []
+    for n, line in rows[1:]:
+        cells = [c.strip() for c in next(csv.reader([line]))]
+        if len(cells) != len(header):
+            raise ConfigError(f"{path} line {n}: {len(cells)} columns, expected "
+                              f"{len(header)} as in the header", source=source,
+                              key="maneuver.file")
+        pair = []
+        for c in (cells[it], cells[iv]):
+            try:
+                pair.append(float(c))
+            except ValueError:
+                raise ConfigError(f"{path} line {n}: expected a number, got {c!r}",
+                                  source=source, key="maneuver.file") from None
+        t.append(pair[0])
+        v.append(pair[1])
+        where.append(f"{path.name} line {n}")
+    return t, v, where
 
 
 def _parse_wind(w: Mapping[str, Any], source: str) -> dict[str, Any]:
@@ -294,6 +382,10 @@ class ScenarioBatch:
         fields = {}
         for f in dataclasses.fields(ScenarioBatch):
             vals = [getattr(b, f.name) for b in batches]
+            if isinstance(vals[0], ManeuverBatch):
+                width = max(v.bp_t_s.shape[1] for v in vals)
+                vals = [v._replace(bp_t_s=pad_breakpoints(v.bp_t_s, width),
+                                   bp_v=pad_breakpoints(v.bp_v, width)) for v in vals]
             if isinstance(vals[0], tuple):
                 fields[f.name] = type(vals[0])(
                     *(np.concatenate(parts) for parts in zip(*vals))
@@ -312,8 +404,10 @@ class ScenarioBatch:
         err = {k: np.array([s.errors[k] for s in scenarios], float) for k in FLIGHT_KEYS}
         mk = np.zeros(B, np.int64)
         mp = np.zeros((4, B))
-        bp_t = np.zeros((B, MAX_BREAKPOINTS))
-        bp_v = np.zeros((B, MAX_BREAKPOINTS))
+        width = max([2] + [len(s.maneuver["t_s"]) for s in scenarios
+                           if s.maneuver["kind"] == "profile"])
+        bp_t = np.zeros((B, width))
+        bp_v = np.zeros((B, width))
         for i, s in enumerate(scenarios):
             kind = s.maneuver["kind"]
             mk[i] = MANEUVER_KINDS.index(kind)

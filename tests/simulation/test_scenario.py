@@ -105,8 +105,9 @@ def test_profile_interpolation_matches_numpy():
     s = parse_scenario(_with(maneuver={"kind": "profile", "t_s": t, "stick": v}))
     b = ScenarioBatch.from_scenarios([s])
     assert b.maneuver.kind[0] == PROFILE
+    cur = np.zeros(1, np.int64)
     for tt in np.linspace(-1, 6, 71):
-        got = profile_value(np.array([tt]), b.maneuver.bp_t_s, b.maneuver.bp_v, 32)[0]
+        got = profile_value(np.array([tt]), b.maneuver.bp_t_s, b.maneuver.bp_v, cur)[0]
         assert got == pytest.approx(np.interp(tt, t, v), abs=1e-12)
 
 
