@@ -577,7 +577,50 @@ def build_parser() -> argparse.ArgumentParser:
     m.set_defaults(func=_cmd_maneuvers)
     _add_campaign_commands(sub)
     _add_report_commands(sub)
+    _add_examples_command(sub)
     return p
+
+
+def _cmd_examples(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from clearance.config import shipped_dir
+    from clearance.examples import copy_examples, list_examples
+
+    if args.output is not None:
+        written = copy_examples(args.output, overwrite=args.overwrite)
+        out = {"output": str(Path(args.output).resolve()), "written": [str(p) for p in written],
+               "files": [e["path"] for e in list_examples()]}
+        if args.json:
+            print(json.dumps(out, indent=2))
+        else:
+            print(f"copied {len(written)} files to {out['output']} "
+                  f"({len(out['files']) - len(written)} already there)")
+            print(f"try: clearance simulate {Path(args.output) / 'configs' / 'scenarios'}"
+                  f"/liquid-0p5hz.toml")
+            print(f"     clearance run {Path(args.output) / 'campaigns' / 'quick.toml'} "
+                  f"-o results/quick.h5")
+        return 0
+    ex = list_examples()
+    if args.json:
+        print(json.dumps(ex, indent=2))
+        return 0
+    for e in ex:
+        print(f"{e['kind']:<9} {e['path']:<40} {e['description']}")
+    print(f"({len(ex)} files, read from {shipped_dir('configs').parent}; "
+          f"clearance examples -o DIR copies them)")
+    return 0
+
+
+def _add_examples_command(sub) -> None:
+    x = sub.add_parser("examples", help="list the shipped configs, example scenarios and "
+                                        "campaigns, or copy them into a folder")
+    x.add_argument("-o", "--output", metavar="DIR", default=None,
+                   help="copy configs/ and campaigns/ into DIR (campaign paths stay valid)")
+    x.add_argument("--overwrite", action="store_true",
+                   help="replace files in DIR that differ from the shipped ones")
+    x.add_argument("--json", action="store_true", help="print one JSON object")
+    x.set_defaults(func=_cmd_examples)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

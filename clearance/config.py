@@ -33,21 +33,46 @@ from clearance.errors import ConfigError, MissingKeyError, RangeError, UnknownKe
 
 T = TypeVar("T")
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+_PACKAGE = Path(__file__).resolve().parent
+#: Root of the source checkout the package runs from, or None for an installed wheel: the
+#: folder above the package when it holds this project's ``pyproject.toml``.
+CHECKOUT: Path | None = (
+    _PACKAGE.parent if (_PACKAGE.parent / "pyproject.toml").is_file()
+    and (_PACKAGE.parent / "configs").is_dir() else None
+)
+#: The shipped files inside an installed wheel (copied there by the build, see setup.py).
+DATA_DIR = _PACKAGE / "data"
+
+
+def shipped_dir(kind: str = "configs") -> Path:
+    """Folder of the shipped ``configs`` or ``campaigns``.
+
+    A source checkout's top-level folder (what the README's commands use, and what a
+    developer edits), else the copy inside the installed package (``clearance/data/``),
+    so an installed wheel finds its defaults without a checkout.
+    """
+    if kind not in ("configs", "campaigns"):
+        raise ValueError(f"unknown shipped folder {kind!r}")
+    if CHECKOUT is not None:
+        return CHECKOUT / kind
+    return DATA_DIR / kind
+
+
+#: The shipped plant, FDD and scenario files (``configs/``).
+CONFIG_DIR = shipped_dir("configs")
 
 
 def default_config_path(name: str) -> Path:
     """Path of a shipped config file, e.g. ``default_config_path("actuator.toml")``.
 
-    Looks in the repository's ``configs/`` first, then in the package data copy.
+    Looks in the checkout's ``configs/``, or in an installed package in its data copy
+    (:func:`shipped_dir`).
     """
     p = CONFIG_DIR / name
     if p.exists():
         return p
-    q = Path(__file__).resolve().parent / "data" / name
-    if q.exists():
-        return q
-    raise ConfigError(f"shipped config {name!r} not found in {CONFIG_DIR}")
+    raise ConfigError(f"shipped config {name!r} not found in {CONFIG_DIR} (a broken "
+                      f"installation: reinstall the package)")
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:
