@@ -1,5 +1,5 @@
 """Clearance campaigns: J_f (eq. 15), J_d (eq. 16), the threshold and ϑ_det (eq. 21) by
-worst-case search, stored incrementally in an HDF5 results file (DESIGN §5, §6, §8).
+worst-case search, stored incrementally in an HDF5 results file (docs/design.md §5, §6, §8).
 
 A campaign file (``campaigns/NAME.toml``) says what to search and how; see
 ``campaigns/quick.toml`` for a commented example of every table.  Tables::

@@ -1,4 +1,4 @@
-"""In-service style OFC monitor: sub-band filtering and oscillation counting (DESIGN.md §4.4).
+"""In-service style OFC monitor: sub-band filtering and oscillation counting (docs/design.md §4.4).
 
 The baseline against which the DFT bank (:mod:`clearance.fdd.dft`) is compared, written from the
 published description of the A380 monitor (Goupil 2010, Control Engineering Practice 18): the

@@ -1,4 +1,4 @@
-"""HDF5 results files (DESIGN.md §8): plain datasets and attributes, readable with h5py alone.
+"""HDF5 results files (docs/design.md §8): plain datasets and attributes, readable with h5py alone.
 
 This is the only module of the package that imports h5py.  A results file holds no pickles,
 no object arrays and nothing that is executed on read: numbers, booleans, UTF-8 strings,

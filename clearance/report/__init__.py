@@ -1,5 +1,5 @@
 """Clearance reports: a self-contained HTML page, a Markdown summary and PNG figures from a
-campaign results file (DESIGN §8; ``clearance report RESULTS.h5 -o reports/NAME/``).
+campaign results file (docs/design.md §8; ``clearance report RESULTS.h5 -o reports/NAME/``).
 
 What the report holds, each section only when the file holds its data:
 

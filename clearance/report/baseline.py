@@ -1,4 +1,4 @@
-"""The in-service oscillation-counting monitor through the same clearance (DESIGN §4.4).
+"""The in-service oscillation-counting monitor through the same clearance (docs/design.md §4.4).
 
 The baseline (:mod:`clearance.fdd.baseline`: sub-band filtering, alternating threshold
 crossings, a confirmation count, a time-out) runs on the same LPV residual r as the DFT bank,

@@ -1,4 +1,4 @@
-"""The paper's Table 1 reproduced on our plant, beside the paper's numbers (DESIGN §8, §9).
+"""The paper's Table 1 reproduced on our plant, beside the paper's numbers (docs/design.md §8, §9).
 
 Varga & Ossmann, *LPV-model based identification approach of oscillatory failure cases*,
 §7, Table 1 "Worst-case analysis results": the worst-case normalised detection time ϑ_det

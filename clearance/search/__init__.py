@@ -1,4 +1,4 @@
-"""Worst-case search for the clearance criteria (DESIGN §5, §6).
+"""Worst-case search for the clearance criteria (docs/design.md §5, §6).
 
 * :mod:`clearance.search.space` -- the search vector of a criterion and its scenarios;
 * :mod:`clearance.search.criteria` -- J_f, J_d and ϑ_det as batch functions;

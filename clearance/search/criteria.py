@@ -1,4 +1,4 @@
-"""Clearance criteria as batch functions (paper eq. 15, 16, 21; DESIGN §5).
+"""Clearance criteria as batch functions (paper eq. 15, 16, 21; docs/design.md §5).
 
 Per scenario (functions of a :class:`~clearance.simulation.result.SimulationResult`, or of
 anything with the same arrays):

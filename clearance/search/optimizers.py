@@ -1,4 +1,4 @@
-"""Worst-case searches over a batch problem (DESIGN §6).
+"""Worst-case searches over a batch problem (docs/design.md §6).
 
 Every method works on a *batch problem*: an object with
 

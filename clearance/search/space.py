@@ -1,4 +1,4 @@
-"""Search spaces: the free parameters of Π, U, D and F of a criterion as one vector (DESIGN §6).
+"""Search spaces: the free parameters of Π, U, D, F of a criterion as a vector (docs/design.md §6).
 
 A :class:`SearchSpace` maps a matrix ``X`` of shape (n, n_var) -- one candidate per row,
 continuous and integer parts side by side -- to a :class:`ScenarioBatch` of n scenarios

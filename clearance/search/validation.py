@@ -1,4 +1,4 @@
-"""Validation of a worst-case bound by an independent Monte Carlo sample (DESIGN §6).
+"""Validation of a worst-case bound by an independent Monte Carlo sample (docs/design.md §6).
 
 After the searches of a criterion, ``n`` scenarios drawn uniformly (integers: equally likely
 values) from the same space, with their own seed and only inside Π (points above the Mach

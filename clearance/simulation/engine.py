@@ -7,7 +7,7 @@ preparation (trim, seeds, constants) and the same per-step physics functions:
 * ``backend="numpy"``: numpy over the batch with a Python time loop (the reference path and
   the "numpy-vectorised" baseline of ``clearance bench``).
 
-Signal chain of one 10 ms step n (t_n = n·Ts), DESIGN §1:
+Signal chain of one 10 ms step n (t_n = n·Ts), docs/design.md §1:
 
 1. airframe derivatives at (state_n, rod x_n, engine thrust) give the load factor nz_n;
 2. manoeuvre inputs at t_n; control law → elevator command → rod command u_n [mm]

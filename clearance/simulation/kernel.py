@@ -1,6 +1,6 @@
 """The fused compiled kernel: all scenarios of a block through all time steps in one loop.
 
-Layout (DESIGN §10): structure of arrays, a block of scenarios innermost and the time loop
+Layout (docs/design.md §10): structure of arrays, a block of scenarios innermost and the time loop
 outermost, ``prange`` over blocks.  Each step runs two passes over the block: a branch-free
 pass through the plant and the residual/evaluation chain (the same ufunc-only functions as
 the numpy path, compiled and inlined), and a pass over the scenarios whose DFT bank is

@@ -273,7 +273,7 @@ def maneuver_inputs_at(kind, start_s, p1, p2, ramp, inv_ramp, roll, inv_roll, in
 
 
 # --------------------------------------------------------------------------------------
-# Faults (DESIGN §2.3)
+# Faults (docs/design.md §2.3)
 
 FAULT_KINDS = ("none", "liquid", "solid")
 NO_FAULT, LIQUID, SOLID = range(3)

@@ -1,5 +1,5 @@
 """Tuning campaigns: (α, β, γ, J_th) of the residual evaluation by NSGA-II on a residual
-library, verified by a fresh worst-case clearance (paper §5.3, §7; DESIGN §7, §8).
+library, verified by a fresh worst-case clearance (paper §5.3, §7; docs/design.md §7, §8).
 
 A tuning campaign file is a clearance campaign file (:mod:`clearance.campaign`: the classes
 Π, U, D, F, the criteria J_f, J_d, ϑ_det and their searches) plus a ``[tuning]`` table; see
@@ -1322,7 +1322,7 @@ def export_fdd(path: str | Path, output: str | Path, *, allow_unverified: bool =
         f"Written by: {cmd}",
         f"from the tuning campaign {root.get('campaign_name')} ({root.get('campaign_source')}),",
         f"finished {root.get('completed_utc')} (clearance {root.get('package_version')}).",
-        "Tuned (NSGA-II on a residual library, paper sec. 5 and 7, DESIGN.md section 7):",
+        "Tuned (NSGA-II on a residual library, paper sec. 5 and 7, docs/design.md §7):",
         "alpha, beta (Narendra weights, eq. 12), gamma_per_s (forgetting factor [1/s], eq. 13)",
         "and threshold J_th = J_f + kappa (J_d - J_f) (eq. 14), with (alpha, beta) scaled so that",
         f"J_th = {g(s['J_th'])}.  Choice rule: {s.get('rule')}.",

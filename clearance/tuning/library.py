@@ -1,4 +1,4 @@
-"""The residual library: tune (α, β, γ, J_th) without re-simulating (DESIGN §7).
+"""The residual library: tune (α, β, γ, J_th) without re-simulating (docs/design.md §7).
 
 The FDD chain only watches the plant, so the residual r(t) of a scenario does not depend on
 the evaluation parameters.  A library holds the residual histories of a set of scenarios
@@ -199,7 +199,7 @@ def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kap
     """Evaluate a population of tunings X (P, 3) = (α, β, γ [1/s]) on the library.
 
     The threshold of each tuning follows from its own gap: J_th = J_f + κ(J_d − J_f)
-    (DESIGN §5), unless ``thresholds`` (P,) are given (e.g. the paper's J_th = 0.7); the
+    (docs/design.md §5), unless ``thresholds`` (P,) are given (e.g. the paper's J_th = 0.7); the
     decision (θ ≥ J_th, eq. 14) starts the DFT bank of the faulty scenarios, whose
     identification gives ϑ_det (eq. 21).
 

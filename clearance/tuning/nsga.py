@@ -1,4 +1,6 @@
-"""NSGA-II tuning of the residual evaluation on a residual library (paper §5, §7; DESIGN §7).
+"""NSGA-II tuning of the residual evaluation on a residual library (paper §5, §7).
+
+The procedure is described in ``docs/design.md`` §7.
 
 Scale invariance: θ is linear in (α, β) jointly (eq. 12), so scaling both by c scales J_f,
 J_d and J_th = J_f + κ(J_d − J_f) alike and leaves every decision unchanged.  The raw gap

@@ -1,4 +1,4 @@
-"""Tests of the in-service style oscillation-counting monitor (DESIGN.md §4.4)."""
+"""Tests of the in-service style oscillation-counting monitor (docs/design.md §4.4)."""
 
 from __future__ import annotations
 

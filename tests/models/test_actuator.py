@@ -37,7 +37,7 @@ def test_explicit_speed_satisfies_eq2():
 
 
 def test_gain_range_over_loads():
-    """The hinge load moves the gain by roughly +-10..30 % at high q̄ (DESIGN §2.1)."""
+    """The hinge load moves the gain by roughly +-10..30 % at high q̄ (docs/design.md §2.1)."""
     x = np.linspace(P.rod_min_mm, P.rod_max_mm, 50)
     f = resisting_force(P, 19000.0, 0.0, x)
     k = np.concatenate([nonlinear_gain(P, x, 1.0, f), nonlinear_gain(P, x, -1.0, f)])
