@@ -135,14 +135,13 @@ def test_closed_loop_stable_over_envelope(plant, fdd):
     simulator (nonlinear actuator, control law, auto-thrust): no divergence, the aircraft
     stays trimmed (pitch rate, altitude and speed drifts bounded) and no false alarm."""
     from clearance.lpv_fit import sample_flight_points
-    from clearance.simulation.maneuvers import MAX_BREAKPOINTS
 
     pts = sample_flight_points(plant, 96, seed=11)
     scen = [_scenario(flight={"vcas_kt": float(p[0]), "altitude_ft": float(p[1]),
                               "mass_kg": float(p[2]), "xcg_frac_mac": float(p[3])},
                       duration=60.0, seed=k) for k, p in enumerate(pts)]
     batch = ScenarioBatch.from_scenarios(scen)
-    assert batch.maneuver.bp_t_s.shape[1] == MAX_BREAKPOINTS
+    assert batch.maneuver.bp_t_s.shape[1] == 2  # no profile: the narrowest breakpoint arrays
     res = simulate(batch, plant, fdd, history=list(range(0, 96, 8)))
     assert not res.diverged.any()
     assert not res.alarm.any(), res.max_theta.max()
