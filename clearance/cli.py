@@ -578,6 +578,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_campaign_commands(sub)
     _add_report_commands(sub)
     _add_examples_command(sub)
+    _add_export_evaluations_command(sub)
     return p
 
 
@@ -621,6 +622,38 @@ def _add_examples_command(sub) -> None:
                    help="replace files in DIR that differ from the shipped ones")
     x.add_argument("--json", action="store_true", help="print one JSON object")
     x.set_defaults(func=_cmd_examples)
+
+
+def _cmd_export_evaluations(args: argparse.Namespace) -> int:
+    from clearance.export import export_evaluations
+
+    out = export_evaluations(args.results, args.criterion, args.output,
+                             include_unsimulated=args.include_unsimulated)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"{out['rows']} evaluations of {out['criterion']} ({', '.join(out['stages'])}) "
+          f"-> {out['output']}")
+    if out["not_simulated"]:
+        print(f"{out['not_simulated']} points outside the envelope were never simulated and "
+              f"are left out (--include-unsimulated adds them)")
+    return 0
+
+
+def _add_export_evaluations_command(sub) -> None:
+    x = sub.add_parser("export-evaluations",
+                       help="every evaluated scenario of a criterion as a CSV (or Parquet) "
+                            "table with named, unit-suffixed columns")
+    x.add_argument("results", help="results file (HDF5)")
+    x.add_argument("criterion", help="J_f, J_d or theta_det/<case>; of a tuning campaign: of "
+                                     "the final design's verification, paper/<criterion> for "
+                                     "the paper design's")
+    x.add_argument("-o", "--output", metavar="F.csv|F.parquet", default=None,
+                   help="output table (default RESULTS-CRITERION.csv next to the results)")
+    x.add_argument("--include-unsimulated", action="store_true",
+                   help="also list the points outside the envelope that were never simulated")
+    x.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    x.set_defaults(func=_cmd_export_evaluations)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
