@@ -906,9 +906,12 @@ def _worst_case(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, stag
         header += f"\nsimulate with the campaign's threshold J_th = {fdd.threshold!r} (--fdd)"
     rf.write_text(g, "scenario_toml", scen.to_toml(header=header), replace=True)
     h = res.histories[0]
+    from clearance.fdd.dft import dft_grid_from_params
+
+    bins = {"abs_y": {"bin_hz": np.asarray(dft_grid_from_params(fdd).freq_hz, float)}}
     for f in dataclasses.fields(TimeHistory):
         rf.write_array(f"{g}/history", f.name, np.asarray(getattr(h, f.name), float),
-                       replace=True)
+                       replace=True, attrs=bins.get(f.name))
     summ = res.summary(0)
     rf.write_attrs(g, {
         "status": "complete", "value": stored, "replay_value": replay, "stage": stage,

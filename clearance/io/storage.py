@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 
 from clearance.errors import StorageError
+from clearance.io.schema import attribute_units, dataset_attrs
 
 try:  # h5py is an optional dependency of the package (extra "search")
     import h5py
@@ -185,6 +186,20 @@ def _dataset_value(what: str, array: Any) -> tuple[Any, bool]:
 # ---------------------------------------------------------------------------- the file object
 
 
+#: Attributes written by :mod:`clearance.io.schema` (units, descriptions, code names): they
+#: describe the file for other tools (``h5dump -A``) and are left out of :meth:`read_attrs`,
+#: so readers of this package see exactly the attributes their writers set.
+SCHEMA_ATTRS = frozenset({"units", "description", "field_names", "field_units",
+                          "field_descriptions", "attribute_units", "maneuver_kind_names",
+                          "wind_intensity_names", "fault_kind_names"})
+
+
+def _describe_dataset(ds: Any, what: str) -> None:
+    """Attach the schema's ``units`` and ``description`` (see :mod:`clearance.io.schema`)."""
+    for k, v in dataset_attrs(what, ds.dtype).items():
+        ds.attrs[k] = _attr_value(k, v)
+
+
 class ResultsFile:
     """An open results file (from :func:`create_results` or :func:`open_results`).
 
@@ -272,6 +287,7 @@ class ResultsFile:
             ds = g.create_dataset(name, data=value, dtype=_STR_DTYPE)
         else:
             ds = g.create_dataset(name, data=value, **kw)
+        _describe_dataset(ds, what)
         for k, v in (attrs or {}).items():
             ds.attrs[k] = _attr_value(k, v)
 
@@ -294,6 +310,7 @@ class ResultsFile:
             if g == "/" and k in RESERVED_ATTRS:
                 raise ValueError(f"root attribute {k!r} is managed by clearance.io.storage")
             obj.attrs[str(k)] = _attr_value(str(k), v)
+        obj.attrs["attribute_units"] = attribute_units(g, obj.attrs.items())
 
     def append_rows(self, group_path: str, name: str, rows: Any) -> int:
         """Append rows to the resizable dataset ``group_path/name`` and flush the file.
@@ -314,6 +331,7 @@ class ResultsFile:
             chunk_rows = int(max(1, min(65536, (64 * 1024) // row_bytes)))
             ds = g.create_dataset(name, shape=(0, *arr.shape[1:]), maxshape=(None, *arr.shape[1:]),
                                   dtype=arr.dtype, chunks=(chunk_rows, *arr.shape[1:]))
+            _describe_dataset(ds, what)
         else:
             ds = g[name]
             if not isinstance(ds, h5py.Dataset) or ds.maxshape[0] is not None:
@@ -433,7 +451,7 @@ class ResultsFile:
             obj = f[p]
         except KeyError:
             raise self._err(f"no group or dataset {p}") from None
-        return {k: _read_attr(v) for k, v in obj.attrs.items()}
+        return {k: _read_attr(v) for k, v in obj.attrs.items() if k not in SCHEMA_ATTRS}
 
     def list(self, group_path: str = "/") -> list[str]:
         """Names of the members of a group."""
