@@ -1057,13 +1057,17 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
             n = int(sa.get("n_committed", 0))
             n_ev += n
             worst = _num(sa.get("best_value"))
+            outside = int(sa.get("n_infeasible", 0))
             if sa.get("status") != "complete" and n > 0:  # best so far of a partial stage
                 rows = rf.read_array(sg, "evaluations")[:n]
                 ok = rows["feasible"] == 1
+                outside = int((~ok).sum())
                 if ok.any():
                     worst = float(rows["value"][ok][np.argmin(rows["objective"][ok])])
+            # "evaluations" counts every requested point; "outside_envelope" of them lie
+            # outside Π and were never simulated (no value)
             per[s] = {"method": sa.get("method"), "status": stages.get(f"{name}/{s}"),
-                      "evaluations": n, "worst": worst,
+                      "evaluations": n, "outside_envelope": outside, "worst": worst,
                       "elapsed_s": _num(sa.get("elapsed_s"))}
         evaluations[name] = n_ev
         crits[name] = {"kind": ca.get("kind"), "value": _num(ca.get("value")),
@@ -1137,8 +1141,9 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
 def format_summary(info: Mapping[str, Any]) -> str:
     """The summary table printed at the end of ``clearance run`` and by ``clearance inspect``."""
     lines = [f"campaign {info.get('campaign')}  ({info.get('file')}, status {info.get('status')})"]
-    lines.append(f"{'criterion':<22} {'stage':<14} {'method':<24} {'evals':>7} {'worst':>12} "
-                 f"{'time':>8}")
+    lines.append(f"{'criterion':<22} {'stage':<14} {'method':<24} {'evals':>7} {'outside':>7} "
+                 f"{'worst':>12} {'time':>8}")
+    # evals: points simulated (inside Π); outside: points outside Π, never simulated
     for name, c in info.get("criteria", {}).items():
         first = True
         for s, d in c["stages"].items():
@@ -1147,8 +1152,9 @@ def format_summary(info: Mapping[str, Any]) -> str:
             mark = " *" if s == c.get("worst_stage") else ""
             if d["status"] != "complete":
                 mark += f" ({d['status']})"
+            out_pi = int(d.get("outside_envelope", 0))
             lines.append(f"{name if first else '':<22} {s:<14} {str(d['method']):<24} "
-                         f"{d['evaluations']:>7} {w:>12} {t:>8}{mark}")
+                         f"{d['evaluations'] - out_pi:>7} {out_pi:>7} {w:>12} {t:>8}{mark}")
             first = False
         v = info.get("validation", {}).get(name)
         if v:

@@ -96,3 +96,22 @@ def test_unit_suffixed():
     assert unit_suffixed("maneuver_gamma_deg", "deg") == "maneuver_gamma_deg"
     assert unit_suffixed("maneuver_rate_kt_per_s", "kt/s") == "maneuver_rate_kt_per_s"
     assert unit_suffixed("maneuver_roll_rate_deg_s", "deg/s") == "maneuver_roll_rate_deg_s"
+
+
+def test_inspect_keeps_points_outside_the_envelope_apart(quick_results, tmp_path):
+    """inspect: per stage, the points outside Π (never simulated) are counted on their own,
+    consistent with the export and with the stored rows."""
+    from clearance.campaign import format_summary, inspect_results
+
+    info = inspect_results(quick_results)
+    st = info["criteria"]["J_f"]["stages"]
+    rows, _, _ = _stored(quick_results, "J_f")
+    for s, d in st.items():
+        assert d["outside_envelope"] == int((rows[s]["feasible"] == 0).sum())
+    s = export_evaluations(quick_results, "J_f", tmp_path / "jf.csv")
+    assert s["not_simulated"] == sum(d["outside_envelope"] for d in st.values()) > 0
+    text = format_summary(info)
+    assert "outside" in text.splitlines()[1]
+    line = next(x for x in text.splitlines() if " sobol " in x)
+    n_in = st["sobol"]["evaluations"] - st["sobol"]["outside_envelope"]
+    assert f" {n_in} " in line and f" {st['sobol']['outside_envelope']} " in line
