@@ -1,5 +1,5 @@
 """Clearance campaigns: J_f (eq. 15), J_d (eq. 16), the threshold and ϑ_det (eq. 21) by
-worst-case search, stored incrementally in an HDF5 results file (DESIGN §5, §6, §8).
+worst-case search, stored incrementally in an HDF5 results file (docs/design.md §5, §6, §8).
 
 A campaign file (``campaigns/NAME.toml``) says what to search and how; see
 ``campaigns/quick.toml`` for a commented example of every table.  Tables::
@@ -1001,9 +1001,12 @@ def _worst_case(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, stag
         header += f"\nsimulate with the campaign's threshold J_th = {fdd.threshold!r} (--fdd)"
     rf.write_text(g, "scenario_toml", scen.to_toml(header=header), replace=True)
     h = res.histories[0]
+    from clearance.fdd.dft import dft_grid_from_params
+
+    bins = {"abs_y": {"bin_hz": np.asarray(dft_grid_from_params(fdd).freq_hz, float)}}
     for f in dataclasses.fields(TimeHistory):
         rf.write_array(f"{g}/history", f.name, np.asarray(getattr(h, f.name), float),
-                       replace=True)
+                       replace=True, attrs=bins.get(f.name))
     summ = res.summary(0)
     rf.write_attrs(g, {
         "status": "complete", "value": stored, "replay_value": replay, "stage": stage,
@@ -1170,13 +1173,17 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
             n = int(sa.get("n_committed", 0))
             n_ev += n
             worst = _num(sa.get("best_value"))
+            outside = int(sa.get("n_infeasible", 0))
             if sa.get("status") != "complete" and n > 0:  # best so far of a partial stage
                 rows = rf.read_array(sg, "evaluations")[:n]
                 ok = rows["feasible"] == 1
+                outside = int((~ok).sum())
                 if ok.any():
                     worst = float(rows["value"][ok][np.argmin(rows["objective"][ok])])
+            # "evaluations" counts every requested point; "outside_envelope" of them lie
+            # outside Π and were never simulated (no value)
             per[s] = {"method": sa.get("method"), "status": stages.get(f"{name}/{s}"),
-                      "evaluations": n, "worst": worst,
+                      "evaluations": n, "outside_envelope": outside, "worst": worst,
                       "elapsed_s": _num(sa.get("elapsed_s"))}
         evaluations[name] = n_ev
         crits[name] = {"kind": ca.get("kind"), "value": _num(ca.get("value")),
@@ -1260,8 +1267,9 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
 def format_summary(info: Mapping[str, Any]) -> str:
     """The summary table printed at the end of ``clearance run`` and by ``clearance inspect``."""
     lines = [f"campaign {info.get('campaign')}  ({info.get('file')}, status {info.get('status')})"]
-    lines.append(f"{'criterion':<22} {'stage':<14} {'method':<24} {'evals':>7} {'worst':>12} "
-                 f"{'time':>8}")
+    lines.append(f"{'criterion':<22} {'stage':<14} {'method':<24} {'evals':>7} {'outside':>7} "
+                 f"{'worst':>12} {'time':>8}")
+    # evals: points simulated (inside Π); outside: points outside Π, never simulated
     for name, c in info.get("criteria", {}).items():
         first = True
         for s, d in c["stages"].items():
@@ -1270,8 +1278,9 @@ def format_summary(info: Mapping[str, Any]) -> str:
             mark = " *" if s == c.get("worst_stage") else ""
             if d["status"] != "complete":
                 mark += f" ({d['status']})"
+            out_pi = int(d.get("outside_envelope", 0))
             lines.append(f"{name if first else '':<22} {s:<14} {str(d['method']):<24} "
-                         f"{d['evaluations']:>7} {w:>12} {t:>8}{mark}")
+                         f"{d['evaluations'] - out_pi:>7} {out_pi:>7} {w:>12} {t:>8}{mark}")
             first = False
         v = info.get("validation", {}).get(name)
         if v:

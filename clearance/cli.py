@@ -135,9 +135,12 @@ def _cmd_maneuvers(args: argparse.Namespace) -> int:
         }
         out["profile"] += [
             {"key": "t_s", "unit": "s", "min": 0.0, "max": 3600.0, "default": None,
-             "help": "breakpoint times, strictly increasing (2..32 values)"},
+             "help": "breakpoint times, strictly increasing (2..10^6 values)"},
             {"key": "stick", "unit": "stick", "min": -1.0, "max": 1.0, "default": None,
              "help": "stick value at each breakpoint (piecewise linear)"},
+            {"key": "file", "unit": "path", "min": None, "max": None, "default": None,
+             "help": "instead of t_s and stick: a CSV trace with columns t_s, stick "
+                     "(relative to the scenario file)"},
         ]
         print(json.dumps(out, indent=2))
         return 0
@@ -147,8 +150,10 @@ def _cmd_maneuvers(args: argparse.Namespace) -> int:
             dflt = "required" if k.default is None else f"default {k.default:g}"
             print(f"    {k.name:<16} [{k.unit}]  {k.lo:g} .. {k.hi:g}  ({dflt})  {k.help}")
         if kind == "profile":
-            print("    t_s              [s]  list, strictly increasing, 2..32 breakpoints")
+            print("    t_s              [s]  list, strictly increasing, 2..10^6 breakpoints")
             print("    stick            [-]  list, each in -1 .. 1 (piecewise linear)")
+            print("    file             [path]  or a CSV trace with columns t_s, stick "
+                  "(relative to the scenario file)")
     return 0
 
 
@@ -638,7 +643,83 @@ def build_parser() -> argparse.ArgumentParser:
     w.set_defaults(func=_cmd_winds)
     _add_campaign_commands(sub)
     _add_report_commands(sub)
+    _add_examples_command(sub)
+    _add_export_evaluations_command(sub)
     return p
+
+
+def _cmd_examples(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from clearance.config import shipped_dir
+    from clearance.examples import copy_examples, list_examples
+
+    if args.output is not None:
+        written = copy_examples(args.output, overwrite=args.overwrite)
+        out = {"output": str(Path(args.output).resolve()), "written": [str(p) for p in written],
+               "files": [e["path"] for e in list_examples()]}
+        if args.json:
+            print(json.dumps(out, indent=2))
+        else:
+            print(f"copied {len(written)} files to {out['output']} "
+                  f"({len(out['files']) - len(written)} already there)")
+            print(f"try: clearance simulate {Path(args.output) / 'configs' / 'scenarios'}"
+                  f"/liquid-0p5hz.toml")
+            print(f"     clearance run {Path(args.output) / 'campaigns' / 'quick.toml'} "
+                  f"-o results/quick.h5")
+        return 0
+    ex = list_examples()
+    if args.json:
+        print(json.dumps(ex, indent=2))
+        return 0
+    for e in ex:
+        print(f"{e['kind']:<9} {e['path']:<40} {e['description']}")
+    print(f"({len(ex)} files, read from {shipped_dir('configs').parent}; "
+          f"clearance examples -o DIR copies them)")
+    return 0
+
+
+def _add_examples_command(sub) -> None:
+    x = sub.add_parser("examples", help="list the shipped configs, example scenarios and "
+                                        "campaigns, or copy them into a folder")
+    x.add_argument("-o", "--output", metavar="DIR", default=None,
+                   help="copy configs/ and campaigns/ into DIR (campaign paths stay valid)")
+    x.add_argument("--overwrite", action="store_true",
+                   help="replace files in DIR that differ from the shipped ones")
+    x.add_argument("--json", action="store_true", help="print one JSON object")
+    x.set_defaults(func=_cmd_examples)
+
+
+def _cmd_export_evaluations(args: argparse.Namespace) -> int:
+    from clearance.export import export_evaluations
+
+    out = export_evaluations(args.results, args.criterion, args.output,
+                             include_unsimulated=args.include_unsimulated)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"{out['rows']} evaluations of {out['criterion']} ({', '.join(out['stages'])}) "
+          f"-> {out['output']}")
+    if out["not_simulated"]:
+        print(f"{out['not_simulated']} points outside the envelope were never simulated and "
+              f"are left out (--include-unsimulated adds them)")
+    return 0
+
+
+def _add_export_evaluations_command(sub) -> None:
+    x = sub.add_parser("export-evaluations",
+                       help="every evaluated scenario of a criterion as a CSV (or Parquet) "
+                            "table with named, unit-suffixed columns")
+    x.add_argument("results", help="results file (HDF5)")
+    x.add_argument("criterion", help="J_f, J_d or theta_det/<case>; of a tuning campaign: of "
+                                     "the final design's verification, paper/<criterion> for "
+                                     "the paper design's")
+    x.add_argument("-o", "--output", metavar="F.csv|F.parquet", default=None,
+                   help="output table (default RESULTS-CRITERION.csv next to the results)")
+    x.add_argument("--include-unsimulated", action="store_true",
+                   help="also list the points outside the envelope that were never simulated")
+    x.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    x.set_defaults(func=_cmd_export_evaluations)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

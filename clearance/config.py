@@ -21,6 +21,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
+import numpy as np
+import tomli_w
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
@@ -30,21 +33,46 @@ from clearance.errors import ConfigError, MissingKeyError, RangeError, UnknownKe
 
 T = TypeVar("T")
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+_PACKAGE = Path(__file__).resolve().parent
+#: Root of the source checkout the package runs from, or None for an installed wheel: the
+#: folder above the package when it holds this project's ``pyproject.toml``.
+CHECKOUT: Path | None = (
+    _PACKAGE.parent if (_PACKAGE.parent / "pyproject.toml").is_file()
+    and (_PACKAGE.parent / "configs").is_dir() else None
+)
+#: The shipped files inside an installed wheel (copied there by the build, see setup.py).
+DATA_DIR = _PACKAGE / "data"
+
+
+def shipped_dir(kind: str = "configs") -> Path:
+    """Folder of the shipped ``configs`` or ``campaigns``.
+
+    A source checkout's top-level folder (what the README's commands use, and what a
+    developer edits), else the copy inside the installed package (``clearance/data/``),
+    so an installed wheel finds its defaults without a checkout.
+    """
+    if kind not in ("configs", "campaigns"):
+        raise ValueError(f"unknown shipped folder {kind!r}")
+    if CHECKOUT is not None:
+        return CHECKOUT / kind
+    return DATA_DIR / kind
+
+
+#: The shipped plant, FDD and scenario files (``configs/``).
+CONFIG_DIR = shipped_dir("configs")
 
 
 def default_config_path(name: str) -> Path:
     """Path of a shipped config file, e.g. ``default_config_path("actuator.toml")``.
 
-    Looks in the repository's ``configs/`` first, then in the package data copy.
+    Looks in the checkout's ``configs/``, or in an installed package in its data copy
+    (:func:`shipped_dir`).
     """
     p = CONFIG_DIR / name
     if p.exists():
         return p
-    q = Path(__file__).resolve().parent / "data" / name
-    if q.exists():
-        return q
-    raise ConfigError(f"shipped config {name!r} not found in {CONFIG_DIR}")
+    raise ConfigError(f"shipped config {name!r} not found in {CONFIG_DIR} (a broken "
+                      f"installation: reinstall the package)")
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:
@@ -185,30 +213,43 @@ def finite_or_none(v: Any) -> float | None:
     return f if math.isfinite(f) else None
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+def _plain(v: Any, key: str = "") -> Any:
+    """``v`` with numpy scalars/arrays and tuples turned into TOML-serialisable values."""
+    if isinstance(v, Mapping):
+        return {str(k): _plain(x, f"{key}.{k}" if key else str(k)) for k, x in v.items()}
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        f = float(v)
+        if not math.isfinite(f):
+            raise ConfigError(f"cannot write the non-finite number {f!r} to TOML", key=key)
+        return f
+    if isinstance(v, np.ndarray):
+        return [_plain(x, key) for x in v.tolist()]
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+        return [_plain(x, key) for x in v]
+    if isinstance(v, str):
+        return v
+    raise ConfigError(f"cannot write a {type(v).__name__} to TOML", key=key)
 
 
-def dict_to_toml(tables: Mapping[str, Mapping[str, Any]], header: str = "") -> str:
-    """Write ``{table: {key: value}}`` as TOML text (floats with full precision)."""
-    lines = [f"# {line}" for line in header.splitlines()] if header else []
-    for name, table in tables.items():
-        if lines:
-            lines.append("")
-        lines.append(f"[{name}]")
-        for k, v in table.items():
-            lines.append(f"{k} = {_toml_value(v)}")
-    return "\n".join(lines) + "\n"
+def dict_to_toml(tables: Mapping[str, Any], header: str = "") -> str:
+    """Write ``{table: {key: value}}`` (any nesting) as TOML text with :mod:`tomli_w`.
+
+    Floats keep full precision, numpy scalars and arrays are written as plain numbers and
+    lists, keys that are not bare (``liquid-0.5``) are quoted and strings are escaped, so
+    ``tomllib.loads(dict_to_toml(d)) == d`` for every such ``d``.  ``header`` becomes
+    ``#`` comment lines on top (each line of it, so a newline cannot end the comment).
+    NaN and infinities are rejected (:class:`ConfigError`): they are never valid inputs of
+    the project's files.
+    """
+    body = tomli_w.dumps(_plain(tables))
+    lines = [f"# {line}".rstrip() for line in header.splitlines()] if header else []
+    if lines:
+        return "\n".join(lines) + "\n\n" + body
+    return body
 
 
 def record_to_dict(rec: Any) -> dict[str, Any]:

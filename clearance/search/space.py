@@ -1,4 +1,4 @@
-"""Search spaces: the free parameters of Π, U, D and F of a criterion as one vector (DESIGN §6).
+"""Search spaces: the free parameters of Π, U, D, F of a criterion as a vector (docs/design.md §6).
 
 A :class:`SearchSpace` maps a matrix ``X`` of shape (n, n_var) -- one candidate per row,
 continuous and integer parts side by side -- to a :class:`ScenarioBatch` of n scenarios
@@ -59,7 +59,6 @@ from clearance.simulation.maneuvers import (
     FAULT_KINDS,
     MANEUVER_KEYS,
     MANEUVER_KINDS,
-    MAX_BREAKPOINTS,
     FaultBatch,
     GustBatch,
     ManeuverBatch,
@@ -357,7 +356,7 @@ class SearchSpace:
                 frac = self._frac(X, f"maneuver.p{slot}")[mask]
                 mp[slot, mask] = to_internal(kind, key, lo + frac * (hi - lo))
         man = ManeuverBatch(codes, mp[0], mp[1], mp[2], mp[3],
-                            np.zeros((n, MAX_BREAKPOINTS)), np.zeros((n, MAX_BREAKPOINTS)))
+                            np.zeros((n, 2)), np.zeros((n, 2)))
         inten = self._choice(X, "wind.intensity")
         wseed = self._choice(X, "wind.seed")
         if sp.gust is not None:

@@ -7,7 +7,7 @@ preparation (trim, seeds, constants) and the same per-step physics functions:
 * ``backend="numpy"``: numpy over the batch with a Python time loop (the reference path and
   the "numpy-vectorised" baseline of ``clearance bench``).
 
-Signal chain of one 10 ms step n (t_n = n·Ts), DESIGN §1:
+Signal chain of one 10 ms step n (t_n = n·Ts), docs/design.md §1:
 
 1. airframe derivatives at (state_n, rod x_n, engine thrust) give the load factor nz_n;
 2. manoeuvre inputs at t_n; control law → elevator command → rod command u_n [mm]
@@ -71,7 +71,6 @@ from clearance.rng import (
     sensor_normal,
 )
 from clearance.simulation.maneuvers import (
-    MAX_BREAKPOINTS,
     NO_FAULT,
     SOLID,
     apply_fault,
@@ -365,6 +364,7 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
                           ("h_m", h)):
             rec[:, ch[name], 0] = val[hi]
 
+    prof_cur = np.zeros(B, np.int64)  # profile cursors (segment index per scenario)
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         for n in range(T):
             t = n * ts
@@ -373,7 +373,7 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
             dry, ug, wg = dryden_step(dry, S.dry_c, zu, zw)
             ug = ug + discrete_gust(t, S.gust_onset, S.gust_rate, S.gust_amp_u)
             wg = wg + discrete_gust(t, S.gust_onset, S.gust_rate, S.gust_amp_w)
-            prof = profile_value(t - man.start_s, man.bp_t_s, man.bp_v, MAX_BREAKPOINTS)
+            prof = profile_value(t - man.start_s, man.bp_t_s, man.bp_v, prof_cur)
             stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs(
                 man.kind, man.start_s, man.p1, man.p2, man.p3, prof, t)
             if open_loop:
