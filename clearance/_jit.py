@@ -20,25 +20,68 @@ from typing import Any
 _CACHE: dict[tuple, Any] = {}
 
 
-def source_hash() -> str:
-    """Hash of every source file of the package (the compiled kernel depends on all of them)."""
+def _module_closure(fn: types.FunctionType) -> set[str]:
+    """Modules whose source a compiled kernel depends on: the modules of ``fn`` and of every
+    package function it calls, transitively (what :func:`jitted` compiles and inlines), plus
+    the modules of the package's records and constants it reads (NamedTuple parameter types,
+    row tables: any package object among the globals it names)."""
+    import sys
+
+    seen: set[int] = set()
+    mods: set[str] = {__name__}
+    todo = [fn]
+    while todo:
+        f = todo.pop()
+        if id(f) in seen:
+            continue
+        seen.add(id(f))
+        mods.add(f.__module__)
+        for name in f.__code__.co_names:
+            obj = f.__globals__.get(name)
+            if _is_package_function(obj):
+                todo.append(obj)
+            elif isinstance(obj, types.ModuleType) and obj.__name__.startswith("clearance"):
+                mods.add(obj.__name__)
+            elif getattr(obj, "__module__", "") and str(obj.__module__).startswith("clearance"):
+                mods.add(str(obj.__module__))
+        for const in f.__code__.co_consts:  # nested code objects (closures, comprehensions)
+            if isinstance(const, types.CodeType):
+                todo.append(types.FunctionType(const, f.__globals__))
+    return {m for m in mods if m in sys.modules and getattr(sys.modules[m], "__file__", None)}
+
+
+def source_hash(fn: types.FunctionType | None = None) -> str:
+    """Hash of the sources a compiled kernel depends on (:func:`_module_closure` of ``fn``;
+    every source file of the package when ``fn`` is None), with the numba version.
+
+    Editing a module the kernel does not use (the report, the campaign layer, the CLI) does
+    not change it, so it does not trigger a recompile.
+    """
+    import sys
+
+    import numba
+
     root = Path(__file__).resolve().parent
-    h = hashlib.sha256()
-    for p in sorted(root.rglob("*.py")):
+    if fn is None:
+        files = sorted(root.rglob("*.py"))
+    else:
+        files = sorted(Path(sys.modules[m].__file__).resolve() for m in _module_closure(fn))
+    h = hashlib.sha256(numba.__version__.encode())
+    for p in files:
         h.update(str(p.relative_to(root)).encode())
         h.update(p.read_bytes())
     return h.hexdigest()[:16]
 
 
-def cache_dir() -> Path:
+def cache_dir(fn: types.FunctionType | None = None) -> Path:
     """On-disk cache of compiled kernels: ``$CLEARANCE_CACHE_DIR`` or the user cache folder,
-    one sub-folder per source hash (numba's own staleness check only looks at the kernel's
-    file, not at the physics it inlines)."""
+    one sub-folder per source hash of the kernel ``fn`` (numba's own staleness check only
+    looks at the kernel's file, not at the physics it inlines)."""
     base = os.environ.get("CLEARANCE_CACHE_DIR")
     if base is None:
         xdg = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
         base = os.path.join(xdg, "clearance")
-    return Path(base) / "numba" / source_hash()
+    return Path(base) / "numba" / source_hash(fn)
 
 
 def _is_package_function(obj: Any) -> bool:
@@ -81,7 +124,7 @@ def jitted(fn: types.FunctionType, *, fastmath: bool = False, parallel: bool = F
     clone.__module__ = fn.__module__
     clone.__qualname__ = fn.__qualname__
     if top:
-        numba.config.CACHE_DIR = str(cache_dir())
+        numba.config.CACHE_DIR = str(cache_dir(fn))
         out = numba.njit(fastmath=fastmath, parallel=parallel, cache=True, nogil=True,
                          error_model="numpy")(clone)
     else:
