@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import platform
 import re
 import socket
@@ -776,6 +777,7 @@ def run_campaign(campaign: Campaign, output: str | Path | None = None, *, resume
     if scheduler:
         backend, sched = "dask", scheduler
     t0 = time.perf_counter()
+    cpu0 = process_tree_cpu_s()
     cost = campaign_cost(campaign)
     say(f"campaign {campaign.name}: {len(campaign.stage_names())} stages, at most "
         f"{sum(cost.values()) / 1e6:.4g} M scenario-steps of 10 ms ({campaign.source})")
@@ -797,12 +799,59 @@ def run_campaign(campaign: Campaign, output: str | Path | None = None, *, resume
             if threshold is None:
                 threshold = _threshold(rf, campaign, say, final=True)
             _write_results(rf, campaign, threshold, warnings)
-            rf.write_attrs("/", {"finished_utc": _now(),
-                                 "elapsed_s": float(time.perf_counter() - t0)})
+            elapsed = float(time.perf_counter() - t0)
+            cpu = process_tree_cpu_s()
+            util = ((cpu - cpu0) / (elapsed * (os.cpu_count() or 1))
+                    if cpu is not None and cpu0 is not None and elapsed > 0 else None)
+            rf.write_attrs("/", {"finished_utc": _now(), "elapsed_s": elapsed,
+                                 "cpu_s": float(cpu - cpu0) if util is not None else np.nan,
+                                 "cores": int(os.cpu_count() or 1),
+                                 "core_utilisation": float(util) if util is not None
+                                 else np.nan})
             rf.mark_complete()
     finally:
         rf.close()
     return inspect_results(path)
+
+
+def process_tree_cpu_s() -> float | None:
+    """CPU seconds (user + system) of this process, its reaped children and its live
+    descendants (the worker processes), from ``/proc``; None where there is no ``/proc``.
+
+    A campaign's core utilisation is the difference over the run divided by wall time times
+    the number of cores (``core_utilisation`` in ``inspect``).
+    """
+    import resource
+
+    proc = Path("/proc")
+    if not (proc / "self" / "stat").exists():
+        return None
+    tick = os.sysconf("SC_CLK_TCK")
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    total = own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+    seen: set[int] = set()
+    todo = [os.getpid()]
+    while todo:
+        pid = todo.pop()
+        try:
+            kids_of = []
+            for task in (proc / str(pid) / "task").iterdir():
+                txt = (task / "children").read_text().split()
+                kids_of += [int(c) for c in txt]
+        except OSError:
+            continue
+        for c in kids_of:
+            if c in seen:
+                continue
+            seen.add(c)
+            todo.append(c)
+            try:
+                fields = (proc / str(c) / "stat").read_text().rsplit(")", 1)[1].split()
+                total += (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+            except (OSError, IndexError, ValueError):
+                continue
+    return float(total)
 
 
 def campaign_cost(campaign: Campaign) -> dict[str, int]:
@@ -1240,6 +1289,8 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
         "package_version": root.get("package_version"),
         "created_utc": root.get("created_utc"), "completed_utc": root.get("completed_utc"),
         "elapsed_s": _num(root.get("elapsed_s")), "host": root.get("host"),
+        "cpu_s": _num(root.get("cpu_s")), "cores": root.get("cores"),
+        "core_utilisation": _num(root.get("core_utilisation")),
         "seed": root.get("campaign_seed"),
         "parallel_backend": root.get("parallel_backend"),
         "stages": stages,
@@ -1314,7 +1365,10 @@ def summary_tail(info: Mapping[str, Any]) -> list[str]:
     """The closing lines of a printed summary: the warnings and the run time."""
     lines = [f"WARNING: {w}" for w in info.get("warnings", [])]
     if info.get("elapsed_s") is not None:
-        lines.append(f"run time {info['elapsed_s']:.1f} s")
+        u = info.get("core_utilisation")
+        lines.append(f"run time {info['elapsed_s']:.1f} s" + (
+            f" (CPU {info['cpu_s']:.0f} s on {info['cores']} cores: {100 * u:.0f} % "
+            "utilisation)" if u is not None else ""))
     return lines
 
 
