@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import platform
 import re
 import socket
@@ -63,7 +64,14 @@ from typing import Any
 
 import numpy as np
 
-from clearance.config import check_keys, check_number, did_you_mean, finite_or_none, load_toml
+from clearance.config import (
+    check_keys,
+    check_number,
+    did_you_mean,
+    finite_or_none,
+    loads_toml,
+    read_text,
+)
 from clearance.errors import ConfigError, StorageError
 from clearance.search.criteria import (
     DIVERGED_THETA,
@@ -104,7 +112,7 @@ CAMPAIGN_KEYS = ("name", "description", "seed", "plant", "fdd", "noise_seeds", "
 PARALLEL_KEYS = ("backend", "n_jobs", "scheduler", "min_chunk")
 SEARCHABLE_KINDS = tuple(k for k in MANEUVER_KINDS if k != "profile")
 WIND_CLASSES = ("none",) + INTENSITIES
-_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")  # used with fullmatch (no "$")
 
 
 # ==================================================================================== parsing
@@ -239,8 +247,8 @@ def load_campaign(path: str | Path) -> Campaign:
         empty search space reported as such.
     """
     path = Path(path)
-    data = load_toml(path)
-    text = path.read_text(encoding="utf-8")
+    text = read_text(path)
+    data = loads_toml(text, str(path))
     return parse_campaign(data, text=text, source=str(path), base_dir=path.parent)
 
 
@@ -255,7 +263,7 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
     c = _table(data, "campaign", source)
     check_keys(c, CAMPAIGN_KEYS, required=("name", "seed"), source=source, prefix="campaign.")
     name = c["name"]
-    if not isinstance(name, str) or not _NAME_RE.match(name):
+    if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
         raise ConfigError("expected a name of letters, digits, '.', '_' or '-'", source=source,
                           key="campaign.name")
     desc = c.get("description", "")
@@ -287,11 +295,11 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
     plant = load_plant(paths["plant"])
     fdd = load_fdd(paths["fdd"])
     if paths["fdd"] is not None:
-        fdd_text = Path(paths["fdd"]).read_text(encoding="utf-8")
+        fdd_text = read_text(paths["fdd"])
     else:
         from clearance.config import default_config_path
 
-        fdd_text = default_config_path("fdd.toml").read_text(encoding="utf-8")
+        fdd_text = read_text(default_config_path("fdd.toml"))
 
     par = _table(data, "parallel", source)
     check_keys(par, PARALLEL_KEYS, source=source, prefix="parallel.")
@@ -475,7 +483,7 @@ def _parse_searches(t: Mapping, source: str) -> dict[str, tuple[str, dict]]:
         key = f"search.{name}"
         if not isinstance(s, Mapping):
             raise ConfigError("expected a table", source=source, key=key)
-        if not _NAME_RE.match(name) or name in ("validation", "worst"):
+        if not _NAME_RE.fullmatch(name) or name in ("validation", "worst"):
             raise ConfigError("a search name of letters, digits, '.', '_' or '-' (not "
                               "'validation' or 'worst')", source=source, key=key)
         method = s.get("method")
@@ -668,9 +676,53 @@ def _open_for_run(path: Path, campaign: Campaign, resume: bool, overwrite: bool,
                           attrs=_root_attrs(campaign))
 
 
+#: Environment variable naming the Dask scheduler (like ``--scheduler``).
+SCHEDULER_ENV = "CLEARANCE_SCHEDULER"
+
+
+def resolve_parallel(campaign: Campaign, scheduler: str | None = None, *,
+                     allow_scheduler_from_file: bool = False) -> tuple[str, str | None]:
+    """The backend and Dask scheduler address of a run, checked before any file is touched.
+
+    The address comes from ``scheduler`` (the command line's ``--scheduler``) or the
+    environment variable :data:`SCHEDULER_ENV`, never silently from the campaign file: a Dask
+    client connects to that host and unpickles what it sends back, so a campaign file received
+    from someone else must not choose it.  ``[parallel] scheduler`` is honoured only with
+    ``allow_scheduler_from_file`` (``--allow-scheduler-from-file``).
+
+    Returns
+    -------
+    (backend, scheduler)
+        ``("dask", address)`` when an address is given, else the file's backend and None.
+
+    Raises
+    ------
+    ConfigError
+        ``[parallel] scheduler`` set without the permission, or the dask backend without an
+        address.
+    """
+    par = campaign.parallel
+    sched = scheduler or os.environ.get(SCHEDULER_ENV) or None
+    if sched:
+        return "dask", sched
+    if par.scheduler:
+        if not allow_scheduler_from_file:
+            raise ConfigError(f"a campaign file may not choose the Dask scheduler "
+                              f"({par.scheduler!r}: the client would connect to it and unpickle "
+                              f"its replies); expected --scheduler ADDRESS or ${SCHEDULER_ENV}, "
+                              "or --allow-scheduler-from-file if you trust this file",
+                              source=campaign.source, key="parallel.scheduler")
+        return "dask", par.scheduler
+    if par.backend == "dask":
+        raise ConfigError("backend = \"dask\" needs a scheduler address: expected --scheduler "
+                          f"ADDRESS or ${SCHEDULER_ENV}", source=campaign.source,
+                          key="parallel.backend")
+    return par.backend, None
+
+
 def run_campaign(campaign: Campaign, output: str | Path | None = None, *, resume: bool = False,
                  overwrite: bool = False, scheduler: str | None = None, quiet: bool = False,
-                 stream: Any = None) -> dict[str, Any]:
+                 stream: Any = None, allow_scheduler_from_file: bool = False) -> dict[str, Any]:
     """Run (or resume) a campaign into ``output`` (default ``results/<name>.h5``).
 
     Parameters
@@ -681,7 +733,10 @@ def run_campaign(campaign: Campaign, output: str | Path | None = None, *, resume
         Results file.  An existing file is refused unless ``resume`` (continue an unfinished
         run of the same campaign) or ``overwrite`` (start again).
     scheduler
-        Dask scheduler address: overrides ``[parallel]`` with the Dask backend.
+        Dask scheduler address: overrides ``[parallel]`` with the Dask backend (see
+        :func:`resolve_parallel`; ``$CLEARANCE_SCHEDULER`` too).
+    allow_scheduler_from_file
+        Honour ``[parallel] scheduler`` of the campaign file (off by default).
     quiet
         No progress bars (messages still go to ``stream``).
     stream
@@ -706,13 +761,13 @@ def run_campaign(campaign: Campaign, output: str | Path | None = None, *, resume
             return _NullBar()
         return ProgressBar(label, total, stream=stream)
 
+    # everything that can be refused is checked before the output file is touched
+    par = campaign.parallel
+    backend, sched = resolve_parallel(campaign, scheduler,
+                                      allow_scheduler_from_file=allow_scheduler_from_file)
     rf = _open_for_run(path, campaign, resume, overwrite, say)
     if rf is None:
         return inspect_results(path)
-    par = campaign.parallel
-    backend, sched = par.backend, par.scheduler
-    if scheduler:
-        backend, sched = "dask", scheduler
     t0 = time.perf_counter()
     cost = campaign_cost(campaign)
     say(f"campaign {campaign.name}: {len(campaign.stage_names())} stages, at most "
@@ -1183,15 +1238,20 @@ def summary_tail(info: Mapping[str, Any]) -> list[str]:
     return lines
 
 
-def export_scenario(path: str | Path, which: str, output: str | Path) -> dict[str, Any]:
+def export_scenario(path: str | Path, which: str, output: str | Path, *,
+                    overwrite: bool = False) -> dict[str, Any]:
     """Write the stored worst case ``which`` (``J_f``, ``J_d``, ``theta_det/<case>``) of a
-    results file as a scenario TOML file that ``clearance simulate`` replays.
+    results file as a scenario TOML file that ``clearance simulate`` replays (and, when the
+    run's FDD parameters are not the shipped ones, ``OUTPUT.fdd.toml`` beside it).  Existing
+    output files are refused, before anything is written, unless ``overwrite``.
 
     Returns a dict with the criterion, its stored value, the noise seed and the output path.
     """
-    from clearance.config import tomllib
+    from clearance.config import check_writable, tomllib, write_text_file
     from clearance.simulation.scenario import parse_scenario
 
+    out = Path(output)
+    check_writable([out, out.with_name(out.stem + ".fdd.toml")], overwrite=overwrite)
     asked = which
     with _open_read(Path(path)) as rf:
         root = rf.read_attrs("/")
@@ -1231,12 +1291,7 @@ def export_scenario(path: str | Path, which: str, output: str | Path) -> dict[st
         parse_scenario(tomllib.loads(text), source=f"{path}:{g}")
     except tomllib.TOMLDecodeError as exc:
         raise StorageError(f"{path}: {g}/scenario_toml is not valid TOML ({exc})") from None
-    out = Path(output)
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(text, encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"cannot write {out}: {exc.strerror}") from None
+    write_text_file(out, text, overwrite=overwrite)
     info = {"criterion": asked, "value": a.get("value"), "noise_seed": a.get("noise_seed"),
             "threshold": a.get("threshold"), "output": str(out), "fdd_output": None,
             "notes": []}
@@ -1253,8 +1308,9 @@ def export_scenario(path: str | Path, which: str, output: str | Path) -> dict[st
     fdd = fdd._replace(threshold=float(a.get("threshold", fdd.threshold)))
     if fdd != load_fdd():
         fout = out.with_name(out.stem + ".fdd.toml")
-        fout.write_text(fdd_to_toml(fdd, header=f"FDD parameters of the worst case {asked} of "
-                                                f"{path} (J_th of the run)"), encoding="utf-8")
+        write_text_file(fout, fdd_to_toml(fdd, header=f"FDD parameters of the worst case "
+                                                     f"{asked} of {path} (J_th of the run)"),
+                        overwrite=overwrite)
         info["fdd_output"] = str(fout)
     for k, v in root.items():
         if k.startswith("plant_toml_") and k != "plant_toml_plant":

@@ -8,34 +8,67 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from clearance import __version__
 from clearance.errors import ClearanceError
 
+_PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+
+
+def _plot_path(arg: str) -> Path:
+    """The file ``--plot ARG`` writes (matplotlib adds ``.png`` to a name without a suffix),
+    refused with one line when it cannot be a plot file."""
+    from clearance.errors import ConfigError
+
+    given = Path(arg)
+    if given.is_dir():
+        raise ConfigError(f"--plot {arg}: is a directory, expected a file name such as "
+                          f"{given / 'plot.png'}")
+    p = given.with_name(given.name + ".png") if given.suffix == "" else given
+    if p.suffix.lower() not in _PLOT_SUFFIXES:
+        raise ConfigError(f"--plot {arg}: expected a file name ending in "
+                          f"{', '.join(_PLOT_SUFFIXES)}")
+    if p.is_dir():
+        raise ConfigError(f"--plot {arg}: {p} is a directory, expected a file name")
+    return p
+
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    from clearance.errors import ConfigError, FlightPointError
     from clearance.fdd.params import load_fdd
     from clearance.simulation.engine import simulate
     from clearance.simulation.plant import load_plant
-    from clearance.simulation.scenario import ScenarioBatch, load_scenario
+    from clearance.simulation.scenario import ScenarioBatch, check_in_envelope, load_scenario
 
     scen = load_scenario(args.scenario)
     plant = load_plant(args.plant)
     fdd = load_fdd(args.fdd)
+    check_in_envelope(scen, plant.envelope)
+    plot = _plot_path(args.plot) if args.plot else None
     batch = ScenarioBatch.from_scenarios([scen])
-    want_hist = [0] if args.plot else []
-    res = simulate(batch, plant, fdd, history=want_hist, backend=args.backend)
+    want_hist = [0] if plot else []
+    try:
+        res = simulate(batch, plant, fdd, history=want_hist, backend=args.backend)
+    except FlightPointError as exc:  # e.g. a point inside the box that cannot be trimmed
+        raise FlightPointError(f"{args.scenario}: [flight] {exc}") from None
     summ = res.summary(0)
-    if args.plot:
+    if plot:
         from clearance.plot import plot_history
 
-        plot_history(res, 0, path=args.plot)
+        try:
+            plot.parent.mkdir(parents=True, exist_ok=True)
+            plot_history(res, 0, path=str(plot))
+        except OSError as exc:
+            raise ConfigError(f"--plot {args.plot}: cannot write {plot}: "
+                              f"{exc.strerror or exc}") from None
     if args.json:
         print(json.dumps(summ, indent=2))
     else:
-        _print_summary(args.scenario, summ, args.plot)
+        _print_summary(args.scenario, summ, str(plot) if plot else None)
     return 0
 
 
@@ -44,9 +77,10 @@ def _fmt(v: float | None, unit: str = "s") -> str:
 
 
 def _print_summary(name: str, s: dict, plot: str | None) -> None:
+    max_theta = "—" if s["max_theta"] is None else f"{s['max_theta']:.4g}"
     print(f"scenario          {name}")
     print(f"alarm             {'yes' if s['alarm'] else 'no'}"
-          f"   (max θ = {s['max_theta']:.4g}, J_th = {s['threshold']:g})")
+          f"   (max θ = {max_theta}, J_th = {s['threshold']:g})")
     if s["t_fault_s"] is not None:
         print(f"fault onset t_f   {_fmt(s['t_fault_s'])}   (t_detec = {_fmt(s['t_detec_s'])})")
     print(f"detection t_d     {_fmt(s['t_detect_s'])}")
@@ -57,7 +91,7 @@ def _print_summary(name: str, s: dict, plot: str | None) -> None:
         tag = " (MISSED: lower bound)" if s["identification_missed"] else ""
         print(f"ϑ (eq. 21)        {s['normalized_detection_time']:.3f}{tag}")
     if s["diverged"]:
-        print(f"DIVERGED at       {_fmt(s['diverged_at_s'])}")
+        print(f"DIVERGED at       {_fmt(s['diverged_at_s'])}   (the outputs above are void)")
     if plot:
         print(f"plot              {plot}")
 
@@ -311,7 +345,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     try:
         run = run_tuning if tuning else run_campaign
         info = run(campaign, out, resume=args.resume, overwrite=args.overwrite,
-                   scheduler=args.scheduler, quiet=args.quiet)
+                   scheduler=args.scheduler, quiet=args.quiet,
+                   allow_scheduler_from_file=args.allow_scheduler_from_file)
     except KeyboardInterrupt:
         print(f"clearance: stopped; continue with: clearance run {args.campaign} -o {out} "
               "--resume", file=sys.stderr)
@@ -346,7 +381,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
 def _cmd_export_scenario(args: argparse.Namespace) -> int:
     from clearance.campaign import export_scenario
 
-    out = export_scenario(args.results, args.which, args.output)
+    out = export_scenario(args.results, args.which, args.output, overwrite=args.overwrite)
     print(f"{out['criterion']}: worst case (value {out['value']!r}, noise seed "
           f"{out['noise_seed']}) written to {out['output']}")
     if out.get("fdd_output"):
@@ -366,7 +401,7 @@ def _cmd_export_fdd(args: argparse.Namespace) -> int:
     cmd = f"clearance export-fdd {args.results} -o {args.output}" + (
         " --allow-unverified" if args.allow_unverified else "")
     out = export_fdd(args.results, args.output, allow_unverified=args.allow_unverified,
-                     command=cmd)
+                     command=cmd, overwrite=args.overwrite)
     tag = "" if out["verified"] else " (NOT VERIFIED)"
     print(f"tuned FDD parameters{tag}: alpha = {out['alpha']:.6g}, beta = {out['beta']:.6g}, "
           f"gamma = {out['gamma_per_s']:.6g} 1/s, J_th = {out['threshold']:.6g} written to "
@@ -385,7 +420,11 @@ def _add_campaign_commands(sub) -> None:
                    help="continue an unfinished run of the same campaign in the file")
     r.add_argument("--overwrite", action="store_true", help="replace an existing results file")
     r.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                   help="run on a Dask cluster (e.g. tcp://host:8786) through joblib")
+                   help="run on a Dask cluster (e.g. tcp://host:8786) through joblib (default "
+                        "$CLEARANCE_SCHEDULER; never taken from the campaign file)")
+    r.add_argument("--allow-scheduler-from-file", action="store_true",
+                   help="honour [parallel] scheduler of the campaign file (only for a file you "
+                        "trust: the client connects there and unpickles the replies)")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
     r.add_argument("--json", action="store_true",
                    help="print the final summary as one JSON object (as inspect --json)")
@@ -404,6 +443,8 @@ def _add_campaign_commands(sub) -> None:
                                  "design's verification, or paper/<criterion> for the paper "
                                  "design's")
     e.add_argument("-o", "--output", metavar="SCENARIO.toml", required=True)
+    e.add_argument("--overwrite", action="store_true",
+                   help="replace existing output files (SCENARIO.toml, SCENARIO.fdd.toml)")
     e.set_defaults(func=_cmd_export_scenario)
 
     x = sub.add_parser("export-fdd",
@@ -411,6 +452,7 @@ def _add_campaign_commands(sub) -> None:
                             "an FDD TOML file")
     x.add_argument("results", help="results file of a tuning campaign (HDF5)")
     x.add_argument("-o", "--output", metavar="FDD.toml", required=True)
+    x.add_argument("--overwrite", action="store_true", help="replace an existing FDD.toml")
     x.add_argument("--allow-unverified", action="store_true",
                    help="export a design that the fresh clearance did not verify")
     x.set_defaults(func=_cmd_export_fdd)
@@ -576,18 +618,49 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit code (0 ok, 2 on a clearance error)."""
+    """Entry point; returns the exit code (0 ok, 2 on a clearance error, 130 interrupted, 141
+    when the reader of stdout went away, e.g. ``| head``)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args))
+        code = int(args.func(args))
+        sys.stdout.flush()
+    except BrokenPipeError:
+        code = _broken_pipe()
     except ClearanceError as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"clearance: error: {msg}", file=sys.stderr)
-        return 2
+        code = 2
     except KeyboardInterrupt:
         print("clearance: interrupted", file=sys.stderr)
-        return 130
+        code = 130
+    _exit_if_wedged(code)
+    return code
+
+
+def _broken_pipe() -> int:
+    """stdout's reader closed the pipe: no traceback, and none at exit when Python flushes
+    stdout again (it is pointed at /dev/null)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):  # stdout is not a real file (tests)
+        pass
+    return 141
+
+
+def _exit_if_wedged(code: int) -> None:
+    """Leave at once when a results file could not be closed (e.g. the disk is full): the HDF5
+    library would otherwise try to flush it again at interpreter exit and crash.  What was
+    flushed before the failure stays on disk (the file is resumable)."""
+    storage = sys.modules.get("clearance.io.storage")
+    if storage is not None and storage.wedged_files():
+        for f in (sys.stdout, sys.stderr):
+            try:
+                f.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover

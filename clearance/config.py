@@ -47,19 +47,44 @@ def default_config_path(name: str) -> Path:
     raise ConfigError(f"shipped config {name!r} not found in {CONFIG_DIR}")
 
 
-def load_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file, turning I/O and syntax errors into :class:`ConfigError`."""
+def read_text(path: str | Path) -> str:
+    """Read a UTF-8 text file, turning I/O and decoding errors into :class:`ConfigError`.
+
+    Every configuration text the package reads (scenario, FDD, plant parts, campaign) goes
+    through here, so that a missing file, a directory, an unreadable file or bytes that are
+    not UTF-8 are one-line errors naming the file.
+    """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        data = path.read_bytes()
     except FileNotFoundError:
         raise ConfigError(f"file not found: {path}") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, expected a TOML file") from None
     except OSError as exc:
-        raise ConfigError(f"cannot read {path}: {exc.strerror}") from None
+        raise ConfigError(f"cannot read {path}: {exc.strerror or exc}") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise ConfigError(f"{path}: not UTF-8 text (invalid byte 0x{data[exc.start]:02x} on "
+                          f"line {line}), expected a UTF-8 encoded TOML file") from None
+
+
+def loads_toml(text: str, source: str) -> dict[str, Any]:
+    """Parse TOML text, turning syntax errors and absurd nesting into :class:`ConfigError`."""
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+        raise ConfigError(f"{source}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise ConfigError(f"{source}: not valid TOML (nested too deeply), expected tables and "
+                          "flat arrays of values") from None
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML file, turning I/O, encoding and syntax errors into :class:`ConfigError`."""
+    return loads_toml(read_text(path), str(Path(path)))
 
 
 def did_you_mean(word: str, choices: list[str] | tuple[str, ...]) -> str:
@@ -78,7 +103,10 @@ def check_keys(
     source: str | None = None,
     prefix: str = "",
 ) -> None:
-    """Reject unknown keys and report missing required ones."""
+    """Reject unknown keys and report missing required ones (and a value that is no table)."""
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"expected a table, got {table!r}"[:200], source=source,
+                          key=prefix.rstrip(".") or None)
     for key in table:
         if key not in allowed:
             raise UnknownKeyError(
@@ -214,3 +242,37 @@ def dict_to_toml(tables: Mapping[str, Mapping[str, Any]], header: str = "") -> s
 def record_to_dict(rec: Any) -> dict[str, Any]:
     """NamedTuple -> plain dict (for TOML output and HDF5 attributes)."""
     return dict(rec._asdict())
+
+
+def check_writable(paths: list[Path] | tuple[Path, ...], *, overwrite: bool) -> None:
+    """Refuse output files that exist (unless ``overwrite``) or are directories, before
+    anything is written (so that a command writing two files writes both or neither)."""
+    for p in paths:
+        p = Path(p)
+        if p.is_dir():
+            raise ConfigError(f"{p}: is a directory, expected a file name")
+        if p.exists() and not overwrite:
+            raise ConfigError(f"{p}: exists already; expected --overwrite to replace it")
+
+
+def write_text_file(path: str | Path, text: str, *, overwrite: bool = False) -> Path:
+    """Write a UTF-8 text file atomically (a temporary file beside it, then renamed), refusing
+    an existing one unless ``overwrite``; I/O errors are one-line :class:`ConfigError`."""
+    import os
+
+    path = Path(path)
+    check_writable([path], overwrite=overwrite)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(text, encoding="utf-8")
+        if not overwrite and path.exists():  # appeared meanwhile: never replace it silently
+            raise FileExistsError(17, "exists already", str(path))
+        os.replace(tmp, path)
+    except OSError as exc:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise ConfigError(f"cannot write {path}: {exc.strerror or exc}") from None
+    return path

@@ -93,7 +93,16 @@ class FddParams(NamedTuple):
 
 
 def _check_cross(p: FddParams, source: str | None, prefix: str) -> None:
-    """Cross-field checks: f_min < f_max < Nyquist and a buildable DFT grid (eq. 19)."""
+    """Cross-field checks: a detector that can act (alpha + beta > 0, J_th > 0), f_min < f_max
+    < Nyquist and a buildable DFT grid (eq. 19)."""
+    if p.alpha == 0.0 and p.beta == 0.0:
+        raise ConfigError("alpha = 0 and beta = 0 make theta of eq. (13) identically 0: the "
+                          "detector would never alarm; expected alpha + beta > 0",
+                          source=source, key=f"{prefix}alpha")
+    if p.threshold <= 0.0:
+        raise ConfigError(f"threshold = {p.threshold!r}: with J_th <= 0 every run alarms "
+                          "(theta >= 0 always); expected J_th > 0", source=source,
+                          key=f"{prefix}threshold")
     check_grid_inputs(
         p.f_min_hz, p.f_max_hz, p.ts_s, p.a_id_mm, p.j_n, source=source, prefix=prefix
     )

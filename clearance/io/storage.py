@@ -43,14 +43,17 @@ Passing a value that cannot be stored (an object, ``None``) is a programming err
 from __future__ import annotations
 
 import datetime as _dt
+import errno as _errno
+import functools
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from clearance.errors import StorageError
+from clearance.io.lock import ResultsLock
 
 try:  # h5py is an optional dependency of the package (extra "search")
     import h5py
@@ -64,8 +67,10 @@ __all__ = [
     "STATUS_COMPLETE",
     "STATUS_RUNNING",
     "ResultsFile",
+    "close_wedged",
     "create_results",
     "open_results",
+    "wedged_files",
 ]
 
 #: Value of the root attribute ``format``.
@@ -99,6 +104,102 @@ def _first_line(exc: BaseException) -> str:
 def _norm_group(group_path: str) -> str:
     g = str(group_path).strip("/")
     return "/" + g if g else "/"
+
+
+# ---------------------------------------------------------------------------- failures
+
+#: Open HDF5 handles whose writes failed (e.g. a full disk).  HDF5 cannot close such a file
+#: (it tries to flush its metadata again and, at interpreter exit, may crash the process), so
+#: the handle is kept here, never closed or garbage-collected; the CLI leaves with
+#: ``os._exit`` when this is not empty.  What was flushed before the failure is on disk.
+_WEDGED: list[Any] = []
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def wedged_files() -> list[str]:
+    """Names of the results files whose writes failed in this process (see ``_WEDGED``)."""
+    out = []
+    for h5 in _WEDGED:
+        try:
+            out.append(str(h5.filename))
+        except Exception:  # noqa: BLE001 - a wedged handle may not even report its name
+            out.append("?")
+    return out
+
+
+def close_wedged() -> int:
+    """Try to close the wedged handles (e.g. after space was freed); returns how many are
+    left wedged."""
+    left = []
+    for h5 in _WEDGED:
+        try:
+            h5.close()
+        except Exception:  # noqa: BLE001 - HDF5 failing again: keep it wedged
+            left.append(h5)
+    _WEDGED[:] = left
+    return len(left)
+
+
+def _no_space(exc: BaseException) -> bool:
+    text = str(exc)
+    return (getattr(exc, "errno", None) in (_errno.ENOSPC, _errno.EDQUOT)
+            or "errno = 28" in text or "No space left" in text or "Disk quota" in text)
+
+
+def _reading(method: _F) -> _F:
+    """Turn HDF5 failures inside a read (corrupt internals: flipped bytes, a missing object)
+    into one-line :class:`StorageError`."""
+
+    @functools.wraps(method)
+    def wrapper(self: ResultsFile, *args: Any, **kw: Any) -> Any:
+        try:
+            return method(self, *args, **kw)
+        except StorageError:
+            raise
+        except (OSError, RuntimeError, KeyError, ValueError, UnicodeDecodeError) as exc:
+            if isinstance(exc, ValueError) and not _from_h5py(exc):
+                raise
+            raise self._err(f"corrupt results file, cannot read it ({_first_line(exc)})"
+                            ) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+def _writing(method: _F) -> _F:
+    """Turn a failed write into one-line :class:`StorageError`; the file is then wedged (no
+    further access, see ``_WEDGED``): what was flushed before stays on disk."""
+
+    @functools.wraps(method)
+    def wrapper(self: ResultsFile, *args: Any, **kw: Any) -> Any:
+        try:
+            return method(self, *args, **kw)
+        except StorageError:
+            raise
+        except (OSError, RuntimeError) as exc:
+            self._wedge()
+            if _no_space(exc):
+                raise self._err("cannot write: no space left on device; what was written "
+                                "before is kept (free space, then continue with --resume)"
+                                ) from None
+            raise self._err(f"cannot write ({_first_line(exc)}); what was written before is "
+                            "kept (continue with --resume)") from None
+        except KeyError as exc:
+            raise self._err(f"corrupt results file, cannot write it ({_first_line(exc)})"
+                            ) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+def _from_h5py(exc: BaseException) -> bool:
+    """Whether an exception was raised inside h5py (not by our own argument checks)."""
+    tb = exc.__traceback__
+    while tb is not None:
+        mod = tb.tb_frame.f_globals.get("__name__", "")
+        if mod.startswith("h5py"):
+            return True
+        tb = tb.tb_next
+    return False
 
 
 # ---------------------------------------------------------------------------- value conversion
@@ -202,12 +303,27 @@ class ResultsFile:
     """
 
     def __init__(self, h5: Any, path: Path, kind: str, *, temp_path: Path | None = None,
-                 writable: bool = True) -> None:
+                 writable: bool = True, lock: ResultsLock | None = None) -> None:
         self._h5 = h5
         self.path = path
         self.kind = kind
         self._temp = temp_path
         self._writable = writable
+        self._lock = lock
+
+    def _wedge(self) -> None:
+        """A write failed: keep the HDF5 handle out of reach (never closed, see ``_WEDGED``)
+        and release our lock, so that a later ``--resume`` can take the file over."""
+        if self._h5 is not None:
+            _WEDGED.append(self._h5)
+            self._h5 = None
+        self._temp = None  # an atomic file's partial copy stays (it is of no use, but safe)
+        self._release_lock()
+
+    def _release_lock(self) -> None:
+        if self._lock is not None:
+            lock, self._lock = self._lock, None
+            lock.release()
 
     # -- state ---------------------------------------------------------------------------
 
@@ -216,9 +332,14 @@ class ResultsFile:
         return self._h5 is None
 
     @property
+    @_reading
     def status(self) -> str:
         """``"running"`` or ``"complete"``."""
-        return str(_read_attr(self._file().attrs["status"]))
+        try:
+            return str(_read_attr(self._file().attrs["status"]))
+        except KeyError:
+            raise self._err("corrupt results file: the root attribute 'status' is missing"
+                            ) from None
 
     def _file(self) -> Any:
         if self._h5 is None:
@@ -250,6 +371,7 @@ class ResultsFile:
 
     # -- writing -------------------------------------------------------------------------
 
+    @_writing
     def write_array(self, group_path: str, name: str, array: Any, *,
                     attrs: Mapping[str, Any] | None = None, replace: bool = False) -> None:
         """Store ``array`` (numbers, booleans, numeric structured rows, a str or str array) as
@@ -275,12 +397,14 @@ class ResultsFile:
         for k, v in (attrs or {}).items():
             ds.attrs[k] = _attr_value(k, v)
 
+    @_writing
     def write_text(self, group_path: str, name: str, text: str, *, replace: bool = False) -> None:
         """Store a (multi-line) UTF-8 string as a scalar string dataset (e.g. a config file)."""
         if not isinstance(text, str):
             raise TypeError(f"write_text needs a str, got {type(text).__name__}")
         self.write_array(group_path, name, text, replace=replace)
 
+    @_writing
     def write_attrs(self, group_path: str, mapping: Mapping[str, Any]) -> None:
         """Set attributes of a group (created as needed) or of an existing dataset.
 
@@ -295,6 +419,7 @@ class ResultsFile:
                 raise ValueError(f"root attribute {k!r} is managed by clearance.io.storage")
             obj.attrs[str(k)] = _attr_value(str(k), v)
 
+    @_writing
     def append_rows(self, group_path: str, name: str, rows: Any) -> int:
         """Append rows to the resizable dataset ``group_path/name`` and flush the file.
 
@@ -333,6 +458,7 @@ class ResultsFile:
         self.flush()
         return int(ds.shape[0])
 
+    @_writing
     def truncate_rows(self, group_path: str, name: str, n_rows: int) -> int:
         """Shrink the appendable dataset ``group_path/name`` to its first ``n_rows`` rows (no-op
         when it holds no more) and flush; returns the number of rows kept.
@@ -356,10 +482,12 @@ class ResultsFile:
             self.flush()
         return int(min(n, ds.shape[0]))
 
+    @_writing
     def flush(self) -> None:
         """Write buffered data and metadata to disk."""
         self._file().flush()
 
+    @_writing
     def mark_complete(self) -> None:
         """Finish the file: status ``"complete"``, flushed and closed (an atomic file is then
         renamed into place, replacing an older file at the target when ``overwrite`` was
@@ -376,23 +504,36 @@ class ResultsFile:
                     os.fsync(fh.fileno())
                 os.replace(self._temp, self.path)
             except OSError as exc:
+                self._release_lock()
                 raise self._err(f"cannot move the finished file into place: {exc.strerror}"
                                 ) from None
             self._temp = None
+        self._release_lock()
 
     def close(self) -> None:
-        """Close; an atomic file that was not marked complete is discarded."""
-        if self._h5 is not None:
-            try:
-                self._h5.close()
-            finally:
-                self._h5 = None
-        if self._temp is not None:
-            try:
-                self._temp.unlink()
-            except FileNotFoundError:
-                pass
-            self._temp = None
+        """Close (and release the lock); an atomic file that was not marked complete is
+        discarded.  A file whose last write failed was wedged already: nothing to close."""
+        try:
+            if self._h5 is not None:
+                try:
+                    self._h5.close()
+                except (OSError, RuntimeError) as exc:
+                    if self._writable:  # its metadata could not be written: wedged
+                        self._wedge()
+                        raise self._err(f"cannot close: {_first_line(exc)}"
+                                        + ("; what was written before is kept (free space, "
+                                           "then continue with --resume)"
+                                           if _no_space(exc) else "")) from None
+                finally:
+                    self._h5 = None
+            if self._temp is not None:
+                try:
+                    self._temp.unlink()
+                except FileNotFoundError:
+                    pass
+                self._temp = None
+        finally:
+            self._release_lock()
 
     def __enter__(self) -> ResultsFile:
         return self
@@ -402,11 +543,13 @@ class ResultsFile:
 
     # -- reading -------------------------------------------------------------------------
 
+    @_reading
     def has(self, path: str) -> bool:
         """Whether a group or dataset exists at ``path``."""
         p = _norm_group(path)
         return p == "/" or p in self._file()
 
+    @_reading
     def read_array(self, group_path: str, name: str) -> Any:
         """The dataset ``group_path/name``: an ndarray, or str / list of str for strings."""
         f = self._file()
@@ -425,6 +568,7 @@ class ResultsFile:
         except OSError as exc:
             raise self._err(f"cannot read {p} (corrupt file?): {_first_line(exc)}") from None
 
+    @_reading
     def read_attrs(self, group_path: str = "/") -> dict[str, Any]:
         """Attributes of a group or dataset as plain Python values (numeric lists as arrays)."""
         f = self._file()
@@ -435,6 +579,7 @@ class ResultsFile:
             raise self._err(f"no group or dataset {p}") from None
         return {k: _read_attr(v) for k, v in obj.attrs.items()}
 
+    @_reading
     def list(self, group_path: str = "/") -> list[str]:
         """Names of the members of a group."""
         return sorted(self._group(group_path, create=False).keys())
@@ -467,38 +612,51 @@ def create_results(path: str | Path, kind: str, *, overwrite: bool = False,
     if not isinstance(kind, str) or not kind:
         raise ValueError("kind must be a non-empty string")
     path = Path(path)
+    if path.exists() and path.is_dir():
+        raise StorageError(f"{path}: is a directory")
     if path.exists() and not overwrite:
         raise StorageError(f"{path}: exists already; pass --overwrite (overwrite=True) to "
                            "replace it")
-    if path.exists() and path.is_dir():
-        raise StorageError(f"{path}: is a directory")
+    # our lock before anything is written or truncated (a live writer's file is never touched)
+    lock = ResultsLock(path).acquire()
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise StorageError(f"{path}: cannot create its directory: {exc.strerror}") from None
-    temp = None if incremental else path.with_name(f".{path.name}.{os.getpid()}.partial")
-    target = path if incremental else temp
-    try:
-        h5 = h5py.File(target, "w")
-    except OSError as exc:
-        raise StorageError(f"{path}: cannot create: {_first_line(exc)}") from None
+        if path.exists() and not overwrite:  # created meanwhile by a writer that is now done
+            raise StorageError(f"{path}: exists already; pass --overwrite (overwrite=True) to "
+                               "replace it")
+        temp = None if incremental else path.with_name(f".{path.name}.{os.getpid()}.partial")
+        target = path if incremental else temp
+        try:
+            h5 = h5py.File(target, "w")
+        except OSError as exc:
+            raise StorageError(f"{path}: cannot create: {_first_line(exc)}") from None
+    except BaseException:
+        lock.release()
+        raise
     from clearance import __version__
 
-    h5.attrs["format"] = FORMAT
-    h5.attrs["schema_version"] = np.int64(SCHEMA_VERSION)
-    h5.attrs["package_version"] = __version__
-    h5.attrs["created_utc"] = _now_utc()
-    h5.attrs["kind"] = kind
-    h5.attrs["status"] = STATUS_RUNNING
-    rf = ResultsFile(h5, path, kind, temp_path=temp, writable=True)
+    rf = ResultsFile(h5, path, kind, temp_path=temp, writable=True, lock=lock)
     try:
+        try:
+            h5.attrs["format"] = FORMAT
+            h5.attrs["schema_version"] = np.int64(SCHEMA_VERSION)
+            h5.attrs["package_version"] = __version__
+            h5.attrs["created_utc"] = _now_utc()
+            h5.attrs["kind"] = kind
+            h5.attrs["status"] = STATUS_RUNNING
+        except (OSError, RuntimeError) as exc:
+            rf._wedge()
+            raise StorageError(f"{path}: cannot write: {_first_line(exc)}") from None
         if attrs:
             rf.write_attrs("/", attrs)
         rf.flush()
     except BaseException:
-        rf.close()
-        if incremental:
-            path.unlink(missing_ok=True)
+        wedged = rf.closed
+        try:
+            rf.close()
+        finally:
+            if incremental and not wedged:
+                path.unlink(missing_ok=True)
+            rf._release_lock()
         raise
     return rf
 
@@ -530,6 +688,17 @@ def open_results(path: str | Path, mode: str = "r", *, kind: str | Iterable[str]
         raise StorageError(f"{path}: no such results file")
     if path.is_dir():
         raise StorageError(f"{path}: is a directory, not a results file")
+    lock = ResultsLock(path).acquire() if mode == "a" else None
+    try:
+        return _open_checked(path, mode, kind, allow_incomplete, lock)
+    except BaseException:
+        if lock is not None:
+            lock.release()
+        raise
+
+
+def _open_checked(path: Path, mode: str, kind: str | Iterable[str] | None,
+                  allow_incomplete: bool, lock: ResultsLock | None) -> ResultsFile:
     try:
         h5 = h5py.File(path, "r" if mode == "r" else "r+")
     except OSError as exc:
@@ -545,7 +714,7 @@ def open_results(path: str | Path, mode: str = "r", *, kind: str | Iterable[str]
     try:
         try:
             a = {k: _read_attr(v) for k, v in h5.attrs.items()}
-        except (OSError, KeyError, RuntimeError) as exc:
+        except (OSError, KeyError, RuntimeError, ValueError) as exc:
             raise StorageError(f"{path}: corrupt HDF5 file, its attributes cannot be read "
                                f"({_first_line(exc)})") from None
         if a.get("format") != FORMAT:
@@ -562,13 +731,19 @@ def open_results(path: str | Path, mode: str = "r", *, kind: str | Iterable[str]
                 want = " or ".join(repr(k) for k in kinds)
                 raise StorageError(f"{path}: holds {fkind!r} results, expected {want}")
         status = a.get("status")
+        if status not in (STATUS_COMPLETE, STATUS_RUNNING):
+            raise StorageError(f"{path}: corrupt results file: root attribute 'status' is "
+                               f"{status!r}, expected {STATUS_RUNNING!r} or {STATUS_COMPLETE!r}")
         if status != STATUS_COMPLETE and not allow_incomplete:
             raise StorageError(f"{path}: incomplete results (status {status!r}: the run that "
                                "wrote it did not finish)")
     except BaseException:
-        h5.close()
+        try:
+            h5.close()
+        except (OSError, RuntimeError):
+            pass
         raise
-    return ResultsFile(h5, path, str(fkind), writable=(mode == "a"))
+    return ResultsFile(h5, path, str(fkind), writable=(mode == "a"), lock=lock)
 
 
 def _pkg_version() -> str:

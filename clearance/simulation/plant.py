@@ -6,7 +6,15 @@ import dataclasses
 from pathlib import Path
 from typing import NamedTuple
 
-from clearance.config import build_record, check_keys, default_config_path, load_toml
+from clearance.config import (
+    build_record,
+    check_keys,
+    default_config_path,
+    load_toml,
+    loads_toml,
+    read_text,
+)
+from clearance.errors import ConfigError
 from clearance.fdd.lpv import LpvCoefficients, load_lpv
 from clearance.models.actuator import ActuatorParams, load_actuator
 from clearance.models.aircraft import AircraftParams, EnvelopeParams, load_aircraft, load_envelope
@@ -49,13 +57,19 @@ class Plant:
 def load_plant(path: str | Path | None = None) -> Plant:
     """Load a plant description (``[plant]`` table naming the part files, relative paths)."""
     path = Path(path) if path is not None else default_config_path("plant.toml")
-    data = load_toml(path)
+    plant_text = read_text(path)
+    data = loads_toml(plant_text, str(path))
     check_keys(data, ["plant"], required=["plant"], source=str(path))
     table = data["plant"]
     check_keys(table, PLANT_PARTS, required=PLANT_PARTS, source=str(path), prefix="plant.")
-    files = {k: (path.parent / str(table[k])) for k in PLANT_PARTS}
-    texts = tuple((k, files[k].read_text(encoding="utf-8")) for k in PLANT_PARTS
-                  if files[k].exists())
+    for k in PLANT_PARTS:
+        if not isinstance(table[k], str) or not table[k]:
+            raise ConfigError(f"expected a file name, got {table[k]!r}", source=str(path),
+                              key=f"plant.{k}")
+    files = {k: (path.parent / table[k]) for k in PLANT_PARTS}
+    # each part text is read once, through read_text (a directory, a missing file or bytes that
+    # are not UTF-8 are one-line errors); the loaders below read the same files
+    texts = tuple((k, read_text(files[k])) for k in PLANT_PARTS)
     return Plant(
         actuator=load_actuator(files["actuator"]),
         aircraft=load_aircraft(files["aircraft"]),
@@ -63,5 +77,5 @@ def load_plant(path: str | Path | None = None) -> Plant:
         sensor=load_sensor(files["sensor"]),
         lpv=load_lpv(files["lpv"]),
         source=str(path),
-        texts=(("plant", path.read_text(encoding="utf-8")),) + texts,
+        texts=(("plant", plant_text),) + texts,
     )

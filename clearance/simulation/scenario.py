@@ -137,7 +137,13 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scena
                              hi=2**63 - 1, integer=True),
     }
 
-    maneuver = _parse_maneuver(_table(data, "maneuver", source), source)
+    man_t = _table(data, "maneuver", source)
+    maneuver = _parse_maneuver(man_t, source)
+    if (("start_s" in man_t or maneuver["kind"] != "level")
+            and maneuver["start_s"] >= run["duration_s"]):
+        raise RangeError(f"start_s = {maneuver['start_s']:g} s must lie before run.duration_s = "
+                         f"{run['duration_s']:g} s (the manoeuvre would never begin)",
+                         source=source, key="maneuver.start_s")
     wind = _parse_wind(_table(data, "wind", source), source)
     fault = _parse_fault(_table(data, "fault", source), source, run["duration_s"])
     return Scenario(flight, errors, maneuver, wind, fault, run, source)
@@ -351,3 +357,36 @@ class ScenarioBatch:
             np.array([s.run["seed"] for s in scenarios], np.int64),
             np.array([s.run["duration_s"] for s in scenarios], float),
         )
+
+
+def check_in_envelope(scen: Scenario, envelope: Any) -> None:
+    """Refuse a scenario whose flight point lies outside the plant's envelope Π.
+
+    Each flight key is checked against its interval of ``envelope``
+    (:class:`~clearance.models.aircraft.EnvelopeParams`), then the point against the Mach
+    limit, so that the error names the scenario file and the key, e.g.
+    ``FILE: [flight.vcas_kt] 400 kt outside the envelope, expected 200 <= vcas_kt <= 340``.
+
+    Raises
+    ------
+    RangeError
+        The first key outside its interval, or ``flight.vcas_kt`` above the Mach limit.
+    """
+    from clearance.models.aircraft import envelope_margin
+
+    box = {"vcas_kt": (envelope.vcas_min_kt, envelope.vcas_max_kt, "kt"),
+           "altitude_ft": (envelope.altitude_min_ft, envelope.altitude_max_ft, "ft"),
+           "mass_kg": (envelope.mass_min_kg, envelope.mass_max_kg, "kg"),
+           "xcg_frac_mac": (envelope.xcg_min_frac_mac, envelope.xcg_max_frac_mac, "MAC")}
+    fl = scen.flight
+    for k, (lo, hi, unit) in box.items():
+        v = float(fl[k])
+        if not lo <= v <= hi:
+            raise RangeError(f"{v:g} {unit} outside the envelope Π, expected {lo:g} <= {k} <= "
+                             f"{hi:g}", source=scen.source, key=f"flight.{k}")
+    m = float(np.max(envelope_margin(envelope, fl["vcas_kt"], fl["altitude_ft"], fl["mass_kg"],
+                                     fl["xcg_frac_mac"])))
+    if m > 0.0:
+        raise RangeError(f"vcas {fl['vcas_kt']:g} kt at {fl['altitude_ft']:g} ft is above the "
+                         f"Mach limit M_MO {envelope.mach_max:g} of the envelope Π, expected a "
+                         "lower speed or altitude", source=scen.source, key="flight.vcas_kt")

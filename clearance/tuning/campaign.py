@@ -1123,7 +1123,7 @@ def read_verification(rf: Any, prefix: str, case_names) -> dict[str, Any]:
 
 def run_tuning(tc: TuningCampaign, output: str | Path | None = None, *, resume: bool = False,
                overwrite: bool = False, scheduler: str | None = None, quiet: bool = False,
-               stream: Any = None) -> dict[str, Any]:
+               stream: Any = None, allow_scheduler_from_file: bool = False) -> dict[str, Any]:
     """Run (or resume) a tuning campaign into ``output`` (default ``results/<name>.h5``);
     returns :func:`inspect_tuning` of the file (see :func:`clearance.campaign.run_campaign`
     for the parameters)."""
@@ -1142,15 +1142,14 @@ def run_tuning(tc: TuningCampaign, output: str | Path | None = None, *, resume: 
             return C._NullBar()
         return ProgressBar(label, total, stream=stream)
 
+    par = camp.parallel  # checked before the output file is touched
+    backend, sched = C.resolve_parallel(camp, scheduler,
+                                        allow_scheduler_from_file=allow_scheduler_from_file)
     rf = C._open_for_run(path, camp, resume, overwrite, say)
     if rf is None:
         return C.inspect_results(path)
     rf.write_attrs("/", {"campaign_type": CAMPAIGN_TYPE})
     rf.flush()
-    par = camp.parallel
-    backend, sched = par.backend, par.scheduler
-    if scheduler:
-        backend, sched = "dask", scheduler
     t0 = time.perf_counter()
     say(f"tuning campaign {camp.name}: library of {tc.tuning.samples} points per criterion, "
         f"NSGA-II {tc.tuning.population} x {tc.tuning.generations}, up to "
@@ -1280,14 +1279,16 @@ def format_tuning_summary(info: Mapping[str, Any]) -> str:
 
 
 def export_fdd(path: str | Path, output: str | Path, *, allow_unverified: bool = False,
-               command: str | None = None) -> dict[str, Any]:
+               command: str | None = None, overwrite: bool = False) -> dict[str, Any]:
     """Write the chosen design of a finished tuning results file as an FDD TOML file
     (``clearance simulate --fdd``, ``[campaign] fdd``): the campaign's FDD parameters with the
-    tuned α, β, γ and J_th.  An unverified design is refused unless ``allow_unverified``."""
-    from clearance.config import tomllib
+    tuned α, β, γ and J_th.  An unverified design is refused unless ``allow_unverified``; an
+    existing ``output`` unless ``overwrite``."""
+    from clearance.config import check_writable, tomllib, write_text_file
     from clearance.fdd.params import fdd_from_table, fdd_to_toml
 
     path = Path(path)
+    check_writable([Path(output)], overwrite=overwrite)
     with C._open_read(path) as rf:
         root = rf.read_attrs("/")
         if root.get("campaign_type") != CAMPAIGN_TYPE:
@@ -1348,12 +1349,7 @@ def export_fdd(path: str | Path, output: str | Path, *, allow_unverified: bool =
 
     header = "\n".join(textwrap.fill(line, 90) if line else "" for line in header.split("\n"))
     text = fdd_to_toml(fdd, header=header)
-    out = Path(output)
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(text, encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"cannot write {out}: {exc.strerror}") from None
+    out = write_text_file(output, text, overwrite=overwrite)
     return {"output": str(out), "alpha": fdd.alpha, "beta": fdd.beta,
             "gamma_per_s": fdd.gamma_per_s, "threshold": fdd.threshold,
             "verified": bool(s.get("verified"))}
