@@ -204,8 +204,10 @@ def _criterion_runs(
     faulty = c.space.faulty
     start = np.minimum(nf, n) if faulty else np.zeros(batch.size, np.int64)
     det = baseline_detect(res.residuals, ts, params, start_step=start)
-    ok = det.detected & (det.detect_step <= n)
+    div = np.asarray(res.diverged, bool)
+    ok = det.detected & (det.detect_step <= n) & ~div  # a diverged run's outputs are void
     out = {
+        "diverged": div,
         "values": c.scenario_values(res),
         "baseline_detected": ok,
         "baseline_step": np.where(ok, det.detect_step, -1),
@@ -240,9 +242,12 @@ def _reduce_points(v: np.ndarray, n_pts: int, S: int, worst_max: bool) -> np.nda
 def _detects(res: Any, batch: Any, det: Any, ts: float) -> tuple[np.ndarray, np.ndarray]:
     """(DFT identified within t_detec, baseline confirmed within t_detec) per scenario."""
     n, nf, win = _steps(batch, ts)
-    dft = np.asarray(res.identified, bool) & (np.asarray(res.theta_det, float) <= 1.0 + 1e-12)
+    div = np.asarray(res.diverged, bool)  # a diverged run detects nothing, on either side
+    dft = (np.asarray(res.identified, bool) & (np.asarray(res.theta_det, float) <= 1.0 + 1e-12)
+           & ~div)
     bl = (
-        det.detected
+        ~div
+        & det.detected
         & (det.detect_step >= nf)
         & (det.detect_step - nf <= win)
         & (det.detect_step <= n)
@@ -276,16 +281,21 @@ def smallest_amplitudes(
             res = _simulate(b, plant, fdd)
             n, nf, _ = _steps(b, ts)
             det = baseline_detect(res.residuals, ts, params, start_step=np.minimum(nf, n))
-            return _detects(res, b, det, ts)
+            return (*_detects(res, b, det, ts), np.asarray(res.diverged, bool))
 
-        dft, bl = run(grid)
+        dft, bl, diverged = run(grid)
         entry: dict[str, Any] = {
             "scan_mm": grid.tolist(),
             "scan_dft": dft.tolist(),
             "scan_baseline": bl.tolist(),
+            "scan_diverged": diverged.tolist(),
         }
         brackets = []
         for name, ok in (("dft", dft), ("baseline", bl)):
+            if diverged.all():  # nothing to say about either method: every run diverged
+                brackets.append((name, None, None))
+                entry[f"{name}_mm"], entry[f"{name}_bound"] = None, "diverged"
+                continue
             if not ok[-1]:
                 brackets.append((name, None, None))
                 entry[f"{name}_mm"], entry[f"{name}_bound"] = None, ">"
@@ -301,7 +311,7 @@ def smallest_amplitudes(
         live = [(nm, lo, hi) for nm, lo, hi in brackets if lo is not None]
         for _ in range(steps if live else 0):
             mids = np.array([0.5 * (lo + hi) for _, lo, hi in live])
-            d, b = run(mids)
+            d, b, _div = run(mids)
             nxt = []
             for j, (nm, lo, hi) in enumerate(live):
                 hit = d[j] if nm == "dft" else b[j]
@@ -422,18 +432,27 @@ def baseline_clearance(
         red = vals.max(axis=1) if c.sense > 0 else vals.min(axis=1)
         diff = float(np.max(np.abs(red - stored))) if n_pts else 0.0
         out["replay_max_diff"] = max(out["replay_max_diff"], diff)
-        common = {"n_points": int(n_pts), "n_scenarios": int(n_pts * S)}
+        # diverged runs (their outputs are void) are counted apart and left out of both
+        # monitors' alarms, misses and worst values; with every run diverged there is none
+        div = runs["diverged"]
+        live = ~div
+        n_div = int(np.sum(div))
+        common = {"n_points": int(n_pts), "n_scenarios": int(n_pts * S), "diverged": n_div}
+        if n_div:
+            out["notes"].append(f"{c.name}: {n_div} of {n_pts * S} runs DIVERGED; they are "
+                                "left out of both monitors' counts and worst values")
+        out["diverged"] = int(out.get("diverged", 0)) + n_div
         if c.kind == "false_alarm":
-            peak = runs["baseline_peak"]
+            peak = np.where(live, runs["baseline_peak"], -np.inf)
             i = int(np.argmax(peak))
             thr = j_th if j_th is not None else float(fdd.threshold)
             out["false_alarm"] = dict(
                 common,
-                dft_max_theta=float(np.max(runs["max_theta"])),
+                dft_max_theta=_f(np.max(runs["max_theta"][live])) if live.any() else None,
                 dft_threshold=thr,
-                dft_alarms=int(np.sum(runs["values"] >= thr)),
-                baseline_margin=float(peak[i]),
-                baseline_alarms=int(np.sum(runs["baseline_detected"])),
+                dft_alarms=int(np.sum(live & (runs["values"] >= thr))),
+                baseline_margin=_f(peak[i]) if live.any() else None,
+                baseline_alarms=int(np.sum(live & runs["baseline_detected"])),
                 baseline_margin_point=X[i // S].tolist(),
                 baseline_margin_noise_seed=int(c.noise_seeds[i % S]),
             )
@@ -442,11 +461,12 @@ def baseline_clearance(
             bl_ok = runs["baseline_detected"] & (runs["baseline_step"] - runs["n_f"] <= runs["win"])
             out["detection"] = dict(
                 common,
-                dft_min_window_theta=float(np.min(runs["values"])),
+                dft_min_window_theta=_f(np.min(runs["values"][live])) if live.any() else None,
                 dft_threshold=thr,
-                dft_missed=int(np.sum(runs["values"] < thr)),
-                baseline_missed=int(np.sum(~bl_ok)),
-                baseline_min_margin=float(np.min(runs["baseline_peak"])),
+                dft_missed=int(np.sum(live & (runs["values"] < thr))),
+                baseline_missed=int(np.sum(live & ~bl_ok)),
+                baseline_min_margin=(_f(np.min(runs["baseline_peak"][live])) if live.any()
+                                     else None),
             )
         else:
             td = runs["t_detec_s"]
@@ -455,8 +475,9 @@ def baseline_clearance(
                 (runs["baseline_step"] - runs["n_f"]) * float(fdd.ts_s) / td,
                 np.inf,
             )
+            bl_theta = np.where(live, bl_theta, -np.inf)
             k = int(np.argmax(bl_theta))
-            kd = int(np.argmax(runs["values"]))
+            kd = int(np.argmax(np.where(live, runs["values"], -np.inf)))
             case = cc.case
             w = rf.read_attrs(f"{g}/worst") if rf.has(f"{g}/worst") else {}
             entry = dict(
@@ -467,12 +488,12 @@ def baseline_clearance(
                 amplitude_mm=float(case.amplitude_mm[0]),
                 t_detec_s=float(td[0]),
                 dft_theta_det_campaign=_f(ga.get("value")),
-                dft_theta_det=float(runs["values"][kd]),
-                dft_missed=int(np.sum(~runs["identified"])),
+                dft_theta_det=_f(runs["values"][kd]) if live.any() else None,
+                dft_missed=int(np.sum(live & ~runs["identified"])),
                 baseline_theta_det=_f(bl_theta[k]),
                 baseline_t_minus_tf_s=(_f(bl_theta[k] * td[k])),
-                baseline_missed=int(np.sum(~runs["baseline_detected"])),
-                baseline_late=int(np.sum(bl_theta > 1.0)),
+                baseline_missed=int(np.sum(live & ~runs["baseline_detected"])),
+                baseline_late=int(np.sum(live & (bl_theta > 1.0))),
                 baseline_band_hz=_f(runs["baseline_band_hz"][k]),
                 dft_min_amplitude_mm=None,
                 baseline_min_amplitude_mm=None,

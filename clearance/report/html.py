@@ -872,20 +872,35 @@ def baseline_verdict(bl: Mapping[str, Any]) -> str:
     fa = bl.get("false_alarm")
     if fa:
         parts.append(
-            f"{fa['baseline_alarms']} false alarms in {fa['n_scenarios']} fault-free "
-            f"runs (margin {fa['baseline_margin']:.3g})"
+            f"{fa['baseline_alarms']} false alarms in {_runs(fa)} fault-free "
+            f"runs (margin {_fmt(fa.get('baseline_margin'), '.3g')})"
         )
     de = bl.get("detection")
     if de:
-        parts.append(f"{de['baseline_missed']} missed detections in {de['n_scenarios']} OFC runs")
+        parts.append(f"{de['baseline_missed']} missed detections in {_runs(de)} OFC runs")
     cases = bl.get("cases", [])
     if cases:
-        worst = [c["baseline_theta_det"] for c in cases]
+        live = [c for c in cases if not _all_diverged(c)]
+        worst = [c["baseline_theta_det"] for c in live]
+        if len(live) < len(cases):
+            parts.append(f"{len(cases) - len(live)} OFC case(s) with every run DIVERGED")
         if any(w is None for w in worst):
             parts.append("an OFC case not detected")
-        else:
+        elif worst:
             parts.append(f"worst (t_det − t_f)/t_detec = {max(worst):.3f}")
+    if bl.get("diverged"):
+        parts.append(f"{bl['diverged']} runs DIVERGED (left out on both sides)")
     return "Baseline (oscillation counting, same scenarios): " + ("; ".join(parts) or "—") + "."
+
+
+def _all_diverged(c: Mapping[str, Any]) -> bool:
+    return bool(c.get("diverged")) and c.get("diverged") == c.get("n_scenarios")
+
+
+def _runs(c: Mapping[str, Any]) -> str:
+    """``N`` runs, or ``N (D DIVERGED)``."""
+    d = c.get("diverged") or 0
+    return f"{c['n_scenarios']}" + (f" ({d} DIVERGED)" if d else "")
 
 
 def _baseline(data: Mapping[str, Any]) -> str:
@@ -911,10 +926,12 @@ def _baseline(data: Mapping[str, Any]) -> str:
         rows.append(
             (
                 "false alarms (J_f scenarios)",
-                f"{fa['n_points']} points × seeds = {fa['n_scenarios']} runs",
+                f"{fa['n_points']} points × seeds = {_runs(fa)} runs",
+                "all runs DIVERGED" if fa.get("dft_max_theta") is None else
                 f"{fa['dft_alarms']} (max θ = {fa['dft_max_theta']:.4g}, J_th = "
                 f"{fa['dft_threshold']:.4g}, θ/J_th = "
                 f"{fa['dft_max_theta'] / fa['dft_threshold']:.3g})",
+                "all runs DIVERGED" if fa.get("baseline_margin") is None else
                 f"{fa['baseline_alarms']} (max |y_b|/A = {fa['baseline_margin']:.3g})",
             )
         )
@@ -922,8 +939,10 @@ def _baseline(data: Mapping[str, Any]) -> str:
         rows.append(
             (
                 "missed detections within t_detec (J_d scenarios)",
-                f"{de['n_points']} points × seeds = {de['n_scenarios']} runs",
+                f"{de['n_points']} points × seeds = {_runs(de)} runs",
+                "all runs DIVERGED" if de.get("dft_min_window_theta") is None else
                 f"{de['dft_missed']} (min window max θ = {de['dft_min_window_theta']:.4g})",
+                "all runs DIVERGED" if de.get("baseline_min_margin") is None else
                 f"{de['baseline_missed']} (min window max |y_b|/A = "
                 f"{de['baseline_min_margin']:.3g})",
             )
@@ -934,19 +953,22 @@ def _baseline(data: Mapping[str, Any]) -> str:
     for c in bl.get("cases", []):
 
         def amp(v, bound):
+            if bound == "diverged":
+                return "every run DIVERGED"
             if v is None:
                 return "not detected up to 4a"
             return ("≤ " if bound == "<=" else "") + f"{v:.3g} mm"
 
+        alldiv = _all_diverged(c)
         crow.append(
             (
                 str(c["type"]).capitalize(),
                 f"{c['frequency_hz']:g} Hz",
                 f"{c['amplitude_mm']:g} mm",
-                c["n_scenarios"],
+                _runs(c),
                 _fmt(c.get("dft_theta_det_campaign"), ".3f"),
-                _fmt(c.get("dft_theta_det"), ".3f"),
-                "MISSED"
+                "DIVERGED" if alldiv else _fmt(c.get("dft_theta_det"), ".3f"),
+                "DIVERGED" if alldiv else "MISSED"
                 if c.get("baseline_theta_det") is None
                 else f"{c['baseline_theta_det']:.3f}",
                 _fmt(c.get("baseline_t_minus_tf_s"), ".2f", " s"),
@@ -1031,8 +1053,25 @@ def render_html(data: dict[str, Any], out_dir: str | Path) -> str:
 # ------------------------------------------------------------------------------ Markdown
 
 
+#: Characters of free text that Markdown (or the raw HTML a Markdown viewer may render)
+#: would interpret: HTML as entities, the Markdown punctuation that makes links, code, table
+#: cells and escapes backslash-escaped.
+_MD_ESCAPES = {"&": "&amp;", "<": "&lt;", ">": "&gt;", "\\": "\\\\", "`": "\\`",
+               "[": "\\[", "]": "\\]", "|": "\\|", "\n": " ", "\r": " "}
+
+
 def _md(v: Any) -> str:
-    return str("" if v is None else v).replace("|", "\\|").replace("\n", " ")
+    """Free text (from the results file: names, descriptions, warnings) for ``summary.md``:
+    shown as text, never interpreted as HTML or Markdown markup (``<script>`` stays text)."""
+    return "".join(_MD_ESCAPES.get(ch, ch) for ch in str("" if v is None else v))
+
+
+def _md_code(v: Any) -> str:
+    """Free text for inside a Markdown code span (`...`), where HTML is not interpreted and
+    escapes are literal: a backtick (which would end the span) becomes ', a newline a space,
+    a | (a table cell) ¦."""
+    return (str("" if v is None else v).replace("`", "'").replace("\n", " ")
+            .replace("\r", " ").replace("|", "¦"))
 
 
 def _markdown_tuning(data: Mapping[str, Any]) -> list[str]:
@@ -1083,7 +1122,7 @@ def _markdown_tuning(data: Mapping[str, Any]) -> list[str]:
         L += ["No tuning iteration is in the file yet.", ""]
     pv = data.get("paper_verification")
     if pv is not None and pv["status"] == "missing":
-        L += [f"The paper design's verification (`{pv['prefix']}`) is missing.", ""]
+        L += [f"The paper design's verification (`{_md_code(pv['prefix'])}`) is missing.", ""]
     return L
 
 
@@ -1095,7 +1134,7 @@ def render_markdown(data: Mapping[str, Any]) -> str:
     L = [
         f"# Clearance report — {_md(info.get('campaign'))}",
         "",
-        f"Results file `{_md(info.get('file'))}`, status **{_md(info.get('status'))}**, "
+        f"Results file `{_md_code(info.get('file'))}`, status **{_md(info.get('status'))}**, "
         f"clearance {_md(info.get('package_version'))}, run time "
         f"{_fmt(info.get('elapsed_s'), '.1f', ' s')}.  Full report: `report.html`.",
         "",
@@ -1113,7 +1152,7 @@ def render_markdown(data: Mapping[str, Any]) -> str:
     if data["missing"]:
         L += ["## Unfinished stages", ""]
         for k, v in data["missing"].items():
-            L.append(f"- `{_md(k)}`: {v}")
+            L.append(f"- `{_md_code(k)}`: {_md(v)}")
         L.append("")
     if info.get("warnings"):
         L += ["## Warnings", ""] + [f"- {_md(w)}" for w in info["warnings"]] + [""]
@@ -1178,17 +1217,24 @@ def render_markdown(data: Mapping[str, Any]) -> str:
         ]
         for c in bl["cases"]:
             b = c.get("baseline_theta_det")
+            alldiv = _all_diverged(c)
+
+            def amp_md(c=c, side="dft"):
+                if c.get(f"{side}_min_amplitude_bound") == "diverged":
+                    return "DIVERGED"
+                return _fmt(c.get(f"{side}_min_amplitude_mm"), ".3g", " mm")
+
             L.append(
-                f"| {_md(c['case'])} | {_fmt(c.get('dft_theta_det'), '.3f')} | "
-                f"{'MISSED' if b is None else f'{b:.3f}'} | "
-                f"{_fmt(c.get('dft_min_amplitude_mm'), '.3g', ' mm')} | "
-                f"{_fmt(c.get('baseline_min_amplitude_mm'), '.3g', ' mm')} |"
+                f"| {_md(c['case'])} | "
+                f"{'DIVERGED' if alldiv else _fmt(c.get('dft_theta_det'), '.3f')} | "
+                f"{'DIVERGED' if alldiv else 'MISSED' if b is None else f'{b:.3f}'} | "
+                f"{amp_md(c, 'dft')} | {amp_md(c, 'baseline')} |"
             )
         L.append("")
     if data["figures"]:
         L += ["## Figures", ""]
         for f in data["figures"]:
-            L.append(f"- [{_md(f['title'])}]({f['file']})")
+            L.append(f"- [{_md(f['title'])}]({_md_code(f['file']).replace(' ', '%20')})")
         L.append("")
     if data["notes"]:
         L += ["## Notes", ""] + [f"- {_md(n)}" for n in data["notes"]] + [""]

@@ -65,6 +65,42 @@ def simulate_summary(batch: ScenarioBatch, plant: Any, fdd: Any,
     return BatchOutputs(**{f: np.asarray(getattr(res, f)) for f in FIELDS})
 
 
+def quiet_worker_start() -> bool:
+    """Start loky worker processes with SIGINT blocked, so that a Ctrl-C while a worker is
+    still importing does not print the worker's import traceback.
+
+    A Ctrl-C goes to the whole process group; the parent process handles it (the run stops,
+    the file stays resumable) and joblib ends its workers itself, so the workers never need
+    SIGINT.  The signal mask of the thread that forks is inherited across ``fork`` and
+    ``exec``: SIGINT is blocked in that thread around loky's ``fork_exec`` only (the parent's
+    other threads, and this one afterwards, still receive it).  Returns False, and changes
+    nothing, when this joblib's loky has no ``fork_exec`` to wrap (the start-up is then only
+    noisy, never different).
+    """
+    import signal
+
+    try:
+        from joblib.externals.loky.backend import fork_exec as fe
+    except ImportError:  # pragma: no cover - another joblib layout
+        return False
+    orig = getattr(fe, "fork_exec", None)
+    if orig is None or not hasattr(signal, "pthread_sigmask"):  # pragma: no cover
+        return False
+    if getattr(orig, "_clearance_quiet", False):
+        return True
+
+    def fork_exec(*args: Any, **kw: Any) -> Any:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            return orig(*args, **kw)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+    fork_exec._clearance_quiet = True  # type: ignore[attr-defined]
+    fe.fork_exec = fork_exec
+    return True
+
+
 class BatchRunner:
     """Callable ``runner(batch, fdd) -> BatchOutputs`` on the chosen backend.
 
@@ -115,6 +151,7 @@ class BatchRunner:
         import joblib
 
         if self.backend == "loky":
+            quiet_worker_start()
             n = self.n_jobs if self.n_jobs > 0 else (joblib.cpu_count() or 1)
             self.n_workers = max(1, n)
             self._parallel = joblib.Parallel(n_jobs=self.n_workers, backend="loky")
