@@ -636,8 +636,11 @@ def _now() -> str:
 def _open_for_run(path: Path, campaign: Campaign, resume: bool, overwrite: bool, say):
     from clearance.io.storage import create_results, open_results
 
+    from clearance.io.lock import raise_if_held
+
     if resume and overwrite:
         raise ConfigError("--resume and --overwrite exclude each other")
+    raise_if_held(path)  # a live writer's file is not even read (the writers lock it again)
     if path.exists() and not overwrite:
         if not resume:
             try:

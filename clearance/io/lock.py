@@ -35,7 +35,7 @@ try:
 except ImportError:  # pragma: no cover - not POSIX
     fcntl = None
 
-__all__ = ["LockHeldError", "ResultsLock", "lock_path", "read_owner"]
+__all__ = ["LockHeldError", "ResultsLock", "lock_path", "raise_if_held", "read_owner"]
 
 #: A lock file that is still empty after this long was left by a writer that died between
 #: creating and filling it.
@@ -93,6 +93,30 @@ def _flock(fd: int) -> bool:
     except OSError:  # a file system without flock (some NFS setups): the pid record decides
         return True
     return True
+
+
+def raise_if_held(path: str | Path) -> None:
+    """Raise :class:`LockHeldError` when another live process holds the lock of results file
+    ``path`` (a read-only probe: nothing is created or changed)."""
+    lk = ResultsLock(path)
+    try:
+        fd = os.open(lk.lock_file, os.O_RDONLY)
+    except FileNotFoundError:
+        return
+    except OSError:
+        raise lk._held_message(read_owner(path) or {}) from None
+    try:
+        free = _flock(fd)
+    finally:
+        os.close(fd)  # drops the probe's flock, if it got one
+    owner = read_owner(path) or {}
+    if not free:
+        raise lk._held_message(owner)
+    pid = owner.get("pid")
+    if owner and owner.get("host") != socket.gethostname():
+        raise lk._held_message(owner)
+    if isinstance(pid, int) and pid != os.getpid() and _pid_alive(pid):
+        raise lk._held_message(owner)
 
 
 class ResultsLock:

@@ -117,6 +117,47 @@ _WEDGED: list[Any] = []
 _F = TypeVar("_F", bound=Callable[..., Any])
 
 
+def _quiet_unraisable(unraisable: Any) -> None:
+    """``sys.unraisablehook`` while a file is wedged: h5py objects of that file released
+    later (datasets, groups) fail to close in their ``__dealloc__`` for the same reason the
+    write failed, already reported in one line; those echoes are dropped, anything else goes
+    to the previous hook."""
+    exc = unraisable.exc_value
+    where = f"{unraisable.object!r} {unraisable.err_msg or ''}"
+    tb = unraisable.exc_traceback
+    in_h5py = "h5py" in where
+    while tb is not None and not in_h5py:
+        in_h5py = "h5py" in tb.tb_frame.f_code.co_filename
+        tb = tb.tb_next
+    if _WEDGED and in_h5py and isinstance(exc, (RuntimeError, OSError)):
+        return
+    _PREV_UNRAISABLE[0](unraisable)
+
+
+def _quiet_excepthook(etype: Any, value: Any, tb: Any) -> None:
+    """``sys.excepthook`` while a file is wedged: Cython prints the traceback of an exception
+    in ``__dealloc__`` through it before the unraisable hook; see :func:`_quiet_unraisable`."""
+    in_h5py, t = False, tb
+    while t is not None and not in_h5py:
+        in_h5py = "h5py" in t.tb_frame.f_code.co_filename
+        t = t.tb_next
+    if _WEDGED and in_h5py and isinstance(value, (RuntimeError, OSError)):
+        return
+    _PREV_UNRAISABLE[1](etype, value, tb)
+
+
+_PREV_UNRAISABLE: list[Any] = []
+
+
+def _install_quiet_unraisable() -> None:
+    import sys
+
+    if not _PREV_UNRAISABLE:
+        _PREV_UNRAISABLE.extend([sys.unraisablehook, sys.excepthook])
+        sys.unraisablehook = _quiet_unraisable
+        sys.excepthook = _quiet_excepthook
+
+
 def wedged_files() -> list[str]:
     """Names of the results files whose writes failed in this process (see ``_WEDGED``)."""
     out = []
@@ -316,6 +357,7 @@ class ResultsFile:
         and release our lock, so that a later ``--resume`` can take the file over."""
         if self._h5 is not None:
             _WEDGED.append(self._h5)
+            _install_quiet_unraisable()
             self._h5 = None
         self._temp = None  # an atomic file's partial copy stays (it is of no use, but safe)
         self._release_lock()
