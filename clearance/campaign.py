@@ -634,9 +634,8 @@ def _now() -> str:
 
 
 def _open_for_run(path: Path, campaign: Campaign, resume: bool, overwrite: bool, say):
-    from clearance.io.storage import create_results, open_results
-
     from clearance.io.lock import raise_if_held
+    from clearance.io.storage import create_results, open_results
 
     if resume and overwrite:
         raise ConfigError("--resume and --overwrite exclude each other")

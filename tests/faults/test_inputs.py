@@ -92,7 +92,7 @@ def test_wrong_shapes_are_one_line(part, text, needles, tmp_path, capsys):
     assert_one_line(code, err, *needles)
 
 
-# ------------------------------------------------------------------------------ inputs that do nothing
+# ------------------------------------------------------------------------ inputs that do nothing
 
 
 def _fdd(tmp_path: Path, **repl: str) -> Path:
