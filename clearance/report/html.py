@@ -1053,25 +1053,18 @@ def render_html(data: dict[str, Any], out_dir: str | Path) -> str:
 # ------------------------------------------------------------------------------ Markdown
 
 
-#: Characters of free text that Markdown (or the raw HTML a Markdown viewer may render)
-#: would interpret: HTML as entities, the Markdown punctuation that makes links, code, table
-#: cells and escapes backslash-escaped.
-_MD_ESCAPES = {"&": "&amp;", "<": "&lt;", ">": "&gt;", "\\": "\\\\", "`": "\\`",
-               "[": "\\[", "]": "\\]", "|": "\\|", "\n": " ", "\r": " "}
-
-
 def _md(v: Any) -> str:
-    """Free text (from the results file: names, descriptions, warnings) for ``summary.md``:
-    shown as text, never interpreted as HTML or Markdown markup (``<script>`` stays text)."""
-    return "".join(_MD_ESCAPES.get(ch, ch) for ch in str("" if v is None else v))
+    """Free text for ``summary.md`` (:func:`clearance.report.table.md_text`)."""
+    from clearance.report.table import md_text
+
+    return md_text(v)
 
 
 def _md_code(v: Any) -> str:
-    """Free text for inside a Markdown code span (`...`), where HTML is not interpreted and
-    escapes are literal: a backtick (which would end the span) becomes ', a newline a space,
-    a | (a table cell) ¦."""
-    return (str("" if v is None else v).replace("`", "'").replace("\n", " ")
-            .replace("\r", " ").replace("|", "¦"))
+    """Free text inside a code span (:func:`clearance.report.table.md_code`)."""
+    from clearance.report.table import md_code
+
+    return md_code(v)
 
 
 def _markdown_tuning(data: Mapping[str, Any]) -> list[str]:

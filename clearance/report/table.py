@@ -210,6 +210,27 @@ def paper_design_cell(r: Mapping[str, Any]) -> str:
     return _f(r.get("paper_design_theta_det"), ".3f")
 
 
+#: Characters of free text that Markdown (or the raw HTML a Markdown viewer may render)
+#: would interpret: HTML as entities, the Markdown punctuation that makes links, code, table
+#: cells and escapes backslash-escaped.
+_MD_ESCAPES = {"&": "&amp;", "<": "&lt;", ">": "&gt;", "\\": "\\\\", "`": "\\`",
+               "[": "\\[", "]": "\\]", "|": "\\|", "\n": " ", "\r": " "}
+
+
+def md_text(v: Any) -> str:
+    """Free text (from a results file: names, descriptions, warnings) for Markdown: shown as
+    text, never interpreted as HTML or Markdown markup (``<script>`` stays text)."""
+    return "".join(_MD_ESCAPES.get(ch, ch) for ch in str("" if v is None else v))
+
+
+def md_code(v: Any) -> str:
+    """Free text for inside a Markdown code span (`...`), where HTML is not interpreted and
+    escapes are literal: a backtick (which would end the span) becomes ', a newline a space,
+    a | (a table cell) ¦."""
+    return (str("" if v is None else v).replace("`", "'").replace("\n", " ")
+            .replace("\r", " ").replace("|", "¦"))
+
+
 def markdown_table(
     rows: Sequence[Mapping[str, Any]],
     info: Mapping[str, Any] | None = None,
@@ -235,8 +256,9 @@ def markdown_table(
         lines.append("")
     if info is not None:
         lines.append(
-            f"Results file `{info.get('file')}` (campaign `{info.get('campaign')}`, "
-            f"status {info.get('status')}, clearance {info.get('package_version')}).  "
+            f"Results file `{md_code(info.get('file'))}` (campaign "
+            f"{md_text(info.get('campaign'))}, status {md_text(info.get('status'))}, clearance "
+            f"{md_text(info.get('package_version'))}).  "
             f"J_f = {_f(info.get('J_f'), '.4g')}, J_d = {_f(info.get('J_d'), '.4g')}, "
             f"gap = {_f(info.get('gap'), '.4g')}, J_th = "
             f"{_f(info.get('threshold'), '.4g')}."

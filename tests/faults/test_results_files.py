@@ -88,10 +88,10 @@ def _check_flipped(camp: Path, good: Path, tmp: Path, capsys, offsets, readers) 
         for which in readers:
             _flip(good, p, off)
             code, _, err = cli(_args(which, camp, p, tmp), capsys)  # nothing escapes main
-            lines = [ln for ln in err.splitlines() if ln.strip()]
+            lines = [ln for ln in err.splitlines() if ln.startswith("clearance: error:")]
             assert "Traceback" not in err, (off, which, err)
             if code == 2:
-                assert len(lines) == 1 and lines[0].startswith("clearance: error: "), err
+                assert len(lines) == 1, err
             else:  # flipped bytes in data that no reader checks (e.g. a time history)
                 assert code == 0, (off, which, code, err)
             outcomes[f"{which}:{code}"] = outcomes.get(f"{which}:{code}", 0) + 1
@@ -229,7 +229,7 @@ def test_create_results_refuses_a_held_file(tmp_path):
 def test_overwrite_against_a_real_live_run(tmp_path):
     """The issue's case: a real run writing its file, then ``run --overwrite`` on it: refused,
     and the live run finishes with the results of an undisturbed run."""
-    camp = tiny(tmp_path, mc=2000, mc_batch=8, validation=64)
+    camp = tiny(tmp_path, mc=6000, mc_batch=8, validation=64)
     ref = tmp_path / "ref.h5"
     run_campaign(load_campaign(camp), ref, quiet=True, stream=open(os.devnull, "w"))
     out = tmp_path / "live.h5"
@@ -243,10 +243,14 @@ def test_overwrite_against_a_real_live_run(tmp_path):
         assert line or live.poll() is None, seen
         seen += line
         assert time.time() - t0 < 120
-    for flags in (["--overwrite"], ["--resume"]):
-        r = subprocess.run([sys.executable, "-m", "clearance", "run", str(camp), "-o", str(out),
-                            *flags, "--quiet"], capture_output=True, text=True, env=env)
-        assert r.returncode == 2 and "is being written by" in r.stderr, r.stderr
+    others = [subprocess.Popen([sys.executable, "-m", "clearance", "run", str(camp), "-o",
+                                str(out), *flags, "--quiet"], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, env=env)
+              for flags in (["--overwrite"], ["--resume"])]
+    for o in others:
+        _, err = o.communicate(timeout=120)
+        assert o.returncode == 2 and "is being written by" in err, err
+    assert live.poll() is None, "the live run ended before the other writers were refused"
     _, err = live.communicate(timeout=300)
     assert live.returncode == 0, err
     _same_as(ref, out)

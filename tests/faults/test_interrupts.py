@@ -1,0 +1,95 @@
+"""Interrupts at random moments (issue 17, item 17, and the catalogue's "kills at random
+moments"): a Ctrl-C (SIGINT to the whole process group, loky workers included), a SIGTERM or a
+SIGKILL at a random time of a real run; the run stops with one message and no traceback (the
+loky workers' start-up included), and ``--resume`` ends exactly as an uninterrupted run."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.faults.helpers import ROOT
+from tests.faults.test_results_files import _same_as
+from tests.test_campaign import tiny
+
+
+def _start(camp: Path, out: Path, *extra: str) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen([sys.executable, "-m", "clearance", "run", str(camp), "-o", str(out),
+                             "--quiet", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env, cwd=str(camp.parent), start_new_session=True)
+
+
+def _interrupt_and_resume(camp: Path, ref: Path, out: Path, sig: int, delay_s: float) -> str:
+    proc = _start(camp, out)
+    # the first line comes once the campaign is loaded and the file created; the loky workers
+    # start with the first batch right after it
+    first = proc.stderr.readline()
+    assert first.startswith("campaign "), first + proc.stderr.read()
+    time.sleep(delay_s)
+    if proc.poll() is None:
+        os.killpg(proc.pid, sig)  # Ctrl-C reaches the whole process group
+    _, err = proc.communicate(timeout=300)
+    err = first + err
+    if proc.returncode != 0:  # stopped (it may have finished before the signal arrived)
+        assert "Traceback" not in err, err
+        if sig == signal.SIGKILL:
+            assert proc.returncode == -signal.SIGKILL
+        else:
+            assert proc.returncode == 130, (proc.returncode, err)
+            assert "clearance: stopped; continue with: clearance run" in err, err
+        r = _start(camp, out, "--resume")
+        _, err2 = r.communicate(timeout=300)
+        assert r.returncode == 0, err2
+        assert "Traceback" not in err2
+    _same_as(ref, out)
+    return err
+
+
+@pytest.fixture(scope="module")
+def loky_campaign(tmp_path_factory):
+    """The tiny campaign on 2 loky workers, and its uninterrupted (serial) results: the
+    backend never changes a result."""
+    from clearance.campaign import load_campaign, run_campaign
+
+    d = tmp_path_factory.mktemp("interrupts")
+    camp = tiny(d, "loky.toml", backend="loky", mc=400, mc_batch=64, validation=64)
+    ref = d / "ref.h5"
+    serial = tiny(d, "serial.toml", backend="serial", mc=400, mc_batch=64, validation=64)
+    # same campaign but for the backend: the stored campaign texts differ, the results not
+    with open(os.devnull, "w") as devnull:
+        run_campaign(load_campaign(serial), ref, quiet=True, stream=devnull)
+    return camp, ref
+
+
+def test_ctrl_c_while_loky_workers_start(loky_campaign, tmp_path):
+    """SIGINT to the process group right as the workers are spawned and import the package:
+    before, each worker printed its import traceback (KeyboardInterrupt in an import)."""
+    camp, ref = loky_campaign
+    err = _interrupt_and_resume(camp, ref, tmp_path / "int.h5", signal.SIGINT, 0.3)
+    assert "KeyboardInterrupt" not in err, err
+
+
+@pytest.mark.parametrize("sig", [
+    pytest.param(signal.SIGINT, marks=pytest.mark.slow), signal.SIGTERM,
+    pytest.param(signal.SIGKILL, marks=pytest.mark.slow)], ids=["SIGINT", "SIGTERM", "SIGKILL"])
+def test_signal_at_a_random_moment(sig, loky_campaign, tmp_path):
+    camp, ref = loky_campaign
+    delay = float(np.random.default_rng(int(sig)).uniform(0.5, 4.0))
+    _interrupt_and_resume(camp, ref, tmp_path / "sig.h5", sig, delay)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(6))
+def test_many_random_interrupts(seed, loky_campaign, tmp_path):
+    camp, ref = loky_campaign
+    rng = np.random.default_rng(100 + seed)
+    sig = [signal.SIGINT, signal.SIGTERM, signal.SIGKILL][seed % 3]
+    _interrupt_and_resume(camp, ref, tmp_path / "many.h5", sig, float(rng.uniform(0.0, 8.0)))
