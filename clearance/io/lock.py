@@ -10,10 +10,11 @@ Every writer of a results file (:func:`clearance.io.storage.create_results`,
   pid, host name, start time and command line;
 * while it holds the lock, the owner also keeps an exclusive ``flock`` on it (released by the
   kernel when the process dies, however it dies);
-* a lock file found on disk is **stale** -- and taken over -- only when nobody holds its
-  ``flock`` *and* its owner ran on this host and that pid is gone.  A lock of another host is
-  never taken over (its pid cannot be checked from here): the message says which host and pid
-  hold it and that the lock file may be deleted once that run is known to be dead;
+* a lock file found on disk is **stale** -- and taken over -- only when its owner ran on this
+  host and nobody holds its ``flock`` (on a file system without flock: that pid is gone).  A
+  lock of another host is never taken over (its pid cannot be checked from here): the message
+  says which host and pid hold it and that the lock file may be deleted once that run is known
+  to be dead;
 * the lock file is removed when the owner releases it (``close``, ``mark_complete``, the end of
   the run, Ctrl-C); after a SIGKILL it stays and the next run takes it over as stale.
 """
@@ -81,18 +82,33 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def _flock(fd: int) -> bool:
-    """Try an exclusive, non-blocking flock; True when we got it (or flock is unavailable:
-    then only the pid record decides)."""
+_GOT, _BUSY, _NO_FLOCK = "got", "busy", "unsupported"
+
+
+def _flock(fd: int) -> str:
+    """Try an exclusive, non-blocking flock: ``"got"``, ``"busy"`` (a live process holds it)
+    or ``"unsupported"`` (no flock here, e.g. some NFS setups: the pid record decides)."""
     if fcntl is None:
-        return True
+        return _NO_FLOCK
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
-        return False
-    except OSError:  # a file system without flock (some NFS setups): the pid record decides
+        return _BUSY
+    except OSError:
+        return _NO_FLOCK
+    return _GOT
+
+
+def _stale(owner: dict[str, Any], flock: str) -> bool:
+    """Whether a lock file whose flock we could take (or that has none) belongs to a dead
+    writer: its owner ran on this host and either the flock was free (the kernel drops it
+    when its holder dies, however it dies) or, without flock, its pid is gone."""
+    if owner.get("host") != socket.gethostname():
+        return False  # another host's pid cannot be checked from here
+    if flock == _GOT:
         return True
-    return True
+    pid = owner.get("pid")
+    return not (isinstance(pid, int) and pid != os.getpid() and _pid_alive(pid))
 
 
 def raise_if_held(path: str | Path) -> None:
@@ -106,16 +122,11 @@ def raise_if_held(path: str | Path) -> None:
     except OSError:
         raise lk._held_message(read_owner(path) or {}) from None
     try:
-        free = _flock(fd)
+        state = _flock(fd)
     finally:
         os.close(fd)  # drops the probe's flock, if it got one
     owner = read_owner(path) or {}
-    if not free:
-        raise lk._held_message(owner)
-    pid = owner.get("pid")
-    if owner and owner.get("host") != socket.gethostname():
-        raise lk._held_message(owner)
-    if isinstance(pid, int) and pid != os.getpid() and _pid_alive(pid):
+    if state == _BUSY or (owner and not _stale(owner, state)):
         raise lk._held_message(owner)
 
 
@@ -185,7 +196,7 @@ class ResultsLock:
                 raise StorageError(f"{self.path}: cannot create the lock file {self.lock_file}: "
                                    f"{exc.strerror or exc}") from None
             try:
-                if not _flock(fd):  # someone took over our brand-new file: theirs now
+                if _flock(fd) == _BUSY:  # someone took over our brand-new file: theirs now
                     os.close(fd)
                     continue
                 self._write_record(fd)
@@ -209,7 +220,8 @@ class ResultsLock:
             raise StorageError(f"{self.path}: cannot open the lock file {self.lock_file}: "
                                f"{exc.strerror or exc}") from None
         try:
-            if not _flock(fd):
+            state = _flock(fd)
+            if state == _BUSY:
                 raise self._held_message(read_owner(self.path) or {})
             # we hold the flock of this inode; is it still the lock file's inode?
             try:
@@ -224,12 +236,8 @@ class ResultsLock:
                 age = time.time() - os.fstat(fd).st_mtime
                 if age < _EMPTY_GRACE_S:  # being created right now by someone else
                     raise self._held_message({})
-            else:
-                pid = owner.get("pid")
-                if owner.get("host") != socket.gethostname():
-                    raise self._held_message(owner)
-                if isinstance(pid, int) and pid != os.getpid() and _pid_alive(pid):
-                    raise self._held_message(owner)
+            elif not _stale(owner, state):
+                raise self._held_message(owner)
             self._write_record(fd)
             return fd
         except BaseException:

@@ -168,12 +168,16 @@ def test_live_writer_is_never_touched(flags, hdf5_locking, finished, tmp_path, m
         proc.wait()
 
 
-def test_stale_lock_of_a_dead_process_is_taken_over(finished, tmp_path, capsys):
+@pytest.mark.parametrize("owner", ["dead", "pid-reused"])
+def test_stale_lock_of_a_dead_process_is_taken_over(owner, finished, tmp_path, capsys):
+    """A lock file left by a killed run (SIGKILL: no clean-up) on this host: nobody holds its
+    flock, so it is taken over -- also when its pid now belongs to another live process."""
     camp, good = finished
     p = _running_copy(good, tmp_path / "stale.h5")
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                           capture_output=True, text=True).stdout.strip()
-    lock_path(p).write_text(json.dumps({"pid": int(dead), "host": socket.gethostname(),
+    pid = int(dead) if owner == "dead" else 1  # pid 1 is always alive
+    lock_path(p).write_text(json.dumps({"pid": pid, "host": socket.gethostname(),
                                         "started_utc": "2026-01-01T00:00:00Z"}) + "\n")
     code, _, err = cli(["run", camp, "-o", p, "--resume", "--quiet"], capsys)
     assert code == 0, err
