@@ -27,13 +27,40 @@ def _start(camp: Path, out: Path, *extra: str) -> subprocess.Popen:
                             text=True, env=env, cwd=str(camp.parent), start_new_session=True)
 
 
-def _interrupt_and_resume(camp: Path, ref: Path, out: Path, sig: int, delay_s: float) -> str:
+def _loky_children(pid: int) -> list[int]:
+    """The loky worker processes of process ``pid`` (from /proc)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            cmd = (d / "cmdline").read_bytes()
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid == pid and b"loky" in cmd:
+            out.append(int(d.name))
+    return out
+
+
+def _interrupt_and_resume(camp: Path, ref: Path, out: Path, sig: int,
+                          delay_s: float | None, after_worker_s: float = 0.3) -> str:
+    """Run, send ``sig`` to the process group ``delay_s`` after the first line (None:
+    ``after_worker_s`` after the first loky worker process exists, i.e. while it imports the
+    package), resume, compare with ``ref``; returns the interrupted run's stderr."""
     proc = _start(camp, out)
     # the first line comes once the campaign is loaded and the file created; the loky workers
-    # start with the first batch right after it
+    # start with the first batch after the kernel's warm-up
     first = proc.stderr.readline()
     assert first.startswith("campaign "), first + proc.stderr.read()
-    time.sleep(delay_s)
+    if delay_s is None:
+        t0 = time.time()
+        while not _loky_children(proc.pid) and proc.poll() is None:
+            assert time.time() - t0 < 120, "no loky worker started"
+            time.sleep(0.005)
+        time.sleep(after_worker_s)  # past Python's start-up, into the imports
+    else:
+        time.sleep(delay_s)
     if proc.poll() is None:
         os.killpg(proc.pid, sig)  # Ctrl-C reaches the whole process group
     _, err = proc.communicate(timeout=300)
@@ -73,8 +100,10 @@ def test_ctrl_c_while_loky_workers_start(loky_campaign, tmp_path):
     """SIGINT to the process group right as the workers are spawned and import the package:
     before, each worker printed its import traceback (KeyboardInterrupt in an import)."""
     camp, ref = loky_campaign
-    err = _interrupt_and_resume(camp, ref, tmp_path / "int.h5", signal.SIGINT, 0.3)
-    assert "KeyboardInterrupt" not in err, err
+    for k, after in enumerate((0.2, 0.5)):
+        err = _interrupt_and_resume(camp, ref, tmp_path / f"int{k}.h5", signal.SIGINT, None,
+                                    after_worker_s=after)
+        assert "KeyboardInterrupt" not in err and "Traceback" not in err, err
 
 
 @pytest.mark.parametrize("sig", [

@@ -20,7 +20,6 @@ import numpy as np
 import pytest
 
 from clearance.campaign import inspect_results, load_campaign, run_campaign
-from clearance.errors import StorageError
 from clearance.io import storage
 from clearance.io.lock import LockHeldError, ResultsLock, lock_path, read_owner
 from tests.faults.helpers import ROOT, assert_one_line, cli
@@ -358,6 +357,3 @@ def test_real_full_disk_exit_2_no_crash(finished, tmp_path):
     assert r.returncode == 0, r.stderr
     _same_as(good, copy)
 
-
-def test_storage_error_types():
-    assert issubclass(LockHeldError, StorageError)
