@@ -1051,6 +1051,9 @@ def _open_read(path: Path) -> Any:
         return open_results(path, "r", kind=RESULTS_KIND, allow_incomplete=True)
     except StorageError as exc:
         if "unable to lock file" in str(exc):
+            from clearance.io.lock import raise_if_held
+
+            raise_if_held(path)  # names the writer when it is one of ours
             raise StorageError(f"{path}: is open for writing by another process (a running "
                                "campaign shows its progress itself; inspect the file once it "
                                "has stopped or finished)") from None

@@ -31,6 +31,19 @@ Two ways of writing
   ``"running"`` file unless they pass ``allow_incomplete=True``, so a half-written file is
   never mistaken for a complete one.
 
+Writers and failures
+--------------------
+Every writer (``create_results``, ``open_results(..., "a")``) first takes the lock file of
+:mod:`clearance.io.lock` (``FILE.lock``): a file that another live process writes is refused
+(:class:`~clearance.io.lock.LockHeldError`) before anything is truncated or written, whatever
+``HDF5_USE_FILE_LOCKING`` says.  The lock is released by ``close``/``mark_complete``.
+
+A write that fails (a full disk: ENOSPC; any other I/O error) is a one-line
+:class:`~clearance.errors.StorageError`; the HDF5 handle is then *wedged*: kept open and
+never touched again, since HDF5 would retry the failed metadata writes on close and may crash
+the process at exit.  What was flushed before stays on disk, so the file is resumable.  The
+CLI leaves with ``os._exit`` when :func:`wedged_files` is not empty.
+
 Errors
 ------
 Every problem with a file (missing, not HDF5, truncated or corrupt, foreign, other schema

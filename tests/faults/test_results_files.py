@@ -357,3 +357,18 @@ def test_real_full_disk_exit_2_no_crash(finished, tmp_path):
     assert r.returncode == 0, r.stderr
     _same_as(good, copy)
 
+
+
+def test_inspect_of_a_live_file_names_the_writer(finished, tmp_path, monkeypatch, capsys):
+    """HDF5's own lock keeps a reader out of a file being written; the message names the
+    writer from our lock file."""
+    camp, good = finished
+    p = _running_copy(good, tmp_path / "live.h5")
+    monkeypatch.setenv("HDF5_USE_FILE_LOCKING", "TRUE")
+    proc = _holder(p, {"HDF5_USE_FILE_LOCKING": "TRUE"})
+    try:
+        code, _, err = cli(["inspect", p], capsys)
+        assert_one_line(code, err, str(p), f"is being written by process {proc.pid}")
+    finally:
+        proc.kill()
+        proc.wait()
