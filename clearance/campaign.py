@@ -6,7 +6,8 @@ A campaign file (``campaigns/NAME.toml``) says what to search and how; see
 
     [campaign]        name, seed, description, plant, fdd, noise_seeds, wind_seeds, kappa,
                       threshold, missed_penalty, diverged_theta
-    [parallel]        backend (serial|loky|dask), n_jobs, scheduler, min_chunk
+    [parallel]        backend (serial|loky|dask), n_jobs, min_chunk; scheduler only with
+                      --allow-scheduler-from-file (else --scheduler or $CLEARANCE_SCHEDULER)
     [envelope]        vcas_kt, altitude_ft, mass_kg, xcg_frac_mac (a number fixes, [lo, hi]
                       bounds; default the plant's envelope box), errors (true|false|table)
     [maneuvers]       start_s, and one table per kind with bounds of its parameters

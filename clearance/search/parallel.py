@@ -125,7 +125,7 @@ class BatchRunner:
                               f"{', '.join(BACKENDS)})")
         if backend == "dask" and not scheduler:
             raise ConfigError("the dask backend needs a scheduler address (--scheduler ADDRESS "
-                              "or [parallel] scheduler)")
+                              "or $CLEARANCE_SCHEDULER)")
         self.plant = plant
         self.backend = backend
         self.n_jobs = int(n_jobs)

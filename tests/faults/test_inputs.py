@@ -230,3 +230,18 @@ def test_shipped_campaigns_still_load():
             continue
         c = load_campaign(p)
         assert resolve_parallel(c)[0] in ("serial", "loky")
+
+
+def test_tuning_campaign_scheduler_from_file_refused(tmp_path, capsys, monkeypatch):
+    """A tuning campaign goes through the same check, before its output is touched."""
+    from tests.tuning.test_tuning_campaign import tiny_tuning
+
+    monkeypatch.delenv(SCHEDULER_ENV, raising=False)
+    camp = tiny_tuning(tmp_path)
+    camp.write_text(camp.read_text(encoding="utf-8").replace(
+        "min_chunk = 8", 'min_chunk = 8\nscheduler = "tcp://198.51.100.7:8786"'),
+        encoding="utf-8")
+    out = tmp_path / "tt.h5"
+    code, _, err = cli(["run", camp, "-o", out], capsys)
+    assert_one_line(code, err, f"{camp}: [parallel.scheduler]")
+    assert not out.exists() and not Path(str(out) + ".lock").exists()
