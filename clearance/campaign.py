@@ -797,7 +797,7 @@ def _criterion_group_attrs(cc: CriterionConfig) -> dict[str, Any]:
 def _run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, runner: Any,
                    bar, say) -> list[str]:
     """Run the stages of one criterion (skipping complete ones) and its worst case."""
-    from clearance.search.stage import RecordedProblem, stage_rows
+    from clearance.search.stage import RecordedProblem, recheck_on_resume, stage_rows
     from clearance.search.validation import compare_searches, exceedance_report, run_validation
 
     c = cc.criterion
@@ -807,10 +807,12 @@ def _run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, r
     rf.write_attrs(cg, {"threshold_used": float(fdd.threshold)})
     evaluator = CriterionEvaluator(c, campaign.plant, fdd, runner)
     done: list[tuple[str, str, float | None]] = []
+    ran = False  # a stage (re)computed now: the worst case is taken again
     for s in cc.searches:
         g = f"{cg}/{s.name}"
-        a = _stage_attrs(rf, g)
+        a = recheck_on_resume(rf, g, c.space, say)
         if a.get("status") != "complete":
+            ran = True
             total = expected_evaluations(s.method, s.options, c.space)
             pb = bar(f"{c.name}/{s.name}", total)
             prob = RecordedProblem(c, evaluator, rf, g, progress=pb, attrs={
@@ -828,8 +830,9 @@ def _run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, r
     report = None
     if cc.validation > 0:
         g = f"{cg}/validation"
-        a = _stage_attrs(rf, g)
+        a = recheck_on_resume(rf, g, c.space, say)
         if a.get("status") != "complete":
+            ran = True
             pb = bar(f"{c.name}/validation", cc.validation)
             prob = RecordedProblem(c, evaluator, rf, g, progress=pb, attrs={
                 "method": "validation", "seed": int(cc.validation_seed),
@@ -868,6 +871,8 @@ def _run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, r
     rf.flush()
     for w in warnings:
         say(f"WARNING: {w}")
+    if ran and rf.has(f"{cg}/worst"):
+        rf.write_attrs(f"{cg}/worst", {"status": "partial"})
     _worst_case(rf, campaign, cc, fdd, best_stage, say)
     return warnings
 

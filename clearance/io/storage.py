@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 
 from clearance.errors import StorageError
+from clearance.interrupts import deferred_signals
 
 try:  # h5py is an optional dependency of the package (extra "search")
     import h5py
@@ -440,9 +441,41 @@ class ResultsFile:
         return sorted(self._group(group_path, create=False).keys())
 
 
+def _signal_safe(cls: type) -> type:
+    """Every HDF5 operation of ``cls`` runs with SIGINT / SIGTERM deferred to its end
+    (:mod:`clearance.interrupts`): h5py's compiled locks turn an interrupt inside them into a
+    SystemError and may leave a half-written record; the interrupt arrives right after."""
+    import functools
+
+    def wrap(fn):
+        @functools.wraps(fn)
+        def safe(*args, **kwargs):
+            with deferred_signals():
+                return fn(*args, **kwargs)
+        return safe
+
+    for name in ("write_array", "write_text", "write_attrs", "append_rows", "truncate_rows",
+                 "flush", "mark_complete", "close", "has", "read_array", "read_attrs", "list",
+                 "__exit__"):
+        setattr(cls, name, wrap(getattr(cls, name)))
+    return cls
+
+
+_signal_safe(ResultsFile)
+
 # ---------------------------------------------------------------------------- create / open
 
 
+def _write_header(h5: Any, kind: str, version: str) -> None:
+    h5.attrs["format"] = FORMAT
+    h5.attrs["schema_version"] = np.int64(SCHEMA_VERSION)
+    h5.attrs["package_version"] = version
+    h5.attrs["created_utc"] = _now_utc()
+    h5.attrs["kind"] = kind
+    h5.attrs["status"] = STATUS_RUNNING
+
+
+@deferred_signals()
 def create_results(path: str | Path, kind: str, *, overwrite: bool = False,
                    attrs: Mapping[str, Any] | None = None,
                    incremental: bool = False) -> ResultsFile:
@@ -484,14 +517,9 @@ def create_results(path: str | Path, kind: str, *, overwrite: bool = False,
         raise StorageError(f"{path}: cannot create: {_first_line(exc)}") from None
     from clearance import __version__
 
-    h5.attrs["format"] = FORMAT
-    h5.attrs["schema_version"] = np.int64(SCHEMA_VERSION)
-    h5.attrs["package_version"] = __version__
-    h5.attrs["created_utc"] = _now_utc()
-    h5.attrs["kind"] = kind
-    h5.attrs["status"] = STATUS_RUNNING
     rf = ResultsFile(h5, path, kind, temp_path=temp, writable=True)
-    try:
+    try:  # an interrupt before the header is whole removes the file (never a foreign file)
+        _write_header(h5, kind, __version__)
         if attrs:
             rf.write_attrs("/", attrs)
         rf.flush()
@@ -503,6 +531,7 @@ def create_results(path: str | Path, kind: str, *, overwrite: bool = False,
     return rf
 
 
+@deferred_signals()
 def open_results(path: str | Path, mode: str = "r", *, kind: str | Iterable[str] | None = None,
                  allow_incomplete: bool = False) -> ResultsFile:
     """Open an existing results file, checking that it is ours and readable.

@@ -55,6 +55,8 @@ from typing import Any
 
 import numpy as np
 
+from clearance.interrupts import deferred_signals
+
 __all__ = [
     "METHODS",
     "METHOD_OPTIONS",
@@ -242,7 +244,8 @@ def _de(problem: Any, o: dict, seed: int) -> SearchOutcome:
 
     n, d = int(o["population"]), problem.n_var
     lo, hi = problem.xl, problem.xu
-    U = qmc.LatinHypercube(d=d, rng=np.random.default_rng(seed)).random(n)
+    with deferred_signals():  # the initial population is drawn before the interruptible loop
+        U = qmc.LatinHypercube(d=d, rng=np.random.default_rng(seed)).random(n)
     init = lo + U * (hi - lo)
     state: dict = {"calls": 0}
 
@@ -346,7 +349,9 @@ def _pymoo(problem: Any, o: dict, seed: int, which: str) -> SearchOutcome:
 def _sobol_unit(d: int, n: int, seed: int) -> np.ndarray:
     from scipy.stats import qmc
 
-    with warnings.catch_warnings():
+    # scipy initialises the Sobol direction numbers in code that swallows a KeyboardInterrupt
+    # (and then returns repeated points): the signals wait until the sample is drawn
+    with deferred_signals(), warnings.catch_warnings():
         warnings.simplefilter("ignore")  # balance properties of non-power-of-2 sample sizes
         return qmc.Sobol(d=d, scramble=True, rng=np.random.default_rng(seed)).random(n)
 
@@ -458,7 +463,8 @@ def sample_unit(sampler: str, d: int, n: int, seed: int, offset: int = 0) -> np.
         from scipy.stats import qmc
 
         ss = np.random.SeedSequence([int(seed), int(offset)])
-        return qmc.LatinHypercube(d=d, rng=np.random.default_rng(ss)).random(n)
+        with deferred_signals():
+            return qmc.LatinHypercube(d=d, rng=np.random.default_rng(ss)).random(n)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(offset)]))
     return rng.random((n, d))
 
@@ -472,8 +478,9 @@ def _montecarlo(problem: Any, o: dict, seed: int) -> SearchOutcome:
     else:
         from scipy.stats import qmc
 
-        U = qmc.LatinHypercube(d=problem.n_var, rng=np.random.default_rng(seed)).random(n)
-    X = _from_unit(problem, U)
+        with deferred_signals():
+            U = qmc.LatinHypercube(d=problem.n_var, rng=np.random.default_rng(seed)).random(n)
+    X = _from_unit(problem, U)  # the whole sample is drawn before the interruptible loop
     state: dict = {}
     calls = 0
     for a in range(0, n, b):

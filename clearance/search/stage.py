@@ -17,6 +17,17 @@ over the noise seeds; NaN only for a point outside Π, which is never simulated)
 criterion's noise seeds; -1 outside Π, -2 for a point inside Π that could not be trimmed),
 ``seed_values`` (value per noise seed).
 
+Integrity (:func:`check_stage`): a stage is marked complete only if its rows are what its
+method and budget imply -- every requested point committed, the number of points and of
+generations its budget gives (exactly for the samplers and the validation, at most for the
+optimizers), distinct points where the method draws them (a sampler, an initial population),
+stored envelope margins equal to the margins recomputed from x, and a share of points outside
+Π that the space explains (none in a validation sample; for a uniform sampler within 6 σ of
+the share of an independent uniform sample).  The check runs when the stage is written
+(:meth:`RecordedProblem.finish` refuses to mark it complete) and again on ``--resume`` and in
+``clearance verify``.  Appending a batch with its ``n_committed`` counter and writing the
+summary run with SIGINT / SIGTERM deferred (:mod:`clearance.interrupts`).
+
 Resume: given the rows of an interrupted run, the method is run again from the start with the
 same seed; the first ``n_committed`` requested points must be exactly the stored ones (checked
 byte for byte) and take their stored values without simulation, so the method follows the
@@ -33,9 +44,10 @@ from typing import Any
 import numpy as np
 
 from clearance.errors import StorageError
+from clearance.interrupts import deferred_signals
 from clearance.search.criteria import Criterion
 
-__all__ = ["RecordedProblem", "row_dtype", "stage_best", "stage_rows"]
+__all__ = ["RecordedProblem", "check_stage", "row_dtype", "stage_best", "stage_rows"]
 
 STATUS_PARTIAL = "partial"
 STATUS_COMPLETE = "complete"
@@ -100,6 +112,11 @@ class RecordedProblem:
         self.n_simulated = 0
         self.cache: dict[bytes, np.void] = {}
         self.t0 = time.perf_counter()
+        with deferred_signals():
+            self._open(attrs)
+
+    def _open(self, attrs: dict[str, Any] | None) -> None:
+        rf, group, criterion = self.rf, self.group, self.criterion
         stored = None
         if rf.has(f"{group}/evaluations"):
             have = rf.read_attrs(group)
@@ -194,9 +211,10 @@ class RecordedProblem:
                 rows[i] = self.stored[pos]
         new = np.arange(n) + self.n_requested >= n_stored
         if new.any():
-            total = self.rf.append_rows(self.group, "evaluations", rows[new])
-            self.rf.write_attrs(self.group, {"n_committed": int(total)})
-            self.rf.flush()
+            with deferred_signals():
+                total = self.rf.append_rows(self.group, "evaluations", rows[new])
+                self.rf.write_attrs(self.group, {"n_committed": int(total)})
+                self.rf.flush()
         self.n_requested += n
         if self.progress is not None:
             self.progress.update(n)
@@ -206,10 +224,30 @@ class RecordedProblem:
 
     def finish(self, outcome: Any = None, extra: dict[str, Any] | None = None) -> dict[str, Any]:
         """Write the convergence history and the stage's summary attributes (status complete);
-        returns the summary."""
+        returns the summary.
+
+        Raises
+        ------
+        StorageError
+            When the stage's rows are not what its method and budget imply
+            (:func:`check_stage`): the stage stays partial.
+        """
         rows = stage_rows(self.rf, self.group)
         if rows is None:
             rows = np.zeros(0, self.dtype)
+        have = self.rf.read_attrs(self.group)
+        problems = []
+        if len(rows) != self.n_requested:
+            problems.append(f"{len(rows)} points committed, the method requested "
+                            f"{self.n_requested}")
+        if outcome is not None and int(getattr(outcome, "calls", -1)) != self.calls:
+            problems.append(f"the method reports {outcome.calls} evaluation calls, the stage "
+                            f"received {self.calls}")
+        problems += check_stage(rows, str(have.get("method", "")), stage_options(have),
+                                self.criterion.space)
+        if problems:
+            raise StorageError(f"{self.rf.path}: stage {self.group} is NOT complete: "
+                               + "; ".join(problems))
         hist = convergence_history(rows)
         self.rf.write_array(self.group, "history", hist, replace=True)
         best = stage_best(rows, self.criterion)
@@ -235,8 +273,9 @@ class RecordedProblem:
             summary["message"] = str(outcome.message)
         if extra:
             summary.update(extra)
-        self.rf.write_attrs(self.group, summary)
-        self.rf.flush()
+        with deferred_signals():
+            self.rf.write_attrs(self.group, summary)
+            self.rf.flush()
         return summary
 
 
@@ -265,3 +304,172 @@ def convergence_history(rows: np.ndarray) -> np.ndarray:
 def options_json(options: dict[str, Any]) -> str:
     """Options of a stage as JSON text (stored as an attribute)."""
     return json.dumps(options, sort_keys=True)
+
+
+# ----------------------------------------------------------------------------- integrity
+
+
+def stage_options(attrs: dict[str, Any]) -> dict[str, Any]:
+    """The method options of a stage from its attributes (``options_json``; a validation
+    stage: ``samples``)."""
+    if attrs.get("method") == "validation":
+        return {"samples": int(attrs.get("samples", -1))}
+    try:
+        return dict(json.loads(attrs.get("options_json", "{}")))
+    except (TypeError, ValueError):
+        return {}
+
+
+#: Samplers whose points are uniform in the box (their share outside Π is predictable).
+_UNIFORM = ("montecarlo", "validation")
+
+
+def _envelope_share(space: Any, n: int = 4096) -> float:
+    """Share of uniformly drawn points of the box outside Π (fixed seed: reproducible)."""
+    from clearance.search.optimizers import _from_unit
+
+    U = np.random.default_rng(np.random.SeedSequence([13, space.n_var])).random((n, space.n_var))
+    return float((space.margin(_from_unit(space, U)) > 0.0).mean())
+
+
+def _n_distinct(X: np.ndarray) -> int:
+    return len({r.tobytes() for r in np.ascontiguousarray(X)})
+
+
+def check_stage(rows: np.ndarray, method: str, options: dict[str, Any], space: Any
+                ) -> list[str]:
+    """What is wrong with the committed rows of a stage (empty: the stage is whole).
+
+    Parameters
+    ----------
+    rows
+        The committed rows (:func:`row_dtype`), shape (n,).
+    method, options
+        The stage's method (a :data:`~clearance.search.optimizers.METHODS` entry or
+        ``"validation"``) and its options as stored.
+    space
+        The criterion's :class:`~clearance.search.space.SearchSpace`.
+
+    Returns
+    -------
+    list of str
+        One text per problem (see the module docstring for the checks).
+    """
+    from clearance.search.optimizers import METHOD_OPTIONS, grid_size, options_with_defaults
+
+    out: list[str] = []
+    n = int(len(rows))
+    if n == 0:
+        return ["no point evaluated"]
+    if method != "validation" and method not in METHOD_OPTIONS:
+        return [f"unknown method {method!r}"]
+    o = options if method == "validation" else options_with_defaults(method, options)
+    gens = np.asarray(rows["generation"], np.int64)
+    if gens[0] != 0 or np.any(np.diff(gens) < 0) or np.any(np.diff(gens) > 1):
+        out.append("generations are not numbered 0, 1, 2, ... in order")
+    n_gen = int(gens.max()) + 1
+    X = np.ascontiguousarray(np.asarray(rows["x"], float).reshape(n, -1))
+    if X.shape[1] != space.n_var:
+        return out + [f"rows of {X.shape[1]} variables, the space has {space.n_var}"]
+    inside = np.all((X >= space.xl) & (X <= space.xu), axis=1)
+    if not inside.all():
+        out.append(f"{int((~inside).sum())} points outside the search box")
+    ints = space.integrality
+    if ints.any() and not np.array_equal(X[:, ints], np.round(X[:, ints])):
+        out.append("integer variables hold non-integer values")
+    G = space.margin(X)
+    if not np.array_equal(G, np.asarray(rows["margin"], float)):
+        out.append("stored envelope margins differ from the margins of the stored points")
+    feas = np.asarray(rows["feasible"]) == 1
+    if np.any(feas & (G > 0.0)):
+        out.append("points outside the envelope marked feasible")
+    vals = np.asarray(rows["value"], float)
+    if not np.isfinite(vals[feas]).all():
+        out.append("feasible points without a finite value")
+    if np.any(feas & (np.asarray(rows["worst_seed"]) < 0)):
+        out.append("feasible points without a worst noise seed")
+    if not feas.any():
+        out.append("no feasible point")
+    # the budget
+    exact = None
+    most = None
+    if method == "grid":
+        exact = grid_size(space, int(o["levels"]), o["variables"])
+    elif method == "montecarlo":
+        exact = int(o["samples"])
+    elif method == "validation":
+        exact = int(o["samples"])
+    elif method in ("differential_evolution", "pymoo_ga", "pymoo_de"):
+        most = int(o["population"]) * (int(o["generations"]) + 1)
+        if method != "differential_evolution" and n_gen != int(o["generations"]) + 1:
+            out.append(f"{n_gen} generations, the budget gives {int(o['generations']) + 1}")
+        if n_gen > int(o["generations"]) + 1:
+            out.append(f"{n_gen} generations, more than the budget's "
+                       f"{int(o['generations']) + 1}")
+    elif method == "multistart":
+        most = int(o["starts"]) + int(o["iterations"]) * int(o["refine"]) * 2 * space.n_var
+        if int((gens == 0).sum()) != int(o["starts"]):
+            out.append(f"{int((gens == 0).sum())} starting points, the budget gives "
+                       f"{int(o['starts'])}")
+    elif method == "direct":
+        most = int(o["evaluations"]) + 2 * space.n_var + 1  # scipy's last division overshoots
+    if exact is not None and n != exact:
+        out.append(f"{n} points, the budget gives {exact}")
+    if most is not None and n > most:
+        out.append(f"{n} points, more than the budget's {most}")
+    # distinct points where the method draws them
+    continuous = bool((~ints & (space.xu > space.xl)).any())
+    if method in ("grid",) or (continuous and method in _UNIFORM):
+        k = _n_distinct(X)
+        if k != n:
+            out.append(f"only {k} distinct points among {n} (a sampler must not repeat)")
+    elif continuous and method in ("differential_evolution", "pymoo_ga", "pymoo_de",
+                                   "multistart"):
+        first = X[gens == 0]
+        k = _n_distinct(first)
+        if k != first.shape[0]:
+            out.append(f"only {k} distinct points in the initial population of "
+                       f"{first.shape[0]}")
+    # the share outside Π
+    n_out = int((G > 0.0).sum())
+    if method == "validation" and n_out:
+        out.append(f"{n_out} validation points outside the envelope (it draws inside only)")
+    elif method == "montecarlo" and n >= 16:
+        p = _envelope_share(space)
+        sd = np.sqrt(max(p * (1.0 - p), 1.0 / n) / n)
+        if abs(n_out / n - p) > 6.0 * sd + 0.02:
+            out.append(f"{n_out} of {n} points outside the envelope ({n_out / n:.1%}); a "
+                       f"uniform sample of the box has {p:.1%} there")
+    return out
+
+
+def stage_problems(rf: Any, group: str, space: Any) -> list[str]:
+    """:func:`check_stage` of a stored stage (its committed rows and stored attributes)."""
+    a = rf.read_attrs(group) if rf.has(group) else {}
+    rows = stage_rows(rf, group)
+    if rows is None:
+        return ["no evaluations dataset"]
+    out = check_stage(rows, str(a.get("method", "")), stage_options(a), space)
+    if a.get("status") == STATUS_COMPLETE and int(a.get("n_evaluations", len(rows))) != len(rows):
+        out.append(f"summary says {a.get('n_evaluations')} points, {len(rows)} stored")
+    return out
+
+
+def recheck_on_resume(rf: Any, group: str, space: Any, say: Any = None) -> dict[str, Any]:
+    """The attributes of a stage about to be resumed; a stage marked complete whose rows fail
+    :func:`check_stage` is reset to an empty partial stage (loudly), so that it runs again."""
+    a = rf.read_attrs(group) if rf.has(group) else {}
+    if a.get("status") != STATUS_COMPLETE:
+        return a
+    problems = stage_problems(rf, group, space)
+    if not problems:
+        return a
+    if say is not None:
+        say(f"WARNING: stage {group} was marked complete but is not ({'; '.join(problems)}): "
+            "it runs again")
+    with deferred_signals():
+        if rf.has(f"{group}/evaluations"):
+            rf.truncate_rows(group, "evaluations", 0)
+        rf.write_attrs(group, {"status": STATUS_PARTIAL, "n_committed": 0})
+        rf.flush()
+    return rf.read_attrs(group)
