@@ -616,7 +616,17 @@ def _root_attrs(campaign: Campaign) -> dict[str, Any]:
             for cc in campaign.criteria}),
     }
     a.update(_texts(campaign))
+    a["config_sha256_json"] = config_hashes(_texts(campaign))
     return a
+
+
+def config_hashes(texts: Mapping[str, str]) -> str:
+    """SHA-256 of each embedded configuration text (UTF-8), as JSON ``{attribute: hex}``;
+    stored with the texts and checked by ``clearance verify``."""
+    import hashlib
+
+    return json.dumps({k: hashlib.sha256(v.encode("utf-8")).hexdigest()
+                       for k, v in sorted(texts.items())}, sort_keys=True)
 
 
 def _now() -> str:

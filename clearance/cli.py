@@ -375,7 +375,37 @@ def _cmd_export_fdd(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from clearance.errors import ConfigError
+    from clearance.verify import format_verify, verify_results
+
+    if args.sample < 0:
+        raise ConfigError(f"--sample must be >= 0, got {args.sample}")
+
+    def say(msg: str) -> None:
+        if not args.json:
+            print(f"  ... {msg}", file=sys.stderr, flush=True)
+
+    out = verify_results(args.results, sample=args.sample, seed=args.seed, say=say)
+    print(json.dumps(out, indent=2, ensure_ascii=False) if args.json else format_verify(out))
+    if not out["ok"]:
+        print(f"clearance: verify: {out['first_mismatch']}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _add_campaign_commands(sub) -> None:
+    v = sub.add_parser("verify", help="re-simulate the stored worst cases and a sample of the "
+                                      "stored evaluations, re-check stage integrity, bounds "
+                                      "and configuration hashes (exit 1 on a mismatch)")
+    v.add_argument("results", help="campaign or tuning results file (HDF5)")
+    v.add_argument("--sample", type=int, default=32, metavar="N",
+                   help="stored evaluations re-simulated per criterion (default 32)")
+    v.add_argument("--seed", type=int, default=None,
+                   help="seed of the random sample (default: fresh; printed)")
+    v.add_argument("--json", action="store_true", help="print one JSON object")
+    v.set_defaults(func=_cmd_verify)
+
     r = sub.add_parser("run", help="run (or resume) a clearance or tuning campaign into an HDF5 "
                                    "file")
     r.add_argument("campaign", help="campaign TOML file (see campaigns/)")

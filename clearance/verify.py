@@ -1,0 +1,404 @@
+"""``clearance verify RESULTS.h5``: does a results file hold what its searches computed?
+
+Checks, in order (each a record ``{check, ok, detail}``; the first failed one is the file's
+verdict):
+
+1. **Configuration texts.** The SHA-256 of every embedded text (campaign, FDD, plant parts)
+   equals the hash stored beside it when the run started (``config_sha256_json``), and the
+   campaign text, parsed again with the stored plant and FDD texts, gives the stored stages,
+   criteria and seeds (``seeds_json``, each criterion's ``noise_seeds``).
+2. **Stage integrity** of every search and validation stage
+   (:func:`clearance.search.stage.check_stage`): the points its method and budget imply, and
+   each stage's stored options and seed are the campaign's.
+3. **Stored bounds against the stored evaluations.** Each stage's ``best_value`` is the most
+   critical of its rows; each criterion's ``value`` the most critical of its stages (the
+   validation included) and ``search_bound`` that of its searches; ``/results`` holds those
+   values, the gap and J_th = J_f + κ (J_d − J_f) (derived threshold), and ϑ_det per case.
+4. **Worst cases re-simulated.** Every stored worst case (its x and noise seed) is simulated
+   again with the run's plant and FDD (the threshold the criterion used): the value must be
+   the stored one bit for bit, and x must be the row of the stage it names.
+5. **A random sample of stored evaluations re-simulated** (``sample`` simulated rows over all
+   stages, all noise seeds each): value, per-seed values and worst seed bit for bit.
+
+Re-simulation uses the compiled kernel in-process; results are bit for bit those of any
+backend and worker count (:mod:`clearance.search.parallel`).  A tuning campaign's file is
+checked the same way for every verification clearance it holds (each iteration's and the
+paper design's), with the FDD parameters stored with that clearance.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from clearance.errors import StorageError
+
+__all__ = ["format_verify", "verify_results"]
+
+
+class _Checks:
+    def __init__(self) -> None:
+        self.items: list[dict[str, Any]] = []
+
+    def add(self, check: str, ok: bool, detail: str = "") -> bool:
+        self.items.append({"check": check, "ok": bool(ok), "detail": detail})
+        return bool(ok)
+
+    @property
+    def first_failure(self) -> dict[str, Any] | None:
+        return next((c for c in self.items if not c["ok"]), None)
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Bit-for-bit equality of numbers or arrays (NaN equals NaN)."""
+    a, b = np.asarray(a), np.asarray(b)
+    if a.shape != b.shape:
+        return False
+    if a.dtype.kind == "f" or b.dtype.kind == "f":
+        return bool(np.array_equal(a.astype(float), b.astype(float), equal_nan=True))
+    return bool(np.array_equal(a, b))
+
+
+def _write_configs(root: dict[str, Any], fdd_text: str, tmp: Path) -> tuple[Path, Path]:
+    """The stored plant and FDD texts as files (the plant table's relative paths kept)."""
+    from clearance.config import tomllib
+
+    pdir = tmp / "a" / "b" / "c"  # deep enough for "../" part paths
+    pdir.mkdir(parents=True)
+    plant_text = root.get("plant_toml_plant")
+    if not isinstance(plant_text, str):
+        raise StorageError("the file holds no plant configuration text (plant_toml_plant)")
+    (pdir / "plant.toml").write_text(plant_text, encoding="utf-8")
+    try:
+        table = tomllib.loads(plant_text)["plant"]
+    except (tomllib.TOMLDecodeError, KeyError) as exc:
+        raise StorageError(f"the stored plant text is not a plant file ({exc})") from None
+    for part, rel in table.items():
+        text = root.get(f"plant_toml_{part}")
+        if isinstance(text, str):
+            f = (pdir / str(rel)).resolve()
+            f.parent.mkdir(parents=True, exist_ok=True)
+            f.write_text(text, encoding="utf-8")
+    fdd = tmp / "fdd.toml"
+    fdd.write_text(fdd_text, encoding="utf-8")
+    return pdir / "plant.toml", fdd
+
+
+def _campaign_of(root: dict[str, Any], fdd_text: str, tuning: bool, tmp: Path) -> Any:
+    """The campaign of the stored texts (plant and FDD from the stored texts)."""
+    from clearance.campaign import parse_campaign
+    from clearance.config import tomllib
+
+    text = root.get("campaign_toml")
+    if not isinstance(text, str):
+        raise StorageError("the file holds no campaign text (campaign_toml)")
+    plant, fdd = _write_configs(root, fdd_text, tmp)
+    data = tomllib.loads(text)
+    c = dict(data.get("campaign", {}))
+    c["plant"], c["fdd"] = str(plant), str(fdd)
+    data["campaign"] = c
+    src = f"{root.get('campaign_source', '<stored campaign>')} (stored text)"
+    if tuning:
+        from clearance.tuning.campaign import parse_tuning_campaign
+
+        return parse_tuning_campaign(data, text=text, source=src, base_dir=tmp).campaign
+    return parse_campaign(data, text=text, source=src, base_dir=tmp)
+
+
+def _check_texts(root: dict[str, Any], ck: _Checks) -> None:
+    texts = {k: v for k, v in root.items()
+             if (k in ("campaign_toml", "fdd_toml") or k.startswith("plant_toml_"))}
+    stored = root.get("config_sha256_json")
+    if not isinstance(stored, str):
+        ck.add("config hashes", False, "the file stores no hashes of its configuration texts "
+               "(config_sha256_json): written by an older clearance, its texts cannot be "
+               "checked")
+        return
+    want = json.loads(stored)
+    for k in sorted(set(want) | set(texts)):
+        if k not in texts:
+            ck.add(f"config text {k}", False, f"text {k} is missing (its hash is stored)")
+            return
+        if k not in want:
+            ck.add(f"config text {k}", False, f"text {k} has no stored hash")
+            return
+        h = hashlib.sha256(str(texts[k]).encode("utf-8")).hexdigest()
+        if h != want[k]:
+            ck.add(f"config text {k}", False, f"embedded text {k} does not match its stored "
+                   f"SHA-256 ({h[:12]}... != {want[k][:12]}...): it was altered")
+            return
+    ck.add("config hashes", True, f"{len(texts)} texts match their SHA-256")
+
+
+def _verify_clearance(view: Any, root: dict[str, Any], camp: Any, ck: _Checks, label: str,
+                      sample: int, rng: np.random.Generator, say: Callable[[str], None]) -> int:
+    """Checks 1 (structure), 2-5 of one clearance (a file, or a sub-tree of a tuning file);
+    returns the number of re-simulated evaluations."""
+    from clearance.config import tomllib
+    from clearance.fdd.params import fdd_from_table
+    from clearance.search.criteria import CriterionEvaluator
+    from clearance.search.parallel import BatchRunner
+    from clearance.search.space import SearchSpace
+    from clearance.search.stage import stage_best, stage_problems, stage_rows
+    from clearance.simulation.engine import simulate
+
+    pre = f"{label}: " if label else ""
+    va = view.read_attrs("/")
+    if list(va.get("stages", [])) != camp.stage_names():
+        ck.add(f"{pre}stages", False, f"{pre}the stored stage list is not the campaign text's")
+        return 0
+    if list(va.get("criteria", [])) != [cc.name for cc in camp.criteria]:
+        ck.add(f"{pre}criteria", False, f"{pre}the stored criteria are not the campaign text's")
+        return 0
+    if not label:
+        seeds = json.loads(root.get("seeds_json", "{}"))
+        for cc in camp.criteria:
+            s = seeds.get(cc.name, {})
+            if (list(s.get("noise", [])) != list(cc.criterion.noise_seeds)
+                    or dict(s.get("searches", {})) != dict(cc.search_seeds)):
+                ck.add(f"seeds {cc.name}", False, f"the stored seeds of {cc.name} are not "
+                       "those of the campaign text")
+                return 0
+    fdd_text = va.get("fdd_toml", root.get("fdd_toml"))
+    fdd0 = fdd_from_table(tomllib.loads(fdd_text)["fdd"], source="fdd_toml")
+    n_resim = 0
+    with BatchRunner(camp.plant, backend="serial") as runner:
+        for cc in camp.criteria:
+            c = cc.criterion
+            cg = f"stages/{c.name}"
+            if not view.has(cg):
+                ck.add(f"{pre}{c.name}", False, f"{pre}{c.name}: not in the file (unfinished run)")
+                continue
+            ca = view.read_attrs(cg)
+            if not _same(ca.get("noise_seeds", []), np.asarray(c.noise_seeds, np.int64)):
+                ck.add(f"{pre}{c.name} noise seeds", False,
+                       f"{pre}{c.name}: stored noise seeds differ from the campaign's")
+                continue
+            fdd = fdd0._replace(threshold=float(ca.get("threshold_used", fdd0.threshold)))
+            stage_vals: list[tuple[str, bool, float | None]] = []
+            rows_of: dict[str, np.ndarray] = {}
+            stages = [(s.name, s.method, s.options, cc.search_seeds[s.name]) for s in
+                      cc.searches]
+            if cc.validation > 0:
+                stages.append(("validation", "validation", {"samples": cc.validation},
+                               cc.validation_seed))
+            for sname, method, opts, seed in stages:
+                g = f"{cg}/{sname}"
+                where = f"{pre}{c.name}/{sname}"
+                if not view.has(g) or view.read_attrs(g).get("status") != "complete":
+                    ck.add(where, False, f"{where}: stage not complete")
+                    continue
+                sa = view.read_attrs(g)
+                if str(sa.get("method")) != method or int(sa.get("seed", -1)) != int(seed) or (
+                        method != "validation"
+                        and json.loads(sa.get("options_json", "{}")) != dict(opts)):
+                    ck.add(where, False, f"{where}: stored method, options or seed are not "
+                           "the campaign text's")
+                    continue
+                probs = stage_problems(view, g, c.space)
+                if probs:
+                    ck.add(where, False, f"{where}: stage integrity: {'; '.join(probs)}")
+                    continue
+                rows = stage_rows(view, g)
+                rows_of[sname] = rows
+                b = stage_best(rows, c)
+                bv = None if b is None else float(rows["value"][b])
+                if b is None or not _same(sa.get("best_value"), bv) or int(
+                        sa.get("best_index", -1)) != b:
+                    ck.add(where, False, f"{where}: stored best {sa.get('best_value')!r} "
+                           f"(row {sa.get('best_index')}) is not the most critical stored "
+                           f"evaluation ({bv!r}, row {b})")
+                    continue
+                ck.add(where, True, f"{len(rows)} points, best {bv!r}")
+                stage_vals.append((sname, method != "validation", bv))
+            if len(stage_vals) != len(stages):
+                continue
+            worst = None
+            for _sname, _is_search, v in stage_vals:
+                if worst is None or c.worse(v, worst):
+                    worst = v
+            searched = [v for _s, is_s, v in stage_vals if is_s]
+            sb = max(searched) if c.sense > 0 else min(searched)
+            if not _same(ca.get("value"), worst) or not _same(ca.get("search_bound"), sb):
+                ck.add(f"{pre}{c.name} bound", False,
+                       f"{pre}{c.name}: stored value {ca.get('value')!r} / search bound "
+                       f"{ca.get('search_bound')!r} are not those of the stored evaluations "
+                       f"({worst!r} / {sb!r})")
+                continue
+            ck.add(f"{pre}{c.name} bound", True, f"value {worst!r}")
+            # the worst case, simulated again
+            wg = f"{cg}/worst"
+            if not view.has(wg) or view.read_attrs(wg).get("status") != "complete":
+                ck.add(f"{pre}{c.name}/worst", False, f"{pre}{c.name}: worst case not stored")
+                continue
+            wa = view.read_attrs(wg)
+            srows = rows_of.get(str(wa.get("stage")))
+            x = np.asarray(wa.get("x"), float)
+            idx = int(wa.get("index", -1))
+            if srows is None or not (0 <= idx < len(srows)) or not _same(srows["x"][idx], x):
+                ck.add(f"{pre}{c.name}/worst", False, f"{pre}{c.name}: the stored worst case "
+                       f"is not row {idx} of stage {wa.get('stage')}")
+                continue
+            ns = int(wa.get("noise_seed", -1))
+            batch = SearchSpace.with_noise(c.space.decode(x[None, :]), [ns])
+            wfdd = fdd._replace(threshold=float(wa.get("threshold", fdd.threshold)))
+            res = simulate(batch, camp.plant, wfdd, history=[0])
+            got = float(c.scenario_values(res)[0])
+            n_resim += 1
+            if not (_same(got, wa.get("value")) and _same(got, worst)):
+                ck.add(f"{pre}{c.name}/worst", False,
+                       f"{pre}{c.name}: the stored worst case re-simulates to {got!r}, "
+                       f"stored {wa.get('value')!r} (bound {worst!r})")
+                continue
+            ck.add(f"{pre}{c.name}/worst", True, f"re-simulated: {got!r}")
+            # a random sample of stored evaluations
+            if sample > 0:
+                pool = [(s, i) for s, r in rows_of.items()
+                        for i in np.flatnonzero((r["simulated"] == 1) & (r["feasible"] == 1))]
+                k = min(sample, len(pool))
+                pick = [pool[j] for j in sorted(rng.choice(len(pool), k, replace=False))]
+                if pick:
+                    X = np.array([rows_of[s]["x"][i] for s, i in pick], float)
+                    ev = CriterionEvaluator(c, camp.plant, fdd, runner)(X)
+                    n_resim += k
+                    bad = None
+                    for j, (s, i) in enumerate(pick):
+                        r = rows_of[s][i]
+                        if not (_same(ev.values[j], r["value"])
+                                and _same(ev.seed_values[j], r["seed_values"])
+                                and int(ev.worst_seed[j]) == int(r["worst_seed"])):
+                            bad = (s, i, float(ev.values[j]), float(r["value"]))
+                            break
+                    if bad is not None:
+                        ck.add(f"{pre}{c.name} sample", False,
+                               f"{pre}{c.name}/{bad[0]}: evaluation row {bad[1]} re-simulates "
+                               f"to {bad[2]!r}, stored {bad[3]!r}")
+                        continue
+                    ck.add(f"{pre}{c.name} sample", True,
+                           f"{k} stored evaluations re-simulated bit for bit")
+    _check_results(view, camp, ck, pre)
+    return n_resim
+
+
+def _check_results(view: Any, camp: Any, ck: _Checks, pre: str) -> None:
+    if not view.has("results"):
+        ck.add(f"{pre}results", False, f"{pre}no /results (unfinished run)")
+        return
+    ra = view.read_attrs("results")
+    vals = {}
+    for cc in camp.criteria:
+        g = f"stages/{cc.name}"
+        vals[cc.name] = float(view.read_attrs(g)["value"]) if view.has(g) else None
+    for k in ("J_f", "J_d"):
+        if k in vals and not _same(ra.get(k), vals[k]):
+            ck.add(f"{pre}results {k}", False, f"{pre}/results {k} = {ra.get(k)!r}, the "
+                   f"criterion's value is {vals[k]!r}")
+            return
+    jf, jd = vals.get("J_f"), vals.get("J_d")
+    if jf is not None and jd is not None:
+        if not _same(ra.get("gap"), jd - jf):
+            ck.add(f"{pre}results gap", False, f"{pre}/results gap {ra.get('gap')!r} != "
+                   f"J_d - J_f = {jd - jf!r}")
+            return
+        if ra.get("threshold_mode") == "derived" and not _same(
+                ra.get("threshold"), jf + camp.kappa * (jd - jf)):
+            ck.add(f"{pre}results J_th", False, f"{pre}/results J_th {ra.get('threshold')!r} "
+                   f"!= J_f + kappa (J_d - J_f) = {jf + camp.kappa * (jd - jf)!r}")
+            return
+    for cc in camp.criteria:
+        if cc.criterion.kind != "detection_time":
+            continue
+        rg = f"results/{cc.name}"
+        if not view.has(rg) or not _same(view.read_attrs(rg).get("theta_det"), vals[cc.name]):
+            ck.add(f"{pre}results {cc.name}", False, f"{pre}/results ϑ_det of {cc.name} is "
+                   "not the criterion's value")
+            return
+    ck.add(f"{pre}results", True, "J_f, J_d, gap, J_th and ϑ_det as the stages give them")
+
+
+def verify_results(path: str | Path, sample: int = 32, seed: int | None = None,
+                   say: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Verify a campaign (or tuning campaign) results file (see the module docstring).
+
+    Parameters
+    ----------
+    path
+        The results file.
+    sample
+        Stored evaluations re-simulated per criterion (besides every worst case).
+    seed
+        Seed of the random sample (default: fresh entropy; the seed used is returned).
+    say
+        Progress messages.
+
+    Returns
+    -------
+    dict
+        ``file``, ``ok``, ``first_mismatch`` (text or None), ``checks`` (list of
+        ``{check, ok, detail}``), ``resimulated`` (count), ``sample_seed``.
+    """
+    from clearance.campaign import _open_read
+
+    say = say or (lambda m: None)
+    path = Path(path)
+    if seed is None:
+        seed = int(np.random.SeedSequence().generate_state(1, np.uint32)[0])
+    rng = np.random.default_rng(np.random.SeedSequence(int(seed)))
+    ck = _Checks()
+    n = 0
+    with _open_read(path) as rf, tempfile.TemporaryDirectory() as tmp:
+        root = rf.read_attrs("/")
+        _check_texts(root, ck)
+        tuning = root.get("campaign_type") == "tuning"
+        views: list[tuple[str, Any, str]] = []
+        if tuning:
+            from clearance.tuning.campaign import PAPER_VERIFICATION, SubFile, iteration_numbers
+
+            for it in iteration_numbers(rf):
+                p = f"tuning/iterations/{it}/verification"
+                if rf.has(p):
+                    views.append((f"iteration {it} verification", SubFile(rf, p), p))
+            if rf.has(PAPER_VERIFICATION):
+                views.append(("paper design verification", SubFile(rf, PAPER_VERIFICATION),
+                              PAPER_VERIFICATION))
+            if not views:
+                ck.add("verifications", False, "the tuning file holds no verification "
+                       "clearance yet")
+        else:
+            views.append(("", rf, "/"))
+        for k, (label, view, _p) in enumerate(views):
+            va = view.read_attrs("/")
+            fdd_text = va.get("fdd_toml", root.get("fdd_toml"))
+            if not isinstance(fdd_text, str):
+                ck.add(f"{label} fdd", False, f"{label}: no FDD text stored")
+                continue
+            say(f"verifying {label or path}")
+            d = Path(tmp) / str(k)
+            d.mkdir()
+            camp = _campaign_of(root, fdd_text, tuning, d)
+            if tuning:
+                import dataclasses
+
+                camp = dataclasses.replace(camp, threshold="fdd")
+            n += _verify_clearance(view, root, camp, ck, label, int(sample), rng, say)
+    first = ck.first_failure
+    return {"file": str(path), "ok": first is None,
+            "first_mismatch": None if first is None else first["detail"],
+            "checks": ck.items, "resimulated": n, "sample_seed": int(seed)}
+
+
+def format_verify(out: dict[str, Any]) -> str:
+    """The printed outcome of ``clearance verify``."""
+    lines = []
+    for c in out["checks"]:
+        lines.append(f"{'ok  ' if c['ok'] else 'FAIL'}  {c['check']}: {c['detail']}")
+    lines.append(f"{out['resimulated']} simulations re-run (sample seed {out['sample_seed']})")
+    lines.append("VERIFIED: the file holds what its searches computed" if out["ok"] else
+                 f"NOT VERIFIED: {out['first_mismatch']}")
+    return "\n".join(lines)
