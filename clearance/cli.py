@@ -289,6 +289,27 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- campaigns
 
 
+def _gated(path, info: dict | None = None) -> dict:
+    """:func:`clearance.report.gating.gate` of a results file; its verdicts and strict-mode
+    problems are added to ``info`` (the ``--json`` outputs)."""
+    from clearance.report.gating import gate
+
+    g = gate(path)
+    if info is not None:
+        info["verdicts"] = g["verdicts"]
+        info["strict"] = {"ok": g["ok"], "problems": g["problems"]}
+    return g
+
+
+def _strict_exit(g: dict, strict: bool) -> int:
+    """0, or 1 with the problems on stderr when ``--strict`` and the gate has problems."""
+    if not strict or g["ok"]:
+        return 0
+    for p in g["problems"]:
+        print(f"clearance: strict: {p}", file=sys.stderr)
+    return 1
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     import signal
 
@@ -318,29 +339,39 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise
     finally:
         signal.signal(signal.SIGTERM, old)
+    g = _gated(out, info)
     if args.json:
         print(json.dumps(info, indent=2))
     else:
         print(format_tuning_summary(info) if "tuning" in info else format_summary(info))
-    return 0
+        _print_verdicts(g)
+    return _strict_exit(g, args.strict)
+
+
+def _print_verdicts(g: dict) -> None:
+    for v in g["verdicts"]:
+        print(f"{v['status']:<13} {v['requirement']}: {v['text']}")
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from clearance.campaign import format_summary, inspect_results
 
     info = inspect_results(args.results)
+    g = _gated(args.results, info)
     if args.json:
         print(json.dumps(info, indent=2))
     elif "tuning" in info:
         from clearance.tuning.campaign import format_tuning_summary
 
         print(format_tuning_summary(info))
+        _print_verdicts(g)
     else:
         print(format_summary(info))
         partial = [k for k, v in info["stages"].items() if v != "complete"]
         if partial:
             print(f"unfinished stages: {', '.join(partial)}")
-    return 0
+        _print_verdicts(g)
+    return _strict_exit(g, args.strict)
 
 
 def _cmd_export_scenario(args: argparse.Namespace) -> int:
@@ -419,11 +450,17 @@ def _add_campaign_commands(sub) -> None:
     r.add_argument("--quiet", action="store_true", help="no progress bars")
     r.add_argument("--json", action="store_true",
                    help="print the final summary as one JSON object (as inspect --json)")
+    r.add_argument("--strict", action="store_true",
+                   help="exit 1 on a FAIL or NOT ASSESSED verdict, a beaten optimizer, a "
+                        "validation exceedance, an integrity warning or an unfinished stage")
     r.set_defaults(func=_cmd_run)
 
     i = sub.add_parser("inspect", help="what a campaign results file holds")
     i.add_argument("results", help="results file (HDF5)")
     i.add_argument("--json", action="store_true", help="print one JSON object")
+    i.add_argument("--strict", action="store_true",
+                   help="exit 1 on a FAIL or NOT ASSESSED verdict, a beaten optimizer, a "
+                        "validation exceedance, an integrity warning or an unfinished stage")
     i.set_defaults(func=_cmd_inspect)
 
     e = sub.add_parser("export-scenario",
@@ -459,9 +496,14 @@ def _cmd_report(args: argparse.Namespace) -> int:
     out = build_report(args.results, args.output, lpv=args.lpv, tuning=args.tuning,
                        baseline=not args.no_baseline, baseline_points=args.baseline_points,
                        baseline_config=args.baseline_config, say=say)
+    g = _gated(args.results, out)
+    if args.junit:
+        from clearance.report.gating import write_junit
+
+        out["junit"] = str(write_junit(g, args.junit))
     if args.json:
         print(json.dumps(out, indent=2, ensure_ascii=False))
-        return 0
+        return _strict_exit(g, args.strict)
     for v in out["verdicts"]:
         print(f"{v['status']:<13} {v['requirement']}: {v['text']}")
     missing = [k for k, v in out["missing"].items() if v != "complete"]
@@ -470,7 +512,9 @@ def _cmd_report(args: argparse.Namespace) -> int:
     print(f"report   {out['html']}")
     print(f"summary  {out['markdown']}")
     print(f"figures  {len(out['figures'])} PNG files next to it")
-    return 0
+    if args.junit:
+        print(f"junit    {out['junit']}")
+    return _strict_exit(g, args.strict)
 
 
 def _cmd_table(args: argparse.Namespace) -> int:
@@ -519,6 +563,12 @@ def _add_report_commands(sub) -> None:
                    help="baseline monitor tuning (default configs/baseline.toml)")
     r.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
     r.add_argument("--quiet", action="store_true", help="no progress messages")
+    r.add_argument("--strict", action="store_true",
+                   help="exit 1 on a FAIL or NOT ASSESSED verdict, a beaten optimizer, a "
+                        "validation exceedance, an integrity warning or an unfinished stage")
+    r.add_argument("--junit", metavar="FILE.xml", default=None,
+                   help="also write the verdicts as JUnit XML (one test case per requirement "
+                        "and one for the search evidence)")
     r.set_defaults(func=_cmd_report)
 
     t = sub.add_parser("table", help="the paper's Table 1 reproduced, beside the paper's values")
