@@ -915,10 +915,10 @@ def _worst_case(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, stag
         say(f"WARNING: {c.name}: the worst case replays to {replay!r}, stored {stored!r}")
     scen = c.space.scenario(x, noise_seed)
     header = (f"Worst case of {c.name} ({c.label}) of campaign {campaign.name}\n"
-              f"value {stored!r} (stage {stage}); replay with: clearance simulate FILE "
-              "--backend kernel")
-    if c.kind == "detection_time":
-        header += f"\nsimulate with the campaign's threshold J_th = {fdd.threshold!r} (--fdd)"
+              f"value {stored!r} (stage {stage}); replay with: clearance export-scenario "
+              f"RESULTS.h5 {c.name} -o wc.toml && clearance simulate wc.toml\n"
+              "(export-scenario writes the run's plant and FDD files beside wc.toml, with "
+              f"J_th = {fdd.threshold!r})")
     rf.write_text(g, "scenario_toml", scen.to_toml(header=header), replace=True)
     h = res.histories[0]
     for f in dataclasses.fields(TimeHistory):
@@ -1243,22 +1243,14 @@ def export_scenario(path: str | Path, which: str, output: str | Path) -> dict[st
     if not isinstance(text, str):
         raise StorageError(f"{path}: {g}/scenario_toml is not a text")
     try:
-        parse_scenario(tomllib.loads(text), source=f"{path}:{g}")
+        scen = parse_scenario(tomllib.loads(text), source=f"{path}:{g}")
     except tomllib.TOMLDecodeError as exc:
         raise StorageError(f"{path}: {g}/scenario_toml is not valid TOML ({exc})") from None
     out = Path(output)
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(text, encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"cannot write {out}: {exc.strerror}") from None
-    info = {"criterion": asked, "value": a.get("value"), "noise_seed": a.get("noise_seed"),
-            "threshold": a.get("threshold"), "output": str(out), "fdd_output": None,
-            "notes": []}
-    # the FDD parameters of the run, when `clearance simulate` would not use them by default
-    from clearance.config import default_config_path
-    from clearance.fdd.params import fdd_from_table, fdd_to_toml, load_fdd
+    from clearance.fdd.params import fdd_from_table, fdd_to_toml
 
+    # the FDD parameters of the run (J_th of the criterion) and the plant files, beside the
+    # scenario and named in its [files] table: `clearance simulate OUT` replays the run
     fdd_text = root.get("fdd_toml", "")
     try:
         fdd = fdd_from_table(tomllib.loads(fdd_text)["fdd"], source=f"{path}:fdd_toml")
@@ -1266,19 +1258,54 @@ def export_scenario(path: str | Path, which: str, output: str | Path) -> dict[st
         raise StorageError(f"{path}: the stored FDD configuration (fdd_toml) is not readable"
                            ) from None
     fdd = fdd._replace(threshold=float(a.get("threshold", fdd.threshold)))
-    if fdd != load_fdd():
-        fout = out.with_name(out.stem + ".fdd.toml")
+    fout = out.with_name(out.stem + ".fdd.toml")
+    pdir = out.with_name(out.stem + ".plant")
+    plant_files = _plant_files(root, path)
+    scen = dataclasses.replace(scen, files={"plant": f"{pdir.name}/plant.toml",
+                                            "fdd": fout.name})
+    header = (f"Worst case {asked} of {path}: value {a.get('value')!r} (noise seed "
+              f"{a.get('noise_seed')})\nreplay with: clearance simulate {out.name}\n"
+              f"(the run's FDD parameters, J_th = {fdd.threshold!r}, and plant files are "
+              f"beside it: {fout.name}, {pdir.name}/)")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        pdir.mkdir(exist_ok=True)
+        for name, body in plant_files.items():
+            (pdir / name).write_text(body, encoding="utf-8")
         fout.write_text(fdd_to_toml(fdd, header=f"FDD parameters of the worst case {asked} of "
                                                 f"{path} (J_th of the run)"), encoding="utf-8")
-        info["fdd_output"] = str(fout)
-    for k, v in root.items():
-        if k.startswith("plant_toml_") and k != "plant_toml_plant":
-            part = k[len("plant_toml_"):]
-            try:
-                same = default_config_path(f"{part}.toml").read_text(encoding="utf-8") == v
-            except (ConfigError, OSError):
-                same = False
-            if not same:
-                info["notes"].append(f"the run used its own {part} configuration (attribute "
-                                     f"{k} of {path}): pass the same files with --plant")
-    return info
+        out.write_text(scen.to_toml(header=header), encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot write {exc.filename or out}: {exc.strerror}") from None
+    return {"criterion": asked, "value": a.get("value"), "noise_seed": a.get("noise_seed"),
+            "threshold": a.get("threshold"), "output": str(out), "fdd_output": str(fout),
+            "plant_output": str(pdir / "plant.toml"), "notes": []}
+
+
+def _plant_files(root: Mapping[str, Any], path: Any) -> dict[str, str]:
+    """The stored plant texts as files of one directory: ``plant.toml`` (its part paths
+    reduced to file names when they were not) and each part."""
+    from clearance.config import dict_to_toml, tomllib
+    from clearance.simulation.plant import PLANT_PARTS
+
+    text = root.get("plant_toml_plant")
+    try:
+        table = tomllib.loads(text)["plant"]
+    except (tomllib.TOMLDecodeError, KeyError, TypeError):
+        raise StorageError(f"{path}: the stored plant configuration (plant_toml_plant) is not "
+                           "readable") from None
+    files: dict[str, str] = {}
+    names = {}
+    for part in PLANT_PARTS:
+        body = root.get(f"plant_toml_{part}")
+        if not isinstance(body, str) or part not in table:
+            raise StorageError(f"{path}: the stored plant lacks its {part} text "
+                               f"(plant_toml_{part})")
+        names[part] = Path(str(table[part])).name
+        files[names[part]] = body
+    if all(str(table[p]) == names[p] for p in PLANT_PARTS):
+        files["plant.toml"] = text
+    else:
+        files["plant.toml"] = dict_to_toml({"plant": names}, header=(
+            f"plant of {path} (the stored part files, beside this one)"))
+    return files

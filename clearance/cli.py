@@ -22,8 +22,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from clearance.simulation.scenario import ScenarioBatch, load_scenario
 
     scen = load_scenario(args.scenario)
-    plant = load_plant(args.plant)
-    fdd = load_fdd(args.fdd)
+    # the scenario's [files] (relative to it) unless --plant / --fdd say otherwise
+    plant = load_plant(args.plant if args.plant else scen.config_path("plant"))
+    fdd = load_fdd(args.fdd if args.fdd else scen.config_path("fdd"))
     batch = ScenarioBatch.from_scenarios([scen])
     want_hist = [0] if args.plot else []
     res = simulate(batch, plant, fdd, history=want_hist, backend=args.backend)
@@ -379,13 +380,10 @@ def _cmd_export_scenario(args: argparse.Namespace) -> int:
 
     out = export_scenario(args.results, args.which, args.output)
     print(f"{out['criterion']}: worst case (value {out['value']!r}, noise seed "
-          f"{out['noise_seed']}) written to {out['output']}")
-    if out.get("fdd_output"):
-        print(f"FDD parameters of the campaign (J_th = {out['threshold']!r}) written to "
-              f"{out['fdd_output']}; replay with: clearance simulate {out['output']} --fdd "
-              f"{out['fdd_output']} --backend kernel")
-    else:
-        print(f"replay with: clearance simulate {out['output']} --backend kernel")
+          f"{out['noise_seed']}) written to {out['output']}, with the run's FDD parameters "
+          f"(J_th = {out['threshold']!r}) in {out['fdd_output']} and its plant in "
+          f"{out['plant_output']}")
+    print(f"replay with: clearance simulate {out['output']}")
     for note in out.get("notes", []):
         print(f"note: {note}")
     return 0
@@ -601,12 +599,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="simulate one scenario file with the FDD chain")
     s.add_argument("scenario", help="scenario TOML file (see configs/scenarios/)")
-    s.add_argument("--plant", default=None, help="plant TOML (default configs/plant.toml)")
-    s.add_argument("--fdd", default=None, help="FDD TOML (default configs/fdd.toml)")
+    s.add_argument("--plant", default=None,
+                   help="plant TOML (default: the scenario's [files] plant, else "
+                        "configs/plant.toml)")
+    s.add_argument("--fdd", default=None,
+                   help="FDD TOML (default: the scenario's [files] fdd, else configs/fdd.toml)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("--plot", metavar="OUT.png", default=None, help="write a Fig. 2/3-style plot")
-    s.add_argument("--backend", choices=["numpy", "kernel"], default="numpy",
-                   help="numpy (no compile time, best for one scenario) or the compiled kernel")
+    s.add_argument("--backend", choices=["numpy", "kernel"], default="kernel",
+                   help="kernel (default): the compiled simulator the campaigns use, so an "
+                        "exported worst case replays to its stored value bit for bit (compiled "
+                        "once, then cached); numpy: the reference path, no compile, equal to "
+                        "round-off")
     s.set_defaults(func=_cmd_simulate)
 
     f = sub.add_parser("fit-lpv", help="fit the LPV gain model C_i(p) of eq. (3)")

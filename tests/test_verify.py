@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 from pathlib import Path
@@ -15,6 +16,8 @@ from clearance.campaign import load_campaign, run_campaign
 from clearance.cli import main
 from clearance.verify import verify_results
 from tests.test_campaign import tiny
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -90,3 +93,40 @@ def test_tampered_file_fails_with_one_line(finished, tmp_path, capsys, what, edi
 def test_verify_errors_exit_2(tmp_path, capsys):
     assert main(["verify", str(tmp_path / "missing.h5")]) == 2
     assert "no such results file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("which,field", [("J_f", "max_theta"), ("J_d", "max_theta_window"),
+                                         ("theta_det/liquid-1.5", "normalized_detection_time")])
+def test_exported_worst_case_replays_with_the_plain_command(finished, tmp_path, capsys,
+                                                            monkeypatch, which, field):
+    """export-scenario writes the scenario with its FDD and plant files beside it, named in
+    [files]: the plain `clearance simulate wc.toml`, run from another directory, gives the
+    stored value bit for bit."""
+    d = tmp_path / "out"
+    assert main(["export-scenario", str(finished), which, "-o", str(d / "wc.toml")]) == 0
+    text = capsys.readouterr().out
+    assert "replay with: clearance simulate" in text and "--fdd" not in text
+    assert (d / "wc.fdd.toml").exists() and (d / "wc.plant" / "plant.toml").exists()
+    body = (d / "wc.toml").read_text(encoding="utf-8")
+    assert "[files]" in body and 'fdd = "wc.fdd.toml"' in body
+    assert "# replay with: clearance simulate wc.toml" in body
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", "out/wc.toml", "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)[field]
+    with h5py.File(finished, "r") as f:
+        assert got == float(f[f"stages/{which}/worst"].attrs["value"])
+    # a flag still overrides the scenario's files: the shipped FDD gives another threshold
+    assert main(["simulate", "out/wc.toml", "--json", "--fdd", str(ROOT / "configs" / "fdd.toml"),
+                 "--plant", str(ROOT / "configs" / "plant.toml")]) == 0
+    assert json.loads(capsys.readouterr().out)["threshold"] == 0.7
+
+
+def test_scenario_files_table_is_checked(tmp_path, capsys):
+    src = (ROOT / "configs" / "scenarios" / "liquid-0p5hz.toml").read_text(encoding="utf-8")
+    bad = tmp_path / "s.toml"
+    bad.write_text(src + '\n[files]\nfdd = "missing.fdd.toml"\nplnt = "x"\n', encoding="utf-8")
+    assert main(["simulate", str(bad)]) == 2
+    assert "[files.plnt]" in capsys.readouterr().err
+    bad.write_text(src + '\n[files]\nfdd = "missing.fdd.toml"\n', encoding="utf-8")
+    assert main(["simulate", str(bad)]) == 2
+    assert "missing.fdd.toml" in capsys.readouterr().err

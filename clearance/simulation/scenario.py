@@ -10,6 +10,8 @@ A scenario file has these tables (units in the key names; unknown keys are an er
     [fault]    kind = none|liquid|solid, amplitude_mm, frequency_hz, phase_deg, onset_s,
                offset_mm (solid only, optional)                       (optional, default none)
     [run]      duration_s, seed (sensor-noise seed)                   (required)
+    [files]    plant, fdd: configuration files the scenario needs, paths relative to the
+               scenario file (optional; ``clearance simulate --plant/--fdd`` override them)
 
 The ``[errors]`` are measurement (V_cas, h) and estimation (m, X_cg) errors of the
 scheduling parameters seen by the LPV detector (the unmeasured ρ1 of the paper, §4).
@@ -47,6 +49,9 @@ from clearance.simulation.maneuvers import (
 WIND_KINDS = ("none", "dryden")
 INTENSITIES = ("light", "moderate", "severe")
 TABLES = ("flight", "errors", "maneuver", "wind", "fault", "run")
+#: Optional ``[files]`` table: the configuration files a scenario needs, relative to it
+#: (``clearance simulate`` uses them unless ``--plant`` / ``--fdd`` say otherwise).
+FILE_KEYS = ("plant", "fdd")
 
 FLIGHT_KEYS = ("vcas_kt", "altitude_ft", "mass_kg", "xcg_frac_mac")
 ERROR_BOUNDS = {
@@ -81,10 +86,24 @@ class Scenario:
     fault: Mapping[str, Any]
     run: Mapping[str, Any]
     source: str = "<scenario>"
+    files: Mapping[str, str] = dataclasses.field(default_factory=dict)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         """Plain nested dict, as in the TOML file."""
-        return {name: dict(getattr(self, name)) for name in TABLES}
+        out = {name: dict(getattr(self, name)) for name in TABLES}
+        if self.files:
+            out["files"] = dict(self.files)
+        return out
+
+    def config_path(self, key: str) -> Path | None:
+        """The ``[files]`` entry ``key`` (``plant`` or ``fdd``) resolved against the
+        directory of the scenario file, or None."""
+        v = self.files.get(key)
+        if v is None:
+            return None
+        base = Path(self.source).parent if self.source and not self.source.startswith("<") \
+            else Path(".")
+        return base / v
 
     def to_toml(self, header: str = "") -> str:
         """TOML text; :func:`parse_scenario` of it gives an equal scenario."""
@@ -111,7 +130,13 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scena
     UnknownKeyError, MissingKeyError, RangeError, ConfigError
         With the file and dotted key named in the message.
     """
-    check_keys(data, TABLES, required=("flight", "run"), source=source)
+    check_keys(data, TABLES + ("files",), required=("flight", "run"), source=source)
+    files_t = _table(data, "files", source)
+    check_keys(files_t, FILE_KEYS, source=source, prefix="files.")
+    for k, v in files_t.items():
+        if not isinstance(v, str) or not v:
+            raise ConfigError("expected a path (relative to the scenario file)", source=source,
+                              key=f"files.{k}")
 
     fl = _table(data, "flight", source)
     check_keys(fl, FLIGHT_KEYS, required=FLIGHT_KEYS, source=source, prefix="flight.")
@@ -140,7 +165,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scena
     maneuver = _parse_maneuver(_table(data, "maneuver", source), source)
     wind = _parse_wind(_table(data, "wind", source), source)
     fault = _parse_fault(_table(data, "fault", source), source, run["duration_s"])
-    return Scenario(flight, errors, maneuver, wind, fault, run, source)
+    return Scenario(flight, errors, maneuver, wind, fault, run, source, dict(files_t))
 
 
 def _parse_maneuver(m: Mapping[str, Any], source: str) -> dict[str, Any]:
