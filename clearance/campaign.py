@@ -100,7 +100,15 @@ RESULTS_KIND = "campaign"
 TOP_TABLES = ("campaign", "parallel", "envelope", "maneuvers", "faults", "false_alarm",
               "detection", "detection_time", "search")
 CAMPAIGN_KEYS = ("name", "description", "seed", "plant", "fdd", "noise_seeds", "wind_seeds",
-                 "kappa", "threshold", "missed_penalty", "diverged_theta")
+                 "kappa", "threshold", "missed_penalty", "diverged_theta", "smoke_test")
+#: Default and least run horizon of the ϑ_det scenarios after the latest onset, in t_detec
+#: (``[detection_time] periods_after``): an identification later than that is not censored
+#: into a value below it, and a miss within it is a real miss (ϑ_det ≥ this, a violation).
+PERIODS_AFTER = 5.0
+PERIODS_AFTER_MIN = 3.0
+#: What the outputs of a campaign with ``smoke_test = true`` say (the quick campaigns).
+SMOKE_NOTE = ("SMOKE TEST, NOT A CLEARANCE: small budgets, the structure of a campaign checked "
+              "end to end; its bounds are not the design's worst cases")
 PARALLEL_KEYS = ("backend", "n_jobs", "scheduler", "min_chunk")
 SEARCHABLE_KINDS = tuple(k for k in MANEUVER_KINDS if k != "profile")
 WIND_CLASSES = ("none",) + INTENSITIES
@@ -167,6 +175,7 @@ class Campaign:
     threshold: str | float
     parallel: ParallelConfig
     criteria: tuple[CriterionConfig, ...]
+    smoke_test: bool = False
 
     def stage_names(self) -> list[str]:
         out: list[str] = []
@@ -258,6 +267,10 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
     if not isinstance(name, str) or not _NAME_RE.match(name):
         raise ConfigError("expected a name of letters, digits, '.', '_' or '-'", source=source,
                           key="campaign.name")
+    smoke = c.get("smoke_test", False)
+    if not isinstance(smoke, bool):
+        raise ConfigError(f"expected true or false, got {smoke!r}", source=source,
+                          key="campaign.smoke_test")
     desc = c.get("description", "")
     if not isinstance(desc, str):
         raise ConfigError("expected a string", source=source, key="campaign.description")
@@ -362,8 +375,9 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
         sel = _str_list(t.get("cases", case_names), "detection_time.cases", source, case_names)
         kinds = _kinds(t, "detection_time", source, ["level"])
         wind = _wind(t, "detection_time", source, "none")
-        per = check_number(t.get("periods_after", 2.0), key="detection_time.periods_after",
-                           source=source, lo=1.0, hi=100.0)
+        per = check_number(t.get("periods_after", PERIODS_AFTER),
+                           key="detection_time.periods_after", source=source,
+                           lo=PERIODS_AFTER_MIN, hi=100.0)
         phase = _bounds(t.get("phase_deg", [0.0, 360.0]), "detection_time.phase_deg", source,
                         -360.0, 360.0)
         onset = _onset(t, "detection_time", source)
@@ -387,7 +401,7 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
                           source=source, key="campaign.threshold")
     return Campaign(name=name, description=desc, seed=seed, source=source, text=text,
                     plant=plant, fdd=fdd, fdd_text=fdd_text, kappa=kappa, threshold=thr,
-                    parallel=parallel, criteria=tuple(crits))
+                    parallel=parallel, criteria=tuple(crits), smoke_test=smoke)
 
 
 def _parse_envelope(t: Mapping, env: Any, source: str):
@@ -608,7 +622,7 @@ def _root_attrs(campaign: Campaign) -> dict[str, Any]:
         "python_version": sys.version.split()[0], "numpy_version": np.__version__,
         "numba_version": numba.__version__, "platform": platform.platform(),
         "stages": campaign.stage_names(), "criteria": [c.name for c in campaign.criteria],
-        "started_utc": _now(), "resumes": 0,
+        "started_utc": _now(), "resumes": 0, "smoke_test": bool(campaign.smoke_test),
         "seeds_json": json.dumps({cc.name: {
             "noise": list(cc.criterion.noise_seeds),
             "wind": list(cc.criterion.space.spec.wind_seeds),
@@ -801,6 +815,7 @@ def _criterion_group_attrs(cc: CriterionConfig) -> dict[str, Any]:
         "missed_penalty": float(c.missed_penalty), "diverged_theta": float(c.diverged_theta),
         "validation_seed": int(cc.validation_seed), "validation_samples": int(cc.validation),
         "max_duration_s": float(sp.max_duration_s()),
+        "horizon_t_detec": float(sp.spec.periods_after) if c.kind == "detection_time" else 0.0,
     }
 
 
@@ -860,6 +875,14 @@ def _run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, r
         if sa.get("n_diverged", 0):
             warnings.append(f"{c.name}: {sa['n_diverged']} simulations DIVERGED in stage {s} "
                             "(each counted as the worst value)")
+        if sa.get("n_missed", 0):
+            warnings.append(
+                f"{c.name}: {sa['n_missed']} of the {sa.get('n_simulated')} candidates "
+                f"simulated in stage {s} ({sa.get('n_missed_runs', 0)} runs) NOT IDENTIFIED "
+                "within the run, at "
+                f"least {c.space.spec.periods_after:g} t_detec after the onset: real misses "
+                f"(ϑ_det ≥ {c.space.spec.periods_after:g}), each counted as ϑ = "
+                f"{c.missed_penalty:g}")
         if sa.get("n_untrimmable", 0):
             warnings.append(f"{c.name}: {sa['n_untrimmable']} points of stage {s} inside the "
                             "envelope box could not be trimmed (not simulated)")
@@ -977,8 +1000,17 @@ def _write_results(rf: Any, campaign: Campaign, thr: dict, warnings: list[str]) 
         v = float(rf.read_attrs(f"stages/{c.name}")["value"])
         ident = bool(w["identified"])
         td = float(w["t_detec_s"])
-        ident_hz = json.loads(w["summary_json"]).get("frequency_hz")
+        summ = json.loads(w["summary_json"])
+        ident_hz = summ.get("frequency_hz")
+        # a miss: (t_end - t_f)/t_detec, the least ϑ it can have (the run's horizon)
+        lower = summ.get("normalized_detection_time") if not ident else None
+        ca = rf.read_attrs(f"stages/{c.name}")
         rf.write_attrs(f"results/{c.name}", {
+            "missed_lower_bound": float(lower) if lower is not None else np.nan,
+            "n_missed": int(sum(int(rf.read_attrs(f"stages/{c.name}/{s}").get("n_missed", 0))
+                                for s in [x.name for x in cc.searches]
+                                + (["validation"] if cc.validation > 0 else []))),
+            "horizon_t_detec": float(ca.get("horizon_t_detec", c.space.spec.periods_after)),
             "identified_hz": float(ident_hz) if ident_hz is not None else np.nan,
             "type": cc.case.kind, "frequency_hz": float(w["frequency_hz"]),
             "amplitude_mm": float(w["amplitude_mm"]), "t_detec_s": td,
@@ -986,7 +1018,10 @@ def _write_results(rf: Any, campaign: Campaign, thr: dict, warnings: list[str]) 
                                 if ident else np.nan), "theta_det": v,
             "identified": ident, "violation": bool(v > 1.0)})
         if not ident:
-            warnings.append(f"{c.name}: the OFC was NOT IDENTIFIED in its worst case (counted "
+            lb = "" if lower is None else f"ϑ_det ≥ {float(lower):.3g}, "
+            warnings.append(f"{c.name}: the OFC was NOT IDENTIFIED in its worst case within "
+                            f"the run ({lb}a real miss: the run lasts at least "
+                            f"{c.space.spec.periods_after:g} t_detec after the onset; counted "
                             f"as ϑ = {v:g})")
         elif v > 1.0:
             warnings.append(f"{c.name}: ϑ_det = {v:.4g} > 1 violates the detection-time "
@@ -1100,7 +1135,10 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
                               "t_id_minus_tf_s": _num(ra["t_id_minus_tf_s"]),
                               "theta_det": ra["theta_det"],
                               "identified": bool(ra["identified"]),
-                              "identified_hz": _num(ra.get("identified_hz"))})
+                              "identified_hz": _num(ra.get("identified_hz")),
+                              "missed_lower_bound": _num(ra.get("missed_lower_bound")),
+                              "n_missed": int(ra.get("n_missed", 0)),
+                              "horizon_t_detec": _num(ra.get("horizon_t_detec"))})
             elif rf.has(wg) and rf.read_attrs(wg).get("status") == "complete":
                 wa = rf.read_attrs(wg)
                 v = float(ca["value"])
@@ -1123,6 +1161,7 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
         "created_utc": root.get("created_utc"), "completed_utc": root.get("completed_utc"),
         "elapsed_s": _num(root.get("elapsed_s")), "host": root.get("host"),
         "seed": root.get("campaign_seed"),
+        "smoke_test": bool(root.get("smoke_test", False)),
         "parallel_backend": root.get("parallel_backend"),
         "stages": stages,
         "J_f": _num(res.get("J_f", crits.get("J_f", {}).get("value"))),
@@ -1149,6 +1188,8 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
 def format_summary(info: Mapping[str, Any]) -> str:
     """The summary table printed at the end of ``clearance run`` and by ``clearance inspect``."""
     lines = [f"campaign {info.get('campaign')}  ({info.get('file')}, status {info.get('status')})"]
+    if info.get("smoke_test"):
+        lines.append(SMOKE_NOTE)
     lines.append(f"{'criterion':<22} {'stage':<14} {'method':<24} {'evals':>7} {'worst':>12} "
                  f"{'time':>8}")
     for name, c in info.get("criteria", {}).items():
@@ -1182,11 +1223,19 @@ def format_summary(info: Mapping[str, Any]) -> str:
                      f"{'t_id - t_f':>11} {'theta_det':>10}  identified bin")
         for r in info["theta_det"]:
             tid = "MISSED" if not r["identified"] else f"{r['t_id_minus_tf_s']:.2f} s"
+            if not r["identified"] and r.get("missed_lower_bound") is not None:
+                tid = f"MISSED (ϑ ≥ {r['missed_lower_bound']:.2f})"
             hz = r.get("identified_hz")
             lines.append(f"{r['type']:<9} {r['frequency_hz']:>7.3g} Hz "
                          f"{r['amplitude_mm']:>7.3g} mm "
                          f"{r['t_detec_s']:>7.3g} s {tid:>11} {r['theta_det']:>10.3f}  "
                          f"{'—' if hz is None else f'{hz:g} Hz'}")
+        miss = sum(int(r.get("n_missed") or 0) for r in info["theta_det"])
+        hor = [r.get("horizon_t_detec") for r in info["theta_det"] if r.get("horizon_t_detec")]
+        if hor:
+            lines.append(f"ϑ_det runs last at least {min(hor):g} t_detec after the onset; "
+                         f"{miss} evaluations not identified within them (real misses, "
+                         f"ϑ_det ≥ {min(hor):g})")
     return "\n".join(lines + summary_tail(info))
 
 

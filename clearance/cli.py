@@ -298,6 +298,7 @@ def _gated(path, info: dict | None = None) -> dict:
     g = gate(path)
     if info is not None:
         info["verdicts"] = g["verdicts"]
+        info["smoke_test"] = g["smoke_test"]
         info["strict"] = {"ok": g["ok"], "problems": g["problems"]}
     return g
 
@@ -345,11 +346,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(json.dumps(info, indent=2))
     else:
         print(format_tuning_summary(info) if "tuning" in info else format_summary(info))
-        _print_verdicts(g)
+        _print_verdicts(g, "tuning" in info)
     return _strict_exit(g, args.strict)
 
 
-def _print_verdicts(g: dict) -> None:
+def _print_verdicts(g: dict, tuning: bool = False) -> None:
+    if tuning and g.get("smoke_test"):  # (format_summary says it for a clearance)
+        from clearance.campaign import SMOKE_NOTE
+
+        print(SMOKE_NOTE)
     for v in g["verdicts"]:
         print(f"{v['status']:<13} {v['requirement']}: {v['text']}")
 
@@ -365,7 +370,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
         from clearance.tuning.campaign import format_tuning_summary
 
         print(format_tuning_summary(info))
-        _print_verdicts(g)
+        _print_verdicts(g, True)
     else:
         print(format_summary(info))
         partial = [k for k, v in info["stages"].items() if v != "complete"]

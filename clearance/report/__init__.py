@@ -125,6 +125,7 @@ def _jsonable(v: Any) -> Any:
 
 
 ROOT_KEYS = (
+    "smoke_test",
     "campaign_name",
     "campaign_source",
     "campaign_seed",
@@ -1121,6 +1122,10 @@ def build_report(
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{out}: exists and is not a directory")
     data = collect(results, lpv=lpv, tuning=tuning)
+    if data.get("root", {}).get("smoke_test"):
+        from clearance.campaign import SMOKE_NOTE
+
+        data["notes"].insert(0, SMOKE_NOTE)
     data["baseline"] = None
     if baseline_points < 1:
         raise ConfigError(f"--baseline-points must be >= 1, got {baseline_points}")

@@ -53,7 +53,9 @@ def gate(path: str | Path) -> dict[str, Any]:
     problems += [f"WARNING: {w}" for w in warnings]
     if unfinished:
         problems.append(f"unfinished stages: {', '.join(unfinished)}")
+    smoke = bool(data.get("root", {}).get("smoke_test", False))
     return {"campaign": data["info"].get("campaign") or ins.get("campaign"),
+            "smoke_test": smoke,
             "verdicts": v, "warnings": warnings, "unfinished": unfinished,
             "problems": problems, "ok": not problems}
 
@@ -61,6 +63,8 @@ def gate(path: str | Path) -> dict[str, Any]:
 def junit_xml(g: dict[str, Any], name: str | None = None) -> str:
     """JUnit XML of :func:`gate`'s outcome (one test case per requirement + the evidence)."""
     suite_name = name or f"clearance.{g.get('campaign') or 'campaign'}"
+    if g.get("smoke_test"):
+        suite_name += " (smoke test, not a clearance)"
     cases = []
     for r in g["verdicts"]:
         cases.append((r["requirement"], r["status"], r["text"]))

@@ -259,6 +259,7 @@ class RecordedProblem:
             "n_diverged": int(rows["diverged"].sum()) if len(rows) else 0,
             "n_untrimmable": int((rows["worst_seed"] == -2).sum()) if len(rows) else 0,
             "n_generations": int(hist.shape[0]),
+            **_missed_counts(rows, self.criterion),
             "elapsed_s": float(time.perf_counter() - self.t0),
         }
         if best is not None:
@@ -277,6 +278,20 @@ class RecordedProblem:
             self.rf.write_attrs(self.group, summary)
             self.rf.flush()
         return summary
+
+
+def _missed_counts(rows: np.ndarray, criterion: Criterion) -> dict[str, int]:
+    """ϑ_det stages: candidates whose worst run was not identified within the run
+    (``n_missed``, value = the penalty, diverged runs aside) and such runs among all noise
+    seeds (``n_missed_runs``); other criteria: nothing."""
+    if criterion.kind != "detection_time" or len(rows) == 0:
+        return {}
+    ok = (rows["feasible"] == 1) & (rows["simulated"] == 1)
+    pen = float(criterion.missed_penalty)
+    sv = np.asarray(rows["seed_values"], float).reshape(len(rows), -1)[ok]
+    runs = int((sv == pen).sum()) - int(rows["diverged"][ok].sum())
+    cand = int(((rows["value"][ok] == pen) & (rows["diverged"][ok] < sv.shape[1])).sum())
+    return {"n_missed": cand, "n_missed_runs": max(runs, 0)}
 
 
 def convergence_history(rows: np.ndarray) -> np.ndarray:

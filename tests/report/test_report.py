@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from clearance.campaign import SMOKE_NOTE
 from clearance.cli import main
 from clearance.report import build_report
 from clearance.report.baseline import select_points
@@ -81,7 +82,7 @@ def test_quick_report_has_every_section_and_figure(quick_report):
             im["src"].split(",", 1)[1])
     assert {Path(f).name for f in r["figures"]} == expected
     assert [v["status"] for v in r["verdicts"]] == ["PASS", "PASS", "PASS"]
-    assert not r["missing"] and not r["notes"]
+    assert not r["missing"] and r["notes"] == [SMOKE_NOTE]  # quick.toml: smoke_test = true
 
 
 def test_quick_report_contents(quick_report):
