@@ -75,6 +75,7 @@ from clearance.search.criteria import (
 from clearance.search.optimizers import (
     METHOD_OPTIONS,
     METHODS,
+    OPTIMIZERS,
     expected_evaluations,
     grid_size,
     run_search,
@@ -97,10 +98,21 @@ __all__ = [
 ]
 
 RESULTS_KIND = "campaign"
+#: Methods whose runs depend on their seed: repeated ``campaign.repeats`` times.
+REPEATED_METHODS = tuple(m for m in OPTIMIZERS if m != "direct") + ("montecarlo",)
 TOP_TABLES = ("campaign", "parallel", "envelope", "maneuvers", "faults", "false_alarm",
               "detection", "detection_time", "search")
 CAMPAIGN_KEYS = ("name", "description", "seed", "plant", "fdd", "noise_seeds", "wind_seeds",
-                 "kappa", "threshold", "missed_penalty", "diverged_theta", "smoke_test")
+                 "kappa", "threshold", "missed_penalty", "diverged_theta", "smoke_test",
+                 "repeats", "spread_tolerance")
+#: Independent runs of every optimizer and Monte Carlo search of a criterion (``repeats``):
+#: repeat k > 1 of search NAME is stage ``NAME.rK`` with its own seed.
+REPEATS = 2
+#: Largest relative spread (max - min)/|bound| of the independent searches' values of a
+#: criterion that is not a warning (``spread_tolerance``).
+SPREAD_TOLERANCE = 0.01
+#: "Within 1 %": a search has reached the bound when its best is within this of it.
+REACH = 0.01
 #: Default and least run horizon of the ϑ_det scenarios after the latest onset, in t_detec
 #: (``[detection_time] periods_after``): an identification later than that is not censored
 #: into a value below it, and a miss within it is a real miss (ϑ_det ≥ this, a violation).
@@ -125,6 +137,7 @@ class SearchConfig:
     name: str
     method: str
     options: dict[str, Any]
+    repeat: int = 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -176,6 +189,8 @@ class Campaign:
     parallel: ParallelConfig
     criteria: tuple[CriterionConfig, ...]
     smoke_test: bool = False
+    repeats: int = REPEATS
+    spread_tolerance: float = SPREAD_TOLERANCE
 
     def stage_names(self) -> list[str]:
         out: list[str] = []
@@ -188,6 +203,19 @@ class Campaign:
             if c.name == name:
                 return c
         raise KeyError(name)
+
+
+def with_fresh_seeds(campaign: Campaign, *words: str) -> Campaign:
+    """The campaign with every search and validation seed drawn afresh from (campaign seed,
+    criterion, stage, ``words``): an independent clearance (the tuning's verifications use it,
+    ``words`` naming the verification), same criteria and noise seeds."""
+    crits = []
+    for cc in campaign.criteria:
+        seeds = {s.name: _seed32(campaign.seed, cc.name, s.name, *words) for s in cc.searches}
+        crits.append(dataclasses.replace(
+            cc, search_seeds=seeds,
+            validation_seed=_seed32(campaign.seed, cc.name, "validation", *words)))
+    return dataclasses.replace(campaign, criteria=tuple(crits))
 
 
 def _seq(seed: int, *words: str) -> np.random.SeedSequence:
@@ -271,6 +299,9 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
     if not isinstance(smoke, bool):
         raise ConfigError(f"expected true or false, got {smoke!r}", source=source,
                           key="campaign.smoke_test")
+    repeats = _int(c, "repeats", REPEATS, source, "campaign.", 1, 100)
+    spread_tol = check_number(c.get("spread_tolerance", SPREAD_TOLERANCE),
+                              key="campaign.spread_tolerance", source=source, lo=0.0, hi=1.0)
     desc = c.get("description", "")
     if not isinstance(desc, str):
         raise ConfigError("expected a string", source=source, key="campaign.description")
@@ -334,7 +365,7 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
     crits: list[CriterionConfig] = []
     common = dict(flight=flight, errors=errors, start_s=start_s, maneuver_bounds=man_bounds)
     opts = dict(seed=seed, n_noise=n_noise, n_wind=n_wind, missed=missed, div=div_theta,
-                searches=searches, source=source, env=env)
+                searches=searches, source=source, env=env, repeats=repeats)
     if "false_alarm" in data:
         t = _table(data, "false_alarm", source)
         check_keys(t, ("duration_s", "maneuvers", "wind", "searches", "validation"),
@@ -401,7 +432,8 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
                           source=source, key="campaign.threshold")
     return Campaign(name=name, description=desc, seed=seed, source=source, text=text,
                     plant=plant, fdd=fdd, fdd_text=fdd_text, kappa=kappa, threshold=thr,
-                    parallel=parallel, criteria=tuple(crits), smoke_test=smoke)
+                    parallel=parallel, criteria=tuple(crits), smoke_test=smoke,
+                    repeats=repeats, spread_tolerance=spread_tol)
 
 
 def _parse_envelope(t: Mapping, env: Any, source: str):
@@ -578,6 +610,14 @@ def _criterion(name: str, kind: str, spec: SpaceSpec, t: Mapping, prefix: str, o
                                   "reduce levels or list the gridded variables", source=source,
                                   key=f"search.{s}")
         searches.append(SearchConfig(s, method, dict(opts)))
+        if method in REPEATED_METHODS:
+            for k in range(2, int(o["repeats"]) + 1):
+                rname = f"{s}.r{k}"
+                if rname in o["searches"]:
+                    raise ConfigError(f"search name {rname!r} is taken by repeat {k} of "
+                                      f"search {s!r} (campaign.repeats); rename it",
+                                      source=source, key=f"search.{rname}")
+                searches.append(SearchConfig(rname, method, dict(opts), repeat=k))
     if not searches:
         raise ConfigError("at least one search", source=source, key=f"{prefix}.searches")
     v = t.get("validation", 0)
@@ -591,7 +631,10 @@ def _criterion(name: str, kind: str, spec: SpaceSpec, t: Mapping, prefix: str, o
         v = v["samples"]
     nval = int(check_number(v, key=f"{prefix}.validation", source=source, lo=0, hi=10**9,
                             integer=True))
-    seeds = {s.name: _seed32(o["seed"], name, s.name) for s in searches}
+    # repeat 1 keeps the seed of the search's name; repeat k its own, independent one
+    seeds = {s.name: (_seed32(o["seed"], name, s.name) if s.repeat == 1 else
+                      _seed32(o["seed"], name, s.name.rsplit(".r", 1)[0], f"repeat-{s.repeat}"))
+             for s in searches}
     return CriterionConfig(crit, tuple(searches), nval, vseed, vbatch, seeds, case)
 
 
@@ -893,8 +936,12 @@ def _run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, r
     for name, _m, v in done:
         if v is not None and (best_val is None or c.worse(v, best_val)):
             best_stage, best_val = name, v
+    rs = re_search_stats(rf, cc, float(best_val), campaign.spread_tolerance)
+    if rs["warning"]:
+        warnings.append(rs["warning"])
     attrs: dict[str, Any] = {"value": float(best_val), "worst_stage": best_stage,
-                             "search_bound": float(search_bound), "warnings": warnings or [""]}
+                             "search_bound": float(search_bound), "warnings": warnings or [""],
+                             "re_search_json": json.dumps(rs)}
     if report is not None:
         attrs.update({"validation_n": report["n"], "validation_exceedances": report["exceedances"],
                       "validation_worst": float(report["worst"]),
@@ -908,6 +955,65 @@ def _run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, r
         rf.write_attrs(f"{cg}/worst", {"status": "partial"})
     _worst_case(rf, campaign, cc, fdd, best_stage, say)
     return warnings
+
+
+def reach_count(rows: np.ndarray, bound: float, sense: int, n_seeds: int,
+                reach: float = REACH) -> int | None:
+    """Simulations (candidates x noise seeds) a stage needed before its best came within
+    ``reach`` (relative) of ``bound``; None when it never did."""
+    if len(rows) == 0:
+        return None
+    ok = rows["feasible"] == 1
+    v = np.where(ok, rows["value"], -np.inf if sense > 0 else np.inf)
+    tol = reach * max(abs(float(bound)), 1e-12)
+    hit = (v >= bound - tol) if sense > 0 else (v <= bound + tol)
+    idx = np.flatnonzero(hit)
+    if idx.size == 0:
+        return None
+    return int(np.cumsum(rows["simulated"])[idx[0]]) * int(n_seeds)
+
+
+def re_search_stats(rf: Any, cc: CriterionConfig, bound: float, tolerance: float
+                    ) -> dict[str, Any]:
+    """The independent searches of a criterion against its final ``bound``: each search's
+    value and the simulations it needed to come within 1 % of the bound (``reach``), the
+    relative spread (max − min)/|bound| of their values, the tolerance and, when the spread
+    exceeds it (or only one search ran), the warning."""
+    from clearance.search.stage import stage_rows
+
+    c = cc.criterion
+    out = []
+    for s in cc.searches:
+        g = f"stages/{c.name}/{s.name}"
+        a = _stage_attrs(rf, g)
+        rows = stage_rows(rf, g)
+        v = _num(a.get("best_value")) if a.get("best_index", -1) >= 0 else None
+        out.append({"stage": s.name, "method": s.method, "repeat": s.repeat,
+                    "seed": int(cc.search_seeds[s.name]), "value": v,
+                    "simulations": int(rows["simulated"].sum()) * len(c.noise_seeds)
+                    if rows is not None else 0,
+                    "reach_1pct": (reach_count(rows, bound, c.sense, len(c.noise_seeds))
+                                   if rows is not None else None)})
+    # the spread is that of the optimizers (the samplers are checks on them: "beaten by"),
+    # or of the seeded samplers when no optimizer runs
+    pool = [r for r in out if r["method"] in OPTIMIZERS] or [
+        r for r in out if r["method"] in REPEATED_METHODS]
+    vals = [r["value"] for r in pool if r["value"] is not None]
+    spread = ((max(vals) - min(vals)) / max(abs(bound), 1e-12)) if vals else None
+    reached = sum(1 for r in pool if r["reach_1pct"] is not None)
+    warning = ""
+    if len(pool) < 2:
+        warning = (f"{c.name}: one seeded search only: its bound has no independent "
+                   "re-search (set campaign.repeats >= 2 or list two optimizers)")
+    elif spread is not None and spread > tolerance:
+        warning = (f"{c.name}: the independent searches DISAGREE: spread {spread:.2%} of the "
+                   f"bound > tolerance {tolerance:.2%} ("
+                   + ", ".join(f"{r['stage']} {r['value']:.6g}" for r in pool
+                               if r["value"] is not None)
+                   + f"); {reached} of {len(pool)} came within 1 % of the bound {bound:.6g}")
+    return {"searches": out, "spread_of": [r["stage"] for r in pool], "spread": spread,
+            "tolerance": float(tolerance), "reached": reached, "n": len(pool),
+            "warning": warning}
 
 
 def _best_note(a: Mapping[str, Any]) -> str:
@@ -1113,7 +1219,12 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
                       "evaluations": n, "worst": worst,
                       "elapsed_s": _num(sa.get("elapsed_s"))}
         evaluations[name] = n_ev
+        try:
+            rsj = json.loads(ca["re_search_json"]) if "re_search_json" in ca else None
+        except (TypeError, ValueError):
+            rsj = None
         crits[name] = {"kind": ca.get("kind"), "value": _num(ca.get("value")),
+                       "re_search": rsj,
                        "worst_stage": ca.get("worst_stage"),
                        "search_bound": _num(ca.get("search_bound")), "stages": per,
                        "variables": list(ca.get("variables", []))}
@@ -1206,6 +1317,15 @@ def format_summary(info: Mapping[str, Any]) -> str:
         v = info.get("validation", {}).get(name)
         if v:
             lines.append(f"{'':<22} {'':<14} {v['text']}")
+        rsj = c.get("re_search")
+        if rsj and rsj.get("spread") is not None:
+            reach = ", ".join(f"{r['stage']} " + ("—" if r["reach_1pct"] is None
+                                                  else f"{r['reach_1pct']}")
+                              for r in rsj["searches"])
+            lines.append(f"{'':<22} {'':<14} {rsj['n']} independent searches "
+                         f"({', '.join(rsj.get('spread_of', []))}), spread "
+                         f"{rsj['spread']:.2%} (tolerance {rsj['tolerance']:.2%}); "
+                         f"simulations to within 1 % of the bound: {reach}")
     f = info.get("J_f"), info.get("J_d"), info.get("gap"), info.get("threshold")
 
     def s(v):

@@ -382,10 +382,13 @@ def verify_results(path: str | Path, sample: int = 32, seed: int | None = None,
             d = Path(tmp) / str(k)
             d.mkdir()
             camp = _campaign_of(root, fdd_text, tuning, d)
-            if tuning:
+            if tuning:  # as clearance.tuning.campaign verifies a design: fresh seeds
                 import dataclasses
 
-                camp = dataclasses.replace(camp, threshold="fdd")
+                from clearance.campaign import with_fresh_seeds
+
+                camp = with_fresh_seeds(dataclasses.replace(camp, threshold="fdd"),
+                                        "verification", _p)
             n += _verify_clearance(view, root, camp, ck, label, int(sample), rng, say)
     first = ck.first_failure
     return {"file": str(path), "ok": first is None,

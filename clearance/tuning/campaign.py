@@ -691,6 +691,8 @@ class _Run:
         sub = SubFile(self.rf, prefix)
         camp = dataclasses.replace(self.camp, fdd=fdd, fdd_text=fdd_to_toml(fdd),
                                    threshold="fdd", name=f"{self.camp.name}.{label}")
+        # an independent clearance: fresh search and validation seeds for every verification
+        camp = C.with_fresh_seeds(camp, "verification", prefix)
         a = _attrs(self.rf, prefix)
         if a.get("status") != "complete":
             self.say(f"verification of {label}: alpha = {fdd.alpha:.6g}, beta = "
