@@ -375,7 +375,7 @@ def test_quick_campaign_optimizer_vs_samplers(tmp_path):
     st = info["criteria"]["J_f"]["stages"]
     opt = st["de"]["worst"]
     sampled = {s: st[s]["worst"] for s in st if st[s]["method"] in ("grid", "montecarlo")}
-    assert set(sampled) == {"grid", "sobol"}
+    assert set(sampled) == {"grid", "sobol", "sobol.r2"}  # campaign.repeats = 2
     log_text = msgs.read_text()
     lines = [f"J_f of the quick campaign: differential_evolution {opt:.6g} "
              f"({st['de']['evaluations']} points)"]

@@ -47,7 +47,7 @@ def test_a_miss_inside_the_horizon_is_a_real_miss(tmp_path):
     assert row["missed_lower_bound"] >= 5.0  # (t_end - t_f)/t_detec, the horizon
     with h5py.File(tmp_path / "m.h5", "r") as f:
         sim = {s: int(f[f"stages/theta_det/liquid-3/{s}"].attrs["n_simulated"])
-               for s in ("ga", "validation")}
+               for s in ("ga", "ga.r2", "validation")}
     n_eval = sum(sim.values())
     assert row["n_missed"] == n_eval  # every simulated candidate, counted
     w = [x for x in info["warnings"] if "liquid-3" in x]
