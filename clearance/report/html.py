@@ -855,9 +855,39 @@ def _montecarlo(data: Mapping[str, Any]) -> str:
     return "".join(out)
 
 
+def re_search_rows(info: Mapping[str, Any]) -> list[tuple[str, str, str, str, str, str]]:
+    """Rows (criterion, stage, method, value, simulations to within 1 % of the bound, the
+    criterion's spread of the optimizers' values / tolerance) of the independent searches
+    (:func:`clearance.campaign.re_search_stats`)."""
+    rows = []
+    for name, c in info.get("criteria", {}).items():
+        rs = c.get("re_search")
+        if not rs:
+            continue
+        sp = ("—" if rs.get("spread") is None else
+              f"{rs['spread']:.2%} / {rs['tolerance']:.2%}"
+              + (" (EXCEEDS)" if rs["spread"] > rs["tolerance"] else ""))
+        for k, r in enumerate(rs["searches"]):
+            rows.append((name if k == 0 else "", r["stage"], r["method"],
+                         "—" if r["value"] is None else f"{r['value']:.6g}",
+                         "not reached" if r["reach_1pct"] is None else f"{r['reach_1pct']}",
+                         sp if k == 0 else ""))
+    return rows
+
+
 def _convergence(data: Mapping[str, Any]) -> str:
     warns = [w for w in data["info"].get("warnings", []) if "BEATEN" in w]
     out = [_source(data), _figs(data, "convergence", data["_out"])]
+    rows = re_search_rows(data["info"])
+    if rows:
+        out.append(
+            "<p>Independent searches of each bound (seeds drawn independently; "
+            "simulations = candidates × noise seeds needed to come within 1 % of the "
+            "criterion's final bound; spread = (max − min)/|bound| of the optimizers' values, "
+            "against the campaign's tolerance):</p>"
+            + _table(["criterion", "stage", "method", "value", "simulations to 1 %",
+                      "spread / tolerance"], rows, num_cols=(3, 4))
+        )
     if warns:
         out.append(
             "<p>Searches beaten by another stage (the criterion keeps the most critical "
@@ -1159,6 +1189,12 @@ def render_markdown(data: Mapping[str, Any]) -> str:
             ]
             + (["", _md(_library_worse_text(data))] if _library_worse_text(data) else [])
         )
+    rsr = re_search_rows(info)
+    if rsr:
+        L += ["## Independent searches", "",
+              "| criterion | stage | method | value | simulations to 1 % | spread / tolerance |",
+              "|---|---|---|---|---|---|"]
+        L += ["| " + " | ".join(_md(c) for c in r) + " |" for r in rsr] + [""]
     if info.get("validation"):
         L += ["## Monte Carlo validation", ""]
         for name, v in info["validation"].items():

@@ -79,3 +79,21 @@ def test_tuning_file_verifies(tuning_results):
     out = verify_results(tuning_results, sample=4, seed=0)
     assert out["ok"], out["first_mismatch"]
     assert any(c["check"].startswith("paper design verification") for c in out["checks"])
+
+
+def test_report_shows_the_independent_searches(quick_report):
+    from clearance.campaign import inspect_results
+    from clearance.report.html import _md, re_search_rows
+
+    md = open(quick_report["markdown"], encoding="utf-8").read()
+    assert "## Independent searches" in md
+    info = json.loads(open(quick_report["json"], encoding="utf-8").read())["results"]
+    rows = re_search_rows(info)
+    assert [r[1] for r in rows if r[0] == "J_f"] == ["de"]  # one row per stage, named once
+    stages = [r[1] for r in rows]
+    assert "de.r2" in stages and "ga.r2" in stages
+    for r in rows:  # every row of the table, as the summary writes it
+        assert "| " + " | ".join(_md(c) for c in r) + " |" in md.splitlines(), r
+    assert inspect_results(info["file"])["criteria"]["J_f"]["re_search"]["n"] == 2
+    html = open(quick_report["html"], encoding="utf-8").read()
+    assert "Independent searches of each bound" in html
