@@ -1,0 +1,177 @@
+"""Search benchmark: methods x independent seeds on the criteria of a campaign (issue 13).
+
+For every chosen criterion of a campaign file, every chosen search of the campaign (its
+method and budget, optionally scaled) is run with ``--seeds`` independent seeds on the real
+criterion (the campaign's plant, FDD, noise seeds and search space; nothing is written to a
+results file).  The best-known value of a criterion is the most critical value any run found;
+for each method the table gives each seed's value, how many seeds came within 1 % of the
+best-known value, and the simulations (candidates x noise seeds) each needed to get there --
+the convergence-reliability figures falsification benchmarks report.
+
+Usage (from the repository root)::
+
+    python scripts/bench_search.py campaigns/quick.toml --criteria theta_det/solid-1.5 \\
+        --seeds 5 [--scale 1.0] [--threshold 0.79] [--json OUT.json]
+
+The ϑ_det criteria need J_th: ``--threshold`` (default: the FDD file's).  Budgets are the
+campaign's; ``--scale`` multiplies population-free budgets (samples, evaluations, starts) and
+generations.  This is a measurement tool: the shipped budgets are chosen from its output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import zlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from clearance.campaign import REACH, load_campaign  # noqa: E402
+from clearance.search.optimizers import run_search  # noqa: E402
+
+
+class BenchProblem:
+    """A batch problem on a real criterion that records (simulations so far, value) of every
+    new feasible point; no results file."""
+
+    def __init__(self, criterion: Any, evaluator: Any):
+        sp = criterion.space
+        self.c, self.ev, self.space = criterion, evaluator, sp
+        self.n_var, self.names = sp.n_var, list(sp.names)
+        self.xl, self.xu, self.integrality = sp.xl, sp.xu, sp.integrality
+        self.cache: dict[bytes, float] = {}
+        self.trace: list[tuple[int, float]] = []
+        self.sims = 0
+
+    def constraint(self, X: np.ndarray) -> np.ndarray:
+        return self.space.margin(X)
+
+    def evaluate(self, X: np.ndarray) -> np.ndarray:
+        X = self.space.check(np.atleast_2d(X))
+        G = self.space.margin(X)
+        keys = [x.tobytes() for x in X]
+        todo = [i for i in range(len(X)) if G[i] <= 0.0 and keys[i] not in self.cache]
+        uniq = []
+        seen = set()
+        for i in todo:
+            if keys[i] not in seen:
+                seen.add(keys[i])
+                uniq.append(i)
+        if uniq:
+            e = self.ev(X[uniq])
+            for k, i in enumerate(uniq):
+                v = float(e.values[k]) if e.ok[k] else np.nan
+                self.cache[keys[i]] = v
+                if np.isfinite(v):
+                    self.sims += len(self.c.noise_seeds)
+                    self.trace.append((self.sims, v))
+        F = np.empty(len(X))
+        for i in range(len(X)):
+            v = self.cache.get(keys[i], np.nan) if G[i] <= 0.0 else np.nan
+            F[i] = (self.c.objective(v) if np.isfinite(v)
+                    else self.c.infeasible_objective + max(G[i], 1e-6))
+        return F
+
+
+def _scaled(method: str, options: dict, scale: float) -> dict:
+    o = dict(options)
+    for k in ("generations", "samples", "evaluations", "starts", "iterations"):
+        if k in o:
+            o[k] = max(1, int(round(o[k] * scale)))
+    return o
+
+
+def _reach(trace: list[tuple[int, float]], best: float, sense: int) -> int | None:
+    tol = REACH * max(abs(best), 1e-12)
+    for sims, v in trace:
+        if (v >= best - tol) if sense > 0 else (v <= best + tol):
+            return sims
+    return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("campaign")
+    p.add_argument("--criteria", nargs="*", default=None, help="default: all")
+    p.add_argument("--searches", nargs="*", default=None,
+                   help="[search.NAME] tables of the campaign file to run on each criterion "
+                        "(default: the criterion's own searches)")
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--scale", type=float, default=1.0)
+    p.add_argument("--threshold", type=float, default=None)
+    p.add_argument("--json", default=None, metavar="OUT.json")
+    a = p.parse_args(argv)
+    from clearance.search.criteria import CriterionEvaluator
+    from clearance.search.parallel import BatchRunner
+
+    camp = load_campaign(a.campaign)
+    from clearance.campaign import SearchConfig, _parse_searches
+    from clearance.config import load_toml
+
+    tables = _parse_searches(load_toml(a.campaign).get("search", {}), a.campaign)
+    out: dict[str, Any] = {"campaign": a.campaign, "seeds": a.seeds, "scale": a.scale,
+                           "criteria": {}}
+    with BatchRunner(camp.plant, backend="serial") as runner:
+        for cc in camp.criteria:
+            c = cc.criterion
+            if a.criteria and c.name not in a.criteria:
+                continue
+            fdd = camp.fdd
+            if c.kind == "detection_time" and a.threshold is not None:
+                fdd = fdd._replace(threshold=float(a.threshold))
+            runs = []
+            chosen = [s for s in cc.searches if s.repeat == 1
+                      and (not a.searches or s.name in a.searches)]
+            for name in a.searches or []:  # any [search.NAME] of the file, on this criterion
+                if name in tables and name not in [s.name for s in chosen]:
+                    chosen.append(SearchConfig(name, tables[name][0], dict(tables[name][1])))
+            for s in chosen:
+                for k in range(a.seeds):
+                    seed = int(np.random.SeedSequence(
+                        [camp.seed, zlib.crc32(f"bench/{c.name}/{s.name}".encode()), k])
+                        .generate_state(1, np.uint32)[0])
+                    prob = BenchProblem(c, CriterionEvaluator(c, camp.plant, fdd, runner))
+                    t0 = time.perf_counter()
+                    o = run_search(s.method, prob, _scaled(s.method, s.options, a.scale), seed)
+                    vals = [v for _, v in prob.trace]
+                    best = (max(vals) if c.sense > 0 else min(vals)) if vals else None
+                    runs.append({"search": s.name, "method": s.method, "seed": seed,
+                                 "value": best, "simulations": prob.sims,
+                                 "seconds": time.perf_counter() - t0, "trace": prob.trace,
+                                 "message": o.message})
+                    print(f"{c.name} {s.name} seed {k}: {best!r} ({prob.sims} simulations)",
+                          file=sys.stderr, flush=True)
+            vals = [r["value"] for r in runs if r["value"] is not None]
+            if not vals:
+                continue
+            known = max(vals) if c.sense > 0 else min(vals)
+            table = {}
+            for r in runs:
+                r["reach_1pct"] = _reach(r.pop("trace"), known, c.sense)
+                t = table.setdefault(r["search"], {"method": r["method"], "values": [],
+                                                   "reach_1pct": [], "within_1pct": 0})
+                t["values"].append(r["value"])
+                t["reach_1pct"].append(r["reach_1pct"])
+                t["within_1pct"] += r["reach_1pct"] is not None
+            out["criteria"][c.name] = {"best_known": known, "searches": table, "runs": runs}
+            print(f"\n{c.name}: best known {known:.6g}")
+            for name, t in table.items():
+                vs = ", ".join("—" if v is None else f"{v:.4g}" for v in t["values"])
+                rs = ", ".join("—" if v is None else str(v) for v in t["reach_1pct"])
+                print(f"  {name:<10} {t['method']:<24} within 1 %: {t['within_1pct']}/"
+                      f"{len(t['values'])}   values {vs}   simulations to 1 %: {rs}")
+    if a.json:
+        Path(a.json).write_text(json.dumps(out, indent=2), encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
