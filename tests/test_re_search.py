@@ -110,4 +110,17 @@ def test_tuning_verifications_use_fresh_seeds(tmp_path):
                   if f"tuning/iterations/{i}/verification" in f] + ["tuning/paper/verification"]
         seeds = [int(f[f"{g}/stages/J_f/de"].attrs["seed"]) for g in groups]
         clearance_seed = json.loads(f.attrs["seeds_json"])["J_f"]["searches"]["de"]
+        # "verified" needs the verification's independent searches to agree within tolerance
+        n_checked = 0
+        for g in groups[:-1]:
+            ig = f[g].parent
+            fails = [str(x) for x in ig.attrs["fails"] if str(x)]
+            for name in json.loads(f.attrs["seeds_json"]):
+                rs = json.loads(f[f"{g}/stages/{name}"].attrs["re_search_json"])
+                disagree = rs["spread"] is not None and rs["spread"] > rs["tolerance"]
+                # (this tiny campaign's designs exclude no fault case from the comparison)
+                assert (f"spread:{name}" in fails) == disagree, (g, name, fails)
+                n_checked += 1
+            assert bool(ig.attrs["verified"]) == (not fails)
     assert len(set(seeds)) == len(seeds) and clearance_seed not in seeds
+    assert n_checked > 0

@@ -31,7 +31,9 @@ A tuning campaign file is a clearance campaign file (:mod:`clearance.campaign`: 
 4. **Verification**: a full, fresh clearance of the chosen design (every criterion, search and
    Monte Carlo validation of the campaign file, at the design's J_th).  It is *verified* when
    the fresh J_f, J_d and every ϑ_det are no worse than the library predicted (up to
-   ``tolerance``, round-off only).  Otherwise the campaign says so, adds the verification's
+   ``tolerance``, round-off only) and the verification's independent searches of each bound
+   agree within ``[campaign] spread_tolerance``; each verification draws fresh search and
+   validation seeds.  Otherwise the campaign says so, adds the verification's
    worst points to the library and re-tunes (warm start), up to ``max_iterations``
    verifications; the reported bounds are always the worse of library and verification,
    never the optimistic ones.
@@ -745,6 +747,27 @@ class _Run:
                 fails.append(f"theta_det/{name}")
         return fails
 
+    def disagreements(self, prefix: str, pred: Mapping[str, Any]) -> list[str]:
+        """``spread:<criterion>`` for every criterion of the verification clearance at
+        ``prefix`` whose independent searches disagree beyond the campaign's
+        ``spread_tolerance`` (:func:`clearance.campaign.re_search_stats`): such a
+        verification cannot confirm the library ("verified" means within that tolerance).
+        The excluded fault cases (see :meth:`compare`) are left out."""
+        excluded = {f"theta_det/{self.tc.case_names[int(c)]}"
+                    for c in pred.get("excluded_cases", [])}
+        out = []
+        for cc in self.camp.criteria:
+            a = _attrs(self.rf, f"{prefix}/stages/{cc.name}")
+            try:
+                rs = json.loads(a.get("re_search_json", "null"))
+            except (TypeError, ValueError):
+                rs = None
+            if cc.name in excluded or not rs or rs.get("spread") is None:
+                continue
+            if rs["spread"] > rs["tolerance"]:
+                out.append(f"spread:{cc.name}")
+        return out
+
     def unachievable(self, pred: Mapping[str, Any], ver: Mapping[str, Any]) -> list[str]:
         """Text per excluded fault case (see :meth:`compare`): library and fresh ϑ_det."""
         out = []
@@ -835,7 +858,8 @@ class _Run:
             ig = f"tuning/iterations/{it}"
             fdd = self.fdd_of(chosen)
             ver = self.verify(f"{ig}/verification", fdd, f"iteration-{it}")
-            fails = self.compare(chosen, ver)
+            fails = self.compare(chosen, ver) + self.disagreements(f"{ig}/verification",
+                                                                     chosen)
             verified = not fails
             rec = {"iteration": it, "design": chosen, "verification": ver, "fails": fails,
                    "verified": verified, "library_size": int(res.library.size)}
@@ -852,7 +876,10 @@ class _Run:
                     self.warnings.append(w)
                 break
             msg = "; ".join(_fail_text(f, chosen, ver, self.tc.case_names) for f in fails)
-            self.say(f"iteration {it}: the library was OPTIMISTIC: {msg}")
+            optimistic = any(not f.startswith("spread:") for f in fails)
+            self.say(f"iteration {it}: "
+                     + ("the library was OPTIMISTIC" if optimistic else "NOT VERIFIED")
+                     + f": {msg}")
             if it + 1 < cfg.max_iterations:
                 self.say(f"iteration {it}: adding the verification's worst cases to the "
                          "library and tuning again")
@@ -862,8 +889,9 @@ class _Run:
             else:
                 self.warnings.append(
                     f"NOT VERIFIED after {cfg.max_iterations} iterations: the fresh clearance "
-                    f"found worse bounds than the library ({msg}); the reported bounds are the "
-                    "fresh (worse) ones")
+                    f"found worse bounds than the library or its independent searches "
+                    f"disagree ({msg}); the reported bounds are the worse of library and "
+                    "verification")
             initial = np.vstack([x for x in (paper_x, res.front_X, res.population_X)
                                  if x is not None])
         self.rf.write_array("tuning", "front_X", res.front_X, replace=True)
@@ -1005,7 +1033,7 @@ class _Run:
         fdd = self.fdd0._replace(alpha=p["alpha"], beta=p["beta"],
                                  gamma_per_s=p["gamma_per_s"], threshold=p["threshold"])
         ver = self.verify(PAPER_VERIFICATION, fdd, "paper")
-        fails = self.compare(pred, ver)
+        fails = self.compare(pred, ver) + self.disagreements(PAPER_VERIFICATION, pred)
         self.rf.write_attrs("tuning/paper", {"prediction_json": json.dumps(_jsonable(pred)),
                                              "fails": fails or [""],
                                              "verified": not fails})
@@ -1048,6 +1076,9 @@ class _Run:
 
 
 def _fail_text(f: str, pred: Mapping, ver: Mapping, names) -> str:
+    if f.startswith("spread:"):
+        return (f"{f[len('spread:'):]}: the verification's independent searches disagree "
+                "beyond spread_tolerance (its warnings give the values)")
     if f in ("J_f", "J_d"):
         return f"{f}: verification {ver[f]:.6g} vs library {pred[f]:.6g}"
     name = f.split("/", 1)[1]
