@@ -5,7 +5,8 @@ A campaign file (``campaigns/NAME.toml``) says what to search and how; see
 ``campaigns/quick.toml`` for a commented example of every table.  Tables::
 
     [campaign]        name, seed, description, plant, fdd, noise_seeds, wind_seeds, kappa,
-                      threshold, missed_penalty, diverged_theta
+                      threshold, missed_penalty, diverged_theta, smoke_test, repeats
+                      (independent runs of each seeded search), spread_tolerance
     [parallel]        backend (serial|loky|dask), n_jobs, scheduler, min_chunk
     [envelope]        vcas_kt, altitude_ft, mass_kg, xcg_frac_mac (a number fixes, [lo, hi]
                       bounds; default the plant's envelope box), errors (true|false|table)
@@ -30,11 +31,13 @@ Results file layout (plain datasets and attributes, readable with h5py alone):
     format, schema_version, package_version, created_utc, completed_utc, status, kind
     (``"campaign"``) -- from :mod:`clearance.io.storage` -- and campaign_name, campaign_source,
     campaign_toml, fdd_toml, plant_toml_<part>, campaign_seed, host, python/numpy/numba
-    versions, stages (planned), criteria, started_utc, finished_utc, elapsed_s, resumes.
+    versions, stages (planned), criteria, started_utc, finished_utc, elapsed_s, resumes,
+    smoke_test, config_sha256_json (SHA-256 of each embedded text, checked by
+    ``clearance verify``).
 ``/stages/<criterion>`` attrs
     kind, sense, label, variables and their bounds, fixed parameters, noise_seeds,
     wind_seeds, value (the criterion's worst case), search_bound, validation report,
-    warnings.
+    warnings, horizon_t_detec (ϑ_det runs), re_search_json (:func:`re_search_stats`).
 ``/stages/<criterion>/<stage>``
     ``evaluations`` (every evaluated point, see :mod:`clearance.search.stage`), ``history``
     (best so far per generation), attrs (method, options, seed, status, best_*, counts).
