@@ -23,7 +23,8 @@ verdict):
 Re-simulation uses the compiled kernel in-process; results are bit for bit those of any
 backend and worker count (:mod:`clearance.search.parallel`).  A tuning campaign's file is
 checked the same way for every verification clearance it holds (each iteration's and the
-paper design's), with the FDD parameters stored with that clearance.
+paper design's), with the FDD parameters and the fresh seeds of that clearance, and the
+integrity of its growth searches is checked too.
 """
 
 from __future__ import annotations
@@ -286,6 +287,33 @@ def _verify_clearance(view: Any, root: dict[str, Any], camp: Any, ck: _Checks, l
     return n_resim
 
 
+def _check_grow_stages(rf: Any, camp: Any, ck: _Checks) -> None:
+    """Integrity of the growth searches of a tuning file (recorded stages of their own)."""
+    from clearance.search.stage import stage_problems
+    from clearance.tuning.campaign import iteration_numbers
+
+    n = 0
+    for it in iteration_numbers(rf):
+        base = f"tuning/iterations/{it}/grow"
+        if not rf.has(base):
+            continue
+        for gen in rf.list(base):
+            for k in rf.list(f"{base}/{gen}"):
+                for cc in camp.criteria:
+                    g = f"{base}/{gen}/{k}/{cc.name}"
+                    if not rf.has(f"{g}/evaluations"):
+                        continue
+                    if rf.read_attrs(g).get("status") != "complete":
+                        continue  # an interrupted growth search: resumed by --resume
+                    probs = stage_problems(rf, g, cc.criterion.space)
+                    if probs:
+                        ck.add(f"growth {g}", False, f"{g}: stage integrity: "
+                               f"{'; '.join(probs)}")
+                        return
+                    n += 1
+    ck.add("growth searches", True, f"{n} growth search stages whole")
+
+
 def _check_results(view: Any, camp: Any, ck: _Checks, pre: str) -> None:
     if not view.has("results"):
         ck.add(f"{pre}results", False, f"{pre}no /results (unfinished run)")
@@ -390,6 +418,8 @@ def verify_results(path: str | Path, sample: int = 32, seed: int | None = None,
                 camp = with_fresh_seeds(dataclasses.replace(camp, threshold="fdd"),
                                         "verification", _p)
             n += _verify_clearance(view, root, camp, ck, label, int(sample), rng, say)
+        if tuning and views:
+            _check_grow_stages(rf, camp, ck)
     first = ck.first_failure
     return {"file": str(path), "ok": first is None,
             "first_mismatch": None if first is None else first["detail"],

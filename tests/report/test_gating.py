@@ -75,10 +75,25 @@ def test_quick_campaign_gate_and_verify(quick_results, capsys):
     assert out["ok"], out["first_mismatch"]
 
 
-def test_tuning_file_verifies(tuning_results):
+def test_tuning_file_verifies(tuning_results, tmp_path):
     out = verify_results(tuning_results, sample=4, seed=0)
     assert out["ok"], out["first_mismatch"]
     assert any(c["check"].startswith("paper design verification") for c in out["checks"])
+    # a verification stage with a row cut off is found (this tiny campaign grows nothing)
+    import shutil
+
+    import h5py
+
+    bad = tmp_path / "verification.h5"
+    shutil.copy(tuning_results, bad)
+    with h5py.File(bad, "r+") as f:
+        groups: list[str] = []
+        f.visititems(lambda n, o: groups.append(n) if n.endswith("/evaluations") and (
+            "/verification/" in n) else None)
+        g = f[groups[0]].parent
+        g.attrs["n_committed"] = int(g.attrs["n_committed"]) - 1
+    res = verify_results(bad, sample=0, seed=0)
+    assert not res["ok"] and "stage integrity" in res["first_mismatch"], res
 
 
 def test_report_shows_the_independent_searches(quick_report):
