@@ -245,9 +245,14 @@ class RecordedProblem:
                             f"received {self.calls}")
         problems += check_stage(rows, str(have.get("method", "")), stage_options(have),
                                 self.criterion.space)
-        if problems:
+        if problems:  # never marked complete; emptied, so that --resume computes it afresh
+            with deferred_signals():
+                self.rf.truncate_rows(self.group, "evaluations", 0)
+                self.rf.write_attrs(self.group, {"status": STATUS_PARTIAL, "n_committed": 0})
+                self.rf.flush()
             raise StorageError(f"{self.rf.path}: stage {self.group} is NOT complete: "
-                               + "; ".join(problems))
+                               + "; ".join(problems) + " (its rows were dropped; --resume "
+                               "runs it again)")
         hist = convergence_history(rows)
         self.rf.write_array(self.group, "history", hist, replace=True)
         best = stage_best(rows, self.criterion)

@@ -202,3 +202,7 @@ def test_finish_refuses_an_incomplete_stage(tmp_path, crit):
         with pytest.raises(StorageError, match="NOT complete.*budget gives 48"):
             prob.finish()
         assert rf.read_attrs(GROUP)["status"] == "partial"
+        assert stage_rows(rf, GROUP).size == 0  # dropped: --resume runs the stage afresh
+    _run(p, crit, "montecarlo", opts)  # and it does, to a whole stage
+    status, rows = _state(p)
+    assert status == "complete" and not check_stage(rows, "montecarlo", opts, crit.space)
