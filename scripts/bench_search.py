@@ -11,6 +11,7 @@ the convergence-reliability figures falsification benchmarks report.
 Usage (from the repository root)::
 
     python scripts/bench_search.py campaigns/quick.toml --criteria theta_det/solid-1.5 \\
+        --search-file scripts/bench_searches.toml --searches ga de16 de_rand ms sobol \\
         --seeds 5 [--scale 1.0] [--threshold 0.79] [--json OUT.json]
 
 The ϑ_det criteria need J_th: ``--threshold`` (default: the FDD file's).  Budgets are the
@@ -104,6 +105,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--searches", nargs="*", default=None,
                    help="[search.NAME] tables of the campaign file to run on each criterion "
                         "(default: the criterion's own searches)")
+    p.add_argument("--search-file", nargs="*", default=None, metavar="SEARCHES.toml",
+                   help="files of further [search.NAME] tables (e.g. "
+                        "scripts/bench_searches.toml)")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--scale", type=float, default=1.0)
     p.add_argument("--threshold", type=float, default=None)
@@ -117,6 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     from clearance.config import load_toml
 
     tables = _parse_searches(load_toml(a.campaign).get("search", {}), a.campaign)
+    for extra in a.search_file or []:  # more [search.NAME] tables, same schema
+        tables.update(_parse_searches(load_toml(extra).get("search", {}), extra))
     out: dict[str, Any] = {"campaign": a.campaign, "seeds": a.seeds, "scale": a.scale,
                            "criteria": {}}
     with BatchRunner(camp.plant, backend="serial") as runner:
