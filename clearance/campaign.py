@@ -5,7 +5,9 @@ A campaign file (``campaigns/NAME.toml``) says what to search and how; see
 ``campaigns/quick.toml`` for a commented example of every table.  Tables::
 
     [campaign]        name, seed, description, plant, fdd, noise_seeds, noise_quantile,
-                      noise_confidence, kappa, threshold, missed_penalty, diverged_theta
+                      noise_confidence, kappa, threshold, missed_penalty, diverged_theta,
+                      smoke_test, repeats (independent runs of each seeded search),
+                      spread_tolerance
     [parallel]        backend (serial|loky|dask), n_jobs, min_chunk; scheduler only with
                       --allow-scheduler-from-file (else --scheduler or $CLEARANCE_SCHEDULER)
     [envelope]        vcas_kt, altitude_ft, mass_kg, xcg_frac_mac (a number fixes, [lo, hi]
@@ -31,11 +33,14 @@ Results file layout (plain datasets and attributes, readable with h5py alone):
     format, schema_version, package_version, created_utc, completed_utc, status, kind
     (``"campaign"``) -- from :mod:`clearance.io.storage` -- and campaign_name, campaign_source,
     campaign_toml, fdd_toml, plant_toml_<part>, campaign_seed, host, python/numpy/numba
-    versions, stages (planned), criteria, started_utc, finished_utc, elapsed_s, resumes.
+    versions, stages (planned), criteria, started_utc, finished_utc, elapsed_s, resumes,
+    smoke_test, config_sha256_json (SHA-256 of each embedded text, checked by
+    ``clearance verify``).
 ``/stages/<criterion>`` attrs
     kind, sense, label, variables and their bounds, fixed parameters, noise_seeds,
     noise_quantile, noise_confidence, noise_rank, value (the criterion's worst case),
-    search_bound, validation report, warnings.
+    search_bound, validation report, warnings, horizon_t_detec (ϑ_det runs), re_search_json
+    (:func:`re_search_stats`).
 ``/stages/<criterion>/<stage>``
     ``evaluations`` (every evaluated point, see :mod:`clearance.search.stage`), ``history``
     (best so far per generation), attrs (method, options, seed, status, best_*, counts).
@@ -85,6 +90,7 @@ from clearance.search.criteria import (
 from clearance.search.optimizers import (
     METHOD_OPTIONS,
     METHODS,
+    OPTIMIZERS,
     expected_evaluations,
     grid_size,
     run_search,
@@ -107,11 +113,29 @@ __all__ = [
 ]
 
 RESULTS_KIND = "campaign"
+#: Methods whose runs depend on their seed: repeated ``campaign.repeats`` times.
+REPEATED_METHODS = tuple(m for m in OPTIMIZERS if m != "direct") + ("montecarlo",)
 TOP_TABLES = ("campaign", "parallel", "envelope", "maneuvers", "faults", "false_alarm",
               "detection", "detection_time", "search")
 CAMPAIGN_KEYS = ("name", "description", "seed", "plant", "fdd", "noise_seeds", "noise_quantile",
-                 "noise_confidence",
-                 "kappa", "threshold", "missed_penalty", "diverged_theta")
+                 "noise_confidence", "kappa", "threshold", "missed_penalty", "diverged_theta",
+                 "smoke_test", "repeats", "spread_tolerance")
+#: Independent runs of every optimizer and Monte Carlo search of a criterion (``repeats``):
+#: repeat k > 1 of search NAME is stage ``NAME.rK`` with its own seed.
+REPEATS = 2
+#: Largest relative spread (max - min)/|bound| of the independent searches' values of a
+#: criterion that is not a warning (``spread_tolerance``).
+SPREAD_TOLERANCE = 0.01
+#: "Within 1 %": a search has reached the bound when its best is within this of it.
+REACH = 0.01
+#: Default and least run horizon of the ϑ_det scenarios after the latest onset, in t_detec
+#: (``[detection_time] periods_after``): an identification later than that is not censored
+#: into a value below it, and a miss within it is a real miss (ϑ_det ≥ this, a violation).
+PERIODS_AFTER = 5.0
+PERIODS_AFTER_MIN = 3.0
+#: What the outputs of a campaign with ``smoke_test = true`` say (the quick campaigns).
+SMOKE_NOTE = ("SMOKE TEST, NOT A CLEARANCE: small budgets, the structure of a campaign checked "
+              "end to end; its bounds are not the design's worst cases")
 PARALLEL_KEYS = ("backend", "n_jobs", "scheduler", "min_chunk")
 SEARCHABLE_KINDS = tuple(k for k in MANEUVER_KINDS if k != "profile")
 WIND_CLASSES = ("none",) + INTENSITIES
@@ -128,6 +152,7 @@ class SearchConfig:
     name: str
     method: str
     options: dict[str, Any]
+    repeat: int = 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -184,6 +209,9 @@ class Campaign:
     threshold: str | float
     parallel: ParallelConfig
     criteria: tuple[CriterionConfig, ...]
+    smoke_test: bool = False
+    repeats: int = REPEATS
+    spread_tolerance: float = SPREAD_TOLERANCE
 
     def stage_names(self) -> list[str]:
         out: list[str] = []
@@ -196,6 +224,19 @@ class Campaign:
             if c.name == name:
                 return c
         raise KeyError(name)
+
+
+def with_fresh_seeds(campaign: Campaign, *words: str) -> Campaign:
+    """The campaign with every search and validation seed drawn afresh from (campaign seed,
+    criterion, stage, ``words``): an independent clearance (the tuning's verifications use it,
+    ``words`` naming the verification), same criteria and noise seeds."""
+    crits = []
+    for cc in campaign.criteria:
+        seeds = {s.name: _seed32(campaign.seed, cc.name, s.name, *words) for s in cc.searches}
+        crits.append(dataclasses.replace(
+            cc, search_seeds=seeds,
+            validation_seed=_seed32(campaign.seed, cc.name, "validation", *words)))
+    return dataclasses.replace(campaign, criteria=tuple(crits))
 
 
 def _seq(seed: int, *words: str) -> np.random.SeedSequence:
@@ -275,6 +316,13 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
     if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
         raise ConfigError("expected a name of letters, digits, '.', '_' or '-'", source=source,
                           key="campaign.name")
+    smoke = c.get("smoke_test", False)
+    if not isinstance(smoke, bool):
+        raise ConfigError(f"expected true or false, got {smoke!r}", source=source,
+                          key="campaign.smoke_test")
+    repeats = _int(c, "repeats", REPEATS, source, "campaign.", 1, 100)
+    spread_tol = check_number(c.get("spread_tolerance", SPREAD_TOLERANCE),
+                              key="campaign.spread_tolerance", source=source, lo=0.0, hi=1.0)
     desc = c.get("description", "")
     if not isinstance(desc, str):
         raise ConfigError("expected a string", source=source, key="campaign.description")
@@ -351,8 +399,7 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
     crits: list[CriterionConfig] = []
     common = dict(flight=flight, errors=errors, start_s=start_s, maneuver_bounds=man_bounds)
     opts = dict(seed=seed, n_noise=n_noise, quantile=quant, confidence=conf, missed=missed,
-                div=div_theta,
-                searches=searches, source=source, env=env)
+                div=div_theta, searches=searches, source=source, env=env, repeats=repeats)
     if "false_alarm" in data:
         t = _table(data, "false_alarm", source)
         check_keys(t, ("duration_s", "maneuvers", "wind", "gust", "searches", "validation",
@@ -395,8 +442,9 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
         sel = _str_list(t.get("cases", case_names), "detection_time.cases", source, case_names)
         kinds = _kinds(t, "detection_time", source, ["level"])
         wind = _wind(t, "detection_time", source, "none")
-        per = check_number(t.get("periods_after", 2.0), key="detection_time.periods_after",
-                           source=source, lo=1.0, hi=100.0)
+        per = check_number(t.get("periods_after", PERIODS_AFTER),
+                           key="detection_time.periods_after", source=source,
+                           lo=PERIODS_AFTER_MIN, hi=100.0)
         phase = _bounds(t.get("phase_deg", [0.0, 360.0]), "detection_time.phase_deg", source,
                         -360.0, 360.0)
         onset = _onset(t, "detection_time", source)
@@ -419,7 +467,8 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
                           source=source, key="campaign.threshold")
     return Campaign(name=name, description=desc, seed=seed, source=source, text=text,
                     plant=plant, fdd=fdd, fdd_text=fdd_text, kappa=kappa, threshold=thr,
-                    parallel=parallel, criteria=tuple(crits))
+                    parallel=parallel, criteria=tuple(crits), smoke_test=smoke,
+                    repeats=repeats, spread_tolerance=spread_tol)
 
 
 def _parse_envelope(t: Mapping, env: Any, source: str):
@@ -632,6 +681,14 @@ def _criterion(name: str, kind: str, spec: SpaceSpec, t: Mapping, prefix: str, o
                                   "reduce levels or list the gridded variables", source=source,
                                   key=f"search.{s}")
         searches.append(SearchConfig(s, method, dict(opts)))
+        if method in REPEATED_METHODS:
+            for k in range(2, int(o["repeats"]) + 1):
+                rname = f"{s}.r{k}"
+                if rname in o["searches"]:
+                    raise ConfigError(f"search name {rname!r} is taken by repeat {k} of "
+                                      f"search {s!r} (campaign.repeats); rename it",
+                                      source=source, key=f"search.{rname}")
+                searches.append(SearchConfig(rname, method, dict(opts), repeat=k))
     if not searches:
         raise ConfigError("at least one search", source=source, key=f"{prefix}.searches")
     v = t.get("validation", 0)
@@ -645,7 +702,10 @@ def _criterion(name: str, kind: str, spec: SpaceSpec, t: Mapping, prefix: str, o
         v = v["samples"]
     nval = int(check_number(v, key=f"{prefix}.validation", source=source, lo=0, hi=10**9,
                             integer=True))
-    seeds = {s.name: _seed32(o["seed"], name, s.name) for s in searches}
+    # repeat 1 keeps the seed of the search's name; repeat k its own, independent one
+    seeds = {s.name: (_seed32(o["seed"], name, s.name) if s.repeat == 1 else
+                      _seed32(o["seed"], name, s.name.rsplit(".r", 1)[0], f"repeat-{s.repeat}"))
+             for s in searches}
     nchk = int(check_number(t.get("noise_check", 0), key=f"{prefix}.noise_check",
                             source=source, lo=0, hi=10**7, integer=True))
     return CriterionConfig(crit, tuple(searches), nval, vseed, vbatch, seeds, case, nchk)
@@ -678,7 +738,7 @@ def _root_attrs(campaign: Campaign) -> dict[str, Any]:
         "python_version": sys.version.split()[0], "numpy_version": np.__version__,
         "numba_version": numba.__version__, "platform": platform.platform(),
         "stages": campaign.stage_names(), "criteria": [c.name for c in campaign.criteria],
-        "started_utc": _now(), "resumes": 0,
+        "started_utc": _now(), "resumes": 0, "smoke_test": bool(campaign.smoke_test),
         "seeds_json": json.dumps({cc.name: {
             "noise": list(cc.criterion.noise_seeds),
             "noise_quantile": cc.criterion.quantile,
@@ -687,7 +747,17 @@ def _root_attrs(campaign: Campaign) -> dict[str, Any]:
             for cc in campaign.criteria}),
     }
     a.update(_texts(campaign))
+    a["config_sha256_json"] = config_hashes(_texts(campaign))
     return a
+
+
+def config_hashes(texts: Mapping[str, str]) -> str:
+    """SHA-256 of each embedded configuration text (UTF-8), as JSON ``{attribute: hex}``;
+    stored with the texts and checked by ``clearance verify``."""
+    import hashlib
+
+    return json.dumps({k: hashlib.sha256(v.encode("utf-8")).hexdigest()
+                       for k, v in sorted(texts.items())}, sort_keys=True)
 
 
 def _now() -> str:
@@ -961,13 +1031,14 @@ def _criterion_group_attrs(cc: CriterionConfig) -> dict[str, Any]:
         "missed_penalty": float(c.missed_penalty), "diverged_theta": float(c.diverged_theta),
         "validation_seed": int(cc.validation_seed), "validation_samples": int(cc.validation),
         "max_duration_s": float(sp.max_duration_s()),
+        "horizon_t_detec": float(sp.spec.periods_after) if c.kind == "detection_time" else 0.0,
     }
 
 
 def _run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, runner: Any,
                    bar, say) -> list[str]:
     """Run the stages of one criterion (skipping complete ones) and its worst case."""
-    from clearance.search.stage import RecordedProblem, stage_rows
+    from clearance.search.stage import RecordedProblem, recheck_on_resume, stage_rows
     from clearance.search.validation import compare_searches, exceedance_report, run_validation
 
     c = cc.criterion
@@ -977,10 +1048,12 @@ def _run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, r
     rf.write_attrs(cg, {"threshold_used": float(fdd.threshold)})
     evaluator = CriterionEvaluator(c, campaign.plant, fdd, runner)
     done: list[tuple[str, str, float | None]] = []
+    ran = False  # a stage (re)computed now: the worst case is taken again
     for s in cc.searches:
         g = f"{cg}/{s.name}"
-        a = _stage_attrs(rf, g)
+        a = recheck_on_resume(rf, g, c.space, say)
         if a.get("status") != "complete":
+            ran = True
             total = expected_evaluations(s.method, s.options, c.space)
             pb = bar(f"{c.name}/{s.name}", total)
             prob = RecordedProblem(c, evaluator, rf, g, progress=pb, attrs={
@@ -998,8 +1071,9 @@ def _run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, r
     report = None
     if cc.validation > 0:
         g = f"{cg}/validation"
-        a = _stage_attrs(rf, g)
+        a = recheck_on_resume(rf, g, c.space, say)
         if a.get("status") != "complete":
+            ran = True
             pb = bar(f"{c.name}/validation", cc.validation)
             prob = RecordedProblem(c, evaluator, rf, g, progress=pb, attrs={
                 "method": "validation", "seed": int(cc.validation_seed),
@@ -1017,6 +1091,14 @@ def _run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, r
         if sa.get("n_diverged", 0):
             warnings.append(f"{c.name}: {sa['n_diverged']} simulations DIVERGED in stage {s} "
                             "(each counted as the worst value)")
+        if sa.get("n_missed", 0):
+            warnings.append(
+                f"{c.name}: {sa['n_missed']} of the {sa.get('n_simulated')} candidates "
+                f"simulated in stage {s} ({sa.get('n_missed_runs', 0)} runs) NOT IDENTIFIED "
+                "within the run, at "
+                f"least {c.space.spec.periods_after:g} t_detec after the onset: real misses "
+                f"(ϑ_det ≥ {c.space.spec.periods_after:g}), each counted as ϑ = "
+                f"{c.missed_penalty:g}")
         if sa.get("n_untrimmable", 0):
             warnings.append(f"{c.name}: {sa['n_untrimmable']} points of stage {s} inside the "
                             "envelope box could not be trimmed (not simulated)")
@@ -1027,8 +1109,12 @@ def _run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, r
     for name, _m, v in done:
         if v is not None and (best_val is None or c.worse(v, best_val)):
             best_stage, best_val = name, v
+    rs = re_search_stats(rf, cc, float(best_val), campaign.spread_tolerance)
+    if rs["warning"]:
+        warnings.append(rs["warning"])
     attrs: dict[str, Any] = {"value": float(best_val), "worst_stage": best_stage,
-                             "search_bound": float(search_bound), "warnings": warnings or [""]}
+                             "search_bound": float(search_bound), "warnings": warnings or [""],
+                             "re_search_json": json.dumps(rs)}
     if report is not None:
         attrs.update({"validation_n": report["n"], "validation_exceedances": report["exceedances"],
                       "validation_worst": float(report["worst"]),
@@ -1038,6 +1124,8 @@ def _run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, r
     rf.flush()
     for w in warnings:
         say(f"WARNING: {w}")
+    if ran and rf.has(f"{cg}/worst"):
+        rf.write_attrs(f"{cg}/worst", {"status": "partial"})
     _worst_case(rf, campaign, cc, fdd, best_stage, say)
     if cc.noise_check > 0:
         warnings += _noise_check(rf, cc, fdd, runner, best_stage, say)
@@ -1073,6 +1161,65 @@ def _noise_check(rf: Any, cc: CriterionConfig, fdd: Any, runner: Any, stage: str
     return []
 
 
+def reach_count(rows: np.ndarray, bound: float, sense: int, n_seeds: int,
+                reach: float = REACH) -> int | None:
+    """Simulations (candidates x noise seeds) a stage needed before its best came within
+    ``reach`` (relative) of ``bound``; None when it never did."""
+    if len(rows) == 0:
+        return None
+    ok = rows["feasible"] == 1
+    v = np.where(ok, rows["value"], -np.inf if sense > 0 else np.inf)
+    tol = reach * max(abs(float(bound)), 1e-12)
+    hit = (v >= bound - tol) if sense > 0 else (v <= bound + tol)
+    idx = np.flatnonzero(hit)
+    if idx.size == 0:
+        return None
+    return int(np.cumsum(rows["simulated"])[idx[0]]) * int(n_seeds)
+
+
+def re_search_stats(rf: Any, cc: CriterionConfig, bound: float, tolerance: float
+                    ) -> dict[str, Any]:
+    """The independent searches of a criterion against its final ``bound``: each search's
+    value and the simulations it needed to come within 1 % of the bound (``reach``), the
+    relative spread (max − min)/|bound| of their values, the tolerance and, when the spread
+    exceeds it (or only one search ran), the warning."""
+    from clearance.search.stage import stage_rows
+
+    c = cc.criterion
+    out = []
+    for s in cc.searches:
+        g = f"stages/{c.name}/{s.name}"
+        a = _stage_attrs(rf, g)
+        rows = stage_rows(rf, g)
+        v = _num(a.get("best_value")) if a.get("best_index", -1) >= 0 else None
+        out.append({"stage": s.name, "method": s.method, "repeat": s.repeat,
+                    "seed": int(cc.search_seeds[s.name]), "value": v,
+                    "simulations": int(rows["simulated"].sum()) * len(c.noise_seeds)
+                    if rows is not None else 0,
+                    "reach_1pct": (reach_count(rows, bound, c.sense, len(c.noise_seeds))
+                                   if rows is not None else None)})
+    # the spread is that of the optimizers (the samplers are checks on them: "beaten by"),
+    # or of the seeded samplers when no optimizer runs
+    pool = [r for r in out if r["method"] in OPTIMIZERS] or [
+        r for r in out if r["method"] in REPEATED_METHODS]
+    vals = [r["value"] for r in pool if r["value"] is not None]
+    spread = ((max(vals) - min(vals)) / max(abs(bound), 1e-12)) if vals else None
+    reached = sum(1 for r in pool if r["reach_1pct"] is not None)
+    warning = ""
+    if len(pool) < 2:
+        warning = (f"{c.name}: one seeded search only: its bound has no independent "
+                   "re-search (set campaign.repeats >= 2 or list two optimizers)")
+    elif spread is not None and spread > tolerance:
+        warning = (f"{c.name}: the independent searches DISAGREE: spread {spread:.2%} of the "
+                   f"bound > tolerance {tolerance:.2%} ("
+                   + ", ".join(f"{r['stage']} {r['value']:.6g}" for r in pool
+                               if r["value"] is not None)
+                   + f"); {reached} of {len(pool)} came within 1 % of the bound {bound:.6g}")
+    return {"searches": out, "spread_of": [r["stage"] for r in pool], "spread": spread,
+            "tolerance": float(tolerance), "reached": reached, "n": len(pool),
+            "warning": warning}
+
+
 def _best_note(a: Mapping[str, Any]) -> str:
     if a.get("best_index", -1) < 0:
         return "no feasible point"
@@ -1101,10 +1248,10 @@ def _worst_case(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, stag
         say(f"WARNING: {c.name}: the worst case replays to {replay!r}, stored {stored!r}")
     scen = c.space.scenario(x, noise_seed)
     header = (f"Worst case of {c.name} ({c.label}) of campaign {campaign.name}\n"
-              f"value {stored!r} (stage {stage}); replay with: clearance simulate FILE "
-              "--backend kernel")
-    if c.kind == "detection_time":
-        header += f"\nsimulate with the campaign's threshold J_th = {fdd.threshold!r} (--fdd)"
+              f"value {stored!r} (stage {stage}); replay with: clearance export-scenario "
+              f"RESULTS.h5 {c.name} -o wc.toml && clearance simulate wc.toml\n"
+              "(export-scenario writes the run's plant and FDD files beside wc.toml, with "
+              f"J_th = {fdd.threshold!r})")
     rf.write_text(g, "scenario_toml", scen.to_toml(header=header), replace=True)
     h = res.histories[0]
     from clearance.fdd.dft import dft_grid_from_params
@@ -1187,8 +1334,17 @@ def _write_results(rf: Any, campaign: Campaign, thr: dict, warnings: list[str]) 
         v = float(rf.read_attrs(f"stages/{c.name}")["value"])
         ident = bool(w["identified"])
         td = float(w["t_detec_s"])
-        ident_hz = json.loads(w["summary_json"]).get("frequency_hz")
+        summ = json.loads(w["summary_json"])
+        ident_hz = summ.get("frequency_hz")
+        # a miss: (t_end - t_f)/t_detec, the least ϑ it can have (the run's horizon)
+        lower = summ.get("normalized_detection_time") if not ident else None
+        ca = rf.read_attrs(f"stages/{c.name}")
         rf.write_attrs(f"results/{c.name}", {
+            "missed_lower_bound": float(lower) if lower is not None else np.nan,
+            "n_missed": int(sum(int(rf.read_attrs(f"stages/{c.name}/{s}").get("n_missed", 0))
+                                for s in [x.name for x in cc.searches]
+                                + (["validation"] if cc.validation > 0 else []))),
+            "horizon_t_detec": float(ca.get("horizon_t_detec", c.space.spec.periods_after)),
             "identified_hz": float(ident_hz) if ident_hz is not None else np.nan,
             "type": cc.case.kind, "frequency_hz": float(w["frequency_hz"]),
             "amplitude_mm": float(w["amplitude_mm"]), "t_detec_s": td,
@@ -1196,7 +1352,10 @@ def _write_results(rf: Any, campaign: Campaign, thr: dict, warnings: list[str]) 
                                 if ident else np.nan), "theta_det": v,
             "identified": ident, "violation": bool(v > 1.0)})
         if not ident:
-            warnings.append(f"{c.name}: the OFC was NOT IDENTIFIED in its worst case (counted "
+            lb = "" if lower is None else f"ϑ_det ≥ {float(lower):.3g}, "
+            warnings.append(f"{c.name}: the OFC was NOT IDENTIFIED in its worst case within "
+                            f"the run ({lb}a real miss: the run lasts at least "
+                            f"{c.space.spec.periods_after:g} t_detec after the onset; counted "
                             f"as ϑ = {v:g})")
         elif v > 1.0:
             warnings.append(f"{c.name}: ϑ_det = {v:.4g} > 1 violates the detection-time "
@@ -1295,7 +1454,12 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
                       "evaluations": n, "outside_envelope": outside, "worst": worst,
                       "elapsed_s": _num(sa.get("elapsed_s"))}
         evaluations[name] = n_ev
+        try:
+            rsj = json.loads(ca["re_search_json"]) if "re_search_json" in ca else None
+        except (TypeError, ValueError):
+            rsj = None
         crits[name] = {"kind": ca.get("kind"), "value": _num(ca.get("value")),
+                       "re_search": rsj,
                        "worst_stage": ca.get("worst_stage"),
                        "search_bound": _num(ca.get("search_bound")), "stages": per,
                        "variables": list(ca.get("variables", []))}
@@ -1327,7 +1491,10 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
                               "t_id_minus_tf_s": _num(ra["t_id_minus_tf_s"]),
                               "theta_det": ra["theta_det"],
                               "identified": bool(ra["identified"]),
-                              "identified_hz": _num(ra.get("identified_hz"))})
+                              "identified_hz": _num(ra.get("identified_hz")),
+                              "missed_lower_bound": _num(ra.get("missed_lower_bound")),
+                              "n_missed": int(ra.get("n_missed", 0)),
+                              "horizon_t_detec": _num(ra.get("horizon_t_detec"))})
             elif rf.has(wg) and rf.read_attrs(wg).get("status") == "complete":
                 wa = rf.read_attrs(wg)
                 v = float(ca["value"])
@@ -1352,6 +1519,7 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
         "cpu_s": _num(root.get("cpu_s")), "cores": root.get("cores"),
         "core_utilisation": _num(root.get("core_utilisation")),
         "seed": root.get("campaign_seed"),
+        "smoke_test": bool(root.get("smoke_test", False)),
         "parallel_backend": root.get("parallel_backend"),
         "stages": stages,
         "J_f": _num(res.get("J_f", crits.get("J_f", {}).get("value"))),
@@ -1378,6 +1546,8 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
 def format_summary(info: Mapping[str, Any]) -> str:
     """The summary table printed at the end of ``clearance run`` and by ``clearance inspect``."""
     lines = [f"campaign {info.get('campaign')}  ({info.get('file')}, status {info.get('status')})"]
+    if info.get("smoke_test"):
+        lines.append(SMOKE_NOTE)
     lines.append(f"{'criterion':<22} {'stage':<14} {'method':<24} {'evals':>7} {'outside':>7} "
                  f"{'worst':>12} {'time':>8}")
     # evals: points simulated (inside Π); outside: points outside Π, never simulated
@@ -1396,6 +1566,15 @@ def format_summary(info: Mapping[str, Any]) -> str:
         v = info.get("validation", {}).get(name)
         if v:
             lines.append(f"{'':<22} {'':<14} {v['text']}")
+        rsj = c.get("re_search")
+        if rsj and rsj.get("spread") is not None:
+            reach = ", ".join(f"{r['stage']} " + ("—" if r["reach_1pct"] is None
+                                                  else f"{r['reach_1pct']}")
+                              for r in rsj["searches"])
+            lines.append(f"{'':<22} {'':<14} {rsj['n']} independent searches "
+                         f"({', '.join(rsj.get('spread_of', []))}), spread "
+                         f"{rsj['spread']:.2%} (tolerance {rsj['tolerance']:.2%}); "
+                         f"simulations to within 1 % of the bound: {reach}")
     f = info.get("J_f"), info.get("J_d"), info.get("gap"), info.get("threshold")
 
     def s(v):
@@ -1413,11 +1592,19 @@ def format_summary(info: Mapping[str, Any]) -> str:
                      f"{'t_id - t_f':>11} {'theta_det':>10}  identified bin")
         for r in info["theta_det"]:
             tid = "MISSED" if not r["identified"] else f"{r['t_id_minus_tf_s']:.2f} s"
+            if not r["identified"] and r.get("missed_lower_bound") is not None:
+                tid = f"MISSED (ϑ ≥ {r['missed_lower_bound']:.2f})"
             hz = r.get("identified_hz")
             lines.append(f"{r['type']:<9} {r['frequency_hz']:>7.3g} Hz "
                          f"{r['amplitude_mm']:>7.3g} mm "
                          f"{r['t_detec_s']:>7.3g} s {tid:>11} {r['theta_det']:>10.3f}  "
                          f"{'—' if hz is None else f'{hz:g} Hz'}")
+        miss = sum(int(r.get("n_missed") or 0) for r in info["theta_det"])
+        hor = [r.get("horizon_t_detec") for r in info["theta_det"] if r.get("horizon_t_detec")]
+        if hor:
+            lines.append(f"ϑ_det runs last at least {min(hor):g} t_detec after the onset; "
+                         f"{miss} evaluations not identified within them (real misses, "
+                         f"ϑ_det ≥ {min(hor):g})")
     return "\n".join(lines + summary_tail(info))
 
 
@@ -1441,11 +1628,12 @@ def export_scenario(path: str | Path, which: str, output: str | Path, *,
 
     Returns a dict with the criterion, its stored value, the noise seed and the output path.
     """
-    from clearance.config import check_writable, tomllib, write_text_file
+    from clearance.config import check_writable, tomllib
     from clearance.simulation.scenario import parse_scenario
 
     out = Path(output)
-    check_writable([out, out.with_name(out.stem + ".fdd.toml")], overwrite=overwrite)
+    check_writable([out, out.with_name(out.stem + ".fdd.toml"),
+                    out.with_name(out.stem + ".plant") / "plant.toml"], overwrite=overwrite)
     asked = which
     with _open_read(Path(path)) as rf:
         root = rf.read_attrs("/")
@@ -1482,17 +1670,13 @@ def export_scenario(path: str | Path, which: str, output: str | Path, *,
     if not isinstance(text, str):
         raise StorageError(f"{path}: {g}/scenario_toml is not a text")
     try:
-        parse_scenario(tomllib.loads(text), source=f"{path}:{g}")
+        scen = parse_scenario(tomllib.loads(text), source=f"{path}:{g}")
     except tomllib.TOMLDecodeError as exc:
         raise StorageError(f"{path}: {g}/scenario_toml is not valid TOML ({exc})") from None
-    write_text_file(out, text, overwrite=overwrite)
-    info = {"criterion": asked, "value": a.get("value"), "noise_seed": a.get("noise_seed"),
-            "threshold": a.get("threshold"), "output": str(out), "fdd_output": None,
-            "notes": []}
-    # the FDD parameters of the run, when `clearance simulate` would not use them by default
-    from clearance.config import default_config_path
-    from clearance.fdd.params import fdd_from_table, fdd_to_toml, load_fdd
+    from clearance.fdd.params import fdd_from_table, fdd_to_toml
 
+    # the FDD parameters of the run (J_th of the criterion) and the plant files, beside the
+    # scenario and named in its [files] table: `clearance simulate OUT` replays the run
     fdd_text = root.get("fdd_toml", "")
     try:
         fdd = fdd_from_table(tomllib.loads(fdd_text)["fdd"], source=f"{path}:fdd_toml")
@@ -1500,23 +1684,57 @@ def export_scenario(path: str | Path, which: str, output: str | Path, *,
         raise StorageError(f"{path}: the stored FDD configuration (fdd_toml) is not readable"
                            ) from None
     fdd = fdd._replace(threshold=float(a.get("threshold", fdd.threshold)))
-    if fdd != load_fdd():
-        fout = out.with_name(out.stem + ".fdd.toml")
-        write_text_file(fout, fdd_to_toml(fdd, header=f"FDD parameters of the worst case "
-                                                     f"{asked} of {path} (J_th of the run)"),
-                        overwrite=overwrite)
-        info["fdd_output"] = str(fout)
-    for k, v in root.items():
-        if k.startswith("plant_toml_") and k != "plant_toml_plant":
-            part = k[len("plant_toml_"):]
-            try:
-                same = default_config_path(f"{part}.toml").read_text(encoding="utf-8") == v
-            except (ConfigError, OSError):
-                same = False
-            if not same:
-                info["notes"].append(f"the run used its own {part} configuration (attribute "
-                                     f"{k} of {path}): pass the same files with --plant")
-    return info
+    fout = out.with_name(out.stem + ".fdd.toml")
+    pdir = out.with_name(out.stem + ".plant")
+    plant_files = _plant_files(root, path)
+    scen = dataclasses.replace(scen, files={"plant": f"{pdir.name}/plant.toml",
+                                            "fdd": fout.name})
+    header = (f"Worst case {asked} of {path}: value {a.get('value')!r} (noise seed "
+              f"{a.get('noise_seed')})\nreplay with: clearance simulate {out.name}\n"
+              f"(the run's FDD parameters, J_th = {fdd.threshold!r}, and plant files are "
+              f"beside it: {fout.name}, {pdir.name}/)")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        pdir.mkdir(exist_ok=True)
+        for name, body in plant_files.items():
+            (pdir / name).write_text(body, encoding="utf-8")
+        fout.write_text(fdd_to_toml(fdd, header=f"FDD parameters of the worst case {asked} of "
+                                                f"{path} (J_th of the run)"), encoding="utf-8")
+        out.write_text(scen.to_toml(header=header), encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot write {exc.filename or out}: {exc.strerror}") from None
+    return {"criterion": asked, "value": a.get("value"), "noise_seed": a.get("noise_seed"),
+            "threshold": a.get("threshold"), "output": str(out), "fdd_output": str(fout),
+            "plant_output": str(pdir / "plant.toml"), "notes": []}
+
+
+def _plant_files(root: Mapping[str, Any], path: Any) -> dict[str, str]:
+    """The stored plant texts as files of one directory: ``plant.toml`` (its part paths
+    reduced to file names when they were not) and each part."""
+    from clearance.config import dict_to_toml, tomllib
+    from clearance.simulation.plant import PLANT_PARTS
+
+    text = root.get("plant_toml_plant")
+    try:
+        table = tomllib.loads(text)["plant"]
+    except (tomllib.TOMLDecodeError, KeyError, TypeError):
+        raise StorageError(f"{path}: the stored plant configuration (plant_toml_plant) is not "
+                           "readable") from None
+    files: dict[str, str] = {}
+    names = {}
+    for part in PLANT_PARTS:
+        body = root.get(f"plant_toml_{part}")
+        if not isinstance(body, str) or part not in table:
+            raise StorageError(f"{path}: the stored plant lacks its {part} text "
+                               f"(plant_toml_{part})")
+        names[part] = Path(str(table[part])).name
+        files[names[part]] = body
+    if all(str(table[p]) == names[p] for p in PLANT_PARTS):
+        files["plant.toml"] = text
+    else:
+        files["plant.toml"] = dict_to_toml({"plant": names}, header=(
+            f"plant of {path} (the stored part files, beside this one)"))
+    return files
 
 
 # ============================================================================= cleared domain
@@ -1628,15 +1846,16 @@ def in_cleared_domain(cleared: Mapping[str, Any] | None, scen: Any, envelope: An
     return not why, why
 
 
-def export_clearance_fdd(path: str | Path, output: str | Path, *,
-                         command: str | None = None) -> dict[str, Any]:
+def export_clearance_fdd(path: str | Path, output: str | Path, *, command: str | None = None,
+                         overwrite: bool = False) -> dict[str, Any]:
     """The FDD file of a finished clearance: the campaign's FDD parameters with the
     threshold the clearance used (J_th, derived or given) and the ``[cleared]`` record
     (:func:`cleared_record`), so that the design carries the domain it was cleared for."""
-    from clearance.config import tomllib
+    from clearance.config import check_writable, tomllib
     from clearance.fdd.params import fdd_from_table, fdd_to_toml
 
     path = Path(path)
+    check_writable([Path(output)], overwrite=overwrite)
     with _open_read(path) as rf:
         root = rf.read_attrs("/")
         rec = cleared_record(rf, path, str(root.get("campaign_name")))
@@ -1659,12 +1878,9 @@ def export_clearance_fdd(path: str | Path, output: str | Path, *,
         "for (clearance simulate --json reports in_cleared_domain against it).",
     ])
     text = fdd_to_toml(fdd, header=header, cleared=rec)
-    out = Path(output)
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(text, encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"cannot write {out}: {exc.strerror}") from None
+    from clearance.config import write_text_file
+
+    out = write_text_file(output, text, overwrite=overwrite)
     return {"output": str(out), "alpha": fdd.alpha, "beta": fdd.beta,
             "gamma_per_s": fdd.gamma_per_s, "threshold": fdd.threshold, "verified": True,
             "cleared": rec}

@@ -67,9 +67,23 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.plot and len(paths) != 1:
         raise ConfigError("--plot needs exactly one scenario")
     scens = [load_scenario(p) for p in paths]
-    plant = load_plant(args.plant)
-    fdd = load_fdd(args.fdd)
-    cleared = load_cleared(args.fdd)
+
+    def named(key: str, flag: str | None) -> str | None:
+        """The plant / FDD file: the flag, else the scenarios' [files] entry (relative to each
+        scenario; all scenarios of one batch must name the same file), else the shipped one."""
+        if flag:
+            return flag
+        got = {str(sc.config_path(key)) if sc.config_path(key) else None for sc in scens}
+        if len(got) > 1:
+            raise ConfigError(f"the scenarios name different {key} files in their [files] "
+                              f"({', '.join(sorted(str(g) for g in got))}): simulate them "
+                              f"separately or pass --{key}")
+        return got.pop()
+
+    plant_path, fdd_path = named("plant", args.plant), named("fdd", args.fdd)
+    plant = load_plant(plant_path)
+    fdd = load_fdd(fdd_path)
+    cleared = load_cleared(fdd_path)
     for sc in scens:
         check_in_envelope(sc, plant.envelope)
     plot = _plot_path(args.plot) if args.plot else None
@@ -387,6 +401,28 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- campaigns
 
 
+def _gated(path, info: dict | None = None) -> dict:
+    """:func:`clearance.report.gating.gate` of a results file; its verdicts and strict-mode
+    problems are added to ``info`` (the ``--json`` outputs)."""
+    from clearance.report.gating import gate
+
+    g = gate(path)
+    if info is not None:
+        info["verdicts"] = g["verdicts"]
+        info["smoke_test"] = g["smoke_test"]
+        info["strict"] = {"ok": g["ok"], "problems": g["problems"]}
+    return g
+
+
+def _strict_exit(g: dict, strict: bool) -> int:
+    """0, or 1 with the problems on stderr when ``--strict`` and the gate has problems."""
+    if not strict or g["ok"]:
+        return 0
+    for p in g["problems"]:
+        print(f"clearance: strict: {p}", file=sys.stderr)
+    return 1
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     import signal
 
@@ -417,29 +453,43 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise
     finally:
         signal.signal(signal.SIGTERM, old)
+    g = _gated(out, info)
     if args.json:
         print(json.dumps(info, indent=2))
     else:
         print(format_tuning_summary(info) if "tuning" in info else format_summary(info))
-    return 0
+        _print_verdicts(g, "tuning" in info)
+    return _strict_exit(g, args.strict)
+
+
+def _print_verdicts(g: dict, tuning: bool = False) -> None:
+    if tuning and g.get("smoke_test"):  # (format_summary says it for a clearance)
+        from clearance.campaign import SMOKE_NOTE
+
+        print(SMOKE_NOTE)
+    for v in g["verdicts"]:
+        print(f"{v['status']:<13} {v['requirement']}: {v['text']}")
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from clearance.campaign import format_summary, inspect_results
 
     info = inspect_results(args.results)
+    g = _gated(args.results, info)
     if args.json:
         print(json.dumps(info, indent=2))
     elif "tuning" in info:
         from clearance.tuning.campaign import format_tuning_summary
 
         print(format_tuning_summary(info))
+        _print_verdicts(g, True)
     else:
         print(format_summary(info))
         partial = [k for k, v in info["stages"].items() if v != "complete"]
         if partial:
             print(f"unfinished stages: {', '.join(partial)}")
-    return 0
+        _print_verdicts(g)
+    return _strict_exit(g, args.strict)
 
 
 def _cmd_export_scenario(args: argparse.Namespace) -> int:
@@ -447,13 +497,10 @@ def _cmd_export_scenario(args: argparse.Namespace) -> int:
 
     out = export_scenario(args.results, args.which, args.output, overwrite=args.overwrite)
     print(f"{out['criterion']}: worst case (value {out['value']!r}, noise seed "
-          f"{out['noise_seed']}) written to {out['output']}")
-    if out.get("fdd_output"):
-        print(f"FDD parameters of the campaign (J_th = {out['threshold']!r}) written to "
-              f"{out['fdd_output']}; replay with: clearance simulate {out['output']} --fdd "
-              f"{out['fdd_output']} --backend kernel")
-    else:
-        print(f"replay with: clearance simulate {out['output']} --backend kernel")
+          f"{out['noise_seed']}) written to {out['output']}, with the run's FDD parameters "
+          f"(J_th = {out['threshold']!r}) in {out['fdd_output']} and its plant in "
+          f"{out['plant_output']}")
+    print(f"replay with: clearance simulate {out['output']}")
     for note in out.get("notes", []):
         print(f"note: {note}")
     return 0
@@ -474,7 +521,37 @@ def _cmd_export_fdd(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from clearance.errors import ConfigError
+    from clearance.verify import format_verify, verify_results
+
+    if args.sample < 0:
+        raise ConfigError(f"--sample must be >= 0, got {args.sample}")
+
+    def say(msg: str) -> None:
+        if not args.json:
+            print(f"  ... {msg}", file=sys.stderr, flush=True)
+
+    out = verify_results(args.results, sample=args.sample, seed=args.seed, say=say)
+    print(json.dumps(out, indent=2, ensure_ascii=False) if args.json else format_verify(out))
+    if not out["ok"]:
+        print(f"clearance: verify: {out['first_mismatch']}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _add_campaign_commands(sub) -> None:
+    v = sub.add_parser("verify", help="re-simulate the stored worst cases and a sample of the "
+                                      "stored evaluations, re-check stage integrity, bounds "
+                                      "and configuration hashes (exit 1 on a mismatch)")
+    v.add_argument("results", help="campaign or tuning results file (HDF5)")
+    v.add_argument("--sample", type=int, default=32, metavar="N",
+                   help="stored evaluations re-simulated per criterion (default 32)")
+    v.add_argument("--seed", type=int, default=None,
+                   help="seed of the random sample (default: fresh; printed)")
+    v.add_argument("--json", action="store_true", help="print one JSON object")
+    v.set_defaults(func=_cmd_verify)
+
     r = sub.add_parser("run", help="run (or resume) a clearance or tuning campaign into an HDF5 "
                                    "file")
     r.add_argument("campaign", help="campaign TOML file (see campaigns/)")
@@ -492,11 +569,17 @@ def _add_campaign_commands(sub) -> None:
     r.add_argument("--quiet", action="store_true", help="no progress bars")
     r.add_argument("--json", action="store_true",
                    help="print the final summary as one JSON object (as inspect --json)")
+    r.add_argument("--strict", action="store_true",
+                   help="exit 1 on a FAIL or NOT ASSESSED verdict, a beaten optimizer, a "
+                        "validation exceedance, an integrity warning or an unfinished stage")
     r.set_defaults(func=_cmd_run)
 
     i = sub.add_parser("inspect", help="what a campaign results file holds")
     i.add_argument("results", help="results file (HDF5)")
     i.add_argument("--json", action="store_true", help="print one JSON object")
+    i.add_argument("--strict", action="store_true",
+                   help="exit 1 on a FAIL or NOT ASSESSED verdict, a beaten optimizer, a "
+                        "validation exceedance, an integrity warning or an unfinished stage")
     i.set_defaults(func=_cmd_inspect)
 
     e = sub.add_parser("export-scenario",
@@ -535,9 +618,14 @@ def _cmd_report(args: argparse.Namespace) -> int:
     out = build_report(args.results, args.output, lpv=args.lpv, tuning=args.tuning,
                        baseline=not args.no_baseline, baseline_points=args.baseline_points,
                        baseline_config=args.baseline_config, say=say)
+    g = _gated(args.results, out)
+    if args.junit:
+        from clearance.report.gating import write_junit
+
+        out["junit"] = str(write_junit(g, args.junit))
     if args.json:
         print(json.dumps(out, indent=2, ensure_ascii=False))
-        return 0
+        return _strict_exit(g, args.strict)
     for v in out["verdicts"]:
         print(f"{v['status']:<13} {v['requirement']}: {v['text']}")
     missing = [k for k, v in out["missing"].items() if v != "complete"]
@@ -546,7 +634,9 @@ def _cmd_report(args: argparse.Namespace) -> int:
     print(f"report   {out['html']}")
     print(f"summary  {out['markdown']}")
     print(f"figures  {len(out['figures'])} PNG files next to it")
-    return 0
+    if args.junit:
+        print(f"junit    {out['junit']}")
+    return _strict_exit(g, args.strict)
 
 
 def _cmd_table(args: argparse.Namespace) -> int:
@@ -595,6 +685,12 @@ def _add_report_commands(sub) -> None:
                    help="baseline monitor tuning (default configs/baseline.toml)")
     r.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
     r.add_argument("--quiet", action="store_true", help="no progress messages")
+    r.add_argument("--strict", action="store_true",
+                   help="exit 1 on a FAIL or NOT ASSESSED verdict, a beaten optimizer, a "
+                        "validation exceedance, an integrity warning or an unfinished stage")
+    r.add_argument("--junit", metavar="FILE.xml", default=None,
+                   help="also write the verdicts as JUnit XML (one test case per requirement "
+                        "and one for the search evidence)")
     r.set_defaults(func=_cmd_report)
 
     t = sub.add_parser("table", help="the paper's Table 1 reproduced, beside the paper's values")
@@ -629,13 +725,19 @@ def build_parser() -> argparse.ArgumentParser:
                                         "files or directories: one batch)")
     s.add_argument("scenario", nargs="+",
                    help="scenario TOML files or directories of them (see configs/scenarios/)")
-    s.add_argument("--plant", default=None, help="plant TOML (default configs/plant.toml)")
-    s.add_argument("--fdd", default=None, help="FDD TOML (default configs/fdd.toml)")
-    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.add_argument("--plant", default=None,
+                   help="plant TOML (default: the scenario's [files] plant, else "
+                        "configs/plant.toml)")
+    s.add_argument("--fdd", default=None,
+                   help="FDD TOML (default: the scenario's [files] fdd, else configs/fdd.toml)")
+    s.add_argument("--json", action="store_true",
+                   help="print one JSON object (one per line for several scenarios)")
     s.add_argument("--plot", metavar="OUT.png", default=None, help="write a Fig. 2/3-style plot")
     s.add_argument("--backend", choices=["numpy", "kernel"], default="kernel",
-                   help="kernel (default: the compiled batch kernel) or numpy (the same "
-                        "functions over the batch, no compile time)")
+                   help="kernel (default): the compiled simulator the campaigns use, so an "
+                        "exported worst case replays to its stored value bit for bit (compiled "
+                        "once, then cached); numpy: the reference path, no compile, equal to "
+                        "round-off")
     s.set_defaults(func=_cmd_simulate)
 
     f = sub.add_parser("fit-lpv", help="fit the LPV gain model C_i(p) of eq. (3)")

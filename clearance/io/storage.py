@@ -66,6 +66,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from clearance.errors import StorageError
+from clearance.interrupts import deferred_signals
 from clearance.io.lock import ResultsLock
 from clearance.io.schema import attribute_units, dataset_attrs
 
@@ -658,9 +659,41 @@ class ResultsFile:
         return sorted(self._group(group_path, create=False).keys())
 
 
+def _signal_safe(cls: type) -> type:
+    """Every HDF5 operation of ``cls`` runs with SIGINT / SIGTERM deferred to its end
+    (:mod:`clearance.interrupts`): h5py's compiled locks turn an interrupt inside them into a
+    SystemError and may leave a half-written record; the interrupt arrives right after."""
+    import functools
+
+    def wrap(fn):
+        @functools.wraps(fn)
+        def safe(*args, **kwargs):
+            with deferred_signals():
+                return fn(*args, **kwargs)
+        return safe
+
+    for name in ("write_array", "write_text", "write_attrs", "append_rows", "truncate_rows",
+                 "flush", "mark_complete", "close", "has", "read_array", "read_attrs", "list",
+                 "__exit__"):
+        setattr(cls, name, wrap(getattr(cls, name)))
+    return cls
+
+
+_signal_safe(ResultsFile)
+
 # ---------------------------------------------------------------------------- create / open
 
 
+def _write_header(h5: Any, kind: str, version: str) -> None:
+    h5.attrs["format"] = FORMAT
+    h5.attrs["schema_version"] = np.int64(SCHEMA_VERSION)
+    h5.attrs["package_version"] = version
+    h5.attrs["created_utc"] = _now_utc()
+    h5.attrs["kind"] = kind
+    h5.attrs["status"] = STATUS_RUNNING
+
+
+@deferred_signals()
 def create_results(path: str | Path, kind: str, *, overwrite: bool = False,
                    attrs: Mapping[str, Any] | None = None,
                    incremental: bool = False) -> ResultsFile:
@@ -708,14 +741,9 @@ def create_results(path: str | Path, kind: str, *, overwrite: bool = False,
     from clearance import __version__
 
     rf = ResultsFile(h5, path, kind, temp_path=temp, writable=True, lock=lock)
-    try:
+    try:  # an interrupt before the header is whole removes the file (never a foreign file)
         try:
-            h5.attrs["format"] = FORMAT
-            h5.attrs["schema_version"] = np.int64(SCHEMA_VERSION)
-            h5.attrs["package_version"] = __version__
-            h5.attrs["created_utc"] = _now_utc()
-            h5.attrs["kind"] = kind
-            h5.attrs["status"] = STATUS_RUNNING
+            _write_header(h5, kind, __version__)
         except (OSError, RuntimeError) as exc:
             rf._wedge()
             raise StorageError(f"{path}: cannot write: {_first_line(exc)}") from None
@@ -734,6 +762,7 @@ def create_results(path: str | Path, kind: str, *, overwrite: bool = False,
     return rf
 
 
+@deferred_signals()
 def open_results(path: str | Path, mode: str = "r", *, kind: str | Iterable[str] | None = None,
                  allow_incomplete: bool = False) -> ResultsFile:
     """Open an existing results file, checking that it is ours and readable.
