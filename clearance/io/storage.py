@@ -59,6 +59,7 @@ import datetime as _dt
 import errno as _errno
 import functools
 import os
+import shutil
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
@@ -197,6 +198,11 @@ def close_wedged() -> int:
     return len(left)
 
 
+#: Free space below which a results file stops taking writes (see
+#: :meth:`ResultsFile._reserve_space`) [bytes].
+SPACE_RESERVE_BYTES = 256 * 1024
+
+
 def _no_space(exc: BaseException) -> bool:
     text = str(exc)
     return (getattr(exc, "errno", None) in (_errno.ENOSPC, _errno.EDQUOT)
@@ -229,6 +235,7 @@ def _writing(method: _F) -> _F:
     @functools.wraps(method)
     def wrapper(self: ResultsFile, *args: Any, **kw: Any) -> Any:
         try:
+            self._reserve_space()
             return method(self, *args, **kw)
         except StorageError:
             raise
@@ -390,6 +397,30 @@ class ResultsFile:
             self._h5 = None
         self._temp = None  # an atomic file's partial copy stays (it is of no use, but safe)
         self._release_lock()
+
+    def _reserve_space(self) -> None:
+        """Stop cleanly before the disk is full: with less than :data:`SPACE_RESERVE_BYTES`
+        free beside the file, flush what is written (the reserve holds HDF5's metadata) and
+        refuse the write.  HDF5 has no journal, so a write that runs into ENOSPC can leave
+        metadata half-written and the file unreadable; stopping while a flush still fits keeps
+        it whole and resumable."""
+        if self._h5 is None or not self._writable:
+            return
+        try:
+            free = shutil.disk_usage(self.path.parent).free
+        except OSError:
+            return
+        if free >= SPACE_RESERVE_BYTES:
+            return
+        try:
+            self._h5.flush()
+        except (OSError, RuntimeError):
+            pass
+        self._wedge()
+        raise self._err(f"cannot write: no space left on device (less than "
+                        f"{SPACE_RESERVE_BYTES // 1024} KiB free, stopped before the disk was "
+                        "full); what was written before is kept (free space, then continue "
+                        "with --resume)")
 
     def _release_lock(self) -> None:
         if self._lock is not None:
