@@ -82,7 +82,9 @@ if TYPE_CHECKING:
 __all__ = [
     "DftBankState",
     "DftGrid",
+    "IDENTIFICATION_RULES",
     "MAX_SAMPLES",
+    "bin_of_frequency",
     "check_grid_inputs",
     "dft_bank_init",
     "dft_bank_update",
@@ -94,6 +96,8 @@ __all__ = [
 MAX_SAMPLES = 2**22
 
 _WINDOWS = ("restart", "sliding")
+#: Identification rules: the paper's (any bin over its threshold) and the frequency-selective one.
+IDENTIFICATION_RULES = ("selective", "paper")
 
 
 class DftGrid(NamedTuple):
@@ -120,6 +124,14 @@ class DftGrid(NamedTuple):
         Lowest covered frequency, ``lower_hz[-1]`` [Hz] (may exceed f_min unless ``strict``).
     ts_s : float
         Sampling period [s].
+    selective : bool
+        The frequency-selective rule (``identification = "selective"``) instead of the paper's.
+    v_re, v_im : ndarray, shape (M,)
+        ``V = exp(-j 2 pi (f_l/2) Ts)``: the reference sum of the selective rule, at the centre
+        of the lower neighbour bin, over the same window.
+    cy_re, cy_im, cz_re, cz_im : ndarray, shape (M,)
+        ``C_Y = sum_{i<N} W^i`` and ``C_Z = sum_{i<N} V^i``: the response of the two sums to a
+        unit constant, subtracted with the window mean (selective rule).
     """
 
     freq_hz: np.ndarray
@@ -134,6 +146,13 @@ class DftGrid(NamedTuple):
     min_count: np.ndarray
     covered_min_hz: float
     ts_s: float
+    selective: bool = False
+    v_re: np.ndarray | None = None
+    v_im: np.ndarray | None = None
+    cy_re: np.ndarray | None = None
+    cy_im: np.ndarray | None = None
+    cz_re: np.ndarray | None = None
+    cz_im: np.ndarray | None = None
 
 
 def check_grid_inputs(
@@ -208,6 +227,7 @@ def dft_grid(
     *,
     strict: bool = False,
     min_fill: float = 0.0,
+    identification: str = "selective",
 ) -> DftGrid:
     """Frequency grid of eq. (19) covering [f_min, f_max] (see the module docstring).
 
@@ -227,7 +247,12 @@ def dft_grid(
     min_fill
         Fraction of its window N a bin must have accumulated before it may identify, in
         [0, 1].  0 (default) is the paper's rule (any partial sum ``|Y_K|``, K << N); 1 allows
-        full windows only (frequency-selective, see the module docstring).
+        full windows only.  Only for ``identification = "paper"``; the selective rule always
+        decides on full windows.
+    identification
+        ``"selective"`` (default: mean-removed full windows, a bin fires only if it beats the
+        lower-neighbour reference sum of the same window) or ``"paper"`` (eq. 18-20 as printed,
+        with ``min_fill``); see the module docstring.
 
     Returns
     -------
@@ -237,6 +262,12 @@ def dft_grid(
     n1, m = check_grid_inputs(f_min_hz, f_max_hz, ts_s, a_id_mm, j_n, strict=strict)
     if not (math.isfinite(min_fill) and 0.0 <= min_fill <= 1.0):
         raise RangeError(f"min_fill = {min_fill!r} must lie in [0, 1]", key="min_fill")
+    if identification not in IDENTIFICATION_RULES:
+        raise RangeError(
+            f"unknown identification rule {identification!r}, expected one of "
+            f"{IDENTIFICATION_RULES}", key="identification",
+        )
+    selective = identification == "selective"
     ell = np.arange(m)
     n = (n1 * 2**ell).astype(np.int64)
     upper = 2.0 / (n * ts_s)
@@ -244,6 +275,9 @@ def dft_grid(
     freq = 0.75 * upper
     w = freq * (2.0 * np.pi * ts_s)
     wn = w * n  # = 3 pi for every centre, computed generally
+    v = 0.5 * w
+    cy = _constant_response(w, n)
+    cz = _constant_response(v, n)
     return DftGrid(
         freq_hz=freq,
         n_samples=n,
@@ -254,18 +288,55 @@ def dft_grid(
         wn_re=np.cos(wn),
         wn_im=np.sin(wn),
         threshold_mm=a_id_mm * 0.5 * n * j_n,
-        min_count=np.maximum(1, np.ceil(min_fill * n - 1e-9)).astype(np.int64),
+        min_count=(n.copy() if selective
+                   else np.maximum(1, np.ceil(min_fill * n - 1e-9)).astype(np.int64)),
         covered_min_hz=float(lower[-1]),
         ts_s=float(ts_s),
+        selective=selective,
+        v_re=np.cos(v),
+        v_im=-np.sin(v),
+        cy_re=cy.real.copy(),
+        cy_im=cy.imag.copy(),
+        cz_re=cz.real.copy(),
+        cz_im=cz.imag.copy(),
     )
+
+
+def _constant_response(w: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """``sum_{i<N} e^{-j w i}`` per bin (shape (M,)): the window's response to a unit constant."""
+    return np.array([np.exp(-1j * wk * np.arange(nk)).sum() for wk, nk in zip(w, n)])
+
+
+def bin_of_frequency(grid: DftGrid, f_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bins containing the frequencies ``f_hz`` (shape (B,)), from the grid's edges (eq. 19).
+
+    Bin l holds ``lower_l <= f < upper_l`` (the top bin also ``f = f_max``).  A frequency on an
+    edge shared by two bins belongs to both.
+
+    Returns
+    -------
+    lo_bin, hi_bin : ndarray of int64, shape (B,)
+        The admissible bins (equal except on an edge; ``hi_bin`` is the lower-frequency one,
+        i.e. the larger index); -1 for a frequency outside ``[covered_min_hz, f_max]`` or NaN.
+    """
+    f = np.atleast_1d(np.asarray(f_hz, float))
+    lo = np.full(f.shape, -1, np.int64)
+    hi = np.full(f.shape, -1, np.int64)
+    tol = 1e-9
+    for ell in range(len(grid.freq_hz) - 1, -1, -1):  # lowest bin first
+        a, b = grid.lower_hz[ell], grid.upper_hz[ell]
+        inside = (f >= a * (1 - tol)) & (f <= b * (1 + tol))
+        hi = np.where(inside & (hi < 0), ell, hi)
+        lo = np.where(inside, ell, lo)
+    return lo, hi
 
 
 def dft_grid_from_params(p: FddParams, *, strict: bool = False) -> DftGrid:
     """:func:`dft_grid` from an :class:`~clearance.fdd.params.FddParams` record
-    (``min_fill`` = ``p.dft_min_fill``)."""
+    (``min_fill`` = ``p.dft_min_fill``, ``identification`` = ``p.identification``)."""
     return dft_grid(
         p.f_min_hz, p.f_max_hz, p.ts_s, p.a_id_mm, p.j_n, strict=strict,
-        min_fill=p.dft_min_fill,
+        min_fill=p.dft_min_fill, identification=p.identification,
     )
 
 
@@ -294,6 +365,9 @@ class DftBankState(NamedTuple):
         Samples processed since the start.
     buf : ndarray, shape (B, N_max) for ``"sliding"``, (B, 0) for ``"restart"``
         Ring buffer of past residual samples; sample ``i`` (since start) at ``i % N_max``.
+    aux : ndarray, shape (B, 5, M)
+        Selective rule: the lower-neighbour reference sum Z (rows 0, 1: re, im), its phase
+        factor ``V^K`` (rows 2, 3) and the window sum of r (row 4).  Unused by the paper's rule.
     """
 
     Y_re: np.ndarray
@@ -308,12 +382,18 @@ class DftBankState(NamedTuple):
     start_step: np.ndarray
     n_seen: np.ndarray
     buf: np.ndarray
+    aux: np.ndarray
 
 
-def _check_window(window: str) -> None:
+def _check_window(window: str, grid: DftGrid | None = None) -> None:
     if window not in _WINDOWS:
         raise RangeError(
             f"unknown window policy {window!r}, expected one of {_WINDOWS}", key="window"
+        )
+    if grid is not None and grid.selective and window != "restart":
+        raise RangeError(
+            f"identification = \"selective\" needs window = \"restart\", got {window!r}",
+            key="window",
         )
 
 
@@ -329,7 +409,7 @@ def dft_bank_init(n_batch: int, grid: DftGrid, window: str = "restart") -> DftBa
     window
         ``"restart"`` or ``"sliding"`` (the latter allocates a (B, N_max) ring buffer).
     """
-    _check_window(window)
+    _check_window(window, grid)
     b, m = int(n_batch), len(grid.freq_hz)
     n_buf = int(grid.n_samples.max()) if window == "sliding" else 0
     return DftBankState(
@@ -345,7 +425,14 @@ def dft_bank_init(n_batch: int, grid: DftGrid, window: str = "restart") -> DftBa
         start_step=np.full(b, -1, dtype=np.int64),
         n_seen=np.zeros(b, dtype=np.int64),
         buf=np.zeros((b, n_buf)),
+        aux=_aux_init(b, m),
     )
+
+
+def _aux_init(b: int, m: int) -> np.ndarray:
+    aux = np.zeros((b, 5, m))
+    aux[:, 2, :] = 1.0
+    return aux
 
 
 def dft_bank_update(
@@ -379,7 +466,7 @@ def dft_bank_update(
     ndarray of bool, shape (B,)
         Scenarios identified at this step.
     """
-    _check_window(window)
+    _check_window(window, grid)
     b = state.active.shape[0]
     r = np.broadcast_to(np.asarray(r, dtype=float), (b,))
     start_mask = np.broadcast_to(np.asarray(start_mask, dtype=bool), (b,))
@@ -395,6 +482,7 @@ def dft_bank_update(
         state.count[rows] = 0
         state.n_seen[rows] = 0
         state.buf[rows] = 0.0
+        state.aux[rows] = _aux_init(rows.size, state.aux.shape[2])
         state.active[rows] = True
         state.start_step[rows] = step_index
 
@@ -418,6 +506,20 @@ def dft_bank_update(
         yr += rr * sr
         yi += rr * si
         cnt += 1
+        if grid.selective:
+            aux = state.aux[idx]
+            zr, zi, vr, vi, sm = aux[:, 0], aux[:, 1], aux[:, 2], aux[:, 3], aux[:, 4]
+            zr[full] = 0.0
+            zi[full] = 0.0
+            vr[full] = 1.0
+            vi[full] = 0.0
+            sm[full] = 0.0
+            zr += rr * vr
+            zi += rr * vi
+            sm += rr
+            vr, vi = vr * grid.v_re - vi * grid.v_im, vr * grid.v_im + vi * grid.v_re
+            aux[:, 0], aux[:, 1], aux[:, 2], aux[:, 3], aux[:, 4] = zr, zi, vr, vi, sm
+            state.aux[idx] = aux
     else:
         if state.buf.shape[1] < int(grid.n_samples.max()):
             raise RangeError("bank state was not initialised for the sliding window", key="window")
@@ -444,8 +546,20 @@ def dft_bank_update(
     state.count[idx] = cnt
     state.n_seen[idx] = n + 1
 
-    ratio = (yr * yr + yi * yi) / (grid.threshold_mm * grid.threshold_mm)
-    ratio = np.where(cnt >= grid.min_count, ratio, 0.0)
+    if grid.selective:
+        # mean-removed window sums; a bin fires only if it beats its lower-neighbour reference
+        mean = sm / n_win
+        pr = yr - mean * grid.cy_re
+        pi_ = yi - mean * grid.cy_im
+        qr = zr - mean * grid.cz_re
+        qi = zi - mean * grid.cz_im
+        p2 = pr * pr + pi_ * pi_
+        q2 = qr * qr + qi * qi
+        ratio = p2 / (grid.threshold_mm * grid.threshold_mm)
+        ratio = np.where((cnt >= n_win) & (p2 > q2), ratio, 0.0)
+    else:
+        ratio = (yr * yr + yi * yi) / (grid.threshold_mm * grid.threshold_mm)
+        ratio = np.where(cnt >= grid.min_count, ratio, 0.0)
     hit = (ratio > 1.0).any(axis=1)
     if hit.any():
         rows = idx[hit]

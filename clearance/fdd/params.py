@@ -21,8 +21,8 @@ from clearance.config import (
     load_toml,
     record_to_dict,
 )
-from clearance.errors import ConfigError
-from clearance.fdd.dft import check_grid_inputs
+from clearance.errors import ConfigError, RangeError
+from clearance.fdd.dft import IDENTIFICATION_RULES, check_grid_inputs
 
 __all__ = ["FddParams", "fdd_from_table", "fdd_to_toml", "load_fdd", "WINDOW_POLICIES"]
 
@@ -54,6 +54,11 @@ class FddParams(NamedTuple):
         Normalised DFT threshold J_n (paper: 2/pi).
     window
         DFT window policy, ``"restart"`` (paper) or ``"sliding"``.
+    identification
+        Identification rule of the DFT bank: ``"selective"`` (default; mean-removed full
+        windows, a bin fires only if it beats the lower-neighbour reference sum of the same
+        window; needs ``window = "restart"``) or ``"paper"`` (eq. 18-20 with ``dft_min_fill``).
+        See :mod:`clearance.fdd.dft`.
     dft_min_fill
         Fraction of its window N a bin must have accumulated before it may identify
         (0: the paper's partial sums; 1: full windows only).  See :mod:`clearance.fdd.dft`.
@@ -72,6 +77,7 @@ class FddParams(NamedTuple):
     a_id_mm: float
     j_n: float = 2.0 / math.pi
     window: str = "restart"
+    identification: str = "selective"
     dft_min_fill: float = 0.0
     ts_s: float = 0.01
 
@@ -89,7 +95,7 @@ class FddParams(NamedTuple):
         "dft_min_fill": (0.0, 1.0),
         "ts_s": (1e-6, 1.0),
     }
-    CHOICES = {"window": WINDOW_POLICIES}
+    CHOICES = {"window": WINDOW_POLICIES, "identification": IDENTIFICATION_RULES}
 
 
 def _check_cross(p: FddParams, source: str | None, prefix: str) -> None:
@@ -97,6 +103,11 @@ def _check_cross(p: FddParams, source: str | None, prefix: str) -> None:
     check_grid_inputs(
         p.f_min_hz, p.f_max_hz, p.ts_s, p.a_id_mm, p.j_n, source=source, prefix=prefix
     )
+    if p.identification == "selective" and p.window != "restart":
+        raise RangeError(
+            f'identification = "selective" needs window = "restart", got {p.window!r}',
+            source=source, key=f"{prefix}window",
+        )
 
 
 def fdd_from_table(

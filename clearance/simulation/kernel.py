@@ -160,6 +160,8 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
     active = np.zeros(nb, np.bool_)
     n_seen = np.zeros(nb, np.int64)
     buf = np.zeros((nb, nmax if sliding else 1))
+    dft_aux = np.zeros((nb, 5, M))  # selective rule: Z (re, im), V^K (re, im), window sum
+    dft_aux[:, 2, :] = 1.0
     any_hist = False
     any_profile = False
     fill_normal_pairs(nkey, i0, nb, STREAM_SENSOR, np.uint64(0), f_buf, b_buf, zs, spare)
@@ -420,9 +422,10 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
             for j in range(nb):
                 if active[j]:
                     i = i0 + j
+                    # thr2 is the (DFT_TABLE_ROWS, M) table of kernel_driver.dft_table
                     best_m = _dft_update(j, r[j], y_re, y_im, s_re, s_im, cnt, n_seen, buf,
                                          nmax, w_re, w_im, wn_re, wn_im, n_win, thr2,
-                                         min_count, sliding)
+                                         min_count, sliding, dft_aux)
                     if best_m >= 0:
                         active[j] = False
                         iout[1, i] = m1
@@ -445,21 +448,30 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
                         rec_y[hs, m, m1] = np.hypot(y_re[j, m], y_im[j, m])
 
 
+#: Rows of the DFT constants table passed to :func:`_dft_update` (see kernel_driver.dft_table).
+DFT_TABLE_ROWS = ("thr2", "selective", "v_re", "v_im", "cy_re", "cy_im", "cz_re", "cz_im")
+
+
 def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_im, wn_re,
-                wn_im, n_win, thr2, min_count, sliding):
+                wn_im, n_win, tab, min_count, sliding, aux):
     """One sample into scenario j's DFT bank (eq. 18, 20); the identified bin or -1.
 
-    Same order of operations as :func:`clearance.fdd.dft.dft_bank_update`.
+    Same order of operations as :func:`clearance.fdd.dft.dft_bank_update`.  ``tab`` is the
+    (len(DFT_TABLE_ROWS), M) table of constants (squared thresholds, the selective rule's
+    reference phase factor V and constant responses C_Y, C_Z); ``aux`` (nb, 5, M) the
+    selective rule's state (Z, V^K, window sum).
     """
     M = n_win.shape[0]
     ns = n_seen[j]
     best = 0.0
     best_m = -1
+    selective = tab[1, 0] > 0.5
     for m in range(M):
         yr = y_re[j, m]
         yi = y_im[j, m]
         sr = s_re[j, m]
         si = s_im[j, m]
+        restart = False
         if sliding:
             r_old = 0.0
             if ns >= n_win[m]:
@@ -471,7 +483,8 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
             c = min(ns + 1, n_win[m])
         else:
             c = cnt[j, m]
-            if c >= n_win[m]:
+            restart = c >= n_win[m]
+            if restart:
                 yr = 0.0
                 yi = 0.0
                 sr = 1.0
@@ -491,10 +504,45 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
         s_re[j, m] = sr2
         s_im[j, m] = si2
         cnt[j, m] = c
-        ratio = (yr * yr + yi * yi) / thr2[m]
-        if c >= min_count[m] and ratio > 1.0 and ratio > best:
-            best = ratio
-            best_m = m
+        if selective:
+            zr = aux[j, 0, m]
+            zi = aux[j, 1, m]
+            vr = aux[j, 2, m]
+            vi = aux[j, 3, m]
+            sm = aux[j, 4, m]
+            if restart:
+                zr = 0.0
+                zi = 0.0
+                vr = 1.0
+                vi = 0.0
+                sm = 0.0
+            zr += rr * vr
+            zi += rr * vi
+            sm += rr
+            aux[j, 0, m] = zr
+            aux[j, 1, m] = zi
+            aux[j, 2, m] = vr * tab[2, m] - vi * tab[3, m]
+            aux[j, 3, m] = vr * tab[3, m] + vi * tab[2, m]
+            aux[j, 4, m] = sm
+            ratio = 0.0
+            if c >= n_win[m]:
+                mean = sm / n_win[m]
+                pr = yr - mean * tab[4, m]
+                pi_ = yi - mean * tab[5, m]
+                qr = zr - mean * tab[6, m]
+                qi = zi - mean * tab[7, m]
+                p2 = pr * pr + pi_ * pi_
+                q2 = qr * qr + qi * qi
+                if p2 > q2:
+                    ratio = p2 / tab[0, m]
+            if ratio > 1.0 and ratio > best:
+                best = ratio
+                best_m = m
+        else:
+            ratio = (yr * yr + yi * yi) / tab[0, m]
+            if c >= min_count[m] and ratio > 1.0 and ratio > best:
+                best = ratio
+                best_m = m
     if sliding:
         buf[j, ns % nmax] = rr
     n_seen[j] = ns + 1

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from typing import Any
 
 import numpy as np
 
@@ -85,7 +86,7 @@ def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, 
            S.noise_key, S.wind_key, int(T),
            np.asarray(g.w_re, float), np.asarray(g.w_im, float),
            np.asarray(g.wn_re, float), np.asarray(g.wn_im, float),
-           np.asarray(g.n_samples, np.int64), np.asarray(g.threshold_mm, float) ** 2,
+           np.asarray(g.n_samples, np.int64), dft_table(g),
            np.asarray(g.min_count, np.int64), fdd.window == "sliding", int(block),
            rec, rec_y, rres, fout, iout)
     finally:
@@ -96,3 +97,18 @@ def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, 
         id_bin=iout[2], div_step=iout[3], rec=rec[:H] if H else None,
         rec_y=rec_y[:H] if H else None, residuals=rres if record_residuals else None,
     )
+
+
+def dft_table(g: Any) -> np.ndarray:
+    """The DFT constants of the kernel's ``_dft_update``, shape (len(DFT_TABLE_ROWS), M):
+    squared thresholds, the rule flag and the selective rule's V, C_Y, C_Z (see
+    :mod:`clearance.fdd.dft`)."""
+    M = len(g.freq_hz)
+    tab = np.zeros((len(K.DFT_TABLE_ROWS), M))
+    tab[0] = np.asarray(g.threshold_mm, float) ** 2
+    if g.selective:
+        tab[1] = 1.0
+        tab[2], tab[3] = g.v_re, g.v_im
+        tab[4], tab[5] = g.cy_re, g.cy_im
+        tab[6], tab[7] = g.cz_re, g.cz_im
+    return np.ascontiguousarray(tab)

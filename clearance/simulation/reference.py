@@ -42,10 +42,18 @@ from clearance.simulation.scenario import ScenarioBatch
 
 
 class ScalarDftBank:
-    """The recursive DFT bank of one scenario, written plainly with complex numbers."""
+    """The recursive DFT bank of one scenario, written plainly with complex numbers.
 
-    def __init__(self, freq_hz, n_samples, threshold_mm, min_count, ts_s, window):
+    ``selective``: the frequency-selective rule of :mod:`clearance.fdd.dft`, evaluated here
+    directly from the stored window (mean removed sample by sample, both sums recomputed),
+    not recursively.
+    """
+
+    def __init__(self, freq_hz, n_samples, threshold_mm, min_count, ts_s, window,
+                 selective=False):
         self.w = [cmath.exp(-2j * math.pi * f * ts_s) for f in freq_hz]
+        self.v = [cmath.exp(-1j * math.pi * f * ts_s) for f in freq_hz]
+        self.selective = bool(selective)
         self.n = [int(v) for v in n_samples]
         self.thr = [float(v) for v in threshold_mm]
         self.min_count = [int(v) for v in min_count]
@@ -73,6 +81,19 @@ class ScalarDftBank:
                 self.s[m] *= self.w[m]
                 self.count[m] += 1
                 c = self.count[m]
+            if self.selective:
+                ratio = 0.0
+                N = self.n[m]
+                if c >= N:
+                    seg = self.history[-N:]
+                    mean = sum(seg) / N
+                    y = sum((v - mean) * self.w[m] ** k for k, v in enumerate(seg))
+                    z = sum((v - mean) * self.v[m] ** k for k, v in enumerate(seg))
+                    if abs(y) > abs(z):
+                        ratio = abs(y) ** 2 / self.thr[m] ** 2
+                if ratio > 1.0 and ratio > best:
+                    best, best_m = ratio, m
+                continue
             ratio = abs(self.Y[m]) ** 2 / self.thr[m] ** 2
             if c >= self.min_count[m] and ratio > 1.0 and ratio > best:
                 best, best_m = ratio, m
@@ -134,7 +155,8 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
     p1, p2, p3 = fl(man.p1), fl(man.p2), fl(man.p3)
     fk, n_f = int(fault.kind[i]), int(S.n_f[i])
     offset = fl(fault.offset_mm)
-    bank = ScalarDftBank(g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, ts, fdd.window)
+    bank = ScalarDftBank(g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, ts, fdd.window,
+                         g.selective)
     r = xi = 0.0
     alarm, started, active = False, False, False
     t_det = id_step = id_bin = div_step = -1
