@@ -96,6 +96,14 @@ __all__ = [
 MAX_SAMPLES = 2**22
 
 _WINDOWS = ("restart", "sliding")
+#: Relative widening of the selective rule's frequency gate beyond the bin edges (round-off).
+GATE_MARGIN = 1e-6
+#: Selective rule: widening of the gate beyond the band's outer edges (no neighbour bin there).
+OUTER_GATE_MARGIN = 0.1
+#: Selective rule: the gate's lag is ``round(N / GATE_LAG_DIVISOR)``.
+GATE_LAG_DIVISOR = 6.0
+#: Selective rule: smallest oscillation (in A_id) whose band-passed energy opens the gate.
+GATE_MIN_AMPLITUDE = 0.05
 #: Identification rules: the paper's (any bin over its threshold) and the frequency-selective one.
 IDENTIFICATION_RULES = ("selective", "paper")
 
@@ -126,12 +134,18 @@ class DftGrid(NamedTuple):
         Sampling period [s].
     selective : bool
         The frequency-selective rule (``identification = "selective"``) instead of the paper's.
-    v_re, v_im : ndarray, shape (M,)
-        ``V = exp(-j 2 pi (f_l/2) Ts)``: the reference sum of the selective rule, at the centre
-        of the lower neighbour bin, over the same window.
-    cy_re, cy_im, cz_re, cz_im : ndarray, shape (M,)
-        ``C_Y = sum_{i<N} W^i`` and ``C_Z = sum_{i<N} V^i``: the response of the two sums to a
-        unit constant, subtracted with the window mean (selective rule).
+    lag : ndarray of int64, shape (M,)
+        Selective rule: the lag ``L_l = max(1, round(N_l/6))`` of the frequency gate.
+    gate_lo, gate_hi : ndarray, shape (M,)
+        Selective rule: ``2 cos(2 pi lower_l L_l Ts)`` and ``2 cos(2 pi upper_l L_l Ts)``, the
+        gate's bounds on ``P/Q`` (bin l accepts ``gate_hi Q <= P <= gate_lo Q``).
+    gate_qmin : ndarray, shape (M,)
+        Selective rule: the smallest mean gate energy ``Q / n_terms`` that opens the gate,
+        ``(GATE_MIN_AMPLITUDE A_id G_min)^2 / 2`` with ``G_min`` the smallest gain of the
+        box-sum + second-difference filter over the bin.
+    cy_re, cy_im : ndarray, shape (M,)
+        ``C_Y = sum_{i<N} W^i``: the window's response to a unit constant, subtracted with the
+        window mean (selective rule).
     """
 
     freq_hz: np.ndarray
@@ -147,12 +161,12 @@ class DftGrid(NamedTuple):
     covered_min_hz: float
     ts_s: float
     selective: bool = False
-    v_re: np.ndarray | None = None
-    v_im: np.ndarray | None = None
+    lag: np.ndarray | None = None
+    gate_lo: np.ndarray | None = None
+    gate_hi: np.ndarray | None = None
+    gate_qmin: np.ndarray | None = None
     cy_re: np.ndarray | None = None
     cy_im: np.ndarray | None = None
-    cz_re: np.ndarray | None = None
-    cz_im: np.ndarray | None = None
 
 
 def check_grid_inputs(
@@ -250,9 +264,8 @@ def dft_grid(
         full windows only.  Only for ``identification = "paper"``; the selective rule always
         decides on full windows.
     identification
-        ``"selective"`` (default: mean-removed full windows, a bin fires only if it beats the
-        lower-neighbour reference sum of the same window) or ``"paper"`` (eq. 18-20 as printed,
-        with ``min_fill``); see the module docstring.
+        ``"selective"`` (default: mean-removed full windows and a frequency gate, see the
+        module docstring) or ``"paper"`` (eq. 18-20 as printed, with ``min_fill``).
 
     Returns
     -------
@@ -275,9 +288,14 @@ def dft_grid(
     freq = 0.75 * upper
     w = freq * (2.0 * np.pi * ts_s)
     wn = w * n  # = 3 pi for every centre, computed generally
-    v = 0.5 * w
+    lag = np.maximum(1, np.round(n / GATE_LAG_DIVISOR)).astype(np.int64)
+    # the gate reaches GATE_MARGIN (relative) beyond both edges, as bin_of_frequency: a
+    # frequency on an edge belongs to both bins and is never rejected by round-off
+    gate_lower = lower * (1.0 - GATE_MARGIN)
+    gate_upper = upper * (1.0 + GATE_MARGIN)
+    gate_lower[-1] = lower[-1] * (1.0 - OUTER_GATE_MARGIN)  # the band's outer edges
+    gate_upper[0] = upper[0] * (1.0 + OUTER_GATE_MARGIN)
     cy = _constant_response(w, n)
-    cz = _constant_response(v, n)
     return DftGrid(
         freq_hz=freq,
         n_samples=n,
@@ -293,13 +311,27 @@ def dft_grid(
         covered_min_hz=float(lower[-1]),
         ts_s=float(ts_s),
         selective=selective,
-        v_re=np.cos(v),
-        v_im=-np.sin(v),
+        lag=lag,
+        gate_lo=2.0 * np.cos(2.0 * np.pi * gate_lower * lag * ts_s),
+        gate_hi=2.0 * np.cos(2.0 * np.pi * gate_upper * lag * ts_s),
+        gate_qmin=0.5 * (GATE_MIN_AMPLITUDE * a_id_mm * _gate_gain_min(lower, upper, lag, ts_s))
+        ** 2,
         cy_re=cy.real.copy(),
         cy_im=cy.imag.copy(),
-        cz_re=cz.real.copy(),
-        cz_im=cz.imag.copy(),
     )
+
+
+def gate_gain(f_hz: np.ndarray, lag: int, ts_s: float) -> np.ndarray:
+    """Gain of the selective rule's gate filter at ``f_hz``: the sum of ``lag`` consecutive
+    samples, then the second difference at lag ``lag``,
+    ``|sin(pi f L Ts)/sin(pi f Ts)| 4 sin^2(pi f L Ts)``."""
+    x = np.pi * np.asarray(f_hz, float) * ts_s
+    return np.abs(np.sin(lag * x) / np.sin(x)) * 4.0 * np.sin(lag * x) ** 2
+
+
+def _gate_gain_min(lower: np.ndarray, upper: np.ndarray, lag: np.ndarray, ts_s: float):
+    return np.array([gate_gain(np.linspace(a, b, 257), int(L), ts_s).min()
+                     for a, b, L in zip(lower, upper, lag)])
 
 
 def _constant_response(w: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -310,8 +342,9 @@ def _constant_response(w: np.ndarray, n: np.ndarray) -> np.ndarray:
 def bin_of_frequency(grid: DftGrid, f_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Bins containing the frequencies ``f_hz`` (shape (B,)), from the grid's edges (eq. 19).
 
-    Bin l holds ``lower_l <= f < upper_l`` (the top bin also ``f = f_max``).  A frequency on an
-    edge shared by two bins belongs to both.
+    Bin l holds ``lower_l <= f <= upper_l``, both edges widened by :data:`GATE_MARGIN`
+    (relative), as the selective rule's gate: a frequency on an edge shared by two bins belongs
+    to both.
 
     Returns
     -------
@@ -322,7 +355,7 @@ def bin_of_frequency(grid: DftGrid, f_hz: np.ndarray) -> tuple[np.ndarray, np.nd
     f = np.atleast_1d(np.asarray(f_hz, float))
     lo = np.full(f.shape, -1, np.int64)
     hi = np.full(f.shape, -1, np.int64)
-    tol = 1e-9
+    tol = GATE_MARGIN
     for ell in range(len(grid.freq_hz) - 1, -1, -1):  # lowest bin first
         a, b = grid.lower_hz[ell], grid.upper_hz[ell]
         inside = (f >= a * (1 - tol)) & (f <= b * (1 + tol))
@@ -365,9 +398,9 @@ class DftBankState(NamedTuple):
         Samples processed since the start.
     buf : ndarray, shape (B, N_max) for ``"sliding"``, (B, 0) for ``"restart"``
         Ring buffer of past residual samples; sample ``i`` (since start) at ``i % N_max``.
-    aux : ndarray, shape (B, 5, M)
-        Selective rule: the lower-neighbour reference sum Z (rows 0, 1: re, im), its phase
-        factor ``V^K`` (rows 2, 3) and the window sum of r (row 4).  Unused by the paper's rule.
+    aux : ndarray, shape (B, 4, M)
+        Selective rule: the gate sums P (row 0) and Q (row 1), the window sum of r (row 2) and
+        the number of gate terms (row 3) of the current window.  Unused by the paper's rule.
     """
 
     Y_re: np.ndarray
@@ -411,7 +444,7 @@ def dft_bank_init(n_batch: int, grid: DftGrid, window: str = "restart") -> DftBa
     """
     _check_window(window, grid)
     b, m = int(n_batch), len(grid.freq_hz)
-    n_buf = int(grid.n_samples.max()) if window == "sliding" else 0
+    n_buf = int(grid.n_samples.max()) if (window == "sliding" or grid.selective) else 0
     return DftBankState(
         Y_re=np.zeros((b, m)),
         Y_im=np.zeros((b, m)),
@@ -430,9 +463,7 @@ def dft_bank_init(n_batch: int, grid: DftGrid, window: str = "restart") -> DftBa
 
 
 def _aux_init(b: int, m: int) -> np.ndarray:
-    aux = np.zeros((b, 5, m))
-    aux[:, 2, :] = 1.0
-    return aux
+    return np.zeros((b, 4, m))
 
 
 def dft_bank_update(
@@ -508,18 +539,32 @@ def dft_bank_update(
         cnt += 1
         if grid.selective:
             aux = state.aux[idx]
-            zr, zi, vr, vi, sm = aux[:, 0], aux[:, 1], aux[:, 2], aux[:, 3], aux[:, 4]
-            zr[full] = 0.0
-            zi[full] = 0.0
-            vr[full] = 1.0
-            vi[full] = 0.0
+            pp, qq, sm, nt = aux[:, 0], aux[:, 1], aux[:, 2], aux[:, 3]
+            pp[full] = 0.0
+            qq[full] = 0.0
             sm[full] = 0.0
-            zr += rr * vr
-            zi += rr * vi
+            nt[full] = 0.0
+            # buf holds the running sum C_k = r_0 + ... + r_k since the bank start
+            n_buf = state.buf.shape[1]
+            c_prev = np.where(n > 0, state.buf[idx, (n - 1) % n_buf], 0.0)
+            c0 = c_prev + r[idx]
+            for m_ in range(n_win.shape[1]):
+                lag = int(grid.lag[m_])
+                on = n >= 5 * lag
+                if not on.any():
+                    continue
+                rows_, ns_ = idx[on], n[on]
+                c1, c2, c3, c4, c5 = (state.buf[rows_, (ns_ - k * lag) % n_buf]
+                                      for k in (1, 2, 3, 4, 5))
+                e0 = ((c0[on] - 3.0 * c1) + 3.0 * c2) - c3
+                e1 = ((c1 - 3.0 * c2) + 3.0 * c3) - c4
+                e2 = ((c2 - 3.0 * c3) + 3.0 * c4) - c5
+                pp[on, m_] += e1 * (e0 + e2)
+                qq[on, m_] += e1 * e1
+                nt[on, m_] += 1.0
             sm += rr
-            vr, vi = vr * grid.v_re - vi * grid.v_im, vr * grid.v_im + vi * grid.v_re
-            aux[:, 0], aux[:, 1], aux[:, 2], aux[:, 3], aux[:, 4] = zr, zi, vr, vi, sm
             state.aux[idx] = aux
+            state.buf[idx, n % n_buf] = c0
     else:
         if state.buf.shape[1] < int(grid.n_samples.max()):
             raise RangeError("bank state was not initialised for the sliding window", key="window")
@@ -547,16 +592,15 @@ def dft_bank_update(
     state.n_seen[idx] = n + 1
 
     if grid.selective:
-        # mean-removed window sums; a bin fires only if it beats its lower-neighbour reference
+        # mean-removed window sum; the frequency gate of the module docstring
         mean = sm / n_win
         pr = yr - mean * grid.cy_re
         pi_ = yi - mean * grid.cy_im
-        qr = zr - mean * grid.cz_re
-        qi = zi - mean * grid.cz_im
         p2 = pr * pr + pi_ * pi_
-        q2 = qr * qr + qi * qi
         ratio = p2 / (grid.threshold_mm * grid.threshold_mm)
-        ratio = np.where((cnt >= n_win) & (p2 > q2), ratio, 0.0)
+        gate = ((qq > grid.gate_qmin * nt) & (nt > 0.0) & (pp >= grid.gate_hi * qq)
+                & (pp <= grid.gate_lo * qq))
+        ratio = np.where((cnt >= n_win) & gate, ratio, 0.0)
     else:
         ratio = (yr * yr + yi * yi) / (grid.threshold_mm * grid.threshold_mm)
         ratio = np.where(cnt >= grid.min_count, ratio, 0.0)

@@ -159,9 +159,8 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
     started = np.zeros(nb, np.bool_)
     active = np.zeros(nb, np.bool_)
     n_seen = np.zeros(nb, np.int64)
-    buf = np.zeros((nb, nmax if sliding else 1))
-    dft_aux = np.zeros((nb, 5, M))  # selective rule: Z (re, im), V^K (re, im), window sum
-    dft_aux[:, 2, :] = 1.0
+    buf = np.zeros((nb, nmax if (sliding or thr2[1, 0] > 0.5) else 1))
+    dft_aux = np.zeros((nb, 4, M))  # selective rule: gate sums P, Q, window sum, gate terms
     any_hist = False
     any_profile = False
     fill_normal_pairs(nkey, i0, nb, STREAM_SENSOR, np.uint64(0), f_buf, b_buf, zs, spare)
@@ -449,7 +448,8 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
 
 
 #: Rows of the DFT constants table passed to :func:`_dft_update` (see kernel_driver.dft_table).
-DFT_TABLE_ROWS = ("thr2", "selective", "v_re", "v_im", "cy_re", "cy_im", "cz_re", "cz_im")
+DFT_TABLE_ROWS = ("thr2", "selective", "lag", "gate_lo", "gate_hi", "cy_re", "cy_im",
+                  "gate_qmin")
 
 
 def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_im, wn_re,
@@ -458,14 +458,19 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
 
     Same order of operations as :func:`clearance.fdd.dft.dft_bank_update`.  ``tab`` is the
     (len(DFT_TABLE_ROWS), M) table of constants (squared thresholds, the selective rule's
-    reference phase factor V and constant responses C_Y, C_Z); ``aux`` (nb, 5, M) the
-    selective rule's state (Z, V^K, window sum).
+    lag, gate bounds, constant response C_Y and gate energy floor); ``aux`` (nb, 4, M) the
+    selective rule's state (gate sums P, Q, the window sum, the number of gate terms); ``buf``
+    its ring buffer of running sums.
     """
     M = n_win.shape[0]
     ns = n_seen[j]
     best = 0.0
     best_m = -1
     selective = tab[1, 0] > 0.5
+    c0 = 0.0
+    if selective:  # buf holds the running sum C_k = r_0 + ... + r_k since the bank start
+        c_prev = buf[j, (ns - 1) % nmax] if ns > 0 else 0.0
+        c0 = c_prev + rr
     for m in range(M):
         yr = y_re[j, m]
         yi = y_im[j, m]
@@ -505,36 +510,40 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
         s_im[j, m] = si2
         cnt[j, m] = c
         if selective:
-            zr = aux[j, 0, m]
-            zi = aux[j, 1, m]
-            vr = aux[j, 2, m]
-            vi = aux[j, 3, m]
-            sm = aux[j, 4, m]
+            pp = aux[j, 0, m]
+            qq = aux[j, 1, m]
+            sm = aux[j, 2, m]
+            nt = aux[j, 3, m]
             if restart:
-                zr = 0.0
-                zi = 0.0
-                vr = 1.0
-                vi = 0.0
+                pp = 0.0
+                qq = 0.0
                 sm = 0.0
-            zr += rr * vr
-            zi += rr * vi
+                nt = 0.0
+            lag = int(tab[2, m])
+            if ns >= 5 * lag:
+                c1 = buf[j, (ns - lag) % nmax]
+                c2 = buf[j, (ns - 2 * lag) % nmax]
+                c3 = buf[j, (ns - 3 * lag) % nmax]
+                c4 = buf[j, (ns - 4 * lag) % nmax]
+                c5 = buf[j, (ns - 5 * lag) % nmax]
+                e0 = ((c0 - 3.0 * c1) + 3.0 * c2) - c3
+                e1 = ((c1 - 3.0 * c2) + 3.0 * c3) - c4
+                e2 = ((c2 - 3.0 * c3) + 3.0 * c4) - c5
+                pp += e1 * (e0 + e2)
+                qq += e1 * e1
+                nt += 1.0
             sm += rr
-            aux[j, 0, m] = zr
-            aux[j, 1, m] = zi
-            aux[j, 2, m] = vr * tab[2, m] - vi * tab[3, m]
-            aux[j, 3, m] = vr * tab[3, m] + vi * tab[2, m]
-            aux[j, 4, m] = sm
+            aux[j, 0, m] = pp
+            aux[j, 1, m] = qq
+            aux[j, 2, m] = sm
+            aux[j, 3, m] = nt
             ratio = 0.0
-            if c >= n_win[m]:
+            if (c >= n_win[m] and qq > tab[7, m] * nt and nt > 0.0 and pp >= tab[4, m] * qq
+                    and pp <= tab[3, m] * qq):
                 mean = sm / n_win[m]
-                pr = yr - mean * tab[4, m]
-                pi_ = yi - mean * tab[5, m]
-                qr = zr - mean * tab[6, m]
-                qi = zi - mean * tab[7, m]
-                p2 = pr * pr + pi_ * pi_
-                q2 = qr * qr + qi * qi
-                if p2 > q2:
-                    ratio = p2 / tab[0, m]
+                pr = yr - mean * tab[5, m]
+                pi_ = yi - mean * tab[6, m]
+                ratio = (pr * pr + pi_ * pi_) / tab[0, m]
             if ratio > 1.0 and ratio > best:
                 best = ratio
                 best_m = m
@@ -545,5 +554,7 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
                 best_m = m
     if sliding:
         buf[j, ns % nmax] = rr
+    elif selective:
+        buf[j, ns % nmax] = c0
     n_seen[j] = ns + 1
     return best_m

@@ -101,14 +101,15 @@ def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, 
 
 def dft_table(g: Any) -> np.ndarray:
     """The DFT constants of the kernel's ``_dft_update``, shape (len(DFT_TABLE_ROWS), M):
-    squared thresholds, the rule flag and the selective rule's V, C_Y, C_Z (see
+    squared thresholds, the rule flag and the selective rule's lag, gate bounds and C_Y (see
     :mod:`clearance.fdd.dft`)."""
     M = len(g.freq_hz)
     tab = np.zeros((len(K.DFT_TABLE_ROWS), M))
     tab[0] = np.asarray(g.threshold_mm, float) ** 2
     if g.selective:
         tab[1] = 1.0
-        tab[2], tab[3] = g.v_re, g.v_im
-        tab[4], tab[5] = g.cy_re, g.cy_im
-        tab[6], tab[7] = g.cz_re, g.cz_im
+        tab[2] = g.lag
+        tab[3], tab[4] = g.gate_lo, g.gate_hi
+        tab[5], tab[6] = g.cy_re, g.cy_im
+        tab[7] = g.gate_qmin
     return np.ascontiguousarray(tab)

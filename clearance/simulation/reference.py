@@ -21,6 +21,7 @@ import math
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from clearance.fdd.dft import GATE_MARGIN
 from clearance.fdd.evaluation import narendra_step
 from clearance.fdd.lpv import lpv_coefficients_at, lpv_gain
 from clearance.fdd.params import FddParams
@@ -45,15 +46,21 @@ class ScalarDftBank:
     """The recursive DFT bank of one scenario, written plainly with complex numbers.
 
     ``selective``: the frequency-selective rule of :mod:`clearance.fdd.dft`, evaluated here
-    directly from the stored window (mean removed sample by sample, both sums recomputed),
-    not recursively.
+    directly from the stored window at its end (mean removed sample by sample, the DFT sum
+    and the gate's second differences recomputed), not recursively.  ``lower_hz``,
+    ``upper_hz``: the bin edges (needed by the selective rule).
     """
 
     def __init__(self, freq_hz, n_samples, threshold_mm, min_count, ts_s, window,
-                 selective=False):
+                 selective=False, lower_hz=(), upper_hz=(), gate_qmin=()):
         self.w = [cmath.exp(-2j * math.pi * f * ts_s) for f in freq_hz]
-        self.v = [cmath.exp(-1j * math.pi * f * ts_s) for f in freq_hz]
         self.selective = bool(selective)
+        self.qmin = [float(v) for v in gate_qmin]
+        self.lag = [max(1, int(round(int(v) / 6.0))) for v in n_samples]
+        lows = [float(v) * (1.0 - GATE_MARGIN) for v in lower_hz]
+        self.bounds = [(2.0 * math.cos(2.0 * math.pi * hi * (1.0 + GATE_MARGIN) * L * ts_s),
+                        2.0 * math.cos(2.0 * math.pi * lo * L * ts_s))
+                       for lo, hi, L in zip(lows, upper_hz, self.lag)]
         self.n = [int(v) for v in n_samples]
         self.thr = [float(v) for v in threshold_mm]
         self.min_count = [int(v) for v in min_count]
@@ -88,8 +95,23 @@ class ScalarDftBank:
                     seg = self.history[-N:]
                     mean = sum(seg) / N
                     y = sum((v - mean) * self.w[m] ** k for k, v in enumerate(seg))
-                    z = sum((v - mean) * self.v[m] ** k for k, v in enumerate(seg))
-                    if abs(y) > abs(z):
+                    # gate: second differences (lag L) of the sums of L consecutive samples,
+                    # e(k) centred on the window's samples k (taps back to the bank start)
+                    L = self.lag[m]
+                    h = self.history
+                    t0 = len(h) - N
+
+                    def box(k, h=h, L=L):  # r_{k-L+1} + ... + r_k
+                        return math.fsum(h[max(k - L + 1, 0):k + 1])
+
+                    def e(k, box=box, L=L):
+                        return box(k) - 2.0 * box(k - L) + box(k - 2 * L)
+
+                    ks = [k for k in range(t0, len(h)) if k >= 5 * L]
+                    P = sum(e(k - L) * (e(k) + e(k - 2 * L)) for k in ks)
+                    Q = sum(e(k - L) ** 2 for k in ks)
+                    lo_b, hi_b = self.bounds[m]
+                    if len(ks) and Q > self.qmin[m] * len(ks) and lo_b * Q <= P <= hi_b * Q:
                         ratio = abs(y) ** 2 / self.thr[m] ** 2
                 if ratio > 1.0 and ratio > best:
                     best, best_m = ratio, m
@@ -156,7 +178,7 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
     fk, n_f = int(fault.kind[i]), int(S.n_f[i])
     offset = fl(fault.offset_mm)
     bank = ScalarDftBank(g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, ts, fdd.window,
-                         g.selective)
+                         g.selective, g.lower_hz, g.upper_hz, g.gate_qmin)
     r = xi = 0.0
     alarm, started, active = False, False, False
     t_det = id_step = id_bin = div_step = -1

@@ -1,4 +1,5 @@
-"""Tests of the recursive DFT bank (eq. 18-20) and its frequency grid (eq. 19)."""
+"""Tests of the recursive DFT bank (eq. 18-20) and its frequency grid (eq. 19), the paper's
+identification rule (``identification = "paper"``; the selective rule: test_dft_selective.py)."""
 
 from __future__ import annotations
 
@@ -81,7 +82,8 @@ def test_grid_validation(args: tuple, key: str) -> None:
 def test_bank_against_fft(window: str) -> None:
     """After N samples, |Y| = |fft(segment, 2N)[3]| (f_c N Ts = 1.5: FFT bin 3 of 2N points is
     the bin centre), for each bin; restart: first and second windows; sliding: every window."""
-    grid = dft_grid(0.15, 10.0, TS, a_id_mm=1e9)  # huge threshold: never identifies
+    # huge threshold: never identifies
+    grid = dft_grid(0.15, 10.0, TS, a_id_mm=1e9, identification="paper")
     rng = np.random.default_rng(30)
     b, n = 3, 1500
     r = rng.normal(size=(b, n)) + np.sin(2 * np.pi * 0.8 * np.arange(n) * TS)
@@ -107,7 +109,7 @@ def test_bank_against_fft(window: str) -> None:
 
 def test_partial_sums_follow_eq18() -> None:
     """Before the window is full, Y_K = sum_{i<K} r_i W^i with the first sample weighted 1."""
-    grid = dft_grid(0.15, 10.0, TS, a_id_mm=1e9)
+    grid = dft_grid(0.15, 10.0, TS, a_id_mm=1e9, identification="paper")
     rng = np.random.default_rng(31)
     r = rng.normal(size=(1, 60))
     st, mags = _run(r, np.ones_like(r, dtype=bool), grid, "restart")
@@ -119,7 +121,7 @@ def test_partial_sums_follow_eq18() -> None:
 
 @pytest.mark.parametrize("window", ["restart", "sliding"])
 def test_unit_sinusoid_at_centre_reaches_half_n(window: str) -> None:
-    grid = dft_grid(0.15, 10.0, TS, a_id_mm=1e9)
+    grid = dft_grid(0.15, 10.0, TS, a_id_mm=1e9, identification="paper")
     m = len(grid.freq_hz)
     t = np.arange(700) * TS
     r = np.sin(2 * np.pi * grid.freq_hz[:, None] * t + 0.4)  # scenario l: centre of bin l
@@ -138,7 +140,7 @@ def test_bin_edges_paper_claim_and_real_sinusoid() -> None:
     |Y_N| >= main - image; worst phase |Y_N| falls to ~0.80 of the threshold.  The best partial
     sum, max over bins and K <= N of |Y_K|/threshold, stays >= 0.95 (module docstring).
     """
-    grid = dft_grid(0.15, 10.0, TS, a_id_mm=1e9)
+    grid = dft_grid(0.15, 10.0, TS, a_id_mm=1e9, identification="paper")
     nmax = int(grid.n_samples.max())
     t = np.arange(nmax) * TS
     thr = grid.n_samples / 2 * (2 / math.pi)
@@ -170,7 +172,7 @@ def test_noise_only_restart_stays_bounded() -> None:
     """White noise (sigma = 1): each restart window is a sum of <= N terms of unit modulus, so
     |Y|^2/(N sigma^2) is ~Exp(1): |Y| <= 6 sqrt(N) (P(exceed) ~ e^-36 per sample).  Without
     restart |Y| would grow like sqrt(t) (expected ~sqrt(10000) = 100 > 6 sqrt(20) = 27)."""
-    grid = dft_grid(0.15, 10.0, TS, a_id_mm=1e9)
+    grid = dft_grid(0.15, 10.0, TS, a_id_mm=1e9, identification="paper")
     rng = np.random.default_rng(32)
     r = rng.normal(size=(1, 10000))
     for window in ("restart", "sliding"):
@@ -183,7 +185,7 @@ def test_noise_only_restart_stays_bounded() -> None:
 
 def _sine_case(amp_mm: float, window: str, min_fill: float = 0.0) -> tuple[DftBankState, DftGrid]:
     p = load_fdd()
-    grid = dft_grid_from_params(p._replace(dft_min_fill=min_fill))
+    grid = dft_grid_from_params(p._replace(dft_min_fill=min_fill, identification="paper"))
     phases = np.linspace(0.0, 2 * np.pi, 8, endpoint=False)
     n, t0 = 400, 50
     t = np.arange(n) * TS
@@ -217,7 +219,7 @@ def test_identifies_1p5_hz_within_three_periods(window: str) -> None:
 @pytest.mark.parametrize("min_fill", [0.0, 1.0])
 def test_constant_residual_leaks_above_1p5_a_id(min_fill: float) -> None:
     """A constant r fires the 7.5 Hz bin iff r > A_id (N/pi)/|sum W^i|max = 1.487 A_id."""
-    grid = dft_grid(0.15, 10.0, TS, a_id_mm=0.1, min_fill=min_fill)
+    grid = dft_grid(0.15, 10.0, TS, a_id_mm=0.1, min_fill=min_fill, identification="paper")
     lim = 0.1 * (20 / math.pi) * math.sin(1.5 * math.pi / 20)
     assert lim == pytest.approx(0.1487, abs=1e-4)
     r = np.array([[0.999 * lim], [1.001 * lim]]) * np.ones((2, 2000))
@@ -228,7 +230,7 @@ def test_constant_residual_leaks_above_1p5_a_id(min_fill: float) -> None:
 
 
 def test_start_stop_semantics_and_tie_break() -> None:
-    grid = dft_grid(0.15, 10.0, TS, a_id_mm=1e-3)
+    grid = dft_grid(0.15, 10.0, TS, a_id_mm=1e-3, identification="paper")
     st = dft_bank_init(3, grid)
     # nothing starts while start_mask is false
     dft_bank_update(st, np.ones(3), np.zeros(3, bool), 0, grid)
