@@ -53,6 +53,11 @@ def _print_summary(name: str, s: dict, plot: str | None) -> None:
     ident = "yes" if s["identified"] else "no"
     freq = f" at {s['frequency_hz']:g} Hz" if s["frequency_hz"] is not None else ""
     print(f"identified        {ident}{freq}   t_id = {_fmt(s['t_identify_s'])}")
+    if s.get("false_identification"):
+        print("FALSE IDENTIFICATION (before the fault onset or without a fault)")
+    if s.get("frequency_correct") is not None:
+        print(f"frequency right   {'yes' if s['frequency_correct'] else 'NO'}"
+              "   (bin containing the OFC frequency)")
     if s["normalized_detection_time"] is not None:
         tag = " (MISSED: lower bound)" if s["identification_missed"] else ""
         print(f"ϑ (eq. 21)        {s['normalized_detection_time']:.3f}{tag}")

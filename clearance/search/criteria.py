@@ -66,10 +66,13 @@ def detection_values(res: Any) -> np.ndarray:
 
 
 def detection_time_values(res: Any, missed_penalty: float = MISSED_PENALTY) -> np.ndarray:
-    """(t_id − t_f)/t_detec of each faulty scenario, eq. (21); a missed identification (or a
-    diverged run) counts as ``missed_penalty``: finite, and a violation when > 1."""
+    """(t_id − t_f)/t_detec of each faulty scenario, eq. (21); a missed identification, a false
+    identification (t_id < t_f: the bank stopped before the fault, never a negative ϑ) or a
+    diverged run counts as ``missed_penalty``: finite, and a violation when > 1."""
     v = np.asarray(res.theta_det, float)
-    bad = np.asarray(res.diverged, bool) | ~np.isfinite(v)
+    with np.errstate(invalid="ignore"):
+        false_id = np.isfinite(v) & (v < 0.0)
+    bad = np.asarray(res.diverged, bool) | ~np.isfinite(v) | false_id
     return np.where(bad, float(missed_penalty), v)
 
 
@@ -220,7 +223,8 @@ class CriterionEvaluator:
         rows = np.arange(n) * S + worst
         extra = {k: np.asarray(getattr(out, k))[rows] for k in
                  ("max_theta", "theta_det", "t_identify_s", "t_fault_s", "t_detec_s",
-                  "identified")}
+                  "identified", "frequency_correct", "false_identification")
+                 if hasattr(out, k)}
         return Evaluation(values, sv, worst.astype(np.int64), div.astype(np.int64), extra)
 
 

@@ -33,7 +33,7 @@ __all__ = ["BACKENDS", "BatchOutputs", "BatchRunner", "simulate_summary"]
 BACKENDS = ("serial", "loky", "dask")
 #: Summary arrays carried back from a worker.
 FIELDS = ("alarm", "identified", "t_identify_s", "max_theta", "max_theta_window", "t_fault_s",
-          "t_detec_s", "theta_det", "diverged")
+          "t_detec_s", "theta_det", "diverged", "frequency_correct", "false_identification")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,6 +49,8 @@ class BatchOutputs:
     t_detec_s: np.ndarray
     theta_det: np.ndarray
     diverged: np.ndarray
+    frequency_correct: np.ndarray
+    false_identification: np.ndarray
 
     @staticmethod
     def concatenate(parts: list[BatchOutputs]) -> BatchOutputs:

@@ -474,6 +474,10 @@ def _finish(batch: ScenarioBatch, fdd: FddParams, S: Setup, raw: RawOutputs,
         ts_s=ts,
         histories=histories,
         residuals=raw.residuals,
+        fault_frequency_hz=np.where(has_fault, np.asarray(batch.fault.frequency_hz, float),
+                                    np.nan),
+        grid_lower_hz=np.asarray(S.grid.lower_hz, float),
+        grid_upper_hz=np.asarray(S.grid.upper_hz, float),
     )
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -59,9 +59,14 @@ SUMMARY_FIELDS = {
     "max_theta_window": "max of θ over [t_f, t_f + t_detec] (eq. 16); NaN without a fault",
     "t_fault_s": "fault onset t_f; NaN without a fault",
     "t_detec_s": "three periods of the OFC, 6π/ω; NaN without a fault",
-    "theta_det": "(t_id − t_f)/t_detec (eq. 21); NaN without a fault, +inf when missed",
+    "theta_det": "(t_id − t_f)/t_detec (eq. 21); NaN without a fault, +inf when missed "
+                 "(negative for a false identification: see false_identification)",
     "diverged": "a state became NaN/inf (the scenario's other outputs are void)",
     "diverged_step": "first step with a non-finite state; -1 if none",
+    "false_identification": "identified before the fault onset (t_id < t_f) or without a "
+                            "fault: a violation, the OFC itself is then not identified",
+    "frequency_correct": "identified after t_f in a bin containing the true OFC frequency "
+                         "(edges of the eq. 19 grid; on an edge either bin); False otherwise",
 }
 
 
@@ -75,6 +80,9 @@ class SimulationResult:
     grid_hz : (M,) centre frequencies of the DFT bank; grid_threshold_mm : (M,) thresholds
         J_th,freq = A_id·(N/2)·J_n.
     duration_s : (B,) run lengths; ts_s : sample time.
+    fault_frequency_hz : (B,) true OFC frequencies (NaN without a fault); grid_lower_hz,
+        grid_upper_hz : (M,) bin edges of the eq. 19 grid.  When not given they are derived
+        from ``t_detec_s = 3/f`` and ``grid_hz = 0.75 upper`` (eq. 19).
     histories : scenario index -> :class:`TimeHistory`, for the scenarios asked for.
     residuals : (B, T+1) residual r of every scenario when ``record_residuals`` was asked
         (zero after a scenario's end), else None.
@@ -100,6 +108,9 @@ class SimulationResult:
     ts_s: float
     histories: dict[int, TimeHistory] = dataclasses.field(default_factory=dict)
     residuals: np.ndarray | None = None
+    fault_frequency_hz: np.ndarray | None = None
+    grid_lower_hz: np.ndarray | None = None
+    grid_upper_hz: np.ndarray | None = None
 
     @property
     def size(self) -> int:
@@ -107,6 +118,41 @@ class SimulationResult:
 
     def __len__(self) -> int:
         return self.size
+
+    @property
+    def false_identification(self) -> np.ndarray:
+        """(B,) bool: identified before the fault onset, or identified without a fault."""
+        ident = np.asarray(self.identified, bool)
+        t_f = np.asarray(self.t_fault_s, float)
+        with np.errstate(invalid="ignore"):
+            early = np.isfinite(t_f) & (np.asarray(self.t_identify_s, float) < t_f)
+        return ident & (early | ~np.isfinite(t_f))
+
+    def true_bins(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bins containing the true OFC frequency, ``(lo, hi)`` of
+        :func:`clearance.fdd.dft.bin_of_frequency` (-1: no fault or outside the grid)."""
+        from clearance.fdd.dft import bin_of_frequency
+
+        lower = self.grid_lower_hz
+        upper = self.grid_upper_hz
+        if lower is None or upper is None:
+            upper = np.asarray(self.grid_hz, float) / 0.75
+            lower = 0.5 * upper
+        f = self.fault_frequency_hz
+        if f is None:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                f = 3.0 / np.asarray(self.t_detec_s, float)
+        edges = _Edges(np.asarray(lower, float), np.asarray(upper, float),
+                       np.asarray(self.grid_hz, float))
+        return bin_of_frequency(edges, np.asarray(f, float))
+
+    @property
+    def frequency_correct(self) -> np.ndarray:
+        """(B,) bool: identified after t_f in a bin that contains the true frequency."""
+        lo, hi = self.true_bins()
+        b = np.asarray(self.id_bin)
+        ok = np.asarray(self.identified, bool) & ~self.false_identification
+        return ok & (lo >= 0) & ((b == lo) | (b == hi))
 
     def summary(self, i: int = 0) -> dict[str, Any]:
         """JSON-ready summary of scenario ``i`` (times ``None`` when the event did not happen).
@@ -121,7 +167,9 @@ class SimulationResult:
             return None if not math.isfinite(v) else v
 
         has_fault = bool(np.isfinite(self.t_fault_s[i]))
-        missed = has_fault and not bool(self.identified[i])
+        false_id = bool(self.false_identification[i])
+        # a false identification stops the bank before the fault: the OFC is not identified
+        missed = has_fault and (not bool(self.identified[i]) or false_id)
         if not has_fault:
             ntd = None
         elif missed:
@@ -141,6 +189,8 @@ class SimulationResult:
             "threshold": float(self.threshold),
             "normalized_detection_time": ntd,
             "identification_missed": missed,
+            "false_identification": false_id,
+            "frequency_correct": bool(self.frequency_correct[i]) if has_fault else None,
             "t_fault_s": num(self.t_fault_s[i]),
             "t_detec_s": num(self.t_detec_s[i]),
             "max_theta_window": num(self.max_theta_window[i]),
@@ -158,3 +208,11 @@ class SimulationResult:
             raise SimulationError(f"no time history recorded for scenario {i}; "
                            f"simulate with history=[{i}]")
         return plot_history(self, i, path=path, title=title)
+
+
+class _Edges(NamedTuple):
+    """The bin edges that :func:`clearance.fdd.dft.bin_of_frequency` reads."""
+
+    lower_hz: np.ndarray
+    upper_hz: np.ndarray
+    freq_hz: np.ndarray

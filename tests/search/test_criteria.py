@@ -43,6 +43,14 @@ def test_value_functions_never_nan():
         assert np.all(np.isfinite(f))
 
 
+def test_false_identification_is_a_violation_never_a_negative_theta():
+    """t_id < t_f gives (t_id - t_f)/t_detec < 0: counted as the missed penalty (a violation),
+    so that a bound can never look better than it is."""
+    r = _res(theta_det=np.array([-0.4, 0.0, 0.7, -1e-9]),
+             diverged=np.zeros(4, bool))
+    np.testing.assert_array_equal(detection_time_values(r, 10.0), [10.0, 0.0, 0.7, 10.0])
+
+
 def test_reduce_and_signs(space, fspace):
     jf = Criterion("J_f", "false_alarm", space, (1, 2))
     jd = Criterion("J_d", "detection", fspace, (1, 2))
