@@ -1,4 +1,5 @@
-"""Identification of an OFC with a bank of recursive DFTs (paper section 6, eq. 18-20).
+"""Identification of an OFC with a bank of recursive DFTs (paper section 6, eq. 18-20): the
+paper's rule and a frequency-selective one (the default).
 
 Frequency grid (eq. 19, corrected)
 ----------------------------------
@@ -47,6 +48,58 @@ only, :func:`dft_grid`) makes a sinusoid fire its own bin (1.5 Hz at 2 A_id: the
 after its N = 80 samples), at the price of waiting N samples; it still does not reject a
 constant >= 1.5 A_id.
 
+Frequency-selective rule (``identification = "selective"``, the default)
+------------------------------------------------------------------------
+The paper's rule (``identification = "paper"``, above) names whichever bin crosses its
+threshold first, and a short top window does not reject slower signals.  The selective rule
+keeps the bank (restart windows, the same Y sums, O(M) work per sample, no FFT) and adds, per
+bin and window, four running sums and one shared ring buffer of N_max running sums; a bin may
+identify only at the end of a *full* window (K = N) and only if both tests pass:
+
+1. **Amplitude** (mean removed): ``|Y - mean(r) C_Y| > J_th,freq`` with ``C_Y = sum_{i<N}
+   W^i``, i.e. ``|sum_i (r_i - mean) W^i|``: a constant residual contributes nothing.
+2. **Frequency gate**: with ``b_k`` the sum of the last ``L = round(N/6)`` samples (running
+   sums ``C_k``: ``b_k = C_k - C_{k-L}``) and ``e_k = b_k - 2 b_{k-L} + b_{k-2L}`` (second
+   difference at lag L), ``P = sum e_{k-L} (e_k + e_{k-2L})`` and ``Q = sum e_{k-L}^2`` over
+   the window's samples k (taps back to the bank start, not before).  For *any* sinusoid of
+   frequency f (any phase, any amplitude) plus any ramp, ``e_k + e_{k-2L} = 2 cos(2 pi f L Ts)
+   e_{k-L}`` exactly, so ``P/Q = 2 cos(2 pi f L Ts)``; the gate accepts ``2 cos(2 pi upper_l L
+   Ts) <= P/Q <= 2 cos(2 pi lower_l L Ts)`` (monotonic: ``2 pi upper L Ts <= 2 pi/3``), i.e.
+   f inside the bin's edges (widened by ``GATE_MARGIN`` = 1e-6 relative, and by
+   ``OUTER_GATE_MARGIN`` = 10 % beyond the band's outer edges where no neighbour bin exists).
+   Constants and ramps give ``e = 0``; slow components give ``P/Q ~ 2`` (frequency ~ 0) and
+   are rejected.  The gate also needs ``Q/n_terms > (0.05 A_id G_min)^2 / 2`` (G_min: the
+   smallest gain of the b/e filter over the bin), so that round-off on a pure ramp never
+   opens it.
+
+Several bins passing at the same step: the largest ``|Y'|/J_th,freq`` wins.  The selective rule
+needs ``window = "restart"`` (checked).  For a mixture the gate measures the e-energy-weighted
+mean of ``2 cos(2 pi f L Ts)``: two strong tones in different bins may be named by a bin in
+between (not a case of the OFC class, one oscillation).  A tone far above a bin,
+``2 pi f L Ts > pi``, aliases in the gate; it needs ``|Y'|`` over the threshold there too and is
+identified earlier by its own, shorter, bin.
+
+Guarantees (measured on the paper grid, [0.15, 10] Hz, Ts = 0.01 s, A_id = 1, noise-free
+stationary sinusoids started with the bank; the slow tests of
+``tests/fdd/test_dft_selective.py`` repeat these measurements):
+
+- the mean-removed full-window magnitude of a unit sinusoid, worst phase, is >= 0.507 N/2
+  over each bin (0.507 at the lower edge, 0.542 at the upper, 0.908 at the centre), so every
+  sinusoid of residual amplitude ``A >= A_id J_n / 0.507 = 1.256 A_id`` anywhere in the
+  covered band is identified at the end of the first window of its own bin, i.e. within
+  ``N_l Ts = 2/upper_l``, 1 to 2 periods of f after the bank start; measured over 241
+  log-spaced frequencies x 24 phases: 100 % identified in the right bin (on an edge, one of its
+  two bins) for A in {1.3, 1.5, 2, 3, 5, 10} A_id, worst delay 2.00 periods; at 1.2 A_id 99.9 %
+  (misses at the bottom edge), at 1.0 A_id 98.8 %, never a wrong bin;
+- constants, ramps, quadratics and sinusoids below the band (0.05-0.14 Hz), up to 50 A_id,
+  and ramps with offsets: never identified (the paper's full-window rule names most of them
+  as a band frequency);
+- with white residual noise of std sigma (A_id = 0.8 mm; per amplitude 1.3, 2, 5 A_id, 400
+  runs: 40 log-spaced frequencies x 10 random phases) the right-bin rate is, worst over the
+  amplitudes: sigma = 0.02 mm: 99.75 %; 0.05 mm: 97.75 %; 0.1 mm: 95.5 %; 0.2 mm: 86.5 %
+  (the paper's full-window rule on such runs: 23-88 %, falling with the amplitude); the
+  errors lie next to a bin edge, where the gate's noise decides between the two neighbours.
+
 Recursion (eq. 18, 20) and window policies
 ------------------------------------------
 The bank of a scenario starts at the first step where ``start_mask`` is true (paper: the first
@@ -62,9 +115,11 @@ paper's initialisation ``Y_1 = r(t_0)``, ``s_1 = 1``.  After ``K`` samples
   s_n W^{-N}``, from a ring buffer of the last ``N_max`` residual samples; ``s`` is re-normalised
   to unit modulus every step.
 
-A scenario is *identified* at the first step where some bin has ``|Y| > J_th,freq``; the step
-index and bin (largest ``|Y|/J_th,freq`` when several exceed at once) are recorded, and the
-bank stops updating that scenario (its ``Y`` keeps the values at identification).
+Paper rule: a scenario is *identified* at the first step where some bin has
+``|Y| > J_th,freq`` (from ``min_count`` samples on); the step index and bin (largest
+``|Y|/J_th,freq`` when several exceed at once) are recorded, and the bank stops updating that
+scenario (its ``Y`` keeps the values at identification).  The selective rule records the same
+way.
 """
 
 from __future__ import annotations

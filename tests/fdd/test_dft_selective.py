@@ -210,3 +210,42 @@ def test_identification_rule_in_fdd_file(tmp_path) -> None:
         with pytest.raises(ClearanceError, match=rf"\[fdd\.{key}\]"):
             load_fdd(f)
     assert load_fdd(configs / "fdd-paper.toml")._replace(window="sliding").window == "sliding"
+
+
+@pytest.mark.slow
+def test_guarantees_of_the_module_docstring() -> None:
+    """241 log-spaced frequencies x 24 phases: >= 1.3 A_id always identified in the right bin
+    within 2 periods; 1.2 A_id >= 99.9 %, 1.0 A_id >= 98.7 % identified, never a wrong bin."""
+    g = _grid()
+    freqs = np.geomspace(g.covered_min_hz, 10.0, 241)
+    phases = np.linspace(0.0, 2 * np.pi, 24, endpoint=False)
+    n = 2 * int(g.n_samples.max()) + 10
+    for amps, rate in (([1.3, 1.5, 2.0, 3.0, 5.0, 10.0], 1.0), ([1.2], 0.999), ([1.0], 0.987)):
+        r, f, _ = _sines(freqs, phases, np.array(amps) * A_ID, n)
+        st = _run(r, g)
+        lo, hi = bin_of_frequency(g, f)
+        right = (st.id_bin == lo) | (st.id_bin == hi)
+        assert np.all(right | ~st.identified)
+        assert st.identified.mean() >= rate
+        if rate == 1.0:
+            assert np.all((st.id_step + 1) * TS * f <= 2.0 + 1e-9)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("sigma_mm", "rate"), [(0.02, 0.9975), (0.05, 0.9775),
+                                                (0.1, 0.955), (0.2, 0.865)])
+def test_right_bin_rate_in_white_noise(sigma_mm: float, rate: float) -> None:
+    """400 runs (40 log-spaced frequencies x 10 random phases) per amplitude 1.3, 2, 5 A_id in
+    white noise: the right-bin rates of the module docstring."""
+    g = _grid()
+    rng = np.random.default_rng(1)
+    n = 1400
+    t = np.arange(n) * TS
+    f = np.repeat(np.geomspace(g.covered_min_hz, 10.0, 40), 10)
+    lo, hi = bin_of_frequency(g, f)
+    for amp in (1.3, 2.0, 5.0):
+        ph = rng.uniform(0, 2 * np.pi, f.size)
+        r = amp * A_ID * np.sin(2 * np.pi * f[:, None] * t + ph[:, None])
+        st = _run(r + sigma_mm * rng.standard_normal(r.shape), g)
+        right = st.identified & ((st.id_bin == lo) | (st.id_bin == hi))
+        assert right.mean() >= rate, (amp, right.mean())
