@@ -224,3 +224,18 @@ def test_open_loop_kernel_equals_numpy_path(plant, fdd, batch):
     # the open loop differs from the closed loop (the aircraft is not flown)
     c = simulate(batch, plant, fdd)
     assert not np.array_equal(c.max_theta, k.max_theta)
+
+
+@pytest.mark.parametrize("rule", ["paper", "selective"])
+def test_identification_rules_kernel_equals_numpy(plant, fdd, batch, rule):
+    """Both identification rules (the selective one with a low A_id: identifications in
+    several bins, also from turbulence and manoeuvres): the kernel's decisions are the numpy
+    path's."""
+    p = fdd._replace(identification=rule, a_id_mm=0.3 if rule == "selective" else fdd.a_id_mm)
+    k = simulate(batch, plant, p, backend="kernel")
+    n = simulate(batch, plant, p, backend="numpy")
+    for name in DECISIONS + ("t_identify_s",):
+        np.testing.assert_array_equal(getattr(k, name), getattr(n, name), err_msg=name)
+    np.testing.assert_array_equal(k.frequency_correct, n.frequency_correct)
+    assert k.identified.any()
+    assert rule == "paper" or len(set(k.id_bin[k.identified].tolist())) >= 2
