@@ -399,17 +399,18 @@ def identify_offline(residuals: np.ndarray, starts: np.ndarray, n_steps: np.ndar
 
 def _identify_pairs(residuals, keys, n_steps, grid, window):
     from clearance._jit import jitted
+    from clearance.simulation.kernel_driver import dft_table
 
     fn = jitted(_identify_loop, parallel=True, top=True)
     g = grid
     return fn(np.ascontiguousarray(residuals, float), keys, np.asarray(n_steps, np.int64),
               np.asarray(g.w_re, float), np.asarray(g.w_im, float),
               np.asarray(g.wn_re, float), np.asarray(g.wn_im, float),
-              np.asarray(g.n_samples, np.int64), np.asarray(g.threshold_mm, float) ** 2,
+              np.asarray(g.n_samples, np.int64), dft_table(g),
               np.asarray(g.min_count, np.int64), window == "sliding")
 
 
-def _identify_loop(residuals, keys, n_steps, w_re, w_im, wn_re, wn_im, n_win, thr2, min_count,
+def _identify_loop(residuals, keys, n_steps, w_re, w_im, wn_re, wn_im, n_win, tab, min_count,
                    sliding):
     K = keys.shape[0]
     M = n_win.shape[0]
@@ -424,12 +425,14 @@ def _identify_loop(residuals, keys, n_steps, w_re, w_im, wn_re, wn_im, n_win, th
         s_im = np.zeros((1, M))
         cnt = np.zeros((1, M), np.int64)
         n_seen = np.zeros(1, np.int64)
-        buf = np.zeros((1, nmax if sliding else 1))
+        buf = np.zeros((1, nmax if (sliding or tab[1, 0] > 0.5) else 1))
+        aux = np.zeros((1, 4, M))  # the selective rule's state (kernel._dft_update)
         li = keys[k, 0]
         st = keys[k, 1]
         for m1 in range(st, n_steps[li] + 1):
             best = _dft_update(0, residuals[li, m1], y_re, y_im, s_re, s_im, cnt, n_seen, buf,
-                               nmax, w_re, w_im, wn_re, wn_im, n_win, thr2, min_count, sliding)
+                               nmax, w_re, w_im, wn_re, wn_im, n_win, tab, min_count, sliding,
+                               aux)
             if best >= 0:
                 out[k] = m1
                 break
