@@ -98,7 +98,7 @@ __all__ = [
 
 RESULTS_KIND = "campaign"
 TOP_TABLES = ("campaign", "parallel", "envelope", "maneuvers", "faults", "false_alarm",
-              "detection", "detection_time", "search")
+              "detection", "detection_time", "frequency_error", "search")
 CAMPAIGN_KEYS = ("name", "description", "seed", "plant", "fdd", "noise_seeds", "wind_seeds",
                  "kappa", "threshold", "missed_penalty", "diverged_theta")
 PARALLEL_KEYS = ("backend", "n_jobs", "scheduler", "min_chunk")
@@ -377,17 +377,55 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
                              extra_s=0.5, **common)
             crits.append(_criterion(cname, "detection_time", spec, t, "detection_time", opts,
                                     case=f))
+    if "frequency_error" in data:
+        crits += _parse_frequency_error(data, faults, case_names, seed, n_wind, common, opts,
+                                        source)
     if not crits:
         raise ConfigError("nothing to do: give at least one of [false_alarm], [detection], "
-                          "[detection_time]", source=source)
+                          "[detection_time], [frequency_error]", source=source)
     has = {cc.criterion.kind for cc in crits}
-    if "detection_time" in has and thr == "derived" and not {"false_alarm", "detection"} <= has:
+    if (has & {"detection_time", "frequency_error"} and thr == "derived"
+            and not {"false_alarm", "detection"} <= has):
         raise ConfigError("threshold = \"derived\" needs [false_alarm] and [detection] (J_th "
                           "comes from J_f and J_d); or set threshold = \"fdd\" or a number",
                           source=source, key="campaign.threshold")
     return Campaign(name=name, description=desc, seed=seed, source=source, text=text,
                     plant=plant, fdd=fdd, fdd_text=fdd_text, kappa=kappa, threshold=thr,
                     parallel=parallel, criteria=tuple(crits))
+
+
+def _parse_frequency_error(data: Mapping, faults, case_names, seed: int, n_wind: int,
+                           common: dict, opts: dict, source: str) -> list[CriterionConfig]:
+    """``[frequency_error]``: per fault case, the worst frequency error (0: the OFC is named in
+    the bin of its frequency, 1: not) over the same class as ``[detection_time]`` (same keys),
+    run with the campaign's J_th."""
+    t = _table(data, "frequency_error", source)
+    check_keys(t, ("maneuvers", "wind", "onset_s", "phase_deg", "periods_after", "cases",
+                   "searches", "validation"), required=("searches",), source=source,
+               prefix="frequency_error.")
+    if not faults:
+        raise ConfigError("[frequency_error] needs at least one [[faults]] case",
+                          source=source, key="frequency_error")
+    sel = _str_list(t.get("cases", case_names), "frequency_error.cases", source, case_names)
+    kinds = _kinds(t, "frequency_error", source, ["level"])
+    wind = _wind(t, "frequency_error", source, "none")
+    per = check_number(t.get("periods_after", 2.0), key="frequency_error.periods_after",
+                       source=source, lo=1.0, hi=100.0)
+    phase = _bounds(t.get("phase_deg", [0.0, 360.0]), "frequency_error.phase_deg", source,
+                    -360.0, 360.0)
+    onset = _onset(t, "frequency_error", source)
+    out = []
+    for f in faults:
+        if f.name not in sel:
+            continue
+        cname = f"frequency_error/{f.name}"
+        spec = SpaceSpec(maneuvers=kinds, wind_max=wind,
+                         wind_seeds=noise_seed_set(_seq(seed, cname, "wind"), n_wind),
+                         faults=(f,), phase_deg=phase, onset_s=onset, periods_after=per,
+                         extra_s=0.5, **common)
+        out.append(_criterion(cname, "frequency_error", spec, t, "frequency_error", opts,
+                              case=f))
+    return out
 
 
 def _parse_envelope(t: Mapping, env: Any, source: str):
@@ -726,10 +764,11 @@ def run_campaign(campaign: Campaign, output: str | Path | None = None, *, resume
             warnings: list[str] = []
             threshold = None
             for cc in campaign.criteria:
-                if cc.criterion.kind == "detection_time" and threshold is None:
+                timed = cc.criterion.kind in ("detection_time", "frequency_error")
+                if timed and threshold is None:
                     threshold = _threshold(rf, campaign, say)
                 fdd = campaign.fdd
-                if cc.criterion.kind == "detection_time":
+                if timed:
                     fdd = fdd._replace(threshold=float(threshold["threshold"]))
                 warnings += _run_criterion(rf, campaign, cc, fdd, runner, bar, say)
             if threshold is None:
@@ -902,7 +941,7 @@ def _worst_case(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, stag
     header = (f"Worst case of {c.name} ({c.label}) of campaign {campaign.name}\n"
               f"value {stored!r} (stage {stage}); replay with: clearance simulate FILE "
               "--backend kernel")
-    if c.kind == "detection_time":
+    if c.kind in ("detection_time", "frequency_error"):
         header += f"\nsimulate with the campaign's threshold J_th = {fdd.threshold!r} (--fdd)"
     rf.write_text(g, "scenario_toml", scen.to_toml(header=header), replace=True)
     h = res.histories[0]
@@ -956,6 +995,9 @@ def _write_results(rf: Any, campaign: Campaign, thr: dict, warnings: list[str]) 
         warnings = warnings + [f"NEGATIVE DETECTION GAP J_d - J_f = {thr['gap']:.6g}"]
     for cc in campaign.criteria:
         c = cc.criterion
+        if c.kind == "frequency_error":
+            warnings += _write_frequency_error(rf, c.name, cc)
+            continue
         if c.kind != "detection_time":
             continue
         w = rf.read_attrs(f"stages/{c.name}/worst")
@@ -978,6 +1020,27 @@ def _write_results(rf: Any, campaign: Campaign, thr: dict, warnings: list[str]) 
                             "requirement")
     rf.write_attrs("results", {"warnings": warnings or [""], "status": "complete"})
     rf.flush()
+
+
+def _write_frequency_error(rf: Any, name: str, cc: CriterionConfig) -> list[str]:
+    """``results/<frequency_error/case>``: the worst case's true and named frequency."""
+    w = rf.read_attrs(f"stages/{name}/worst")
+    v = float(rf.read_attrs(f"stages/{name}")["value"])
+    summ = json.loads(w["summary_json"])
+    ident_hz = summ.get("frequency_hz")
+    rf.write_attrs(f"results/{name}", {
+        "type": cc.case.kind, "frequency_hz": float(w["frequency_hz"]),
+        "amplitude_mm": float(w["amplitude_mm"]), "frequency_error": v,
+        "identified_hz": float(ident_hz) if ident_hz is not None else np.nan,
+        "identified": bool(w["identified"]),
+        "false_identification": bool(summ.get("false_identification", False)),
+        "violation": bool(v > 0.0)})
+    if v > 0.0:
+        named = (f"named {ident_hz:g} Hz" if ident_hz is not None and w["identified"]
+                 else "not identified")
+        return [f"{name}: a {float(w['frequency_hz']):g} Hz OFC of the class is {named} "
+                "(wrong frequency bin: a violation)"]
+    return []
 
 
 # ==================================================================================== reading
@@ -1099,6 +1162,18 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
                               "identified": bool(wa["identified"]),
                               "identified_hz": _num(json.loads(wa["summary_json"])
                                                     .get("frequency_hz"))})
+    freq_err = []
+    for name, c in crits.items():
+        rg = f"results/{name}"
+        if c.get("kind") == "frequency_error" and rf.has(rg):
+            ra = rf.read_attrs(rg)
+            freq_err.append({"case": name.split("/", 1)[1], "type": ra["type"],
+                             "frequency_hz": ra["frequency_hz"],
+                             "amplitude_mm": ra["amplitude_mm"],
+                             "frequency_error": ra["frequency_error"],
+                             "identified": bool(ra["identified"]),
+                             "identified_hz": _num(ra.get("identified_hz")),
+                             "violation": bool(ra["violation"])})
     mc = validation.get("J_f")
     out = {
         "file": str(path), "status": root.get("status"), "kind": root.get("kind"),
@@ -1123,6 +1198,7 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
                        if mc else None),
         "validation": validation,
         "theta_det": theta,
+        "frequency_error": freq_err,
         "criteria": crits,
         "warnings": [w for w in res.get("warnings", []) if w],
     }
@@ -1172,6 +1248,17 @@ def format_summary(info: Mapping[str, Any]) -> str:
                          f"{r['amplitude_mm']:>7.3g} mm "
                          f"{r['t_detec_s']:>7.3g} s {tid:>11} {r['theta_det']:>10.3f}  "
                          f"{'—' if hz is None else f'{hz:g} Hz'}")
+    if info.get("frequency_error"):
+        lines.append("")
+        lines.append(f"{'OFC type':<9} {'frequency':>10} {'amplitude':>10}  frequency error "
+                     "of the worst case")
+        for r in info["frequency_error"]:
+            hz = r.get("identified_hz")
+            what = ("right bin" if not r["violation"] else
+                    f"WRONG: named {hz:g} Hz" if r["identified"] and hz is not None else
+                    "WRONG: not identified")
+            lines.append(f"{r['type']:<9} {r['frequency_hz']:>7.3g} Hz "
+                         f"{r['amplitude_mm']:>7.3g} mm  {what}")
     return "\n".join(lines + summary_tail(info))
 
 

@@ -400,3 +400,37 @@ def test_quick_campaign_cli_under_two_minutes(tmp_path, capsys):
     assert time.time() - t < 120
     info = inspect_results(tmp_path / "q.h5")
     assert len(info["theta_det"]) == 6 and info["gap"] is not None
+
+
+FREQ_ERR = """
+[frequency_error]
+cases = ["liquid-1.5", "solid-7"]
+onset_s = [1.0, 1.5]
+searches = ["ga"]
+validation = 8
+"""
+
+
+def test_frequency_error_criterion(tmp_path, capsys):
+    """[frequency_error]: per case the worst frequency error (0: named in the bin of the OFC's
+    frequency, 1: not), searched like the other criteria with the campaign's J_th; reported by
+    inspect; a bad key is one line naming it, exit 2."""
+    camp = tiny(tmp_path, extra=FREQ_ERR)
+    out = tmp_path / "fe.h5"
+    info = run_campaign(load_campaign(camp), out, quiet=True, stream=open(os.devnull, "w"))
+    rows = {r["case"]: r for r in info["frequency_error"]}
+    assert set(rows) == {"liquid-1.5", "solid-7"}
+    for name, r in rows.items():
+        c = info["criteria"][f"frequency_error/{name}"]
+        assert c["kind"] == "frequency_error" and c["value"] in (0.0, 1.0)
+        assert r["frequency_error"] == c["value"] and r["violation"] == (c["value"] > 0)
+        assert info["validation"][f"frequency_error/{name}"]["n"] == 8
+    with h5py.File(out, "r") as f:
+        w = json.loads(f["stages/frequency_error/solid-7/worst"].attrs["summary_json"])
+        assert "frequency_correct" in w and "false_identification" in w
+        assert (w["frequency_correct"] is True) == (rows["solid-7"]["frequency_error"] == 0.0)
+    code, text, _ = _cli(["inspect", out], capsys)
+    assert code == 0 and "frequency error of the worst case" in text
+    bad = tiny(tmp_path, "bad.toml", extra=FREQ_ERR.replace("validation = 8", "nope = 1"))
+    code, _, err = _cli(["run", bad, "-o", tmp_path / "bad.h5"], capsys)
+    assert code == 2 and "[frequency_error.nope]" in err and len(err.strip().splitlines()) == 1

@@ -918,6 +918,11 @@ def _make_figures(
                     f"({a.get('amplitude_mm', 0):g} mm at {a.get('frequency_hz', 0):g} Hz), "
                     f"run with J_th = {thr_run:.4g}"
                 )
+            elif kind == "frequency_error":
+                sec, fig, what = "table1", "Fig. 3", "frequency error"
+                case = name.split("/", 1)[-1]
+                title = (f"Worst case of the frequency error, {case}: "
+                         + ("named in the right bin" if val == 0.0 else "WRONG frequency bin"))
             else:
                 sec, fig, what = "table1", "Fig. 3", "slowest identification"
                 case = name.split("/", 1)[-1]

@@ -6,7 +6,9 @@ anything with the same arrays):
 * :func:`false_alarm_values` -- max θ over the whole run of a fault-free scenario (eq. 15);
 * :func:`detection_values` -- max θ over [t_f, t_f + t_detec] of a faulty one (eq. 16);
 * :func:`detection_time_values` -- (t_id − t_f)/t_detec (eq. 21), a missed identification
-  counted as the finite penalty ``missed_penalty`` (> 1: a violation), never NaN.
+  counted as the finite penalty ``missed_penalty`` (> 1: a violation), never NaN;
+* :func:`frequency_error_values` -- 0 when the OFC is identified after t_f in the bin that
+  contains its frequency, 1 otherwise (wrong bin, missed, false identification, diverged).
 
 A run that diverged (a state became non-finite) is given the value that is worst for the
 criterion (``diverged_theta`` for J_f, 0 for J_d, ``missed_penalty`` for ϑ_det) and is counted,
@@ -38,10 +40,11 @@ __all__ = [
     "detection_time_values",
     "detection_values",
     "false_alarm_values",
+    "frequency_error_values",
 ]
 
 #: Kinds of criteria: eq. (15), eq. (16), eq. (21).
-CRITERION_KINDS = ("false_alarm", "detection", "detection_time")
+CRITERION_KINDS = ("false_alarm", "detection", "detection_time", "frequency_error")
 #: Default value of ϑ for a missed identification (a violation: > 1).
 MISSED_PENALTY = 10.0
 #: Default value of max θ given to a diverged fault-free run.
@@ -74,6 +77,15 @@ def detection_time_values(res: Any, missed_penalty: float = MISSED_PENALTY) -> n
         false_id = np.isfinite(v) & (v < 0.0)
     bad = np.asarray(res.diverged, bool) | ~np.isfinite(v) | false_id
     return np.where(bad, float(missed_penalty), v)
+
+
+def frequency_error_values(res: Any) -> np.ndarray:
+    """Frequency error of each faulty scenario: 0.0 when ``frequency_correct`` (identified after
+    t_f in a bin containing the true frequency, edges of the eq. 19 grid), 1.0 otherwise -- a
+    wrong bin, a missed or false identification or a diverged run.  A sup criterion: its bound
+    over the class is 1 as soon as one scenario is named wrongly."""
+    ok = np.asarray(res.frequency_correct, bool) & ~np.asarray(res.diverged, bool)
+    return np.where(ok, 0.0, 1.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,7 +126,8 @@ class Criterion:
     def label(self) -> str:
         return {"false_alarm": "false-alarm bound J_f (eq. 15)",
                 "detection": "detection bound J_d (eq. 16)",
-                "detection_time": "normalised detection time ϑ_det (eq. 21)"}[self.kind]
+                "detection_time": "normalised detection time ϑ_det (eq. 21)",
+                "frequency_error": "frequency error (1: not named in the OFC's bin)"}[self.kind]
 
     def scenario_values(self, res: Any) -> np.ndarray:
         """Value of each simulated scenario (B,)."""
@@ -122,6 +135,8 @@ class Criterion:
             return false_alarm_values(res, self.diverged_theta)
         if self.kind == "detection":
             return detection_values(res)
+        if self.kind == "frequency_error":
+            return frequency_error_values(res)
         return detection_time_values(res, self.missed_penalty)
 
     def reduce(self, seed_values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
