@@ -315,7 +315,7 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
     env = plant.envelope
     flight, errors = _parse_envelope(_table(data, "envelope", source), env, source)
     start_s, man_bounds = _parse_maneuvers(_table(data, "maneuvers", source), source)
-    faults = _parse_faults(data.get("faults", []), source)
+    faults = _parse_faults(data.get("faults", []), source, fdd)
     searches = _parse_searches(_table(data, "search", source), source)
 
     crits: list[CriterionConfig] = []
@@ -479,7 +479,11 @@ def _parse_maneuvers(t: Mapping, source: str):
     return start, bounds
 
 
-def _parse_faults(v: Any, source: str) -> tuple[FaultCase, ...]:
+def _parse_faults(v: Any, source: str, fdd: Any = None) -> tuple[FaultCase, ...]:
+    """``[[faults]]``: kind, frequency_hz (a value or a range), amplitude_mm, and for a band
+    case ``a_req = { frequency_hz = [...], amplitude_mm = [...] }`` (the requirement curve
+    A_req(f), piecewise linear in mm, positive, covering the frequency range).  Every case's
+    frequencies must lie inside the covered band of the campaign's DFT grid (eq. 19)."""
     if not isinstance(v, list):
         raise ConfigError("expected an array of tables [[faults]]", source=source, key="faults")
     out = []
@@ -487,7 +491,7 @@ def _parse_faults(v: Any, source: str) -> tuple[FaultCase, ...]:
         key = f"faults[{i}]"
         if not isinstance(f, Mapping):
             raise ConfigError("expected a table", source=source, key=key)
-        check_keys(f, ("kind", "frequency_hz", "amplitude_mm"),
+        check_keys(f, ("kind", "frequency_hz", "amplitude_mm", "a_req"),
                    required=("kind", "frequency_hz", "amplitude_mm"), source=source,
                    prefix=f"{key}.")
         kind = f["kind"]
@@ -499,12 +503,65 @@ def _parse_faults(v: Any, source: str) -> tuple[FaultCase, ...]:
                      *FAULT_BOUNDS["frequency_hz"])
         am = _bounds(f["amplitude_mm"], f"{key}.amplitude_mm", source,
                      *FAULT_BOUNDS["amplitude_mm"])
-        out.append(FaultCase(kind, fr, am))
+        req_hz, req_mm = (_a_req(f["a_req"], fr, am, f"{key}.a_req", source) if "a_req" in f
+                          else ((), ()))
+        if fdd is not None:
+            from clearance.fdd.dft import dft_grid_from_params
+
+            g = dft_grid_from_params(fdd)
+            lo_ok, hi_ok = g.covered_min_hz * (1 - 1e-9), float(g.upper_hz[0]) * (1 + 1e-9)
+            if not (lo_ok <= fr[0] and fr[1] <= hi_ok):
+                raise ConfigError(
+                    f"frequency range [{fr[0]:g}, {fr[1]:g}] Hz outside the DFT grid's coverage "
+                    f"[{g.covered_min_hz:g}, {g.upper_hz[0]:g}] Hz (eq. 19: f_min_hz, f_max_hz of "
+                    f"the FDD file): expected frequencies the bank can name",
+                    source=source, key=f"{key}.frequency_hz")
+        out.append(FaultCase(kind, fr, am, req_hz, req_mm))
     names = [c.name for c in out]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise ConfigError(f"repeated fault cases {dup}", source=source, key="faults")
     return tuple(out)
+
+
+def _a_req(t: Any, fr: tuple[float, float], am: tuple[float, float], key: str,
+           source: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The requirement curve A_req(f) of a band case: breakpoints, validated."""
+    if not isinstance(t, Mapping):
+        raise ConfigError("expected a table { frequency_hz = [...], amplitude_mm = [...] }",
+                          source=source, key=key)
+    check_keys(t, ("frequency_hz", "amplitude_mm"), required=("frequency_hz", "amplitude_mm"),
+               source=source, prefix=f"{key}.")
+    vals = {}
+    for k in ("frequency_hz", "amplitude_mm"):
+        v = t[k]
+        if (not isinstance(v, list) or len(v) < 1
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
+            raise ConfigError("expected an array of numbers", source=source, key=f"{key}.{k}")
+        vals[k] = tuple(float(x) for x in v)
+    hz, mm = vals["frequency_hz"], vals["amplitude_mm"]
+    if len(hz) != len(mm):
+        raise ConfigError(f"{len(hz)} frequencies but {len(mm)} amplitudes: expected one "
+                          "amplitude per breakpoint", source=source, key=f"{key}.amplitude_mm")
+    if not all(np.isfinite(x) and x > 0.0 for x in mm):
+        raise ConfigError(f"A_req(f) = {list(mm)} mm: expected positive finite amplitudes",
+                          source=source, key=f"{key}.amplitude_mm")
+    if not all(np.isfinite(x) and x > 0.0 for x in hz) or any(b <= a for a, b in
+                                                              zip(hz, hz[1:])):
+        raise ConfigError(f"breakpoints {list(hz)} Hz: expected positive, strictly increasing "
+                          "frequencies", source=source, key=f"{key}.frequency_hz")
+    if not (hz[0] <= fr[0] and hz[-1] >= fr[1]):
+        raise ConfigError(f"A_req(f) defined on [{hz[0]:g}, {hz[-1]:g}] Hz does not cover the "
+                          f"case's range [{fr[0]:g}, {fr[1]:g}] Hz: expected breakpoints "
+                          "from its lower to its upper frequency", source=source,
+                          key=f"{key}.frequency_hz")
+    inside = [m for f, m in zip(hz, mm) if fr[0] <= f <= fr[1]]
+    top = max(inside + [float(np.interp(fr[0], hz, mm)), float(np.interp(fr[1], hz, mm))])
+    if am[1] < top:
+        raise ConfigError(f"amplitude_mm upper bound {am[1]:g} mm below max A_req = {top:g} mm "
+                          "over the range: expected an upper bound >= A_req(f)",
+                          source=source, key=f"{key[:-len('.a_req')]}.amplitude_mm")
+    return hz, mm
 
 
 def _parse_searches(t: Mapping, source: str) -> dict[str, tuple[str, dict]]:

@@ -434,3 +434,46 @@ def test_frequency_error_criterion(tmp_path, capsys):
     bad = tiny(tmp_path, "bad.toml", extra=FREQ_ERR.replace("validation = 8", "nope = 1"))
     code, _, err = _cli(["run", bad, "-o", tmp_path / "bad.h5"], capsys)
     assert code == 2 and "[frequency_error.nope]" in err and len(err.strip().splitlines()) == 1
+
+
+BAND = """
+[[faults]]
+kind = "solid"
+frequency_hz = {fr}
+amplitude_mm = [0.0, 3.0]
+a_req = {{ frequency_hz = {hz}, amplitude_mm = {mm} }}
+"""
+
+
+@pytest.mark.parametrize(("fr", "hz", "mm", "key"), [
+    ("[0.15625, 10.0]", "[0.15625, 10.0]", "[1.0, -0.5]", "faults[2].a_req.amplitude_mm"),
+    ("[0.15625, 10.0]", "[0.15625, 10.0]", "[1.0, 0.0]", "faults[2].a_req.amplitude_mm"),
+    ("[0.15625, 10.0]", "[0.2, 10.0]", "[1.0, 2.0]", "faults[2].a_req.frequency_hz"),
+    ("[0.15625, 10.0]", "[0.15625, 5.0]", "[1.0, 2.0]", "faults[2].a_req.frequency_hz"),
+    ("[0.15625, 10.0]", "[0.15625, 10.0]", "[1.0]", "faults[2].a_req.amplitude_mm"),
+    ("[0.15625, 10.0]", "[0.15625, 10.0]", "[1.0, 4.0]", "faults[2].amplitude_mm"),
+    ("[0.1, 10.0]", "[0.1, 10.0]", "[1.0, 2.0]", "faults[2].frequency_hz"),
+    ("[0.2, 12.0]", "[0.2, 12.0]", "[1.0, 2.0]", "faults[2].frequency_hz"),
+])
+def test_band_fault_errors_exit_2(tmp_path, capsys, fr, hz, mm, key):
+    """A_req(f) not positive or not covering the range, an amplitude bound below it, a range
+    outside the DFT grid's coverage [0.15625, 10] Hz: one line naming the key, exit 2."""
+    bad = tiny(tmp_path, "band.toml", extra=BAND.format(fr=fr, hz=hz, mm=mm))
+    code, _, err = _cli(["run", bad, "-o", tmp_path / "band.h5"], capsys)
+    assert code == 2 and f"[{key}]" in err, err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "band.h5").exists()
+
+
+def test_band_fault_case_is_a_theta_det_criterion(tmp_path):
+    path = tiny(tmp_path, "band.toml", extra=BAND.format(
+        fr="[0.15625, 10.0]", hz="[0.15625, 1.0, 10.0]", mm="[1.0, 0.8, 2.0]"))
+    text = path.read_text().replace('cases = ["liquid-1.5"]',
+                                    'cases = ["liquid-1.5", "solid-0.15625-10"]')
+    path.write_text(text)
+    camp = load_campaign(path)
+    names = [cc.criterion.name for cc in camp.criteria]
+    assert "theta_det/solid-0.15625-10" in names
+    c = camp.criterion("theta_det/solid-0.15625-10").criterion
+    assert {"fault.frequency", "fault.amplitude"} <= set(c.space.names)
+    case = c.space.spec.faults[0]
+    assert case.band and case.a_req_mm == (1.0, 0.8, 2.0)

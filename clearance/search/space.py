@@ -21,7 +21,9 @@ name                         type     meaning
 ``wind.seed_index``          integer  index into the criterion's turbulence seeds
 ``fault.case``               integer  index into the fault cases (kind, frequency, amplitude)
 ``fault.amplitude``          real     fraction in [0, 1] of the case's amplitude range
+                                      (a band case: of [max(lo, A_req(f)), hi] at its f)
 ``fault.frequency``          real     fraction in [0, 1] of the case's frequency range
+                                      (a band case: logarithmic, f_lo (f_hi/f_lo)^x)
 ``fault.phase_deg``          real     OFC phase [deg]
 ``fault.onset_s``            real     OFC onset t_f [s]
 ===========================  =======  ==========================================================
@@ -93,11 +95,53 @@ class FaultCase:
     """An OFC of the fault class F: kind, frequency range [Hz], amplitude range [mm].
 
     Fixed values have ``lo == hi``.  ``name`` (e.g. ``liquid-0.5``) labels the ϑ_det case.
+    A *band* case also has a requirement curve A_req(f) (``a_req_hz``, ``a_req_mm``: piecewise
+    linear breakpoints, covering the frequency range): its amplitude at frequency f ranges over
+    ``[max(lo, A_req(f)), hi]`` (``hi >= A_req`` everywhere) and its frequency is searched
+    logarithmically.
     """
 
     kind: str
     frequency_hz: tuple[float, float]
     amplitude_mm: tuple[float, float]
+    a_req_hz: tuple[float, ...] = ()
+    a_req_mm: tuple[float, ...] = ()
+
+    @property
+    def band(self) -> bool:
+        """A frequency band with a requirement curve A_req(f)."""
+        return bool(self.a_req_hz)
+
+    def a_req(self, f_hz: np.ndarray) -> np.ndarray:
+        """A_req(f) [mm] (piecewise linear); the amplitude range's lower bound without a curve."""
+        f = np.asarray(f_hz, float)
+        if not self.band:
+            return np.full(f.shape, self.amplitude_mm[0])
+        return np.interp(f, self.a_req_hz, self.a_req_mm)
+
+    def amplitude_range(self, f_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) amplitude bounds [mm] at the frequencies ``f_hz``."""
+        f = np.asarray(f_hz, float)
+        lo = np.maximum(self.amplitude_mm[0], self.a_req(f)) if self.band else np.full(
+            f.shape, self.amplitude_mm[0])
+        return lo, np.maximum(lo, self.amplitude_mm[1])
+
+    def frequency_of(self, frac: np.ndarray) -> np.ndarray:
+        """Frequency [Hz] of the encoded fraction (logarithmic for a band case)."""
+        lo, hi = self.frequency_hz
+        x = np.asarray(frac, float)
+        if self.band and hi > lo:
+            return lo * (hi / lo) ** x
+        return lo + x * (hi - lo)
+
+    def frequency_fraction(self, f_hz: float) -> float:
+        """Inverse of :meth:`frequency_of`."""
+        lo, hi = self.frequency_hz
+        if not hi > lo:
+            return 0.0
+        if self.band:
+            return float(np.log(f_hz / lo) / np.log(hi / lo))
+        return (f_hz - lo) / (hi - lo)
 
     @property
     def name(self) -> str:
@@ -370,12 +414,17 @@ class SearchSpace:
 
     def _fault_values(self, X: np.ndarray, case: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         cases = self.spec.faults
-        a_lo = np.array([c.amplitude_mm[0] for c in cases])[case]
-        a_hi = np.array([c.amplitude_mm[1] for c in cases])[case]
-        f_lo = np.array([c.frequency_hz[0] for c in cases])[case]
-        f_hi = np.array([c.frequency_hz[1] for c in cases])[case]
-        amp = a_lo + self._frac(X, "fault.amplitude") * (a_hi - a_lo)
-        freq = f_lo + self._frac(X, "fault.frequency") * (f_hi - f_lo)
+        fa, ff = self._frac(X, "fault.amplitude"), self._frac(X, "fault.frequency")
+        fa, ff = np.broadcast_to(fa, case.shape), np.broadcast_to(ff, case.shape)
+        amp = np.empty(case.shape)
+        freq = np.empty(case.shape)
+        for j, c in enumerate(cases):
+            m = case == j
+            if not m.any():
+                continue
+            freq[m] = c.frequency_of(ff[m])
+            a_lo, a_hi = c.amplitude_range(freq[m])
+            amp[m] = a_lo + fa[m] * (a_hi - a_lo)
         return amp, freq
 
     def _durations(self, freq: np.ndarray) -> np.ndarray:
@@ -463,14 +512,14 @@ class SearchSpace:
                 kind = FAULT_KINDS[int(batch.fault.kind[i])]
                 a, f = float(batch.fault.amplitude_mm[i]), float(batch.fault.frequency_hz[i])
                 for j, c in enumerate(cases):
-                    if (c.kind == kind and c.amplitude_mm[0] - 1e-12 <= a <= c.amplitude_mm[1]
-                            + 1e-12 and c.frequency_hz[0] - 1e-12 <= f
+                    if not (c.kind == kind and c.frequency_hz[0] - 1e-12 <= f
                             <= c.frequency_hz[1] + 1e-12):
+                        continue
+                    a_lo, a_hi = (float(v[0]) for v in c.amplitude_range(np.array([f])))
+                    if a_lo - 1e-12 <= a <= a_hi + 1e-12:
                         idx[i] = j
-                        afr[i] = ((a - c.amplitude_mm[0]) / (c.amplitude_mm[1] - c.amplitude_mm[0])
-                                  if _range_of(c.amplitude_mm) else 0.0)
-                        ffr[i] = ((f - c.frequency_hz[0]) / (c.frequency_hz[1] - c.frequency_hz[0])
-                                  if _range_of(c.frequency_hz) else 0.0)
+                        afr[i] = (a - a_lo) / (a_hi - a_lo) if a_hi > a_lo else 0.0
+                        ffr[i] = c.frequency_fraction(f)
                         break
                 else:
                     raise ValueError(f"scenario {i}: {kind} OFC of {a:g} mm at {f:g} Hz is not a "

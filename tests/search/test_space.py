@@ -154,3 +154,30 @@ def test_with_noise_is_candidate_major(space):
 def test_profile_is_not_searchable(space):
     with pytest.raises(ValueError, match="profile"):
         SearchSpace(cruise_spec(maneuvers=("profile",)), space.envelope)
+
+
+def test_band_case_amplitude_above_requirement_log_frequency(plant):
+    """A band case: frequency searched logarithmically over its range, amplitude in
+    [max(lo, A_req(f)), hi] at that frequency; decode -> encode round-trips."""
+    from clearance.search.space import FaultCase
+    from tests.search.helpers import faulty_spec
+
+    band = FaultCase("solid", (0.15625, 10.0), (0.0, 3.0), (0.15625, 1.0, 10.0),
+                     (1.0, 0.8, 2.0))
+    point = FaultCase("liquid", (0.5, 0.5), (1.0, 1.0))
+    sp = SearchSpace(faulty_spec(faults=(point, band)), plant.envelope)
+    assert band.band and not point.band and band.name == "solid-0.15625-10"
+    X = _sample(sp, 400, seed=3)
+    b = sp.decode(X)
+    solid = b.fault.kind == 2
+    f, a = b.fault.frequency_hz[solid], b.fault.amplitude_mm[solid]
+    assert solid.sum() > 50 and np.all((f >= 0.15625 - 1e-12) & (f <= 10.0 + 1e-12))
+    req = np.interp(f, band.a_req_hz, band.a_req_mm)
+    assert np.all(a >= req - 1e-12) and np.all(a <= 3.0 + 1e-12)
+    np.testing.assert_allclose(band.frequency_of(0.5), np.sqrt(0.15625 * 10.0))  # log scale
+    assert np.mean(f < 1.25) > 0.3  # log-uniform, not crowded at the top
+    X2 = sp.encode(b)
+    _batch_close(sp.decode(X2), b)
+    for name in ("fault.amplitude", "fault.frequency"):
+        j = sp.names.index(name)
+        np.testing.assert_allclose(X2[solid, j], X[solid, j], rtol=1e-12, atol=1e-9)
