@@ -376,12 +376,20 @@ def _read_clearance(rf: Any, data: dict[str, Any]) -> None:
                     "scenario_toml": scen if isinstance(scen, str) else None,
                 }
             stages = []
+            band = _band_case(ga) if ga.get("kind") == "detection_time" else None
             for s in _planned(root, name):
                 sg = f"{g}/{s}"
                 if s == "worst" or not rf.has(sg):
                     continue
                 sa = rf.read_attrs(sg)
                 rows = stage_rows(rf, sg)
+                if band is not None and rows is not None:
+                    ok = rows["feasible"] == 1
+                    fr = rows["x"][ok][:, band["index"]] if band["index"] >= 0 else np.zeros(
+                        int(ok.sum()))
+                    lo, hi = band["frequency_hz"]
+                    band["f"].append(lo * (hi / lo) ** np.asarray(fr, float))
+                    band["theta"].append(np.asarray(rows["value"][ok], float))
                 if s == "validation" and rows is not None:
                     vals = rows["value"][rows["feasible"] == 1]
                     data["validation"][name] = np.asarray(vals, float)
@@ -400,8 +408,31 @@ def _read_clearance(rf: Any, data: dict[str, Any]) -> None:
                         }
                     )
             data["convergence"][name] = stages
+            if band is not None and band["f"]:
+                data.setdefault("band", {})[name] = {
+                    "case": name.split("/", 1)[-1], "a_req_hz": band["a_req_hz"],
+                    "a_req_mm": band["a_req_mm"], "frequency_hz": band["frequency_hz"],
+                    "f": np.concatenate(band["f"]), "theta": np.concatenate(band["theta"])}
         except (KeyError, ValueError, TypeError, StorageError) as exc:
             notes.append(f"{name}: could not be read completely ({exc})")
+
+
+def _band_case(ga: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The band fault case of a ϑ_det criterion (from its ``space_json``), or None."""
+    try:
+        spec = json.loads(ga.get("space_json", "{}"))
+        faults = spec.get("faults") or []
+        if len(faults) != 1 or not faults[0].get("a_req_hz"):
+            return None
+        f = faults[0]
+        names = list(ga.get("variables", []))
+        lo, hi = (float(v) for v in f["frequency_hz"])
+    except (TypeError, ValueError, KeyError):
+        return None
+    return {"frequency_hz": (lo, hi), "a_req_hz": [float(v) for v in f["a_req_hz"]],
+            "a_req_mm": [float(v) for v in f["a_req_mm"]],
+            "index": names.index("fault.frequency") if "fault.frequency" in names else -1,
+            "f": [], "theta": []}
 
 
 def _fdd_design(text: Any) -> dict[str, float | None]:
@@ -897,6 +928,14 @@ def _make_figures(
             f"the stored FDD configuration is not readable ({exc}): no time-history figures"
         )
     say("report: figures")
+    if data.get("band"):
+        add("table1", "band_theta_det.png",
+            "Worst ϑ_det per frequency over the OFC band (requirement plot)",
+            "Every evaluated scenario of each band case's searches and validation (dots) and the "
+            "worst ϑ_det per frequency interval (line, 30 log-spaced intervals); the amplitude is "
+            "searched above the requirement curve A_req(f) of the campaign; ϑ = 1 (dashed) is "
+            "the requirement of eq. 21, a missed identification counts as the missed penalty.",
+            F.band_figure, list(data["band"].values()))
     if grid is not None:
         for name, w in data["worst"].items():
             kind = data["criterion_attrs"].get(name, {}).get("kind")

@@ -139,6 +139,41 @@ def table1_figure(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path:
     return _save(fig, path)
 
 
+def band_figure(bands: Sequence[Mapping[str, Any]], path: str | Path, n_bins: int = 30) -> Path:
+    """Worst ϑ_det per frequency over each band fault case: the requirement plot.
+
+    ``bands``: per case ``case``, ``frequency_hz`` (lo, hi), ``f`` and ``theta`` (every evaluated
+    scenario's frequency [Hz] and ϑ_det).  Dots: the evaluations; line: the worst per
+    log-spaced frequency interval; ϑ = 1 marked.
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
+    top = 1.0
+    for j, b in enumerate(bands):
+        f, th = np.asarray(b["f"], float), np.asarray(b["theta"], float)
+        lo, hi = b["frequency_hz"]
+        color = f"C{j % 10}"
+        ax.plot(f, th, ".", ms=2, alpha=0.25, color=color)
+        edges = np.geomspace(lo, hi, n_bins + 1)
+        k = np.clip(np.searchsorted(edges, f, side="right") - 1, 0, n_bins - 1)
+        worst = np.full(n_bins, np.nan)
+        for i in range(n_bins):
+            if np.any(k == i):
+                worst[i] = np.max(th[k == i])
+        ax.stairs(np.nan_to_num(worst, nan=0.0), edges, color=color, lw=1.5,
+                  label=f"{b['case']}: worst ϑ_det per interval (max {np.nanmax(worst):.3g})")
+        top = max(top, float(np.nanmax(worst)))
+    ax.axhline(1.0, color="C3", ls="--", lw=1.2, label="requirement ϑ_det = 1")
+    ax.set_xscale("log")
+    ax.set_xlabel("OFC frequency f [Hz]")
+    ax.set_ylabel("ϑ_det [-]")
+    ax.set_ylim(0.0, 1.1 * top)
+    ax.set_title("Worst-case ϑ_det over the OFC band (amplitudes ≥ A_req(f))")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.grid(True, which="both", lw=0.3, alpha=0.6)
+    return _save(fig, path)
+
+
 # ------------------------------------------------------------------------------ Monte Carlo
 
 
