@@ -90,7 +90,7 @@ def _mixed():
 def _fields(res, i):
     return {f.name: getattr(res, f.name)[i] for f in dataclasses.fields(res)
             if isinstance(getattr(res, f.name), np.ndarray) and getattr(res, f.name).ndim == 1
-            and f.name not in ("grid_hz", "grid_threshold_mm")}
+            and f.name not in ("grid_hz", "grid_threshold_mm", "grid_lower_hz", "grid_upper_hz")}
 
 
 def _same(a, b):
