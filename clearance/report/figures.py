@@ -144,7 +144,8 @@ def band_figure(bands: Sequence[Mapping[str, Any]], path: str | Path, n_bins: in
 
     ``bands``: per case ``case``, ``frequency_hz`` (lo, hi), ``f`` and ``theta`` (every evaluated
     scenario's frequency [Hz] and ϑ_det).  Dots: the evaluations; line: the worst per
-    log-spaced frequency interval; ϑ = 1 marked.
+    log-spaced frequency interval (intervals without an evaluation are left empty); ϑ = 1
+    marked.
     """
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
@@ -160,7 +161,8 @@ def band_figure(bands: Sequence[Mapping[str, Any]], path: str | Path, n_bins: in
         for i in range(n_bins):
             if np.any(k == i):
                 worst[i] = np.max(th[k == i])
-        ax.stairs(np.nan_to_num(worst, nan=0.0), edges, color=color, lw=1.5,
+        has = np.isfinite(worst)  # intervals without an evaluation stay empty
+        ax.hlines(worst[has], edges[:-1][has], edges[1:][has], color=color, lw=2.0,
                   label=f"{b['case']}: worst ϑ_det per interval (max {np.nanmax(worst):.3g})")
         top = max(top, float(np.nanmax(worst)))
     ax.axhline(1.0, color="C3", ls="--", lw=1.2, label="requirement ϑ_det = 1")
