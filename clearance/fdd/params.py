@@ -60,8 +60,9 @@ class FddParams(NamedTuple):
         window; needs ``window = "restart"``) or ``"paper"`` (eq. 18-20 with ``dft_min_fill``).
         See :mod:`clearance.fdd.dft`.
     dft_min_fill
-        Fraction of its window N a bin must have accumulated before it may identify
-        (0: the paper's partial sums; 1: full windows only).  See :mod:`clearance.fdd.dft`.
+        Paper rule only: fraction of its window N a bin must have accumulated before it may
+        identify (0: the paper's partial sums; 1: full windows only; the selective rule always
+        decides on full windows).  See :mod:`clearance.fdd.dft`.
     ts_s
         Sampling period Ts [s] of the FDD chain (0.01).
     """

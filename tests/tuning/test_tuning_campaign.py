@@ -287,7 +287,11 @@ def test_shipped_tuning_campaigns_parse():
         assert tc.tuning.paper == TC.PAPER_DESIGN
         assert {cc.criterion.kind for cc in tc.campaign.criteria} == {
             "false_alarm", "detection", "detection_time"}
-        assert len(tc.case_names) == 6
+        # the six Table 1 points; the cruise tuning also the liquid and solid OFC bands
+        assert len(tc.case_names) == (6 if name == "quick-tuning" else 8)
+        bands = [c for c in tc.case_names if c.endswith("-0.15625-10")]
+        assert bands == ([] if name == "quick-tuning" else ["liquid-0.15625-10",
+                                                             "solid-0.15625-10"])
 
 
 def test_compare_skips_unachievable_cases_and_reports_them():
