@@ -58,7 +58,8 @@ identify only at the end of a *full* window (K = N) and only if both tests pass:
 
 1. **Amplitude** (mean removed): ``|Y - mean(r) C_Y| > J_th,freq`` with ``C_Y = sum_{i<N}
    W^i``, i.e. ``|sum_i (r_i - mean) W^i|``: a constant residual contributes nothing.
-2. **Frequency gate**: with ``b_k`` the sum of the last ``L = round(N/6)`` samples (running
+2. **Frequency gate**: with ``b_k`` the sum of the last ``L = round(N/6)`` samples (6: the
+   default ``dft_gate_divisor``; running
    sums ``C_k``: ``b_k = C_k - C_{k-L}``) and ``e_k = b_k - 2 b_{k-L} + b_{k-2L}`` (second
    difference at lag L), ``P = sum e_{k-L} (e_k + e_{k-2L})`` and ``Q = sum e_{k-L}^2`` over
    the window's samples k (taps back to the bank start, not before).  For *any* sinusoid of
@@ -155,7 +156,9 @@ _WINDOWS = ("restart", "sliding")
 GATE_MARGIN = 1e-6
 #: Selective rule: widening of the gate beyond the band's outer edges (no neighbour bin there).
 OUTER_GATE_MARGIN = 0.1
-#: Selective rule: the gate's lag is ``round(N / GATE_LAG_DIVISOR)``.
+#: Selective rule: the gate's lag is ``round(N / gate_divisor)``, by default this divisor
+#: (``dft_gate_divisor`` of the FDD file, in [6, 20]: then 5 L < N leaves gate terms in the
+#: first window and 2 pi upper L Ts < pi keeps the gate monotonic over the bin, for N >= 16).
 GATE_LAG_DIVISOR = 6.0
 #: Selective rule: smallest oscillation (in A_id) whose band-passed energy opens the gate.
 GATE_MIN_AMPLITUDE = 0.05
@@ -297,6 +300,7 @@ def dft_grid(
     strict: bool = False,
     min_fill: float = 0.0,
     identification: str = "selective",
+    gate_divisor: float = GATE_LAG_DIVISOR,
 ) -> DftGrid:
     """Frequency grid of eq. (19) covering [f_min, f_max] (see the module docstring).
 
@@ -321,6 +325,8 @@ def dft_grid(
     identification
         ``"selective"`` (default: mean-removed full windows and a frequency gate, see the
         module docstring) or ``"paper"`` (eq. 18-20 as printed, with ``min_fill``).
+    gate_divisor
+        Selective rule: the gate's lag ``L = max(1, round(N / gate_divisor))``, in [6, 20].
 
     Returns
     -------
@@ -336,6 +342,9 @@ def dft_grid(
             f"{IDENTIFICATION_RULES}", key="identification",
         )
     selective = identification == "selective"
+    if not (math.isfinite(gate_divisor) and 6.0 <= gate_divisor <= 20.0):
+        raise RangeError(f"gate_divisor = {gate_divisor!r} must lie in [6, 20]",
+                         key="dft_gate_divisor")
     ell = np.arange(m)
     n = (n1 * 2**ell).astype(np.int64)
     upper = 2.0 / (n * ts_s)
@@ -343,7 +352,7 @@ def dft_grid(
     freq = 0.75 * upper
     w = freq * (2.0 * np.pi * ts_s)
     wn = w * n  # = 3 pi for every centre, computed generally
-    lag = np.maximum(1, np.round(n / GATE_LAG_DIVISOR)).astype(np.int64)
+    lag = np.maximum(1, np.round(n / gate_divisor)).astype(np.int64)
     # the gate reaches GATE_MARGIN (relative) beyond both edges, as bin_of_frequency: a
     # frequency on an edge belongs to both bins and is never rejected by round-off
     gate_lower = lower * (1.0 - GATE_MARGIN)
@@ -425,6 +434,7 @@ def dft_grid_from_params(p: FddParams, *, strict: bool = False) -> DftGrid:
     return dft_grid(
         p.f_min_hz, p.f_max_hz, p.ts_s, p.a_id_mm, p.j_n, strict=strict,
         min_fill=p.dft_min_fill, identification=p.identification,
+        gate_divisor=p.dft_gate_divisor,
     )
 
 

@@ -59,6 +59,9 @@ class FddParams(NamedTuple):
         windows, a bin fires only if it beats the lower-neighbour reference sum of the same
         window; needs ``window = "restart"``) or ``"paper"`` (eq. 18-20 with ``dft_min_fill``).
         See :mod:`clearance.fdd.dft`.
+    dft_gate_divisor
+        Selective rule only: the frequency gate's lag is ``round(N / dft_gate_divisor)``
+        samples, in [6, 20] (default 6; see :mod:`clearance.fdd.dft`).
     dft_min_fill
         Paper rule only: fraction of its window N a bin must have accumulated before it may
         identify (0: the paper's partial sums; 1: full windows only; the selective rule always
@@ -79,6 +82,7 @@ class FddParams(NamedTuple):
     j_n: float = 2.0 / math.pi
     window: str = "restart"
     identification: str = "selective"
+    dft_gate_divisor: float = 6.0
     dft_min_fill: float = 0.0
     ts_s: float = 0.01
 
@@ -94,6 +98,7 @@ class FddParams(NamedTuple):
         "a_id_mm": (1e-9, 1e6),
         "j_n": (1e-6, 1.0),
         "dft_min_fill": (0.0, 1.0),
+        "dft_gate_divisor": (6.0, 20.0),
         "ts_s": (1e-6, 1.0),
     }
     CHOICES = {"window": WINDOW_POLICIES, "identification": IDENTIFICATION_RULES}

@@ -52,11 +52,11 @@ class ScalarDftBank:
     """
 
     def __init__(self, freq_hz, n_samples, threshold_mm, min_count, ts_s, window,
-                 selective=False, lower_hz=(), upper_hz=(), gate_qmin=()):
+                 selective=False, lower_hz=(), upper_hz=(), gate_qmin=(), lag=()):
         self.w = [cmath.exp(-2j * math.pi * f * ts_s) for f in freq_hz]
         self.selective = bool(selective)
         self.qmin = [float(v) for v in gate_qmin]
-        self.lag = [max(1, int(round(int(v) / 6.0))) for v in n_samples]
+        self.lag = [int(v) for v in lag]
         lows = [float(v) * (1.0 - GATE_MARGIN) for v in lower_hz]
         self.bounds = [(2.0 * math.cos(2.0 * math.pi * hi * (1.0 + GATE_MARGIN) * L * ts_s),
                         2.0 * math.cos(2.0 * math.pi * lo * L * ts_s))
@@ -178,7 +178,7 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
     fk, n_f = int(fault.kind[i]), int(S.n_f[i])
     offset = fl(fault.offset_mm)
     bank = ScalarDftBank(g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, ts, fdd.window,
-                         g.selective, g.lower_hz, g.upper_hz, g.gate_qmin)
+                         g.selective, g.lower_hz, g.upper_hz, g.gate_qmin, g.lag)
     r = xi = 0.0
     alarm, started, active = False, False, False
     t_det = id_step = id_bin = div_step = -1

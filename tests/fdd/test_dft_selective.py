@@ -249,3 +249,19 @@ def test_right_bin_rate_in_white_noise(sigma_mm: float, rate: float) -> None:
         st = _run(r + sigma_mm * rng.standard_normal(r.shape), g)
         right = st.identified & ((st.id_bin == lo) | (st.id_bin == hi))
         assert right.mean() >= rate, (amp, right.mean())
+
+
+def test_gate_divisor_sets_the_lag_and_keeps_the_exact_gate() -> None:
+    g = _grid(gate_divisor=8.0)
+    np.testing.assert_array_equal(g.lag, np.maximum(1, np.round(g.n_samples / 8.0)))
+    for bad in (5.0, 21.0, float("nan")):
+        with pytest.raises(RangeError, match=r"\[dft_gate_divisor\]"):
+            _grid(gate_divisor=bad)
+    # the gate stays exact: bin centres and edges, all phases, against the FFT reference
+    freqs = _edges_and_centres(g)
+    phases = np.linspace(0.0, 2 * np.pi, 12, endpoint=False)
+    r, f, _ = _sines(freqs, phases, np.array([2.0 * A_ID]), 2 * int(g.n_samples.max()) + 5)
+    st = _run(r, g)
+    step, which = _reference(r, f, g)
+    np.testing.assert_array_equal(st.id_step, step)
+    np.testing.assert_array_equal(st.id_bin, which)
