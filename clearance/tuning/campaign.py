@@ -187,6 +187,10 @@ def parse_tuning_campaign(data: Mapping[str, Any], *, text: str = "",
         raise ConfigError("expected a table", source=source, key="tuning")
     camp = C.parse_campaign(data, text=text, source=source, base_dir=base_dir)
     kinds = {cc.criterion.kind for cc in camp.criteria}
+    if "frequency_error" in kinds:
+        raise ConfigError("[frequency_error] is a clearance criterion, not tuned here: clear the "
+                          "exported design with a clearance campaign that has it", source=source,
+                          key="frequency_error")
     if not {"false_alarm", "detection"} <= kinds:
         raise ConfigError("a tuning campaign needs [false_alarm] and [detection] (the gap "
                           "J_d - J_f is its objective)", source=source, key="tuning")

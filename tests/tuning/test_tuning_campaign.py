@@ -312,3 +312,15 @@ def test_compare_skips_unachievable_cases_and_reports_them():
     # an included case that got worse still fails, J_f / J_d too
     worse = {**ver, "J_f": 0.21, "theta_det": {"liquid-1.5": 0.6, "solid-1.5": 10.0}}
     assert run.compare(pred, worse) == ["J_f", "theta_det/liquid-1.5"]
+
+
+def test_frequency_error_is_not_a_tuning_criterion(tmp_path):
+    """A tuning campaign with [frequency_error]: a one-line error naming the table."""
+    from clearance.errors import ConfigError
+
+    text = (ROOT / "campaigns" / "quick-tuning.toml").read_text(encoding="utf-8")
+    text += ('\n[frequency_error]\nonset_s = [1.0, 1.5]\nsearches = ["ga"]\n')
+    p = tmp_path / "qt.toml"
+    p.write_text(text.replace('"../configs/', f'"{ROOT}/configs/'), encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"\[frequency_error\]"):
+        load_tuning_campaign(p)
