@@ -116,7 +116,7 @@ RESULTS_KIND = "campaign"
 #: Methods whose runs depend on their seed: repeated ``campaign.repeats`` times.
 REPEATED_METHODS = tuple(m for m in OPTIMIZERS if m != "direct") + ("montecarlo",)
 TOP_TABLES = ("campaign", "parallel", "envelope", "maneuvers", "faults", "false_alarm",
-              "detection", "detection_time", "search")
+              "detection", "detection_time", "frequency_error", "search")
 CAMPAIGN_KEYS = ("name", "description", "seed", "plant", "fdd", "noise_seeds", "noise_quantile",
                  "noise_confidence", "kappa", "threshold", "missed_penalty", "diverged_theta",
                  "smoke_test", "repeats", "spread_tolerance")
@@ -393,7 +393,7 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
     env = plant.envelope
     flight, errors = _parse_envelope(_table(data, "envelope", source), env, source)
     start_s, man_bounds = _parse_maneuvers(_table(data, "maneuvers", source), source)
-    faults = _parse_faults(data.get("faults", []), source)
+    faults = _parse_faults(data.get("faults", []), source, fdd)
     searches = _parse_searches(_table(data, "search", source), source)
 
     crits: list[CriterionConfig] = []
@@ -457,11 +457,14 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
                              extra_s=0.5, **common)
             crits.append(_criterion(cname, "detection_time", spec, t, "detection_time", opts,
                                     case=f))
+    if "frequency_error" in data:
+        crits += _parse_frequency_error(data, faults, case_names, seed, common, opts, source)
     if not crits:
         raise ConfigError("nothing to do: give at least one of [false_alarm], [detection], "
-                          "[detection_time]", source=source)
+                          "[detection_time], [frequency_error]", source=source)
     has = {cc.criterion.kind for cc in crits}
-    if "detection_time" in has and thr == "derived" and not {"false_alarm", "detection"} <= has:
+    if (has & {"detection_time", "frequency_error"} and thr == "derived"
+            and not {"false_alarm", "detection"} <= has):
         raise ConfigError("threshold = \"derived\" needs [false_alarm] and [detection] (J_th "
                           "comes from J_f and J_d); or set threshold = \"fdd\" or a number",
                           source=source, key="campaign.threshold")
@@ -469,6 +472,40 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
                     plant=plant, fdd=fdd, fdd_text=fdd_text, kappa=kappa, threshold=thr,
                     parallel=parallel, criteria=tuple(crits), smoke_test=smoke,
                     repeats=repeats, spread_tolerance=spread_tol)
+
+
+def _parse_frequency_error(data: Mapping, faults, case_names, seed: int, common: dict,
+                           opts: dict, source: str) -> list[CriterionConfig]:
+    """``[frequency_error]``: per fault case, the worst frequency error (0: the OFC is named in
+    the bin of its frequency, 1: not) over the same class as ``[detection_time]`` (same keys),
+    run with the campaign's J_th."""
+    t = _table(data, "frequency_error", source)
+    check_keys(t, ("maneuvers", "wind", "onset_s", "phase_deg", "periods_after", "cases",
+                   "searches", "validation"), required=("searches",), source=source,
+               prefix="frequency_error.")
+    if not faults:
+        raise ConfigError("[frequency_error] needs at least one [[faults]] case",
+                          source=source, key="frequency_error")
+    sel = _str_list(t.get("cases", case_names), "frequency_error.cases", source, case_names)
+    kinds = _kinds(t, "frequency_error", source, ["level"])
+    wind = _wind(t, "frequency_error", source, "none")
+    per = check_number(t.get("periods_after", PERIODS_AFTER),
+                       key="frequency_error.periods_after", source=source,
+                       lo=PERIODS_AFTER_MIN, hi=100.0)
+    phase = _bounds(t.get("phase_deg", [0.0, 360.0]), "frequency_error.phase_deg", source,
+                    -360.0, 360.0)
+    onset = _onset(t, "frequency_error", source)
+    out = []
+    for f in faults:
+        if f.name not in sel:
+            continue
+        cname = f"frequency_error/{f.name}"
+        spec = SpaceSpec(maneuvers=kinds, wind_max=wind,
+                         faults=(f,), phase_deg=phase, onset_s=onset, periods_after=per,
+                         extra_s=0.5, **common)
+        out.append(_criterion(cname, "frequency_error", spec, t, "frequency_error", opts,
+                              case=f))
+    return out
 
 
 def _parse_envelope(t: Mapping, env: Any, source: str):
@@ -522,7 +559,11 @@ def _parse_maneuvers(t: Mapping, source: str):
     return start, bounds
 
 
-def _parse_faults(v: Any, source: str) -> tuple[FaultCase, ...]:
+def _parse_faults(v: Any, source: str, fdd: Any = None) -> tuple[FaultCase, ...]:
+    """``[[faults]]``: kind, frequency_hz (a value or a range), amplitude_mm, and for a band
+    case ``a_req = { frequency_hz = [...], amplitude_mm = [...] }`` (the requirement curve
+    A_req(f), piecewise linear in mm, positive, covering the frequency range).  Every case's
+    frequencies must lie inside the covered band of the campaign's DFT grid (eq. 19)."""
     if not isinstance(v, list):
         raise ConfigError("expected an array of tables [[faults]]", source=source, key="faults")
     out = []
@@ -530,7 +571,7 @@ def _parse_faults(v: Any, source: str) -> tuple[FaultCase, ...]:
         key = f"faults[{i}]"
         if not isinstance(f, Mapping):
             raise ConfigError("expected a table", source=source, key=key)
-        check_keys(f, ("kind", "frequency_hz", "amplitude_mm"),
+        check_keys(f, ("kind", "frequency_hz", "amplitude_mm", "a_req"),
                    required=("kind", "frequency_hz", "amplitude_mm"), source=source,
                    prefix=f"{key}.")
         kind = f["kind"]
@@ -542,12 +583,65 @@ def _parse_faults(v: Any, source: str) -> tuple[FaultCase, ...]:
                      *FAULT_BOUNDS["frequency_hz"])
         am = _bounds(f["amplitude_mm"], f"{key}.amplitude_mm", source,
                      *FAULT_BOUNDS["amplitude_mm"])
-        out.append(FaultCase(kind, fr, am))
+        req_hz, req_mm = (_a_req(f["a_req"], fr, am, f"{key}.a_req", source) if "a_req" in f
+                          else ((), ()))
+        if fdd is not None:
+            from clearance.fdd.dft import dft_grid_from_params
+
+            g = dft_grid_from_params(fdd)
+            lo_ok, hi_ok = g.covered_min_hz * (1 - 1e-9), float(g.upper_hz[0]) * (1 + 1e-9)
+            if not (lo_ok <= fr[0] and fr[1] <= hi_ok):
+                raise ConfigError(
+                    f"frequency range [{fr[0]:g}, {fr[1]:g}] Hz outside the DFT grid's coverage "
+                    f"[{g.covered_min_hz:g}, {g.upper_hz[0]:g}] Hz (eq. 19: f_min_hz, f_max_hz of "
+                    f"the FDD file): expected frequencies the bank can name",
+                    source=source, key=f"{key}.frequency_hz")
+        out.append(FaultCase(kind, fr, am, req_hz, req_mm))
     names = [c.name for c in out]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise ConfigError(f"repeated fault cases {dup}", source=source, key="faults")
     return tuple(out)
+
+
+def _a_req(t: Any, fr: tuple[float, float], am: tuple[float, float], key: str,
+           source: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The requirement curve A_req(f) of a band case: breakpoints, validated."""
+    if not isinstance(t, Mapping):
+        raise ConfigError("expected a table { frequency_hz = [...], amplitude_mm = [...] }",
+                          source=source, key=key)
+    check_keys(t, ("frequency_hz", "amplitude_mm"), required=("frequency_hz", "amplitude_mm"),
+               source=source, prefix=f"{key}.")
+    vals = {}
+    for k in ("frequency_hz", "amplitude_mm"):
+        v = t[k]
+        if (not isinstance(v, list) or len(v) < 1
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
+            raise ConfigError("expected an array of numbers", source=source, key=f"{key}.{k}")
+        vals[k] = tuple(float(x) for x in v)
+    hz, mm = vals["frequency_hz"], vals["amplitude_mm"]
+    if len(hz) != len(mm):
+        raise ConfigError(f"{len(hz)} frequencies but {len(mm)} amplitudes: expected one "
+                          "amplitude per breakpoint", source=source, key=f"{key}.amplitude_mm")
+    if not all(np.isfinite(x) and x > 0.0 for x in mm):
+        raise ConfigError(f"A_req(f) = {list(mm)} mm: expected positive finite amplitudes",
+                          source=source, key=f"{key}.amplitude_mm")
+    if not all(np.isfinite(x) and x > 0.0 for x in hz) or any(b <= a for a, b in
+                                                              zip(hz, hz[1:])):
+        raise ConfigError(f"breakpoints {list(hz)} Hz: expected positive, strictly increasing "
+                          "frequencies", source=source, key=f"{key}.frequency_hz")
+    if not (hz[0] <= fr[0] and hz[-1] >= fr[1]):
+        raise ConfigError(f"A_req(f) defined on [{hz[0]:g}, {hz[-1]:g}] Hz does not cover the "
+                          f"case's range [{fr[0]:g}, {fr[1]:g}] Hz: expected breakpoints "
+                          "from its lower to its upper frequency", source=source,
+                          key=f"{key}.frequency_hz")
+    inside = [m for f, m in zip(hz, mm) if fr[0] <= f <= fr[1]]
+    top = max(inside + [float(np.interp(fr[0], hz, mm)), float(np.interp(fr[1], hz, mm))])
+    if am[1] < top:
+        raise ConfigError(f"amplitude_mm upper bound {am[1]:g} mm below max A_req = {top:g} mm "
+                          "over the range: expected an upper bound >= A_req(f)",
+                          source=source, key=f"{key[:-len('.a_req')]}.amplitude_mm")
+    return hz, mm
 
 
 def _parse_searches(t: Mapping, source: str) -> dict[str, tuple[str, dict]]:
@@ -917,10 +1011,11 @@ def run_campaign(campaign: Campaign, output: str | Path | None = None, *, resume
             warnings: list[str] = []
             threshold = None
             for cc in campaign.criteria:
-                if cc.criterion.kind == "detection_time" and threshold is None:
+                timed = cc.criterion.kind in ("detection_time", "frequency_error")
+                if timed and threshold is None:
                     threshold = _threshold(rf, campaign, say)
                 fdd = campaign.fdd
-                if cc.criterion.kind == "detection_time":
+                if timed:
                     fdd = fdd._replace(threshold=float(threshold["threshold"]))
                 warnings += _run_criterion(rf, campaign, cc, fdd, runner, bar, say)
             if threshold is None:
@@ -1252,6 +1347,8 @@ def _worst_case(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, stag
               f"RESULTS.h5 {c.name} -o wc.toml && clearance simulate wc.toml\n"
               "(export-scenario writes the run's plant and FDD files beside wc.toml, with "
               f"J_th = {fdd.threshold!r})")
+    if c.kind in ("detection_time", "frequency_error"):
+        header += f"\nsimulate with the campaign's threshold J_th = {fdd.threshold!r} (--fdd)"
     rf.write_text(g, "scenario_toml", scen.to_toml(header=header), replace=True)
     h = res.histories[0]
     from clearance.fdd.dft import dft_grid_from_params
@@ -1310,6 +1407,9 @@ def _write_results(rf: Any, campaign: Campaign, thr: dict, warnings: list[str]) 
         warnings = warnings + [f"NEGATIVE DETECTION GAP J_d - J_f = {thr['gap']:.6g}"]
     for cc in campaign.criteria:
         c = cc.criterion
+        if c.kind == "frequency_error":
+            warnings += _write_frequency_error(rf, c.name, cc)
+            continue
         if c.kind == "detection_time" or cc.validation <= 0:
             continue
         rows = stage_rows(rf, f"stages/{c.name}/validation")
@@ -1362,6 +1462,27 @@ def _write_results(rf: Any, campaign: Campaign, thr: dict, warnings: list[str]) 
                             "requirement")
     rf.write_attrs("results", {"warnings": warnings or [""], "status": "complete"})
     rf.flush()
+
+
+def _write_frequency_error(rf: Any, name: str, cc: CriterionConfig) -> list[str]:
+    """``results/<frequency_error/case>``: the worst case's true and named frequency."""
+    w = rf.read_attrs(f"stages/{name}/worst")
+    v = float(rf.read_attrs(f"stages/{name}")["value"])
+    summ = json.loads(w["summary_json"])
+    ident_hz = summ.get("frequency_hz")
+    rf.write_attrs(f"results/{name}", {
+        "type": cc.case.kind, "frequency_hz": float(w["frequency_hz"]),
+        "amplitude_mm": float(w["amplitude_mm"]), "frequency_error": v,
+        "identified_hz": float(ident_hz) if ident_hz is not None else np.nan,
+        "identified": bool(w["identified"]),
+        "false_identification": bool(summ.get("false_identification", False)),
+        "violation": bool(v > 0.0)})
+    if v > 0.0:
+        named = (f"named {ident_hz:g} Hz" if ident_hz is not None and w["identified"]
+                 else "not identified")
+        return [f"{name}: a {float(w['frequency_hz']):g} Hz OFC of the class is {named} "
+                "(wrong frequency bin: a violation)"]
+    return []
 
 
 # ==================================================================================== reading
@@ -1508,6 +1629,18 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
                               "identified": bool(wa["identified"]),
                               "identified_hz": _num(json.loads(wa["summary_json"])
                                                     .get("frequency_hz"))})
+    freq_err = []
+    for name, c in crits.items():
+        rg = f"results/{name}"
+        if c.get("kind") == "frequency_error" and rf.has(rg):
+            ra = rf.read_attrs(rg)
+            freq_err.append({"case": name.split("/", 1)[1], "type": ra["type"],
+                             "frequency_hz": ra["frequency_hz"],
+                             "amplitude_mm": ra["amplitude_mm"],
+                             "frequency_error": ra["frequency_error"],
+                             "identified": bool(ra["identified"]),
+                             "identified_hz": _num(ra.get("identified_hz")),
+                             "violation": bool(ra["violation"])})
     mc = validation.get("J_f")
     out = {
         "file": str(path), "status": root.get("status"), "kind": root.get("kind"),
@@ -1535,6 +1668,7 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
                        if mc else None),
         "validation": validation,
         "theta_det": theta,
+        "frequency_error": freq_err,
         "criteria": crits,
         "warnings": [w for w in res.get("warnings", []) if w],
     }
@@ -1605,6 +1739,17 @@ def format_summary(info: Mapping[str, Any]) -> str:
             lines.append(f"ϑ_det runs last at least {min(hor):g} t_detec after the onset; "
                          f"{miss} evaluations not identified within them (real misses, "
                          f"ϑ_det ≥ {min(hor):g})")
+    if info.get("frequency_error"):
+        lines.append("")
+        lines.append(f"{'OFC type':<9} {'frequency':>10} {'amplitude':>10}  frequency error "
+                     "of the worst case")
+        for r in info["frequency_error"]:
+            hz = r.get("identified_hz")
+            what = ("right bin" if not r["violation"] else
+                    f"WRONG: named {hz:g} Hz" if r["identified"] and hz is not None else
+                    "WRONG: not identified")
+            lines.append(f"{r['type']:<9} {r['frequency_hz']:>7.3g} Hz "
+                         f"{r['amplitude_mm']:>7.3g} mm  {what}")
     return "\n".join(lines + summary_tail(info))
 
 

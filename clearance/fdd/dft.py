@@ -1,4 +1,5 @@
-"""Identification of an OFC with a bank of recursive DFTs (paper section 6, eq. 18-20).
+"""Identification of an OFC with a bank of recursive DFTs (paper section 6, eq. 18-20): the
+paper's rule and a frequency-selective one (the default).
 
 Frequency grid (eq. 19, corrected)
 ----------------------------------
@@ -47,6 +48,59 @@ only, :func:`dft_grid`) makes a sinusoid fire its own bin (1.5 Hz at 2 A_id: the
 after its N = 80 samples), at the price of waiting N samples; it still does not reject a
 constant >= 1.5 A_id.
 
+Frequency-selective rule (``identification = "selective"``, the default)
+------------------------------------------------------------------------
+The paper's rule (``identification = "paper"``, above) names whichever bin crosses its
+threshold first, and a short top window does not reject slower signals.  The selective rule
+keeps the bank (restart windows, the same Y sums, O(M) work per sample, no FFT) and adds, per
+bin and window, four running sums and one shared ring buffer of N_max running sums; a bin may
+identify only at the end of a *full* window (K = N) and only if both tests pass:
+
+1. **Amplitude** (mean removed): ``|Y - mean(r) C_Y| > J_th,freq`` with ``C_Y = sum_{i<N}
+   W^i``, i.e. ``|sum_i (r_i - mean) W^i|``: a constant residual contributes nothing.
+2. **Frequency gate**: with ``b_k`` the sum of the last ``L = round(N/6)`` samples (6: the
+   default ``dft_gate_divisor``; running
+   sums ``C_k``: ``b_k = C_k - C_{k-L}``) and ``e_k = b_k - 2 b_{k-L} + b_{k-2L}`` (second
+   difference at lag L), ``P = sum e_{k-L} (e_k + e_{k-2L})`` and ``Q = sum e_{k-L}^2`` over
+   the window's samples k (taps back to the bank start, not before).  For *any* sinusoid of
+   frequency f (any phase, any amplitude) plus any ramp, ``e_k + e_{k-2L} = 2 cos(2 pi f L Ts)
+   e_{k-L}`` exactly, so ``P/Q = 2 cos(2 pi f L Ts)``; the gate accepts ``2 cos(2 pi upper_l L
+   Ts) <= P/Q <= 2 cos(2 pi lower_l L Ts)`` (monotonic: ``2 pi upper L Ts <= 2 pi/3``), i.e.
+   f inside the bin's edges (widened by ``GATE_MARGIN`` = 1e-6 relative, and by
+   ``OUTER_GATE_MARGIN`` = 10 % beyond the band's outer edges where no neighbour bin exists).
+   Constants and ramps give ``e = 0``; slow components give ``P/Q ~ 2`` (frequency ~ 0) and
+   are rejected.  The gate also needs ``Q/n_terms > (0.05 A_id G_min)^2 / 2`` (G_min: the
+   smallest gain of the b/e filter over the bin), so that round-off on a pure ramp never
+   opens it.
+
+Several bins passing at the same step: the largest ``|Y'|/J_th,freq`` wins.  The selective rule
+needs ``window = "restart"`` (checked).  For a mixture the gate measures the e-energy-weighted
+mean of ``2 cos(2 pi f L Ts)``: two strong tones in different bins may be named by a bin in
+between (not a case of the OFC class, one oscillation).  A tone far above a bin,
+``2 pi f L Ts > pi``, aliases in the gate; it needs ``|Y'|`` over the threshold there too and is
+identified earlier by its own, shorter, bin.
+
+Guarantees (measured on the paper grid, [0.15, 10] Hz, Ts = 0.01 s, A_id = 1, noise-free
+stationary sinusoids started with the bank; the slow tests of
+``tests/fdd/test_dft_selective.py`` repeat these measurements):
+
+- the mean-removed full-window magnitude of a unit sinusoid, worst phase, is >= 0.507 N/2
+  over each bin (0.507 at the lower edge, 0.542 at the upper, 0.908 at the centre), so every
+  sinusoid of residual amplitude ``A >= A_id J_n / 0.507 = 1.256 A_id`` anywhere in the
+  covered band is identified at the end of the first window of its own bin, i.e. within
+  ``N_l Ts = 2/upper_l``, 1 to 2 periods of f after the bank start; measured over 241
+  log-spaced frequencies x 24 phases: 100 % identified in the right bin (on an edge, one of its
+  two bins) for A in {1.3, 1.5, 2, 3, 5, 10} A_id, worst delay 2.00 periods; at 1.2 A_id 99.9 %
+  (misses at the bottom edge), at 1.0 A_id 98.8 %, never a wrong bin;
+- constants, ramps, quadratics and sinusoids below the band (0.05-0.14 Hz), up to 50 A_id,
+  and ramps with offsets: never identified (the paper's full-window rule names most of them
+  as a band frequency);
+- with white residual noise of std sigma (A_id = 0.8 mm; per amplitude 1.3, 2, 5 A_id, 400
+  runs: 40 log-spaced frequencies x 10 random phases) the right-bin rate is, worst over the
+  amplitudes: sigma = 0.02 mm: 99.75 %; 0.05 mm: 97.75 %; 0.1 mm: 95.5 %; 0.2 mm: 86.5 %
+  (the paper's full-window rule on such runs: 23-88 %, falling with the amplitude); the
+  errors lie next to a bin edge, where the gate's noise decides between the two neighbours.
+
 Recursion (eq. 18, 20) and window policies
 ------------------------------------------
 The bank of a scenario starts at the first step where ``start_mask`` is true (paper: the first
@@ -62,9 +116,11 @@ paper's initialisation ``Y_1 = r(t_0)``, ``s_1 = 1``.  After ``K`` samples
   s_n W^{-N}``, from a ring buffer of the last ``N_max`` residual samples; ``s`` is re-normalised
   to unit modulus every step.
 
-A scenario is *identified* at the first step where some bin has ``|Y| > J_th,freq``; the step
-index and bin (largest ``|Y|/J_th,freq`` when several exceed at once) are recorded, and the
-bank stops updating that scenario (its ``Y`` keeps the values at identification).
+Paper rule: a scenario is *identified* at the first step where some bin has
+``|Y| > J_th,freq`` (from ``min_count`` samples on); the step index and bin (largest
+``|Y|/J_th,freq`` when several exceed at once) are recorded, and the bank stops updating that
+scenario (its ``Y`` keeps the values at identification).  The selective rule records the same
+way.
 """
 
 from __future__ import annotations
@@ -82,7 +138,9 @@ if TYPE_CHECKING:
 __all__ = [
     "DftBankState",
     "DftGrid",
+    "IDENTIFICATION_RULES",
     "MAX_SAMPLES",
+    "bin_of_frequency",
     "check_grid_inputs",
     "dft_bank_init",
     "dft_bank_update",
@@ -94,6 +152,18 @@ __all__ = [
 MAX_SAMPLES = 2**22
 
 _WINDOWS = ("restart", "sliding")
+#: Relative widening of the selective rule's frequency gate beyond the bin edges (round-off).
+GATE_MARGIN = 1e-6
+#: Selective rule: widening of the gate beyond the band's outer edges (no neighbour bin there).
+OUTER_GATE_MARGIN = 0.1
+#: Selective rule: the gate's lag is ``round(N / gate_divisor)``, by default this divisor
+#: (``dft_gate_divisor`` of the FDD file, in [6, 20]: then 5 L < N leaves gate terms in the
+#: first window and 2 pi upper L Ts < pi keeps the gate monotonic over the bin, for N >= 16).
+GATE_LAG_DIVISOR = 6.0
+#: Selective rule: smallest oscillation (in A_id) whose band-passed energy opens the gate.
+GATE_MIN_AMPLITUDE = 0.05
+#: Identification rules: the paper's (any bin over its threshold) and the frequency-selective one.
+IDENTIFICATION_RULES = ("selective", "paper")
 
 
 class DftGrid(NamedTuple):
@@ -120,6 +190,20 @@ class DftGrid(NamedTuple):
         Lowest covered frequency, ``lower_hz[-1]`` [Hz] (may exceed f_min unless ``strict``).
     ts_s : float
         Sampling period [s].
+    selective : bool
+        The frequency-selective rule (``identification = "selective"``) instead of the paper's.
+    lag : ndarray of int64, shape (M,)
+        Selective rule: the lag ``L_l = max(1, round(N_l/6))`` of the frequency gate.
+    gate_lo, gate_hi : ndarray, shape (M,)
+        Selective rule: ``2 cos(2 pi lower_l L_l Ts)`` and ``2 cos(2 pi upper_l L_l Ts)``, the
+        gate's bounds on ``P/Q`` (bin l accepts ``gate_hi Q <= P <= gate_lo Q``).
+    gate_qmin : ndarray, shape (M,)
+        Selective rule: the smallest mean gate energy ``Q / n_terms`` that opens the gate,
+        ``(GATE_MIN_AMPLITUDE A_id G_min)^2 / 2`` with ``G_min`` the smallest gain of the
+        box-sum + second-difference filter over the bin.
+    cy_re, cy_im : ndarray, shape (M,)
+        ``C_Y = sum_{i<N} W^i``: the window's response to a unit constant, subtracted with the
+        window mean (selective rule).
     """
 
     freq_hz: np.ndarray
@@ -134,6 +218,13 @@ class DftGrid(NamedTuple):
     min_count: np.ndarray
     covered_min_hz: float
     ts_s: float
+    selective: bool = False
+    lag: np.ndarray | None = None
+    gate_lo: np.ndarray | None = None
+    gate_hi: np.ndarray | None = None
+    gate_qmin: np.ndarray | None = None
+    cy_re: np.ndarray | None = None
+    cy_im: np.ndarray | None = None
 
 
 def check_grid_inputs(
@@ -208,6 +299,8 @@ def dft_grid(
     *,
     strict: bool = False,
     min_fill: float = 0.0,
+    identification: str = "selective",
+    gate_divisor: float = GATE_LAG_DIVISOR,
 ) -> DftGrid:
     """Frequency grid of eq. (19) covering [f_min, f_max] (see the module docstring).
 
@@ -227,7 +320,13 @@ def dft_grid(
     min_fill
         Fraction of its window N a bin must have accumulated before it may identify, in
         [0, 1].  0 (default) is the paper's rule (any partial sum ``|Y_K|``, K << N); 1 allows
-        full windows only (frequency-selective, see the module docstring).
+        full windows only.  Only for ``identification = "paper"``; the selective rule always
+        decides on full windows.
+    identification
+        ``"selective"`` (default: mean-removed full windows and a frequency gate, see the
+        module docstring) or ``"paper"`` (eq. 18-20 as printed, with ``min_fill``).
+    gate_divisor
+        Selective rule: the gate's lag ``L = max(1, round(N / gate_divisor))``, in [6, 20].
 
     Returns
     -------
@@ -237,6 +336,15 @@ def dft_grid(
     n1, m = check_grid_inputs(f_min_hz, f_max_hz, ts_s, a_id_mm, j_n, strict=strict)
     if not (math.isfinite(min_fill) and 0.0 <= min_fill <= 1.0):
         raise RangeError(f"min_fill = {min_fill!r} must lie in [0, 1]", key="min_fill")
+    if identification not in IDENTIFICATION_RULES:
+        raise RangeError(
+            f"unknown identification rule {identification!r}, expected one of "
+            f"{IDENTIFICATION_RULES}", key="identification",
+        )
+    selective = identification == "selective"
+    if not (math.isfinite(gate_divisor) and 6.0 <= gate_divisor <= 20.0):
+        raise RangeError(f"gate_divisor = {gate_divisor!r} must lie in [6, 20]",
+                         key="dft_gate_divisor")
     ell = np.arange(m)
     n = (n1 * 2**ell).astype(np.int64)
     upper = 2.0 / (n * ts_s)
@@ -244,6 +352,14 @@ def dft_grid(
     freq = 0.75 * upper
     w = freq * (2.0 * np.pi * ts_s)
     wn = w * n  # = 3 pi for every centre, computed generally
+    lag = np.maximum(1, np.round(n / gate_divisor)).astype(np.int64)
+    # the gate reaches GATE_MARGIN (relative) beyond both edges, as bin_of_frequency: a
+    # frequency on an edge belongs to both bins and is never rejected by round-off
+    gate_lower = lower * (1.0 - GATE_MARGIN)
+    gate_upper = upper * (1.0 + GATE_MARGIN)
+    gate_lower[-1] = lower[-1] * (1.0 - OUTER_GATE_MARGIN)  # the band's outer edges
+    gate_upper[0] = upper[0] * (1.0 + OUTER_GATE_MARGIN)
+    cy = _constant_response(w, n)
     return DftGrid(
         freq_hz=freq,
         n_samples=n,
@@ -254,18 +370,71 @@ def dft_grid(
         wn_re=np.cos(wn),
         wn_im=np.sin(wn),
         threshold_mm=a_id_mm * 0.5 * n * j_n,
-        min_count=np.maximum(1, np.ceil(min_fill * n - 1e-9)).astype(np.int64),
+        min_count=(n.copy() if selective
+                   else np.maximum(1, np.ceil(min_fill * n - 1e-9)).astype(np.int64)),
         covered_min_hz=float(lower[-1]),
         ts_s=float(ts_s),
+        selective=selective,
+        lag=lag,
+        gate_lo=2.0 * np.cos(2.0 * np.pi * gate_lower * lag * ts_s),
+        gate_hi=2.0 * np.cos(2.0 * np.pi * gate_upper * lag * ts_s),
+        gate_qmin=0.5 * (GATE_MIN_AMPLITUDE * a_id_mm * _gate_gain_min(lower, upper, lag, ts_s))
+        ** 2,
+        cy_re=cy.real.copy(),
+        cy_im=cy.imag.copy(),
     )
+
+
+def gate_gain(f_hz: np.ndarray, lag: int, ts_s: float) -> np.ndarray:
+    """Gain of the selective rule's gate filter at ``f_hz``: the sum of ``lag`` consecutive
+    samples, then the second difference at lag ``lag``,
+    ``|sin(pi f L Ts)/sin(pi f Ts)| 4 sin^2(pi f L Ts)``."""
+    x = np.pi * np.asarray(f_hz, float) * ts_s
+    return np.abs(np.sin(lag * x) / np.sin(x)) * 4.0 * np.sin(lag * x) ** 2
+
+
+def _gate_gain_min(lower: np.ndarray, upper: np.ndarray, lag: np.ndarray, ts_s: float):
+    return np.array([gate_gain(np.linspace(a, b, 257), int(L), ts_s).min()
+                     for a, b, L in zip(lower, upper, lag)])
+
+
+def _constant_response(w: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """``sum_{i<N} e^{-j w i}`` per bin (shape (M,)): the window's response to a unit constant."""
+    return np.array([np.exp(-1j * wk * np.arange(nk)).sum() for wk, nk in zip(w, n)])
+
+
+def bin_of_frequency(grid: DftGrid, f_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bins containing the frequencies ``f_hz`` (shape (B,)), from the grid's edges (eq. 19).
+
+    Bin l holds ``lower_l <= f <= upper_l``, both edges widened by :data:`GATE_MARGIN`
+    (relative), as the selective rule's gate: a frequency on an edge shared by two bins belongs
+    to both.
+
+    Returns
+    -------
+    lo_bin, hi_bin : ndarray of int64, shape (B,)
+        The admissible bins (equal except on an edge; ``hi_bin`` is the lower-frequency one,
+        i.e. the larger index); -1 for a frequency outside ``[covered_min_hz, f_max]`` or NaN.
+    """
+    f = np.atleast_1d(np.asarray(f_hz, float))
+    lo = np.full(f.shape, -1, np.int64)
+    hi = np.full(f.shape, -1, np.int64)
+    tol = GATE_MARGIN
+    for ell in range(len(grid.freq_hz) - 1, -1, -1):  # lowest bin first
+        a, b = grid.lower_hz[ell], grid.upper_hz[ell]
+        inside = (f >= a * (1 - tol)) & (f <= b * (1 + tol))
+        hi = np.where(inside & (hi < 0), ell, hi)
+        lo = np.where(inside, ell, lo)
+    return lo, hi
 
 
 def dft_grid_from_params(p: FddParams, *, strict: bool = False) -> DftGrid:
     """:func:`dft_grid` from an :class:`~clearance.fdd.params.FddParams` record
-    (``min_fill`` = ``p.dft_min_fill``)."""
+    (``min_fill`` = ``p.dft_min_fill``, ``identification`` = ``p.identification``)."""
     return dft_grid(
         p.f_min_hz, p.f_max_hz, p.ts_s, p.a_id_mm, p.j_n, strict=strict,
-        min_fill=p.dft_min_fill,
+        min_fill=p.dft_min_fill, identification=p.identification,
+        gate_divisor=p.dft_gate_divisor,
     )
 
 
@@ -294,6 +463,9 @@ class DftBankState(NamedTuple):
         Samples processed since the start.
     buf : ndarray, shape (B, N_max) for ``"sliding"``, (B, 0) for ``"restart"``
         Ring buffer of past residual samples; sample ``i`` (since start) at ``i % N_max``.
+    aux : ndarray, shape (B, 4, M)
+        Selective rule: the gate sums P (row 0) and Q (row 1), the window sum of r (row 2) and
+        the number of gate terms (row 3) of the current window.  Unused by the paper's rule.
     """
 
     Y_re: np.ndarray
@@ -308,12 +480,18 @@ class DftBankState(NamedTuple):
     start_step: np.ndarray
     n_seen: np.ndarray
     buf: np.ndarray
+    aux: np.ndarray
 
 
-def _check_window(window: str) -> None:
+def _check_window(window: str, grid: DftGrid | None = None) -> None:
     if window not in _WINDOWS:
         raise RangeError(
             f"unknown window policy {window!r}, expected one of {_WINDOWS}", key="window"
+        )
+    if grid is not None and grid.selective and window != "restart":
+        raise RangeError(
+            f"identification = \"selective\" needs window = \"restart\", got {window!r}",
+            key="window",
         )
 
 
@@ -329,9 +507,9 @@ def dft_bank_init(n_batch: int, grid: DftGrid, window: str = "restart") -> DftBa
     window
         ``"restart"`` or ``"sliding"`` (the latter allocates a (B, N_max) ring buffer).
     """
-    _check_window(window)
+    _check_window(window, grid)
     b, m = int(n_batch), len(grid.freq_hz)
-    n_buf = int(grid.n_samples.max()) if window == "sliding" else 0
+    n_buf = int(grid.n_samples.max()) if (window == "sliding" or grid.selective) else 0
     return DftBankState(
         Y_re=np.zeros((b, m)),
         Y_im=np.zeros((b, m)),
@@ -345,7 +523,12 @@ def dft_bank_init(n_batch: int, grid: DftGrid, window: str = "restart") -> DftBa
         start_step=np.full(b, -1, dtype=np.int64),
         n_seen=np.zeros(b, dtype=np.int64),
         buf=np.zeros((b, n_buf)),
+        aux=_aux_init(b, m),
     )
+
+
+def _aux_init(b: int, m: int) -> np.ndarray:
+    return np.zeros((b, 4, m))
 
 
 def dft_bank_update(
@@ -379,7 +562,7 @@ def dft_bank_update(
     ndarray of bool, shape (B,)
         Scenarios identified at this step.
     """
-    _check_window(window)
+    _check_window(window, grid)
     b = state.active.shape[0]
     r = np.broadcast_to(np.asarray(r, dtype=float), (b,))
     start_mask = np.broadcast_to(np.asarray(start_mask, dtype=bool), (b,))
@@ -395,6 +578,7 @@ def dft_bank_update(
         state.count[rows] = 0
         state.n_seen[rows] = 0
         state.buf[rows] = 0.0
+        state.aux[rows] = _aux_init(rows.size, state.aux.shape[2])
         state.active[rows] = True
         state.start_step[rows] = step_index
 
@@ -418,6 +602,34 @@ def dft_bank_update(
         yr += rr * sr
         yi += rr * si
         cnt += 1
+        if grid.selective:
+            aux = state.aux[idx]
+            pp, qq, sm, nt = aux[:, 0], aux[:, 1], aux[:, 2], aux[:, 3]
+            pp[full] = 0.0
+            qq[full] = 0.0
+            sm[full] = 0.0
+            nt[full] = 0.0
+            # buf holds the running sum C_k = r_0 + ... + r_k since the bank start
+            n_buf = state.buf.shape[1]
+            c_prev = np.where(n > 0, state.buf[idx, (n - 1) % n_buf], 0.0)
+            c0 = c_prev + r[idx]
+            for m_ in range(n_win.shape[1]):
+                lag = int(grid.lag[m_])
+                on = n >= 5 * lag
+                if not on.any():
+                    continue
+                rows_, ns_ = idx[on], n[on]
+                c1, c2, c3, c4, c5 = (state.buf[rows_, (ns_ - k * lag) % n_buf]
+                                      for k in (1, 2, 3, 4, 5))
+                e0 = ((c0[on] - 3.0 * c1) + 3.0 * c2) - c3
+                e1 = ((c1 - 3.0 * c2) + 3.0 * c3) - c4
+                e2 = ((c2 - 3.0 * c3) + 3.0 * c4) - c5
+                pp[on, m_] += e1 * (e0 + e2)
+                qq[on, m_] += e1 * e1
+                nt[on, m_] += 1.0
+            sm += rr
+            state.aux[idx] = aux
+            state.buf[idx, n % n_buf] = c0
     else:
         if state.buf.shape[1] < int(grid.n_samples.max()):
             raise RangeError("bank state was not initialised for the sliding window", key="window")
@@ -444,8 +656,19 @@ def dft_bank_update(
     state.count[idx] = cnt
     state.n_seen[idx] = n + 1
 
-    ratio = (yr * yr + yi * yi) / (grid.threshold_mm * grid.threshold_mm)
-    ratio = np.where(cnt >= grid.min_count, ratio, 0.0)
+    if grid.selective:
+        # mean-removed window sum; the frequency gate of the module docstring
+        mean = sm / n_win
+        pr = yr - mean * grid.cy_re
+        pi_ = yi - mean * grid.cy_im
+        p2 = pr * pr + pi_ * pi_
+        ratio = p2 / (grid.threshold_mm * grid.threshold_mm)
+        gate = ((qq > grid.gate_qmin * nt) & (nt > 0.0) & (pp >= grid.gate_hi * qq)
+                & (pp <= grid.gate_lo * qq))
+        ratio = np.where((cnt >= n_win) & gate, ratio, 0.0)
+    else:
+        ratio = (yr * yr + yi * yi) / (grid.threshold_mm * grid.threshold_mm)
+        ratio = np.where(cnt >= grid.min_count, ratio, 0.0)
     hit = (ratio > 1.0).any(axis=1)
     if hit.any():
         rows = idx[hit]

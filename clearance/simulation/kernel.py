@@ -168,7 +168,8 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
     started = np.zeros(nb, np.bool_)
     active = np.zeros(nb, np.bool_)
     n_seen = np.zeros(nb, np.int64)
-    buf = np.zeros((nb, nmax if sliding else 1))
+    buf = np.zeros((nb, nmax if (sliding or thr2[1, 0] > 0.5) else 1))
+    dft_aux = np.zeros((nb, 4, M))  # selective rule: gate sums P, Q, window sum, gate terms
     any_hist = False
     any_profile = False
     fill_normal_pairs(nkey, i0, nb, STREAM_SENSOR, np.uint64(0), f_buf, b_buf, zs, spare)
@@ -429,9 +430,10 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
             for j in range(nb):
                 if active[j]:
                     i = i0 + j
+                    # thr2 is the (DFT_TABLE_ROWS, M) table of kernel_driver.dft_table
                     best_m = _dft_update(j, r[j], y_re, y_im, s_re, s_im, cnt, n_seen, buf,
                                          nmax, w_re, w_im, wn_re, wn_im, n_win, thr2,
-                                         min_count, sliding)
+                                         min_count, sliding, dft_aux)
                     if best_m >= 0:
                         active[j] = False
                         iout[1, i] = m1
@@ -454,21 +456,36 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
                         rec_y[hs, m, m1] = np.hypot(y_re[j, m], y_im[j, m])
 
 
+#: Rows of the DFT constants table passed to :func:`_dft_update` (see kernel_driver.dft_table).
+DFT_TABLE_ROWS = ("thr2", "selective", "lag", "gate_lo", "gate_hi", "cy_re", "cy_im",
+                  "gate_qmin")
+
+
 def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_im, wn_re,
-                wn_im, n_win, thr2, min_count, sliding):
+                wn_im, n_win, tab, min_count, sliding, aux):
     """One sample into scenario j's DFT bank (eq. 18, 20); the identified bin or -1.
 
-    Same order of operations as :func:`clearance.fdd.dft.dft_bank_update`.
+    Same order of operations as :func:`clearance.fdd.dft.dft_bank_update`.  ``tab`` is the
+    (len(DFT_TABLE_ROWS), M) table of constants (squared thresholds, the selective rule's
+    lag, gate bounds, constant response C_Y and gate energy floor); ``aux`` (nb, 4, M) the
+    selective rule's state (gate sums P, Q, the window sum, the number of gate terms); ``buf``
+    its ring buffer of running sums.
     """
     M = n_win.shape[0]
     ns = n_seen[j]
     best = 0.0
     best_m = -1
+    selective = tab[1, 0] > 0.5
+    c0 = 0.0
+    if selective:  # buf holds the running sum C_k = r_0 + ... + r_k since the bank start
+        c_prev = buf[j, (ns - 1) % nmax] if ns > 0 else 0.0
+        c0 = c_prev + rr
     for m in range(M):
         yr = y_re[j, m]
         yi = y_im[j, m]
         sr = s_re[j, m]
         si = s_im[j, m]
+        restart = False
         if sliding:
             r_old = 0.0
             if ns >= n_win[m]:
@@ -480,7 +497,8 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
             c = min(ns + 1, n_win[m])
         else:
             c = cnt[j, m]
-            if c >= n_win[m]:
+            restart = c >= n_win[m]
+            if restart:
                 yr = 0.0
                 yi = 0.0
                 sr = 1.0
@@ -500,11 +518,52 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
         s_re[j, m] = sr2
         s_im[j, m] = si2
         cnt[j, m] = c
-        ratio = (yr * yr + yi * yi) / thr2[m]
-        if c >= min_count[m] and ratio > 1.0 and ratio > best:
-            best = ratio
-            best_m = m
+        if selective:
+            pp = aux[j, 0, m]
+            qq = aux[j, 1, m]
+            sm = aux[j, 2, m]
+            nt = aux[j, 3, m]
+            if restart:
+                pp = 0.0
+                qq = 0.0
+                sm = 0.0
+                nt = 0.0
+            lag = int(tab[2, m])
+            if ns >= 5 * lag:
+                c1 = buf[j, (ns - lag) % nmax]
+                c2 = buf[j, (ns - 2 * lag) % nmax]
+                c3 = buf[j, (ns - 3 * lag) % nmax]
+                c4 = buf[j, (ns - 4 * lag) % nmax]
+                c5 = buf[j, (ns - 5 * lag) % nmax]
+                e0 = ((c0 - 3.0 * c1) + 3.0 * c2) - c3
+                e1 = ((c1 - 3.0 * c2) + 3.0 * c3) - c4
+                e2 = ((c2 - 3.0 * c3) + 3.0 * c4) - c5
+                pp += e1 * (e0 + e2)
+                qq += e1 * e1
+                nt += 1.0
+            sm += rr
+            aux[j, 0, m] = pp
+            aux[j, 1, m] = qq
+            aux[j, 2, m] = sm
+            aux[j, 3, m] = nt
+            ratio = 0.0
+            if (c >= n_win[m] and qq > tab[7, m] * nt and nt > 0.0 and pp >= tab[4, m] * qq
+                    and pp <= tab[3, m] * qq):
+                mean = sm / n_win[m]
+                pr = yr - mean * tab[5, m]
+                pi_ = yi - mean * tab[6, m]
+                ratio = (pr * pr + pi_ * pi_) / tab[0, m]
+            if ratio > 1.0 and ratio > best:
+                best = ratio
+                best_m = m
+        else:
+            ratio = (yr * yr + yi * yi) / tab[0, m]
+            if c >= min_count[m] and ratio > 1.0 and ratio > best:
+                best = ratio
+                best_m = m
     if sliding:
         buf[j, ns % nmax] = rr
+    elif selective:
+        buf[j, ns % nmax] = c0
     n_seen[j] = ns + 1
     return best_m
