@@ -101,7 +101,9 @@ def test_flipped_bytes_are_one_line_or_harmless(finished, tmp_path, capsys):
     """64 bytes inverted at 12 places of a finished file: each reader either works or says
     in one line that the file is corrupt -- never a traceback."""
     camp, good = finished
-    got = _check_flipped(camp, good, tmp_path, capsys, _offsets(good, 12, 17),
+    # three places in the first kilobytes (the superblock and the root group's metadata)
+    # and 12 random ones
+    got = _check_flipped(camp, good, tmp_path, capsys, [200, 700, 1800] + _offsets(good, 12, 17),
                          ("inspect-json", "table", "export"))
     print(got)
     assert any(k.endswith(":2") for k in got), got  # some of them did hit the metadata

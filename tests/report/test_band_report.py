@@ -14,7 +14,8 @@ BAND_CAMPAIGN = """
 name = "band"
 seed = 3
 noise_seeds = 1
-wind_seeds = 1
+noise_quantile = 0.5
+noise_confidence = 0.5
 threshold = 0.7
 
 [parallel]

@@ -111,7 +111,7 @@ def test_inspect_keeps_points_outside_the_envelope_apart(quick_results, tmp_path
     s = export_evaluations(quick_results, "J_f", tmp_path / "jf.csv")
     assert s["not_simulated"] == sum(d["outside_envelope"] for d in st.values()) > 0
     text = format_summary(info)
-    assert "outside" in text.splitlines()[1]
+    assert "outside" in next(x for x in text.splitlines() if x.startswith("criterion"))
     line = next(x for x in text.splitlines() if " sobol " in x)
     n_in = st["sobol"]["evaluations"] - st["sobol"]["outside_envelope"]
     assert f" {n_in} " in line and f" {st['sobol']['outside_envelope']} " in line

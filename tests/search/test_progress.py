@@ -41,7 +41,7 @@ def test_log_mode_estimate_not_reached_ends_at_100_percent():
     b.update(209)
     b.close()
     last = s.getvalue().splitlines()[-1]
-    assert "209/209" in last and "100%" in last and "288" not in last
+    assert "209/209" in last and "100%" in last and "/288" not in last
 
 
 def test_log_mode_long_label_keeps_the_columns():
