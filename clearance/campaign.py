@@ -1891,10 +1891,12 @@ def cleared_record(rf: Any, path: Path, campaign_name: str) -> dict[str, Any]:
 
     Keys: ``campaign``, ``results_file``, ``results_sha256`` (of the whole file), the
     envelope box of J_f (``vcas_kt``, ``altitude_ft``, ``mass_kg``, ``xcg_frac_mac`` as
-    ``[lo, hi]``) and ``mach_max``, ``maneuvers`` and ``wind`` (the J_f classes U and D),
+    ``[lo, hi]``; the envelope's Mach limit applies too), ``maneuvers`` and ``wind`` (the J_f
+    classes U and D),
     ``gust`` (the discrete-gust class, when there is one), ``faults`` (kind, frequency and
     amplitude ranges of J_d's fault class), ``J_f``, ``J_d``, ``J_th``, ``noise_quantile``,
-    ``noise_confidence``.  Read back by :func:`in_cleared_domain`.
+    ``noise_confidence``, ``violations`` (the ϑ_det and frequency-error cases that failed) and
+    ``requirements_met``.  Read back by :func:`in_cleared_domain`.
     """
     import hashlib
 
@@ -1934,6 +1936,18 @@ def cleared_record(rf: Any, path: Path, campaign_name: str) -> dict[str, Any]:
     q, c = _num(ca.get("noise_quantile")), _num(ca.get("noise_confidence"))
     if q is not None:
         rec["noise_quantile"], rec["noise_confidence"] = float(q), float(c)
+    # what did not clear: the detection-time and frequency-error cases that failed
+    bad = []
+    for name in rf.read_attrs("/").get("criteria", []):
+        if name.startswith(("theta_det/", "frequency_error/")) and rf.has(f"results/{name}"):
+            ra = rf.read_attrs(f"results/{name}")
+            if bool(ra.get("violation")):
+                v = _num(ra.get("theta_det"))
+                bad.append(name + (f" = {v:.4g}" if v is not None and name.startswith("theta")
+                                   else ""))
+    rec["violations"] = bad
+    rec["requirements_met"] = bool(not bad and rec.get("J_f", np.inf) < rec.get("J_th", 0.0)
+                                   < rec.get("J_d", -np.inf))
     return rec
 
 
