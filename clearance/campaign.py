@@ -436,18 +436,8 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
         check_keys(t, ("maneuvers", "wind", "onset_s", "phase_deg", "periods_after", "cases",
                        "searches", "validation"), required=("searches",), source=source,
                    prefix="detection_time.")
-        if not faults:
-            raise ConfigError("[detection_time] needs at least one [[faults]] case",
-                              source=source, key="detection_time")
-        sel = _str_list(t.get("cases", case_names), "detection_time.cases", source, case_names)
-        kinds = _kinds(t, "detection_time", source, ["level"])
-        wind = _wind(t, "detection_time", source, "none")
-        per = check_number(t.get("periods_after", PERIODS_AFTER),
-                           key="detection_time.periods_after", source=source,
-                           lo=PERIODS_AFTER_MIN, hi=100.0)
-        phase = _bounds(t.get("phase_deg", [0.0, 360.0]), "detection_time.phase_deg", source,
-                        -360.0, 360.0)
-        onset = _onset(t, "detection_time", source)
+        sel, kinds, wind, per, phase, onset = _case_class(t, "detection_time", faults,
+                                                          case_names, source)
         for f in faults:
             if f.name not in sel:
                 continue
@@ -474,6 +464,23 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
                     repeats=repeats, spread_tolerance=spread_tol)
 
 
+def _case_class(t: Mapping, prefix: str, faults, case_names, source: str):
+    """The class of a per-fault-case criterion table (``[detection_time]``,
+    ``[frequency_error]``): the selected cases, manoeuvre kinds, wind bound, run horizon in
+    t_detec after the latest onset (at least ``PERIODS_AFTER_MIN``), phase and onset bounds."""
+    if not faults:
+        raise ConfigError(f"[{prefix}] needs at least one [[faults]] case", source=source,
+                          key=prefix)
+    sel = _str_list(t.get("cases", case_names), f"{prefix}.cases", source, case_names)
+    kinds = _kinds(t, prefix, source, ["level"])
+    wind = _wind(t, prefix, source, "none")
+    per = check_number(t.get("periods_after", PERIODS_AFTER), key=f"{prefix}.periods_after",
+                       source=source, lo=PERIODS_AFTER_MIN, hi=100.0)
+    phase = _bounds(t.get("phase_deg", [0.0, 360.0]), f"{prefix}.phase_deg", source, -360.0,
+                    360.0)
+    return sel, kinds, wind, per, phase, _onset(t, prefix, source)
+
+
 def _parse_frequency_error(data: Mapping, faults, case_names, seed: int, common: dict,
                            opts: dict, source: str) -> list[CriterionConfig]:
     """``[frequency_error]``: per fault case, the worst frequency error (0: the OFC is named in
@@ -483,18 +490,8 @@ def _parse_frequency_error(data: Mapping, faults, case_names, seed: int, common:
     check_keys(t, ("maneuvers", "wind", "onset_s", "phase_deg", "periods_after", "cases",
                    "searches", "validation"), required=("searches",), source=source,
                prefix="frequency_error.")
-    if not faults:
-        raise ConfigError("[frequency_error] needs at least one [[faults]] case",
-                          source=source, key="frequency_error")
-    sel = _str_list(t.get("cases", case_names), "frequency_error.cases", source, case_names)
-    kinds = _kinds(t, "frequency_error", source, ["level"])
-    wind = _wind(t, "frequency_error", source, "none")
-    per = check_number(t.get("periods_after", PERIODS_AFTER),
-                       key="frequency_error.periods_after", source=source,
-                       lo=PERIODS_AFTER_MIN, hi=100.0)
-    phase = _bounds(t.get("phase_deg", [0.0, 360.0]), "frequency_error.phase_deg", source,
-                    -360.0, 360.0)
-    onset = _onset(t, "frequency_error", source)
+    sel, kinds, wind, per, phase, onset = _case_class(t, "frequency_error", faults, case_names,
+                                                      source)
     out = []
     for f in faults:
         if f.name not in sel:
@@ -1764,6 +1761,40 @@ def summary_tail(info: Mapping[str, Any]) -> list[str]:
     return lines
 
 
+def criterion_view(rf: Any, path: Path, which: str) -> tuple[Any, dict[str, Any], str]:
+    """The file (or, of a tuning campaign, the verification sub-file) that holds criterion
+    ``which``, its root attributes, and the criterion's name in it.
+
+    Of a tuning campaign: the final design's verification clearance, or the paper design's
+    with the prefix ``paper/``.  An unknown criterion is a one-line error with a "did you mean".
+    """
+    asked = which
+    root = rf.read_attrs("/")
+    view = rf
+    if root.get("campaign_type") == "tuning":
+        from clearance.tuning.campaign import (
+            PAPER_VERIFICATION,
+            SubFile,
+            final_verification_prefix,
+        )
+
+        if which.startswith("paper/"):
+            prefix, which = PAPER_VERIFICATION, which[len("paper/"):]
+        else:
+            prefix = final_verification_prefix(rf)
+        if prefix is None or not rf.has(prefix):
+            raise StorageError(f"{path}: the tuning campaign has no verification clearance "
+                               f"{'of the paper design ' if asked != which else ''}yet")
+        view = SubFile(rf, prefix)
+        root = {**root, **view.read_attrs("/")}
+    names = list(root.get("criteria", []))
+    if which not in names:
+        pre = asked[:len(asked) - len(which)]
+        raise ConfigError(f"{path}: no criterion {asked!r}"
+                          f"{did_you_mean(asked, [pre + n for n in names])}")
+    return view, root, which
+
+
 def export_scenario(path: str | Path, which: str, output: str | Path, *,
                     overwrite: bool = False) -> dict[str, Any]:
     """Write the stored worst case ``which`` (``J_f``, ``J_d``, ``theta_det/<case>``) of a
@@ -1781,31 +1812,7 @@ def export_scenario(path: str | Path, which: str, output: str | Path, *,
                     out.with_name(out.stem + ".plant") / "plant.toml"], overwrite=overwrite)
     asked = which
     with _open_read(Path(path)) as rf:
-        root = rf.read_attrs("/")
-        view = rf
-        if root.get("campaign_type") == "tuning":
-            # a tuning campaign: the final design's verification clearance, or the paper
-            # design's with the prefix "paper/"
-            from clearance.tuning.campaign import (
-                PAPER_VERIFICATION,
-                SubFile,
-                final_verification_prefix,
-            )
-
-            if which.startswith("paper/"):
-                prefix, which = PAPER_VERIFICATION, which[len("paper/"):]
-            else:
-                prefix = final_verification_prefix(rf)
-            if prefix is None or not rf.has(prefix):
-                raise StorageError(f"{path}: the tuning campaign has no verification clearance "
-                                   f"{'of the paper design ' if asked != which else ''}yet")
-            view = SubFile(rf, prefix)
-            root = {**root, **view.read_attrs("/")}
-        names = list(root.get("criteria", []))
-        if which not in names:
-            pre = asked[:len(asked) - len(which)]
-            raise ConfigError(f"{path}: no criterion {asked!r}"
-                              f"{did_you_mean(asked, [pre + n for n in names])}")
+        view, root, which = criterion_view(rf, Path(path), which)
         g = f"stages/{which}/worst"
         if not view.has(g) or view.read_attrs(g).get("status") != "complete":
             raise StorageError(f"{path}: the worst case of {asked} is not in the file yet (the "

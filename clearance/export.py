@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from clearance.errors import ConfigError, StorageError
+from clearance.errors import ConfigError
 
 __all__ = ["evaluation_rows", "export_evaluations", "unit_suffixed"]
 
@@ -49,36 +49,6 @@ def unit_suffixed(key: str, unit: str) -> str:
     return key if not suf or key.endswith(suf) else key + suf
 
 
-def _view(rf: Any, path: Path, which: str) -> tuple[Any, dict[str, Any], str]:
-    """The file (or tuning sub-file) holding criterion ``which``; its root attributes."""
-    from clearance.config import did_you_mean
-
-    root = rf.read_attrs("/")
-    view, asked = rf, which
-    if root.get("campaign_type") == "tuning":
-        from clearance.tuning.campaign import (
-            PAPER_VERIFICATION,
-            SubFile,
-            final_verification_prefix,
-        )
-
-        if which.startswith("paper/"):
-            prefix, which = PAPER_VERIFICATION, which[len("paper/"):]
-        else:
-            prefix = final_verification_prefix(rf)
-        if prefix is None or not rf.has(prefix):
-            raise StorageError(f"{path}: the tuning campaign has no verification clearance "
-                               f"{'of the paper design ' if asked != which else ''}yet")
-        view = SubFile(rf, prefix)
-        root = {**root, **view.read_attrs("/")}
-    names = list(root.get("criteria", []))
-    if which not in names:
-        pre = asked[:len(asked) - len(which)]
-        raise ConfigError(f"{path}: no criterion {asked!r}"
-                          f"{did_you_mean(asked, [pre + n for n in names])}")
-    return view, root, which
-
-
 def evaluation_rows(path: str | Path, which: str, *, include_unsimulated: bool = False
                     ) -> tuple[list[str], list[dict[str, Any]], dict[str, Any]]:
     """The evaluations of criterion ``which`` of a results file as rows.
@@ -89,13 +59,13 @@ def evaluation_rows(path: str | Path, which: str, *, include_unsimulated: bool =
     rows : one dict per row (``None`` for an empty cell).
     summary : criterion, stages, counts (``rows``, ``not_simulated``), the criterion's unit.
     """
-    from clearance.campaign import _open_read
+    from clearance.campaign import _open_read, criterion_view
     from clearance.report.baseline import campaign_of_file
     from clearance.simulation.maneuvers import MANEUVER_KEYS
 
     path = Path(path)
     with _open_read(path) as rf:
-        view, root, name = _view(rf, path, which)
+        view, root, name = criterion_view(rf, path, which)
         camp = campaign_of_file(root)
         c = camp.criterion(name)
         space, seeds = c.criterion.space, tuple(int(s) for s in c.criterion.noise_seeds)
