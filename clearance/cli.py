@@ -446,25 +446,28 @@ def _cmd_run(args: argparse.Namespace) -> int:
     def _terminate(signum, frame):  # kill (SIGTERM): stop like Ctrl-C, the file stays resumable
         raise KeyboardInterrupt
 
+    # the handler stays until the command ends: a SIGTERM while the summary is printed stops
+    # like Ctrl-C too (exit 130), never by the default action
     old = signal.signal(signal.SIGTERM, _terminate)
     try:
-        run = run_tuning if tuning else run_campaign
-        info = run(campaign, out, resume=args.resume, overwrite=args.overwrite,
-                   scheduler=args.scheduler, quiet=args.quiet,
-                   allow_scheduler_from_file=args.allow_scheduler_from_file)
-    except KeyboardInterrupt:
-        print(f"clearance: stopped; continue with: clearance run {args.campaign} -o {out} "
-              "--resume", file=sys.stderr)
-        raise
+        try:
+            run = run_tuning if tuning else run_campaign
+            info = run(campaign, out, resume=args.resume, overwrite=args.overwrite,
+                       scheduler=args.scheduler, quiet=args.quiet,
+                       allow_scheduler_from_file=args.allow_scheduler_from_file)
+        except KeyboardInterrupt:
+            print(f"clearance: stopped; continue with: clearance run {args.campaign} -o {out} "
+                  "--resume", file=sys.stderr)
+            raise
+        g = _gated(out, info)
+        if args.json:
+            print(json.dumps(info, indent=2))
+        else:
+            print(format_tuning_summary(info) if "tuning" in info else format_summary(info))
+            _print_verdicts(g, "tuning" in info)
+        return _strict_exit(g, args.strict)
     finally:
         signal.signal(signal.SIGTERM, old)
-    g = _gated(out, info)
-    if args.json:
-        print(json.dumps(info, indent=2))
-    else:
-        print(format_tuning_summary(info) if "tuning" in info else format_summary(info))
-        _print_verdicts(g, "tuning" in info)
-    return _strict_exit(g, args.strict)
 
 
 def _print_verdicts(g: dict, tuning: bool = False) -> None:
