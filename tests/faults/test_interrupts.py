@@ -69,6 +69,13 @@ def _interrupt_and_resume(camp: Path, ref: Path, out: Path, sig: int,
         assert "Traceback" not in err, err
         if sig == signal.SIGKILL:
             assert proc.returncode == -signal.SIGKILL
+        elif proc.returncode == -sig:
+            # the signal arrived while the interpreter was shutting down after the run (Python
+            # restores the default handlers then): harmless only if the run had finished
+            from clearance.io.storage import open_results
+
+            with open_results(out, "r", allow_incomplete=True) as rf:
+                assert rf.status == "complete", (proc.returncode, err)
         else:
             assert proc.returncode == 130, (proc.returncode, err)
             assert "clearance: stopped; continue with: clearance run" in err, err
