@@ -436,17 +436,8 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
         check_keys(t, ("maneuvers", "wind", "onset_s", "phase_deg", "periods_after", "cases",
                        "searches", "validation"), required=("searches",), source=source,
                    prefix="detection_time.")
-        sel, kinds, wind, per, phase, onset = _case_class(t, "detection_time", faults,
-                                                          case_names, source)
-        for f in faults:
-            if f.name not in sel:
-                continue
-            cname = f"theta_det/{f.name}"
-            spec = SpaceSpec(maneuvers=kinds, wind_max=wind,
-                             faults=(f,), phase_deg=phase, onset_s=onset, periods_after=per,
-                             extra_s=0.5, **common)
-            crits.append(_criterion(cname, "detection_time", spec, t, "detection_time", opts,
-                                    case=f))
+        crits += _case_criteria(t, "detection_time", "theta_det", faults, case_names, common,
+                                opts, source)
     if "frequency_error" in data:
         crits += _parse_frequency_error(data, faults, case_names, seed, common, opts, source)
     if not crits:
@@ -462,6 +453,21 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
                     plant=plant, fdd=fdd, fdd_text=fdd_text, kappa=kappa, threshold=thr,
                     parallel=parallel, criteria=tuple(crits), smoke_test=smoke,
                     repeats=repeats, spread_tolerance=spread_tol)
+
+
+def _case_criteria(t: Mapping, kind: str, name: str, faults, case_names, common: dict,
+                   opts: dict, source: str) -> list[CriterionConfig]:
+    """One criterion ``NAME/<case>`` of ``kind`` per selected fault case, over the class of
+    the table ``t`` (:func:`_case_class`)."""
+    sel, kinds, wind, per, phase, onset = _case_class(t, kind, faults, case_names, source)
+    out = []
+    for f in faults:
+        if f.name not in sel:
+            continue
+        spec = SpaceSpec(maneuvers=kinds, wind_max=wind, faults=(f,), phase_deg=phase,
+                         onset_s=onset, periods_after=per, extra_s=0.5, **common)
+        out.append(_criterion(f"{name}/{f.name}", kind, spec, t, kind, opts, case=f))
+    return out
 
 
 def _case_class(t: Mapping, prefix: str, faults, case_names, source: str):
@@ -490,19 +496,8 @@ def _parse_frequency_error(data: Mapping, faults, case_names, seed: int, common:
     check_keys(t, ("maneuvers", "wind", "onset_s", "phase_deg", "periods_after", "cases",
                    "searches", "validation"), required=("searches",), source=source,
                prefix="frequency_error.")
-    sel, kinds, wind, per, phase, onset = _case_class(t, "frequency_error", faults, case_names,
-                                                      source)
-    out = []
-    for f in faults:
-        if f.name not in sel:
-            continue
-        cname = f"frequency_error/{f.name}"
-        spec = SpaceSpec(maneuvers=kinds, wind_max=wind,
-                         faults=(f,), phase_deg=phase, onset_s=onset, periods_after=per,
-                         extra_s=0.5, **common)
-        out.append(_criterion(cname, "frequency_error", spec, t, "frequency_error", opts,
-                              case=f))
-    return out
+    return _case_criteria(t, "frequency_error", "frequency_error", faults, case_names, common,
+                          opts, source)
 
 
 def _parse_envelope(t: Mapping, env: Any, source: str):
