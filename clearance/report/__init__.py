@@ -945,18 +945,24 @@ def _make_figures(
             val = math.nan if val is None else val
             thr_run = _num(a.get("threshold"))
             thr_run = math.nan if thr_run is None else thr_run
+            # J_f and J_d run before the campaign's J_th exists (it is derived from them):
+            # their plots draw the campaign's J_th, which θ does not depend on
+            thr_campaign = _num(data["info"].get("threshold"))
+            thr_line = thr_run
             if kind == "false_alarm":
                 sec, fig, what = "bounds", "Fig. 2", "fault free"
+                thr_line = thr_campaign if thr_campaign is not None else thr_run
                 title = (
-                    f"Worst case of J_f (fault free): max θ = {val:.4g}, run with "
-                    f"J_th = {thr_run:.4g}"
+                    f"Worst case of J_f (fault free): max θ = {val:.4g}; campaign "
+                    f"J_th = {thr_line:.4g}"
                 )
             elif kind == "detection":
                 sec, fig, what = "bounds", "Fig. 3", "weakest detection"
+                thr_line = thr_campaign if thr_campaign is not None else thr_run
                 title = (
                     f"Worst case of J_d: max θ over [t_f, t_f + t_detec] = {val:.4g} "
-                    f"({a.get('amplitude_mm', 0):g} mm at {a.get('frequency_hz', 0):g} Hz), "
-                    f"run with J_th = {thr_run:.4g}"
+                    f"({a.get('amplitude_mm', 0):g} mm at {a.get('frequency_hz', 0):g} Hz); "
+                    f"campaign J_th = {thr_line:.4g} (t_d marked at the run's {thr_run:.4g})"
                 )
             elif kind == "frequency_error":
                 sec, fig, what = "table1", "Fig. 3", "frequency error"
@@ -982,7 +988,7 @@ def _make_figures(
                 F.history_figure,
                 w["channels"],
                 w["summary"],
-                thr_run,
+                thr_line,
                 grid.freq_hz,
                 grid.threshold_mm,
                 title,
