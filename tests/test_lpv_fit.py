@@ -43,10 +43,6 @@ from clearance.simulation.scenario import ScenarioBatch, parse_scenario
 SMALL = ["--samples", "16", "--duration", "3"]
 
 
-@pytest.fixture(scope="module")
-def plant():
-    return load_plant()
-
 
 @pytest.fixture(scope="module")
 def small_fit(plant):

@@ -8,23 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from clearance.fdd.params import load_fdd
 from clearance.simulation.engine import simulate
-from clearance.simulation.plant import load_plant
 from clearance.simulation.scenario import ScenarioBatch, load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 SCEN = ROOT / "configs" / "scenarios"
 
 
-@pytest.fixture(scope="module")
-def plant():
-    return load_plant()
-
-
-@pytest.fixture(scope="module")
-def fdd():
-    return load_fdd()
 
 
 def _scenario(fault=None, maneuver=None, wind=None, duration=12.0, seed=1, flight=None):

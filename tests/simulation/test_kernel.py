@@ -7,9 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from clearance.fdd.params import load_fdd
 from clearance.simulation.engine import _finish, prepare, simulate
-from clearance.simulation.plant import load_plant
 from clearance.simulation.reference import simulate_reference
 from clearance.simulation.scenario import ScenarioBatch, parse_scenario
 
@@ -54,14 +52,6 @@ def mixed(n: int, duration: float = 6.0) -> list:
     return out
 
 
-@pytest.fixture(scope="module")
-def plant():
-    return load_plant()
-
-
-@pytest.fixture(scope="module")
-def fdd():
-    return load_fdd()
 
 
 @pytest.fixture(scope="module")

@@ -12,10 +12,8 @@ import numpy as np
 import pytest
 
 from clearance.errors import ConfigError, MissingKeyError, RangeError
-from clearance.fdd.params import load_fdd
 from clearance.simulation.engine import _finish, prepare, simulate
 from clearance.simulation.maneuvers import pad_breakpoints, profile_segment, profile_value
-from clearance.simulation.plant import load_plant
 from clearance.simulation.reference import simulate_reference
 from clearance.simulation.scenario import ScenarioBatch, load_scenario, parse_scenario
 
@@ -52,14 +50,6 @@ def spec(t_rel, t, v):
     return out
 
 
-@pytest.fixture(scope="module")
-def plant():
-    return load_plant()
-
-
-@pytest.fixture(scope="module")
-def fdd():
-    return load_fdd()
 
 
 def test_cursor_equals_spec_and_interp():

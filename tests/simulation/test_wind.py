@@ -17,7 +17,6 @@ from clearance.models.turbulence import (
     gust_reference_velocity,
 )
 from clearance.simulation.engine import prepare, simulate
-from clearance.simulation.plant import load_plant
 from clearance.simulation.scenario import ScenarioBatch, parse_scenario
 
 
@@ -26,10 +25,6 @@ def _scen(wind, vcas=300.0, alt=30000.0, dur=20.0, seed=1):
                                       "xcg_frac_mac": 0.25},
                            "wind": wind, "run": {"duration_s": dur, "seed": seed}})
 
-
-@pytest.fixture(scope="module")
-def plant():
-    return load_plant()
 
 
 def test_initial_state_is_an_equilibrium_with_the_initial_wind(plant):

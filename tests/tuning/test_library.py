@@ -8,25 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from clearance.fdd.params import load_fdd
 from clearance.simulation.engine import simulate
-from clearance.simulation.plant import load_plant
 from clearance.simulation.scenario import ScenarioBatch
 from clearance.tuning.library import ResidualLibrary, build_library, evaluate_tunings
 from clearance.tuning.nsga import decode, encode, tune
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "simulation"))
 from test_kernel import mixed  # noqa: E402
-
-
-@pytest.fixture(scope="module")
-def plant():
-    return load_plant()
-
-
-@pytest.fixture(scope="module")
-def fdd():
-    return load_fdd()
 
 
 @pytest.fixture(scope="module")
