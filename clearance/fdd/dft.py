@@ -223,6 +223,9 @@ class DftGrid(NamedTuple):
     gate_lo: np.ndarray | None = None
     gate_hi: np.ndarray | None = None
     gate_qmin: np.ndarray | None = None
+    dominance: float = 0.0
+    inv_re: np.ndarray | None = None
+    inv_im: np.ndarray | None = None
     cy_re: np.ndarray | None = None
     cy_im: np.ndarray | None = None
 
@@ -301,6 +304,7 @@ def dft_grid(
     min_fill: float = 0.0,
     identification: str = "selective",
     gate_divisor: float = GATE_LAG_DIVISOR,
+    dominance: float = 0.0,
 ) -> DftGrid:
     """Frequency grid of eq. (19) covering [f_min, f_max] (see the module docstring).
 
@@ -327,6 +331,9 @@ def dft_grid(
         module docstring) or ``"paper"`` (eq. 18-20 as printed, with ``min_fill``).
     gate_divisor
         Selective rule: the gate's lag ``L = max(1, round(N / gate_divisor))``, in [6, 20].
+    dominance
+        Selective rule: the factor lambda >= 0 of the lower-bin dominance test (module
+        docstring); 0 (default) disables the test.
 
     Returns
     -------
@@ -360,6 +367,10 @@ def dft_grid(
     gate_lower[-1] = lower[-1] * (1.0 - OUTER_GATE_MARGIN)  # the band's outer edges
     gate_upper[0] = upper[0] * (1.0 + OUTER_GATE_MARGIN)
     cy = _constant_response(w, n)
+    if not (math.isfinite(dominance) and dominance >= 0.0):
+        raise RangeError(f"dominance = {dominance!r} must be finite and >= 0",
+                         key="dft_dominance")
+    inv = 1.0 / (1.0 - np.exp(-1j * w))  # 1/(1 - W): C_K = (1 - W^K)/(1 - W)
     return DftGrid(
         freq_hz=freq,
         n_samples=n,
@@ -382,6 +393,9 @@ def dft_grid(
         ** 2,
         cy_re=cy.real.copy(),
         cy_im=cy.imag.copy(),
+        dominance=float(dominance) if selective else 0.0,
+        inv_re=inv.real.copy(),
+        inv_im=inv.imag.copy(),
     )
 
 
@@ -434,7 +448,7 @@ def dft_grid_from_params(p: FddParams, *, strict: bool = False) -> DftGrid:
     return dft_grid(
         p.f_min_hz, p.f_max_hz, p.ts_s, p.a_id_mm, p.j_n, strict=strict,
         min_fill=p.dft_min_fill, identification=p.identification,
-        gate_divisor=p.dft_gate_divisor,
+        gate_divisor=p.dft_gate_divisor, dominance=p.dft_dominance,
     )
 
 
@@ -481,6 +495,38 @@ class DftBankState(NamedTuple):
     n_seen: np.ndarray
     buf: np.ndarray
     aux: np.ndarray
+
+
+def _dominant(yr, yi, sr, si, sm, cnt, p2, grid: DftGrid) -> np.ndarray:
+    """Lower-bin dominance test of the selective rule (module docstring), shape (B', M).
+
+    Bin l passes if ``rho_l^2 >= lambda^2 rho_m^2`` for every lower-frequency bin m > l whose
+    current window is partial (``K_m < N_m``): ``rho_l^2 = |Y'_l|^2 / (N_l/2)^2`` (full,
+    mean-removed) and ``rho_m^2 = |Y_m - mean_m C_K|^2 / (K_m/2)^2`` with ``C_K = (1 - W^K)/(1
+    - W)`` from the phase factor ``s = W^K`` (after the update).
+    """
+    n_win = grid.n_samples[None, :]
+    k = cnt.astype(float)
+    mean = sm / np.maximum(k, 1.0)
+    om_r = 1.0 - sr
+    om_i = -si
+    ck_r = om_r * grid.inv_re - om_i * grid.inv_im
+    ck_i = om_r * grid.inv_im + om_i * grid.inv_re
+    pr = yr - mean * ck_r
+    pi_ = yi - mean * ck_i
+    half = 0.5 * k
+    rho2 = (pr * pr + pi_ * pi_) / (half * half)
+    rho2 = np.where(cnt < n_win, rho2, 0.0)
+    # the largest rho_m^2 over the bins below l (m > l): a reversed running maximum, shifted
+    below = np.zeros_like(rho2)
+    run = np.zeros(rho2.shape[0])
+    for m in range(rho2.shape[1] - 1, -1, -1):
+        below[:, m] = run
+        run = np.maximum(run, rho2[:, m])
+    hn = 0.5 * n_win
+    own = p2 / (hn * hn)
+    lam2 = grid.dominance * grid.dominance
+    return own >= lam2 * below
 
 
 def _check_window(window: str, grid: DftGrid | None = None) -> None:
@@ -666,6 +712,8 @@ def dft_bank_update(
         gate = ((qq > grid.gate_qmin * nt) & (nt > 0.0) & (pp >= grid.gate_hi * qq)
                 & (pp <= grid.gate_lo * qq))
         ratio = np.where((cnt >= n_win) & gate, ratio, 0.0)
+        if grid.dominance > 0.0:
+            ratio = np.where(_dominant(yr, yi, sr, si, sm, cnt, p2, grid), ratio, 0.0)
     else:
         ratio = (yr * yr + yi * yi) / (grid.threshold_mm * grid.threshold_mm)
         ratio = np.where(cnt >= grid.min_count, ratio, 0.0)

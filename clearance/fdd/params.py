@@ -75,6 +75,11 @@ class FddParams(NamedTuple):
         error is not fed to the residual generator (r decays freely, eq. 10 with zero input);
         see :func:`clearance.fdd.residual.residual_step`.  0 disables the gate (the paper's
         generator).
+    dft_dominance
+        Selective rule only: the factor lambda of the lower-bin dominance test (a bin whose
+        full window passes may identify only if its normalised magnitude is at least lambda
+        times that of every lower-frequency bin's current partial window); 0 (default for files
+        without the key) disables it.  See :mod:`clearance.fdd.dft`.
     """
 
     a_per_s: float
@@ -93,6 +98,7 @@ class FddParams(NamedTuple):
     dft_min_fill: float = 0.0
     ts_s: float = 0.01
     saturation_gate_mm: float = 0.0
+    dft_dominance: float = 0.0
 
     BOUNDS = {  # class attributes read by build_record (not fields)
         "a_per_s": (1e-3, 1e4),
@@ -109,6 +115,7 @@ class FddParams(NamedTuple):
         "dft_gate_divisor": (6.0, 20.0),
         "ts_s": (1e-6, 1.0),
         "saturation_gate_mm": (0.0, 1e3),
+        "dft_dominance": (0.0, 100.0),
     }
     CHOICES = {"window": WINDOW_POLICIES, "identification": IDENTIFICATION_RULES}
 

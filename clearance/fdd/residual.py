@@ -62,6 +62,7 @@ __all__ = [
     "residual_constants",
     "residual_signal",
     "residual_step",
+    "residual_step_pair",
 ]
 
 #: Gains below this value [s^-1] are clipped (the plant model needs k > 0).
@@ -197,6 +198,33 @@ def residual_step(
     e = y_prev - u_prev
     w = 1.0 * (np.abs(e) < consts.gate_mm)
     return consts.e_a * r + w * consts.q_s * (kc * e + (psi / consts.ts_s) * (y - y_prev))
+
+
+def residual_step_pair(
+    r: Any, r_id: Any, y_prev: Any, y: Any, u_prev: Any, k: Any, consts: ResidualConstants
+) -> tuple[Any, Any]:
+    """:func:`residual_step` for the decision residual ``r`` and, from the same driving term,
+    the *identification residual* ``r_id`` without the saturation gate (ufunc-only).
+
+    The saturation gate protects the decision (eq. 14) from the LPV model's mismatch while the
+    servo-valve current saturates.  The identification bank (eq. 18-20) runs only after an
+    alarm, and a large OFC -- a solid OFC, against which the control law drives ``u`` far
+    from the held rod, or a liquid one of several mm -- itself opens the gate; a gated residual
+    is then chopped into pulses whose spectrum is not the OFC's (measured: a solid 0.17 Hz,
+    3.6 mm OFC named in the 7.5 Hz bin).  So the bank is fed ``r_id``: equal to ``r`` bit for
+    bit while the gate is closed, the plain LPV residual (eq. 10) while it is open.
+
+    Returns
+    -------
+    (r_{n+1}, r_id_{n+1}) : float or ndarray, shape (B,)
+    """
+    kc = np.minimum(np.maximum(k, consts.k_min_per_s), K_MAX_TS / consts.ts_s)
+    x = kc * consts.ts_s
+    psi = _psi(x)
+    e = y_prev - u_prev
+    w = 1.0 * (np.abs(e) < consts.gate_mm)
+    drive = consts.q_s * (kc * e + (psi / consts.ts_s) * (y - y_prev))
+    return consts.e_a * r + w * drive, consts.e_a * r_id + drive
 
 
 def residual_signal(

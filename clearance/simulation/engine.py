@@ -44,7 +44,7 @@ from clearance.fdd.dft import DftGrid, dft_bank_init, dft_bank_update, dft_grid_
 from clearance.fdd.evaluation import narendra_constants, narendra_step
 from clearance.fdd.lpv import lpv_coefficients_at, lpv_gain
 from clearance.fdd.params import FddParams
-from clearance.fdd.residual import residual_constants, residual_step
+from clearance.fdd.residual import residual_constants, residual_step_pair
 from clearance.models.actuator import actuator_step
 from clearance.models.aircraft import (
     TrimPoint,
@@ -341,6 +341,7 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
     y = measure(x, 0)
     bank = dft_bank_init(B, S.grid, fdd.window)
     r = np.zeros(B)
+    rid = np.zeros(B)  # the identification residual (no saturation gate)
     xi = np.zeros(B)
     man, fault = batch.maneuver, batch.fault
     offset = fault.offset_mm.copy()
@@ -415,7 +416,7 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
             c0, c1, c2 = lpv_coefficients_at(Pl, vkt, hft, S.m_est, S.xcg_est)
             k = lpv_gain(c0, c1, c2, y, np.sign(u - y))
             r_abs_old = np.abs(r)
-            r = residual_step(r, y, y_new, u, k, S.rc)
+            r, rid = residual_step_pair(r, rid, y, y_new, u, k, S.rc)
             xi, _ = narendra_step(xi, r_abs_old, S.nc)
             theta_e = xi + fdd.alpha * np.abs(r)  # θ_{n+1} = ξ_{n+1} + α|r_{n+1}| (eq. 13)
             if rres is not None:
@@ -438,6 +439,7 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
                 x = np.where(bad, S.x0, x)
                 y = np.where(bad, x, y)
                 r = np.where(bad, 0.0, r)
+                rid = np.where(bad, 0.0, rid)
                 xi = np.where(bad, 0.0, xi)
                 theta_e = np.where(bad, 0.0, theta_e)
 
@@ -448,7 +450,7 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
             fire = live & (theta_e >= fdd.threshold)
             t_det_step = np.where(fire & ~alarm, m1, t_det_step)
             alarm |= fire
-            dft_bank_update(bank, r, alarm & live, m1, S.grid, fdd.window)
+            dft_bank_update(bank, rid, alarm & live, m1, S.grid, fdd.window)
 
             if H:
                 hi = hist_idx

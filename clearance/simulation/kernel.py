@@ -18,7 +18,7 @@ from numba.np.unsafe.ndarray import to_fixed_tuple
 from clearance._vrng import fill_normal_pairs, sin_cycles
 from clearance.fdd.evaluation import narendra_step
 from clearance.fdd.lpv import lpv_coefficients_at, lpv_gain
-from clearance.fdd.residual import residual_step
+from clearance.fdd.residual import residual_step_pair
 from clearance.models.actuator import actuator_substep
 from clearance.models.aircraft import (
     FCS_SCHEDULE_SIZE,
@@ -126,6 +126,7 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
     y = np.empty(nb)
     thrust = np.empty(nb)
     r = np.zeros(nb)
+    rid = np.zeros(nb)  # the identification residual (no saturation gate)
     xi = np.zeros(nb)
     theta_e = np.zeros(nb)
     offset = np.empty(nb)
@@ -169,7 +170,7 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
     active = np.zeros(nb, np.bool_)
     n_seen = np.zeros(nb, np.int64)
     buf = np.zeros((nb, nmax if (sliding or thr2[1, 0] > 0.5) else 1))
-    dft_aux = np.zeros((nb, 4, M))  # selective rule: gate sums P, Q, window sum, gate terms
+    dft_aux = np.zeros((nb, DFT_AUX_ROWS, M))  # selective rule: gate sums, window sum, scratch
     any_hist = False
     any_profile = False
     fill_normal_pairs(nkey, i0, nb, STREAM_SENSOR, np.uint64(0), f_buf, b_buf, zs, spare)
@@ -361,9 +362,10 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
             u = u_a[j]
             kl = lpv_gain(lc0[j], lc1[j], lc2[j], y[j], np.sign(u - y[j]))
             r_abs_old = abs(r[j])
-            r_new = residual_step(r[j], y[j], y_new, u, kl, rc)
+            r_new, rid_new = residual_step_pair(r[j], rid[j], y[j], y_new, u, kl, rc)
             xi_new, _ = narendra_step(xi[j], r_abs_old, nc)
             r[j] = r_new
+            rid[j] = rid_new
             xi[j] = xi_new
             theta_e[j] = xi_new + alpha_n * abs(r_new)
             if keep_r and n < iin[4, i]:
@@ -421,6 +423,7 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
                     x[j] = fin[4, i]
                     y[j] = x[j]
                     r[j] = 0.0
+                    rid[j] = 0.0
                     xi[j] = 0.0
                     theta_e[j] = 0.0
                     for k in range(FCS_STATE_SIZE):
@@ -431,7 +434,7 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
                 if active[j]:
                     i = i0 + j
                     # thr2 is the (DFT_TABLE_ROWS, M) table of kernel_driver.dft_table
-                    best_m = _dft_update(j, r[j], y_re, y_im, s_re, s_im, cnt, n_seen, buf,
+                    best_m = _dft_update(j, rid[j], y_re, y_im, s_re, s_im, cnt, n_seen, buf,
                                          nmax, w_re, w_im, wn_re, wn_im, n_win, thr2,
                                          min_count, sliding, dft_aux)
                     if best_m >= 0:
@@ -458,7 +461,11 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
 
 #: Rows of the DFT constants table passed to :func:`_dft_update` (see kernel_driver.dft_table).
 DFT_TABLE_ROWS = ("thr2", "selective", "lag", "gate_lo", "gate_hi", "cy_re", "cy_im",
-                  "gate_qmin")
+                  "gate_qmin", "dominance", "inv_re", "inv_im")
+#: Rows of the selective rule's per-bin state ``aux`` of :func:`_dft_update`: the gate sums P
+#: and Q, the window sum of r, the number of gate terms, and three scratch rows of this step
+#: for the dominance test (the bin's candidate ratio, its rho^2, its partial window's rho^2).
+DFT_AUX_ROWS = 7
 
 
 def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_im, wn_re,
@@ -467,15 +474,17 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
 
     Same order of operations as :func:`clearance.fdd.dft.dft_bank_update`.  ``tab`` is the
     (len(DFT_TABLE_ROWS), M) table of constants (squared thresholds, the selective rule's
-    lag, gate bounds, constant response C_Y and gate energy floor); ``aux`` (nb, 4, M) the
-    selective rule's state (gate sums P, Q, the window sum, the number of gate terms); ``buf``
-    its ring buffer of running sums.
+    lag, gate bounds, constant response C_Y, gate energy floor, dominance factor and
+    1/(1 - W)); ``aux`` (nb, DFT_AUX_ROWS, M) the selective rule's state (gate sums P, Q, the
+    window sum, the number of gate terms, and this step's scratch rows); ``buf`` its ring
+    buffer of running sums.
     """
     M = n_win.shape[0]
     ns = n_seen[j]
     best = 0.0
     best_m = -1
     selective = tab[1, 0] > 0.5
+    dominance = tab[8, 0]
     c0 = 0.0
     if selective:  # buf holds the running sum C_k = r_0 + ... + r_k since the bank start
         c_prev = buf[j, (ns - 1) % nmax] if ns > 0 else 0.0
@@ -547,13 +556,35 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
             aux[j, 2, m] = sm
             aux[j, 3, m] = nt
             ratio = 0.0
+            own = 0.0
             if (c >= n_win[m] and qq > tab[7, m] * nt and nt > 0.0 and pp >= tab[4, m] * qq
                     and pp <= tab[3, m] * qq):
                 mean = sm / n_win[m]
                 pr = yr - mean * tab[5, m]
                 pi_ = yi - mean * tab[6, m]
-                ratio = (pr * pr + pi_ * pi_) / tab[0, m]
-            if ratio > 1.0 and ratio > best:
+                p2 = pr * pr + pi_ * pi_
+                ratio = p2 / tab[0, m]
+                hn = 0.5 * n_win[m]
+                own = p2 / (hn * hn)
+            if dominance > 0.0:
+                # scratch for the dominance pass below (as clearance.fdd.dft._dominant): the
+                # candidate ratio, its rho^2 and the partial window's rho^2
+                rho2 = 0.0
+                if c < n_win[m]:
+                    k = float(c)
+                    mean_k = sm / max(k, 1.0)
+                    om_r = 1.0 - sr2
+                    om_i = -si2
+                    ck_r = om_r * tab[9, m] - om_i * tab[10, m]
+                    ck_i = om_r * tab[10, m] + om_i * tab[9, m]
+                    qr = yr - mean_k * ck_r
+                    qi = yi - mean_k * ck_i
+                    half = 0.5 * k
+                    rho2 = (qr * qr + qi * qi) / (half * half)
+                aux[j, 4, m] = ratio
+                aux[j, 5, m] = own
+                aux[j, 6, m] = rho2
+            elif ratio > 1.0 and ratio > best:
                 best = ratio
                 best_m = m
         else:
@@ -561,6 +592,19 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
             if c >= min_count[m] and ratio > 1.0 and ratio > best:
                 best = ratio
                 best_m = m
+    if selective and dominance > 0.0:
+        # lower-bin dominance (clearance.fdd.dft._dominant): from the lowest bin up, ``run``
+        # is the largest partial-window rho^2 of the bins below m; ties go to the lowest m,
+        # as numpy's argmax
+        lam2 = dominance * dominance
+        run = 0.0
+        for mm in range(M):
+            m = M - 1 - mm
+            ratio = aux[j, 4, m]
+            if ratio > 1.0 and aux[j, 5, m] >= lam2 * run and ratio >= best:
+                best = ratio
+                best_m = m
+            run = max(run, aux[j, 6, m])
     if sliding:
         buf[j, ns % nmax] = rr
     elif selective:

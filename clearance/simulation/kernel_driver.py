@@ -102,7 +102,8 @@ def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, 
 
 def dft_table(g: Any) -> np.ndarray:
     """The DFT constants of the kernel's ``_dft_update``, shape (len(DFT_TABLE_ROWS), M):
-    squared thresholds, the rule flag and the selective rule's lag, gate bounds and C_Y (see
+    squared thresholds, the rule flag and the selective rule's lag, gate bounds, C_Y, gate
+    energy floor, dominance factor and 1/(1 - W) (see
     :mod:`clearance.fdd.dft`)."""
     M = len(g.freq_hz)
     tab = np.zeros((len(K.DFT_TABLE_ROWS), M))
@@ -113,4 +114,6 @@ def dft_table(g: Any) -> np.ndarray:
         tab[3], tab[4] = g.gate_lo, g.gate_hi
         tab[5], tab[6] = g.cy_re, g.cy_im
         tab[7] = g.gate_qmin
+        tab[8] = g.dominance
+        tab[9], tab[10] = g.inv_re, g.inv_im
     return np.ascontiguousarray(tab)

@@ -25,7 +25,7 @@ from clearance.fdd.dft import GATE_MARGIN
 from clearance.fdd.evaluation import narendra_step
 from clearance.fdd.lpv import lpv_coefficients_at, lpv_gain
 from clearance.fdd.params import FddParams
-from clearance.fdd.residual import residual_step
+from clearance.fdd.residual import residual_step_pair
 from clearance.models.actuator import actuator_rhs
 from clearance.models.aircraft import airframe_derivs, fcs_step_scheduled, hinge_condition
 from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, tas_to_cas
@@ -51,9 +51,11 @@ class ScalarDftBank:
     """
 
     def __init__(self, freq_hz, n_samples, threshold_mm, min_count, ts_s, window,
-                 selective=False, lower_hz=(), upper_hz=(), gate_qmin=(), lag=()):
+                 selective=False, lower_hz=(), upper_hz=(), gate_qmin=(), lag=(),
+                 dominance=0.0):
         self.w = [cmath.exp(-2j * math.pi * f * ts_s) for f in freq_hz]
         self.selective = bool(selective)
+        self.dominance = float(dominance)
         self.qmin = [float(v) for v in gate_qmin]
         self.lag = [int(v) for v in lag]
         lows = [float(v) * (1.0 - GATE_MARGIN) for v in lower_hz]
@@ -72,21 +74,24 @@ class ScalarDftBank:
     def update(self, r: float) -> int:
         """Add one sample; return the identified bin or -1 (eq. 18, 20)."""
         self.history.append(r)
-        best, best_m = 0.0, -1
+        counts = []
         for m in range(len(self.n)):
             if self.window == "sliding":
                 N = self.n[m]
                 seg = self.history[-N:]
                 k0 = len(self.history) - len(seg)
                 self.Y[m] = sum(v * self.w[m] ** (k0 + k) for k, v in enumerate(seg))
-                c = len(seg)
+                counts.append(len(seg))
             else:
                 if self.count[m] >= self.n[m]:
                     self.Y[m], self.s[m], self.count[m] = 0j, 1 + 0j, 0
                 self.Y[m] += r * self.s[m]
                 self.s[m] *= self.w[m]
                 self.count[m] += 1
-                c = self.count[m]
+                counts.append(self.count[m])
+        best, best_m = 0.0, -1
+        for m in range(len(self.n)):
+            c = counts[m]
             if self.selective:
                 ratio = 0.0
                 N = self.n[m]
@@ -112,6 +117,8 @@ class ScalarDftBank:
                     lo_b, hi_b = self.bounds[m]
                     if len(ks) and Q > self.qmin[m] * len(ks) and lo_b * Q <= P <= hi_b * Q:
                         ratio = abs(y) ** 2 / self.thr[m] ** 2
+                    if ratio > 1.0 and self.dominance > 0.0 and not self._dominant(m, y, counts):
+                        ratio = 0.0
                 if ratio > 1.0 and ratio > best:
                     best, best_m = ratio, m
                 continue
@@ -119,6 +126,21 @@ class ScalarDftBank:
             if c >= self.min_count[m] and ratio > 1.0 and ratio > best:
                 best, best_m = ratio, m
         return best_m
+
+    def _dominant(self, m: int, y: complex, counts: list[int]) -> bool:
+        """Lower-bin dominance, recomputed from the stored partial windows of the bins below
+        m: ``|Y'_m|/(N_m/2) >= lambda |Y'_K|/(K/2)`` for each of them with ``K < N``."""
+        own = abs(y) / (0.5 * self.n[m])
+        for m2 in range(m + 1, len(self.n)):
+            K = counts[m2]
+            if K >= self.n[m2]:
+                continue
+            seg = self.history[-K:]
+            mean = sum(seg) / K
+            y2 = sum((v - mean) * self.w[m2] ** k for k, v in enumerate(seg))
+            if own < self.dominance * abs(y2) / (0.5 * K) * (1.0 - 1e-12):
+                return False
+        return True
 
 
 def simulate_reference(batch: ScenarioBatch, plant: Plant, fdd: FddParams, *,
@@ -177,8 +199,8 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
     fk, n_f = int(fault.kind[i]), int(S.n_f[i])
     offset = fl(fault.offset_mm)
     bank = ScalarDftBank(g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, ts, fdd.window,
-                         g.selective, g.lower_hz, g.upper_hz, g.gate_qmin, g.lag)
-    r = xi = 0.0
+                         g.selective, g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance)
+    r = rid = xi = 0.0
     alarm, started, active = False, False, False
     t_det = id_step = id_bin = div_step = -1
     max_theta, max_win = 0.0, -math.inf
@@ -227,7 +249,7 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
                                          fl(S.m_est), fl(S.xcg_est))
         k = float(lpv_gain(c0, c1, c2, y, np.sign(u - y)))
         r_old = abs(r)
-        r = float(residual_step(r, y, y_new, u, k, S.rc))
+        r, rid = (float(v) for v in residual_step_pair(r, rid, y, y_new, u, k, S.rc))
         xi = float(narendra_step(xi, r_old, S.nc)[0])
         theta = xi + fdd.alpha * abs(r)
         y = y_new
@@ -243,7 +265,7 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
         if alarm and not started:
             started = active = True
         if active:
-            b = bank.update(r)
+            b = bank.update(rid)
             if b >= 0:
                 active, id_step, id_bin = False, m1, b
     return max_theta, max_win, t_det, id_step, id_bin, div_step

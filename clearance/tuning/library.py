@@ -426,7 +426,7 @@ def _identify_loop(residuals, keys, n_steps, w_re, w_im, wn_re, wn_im, n_win, ta
         cnt = np.zeros((1, M), np.int64)
         n_seen = np.zeros(1, np.int64)
         buf = np.zeros((1, nmax if (sliding or tab[1, 0] > 0.5) else 1))
-        aux = np.zeros((1, 4, M))  # the selective rule's state (kernel._dft_update)
+        aux = np.zeros((1, DFT_AUX_ROWS, M))  # the selective rule's state (kernel._dft_update)
         li = keys[k, 0]
         st = keys[k, 1]
         for m1 in range(st, n_steps[li] + 1):
@@ -441,4 +441,4 @@ def _identify_loop(residuals, keys, n_steps, w_re, w_im, wn_re, wn_im, n_win, ta
 
 prange = range  # the compiled loops get numba.prange (clearance._jit.jitted(parallel=True))
 
-from clearance.simulation.kernel import _dft_update  # noqa: E402  (the kernel's own bank)
+from clearance.simulation.kernel import DFT_AUX_ROWS, _dft_update  # noqa: E402  (the kernel's bank)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from clearance.fdd.params import load_fdd
-from clearance.fdd.residual import residual_constants, residual_step
+from clearance.fdd.residual import residual_constants, residual_step, residual_step_pair
 from clearance.simulation.engine import simulate
 from clearance.simulation.plant import load_plant
 from clearance.simulation.scenario import ScenarioBatch, load_scenario
@@ -64,3 +64,31 @@ def test_ofc_started_during_saturation_is_detected(saturating, kind):
     # detected inside its window [t_f, t_f + 3/f] (the J_d criterion, eq. 16)
     assert res.alarm[0] and res.max_theta_window[0] >= fdd.threshold
     assert t_f <= res.t_detect_s[0] <= t_f + 3.0 / 1.5
+
+
+def test_identification_residual_is_the_ungated_one():
+    """residual_step_pair: r bit for bit residual_step's, r_id the generator without gate."""
+    cg = residual_constants(30.0, 14.0, 0.01, saturation_gate_mm=5.0)
+    c0 = residual_constants(30.0, 14.0, 0.01)
+    rng = np.random.default_rng(2)
+    r, y0, u, k = rng.normal(size=400), 4 * rng.normal(size=400), 4 * rng.normal(size=400), \
+        rng.uniform(5.0, 20.0, 400)
+    y1 = y0 + 0.1 * rng.normal(size=400)
+    rr, rid = residual_step_pair(r, r, y0, y1, u, k, cg)
+    np.testing.assert_array_equal(rr, residual_step(r, y0, y1, u, k, cg))
+    np.testing.assert_array_equal(rid, residual_step(r, y0, y1, u, k, c0))
+    assert np.any(np.abs(y0 - u) >= 5.0) and np.any(rr != rid)
+
+
+@pytest.mark.parametrize("backend", ["kernel", "numpy"])
+def test_solid_ofc_opening_the_gate_is_named_right(backend):
+    """The solid OFC of tests/data/solid-gate-opening.toml opens the gate for most of each
+    period; the bank runs on the ungated residual and names its bin (0.234 Hz, the 0.168 Hz
+    OFC's); fed the gated, chopped residual it named the 7.5 Hz bin 0.6 s after the alarm."""
+    plant, fdd = load_plant(), load_fdd()
+    b = ScenarioBatch.from_scenarios([load_scenario(DATA / "solid-gate-opening.toml")])
+    res = simulate(b, plant, fdd, history=[0], backend=backend)
+    h = res.histories[0]
+    assert np.mean(np.abs(h.u_mm - h.y_mm) >= fdd.saturation_gate_mm) > 0.3
+    assert res.alarm[0] and res.identified[0] and res.frequency_correct[0]
+    assert res.frequency_hz[0] == pytest.approx(0.234375)
