@@ -54,7 +54,7 @@ The paper's rule (``identification = "paper"``, above) names whichever bin cross
 threshold first, and a short top window does not reject slower signals.  The selective rule
 keeps the bank (restart windows, the same Y sums, O(M) work per sample, no FFT) and adds, per
 bin and window, four running sums and one shared ring buffer of N_max running sums; a bin may
-identify only at the end of a *full* window (K = N) and only if both tests pass:
+identify only at the end of a *full* window (K = N) and only if these tests pass:
 
 1. **Amplitude** (mean removed): ``|Y - mean(r) C_Y| > J_th,freq`` with ``C_Y = sum_{i<N}
    W^i``, i.e. ``|sum_i (r_i - mean) W^i|``: a constant residual contributes nothing.
@@ -72,6 +72,25 @@ identify only at the end of a *full* window (K = N) and only if both tests pass:
    are rejected.  The gate also needs ``Q/n_terms > (0.05 A_id G_min)^2 / 2`` (G_min: the
    smallest gain of the b/e filter over the bin), so that round-off on a pure ramp never
    opens it.
+
+3. **Lower-bin dominance** (``dominance`` = lambda > 0, ``dft_dominance`` of the FDD file;
+   1.0 in the shipped ``configs/fdd.toml``, 0 = off): the bin's normalised magnitude
+   ``rho_l = |Y'_l|/(N_l/2)`` must be at least ``lambda rho_m`` for every lower-frequency bin
+   m whose current window is partial (``K_m < N_m`` samples), ``rho_m = |Y_m - mean_m C_K|
+   /(K_m/2)`` with ``C_K = sum_{i<K} W_m^i = (1 - W_m^K)/(1 - W_m)`` (from the bin's phase
+   factor ``s = W^K``: O(1) per bin, no stored window).  A short bin's window sees only a
+   fraction of a slow oscillation; the fast edges, harmonics and drift of a slow OFC's
+   residual (a solid OFC's: the control law's reaction) then pass its amplitude test and bias
+   its gate, while the longer bins, still filling, already hold more of the slow component.
+   The test defers the short bin until the longer ones have spoken, at most once: a bin whose
+   previous full window passed the amplitude and gate tests too is *confirmed* and needs no
+   dominance (a slow drift under a faster OFC -- a solid OFC's residual in turbulence --
+   would otherwise defer it indefinitely).  Measured (the tests of
+   ``tests/fdd/test_dft_dominance.py``): 8 mm sinusoids at 0.2-0.9 Hz with 10-20 % third
+   harmonic and a drift: right bin 16 % without, 88 % with lambda = 1; stationary sinusoids
+   1.3-10 A_id over the band, all phases: still 100 % right, but a tone within ~15 % above a
+   lower bin edge may wait for a second window of its bin (14 % of those runs): worst delay
+   2.36 periods instead of 2.00.
 
 Several bins passing at the same step: the largest ``|Y'|/J_th,freq`` wins.  The selective rule
 needs ``window = "restart"`` (checked).  For a mixture the gate measures the e-energy-weighted
@@ -100,6 +119,13 @@ stationary sinusoids started with the bank; the slow tests of
   amplitudes: sigma = 0.02 mm: 99.75 %; 0.05 mm: 97.75 %; 0.1 mm: 95.5 %; 0.2 mm: 86.5 %
   (the paper's full-window rule on such runs: 23-88 %, falling with the amplitude); the
   errors lie next to a bin edge, where the gate's noise decides between the two neighbours.
+
+Input: the identification residual
+---------------------------------
+The simulator feeds the bank the *ungated* residual ``r_id``
+(:func:`clearance.fdd.residual.residual_step_pair`): the saturation gate protects the decision
+(eq. 14) while the actuator saturates, but a large OFC opens the gate itself, and a gated
+residual is a train of pulses whose spectrum is not the OFC's.
 
 Recursion (eq. 18, 20) and window policies
 ------------------------------------------
@@ -477,9 +503,11 @@ class DftBankState(NamedTuple):
         Samples processed since the start.
     buf : ndarray, shape (B, N_max) for ``"sliding"``, (B, 0) for ``"restart"``
         Ring buffer of past residual samples; sample ``i`` (since start) at ``i % N_max``.
-    aux : ndarray, shape (B, 4, M)
+    aux : ndarray, shape (B, 5, M)
         Selective rule: the gate sums P (row 0) and Q (row 1), the window sum of r (row 2) and
-        the number of gate terms (row 3) of the current window.  Unused by the paper's rule.
+        the number of gate terms (row 3) of the current window, and whether the bin's last full
+        window passed the amplitude and gate tests (row 4, the dominance test's confirmation).
+        Unused by the paper's rule.
     """
 
     Y_re: np.ndarray
@@ -574,7 +602,7 @@ def dft_bank_init(n_batch: int, grid: DftGrid, window: str = "restart") -> DftBa
 
 
 def _aux_init(b: int, m: int) -> np.ndarray:
-    return np.zeros((b, 4, m))
+    return np.zeros((b, 5, m))
 
 
 def dft_bank_update(
@@ -713,7 +741,12 @@ def dft_bank_update(
                 & (pp <= grid.gate_lo * qq))
         ratio = np.where((cnt >= n_win) & gate, ratio, 0.0)
         if grid.dominance > 0.0:
-            ratio = np.where(_dominant(yr, yi, sr, si, sm, cnt, p2, grid), ratio, 0.0)
+            # a bin that passed in its previous window too is confirmed: no dominance test
+            passed = (ratio > 1.0).astype(float)
+            prev = state.aux[idx, 4]
+            dom = _dominant(yr, yi, sr, si, sm, cnt, p2, grid) | (prev > 0.5)
+            state.aux[idx, 4] = np.where(cnt >= n_win, passed, prev)
+            ratio = np.where(dom, ratio, 0.0)
     else:
         ratio = (yr * yr + yi * yi) / (grid.threshold_mm * grid.threshold_mm)
         ratio = np.where(cnt >= grid.min_count, ratio, 0.0)

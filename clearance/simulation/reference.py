@@ -69,6 +69,7 @@ class ScalarDftBank:
         self.Y = [0j] * len(self.n)
         self.s = [1 + 0j] * len(self.n)
         self.count = [0] * len(self.n)
+        self.passed = [False] * len(self.n)
         self.history: list[float] = []
 
     def update(self, r: float) -> int:
@@ -117,8 +118,11 @@ class ScalarDftBank:
                     lo_b, hi_b = self.bounds[m]
                     if len(ks) and Q > self.qmin[m] * len(ks) and lo_b * Q <= P <= hi_b * Q:
                         ratio = abs(y) ** 2 / self.thr[m] ** 2
-                    if ratio > 1.0 and self.dominance > 0.0 and not self._dominant(m, y, counts):
-                        ratio = 0.0
+                    if self.dominance > 0.0:
+                        # confirmed (passed in the bin's previous window too): no dominance test
+                        prev, self.passed[m] = self.passed[m], ratio > 1.0
+                        if ratio > 1.0 and not prev and not self._dominant(m, y, counts):
+                            ratio = 0.0
                 if ratio > 1.0 and ratio > best:
                     best, best_m = ratio, m
                 continue
