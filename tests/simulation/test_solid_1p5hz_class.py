@@ -7,11 +7,11 @@ prints them).
    (selective rule), with A_id = 0.8 mm: the threshold is A_id J_n lowered by the window gain,
    not A_id.
 2. In closed loop (2000 random level-cruise runs, light turbulence, random phase and onset)
-   the residual's 1.5 Hz component over [t_f, t_f + 2 s] is 0.44-1.02 mm (median 0.73), and
-   ϑ > 1 is rare: the violation of the cruise clearance is a rare combination, not a property
-   of the case.
+   the residual's 1.5 Hz component over [t_f, t_f + 2 s] is 0.52-1.09 mm (1 % quantile to
+   max, median 0.73); right bin 99.3 % (selective, shipped configs/fdd.toml) against 90.65 %
+   (paper rule); ϑ > 1 in 5.4 % (selective) against 0.1 % (paper rule).
 3. Solid 0.5 Hz and liquid 0.3 Hz 1 mm OFCs of the same class: the right bin's share with the
-   selective rule against the paper rule (full windows).
+   selective rule (98.7 % and 100 %) against the paper rule (full windows: 0 % and 28.7 %).
 """
 
 from __future__ import annotations
@@ -105,13 +105,15 @@ def test_solid_1p5hz_class_in_closed_loop() -> None:
     print(out)
     lo, med, hi = out["residual_1p5hz_mm"]  # 1 % quantile, median, max
     assert 0.45 < lo < 0.6 and 0.7 < med < 0.77 and 0.95 < hi < 1.15
-    assert out["selective"]["p_gt_1"] < 0.03 and out["paper"]["p_gt_1"] < 0.005
+    # the dominance test (configs/fdd.toml: dft_dominance = 1) defers some windows of this
+    # class (1.5 Hz lies 20 % above the 1.25 Hz bin edge): 5.4 % late, against 1.8 % without it
+    assert out["selective"]["p_gt_1"] < 0.06 and out["paper"]["p_gt_1"] < 0.005
     assert out["selective"]["right"] > 0.985 and out["paper"]["right"] < 0.95
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("kind", "f_hz", "sel_min", "paper_max"),
-                         [("solid", 0.5, 0.8, 0.05), ("liquid", 0.3, 0.8, 0.4)])
+                         [("solid", 0.5, 0.97, 0.05), ("liquid", 0.3, 0.97, 0.4)])
 def test_slow_ofcs_right_bin(kind: str, f_hz: float, sel_min: float, paper_max: float) -> None:
     """1 mm solid 0.5 Hz and liquid 0.3 Hz OFCs (300 runs each, same class as above): the
     share named in the right bin, selective rule against the paper rule (full windows)."""
