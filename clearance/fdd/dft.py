@@ -66,8 +66,10 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    frequency f (any phase, any amplitude) plus any ramp, ``e_k + e_{k-2L} = 2 cos(2 pi f L Ts)
    e_{k-L}`` exactly, so ``P/Q = 2 cos(2 pi f L Ts)``; the gate accepts ``2 cos(2 pi upper_l L
    Ts) <= P/Q <= 2 cos(2 pi lower_l L Ts)`` (monotonic: ``2 pi upper L Ts <= 2 pi/3``), i.e.
-   f inside the bin's edges (widened by ``GATE_MARGIN`` = 1e-6 relative, and by
-   ``OUTER_GATE_MARGIN`` = 10 % beyond the band's outer edges where no neighbour bin exists).
+   f inside the bin's edges (widened by ``GATE_MARGIN`` = 2 % relative at the edges shared
+   with a neighbour -- the rule's frequency resolution there: a frequency within 2 % of an
+   edge belongs to both bins -- and by ``OUTER_GATE_MARGIN`` = 10 % beyond the band's outer
+   edges where no neighbour bin exists).
    Constants and ramps give ``e = 0``; slow components give ``P/Q ~ 2`` (frequency ~ 0) and
    are rejected.  The gate also needs ``Q/n_terms > (0.05 A_id G_min)^2 / 2`` (G_min: the
    smallest gain of the b/e filter over the bin), so that round-off on a pure ramp never
@@ -116,7 +118,8 @@ stationary sinusoids started with the bank; the slow tests of
   as a band frequency);
 - with white residual noise of std sigma (A_id = 0.8 mm; per amplitude 1.3, 2, 5 A_id, 400
   runs: 40 log-spaced frequencies x 10 random phases) the right-bin rate is, worst over the
-  amplitudes: sigma = 0.02 mm: 99.75 %; 0.05 mm: 97.75 %; 0.1 mm: 95.5 %; 0.2 mm: 86.5 %
+  amplitudes: sigma = 0.02 mm: 99.5 %; 0.05 mm: 97.0 %; 0.1 mm: 95.25 %; 0.2 mm: 84.5 %
+  (with the 2 % edge tolerance; a round-off margin gave 99.75, 97.75, 95.5 and 86.5 %)
   (the paper's full-window rule on such runs: 23-88 %, falling with the amplitude); the
   errors lie next to a bin edge, where the gate's noise decides between the two neighbours.
 
@@ -178,8 +181,13 @@ __all__ = [
 MAX_SAMPLES = 2**22
 
 _WINDOWS = ("restart", "sliding")
-#: Relative widening of the selective rule's frequency gate beyond the bin edges (round-off).
-GATE_MARGIN = 1e-6
+#: Frequency resolution at the bins' shared edges (relative): the selective rule's gate accepts
+#: a frequency up to this far beyond its bin's edges, and a frequency this close to an edge
+#: belongs to both bins (:func:`bin_of_frequency`, hence ``frequency_correct``).  With a
+#: round-off margin only (1e-6), noise and residual distortion made a tone next to an edge fail
+#: both gates window after window (theta_det 3.5 at 5.007 Hz, campaigns/band-identification.toml);
+#: 2 % lets one of them accept it (worst theta_det over the liquid band 0.91).
+GATE_MARGIN = 0.02
 #: Selective rule: widening of the gate beyond the band's outer edges (no neighbour bin there).
 OUTER_GATE_MARGIN = 0.1
 #: Selective rule: the gate's lag is ``round(N / gate_divisor)``, by default this divisor

@@ -14,7 +14,14 @@ import numpy as np
 import pytest
 
 from clearance.errors import RangeError
-from clearance.fdd.dft import DftGrid, bin_of_frequency, dft_bank_init, dft_bank_update, dft_grid
+from clearance.fdd.dft import (
+    GATE_MARGIN,
+    DftGrid,
+    bin_of_frequency,
+    dft_bank_init,
+    dft_bank_update,
+    dft_grid,
+)
 from clearance.simulation.kernel import DFT_AUX_ROWS, _dft_update
 from clearance.simulation.kernel_driver import dft_table
 from clearance.simulation.reference import ScalarDftBank
@@ -145,9 +152,10 @@ def test_stationary_sinusoids_right_bin_and_delay() -> None:
     assert periods.max() <= 2.36
     first = st.id_step == g.n_samples[st.id_bin] - 1
     assert 0.80 <= first.mean() < 1.0
-    # the deferred ones lie just above a lower edge of their bin
+    # the deferred ones lie just above a lower edge of their bin (or within the edge
+    # tolerance GATE_MARGIN below it)
     rel = f[~first] / g.lower_hz[st.id_bin[~first]]
-    assert np.all((rel >= 1.0) & (rel <= 1.2))
+    assert np.all((rel >= 1.0 - GATE_MARGIN) & (rel <= 1.2))
 
 
 def test_slow_ofcs_with_harmonics_and_drift() -> None:

@@ -94,9 +94,11 @@ def test_grid_of_the_selective_rule() -> None:
 
 def test_bin_of_frequency_edges() -> None:
     g = _grid()
-    lo, hi = bin_of_frequency(g, np.array([10.0, 7.5, 5.0, 4.999, 0.15625, 0.15, 10.01, np.nan]))
-    assert lo.tolist() == [0, 0, 0, 1, 5, -1, -1, -1]
-    assert hi.tolist() == [0, 0, 1, 1, 5, -1, -1, -1]
+    # within GATE_MARGIN (2 %) of a shared edge: both bins; of an outer edge: the outer bin
+    lo, hi = bin_of_frequency(g, np.array([10.0, 7.5, 5.0, 4.999, 4.85, 5.15, 0.15625, 0.15,
+                                           0.1535, 10.01, 10.3, np.nan]))
+    assert lo.tolist() == [0, 0, 0, 0, 1, 0, 5, -1, 5, 0, -1, -1]
+    assert hi.tolist() == [0, 0, 1, 1, 1, 0, 5, -1, 5, 0, -1, -1]
 
 
 @pytest.mark.parametrize("amp", [1.0, 1.3, 2.0, 5.0, 10.0])
@@ -232,8 +234,8 @@ def test_guarantees_of_the_module_docstring() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("sigma_mm", "rate"), [(0.02, 0.9975), (0.05, 0.9775),
-                                                (0.1, 0.955), (0.2, 0.865)])
+@pytest.mark.parametrize(("sigma_mm", "rate"), [(0.02, 0.995), (0.05, 0.97),
+                                                (0.1, 0.9525), (0.2, 0.845)])
 def test_right_bin_rate_in_white_noise(sigma_mm: float, rate: float) -> None:
     """400 runs (40 log-spaced frequencies x 10 random phases) per amplitude 1.3, 2, 5 A_id in
     white noise: the right-bin rates of the module docstring."""
