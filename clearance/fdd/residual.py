@@ -188,9 +188,12 @@ def residual_step(
     the measured tracking error is at or beyond ``consts.gate_mm`` (set just below the
     current-saturation error ``i_max / Kp``), the model does not apply, and the equation
     error is not fed in: ``r_{n+1} = e_a r_n``.  The gate uses only the monitor's own signals
-    (u_n and y_n).  An OFC (liquid: a command the monitor never sees; solid: the rod
-    oscillates around a held command) makes ``|u - y|`` as large as its residual amplitude,
-    well below the gate for the OFCs of the fault class, so it stays visible.
+    (u_n and y_n).  A liquid OFC (a command the monitor never sees) makes ``|u - y|`` about
+    as large as its residual amplitude, below the gate up to ~4 mm.  A solid OFC (the rod
+    oscillates around the command held at the onset) does not: the control law's reaction
+    drives ``|u - y|`` far beyond the gate (21.9 mm, the gate open 64 % of the time, for the
+    0.17 Hz, 3.6 mm OFC of tests/data/solid-gate-opening.toml); it is still detected at once,
+    but the identification is fed the ungated residual (:func:`residual_step_pair`).
     """
     kc = np.minimum(np.maximum(k, consts.k_min_per_s), K_MAX_TS / consts.ts_s)
     x = kc * consts.ts_s
