@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from clearance.errors import ConfigError
+from clearance.io import layout
 
 __all__ = ["evaluation_rows", "export_evaluations", "unit_suffixed"]
 
@@ -69,7 +70,7 @@ def evaluation_rows(path: str | Path, which: str, *, include_unsimulated: bool =
         camp = campaign_of_file(root)
         c = camp.criterion(name)
         space, seeds = c.criterion.space, tuple(int(s) for s in c.criterion.noise_seeds)
-        g = f"stages/{name}"
+        g = layout.criterion_group(name)
         stages = []
         for s in view.list(g):
             if view.has(f"{g}/{s}/evaluations"):

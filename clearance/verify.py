@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from clearance.errors import StorageError
+from clearance.io import layout
 
 __all__ = ["format_verify", "verify_results"]
 
@@ -172,7 +173,7 @@ def _verify_clearance(view: Any, root: dict[str, Any], camp: Any, ck: _Checks, l
     with BatchRunner(camp.plant, backend="serial") as runner:
         for cc in camp.criteria:
             c = cc.criterion
-            cg = f"stages/{c.name}"
+            cg = layout.criterion_group(c.name)
             if not view.has(cg):
                 ck.add(f"{pre}{c.name}", False, f"{pre}{c.name}: not in the file (unfinished run)")
                 continue
@@ -294,7 +295,7 @@ def _check_grow_stages(rf: Any, camp: Any, ck: _Checks) -> None:
 
     n = 0
     for it in iteration_numbers(rf):
-        base = f"tuning/iterations/{it}/grow"
+        base = layout.grow_group(it)
         if not rf.has(base):
             continue
         for gen in rf.list(base):
@@ -315,13 +316,13 @@ def _check_grow_stages(rf: Any, camp: Any, ck: _Checks) -> None:
 
 
 def _check_results(view: Any, camp: Any, ck: _Checks, pre: str) -> None:
-    if not view.has("results"):
+    if not view.has(layout.RESULTS):
         ck.add(f"{pre}results", False, f"{pre}no /results (unfinished run)")
         return
-    ra = view.read_attrs("results")
+    ra = view.read_attrs(layout.RESULTS)
     vals = {}
     for cc in camp.criteria:
-        g = f"stages/{cc.name}"
+        g = layout.criterion_group(cc.name)
         vals[cc.name] = float(view.read_attrs(g)["value"]) if view.has(g) else None
     for k in ("J_f", "J_d"):
         if k in vals and not _same(ra.get(k), vals[k]):
@@ -342,7 +343,7 @@ def _check_results(view: Any, camp: Any, ck: _Checks, pre: str) -> None:
     for cc in camp.criteria:
         if cc.criterion.kind != "detection_time":
             continue
-        rg = f"results/{cc.name}"
+        rg = layout.result_group(cc.name)
         if not view.has(rg) or not _same(view.read_attrs(rg).get("theta_det"), vals[cc.name]):
             ck.add(f"{pre}results {cc.name}", False, f"{pre}/results ϑ_det of {cc.name} is "
                    "not the criterion's value")
@@ -389,7 +390,7 @@ def verify_results(path: str | Path, sample: int = 32, seed: int | None = None,
             from clearance.tuning.campaign import PAPER_VERIFICATION, SubFile, iteration_numbers
 
             for it in iteration_numbers(rf):
-                p = f"tuning/iterations/{it}/verification"
+                p = layout.verification_group(it)
                 if rf.has(p):
                     views.append((f"iteration {it} verification", SubFile(rf, p), p))
             if rf.has(PAPER_VERIFICATION):

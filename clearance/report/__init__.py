@@ -77,6 +77,7 @@ import numpy as np
 
 from clearance.config import finite_or_none
 from clearance.errors import ClearanceError, StorageError
+from clearance.io import layout
 
 __all__ = ["ClearanceView", "build_report", "collect", "verdicts"]
 
@@ -288,12 +289,12 @@ def _read_tuning(rf: Any, fallback: Mapping[str, Any] | None = None) -> dict[str
     a = rf.read_attrs("tuning") if rf.has("tuning") else {}
     objs = [str(o) for o in a.get("objectives", ["gap", "theta_det"])]
     front_group, front_it = "tuning", None
-    if not rf.has("tuning/front_F"):
-        done = [i for i in its if rf.has(f"tuning/iterations/{i}/front_F")]
+    if not rf.has(layout.TUNING_FRONT_F):
+        done = [i for i in its if rf.has(layout.iteration_group(i) + "/front_F")]
         if not its and not is_tuning:
             return None
         front_group, front_it = (
-            (f"tuning/iterations/{done[-1]}", done[-1]) if done else (None, None)
+            (layout.iteration_group(done[-1]), done[-1]) if done else (None, None)
         )
     if front_group is not None:
         F = np.atleast_2d(np.asarray(rf.read_array(front_group, "front_F"), float))
@@ -307,7 +308,7 @@ def _read_tuning(rf: Any, fallback: Mapping[str, Any] | None = None) -> dict[str
         summary = {k: v for k, v in fallback.items() if k != "status"}
     pop = []
     for it in its:
-        g = f"tuning/iterations/{it}"
+        g = layout.iteration_group(it)
         if rf.has(f"{g}/generations"):
             rows = rf.read_array(g, "generations")
             pop.append(np.column_stack([rows["gap_normalized"], rows["theta_det_worst"]]))
@@ -342,9 +343,9 @@ def _read_clearance(rf: Any, data: dict[str, Any]) -> None:
 
     notes = data["notes"]
     root = rf.read_attrs("/")
-    data["results_attrs"] = rf.read_attrs("results") if rf.has("results") else {}
+    data["results_attrs"] = rf.read_attrs(layout.RESULTS) if rf.has(layout.RESULTS) else {}
     for name in root.get("criteria", []):
-        g = f"stages/{name}"
+        g = layout.criterion_group(name)
         if not rf.has(g):
             continue
         try:
@@ -521,7 +522,7 @@ def _iterations(rf: Any, case_names: list[str]) -> list[dict[str, Any]]:
 
     out = []
     for it in iteration_numbers(rf):
-        ig = f"tuning/iterations/{it}"
+        ig = layout.iteration_group(it)
         vg = f"{ig}/verification"
         a = rf.read_attrs(ig)
         ch = json.loads(a["chosen_json"]) if "chosen_json" in a else {}
@@ -583,7 +584,7 @@ def _paper_verification(rf: Any, path: Path, enabled: bool) -> dict[str, Any] | 
         return None
     view = ClearanceView(rf, PAPER_VERIFICATION)
     pinfo = inspect_file(view, path)
-    pa = rf.read_attrs("tuning/paper") if rf.has("tuning/paper") else {}
+    pa = rf.read_attrs(layout.PAPER) if rf.has(layout.PAPER) else {}
     rows = {r["case"]: r for r in pinfo.get("theta_det", [])}
     th = [float(r["theta_det"]) for r in rows.values()]
     jf, jd = pinfo.get("J_f"), pinfo.get("J_d")
@@ -626,7 +627,7 @@ def _tuning_clearance(rf: Any, path: Path, data: dict[str, Any]) -> ClearanceVie
     it = final_verification_iteration(rf)
     final = its[-1] if its else None
     where = it if it is not None else (final if final is not None else 0)
-    view = ClearanceView(rf, f"tuning/iterations/{where}/verification")
+    view = ClearanceView(rf, layout.verification_group(where))
     info = inspect_file(view, path)
     vstatus = info.get("status")
     for k in FILE_KEYS:
@@ -634,7 +635,7 @@ def _tuning_clearance(rf: Any, path: Path, data: dict[str, Any]) -> ClearanceVie
             info[k] = tinfo[k]
     info["verification_status"] = vstatus
     data["info"] = info
-    ia = rf.read_attrs(f"tuning/iterations/{it}") if it is not None else {}
+    ia = rf.read_attrs(layout.iteration_group(it)) if it is not None else {}
     src = {
         "prefix": view.prefix,
         "iteration": it,

@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from clearance.errors import StorageError
+from clearance.io import layout
 
 __all__ = ["METHOD_TEXT", "baseline_clearance", "campaign_of_file", "select_points"]
 
@@ -402,12 +403,12 @@ def baseline_clearance(
         "replay_max_diff": 0.0,
         "notes": [],
     }
-    res_attrs = rf.read_attrs("results") if rf.has("results") else {}
+    res_attrs = rf.read_attrs(layout.RESULTS) if rf.has(layout.RESULTS) else {}
     j_th = _f(res_attrs.get("threshold"))
     amp_cases = []
     for cc in camp.criteria:
         c = cc.criterion
-        g = f"stages/{c.name}"
+        g = layout.criterion_group(c.name)
         if not rf.has(g):
             out["notes"].append(f"{c.name}: no evaluations in the file (stage missing)")
             continue

@@ -84,6 +84,7 @@ import numpy as np
 from clearance import campaign as C
 from clearance.config import check_keys, check_number, did_you_mean, load_toml
 from clearance.errors import ConfigError, StorageError
+from clearance.io import layout
 from clearance.search.optimizers import expected_evaluations, run_search
 from clearance.search.space import SearchSpace
 from clearance.tuning.library import (
@@ -299,27 +300,27 @@ def parse_tuning_campaign(data: Mapping[str, Any], *, text: str = "",
 
 
 #: Group of the paper design's verification clearance in a tuning results file.
-PAPER_VERIFICATION = "tuning/paper/verification"
+PAPER_VERIFICATION = layout.PAPER_VERIFICATION
 
 
 def iteration_numbers(rf: Any) -> list[int]:
     """The tuning iterations stored in a results file, in order."""
-    if not rf.has("tuning/iterations"):
+    if not rf.has(layout.ITERATIONS):
         return []
-    return sorted(int(i) for i in rf.list("tuning/iterations") if str(i).isdigit())
+    return sorted(int(i) for i in rf.list(layout.ITERATIONS) if str(i).isdigit())
 
 
 def final_verification_iteration(rf: Any) -> int | None:
     """The last iteration that has a verification clearance (the final, chosen design's
     once the campaign is complete), or None."""
-    its = [i for i in iteration_numbers(rf) if rf.has(f"tuning/iterations/{i}/verification")]
+    its = [i for i in iteration_numbers(rf) if rf.has(layout.verification_group(i))]
     return its[-1] if its else None
 
 
 def final_verification_prefix(rf: Any) -> str | None:
     """Group of :func:`final_verification_iteration`'s verification clearance, or None."""
     it = final_verification_iteration(rf)
-    return None if it is None else f"tuning/iterations/{it}/verification"
+    return None if it is None else layout.verification_group(it)
 
 
 class SubFile:
@@ -508,7 +509,7 @@ class _Run:
     def part(self, name: str, candidates) -> ResidualLibrary:
         """Library part ``name`` from ``candidates`` (callable returning (crit, X, n_seeds));
         a complete stored part is re-simulated from its stored scenarios (or read)."""
-        g = f"tuning/library/{name}"
+        g = layout.library_group(name)
         done = _attrs(self.rf, g).get("status") == "complete"
         if done:
             crit = np.asarray(self.rf.read_array(g, "criterion"), np.int64)
@@ -560,7 +561,7 @@ class _Run:
             self.parts.append(name)
         if lib is not None:
             self.lib = lib if self.lib is None else ResidualLibrary.concatenate([self.lib, lib])
-        self.rf.write_attrs("tuning/library", {"parts": self.parts,
+        self.rf.write_attrs(layout.LIBRARY, {"parts": self.parts,
                                                "size": int(self.lib.size if self.lib else 0)})
         self.rf.flush()
         return self.lib
@@ -656,7 +657,7 @@ class _Run:
             fdd = self.fdd_of(d)
             for ci, cc in enumerate(self.crits):
                 c = cc.criterion
-                g = f"tuning/iterations/{it}/grow/{gen}/{k}/{c.name}"
+                g = layout.grow_group(it, gen, k, c.name)
                 if _attrs(self.rf, g).get("status") != "complete":
                     seed = C._seed32(self.camp.seed, "tuning", "grow", str(it), str(gen),
                                      str(k), c.name)
@@ -763,7 +764,7 @@ class _Run:
                     for c in pred.get("excluded_cases", [])}
         out = []
         for cc in self.camp.criteria:
-            a = _attrs(self.rf, f"{prefix}/stages/{cc.name}")
+            a = _attrs(self.rf, f"{prefix}/{layout.criterion_group(cc.name)}")
             try:
                 rs = json.loads(a.get("re_search_json", "null"))
             except (TypeError, ValueError):
@@ -794,9 +795,9 @@ class _Run:
         sub = SubFile(self.rf, prefix)
         for ci, cc in enumerate(self.crits):
             c = cc.criterion
-            groups = [f"stages/{c.name}/{s.name}" for s in cc.searches]
+            groups = [layout.stage_group(c.name, s.name) for s in cc.searches]
             if cc.validation > 0:
-                groups.append(f"stages/{c.name}/validation")
+                groups.append(layout.stage_group(c.name, layout.VALIDATION))
             found[ci] = [self._top_points(sub, groups, self.cfg.grow_points, c.space.n_var)]
         return found
 
@@ -809,7 +810,7 @@ class _Run:
             return
         from clearance.simulation.engine import simulate
 
-        g = "tuning/library/sample"
+        g = layout.library_group("sample")
         crit = np.asarray(self.rf.read_array(g, "criterion"), np.int64)
         Xs = np.asarray(self.rf.read_array(g, "x"), float)
         ns = np.asarray(self.rf.read_array(g, "n_seeds"), np.int64)
@@ -861,7 +862,7 @@ class _Run:
         it = 0
         for it in range(cfg.max_iterations):
             res, chosen = self.tune_iteration(it, initial, chosen)
-            ig = f"tuning/iterations/{it}"
+            ig = layout.iteration_group(it)
             fdd = self.fdd_of(chosen)
             ver = self.verify(f"{ig}/verification", fdd, f"iteration-{it}")
             fails = self.compare(chosen, ver) + self.disagreements(f"{ig}/verification",
@@ -917,7 +918,7 @@ class _Run:
     def tune_iteration(self, it: int, initial: np.ndarray | None,
                        previous: Mapping[str, Any] | None = None):
         cfg = self.cfg
-        ig = f"tuning/iterations/{it}"
+        ig = layout.iteration_group(it)
         lib0 = self.lib.size
         dt = _gen_dtype(len(cfg.objectives), self.n_cases)
         stored = None
@@ -1040,7 +1041,7 @@ class _Run:
                                  gamma_per_s=p["gamma_per_s"], threshold=p["threshold"])
         ver = self.verify(PAPER_VERIFICATION, fdd, "paper")
         fails = self.compare(pred, ver) + self.disagreements(PAPER_VERIFICATION, pred)
-        self.rf.write_attrs("tuning/paper", {"prediction_json": json.dumps(_jsonable(pred)),
+        self.rf.write_attrs(layout.PAPER, {"prediction_json": json.dumps(_jsonable(pred)),
                                              "fails": fails or [""],
                                              "verified": not fails})
         self.rf.flush()
@@ -1064,7 +1065,7 @@ class _Run:
                            "verification": _ver_short(h["verification"])}
                           for h in history]
         out["objectives"] = list(self.cfg.objectives)
-        out["rule"] = _attrs(self.rf, f"tuning/iterations/{last['iteration']}").get("rule")
+        out["rule"] = _attrs(self.rf, layout.iteration_group(last['iteration'])).get("rule")
         out["kappa"] = float(self.camp.kappa)
         out["parts"] = list(self.parts)
         out["speedup"] = ({"population": a["speedup_population"],
@@ -1137,7 +1138,7 @@ def read_verification(rf: Any, prefix: str, case_names) -> dict[str, Any]:
     res = _attrs(rf, f"{prefix}/results")
 
     def val(name):
-        a = _attrs(rf, f"{prefix}/stages/{name}")
+        a = _attrs(rf, f"{prefix}/{layout.criterion_group(name)}")
         return C._num(a.get("value"))
 
     jf, jd = val("J_f"), val("J_d")
@@ -1217,20 +1218,20 @@ def inspect_tuning(rf: Any, path: Path) -> dict[str, Any]:
     last verification), ``stages`` of the whole campaign, and the ``tuning`` object."""
     root = rf.read_attrs("/")
     t = _attrs(rf, "tuning")
-    its = sorted(int(n) for n in rf.list("tuning/iterations")) \
-        if rf.has("tuning/iterations") else []
+    its = sorted(int(n) for n in rf.list(layout.ITERATIONS)) \
+        if rf.has(layout.ITERATIONS) else []
     last = None
     for i in reversed(its):
-        if rf.has(f"tuning/iterations/{i}/verification"):
-            last = f"tuning/iterations/{i}/verification"
+        if rf.has(layout.verification_group(i)):
+            last = layout.verification_group(i)
             break
     base = C.inspect_file(SubFile(rf, last), path) if last else {}
     stages: dict[str, str] = {}
-    if rf.has("tuning/library"):
-        for p in rf.list("tuning/library"):
-            stages[f"library/{p}"] = _attrs(rf, f"tuning/library/{p}").get("status", "partial")
+    if rf.has(layout.LIBRARY):
+        for p in rf.list(layout.LIBRARY):
+            stages[f"library/{p}"] = _attrs(rf, layout.library_group(p)).get("status", "partial")
     for i in its:
-        ig = f"tuning/iterations/{i}"
+        ig = layout.iteration_group(i)
         st = _attrs(rf, ig).get("status", "partial")
         stages[f"iterations/{i}/nsga"] = "complete" if "chosen_json" in _attrs(rf, ig) \
             else "partial"
@@ -1244,9 +1245,9 @@ def inspect_tuning(rf: Any, path: Path) -> dict[str, Any]:
     summary = json.loads(t["summary_json"]) if "summary_json" in t else None
     if summary is None:  # a partial run: what is known so far
         summary = {"status": t.get("status", "missing"), "iterations": len(its),
-                   "verified": None, "library_size": _attrs(rf, "tuning/library").get("size")}
+                   "verified": None, "library_size": _attrs(rf, layout.LIBRARY).get("size")}
         for i in reversed(its):
-            a = _attrs(rf, f"tuning/iterations/{i}")
+            a = _attrs(rf, layout.iteration_group(i))
             if "chosen_json" in a:
                 d = json.loads(a["chosen_json"])
                 summary.update({"alpha": d["alpha"], "beta": d["beta"],

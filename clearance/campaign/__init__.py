@@ -79,6 +79,7 @@ from clearance.config import (
     read_text,
 )
 from clearance.errors import ConfigError, RangeError, StorageError
+from clearance.io import layout
 from clearance.search.criteria import (
     DIVERGED_THETA,
     MISSED_PENALTY,
@@ -1129,7 +1130,7 @@ def _run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, r
     from clearance.search.validation import compare_searches, exceedance_report, run_validation
 
     c = cc.criterion
-    cg = f"stages/{c.name}"
+    cg = layout.criterion_group(c.name)
     if not rf.has(cg):
         rf.write_attrs(cg, _criterion_group_attrs(cc))
     rf.write_attrs(cg, {"threshold_used": float(fdd.threshold)})
@@ -1225,11 +1226,11 @@ def _noise_check(rf: Any, cc: CriterionConfig, fdd: Any, runner: Any, stage: str
     from clearance.search.noise import noise_check
 
     c = cc.criterion
-    g = f"stages/{c.name}/noise_check"
+    g = layout.stage_group(c.name, layout.NOISE_CHECK)
     a = _stage_attrs(rf, g)
     if a.get("status") != "complete":
-        sa = rf.read_attrs(f"stages/{c.name}/{stage}")
-        bound = float(rf.read_attrs(f"stages/{c.name}")["value"])
+        sa = rf.read_attrs(layout.stage_group(c.name, stage))
+        bound = float(rf.read_attrs(layout.criterion_group(c.name))["value"])
         res = noise_check(c, np.asarray(sa["best_x"], float), bound, cc.noise_check,
                           cc.noise_check_seed, runner, fdd)
         rf.write_attrs(g, {"json": json.dumps(res), "status": "complete"})
@@ -1275,7 +1276,7 @@ def re_search_stats(rf: Any, cc: CriterionConfig, bound: float, tolerance: float
     c = cc.criterion
     out = []
     for s in cc.searches:
-        g = f"stages/{c.name}/{s.name}"
+        g = layout.stage_group(c.name, s.name)
         a = _stage_attrs(rf, g)
         rows = stage_rows(rf, g)
         v = _num(a.get("best_value")) if a.get("best_index", -1) >= 0 else None
@@ -1320,10 +1321,10 @@ def _worst_case(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, stag
     from clearance.simulation.result import TimeHistory
 
     c = cc.criterion
-    g = f"stages/{c.name}/worst"
+    g = layout.worst_group(c.name)
     if _stage_attrs(rf, g).get("status") == "complete":
         return
-    sa = rf.read_attrs(f"stages/{c.name}/{stage}")
+    sa = rf.read_attrs(layout.stage_group(c.name, stage))
     x = np.asarray(sa["best_x"], float)
     seed_idx = int(sa["best_worst_seed"])
     noise_seed = int(c.seeds_of(x[None, :])[0, seed_idx])
@@ -1368,7 +1369,7 @@ def _threshold(rf: Any, campaign: Campaign, say, final: bool = False) -> dict[st
     """J_f, J_d, the gap and J_th (stored in /results)."""
     vals = {}
     for name in ("J_f", "J_d"):
-        g = f"stages/{name}"
+        g = layout.criterion_group(name)
         vals[name] = float(rf.read_attrs(g)["value"]) if rf.has(g) else None
     jf, jd = vals["J_f"], vals["J_d"]
     gap = jd - jf if jf is not None and jd is not None else None
@@ -1380,7 +1381,7 @@ def _threshold(rf: Any, campaign: Campaign, say, final: bool = False) -> dict[st
         thr, mode = float(campaign.threshold), "fixed"
     out = {"J_f": jf, "J_d": jd, "gap": gap, "kappa": campaign.kappa, "threshold": thr,
            "threshold_mode": mode, "negative_gap": bool(gap is not None and gap <= 0.0)}
-    rf.write_attrs("results", {k: (np.nan if v is None else v) for k, v in out.items()})
+    rf.write_attrs(layout.RESULTS, {k: (np.nan if v is None else v) for k, v in out.items()})
     rf.flush()
     if gap is not None and gap <= 0.0:
         say(f"WARNING: NEGATIVE DETECTION GAP J_d - J_f = {gap:.6g} (J_f = {jf:.6g}, J_d = "
@@ -1404,15 +1405,15 @@ def _write_results(rf: Any, campaign: Campaign, thr: dict, warnings: list[str]) 
             continue
         if c.kind == "detection_time" or cc.validation <= 0:
             continue
-        rows = stage_rows(rf, f"stages/{c.name}/validation")
+        rows = stage_rows(rf, layout.stage_group(c.name, layout.VALIDATION))
         if rows is None:
             continue
         ok = rows["feasible"] == 1
         # against the searches' bound: the validation is part of the final bound, so runs
         # beyond that are not informative
         st = run_statistics(rows["seed_values"][ok], float(rf.read_attrs(
-            f"stages/{c.name}")["search_bound"]), float(thr["threshold"]), c.sense)
-        rf.write_attrs(f"results/{c.name}", {"run_statistics_json": json.dumps(st)})
+            layout.criterion_group(c.name))["search_bound"]), float(thr["threshold"]), c.sense)
+        rf.write_attrs(layout.result_group(c.name), {"run_statistics_json": json.dumps(st)})
         k = st["beyond_threshold"]["count"]
         if k:
             what = "FALSE ALARMS" if c.sense > 0 else "MISSED DETECTIONS"
@@ -1422,18 +1423,18 @@ def _write_results(rf: Any, campaign: Campaign, thr: dict, warnings: list[str]) 
         c = cc.criterion
         if c.kind != "detection_time":
             continue
-        w = rf.read_attrs(f"stages/{c.name}/worst")
-        v = float(rf.read_attrs(f"stages/{c.name}")["value"])
+        w = rf.read_attrs(layout.worst_group(c.name))
+        v = float(rf.read_attrs(layout.criterion_group(c.name))["value"])
         ident = bool(w["identified"])
         td = float(w["t_detec_s"])
         summ = json.loads(w["summary_json"])
         ident_hz = summ.get("frequency_hz")
         # a miss: (t_end - t_f)/t_detec, the least ϑ it can have (the run's horizon)
         lower = summ.get("normalized_detection_time") if not ident else None
-        ca = rf.read_attrs(f"stages/{c.name}")
-        rf.write_attrs(f"results/{c.name}", {
+        ca = rf.read_attrs(layout.criterion_group(c.name))
+        rf.write_attrs(layout.result_group(c.name), {
             "missed_lower_bound": float(lower) if lower is not None else np.nan,
-            "n_missed": int(sum(int(rf.read_attrs(f"stages/{c.name}/{s}").get("n_missed", 0))
+            "n_missed": int(sum(int(rf.read_attrs(layout.stage_group(c.name, s)).get("n_missed", 0))
                                 for s in [x.name for x in cc.searches]
                                 + (["validation"] if cc.validation > 0 else []))),
             "horizon_t_detec": float(ca.get("horizon_t_detec", c.space.spec.periods_after)),
@@ -1452,17 +1453,17 @@ def _write_results(rf: Any, campaign: Campaign, thr: dict, warnings: list[str]) 
         elif v > 1.0:
             warnings.append(f"{c.name}: ϑ_det = {v:.4g} > 1 violates the detection-time "
                             "requirement")
-    rf.write_attrs("results", {"warnings": warnings or [""], "status": "complete"})
+    rf.write_attrs(layout.RESULTS, {"warnings": warnings or [""], "status": "complete"})
     rf.flush()
 
 
 def _write_frequency_error(rf: Any, name: str, cc: CriterionConfig) -> list[str]:
     """``results/<frequency_error/case>``: the worst case's true and named frequency."""
-    w = rf.read_attrs(f"stages/{name}/worst")
-    v = float(rf.read_attrs(f"stages/{name}")["value"])
+    w = rf.read_attrs(layout.worst_group(name))
+    v = float(rf.read_attrs(layout.criterion_group(name))["value"])
     summ = json.loads(w["summary_json"])
     ident_hz = summ.get("frequency_hz")
-    rf.write_attrs(f"results/{name}", {
+    rf.write_attrs(layout.result_group(name), {
         "type": cc.case.kind, "frequency_hz": float(w["frequency_hz"]),
         "amplitude_mm": float(w["amplitude_mm"]), "frequency_error": v,
         "identified_hz": float(ident_hz) if ident_hz is not None else np.nan,
@@ -1527,19 +1528,19 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
     planned = list(root.get("stages", []))
     stages = {}
     for s in planned:
-        g = f"stages/{s}"
+        g = layout.criterion_group(s)
         if not rf.has(g):
             stages[s] = "missing"
         else:
             st = rf.read_attrs(g).get("status")
             stages[s] = "complete" if st == "complete" else "partial"
-    res = rf.read_attrs("results") if rf.has("results") else {}
+    res = rf.read_attrs(layout.RESULTS) if rf.has(layout.RESULTS) else {}
     crits = {}
     evaluations = {}
     validation = {}
     theta = []
     for name in root.get("criteria", []):
-        g = f"stages/{name}"
+        g = layout.criterion_group(name)
         if not rf.has(g):
             evaluations[name] = 0
             continue
@@ -1589,11 +1590,11 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
         nc = _stage_attrs(rf, f"{g}/noise_check")
         if nc.get("status") == "complete":
             crits[name]["noise_check"] = json.loads(nc["json"])
-        ra = _stage_attrs(rf, f"results/{name}")
+        ra = _stage_attrs(rf, layout.result_group(name))
         if "run_statistics_json" in ra:
             crits[name]["run_statistics"] = json.loads(ra["run_statistics_json"])
         if ca.get("kind") == "detection_time":
-            rg = f"results/{name}"
+            rg = layout.result_group(name)
             wg = f"{g}/worst"
             if rf.has(rg):
                 ra = rf.read_attrs(rg)
@@ -1623,7 +1624,7 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
                                                     .get("frequency_hz"))})
     freq_err = []
     for name, c in crits.items():
-        rg = f"results/{name}"
+        rg = layout.result_group(name)
         if c.get("kind") == "frequency_error" and rf.has(rg):
             ra = rf.read_attrs(rg)
             freq_err.append({"case": name.split("/", 1)[1], "type": ra["type"],
@@ -1808,7 +1809,7 @@ def export_scenario(path: str | Path, which: str, output: str | Path, *,
     asked = which
     with _open_read(Path(path)) as rf:
         view, root, which = criterion_view(rf, Path(path), which)
-        g = f"stages/{which}/worst"
+        g = layout.worst_group(which)
         if not view.has(g) or view.read_attrs(g).get("status") != "complete":
             raise StorageError(f"{path}: the worst case of {asked} is not in the file yet (the "
                                "run stopped before it)")
@@ -1904,10 +1905,11 @@ def cleared_record(rf: Any, path: Path, campaign_name: str) -> dict[str, Any]:
 
     from clearance.simulation.scenario import INTENSITIES
 
-    res = rf.read_attrs("results") if rf.has("results") else {}
+    res = rf.read_attrs(layout.RESULTS) if rf.has(layout.RESULTS) else {}
     if res.get("status") != "complete":
         raise StorageError(f"{path}: the clearance is not finished")
-    ca = rf.read_attrs("stages/J_f") if rf.has("stages/J_f") else None
+    jf = layout.criterion_group("J_f")
+    ca = rf.read_attrs(jf) if rf.has(jf) else None
     if ca is None:
         raise StorageError(f"{path}: no false-alarm criterion J_f: nothing was cleared")
     sp = json.loads(ca["space_json"])
@@ -1925,8 +1927,8 @@ def cleared_record(rf: Any, path: Path, campaign_name: str) -> dict[str, Any]:
     if sp.get("gust"):
         rec["gust"] = {k: [float(v) for v in b] for k, b in sp["gust"].items()}
         rec["gust"]["alleviation"] = float(sp.get("gust_alleviation", 1.0))
-    if rf.has("stages/J_d"):
-        dsp = json.loads(rf.read_attrs("stages/J_d")["space_json"])
+    if rf.has(layout.criterion_group("J_d")):
+        dsp = json.loads(rf.read_attrs(layout.criterion_group("J_d"))["space_json"])
         rec["faults"] = [{"kind": f["kind"], "frequency_hz": [float(v) for v in
                                                                f["frequency_hz"]],
                           "amplitude_mm": [float(v) for v in f["amplitude_mm"]]}
@@ -1941,8 +1943,9 @@ def cleared_record(rf: Any, path: Path, campaign_name: str) -> dict[str, Any]:
     # what did not clear: the detection-time and frequency-error cases that failed
     bad = []
     for name in rf.read_attrs("/").get("criteria", []):
-        if name.startswith(("theta_det/", "frequency_error/")) and rf.has(f"results/{name}"):
-            ra = rf.read_attrs(f"results/{name}")
+        if (name.startswith(("theta_det/", "frequency_error/"))
+                and rf.has(layout.result_group(name))):
+            ra = rf.read_attrs(layout.result_group(name))
             if bool(ra.get("violation")):
                 v = _num(ra.get("theta_det"))
                 bad.append(name + (f" = {v:.4g}" if v is not None and name.startswith("theta")
@@ -2021,7 +2024,7 @@ def export_clearance_fdd(path: str | Path, output: str | Path, *, command: str |
         root = rf.read_attrs("/")
         rec = cleared_record(rf, path, str(root.get("campaign_name")))
         fdd_text = root.get("fdd_toml", "")
-        res = rf.read_attrs("results")
+        res = rf.read_attrs(layout.RESULTS)
     try:
         base = fdd_from_table(tomllib.loads(fdd_text)["fdd"], source=f"{path}:fdd_toml")
     except (tomllib.TOMLDecodeError, KeyError, TypeError):
