@@ -1,10 +1,15 @@
-"""clearance: worst-case clearance and tuning of an OFC monitor (Varga & Ossmann)."""
+"""clearance: worst-case clearance and tuning of an OFC monitor (Varga & Ossmann).
+
+``clearance.open_results(path)`` is the typed reader of a results file
+(:mod:`clearance.results`); the layers are described in README.md, "Architecture".
+"""
 
 from __future__ import annotations
 
-__version__ = "0.1.0"
+from typing import Any
 
-from clearance.errors import (  # noqa: E402
+from clearance._version import __version__
+from clearance.errors import (
     ClearanceError,
     ConfigError,
     FlightPointError,
@@ -19,4 +24,13 @@ __all__ = [
     "SimulationError",
     "StorageError",
     "__version__",
+    "open_results",
 ]
+
+
+def open_results(path: Any) -> Any:
+    """:func:`clearance.results.open_results`: the typed reader of a results file (imported
+    on first use, so that ``import clearance`` stays light)."""
+    from clearance.results import open_results as _open
+
+    return _open(path)

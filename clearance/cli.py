@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from clearance import __version__
+from clearance._version import __version__
 from clearance.errors import ClearanceError
 
 _PLOT_SUFFIXES = (".png", ".pdf", ".svg")
@@ -480,7 +480,8 @@ def _print_verdicts(g: dict, tuning: bool = False) -> None:
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
-    from clearance.campaign import format_summary, inspect_results
+    from clearance.campaign import format_summary
+    from clearance.results import inspect_results
 
     info = inspect_results(args.results)
     g = _gated(args.results, info)
@@ -501,7 +502,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def _cmd_export_scenario(args: argparse.Namespace) -> int:
-    from clearance.campaign import export_scenario
+    from clearance.export import export_scenario
 
     out = export_scenario(args.results, args.which, args.output, overwrite=args.overwrite)
     print(f"{out['criterion']}: worst case (value {out['value']!r}, noise seed "

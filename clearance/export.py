@@ -27,32 +27,21 @@ empty value.  The scenario columns are computed by the criterion's own search sp
 from __future__ import annotations
 
 import csv
-import math
+import dataclasses
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from clearance.errors import ConfigError
+from clearance.campaign.reader import unit_suffixed
+from clearance.errors import ConfigError, StorageError
 from clearance.io import layout
 
-__all__ = ["evaluation_rows", "export_evaluations", "unit_suffixed"]
-
-_UNIT_SUFFIX = {"s": "_s", "deg": "_deg", "kt": "_kt", "kt/s": "_kt_per_s",
-                "deg/s": "_deg_s", "stick": "_stick", "mm": "_mm", "Hz": "_hz"}
-FLIGHT = ("vcas_kt", "altitude_ft", "mass_kg", "xcg_frac_mac")
-
-
-def unit_suffixed(key: str, unit: str) -> str:
-    """``key`` with its unit as a suffix unless it already ends with it
-    (``("amplitude", "stick")`` → ``amplitude_stick``, ``("gamma_deg", "deg")`` unchanged)."""
-    suf = _UNIT_SUFFIX.get(unit, "_" + unit.replace("/", "_per_") if unit else "")
-    return key if not suf or key.endswith(suf) else key + suf
-
+__all__ = ["evaluation_rows", "export_evaluations", "export_scenario", "unit_suffixed"]
 
 def evaluation_rows(path: str | Path, which: str, *, include_unsimulated: bool = False
                     ) -> tuple[list[str], list[dict[str, Any]], dict[str, Any]]:
-    """The evaluations of criterion ``which`` of a results file as rows.
+    """The evaluations of criterion ``which`` of a results file as rows
+    (:meth:`clearance.results.Results.evaluations`).
 
     Returns
     -------
@@ -60,105 +49,16 @@ def evaluation_rows(path: str | Path, which: str, *, include_unsimulated: bool =
     rows : one dict per row (``None`` for an empty cell).
     summary : criterion, stages, counts (``rows``, ``not_simulated``), the criterion's unit.
     """
-    from clearance.campaign import _open_read, criterion_view
-    from clearance.report.baseline import campaign_of_file
-    from clearance.simulation.maneuvers import MANEUVER_KEYS
+    from clearance.results import open_results
 
     path = Path(path)
-    with _open_read(path) as rf:
-        view, root, name = criterion_view(rf, path, which)
-        camp = campaign_of_file(root)
-        c = camp.criterion(name)
-        space, seeds = c.criterion.space, tuple(int(s) for s in c.criterion.noise_seeds)
-        g = layout.criterion_group(name)
-        stages = []
-        for s in view.list(g):
-            if view.has(f"{g}/{s}/evaluations"):
-                stages.append((s, view.read_attrs(f"{g}/{s}").get("method", s),
-                               view.read_array(f"{g}/{s}", "evaluations")))
-    man_cols: dict[str, tuple[str, str]] = {}
-    for kind in space.spec.maneuvers:
-        for k in MANEUVER_KEYS[kind]:
-            man_cols.setdefault(k.name, (unit_suffixed(f"maneuver_{k.name}", k.unit), k.unit))
-    columns = (["criterion", "stage", "method", "generation", "row", "simulated", "feasible",
-                "diverged", "value", "objective", "worst_noise_seed"]
-               + [f"value_seed_{s}" for s in seeds]
-               + [f"flight_{k}" for k in FLIGHT] + [f"errors_{k}" for k in FLIGHT]
-               + ["maneuver_kind"] + [col for col, _ in man_cols.values()]
-               + ["wind_kind", "wind_intensity", "wind_seed", "fault_case", "fault_kind",
-                  "fault_amplitude_mm", "fault_frequency_hz", "fault_phase_deg",
-                  "fault_onset_s", "t_detec_s"])
-    rows: list[dict[str, Any]] = []
-    skipped = 0
-    for stage, method, ev in stages:
-        if ev is None or len(ev) == 0:
-            continue
-        sim = np.asarray(ev["simulated"]).astype(bool)
-        for i in range(len(ev)):
-            if not sim[i] and not include_unsimulated:
-                skipped += 1
-                continue
-            rows.append(_row(name, stage, str(method), ev[i], i, bool(sim[i]), space, seeds,
-                             man_cols))
-    summary = {"criterion": which, "results": str(path), "stages": [s for s, _, _ in stages],
-               "rows": len(rows), "not_simulated": skipped,
+    with open_results(path) as r:
+        ev = r.evaluations(which, include_unsimulated=include_unsimulated)
+    summary = {"criterion": which, "results": str(path), "stages": list(ev.stages),
+               "rows": len(ev.rows), "not_simulated": ev.not_simulated,
                "included_not_simulated": include_unsimulated,
-               "value_unit": "1 (normalised time)" if name.startswith("theta_det/")
-               else "mm (θ of eq. 12/13)", "noise_seeds": list(seeds)}
-    return columns, rows, summary
-
-
-def _num(v: Any) -> float | None:
-    f = float(v)
-    return f if math.isfinite(f) else None
-
-
-def _row(name: str, stage: str, method: str, r: Any, i: int, simulated: bool, space: Any,
-         seeds: tuple[int, ...], man_cols: dict[str, tuple[str, str]]) -> dict[str, Any]:
-    ws = int(r["worst_seed"])
-    out: dict[str, Any] = {
-        "criterion": name, "stage": stage, "method": method, "generation": int(r["generation"]),
-        "row": i, "simulated": int(simulated), "feasible": int(r["feasible"]),
-        "diverged": int(r["diverged"]),
-        "value": _num(r["value"]) if simulated else None,
-        "objective": _num(r["objective"]) if simulated else None,
-        "worst_noise_seed": seeds[ws] if simulated and 0 <= ws < len(seeds) else None,
-    }
-    sv = np.atleast_1d(r["seed_values"])
-    for k, s in enumerate(seeds):
-        out[f"value_seed_{s}"] = _num(sv[k]) if simulated and k < sv.size else None
-    scen = space.scenario(np.asarray(r["x"], float), seeds[0] if seeds else 0)
-    for k in FLIGHT:
-        out[f"flight_{k}"] = scen.flight[k]
-        out[f"errors_{k}"] = scen.errors[k]
-    m = scen.maneuver
-    out["maneuver_kind"] = m["kind"]
-    for key, (col, _unit) in man_cols.items():
-        out[col] = m.get(key)
-    w = scen.wind
-    out["wind_kind"] = w["kind"]
-    out["wind_intensity"] = w.get("intensity", "none")
-    out["wind_seed"] = int(w["seed"])
-    f = scen.fault
-    out["fault_kind"] = f["kind"]
-    if f["kind"] == "none":
-        out.update(fault_case=None, fault_amplitude_mm=None, fault_frequency_hz=None,
-                   fault_phase_deg=None, fault_onset_s=None, t_detec_s=None)
-    else:
-        freq = float(f["frequency_hz"])
-        out.update(fault_case=_case_name(space, r), fault_amplitude_mm=f["amplitude_mm"],
-                   fault_frequency_hz=freq, fault_phase_deg=f.get("phase_deg", 0.0),
-                   fault_onset_s=f["onset_s"], t_detec_s=3.0 / freq)
-    return out
-
-
-def _case_name(space: Any, r: Any) -> str | None:
-    """The fault case of a row by name (``liquid-0.5``), from its ``fault.case`` variable."""
-    cases = space.spec.faults
-    if len(cases) == 1:
-        return cases[0].name
-    idx = space._choice(np.asarray(r["x"], float)[None, :], "fault.case")
-    return cases[int(idx[0])].name
+               "value_unit": ev.value_unit, "noise_seeds": list(ev.noise_seeds)}
+    return list(ev.columns), list(ev.rows), summary
 
 
 def export_evaluations(path: str | Path, which: str, output: str | Path | None = None, *,
@@ -202,3 +102,94 @@ def _write_parquet(out: Path, columns: list[str], rows: list[dict[str, Any]]) ->
         raise ConfigError(f"{out}: writing Parquet needs pandas and pyarrow, expected them "
                           f"installed (or write a .csv)") from None
     pd.DataFrame(rows, columns=columns).to_parquet(out, index=False)
+
+
+def export_scenario(path: str | Path, which: str, output: str | Path, *,
+                    overwrite: bool = False) -> dict[str, Any]:
+    """Write the stored worst case ``which`` (``J_f``, ``J_d``, ``theta_det/<case>``) of a
+    results file as a scenario TOML file that ``clearance simulate`` replays (and, when the
+    run's FDD parameters are not the shipped ones, ``OUTPUT.fdd.toml`` beside it).  Existing
+    output files are refused, before anything is written, unless ``overwrite``.
+
+    Returns a dict with the criterion, its stored value, the noise seed and the output path.
+    """
+    from clearance.config import check_writable, tomllib
+    from clearance.simulation.scenario import parse_scenario
+
+    out = Path(output)
+    check_writable([out, out.with_name(out.stem + ".fdd.toml"),
+                    out.with_name(out.stem + ".plant") / "plant.toml"], overwrite=overwrite)
+    from clearance.results import open_results
+
+    asked = which
+    with open_results(path) as r:
+        wc = r.worst(which)
+        root = r.root_of(which)
+    g = layout.worst_group(wc.criterion)
+    text, a = wc.scenario_toml, wc.attrs
+    try:
+        scen = parse_scenario(tomllib.loads(text), source=f"{path}:{g}")
+    except tomllib.TOMLDecodeError as exc:
+        raise StorageError(f"{path}: {g}/scenario_toml is not valid TOML ({exc})") from None
+    from clearance.fdd.params import fdd_from_table, fdd_to_toml
+
+    # the FDD parameters of the run (J_th of the criterion) and the plant files, beside the
+    # scenario and named in its [files] table: `clearance simulate OUT` replays the run
+    fdd_text = root.get("fdd_toml", "")
+    try:
+        fdd = fdd_from_table(tomllib.loads(fdd_text)["fdd"], source=f"{path}:fdd_toml")
+    except (tomllib.TOMLDecodeError, KeyError, TypeError):
+        raise StorageError(f"{path}: the stored FDD configuration (fdd_toml) is not readable"
+                           ) from None
+    fdd = fdd._replace(threshold=float(a.get("threshold", fdd.threshold)))
+    fout = out.with_name(out.stem + ".fdd.toml")
+    pdir = out.with_name(out.stem + ".plant")
+    plant_files = _plant_files(root, path)
+    scen = dataclasses.replace(scen, files={"plant": f"{pdir.name}/plant.toml",
+                                            "fdd": fout.name})
+    header = (f"Worst case {asked} of {path}: value {a.get('value')!r} (noise seed "
+              f"{a.get('noise_seed')})\nreplay with: clearance simulate {out.name}\n"
+              f"(the run's FDD parameters, J_th = {fdd.threshold!r}, and plant files are "
+              f"beside it: {fout.name}, {pdir.name}/)")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        pdir.mkdir(exist_ok=True)
+        for name, body in plant_files.items():
+            (pdir / name).write_text(body, encoding="utf-8")
+        fout.write_text(fdd_to_toml(fdd, header=f"FDD parameters of the worst case {asked} of "
+                                                f"{path} (J_th of the run)"), encoding="utf-8")
+        out.write_text(scen.to_toml(header=header), encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot write {exc.filename or out}: {exc.strerror}") from None
+    return {"criterion": asked, "value": a.get("value"), "noise_seed": a.get("noise_seed"),
+            "threshold": a.get("threshold"), "output": str(out), "fdd_output": str(fout),
+            "plant_output": str(pdir / "plant.toml"), "notes": []}
+
+
+def _plant_files(root: Mapping[str, Any], path: Any) -> dict[str, str]:
+    """The stored plant texts as files of one directory: ``plant.toml`` (its part paths
+    reduced to file names when they were not) and each part."""
+    from clearance.config import dict_to_toml, tomllib
+    from clearance.simulation.plant import PLANT_PARTS
+
+    text = root.get("plant_toml_plant")
+    try:
+        table = tomllib.loads(text)["plant"]
+    except (tomllib.TOMLDecodeError, KeyError, TypeError):
+        raise StorageError(f"{path}: the stored plant configuration (plant_toml_plant) is not "
+                           "readable") from None
+    files: dict[str, str] = {}
+    names = {}
+    for part in PLANT_PARTS:
+        body = root.get(f"plant_toml_{part}")
+        if not isinstance(body, str) or part not in table:
+            raise StorageError(f"{path}: the stored plant lacks its {part} text "
+                               f"(plant_toml_{part})")
+        names[part] = Path(str(table[part])).name
+        files[names[part]] = body
+    if all(str(table[p]) == names[p] for p in PLANT_PARTS):
+        files["plant.toml"] = text
+    else:
+        files["plant.toml"] = dict_to_toml({"plant": names}, header=(
+            f"plant of {path} (the stored part files, beside this one)"))
+    return files

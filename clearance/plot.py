@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
-
-if TYPE_CHECKING:  # pragma: no cover
-    from clearance.simulation.result import SimulationResult
 
 
 def _pyplot():
@@ -20,7 +17,7 @@ def _pyplot():
     return plt
 
 
-def plot_history(result: SimulationResult, i: int = 0, path: str | None = None,
+def plot_history(result: Any, i: int = 0, path: str | None = None,
                  title: str | None = None):
     """Figure in the style of the paper's Fig. 2 (fault free) and Fig. 3 (OFC).
 

@@ -372,7 +372,7 @@ def verify_results(path: str | Path, sample: int = 32, seed: int | None = None,
         ``file``, ``ok``, ``first_mismatch`` (text or None), ``checks`` (list of
         ``{check, ok, detail}``), ``resimulated`` (count), ``sample_seed``.
     """
-    from clearance.campaign import _open_read
+    from clearance.campaign.reader import open_read
 
     say = say or (lambda m: None)
     path = Path(path)
@@ -381,20 +381,21 @@ def verify_results(path: str | Path, sample: int = 32, seed: int | None = None,
     rng = np.random.default_rng(np.random.SeedSequence(int(seed)))
     ck = _Checks()
     n = 0
-    with _open_read(path) as rf, tempfile.TemporaryDirectory() as tmp:
+    with open_read(path) as rf, tempfile.TemporaryDirectory() as tmp:
         root = rf.read_attrs("/")
         _check_texts(root, ck)
         tuning = root.get("campaign_type") == "tuning"
         views: list[tuple[str, Any, str]] = []
         if tuning:
-            from clearance.tuning.campaign import PAPER_VERIFICATION, SubFile, iteration_numbers
+            from clearance.io.view import SubTree
+            from clearance.tuning.campaign import PAPER_VERIFICATION, iteration_numbers
 
             for it in iteration_numbers(rf):
                 p = layout.verification_group(it)
                 if rf.has(p):
-                    views.append((f"iteration {it} verification", SubFile(rf, p), p))
+                    views.append((f"iteration {it} verification", SubTree(rf, p), p))
             if rf.has(PAPER_VERIFICATION):
-                views.append(("paper design verification", SubFile(rf, PAPER_VERIFICATION),
+                views.append(("paper design verification", SubTree(rf, PAPER_VERIFICATION),
                               PAPER_VERIFICATION))
             if not views:
                 ck.add("verifications", False, "the tuning file holds no verification "

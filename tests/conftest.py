@@ -1,7 +1,19 @@
 """Fixtures shared by the whole suite: the shipped plant and FDD configuration (immutable
-records, loaded once per session)."""
+records, loaded once per session), and the results files of the quick campaign and of a tiny
+tuning campaign.
+
+``quick_results`` is ``results/quick.h5`` when it exists, is complete and was written by the
+current ``campaigns/quick.toml`` (CI's ``.ci/run`` creates it before pytest); otherwise the
+quick campaign is run once per session into a temporary directory (about 15 s once the
+simulation kernel is compiled).  ``tuning_results`` is always run afresh (the tiny campaign
+of ``tests/test_campaign.py`` with a small ``[tuning]`` table, a few seconds).  Nothing here
+writes into the repository.
+"""
 
 from __future__ import annotations
+
+import os
+from pathlib import Path
 
 import pytest
 
@@ -19,3 +31,55 @@ def plant():
 def fdd():
     """The shipped FDD design (``configs/fdd.toml``)."""
     return load_fdd()
+
+
+ROOT = Path(__file__).resolve().parents[1]
+QUICK = ROOT / "campaigns" / "quick.toml"
+GOLDEN = ROOT / "tests" / "golden" / "table1_quick.json"
+
+
+def _usable(path: Path) -> bool:
+    from clearance.errors import StorageError
+    from clearance.io.storage import open_results
+
+    if not path.exists():
+        return False
+    try:
+        with open_results(path, "r", kind="campaign", allow_incomplete=True) as rf:
+            a = rf.read_attrs("/")
+    except StorageError:
+        return False
+    return a.get("status") == "complete" and a.get("campaign_toml") == QUICK.read_text(
+        encoding="utf-8"
+    )
+
+
+@pytest.fixture(scope="session")
+def quick_results(tmp_path_factory) -> Path:
+    """A complete results file of campaigns/quick.toml."""
+    p = ROOT / "results" / "quick.h5"
+    if _usable(p):
+        return p
+    from clearance.campaign import load_campaign, run_campaign
+
+    out = tmp_path_factory.mktemp("quick") / "quick.h5"
+    with open(os.devnull, "w") as devnull:
+        run_campaign(load_campaign(QUICK), out, quiet=True, stream=devnull)
+    return out
+
+
+@pytest.fixture(scope="session")
+def tuning_results(tmp_path_factory) -> Path:
+    """A complete results file of a tiny tuning campaign (a few seconds once compiled): the
+    tiny tuning campaign of tests/tuning/test_tuning_campaign.py, whose library holds one
+    fault-free scenario and no growth, so the first verification finds the library
+    optimistic and the campaign iterates; the paper design is verified too."""
+    from clearance.tuning.campaign import load_tuning_campaign, run_tuning
+    from tests.tuning.test_tuning_campaign import tiny_tuning
+
+    d = tmp_path_factory.mktemp("tuning")
+    camp = tiny_tuning(d, name="report-tuning.toml", paper="true")
+    out = d / "report-tuning.h5"
+    with open(os.devnull, "w") as devnull:
+        run_tuning(load_tuning_campaign(camp), out, quiet=True, stream=devnull)
+    return out

@@ -62,6 +62,7 @@ import platform
 import re
 import socket
 import sys
+import tempfile
 import time
 import zlib
 from collections.abc import Mapping
@@ -70,6 +71,13 @@ from typing import Any
 
 import numpy as np
 
+from clearance.campaign.reader import (
+    RESULTS_KIND,
+    inspect_clearance,
+    inspect_file,
+    open_read,
+    stage_attrs,
+)
 from clearance.config import (
     check_keys,
     check_number,
@@ -104,16 +112,18 @@ from clearance.simulation.scenario import (
     INTENSITIES,
 )
 
+_num = finite_or_none
+
 __all__ = [
     "Campaign",
-    "export_scenario",
+    "campaign_from_texts",
+    "inspect_file",
     "inspect_results",
     "load_campaign",
     "parse_campaign",
     "run_campaign",
 ]
 
-RESULTS_KIND = "campaign"
 #: Methods whose runs depend on their seed: repeated ``campaign.repeats`` times.
 REPEATED_METHODS = tuple(m for m in OPTIMIZERS if m != "direct") + ("montecarlo",)
 TOP_TABLES = ("campaign", "parallel", "envelope", "maneuvers", "faults", "false_alarm",
@@ -225,6 +235,46 @@ class Campaign:
             if c.name == name:
                 return c
         raise KeyError(name)
+
+
+def campaign_from_texts(root: Mapping[str, Any]) -> Campaign:
+    """The :class:`~clearance.campaign.Campaign` of a results file, from the campaign, plant
+    and FDD texts stored in its root attributes (not from the files on disk now).
+
+    The ``[tuning]`` table of a tuning campaign's text is left out: its clearance part is
+    the campaign whose verification clearances the file holds.  ``root`` may be the root
+    attributes of a :class:`clearance.io.view.SubTree` of such a verification (their
+    ``fdd_toml`` is the verified design's).
+    """
+    from clearance.config import dict_to_toml, tomllib
+    from clearance.simulation.plant import PLANT_PARTS
+
+    text = root.get("campaign_toml")
+    fdd_text = root.get("fdd_toml")
+    if not isinstance(text, str) or not isinstance(fdd_text, str):
+        raise StorageError("the results file holds no campaign or FDD text")
+    missing = [p for p in PLANT_PARTS if not isinstance(root.get(f"plant_toml_{p}"), str)]
+    if missing:
+        raise StorageError(f"the results file holds no plant text for {', '.join(missing)}")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise StorageError(f"the stored campaign text is not valid TOML ({exc})") from None
+    data = {k: v for k, v in data.items() if k != "tuning"}
+    with tempfile.TemporaryDirectory(prefix="clearance-campaign-") as d:
+        base = Path(d)
+        (base / "plant.toml").write_text(
+            dict_to_toml({"plant": {p: f"{p}.toml" for p in PLANT_PARTS}}), encoding="utf-8")
+        for p in PLANT_PARTS:
+            (base / f"{p}.toml").write_text(root[f"plant_toml_{p}"], encoding="utf-8")
+        (base / "fdd.toml").write_text(fdd_text, encoding="utf-8")
+        camp_table = dict(data.get("campaign", {}))
+        camp_table["plant"] = str(base / "plant.toml")
+        camp_table["fdd"] = str(base / "fdd.toml")
+        data = dict(data, campaign=camp_table)
+        return parse_campaign(
+            data, text=text, source=str(root.get("campaign_source", "")), base_dir=base
+        )
 
 
 def with_fresh_seeds(campaign: Campaign, *words: str) -> Campaign:
@@ -863,7 +913,7 @@ def _open_for_run(path: Path, campaign: Campaign, resume: bool, overwrite: bool,
     if path.exists() and not overwrite:
         if not resume:
             try:
-                with _open_read(path) as rf:
+                with open_read(path) as rf:
                     st = rf.status
             except StorageError as exc:
                 raise StorageError(f"{exc}; it is left as it is (pass --overwrite to replace "
@@ -874,7 +924,7 @@ def _open_for_run(path: Path, campaign: Campaign, resume: bool, overwrite: bool,
             raise StorageError(f"{path}: holds an unfinished run; pass --resume to continue "
                                "it or --overwrite to start again")
         # check it read-only first: a file that is not ours is never opened for writing
-        with _open_read(path) as rf:
+        with open_read(path) as rf:
             a = rf.read_attrs("/")
             st = rf.status
         for k, text in _texts(campaign).items():
@@ -1098,10 +1148,6 @@ def _warm_up(campaign: Campaign, say) -> None:
         say(f"compiled the simulation kernel in {dt:.1f} s (cached for the next runs)")
 
 
-def _stage_attrs(rf: Any, group: str) -> dict[str, Any]:
-    return rf.read_attrs(group) if rf.has(group) else {}
-
-
 def _criterion_group_attrs(cc: CriterionConfig) -> dict[str, Any]:
     c = cc.criterion
     sp = c.space
@@ -1175,7 +1221,7 @@ def _run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, r
         done.append(("validation", "validation", report["worst"]))
     warnings = compare_searches(c.name, c.sense, done)
     for s in [x.name for x in cc.searches] + (["validation"] if cc.validation > 0 else []):
-        sa = _stage_attrs(rf, f"{cg}/{s}")
+        sa = stage_attrs(rf, f"{cg}/{s}")
         if sa.get("n_diverged", 0):
             warnings.append(f"{c.name}: {sa['n_diverged']} simulations DIVERGED in stage {s} "
                             "(each counted as the worst value)")
@@ -1227,7 +1273,7 @@ def _noise_check(rf: Any, cc: CriterionConfig, fdd: Any, runner: Any, stage: str
 
     c = cc.criterion
     g = layout.stage_group(c.name, layout.NOISE_CHECK)
-    a = _stage_attrs(rf, g)
+    a = stage_attrs(rf, g)
     if a.get("status") != "complete":
         sa = rf.read_attrs(layout.stage_group(c.name, stage))
         bound = float(rf.read_attrs(layout.criterion_group(c.name))["value"])
@@ -1235,7 +1281,7 @@ def _noise_check(rf: Any, cc: CriterionConfig, fdd: Any, runner: Any, stage: str
                           cc.noise_check_seed, runner, fdd)
         rf.write_attrs(g, {"json": json.dumps(res), "status": "complete"})
         rf.flush()
-        a = _stage_attrs(rf, g)
+        a = stage_attrs(rf, g)
     res = json.loads(a["json"])
     b = res["beyond_bound"]
     say(f"{c.name}: noise check at the worst case, {res['draws']} fresh noise draws: "
@@ -1277,7 +1323,7 @@ def re_search_stats(rf: Any, cc: CriterionConfig, bound: float, tolerance: float
     out = []
     for s in cc.searches:
         g = layout.stage_group(c.name, s.name)
-        a = _stage_attrs(rf, g)
+        a = stage_attrs(rf, g)
         rows = stage_rows(rf, g)
         v = _num(a.get("best_value")) if a.get("best_index", -1) >= 0 else None
         out.append({"stage": s.name, "method": s.method, "repeat": s.repeat,
@@ -1322,7 +1368,7 @@ def _worst_case(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, stag
 
     c = cc.criterion
     g = layout.worst_group(c.name)
-    if _stage_attrs(rf, g).get("status") == "complete":
+    if stage_attrs(rf, g).get("status") == "complete":
         return
     sa = rf.read_attrs(layout.stage_group(c.name, stage))
     x = np.asarray(sa["best_x"], float)
@@ -1481,193 +1527,11 @@ def _write_frequency_error(rf: Any, name: str, cc: CriterionConfig) -> list[str]
 # ==================================================================================== reading
 
 
-_num = finite_or_none
-
-
-def _open_read(path: Path) -> Any:
-    """Open a campaign results file for reading (a partial one too)."""
-    from clearance.io.storage import open_results
-
-    try:
-        return open_results(path, "r", kind=RESULTS_KIND, allow_incomplete=True)
-    except StorageError as exc:
-        if "unable to lock file" in str(exc):
-            from clearance.io.lock import raise_if_held
-
-            raise_if_held(path)  # names the writer when it is one of ours
-            raise StorageError(f"{path}: is open for writing by another process (a running "
-                               "campaign shows its progress itself; inspect the file once it "
-                               "has stopped or finished)") from None
-        raise
-
-
 def inspect_results(path: str | Path) -> dict[str, Any]:
-    """What a campaign results file holds, as one JSON-ready dict (partial files too).
-
-    Keys: ``file``, ``status``, ``campaign``, ``schema_version``, ``package_version``,
-    ``created_utc``, ``completed_utc``, ``host``, ``seed``, ``stages`` (name -> ``complete`` |
-    ``partial`` | ``missing``), ``J_f``, ``J_d``, ``gap``, ``threshold``, ``kappa``,
-    ``evaluations`` (per criterion), ``montecarlo`` (J_f's validation: ``n``,
-    ``exceedances``, ``max_theta``, ``p95_upper``), ``validation`` (per criterion),
-    ``theta_det`` (list of ``{type, frequency_hz, t_detec_s, t_id_minus_tf_s, theta_det}``),
-    ``criteria`` (per criterion: value, worst stage, per-stage bests), ``warnings``.
-    """
-    path = Path(path)
-    with _open_read(path) as rf:
-        if rf.read_attrs("/").get("campaign_type") == "tuning":  # clearance.tuning.campaign
-            from clearance.tuning.campaign import inspect_tuning
-
-            return inspect_tuning(rf, path)
-        return inspect_file(rf, path)
-
-
-def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
-    """:func:`inspect_results` of an open file (or of a clearance sub-tree of one, see
-    :class:`clearance.tuning.campaign.SubFile`)."""
-    root = rf.read_attrs("/")
-    planned = list(root.get("stages", []))
-    stages = {}
-    for s in planned:
-        g = layout.criterion_group(s)
-        if not rf.has(g):
-            stages[s] = "missing"
-        else:
-            st = rf.read_attrs(g).get("status")
-            stages[s] = "complete" if st == "complete" else "partial"
-    res = rf.read_attrs(layout.RESULTS) if rf.has(layout.RESULTS) else {}
-    crits = {}
-    evaluations = {}
-    validation = {}
-    theta = []
-    for name in root.get("criteria", []):
-        g = layout.criterion_group(name)
-        if not rf.has(g):
-            evaluations[name] = 0
-            continue
-        ca = rf.read_attrs(g)
-        n_ev = 0
-        per = {}
-        for s in [p.split("/")[-1] for p in planned if p.rsplit("/", 1)[0] == name]:
-            sg = f"{g}/{s}"
-            if s == "worst" or not rf.has(sg):
-                continue
-            sa = rf.read_attrs(sg)
-            n = int(sa.get("n_committed", 0))
-            n_ev += n
-            worst = _num(sa.get("best_value"))
-            outside = int(sa.get("n_infeasible", 0))
-            if sa.get("status") != "complete" and n > 0:  # best so far of a partial stage
-                rows = rf.read_array(sg, "evaluations")[:n]
-                ok = rows["feasible"] == 1
-                outside = int((~ok).sum())
-                if ok.any():
-                    worst = float(rows["value"][ok][np.argmin(rows["objective"][ok])])
-            # "evaluations" counts every requested point; "outside_envelope" of them lie
-            # outside Π and were never simulated (no value)
-            per[s] = {"method": sa.get("method"), "status": stages.get(f"{name}/{s}"),
-                      "evaluations": n, "outside_envelope": outside, "worst": worst,
-                      "elapsed_s": _num(sa.get("elapsed_s"))}
-        evaluations[name] = n_ev
-        try:
-            rsj = json.loads(ca["re_search_json"]) if "re_search_json" in ca else None
-        except (TypeError, ValueError):
-            rsj = None
-        crits[name] = {"kind": ca.get("kind"), "value": _num(ca.get("value")),
-                       "re_search": rsj,
-                       "worst_stage": ca.get("worst_stage"),
-                       "search_bound": _num(ca.get("search_bound")), "stages": per,
-                       "variables": list(ca.get("variables", []))}
-        if "validation_n" in ca:
-            validation[name] = {"n": int(ca["validation_n"]),
-                                "exceedances": int(ca["validation_exceedances"]),
-                                "worst": _num(ca["validation_worst"]),
-                                "p95_upper": _num(ca.get("validation_p95_upper")),
-                                "text": ca.get("validation_text")}
-        q = _num(ca.get("noise_quantile"))
-        crits[name]["noise"] = {"seeds": len(ca.get("noise_seeds", [])), "quantile": q,
-                                "confidence": _num(ca.get("noise_confidence")),
-                                "rank": int(ca.get("noise_rank", 1))}
-        nc = _stage_attrs(rf, f"{g}/noise_check")
-        if nc.get("status") == "complete":
-            crits[name]["noise_check"] = json.loads(nc["json"])
-        ra = _stage_attrs(rf, layout.result_group(name))
-        if "run_statistics_json" in ra:
-            crits[name]["run_statistics"] = json.loads(ra["run_statistics_json"])
-        if ca.get("kind") == "detection_time":
-            rg = layout.result_group(name)
-            wg = f"{g}/worst"
-            if rf.has(rg):
-                ra = rf.read_attrs(rg)
-                theta.append({"case": name.split("/", 1)[1], "type": ra["type"],
-                              "frequency_hz": ra["frequency_hz"],
-                              "amplitude_mm": ra["amplitude_mm"],
-                              "t_detec_s": ra["t_detec_s"],
-                              "t_id_minus_tf_s": _num(ra["t_id_minus_tf_s"]),
-                              "theta_det": ra["theta_det"],
-                              "identified": bool(ra["identified"]),
-                              "identified_hz": _num(ra.get("identified_hz")),
-                              "missed_lower_bound": _num(ra.get("missed_lower_bound")),
-                              "n_missed": int(ra.get("n_missed", 0)),
-                              "horizon_t_detec": _num(ra.get("horizon_t_detec"))})
-            elif rf.has(wg) and rf.read_attrs(wg).get("status") == "complete":
-                wa = rf.read_attrs(wg)
-                v = float(ca["value"])
-                theta.append({"case": name.split("/", 1)[1], "type": name.split("/")[1]
-                              .split("-")[0], "frequency_hz": wa["frequency_hz"],
-                              "amplitude_mm": wa["amplitude_mm"],
-                              "t_detec_s": wa["t_detec_s"],
-                              "t_id_minus_tf_s": round(wa["t_identify_s"]
-                                                       - wa["t_fault_s"], 9)
-                              if wa["identified"] else None, "theta_det": v,
-                              "identified": bool(wa["identified"]),
-                              "identified_hz": _num(json.loads(wa["summary_json"])
-                                                    .get("frequency_hz"))})
-    freq_err = []
-    for name, c in crits.items():
-        rg = layout.result_group(name)
-        if c.get("kind") == "frequency_error" and rf.has(rg):
-            ra = rf.read_attrs(rg)
-            freq_err.append({"case": name.split("/", 1)[1], "type": ra["type"],
-                             "frequency_hz": ra["frequency_hz"],
-                             "amplitude_mm": ra["amplitude_mm"],
-                             "frequency_error": ra["frequency_error"],
-                             "identified": bool(ra["identified"]),
-                             "identified_hz": _num(ra.get("identified_hz")),
-                             "violation": bool(ra["violation"])})
-    mc = validation.get("J_f")
-    out = {
-        "file": str(path), "status": root.get("status"), "kind": root.get("kind"),
-        "campaign": root.get("campaign_name"),
-        "schema_version": root.get("schema_version"),
-        "package_version": root.get("package_version"),
-        "created_utc": root.get("created_utc"), "completed_utc": root.get("completed_utc"),
-        "elapsed_s": _num(root.get("elapsed_s")), "host": root.get("host"),
-        "cpu_s": _num(root.get("cpu_s")), "cores": root.get("cores"),
-        "core_utilisation": _num(root.get("core_utilisation")),
-        "seed": root.get("campaign_seed"),
-        "smoke_test": bool(root.get("smoke_test", False)),
-        "parallel_backend": root.get("parallel_backend"),
-        "stages": stages,
-        "J_f": _num(res.get("J_f", crits.get("J_f", {}).get("value"))),
-        "J_d": _num(res.get("J_d", crits.get("J_d", {}).get("value"))),
-        "gap": _num(res.get("gap")),
-        "threshold": _num(res.get("threshold")),
-        "threshold_mode": res.get("threshold_mode"),
-        "kappa": _num(res.get("kappa")),
-        "negative_gap": bool(res.get("negative_gap", False)),
-        "evaluations": evaluations,
-        "montecarlo": ({"n": mc["n"], "exceedances": mc["exceedances"],
-                        "max_theta": mc["worst"], "p95_upper": mc["p95_upper"]}
-                       if mc else None),
-        "validation": validation,
-        "theta_det": theta,
-        "frequency_error": freq_err,
-        "criteria": crits,
-        "warnings": [w for w in res.get("warnings", []) if w],
-    }
-    if out["gap"] is None and out["J_f"] is not None and out["J_d"] is not None:
-        out["gap"] = out["J_d"] - out["J_f"]
-    return out
+    """What a clearance campaign's results file holds
+    (:func:`clearance.campaign.reader.inspect_file` of the file).  A tuning campaign's file is
+    read by :func:`clearance.results.inspect_results`."""
+    return inspect_clearance(path)
 
 
 def format_summary(info: Mapping[str, Any]) -> str:
@@ -1757,140 +1621,13 @@ def summary_tail(info: Mapping[str, Any]) -> list[str]:
     return lines
 
 
-def criterion_view(rf: Any, path: Path, which: str) -> tuple[Any, dict[str, Any], str]:
-    """The file (or, of a tuning campaign, the verification sub-file) that holds criterion
-    ``which``, its root attributes, and the criterion's name in it.
-
-    Of a tuning campaign: the final design's verification clearance, or the paper design's
-    with the prefix ``paper/``.  An unknown criterion is a one-line error with a "did you mean".
-    """
-    asked = which
-    root = rf.read_attrs("/")
-    view = rf
-    if root.get("campaign_type") == "tuning":
-        from clearance.tuning.campaign import (
-            PAPER_VERIFICATION,
-            SubFile,
-            final_verification_prefix,
-        )
-
-        if which.startswith("paper/"):
-            prefix, which = PAPER_VERIFICATION, which[len("paper/"):]
-        else:
-            prefix = final_verification_prefix(rf)
-        if prefix is None or not rf.has(prefix):
-            raise StorageError(f"{path}: the tuning campaign has no verification clearance "
-                               f"{'of the paper design ' if asked != which else ''}yet")
-        view = SubFile(rf, prefix)
-        root = {**root, **view.read_attrs("/")}
-    names = list(root.get("criteria", []))
-    if which not in names:
-        pre = asked[:len(asked) - len(which)]
-        raise ConfigError(f"{path}: no criterion {asked!r}"
-                          f"{did_you_mean(asked, [pre + n for n in names])}")
-    return view, root, which
-
-
-def export_scenario(path: str | Path, which: str, output: str | Path, *,
-                    overwrite: bool = False) -> dict[str, Any]:
-    """Write the stored worst case ``which`` (``J_f``, ``J_d``, ``theta_det/<case>``) of a
-    results file as a scenario TOML file that ``clearance simulate`` replays (and, when the
-    run's FDD parameters are not the shipped ones, ``OUTPUT.fdd.toml`` beside it).  Existing
-    output files are refused, before anything is written, unless ``overwrite``.
-
-    Returns a dict with the criterion, its stored value, the noise seed and the output path.
-    """
-    from clearance.config import check_writable, tomllib
-    from clearance.simulation.scenario import parse_scenario
-
-    out = Path(output)
-    check_writable([out, out.with_name(out.stem + ".fdd.toml"),
-                    out.with_name(out.stem + ".plant") / "plant.toml"], overwrite=overwrite)
-    asked = which
-    with _open_read(Path(path)) as rf:
-        view, root, which = criterion_view(rf, Path(path), which)
-        g = layout.worst_group(which)
-        if not view.has(g) or view.read_attrs(g).get("status") != "complete":
-            raise StorageError(f"{path}: the worst case of {asked} is not in the file yet (the "
-                               "run stopped before it)")
-        text = view.read_array(g, "scenario_toml")
-        a = view.read_attrs(g)
-    if not isinstance(text, str):
-        raise StorageError(f"{path}: {g}/scenario_toml is not a text")
-    try:
-        scen = parse_scenario(tomllib.loads(text), source=f"{path}:{g}")
-    except tomllib.TOMLDecodeError as exc:
-        raise StorageError(f"{path}: {g}/scenario_toml is not valid TOML ({exc})") from None
-    from clearance.fdd.params import fdd_from_table, fdd_to_toml
-
-    # the FDD parameters of the run (J_th of the criterion) and the plant files, beside the
-    # scenario and named in its [files] table: `clearance simulate OUT` replays the run
-    fdd_text = root.get("fdd_toml", "")
-    try:
-        fdd = fdd_from_table(tomllib.loads(fdd_text)["fdd"], source=f"{path}:fdd_toml")
-    except (tomllib.TOMLDecodeError, KeyError, TypeError):
-        raise StorageError(f"{path}: the stored FDD configuration (fdd_toml) is not readable"
-                           ) from None
-    fdd = fdd._replace(threshold=float(a.get("threshold", fdd.threshold)))
-    fout = out.with_name(out.stem + ".fdd.toml")
-    pdir = out.with_name(out.stem + ".plant")
-    plant_files = _plant_files(root, path)
-    scen = dataclasses.replace(scen, files={"plant": f"{pdir.name}/plant.toml",
-                                            "fdd": fout.name})
-    header = (f"Worst case {asked} of {path}: value {a.get('value')!r} (noise seed "
-              f"{a.get('noise_seed')})\nreplay with: clearance simulate {out.name}\n"
-              f"(the run's FDD parameters, J_th = {fdd.threshold!r}, and plant files are "
-              f"beside it: {fout.name}, {pdir.name}/)")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        pdir.mkdir(exist_ok=True)
-        for name, body in plant_files.items():
-            (pdir / name).write_text(body, encoding="utf-8")
-        fout.write_text(fdd_to_toml(fdd, header=f"FDD parameters of the worst case {asked} of "
-                                                f"{path} (J_th of the run)"), encoding="utf-8")
-        out.write_text(scen.to_toml(header=header), encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"cannot write {exc.filename or out}: {exc.strerror}") from None
-    return {"criterion": asked, "value": a.get("value"), "noise_seed": a.get("noise_seed"),
-            "threshold": a.get("threshold"), "output": str(out), "fdd_output": str(fout),
-            "plant_output": str(pdir / "plant.toml"), "notes": []}
-
-
-def _plant_files(root: Mapping[str, Any], path: Any) -> dict[str, str]:
-    """The stored plant texts as files of one directory: ``plant.toml`` (its part paths
-    reduced to file names when they were not) and each part."""
-    from clearance.config import dict_to_toml, tomllib
-    from clearance.simulation.plant import PLANT_PARTS
-
-    text = root.get("plant_toml_plant")
-    try:
-        table = tomllib.loads(text)["plant"]
-    except (tomllib.TOMLDecodeError, KeyError, TypeError):
-        raise StorageError(f"{path}: the stored plant configuration (plant_toml_plant) is not "
-                           "readable") from None
-    files: dict[str, str] = {}
-    names = {}
-    for part in PLANT_PARTS:
-        body = root.get(f"plant_toml_{part}")
-        if not isinstance(body, str) or part not in table:
-            raise StorageError(f"{path}: the stored plant lacks its {part} text "
-                               f"(plant_toml_{part})")
-        names[part] = Path(str(table[part])).name
-        files[names[part]] = body
-    if all(str(table[p]) == names[p] for p in PLANT_PARTS):
-        files["plant.toml"] = text
-    else:
-        files["plant.toml"] = dict_to_toml({"plant": names}, header=(
-            f"plant of {path} (the stored part files, beside this one)"))
-    return files
-
-
 # ============================================================================= cleared domain
 
 
 def cleared_record(rf: Any, path: Path, campaign_name: str) -> dict[str, Any]:
-    """What a finished clearance (in ``rf``, a results file or a :class:`SubFile` view of a
-    tuning's verification) cleared the design for, as the ``[cleared]`` table of an FDD file.
+    """What a finished clearance (in ``rf``, a results file or a
+    :class:`clearance.io.view.SubTree` of a tuning's verification) cleared the design
+    for, as the ``[cleared]`` table of an FDD file.
 
     Keys: ``campaign``, ``results_file``, ``results_sha256`` (of the whole file), the
     envelope box of J_f (``vcas_kt``, ``altitude_ft``, ``mass_kg``, ``xcg_frac_mac`` as
@@ -2020,7 +1757,7 @@ def export_clearance_fdd(path: str | Path, output: str | Path, *, command: str |
 
     path = Path(path)
     check_writable([Path(output)], overwrite=overwrite)
-    with _open_read(path) as rf:
+    with open_read(path) as rf:
         root = rf.read_attrs("/")
         rec = cleared_record(rf, path, str(root.get("campaign_name")))
         fdd_text = root.get("fdd_toml", "")

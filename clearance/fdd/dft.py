@@ -126,14 +126,11 @@ way.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from clearance.errors import RangeError
-
-if TYPE_CHECKING:
-    from clearance.fdd.params import FddParams
 
 __all__ = [
     "DftBankState",
@@ -428,7 +425,7 @@ def bin_of_frequency(grid: DftGrid, f_hz: np.ndarray) -> tuple[np.ndarray, np.nd
     return lo, hi
 
 
-def dft_grid_from_params(p: FddParams, *, strict: bool = False) -> DftGrid:
+def dft_grid_from_params(p: Any, *, strict: bool = False) -> DftGrid:
     """:func:`dft_grid` from an :class:`~clearance.fdd.params.FddParams` record
     (``min_fill`` = ``p.dft_min_fill``, ``identification`` = ``p.identification``)."""
     return dft_grid(

@@ -769,7 +769,7 @@ def create_results(path: str | Path, kind: str, *, overwrite: bool = False,
     except BaseException:
         lock.release()
         raise
-    from clearance import __version__
+    from clearance._version import __version__
 
     rf = ResultsFile(h5, path, kind, temp_path=temp, writable=True, lock=lock)
     try:  # an interrupt before the header is whole removes the file (never a foreign file)
@@ -880,6 +880,6 @@ def _open_checked(path: Path, mode: str, kind: str | Iterable[str] | None,
 
 
 def _pkg_version() -> str:
-    from clearance import __version__
+    from clearance._version import __version__
 
     return __version__

@@ -37,7 +37,7 @@ Report of a tuning results file (root attribute ``campaign_type = "tuning"``)
 Its clearance lives in sub-trees laid out like a clearance file: the fresh verification of
 the design chosen by iteration ``<it>`` in ``tuning/iterations/<it>/verification``, the
 paper design's in ``tuning/paper/verification``.  :func:`collect` reads them through a
-:class:`ClearanceView` (a :class:`clearance.tuning.campaign.SubFile` whose root attributes
+:class:`clearance.io.view.SubTree` (``merged_root``: its root attributes
 are the file root's updated with the sub-tree's), with the same code as a clearance file:
 
 * ``bounds``, ``table1``, ``montecarlo``, ``convergence`` and ``baseline`` show the
@@ -78,8 +78,9 @@ import numpy as np
 from clearance.config import finite_or_none
 from clearance.errors import ClearanceError, StorageError
 from clearance.io import layout
+from clearance.io.view import SubTree
 
-__all__ = ["ClearanceView", "build_report", "collect", "verdicts"]
+__all__ = ["build_report", "collect", "verdicts"]
 
 #: Sections of a full report, in order (the HTML ids).
 SECTIONS = (
@@ -170,66 +171,6 @@ FILE_KEYS = (
 )
 
 #: Where a tuning file keeps the paper design's verification clearance.
-
-
-class ClearanceView:
-    """A clearance sub-tree of a tuning results file seen as a clearance results file.
-
-    Paths are relative to ``prefix`` (through :class:`clearance.tuning.campaign.SubFile`), so
-    the reading code of a clearance file (:func:`clearance.campaign.inspect_file`,
-    :func:`_read_clearance`, :func:`clearance.report.baseline.baseline_clearance`) reads a
-    verification ``tuning/iterations/<it>/verification`` or ``tuning/paper/verification``
-    unchanged.  The root attributes are the file root's (campaign, plant and FDD texts,
-    provenance) updated with the sub-tree's own (``stages``, ``criteria``, ``status``, the
-    design's ``fdd_toml``); without the sub-tree, ``status`` is ``"missing"`` and every
-    planned stage of the campaign reads as missing.
-
-    Parameters
-    ----------
-    rf
-        An open results file (:func:`clearance.io.storage.open_results`), read only.
-    prefix
-        The group of the clearance sub-tree (it need not exist).
-    """
-
-    def __init__(self, rf: Any, prefix: str):
-        from clearance.tuning.campaign import SubFile
-
-        self._rf = rf
-        self.prefix = str(prefix).strip("/")
-        self._sub = SubFile(rf, self.prefix)
-
-    @property
-    def path(self) -> Path:
-        """The results file."""
-        return self._rf.path
-
-    @property
-    def exists(self) -> bool:
-        """Whether the sub-tree is in the file."""
-        return bool(self._rf.has(self.prefix))
-
-    def has(self, path: str) -> bool:
-        """Whether ``path`` (relative to the sub-tree) exists."""
-        return self._sub.has(path)
-
-    def read_attrs(self, group: str = "/") -> dict[str, Any]:
-        """Attributes of ``group``; of the root: the file root's updated with the sub-tree's."""
-        if str(group).strip("/"):
-            return self._sub.read_attrs(group)
-        out = dict(self._rf.read_attrs("/"))
-        out["status"] = "missing"
-        if self.exists:
-            out.update(self._sub.read_attrs("/"))
-        return out
-
-    def read_array(self, group: str, name: str) -> Any:
-        """A dataset of the sub-tree."""
-        return self._sub.read_array(group, name)
-
-    def list(self, group: str = "/") -> list[str]:
-        """Members of a group of the sub-tree."""
-        return self._sub.list(group)
 
 
 def _planned(root: Mapping[str, Any], name: str) -> list[str]:
@@ -333,7 +274,8 @@ def _read_tuning(rf: Any, fallback: Mapping[str, Any] | None = None) -> dict[str
 def _read_clearance(rf: Any, data: dict[str, Any]) -> None:
     """Read the per-criterion contents of one clearance into ``data``.
 
-    ``rf`` is a campaign results file or a :class:`ClearanceView` of a clearance sub-tree.
+    ``rf`` is a campaign results file or a :class:`clearance.io.view.SubTree` of a clearance
+    sub-tree.
     Fills ``results_attrs``, ``criterion_attrs``, ``worst`` (attrs, summary, history
     channels, scenario text of each complete worst case), ``validation`` (the feasible Monte
     Carlo values) and ``convergence`` (best so far of every search stage); what cannot be
@@ -577,12 +519,12 @@ def _paper_verification(rf: Any, path: Path, enabled: bool) -> dict[str, Any] | 
     """The paper design's verification clearance (on our plant): its bounds and ϑ_det per
     case; ``status`` ``"missing"`` when the file does not hold it (yet), None when the
     campaign does not verify the paper design."""
-    from clearance.campaign import inspect_file
+    from clearance.campaign.reader import inspect_file
     from clearance.tuning.campaign import PAPER_VERIFICATION
 
     if not rf.has(PAPER_VERIFICATION) and not enabled:
         return None
-    view = ClearanceView(rf, PAPER_VERIFICATION)
+    view = SubTree(rf, PAPER_VERIFICATION, merged_root=True)
     pinfo = inspect_file(view, path)
     pa = rf.read_attrs(layout.PAPER) if rf.has(layout.PAPER) else {}
     rows = {r["case"]: r for r in pinfo.get("theta_det", [])}
@@ -608,11 +550,11 @@ def _paper_verification(rf: Any, path: Path, enabled: bool) -> dict[str, Any] | 
     }
 
 
-def _tuning_clearance(rf: Any, path: Path, data: dict[str, Any]) -> ClearanceView:
+def _tuning_clearance(rf: Any, path: Path, data: dict[str, Any]) -> SubTree:
     """Point the clearance sections of a tuning file's report at the verification of its
     final design; set ``info``, ``source``, ``missing``, ``iterations``,
     ``paper_verification`` and the stored FDD texts of the designs.  Returns the view."""
-    from clearance.campaign import inspect_file
+    from clearance.campaign.reader import inspect_file
     from clearance.tuning.campaign import (
         PAPER_VERIFICATION,
         final_verification_iteration,
@@ -627,7 +569,7 @@ def _tuning_clearance(rf: Any, path: Path, data: dict[str, Any]) -> ClearanceVie
     it = final_verification_iteration(rf)
     final = its[-1] if its else None
     where = it if it is not None else (final if final is not None else 0)
-    view = ClearanceView(rf, layout.verification_group(where))
+    view = SubTree(rf, layout.verification_group(where), merged_root=True)
     info = inspect_file(view, path)
     vstatus = info.get("status")
     for k in FILE_KEYS:
@@ -665,7 +607,7 @@ def _tuning_clearance(rf: Any, path: Path, data: dict[str, Any]) -> ClearanceVie
         missing["paper/verification"] = "missing"
     elif pv is not None:
         data["texts"]["paper/verification/fdd_toml"] = (
-            ClearanceView(rf, PAPER_VERIFICATION).read_attrs("/").get("fdd_toml", "")
+            SubTree(rf, PAPER_VERIFICATION, merged_root=True).read_attrs("/").get("fdd_toml", "")
         )
     data["paper_verification"] = pv
     return view
@@ -678,7 +620,7 @@ def collect(
 
     For a tuning results file (root attribute ``campaign_type = "tuning"``) the clearance
     parts (``info``, ``rows``, ``worst``, ``validation``, ``convergence``) are read from the
-    verification clearance of the final design (:class:`ClearanceView` of
+    verification clearance of the final design (:class:`clearance.io.view.SubTree` of
     ``tuning/iterations/<it>/verification``, the last iteration that has one), the
     provenance from the file root.
 
@@ -698,9 +640,9 @@ def collect(
         ``iterations`` (:func:`_iterations`) and ``paper_verification``
         (:func:`_paper_verification`).
     """
-    from clearance.campaign import inspect_results
     from clearance.io.storage import open_results
     from clearance.report.table import table_rows
+    from clearance.results import inspect_results
 
     path = Path(path)
     inspect = inspect_results(path)
@@ -1194,7 +1136,7 @@ def build_report(
             )
         else:
             with open_results(results, "r", kind="campaign", allow_incomplete=True) as rf:
-                view = ClearanceView(rf, src["prefix"]) if src is not None else rf
+                view = SubTree(rf, src["prefix"], merged_root=True) if src is not None else rf
                 try:
                     data["baseline"] = baseline_clearance(
                         view, params=params, points=baseline_points, say=say

@@ -41,17 +41,15 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import tempfile
-from collections.abc import Callable, Mapping
-from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from clearance.errors import StorageError
+from clearance.campaign import campaign_from_texts
 from clearance.io import layout
 
-__all__ = ["METHOD_TEXT", "baseline_clearance", "campaign_of_file", "select_points"]
+__all__ = ["METHOD_TEXT", "baseline_clearance", "select_points"]
 
 METHOD_TEXT = (
     "The in-service monitor (sub-band Butterworth band-pass filters, alternating threshold "
@@ -72,52 +70,6 @@ METHOD_TEXT = (
 
 def _say_nothing(_msg: str) -> None:
     pass
-
-
-# ------------------------------------------------------------------------------ campaign
-
-
-def campaign_of_file(root: Mapping[str, Any]) -> Any:
-    """The :class:`~clearance.campaign.Campaign` of a results file, from the campaign, plant
-    and FDD texts stored in its root attributes (not from the files on disk now).
-
-    The ``[tuning]`` table of a tuning campaign's text is left out: its clearance part is
-    the campaign whose verification clearances the file holds.  ``root`` may be the root
-    attributes of a :class:`clearance.report.ClearanceView` of such a verification (their
-    ``fdd_toml`` is the verified design's).
-    """
-    from clearance.campaign import parse_campaign
-    from clearance.config import tomllib
-    from clearance.simulation.plant import PLANT_PARTS
-
-    text = root.get("campaign_toml")
-    fdd_text = root.get("fdd_toml")
-    if not isinstance(text, str) or not isinstance(fdd_text, str):
-        raise StorageError("the results file holds no campaign or FDD text")
-    missing = [p for p in PLANT_PARTS if not isinstance(root.get(f"plant_toml_{p}"), str)]
-    if missing:
-        raise StorageError(f"the results file holds no plant text for {', '.join(missing)}")
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise StorageError(f"the stored campaign text is not valid TOML ({exc})") from None
-    data = {k: v for k, v in data.items() if k != "tuning"}
-    with tempfile.TemporaryDirectory(prefix="clearance-report-") as d:
-        base = Path(d)
-        from clearance.config import dict_to_toml
-
-        (base / "plant.toml").write_text(
-            dict_to_toml({"plant": {p: f"{p}.toml" for p in PLANT_PARTS}}), encoding="utf-8")
-        for p in PLANT_PARTS:
-            (base / f"{p}.toml").write_text(root[f"plant_toml_{p}"], encoding="utf-8")
-        (base / "fdd.toml").write_text(fdd_text, encoding="utf-8")
-        camp_table = dict(data.get("campaign", {}))
-        camp_table["plant"] = str(base / "plant.toml")
-        camp_table["fdd"] = str(base / "fdd.toml")
-        data = dict(data, campaign=camp_table)
-        return parse_campaign(
-            data, text=text, source=str(root.get("campaign_source", "")), base_dir=base
-        )
 
 
 # ------------------------------------------------------------------------------ points
@@ -352,7 +304,7 @@ def baseline_clearance(
     rf
         An open campaign results file (:func:`clearance.io.storage.open_results`); partial
         files too (criteria without evaluations are left out); or a
-        :class:`clearance.report.ClearanceView` of a tuning file's verification clearance.
+        :class:`clearance.io.view.SubTree` of a tuning file's verification clearance.
     params
         Baseline tuning (default :func:`clearance.fdd.baseline.load_baseline`).
     points
@@ -373,7 +325,7 @@ def baseline_clearance(
     say = say or _say_nothing
     params = params if params is not None else load_baseline()
     root = rf.read_attrs("/")
-    camp = campaign_of_file(root)
+    camp = campaign_from_texts(root)
     grid = dft_grid_from_params(camp.fdd)
     m = int(len(grid.freq_hz))
     out: dict[str, Any] = {

@@ -227,7 +227,7 @@ def _campaign_description(data: Mapping[str, Any]) -> str:
 
 
 def _provenance(data: Mapping[str, Any]) -> str:
-    from clearance import __version__
+    from clearance._version import __version__
 
     info, root = data["info"], data["root"]
     el = _num(root.get("elapsed_s"))

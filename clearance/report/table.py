@@ -489,8 +489,8 @@ def run_table(
     """What ``clearance table`` shows: ``rows``, ``info``, ``file``, ``problems``
     (:func:`check_requirements`) and ``campaign_toml`` of the results file (see
     :func:`resolve_results` for which file)."""
-    from clearance.campaign import inspect_results
     from clearance.io.storage import open_results
+    from clearance.results import inspect_results
 
     path = resolve_results(campaign, results, quiet=quiet, stream=stream)
     info = inspect_results(path)

@@ -82,9 +82,11 @@ from typing import Any
 import numpy as np
 
 from clearance import campaign as C
+from clearance.campaign.reader import inspect_file, open_read
 from clearance.config import check_keys, check_number, did_you_mean, load_toml
 from clearance.errors import ConfigError, StorageError
 from clearance.io import layout
+from clearance.io.view import SubTree
 from clearance.search.optimizers import expected_evaluations, run_search
 from clearance.search.space import SearchSpace
 from clearance.tuning.library import (
@@ -98,7 +100,6 @@ from clearance.tuning.nsga import GAMMA_RANGE, OBJECTIVES, decode, design, encod
 
 __all__ = [
     "PAPER_DESIGN",
-    "SubFile",
     "TuningCampaign",
     "TuningConfig",
     "export_fdd",
@@ -321,54 +322,6 @@ def final_verification_prefix(rf: Any) -> str | None:
     """Group of :func:`final_verification_iteration`'s verification clearance, or None."""
     it = final_verification_iteration(rf)
     return None if it is None else layout.verification_group(it)
-
-
-class SubFile:
-    """A results file seen from one of its groups: every path is relative to ``prefix``, so
-    the clearance stage machinery (:mod:`clearance.campaign`, :mod:`clearance.search.stage`)
-    writes a complete clearance below it."""
-
-    def __init__(self, rf: Any, prefix: str):
-        self._rf = rf
-        self._p = prefix.strip("/")
-
-    @property
-    def path(self) -> Path:
-        return self._rf.path
-
-    def _g(self, group: str) -> str:
-        g = str(group).strip("/")
-        return f"{self._p}/{g}" if g else self._p
-
-    def has(self, path: str) -> bool:
-        return self._rf.has(self._g(path))
-
-    def read_attrs(self, group: str = "/") -> dict[str, Any]:
-        return self._rf.read_attrs(self._g(group))
-
-    def write_attrs(self, group: str, mapping: Mapping[str, Any]) -> None:
-        self._rf.write_attrs(self._g(group), mapping)
-
-    def read_array(self, group: str, name: str) -> Any:
-        return self._rf.read_array(self._g(group), name)
-
-    def write_array(self, group: str, name: str, array: Any, **kw: Any) -> None:
-        self._rf.write_array(self._g(group), name, array, **kw)
-
-    def write_text(self, group: str, name: str, text: str, **kw: Any) -> None:
-        self._rf.write_text(self._g(group), name, text, **kw)
-
-    def append_rows(self, group: str, name: str, rows: Any) -> int:
-        return self._rf.append_rows(self._g(group), name, rows)
-
-    def truncate_rows(self, group: str, name: str, n_rows: int) -> int:
-        return self._rf.truncate_rows(self._g(group), name, n_rows)
-
-    def list(self, group: str = "/") -> list[str]:
-        return self._rf.list(self._g(group))
-
-    def flush(self) -> None:
-        self._rf.flush()
 
 
 def _attrs(rf: Any, group: str) -> dict[str, Any]:
@@ -697,7 +650,7 @@ class _Run:
         """A full fresh clearance of ``fdd`` (threshold = its J_th) under ``prefix``."""
         from clearance.fdd.params import fdd_to_toml
 
-        sub = SubFile(self.rf, prefix)
+        sub = SubTree(self.rf, prefix)
         camp = dataclasses.replace(self.camp, fdd=fdd, fdd_text=fdd_to_toml(fdd),
                                    threshold="fdd", name=f"{self.camp.name}.{label}")
         # an independent clearance: fresh search and validation seeds for every verification
@@ -792,7 +745,7 @@ class _Run:
     def verification_points(self, prefix: str):
         """The worst points of every criterion of a verification (all its stages)."""
         found: dict[int, list[np.ndarray]] = {}
-        sub = SubFile(self.rf, prefix)
+        sub = SubTree(self.rf, prefix)
         for ci, cc in enumerate(self.crits):
             c = cc.criterion
             groups = [layout.stage_group(c.name, s.name) for s in cc.searches]
@@ -1134,7 +1087,7 @@ def _design_summary(d: Mapping, ver: Mapping, verified: bool, iterations: int,
 
 def read_verification(rf: Any, prefix: str, case_names) -> dict[str, Any]:
     """J_f, J_d, ϑ_det per case (and the worst) of a stored verification clearance."""
-    sub = SubFile(rf, prefix)
+    sub = SubTree(rf, prefix)
     res = _attrs(rf, f"{prefix}/results")
 
     def val(name):
@@ -1187,7 +1140,7 @@ def run_tuning(tc: TuningCampaign, output: str | Path | None = None, *, resume: 
                                         allow_scheduler_from_file=allow_scheduler_from_file)
     rf = C._open_for_run(path, camp, resume, overwrite, say)
     if rf is None:
-        return C.inspect_results(path)
+        return inspect_tuning_file(path)
     rf.write_attrs("/", {"campaign_type": CAMPAIGN_TYPE})
     rf.flush()
     t0 = time.perf_counter()
@@ -1206,10 +1159,17 @@ def run_tuning(tc: TuningCampaign, output: str | Path | None = None, *, resume: 
             rf.mark_complete()
     finally:
         rf.close()
-    return C.inspect_results(path)
+    return inspect_tuning_file(path)
 
 
 # ==================================================================================== reading
+
+
+def inspect_tuning_file(path: str | Path) -> dict[str, Any]:
+    """:func:`inspect_tuning` of the tuning results file ``path``."""
+    path = Path(path)
+    with open_read(path) as rf:
+        return inspect_tuning(rf, path)
 
 
 def inspect_tuning(rf: Any, path: Path) -> dict[str, Any]:
@@ -1225,7 +1185,7 @@ def inspect_tuning(rf: Any, path: Path) -> dict[str, Any]:
         if rf.has(layout.verification_group(i)):
             last = layout.verification_group(i)
             break
-    base = C.inspect_file(SubFile(rf, last), path) if last else {}
+    base = inspect_file(SubTree(rf, last), path) if last else {}
     stages: dict[str, str] = {}
     if rf.has(layout.LIBRARY):
         for p in rf.list(layout.LIBRARY):
@@ -1329,11 +1289,11 @@ def export_fdd(path: str | Path, output: str | Path, *, allow_unverified: bool =
 
     path = Path(path)
     check_writable([Path(output)], overwrite=overwrite)
-    with C._open_read(path) as rf:
+    with open_read(path) as rf:
         is_tuning = rf.read_attrs("/").get("campaign_type") == CAMPAIGN_TYPE
     if not is_tuning:
         return C.export_clearance_fdd(path, output, command=command, overwrite=overwrite)
-    with C._open_read(path) as rf:
+    with open_read(path) as rf:
         root = rf.read_attrs("/")
         t = _attrs(rf, "tuning")
         if t.get("status") != "complete" or "summary_json" not in t:
@@ -1344,7 +1304,7 @@ def export_fdd(path: str | Path, output: str | Path, *, allow_unverified: bool =
         cleared = None
         if prefix is not None:
             try:
-                cleared = C.cleared_record(SubFile(rf, prefix), path,
+                cleared = C.cleared_record(SubTree(rf, prefix), path,
                                            str(root.get("campaign_name")))
             except StorageError:
                 cleared = None

@@ -101,7 +101,8 @@ def test_unit_suffixed():
 def test_inspect_keeps_points_outside_the_envelope_apart(quick_results, tmp_path):
     """inspect: per stage, the points outside Π (never simulated) are counted on their own,
     consistent with the export and with the stored rows."""
-    from clearance.campaign import format_summary, inspect_results
+    from clearance.campaign import format_summary
+    from clearance.results import inspect_results
 
     info = inspect_results(quick_results)
     st = info["criteria"]["J_f"]["stages"]

@@ -97,8 +97,8 @@ def test_tuning_file_verifies(tuning_results, tmp_path):
 
 
 def test_report_shows_the_independent_searches(quick_report):
-    from clearance.campaign import inspect_results
     from clearance.report.html import _md, re_search_rows
+    from clearance.results import inspect_results
 
     md = open(quick_report["markdown"], encoding="utf-8").read()
     assert "## Independent searches" in md

@@ -15,7 +15,8 @@ import pytest
 
 from clearance.cli import main
 from clearance.io.storage import open_results
-from clearance.report import ClearanceView, build_report
+from clearance.io.view import SubTree
+from clearance.report import build_report
 from tests.report.test_report import _decode, _parse
 
 CASE = "liquid-1.5"
@@ -168,14 +169,14 @@ def test_clearance_view_of_a_verification(tuning_results):
     it, vg = _final(tuning_results)
     with open_results(tuning_results, "r", kind="campaign") as rf:
         root = rf.read_attrs("/")
-        view = ClearanceView(rf, vg)
+        view = SubTree(rf, vg, merged_root=True)
         a = view.read_attrs("/")
         assert view.exists and a["status"] == "complete"
         assert a["fdd_toml"] == rf.read_attrs(vg)["fdd_toml"] != root["fdd_toml"]
         assert a["campaign_toml"] == root["campaign_toml"]  # the root's texts stay visible
         assert view.has("stages/J_f/worst") and not rf.has("stages/J_f/worst")
         assert view.read_attrs("stages/J_f")["value"] == rf.read_attrs(f"{vg}/stages/J_f")["value"]
-        gone = ClearanceView(rf, "tuning/iterations/99/verification")
+        gone = SubTree(rf, "tuning/iterations/99/verification", merged_root=True)
         assert not gone.exists and gone.read_attrs("/")["status"] == "missing"
         assert list(gone.read_attrs("/")["stages"]) == list(root["stages"])
 

@@ -21,7 +21,6 @@ import shutil
 
 import pytest
 
-from clearance.campaign import inspect_results
 from clearance.cli import main
 from clearance.report.table import (
     PAPER_TABLE1,
@@ -32,7 +31,8 @@ from clearance.report.table import (
     resolve_results,
     table_rows,
 )
-from tests.report.conftest import GOLDEN, QUICK
+from clearance.results import inspect_results
+from tests.conftest import GOLDEN, QUICK
 
 
 @pytest.fixture(scope="module")

@@ -13,9 +13,9 @@ import h5py
 import numpy as np
 import pytest
 
-from clearance.campaign import inspect_results
 from clearance.cli import main
 from clearance.fdd.params import load_fdd
+from clearance.results import inspect_results
 from clearance.tuning import campaign as TC
 from clearance.tuning.campaign import load_tuning_campaign, run_tuning
 from clearance.tuning.library import evaluate_tunings

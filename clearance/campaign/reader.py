@@ -1,0 +1,340 @@
+"""Reading a clearance results file: the open, the ``inspect`` record and the per-group reads.
+
+The group paths come from :mod:`clearance.io.layout`; the typed face over all of this (bounds,
+stages, worst cases, decoded evaluations) is :func:`clearance.results.open_results`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from clearance.config import finite_or_none
+from clearance.errors import StorageError
+from clearance.io import layout
+from clearance.io.lock import raise_if_held
+from clearance.io.storage import open_results
+
+__all__ = ["RESULTS_KIND", "decode_rows", "inspect_clearance", "inspect_file", "open_read",
+           "stage_attrs", "unit_suffixed"]
+
+#: The ``kind`` of a campaign results file (clearance and tuning campaigns alike).
+RESULTS_KIND = "campaign"
+
+_num = finite_or_none
+
+
+def stage_attrs(rf: Any, group: str) -> dict[str, Any]:
+    """The attributes of ``group``, or ``{}`` when the file does not hold it (yet)."""
+    return rf.read_attrs(group) if rf.has(group) else {}
+
+
+def open_read(path: str | Path) -> Any:
+    """Open a campaign (or tuning campaign) results file for reading, a partial one too.
+
+    A file a live process is writing is a one-line error naming that process.
+    """
+    path = Path(path)
+    try:
+        return open_results(path, "r", kind=RESULTS_KIND, allow_incomplete=True)
+    except StorageError as exc:
+        if "unable to lock file" in str(exc):
+            raise_if_held(path)  # names the writer when it is one of ours
+            raise StorageError(f"{path}: is open for writing by another process (a running "
+                               "campaign shows its progress itself; inspect the file once it "
+                               "has stopped or finished)") from None
+        raise
+
+
+def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
+    """What a clearance results file holds, as one JSON-ready dict (partial files too).
+
+    ``rf`` is an open file (:func:`open_read`) or a clearance sub-tree of one (a tuning
+    campaign's verification, :class:`clearance.io.view.SubTree`).
+
+    Keys: ``file``, ``status``, ``campaign``, ``schema_version``, ``package_version``,
+    ``created_utc``, ``completed_utc``, ``host``, ``seed``, ``stages`` (name -> ``complete`` |
+    ``partial`` | ``missing``), ``J_f``, ``J_d``, ``gap``, ``threshold``, ``kappa``,
+    ``evaluations`` (per criterion), ``montecarlo`` (J_f's validation: ``n``,
+    ``exceedances``, ``max_theta``, ``p95_upper``), ``validation`` (per criterion),
+    ``theta_det`` (list of ``{type, frequency_hz, t_detec_s, t_id_minus_tf_s, theta_det}``),
+    ``frequency_error``, ``criteria`` (per criterion: value, worst stage, per-stage bests,
+    noise quantile, re-search statistics), ``warnings``.
+    """
+    root = rf.read_attrs("/")
+    planned = list(root.get("stages", []))
+    stages = {}
+    for s in planned:
+        g = layout.criterion_group(s)
+        if not rf.has(g):
+            stages[s] = "missing"
+        else:
+            st = rf.read_attrs(g).get("status")
+            stages[s] = "complete" if st == "complete" else "partial"
+    res = rf.read_attrs(layout.RESULTS) if rf.has(layout.RESULTS) else {}
+    crits = {}
+    evaluations = {}
+    validation = {}
+    theta = []
+    for name in root.get("criteria", []):
+        g = layout.criterion_group(name)
+        if not rf.has(g):
+            evaluations[name] = 0
+            continue
+        ca = rf.read_attrs(g)
+        n_ev = 0
+        per = {}
+        for s in [p.split("/")[-1] for p in planned if p.rsplit("/", 1)[0] == name]:
+            sg = f"{g}/{s}"
+            if s == "worst" or not rf.has(sg):
+                continue
+            sa = rf.read_attrs(sg)
+            n = int(sa.get("n_committed", 0))
+            n_ev += n
+            worst = _num(sa.get("best_value"))
+            outside = int(sa.get("n_infeasible", 0))
+            if sa.get("status") != "complete" and n > 0:  # best so far of a partial stage
+                rows = rf.read_array(sg, "evaluations")[:n]
+                ok = rows["feasible"] == 1
+                outside = int((~ok).sum())
+                if ok.any():
+                    worst = float(rows["value"][ok][np.argmin(rows["objective"][ok])])
+            # "evaluations" counts every requested point; "outside_envelope" of them lie
+            # outside Π and were never simulated (no value)
+            per[s] = {"method": sa.get("method"), "status": stages.get(f"{name}/{s}"),
+                      "evaluations": n, "outside_envelope": outside, "worst": worst,
+                      "elapsed_s": _num(sa.get("elapsed_s"))}
+        evaluations[name] = n_ev
+        try:
+            rsj = json.loads(ca["re_search_json"]) if "re_search_json" in ca else None
+        except (TypeError, ValueError):
+            rsj = None
+        crits[name] = {"kind": ca.get("kind"), "value": _num(ca.get("value")),
+                       "re_search": rsj,
+                       "worst_stage": ca.get("worst_stage"),
+                       "search_bound": _num(ca.get("search_bound")), "stages": per,
+                       "variables": list(ca.get("variables", []))}
+        if "validation_n" in ca:
+            validation[name] = {"n": int(ca["validation_n"]),
+                                "exceedances": int(ca["validation_exceedances"]),
+                                "worst": _num(ca["validation_worst"]),
+                                "p95_upper": _num(ca.get("validation_p95_upper")),
+                                "text": ca.get("validation_text")}
+        q = _num(ca.get("noise_quantile"))
+        crits[name]["noise"] = {"seeds": len(ca.get("noise_seeds", [])), "quantile": q,
+                                "confidence": _num(ca.get("noise_confidence")),
+                                "rank": int(ca.get("noise_rank", 1))}
+        nc = stage_attrs(rf, f"{g}/noise_check")
+        if nc.get("status") == "complete":
+            crits[name]["noise_check"] = json.loads(nc["json"])
+        ra = stage_attrs(rf, layout.result_group(name))
+        if "run_statistics_json" in ra:
+            crits[name]["run_statistics"] = json.loads(ra["run_statistics_json"])
+        if ca.get("kind") == "detection_time":
+            rg = layout.result_group(name)
+            wg = f"{g}/worst"
+            if rf.has(rg):
+                ra = rf.read_attrs(rg)
+                theta.append({"case": name.split("/", 1)[1], "type": ra["type"],
+                              "frequency_hz": ra["frequency_hz"],
+                              "amplitude_mm": ra["amplitude_mm"],
+                              "t_detec_s": ra["t_detec_s"],
+                              "t_id_minus_tf_s": _num(ra["t_id_minus_tf_s"]),
+                              "theta_det": ra["theta_det"],
+                              "identified": bool(ra["identified"]),
+                              "identified_hz": _num(ra.get("identified_hz")),
+                              "missed_lower_bound": _num(ra.get("missed_lower_bound")),
+                              "n_missed": int(ra.get("n_missed", 0)),
+                              "horizon_t_detec": _num(ra.get("horizon_t_detec"))})
+            elif rf.has(wg) and rf.read_attrs(wg).get("status") == "complete":
+                wa = rf.read_attrs(wg)
+                v = float(ca["value"])
+                theta.append({"case": name.split("/", 1)[1], "type": name.split("/")[1]
+                              .split("-")[0], "frequency_hz": wa["frequency_hz"],
+                              "amplitude_mm": wa["amplitude_mm"],
+                              "t_detec_s": wa["t_detec_s"],
+                              "t_id_minus_tf_s": round(wa["t_identify_s"]
+                                                       - wa["t_fault_s"], 9)
+                              if wa["identified"] else None, "theta_det": v,
+                              "identified": bool(wa["identified"]),
+                              "identified_hz": _num(json.loads(wa["summary_json"])
+                                                    .get("frequency_hz"))})
+    freq_err = []
+    for name, c in crits.items():
+        rg = layout.result_group(name)
+        if c.get("kind") == "frequency_error" and rf.has(rg):
+            ra = rf.read_attrs(rg)
+            freq_err.append({"case": name.split("/", 1)[1], "type": ra["type"],
+                             "frequency_hz": ra["frequency_hz"],
+                             "amplitude_mm": ra["amplitude_mm"],
+                             "frequency_error": ra["frequency_error"],
+                             "identified": bool(ra["identified"]),
+                             "identified_hz": _num(ra.get("identified_hz")),
+                             "violation": bool(ra["violation"])})
+    mc = validation.get("J_f")
+    out = {
+        "file": str(path), "status": root.get("status"), "kind": root.get("kind"),
+        "campaign": root.get("campaign_name"),
+        "schema_version": root.get("schema_version"),
+        "package_version": root.get("package_version"),
+        "created_utc": root.get("created_utc"), "completed_utc": root.get("completed_utc"),
+        "elapsed_s": _num(root.get("elapsed_s")), "host": root.get("host"),
+        "cpu_s": _num(root.get("cpu_s")), "cores": root.get("cores"),
+        "core_utilisation": _num(root.get("core_utilisation")),
+        "seed": root.get("campaign_seed"),
+        "smoke_test": bool(root.get("smoke_test", False)),
+        "parallel_backend": root.get("parallel_backend"),
+        "stages": stages,
+        "J_f": _num(res.get("J_f", crits.get("J_f", {}).get("value"))),
+        "J_d": _num(res.get("J_d", crits.get("J_d", {}).get("value"))),
+        "gap": _num(res.get("gap")),
+        "threshold": _num(res.get("threshold")),
+        "threshold_mode": res.get("threshold_mode"),
+        "kappa": _num(res.get("kappa")),
+        "negative_gap": bool(res.get("negative_gap", False)),
+        "evaluations": evaluations,
+        "montecarlo": ({"n": mc["n"], "exceedances": mc["exceedances"],
+                        "max_theta": mc["worst"], "p95_upper": mc["p95_upper"]}
+                       if mc else None),
+        "validation": validation,
+        "theta_det": theta,
+        "frequency_error": freq_err,
+        "criteria": crits,
+        "warnings": [w for w in res.get("warnings", []) if w],
+    }
+    if out["gap"] is None and out["J_f"] is not None and out["J_d"] is not None:
+        out["gap"] = out["J_d"] - out["J_f"]
+    return out
+
+
+def inspect_clearance(path: str | Path) -> dict[str, Any]:
+    """:func:`inspect_file` of the clearance results file ``path``."""
+    path = Path(path)
+    with open_read(path) as rf:
+        if rf.read_attrs("/").get("campaign_type") == "tuning":
+            raise StorageError(f"{path}: a tuning campaign's results file (read it with "
+                               "clearance.results.inspect_results)")
+        return inspect_file(rf, path)
+
+
+# ============================================================================ evaluations
+
+
+_UNIT_SUFFIX = {"s": "_s", "deg": "_deg", "kt": "_kt", "kt/s": "_kt_per_s",
+                "deg/s": "_deg_s", "stick": "_stick", "mm": "_mm", "Hz": "_hz"}
+FLIGHT = ("vcas_kt", "altitude_ft", "mass_kg", "xcg_frac_mac")
+
+
+def unit_suffixed(key: str, unit: str) -> str:
+    """``key`` with its unit as a suffix unless it already ends with it
+    (``("amplitude", "stick")`` → ``amplitude_stick``, ``("gamma_deg", "deg")`` unchanged)."""
+    suf = _UNIT_SUFFIX.get(unit, "_" + unit.replace("/", "_per_") if unit else "")
+    return key if not suf or key.endswith(suf) else key + suf
+
+
+def decode_rows(name: str, stages: list[tuple[str, Any, np.ndarray]], criterion: Any, *,
+                include_unsimulated: bool = False
+                ) -> tuple[list[str], list[dict[str, Any]], int]:
+    """Decode the stored rows of criterion ``name``'s stages into table rows.
+
+    Parameters
+    ----------
+    name
+        The criterion (``J_f``, ``theta_det/liquid-0.5``).
+    stages
+        ``(stage, method, evaluations)`` per stage, the evaluations as stored
+        (:func:`clearance.search.stage.row_dtype`).
+    criterion
+        The criterion (:class:`clearance.search.criteria.Criterion`): its search space
+        decodes x, its noise seeds name the per-seed columns.
+
+    Returns
+    -------
+    columns, rows, not_simulated : the column names, one dict per row, and the points left
+        out (never simulated) unless ``include_unsimulated``.
+    """
+    from clearance.simulation.maneuvers import MANEUVER_KEYS
+
+    space, seeds = criterion.space, tuple(int(s) for s in criterion.noise_seeds)
+    man_cols: dict[str, tuple[str, str]] = {}
+    for kind in space.spec.maneuvers:
+        for k in MANEUVER_KEYS[kind]:
+            man_cols.setdefault(k.name, (unit_suffixed(f"maneuver_{k.name}", k.unit), k.unit))
+    columns = (["criterion", "stage", "method", "generation", "row", "simulated", "feasible",
+                "diverged", "value", "objective", "worst_noise_seed"]
+               + [f"value_seed_{s}" for s in seeds]
+               + [f"flight_{k}" for k in FLIGHT] + [f"errors_{k}" for k in FLIGHT]
+               + ["maneuver_kind"] + [col for col, _ in man_cols.values()]
+               + ["wind_kind", "wind_intensity", "wind_seed", "fault_case", "fault_kind",
+                  "fault_amplitude_mm", "fault_frequency_hz", "fault_phase_deg",
+                  "fault_onset_s", "t_detec_s"])
+    rows: list[dict[str, Any]] = []
+    skipped = 0
+    for stage, method, ev in stages:
+        if ev is None or len(ev) == 0:
+            continue
+        sim = np.asarray(ev["simulated"]).astype(bool)
+        for i in range(len(ev)):
+            if not sim[i] and not include_unsimulated:
+                skipped += 1
+                continue
+            rows.append(_row(name, stage, str(method), ev[i], i, bool(sim[i]), space, seeds,
+                             man_cols))
+    return columns, rows, skipped
+
+
+def _finite(v: Any) -> float | None:
+    f = float(v)
+    return f if math.isfinite(f) else None
+
+
+def _row(name: str, stage: str, method: str, r: Any, i: int, simulated: bool, space: Any,
+         seeds: tuple[int, ...], man_cols: dict[str, tuple[str, str]]) -> dict[str, Any]:
+    ws = int(r["worst_seed"])
+    out: dict[str, Any] = {
+        "criterion": name, "stage": stage, "method": method, "generation": int(r["generation"]),
+        "row": i, "simulated": int(simulated), "feasible": int(r["feasible"]),
+        "diverged": int(r["diverged"]),
+        "value": _finite(r["value"]) if simulated else None,
+        "objective": _finite(r["objective"]) if simulated else None,
+        "worst_noise_seed": seeds[ws] if simulated and 0 <= ws < len(seeds) else None,
+    }
+    sv = np.atleast_1d(r["seed_values"])
+    for k, s in enumerate(seeds):
+        out[f"value_seed_{s}"] = _finite(sv[k]) if simulated and k < sv.size else None
+    scen = space.scenario(np.asarray(r["x"], float), seeds[0] if seeds else 0)
+    for k in FLIGHT:
+        out[f"flight_{k}"] = scen.flight[k]
+        out[f"errors_{k}"] = scen.errors[k]
+    m = scen.maneuver
+    out["maneuver_kind"] = m["kind"]
+    for key, (col, _unit) in man_cols.items():
+        out[col] = m.get(key)
+    w = scen.wind
+    out["wind_kind"] = w["kind"]
+    out["wind_intensity"] = w.get("intensity", "none")
+    out["wind_seed"] = int(w["seed"])
+    f = scen.fault
+    out["fault_kind"] = f["kind"]
+    if f["kind"] == "none":
+        out.update(fault_case=None, fault_amplitude_mm=None, fault_frequency_hz=None,
+                   fault_phase_deg=None, fault_onset_s=None, t_detec_s=None)
+    else:
+        freq = float(f["frequency_hz"])
+        out.update(fault_case=_case_name(space, r), fault_amplitude_mm=f["amplitude_mm"],
+                   fault_frequency_hz=freq, fault_phase_deg=f.get("phase_deg", 0.0),
+                   fault_onset_s=f["onset_s"], t_detec_s=3.0 / freq)
+    return out
+
+
+def _case_name(space: Any, r: Any) -> str | None:
+    """The fault case of a row by name (``liquid-0.5``), from its ``fault.case`` variable."""
+    cases = space.spec.faults
+    if len(cases) == 1:
+        return cases[0].name
+    idx = space._choice(np.asarray(r["x"], float)[None, :], "fault.case")
+    return cases[int(idx[0])].name
