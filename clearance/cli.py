@@ -227,7 +227,7 @@ def _cmd_fit_lpv(args: argparse.Namespace) -> int:
                           "coefficients are stored there)")
     from clearance.fdd.params import load_fdd
     from clearance.io.storage import create_results
-    from clearance.lpv_fit import output_error_fit, write_fit_results, write_lpv_config
+    from clearance.lpv.fit import output_error_fit, write_fit_results, write_lpv_config
 
     plant = load_plant(args.plant)
     fdd = load_fdd(args.fdd)
@@ -310,7 +310,7 @@ def _print_fit(o: dict) -> None:
 
 
 def _fit_lpv_regression(args: argparse.Namespace, plant) -> int:
-    from clearance.lpv_fit import regression_fit, write_lpv_config
+    from clearance.lpv.fit import regression_fit, write_lpv_config
 
     n = args.samples if args.samples is not None else 256
     if n < 15:
@@ -431,16 +431,9 @@ def _strict_exit(g: dict, strict: bool) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     import signal
 
-    from clearance.campaign import format_summary, load_campaign, run_campaign
-    from clearance.tuning.campaign import (
-        format_tuning_summary,
-        is_tuning_campaign,
-        load_tuning_campaign,
-        run_tuning,
-    )
+    from clearance.results import format_results, load_campaign_file, run_campaign_file
 
-    tuning = is_tuning_campaign(args.campaign)  # a [tuning] table: clearance.tuning.campaign
-    campaign = load_tuning_campaign(args.campaign) if tuning else load_campaign(args.campaign)
+    campaign = load_campaign_file(args.campaign)  # a [tuning] table: a tuning campaign
     out = args.output or f"results/{campaign.name}.h5"
 
     def _terminate(signum, frame):  # kill (SIGTERM): stop like Ctrl-C, the file stays resumable
@@ -451,8 +444,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     old = signal.signal(signal.SIGTERM, _terminate)
     try:
         try:
-            run = run_tuning if tuning else run_campaign
-            info = run(campaign, out, resume=args.resume, overwrite=args.overwrite,
+            info = run_campaign_file(campaign, out, resume=args.resume, overwrite=args.overwrite,
                        scheduler=args.scheduler, quiet=args.quiet,
                        allow_scheduler_from_file=args.allow_scheduler_from_file)
         except KeyboardInterrupt:
@@ -463,7 +455,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(info, indent=2))
         else:
-            print(format_tuning_summary(info) if "tuning" in info else format_summary(info))
+            print(format_results(info))
             _print_verdicts(g, "tuning" in info)
         return _strict_exit(g, args.strict)
     finally:
@@ -480,20 +472,17 @@ def _print_verdicts(g: dict, tuning: bool = False) -> None:
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
-    from clearance.campaign import format_summary
-    from clearance.results import inspect_results
+    from clearance.results import format_results, inspect_results
 
     info = inspect_results(args.results)
     g = _gated(args.results, info)
     if args.json:
         print(json.dumps(info, indent=2))
     elif "tuning" in info:
-        from clearance.tuning.campaign import format_tuning_summary
-
-        print(format_tuning_summary(info))
+        print(format_results(info))
         _print_verdicts(g, True)
     else:
-        print(format_summary(info))
+        print(format_results(info))
         partial = [k for k, v in info["stages"].items() if v != "complete"]
         if partial:
             print(f"unfinished stages: {', '.join(partial)}")
@@ -516,7 +505,7 @@ def _cmd_export_scenario(args: argparse.Namespace) -> int:
 
 
 def _cmd_export_fdd(args: argparse.Namespace) -> int:
-    from clearance.tuning.campaign import export_fdd
+    from clearance.results import export_fdd
 
     cmd = f"clearance export-fdd {args.results} -o {args.output}" + (
         " --allow-unverified" if args.allow_unverified else "")

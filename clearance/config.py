@@ -232,6 +232,25 @@ def build_record(
     return cls(**values)
 
 
+def jsonable(v: Any) -> Any:
+    """``v`` with numpy scalars and arrays as plain Python values and non-finite floats as
+    None (a JSON-ready copy; dict keys as strings)."""
+    if isinstance(v, dict):
+        return {str(k): jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return jsonable(v.tolist())
+    if isinstance(v, (np.floating, float)):
+        f = float(v)
+        return f if math.isfinite(f) else None
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, (np.bool_,)):
+        return bool(v)
+    return v
+
+
 def finite_or_none(v: Any) -> float | None:
     """``float(v)`` if it is a finite number, else None (attributes read back from files)."""
     try:

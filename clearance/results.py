@@ -33,7 +33,14 @@ from typing import Any
 
 import numpy as np
 
-from clearance.campaign import Campaign, campaign_from_texts
+from clearance.campaign import (
+    Campaign,
+    campaign_from_texts,
+    export_clearance_fdd,
+    format_summary,
+    load_campaign,
+    run_campaign,
+)
 from clearance.campaign.reader import decode_rows, inspect_file, open_read, stage_attrs
 from clearance.config import did_you_mean, finite_or_none, tomllib
 from clearance.errors import ConfigError, StorageError
@@ -41,10 +48,15 @@ from clearance.io import layout
 from clearance.io.view import SubTree
 from clearance.search.stage import check_stage, stage_options
 from clearance.tuning.campaign import (
-    CAMPAIGN_TYPE,
     PAPER_VERIFICATION,
+    TuningCampaign,
+    export_tuning_fdd,
     final_verification_prefix,
+    format_tuning_summary,
     inspect_tuning,
+    is_tuning_campaign,
+    load_tuning_campaign,
+    run_tuning,
 )
 
 __all__ = [
@@ -56,9 +68,13 @@ __all__ = [
     "ThetaDet",
     "WorstCase",
     "criterion_view",
+    "export_fdd",
+    "format_results",
     "inspect_results",
     "is_tuning_file",
+    "load_campaign_file",
     "open_results",
+    "run_campaign_file",
 ]
 
 _num = finite_or_none
@@ -69,7 +85,45 @@ _num = finite_or_none
 
 def is_tuning_file(root: Mapping[str, Any]) -> bool:
     """Whether root attributes ``root`` are those of a tuning campaign's results file."""
-    return root.get("campaign_type") == CAMPAIGN_TYPE
+    return layout.is_tuning_root(root)
+
+
+def load_campaign_file(path: str | Path) -> Campaign | TuningCampaign:
+    """The campaign of a campaign file: a :class:`clearance.tuning.campaign.TuningCampaign`
+    when it has a ``[tuning]`` table, else a :class:`clearance.campaign.Campaign`."""
+    return load_tuning_campaign(path) if is_tuning_campaign(path) else load_campaign(path)
+
+
+def run_campaign_file(campaign: Campaign | TuningCampaign, output: str | Path | None = None,
+                      **kw: Any) -> dict[str, Any]:
+    """Run a clearance (:func:`clearance.campaign.run_campaign`) or tuning campaign
+    (:func:`clearance.tuning.campaign.run_tuning`); returns the finished file's
+    :func:`inspect_results` record."""
+    run = run_tuning if isinstance(campaign, TuningCampaign) else run_campaign
+    return run(campaign, output, **kw)
+
+
+def format_results(info: Mapping[str, Any]) -> str:
+    """The printed summary of an :func:`inspect_results` record (either kind of file)."""
+    return format_tuning_summary(info) if "tuning" in info else format_summary(info)
+
+
+def export_fdd(path: str | Path, output: str | Path, *, allow_unverified: bool = False,
+               command: str | None = None, overwrite: bool = False) -> dict[str, Any]:
+    """``clearance export-fdd``: the FDD file of a finished clearance
+    (:func:`clearance.campaign.export_clearance_fdd`, its J_th) or of a tuning campaign's
+    tuned design (:func:`clearance.tuning.campaign.export_tuning_fdd`).  An existing
+    ``output`` is refused unless ``overwrite``, before the file is read."""
+    from clearance.config import check_writable
+
+    path = Path(path)
+    check_writable([Path(output)], overwrite=overwrite)
+    with open_read(path) as rf:
+        tuning = is_tuning_file(rf.read_attrs("/"))
+    if not tuning:
+        return export_clearance_fdd(path, output, command=command, overwrite=overwrite)
+    return export_tuning_fdd(path, output, allow_unverified=allow_unverified, command=command,
+                             overwrite=overwrite)
 
 
 def inspect_results(path: str | Path) -> dict[str, Any]:

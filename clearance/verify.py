@@ -384,7 +384,7 @@ def verify_results(path: str | Path, sample: int = 32, seed: int | None = None,
     with open_read(path) as rf, tempfile.TemporaryDirectory() as tmp:
         root = rf.read_attrs("/")
         _check_texts(root, ck)
-        tuning = root.get("campaign_type") == "tuning"
+        tuning = layout.is_tuning_root(root)
         views: list[tuple[str, Any, str]] = []
         if tuning:
             from clearance.io.view import SubTree

@@ -117,12 +117,12 @@ def main(argv: list[str] | None = None) -> int:
     from clearance.search.parallel import BatchRunner
 
     camp = load_campaign(a.campaign)
-    from clearance.campaign import SearchConfig, _parse_searches
+    from clearance.campaign import SearchConfig, parse_searches
     from clearance.config import load_toml
 
-    tables = _parse_searches(load_toml(a.campaign).get("search", {}), a.campaign)
+    tables = parse_searches(load_toml(a.campaign).get("search", {}), a.campaign)
     for extra in a.search_file or []:  # more [search.NAME] tables, same schema
-        tables.update(_parse_searches(load_toml(extra).get("search", {}), extra))
+        tables.update(parse_searches(load_toml(extra).get("search", {}), extra))
     out: dict[str, Any] = {"campaign": a.campaign, "seeds": a.seeds, "scale": a.scale,
                            "criteria": {}}
     with BatchRunner(camp.plant, backend="serial") as runner:

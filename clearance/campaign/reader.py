@@ -8,19 +8,21 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from clearance.campaign.spec import SMOKE_NOTE
 from clearance.config import finite_or_none
 from clearance.errors import StorageError
 from clearance.io import layout
 from clearance.io.lock import raise_if_held
 from clearance.io.storage import open_results
 
-__all__ = ["RESULTS_KIND", "decode_rows", "inspect_clearance", "inspect_file", "open_read",
-           "stage_attrs", "unit_suffixed"]
+__all__ = ["RESULTS_KIND", "decode_rows", "format_summary", "inspect_clearance", "inspect_file",
+           "open_read", "stage_attrs", "summary_tail", "unit_suffixed"]
 
 #: The ``kind`` of a campaign results file (clearance and tuning campaigns alike).
 RESULTS_KIND = "campaign"
@@ -67,14 +69,7 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
     """
     root = rf.read_attrs("/")
     planned = list(root.get("stages", []))
-    stages = {}
-    for s in planned:
-        g = layout.criterion_group(s)
-        if not rf.has(g):
-            stages[s] = "missing"
-        else:
-            st = rf.read_attrs(g).get("status")
-            stages[s] = "complete" if st == "complete" else "partial"
+    stages = _stage_status(rf, planned)
     res = rf.read_attrs(layout.RESULTS) if rf.has(layout.RESULTS) else {}
     crits = {}
     evaluations = {}
@@ -86,91 +81,25 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
             evaluations[name] = 0
             continue
         ca = rf.read_attrs(g)
-        n_ev = 0
-        per = {}
-        for s in [p.split("/")[-1] for p in planned if p.rsplit("/", 1)[0] == name]:
-            sg = f"{g}/{s}"
-            if s == "worst" or not rf.has(sg):
-                continue
-            sa = rf.read_attrs(sg)
-            n = int(sa.get("n_committed", 0))
-            n_ev += n
-            worst = _num(sa.get("best_value"))
-            outside = int(sa.get("n_infeasible", 0))
-            if sa.get("status") != "complete" and n > 0:  # best so far of a partial stage
-                rows = rf.read_array(sg, "evaluations")[:n]
-                ok = rows["feasible"] == 1
-                outside = int((~ok).sum())
-                if ok.any():
-                    worst = float(rows["value"][ok][np.argmin(rows["objective"][ok])])
-            # "evaluations" counts every requested point; "outside_envelope" of them lie
-            # outside Π and were never simulated (no value)
-            per[s] = {"method": sa.get("method"), "status": stages.get(f"{name}/{s}"),
-                      "evaluations": n, "outside_envelope": outside, "worst": worst,
-                      "elapsed_s": _num(sa.get("elapsed_s"))}
-        evaluations[name] = n_ev
-        try:
-            rsj = json.loads(ca["re_search_json"]) if "re_search_json" in ca else None
-        except (TypeError, ValueError):
-            rsj = None
-        crits[name] = {"kind": ca.get("kind"), "value": _num(ca.get("value")),
-                       "re_search": rsj,
-                       "worst_stage": ca.get("worst_stage"),
-                       "search_bound": _num(ca.get("search_bound")), "stages": per,
-                       "variables": list(ca.get("variables", []))}
+        per = _stage_records(rf, name, planned, stages)
+        evaluations[name] = sum(d["evaluations"] for d in per.values())
+        crits[name] = _criterion_record(rf, name, ca, per)
         if "validation_n" in ca:
             validation[name] = {"n": int(ca["validation_n"]),
                                 "exceedances": int(ca["validation_exceedances"]),
                                 "worst": _num(ca["validation_worst"]),
                                 "p95_upper": _num(ca.get("validation_p95_upper")),
                                 "text": ca.get("validation_text")}
-        q = _num(ca.get("noise_quantile"))
-        crits[name]["noise"] = {"seeds": len(ca.get("noise_seeds", [])), "quantile": q,
-                                "confidence": _num(ca.get("noise_confidence")),
-                                "rank": int(ca.get("noise_rank", 1))}
-        nc = stage_attrs(rf, f"{g}/noise_check")
-        if nc.get("status") == "complete":
-            crits[name]["noise_check"] = json.loads(nc["json"])
-        ra = stage_attrs(rf, layout.result_group(name))
-        if "run_statistics_json" in ra:
-            crits[name]["run_statistics"] = json.loads(ra["run_statistics_json"])
         if ca.get("kind") == "detection_time":
-            rg = layout.result_group(name)
-            wg = f"{g}/worst"
-            if rf.has(rg):
-                ra = rf.read_attrs(rg)
-                theta.append({"case": name.split("/", 1)[1], "type": ra["type"],
-                              "frequency_hz": ra["frequency_hz"],
-                              "amplitude_mm": ra["amplitude_mm"],
-                              "t_detec_s": ra["t_detec_s"],
-                              "t_id_minus_tf_s": _num(ra["t_id_minus_tf_s"]),
-                              "theta_det": ra["theta_det"],
-                              "identified": bool(ra["identified"]),
-                              "identified_hz": _num(ra.get("identified_hz")),
-                              "missed_lower_bound": _num(ra.get("missed_lower_bound")),
-                              "n_missed": int(ra.get("n_missed", 0)),
-                              "horizon_t_detec": _num(ra.get("horizon_t_detec"))})
-            elif rf.has(wg) and rf.read_attrs(wg).get("status") == "complete":
-                wa = rf.read_attrs(wg)
-                v = float(ca["value"])
-                theta.append({"case": name.split("/", 1)[1], "type": name.split("/")[1]
-                              .split("-")[0], "frequency_hz": wa["frequency_hz"],
-                              "amplitude_mm": wa["amplitude_mm"],
-                              "t_detec_s": wa["t_detec_s"],
-                              "t_id_minus_tf_s": round(wa["t_identify_s"]
-                                                       - wa["t_fault_s"], 9)
-                              if wa["identified"] else None, "theta_det": v,
-                              "identified": bool(wa["identified"]),
-                              "identified_hz": _num(json.loads(wa["summary_json"])
-                                                    .get("frequency_hz"))})
+            row = _theta_row(rf, name, ca)
+            if row is not None:
+                theta.append(row)
     freq_err = []
     for name, c in crits.items():
         rg = layout.result_group(name)
         if c.get("kind") == "frequency_error" and rf.has(rg):
             ra = rf.read_attrs(rg)
-            freq_err.append({"case": name.split("/", 1)[1], "type": ra["type"],
-                             "frequency_hz": ra["frequency_hz"],
-                             "amplitude_mm": ra["amplitude_mm"],
+            freq_err.append({**_case_fields(name, ra, ra["type"]),
                              "frequency_error": ra["frequency_error"],
                              "identified": bool(ra["identified"]),
                              "identified_hz": _num(ra.get("identified_hz")),
@@ -211,11 +140,108 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
     return out
 
 
+def _stage_status(rf: Any, planned: list[str]) -> dict[str, str]:
+    """``complete`` | ``partial`` | ``missing`` of every planned stage."""
+    stages = {}
+    for s in planned:
+        g = layout.criterion_group(s)
+        if not rf.has(g):
+            stages[s] = "missing"
+        else:
+            st = rf.read_attrs(g).get("status")
+            stages[s] = "complete" if st == "complete" else "partial"
+    return stages
+
+
+def _stage_records(rf: Any, name: str, planned: list[str], stages: Mapping[str, str]
+                   ) -> dict[str, dict[str, Any]]:
+    """Per search and validation stage of criterion ``name``: method, status, evaluations
+    (every requested point), outside_envelope (of them outside Π, never simulated), worst
+    (the best so far of a partial stage) and elapsed_s."""
+    g = layout.criterion_group(name)
+    per = {}
+    for s in [p.split("/")[-1] for p in planned if p.rsplit("/", 1)[0] == name]:
+        sg = f"{g}/{s}"
+        if s == layout.WORST or not rf.has(sg):
+            continue
+        sa = rf.read_attrs(sg)
+        n = int(sa.get("n_committed", 0))
+        worst = _num(sa.get("best_value"))
+        outside = int(sa.get("n_infeasible", 0))
+        if sa.get("status") != "complete" and n > 0:  # best so far of a partial stage
+            rows = rf.read_array(sg, layout.EVALUATIONS)[:n]
+            ok = rows["feasible"] == 1
+            outside = int((~ok).sum())
+            if ok.any():
+                worst = float(rows["value"][ok][np.argmin(rows["objective"][ok])])
+        per[s] = {"method": sa.get("method"), "status": stages.get(f"{name}/{s}"),
+                  "evaluations": n, "outside_envelope": outside, "worst": worst,
+                  "elapsed_s": _num(sa.get("elapsed_s"))}
+    return per
+
+
+def _criterion_record(rf: Any, name: str, ca: Mapping[str, Any],
+                      per: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The ``criteria.<name>`` record of :func:`inspect_file` (``ca``: the criterion's
+    attributes, ``per``: :func:`_stage_records`)."""
+    try:
+        rsj = json.loads(ca["re_search_json"]) if "re_search_json" in ca else None
+    except (TypeError, ValueError):
+        rsj = None
+    out = {"kind": ca.get("kind"), "value": _num(ca.get("value")), "re_search": rsj,
+           "worst_stage": ca.get("worst_stage"), "search_bound": _num(ca.get("search_bound")),
+           "stages": per, "variables": list(ca.get("variables", []))}
+    out["noise"] = {"seeds": len(ca.get("noise_seeds", [])),
+                    "quantile": _num(ca.get("noise_quantile")),
+                    "confidence": _num(ca.get("noise_confidence")),
+                    "rank": int(ca.get("noise_rank", 1))}
+    nc = stage_attrs(rf, layout.stage_group(name, layout.NOISE_CHECK))
+    if nc.get("status") == "complete":
+        out["noise_check"] = json.loads(nc["json"])
+    ra = stage_attrs(rf, layout.result_group(name))
+    if "run_statistics_json" in ra:
+        out["run_statistics"] = json.loads(ra["run_statistics_json"])
+    return out
+
+
+def _case_fields(name: str, a: Mapping[str, Any], kind: str) -> dict[str, Any]:
+    """``case``, ``type``, ``frequency_hz``, ``amplitude_mm`` of a fault-case criterion."""
+    return {"case": name.split("/", 1)[1], "type": kind, "frequency_hz": a["frequency_hz"],
+            "amplitude_mm": a["amplitude_mm"]}
+
+
+def _theta_row(rf: Any, name: str, ca: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The ϑ_det row of a detection-time criterion: from ``results/<name>`` once derived,
+    else from its stored worst case; None before either."""
+    rg = layout.result_group(name)
+    wg = layout.worst_group(name)
+    if rf.has(rg):
+        ra = rf.read_attrs(rg)
+        return {**_case_fields(name, ra, ra["type"]), "t_detec_s": ra["t_detec_s"],
+                "t_id_minus_tf_s": _num(ra["t_id_minus_tf_s"]),
+                "theta_det": ra["theta_det"],
+                "identified": bool(ra["identified"]),
+                "identified_hz": _num(ra.get("identified_hz")),
+                "missed_lower_bound": _num(ra.get("missed_lower_bound")),
+                "n_missed": int(ra.get("n_missed", 0)),
+                "horizon_t_detec": _num(ra.get("horizon_t_detec"))}
+    if rf.has(wg) and rf.read_attrs(wg).get("status") == "complete":
+        wa = rf.read_attrs(wg)
+        return {**_case_fields(name, wa, name.split("/")[1].split("-")[0]),
+                "t_detec_s": wa["t_detec_s"],
+                "t_id_minus_tf_s": (round(wa["t_identify_s"] - wa["t_fault_s"], 9)
+                                    if wa["identified"] else None),
+                "theta_det": float(ca["value"]),
+                "identified": bool(wa["identified"]),
+                "identified_hz": _num(json.loads(wa["summary_json"]).get("frequency_hz"))}
+    return None
+
+
 def inspect_clearance(path: str | Path) -> dict[str, Any]:
     """:func:`inspect_file` of the clearance results file ``path``."""
     path = Path(path)
     with open_read(path) as rf:
-        if rf.read_attrs("/").get("campaign_type") == "tuning":
+        if layout.is_tuning_root(rf.read_attrs("/")):
             raise StorageError(f"{path}: a tuning campaign's results file (read it with "
                                "clearance.results.inspect_results)")
         return inspect_file(rf, path)
@@ -338,3 +364,93 @@ def _case_name(space: Any, r: Any) -> str | None:
         return cases[0].name
     idx = space._choice(np.asarray(r["x"], float)[None, :], "fault.case")
     return cases[int(idx[0])].name
+
+
+# ================================================================================ summary
+
+
+def format_summary(info: Mapping[str, Any]) -> str:
+    """The summary table printed at the end of ``clearance run`` and by ``clearance inspect``."""
+    lines = [f"campaign {info.get('campaign')}  ({info.get('file')}, status {info.get('status')})"]
+    if info.get("smoke_test"):
+        lines.append(SMOKE_NOTE)
+    lines.append(f"{'criterion':<22} {'stage':<14} {'method':<24} {'evals':>7} {'outside':>7} "
+                 f"{'worst':>12} {'time':>8}")
+    # evals: points simulated (inside Π); outside: points outside Π, never simulated
+    for name, c in info.get("criteria", {}).items():
+        first = True
+        for s, d in c["stages"].items():
+            w = "—" if d["worst"] is None else f"{d['worst']:.6g}"
+            t = "" if d["elapsed_s"] is None else f"{d['elapsed_s']:.1f} s"
+            mark = " *" if s == c.get("worst_stage") else ""
+            if d["status"] != "complete":
+                mark += f" ({d['status']})"
+            out_pi = int(d.get("outside_envelope", 0))
+            lines.append(f"{name if first else '':<22} {s:<14} {str(d['method']):<24} "
+                         f"{d['evaluations'] - out_pi:>7} {out_pi:>7} {w:>12} {t:>8}{mark}")
+            first = False
+        v = info.get("validation", {}).get(name)
+        if v:
+            lines.append(f"{'':<22} {'':<14} {v['text']}")
+        rsj = c.get("re_search")
+        if rsj and rsj.get("spread") is not None:
+            reach = ", ".join(f"{r['stage']} " + ("—" if r["reach_1pct"] is None
+                                                  else f"{r['reach_1pct']}")
+                              for r in rsj["searches"])
+            lines.append(f"{'':<22} {'':<14} {rsj['n']} independent searches "
+                         f"({', '.join(rsj.get('spread_of', []))}), spread "
+                         f"{rsj['spread']:.2%} (tolerance {rsj['tolerance']:.2%}); "
+                         f"simulations to within 1 % of the bound: {reach}")
+    f = info.get("J_f"), info.get("J_d"), info.get("gap"), info.get("threshold")
+
+    def s(v):
+        return "—" if v is None else f"{v:.6g}"
+
+    lines.append("")
+    mode = (f" ({info.get('threshold_mode')}, kappa = {s(info.get('kappa'))})"
+            if info.get("threshold_mode") else "")
+    lines.append(f"J_f = {s(f[0])}   J_d = {s(f[1])}   gap J_d - J_f = {s(f[2])}"
+                 f"{'  (NEGATIVE)' if info.get('negative_gap') else ''}   J_th = {s(f[3])}"
+                 f"{mode}")
+    if info.get("theta_det"):
+        lines.append("")
+        lines.append(f"{'OFC type':<9} {'frequency':>10} {'amplitude':>10} {'t_detec':>9} "
+                     f"{'t_id - t_f':>11} {'theta_det':>10}  identified bin")
+        for r in info["theta_det"]:
+            tid = "MISSED" if not r["identified"] else f"{r['t_id_minus_tf_s']:.2f} s"
+            if not r["identified"] and r.get("missed_lower_bound") is not None:
+                tid = f"MISSED (ϑ ≥ {r['missed_lower_bound']:.2f})"
+            hz = r.get("identified_hz")
+            lines.append(f"{r['type']:<9} {r['frequency_hz']:>7.3g} Hz "
+                         f"{r['amplitude_mm']:>7.3g} mm "
+                         f"{r['t_detec_s']:>7.3g} s {tid:>11} {r['theta_det']:>10.3f}  "
+                         f"{'—' if hz is None else f'{hz:g} Hz'}")
+        miss = sum(int(r.get("n_missed") or 0) for r in info["theta_det"])
+        hor = [r.get("horizon_t_detec") for r in info["theta_det"] if r.get("horizon_t_detec")]
+        if hor:
+            lines.append(f"ϑ_det runs last at least {min(hor):g} t_detec after the onset; "
+                         f"{miss} evaluations not identified within them (real misses, "
+                         f"ϑ_det ≥ {min(hor):g})")
+    if info.get("frequency_error"):
+        lines.append("")
+        lines.append(f"{'OFC type':<9} {'frequency':>10} {'amplitude':>10}  frequency error "
+                     "of the worst case")
+        for r in info["frequency_error"]:
+            hz = r.get("identified_hz")
+            what = ("right bin" if not r["violation"] else
+                    f"WRONG: named {hz:g} Hz" if r["identified"] and hz is not None else
+                    "WRONG: not identified")
+            lines.append(f"{r['type']:<9} {r['frequency_hz']:>7.3g} Hz "
+                         f"{r['amplitude_mm']:>7.3g} mm  {what}")
+    return "\n".join(lines + summary_tail(info))
+
+
+def summary_tail(info: Mapping[str, Any]) -> list[str]:
+    """The closing lines of a printed summary: the warnings and the run time."""
+    lines = [f"WARNING: {w}" for w in info.get("warnings", [])]
+    if info.get("elapsed_s") is not None:
+        u = info.get("core_utilisation")
+        lines.append(f"run time {info['elapsed_s']:.1f} s" + (
+            f" (CPU {info['cpu_s']:.0f} s on {info['cores']} cores: {100 * u:.0f} % "
+            "utilisation)" if u is not None else ""))
+    return lines

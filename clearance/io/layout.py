@@ -22,7 +22,13 @@ This module is the one place those paths are spelled; it needs no HDF5 library.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 __all__ = [
+    "CAMPAIGN_TYPE_ATTR",
+    "TUNING_TYPE",
+    "is_tuning_root",
     "EVALUATIONS",
     "HISTORY",
     "NOISE_CHECK",
@@ -73,6 +79,17 @@ PAPER = f"{TUNING}/paper"
 PAPER_VERIFICATION = f"{PAPER}/verification"
 #: Dataset of the final Pareto front's objectives of a finished tuning campaign.
 TUNING_FRONT_F = f"{TUNING}/front_F"
+
+
+#: Root attribute naming the kind of campaign that wrote the file, and its value for a tuning
+#: campaign's file (a clearance campaign's file has no such attribute).
+CAMPAIGN_TYPE_ATTR = "campaign_type"
+TUNING_TYPE = "tuning"
+
+
+def is_tuning_root(root: Mapping[str, Any]) -> bool:
+    """Whether ``root`` (the root attributes of a results file) is a tuning campaign's."""
+    return root.get(CAMPAIGN_TYPE_ATTR) == TUNING_TYPE
 
 
 def criterion_group(criterion: str) -> str:

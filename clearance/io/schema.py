@@ -140,7 +140,7 @@ DATASETS: dict[str, tuple[str, str]] = {
     "front_X": ("1", "Pareto front designs in the NSGA-II variables (w, log10 γ)"),
     "front_F": ("1", "Pareto front objectives"),
     "front_tunings": ("1, 1/s, 1/s, mm", "Pareto front tunings (α, β, γ, J_th) per row"),
-    # LPV fit (clearance.lpv_fit)
+    # LPV fit (clearance.lpv.fit)
     "theta_std": ("1", "standard deviation of each fitted LPV coefficient (eq. 3)"),
     "flight": ("kt, ft, kg, 1", "flight point of each trajectory (columns attribute)"),
     "point": ("1", "flight-point index of each trajectory"),

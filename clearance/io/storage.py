@@ -15,7 +15,7 @@ Root attributes, written by :func:`create_results`:
 ``kind``            what the file holds, e.g. ``"lpv-fit"``, ``"campaign"``
 ``status``          ``"running"`` while it is written, ``"complete"`` once finished
 
-Everything else (groups, datasets, attributes) is the writer's (e.g. :mod:`clearance.lpv_fit`).
+Everything else (groups, datasets, attributes) is the writer's (e.g. :mod:`clearance.lpv.fit`).
 
 Two ways of writing
 -------------------

@@ -37,7 +37,8 @@ def gate(path: str | Path) -> dict[str, Any]:
         (recorded warnings, deduplicated), ``unfinished`` (stages not complete),
         ``problems`` (one text each) and ``ok`` (no problem).
     """
-    from clearance.report import collect, verdicts
+    from clearance.report.data import collect
+    from clearance.report.verdicts import verdicts
 
     data = collect(path)
     v = verdicts(data)

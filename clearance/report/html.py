@@ -69,6 +69,15 @@ def _fmt(v: Any, fmt: str = ".4g", unit: str = "") -> str:
     return "—" if x is None else f"{x:{fmt}}{unit}"
 
 
+#: The keys of an FDD design in the report's data: α, β, γ (1/s) and J_th.
+DESIGN_KEYS = ("alpha", "beta", "gamma", "J_th")
+
+
+def _fmts(d: Mapping[str, Any], keys: tuple[str, ...], fmt: str = ".4g") -> tuple[str, ...]:
+    """:func:`_fmt` of ``d[k]`` for every key (``—`` for a missing one)."""
+    return tuple(_fmt(d.get(k), fmt) for k in keys)
+
+
 def present_sections(data: Mapping[str, Any]) -> list[str]:
     """The section ids the data allows, in order."""
     info = data["info"]
@@ -443,13 +452,7 @@ def _tuning(data: Mapping[str, Any]) -> str:
         rows.append(
             (
                 label,
-                _fmt(d.get("alpha"), ".4g"),
-                _fmt(d.get("beta"), ".4g"),
-                _fmt(d.get("gamma"), ".4g"),
-                _fmt(d.get("J_th"), ".4g"),
-                _fmt(d.get("J_f"), ".4g"),
-                _fmt(d.get("J_d"), ".4g"),
-                _fmt(d.get("gap_normalized"), ".4g"),
+                *_fmts(d, DESIGN_KEYS + ("J_f", "J_d", "gap_normalized")),
                 _theta_fmt(d.get("theta_det_worst")),
                 _verdict_word(d.get("verified")),
             )
@@ -533,14 +536,9 @@ def _iterations_table(data: Mapping[str, Any]) -> str:
         rows.append(
             (
                 h["iteration"],
-                _fmt(h.get("alpha"), ".4g"),
-                _fmt(h.get("beta"), ".4g"),
-                _fmt(h.get("gamma"), ".4g"),
-                _fmt(h.get("J_th"), ".4g"),
-                _fmt(lib.get("J_f"), ".5g"),
-                _fmt(lib.get("J_d"), ".5g"),
-                _fmt(ver.get("J_f"), ".5g"),
-                _fmt(ver.get("J_d"), ".5g"),
+                *_fmts(h, DESIGN_KEYS),
+                *_fmts(lib, ("J_f", "J_d"), ".5g"),
+                *_fmts(ver, ("J_f", "J_d"), ".5g"),
                 _theta_fmt(lib.get("theta_det_worst")),
                 _theta_fmt(ver.get("theta_det_worst")),
                 "—" if h.get("library_size") is None else h["library_size"],
@@ -668,15 +666,7 @@ def _bounds(data: Mapping[str, Any]) -> str:
             + _replay_hint(data, name)
             + ".</p>"
         )
-        if w.get("scenario_toml"):
-            out.append(_details(f"scenario of the worst case of {name}", _pre(w["scenario_toml"])))
-        out.append(
-            "".join(
-                _figure(f, data["_out"])
-                for f in data["figures"]
-                if f["file"] == f"worst_{_safe(name)}.png"
-            )
-        )
+        out.append(_worst_case_body(data, name, w))
     for name in ("J_f", "J_d"):
         if name in info.get("stages", {}) or any(s.startswith(f"{name}/") for s in info["stages"]):
             if name not in data["worst"]:
@@ -684,6 +674,16 @@ def _bounds(data: Mapping[str, Any]) -> str:
                     f'<p class="na">The worst case of {e(name)} is not in the file '
                     "(stage missing).</p>"
                 )
+    return "".join(out)
+
+
+def _worst_case_body(data: Mapping[str, Any], name: str, w: Mapping[str, Any]) -> str:
+    """The stored scenario (folded) and the figure of criterion ``name``'s worst case."""
+    out = []
+    if w.get("scenario_toml"):
+        out.append(_details(f"scenario of the worst case of {name}", _pre(w["scenario_toml"])))
+    out.append("".join(_figure(f, data["_out"]) for f in data["figures"]
+                       if f["file"] == f"worst_{_safe(name)}.png"))
     return "".join(out)
 
 
@@ -702,7 +702,7 @@ def _replay_hint(data: Mapping[str, Any], name: str) -> str:
 
 
 def _safe(name: str) -> str:
-    from clearance.report import safe_name
+    from clearance.report.data import safe_name
 
     return safe_name(name)
 
@@ -783,28 +783,20 @@ def _table1(data: Mapping[str, Any]) -> str:
         if data["criterion_attrs"].get(name, {}).get("kind") != "detection_time":
             continue
         out.append(f"<h3>Worst case of {e(name)}</h3><p>{e(_scenario_summary(w))}.</p>")
-        if w.get("scenario_toml"):
-            out.append(_details(f"scenario of the worst case of {name}", _pre(w["scenario_toml"])))
-        out.append(
-            "".join(
-                _figure(f, data["_out"])
-                for f in data["figures"]
-                if f["file"] == f"worst_{_safe(name)}.png"
-            )
-        )
+        out.append(_worst_case_body(data, name, w))
     return "".join(out)
 
 
 def _theta_fmt(v: Any) -> str:
     """ϑ_det for a table: a missed identification (the campaign's penalty value, ≥ 10) as
     "missed (ϑ = …)" instead of a bare number."""
-    from clearance.report import is_missed
+    from clearance.report.verdicts import is_missed
 
     return f"missed (ϑ = {float(v):g})" if is_missed(v) else _fmt(v, ".3f")
 
 
 def _library_worse_text(data: Mapping[str, Any]) -> str:
-    from clearance.report import _theta_text, library_worse
+    from clearance.report.verdicts import library_worse, theta_text
 
     w = library_worse(data)
     if not w:
@@ -812,7 +804,7 @@ def _library_worse_text(data: Mapping[str, Any]) -> str:
     return ("The residual library holds worse cases for the chosen design than its "
             "verification's searches found (worst cases of earlier verifications); the "
             "campaign reports the worse of both: "
-            + "; ".join(f"{c}: {_theta_text(v)}" for c, v in w) + ".")
+            + "; ".join(f"{c}: {theta_text(v)}" for c, v in w) + ".")
 
 
 def _library_worse_note(data: Mapping[str, Any]) -> str:

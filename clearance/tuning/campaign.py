@@ -83,7 +83,14 @@ import numpy as np
 
 from clearance import campaign as C
 from clearance.campaign.reader import inspect_file, open_read
-from clearance.config import check_keys, check_number, did_you_mean, load_toml
+from clearance.config import (
+    check_keys,
+    check_number,
+    did_you_mean,
+    finite_or_none,
+    jsonable,
+    load_toml,
+)
 from clearance.errors import ConfigError, StorageError
 from clearance.io import layout
 from clearance.io.view import SubTree
@@ -98,11 +105,13 @@ from clearance.tuning.library import (
 )
 from clearance.tuning.nsga import GAMMA_RANGE, OBJECTIVES, decode, design, encode, tune
 
+_num = finite_or_none
+
 __all__ = [
     "PAPER_DESIGN",
     "TuningCampaign",
     "TuningConfig",
-    "export_fdd",
+    "export_tuning_fdd",
     "format_tuning_summary",
     "inspect_tuning",
     "is_tuning_campaign",
@@ -112,7 +121,7 @@ __all__ = [
     "run_tuning",
 ]
 
-CAMPAIGN_TYPE = "tuning"
+CAMPAIGN_TYPE = layout.TUNING_TYPE
 TUNING_KEYS = ("objectives", "population", "generations", "seed", "threshold_scale",
                "theta_max", "gamma_range", "keep_tolerance", "grow_every", "grow_designs",
                "grow_points", "grow_search",
@@ -205,14 +214,14 @@ def parse_tuning_campaign(data: Mapping[str, Any], *, text: str = "",
                             hi=hi, integer=integer)
 
     objs = t.get("objectives", ["gap", "theta_det"])
-    objs = C._str_list(objs, "tuning.objectives", source, OBJECTIVES)
+    objs = C.parse_str_list(objs, "tuning.objectives", source, OBJECTIVES)
     if not objs or objs[0] != "gap":
         raise ConfigError("the first objective must be \"gap\"", source=source,
                           key="tuning.objectives")
     if "detection_time" not in kinds and "theta_det" in objs:
         raise ConfigError("objective \"theta_det\" needs [detection_time]", source=source,
                           key="tuning.objectives")
-    searches = C._parse_searches(C._table(data, "search", source), source)
+    searches = C.parse_searches(C.get_table(data, "search", source), source)
     ge = int(num("grow_every", 0, 0, 10**6, True))
     gs = t.get("grow_search")
     grow_search = None
@@ -224,7 +233,7 @@ def parse_tuning_campaign(data: Mapping[str, Any], *, text: str = "",
     elif ge > 0:
         raise ConfigError("grow_every > 0 needs grow_search (a [search.NAME] table)",
                           source=source, key="tuning.grow_search")
-    lt = C._table(t, "library", source)
+    lt = C.get_table(t, "library", source)
     check_keys(lt, LIBRARY_KEYS, source=source, prefix="tuning.library.")
     sm = lt.get("samples", 64)
     samples: dict[str, int] = {}
@@ -265,18 +274,18 @@ def parse_tuning_campaign(data: Mapping[str, Any], *, text: str = "",
         if k in t and not isinstance(t[k], bool):
             raise ConfigError("expected true or false", source=source, key=f"tuning.{k}")
     gr = t.get("gamma_range", list(GAMMA_RANGE))
-    if C._bounds(gr, "tuning.gamma_range", source, 1e-4, 1e3)[0] >= \
-            C._bounds(gr, "tuning.gamma_range", source, 1e-4, 1e3)[1]:
+    if C.parse_bounds(gr, "tuning.gamma_range", source, 1e-4, 1e3)[0] >= \
+            C.parse_bounds(gr, "tuning.gamma_range", source, 1e-4, 1e3)[1]:
         raise ConfigError("expected [lo, hi] with lo < hi", source=source,
                           key="tuning.gamma_range")
     cfg = TuningConfig(
         objectives=tuple(objs),
         population=int(num("population", 24, 4, 10**5, True)),
         generations=int(num("generations", 12, 1, 10**5, True)),
-        seed=int(num("seed", C._seed32(camp.seed, "tuning"), 0, 2**32 - 1, True)),
+        seed=int(num("seed", C.seed32(camp.seed, "tuning"), 0, 2**32 - 1, True)),
         threshold_scale=num("threshold_scale", 0.7, 1e-6, 1e6),
         theta_max=num("theta_max", 1.0, 0.0, 100.0),
-        gamma_range=C._bounds(t.get("gamma_range", list(GAMMA_RANGE)), "tuning.gamma_range",
+        gamma_range=C.parse_bounds(t.get("gamma_range", list(GAMMA_RANGE)), "tuning.gamma_range",
                               source, 1e-4, 1e3),
         keep_tolerance=num("keep_tolerance", 0.01, 0.0, 1.0),
         grow_every=ge,
@@ -362,21 +371,6 @@ def _gen_dtype(n_obj: int, n_cases: int) -> np.dtype:
         ("threshold", "<f8"), ("theta_det_worst", "<f8"), ("tdn_worst", "<f8"),
         ("theta_det", "<f8", (max(n_cases, 1),)),
     ])
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {k: _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, (np.floating, float)):
-        f = float(v)
-        return f if math.isfinite(f) else None
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
-    return v
 
 
 # ==================================================================================== running
@@ -547,7 +541,7 @@ class _Run:
             if n <= 0:
                 continue
             sp = c.space
-            seed = C._seed32(self.camp.seed, "tuning", "library", c.name)
+            seed = C.seed32(self.camp.seed, "tuning", "library", c.name)
             m = n
             while True:  # the first n points of the sequence that lie inside Π
                 Xc = sp.from_unit(sample_unit(self.cfg.sampler, sp.n_var, m, seed))
@@ -612,7 +606,7 @@ class _Run:
                 c = cc.criterion
                 g = layout.grow_group(it, gen, k, c.name)
                 if _attrs(self.rf, g).get("status") != "complete":
-                    seed = C._seed32(self.camp.seed, "tuning", "grow", str(it), str(gen),
+                    seed = C.seed32(self.camp.seed, "tuning", "grow", str(it), str(gen),
                                      str(k), c.name)
                     ev = CriterionEvaluator(c, self.camp.plant, fdd, self.runner)
                     pb = self.bar(f"grow {it}/{gen}/{k} {c.name}",
@@ -620,10 +614,10 @@ class _Run:
                     prob = RecordedProblem(c, ev, self.rf, g, progress=pb, attrs={
                         "method": s.method, "options_json": json.dumps(s.options,
                                                                        sort_keys=True),
-                        "seed": int(seed), "design_json": json.dumps(_jsonable(d))})
+                        "seed": int(seed), "design_json": json.dumps(jsonable(d))})
                     out = run_search(s.method, prob, s.options, seed)
                     a = prob.finish(out)
-                    pb.close(C._best_note(a))
+                    pb.close(C.best_note(a))
                 found.setdefault(ci, []).append(
                     self._top_points(self.rf, [g], self.cfg.grow_points, c.space.n_var))
         return self.part(f"grow-{it}-{gen}", lambda: self._candidates(found))
@@ -667,10 +661,10 @@ class _Run:
                                   "fdd_toml": camp.fdd_text, "label": label})
             warnings: list[str] = []
             for cc in camp.criteria:
-                warnings += C._run_criterion(sub, camp, cc, fdd, self.runner, self.bar,
+                warnings += C.run_criterion(sub, camp, cc, fdd, self.runner, self.bar,
                                              self.say)
-            thr = C._threshold(sub, camp, self.say, final=True)
-            C._write_results(sub, camp, thr, warnings)
+            thr = C.derive_threshold(sub, camp, self.say, final=True)
+            C.write_results(sub, camp, thr, warnings)
             sub.write_attrs("/", {"status": "complete",
                                   "elapsed_s": float(time.perf_counter() - t0)})
             self.rf.flush()
@@ -825,7 +819,7 @@ class _Run:
                    "verified": verified, "library_size": int(res.library.size)}
             history.append(rec)
             self.rf.write_attrs(ig, {"verified": verified, "fails": fails or [""],
-                                     "verification_json": json.dumps(_jsonable(ver)),
+                                     "verification_json": json.dumps(jsonable(ver)),
                                      "status": "complete"})
             self.rf.flush()
             if verified:
@@ -864,7 +858,7 @@ class _Run:
             self.say(f"WARNING: {w}")
         self.rf.write_attrs("tuning", {"status": "complete", "iterations": len(history),
                                        "verified": bool(verified),
-                                       "summary_json": json.dumps(_jsonable(summary)),
+                                       "summary_json": json.dumps(jsonable(summary)),
                                        "warnings": self.warnings or [""]})
         self.rf.flush()
 
@@ -915,7 +909,7 @@ class _Run:
         def grow(designs, gen):
             return self.grow(it, gen, designs)
 
-        seed = C._seed32(cfg.seed, "nsga", str(it))
+        seed = C.seed32(cfg.seed, "nsga", str(it))
         res = tune(self.lib, self.fdd0, kappa=self.camp.kappa, n_cases=self.n_cases,
                    pop_size=cfg.population, generations=cfg.generations, seed=seed,
                    threshold_scale=cfg.threshold_scale, initial=initial,
@@ -939,7 +933,7 @@ class _Run:
         self.rf.write_array(ig, "front_X", res.front_X, replace=True)
         self.rf.write_array(ig, "front_F", res.front_F, replace=True)
         self.rf.write_array(ig, "front_tunings", tun, replace=True)
-        self.rf.write_attrs(ig, {"chosen_json": json.dumps(_jsonable(ch)), "rule": rule,
+        self.rf.write_attrs(ig, {"chosen_json": json.dumps(jsonable(ch)), "rule": rule,
                                  "library_size": int(self.lib.size),
                                  "evaluations": int(res.evaluations),
                                  "evaluate_s": float(res.eval_seconds),
@@ -994,7 +988,7 @@ class _Run:
                                  gamma_per_s=p["gamma_per_s"], threshold=p["threshold"])
         ver = self.verify(PAPER_VERIFICATION, fdd, "paper")
         fails = self.compare(pred, ver) + self.disagreements(PAPER_VERIFICATION, pred)
-        self.rf.write_attrs(layout.PAPER, {"prediction_json": json.dumps(_jsonable(pred)),
+        self.rf.write_attrs(layout.PAPER, {"prediction_json": json.dumps(jsonable(pred)),
                                              "fails": fails or [""],
                                              "verified": not fails})
         self.rf.flush()
@@ -1092,7 +1086,7 @@ def read_verification(rf: Any, prefix: str, case_names) -> dict[str, Any]:
 
     def val(name):
         a = _attrs(rf, f"{prefix}/{layout.criterion_group(name)}")
-        return C._num(a.get("value"))
+        return _num(a.get("value"))
 
     jf, jd = val("J_f"), val("J_d")
     th = {}
@@ -1100,13 +1094,13 @@ def read_verification(rf: Any, prefix: str, case_names) -> dict[str, Any]:
         v = val(f"theta_det/{n}")
         if v is not None:
             th[n] = v
-    thr = C._num(res.get("threshold"))
+    thr = _num(res.get("threshold"))
     out = {"J_f": jf, "J_d": jd, "gap": (jd - jf) if jf is not None and jd is not None
            else None, "gap_normalized": ((jd - jf) / jd if jf is not None and jd else None),
            "threshold": thr, "theta_det": th,
            "theta_det_worst": max(th.values()) if th else None,
            "status": _attrs(rf, prefix).get("status"),
-           "elapsed_s": C._num(_attrs(rf, prefix).get("elapsed_s")),
+           "elapsed_s": _num(_attrs(rf, prefix).get("elapsed_s")),
            "warnings": [w for w in res.get("warnings", []) if w]}
     out["requirements_met"] = bool(jf is not None and jd is not None and thr is not None
                                    and jf < thr < jd and (not th or max(th.values()) <= 1.0))
@@ -1132,29 +1126,29 @@ def run_tuning(tc: TuningCampaign, output: str | Path | None = None, *, resume: 
 
     def bar(label: str, total: int):
         if quiet:
-            return C._NullBar()
+            return C.NullBar()
         return ProgressBar(label, total, stream=stream)
 
     par = camp.parallel  # checked before the output file is touched
     backend, sched = C.resolve_parallel(camp, scheduler,
                                         allow_scheduler_from_file=allow_scheduler_from_file)
-    rf = C._open_for_run(path, camp, resume, overwrite, say)
+    rf = C.open_for_run(path, camp, resume, overwrite, say)
     if rf is None:
         return inspect_tuning_file(path)
-    rf.write_attrs("/", {"campaign_type": CAMPAIGN_TYPE})
+    rf.write_attrs("/", {layout.CAMPAIGN_TYPE_ATTR: CAMPAIGN_TYPE})
     rf.flush()
     t0 = time.perf_counter()
     say(f"tuning campaign {camp.name}: library of {tc.tuning.samples} points per criterion, "
         f"NSGA-II {tc.tuning.population} x {tc.tuning.generations}, up to "
         f"{tc.tuning.max_iterations} verifications ({camp.source})")
     try:
-        C._warm_up(camp, say)
+        C.warm_up(camp, say)
         with BatchRunner(camp.plant, backend=backend, n_jobs=par.n_jobs, scheduler=sched,
                          min_chunk=par.min_chunk) as runner:
             rf.write_attrs("/", {"parallel_backend": backend,
                                  "parallel_workers": int(runner.n_workers)})
             _Run(rf, tc, runner, say, bar).run()
-            rf.write_attrs("/", {"finished_utc": C._now(),
+            rf.write_attrs("/", {"finished_utc": C.now_utc(),
                                  "elapsed_s": float(time.perf_counter() - t0)})
             rf.mark_complete()
     finally:
@@ -1223,7 +1217,7 @@ def inspect_tuning(rf: Any, path: Path) -> dict[str, Any]:
         "schema_version": root.get("schema_version"),
         "package_version": root.get("package_version"),
         "created_utc": root.get("created_utc"), "completed_utc": root.get("completed_utc"),
-        "elapsed_s": C._num(root.get("elapsed_s")), "host": root.get("host"),
+        "elapsed_s": _num(root.get("elapsed_s")), "host": root.get("host"),
         "seed": root.get("campaign_seed"), "parallel_backend": root.get("parallel_backend"),
         "stages": stages, "tuning": summary,
         "warnings": ([w for w in t.get("warnings", []) if w]
@@ -1278,8 +1272,8 @@ def format_tuning_summary(info: Mapping[str, Any]) -> str:
     return "\n".join(lines + C.summary_tail(info))
 
 
-def export_fdd(path: str | Path, output: str | Path, *, allow_unverified: bool = False,
-               command: str | None = None, overwrite: bool = False) -> dict[str, Any]:
+def export_tuning_fdd(path: str | Path, output: str | Path, *, allow_unverified: bool = False,
+                      command: str | None = None, overwrite: bool = False) -> dict[str, Any]:
     """Write the chosen design of a finished tuning results file as an FDD TOML file
     (``clearance simulate --fdd``, ``[campaign] fdd``): the campaign's FDD parameters with the
     tuned α, β, γ and J_th.  An unverified design is refused unless ``allow_unverified``; an
@@ -1289,10 +1283,6 @@ def export_fdd(path: str | Path, output: str | Path, *, allow_unverified: bool =
 
     path = Path(path)
     check_writable([Path(output)], overwrite=overwrite)
-    with open_read(path) as rf:
-        is_tuning = rf.read_attrs("/").get("campaign_type") == CAMPAIGN_TYPE
-    if not is_tuning:
-        return C.export_clearance_fdd(path, output, command=command, overwrite=overwrite)
     with open_read(path) as rf:
         root = rf.read_attrs("/")
         t = _attrs(rf, "tuning")

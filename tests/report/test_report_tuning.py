@@ -271,7 +271,7 @@ def test_report_of_a_tuning_file_with_an_unfinished_verification(tuning_results,
 def test_library_worse_than_verification_fails_the_verdict():
     """A case the verification found within 1 but the library (earlier verifications' worst
     cases) says is missed must not pass the ϑ_det verdict."""
-    from clearance.report import library_worse, verdicts
+    from clearance.report.verdicts import library_worse, verdicts
 
     rows = [{"case": "solid-1.5", "identified": True, "theta_det": 0.8},
             {"case": "liquid-7", "identified": True, "theta_det": 0.6}]

@@ -124,7 +124,7 @@ def test_closed_loop_stable_over_envelope(plant, fdd):
     """60 s of level flight at 96 Sobol points of Π (Mach limit respected) with the full
     simulator (nonlinear actuator, control law, auto-thrust): no divergence, the aircraft
     stays trimmed (pitch rate, altitude and speed drifts bounded) and no false alarm."""
-    from clearance.lpv_fit import sample_flight_points
+    from clearance.lpv.fit import sample_flight_points
 
     pts = sample_flight_points(plant, 96, seed=11)
     scen = [_scenario(flight={"vcas_kt": float(p[0]), "altitude_ft": float(p[1]),

@@ -215,7 +215,7 @@ def test_resume_after_interrupt(tmp_path, monkeypatch):
     info_ref = _run(camp, ref)
     assert info_ref["tuning"]["iterations"] >= 2
     calls = {"n": 0}
-    orig = TC.C._run_criterion
+    orig = TC.C.run_criterion
 
     def stop(rf, campaign, cc, *a, **k):
         if campaign.name.endswith("iteration-1") and cc.name == "J_d":
@@ -224,10 +224,10 @@ def test_resume_after_interrupt(tmp_path, monkeypatch):
         return orig(rf, campaign, cc, *a, **k)
 
     out = tmp_path / "cut.h5"
-    monkeypatch.setattr(TC.C, "_run_criterion", stop)
+    monkeypatch.setattr(TC.C, "run_criterion", stop)
     with pytest.raises(KeyboardInterrupt):
         _run(camp, out)
-    monkeypatch.setattr(TC.C, "_run_criterion", orig)
+    monkeypatch.setattr(TC.C, "run_criterion", orig)
     assert calls["n"] == 1 and inspect_results(out)["status"] == "running"
     info = _run(camp, out, resume=True)
     a, b = _datasets(ref), _datasets(out)

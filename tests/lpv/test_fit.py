@@ -1,4 +1,4 @@
-"""Tests of the LPV model generation (clearance.lpv_fit) and of ``clearance fit-lpv``."""
+"""Tests of the LPV model generation (clearance.lpv.fit) and of ``clearance fit-lpv``."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ from clearance.fdd.lpv import (
 )
 from clearance.fdd.residual import residual_signal
 from clearance.io.storage import open_results
-from clearance.lpv_fit import (
+from clearance.lpv.fit import (
     CHIRP,
     INPUT_KINDS,
     MANEUVER,

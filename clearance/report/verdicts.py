@@ -1,0 +1,108 @@
+"""The report's verdicts: one plain PASS / FAIL / NOT ASSESSED line per requirement, from
+the data of :func:`clearance.report.data.collect`."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from clearance.config import finite_or_none
+
+__all__ = ["is_missed", "library_worse", "theta_text", "verdicts"]
+
+_num = finite_or_none
+
+
+def _v(requirement: str, status: str, text: str) -> dict[str, str]:
+    return {"requirement": requirement, "status": status, "text": text}
+
+
+def verdicts(data: Mapping[str, Any]) -> list[dict[str, str]]:
+    """One plain verdict per requirement: ``requirement``, ``status`` (PASS, FAIL, NOT
+    ASSESSED) and ``text``."""
+    from clearance.report.table import planned_cases
+
+    info = data["info"]
+    jf, jd, thr = _num(info.get("J_f")), _num(info.get("J_d")), _num(info.get("threshold"))
+    val = info.get("validation", {})
+    out = []
+
+    def mc(name: str) -> str:
+        v = val.get(name)
+        if not v:
+            return ""
+        return f"; Monte Carlo: {v['text']}"
+
+    if jf is None or thr is None:
+        out.append(_v("no false alarm", "NOT ASSESSED",
+                      "J_f or J_th is not in the file (stage missing)"))
+    else:
+        ok = jf < thr
+        out.append(_v("no false alarm", "PASS" if ok else "FAIL",
+                      f"J_f = {jf:.4g} {'<' if ok else '≥'} J_th = {thr:.4g}: the worst "
+                      f"fault-free θ {'stays below' if ok else 'reaches'} the "
+                      f"threshold{mc('J_f')}"))
+    if jd is None or thr is None:
+        out.append(_v("no missed detection", "NOT ASSESSED",
+                      "J_d or J_th is not in the file (stage missing)"))
+    else:
+        ok = jd > thr
+        out.append(_v("no missed detection", "PASS" if ok else "FAIL",
+                      f"J_d = {jd:.4g} {'>' if ok else '≤'} J_th = {thr:.4g}: the weakest "
+                      f"OFC's θ {'crosses' if ok else 'does not cross'} the threshold within "
+                      f"t_detec{mc('J_d')}"
+                      + ("" if jf is None or jd > jf
+                         else f"; NEGATIVE GAP J_d − J_f = {jd - jf:.4g}")))
+    rows = data["rows"]
+    have = {r["case"] for r in rows}
+    miss = [c for c in planned_cases(info) if c not in have]
+    worse = dict(library_worse(data))
+    bad = [r for r in rows if not r["identified"] or r["theta_det"] > 1.0
+           or worse.get(r["case"], 0.0) > 1.0]
+    if not rows and not miss:
+        out.append(_v("ϑ_det ≤ 1", "NOT ASSESSED", "the campaign has no detection-time cases"))
+    elif bad:
+        out.append(_v("ϑ_det ≤ 1", "FAIL", "; ".join(
+            f"{r['case']}: "
+            + ("NOT IDENTIFIED" if not r["identified"] else f"ϑ_det = {r['theta_det']:.3f}")
+            + (f" (the residual library: {theta_text(worse[r['case']])})"
+               if r["case"] in worse else "")
+            for r in bad)))
+    elif miss:
+        out.append(_v("ϑ_det ≤ 1", "NOT ASSESSED",
+                      f"cases not computed (stages missing): {', '.join(miss)}"
+                      + (f"; the {len(rows)} computed ones are ≤ 1" if rows else "")))
+    else:
+        w = max(rows, key=lambda r: r["theta_det"])
+        out.append(_v("ϑ_det ≤ 1", "PASS",
+                      f"all {len(rows)} OFC cases identified within t_detec; worst "
+                      f"ϑ_det = {w['theta_det']:.3f} ({w['case']})"))
+    return out
+
+
+def is_missed(v: Any) -> bool:
+    """Whether a stored ϑ_det is a missed identification (the campaign's penalty value)."""
+    from clearance.search.criteria import MISSED_PENALTY
+
+    f = _num(v)
+    return f is not None and f >= MISSED_PENALTY
+
+
+def theta_text(v: float) -> str:
+    return "NOT IDENTIFIED" if is_missed(v) else f"ϑ_det = {v:.3f}"
+
+
+def library_worse(data: Mapping[str, Any]) -> list[tuple[str, float]]:
+    """Fault cases of a tuning file where the residual library's ϑ_det of the chosen design
+    is worse than its verification clearance's (the library holds worst cases of earlier
+    verifications): (case, library ϑ_det).  The campaign reports the worse of both; the
+    report's Table 1 shows the verification's row and this list beside it."""
+    t = data.get("tuning") or {}
+    ch = t.get("chosen") or {}
+    lib = ((ch.get("library") or {}).get("theta_det")) or {}
+    out = []
+    for r in data.get("rows", []):
+        v = _num(lib.get(r["case"]))
+        if v is not None and r["identified"] and v > r["theta_det"] + 1e-9:
+            out.append((r["case"], v))
+    return out
