@@ -13,6 +13,7 @@ import h5py
 import numpy as np
 import pytest
 
+from clearance import campaign as C
 from clearance.cli import main
 from clearance.fdd.params import load_fdd
 from clearance.results import inspect_results
@@ -118,7 +119,7 @@ def _library(path: Path, tc):
     from clearance.io.storage import open_results
 
     with open_results(path, "r", kind="campaign") as rf:
-        run = TC._Run(rf, tc, None, lambda m: None, None)
+        run = TC.TuningRun(rf, tc, None, lambda m: None, None)
         lib = None
         for p in rf.read_attrs("tuning/library")["parts"]:
             crit = np.asarray(rf.read_array(f"tuning/library/{p}", "criterion"))
@@ -215,7 +216,7 @@ def test_resume_after_interrupt(tmp_path, monkeypatch):
     info_ref = _run(camp, ref)
     assert info_ref["tuning"]["iterations"] >= 2
     calls = {"n": 0}
-    orig = TC.C.run_criterion
+    orig = C.run_criterion
 
     def stop(rf, campaign, cc, *a, **k):
         if campaign.name.endswith("iteration-1") and cc.name == "J_d":
@@ -224,10 +225,10 @@ def test_resume_after_interrupt(tmp_path, monkeypatch):
         return orig(rf, campaign, cc, *a, **k)
 
     out = tmp_path / "cut.h5"
-    monkeypatch.setattr(TC.C, "run_criterion", stop)
+    monkeypatch.setattr(C, "run_criterion", stop)
     with pytest.raises(KeyboardInterrupt):
         _run(camp, out)
-    monkeypatch.setattr(TC.C, "run_criterion", orig)
+    monkeypatch.setattr(C, "run_criterion", orig)
     assert calls["n"] == 1 and inspect_results(out)["status"] == "running"
     info = _run(camp, out, resume=True)
     a, b = _datasets(ref), _datasets(out)
@@ -299,7 +300,7 @@ def test_compare_skips_unachievable_cases_and_reports_them():
     optimistic library, but its violation is reported; the other cases still compare."""
     from types import SimpleNamespace
 
-    run = object.__new__(TC._Run)
+    run = object.__new__(TC.TuningRun)
     run.cfg = SimpleNamespace(tolerance=1e-9)
     run.tc = SimpleNamespace(case_names=("liquid-1.5", "solid-1.5"))
     pred = {"J_f": 0.2, "J_d": 1.2, "theta_det": [0.5, 2.5], "excluded_cases": [1]}
