@@ -111,3 +111,34 @@ def test_no_import_cycle():
     assert not unexpected, f"import cycles: {unexpected}"
     gone = [sorted(c) for c in ALLOWED if c not in cycles]
     assert not gone, f"allowed cycles that no longer exist (drop them from ALLOWED): {gone}"
+
+
+#: The layers of the package (README "Architecture"), top first: a module imports only from
+#: its own layer's package or from layers below it.  Modules not named here (io, config,
+#: errors, rng, interrupts, examples, _jit, _vrng, _version) stand beside the layers and may
+#: be imported from anywhere.
+LAYERS: tuple[tuple[str, ...], ...] = (
+    ("cli", "__main__"),
+    ("report", "verify", "export", "bench"),
+    ("results",),
+    ("tuning",),
+    ("campaign", "lpv"),
+    ("search",),
+    ("simulation", "plot"),
+    ("models", "fdd"),
+)
+
+
+def _layer(module: str) -> int | None:
+    top = module.split(".")[1] if "." in module else ""
+    return next((i for i, names in enumerate(LAYERS) if top in names), None)
+
+
+def test_imports_point_down_the_layers():
+    up = []
+    for m, targets in import_graph().items():
+        for t in targets:
+            a, b = _layer(m), _layer(t)
+            if a is not None and b is not None and b < a:
+                up.append(f"{m} -> {t}")
+    assert not up, f"imports that point up the layers: {up}"

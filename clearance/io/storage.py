@@ -268,10 +268,6 @@ def _from_h5py(exc: BaseException) -> bool:
 # ---------------------------------------------------------------------------- value conversion
 
 
-def _is_str_seq(values: list[Any]) -> bool:
-    return len(values) > 0 and all(isinstance(v, str) for v in values)
-
-
 def _attr_value(key: str, value: Any) -> Any:
     """Convert a Python/numpy value to what is stored as an HDF5 attribute."""
     if isinstance(value, (bool, np.bool_)):

@@ -186,11 +186,6 @@ def _criterion_runs(
     return out
 
 
-def _reduce_points(v: np.ndarray, n_pts: int, S: int, worst_max: bool) -> np.ndarray:
-    v = v.reshape(n_pts, S)
-    return v.max(axis=1) if worst_max else v.min(axis=1)
-
-
 # ------------------------------------------------------------------------------ amplitudes
 
 

@@ -38,7 +38,6 @@ for a sup criterion and ``-1`` for an inf criterion.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -375,7 +374,3 @@ def noise_seed_set(seed_sequence: Any, n: int) -> tuple[int, ...]:
     """``n`` scenario seeds (non-negative int63) from a ``numpy.random.SeedSequence``."""
     words = seed_sequence.generate_state(n, dtype=np.uint64)
     return tuple(int(w >> np.uint64(1)) for w in words)
-
-
-def as_tuple(seq: Sequence[int]) -> tuple[int, ...]:
-    return tuple(int(s) for s in seq)

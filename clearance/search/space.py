@@ -160,11 +160,6 @@ class FaultCase:
         f = f"{lo:g}" if lo == hi else f"{lo:g}-{hi:g}"
         return f"{self.kind}-{f}"
 
-    @property
-    def t_detec_max_s(self) -> float:
-        """Longest detection window 3/f of the case [s]."""
-        return 3.0 / self.frequency_hz[0]
-
 
 @dataclasses.dataclass(frozen=True)
 class SpaceSpec:
@@ -341,14 +336,6 @@ class SearchSpace:
         if j.any():
             Y[:, j] = np.minimum(np.floor(Y[:, j] + 0.5), self.xu[j])
         return Y
-
-    def relaxed_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds of the continuous relaxation (integer variables widened by 0.5)."""
-        lo, hi = self.xl.copy(), self.xu.copy()
-        j = self.integrality
-        lo[j] -= 0.5
-        hi[j] += 0.5
-        return lo, hi
 
     def from_unit(self, U: np.ndarray) -> np.ndarray:
         """Points of the unit cube (n, n_var) to the space: real parts affinely, integer parts

@@ -318,12 +318,6 @@ class GustBatch(NamedTuple):
                          np.ones(B))
 
 
-def ofc_signal(amplitude_mm, frequency_hz, phase_rad, onset_s, t):
-    """Sinusoidal OFC f(t) = A·sin(2πf(t − t_f) + φ) for t ≥ t_f, else 0 (ufunc-only)."""
-    on = 1.0 * (t >= onset_s)
-    return on * amplitude_mm * np.sin(2.0 * np.pi * frequency_hz * (t - onset_s) + phase_rad)
-
-
 def apply_fault(kind, u_mm, f_mm, active, offset_mm):
     """Effective rod command inside the positioning loop (ufunc-only).
 
