@@ -310,13 +310,57 @@ def load_campaign(path: str | Path) -> Campaign:
 def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<campaign>",
                    base_dir: str | Path = ".") -> Campaign:
     """Validate a campaign given as nested dict; see :func:`load_campaign`."""
-    from clearance.fdd.params import load_fdd
-    from clearance.simulation.plant import load_plant
-
     check_keys(data, TOP_TABLES, required=("campaign",), source=source)
-    base = Path(base_dir)
     c = get_table(data, "campaign", source)
     check_keys(c, CAMPAIGN_KEYS, required=("name", "seed"), source=source, prefix="campaign.")
+    h = _parse_campaign_table(c, source)
+    plant, fdd, fdd_text = _parse_configs(c, Path(base_dir), source)
+    parallel = _parse_parallel(data, source)
+    env = plant.envelope
+    flight, errors = _parse_envelope(get_table(data, "envelope", source), env, source)
+    start_s, man_bounds = _parse_maneuvers(get_table(data, "maneuvers", source), source)
+    faults = _parse_faults(data.get("faults", []), source, fdd)
+    searches = parse_searches(get_table(data, "search", source), source)
+
+    crits: list[CriterionConfig] = []
+    common = dict(flight=flight, errors=errors, start_s=start_s, maneuver_bounds=man_bounds)
+    opts = dict(seed=h["seed"], n_noise=h["n_noise"], quantile=h["quantile"],
+                confidence=h["confidence"], missed=h["missed"], div=h["div_theta"],
+                searches=searches, source=source, env=env, repeats=h["repeats"])
+    if "false_alarm" in data:
+        crits.append(_parse_false_alarm(data, common, opts, source))
+    case_names = [f.name for f in faults]
+    if "detection" in data:
+        crits.append(_parse_detection(data, faults, case_names, common, opts, source))
+    if "detection_time" in data:
+        t = get_table(data, "detection_time", source)
+        check_keys(t, ("maneuvers", "wind", "onset_s", "phase_deg", "periods_after", "cases",
+                       "searches", "validation"), required=("searches",), source=source,
+                   prefix="detection_time.")
+        crits += _case_criteria(t, "detection_time", "theta_det", faults, case_names, common,
+                                opts, source)
+    if "frequency_error" in data:
+        crits += _parse_frequency_error(data, faults, case_names, h["seed"], common, opts,
+                                        source)
+    if not crits:
+        raise ConfigError("nothing to do: give at least one of [false_alarm], [detection], "
+                          "[detection_time], [frequency_error]", source=source)
+    thr = h["threshold"]
+    has = {cc.criterion.kind for cc in crits}
+    if (has & {"detection_time", "frequency_error"} and thr == "derived"
+            and not {"false_alarm", "detection"} <= has):
+        raise ConfigError("threshold = \"derived\" needs [false_alarm] and [detection] (J_th "
+                          "comes from J_f and J_d); or set threshold = \"fdd\" or a number",
+                          source=source, key="campaign.threshold")
+    return Campaign(name=h["name"], description=h["description"], seed=h["seed"],
+                    source=source, text=text, plant=plant, fdd=fdd, fdd_text=fdd_text,
+                    kappa=h["kappa"], threshold=thr, parallel=parallel, criteria=tuple(crits),
+                    smoke_test=h["smoke"], repeats=h["repeats"],
+                    spread_tolerance=h["spread_tolerance"])
+
+
+def _parse_campaign_table(c: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """The scalar keys of ``[campaign]``, validated (the noise order statistic too)."""
     name = c["name"]
     if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
         raise ConfigError("expected a name of letters, digits, '.', '_' or '-'", source=source,
@@ -361,6 +405,17 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
                           source=source, lo=1.0, hi=1e6)
     div_theta = check_number(c.get("diverged_theta", DIVERGED_THETA),
                              key="campaign.diverged_theta", source=source, lo=1.0, hi=1e12)
+    return {"name": name, "smoke": smoke, "repeats": repeats, "spread_tolerance": spread_tol,
+            "description": desc, "seed": seed, "n_noise": n_noise, "quantile": quant,
+            "confidence": conf, "kappa": kappa, "threshold": thr, "missed": missed,
+            "div_theta": div_theta}
+
+
+def _parse_configs(c: Mapping[str, Any], base: Path, source: str) -> tuple[Any, Any, str]:
+    """The plant, the FDD parameters and the FDD text of ``[campaign] plant, fdd``."""
+    from clearance.fdd.params import load_fdd
+    from clearance.simulation.plant import load_plant
+
     paths = {}
     for k in ("plant", "fdd"):
         v = c.get(k)
@@ -375,7 +430,11 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
         from clearance.config import default_config_path
 
         fdd_text = read_text(default_config_path("fdd.toml"))
+    return plant, fdd, fdd_text
 
+
+def _parse_parallel(data: Mapping[str, Any], source: str) -> ParallelConfig:
+    """The ``[parallel]`` table."""
     par = get_table(data, "parallel", source)
     check_keys(par, PARALLEL_KEYS, source=source, prefix="parallel.")
     backend = par.get("backend", "loky")
@@ -394,70 +453,46 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
     if parallel.n_jobs == 0:
         raise ConfigError("n_jobs must be >= 1 or -1 (all cores)", source=source,
                           key="parallel.n_jobs")
+    return parallel
 
-    env = plant.envelope
-    flight, errors = _parse_envelope(get_table(data, "envelope", source), env, source)
-    start_s, man_bounds = _parse_maneuvers(get_table(data, "maneuvers", source), source)
-    faults = _parse_faults(data.get("faults", []), source, fdd)
-    searches = parse_searches(get_table(data, "search", source), source)
 
-    crits: list[CriterionConfig] = []
-    common = dict(flight=flight, errors=errors, start_s=start_s, maneuver_bounds=man_bounds)
-    opts = dict(seed=seed, n_noise=n_noise, quantile=quant, confidence=conf, missed=missed,
-                div=div_theta, searches=searches, source=source, env=env, repeats=repeats)
-    if "false_alarm" in data:
-        t = get_table(data, "false_alarm", source)
-        check_keys(t, ("duration_s", "maneuvers", "wind", "gust", "searches", "validation",
-                       "noise_check"),
-                   required=("duration_s", "searches"), source=source, prefix="false_alarm.")
-        dur = check_number(t["duration_s"], key="false_alarm.duration_s", source=source,
-                           lo=0.5, hi=3600.0)
-        gust, allev = _gust(t, "false_alarm", source, dur)
-        spec = SpaceSpec(maneuvers=_kinds(t, "false_alarm", source, list(SEARCHABLE_KINDS)),
-                         wind_max=_wind(t, "false_alarm", source, "severe"),
-                         gust=gust, gust_alleviation=allev, duration_s=dur, **common)
-        crits.append(_criterion("J_f", "false_alarm", spec, t, "false_alarm", opts))
-    case_names = [f.name for f in faults]
-    if "detection" in data:
-        t = get_table(data, "detection", source)
-        check_keys(t, ("maneuvers", "onset_s", "phase_deg", "faults", "searches", "validation",
-                       "noise_check"),
-                   required=("searches",), source=source, prefix="detection.")
-        if not faults:
-            raise ConfigError("[detection] needs the fault class: at least one [[faults]]",
-                              source=source, key="detection")
-        sel = parse_str_list(t.get("faults", case_names), "detection.faults", source, case_names)
-        if not sel:
-            raise ConfigError("empty fault class", source=source, key="detection.faults")
-        spec = SpaceSpec(maneuvers=_kinds(t, "detection", source, ["level"]), wind_max=0,
-                         faults=tuple(f for f in faults if f.name in sel),
-                         phase_deg=parse_bounds(t.get("phase_deg", [0.0, 360.0]),
-                                           "detection.phase_deg", source, -360.0, 360.0),
-                         onset_s=_onset(t, "detection", source), periods_after=1.0,
-                         extra_s=0.5, **common)
-        crits.append(_criterion("J_d", "detection", spec, t, "detection", opts))
-    if "detection_time" in data:
-        t = get_table(data, "detection_time", source)
-        check_keys(t, ("maneuvers", "wind", "onset_s", "phase_deg", "periods_after", "cases",
-                       "searches", "validation"), required=("searches",), source=source,
-                   prefix="detection_time.")
-        crits += _case_criteria(t, "detection_time", "theta_det", faults, case_names, common,
-                                opts, source)
-    if "frequency_error" in data:
-        crits += _parse_frequency_error(data, faults, case_names, seed, common, opts, source)
-    if not crits:
-        raise ConfigError("nothing to do: give at least one of [false_alarm], [detection], "
-                          "[detection_time], [frequency_error]", source=source)
-    has = {cc.criterion.kind for cc in crits}
-    if (has & {"detection_time", "frequency_error"} and thr == "derived"
-            and not {"false_alarm", "detection"} <= has):
-        raise ConfigError("threshold = \"derived\" needs [false_alarm] and [detection] (J_th "
-                          "comes from J_f and J_d); or set threshold = \"fdd\" or a number",
-                          source=source, key="campaign.threshold")
-    return Campaign(name=name, description=desc, seed=seed, source=source, text=text,
-                    plant=plant, fdd=fdd, fdd_text=fdd_text, kappa=kappa, threshold=thr,
-                    parallel=parallel, criteria=tuple(crits), smoke_test=smoke,
-                    repeats=repeats, spread_tolerance=spread_tol)
+def _parse_false_alarm(data: Mapping[str, Any], common: dict, opts: dict, source: str
+                       ) -> CriterionConfig:
+    """The J_f criterion of ``[false_alarm]``."""
+    t = get_table(data, "false_alarm", source)
+    check_keys(t, ("duration_s", "maneuvers", "wind", "gust", "searches", "validation",
+                   "noise_check"),
+               required=("duration_s", "searches"), source=source, prefix="false_alarm.")
+    dur = check_number(t["duration_s"], key="false_alarm.duration_s", source=source,
+                       lo=0.5, hi=3600.0)
+    gust, allev = _gust(t, "false_alarm", source, dur)
+    spec = SpaceSpec(maneuvers=_kinds(t, "false_alarm", source, list(SEARCHABLE_KINDS)),
+                     wind_max=_wind(t, "false_alarm", source, "severe"),
+                     gust=gust, gust_alleviation=allev, duration_s=dur, **common)
+    return _criterion("J_f", "false_alarm", spec, t, "false_alarm", opts)
+
+
+def _parse_detection(data: Mapping[str, Any], faults: tuple[FaultCase, ...],
+                     case_names: list[str], common: dict, opts: dict, source: str
+                     ) -> CriterionConfig:
+    """The J_d criterion of ``[detection]`` (its fault class from ``[[faults]]``)."""
+    t = get_table(data, "detection", source)
+    check_keys(t, ("maneuvers", "onset_s", "phase_deg", "faults", "searches", "validation",
+                   "noise_check"),
+               required=("searches",), source=source, prefix="detection.")
+    if not faults:
+        raise ConfigError("[detection] needs the fault class: at least one [[faults]]",
+                          source=source, key="detection")
+    sel = parse_str_list(t.get("faults", case_names), "detection.faults", source, case_names)
+    if not sel:
+        raise ConfigError("empty fault class", source=source, key="detection.faults")
+    spec = SpaceSpec(maneuvers=_kinds(t, "detection", source, ["level"]), wind_max=0,
+                     faults=tuple(f for f in faults if f.name in sel),
+                     phase_deg=parse_bounds(t.get("phase_deg", [0.0, 360.0]),
+                                            "detection.phase_deg", source, -360.0, 360.0),
+                     onset_s=_onset(t, "detection", source), periods_after=1.0,
+                     extra_s=0.5, **common)
+    return _criterion("J_d", "detection", spec, t, "detection", opts)
 
 
 def _case_criteria(t: Mapping, kind: str, name: str, faults, case_names, common: dict,

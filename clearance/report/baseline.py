@@ -41,7 +41,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -284,6 +284,109 @@ def _f(v: Any) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def _header(params: Any, points: int, m: int) -> dict[str, Any]:
+    """The record of :func:`baseline_clearance` before any criterion: the method, the
+    baseline's parameters and the cost per step of both monitors (``m`` DFT bins)."""
+    from clearance.fdd.baseline import baseline_flops_per_step, baseline_to_toml
+
+    return {
+        "method": METHOD_TEXT.format(points=points),
+        "points_per_criterion": int(points),
+        "params": {
+            "band_edges_hz": [float(x) for x in params.band_edges_hz],
+            "threshold_mm": (
+                float(params.threshold_mm)
+                if np.ndim(params.threshold_mm) == 0
+                else [float(x) for x in params.threshold_mm]
+            ),
+            "confirm_half_periods": int(params.confirm_half_periods),
+            "timeout_factor": float(params.timeout_factor),
+            "filter_order": int(params.filter_order),
+        },
+        "params_toml": baseline_to_toml(params),
+        "flops": {
+            "dft_bins": m,
+            "dft": 8 * m,
+            "baseline": int(baseline_flops_per_step(params)),
+            "baseline_bands": len(params.band_edges_hz) - 1,
+        },
+        "false_alarm": None,
+        "detection": None,
+        "cases": [],
+        "replay_max_diff": 0.0,
+        "notes": [],
+    }
+
+
+def _false_alarm_record(c: Any, runs: Mapping[str, np.ndarray], live: np.ndarray,
+                        common: dict[str, Any], X: np.ndarray, thr: float) -> dict[str, Any]:
+    """Both monitors on the fault-free (J_f) runs: DFT alarms at ``thr``, the baseline's
+    largest crossing margin and alarms."""
+    peak = np.where(live, runs["baseline_peak"], -np.inf)
+    i = int(np.argmax(peak))
+    S = len(c.noise_seeds)
+    return dict(
+        common,
+        dft_max_theta=_f(np.max(runs["max_theta"][live])) if live.any() else None,
+        dft_threshold=thr,
+        dft_alarms=int(np.sum(live & (runs["values"] >= thr))),
+        baseline_margin=_f(peak[i]) if live.any() else None,
+        baseline_alarms=int(np.sum(live & runs["baseline_detected"])),
+        baseline_margin_point=X[i // S].tolist(),
+        baseline_margin_noise_seed=int(c.seeds_of(X[i // S])[0, i % S]),
+    )
+
+
+def _detection_record(runs: Mapping[str, np.ndarray], live: np.ndarray,
+                      common: dict[str, Any], thr: float) -> dict[str, Any]:
+    """Both monitors on the J_d runs: DFT misses at ``thr``, baseline confirmations within
+    the detection window."""
+    bl_ok = runs["baseline_detected"] & (runs["baseline_step"] - runs["n_f"] <= runs["win"])
+    return dict(
+        common,
+        dft_min_window_theta=_f(np.min(runs["values"][live])) if live.any() else None,
+        dft_threshold=thr,
+        dft_missed=int(np.sum(live & (runs["values"] < thr))),
+        baseline_missed=int(np.sum(live & ~bl_ok)),
+        baseline_min_margin=(_f(np.min(runs["baseline_peak"][live])) if live.any()
+                             else None),
+    )
+
+
+def _case_record(cc: Any, runs: Mapping[str, np.ndarray], live: np.ndarray,
+                 common: dict[str, Any], fdd: Any, ga: Mapping[str, Any]) -> dict[str, Any]:
+    """Both monitors' detection times on the runs of a ϑ_det case (``ga``: the criterion's
+    stored attributes)."""
+    td = runs["t_detec_s"]
+    bl_theta = np.where(
+        runs["baseline_detected"],
+        (runs["baseline_step"] - runs["n_f"]) * float(fdd.ts_s) / td,
+        np.inf,
+    )
+    bl_theta = np.where(live, bl_theta, -np.inf)
+    k = int(np.argmax(bl_theta))
+    kd = int(np.argmax(np.where(live, runs["values"], -np.inf)))
+    case = cc.case
+    return dict(
+        common,
+        case=case.name,
+        type=case.kind,
+        frequency_hz=float(case.frequency_hz[0]),
+        amplitude_mm=float(case.amplitude_mm[0]),
+        t_detec_s=float(td[0]),
+        dft_theta_det_campaign=_f(ga.get("value")),
+        dft_theta_det=_f(runs["values"][kd]) if live.any() else None,
+        dft_missed=int(np.sum(live & ~runs["identified"])),
+        baseline_theta_det=_f(bl_theta[k]),
+        baseline_t_minus_tf_s=(_f(bl_theta[k] * td[k])),
+        baseline_missed=int(np.sum(live & ~runs["baseline_detected"])),
+        baseline_late=int(np.sum(live & (bl_theta > 1.0))),
+        baseline_band_hz=_f(runs["baseline_band_hz"][k]),
+        dft_min_amplitude_mm=None,
+        baseline_min_amplitude_mm=None,
+    )
+
+
 def baseline_clearance(
     rf: Any,
     *,
@@ -313,7 +416,7 @@ def baseline_clearance(
         JSON-ready: ``params``, ``params_toml``, ``flops``, ``false_alarm``, ``detection``,
         ``cases`` (per ϑ_det case), ``replay_max_diff``, ``notes``, ``method``.
     """
-    from clearance.fdd.baseline import baseline_flops_per_step, baseline_to_toml, load_baseline
+    from clearance.fdd.baseline import load_baseline
     from clearance.fdd.dft import dft_grid_from_params
     from clearance.search.stage import stage_rows
 
@@ -323,33 +426,7 @@ def baseline_clearance(
     camp = campaign_from_texts(root)
     grid = dft_grid_from_params(camp.fdd)
     m = int(len(grid.freq_hz))
-    out: dict[str, Any] = {
-        "method": METHOD_TEXT.format(points=points),
-        "points_per_criterion": int(points),
-        "params": {
-            "band_edges_hz": [float(x) for x in params.band_edges_hz],
-            "threshold_mm": (
-                float(params.threshold_mm)
-                if np.ndim(params.threshold_mm) == 0
-                else [float(x) for x in params.threshold_mm]
-            ),
-            "confirm_half_periods": int(params.confirm_half_periods),
-            "timeout_factor": float(params.timeout_factor),
-            "filter_order": int(params.filter_order),
-        },
-        "params_toml": baseline_to_toml(params),
-        "flops": {
-            "dft_bins": m,
-            "dft": 8 * m,
-            "baseline": int(baseline_flops_per_step(params)),
-            "baseline_bands": len(params.band_edges_hz) - 1,
-        },
-        "false_alarm": None,
-        "detection": None,
-        "cases": [],
-        "replay_max_diff": 0.0,
-        "notes": [],
-    }
+    out = _header(params, points, m)
     res_attrs = rf.read_attrs(layout.RESULTS) if rf.has(layout.RESULTS) else {}
     j_th = _f(res_attrs.get("threshold"))
     amp_cases = []
@@ -392,62 +469,14 @@ def baseline_clearance(
             out["notes"].append(f"{c.name}: {n_div} of {n_pts * S} runs DIVERGED; they are "
                                 "left out of both monitors' counts and worst values")
         out["diverged"] = int(out.get("diverged", 0)) + n_div
+        thr = j_th if j_th is not None else float(fdd.threshold)
         if c.kind == "false_alarm":
-            peak = np.where(live, runs["baseline_peak"], -np.inf)
-            i = int(np.argmax(peak))
-            thr = j_th if j_th is not None else float(fdd.threshold)
-            out["false_alarm"] = dict(
-                common,
-                dft_max_theta=_f(np.max(runs["max_theta"][live])) if live.any() else None,
-                dft_threshold=thr,
-                dft_alarms=int(np.sum(live & (runs["values"] >= thr))),
-                baseline_margin=_f(peak[i]) if live.any() else None,
-                baseline_alarms=int(np.sum(live & runs["baseline_detected"])),
-                baseline_margin_point=X[i // S].tolist(),
-                baseline_margin_noise_seed=int(c.seeds_of(X[i // S])[0, i % S]),
-            )
+            out["false_alarm"] = _false_alarm_record(c, runs, live, common, X, thr)
         elif c.kind == "detection":
-            thr = j_th if j_th is not None else float(fdd.threshold)
-            bl_ok = runs["baseline_detected"] & (runs["baseline_step"] - runs["n_f"] <= runs["win"])
-            out["detection"] = dict(
-                common,
-                dft_min_window_theta=_f(np.min(runs["values"][live])) if live.any() else None,
-                dft_threshold=thr,
-                dft_missed=int(np.sum(live & (runs["values"] < thr))),
-                baseline_missed=int(np.sum(live & ~bl_ok)),
-                baseline_min_margin=(_f(np.min(runs["baseline_peak"][live])) if live.any()
-                                     else None),
-            )
+            out["detection"] = _detection_record(runs, live, common, thr)
         else:
-            td = runs["t_detec_s"]
-            bl_theta = np.where(
-                runs["baseline_detected"],
-                (runs["baseline_step"] - runs["n_f"]) * float(fdd.ts_s) / td,
-                np.inf,
-            )
-            bl_theta = np.where(live, bl_theta, -np.inf)
-            k = int(np.argmax(bl_theta))
-            kd = int(np.argmax(np.where(live, runs["values"], -np.inf)))
-            case = cc.case
+            entry = _case_record(cc, runs, live, common, fdd, ga)
             w = rf.read_attrs(f"{g}/worst") if rf.has(f"{g}/worst") else {}
-            entry = dict(
-                common,
-                case=case.name,
-                type=case.kind,
-                frequency_hz=float(case.frequency_hz[0]),
-                amplitude_mm=float(case.amplitude_mm[0]),
-                t_detec_s=float(td[0]),
-                dft_theta_det_campaign=_f(ga.get("value")),
-                dft_theta_det=_f(runs["values"][kd]) if live.any() else None,
-                dft_missed=int(np.sum(live & ~runs["identified"])),
-                baseline_theta_det=_f(bl_theta[k]),
-                baseline_t_minus_tf_s=(_f(bl_theta[k] * td[k])),
-                baseline_missed=int(np.sum(live & ~runs["baseline_detected"])),
-                baseline_late=int(np.sum(live & (bl_theta > 1.0))),
-                baseline_band_hz=_f(runs["baseline_band_hz"][k]),
-                dft_min_amplitude_mm=None,
-                baseline_min_amplitude_mm=None,
-            )
             out["cases"].append(entry)
             if amplitudes and w.get("status") == "complete":
                 from clearance.search.space import SearchSpace

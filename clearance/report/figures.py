@@ -424,243 +424,290 @@ def lpv_figure(models: Mapping[str, Mapping[str, float]], path: str | Path) -> P
 # ------------------------------------------------------------------------------ the set
 
 
+class _FigureSet:
+    """The figures of one report: each method draws one group of them (those the data
+    allows) and :meth:`add` records it, or notes why it was not drawn."""
+
+    def __init__(self, data: dict[str, Any], out: Path):
+        self.data = data
+        self.out = out
+        self.figs: list[dict[str, str]] = []
+
+    def add(self, section: str, fname: str, title: str, caption: str, fn, *args) -> None:
+        try:
+            fn(*args, self.out / fname)
+        except (ClearanceError, KeyError, ValueError, TypeError) as exc:
+            self.data["notes"].append(f"figure {fname}: not drawn ({exc})")
+            return
+        self.figs.append({"section": section, "file": fname, "title": title,
+                          "caption": caption})
+
+    def grid(self) -> Any:
+        """The DFT grid of the stored FDD text (None, with a note, when it is unreadable)."""
+        from clearance.config import tomllib
+        from clearance.fdd.dft import dft_grid_from_params
+        from clearance.fdd.params import fdd_from_table
+
+        data = self.data
+        grid = None
+        try:
+            text = data.get("fdd_toml") or data["texts"]["fdd_toml"]
+            fdd = fdd_from_table(tomllib.loads(text)["fdd"], source="fdd_toml")
+            grid = dft_grid_from_params(fdd)
+        except (KeyError, ValueError, TypeError, ClearanceError) as exc:
+            data["notes"].append(
+                f"the stored FDD configuration is not readable ({exc}): no time-history figures"
+            )
+        return grid
+
+    def band(self) -> None:
+        """The worst ϑ_det per frequency over each OFC band."""
+        data, add = self.data, self.add
+        if data.get("band"):
+            add("table1", "band_theta_det.png",
+                "Worst ϑ_det per frequency over the OFC band (requirement plot)",
+                "Every evaluated scenario of each band case's searches and validation (dots) and "
+                "the worst ϑ_det per frequency interval (line, 30 log-spaced intervals); the "
+                "amplitude is searched above the requirement curve A_req(f) of the campaign; "
+                "ϑ = 1 (dashed) is the requirement of eq. 21, a missed identification counts as "
+                "the missed penalty.",
+                band_figure, list(data["band"].values()))
+
+    def worst_cases(self, grid: Any) -> None:
+        """The Fig. 2/3-style plot of every stored worst case (``grid``: :meth:`grid`)."""
+        data, add = self.data, self.add
+        if grid is not None:
+            for name, w in data["worst"].items():
+                kind = data["criterion_attrs"].get(name, {}).get("kind")
+                a = w["attrs"]
+                val = _num(a.get("value"))
+                val = math.nan if val is None else val
+                thr_run = _num(a.get("threshold"))
+                thr_run = math.nan if thr_run is None else thr_run
+                # J_f and J_d run before the campaign's J_th exists (it is derived from them):
+                # their plots draw the campaign's J_th, which θ does not depend on
+                thr_campaign = _num(data["info"].get("threshold"))
+                thr_line = thr_run
+                if kind == "false_alarm":
+                    sec, fig, what = "bounds", "Fig. 2", "fault free"
+                    thr_line = thr_campaign if thr_campaign is not None else thr_run
+                    title = (
+                        f"Worst case of J_f (fault free): max θ = {val:.4g}; campaign "
+                        f"J_th = {thr_line:.4g}"
+                    )
+                elif kind == "detection":
+                    sec, fig, what = "bounds", "Fig. 3", "weakest detection"
+                    thr_line = thr_campaign if thr_campaign is not None else thr_run
+                    title = (
+                        f"Worst case of J_d: max θ over [t_f, t_f + t_detec] = {val:.4g} "
+                        f"({a.get('amplitude_mm', 0):g} mm at {a.get('frequency_hz', 0):g} Hz); "
+                        f"campaign J_th = {thr_line:.4g} (t_d marked at the run's {thr_run:.4g})"
+                    )
+                elif kind == "frequency_error":
+                    sec, fig, what = "table1", "Fig. 3", "frequency error"
+                    case = name.split("/", 1)[-1]
+                    title = (f"Worst case of the frequency error, {case}: "
+                             + ("named in the right bin" if val == 0.0 else "WRONG frequency bin"))
+                else:
+                    sec, fig, what = "table1", "Fig. 3", "slowest identification"
+                    case = name.split("/", 1)[-1]
+                    tid, tf = _num(a.get("t_identify_s")), _num(a.get("t_fault_s"))
+                    title = f"Worst case of ϑ_det, {case}: ϑ = {val:.3f}, " + (
+                        f"t_id − t_f = {tid - tf:.2f} s"
+                        if a.get("identified") and tid is not None and tf is not None
+                        else "NOT IDENTIFIED"
+                    )
+                add(
+                    sec,
+                    f"worst_{safe_name(name)}.png",
+                    f"{fig}-style plot: worst case of {name}",
+                    f"{what}: rod command u and measured rod position y, residual r, evaluation "
+                    "signal θ with the threshold J_th, DFT magnitudes |Y(ω)| over their "
+                    "thresholds J_th,freq; t_f, t_d, t_id marked (dotted).",
+                    history_figure,
+                    w["channels"],
+                    w["summary"],
+                    thr_line,
+                    grid.freq_hz,
+                    grid.threshold_mm,
+                    title,
+                )
+
+    def table1(self) -> None:
+        """Table 1, ours beside the paper's."""
+        data, add = self.data, self.add
+        rows = data["rows"]
+        if rows:
+            pd = data.get("paper_verification") is not None
+            add(
+                "table1",
+                "table1.png",
+                "Table 1: ϑ_det, ours beside the paper's",
+                "Worst-case ϑ_det of each OFC case (blue)"
+                + (", of the paper's design verified on our plant (green)" if pd else "")
+                + " and the paper's Table 1 (grey); the dashed line is the requirement ϑ_det = 1.",
+                table1_figure,
+                rows,
+            )
+
+    def montecarlo(self) -> None:
+        """The Monte Carlo validation against the bounds."""
+        data, info, add = self.data, self.data["info"], self.add
+        panels = []
+        thr = _num(info.get("threshold"))
+        for name, kind_label in (
+            ("J_f", "max θ over the run (fault free)"),
+            ("J_d", "max θ over [t_f, t_f + t_detec] (OFC)"),
+        ):
+            v = data["validation"].get(name)
+            b = _num(data["criterion_attrs"].get(name, {}).get("search_bound"))
+            if v is not None and len(v) and b is not None:
+                vi = info["validation"].get(name, {})
+                panels.append(
+                    {
+                        "kind": "hist",
+                        "values": v,
+                        "bound": b,
+                        "bound_label": f"{name} search bound = {b:.4g}",
+                        "threshold": thr,
+                        "xlabel": f"{kind_label} [-]",
+                        "title": f"{name}: n = {vi.get('n', len(v))}, exceedances "
+                        f"{vi.get('exceedances', '?')}, P(exceedance) < 3/n = "
+                        f"{3.0 / max(1, len(v)):.3g} at 95 %",
+                    }
+                )
+        th_cases = []
+        for name, v in data["validation"].items():
+            if name.startswith("theta_det/") and len(v):
+                b = _num(data["criterion_attrs"].get(name, {}).get("search_bound"))
+                th_cases.append((name.split("/", 1)[1], v, b if b is not None else np.nan))
+        if th_cases:
+            panels.append(
+                {
+                    "kind": "theta",
+                    "cases": th_cases,
+                    "title": "ϑ_det: Monte Carlo samples per OFC case (box: quartiles)",
+                }
+            )
+        if panels:
+            add(
+                "montecarlo",
+                "montecarlo.png",
+                "Monte Carlo validation",
+                "Independent Monte Carlo samples of each criterion against the bound found by "
+                "the searches (orange) and the threshold J_th (red, dashed).",
+                montecarlo_figure,
+                panels,
+            )
+
+    def convergence(self) -> None:
+        """The convergence of the worst-case searches."""
+        data, add = self.data, self.add
+        conv = []
+        for name, stages in data["convergence"].items():
+            if not stages:
+                continue
+            kind = data["criterion_attrs"].get(name, {}).get("kind")
+            ylabel = {
+                "false_alarm": "best max θ so far [-]",
+                "detection": "best window max θ so far [-]",
+            }.get(kind, "best ϑ so far [-]")
+            conv.append(
+                {
+                    "name": name,
+                    "ylabel": ylabel,
+                    "stages": [
+                        (
+                            s["stage"]
+                            + ("" if s["method"] == s["stage"] else f" ({s['method']})")
+                            + ("" if s["status"] == "complete" else " — partial"),
+                            s["evaluations"],
+                            s["best"],
+                        )
+                        for s in stages
+                    ],
+                }
+            )
+        if conv:
+            add(
+                "convergence",
+                "convergence.png",
+                "Convergence of the worst-case searches",
+                "Most critical value found so far against the number of evaluated points, per "
+                "search stage (sup criteria rise, the inf criterion J_d falls).",
+                convergence_figure,
+                conv,
+            )
+
+    def others(self) -> None:
+        """The tuning Pareto front, the LPV model quality, the baseline comparison."""
+        data, add = self.data, self.add
+        t = data.get("tuning")
+        if t is not None and (len(t["front"]) or len(t["population"])):
+
+            def point(d):
+                if not d or d.get("gap_normalized") is None or d.get("theta_det_worst") is None:
+                    return None
+                return (float(d["gap_normalized"]), float(d["theta_det_worst"]))
+
+            add(
+                "tuning",
+                "pareto.png",
+                "Tuning Pareto front",
+                "Normalised detection gap against the worst ϑ_det over all fault cases of the "
+                "designs on the Pareto front (and every evaluated design, grey), with the chosen "
+                "design (star) and the paper's (square); a missed identification counts as the "
+                "campaign's penalty (10)."
+                + (
+                    f"  No design meets ϑ_det ≤ 1 for {', '.join(excl)}: that case sets the worst "
+                    "ϑ_det of every design here, and the choice rule ranks the designs by the "
+                    "other cases."
+                    if (excl := list((t.get("chosen") or {}).get("excluded_cases") or []))
+                    else ""
+                ),
+                pareto_figure,
+                t["front"],
+                point(t["chosen"]),
+                point(t["paper"]),
+                t["population"],
+            )
+        lp = data.get("lpv")
+        if lp is not None and lp.get("models"):
+            add(
+                "lpv",
+                "lpv.png",
+                "LPV model quality (held out)",
+                "Held-out output error and fault-free residual RMS of the fitted LPV model, the "
+                "regression start and the constant gain k0 (log scale).",
+                lpv_figure,
+                lp["models"],
+            )
+        bl = data.get("baseline")
+        if bl is not None and bl.get("cases"):
+            add(
+                "baseline",
+                "baseline.png",
+                "DFT bank against the oscillation-counting baseline",
+                "Worst normalised detection time of both monitors on the same scenarios (top) and "
+                "the smallest OFC amplitude each detects within t_detec at the worst-case scenario "
+                "(bottom).",
+                baseline_figure,
+                bl["cases"],
+            )
+
+
 def make_figures(
     data: dict[str, Any], out: Path, say: Callable[[str], None]
 ) -> list[dict[str, str]]:
     """Draw every figure the data allows; returns [{section, file, title, caption}]."""
-    from clearance.config import tomllib
-    from clearance.fdd.dft import dft_grid_from_params
-    from clearance.fdd.params import fdd_from_table
-
-    figs: list[dict[str, str]] = []
-    info = data["info"]
-
-    def add(section: str, fname: str, title: str, caption: str, fn, *args) -> None:
-        try:
-            fn(*args, out / fname)
-        except (ClearanceError, KeyError, ValueError, TypeError) as exc:
-            data["notes"].append(f"figure {fname}: not drawn ({exc})")
-            return
-        figs.append({"section": section, "file": fname, "title": title, "caption": caption})
-
-    grid = None
-    try:
-        text = data.get("fdd_toml") or data["texts"]["fdd_toml"]
-        fdd = fdd_from_table(tomllib.loads(text)["fdd"], source="fdd_toml")
-        grid = dft_grid_from_params(fdd)
-    except (KeyError, ValueError, TypeError, ClearanceError) as exc:
-        data["notes"].append(
-            f"the stored FDD configuration is not readable ({exc}): no time-history figures"
-        )
+    fs = _FigureSet(data, out)
+    grid = fs.grid()
     say("report: figures")
-    if data.get("band"):
-        add("table1", "band_theta_det.png",
-            "Worst ϑ_det per frequency over the OFC band (requirement plot)",
-            "Every evaluated scenario of each band case's searches and validation (dots) and the "
-            "worst ϑ_det per frequency interval (line, 30 log-spaced intervals); the amplitude is "
-            "searched above the requirement curve A_req(f) of the campaign; ϑ = 1 (dashed) is "
-            "the requirement of eq. 21, a missed identification counts as the missed penalty.",
-            band_figure, list(data["band"].values()))
+    fs.band()
     if grid is not None:
-        for name, w in data["worst"].items():
-            kind = data["criterion_attrs"].get(name, {}).get("kind")
-            a = w["attrs"]
-            val = _num(a.get("value"))
-            val = math.nan if val is None else val
-            thr_run = _num(a.get("threshold"))
-            thr_run = math.nan if thr_run is None else thr_run
-            # J_f and J_d run before the campaign's J_th exists (it is derived from them):
-            # their plots draw the campaign's J_th, which θ does not depend on
-            thr_campaign = _num(data["info"].get("threshold"))
-            thr_line = thr_run
-            if kind == "false_alarm":
-                sec, fig, what = "bounds", "Fig. 2", "fault free"
-                thr_line = thr_campaign if thr_campaign is not None else thr_run
-                title = (
-                    f"Worst case of J_f (fault free): max θ = {val:.4g}; campaign "
-                    f"J_th = {thr_line:.4g}"
-                )
-            elif kind == "detection":
-                sec, fig, what = "bounds", "Fig. 3", "weakest detection"
-                thr_line = thr_campaign if thr_campaign is not None else thr_run
-                title = (
-                    f"Worst case of J_d: max θ over [t_f, t_f + t_detec] = {val:.4g} "
-                    f"({a.get('amplitude_mm', 0):g} mm at {a.get('frequency_hz', 0):g} Hz); "
-                    f"campaign J_th = {thr_line:.4g} (t_d marked at the run's {thr_run:.4g})"
-                )
-            elif kind == "frequency_error":
-                sec, fig, what = "table1", "Fig. 3", "frequency error"
-                case = name.split("/", 1)[-1]
-                title = (f"Worst case of the frequency error, {case}: "
-                         + ("named in the right bin" if val == 0.0 else "WRONG frequency bin"))
-            else:
-                sec, fig, what = "table1", "Fig. 3", "slowest identification"
-                case = name.split("/", 1)[-1]
-                tid, tf = _num(a.get("t_identify_s")), _num(a.get("t_fault_s"))
-                title = f"Worst case of ϑ_det, {case}: ϑ = {val:.3f}, " + (
-                    f"t_id − t_f = {tid - tf:.2f} s"
-                    if a.get("identified") and tid is not None and tf is not None
-                    else "NOT IDENTIFIED"
-                )
-            add(
-                sec,
-                f"worst_{safe_name(name)}.png",
-                f"{fig}-style plot: worst case of {name}",
-                f"{what}: rod command u and measured rod position y, residual r, evaluation "
-                "signal θ with the threshold J_th, DFT magnitudes |Y(ω)| over their "
-                "thresholds J_th,freq; t_f, t_d, t_id marked (dotted).",
-                history_figure,
-                w["channels"],
-                w["summary"],
-                thr_line,
-                grid.freq_hz,
-                grid.threshold_mm,
-                title,
-            )
-    rows = data["rows"]
-    if rows:
-        pd = data.get("paper_verification") is not None
-        add(
-            "table1",
-            "table1.png",
-            "Table 1: ϑ_det, ours beside the paper's",
-            "Worst-case ϑ_det of each OFC case (blue)"
-            + (", of the paper's design verified on our plant (green)" if pd else "")
-            + " and the paper's Table 1 (grey); the dashed line is the requirement ϑ_det = 1.",
-            table1_figure,
-            rows,
-        )
-    panels = []
-    thr = _num(info.get("threshold"))
-    for name, kind_label in (
-        ("J_f", "max θ over the run (fault free)"),
-        ("J_d", "max θ over [t_f, t_f + t_detec] (OFC)"),
-    ):
-        v = data["validation"].get(name)
-        b = _num(data["criterion_attrs"].get(name, {}).get("search_bound"))
-        if v is not None and len(v) and b is not None:
-            vi = info["validation"].get(name, {})
-            panels.append(
-                {
-                    "kind": "hist",
-                    "values": v,
-                    "bound": b,
-                    "bound_label": f"{name} search bound = {b:.4g}",
-                    "threshold": thr,
-                    "xlabel": f"{kind_label} [-]",
-                    "title": f"{name}: n = {vi.get('n', len(v))}, exceedances "
-                    f"{vi.get('exceedances', '?')}, P(exceedance) < 3/n = "
-                    f"{3.0 / max(1, len(v)):.3g} at 95 %",
-                }
-            )
-    th_cases = []
-    for name, v in data["validation"].items():
-        if name.startswith("theta_det/") and len(v):
-            b = _num(data["criterion_attrs"].get(name, {}).get("search_bound"))
-            th_cases.append((name.split("/", 1)[1], v, b if b is not None else np.nan))
-    if th_cases:
-        panels.append(
-            {
-                "kind": "theta",
-                "cases": th_cases,
-                "title": "ϑ_det: Monte Carlo samples per OFC case (box: quartiles)",
-            }
-        )
-    if panels:
-        add(
-            "montecarlo",
-            "montecarlo.png",
-            "Monte Carlo validation",
-            "Independent Monte Carlo samples of each criterion against the bound found by "
-            "the searches (orange) and the threshold J_th (red, dashed).",
-            montecarlo_figure,
-            panels,
-        )
-    conv = []
-    for name, stages in data["convergence"].items():
-        if not stages:
-            continue
-        kind = data["criterion_attrs"].get(name, {}).get("kind")
-        ylabel = {
-            "false_alarm": "best max θ so far [-]",
-            "detection": "best window max θ so far [-]",
-        }.get(kind, "best ϑ so far [-]")
-        conv.append(
-            {
-                "name": name,
-                "ylabel": ylabel,
-                "stages": [
-                    (
-                        s["stage"]
-                        + ("" if s["method"] == s["stage"] else f" ({s['method']})")
-                        + ("" if s["status"] == "complete" else " — partial"),
-                        s["evaluations"],
-                        s["best"],
-                    )
-                    for s in stages
-                ],
-            }
-        )
-    if conv:
-        add(
-            "convergence",
-            "convergence.png",
-            "Convergence of the worst-case searches",
-            "Most critical value found so far against the number of evaluated points, per "
-            "search stage (sup criteria rise, the inf criterion J_d falls).",
-            convergence_figure,
-            conv,
-        )
-    t = data.get("tuning")
-    if t is not None and (len(t["front"]) or len(t["population"])):
-
-        def point(d):
-            if not d or d.get("gap_normalized") is None or d.get("theta_det_worst") is None:
-                return None
-            return (float(d["gap_normalized"]), float(d["theta_det_worst"]))
-
-        add(
-            "tuning",
-            "pareto.png",
-            "Tuning Pareto front",
-            "Normalised detection gap against the worst ϑ_det over all fault cases of the "
-            "designs on the Pareto front (and every evaluated design, grey), with the chosen "
-            "design (star) and the paper's (square); a missed identification counts as the "
-            "campaign's penalty (10)."
-            + (
-                f"  No design meets ϑ_det ≤ 1 for {', '.join(excl)}: that case sets the worst "
-                "ϑ_det of every design here, and the choice rule ranks the designs by the "
-                "other cases."
-                if (excl := list((t.get("chosen") or {}).get("excluded_cases") or []))
-                else ""
-            ),
-            pareto_figure,
-            t["front"],
-            point(t["chosen"]),
-            point(t["paper"]),
-            t["population"],
-        )
-    lp = data.get("lpv")
-    if lp is not None and lp.get("models"):
-        add(
-            "lpv",
-            "lpv.png",
-            "LPV model quality (held out)",
-            "Held-out output error and fault-free residual RMS of the fitted LPV model, the "
-            "regression start and the constant gain k0 (log scale).",
-            lpv_figure,
-            lp["models"],
-        )
-    bl = data.get("baseline")
-    if bl is not None and bl.get("cases"):
-        add(
-            "baseline",
-            "baseline.png",
-            "DFT bank against the oscillation-counting baseline",
-            "Worst normalised detection time of both monitors on the same scenarios (top) and "
-            "the smallest OFC amplitude each detects within t_detec at the worst-case scenario "
-            "(bottom).",
-            baseline_figure,
-            bl["cases"],
-        )
-    return figs
+        fs.worst_cases(grid)
+    fs.table1()
+    fs.montecarlo()
+    fs.convergence()
+    fs.others()
+    return fs.figs
