@@ -74,7 +74,7 @@ from typing import Any
 from clearance.config import jsonable
 from clearance.errors import ClearanceError
 from clearance.io.view import SubTree
-from clearance.report.data import collect
+from clearance.report.data import collect, collect_from
 from clearance.report.figures import make_figures
 from clearance.report.verdicts import verdicts
 
@@ -107,35 +107,19 @@ def build_report(
     out = Path(out_dir) if out_dir is not None else Path("reports") / results.stem
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{out}: exists and is not a directory")
-    data = collect(results, lpv=lpv, tuning=tuning)
-    if data.get("root", {}).get("smoke_test"):
-        from clearance.campaign import SMOKE_NOTE
+    from clearance.results import open_results
 
-        data["notes"].insert(0, SMOKE_NOTE)
-    data["baseline"] = None
-    if baseline_points < 1:
-        raise ConfigError(f"--baseline-points must be >= 1, got {baseline_points}")
-    if baseline:
-        from clearance.fdd.baseline import load_baseline
-        from clearance.io.storage import open_results
-        from clearance.report.baseline import baseline_clearance
+    with open_results(results) as r:  # the file is opened once for the whole report
+        data = collect_from(r, lpv=lpv, tuning=tuning)
+        if data.get("root", {}).get("smoke_test"):
+            from clearance.campaign import SMOKE_NOTE
 
-        params = load_baseline(baseline_config)
-        src = data.get("source")
-        if src is not None and src.get("iteration") is None:
-            data["notes"].append(
-                "baseline comparison not computed: the tuning file holds no "
-                "verification clearance yet"
-            )
-        else:
-            with open_results(results, "r", kind="campaign", allow_incomplete=True) as rf:
-                view = SubTree(rf, src["prefix"], merged_root=True) if src is not None else rf
-                try:
-                    data["baseline"] = baseline_clearance(
-                        view, params=params, points=baseline_points, say=say
-                    )
-                except ClearanceError as exc:
-                    data["notes"].append(f"baseline comparison not computed: {exc}")
+            data["notes"].insert(0, SMOKE_NOTE)
+        data["baseline"] = None
+        if baseline_points < 1:
+            raise ConfigError(f"--baseline-points must be >= 1, got {baseline_points}")
+        if baseline:
+            data["baseline"] = _baseline(r.file, data, baseline_config, baseline_points, say)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -167,6 +151,29 @@ def build_report(
         "verdicts": data["verdicts"],
         "notes": data["notes"],
     }
+
+
+def _baseline(rf: Any, data: dict[str, Any], config: str | Path | None, points: int,
+              say: Callable[[str], None]) -> dict[str, Any] | None:
+    """The baseline comparison (:func:`clearance.report.baseline.baseline_clearance`) of the
+    clearance the report shows, or None with a note when it cannot be computed."""
+    from clearance.fdd.baseline import load_baseline
+    from clearance.report.baseline import baseline_clearance
+
+    params = load_baseline(config)
+    src = data.get("source")
+    if src is not None and src.get("iteration") is None:
+        data["notes"].append(
+            "baseline comparison not computed: the tuning file holds no "
+            "verification clearance yet"
+        )
+        return None
+    view = SubTree(rf, src["prefix"], merged_root=True) if src is not None else rf
+    try:
+        return baseline_clearance(view, params=params, points=points, say=say)
+    except ClearanceError as exc:
+        data["notes"].append(f"baseline comparison not computed: {exc}")
+        return None
 
 
 def _report_json(data: Mapping[str, Any]) -> dict[str, Any]:

@@ -22,7 +22,7 @@ from clearance.errors import StorageError
 from clearance.io import layout
 from clearance.io.view import SubTree
 
-__all__ = ["FILE_KEYS", "ROOT_KEYS", "SECTIONS", "collect", "safe_name"]
+__all__ = ["FILE_KEYS", "ROOT_KEYS", "SECTIONS", "collect", "collect_from", "safe_name"]
 
 #: Sections of a full report, in order (the HTML ids).
 SECTIONS = (
@@ -565,12 +565,21 @@ def collect(
         ``iterations`` (:func:`_iterations`) and ``paper_verification``
         (:func:`_paper_verification`).
     """
+    from clearance.results import open_results
+
+    with open_results(path) as r:
+        return collect_from(r, lpv=lpv, tuning=tuning)
+
+
+def collect_from(r: Any, *, lpv: str | Path | None = None, tuning: str | Path | None = None
+                 ) -> dict[str, Any]:
+    """:func:`collect` of an open :class:`clearance.results.Results` (the file is read
+    through it, once)."""
     from clearance.io.storage import open_results
     from clearance.report.table import table_rows
-    from clearance.results import inspect_results
 
-    path = Path(path)
-    inspect = inspect_results(path)
+    path = r.path
+    inspect = r.info
     notes: list[str] = []
     data: dict[str, Any] = {
         "inspect": inspect,
@@ -587,31 +596,31 @@ def collect(
         "paper_verification": None,
     }
     data["missing"] = {k: v for k, v in inspect["stages"].items() if v != "complete"}
-    with open_results(path, "r", kind="campaign", allow_incomplete=True) as rf:
-        root = rf.read_attrs("/")
-        data["root"] = {k: root.get(k) for k in ROOT_KEYS if k in root}
-        data["texts"] = {
-            k: v
-            for k, v in root.items()
-            if (k.endswith("_toml") or k.startswith("plant_toml_")) and isinstance(v, str)
-        }
+    rf = r.file
+    root = rf.read_attrs("/")
+    data["root"] = {k: root.get(k) for k in ROOT_KEYS if k in root}
+    data["texts"] = {
+        k: v
+        for k, v in root.items()
+        if (k.endswith("_toml") or k.startswith("plant_toml_")) and isinstance(v, str)
+    }
+    try:
+        data["seeds"] = json.loads(root.get("seeds_json", "{}"))
+    except (TypeError, ValueError):
+        data["seeds"] = {}
+        notes.append("the seeds record (seeds_json) is not readable")
+    view: Any = rf
+    if layout.is_tuning_root(root):
         try:
-            data["seeds"] = json.loads(root.get("seeds_json", "{}"))
-        except (TypeError, ValueError):
-            data["seeds"] = {}
-            notes.append("the seeds record (seeds_json) is not readable")
-        view: Any = rf
-        if layout.is_tuning_root(root):
-            try:
-                view = _tuning_clearance(rf, path, data)
-            except (KeyError, ValueError, TypeError, StorageError) as exc:
-                notes.append(f"tuning: the verification clearances could not be read ({exc})")
-        data["fdd_toml"] = view.read_attrs("/").get("fdd_toml")
-        _read_clearance(view, data)
-        try:
-            data["tuning"] = _read_tuning(rf, inspect.get("tuning"))
+            view = _tuning_clearance(rf, path, data)
         except (KeyError, ValueError, TypeError, StorageError) as exc:
-            notes.append(f"tuning: could not be read ({exc})")
+            notes.append(f"tuning: the verification clearances could not be read ({exc})")
+    data["fdd_toml"] = view.read_attrs("/").get("fdd_toml")
+    _read_clearance(view, data)
+    try:
+        data["tuning"] = _read_tuning(rf, inspect.get("tuning"))
+    except (KeyError, ValueError, TypeError, StorageError) as exc:
+        notes.append(f"tuning: could not be read ({exc})")
     if tuning is not None and data["tuning"] is None:
         with open_results(tuning, "r", allow_incomplete=True) as rf:
             data["tuning"] = _read_tuning(rf)
