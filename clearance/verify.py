@@ -32,7 +32,7 @@ from __future__ import annotations
 import hashlib
 import json
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -144,29 +144,12 @@ def _verify_clearance(view: Any, root: dict[str, Any], camp: Any, ck: _Checks, l
     returns the number of re-simulated evaluations."""
     from clearance.config import tomllib
     from clearance.fdd.params import fdd_from_table
-    from clearance.search.criteria import CriterionEvaluator
     from clearance.search.parallel import BatchRunner
-    from clearance.search.space import SearchSpace
-    from clearance.search.stage import stage_best, stage_problems, stage_rows
-    from clearance.simulation.engine import simulate
 
     pre = f"{label}: " if label else ""
     va = view.read_attrs("/")
-    if list(va.get("stages", [])) != camp.stage_names():
-        ck.add(f"{pre}stages", False, f"{pre}the stored stage list is not the campaign text's")
+    if not _check_structure(va, root, camp, ck, pre, label):
         return 0
-    if list(va.get("criteria", [])) != [cc.name for cc in camp.criteria]:
-        ck.add(f"{pre}criteria", False, f"{pre}the stored criteria are not the campaign text's")
-        return 0
-    if not label:
-        seeds = json.loads(root.get("seeds_json", "{}"))
-        for cc in camp.criteria:
-            s = seeds.get(cc.name, {})
-            if (list(s.get("noise", [])) != list(cc.criterion.noise_seeds)
-                    or dict(s.get("searches", {})) != dict(cc.search_seeds)):
-                ck.add(f"seeds {cc.name}", False, f"the stored seeds of {cc.name} are not "
-                       "those of the campaign text")
-                return 0
     fdd_text = va.get("fdd_toml", root.get("fdd_toml"))
     fdd0 = fdd_from_table(tomllib.loads(fdd_text)["fdd"], source="fdd_toml")
     n_resim = 0
@@ -183,109 +166,176 @@ def _verify_clearance(view: Any, root: dict[str, Any], camp: Any, ck: _Checks, l
                        f"{pre}{c.name}: stored noise seeds differ from the campaign's")
                 continue
             fdd = fdd0._replace(threshold=float(ca.get("threshold_used", fdd0.threshold)))
-            stage_vals: list[tuple[str, bool, float | None]] = []
-            rows_of: dict[str, np.ndarray] = {}
-            stages = [(s.name, s.method, s.options, cc.search_seeds[s.name]) for s in
-                      cc.searches]
-            if cc.validation > 0:
-                stages.append(("validation", "validation", {"samples": cc.validation},
-                               cc.validation_seed))
-            for sname, method, opts, seed in stages:
-                g = f"{cg}/{sname}"
-                where = f"{pre}{c.name}/{sname}"
-                if not view.has(g) or view.read_attrs(g).get("status") != "complete":
-                    ck.add(where, False, f"{where}: stage not complete")
-                    continue
-                sa = view.read_attrs(g)
-                if str(sa.get("method")) != method or int(sa.get("seed", -1)) != int(seed) or (
-                        method != "validation"
-                        and json.loads(sa.get("options_json", "{}")) != dict(opts)):
-                    ck.add(where, False, f"{where}: stored method, options or seed are not "
-                           "the campaign text's")
-                    continue
-                probs = stage_problems(view, g, c.space)
-                if probs:
-                    ck.add(where, False, f"{where}: stage integrity: {'; '.join(probs)}")
-                    continue
-                rows = stage_rows(view, g)
-                rows_of[sname] = rows
-                b = stage_best(rows, c)
-                bv = None if b is None else float(rows["value"][b])
-                if b is None or not _same(sa.get("best_value"), bv) or int(
-                        sa.get("best_index", -1)) != b:
-                    ck.add(where, False, f"{where}: stored best {sa.get('best_value')!r} "
-                           f"(row {sa.get('best_index')}) is not the most critical stored "
-                           f"evaluation ({bv!r}, row {b})")
-                    continue
-                ck.add(where, True, f"{len(rows)} points, best {bv!r}")
-                stage_vals.append((sname, method != "validation", bv))
-            if len(stage_vals) != len(stages):
+            rows_of = _check_stages(view, cc, ck, pre)
+            if rows_of is None:
                 continue
-            worst = None
-            for _sname, _is_search, v in stage_vals:
-                if worst is None or c.worse(v, worst):
-                    worst = v
-            searched = [v for _s, is_s, v in stage_vals if is_s]
-            sb = max(searched) if c.sense > 0 else min(searched)
-            if not _same(ca.get("value"), worst) or not _same(ca.get("search_bound"), sb):
-                ck.add(f"{pre}{c.name} bound", False,
-                       f"{pre}{c.name}: stored value {ca.get('value')!r} / search bound "
-                       f"{ca.get('search_bound')!r} are not those of the stored evaluations "
-                       f"({worst!r} / {sb!r})")
+            worst = _check_bound(cc, ca, rows_of, ck, pre)
+            if worst is None:
                 continue
-            ck.add(f"{pre}{c.name} bound", True, f"value {worst!r}")
-            # the worst case, simulated again
-            wg = f"{cg}/worst"
-            if not view.has(wg) or view.read_attrs(wg).get("status") != "complete":
-                ck.add(f"{pre}{c.name}/worst", False, f"{pre}{c.name}: worst case not stored")
-                continue
-            wa = view.read_attrs(wg)
-            srows = rows_of.get(str(wa.get("stage")))
-            x = np.asarray(wa.get("x"), float)
-            idx = int(wa.get("index", -1))
-            if srows is None or not (0 <= idx < len(srows)) or not _same(srows["x"][idx], x):
-                ck.add(f"{pre}{c.name}/worst", False, f"{pre}{c.name}: the stored worst case "
-                       f"is not row {idx} of stage {wa.get('stage')}")
-                continue
-            ns = int(wa.get("noise_seed", -1))
-            batch = SearchSpace.with_noise(c.space.decode(x[None, :]), [ns])
-            wfdd = fdd._replace(threshold=float(wa.get("threshold", fdd.threshold)))
-            res = simulate(batch, camp.plant, wfdd, history=[0])
-            got = float(c.scenario_values(res)[0])
-            n_resim += 1
-            if not (_same(got, wa.get("value")) and _same(got, worst)):
-                ck.add(f"{pre}{c.name}/worst", False,
-                       f"{pre}{c.name}: the stored worst case re-simulates to {got!r}, "
-                       f"stored {wa.get('value')!r} (bound {worst!r})")
-                continue
-            ck.add(f"{pre}{c.name}/worst", True, f"re-simulated: {got!r}")
-            # a random sample of stored evaluations
-            if sample > 0:
-                pool = [(s, i) for s, r in rows_of.items()
-                        for i in np.flatnonzero((r["simulated"] == 1) & (r["feasible"] == 1))]
-                k = min(sample, len(pool))
-                pick = [pool[j] for j in sorted(rng.choice(len(pool), k, replace=False))]
-                if pick:
-                    X = np.array([rows_of[s]["x"][i] for s, i in pick], float)
-                    ev = CriterionEvaluator(c, camp.plant, fdd, runner)(X)
-                    n_resim += k
-                    bad = None
-                    for j, (s, i) in enumerate(pick):
-                        r = rows_of[s][i]
-                        if not (_same(ev.values[j], r["value"])
-                                and _same(ev.seed_values[j], r["seed_values"])
-                                and int(ev.worst_seed[j]) == int(r["worst_seed"])):
-                            bad = (s, i, float(ev.values[j]), float(r["value"]))
-                            break
-                    if bad is not None:
-                        ck.add(f"{pre}{c.name} sample", False,
-                               f"{pre}{c.name}/{bad[0]}: evaluation row {bad[1]} re-simulates "
-                               f"to {bad[2]!r}, stored {bad[3]!r}")
-                        continue
-                    ck.add(f"{pre}{c.name} sample", True,
-                           f"{k} stored evaluations re-simulated bit for bit")
+            ok, n = _check_worst(view, c, camp, fdd, rows_of, worst, ck, pre)
+            n_resim += n
+            if ok and sample > 0:
+                n_resim += _check_sample(c, camp, fdd, runner, rows_of, sample, rng, ck, pre)
     _check_results(view, camp, ck, pre)
     return n_resim
+
+
+def _check_structure(va: Mapping[str, Any], root: Mapping[str, Any], camp: Any, ck: _Checks,
+                     pre: str, label: str) -> bool:
+    """Check 1: the stored stage list, criteria and (of a file) seeds are the campaign
+    text's."""
+    if list(va.get("stages", [])) != camp.stage_names():
+        ck.add(f"{pre}stages", False, f"{pre}the stored stage list is not the campaign text's")
+        return False
+    if list(va.get("criteria", [])) != [cc.name for cc in camp.criteria]:
+        ck.add(f"{pre}criteria", False, f"{pre}the stored criteria are not the campaign text's")
+        return False
+    if not label:
+        seeds = json.loads(root.get("seeds_json", "{}"))
+        for cc in camp.criteria:
+            s = seeds.get(cc.name, {})
+            if (list(s.get("noise", [])) != list(cc.criterion.noise_seeds)
+                    or dict(s.get("searches", {})) != dict(cc.search_seeds)):
+                ck.add(f"seeds {cc.name}", False, f"the stored seeds of {cc.name} are not "
+                       "those of the campaign text")
+                return False
+    return True
+
+
+def _planned_stages(cc: Any) -> list[tuple[str, str, dict[str, Any], int]]:
+    """``(stage, method, options, seed)`` of every search and validation stage of ``cc``."""
+    stages = [(s.name, s.method, s.options, cc.search_seeds[s.name]) for s in cc.searches]
+    if cc.validation > 0:
+        stages.append(("validation", "validation", {"samples": cc.validation},
+                       cc.validation_seed))
+    return stages
+
+
+def _check_stages(view: Any, cc: Any, ck: _Checks, pre: str) -> dict[str, np.ndarray] | None:
+    """Check 2 and the stage half of check 3 for every stage of criterion ``cc``: the stored
+    rows of each stage, or None when one of them fails."""
+    from clearance.search.stage import stage_best, stage_problems, stage_rows
+
+    c = cc.criterion
+    cg = layout.criterion_group(c.name)
+    rows_of: dict[str, np.ndarray] = {}
+    stages = _planned_stages(cc)
+    for sname, method, opts, seed in stages:
+        g = f"{cg}/{sname}"
+        where = f"{pre}{c.name}/{sname}"
+        if not view.has(g) or view.read_attrs(g).get("status") != "complete":
+            ck.add(where, False, f"{where}: stage not complete")
+            continue
+        sa = view.read_attrs(g)
+        if str(sa.get("method")) != method or int(sa.get("seed", -1)) != int(seed) or (
+                method != "validation"
+                and json.loads(sa.get("options_json", "{}")) != dict(opts)):
+            ck.add(where, False, f"{where}: stored method, options or seed are not "
+                   "the campaign text's")
+            continue
+        probs = stage_problems(view, g, c.space)
+        if probs:
+            ck.add(where, False, f"{where}: stage integrity: {'; '.join(probs)}")
+            continue
+        rows = stage_rows(view, g)
+        b = stage_best(rows, c)
+        bv = None if b is None else float(rows["value"][b])
+        if b is None or not _same(sa.get("best_value"), bv) or int(
+                sa.get("best_index", -1)) != b:
+            ck.add(where, False, f"{where}: stored best {sa.get('best_value')!r} "
+                   f"(row {sa.get('best_index')}) is not the most critical stored "
+                   f"evaluation ({bv!r}, row {b})")
+            continue
+        ck.add(where, True, f"{len(rows)} points, best {bv!r}")
+        rows_of[sname] = rows
+    return rows_of if len(rows_of) == len(stages) else None
+
+
+def _check_bound(cc: Any, ca: Mapping[str, Any], rows_of: dict[str, np.ndarray], ck: _Checks,
+                 pre: str) -> float | None:
+    """Check 3 of a criterion: its stored value and search bound are the most critical of its
+    stages' bests; returns the value, or None when the check fails."""
+    from clearance.search.stage import stage_best
+
+    c = cc.criterion
+    stage_vals = []
+    for sname, method, _opts, _seed in _planned_stages(cc):
+        rows = rows_of[sname]
+        stage_vals.append((method != "validation", float(rows["value"][stage_best(rows, c)])))
+    worst = None
+    for _is_search, v in stage_vals:
+        if worst is None or c.worse(v, worst):
+            worst = v
+    searched = [v for is_s, v in stage_vals if is_s]
+    sb = max(searched) if c.sense > 0 else min(searched)
+    if not _same(ca.get("value"), worst) or not _same(ca.get("search_bound"), sb):
+        ck.add(f"{pre}{c.name} bound", False,
+               f"{pre}{c.name}: stored value {ca.get('value')!r} / search bound "
+               f"{ca.get('search_bound')!r} are not those of the stored evaluations "
+               f"({worst!r} / {sb!r})")
+        return None
+    ck.add(f"{pre}{c.name} bound", True, f"value {worst!r}")
+    return worst
+
+
+def _check_worst(view: Any, c: Any, camp: Any, fdd: Any, rows_of: dict[str, np.ndarray],
+                 worst: float, ck: _Checks, pre: str) -> tuple[bool, int]:
+    """Check 4: the stored worst case is a row of the stage it names and re-simulates to the
+    stored value and bound; returns (passed, simulations run)."""
+    from clearance.search.space import SearchSpace
+    from clearance.simulation.engine import simulate
+
+    wg = layout.worst_group(c.name)
+    if not view.has(wg) or view.read_attrs(wg).get("status") != "complete":
+        ck.add(f"{pre}{c.name}/worst", False, f"{pre}{c.name}: worst case not stored")
+        return False, 0
+    wa = view.read_attrs(wg)
+    srows = rows_of.get(str(wa.get("stage")))
+    x = np.asarray(wa.get("x"), float)
+    idx = int(wa.get("index", -1))
+    if srows is None or not (0 <= idx < len(srows)) or not _same(srows["x"][idx], x):
+        ck.add(f"{pre}{c.name}/worst", False, f"{pre}{c.name}: the stored worst case "
+               f"is not row {idx} of stage {wa.get('stage')}")
+        return False, 0
+    ns = int(wa.get("noise_seed", -1))
+    batch = SearchSpace.with_noise(c.space.decode(x[None, :]), [ns])
+    wfdd = fdd._replace(threshold=float(wa.get("threshold", fdd.threshold)))
+    res = simulate(batch, camp.plant, wfdd, history=[0])
+    got = float(c.scenario_values(res)[0])
+    if not (_same(got, wa.get("value")) and _same(got, worst)):
+        ck.add(f"{pre}{c.name}/worst", False,
+               f"{pre}{c.name}: the stored worst case re-simulates to {got!r}, "
+               f"stored {wa.get('value')!r} (bound {worst!r})")
+        return False, 1
+    ck.add(f"{pre}{c.name}/worst", True, f"re-simulated: {got!r}")
+    return True, 1
+
+
+def _check_sample(c: Any, camp: Any, fdd: Any, runner: Any, rows_of: dict[str, np.ndarray],
+                  sample: int, rng: np.random.Generator, ck: _Checks, pre: str) -> int:
+    """Check 5: ``sample`` stored evaluations re-simulated (value, per-seed values and worst
+    seed bit for bit); returns the number re-simulated."""
+    from clearance.search.criteria import CriterionEvaluator
+
+    pool = [(s, i) for s, r in rows_of.items()
+            for i in np.flatnonzero((r["simulated"] == 1) & (r["feasible"] == 1))]
+    k = min(sample, len(pool))
+    pick = [pool[j] for j in sorted(rng.choice(len(pool), k, replace=False))]
+    if not pick:
+        return 0
+    X = np.array([rows_of[s]["x"][i] for s, i in pick], float)
+    ev = CriterionEvaluator(c, camp.plant, fdd, runner)(X)
+    for j, (s, i) in enumerate(pick):
+        r = rows_of[s][i]
+        if not (_same(ev.values[j], r["value"])
+                and _same(ev.seed_values[j], r["seed_values"])
+                and int(ev.worst_seed[j]) == int(r["worst_seed"])):
+            ck.add(f"{pre}{c.name} sample", False,
+                   f"{pre}{c.name}/{s}: evaluation row {i} re-simulates "
+                   f"to {float(ev.values[j])!r}, stored {float(r['value'])!r}")
+            return k
+    ck.add(f"{pre}{c.name} sample", True, f"{k} stored evaluations re-simulated bit for bit")
+    return k
 
 
 def _check_grow_stages(rf: Any, camp: Any, ck: _Checks) -> None:
