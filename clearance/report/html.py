@@ -1197,38 +1197,10 @@ def _markdown_tuning(data: Mapping[str, Any]) -> list[str]:
     return L
 
 
-def render_markdown(data: Mapping[str, Any]) -> str:
-    """``summary.md``: verdicts, bounds, Table 1, validation, baseline, missing stages."""
-    from clearance.report.table import markdown_table
-
+def _md_bounds(data: Mapping[str, Any], src: Mapping[str, Any] | None) -> list[str]:
+    """The bounds of ``summary.md`` (a tuning file: the tuned and the paper design's)."""
     info = data["info"]
-    L = [
-        f"# Clearance report — {_md(info.get('campaign'))}",
-        "",
-        f"Results file `{_md_code(info.get('file'))}`, status **{_md(info.get('status'))}**, "
-        f"clearance {_md(info.get('package_version'))}, run time "
-        f"{_fmt(info.get('elapsed_s'), '.1f', ' s')}.  Full report: `report.html`.",
-        "",
-        "## Verdict",
-        "",
-    ]
-    src = data.get("source")
-    if src is not None:
-        L += [_md(src["text"]), ""]
-    for v in data["verdicts"]:
-        L.append(f"- **{v['status']}** {_md(v['requirement'])}: {_md(v['text'])}")
-    if data.get("baseline") is not None:
-        L.append(f"- {_md(baseline_verdict(data['baseline']))}")
-    L.append("")
-    if data["missing"]:
-        L += ["## Unfinished stages", ""]
-        for k, v in data["missing"].items():
-            L.append(f"- `{_md_code(k)}`: {_md(v)}")
-        L.append("")
-    if info.get("warnings"):
-        L += ["## Warnings", ""] + [f"- {_md(w)}" for w in info["warnings"]] + [""]
-    if src is not None:
-        L += _markdown_tuning(data)
+    L: list[str] = []
     cols = [info]
     head = "| quantity | value |"
     pv = data.get("paper_verification")
@@ -1255,6 +1227,15 @@ def render_markdown(data: Mapping[str, Any]) -> str:
     ):
         L.append(f"| {label} | " + " | ".join(_fmt(c.get(key), ".6g") for c in cols) + " |")
     L.append("")
+    return L
+
+
+def _md_table1(data: Mapping[str, Any], src: Mapping[str, Any] | None) -> list[str]:
+    """Table 1 of ``summary.md`` (empty without detection-time cases)."""
+    from clearance.report.table import markdown_table
+
+    info = data["info"]
+    L: list[str] = []
     if data["rows"] or any(s.startswith("theta_det/") for s in info["stages"]):
         L += (
             ["## Table 1", ""]
@@ -1269,26 +1250,12 @@ def render_markdown(data: Mapping[str, Any]) -> str:
             ]
             + (["", _md(_library_worse_text(data))] if _library_worse_text(data) else [])
         )
-    rsr = re_search_rows(info)
-    if rsr:
-        L += ["## Independent searches", "",
-              "| criterion | stage | method | value | simulations to 1 % | spread / tolerance |",
-              "|---|---|---|---|---|---|"]
-        L += ["| " + " | ".join(_md(c) for c in r) + " |" for r in rsr] + [""]
-    if info.get("validation"):
-        L += ["## Monte Carlo validation", ""]
-        for name, v in info["validation"].items():
-            L.append(f"- {_md(name)}: {_md(v.get('text'))}")
-        L.append("")
-    rs = run_statistics_rows(info)
-    if rs:
-        L += ["Per run, over fresh wind and noise realisations (validation runs; noise check "
-              "at the worst case):", "",
-              "| criterion | noise quantile | runs | beyond J_th | beyond the bound "
-              "| noise check |",
-              "|---|---|---:|---|---|---|"]
-        L += ["| " + " | ".join(_md(str(x)) for x in r) + " |" for r in rs]
-        L.append("")
+    return L
+
+
+def _md_baseline(data: Mapping[str, Any]) -> list[str]:
+    """The baseline comparison of ``summary.md`` (empty without one)."""
+    L: list[str] = []
     bl = data.get("baseline")
     if bl is not None and bl.get("cases"):
         L += [
@@ -1317,6 +1284,62 @@ def render_markdown(data: Mapping[str, Any]) -> str:
                 f"{amp_md(c, 'dft')} | {amp_md(c, 'baseline')} |"
             )
         L.append("")
+    return L
+
+
+def render_markdown(data: Mapping[str, Any]) -> str:
+    """``summary.md``: verdicts, bounds, Table 1, validation, baseline, missing stages."""
+    info = data["info"]
+    L = [
+        f"# Clearance report — {_md(info.get('campaign'))}",
+        "",
+        f"Results file `{_md_code(info.get('file'))}`, status **{_md(info.get('status'))}**, "
+        f"clearance {_md(info.get('package_version'))}, run time "
+        f"{_fmt(info.get('elapsed_s'), '.1f', ' s')}.  Full report: `report.html`.",
+        "",
+        "## Verdict",
+        "",
+    ]
+    src = data.get("source")
+    if src is not None:
+        L += [_md(src["text"]), ""]
+    for v in data["verdicts"]:
+        L.append(f"- **{v['status']}** {_md(v['requirement'])}: {_md(v['text'])}")
+    if data.get("baseline") is not None:
+        L.append(f"- {_md(baseline_verdict(data['baseline']))}")
+    L.append("")
+    if data["missing"]:
+        L += ["## Unfinished stages", ""]
+        for k, v in data["missing"].items():
+            L.append(f"- `{_md_code(k)}`: {_md(v)}")
+        L.append("")
+    if info.get("warnings"):
+        L += ["## Warnings", ""] + [f"- {_md(w)}" for w in info["warnings"]] + [""]
+    if src is not None:
+        L += _markdown_tuning(data)
+    L += _md_bounds(data, src)
+    L += _md_table1(data, src)
+    rsr = re_search_rows(info)
+    if rsr:
+        L += ["## Independent searches", "",
+              "| criterion | stage | method | value | simulations to 1 % | spread / tolerance |",
+              "|---|---|---|---|---|---|"]
+        L += ["| " + " | ".join(_md(c) for c in r) + " |" for r in rsr] + [""]
+    if info.get("validation"):
+        L += ["## Monte Carlo validation", ""]
+        for name, v in info["validation"].items():
+            L.append(f"- {_md(name)}: {_md(v.get('text'))}")
+        L.append("")
+    rs = run_statistics_rows(info)
+    if rs:
+        L += ["Per run, over fresh wind and noise realisations (validation runs; noise check "
+              "at the worst case):", "",
+              "| criterion | noise quantile | runs | beyond J_th | beyond the bound "
+              "| noise check |",
+              "|---|---|---:|---|---|---|"]
+        L += ["| " + " | ".join(_md(str(x)) for x in r) + " |" for r in rs]
+        L.append("")
+    L += _md_baseline(data)
     if data["figures"]:
         L += ["## Figures", ""]
         for f in data["figures"]:

@@ -151,43 +151,8 @@ def parse_tuning_campaign(data: Mapping[str, Any], *, text: str = "",
     elif ge > 0:
         raise ConfigError("grow_every > 0 needs grow_search (a [search.NAME] table)",
                           source=source, key="tuning.grow_search")
-    lt = C.get_table(t, "library", source)
-    check_keys(lt, LIBRARY_KEYS, source=source, prefix="tuning.library.")
-    sm = lt.get("samples", 64)
-    samples: dict[str, int] = {}
-    if isinstance(sm, Mapping):
-        check_keys(sm, ("J_f", "J_d", "theta_det"), source=source,
-                   prefix="tuning.library.samples.")
-        for k in ("J_f", "J_d", "theta_det"):
-            samples[k] = int(check_number(sm.get(k, 64), key=f"tuning.library.samples.{k}",
-                                          source=source, lo=0, hi=10**6, integer=True))
-    else:
-        v = int(check_number(sm, key="tuning.library.samples", source=source, lo=0, hi=10**6,
-                             integer=True))
-        samples = {"J_f": v, "J_d": v, "theta_det": v}
-    sampler = lt.get("sampler", "sobol")
-    if sampler not in ("sobol", "lhs", "random"):
-        raise ConfigError(f"unknown sampler {sampler!r}"
-                          f"{did_you_mean(str(sampler), ['sobol', 'lhs', 'random'])}",
-                          source=source, key="tuning.library.sampler")
-    lns = lt.get("noise_seeds")
-    if lns is not None:
-        lns = int(check_number(lns, key="tuning.library.noise_seeds", source=source, lo=1,
-                               hi=1000, integer=True))
-    pt = t.get("paper", {})
-    paper: dict[str, float] | None
-    if isinstance(pt, bool):
-        paper = dict(PAPER_DESIGN) if pt else None
-    elif isinstance(pt, Mapping):
-        check_keys(pt, PAPER_KEYS, source=source, prefix="tuning.paper.")
-        if not pt.get("enabled", True):
-            paper = None
-        else:
-            paper = {k: check_number(pt.get(k, v), key=f"tuning.paper.{k}", source=source,
-                                     lo=1e-9 if k == "gamma_per_s" else 0.0, hi=1e6)
-                     for k, v in PAPER_DESIGN.items()}
-    else:
-        raise ConfigError("expected true, false or a table", source=source, key="tuning.paper")
+    samples, sampler, lns = _parse_library(t, source)
+    paper = _parse_paper(t, source)
     for k in ("store_residuals", "speedup"):
         if k in t and not isinstance(t[k], bool):
             raise ConfigError("expected true or false", source=source, key=f"tuning.{k}")
@@ -222,3 +187,49 @@ def parse_tuning_campaign(data: Mapping[str, Any], *, text: str = "",
             if f.name not in names:
                 names.append(f.name)
     return TuningCampaign(campaign=camp, tuning=cfg, case_names=tuple(names))
+
+
+def _parse_library(t: Mapping[str, Any], source: str) -> tuple[dict[str, int], str, int | None]:
+    """``[tuning.library]``: samples per criterion kind, the sampler, the noise seeds."""
+    lt = C.get_table(t, "library", source)
+    check_keys(lt, LIBRARY_KEYS, source=source, prefix="tuning.library.")
+    sm = lt.get("samples", 64)
+    samples: dict[str, int] = {}
+    if isinstance(sm, Mapping):
+        check_keys(sm, ("J_f", "J_d", "theta_det"), source=source,
+                   prefix="tuning.library.samples.")
+        for k in ("J_f", "J_d", "theta_det"):
+            samples[k] = int(check_number(sm.get(k, 64), key=f"tuning.library.samples.{k}",
+                                          source=source, lo=0, hi=10**6, integer=True))
+    else:
+        v = int(check_number(sm, key="tuning.library.samples", source=source, lo=0, hi=10**6,
+                             integer=True))
+        samples = {"J_f": v, "J_d": v, "theta_det": v}
+    sampler = lt.get("sampler", "sobol")
+    if sampler not in ("sobol", "lhs", "random"):
+        raise ConfigError(f"unknown sampler {sampler!r}"
+                          f"{did_you_mean(str(sampler), ['sobol', 'lhs', 'random'])}",
+                          source=source, key="tuning.library.sampler")
+    lns = lt.get("noise_seeds")
+    if lns is not None:
+        lns = int(check_number(lns, key="tuning.library.noise_seeds", source=source, lo=1,
+                               hi=1000, integer=True))
+    return samples, sampler, lns
+
+
+def _parse_paper(t: Mapping[str, Any], source: str) -> dict[str, float] | None:
+    """``[tuning.paper]``: the paper design to verify beside the tuned one (None: not)."""
+    pt = t.get("paper", {})
+    if isinstance(pt, bool):
+        paper = dict(PAPER_DESIGN) if pt else None
+    elif isinstance(pt, Mapping):
+        check_keys(pt, PAPER_KEYS, source=source, prefix="tuning.paper.")
+        if not pt.get("enabled", True):
+            paper = None
+        else:
+            paper = {k: check_number(pt.get(k, v), key=f"tuning.paper.{k}", source=source,
+                                     lo=1e-9 if k == "gamma_per_s" else 0.0, hi=1e6)
+                     for k, v in PAPER_DESIGN.items()}
+    else:
+        raise ConfigError("expected true, false or a table", source=source, key="tuning.paper")
+    return paper
