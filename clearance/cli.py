@@ -641,9 +641,10 @@ def _cmd_table(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from clearance.errors import ConfigError
-    from clearance.report.table import golden_document, markdown_table, run_table, write_golden
+    from clearance.report.table import golden_document, markdown_table, table_of, write_golden
+    from clearance.results import resolve_results
 
-    t = run_table(args.campaign, args.results, quiet=args.quiet)
+    t = table_of(resolve_results(args.campaign, args.results, quiet=args.quiet))
     rows = [{k: r[k] for k in r} for r in t["rows"]]
     text = (json.dumps(rows, indent=2, ensure_ascii=False) + "\n" if args.json
             else markdown_table(rows, t["info"]))

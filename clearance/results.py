@@ -68,12 +68,14 @@ __all__ = [
     "ThetaDet",
     "WorstCase",
     "criterion_view",
+    "default_campaign",
     "export_fdd",
     "format_results",
     "inspect_results",
     "is_tuning_file",
     "load_campaign_file",
     "open_results",
+    "resolve_results",
     "run_campaign_file",
 ]
 
@@ -540,3 +542,38 @@ def open_results(path: str | Path) -> Results:
     one-line :class:`clearance.errors.StorageError`.
     """
     return Results(path)
+
+
+# ================================================================================ running
+
+
+def default_campaign() -> Path:
+    """``campaigns/quick.toml`` of the working directory, else of the repository."""
+    p = Path("campaigns") / "quick.toml"
+    if p.exists():
+        return p
+    from clearance.config import CONFIG_DIR
+
+    return CONFIG_DIR.parent / "campaigns" / "quick.toml"
+
+
+def resolve_results(
+    campaign: str | Path | None = None,
+    results: str | Path | None = None,
+    *,
+    quiet: bool = False,
+    stream: Any = None,
+) -> Path:
+    """The results file of ``clearance table``: ``results`` if given (it must exist), else the
+    campaign's ``results/<name>.h5`` (default campaign: :func:`default_campaign`), run now if
+    absent, resumed if unfinished, reused as it is when complete (a file of another campaign
+    text is refused, not overwritten)."""
+    if results is not None:
+        p = Path(results)
+        if not p.exists():
+            raise StorageError(f"{p}: no such results file")
+        return p
+    camp = load_campaign(campaign if campaign is not None else default_campaign())
+    out = Path("results") / f"{camp.name}.h5"
+    run_campaign(camp, out, resume=out.exists(), quiet=quiet, stream=stream)
+    return out

@@ -55,7 +55,7 @@ from pathlib import Path
 from typing import Any
 
 from clearance.config import finite_or_none
-from clearance.errors import ConfigError, StorageError
+from clearance.errors import ConfigError
 
 __all__ = [
     "GOLDEN_COMMAND",
@@ -68,8 +68,7 @@ __all__ = [
     "load_golden",
     "markdown_table",
     "paper_design_cell",
-    "resolve_results",
-    "run_table",
+    "table_of",
     "table_rows",
     "write_golden",
 ]
@@ -446,56 +445,15 @@ def compare_golden(
 # ------------------------------------------------------------------------------ results
 
 
-def default_campaign() -> Path:
-    """``campaigns/quick.toml`` of the working directory, else of the repository."""
-    p = Path("campaigns") / "quick.toml"
-    if p.exists():
-        return p
-    from clearance.config import CONFIG_DIR
+def table_of(path: str | Path) -> dict[str, Any]:
+    """What ``clearance table`` shows of the results file ``path``: ``rows``, ``info``,
+    ``file``, ``problems`` (:func:`check_requirements`) and ``campaign_toml``
+    (:func:`clearance.results.resolve_results` says which file)."""
+    from clearance.results import open_results
 
-    return CONFIG_DIR.parent / "campaigns" / "quick.toml"
-
-
-def resolve_results(
-    campaign: str | Path | None = None,
-    results: str | Path | None = None,
-    *,
-    quiet: bool = False,
-    stream: Any = None,
-) -> Path:
-    """The results file of ``clearance table``: ``results`` if given (it must exist), else the
-    campaign's ``results/<name>.h5``, run now if absent, resumed if unfinished, reused as it
-    is when complete (a file of another campaign text is refused, not overwritten)."""
-    if results is not None:
-        p = Path(results)
-        if not p.exists():
-            raise StorageError(f"{p}: no such results file")
-        return p
-    from clearance.campaign import load_campaign, run_campaign
-
-    camp = load_campaign(campaign if campaign is not None else default_campaign())
-    out = Path("results") / f"{camp.name}.h5"
-    run_campaign(camp, out, resume=out.exists(), quiet=quiet, stream=stream)
-    return out
-
-
-def run_table(
-    campaign: str | Path | None = None,
-    results: str | Path | None = None,
-    *,
-    quiet: bool = False,
-    stream: Any = None,
-) -> dict[str, Any]:
-    """What ``clearance table`` shows: ``rows``, ``info``, ``file``, ``problems``
-    (:func:`check_requirements`) and ``campaign_toml`` of the results file (see
-    :func:`resolve_results` for which file)."""
-    from clearance.io.storage import open_results
-    from clearance.results import inspect_results
-
-    path = resolve_results(campaign, results, quiet=quiet, stream=stream)
-    info = inspect_results(path)
-    with open_results(path, "r", kind="campaign", allow_incomplete=True) as rf:
-        text = rf.read_attrs("/").get("campaign_toml")
+    with open_results(path) as r:
+        info = r.info
+        text = r.root.get("campaign_toml")
     rows = table_rows(info)
     return {
         "rows": rows,

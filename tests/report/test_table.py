@@ -28,10 +28,9 @@ from clearance.report.table import (
     compare_golden,
     load_golden,
     markdown_table,
-    resolve_results,
     table_rows,
 )
-from clearance.results import inspect_results
+from clearance.results import inspect_results, resolve_results
 from tests.conftest import GOLDEN, QUICK
 
 
