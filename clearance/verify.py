@@ -422,7 +422,7 @@ def verify_results(path: str | Path, sample: int = 32, seed: int | None = None,
         ``file``, ``ok``, ``first_mismatch`` (text or None), ``checks`` (list of
         ``{check, ok, detail}``), ``resimulated`` (count), ``sample_seed``.
     """
-    from clearance.campaign.reader import open_read
+    from clearance.results import open_results
 
     say = say or (lambda m: None)
     path = Path(path)
@@ -431,10 +431,10 @@ def verify_results(path: str | Path, sample: int = 32, seed: int | None = None,
     rng = np.random.default_rng(np.random.SeedSequence(int(seed)))
     ck = _Checks()
     n = 0
-    with open_read(path) as rf, tempfile.TemporaryDirectory() as tmp:
-        root = rf.read_attrs("/")
+    with open_results(path) as r, tempfile.TemporaryDirectory() as tmp:
+        rf, root = r.file, r.root
         _check_texts(root, ck)
-        tuning = layout.is_tuning_root(root)
+        tuning = r.is_tuning
         views: list[tuple[str, Any, str]] = []
         if tuning:
             from clearance.io.view import SubTree
