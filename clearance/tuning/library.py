@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from scipy.signal import lfilter
@@ -193,6 +193,18 @@ def _constants(X: np.ndarray, ts_s: float) -> tuple[np.ndarray, np.ndarray, np.n
             np.array([k.alpha for k in c]))
 
 
+def _worst_scenario(stat: np.ndarray, mask: np.ndarray, pick: Callable[..., np.ndarray],
+                    empty: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per tuning (row of ``stat`` (P, N)), the scenario among ``mask`` that ``pick``
+    (``np.argmax`` / ``np.argmin``) selects and its value; ``(-1, empty)`` without one."""
+    P = stat.shape[0]
+    if not mask.any():
+        return np.full(P, -1, np.int64), np.full(P, empty)
+    idx = np.flatnonzero(mask)
+    w = idx[pick(stat[:, idx], axis=1)]
+    return w, stat[np.arange(P), w]
+
+
 def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kappa: float = 0.5,
                      n_cases: int | None = None, grid: DftGrid | None = None,
                      thresholds: np.ndarray | None = None) -> TuningEvaluation:
@@ -221,22 +233,8 @@ def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kap
     n_f = np.asarray(lib.n_f, np.int64)
     win = np.asarray(lib.win_steps, np.int64)
     mx, mw = _stats(res, n_steps, n_f, win, e_g, b_d, al)
-    if m_f.any():
-        idx_f = np.flatnonzero(m_f)
-        k = np.argmax(mx[:, idx_f], axis=1)
-        wf = idx_f[k]
-        jf = mx[np.arange(P), wf]
-    else:
-        wf = np.full(P, -1, np.int64)
-        jf = np.zeros(P)
-    if m_d.any():
-        idx_d = np.flatnonzero(m_d)
-        k = np.argmin(mw[:, idx_d], axis=1)
-        wd = idx_d[k]
-        jd = mw[np.arange(P), wd]
-    else:
-        wd = np.full(P, -1, np.int64)
-        jd = np.full(P, np.inf)
+    wf, jf = _worst_scenario(mx, m_f, np.argmax, 0.0)  # J_f: the largest max θ (eq. 15)
+    wd, jd = _worst_scenario(mw, m_d, np.argmin, np.inf)  # J_d: the smallest window max (16)
     if thresholds is not None:
         thr = np.broadcast_to(np.asarray(thresholds, float), (P,)).copy()
     else:
