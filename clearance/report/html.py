@@ -981,23 +981,8 @@ def _runs(c: Mapping[str, Any]) -> str:
     return f"{c['n_scenarios']}" + (f" ({d} DIVERGED)" if d else "")
 
 
-def _baseline(data: Mapping[str, Any]) -> str:
-    bl = data["baseline"]
-    out = [_source(data), f"<p>{e(bl['method'])}</p>"]
-    fl = bl["flops"]
-    out.append(
-        _table(
-            ["cost per step (one scenario)", "DFT bank", "baseline"],
-            [
-                (
-                    "arithmetic operations",
-                    f"8M = 8 × {fl['dft_bins']} = {fl['dft']}",
-                    f"{fl['baseline_bands']} bands × (9 per section × "
-                    f"{bl['params']['filter_order']} + 7 counting) = {fl['baseline']}",
-                )
-            ],
-        )
-    )
+def _baseline_counts(bl: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
+    """False alarms and missed detections of both monitors on the J_f and J_d runs."""
     rows = []
     fa, de = bl.get("false_alarm"), bl.get("detection")
     if fa:
@@ -1025,37 +1010,61 @@ def _baseline(data: Mapping[str, Any]) -> str:
                 f"{de['baseline_min_margin']:.3g})",
             )
         )
+    return rows
+
+
+def _amplitude_text(v: float | None, bound: str | None) -> str:
+    """The smallest detectable amplitude of a scan (``bound``: ``<=``, ``diverged``)."""
+    if bound == "diverged":
+        return "every run DIVERGED"
+    if v is None:
+        return "not detected up to 4a"
+    return ("≤ " if bound == "<=" else "") + f"{v:.3g} mm"
+
+
+def _baseline_case_row(c: Mapping[str, Any]) -> tuple[Any, ...]:
+    """One ϑ_det case of the baseline comparison: detection times and amplitudes."""
+    alldiv = _all_diverged(c)
+    return (
+        str(c["type"]).capitalize(),
+        f"{c['frequency_hz']:g} Hz",
+        f"{c['amplitude_mm']:g} mm",
+        _runs(c),
+        _fmt(c.get("dft_theta_det_campaign"), ".3f"),
+        "DIVERGED" if alldiv else _fmt(c.get("dft_theta_det"), ".3f"),
+        "DIVERGED" if alldiv else "MISSED"
+        if c.get("baseline_theta_det") is None
+        else f"{c['baseline_theta_det']:.3f}",
+        _fmt(c.get("baseline_t_minus_tf_s"), ".2f", " s"),
+        _fmt(c.get("baseline_band_hz"), ".3g", " Hz"),
+        f"{c['dft_missed']} / {c['baseline_missed']}",
+        _amplitude_text(c.get("dft_min_amplitude_mm"), c.get("dft_min_amplitude_bound")),
+        _amplitude_text(c.get("baseline_min_amplitude_mm"),
+                        c.get("baseline_min_amplitude_bound")),
+    )
+
+
+def _baseline(data: Mapping[str, Any]) -> str:
+    bl = data["baseline"]
+    out = [_source(data), f"<p>{e(bl['method'])}</p>"]
+    fl = bl["flops"]
+    out.append(
+        _table(
+            ["cost per step (one scenario)", "DFT bank", "baseline"],
+            [
+                (
+                    "arithmetic operations",
+                    f"8M = 8 × {fl['dft_bins']} = {fl['dft']}",
+                    f"{fl['baseline_bands']} bands × (9 per section × "
+                    f"{bl['params']['filter_order']} + 7 counting) = {fl['baseline']}",
+                )
+            ],
+        )
+    )
+    rows = _baseline_counts(bl)
     if rows:
         out.append(_table(["criterion", "scenarios", "DFT bank", "baseline"], rows))
-    crow = []
-    for c in bl.get("cases", []):
-
-        def amp(v, bound):
-            if bound == "diverged":
-                return "every run DIVERGED"
-            if v is None:
-                return "not detected up to 4a"
-            return ("≤ " if bound == "<=" else "") + f"{v:.3g} mm"
-
-        alldiv = _all_diverged(c)
-        crow.append(
-            (
-                str(c["type"]).capitalize(),
-                f"{c['frequency_hz']:g} Hz",
-                f"{c['amplitude_mm']:g} mm",
-                _runs(c),
-                _fmt(c.get("dft_theta_det_campaign"), ".3f"),
-                "DIVERGED" if alldiv else _fmt(c.get("dft_theta_det"), ".3f"),
-                "DIVERGED" if alldiv else "MISSED"
-                if c.get("baseline_theta_det") is None
-                else f"{c['baseline_theta_det']:.3f}",
-                _fmt(c.get("baseline_t_minus_tf_s"), ".2f", " s"),
-                _fmt(c.get("baseline_band_hz"), ".3g", " Hz"),
-                f"{c['dft_missed']} / {c['baseline_missed']}",
-                amp(c.get("dft_min_amplitude_mm"), c.get("dft_min_amplitude_bound")),
-                amp(c.get("baseline_min_amplitude_mm"), c.get("baseline_min_amplitude_bound")),
-            )
-        )
+    crow = [_baseline_case_row(c) for c in bl.get("cases", [])]
     if crow:
         out.append("<h3>Detection times and smallest detectable amplitudes</h3>")
         out.append(
