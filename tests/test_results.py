@@ -105,6 +105,12 @@ def test_tuning_file_reads_its_final_verification(tuning_results):
         pw = r.worst("paper/J_f")
         pv, _ = pw.replay()
         assert pv == pw.value
+        stages = r.stages
+        assert stages and all(st.integrity == () for st in stages.values())
+        name = next(iter(stages))
+        ev = r.evaluations(stages[name].criterion, stages[name].name)
+        assert len(ev) + ev.not_simulated == stages[name].evaluations
+        assert [t.case for t in r.theta_det] == [d["case"] for d in r.clearance_info["theta_det"]]
 
 
 def test_not_a_results_file_is_one_line(tmp_path):
