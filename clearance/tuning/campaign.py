@@ -68,7 +68,8 @@ A killed run resumes with ``--resume``: the search is replayed (each stored gene
 checked point by point), recorded stages continue from their rows, complete ones are skipped.
 
 The package: :mod:`clearance.tuning.spec` (the file), :mod:`clearance.tuning.runner`
-(running), :mod:`clearance.tuning.reader` (reading), :mod:`clearance.tuning.library` and
+(running), :mod:`clearance.tuning.verification` (does a verification confirm the library),
+:mod:`clearance.tuning.reader` (reading), :mod:`clearance.tuning.library` and
 :mod:`clearance.tuning.nsga` (the numerics).
 """
 

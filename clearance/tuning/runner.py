@@ -42,6 +42,12 @@ from clearance.tuning.reader import (
     read_verification,
 )
 from clearance.tuning.spec import CAMPAIGN_TYPE, KIND_KEY, TuningCampaign
+from clearance.tuning.verification import (
+    compare_to_library,
+    fail_text,
+    search_disagreements,
+    unachievable_cases,
+)
 
 _num = finite_or_none
 
@@ -49,8 +55,6 @@ __all__ = [
     "TuningRun",
     "run_tuning",
 ]
-
-
 
 
 def _scenario_table(batch: Any, case: np.ndarray, role: np.ndarray,
@@ -387,67 +391,18 @@ class TuningRun:
         return read_verification(self.rf, prefix, self.tc.case_names)
 
     def compare(self, pred: Mapping[str, Any], ver: Mapping[str, Any]) -> list[str]:
-        """Criteria whose fresh value is worse than the library's prediction.
-
-        The fault cases of the design's ``excluded_cases`` (no design of the front meets
-        ϑ_det ≤ 1 there on the library, so the choice rule ignored them) are not compared:
-        a worse fresh ϑ_det there is a violation of the requirement, which re-tuning cannot
-        remove, not an optimistic library; :meth:`unachievable` lists them and the campaign
-        reports them as violations (``requirements_met`` is false)."""
-        tol = self.cfg.tolerance
-        excluded = set(int(c) for c in pred.get("excluded_cases", []))
-
-        def t(v):
-            return tol * max(1.0, abs(v))
-
-        fails = []
-        if ver["J_f"] > pred["J_f"] + t(pred["J_f"]):
-            fails.append("J_f")
-        if ver["J_d"] < pred["J_d"] - t(pred["J_d"]):
-            fails.append("J_d")
-        for c, name in enumerate(self.tc.case_names):
-            v = ver["theta_det"].get(name)
-            if v is None or c in excluded:
-                continue
-            p = pred["theta_det"][c] if c < len(pred["theta_det"]) else None
-            if p is None or not math.isfinite(p) or v > p + t(p):
-                fails.append(f"theta_det/{name}")
-        return fails
+        """:func:`clearance.tuning.verification.compare_to_library` of this campaign."""
+        return compare_to_library(pred, ver, self.tc.case_names, self.cfg.tolerance)
 
     def disagreements(self, prefix: str, pred: Mapping[str, Any]) -> list[str]:
-        """``spread:<criterion>`` for every criterion of the verification clearance at
-        ``prefix`` whose independent searches disagree beyond the campaign's
-        ``spread_tolerance`` (:func:`clearance.campaign.re_search_stats`): such a
-        verification cannot confirm the library ("verified" means within that tolerance).
-        The excluded fault cases (see :meth:`compare`) are left out."""
-        excluded = {f"theta_det/{self.tc.case_names[int(c)]}"
-                    for c in pred.get("excluded_cases", [])}
-        out = []
-        for cc in self.camp.criteria:
-            a = stage_attrs(self.rf, f"{prefix}/{layout.criterion_group(cc.name)}")
-            try:
-                rs = json.loads(a.get("re_search_json", "null"))
-            except (TypeError, ValueError):
-                rs = None
-            if cc.name in excluded or not rs or rs.get("spread") is None:
-                continue
-            if rs["spread"] > rs["tolerance"]:
-                out.append(f"spread:{cc.name}")
-        return out
+        """:func:`clearance.tuning.verification.search_disagreements` of this campaign."""
+        return search_disagreements(self.rf, prefix, [cc.name for cc in self.camp.criteria],
+                                    self.tc.case_names, pred)
 
     def unachievable(self, pred: Mapping[str, Any], ver: Mapping[str, Any]) -> list[str]:
-        """Text per excluded fault case (see :meth:`compare`): library and fresh ϑ_det."""
-        out = []
-        for c in pred.get("excluded_cases", []):
-            name = self.tc.case_names[int(c)]
-            p = pred["theta_det"][int(c)] if int(c) < len(pred["theta_det"]) else None
-            v = ver["theta_det"].get(name)
-            out.append(f"theta_det/{name}: no design of the front meets theta_det <= 1 on the "
-                       f"library (library {p if p is None else format(p, '.4g')}, fresh "
-                       f"clearance {v if v is None else format(v, '.4g')}): excluded from the "
-                       "choice and from the verification's comparison; the requirement "
-                       "theta_det <= 1 is VIOLATED for this case by the chosen design")
-        return out
+        """:func:`clearance.tuning.verification.unachievable_cases` of this campaign."""
+        return unachievable_cases(pred, ver, self.tc.case_names)
+
 
     def verification_points(self, prefix: str):
         """The worst points of every criterion of a verification (all its stages)."""
@@ -525,8 +480,8 @@ class TuningRun:
             ig = layout.iteration_group(it)
             fdd = self.fdd_of(chosen)
             ver = self.verify(f"{ig}/verification", fdd, f"iteration-{it}")
-            fails = self.compare(chosen, ver) + self.disagreements(f"{ig}/verification",
-                                                                     chosen)
+            fails = (self.compare(chosen, ver)
+                     + self.disagreements(f"{ig}/verification", chosen))
             verified = not fails
             rec = {"iteration": it, "design": chosen, "verification": ver, "fails": fails,
                    "verified": verified, "library_size": int(res.library.size)}
@@ -542,7 +497,7 @@ class TuningRun:
                 for w in self.unachievable(chosen, ver):
                     self.warnings.append(w)
                 break
-            msg = "; ".join(_fail_text(f, chosen, ver, self.tc.case_names) for f in fails)
+            msg = "; ".join(fail_text(f, chosen, ver, self.tc.case_names) for f in fails)
             optimistic = any(not f.startswith("spread:") for f in fails)
             self.say(f"iteration {it}: "
                      + ("the library was OPTIMISTIC" if optimistic else "NOT VERIFIED")
@@ -700,7 +655,8 @@ class TuningRun:
         fdd = self.fdd0._replace(alpha=p["alpha"], beta=p["beta"],
                                  gamma_per_s=p["gamma_per_s"], threshold=p["threshold"])
         ver = self.verify(PAPER_VERIFICATION, fdd, "paper")
-        fails = self.compare(pred, ver) + self.disagreements(PAPER_VERIFICATION, pred)
+        fails = (self.compare(pred, ver)
+                 + self.disagreements(PAPER_VERIFICATION, pred))
         self.rf.write_attrs(layout.PAPER, {"prediction_json": json.dumps(jsonable(pred)),
                                              "fails": fails or [""],
                                              "verified": not fails})
@@ -740,20 +696,6 @@ class TuningRun:
                                                   paper["library_size"], self.tc.case_names)
         out["warnings"] = list(self.warnings)
         return out
-
-
-def _fail_text(f: str, pred: Mapping, ver: Mapping, names) -> str:
-    if f.startswith("spread:"):
-        return (f"{f[len('spread:'):]}: the verification's independent searches disagree "
-                "beyond spread_tolerance (its warnings give the values)")
-    if f in ("J_f", "J_d"):
-        return f"{f}: verification {ver[f]:.6g} vs library {pred[f]:.6g}"
-    name = f.split("/", 1)[1]
-    c = list(names).index(name)
-    p = pred["theta_det"][c]
-    return f"{f}: verification {ver['theta_det'][name]:.4g} vs library {p:.4g}"
-
-
 
 
 def _ver_short(v: Mapping) -> dict[str, Any]:
