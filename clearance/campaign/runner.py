@@ -384,6 +384,31 @@ def _criterion_group_attrs(cc: CriterionConfig) -> dict[str, Any]:
     }
 
 
+def _stage_warnings(rf: Any, cc: CriterionConfig) -> list[str]:
+    """The warnings of criterion ``cc``'s stored stages: diverged runs, ϑ_det misses within
+    the run, untrimmable points."""
+    c = cc.criterion
+    cg = layout.criterion_group(c.name)
+    warnings: list[str] = []
+    for s in [x.name for x in cc.searches] + (["validation"] if cc.validation > 0 else []):
+        sa = stage_attrs(rf, f"{cg}/{s}")
+        if sa.get("n_diverged", 0):
+            warnings.append(f"{c.name}: {sa['n_diverged']} simulations DIVERGED in stage {s} "
+                            "(each counted as the worst value)")
+        if sa.get("n_missed", 0):
+            warnings.append(
+                f"{c.name}: {sa['n_missed']} of the {sa.get('n_simulated')} candidates "
+                f"simulated in stage {s} ({sa.get('n_missed_runs', 0)} runs) NOT IDENTIFIED "
+                "within the run, at "
+                f"least {c.space.spec.periods_after:g} t_detec after the onset: real misses "
+                f"(ϑ_det ≥ {c.space.spec.periods_after:g}), each counted as ϑ = "
+                f"{c.missed_penalty:g}")
+        if sa.get("n_untrimmable", 0):
+            warnings.append(f"{c.name}: {sa['n_untrimmable']} points of stage {s} inside the "
+                            "envelope box could not be trimmed (not simulated)")
+    return warnings
+
+
 def run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, runner: Any,
                    bar, say) -> list[str]:
     """Run the stages of one criterion (skipping complete ones) and its worst case."""
@@ -435,22 +460,7 @@ def run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, ru
         report = exceedance_report(vals, search_bound, c.sense)
         done.append(("validation", "validation", report["worst"]))
     warnings = compare_searches(c.name, c.sense, done)
-    for s in [x.name for x in cc.searches] + (["validation"] if cc.validation > 0 else []):
-        sa = stage_attrs(rf, f"{cg}/{s}")
-        if sa.get("n_diverged", 0):
-            warnings.append(f"{c.name}: {sa['n_diverged']} simulations DIVERGED in stage {s} "
-                            "(each counted as the worst value)")
-        if sa.get("n_missed", 0):
-            warnings.append(
-                f"{c.name}: {sa['n_missed']} of the {sa.get('n_simulated')} candidates "
-                f"simulated in stage {s} ({sa.get('n_missed_runs', 0)} runs) NOT IDENTIFIED "
-                "within the run, at "
-                f"least {c.space.spec.periods_after:g} t_detec after the onset: real misses "
-                f"(ϑ_det ≥ {c.space.spec.periods_after:g}), each counted as ϑ = "
-                f"{c.missed_penalty:g}")
-        if sa.get("n_untrimmable", 0):
-            warnings.append(f"{c.name}: {sa['n_untrimmable']} points of stage {s} inside the "
-                            "envelope box could not be trimmed (not simulated)")
+    warnings += _stage_warnings(rf, cc)
     if report is not None and report["exceedances"] > 0:
         warnings.append(f"{c.name}: validation: {report['text']}")
     # the criterion's worst case over all its stages (the validation included)
