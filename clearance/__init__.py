@@ -6,7 +6,8 @@
 
 from __future__ import annotations
 
-from typing import Any
+import os
+from typing import TYPE_CHECKING
 
 from clearance._version import __version__
 from clearance.errors import (
@@ -16,6 +17,9 @@ from clearance.errors import (
     SimulationError,
     StorageError,
 )
+
+if TYPE_CHECKING:  # pragma: no cover
+    from clearance.results import Results
 
 __all__ = [
     "ClearanceError",
@@ -28,7 +32,7 @@ __all__ = [
 ]
 
 
-def open_results(path: Any) -> Any:
+def open_results(path: str | os.PathLike[str]) -> Results:
     """:func:`clearance.results.open_results`: the typed reader of a results file (imported
     on first use, so that ``import clearance`` stays light)."""
     from clearance.results import open_results as _open

@@ -431,7 +431,12 @@ def _strict_exit(g: dict, strict: bool) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     import signal
 
-    from clearance.results import format_results, load_campaign_file, run_campaign_file
+    from clearance.results import (
+        format_results,
+        is_tuning_info,
+        load_campaign_file,
+        run_campaign_file,
+    )
 
     campaign = load_campaign_file(args.campaign)  # a [tuning] table: a tuning campaign
     out = args.output or f"results/{campaign.name}.h5"
@@ -456,7 +461,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             print(json.dumps(info, indent=2))
         else:
             print(format_results(info))
-            _print_verdicts(g, "tuning" in info)
+            _print_verdicts(g, is_tuning_info(info))
         return _strict_exit(g, args.strict)
     finally:
         signal.signal(signal.SIGTERM, old)
@@ -472,13 +477,13 @@ def _print_verdicts(g: dict, tuning: bool = False) -> None:
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
-    from clearance.results import format_results, inspect_results
+    from clearance.results import format_results, inspect_results, is_tuning_info
 
     info = inspect_results(args.results)
     g = _gated(args.results, info)
     if args.json:
         print(json.dumps(info, indent=2))
-    elif "tuning" in info:
+    elif is_tuning_info(info):
         print(format_results(info))
         _print_verdicts(g, True)
     else:

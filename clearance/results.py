@@ -73,6 +73,7 @@ __all__ = [
     "format_results",
     "inspect_results",
     "is_tuning_file",
+    "is_tuning_info",
     "load_campaign_file",
     "open_results",
     "resolve_results",
@@ -105,9 +106,14 @@ def run_campaign_file(campaign: Campaign | TuningCampaign, output: str | Path | 
     return run(campaign, output, **kw)
 
 
+def is_tuning_info(info: Mapping[str, Any]) -> bool:
+    """Whether an :func:`inspect_results` record is a tuning campaign's."""
+    return "tuning" in info
+
+
 def format_results(info: Mapping[str, Any]) -> str:
     """The printed summary of an :func:`inspect_results` record (either kind of file)."""
-    return format_tuning_summary(info) if "tuning" in info else format_summary(info)
+    return format_tuning_summary(info) if is_tuning_info(info) else format_summary(info)
 
 
 def export_fdd(path: str | Path, output: str | Path, *, allow_unverified: bool = False,
