@@ -15,7 +15,7 @@ Root attributes, written by :func:`create_results`:
 ``kind``            what the file holds, e.g. ``"lpv-fit"``, ``"campaign"``
 ``status``          ``"running"`` while it is written, ``"complete"`` once finished
 
-Everything else (groups, datasets, attributes) is the writer's (e.g. :mod:`clearance.lpv_fit`).
+Everything else (groups, datasets, attributes) is the writer's (e.g. :mod:`clearance.lpv.fit`).
 
 Two ways of writing
 -------------------
@@ -266,10 +266,6 @@ def _from_h5py(exc: BaseException) -> bool:
 
 
 # ---------------------------------------------------------------------------- value conversion
-
-
-def _is_str_seq(values: list[Any]) -> bool:
-    return len(values) > 0 and all(isinstance(v, str) for v in values)
 
 
 def _attr_value(key: str, value: Any) -> Any:
@@ -769,7 +765,7 @@ def create_results(path: str | Path, kind: str, *, overwrite: bool = False,
     except BaseException:
         lock.release()
         raise
-    from clearance import __version__
+    from clearance._version import __version__
 
     rf = ResultsFile(h5, path, kind, temp_path=temp, writable=True, lock=lock)
     try:  # an interrupt before the header is whole removes the file (never a foreign file)
@@ -880,6 +876,6 @@ def _open_checked(path: Path, mode: str, kind: str | Iterable[str] | None,
 
 
 def _pkg_version() -> str:
-    from clearance import __version__
+    from clearance._version import __version__
 
     return __version__

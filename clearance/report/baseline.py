@@ -41,16 +41,15 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import tempfile
 from collections.abc import Callable, Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from clearance.errors import StorageError
+from clearance.campaign import campaign_from_texts
+from clearance.io import layout
 
-__all__ = ["METHOD_TEXT", "baseline_clearance", "campaign_of_file", "select_points"]
+__all__ = ["METHOD_TEXT", "baseline_clearance", "select_points"]
 
 METHOD_TEXT = (
     "The in-service monitor (sub-band Butterworth band-pass filters, alternating threshold "
@@ -71,52 +70,6 @@ METHOD_TEXT = (
 
 def _say_nothing(_msg: str) -> None:
     pass
-
-
-# ------------------------------------------------------------------------------ campaign
-
-
-def campaign_of_file(root: Mapping[str, Any]) -> Any:
-    """The :class:`~clearance.campaign.Campaign` of a results file, from the campaign, plant
-    and FDD texts stored in its root attributes (not from the files on disk now).
-
-    The ``[tuning]`` table of a tuning campaign's text is left out: its clearance part is
-    the campaign whose verification clearances the file holds.  ``root`` may be the root
-    attributes of a :class:`clearance.report.ClearanceView` of such a verification (their
-    ``fdd_toml`` is the verified design's).
-    """
-    from clearance.campaign import parse_campaign
-    from clearance.config import tomllib
-    from clearance.simulation.plant import PLANT_PARTS
-
-    text = root.get("campaign_toml")
-    fdd_text = root.get("fdd_toml")
-    if not isinstance(text, str) or not isinstance(fdd_text, str):
-        raise StorageError("the results file holds no campaign or FDD text")
-    missing = [p for p in PLANT_PARTS if not isinstance(root.get(f"plant_toml_{p}"), str)]
-    if missing:
-        raise StorageError(f"the results file holds no plant text for {', '.join(missing)}")
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise StorageError(f"the stored campaign text is not valid TOML ({exc})") from None
-    data = {k: v for k, v in data.items() if k != "tuning"}
-    with tempfile.TemporaryDirectory(prefix="clearance-report-") as d:
-        base = Path(d)
-        from clearance.config import dict_to_toml
-
-        (base / "plant.toml").write_text(
-            dict_to_toml({"plant": {p: f"{p}.toml" for p in PLANT_PARTS}}), encoding="utf-8")
-        for p in PLANT_PARTS:
-            (base / f"{p}.toml").write_text(root[f"plant_toml_{p}"], encoding="utf-8")
-        (base / "fdd.toml").write_text(fdd_text, encoding="utf-8")
-        camp_table = dict(data.get("campaign", {}))
-        camp_table["plant"] = str(base / "plant.toml")
-        camp_table["fdd"] = str(base / "fdd.toml")
-        data = dict(data, campaign=camp_table)
-        return parse_campaign(
-            data, text=text, source=str(root.get("campaign_source", "")), base_dir=base
-        )
 
 
 # ------------------------------------------------------------------------------ points
@@ -233,11 +186,6 @@ def _criterion_runs(
     return out
 
 
-def _reduce_points(v: np.ndarray, n_pts: int, S: int, worst_max: bool) -> np.ndarray:
-    v = v.reshape(n_pts, S)
-    return v.max(axis=1) if worst_max else v.min(axis=1)
-
-
 # ------------------------------------------------------------------------------ amplitudes
 
 
@@ -336,46 +284,12 @@ def _f(v: Any) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def baseline_clearance(
-    rf: Any,
-    *,
-    params: Any = None,
-    points: int = 256,
-    amplitudes: bool = True,
-    say: Callable[[str], None] | None = None,
-) -> dict[str, Any]:
-    """Both monitors on the scenarios of a campaign results file (see the module docstring).
+def _header(params: Any, points: int, m: int) -> dict[str, Any]:
+    """The record of :func:`baseline_clearance` before any criterion: the method, the
+    baseline's parameters and the cost per step of both monitors (``m`` DFT bins)."""
+    from clearance.fdd.baseline import baseline_flops_per_step, baseline_to_toml
 
-    Parameters
-    ----------
-    rf
-        An open campaign results file (:func:`clearance.io.storage.open_results`); partial
-        files too (criteria without evaluations are left out); or a
-        :class:`clearance.report.ClearanceView` of a tuning file's verification clearance.
-    params
-        Baseline tuning (default :func:`clearance.fdd.baseline.load_baseline`).
-    points
-        Points per criterion re-simulated (× its noise seeds).
-    amplitudes
-        Also the smallest detectable amplitudes (a few small batches per case).
-
-    Returns
-    -------
-    dict
-        JSON-ready: ``params``, ``params_toml``, ``flops``, ``false_alarm``, ``detection``,
-        ``cases`` (per ϑ_det case), ``replay_max_diff``, ``notes``, ``method``.
-    """
-    from clearance.fdd.baseline import baseline_flops_per_step, baseline_to_toml, load_baseline
-    from clearance.fdd.dft import dft_grid_from_params
-    from clearance.search.stage import stage_rows
-
-    say = say or _say_nothing
-    params = params if params is not None else load_baseline()
-    root = rf.read_attrs("/")
-    camp = campaign_of_file(root)
-    grid = dft_grid_from_params(camp.fdd)
-    m = int(len(grid.freq_hz))
-    out: dict[str, Any] = {
+    return {
         "method": METHOD_TEXT.format(points=points),
         "points_per_criterion": int(points),
         "params": {
@@ -402,12 +316,123 @@ def baseline_clearance(
         "replay_max_diff": 0.0,
         "notes": [],
     }
-    res_attrs = rf.read_attrs("results") if rf.has("results") else {}
+
+
+def _false_alarm_record(c: Any, runs: Mapping[str, np.ndarray], live: np.ndarray,
+                        common: dict[str, Any], X: np.ndarray, thr: float) -> dict[str, Any]:
+    """Both monitors on the fault-free (J_f) runs: DFT alarms at ``thr``, the baseline's
+    largest crossing margin and alarms."""
+    peak = np.where(live, runs["baseline_peak"], -np.inf)
+    i = int(np.argmax(peak))
+    S = len(c.noise_seeds)
+    return dict(
+        common,
+        dft_max_theta=_f(np.max(runs["max_theta"][live])) if live.any() else None,
+        dft_threshold=thr,
+        dft_alarms=int(np.sum(live & (runs["values"] >= thr))),
+        baseline_margin=_f(peak[i]) if live.any() else None,
+        baseline_alarms=int(np.sum(live & runs["baseline_detected"])),
+        baseline_margin_point=X[i // S].tolist(),
+        baseline_margin_noise_seed=int(c.seeds_of(X[i // S])[0, i % S]),
+    )
+
+
+def _detection_record(runs: Mapping[str, np.ndarray], live: np.ndarray,
+                      common: dict[str, Any], thr: float) -> dict[str, Any]:
+    """Both monitors on the J_d runs: DFT misses at ``thr``, baseline confirmations within
+    the detection window."""
+    bl_ok = runs["baseline_detected"] & (runs["baseline_step"] - runs["n_f"] <= runs["win"])
+    return dict(
+        common,
+        dft_min_window_theta=_f(np.min(runs["values"][live])) if live.any() else None,
+        dft_threshold=thr,
+        dft_missed=int(np.sum(live & (runs["values"] < thr))),
+        baseline_missed=int(np.sum(live & ~bl_ok)),
+        baseline_min_margin=(_f(np.min(runs["baseline_peak"][live])) if live.any()
+                             else None),
+    )
+
+
+def _case_record(cc: Any, runs: Mapping[str, np.ndarray], live: np.ndarray,
+                 common: dict[str, Any], fdd: Any, ga: Mapping[str, Any]) -> dict[str, Any]:
+    """Both monitors' detection times on the runs of a ϑ_det case (``ga``: the criterion's
+    stored attributes)."""
+    td = runs["t_detec_s"]
+    bl_theta = np.where(
+        runs["baseline_detected"],
+        (runs["baseline_step"] - runs["n_f"]) * float(fdd.ts_s) / td,
+        np.inf,
+    )
+    bl_theta = np.where(live, bl_theta, -np.inf)
+    k = int(np.argmax(bl_theta))
+    kd = int(np.argmax(np.where(live, runs["values"], -np.inf)))
+    case = cc.case
+    return dict(
+        common,
+        case=case.name,
+        type=case.kind,
+        frequency_hz=float(case.frequency_hz[0]),
+        amplitude_mm=float(case.amplitude_mm[0]),
+        t_detec_s=float(td[0]),
+        dft_theta_det_campaign=_f(ga.get("value")),
+        dft_theta_det=_f(runs["values"][kd]) if live.any() else None,
+        dft_missed=int(np.sum(live & ~runs["identified"])),
+        baseline_theta_det=_f(bl_theta[k]),
+        baseline_t_minus_tf_s=(_f(bl_theta[k] * td[k])),
+        baseline_missed=int(np.sum(live & ~runs["baseline_detected"])),
+        baseline_late=int(np.sum(live & (bl_theta > 1.0))),
+        baseline_band_hz=_f(runs["baseline_band_hz"][k]),
+        dft_min_amplitude_mm=None,
+        baseline_min_amplitude_mm=None,
+    )
+
+
+def baseline_clearance(
+    rf: Any,
+    *,
+    params: Any = None,
+    points: int = 256,
+    amplitudes: bool = True,
+    say: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Both monitors on the scenarios of a campaign results file (see the module docstring).
+
+    Parameters
+    ----------
+    rf
+        An open campaign results file (:func:`clearance.io.storage.open_results`); partial
+        files too (criteria without evaluations are left out); or a
+        :class:`clearance.io.view.SubTree` of a tuning file's verification clearance.
+    params
+        Baseline tuning (default :func:`clearance.fdd.baseline.load_baseline`).
+    points
+        Points per criterion re-simulated (× its noise seeds).
+    amplitudes
+        Also the smallest detectable amplitudes (a few small batches per case).
+
+    Returns
+    -------
+    dict
+        JSON-ready: ``params``, ``params_toml``, ``flops``, ``false_alarm``, ``detection``,
+        ``cases`` (per ϑ_det case), ``replay_max_diff``, ``notes``, ``method``.
+    """
+    from clearance.fdd.baseline import load_baseline
+    from clearance.fdd.dft import dft_grid_from_params
+    from clearance.search.stage import stage_rows
+
+    say = say or _say_nothing
+    params = params if params is not None else load_baseline()
+    root = rf.read_attrs("/")
+    camp = campaign_from_texts(root)
+    grid = dft_grid_from_params(camp.fdd)
+    m = int(len(grid.freq_hz))
+    out = _header(params, points, m)
+    res_attrs = rf.read_attrs(layout.RESULTS) if rf.has(layout.RESULTS) else {}
     j_th = _f(res_attrs.get("threshold"))
     amp_cases = []
     for cc in camp.criteria:
         c = cc.criterion
-        g = f"stages/{c.name}"
+        g = layout.criterion_group(c.name)
         if not rf.has(g):
             out["notes"].append(f"{c.name}: no evaluations in the file (stage missing)")
             continue
@@ -444,62 +469,14 @@ def baseline_clearance(
             out["notes"].append(f"{c.name}: {n_div} of {n_pts * S} runs DIVERGED; they are "
                                 "left out of both monitors' counts and worst values")
         out["diverged"] = int(out.get("diverged", 0)) + n_div
+        thr = j_th if j_th is not None else float(fdd.threshold)
         if c.kind == "false_alarm":
-            peak = np.where(live, runs["baseline_peak"], -np.inf)
-            i = int(np.argmax(peak))
-            thr = j_th if j_th is not None else float(fdd.threshold)
-            out["false_alarm"] = dict(
-                common,
-                dft_max_theta=_f(np.max(runs["max_theta"][live])) if live.any() else None,
-                dft_threshold=thr,
-                dft_alarms=int(np.sum(live & (runs["values"] >= thr))),
-                baseline_margin=_f(peak[i]) if live.any() else None,
-                baseline_alarms=int(np.sum(live & runs["baseline_detected"])),
-                baseline_margin_point=X[i // S].tolist(),
-                baseline_margin_noise_seed=int(c.seeds_of(X[i // S])[0, i % S]),
-            )
+            out["false_alarm"] = _false_alarm_record(c, runs, live, common, X, thr)
         elif c.kind == "detection":
-            thr = j_th if j_th is not None else float(fdd.threshold)
-            bl_ok = runs["baseline_detected"] & (runs["baseline_step"] - runs["n_f"] <= runs["win"])
-            out["detection"] = dict(
-                common,
-                dft_min_window_theta=_f(np.min(runs["values"][live])) if live.any() else None,
-                dft_threshold=thr,
-                dft_missed=int(np.sum(live & (runs["values"] < thr))),
-                baseline_missed=int(np.sum(live & ~bl_ok)),
-                baseline_min_margin=(_f(np.min(runs["baseline_peak"][live])) if live.any()
-                                     else None),
-            )
+            out["detection"] = _detection_record(runs, live, common, thr)
         else:
-            td = runs["t_detec_s"]
-            bl_theta = np.where(
-                runs["baseline_detected"],
-                (runs["baseline_step"] - runs["n_f"]) * float(fdd.ts_s) / td,
-                np.inf,
-            )
-            bl_theta = np.where(live, bl_theta, -np.inf)
-            k = int(np.argmax(bl_theta))
-            kd = int(np.argmax(np.where(live, runs["values"], -np.inf)))
-            case = cc.case
+            entry = _case_record(cc, runs, live, common, fdd, ga)
             w = rf.read_attrs(f"{g}/worst") if rf.has(f"{g}/worst") else {}
-            entry = dict(
-                common,
-                case=case.name,
-                type=case.kind,
-                frequency_hz=float(case.frequency_hz[0]),
-                amplitude_mm=float(case.amplitude_mm[0]),
-                t_detec_s=float(td[0]),
-                dft_theta_det_campaign=_f(ga.get("value")),
-                dft_theta_det=_f(runs["values"][kd]) if live.any() else None,
-                dft_missed=int(np.sum(live & ~runs["identified"])),
-                baseline_theta_det=_f(bl_theta[k]),
-                baseline_t_minus_tf_s=(_f(bl_theta[k] * td[k])),
-                baseline_missed=int(np.sum(live & ~runs["baseline_detected"])),
-                baseline_late=int(np.sum(live & (bl_theta > 1.0))),
-                baseline_band_hz=_f(runs["baseline_band_hz"][k]),
-                dft_min_amplitude_mm=None,
-                baseline_min_amplitude_mm=None,
-            )
             out["cases"].append(entry)
             if amplitudes and w.get("status") == "complete":
                 from clearance.search.space import SearchSpace

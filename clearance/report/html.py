@@ -69,6 +69,15 @@ def _fmt(v: Any, fmt: str = ".4g", unit: str = "") -> str:
     return "—" if x is None else f"{x:{fmt}}{unit}"
 
 
+#: The keys of an FDD design in the report's data: α, β, γ (1/s) and J_th.
+DESIGN_KEYS = ("alpha", "beta", "gamma", "J_th")
+
+
+def _fmts(d: Mapping[str, Any], keys: tuple[str, ...], fmt: str = ".4g") -> tuple[str, ...]:
+    """:func:`_fmt` of ``d[k]`` for every key (``—`` for a missing one)."""
+    return tuple(_fmt(d.get(k), fmt) for k in keys)
+
+
 def present_sections(data: Mapping[str, Any]) -> list[str]:
     """The section ids the data allows, in order."""
     info = data["info"]
@@ -227,7 +236,7 @@ def _campaign_description(data: Mapping[str, Any]) -> str:
 
 
 def _provenance(data: Mapping[str, Any]) -> str:
-    from clearance import __version__
+    from clearance._version import __version__
 
     info, root = data["info"], data["root"]
     el = _num(root.get("elapsed_s"))
@@ -443,13 +452,7 @@ def _tuning(data: Mapping[str, Any]) -> str:
         rows.append(
             (
                 label,
-                _fmt(d.get("alpha"), ".4g"),
-                _fmt(d.get("beta"), ".4g"),
-                _fmt(d.get("gamma"), ".4g"),
-                _fmt(d.get("J_th"), ".4g"),
-                _fmt(d.get("J_f"), ".4g"),
-                _fmt(d.get("J_d"), ".4g"),
-                _fmt(d.get("gap_normalized"), ".4g"),
+                *_fmts(d, DESIGN_KEYS + ("J_f", "J_d", "gap_normalized")),
                 _theta_fmt(d.get("theta_det_worst")),
                 _verdict_word(d.get("verified")),
             )
@@ -533,14 +536,9 @@ def _iterations_table(data: Mapping[str, Any]) -> str:
         rows.append(
             (
                 h["iteration"],
-                _fmt(h.get("alpha"), ".4g"),
-                _fmt(h.get("beta"), ".4g"),
-                _fmt(h.get("gamma"), ".4g"),
-                _fmt(h.get("J_th"), ".4g"),
-                _fmt(lib.get("J_f"), ".5g"),
-                _fmt(lib.get("J_d"), ".5g"),
-                _fmt(ver.get("J_f"), ".5g"),
-                _fmt(ver.get("J_d"), ".5g"),
+                *_fmts(h, DESIGN_KEYS),
+                *_fmts(lib, ("J_f", "J_d"), ".5g"),
+                *_fmts(ver, ("J_f", "J_d"), ".5g"),
                 _theta_fmt(lib.get("theta_det_worst")),
                 _theta_fmt(ver.get("theta_det_worst")),
                 "—" if h.get("library_size") is None else h["library_size"],
@@ -668,15 +666,7 @@ def _bounds(data: Mapping[str, Any]) -> str:
             + _replay_hint(data, name)
             + ".</p>"
         )
-        if w.get("scenario_toml"):
-            out.append(_details(f"scenario of the worst case of {name}", _pre(w["scenario_toml"])))
-        out.append(
-            "".join(
-                _figure(f, data["_out"])
-                for f in data["figures"]
-                if f["file"] == f"worst_{_safe(name)}.png"
-            )
-        )
+        out.append(_worst_case_body(data, name, w))
     for name in ("J_f", "J_d"):
         if name in info.get("stages", {}) or any(s.startswith(f"{name}/") for s in info["stages"]):
             if name not in data["worst"]:
@@ -684,6 +674,16 @@ def _bounds(data: Mapping[str, Any]) -> str:
                     f'<p class="na">The worst case of {e(name)} is not in the file '
                     "(stage missing).</p>"
                 )
+    return "".join(out)
+
+
+def _worst_case_body(data: Mapping[str, Any], name: str, w: Mapping[str, Any]) -> str:
+    """The stored scenario (folded) and the figure of criterion ``name``'s worst case."""
+    out = []
+    if w.get("scenario_toml"):
+        out.append(_details(f"scenario of the worst case of {name}", _pre(w["scenario_toml"])))
+    out.append("".join(_figure(f, data["_out"]) for f in data["figures"]
+                       if f["file"] == f"worst_{_safe(name)}.png"))
     return "".join(out)
 
 
@@ -702,7 +702,7 @@ def _replay_hint(data: Mapping[str, Any], name: str) -> str:
 
 
 def _safe(name: str) -> str:
-    from clearance.report import safe_name
+    from clearance.report.data import safe_name
 
     return safe_name(name)
 
@@ -783,28 +783,20 @@ def _table1(data: Mapping[str, Any]) -> str:
         if data["criterion_attrs"].get(name, {}).get("kind") != "detection_time":
             continue
         out.append(f"<h3>Worst case of {e(name)}</h3><p>{e(_scenario_summary(w))}.</p>")
-        if w.get("scenario_toml"):
-            out.append(_details(f"scenario of the worst case of {name}", _pre(w["scenario_toml"])))
-        out.append(
-            "".join(
-                _figure(f, data["_out"])
-                for f in data["figures"]
-                if f["file"] == f"worst_{_safe(name)}.png"
-            )
-        )
+        out.append(_worst_case_body(data, name, w))
     return "".join(out)
 
 
 def _theta_fmt(v: Any) -> str:
     """ϑ_det for a table: a missed identification (the campaign's penalty value, ≥ 10) as
     "missed (ϑ = …)" instead of a bare number."""
-    from clearance.report import is_missed
+    from clearance.report.verdicts import is_missed
 
     return f"missed (ϑ = {float(v):g})" if is_missed(v) else _fmt(v, ".3f")
 
 
 def _library_worse_text(data: Mapping[str, Any]) -> str:
-    from clearance.report import _theta_text, library_worse
+    from clearance.report.verdicts import library_worse, theta_text
 
     w = library_worse(data)
     if not w:
@@ -812,7 +804,7 @@ def _library_worse_text(data: Mapping[str, Any]) -> str:
     return ("The residual library holds worse cases for the chosen design than its "
             "verification's searches found (worst cases of earlier verifications); the "
             "campaign reports the worse of both: "
-            + "; ".join(f"{c}: {_theta_text(v)}" for c, v in w) + ".")
+            + "; ".join(f"{c}: {theta_text(v)}" for c, v in w) + ".")
 
 
 def _library_worse_note(data: Mapping[str, Any]) -> str:
@@ -989,23 +981,8 @@ def _runs(c: Mapping[str, Any]) -> str:
     return f"{c['n_scenarios']}" + (f" ({d} DIVERGED)" if d else "")
 
 
-def _baseline(data: Mapping[str, Any]) -> str:
-    bl = data["baseline"]
-    out = [_source(data), f"<p>{e(bl['method'])}</p>"]
-    fl = bl["flops"]
-    out.append(
-        _table(
-            ["cost per step (one scenario)", "DFT bank", "baseline"],
-            [
-                (
-                    "arithmetic operations",
-                    f"8M = 8 × {fl['dft_bins']} = {fl['dft']}",
-                    f"{fl['baseline_bands']} bands × (9 per section × "
-                    f"{bl['params']['filter_order']} + 7 counting) = {fl['baseline']}",
-                )
-            ],
-        )
-    )
+def _baseline_counts(bl: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
+    """False alarms and missed detections of both monitors on the J_f and J_d runs."""
     rows = []
     fa, de = bl.get("false_alarm"), bl.get("detection")
     if fa:
@@ -1033,37 +1010,61 @@ def _baseline(data: Mapping[str, Any]) -> str:
                 f"{de['baseline_min_margin']:.3g})",
             )
         )
+    return rows
+
+
+def _amplitude_text(v: float | None, bound: str | None) -> str:
+    """The smallest detectable amplitude of a scan (``bound``: ``<=``, ``diverged``)."""
+    if bound == "diverged":
+        return "every run DIVERGED"
+    if v is None:
+        return "not detected up to 4a"
+    return ("≤ " if bound == "<=" else "") + f"{v:.3g} mm"
+
+
+def _baseline_case_row(c: Mapping[str, Any]) -> tuple[Any, ...]:
+    """One ϑ_det case of the baseline comparison: detection times and amplitudes."""
+    alldiv = _all_diverged(c)
+    return (
+        str(c["type"]).capitalize(),
+        f"{c['frequency_hz']:g} Hz",
+        f"{c['amplitude_mm']:g} mm",
+        _runs(c),
+        _fmt(c.get("dft_theta_det_campaign"), ".3f"),
+        "DIVERGED" if alldiv else _fmt(c.get("dft_theta_det"), ".3f"),
+        "DIVERGED" if alldiv else "MISSED"
+        if c.get("baseline_theta_det") is None
+        else f"{c['baseline_theta_det']:.3f}",
+        _fmt(c.get("baseline_t_minus_tf_s"), ".2f", " s"),
+        _fmt(c.get("baseline_band_hz"), ".3g", " Hz"),
+        f"{c['dft_missed']} / {c['baseline_missed']}",
+        _amplitude_text(c.get("dft_min_amplitude_mm"), c.get("dft_min_amplitude_bound")),
+        _amplitude_text(c.get("baseline_min_amplitude_mm"),
+                        c.get("baseline_min_amplitude_bound")),
+    )
+
+
+def _baseline(data: Mapping[str, Any]) -> str:
+    bl = data["baseline"]
+    out = [_source(data), f"<p>{e(bl['method'])}</p>"]
+    fl = bl["flops"]
+    out.append(
+        _table(
+            ["cost per step (one scenario)", "DFT bank", "baseline"],
+            [
+                (
+                    "arithmetic operations",
+                    f"8M = 8 × {fl['dft_bins']} = {fl['dft']}",
+                    f"{fl['baseline_bands']} bands × (9 per section × "
+                    f"{bl['params']['filter_order']} + 7 counting) = {fl['baseline']}",
+                )
+            ],
+        )
+    )
+    rows = _baseline_counts(bl)
     if rows:
         out.append(_table(["criterion", "scenarios", "DFT bank", "baseline"], rows))
-    crow = []
-    for c in bl.get("cases", []):
-
-        def amp(v, bound):
-            if bound == "diverged":
-                return "every run DIVERGED"
-            if v is None:
-                return "not detected up to 4a"
-            return ("≤ " if bound == "<=" else "") + f"{v:.3g} mm"
-
-        alldiv = _all_diverged(c)
-        crow.append(
-            (
-                str(c["type"]).capitalize(),
-                f"{c['frequency_hz']:g} Hz",
-                f"{c['amplitude_mm']:g} mm",
-                _runs(c),
-                _fmt(c.get("dft_theta_det_campaign"), ".3f"),
-                "DIVERGED" if alldiv else _fmt(c.get("dft_theta_det"), ".3f"),
-                "DIVERGED" if alldiv else "MISSED"
-                if c.get("baseline_theta_det") is None
-                else f"{c['baseline_theta_det']:.3f}",
-                _fmt(c.get("baseline_t_minus_tf_s"), ".2f", " s"),
-                _fmt(c.get("baseline_band_hz"), ".3g", " Hz"),
-                f"{c['dft_missed']} / {c['baseline_missed']}",
-                amp(c.get("dft_min_amplitude_mm"), c.get("dft_min_amplitude_bound")),
-                amp(c.get("baseline_min_amplitude_mm"), c.get("baseline_min_amplitude_bound")),
-            )
-        )
+    crow = [_baseline_case_row(c) for c in bl.get("cases", [])]
     if crow:
         out.append("<h3>Detection times and smallest detectable amplitudes</h3>")
         out.append(
@@ -1205,38 +1206,10 @@ def _markdown_tuning(data: Mapping[str, Any]) -> list[str]:
     return L
 
 
-def render_markdown(data: Mapping[str, Any]) -> str:
-    """``summary.md``: verdicts, bounds, Table 1, validation, baseline, missing stages."""
-    from clearance.report.table import markdown_table
-
+def _md_bounds(data: Mapping[str, Any], src: Mapping[str, Any] | None) -> list[str]:
+    """The bounds of ``summary.md`` (a tuning file: the tuned and the paper design's)."""
     info = data["info"]
-    L = [
-        f"# Clearance report — {_md(info.get('campaign'))}",
-        "",
-        f"Results file `{_md_code(info.get('file'))}`, status **{_md(info.get('status'))}**, "
-        f"clearance {_md(info.get('package_version'))}, run time "
-        f"{_fmt(info.get('elapsed_s'), '.1f', ' s')}.  Full report: `report.html`.",
-        "",
-        "## Verdict",
-        "",
-    ]
-    src = data.get("source")
-    if src is not None:
-        L += [_md(src["text"]), ""]
-    for v in data["verdicts"]:
-        L.append(f"- **{v['status']}** {_md(v['requirement'])}: {_md(v['text'])}")
-    if data.get("baseline") is not None:
-        L.append(f"- {_md(baseline_verdict(data['baseline']))}")
-    L.append("")
-    if data["missing"]:
-        L += ["## Unfinished stages", ""]
-        for k, v in data["missing"].items():
-            L.append(f"- `{_md_code(k)}`: {_md(v)}")
-        L.append("")
-    if info.get("warnings"):
-        L += ["## Warnings", ""] + [f"- {_md(w)}" for w in info["warnings"]] + [""]
-    if src is not None:
-        L += _markdown_tuning(data)
+    L: list[str] = []
     cols = [info]
     head = "| quantity | value |"
     pv = data.get("paper_verification")
@@ -1263,6 +1236,15 @@ def render_markdown(data: Mapping[str, Any]) -> str:
     ):
         L.append(f"| {label} | " + " | ".join(_fmt(c.get(key), ".6g") for c in cols) + " |")
     L.append("")
+    return L
+
+
+def _md_table1(data: Mapping[str, Any], src: Mapping[str, Any] | None) -> list[str]:
+    """Table 1 of ``summary.md`` (empty without detection-time cases)."""
+    from clearance.report.table import markdown_table
+
+    info = data["info"]
+    L: list[str] = []
     if data["rows"] or any(s.startswith("theta_det/") for s in info["stages"]):
         L += (
             ["## Table 1", ""]
@@ -1277,26 +1259,12 @@ def render_markdown(data: Mapping[str, Any]) -> str:
             ]
             + (["", _md(_library_worse_text(data))] if _library_worse_text(data) else [])
         )
-    rsr = re_search_rows(info)
-    if rsr:
-        L += ["## Independent searches", "",
-              "| criterion | stage | method | value | simulations to 1 % | spread / tolerance |",
-              "|---|---|---|---|---|---|"]
-        L += ["| " + " | ".join(_md(c) for c in r) + " |" for r in rsr] + [""]
-    if info.get("validation"):
-        L += ["## Monte Carlo validation", ""]
-        for name, v in info["validation"].items():
-            L.append(f"- {_md(name)}: {_md(v.get('text'))}")
-        L.append("")
-    rs = run_statistics_rows(info)
-    if rs:
-        L += ["Per run, over fresh wind and noise realisations (validation runs; noise check "
-              "at the worst case):", "",
-              "| criterion | noise quantile | runs | beyond J_th | beyond the bound "
-              "| noise check |",
-              "|---|---|---:|---|---|---|"]
-        L += ["| " + " | ".join(_md(str(x)) for x in r) + " |" for r in rs]
-        L.append("")
+    return L
+
+
+def _md_baseline(data: Mapping[str, Any]) -> list[str]:
+    """The baseline comparison of ``summary.md`` (empty without one)."""
+    L: list[str] = []
     bl = data.get("baseline")
     if bl is not None and bl.get("cases"):
         L += [
@@ -1325,6 +1293,62 @@ def render_markdown(data: Mapping[str, Any]) -> str:
                 f"{amp_md(c, 'dft')} | {amp_md(c, 'baseline')} |"
             )
         L.append("")
+    return L
+
+
+def render_markdown(data: Mapping[str, Any]) -> str:
+    """``summary.md``: verdicts, bounds, Table 1, validation, baseline, missing stages."""
+    info = data["info"]
+    L = [
+        f"# Clearance report — {_md(info.get('campaign'))}",
+        "",
+        f"Results file `{_md_code(info.get('file'))}`, status **{_md(info.get('status'))}**, "
+        f"clearance {_md(info.get('package_version'))}, run time "
+        f"{_fmt(info.get('elapsed_s'), '.1f', ' s')}.  Full report: `report.html`.",
+        "",
+        "## Verdict",
+        "",
+    ]
+    src = data.get("source")
+    if src is not None:
+        L += [_md(src["text"]), ""]
+    for v in data["verdicts"]:
+        L.append(f"- **{v['status']}** {_md(v['requirement'])}: {_md(v['text'])}")
+    if data.get("baseline") is not None:
+        L.append(f"- {_md(baseline_verdict(data['baseline']))}")
+    L.append("")
+    if data["missing"]:
+        L += ["## Unfinished stages", ""]
+        for k, v in data["missing"].items():
+            L.append(f"- `{_md_code(k)}`: {_md(v)}")
+        L.append("")
+    if info.get("warnings"):
+        L += ["## Warnings", ""] + [f"- {_md(w)}" for w in info["warnings"]] + [""]
+    if src is not None:
+        L += _markdown_tuning(data)
+    L += _md_bounds(data, src)
+    L += _md_table1(data, src)
+    rsr = re_search_rows(info)
+    if rsr:
+        L += ["## Independent searches", "",
+              "| criterion | stage | method | value | simulations to 1 % | spread / tolerance |",
+              "|---|---|---|---|---|---|"]
+        L += ["| " + " | ".join(_md(c) for c in r) + " |" for r in rsr] + [""]
+    if info.get("validation"):
+        L += ["## Monte Carlo validation", ""]
+        for name, v in info["validation"].items():
+            L.append(f"- {_md(name)}: {_md(v.get('text'))}")
+        L.append("")
+    rs = run_statistics_rows(info)
+    if rs:
+        L += ["Per run, over fresh wind and noise realisations (validation runs; noise check "
+              "at the worst case):", "",
+              "| criterion | noise quantile | runs | beyond J_th | beyond the bound "
+              "| noise check |",
+              "|---|---|---:|---|---|---|"]
+        L += ["| " + " | ".join(_md(str(x)) for x in r) + " |" for r in rs]
+        L.append("")
+    L += _md_baseline(data)
     if data["figures"]:
         L += ["## Figures", ""]
         for f in data["figures"]:

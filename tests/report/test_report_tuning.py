@@ -15,7 +15,8 @@ import pytest
 
 from clearance.cli import main
 from clearance.io.storage import open_results
-from clearance.report import ClearanceView, build_report
+from clearance.io.view import SubTree
+from clearance.report import build_report
 from tests.report.test_report import _decode, _parse
 
 CASE = "liquid-1.5"
@@ -168,14 +169,14 @@ def test_clearance_view_of_a_verification(tuning_results):
     it, vg = _final(tuning_results)
     with open_results(tuning_results, "r", kind="campaign") as rf:
         root = rf.read_attrs("/")
-        view = ClearanceView(rf, vg)
+        view = SubTree(rf, vg, merged_root=True)
         a = view.read_attrs("/")
         assert view.exists and a["status"] == "complete"
         assert a["fdd_toml"] == rf.read_attrs(vg)["fdd_toml"] != root["fdd_toml"]
         assert a["campaign_toml"] == root["campaign_toml"]  # the root's texts stay visible
         assert view.has("stages/J_f/worst") and not rf.has("stages/J_f/worst")
         assert view.read_attrs("stages/J_f")["value"] == rf.read_attrs(f"{vg}/stages/J_f")["value"]
-        gone = ClearanceView(rf, "tuning/iterations/99/verification")
+        gone = SubTree(rf, "tuning/iterations/99/verification", merged_root=True)
         assert not gone.exists and gone.read_attrs("/")["status"] == "missing"
         assert list(gone.read_attrs("/")["stages"]) == list(root["stages"])
 
@@ -270,7 +271,7 @@ def test_report_of_a_tuning_file_with_an_unfinished_verification(tuning_results,
 def test_library_worse_than_verification_fails_the_verdict():
     """A case the verification found within 1 but the library (earlier verifications' worst
     cases) says is missed must not pass the ϑ_det verdict."""
-    from clearance.report import library_worse, verdicts
+    from clearance.report.verdicts import library_worse, verdicts
 
     rows = [{"case": "solid-1.5", "identified": True, "theta_det": 0.8},
             {"case": "liquid-7", "identified": True, "theta_det": 0.6}]
