@@ -478,3 +478,30 @@ def test_band_fault_case_is_a_theta_det_criterion(tmp_path):
     assert {"fault.frequency", "fault.amplitude"} <= set(c.space.names)
     case = c.space.spec.faults[0]
     assert case.band and case.a_req_mm == (1.0, 0.8, 2.0)
+
+
+def test_identification_validation_runs_are_counted_per_run(quick_results) -> None:
+    """results/<theta_det/case> (and <frequency_error/case>) carry the per-run share of fresh
+    validation runs that violate (ϑ > 1; a wrong bin), with its Clopper-Pearson interval,
+    equal to the count over the stored validation runs."""
+    from clearance.io import layout
+    from clearance.io.storage import open_results as open_h5
+    from clearance.search.noise import clopper_pearson
+    from clearance.search.stage import stage_rows
+
+    info = inspect_results(quick_results)
+    names = [n for n in info["criteria"] if n.split("/")[0] in ("theta_det", "frequency_error")
+             and "run_statistics" in info["criteria"][n]]
+    assert len(names) >= 6
+    with open_h5(quick_results, "r", allow_incomplete=True) as rf:
+        for name in names:
+            st = info["criteria"][name]["run_statistics"]
+            rows = stage_rows(rf, layout.stage_group(name, layout.VALIDATION))
+            v = rows["seed_values"][rows["feasible"] == 1].reshape(-1)
+            v = v[np.isfinite(v)]
+            fe = name.startswith("frequency_error/")
+            assert st["violation_per_run"] == ("wrong bin" if fe else "theta_det > 1")
+            assert st["runs"] == v.size > 0
+            k = int((v > (0.5 if fe else 1.0)).sum())
+            assert st["beyond_threshold"]["count"] == k
+            assert st["beyond_threshold"]["ci95"] == pytest.approx(list(clopper_pearson(k, v.size)))

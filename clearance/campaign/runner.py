@@ -673,13 +673,29 @@ def write_results(rf: Any, campaign: Campaign, thr: dict, warnings: list[str]) -
         c = cc.criterion
         if c.kind == "frequency_error":
             warnings += _write_frequency_error(rf, c.name, cc)
-            continue
-        if c.kind == "detection_time" or cc.validation <= 0:
+        if cc.validation <= 0:
             continue
         rows = stage_rows(rf, layout.stage_group(c.name, layout.VALIDATION))
         if rows is None:
             continue
         ok = rows["feasible"] == 1
+        if c.kind in ("frequency_error", "detection_time"):
+            # per run over the fresh validation runs: a wrong bin (frequency error 1) or a
+            # late identification (theta_det > 1), with its Clopper-Pearson interval
+            lim = 0.5 if c.kind == "frequency_error" else 1.0 + 1e-12
+            st = run_statistics(rows["seed_values"][ok], float(rf.read_attrs(
+                layout.criterion_group(c.name))["search_bound"]), lim, +1)
+            st["violation_per_run"] = "wrong bin" if c.kind == "frequency_error" else \
+                "theta_det > 1"
+            rf.write_attrs(layout.result_group(c.name), {"run_statistics_json": json.dumps(st)})
+            k = st["beyond_threshold"]["count"]
+            if k:
+                lo, hi = st["beyond_threshold"]["ci95"]
+                warnings.append(f"{c.name}: {k} of {st['runs']} fresh validation runs "
+                                f"{'named in a WRONG BIN' if lim == 0.5 else 'LATE (ϑ > 1)'} "
+                                f"({100 * k / st['runs']:.3g} %, 95 % interval "
+                                f"[{100 * lo:.3g}, {100 * hi:.3g}] %)")
+            continue
         # against the searches' bound: the validation is part of the final bound, so runs
         # beyond that are not informative
         st = run_statistics(rows["seed_values"][ok], float(rf.read_attrs(

@@ -874,8 +874,11 @@ def run_statistics_rows(info: Mapping[str, Any]) -> list[tuple[Any, ...]]:
             chk = _pct_ci(nc["beyond_bound"]) + (
                 f"; allowed ≤ {100 * allowed:.3g} %" if allowed is not None else "") + (
                 "" if nc.get("consistent") else " — INCONSISTENT")
-        rows.append((name, qtxt, st["runs"] if st else "—",
-                     _pct_ci(st["beyond_threshold"]) if st else "—",
+        per_run = "—"
+        if st:
+            per_run = _pct_ci(st["beyond_threshold"]) + (
+                f" ({st['violation_per_run']})" if st.get("violation_per_run") else "")
+        rows.append((name, qtxt, st["runs"] if st else "—", per_run,
                      _pct_ci(st["beyond_bound"]) if st else "—", chk))
     return rows
 
@@ -892,7 +895,9 @@ def _run_statistics_html(info: Mapping[str, Any]) -> str:
         "flights: every point has a fresh turbulence realisation and fresh noise draws, never "
         "the searches' seeds.  <em>Beyond J_th</em> counts false alarms (J_f) or missed "
         "detections (J_d) per run at the campaign's threshold, with the exact (Clopper–Pearson) "
-        "95 % interval of the probability per run; <em>beyond the bound</em> counts runs more "
+        "95 % interval of the probability per run (for the frequency error: runs named in a "
+        "wrong bin; for ϑ_det: runs identified later than three periods, ϑ > 1); "
+        "<em>beyond the bound</em> counts runs more "
         "critical than the searches' bound (before the validation joined it).  The "
         "<em>noise check</em> simulates the worst case "
         "again with fresh noise draws: the fraction beyond the bound may not exceed 1 − q.</p>"
