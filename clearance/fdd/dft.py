@@ -84,10 +84,11 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    fraction of a slow oscillation; the fast edges, harmonics and drift of a slow OFC's
    residual (a solid OFC's: the control law's reaction) then pass its amplitude test and bias
    its gate, while the longer bins, still filling, already hold more of the slow component.
-   The test defers the short bin until the longer ones have spoken, at most once: a bin whose
-   previous full window passed the amplitude and gate tests too is *confirmed* and needs no
+   The test defers the short bin until the longer ones have spoken, at most once: a bin one of
+   whose earlier full windows passed the amplitude and gate tests is *confirmed* and needs no
    dominance (a slow drift under a faster OFC -- a solid OFC's residual in turbulence --
-   would otherwise defer it indefinitely).  Measured (the tests of
+   would otherwise defer it indefinitely, and a weak OFC that passes only now and then would
+   be missed).  Measured (the tests of
    ``tests/fdd/test_dft_dominance.py``): 8 mm sinusoids at 0.2-0.9 Hz with 10-20 % third
    harmonic and a drift: right bin 16 % without, 88 % with lambda = 1; stationary sinusoids
    1.3-10 A_id over the band, all phases: still 100 % right, but a tone within ~15 % above a
@@ -510,8 +511,8 @@ class DftBankState(NamedTuple):
         Ring buffer of past residual samples; sample ``i`` (since start) at ``i % N_max``.
     aux : ndarray, shape (B, 5, M)
         Selective rule: the gate sums P (row 0) and Q (row 1), the window sum of r (row 2) and
-        the number of gate terms (row 3) of the current window, and whether the bin's last full
-        window passed the amplitude and gate tests (row 4, the dominance test's confirmation).
+        the number of gate terms (row 3) of the current window, and whether one of the bin's full
+        windows passed the amplitude and gate tests (row 4, the dominance test's confirmation).
         Unused by the paper's rule.
     """
 
@@ -746,11 +747,11 @@ def dft_bank_update(
                 & (pp <= grid.gate_lo * qq))
         ratio = np.where((cnt >= n_win) & gate, ratio, 0.0)
         if grid.dominance > 0.0:
-            # a bin that passed in its previous window too is confirmed: no dominance test
+            # a bin that passed in one of its earlier windows is confirmed: no dominance test
             passed = (ratio > 1.0).astype(float)
             prev = state.aux[idx, 4]
             dom = _dominant(yr, yi, sr, si, sm, cnt, p2, grid) | (prev > 0.5)
-            state.aux[idx, 4] = np.where(cnt >= n_win, passed, prev)
+            state.aux[idx, 4] = np.where(cnt >= n_win, np.maximum(passed, prev), prev)
             ratio = np.where(dom, ratio, 0.0)
     else:
         ratio = (yr * yr + yi * yi) / (grid.threshold_mm * grid.threshold_mm)

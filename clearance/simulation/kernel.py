@@ -465,7 +465,7 @@ DFT_TABLE_ROWS = ("thr2", "selective", "lag", "gate_lo", "gate_hi", "cy_re", "cy
 #: Rows of the selective rule's per-bin state ``aux`` of :func:`_dft_update`: the gate sums P
 #: and Q, the window sum of r, the number of gate terms, three scratch rows of this step for
 #: the dominance test (the bin's candidate ratio, its rho^2, its partial window's rho^2) and
-#: whether the bin's last full window passed (the confirmation that waives the test).
+#: whether one of the bin's full windows passed (the confirmation that waives the test).
 DFT_AUX_ROWS = 8
 
 
@@ -583,13 +583,13 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
                     half = 0.5 * k
                     rho2 = (qr * qr + qi * qi) / (half * half)
                 aux[j, 4, m] = ratio
-                # a bin that passed in its previous window too is confirmed (no dominance
-                # test: its rho^2 counts as infinite); row 7 remembers this window's pass
+                # a bin that passed in one of its earlier windows is confirmed (no dominance
+                # test: its rho^2 counts as infinite); row 7 remembers that it passed
                 prev = aux[j, 7, m]
                 aux[j, 5, m] = np.inf if prev > 0.5 else own
                 aux[j, 6, m] = rho2
-                if c >= n_win[m]:
-                    aux[j, 7, m] = 1.0 if ratio > 1.0 else 0.0
+                if c >= n_win[m] and ratio > 1.0:
+                    aux[j, 7, m] = 1.0
             elif ratio > 1.0 and ratio > best:
                 best = ratio
                 best_m = m

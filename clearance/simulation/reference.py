@@ -119,8 +119,9 @@ class ScalarDftBank:
                     if len(ks) and Q > self.qmin[m] * len(ks) and lo_b * Q <= P <= hi_b * Q:
                         ratio = abs(y) ** 2 / self.thr[m] ** 2
                     if self.dominance > 0.0:
-                        # confirmed (passed in the bin's previous window too): no dominance test
-                        prev, self.passed[m] = self.passed[m], ratio > 1.0
+                        # confirmed (passed in one of the bin's earlier windows): no dominance test
+                        prev = self.passed[m]
+                        self.passed[m] = prev or ratio > 1.0
                         if ratio > 1.0 and not prev and not self._dominant(m, y, counts):
                             ratio = 0.0
                 if ratio > 1.0 and ratio > best:
