@@ -73,15 +73,20 @@ def source_hash(fn: types.FunctionType | None = None) -> str:
     return h.hexdigest()[:16]
 
 
-def cache_dir(fn: types.FunctionType | None = None) -> Path:
+def cache_dir(fn: types.FunctionType | None = None, variant: str = "") -> Path:
     """On-disk cache of compiled kernels: ``$CLEARANCE_CACHE_DIR`` or the user cache folder,
     one sub-folder per source hash of the kernel ``fn`` (numba's own staleness check only
-    looks at the kernel's file, not at the physics it inlines)."""
+    looks at the kernel's file, not at the physics it inlines) and build ``variant``.
+
+    numba's cache index does not tell a fast-math build (or one compiled with other
+    constants) from the strict build of the same function: each variant has its own folder,
+    so that one can never be loaded for the other.
+    """
     base = os.environ.get("CLEARANCE_CACHE_DIR")
     if base is None:
         xdg = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
         base = os.path.join(xdg, "clearance")
-    return Path(base) / "numba" / source_hash(fn)
+    return Path(base) / "numba" / (source_hash(fn) + (f"-{variant}" if variant else ""))
 
 
 def _is_package_function(obj: Any) -> bool:
@@ -89,7 +94,7 @@ def _is_package_function(obj: Any) -> bool:
 
 
 def jitted(fn: types.FunctionType, *, fastmath: bool = False, parallel: bool = False,
-           top: bool = False, inline: str = "always") -> Any:
+           top: bool = False, inline: str = "always", consts: tuple = ()) -> Any:
     """numba ``njit`` version of a ufunc-only package function (cached per process).
 
     Parameters
@@ -107,24 +112,31 @@ def jitted(fn: types.FunctionType, *, fastmath: bool = False, parallel: bool = F
         vectorise the loops over a block of scenarios.
     inline
         numba ``inline`` option for a non-top function.
+    consts
+        ``(name, value)`` pairs that replace module globals of ``fn`` and of every function
+        it compiles (compile-time switches such as the kernel's ``PROFILING``).
     """
     import numba
 
-    key = (id(fn), fastmath, parallel, top, inline)
+    key = (id(fn), fastmath, parallel, top, inline, consts)
     if key in _CACHE:
         return _CACHE[key]
     ns = dict(fn.__globals__)
+    ns.update({k: v for k, v in consts if k in ns})
     for name in fn.__code__.co_names:
         obj = ns.get(name)
         if _is_package_function(obj) and obj is not fn:
-            ns[name] = jitted(obj, fastmath=fastmath, inline="never" if top else "always")
+            ns[name] = jitted(obj, fastmath=fastmath, inline="never" if top else "always",
+                              consts=consts)
     if parallel:
         ns["prange"] = numba.prange
     clone = types.FunctionType(fn.__code__, ns, fn.__name__, fn.__defaults__, fn.__closure__)
     clone.__module__ = fn.__module__
     clone.__qualname__ = fn.__qualname__
     if top:
-        numba.config.CACHE_DIR = str(cache_dir(fn))
+        variant = "-".join((["fastmath"] if fastmath else [])
+                           + [f"{k}={v}" for k, v in consts])
+        numba.config.CACHE_DIR = str(cache_dir(fn, variant))
         out = numba.njit(fastmath=fastmath, parallel=parallel, cache=True, nogil=True,
                          error_model="numpy")(clone)
     else:

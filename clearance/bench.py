@@ -55,13 +55,15 @@ def bench_batch(n: int, duration_s: float, seed: int = 0) -> ScenarioBatch:
         d = {
             "flight": {"vcas_kt": v, "altitude_ft": h, "mass_kg": float(rng.uniform(1e5, 1.5e5)),
                        "xcg_frac_mac": float(rng.uniform(0.16, 0.34))},
-            "maneuver": _MANEUVERS[i % len(_MANEUVERS)],
+            "maneuver": dict(_MANEUVERS[i % len(_MANEUVERS)]),
             "fault": dict(_FAULTS[i % len(_FAULTS)]),
             "wind": {"kind": "dryden", "intensity": "moderate", "seed": i},
             "run": {"duration_s": float(duration_s), "seed": i},
         }
         if d["fault"]["kind"] != "none":
             d["fault"]["onset_s"] = min(d["fault"]["onset_s"], 0.5 * duration_s)
+        if "start_s" in d["maneuver"]:  # a manoeuvre must begin before the run ends
+            d["maneuver"]["start_s"] = min(d["maneuver"]["start_s"], 0.5 * duration_s)
         base.append(parse_scenario(d, source="bench"))
     b = ScenarioBatch.from_scenarios(base)
     idx = np.arange(n) % len(base)

@@ -70,6 +70,7 @@ from clearance.rng import (
     scenario_keys,
     sensor_normal,
 )
+from clearance.simulation.kernel import REC_CHANNELS
 from clearance.simulation.maneuvers import (
     NO_FAULT,
     SOLID,
@@ -88,8 +89,8 @@ OPEN_LOOP_GAIN_MM = 10.0
 #: Default scenarios per kernel block (the SIMD-friendly inner loop).
 BLOCK_SIZE = 64
 
-REC_NAMES = ("stick", "u_mm", "u_eff_mm", "x_mm", "y_mm", "fault_mm", "r_mm", "theta", "k_lpv",
-             "v_tas_ms", "alpha_rad", "q_rad_s", "pitch_rad", "h_m", "nz", "ug_ms", "wg_ms")
+#: The recorded channels of a history: the kernel's list (one list for both paths).
+REC_NAMES = REC_CHANNELS
 #: Channels that are inputs of step n (the others are states at t_{n+1}).
 _INPUT_CHANNELS = ("stick", "u_mm", "u_eff_mm", "fault_mm", "k_lpv", "nz", "ug_ms", "wg_ms")
 
@@ -256,6 +257,7 @@ def simulate(
     threads: int | None = None,
     block: int = BLOCK_SIZE,
     record_residuals: bool = False,
+    profile: dict | None = None,
 ) -> SimulationResult:
     """Simulate a batch of scenarios with the FDD chain.
 
@@ -283,6 +285,9 @@ def simulate(
         Keep the residual r(t) of every scenario (``result.residuals``, shape (B, T+1), zero
         after a scenario's end): the residual library of the tuning stage (r does not
         depend on α, β, γ, J_th).
+    profile
+        A dict: the kernel's profiling build runs and fills it with the CPU cycles per phase
+        of a step (``clearance bench --profile``; kernel backend only).
 
     Returns
     -------
@@ -307,8 +312,9 @@ def simulate(
     else:
         from clearance.simulation.kernel_driver import run_kernel
 
-        raw = run_kernel(batch, plant, fdd, setup, hist_idx, ol, open_loop_gain_mm,
-                         threads=threads, block=block, record_residuals=record_residuals)
+        raw = RawOutputs(**run_kernel(batch, plant, fdd, setup, hist_idx, ol, open_loop_gain_mm,
+                                      threads=threads, block=block,
+                                      record_residuals=record_residuals, profile=profile))
     return _finish(batch, fdd, setup, raw, hist_idx)
 
 

@@ -1,7 +1,7 @@
 """The fused compiled kernel: all scenarios of a block through all time steps in one loop.
 
 Layout (docs/design.md §10): structure of arrays, a block of scenarios innermost and the time loop
-outermost, ``prange`` over blocks.  Each step runs two passes over the block: a branch-free
+outermost, threads over blocks.  Each step runs two passes over the block: a branch-free
 pass through the plant and the residual/evaluation chain (the same ufunc-only functions as
 the numpy path, compiled and inlined), and a pass over the scenarios whose DFT bank is
 running.  No (batch × time) array exists unless time histories are asked for, and then only
@@ -12,17 +12,23 @@ count.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
+from llvmlite import ir as llvm_ir
+from numba.core import cgutils, types
+from numba.extending import intrinsic
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from clearance._vrng import fill_normal_pairs, sin_cycles
-from clearance.fdd.evaluation import narendra_step
-from clearance.fdd.lpv import lpv_coefficients_at, lpv_gain
-from clearance.fdd.residual import residual_step
-from clearance.models.actuator import actuator_substep
+from clearance.fdd.evaluation import NarendraConstants, narendra_step
+from clearance.fdd.lpv import LpvCoefficients, lpv_coefficients_at, lpv_gain
+from clearance.fdd.residual import ResidualConstants, residual_step
+from clearance.models.actuator import ActuatorParams, actuator_substep
 from clearance.models.aircraft import (
     FCS_SCHEDULE_SIZE,
     FCS_STATE_SIZE,
+    AircraftParams,
     airframe_derivs,
     fcs_step_scheduled,
     hinge_condition,
@@ -32,31 +38,145 @@ from clearance.models.turbulence import DRYDEN_STATE_SIZE, discrete_gust, dryden
 from clearance.rng import STREAM_SENSOR, STREAM_TURBULENCE
 from clearance.simulation.maneuvers import (
     MANEUVER_CONSTANTS,
+    SOLID,
     apply_fault,
     maneuver_constants,
     maneuver_inputs_at,
 )
+from clearance.simulation.maneuvers import PROFILE as PROFILE_KIND
 
-#: Rows of the per-scenario float inputs ``fin`` (shape (NFIN, B)).
+#: Rows of the per-scenario float inputs ``KernelInputs.fin`` (shape (NFIN, B)).
 FIN_ROWS = (
     "v0", "alpha0", "theta0", "h0", "x0", "de_trim", "thrust_trim", "vcas_trim", "qbar_trim",
     "mass", "xcg", "m_est", "xcg_est", "err_vcas_kt", "err_h_ft", "man_start", "man_p1",
     "man_p2", "man_p3", "f_amp", "f_freq", "f_phase", "f_offset", "f_hold", "rod_per_rad",
     "qbar_hinge0", "alpha_t0", "g_onset", "g_rate", "g_amp_u", "g_amp_w",
 )
-#: Rows of the per-scenario integer inputs ``iin`` (shape (NIIN, B)).
+# named rows of ``fin``, in the order of FIN_ROWS (tests/simulation/test_kernel.py checks it)
+(F_V0, F_ALPHA0, F_THETA0, F_H0, F_X0, F_DE_TRIM, F_THRUST_TRIM, F_VCAS_TRIM, F_QBAR_TRIM,
+ F_MASS, F_XCG, F_M_EST, F_XCG_EST, F_ERR_VCAS_KT, F_ERR_H_FT, F_MAN_START, F_MAN_P1,
+ F_MAN_P2, F_MAN_P3, F_F_AMP, F_F_FREQ, F_F_PHASE, F_F_OFFSET, F_F_HOLD, F_ROD_PER_RAD,
+ F_QBAR_HINGE0, F_ALPHA_T0, F_G_ONSET, F_G_RATE, F_G_AMP_U, F_G_AMP_W) = range(len(FIN_ROWS))
+#: Rows of the per-scenario integer inputs ``KernelInputs.iin`` (shape (NIIN, B)).
 IIN_ROWS = ("man_kind", "f_kind", "n_f", "win", "n_steps", "hist_slot")
-#: Rows of the float outputs ``fout``.
+I_MAN_KIND, I_F_KIND, I_N_F, I_WIN, I_N_STEPS, I_HIST_SLOT = range(len(IIN_ROWS))
+#: Rows of the float outputs ``KernelOutputs.fout`` (shape (NFOUT, B)).
 FOUT_ROWS = ("max_theta", "max_theta_win")
-#: Rows of the integer outputs ``iout``.
+FO_MAX_THETA, FO_MAX_THETA_WIN = range(len(FOUT_ROWS))
+#: Rows of the integer outputs ``KernelOutputs.iout`` (shape (NIOUT, B)).
 IOUT_ROWS = ("t_det_step", "id_step", "id_bin", "div_step")
-#: Recorded history channels, in order (shape (H, NREC, T+1)).
-REC_ROWS = ("stick", "u_mm", "u_eff_mm", "x_mm", "y_mm", "fault_mm", "r_mm", "theta", "k_lpv",
-            "v_tas_ms", "alpha_rad", "q_rad_s", "pitch_rad", "h_m", "nz", "ug_ms", "wg_ms")
+IO_T_DET_STEP, IO_ID_STEP, IO_ID_BIN, IO_DIV_STEP = range(len(IOUT_ROWS))
+#: The recorded history channels, in order (``KernelOutputs.rec``, shape (H, NREC, T+1)): the
+#: one list of them (:mod:`clearance.simulation.engine` names its histories from it).
+REC_CHANNELS = ("stick", "u_mm", "u_eff_mm", "x_mm", "y_mm", "fault_mm", "r_mm", "theta",
+                "k_lpv", "v_tas_ms", "alpha_rad", "q_rad_s", "pitch_rad", "h_m", "nz", "ug_ms",
+                "wg_ms")
+(CH_STICK, CH_U_MM, CH_U_EFF_MM, CH_X_MM, CH_Y_MM, CH_FAULT_MM, CH_R_MM, CH_THETA, CH_K_LPV,
+ CH_V_TAS_MS, CH_ALPHA_RAD, CH_Q_RAD_S, CH_PITCH_RAD, CH_H_M, CH_NZ, CH_UG_MS,
+ CH_WG_MS) = range(len(REC_CHANNELS))
+#: Rows of the DFT constants table ``KernelFdd.tab`` (see kernel_driver.dft_table).
+DFT_TABLE_ROWS = ("thr2", "selective", "lag", "gate_lo", "gate_hi", "cy_re", "cy_im",
+                  "gate_qmin")
+(T_THR2, T_SELECTIVE, T_LAG, T_GATE_LO, T_GATE_HI, T_CY_RE, T_CY_IM,
+ T_GATE_QMIN) = range(len(DFT_TABLE_ROWS))
+#: Phases of one step, as timed by the profiling build (``clearance bench --profile``):
+#: ``KernelOutputs.prof`` (nblocks, NPHASE) holds the CPU cycles each block spent in each.
+PHASES = ("rng_wind", "wind", "maneuver", "control_law", "fault", "actuator", "airframe",
+          "rng_sensor", "fdd_chain", "decision", "dft_bank", "record")
+(P_RNG_WIND, P_WIND, P_MANEUVER, P_CONTROL_LAW, P_FAULT, P_ACTUATOR, P_AIRFRAME, P_RNG_SENSOR,
+ P_FDD_CHAIN, P_DECISION, P_DFT_BANK, P_RECORD) = range(len(PHASES))
 
 NFIN, NIIN = len(FIN_ROWS), len(IIN_ROWS)
 #: Leading fields of DrydenCoefficients that dryden_step reads.
 DRYDEN_COEF_SIZE = 8
+#: Compile-time switch of the per-phase cycle counters; the profiling build compiles the
+#: kernel with it True (:func:`clearance.simulation.kernel_driver.compiled_kernel`), every
+#: other build has the counters removed as dead code.
+PROFILING = False
+
+
+class KernelPlant(NamedTuple):
+    """The plant as the kernel sees it."""
+
+    aircraft: AircraftParams
+    actuator: ActuatorParams
+    lpv: LpvCoefficients
+    sensor_std_mm: float
+    sensor_quant_mm: float
+
+
+class KernelFdd(NamedTuple):
+    """The FDD chain's constants: residual generator, Narendra evaluation, decision, DFT bank
+    (arrays (M,) over the bins of the eq. 19 grid, ``tab`` (len(DFT_TABLE_ROWS), M))."""
+
+    rc: ResidualConstants
+    nc: NarendraConstants
+    alpha: float
+    threshold: float
+    w_re: np.ndarray
+    w_im: np.ndarray
+    wn_re: np.ndarray
+    wn_im: np.ndarray
+    n_win: np.ndarray
+    tab: np.ndarray
+    min_count: np.ndarray
+    sliding: bool
+
+
+class KernelInputs(NamedTuple):
+    """Per-scenario inputs, structure of arrays (the scenario index last)."""
+
+    fin: np.ndarray  # (NFIN, B) float rows FIN_ROWS
+    iin: np.ndarray  # (NIIN, B) int64 rows IIN_ROWS
+    fcs0: np.ndarray  # (FCS_STATE_SIZE, B) initial control-law state
+    fsch: np.ndarray  # (FCS_SCHEDULE_SIZE, B) scheduled control-law gains
+    dry0: np.ndarray  # (DRYDEN_STATE_SIZE, B) initial Dryden filter state
+    dryc: np.ndarray  # (DRYDEN_COEF_SIZE, B) Dryden filter coefficients
+    bp_t: np.ndarray  # (B, P) profile breakpoints [s]
+    bp_v: np.ndarray  # (B, P) profile stick values
+    nkey: np.ndarray  # (B,) uint64 sensor-noise keys
+    wkey: np.ndarray  # (B,) uint64 turbulence keys
+
+
+class KernelRun(NamedTuple):
+    """How to run: step, number of steps, mode, blocking."""
+
+    ts: float
+    T: int
+    open_loop: bool
+    ol_gain_mm: float
+    block: int
+
+
+class KernelOutputs(NamedTuple):
+    """Arrays the kernel writes into."""
+
+    fout: np.ndarray  # (len(FOUT_ROWS), B)
+    iout: np.ndarray  # (len(IOUT_ROWS), B) int64
+    rec: np.ndarray  # (H, NREC, T+1) histories of the scenarios with hist_slot >= 0
+    rec_y: np.ndarray  # (H, M, T+1) |Y_m| of those
+    rres: np.ndarray  # (B, T+1) residuals of every scenario, or (1, 1)
+    prof: np.ndarray  # (nblocks, NPHASE) uint64 cycles per phase (profiling build), or (1, 1)
+
+
+@intrinsic
+def _cycles(typingctx):
+    """The CPU's cycle counter (``llvm.readcyclecounter``), for the profiling build."""
+    sig = types.uint64()
+
+    def codegen(context, builder, signature, args):
+        fnty = llvm_ir.FunctionType(llvm_ir.IntType(64), [])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.readcyclecounter")
+        return builder.call(fn, [])
+
+    return sig, codegen
+
+
+def _tick(pc, k, t0):
+    """Add the cycles since ``t0`` to phase ``k`` of ``pc``; the new time stamp."""
+    t1 = _cycles()
+    pc[k] += t1 - t0
+    return t1
 
 
 def _profile_at(bp_t, bp_v, cur, j, i, t_rel):
@@ -80,37 +200,51 @@ def _profile_at(bp_t, bp_v, cur, j, i, t_rel):
     return v0 + (v1 - v0) * ((t_rel - t0) / (t1 - t0))
 
 
-def run_blocks(Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts, open_loop,
-               ol_gain_mm, fin, iin, fcs0, fsch, dry0, dryc, bp_t, bp_v, nkey, wkey, T, w_re, w_im,
-               wn_re, wn_im, n_win, thr2, min_count, sliding, block, rec, rec_y, rres, fout, iout):
-    """Advance every scenario through T steps: ``prange`` over blocks of ``block`` scenarios.
+def run_blocks(b0, b1, plant, fdd, inp, run, out):
+    """Advance the scenarios of blocks ``b0 .. b1-1`` (of ``run.block`` scenarios each)
+    through ``run.T`` steps, one block after the other (one thread; the driver runs ranges
+    of blocks on several threads, the compiled kernel releases the GIL).
 
-    Parameters are the prepared arrays of :mod:`clearance.simulation.kernel_driver`; outputs
-    are written into ``fout`` (NFOUT, B), ``iout`` (NIOUT, B) and, for the scenarios whose
-    ``hist_slot`` >= 0, into ``rec`` (H, NREC, T+1) and ``rec_y`` (H, M, T+1).
+    Parameters
+    ----------
+    b0, b1 : int
+        First and one-past-last block.
+    plant : KernelPlant
+    fdd : KernelFdd
+    inp : KernelInputs
+        B scenarios (prepared by :mod:`clearance.simulation.kernel_driver`).
+    run : KernelRun
+    out : KernelOutputs
+        Written: ``fout`` (NFOUT, B), ``iout`` (NIOUT, B) and, for the scenarios whose
+        ``hist_slot`` >= 0, ``rec`` (H, NREC, T+1) and ``rec_y`` (H, M, T+1); ``rres`` when
+        it has T+1 columns; ``prof`` in the profiling build.
     """
-    B = fin.shape[1]
-    nblk = (B + block - 1) // block
-    for bk in prange(nblk):  # noqa: F821 (numba.prange, injected by clearance._jit)
+    B = inp.fin.shape[1]
+    block = run.block
+    for bk in range(b0, b1):
         i0 = bk * block
         nb = min(B, i0 + block) - i0
-        run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts,
-                  open_loop, ol_gain_mm, fin, iin, fcs0, fsch, dry0, dryc, bp_t, bp_v, nkey, wkey,
-                  T,
-                  w_re, w_im, wn_re, wn_im, n_win, thr2, min_count, sliding, rec, rec_y, rres,
-                  fout, iout)
+        run_block(bk, i0, nb, plant, fdd, inp, run, out)
 
 
-def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts, open_loop,
-              ol_gain_mm, fin, iin, fcs0, fsch, dry0, dryc, bp_t, bp_v, nkey, wkey, T, w_re, w_im,
-              wn_re, wn_im, n_win, thr2, min_count, sliding, rec, rec_y, rres, fout, iout):
-    """Scenarios i0 .. i0+nb-1 through all T steps (one thread).
+def run_block(bk, i0, nb, plant, fdd, inp, run, out):
+    """Scenarios i0 .. i0+nb-1 (block ``bk``) through all T steps (one thread).
 
     Each step runs in phases, each a loop over the block: (1) inputs, control law, fault and
     load condition; (2) the actuator sub-steps, sub-step loop outside and the block inside so
     that the arithmetic vectorises; (3) the airframe update; (4) sensor, residual and
     evaluation; (5) bookkeeping, decision and the DFT bank for the scenarios where it runs.
     """
+    Pa, Pact, Pl = plant.aircraft, plant.actuator, plant.lpv
+    sigma, quant = plant.sensor_std_mm, plant.sensor_quant_mm
+    rc, nc, alpha_n, threshold = fdd.rc, fdd.nc, fdd.alpha, fdd.threshold
+    n_win, thr2 = fdd.n_win, fdd.tab
+    fin, iin, fcs0, fsch = inp.fin, inp.iin, inp.fcs0, inp.fsch
+    dry0, dryc, bp_t, bp_v, nkey, wkey = inp.dry0, inp.dryc, inp.bp_t, inp.bp_v, inp.nkey, inp.wkey
+    ts, T, open_loop, ol_gain_mm = run.ts, run.T, run.open_loop, run.ol_gain_mm
+    fout, iout, rec, rec_y, rres = out.fout, out.iout, out.rec, out.rec_y, out.rres
+    pc = np.zeros(len(PHASES), np.uint64)
+    tk = _cycles() if PROFILING else np.uint64(0)
     M = n_win.shape[0]
     nmax = 1
     for m in range(M):
@@ -168,29 +302,30 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
     started = np.zeros(nb, np.bool_)
     active = np.zeros(nb, np.bool_)
     n_seen = np.zeros(nb, np.int64)
-    buf = np.zeros((nb, nmax if (sliding or thr2[1, 0] > 0.5) else 1))
+    buf = np.zeros((nb, nmax if (fdd.sliding or thr2[T_SELECTIVE, 0] > 0.5) else 1))
     dft_aux = np.zeros((nb, 4, M))  # selective rule: gate sums P, Q, window sum, gate terms
     any_hist = False
     any_profile = False
+    any_gust = False
     fill_normal_pairs(nkey, i0, nb, STREAM_SENSOR, np.uint64(0), f_buf, b_buf, zs, spare)
     keep_r = rres.shape[1] > 1  # residual histories of every scenario (residual library)
     for j in range(nb):
         i = i0 + j
-        V[j] = fin[0, i]
-        al[j] = fin[1, i]
-        th[j] = fin[2, i]
-        h[j] = fin[3, i]
-        x[j] = fin[4, i]
-        thrust[j] = fin[6, i]
-        offset[j] = fin[22, i]
-        mc = maneuver_constants(fin[16, i], fin[17, i], fin[18, i])
+        V[j] = fin[F_V0, i]
+        al[j] = fin[F_ALPHA0, i]
+        th[j] = fin[F_THETA0, i]
+        h[j] = fin[F_H0, i]
+        x[j] = fin[F_X0, i]
+        thrust[j] = fin[F_THRUST_TRIM, i]
+        offset[j] = fin[F_F_OFFSET, i]
+        mc = maneuver_constants(fin[F_MAN_P1, i], fin[F_MAN_P2, i], fin[F_MAN_P3, i])
         for k in range(MANEUVER_CONSTANTS):
             man_c[k, j] = mc[k]
         if open_loop:  # the trim condition throughout: set once, not per step
-            qb_a[j] = fin[25, i]
+            qb_a[j] = fin[F_QBAR_HINGE0, i]
             k1[5, j] = np.nan  # no aircraft in open-loop mode
             k1[4, j] = h[j]  # scheduling altitude
-            vcas_a[j] = fin[7, i]
+            vcas_a[j] = fin[F_VCAS_TRIM, i]
         for k in range(FCS_STATE_SIZE):
             fcs[k, j] = fcs0[k, i]
         for k in range(DRYDEN_STATE_SIZE):
@@ -199,23 +334,25 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
         y[j] = x[j] + sigma * zs[j]
         if quant > 0.0:
             y[j] = quant * np.round(y[j] / quant)
-        fout[0, i] = 0.0
-        fout[1, i] = -np.inf
-        for k in range(4):
+        fout[FO_MAX_THETA, i] = 0.0
+        fout[FO_MAX_THETA_WIN, i] = -np.inf
+        for k in range(len(IOUT_ROWS)):
             iout[k, i] = -1
-        if iin[0, i] == 7:
+        if iin[I_MAN_KIND, i] == PROFILE_KIND:
             any_profile = True
-        hs = iin[5, i]
+        if fin[F_G_AMP_U, i] != 0.0 or fin[F_G_AMP_W, i] != 0.0:
+            any_gust = True
+        hs = iin[I_HIST_SLOT, i]
         if hs >= 0:
             any_hist = True
-            rec[hs, 3, 0] = x[j]
-            rec[hs, 4, 0] = y[j]
-            rec[hs, 1, 0] = x[j]
-            rec[hs, 2, 0] = x[j]
-            rec[hs, 9, 0] = V[j]
-            rec[hs, 10, 0] = al[j]
-            rec[hs, 12, 0] = th[j]
-            rec[hs, 13, 0] = h[j]
+            rec[hs, CH_X_MM, 0] = x[j]
+            rec[hs, CH_Y_MM, 0] = y[j]
+            rec[hs, CH_U_MM, 0] = x[j]
+            rec[hs, CH_U_EFF_MM, 0] = x[j]
+            rec[hs, CH_V_TAS_MS, 0] = V[j]
+            rec[hs, CH_ALPHA_RAD, 0] = al[j]
+            rec[hs, CH_PITCH_RAD, 0] = th[j]
+            rec[hs, CH_H_M, 0] = h[j]
     n_live = nb
 
     for n in range(T):
@@ -224,13 +361,17 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
         t = n * ts
         un = np.uint64(n)
         # ---- phase 1: inputs, control law, fault, load condition ---------------------
+        if PROFILING:
+            tk = _cycles()
         fill_normal_pairs(wkey, i0, nb, STREAM_TURBULENCE, un, f_buf, b_buf, zu_a, zw_a)
+        if PROFILING:
+            tk = _tick(pc, P_RNG_WIND, tk)
         if any_profile:
             for j in range(nb):
                 i = i0 + j
                 prof_a[j] = 0.0
-                if iin[0, i] == 7:
-                    prof_a[j] = _profile_at(bp_t, bp_v, prof_cur, j, i, t - fin[15, i])
+                if iin[I_MAN_KIND, i] == PROFILE_KIND:
+                    prof_a[j] = _profile_at(bp_t, bp_v, prof_cur, j, i, t - fin[F_MAN_START, i])
         # turbulence and manoeuvre inputs (branch-free over the block)
         for j in range(nb):
             i = i0 + j
@@ -240,41 +381,59 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
             dry[0, j] = ds[0]
             dry[1, j] = ds[1]
             dry[2, j] = ds[2]
-            gust[0, j] = ug + discrete_gust(t, fin[27, i], fin[28, i], fin[29, i])
-            gust[1, j] = wg + discrete_gust(t, fin[27, i], fin[28, i], fin[30, i])
+            gust[0, j] = ug
+            gust[1, j] = wg
+        # the discrete gust's cosines only in a block that has a gust: with a zero amplitude
+        # A, discrete_gust is (0.5 A)(1 - cos) with 1 - cos >= 0, i.e. 0.0 * A (bit for bit)
+        if any_gust:
+            for j in range(nb):
+                i = i0 + j
+                gust[0, j] = gust[0, j] + discrete_gust(t, fin[F_G_ONSET, i], fin[F_G_RATE, i],
+                                                        fin[F_G_AMP_U, i])
+                gust[1, j] = gust[1, j] + discrete_gust(t, fin[F_G_ONSET, i], fin[F_G_RATE, i],
+                                                        fin[F_G_AMP_W, i])
+        else:
+            for j in range(nb):
+                i = i0 + j
+                gust[0, j] = gust[0, j] + 0.0 * fin[F_G_AMP_U, i]
+                gust[1, j] = gust[1, j] + 0.0 * fin[F_G_AMP_W, i]
+        if PROFILING:
+            tk = _tick(pc, P_WIND, tk)
         for j in range(nb):
             i = i0 + j
             stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs_at(
-                iin[0, i], fin[15, i], fin[16, i], fin[17, i], man_c[0, j], man_c[1, j],
-                man_c[2, j], man_c[3, j], man_c[4, j], prof_a[j], t)
+                iin[I_MAN_KIND, i], fin[F_MAN_START, i], fin[F_MAN_P1, i], fin[F_MAN_P2, i],
+                man_c[0, j], man_c[1, j], man_c[2, j], man_c[3, j], man_c[4, j], prof_a[j], t)
             stick_a[j] = stick
             man_a[0, j] = fpa_mode
             man_a[1, j] = gamma_cmd
             man_a[2, j] = dvcas
             phi_a[j] = phi
+        if PROFILING:
+            tk = _tick(pc, P_MANEUVER, tk)
         if open_loop:
             for j in range(nb):
                 i = i0 + j
-                u = fin[4, i] + ol_gain_mm * stick_a[j]
+                u = fin[F_X0, i] + ol_gain_mm * stick_a[j]
                 u_a[j] = min(max(u, Pact.rod_min_mm), Pact.rod_max_mm)
-                at_a[j] = fin[26, i] + gust[1, j] / V[j]
+                at_a[j] = fin[F_ALPHA_T0, i] + gust[1, j] / V[j]
         else:
             for j in range(nb):
                 i = i0 + j
-                rpr = fin[24, i]
+                rpr = fin[F_ROD_PER_RAD, i]
                 ug = gust[0, j]
                 wg = gust[1, j]
                 d = airframe_derivs(Pa, V[j], al[j], q[j], th[j], h[j], x[j] / rpr, thrust[j],
-                                    fin[9, i], fin[10, i], ug, wg, phi_a[j])
+                                    fin[F_MASS, i], fin[F_XCG, i], ug, wg, phi_a[j])
                 for k in range(6):
                     k1[k, j] = d[k]
                 vcas = tas_to_cas(V[j] + ug, h[j])  # air data: the air-relative speed
                 vcas_a[j] = vcas
                 fs, de_cmd, thrust_next = fcs_step_scheduled(
                     Pa, to_fixed_tuple(fsch[:, i], FCS_SCHEDULE_SIZE),
-                    to_fixed_tuple(fcs[:, j], FCS_STATE_SIZE), fin[5, i], fin[6, i],
-                    fin[7, i], V[j], al[j], q[j], th[j], h[j], d[5], vcas, stick_a[j],
-                    man_a[0, j], man_a[1, j], phi_a[j], man_a[2, j], ts)
+                    to_fixed_tuple(fcs[:, j], FCS_STATE_SIZE), fin[F_DE_TRIM, i],
+                    fin[F_THRUST_TRIM, i], fin[F_VCAS_TRIM, i], V[j], al[j], q[j], th[j], h[j],
+                    d[5], vcas, stick_a[j], man_a[0, j], man_a[1, j], phi_a[j], man_a[2, j], ts)
                 for k in range(FCS_STATE_SIZE):
                     fcs[k, j] = fs[k]
                 thr_next[j] = thrust_next
@@ -283,47 +442,56 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
                 qb, at = hinge_condition(Pa, V[j], al[j], q[j], h[j], ug, wg)
                 qb_a[j] = qb
                 at_a[j] = at
+        if PROFILING:
+            tk = _tick(pc, P_CONTROL_LAW, tk)
         # OFC (branch-free; the sinusoid from the cycle fraction, exact range reduction)
         for j in range(nb):
             i = i0 + j
-            nf = iin[2, i]
+            nf = iin[I_N_F, i]
             act = 1.0 * (n >= nf)
-            first = 1.0 * (n == nf) * (iin[1, i] == 2) * (fin[23, i] > 0.0)
+            first = 1.0 * (n == nf) * (iin[I_F_KIND, i] == SOLID) * (fin[F_F_HOLD, i] > 0.0)
             offset[j] = offset[j] + first * (u_a[j] - offset[j])
-            cyc = fin[20, i] * ((n - nf) * ts) + fin[21, i] * (0.5 / np.pi)
-            sv = fin[19, i] * sin_cycles(cyc - np.floor(cyc))
+            cyc = fin[F_F_FREQ, i] * ((n - nf) * ts) + fin[F_F_PHASE, i] * (0.5 / np.pi)
+            sv = fin[F_F_AMP, i] * sin_cycles(cyc - np.floor(cyc))
             f = sv if act > 0.0 else 0.0  # a select: before the onset nothing (even NaN) leaks
             f_a[j] = f
-            ue_a[j] = apply_fault(iin[1, i], u_a[j], f, act, offset[j])
+            ue_a[j] = apply_fault(iin[I_F_KIND, i], u_a[j], f, act, offset[j])
             xn[j] = x[j]
+        if PROFILING:
+            tk = _tick(pc, P_FAULT, tk)
         if any_hist:
             for j in range(nb):
                 i = i0 + j
-                hs = iin[5, i]
+                hs = iin[I_HIST_SLOT, i]
                 if hs >= 0:
-                    rec[hs, 0, n] = stick_a[j]
-                    rec[hs, 1, n] = u_a[j]
-                    rec[hs, 2, n] = ue_a[j]
-                    rec[hs, 5, n] = f_a[j]
-                    rec[hs, 14, n] = k1[5, j]
-                    rec[hs, 15, n] = gust[0, j]
-                    rec[hs, 16, n] = gust[1, j]
+                    rec[hs, CH_STICK, n] = stick_a[j]
+                    rec[hs, CH_U_MM, n] = u_a[j]
+                    rec[hs, CH_U_EFF_MM, n] = ue_a[j]
+                    rec[hs, CH_FAULT_MM, n] = f_a[j]
+                    rec[hs, CH_NZ, n] = k1[5, j]
+                    rec[hs, CH_UG_MS, n] = gust[0, j]
+                    rec[hs, CH_WG_MS, n] = gust[1, j]
+            if PROFILING:
+                tk = _tick(pc, P_RECORD, tk)
         # ---- phase 2: actuator sub-steps (vectorisable over the block) -----------------
         for _ in range(nsub):
             for j in range(nb):
                 xn[j] = actuator_substep(Pact, xn[j], ue_a[j], qb_a[j], at_a[j], hsub)
+        if PROFILING:
+            tk = _tick(pc, P_ACTUATOR, tk)
         # ---- phase 3: airframe (Heun, elevator at x_n then x_{n+1}) --------------------
         if not open_loop:
             for j in range(nb):
                 i = i0 + j
-                rpr = fin[24, i]
+                rpr = fin[F_ROD_PER_RAD, i]
                 sp0 = V[j] + ts * k1[0, j]
                 sp1 = al[j] + ts * k1[1, j]
                 sp2 = q[j] + ts * k1[2, j]
                 sp3 = th[j] + ts * k1[3, j]
                 sp4 = h[j] + ts * k1[4, j]
                 k2 = airframe_derivs(Pa, sp0, sp1, sp2, sp3, sp4, xn[j] / rpr, thrust[j],
-                                     fin[9, i], fin[10, i], gust[0, j], gust[1, j], phi_a[j])
+                                     fin[F_MASS, i], fin[F_XCG, i], gust[0, j], gust[1, j],
+                                     phi_a[j])
                 V[j] = V[j] + 0.5 * ts * (k1[0, j] + k2[0])
                 al[j] = al[j] + 0.5 * ts * (k1[1, j] + k2[1])
                 q[j] = q[j] + 0.5 * ts * (k1[2, j] + k2[2])
@@ -333,6 +501,8 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
                 k1[4, j] = h[j]
                 h[j] = h_new
                 thrust[j] = thr_next[j]
+            if PROFILING:
+                tk = _tick(pc, P_AIRFRAME, tk)
         # ---- phase 4a: sensor noise (draw n+1: a new pair when n+1 is even) ------------
         if (n + 1) % 2 == 0:
             fill_normal_pairs(nkey, i0, nb, STREAM_SENSOR, np.uint64((n + 1) // 2), f_buf, b_buf,
@@ -340,6 +510,8 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
         else:
             for j in range(nb):
                 zs[j] = spare[j]
+        if PROFILING:
+            tk = _tick(pc, P_RNG_SENSOR, tk)
         # ---- phase 4b: measurement, LPV gain, residual, evaluation (vectorisable) -------
         # the scheduling point (V_cas, h at t_n with their errors); in open-loop mode it is
         # the trim point throughout (set before the loop), so the coefficients are computed
@@ -347,9 +519,10 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
         if n == 0 or not open_loop:
             for j in range(nb):
                 i = i0 + j
-                vkt = vcas_a[j] / KT_TO_MS + fin[13, i]
-                hft = k1[4, j] / FT_TO_M + fin[14, i]
-                c0, c1, c2 = lpv_coefficients_at(Pl, vkt, hft, fin[11, i], fin[12, i])
+                vkt = vcas_a[j] / KT_TO_MS + fin[F_ERR_VCAS_KT, i]
+                hft = k1[4, j] / FT_TO_M + fin[F_ERR_H_FT, i]
+                c0, c1, c2 = lpv_coefficients_at(Pl, vkt, hft, fin[F_M_EST, i],
+                                                 fin[F_XCG_EST, i])
                 lc0[j] = c0
                 lc1[j] = c1
                 lc2[j] = c2
@@ -366,16 +539,18 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
             r[j] = r_new
             xi[j] = xi_new
             theta_e[j] = xi_new + alpha_n * abs(r_new)
-            if keep_r and n < iin[4, i]:
+            if keep_r and n < iin[I_N_STEPS, i]:
                 rres[i, n + 1] = r_new
             x[j] = xn[j]
             y[j] = y_new
             kl_a[j] = kl
+        if PROFILING:
+            tk = _tick(pc, P_FDD_CHAIN, tk)
         if any_hist:
             for j in range(nb):
-                hs = iin[5, i0 + j]
+                hs = iin[I_HIST_SLOT, i0 + j]
                 if hs >= 0:
-                    rec[hs, 8, n] = kl_a[j]
+                    rec[hs, CH_K_LPV, n] = kl_a[j]
         # ---- phase 5: bookkeeping and decision (branch-free), then the DFT bank ---------
         m1 = n + 1
         n_bad = 0
@@ -383,7 +558,7 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
         n_act = 0
         for j in range(nb):
             i = i0 + j
-            lv = live[j] & (m1 <= iin[4, i])
+            lv = live[j] & (m1 <= iin[I_N_STEPS, i])
             total = V[j] + al[j] + q[j] + th[j] + h[j] + x[j] + r[j] + xi[j]
             ok = np.isfinite(total)  # a sum is finite only if every term is
             bad = lv & ~ok
@@ -393,15 +568,15 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
             live[j] = lv
             n_live += lv
             te = theta_e[j]
-            mt = fout[0, i]
-            fout[0, i] = max(mt, te) if lv else mt
-            nf = iin[2, i]
-            inwin = lv & (m1 >= nf) & (m1 <= nf + iin[3, i])
-            mw = fout[1, i]
-            fout[1, i] = max(mw, te) if inwin else mw
+            mt = fout[FO_MAX_THETA, i]
+            fout[FO_MAX_THETA, i] = max(mt, te) if lv else mt
+            nf = iin[I_N_F, i]
+            inwin = lv & (m1 >= nf) & (m1 <= nf + iin[I_WIN, i])
+            mw = fout[FO_MAX_THETA_WIN, i]
+            fout[FO_MAX_THETA_WIN, i] = max(mw, te) if inwin else mw
             fire = lv & (te >= threshold)
             first_alarm = fire & ~alarm[j]
-            iout[0, i] = m1 if first_alarm else iout[0, i]
+            iout[IO_T_DET_STEP, i] = m1 if first_alarm else iout[IO_T_DET_STEP, i]
             alarm[j] = alarm[j] | fire
             start = first_alarm & ~started[j]
             started[j] = started[j] | start
@@ -412,53 +587,56 @@ def run_block(i0, nb, Pa, Pact, Pl, rc, nc, alpha_n, threshold, sigma, quant, ts
             for j in range(nb):
                 if bad_a[j]:
                     i = i0 + j
-                    iout[3, i] = m1
-                    V[j] = fin[0, i]
-                    al[j] = fin[1, i]
+                    iout[IO_DIV_STEP, i] = m1
+                    V[j] = fin[F_V0, i]
+                    al[j] = fin[F_ALPHA0, i]
                     q[j] = 0.0
-                    th[j] = fin[2, i]
-                    h[j] = fin[3, i]
-                    x[j] = fin[4, i]
+                    th[j] = fin[F_THETA0, i]
+                    h[j] = fin[F_H0, i]
+                    x[j] = fin[F_X0, i]
                     y[j] = x[j]
                     r[j] = 0.0
                     xi[j] = 0.0
                     theta_e[j] = 0.0
                     for k in range(FCS_STATE_SIZE):
                         fcs[k, j] = fcs0[k, i]
-                    thrust[j] = fin[6, i]
+                    thrust[j] = fin[F_THRUST_TRIM, i]
+        if PROFILING:
+            tk = _tick(pc, P_DECISION, tk)
         if n_act > 0:
             for j in range(nb):
                 if active[j]:
                     i = i0 + j
-                    # thr2 is the (DFT_TABLE_ROWS, M) table of kernel_driver.dft_table
                     best_m = _dft_update(j, r[j], y_re, y_im, s_re, s_im, cnt, n_seen, buf,
-                                         nmax, w_re, w_im, wn_re, wn_im, n_win, thr2,
-                                         min_count, sliding, dft_aux)
+                                         nmax, fdd.w_re, fdd.w_im, fdd.wn_re, fdd.wn_im, n_win,
+                                         thr2, fdd.min_count, fdd.sliding, dft_aux)
                     if best_m >= 0:
                         active[j] = False
-                        iout[1, i] = m1
-                        iout[2, i] = best_m
+                        iout[IO_ID_STEP, i] = m1
+                        iout[IO_ID_BIN, i] = best_m
+            if PROFILING:
+                tk = _tick(pc, P_DFT_BANK, tk)
         if any_hist:
             for j in range(nb):
                 i = i0 + j
-                hs = iin[5, i]
-                if hs >= 0 and m1 <= iin[4, i]:
-                    rec[hs, 3, m1] = x[j]
-                    rec[hs, 4, m1] = y[j]
-                    rec[hs, 6, m1] = r[j]
-                    rec[hs, 7, m1] = theta_e[j]
-                    rec[hs, 9, m1] = V[j]
-                    rec[hs, 10, m1] = al[j]
-                    rec[hs, 11, m1] = q[j]
-                    rec[hs, 12, m1] = th[j]
-                    rec[hs, 13, m1] = h[j]
+                hs = iin[I_HIST_SLOT, i]
+                if hs >= 0 and m1 <= iin[I_N_STEPS, i]:
+                    rec[hs, CH_X_MM, m1] = x[j]
+                    rec[hs, CH_Y_MM, m1] = y[j]
+                    rec[hs, CH_R_MM, m1] = r[j]
+                    rec[hs, CH_THETA, m1] = theta_e[j]
+                    rec[hs, CH_V_TAS_MS, m1] = V[j]
+                    rec[hs, CH_ALPHA_RAD, m1] = al[j]
+                    rec[hs, CH_Q_RAD_S, m1] = q[j]
+                    rec[hs, CH_PITCH_RAD, m1] = th[j]
+                    rec[hs, CH_H_M, m1] = h[j]
                     for m in range(M):
                         rec_y[hs, m, m1] = np.hypot(y_re[j, m], y_im[j, m])
-
-
-#: Rows of the DFT constants table passed to :func:`_dft_update` (see kernel_driver.dft_table).
-DFT_TABLE_ROWS = ("thr2", "selective", "lag", "gate_lo", "gate_hi", "cy_re", "cy_im",
-                  "gate_qmin")
+            if PROFILING:
+                tk = _tick(pc, P_RECORD, tk)
+    if PROFILING:
+        for k in range(len(PHASES)):
+            out.prof[bk, k] = pc[k]
 
 
 def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_im, wn_re,
@@ -475,7 +653,7 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
     ns = n_seen[j]
     best = 0.0
     best_m = -1
-    selective = tab[1, 0] > 0.5
+    selective = tab[T_SELECTIVE, 0] > 0.5
     c0 = 0.0
     if selective:  # buf holds the running sum C_k = r_0 + ... + r_k since the bank start
         c_prev = buf[j, (ns - 1) % nmax] if ns > 0 else 0.0
@@ -528,7 +706,7 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
                 qq = 0.0
                 sm = 0.0
                 nt = 0.0
-            lag = int(tab[2, m])
+            lag = int(tab[T_LAG, m])
             if ns >= 5 * lag:
                 c1 = buf[j, (ns - lag) % nmax]
                 c2 = buf[j, (ns - 2 * lag) % nmax]
@@ -547,17 +725,17 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
             aux[j, 2, m] = sm
             aux[j, 3, m] = nt
             ratio = 0.0
-            if (c >= n_win[m] and qq > tab[7, m] * nt and nt > 0.0 and pp >= tab[4, m] * qq
-                    and pp <= tab[3, m] * qq):
+            if (c >= n_win[m] and qq > tab[T_GATE_QMIN, m] * nt and nt > 0.0
+                    and pp >= tab[T_GATE_HI, m] * qq and pp <= tab[T_GATE_LO, m] * qq):
                 mean = sm / n_win[m]
-                pr = yr - mean * tab[5, m]
-                pi_ = yi - mean * tab[6, m]
-                ratio = (pr * pr + pi_ * pi_) / tab[0, m]
+                pr = yr - mean * tab[T_CY_RE, m]
+                pi_ = yi - mean * tab[T_CY_IM, m]
+                ratio = (pr * pr + pi_ * pi_) / tab[T_THR2, m]
             if ratio > 1.0 and ratio > best:
                 best = ratio
                 best_m = m
         else:
-            ratio = (yr * yr + yi * yi) / tab[0, m]
+            ratio = (yr * yr + yi * yi) / tab[T_THR2, m]
             if c >= min_count[m] and ratio > 1.0 and ratio > best:
                 best = ratio
                 best_m = m

@@ -14,10 +14,38 @@ from clearance.simulation.maneuvers import FaultBatch, ManeuverBatch
 _LOCK = threading.Lock()
 
 
-def compiled_kernel(fastmath: bool = False):
-    """The compiled :func:`clearance.simulation.kernel.run_blocks` (compiled once per process)."""
+def compiled_kernel(fastmath: bool = False, profiling: bool = False):
+    """The compiled :func:`clearance.simulation.kernel.run_blocks` (compiled once per process
+    and build; on disk, each build in its own cache folder).
+
+    ``fastmath`` compiles with LLVM's fast-math flags (tests/simulation/test_fastmath.py
+    compares its decisions with the strict build's); ``profiling`` with the per-phase cycle
+    counters of :data:`clearance.simulation.kernel.PHASES` (``clearance bench --profile``).
+    """
+    consts = (("PROFILING", True),) if profiling else ()
     with _LOCK:
-        return jitted(K.run_blocks, fastmath=fastmath, parallel=True, top=True)
+        return jitted(K.run_blocks, fastmath=fastmath, top=True, consts=consts)
+
+
+def n_threads(threads: int | None = None) -> int:
+    """Threads of a kernel call: ``threads``, else numba's (``NUMBA_NUM_THREADS``, all cores)."""
+    import numba
+
+    return max(1, int(threads) if threads is not None else numba.get_num_threads())
+
+
+def run_threads(fn, args, nblk: int, threads: int | None = None) -> None:
+    """``fn(b0, b1, *args)`` over the blocks 0 .. nblk-1 on ``threads`` threads, a block at a
+    time from a shared queue (a block's result does not depend on the thread that runs it)."""
+    nt = min(n_threads(threads), nblk)
+    if nt <= 1:
+        fn(0, nblk, *args)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(nt) as ex:
+        for f in [ex.submit(fn, b, b + 1, *args) for b in range(nblk)]:
+            f.result()
 
 
 def pack(batch, plant, fdd, S, hist_idx, open_loop: bool):
@@ -51,52 +79,69 @@ def pack(batch, plant, fdd, S, hist_idx, open_loop: bool):
     return fin, iin
 
 
-def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, *,
-               threads: int | None = None, block: int = 64, fastmath: bool = False,
-               record_residuals: bool = False):
-    """Run the compiled kernel on a prepared batch; returns engine.RawOutputs."""
-    import numba
-
-    from clearance.simulation.engine import REC_NAMES, RawOutputs
-
+def kernel_args(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, *,
+                block: int = 64, record_residuals: bool = False, profiling: bool = False):
+    """The kernel's five arguments (:class:`~clearance.simulation.kernel.KernelPlant`,
+    ``KernelFdd``, ``KernelInputs``, ``KernelRun``, ``KernelOutputs``) for a prepared batch;
+    the outputs allocated (histories only for ``hist_idx``)."""
     B = batch.size
     fin, iin = pack(batch, plant, fdd, S, hist_idx, open_loop)
-    fcs0 = np.ascontiguousarray(np.vstack([np.broadcast_to(a, (B,)) for a in S.fcs0]))
-    dry0 = np.ascontiguousarray(np.vstack([np.broadcast_to(a, (B,)) for a in S.dry0]))
-    fsch = np.ascontiguousarray(np.vstack([np.broadcast_to(a, (B,)) for a in S.fcs_sched]))
-    dryc = np.ascontiguousarray(np.vstack([np.broadcast_to(a, (B,)) for a in S.dry_c]))
+
+    def rows(parts):
+        return np.ascontiguousarray(np.vstack([np.broadcast_to(a, (B,)) for a in parts]))
+
     g = S.grid
     H, M, T = hist_idx.size, len(g.freq_hz), S.T
+    kplant = K.KernelPlant(plant.aircraft, plant.actuator, plant.lpv,
+                           float(plant.sensor.rod_noise_std_mm),
+                           float(plant.sensor.rod_quantization_mm))
+    kfdd = K.KernelFdd(S.rc, S.nc, float(fdd.alpha), float(fdd.threshold),
+                       np.asarray(g.w_re, float), np.asarray(g.w_im, float),
+                       np.asarray(g.wn_re, float), np.asarray(g.wn_im, float),
+                       np.asarray(g.n_samples, np.int64), dft_table(g),
+                       np.asarray(g.min_count, np.int64), fdd.window == "sliding")
+    kin = K.KernelInputs(fin, iin, rows(S.fcs0), rows(S.fcs_sched), rows(S.dry0), rows(S.dry_c),
+                         np.ascontiguousarray(batch.maneuver.bp_t_s, dtype=float),
+                         np.ascontiguousarray(batch.maneuver.bp_v, dtype=float),
+                         S.noise_key, S.wind_key)
+    krun = K.KernelRun(float(S.ts), int(T), bool(open_loop), float(ol_gain), int(block))
+    NR = len(K.REC_CHANNELS)
+    nblk = (B + int(block) - 1) // int(block)
     # no (batch x time) or even (time) arrays unless histories are asked for
-    rec = np.zeros((H, len(REC_NAMES), T + 1)) if H else np.zeros((1, len(REC_NAMES), 1))
-    rec_y = np.zeros((H, M, T + 1)) if H else np.zeros((1, M, 1))
-    rres = np.zeros((B, T + 1)) if record_residuals else np.zeros((1, 1))
-    fout = np.zeros((len(K.FOUT_ROWS), B))
-    iout = np.zeros((len(K.IOUT_ROWS), B), np.int64)
-    fn = compiled_kernel(fastmath)
-    old = numba.get_num_threads()
-    if threads is not None:
-        numba.set_num_threads(int(threads))
-    try:
-        fn(plant.aircraft, plant.actuator, plant.lpv, S.rc, S.nc, float(fdd.alpha),
-           float(fdd.threshold), float(plant.sensor.rod_noise_std_mm),
-           float(plant.sensor.rod_quantization_mm), float(S.ts), bool(open_loop),
-           float(ol_gain), fin, iin, fcs0, fsch, dry0, dryc,
-           np.ascontiguousarray(batch.maneuver.bp_t_s, dtype=float),
-           np.ascontiguousarray(batch.maneuver.bp_v, dtype=float),
-           S.noise_key, S.wind_key, int(T),
-           np.asarray(g.w_re, float), np.asarray(g.w_im, float),
-           np.asarray(g.wn_re, float), np.asarray(g.wn_im, float),
-           np.asarray(g.n_samples, np.int64), dft_table(g),
-           np.asarray(g.min_count, np.int64), fdd.window == "sliding", int(block),
-           rec, rec_y, rres, fout, iout)
-    finally:
-        if threads is not None:
-            numba.set_num_threads(old)
-    return RawOutputs(
-        max_theta=fout[0], max_theta_win=fout[1], t_det_step=iout[0], id_step=iout[1],
-        id_bin=iout[2], div_step=iout[3], rec=rec[:H] if H else None,
-        rec_y=rec_y[:H] if H else None, residuals=rres if record_residuals else None,
+    kout = K.KernelOutputs(
+        fout=np.zeros((len(K.FOUT_ROWS), B)),
+        iout=np.zeros((len(K.IOUT_ROWS), B), np.int64),
+        rec=np.zeros((H, NR, T + 1)) if H else np.zeros((1, NR, 1)),
+        rec_y=np.zeros((H, M, T + 1)) if H else np.zeros((1, M, 1)),
+        rres=np.zeros((B, T + 1)) if record_residuals else np.zeros((1, 1)),
+        prof=np.zeros((nblk if profiling else 1, len(K.PHASES)), np.uint64),
+    )
+    return kplant, kfdd, kin, krun, kout
+
+
+def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, *,
+               threads: int | None = None, block: int = 64, fastmath: bool = False,
+               record_residuals: bool = False, profile: dict | None = None) -> dict:
+    """Run the compiled kernel on a prepared batch; returns the fields of engine.RawOutputs.
+
+    With a dict ``profile``, the profiling build runs and ``profile`` receives the CPU
+    cycles per phase of a step, summed over the blocks (:data:`kernel.PHASES`).
+    """
+    H = hist_idx.size
+    args = kernel_args(batch, plant, fdd, S, hist_idx, open_loop, ol_gain, block=block,
+                       record_residuals=record_residuals, profiling=profile is not None)
+    out = args[-1]
+    fn = compiled_kernel(fastmath, profiling=profile is not None)
+    run_threads(fn, args, (batch.size + int(block) - 1) // int(block), threads)
+    if profile is not None:
+        profile.update(zip(K.PHASES, (int(c) for c in out.prof.sum(axis=0))))
+    fo, io = out.fout, out.iout
+    return dict(
+        max_theta=fo[K.FO_MAX_THETA], max_theta_win=fo[K.FO_MAX_THETA_WIN],
+        t_det_step=io[K.IO_T_DET_STEP], id_step=io[K.IO_ID_STEP], id_bin=io[K.IO_ID_BIN],
+        div_step=io[K.IO_DIV_STEP], rec=out.rec[:H] if H else None,
+        rec_y=out.rec_y[:H] if H else None,
+        residuals=out.rres if record_residuals else None,
     )
 
 
@@ -106,11 +151,11 @@ def dft_table(g: Any) -> np.ndarray:
     :mod:`clearance.fdd.dft`)."""
     M = len(g.freq_hz)
     tab = np.zeros((len(K.DFT_TABLE_ROWS), M))
-    tab[0] = np.asarray(g.threshold_mm, float) ** 2
+    tab[K.T_THR2] = np.asarray(g.threshold_mm, float) ** 2
     if g.selective:
-        tab[1] = 1.0
-        tab[2] = g.lag
-        tab[3], tab[4] = g.gate_lo, g.gate_hi
-        tab[5], tab[6] = g.cy_re, g.cy_im
-        tab[7] = g.gate_qmin
+        tab[K.T_SELECTIVE] = 1.0
+        tab[K.T_LAG] = g.lag
+        tab[K.T_GATE_LO], tab[K.T_GATE_HI] = g.gate_lo, g.gate_hi
+        tab[K.T_CY_RE], tab[K.T_CY_IM] = g.cy_re, g.cy_im
+        tab[K.T_GATE_QMIN] = g.gate_qmin
     return np.ascontiguousarray(tab)
