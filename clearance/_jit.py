@@ -93,7 +93,7 @@ def _is_package_function(obj: Any) -> bool:
     return isinstance(obj, types.FunctionType) and (obj.__module__ or "").startswith("clearance")
 
 
-def jitted(fn: types.FunctionType, *, fastmath: bool = False, parallel: bool = False,
+def jitted(fn: types.FunctionType, *, fastmath: bool | frozenset = False, parallel: bool = False,
            top: bool = False, inline: str = "always", consts: tuple = ()) -> Any:
     """numba ``njit`` version of a ufunc-only package function (cached per process).
 
@@ -102,7 +102,8 @@ def jitted(fn: types.FunctionType, *, fastmath: bool = False, parallel: bool = F
     fn
         A plain Python function of this package.
     fastmath
-        Compile with LLVM fast-math flags (only where it cannot change a decision).
+        Compile with LLVM fast-math flags (only where it cannot change a decision): True for
+        all of them, or a frozenset of flag names (``{"contract", "afn", ...}``).
     parallel
         Compile ``prange`` loops for threads (top-level kernels only).
     top
@@ -134,13 +135,17 @@ def jitted(fn: types.FunctionType, *, fastmath: bool = False, parallel: bool = F
     clone.__module__ = fn.__module__
     clone.__qualname__ = fn.__qualname__
     if top:
-        variant = "-".join((["fastmath"] if fastmath else [])
+        fm = (["fastmath"] if fastmath is True
+              else ["fm_" + "_".join(sorted(fastmath))] if fastmath else [])
+        variant = "-".join(fm
                            + [f"{k}={v}" for k, v in consts])
         numba.config.CACHE_DIR = str(cache_dir(fn, variant))
-        out = numba.njit(fastmath=fastmath, parallel=parallel, cache=True, nogil=True,
+        fm_opt = set(fastmath) if isinstance(fastmath, frozenset) else fastmath
+        out = numba.njit(fastmath=fm_opt, parallel=parallel, cache=True, nogil=True,
                          error_model="numpy")(clone)
     else:
-        out = numba.njit(inline=inline, fastmath=fastmath, cache=False,
+        fm_opt = set(fastmath) if isinstance(fastmath, frozenset) else fastmath
+        out = numba.njit(inline=inline, fastmath=fm_opt, cache=False,
                          error_model="numpy")(clone)
     _CACHE[key] = out
     return out

@@ -258,6 +258,7 @@ def simulate(
     block: int = BLOCK_SIZE,
     record_residuals: bool = False,
     profile: dict | None = None,
+    fastmath: bool = False,
 ) -> SimulationResult:
     """Simulate a batch of scenarios with the FDD chain.
 
@@ -288,6 +289,9 @@ def simulate(
     profile
         A dict: the kernel's profiling build runs and fills it with the CPU cycles per phase
         of a step (``clearance bench --profile``; kernel backend only).
+    fastmath
+        The kernel's fast-math build (LLVM fast-math flags; tests/simulation/test_fastmath.py
+        compares its decisions with the strict default's).
 
     Returns
     -------
@@ -314,7 +318,8 @@ def simulate(
 
         raw = RawOutputs(**run_kernel(batch, plant, fdd, setup, hist_idx, ol, open_loop_gain_mm,
                                       threads=threads, block=block,
-                                      record_residuals=record_residuals, profile=profile))
+                                      record_residuals=record_residuals, profile=profile,
+                                      fastmath=fastmath))
     return _finish(batch, fdd, setup, raw, hist_idx)
 
 

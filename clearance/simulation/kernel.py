@@ -87,6 +87,8 @@ PHASES = ("rng_wind", "wind", "maneuver", "control_law", "fault", "actuator", "a
  P_FDD_CHAIN, P_DECISION, P_DFT_BANK, P_RECORD) = range(len(PHASES))
 
 NFIN, NIIN = len(FIN_ROWS), len(IIN_ROWS)
+#: Exponent bits of a float64 (all ones: inf or NaN).
+_EXP_MASK = np.uint64(0x7FF0000000000000)
 #: Leading fields of DrydenCoefficients that dryden_step reads.
 DRYDEN_COEF_SIZE = 8
 #: Compile-time switch of the per-phase cycle counters; the profiling build compiles the
@@ -291,6 +293,8 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
     thr_next = np.empty(nb)
     alarm = np.zeros(nb, np.bool_)
     bad_a = np.zeros(nb, np.bool_)
+    tot_a = np.zeros(nb)
+    tot_bits = tot_a.view(np.uint64)
     live = np.ones(nb, np.bool_)
     fcs = np.empty((FCS_STATE_SIZE, nb))
     dry = np.empty((DRYDEN_STATE_SIZE, nb))
@@ -559,8 +563,10 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         for j in range(nb):
             i = i0 + j
             lv = live[j] & (m1 <= iin[I_N_STEPS, i])
-            total = V[j] + al[j] + q[j] + th[j] + h[j] + x[j] + r[j] + xi[j]
-            ok = np.isfinite(total)  # a sum is finite only if every term is
+            # a sum is finite only if every term is; tested on its bits (exponent not all
+            # ones), which no fast-math flag of a float operation can fold away
+            tot_a[j] = V[j] + al[j] + q[j] + th[j] + h[j] + x[j] + r[j] + xi[j]
+            ok = (tot_bits[j] & _EXP_MASK) != _EXP_MASK
             bad = lv & ~ok
             lv = lv & ok
             bad_a[j] = bad

@@ -13,18 +13,26 @@ from clearance.simulation.maneuvers import FaultBatch, ManeuverBatch
 
 _LOCK = threading.Lock()
 
+#: LLVM fast-math flags of the kernel's fast build: contraction into FMA, reassociation,
+#: reciprocals, approximate functions, no signed zeros -- but not ``nnan``/``ninf``, which
+#: would let LLVM fold away the divergence check (``isfinite``), the NaN guards and the
+#: -inf start of the in-window maximum.  tests/simulation/test_fastmath.py shows that this
+#: build takes the strict build's decisions.
+FASTMATH_FLAGS = frozenset({"contract", "reassoc", "arcp", "afn", "nsz"})
+
 
 def compiled_kernel(fastmath: bool = False, profiling: bool = False):
     """The compiled :func:`clearance.simulation.kernel.run_blocks` (compiled once per process
     and build; on disk, each build in its own cache folder).
 
-    ``fastmath`` compiles with LLVM's fast-math flags (tests/simulation/test_fastmath.py
+    ``fastmath`` compiles with :data:`FASTMATH_FLAGS` (tests/simulation/test_fastmath.py
     compares its decisions with the strict build's); ``profiling`` with the per-phase cycle
     counters of :data:`clearance.simulation.kernel.PHASES` (``clearance bench --profile``).
     """
     consts = (("PROFILING", True),) if profiling else ()
     with _LOCK:
-        return jitted(K.run_blocks, fastmath=fastmath, top=True, consts=consts)
+        return jitted(K.run_blocks, fastmath=FASTMATH_FLAGS if fastmath else False, top=True,
+                      consts=consts)
 
 
 def n_threads(threads: int | None = None) -> int:
