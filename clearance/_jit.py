@@ -133,12 +133,15 @@ def jitted(fn: types.FunctionType, *, fastmath: bool | frozenset = False, parall
         ns["prange"] = numba.prange
     clone = types.FunctionType(fn.__code__, ns, fn.__name__, fn.__defaults__, fn.__closure__)
     clone.__module__ = fn.__module__
-    clone.__qualname__ = fn.__qualname__
+    fm = (["fastmath"] if fastmath is True
+          else ["fm_" + "_".join(sorted(fastmath))] if fastmath else [])
+    variant = "-".join(fm + [f"{k}={v}" for k, v in consts])
+    # a build variant's functions get their own names: the compiled symbols of two variants
+    # loaded from the disk cache into one process must not collide (numba's symbol names
+    # are the qualified name, the argument types and a per-process counter)
+    clone.__qualname__ = fn.__qualname__ + (
+        "__" + "".join(c if c.isalnum() else "_" for c in variant) if variant else "")
     if top:
-        fm = (["fastmath"] if fastmath is True
-              else ["fm_" + "_".join(sorted(fastmath))] if fastmath else [])
-        variant = "-".join(fm
-                           + [f"{k}={v}" for k, v in consts])
         numba.config.CACHE_DIR = str(cache_dir(fn, variant))
         fm_opt = set(fastmath) if isinstance(fastmath, frozenset) else fastmath
         out = numba.njit(fastmath=fm_opt, parallel=parallel, cache=True, nogil=True,

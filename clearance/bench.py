@@ -6,10 +6,19 @@ kinds and OFC cases, with sensor noise and moderate Dryden turbulence on.
 
 * full closed loop, compiled kernel (median of ``repeats`` runs after a warm-up);
 * open loop (actuator + FDD with a prescribed rod command), compiled kernel;
+* the same two modes on the kernel's fast-math build (``fastmath_*``; the strict build is the
+  one campaigns use, tests/simulation/test_fastmath.py shows the two take the same
+  decisions);
 * baselines, same scenarios: the numpy-vectorised-over-the-batch loop (same batch, a shorter
   duration: its cost per step does not depend on the duration) and the per-scenario
   ``solve_ivp`` + Python-FDD path (a few scenarios, a few seconds); the speed-ups are the
   ratios of the throughputs.
+
+Options: :func:`run_profile` (``--profile``) times the phases of a step with the kernel's
+profiling build; :func:`run_anchor` (``--anchor``) times the plain-C open loop of
+:mod:`clearance.bench_anchor` against the kernel on the same packed inputs;
+:func:`run_campaign_utilisation` (``--campaign``) runs a campaign and reports its core
+utilisation.
 """
 
 from __future__ import annotations
@@ -109,6 +118,13 @@ def run_bench(batch: int = 4096, duration_s: float = 30.0, repeats: int = 5,
     full_sps = batch * steps / full_t
     ol_sps = batch * steps / ol_t
 
+    say("fast-math build")
+    simulate(tiny, plant, fdd, fastmath=True)
+    fm_full = statistics.median(_time(lambda: simulate(b, plant, fdd, fastmath=True))
+                                for _ in range(repeats))
+    fm_ol = statistics.median(_time(lambda: simulate(b, plant, fdd, mode="open_loop",
+                                                     fastmath=True)) for _ in range(repeats))
+
     say("baseline: numpy over the batch")
     bn = bench_batch(batch, baseline_numpy_s)
     n_steps_np = int(round(baseline_numpy_s / fdd.ts_s))
@@ -131,6 +147,8 @@ def run_bench(batch: int = 4096, duration_s: float = 30.0, repeats: int = 5,
         "open_loop_steps_per_s": ol_sps,
         "full_run_s": full_all,
         "open_loop_run_s": ol_all,
+        "fastmath_full_steps_per_s": batch * steps / fm_full,
+        "fastmath_open_loop_steps_per_s": batch * steps / fm_ol,
         "numpy_steps_per_s": np_sps,
         "solve_ivp_steps_per_s": ivp_sps,
         "speedup_vs_numpy": full_sps / np_sps,
@@ -166,3 +184,108 @@ def run_scaling(plant: Plant | None = None, fdd: FddParams | None = None,
         t = statistics.median(_time(lambda b=b: simulate(b, plant, fdd)) for _ in range(3))
         out["by_duration"][f"{d:g}"] = 4096 * int(round(d / fdd.ts_s)) / t
     return out
+
+
+def run_profile(batch: int = 4096, duration_s: float = 20.0, plant: Plant | None = None,
+                fdd: FddParams | None = None, progress=None) -> dict[str, Any]:
+    """Where the time of a step goes: the kernel's profiling build (cycle counters around
+    each phase of :data:`clearance.simulation.kernel.PHASES`) on one thread, both modes.
+
+    Returns, per mode, the CPU cycles per scenario-step of each phase and their share; the
+    counters cost a few cycles per phase and block (a few per cent of the total)."""
+    plant = plant or load_plant()
+    fdd = fdd or load_fdd()
+    say = progress or (lambda msg: None)
+    b = bench_batch(batch, duration_s)
+    steps = batch * int(round(duration_s / fdd.ts_s))
+    say("profiling build")
+    simulate(b.take([0, 1]), plant, fdd, profile={})
+    out: dict[str, Any] = {}
+    for mode in ("closed_loop", "open_loop"):
+        say(f"profile: {mode}")
+        p: dict[str, int] = {}
+        simulate(b, plant, fdd, mode=mode, profile=p, threads=1)
+        tot = float(sum(p.values()))
+        out[mode] = {"cycles_per_step": tot / steps,
+                     "phases": {k: {"cycles_per_step": v / steps, "share": v / tot}
+                                for k, v in p.items()}}
+    return out
+
+
+def run_anchor(batch: int = 4096, duration_s: float = 20.0, repeats: int = 3,
+               plant: Plant | None = None, fdd: FddParams | None = None,
+               progress=None) -> dict[str, Any]:
+    """The open loop on the plain-C anchor and on the kernel (strict and fast-math builds),
+    on the same packed inputs, the kernel call alone timed (no preparation): medians of
+    ``repeats``; ``anchor_fraction`` = kernel / anchor throughput.  The anchor's decisions
+    and event steps are compared with the kernel's (``anchor_decisions_equal``)."""
+    from clearance.bench_anchor import build, run_open_loop
+    from clearance.simulation import kernel as K
+    from clearance.simulation.engine import OPEN_LOOP_GAIN_MM, prepare
+    from clearance.simulation.kernel_driver import compiled_kernel, kernel_args, run_threads
+
+    plant = plant or load_plant()
+    fdd = fdd or load_fdd()
+    say = progress or (lambda msg: None)
+    say("anchor: compiling the C reference")
+    lib, note = build()
+    if lib is None:
+        return {"anchor_note": note}
+    b = bench_batch(batch, duration_s)
+    steps = batch * int(round(duration_s / fdd.ts_s))
+    S = prepare(b, plant, fdd)
+    hist = np.zeros(0, np.int64)
+    nblk = (batch + 63) // 64
+
+    def kernel_once(fast: bool):
+        args = kernel_args(b, plant, fdd, S, hist, True, OPEN_LOOP_GAIN_MM, block=64)
+        fn = compiled_kernel(fast)
+        t = time.perf_counter()
+        run_threads(fn, args, nblk)
+        return time.perf_counter() - t, args[-1]
+
+    kernel_once(False)
+    kernel_once(True)
+    out: dict[str, Any] = {"anchor_note": note}
+    times: dict[str, list[float]] = {"anchor": [], "strict": [], "fast": []}
+    for k in range(repeats):
+        say(f"anchor: run {k + 1}/{repeats}")
+        times["anchor"].append(run_open_loop(lib, b, plant, fdd, S=S)["call_s"])
+        t, kout = kernel_once(False)
+        times["strict"].append(t)
+        times["fast"].append(kernel_once(True)[0])
+    a = run_open_loop(lib, b, plant, fdd, S=S)
+    med = {k: statistics.median(v) for k, v in times.items()}
+    out.update({
+        "anchor_open_loop_steps_per_s": steps / med["anchor"],
+        "kernel_open_loop_call_steps_per_s": steps / med["strict"],
+        "fastmath_kernel_open_loop_call_steps_per_s": steps / med["fast"],
+        "anchor_fraction": med["anchor"] / med["strict"],
+        "anchor_fraction_fastmath": med["anchor"] / med["fast"],
+        "anchor_decisions_equal": bool(np.array_equal(a["iout"], kout.iout)),
+        "anchor_max_theta_rel_diff": float(np.max(
+            np.abs(a["fout"][K.FO_MAX_THETA] - kout.fout[K.FO_MAX_THETA])
+            / np.maximum(np.abs(kout.fout[K.FO_MAX_THETA]), 1e-300))),
+    })
+    return out
+
+
+def run_campaign_utilisation(path, progress=None) -> dict[str, Any]:
+    """Run the (clearance) campaign file ``path`` into a temporary results file and report
+    its wall time, CPU time and core utilisation (CPU time / (wall x cores), as ``inspect``
+    reports it)."""
+    import contextlib
+    import tempfile
+    from pathlib import Path
+
+    from clearance.campaign import load_campaign, run_campaign
+
+    say = progress or (lambda msg: None)
+    say(f"campaign {path}")
+    # the campaign's own messages go to stderr: stdout is the --json output
+    with tempfile.TemporaryDirectory() as d, contextlib.redirect_stdout(sys.stderr):
+        info = run_campaign(load_campaign(path), Path(d) / "bench.h5", quiet=True,
+                            stream=sys.stderr)
+    return {"campaign": str(path), "campaign_elapsed_s": info.get("elapsed_s"),
+            "campaign_cpu_s": info.get("cpu_s"), "campaign_cores": info.get("cores"),
+            "campaign_core_utilisation": info.get("core_utilisation")}

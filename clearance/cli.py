@@ -367,7 +367,13 @@ def _fit_lpv_regression(args: argparse.Namespace, plant) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from clearance.bench import run_bench, run_scaling
+    from clearance.bench import (
+        run_anchor,
+        run_bench,
+        run_campaign_utilisation,
+        run_profile,
+        run_scaling,
+    )
     from clearance.errors import ConfigError
 
     if args.batch < 1 or not args.duration > 0.0 or args.repeats < 1:
@@ -381,6 +387,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                     progress=say)
     if args.scaling:
         out["scaling"] = run_scaling(progress=say)
+    if args.anchor:
+        out.update(run_anchor(batch=args.batch, duration_s=args.duration,
+                              repeats=args.repeats, progress=say))
+    if args.profile:
+        out["profile"] = run_profile(batch=args.batch, duration_s=args.duration, progress=say)
+    if args.campaign is not None:
+        out.update(run_campaign_utilisation(args.campaign, progress=say))
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
@@ -395,7 +408,28 @@ def _cmd_bench(args: argparse.Namespace) -> int:
           f"   -> kernel is {out['speedup_vs_numpy']:.1f}x")
     print(f"  per-scenario solve_ivp        {out['solve_ivp_steps_per_s'] / m:8.5f} M steps/s"
           f"   -> kernel is {out['speedup_vs_solve_ivp']:.0f}x")
+    print(f"  fast-math build: closed loop  {out['fastmath_full_steps_per_s'] / m:8.2f} M steps/s")
+    print(f"  fast-math build: open loop    {out['fastmath_open_loop_steps_per_s'] / m:8.2f}"
+          f" M steps/s")
     print(f"  peak RSS                      {out['peak_rss_mb']:8.0f} MB")
+    if "anchor_fraction" in out:
+        print(f"  anchor ({out['anchor_note']}): open loop "
+              f"{out['anchor_open_loop_steps_per_s'] / m:.2f} M steps/s; kernel call "
+              f"{out['kernel_open_loop_call_steps_per_s'] / m:.2f} (fraction "
+              f"{out['anchor_fraction']:.2f}), fast-math "
+              f"{out['fastmath_kernel_open_loop_call_steps_per_s'] / m:.2f} (fraction "
+              f"{out['anchor_fraction_fastmath']:.2f}); same decisions: "
+              f"{out['anchor_decisions_equal']}")
+    elif "anchor_note" in out:
+        print(f"  anchor: {out['anchor_note']}")
+    if "profile" in out:
+        for mode, pr in out["profile"].items():
+            print(f"  profile {mode}: {pr['cycles_per_step']:.0f} cycles per scenario-step")
+            for k, v in pr["phases"].items():
+                print(f"    {k:12s} {v['cycles_per_step']:8.1f} cycles  {100 * v['share']:5.1f} %")
+    if out.get("campaign_core_utilisation") is not None:
+        print(f"  campaign {out['campaign']}: {out['campaign_elapsed_s']:.1f} s wall, core "
+              f"utilisation {100 * out['campaign_core_utilisation']:.0f} %")
     if "scaling" in out:
         for k, v in out["scaling"]["by_batch"].items():
             print(f"  scaling: batch {k:>6} (10 s)     {v / m:8.2f} M steps/s")
@@ -783,6 +817,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "runs vary by up to ±30 %%)")
     b.add_argument("--scaling", action="store_true",
                    help="also measure batch 1024..65536 and 10..120 s scenarios (minutes)")
+    b.add_argument("--anchor", action="store_true",
+                   help="also time the plain-C open loop (compiled with the system C compiler; "
+                        "skipped with a note without one) and report anchor_fraction")
+    b.add_argument("--profile", action="store_true",
+                   help="also time the phases of a step (the kernel's profiling build, 1 thread)")
+    b.add_argument("--campaign", default=None, metavar="CAMPAIGN.toml",
+                   help="also run this campaign (into a temporary file) and report its core "
+                        "utilisation")
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=_cmd_bench)
 

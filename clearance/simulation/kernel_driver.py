@@ -49,6 +49,7 @@ def run_threads(fn, args, nblk: int, threads: int | None = None) -> None:
     if nt <= 1:
         fn(0, nblk, *args)
         return
+    fn(0, 0, *args)  # no block: compiles or loads the build here, never in two threads at once
     from concurrent.futures import ThreadPoolExecutor
 
     with ThreadPoolExecutor(nt) as ex:
