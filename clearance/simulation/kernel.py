@@ -403,16 +403,25 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
                 gust[1, j] = gust[1, j] + 0.0 * fin[F_G_AMP_W, i]
         if PROFILING:
             tk = _tick(pc, P_WIND, tk)
-        for j in range(nb):
-            i = i0 + j
-            stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs_at(
-                iin[I_MAN_KIND, i], fin[F_MAN_START, i], fin[F_MAN_P1, i], fin[F_MAN_P2, i],
-                man_c[0, j], man_c[1, j], man_c[2, j], man_c[3, j], man_c[4, j], prof_a[j], t)
-            stick_a[j] = stick
-            man_a[0, j] = fpa_mode
-            man_a[1, j] = gamma_cmd
-            man_a[2, j] = dvcas
-            phi_a[j] = phi
+        if open_loop:  # the stick alone: the autopilot modes act on the aircraft only
+            for j in range(nb):
+                i = i0 + j
+                stick_a[j] = maneuver_inputs_at(
+                    iin[I_MAN_KIND, i], fin[F_MAN_START, i], fin[F_MAN_P1, i],
+                    fin[F_MAN_P2, i], man_c[0, j], man_c[1, j], man_c[2, j], man_c[3, j],
+                    man_c[4, j], prof_a[j], t)[0]
+        else:
+            for j in range(nb):
+                i = i0 + j
+                stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs_at(
+                    iin[I_MAN_KIND, i], fin[F_MAN_START, i], fin[F_MAN_P1, i],
+                    fin[F_MAN_P2, i], man_c[0, j], man_c[1, j], man_c[2, j], man_c[3, j],
+                    man_c[4, j], prof_a[j], t)
+                stick_a[j] = stick
+                man_a[0, j] = fpa_mode
+                man_a[1, j] = gamma_cmd
+                man_a[2, j] = dvcas
+                phi_a[j] = phi
         if PROFILING:
             tk = _tick(pc, P_MANEUVER, tk)
         if open_loop:
@@ -424,26 +433,31 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         else:
             for j in range(nb):
                 i = i0 + j
+                # the state is read once: numba's arrays carry no aliasing information, so a
+                # value re-read after a store is a new value to LLVM, and the ISA atmosphere
+                # at h, cos(theta), cos(phi) ... of the three models below would be
+                # computed again; from the same values, LLVM computes each once (same bits)
+                Vj, alj, qj, thj, hj, phj = V[j], al[j], q[j], th[j], h[j], phi_a[j]
                 rpr = fin[F_ROD_PER_RAD, i]
                 ug = gust[0, j]
                 wg = gust[1, j]
-                d = airframe_derivs(Pa, V[j], al[j], q[j], th[j], h[j], x[j] / rpr, thrust[j],
-                                    fin[F_MASS, i], fin[F_XCG, i], ug, wg, phi_a[j])
-                for k in range(6):
-                    k1[k, j] = d[k]
-                vcas = tas_to_cas(V[j] + ug, h[j])  # air data: the air-relative speed
-                vcas_a[j] = vcas
+                d = airframe_derivs(Pa, Vj, alj, qj, thj, hj, x[j] / rpr, thrust[j],
+                                    fin[F_MASS, i], fin[F_XCG, i], ug, wg, phj)
+                vcas = tas_to_cas(Vj + ug, hj)  # air data: the air-relative speed
                 fs, de_cmd, thrust_next = fcs_step_scheduled(
                     Pa, to_fixed_tuple(fsch[:, i], FCS_SCHEDULE_SIZE),
                     to_fixed_tuple(fcs[:, j], FCS_STATE_SIZE), fin[F_DE_TRIM, i],
-                    fin[F_THRUST_TRIM, i], fin[F_VCAS_TRIM, i], V[j], al[j], q[j], th[j], h[j],
-                    d[5], vcas, stick_a[j], man_a[0, j], man_a[1, j], phi_a[j], man_a[2, j], ts)
+                    fin[F_THRUST_TRIM, i], fin[F_VCAS_TRIM, i], Vj, alj, qj, thj, hj,
+                    d[5], vcas, stick_a[j], man_a[0, j], man_a[1, j], phj, man_a[2, j], ts)
+                qb, at = hinge_condition(Pa, Vj, alj, qj, hj, ug, wg)
+                for k in range(6):
+                    k1[k, j] = d[k]
+                vcas_a[j] = vcas
                 for k in range(FCS_STATE_SIZE):
                     fcs[k, j] = fs[k]
                 thr_next[j] = thrust_next
                 u = de_cmd * rpr
                 u_a[j] = min(max(u, Pact.rod_min_mm), Pact.rod_max_mm)
-                qb, at = hinge_condition(Pa, V[j], al[j], q[j], h[j], ug, wg)
                 qb_a[j] = qb
                 at_a[j] = at
         if PROFILING:
