@@ -8,6 +8,15 @@ running.  No (batch × time) array exists unless time histories are asked for, a
 for those scenarios.  The random streams are counter-based (:mod:`clearance.rng`), so a
 scenario's result does not depend on its block, its position, the block size or the thread
 count.
+
+The boundary has names: the kernel takes five records (:class:`KernelPlant`,
+:class:`KernelFdd`, :class:`KernelInputs`, :class:`KernelRun`, :class:`KernelOutputs`), and
+every row of its structure-of-arrays inputs and outputs has a constant (``F_*`` rows of
+``fin``, ``I_*`` of ``iin``, ``FO_*``/``IO_*`` of the outputs, ``CH_*`` of the recorded
+channels, ``T_*`` of the DFT table, ``P_*`` of the profiled phases).  The driver
+(:mod:`clearance.simulation.kernel_driver`) runs :func:`run_blocks` on ranges of blocks from
+several threads: the compiled kernel releases the GIL, and a block's result does not depend
+on the thread.
 """
 
 from __future__ import annotations
