@@ -107,10 +107,11 @@ def jitted(fn: types.FunctionType, *, fastmath: bool | frozenset = False, parall
     parallel
         Compile ``prange`` loops for threads (top-level kernels only).
     top
-        A kernel called from Python.  Its direct callees are compiled as separate functions
-        (numba's parfor analysis cannot see through inlined tuple-returning functions); all
-        deeper callees are inlined into them at the numba IR level, so that LLVM can
-        vectorise the loops over a block of scenarios.
+        A kernel called from Python (cached on disk).  With ``parallel``, its direct callees
+        are compiled as separate functions (numba's parfor analysis cannot see through
+        inlined tuple-returning functions) and all deeper callees are inlined into them;
+        without, every callee is inlined at the numba IR level.  Either way LLVM sees the
+        loops over a block of scenarios whole and can vectorise them.
     inline
         numba ``inline`` option for a non-top function.
     consts
@@ -127,8 +128,8 @@ def jitted(fn: types.FunctionType, *, fastmath: bool | frozenset = False, parall
     for name in fn.__code__.co_names:
         obj = ns.get(name)
         if _is_package_function(obj) and obj is not fn:
-            ns[name] = jitted(obj, fastmath=fastmath, inline="never" if top else "always",
-                              consts=consts)
+            ns[name] = jitted(obj, fastmath=fastmath,
+                              inline="never" if top and parallel else "always", consts=consts)
     if parallel:
         ns["prange"] = numba.prange
     clone = types.FunctionType(fn.__code__, ns, fn.__name__, fn.__defaults__, fn.__closure__)

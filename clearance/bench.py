@@ -222,7 +222,12 @@ def run_anchor(batch: int = 4096, duration_s: float = 20.0, repeats: int = 3,
     from clearance.bench_anchor import build, run_open_loop
     from clearance.simulation import kernel as K
     from clearance.simulation.engine import OPEN_LOOP_GAIN_MM, prepare
-    from clearance.simulation.kernel_driver import compiled_kernel, kernel_args, run_threads
+    from clearance.simulation.kernel_driver import (
+        block_runner,
+        compiled_kernel,
+        kernel_args,
+        run_threads,
+    )
 
     plant = plant or load_plant()
     fdd = fdd or load_fdd()
@@ -239,7 +244,7 @@ def run_anchor(batch: int = 4096, duration_s: float = 20.0, repeats: int = 3,
 
     def kernel_once(fast: bool):
         args = kernel_args(b, plant, fdd, S, hist, True, OPEN_LOOP_GAIN_MM, block=64)
-        fn = compiled_kernel(fast)
+        fn = block_runner(compiled_kernel(fast), batch, 64)
         t = time.perf_counter()
         run_threads(fn, args, nblk)
         return time.perf_counter() - t, args[-1]

@@ -144,8 +144,8 @@ def run_open_loop(lib: ctypes.CDLL, batch, plant, fdd, threads: int | None = Non
     blk = lib.anchor_block_size()
     nblk = (B + blk - 1) // blk
 
-    def call(b0, b1, a):
-        if lib.anchor_run_blocks(ctypes.byref(a), b0, b1) != 0:
+    def call(b, a):
+        if lib.anchor_run_blocks(ctypes.byref(a), b, b + 1) != 0:
             raise ValueError("the anchor supports at most 128 DFT bins")
 
     t = time.perf_counter()

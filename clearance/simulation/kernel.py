@@ -14,9 +14,10 @@ The boundary has names: the kernel takes five records (:class:`KernelPlant`,
 every row of its structure-of-arrays inputs and outputs has a constant (``F_*`` rows of
 ``fin``, ``I_*`` of ``iin``, ``FO_*``/``IO_*`` of the outputs, ``CH_*`` of the recorded
 channels, ``T_*`` of the DFT table, ``P_*`` of the profiled phases).  The driver
-(:mod:`clearance.simulation.kernel_driver`) runs :func:`run_blocks` on ranges of blocks from
+(:mod:`clearance.simulation.kernel_driver`) runs :func:`run_block` on the blocks from
 several threads: the compiled kernel releases the GIL, and a block's result does not depend
-on the thread.
+on the thread.  :func:`run_block` is the compiled entry, with every physics function inlined
+into it (one compilation).
 """
 
 from __future__ import annotations
@@ -211,35 +212,23 @@ def _profile_at(bp_t, bp_v, cur, j, i, t_rel):
     return v0 + (v1 - v0) * ((t_rel - t0) / (t1 - t0))
 
 
-def run_blocks(b0, b1, plant, fdd, inp, run, out):
-    """Advance the scenarios of blocks ``b0 .. b1-1`` (of ``run.block`` scenarios each)
-    through ``run.T`` steps, one block after the other (one thread; the driver runs ranges
-    of blocks on several threads, the compiled kernel releases the GIL).
+def run_block(bk, i0, nb, plant, fdd, inp, run, out):
+    """Scenarios i0 .. i0+nb-1 (block ``bk``) through all ``run.T`` steps (one thread; the
+    driver runs the blocks on several threads, the compiled kernel releases the GIL).
 
     Parameters
     ----------
-    b0, b1 : int
-        First and one-past-last block.
+    bk, i0, nb : int
+        Block number, its first scenario and its number of scenarios.
     plant : KernelPlant
     fdd : KernelFdd
     inp : KernelInputs
         B scenarios (prepared by :mod:`clearance.simulation.kernel_driver`).
     run : KernelRun
     out : KernelOutputs
-        Written: ``fout`` (NFOUT, B), ``iout`` (NIOUT, B) and, for the scenarios whose
-        ``hist_slot`` >= 0, ``rec`` (H, NREC, T+1) and ``rec_y`` (H, M, T+1); ``rres`` when
-        it has T+1 columns; ``prof`` in the profiling build.
-    """
-    B = inp.fin.shape[1]
-    block = run.block
-    for bk in range(b0, b1):
-        i0 = bk * block
-        nb = min(B, i0 + block) - i0
-        run_block(bk, i0, nb, plant, fdd, inp, run, out)
-
-
-def run_block(bk, i0, nb, plant, fdd, inp, run, out):
-    """Scenarios i0 .. i0+nb-1 (block ``bk``) through all T steps (one thread).
+        Written for the block's scenarios: ``fout`` (NFOUT, B), ``iout`` (NIOUT, B) and, for
+        those whose ``hist_slot`` >= 0, ``rec`` (H, NREC, T+1) and ``rec_y`` (H, M, T+1);
+        ``rres`` when it has T+1 columns; ``prof[bk]`` in the profiling build.
 
     Each step runs in phases, each a loop over the block: (1) inputs, control law, fault and
     load condition; (2) the actuator sub-steps, sub-step loop outside and the block inside so

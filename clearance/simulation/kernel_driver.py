@@ -22,7 +22,7 @@ FASTMATH_FLAGS = frozenset({"contract", "reassoc", "arcp", "afn", "nsz"})
 
 
 def compiled_kernel(fastmath: bool = False, profiling: bool = False):
-    """The compiled :func:`clearance.simulation.kernel.run_blocks` (compiled once per process
+    """The compiled :func:`clearance.simulation.kernel.run_block` (compiled once per process
     and build; on disk, each build in its own cache folder).
 
     ``fastmath`` compiles with :data:`FASTMATH_FLAGS` (tests/simulation/test_fastmath.py
@@ -31,7 +31,7 @@ def compiled_kernel(fastmath: bool = False, profiling: bool = False):
     """
     consts = (("PROFILING", True),) if profiling else ()
     with _LOCK:
-        return jitted(K.run_blocks, fastmath=FASTMATH_FLAGS if fastmath else False, top=True,
+        return jitted(K.run_block, fastmath=FASTMATH_FLAGS if fastmath else False, top=True,
                       consts=consts)
 
 
@@ -43,18 +43,30 @@ def n_threads(threads: int | None = None) -> int:
 
 
 def run_threads(fn, args, nblk: int, threads: int | None = None) -> None:
-    """``fn(b0, b1, *args)`` over the blocks 0 .. nblk-1 on ``threads`` threads, a block at a
+    """``fn(b, *args)`` for the blocks b = 0 .. nblk-1 on ``threads`` threads, a block at a
     time from a shared queue (a block's result does not depend on the thread that runs it)."""
     nt = min(n_threads(threads), nblk)
     if nt <= 1:
-        fn(0, nblk, *args)
+        for b in range(nblk):
+            fn(b, *args)
         return
-    fn(0, 0, *args)  # no block: compiles or loads the build here, never in two threads at once
     from concurrent.futures import ThreadPoolExecutor
 
+    fn(0, *args)  # compiles or loads the build here, never in two threads at once
     with ThreadPoolExecutor(nt) as ex:
-        for f in [ex.submit(fn, b, b + 1, *args) for b in range(nblk)]:
+        for f in [ex.submit(fn, b, *args) for b in range(1, nblk)]:
             f.result()
+
+
+def block_runner(fn, B: int, block: int):
+    """``fn`` of one block number: the kernel's ``run_block(bk, i0, nb, *args)`` for blocks
+    of ``block`` of the B scenarios."""
+
+    def run(bk, *args):
+        i0 = bk * block
+        fn(bk, i0, min(B, i0 + block) - i0, *args)
+
+    return run
 
 
 def pack(batch, plant, fdd, S, hist_idx, open_loop: bool):
@@ -141,7 +153,8 @@ def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, 
                        record_residuals=record_residuals, profiling=profile is not None)
     out = args[-1]
     fn = compiled_kernel(fastmath, profiling=profile is not None)
-    run_threads(fn, args, (batch.size + int(block) - 1) // int(block), threads)
+    B, blk = batch.size, int(block)
+    run_threads(block_runner(fn, B, blk), args, (B + blk - 1) // blk, threads)
     if profile is not None:
         profile.update(zip(K.PHASES, (int(c) for c in out.prof.sum(axis=0))))
     fo, io = out.fout, out.iout
