@@ -543,7 +543,6 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
                 lc1[j] = c1
                 lc2[j] = c2
         for j in range(nb):
-            i = i0 + j
             y_new = xn[j] + sigma * zs[j]
             if quant > 0.0:
                 y_new = quant * np.round(y_new / quant)
@@ -555,11 +554,14 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
             r[j] = r_new
             xi[j] = xi_new
             theta_e[j] = xi_new + alpha_n * abs(r_new)
-            if keep_r and n < iin[I_N_STEPS, i]:
-                rres[i, n + 1] = r_new
             x[j] = xn[j]
             y[j] = y_new
             kl_a[j] = kl
+        if keep_r:  # apart: a conditional store in the loop above would keep it scalar
+            for j in range(nb):
+                i = i0 + j
+                if n < iin[I_N_STEPS, i]:
+                    rres[i, n + 1] = r[j]
         if PROFILING:
             tk = _tick(pc, P_FDD_CHAIN, tk)
         if any_hist:
