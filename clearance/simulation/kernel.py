@@ -184,6 +184,17 @@ def _cycles(typingctx):
     return sig, codegen
 
 
+@intrinsic
+def _float_bits(typingctx, x):
+    """The bits of a float64 as a uint64 (a bitcast: no arithmetic, no memory)."""
+    sig = types.uint64(types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], llvm_ir.IntType(64))
+
+    return sig, codegen
+
+
 def _tick(pc, k, t0):
     """Add the cycles since ``t0`` to phase ``k`` of ``pc``; the new time stamp."""
     t1 = _cycles()
@@ -291,8 +302,13 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
     thr_next = np.empty(nb)
     alarm = np.zeros(nb, np.bool_)
     bad_a = np.zeros(nb, np.bool_)
-    tot_a = np.zeros(nb)
-    tot_bits = tot_a.view(np.uint64)
+    # the decision loop's inputs and outputs, block-local (outputs written after the loop)
+    mt_a = np.empty(nb)
+    mw_a = np.empty(nb)
+    tdet_a = np.empty(nb, np.int64)
+    nf_a = np.empty(nb, np.int64)
+    nw_a = np.empty(nb, np.int64)
+    ns_a = np.empty(nb, np.int64)
     live = np.ones(nb, np.bool_)
     fcs = np.empty((FCS_STATE_SIZE, nb))
     dry = np.empty((DRYDEN_STATE_SIZE, nb))
@@ -336,8 +352,12 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         y[j] = x[j] + sigma * zs[j]
         if quant > 0.0:
             y[j] = quant * np.round(y[j] / quant)
-        fout[FO_MAX_THETA, i] = 0.0
-        fout[FO_MAX_THETA_WIN, i] = -np.inf
+        mt_a[j] = 0.0
+        mw_a[j] = -np.inf
+        tdet_a[j] = -1
+        nf_a[j] = iin[I_N_F, i]
+        nw_a[j] = iin[I_N_F, i] + iin[I_WIN, i]
+        ns_a[j] = iin[I_N_STEPS, i]
         for k in range(len(IOUT_ROWS)):
             iout[k, i] = -1
         if iin[I_MAN_KIND, i] == PROFILE_KIND:
@@ -575,12 +595,11 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         n_live = 0
         n_act = 0
         for j in range(nb):
-            i = i0 + j
-            lv = live[j] & (m1 <= iin[I_N_STEPS, i])
+            lv = live[j] & (m1 <= ns_a[j])
             # a sum is finite only if every term is; tested on its bits (exponent not all
             # ones), which no fast-math flag of a float operation can fold away
-            tot_a[j] = V[j] + al[j] + q[j] + th[j] + h[j] + x[j] + r[j] + xi[j]
-            ok = (tot_bits[j] & _EXP_MASK) != _EXP_MASK
+            total = V[j] + al[j] + q[j] + th[j] + h[j] + x[j] + r[j] + xi[j]
+            ok = (_float_bits(total) & _EXP_MASK) != _EXP_MASK
             bad = lv & ~ok
             lv = lv & ok
             bad_a[j] = bad
@@ -588,15 +607,14 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
             live[j] = lv
             n_live += lv
             te = theta_e[j]
-            mt = fout[FO_MAX_THETA, i]
-            fout[FO_MAX_THETA, i] = max(mt, te) if lv else mt
-            nf = iin[I_N_F, i]
-            inwin = lv & (m1 >= nf) & (m1 <= nf + iin[I_WIN, i])
-            mw = fout[FO_MAX_THETA_WIN, i]
-            fout[FO_MAX_THETA_WIN, i] = max(mw, te) if inwin else mw
+            mt = mt_a[j]
+            mt_a[j] = max(mt, te) if lv else mt
+            inwin = lv & (m1 >= nf_a[j]) & (m1 <= nw_a[j])
+            mw = mw_a[j]
+            mw_a[j] = max(mw, te) if inwin else mw
             fire = lv & (te >= threshold)
             first_alarm = fire & ~alarm[j]
-            iout[IO_T_DET_STEP, i] = m1 if first_alarm else iout[IO_T_DET_STEP, i]
+            tdet_a[j] = m1 if first_alarm else tdet_a[j]
             alarm[j] = alarm[j] | fire
             start = first_alarm & ~started[j]
             started[j] = started[j] | start
@@ -654,6 +672,11 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
                         rec_y[hs, m, m1] = np.hypot(y_re[j, m], y_im[j, m])
             if PROFILING:
                 tk = _tick(pc, P_RECORD, tk)
+    for j in range(nb):
+        i = i0 + j
+        fout[FO_MAX_THETA, i] = mt_a[j]
+        fout[FO_MAX_THETA_WIN, i] = mw_a[j]
+        iout[IO_T_DET_STEP, i] = tdet_a[j]
     if PROFILING:
         for k in range(len(PHASES)):
             out.prof[bk, k] = pc[k]
