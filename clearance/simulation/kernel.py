@@ -376,6 +376,22 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
             rec[hs, CH_PITCH_RAD, 0] = th[j]
             rec[hs, CH_H_M, 0] = h[j]
     n_live = nb
+    # the block's rows of the per-scenario inputs, copied: arrays the kernel allocates are
+    # known to LLVM not to overlap, so the loops over the block that read these copies (and
+    # not the caller's arrays) need no run-time overlap checks and vectorise
+    fb = np.empty((NFIN, nb))
+    ib = np.empty((NIIN, nb), np.int64)
+    dcb = np.empty((DRYDEN_COEF_SIZE, nb))
+    fsb = np.empty((FCS_SCHEDULE_SIZE, nb))
+    for j in range(nb):
+        for k in range(NFIN):
+            fb[k, j] = fin[k, i0 + j]
+        for k in range(NIIN):
+            ib[k, j] = iin[k, i0 + j]
+        for k in range(DRYDEN_COEF_SIZE):
+            dcb[k, j] = dryc[k, i0 + j]
+        for k in range(FCS_SCHEDULE_SIZE):
+            fsb[k, j] = fsch[k, i0 + j]
 
     for n in range(T):
         if n_live == 0:
@@ -392,13 +408,13 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
             for j in range(nb):
                 i = i0 + j
                 prof_a[j] = 0.0
-                if iin[I_MAN_KIND, i] == PROFILE_KIND:
-                    prof_a[j] = _profile_at(bp_t, bp_v, prof_cur, j, i, t - fin[F_MAN_START, i])
+                if ib[I_MAN_KIND, j] == PROFILE_KIND:
+                    prof_a[j] = _profile_at(bp_t, bp_v, prof_cur, j, i, t - fb[F_MAN_START, j])
         # turbulence and manoeuvre inputs (branch-free over the block)
         for j in range(nb):
             i = i0 + j
             ds, ug, wg = dryden_step((dry[0, j], dry[1, j], dry[2, j]),
-                                     to_fixed_tuple(dryc[:, i], DRYDEN_COEF_SIZE),
+                                     to_fixed_tuple(dcb[:, j], DRYDEN_COEF_SIZE),
                                      zu_a[j], zw_a[j])
             dry[0, j] = ds[0]
             dry[1, j] = ds[1]
@@ -410,30 +426,30 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         if any_gust:
             for j in range(nb):
                 i = i0 + j
-                gust[0, j] = gust[0, j] + discrete_gust(t, fin[F_G_ONSET, i], fin[F_G_RATE, i],
-                                                        fin[F_G_AMP_U, i])
-                gust[1, j] = gust[1, j] + discrete_gust(t, fin[F_G_ONSET, i], fin[F_G_RATE, i],
-                                                        fin[F_G_AMP_W, i])
+                gust[0, j] = gust[0, j] + discrete_gust(t, fb[F_G_ONSET, j], fb[F_G_RATE, j],
+                                                        fb[F_G_AMP_U, j])
+                gust[1, j] = gust[1, j] + discrete_gust(t, fb[F_G_ONSET, j], fb[F_G_RATE, j],
+                                                        fb[F_G_AMP_W, j])
         else:
             for j in range(nb):
                 i = i0 + j
-                gust[0, j] = gust[0, j] + 0.0 * fin[F_G_AMP_U, i]
-                gust[1, j] = gust[1, j] + 0.0 * fin[F_G_AMP_W, i]
+                gust[0, j] = gust[0, j] + 0.0 * fb[F_G_AMP_U, j]
+                gust[1, j] = gust[1, j] + 0.0 * fb[F_G_AMP_W, j]
         if PROFILING:
             tk = _tick(pc, P_WIND, tk)
         if open_loop:  # the stick alone: the autopilot modes act on the aircraft only
             for j in range(nb):
                 i = i0 + j
                 stick_a[j] = maneuver_inputs_at(
-                    iin[I_MAN_KIND, i], fin[F_MAN_START, i], fin[F_MAN_P1, i],
-                    fin[F_MAN_P2, i], man_c[0, j], man_c[1, j], man_c[2, j], man_c[3, j],
+                    ib[I_MAN_KIND, j], fb[F_MAN_START, j], fb[F_MAN_P1, j],
+                    fb[F_MAN_P2, j], man_c[0, j], man_c[1, j], man_c[2, j], man_c[3, j],
                     man_c[4, j], prof_a[j], t)[0]
         else:
             for j in range(nb):
                 i = i0 + j
                 stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs_at(
-                    iin[I_MAN_KIND, i], fin[F_MAN_START, i], fin[F_MAN_P1, i],
-                    fin[F_MAN_P2, i], man_c[0, j], man_c[1, j], man_c[2, j], man_c[3, j],
+                    ib[I_MAN_KIND, j], fb[F_MAN_START, j], fb[F_MAN_P1, j],
+                    fb[F_MAN_P2, j], man_c[0, j], man_c[1, j], man_c[2, j], man_c[3, j],
                     man_c[4, j], prof_a[j], t)
                 stick_a[j] = stick
                 man_a[0, j] = fpa_mode
@@ -445,9 +461,9 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         if open_loop:
             for j in range(nb):
                 i = i0 + j
-                u = fin[F_X0, i] + ol_gain_mm * stick_a[j]
+                u = fb[F_X0, j] + ol_gain_mm * stick_a[j]
                 u_a[j] = min(max(u, Pact.rod_min_mm), Pact.rod_max_mm)
-                at_a[j] = fin[F_ALPHA_T0, i] + gust[1, j] / V[j]
+                at_a[j] = fb[F_ALPHA_T0, j] + gust[1, j] / V[j]
         else:
             for j in range(nb):
                 i = i0 + j
@@ -456,16 +472,16 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
                 # at h, cos(theta), cos(phi) ... of the three models below would be
                 # computed again; from the same values, LLVM computes each once (same bits)
                 Vj, alj, qj, thj, hj, phj = V[j], al[j], q[j], th[j], h[j], phi_a[j]
-                rpr = fin[F_ROD_PER_RAD, i]
+                rpr = fb[F_ROD_PER_RAD, j]
                 ug = gust[0, j]
                 wg = gust[1, j]
                 d = airframe_derivs(Pa, Vj, alj, qj, thj, hj, x[j] / rpr, thrust[j],
-                                    fin[F_MASS, i], fin[F_XCG, i], ug, wg, phj)
+                                    fb[F_MASS, j], fb[F_XCG, j], ug, wg, phj)
                 vcas = tas_to_cas(Vj + ug, hj)  # air data: the air-relative speed
                 fs, de_cmd, thrust_next = fcs_step_scheduled(
-                    Pa, to_fixed_tuple(fsch[:, i], FCS_SCHEDULE_SIZE),
-                    to_fixed_tuple(fcs[:, j], FCS_STATE_SIZE), fin[F_DE_TRIM, i],
-                    fin[F_THRUST_TRIM, i], fin[F_VCAS_TRIM, i], Vj, alj, qj, thj, hj,
+                    Pa, to_fixed_tuple(fsb[:, j], FCS_SCHEDULE_SIZE),
+                    to_fixed_tuple(fcs[:, j], FCS_STATE_SIZE), fb[F_DE_TRIM, j],
+                    fb[F_THRUST_TRIM, j], fb[F_VCAS_TRIM, j], Vj, alj, qj, thj, hj,
                     d[5], vcas, stick_a[j], man_a[0, j], man_a[1, j], phj, man_a[2, j], ts)
                 qb, at = hinge_condition(Pa, Vj, alj, qj, hj, ug, wg)
                 for k in range(6):
@@ -483,22 +499,22 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         # OFC (branch-free; the sinusoid from the cycle fraction, exact range reduction)
         for j in range(nb):
             i = i0 + j
-            nf = iin[I_N_F, i]
+            nf = ib[I_N_F, j]
             act = 1.0 * (n >= nf)
-            first = 1.0 * (n == nf) * (iin[I_F_KIND, i] == SOLID) * (fin[F_F_HOLD, i] > 0.0)
+            first = 1.0 * (n == nf) * (ib[I_F_KIND, j] == SOLID) * (fb[F_F_HOLD, j] > 0.0)
             offset[j] = offset[j] + first * (u_a[j] - offset[j])
-            cyc = fin[F_F_FREQ, i] * ((n - nf) * ts) + fin[F_F_PHASE, i] * (0.5 / np.pi)
-            sv = fin[F_F_AMP, i] * sin_cycles(cyc - np.floor(cyc))
+            cyc = fb[F_F_FREQ, j] * ((n - nf) * ts) + fb[F_F_PHASE, j] * (0.5 / np.pi)
+            sv = fb[F_F_AMP, j] * sin_cycles(cyc - np.floor(cyc))
             f = sv if act > 0.0 else 0.0  # a select: before the onset nothing (even NaN) leaks
             f_a[j] = f
-            ue_a[j] = apply_fault(iin[I_F_KIND, i], u_a[j], f, act, offset[j])
+            ue_a[j] = apply_fault(ib[I_F_KIND, j], u_a[j], f, act, offset[j])
             xn[j] = x[j]
         if PROFILING:
             tk = _tick(pc, P_FAULT, tk)
         if any_hist:
             for j in range(nb):
                 i = i0 + j
-                hs = iin[I_HIST_SLOT, i]
+                hs = ib[I_HIST_SLOT, j]
                 if hs >= 0:
                     rec[hs, CH_STICK, n] = stick_a[j]
                     rec[hs, CH_U_MM, n] = u_a[j]
@@ -519,14 +535,14 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         if not open_loop:
             for j in range(nb):
                 i = i0 + j
-                rpr = fin[F_ROD_PER_RAD, i]
+                rpr = fb[F_ROD_PER_RAD, j]
                 sp0 = V[j] + ts * k1[0, j]
                 sp1 = al[j] + ts * k1[1, j]
                 sp2 = q[j] + ts * k1[2, j]
                 sp3 = th[j] + ts * k1[3, j]
                 sp4 = h[j] + ts * k1[4, j]
                 k2 = airframe_derivs(Pa, sp0, sp1, sp2, sp3, sp4, xn[j] / rpr, thrust[j],
-                                     fin[F_MASS, i], fin[F_XCG, i], gust[0, j], gust[1, j],
+                                     fb[F_MASS, j], fb[F_XCG, j], gust[0, j], gust[1, j],
                                      phi_a[j])
                 V[j] = V[j] + 0.5 * ts * (k1[0, j] + k2[0])
                 al[j] = al[j] + 0.5 * ts * (k1[1, j] + k2[1])
@@ -555,10 +571,10 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         if n == 0 or not open_loop:
             for j in range(nb):
                 i = i0 + j
-                vkt = vcas_a[j] / KT_TO_MS + fin[F_ERR_VCAS_KT, i]
-                hft = k1[4, j] / FT_TO_M + fin[F_ERR_H_FT, i]
-                c0, c1, c2 = lpv_coefficients_at(Pl, vkt, hft, fin[F_M_EST, i],
-                                                 fin[F_XCG_EST, i])
+                vkt = vcas_a[j] / KT_TO_MS + fb[F_ERR_VCAS_KT, j]
+                hft = k1[4, j] / FT_TO_M + fb[F_ERR_H_FT, j]
+                c0, c1, c2 = lpv_coefficients_at(Pl, vkt, hft, fb[F_M_EST, j],
+                                                 fb[F_XCG_EST, j])
                 lc0[j] = c0
                 lc1[j] = c1
                 lc2[j] = c2
@@ -580,13 +596,13 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         if keep_r:  # apart: a conditional store in the loop above would keep it scalar
             for j in range(nb):
                 i = i0 + j
-                if n < iin[I_N_STEPS, i]:
+                if n < ib[I_N_STEPS, j]:
                     rres[i, n + 1] = r[j]
         if PROFILING:
             tk = _tick(pc, P_FDD_CHAIN, tk)
         if any_hist:
             for j in range(nb):
-                hs = iin[I_HIST_SLOT, i0 + j]
+                hs = ib[I_HIST_SLOT, j]
                 if hs >= 0:
                     rec[hs, CH_K_LPV, n] = kl_a[j]
         # ---- phase 5: bookkeeping and decision (branch-free), then the DFT bank ---------
@@ -626,19 +642,19 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
                 if bad_a[j]:
                     i = i0 + j
                     iout[IO_DIV_STEP, i] = m1
-                    V[j] = fin[F_V0, i]
-                    al[j] = fin[F_ALPHA0, i]
+                    V[j] = fb[F_V0, j]
+                    al[j] = fb[F_ALPHA0, j]
                     q[j] = 0.0
-                    th[j] = fin[F_THETA0, i]
-                    h[j] = fin[F_H0, i]
-                    x[j] = fin[F_X0, i]
+                    th[j] = fb[F_THETA0, j]
+                    h[j] = fb[F_H0, j]
+                    x[j] = fb[F_X0, j]
                     y[j] = x[j]
                     r[j] = 0.0
                     xi[j] = 0.0
                     theta_e[j] = 0.0
                     for k in range(FCS_STATE_SIZE):
                         fcs[k, j] = fcs0[k, i]
-                    thrust[j] = fin[F_THRUST_TRIM, i]
+                    thrust[j] = fb[F_THRUST_TRIM, j]
         if PROFILING:
             tk = _tick(pc, P_DECISION, tk)
         if n_act > 0:
@@ -657,8 +673,8 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         if any_hist:
             for j in range(nb):
                 i = i0 + j
-                hs = iin[I_HIST_SLOT, i]
-                if hs >= 0 and m1 <= iin[I_N_STEPS, i]:
+                hs = ib[I_HIST_SLOT, j]
+                if hs >= 0 and m1 <= ib[I_N_STEPS, j]:
                     rec[hs, CH_X_MM, m1] = x[j]
                     rec[hs, CH_Y_MM, m1] = y[j]
                     rec[hs, CH_R_MM, m1] = r[j]
