@@ -383,6 +383,8 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
     ib = np.empty((NIIN, nb), np.int64)
     dcb = np.empty((DRYDEN_COEF_SIZE, nb))
     fsb = np.empty((FCS_SCHEDULE_SIZE, nb))
+    nkb = nkey[i0:i0 + nb].copy()
+    wkb = wkey[i0:i0 + nb].copy()
     for j in range(nb):
         for k in range(NFIN):
             fb[k, j] = fin[k, i0 + j]
@@ -401,7 +403,7 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         # ---- phase 1: inputs, control law, fault, load condition ---------------------
         if PROFILING:
             tk = _cycles()
-        fill_normal_pairs(wkey, i0, nb, STREAM_TURBULENCE, un, f_buf, b_buf, zu_a, zw_a)
+        fill_normal_pairs(wkb, 0, nb, STREAM_TURBULENCE, un, f_buf, b_buf, zu_a, zw_a)
         if PROFILING:
             tk = _tick(pc, P_RNG_WIND, tk)
         if any_profile:
@@ -557,7 +559,7 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
                 tk = _tick(pc, P_AIRFRAME, tk)
         # ---- phase 4a: sensor noise (draw n+1: a new pair when n+1 is even) ------------
         if (n + 1) % 2 == 0:
-            fill_normal_pairs(nkey, i0, nb, STREAM_SENSOR, np.uint64((n + 1) // 2), f_buf, b_buf,
+            fill_normal_pairs(nkb, 0, nb, STREAM_SENSOR, np.uint64((n + 1) // 2), f_buf, b_buf,
                               zs, spare)
         else:
             for j in range(nb):
