@@ -7,12 +7,12 @@ such rewrite changes a result by at most a few units in the last place (2^-52 ~ 
 relative); the closed loop, the residual generator and the Narendra filter are stable linear
 filters of these round-off errors (no chaotic amplification: the kernel and the numpy path,
 another round-off pattern, agree to ~1e-14 on θ, tests/simulation/test_kernel.py), so θ
-moves by ~1e-13 relative: measured 3.6e-14 (closed loop) and 2.6e-15 (open loop) on the
-mixed batch below, 6.4e-14 on the bench batch, 2.9e-13 on the 4096 x 20 s batch of
-``clearance bench`` (whose decisions and event steps are identical too).  A decision changes
-only if θ (or |Y_m|²/thr²) passes within that distance of its threshold at some step.  The
-tolerance on θ is 1e-9 relative, the one of the kernel-versus-numpy test; the decisions and
-the step of every event must be identical.
+moves by ~1e-13 relative: measured 3.6e-14 (closed loop) and 6.4e-16 (open loop) on the
+mixed batch below, 5.1e-14 and 3.5e-15 on the bench batch, 3.1e-13 and 1.3e-14 on the
+4096 x 20 s batch of ``clearance bench`` (whose decisions and event steps are identical
+too).  A decision changes only if θ (or |Y_m|²/thr²) passes within that distance of its
+threshold at some step.  The tolerance on θ is 1e-9 relative, the one of the
+kernel-versus-numpy test; the decisions and the step of every event must be identical.
 """
 
 from __future__ import annotations
