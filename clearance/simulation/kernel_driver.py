@@ -53,9 +53,12 @@ def run_threads(fn, args, nblk: int, threads: int | None = None) -> None:
     from concurrent.futures import ThreadPoolExecutor
 
     fn(0, *args)  # compiles or loads the build here, never in two threads at once
-    with ThreadPoolExecutor(nt) as ex:
+    ex = ThreadPoolExecutor(nt)
+    try:
         for f in [ex.submit(fn, b, *args) for b in range(1, nblk)]:
             f.result()
+    finally:  # an interrupt (Ctrl-C) drops the blocks not started yet
+        ex.shutdown(wait=True, cancel_futures=True)
 
 
 def block_runner(fn, B: int, block: int):
