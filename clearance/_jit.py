@@ -73,23 +73,28 @@ def source_hash(fn: types.FunctionType | None = None) -> str:
     return h.hexdigest()[:16]
 
 
-def cache_dir(fn: types.FunctionType | None = None) -> Path:
+def cache_dir(fn: types.FunctionType | None = None, variant: str = "") -> Path:
     """On-disk cache of compiled kernels: ``$CLEARANCE_CACHE_DIR`` or the user cache folder,
     one sub-folder per source hash of the kernel ``fn`` (numba's own staleness check only
-    looks at the kernel's file, not at the physics it inlines)."""
+    looks at the kernel's file, not at the physics it inlines) and build ``variant``.
+
+    numba's cache index does not tell a fast-math build (or one compiled with other
+    constants) from the strict build of the same function: each variant has its own folder,
+    so that one can never be loaded for the other.
+    """
     base = os.environ.get("CLEARANCE_CACHE_DIR")
     if base is None:
         xdg = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
         base = os.path.join(xdg, "clearance")
-    return Path(base) / "numba" / source_hash(fn)
+    return Path(base) / "numba" / (source_hash(fn) + (f"-{variant}" if variant else ""))
 
 
 def _is_package_function(obj: Any) -> bool:
     return isinstance(obj, types.FunctionType) and (obj.__module__ or "").startswith("clearance")
 
 
-def jitted(fn: types.FunctionType, *, fastmath: bool = False, parallel: bool = False,
-           top: bool = False, inline: str = "always") -> Any:
+def jitted(fn: types.FunctionType, *, fastmath: bool | frozenset = False, parallel: bool = False,
+           top: bool = False, inline: str = "always", consts: tuple = ()) -> Any:
     """numba ``njit`` version of a ufunc-only package function (cached per process).
 
     Parameters
@@ -97,38 +102,54 @@ def jitted(fn: types.FunctionType, *, fastmath: bool = False, parallel: bool = F
     fn
         A plain Python function of this package.
     fastmath
-        Compile with LLVM fast-math flags (only where it cannot change a decision).
+        Compile with LLVM fast-math flags (only where it cannot change a decision): True for
+        all of them, or a frozenset of flag names (``{"contract", "afn", ...}``).
     parallel
         Compile ``prange`` loops for threads (top-level kernels only).
     top
-        A kernel called from Python.  Its direct callees are compiled as separate functions
-        (numba's parfor analysis cannot see through inlined tuple-returning functions); all
-        deeper callees are inlined into them at the numba IR level, so that LLVM can
-        vectorise the loops over a block of scenarios.
+        A kernel called from Python (cached on disk).  With ``parallel``, its direct callees
+        are compiled as separate functions (numba's parfor analysis cannot see through
+        inlined tuple-returning functions) and all deeper callees are inlined into them;
+        without, every callee is inlined at the numba IR level.  Either way LLVM sees the
+        loops over a block of scenarios whole and can vectorise them.
     inline
         numba ``inline`` option for a non-top function.
+    consts
+        ``(name, value)`` pairs that replace module globals of ``fn`` and of every function
+        it compiles (compile-time switches such as the kernel's ``PROFILING``).
     """
     import numba
 
-    key = (id(fn), fastmath, parallel, top, inline)
+    key = (id(fn), fastmath, parallel, top, inline, consts)
     if key in _CACHE:
         return _CACHE[key]
     ns = dict(fn.__globals__)
+    ns.update({k: v for k, v in consts if k in ns})
     for name in fn.__code__.co_names:
         obj = ns.get(name)
         if _is_package_function(obj) and obj is not fn:
-            ns[name] = jitted(obj, fastmath=fastmath, inline="never" if top else "always")
+            ns[name] = jitted(obj, fastmath=fastmath,
+                              inline="never" if top and parallel else "always", consts=consts)
     if parallel:
         ns["prange"] = numba.prange
     clone = types.FunctionType(fn.__code__, ns, fn.__name__, fn.__defaults__, fn.__closure__)
     clone.__module__ = fn.__module__
-    clone.__qualname__ = fn.__qualname__
+    fm = (["fastmath"] if fastmath is True
+          else ["fm_" + "_".join(sorted(fastmath))] if fastmath else [])
+    variant = "-".join(fm + [f"{k}={v}" for k, v in consts])
+    # a build variant's functions get their own names: the compiled symbols of two variants
+    # loaded from the disk cache into one process must not collide (numba's symbol names
+    # are the qualified name, the argument types and a per-process counter)
+    clone.__qualname__ = fn.__qualname__ + (
+        "__" + "".join(c if c.isalnum() else "_" for c in variant) if variant else "")
     if top:
-        numba.config.CACHE_DIR = str(cache_dir(fn))
-        out = numba.njit(fastmath=fastmath, parallel=parallel, cache=True, nogil=True,
+        numba.config.CACHE_DIR = str(cache_dir(fn, variant))
+        fm_opt = set(fastmath) if isinstance(fastmath, frozenset) else fastmath
+        out = numba.njit(fastmath=fm_opt, parallel=parallel, cache=True, nogil=True,
                          error_model="numpy")(clone)
     else:
-        out = numba.njit(inline=inline, fastmath=fastmath, cache=False,
+        fm_opt = set(fastmath) if isinstance(fastmath, frozenset) else fastmath
+        out = numba.njit(inline=inline, fastmath=fm_opt, cache=False,
                          error_model="numpy")(clone)
     _CACHE[key] = out
     return out
