@@ -8,10 +8,10 @@ prints them).
    not A_id.
 2. In closed loop (2000 random level-cruise runs, light turbulence, random phase and onset)
    the residual's 1.5 Hz component over [t_f, t_f + 2 s] is 0.52-1.09 mm (1 % quantile to
-   max, median 0.73); right bin 99.3 % (selective, shipped configs/fdd.toml) against 90.65 %
+   max, median 0.73); right bin 99.45 % (selective, shipped configs/fdd.toml) against 90.65 %
    (paper rule); ϑ > 1 in 5.4 % (selective) against 0.1 % (paper rule).
 3. Solid 0.5 Hz and liquid 0.3 Hz 1 mm OFCs of the same class: the right bin's share with the
-   selective rule (98.7 % and 100 %) against the paper rule (full windows: 0 % and 28.7 %).
+   selective rule (98.0 % and 100 %) against the paper rule (full windows: 0 % and 28.7 %).
 """
 
 from __future__ import annotations
