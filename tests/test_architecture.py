@@ -16,11 +16,7 @@ PKG = Path(__file__).resolve().parents[1] / "clearance"
 
 #: Cycles left on purpose, each with the reason; the test fails on any other cycle and on an
 #: allowed cycle that no longer exists (so the list stays true).
-ALLOWED: dict[frozenset[str], str] = {
-    frozenset({"clearance.simulation.engine", "clearance.simulation.kernel_driver"}):
-        "the kernel boundary (issue 15 item 4) is another change's: kernel_driver.py imports "
-        "engine's helpers and engine dispatches to the kernel driver",
-}
+ALLOWED: dict[frozenset[str], str] = {}
 
 
 def _modules() -> dict[str, Path]:
