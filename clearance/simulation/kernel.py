@@ -414,7 +414,6 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
                     prof_a[j] = _profile_at(bp_t, bp_v, prof_cur, j, i, t - fb[F_MAN_START, j])
         # turbulence and manoeuvre inputs (branch-free over the block)
         for j in range(nb):
-            i = i0 + j
             ds, ug, wg = dryden_step((dry[0, j], dry[1, j], dry[2, j]),
                                      to_fixed_tuple(dcb[:, j], DRYDEN_COEF_SIZE),
                                      zu_a[j], zw_a[j])
@@ -427,28 +426,24 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         # A, discrete_gust is (0.5 A)(1 - cos) with 1 - cos >= 0, i.e. 0.0 * A (bit for bit)
         if any_gust:
             for j in range(nb):
-                i = i0 + j
                 gust[0, j] = gust[0, j] + discrete_gust(t, fb[F_G_ONSET, j], fb[F_G_RATE, j],
                                                         fb[F_G_AMP_U, j])
                 gust[1, j] = gust[1, j] + discrete_gust(t, fb[F_G_ONSET, j], fb[F_G_RATE, j],
                                                         fb[F_G_AMP_W, j])
         else:
             for j in range(nb):
-                i = i0 + j
                 gust[0, j] = gust[0, j] + 0.0 * fb[F_G_AMP_U, j]
                 gust[1, j] = gust[1, j] + 0.0 * fb[F_G_AMP_W, j]
         if PROFILING:
             tk = _tick(pc, P_WIND, tk)
         if open_loop:  # the stick alone: the autopilot modes act on the aircraft only
             for j in range(nb):
-                i = i0 + j
                 stick_a[j] = maneuver_inputs_at(
                     ib[I_MAN_KIND, j], fb[F_MAN_START, j], fb[F_MAN_P1, j],
                     fb[F_MAN_P2, j], man_c[0, j], man_c[1, j], man_c[2, j], man_c[3, j],
                     man_c[4, j], prof_a[j], t)[0]
         else:
             for j in range(nb):
-                i = i0 + j
                 stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs_at(
                     ib[I_MAN_KIND, j], fb[F_MAN_START, j], fb[F_MAN_P1, j],
                     fb[F_MAN_P2, j], man_c[0, j], man_c[1, j], man_c[2, j], man_c[3, j],
@@ -462,13 +457,11 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
             tk = _tick(pc, P_MANEUVER, tk)
         if open_loop:
             for j in range(nb):
-                i = i0 + j
                 u = fb[F_X0, j] + ol_gain_mm * stick_a[j]
                 u_a[j] = min(max(u, Pact.rod_min_mm), Pact.rod_max_mm)
                 at_a[j] = fb[F_ALPHA_T0, j] + gust[1, j] / V[j]
         else:
             for j in range(nb):
-                i = i0 + j
                 # the state is read once: numba's arrays carry no aliasing information, so a
                 # value re-read after a store is a new value to LLVM, and the ISA atmosphere
                 # at h, cos(theta), cos(phi) ... of the three models below would be
@@ -500,7 +493,6 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
             tk = _tick(pc, P_CONTROL_LAW, tk)
         # OFC (branch-free; the sinusoid from the cycle fraction, exact range reduction)
         for j in range(nb):
-            i = i0 + j
             nf = ib[I_N_F, j]
             act = 1.0 * (n >= nf)
             first = 1.0 * (n == nf) * (ib[I_F_KIND, j] == SOLID) * (fb[F_F_HOLD, j] > 0.0)
@@ -515,7 +507,6 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
             tk = _tick(pc, P_FAULT, tk)
         if any_hist:
             for j in range(nb):
-                i = i0 + j
                 hs = ib[I_HIST_SLOT, j]
                 if hs >= 0:
                     rec[hs, CH_STICK, n] = stick_a[j]
@@ -536,7 +527,6 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         # ---- phase 3: airframe (Heun, elevator at x_n then x_{n+1}) --------------------
         if not open_loop:
             for j in range(nb):
-                i = i0 + j
                 rpr = fb[F_ROD_PER_RAD, j]
                 sp0 = V[j] + ts * k1[0, j]
                 sp1 = al[j] + ts * k1[1, j]
@@ -572,7 +562,6 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         # once
         if n == 0 or not open_loop:
             for j in range(nb):
-                i = i0 + j
                 vkt = vcas_a[j] / KT_TO_MS + fb[F_ERR_VCAS_KT, j]
                 hft = k1[4, j] / FT_TO_M + fb[F_ERR_H_FT, j]
                 c0, c1, c2 = lpv_coefficients_at(Pl, vkt, hft, fb[F_M_EST, j],
@@ -674,7 +663,6 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
                 tk = _tick(pc, P_DFT_BANK, tk)
         if any_hist:
             for j in range(nb):
-                i = i0 + j
                 hs = ib[I_HIST_SLOT, j]
                 if hs >= 0 and m1 <= ib[I_N_STEPS, j]:
                     rec[hs, CH_X_MM, m1] = x[j]
