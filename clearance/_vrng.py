@@ -13,6 +13,9 @@ function of (key, stream, counter) alone.
 from __future__ import annotations
 
 import numpy as np
+from llvmlite import ir as _llvm_ir
+from numba.core import types as _types
+from numba.extending import intrinsic
 
 from clearance.rng import random_word
 
@@ -28,6 +31,26 @@ _HALF_PI = 0.5 * np.pi
 # atanh series 2(s + s^3/3 + ...), |s| <= (sqrt2-1)/(sqrt2+1) = 0.1716: through s^21 the
 # truncation is below 1e-17 relative.
 _INV_ODD = tuple(1.0 / (2 * k + 1) for k in range(11))
+
+
+@intrinsic
+def _as_bits(typingctx, x):
+    """The bits of a float64 as a uint64 (a bitcast)."""
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], _llvm_ir.IntType(64))
+
+    return _types.uint64(_types.float64), codegen
+
+
+@intrinsic
+def _as_float(typingctx, b):
+    """The float64 of 64 bits (a bitcast)."""
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], _llvm_ir.DoubleType())
+
+    return _types.float64(_types.uint64), codegen
 
 
 def _log_mantissa(m):
@@ -80,31 +103,25 @@ def _cos_poly(r):
 def fill_normal_pairs(keys, i0, nb, stream, counter, f_buf, b_buf, out_c, out_s):
     """Box-Muller normals (cos and sin halves) of scenarios i0..i0+nb-1 for one counter.
 
-    ``f_buf`` (nb,) float64 and ``b_buf`` (nb,) uint64 are scratch arrays; results go to
-    ``out_c[:nb]`` and ``out_s[:nb]``.  Same uniforms as :func:`clearance.rng.normal_pair`.
+    ``f_buf`` (nb,) float64 and ``b_buf`` (nb,) uint64 are scratch arrays (unused: kept for
+    the callers); results go to ``out_c[:nb]`` and ``out_s[:nb]``.  Same uniforms as
+    :func:`clearance.rng.normal_pair`; one loop over the block, the float's exponent and
+    mantissa split by bitcasts.
     """
-    # pass 1: random words -> u2 (kept in out_s for now) and b1 + 0.5 as a float
     for j in range(nb):
         w = random_word(keys[i0 + j], stream, counter)
-        f_buf[j] = np.float64(w >> _S32) + 0.5
-        out_s[j] = (np.float64(w & _LOW32) + 0.5) * _TWO_M32
-    bits = f_buf.view(np.uint64)
-    # pass 2: split b1 + 0.5 = 2^e * m with m in [1, 2)
-    for j in range(nb):
-        bj = bits[j]
-        b_buf[j] = (bj & _MANT) | _ONE_BITS
-        out_c[j] = np.float64(np.int64(bj >> _S52) - 1023)
-    mant = b_buf.view(np.float64)
-    # pass 3: log(u1) = (e ln2 + log m) - 32 ln2, radius, angle 2πu2 by quadrants
-    for j in range(nb):
-        m = mant[j]
-        e = out_c[j]
+        # b1 + 0.5 = 2^e * m with m in [1, 2), from the bits of the float
+        bj = _as_bits(np.float64(w >> _S32) + 0.5)
+        u2 = (np.float64(w & _LOW32) + 0.5) * _TWO_M32
+        m = _as_float((bj & _MANT) | _ONE_BITS)
+        e = np.float64(np.int64(bj >> _S52) - 1023)
+        # log(u1) = (e ln2 + log m) - 32 ln2, radius, angle 2πu2 by quadrants
         big = 1.0 * (m > _SQRT2)
         m = m * (1.0 - 0.5 * big)
         e = e + big
         log_u1 = (e - 32.0) * _LN2 + _log_mantissa(m)
         rad = np.sqrt(-2.0 * log_u1)
-        c, sn = _sincos_cycles(out_s[j])
+        c, sn = _sincos_cycles(u2)
         out_c[j] = rad * c
         out_s[j] = rad * sn
 
