@@ -73,21 +73,37 @@ def build() -> tuple[ctypes.CDLL | None, str]:
 
     src = SOURCE.read_bytes()
     flags = (march(), *CFLAGS)
-    tag = hashlib.sha256(src + cc.encode() + " ".join(flags).encode()).hexdigest()[:16]
+    tag = hashlib.sha256(src + cc.encode() + " ".join(flags).encode()
+                         + b" link: -shared -lmvec -lm").hexdigest()[:16]
     out = cache_dir().parent / "anchor" / f"open_loop-{tag}.so"
     if not out.exists():
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = out.with_suffix(f".{os.getpid()}.tmp")
-        p = subprocess.run([cc, *flags, "-o", str(tmp), str(SOURCE), "-lmvec", "-lm"],
-                           capture_output=True, text=True)
-        if p.returncode != 0:
-            return None, f"{cc} failed: {p.stderr.strip().splitlines()[:1]}"
+        obj = out.with_suffix(f".{os.getpid()}.o")
+        # compiled with -ffast-math but linked without: linked with it, GCC adds a start-up
+        # routine that sets flush-to-zero for the whole process (every later computation
+        # of the kernel in it would change)
+        for cmd in ([cc, *flags[:-1], "-c", "-o", str(obj), str(SOURCE)],
+                    [cc, "-shared", "-o", str(tmp), str(obj), "-lmvec", "-lm"]):
+            p = subprocess.run(cmd, capture_output=True, text=True)
+            if p.returncode != 0:
+                obj.unlink(missing_ok=True)
+                return None, f"{cc} failed: {p.stderr.strip().splitlines()[:1]}"
+        obj.unlink(missing_ok=True)
         os.replace(tmp, out)
+    before = _flushes_subnormals()
     lib = ctypes.CDLL(str(out))
+    if _flushes_subnormals() != before:
+        raise RuntimeError(f"loading {out} changed the floating-point mode of the process")
     lib.anchor_run_blocks.argtypes = [ctypes.POINTER(_Args), _I, _I]
     lib.anchor_run_blocks.restype = ctypes.c_int
     lib.anchor_block_size.restype = ctypes.c_int
     return lib, f"{Path(cc).name} {' '.join(flags[:-2])}"
+
+
+def _flushes_subnormals() -> bool:
+    """Whether this thread flushes subnormal floats to zero (FTZ/DAZ)."""
+    return bool(np.array([1e-310])[0] * 1.0 == 0.0)
 
 
 def _ptr(a: np.ndarray) -> int:

@@ -51,11 +51,14 @@ def test_profiling_build_times_the_phases_and_changes_nothing(plant, fdd):
 
 
 def test_c_anchor_takes_the_kernel_decisions(plant, fdd):
-    from clearance.bench_anchor import build, run_open_loop
+    from clearance.bench_anchor import _flushes_subnormals, build, run_open_loop
 
     lib, note = build()
     if lib is None:
         pytest.skip(note)
+    # the -ffast-math library must not switch the process to flush-to-zero (the kernel's
+    # results in this process would change); build() checks it, and so does this test
+    assert not _flushes_subnormals()
     b = bench_batch(160, 10.0)
     k = simulate(b, plant, fdd, mode="open_loop")
     a = run_open_loop(lib, b, plant, fdd, threads=2)
