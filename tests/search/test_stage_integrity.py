@@ -53,6 +53,17 @@ class FakeEvaluator:
         return Evaluation(sv.max(axis=1), sv, np.zeros(n, np.int64), np.zeros(n, np.int64), {})
 
 
+@pytest.fixture(autouse=True)
+def _default_sigint():
+    """These tests need Ctrl-C to raise KeyboardInterrupt; a process started in the background
+    of a non-interactive shell inherits SIGINT ignored (Python then installs no handler)."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 @pytest.fixture(scope="module")
 def crit(plant):
     return Criterion(name="J_f", kind="false_alarm", space=SearchSpace(cruise_spec(),
