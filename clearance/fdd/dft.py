@@ -746,12 +746,12 @@ def dft_bank_update(
         gate = ((qq > grid.gate_qmin * nt) & (nt > 0.0) & (pp >= grid.gate_hi * qq)
                 & (pp <= grid.gate_lo * qq))
         ratio = np.where((cnt >= n_win) & gate, ratio, 0.0)
-        if grid.dominance > 0.0:
+        passed = ratio > 1.0  # only full windows: ratio is 0 elsewhere
+        if grid.dominance > 0.0 and passed.any():
             # a bin that passed in one of its earlier windows is confirmed: no dominance test
-            passed = (ratio > 1.0).astype(float)
-            prev = state.aux[idx, 4]
-            dom = _dominant(yr, yi, sr, si, sm, cnt, p2, grid) | (prev > 0.5)
-            state.aux[idx, 4] = np.where(cnt >= n_win, np.maximum(passed, prev), prev)
+            prev = state.aux[idx, 4] > 0.5
+            dom = _dominant(yr, yi, sr, si, sm, cnt, p2, grid) | prev
+            state.aux[idx, 4] = (passed | prev).astype(float)
             ratio = np.where(dom, ratio, 0.0)
     else:
         ratio = (yr * yr + yi * yi) / (grid.threshold_mm * grid.threshold_mm)

@@ -195,12 +195,7 @@ def residual_step(
     0.17 Hz, 3.6 mm OFC of tests/data/solid-gate-opening.toml); it is still detected at once,
     but the identification is fed the ungated residual (:func:`residual_step_pair`).
     """
-    kc = np.minimum(np.maximum(k, consts.k_min_per_s), K_MAX_TS / consts.ts_s)
-    x = kc * consts.ts_s
-    psi = _psi(x)  # k Ts / (1 - phi), in [1, inf), -> 1 as k -> 0
-    e = y_prev - u_prev
-    w = 1.0 * (np.abs(e) < consts.gate_mm)
-    return consts.e_a * r + w * consts.q_s * (kc * e + (psi / consts.ts_s) * (y - y_prev))
+    return residual_step_pair(r, r, y_prev, y, u_prev, k, consts)[0]
 
 
 def residual_step_pair(
@@ -223,7 +218,7 @@ def residual_step_pair(
     """
     kc = np.minimum(np.maximum(k, consts.k_min_per_s), K_MAX_TS / consts.ts_s)
     x = kc * consts.ts_s
-    psi = _psi(x)
+    psi = _psi(x)  # k Ts / (1 - phi), in [1, inf), -> 1 as k -> 0
     e = y_prev - u_prev
     w = 1.0 * (np.abs(e) < consts.gate_mm)
     drive = consts.q_s * (kc * e + (psi / consts.ts_s) * (y - y_prev))

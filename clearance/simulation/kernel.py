@@ -90,10 +90,10 @@ DFT_TABLE_ROWS = ("thr2", "selective", "lag", "gate_lo", "gate_hi", "cy_re", "cy
 (T_THR2, T_SELECTIVE, T_LAG, T_GATE_LO, T_GATE_HI, T_CY_RE, T_CY_IM,
  T_GATE_QMIN, T_DOMINANCE, T_INV_RE, T_INV_IM) = range(len(DFT_TABLE_ROWS))
 #: Rows of the selective rule's per-bin state ``aux`` of :func:`_dft_update`: the gate sums P
-#: and Q, the window sum of r, the number of gate terms, three scratch rows of this step for
-#: the dominance test (the bin's candidate ratio, its rho^2, its partial window's rho^2) and
-#: whether one of the bin's full windows passed (the confirmation that waives the test).
-DFT_AUX_ROWS = 8
+#: and Q, the window sum of r, the number of gate terms, this step's candidate ratio (a scratch
+#: row of the dominance test) and whether one of the bin's full windows passed (the
+#: confirmation that waives the test).
+DFT_AUX_ROWS = 6
 #: Phases of one step, as timed by the profiling build (``clearance bench --profile``):
 #: ``KernelOutputs.prof`` (nblocks, NPHASE) holds the CPU cycles each block spent in each.
 PHASES = ("rng_wind", "wind", "maneuver", "control_law", "fault", "actuator", "airframe",
@@ -713,6 +713,7 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
     best_m = -1
     selective = tab[T_SELECTIVE, 0] > 0.5
     dominance = tab[T_DOMINANCE, 0]
+    n_cand = 0
     c0 = 0.0
     if selective:  # buf holds the running sum C_k = r_0 + ... + r_k since the bank start
         c_prev = buf[j, (ns - 1) % nmax] if ns > 0 else 0.0
@@ -784,39 +785,15 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
             aux[j, 2, m] = sm
             aux[j, 3, m] = nt
             ratio = 0.0
-            own = 0.0
             if (c >= n_win[m] and qq > tab[T_GATE_QMIN, m] * nt and nt > 0.0
                     and pp >= tab[T_GATE_HI, m] * qq and pp <= tab[T_GATE_LO, m] * qq):
                 mean = sm / n_win[m]
                 pr = yr - mean * tab[T_CY_RE, m]
                 pi_ = yi - mean * tab[T_CY_IM, m]
-                p2 = pr * pr + pi_ * pi_
-                ratio = p2 / tab[T_THR2, m]
-                hn = 0.5 * n_win[m]
-                own = p2 / (hn * hn)
+                ratio = (pr * pr + pi_ * pi_) / tab[T_THR2, m]
             if dominance > 0.0:
-                # scratch for the dominance pass below (as clearance.fdd.dft._dominant): the
-                # candidate ratio, its rho^2 and the partial window's rho^2
-                rho2 = 0.0
-                if c < n_win[m]:
-                    k = float(c)
-                    mean_k = sm / max(k, 1.0)
-                    om_r = 1.0 - sr2
-                    om_i = -si2
-                    ck_r = om_r * tab[T_INV_RE, m] - om_i * tab[T_INV_IM, m]
-                    ck_i = om_r * tab[T_INV_IM, m] + om_i * tab[T_INV_RE, m]
-                    qr = yr - mean_k * ck_r
-                    qi = yi - mean_k * ck_i
-                    half = 0.5 * k
-                    rho2 = (qr * qr + qi * qi) / (half * half)
-                aux[j, 4, m] = ratio
-                # a bin that passed in one of its earlier windows is confirmed (no dominance
-                # test: its rho^2 counts as infinite); row 7 remembers that it passed
-                prev = aux[j, 7, m]
-                aux[j, 5, m] = np.inf if prev > 0.5 else own
-                aux[j, 6, m] = rho2
-                if c >= n_win[m] and ratio > 1.0:
-                    aux[j, 7, m] = 1.0
+                aux[j, 4, m] = ratio  # this step's candidate, decided in the pass below
+                n_cand += ratio > 1.0
             elif ratio > 1.0 and ratio > best:
                 best = ratio
                 best_m = m
@@ -825,19 +802,42 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
             if c >= min_count[m] and ratio > 1.0 and ratio > best:
                 best = ratio
                 best_m = m
-    if selective and dominance > 0.0:
-        # lower-bin dominance (clearance.fdd.dft._dominant): from the lowest bin up, ``run``
-        # is the largest partial-window rho^2 of the bins below m; ties go to the lowest m,
-        # as numpy's argmax
+    if selective and n_cand > 0:
+        # lower-bin dominance (clearance.fdd.dft._dominant), only at a step with a candidate
+        # (a full window that passed): from the lowest bin up, ``run`` is the largest
+        # partial-window rho^2 of the bins below m, from the bank's state after this update;
+        # ties go to the lowest m, as numpy's argmax.  Row 5 remembers that a bin passed: it
+        # is then confirmed and needs no dominance.
         lam2 = dominance * dominance
         run = 0.0
         for mm in range(M):
             m = M - 1 - mm
+            c = cnt[j, m]
+            sm = aux[j, 2, m]
+            yr = y_re[j, m]
+            yi = y_im[j, m]
             ratio = aux[j, 4, m]
-            if ratio > 1.0 and aux[j, 5, m] >= lam2 * run and ratio >= best:
-                best = ratio
-                best_m = m
-            run = max(run, aux[j, 6, m])
+            if ratio > 1.0:
+                mean = sm / n_win[m]
+                pr = yr - mean * tab[T_CY_RE, m]
+                pi_ = yi - mean * tab[T_CY_IM, m]
+                hn = 0.5 * n_win[m]
+                own = (pr * pr + pi_ * pi_) / (hn * hn)
+                if (aux[j, 5, m] > 0.5 or own >= lam2 * run) and ratio >= best:
+                    best = ratio
+                    best_m = m
+                aux[j, 5, m] = 1.0
+            elif c < n_win[m]:
+                k = float(c)
+                mean_k = sm / max(k, 1.0)
+                om_r = 1.0 - s_re[j, m]
+                om_i = -s_im[j, m]
+                ck_r = om_r * tab[T_INV_RE, m] - om_i * tab[T_INV_IM, m]
+                ck_i = om_r * tab[T_INV_IM, m] + om_i * tab[T_INV_RE, m]
+                qr = yr - mean_k * ck_r
+                qi = yi - mean_k * ck_i
+                half = 0.5 * k
+                run = max(run, (qr * qr + qi * qi) / (half * half))
     if sliding:
         buf[j, ns % nmax] = rr
     elif selective:

@@ -14,50 +14,34 @@ import numpy as np
 import pytest
 
 from clearance.errors import RangeError
-from clearance.fdd.dft import (
-    GATE_MARGIN,
-    DftGrid,
-    bin_of_frequency,
-    dft_bank_init,
-    dft_bank_update,
-    dft_grid,
-)
+from clearance.fdd.dft import GATE_MARGIN, DftGrid, bin_of_frequency
 from clearance.simulation.kernel import DFT_AUX_ROWS, _dft_update
 from clearance.simulation.kernel_driver import dft_table
 from clearance.simulation.reference import ScalarDftBank
-
-TS = 0.01
-A_ID = 0.8
+from tests.fdd.test_dft_selective import A_ID, TS, _grid, _run
 
 
-def _grid(**kw) -> DftGrid:
-    return dft_grid(0.15, 10.0, TS, A_ID, **kw)
-
-
-def _run(r: np.ndarray, grid: DftGrid):
-    b, n = r.shape
-    st = dft_bank_init(b, grid)
-    on = np.ones(b, bool)
-    for i in range(n):
-        dft_bank_update(st, r[:, i], on, i, grid)
-    return st
-
-
-def _reference(r: np.ndarray, g: DftGrid) -> tuple[list[int], list[int]]:
+def _first_identification(r: np.ndarray, new_bank) -> tuple[list[int], list[int]]:
+    """(step, bin) of the first identification of each row of r by a fresh scalar bank
+    ``new_bank()`` (a callable sample -> bin or -1); (-1, -1) if none."""
     steps, bins = [], []
     for row in r:
-        bank = ScalarDftBank(g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, TS,
-                             "restart", g.selective, g.lower_hz, g.upper_hz, g.gate_qmin,
-                             g.lag, g.dominance)
+        update = new_bank()
         s, b = -1, -1
         for i, v in enumerate(row):
-            m = bank.update(float(v))
+            m = update(float(v))
             if m >= 0:
                 s, b = i, m
                 break
         steps.append(s)
         bins.append(b)
     return steps, bins
+
+
+def _reference(r: np.ndarray, g: DftGrid) -> tuple[list[int], list[int]]:
+    return _first_identification(r, lambda: ScalarDftBank(
+        g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, TS, "restart", g.selective,
+        g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance).update)
 
 
 def _kernel(r: np.ndarray, g: DftGrid) -> tuple[list[int], list[int]]:
@@ -65,21 +49,15 @@ def _kernel(r: np.ndarray, g: DftGrid) -> tuple[list[int], list[int]]:
     M = len(g.freq_hz)
     nmax = int(g.n_samples.max())
     tab = dft_table(g)
-    steps, bins = [], []
-    for row in r:
+
+    def new_bank():
         st = [np.zeros((1, M)), np.zeros((1, M)), np.ones((1, M)), np.zeros((1, M)),
               np.zeros((1, M), np.int64), np.zeros(1, np.int64), np.zeros((1, nmax))]
         aux = np.zeros((1, DFT_AUX_ROWS, M))
-        s, b = -1, -1
-        for i, v in enumerate(row):
-            m = _dft_update(0, float(v), *st, nmax, g.w_re, g.w_im, g.wn_re, g.wn_im,
-                            g.n_samples, tab, g.min_count, False, aux)
-            if m >= 0:
-                s, b = i, m
-                break
-        steps.append(s)
-        bins.append(b)
-    return steps, bins
+        return lambda v: _dft_update(0, v, *st, nmax, g.w_re, g.w_im, g.wn_re, g.wn_im,
+                                     g.n_samples, tab, g.min_count, False, aux)
+
+    return _first_identification(r, new_bank)
 
 
 def _slow_ofcs(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -165,7 +143,8 @@ def test_slow_ofcs_with_harmonics_and_drift() -> None:
     r, f, h3 = _slow_ofcs(2000)
     g0, g1 = _grid(), _grid(dominance=1.0)
     lo, hi = bin_of_frequency(g0, f)
-    ok0 = (_run(r, g0).id_bin == lo) | (_run(r, g0).id_bin == hi)
+    st0 = _run(r, g0)
+    ok0 = (st0.id_bin == lo) | (st0.id_bin == hi)
     st1 = _run(r, g1)
     ok1 = st1.identified & ((st1.id_bin == lo) | (st1.id_bin == hi))
     harm = h3 > 0

@@ -67,7 +67,7 @@ def test_ofc_started_during_saturation_is_detected(saturating, kind):
 
 
 def test_identification_residual_is_the_ungated_one():
-    """residual_step_pair: r bit for bit residual_step's, r_id the generator without gate."""
+    """residual_step_pair: r the gated generator, r_id the generator without the gate."""
     cg = residual_constants(30.0, 14.0, 0.01, saturation_gate_mm=5.0)
     c0 = residual_constants(30.0, 14.0, 0.01)
     rng = np.random.default_rng(2)
@@ -75,9 +75,12 @@ def test_identification_residual_is_the_ungated_one():
         rng.uniform(5.0, 20.0, 400)
     y1 = y0 + 0.1 * rng.normal(size=400)
     rr, rid = residual_step_pair(r, r, y0, y1, u, k, cg)
-    np.testing.assert_array_equal(rr, residual_step(r, y0, y1, u, k, cg))
     np.testing.assert_array_equal(rid, residual_step(r, y0, y1, u, k, c0))
-    assert np.any(np.abs(y0 - u) >= 5.0) and np.any(rr != rid)
+    # r: the ungated step while the gate is closed, free decay e_a r while it is open
+    gated = np.abs(y0 - u) >= 5.0
+    assert gated.any() and (~gated).any()
+    np.testing.assert_array_equal(rr[~gated], rid[~gated])
+    np.testing.assert_array_equal(rr[gated], cg.e_a * r[gated])
 
 
 @pytest.mark.parametrize("backend", ["kernel", "numpy"])
