@@ -28,6 +28,7 @@ from clearance.campaign.reader import (
     open_read,
     stage_attrs,
 )
+from clearance.campaign.rules import compare_rules
 from clearance.campaign.spec import REACH, REPEATED_METHODS, Campaign, CriterionConfig
 from clearance.config import (
     finite_or_none,
@@ -488,6 +489,7 @@ def run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, ru
     _worst_case(rf, campaign, cc, fdd, best_stage, say)
     if cc.noise_check > 0:
         warnings += _noise_check(rf, cc, fdd, runner, best_stage, say)
+    compare_rules(rf, campaign, cc, fdd, runner, say, recompute=ran)
     return warnings
 
 

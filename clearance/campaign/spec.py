@@ -84,7 +84,7 @@ TOP_TABLES = ("campaign", "parallel", "envelope", "maneuvers", "faults", "false_
               "detection", "detection_time", "frequency_error", "search")
 CAMPAIGN_KEYS = ("name", "description", "seed", "plant", "fdd", "noise_seeds", "noise_quantile",
                  "noise_confidence", "kappa", "threshold", "missed_penalty", "diverged_theta",
-                 "smoke_test", "repeats", "spread_tolerance")
+                 "smoke_test", "repeats", "spread_tolerance", "compare_identification")
 #: Independent runs of every optimizer and Monte Carlo search of a criterion (``repeats``):
 #: repeat k > 1 of search NAME is stage ``NAME.rK`` with its own seed.
 REPEATS = 2
@@ -176,6 +176,9 @@ class Campaign:
     smoke_test: bool = False
     repeats: int = REPEATS
     spread_tolerance: float = SPREAD_TOLERANCE
+    #: The other identification rule (``"paper"`` or ``"selective"``) run on the validation
+    #: runs of every ϑ_det and frequency-error criterion (:mod:`clearance.campaign.rules`).
+    compare_identification: str | None = None
 
     def stage_names(self) -> list[str]:
         out: list[str] = []
@@ -315,6 +318,7 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
     check_keys(c, CAMPAIGN_KEYS, required=("name", "seed"), source=source, prefix="campaign.")
     h = _parse_campaign_table(c, source)
     plant, fdd, fdd_text = _parse_configs(c, Path(base_dir), source)
+    compare_rule = _parse_compare_identification(c, fdd, source)
     parallel = _parse_parallel(data, source)
     env = plant.envelope
     flight, errors = _parse_envelope(get_table(data, "envelope", source), env, source)
@@ -356,7 +360,27 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
                     source=source, text=text, plant=plant, fdd=fdd, fdd_text=fdd_text,
                     kappa=h["kappa"], threshold=thr, parallel=parallel, criteria=tuple(crits),
                     smoke_test=h["smoke"], repeats=h["repeats"],
-                    spread_tolerance=h["spread_tolerance"])
+                    spread_tolerance=h["spread_tolerance"],
+                    compare_identification=compare_rule)
+
+
+def _parse_compare_identification(c: Mapping[str, Any], fdd: Any, source: str) -> str | None:
+    """``[campaign] compare_identification``: the identification rule other than the FDD
+    file's, or None."""
+    from clearance.fdd.dft import IDENTIFICATION_RULES
+
+    rule = c.get("compare_identification")
+    if rule is None:
+        return None
+    key = "campaign.compare_identification"
+    if not isinstance(rule, str) or rule not in IDENTIFICATION_RULES:
+        raise ConfigError(f"expected one of {', '.join(map(repr, IDENTIFICATION_RULES))}, got "
+                          f"{rule!r}{did_you_mean(str(rule), list(IDENTIFICATION_RULES))}",
+                          source=source, key=key)
+    if rule == fdd.identification:
+        raise ConfigError(f"{rule!r} is the FDD file's own rule (identification = {rule!r}); "
+                          "expected the other one", source=source, key=key)
+    return rule
 
 
 def _parse_campaign_table(c: Mapping[str, Any], source: str) -> dict[str, Any]:
