@@ -750,15 +750,8 @@ def _add_report_commands(sub) -> None:
     t.set_defaults(func=_cmd_table)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of the ``clearance`` command."""
-    p = argparse.ArgumentParser(
-        prog="clearance",
-        description="Worst-case clearance and tuning of an OFC monitor (Varga & Ossmann).",
-    )
-    p.add_argument("--version", action="version", version=f"clearance {__version__}")
-    sub = p.add_subparsers(dest="command", required=True)
-
+def _add_simulate_command(sub) -> None:
+    """The ``simulate`` subcommand."""
     s = sub.add_parser("simulate", help="simulate scenario files with the FDD chain (several "
                                         "files or directories: one batch)")
     s.add_argument("scenario", nargs="+",
@@ -778,6 +771,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "round-off")
     s.set_defaults(func=_cmd_simulate)
 
+
+def _add_fit_lpv_command(sub) -> None:
+    """The ``fit-lpv`` subcommand."""
     f = sub.add_parser("fit-lpv", help="fit the LPV gain model C_i(p) of eq. (3)")
     f.add_argument("--method", choices=["output-error", "regression"], default="output-error",
                    help="output-error (default): CasADi/IPOPT fit of the LPV output responses to "
@@ -805,6 +801,9 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--quiet", action="store_true", help="no progress display on stderr")
     f.set_defaults(func=_cmd_fit_lpv)
 
+
+def _add_bench_command(sub) -> None:
+    """The ``bench`` subcommand."""
     b = sub.add_parser("bench", help="simulator throughput against its baselines")
     b.add_argument("--batch", type=int, default=4096, help="scenarios per batch")
     b.add_argument("--duration", type=float, default=30.0, help="scenario length [s]")
@@ -824,6 +823,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=_cmd_bench)
 
+
+def _add_list_commands(sub) -> None:
+    """The ``maneuvers`` and ``winds`` listings."""
     m = sub.add_parser("maneuvers", help="list the manoeuvre kinds, their keys and bounds")
     m.add_argument("--json", action="store_true")
     m.set_defaults(func=_cmd_maneuvers)
@@ -831,6 +833,21 @@ def build_parser() -> argparse.ArgumentParser:
                                      "bounds")
     w.add_argument("--json", action="store_true")
     w.set_defaults(func=_cmd_winds)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``clearance`` command."""
+    p = argparse.ArgumentParser(
+        prog="clearance",
+        description="Worst-case clearance and tuning of an OFC monitor (Varga & Ossmann).",
+    )
+    p.add_argument("--version", action="version", version=f"clearance {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    _add_simulate_command(sub)
+    _add_fit_lpv_command(sub)
+    _add_bench_command(sub)
+    _add_list_commands(sub)
     _add_campaign_commands(sub)
     _add_report_commands(sub)
     _add_examples_command(sub)
