@@ -696,6 +696,109 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
             out.prof[bk, k] = pc[k]
 
 
+def _dft_recursion(rr, r_old, yr, yi, sr, si, c, ns, n_win, w_re, w_im, wn_re, wn_im, sliding):
+    """One sample rr into one bin of the DFT bank (eq. 18), on scalars: the bin's Y (yr, yi),
+    rotating phasor s (sr, si) and sample count c; ``r_old`` the sample leaving a full
+    sliding window.  Returns (yr, yi, sr, si, c, restarted): the block window restarts when
+    full, the sliding window's phasor is renormalised."""
+    restart = False
+    if sliding:
+        so_r = sr * wn_re - si * wn_im
+        so_i = sr * wn_im + si * wn_re
+        yr += rr * sr - r_old * so_r
+        yi += rr * si - r_old * so_i
+        c = min(ns + 1, n_win)
+    else:
+        restart = c >= n_win
+        if restart:
+            yr = 0.0
+            yi = 0.0
+            sr = 1.0
+            si = 0.0
+            c = 0
+        yr += rr * sr
+        yi += rr * si
+        c += 1
+    sr2 = sr * w_re - si * w_im
+    si2 = sr * w_im + si * w_re
+    if sliding:
+        inv = 1.0 / np.hypot(sr2, si2)
+        sr2 *= inv
+        si2 *= inv
+    return yr, yi, sr2, si2, c, restart
+
+
+def _gate_terms(pp, qq, nt, c0, c1, c2, c3, c4, c5):
+    """The selective rule's gate sums P, Q and term count after one more term (scalars):
+    third differences e0, e1, e2 of the running sums C_k at lags 0..5 of the bin's lag."""
+    e0 = ((c0 - 3.0 * c1) + 3.0 * c2) - c3
+    e1 = ((c1 - 3.0 * c2) + 3.0 * c3) - c4
+    e2 = ((c2 - 3.0 * c3) + 3.0 * c4) - c5
+    pp += e1 * (e0 + e2)
+    qq += e1 * e1
+    nt += 1.0
+    return pp, qq, nt
+
+
+def _selective_ratio(yr, yi, c, pp, qq, sm, nt, n_win, qmin, gate_hi, gate_lo, cy_re, cy_im,
+                     thr2):
+    """The selective rule's test of one bin (:func:`clearance.fdd.dft._selective`, scalars):
+    rho^2 of Y (yr, yi) corrected by the window mean times the constant response C_Y, over
+    the squared threshold ``thr2``, when the window is full (c >= n_win) and the gate sums
+    P, Q pass (Q above its floor ``qmin`` per term, gate_hi Q <= P <= gate_lo Q); else 0."""
+    ratio = 0.0
+    if (c >= n_win and qq > qmin * nt and nt > 0.0
+            and pp >= gate_hi * qq and pp <= gate_lo * qq):
+        mean = sm / n_win
+        pr = yr - mean * cy_re
+        pi_ = yi - mean * cy_im
+        ratio = (pr * pr + pi_ * pi_) / thr2
+    return ratio
+
+
+def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win, tab, aux):
+    """Lower-bin dominance (:func:`clearance.fdd.dft._dominant`) over this step's candidates
+    (row 4 of ``aux``); the identified (ratio, bin) after it.
+
+    Only at a step with a candidate (a full window that passed): from the lowest bin up,
+    ``run`` is the largest partial-window rho^2 of the bins below m, from the bank's state
+    after this update; ties go to the lowest m, as numpy's argmax.  Row 5 remembers that a
+    bin passed: it is then confirmed and needs no dominance.
+    """
+    M = n_win.shape[0]
+    lam2 = dominance * dominance
+    run = 0.0
+    for mm in range(M):
+        m = M - 1 - mm
+        c = cnt[j, m]
+        sm = aux[j, 2, m]
+        yr = y_re[j, m]
+        yi = y_im[j, m]
+        ratio = aux[j, 4, m]
+        if ratio > 1.0:
+            mean = sm / n_win[m]
+            pr = yr - mean * tab[T_CY_RE, m]
+            pi_ = yi - mean * tab[T_CY_IM, m]
+            hn = 0.5 * n_win[m]
+            own = (pr * pr + pi_ * pi_) / (hn * hn)
+            if (aux[j, 5, m] > 0.5 or own >= lam2 * run) and ratio >= best:
+                best = ratio
+                best_m = m
+            aux[j, 5, m] = 1.0
+        elif c < n_win[m]:
+            k = float(c)
+            mean_k = sm / max(k, 1.0)
+            om_r = 1.0 - s_re[j, m]
+            om_i = -s_im[j, m]
+            ck_r = om_r * tab[T_INV_RE, m] - om_i * tab[T_INV_IM, m]
+            ck_i = om_r * tab[T_INV_IM, m] + om_i * tab[T_INV_RE, m]
+            qr = yr - mean_k * ck_r
+            qi = yi - mean_k * ck_i
+            half = 0.5 * k
+            run = max(run, (qr * qr + qi * qi) / (half * half))
+    return best, best_m
+
+
 def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_im, wn_re,
                 wn_im, n_win, tab, min_count, sliding, aux):
     """One sample into scenario j's DFT bank (eq. 18, 20); the identified bin or -1.
@@ -705,7 +808,9 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
     lag, gate bounds, constant response C_Y, gate energy floor, dominance factor and
     1/(1 - W)); ``aux`` (nb, DFT_AUX_ROWS, M) the selective rule's state (gate sums P, Q, the
     window sum, the number of gate terms, and this step's scratch rows); ``buf`` its ring
-    buffer of running sums.
+    buffer of running sums.  Per bin: :func:`_dft_recursion`, then :func:`_gate_terms` and
+    :func:`_selective_ratio` (selective rule) or the plain threshold test; then
+    :func:`_dominant_bin`.
     """
     M = n_win.shape[0]
     ns = n_seen[j]
@@ -719,38 +824,12 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
         c_prev = buf[j, (ns - 1) % nmax] if ns > 0 else 0.0
         c0 = c_prev + rr
     for m in range(M):
-        yr = y_re[j, m]
-        yi = y_im[j, m]
-        sr = s_re[j, m]
-        si = s_im[j, m]
-        restart = False
-        if sliding:
-            r_old = 0.0
-            if ns >= n_win[m]:
-                r_old = buf[j, (ns - n_win[m]) % nmax]
-            so_r = sr * wn_re[m] - si * wn_im[m]
-            so_i = sr * wn_im[m] + si * wn_re[m]
-            yr += rr * sr - r_old * so_r
-            yi += rr * si - r_old * so_i
-            c = min(ns + 1, n_win[m])
-        else:
-            c = cnt[j, m]
-            restart = c >= n_win[m]
-            if restart:
-                yr = 0.0
-                yi = 0.0
-                sr = 1.0
-                si = 0.0
-                c = 0
-            yr += rr * sr
-            yi += rr * si
-            c += 1
-        sr2 = sr * w_re[m] - si * w_im[m]
-        si2 = sr * w_im[m] + si * w_re[m]
-        if sliding:
-            inv = 1.0 / np.hypot(sr2, si2)
-            sr2 *= inv
-            si2 *= inv
+        r_old = 0.0
+        if sliding and ns >= n_win[m]:
+            r_old = buf[j, (ns - n_win[m]) % nmax]
+        yr, yi, sr2, si2, c, restart = _dft_recursion(
+            rr, r_old, y_re[j, m], y_im[j, m], s_re[j, m], s_im[j, m], cnt[j, m], ns, n_win[m],
+            w_re[m], w_im[m], wn_re[m], wn_im[m], sliding)
         y_re[j, m] = yr
         y_im[j, m] = yi
         s_re[j, m] = sr2
@@ -768,31 +847,20 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
                 nt = 0.0
             lag = int(tab[T_LAG, m])
             if ns >= 5 * lag:
-                c1 = buf[j, (ns - lag) % nmax]
-                c2 = buf[j, (ns - 2 * lag) % nmax]
-                c3 = buf[j, (ns - 3 * lag) % nmax]
-                c4 = buf[j, (ns - 4 * lag) % nmax]
-                c5 = buf[j, (ns - 5 * lag) % nmax]
-                e0 = ((c0 - 3.0 * c1) + 3.0 * c2) - c3
-                e1 = ((c1 - 3.0 * c2) + 3.0 * c3) - c4
-                e2 = ((c2 - 3.0 * c3) + 3.0 * c4) - c5
-                pp += e1 * (e0 + e2)
-                qq += e1 * e1
-                nt += 1.0
+                pp, qq, nt = _gate_terms(
+                    pp, qq, nt, c0, buf[j, (ns - lag) % nmax], buf[j, (ns - 2 * lag) % nmax],
+                    buf[j, (ns - 3 * lag) % nmax], buf[j, (ns - 4 * lag) % nmax],
+                    buf[j, (ns - 5 * lag) % nmax])
             sm += rr
             aux[j, 0, m] = pp
             aux[j, 1, m] = qq
             aux[j, 2, m] = sm
             aux[j, 3, m] = nt
-            ratio = 0.0
-            if (c >= n_win[m] and qq > tab[T_GATE_QMIN, m] * nt and nt > 0.0
-                    and pp >= tab[T_GATE_HI, m] * qq and pp <= tab[T_GATE_LO, m] * qq):
-                mean = sm / n_win[m]
-                pr = yr - mean * tab[T_CY_RE, m]
-                pi_ = yi - mean * tab[T_CY_IM, m]
-                ratio = (pr * pr + pi_ * pi_) / tab[T_THR2, m]
+            ratio = _selective_ratio(yr, yi, c, pp, qq, sm, nt, n_win[m], tab[T_GATE_QMIN, m],
+                                     tab[T_GATE_HI, m], tab[T_GATE_LO, m], tab[T_CY_RE, m],
+                                     tab[T_CY_IM, m], tab[T_THR2, m])
             if dominance > 0.0:
-                aux[j, 4, m] = ratio  # this step's candidate, decided in the pass below
+                aux[j, 4, m] = ratio  # this step's candidate, decided in _dominant_bin
                 n_cand += ratio > 1.0
             elif ratio > 1.0 and ratio > best:
                 best = ratio
@@ -803,41 +871,8 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
                 best = ratio
                 best_m = m
     if selective and n_cand > 0:
-        # lower-bin dominance (clearance.fdd.dft._dominant), only at a step with a candidate
-        # (a full window that passed): from the lowest bin up, ``run`` is the largest
-        # partial-window rho^2 of the bins below m, from the bank's state after this update;
-        # ties go to the lowest m, as numpy's argmax.  Row 5 remembers that a bin passed: it
-        # is then confirmed and needs no dominance.
-        lam2 = dominance * dominance
-        run = 0.0
-        for mm in range(M):
-            m = M - 1 - mm
-            c = cnt[j, m]
-            sm = aux[j, 2, m]
-            yr = y_re[j, m]
-            yi = y_im[j, m]
-            ratio = aux[j, 4, m]
-            if ratio > 1.0:
-                mean = sm / n_win[m]
-                pr = yr - mean * tab[T_CY_RE, m]
-                pi_ = yi - mean * tab[T_CY_IM, m]
-                hn = 0.5 * n_win[m]
-                own = (pr * pr + pi_ * pi_) / (hn * hn)
-                if (aux[j, 5, m] > 0.5 or own >= lam2 * run) and ratio >= best:
-                    best = ratio
-                    best_m = m
-                aux[j, 5, m] = 1.0
-            elif c < n_win[m]:
-                k = float(c)
-                mean_k = sm / max(k, 1.0)
-                om_r = 1.0 - s_re[j, m]
-                om_i = -s_im[j, m]
-                ck_r = om_r * tab[T_INV_RE, m] - om_i * tab[T_INV_IM, m]
-                ck_i = om_r * tab[T_INV_IM, m] + om_i * tab[T_INV_RE, m]
-                qr = yr - mean_k * ck_r
-                qi = yi - mean_k * ck_i
-                half = 0.5 * k
-                run = max(run, (qr * qr + qi * qi) / (half * half))
+        best, best_m = _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt,
+                                     n_win, tab, aux)
     if sliding:
         buf[j, ns % nmax] = rr
     elif selective:
