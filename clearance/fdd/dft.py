@@ -325,6 +325,58 @@ def check_grid_inputs(
     return n1, m
 
 
+def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float,
+                       dominance: float) -> None:
+    """Refuse an identification rule's inputs out of range (:func:`dft_grid`'s ``min_fill``,
+    ``identification``, ``gate_divisor``, ``dominance``), in that order."""
+    if not (math.isfinite(min_fill) and 0.0 <= min_fill <= 1.0):
+        raise RangeError(f"min_fill = {min_fill!r} must lie in [0, 1]", key="min_fill")
+    if identification not in IDENTIFICATION_RULES:
+        raise RangeError(
+            f"unknown identification rule {identification!r}, expected one of "
+            f"{IDENTIFICATION_RULES}", key="identification",
+        )
+    if not (math.isfinite(gate_divisor) and 6.0 <= gate_divisor <= 20.0):
+        raise RangeError(f"gate_divisor = {gate_divisor!r} must lie in [6, 20]",
+                         key="dft_gate_divisor")
+    if not (math.isfinite(dominance) and dominance >= 0.0):
+        raise RangeError(f"dominance = {dominance!r} must be finite and >= 0",
+                         key="dft_dominance")
+
+
+def _grid_bins(n1: int, m: int, ts_s: float) -> tuple[np.ndarray, ...]:
+    """The M bins of eq. (19), highest first: window lengths N_l = n1 2^l, band edges
+    [f_lower, f_upper] = [1, 2]/(N_l Ts), centres 0.75 f_upper, their angle per sample
+    omega Ts and per window omega N Ts.  Returns (n, lower, upper, freq, w, wn), each (M,)."""
+    ell = np.arange(m)
+    n = (n1 * 2**ell).astype(np.int64)
+    upper = 2.0 / (n * ts_s)
+    lower = 0.5 * upper
+    freq = 0.75 * upper
+    w = freq * (2.0 * np.pi * ts_s)
+    wn = w * n  # = 3 pi for every centre, computed generally
+    return n, lower, upper, freq, w, wn
+
+
+def _gate_constants(lower: np.ndarray, upper: np.ndarray, lag: np.ndarray, ts_s: float,
+                    a_id_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The selective rule's frequency gate per bin: the bounds ``gate_lo``, ``gate_hi`` of
+    P/Q at the gate's edges and the energy floor ``gate_qmin`` (arrays (M,)).
+
+    The gate reaches GATE_MARGIN (relative) beyond both edges, as bin_of_frequency: a
+    frequency on an edge belongs to both bins and is never rejected by round-off; the band's
+    outer edges by OUTER_GATE_MARGIN.
+    """
+    gate_lower = lower * (1.0 - GATE_MARGIN)
+    gate_upper = upper * (1.0 + GATE_MARGIN)
+    gate_lower[-1] = lower[-1] * (1.0 - OUTER_GATE_MARGIN)  # the band's outer edges
+    gate_upper[0] = upper[0] * (1.0 + OUTER_GATE_MARGIN)
+    gate_lo = 2.0 * np.cos(2.0 * np.pi * gate_lower * lag * ts_s)
+    gate_hi = 2.0 * np.cos(2.0 * np.pi * gate_upper * lag * ts_s)
+    gate_qmin = 0.5 * (GATE_MIN_AMPLITUDE * a_id_mm * _gate_gain_min(lower, upper, lag, ts_s)) ** 2
+    return gate_lo, gate_hi, gate_qmin
+
+
 def dft_grid(
     f_min_hz: float,
     f_max_hz: float,
@@ -373,35 +425,12 @@ def dft_grid(
         M bins, highest first.
     """
     n1, m = check_grid_inputs(f_min_hz, f_max_hz, ts_s, a_id_mm, j_n, strict=strict)
-    if not (math.isfinite(min_fill) and 0.0 <= min_fill <= 1.0):
-        raise RangeError(f"min_fill = {min_fill!r} must lie in [0, 1]", key="min_fill")
-    if identification not in IDENTIFICATION_RULES:
-        raise RangeError(
-            f"unknown identification rule {identification!r}, expected one of "
-            f"{IDENTIFICATION_RULES}", key="identification",
-        )
+    _check_rule_inputs(min_fill, identification, gate_divisor, dominance)
     selective = identification == "selective"
-    if not (math.isfinite(gate_divisor) and 6.0 <= gate_divisor <= 20.0):
-        raise RangeError(f"gate_divisor = {gate_divisor!r} must lie in [6, 20]",
-                         key="dft_gate_divisor")
-    ell = np.arange(m)
-    n = (n1 * 2**ell).astype(np.int64)
-    upper = 2.0 / (n * ts_s)
-    lower = 0.5 * upper
-    freq = 0.75 * upper
-    w = freq * (2.0 * np.pi * ts_s)
-    wn = w * n  # = 3 pi for every centre, computed generally
+    n, lower, upper, freq, w, wn = _grid_bins(n1, m, ts_s)
     lag = np.maximum(1, np.round(n / gate_divisor)).astype(np.int64)
-    # the gate reaches GATE_MARGIN (relative) beyond both edges, as bin_of_frequency: a
-    # frequency on an edge belongs to both bins and is never rejected by round-off
-    gate_lower = lower * (1.0 - GATE_MARGIN)
-    gate_upper = upper * (1.0 + GATE_MARGIN)
-    gate_lower[-1] = lower[-1] * (1.0 - OUTER_GATE_MARGIN)  # the band's outer edges
-    gate_upper[0] = upper[0] * (1.0 + OUTER_GATE_MARGIN)
+    gate_lo, gate_hi, gate_qmin = _gate_constants(lower, upper, lag, ts_s, a_id_mm)
     cy = _constant_response(w, n)
-    if not (math.isfinite(dominance) and dominance >= 0.0):
-        raise RangeError(f"dominance = {dominance!r} must be finite and >= 0",
-                         key="dft_dominance")
     inv = 1.0 / (1.0 - np.exp(-1j * w))  # 1/(1 - W): C_K = (1 - W^K)/(1 - W)
     return DftGrid(
         freq_hz=freq,
@@ -419,10 +448,9 @@ def dft_grid(
         ts_s=float(ts_s),
         selective=selective,
         lag=lag,
-        gate_lo=2.0 * np.cos(2.0 * np.pi * gate_lower * lag * ts_s),
-        gate_hi=2.0 * np.cos(2.0 * np.pi * gate_upper * lag * ts_s),
-        gate_qmin=0.5 * (GATE_MIN_AMPLITUDE * a_id_mm * _gate_gain_min(lower, upper, lag, ts_s))
-        ** 2,
+        gate_lo=gate_lo,
+        gate_hi=gate_hi,
+        gate_qmin=gate_qmin,
         cy_re=cy.real.copy(),
         cy_im=cy.imag.copy(),
         dominance=float(dominance) if selective else 0.0,
@@ -647,82 +675,18 @@ def dft_bank_update(
     r = np.broadcast_to(np.asarray(r, dtype=float), (b,))
     start_mask = np.broadcast_to(np.asarray(start_mask, dtype=bool), (b,))
     newly = np.zeros(b, dtype=bool)
-
-    start = start_mask & (state.start_step < 0)
-    if start.any():
-        rows = np.flatnonzero(start)
-        state.Y_re[rows] = 0.0
-        state.Y_im[rows] = 0.0
-        state.s_re[rows] = 1.0
-        state.s_im[rows] = 0.0
-        state.count[rows] = 0
-        state.n_seen[rows] = 0
-        state.buf[rows] = 0.0
-        state.aux[rows] = _aux_init(rows.size, state.aux.shape[2])
-        state.active[rows] = True
-        state.start_step[rows] = step_index
-
+    _start_banks(state, start_mask, step_index)
     idx = np.flatnonzero(state.active)
     if idx.size == 0:
         return newly
-    n_win = grid.n_samples[None, :]
-    rr = r[idx][:, None]
     yr, yi = state.Y_re[idx], state.Y_im[idx]
     sr, si = state.s_re[idx], state.s_im[idx]
     n = state.n_seen[idx]
-
+    aux = None
     if window == "restart":
-        cnt = state.count[idx]
-        full = cnt >= n_win
-        yr[full] = 0.0
-        yi[full] = 0.0
-        sr[full] = 1.0
-        si[full] = 0.0
-        cnt[full] = 0
-        yr += rr * sr
-        yi += rr * si
-        cnt += 1
-        if grid.selective:
-            aux = state.aux[idx]
-            pp, qq, sm, nt = aux[:, 0], aux[:, 1], aux[:, 2], aux[:, 3]
-            pp[full] = 0.0
-            qq[full] = 0.0
-            sm[full] = 0.0
-            nt[full] = 0.0
-            # buf holds the running sum C_k = r_0 + ... + r_k since the bank start
-            n_buf = state.buf.shape[1]
-            c_prev = np.where(n > 0, state.buf[idx, (n - 1) % n_buf], 0.0)
-            c0 = c_prev + r[idx]
-            for m_ in range(n_win.shape[1]):
-                lag = int(grid.lag[m_])
-                on = n >= 5 * lag
-                if not on.any():
-                    continue
-                rows_, ns_ = idx[on], n[on]
-                c1, c2, c3, c4, c5 = (state.buf[rows_, (ns_ - k * lag) % n_buf]
-                                      for k in (1, 2, 3, 4, 5))
-                e0 = ((c0[on] - 3.0 * c1) + 3.0 * c2) - c3
-                e1 = ((c1 - 3.0 * c2) + 3.0 * c3) - c4
-                e2 = ((c2 - 3.0 * c3) + 3.0 * c4) - c5
-                pp[on, m_] += e1 * (e0 + e2)
-                qq[on, m_] += e1 * e1
-                nt[on, m_] += 1.0
-            sm += rr
-            state.aux[idx] = aux
-            state.buf[idx, n % n_buf] = c0
+        cnt, aux = _restart_window_step(state, idx, r, yr, yi, sr, si, n, grid)
     else:
-        if state.buf.shape[1] < int(grid.n_samples.max()):
-            raise RangeError("bank state was not initialised for the sliding window", key="window")
-        n_buf = state.buf.shape[1]
-        old_pos = (n[:, None] - n_win) % n_buf
-        r_old = state.buf[idx[:, None], old_pos] * (n[:, None] >= n_win)
-        # phase of the leaving sample r_{n-N}: s_n W^{-N}
-        so_r = sr * grid.wn_re - si * grid.wn_im
-        so_i = sr * grid.wn_im + si * grid.wn_re
-        yr += rr * sr - r_old * so_r
-        yi += rr * si - r_old * so_i
-        state.buf[idx, n % n_buf] = r[idx]
-        cnt = np.minimum(n[:, None] + 1, n_win)
+        cnt = _sliding_window_step(state, idx, r, yr, yi, sr, si, n, grid)
 
     # s <- W s (eq. 20)
     sr, si = sr * grid.w_re - si * grid.w_im, sr * grid.w_im + si * grid.w_re
@@ -737,22 +701,7 @@ def dft_bank_update(
     state.n_seen[idx] = n + 1
 
     if grid.selective:
-        # mean-removed window sum; the frequency gate of the module docstring
-        mean = sm / n_win
-        pr = yr - mean * grid.cy_re
-        pi_ = yi - mean * grid.cy_im
-        p2 = pr * pr + pi_ * pi_
-        ratio = p2 / (grid.threshold_mm * grid.threshold_mm)
-        gate = ((qq > grid.gate_qmin * nt) & (nt > 0.0) & (pp >= grid.gate_hi * qq)
-                & (pp <= grid.gate_lo * qq))
-        ratio = np.where((cnt >= n_win) & gate, ratio, 0.0)
-        passed = ratio > 1.0  # only full windows: ratio is 0 elsewhere
-        if grid.dominance > 0.0 and passed.any():
-            # a bin that passed in one of its earlier windows is confirmed: no dominance test
-            prev = state.aux[idx, 4] > 0.5
-            dom = _dominant(yr, yi, sr, si, sm, cnt, p2, grid) | prev
-            state.aux[idx, 4] = (passed | prev).astype(float)
-            ratio = np.where(dom, ratio, 0.0)
+        ratio = _selective_ratios(state, idx, yr, yi, sr, si, cnt, aux, grid)
     else:
         ratio = (yr * yr + yi * yi) / (grid.threshold_mm * grid.threshold_mm)
         ratio = np.where(cnt >= grid.min_count, ratio, 0.0)
@@ -765,3 +714,124 @@ def dft_bank_update(
         state.id_bin[rows] = np.argmax(ratio[hit], axis=1)
         newly[rows] = True
     return newly
+
+
+def _start_banks(state: DftBankState, start_mask: np.ndarray, step_index: int) -> None:
+    """Start the banks whose start condition (eq. 14's decision) holds for the first time:
+    reset their sums, phasors, counts and buffers, mark them active at ``step_index``."""
+    start = start_mask & (state.start_step < 0)
+    if start.any():
+        rows = np.flatnonzero(start)
+        state.Y_re[rows] = 0.0
+        state.Y_im[rows] = 0.0
+        state.s_re[rows] = 1.0
+        state.s_im[rows] = 0.0
+        state.count[rows] = 0
+        state.n_seen[rows] = 0
+        state.buf[rows] = 0.0
+        state.aux[rows] = _aux_init(rows.size, state.aux.shape[2])
+        state.active[rows] = True
+        state.start_step[rows] = step_index
+
+
+def _restart_window_step(state: DftBankState, idx: np.ndarray, r: np.ndarray, yr: np.ndarray,
+                         yi: np.ndarray, sr: np.ndarray, si: np.ndarray, n: np.ndarray,
+                         grid: DftGrid) -> tuple[np.ndarray, np.ndarray | None]:
+    """The restarting window's update (eq. 18) of the active banks ``idx``: a full window
+    starts again, then ``r`` is added; ``yr``, ``yi``, ``sr``, ``si`` (B', M) in place.
+
+    Returns the new counts (B', M) and, for the selective rule, the banks' updated rule state
+    (B', 5, M: the gate sums P and Q, the window sum, the gate-term count, the confirmation
+    flag), also written back into ``state`` with the running sums of ``buf``; else None.
+    """
+    n_win = grid.n_samples[None, :]
+    rr = r[idx][:, None]
+    cnt = state.count[idx]
+    full = cnt >= n_win
+    yr[full] = 0.0
+    yi[full] = 0.0
+    sr[full] = 1.0
+    si[full] = 0.0
+    cnt[full] = 0
+    yr += rr * sr
+    yi += rr * si
+    cnt += 1
+    if not grid.selective:
+        return cnt, None
+    aux = state.aux[idx]
+    pp, qq, sm, nt = aux[:, 0], aux[:, 1], aux[:, 2], aux[:, 3]
+    pp[full] = 0.0
+    qq[full] = 0.0
+    sm[full] = 0.0
+    nt[full] = 0.0
+    # buf holds the running sum C_k = r_0 + ... + r_k since the bank start
+    n_buf = state.buf.shape[1]
+    c_prev = np.where(n > 0, state.buf[idx, (n - 1) % n_buf], 0.0)
+    c0 = c_prev + r[idx]
+    for m_ in range(n_win.shape[1]):
+        lag = int(grid.lag[m_])
+        on = n >= 5 * lag
+        if not on.any():
+            continue
+        rows_, ns_ = idx[on], n[on]
+        c1, c2, c3, c4, c5 = (state.buf[rows_, (ns_ - k * lag) % n_buf]
+                              for k in (1, 2, 3, 4, 5))
+        e0 = ((c0[on] - 3.0 * c1) + 3.0 * c2) - c3
+        e1 = ((c1 - 3.0 * c2) + 3.0 * c3) - c4
+        e2 = ((c2 - 3.0 * c3) + 3.0 * c4) - c5
+        pp[on, m_] += e1 * (e0 + e2)
+        qq[on, m_] += e1 * e1
+        nt[on, m_] += 1.0
+    sm += rr
+    state.aux[idx] = aux
+    state.buf[idx, n % n_buf] = c0
+    return cnt, aux
+
+
+def _sliding_window_step(state: DftBankState, idx: np.ndarray, r: np.ndarray, yr: np.ndarray,
+                         yi: np.ndarray, sr: np.ndarray, si: np.ndarray, n: np.ndarray,
+                         grid: DftGrid) -> np.ndarray:
+    """The sliding window's update (eq. 18) of the active banks ``idx``: ``r`` in, the sample
+    N steps back out; ``yr``, ``yi`` (B', M) in place, ``r`` into the ring buffer.  Returns
+    the samples in each window (B', M)."""
+    n_win = grid.n_samples[None, :]
+    rr = r[idx][:, None]
+    if state.buf.shape[1] < int(grid.n_samples.max()):
+        raise RangeError("bank state was not initialised for the sliding window", key="window")
+    n_buf = state.buf.shape[1]
+    old_pos = (n[:, None] - n_win) % n_buf
+    r_old = state.buf[idx[:, None], old_pos] * (n[:, None] >= n_win)
+    # phase of the leaving sample r_{n-N}: s_n W^{-N}
+    so_r = sr * grid.wn_re - si * grid.wn_im
+    so_i = sr * grid.wn_im + si * grid.wn_re
+    yr += rr * sr - r_old * so_r
+    yi += rr * si - r_old * so_i
+    state.buf[idx, n % n_buf] = r[idx]
+    return np.minimum(n[:, None] + 1, n_win)
+
+
+def _selective_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: np.ndarray,
+                      sr: np.ndarray, si: np.ndarray, cnt: np.ndarray, aux: np.ndarray,
+                      grid: DftGrid) -> np.ndarray:
+    """The selective rule's rho^2 over the squared threshold per bin (B', M), after the
+    update: the mean-removed full-window sum, 0 where the window is partial or the frequency
+    gate (module docstring) fails, and where the lower-bin dominance test fails (with
+    ``grid.dominance`` > 0; a bin that passed in an earlier window is confirmed)."""
+    n_win = grid.n_samples[None, :]
+    pp, qq, sm, nt = aux[:, 0], aux[:, 1], aux[:, 2], aux[:, 3]
+    mean = sm / n_win
+    pr = yr - mean * grid.cy_re
+    pi_ = yi - mean * grid.cy_im
+    p2 = pr * pr + pi_ * pi_
+    ratio = p2 / (grid.threshold_mm * grid.threshold_mm)
+    gate = ((qq > grid.gate_qmin * nt) & (nt > 0.0) & (pp >= grid.gate_hi * qq)
+            & (pp <= grid.gate_lo * qq))
+    ratio = np.where((cnt >= n_win) & gate, ratio, 0.0)
+    passed = ratio > 1.0  # only full windows: ratio is 0 elsewhere
+    if grid.dominance > 0.0 and passed.any():
+        # a bin that passed in one of its earlier windows is confirmed: no dominance test
+        prev = state.aux[idx, 4] > 0.5
+        dom = _dominant(yr, yi, sr, si, sm, cnt, p2, grid) | prev
+        state.aux[idx, 4] = (passed | prev).astype(float)
+        ratio = np.where(dom, ratio, 0.0)
+    return ratio
