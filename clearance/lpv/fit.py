@@ -687,6 +687,87 @@ def _iteration_callback(nx: int, report: Progress, every: int = 1) -> Any:
     return _CB()
 
 
+def _output_error_residuals(ca: Any, start: LpvCoefficients, phi: np.ndarray, th0: np.ndarray,
+                            scales: np.ndarray, u_mm: np.ndarray, y_mm: np.ndarray,
+                            x0_mm: np.ndarray, ts_s: float, smooth_mm: float) -> tuple:
+    """The NLP of :func:`fit_output_error` as CasADi expressions of the 15 scaled deviations
+    ``d``: the LPV model of eq. (1) simulated by single shooting (ZOH, k frozen over each
+    step, sign(ẋ) replaced by tanh((u − x)/ε)) from ``x0_mm``, for the (R, T) commands and
+    measured positions.  Returns (d, residual vector (R (T − 1),), mean square, N)."""
+    R, T = u_mm.shape
+    xs = ca.SX.sym("x", R)
+    us = ca.SX.sym("u", R)
+    cs = ca.SX.sym("c", R, 3)
+    e = us - xs
+    k = ca.fmax(cs[:, 0] + cs[:, 1] * ca.tanh(e / smooth_mm) * (xs + cs[:, 2]), _K_FLOOR)
+    step = ca.Function("lpv_step", [xs, us, cs], [xs - ca.expm1(-k * ts_s) * e])
+    sim = step.mapaccum("lpv_sim", T - 1)
+    d = ca.MX.sym("d", 15)
+    theta = ca.DM(th0) + ca.DM(scales) * d
+    C = ca.mtimes(ca.DM(phi), ca.reshape(theta, 5, 3))  # (R, 3): C0, C1, C2 per trajectory
+    X = sim(ca.DM(x0_mm), ca.DM(u_mm[:, :-1]), ca.repmat(C, 1, T - 1))
+    res = ca.vec(X - ca.DM(y_mm[:, 1:]))
+    N = R * (T - 1)
+    return d, res, ca.sumsqr(res) / N, N
+
+
+def _jacobian_condition(f_jac: Any) -> float:
+    """Condition number of JᵀJ at the start (d = 0); FitError above 1e12 (the output
+    responses do not determine the 15 coefficients)."""
+    j0 = np.array(f_jac(np.zeros(15)))
+    ev = np.linalg.eigvalsh(j0.T @ j0)
+    condition = float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
+    if not condition < 1e12:
+        raise FitError(f"the LPV fit is ill-posed: the output responses do not determine the "
+                       f"15 coefficients (condition number {condition:.3g}); use more flight "
+                       "points (--samples) or a wider envelope")
+    return condition
+
+
+def _solve_ipopt(ca: Any, d: Any, jac: Any, mse: Any, N: int, f_ref: float,
+                 report: Progress, max_iter: int, tol: float) -> tuple:
+    """IPOPT on ``mse / f_ref`` from d = 0 with the Gauss-Newton Hessian ``2 JᵀJ/N``.
+    Returns (solution, status text, converged, history (iterations, 3: objective, dual
+    infeasibility, primal step), iteration count)."""
+    lam_f = ca.MX.sym("lam_f")
+    hess = ca.Function("hess_lag", [d, ca.MX.sym("p", 0), lam_f, ca.MX.sym("lam_g", 0)],
+                       [ca.triu(lam_f * (2.0 / (N * f_ref)) * ca.mtimes(jac.T, jac))],
+                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+    cb = _iteration_callback(15, report)
+    opts = {
+        "hess_lag": hess,
+        "iteration_callback": cb,
+        "print_time": False,
+        "error_on_fail": False,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "ipopt.max_iter": int(max_iter),
+        "ipopt.tol": float(tol),
+        "ipopt.acceptable_tol": 1e-5,
+        "ipopt.acceptable_iter": 5,
+    }
+    solver = ca.nlpsol("lpv_output_error", "ipopt", {"x": d, "f": mse / f_ref}, opts)
+    sol = solver(x0=np.zeros(15))
+    stats = solver.stats()
+    status = str(stats.get("return_status", "unknown"))
+    converged = bool(stats.get("success", False))
+    it = stats.get("iterations", {})
+    history = np.column_stack([np.asarray(it.get(k, []), float)
+                               for k in ("obj", "inf_du", "alpha_pr")]) if it else np.zeros((0, 3))
+    n_iter = int(stats.get("iter_count", max(len(history) - 1, 0)))
+    return sol, status, converged, history, n_iter
+
+
+def _theta_std(j1: np.ndarray, sse: float, N: int, scales: np.ndarray) -> np.ndarray:
+    """Standard deviations of the 15 coefficients from the Jacobian ``j1`` at the optimum
+    (covariance (JᵀJ)⁻¹ SSE/(N − 15)); NaN where JᵀJ is singular."""
+    try:
+        cov = np.linalg.inv(j1.T @ j1) * (sse / max(N - 15, 1))
+        return scales * np.sqrt(np.maximum(np.diag(cov), 0.0))
+    except np.linalg.LinAlgError:
+        return np.full(15, np.nan)
+
+
 def fit_output_error(flight: np.ndarray, u_mm: np.ndarray, y_mm: np.ndarray,
                      x0_mm: np.ndarray, start: LpvCoefficients, ts_s: float, *,
                      smooth_mm: float = 0.01, max_iter: int = 50, tol: float = 1e-6,
@@ -728,20 +809,8 @@ def fit_output_error(flight: np.ndarray, u_mm: np.ndarray, y_mm: np.ndarray,
     th0 = _theta(start)
     scales = _theta_scales(start, phi, y_mm, u_mm)
 
-    xs = ca.SX.sym("x", R)
-    us = ca.SX.sym("u", R)
-    cs = ca.SX.sym("c", R, 3)
-    e = us - xs
-    k = ca.fmax(cs[:, 0] + cs[:, 1] * ca.tanh(e / smooth_mm) * (xs + cs[:, 2]), _K_FLOOR)
-    step = ca.Function("lpv_step", [xs, us, cs], [xs - ca.expm1(-k * ts_s) * e])
-    sim = step.mapaccum("lpv_sim", T - 1)
-    d = ca.MX.sym("d", 15)
-    theta = ca.DM(th0) + ca.DM(scales) * d
-    C = ca.mtimes(ca.DM(phi), ca.reshape(theta, 5, 3))  # (R, 3): C0, C1, C2 per trajectory
-    X = sim(ca.DM(np.asarray(x0_mm, float)), ca.DM(u_mm[:, :-1]), ca.repmat(C, 1, T - 1))
-    res = ca.vec(X - ca.DM(y_mm[:, 1:]))
-    N = R * (T - 1)
-    mse = ca.sumsqr(res) / N
+    d, res, mse, N = _output_error_residuals(ca, start, phi, th0, scales, u_mm, y_mm,
+                                             np.asarray(x0_mm, float), ts_s, smooth_mm)
     f_mse = ca.Function("mse", [d], [mse])
     mse0 = float(f_mse(np.zeros(15)))
     if not np.isfinite(mse0):
@@ -749,54 +818,18 @@ def fit_output_error(flight: np.ndarray, u_mm: np.ndarray, y_mm: np.ndarray,
     f_ref = max(mse0, 1e-30)
     jac = ca.jacobian(res, d)
     f_jac = ca.Function("lpv_jacobian", [d], [jac])
-    lam_f = ca.MX.sym("lam_f")
-    hess = ca.Function("hess_lag", [d, ca.MX.sym("p", 0), lam_f, ca.MX.sym("lam_g", 0)],
-                       [ca.triu(lam_f * (2.0 / (N * f_ref)) * ca.mtimes(jac.T, jac))],
-                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
-    j0 = np.array(f_jac(np.zeros(15)))
-    ev = np.linalg.eigvalsh(j0.T @ j0)
-    condition = float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
-    if not condition < 1e12:
-        raise FitError(f"the LPV fit is ill-posed: the output responses do not determine the "
-                       f"15 coefficients (condition number {condition:.3g}); use more flight "
-                       "points (--samples) or a wider envelope")
+    condition = _jacobian_condition(f_jac)
     report(f"  NLP: {R} trajectories x {T - 1} steps, 15 coefficients, start mean-square "
            f"error {mse0:.4e} mm^2, condition {condition:.3g}")
-    cb = _iteration_callback(15, report)
-    opts = {
-        "hess_lag": hess,
-        "iteration_callback": cb,
-        "print_time": False,
-        "error_on_fail": False,
-        "ipopt.print_level": 0,
-        "ipopt.sb": "yes",
-        "ipopt.max_iter": int(max_iter),
-        "ipopt.tol": float(tol),
-        "ipopt.acceptable_tol": 1e-5,
-        "ipopt.acceptable_iter": 5,
-    }
-    solver = ca.nlpsol("lpv_output_error", "ipopt", {"x": d, "f": mse / f_ref}, opts)
-    sol = solver(x0=np.zeros(15))
-    stats = solver.stats()
-    status = str(stats.get("return_status", "unknown"))
-    converged = bool(stats.get("success", False))
-    it = stats.get("iterations", {})
-    history = np.column_stack([np.asarray(it.get(k, []), float)
-                               for k in ("obj", "inf_du", "alpha_pr")]) if it else np.zeros((0, 3))
-    n_iter = int(stats.get("iter_count", max(len(history) - 1, 0)))
+    sol, status, converged, history, n_iter = _solve_ipopt(ca, d, jac, mse, N, f_ref, report,
+                                                           max_iter, tol)
     if not converged:
         raise FitError(f"IPOPT did not converge ({status}) after {n_iter} iterations of the "
                        "output-error fit (raise --max-iter, or check the design); no "
                        "coefficients written")
     d_opt = np.array(sol["x"]).ravel()
     mse_opt = float(f_mse(d_opt))
-    j1 = np.array(f_jac(d_opt))
-    sse = mse_opt * N
-    try:
-        cov = np.linalg.inv(j1.T @ j1) * (sse / max(N - 15, 1))
-        std = scales * np.sqrt(np.maximum(np.diag(cov), 0.0))
-    except np.linalg.LinAlgError:
-        std = np.full(15, np.nan)
+    std = _theta_std(np.array(f_jac(d_opt)), mse_opt * N, N, scales)
     coef = _with_theta(start, th0 + scales * d_opt)
     return OutputErrorFit(coef=coef, converged=converged, status=status, iterations=n_iter,
                           objective_start_mm2=mse0, objective_mm2=mse_opt, theta_std=std,
@@ -957,6 +990,29 @@ class LpvFitResult:
         return out
 
 
+def _fit_trajectories(plant: Plant, n_points: int, n_held: int, seed: int, duration_s: float,
+                      ts_s: float, report: Progress) -> tuple[TrajectoryData, TrajectoryData]:
+    """Steps 1 and 2 of :func:`output_error_fit`: the fit and held-out designs of experiments
+    and the nonlinear actuator (eq. 2) on them; ConfigError with too few valid fit
+    trajectories."""
+    report(f"[1/5] design of experiments: {n_points} flight points x {len(TRAIN_INPUTS)} inputs "
+           f"(fit), {n_held} x {len(HELDOUT_INPUTS)} (held-out), {duration_s:g} s each")
+    exp_tr = design_experiments(plant, n_points, seed, duration_s=duration_s, ts_s=ts_s)
+    exp_ho = design_experiments(plant, n_held, seed, heldout=True, duration_s=duration_s,
+                                ts_s=ts_s)
+    report("[2/5] nonlinear actuator (eq. 2) on every experiment")
+    train = simulate_nonlinear(plant, exp_tr)
+    held = simulate_nonlinear(plant, exp_ho)
+    for nm, dd in (("fit", train), ("held-out", held)):
+        if dd.n_excluded_saturation or dd.n_excluded_stop:
+            report(f"      {nm}: excluded {dd.n_excluded_saturation} trajectories (current "
+                   f"saturation), {dd.n_excluded_stop} (rod stop)")
+    if train.x_mm.shape[0] < MIN_POINTS:
+        raise ConfigError("the LPV fit is ill-posed: too few valid fit trajectories "
+                          f"({train.x_mm.shape[0]})", key="samples")
+    return train, held
+
+
 def output_error_fit(plant: Plant, n_points: int = 64, seed: int = 0, *,
                      n_heldout: int | None = None, duration_s: float = 4.0,
                      smooth_mm: float = 0.01, max_iter: int = 50,
@@ -1001,21 +1057,7 @@ def output_error_fit(plant: Plant, n_points: int = 64, seed: int = 0, *,
         fdd = load_fdd()
         a_per_s = fdd.a_per_s if a_per_s is None else a_per_s
         k0_per_s = fdd.k0_per_s if k0_per_s is None else k0_per_s
-    report(f"[1/5] design of experiments: {n_points} flight points x {len(TRAIN_INPUTS)} inputs "
-           f"(fit), {n_held} x {len(HELDOUT_INPUTS)} (held-out), {duration_s:g} s each")
-    exp_tr = design_experiments(plant, n_points, seed, duration_s=duration_s, ts_s=ts_s)
-    exp_ho = design_experiments(plant, n_held, seed, heldout=True, duration_s=duration_s,
-                                ts_s=ts_s)
-    report("[2/5] nonlinear actuator (eq. 2) on every experiment")
-    train = simulate_nonlinear(plant, exp_tr)
-    held = simulate_nonlinear(plant, exp_ho)
-    for nm, dd in (("fit", train), ("held-out", held)):
-        if dd.n_excluded_saturation or dd.n_excluded_stop:
-            report(f"      {nm}: excluded {dd.n_excluded_saturation} trajectories (current "
-                   f"saturation), {dd.n_excluded_stop} (rod stop)")
-    if train.x_mm.shape[0] < MIN_POINTS:
-        raise ConfigError("the LPV fit is ill-posed: too few valid fit trajectories "
-                          f"({train.x_mm.shape[0]})", key="samples")
+    train, held = _fit_trajectories(plant, n_points, n_held, seed, duration_s, ts_s, report)
     report("[3/5] start: regression on the nonlinear gain along the trajectories")
     start, start_rep = regression_on_trajectories(train)
     report(f"      regression RMS of k - K: {start_rep.rms_per_s:.4f} 1/s over "
