@@ -726,6 +726,89 @@ def _trim_residual(P, V, h, mass, xcg, alpha, de, tn):
     return np.stack([dV / G, dalpha * V / G, dq * P.iyy_per_mass_m2 * mass / qsc], axis=-1)
 
 
+def _trim_newton(P: AircraftParams, V: np.ndarray, h: np.ndarray, m: np.ndarray,
+                 x: np.ndarray, qbar: np.ndarray, tol: float,
+                 max_iter: int) -> tuple[np.ndarray, np.ndarray]:
+    """Damped Newton iteration of :func:`trim` on z = (alpha, de, thrust/weight), from the
+    lift balance, with central-difference Jacobians.  Returns (z (B, 3), the largest
+    normalised residual (B,) at z)."""
+    # initial guess from the lift balance
+    cla = P.cl_alpha_wb_per_rad + P.cl_alpha_tail_per_rad * P.tail_area_m2 / P.wing_area_m2 * (
+        1.0 - P.downwash_gradient
+    )
+    cl_req = m * G / (qbar * P.wing_area_m2)
+    alpha = P.alpha_l0_rad + cl_req / cla
+    de = np.zeros_like(V)
+    tn = np.full_like(V, 0.05)
+    z = np.stack([alpha, de, tn], axis=-1)
+    steps = np.array([1e-7, 1e-7, 1e-8])
+    converged = np.zeros(V.size, dtype=bool)
+    for _ in range(max_iter):
+        r = _trim_residual(P, V, h, m, x, z[:, 0], z[:, 1], z[:, 2])
+        err = np.max(np.abs(r), axis=-1)
+        converged = np.isfinite(err) & (err < tol)
+        if converged.all():
+            break
+        jac = np.empty((V.size, 3, 3))
+        for j in range(3):
+            zp = z.copy()
+            zm = z.copy()
+            zp[:, j] += steps[j]
+            zm[:, j] -= steps[j]
+            rp = _trim_residual(P, V, h, m, x, zp[:, 0], zp[:, 1], zp[:, 2])
+            rm = _trim_residual(P, V, h, m, x, zm[:, 0], zm[:, 1], zm[:, 2])
+            jac[:, :, j] = (rp - rm) / (2.0 * steps[j])
+        dz = np.linalg.solve(jac, -r[..., None])[..., 0]
+        # damp large steps (keeps Newton away from the post-stall branch)
+        scale = np.minimum(1.0, 0.2 / np.maximum(np.abs(dz[:, 0]), 1e-300))
+        z = z + np.where(converged[:, None], 0.0, dz * scale[:, None])
+    r = _trim_residual(P, V, h, m, x, z[:, 0], z[:, 1], z[:, 2])
+    return z, np.max(np.abs(r), axis=-1)
+
+
+def _check_trim(P: AircraftParams, h: np.ndarray, err: np.ndarray, alpha: np.ndarray,
+                de: np.ndarray, thrust: np.ndarray, v_kt: np.ndarray, a_ft: np.ndarray,
+                m: np.ndarray, x: np.ndarray) -> None:
+    """FlightPointError naming the first trim point that did not converge or lies beyond the
+    stall margin, the elevator stops or the thrust limits (one reason per point, in that
+    order)."""
+    t_min, t_max = thrust_limits(P, h)
+    n = alpha.size
+    reasons = [""] * n
+    bad = np.zeros(n, dtype=bool)
+
+    def flag(mask: np.ndarray, text) -> None:
+        for i in np.flatnonzero(mask & ~bad):
+            reasons[i] = text(i)
+            bad[i] = True
+
+    alpha_lim = P.alpha_stall_rad - P.alpha_margin_rad
+    flag(~(err < 1e-9), lambda i: f"trim did not converge (residual {err[i]:.3g})")
+    flag(
+        alpha > alpha_lim,
+        lambda i: (
+            f"trim angle of attack {np.degrees(alpha[i]):.2f} deg beyond the stall margin "
+            f"(limit {np.degrees(alpha_lim):.2f} deg)"
+        ),
+    )
+    flag(
+        (de < P.de_min_rad) | (de > P.de_max_rad),
+        lambda i: (
+            f"trim elevator {np.degrees(de[i]):.2f} deg beyond its stops "
+            f"[{np.degrees(P.de_min_rad):.1f}, {np.degrees(P.de_max_rad):.1f}] deg"
+        ),
+    )
+    flag(
+        thrust > t_max,
+        lambda i: f"trim thrust {thrust[i]:.4g} N beyond the maximum {t_max[i]:.4g} N",
+    )
+    flag(
+        thrust < t_min,
+        lambda i: f"trim thrust {thrust[i]:.4g} N below idle {t_min[i]:.4g} N",
+    )
+    _raise_first(bad, reasons, v_kt, a_ft, m, x)
+
+
 def trim(
     P: AircraftParams,
     env: EnvelopeParams,
@@ -771,77 +854,11 @@ def trim(
     V = cas_to_tas(vcas, h)
     _, _, rho, a_snd = isa(h)
     qbar = 0.5 * rho * V * V
-    # initial guess from the lift balance
-    cla = P.cl_alpha_wb_per_rad + P.cl_alpha_tail_per_rad * P.tail_area_m2 / P.wing_area_m2 * (
-        1.0 - P.downwash_gradient
-    )
-    cl_req = m * G / (qbar * P.wing_area_m2)
-    alpha = P.alpha_l0_rad + cl_req / cla
-    de = np.zeros_like(V)
-    tn = np.full_like(V, 0.05)
-    z = np.stack([alpha, de, tn], axis=-1)
-    steps = np.array([1e-7, 1e-7, 1e-8])
-    converged = np.zeros(V.size, dtype=bool)
-    for _ in range(max_iter):
-        r = _trim_residual(P, V, h, m, x, z[:, 0], z[:, 1], z[:, 2])
-        err = np.max(np.abs(r), axis=-1)
-        converged = np.isfinite(err) & (err < tol)
-        if converged.all():
-            break
-        jac = np.empty((V.size, 3, 3))
-        for j in range(3):
-            zp = z.copy()
-            zm = z.copy()
-            zp[:, j] += steps[j]
-            zm[:, j] -= steps[j]
-            rp = _trim_residual(P, V, h, m, x, zp[:, 0], zp[:, 1], zp[:, 2])
-            rm = _trim_residual(P, V, h, m, x, zm[:, 0], zm[:, 1], zm[:, 2])
-            jac[:, :, j] = (rp - rm) / (2.0 * steps[j])
-        dz = np.linalg.solve(jac, -r[..., None])[..., 0]
-        # damp large steps (keeps Newton away from the post-stall branch)
-        scale = np.minimum(1.0, 0.2 / np.maximum(np.abs(dz[:, 0]), 1e-300))
-        z = z + np.where(converged[:, None], 0.0, dz * scale[:, None])
-    r = _trim_residual(P, V, h, m, x, z[:, 0], z[:, 1], z[:, 2])
-    err = np.max(np.abs(r), axis=-1)
+    z, err = _trim_newton(P, V, h, m, x, qbar, tol, max_iter)
     alpha, de, tn = z[:, 0], z[:, 1], z[:, 2]
     thrust = tn * m * G
-    t_min, t_max = thrust_limits(P, h)
     mach = V / a_snd
-
-    n = V.size
-    reasons = [""] * n
-    bad = np.zeros(n, dtype=bool)
-
-    def flag(mask: np.ndarray, text) -> None:
-        for i in np.flatnonzero(mask & ~bad):
-            reasons[i] = text(i)
-            bad[i] = True
-
-    alpha_lim = P.alpha_stall_rad - P.alpha_margin_rad
-    flag(~(err < 1e-9), lambda i: f"trim did not converge (residual {err[i]:.3g})")
-    flag(
-        alpha > alpha_lim,
-        lambda i: (
-            f"trim angle of attack {np.degrees(alpha[i]):.2f} deg beyond the stall margin "
-            f"(limit {np.degrees(alpha_lim):.2f} deg)"
-        ),
-    )
-    flag(
-        (de < P.de_min_rad) | (de > P.de_max_rad),
-        lambda i: (
-            f"trim elevator {np.degrees(de[i]):.2f} deg beyond its stops "
-            f"[{np.degrees(P.de_min_rad):.1f}, {np.degrees(P.de_max_rad):.1f}] deg"
-        ),
-    )
-    flag(
-        thrust > t_max,
-        lambda i: f"trim thrust {thrust[i]:.4g} N beyond the maximum {t_max[i]:.4g} N",
-    )
-    flag(
-        thrust < t_min,
-        lambda i: f"trim thrust {thrust[i]:.4g} N below idle {t_min[i]:.4g} N",
-    )
-    _raise_first(bad, reasons, v_kt, a_ft, m, x)
+    _check_trim(P, h, err, alpha, de, thrust, v_kt, a_ft, m, x)
     return TrimPoint(
         vcas_ms=vcas,
         v_tas_ms=V,
@@ -924,12 +941,7 @@ def fcs_step(
                    - r kff (nz_ref - cos(theta) cos(phi)) + I,      I += r**n_i ki e dt
         r = qbar_ref / max(qbar, qbar_min),  n_nz = sched_exponent_nz,  n_i = sched_exponent_i
 
-    with anti-windup: the integrator is not allowed to move further into a saturated stop (it
-    is frozen, never pushed back) and stays within ``[de_min - trim_de, de_max - trim_de]``;
-    ``de_cmd`` is limited to the elevator stops.  Auto-thrust:
-    PI on the calibrated-airspeed error to the (prefiltered) target ``vcas_trim + dvcas_cmd``,
-    gains per unit ``mass_ref_kg``, same anti-windup against the thrust limits, then a first-order
-    engine lag (``engine_tau_s``).
+    with anti-windup (:func:`_pitch_law`); then the auto-thrust (:func:`_auto_thrust`).
 
     Parameters
     ----------
@@ -1021,11 +1033,27 @@ def fcs_step_scheduled(
     dvcas_cmd_ms: FloatArray,
     dt: float,
 ) -> tuple[tuple, FloatArray, FloatArray]:
-    """:func:`fcs_step` with a precomputed :func:`fcs_schedule` (same arithmetic otherwise)."""
+    """:func:`fcs_step` with a precomputed :func:`fcs_schedule` (same arithmetic otherwise):
+    :func:`_fcs_demand`, :func:`_pitch_law`, :func:`_auto_thrust`."""
     f_nz, integ, dv_tgt, t_int, t_act = state
+    f_new, cphi = _fcs_demand(P, sched, f_nz, V, alpha, theta, stick, fpa_mode,
+                              gamma_cmd_rad, phi)
+    integ_new, de_cmd = _pitch_law(P, sched, integ, f_new, cphi, trim_de_rad, V, alpha, q,
+                                   theta, nz, dt)
+    dv_new, t_int_new, t_act_new = _auto_thrust(P, sched, dv_tgt, t_int, t_act, trim_thrust_n,
+                                                vcas_trim_ms, vcas_ms, dvcas_cmd_ms, dt)
+    return (f_new, integ_new, dv_new, t_int_new, t_act_new), de_cmd, t_act_new
+
+
+@register_jitable
+def _fcs_demand(P: AircraftParams, sched: tuple, f_nz: FloatArray, V: FloatArray,
+                alpha: FloatArray, theta: FloatArray, stick: FloatArray, fpa_mode: FloatArray,
+                gamma_cmd_rad: FloatArray, phi: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The load-factor demand of the pitch law (ufunc-only; see :func:`fcs_step`): stick
+    shaping or the flight-path-angle mode, then the first-order prefilter.  Returns (the
+    prefiltered demand f, cos(phi) floored at cos(bank_max_rad))."""
     pull = P.fcs_stick_pull_g
     push = P.fcs_stick_push_g
-    # --- demand -------------------------------------------------------------------------
     s = np.minimum(np.maximum(stick, -1.0), 1.0)
     dnz_stick = pull * np.maximum(s, 0.0) + push * np.minimum(s, 0.0)
     cphi = np.maximum(np.cos(phi), sched[8])
@@ -1036,7 +1064,19 @@ def fcs_step_scheduled(
     dnz_dem = dnz_stick + mode * (dnz_fpa - dnz_stick)
     a_f = sched[5]
     f_new = f_nz + a_f * (dnz_dem - f_nz)
-    # --- pitch law ----------------------------------------------------------------------
+    return f_new, cphi
+
+
+@register_jitable
+def _pitch_law(P: AircraftParams, sched: tuple, integ: FloatArray, f_new: FloatArray,
+               cphi: FloatArray, trim_de_rad: FloatArray, V: FloatArray, alpha: FloatArray,
+               q: FloatArray, theta: FloatArray, nz: FloatArray,
+               dt: float) -> tuple[FloatArray, FloatArray]:
+    """The pitch law's elevator command with integral action (ufunc-only; the law is in
+    :func:`fcs_step`) and anti-windup: the integrator is not allowed to move further into a
+    saturated stop (it is frozen, never pushed back) and stays within ``[de_min - trim_de,
+    de_max - trim_de]``; ``de_cmd`` is limited to the elevator stops.  Returns (the new
+    integrator, de_cmd)."""
     ct = np.cos(theta)
     nz_ref = ct + (1.0 / cphi - 1.0) + f_new
     q_ref = G / V * (nz_ref - ct * cphi)
@@ -1064,7 +1104,18 @@ def fcs_step_scheduled(
         np.maximum(integ_new, P.de_min_rad - trim_de_rad), P.de_max_rad - trim_de_rad
     )
     de_cmd = np.minimum(np.maximum(prop + integ_new, P.de_min_rad), P.de_max_rad)
-    # --- auto-thrust ----------------------------------------------------------------------
+    return integ_new, de_cmd
+
+
+@register_jitable
+def _auto_thrust(P: AircraftParams, sched: tuple, dv_tgt: FloatArray, t_int: FloatArray,
+                 t_act: FloatArray, trim_thrust_n: FloatArray, vcas_trim_ms: FloatArray,
+                 vcas_ms: FloatArray, dvcas_cmd_ms: FloatArray,
+                 dt: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The auto-thrust (ufunc-only): PI on the calibrated-airspeed error to the (prefiltered)
+    target ``vcas_trim + dvcas_cmd``, gains per unit ``mass_ref_kg``, the anti-windup of
+    :func:`_pitch_law` against the thrust limits, then a first-order engine lag
+    (``engine_tau_s``).  Returns (the new speed-target offset, integrator, engine thrust)."""
     a_v = sched[6]
     dv_new = dv_tgt + a_v * (dvcas_cmd_ms - dv_tgt)
     ev = vcas_trim_ms + dv_new - vcas_ms
@@ -1081,4 +1132,4 @@ def fcs_step_scheduled(
     t_cmd = np.minimum(np.maximum(t_prop + t_int_new, t_min), t_max)
     a_e = sched[7]
     t_act_new = t_act + a_e * (t_cmd - t_act)
-    return (f_new, integ_new, dv_new, t_int_new, t_act_new), de_cmd, t_act_new
+    return dv_new, t_int_new, t_act_new
