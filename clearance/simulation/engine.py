@@ -330,166 +330,271 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
     B = batch.size
     ts = S.ts
     Pa, Pact, Pl, Ps = plant.aircraft, plant.actuator, plant.lpv, plant.sensor
-    tp = S.tp
-    V, alpha, theta, h = (S.v0.copy(), S.alpha0.copy(), tp.theta_rad.copy(),
-                          tp.h_m.copy())
-    q = np.zeros(B)
-    mass, xcg = batch.mass_kg.astype(float), batch.xcg_frac_mac.astype(float)
-    fcs = tuple(a.copy() for a in S.fcs0)
+    V, alpha, q, theta, h, mass, xcg, fcs, x, thrust, dry = _initial_plant_state(S, batch)
     rpr = S.rod_per_rad
-    x = S.x0.copy()
-    thrust = tp.thrust_n.copy()
-    dry = tuple(a.copy() for a in S.dry0)
     sigma, quant = Ps.rod_noise_std_mm, Ps.rod_quantization_mm
-
-    def measure(xr, n):
-        z = sensor_normal(S.noise_key, STREAM_SENSOR, n)
-        yv = xr + sigma * z
-        if quant > 0.0:
-            yv = quant * np.round(yv / quant)
-        return yv
-
-    y = measure(x, 0)
+    y = _measure(S, x, 0, sigma, quant)
     bank = dft_bank_init(B, S.grid, fdd.window)
-    r = np.zeros(B)
-    rid = np.zeros(B)  # the identification residual (no saturation gate)
-    xi = np.zeros(B)
-    man, fault = batch.maneuver, batch.fault
-    offset = fault.offset_mm.copy()
+    r, rid, xi = np.zeros(B), np.zeros(B), np.zeros(B)  # rid: no saturation gate
+    man, fault, offset = batch.maneuver, batch.fault, batch.fault.offset_mm.copy()
     n_steps, n_f = S.n_steps, S.n_f
 
-    alarm = np.zeros(B, bool)
-    t_det_step = np.full(B, -1, np.int64)
-    max_theta = np.zeros(B)
-    max_theta_win = np.full(B, -np.inf)
-    diverged = np.zeros(B, bool)
-    div_step = np.full(B, -1, np.int64)
-    H, M, T = hist_idx.size, len(S.grid.freq_hz), S.T
-    rec = np.zeros((H, len(REC_NAMES), T + 1)) if H else None
-    rec_y = np.zeros((H, M, T + 1)) if H else None
-    rres = np.zeros((B, T + 1)) if record_residuals else None
-    ch = {name: k for k, name in enumerate(REC_NAMES)}
-    if H:
-        hi = hist_idx
-        for name, val in (("x_mm", x), ("y_mm", y), ("u_mm", x), ("u_eff_mm", x),
-                          ("v_tas_ms", V), ("alpha_rad", alpha), ("pitch_rad", theta),
-                          ("h_m", h)):
-            rec[:, ch[name], 0] = val[hi]
+    alarm, diverged = np.zeros(B, bool), np.zeros(B, bool)
+    t_det_step, div_step = np.full(B, -1, np.int64), np.full(B, -1, np.int64)
+    max_theta, max_theta_win = np.zeros(B), np.full(B, -np.inf)
+    H, T = hist_idx.size, S.T
+    rec, rec_y, rres = _history_arrays(S, hist_idx, B, record_residuals, (
+        ("x_mm", x), ("y_mm", y), ("u_mm", x), ("u_eff_mm", x), ("v_tas_ms", V),
+        ("alpha_rad", alpha), ("pitch_rad", theta), ("h_m", h)))
 
     prof_cur = np.zeros(B, np.int64)  # profile cursors (segment index per scenario)
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         for n in range(T):
             t = n * ts
             live = (n < n_steps) & ~diverged
-            zu, zw = normal_pair(S.wind_key, STREAM_TURBULENCE, np.uint64(n))
-            dry, ug, wg = dryden_step(dry, S.dry_c, zu, zw)
-            ug = ug + discrete_gust(t, S.gust_onset, S.gust_rate, S.gust_amp_u)
-            wg = wg + discrete_gust(t, S.gust_onset, S.gust_rate, S.gust_amp_w)
-            prof = profile_value(t - man.start_s, man.bp_t_s, man.bp_v, prof_cur)
-            stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs(
-                man.kind, man.start_s, man.p1, man.p2, man.p3, prof, t)
+            dry, ug, wg, (stick, fpa_mode, gamma_cmd, phi, dvcas) = _wind_and_pilot(
+                S, man, dry, prof_cur, n, t)
             if open_loop:
                 u = S.x0 + ol_gain * stick
                 nz = np.full(B, np.nan)  # no aircraft in open-loop mode
-                vcas = tp.vcas_ms
+                vcas = S.tp.vcas_ms
             else:
-                k1 = airframe_derivs(Pa, V, alpha, q, theta, h, x / rpr, thrust, mass, xcg, ug,
-                                     wg, phi)
+                k1, vcas, fcs, thrust_next, u = _control_law(
+                    Pa, S, fcs, (V, alpha, q, theta, h), x, thrust, mass, xcg, ug, wg,
+                    (stick, fpa_mode, gamma_cmd, phi, dvcas))
                 nz = k1[5]
-                vcas = tas_to_cas(V + ug, h)  # the air data measure the air-relative speed
-                fcs, de_cmd, thrust_next = fcs_step_scheduled(
-                    Pa, S.fcs_sched, fcs, tp.de_rad, tp.thrust_n, tp.vcas_ms, V, alpha, q, theta,
-                    h, nz, vcas, stick, fpa_mode, gamma_cmd, phi, dvcas, ts)
-                u = de_cmd * rpr
             u = np.minimum(np.maximum(u, Pact.rod_min_mm), Pact.rod_max_mm)
-            act = 1.0 * (n >= n_f)
-            first = (n == n_f) & (fault.kind == SOLID) & (fault.offset_hold > 0)
-            offset = np.where(first, u, offset)
-            f = np.where(act > 0.0, fault.amplitude_mm * np.sin(
-                2.0 * np.pi * fault.frequency_hz * (n - n_f) * ts + fault.phase_rad), 0.0)
-            u_eff = apply_fault(fault.kind, u, f, act, offset)
-            if open_loop:
-                qb, at = S.qbar_hinge0, S.alpha_t0 + wg / V
-            else:
-                qb, at = hinge_condition(Pa, V, alpha, q, h, ug, wg)
-            x_new = actuator_step(Pact, x, u_eff, qb, at, ts)
+            offset, f, u_eff = _fault_input(fault, u, offset, n, n_f, ts)
+            x_new = _actuator(plant, S, x, u_eff, open_loop, V, alpha, q, h, ug, wg)
             h_old = h
             if not open_loop:
-                s0 = (V, alpha, q, theta, h)
-                sp = tuple(s0[j] + ts * k1[j] for j in range(5))
-                k2 = airframe_derivs(Pa, sp[0], sp[1], sp[2], sp[3], sp[4], x_new / rpr,
-                                     thrust, mass, xcg, ug, wg, phi)
-                V, alpha, q, theta, h = (s0[j] + 0.5 * ts * (k1[j] + k2[j]) for j in range(5))
+                V, alpha, q, theta, h = _heun_corrector(Pa, (V, alpha, q, theta, h), k1,
+                                                        x_new / rpr, thrust, mass, xcg, ug, wg,
+                                                        phi, ts)
                 thrust = thrust_next
-            y_new = measure(x_new, n + 1)
-            vkt = vcas / KT_TO_MS + batch.err_vcas_kt
-            hft = h_old / FT_TO_M + batch.err_altitude_ft
-            c0, c1, c2 = lpv_coefficients_at(Pl, vkt, hft, S.m_est, S.xcg_est)
-            k = lpv_gain(c0, c1, c2, y, np.sign(u - y))
-            r_abs_old = np.abs(r)
-            r, rid = residual_step_pair(r, rid, y, y_new, u, k, S.rc)
-            xi, _ = narendra_step(xi, r_abs_old, S.nc)
-            theta_e = xi + fdd.alpha * np.abs(r)  # θ_{n+1} = ξ_{n+1} + α|r_{n+1}| (eq. 13)
+            y_new = _measure(S, x_new, n + 1, sigma, quant)
+            k, r, rid, xi, theta_e = _fdd_chain(Pl, S, batch, fdd, vcas, h_old, u, y, y_new, r,
+                                                rid, xi)
             if rres is not None:
                 rres[:, n + 1] = np.where(n < n_steps, r, 0.0)
             x, y = x_new, y_new
 
-            bad = live & ~(np.isfinite(V) & np.isfinite(alpha) & np.isfinite(q)
-                           & np.isfinite(theta) & np.isfinite(h) & np.isfinite(x)
-                           & np.isfinite(r) & np.isfinite(xi))
+            bad = live & ~_all_finite(V, alpha, q, theta, h, x, r, xi)
             if bad.any():
                 diverged |= bad
                 div_step = np.where(bad, n + 1, div_step)
                 live = live & ~bad
-                # freeze the diverged scenarios at their trim: no NaN propagates further
-                V = np.where(bad, S.v0, V)
-                alpha = np.where(bad, S.alpha0, alpha)
-                q = np.where(bad, 0.0, q)
-                theta = np.where(bad, tp.theta_rad, theta)
-                h = np.where(bad, tp.h_m, h)
-                x = np.where(bad, S.x0, x)
-                y = np.where(bad, x, y)
-                r = np.where(bad, 0.0, r)
-                rid = np.where(bad, 0.0, rid)
-                xi = np.where(bad, 0.0, xi)
-                theta_e = np.where(bad, 0.0, theta_e)
+                V, alpha, q, theta, h, x, y, r, rid, xi, theta_e = _freeze_diverged(
+                    bad, S, V, alpha, q, theta, h, x, y, r, rid, xi, theta_e)
 
             m1 = n + 1
-            max_theta = np.where(live, np.maximum(max_theta, theta_e), max_theta)
-            in_win = live & (m1 >= n_f) & (m1 <= n_f + S.win_steps)
-            max_theta_win = np.where(in_win, np.maximum(max_theta_win, theta_e), max_theta_win)
-            fire = live & (theta_e >= fdd.threshold)
-            t_det_step = np.where(fire & ~alarm, m1, t_det_step)
-            alarm |= fire
+            max_theta, max_theta_win, t_det_step = _decide(
+                S, fdd, live, m1, theta_e, alarm, max_theta, max_theta_win, t_det_step)
             dft_bank_update(bank, rid, alarm & live, m1, S.grid, fdd.window)
 
             if H:
-                hi = hist_idx
-                for name, val in (("stick", stick), ("u_mm", u), ("u_eff_mm", u_eff),
-                                  ("fault_mm", f), ("k_lpv", k), ("nz", nz), ("ug_ms", ug),
-                                  ("wg_ms", wg)):
-                    rec[:, ch[name], n] = np.broadcast_to(val, (B,))[hi]
-                keep = m1 <= n_steps[hi]
-                for name, val in (("x_mm", x), ("y_mm", y), ("r_mm", r), ("theta", theta_e),
-                                  ("v_tas_ms", V), ("alpha_rad", alpha), ("q_rad_s", q),
-                                  ("pitch_rad", theta), ("h_m", h)):
-                    rec[:, ch[name], m1] = np.where(keep, val[hi], rec[:, ch[name], m1])
-                rec_y[:, :, m1] = np.where(keep[:, None],
-                                           np.hypot(bank.Y_re[hi], bank.Y_im[hi]),
-                                           rec_y[:, :, m1])
+                _record(rec, hist_idx, n, None, (
+                    ("stick", stick), ("u_mm", u), ("u_eff_mm", u_eff), ("fault_mm", f),
+                    ("k_lpv", k), ("nz", nz), ("ug_ms", ug), ("wg_ms", wg)), B)
+                _record_end_of_step(rec, rec_y, hist_idx, m1, n_steps, bank, (
+                    ("x_mm", x), ("y_mm", y), ("r_mm", r), ("theta", theta_e), ("v_tas_ms", V),
+                    ("alpha_rad", alpha), ("q_rad_s", q), ("pitch_rad", theta), ("h_m", h)))
 
     ident = bank.identified & (bank.id_step <= n_steps) & ~diverged
-    return RawOutputs(
-        max_theta=max_theta,
-        max_theta_win=max_theta_win,
-        t_det_step=t_det_step,
-        id_step=np.where(ident, bank.id_step, -1),
-        id_bin=np.where(ident, bank.id_bin, -1),
-        div_step=div_step,
-        rec=rec,
-        rec_y=rec_y,
-        residuals=rres,
-    )
+    return RawOutputs(max_theta=max_theta, max_theta_win=max_theta_win, t_det_step=t_det_step,
+                      id_step=np.where(ident, bank.id_step, -1),
+                      id_bin=np.where(ident, bank.id_bin, -1), div_step=div_step, rec=rec,
+                      rec_y=rec_y, residuals=rres)
+
+
+def _history_arrays(S: Setup, hist_idx: np.ndarray, B: int, record_residuals: bool,
+                    initial: tuple) -> tuple:
+    """The recorded histories (H, NREC, T+1) with their ``initial`` values at step 0, the
+    DFT bank's |Y_m| (H, M, T+1) and the residuals (B, T+1) when asked for (else None)."""
+    H, M, T = hist_idx.size, len(S.grid.freq_hz), S.T
+    rec = np.zeros((H, len(REC_NAMES), T + 1)) if H else None
+    rec_y = np.zeros((H, M, T + 1)) if H else None
+    rres = np.zeros((B, T + 1)) if record_residuals else None
+    if H:
+        _record(rec, hist_idx, 0, None, initial, B)
+    return rec, rec_y, rres
+
+
+def _actuator(plant: Plant, S: Setup, x: np.ndarray, u_eff: np.ndarray, open_loop: bool,
+              V: np.ndarray, alpha: np.ndarray, q: np.ndarray, h: np.ndarray, ug: np.ndarray,
+              wg: np.ndarray) -> np.ndarray:
+    """The rod position after one step of the actuator (eq. 2) under the hinge condition of
+    the airframe (the trim's in open loop, with the gust's angle of attack)."""
+    if open_loop:
+        qb, at = S.qbar_hinge0, S.alpha_t0 + wg / V
+    else:
+        qb, at = hinge_condition(plant.aircraft, V, alpha, q, h, ug, wg)
+    return actuator_step(plant.actuator, x, u_eff, qb, at, S.ts)
+
+
+def _initial_plant_state(S: Setup, batch: ScenarioBatch) -> tuple:
+    """The plant at its trim, copies: (V, alpha, q, theta, h, mass, xcg, FCS state, rod x,
+    thrust, Dryden state)."""
+    tp = S.tp
+    V, alpha, theta, h = (S.v0.copy(), S.alpha0.copy(), tp.theta_rad.copy(),
+                          tp.h_m.copy())
+    q = np.zeros(batch.size)
+    mass, xcg = batch.mass_kg.astype(float), batch.xcg_frac_mac.astype(float)
+    fcs = tuple(a.copy() for a in S.fcs0)
+    x = S.x0.copy()
+    thrust = tp.thrust_n.copy()
+    dry = tuple(a.copy() for a in S.dry0)
+    return V, alpha, q, theta, h, mass, xcg, fcs, x, thrust, dry
+
+
+def _all_finite(*arrays: np.ndarray) -> np.ndarray:
+    """Where every one of the (B,) ``arrays`` is finite (a diverged scenario is not)."""
+    ok = np.isfinite(arrays[0])
+    for a in arrays[1:]:
+        ok = ok & np.isfinite(a)
+    return ok
+
+
+def _record_end_of_step(rec: np.ndarray, rec_y: np.ndarray, hist_idx: np.ndarray, m1: int,
+                        n_steps: np.ndarray, bank, values: tuple) -> None:
+    """The states after step m1 - 1 into the histories, and |Y_m| of the DFT bank, for the
+    scenarios not yet at their end."""
+    keep = m1 <= n_steps[hist_idx]
+    _record(rec, hist_idx, m1, keep, values, 0)
+    rec_y[:, :, m1] = np.where(keep[:, None],
+                               np.hypot(bank.Y_re[hist_idx], bank.Y_im[hist_idx]),
+                               rec_y[:, :, m1])
+
+
+def _control_law(Pa, S: Setup, fcs: tuple, s0: tuple, x: np.ndarray, thrust: np.ndarray,
+                 mass: np.ndarray, xcg: np.ndarray, ug: np.ndarray, wg: np.ndarray,
+                 inputs: tuple) -> tuple:
+    """The closed loop's predictor slope and control law at the start of a step: (k1 of
+    :func:`airframe_derivs` at the states ``s0`` = (V, alpha, q, theta, h), the measured
+    calibrated airspeed, the new FCS state, the next thrust, the rod command u [mm])."""
+    V, alpha, q, theta, h = s0
+    stick, fpa_mode, gamma_cmd, phi, dvcas = inputs
+    tp = S.tp
+    k1 = airframe_derivs(Pa, V, alpha, q, theta, h, x / S.rod_per_rad, thrust, mass, xcg, ug,
+                         wg, phi)
+    vcas = tas_to_cas(V + ug, h)  # the air data measure the air-relative speed
+    fcs, de_cmd, thrust_next = fcs_step_scheduled(
+        Pa, S.fcs_sched, fcs, tp.de_rad, tp.thrust_n, tp.vcas_ms, V, alpha, q, theta,
+        h, k1[5], vcas, stick, fpa_mode, gamma_cmd, phi, dvcas, S.ts)
+    return k1, vcas, fcs, thrust_next, de_cmd * S.rod_per_rad
+
+
+def _fdd_chain(Pl, S: Setup, batch: ScenarioBatch, fdd: FddParams, vcas: np.ndarray,
+               h_old: np.ndarray, u: np.ndarray, y: np.ndarray, y_new: np.ndarray,
+               r: np.ndarray, rid: np.ndarray, xi: np.ndarray) -> tuple:
+    """One step of the FDD chain: the LPV gain scheduled by the measured (erroneous) flight
+    point, the residual pair (eq. 10/11), Narendra's evaluation (eq. 13).  Returns (k, r,
+    r_id, xi, theta)."""
+    vkt = vcas / KT_TO_MS + batch.err_vcas_kt
+    hft = h_old / FT_TO_M + batch.err_altitude_ft
+    c0, c1, c2 = lpv_coefficients_at(Pl, vkt, hft, S.m_est, S.xcg_est)
+    k = lpv_gain(c0, c1, c2, y, np.sign(u - y))
+    r_abs_old = np.abs(r)
+    r, rid = residual_step_pair(r, rid, y, y_new, u, k, S.rc)
+    xi, _ = narendra_step(xi, r_abs_old, S.nc)
+    theta_e = xi + fdd.alpha * np.abs(r)  # θ_{n+1} = ξ_{n+1} + α|r_{n+1}| (eq. 13)
+    return k, r, rid, xi, theta_e
+
+
+def _decide(S: Setup, fdd: FddParams, live: np.ndarray, m1: int, theta_e: np.ndarray,
+            alarm: np.ndarray, max_theta: np.ndarray, max_theta_win: np.ndarray,
+            t_det_step: np.ndarray) -> tuple:
+    """The threshold decision (eq. 14) at step m1: ``alarm`` in place; returns (max θ, max θ
+    over the detection window, the first alarm step)."""
+    n_f = S.n_f
+    max_theta = np.where(live, np.maximum(max_theta, theta_e), max_theta)
+    in_win = live & (m1 >= n_f) & (m1 <= n_f + S.win_steps)
+    max_theta_win = np.where(in_win, np.maximum(max_theta_win, theta_e), max_theta_win)
+    fire = live & (theta_e >= fdd.threshold)
+    t_det_step = np.where(fire & ~alarm, m1, t_det_step)
+    alarm |= fire
+    return max_theta, max_theta_win, t_det_step
+
+
+_CHANNEL = {name: k for k, name in enumerate(REC_NAMES)}
+
+
+def _record(rec: np.ndarray, hist_idx: np.ndarray, step: int, keep: np.ndarray | None,
+            values: tuple, size: int) -> None:
+    """Record ``(channel, value)`` pairs (values broadcast to the batch ``size``) of the
+    scenarios ``hist_idx`` at ``step`` of the (H, NREC, T+1) histories; with ``keep`` (H,),
+    only where it holds (past a scenario's end the history keeps its value)."""
+    for name, val in values:
+        if keep is None:
+            rec[:, _CHANNEL[name], step] = np.broadcast_to(val, (size,))[hist_idx]
+        else:
+            rec[:, _CHANNEL[name], step] = np.where(keep, val[hist_idx],
+                                                    rec[:, _CHANNEL[name], step])
+
+
+def _measure(S: Setup, xr: np.ndarray, n: int, sigma: float, quant: float) -> np.ndarray:
+    """The rod position sensor at step n: ``xr`` plus its white noise (counter-based stream
+    of :mod:`clearance.rng`), quantised when ``quant`` > 0."""
+    z = sensor_normal(S.noise_key, STREAM_SENSOR, n)
+    yv = xr + sigma * z
+    if quant > 0.0:
+        yv = quant * np.round(yv / quant)
+    return yv
+
+
+def _wind_and_pilot(S: Setup, man, dry: tuple, prof_cur: np.ndarray, n: int,
+                    t: float) -> tuple:
+    """Step n's wind (Dryden filter and discrete gusts) and manoeuvre inputs: (the new
+    Dryden state, u_g, w_g, (stick, fpa_mode, gamma_cmd, phi, dvcas))."""
+    zu, zw = normal_pair(S.wind_key, STREAM_TURBULENCE, np.uint64(n))
+    dry, ug, wg = dryden_step(dry, S.dry_c, zu, zw)
+    ug = ug + discrete_gust(t, S.gust_onset, S.gust_rate, S.gust_amp_u)
+    wg = wg + discrete_gust(t, S.gust_onset, S.gust_rate, S.gust_amp_w)
+    prof = profile_value(t - man.start_s, man.bp_t_s, man.bp_v, prof_cur)
+    inputs = maneuver_inputs(man.kind, man.start_s, man.p1, man.p2, man.p3, prof, t)
+    return dry, ug, wg, inputs
+
+
+def _fault_input(fault, u: np.ndarray, offset: np.ndarray, n: int, n_f: np.ndarray,
+                 ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The OFC at step n (active from n_f): (offset, held at onset for a solid OFC without
+    one; the oscillation f; the effective command u_eff)."""
+    act = 1.0 * (n >= n_f)
+    first = (n == n_f) & (fault.kind == SOLID) & (fault.offset_hold > 0)
+    offset = np.where(first, u, offset)
+    f = np.where(act > 0.0, fault.amplitude_mm * np.sin(
+        2.0 * np.pi * fault.frequency_hz * (n - n_f) * ts + fault.phase_rad), 0.0)
+    return offset, f, apply_fault(fault.kind, u, f, act, offset)
+
+
+def _heun_corrector(Pa, s0: tuple, k1: tuple, de_new: np.ndarray, thrust: np.ndarray,
+                    mass: np.ndarray, xcg: np.ndarray, ug: np.ndarray, wg: np.ndarray,
+                    phi: np.ndarray, ts: float) -> tuple:
+    """Heun's step of the airframe states (V, alpha, q, theta, h) from ``s0`` with the
+    predictor slope ``k1`` and the elevator ``de_new`` at the end of the step."""
+    sp = tuple(s0[j] + ts * k1[j] for j in range(5))
+    k2 = airframe_derivs(Pa, sp[0], sp[1], sp[2], sp[3], sp[4], de_new,
+                         thrust, mass, xcg, ug, wg, phi)
+    return tuple(s0[j] + 0.5 * ts * (k1[j] + k2[j]) for j in range(5))
+
+
+def _freeze_diverged(bad: np.ndarray, S: Setup, V, alpha, q, theta, h, x, y, r, rid, xi,
+                     theta_e) -> tuple:
+    """The diverged scenarios ``bad`` frozen at their trim (no NaN propagates further): the
+    states (V, alpha, q, theta, h, x, y, r, rid, xi, theta_e)."""
+    tp = S.tp
+    V = np.where(bad, S.v0, V)
+    alpha = np.where(bad, S.alpha0, alpha)
+    q = np.where(bad, 0.0, q)
+    theta = np.where(bad, tp.theta_rad, theta)
+    h = np.where(bad, tp.h_m, h)
+    x = np.where(bad, S.x0, x)
+    y = np.where(bad, x, y)
+    r = np.where(bad, 0.0, r)
+    rid = np.where(bad, 0.0, rid)
+    xi = np.where(bad, 0.0, xi)
+    theta_e = np.where(bad, 0.0, theta_e)
+    return V, alpha, q, theta, h, x, y, r, rid, xi, theta_e
 
 
 def _finish(batch: ScenarioBatch, fdd: FddParams, S: Setup, raw: RawOutputs,
