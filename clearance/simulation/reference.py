@@ -213,11 +213,7 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
     prof_cur = np.zeros(1, np.int64)  # profile cursor (segment index)
     for n in range(n_steps):
         t = n * ts
-        with np.errstate(over="ignore"):
-            zu, zw = normal_pair(wkey, STREAM_TURBULENCE, np.uint64(n))
-        dry, ug, wg = dryden_step(dry, dry_c, float(zu), float(zw))
-        ug = ug + float(discrete_gust(t, fl(S.gust_onset), fl(S.gust_rate), fl(S.gust_amp_u)))
-        wg = wg + float(discrete_gust(t, fl(S.gust_onset), fl(S.gust_rate), fl(S.gust_amp_w)))
+        dry, ug, wg = _scalar_wind(S, i, wkey, dry, dry_c, n, t)
         prof = float(profile_value(np.float64(t - start), man.bp_t_s[i:i + 1],
                                    man.bp_v[i:i + 1], prof_cur)[0])
         stick, fpa_mode, gamma_cmd, phi, dvcas = (float(v) for v in maneuver_inputs(
@@ -230,33 +226,19 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
             Pa, sched, fcs, fl(tp.de_rad), fl(tp.thrust_n), fl(tp.vcas_ms), V, al, q,
             th, h, nz, vcas, stick, fpa_mode, gamma_cmd, phi, dvcas, ts)
         u = min(max(float(de_cmd) * rpr, Pact.rod_min_mm), Pact.rod_max_mm)
-        act = 1.0 if n >= n_f else 0.0
         if n == n_f and fk == SOLID and fl(fault.offset_hold) > 0:
             offset = u
-        f = act * fl(fault.amplitude_mm) * math.sin(
-            2.0 * math.pi * fl(fault.frequency_hz) * (n - n_f) * ts + fl(fault.phase_rad))
-        u_eff = float(apply_fault(fk, u, f, act, offset))
-
-        def rhs(_t, s, u_eff=u_eff, ug=ug, wg=wg, phi=phi, thrust=thrust):
-            d = airframe_derivs(Pa, s[0], s[1], s[2], s[3], s[4], s[5] / rpr, thrust, mass, xcg,
-                                ug, wg, phi)
-            qb, at = hinge_condition(Pa, s[0], s[1], s[2], s[4], ug, wg)
-            return [d[0], d[1], d[2], d[3], d[4], float(actuator_rhs(Pact, s[5], u_eff, qb, at))]
-
-        sol = solve_ivp(rhs, (0.0, ts), state, method=method, rtol=rtol, atol=atol)
+        u_eff = _scalar_fault_input(fault, i, fk, u, offset, n, n_f, ts)
         h_old = state[4]
-        state = sol.y[:, -1].copy()
-        state[5] = min(max(state[5], Pact.rod_min_mm), Pact.rod_max_mm)
+        state = _integrate_step(plant, state, u_eff, ug, wg, phi, thrust, mass, xcg, rpr, ts,
+                                method, rtol, atol)
         thrust = float(thrust_next)
         y_new = measure(state[5], n + 1)
         c0, c1, c2 = lpv_coefficients_at(Pl, vcas / KT_TO_MS + fl(batch.err_vcas_kt),
                                          h_old / FT_TO_M + fl(batch.err_altitude_ft),
                                          fl(S.m_est), fl(S.xcg_est))
         k = float(lpv_gain(c0, c1, c2, y, np.sign(u - y)))
-        r_old = abs(r)
-        r, rid = (float(v) for v in residual_step_pair(r, rid, y, y_new, u, k, S.rc))
-        xi = float(narendra_step(xi, r_old, S.nc)[0])
-        theta = xi + fdd.alpha * abs(r)
+        r, rid, xi, theta = _scalar_fdd_chain(fdd, S, r, rid, xi, y, y_new, u, k)
         y = y_new
         m1 = n + 1
         if not (np.all(np.isfinite(state)) and math.isfinite(r) and math.isfinite(xi)):
@@ -274,3 +256,59 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
             if b >= 0:
                 active, id_step, id_bin = False, m1, b
     return max_theta, max_win, t_det, id_step, id_bin, div_step
+
+
+def _at(a, i: int) -> float:
+    """Element i of a per-scenario array, as a float."""
+    return float(np.asarray(a)[i])
+
+
+def _scalar_wind(S, i: int, wkey, dry: tuple, dry_c: tuple, n: int,
+                 t: float) -> tuple:
+    """Scenario i's wind at step n: (the new Dryden state, u_g, w_g) with the discrete
+    gusts, on floats."""
+    with np.errstate(over="ignore"):
+        zu, zw = normal_pair(wkey, STREAM_TURBULENCE, np.uint64(n))
+    dry, ug, wg = dryden_step(dry, dry_c, float(zu), float(zw))
+    onset, rate = _at(S.gust_onset, i), _at(S.gust_rate, i)
+    ug = ug + float(discrete_gust(t, onset, rate, _at(S.gust_amp_u, i)))
+    wg = wg + float(discrete_gust(t, onset, rate, _at(S.gust_amp_w, i)))
+    return dry, ug, wg
+
+
+def _scalar_fault_input(fault, i: int, fk: int, u: float, offset: float, n: int, n_f: int,
+                        ts: float) -> float:
+    """Scenario i's effective command u_eff at step n with its OFC (active from n_f)."""
+    act = 1.0 if n >= n_f else 0.0
+    f = act * _at(fault.amplitude_mm, i) * math.sin(
+        2.0 * math.pi * _at(fault.frequency_hz, i) * (n - n_f) * ts + _at(fault.phase_rad, i))
+    return float(apply_fault(fk, u, f, act, offset))
+
+
+def _integrate_step(plant, state: np.ndarray, u_eff: float, ug: float, wg: float, phi: float,
+                    thrust: float, mass: float, xcg: float, rpr: float, ts: float, method: str,
+                    rtol: float, atol: float) -> np.ndarray:
+    """The airframe and the actuator (eq. 2) over one step by ``solve_ivp`` from ``state``
+    (V, alpha, q, theta, h, x); the new state, the rod clipped to its stops."""
+    Pa, Pact = plant.aircraft, plant.actuator
+
+    def rhs(_t, s):
+        d = airframe_derivs(Pa, s[0], s[1], s[2], s[3], s[4], s[5] / rpr, thrust, mass, xcg,
+                            ug, wg, phi)
+        qb, at = hinge_condition(Pa, s[0], s[1], s[2], s[4], ug, wg)
+        return [d[0], d[1], d[2], d[3], d[4], float(actuator_rhs(Pact, s[5], u_eff, qb, at))]
+
+    sol = solve_ivp(rhs, (0.0, ts), state, method=method, rtol=rtol, atol=atol)
+    state = sol.y[:, -1].copy()
+    state[5] = min(max(state[5], Pact.rod_min_mm), Pact.rod_max_mm)
+    return state
+
+
+def _scalar_fdd_chain(fdd, S, r: float, rid: float, xi: float, y: float, y_new: float,
+                      u: float, k: float) -> tuple[float, float, float, float]:
+    """The residual pair (eq. 10/11) and Narendra's evaluation (eq. 13) of one step, on
+    floats: (r, r_id, xi, theta)."""
+    r_old = abs(r)
+    r, rid = (float(v) for v in residual_step_pair(r, rid, y, y_new, u, k, S.rc))
+    xi = float(narendra_step(xi, r_old, S.nc)[0])
+    return r, rid, xi, xi + fdd.alpha * abs(r)
