@@ -192,6 +192,100 @@ def _range_of(b: tuple[float, float]) -> bool:
     return float(b[1]) > float(b[0])
 
 
+def _check_space_spec(spec: SpaceSpec) -> None:
+    """ValueError for a search space that cannot be built (no manoeuvre, an unsearchable
+    manoeuvre kind, a wind seed range out of bounds)."""
+    if not spec.maneuvers:
+        raise ValueError("a search space needs at least one manoeuvre kind")
+    for k in spec.maneuvers:
+        if k not in MANEUVER_KINDS or k == "profile":
+            raise ValueError(f"manoeuvre kind {k!r} cannot be searched")
+    if not 0 <= int(spec.wind_seed_max) <= WIND_SEED_MAX:
+        raise ValueError(f"wind_seed_max must lie in [0, {WIND_SEED_MAX}]")
+
+
+def _flight_unit(key: str) -> str:
+    """The unit of a flight-point key (its suffix; MAC for the centre of gravity)."""
+    return key.rsplit("_", 1)[-1] if key != "xcg_frac_mac" else "MAC"
+
+
+def _add_variable(variables: list, fixed: dict, name: str, b: Any, unit: str) -> None:
+    """A continuous variable over the range ``b`` = (lo, hi), or a fixed value when hi <= lo."""
+    lo, hi = float(b[0]), float(b[1])
+    if hi > lo:
+        variables.append(Variable(name, lo, hi, False, unit, ()))
+    else:
+        fixed[name] = lo
+
+
+def _maneuver_variables(spec: SpaceSpec, variables: list,
+                        fixed: dict) -> dict[str, dict[int, tuple[str, float, float]]]:
+    """The manoeuvre's variables (kind, start, the parameter slots any kind uses); returns
+    the slot keys of each kind: slot -> (key name, lo, hi)."""
+    kinds = tuple(spec.maneuvers)
+    if len(kinds) > 1:
+        variables.append(Variable("maneuver.kind", 0.0, float(len(kinds) - 1), True, "",
+                                  kinds))
+    else:
+        fixed["maneuver.kind"] = kinds[0]
+    if any(k != "level" for k in kinds):  # level flight has no start
+        _add_variable(variables, fixed, "maneuver.start_s", spec.start_s, "s")
+    else:
+        fixed["maneuver.start_s"] = float(spec.start_s[0])
+    slot_keys: dict[str, dict[int, tuple[str, float, float]]] = {}
+    live_slots = set()
+    for kind in kinds:
+        bounds = spec.maneuver_bounds.get(kind, {})
+        sk = {}
+        for key in MANEUVER_KEYS[kind]:
+            if key.slot == 0:
+                continue
+            lo, hi = bounds.get(key.name, (key.lo, key.hi))
+            sk[key.slot] = (key.name, float(lo), float(hi))
+            if hi > lo:
+                live_slots.add(key.slot)
+        slot_keys[kind] = sk
+    for s in SLOTS:
+        if s in live_slots:
+            variables.append(Variable(f"maneuver.p{s}", 0.0, 1.0, False, "fraction"))
+    return slot_keys
+
+
+def _wind_variables(spec: SpaceSpec, variables: list, fixed: dict) -> None:
+    """The wind's variables: Dryden intensity and seed, the discrete gust's parameters."""
+    if spec.wind_max > 0:
+        variables.append(Variable("wind.intensity", 0.0, float(spec.wind_max), True, "",
+                                  ("none",) + INTENSITIES[: spec.wind_max]))
+    else:
+        fixed["wind.intensity"] = 0
+    if spec.wind_max > 0 or spec.gust is not None:
+        if spec.wind_seed_max > 0 and spec.wind_max > 0:
+            variables.append(Variable("wind.seed", 0.0, float(spec.wind_seed_max), True,
+                                      ""))
+        else:
+            fixed["wind.seed"] = 0
+    if spec.gust is not None:
+        for k, unit in (("length_m", "m"), ("onset_s", "s"), ("vertical", "fraction"),
+                        ("longitudinal", "fraction")):
+            _add_variable(variables, fixed, f"gust.{k}", spec.gust[k], unit)
+
+
+def _fault_variables(spec: SpaceSpec, variables: list, fixed: dict) -> None:
+    """The OFC's variables: the case, amplitude and frequency fractions, phase, onset."""
+    cases = spec.faults
+    if len(cases) > 1:
+        variables.append(Variable("fault.case", 0.0, float(len(cases) - 1), True, "",
+                                  tuple(c.name for c in cases)))
+    else:
+        fixed["fault.case"] = cases[0].name
+    if any(_range_of(c.amplitude_mm) for c in cases):
+        variables.append(Variable("fault.amplitude", 0.0, 1.0, False, "fraction"))
+    if any(_range_of(c.frequency_hz) for c in cases):
+        variables.append(Variable("fault.frequency", 0.0, 1.0, False, "fraction"))
+    _add_variable(variables, fixed, "fault.phase_deg", spec.phase_deg, "deg")
+    _add_variable(variables, fixed, "fault.onset_s", spec.onset_s, "s")
+
+
 class SearchSpace:
     """Encoding of a criterion's scenarios as vectors (see the module docstring).
 
@@ -209,84 +303,18 @@ class SearchSpace:
     def __init__(self, spec: SpaceSpec, envelope: EnvelopeParams):
         self.spec = spec
         self.envelope = envelope
-        if not spec.maneuvers:
-            raise ValueError("a search space needs at least one manoeuvre kind")
-        for k in spec.maneuvers:
-            if k not in MANEUVER_KINDS or k == "profile":
-                raise ValueError(f"manoeuvre kind {k!r} cannot be searched")
-        if not 0 <= int(spec.wind_seed_max) <= WIND_SEED_MAX:
-            raise ValueError(f"wind_seed_max must lie in [0, {WIND_SEED_MAX}]")
+        _check_space_spec(spec)
         variables: list[Variable] = []
         fixed: dict[str, Any] = {}
-
-        def add(name, b, unit, integer=False, choices=()):
-            lo, hi = float(b[0]), float(b[1])
-            if hi > lo:
-                variables.append(Variable(name, lo, hi, integer, unit, tuple(choices)))
-            else:
-                fixed[name] = lo
-
         for k in FLIGHT_KEYS:
-            add(f"flight.{k}", spec.flight[k], k.rsplit("_", 1)[-1] if k != "xcg_frac_mac"
-                else "MAC")
+            _add_variable(variables, fixed, f"flight.{k}", spec.flight[k], _flight_unit(k))
         for k in FLIGHT_KEYS:
-            add(f"errors.{k}", spec.errors[k], k.rsplit("_", 1)[-1] if k != "xcg_frac_mac"
-                else "MAC")
-        kinds = tuple(spec.maneuvers)
-        if len(kinds) > 1:
-            variables.append(Variable("maneuver.kind", 0.0, float(len(kinds) - 1), True, "",
-                                      kinds))
-        else:
-            fixed["maneuver.kind"] = kinds[0]
-        if any(k != "level" for k in kinds):  # level flight has no start
-            add("maneuver.start_s", spec.start_s, "s")
-        else:
-            fixed["maneuver.start_s"] = float(spec.start_s[0])
-        self._slot_keys: dict[str, dict[int, tuple[str, float, float]]] = {}
-        live_slots = set()
-        for kind in kinds:
-            bounds = spec.maneuver_bounds.get(kind, {})
-            sk = {}
-            for key in MANEUVER_KEYS[kind]:
-                if key.slot == 0:
-                    continue
-                lo, hi = bounds.get(key.name, (key.lo, key.hi))
-                sk[key.slot] = (key.name, float(lo), float(hi))
-                if hi > lo:
-                    live_slots.add(key.slot)
-            self._slot_keys[kind] = sk
-        for s in SLOTS:
-            if s in live_slots:
-                variables.append(Variable(f"maneuver.p{s}", 0.0, 1.0, False, "fraction"))
-        if spec.wind_max > 0:
-            variables.append(Variable("wind.intensity", 0.0, float(spec.wind_max), True, "",
-                                      ("none",) + INTENSITIES[: spec.wind_max]))
-        else:
-            fixed["wind.intensity"] = 0
-        if spec.wind_max > 0 or spec.gust is not None:
-            if spec.wind_seed_max > 0 and spec.wind_max > 0:
-                variables.append(Variable("wind.seed", 0.0, float(spec.wind_seed_max), True,
-                                          ""))
-            else:
-                fixed["wind.seed"] = 0
-        if spec.gust is not None:
-            for k, unit in (("length_m", "m"), ("onset_s", "s"), ("vertical", "fraction"),
-                            ("longitudinal", "fraction")):
-                add(f"gust.{k}", spec.gust[k], unit)
+            _add_variable(variables, fixed, f"errors.{k}", spec.errors[k], _flight_unit(k))
+        self._slot_keys = _maneuver_variables(spec, variables, fixed)
+        _wind_variables(spec, variables, fixed)
         self.faulty = bool(spec.faults)
         if self.faulty:
-            cases = spec.faults
-            if len(cases) > 1:
-                variables.append(Variable("fault.case", 0.0, float(len(cases) - 1), True, "",
-                                          tuple(c.name for c in cases)))
-            else:
-                fixed["fault.case"] = cases[0].name
-            if any(_range_of(c.amplitude_mm) for c in cases):
-                variables.append(Variable("fault.amplitude", 0.0, 1.0, False, "fraction"))
-            if any(_range_of(c.frequency_hz) for c in cases):
-                variables.append(Variable("fault.frequency", 0.0, 1.0, False, "fraction"))
-            add("fault.phase_deg", spec.phase_deg, "deg")
-            add("fault.onset_s", spec.onset_s, "s")
+            _fault_variables(spec, variables, fixed)
         self.variables = tuple(variables)
         self.names = [v.name for v in variables]
         self._index = {n: i for i, n in enumerate(self.names)}
@@ -476,28 +504,47 @@ class SearchSpace:
         n = batch.size
         X = np.zeros((n, self.n_var))
         sp = self.spec
-
-        def put(name, values, fixed_name=None, tol=1e-9):
-            values = np.asarray(values, float)
-            if name in self._index:
-                X[:, self._index[name]] = values
-                return
-            ref = self.fixed.get(fixed_name or name)
-            if isinstance(ref, (int, float)) and not np.allclose(values, ref, rtol=tol,
-                                                                 atol=tol):
-                raise ValueError(f"{name} is fixed at {ref!r} in this space")
-
         for k in FLIGHT_KEYS:
-            put(f"flight.{k}", getattr(batch, k))
-            put(f"errors.{k}", getattr(batch, f"err_{k}"))
+            self._put(X, f"flight.{k}", getattr(batch, k))
+            self._put(X, f"errors.{k}", getattr(batch, f"err_{k}"))
         kinds = [MANEUVER_KINDS[c] for c in batch.maneuver.kind]
         try:
             ki = np.array([sp.maneuvers.index(k) for k in kinds], float)
         except ValueError:
             raise ValueError(f"manoeuvre kinds {sorted(set(kinds))} not all in "
                              f"{list(sp.maneuvers)}") from None
-        put("maneuver.kind", ki)
-        put("maneuver.start_s", batch.maneuver.start_s)
+        self._put(X, "maneuver.kind", ki)
+        self._put(X, "maneuver.start_s", batch.maneuver.start_s)
+        self._encode_slots(X, batch, kinds)
+        self._encode_wind(X, batch)
+        if self.faulty:
+            idx, afr, ffr = self._fault_fractions(batch)
+            self._put(X, "fault.case", idx)
+            if "fault.amplitude" in self._index:
+                X[:, self._index["fault.amplitude"]] = afr
+            if "fault.frequency" in self._index:
+                X[:, self._index["fault.frequency"]] = ffr
+            self._put(X, "fault.phase_deg", np.rad2deg(batch.fault.phase_rad))
+            self._put(X, "fault.onset_s", batch.fault.onset_s)
+        elif np.any(batch.fault.kind != 0):
+            raise ValueError("this space is fault-free")
+        return X
+
+    def _put(self, X: np.ndarray, name: str, values: Any, fixed_name: str | None = None,
+             tol: float = 1e-9) -> None:
+        """Column ``name`` of X, or a check that the values equal the fixed parameter."""
+        values = np.asarray(values, float)
+        if name in self._index:
+            X[:, self._index[name]] = values
+            return
+        ref = self.fixed.get(fixed_name or name)
+        if isinstance(ref, (int, float)) and not np.allclose(values, ref, rtol=tol,
+                                                             atol=tol):
+            raise ValueError(f"{name} is fixed at {ref!r} in this space")
+
+    def _encode_slots(self, X: np.ndarray, batch: ScenarioBatch, kinds: list[str]) -> None:
+        """The manoeuvre parameter slots of X: each kind's key as a fraction of its range."""
+        n = batch.size
         slots = {1: batch.maneuver.p1, 2: batch.maneuver.p2, 3: batch.maneuver.p3}
         for s in SLOTS:
             name = f"maneuver.p{s}"
@@ -510,8 +557,12 @@ class SearchSpace:
                     v = from_internal(kind, key, float(slots[s][i]))
                     frac[i] = (v - lo) / (hi - lo) if hi > lo else 0.0
             X[:, self._index[name]] = frac
+
+    def _encode_wind(self, X: np.ndarray, batch: ScenarioBatch) -> None:
+        """The Dryden and discrete-gust columns of X; ValueError for a wind the space lacks."""
+        sp = self.spec
         if sp.wind_max > 0:
-            put("wind.intensity", batch.wind_intensity)
+            self._put(X, "wind.intensity", batch.wind_intensity)
             if "wind.seed" in self._index:
                 if np.any((batch.wind_seed < 0) | (batch.wind_seed > sp.wind_seed_max)):
                     raise ValueError("turbulence seed outside the space")
@@ -521,43 +572,39 @@ class SearchSpace:
         g = batch.gust
         has = (g.vertical != 0.0) | (g.longitudinal != 0.0)
         if sp.gust is not None:
-            put("gust.length_m", g.length_m)
-            put("gust.onset_s", np.where(has, g.onset_s, float(sp.gust["onset_s"][0])))
-            put("gust.vertical", g.vertical)
-            put("gust.longitudinal", g.longitudinal)
+            self._put(X, "gust.length_m", g.length_m)
+            self._put(X, "gust.onset_s", np.where(has, g.onset_s, float(sp.gust["onset_s"][0])))
+            self._put(X, "gust.vertical", g.vertical)
+            self._put(X, "gust.longitudinal", g.longitudinal)
         elif np.any(has):
             raise ValueError("this space has no discrete gust")
-        if self.faulty:
-            cases = sp.faults
-            idx = np.zeros(n)
-            afr = np.zeros(n)
-            ffr = np.zeros(n)
-            for i in range(n):
-                kind = FAULT_KINDS[int(batch.fault.kind[i])]
-                a, f = float(batch.fault.amplitude_mm[i]), float(batch.fault.frequency_hz[i])
-                for j, c in enumerate(cases):
-                    if not (c.kind == kind and c.frequency_hz[0] - 1e-12 <= f
-                            <= c.frequency_hz[1] + 1e-12):
-                        continue
-                    a_lo, a_hi = (float(v[0]) for v in c.amplitude_range(np.array([f])))
-                    if a_lo - 1e-12 <= a <= a_hi + 1e-12:
-                        idx[i] = j
-                        afr[i] = (a - a_lo) / (a_hi - a_lo) if a_hi > a_lo else 0.0
-                        ffr[i] = c.frequency_fraction(f)
-                        break
-                else:
-                    raise ValueError(f"scenario {i}: {kind} OFC of {a:g} mm at {f:g} Hz is not a "
-                                     "fault case of this space")
-            put("fault.case", idx)
-            if "fault.amplitude" in self._index:
-                X[:, self._index["fault.amplitude"]] = afr
-            if "fault.frequency" in self._index:
-                X[:, self._index["fault.frequency"]] = ffr
-            put("fault.phase_deg", np.rad2deg(batch.fault.phase_rad))
-            put("fault.onset_s", batch.fault.onset_s)
-        elif np.any(batch.fault.kind != 0):
-            raise ValueError("this space is fault-free")
-        return X
+
+    def _fault_fractions(self, batch: ScenarioBatch) -> tuple[np.ndarray, np.ndarray,
+                                                                np.ndarray]:
+        """Each scenario's fault case (its index) and its amplitude and frequency as fractions
+        of the case's ranges; ValueError for an OFC that is no case of the space."""
+        n = batch.size
+        cases = self.spec.faults
+        idx = np.zeros(n)
+        afr = np.zeros(n)
+        ffr = np.zeros(n)
+        for i in range(n):
+            kind = FAULT_KINDS[int(batch.fault.kind[i])]
+            a, f = float(batch.fault.amplitude_mm[i]), float(batch.fault.frequency_hz[i])
+            for j, c in enumerate(cases):
+                if not (c.kind == kind and c.frequency_hz[0] - 1e-12 <= f
+                        <= c.frequency_hz[1] + 1e-12):
+                    continue
+                a_lo, a_hi = (float(v[0]) for v in c.amplitude_range(np.array([f])))
+                if a_lo - 1e-12 <= a <= a_hi + 1e-12:
+                    idx[i] = j
+                    afr[i] = (a - a_lo) / (a_hi - a_lo) if a_hi > a_lo else 0.0
+                    ffr[i] = c.frequency_fraction(f)
+                    break
+            else:
+                raise ValueError(f"scenario {i}: {kind} OFC of {a:g} mm at {f:g} Hz is not a "
+                                 "fault case of this space")
+        return idx, afr, ffr
 
     # ------------------------------------------------------------------------------ export
 

@@ -387,17 +387,27 @@ def check_stage(rows: np.ndarray, method: str, options: dict[str, Any], space: A
     gens = np.asarray(rows["generation"], np.int64)
     if gens[0] != 0 or np.any(np.diff(gens) < 0) or np.any(np.diff(gens) > 1):
         out.append("generations are not numbered 0, 1, 2, ... in order")
-    n_gen = int(gens.max()) + 1
     X = np.ascontiguousarray(np.asarray(rows["x"], float).reshape(n, -1))
     if X.shape[1] != space.n_var:
         return out + [f"rows of {X.shape[1]} variables, the space has {space.n_var}"]
+    G = space.margin(X)
+    out += _point_problems(rows, X, G, space)
+    out += _budget_problems(method, o, n, gens, space, grid_size)
+    out += _distinct_problems(method, X, gens, space)
+    out += _envelope_share_problems(method, G, n, space)
+    return out
+
+
+def _point_problems(rows: np.ndarray, X: np.ndarray, G: np.ndarray, space: Any) -> list[str]:
+    """The stored points against the space: inside the box, integers, the stored envelope
+    margins ``G``, feasibility, values and worst noise seeds."""
+    out: list[str] = []
     inside = np.all((X >= space.xl) & (X <= space.xu), axis=1)
     if not inside.all():
         out.append(f"{int((~inside).sum())} points outside the search box")
     ints = space.integrality
     if ints.any() and not np.array_equal(X[:, ints], np.round(X[:, ints])):
         out.append("integer variables hold non-integer values")
-    G = space.margin(X)
     if not np.array_equal(G, np.asarray(rows["margin"], float)):
         out.append("stored envelope margins differ from the margins of the stored points")
     feas = np.asarray(rows["feasible"]) == 1
@@ -410,7 +420,14 @@ def check_stage(rows: np.ndarray, method: str, options: dict[str, Any], space: A
         out.append("feasible points without a worst noise seed")
     if not feas.any():
         out.append("no feasible point")
-    # the budget
+    return out
+
+
+def _budget_problems(method: str, o: dict[str, Any], n: int, gens: np.ndarray, space: Any,
+                     grid_size: Any) -> list[str]:
+    """The number of points and generations against the method's budget ``o``."""
+    out: list[str] = []
+    n_gen = int(gens.max()) + 1
     exact = None
     most = None
     if method == "grid":
@@ -437,8 +454,14 @@ def check_stage(rows: np.ndarray, method: str, options: dict[str, Any], space: A
         out.append(f"{n} points, the budget gives {exact}")
     if most is not None and n > most:
         out.append(f"{n} points, more than the budget's {most}")
-    # distinct points where the method draws them
-    continuous = bool((~ints & (space.xu > space.xl)).any())
+    return out
+
+
+def _distinct_problems(method: str, X: np.ndarray, gens: np.ndarray, space: Any) -> list[str]:
+    """Repeated points where the method draws distinct ones (samplers, initial populations)."""
+    out: list[str] = []
+    n = X.shape[0]
+    continuous = bool((~space.integrality & (space.xu > space.xl)).any())
     if method in ("grid",) or (continuous and method in _UNIFORM):
         k = _n_distinct(X)
         if k != n:
@@ -450,7 +473,12 @@ def check_stage(rows: np.ndarray, method: str, options: dict[str, Any], space: A
         if k != first.shape[0]:
             out.append(f"only {k} distinct points in the initial population of "
                        f"{first.shape[0]}")
-    # the share outside Π
+    return out
+
+
+def _envelope_share_problems(method: str, G: np.ndarray, n: int, space: Any) -> list[str]:
+    """The share of points outside Π (margins ``G``) against what the method draws there."""
+    out: list[str] = []
     n_out = int((G > 0.0).sum())
     if method == "validation" and n_out:
         out.append(f"{n_out} validation points outside the envelope (it draws inside only)")
