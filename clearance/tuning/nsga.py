@@ -25,6 +25,7 @@ the grown library and re-ranked, and the search goes on.
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 
@@ -250,6 +251,31 @@ def _front(X: np.ndarray, F: np.ndarray, G: np.ndarray) -> np.ndarray:
     return np.sort(nd[first])
 
 
+def _seeded_population(problem: Any, initial: np.ndarray, pop_size: int,
+                       seed: int) -> np.ndarray:
+    """The initial population (pop_size, 2): the ``initial`` search vectors first (clipped to
+    the bounds), the rest uniform (seeded)."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 7]))
+    base = rng.uniform(problem.xl, problem.xu, (pop_size, 2))
+    init = np.atleast_2d(np.asarray(initial, float))[:pop_size]
+    base[: len(init)] = np.clip(init, problem.xl, problem.xu)
+    return base
+
+
+def _grow_library(algo: Any, problem: Any, new: ResidualLibrary | None) -> bool:
+    """Swap the grown library ``new`` into the problem and re-evaluate and re-rank the
+    population on it; False (nothing changed) when ``new`` is None."""
+    if new is None:
+        return False
+    problem.lib = new
+    problem.cache = {}
+    algo.evaluator.eval(problem, algo.pop, skip_already_evaluated=False, algorithm=algo)
+    algo.pop = algo.survival.do(problem, algo.pop, n_survive=len(algo.pop), algorithm=algo,
+                                random_state=algo.random_state)
+    algo._set_optimum()
+    return True
+
+
 def tune(lib: ResidualLibrary, fdd: FddParams, *, kappa: float = 0.5, n_cases: int,
          pop_size: int = 24, generations: int = 12, seed: int = 0,
          threshold_scale: float = 0.7, initial: np.ndarray | None = None,
@@ -282,11 +308,7 @@ def tune(lib: ResidualLibrary, fdd: FddParams, *, kappa: float = 0.5, n_cases: i
     problem = make_problem(lib, fdd, kappa, n_cases, objectives, gamma_range)
     kw = {}
     if initial is not None:  # seed the first population with known designs (e.g. the paper's)
-        rng = np.random.default_rng(np.random.SeedSequence([seed, 7]))
-        base = rng.uniform(problem.xl, problem.xu, (pop_size, 2))
-        init = np.atleast_2d(np.asarray(initial, float))[:pop_size]
-        base[: len(init)] = np.clip(init, problem.xl, problem.xu)
-        kw["sampling"] = base
+        kw["sampling"] = _seeded_population(problem, initial, pop_size, seed)
     algo = NSGA2(pop_size=pop_size, **kw)
     algo.setup(problem, termination=("n_gen", generations), seed=seed, verbose=False)
     hist_F, hist_X = [], []
@@ -309,19 +331,10 @@ def tune(lib: ResidualLibrary, fdd: FddParams, *, kappa: float = 0.5, n_cases: i
             on_generation(gen, np.array(X, float), F, G, ev, problem.lib)
         if grow is not None and grow_every > 0 and gen % grow_every == 0 and gen < generations:
             front = _front(X, F, G)
-            sub = _take(ev, front)
-            designs = pick_designs(X[front], sub, grow_designs, threshold_scale,
+            designs = pick_designs(X[front], _take(ev, front), grow_designs, threshold_scale,
                                    theta_max=theta_max)
-            new = grow(designs, gen)
-            if new is not None:
-                problem.lib = new
-                problem.cache = {}
+            if _grow_library(algo, problem, grow(designs, gen)):
                 grown.append(gen)
-                algo.evaluator.eval(problem, algo.pop, skip_already_evaluated=False,
-                                    algorithm=algo)
-                algo.pop = algo.survival.do(problem, algo.pop, n_survive=len(algo.pop),
-                                            algorithm=algo, random_state=algo.random_state)
-                algo._set_optimum()
     X, ev = pop_eval()
     F = objective_matrix(ev, objectives)
     G = (ev.J_f - ev.J_d)[:, None]

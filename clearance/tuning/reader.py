@@ -209,44 +209,11 @@ def format_tuning_summary(info: Mapping[str, Any]) -> str:
     return "\n".join(lines + C.summary_tail(info))
 
 
-def export_tuning_fdd(path: str | Path, output: str | Path, *, allow_unverified: bool = False,
-                      command: str | None = None, overwrite: bool = False) -> dict[str, Any]:
-    """Write the chosen design of a finished tuning results file as an FDD TOML file
-    (``clearance simulate --fdd``, ``[campaign] fdd``): the campaign's FDD parameters with the
-    tuned α, β, γ and J_th.  An unverified design is refused unless ``allow_unverified``; an
-    existing ``output`` unless ``overwrite``."""
-    from clearance.config import check_writable, tomllib, write_text_file
-    from clearance.fdd.params import fdd_from_table, fdd_to_toml
-
-    path = Path(path)
-    check_writable([Path(output)], overwrite=overwrite)
-    with open_read(path) as rf:
-        root = rf.read_attrs("/")
-        t = stage_attrs(rf, "tuning")
-        if t.get("status") != "complete" or "summary_json" not in t:
-            raise StorageError(f"{path}: the tuning is not finished (no chosen design yet)")
-        s = json.loads(t["summary_json"])
-        fdd_text = root.get("fdd_toml", "")
-        prefix = final_verification_prefix(rf)
-        cleared = None
-        if prefix is not None:
-            try:
-                cleared = C.cleared_record(SubTree(rf, prefix), path,
-                                           str(root.get("campaign_name")))
-            except StorageError:
-                cleared = None
-    if not s.get("verified") and not allow_unverified:
-        raise StorageError(f"{path}: the chosen design is NOT VERIFIED (the fresh clearance "
-                           "found worse bounds than the library); pass --allow-unverified to "
-                           "export it anyway")
-    try:
-        base = fdd_from_table(tomllib.loads(fdd_text)["fdd"], source=f"{path}:fdd_toml")
-    except (tomllib.TOMLDecodeError, KeyError, TypeError):
-        raise StorageError(f"{path}: the stored FDD configuration is not readable") from None
-    fdd = base._replace(alpha=s["alpha"], beta=s["beta"], gamma_per_s=s["gamma"],
-                        threshold=s["J_th"])
+def _tuned_fdd_header(root: Mapping[str, Any], s: Mapping[str, Any], cmd: str) -> str:
+    """The header of the tuned design's FDD file: where it comes from (``root``: the results
+    file's root attributes; ``s``: the tuning summary), how it was tuned and verified, the
+    paper design beside it, and the untuned parameters (lines wrapped at 90)."""
     p = s.get("paper_design") or {}
-    cmd = command or f"clearance export-fdd {path} -o {output}"
 
     def g(v, fmt=".6g"):
         return "—" if v is None else format(v, fmt)
@@ -284,7 +251,47 @@ def export_tuning_fdd(path: str | Path, output: str | Path, *, allow_unverified:
     ])
     import textwrap
 
-    header = "\n".join(textwrap.fill(line, 90) if line else "" for line in header.split("\n"))
+    return "\n".join(textwrap.fill(line, 90) if line else "" for line in header.split("\n"))
+
+
+def export_tuning_fdd(path: str | Path, output: str | Path, *, allow_unverified: bool = False,
+                      command: str | None = None, overwrite: bool = False) -> dict[str, Any]:
+    """Write the chosen design of a finished tuning results file as an FDD TOML file
+    (``clearance simulate --fdd``, ``[campaign] fdd``): the campaign's FDD parameters with the
+    tuned α, β, γ and J_th.  An unverified design is refused unless ``allow_unverified``; an
+    existing ``output`` unless ``overwrite``."""
+    from clearance.config import check_writable, tomllib, write_text_file
+    from clearance.fdd.params import fdd_from_table, fdd_to_toml
+
+    path = Path(path)
+    check_writable([Path(output)], overwrite=overwrite)
+    with open_read(path) as rf:
+        root = rf.read_attrs("/")
+        t = stage_attrs(rf, "tuning")
+        if t.get("status") != "complete" or "summary_json" not in t:
+            raise StorageError(f"{path}: the tuning is not finished (no chosen design yet)")
+        s = json.loads(t["summary_json"])
+        fdd_text = root.get("fdd_toml", "")
+        prefix = final_verification_prefix(rf)
+        cleared = None
+        if prefix is not None:
+            try:
+                cleared = C.cleared_record(SubTree(rf, prefix), path,
+                                           str(root.get("campaign_name")))
+            except StorageError:
+                cleared = None
+    if not s.get("verified") and not allow_unverified:
+        raise StorageError(f"{path}: the chosen design is NOT VERIFIED (the fresh clearance "
+                           "found worse bounds than the library); pass --allow-unverified to "
+                           "export it anyway")
+    try:
+        base = fdd_from_table(tomllib.loads(fdd_text)["fdd"], source=f"{path}:fdd_toml")
+    except (tomllib.TOMLDecodeError, KeyError, TypeError):
+        raise StorageError(f"{path}: the stored FDD configuration is not readable") from None
+    fdd = base._replace(alpha=s["alpha"], beta=s["beta"], gamma_per_s=s["gamma"],
+                        threshold=s["J_th"])
+    cmd = command or f"clearance export-fdd {path} -o {output}"
+    header = _tuned_fdd_header(root, s, cmd)
     text = fdd_to_toml(fdd, header=header, cleared=cleared)
     out = write_text_file(output, text, overwrite=overwrite)
     return {"output": str(out), "alpha": fdd.alpha, "beta": fdd.beta,

@@ -545,21 +545,7 @@ class TuningRun:
         pb = self.bar(f"tuning {it}: NSGA-II", cfg.generations)
 
         def on_generation(gen, X, F, G, ev, lib):
-            T = decode(X)
-            rows = np.zeros(X.shape[0], dt)
-            rows["generation"] = gen
-            rows["library_size"] = lib.size
-            rows["x"] = X
-            rows["alpha"], rows["beta"], rows["gamma_per_s"] = T[:, 0], T[:, 1], T[:, 2]
-            rows["F"] = F
-            rows["G"] = G[:, 0]
-            rows["J_f"], rows["J_d"] = ev.J_f, ev.J_d
-            rows["gap_normalized"] = ev.gap_normalized
-            rows["threshold"] = ev.threshold
-            rows["theta_det_worst"] = ev.theta_det_worst
-            rows["tdn_worst"] = ev.tdn_worst
-            if self.n_cases:
-                rows["theta_det"] = ev.theta_det
+            rows = _generation_rows(dt, gen, X, F, G, ev, lib.size, self.n_cases)
             if stored is not None and np.any(stored["generation"] == gen):
                 old = stored[stored["generation"] == gen]
                 if old["x"].tobytes() != rows["x"].tobytes():
@@ -595,9 +581,22 @@ class TuningRun:
         if exc:
             rule = rule.replace(f"fault cases {exc}",
                                 "fault cases " + ", ".join(self.tc.case_names[i] for i in exc))
+        self.write_front(ig, res, ch, rule, seed)
+        self.say(f"tuning {it}: {rule}: alpha = {ch['alpha']:.6g}, beta = "
+                 f"{ch['beta']:.6g}, gamma = {ch['gamma_per_s']:.6g} 1/s, J_th = "
+                 f"{ch['threshold']:.6g}; library J_f = {ch['J_f']:.6g}, J_d = "
+                 f"{ch['J_d']:.6g}, normalised gap {ch['gap_normalized']:.4f}, "
+                 f"theta_det {ch['theta_det_worst']:.3f} ({self.lib.size} scenarios)")
+        return res, ch
+
+    def write_front(self, ig: str, res: Any, ch: Mapping[str, Any], rule: str,
+                    seed: int) -> None:
+        """An iteration's Pareto front (search vectors, objectives, the designs' tunings with
+        (alpha, beta) scaled to their J_th) and its choice into group ``ig``."""
         ev = res.front_ev
         tun = decode(res.front_X)  # (alpha, beta) of each front design scaled to its J_th
-        tun[:, :2] *= np.where(ev.threshold > 0, cfg.threshold_scale / ev.threshold, 1.0)[:, None]
+        tun[:, :2] *= np.where(ev.threshold > 0, self.cfg.threshold_scale / ev.threshold,
+                               1.0)[:, None]
         self.rf.write_array(ig, "front_X", res.front_X, replace=True)
         self.rf.write_array(ig, "front_F", res.front_F, replace=True)
         self.rf.write_array(ig, "front_tunings", tun, replace=True)
@@ -608,12 +607,6 @@ class TuningRun:
                                  "grown_at": list(res.grown_at) or [0],
                                  "seed": int(seed)})
         self.rf.flush()
-        self.say(f"tuning {it}: {rule}: alpha = {ch['alpha']:.6g}, beta = "
-                 f"{ch['beta']:.6g}, gamma = {ch['gamma_per_s']:.6g} 1/s, J_th = "
-                 f"{ch['threshold']:.6g}; library J_f = {ch['J_f']:.6g}, J_d = "
-                 f"{ch['J_d']:.6g}, normalised gap {ch['gap_normalized']:.4f}, "
-                 f"theta_det {ch['theta_det_worst']:.3f} ({self.lib.size} scenarios)")
-        return res, ch
 
     def keep_previous(self, prev: Mapping[str, Any], ch: dict, rule: str) -> tuple[dict, str]:
         """The re-tune's choice, or the previous (unverified) design when, on the grown
@@ -775,3 +768,25 @@ def run_tuning(tc: TuningCampaign, output: str | Path | None = None, *, resume: 
     finally:
         rf.close()
     return inspect_tuning_file(path)
+
+
+def _generation_rows(dt: np.dtype, gen: int, X: np.ndarray, F: np.ndarray, G: np.ndarray,
+                     ev: Any, library_size: int, n_cases: int) -> np.ndarray:
+    """The rows (dtype ``dt``) of one NSGA-II generation: search vectors, tunings, objectives,
+    constraint and the library evaluation of every design."""
+    T = decode(X)
+    rows = np.zeros(X.shape[0], dt)
+    rows["generation"] = gen
+    rows["library_size"] = library_size
+    rows["x"] = X
+    rows["alpha"], rows["beta"], rows["gamma_per_s"] = T[:, 0], T[:, 1], T[:, 2]
+    rows["F"] = F
+    rows["G"] = G[:, 0]
+    rows["J_f"], rows["J_d"] = ev.J_f, ev.J_d
+    rows["gap_normalized"] = ev.gap_normalized
+    rows["threshold"] = ev.threshold
+    rows["theta_det_worst"] = ev.theta_det_worst
+    rows["tdn_worst"] = ev.tdn_worst
+    if n_cases:
+        rows["theta_det"] = ev.theta_det
+    return rows
