@@ -16,7 +16,7 @@ import platform
 import socket
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -266,32 +266,47 @@ def run_campaign(campaign: Campaign, output: str | Path | None = None, *, resume
                          min_chunk=par.min_chunk) as runner:
             rf.write_attrs("/", {"parallel_backend": backend,
                                  "parallel_workers": int(runner.n_workers)})
-            warnings: list[str] = []
-            threshold = None
-            for cc in campaign.criteria:
-                timed = cc.criterion.kind in ("detection_time", "frequency_error")
-                if timed and threshold is None:
-                    threshold = derive_threshold(rf, campaign, say)
-                fdd = campaign.fdd
-                if timed:
-                    fdd = fdd._replace(threshold=float(threshold["threshold"]))
-                warnings += run_criterion(rf, campaign, cc, fdd, runner, bar, say)
-            if threshold is None:
-                threshold = derive_threshold(rf, campaign, say, final=True)
+            threshold, warnings = run_criteria(rf, campaign, runner, bar, say)
             write_results(rf, campaign, threshold, warnings)
-            elapsed = float(time.perf_counter() - t0)
-            cpu = process_tree_cpu_s()
-            util = ((cpu - cpu0) / (elapsed * (os.cpu_count() or 1))
-                    if cpu is not None and cpu0 is not None and elapsed > 0 else None)
-            rf.write_attrs("/", {"finished_utc": now_utc(), "elapsed_s": elapsed,
-                                 "cpu_s": float(cpu - cpu0) if util is not None else np.nan,
-                                 "cores": int(os.cpu_count() or 1),
-                                 "core_utilisation": float(util) if util is not None
-                                 else np.nan})
+            write_run_time(rf, t0, cpu0)
             rf.mark_complete()
     finally:
         rf.close()
     return inspect_clearance(path)
+
+
+def run_criteria(rf: Any, campaign: Campaign, runner: Any, bar: Callable,
+                 say: Callable[[str], None]) -> tuple[dict[str, Any], list[str]]:
+    """Every criterion of the campaign in order (:func:`run_criterion`); the timed ones
+    (ϑ_det, frequency error) at the threshold J_th derived (:func:`derive_threshold`) once
+    J_f and J_d are known.  Returns (the threshold record, the warnings)."""
+    warnings: list[str] = []
+    threshold = None
+    for cc in campaign.criteria:
+        timed = cc.criterion.kind in ("detection_time", "frequency_error")
+        if timed and threshold is None:
+            threshold = derive_threshold(rf, campaign, say)
+        fdd = campaign.fdd
+        if timed:
+            fdd = fdd._replace(threshold=float(threshold["threshold"]))
+        warnings += run_criterion(rf, campaign, cc, fdd, runner, bar, say)
+    if threshold is None:
+        threshold = derive_threshold(rf, campaign, say, final=True)
+    return threshold, warnings
+
+
+def write_run_time(rf: Any, t0: float, cpu0: float | None) -> None:
+    """The run's end time, wall-clock and CPU seconds (since ``t0``, ``cpu0``) and core
+    utilisation into the root attributes."""
+    elapsed = float(time.perf_counter() - t0)
+    cpu = process_tree_cpu_s()
+    util = ((cpu - cpu0) / (elapsed * (os.cpu_count() or 1))
+            if cpu is not None and cpu0 is not None and elapsed > 0 else None)
+    rf.write_attrs("/", {"finished_utc": now_utc(), "elapsed_s": elapsed,
+                         "cpu_s": float(cpu - cpu0) if util is not None else np.nan,
+                         "cores": int(os.cpu_count() or 1),
+                         "core_utilisation": float(util) if util is not None
+                         else np.nan})
 
 
 def process_tree_cpu_s() -> float | None:

@@ -206,8 +206,6 @@ def _read_clearance(rf: Any, data: dict[str, Any]) -> None:
     Carlo values) and ``convergence`` (best so far of every search stage); what cannot be
     read becomes a line of ``data["notes"]``.
     """
-    from clearance.search.stage import convergence_history, stage_rows
-
     notes = data["notes"]
     root = rf.read_attrs("/")
     data["results_attrs"] = rf.read_attrs(layout.RESULTS) if rf.has(layout.RESULTS) else {}
@@ -229,53 +227,11 @@ def _read_clearance(rf: Any, data: dict[str, Any]) -> None:
                     "threshold_used",
                 )
             }
-            wg = f"{g}/worst"
-            if rf.has(wg) and rf.read_attrs(wg).get("status") == "complete":
-                wa = rf.read_attrs(wg)
-                ch = (
-                    {k: rf.read_array(f"{wg}/history", k) for k in rf.list(f"{wg}/history")}
-                    if rf.has(f"{wg}/history")
-                    else {}
-                )
-                scen = rf.read_array(wg, "scenario_toml") if rf.has(f"{wg}/scenario_toml") else None
-                data["worst"][name] = {
-                    "attrs": {k: v for k, v in wa.items() if k != "summary_json"},
-                    "summary": json.loads(wa.get("summary_json", "{}")),
-                    "channels": ch,
-                    "scenario_toml": scen if isinstance(scen, str) else None,
-                }
-            stages = []
+            worst = _read_worst(rf, f"{g}/worst")
+            if worst is not None:
+                data["worst"][name] = worst
             band = _band_case(ga) if ga.get("kind") == "detection_time" else None
-            for s in _planned(root, name):
-                sg = f"{g}/{s}"
-                if s == "worst" or not rf.has(sg):
-                    continue
-                sa = rf.read_attrs(sg)
-                rows = stage_rows(rf, sg)
-                if band is not None and rows is not None:
-                    ok = rows["feasible"] == 1
-                    fr = rows["x"][ok][:, band["index"]] if band["index"] >= 0 else np.zeros(
-                        int(ok.sum()))
-                    lo, hi = band["frequency_hz"]
-                    band["f"].append(lo * (hi / lo) ** np.asarray(fr, float))
-                    band["theta"].append(np.asarray(rows["value"][ok], float))
-                if s == "validation" and rows is not None:
-                    vals = rows["value"][rows["feasible"] == 1]
-                    data["validation"][name] = np.asarray(vals, float)
-                if sa.get("status") == "complete" and rf.has(f"{sg}/history"):
-                    hist = rf.read_array(sg, "history")
-                else:
-                    hist = convergence_history(rows) if rows is not None else None
-                if hist is not None and len(hist):
-                    stages.append(
-                        {
-                            "stage": s,
-                            "method": sa.get("method"),
-                            "status": sa.get("status"),
-                            "evaluations": np.asarray(hist["evaluations"], float),
-                            "best": np.asarray(hist["best_value"], float),
-                        }
-                    )
+            stages = _read_stages(rf, data, root, name, band)
             data["convergence"][name] = stages
             if band is not None and band["f"]:
                 data.setdefault("band", {})[name] = {
@@ -284,6 +240,68 @@ def _read_clearance(rf: Any, data: dict[str, Any]) -> None:
                     "f": np.concatenate(band["f"]), "theta": np.concatenate(band["theta"])}
         except (KeyError, ValueError, TypeError, StorageError) as exc:
             notes.append(f"{name}: could not be read completely ({exc})")
+
+
+def _read_worst(rf: Any, wg: str) -> dict[str, Any] | None:
+    """A complete stored worst case (group ``wg``): its attributes, summary, history channels
+    and scenario text; None when it is not complete."""
+    if not (rf.has(wg) and rf.read_attrs(wg).get("status") == "complete"):
+        return None
+    wa = rf.read_attrs(wg)
+    ch = (
+        {k: rf.read_array(f"{wg}/history", k) for k in rf.list(f"{wg}/history")}
+        if rf.has(f"{wg}/history")
+        else {}
+    )
+    scen = rf.read_array(wg, "scenario_toml") if rf.has(f"{wg}/scenario_toml") else None
+    return {
+        "attrs": {k: v for k, v in wa.items() if k != "summary_json"},
+        "summary": json.loads(wa.get("summary_json", "{}")),
+        "channels": ch,
+        "scenario_toml": scen if isinstance(scen, str) else None,
+    }
+
+
+def _read_stages(rf: Any, data: dict[str, Any], root: Mapping[str, Any], name: str,
+                 band: dict[str, Any] | None) -> list[dict[str, Any]]:
+    """The stages of criterion ``name``: the convergence history (best so far against
+    evaluations) of each, the Monte Carlo values into ``data["validation"]`` and, for a band
+    case, the (frequency, ϑ) points of every feasible evaluation into ``band``."""
+    from clearance.search.stage import convergence_history, stage_rows
+
+    g = layout.criterion_group(name)
+    stages = []
+    for s in _planned(root, name):
+        sg = f"{g}/{s}"
+        if s == "worst" or not rf.has(sg):
+            continue
+        sa = rf.read_attrs(sg)
+        rows = stage_rows(rf, sg)
+        if band is not None and rows is not None:
+            ok = rows["feasible"] == 1
+            fr = rows["x"][ok][:, band["index"]] if band["index"] >= 0 else np.zeros(
+                int(ok.sum()))
+            lo, hi = band["frequency_hz"]
+            band["f"].append(lo * (hi / lo) ** np.asarray(fr, float))
+            band["theta"].append(np.asarray(rows["value"][ok], float))
+        if s == "validation" and rows is not None:
+            vals = rows["value"][rows["feasible"] == 1]
+            data["validation"][name] = np.asarray(vals, float)
+        if sa.get("status") == "complete" and rf.has(f"{sg}/history"):
+            hist = rf.read_array(sg, "history")
+        else:
+            hist = convergence_history(rows) if rows is not None else None
+        if hist is not None and len(hist):
+            stages.append(
+                {
+                    "stage": s,
+                    "method": sa.get("method"),
+                    "status": sa.get("status"),
+                    "evaluations": np.asarray(hist["evaluations"], float),
+                    "best": np.asarray(hist["best_value"], float),
+                }
+            )
+    return stages
 
 
 def _band_case(ga: Mapping[str, Any]) -> dict[str, Any] | None:
