@@ -111,141 +111,67 @@ G = G0_MS2
 _AIRCRAFT_TABLES = ("geometry", "aerodynamics", "propulsion", "limits", "fcs")
 
 
-class _Geometry(NamedTuple):
-    mass_ref_kg: float
-    mac_m: float
-    wing_area_m2: float
-    tail_area_m2: float
-    tail_arm_m: float
-    xac_frac_mac: float
-    xcg_ref_frac_mac: float
-    zac_below_cg_m: float
-    iyy_per_mass_m2: float
-
-    BOUNDS = {
-        "mass_ref_kg": (1.0, None),
-        "mac_m": (0.1, None),
-        "wing_area_m2": (1.0, None),
-        "tail_area_m2": (0.0, None),
-        "tail_arm_m": (0.0, None),
-        "xac_frac_mac": (-1.0, 2.0),
-        "xcg_ref_frac_mac": (-1.0, 2.0),
-        "zac_below_cg_m": (-10.0, 10.0),
-        "iyy_per_mass_m2": (1.0, None),
-    }
-
-
-class _Aerodynamics(NamedTuple):
-    cl_alpha_wb_per_rad: float
-    alpha_l0_rad: float
-    alpha_switch_rad: float
-    cl_wb_cubic_a3: float
-    cl_wb_cubic_a2: float
-    cl_wb_cubic_a1: float
-    cl_wb_cubic_a0: float
-    cl_wb_alpha_max_rad: float
-    cl_alpha_tail_per_rad: float
-    downwash_gradient: float
-    tail_rate_factor: float
-    tail_dynamic_pressure_ratio: float
-    cd0: float
-    cd_k: float
-    cd_alpha_per_rad: float
-    cd_offset: float
-    cm0_ac: float
-    cm_tail_factor: float
-    cm_q_factor: float
-
-    BOUNDS = {
-        "cl_alpha_wb_per_rad": (0.0, None),
-        "alpha_l0_rad": (-0.5, 0.5),
-        "alpha_switch_rad": (0.0, 0.6),
-        "cl_wb_alpha_max_rad": (0.0, 1.0),
-        "cl_alpha_tail_per_rad": (0.0, None),
-        "downwash_gradient": (0.0, 1.0),
-        "tail_rate_factor": (0.0, None),
-        "tail_dynamic_pressure_ratio": (0.0, 1.5),
-        "cd0": (0.0, 1.0),
-        "cd_k": (0.0, None),
-        "cm_tail_factor": (0.0, None),
-        "cm_q_factor": (0.0, None),
-    }
-
-
-class _Propulsion(NamedTuple):
-    n_engines: float
-    throttle_max_rad: float
-    throttle_min_rad: float
-    thrust_lapse_exponent: float
-    thrust_arm_m: float
-    engine_tau_s: float
-
-    BOUNDS = {
-        "n_engines": (1.0, 8.0),
-        "throttle_max_rad": (0.0, 1.0),
-        "throttle_min_rad": (0.0, 1.0),
-        "thrust_lapse_exponent": (0.0, 2.0),
-        "thrust_arm_m": (-10.0, 10.0),
-        "engine_tau_s": (0.01, 30.0),
-    }
-
-
-class _Limits(NamedTuple):
-    de_min_rad: float
-    de_max_rad: float
-    alpha_stall_rad: float
-    alpha_margin_rad: float
-
-    BOUNDS = {
-        "de_min_rad": (-1.0, 0.0),
-        "de_max_rad": (0.0, 1.0),
-        "alpha_stall_rad": (0.0, 0.6),
-        "alpha_margin_rad": (0.0, 0.5),
-    }
-
-
-class _Fcs(NamedTuple):
-    qbar_ref_pa: float
-    qbar_min_pa: float
-    kq_s: float
-    knz_rad: float
-    nz_setpoint_weight: float
-    kff_rad: float
-    ki_rad_per_s: float
-    sched_exponent_nz: float
-    sched_exponent_i: float
-    nz_prefilter_tau_s: float
-    stick_pull_g: float
-    stick_push_g: float
-    gamma_gain_per_s: float
-    bank_max_rad: float
-    alpha_prot_rad: float
-    alpha_prot_gain_per_rad: float
-    athr_kp_per_s: float
-    athr_ki_per_s2: float
-    athr_speed_tau_s: float
-
-    BOUNDS = {
-        "qbar_ref_pa": (1.0, None),
-        "qbar_min_pa": (1.0, None),
-        "kq_s": (0.0, None),
-        "knz_rad": (0.0, None),
-        "nz_setpoint_weight": (0.0, 1.0),
-        "kff_rad": (0.0, None),
-        "ki_rad_per_s": (0.0, None),
-        "sched_exponent_nz": (0.0, 3.0),
-        "sched_exponent_i": (0.0, 3.0),
-        "nz_prefilter_tau_s": (0.01, 10.0),
-        "stick_pull_g": (0.0, 3.0),
-        "stick_push_g": (0.0, 3.0),
-        "gamma_gain_per_s": (0.0, 5.0),
-        "bank_max_rad": (0.0, 1.4),
-        "alpha_prot_rad": (-0.5, 0.6),
-        "alpha_prot_gain_per_rad": (0.0, 1000.0),
-        "athr_kp_per_s": (0.0, None),
-        "athr_ki_per_s2": (0.0, None),
-        "athr_speed_tau_s": (0.01, 100.0),
-    }
+# bounds of the keys of each table of aircraft.toml (their records: _table_record)
+_GEOMETRY_BOUNDS = {
+    "mass_ref_kg": (1.0, None),
+    "mac_m": (0.1, None),
+    "wing_area_m2": (1.0, None),
+    "tail_area_m2": (0.0, None),
+    "tail_arm_m": (0.0, None),
+    "xac_frac_mac": (-1.0, 2.0),
+    "xcg_ref_frac_mac": (-1.0, 2.0),
+    "zac_below_cg_m": (-10.0, 10.0),
+    "iyy_per_mass_m2": (1.0, None),
+}
+_AERODYNAMICS_BOUNDS = {
+    "cl_alpha_wb_per_rad": (0.0, None),
+    "alpha_l0_rad": (-0.5, 0.5),
+    "alpha_switch_rad": (0.0, 0.6),
+    "cl_wb_alpha_max_rad": (0.0, 1.0),
+    "cl_alpha_tail_per_rad": (0.0, None),
+    "downwash_gradient": (0.0, 1.0),
+    "tail_rate_factor": (0.0, None),
+    "tail_dynamic_pressure_ratio": (0.0, 1.5),
+    "cd0": (0.0, 1.0),
+    "cd_k": (0.0, None),
+    "cm_tail_factor": (0.0, None),
+    "cm_q_factor": (0.0, None),
+}
+_PROPULSION_BOUNDS = {
+    "n_engines": (1.0, 8.0),
+    "throttle_max_rad": (0.0, 1.0),
+    "throttle_min_rad": (0.0, 1.0),
+    "thrust_lapse_exponent": (0.0, 2.0),
+    "thrust_arm_m": (-10.0, 10.0),
+    "engine_tau_s": (0.01, 30.0),
+}
+_LIMITS_BOUNDS = {
+    "de_min_rad": (-1.0, 0.0),
+    "de_max_rad": (0.0, 1.0),
+    "alpha_stall_rad": (0.0, 0.6),
+    "alpha_margin_rad": (0.0, 0.5),
+}
+_FCS_BOUNDS = {
+    "qbar_ref_pa": (1.0, None),
+    "qbar_min_pa": (1.0, None),
+    "kq_s": (0.0, None),
+    "knz_rad": (0.0, None),
+    "nz_setpoint_weight": (0.0, 1.0),
+    "kff_rad": (0.0, None),
+    "ki_rad_per_s": (0.0, None),
+    "sched_exponent_nz": (0.0, 3.0),
+    "sched_exponent_i": (0.0, 3.0),
+    "nz_prefilter_tau_s": (0.01, 10.0),
+    "stick_pull_g": (0.0, 3.0),
+    "stick_push_g": (0.0, 3.0),
+    "gamma_gain_per_s": (0.0, 5.0),
+    "bank_max_rad": (0.0, 1.4),
+    "alpha_prot_rad": (-0.5, 0.6),
+    "alpha_prot_gain_per_rad": (0.0, 1000.0),
+    "athr_kp_per_s": (0.0, None),
+    "athr_ki_per_s2": (0.0, None),
+    "athr_speed_tau_s": (0.01, 100.0),
+}
 
 
 class AircraftParams(NamedTuple):
@@ -318,6 +244,25 @@ class AircraftParams(NamedTuple):
     athr_kp_per_s: float
     athr_ki_per_s2: float
     athr_speed_tau_s: float
+
+def _table_record(name: str, first: str, last: str, bounds: dict, prefix: str = "") -> type:
+    """The record of one table of ``aircraft.toml`` (read by
+    :func:`clearance.config.build_record`): the fields ``first`` .. ``last`` of
+    :class:`AircraftParams`, named as in the table (without ``prefix``), with ``BOUNDS``."""
+    fields = AircraftParams._fields
+    keys = [f[len(prefix):] if prefix and f.startswith(prefix) else f
+            for f in fields[fields.index(first):fields.index(last) + 1]]
+    record = NamedTuple(name, [(k, float) for k in keys])
+    record.BOUNDS = bounds
+    return record
+
+
+_Geometry = _table_record("_Geometry", "mass_ref_kg", "iyy_per_mass_m2", _GEOMETRY_BOUNDS)
+_Aerodynamics = _table_record("_Aerodynamics", "cl_alpha_wb_per_rad", "cm_q_factor",
+                              _AERODYNAMICS_BOUNDS)
+_Propulsion = _table_record("_Propulsion", "n_engines", "engine_tau_s", _PROPULSION_BOUNDS)
+_Limits = _table_record("_Limits", "de_min_rad", "alpha_margin_rad", _LIMITS_BOUNDS)
+_Fcs = _table_record("_Fcs", "fcs_qbar_ref_pa", "athr_speed_tau_s", _FCS_BOUNDS, "fcs_")
 
 
 class EnvelopeParams(NamedTuple):
