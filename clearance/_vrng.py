@@ -27,7 +27,6 @@ _ONE_BITS = np.uint64(0x3FF0000000000000)
 _LN2 = 0.6931471805599453
 _TWO_M32 = 2.0**-32
 _SQRT2 = 1.4142135623730951
-_HALF_PI = 0.5 * np.pi
 # atanh series 2(s + s^3/3 + ...), |s| <= (sqrt2-1)/(sqrt2+1) = 0.1716: through s^21 the
 # truncation is below 1e-17 relative.
 _INV_ODD = tuple(1.0 / (2 * k + 1) for k in range(11))

@@ -54,8 +54,6 @@ H_TROPOPAUSE_M = 11000.0
 T11_K = T0_K - LAPSE_K_PER_M * H_TROPOPAUSE_M
 #: Exponent of the tropospheric pressure law g0 / (L R) [-].
 _P_EXP = G0_MS2 / (LAPSE_K_PER_M * R_AIR)
-#: Tropopause pressure [Pa] (22632.06...).
-P11_PA = P0_PA * (T11_K / T0_K) ** _P_EXP
 #: Sea-level density [kg/m3] (1.2250).
 RHO0_KGM3 = P0_PA / (R_AIR * T0_K)
 #: Sea-level speed of sound [m/s] (340.294).

@@ -41,6 +41,7 @@ from clearance.config import (
     load_toml,
 )
 from clearance.errors import ConfigError, MissingKeyError, RangeError
+from clearance.models.turbulence import GUST_H_MAX_M, GUST_H_MIN_M
 from clearance.simulation.maneuvers import (
     FAULT_KINDS,
     MANEUVER_KEYS,
@@ -57,7 +58,8 @@ from clearance.simulation.maneuvers import (
 WIND_KINDS = ("none", "dryden", "gust", "dryden+gust")
 #: Keys of the discrete gust ([wind] kind = "gust" or "dryden+gust"): (lo, hi, default, help).
 GUST_KEYS = {
-    "length_m": (9.0, 107.0, 107.0, "gust gradient distance H [m] (CS-25.341: 9 .. 107 m)"),
+    "length_m": (GUST_H_MIN_M, GUST_H_MAX_M, GUST_H_MAX_M,
+                 "gust gradient distance H [m] (CS-25.341: 9 .. 107 m)"),
     "onset_s": (0.0, 3600.0, None, "time the gust front reaches the aircraft [s]"),
     "vertical": (-1.0, 1.0, 1.0, "vertical gust as a signed fraction of U_ds (> 0 updraft)"),
     "longitudinal": (-1.0, 1.0, 0.0,
