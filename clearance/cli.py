@@ -653,8 +653,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
             print(f"  ... {msg}", file=sys.stderr, flush=True)
 
     out = build_report(args.results, args.output, lpv=args.lpv, tuning=args.tuning,
-                       baseline=not args.no_baseline, baseline_points=args.baseline_points,
-                       baseline_config=args.baseline_config, say=say)
+                       baseline=not args.no_baseline, say=say)
     g = _gated(args.results, out)
     if args.junit:
         from clearance.report.gating import write_junit
@@ -716,11 +715,8 @@ def _add_report_commands(sub) -> None:
     r.add_argument("--tuning", metavar="FILE.h5", default=None,
                    help="results file with a /tuning group, if the campaign file has none")
     r.add_argument("--no-baseline", action="store_true",
-                   help="skip the comparison with the oscillation-counting baseline")
-    r.add_argument("--baseline-points", type=int, default=256, metavar="N",
-                   help="points per criterion simulated again for the baseline (default 256)")
-    r.add_argument("--baseline-config", metavar="BASELINE.toml", default=None,
-                   help="baseline monitor tuning (default configs/baseline.toml)")
+                   help="leave out the stored comparison with the oscillation-counting "
+                        "baseline (the campaign's [baseline] stage)")
     r.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
     r.add_argument("--quiet", action="store_true", help="no progress messages")
     r.add_argument("--strict", action="store_true",

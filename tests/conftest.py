@@ -78,7 +78,7 @@ def tuning_results(tmp_path_factory) -> Path:
     from tests.tuning.test_tuning_campaign import tiny_tuning
 
     d = tmp_path_factory.mktemp("tuning")
-    camp = tiny_tuning(d, name="report-tuning.toml", paper="true")
+    camp = tiny_tuning(d, name="report-tuning.toml", paper="true", baseline=8)
     out = d / "report-tuning.h5"
     with open(os.devnull, "w") as devnull:
         run_tuning(load_tuning_campaign(camp), out, quiet=True, stream=devnull)

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from clearance.campaign.baseline import run_baseline
 from clearance.campaign.reader import (
     RESULTS_KIND,
     inspect_clearance,
@@ -268,6 +269,8 @@ def run_campaign(campaign: Campaign, output: str | Path | None = None, *, resume
                                  "parallel_workers": int(runner.n_workers)})
             threshold, warnings = run_criteria(rf, campaign, runner, bar, say)
             write_results(rf, campaign, threshold, warnings)
+            if campaign.baseline is not None:
+                run_baseline(rf, campaign.baseline, say)
             write_run_time(rf, t0, cpu0)
             rf.mark_complete()
     finally:

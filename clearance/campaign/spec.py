@@ -81,7 +81,9 @@ __all__ = [
 #: Methods whose runs depend on their seed: repeated ``campaign.repeats`` times.
 REPEATED_METHODS = tuple(m for m in OPTIMIZERS if m != "direct") + ("montecarlo",)
 TOP_TABLES = ("campaign", "parallel", "envelope", "maneuvers", "faults", "false_alarm",
-              "detection", "detection_time", "frequency_error", "search")
+              "detection", "detection_time", "frequency_error", "search", "baseline")
+#: Keys of a campaign's ``[baseline]`` table (:class:`BaselineConfig`).
+BASELINE_KEYS = ("points", "config", "amplitudes")
 CAMPAIGN_KEYS = ("name", "description", "seed", "plant", "fdd", "noise_seeds", "noise_quantile",
                  "noise_confidence", "kappa", "threshold", "missed_penalty", "diverged_theta",
                  "smoke_test", "repeats", "spread_tolerance")
@@ -150,6 +152,39 @@ class CriterionConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class BaselineConfig:
+    """A campaign's ``[baseline]`` table: ``points`` per criterion re-simulated, the
+    baseline monitor's tuning file ``config`` (None: the shipped configs/baseline.toml) and
+    whether the smallest detectable ``amplitudes`` are scanned."""
+
+    points: int = 256
+    config: str | None = None
+    amplitudes: bool = True
+
+
+def parse_baseline(table: Any, source: str, base_dir: Any) -> BaselineConfig:
+    """The ``[baseline]`` table of a campaign file (``config`` relative to the file)."""
+    if not isinstance(table, Mapping):
+        raise ConfigError("[baseline] must be a table", source=source, key="baseline")
+    check_keys(table, BASELINE_KEYS, source=source, prefix="baseline.")
+    points = table.get("points", 256)
+    if isinstance(points, bool) or not isinstance(points, int) or not 1 <= points <= 100000:
+        raise ConfigError(f"expected a whole number of points in [1, 100000], got {points!r}",
+                          source=source, key="baseline.points")
+    amps = table.get("amplitudes", True)
+    if not isinstance(amps, bool):
+        raise ConfigError(f"expected true or false, got {amps!r}", source=source,
+                          key="baseline.amplitudes")
+    cfg = table.get("config")
+    if cfg is not None:
+        if not isinstance(cfg, str) or not cfg:
+            raise ConfigError(f"expected a file name, got {cfg!r}", source=source,
+                              key="baseline.config")
+        cfg = str(Path(base_dir) / cfg)
+    return BaselineConfig(points=int(points), config=cfg, amplitudes=amps)
+
+
+@dataclasses.dataclass(frozen=True)
 class ParallelConfig:
     backend: str = "loky"
     n_jobs: int = -1
@@ -176,6 +211,7 @@ class Campaign:
     smoke_test: bool = False
     repeats: int = REPEATS
     spread_tolerance: float = SPREAD_TOLERANCE
+    baseline: BaselineConfig | None = None  # the [baseline] table, None without one
 
     def stage_names(self) -> list[str]:
         out: list[str] = []
@@ -356,7 +392,9 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
                     source=source, text=text, plant=plant, fdd=fdd, fdd_text=fdd_text,
                     kappa=h["kappa"], threshold=thr, parallel=parallel, criteria=tuple(crits),
                     smoke_test=h["smoke"], repeats=h["repeats"],
-                    spread_tolerance=h["spread_tolerance"])
+                    spread_tolerance=h["spread_tolerance"],
+                    baseline=(parse_baseline(data["baseline"], source, base_dir)
+                              if "baseline" in data else None))
 
 
 def _parse_campaign_table(c: Mapping[str, Any], source: str) -> dict[str, Any]:

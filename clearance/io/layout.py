@@ -12,6 +12,8 @@ A results file (:mod:`clearance.io.storage`) of a clearance campaign holds::
                                        ``noise_check`` for its fresh-noise check
     results                            J_f, J_d, gap, J_th, warnings
     results/<criterion>                per criterion: ϑ_det, frequency error, run statistics
+    baseline                           the baseline monitor's comparison (``json``), when
+                                       the campaign has a ``[baseline]`` table
 
 A tuning campaign's file adds ``tuning/...`` (the residual library, the iterations with their
 growth searches and verification clearances, the paper design's verification); each
@@ -26,6 +28,7 @@ from collections.abc import Mapping
 from typing import Any
 
 __all__ = [
+    "BASELINE",
     "CAMPAIGN_TYPE_ATTR",
     "TUNING_TYPE",
     "is_tuning_root",
@@ -42,6 +45,7 @@ __all__ = [
     "TUNING_FRONT_F",
     "VALIDATION",
     "WORST",
+    "baseline_group",
     "criterion_group",
     "grow_group",
     "iteration_group",
@@ -56,6 +60,8 @@ __all__ = [
 STAGES = "stages"
 #: Group of the campaign's results (J_f, J_d, gap, J_th, warnings).
 RESULTS = "results"
+#: Group of the stored baseline comparison (:mod:`clearance.campaign.baseline`).
+BASELINE = "baseline"
 #: Dataset of a stage's evaluated points (:func:`clearance.search.stage.row_dtype`).
 EVALUATIONS = "evaluations"
 #: Dataset of a stage's best value per generation.
@@ -105,6 +111,12 @@ def stage_group(criterion: str, stage: str) -> str:
 def worst_group(criterion: str) -> str:
     """``stages/<criterion>/worst``: the stored worst case of a criterion."""
     return stage_group(criterion, WORST)
+
+
+def baseline_group(prefix: str = "") -> str:
+    """``baseline`` of the clearance at ``prefix`` (the file's root clearance when empty, or a
+    tuning verification's group)."""
+    return f"{prefix}/{BASELINE}" if prefix else BASELINE
 
 
 def result_group(criterion: str) -> str:

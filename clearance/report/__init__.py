@@ -20,8 +20,9 @@ What the report holds, each section only when the file holds its data:
                   max of θ (J_d) with the bounds and J_th, n, exceedances, the 3/n bound;
 ``convergence``   best value so far against evaluations for every search stage;
 ``baseline``      the in-service oscillation-counting monitor through the same scenarios
-                  (:mod:`clearance.report.baseline`): detection times, smallest detectable
-                  amplitude, cost per step, side by side with the DFT bank.
+                  as the campaign stored it (:mod:`clearance.campaign.baseline`): detection
+                  times, smallest detectable amplitude, cost per step, side by side with the
+                  DFT bank.
 
 Files written to the output directory: ``report.html`` (figures embedded as base64 PNG, a
 small inline stylesheet: opens offline), ``summary.md``, ``report.json`` (the numbers) and
@@ -88,12 +89,14 @@ def build_report(
     lpv: str | Path | None = None,
     tuning: str | Path | None = None,
     baseline: bool = True,
-    baseline_points: int = 256,
-    baseline_config: str | Path | None = None,
     say: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Write the report of a campaign results file into ``out_dir`` (default
     ``reports/<file stem>/``).
+
+    The report only reads the file: the baseline comparison is the one the campaign stored
+    (its ``[baseline]`` stage, :mod:`clearance.campaign.baseline`); without one the report
+    says so (``baseline=False`` leaves it out).
 
     Returns a dict: ``html``, ``markdown``, ``json`` (paths), ``figures`` (PNG paths),
     ``sections`` (ids present), ``missing`` (stages not complete), ``verdicts``.
@@ -115,11 +118,7 @@ def build_report(
             from clearance.campaign import SMOKE_NOTE
 
             data["notes"].insert(0, SMOKE_NOTE)
-        data["baseline"] = None
-        if baseline_points < 1:
-            raise ConfigError(f"--baseline-points must be >= 1, got {baseline_points}")
-        if baseline:
-            data["baseline"] = _baseline(r.file, data, baseline_config, baseline_points, say)
+        data["baseline"] = _baseline(r.file, data) if baseline else None
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -153,14 +152,11 @@ def build_report(
     }
 
 
-def _baseline(rf: Any, data: dict[str, Any], config: str | Path | None, points: int,
-              say: Callable[[str], None]) -> dict[str, Any] | None:
-    """The baseline comparison (:func:`clearance.report.baseline.baseline_clearance`) of the
-    clearance the report shows, or None with a note when it cannot be computed."""
-    from clearance.fdd.baseline import load_baseline
-    from clearance.report.baseline import baseline_clearance
+def _baseline(rf: Any, data: dict[str, Any]) -> dict[str, Any] | None:
+    """The stored baseline comparison (:func:`clearance.campaign.baseline.read_baseline`) of
+    the clearance the report shows, or None with a note saying why there is none."""
+    from clearance.campaign.baseline import read_baseline
 
-    params = load_baseline(config)
     src = data.get("source")
     if src is not None and src.get("iteration") is None:
         data["notes"].append(
@@ -170,10 +166,17 @@ def _baseline(rf: Any, data: dict[str, Any], config: str | Path | None, points: 
         return None
     view = SubTree(rf, src["prefix"], merged_root=True) if src is not None else rf
     try:
-        return baseline_clearance(view, params=params, points=points, say=say)
-    except ClearanceError as exc:
-        data["notes"].append(f"baseline comparison not computed: {exc}")
+        stored = read_baseline(view)
+    except (ClearanceError, ValueError) as exc:
+        data["notes"].append(f"baseline comparison not readable: {exc}")
         return None
+    if stored is None:
+        data["notes"].append(
+            "baseline comparison not computed: the results file holds none (a campaign "
+            "with a [baseline] table stores it at the end of its run; "
+            "clearance.campaign.baseline.store_baseline adds it to an existing file)"
+        )
+    return stored
 
 
 def _report_json(data: Mapping[str, Any]) -> dict[str, Any]:

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from clearance import campaign as C
+from clearance.campaign.baseline import run_baseline
 from clearance.campaign.reader import stage_attrs
 from clearance.config import (
     finite_or_none,
@@ -522,6 +523,8 @@ class TuningRun:
         if cfg.paper is not None:
             paper = self.paper_design()
         summary = self.summary(chosen, history, verified, paper)
+        if self.camp.baseline is not None:  # of the final design's verification clearance
+            run_baseline(self.rf, self.camp.baseline, self.say, layout.verification_group(it))
         for w in self.warnings:
             self.say(f"WARNING: {w}")
         self.rf.write_attrs("tuning", {"status": "complete", "iterations": len(history),

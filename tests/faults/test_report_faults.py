@@ -14,7 +14,7 @@ import h5py
 import numpy as np
 import pytest
 
-from clearance.report import baseline as baseline_mod
+from clearance.campaign import baseline as baseline_mod
 from clearance.report import build_report
 
 HOSTILE = "<script>alert(1)</script> [click](javascript:alert(2)) `x` | y"
@@ -62,7 +62,10 @@ def test_every_run_diverged_is_reported_as_such(finished, tmp_path, monkeypatch)
     "smallest amplitude 0.874 mm" and counted the runs as no alarm / detected."""
     _, good = finished
     _diverging(monkeypatch, every=1)
-    r = build_report(good, tmp_path / "rep", baseline_points=8)
+    res = tmp_path / "diverged.h5"
+    shutil.copy(good, res)
+    baseline_mod.store_baseline(res, points=8)  # the campaign layer's, stored in the file
+    r = build_report(res, tmp_path / "rep")
     bl = json.loads(Path(r["json"]).read_text(encoding="utf-8"))["baseline"]
     fa, de = bl["false_alarm"], bl["detection"]
     assert fa["diverged"] == fa["n_scenarios"] > 0

@@ -10,11 +10,12 @@ import pytest
 
 @pytest.fixture(scope="session")
 def quick_report(quick_results, tmp_path_factory) -> dict:
-    """The full report (baseline included) of the quick campaign, built once."""
+    """The full report (the baseline stored by the campaign included) of the quick campaign,
+    built once."""
     from clearance.report import build_report
 
     out = tmp_path_factory.mktemp("report") / "quick"
-    return build_report(quick_results, out, baseline_points=96)
+    return build_report(quick_results, out)
 
 
 @pytest.fixture(scope="session")
@@ -23,4 +24,4 @@ def tuning_report(tuning_results, tmp_path_factory) -> dict:
     from clearance.report import build_report
 
     out = tmp_path_factory.mktemp("report") / "tuning"
-    return build_report(tuning_results, out, baseline_points=8)
+    return build_report(tuning_results, out)

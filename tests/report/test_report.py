@@ -17,9 +17,9 @@ import pytest
 from PIL import Image
 
 from clearance.campaign import SMOKE_NOTE
+from clearance.campaign.baseline import select_points, store_baseline
 from clearance.cli import main
 from clearance.report import build_report
-from clearance.report.baseline import select_points
 
 FULL_SECTIONS = {"verdict", "provenance", "stages", "lpv", "bounds", "table1", "montecarlo",
                  "convergence", "baseline"}
@@ -218,8 +218,9 @@ def test_report_of_an_interrupted_campaign(quick_results, tmp_path, capsys):
     res = tmp_path / "stopped.h5"
     shutil.copy(quick_results, res)
     _interrupt(res)
+    store_baseline(res, points=8)  # the campaign layer's baseline of what the file holds
     out = tmp_path / "rep"
-    code = main(["report", str(res), "-o", str(out), "--baseline-points", "8", "--quiet"])
+    code = main(["report", str(res), "-o", str(out), "--quiet"])
     cap = capsys.readouterr()
     assert code == 0, cap.err
     assert "unfinished stages" in cap.out

@@ -206,7 +206,7 @@ def test_report_of_a_tuning_file_without_verification(tuning_results, tmp_path):
     shutil.copy(tuning_results, res)
     _drop_verifications(res)
     last, _ = _final(res)
-    r = build_report(res, tmp_path / "rep", baseline_points=4)
+    r = build_report(res, tmp_path / "rep")
     page = _parse(r["html"])
     assert {"verdict", "stages", "tuning", "bounds", "table1"} <= set(page.sections)
     assert "montecarlo" not in page.sections and "baseline" not in page.sections
@@ -251,7 +251,7 @@ def test_report_of_a_tuning_file_with_an_unfinished_verification(tuning_results,
         f.attrs["status"] = "running"
         jf = float(f[f"{vg}/stages/J_f"].attrs["value"])
     out = tmp_path / "rep"
-    code = main(["report", str(res), "-o", str(out), "--baseline-points", "4", "--quiet"])
+    code = main(["report", str(res), "-o", str(out), "--quiet"])
     cap = capsys.readouterr()
     assert code == 0, cap.err
     assert "unfinished stages" in cap.out and f"iterations/{it}/verification" in cap.out

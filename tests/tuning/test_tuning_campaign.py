@@ -49,11 +49,14 @@ samples = {{ J_f = {n_f}, J_d = 2, theta_det = 2 }}
 
 
 def tiny_tuning(tmp_path: Path, name: str = "tt.toml", grow_every: int = 0,
-                max_iterations: int = 3, paper: str = "false", n_f: int = 1) -> Path:
+                max_iterations: int = 3, paper: str = "false", n_f: int = 1,
+                baseline: int = 0) -> Path:
     text = TINY.format(backend="serial", mc=24, mc_batch=8, validation=16)
     text = text.replace('name = "tiny"', 'name = "tiny-tuning"')
     text += TUNING.format(grow_every=grow_every, max_iterations=max_iterations, paper=paper,
                           n_f=n_f)
+    if baseline:  # the [baseline] stage, with this many points per criterion
+        text += f"\n[baseline]\npoints = {baseline}\n"
     p = tmp_path / name
     p.write_text(text, encoding="utf-8")
     return p

@@ -1,4 +1,11 @@
-"""The in-service oscillation-counting monitor through the same clearance (docs/design.md §4.4).
+"""The in-service oscillation-counting monitor through the same clearance (docs/design.md §4.4),
+computed by the campaign layer and stored in the results file (``baseline`` group of
+:mod:`clearance.io.layout`; the report only reads it).
+
+A campaign with a ``[baseline]`` table (``points``, ``config``, ``amplitudes``; see
+:class:`BaselineConfig`) runs it at the end of its run (:func:`run_baseline`; a tuning
+campaign for its final design's verification clearance), and :func:`store_baseline` adds it
+to an existing file; :func:`read_baseline` reads the stored record.
 
 The baseline (:mod:`clearance.fdd.baseline`: sub-band filtering, alternating threshold
 crossings, a confirmation count, a time-out) runs on the same LPV residual r as the DFT bank,
@@ -46,10 +53,11 @@ from typing import Any
 
 import numpy as np
 
-from clearance.campaign import campaign_from_texts
+from clearance.campaign.spec import campaign_from_texts
 from clearance.io import layout
 
-__all__ = ["METHOD_TEXT", "baseline_clearance", "select_points"]
+__all__ = ["METHOD_TEXT", "baseline_clearance", "read_baseline", "run_baseline",
+           "select_points", "store_baseline", "write_baseline"]
 
 METHOD_TEXT = (
     "The in-service monitor (sub-band Butterworth band-pass filters, alternating threshold "
@@ -418,57 +426,24 @@ def baseline_clearance(
     """
     from clearance.fdd.baseline import load_baseline
     from clearance.fdd.dft import dft_grid_from_params
-    from clearance.search.stage import stage_rows
 
     say = say or _say_nothing
     params = params if params is not None else load_baseline()
-    root = rf.read_attrs("/")
-    camp = campaign_from_texts(root)
-    grid = dft_grid_from_params(camp.fdd)
-    m = int(len(grid.freq_hz))
-    out = _header(params, points, m)
+    camp = campaign_from_texts(rf.read_attrs("/"))
+    out = _header(params, points, int(len(dft_grid_from_params(camp.fdd).freq_hz)))
     res_attrs = rf.read_attrs(layout.RESULTS) if rf.has(layout.RESULTS) else {}
     j_th = _f(res_attrs.get("threshold"))
     amp_cases = []
     for cc in camp.criteria:
+        picked = _criterion_points(rf, cc, points, out["notes"])
+        if picked is None:
+            continue
+        X, stored, ga = picked
         c = cc.criterion
-        g = layout.criterion_group(c.name)
-        if not rf.has(g):
-            out["notes"].append(f"{c.name}: no evaluations in the file (stage missing)")
-            continue
-        ga = rf.read_attrs(g)
-        if list(ga.get("variables", [])) != list(c.space.names) or [
-            int(s) for s in ga.get("noise_seeds", [])
-        ] != [int(s) for s in c.noise_seeds]:
-            out["notes"].append(
-                f"{c.name}: the stored search space does not match the stored "
-                "campaign text; left out"
-            )
-            continue
-        stages = [s.name for s in cc.searches] + (["validation"] if cc.validation else [])
-        rows = [stage_rows(rf, f"{g}/{s}") if rf.has(f"{g}/{s}") else None for s in stages]
-        X, stored = select_points(rows, points)
-        if X.shape[0] == 0:
-            out["notes"].append(f"{c.name}: no simulated point in the file yet")
-            continue
         fdd = camp.fdd._replace(threshold=float(ga.get("threshold_used", camp.fdd.threshold)))
         say(f"baseline: {c.name}: {X.shape[0]} points x {len(c.noise_seeds)} noise seeds")
         runs = _criterion_runs(c, X, camp.plant, fdd, params)
-        n_pts, S = X.shape[0], len(c.noise_seeds)
-        vals = runs["values"].reshape(n_pts, S)
-        red = c.reduce(vals)[0]
-        diff = float(np.max(np.abs(red - stored))) if n_pts else 0.0
-        out["replay_max_diff"] = max(out["replay_max_diff"], diff)
-        # diverged runs (their outputs are void) are counted apart and left out of both
-        # monitors' alarms, misses and worst values; with every run diverged there is none
-        div = runs["diverged"]
-        live = ~div
-        n_div = int(np.sum(div))
-        common = {"n_points": int(n_pts), "n_scenarios": int(n_pts * S), "diverged": n_div}
-        if n_div:
-            out["notes"].append(f"{c.name}: {n_div} of {n_pts * S} runs DIVERGED; they are "
-                                "left out of both monitors' counts and worst values")
-        out["diverged"] = int(out.get("diverged", 0)) + n_div
+        live, common = _replay_bookkeeping(out, c, runs, X, stored)
         thr = j_th if j_th is not None else float(fdd.threshold)
         if c.kind == "false_alarm":
             out["false_alarm"] = _false_alarm_record(c, runs, live, common, X, thr)
@@ -476,32 +451,176 @@ def baseline_clearance(
             out["detection"] = _detection_record(runs, live, common, thr)
         else:
             entry = _case_record(cc, runs, live, common, fdd, ga)
-            w = rf.read_attrs(f"{g}/worst") if rf.has(f"{g}/worst") else {}
             out["cases"].append(entry)
-            if amplitudes and w.get("status") == "complete":
-                from clearance.search.space import SearchSpace
-
-                b1 = SearchSpace.with_noise(
-                    c.space.decode(np.asarray(w["x"], float)[None, :]), [int(w["noise_seed"])]
-                )
-                amp_cases.append(
-                    (
-                        entry,
-                        {
-                            "batch": b1,
-                            "amplitude_mm": float(w["amplitude_mm"]),
-                            "fdd": camp.fdd._replace(threshold=float(w["threshold"])),
-                        },
-                    )
-                )
+            w = _complete_worst(rf, c.name)
+            if amplitudes and w is not None:
+                amp_cases.append((entry, _amplitude_case(c, w, camp.fdd)))
     if amp_cases:
         say(f"baseline: smallest detectable amplitudes of {len(amp_cases)} cases")
-        amps = smallest_amplitudes([a for _, a in amp_cases], camp.plant, params)
-        for (entry, _), a in zip(amp_cases, amps):
-            entry["dft_min_amplitude_mm"] = a["dft_mm"]
-            entry["dft_min_amplitude_bound"] = a["dft_bound"]
-            entry["baseline_min_amplitude_mm"] = a["baseline_mm"]
-            entry["baseline_min_amplitude_bound"] = a["baseline_bound"]
-            entry["amplitude_scan"] = {k: a[k] for k in ("scan_mm", "scan_dft", "scan_baseline")}
+        _add_amplitudes(amp_cases, camp.plant, params)
     json.dumps(out)  # JSON-ready, or fail here rather than in the writer
     return out
+
+
+def _criterion_points(rf: Any, cc: Any, points: int, notes: list[str]
+                      ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]] | None:
+    """The points of criterion ``cc`` to re-simulate (:func:`select_points` over its stored
+    search and validation stages), their stored values and the criterion's attributes; None
+    with a line in ``notes`` when the file has none or its space does not match the text."""
+    from clearance.search.stage import stage_rows
+
+    c = cc.criterion
+    g = layout.criterion_group(c.name)
+    if not rf.has(g):
+        notes.append(f"{c.name}: no evaluations in the file (stage missing)")
+        return None
+    ga = rf.read_attrs(g)
+    if list(ga.get("variables", [])) != list(c.space.names) or [
+        int(s) for s in ga.get("noise_seeds", [])
+    ] != [int(s) for s in c.noise_seeds]:
+        notes.append(
+            f"{c.name}: the stored search space does not match the stored "
+            "campaign text; left out"
+        )
+        return None
+    stages = [s.name for s in cc.searches] + (["validation"] if cc.validation else [])
+    rows = [stage_rows(rf, f"{g}/{s}") if rf.has(f"{g}/{s}") else None for s in stages]
+    X, stored = select_points(rows, points)
+    if X.shape[0] == 0:
+        notes.append(f"{c.name}: no simulated point in the file yet")
+        return None
+    return X, stored, ga
+
+
+def _replay_bookkeeping(out: dict[str, Any], c: Any, runs: Mapping[str, np.ndarray],
+                        X: np.ndarray, stored: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+    """The replay check (the DFT monitor's recomputed values against the stored ones) and
+    the diverged runs of a criterion, into ``out``; returns (the live runs, the counts every
+    record of the criterion holds).
+
+    Diverged runs (their outputs are void) are counted apart and left out of both monitors'
+    alarms, misses and worst values; with every run diverged there is none.
+    """
+    n_pts, S = X.shape[0], len(c.noise_seeds)
+    red = c.reduce(runs["values"].reshape(n_pts, S))[0]
+    diff = float(np.max(np.abs(red - stored))) if n_pts else 0.0
+    out["replay_max_diff"] = max(out["replay_max_diff"], diff)
+    div = runs["diverged"]
+    n_div = int(np.sum(div))
+    if n_div:
+        out["notes"].append(f"{c.name}: {n_div} of {n_pts * S} runs DIVERGED; they are "
+                            "left out of both monitors' counts and worst values")
+    out["diverged"] = int(out.get("diverged", 0)) + n_div
+    return ~div, {"n_points": int(n_pts), "n_scenarios": int(n_pts * S), "diverged": n_div}
+
+
+def _complete_worst(rf: Any, name: str) -> dict[str, Any] | None:
+    """The attributes of criterion ``name``'s stored worst case when it is complete."""
+    wg = layout.worst_group(name)
+    w = rf.read_attrs(wg) if rf.has(wg) else {}
+    return w if w.get("status") == "complete" else None
+
+
+def _amplitude_case(c: Any, w: Mapping[str, Any], fdd: Any) -> dict[str, Any]:
+    """The amplitude scan's case of a ϑ_det criterion: its stored worst scenario (point and
+    noise seed), amplitude and FDD at the worst case's threshold."""
+    from clearance.search.space import SearchSpace
+
+    b1 = SearchSpace.with_noise(c.space.decode(np.asarray(w["x"], float)[None, :]),
+                                [int(w["noise_seed"])])
+    return {"batch": b1, "amplitude_mm": float(w["amplitude_mm"]),
+            "fdd": fdd._replace(threshold=float(w["threshold"]))}
+
+
+def _add_amplitudes(amp_cases: list[tuple[dict[str, Any], dict[str, Any]]], plant: Any,
+                    params: Any) -> None:
+    """The smallest detectable amplitudes (:func:`smallest_amplitudes`) into each case's
+    record."""
+    amps = smallest_amplitudes([a for _, a in amp_cases], plant, params)
+    for (entry, _), a in zip(amp_cases, amps):
+        entry["dft_min_amplitude_mm"] = a["dft_mm"]
+        entry["dft_min_amplitude_bound"] = a["dft_bound"]
+        entry["baseline_min_amplitude_mm"] = a["baseline_mm"]
+        entry["baseline_min_amplitude_bound"] = a["baseline_bound"]
+        entry["amplitude_scan"] = {k: a[k] for k in ("scan_mm", "scan_dft", "scan_baseline")}
+
+
+# ------------------------------------------------------------------------------ campaign
+
+
+def write_baseline(rf: Any, record: Mapping[str, Any], prefix: str = "") -> None:
+    """Store a :func:`baseline_clearance` record in the ``baseline`` group of the clearance
+    at ``prefix`` (the file's root clearance, or a tuning verification's group)."""
+    from clearance.config import jsonable
+
+    g = layout.baseline_group(prefix)
+    rf.write_attrs(g, {"status": "partial"})
+    rf.write_attrs(g, {"json": json.dumps(jsonable(dict(record))),
+                       "points": int(record["points_per_criterion"]), "status": "complete"})
+    rf.flush()
+
+
+def read_baseline(rf: Any) -> dict[str, Any] | None:
+    """The stored baseline record of a clearance (a results file or a
+    :class:`clearance.io.view.SubTree` of one), or None when none is stored (complete)."""
+    g = layout.baseline_group()
+    if not rf.has(g):
+        return None
+    a = rf.read_attrs(g)
+    if a.get("status") != "complete" or "json" not in a:
+        return None
+    return json.loads(a["json"])
+
+
+def run_baseline(rf: Any, settings: Any, say: Callable[[str], None],
+                 prefix: str = "") -> dict[str, Any]:
+    """Compute the baseline comparison of the clearance at ``prefix`` of the open results
+    file ``rf`` with the campaign's ``[baseline]`` settings
+    (:class:`clearance.campaign.spec.BaselineConfig`) and store it (kept as it is when
+    a complete one is stored: a resumed run does not repeat it)."""
+    from clearance.fdd.baseline import load_baseline
+    from clearance.io.view import SubTree
+
+    view = SubTree(rf, prefix, merged_root=True) if prefix else rf
+    done = read_baseline(view)
+    if done is not None:
+        return done
+    say(f"baseline comparison: {settings.points} points per criterion")
+    record = baseline_clearance(view, params=load_baseline(settings.config),
+                                points=settings.points, amplitudes=settings.amplitudes, say=say)
+    write_baseline(rf, record, prefix)
+    return record
+
+
+def store_baseline(path: Any, *, points: int = 256, config: Any = None,
+                   amplitudes: bool = True, say: Callable[[str], None] | None = None
+                   ) -> dict[str, Any]:
+    """Compute the baseline comparison of an existing results file (finished or not; of a
+    tuning file, of its final design's verification) and store it there, replacing a stored
+    one.  The file is opened for writing (its lock taken)."""
+    from clearance.errors import StorageError
+    from clearance.fdd.baseline import load_baseline
+    from clearance.io.storage import open_results
+    from clearance.io.view import SubTree
+
+    say = say or _say_nothing
+    with open_results(path, "a", allow_incomplete=True) as rf:
+        prefix = ""
+        if layout.is_tuning_root(rf.read_attrs("/")):
+            its = [i for i in _iterations(rf) if rf.has(layout.verification_group(i))]
+            if not its:
+                raise StorageError(f"{path}: the tuning file holds no verification clearance "
+                                   "yet")
+            prefix = layout.verification_group(its[-1])
+        view = SubTree(rf, prefix, merged_root=True) if prefix else rf
+        record = baseline_clearance(view, params=load_baseline(config), points=points,
+                                    amplitudes=amplitudes, say=say)
+        write_baseline(rf, record, prefix)
+    return record
+
+
+def _iterations(rf: Any) -> list[int]:
+    """The tuning iterations stored in a tuning results file, in order."""
+    if not rf.has(layout.ITERATIONS):
+        return []
+    return sorted(int(i) for i in rf.list(layout.ITERATIONS) if str(i).isdigit())
