@@ -14,6 +14,17 @@ from typing import Any
 
 import numpy as np
 
+from clearance.campaign.inspection import (
+    Bounds,
+    ClearanceInspection,
+    CriterionRecord,
+    FrequencyErrorRow,
+    NoiseRecord,
+    Provenance,
+    StageRecord,
+    ThetaDetRow,
+    ValidationRecord,
+)
 from clearance.campaign.spec import SMOKE_NOTE
 from clearance.config import finite_or_none
 from clearance.errors import StorageError
@@ -22,7 +33,7 @@ from clearance.io.lock import raise_if_held
 from clearance.io.storage import open_results
 
 __all__ = ["RESULTS_KIND", "decode_rows", "format_summary", "inspect_clearance", "inspect_file",
-           "open_read", "stage_attrs", "summary_tail", "unit_suffixed"]
+           "inspect_record", "open_read", "stage_attrs", "summary_tail", "unit_suffixed"]
 
 #: The ``kind`` of a campaign results file (clearance and tuning campaigns alike).
 RESULTS_KIND = "campaign"
@@ -53,7 +64,9 @@ def open_read(path: str | Path) -> Any:
 
 
 def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
-    """What a clearance results file holds, as one JSON-ready dict (partial files too).
+    """What a clearance results file holds, as one JSON-ready dict (partial files too): the
+    :meth:`~clearance.campaign.inspection.ClearanceInspection.to_dict` of
+    :func:`inspect_record`.
 
     ``rf`` is an open file (:func:`open_read`) or a clearance sub-tree of one (a tuning
     campaign's verification, :class:`clearance.io.view.SubTree`).
@@ -67,14 +80,20 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
     ``frequency_error``, ``criteria`` (per criterion: value, worst stage, per-stage bests,
     noise quantile, re-search statistics), ``warnings``.
     """
+    return inspect_record(rf, path).to_dict()
+
+
+def inspect_record(rf: Any, path: Path) -> ClearanceInspection:
+    """What a clearance results file (or clearance sub-tree) holds, as a typed record
+    (:class:`~clearance.campaign.inspection.ClearanceInspection`; partial files too)."""
     root = rf.read_attrs("/")
     planned = list(root.get("stages", []))
     stages = _stage_status(rf, planned)
     res = rf.read_attrs(layout.RESULTS) if rf.has(layout.RESULTS) else {}
-    crits = {}
-    evaluations = {}
-    validation = {}
-    theta = []
+    crits: dict[str, CriterionRecord] = {}
+    evaluations: dict[str, int] = {}
+    validation: dict[str, ValidationRecord] = {}
+    theta: list[ThetaDetRow] = []
     for name in root.get("criteria", []):
         g = layout.criterion_group(name)
         if not rf.has(g):
@@ -82,61 +101,63 @@ def inspect_file(rf: Any, path: Path) -> dict[str, Any]:
             continue
         ca = rf.read_attrs(g)
         per = _stage_records(rf, name, planned, stages)
-        evaluations[name] = sum(d["evaluations"] for d in per.values())
+        evaluations[name] = sum(d.evaluations for d in per.values())
         crits[name] = _criterion_record(rf, name, ca, per)
         if "validation_n" in ca:
-            validation[name] = {"n": int(ca["validation_n"]),
-                                "exceedances": int(ca["validation_exceedances"]),
-                                "worst": _num(ca["validation_worst"]),
-                                "p95_upper": _num(ca.get("validation_p95_upper")),
-                                "text": ca.get("validation_text")}
+            validation[name] = ValidationRecord(
+                n=int(ca["validation_n"]), exceedances=int(ca["validation_exceedances"]),
+                worst=_num(ca["validation_worst"]),
+                p95_upper=_num(ca.get("validation_p95_upper")), text=ca.get("validation_text"))
         if ca.get("kind") == "detection_time":
             row = _theta_row(rf, name, ca)
             if row is not None:
                 theta.append(row)
-    freq_err = []
+    return ClearanceInspection(
+        provenance=_provenance(root, path), stages=stages, bounds=_bounds(res, crits),
+        evaluations=evaluations, validation=validation, theta_det=tuple(theta),
+        frequency_error=tuple(_frequency_error_rows(rf, crits)), criteria=crits,
+        warnings=tuple(w for w in res.get("warnings", []) if w))
+
+
+def _provenance(root: Mapping[str, Any], path: Path) -> Provenance:
+    """The provenance of a results file from its root attributes."""
+    return Provenance(
+        file=str(path), status=root.get("status"), kind=root.get("kind"),
+        campaign=root.get("campaign_name"), schema_version=root.get("schema_version"),
+        package_version=root.get("package_version"), created_utc=root.get("created_utc"),
+        completed_utc=root.get("completed_utc"), elapsed_s=_num(root.get("elapsed_s")),
+        host=root.get("host"), cpu_s=_num(root.get("cpu_s")), cores=root.get("cores"),
+        core_utilisation=_num(root.get("core_utilisation")), seed=root.get("campaign_seed"),
+        smoke_test=bool(root.get("smoke_test", False)),
+        parallel_backend=root.get("parallel_backend"))
+
+
+def _bounds(res: Mapping[str, Any], crits: Mapping[str, CriterionRecord]) -> Bounds:
+    """The bounds of ``results`` (before they are derived: the criteria's values; the gap
+    from J_f and J_d when it is not stored)."""
+    jf = _num(res.get("J_f", crits["J_f"].value if "J_f" in crits else None))
+    jd = _num(res.get("J_d", crits["J_d"].value if "J_d" in crits else None))
+    gap = _num(res.get("gap"))
+    if gap is None and jf is not None and jd is not None:
+        gap = jd - jf
+    return Bounds(J_f=jf, J_d=jd, gap=gap, threshold=_num(res.get("threshold")),
+                  threshold_mode=res.get("threshold_mode"), kappa=_num(res.get("kappa")),
+                  negative_gap=bool(res.get("negative_gap", False)))
+
+
+def _frequency_error_rows(rf: Any, crits: Mapping[str, CriterionRecord]
+                          ) -> list[FrequencyErrorRow]:
+    """The derived frequency error of every frequency-error criterion."""
+    out = []
     for name, c in crits.items():
         rg = layout.result_group(name)
-        if c.get("kind") == "frequency_error" and rf.has(rg):
+        if c.kind == "frequency_error" and rf.has(rg):
             ra = rf.read_attrs(rg)
-            freq_err.append({**_case_fields(name, ra, ra["type"]),
-                             "frequency_error": ra["frequency_error"],
-                             "identified": bool(ra["identified"]),
-                             "identified_hz": _num(ra.get("identified_hz")),
-                             "violation": bool(ra["violation"])})
-    mc = validation.get("J_f")
-    out = {
-        "file": str(path), "status": root.get("status"), "kind": root.get("kind"),
-        "campaign": root.get("campaign_name"),
-        "schema_version": root.get("schema_version"),
-        "package_version": root.get("package_version"),
-        "created_utc": root.get("created_utc"), "completed_utc": root.get("completed_utc"),
-        "elapsed_s": _num(root.get("elapsed_s")), "host": root.get("host"),
-        "cpu_s": _num(root.get("cpu_s")), "cores": root.get("cores"),
-        "core_utilisation": _num(root.get("core_utilisation")),
-        "seed": root.get("campaign_seed"),
-        "smoke_test": bool(root.get("smoke_test", False)),
-        "parallel_backend": root.get("parallel_backend"),
-        "stages": stages,
-        "J_f": _num(res.get("J_f", crits.get("J_f", {}).get("value"))),
-        "J_d": _num(res.get("J_d", crits.get("J_d", {}).get("value"))),
-        "gap": _num(res.get("gap")),
-        "threshold": _num(res.get("threshold")),
-        "threshold_mode": res.get("threshold_mode"),
-        "kappa": _num(res.get("kappa")),
-        "negative_gap": bool(res.get("negative_gap", False)),
-        "evaluations": evaluations,
-        "montecarlo": ({"n": mc["n"], "exceedances": mc["exceedances"],
-                        "max_theta": mc["worst"], "p95_upper": mc["p95_upper"]}
-                       if mc else None),
-        "validation": validation,
-        "theta_det": theta,
-        "frequency_error": freq_err,
-        "criteria": crits,
-        "warnings": [w for w in res.get("warnings", []) if w],
-    }
-    if out["gap"] is None and out["J_f"] is not None and out["J_d"] is not None:
-        out["gap"] = out["J_d"] - out["J_f"]
+            out.append(FrequencyErrorRow(**_case_fields(name, ra, ra["type"]),
+                                         frequency_error=ra["frequency_error"],
+                                         identified=bool(ra["identified"]),
+                                         identified_hz=_num(ra.get("identified_hz")),
+                                         violation=bool(ra["violation"])))
     return out
 
 
@@ -154,7 +175,7 @@ def _stage_status(rf: Any, planned: list[str]) -> dict[str, str]:
 
 
 def _stage_records(rf: Any, name: str, planned: list[str], stages: Mapping[str, str]
-                   ) -> dict[str, dict[str, Any]]:
+                   ) -> dict[str, StageRecord]:
     """Per search and validation stage of criterion ``name``: method, status, evaluations
     (every requested point), outside_envelope (of them outside Π, never simulated), worst
     (the best so far of a partial stage) and elapsed_s."""
@@ -174,34 +195,33 @@ def _stage_records(rf: Any, name: str, planned: list[str], stages: Mapping[str, 
             outside = int((~ok).sum())
             if ok.any():
                 worst = float(rows["value"][ok][np.argmin(rows["objective"][ok])])
-        per[s] = {"method": sa.get("method"), "status": stages.get(f"{name}/{s}"),
-                  "evaluations": n, "outside_envelope": outside, "worst": worst,
-                  "elapsed_s": _num(sa.get("elapsed_s"))}
+        per[s] = StageRecord(method=sa.get("method"), status=stages.get(f"{name}/{s}"),
+                             evaluations=n, outside_envelope=outside, worst=worst,
+                             elapsed_s=_num(sa.get("elapsed_s")))
     return per
 
 
 def _criterion_record(rf: Any, name: str, ca: Mapping[str, Any],
-                      per: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """The ``criteria.<name>`` record of :func:`inspect_file` (``ca``: the criterion's
+                      per: dict[str, StageRecord]) -> CriterionRecord:
+    """The ``criteria.<name>`` record of :func:`inspect_record` (``ca``: the criterion's
     attributes, ``per``: :func:`_stage_records`)."""
     try:
         rsj = json.loads(ca["re_search_json"]) if "re_search_json" in ca else None
     except (TypeError, ValueError):
         rsj = None
-    out = {"kind": ca.get("kind"), "value": _num(ca.get("value")), "re_search": rsj,
-           "worst_stage": ca.get("worst_stage"), "search_bound": _num(ca.get("search_bound")),
-           "stages": per, "variables": list(ca.get("variables", []))}
-    out["noise"] = {"seeds": len(ca.get("noise_seeds", [])),
-                    "quantile": _num(ca.get("noise_quantile")),
-                    "confidence": _num(ca.get("noise_confidence")),
-                    "rank": int(ca.get("noise_rank", 1))}
     nc = stage_attrs(rf, layout.stage_group(name, layout.NOISE_CHECK))
-    if nc.get("status") == "complete":
-        out["noise_check"] = json.loads(nc["json"])
     ra = stage_attrs(rf, layout.result_group(name))
-    if "run_statistics_json" in ra:
-        out["run_statistics"] = json.loads(ra["run_statistics_json"])
-    return out
+    return CriterionRecord(
+        kind=ca.get("kind"), value=_num(ca.get("value")), re_search=rsj,
+        worst_stage=ca.get("worst_stage"), search_bound=_num(ca.get("search_bound")),
+        stages=per, variables=tuple(ca.get("variables", [])),
+        noise=NoiseRecord(seeds=len(ca.get("noise_seeds", [])),
+                          quantile=_num(ca.get("noise_quantile")),
+                          confidence=_num(ca.get("noise_confidence")),
+                          rank=int(ca.get("noise_rank", 1))),
+        noise_check=json.loads(nc["json"]) if nc.get("status") == "complete" else None,
+        run_statistics=(json.loads(ra["run_statistics_json"]) if "run_statistics_json" in ra
+                        else None))
 
 
 def _case_fields(name: str, a: Mapping[str, Any], kind: str) -> dict[str, Any]:
@@ -210,30 +230,29 @@ def _case_fields(name: str, a: Mapping[str, Any], kind: str) -> dict[str, Any]:
             "amplitude_mm": a["amplitude_mm"]}
 
 
-def _theta_row(rf: Any, name: str, ca: Mapping[str, Any]) -> dict[str, Any] | None:
+def _theta_row(rf: Any, name: str, ca: Mapping[str, Any]) -> ThetaDetRow | None:
     """The ϑ_det row of a detection-time criterion: from ``results/<name>`` once derived,
     else from its stored worst case; None before either."""
     rg = layout.result_group(name)
     wg = layout.worst_group(name)
     if rf.has(rg):
         ra = rf.read_attrs(rg)
-        return {**_case_fields(name, ra, ra["type"]), "t_detec_s": ra["t_detec_s"],
-                "t_id_minus_tf_s": _num(ra["t_id_minus_tf_s"]),
-                "theta_det": ra["theta_det"],
-                "identified": bool(ra["identified"]),
-                "identified_hz": _num(ra.get("identified_hz")),
-                "missed_lower_bound": _num(ra.get("missed_lower_bound")),
-                "n_missed": int(ra.get("n_missed", 0)),
-                "horizon_t_detec": _num(ra.get("horizon_t_detec"))}
+        return ThetaDetRow(**_case_fields(name, ra, ra["type"]), t_detec_s=ra["t_detec_s"],
+                           t_id_minus_tf_s=_num(ra["t_id_minus_tf_s"]),
+                           theta_det=ra["theta_det"], identified=bool(ra["identified"]),
+                           identified_hz=_num(ra.get("identified_hz")), derived=True,
+                           missed_lower_bound=_num(ra.get("missed_lower_bound")),
+                           n_missed=int(ra.get("n_missed", 0)),
+                           horizon_t_detec=_num(ra.get("horizon_t_detec")))
     if rf.has(wg) and rf.read_attrs(wg).get("status") == "complete":
         wa = rf.read_attrs(wg)
-        return {**_case_fields(name, wa, name.split("/")[1].split("-")[0]),
-                "t_detec_s": wa["t_detec_s"],
-                "t_id_minus_tf_s": (round(wa["t_identify_s"] - wa["t_fault_s"], 9)
-                                    if wa["identified"] else None),
-                "theta_det": float(ca["value"]),
-                "identified": bool(wa["identified"]),
-                "identified_hz": _num(json.loads(wa["summary_json"]).get("frequency_hz"))}
+        return ThetaDetRow(**_case_fields(name, wa, name.split("/")[1].split("-")[0]),
+                           t_detec_s=wa["t_detec_s"],
+                           t_id_minus_tf_s=(round(wa["t_identify_s"] - wa["t_fault_s"], 9)
+                                            if wa["identified"] else None),
+                           theta_det=float(ca["value"]), identified=bool(wa["identified"]),
+                           identified_hz=_num(json.loads(wa["summary_json"]).get(
+                               "frequency_hz")), derived=False)
     return None
 
 

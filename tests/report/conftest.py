@@ -10,12 +10,18 @@ import pytest
 
 @pytest.fixture(scope="session")
 def quick_report(quick_results, tmp_path_factory) -> dict:
-    """The full report (the baseline stored by the campaign included) of the quick campaign,
-    built once."""
+    """The full report (baseline included) of the quick campaign, built once: the baseline
+    comparison stored by the campaign layer into a copy of the results file."""
+    import shutil
+
+    from clearance.campaign.baseline import store_baseline
     from clearance.report import build_report
 
-    out = tmp_path_factory.mktemp("report") / "quick"
-    return build_report(quick_results, out)
+    d = tmp_path_factory.mktemp("report")
+    res = d / "quick.h5"
+    shutil.copy(quick_results, res)
+    store_baseline(res, points=96)
+    return build_report(res, d / "quick")
 
 
 @pytest.fixture(scope="session")

@@ -1,0 +1,300 @@
+"""What ``clearance inspect`` shows of a results file, as typed, frozen records.
+
+:func:`clearance.campaign.reader.inspect_record` reads a clearance results file (or a
+clearance sub-tree of a tuning file) into a :class:`ClearanceInspection`;
+:func:`clearance.tuning.reader.inspect_tuning_record` a tuning file into a
+:class:`TuningInspection`.  Their ``to_dict()`` is the JSON of ``clearance inspect --json``
+(key for key and in order: the dict every reader of that JSON depends on), and the printed
+summaries (:func:`clearance.campaign.reader.format_summary`,
+:func:`clearance.tuning.reader.format_tuning_summary`) are built from the records.
+``from_dict`` reads such a dict back (a record of an older run, ``clearance run``'s return).
+
+The free-form parts stay JSON as stored: a criterion's re-search statistics, noise check and
+run statistics, and a tuning file's summary.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any
+
+__all__ = [
+    "Bounds",
+    "ClearanceInspection",
+    "CriterionRecord",
+    "FrequencyErrorRow",
+    "MonteCarlo",
+    "NoiseRecord",
+    "Provenance",
+    "StageRecord",
+    "ThetaDetRow",
+    "TuningInspection",
+    "ValidationRecord",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class Provenance:
+    """Where a results file comes from: the file, its status and kind, the campaign, the
+    package and schema versions, dates, host, run time, cores, seed and backend."""
+
+    file: str
+    status: str | None
+    kind: str | None
+    campaign: str | None
+    schema_version: Any
+    package_version: str | None
+    created_utc: str | None
+    completed_utc: str | None
+    elapsed_s: float | None
+    host: str | None
+    cpu_s: float | None
+    cores: Any
+    core_utilisation: float | None
+    seed: Any
+    smoke_test: bool
+    parallel_backend: str | None
+
+
+@dataclasses.dataclass(frozen=True)
+class Bounds:
+    """The clearance's bounds: J_f (eq. 15), J_d (eq. 16), the gap J_d − J_f, the threshold
+    J_th (eq. 14) with how it was set (``threshold_mode``, ``kappa``)."""
+
+    J_f: float | None
+    J_d: float | None
+    gap: float | None
+    threshold: float | None
+    threshold_mode: str | None
+    kappa: float | None
+    negative_gap: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class StageRecord:
+    """A search or validation stage: method, status, points requested (``evaluations``), of
+    them outside Π (never simulated), its worst value (the best so far of a partial stage)
+    and run time."""
+
+    method: str | None
+    status: str | None
+    evaluations: int
+    outside_envelope: int
+    worst: float | None
+    elapsed_s: float | None
+
+
+@dataclasses.dataclass(frozen=True)
+class NoiseRecord:
+    """A criterion's noise handling: noise seeds per candidate, the bounded quantile, its
+    confidence and the order statistic's rank."""
+
+    seeds: int
+    quantile: float | None
+    confidence: float | None
+    rank: int
+
+
+@dataclasses.dataclass(frozen=True)
+class CriterionRecord:
+    """A criterion: kind, value (its bound), the independent searches' statistics
+    (``re_search``), the worst stage, the search bound, every stage, the search variables,
+    the noise handling, and (once computed) the worst case's fresh-noise check and the run
+    statistics (JSON as stored)."""
+
+    kind: str | None
+    value: float | None
+    re_search: Mapping[str, Any] | None
+    worst_stage: str | None
+    search_bound: float | None
+    stages: Mapping[str, StageRecord]
+    variables: tuple[str, ...]
+    noise: NoiseRecord
+    noise_check: Mapping[str, Any] | None = None
+    run_statistics: Mapping[str, Any] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {"kind": self.kind, "value": self.value, "re_search": self.re_search,
+               "worst_stage": self.worst_stage, "search_bound": self.search_bound,
+               "stages": {k: dataclasses.asdict(v) for k, v in self.stages.items()},
+               "variables": list(self.variables), "noise": dataclasses.asdict(self.noise)}
+        if self.noise_check is not None:
+            out["noise_check"] = self.noise_check
+        if self.run_statistics is not None:
+            out["run_statistics"] = self.run_statistics
+        return out
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> CriterionRecord:
+        return cls(kind=d.get("kind"), value=d.get("value"), re_search=d.get("re_search"),
+                   worst_stage=d.get("worst_stage"), search_bound=d.get("search_bound"),
+                   stages={k: StageRecord(**v) for k, v in d.get("stages", {}).items()},
+                   variables=tuple(d.get("variables", [])), noise=NoiseRecord(**d["noise"]),
+                   noise_check=d.get("noise_check"), run_statistics=d.get("run_statistics"))
+
+
+@dataclasses.dataclass(frozen=True)
+class ValidationRecord:
+    """A criterion's Monte Carlo validation: samples, exceedances of the bound, worst value,
+    the 95 % upper confidence bound of the exceedance probability and its sentence."""
+
+    n: int
+    exceedances: int
+    worst: float | None
+    p95_upper: float | None
+    text: str | None
+
+
+@dataclasses.dataclass(frozen=True)
+class MonteCarlo:
+    """J_f's validation as the ``montecarlo`` entry: n, exceedances, max θ, 95 % bound."""
+
+    n: int
+    exceedances: int
+    max_theta: float | None
+    p95_upper: float | None
+
+
+@dataclasses.dataclass(frozen=True)
+class ThetaDetRow:
+    """A row of Table 1: an OFC case's ϑ_det (eq. 21) and t_id − t_f, whether and where it
+    was identified.  ``derived``: read from ``results/<criterion>`` (with the missed-
+    identification bound, the misses and the run horizon), else from the stored worst case
+    before the results were derived (without them)."""
+
+    case: str
+    type: str
+    frequency_hz: float
+    amplitude_mm: float
+    t_detec_s: float
+    t_id_minus_tf_s: float | None
+    theta_det: float
+    identified: bool
+    identified_hz: float | None
+    derived: bool = True
+    missed_lower_bound: float | None = None
+    n_missed: int = 0
+    horizon_t_detec: float | None = None
+
+    _BASE = ("case", "type", "frequency_hz", "amplitude_mm", "t_detec_s", "t_id_minus_tf_s",
+             "theta_det", "identified", "identified_hz")
+    _DERIVED = ("missed_lower_bound", "n_missed", "horizon_t_detec")
+
+    def to_dict(self) -> dict[str, Any]:
+        keys = self._BASE + (self._DERIVED if self.derived else ())
+        return {k: getattr(self, k) for k in keys}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> ThetaDetRow:
+        derived = "n_missed" in d
+        return cls(**{k: d[k] for k in cls._BASE + (cls._DERIVED if derived else ())},
+                   derived=derived)
+
+
+@dataclasses.dataclass(frozen=True)
+class FrequencyErrorRow:
+    """An OFC case's frequency error at its worst case: whether the identified bin holds the
+    OFC's frequency (``violation`` when it does not or nothing was identified)."""
+
+    case: str
+    type: str
+    frequency_hz: float
+    amplitude_mm: float
+    frequency_error: Any
+    identified: bool
+    identified_hz: float | None
+    violation: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class ClearanceInspection:
+    """What a clearance results file holds (partial files too): provenance, every planned
+    stage's status, the bounds, the evaluations and validation per criterion, Table 1, the
+    frequency errors, the criteria and the warnings."""
+
+    provenance: Provenance
+    stages: Mapping[str, str]
+    bounds: Bounds
+    evaluations: Mapping[str, int]
+    validation: Mapping[str, ValidationRecord]
+    theta_det: tuple[ThetaDetRow, ...]
+    frequency_error: tuple[FrequencyErrorRow, ...]
+    criteria: Mapping[str, CriterionRecord]
+    warnings: tuple[str, ...]
+
+    @property
+    def montecarlo(self) -> MonteCarlo | None:
+        """J_f's Monte Carlo validation, or None without one."""
+        v = self.validation.get("J_f")
+        return None if v is None else MonteCarlo(v.n, v.exceedances, v.worst, v.p95_upper)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON-ready dict of ``clearance inspect --json``."""
+        mc = self.montecarlo
+        return {
+            **dataclasses.asdict(self.provenance),
+            "stages": dict(self.stages),
+            **dataclasses.asdict(self.bounds),
+            "evaluations": dict(self.evaluations),
+            "montecarlo": None if mc is None else dataclasses.asdict(mc),
+            "validation": {k: dataclasses.asdict(v) for k, v in self.validation.items()},
+            "theta_det": [r.to_dict() for r in self.theta_det],
+            "frequency_error": [dataclasses.asdict(r) for r in self.frequency_error],
+            "criteria": {k: c.to_dict() for k, c in self.criteria.items()},
+            "warnings": list(self.warnings),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> ClearanceInspection:
+        """The record of a :meth:`to_dict` dict."""
+        return cls(
+            provenance=Provenance(**{f.name: d.get(f.name)
+                                     for f in dataclasses.fields(Provenance)}),
+            stages=dict(d.get("stages", {})),
+            bounds=Bounds(**{f.name: d.get(f.name) for f in dataclasses.fields(Bounds)}),
+            evaluations=dict(d.get("evaluations", {})),
+            validation={k: ValidationRecord(**v) for k, v in d.get("validation", {}).items()},
+            theta_det=tuple(ThetaDetRow.from_dict(r) for r in d.get("theta_det", [])),
+            frequency_error=tuple(FrequencyErrorRow(**r) for r in d.get("frequency_error", [])),
+            criteria={k: CriterionRecord.from_dict(c) for k, c in d.get("criteria", {}).items()},
+            warnings=tuple(d.get("warnings", [])),
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class TuningInspection:
+    """What a tuning results file holds: its provenance, the stages of the whole tuning
+    campaign, the tuning summary (JSON as stored: the chosen design, its verification, the
+    history; of a partial run what is known so far) and the warnings; ``clearance`` is the
+    inspection of the final design's (last) verification clearance, None before one."""
+
+    file: str
+    status: str | None
+    kind: str | None
+    campaign_type: str
+    campaign: str | None
+    schema_version: Any
+    package_version: str | None
+    created_utc: str | None
+    completed_utc: str | None
+    elapsed_s: float | None
+    host: str | None
+    seed: Any
+    parallel_backend: str | None
+    stages: Mapping[str, str]
+    tuning: Mapping[str, Any]
+    warnings: tuple[str, ...]
+    clearance: ClearanceInspection | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON-ready dict of ``clearance inspect --json``: the verification clearance's
+        keys, updated with the tuning file's."""
+        out = self.clearance.to_dict() if self.clearance is not None else {}
+        out.update({k: getattr(self, k) for k in (
+            "file", "status", "kind", "campaign_type", "campaign", "schema_version",
+            "package_version", "created_utc", "completed_utc", "elapsed_s", "host", "seed",
+            "parallel_backend")})
+        out.update({"stages": dict(self.stages), "tuning": self.tuning,
+                    "warnings": list(self.warnings)})
+        return out
