@@ -111,141 +111,67 @@ G = G0_MS2
 _AIRCRAFT_TABLES = ("geometry", "aerodynamics", "propulsion", "limits", "fcs")
 
 
-class _Geometry(NamedTuple):
-    mass_ref_kg: float
-    mac_m: float
-    wing_area_m2: float
-    tail_area_m2: float
-    tail_arm_m: float
-    xac_frac_mac: float
-    xcg_ref_frac_mac: float
-    zac_below_cg_m: float
-    iyy_per_mass_m2: float
-
-    BOUNDS = {
-        "mass_ref_kg": (1.0, None),
-        "mac_m": (0.1, None),
-        "wing_area_m2": (1.0, None),
-        "tail_area_m2": (0.0, None),
-        "tail_arm_m": (0.0, None),
-        "xac_frac_mac": (-1.0, 2.0),
-        "xcg_ref_frac_mac": (-1.0, 2.0),
-        "zac_below_cg_m": (-10.0, 10.0),
-        "iyy_per_mass_m2": (1.0, None),
-    }
-
-
-class _Aerodynamics(NamedTuple):
-    cl_alpha_wb_per_rad: float
-    alpha_l0_rad: float
-    alpha_switch_rad: float
-    cl_wb_cubic_a3: float
-    cl_wb_cubic_a2: float
-    cl_wb_cubic_a1: float
-    cl_wb_cubic_a0: float
-    cl_wb_alpha_max_rad: float
-    cl_alpha_tail_per_rad: float
-    downwash_gradient: float
-    tail_rate_factor: float
-    tail_dynamic_pressure_ratio: float
-    cd0: float
-    cd_k: float
-    cd_alpha_per_rad: float
-    cd_offset: float
-    cm0_ac: float
-    cm_tail_factor: float
-    cm_q_factor: float
-
-    BOUNDS = {
-        "cl_alpha_wb_per_rad": (0.0, None),
-        "alpha_l0_rad": (-0.5, 0.5),
-        "alpha_switch_rad": (0.0, 0.6),
-        "cl_wb_alpha_max_rad": (0.0, 1.0),
-        "cl_alpha_tail_per_rad": (0.0, None),
-        "downwash_gradient": (0.0, 1.0),
-        "tail_rate_factor": (0.0, None),
-        "tail_dynamic_pressure_ratio": (0.0, 1.5),
-        "cd0": (0.0, 1.0),
-        "cd_k": (0.0, None),
-        "cm_tail_factor": (0.0, None),
-        "cm_q_factor": (0.0, None),
-    }
-
-
-class _Propulsion(NamedTuple):
-    n_engines: float
-    throttle_max_rad: float
-    throttle_min_rad: float
-    thrust_lapse_exponent: float
-    thrust_arm_m: float
-    engine_tau_s: float
-
-    BOUNDS = {
-        "n_engines": (1.0, 8.0),
-        "throttle_max_rad": (0.0, 1.0),
-        "throttle_min_rad": (0.0, 1.0),
-        "thrust_lapse_exponent": (0.0, 2.0),
-        "thrust_arm_m": (-10.0, 10.0),
-        "engine_tau_s": (0.01, 30.0),
-    }
-
-
-class _Limits(NamedTuple):
-    de_min_rad: float
-    de_max_rad: float
-    alpha_stall_rad: float
-    alpha_margin_rad: float
-
-    BOUNDS = {
-        "de_min_rad": (-1.0, 0.0),
-        "de_max_rad": (0.0, 1.0),
-        "alpha_stall_rad": (0.0, 0.6),
-        "alpha_margin_rad": (0.0, 0.5),
-    }
-
-
-class _Fcs(NamedTuple):
-    qbar_ref_pa: float
-    qbar_min_pa: float
-    kq_s: float
-    knz_rad: float
-    nz_setpoint_weight: float
-    kff_rad: float
-    ki_rad_per_s: float
-    sched_exponent_nz: float
-    sched_exponent_i: float
-    nz_prefilter_tau_s: float
-    stick_pull_g: float
-    stick_push_g: float
-    gamma_gain_per_s: float
-    bank_max_rad: float
-    alpha_prot_rad: float
-    alpha_prot_gain_per_rad: float
-    athr_kp_per_s: float
-    athr_ki_per_s2: float
-    athr_speed_tau_s: float
-
-    BOUNDS = {
-        "qbar_ref_pa": (1.0, None),
-        "qbar_min_pa": (1.0, None),
-        "kq_s": (0.0, None),
-        "knz_rad": (0.0, None),
-        "nz_setpoint_weight": (0.0, 1.0),
-        "kff_rad": (0.0, None),
-        "ki_rad_per_s": (0.0, None),
-        "sched_exponent_nz": (0.0, 3.0),
-        "sched_exponent_i": (0.0, 3.0),
-        "nz_prefilter_tau_s": (0.01, 10.0),
-        "stick_pull_g": (0.0, 3.0),
-        "stick_push_g": (0.0, 3.0),
-        "gamma_gain_per_s": (0.0, 5.0),
-        "bank_max_rad": (0.0, 1.4),
-        "alpha_prot_rad": (-0.5, 0.6),
-        "alpha_prot_gain_per_rad": (0.0, 1000.0),
-        "athr_kp_per_s": (0.0, None),
-        "athr_ki_per_s2": (0.0, None),
-        "athr_speed_tau_s": (0.01, 100.0),
-    }
+# bounds of the keys of each table of aircraft.toml (their records: _table_record)
+_GEOMETRY_BOUNDS = {
+    "mass_ref_kg": (1.0, None),
+    "mac_m": (0.1, None),
+    "wing_area_m2": (1.0, None),
+    "tail_area_m2": (0.0, None),
+    "tail_arm_m": (0.0, None),
+    "xac_frac_mac": (-1.0, 2.0),
+    "xcg_ref_frac_mac": (-1.0, 2.0),
+    "zac_below_cg_m": (-10.0, 10.0),
+    "iyy_per_mass_m2": (1.0, None),
+}
+_AERODYNAMICS_BOUNDS = {
+    "cl_alpha_wb_per_rad": (0.0, None),
+    "alpha_l0_rad": (-0.5, 0.5),
+    "alpha_switch_rad": (0.0, 0.6),
+    "cl_wb_alpha_max_rad": (0.0, 1.0),
+    "cl_alpha_tail_per_rad": (0.0, None),
+    "downwash_gradient": (0.0, 1.0),
+    "tail_rate_factor": (0.0, None),
+    "tail_dynamic_pressure_ratio": (0.0, 1.5),
+    "cd0": (0.0, 1.0),
+    "cd_k": (0.0, None),
+    "cm_tail_factor": (0.0, None),
+    "cm_q_factor": (0.0, None),
+}
+_PROPULSION_BOUNDS = {
+    "n_engines": (1.0, 8.0),
+    "throttle_max_rad": (0.0, 1.0),
+    "throttle_min_rad": (0.0, 1.0),
+    "thrust_lapse_exponent": (0.0, 2.0),
+    "thrust_arm_m": (-10.0, 10.0),
+    "engine_tau_s": (0.01, 30.0),
+}
+_LIMITS_BOUNDS = {
+    "de_min_rad": (-1.0, 0.0),
+    "de_max_rad": (0.0, 1.0),
+    "alpha_stall_rad": (0.0, 0.6),
+    "alpha_margin_rad": (0.0, 0.5),
+}
+_FCS_BOUNDS = {
+    "qbar_ref_pa": (1.0, None),
+    "qbar_min_pa": (1.0, None),
+    "kq_s": (0.0, None),
+    "knz_rad": (0.0, None),
+    "nz_setpoint_weight": (0.0, 1.0),
+    "kff_rad": (0.0, None),
+    "ki_rad_per_s": (0.0, None),
+    "sched_exponent_nz": (0.0, 3.0),
+    "sched_exponent_i": (0.0, 3.0),
+    "nz_prefilter_tau_s": (0.01, 10.0),
+    "stick_pull_g": (0.0, 3.0),
+    "stick_push_g": (0.0, 3.0),
+    "gamma_gain_per_s": (0.0, 5.0),
+    "bank_max_rad": (0.0, 1.4),
+    "alpha_prot_rad": (-0.5, 0.6),
+    "alpha_prot_gain_per_rad": (0.0, 1000.0),
+    "athr_kp_per_s": (0.0, None),
+    "athr_ki_per_s2": (0.0, None),
+    "athr_speed_tau_s": (0.01, 100.0),
+}
 
 
 class AircraftParams(NamedTuple):
@@ -318,6 +244,25 @@ class AircraftParams(NamedTuple):
     athr_kp_per_s: float
     athr_ki_per_s2: float
     athr_speed_tau_s: float
+
+def _table_record(name: str, first: str, last: str, bounds: dict, prefix: str = "") -> type:
+    """The record of one table of ``aircraft.toml`` (read by
+    :func:`clearance.config.build_record`): the fields ``first`` .. ``last`` of
+    :class:`AircraftParams`, named as in the table (without ``prefix``), with ``BOUNDS``."""
+    fields = AircraftParams._fields
+    keys = [f[len(prefix):] if prefix and f.startswith(prefix) else f
+            for f in fields[fields.index(first):fields.index(last) + 1]]
+    record = NamedTuple(name, [(k, float) for k in keys])
+    record.BOUNDS = bounds
+    return record
+
+
+_Geometry = _table_record("_Geometry", "mass_ref_kg", "iyy_per_mass_m2", _GEOMETRY_BOUNDS)
+_Aerodynamics = _table_record("_Aerodynamics", "cl_alpha_wb_per_rad", "cm_q_factor",
+                              _AERODYNAMICS_BOUNDS)
+_Propulsion = _table_record("_Propulsion", "n_engines", "engine_tau_s", _PROPULSION_BOUNDS)
+_Limits = _table_record("_Limits", "de_min_rad", "alpha_margin_rad", _LIMITS_BOUNDS)
+_Fcs = _table_record("_Fcs", "fcs_qbar_ref_pa", "athr_speed_tau_s", _FCS_BOUNDS, "fcs_")
 
 
 class EnvelopeParams(NamedTuple):
@@ -726,6 +671,89 @@ def _trim_residual(P, V, h, mass, xcg, alpha, de, tn):
     return np.stack([dV / G, dalpha * V / G, dq * P.iyy_per_mass_m2 * mass / qsc], axis=-1)
 
 
+def _trim_newton(P: AircraftParams, V: np.ndarray, h: np.ndarray, m: np.ndarray,
+                 x: np.ndarray, qbar: np.ndarray, tol: float,
+                 max_iter: int) -> tuple[np.ndarray, np.ndarray]:
+    """Damped Newton iteration of :func:`trim` on z = (alpha, de, thrust/weight), from the
+    lift balance, with central-difference Jacobians.  Returns (z (B, 3), the largest
+    normalised residual (B,) at z)."""
+    # initial guess from the lift balance
+    cla = P.cl_alpha_wb_per_rad + P.cl_alpha_tail_per_rad * P.tail_area_m2 / P.wing_area_m2 * (
+        1.0 - P.downwash_gradient
+    )
+    cl_req = m * G / (qbar * P.wing_area_m2)
+    alpha = P.alpha_l0_rad + cl_req / cla
+    de = np.zeros_like(V)
+    tn = np.full_like(V, 0.05)
+    z = np.stack([alpha, de, tn], axis=-1)
+    steps = np.array([1e-7, 1e-7, 1e-8])
+    converged = np.zeros(V.size, dtype=bool)
+    for _ in range(max_iter):
+        r = _trim_residual(P, V, h, m, x, z[:, 0], z[:, 1], z[:, 2])
+        err = np.max(np.abs(r), axis=-1)
+        converged = np.isfinite(err) & (err < tol)
+        if converged.all():
+            break
+        jac = np.empty((V.size, 3, 3))
+        for j in range(3):
+            zp = z.copy()
+            zm = z.copy()
+            zp[:, j] += steps[j]
+            zm[:, j] -= steps[j]
+            rp = _trim_residual(P, V, h, m, x, zp[:, 0], zp[:, 1], zp[:, 2])
+            rm = _trim_residual(P, V, h, m, x, zm[:, 0], zm[:, 1], zm[:, 2])
+            jac[:, :, j] = (rp - rm) / (2.0 * steps[j])
+        dz = np.linalg.solve(jac, -r[..., None])[..., 0]
+        # damp large steps (keeps Newton away from the post-stall branch)
+        scale = np.minimum(1.0, 0.2 / np.maximum(np.abs(dz[:, 0]), 1e-300))
+        z = z + np.where(converged[:, None], 0.0, dz * scale[:, None])
+    r = _trim_residual(P, V, h, m, x, z[:, 0], z[:, 1], z[:, 2])
+    return z, np.max(np.abs(r), axis=-1)
+
+
+def _check_trim(P: AircraftParams, h: np.ndarray, err: np.ndarray, alpha: np.ndarray,
+                de: np.ndarray, thrust: np.ndarray, v_kt: np.ndarray, a_ft: np.ndarray,
+                m: np.ndarray, x: np.ndarray) -> None:
+    """FlightPointError naming the first trim point that did not converge or lies beyond the
+    stall margin, the elevator stops or the thrust limits (one reason per point, in that
+    order)."""
+    t_min, t_max = thrust_limits(P, h)
+    n = alpha.size
+    reasons = [""] * n
+    bad = np.zeros(n, dtype=bool)
+
+    def flag(mask: np.ndarray, text) -> None:
+        for i in np.flatnonzero(mask & ~bad):
+            reasons[i] = text(i)
+            bad[i] = True
+
+    alpha_lim = P.alpha_stall_rad - P.alpha_margin_rad
+    flag(~(err < 1e-9), lambda i: f"trim did not converge (residual {err[i]:.3g})")
+    flag(
+        alpha > alpha_lim,
+        lambda i: (
+            f"trim angle of attack {np.degrees(alpha[i]):.2f} deg beyond the stall margin "
+            f"(limit {np.degrees(alpha_lim):.2f} deg)"
+        ),
+    )
+    flag(
+        (de < P.de_min_rad) | (de > P.de_max_rad),
+        lambda i: (
+            f"trim elevator {np.degrees(de[i]):.2f} deg beyond its stops "
+            f"[{np.degrees(P.de_min_rad):.1f}, {np.degrees(P.de_max_rad):.1f}] deg"
+        ),
+    )
+    flag(
+        thrust > t_max,
+        lambda i: f"trim thrust {thrust[i]:.4g} N beyond the maximum {t_max[i]:.4g} N",
+    )
+    flag(
+        thrust < t_min,
+        lambda i: f"trim thrust {thrust[i]:.4g} N below idle {t_min[i]:.4g} N",
+    )
+    _raise_first(bad, reasons, v_kt, a_ft, m, x)
+
+
 def trim(
     P: AircraftParams,
     env: EnvelopeParams,
@@ -771,77 +799,11 @@ def trim(
     V = cas_to_tas(vcas, h)
     _, _, rho, a_snd = isa(h)
     qbar = 0.5 * rho * V * V
-    # initial guess from the lift balance
-    cla = P.cl_alpha_wb_per_rad + P.cl_alpha_tail_per_rad * P.tail_area_m2 / P.wing_area_m2 * (
-        1.0 - P.downwash_gradient
-    )
-    cl_req = m * G / (qbar * P.wing_area_m2)
-    alpha = P.alpha_l0_rad + cl_req / cla
-    de = np.zeros_like(V)
-    tn = np.full_like(V, 0.05)
-    z = np.stack([alpha, de, tn], axis=-1)
-    steps = np.array([1e-7, 1e-7, 1e-8])
-    converged = np.zeros(V.size, dtype=bool)
-    for _ in range(max_iter):
-        r = _trim_residual(P, V, h, m, x, z[:, 0], z[:, 1], z[:, 2])
-        err = np.max(np.abs(r), axis=-1)
-        converged = np.isfinite(err) & (err < tol)
-        if converged.all():
-            break
-        jac = np.empty((V.size, 3, 3))
-        for j in range(3):
-            zp = z.copy()
-            zm = z.copy()
-            zp[:, j] += steps[j]
-            zm[:, j] -= steps[j]
-            rp = _trim_residual(P, V, h, m, x, zp[:, 0], zp[:, 1], zp[:, 2])
-            rm = _trim_residual(P, V, h, m, x, zm[:, 0], zm[:, 1], zm[:, 2])
-            jac[:, :, j] = (rp - rm) / (2.0 * steps[j])
-        dz = np.linalg.solve(jac, -r[..., None])[..., 0]
-        # damp large steps (keeps Newton away from the post-stall branch)
-        scale = np.minimum(1.0, 0.2 / np.maximum(np.abs(dz[:, 0]), 1e-300))
-        z = z + np.where(converged[:, None], 0.0, dz * scale[:, None])
-    r = _trim_residual(P, V, h, m, x, z[:, 0], z[:, 1], z[:, 2])
-    err = np.max(np.abs(r), axis=-1)
+    z, err = _trim_newton(P, V, h, m, x, qbar, tol, max_iter)
     alpha, de, tn = z[:, 0], z[:, 1], z[:, 2]
     thrust = tn * m * G
-    t_min, t_max = thrust_limits(P, h)
     mach = V / a_snd
-
-    n = V.size
-    reasons = [""] * n
-    bad = np.zeros(n, dtype=bool)
-
-    def flag(mask: np.ndarray, text) -> None:
-        for i in np.flatnonzero(mask & ~bad):
-            reasons[i] = text(i)
-            bad[i] = True
-
-    alpha_lim = P.alpha_stall_rad - P.alpha_margin_rad
-    flag(~(err < 1e-9), lambda i: f"trim did not converge (residual {err[i]:.3g})")
-    flag(
-        alpha > alpha_lim,
-        lambda i: (
-            f"trim angle of attack {np.degrees(alpha[i]):.2f} deg beyond the stall margin "
-            f"(limit {np.degrees(alpha_lim):.2f} deg)"
-        ),
-    )
-    flag(
-        (de < P.de_min_rad) | (de > P.de_max_rad),
-        lambda i: (
-            f"trim elevator {np.degrees(de[i]):.2f} deg beyond its stops "
-            f"[{np.degrees(P.de_min_rad):.1f}, {np.degrees(P.de_max_rad):.1f}] deg"
-        ),
-    )
-    flag(
-        thrust > t_max,
-        lambda i: f"trim thrust {thrust[i]:.4g} N beyond the maximum {t_max[i]:.4g} N",
-    )
-    flag(
-        thrust < t_min,
-        lambda i: f"trim thrust {thrust[i]:.4g} N below idle {t_min[i]:.4g} N",
-    )
-    _raise_first(bad, reasons, v_kt, a_ft, m, x)
+    _check_trim(P, h, err, alpha, de, thrust, v_kt, a_ft, m, x)
     return TrimPoint(
         vcas_ms=vcas,
         v_tas_ms=V,
@@ -924,12 +886,7 @@ def fcs_step(
                    - r kff (nz_ref - cos(theta) cos(phi)) + I,      I += r**n_i ki e dt
         r = qbar_ref / max(qbar, qbar_min),  n_nz = sched_exponent_nz,  n_i = sched_exponent_i
 
-    with anti-windup: the integrator is not allowed to move further into a saturated stop (it
-    is frozen, never pushed back) and stays within ``[de_min - trim_de, de_max - trim_de]``;
-    ``de_cmd`` is limited to the elevator stops.  Auto-thrust:
-    PI on the calibrated-airspeed error to the (prefiltered) target ``vcas_trim + dvcas_cmd``,
-    gains per unit ``mass_ref_kg``, same anti-windup against the thrust limits, then a first-order
-    engine lag (``engine_tau_s``).
+    with anti-windup (:func:`_pitch_law`); then the auto-thrust (:func:`_auto_thrust`).
 
     Parameters
     ----------
@@ -1021,11 +978,27 @@ def fcs_step_scheduled(
     dvcas_cmd_ms: FloatArray,
     dt: float,
 ) -> tuple[tuple, FloatArray, FloatArray]:
-    """:func:`fcs_step` with a precomputed :func:`fcs_schedule` (same arithmetic otherwise)."""
+    """:func:`fcs_step` with a precomputed :func:`fcs_schedule` (same arithmetic otherwise):
+    :func:`_fcs_demand`, :func:`_pitch_law`, :func:`_auto_thrust`."""
     f_nz, integ, dv_tgt, t_int, t_act = state
+    f_new, cphi = _fcs_demand(P, sched, f_nz, V, alpha, theta, stick, fpa_mode,
+                              gamma_cmd_rad, phi)
+    integ_new, de_cmd = _pitch_law(P, sched, integ, f_new, cphi, trim_de_rad, V, alpha, q,
+                                   theta, nz, dt)
+    dv_new, t_int_new, t_act_new = _auto_thrust(P, sched, dv_tgt, t_int, t_act, trim_thrust_n,
+                                                vcas_trim_ms, vcas_ms, dvcas_cmd_ms, dt)
+    return (f_new, integ_new, dv_new, t_int_new, t_act_new), de_cmd, t_act_new
+
+
+@register_jitable
+def _fcs_demand(P: AircraftParams, sched: tuple, f_nz: FloatArray, V: FloatArray,
+                alpha: FloatArray, theta: FloatArray, stick: FloatArray, fpa_mode: FloatArray,
+                gamma_cmd_rad: FloatArray, phi: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The load-factor demand of the pitch law (ufunc-only; see :func:`fcs_step`): stick
+    shaping or the flight-path-angle mode, then the first-order prefilter.  Returns (the
+    prefiltered demand f, cos(phi) floored at cos(bank_max_rad))."""
     pull = P.fcs_stick_pull_g
     push = P.fcs_stick_push_g
-    # --- demand -------------------------------------------------------------------------
     s = np.minimum(np.maximum(stick, -1.0), 1.0)
     dnz_stick = pull * np.maximum(s, 0.0) + push * np.minimum(s, 0.0)
     cphi = np.maximum(np.cos(phi), sched[8])
@@ -1036,7 +1009,19 @@ def fcs_step_scheduled(
     dnz_dem = dnz_stick + mode * (dnz_fpa - dnz_stick)
     a_f = sched[5]
     f_new = f_nz + a_f * (dnz_dem - f_nz)
-    # --- pitch law ----------------------------------------------------------------------
+    return f_new, cphi
+
+
+@register_jitable
+def _pitch_law(P: AircraftParams, sched: tuple, integ: FloatArray, f_new: FloatArray,
+               cphi: FloatArray, trim_de_rad: FloatArray, V: FloatArray, alpha: FloatArray,
+               q: FloatArray, theta: FloatArray, nz: FloatArray,
+               dt: float) -> tuple[FloatArray, FloatArray]:
+    """The pitch law's elevator command with integral action (ufunc-only; the law is in
+    :func:`fcs_step`) and anti-windup: the integrator is not allowed to move further into a
+    saturated stop (it is frozen, never pushed back) and stays within ``[de_min - trim_de,
+    de_max - trim_de]``; ``de_cmd`` is limited to the elevator stops.  Returns (the new
+    integrator, de_cmd)."""
     ct = np.cos(theta)
     nz_ref = ct + (1.0 / cphi - 1.0) + f_new
     q_ref = G / V * (nz_ref - ct * cphi)
@@ -1064,7 +1049,18 @@ def fcs_step_scheduled(
         np.maximum(integ_new, P.de_min_rad - trim_de_rad), P.de_max_rad - trim_de_rad
     )
     de_cmd = np.minimum(np.maximum(prop + integ_new, P.de_min_rad), P.de_max_rad)
-    # --- auto-thrust ----------------------------------------------------------------------
+    return integ_new, de_cmd
+
+
+@register_jitable
+def _auto_thrust(P: AircraftParams, sched: tuple, dv_tgt: FloatArray, t_int: FloatArray,
+                 t_act: FloatArray, trim_thrust_n: FloatArray, vcas_trim_ms: FloatArray,
+                 vcas_ms: FloatArray, dvcas_cmd_ms: FloatArray,
+                 dt: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The auto-thrust (ufunc-only): PI on the calibrated-airspeed error to the (prefiltered)
+    target ``vcas_trim + dvcas_cmd``, gains per unit ``mass_ref_kg``, the anti-windup of
+    :func:`_pitch_law` against the thrust limits, then a first-order engine lag
+    (``engine_tau_s``).  Returns (the new speed-target offset, integrator, engine thrust)."""
     a_v = sched[6]
     dv_new = dv_tgt + a_v * (dvcas_cmd_ms - dv_tgt)
     ev = vcas_trim_ms + dv_new - vcas_ms
@@ -1081,4 +1077,4 @@ def fcs_step_scheduled(
     t_cmd = np.minimum(np.maximum(t_prop + t_int_new, t_min), t_max)
     a_e = sched[7]
     t_act_new = t_act + a_e * (t_cmd - t_act)
-    return (f_new, integ_new, dv_new, t_int_new, t_act_new), de_cmd, t_act_new
+    return dv_new, t_int_new, t_act_new
