@@ -260,6 +260,7 @@ class DftGrid(NamedTuple):
     inv_im: np.ndarray | None = None
     cy_re: np.ndarray | None = None
     cy_im: np.ndarray | None = None
+    dominance_confirmed: float = 0.0
 
 
 def check_grid_inputs(
@@ -389,6 +390,7 @@ def dft_grid(
     identification: str = "selective",
     gate_divisor: float = GATE_LAG_DIVISOR,
     dominance: float = 0.0,
+    dominance_confirmed: float = 0.0,
 ) -> DftGrid:
     """Frequency grid of eq. (19) covering [f_min, f_max] (see the module docstring).
 
@@ -418,6 +420,9 @@ def dft_grid(
     dominance
         Selective rule: the factor lambda >= 0 of the lower-bin dominance test (module
         docstring); 0 (default) disables the test.
+    dominance_confirmed
+        Selective rule: the factor lambda_c in [0, lambda] of the dominance test for a bin one
+        of whose earlier full windows passed (confirmed); 0 (default) waives the test there.
 
     Returns
     -------
@@ -426,6 +431,10 @@ def dft_grid(
     """
     n1, m = check_grid_inputs(f_min_hz, f_max_hz, ts_s, a_id_mm, j_n, strict=strict)
     _check_rule_inputs(min_fill, identification, gate_divisor, dominance)
+    if not (math.isfinite(dominance_confirmed) and 0.0 <= dominance_confirmed <= dominance
+            or dominance_confirmed == 0.0):
+        raise RangeError(f"dominance_confirmed = {dominance_confirmed!r} must lie in [0, "
+                         f"dominance = {dominance!r}]", key="dft_dominance_confirmed")
     selective = identification == "selective"
     n, lower, upper, freq, w, wn = _grid_bins(n1, m, ts_s)
     lag = np.maximum(1, np.round(n / gate_divisor)).astype(np.int64)
@@ -454,6 +463,7 @@ def dft_grid(
         cy_re=cy.real.copy(),
         cy_im=cy.imag.copy(),
         dominance=float(dominance) if selective else 0.0,
+        dominance_confirmed=float(dominance_confirmed) if selective else 0.0,
         inv_re=inv.real.copy(),
         inv_im=inv.imag.copy(),
     )
@@ -509,6 +519,7 @@ def dft_grid_from_params(p: Any, *, strict: bool = False) -> DftGrid:
         p.f_min_hz, p.f_max_hz, p.ts_s, p.a_id_mm, p.j_n, strict=strict,
         min_fill=p.dft_min_fill, identification=p.identification,
         gate_divisor=p.dft_gate_divisor, dominance=p.dft_dominance,
+        dominance_confirmed=getattr(p, "dft_dominance_confirmed", 0.0),
     )
 
 
@@ -559,10 +570,11 @@ class DftBankState(NamedTuple):
     aux: np.ndarray
 
 
-def _dominant(yr, yi, sr, si, sm, cnt, p2, grid: DftGrid) -> np.ndarray:
+def _dominant(yr, yi, sr, si, sm, cnt, p2, grid: DftGrid, confirmed: np.ndarray) -> np.ndarray:
     """Lower-bin dominance test of the selective rule (module docstring), shape (B', M).
 
-    Bin l passes if ``rho_l^2 >= lambda^2 rho_m^2`` for every lower-frequency bin m > l whose
+    Bin l passes if ``rho_l^2 >= lambda^2 rho_m^2`` (``lambda_c`` for a ``confirmed`` bin,
+    (B', M) bool) for every lower-frequency bin m > l whose
     current window is partial (``K_m < N_m``): ``rho_l^2 = |Y'_l|^2 / (N_l/2)^2`` (full,
     mean-removed) and ``rho_m^2 = |Y_m - mean_m C_K|^2 / (K_m/2)^2`` with ``C_K = (1 - W^K)/(1
     - W)`` from the phase factor ``s = W^K`` (after the update).
@@ -587,7 +599,8 @@ def _dominant(yr, yi, sr, si, sm, cnt, p2, grid: DftGrid) -> np.ndarray:
         run = np.maximum(run, rho2[:, m])
     hn = 0.5 * n_win
     own = p2 / (hn * hn)
-    lam2 = grid.dominance * grid.dominance
+    lam2 = np.where(confirmed, grid.dominance_confirmed * grid.dominance_confirmed,
+                    grid.dominance * grid.dominance)
     return own >= lam2 * below
 
 
@@ -829,9 +842,10 @@ def _selective_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: 
     ratio = np.where((cnt >= n_win) & gate, ratio, 0.0)
     passed = ratio > 1.0  # only full windows: ratio is 0 elsewhere
     if grid.dominance > 0.0 and passed.any():
-        # a bin that passed in one of its earlier windows is confirmed: no dominance test
+        # a bin that passed in one of its earlier windows is confirmed: the dominance test
+        # with lambda_c (0: none)
         prev = state.aux[idx, 4] > 0.5
-        dom = _dominant(yr, yi, sr, si, sm, cnt, p2, grid) | prev
+        dom = _dominant(yr, yi, sr, si, sm, cnt, p2, grid, prev)
         state.aux[idx, 4] = (passed | prev).astype(float)
         ratio = np.where(dom, ratio, 0.0)
     return ratio

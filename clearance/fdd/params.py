@@ -80,6 +80,10 @@ class FddParams(NamedTuple):
         full window passes may identify only if its normalised magnitude is at least lambda
         times that of every lower-frequency bin's current partial window); 0 (default for files
         without the key) disables it.  See :mod:`clearance.fdd.dft`.
+    dft_dominance_confirmed
+        Selective rule only: the dominance factor lambda_c <= lambda for a *confirmed* bin (one
+        of whose earlier full windows passed); 0 (default for files without the key) waives the
+        test for it.  See :mod:`clearance.fdd.dft`.
     """
 
     a_per_s: float
@@ -99,6 +103,7 @@ class FddParams(NamedTuple):
     ts_s: float = 0.01
     saturation_gate_mm: float = 0.0
     dft_dominance: float = 0.0
+    dft_dominance_confirmed: float = 0.0
 
     BOUNDS = {  # class attributes read by build_record (not fields)
         "a_per_s": (1e-3, 1e4),
@@ -116,6 +121,7 @@ class FddParams(NamedTuple):
         "ts_s": (1e-6, 1.0),
         "saturation_gate_mm": (0.0, 1e3),
         "dft_dominance": (0.0, 100.0),
+        "dft_dominance_confirmed": (0.0, 100.0),
     }
     CHOICES = {"window": WINDOW_POLICIES, "identification": IDENTIFICATION_RULES}
 
@@ -127,6 +133,11 @@ def _check_cross(p: FddParams, source: str | None, prefix: str) -> None:
         raise ConfigError("alpha = 0 and beta = 0 make theta of eq. (13) identically 0: the "
                           "detector would never alarm; expected alpha + beta > 0",
                           source=source, key=f"{prefix}alpha")
+    if p.dft_dominance_confirmed > p.dft_dominance:
+        raise ConfigError(f"dft_dominance_confirmed = {p.dft_dominance_confirmed!r} exceeds "
+                          f"dft_dominance = {p.dft_dominance!r}; expected a factor <= "
+                          "dft_dominance (a confirmed bin needs no more than an unconfirmed one)",
+                          source=source, key=f"{prefix}dft_dominance_confirmed")
     if p.threshold <= 0.0:
         raise ConfigError(f"threshold = {p.threshold!r}: with J_th <= 0 every run alarms "
                           "(theta >= 0 always); expected J_th > 0", source=source,

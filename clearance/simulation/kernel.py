@@ -86,9 +86,9 @@ REC_CHANNELS = ("stick", "u_mm", "u_eff_mm", "x_mm", "y_mm", "fault_mm", "r_mm",
  CH_WG_MS) = range(len(REC_CHANNELS))
 #: Rows of the DFT constants table ``KernelFdd.tab`` (see kernel_driver.dft_table).
 DFT_TABLE_ROWS = ("thr2", "selective", "lag", "gate_lo", "gate_hi", "cy_re", "cy_im",
-                  "gate_qmin", "dominance", "inv_re", "inv_im")
+                  "gate_qmin", "dominance", "inv_re", "inv_im", "dominance_confirmed")
 (T_THR2, T_SELECTIVE, T_LAG, T_GATE_LO, T_GATE_HI, T_CY_RE, T_CY_IM,
- T_GATE_QMIN, T_DOMINANCE, T_INV_RE, T_INV_IM) = range(len(DFT_TABLE_ROWS))
+ T_GATE_QMIN, T_DOMINANCE, T_INV_RE, T_INV_IM, T_DOMINANCE_CONF) = range(len(DFT_TABLE_ROWS))
 #: Rows of the selective rule's per-bin state ``aux`` of :func:`_dft_update`: the gate sums P
 #: and Q, the window sum of r, the number of gate terms, this step's candidate ratio (a scratch
 #: row of the dominance test) and whether one of the bin's full windows passed (the
@@ -763,10 +763,13 @@ def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win
     Only at a step with a candidate (a full window that passed): from the lowest bin up,
     ``run`` is the largest partial-window rho^2 of the bins below m, from the bank's state
     after this update; ties go to the lowest m, as numpy's argmax.  Row 5 remembers that a
-    bin passed: it is then confirmed and needs no dominance.
+    bin passed: it is then confirmed and its test uses lambda_c (row ``dominance_confirmed``
+    of ``tab``; 0: no test).
     """
     M = n_win.shape[0]
     lam2 = dominance * dominance
+    lamc = tab[T_DOMINANCE_CONF, 0]
+    lamc2 = lamc * lamc
     run = 0.0
     for mm in range(M):
         m = M - 1 - mm
@@ -781,7 +784,8 @@ def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win
             pi_ = yi - mean * tab[T_CY_IM, m]
             hn = 0.5 * n_win[m]
             own = (pr * pr + pi_ * pi_) / (hn * hn)
-            if (aux[j, 5, m] > 0.5 or own >= lam2 * run) and ratio >= best:
+            lim = lamc2 if aux[j, 5, m] > 0.5 else lam2
+            if own >= lim * run and ratio >= best:
                 best = ratio
                 best_m = m
             aux[j, 5, m] = 1.0

@@ -52,10 +52,11 @@ class ScalarDftBank:
 
     def __init__(self, freq_hz, n_samples, threshold_mm, min_count, ts_s, window,
                  selective=False, lower_hz=(), upper_hz=(), gate_qmin=(), lag=(),
-                 dominance=0.0):
+                 dominance=0.0, dominance_confirmed=0.0):
         self.w = [cmath.exp(-2j * math.pi * f * ts_s) for f in freq_hz]
         self.selective = bool(selective)
         self.dominance = float(dominance)
+        self.dominance_confirmed = float(dominance_confirmed)
         self.qmin = [float(v) for v in gate_qmin]
         self.lag = [int(v) for v in lag]
         lows = [float(v) * (1.0 - GATE_MARGIN) for v in lower_hz]
@@ -119,10 +120,12 @@ class ScalarDftBank:
                     if len(ks) and Q > self.qmin[m] * len(ks) and lo_b * Q <= P <= hi_b * Q:
                         ratio = abs(y) ** 2 / self.thr[m] ** 2
                     if self.dominance > 0.0:
-                        # confirmed (passed in one of the bin's earlier windows): no dominance test
+                        # confirmed (passed in one of the bin's earlier windows): the test
+                        # with lambda_c (0: none)
                         prev = self.passed[m]
                         self.passed[m] = prev or ratio > 1.0
-                        if ratio > 1.0 and not prev and not self._dominant(m, y, counts):
+                        lam = self.dominance_confirmed if prev else self.dominance
+                        if ratio > 1.0 and lam > 0.0 and not self._dominant(m, y, counts, lam):
                             ratio = 0.0
                 if ratio > 1.0 and ratio > best:
                     best, best_m = ratio, m
@@ -132,9 +135,9 @@ class ScalarDftBank:
                 best, best_m = ratio, m
         return best_m
 
-    def _dominant(self, m: int, y: complex, counts: list[int]) -> bool:
+    def _dominant(self, m: int, y: complex, counts: list[int], lam: float) -> bool:
         """Lower-bin dominance, recomputed from the stored partial windows of the bins below
-        m: ``|Y'_m|/(N_m/2) >= lambda |Y'_K|/(K/2)`` for each of them with ``K < N``."""
+        m: ``|Y'_m|/(N_m/2) >= lam |Y'_K|/(K/2)`` for each of them with ``K < N``."""
         own = abs(y) / (0.5 * self.n[m])
         for m2 in range(m + 1, len(self.n)):
             K = counts[m2]
@@ -143,7 +146,7 @@ class ScalarDftBank:
             seg = self.history[-K:]
             mean = sum(seg) / K
             y2 = sum((v - mean) * self.w[m2] ** k for k, v in enumerate(seg))
-            if own < self.dominance * abs(y2) / (0.5 * K) * (1.0 - 1e-12):
+            if own < lam * abs(y2) / (0.5 * K) * (1.0 - 1e-12):
                 return False
         return True
 
@@ -204,7 +207,8 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
     fk, n_f = int(fault.kind[i]), int(S.n_f[i])
     offset = fl(fault.offset_mm)
     bank = ScalarDftBank(g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, ts, fdd.window,
-                         g.selective, g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance)
+                         g.selective, g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance,
+                         g.dominance_confirmed)
     r = rid = xi = 0.0
     alarm, started, active = False, False, False
     t_det = id_step = id_bin = div_step = -1

@@ -41,7 +41,7 @@ def _first_identification(r: np.ndarray, new_bank) -> tuple[list[int], list[int]
 def _reference(r: np.ndarray, g: DftGrid) -> tuple[list[int], list[int]]:
     return _first_identification(r, lambda: ScalarDftBank(
         g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, TS, "restart", g.selective,
-        g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance).update)
+        g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance, g.dominance_confirmed).update)
 
 
 def _kernel(r: np.ndarray, g: DftGrid) -> tuple[list[int], list[int]]:
@@ -77,12 +77,13 @@ def _slow_ofcs(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.array(rows), np.array(fs), np.array(h3s)
 
 
-@pytest.mark.parametrize("lam", [0.5, 1.0, 2.0])
-def test_bank_equals_direct_sum_reference_and_kernel(lam: float) -> None:
+@pytest.mark.parametrize("lam,lam_c", [(0.5, 0.0), (1.0, 0.0), (2.0, 0.0), (1.0, 0.4),
+                                       (2.0, 2.0)])
+def test_bank_equals_direct_sum_reference_and_kernel(lam: float, lam_c: float) -> None:
     """Random mixtures (a band sinusoid, a slower one, a ramp, noise) and slow OFC-like
     residuals: the numpy bank, the kernel's bank and the direct-sum reference identify at the
-    same step in the same bin."""
-    g = _grid(dominance=lam)
+    same step in the same bin, with the confirmed bins' factor lambda_c too."""
+    g = _grid(dominance=lam, dominance_confirmed=lam_c)
     rng = np.random.default_rng(3)
     n = 700
     t = np.arange(n) * TS
@@ -107,6 +108,9 @@ def test_bank_equals_direct_sum_reference_and_kernel(lam: float) -> None:
     # from lambda = 1 the test acts: without it, some of these identify earlier or elsewhere
     st0 = _run(r, _grid())
     assert lam < 1.0 or np.any((st0.id_step != st.id_step) | (st0.id_bin != st.id_bin))
+    if lam_c > 0.0:  # and lambda_c acts on confirmed bins: the waiver gives other results
+        stw = _run(r, _grid(dominance=lam))
+        assert np.any((stw.id_step != st.id_step) | (stw.id_bin != st.id_bin))
 
 
 def test_stationary_sinusoids_right_bin_and_delay() -> None:
@@ -151,6 +155,25 @@ def test_slow_ofcs_with_harmonics_and_drift() -> None:
     assert ok0[~harm].all() and ok1[~harm].all()
     assert ok0[harm].mean() <= 0.2
     assert ok1[harm].mean() >= 0.85
+
+
+def test_dominance_confirmed_bounds(tmp_path) -> None:
+    """lambda_c lies in [0, lambda]; an FDD file with more is one line naming the key."""
+    from clearance.config import CONFIG_DIR
+    from clearance.errors import ConfigError
+    from clearance.fdd.params import load_fdd
+
+    assert _grid(dominance=1.0, dominance_confirmed=0.4).dominance_confirmed == 0.4
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(RangeError, match=r"\[dft_dominance_confirmed\]"):
+            _grid(dominance=1.0, dominance_confirmed=bad)
+    text = (CONFIG_DIR / "fdd.toml").read_text(encoding="utf-8")
+    text = text.split("[cleared]")[0].replace("dft_dominance = 1.0", "dft_dominance = 0.5")
+    bad = tmp_path / "fdd.toml"
+    bad.write_text(text.replace("dft_dominance_confirmed = 0.4", "dft_dominance_confirmed = 0.6"),
+                   encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"fdd\.dft_dominance_confirmed.*exceeds"):
+        load_fdd(bad)
 
 
 def test_dominance_key_bounds() -> None:
