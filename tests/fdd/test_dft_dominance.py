@@ -167,10 +167,10 @@ def test_dominance_confirmed_bounds(tmp_path) -> None:
     for bad in (-0.1, 1.5, float("nan")):
         with pytest.raises(RangeError, match=r"\[dft_dominance_confirmed\]"):
             _grid(dominance=1.0, dominance_confirmed=bad)
-    text = (CONFIG_DIR / "fdd.toml").read_text(encoding="utf-8")
-    text = text.split("[cleared]")[0].replace("dft_dominance = 1.0", "dft_dominance = 0.5")
+    lines = (CONFIG_DIR / "fdd.toml").read_text(encoding="utf-8").split("[cleared]")[0]
+    lines = [ln for ln in lines.splitlines() if not ln.startswith("dft_dominance")]
     bad = tmp_path / "fdd.toml"
-    bad.write_text(text.replace("dft_dominance_confirmed = 0.4", "dft_dominance_confirmed = 0.6"),
+    bad.write_text("\n".join(lines + ["dft_dominance = 0.5", "dft_dominance_confirmed = 0.6"]),
                    encoding="utf-8")
     with pytest.raises(ConfigError, match=r"fdd\.dft_dominance_confirmed.*exceeds"):
         load_fdd(bad)
