@@ -115,6 +115,7 @@ def build_report(
             from clearance.campaign import SMOKE_NOTE
 
             data["notes"].insert(0, SMOKE_NOTE)
+        _searches(r, data, say)
         data["baseline"] = None
         if baseline_points < 1:
             raise ConfigError(f"--baseline-points must be >= 1, got {baseline_points}")
@@ -151,6 +152,28 @@ def build_report(
         "verdicts": data["verdicts"],
         "notes": data["notes"],
     }
+
+
+def _searches(r: Any, data: dict[str, Any], say: Callable[[str], None]) -> None:
+    """What the report draws of the searches, read through the typed reader ``r``: the
+    identified bin of each Table 1 row against the true frequency, the J_f and J_d worst
+    cases replayed at the campaign's J_th, and every criterion's evaluations
+    (:mod:`clearance.report.search_figures`); what cannot be read is a note."""
+    from clearance.config import finite_or_none
+    from clearance.report.search_figures import search_data, worst_at_campaign_threshold
+    from clearance.report.table import add_right_bin
+
+    add_right_bin(data["rows"], {k: w["summary"] for k, w in data["worst"].items()})
+    say("report: worst cases at the campaign's J_th")
+    worst_at_campaign_threshold(r, data["worst"], data["criterion_attrs"],
+                                finite_or_none(data["info"].get("threshold")), data["notes"])
+    say("report: evaluations of the searches")
+    try:
+        data["search"] = search_data(r)
+    except (ClearanceError, KeyError, ValueError, TypeError) as exc:
+        data["search"] = {}
+        data["notes"].append(f"search figures not drawn: the evaluations could not be read "
+                             f"({exc})")
 
 
 def _baseline(rf: Any, data: dict[str, Any], config: str | Path | None, points: int,

@@ -91,18 +91,34 @@ def history_figure(
     grid_threshold_mm: np.ndarray,
     title: str,
     path: str | Path,
+    criterion: str | None = None,
 ) -> Path:
     """Fig. 2 (fault free) / Fig. 3 (OFC) style plot of a stored worst case: u and y, r,
-    θ with J_th, |Y(ω)|/J_th,freq, with t_f, t_d, t_id marked (:func:`clearance.plot.plot_history`).
+    θ with the J_th ``threshold`` (the campaign's), |Y(ω)|/J_th,freq, with t_f, t_d, t_id and
+    the deadline t_f + t_detec marked, the criterion's window shaded and the θ sample that is
+    its value marked (``criterion``: the criterion kind; :func:`clearance.plot.plot_history`).
     """
     from clearance.plot import plot_history
     from clearance.simulation.result import TimeHistory
 
     h = TimeHistory(**{k: np.asarray(channels[k], float) for k in TimeHistory.__dataclass_fields__})
     fig = plot_history(
-        _StoredRun(h, summary, threshold, grid_hz, grid_threshold_mm), 0, title=title
+        _StoredRun(h, summary, threshold, grid_hz, grid_threshold_mm), 0, title=title,
+        threshold=threshold, criterion=criterion,
     )
     return _save(fig, path)
+
+
+def _history_with_kind(kind: Any) -> Callable[..., Path]:
+    """:func:`history_figure` drawn for criterion kind ``kind`` (looked up when called)."""
+
+    def draw(*args: Any) -> Path:
+        return history_figure(*args, criterion=kind if kind in _HISTORY_KINDS else None)
+
+    return draw
+
+
+_HISTORY_KINDS = ("false_alarm", "detection", "detection_time", "frequency_error")
 
 
 # ------------------------------------------------------------------------------ Table 1
@@ -119,7 +135,15 @@ def table1_figure(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path:
     def vals(key: str) -> list[float]:
         return [np.nan if r.get(key) is None else float(r[key]) for r in rows]
 
-    labels = [f"{str(r['type']).capitalize()}\n{r['frequency_hz']:g} Hz" for r in rows]
+    def ident(r: Mapping[str, Any]) -> str:
+        if not r.get("identified", True) or r.get("identified_hz") is None:
+            return "id.: MISSED"
+        rb = r.get("right_bin")
+        return f"id.: {r['identified_hz']:.4g} Hz" + (
+            "" if rb is None else (" ✓" if rb else " WRONG"))
+
+    labels = [f"{str(r['type']).capitalize()}\n{r['frequency_hz']:.4g} Hz\n{ident(r)}"
+              for r in rows]
     ours = [float(r["theta_det"]) for r in rows]
     paper = vals("paper_theta_det")
     series = [(ours, "ours (worst-case search)", "C0")]
@@ -131,12 +155,17 @@ def table1_figure(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path:
     series.append((paper, "paper, Table 1", "C7"))
     x = np.arange(len(rows))
     w = 0.8 / len(series)
-    fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(max(8.0, 1.35 * len(rows)), 4.4), constrained_layout=True)
     for j, (v, label, color) in enumerate(series):
         b = ax.bar(x + (j - (len(series) - 1) / 2) * w, v, w, label=label, color=color)
         ax.bar_label(b, labels=["" if math.isnan(p) else f"{p:.2f}" for p in v], fontsize=8)
     ax.axhline(1.0, color="C3", ls="--", lw=1.2, label="requirement ϑ_det = 1")
-    ax.set_xticks(x, labels)
+    ax.set_xticks(x, labels, fontsize=8)
+    for tick, r in zip(ax.get_xticklabels(), rows):
+        if r.get("right_bin") is False or not r.get("identified", True):
+            tick.set_color("C3")
+    ax.set_xlabel("OFC case: true frequency and the identified DFT bin of the worst case "
+                  "(✓: the bin contains the true frequency)", fontsize=8)
     ax.set_ylabel("normalised detection time ϑ_det [-]")
     top = max([1.0] + [p for v, _, _ in series for p in v if np.isfinite(p)])
     ax.set_ylim(0.0, 1.15 * top)
@@ -485,23 +514,29 @@ class _FigureSet:
                 thr_run = _num(a.get("threshold"))
                 thr_run = math.nan if thr_run is None else thr_run
                 # J_f and J_d run before the campaign's J_th exists (it is derived from them):
-                # their plots draw the campaign's J_th, which θ does not depend on
+                # their plots draw the campaign's J_th, which θ does not depend on, and show
+                # the run replayed with it (search_figures.worst_at_campaign_threshold) so
+                # that t_d and the DFT bank are the campaign's too
                 thr_campaign = _num(data["info"].get("threshold"))
+                thr_drawn = _num(w.get("drawn_threshold"))
+                thr_drawn = thr_run if thr_drawn is None else thr_drawn
                 thr_line = thr_run
+                t_d_note = ("" if thr_campaign is None or thr_drawn == thr_campaign
+                            else f" (t_d, t_id at the run's J_th = {thr_drawn:.4g})")
                 if kind == "false_alarm":
                     sec, fig, what = "bounds", "Fig. 2", "fault free"
                     thr_line = thr_campaign if thr_campaign is not None else thr_run
                     title = (
                         f"Worst case of J_f (fault free): max θ = {val:.4g}; campaign "
-                        f"J_th = {thr_line:.4g}"
+                        f"J_th = {thr_line:.4g}{t_d_note}"
                     )
                 elif kind == "detection":
                     sec, fig, what = "bounds", "Fig. 3", "weakest detection"
                     thr_line = thr_campaign if thr_campaign is not None else thr_run
                     title = (
                         f"Worst case of J_d: max θ over [t_f, t_f + t_detec] = {val:.4g} "
-                        f"({a.get('amplitude_mm', 0):g} mm at {a.get('frequency_hz', 0):g} Hz); "
-                        f"campaign J_th = {thr_line:.4g} (t_d marked at the run's {thr_run:.4g})"
+                        f"({a.get('amplitude_mm', 0):g} mm at {a.get('frequency_hz', 0):g} Hz)"
+                        f"; campaign J_th = {thr_line:.4g}{t_d_note}"
                     )
                 elif kind == "frequency_error":
                     sec, fig, what = "table1", "Fig. 3", "frequency error"
@@ -522,9 +557,16 @@ class _FigureSet:
                     f"worst_{safe_name(name)}.png",
                     f"{fig}-style plot: worst case of {name}",
                     f"{what}: rod command u and measured rod position y, residual r, evaluation "
-                    "signal θ with the threshold J_th, DFT magnitudes |Y(ω)| over their "
-                    "thresholds J_th,freq; t_f, t_d, t_id marked (dotted).",
-                    history_figure,
+                    "signal θ with the campaign's threshold J_th, DFT magnitudes |Y(ω)| over "
+                    "their thresholds J_th,freq (left out on a fault-free run the bank never "
+                    "ran on) with the identified and the true frequency; t_f, t_d, t_id "
+                    "dotted, the deadline t_f + t_detec dash-dotted, the criterion's window "
+                    "shaded and the θ sample that is the criterion (J_f: max over the run, "
+                    "J_d: max inside the window) circled."
+                    + (f"  Replayed with the campaign's J_th = {thr_line:.4g} (the search ran "
+                       f"with {w['replayed_from']:.4g}; θ and the value are the same)."
+                       if w.get("replayed_from") is not None else ""),
+                    _history_with_kind(kind),
                     w["channels"],
                     w["summary"],
                     thr_line,
@@ -532,6 +574,27 @@ class _FigureSet:
                     grid.threshold_mm,
                     title,
                 )
+
+    def search(self) -> None:
+        """Where the searches went, per criterion (:mod:`clearance.report.search_figures`):
+        section ``bounds`` for J_f and J_d, ``table1`` for ϑ_det."""
+        from clearance.report.search_figures import search_figure
+
+        data, add = self.data, self.add
+        thr = _num(data["info"].get("threshold"))
+        for name, d in (data.get("search") or {}).items():
+            crit = ("max" if d["sense"] == "max" else "min")
+            add("bounds" if d["kind"] in ("false_alarm", "detection") else "table1",
+                f"search_{safe_name(name)}.png",
+                f"Where the searches of {name} went",
+                f"Every evaluated scenario of {name} ({', '.join(d['stages'])}; points outside "
+                "Π, never simulated, left out).  Top left: the flight points in the "
+                "V_cas–altitude plane coloured by the value, with the searched box, the Mach "
+                "limit M_MO of the envelope and the worst evaluation (star).  Right: the "
+                f"{crit} of {name} per manoeuvre kind and per wind class, with the number of "
+                "evaluations of each.  Bottom: parallel coordinates of the most critical 1 % "
+                "of the evaluations (the worst in red).",
+                lambda p, name=name, d=d: search_figure(name, d, thr, p))
 
     def table1(self) -> None:
         """Table 1, ours beside the paper's."""
@@ -707,6 +770,7 @@ def make_figures(
     if grid is not None:
         fs.worst_cases(grid)
     fs.table1()
+    fs.search()
     fs.montecarlo()
     fs.convergence()
     fs.others()

@@ -667,6 +667,10 @@ def _bounds(data: Mapping[str, Any]) -> str:
             + ".</p>"
         )
         out.append(_worst_case_body(data, name, w))
+    for name, d in (data.get("search") or {}).items():
+        if d["kind"] in ("false_alarm", "detection"):
+            out.append(f"<h3>Where the searches of {e(name)} went</h3>"
+                       + _search_fig(data, name))
     for name in ("J_f", "J_d"):
         if name in info.get("stages", {}) or any(s.startswith(f"{name}/") for s in info["stages"]):
             if name not in data["worst"]:
@@ -685,6 +689,12 @@ def _worst_case_body(data: Mapping[str, Any], name: str, w: Mapping[str, Any]) -
     out.append("".join(_figure(f, data["_out"]) for f in data["figures"]
                        if f["file"] == f"worst_{_safe(name)}.png"))
     return "".join(out)
+
+
+def _search_fig(data: Mapping[str, Any], name: str) -> str:
+    """The search figure of criterion ``name`` (markup; empty when it was not drawn)."""
+    return "".join(_figure(f, data["_out"]) for f in data["figures"]
+                   if f["file"] == f"search_{_safe(name)}.png")
 
 
 def _replay_hint(data: Mapping[str, Any], name: str) -> str:
@@ -708,10 +718,17 @@ def _safe(name: str) -> str:
 
 
 def _table1(data: Mapping[str, Any]) -> str:
-    from clearance.report.table import PAPER_CITATION, paper_design_cell, planned_cases
+    from clearance.report.table import (
+        PAPER_CITATION,
+        frequency_error_cell,
+        identified_cell,
+        paper_design_cell,
+        planned_cases,
+    )
 
     pv = data.get("paper_verification")
     pd = pv is not None
+    fe = any(r.get("frequency_error") is not None for r in data["rows"])
     rows = []
     for r in data["rows"]:
         ok = r["identified"] and r["theta_det"] <= 1.0
@@ -724,10 +741,12 @@ def _table1(data: Mapping[str, Any]) -> str:
                 _fmt(r.get("paper_t_detec_s"), "g", " s"),
                 "MISSED" if not r["identified"] else _fmt(r["t_id_minus_tf_s"], ".2f", " s"),
                 _fmt(r.get("paper_t_id_minus_tf_s"), ".2f", " s"),
+                _identified_html(identified_cell(r)),
                 _fmt(r["theta_det"], ".3f"),
                 *((paper_design_cell(r),) if pd else ()),
                 _fmt(r.get("paper_theta_det"), ".2f"),
                 _status("PASS" if ok else "FAIL"),
+                *((_identified_html(frequency_error_cell(r)),) if fe else ()),
             )
         )
     have = {r["case"] for r in data["rows"]}
@@ -745,8 +764,10 @@ def _table1(data: Mapping[str, Any]) -> str:
                     "",
                     "",
                     "",
+                    "",
                 )
                 + (("",) if pd else ())
+                + (("",) if fe else ())
             )
     header = [
         "OFC type",
@@ -756,13 +777,16 @@ def _table1(data: Mapping[str, Any]) -> str:
         "t_detec paper",
         "t_id − t_f ours",
         "t_id − t_f paper",
+        "identified bin (ours)",
         "ϑ_det ours",
         "ϑ_det paper",
         "ϑ_det ≤ 1",
     ]
+    if fe:
+        header.append("frequency error (all scenarios)")
     intro = ""
     if pd:
-        header.insert(8, "ϑ_det paper design (our plant)")
+        header.insert(9, "ϑ_det paper design (our plant)")
         intro = (
             "  Ours is the tuned design; “paper design (our plant)” is the paper's "
             "design (α, β, γ, J_th of §7) cleared afresh on our plant with the same "
@@ -774,8 +798,12 @@ def _table1(data: Mapping[str, Any]) -> str:
         f"<p>Ours: worst case over the searched envelope, manoeuvres, wind, OFC phase and "
         f"onset with J_th = {_fmt(data['info'].get('threshold'), '.4g')}.  Paper: "
         f"{e(PAPER_CITATION)}.  The OFC amplitudes are ours (the paper does not give them); "
-        f"t_detec = 3/f.{intro}</p>",
-        _table(header, rows, num_cols=tuple(range(1, len(header) - 1))),
+        f"t_detec = 3/f.  Identified bin: the centre frequency of the DFT bin (eq. 19) that "
+        "named the OFC in the worst case, and whether that bin contains the true frequency"
+        + ("; frequency error: whether every scenario of the case's own searches was named "
+           "in the right bin (its worst case otherwise)" if fe else "")
+        + f".{intro}</p>",
+        _table(header, rows, num_cols=tuple(range(1, len(header) - (2 if fe else 1)))),
         _library_worse_note(data),
         "".join(_figure(f, data["_out"]) for f in data["figures"] if f["file"] == "table1.png"),
     ]
@@ -784,7 +812,19 @@ def _table1(data: Mapping[str, Any]) -> str:
             continue
         out.append(f"<h3>Worst case of {e(name)}</h3><p>{e(_scenario_summary(w))}.</p>")
         out.append(_worst_case_body(data, name, w))
+    searched = [n for n, d in (data.get("search") or {}).items()
+                if d["kind"] == "detection_time"]
+    if searched:
+        out.append("<h3>Where the searches of ϑ_det went</h3>"
+                   + "".join(_details(f"{n}: evaluated scenarios", _search_fig(data, n))
+                             for n in searched))
     return "".join(out)
+
+
+def _identified_html(text: str) -> Any:
+    """A cell naming a wrong bin or a miss in the failure style, else plain text."""
+    return _Raw(f'<span class="fail">{e(text)}</span>') if ("WRONG" in text
+                                                            or text == "MISSED") else text
 
 
 def _theta_fmt(v: Any) -> str:

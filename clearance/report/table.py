@@ -10,7 +10,17 @@ A row (:func:`table_rows`, the JSON of ``clearance table --json``)::
 
     {"type", "frequency_hz", "t_detec_s", "t_id_minus_tf_s", "theta_det",   # ours
      "paper_theta_det", "paper_t_detec_s", "paper_t_id_minus_tf_s",         # the paper's
-     "case", "amplitude_mm", "identified"}
+     "case", "amplitude_mm", "identified",
+     "identified_hz", "right_bin",                       # the worst case's identified bin
+     "frequency_error", "frequency_error_hz", "frequency_error_identified_hz"}
+
+``identified_hz`` is the centre frequency of the DFT bin (eq. 19) that named the OFC in the
+worst case of ϑ_det (None when not identified) and ``right_bin`` whether that bin contains
+the true OFC frequency ``frequency_hz`` (the run's own ``frequency_correct``, read from the
+stored worst case; None when the worst case is not at hand).  ``frequency_error`` is the
+``[frequency_error]`` criterion of the case when the campaign has one: 0 when every scenario
+of its searches was named in the right bin, 1 when one was not (``frequency_error_hz`` and
+``frequency_error_identified_hz``: the true and the identified frequency of its worst case).
 
 ``t_id_minus_tf_s`` is ``None`` for an OFC that was not identified (ϑ_det is then the
 campaign's missed-identification penalty, a violation); the paper's values are ``None`` for a
@@ -71,6 +81,9 @@ __all__ = [
     "table_of",
     "table_rows",
     "write_golden",
+    "add_right_bin",
+    "identified_cell",
+    "frequency_error_cell",
 ]
 
 #: Where the paper's numbers come from.
@@ -119,14 +132,20 @@ def paper_row(kind: str, frequency_hz: float) -> dict[str, float] | None:
     return None
 
 
-def table_rows(info: Mapping[str, Any]) -> list[dict[str, Any]]:
+def table_rows(info: Mapping[str, Any],
+               worst: Mapping[str, Mapping[str, Any]] | None = None) -> list[dict[str, Any]]:
     """Table 1 rows of a results file, in the campaign's order.
 
     Parameters
     ----------
     info
         :func:`clearance.campaign.inspect_results` of the file.
+    worst
+        Optional: criterion name -> the summary of its stored worst case
+        (:meth:`clearance.simulation.result.SimulationResult.summary`), for ``right_bin``
+        (see :func:`add_right_bin`).
     """
+    fe = {str(r.get("case")): r for r in info.get("frequency_error", []) or []}
     rows = []
     for r in info.get("theta_det", []):
         kind = str(r["type"]).lower()
@@ -146,9 +165,55 @@ def table_rows(info: Mapping[str, Any]) -> list[dict[str, Any]]:
                 "case": str(r.get("case", f"{kind}-{f:g}")),
                 "amplitude_mm": _num(r.get("amplitude_mm")),
                 "identified": ident,
+                "identified_hz": _num(r.get("identified_hz")) if ident else None,
+                "right_bin": None,
             }
         )
+        case = rows[-1]["case"]
+        if case in fe:
+            rows[-1]["frequency_error"] = _num(fe[case].get("frequency_error"))
+            rows[-1]["frequency_error_hz"] = _num(fe[case].get("frequency_hz"))
+            rows[-1]["frequency_error_identified_hz"] = (
+                _num(fe[case].get("identified_hz")) if fe[case].get("identified") else None)
+    if worst is not None:
+        add_right_bin(rows, worst)
     return rows
+
+
+def add_right_bin(rows: Sequence[dict[str, Any]],
+                  worst: Mapping[str, Mapping[str, Any]]) -> None:
+    """Set ``right_bin`` of each row from the stored worst case of its ϑ_det criterion:
+    ``worst`` maps ``theta_det/<case>`` to that run's summary, whose ``frequency_correct``
+    says whether the identified bin contains the true OFC frequency (bin edges of the eq. 19
+    grid, :func:`clearance.fdd.dft.bin_of_frequency`)."""
+    for r in rows:
+        s = worst.get(f"theta_det/{r['case']}")
+        fc = None if s is None else s.get("frequency_correct")
+        r["right_bin"] = None if fc is None else bool(fc)
+
+
+def identified_cell(r: Mapping[str, Any]) -> str:
+    """The identified bin of a row against the true frequency: ``1.875 Hz (right bin)``,
+    ``0.9375 Hz (WRONG bin)``, ``MISSED``."""
+    if not r.get("identified", True) or r.get("identified_hz") is None:
+        return "MISSED"
+    rb = r.get("right_bin")
+    return (f"{r['identified_hz']:g} Hz"
+            + ("" if rb is None else (" (right bin)" if rb else " (WRONG bin)")))
+
+
+def frequency_error_cell(r: Mapping[str, Any]) -> str:
+    """The ``[frequency_error]`` criterion of a row's case: ``right bin everywhere`` (0) or
+    ``WRONG bin: 0.9375 Hz for 0.5 Hz`` (1, its worst case); ``—`` without one."""
+    v = _num(r.get("frequency_error"))
+    if v is None:
+        return "—"
+    if v == 0.0:
+        return "right bin in every scenario"
+    idf, f = r.get("frequency_error_identified_hz"), r.get("frequency_error_hz")
+    if idf is None:
+        return "WRONG: not identified" + (f" at {f:.4g} Hz" if f is not None else "")
+    return f"WRONG bin: {idf:g} Hz" + (f" for {f:.4g} Hz" if f is not None else "")
 
 
 def planned_cases(info: Mapping[str, Any]) -> list[str]:
@@ -249,6 +314,7 @@ def markdown_table(
         if paper_design is None
         else bool(paper_design)
     )
+    fe = any(r.get("frequency_error") is not None for r in rows)
     lines = []
     if title:
         lines.append("# Table 1 — worst-case analysis results, ours beside the paper's")
@@ -267,12 +333,13 @@ def markdown_table(
     lines.append("")
     lines.append(
         "| OFC type | frequency | amplitude (ours) | t_detec ours | t_detec paper "
-        "| t_id − t_f ours | t_id − t_f paper | ϑ_det ours "
+        "| t_id − t_f ours | t_id − t_f paper | identified bin (ours) | ϑ_det ours "
         + ("| ϑ_det paper design (our plant) " if pd else "")
-        + "| ϑ_det paper | ϑ_det ≤ 1 |"
+        + "| ϑ_det paper | ϑ_det ≤ 1 |" + (" frequency error (all scenarios) |" if fe else "")
     )
     lines.append(
-        "|---|---:|---:|---:|---:|---:|---:|---:|" + ("---:|" if pd else "") + "---:|:---:|"
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|" + ("---:|" if pd else "") + "---:|:---:|"
+        + (":---|" if fe else "")
     )
     for r in rows:
         ok = r.get("identified", True) and r["theta_det"] <= 1.0
@@ -282,19 +349,21 @@ def markdown_table(
             f"| {_f(r.get('amplitude_mm'), 'g', ' mm')} "
             f"| {_f(r['t_detec_s'], '.3g', ' s')} | {_f(r.get('paper_t_detec_s'), 'g', ' s')} "
             f"| {tid} | {_f(r.get('paper_t_id_minus_tf_s'), '.2f', ' s')} "
+            f"| {identified_cell(r)} "
             f"| {_f(r['theta_det'], '.3f')} "
             + (f"| {paper_design_cell(r)} " if pd else "")
             + f"| {_f(r.get('paper_theta_det'), '.2f')} "
             f"| {'yes' if ok else '**NO**'} |"
+            + (f" {frequency_error_cell(r)} |" if fe else "")
         )
     if info is not None:
         have = {(r["type"], r["frequency_hz"]) for r in rows}
         miss = [c for c in planned_cases(info) if c not in {r.get("case") for r in rows}]
         for c in miss:
             lines.append(
-                f"| {c} | | | | | not computed (stage missing) | | |"
+                f"| {c} | | | | | not computed (stage missing) | | | |"
                 + (" |" if pd else "")
-                + " | |"
+                + " | |" + (" |" if fe else "")
             )
         absent = [k for k in PAPER_TABLE1 if k not in have]
         if absent:
@@ -309,7 +378,11 @@ def markdown_table(
         "t_detec = 3/f (three periods of the OFC); ϑ_det = sup (t_id − t_f)/t_detec "
         "(eq. 21) over the searched envelope, manoeuvres, wind, OFC phase and onset; "
         "ϑ_det > 1 violates the requirement.  The OFC amplitudes are ours (the paper "
-        "does not give them)."
+        "does not give them).  Identified bin: the centre frequency of the DFT bin (eq. 19) "
+        "that named the OFC in the worst case, and whether that bin contains the true "
+        "frequency (the paper does not list it)."
+        + ("  Frequency error: the worst case over the same class of whether the OFC is "
+           "named in the bin that contains its frequency." if fe else "")
     )
     return "\n".join(lines) + "\n"
 
@@ -454,7 +527,8 @@ def table_of(path: str | Path) -> dict[str, Any]:
     with open_results(path) as r:
         info = r.info
         text = r.root.get("campaign_toml")
-    rows = table_rows(info)
+        worst = _worst_summaries(r, info)
+    rows = table_rows(info, worst)
     return {
         "rows": rows,
         "info": info,
@@ -462,3 +536,19 @@ def table_of(path: str | Path) -> dict[str, Any]:
         "problems": check_requirements(info, rows),
         "campaign_toml": text if isinstance(text, str) else None,
     }
+
+
+def _worst_summaries(r: Any, info: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """The summaries of the stored ϑ_det worst cases of an open
+    :class:`clearance.results.Results` (criterion -> summary; cases without one left out)."""
+    from clearance.errors import ClearanceError
+
+    out: dict[str, dict[str, Any]] = {}
+    for row in info.get("theta_det", []):
+        name = f"theta_det/{row.get('case')}"
+        try:
+            text = r.worst(name).attrs.get("summary_json")
+            out[name] = json.loads(text) if isinstance(text, str) else {}
+        except (ClearanceError, KeyError, ValueError, TypeError):
+            continue
+    return out
