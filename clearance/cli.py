@@ -835,6 +835,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_report_commands(sub)
     _add_examples_command(sub)
     _add_export_evaluations_command(sub)
+    _add_compare_command(sub)
     return p
 
 
@@ -910,6 +911,42 @@ def _add_export_evaluations_command(sub) -> None:
                    help="also list the points outside the envelope that were never simulated")
     x.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     x.set_defaults(func=_cmd_export_evaluations)
+
+
+def _cmd_compare(args) -> int:
+    from clearance.config import jsonable
+    from clearance.report.compare import (
+        compare_results,
+        format_compare,
+        jsonable_compare,
+        write_compare_html,
+    )
+
+    c = compare_results(args.a, args.b)
+    written = write_compare_html(c, args.html) if args.html else None
+    if args.json:
+        out = jsonable_compare(c)
+        if written:
+            out["written"] = written
+        print(json.dumps(jsonable(out), ensure_ascii=False))
+        return 0
+    sys.stdout.write(format_compare(c))
+    if written:
+        print(f"\nhtml     {written['html']}")
+    return 0
+
+
+def _add_compare_command(sub) -> None:
+    x = sub.add_parser("compare",
+                       help="two results files side by side: bounds, Table 1 and verdicts with "
+                            "deltas, overlaid Monte Carlo histograms")
+    x.add_argument("a", metavar="A.h5", help="the reference results file (e.g. the baseline)")
+    x.add_argument("b", metavar="B.h5", help="the results file compared with it (deltas B − A)")
+    x.add_argument("--json", action="store_true", help="print the comparison as one JSON object")
+    x.add_argument("--html", metavar="DIR", default=None,
+                   help="also write DIR/compare.html (self-contained, with the overlaid Monte "
+                        "Carlo histograms), DIR/compare_montecarlo.png and DIR/compare.json")
+    x.set_defaults(func=_cmd_compare)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -593,7 +593,7 @@ class _FigureSet:
                 "limit M_MO of the envelope and the worst evaluation (star).  Right: the "
                 f"{crit} of {name} per manoeuvre kind and per wind class, with the number of "
                 "evaluations of each.  Bottom: parallel coordinates of the most critical 1 % "
-                "of the evaluations (the worst in red).",
+                "of the evaluations (the worst in blue).",
                 lambda p, name=name, d=d: search_figure(name, d, thr, p))
 
     def table1(self) -> None:

@@ -63,6 +63,8 @@ PARALLEL_COLUMNS = (
     ("fault_onset_s", "OFC onset\n[s]"),
 )
 
+#: Colour of the worst evaluation (stands out of the magma colour scale).
+_WORST = "#00a6ff"
 #: Share of the evaluations drawn as parallel coordinates (the most critical ones).
 TOP_FRACTION = 0.01
 #: At least this many lines in the parallel coordinates (when there are as many evaluations).
@@ -236,7 +238,8 @@ def _strip(ax: Any, labels: Sequence[str], value: np.ndarray, sense: str, title:
         ax.plot([worst], [j], "D", ms=6, color="C3")
     word = "max" if sense == "max" else "min"
     ax.set_yticks(np.arange(len(groups)),
-                  [f"{g}\n{word} {w:.4g}, n = {n}" for g, w, n in groups], fontsize=7)
+                  [f"{g}: {word} {w:.4g}, n = {n}" for g, w, n in groups],
+                  fontsize=7 if len(groups) < 7 else 6)
     ax.set_ylim(len(groups) - 0.5, -0.5)
     fin = value[np.isfinite(value)]
     if fin.size:
@@ -262,7 +265,7 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
     sense = d["sense"]
     v = np.asarray(d["value"], float)
     fin = np.isfinite(v)
-    fig = plt.figure(figsize=(10, 9.2), constrained_layout=True)
+    fig = plt.figure(figsize=(10.5, 10), constrained_layout=True)
     gs = fig.add_gridspec(2, 2, height_ratios=[1.15, 1.0], width_ratios=[1.25, 1.0])
     ax = fig.add_subplot(gs[0, 0])
     # the critical points drawn last (on top)
@@ -271,8 +274,9 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
         order = order[::-1]
     order = order[fin[order]]
     cmap = _cmap(sense)  # the critical values dark, none near white
-    sc = ax.scatter(d["vcas_kt"][order], d["altitude_ft"][order], c=v[order], s=6,
-                    cmap=cmap, norm=_norm(v[order]), alpha=0.85, lw=0)
+    big = order.size > 4000
+    sc = ax.scatter(d["vcas_kt"][order], d["altitude_ft"][order], c=v[order], s=2 if big else 6,
+                    cmap=cmap, norm=_norm(v[order]), alpha=0.6 if big else 0.85, lw=0)
     cb = fig.colorbar(sc, ax=ax, shrink=0.9)
     _plain_ticks(cb.ax.yaxis)
     cb.set_label(f"{name} value [{d['unit']}]", fontsize=8)
@@ -286,8 +290,8 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
         cb.ax.axhline(1.0, color="C3", lw=2)
     k = top_fraction(v, sense, 0.0, 1)
     if k.size:
-        ax.plot(d["vcas_kt"][k], d["altitude_ft"][k], "*", ms=15, mfc="none", mec="C3", mew=1.6,
-                label=f"worst evaluation: {v[k[0]]:.4g}")
+        ax.plot(d["vcas_kt"][k], d["altitude_ft"][k], "*", ms=18, mfc="none", mec=_WORST,
+                mew=2.0, label=f"worst evaluation: {v[k[0]]:.4g}")
     env = d["envelope"]
     alo, ahi = env["altitude_ft"]
     box = d["box"]
@@ -331,7 +335,8 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
         cm = cmap
         for i in top[::-1]:  # the worst drawn last
             ax.plot(xs, Z[i], color=cm(norm(v[i])), lw=1.0, alpha=0.75)
-        ax.plot(xs, Z[top[0]], color="C3", lw=2.2)
+        ax.plot(xs, Z[top[0]], color="k", lw=4.0)
+        ax.plot(xs, Z[top[0]], color=_WORST, lw=2.4)
         for j in xs:
             ax.axvline(j, color="0.4", lw=0.6)
             ax.text(j, -0.04, _fmt(lo[j]), ha="center", va="top", fontsize=7)
@@ -344,7 +349,7 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
         sm = plt.cm.ScalarMappable(norm=norm, cmap=cm)
         fig.colorbar(sm, ax=ax, shrink=0.9).set_label(f"{name} [{d['unit']}]", fontsize=8)
     ax.set_title(f"Parallel coordinates of the most critical {100 * TOP_FRACTION:g} % of the "
-                 f"evaluations ({top.size} of {int(fin.sum())}; red: the worst, "
+                 f"evaluations ({top.size} of {int(fin.sum())}; blue: the worst, "
                  + (f"{v[top[0]]:.4g}" if top.size else "none") + ")\neach axis spans the "
                  "range the evaluations covered (bottom: min, top: max)", fontsize=9)
     fig.suptitle(f"Where the searches of {name} went (every search and the validation)",
