@@ -176,6 +176,8 @@ def plot_history(result: Any, i: int = 0, path: str | None = None,
         ax.plot([p["t"]], [p["theta"]], "o", ms=7, mfc="none", mew=1.8, color="C3",
                 label=p["label"] + f" at t = {p['t']:.2f} s")
     ax.set_ylabel("evaluation θ")
+    top = max(thr, float(np.nanmax(h.theta)) if np.isfinite(h.theta).any() else thr)
+    ax.set_ylim(min(0.0, float(np.nanmin(h.theta))) - 0.03 * top, 1.45 * top)  # legend room
     ax.legend(loc="upper left", fontsize=8)
     if mk["dft_panel"]:
         ax = axes[3]

@@ -278,7 +278,8 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
     sc = ax.scatter(d["vcas_kt"][order], d["altitude_ft"][order], c=v[order], s=2 if big else 6,
                     cmap=cmap, norm=_norm(v[order]), alpha=0.6 if big else 0.85, lw=0)
     cb = fig.colorbar(sc, ax=ax, shrink=0.9)
-    _plain_ticks(cb.ax.yaxis)
+    if sc.norm is not None and type(sc.norm).__name__ == "LogNorm":
+        _plain_ticks(cb.ax.yaxis)
     cb.set_label(f"{name} value [{d['unit']}]", fontsize=8)
     if threshold is not None and d["kind"] in ("false_alarm", "detection"):
         lo, hi = float(np.nanmin(v)), float(np.nanmax(v))
@@ -317,7 +318,7 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
     _strip(fig.add_subplot(sub[0]), d["maneuver_kind"], v, sense,
            f"{name} per manoeuvre kind (◆ {worst_word})", f"{name} [{d['unit']}]", "C0")
     _strip(fig.add_subplot(sub[1]), d["wind"], v, sense,
-           f"{name} per wind class (kind / intensity; ◆ {worst_word})",
+           f"{name} per wind (kind / intensity; ◆ {worst_word})",
            f"{name} [{d['unit']}]", "C2", seed=1)
     ax = fig.add_subplot(gs[1, :])
     cols = [(c, lab) for c, lab in PARALLEL_COLUMNS if c in d["parallel"]]
@@ -358,11 +359,13 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
 
 
 def _plain_ticks(axis: Any) -> None:
-    """Tick labels as plain numbers (``6``, not ``6×10⁰``), on a log axis too."""
+    """Tick labels of a log axis as plain numbers at 1, 2, 5 × 10^k (``5``, not ``5×10⁰``),
+    no labels on the other minor ticks."""
     import matplotlib.ticker as mticker
 
+    axis.set_major_locator(mticker.LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
     axis.set_major_formatter(mticker.FormatStrFormatter("%g"))
-    axis.set_minor_formatter(mticker.FormatStrFormatter("%g"))
+    axis.set_minor_formatter(mticker.NullFormatter())
 
 
 def _cmap(sense: str) -> Any:

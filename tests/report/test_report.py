@@ -71,7 +71,9 @@ def test_quick_report_has_every_section_and_figure(quick_report):
     out = Path(r["html"]).parent
     expected = ({"worst_J_f.png", "worst_J_d.png", "table1.png", "montecarlo.png",
                  "convergence.png", "baseline.png"}
-                | {f"worst_theta_det_{c}.png" for c in CASES})
+                | {f"worst_theta_det_{c}.png" for c in CASES}
+                | {"search_J_f.png", "search_J_d.png"}
+                | {f"search_theta_det_{c}.png" for c in CASES})
     files = {im["data-file"] for im in page.images}
     assert files == expected
     for im in page.images:
