@@ -164,7 +164,7 @@ def plot_history(result: Any, i: int = 0, path: str | None = None,
         ax.plot(t, h.u_eff_mm, lw=0.6, alpha=0.6, label="u + f (inside the loop)")
     ax.plot(t, h.y_mm, lw=0.8, label="y (measured)")
     ax.set_ylabel("rod position [mm]")
-    ax.legend(loc="lower left", fontsize=8)
+    ax.legend(loc="best", fontsize=8)
     ax = axes[1]
     ax.plot(t, h.r_mm, lw=0.8, color="C3")
     ax.set_ylabel("residual r [mm]")
