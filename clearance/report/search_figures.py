@@ -245,10 +245,12 @@ def _strip(ax: Any, labels: Sequence[str], value: np.ndarray, sense: str, title:
     if fin.size:
         lo, hi = float(fin.min()), float(fin.max())
         pad = 0.05 * (hi - lo or abs(hi) or 1.0)
-        ax.set_xlim(lo - pad, hi + pad)
-        if lo > 0 and hi / lo > 5:
+        if lo > 0 and 5 < hi / lo < 1000:
             ax.set_xscale("log")
-            _plain_ticks(ax.xaxis)
+            ax.set_xlim(lo / 1.15, hi * 1.15)
+            _plain_ticks(ax.xaxis, hi / lo)
+        else:
+            ax.set_xlim(lo - pad, hi + pad)
     ax.set_title(title, fontsize=9)
     ax.set_xlabel(xlabel, fontsize=8)
     ax.tick_params(axis="x", labelsize=8)
@@ -263,10 +265,11 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
 
     plt = _pyplot()
     sense = d["sense"]
+    short = "ϑ_det" if d["kind"] == "detection_time" else name
     v = np.asarray(d["value"], float)
     fin = np.isfinite(v)
     fig = plt.figure(figsize=(10.5, 10), constrained_layout=True)
-    gs = fig.add_gridspec(2, 2, height_ratios=[1.15, 1.0], width_ratios=[1.25, 1.0])
+    gs = fig.add_gridspec(2, 2, height_ratios=[1.15, 1.0], width_ratios=[1.15, 1.0])
     ax = fig.add_subplot(gs[0, 0])
     # the critical points drawn last (on top)
     order = np.argsort(np.where(fin, v, np.nan if sense == "max" else np.inf), kind="stable")
@@ -279,8 +282,8 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
                     cmap=cmap, norm=_norm(v[order]), alpha=0.6 if big else 0.85, lw=0)
     cb = fig.colorbar(sc, ax=ax, shrink=0.9)
     if sc.norm is not None and type(sc.norm).__name__ == "LogNorm":
-        _plain_ticks(cb.ax.yaxis)
-    cb.set_label(f"{name} value [{d['unit']}]", fontsize=8)
+        _plain_ticks(cb.ax.yaxis, sc.norm.vmax / sc.norm.vmin)
+    cb.set_label(f"{short} [{d['unit']}]", fontsize=8)
     if threshold is not None and d["kind"] in ("false_alarm", "detection"):
         lo, hi = float(np.nanmin(v)), float(np.nanmax(v))
         if lo <= threshold <= hi:
@@ -316,13 +319,14 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
     sub = gs[0, 1].subgridspec(2, 1, height_ratios=[1.2, 1.0])
     worst_word = "max" if sense == "max" else "min"
     _strip(fig.add_subplot(sub[0]), d["maneuver_kind"], v, sense,
-           f"{name} per manoeuvre kind (◆ {worst_word})", f"{name} [{d['unit']}]", "C0")
+           f"per manoeuvre kind (◆ {worst_word})", f"{short} [{d['unit']}]", "C0")
     _strip(fig.add_subplot(sub[1]), d["wind"], v, sense,
-           f"{name} per wind (kind / intensity; ◆ {worst_word})",
-           f"{name} [{d['unit']}]", "C2", seed=1)
+           f"per wind kind / intensity (◆ {worst_word})",
+           f"{short} [{d['unit']}]", "C2", seed=1)
     ax = fig.add_subplot(gs[1, :])
     cols = [(c, lab) for c, lab in PARALLEL_COLUMNS if c in d["parallel"]]
     top = top_fraction(v, sense)
+    tied = False
     if cols and top.size:
         lo = np.array([np.nanmin(d["parallel"][c]) for c, _ in cols])
         hi = np.array([np.nanmax(d["parallel"][c]) for c, _ in cols])
@@ -332,7 +336,8 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
         import matplotlib.colors as mcolors
 
         lo_v, hi_v = float(np.nanmin(v[top])), float(np.nanmax(v[top]))
-        norm = mcolors.Normalize(lo_v, hi_v if hi_v > lo_v else lo_v + 1e-12)
+        tied = hi_v <= lo_v  # e.g. every line a missed identification (the penalty)
+        norm = mcolors.Normalize(lo_v, hi_v if not tied else lo_v + 1.0)
         cm = cmap
         for i in top[::-1]:  # the worst drawn last
             ax.plot(xs, Z[i], color=cm(norm(v[i])), lw=1.0, alpha=0.75)
@@ -347,23 +352,27 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
         ax.set_yticks([])
         ax.set_ylim(-0.12, 1.12)
         ax.set_xlim(-0.3, len(cols) - 0.7)
-        sm = plt.cm.ScalarMappable(norm=norm, cmap=cm)
-        fig.colorbar(sm, ax=ax, shrink=0.9).set_label(f"{name} [{d['unit']}]", fontsize=8)
+        if not tied:
+            sm = plt.cm.ScalarMappable(norm=norm, cmap=cm)
+            fig.colorbar(sm, ax=ax, shrink=0.9).set_label(f"{short} [{d['unit']}]", fontsize=8)
     ax.set_title(f"Parallel coordinates of the most critical {100 * TOP_FRACTION:g} % of the "
                  f"evaluations ({top.size} of {int(fin.sum())}; blue: the worst, "
-                 + (f"{v[top[0]]:.4g}" if top.size else "none") + ")\neach axis spans the "
+                 + (f"{v[top[0]]:.4g}" if top.size else "none")
+                 + (f"; every line at {v[top[0]]:.4g}" if top.size and tied else "")
+                 + ")\neach axis spans the "
                  "range the evaluations covered (bottom: min, top: max)", fontsize=9)
     fig.suptitle(f"Where the searches of {name} went (every search and the validation)",
                  fontsize=10)
     return _save(fig, path)
 
 
-def _plain_ticks(axis: Any) -> None:
+def _plain_ticks(axis: Any, span: float = 10.0) -> None:
     """Tick labels of a log axis as plain numbers at 1, 2, 5 × 10^k (``5``, not ``5×10⁰``),
     no labels on the other minor ticks."""
     import matplotlib.ticker as mticker
 
-    axis.set_major_locator(mticker.LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+    subs = (1.0, 2.0, 5.0) if span <= 100 else (1.0,)  # ``span``: max/min of the axis
+    axis.set_major_locator(mticker.LogLocator(base=10.0, subs=subs))
     axis.set_major_formatter(mticker.FormatStrFormatter("%g"))
     axis.set_minor_formatter(mticker.NullFormatter())
 
