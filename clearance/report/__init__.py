@@ -13,9 +13,12 @@ What the report holds, each section only when the file holds its data:
 ``tuning``        the tuning Pareto front with the chosen and the paper's design, when the
                   file (or ``--tuning FILE``) has a ``/tuning`` group (layout below);
 ``bounds``        J_f, J_d, the gap and J_th, the worst case of J_f (Fig. 2 style) and of
-                  J_d (Fig. 3 style) with their scenarios;
-``table1``        Table 1 (type, frequency, t_detec, t_id − t_f, ϑ_det), ours beside the
-                  paper's, and the Fig. 3-style plot of each case's worst case;
+                  J_d (Fig. 3 style) with their scenarios, replayed at the campaign's J_th
+                  (:func:`clearance.report.search_figures.worst_at_campaign_threshold`), and
+                  where their searches went (:mod:`clearance.report.search_figures`);
+``table1``        Table 1 (type, frequency, t_detec, t_id − t_f, the identified bin against
+                  the true frequency, ϑ_det), ours beside the paper's, the Fig. 3-style plot
+                  of each case's worst case and where its searches went;
 ``montecarlo``    the Monte Carlo validation: histograms of max θ (J_f) and of the window
                   max of θ (J_d) with the bounds and J_th, n, exceedances, the 3/n bound;
 ``convergence``   best value so far against evaluations for every search stage;
