@@ -63,6 +63,8 @@ PARALLEL_COLUMNS = (
     ("fault_onset_s", "OFC onset\n[s]"),
 )
 
+#: Resolution of the figures (that of :data:`clearance.report.figures.DPI`).
+DPI = 110
 #: Colour of the worst evaluation (stands out of the magma colour scale).
 _WORST = "#00a6ff"
 #: Share of the evaluations drawn as parallel coordinates (the most critical ones).
@@ -261,8 +263,6 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
                   path: str | Path) -> Path:
     """The search figure of criterion ``name`` (``d``: its entry of :func:`search_data`);
     ``threshold``: the campaign's J_th (marked on the colour bar of J_f and J_d)."""
-    from clearance.report.figures import _pyplot, _save
-
     plt = _pyplot()
     sense = d["sense"]
     short = "ϑ_det" if d["kind"] == "detection_time" else name
@@ -364,6 +364,30 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
     fig.suptitle(f"Where the searches of {name} went (every search and the validation)",
                  fontsize=10)
     return _save(fig, path)
+
+
+def _pyplot() -> Any:
+    """matplotlib.pyplot on the Agg backend, with the report's font sizes (those of
+    :mod:`clearance.report.figures`, which imports this module)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plt.rcParams.update(
+        {"font.size": 10, "axes.titlesize": 10, "axes.labelsize": 10, "legend.fontsize": 8}
+    )
+    return plt
+
+
+def _save(fig: Any, path: str | Path) -> Path:
+    """Save ``fig`` as a PNG at the report's resolution (110 dpi) and close it."""
+    plt = _pyplot()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
 
 
 def _plain_ticks(axis: Any, span: float = 10.0) -> None:

@@ -114,3 +114,15 @@ def test_bad_input_is_one_line_naming_the_file(quick_results, tmp_path, capsys, 
     assert main(["compare", str(bad[which]), str(quick_results)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_a_tuning_file_compares_through_its_final_verification(quick_results, tuning_results):
+    """A tuning campaign's file is compared through the verification clearance of its final
+    design, as its report shows it."""
+    c = compare_results(quick_results, tuning_results)
+    assert c["files"][1]["tuning"] and not c["files"][0]["tuning"]
+    with clearance.open_results(tuning_results) as r:
+        b = r.bounds
+    got = {x["key"]: x for x in c["bounds"]}
+    assert got["J_f"]["b"] == b.J_f and got["threshold"]["b"] == b.J_th
+    assert "J_f" in c["common_criteria"]

@@ -178,3 +178,9 @@ def test_table_cells_and_rows():
     assert identified_cell(rows[1]) == "MISSED" and rows[1]["right_bin"] is None
     assert frequency_error_cell(rows[0]) == "WRONG bin: 0.9375 Hz for 0.5 Hz"
     assert frequency_error_cell(rows[1]) == "—"
+
+
+def test_search_figures_resolution_is_the_reports():
+    from clearance.report import search_figures
+
+    assert search_figures.DPI == figures_mod.DPI
