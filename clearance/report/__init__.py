@@ -13,9 +13,12 @@ What the report holds, each section only when the file holds its data:
 ``tuning``        the tuning Pareto front with the chosen and the paper's design, when the
                   file (or ``--tuning FILE``) has a ``/tuning`` group (layout below);
 ``bounds``        J_f, J_d, the gap and J_th, the worst case of J_f (Fig. 2 style) and of
-                  J_d (Fig. 3 style) with their scenarios;
-``table1``        Table 1 (type, frequency, t_detec, t_id − t_f, ϑ_det), ours beside the
-                  paper's, and the Fig. 3-style plot of each case's worst case;
+                  J_d (Fig. 3 style) with their scenarios, replayed at the campaign's J_th
+                  (:func:`clearance.report.search_figures.worst_at_campaign_threshold`), and
+                  where their searches went (:mod:`clearance.report.search_figures`);
+``table1``        Table 1 (type, frequency, t_detec, t_id − t_f, the identified bin against
+                  the true frequency, ϑ_det), ours beside the paper's, the Fig. 3-style plot
+                  of each case's worst case and where its searches went;
 ``montecarlo``    the Monte Carlo validation: histograms of max θ (J_f) and of the window
                   max of θ (J_d) with the bounds and J_th, n, exceedances, the 3/n bound;
 ``convergence``   best value so far against evaluations for every search stage;
@@ -118,6 +121,7 @@ def build_report(
             from clearance.campaign import SMOKE_NOTE
 
             data["notes"].insert(0, SMOKE_NOTE)
+        _searches(r, data, say)
         data["baseline"] = _baseline(r.file, data) if baseline else None
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -150,6 +154,28 @@ def build_report(
         "verdicts": data["verdicts"],
         "notes": data["notes"],
     }
+
+
+def _searches(r: Any, data: dict[str, Any], say: Callable[[str], None]) -> None:
+    """What the report draws of the searches, read through the typed reader ``r``: the
+    identified bin of each Table 1 row against the true frequency, the J_f and J_d worst
+    cases replayed at the campaign's J_th, and every criterion's evaluations
+    (:mod:`clearance.report.search_figures`); what cannot be read is a note."""
+    from clearance.config import finite_or_none
+    from clearance.report.search_figures import search_data, worst_at_campaign_threshold
+    from clearance.report.table import add_right_bin
+
+    add_right_bin(data["rows"], {k: w["summary"] for k, w in data["worst"].items()})
+    say("report: worst cases at the campaign's J_th")
+    worst_at_campaign_threshold(r, data["worst"], data["criterion_attrs"],
+                                finite_or_none(data["info"].get("threshold")), data["notes"])
+    say("report: evaluations of the searches")
+    try:
+        data["search"] = search_data(r)
+    except (ClearanceError, KeyError, ValueError, TypeError) as exc:
+        data["search"] = {}
+        data["notes"].append(f"search figures not drawn: the evaluations could not be read "
+                             f"({exc})")
 
 
 def _baseline(rf: Any, data: dict[str, Any]) -> dict[str, Any] | None:
