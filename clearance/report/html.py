@@ -883,9 +883,49 @@ def _montecarlo(data: Mapping[str, Any]) -> str:
             num_cols=(1, 2, 3, 4, 5),
         ),
         _run_statistics_html(info),
+        _rule_comparison_html(info),
         _figs(data, "montecarlo", data["_out"]),
     ]
     return "".join(out)
+
+
+def rule_comparison_rows(info: Mapping[str, Any]) -> list[tuple[Any, ...]]:
+    """Rows (criterion, violation, runs, then per rule: violations per run and median) of the
+    identification rules compared on the same validation runs
+    (:mod:`clearance.campaign.rules`), from :func:`inspect`'s ``rule_comparison``."""
+    rows = []
+    for name, c in info.get("criteria", {}).items():
+        rc = c.get("rule_comparison")
+        if not rc:
+            continue
+        own, other = rc["own_rule"], rc["rule"]
+        cells: list[Any] = [name, rc["violation"], rc["rules"][own]["runs"]]
+        for rule in (own, other):
+            st = rc["rules"][rule]
+            med = st.get("median")
+            cells += [_pct_ci(st["violations"]), "—" if med is None else f"{med:.3g}"]
+        rows.append(tuple(cells))
+    return rows
+
+
+def _rule_comparison_html(info: Mapping[str, Any]) -> str:
+    rows = rule_comparison_rows(info)
+    if not rows:
+        return ""
+    rc = next(c["rule_comparison"] for c in info["criteria"].values() if c.get("rule_comparison"))
+    own, other = rc["own_rule"], rc["rule"]
+    return (
+        "<h3>Identification rules on the same runs</h3>"
+        f"<p>The validation runs of every identification criterion simulated again with the "
+        f"<em>{e(other)}</em> rule: the same points, wind and noise realisations and the "
+        f"same decision, only the DFT bank's rule switched "
+        f"(<code>compare_identification</code>).  Per run: a violation is ϑ_det &gt; 1 or a "
+        f"wrong bin, with its exact 95 % interval; the median is that of ϑ_det (the delay the "
+        f"rule costs) or of the 0/1 frequency error.  The bounds and verdicts above are the "
+        f"<em>{e(own)}</em> rule's (the FDD file's).</p>"
+        + _table(["criterion", "violation", "runs", f"{own}: violations", f"{own}: median",
+                  f"{other}: violations", f"{other}: median"], rows, num_cols=(2,))
+    )
 
 
 def _pct_ci(d: Mapping[str, Any] | None) -> str:
@@ -1392,6 +1432,14 @@ def render_markdown(data: Mapping[str, Any]) -> str:
               "| noise check |",
               "|---|---|---:|---|---|---|"]
         L += ["| " + " | ".join(_md(str(x)) for x in r) + " |" for r in rs]
+        L.append("")
+    rc = rule_comparison_rows(info)
+    if rc:
+        L += ["Identification rules on the same validation runs (the FDD file's rule first, "
+              "then the other; violations per run: ϑ_det > 1 or a wrong bin):", "",
+              "| criterion | violation | runs | own rule | median | other rule | median |",
+              "|---|---|---:|---|---|---|---|"]
+        L += ["| " + " | ".join(_md(str(x)) for x in r) + " |" for r in rc]
         L.append("")
     L += _md_baseline(data)
     if data["figures"]:
