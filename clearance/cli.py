@@ -511,18 +511,19 @@ def _print_verdicts(g: dict, tuning: bool = False) -> None:
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
-    from clearance.results import format_results, inspect_results, is_tuning_info
+    from clearance.results import format_results, inspect_typed, is_tuning_info
 
-    info = inspect_results(args.results)
+    rec = inspect_typed(args.results)  # the typed record; its to_dict() is the JSON
+    info = rec.to_dict()
     g = _gated(args.results, info)
     if args.json:
         print(json.dumps(info, indent=2))
-    elif is_tuning_info(info):
-        print(format_results(info))
+    elif is_tuning_info(rec):
+        print(format_results(rec))
         _print_verdicts(g, True)
     else:
-        print(format_results(info))
-        partial = [k for k, v in info["stages"].items() if v != "complete"]
+        print(format_results(rec))
+        partial = [k for k, v in rec.stages.items() if v != "complete"]
         if partial:
             print(f"unfinished stages: {', '.join(partial)}")
         _print_verdicts(g)

@@ -41,7 +41,14 @@ from clearance.campaign import (
     load_campaign,
     run_campaign,
 )
-from clearance.campaign.reader import decode_rows, inspect_file, open_read, stage_attrs
+from clearance.campaign.inspection import ClearanceInspection, TuningInspection
+from clearance.campaign.reader import (
+    decode_rows,
+    inspect_file,
+    inspect_record,
+    open_read,
+    stage_attrs,
+)
 from clearance.config import did_you_mean, finite_or_none, tomllib
 from clearance.errors import ConfigError, StorageError
 from clearance.io import layout
@@ -53,7 +60,7 @@ from clearance.tuning.campaign import (
     export_tuning_fdd,
     final_verification_prefix,
     format_tuning_summary,
-    inspect_tuning,
+    inspect_tuning_record,
     is_tuning_campaign,
     load_tuning_campaign,
     run_tuning,
@@ -72,6 +79,7 @@ __all__ = [
     "export_fdd",
     "format_results",
     "inspect_results",
+    "inspect_typed",
     "is_tuning_file",
     "is_tuning_info",
     "load_campaign_file",
@@ -106,14 +114,25 @@ def run_campaign_file(campaign: Campaign | TuningCampaign, output: str | Path | 
     return run(campaign, output, **kw)
 
 
-def is_tuning_info(info: Mapping[str, Any]) -> bool:
-    """Whether an :func:`inspect_results` record is a tuning campaign's."""
+def is_tuning_info(info: Mapping[str, Any] | ClearanceInspection | TuningInspection) -> bool:
+    """Whether an :func:`inspect_results` record (or typed inspection) is a tuning
+    campaign's."""
+    if isinstance(info, (ClearanceInspection, TuningInspection)):
+        return isinstance(info, TuningInspection)
     return "tuning" in info
 
 
-def format_results(info: Mapping[str, Any]) -> str:
-    """The printed summary of an :func:`inspect_results` record (either kind of file)."""
+def format_results(info: Mapping[str, Any] | ClearanceInspection | TuningInspection) -> str:
+    """The printed summary of an :func:`inspect_results` record or a typed inspection
+    (either kind of file)."""
     return format_tuning_summary(info) if is_tuning_info(info) else format_summary(info)
+
+
+def inspect_typed(path: str | Path) -> ClearanceInspection | TuningInspection:
+    """What a results file holds, as a typed record (:attr:`Results.inspection`); its
+    ``to_dict()`` is :func:`inspect_results`."""
+    with open_results(path) as r:
+        return r.inspection
 
 
 def export_fdd(path: str | Path, output: str | Path, *, allow_unverified: bool = False,
@@ -364,6 +383,7 @@ class Results:
         self._rf = open_read(self.path)
         self.root: dict[str, Any] = self._rf.read_attrs("/")
         self._info: dict[str, Any] | None = None
+        self._inspection: ClearanceInspection | TuningInspection | None = None
         self._campaigns: dict[str, Campaign] = {}
 
     # -- file ---------------------------------------------------------------------------
@@ -394,11 +414,21 @@ class Results:
         return str(self.root.get("status"))
 
     @property
+    def inspection(self) -> ClearanceInspection | TuningInspection:
+        """The typed record of ``clearance inspect``
+        (:class:`~clearance.campaign.inspection.ClearanceInspection`, of a tuning file
+        :class:`~clearance.campaign.inspection.TuningInspection`)."""
+        if self._inspection is None:
+            self._inspection = (inspect_tuning_record(self._rf, self.path) if self.is_tuning
+                                else inspect_record(self._rf, self.path))
+        return self._inspection
+
+    @property
     def info(self) -> dict[str, Any]:
-        """The JSON-ready record of ``clearance inspect --json``."""
+        """The JSON-ready record of ``clearance inspect --json`` (the :attr:`inspection`'s
+        ``to_dict()``)."""
         if self._info is None:
-            self._info = (inspect_tuning(self._rf, self.path) if self.is_tuning
-                          else inspect_file(self._rf, self.path))
+            self._info = self.inspection.to_dict()
         return self._info
 
     @property

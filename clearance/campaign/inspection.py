@@ -298,3 +298,14 @@ class TuningInspection:
         out.update({"stages": dict(self.stages), "tuning": self.tuning,
                     "warnings": list(self.warnings)})
         return out
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> TuningInspection:
+        """The record of a :meth:`to_dict` dict."""
+        names = [f.name for f in dataclasses.fields(cls) if f.name != "clearance"]
+        kw = {k: d.get(k) for k in names}
+        kw.update(stages=dict(d.get("stages", {})), tuning=d.get("tuning") or {},
+                  warnings=tuple(d.get("warnings", [])))
+        # the verification clearance's keys (to_dict overwrites the shared ones again)
+        base = ClearanceInspection.from_dict(d) if "criteria" in d else None
+        return cls(**kw, clearance=base)

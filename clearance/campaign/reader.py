@@ -388,30 +388,63 @@ def _case_name(space: Any, r: Any) -> str | None:
 # ================================================================================ summary
 
 
-def format_summary(info: Mapping[str, Any]) -> str:
-    """The summary table printed at the end of ``clearance run`` and by ``clearance inspect``."""
-    lines = [f"campaign {info.get('campaign')}  ({info.get('file')}, status {info.get('status')})"]
-    if info.get("smoke_test"):
+def format_summary(info: ClearanceInspection | Mapping[str, Any]) -> str:
+    """The summary table printed at the end of ``clearance run`` and by ``clearance inspect``,
+    from an inspection record (:func:`inspect_record`; an :func:`inspect_file` dict is read
+    into one)."""
+    rec = info if isinstance(info, ClearanceInspection) else ClearanceInspection.from_dict(info)
+    pv, b = rec.provenance, rec.bounds
+    lines = [f"campaign {pv.campaign}  ({pv.file}, status {pv.status})"]
+    if pv.smoke_test:
         lines.append(SMOKE_NOTE)
-    lines.append(f"{'criterion':<22} {'stage':<14} {'method':<24} {'evals':>7} {'outside':>7} "
-                 f"{'worst':>12} {'time':>8}")
+    lines += _criteria_lines(rec)
+
+    def s(v):
+        return "—" if v is None else f"{v:.6g}"
+
+    lines.append("")
+    mode = f" ({b.threshold_mode}, kappa = {s(b.kappa)})" if b.threshold_mode else ""
+    lines.append(f"J_f = {s(b.J_f)}   J_d = {s(b.J_d)}   gap J_d - J_f = {s(b.gap)}"
+                 f"{'  (NEGATIVE)' if b.negative_gap else ''}   J_th = {s(b.threshold)}"
+                 f"{mode}")
+    if rec.theta_det:
+        lines += [""] + _theta_det_lines(rec.theta_det)
+    if rec.frequency_error:
+        lines.append("")
+        lines.append(f"{'OFC type':<9} {'frequency':>10} {'amplitude':>10}  frequency error "
+                     "of the worst case")
+        for r in rec.frequency_error:
+            hz = r.identified_hz
+            what = ("right bin" if not r.violation else
+                    f"WRONG: named {hz:g} Hz" if r.identified and hz is not None else
+                    "WRONG: not identified")
+            lines.append(f"{r.type:<9} {r.frequency_hz:>7.3g} Hz "
+                         f"{r.amplitude_mm:>7.3g} mm  {what}")
+    return "\n".join(lines + summary_tail(rec))
+
+
+def _criteria_lines(rec: ClearanceInspection) -> list[str]:
+    """The stage table of the summary: every stage of every criterion (points simulated
+    inside Π, points outside it, worst value, run time), its validation and re-searches."""
+    lines = [f"{'criterion':<22} {'stage':<14} {'method':<24} {'evals':>7} {'outside':>7} "
+             f"{'worst':>12} {'time':>8}"]
     # evals: points simulated (inside Π); outside: points outside Π, never simulated
-    for name, c in info.get("criteria", {}).items():
+    for name, c in rec.criteria.items():
         first = True
-        for s, d in c["stages"].items():
-            w = "—" if d["worst"] is None else f"{d['worst']:.6g}"
-            t = "" if d["elapsed_s"] is None else f"{d['elapsed_s']:.1f} s"
-            mark = " *" if s == c.get("worst_stage") else ""
-            if d["status"] != "complete":
-                mark += f" ({d['status']})"
-            out_pi = int(d.get("outside_envelope", 0))
-            lines.append(f"{name if first else '':<22} {s:<14} {str(d['method']):<24} "
-                         f"{d['evaluations'] - out_pi:>7} {out_pi:>7} {w:>12} {t:>8}{mark}")
+        for s, d in c.stages.items():
+            w = "—" if d.worst is None else f"{d.worst:.6g}"
+            t = "" if d.elapsed_s is None else f"{d.elapsed_s:.1f} s"
+            mark = " *" if s == c.worst_stage else ""
+            if d.status != "complete":
+                mark += f" ({d.status})"
+            out_pi = int(d.outside_envelope)
+            lines.append(f"{name if first else '':<22} {s:<14} {str(d.method):<24} "
+                         f"{d.evaluations - out_pi:>7} {out_pi:>7} {w:>12} {t:>8}{mark}")
             first = False
-        v = info.get("validation", {}).get(name)
+        v = rec.validation.get(name)
         if v:
-            lines.append(f"{'':<22} {'':<14} {v['text']}")
-        rsj = c.get("re_search")
+            lines.append(f"{'':<22} {'':<14} {v.text}")
+        rsj = c.re_search
         if rsj and rsj.get("spread") is not None:
             reach = ", ".join(f"{r['stage']} " + ("—" if r["reach_1pct"] is None
                                                   else f"{r['reach_1pct']}")
@@ -420,56 +453,44 @@ def format_summary(info: Mapping[str, Any]) -> str:
                          f"({', '.join(rsj.get('spread_of', []))}), spread "
                          f"{rsj['spread']:.2%} (tolerance {rsj['tolerance']:.2%}); "
                          f"simulations to within 1 % of the bound: {reach}")
-    f = info.get("J_f"), info.get("J_d"), info.get("gap"), info.get("threshold")
-
-    def s(v):
-        return "—" if v is None else f"{v:.6g}"
-
-    lines.append("")
-    mode = (f" ({info.get('threshold_mode')}, kappa = {s(info.get('kappa'))})"
-            if info.get("threshold_mode") else "")
-    lines.append(f"J_f = {s(f[0])}   J_d = {s(f[1])}   gap J_d - J_f = {s(f[2])}"
-                 f"{'  (NEGATIVE)' if info.get('negative_gap') else ''}   J_th = {s(f[3])}"
-                 f"{mode}")
-    if info.get("theta_det"):
-        lines.append("")
-        lines.append(f"{'OFC type':<9} {'frequency':>10} {'amplitude':>10} {'t_detec':>9} "
-                     f"{'t_id - t_f':>11} {'theta_det':>10}  identified bin")
-        for r in info["theta_det"]:
-            tid = "MISSED" if not r["identified"] else f"{r['t_id_minus_tf_s']:.2f} s"
-            if not r["identified"] and r.get("missed_lower_bound") is not None:
-                tid = f"MISSED (ϑ ≥ {r['missed_lower_bound']:.2f})"
-            hz = r.get("identified_hz")
-            lines.append(f"{r['type']:<9} {r['frequency_hz']:>7.3g} Hz "
-                         f"{r['amplitude_mm']:>7.3g} mm "
-                         f"{r['t_detec_s']:>7.3g} s {tid:>11} {r['theta_det']:>10.3f}  "
-                         f"{'—' if hz is None else f'{hz:g} Hz'}")
-        miss = sum(int(r.get("n_missed") or 0) for r in info["theta_det"])
-        hor = [r.get("horizon_t_detec") for r in info["theta_det"] if r.get("horizon_t_detec")]
-        if hor:
-            lines.append(f"ϑ_det runs last at least {min(hor):g} t_detec after the onset; "
-                         f"{miss} evaluations not identified within them (real misses, "
-                         f"ϑ_det ≥ {min(hor):g})")
-    if info.get("frequency_error"):
-        lines.append("")
-        lines.append(f"{'OFC type':<9} {'frequency':>10} {'amplitude':>10}  frequency error "
-                     "of the worst case")
-        for r in info["frequency_error"]:
-            hz = r.get("identified_hz")
-            what = ("right bin" if not r["violation"] else
-                    f"WRONG: named {hz:g} Hz" if r["identified"] and hz is not None else
-                    "WRONG: not identified")
-            lines.append(f"{r['type']:<9} {r['frequency_hz']:>7.3g} Hz "
-                         f"{r['amplitude_mm']:>7.3g} mm  {what}")
-    return "\n".join(lines + summary_tail(info))
+    return lines
 
 
-def summary_tail(info: Mapping[str, Any]) -> list[str]:
-    """The closing lines of a printed summary: the warnings and the run time."""
-    lines = [f"WARNING: {w}" for w in info.get("warnings", [])]
-    if info.get("elapsed_s") is not None:
-        u = info.get("core_utilisation")
-        lines.append(f"run time {info['elapsed_s']:.1f} s" + (
-            f" (CPU {info['cpu_s']:.0f} s on {info['cores']} cores: {100 * u:.0f} % "
+def _theta_det_lines(rows: tuple[ThetaDetRow, ...]) -> list[str]:
+    """Table 1 of the summary: ϑ_det and t_id − t_f per OFC case, and the run horizon."""
+    lines = [f"{'OFC type':<9} {'frequency':>10} {'amplitude':>10} {'t_detec':>9} "
+             f"{'t_id - t_f':>11} {'theta_det':>10}  identified bin"]
+    for r in rows:
+        tid = "MISSED" if not r.identified else f"{r.t_id_minus_tf_s:.2f} s"
+        if not r.identified and r.missed_lower_bound is not None:
+            tid = f"MISSED (ϑ ≥ {r.missed_lower_bound:.2f})"
+        hz = r.identified_hz
+        lines.append(f"{r.type:<9} {r.frequency_hz:>7.3g} Hz "
+                     f"{r.amplitude_mm:>7.3g} mm "
+                     f"{r.t_detec_s:>7.3g} s {tid:>11} {r.theta_det:>10.3f}  "
+                     f"{'—' if hz is None else f'{hz:g} Hz'}")
+    miss = sum(int(r.n_missed or 0) for r in rows)
+    hor = [r.horizon_t_detec for r in rows if r.horizon_t_detec]
+    if hor:
+        lines.append(f"ϑ_det runs last at least {min(hor):g} t_detec after the onset; "
+                     f"{miss} evaluations not identified within them (real misses, "
+                     f"ϑ_det ≥ {min(hor):g})")
+    return lines
+
+
+def summary_tail(info: Any) -> list[str]:
+    """The closing lines of a printed summary: the warnings and the run time (of an
+    inspection record, :class:`~clearance.campaign.inspection.ClearanceInspection` or
+    :class:`~clearance.campaign.inspection.TuningInspection`)."""
+    warnings = info.warnings
+    pv = info.provenance if isinstance(info, ClearanceInspection) else (
+        info.clearance.provenance if info.clearance is not None else None)
+    elapsed = info.provenance.elapsed_s if isinstance(info, ClearanceInspection) \
+        else info.elapsed_s
+    lines = [f"WARNING: {w}" for w in warnings]
+    if elapsed is not None:
+        u = pv.core_utilisation if pv is not None else None
+        lines.append(f"run time {elapsed:.1f} s" + (
+            f" (CPU {pv.cpu_s:.0f} s on {pv.cores} cores: {100 * u:.0f} % "
             "utilisation)" if u is not None else ""))
     return lines

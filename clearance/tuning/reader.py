@@ -11,7 +11,8 @@ from pathlib import Path
 from typing import Any
 
 from clearance import campaign as C
-from clearance.campaign.reader import inspect_file, open_read, stage_attrs
+from clearance.campaign.inspection import TuningInspection
+from clearance.campaign.reader import inspect_record, open_read, stage_attrs
 from clearance.config import (
     finite_or_none,
 )
@@ -31,6 +32,7 @@ __all__ = [
     "format_tuning_summary",
     "inspect_tuning",
     "inspect_tuning_file",
+    "inspect_tuning_record",
     "iteration_numbers",
     "read_verification",
 ]
@@ -105,7 +107,15 @@ def inspect_tuning_file(path: str | Path) -> dict[str, Any]:
 def inspect_tuning(rf: Any, path: Path) -> dict[str, Any]:
     """What a tuning results file holds (``clearance inspect``): the keys of
     :func:`clearance.campaign.inspect_results` for the clearance of the final design (its
-    last verification), ``stages`` of the whole campaign, and the ``tuning`` object."""
+    last verification), ``stages`` of the whole campaign, and the ``tuning`` object (the
+    :meth:`~clearance.campaign.inspection.TuningInspection.to_dict` of
+    :func:`inspect_tuning_record`)."""
+    return inspect_tuning_record(rf, path).to_dict()
+
+
+def inspect_tuning_record(rf: Any, path: Path) -> TuningInspection:
+    """What a tuning results file holds, as a typed record
+    (:class:`~clearance.campaign.inspection.TuningInspection`)."""
     root = rf.read_attrs("/")
     t = stage_attrs(rf, "tuning")
     its = sorted(int(n) for n in rf.list(layout.ITERATIONS)) \
@@ -115,7 +125,24 @@ def inspect_tuning(rf: Any, path: Path) -> dict[str, Any]:
         if rf.has(layout.verification_group(i)):
             last = layout.verification_group(i)
             break
-    base = inspect_file(SubTree(rf, last), path) if last else {}
+    base = inspect_record(SubTree(rf, last), path) if last else None
+    return TuningInspection(
+        file=str(path), status=root.get("status"), kind=root.get("kind"),
+        campaign_type=CAMPAIGN_TYPE, campaign=root.get("campaign_name"),
+        schema_version=root.get("schema_version"),
+        package_version=root.get("package_version"),
+        created_utc=root.get("created_utc"), completed_utc=root.get("completed_utc"),
+        elapsed_s=_num(root.get("elapsed_s")), host=root.get("host"),
+        seed=root.get("campaign_seed"), parallel_backend=root.get("parallel_backend"),
+        stages=_tuning_stages(rf, its), tuning=_tuning_summary(rf, t, its),
+        warnings=tuple([w for w in t.get("warnings", []) if w]
+                       + (list(base.warnings) if base is not None else [])),
+        clearance=base)
+
+
+def _tuning_stages(rf: Any, its: list[int]) -> dict[str, str]:
+    """The status of every stage of a tuning campaign: the library parts, each iteration's
+    NSGA-II and verification, the paper design's verification."""
     stages: dict[str, str] = {}
     if rf.has(layout.LIBRARY):
         for p in rf.list(layout.LIBRARY):
@@ -133,6 +160,12 @@ def inspect_tuning(rf: Any, path: Path) -> dict[str, Any]:
     if rf.has(PAPER_VERIFICATION):
         stages["paper/verification"] = stage_attrs(rf, PAPER_VERIFICATION).get(
             "status", "partial")
+    return stages
+
+
+def _tuning_summary(rf: Any, t: Mapping[str, Any], its: list[int]) -> dict[str, Any]:
+    """The stored tuning summary, or of a partial run what is known so far (the last
+    iteration's chosen design as the library predicts it)."""
     summary = json.loads(t["summary_json"]) if "summary_json" in t else None
     if summary is None:  # a partial run: what is known so far
         summary = {"status": t.get("status", "missing"), "iterations": len(its),
@@ -147,27 +180,16 @@ def inspect_tuning(rf: Any, path: Path) -> dict[str, Any]:
                                 "library": design_prediction(d, list(t.get("case_names", [])))})
                 break
     summary["status"] = t.get("status", "missing")
-    out = dict(base)
-    out.update({
-        "file": str(path), "status": root.get("status"), "kind": root.get("kind"),
-        "campaign_type": CAMPAIGN_TYPE, "campaign": root.get("campaign_name"),
-        "schema_version": root.get("schema_version"),
-        "package_version": root.get("package_version"),
-        "created_utc": root.get("created_utc"), "completed_utc": root.get("completed_utc"),
-        "elapsed_s": _num(root.get("elapsed_s")), "host": root.get("host"),
-        "seed": root.get("campaign_seed"), "parallel_backend": root.get("parallel_backend"),
-        "stages": stages, "tuning": summary,
-        "warnings": ([w for w in t.get("warnings", []) if w]
-                     + list(base.get("warnings", []))),
-    })
-    return out
+    return summary
 
 
-def format_tuning_summary(info: Mapping[str, Any]) -> str:
-    """The text summary of a tuning results file (``clearance run`` / ``clearance inspect``)."""
-    t = info.get("tuning") or {}
-    lines = [f"tuning campaign {info.get('campaign')}  ({info.get('file')}, status "
-             f"{info.get('status')})"]
+def format_tuning_summary(info: TuningInspection | Mapping[str, Any]) -> str:
+    """The text summary of a tuning results file (``clearance run`` / ``clearance inspect``),
+    from its inspection record (:func:`inspect_tuning_record`; an :func:`inspect_tuning`
+    dict is read into one)."""
+    rec = info if isinstance(info, TuningInspection) else TuningInspection.from_dict(info)
+    t = rec.tuning or {}
+    lines = [f"tuning campaign {rec.campaign}  ({rec.file}, status {rec.status})"]
 
     def f(v, fmt=".6g"):
         return "—" if v is None else format(v, fmt)
@@ -206,7 +228,7 @@ def format_tuning_summary(info: Mapping[str, Any]) -> str:
     if t.get("rule"):
         lines.append(f"choice rule: {t['rule']}; J_th = J_f + kappa (J_d - J_f), kappa = "
                      f"{f(t.get('kappa'), 'g')}")
-    return "\n".join(lines + C.summary_tail(info))
+    return "\n".join(lines + C.summary_tail(rec))
 
 
 def _tuned_fdd_header(root: Mapping[str, Any], s: Mapping[str, Any], cmd: str) -> str:
