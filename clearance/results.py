@@ -41,7 +41,8 @@ from clearance.campaign import (
     load_campaign,
     run_campaign,
 )
-from clearance.campaign.inspection import ClearanceInspection, TuningInspection
+from clearance.campaign.inspection import ClearanceInspection, NoiseQuantile, TuningInspection
+from clearance.campaign.inspection import ThetaDetRow as ThetaDet
 from clearance.campaign.reader import (
     decode_rows,
     inspect_file,
@@ -193,18 +194,6 @@ def criterion_view(rf: Any, path: Path, which: str) -> tuple[Any, dict[str, Any]
 
 
 @dataclasses.dataclass(frozen=True)
-class NoiseQuantile:
-    """How a criterion's value is taken over the sensor noise: the ``rank``-th most critical
-    of ``seeds`` noise draws, an upper bound at confidence ``confidence`` of the ``quantile``
-    of the criterion over the noise (J_d: of the lower quantile 1 − q)."""
-
-    seeds: int
-    quantile: float | None
-    confidence: float | None
-    rank: int
-
-
-@dataclasses.dataclass(frozen=True)
 class Bounds:
     """The campaign's bounds (``/results``): J_f (eq. 15), J_d (eq. 16), the gap J_d − J_f,
     J_th = J_f + κ (J_d − J_f) (``threshold_mode`` ``derived``) and the noise quantile each
@@ -243,24 +232,6 @@ class StageInfo:
     outside_envelope: int
     elapsed_s: float | None
     integrity: tuple[str, ...]
-
-
-@dataclasses.dataclass(frozen=True)
-class ThetaDet:
-    """ϑ_det (eq. 21) of a fault case: the worst (t_id − t_f)/t_detec the searches found."""
-
-    case: str
-    type: str
-    frequency_hz: float
-    amplitude_mm: float
-    t_detec_s: float
-    t_id_minus_tf_s: float | None
-    theta_det: float
-    identified: bool
-    identified_hz: float | None
-    missed_lower_bound: float | None = None
-    n_missed: int = 0
-    horizon_t_detec: float | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -469,9 +440,7 @@ class Results:
     @property
     def theta_det(self) -> list[ThetaDet]:
         """ϑ_det per fault case of the clearance shown, in the campaign's order."""
-        fields = {f.name for f in dataclasses.fields(ThetaDet)}
-        return [ThetaDet(**{k: v for k, v in r.items() if k in fields})
-                for r in self.clearance_info.get("theta_det", [])]
+        return [ThetaDet.from_dict(r) for r in self.clearance_info.get("theta_det", [])]
 
     @property
     def stages(self) -> dict[str, StageInfo]:

@@ -25,7 +25,7 @@ __all__ = [
     "CriterionRecord",
     "FrequencyErrorRow",
     "MonteCarlo",
-    "NoiseRecord",
+    "NoiseQuantile",
     "Provenance",
     "StageRecord",
     "ThetaDetRow",
@@ -86,9 +86,10 @@ class StageRecord:
 
 
 @dataclasses.dataclass(frozen=True)
-class NoiseRecord:
-    """A criterion's noise handling: noise seeds per candidate, the bounded quantile, its
-    confidence and the order statistic's rank."""
+class NoiseQuantile:
+    """How a criterion's value is taken over the sensor noise: the ``rank``-th most critical
+    of ``seeds`` noise draws, an upper bound at confidence ``confidence`` of the ``quantile``
+    of the criterion over the noise (J_d: of the lower quantile 1 − q)."""
 
     seeds: int
     quantile: float | None
@@ -110,7 +111,7 @@ class CriterionRecord:
     search_bound: float | None
     stages: Mapping[str, StageRecord]
     variables: tuple[str, ...]
-    noise: NoiseRecord
+    noise: NoiseQuantile
     noise_check: Mapping[str, Any] | None = None
     run_statistics: Mapping[str, Any] | None = None
 
@@ -130,7 +131,7 @@ class CriterionRecord:
         return cls(kind=d.get("kind"), value=d.get("value"), re_search=d.get("re_search"),
                    worst_stage=d.get("worst_stage"), search_bound=d.get("search_bound"),
                    stages={k: StageRecord(**v) for k, v in d.get("stages", {}).items()},
-                   variables=tuple(d.get("variables", [])), noise=NoiseRecord(**d["noise"]),
+                   variables=tuple(d.get("variables", [])), noise=NoiseQuantile(**d["noise"]),
                    noise_check=d.get("noise_check"), run_statistics=d.get("run_statistics"))
 
 
@@ -262,39 +263,34 @@ class ClearanceInspection:
         )
 
 
+#: The provenance keys of a tuning file's ``inspect --json`` (its own, over the verification's).
+_TUNING_PROVENANCE = ("file", "status", "kind", "campaign_type", "campaign", "schema_version",
+                      "package_version", "created_utc", "completed_utc", "elapsed_s", "host",
+                      "seed", "parallel_backend")
+
+
 @dataclasses.dataclass(frozen=True)
 class TuningInspection:
-    """What a tuning results file holds: its provenance, the stages of the whole tuning
-    campaign, the tuning summary (JSON as stored: the chosen design, its verification, the
-    history; of a partial run what is known so far) and the warnings; ``clearance`` is the
-    inspection of the final design's (last) verification clearance, None before one."""
+    """What a tuning results file holds: its provenance (the file root's; run time, cores and
+    utilisation are not recorded for a tuning run), the stages of the whole tuning campaign,
+    the tuning summary (JSON as stored: the chosen design, its verification, the history; of
+    a partial run what is known so far) and the warnings; ``clearance`` is the inspection of
+    the final design's (last) verification clearance, None before one."""
 
-    file: str
-    status: str | None
-    kind: str | None
-    campaign_type: str
-    campaign: str | None
-    schema_version: Any
-    package_version: str | None
-    created_utc: str | None
-    completed_utc: str | None
-    elapsed_s: float | None
-    host: str | None
-    seed: Any
-    parallel_backend: str | None
+    provenance: Provenance
     stages: Mapping[str, str]
     tuning: Mapping[str, Any]
     warnings: tuple[str, ...]
     clearance: ClearanceInspection | None = None
+    campaign_type: str = "tuning"
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON-ready dict of ``clearance inspect --json``: the verification clearance's
         keys, updated with the tuning file's."""
         out = self.clearance.to_dict() if self.clearance is not None else {}
-        out.update({k: getattr(self, k) for k in (
-            "file", "status", "kind", "campaign_type", "campaign", "schema_version",
-            "package_version", "created_utc", "completed_utc", "elapsed_s", "host", "seed",
-            "parallel_backend")})
+        pv = dataclasses.asdict(self.provenance)
+        out.update({k: self.campaign_type if k == "campaign_type" else pv[k]
+                    for k in _TUNING_PROVENANCE})
         out.update({"stages": dict(self.stages), "tuning": self.tuning,
                     "warnings": list(self.warnings)})
         return out
@@ -302,10 +298,27 @@ class TuningInspection:
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> TuningInspection:
         """The record of a :meth:`to_dict` dict."""
-        names = [f.name for f in dataclasses.fields(cls) if f.name != "clearance"]
-        kw = {k: d.get(k) for k in names}
-        kw.update(stages=dict(d.get("stages", {})), tuning=d.get("tuning") or {},
-                  warnings=tuple(d.get("warnings", [])))
+        pv = {f.name: (d.get(f.name) if f.name in _TUNING_PROVENANCE else None)
+              for f in dataclasses.fields(Provenance)}
+        pv["smoke_test"] = bool(d.get("smoke_test", False))
         # the verification clearance's keys (to_dict overwrites the shared ones again)
         base = ClearanceInspection.from_dict(d) if "criteria" in d else None
-        return cls(**kw, clearance=base)
+        return cls(provenance=Provenance(**pv), stages=dict(d.get("stages", {})),
+                   tuning=d.get("tuning") or {}, warnings=tuple(d.get("warnings", [])),
+                   clearance=base, campaign_type=d.get("campaign_type", "tuning"))
+
+    @property
+    def file(self) -> str:
+        return self.provenance.file
+
+    @property
+    def status(self) -> str | None:
+        return self.provenance.status
+
+    @property
+    def campaign(self) -> str | None:
+        return self.provenance.campaign
+
+    @property
+    def elapsed_s(self) -> float | None:
+        return self.provenance.elapsed_s

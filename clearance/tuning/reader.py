@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from clearance import campaign as C
-from clearance.campaign.inspection import TuningInspection
+from clearance.campaign.inspection import Provenance, TuningInspection
 from clearance.campaign.reader import inspect_record, open_read, stage_attrs
 from clearance.config import (
     finite_or_none,
@@ -127,14 +127,16 @@ def inspect_tuning_record(rf: Any, path: Path) -> TuningInspection:
             break
     base = inspect_record(SubTree(rf, last), path) if last else None
     return TuningInspection(
-        file=str(path), status=root.get("status"), kind=root.get("kind"),
-        campaign_type=CAMPAIGN_TYPE, campaign=root.get("campaign_name"),
-        schema_version=root.get("schema_version"),
-        package_version=root.get("package_version"),
-        created_utc=root.get("created_utc"), completed_utc=root.get("completed_utc"),
-        elapsed_s=_num(root.get("elapsed_s")), host=root.get("host"),
-        seed=root.get("campaign_seed"), parallel_backend=root.get("parallel_backend"),
-        stages=_tuning_stages(rf, its), tuning=_tuning_summary(rf, t, its),
+        provenance=Provenance(
+            file=str(path), status=root.get("status"), kind=root.get("kind"),
+            campaign=root.get("campaign_name"), schema_version=root.get("schema_version"),
+            package_version=root.get("package_version"), created_utc=root.get("created_utc"),
+            completed_utc=root.get("completed_utc"), elapsed_s=_num(root.get("elapsed_s")),
+            host=root.get("host"), cpu_s=None, cores=None, core_utilisation=None,
+            seed=root.get("campaign_seed"), smoke_test=bool(root.get("smoke_test", False)),
+            parallel_backend=root.get("parallel_backend")),
+        campaign_type=CAMPAIGN_TYPE, stages=_tuning_stages(rf, its),
+        tuning=_tuning_summary(rf, t, its),
         warnings=tuple([w for w in t.get("warnings", []) if w]
                        + (list(base.warnings) if base is not None else [])),
         clearance=base)
