@@ -41,7 +41,15 @@ from clearance.campaign import (
     load_campaign,
     run_campaign,
 )
-from clearance.campaign.reader import decode_rows, inspect_file, open_read, stage_attrs
+from clearance.campaign.inspection import ClearanceInspection, NoiseQuantile, TuningInspection
+from clearance.campaign.inspection import ThetaDetRow as ThetaDet
+from clearance.campaign.reader import (
+    decode_rows,
+    inspect_file,
+    inspect_record,
+    open_read,
+    stage_attrs,
+)
 from clearance.config import did_you_mean, finite_or_none, tomllib
 from clearance.errors import ConfigError, StorageError
 from clearance.io import layout
@@ -53,7 +61,7 @@ from clearance.tuning.campaign import (
     export_tuning_fdd,
     final_verification_prefix,
     format_tuning_summary,
-    inspect_tuning,
+    inspect_tuning_record,
     is_tuning_campaign,
     load_tuning_campaign,
     run_tuning,
@@ -72,6 +80,7 @@ __all__ = [
     "export_fdd",
     "format_results",
     "inspect_results",
+    "inspect_typed",
     "is_tuning_file",
     "is_tuning_info",
     "load_campaign_file",
@@ -106,14 +115,25 @@ def run_campaign_file(campaign: Campaign | TuningCampaign, output: str | Path | 
     return run(campaign, output, **kw)
 
 
-def is_tuning_info(info: Mapping[str, Any]) -> bool:
-    """Whether an :func:`inspect_results` record is a tuning campaign's."""
+def is_tuning_info(info: Mapping[str, Any] | ClearanceInspection | TuningInspection) -> bool:
+    """Whether an :func:`inspect_results` record (or typed inspection) is a tuning
+    campaign's."""
+    if isinstance(info, (ClearanceInspection, TuningInspection)):
+        return isinstance(info, TuningInspection)
     return "tuning" in info
 
 
-def format_results(info: Mapping[str, Any]) -> str:
-    """The printed summary of an :func:`inspect_results` record (either kind of file)."""
+def format_results(info: Mapping[str, Any] | ClearanceInspection | TuningInspection) -> str:
+    """The printed summary of an :func:`inspect_results` record or a typed inspection
+    (either kind of file)."""
     return format_tuning_summary(info) if is_tuning_info(info) else format_summary(info)
+
+
+def inspect_typed(path: str | Path) -> ClearanceInspection | TuningInspection:
+    """What a results file holds, as a typed record (:attr:`Results.inspection`); its
+    ``to_dict()`` is :func:`inspect_results`."""
+    with open_results(path) as r:
+        return r.inspection
 
 
 def export_fdd(path: str | Path, output: str | Path, *, allow_unverified: bool = False,
@@ -174,18 +194,6 @@ def criterion_view(rf: Any, path: Path, which: str) -> tuple[Any, dict[str, Any]
 
 
 @dataclasses.dataclass(frozen=True)
-class NoiseQuantile:
-    """How a criterion's value is taken over the sensor noise: the ``rank``-th most critical
-    of ``seeds`` noise draws, an upper bound at confidence ``confidence`` of the ``quantile``
-    of the criterion over the noise (J_d: of the lower quantile 1 − q)."""
-
-    seeds: int
-    quantile: float | None
-    confidence: float | None
-    rank: int
-
-
-@dataclasses.dataclass(frozen=True)
 class Bounds:
     """The campaign's bounds (``/results``): J_f (eq. 15), J_d (eq. 16), the gap J_d − J_f,
     J_th = J_f + κ (J_d − J_f) (``threshold_mode`` ``derived``) and the noise quantile each
@@ -224,24 +232,6 @@ class StageInfo:
     outside_envelope: int
     elapsed_s: float | None
     integrity: tuple[str, ...]
-
-
-@dataclasses.dataclass(frozen=True)
-class ThetaDet:
-    """ϑ_det (eq. 21) of a fault case: the worst (t_id − t_f)/t_detec the searches found."""
-
-    case: str
-    type: str
-    frequency_hz: float
-    amplitude_mm: float
-    t_detec_s: float
-    t_id_minus_tf_s: float | None
-    theta_det: float
-    identified: bool
-    identified_hz: float | None
-    missed_lower_bound: float | None = None
-    n_missed: int = 0
-    horizon_t_detec: float | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -364,6 +354,7 @@ class Results:
         self._rf = open_read(self.path)
         self.root: dict[str, Any] = self._rf.read_attrs("/")
         self._info: dict[str, Any] | None = None
+        self._inspection: ClearanceInspection | TuningInspection | None = None
         self._campaigns: dict[str, Campaign] = {}
 
     # -- file ---------------------------------------------------------------------------
@@ -394,11 +385,21 @@ class Results:
         return str(self.root.get("status"))
 
     @property
+    def inspection(self) -> ClearanceInspection | TuningInspection:
+        """The typed record of ``clearance inspect``
+        (:class:`~clearance.campaign.inspection.ClearanceInspection`, of a tuning file
+        :class:`~clearance.campaign.inspection.TuningInspection`)."""
+        if self._inspection is None:
+            self._inspection = (inspect_tuning_record(self._rf, self.path) if self.is_tuning
+                                else inspect_record(self._rf, self.path))
+        return self._inspection
+
+    @property
     def info(self) -> dict[str, Any]:
-        """The JSON-ready record of ``clearance inspect --json``."""
+        """The JSON-ready record of ``clearance inspect --json`` (the :attr:`inspection`'s
+        ``to_dict()``)."""
         if self._info is None:
-            self._info = (inspect_tuning(self._rf, self.path) if self.is_tuning
-                          else inspect_file(self._rf, self.path))
+            self._info = self.inspection.to_dict()
         return self._info
 
     @property
@@ -439,9 +440,7 @@ class Results:
     @property
     def theta_det(self) -> list[ThetaDet]:
         """ϑ_det per fault case of the clearance shown, in the campaign's order."""
-        fields = {f.name for f in dataclasses.fields(ThetaDet)}
-        return [ThetaDet(**{k: v for k, v in r.items() if k in fields})
-                for r in self.clearance_info.get("theta_det", [])]
+        return [ThetaDet.from_dict(r) for r in self.clearance_info.get("theta_det", [])]
 
     @property
     def stages(self) -> dict[str, StageInfo]:
