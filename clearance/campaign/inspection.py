@@ -101,8 +101,9 @@ class NoiseQuantile:
 class CriterionRecord:
     """A criterion: kind, value (its bound), the independent searches' statistics
     (``re_search``), the worst stage, the search bound, every stage, the search variables,
-    the noise handling, and (once computed) the worst case's fresh-noise check and the run
-    statistics (JSON as stored)."""
+    the noise handling, and (once computed) the worst case's fresh-noise check, the run
+    statistics and the identification rules compared on the validation runs
+    (:mod:`clearance.campaign.rules`; JSON as stored)."""
 
     kind: str | None
     value: float | None
@@ -114,6 +115,7 @@ class CriterionRecord:
     noise: NoiseQuantile
     noise_check: Mapping[str, Any] | None = None
     run_statistics: Mapping[str, Any] | None = None
+    rule_comparison: Mapping[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         out = {"kind": self.kind, "value": self.value, "re_search": self.re_search,
@@ -124,6 +126,8 @@ class CriterionRecord:
             out["noise_check"] = self.noise_check
         if self.run_statistics is not None:
             out["run_statistics"] = self.run_statistics
+        if self.rule_comparison is not None:
+            out["rule_comparison"] = self.rule_comparison
         return out
 
     @classmethod
@@ -132,7 +136,8 @@ class CriterionRecord:
                    worst_stage=d.get("worst_stage"), search_bound=d.get("search_bound"),
                    stages={k: StageRecord(**v) for k, v in d.get("stages", {}).items()},
                    variables=tuple(d.get("variables", [])), noise=NoiseQuantile(**d["noise"]),
-                   noise_check=d.get("noise_check"), run_statistics=d.get("run_statistics"))
+                   noise_check=d.get("noise_check"), run_statistics=d.get("run_statistics"),
+                   rule_comparison=d.get("rule_comparison"))
 
 
 @dataclasses.dataclass(frozen=True)

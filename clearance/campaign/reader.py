@@ -221,7 +221,9 @@ def _criterion_record(rf: Any, name: str, ca: Mapping[str, Any],
                           rank=int(ca.get("noise_rank", 1))),
         noise_check=json.loads(nc["json"]) if nc.get("status") == "complete" else None,
         run_statistics=(json.loads(ra["run_statistics_json"]) if "run_statistics_json" in ra
-                        else None))
+                        else None),
+        rule_comparison=(json.loads(ra["rule_comparison_json"]) if "rule_comparison_json" in ra
+                         else None))
 
 
 def _case_fields(name: str, a: Mapping[str, Any], kind: str) -> dict[str, Any]:
@@ -453,6 +455,14 @@ def _criteria_lines(rec: ClearanceInspection) -> list[str]:
                          f"({', '.join(rsj.get('spread_of', []))}), spread "
                          f"{rsj['spread']:.2%} (tolerance {rsj['tolerance']:.2%}); "
                          f"simulations to within 1 % of the bound: {reach}")
+        rc = c.rule_comparison
+        if rc:
+            per = "; ".join(
+                f"{rule} rule {st['violations']['count']} "
+                f"({100 * st['violations']['fraction']:.3g} %), median {st['median']:.3g}"
+                for rule, st in rc["rules"].items() if st["runs"])
+            lines.append(f"{'':<22} {'':<14} {rc['violation']} in the same "
+                         f"{rc['rules'][rc['own_rule']]['runs']} validation runs: {per}")
     return lines
 
 
