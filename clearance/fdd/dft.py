@@ -84,11 +84,15 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    fraction of a slow oscillation; the fast edges, harmonics and drift of a slow OFC's
    residual (a solid OFC's: the control law's reaction) then pass its amplitude test and bias
    its gate, while the longer bins, still filling, already hold more of the slow component.
-   The test defers the short bin until the longer ones have spoken, at most once: a bin one of
-   whose earlier full windows passed the amplitude and gate tests is *confirmed* and needs no
-   dominance (a slow drift under a faster OFC -- a solid OFC's residual in turbulence --
-   would otherwise defer it indefinitely, and a weak OFC that passes only now and then would
-   be missed).  Measured (the tests of
+   The test defers the short bin until the longer ones have spoken.  A bin one of whose
+   earlier full windows passed the amplitude and gate tests is *confirmed* and is tested with
+   the smaller factor ``lambda_c`` (``dominance_confirmed``, ``dft_dominance_confirmed`` of the
+   FDD file, in [0, lambda]; 0.4 shipped; 0 waives the test): with lambda a slow drift under a
+   faster OFC -- a solid OFC's residual in turbulence -- would defer it indefinitely and a weak
+   OFC that passes only now and then would be missed, while with no test at all a higher bin
+   names more slow solid OFCs: over the cruise band's 10 000 solid validation runs
+   (``campaigns/band-identification.toml``) lambda_c = 0.4 instead of 0 halves the wrong bins
+   (0.86 % against 1.86 %) at the same share of late runs (0.16 %).  Measured (the tests of
    ``tests/fdd/test_dft_dominance.py``): 8 mm sinusoids at 0.2-0.9 Hz with 10-20 % third
    harmonic and a drift: right bin 16 % without, 88 % with lambda = 1; stationary sinusoids
    1.3-10 A_id over the band, all phases: still 100 % right, but a tone within ~15 % above a
