@@ -19,6 +19,7 @@ import numpy as np
 from clearance.config import finite_or_none
 from clearance.errors import ClearanceError
 from clearance.report.data import safe_name
+from clearance.report.search_figures import DPI, _pyplot, _save
 
 _num = finite_or_none
 
@@ -33,29 +34,6 @@ __all__ = [
     "pareto_figure",
     "table1_figure",
 ]
-
-DPI = 110
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    plt.rcParams.update(
-        {"font.size": 10, "axes.titlesize": 10, "axes.labelsize": 10, "legend.fontsize": 8}
-    )
-    return plt
-
-
-def _save(fig: Any, path: str | Path) -> Path:
-    plt = _pyplot()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
 
 
 # ------------------------------------------------------------------------------ Fig. 2 / 3

@@ -63,7 +63,7 @@ PARALLEL_COLUMNS = (
     ("fault_onset_s", "OFC onset\n[s]"),
 )
 
-#: Resolution of the figures (that of :data:`clearance.report.figures.DPI`).
+#: Resolution of every figure of the report (also :data:`clearance.report.figures.DPI`).
 DPI = 110
 #: Colour of the worst evaluation (stands out of the magma colour scale).
 _WORST = "#00a6ff"
@@ -367,8 +367,8 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
 
 
 def _pyplot() -> Any:
-    """matplotlib.pyplot on the Agg backend, with the report's font sizes (those of
-    :mod:`clearance.report.figures`, which imports this module)."""
+    """matplotlib.pyplot on the Agg backend, with the report's font sizes (every figure of
+    the report: :mod:`clearance.report.figures` draws with these too)."""
     import matplotlib
 
     matplotlib.use("Agg")
