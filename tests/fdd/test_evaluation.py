@@ -130,7 +130,8 @@ def test_shipped_paper_fdd_config_has_paper_values() -> None:
     assert p.identification == "paper" and d.identification == "selective"
     assert d._replace(alpha=p.alpha, beta=p.beta, gamma_per_s=p.gamma_per_s,
                       threshold=p.threshold, identification=p.identification,
-                      dft_dominance=p.dft_dominance) == p
+                      dft_dominance=p.dft_dominance,
+                      dft_dominance_confirmed=p.dft_dominance_confirmed) == p
     assert d.alpha > 0 and d.beta > 0 and d.gamma_per_s > 0 and d.threshold > 0
     assert (p.f_min_hz, p.f_max_hz, p.ts_s, p.k0_per_s) == (0.15, 10.0, 0.01, 14.0)
     assert p.window in ("restart", "sliding") and p.a_id_mm > 0
