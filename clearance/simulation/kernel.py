@@ -88,7 +88,7 @@ REC_CHANNELS = ("stick", "u_mm", "u_eff_mm", "x_mm", "y_mm", "fault_mm", "r_mm",
 DFT_TABLE_ROWS = ("thr2", "selective", "lag", "gate_lo", "gate_hi", "cy_re", "cy_im",
                   "gate_qmin", "dominance", "inv_re", "inv_im", "dominance_confirmed")
 (T_THR2, T_SELECTIVE, T_LAG, T_GATE_LO, T_GATE_HI, T_CY_RE, T_CY_IM,
- T_GATE_QMIN, T_DOMINANCE, T_INV_RE, T_INV_IM, T_DOMINANCE_CONF) = range(len(DFT_TABLE_ROWS))
+ T_GATE_QMIN, T_DOMINANCE, T_INV_RE, T_INV_IM, T_DOMINANCE_CONFIRMED) = range(len(DFT_TABLE_ROWS))
 #: Rows of the selective rule's per-bin state ``aux`` of :func:`_dft_update`: the gate sums P
 #: and Q, the window sum of r, the number of gate terms, this step's candidate ratio (a scratch
 #: row of the dominance test) and whether one of the bin's full windows passed (the
@@ -768,7 +768,7 @@ def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win
     """
     M = n_win.shape[0]
     lam2 = dominance * dominance
-    lamc = tab[T_DOMINANCE_CONF, 0]
+    lamc = tab[T_DOMINANCE_CONFIRMED, 0]
     lamc2 = lamc * lamc
     run = 0.0
     for mm in range(M):

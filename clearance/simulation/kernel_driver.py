@@ -185,6 +185,6 @@ def dft_table(g: Any) -> np.ndarray:
         tab[K.T_CY_RE], tab[K.T_CY_IM] = g.cy_re, g.cy_im
         tab[K.T_GATE_QMIN] = g.gate_qmin
         tab[K.T_DOMINANCE] = g.dominance
-        tab[K.T_DOMINANCE_CONF] = g.dominance_confirmed
+        tab[K.T_DOMINANCE_CONFIRMED] = g.dominance_confirmed
         tab[K.T_INV_RE], tab[K.T_INV_IM] = g.inv_re, g.inv_im
     return np.ascontiguousarray(tab)
