@@ -23,6 +23,7 @@ from clearance.campaign.inspection import (
     Provenance,
     StageRecord,
     ThetaDetRow,
+    TuningInspection,
     ValidationRecord,
 )
 from clearance.campaign.spec import SMOKE_NOTE
@@ -481,7 +482,11 @@ def _theta_det_lines(rows: tuple[ThetaDetRow, ...]) -> list[str]:
 def summary_tail(info: Any) -> list[str]:
     """The closing lines of a printed summary: the warnings and the run time (of an
     inspection record, :class:`~clearance.campaign.inspection.ClearanceInspection` or
-    :class:`~clearance.campaign.inspection.TuningInspection`)."""
+    :class:`~clearance.campaign.inspection.TuningInspection`; an :func:`inspect_file` or
+    tuning ``inspect`` dict is read into one)."""
+    if isinstance(info, Mapping):
+        info = (TuningInspection.from_dict(info) if "tuning" in info
+                else ClearanceInspection.from_dict(info))
     warnings = info.warnings
     pv = info.provenance if isinstance(info, ClearanceInspection) else (
         info.clearance.provenance if info.clearance is not None else None)
