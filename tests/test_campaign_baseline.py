@@ -87,3 +87,32 @@ def test_bad_baseline_table_is_one_line(tmp_path, capsys, table, needle):
     err = capsys.readouterr().err
     assert needle in err and err.count("\n") == 1 and "Traceback" not in err
     assert not (tmp_path / "b.h5").exists()
+
+
+def test_baseline_config_is_read_with_the_campaign(tmp_path, capsys):
+    """A [baseline] config that cannot be read is refused before anything runs (not at the
+    end of the run), and a results file's campaign text parses without the file."""
+    camp = tiny(tmp_path, extra='\n[baseline]\npoints = 4\nconfig = "no-such-baseline.toml"\n')
+    assert main(["run", str(camp), "-o", str(tmp_path / "b.h5"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "no-such-baseline.toml" in err and err.count("\n") == 1
+    assert not (tmp_path / "b.h5").exists()
+
+
+def test_stored_campaign_text_with_a_baseline_config(with_baseline, tmp_path):
+    """campaign_from_texts of a file whose campaign names a [baseline] config elsewhere."""
+    import shutil
+
+    import h5py
+
+    from clearance.campaign import campaign_from_texts
+
+    res = tmp_path / "moved.h5"
+    shutil.copy(with_baseline, res)
+    with h5py.File(res, "r+") as f:
+        text = f.attrs["campaign_toml"]
+        assert "[baseline]" in text
+        f.attrs["campaign_toml"] = text.replace("[baseline]", '[baseline]\nconfig = "gone.toml"')
+    with open_results(res, "r", kind="campaign") as rf:
+        camp = campaign_from_texts(rf.read_attrs("/"))
+    assert camp.baseline is None and camp.criteria

@@ -586,8 +586,9 @@ def run_baseline(rf: Any, settings: Any, say: Callable[[str], None],
     if done is not None:
         return done
     say(f"baseline comparison: {settings.points} points per criterion")
-    record = baseline_clearance(view, params=load_baseline(settings.config),
-                                points=settings.points, amplitudes=settings.amplitudes, say=say)
+    params = settings.params if settings.params is not None else load_baseline(settings.config)
+    record = baseline_clearance(view, params=params, points=settings.points,
+                                amplitudes=settings.amplitudes, say=say)
     write_baseline(rf, record, prefix)
     return record
 

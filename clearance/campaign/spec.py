@@ -154,12 +154,15 @@ class CriterionConfig:
 @dataclasses.dataclass(frozen=True)
 class BaselineConfig:
     """A campaign's ``[baseline]`` table: ``points`` per criterion re-simulated, the
-    baseline monitor's tuning file ``config`` (None: the shipped configs/baseline.toml) and
-    whether the smallest detectable ``amplitudes`` are scanned."""
+    baseline monitor's tuning file ``config`` (None: the shipped configs/baseline.toml),
+    read and validated with the campaign (``params``,
+    :class:`clearance.fdd.baseline.BaselineParams`), and whether the smallest detectable
+    ``amplitudes`` are scanned."""
 
     points: int = 256
     config: str | None = None
     amplitudes: bool = True
+    params: Any = None
 
 
 def parse_baseline(table: Any, source: str, base_dir: Any) -> BaselineConfig:
@@ -181,7 +184,10 @@ def parse_baseline(table: Any, source: str, base_dir: Any) -> BaselineConfig:
             raise ConfigError(f"expected a file name, got {cfg!r}", source=source,
                               key="baseline.config")
         cfg = str(Path(base_dir) / cfg)
-    return BaselineConfig(points=int(points), config=cfg, amplitudes=amps)
+    from clearance.fdd.baseline import load_baseline
+
+    return BaselineConfig(points=int(points), config=cfg, amplitudes=amps,
+                          params=load_baseline(cfg))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -231,9 +237,10 @@ def campaign_from_texts(root: Mapping[str, Any]) -> Campaign:
     and FDD texts stored in its root attributes (not from the files on disk now).
 
     The ``[tuning]`` table of a tuning campaign's text is left out: its clearance part is
-    the campaign whose verification clearances the file holds.  ``root`` may be the root
-    attributes of a :class:`clearance.io.view.SubTree` of such a verification (their
-    ``fdd_toml`` is the verified design's).
+    the campaign whose verification clearances the file holds; so is ``[baseline]`` (its
+    stored record holds the monitor's tuning text, and its ``config`` file is not stored).
+    ``root`` may be the root attributes of a :class:`clearance.io.view.SubTree` of such a
+    verification (their ``fdd_toml`` is the verified design's).
     """
     from clearance.config import dict_to_toml, tomllib
     from clearance.simulation.plant import PLANT_PARTS
@@ -249,7 +256,7 @@ def campaign_from_texts(root: Mapping[str, Any]) -> Campaign:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise StorageError(f"the stored campaign text is not valid TOML ({exc})") from None
-    data = {k: v for k, v in data.items() if k != "tuning"}
+    data = {k: v for k, v in data.items() if k not in ("tuning", "baseline")}
     with tempfile.TemporaryDirectory(prefix="clearance-campaign-") as d:
         base = Path(d)
         (base / "plant.toml").write_text(
