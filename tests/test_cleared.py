@@ -110,3 +110,31 @@ def test_exported_fdd_carries_the_cleared_domain(gusty, tmp_path, capsys):
     bare.write_text(fdd_to_toml(load_fdd(fdd)), encoding="utf-8")
     code, text, _ = _cli(["simulate", inside, "--json", "--fdd", bare], capsys)
     assert json.loads(text)["in_cleared_domain"] is None
+
+
+def test_band_fault_below_a_req_is_outside_the_cleared_domain(tmp_path, capsys):
+    """The shipped design's record carries each band case's A_req(f): a solid OFC at 1.8 Hz is
+    cleared from A_req(1.8 Hz) (about 1.58 mm), so 1.2 mm there is outside, 2 mm inside, and
+    1.2 mm at 0.4 Hz (A_req = 1 mm) inside.  (At exactly 1.5 Hz the Table 1 case, 1 mm and
+    more, is part of the class too.)"""
+    from clearance.campaign.cleared import in_cleared_domain
+    from clearance.fdd.params import load_cleared
+    from clearance.simulation.plant import load_plant
+    from clearance.simulation.scenario import parse_scenario
+
+    cl = load_cleared()
+    band = [c for c in cl["faults"] if c["kind"] == "solid" and c.get("a_req_hz")]
+    assert band and band[0]["frequency_hz"] == [0.15625, 10.0]
+    env = load_plant().envelope
+
+    def scen(a_mm, f_hz):
+        return parse_scenario({
+            "flight": {"vcas_kt": 280.0, "altitude_ft": 30000.0, "mass_kg": 120000.0,
+                       "xcg_frac_mac": 0.25},
+            "fault": {"kind": "solid", "amplitude_mm": a_mm, "frequency_hz": f_hz,
+                      "onset_s": 2.0}, "run": {"duration_s": 6.0}})
+
+    assert [in_cleared_domain(cl, scen(a, f), env)[0] for a, f in
+            ((1.2, 1.8), (2.0, 1.8), (1.2, 0.4))] == [False, True, True]
+    why = in_cleared_domain(cl, scen(1.2, 1.8), env)[1]
+    assert any("outside the cleared fault class" in w for w in why)

@@ -75,10 +75,7 @@ def cleared_record(rf: Any, path: Path, campaign_name: str) -> dict[str, Any]:
         rec["gust"]["alleviation"] = float(sp.get("gust_alleviation", 1.0))
     if rf.has(layout.criterion_group("J_d")):
         dsp = json.loads(rf.read_attrs(layout.criterion_group("J_d"))["space_json"])
-        rec["faults"] = [{"kind": f["kind"], "frequency_hz": [float(v) for v in
-                                                               f["frequency_hz"]],
-                          "amplitude_mm": [float(v) for v in f["amplitude_mm"]]}
-                         for f in dsp["faults"]]
+        rec["faults"] = [_fault_record(f) for f in dsp["faults"]]
     for k, key in (("J_f", "J_f"), ("J_d", "J_d"), ("J_th", "threshold")):
         v = _num(res.get(key))
         if v is not None:
@@ -148,12 +145,32 @@ def in_cleared_domain(cleared: Mapping[str, Any] | None, scen: Any, envelope: An
     if f.get("kind", "none") != "none":
         ok = any(c["kind"] == f["kind"]
                  and c["frequency_hz"][0] - 1e-9 <= f["frequency_hz"] <= c["frequency_hz"][1]
-                 + 1e-9 and f["amplitude_mm"] >= c["amplitude_mm"][0] - 1e-9
+                 + 1e-9 and f["amplitude_mm"] >= _least_amplitude(c, f["frequency_hz"]) - 1e-9
                  for c in cleared.get("faults", []))
         if not ok:
             why.append(f"{f['kind']} OFC of {f['amplitude_mm']:g} mm at {f['frequency_hz']:g} Hz "
                        "is outside the cleared fault class")
     return not why, why
+
+
+def _fault_record(f: Mapping[str, Any]) -> dict[str, Any]:
+    """One fault case of J_d's class for ``[cleared]``: kind, frequency and amplitude ranges,
+    and for a band case its requirement curve A_req(f) (``a_req_hz``, ``a_req_mm``): the
+    cleared amplitudes at f start at max(amplitude_mm[0], A_req(f))."""
+    out = {"kind": f["kind"], "frequency_hz": [float(v) for v in f["frequency_hz"]],
+           "amplitude_mm": [float(v) for v in f["amplitude_mm"]]}
+    if f.get("a_req_hz"):
+        out["a_req_hz"] = [float(v) for v in f["a_req_hz"]]
+        out["a_req_mm"] = [float(v) for v in f["a_req_mm"]]
+    return out
+
+
+def _least_amplitude(c: Mapping[str, Any], f_hz: float) -> float:
+    """The smallest cleared amplitude [mm] of fault case ``c`` of ``[cleared]`` at ``f_hz``."""
+    lo = float(c["amplitude_mm"][0])
+    if c.get("a_req_hz"):
+        lo = max(lo, float(np.interp(f_hz, c["a_req_hz"], c["a_req_mm"])))
+    return lo
 
 
 def export_clearance_fdd(path: str | Path, output: str | Path, *, command: str | None = None,
