@@ -10,6 +10,7 @@ import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -326,12 +327,14 @@ def decode_rows(name: str, stages: list[tuple[str, Any, np.ndarray]], criterion:
         if ev is None or len(ev) == 0:
             continue
         sim = np.asarray(ev["simulated"]).astype(bool)
-        for i in range(len(ev)):
-            if not sim[i] and not include_unsimulated:
-                skipped += 1
-                continue
-            rows.append(_row(name, stage, str(method), ev[i], i, bool(sim[i]), space, seeds,
-                             man_cols))
+        keep = np.flatnonzero(sim | include_unsimulated)
+        skipped += len(ev) - keep.size
+        # one decode of the stage's points (SearchSpace.scenario_tables), not one per row
+        X = np.asarray(ev["x"], float).reshape(len(ev), -1)[keep]
+        tables = space.scenario_tables(X, seeds[0] if seeds else 0) if keep.size else []
+        for i, tab in zip(keep, tables):
+            rows.append(_row(name, stage, str(method), ev[i], int(i), bool(sim[i]), space,
+                             seeds, man_cols, SimpleNamespace(**tab)))
     return columns, rows, skipped
 
 
@@ -341,7 +344,8 @@ def _finite(v: Any) -> float | None:
 
 
 def _row(name: str, stage: str, method: str, r: Any, i: int, simulated: bool, space: Any,
-         seeds: tuple[int, ...], man_cols: dict[str, tuple[str, str]]) -> dict[str, Any]:
+         seeds: tuple[int, ...], man_cols: dict[str, tuple[str, str]], scen: Any
+         ) -> dict[str, Any]:
     ws = int(r["worst_seed"])
     out: dict[str, Any] = {
         "criterion": name, "stage": stage, "method": method, "generation": int(r["generation"]),
@@ -354,7 +358,6 @@ def _row(name: str, stage: str, method: str, r: Any, i: int, simulated: bool, sp
     sv = np.atleast_1d(r["seed_values"])
     for k, s in enumerate(seeds):
         out[f"value_seed_{s}"] = _finite(sv[k]) if simulated and k < sv.size else None
-    scen = space.scenario(np.asarray(r["x"], float), seeds[0] if seeds else 0)
     for k in FLIGHT:
         out[f"flight_{k}"] = scen.flight[k]
         out[f"errors_{k}"] = scen.errors[k]

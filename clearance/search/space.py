@@ -612,40 +612,53 @@ class SearchSpace:
         """The scenario of one point as a validated :class:`Scenario` (file units), with its
         noise seed: ``ScenarioBatch.from_scenarios([s])`` equals ``with_noise(decode(x))``
         exactly, so ``clearance simulate`` of its TOML replays the point."""
-        b = self.decode(np.asarray(x, float).reshape(1, -1))
-        flight = {k: float(getattr(b, k)[0]) for k in FLIGHT_KEYS}
-        errors = {k: float(getattr(b, f"err_{k}")[0]) for k in FLIGHT_KEYS}
-        kind = MANEUVER_KINDS[int(b.maneuver.kind[0])]
-        man: dict[str, Any] = {"kind": kind, "start_s": float(b.maneuver.start_s[0])}
-        X1 = self.check(x)
-        for slot, (key, lo, hi) in self._slot_keys[kind].items():
-            frac = float(self._frac(X1, f"maneuver.p{slot}")[0])
-            man[key] = float(lo + frac * (hi - lo))
-        inten = int(b.wind_intensity[0])
-        wseed = int(b.wind_seed[0])
+        tables = self.scenario_tables(np.asarray(x, float).reshape(1, -1), noise_seed)[0]
+        return parse_scenario(tables, source="<search space>")
+
+    def scenario_tables(self, X: np.ndarray, noise_seed: int) -> list[dict[str, Any]]:
+        """The scenario tables (``flight``, ``errors``, ``maneuver``, ``wind``, ``fault``,
+        ``run``; file units) of the points ``X`` (n, n_var), from one :meth:`decode`: what
+        :meth:`scenario` validates, for many points at once (results readers decode every
+        stored evaluation with it)."""
+        X1 = self.check(np.asarray(X, float).reshape(-1, self.n_var))
+        b = self.decode(X1)
+        flight = {k: getattr(b, k) for k in FLIGHT_KEYS}
+        errors = {k: getattr(b, f"err_{k}") for k in FLIGHT_KEYS}
+        fracs = {f"maneuver.p{slot}": self._frac(X1, f"maneuver.p{slot}")
+                 for kind in self._slot_keys for slot in self._slot_keys[kind]}
         g = b.gust
-        has_gust = bool(g.vertical[0] != 0.0 or g.longitudinal[0] != 0.0)
-        wind: dict[str, Any] = {"kind": ("dryden" if inten else "none")
-                                + ("+gust" if inten and has_gust else "")}
-        if has_gust and not inten:
-            wind["kind"] = "gust"
-        if inten:
-            wind["intensity"] = INTENSITIES[inten - 1]
-        wind["seed"] = wseed
-        if has_gust:
-            wind.update(length_m=float(g.length_m[0]), onset_s=float(g.onset_s[0]),
-                        vertical=float(g.vertical[0]), longitudinal=float(g.longitudinal[0]),
-                        alleviation=float(g.alleviation[0]))
-        if self.faulty:
-            fault = {"kind": FAULT_KINDS[int(b.fault.kind[0])],
-                     "amplitude_mm": float(b.fault.amplitude_mm[0]),
-                     "frequency_hz": float(b.fault.frequency_hz[0]),
-                     "phase_deg": float(self._col(X1, "fault.phase_deg")[0]),
-                     "onset_s": float(b.fault.onset_s[0])}
-        else:
-            fault = {"kind": "none"}
-        run = {"duration_s": float(b.duration_s[0]), "seed": int(noise_seed)}
-        return parse_scenario({"flight": flight, "errors": errors, "maneuver": man,
-                               "wind": wind, "fault": fault, "run": run},
-                              source="<search space>")
+        phase = self._col(X1, "fault.phase_deg") if self.faulty else None
+        out = []
+        for i in range(X1.shape[0]):
+            kind = MANEUVER_KINDS[int(b.maneuver.kind[i])]
+            man: dict[str, Any] = {"kind": kind, "start_s": float(b.maneuver.start_s[i])}
+            for slot, (key, lo, hi) in self._slot_keys[kind].items():
+                man[key] = float(lo + float(fracs[f"maneuver.p{slot}"][i]) * (hi - lo))
+            inten = int(b.wind_intensity[i])
+            has_gust = bool(g.vertical[i] != 0.0 or g.longitudinal[i] != 0.0)
+            wind: dict[str, Any] = {"kind": ("dryden" if inten else "none")
+                                    + ("+gust" if inten and has_gust else "")}
+            if has_gust and not inten:
+                wind["kind"] = "gust"
+            if inten:
+                wind["intensity"] = INTENSITIES[inten - 1]
+            wind["seed"] = int(b.wind_seed[i])
+            if has_gust:
+                wind.update(length_m=float(g.length_m[i]), onset_s=float(g.onset_s[i]),
+                            vertical=float(g.vertical[i]),
+                            longitudinal=float(g.longitudinal[i]),
+                            alleviation=float(g.alleviation[i]))
+            if self.faulty:
+                fault = {"kind": FAULT_KINDS[int(b.fault.kind[i])],
+                         "amplitude_mm": float(b.fault.amplitude_mm[i]),
+                         "frequency_hz": float(b.fault.frequency_hz[i]),
+                         "phase_deg": float(phase[i]),
+                         "onset_s": float(b.fault.onset_s[i])}
+            else:
+                fault = {"kind": "none"}
+            out.append({"flight": {k: float(v[i]) for k, v in flight.items()},
+                        "errors": {k: float(v[i]) for k, v in errors.items()},
+                        "maneuver": man, "wind": wind, "fault": fault,
+                        "run": {"duration_s": float(b.duration_s[i]), "seed": int(noise_seed)}})
+        return out
 
