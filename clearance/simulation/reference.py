@@ -21,7 +21,7 @@ import math
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from clearance.fdd.dft import GATE_MARGIN
+from clearance.fdd.dft import GATE_MARGIN, OUTER_GATE_MARGIN
 from clearance.fdd.evaluation import narendra_step
 from clearance.fdd.lpv import lpv_coefficients_at, lpv_gain
 from clearance.fdd.params import FddParams
@@ -59,10 +59,16 @@ class ScalarDftBank:
         self.dominance_confirmed = float(dominance_confirmed)
         self.qmin = [float(v) for v in gate_qmin]
         self.lag = [int(v) for v in lag]
-        lows = [float(v) * (1.0 - GATE_MARGIN) for v in lower_hz]
-        self.bounds = [(2.0 * math.cos(2.0 * math.pi * hi * (1.0 + GATE_MARGIN) * L * ts_s),
+        # the gate's edges, widened by GATE_MARGIN, the band's outer ones by OUTER_GATE_MARGIN
+        # (clearance.fdd.dft: the lowest bin's lower and the highest bin's upper edge)
+        m = len(lower_hz)
+        lows = [float(v) * (1.0 - (OUTER_GATE_MARGIN if i == m - 1 else GATE_MARGIN))
+                for i, v in enumerate(lower_hz)]
+        ups = [float(v) * (1.0 + (OUTER_GATE_MARGIN if i == 0 else GATE_MARGIN))
+               for i, v in enumerate(upper_hz)]
+        self.bounds = [(2.0 * math.cos(2.0 * math.pi * hi * L * ts_s),
                         2.0 * math.cos(2.0 * math.pi * lo * L * ts_s))
-                       for lo, hi, L in zip(lows, upper_hz, self.lag)]
+                       for lo, hi, L in zip(lows, ups, self.lag)]
         self.n = [int(v) for v in n_samples]
         self.thr = [float(v) for v in threshold_mm]
         self.min_count = [int(v) for v in min_count]

@@ -182,3 +182,30 @@ def test_dominance_key_bounds() -> None:
     for bad in (-1.0, float("nan"), float("inf")):
         with pytest.raises(RangeError, match=r"\[dft_dominance\]"):
             _grid(dominance=bad)
+
+
+def test_outer_band_edges_reference_and_kernel() -> None:
+    """Tones beyond the band's outer edges, within OUTER_GATE_MARGIN (below the lowest bin's
+    lower edge and above 10 Hz): the numpy bank, the kernel and the direct-sum reference agree
+    (the reference once widened those edges by GATE_MARGIN only), and the tones inside the
+    margin are identified in the outer bins."""
+    from clearance.fdd.dft import OUTER_GATE_MARGIN
+
+    g = _grid(dominance=1.0, dominance_confirmed=0.4)
+    lo_edge, hi_edge = float(g.lower_hz[-1]), float(g.upper_hz[0])
+    f = np.array([lo_edge * (1 - 0.6 * OUTER_GATE_MARGIN), lo_edge * (1 - 0.3 * OUTER_GATE_MARGIN),
+                  hi_edge * (1 + 0.3 * OUTER_GATE_MARGIN), hi_edge * (1 + 0.6 * OUTER_GATE_MARGIN)])
+    ph = np.linspace(0, 2 * np.pi, 3, endpoint=False)
+    ff, pp = (v.ravel() for v in np.meshgrid(f, ph, indexing="ij"))
+    n = 2 * int(g.n_samples.max()) + 5
+    t = np.arange(n) * TS
+    r = 3.0 * A_ID * np.sin(2 * np.pi * ff[:, None] * t + pp[:, None])
+    st = _run(r, g)
+    ref_s, ref_b = _reference(r, g)
+    ker_s, ker_b = _kernel(r, g)
+    np.testing.assert_array_equal(st.id_step, ref_s)
+    np.testing.assert_array_equal(st.id_bin, ref_b)
+    np.testing.assert_array_equal(st.id_step, ker_s)
+    np.testing.assert_array_equal(st.id_bin, ker_b)
+    outer = np.where(ff < 1.0, len(g.freq_hz) - 1, 0)
+    assert st.identified.all() and np.array_equal(st.id_bin, outer)
