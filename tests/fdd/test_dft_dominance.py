@@ -60,6 +60,19 @@ def _kernel(r: np.ndarray, g: DftGrid) -> tuple[list[int], list[int]]:
     return _first_identification(r, new_bank)
 
 
+def _same_as_reference_and_kernel(r: np.ndarray, g: DftGrid):
+    """The numpy bank's final state over r, after checking that the kernel's bank and the
+    direct-sum reference identify every row at the same step in the same bin."""
+    st = _run(r, g)
+    ref_s, ref_b = _reference(r, g)
+    ker_s, ker_b = _kernel(r, g)
+    np.testing.assert_array_equal(st.id_step, ref_s)
+    np.testing.assert_array_equal(st.id_bin, ref_b)
+    np.testing.assert_array_equal(st.id_step, ker_s)
+    np.testing.assert_array_equal(st.id_bin, ker_b)
+    return st
+
+
 def _slow_ofcs(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Slow OFC-like residuals: 8 mm sinusoids at 0.2-0.9 Hz, 8 phases, with 0/10/20 % third
     harmonic, a drift of 1.5 mm/s and the generator's start from 0 (pole a = 30 1/s) -- the
@@ -97,13 +110,7 @@ def test_bank_equals_direct_sum_reference_and_kernel(lam: float, lam_c: float) -
         rows.append(x)
     slow, f, _ = _slow_ofcs(n)
     r = np.concatenate([np.array(rows), slow[f >= 0.45][::3]])
-    st = _run(r, g)
-    ref_s, ref_b = _reference(r, g)
-    ker_s, ker_b = _kernel(r, g)
-    np.testing.assert_array_equal(st.id_step, ref_s)
-    np.testing.assert_array_equal(st.id_bin, ref_b)
-    np.testing.assert_array_equal(st.id_step, ker_s)
-    np.testing.assert_array_equal(st.id_bin, ker_b)
+    st = _same_as_reference_and_kernel(r, g)
     assert st.identified.sum() >= 20  # the comparison is not vacuous
     # from lambda = 1 the test acts: without it, some of these identify earlier or elsewhere
     st0 = _run(r, _grid())
@@ -200,12 +207,6 @@ def test_outer_band_edges_reference_and_kernel() -> None:
     n = 2 * int(g.n_samples.max()) + 5
     t = np.arange(n) * TS
     r = 3.0 * A_ID * np.sin(2 * np.pi * ff[:, None] * t + pp[:, None])
-    st = _run(r, g)
-    ref_s, ref_b = _reference(r, g)
-    ker_s, ker_b = _kernel(r, g)
-    np.testing.assert_array_equal(st.id_step, ref_s)
-    np.testing.assert_array_equal(st.id_bin, ref_b)
-    np.testing.assert_array_equal(st.id_step, ker_s)
-    np.testing.assert_array_equal(st.id_bin, ker_b)
+    st = _same_as_reference_and_kernel(r, g)
     outer = np.where(ff < 1.0, len(g.freq_hz) - 1, 0)
     assert st.identified.all() and np.array_equal(st.id_bin, outer)
