@@ -65,8 +65,8 @@ def rule_statistics(seed_values: np.ndarray, kind: str) -> dict[str, Any]:
     n = int(v.size)
     k = int((v > 1.0).sum()) if kind == "detection_time" else int((v > 0.5).sum())
     lo, hi = clopper_pearson(k, n)
-    return {"runs": n, "violations": {"count": k, "fraction": (k / n) if n else None,
-                                      "ci95": [lo, hi]},
+    return {"runs": n, "violations": {"count": k, "runs": n,
+                                      "fraction": (k / n) if n else None, "ci95": [lo, hi]},
             "worst": float(v.max()) if n else None,
             "median": float(np.median(v)) if n else None}
 

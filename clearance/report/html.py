@@ -903,7 +903,8 @@ def rule_comparison_rows(info: Mapping[str, Any]) -> list[tuple[Any, ...]]:
         for rule in (own, other):
             st = rc["rules"][rule]
             med = st.get("median")
-            cells += [_pct_ci(st["violations"]), "—" if med is None else f"{med:.3g}"]
+            cells += [_pct_ci({"runs": st["runs"], **st["violations"]}),
+                      "—" if med is None else f"{med:.3g}"]
         rows.append(tuple(cells))
     return rows
 

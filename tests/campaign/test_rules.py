@@ -78,6 +78,19 @@ def test_same_runs_with_the_other_rule(quick_results, tmp_path, plant) -> None:
         same = dataclasses.replace(camp, compare_identification=OWN)
         again = compare_rules(rf, same, cc, fdd, runner, said.append, recompute=True)
         assert again["rules"][OWN] == out["rules"][OWN]
+        # back to the comparison with the other rule: simulated again, the same figures
+        assert compare_rules(rf, camp, cc, fdd, runner, said.append, recompute=True) == out
+    # inspect carries it, and the report's table shows both rules' per-run shares
+    from clearance.campaign import inspect_results
+    from clearance.report.html import rule_comparison_rows
+
+    info = inspect_results(path)
+    assert info["criteria"][name]["rule_comparison"] == out
+    row = next(r for r in rule_comparison_rows(info) if r[0] == name)
+    n = out["rules"][OWN]["runs"]
+    assert row[2] == n
+    assert row[3].startswith(f"{out['rules'][OWN]['violations']['count']} of {n} (")
+    assert row[5].startswith(f"{out['rules'][OTHER]['violations']['count']} of {n} (")
     # an independent replay of the first runs: the same decision under both rules
     from clearance.simulation.engine import simulate
 
