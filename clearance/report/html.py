@@ -935,7 +935,7 @@ def _pct_ci(d: Mapping[str, Any] | None) -> str:
         return "—"
     lo, hi = d["ci95"]
     return (f"{d['count']} of {d['runs']} ({100 * d['fraction']:.3g} %, 95 % CI "
-            f"{100 * lo:.2g}–{100 * hi:.2g} %)")
+            f"{100 * lo:.3g}–{100 * hi:.3g} %)")
 
 
 def run_statistics_rows(info: Mapping[str, Any]) -> list[tuple[Any, ...]]:
