@@ -39,7 +39,7 @@ def _module_closure(fn: types.FunctionType) -> set[str]:
         for name in f.__code__.co_names:
             obj = f.__globals__.get(name)
             if _is_package_function(obj):
-                todo.append(obj)
+                todo.append(getattr(obj, "kernel_impl", obj))
             elif isinstance(obj, types.ModuleType) and obj.__name__.startswith("clearance"):
                 mods.add(obj.__name__)
             elif getattr(obj, "__module__", "") and str(obj.__module__).startswith("clearance"):
@@ -89,6 +89,27 @@ def cache_dir(fn: types.FunctionType | None = None, variant: str = "") -> Path:
     return Path(base) / "numba" / (source_hash(fn) + (f"-{variant}" if variant else ""))
 
 
+#: LLVM's loop vectoriser gives up on a loop that would need more than 8 run-time checks
+#: that the arrays it writes do not overlap the ones it reads ("too many memory checks"):
+#: the kernel's loops over a block touch 10-20 block arrays, so they stayed scalar.  The
+#: checks are cheap next to the loop bodies (the models, the control law), and a
+#: vectorised loop takes the same IEEE operations per lane as the scalar one (no fast-math
+#: here), so the results are the same bits.
+VECTORISER_OPTIONS = ("-runtime-memory-check-threshold=128",
+                      "-vectorize-memory-check-threshold=1024")
+_OPTIONS_SET: list[bool] = []
+
+
+def _vectoriser_options() -> None:
+    """Set :data:`VECTORISER_OPTIONS` in LLVM (once per process, before a compile)."""
+    if not _OPTIONS_SET:
+        import llvmlite.binding as llvm
+
+        for opt in VECTORISER_OPTIONS:
+            llvm.set_option("clearance", opt)
+        _OPTIONS_SET.append(True)
+
+
 def _is_package_function(obj: Any) -> bool:
     return isinstance(obj, types.FunctionType) and (obj.__module__ or "").startswith("clearance")
 
@@ -128,6 +149,8 @@ def jitted(fn: types.FunctionType, *, fastmath: bool | frozenset = False, parall
     for name in fn.__code__.co_names:
         obj = ns.get(name)
         if _is_package_function(obj) and obj is not fn:
+            # a numpy-path function may name its scalar compiled version (clearance.vmath)
+            obj = getattr(obj, "kernel_impl", obj)
             ns[name] = jitted(obj, fastmath=fastmath,
                               inline="never" if top and parallel else "always", consts=consts)
     if parallel:
@@ -143,6 +166,7 @@ def jitted(fn: types.FunctionType, *, fastmath: bool | frozenset = False, parall
     clone.__qualname__ = fn.__qualname__ + (
         "__" + "".join(c if c.isalnum() else "_" for c in variant) if variant else "")
     if top:
+        _vectoriser_options()
         numba.config.CACHE_DIR = str(cache_dir(fn, variant))
         fm_opt = set(fastmath) if isinstance(fastmath, frozenset) else fastmath
         out = numba.njit(fastmath=fm_opt, parallel=parallel, cache=True, nogil=True,

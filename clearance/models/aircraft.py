@@ -82,6 +82,7 @@ from clearance.models.atmosphere import (
     cas_to_tas,
     isa,
 )
+from clearance.vmath import pow_pos, sincos
 
 __all__ = [
     "AircraftParams",
@@ -402,7 +403,7 @@ def thrust_limits(P: AircraftParams, h: FloatArray) -> tuple[FloatArray, FloatAr
     ``(rho / rho0) ** thrust_lapse_exponent`` for altitude.
     """
     _, _, rho, _ = isa(h)
-    lapse = (rho / RHO0_KGM3) ** P.thrust_lapse_exponent
+    lapse = pow_pos(rho / RHO0_KGM3, P.thrust_lapse_exponent)
     per_rad = P.n_engines * P.mass_ref_kg * G * lapse
     return P.throttle_min_rad * per_rad, P.throttle_max_rad * per_rad
 
@@ -443,8 +444,7 @@ def _aero(P: AircraftParams, V, alpha, q, h, de, xcg, ug, wg):
     qs = qbar * P.wing_area_m2
     lift = qs * cl
     drag = qs * cd
-    sa = np.sin(alpha_a)
-    ca = np.cos(alpha_a)
+    sa, ca = sincos(alpha_a)
     xa = lift * sa - drag * ca
     za = -lift * ca - drag * sa
     # moment transfer AC -> CG: AC is (xcg - xac) cbar ahead of and zac below the CG
@@ -500,12 +500,9 @@ def airframe_derivs(
     """
     xa, za, m_aero, _ = _aero(P, V, alpha, q, h, de, xcg, ug, wg)
     x = xa + thrust
-    sa = np.sin(alpha)
-    ca = np.cos(alpha)
-    st = np.sin(theta)
-    ct = np.cos(theta)
-    cphi = np.cos(phi)
-    sphi = np.sin(phi)
+    sa, ca = sincos(alpha)
+    st, ct = sincos(theta)
+    sphi, cphi = sincos(phi)
     gx = -G * st
     gz = G * ct * cphi
     inv_m = 1.0 / mass

@@ -28,6 +28,8 @@ from __future__ import annotations
 import numpy as np
 from numba.extending import register_jitable
 
+from clearance.vmath import exp, pow_pos
+
 #: Type of the arguments of the ufunc-only functions: a float or an array (typically (B,)).
 FloatArray = float | np.ndarray
 
@@ -82,7 +84,7 @@ def isa(h_m: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray
     h_strat = np.maximum(h_m - H_TROPOPAUSE_M, 0.0)
     temperature = T0_K - LAPSE_K_PER_M * h_trop
     pressure = (
-        P0_PA * (temperature / T0_K) ** _P_EXP * np.exp(-G0_MS2 / (R_AIR * T11_K) * h_strat)
+        P0_PA * pow_pos(temperature / T0_K, _P_EXP) * exp(-G0_MS2 / (R_AIR * T11_K) * h_strat)
     )
     density = pressure / (R_AIR * temperature)
     sound_speed = np.sqrt(GAMMA_AIR * R_AIR * temperature)
@@ -107,13 +109,13 @@ def dynamic_pressure(rho: FloatArray, v: FloatArray) -> FloatArray:
 def impact_pressure_from_cas(vcas_ms: FloatArray) -> FloatArray:
     """Impact (pitot minus static) pressure ``qc`` [Pa] from calibrated airspeed [m/s]."""
     ratio = vcas_ms / A0_MS
-    return P0_PA * ((1.0 + _HALF_GM1 * ratio * ratio) ** _INV_KAPPA - 1.0)
+    return P0_PA * (pow_pos(1.0 + _HALF_GM1 * ratio * ratio, _INV_KAPPA) - 1.0)
 
 
 @register_jitable
 def mach_from_impact_pressure(qc_pa: FloatArray, p_pa: FloatArray) -> FloatArray:
     """Subsonic Mach number from impact pressure and static pressure (both Pa)."""
-    return np.sqrt(np.maximum((qc_pa / p_pa + 1.0) ** _KAPPA - 1.0, 0.0) / _HALF_GM1)
+    return np.sqrt(np.maximum(pow_pos(qc_pa / p_pa + 1.0, _KAPPA) - 1.0, 0.0) / _HALF_GM1)
 
 
 @register_jitable
@@ -164,4 +166,4 @@ def tas_to_cas(vtas_ms: FloatArray, h_m: FloatArray) -> FloatArray:
     mach = vtas_ms / a
     z = 1.0 + _HALF_GM1 * mach * mach
     qc = p * (z * z * z * np.sqrt(z) - 1.0)  # z ** 3.5, without a pow call
-    return A0_MS * np.sqrt(np.maximum((qc / P0_PA + 1.0) ** _KAPPA - 1.0, 0.0) / _HALF_GM1)
+    return A0_MS * np.sqrt(np.maximum(pow_pos(qc / P0_PA + 1.0, _KAPPA) - 1.0, 0.0) / _HALF_GM1)

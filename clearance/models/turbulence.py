@@ -51,6 +51,7 @@ import numpy as np
 from numba.extending import register_jitable
 
 from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, FloatArray, isa
+from clearance.vmath import sincos
 
 __all__ = [
     "DRYDEN_STATE_SIZE",
@@ -452,4 +453,4 @@ def discrete_gust(t: FloatArray, onset_s: FloatArray, rate_per_s: FloatArray,
     c = (t - onset_s) * rate_per_s
     inside = 1.0 * (c >= 0.0) * (c <= 1.0)
     cc = np.minimum(np.maximum(c, 0.0), 1.0)
-    return inside * (0.5 * amplitude_ms) * (1.0 - np.cos(2.0 * np.pi * cc))
+    return inside * (0.5 * amplitude_ms) * (1.0 - sincos(2.0 * np.pi * cc)[1])

@@ -28,7 +28,6 @@ import numpy as np
 from llvmlite import ir as llvm_ir
 from numba.core import cgutils, types
 from numba.extending import intrinsic
-from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from clearance._vrng import fill_normal_pairs, sin_cycles
 from clearance.fdd.evaluation import NarendraConstants, narendra_step
@@ -106,6 +105,9 @@ NFIN, NIIN = len(FIN_ROWS), len(IIN_ROWS)
 _EXP_MASK = np.uint64(0x7FF0000000000000)
 #: Leading fields of DrydenCoefficients that dryden_step reads.
 DRYDEN_COEF_SIZE = 8
+# The time loop passes these records to the models as tuple literals of scalar reads (a
+# ``to_fixed_tuple`` of a strided column kept LLVM from vectorising the control-law loop).
+assert DRYDEN_COEF_SIZE == 8 and FCS_SCHEDULE_SIZE == 9 and FCS_STATE_SIZE == 5
 #: Compile-time switch of the per-phase cycle counters; the profiling build compiles the
 #: kernel with it True (:func:`clearance.simulation.kernel_driver.compiled_kernel`), every
 #: other build has the counters removed as dead code.
@@ -421,7 +423,8 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         # turbulence and manoeuvre inputs (branch-free over the block)
         for j in range(nb):
             ds, ug, wg = dryden_step((dry[0, j], dry[1, j], dry[2, j]),
-                                     to_fixed_tuple(dcb[:, j], DRYDEN_COEF_SIZE),
+                                     (dcb[0, j], dcb[1, j], dcb[2, j], dcb[3, j], dcb[4, j],
+                                      dcb[5, j], dcb[6, j], dcb[7, j]),
                                      zu_a[j], zw_a[j])
             dry[0, j] = ds[0]
             dry[1, j] = ds[1]
@@ -467,34 +470,45 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
                 u_a[j] = min(max(u, Pact.rod_min_mm), Pact.rod_max_mm)
                 at_a[j] = fb[F_ALPHA_T0, j] + gust[1, j] / V[j]
         else:
+            # two loops, each simple enough for LLVM to vectorise (one loop holding the
+            # models and the control law did not vectorise: too many arrays to check for
+            # overlap); the values are the same, the law re-derives cos(theta), cos(phi)
             for j in range(nb):
                 # the state is read once: numba's arrays carry no aliasing information, so a
                 # value re-read after a store is a new value to LLVM, and the ISA atmosphere
-                # at h, cos(theta), cos(phi) ... of the three models below would be
-                # computed again; from the same values, LLVM computes each once (same bits)
+                # at h, sin/cos(theta) ... of the models below would be computed again;
+                # from the same values, LLVM computes each once (same bits)
                 Vj, alj, qj, thj, hj, phj = V[j], al[j], q[j], th[j], h[j], phi_a[j]
-                rpr = fb[F_ROD_PER_RAD, j]
                 ug = gust[0, j]
                 wg = gust[1, j]
-                d = airframe_derivs(Pa, Vj, alj, qj, thj, hj, x[j] / rpr, thrust[j],
-                                    fb[F_MASS, j], fb[F_XCG, j], ug, wg, phj)
-                vcas = tas_to_cas(Vj + ug, hj)  # air data: the air-relative speed
-                fs, de_cmd, thrust_next = fcs_step_scheduled(
-                    Pa, to_fixed_tuple(fsb[:, j], FCS_SCHEDULE_SIZE),
-                    to_fixed_tuple(fcs[:, j], FCS_STATE_SIZE), fb[F_DE_TRIM, j],
-                    fb[F_THRUST_TRIM, j], fb[F_VCAS_TRIM, j], Vj, alj, qj, thj, hj,
-                    d[5], vcas, stick_a[j], man_a[0, j], man_a[1, j], phj, man_a[2, j], ts)
+                d = airframe_derivs(Pa, Vj, alj, qj, thj, hj, x[j] / fb[F_ROD_PER_RAD, j],
+                                    thrust[j], fb[F_MASS, j], fb[F_XCG, j], ug, wg, phj)
+                k1[0, j] = d[0]
+                k1[1, j] = d[1]
+                k1[2, j] = d[2]
+                k1[3, j] = d[3]
+                k1[4, j] = d[4]
+                k1[5, j] = d[5]
+                vcas_a[j] = tas_to_cas(Vj + ug, hj)  # air data: the air-relative speed
                 qb, at = hinge_condition(Pa, Vj, alj, qj, hj, ug, wg)
-                for k in range(6):
-                    k1[k, j] = d[k]
-                vcas_a[j] = vcas
-                for k in range(FCS_STATE_SIZE):
-                    fcs[k, j] = fs[k]
-                thr_next[j] = thrust_next
-                u = de_cmd * rpr
-                u_a[j] = min(max(u, Pact.rod_min_mm), Pact.rod_max_mm)
                 qb_a[j] = qb
                 at_a[j] = at
+            for j in range(nb):
+                fs, de_cmd, thrust_next = fcs_step_scheduled(
+                    Pa, (fsb[0, j], fsb[1, j], fsb[2, j], fsb[3, j], fsb[4, j], fsb[5, j],
+                         fsb[6, j], fsb[7, j], fsb[8, j]),
+                    (fcs[0, j], fcs[1, j], fcs[2, j], fcs[3, j], fcs[4, j]), fb[F_DE_TRIM, j],
+                    fb[F_THRUST_TRIM, j], fb[F_VCAS_TRIM, j], V[j], al[j], q[j], th[j], h[j],
+                    k1[5, j], vcas_a[j], stick_a[j], man_a[0, j], man_a[1, j], phi_a[j],
+                    man_a[2, j], ts)
+                fcs[0, j] = fs[0]
+                fcs[1, j] = fs[1]
+                fcs[2, j] = fs[2]
+                fcs[3, j] = fs[3]
+                fcs[4, j] = fs[4]
+                thr_next[j] = thrust_next
+                u = de_cmd * fb[F_ROD_PER_RAD, j]
+                u_a[j] = min(max(u, Pact.rod_min_mm), Pact.rod_max_mm)
         if PROFILING:
             tk = _tick(pc, P_CONTROL_LAW, tk)
         # OFC (branch-free; the sinusoid from the cycle fraction, exact range reduction)
