@@ -69,20 +69,21 @@ its bounds and stages), ``paper_verification`` and ``iterations``; its ``results
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from clearance.config import jsonable
 from clearance.errors import ClearanceError
 from clearance.io.view import SubTree
-from clearance.report.data import collect, collect_from
+from clearance.report.data import ReportData, collect, collect_from
 from clearance.report.figures import make_figures
 from clearance.report.verdicts import verdicts
 
-__all__ = ["build_report", "collect", "verdicts"]
+__all__ = ["ReportData", "build_report", "collect", "verdicts"]
 
 
 def build_report(
@@ -102,7 +103,8 @@ def build_report(
     says so (``baseline=False`` leaves it out).
 
     Returns a dict: ``html``, ``markdown``, ``json`` (paths), ``figures`` (PNG paths),
-    ``sections`` (ids present), ``missing`` (stages not complete), ``verdicts``.
+    ``sections`` (ids present), ``missing`` (stages not complete), ``verdicts`` (dicts of
+    :class:`~clearance.report.data.Verdict`), ``notes``.
     """
     from clearance.errors import ConfigError
     from clearance.report.html import present_sections, render_html, render_markdown
@@ -117,21 +119,21 @@ def build_report(
 
     with open_results(results) as r:  # the file is opened once for the whole report
         data = collect_from(r, lpv=lpv, tuning=tuning)
-        if data.get("root", {}).get("smoke_test"):
+        if data.root.smoke_test:
             from clearance.campaign import SMOKE_NOTE
 
-            data["notes"].insert(0, SMOKE_NOTE)
-        _searches(r, data, say)
-        data["baseline"] = _baseline(r.file, data) if baseline else None
+            data = dataclasses.replace(data, notes=(SMOKE_NOTE, *data.notes))
+        data = _searches(r, data, say)
+        data = _baseline(r.file, data) if baseline else data
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError(f"cannot create {out}: {exc.strerror}") from None
-    figs = make_figures(data, out, say)
-    data["verdicts"] = verdicts(data)
-    data["figures"] = figs
-    data["sections"] = present_sections(data)
-    data["report_seconds"] = time.perf_counter() - t0
+    figs, fig_notes = make_figures(data, out, say)
+    data = dataclasses.replace(data, notes=data.notes + fig_notes, figures=figs,
+                               verdicts=verdicts(data))
+    data = dataclasses.replace(data, sections=tuple(present_sections(data)),
+                               report_seconds=time.perf_counter() - t0)
     html_text = render_html(data, out)
     md_text = render_markdown(data)
     html_path, md_path, json_path = out / "report.html", out / "summary.md", out / "report.json"
@@ -139,7 +141,7 @@ def build_report(
         html_path.write_text(html_text, encoding="utf-8")
         md_path.write_text(md_text, encoding="utf-8")
         json_path.write_text(
-            json.dumps(jsonable(_report_json(data)), indent=2, ensure_ascii=False) + "\n",
+            json.dumps(jsonable(data.to_json()), indent=2, ensure_ascii=False) + "\n",
             encoding="utf-8",
         )
     except OSError as exc:
@@ -148,88 +150,53 @@ def build_report(
         "html": str(html_path),
         "markdown": str(md_path),
         "json": str(json_path),
-        "figures": [str(out / f["file"]) for f in figs],
-        "sections": list(data["sections"]),
-        "missing": data["missing"],
-        "verdicts": data["verdicts"],
-        "notes": data["notes"],
+        "figures": [str(out / f.file) for f in figs],
+        "sections": list(data.sections),
+        "missing": dict(data.missing),
+        "verdicts": [dataclasses.asdict(v) for v in data.verdicts],
+        "notes": list(data.notes),
     }
 
 
-def _searches(r: Any, data: dict[str, Any], say: Callable[[str], None]) -> None:
-    """What the report draws of the searches, read through the typed reader ``r``: the
-    identified bin of each Table 1 row against the true frequency, the J_f and J_d worst
-    cases replayed at the campaign's J_th, and every criterion's evaluations
+def _searches(r: Any, data: ReportData, say: Callable[[str], None]) -> ReportData:
+    """What the report draws of the searches, read through the typed reader ``r``: the J_f
+    and J_d worst cases replayed at the campaign's J_th and every criterion's evaluations
     (:mod:`clearance.report.search_figures`); what cannot be read is a note."""
-    from clearance.config import finite_or_none
     from clearance.report.search_figures import search_data, worst_at_campaign_threshold
-    from clearance.report.table import add_right_bin
 
-    add_right_bin(data["rows"], {k: w["summary"] for k, w in data["worst"].items()})
     say("report: worst cases at the campaign's J_th")
-    worst_at_campaign_threshold(r, data["worst"], data["criterion_attrs"],
-                                finite_or_none(data["info"].get("threshold")), data["notes"])
+    worst, notes = worst_at_campaign_threshold(r, data.worst, data.criterion_attrs,
+                                               data.info.bounds.threshold)
     say("report: evaluations of the searches")
     try:
-        data["search"] = search_data(r)
+        search = search_data(r)
     except (ClearanceError, KeyError, ValueError, TypeError) as exc:
-        data["search"] = {}
-        data["notes"].append(f"search figures not drawn: the evaluations could not be read "
-                             f"({exc})")
+        search = {}
+        notes.append(f"search figures not drawn: the evaluations could not be read ({exc})")
+    return dataclasses.replace(data, worst=worst, search=search,
+                               notes=data.notes + tuple(notes))
 
 
-def _baseline(rf: Any, data: dict[str, Any]) -> dict[str, Any] | None:
-    """The stored baseline comparison (:func:`clearance.campaign.baseline.read_baseline`) of
-    the clearance the report shows, or None with a note saying why there is none."""
+def _baseline(rf: Any, data: ReportData) -> ReportData:
+    """``data`` with the stored baseline comparison
+    (:func:`clearance.campaign.baseline.read_baseline`) of the clearance the report shows,
+    or with a note saying why there is none."""
     from clearance.campaign.baseline import read_baseline
 
-    src = data.get("source")
-    if src is not None and src.get("iteration") is None:
-        data["notes"].append(
+    src = data.source
+    if src is not None and src.iteration is None:
+        return dataclasses.replace(data, notes=data.notes + (
             "baseline comparison not computed: the tuning file holds no "
-            "verification clearance yet"
-        )
-        return None
-    view = SubTree(rf, src["prefix"], merged_root=True) if src is not None else rf
+            "verification clearance yet",))
+    view = SubTree(rf, src.prefix, merged_root=True) if src is not None else rf
     try:
         stored = read_baseline(view)
     except (ClearanceError, ValueError) as exc:
-        data["notes"].append(f"baseline comparison not readable: {exc}")
-        return None
+        return dataclasses.replace(data, notes=data.notes + (
+            f"baseline comparison not readable: {exc}",))
     if stored is None:
-        data["notes"].append(
+        return dataclasses.replace(data, notes=data.notes + (
             "baseline comparison not computed: the results file holds none (a campaign "
             "with a [baseline] table stores it at the end of its run; "
-            "clearance.campaign.baseline.store_baseline adds it to an existing file)"
-        )
-    return stored
-
-
-def _report_json(data: Mapping[str, Any]) -> dict[str, Any]:
-    info = dict(data.get("inspect", data["info"]))
-    out = {
-        "results": info,
-        "table1": data["rows"],
-        "verdicts": data["verdicts"],
-        "baseline": data.get("baseline"),
-        "missing": data["missing"],
-        "figures": data["figures"],
-        "sections": data["sections"],
-        "notes": data["notes"],
-        "lpv": ({k: v for k, v in data["lpv"].items()} if data.get("lpv") else None),
-        "worst": {
-            k: {"attrs": w["attrs"], "summary": w["summary"]} for k, w in data["worst"].items()
-        },
-    }
-    if data.get("source") is not None:
-        ci = data["info"]
-        out["verification"] = dict(
-            data["source"],
-            **{
-                k: ci.get(k)
-                for k in ("J_f", "J_d", "gap", "threshold", "kappa", "stages", "validation")
-            },
-        )
-        out["paper_verification"] = data.get("paper_verification")
-        out["iterations"] = data.get("iterations", [])
-    return out
+            "clearance.campaign.baseline.store_baseline adds it to an existing file)",))
+    return dataclasses.replace(data, baseline=stored)

@@ -29,6 +29,7 @@ is one line naming the file (:class:`clearance.errors.StorageError`, exit 2).
 from __future__ import annotations
 
 import base64
+import dataclasses
 import hashlib
 import html
 import json
@@ -39,8 +40,10 @@ from typing import Any
 
 import numpy as np
 
+from clearance.campaign.inspection import ValidationRecord
 from clearance.config import finite_or_none
 from clearance.errors import ClearanceError, ConfigError, StorageError
+from clearance.report.data import ReportData, Verdict
 
 __all__ = ["BOUND_KEYS", "compare_results", "format_compare", "write_compare_html"]
 
@@ -75,7 +78,24 @@ def _design(text: Any) -> dict[str, float | None]:
             "gamma_per_s": _num(t.get("gamma_per_s")), "fdd_threshold": _num(t.get("threshold"))}
 
 
-def _read(path: str | Path) -> dict[str, Any]:
+@dataclasses.dataclass(frozen=True)
+class _Side:
+    """One file of a comparison: its path, report data and verdicts, and the ``files`` entry
+    of the comparison (campaign, status, design, SHA-256 of the stored texts)."""
+
+    path: str
+    data: ReportData
+    verdicts: tuple[Verdict, ...]
+    file: dict[str, Any]
+
+    def validation_stats(self, name: str) -> dict[str, Any] | None:
+        """:func:`_val_stats` of criterion ``name``'s Monte Carlo samples."""
+        v = self.data.validation.get(name)
+        return _val_stats(None if v is None else np.asarray(v, float),
+                          self.data.search_bound(name), self.data.info.validation.get(name))
+
+
+def _read(path: str | Path) -> _Side:
     """What the comparison reads of one file (one line naming it when it cannot)."""
     from clearance.report.data import collect_from
     from clearance.report.verdicts import verdicts
@@ -93,37 +113,25 @@ def _read(path: str | Path) -> dict[str, Any]:
                 raise StorageError(f"{p}: not a campaign's results file (kind {kind!r}), "
                                    "expected the output of clearance run")
             data = collect_from(r)
-            if data.get("source") is not None and data["source"].get("iteration") is None:
+            if data.source is not None and data.source.iteration is None:
                 raise StorageError(f"{p}: the tuning campaign holds no verification "
                                    "clearance yet, nothing to compare")
-            worst = {k: w["summary"] for k, w in data["worst"].items()}
     except ClearanceError as exc:
         msg = str(exc)
         raise StorageError(msg if str(p) in msg else f"{p}: {msg}") from None
-    from clearance.report.table import add_right_bin
-
-    add_right_bin(data["rows"], worst)
-    texts = dict(data.get("texts", {}))
-    if data.get("fdd_toml"):
-        texts["fdd_toml"] = data["fdd_toml"]
-    info = data["info"]
-    return {
-        "path": str(p),
-        "info": info,
-        "rows": data["rows"],
-        "verdicts": verdicts(data),
-        "validation": {k: np.asarray(v, float) for k, v in data["validation"].items()},
-        "criterion_attrs": data["criterion_attrs"],
-        "file": {
-            "file": str(p),
-            "campaign": info.get("campaign"),
-            "status": info.get("status"),
-            "smoke_test": bool(data.get("root", {}).get("smoke_test")),
-            "tuning": data.get("source") is not None,
-            "design": _design(data.get("fdd_toml")),
-            "sha256": {label: _sha(texts, key) for label, key in _TEXTS},
-        },
-    }
+    texts = dict(data.texts)
+    if data.fdd_toml:
+        texts["fdd_toml"] = data.fdd_toml
+    pv = data.info.provenance
+    return _Side(path=str(p), data=data, verdicts=verdicts(data), file={
+        "file": str(p),
+        "campaign": pv.campaign,
+        "status": pv.status,
+        "smoke_test": bool(data.root.smoke_test),
+        "tuning": data.source is not None,
+        "design": _design(data.fdd_toml),
+        "sha256": {label: _sha(texts, key) for label, key in _TEXTS},
+    })
 
 
 def _delta(a: float | None, b: float | None) -> tuple[float | None, float | None]:
@@ -134,7 +142,7 @@ def _delta(a: float | None, b: float | None) -> tuple[float | None, float | None
 
 
 def _val_stats(v: np.ndarray | None, bound: float | None,
-               record: Mapping[str, Any] | None) -> dict[str, Any] | None:
+               record: ValidationRecord | None) -> dict[str, Any] | None:
     """n, min, median, max of the validation samples ``v``; ``bound`` (the criterion's search
     bound) and the file's own validation ``record`` (its exceedances of the bound it states
     and its 3/n text, from ``clearance inspect``)."""
@@ -143,11 +151,11 @@ def _val_stats(v: np.ndarray | None, bound: float | None,
     v = v[np.isfinite(v)]
     if not v.size:
         return {"n": 0}
-    rec = record or {}
-    ex = rec.get("exceedances")
+    ex = None if record is None else record.exceedances
     return {"n": int(v.size), "min": float(v.min()), "median": float(np.median(v)),
             "max": float(v.max()), "bound": bound,
-            "exceedances": None if ex is None else int(ex), "text": rec.get("text")}
+            "exceedances": None if ex is None else int(ex),
+            "text": None if record is None else record.text}
 
 
 def compare_results(a: str | Path, b: str | Path) -> dict[str, Any]:
@@ -164,21 +172,22 @@ def compare_results(a: str | Path, b: str | Path) -> dict[str, Any]:
         stay out of the JSON (``_samples``, for the HTML page).
     """
     A, B = _read(a), _read(b)
-    ca = list(A["info"].get("criteria", {}))
-    cb = list(B["info"].get("criteria", {}))
+    ca = list(A.data.info.criteria)
+    cb = list(B.data.info.criteria)
     common = [c for c in ca if c in cb]
     if not common:
-        raise StorageError(f"{B['path']}: has no criterion in common with {A['path']} "
+        raise StorageError(f"{B.path}: has no criterion in common with {A.path} "
                            f"({', '.join(cb) or 'none'} against {', '.join(ca) or 'none'}), "
                            "expected two clearances of the same kind of campaign")
     bounds = []
     for label, key in BOUND_KEYS:
-        va, vb = _num(A["info"].get(key)), _num(B["info"].get(key))
+        va = _num(getattr(A.data.info.bounds, key))
+        vb = _num(getattr(B.data.info.bounds, key))
         d, rel = _delta(va, vb)
         bounds.append({"quantity": label, "key": key, "a": va, "b": vb, "delta": d,
                        "relative": rel})
-    ra = {r["case"]: r for r in A["rows"]}
-    rb = {r["case"]: r for r in B["rows"]}
+    ra = {r["case"]: r for r in A.data.rows}
+    rb = {r["case"]: r for r in B.data.rows}
     table = []
     for case in list(ra) + [c for c in rb if c not in ra]:
         x, y = ra.get(case), rb.get(case)
@@ -191,32 +200,37 @@ def compare_results(a: str | Path, b: str | Path) -> dict[str, Any]:
                       "b": {k: y.get(k) for k in keep} if y else None,
                       "delta_theta_det": d,
                       "paper_theta_det": ref.get("paper_theta_det")})
-    va = {v["requirement"]: v for v in A["verdicts"]}
-    vb = {v["requirement"]: v for v in B["verdicts"]}
+    va = {v.requirement: v for v in A.verdicts}
+    vb = {v.requirement: v for v in B.verdicts}
     verd = []
     for req in list(va) + [q for q in vb if q not in va]:
-        sa = va.get(req, {}).get("status")
-        sb = vb.get(req, {}).get("status")
+        x, y = va.get(req), vb.get(req)
+        sa, sb = (None if x is None else x.status), (None if y is None else y.status)
         verd.append({"requirement": req, "a": sa, "b": sb, "changed": sa != sb,
-                     "a_text": va.get(req, {}).get("text"), "b_text": vb.get(req, {}).get("text")})
+                     "a_text": None if x is None else x.text,
+                     "b_text": None if y is None else y.text})
     val: dict[str, Any] = {}
     samples: dict[str, Any] = {}
-    for name in [c for c in common if c in A["validation"] or c in B["validation"]]:
-        kind = (A["criterion_attrs"].get(name) or B["criterion_attrs"].get(name) or {}).get("kind")
-        sa_, sb_ = (_val_stats(X["validation"].get(name),
-                               _num((X["criterion_attrs"].get(name) or {}).get("search_bound")),
-                               (X["info"].get("validation") or {}).get(name))
-                    for X in (A, B))
+    for name in [c for c in common if c in A.data.validation or c in B.data.validation]:
+        kind = A.data.kind_of(name) if name in A.data.criterion_attrs else B.data.kind_of(name)
+        sa_, sb_ = A.validation_stats(name), B.validation_stats(name)
         val[name] = {"kind": kind, "a": sa_, "b": sb_}
-        samples[name] = (A["validation"].get(name), B["validation"].get(name), kind,
+        samples[name] = (_samples(A, name), _samples(B, name), kind,
                          sa_ and sa_.get("bound"), sb_ and sb_.get("bound"))
-    fa, fb = A["file"], B["file"]
+    fa, fb = A.file, B.file
     differs = {label: fa["sha256"][label] != fb["sha256"][label] for label, _ in _TEXTS}
     return {"files": [fa, fb], "differs": differs, "common_criteria": common,
             "only_a": [c for c in ca if c not in cb], "only_b": [c for c in cb if c not in ca],
             "bounds": bounds, "table1": table, "verdicts": verd, "validation": val,
-            "thresholds": [_num(A["info"].get("threshold")), _num(B["info"].get("threshold"))],
+            "thresholds": [_num(A.data.info.bounds.threshold),
+                           _num(B.data.info.bounds.threshold)],
             "_samples": samples}
+
+
+def _samples(side: _Side, name: str) -> np.ndarray | None:
+    """The Monte Carlo samples of criterion ``name`` of one file (None without)."""
+    v = side.data.validation.get(name)
+    return None if v is None else np.asarray(v, float)
 
 
 def jsonable_compare(c: Mapping[str, Any]) -> dict[str, Any]:

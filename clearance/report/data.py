@@ -1,14 +1,20 @@
 """What a report shows, read from a results file: :func:`collect` (the report's data).
 
 Reads a clearance file, or a tuning campaign's file through the verification clearance of its
-final design (:class:`clearance.io.view.SubTree`), and returns one dict that the verdicts
-(:mod:`clearance.report.verdicts`), the figures (:mod:`clearance.report.figures`) and the
-HTML and Markdown pages (:mod:`clearance.report.html`) read.  It never writes and never
-simulates.
+final design (:class:`clearance.io.view.SubTree`), into one :class:`ReportData`: typed,
+frozen records that the verdicts (:mod:`clearance.report.verdicts`), the figures
+(:mod:`clearance.report.figures`) and the HTML and Markdown pages
+(:mod:`clearance.report.html`) read by attribute.  It never writes and never simulates.
+
+Free-form parts stay JSON as stored (as in :mod:`clearance.campaign.inspection`): the HDF5
+attributes and the simulation summary of a worst case, a tuning file's design summaries, the
+seeds record, the stored baseline comparison and the rows of Table 1 (the records of
+:func:`clearance.report.table.table_rows`, the JSON of ``clearance table --json``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 from collections.abc import Mapping
@@ -17,12 +23,39 @@ from typing import Any
 
 import numpy as np
 
+from clearance.campaign.inspection import (
+    ClearanceInspection,
+    Provenance,
+    TuningInspection,
+)
 from clearance.config import finite_or_none
 from clearance.errors import StorageError
 from clearance.io import layout
 from clearance.io.view import SubTree
 
-__all__ = ["FILE_KEYS", "ROOT_KEYS", "SECTIONS", "collect", "collect_from", "safe_name"]
+__all__ = [
+    "FILE_KEYS",
+    "ROOT_KEYS",
+    "SECTIONS",
+    "BandCase",
+    "ConvergenceStage",
+    "CriterionAttrs",
+    "Design",
+    "Figure",
+    "Iteration",
+    "IterationBounds",
+    "LpvFit",
+    "PaperVerification",
+    "ReportData",
+    "RunAttributes",
+    "Source",
+    "TuningData",
+    "Verdict",
+    "WorstCaseData",
+    "collect",
+    "collect_from",
+    "safe_name",
+]
 
 #: Sections of a full report, in order (the HTML ids).
 SECTIONS = (
@@ -48,32 +81,38 @@ def safe_name(name: str) -> str:
     return s or "x"
 
 
-# ------------------------------------------------------------------------------ reading
+# ------------------------------------------------------------------------------ records
 
 
-ROOT_KEYS = (
-    "smoke_test",
-    "campaign_name",
-    "campaign_source",
-    "campaign_seed",
-    "package_version",
-    "schema_version",
-    "created_utc",
-    "started_utc",
-    "finished_utc",
-    "completed_utc",
-    "elapsed_s",
-    "status",
-    "host",
-    "platform",
-    "python_version",
-    "numpy_version",
-    "numba_version",
-    "parallel_backend",
-    "parallel_workers",
-    "resumes",
-    "last_resumed_utc",
-)
+@dataclasses.dataclass(frozen=True)
+class RunAttributes:
+    """The provenance attributes of a results file's root (None where the file has none)."""
+
+    smoke_test: Any = None
+    campaign_name: str | None = None
+    campaign_source: str | None = None
+    campaign_seed: Any = None
+    package_version: str | None = None
+    schema_version: Any = None
+    created_utc: str | None = None
+    started_utc: str | None = None
+    finished_utc: str | None = None
+    completed_utc: str | None = None
+    elapsed_s: Any = None
+    status: str | None = None
+    host: str | None = None
+    platform: str | None = None
+    python_version: str | None = None
+    numpy_version: str | None = None
+    numba_version: str | None = None
+    parallel_backend: str | None = None
+    parallel_workers: Any = None
+    resumes: Any = None
+    last_resumed_utc: str | None = None
+
+
+#: The root attributes a report shows (the fields of :class:`RunAttributes`).
+ROOT_KEYS = tuple(f.name for f in dataclasses.fields(RunAttributes))
 
 #: Keys of :func:`clearance.campaign.inspect_results` that describe the file (not one
 #: clearance in it): for a tuning file they come from the file root.
@@ -95,7 +134,326 @@ FILE_KEYS = (
     "warnings",
 )
 
-#: Where a tuning file keeps the paper design's verification clearance.
+
+@dataclasses.dataclass(frozen=True)
+class CriterionAttrs:
+    """What the report uses of a criterion group's attributes: its kind (``false_alarm``,
+    ``detection``, ``detection_time``, ``frequency_error``), label, sense, value (the bound),
+    worst stage, search bound and the J_th its runs used."""
+
+    kind: str | None = None
+    label: str | None = None
+    sense: str | None = None
+    value: Any = None
+    worst_stage: str | None = None
+    search_bound: Any = None
+    threshold_used: Any = None
+
+
+@dataclasses.dataclass(frozen=True)
+class WorstCaseData:
+    """A complete stored worst case: its attributes (``summary_json`` left out), the run's
+    summary (:meth:`clearance.simulation.result.SimulationResult.summary`), the history
+    channels (name -> (n_t,)) and the scenario text.  ``drawn_threshold`` is the J_th of the
+    history held, ``replayed_from`` the J_th the run was made with when it was replayed at
+    the campaign's (:func:`clearance.report.search_figures.worst_at_campaign_threshold`)."""
+
+    attrs: Mapping[str, Any]
+    summary: Mapping[str, Any]
+    channels: Mapping[str, np.ndarray]
+    scenario_toml: str | None
+    drawn_threshold: float | None = None
+    replayed_from: float | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``worst`` entry of ``report.json``: attributes and summary."""
+        return {"attrs": self.attrs, "summary": self.summary}
+
+
+@dataclasses.dataclass(frozen=True)
+class ConvergenceStage:
+    """The convergence of one search stage: best value so far (n,) against the number of
+    evaluated points (n,)."""
+
+    stage: str
+    method: str | None
+    status: str | None
+    evaluations: np.ndarray
+    best: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class BandCase:
+    """The points of a ϑ_det criterion over an OFC band: the frequency (n,) [Hz] and ϑ (n,)
+    of every feasible evaluation, the band's frequency range and the requirement curve
+    A_req(f) (``a_req_hz``, ``a_req_mm``)."""
+
+    case: str
+    a_req_hz: list[float]
+    a_req_mm: list[float]
+    frequency_hz: tuple[float, float]
+    f: np.ndarray
+    theta: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class TuningData:
+    """The tuning of a tuning campaign's file (:mod:`clearance.tuning`): the Pareto front
+    (n, 2: normalised gap, worst ϑ_det), the chosen and the paper's design (their stored
+    summaries, JSON), every evaluated design (m, 2), the choice rule, status, objectives,
+    whether the front is the final one (else of iteration ``front_iteration``), whether the
+    run's final summary is in the file, and the library's speed-up record."""
+
+    front: np.ndarray
+    chosen: Mapping[str, Any] | None
+    paper: Mapping[str, Any] | None
+    population: np.ndarray
+    rule: Any
+    status: str
+    objectives: list[str]
+    evaluations: int
+    final_front: bool
+    front_iteration: int | None
+    final_summary: bool
+    speedup: Mapping[str, Any] | None
+
+
+@dataclasses.dataclass(frozen=True)
+class LpvFit:
+    """An LPV-fit results file (``clearance fit-lpv``): provenance, the held-out quality of
+    each model (model -> metric -> value), the fit's attributes and fitted coefficients;
+    ``summary``, ``fit`` and ``coefficients`` are None where the file has no such group."""
+
+    file: str
+    method: Any
+    command: Any
+    models: Mapping[str, Mapping[str, Any]]
+    created_utc: Any
+    package_version: Any
+    summary: Mapping[str, Any] | None = None
+    fit: Mapping[str, Any] | None = None
+    coefficients: Mapping[str, Any] | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``lpv`` entry of ``report.json`` (the groups the file lacks left out)."""
+        out = {k: getattr(self, k) for k in ("file", "method", "command", "models",
+                                             "created_utc", "package_version")}
+        out.update({k: getattr(self, k) for k in ("summary", "fit", "coefficients")
+                    if getattr(self, k) is not None})
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Source:
+    """Which verification clearance the sections of a tuning file's report show: its group,
+    iteration (None: none in the file yet), the final tuning iteration, its status, whether
+    it was verified, the criteria the library was optimistic about, the tuning's status and
+    the sentence the report prints."""
+
+    prefix: str
+    iteration: int | None
+    final_iteration: int | None
+    status: str | None
+    verified: bool | None
+    fails: list[str]
+    tuning_status: Any
+    text: str = ""
+
+
+@dataclasses.dataclass(frozen=True)
+class Design:
+    """An FDD design: α, β, γ [1/s] (eq. 13) and J_th (eq. 14); None where not readable."""
+
+    alpha: float | None
+    beta: float | None
+    gamma: float | None
+    J_th: float | None
+
+
+@dataclasses.dataclass(frozen=True)
+class IterationBounds:
+    """J_f, J_d, the normalised gap and the worst ϑ_det of a design, by the residual library
+    or by its verification clearance (``status``: the verification's, None for the
+    library)."""
+
+    J_f: float | None
+    J_d: float | None
+    gap_normalized: float | None
+    theta_det_worst: float | None
+
+
+@dataclasses.dataclass(frozen=True)
+class VerificationBounds(IterationBounds):
+    """:class:`IterationBounds` of a verification clearance, with its status."""
+
+    status: str = "missing"
+
+
+@dataclasses.dataclass(frozen=True)
+class Iteration:
+    """One tuning iteration: the chosen design, the library's and the verification's bounds,
+    the library size and the verdict (``verified``; ``result`` the text)."""
+
+    iteration: int
+    status: str
+    alpha: float | None
+    beta: float | None
+    gamma: float | None
+    J_th: float | None
+    library: IterationBounds
+    verification: VerificationBounds
+    library_size: Any
+    verified: bool | None
+    fails: list[str]
+    result: str
+
+
+@dataclasses.dataclass(frozen=True)
+class PaperVerification:
+    """The paper design's verification clearance on our plant: its design, bounds (eq. 14-16)
+    and ϑ_det per case (eq. 21); ``status`` ``"missing"`` when the file does not hold it."""
+
+    prefix: str
+    status: str | None
+    design: Design | None
+    J_f: float | None
+    J_d: float | None
+    gap: float | None
+    gap_normalized: float | None
+    threshold: float | None
+    kappa: float | None
+    threshold_mode: str | None
+    theta_det: Mapping[str, float]
+    identified: Mapping[str, bool]
+    theta_det_worst: float | None
+    verified: bool | None
+    fails: list[str]
+    missing: list[str]
+
+
+@dataclasses.dataclass(frozen=True)
+class Verdict:
+    """One requirement's verdict: ``status`` PASS, FAIL or NOT ASSESSED and its sentence."""
+
+    requirement: str
+    status: str
+    text: str
+
+
+@dataclasses.dataclass(frozen=True)
+class Figure:
+    """A figure of the report: its section id, PNG file name (in the output directory),
+    title and caption."""
+
+    section: str
+    file: str
+    title: str
+    caption: str
+
+
+def _empty_inspection(stages: Mapping[str, str] | None = None) -> ClearanceInspection:
+    return ClearanceInspection.from_dict({"stages": dict(stages or {})})
+
+
+@dataclasses.dataclass(frozen=True)
+class ReportData:
+    """Everything a report shows of a results file (partial ones too).
+
+    Attributes
+    ----------
+    inspection
+        The file's record (:func:`clearance.campaign.inspect_results`; ``report.json``'s
+        ``results``).
+    info
+        The clearance shown: the file's, or for a tuning file the verification clearance of
+        the final design with the file's provenance and warnings.
+    root, texts, seeds
+        Provenance attributes, stored configuration texts, the seeds record (JSON).
+    rows
+        Table 1 (:func:`clearance.report.table.table_rows`, with ``right_bin`` and, for a
+        tuning file, ``paper_design_theta_det`` / ``paper_design_identified``).
+    worst, criterion_attrs, validation, convergence, band
+        Per criterion: the stored worst case, its attributes, the feasible Monte Carlo values
+        (n,), the search stages' convergence, the OFC band points.
+    fdd_toml, tuning, lpv, missing, notes
+        The FDD text of the clearance shown, the tuning, the LPV fit (``--lpv``), the stages
+        not complete, the report's notes.
+    source, iterations, paper_verification
+        A tuning file's: which verification is shown, every iteration, the paper design's
+        verification (None, () and None for a clearance file).
+    search, baseline
+        What the search figures draw (:func:`clearance.report.search_figures.search_data`)
+        and the stored baseline comparison (:func:`clearance.campaign.baseline.read_baseline`).
+    verdicts, figures, sections, report_seconds
+        Set by :func:`clearance.report.build_report` once the figures are drawn.
+    """
+
+    inspection: ClearanceInspection | TuningInspection
+    info: ClearanceInspection
+    root: RunAttributes = RunAttributes()
+    texts: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    seeds: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    rows: tuple[dict[str, Any], ...] = ()
+    worst: Mapping[str, WorstCaseData] = dataclasses.field(default_factory=dict)
+    criterion_attrs: Mapping[str, CriterionAttrs] = dataclasses.field(default_factory=dict)
+    validation: Mapping[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    convergence: Mapping[str, tuple[ConvergenceStage, ...]] = dataclasses.field(
+        default_factory=dict)
+    band: Mapping[str, BandCase] = dataclasses.field(default_factory=dict)
+    fdd_toml: str | None = None
+    tuning: TuningData | None = None
+    lpv: LpvFit | None = None
+    missing: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+    source: Source | None = None
+    iterations: tuple[Iteration, ...] = ()
+    paper_verification: PaperVerification | None = None
+    search: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    baseline: Mapping[str, Any] | None = None
+    verdicts: tuple[Verdict, ...] = ()
+    figures: tuple[Figure, ...] = ()
+    sections: tuple[str, ...] = ()
+    report_seconds: float = 0.0
+
+    def kind_of(self, criterion: str) -> str | None:
+        """The kind of a criterion (None when its attributes were not read)."""
+        a = self.criterion_attrs.get(criterion)
+        return None if a is None else a.kind
+
+    def search_bound(self, criterion: str) -> float | None:
+        """The search bound of a criterion (None without one)."""
+        a = self.criterion_attrs.get(criterion)
+        return None if a is None else _num(a.search_bound)
+
+    def to_json(self) -> dict[str, Any]:
+        """``report.json``: the file's inspection, Table 1, verdicts, baseline, missing
+        stages, figures, sections, notes, the LPV fit and the worst cases; for a tuning file
+        also ``verification``, ``paper_verification`` and ``iterations``."""
+        out: dict[str, Any] = {
+            "results": self.inspection.to_dict(),
+            "table1": list(self.rows),
+            "verdicts": [dataclasses.asdict(v) for v in self.verdicts],
+            "baseline": self.baseline,
+            "missing": dict(self.missing),
+            "figures": [dataclasses.asdict(f) for f in self.figures],
+            "sections": list(self.sections),
+            "notes": list(self.notes),
+            "lpv": self.lpv.to_json() if self.lpv is not None else None,
+            "worst": {k: w.to_json() for k, w in self.worst.items()},
+        }
+        if self.source is not None:
+            b, ci = self.info.bounds, self.info.to_dict()
+            out["verification"] = dict(
+                dataclasses.asdict(self.source), J_f=b.J_f, J_d=b.J_d, gap=b.gap,
+                threshold=b.threshold, kappa=b.kappa, stages=ci["stages"],
+                validation=ci["validation"])
+            pv = self.paper_verification
+            out["paper_verification"] = None if pv is None else dataclasses.asdict(pv)
+            out["iterations"] = [dataclasses.asdict(h) for h in self.iterations]
+        return out
+
+
+# ------------------------------------------------------------------------------ reading
 
 
 def _planned(root: Mapping[str, Any], name: str) -> list[str]:
@@ -107,36 +465,49 @@ def _planned(root: Mapping[str, Any], name: str) -> list[str]:
     ]
 
 
-def _read_lpv(path: str | Path) -> dict[str, Any]:
+def _read_lpv(path: str | Path) -> LpvFit:
+    """The LPV-fit results file ``path`` (``clearance fit-lpv``)."""
     from clearance.io.storage import open_results
 
     with open_results(path, "r", kind="lpv-fit") as rf:
         root = rf.read_attrs("/")
-        out: dict[str, Any] = {
-            "file": str(path),
-            "method": root.get("method"),
-            "command": root.get("command"),
-            "models": {},
-            "created_utc": root.get("created_utc"),
-            "package_version": root.get("package_version"),
-        }
-        if rf.has("validation"):
-            out["summary"] = rf.read_attrs("validation")
+        models: dict[str, dict[str, Any]] = {}
         if rf.has("validation/heldout"):
             for m in rf.list("validation/heldout"):
-                out["models"][m] = {
-                    k: v
-                    for k, v in rf.read_attrs(f"validation/heldout/{m}").items()
-                    if _num(v) is not None
-                }
-        if rf.has("fit"):
-            out["fit"] = rf.read_attrs("fit")
-        if rf.has("coefficients/fit"):
-            out["coefficients"] = rf.read_attrs("coefficients/fit")
-    return out
+                models[m] = {k: v for k, v in rf.read_attrs(f"validation/heldout/{m}").items()
+                             if _num(v) is not None}
+        return LpvFit(
+            file=str(path), method=root.get("method"), command=root.get("command"),
+            models=models, created_utc=root.get("created_utc"),
+            package_version=root.get("package_version"),
+            summary=rf.read_attrs("validation") if rf.has("validation") else None,
+            fit=rf.read_attrs("fit") if rf.has("fit") else None,
+            coefficients=(rf.read_attrs("coefficients/fit") if rf.has("coefficients/fit")
+                          else None))
 
 
-def _read_tuning(rf: Any, fallback: Mapping[str, Any] | None = None) -> dict[str, Any] | None:
+def _front(rf: Any, objs: list[str], its: list[int], is_tuning: bool
+           ) -> tuple[np.ndarray, str | None, int | None] | None:
+    """The tuning front (n, 2: gap, worst ϑ_det), the group it was read from and its
+    iteration (None: the final front); None when the file has no tuning at all."""
+    front_group, front_it = "tuning", None
+    if not rf.has(layout.TUNING_FRONT_F):
+        done = [i for i in its if rf.has(layout.iteration_group(i) + "/front_F")]
+        if not its and not is_tuning:
+            return None
+        front_group, front_it = (
+            (layout.iteration_group(done[-1]), done[-1]) if done else (None, None)
+        )
+    if front_group is None:
+        return np.zeros((0, 2)), None, None
+    F = np.atleast_2d(np.asarray(rf.read_array(front_group, "front_F"), float))
+    if "gap" not in objs or "theta_det" not in objs or F.shape[1] != len(objs):
+        raise ValueError(f"objectives {objs} do not match front_F of shape {F.shape}")
+    front = np.column_stack([-F[:, objs.index("gap")], F[:, objs.index("theta_det")]])
+    return front, front_group, front_it
+
+
+def _read_tuning(rf: Any, fallback: Mapping[str, Any] | None = None) -> TuningData | None:
     """The tuning front, the chosen and the paper's design, every evaluated design, from the
     ``/tuning`` group of a tuning campaign (:mod:`clearance.tuning.campaign`); None without.
 
@@ -144,7 +515,7 @@ def _read_tuning(rf: Any, fallback: Mapping[str, Any] | None = None) -> dict[str
     that has one (``front_iteration``; an empty front when none has) and, without the
     ``summary_json`` of a finished run, the chosen design of ``fallback`` (the ``tuning``
     object of :func:`clearance.tuning.campaign.inspect_tuning`).  A tuning file always gives
-    a dict (``status`` ``"missing"`` before its ``/tuning`` group exists).
+    a record (``status`` ``"missing"`` before its ``/tuning`` group exists).
     """
     from clearance.tuning.campaign import iteration_numbers
 
@@ -154,21 +525,10 @@ def _read_tuning(rf: Any, fallback: Mapping[str, Any] | None = None) -> dict[str
     its = iteration_numbers(rf)
     a = rf.read_attrs("tuning") if rf.has("tuning") else {}
     objs = [str(o) for o in a.get("objectives", ["gap", "theta_det"])]
-    front_group, front_it = "tuning", None
-    if not rf.has(layout.TUNING_FRONT_F):
-        done = [i for i in its if rf.has(layout.iteration_group(i) + "/front_F")]
-        if not its and not is_tuning:
-            return None
-        front_group, front_it = (
-            (layout.iteration_group(done[-1]), done[-1]) if done else (None, None)
-        )
-    if front_group is not None:
-        F = np.atleast_2d(np.asarray(rf.read_array(front_group, "front_F"), float))
-        if "gap" not in objs or "theta_det" not in objs or F.shape[1] != len(objs):
-            raise ValueError(f"objectives {objs} do not match front_F of shape {F.shape}")
-        front = np.column_stack([-F[:, objs.index("gap")], F[:, objs.index("theta_det")]])
-    else:
-        front = np.zeros((0, 2))
+    fr = _front(rf, objs, its, is_tuning)
+    if fr is None:
+        return None
+    front, front_group, front_it = fr
     summary = json.loads(a["summary_json"]) if "summary_json" in a else {}
     if not summary and fallback and fallback.get("alpha") is not None:
         summary = {k: v for k, v in fallback.items() if k != "status"}
@@ -180,69 +540,70 @@ def _read_tuning(rf: Any, fallback: Mapping[str, Any] | None = None) -> dict[str
             pop.append(np.column_stack([rows["gap_normalized"], rows["theta_det_worst"]]))
     pop_arr = np.vstack(pop) if pop else np.zeros((0, 2))
     pop_arr = pop_arr[np.isfinite(pop_arr).all(axis=1)]
-    return {
-        "front": front,
-        "chosen": summary or None,
-        "paper": summary.get("paper_design") if summary else None,
-        "population": pop_arr,
-        "rule": summary.get("rule"),
-        "status": a.get("status", "missing"),
-        "objectives": objs,
-        "evaluations": int(len(pop_arr)),
-        "final_front": front_group == "tuning",
-        "front_iteration": front_it,
-        "final_summary": "summary_json" in a,
-        "speedup": summary.get("speedup") if summary else None,
-    }
+    return TuningData(
+        front=front,
+        chosen=summary or None,
+        paper=summary.get("paper_design") if summary else None,
+        population=pop_arr,
+        rule=summary.get("rule"),
+        status=a.get("status", "missing"),
+        objectives=objs,
+        evaluations=int(len(pop_arr)),
+        final_front=front_group == "tuning",
+        front_iteration=front_it,
+        final_summary="summary_json" in a,
+        speedup=summary.get("speedup") if summary else None,
+    )
 
 
-def _read_clearance(rf: Any, data: dict[str, Any]) -> None:
-    """Read the per-criterion contents of one clearance into ``data``.
+@dataclasses.dataclass
+class _Clearance:
+    """What :func:`_read_clearance` reads of one clearance (built up criterion by criterion)."""
+
+    criterion_attrs: dict[str, CriterionAttrs] = dataclasses.field(default_factory=dict)
+    worst: dict[str, WorstCaseData] = dataclasses.field(default_factory=dict)
+    validation: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    convergence: dict[str, tuple[ConvergenceStage, ...]] = dataclasses.field(
+        default_factory=dict)
+    band: dict[str, BandCase] = dataclasses.field(default_factory=dict)
+    notes: list[str] = dataclasses.field(default_factory=list)
+
+
+def _read_clearance(rf: Any) -> _Clearance:
+    """The per-criterion contents of one clearance.
 
     ``rf`` is a campaign results file or a :class:`clearance.io.view.SubTree` of a clearance
-    sub-tree.
-    Fills ``results_attrs``, ``criterion_attrs``, ``worst`` (attrs, summary, history
-    channels, scenario text of each complete worst case), ``validation`` (the feasible Monte
-    Carlo values) and ``convergence`` (best so far of every search stage); what cannot be
-    read becomes a line of ``data["notes"]``.
+    sub-tree.  Reads the criterion attributes, the worst cases (attrs, summary, history
+    channels, scenario text of each complete one), the validation (the feasible Monte Carlo
+    values) and the convergence (best so far of every search stage); what cannot be read
+    becomes a note.
     """
-    notes = data["notes"]
+    out = _Clearance()
     root = rf.read_attrs("/")
-    data["results_attrs"] = rf.read_attrs(layout.RESULTS) if rf.has(layout.RESULTS) else {}
     for name in root.get("criteria", []):
         g = layout.criterion_group(name)
         if not rf.has(g):
             continue
         try:
             ga = rf.read_attrs(g)
-            data["criterion_attrs"][name] = {
-                k: ga.get(k)
-                for k in (
-                    "kind",
-                    "label",
-                    "sense",
-                    "value",
-                    "worst_stage",
-                    "search_bound",
-                    "threshold_used",
-                )
-            }
+            out.criterion_attrs[name] = CriterionAttrs(
+                **{f.name: ga.get(f.name) for f in dataclasses.fields(CriterionAttrs)})
             worst = _read_worst(rf, f"{g}/worst")
             if worst is not None:
-                data["worst"][name] = worst
+                out.worst[name] = worst
             band = _band_case(ga) if ga.get("kind") == "detection_time" else None
-            stages = _read_stages(rf, data, root, name, band)
-            data["convergence"][name] = stages
+            out.convergence[name] = _read_stages(rf, out, root, name, band)
             if band is not None and band["f"]:
-                data.setdefault("band", {})[name] = {
-                    "case": name.split("/", 1)[-1], "a_req_hz": band["a_req_hz"],
-                    "a_req_mm": band["a_req_mm"], "frequency_hz": band["frequency_hz"],
-                    "f": np.concatenate(band["f"]), "theta": np.concatenate(band["theta"])}
+                out.band[name] = BandCase(
+                    case=name.split("/", 1)[-1], a_req_hz=band["a_req_hz"],
+                    a_req_mm=band["a_req_mm"], frequency_hz=band["frequency_hz"],
+                    f=np.concatenate(band["f"]), theta=np.concatenate(band["theta"]))
         except (KeyError, ValueError, TypeError, StorageError) as exc:
-            notes.append(f"{name}: could not be read completely ({exc})")
+            out.notes.append(f"{name}: could not be read completely ({exc})")
+    return out
 
 
-def _read_worst(rf: Any, wg: str) -> dict[str, Any] | None:
+def _read_worst(rf: Any, wg: str) -> WorstCaseData | None:
     """A complete stored worst case (group ``wg``): its attributes, summary, history channels
     and scenario text; None when it is not complete."""
     if not (rf.has(wg) and rf.read_attrs(wg).get("status") == "complete"):
@@ -254,18 +615,18 @@ def _read_worst(rf: Any, wg: str) -> dict[str, Any] | None:
         else {}
     )
     scen = rf.read_array(wg, "scenario_toml") if rf.has(f"{wg}/scenario_toml") else None
-    return {
-        "attrs": {k: v for k, v in wa.items() if k != "summary_json"},
-        "summary": json.loads(wa.get("summary_json", "{}")),
-        "channels": ch,
-        "scenario_toml": scen if isinstance(scen, str) else None,
-    }
+    return WorstCaseData(
+        attrs={k: v for k, v in wa.items() if k != "summary_json"},
+        summary=json.loads(wa.get("summary_json", "{}")),
+        channels=ch,
+        scenario_toml=scen if isinstance(scen, str) else None,
+    )
 
 
-def _read_stages(rf: Any, data: dict[str, Any], root: Mapping[str, Any], name: str,
-                 band: dict[str, Any] | None) -> list[dict[str, Any]]:
+def _read_stages(rf: Any, out: _Clearance, root: Mapping[str, Any], name: str,
+                 band: dict[str, Any] | None) -> tuple[ConvergenceStage, ...]:
     """The stages of criterion ``name``: the convergence history (best so far against
-    evaluations) of each, the Monte Carlo values into ``data["validation"]`` and, for a band
+    evaluations) of each, the Monte Carlo values into ``out.validation`` and, for a band
     case, the (frequency, ϑ) points of every feasible evaluation into ``band``."""
     from clearance.search.stage import convergence_history, stage_rows
 
@@ -286,22 +647,17 @@ def _read_stages(rf: Any, data: dict[str, Any], root: Mapping[str, Any], name: s
             band["theta"].append(np.asarray(rows["value"][ok], float))
         if s == "validation" and rows is not None:
             vals = rows["value"][rows["feasible"] == 1]
-            data["validation"][name] = np.asarray(vals, float)
+            out.validation[name] = np.asarray(vals, float)
         if sa.get("status") == "complete" and rf.has(f"{sg}/history"):
             hist = rf.read_array(sg, "history")
         else:
             hist = convergence_history(rows) if rows is not None else None
         if hist is not None and len(hist):
-            stages.append(
-                {
-                    "stage": s,
-                    "method": sa.get("method"),
-                    "status": sa.get("status"),
-                    "evaluations": np.asarray(hist["evaluations"], float),
-                    "best": np.asarray(hist["best_value"], float),
-                }
-            )
-    return stages
+            stages.append(ConvergenceStage(
+                stage=s, method=sa.get("method"), status=sa.get("status"),
+                evaluations=np.asarray(hist["evaluations"], float),
+                best=np.asarray(hist["best_value"], float)))
+    return tuple(stages)
 
 
 def _band_case(ga: Mapping[str, Any]) -> dict[str, Any] | None:
@@ -322,7 +678,7 @@ def _band_case(ga: Mapping[str, Any]) -> dict[str, Any] | None:
             "f": [], "theta": []}
 
 
-def _fdd_design(text: Any) -> dict[str, float | None]:
+def _fdd_design(text: Any) -> Design:
     """α, β, γ and J_th of a stored FDD text (None where it is not readable)."""
     from clearance.config import tomllib
 
@@ -332,12 +688,8 @@ def _fdd_design(text: Any) -> dict[str, float | None]:
         t = {}
     if not isinstance(t, Mapping):
         t = {}
-    return {
-        "alpha": _num(t.get("alpha")),
-        "beta": _num(t.get("beta")),
-        "gamma": _num(t.get("gamma_per_s")),
-        "J_th": _num(t.get("threshold")),
-    }
+    return Design(alpha=_num(t.get("alpha")), beta=_num(t.get("beta")),
+                  gamma=_num(t.get("gamma_per_s")), J_th=_num(t.get("threshold")))
 
 
 def _paper_enabled(root: Mapping[str, Any]) -> bool:
@@ -356,9 +708,9 @@ def _paper_enabled(root: Mapping[str, Any]) -> bool:
     return not isinstance(p, Mapping) or bool(p.get("enabled", True))
 
 
-def _source_text(src: Mapping[str, Any]) -> str:
+def _source_text(src: Source) -> str:
     """Which verification clearance the sections of a tuning report show, and its state."""
-    it, final = src.get("iteration"), src.get("final_iteration")
+    it, final = src.iteration, src.final_iteration
     if it is None:
         where = (
             "before its first tuning iteration"
@@ -374,18 +726,18 @@ def _source_text(src: Mapping[str, Any]) -> str:
     s = (
         "These results are the fresh verification clearance of the "
         + ("final (chosen) design" if latest else "latest design that has one")
-        + f", iteration {it} ({src['prefix']})"
+        + f", iteration {it} ({src.prefix})"
     )
-    if src.get("status") != "complete":
+    if src.status != "complete":
         s += (
-            f": the verification is {src.get('status')} (not finished), so its verdict on "
+            f": the verification is {src.status} (not finished), so its verdict on "
             "the library's prediction is not known yet; missing stages are listed under "
             "Stages"
         )
-    elif src.get("verified") is True:
+    elif src.verified is True:
         s += ": VERIFIED, the fresh clearance is no worse than the residual library predicted"
-    elif src.get("verified") is False:
-        fails = ", ".join(src.get("fails") or []) or "some criteria"
+    elif src.verified is False:
+        fails = ", ".join(src.fails or []) or "some criteria"
         s += (
             f": NOT VERIFIED, the residual library was OPTIMISTIC about {fails}; the values "
             "shown are the fresh (worse) ones"
@@ -400,111 +752,112 @@ def _source_text(src: Mapping[str, Any]) -> str:
     return s + "."
 
 
-def _iterations(rf: Any, case_names: list[str]) -> list[dict[str, Any]]:
-    """One entry per tuning iteration: the chosen design (α, β, γ, J_th), the library's
-    J_f, J_d and worst ϑ_det, the verification's, and the verdict (verified or not)."""
-    from clearance.tuning.campaign import iteration_numbers, read_verification
-
-    out = []
-    for it in iteration_numbers(rf):
-        ig = layout.iteration_group(it)
-        vg = f"{ig}/verification"
-        a = rf.read_attrs(ig)
-        ch = json.loads(a["chosen_json"]) if "chosen_json" in a else {}
-        if "verification_json" in a:
-            ver = json.loads(a["verification_json"])
-        elif rf.has(vg):
-            ver = read_verification(rf, vg, case_names)
-        else:
-            ver = {}
-        vstat = rf.read_attrs(vg).get("status", "partial") if rf.has(vg) else "missing"
-        verified = bool(a["verified"]) if "verified" in a else None
-        if verified is True:
-            result = "verified"
-        elif verified is False:
-            fails = [str(f) for f in a.get("fails", []) if f]
-            result = "OPTIMISTIC" + (f" ({', '.join(fails)})" if fails else "")
-        elif vstat == "missing":
-            result = "no verification yet" if ch else "tuning not finished"
-        else:
-            result = f"verification {vstat}"
-        out.append(
-            {
-                "iteration": it,
-                "status": a.get("status", "partial"),
-                "alpha": _num(ch.get("alpha")),
-                "beta": _num(ch.get("beta")),
-                "gamma": _num(ch.get("gamma_per_s")),
-                "J_th": _num(ch.get("threshold")),
-                "library": {
-                    "J_f": _num(ch.get("J_f")),
-                    "J_d": _num(ch.get("J_d")),
-                    "gap_normalized": _num(ch.get("gap_normalized")),
-                    "theta_det_worst": _num(ch.get("theta_det_worst")),
-                },
-                "verification": {
-                    "J_f": _num(ver.get("J_f")),
-                    "J_d": _num(ver.get("J_d")),
-                    "gap_normalized": _num(ver.get("gap_normalized")),
-                    "theta_det_worst": _num(ver.get("theta_det_worst")),
-                    "status": vstat,
-                },
-                "library_size": a.get("library_size"),
-                "verified": verified,
-                "fails": [str(f) for f in a.get("fails", []) if f],
-                "result": result,
-            }
-        )
-    return out
 
 
-def _paper_verification(rf: Any, path: Path, enabled: bool) -> dict[str, Any] | None:
+def _iteration(rf: Any, it: int, case_names: list[str]) -> Iteration:
+    """Tuning iteration ``it``: the chosen design (α, β, γ, J_th), the library's J_f, J_d
+    and worst ϑ_det, the verification's, and the verdict (verified or not)."""
+    from clearance.tuning.campaign import read_verification
+
+    ig = layout.iteration_group(it)
+    vg = f"{ig}/verification"
+    a = rf.read_attrs(ig)
+    ch = json.loads(a["chosen_json"]) if "chosen_json" in a else {}
+    if "verification_json" in a:
+        ver = json.loads(a["verification_json"])
+    elif rf.has(vg):
+        ver = read_verification(rf, vg, case_names)
+    else:
+        ver = {}
+    vstat = rf.read_attrs(vg).get("status", "partial") if rf.has(vg) else "missing"
+    verified = bool(a["verified"]) if "verified" in a else None
+    fails = [str(f) for f in a.get("fails", []) if f]
+    if verified is True:
+        result = "verified"
+    elif verified is False:
+        result = "OPTIMISTIC" + (f" ({', '.join(fails)})" if fails else "")
+    elif vstat == "missing":
+        result = "no verification yet" if ch else "tuning not finished"
+    else:
+        result = f"verification {vstat}"
+    keys = ("J_f", "J_d", "gap_normalized", "theta_det_worst")
+    return Iteration(
+        iteration=it, status=a.get("status", "partial"), alpha=_num(ch.get("alpha")),
+        beta=_num(ch.get("beta")), gamma=_num(ch.get("gamma_per_s")),
+        J_th=_num(ch.get("threshold")),
+        library=IterationBounds(*(_num(ch.get(k)) for k in keys)),
+        verification=VerificationBounds(*(_num(ver.get(k)) for k in keys), status=vstat),
+        library_size=a.get("library_size"), verified=verified, fails=fails, result=result)
+
+
+def _paper_verification(rf: Any, path: Path, enabled: bool) -> PaperVerification | None:
     """The paper design's verification clearance (on our plant): its bounds and ϑ_det per
     case; ``status`` ``"missing"`` when the file does not hold it (yet), None when the
     campaign does not verify the paper design."""
-    from clearance.campaign.reader import inspect_file
+    from clearance.campaign.reader import inspect_record
     from clearance.tuning.campaign import PAPER_VERIFICATION
 
     if not rf.has(PAPER_VERIFICATION) and not enabled:
         return None
     view = SubTree(rf, PAPER_VERIFICATION, merged_root=True)
-    pinfo = inspect_file(view, path)
+    rec = inspect_record(view, path)
     pa = rf.read_attrs(layout.PAPER) if rf.has(layout.PAPER) else {}
-    rows = {r["case"]: r for r in pinfo.get("theta_det", [])}
-    th = [float(r["theta_det"]) for r in rows.values()]
-    jf, jd = pinfo.get("J_f"), pinfo.get("J_d")
-    return {
-        "prefix": PAPER_VERIFICATION,
-        "status": view.read_attrs("/").get("status"),
-        "design": _fdd_design(view.read_attrs("/").get("fdd_toml")) if view.exists else None,
-        "J_f": jf,
-        "J_d": jd,
-        "gap": pinfo.get("gap"),
-        "gap_normalized": (jd - jf) / jd if jf is not None and jd else None,
-        "threshold": pinfo.get("threshold"),
-        "kappa": pinfo.get("kappa"),
-        "threshold_mode": pinfo.get("threshold_mode"),
-        "theta_det": {c: float(r["theta_det"]) for c, r in rows.items()},
-        "identified": {c: bool(r["identified"]) for c, r in rows.items()},
-        "theta_det_worst": max(th) if th else None,
-        "verified": bool(pa["verified"]) if "verified" in pa else None,
-        "fails": [str(f) for f in pa.get("fails", []) if f],
-        "missing": [s for s, v in pinfo["stages"].items() if v != "complete"],
-    }
+    rows = {r.case: r for r in rec.theta_det}
+    th = [float(r.theta_det) for r in rows.values()]
+    b = rec.bounds
+    return PaperVerification(
+        prefix=PAPER_VERIFICATION,
+        status=view.read_attrs("/").get("status"),
+        design=_fdd_design(view.read_attrs("/").get("fdd_toml")) if view.exists else None,
+        J_f=b.J_f, J_d=b.J_d, gap=b.gap,
+        gap_normalized=(b.J_d - b.J_f) / b.J_d if b.J_f is not None and b.J_d else None,
+        threshold=b.threshold, kappa=b.kappa, threshold_mode=b.threshold_mode,
+        theta_det={c: float(r.theta_det) for c, r in rows.items()},
+        identified={c: bool(r.identified) for c, r in rows.items()},
+        theta_det_worst=max(th) if th else None,
+        verified=bool(pa["verified"]) if "verified" in pa else None,
+        fails=[str(f) for f in pa.get("fails", []) if f],
+        missing=[s for s, v in rec.stages.items() if v != "complete"],
+    )
 
 
-def _tuning_clearance(rf: Any, path: Path, data: dict[str, Any]) -> SubTree:
-    """Point the clearance sections of a tuning file's report at the verification of its
-    final design; set ``info``, ``source``, ``missing``, ``iterations``,
-    ``paper_verification`` and the stored FDD texts of the designs.  Returns the view."""
-    from clearance.campaign.reader import inspect_file
+#: The provenance fields a tuning file's report takes from the file (not the verification).
+_FILE_PROVENANCE = tuple(k for k in FILE_KEYS if k in {f.name for f in dataclasses.fields(
+    Provenance)})
+
+
+def _with_file_provenance(rec: ClearanceInspection, file: ClearanceInspection |
+                          TuningInspection) -> ClearanceInspection:
+    """The clearance ``rec`` with the provenance and warnings of the file's record."""
+    pv = dataclasses.replace(rec.provenance, **{k: getattr(file.provenance, k)
+                                                for k in _FILE_PROVENANCE})
+    return dataclasses.replace(rec, provenance=pv, warnings=tuple(file.warnings))
+
+
+@dataclasses.dataclass(frozen=True)
+class _TuningClearance:
+    """The verification clearance a tuning file's report shows (:func:`_tuning_clearance`)."""
+
+    view: SubTree
+    info: ClearanceInspection
+    source: Source
+    missing: dict[str, str]
+    iterations: tuple[Iteration, ...]
+    paper_verification: PaperVerification | None
+    texts: dict[str, str]
+
+
+def _tuning_clearance(rf: Any, path: Path, tinfo: TuningInspection) -> _TuningClearance:
+    """The clearance sections of a tuning file's report: the verification of its final
+    design (its view, record, which one it is), the stages not complete, every iteration,
+    the paper design's verification and the stored FDD texts of the designs."""
+    from clearance.campaign.reader import inspect_record
     from clearance.tuning.campaign import (
         PAPER_VERIFICATION,
         final_verification_iteration,
         iteration_numbers,
     )
 
-    tinfo = data["inspect"]
     root = rf.read_attrs("/")
     ta = rf.read_attrs("tuning") if rf.has("tuning") else {}
     cases = [str(c) for c in ta.get("case_names", []) if c]
@@ -513,52 +866,42 @@ def _tuning_clearance(rf: Any, path: Path, data: dict[str, Any]) -> SubTree:
     final = its[-1] if its else None
     where = it if it is not None else (final if final is not None else 0)
     view = SubTree(rf, layout.verification_group(where), merged_root=True)
-    info = inspect_file(view, path)
-    vstatus = info.get("status")
-    for k in FILE_KEYS:
-        if k in tinfo:
-            info[k] = tinfo[k]
-    info["verification_status"] = vstatus
-    data["info"] = info
+    rec = inspect_record(view, path)
     ia = rf.read_attrs(layout.iteration_group(it)) if it is not None else {}
-    src = {
-        "prefix": view.prefix,
-        "iteration": it,
-        "final_iteration": final,
-        "status": vstatus,
-        "verified": bool(ia["verified"]) if "verified" in ia else None,
-        "fails": [str(f) for f in ia.get("fails", []) if f],
-        "tuning_status": ta.get("status", "missing"),
-    }
-    src["text"] = _source_text(src)
-    data["source"] = src
+    src = Source(prefix=view.prefix, iteration=it, final_iteration=final,
+                 status=rec.provenance.status,
+                 verified=bool(ia["verified"]) if "verified" in ia else None,
+                 fails=[str(f) for f in ia.get("fails", []) if f],
+                 tuning_status=ta.get("status", "missing"))
+    src = dataclasses.replace(src, text=_source_text(src))
     short = f"iterations/{where}/verification"
-    missing = {k: v for k, v in tinfo.get("stages", {}).items() if v != "complete"}
+    missing = {k: v for k, v in tinfo.stages.items() if v != "complete"}
+    texts: dict[str, str] = {}
     if not rf.has("tuning"):
         missing["tuning"] = "missing"
     if view.exists:
-        missing.update({f"{short}/{s}": v for s, v in info["stages"].items() if v != "complete"})
-        data["texts"][f"{short}/fdd_toml"] = view.read_attrs("/").get("fdd_toml", "")
+        missing.update({f"{short}/{s}": v for s, v in rec.stages.items() if v != "complete"})
+        texts[f"{short}/fdd_toml"] = view.read_attrs("/").get("fdd_toml", "")
     else:
         missing[short] = "missing"
     if final is not None and final != where:
         missing[f"iterations/{final}/verification"] = "missing"
-    data["missing"] = missing
-    data["iterations"] = _iterations(rf, cases)
+    iterations = tuple(_iteration(rf, i, cases) for i in its)
     pv = _paper_verification(rf, path, _paper_enabled(root))
-    if pv is not None and pv["status"] == "missing":
+    if pv is not None and pv.status == "missing":
         missing["paper/verification"] = "missing"
     elif pv is not None:
-        data["texts"]["paper/verification/fdd_toml"] = (
+        texts["paper/verification/fdd_toml"] = (
             SubTree(rf, PAPER_VERIFICATION, merged_root=True).read_attrs("/").get("fdd_toml", "")
         )
-    data["paper_verification"] = pv
-    return view
+    return _TuningClearance(view=view, info=_with_file_provenance(rec, tinfo), source=src,
+                            missing=missing, iterations=iterations, paper_verification=pv,
+                            texts=texts)
 
 
 def collect(
     path: str | Path, *, lpv: str | Path | None = None, tuning: str | Path | None = None
-) -> dict[str, Any]:
+) -> ReportData:
     """Everything the report shows, read from a campaign results file (partial ones too).
 
     For a tuning results file (root attribute ``campaign_type = "tuning"``) the clearance
@@ -567,21 +910,20 @@ def collect(
     ``tuning/iterations/<it>/verification``, the last iteration that has one), the
     provenance from the file root.
 
+    Parameters
+    ----------
+    path
+        The results file.
+    lpv
+        Optional LPV-fit results file (``clearance fit-lpv``) for the ``lpv`` section.
+    tuning
+        Optional tuning results file whose ``/tuning`` group the tuning section shows when
+        ``path`` has none.
+
     Returns
     -------
-    dict
-        ``inspect`` (:func:`clearance.campaign.inspect_results` of the file), ``info`` (the
-        same for a clearance file; for a tuning file the clearance of the final design, with
-        the file's provenance keys), ``root`` (provenance attributes), ``texts`` (stored
-        configuration texts), ``seeds``, ``rows`` (Table 1; with ``paper_design_theta_det``
-        for a tuning file), ``worst`` (criterion -> attrs, summary, history channels,
-        scenario text), ``validation`` (criterion -> sample values), ``convergence``
-        (criterion -> stages), ``fdd_toml`` (the FDD text of the clearance shown),
-        ``tuning``, ``lpv``, ``missing`` (stages not complete), ``notes``; for a tuning file
-        also ``source`` (which verification: ``prefix``, ``iteration``, ``final_iteration``,
-        ``status``, ``verified``, ``fails``, ``text``; None for a clearance file),
-        ``iterations`` (:func:`_iterations`) and ``paper_verification``
-        (:func:`_paper_verification`).
+    ReportData
+        See its attributes; ``verdicts``, ``figures``, ``sections`` are still empty.
     """
     from clearance.results import open_results
 
@@ -589,67 +931,72 @@ def collect(
         return collect_from(r, lpv=lpv, tuning=tuning)
 
 
+def _root_texts(root: Mapping[str, Any]) -> dict[str, str]:
+    """The configuration texts stored in the file root (``*_toml``, ``plant_toml_*``)."""
+    return {k: v for k, v in root.items()
+            if (k.endswith("_toml") or k.startswith("plant_toml_")) and isinstance(v, str)}
+
+
+def _with_paper_design(rows: list[dict[str, Any]], pv: PaperVerification | None) -> None:
+    """Add the paper design's ϑ_det and identification to each Table 1 row (tuning files)."""
+    if pv is not None:
+        for row in rows:
+            row["paper_design_theta_det"] = pv.theta_det.get(row["case"])
+            row["paper_design_identified"] = pv.identified.get(row["case"])
+
+
 def collect_from(r: Any, *, lpv: str | Path | None = None, tuning: str | Path | None = None
-                 ) -> dict[str, Any]:
+                 ) -> ReportData:
     """:func:`collect` of an open :class:`clearance.results.Results` (the file is read
     through it, once)."""
     from clearance.io.storage import open_results
-    from clearance.report.table import table_rows
+    from clearance.report.table import add_right_bin, table_rows
 
-    path = r.path
-    inspect = r.info
+    path, ins, rf = r.path, r.inspection, r.file
     notes: list[str] = []
-    data: dict[str, Any] = {
-        "inspect": inspect,
-        "info": inspect,
-        "worst": {},
-        "validation": {},
-        "convergence": {},
-        "tuning": None,
-        "lpv": None,
-        "notes": notes,
-        "criterion_attrs": {},
-        "source": None,
-        "iterations": [],
-        "paper_verification": None,
-    }
-    data["missing"] = {k: v for k, v in inspect["stages"].items() if v != "complete"}
-    rf = r.file
     root = rf.read_attrs("/")
-    data["root"] = {k: root.get(k) for k in ROOT_KEYS if k in root}
-    data["texts"] = {
-        k: v
-        for k, v in root.items()
-        if (k.endswith("_toml") or k.startswith("plant_toml_")) and isinstance(v, str)
-    }
+    texts = _root_texts(root)
     try:
-        data["seeds"] = json.loads(root.get("seeds_json", "{}"))
+        seeds = json.loads(root.get("seeds_json", "{}"))
     except (TypeError, ValueError):
-        data["seeds"] = {}
+        seeds = {}
         notes.append("the seeds record (seeds_json) is not readable")
     view: Any = rf
+    info = ins if isinstance(ins, ClearanceInspection) else _with_file_provenance(
+        ins.clearance or _empty_inspection(ins.stages), ins)
+    tc = None
     if layout.is_tuning_root(root):
         try:
-            view = _tuning_clearance(rf, path, data)
+            tc = _tuning_clearance(rf, path, ins)
+            view, info = tc.view, tc.info
+            texts.update(tc.texts)
         except (KeyError, ValueError, TypeError, StorageError) as exc:
             notes.append(f"tuning: the verification clearances could not be read ({exc})")
-    data["fdd_toml"] = view.read_attrs("/").get("fdd_toml")
-    _read_clearance(view, data)
+    fdd_toml = view.read_attrs("/").get("fdd_toml")
+    cl = _read_clearance(view)
+    notes += cl.notes
+    tuning_data = None
     try:
-        data["tuning"] = _read_tuning(rf, inspect.get("tuning"))
+        tuning_data = _read_tuning(rf, r.info.get("tuning"))
     except (KeyError, ValueError, TypeError, StorageError) as exc:
         notes.append(f"tuning: could not be read ({exc})")
-    if tuning is not None and data["tuning"] is None:
-        with open_results(tuning, "r", allow_incomplete=True) as rf:
-            data["tuning"] = _read_tuning(rf)
-        if data["tuning"] is None:
+    if tuning is not None and tuning_data is None:
+        with open_results(tuning, "r", allow_incomplete=True) as tf:
+            tuning_data = _read_tuning(tf)
+        if tuning_data is None:
             notes.append(f"{tuning}: holds no /tuning/front_F")
-    if lpv is not None:
-        data["lpv"] = _read_lpv(lpv)
-    data["rows"] = table_rows(data["info"])
-    pv = data["paper_verification"]
-    if pv is not None:
-        for r in data["rows"]:
-            r["paper_design_theta_det"] = pv["theta_det"].get(r["case"])
-            r["paper_design_identified"] = pv["identified"].get(r["case"])
-    return data
+    pv = tc.paper_verification if tc is not None else None
+    rows = table_rows(info.to_dict())
+    add_right_bin(rows, {k: w.summary for k, w in cl.worst.items()})
+    _with_paper_design(rows, pv)
+    return ReportData(
+        inspection=ins, info=info,
+        root=RunAttributes(**{k: root.get(k) for k in ROOT_KEYS if k in root}),
+        texts=texts, seeds=seeds, rows=tuple(rows), worst=cl.worst,
+        criterion_attrs=cl.criterion_attrs, validation=cl.validation,
+        convergence=cl.convergence, band=cl.band, fdd_toml=fdd_toml, tuning=tuning_data,
+        lpv=_read_lpv(lpv) if lpv is not None else None,
+        missing=(tc.missing if tc is not None
+                 else {k: v for k, v in ins.stages.items() if v != "complete"}),
+        notes=tuple(notes), source=tc.source if tc is not None else None,
+        iterations=tc.iterations if tc is not None else (), paper_verification=pv)

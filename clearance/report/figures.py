@@ -18,7 +18,7 @@ import numpy as np
 
 from clearance.config import finite_or_none
 from clearance.errors import ClearanceError
-from clearance.report.data import safe_name
+from clearance.report.data import BandCase, Figure, ReportData, safe_name
 from clearance.report.search_figures import DPI, _pyplot, _save
 
 _num = finite_or_none
@@ -153,20 +153,20 @@ def table1_figure(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path:
     return _save(fig, path)
 
 
-def band_figure(bands: Sequence[Mapping[str, Any]], path: str | Path, n_bins: int = 30) -> Path:
+def band_figure(bands: Sequence[BandCase], path: str | Path, n_bins: int = 30) -> Path:
     """Worst ϑ_det per frequency over each band fault case: the requirement plot.
 
-    ``bands``: per case ``case``, ``frequency_hz`` (lo, hi), ``f`` and ``theta`` (every evaluated
-    scenario's frequency [Hz] and ϑ_det).  Dots: the evaluations; line: the worst per
-    log-spaced frequency interval (intervals without an evaluation are left empty); ϑ = 1
-    marked.
+    ``bands``: per case its ``case``, ``frequency_hz`` (lo, hi), ``f`` and ``theta`` (every
+    evaluated scenario's frequency [Hz] and ϑ_det, (n,) each).  Dots: the evaluations; line:
+    the worst per log-spaced frequency interval (intervals without an evaluation are left
+    empty); ϑ = 1 marked.
     """
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
     top = 1.0
     for j, b in enumerate(bands):
-        f, th = np.asarray(b["f"], float), np.asarray(b["theta"], float)
-        lo, hi = b["frequency_hz"]
+        f, th = np.asarray(b.f, float), np.asarray(b.theta, float)
+        lo, hi = b.frequency_hz
         color = f"C{j % 10}"
         ax.plot(f, th, ".", ms=2, alpha=0.25, color=color)
         edges = np.geomspace(lo, hi, n_bins + 1)
@@ -177,7 +177,7 @@ def band_figure(bands: Sequence[Mapping[str, Any]], path: str | Path, n_bins: in
                 worst[i] = np.max(th[k == i])
         has = np.isfinite(worst)  # intervals without an evaluation stay empty
         ax.hlines(worst[has], edges[:-1][has], edges[1:][has], color=color, lw=2.0,
-                  label=f"{b['case']}: worst ϑ_det per interval (max {np.nanmax(worst):.3g})")
+                  label=f"{b.case}: worst ϑ_det per interval (max {np.nanmax(worst):.3g})")
         top = max(top, float(np.nanmax(worst)))
     ax.axhline(1.0, color="C3", ls="--", lw=1.2, label="requirement ϑ_det = 1")
     ax.set_xscale("log")
@@ -435,19 +435,19 @@ class _FigureSet:
     """The figures of one report: each method draws one group of them (those the data
     allows) and :meth:`add` records it, or notes why it was not drawn."""
 
-    def __init__(self, data: dict[str, Any], out: Path):
+    def __init__(self, data: ReportData, out: Path):
         self.data = data
         self.out = out
-        self.figs: list[dict[str, str]] = []
+        self.figs: list[Figure] = []
+        self.notes: list[str] = []
 
     def add(self, section: str, fname: str, title: str, caption: str, fn, *args) -> None:
         try:
             fn(*args, self.out / fname)
         except (ClearanceError, KeyError, ValueError, TypeError) as exc:
-            self.data["notes"].append(f"figure {fname}: not drawn ({exc})")
+            self.notes.append(f"figure {fname}: not drawn ({exc})")
             return
-        self.figs.append({"section": section, "file": fname, "title": title,
-                          "caption": caption})
+        self.figs.append(Figure(section=section, file=fname, title=title, caption=caption))
 
     def grid(self) -> Any:
         """The DFT grid of the stored FDD text (None, with a note, when it is unreadable)."""
@@ -458,11 +458,11 @@ class _FigureSet:
         data = self.data
         grid = None
         try:
-            text = data.get("fdd_toml") or data["texts"]["fdd_toml"]
+            text = data.fdd_toml or data.texts["fdd_toml"]
             fdd = fdd_from_table(tomllib.loads(text)["fdd"], source="fdd_toml")
             grid = dft_grid_from_params(fdd)
         except (KeyError, ValueError, TypeError, ClearanceError) as exc:
-            data["notes"].append(
+            self.notes.append(
                 f"the stored FDD configuration is not readable ({exc}): no time-history figures"
             )
         return grid
@@ -470,7 +470,7 @@ class _FigureSet:
     def band(self) -> None:
         """The worst ϑ_det per frequency over each OFC band."""
         data, add = self.data, self.add
-        if data.get("band"):
+        if data.band:
             add("table1", "band_theta_det.png",
                 "Worst ϑ_det per frequency over the OFC band (requirement plot)",
                 "Every evaluated scenario of each band case's searches and validation (dots) and "
@@ -478,15 +478,15 @@ class _FigureSet:
                 "amplitude is searched above the requirement curve A_req(f) of the campaign; "
                 "ϑ = 1 (dashed) is the requirement of eq. 21, a missed identification counts as "
                 "the missed penalty.",
-                band_figure, list(data["band"].values()))
+                band_figure, list(data.band.values()))
 
     def worst_cases(self, grid: Any) -> None:
         """The Fig. 2/3-style plot of every stored worst case (``grid``: :meth:`grid`)."""
         data, add = self.data, self.add
         if grid is not None:
-            for name, w in data["worst"].items():
-                kind = data["criterion_attrs"].get(name, {}).get("kind")
-                a = w["attrs"]
+            for name, w in data.worst.items():
+                kind = data.kind_of(name)
+                a = w.attrs
                 val = _num(a.get("value"))
                 val = math.nan if val is None else val
                 thr_run = _num(a.get("threshold"))
@@ -495,8 +495,8 @@ class _FigureSet:
                 # their plots draw the campaign's J_th, which θ does not depend on, and show
                 # the run replayed with it (search_figures.worst_at_campaign_threshold) so
                 # that t_d and the DFT bank are the campaign's too
-                thr_campaign = _num(data["info"].get("threshold"))
-                thr_drawn = _num(w.get("drawn_threshold"))
+                thr_campaign = _num(data.info.bounds.threshold)
+                thr_drawn = _num(w.drawn_threshold)
                 thr_drawn = thr_run if thr_drawn is None else thr_drawn
                 thr_line = thr_run
                 t_d_note = ("" if thr_campaign is None or thr_drawn == thr_campaign
@@ -542,11 +542,11 @@ class _FigureSet:
                     "shaded and the θ sample that is the criterion (J_f: max over the run, "
                     "J_d: max inside the window) circled."
                     + (f"  Replayed with the campaign's J_th = {thr_line:.4g} (the search ran "
-                       f"with {w['replayed_from']:.4g}; θ and the value are the same)."
-                       if w.get("replayed_from") is not None else ""),
+                       f"with {w.replayed_from:.4g}; θ and the value are the same)."
+                       if w.replayed_from is not None else ""),
                     _history_with_kind(kind),
-                    w["channels"],
-                    w["summary"],
+                    w.channels,
+                    w.summary,
                     thr_line,
                     grid.freq_hz,
                     grid.threshold_mm,
@@ -559,8 +559,8 @@ class _FigureSet:
         from clearance.report.search_figures import search_figure
 
         data, add = self.data, self.add
-        thr = _num(data["info"].get("threshold"))
-        for name, d in (data.get("search") or {}).items():
+        thr = _num(data.info.bounds.threshold)
+        for name, d in data.search.items():
             crit = ("max" if d["sense"] == "max" else "min")
             add("bounds" if d["kind"] in ("false_alarm", "detection") else "table1",
                 f"search_{safe_name(name)}.png",
@@ -577,9 +577,9 @@ class _FigureSet:
     def table1(self) -> None:
         """Table 1, ours beside the paper's."""
         data, add = self.data, self.add
-        rows = data["rows"]
+        rows = data.rows
         if rows:
-            pd = data.get("paper_verification") is not None
+            pd = data.paper_verification is not None
             add(
                 "table1",
                 "table1.png",
@@ -593,17 +593,17 @@ class _FigureSet:
 
     def montecarlo(self) -> None:
         """The Monte Carlo validation against the bounds."""
-        data, info, add = self.data, self.data["info"], self.add
+        data, info, add = self.data, self.data.info, self.add
         panels = []
-        thr = _num(info.get("threshold"))
+        thr = _num(info.bounds.threshold)
         for name, kind_label in (
             ("J_f", "max θ over the run (fault free)"),
             ("J_d", "max θ over [t_f, t_f + t_detec] (OFC)"),
         ):
-            v = data["validation"].get(name)
-            b = _num(data["criterion_attrs"].get(name, {}).get("search_bound"))
+            v = data.validation.get(name)
+            b = data.search_bound(name)
             if v is not None and len(v) and b is not None:
-                vi = info["validation"].get(name, {})
+                vi = info.validation.get(name)
                 panels.append(
                     {
                         "kind": "hist",
@@ -612,15 +612,15 @@ class _FigureSet:
                         "bound_label": f"{name} search bound = {b:.4g}",
                         "threshold": thr,
                         "xlabel": f"{kind_label} [-]",
-                        "title": f"{name}: n = {vi.get('n', len(v))}, exceedances "
-                        f"{vi.get('exceedances', '?')}, P(exceedance) < 3/n = "
+                        "title": f"{name}: n = {len(v) if vi is None else vi.n}, exceedances "
+                        f"{'?' if vi is None else vi.exceedances}, P(exceedance) < 3/n = "
                         f"{3.0 / max(1, len(v)):.3g} at 95 %",
                     }
                 )
         th_cases = []
-        for name, v in data["validation"].items():
+        for name, v in data.validation.items():
             if name.startswith("theta_det/") and len(v):
-                b = _num(data["criterion_attrs"].get(name, {}).get("search_bound"))
+                b = data.search_bound(name)
                 th_cases.append((name.split("/", 1)[1], v, b if b is not None else np.nan))
         if th_cases:
             panels.append(
@@ -645,10 +645,10 @@ class _FigureSet:
         """The convergence of the worst-case searches."""
         data, add = self.data, self.add
         conv = []
-        for name, stages in data["convergence"].items():
+        for name, stages in data.convergence.items():
             if not stages:
                 continue
-            kind = data["criterion_attrs"].get(name, {}).get("kind")
+            kind = data.kind_of(name)
             ylabel = {
                 "false_alarm": "best max θ so far [-]",
                 "detection": "best window max θ so far [-]",
@@ -659,11 +659,11 @@ class _FigureSet:
                     "ylabel": ylabel,
                     "stages": [
                         (
-                            s["stage"]
-                            + ("" if s["method"] == s["stage"] else f" ({s['method']})")
-                            + ("" if s["status"] == "complete" else " — partial"),
-                            s["evaluations"],
-                            s["best"],
+                            s.stage
+                            + ("" if s.method == s.stage else f" ({s.method})")
+                            + ("" if s.status == "complete" else " — partial"),
+                            s.evaluations,
+                            s.best,
                         )
                         for s in stages
                     ],
@@ -683,8 +683,8 @@ class _FigureSet:
     def others(self) -> None:
         """The tuning Pareto front, the LPV model quality, the baseline comparison."""
         data, add = self.data, self.add
-        t = data.get("tuning")
-        if t is not None and (len(t["front"]) or len(t["population"])):
+        t = data.tuning
+        if t is not None and (len(t.front) or len(t.population)):
 
             def point(d):
                 if not d or d.get("gap_normalized") is None or d.get("theta_det_worst") is None:
@@ -703,17 +703,17 @@ class _FigureSet:
                     f"  No design meets ϑ_det ≤ 1 for {', '.join(excl)}: that case sets the worst "
                     "ϑ_det of every design here, and the choice rule ranks the designs by the "
                     "other cases."
-                    if (excl := list((t.get("chosen") or {}).get("excluded_cases") or []))
+                    if (excl := list((t.chosen or {}).get("excluded_cases") or []))
                     else ""
                 ),
                 pareto_figure,
-                t["front"],
-                point(t["chosen"]),
-                point(t["paper"]),
-                t["population"],
+                t.front,
+                point(t.chosen),
+                point(t.paper),
+                t.population,
             )
-        lp = data.get("lpv")
-        if lp is not None and lp.get("models"):
+        lp = data.lpv
+        if lp is not None and lp.models:
             add(
                 "lpv",
                 "lpv.png",
@@ -721,9 +721,9 @@ class _FigureSet:
                 "Held-out output error and fault-free residual RMS of the fitted LPV model, the "
                 "regression start and the constant gain k0 (log scale).",
                 lpv_figure,
-                lp["models"],
+                lp.models,
             )
-        bl = data.get("baseline")
+        bl = data.baseline
         if bl is not None and bl.get("cases"):
             add(
                 "baseline",
@@ -738,9 +738,17 @@ class _FigureSet:
 
 
 def make_figures(
-    data: dict[str, Any], out: Path, say: Callable[[str], None]
-) -> list[dict[str, str]]:
-    """Draw every figure the data allows; returns [{section, file, title, caption}]."""
+    data: ReportData, out: Path, say: Callable[[str], None]
+) -> tuple[tuple[Figure, ...], tuple[str, ...]]:
+    """Draw every figure the data allows into ``out``.
+
+    Returns
+    -------
+    figures
+        The figures drawn, in the order of the report.
+    notes
+        Why a figure was not drawn (one line each).
+    """
     fs = _FigureSet(data, out)
     grid = fs.grid()
     say("report: figures")
@@ -752,4 +760,4 @@ def make_figures(
     fs.montecarlo()
     fs.convergence()
     fs.others()
-    return fs.figs
+    return tuple(fs.figs), tuple(fs.notes)

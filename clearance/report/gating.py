@@ -18,9 +18,12 @@ warnings, for CI systems that read JUnit reports.
 
 from __future__ import annotations
 
+import dataclasses
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
+
+from clearance.campaign.inspection import TuningInspection
 
 __all__ = ["gate", "junit_xml", "write_junit"]
 
@@ -43,21 +46,21 @@ def gate(path: str | Path) -> dict[str, Any]:
     data = collect(path)
     v = verdicts(data)
     warnings: list[str] = []
-    ins = data.get("inspect", {})
-    for w in (list(ins.get("warnings", [])) + list(ins.get("tuning", {}).get("warnings", []))
-              + list(data["info"].get("warnings", []))):
+    ins = data.inspection
+    tuning_warnings = ins.tuning.get("warnings", []) if isinstance(ins, TuningInspection) else []
+    for w in list(ins.warnings) + list(tuning_warnings) + list(data.info.warnings):
         if w and w not in warnings:
             warnings.append(str(w))
-    unfinished = [k for k, s in data.get("missing", {}).items() if s != "complete"]
-    problems = [f"{r['status']}: {r['requirement']}: {r['text']}" for r in v
-                if r["status"] != "PASS"]
+    unfinished = [k for k, s in data.missing.items() if s != "complete"]
+    problems = [f"{r.status}: {r.requirement}: {r.text}" for r in v if r.status != "PASS"]
     problems += [f"WARNING: {w}" for w in warnings]
     if unfinished:
         problems.append(f"unfinished stages: {', '.join(unfinished)}")
-    smoke = bool(data.get("root", {}).get("smoke_test", False))
-    return {"campaign": data["info"].get("campaign") or ins.get("campaign"),
+    smoke = bool(data.root.smoke_test or False)
+    return {"campaign": data.info.provenance.campaign or ins.provenance.campaign,
             "smoke_test": smoke,
-            "verdicts": v, "warnings": warnings, "unfinished": unfinished,
+            "verdicts": [dataclasses.asdict(r) for r in v], "warnings": warnings,
+            "unfinished": unfinished,
             "problems": problems, "ok": not problems}
 
 

@@ -14,7 +14,18 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from clearance.campaign.inspection import Bounds, ClearanceInspection, CriterionRecord
 from clearance.config import finite_or_none
+from clearance.report.data import (
+    Figure,
+    PaperVerification,
+    ReportData,
+    Source,
+    TuningData,
+    WorstCaseData,
+)
 
 __all__ = ["CSS", "present_sections", "render_html", "render_markdown"]
 
@@ -73,36 +84,36 @@ def _fmt(v: Any, fmt: str = ".4g", unit: str = "") -> str:
 DESIGN_KEYS = ("alpha", "beta", "gamma", "J_th")
 
 
-def _fmts(d: Mapping[str, Any], keys: tuple[str, ...], fmt: str = ".4g") -> tuple[str, ...]:
-    """:func:`_fmt` of ``d[k]`` for every key (``—`` for a missing one)."""
-    return tuple(_fmt(d.get(k), fmt) for k in keys)
+def _fmts(d: Any, keys: tuple[str, ...], fmt: str = ".4g") -> tuple[str, ...]:
+    """:func:`_fmt` of every key of ``d``: a mapping's items or a record's attributes
+    (``—`` for a missing one)."""
+    get = d.get if isinstance(d, Mapping) else (lambda k: getattr(d, k, None))
+    return tuple(_fmt(get(k), fmt) for k in keys)
 
 
-def present_sections(data: Mapping[str, Any]) -> list[str]:
+def present_sections(data: ReportData) -> list[str]:
     """The section ids the data allows, in order."""
-    info = data["info"]
+    info = data.info
+    b = info.bounds
     out = ["verdict", "provenance", "stages"]
-    if data.get("lpv") or "plant_toml_lpv" in data.get("texts", {}):
+    if data.lpv is not None or "plant_toml_lpv" in data.texts:
         out.append("lpv")
-    tuning_file = data.get("source") is not None
-    if data.get("tuning") is not None or tuning_file:
+    tuning_file = data.source is not None
+    if data.tuning is not None or tuning_file:
         out.append("tuning")
     if (
         tuning_file
-        or any(info.get(k) is not None for k in ("J_f", "J_d", "threshold"))
-        or any(
-            data["criterion_attrs"].get(n, {}).get("kind") in ("false_alarm", "detection")
-            for n in data["worst"]
-        )
+        or any(v is not None for v in (b.J_f, b.J_d, b.threshold))
+        or any(data.kind_of(n) in ("false_alarm", "detection") for n in data.worst)
     ):
         out.append("bounds")
-    if data["rows"] or any(s.startswith("theta_det/") for s in info["stages"]):
+    if data.rows or any(s.startswith("theta_det/") for s in info.stages):
         out.append("table1")
-    if data["validation"]:
+    if data.validation:
         out.append("montecarlo")
-    if any(data["convergence"].values()):
+    if any(data.convergence.values()):
         out.append("convergence")
-    if data.get("baseline") is not None:
+    if data.baseline is not None:
         out.append("baseline")
     return out
 
@@ -137,19 +148,24 @@ def _status(s: str) -> _Raw:
     return _Raw(f'<span class="{cls}">{e(s)}</span>')
 
 
-def _figure(fig: Mapping[str, str], out_dir: Path) -> str:
-    p = out_dir / fig["file"]
+def _figure(fig: Figure, out_dir: Path) -> str:
+    p = out_dir / fig.file
     data = base64.b64encode(p.read_bytes()).decode("ascii")
     return (
-        f'<figure id="fig-{e(Path(fig["file"]).stem)}"><img src="data:image/png;base64,'
-        f'{data}" alt="{e(fig["title"])}" data-file="{e(fig["file"])}">'
-        f"<figcaption><b>{e(fig['title'])}.</b> {e(fig['caption'])} "
-        f"(<code>{e(fig['file'])}</code>)</figcaption></figure>"
+        f'<figure id="fig-{e(Path(fig.file).stem)}"><img src="data:image/png;base64,'
+        f'{data}" alt="{e(fig.title)}" data-file="{e(fig.file)}">'
+        f"<figcaption><b>{e(fig.title)}.</b> {e(fig.caption)} "
+        f"(<code>{e(fig.file)}</code>)</figcaption></figure>"
     )
 
 
-def _figs(data: Mapping[str, Any], section: str, out_dir: Path) -> str:
-    return "".join(_figure(f, out_dir) for f in data["figures"] if f["section"] == section)
+def _figs(data: ReportData, section: str, out_dir: Path) -> str:
+    return "".join(_figure(f, out_dir) for f in data.figures if f.section == section)
+
+
+def _figs_named(data: ReportData, file: str, out_dir: Path) -> str:
+    """The figure of file name ``file`` (markup; empty when it was not drawn)."""
+    return "".join(_figure(f, out_dir) for f in data.figures if f.file == file)
 
 
 def _pre(text: Any) -> str:
@@ -160,23 +176,23 @@ def _details(summary: str, inner: str) -> str:
     return f"<details><summary>{e(summary)}</summary>{inner}</details>"
 
 
-def _source(data: Mapping[str, Any]) -> str:
+def _source(data: ReportData) -> str:
     """For a tuning file: which verification clearance a section shows (a warning box when
     it is missing, unfinished or not verified); nothing for a clearance file."""
-    src = data.get("source")
+    src = data.source
     if src is None:
         return ""
     ok = (
-        src.get("iteration") is not None
-        and src.get("status") == "complete"
-        and src.get("verified") is True
-        and src.get("final_iteration") == src.get("iteration")
+        src.iteration is not None
+        and src.status == "complete"
+        and src.verified is True
+        and src.final_iteration == src.iteration
     )
     if ok:
-        return f'<p class="muted">{e(src["text"])}</p>'
+        return f'<p class="muted">{e(src.text)}</p>'
     return (
-        f'<div class="box{"" if src.get("iteration") is not None else " bad"}">'
-        f"{e(src['text'])}</div>"
+        f'<div class="box{"" if src.iteration is not None else " bad"}">'
+        f"{e(src.text)}</div>"
     )
 
 
@@ -187,89 +203,89 @@ def _verdict_word(v: bool | None) -> str:
 # ------------------------------------------------------------------------------ sections
 
 
-def _verdict(data: Mapping[str, Any]) -> str:
-    info = data["info"]
+def _verdict(data: ReportData, out: Path) -> str:
+    info = data.info
     parts = [_source(data), "<ul>"]
-    for v in data["verdicts"]:
+    for v in data.verdicts:
         parts.append(
-            f"<li>{_status(v['status']).html} <b>{e(v['requirement'])}</b>: {e(v['text'])}</li>"
+            f"<li>{_status(v.status).html} <b>{e(v.requirement)}</b>: {e(v.text)}</li>"
         )
     parts.append("</ul>")
-    bl = data.get("baseline")
+    bl = data.baseline
     if bl is not None:
         parts.append(f"<p>{e(baseline_verdict(bl))}</p>")
-    if info.get("status") != "complete" or data["missing"]:
-        miss = [k for k, v in data["missing"].items() if v == "missing"]
-        part = [k for k, v in data["missing"].items() if v == "partial"]
+    if info.provenance.status != "complete" or data.missing:
+        miss = [k for k, v in data.missing.items() if v == "missing"]
+        part = [k for k, v in data.missing.items() if v == "partial"]
         parts.append(
             '<div class="box bad"><b>Unfinished campaign</b> (file status '
-            f"{e(info.get('status'))}). "
+            f"{e(info.provenance.status)}). "
             + (f"Missing stages: {e(', '.join(miss))}. " if miss else "")
             + (f"Partial stages: {e(', '.join(part))}. " if part else "")
             + "Sections below show what the file holds; continue the run with "
             "<code>clearance run CAMPAIGN.toml -o FILE --resume</code>.</div>"
         )
-    warns = list(info.get("warnings", []))
+    warns = list(info.warnings)
     if warns:
         parts.append(
             '<div class="box"><b>Warnings of the run</b><ul>'
             + "".join(f"<li>{e(w)}</li>" for w in warns)
             + "</ul></div>"
         )
-    if data["notes"]:
+    if data.notes:
         parts.append(
             '<div class="box"><b>Notes of the report</b><ul>'
-            + "".join(f"<li>{e(n)}</li>" for n in data["notes"])
+            + "".join(f"<li>{e(n)}</li>" for n in data.notes)
             + "</ul></div>"
         )
     return "".join(parts)
 
 
-def _campaign_description(data: Mapping[str, Any]) -> str:
+def _campaign_description(data: ReportData) -> str:
     from clearance.config import tomllib
 
     try:
-        d = tomllib.loads(data["texts"].get("campaign_toml", ""))
+        d = tomllib.loads(data.texts.get("campaign_toml", ""))
         return str(d.get("campaign", {}).get("description", ""))
     except (tomllib.TOMLDecodeError, AttributeError, TypeError):
         return ""
 
 
-def _provenance(data: Mapping[str, Any]) -> str:
+def _provenance_rows(data: ReportData) -> list[tuple[str, Any]]:
+    """The provenance table: file, campaign, status, versions, dates, host, backend."""
     from clearance._version import __version__
 
-    info, root = data["info"], data["root"]
-    el = _num(root.get("elapsed_s"))
-    rows = [
-        ("results file", info.get("file")),
-        ("campaign", root.get("campaign_name")),
+    root = data.root
+    el = _num(root.elapsed_s)
+    return [
+        ("results file", data.info.provenance.file),
+        ("campaign", root.campaign_name),
         ("description", _campaign_description(data)),
-        ("campaign file", root.get("campaign_source")),
-        ("status", root.get("status")),
-        ("package version (clearance, run)", root.get("package_version")),
+        ("campaign file", root.campaign_source),
+        ("status", root.status),
+        ("package version (clearance, run)", root.package_version),
         ("package version (clearance, report)", __version__),
-        ("schema version", root.get("schema_version")),
-        ("created (UTC)", root.get("created_utc")),
-        ("started (UTC)", root.get("started_utc")),
-        ("finished (UTC)", root.get("finished_utc")),
-        ("completed (UTC)", root.get("completed_utc")),
+        ("schema version", root.schema_version),
+        ("created (UTC)", root.created_utc),
+        ("started (UTC)", root.started_utc),
+        ("finished (UTC)", root.finished_utc),
+        ("completed (UTC)", root.completed_utc),
         ("run time", "—" if el is None else f"{el:.1f} s"),
-        ("resumes", root.get("resumes")),
-        ("campaign seed", root.get("campaign_seed")),
-        ("host / platform", f"{root.get('host')} / {root.get('platform')}"),
+        ("resumes", root.resumes),
+        ("campaign seed", root.campaign_seed),
+        ("host / platform", f"{root.host} / {root.platform}"),
         (
             "python / numpy / numba",
-            f"{root.get('python_version')} / "
-            f"{root.get('numpy_version')} / {root.get('numba_version')}",
+            f"{root.python_version} / {root.numpy_version} / {root.numba_version}",
         ),
-        (
-            "parallel backend",
-            f"{root.get('parallel_backend')} ({root.get('parallel_workers')} workers)",
-        ),
-        ("report generated in", f"{data.get('report_seconds', 0.0):.1f} s"),
+        ("parallel backend", f"{root.parallel_backend} ({root.parallel_workers} workers)"),
+        ("report generated in", f"{data.report_seconds:.1f} s"),
     ]
-    out = [_table(["item", "value"], rows)]
-    seeds = data.get("seeds") or {}
+
+
+def _provenance(data: ReportData, out_dir: Path) -> str:
+    out = [_table(["item", "value"], _provenance_rows(data))]
+    seeds = data.seeds or {}
     if seeds:
         srows = []
         for name, s in seeds.items():
@@ -292,9 +308,9 @@ def _provenance(data: Mapping[str, Any]) -> str:
             )
         )
     out.append("<h3>Configurations of the run (as stored in the file)</h3>")
-    for k in sorted(data.get("texts", {})):
-        out.append(_details(k, _pre(data["texts"][k])))
-    bl = data.get("baseline")
+    for k in sorted(data.texts):
+        out.append(_details(k, _pre(data.texts[k])))
+    bl = data.baseline
     if bl is not None:
         out.append(
             _details(
@@ -305,9 +321,9 @@ def _provenance(data: Mapping[str, Any]) -> str:
     return "".join(out)
 
 
-def _tuning_stages(data: Mapping[str, Any]) -> str:
+def _tuning_stages(data: ReportData) -> str:
     """The stages of a tuning campaign (library parts, iterations, verifications)."""
-    st = data.get("inspect", {}).get("stages", {})
+    st = data.inspection.stages
     rows = [(k, _status(str(v))) for k, v in st.items()]
     if not rows:
         return (
@@ -322,37 +338,34 @@ def _tuning_stages(data: Mapping[str, Any]) -> str:
     )
 
 
-def _stages(data: Mapping[str, Any]) -> str:
-    info = data["info"]
+def _stage_row(info: ClearanceInspection, name: str, status: str) -> tuple[Any, ...]:
+    """A row of the stages table: criterion, stage (worst marked), status, method,
+    evaluations, worst value and run time of stage ``name`` (``criterion/stage``)."""
+    crit, _, stage = name.rpartition("/")
+    c = info.criteria.get(crit)
+    d = None if c is None else c.stages.get(stage)
+    mark = " (worst)" if c is not None and c.worst_stage == stage else ""
+    if d is None:
+        return (crit, stage + mark, _status(status), "—" if stage != "worst" else "replay",
+                "—", _fmt(None, ".6g"), _fmt(None, ".1f", " s"))
+    return (crit, stage + mark, _status(status), d.method, d.evaluations,
+            _fmt(d.worst, ".6g"), _fmt(d.elapsed_s, ".1f", " s"))
+
+
+def _stages(data: ReportData, out_dir: Path) -> str:
+    info = data.info
     pre = ""
-    src = data.get("source")
+    src = data.source
     if src is not None:
         pre = (
             _tuning_stages(data) + "<h3>Verification clearance of the final design "
-            f"({e(src['prefix'])})</h3>" + _source(data)
+            f"({e(src.prefix)})</h3>" + _source(data)
         )
-    rows = []
-    for s, st in info["stages"].items():
-        crit, _, stage = s.rpartition("/")
-        d = info.get("criteria", {}).get(crit, {}).get("stages", {}).get(stage, {})
-        mark = (
-            " (worst)" if info.get("criteria", {}).get(crit, {}).get("worst_stage") == stage else ""
-        )
-        rows.append(
-            (
-                crit,
-                stage + mark,
-                _status(st),
-                d.get("method", "—" if stage != "worst" else "replay"),
-                d.get("evaluations", "—"),
-                _fmt(d.get("worst"), ".6g"),
-                _fmt(d.get("elapsed_s"), ".1f", " s"),
-            )
-        )
-    n_miss = sum(1 for v in info["stages"].values() if v != "complete")
+    rows = [_stage_row(info, s, st) for s, st in info.stages.items()]
+    n_miss = sum(1 for v in info.stages.values() if v != "complete")
     head = (
-        f"<p>{len(info['stages'])} planned stages, "
-        f"{len(info['stages']) - n_miss} complete"
+        f"<p>{len(info.stages)} planned stages, "
+        f"{len(info.stages) - n_miss} complete"
         + (f', <span class="fail">{n_miss} not complete</span>' if n_miss else "")
         + ".  “worst” is the most critical value the stage found.</p>"
     )
@@ -376,9 +389,9 @@ def _lpv_header(text: str) -> str:
     return " ".join(lines)
 
 
-def _lpv(data: Mapping[str, Any]) -> str:
+def _lpv(data: ReportData, out_dir: Path) -> str:
     out = []
-    text = data.get("texts", {}).get("plant_toml_lpv")
+    text = data.texts.get("plant_toml_lpv")
     if text:
         hdr = _lpv_header(text)
         out.append(
@@ -387,15 +400,15 @@ def _lpv(data: Mapping[str, Any]) -> str:
         )
         out.append(f"<blockquote>{e(hdr) if hdr else '(no header)'}</blockquote>")
         out.append(_details("LPV coefficients of the run", _pre(text)))
-    lp = data.get("lpv")
-    if lp:
+    lp = data.lpv
+    if lp is not None:
         out.append(
-            f"<p>Fit results file <code>{e(lp.get('file'))}</code> "
-            f"(method {e(lp.get('method'))}, written {e(lp.get('created_utc'))} by "
-            f"clearance {e(lp.get('package_version'))}): <code>{e(lp.get('command'))}"
+            f"<p>Fit results file <code>{e(lp.file)}</code> "
+            f"(method {e(lp.method)}, written {e(lp.created_utc)} by "
+            f"clearance {e(lp.package_version)}): <code>{e(lp.command)}"
             "</code></p>"
         )
-        fit = lp.get("fit", {})
+        fit = lp.fit or {}
         if fit:
             out.append(
                 f"<p>IPOPT status {e(fit.get('status'))} after "
@@ -412,17 +425,17 @@ def _lpv(data: Mapping[str, Any]) -> str:
         ]
         rows = [
             [m] + [_fmt(v.get(k), ".3e") for k, _ in metrics]
-            for m, v in lp.get("models", {}).items()
+            for m, v in lp.models.items()
         ]
         out.append("<h3>Held-out quality (flight points and inputs not used in the fit)</h3>")
         out.append(_table(["model"] + [t for _, t in metrics], rows, num_cols=(1, 2, 3, 4, 5)))
-        same = _lpv_same(lp.get("coefficients"), text)
+        same = _lpv_same(lp.coefficients, text)
         if same is not None:
             out.append(
                 f"<p>The campaign's LPV coefficients are {'' if same else '<b>not</b> '}"
                 "those of this fit.</p>"
             )
-    out.append(_figs(data, "lpv", data["_out"]))
+    out.append(_figs(data, "lpv", out_dir))
     return "".join(out)
 
 
@@ -443,10 +456,46 @@ def _lpv_same(coef: Mapping[str, Any] | None, text: str | None) -> bool | None:
         return False
 
 
-def _tuning(data: Mapping[str, Any]) -> str:
-    t = data.get("tuning") or {"front": [], "status": "missing", "objectives": []}
+#: The tuning section of a tuning file whose ``/tuning`` group is not there yet.
+_NO_TUNING = TuningData(front=np.zeros((0, 2)), chosen=None, paper=None,
+                        population=np.zeros((0, 2)), rule=None, status="missing",
+                        objectives=[], evaluations=0, final_front=True, front_iteration=None,
+                        final_summary=True, speedup=None)
+
+
+def _tuning_text(t: TuningData) -> str:
+    """The tuning's status, front, evaluations, objectives and choice rule (markup)."""
+    front = (
+        f"{len(t.front)} designs on the Pareto front"
+        if t.final_front
+        else (
+            "the final Pareto front is not in the file yet; "
+            + (
+                f"{len(t.front)} designs on the front of iteration {t.front_iteration}"
+                if t.front_iteration is not None
+                else "no iteration has a front yet"
+            )
+        )
+    )
+    return (
+        f"<p>Tuning status {e(t.status)}; {e(front)}, {t.evaluations} "
+        f"evaluated; objectives {e(', '.join(t.objectives))}.  Choice rule: "
+        f"{e(t.rule or '—')}.  "
+        + (
+            "The bounds are the worse of the residual library's and the fresh verification "
+            "clearance's."
+            if t.final_summary
+            else "The campaign has not finished: the chosen design's numbers are the residual "
+            "library's prediction only (no verdict yet)."
+        )
+        + "</p>"
+    )
+
+
+def _tuning(data: ReportData, out_dir: Path) -> str:
+    t = data.tuning or _NO_TUNING
     rows = []
-    for label, d in (("chosen design", t.get("chosen")), ("paper's design", t.get("paper"))):
+    for label, d in (("chosen design", t.chosen), ("paper's design", t.paper)):
         if not d:
             continue
         rows.append(
@@ -457,31 +506,7 @@ def _tuning(data: Mapping[str, Any]) -> str:
                 _verdict_word(d.get("verified")),
             )
         )
-    front = (
-        f"{len(t['front'])} designs on the Pareto front"
-        if t.get("final_front", True)
-        else (
-            "the final Pareto front is not in the file yet; "
-            + (
-                f"{len(t['front'])} designs on the front of iteration {t.get('front_iteration')}"
-                if t.get("front_iteration") is not None
-                else "no iteration has a front yet"
-            )
-        )
-    )
-    out = [
-        f"<p>Tuning status {e(t.get('status'))}; {e(front)}, {t.get('evaluations', 0)} "
-        f"evaluated; objectives {e(', '.join(t.get('objectives', [])))}.  Choice rule: "
-        f"{e(t.get('rule') or '—')}.  "
-        + (
-            "The bounds are the worse of the residual library's and the fresh verification "
-            "clearance's."
-            if t.get("final_summary", True)
-            else "The campaign has not finished: the chosen design's numbers are the residual "
-            "library's prediction only (no verdict yet)."
-        )
-        + "</p>"
-    ]
+    out = [_tuning_text(t)]
     if rows:
         out.append(
             _table(
@@ -501,12 +526,12 @@ def _tuning(data: Mapping[str, Any]) -> str:
                 num_cols=(1, 2, 3, 4, 5, 6, 7, 8),
             )
         )
-    elif data.get("source") is not None:
+    elif data.source is not None:
         out.append(
             '<p class="na">No design has been chosen yet (the tuning search of the '
             "first iteration did not finish).</p>"
         )
-    sp = t.get("speedup")
+    sp = t.speedup
     if sp:
         out.append(
             f"<p>Library speed-up: {e(sp.get('population'))} tunings evaluated on "
@@ -517,31 +542,31 @@ def _tuning(data: Mapping[str, Any]) -> str:
         )
     out.append(_iterations_table(data))
     out.append(_paper_note(data))
-    out.append(_figs(data, "tuning", data["_out"]))
+    out.append(_figs(data, "tuning", out_dir))
     return "".join(out)
 
 
-def _iterations_table(data: Mapping[str, Any]) -> str:
+def _iterations_table(data: ReportData) -> str:
     """The tuning iterations: design, the library's and the verification's bounds, verdict."""
-    its = data.get("iterations") or []
-    if data.get("source") is None:
+    its = data.iterations
+    if data.source is None:
         return ""
     if not its:
         return '<p class="na">No tuning iteration is in the file yet.</p>'
     rows = []
     for h in its:
-        lib, ver = h["library"], h["verification"]
-        res = h["result"]
-        cls = "pass" if h["verified"] is True else ("fail" if h["verified"] is False else "na")
+        lib, ver = h.library, h.verification
+        res = h.result
+        cls = "pass" if h.verified is True else ("fail" if h.verified is False else "na")
         rows.append(
             (
-                h["iteration"],
+                h.iteration,
                 *_fmts(h, DESIGN_KEYS),
                 *_fmts(lib, ("J_f", "J_d"), ".5g"),
                 *_fmts(ver, ("J_f", "J_d"), ".5g"),
-                _theta_fmt(lib.get("theta_det_worst")),
-                _theta_fmt(ver.get("theta_det_worst")),
-                "—" if h.get("library_size") is None else h["library_size"],
+                _theta_fmt(lib.theta_det_worst),
+                _theta_fmt(ver.theta_det_worst),
+                "—" if h.library_size is None else h.library_size,
                 _Raw(f'<span class="{cls}">{e(res)}</span>'),
             )
         )
@@ -572,39 +597,39 @@ def _iterations_table(data: Mapping[str, Any]) -> str:
     )
 
 
-def _paper_note(data: Mapping[str, Any]) -> str:
+def _paper_note(data: ReportData) -> str:
     """Where the paper design's verification stands (its numbers are in the bounds and
     Table 1 sections)."""
-    pv = data.get("paper_verification")
-    if data.get("source") is None:
+    pv = data.paper_verification
+    if data.source is None:
         return ""
     if pv is None:
         return (
             '<p class="muted">The campaign does not verify the paper\'s design '
             "(<code>[tuning] paper = false</code>).</p>"
         )
-    if pv["status"] == "missing":
+    if pv.status == "missing":
         return (
             '<p class="na">The paper design\'s verification clearance '
-            f"(<code>{e(pv['prefix'])}</code>) is not in the file yet: its column in the "
+            f"(<code>{e(pv.prefix)}</code>) is not in the file yet: its column in the "
             "bounds and Table 1 is empty.</p>"
         )
-    d = pv.get("design") or {}
+    d = pv.design
+    alpha, beta, gamma, j_th = _fmts(d, ("alpha", "beta", "gamma", "J_th"))
     return (
-        f"<p>The paper's design (α = {_fmt(d.get('alpha'), '.4g')}, β = "
-        f"{_fmt(d.get('beta'), '.4g')}, γ = {_fmt(d.get('gamma'), '.4g')} 1/s, J_th = "
-        f"{_fmt(d.get('J_th'), '.4g')}) was cleared afresh on our plant "
-        f"(<code>{e(pv['prefix'])}</code>, status {e(pv['status'])}"
-        + (f", missing stages: {e(', '.join(pv['missing']))}" if pv["missing"] else "")
-        + f"): J_f = {_fmt(pv.get('J_f'), '.4g')}, J_d = {_fmt(pv.get('J_d'), '.4g')}, "
-        f"gap = {_fmt(pv.get('gap'), '.4g')}, worst ϑ_det = "
-        f"{_theta_fmt(pv.get('theta_det_worst'))}; beside the tuned design in the bounds "
+        f"<p>The paper's design (α = {alpha}, β = {beta}, γ = {gamma} 1/s, J_th = "
+        f"{j_th}) was cleared afresh on our plant "
+        f"(<code>{e(pv.prefix)}</code>, status {e(pv.status)}"
+        + (f", missing stages: {e(', '.join(pv.missing))}" if pv.missing else "")
+        + f"): J_f = {_fmt(pv.J_f, '.4g')}, J_d = {_fmt(pv.J_d, '.4g')}, "
+        f"gap = {_fmt(pv.gap, '.4g')}, worst ϑ_det = "
+        f"{_theta_fmt(pv.theta_det_worst)}; beside the tuned design in the bounds "
         "and Table 1 sections.</p>"
     )
 
 
-def _scenario_summary(w: Mapping[str, Any]) -> str:
-    a = w["attrs"]
+def _scenario_summary(w: WorstCaseData) -> str:
+    a = w.attrs
     return (
         f"value {_fmt(a.get('value'), '.6g')} (stage {a.get('stage')}, replay "
         f"{_fmt(a.get('replay_value'), '.6g')}), noise seed {a.get('noise_seed')}, run with "
@@ -612,19 +637,19 @@ def _scenario_summary(w: Mapping[str, Any]) -> str:
     )
 
 
-def _bound_rows(info: Mapping[str, Any]) -> list[str]:
+def _bound_rows(b: Bounds | PaperVerification) -> list[str]:
     """J_f, J_d, gap, normalised gap, J_th, κ and threshold mode of one clearance."""
-    jf, jd = _num(info.get("J_f")), _num(info.get("J_d"))
-    gap = _num(info.get("gap"))
-    neg = info.get("negative_gap") or (gap is not None and gap < 0)
+    jf, jd = _num(b.J_f), _num(b.J_d)
+    gap = _num(b.gap)
+    neg = getattr(b, "negative_gap", False) or (gap is not None and gap < 0)
     return [
         _fmt(jf, ".6g"),
         _fmt(jd, ".6g"),
         _fmt(gap, ".6g") + ("  NEGATIVE" if neg else ""),
         _fmt((jd - jf) / jd if jf is not None and jd else None, ".4f"),
-        _fmt(info.get("threshold"), ".6g"),
-        _fmt(info.get("kappa"), ".3g"),
-        info.get("threshold_mode") or "—",
+        _fmt(b.threshold, ".6g"),
+        _fmt(b.kappa, ".3g"),
+        b.threshold_mode or "—",
     ]
 
 
@@ -639,13 +664,13 @@ _BOUND_NAMES = (
 )
 
 
-def _bounds(data: Mapping[str, Any]) -> str:
-    info = data["info"]
-    src, pv = data.get("source"), data.get("paper_verification")
-    cols = [_bound_rows(info)]
+def _bounds(data: ReportData, out_dir: Path) -> str:
+    info = data.info
+    src, pv = data.source, data.paper_verification
+    cols = [_bound_rows(info.bounds)]
     header = ["quantity", "value"]
     if src is not None:
-        it = src.get("iteration")
+        it = src.iteration
         header = [
             "quantity",
             "tuned design" + ("" if it is None else f" (verification of iteration {it})"),
@@ -655,25 +680,24 @@ def _bounds(data: Mapping[str, Any]) -> str:
             header.append("paper design (our plant, verification)")
     rows = [(n, *(c[i] for c in cols)) for i, n in enumerate(_BOUND_NAMES)]
     out = [_source(data), _table(header, rows, num_cols=tuple(range(1, len(header))))]
-    if pv is not None and pv["status"] == "missing":
+    if pv is not None and pv.status == "missing":
         out.append('<p class="na">The paper design\'s verification is not in the file yet.</p>')
-    for name, w in data["worst"].items():
-        kind = data["criterion_attrs"].get(name, {}).get("kind")
-        if kind not in ("false_alarm", "detection"):
+    for name, w in data.worst.items():
+        if data.kind_of(name) not in ("false_alarm", "detection"):
             continue
         out.append(
             f"<h3>Worst case of {e(name)}</h3><p>{e(_scenario_summary(w))}; "
             + _replay_hint(data, name)
             + ".</p>"
         )
-        out.append(_worst_case_body(data, name, w))
-    for name, d in (data.get("search") or {}).items():
+        out.append(_worst_case_body(data, name, w, out_dir))
+    for name, d in data.search.items():
         if d["kind"] in ("false_alarm", "detection"):
             out.append(f"<h3>Where the searches of {e(name)} went</h3>"
-                       + _search_fig(data, name))
+                       + _figs_named(data, f"search_{_safe(name)}.png", out_dir))
     for name in ("J_f", "J_d"):
-        if name in info.get("stages", {}) or any(s.startswith(f"{name}/") for s in info["stages"]):
-            if name not in data["worst"]:
+        if name in info.stages or any(s.startswith(f"{name}/") for s in info.stages):
+            if name not in data.worst:
                 out.append(
                     f'<p class="na">The worst case of {e(name)} is not in the file '
                     "(stage missing).</p>"
@@ -681,32 +705,25 @@ def _bounds(data: Mapping[str, Any]) -> str:
     return "".join(out)
 
 
-def _worst_case_body(data: Mapping[str, Any], name: str, w: Mapping[str, Any]) -> str:
+def _worst_case_body(data: ReportData, name: str, w: WorstCaseData, out_dir: Path) -> str:
     """The stored scenario (folded) and the figure of criterion ``name``'s worst case."""
     out = []
-    if w.get("scenario_toml"):
-        out.append(_details(f"scenario of the worst case of {name}", _pre(w["scenario_toml"])))
-    out.append("".join(_figure(f, data["_out"]) for f in data["figures"]
-                       if f["file"] == f"worst_{_safe(name)}.png"))
+    if w.scenario_toml:
+        out.append(_details(f"scenario of the worst case of {name}", _pre(w.scenario_toml)))
+    out.append(_figs_named(data, f"worst_{_safe(name)}.png", out_dir))
     return "".join(out)
 
 
-def _search_fig(data: Mapping[str, Any], name: str) -> str:
-    """The search figure of criterion ``name`` (markup; empty when it was not drawn)."""
-    return "".join(_figure(f, data["_out"]) for f in data["figures"]
-                   if f["file"] == f"search_{_safe(name)}.png")
-
-
-def _replay_hint(data: Mapping[str, Any], name: str) -> str:
+def _replay_hint(data: ReportData, name: str) -> str:
     """How to get the scenario of a worst case out of the file (markup)."""
-    src = data.get("source")
+    src = data.source
     if src is not None:
         return (
-            f"its scenario is stored at <code>{e(src['prefix'])}/stages/{e(name)}/worst/"
+            f"its scenario is stored at <code>{e(src.prefix)}/stages/{e(name)}/worst/"
             "scenario_toml</code> (below)"
         )
     return (
-        f"replay with <code>clearance export-scenario {e(data['info'].get('file'))} "
+        f"replay with <code>clearance export-scenario {e(data.info.provenance.file)} "
         f"{e(name)} -o wc.toml</code>"
     )
 
@@ -717,7 +734,7 @@ def _safe(name: str) -> str:
     return safe_name(name)
 
 
-def _table1(data: Mapping[str, Any]) -> str:
+def _table1(data: ReportData, out_dir: Path) -> str:
     from clearance.report.table import (
         PAPER_CITATION,
         frequency_error_cell,
@@ -726,11 +743,11 @@ def _table1(data: Mapping[str, Any]) -> str:
         planned_cases,
     )
 
-    pv = data.get("paper_verification")
+    pv = data.paper_verification
     pd = pv is not None
-    fe = any(r.get("frequency_error") is not None for r in data["rows"])
+    fe = any(r.get("frequency_error") is not None for r in data.rows)
     rows = []
-    for r in data["rows"]:
+    for r in data.rows:
         ok = r["identified"] and r["theta_det"] <= 1.0
         rows.append(
             (
@@ -749,8 +766,8 @@ def _table1(data: Mapping[str, Any]) -> str:
                 *((_identified_html(frequency_error_cell(r)),) if fe else ()),
             )
         )
-    have = {r["case"] for r in data["rows"]}
-    for c in planned_cases(data["info"]):
+    have = {r["case"] for r in data.rows}
+    for c in planned_cases(data.info.stages):
         if c not in have:
             rows.append(
                 (
@@ -790,13 +807,13 @@ def _table1(data: Mapping[str, Any]) -> str:
         intro = (
             "  Ours is the tuned design; “paper design (our plant)” is the paper's "
             "design (α, β, γ, J_th of §7) cleared afresh on our plant with the same "
-            f"searches ({e(pv['prefix'])}, status {e(pv['status'])}); “paper” is the "
+            f"searches ({e(pv.prefix)}, status {e(pv.status)}); “paper” is the "
             "paper's own Table 1."
         )
     out = [
         _source(data),
         f"<p>Ours: worst case over the searched envelope, manoeuvres, wind, OFC phase and "
-        f"onset with J_th = {_fmt(data['info'].get('threshold'), '.4g')}.  Paper: "
+        f"onset with J_th = {_fmt(data.info.bounds.threshold, '.4g')}.  Paper: "
         f"{e(PAPER_CITATION)}.  The OFC amplitudes are ours (the paper does not give them); "
         f"t_detec = 3/f.  Identified bin: the centre frequency of the DFT bin (eq. 19) that "
         "named the OFC in the worst case, and whether that bin contains the true frequency"
@@ -805,18 +822,18 @@ def _table1(data: Mapping[str, Any]) -> str:
         + f".{intro}</p>",
         _table(header, rows, num_cols=tuple(range(1, len(header) - (2 if fe else 1)))),
         _library_worse_note(data),
-        "".join(_figure(f, data["_out"]) for f in data["figures"] if f["file"] == "table1.png"),
+        _figs_named(data, "table1.png", out_dir),
     ]
-    for name, w in data["worst"].items():
-        if data["criterion_attrs"].get(name, {}).get("kind") != "detection_time":
+    for name, w in data.worst.items():
+        if data.kind_of(name) != "detection_time":
             continue
         out.append(f"<h3>Worst case of {e(name)}</h3><p>{e(_scenario_summary(w))}.</p>")
-        out.append(_worst_case_body(data, name, w))
-    searched = [n for n, d in (data.get("search") or {}).items()
-                if d["kind"] == "detection_time"]
+        out.append(_worst_case_body(data, name, w, out_dir))
+    searched = [n for n, d in data.search.items() if d["kind"] == "detection_time"]
     if searched:
         out.append("<h3>Where the searches of ϑ_det went</h3>"
-                   + "".join(_details(f"{n}: evaluated scenarios", _search_fig(data, n))
+                   + "".join(_details(f"{n}: evaluated scenarios",
+                                      _figs_named(data, f"search_{_safe(n)}.png", out_dir))
                              for n in searched))
     return "".join(out)
 
@@ -835,7 +852,7 @@ def _theta_fmt(v: Any) -> str:
     return f"missed (ϑ = {float(v):g})" if is_missed(v) else _fmt(v, ".3f")
 
 
-def _library_worse_text(data: Mapping[str, Any]) -> str:
+def _library_worse_text(data: ReportData) -> str:
     from clearance.report.verdicts import library_worse, theta_text
 
     w = library_worse(data)
@@ -847,29 +864,29 @@ def _library_worse_text(data: Mapping[str, Any]) -> str:
             + "; ".join(f"{c}: {theta_text(v)}" for c, v in w) + ".")
 
 
-def _library_worse_note(data: Mapping[str, Any]) -> str:
+def _library_worse_note(data: ReportData) -> str:
     t = _library_worse_text(data)
     return f'<p class="fail">{e(t)}</p>' if t else ""
 
 
-def _montecarlo(data: Mapping[str, Any]) -> str:
-    info = data["info"]
+def _montecarlo(data: ReportData, out_dir: Path) -> str:
+    info = data.info
     rows = []
-    for name, v in info.get("validation", {}).items():
-        b = _num(data["criterion_attrs"].get(name, {}).get("search_bound"))
-        n = v.get("n") or 0
-        exc = v.get("exceedances")
+    for name, v in info.validation.items():
+        b = data.search_bound(name)
+        n = v.n or 0
+        exc = v.exceedances
         rows.append(
             (
                 name,
-                v.get("n"),
+                v.n,
                 _Raw('<span class="pass">0</span>')
                 if exc == 0
                 else _Raw(f'<span class="fail">{e(exc)}</span>'),
-                _fmt(v.get("worst"), ".6g"),
+                _fmt(v.worst, ".6g"),
                 _fmt(b, ".6g"),
                 _fmt(3.0 / n if n else None, ".3g"),
-                v.get("text"),
+                v.text,
             )
         )
     out = [
@@ -882,20 +899,21 @@ def _montecarlo(data: Mapping[str, Any]) -> str:
             rows,
             num_cols=(1, 2, 3, 4, 5),
         ),
-        _run_statistics_html(info),
-        _rule_comparison_html(info),
-        _figs(data, "montecarlo", data["_out"]),
+        _run_statistics_html(info.criteria),
+        _rule_comparison_html(info.criteria),
+        _figs(data, "montecarlo", out_dir),
     ]
     return "".join(out)
 
 
-def rule_comparison_rows(info: Mapping[str, Any]) -> list[tuple[Any, ...]]:
+def rule_comparison_rows(criteria: Mapping[str, CriterionRecord]) -> list[tuple[Any, ...]]:
     """Rows (criterion, violation, runs, then per rule: violations per run and median) of the
     identification rules compared on the same validation runs
-    (:mod:`clearance.campaign.rules`), from :func:`inspect`'s ``rule_comparison``."""
+    (:mod:`clearance.campaign.rules`), from the criteria's ``rule_comparison``
+    (:class:`~clearance.campaign.inspection.CriterionRecord`)."""
     rows = []
-    for name, c in info.get("criteria", {}).items():
-        rc = c.get("rule_comparison")
+    for name, c in criteria.items():
+        rc = c.rule_comparison
         if not rc:
             continue
         own, other = rc["own_rule"], rc["rule"]
@@ -909,11 +927,11 @@ def rule_comparison_rows(info: Mapping[str, Any]) -> list[tuple[Any, ...]]:
     return rows
 
 
-def _rule_comparison_html(info: Mapping[str, Any]) -> str:
-    rows = rule_comparison_rows(info)
+def _rule_comparison_html(criteria: Mapping[str, CriterionRecord]) -> str:
+    rows = rule_comparison_rows(criteria)
     if not rows:
         return ""
-    rc = next(c["rule_comparison"] for c in info["criteria"].values() if c.get("rule_comparison"))
+    rc = next(c.rule_comparison for c in criteria.values() if c.rule_comparison)
     own, other = rc["own_rule"], rc["rule"]
     return (
         "<h3>Identification rules on the same runs</h3>"
@@ -938,17 +956,18 @@ def _pct_ci(d: Mapping[str, Any] | None) -> str:
             f"{100 * lo:.3g}–{100 * hi:.3g} %)")
 
 
-def run_statistics_rows(info: Mapping[str, Any]) -> list[tuple[Any, ...]]:
+def run_statistics_rows(criteria: Mapping[str, CriterionRecord]) -> list[tuple[Any, ...]]:
     """Rows (criterion, noise quantile, runs, beyond J_th, beyond the bound, noise check at
-    the worst case) of the per-run statistics of a results file's :func:`inspect` dict."""
+    the worst case) of the per-run statistics of a results file's criteria
+    (:class:`~clearance.campaign.inspection.CriterionRecord`)."""
     rows = []
-    for name, c in info.get("criteria", {}).items():
-        st, nc, nz = c.get("run_statistics"), c.get("noise_check"), c.get("noise") or {}
+    for name, c in criteria.items():
+        st, nc, nz = c.run_statistics, c.noise_check, c.noise
         if not st and not nc:
             continue
-        q = nz.get("quantile")
-        qtxt = (f"q = {q:g} at {100 * nz['confidence']:g} % ({nz['seeds']} draws, rank "
-                f"{nz['rank']})" if q is not None else f"worst of {nz.get('seeds')} draws")
+        q = nz.quantile
+        qtxt = (f"q = {q:g} at {100 * nz.confidence:g} % ({nz.seeds} draws, rank "
+                f"{nz.rank})" if q is not None else f"worst of {nz.seeds} draws")
         chk = "—"
         if nc:
             allowed = nc.get("expected_at_most")
@@ -964,8 +983,8 @@ def run_statistics_rows(info: Mapping[str, Any]) -> list[tuple[Any, ...]]:
     return rows
 
 
-def _run_statistics_html(info: Mapping[str, Any]) -> str:
-    rows = run_statistics_rows(info)
+def _run_statistics_html(criteria: Mapping[str, CriterionRecord]) -> str:
+    rows = run_statistics_rows(criteria)
     if not rows:
         return ""
     return (
@@ -989,13 +1008,14 @@ def _run_statistics_html(info: Mapping[str, Any]) -> str:
 
 
 
-def re_search_rows(info: Mapping[str, Any]) -> list[tuple[str, str, str, str, str, str]]:
+def re_search_rows(criteria: Mapping[str, CriterionRecord]
+                   ) -> list[tuple[str, str, str, str, str, str]]:
     """Rows (criterion, stage, method, value, simulations to within 1 % of the bound, the
     criterion's spread of the optimizers' values / tolerance) of the independent searches
-    (:func:`clearance.campaign.re_search_stats`)."""
+    (:func:`clearance.campaign.re_search_stats`) of a results file's criteria."""
     rows = []
-    for name, c in info.get("criteria", {}).items():
-        rs = c.get("re_search")
+    for name, c in criteria.items():
+        rs = c.re_search
         if not rs:
             continue
         sp = ("—" if rs.get("spread") is None else
@@ -1009,10 +1029,10 @@ def re_search_rows(info: Mapping[str, Any]) -> list[tuple[str, str, str, str, st
     return rows
 
 
-def _convergence(data: Mapping[str, Any]) -> str:
-    warns = [w for w in data["info"].get("warnings", []) if "BEATEN" in w]
-    out = [_source(data), _figs(data, "convergence", data["_out"])]
-    rows = re_search_rows(data["info"])
+def _convergence(data: ReportData, out_dir: Path) -> str:
+    warns = [w for w in data.info.warnings if "BEATEN" in w]
+    out = [_source(data), _figs(data, "convergence", out_dir)]
+    rows = re_search_rows(data.info.criteria)
     if rows:
         out.append(
             "<p>Independent searches of each bound (seeds drawn independently; "
@@ -1130,8 +1150,8 @@ def _baseline_case_row(c: Mapping[str, Any]) -> tuple[Any, ...]:
     )
 
 
-def _baseline(data: Mapping[str, Any]) -> str:
-    bl = data["baseline"]
+def _baseline(data: ReportData, out_dir: Path) -> str:
+    bl = data.baseline
     out = [_source(data), f"<p>{e(bl['method'])}</p>"]
     fl = bl["flops"]
     out.append(
@@ -1180,7 +1200,7 @@ def _baseline(data: Mapping[str, Any]) -> str:
     )
     for n in bl.get("notes", []):
         out.append(f'<p class="na">{e(n)}</p>')
-    out.append(_figs(data, "baseline", data["_out"]))
+    out.append(_figs(data, "baseline", out_dir))
     return "".join(out)
 
 
@@ -1198,29 +1218,26 @@ _RENDER = {
 }
 
 
-def render_html(data: dict[str, Any], out_dir: str | Path) -> str:
+def render_html(data: ReportData, out_dir: str | Path) -> str:
     """The report page (figures read from ``out_dir`` and embedded)."""
-    data["_out"] = Path(out_dir)
-    try:
-        secs = data.get("sections") or present_sections(data)
-        info = data["info"]
-        body = []
-        for s in secs:
-            body.append(f'<section id="{s}"><h2>{e(_TITLES[s])}</h2>{_RENDER[s](data)}</section>')
-        nav = " ".join(f'<a href="#{s}">{e(_TITLES[s])}</a>' for s in secs)
-        title = f"Clearance report — {info.get('campaign')}"
-        return (
-            '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
-            f'<title>{e(title)}</title><meta name="viewport" content="width=device-width'
-            f', initial-scale=1"><style>{CSS}</style></head><body>'
-            f'<h1>{e(title)}</h1><p class="muted">Worst-case clearance of the OFC monitor '
-            "(Varga &amp; Ossmann, LPV-model based identification of oscillatory failure "
-            f"cases) from <code>{e(info.get('file'))}</code>, status "
-            f"<b>{e(info.get('status'))}</b>.</p><nav>{nav}</nav>{''.join(body)}"
-            "</body></html>\n"
-        )
-    finally:
-        data.pop("_out", None)
+    out = Path(out_dir)
+    secs = data.sections or present_sections(data)
+    pv = data.info.provenance
+    body = []
+    for s in secs:
+        body.append(f'<section id="{s}"><h2>{e(_TITLES[s])}</h2>{_RENDER[s](data, out)}</section>')
+    nav = " ".join(f'<a href="#{s}">{e(_TITLES[s])}</a>' for s in secs)
+    title = f"Clearance report — {pv.campaign}"
+    return (
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        f'<title>{e(title)}</title><meta name="viewport" content="width=device-width'
+        f', initial-scale=1"><style>{CSS}</style></head><body>'
+        f'<h1>{e(title)}</h1><p class="muted">Worst-case clearance of the OFC monitor '
+        "(Varga &amp; Ossmann, LPV-model based identification of oscillatory failure "
+        f"cases) from <code>{e(pv.file)}</code>, status "
+        f"<b>{e(pv.status)}</b>.</p><nav>{nav}</nav>{''.join(body)}"
+        "</body></html>\n"
+    )
 
 
 # ------------------------------------------------------------------------------ Markdown
@@ -1240,18 +1257,17 @@ def _md_code(v: Any) -> str:
     return md_code(v)
 
 
-def _markdown_tuning(data: Mapping[str, Any]) -> list[str]:
+def _markdown_tuning(data: ReportData) -> list[str]:
     """The ``## Tuning`` part of ``summary.md``: the designs, the iterations, what is
     missing."""
-    t = data.get("tuning") or {}
+    t = data.tuning or _NO_TUNING
     L = [
         "## Tuning",
         "",
-        f"Tuning status {_md(t.get('status', 'missing'))}; choice rule: "
-        f"{_md(t.get('rule') or '—')}.",
+        f"Tuning status {_md(t.status)}; choice rule: {_md(t.rule or '—')}.",
         "",
     ]
-    designs = [(n, d) for n, d in (("chosen", t.get("chosen")), ("paper", t.get("paper"))) if d]
+    designs = [(n, d) for n, d in (("chosen", t.chosen), ("paper", t.paper)) if d]
     if designs:
         L += [
             "| design | α | β | γ [1/s] | J_th | J_f | J_d | (J_d − J_f)/J_d | worst ϑ_det "
@@ -1267,7 +1283,7 @@ def _markdown_tuning(data: Mapping[str, Any]) -> list[str]:
                 f"{_verdict_word(d.get('verified'))} |"
             )
         L.append("")
-    its = data.get("iterations") or []
+    its = data.iterations
     if its:
         L += [
             "| iteration | α | β | γ [1/s] | J_th | J_f library | J_d library "
@@ -1275,32 +1291,26 @@ def _markdown_tuning(data: Mapping[str, Any]) -> list[str]:
             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
         ]
         for h in its:
-            lib, ver = h["library"], h["verification"]
-            L.append(
-                f"| {h['iteration']} | {_fmt(h.get('alpha'))} | {_fmt(h.get('beta'))} | "
-                f"{_fmt(h.get('gamma'))} | {_fmt(h.get('J_th'))} | "
-                f"{_fmt(lib.get('J_f'), '.5g')} | {_fmt(lib.get('J_d'), '.5g')} | "
-                f"{_fmt(ver.get('J_f'), '.5g')} | {_fmt(ver.get('J_d'), '.5g')} | "
-                f"{_md(h['result'])} |"
-            )
+            cells = (*_fmts(h, DESIGN_KEYS), *_fmts(h.library, ("J_f", "J_d"), ".5g"),
+                     *_fmts(h.verification, ("J_f", "J_d"), ".5g"))
+            L.append(f"| {h.iteration} | " + " | ".join(cells) + f" | {_md(h.result)} |")
         L.append("")
     else:
         L += ["No tuning iteration is in the file yet.", ""]
-    pv = data.get("paper_verification")
-    if pv is not None and pv["status"] == "missing":
-        L += [f"The paper design's verification (`{_md_code(pv['prefix'])}`) is missing.", ""]
+    pv = data.paper_verification
+    if pv is not None and pv.status == "missing":
+        L += [f"The paper design's verification (`{_md_code(pv.prefix)}`) is missing.", ""]
     return L
 
 
-def _md_bounds(data: Mapping[str, Any], src: Mapping[str, Any] | None) -> list[str]:
+def _md_bounds(data: ReportData, src: Source | None) -> list[str]:
     """The bounds of ``summary.md`` (a tuning file: the tuned and the paper design's)."""
-    info = data["info"]
     L: list[str] = []
-    cols = [info]
+    cols: list[Any] = [data.info.bounds]
     head = "| quantity | value |"
-    pv = data.get("paper_verification")
+    pv = data.paper_verification
     if src is not None:
-        it = src.get("iteration")
+        it = src.iteration
         head = (
             "| quantity | tuned design"
             + ("" if it is None else f" (verification of iteration {it})")
@@ -1311,7 +1321,7 @@ def _md_bounds(data: Mapping[str, Any], src: Mapping[str, Any] | None) -> list[s
             head += " paper design (our plant, verification) |"
     L += (
         ["## Bounds", ""]
-        + ([_md(src["text"]), ""] if src is not None else [])
+        + ([_md(src.text), ""] if src is not None else [])
         + [head, "|---|" + "---:|" * len(cols)]
     )
     for label, key in (
@@ -1320,27 +1330,28 @@ def _md_bounds(data: Mapping[str, Any], src: Mapping[str, Any] | None) -> list[s
         ("gap J_d − J_f", "gap"),
         ("J_th", "threshold"),
     ):
-        L.append(f"| {label} | " + " | ".join(_fmt(c.get(key), ".6g") for c in cols) + " |")
+        L.append(f"| {label} | " + " | ".join(_fmt(getattr(c, key), ".6g") for c in cols)
+                 + " |")
     L.append("")
     return L
 
 
-def _md_table1(data: Mapping[str, Any], src: Mapping[str, Any] | None) -> list[str]:
+def _md_table1(data: ReportData, src: Source | None) -> list[str]:
     """Table 1 of ``summary.md`` (empty without detection-time cases)."""
     from clearance.report.table import markdown_table
 
-    info = data["info"]
+    info = data.info
     L: list[str] = []
-    if data["rows"] or any(s.startswith("theta_det/") for s in info["stages"]):
+    if data.rows or any(s.startswith("theta_det/") for s in info.stages):
         L += (
             ["## Table 1", ""]
-            + ([_md(src["text"]), ""] if src is not None else [])
+            + ([_md(src.text), ""] if src is not None else [])
             + [
                 markdown_table(
-                    data["rows"],
-                    info,
+                    data.rows,
+                    info.to_dict(),
                     title=False,
-                    paper_design=data.get("paper_verification") is not None,
+                    paper_design=data.paper_verification is not None,
                 )
             ]
             + (["", _md(_library_worse_text(data))] if _library_worse_text(data) else [])
@@ -1348,10 +1359,10 @@ def _md_table1(data: Mapping[str, Any], src: Mapping[str, Any] | None) -> list[s
     return L
 
 
-def _md_baseline(data: Mapping[str, Any]) -> list[str]:
+def _md_baseline(data: ReportData) -> list[str]:
     """The baseline comparison of ``summary.md`` (empty without one)."""
     L: list[str] = []
-    bl = data.get("baseline")
+    bl = data.baseline
     if bl is not None and bl.get("cases"):
         L += [
             "## Baseline (oscillation counting) against the DFT bank",
@@ -1382,50 +1393,57 @@ def _md_baseline(data: Mapping[str, Any]) -> list[str]:
     return L
 
 
-def render_markdown(data: Mapping[str, Any]) -> str:
-    """``summary.md``: verdicts, bounds, Table 1, validation, baseline, missing stages."""
-    info = data["info"]
+def _md_head(data: ReportData) -> list[str]:
+    """The title, file, verdicts, unfinished stages and warnings of ``summary.md``."""
+    pv = data.info.provenance
     L = [
-        f"# Clearance report — {_md(info.get('campaign'))}",
+        f"# Clearance report — {_md(pv.campaign)}",
         "",
-        f"Results file `{_md_code(info.get('file'))}`, status **{_md(info.get('status'))}**, "
-        f"clearance {_md(info.get('package_version'))}, run time "
-        f"{_fmt(info.get('elapsed_s'), '.1f', ' s')}.  Full report: `report.html`.",
+        f"Results file `{_md_code(pv.file)}`, status **{_md(pv.status)}**, "
+        f"clearance {_md(pv.package_version)}, run time "
+        f"{_fmt(pv.elapsed_s, '.1f', ' s')}.  Full report: `report.html`.",
         "",
         "## Verdict",
         "",
     ]
-    src = data.get("source")
-    if src is not None:
-        L += [_md(src["text"]), ""]
-    for v in data["verdicts"]:
-        L.append(f"- **{v['status']}** {_md(v['requirement'])}: {_md(v['text'])}")
-    if data.get("baseline") is not None:
-        L.append(f"- {_md(baseline_verdict(data['baseline']))}")
+    if data.source is not None:
+        L += [_md(data.source.text), ""]
+    for v in data.verdicts:
+        L.append(f"- **{v.status}** {_md(v.requirement)}: {_md(v.text)}")
+    if data.baseline is not None:
+        L.append(f"- {_md(baseline_verdict(data.baseline))}")
     L.append("")
-    if data["missing"]:
+    if data.missing:
         L += ["## Unfinished stages", ""]
-        for k, v in data["missing"].items():
+        for k, v in data.missing.items():
             L.append(f"- `{_md_code(k)}`: {_md(v)}")
         L.append("")
-    if info.get("warnings"):
-        L += ["## Warnings", ""] + [f"- {_md(w)}" for w in info["warnings"]] + [""]
+    if data.info.warnings:
+        L += ["## Warnings", ""] + [f"- {_md(w)}" for w in data.info.warnings] + [""]
+    return L
+
+
+def render_markdown(data: ReportData) -> str:
+    """``summary.md``: verdicts, bounds, Table 1, validation, baseline, missing stages."""
+    info = data.info
+    src = data.source
+    L = _md_head(data)
     if src is not None:
         L += _markdown_tuning(data)
     L += _md_bounds(data, src)
     L += _md_table1(data, src)
-    rsr = re_search_rows(info)
+    rsr = re_search_rows(info.criteria)
     if rsr:
         L += ["## Independent searches", "",
               "| criterion | stage | method | value | simulations to 1 % | spread / tolerance |",
               "|---|---|---|---|---|---|"]
         L += ["| " + " | ".join(_md(c) for c in r) + " |" for r in rsr] + [""]
-    if info.get("validation"):
+    if info.validation:
         L += ["## Monte Carlo validation", ""]
-        for name, v in info["validation"].items():
-            L.append(f"- {_md(name)}: {_md(v.get('text'))}")
+        for name, v in info.validation.items():
+            L.append(f"- {_md(name)}: {_md(v.text)}")
         L.append("")
-    rs = run_statistics_rows(info)
+    rs = run_statistics_rows(info.criteria)
     if rs:
         L += ["Per run, over fresh wind and noise realisations (validation runs; noise check "
               "at the worst case):", "",
@@ -1434,7 +1452,7 @@ def render_markdown(data: Mapping[str, Any]) -> str:
               "|---|---|---:|---|---|---|"]
         L += ["| " + " | ".join(_md(str(x)) for x in r) + " |" for r in rs]
         L.append("")
-    rc = rule_comparison_rows(info)
+    rc = rule_comparison_rows(info.criteria)
     if rc:
         L += ["Identification rules on the same validation runs (the FDD file's rule first, "
               "then the other; violations per run: ϑ_det > 1 or a wrong bin):", "",
@@ -1443,11 +1461,11 @@ def render_markdown(data: Mapping[str, Any]) -> str:
         L += ["| " + " | ".join(_md(str(x)) for x in r) + " |" for r in rc]
         L.append("")
     L += _md_baseline(data)
-    if data["figures"]:
+    if data.figures:
         L += ["## Figures", ""]
-        for f in data["figures"]:
-            L.append(f"- [{_md(f['title'])}]({_md_code(f['file']).replace(' ', '%20')})")
+        for f in data.figures:
+            L.append(f"- [{_md(f.title)}]({_md_code(f.file).replace(' ', '%20')})")
         L.append("")
-    if data["notes"]:
-        L += ["## Notes", ""] + [f"- {_md(n)}" for n in data["notes"]] + [""]
+    if data.notes:
+        L += ["## Notes", ""] + [f"- {_md(n)}" for n in data.notes] + [""]
     return "\n".join(L) + "\n"

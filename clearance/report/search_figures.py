@@ -25,12 +25,15 @@ import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from clearance.config import finite_or_none
 from clearance.errors import ClearanceError
+
+if TYPE_CHECKING:
+    from clearance.report.data import CriterionAttrs, WorstCaseData
 
 __all__ = [
     "PARALLEL_COLUMNS",
@@ -160,22 +163,33 @@ def search_data(r: Any, kinds: Sequence[str] = SEARCH_KINDS) -> dict[str, dict[s
     return out
 
 
-def worst_at_campaign_threshold(r: Any, worst: Mapping[str, dict[str, Any]],
-                                criterion_attrs: Mapping[str, Mapping[str, Any]],
-                                threshold: float | None, notes: list[str]) -> None:
+def worst_at_campaign_threshold(r: Any, worst: Mapping[str, WorstCaseData],
+                                criterion_attrs: Mapping[str, CriterionAttrs],
+                                threshold: float | None
+                                ) -> tuple[dict[str, WorstCaseData], list[str]]:
     """Replay the stored J_f and J_d worst cases (criterion kinds ``false_alarm`` and
     ``detection``) with the campaign's J_th ``threshold`` where they ran with another one.
 
     θ does not depend on J_th (eq. 13), so the replay must give the stored value; t_d, the
-    start of the DFT bank (eq. 18) and t_id do.  Each entry of ``worst`` gets
-    ``drawn_threshold`` (the J_th of the history it holds) and ``replayed_from`` (the run's
-    J_th, when replayed); its ``channels`` and ``summary`` become the replay's.  A replay
-    that fails, or gives another value, leaves the stored run, with a line in ``notes``.
+    start of the DFT bank (eq. 18) and t_id do.
+
+    Returns
+    -------
+    worst
+        Every entry of ``worst`` with ``drawn_threshold`` (the J_th of the history it holds)
+        and ``replayed_from`` (the run's J_th, when replayed); a replayed one's ``channels``
+        and ``summary`` are the replay's.
+    notes
+        One line per replay that failed or gave another value (that entry keeps the stored
+        run).
     """
+    out: dict[str, WorstCaseData] = {}
+    notes: list[str] = []
     for name, w in worst.items():
-        kind = (criterion_attrs.get(name) or {}).get("kind")
-        run_thr = _num(w["attrs"].get("threshold"))
-        w["drawn_threshold"] = run_thr
+        a = criterion_attrs.get(name)
+        kind = None if a is None else a.kind
+        run_thr = _num(w.attrs.get("threshold"))
+        out[name] = dataclasses.replace(w, drawn_threshold=run_thr)
         if kind not in ("false_alarm", "detection") or threshold is None or run_thr is None:
             continue
         if abs(run_thr - threshold) <= 1e-12 * max(1.0, abs(threshold)):
@@ -193,11 +207,10 @@ def worst_at_campaign_threshold(r: Any, worst: Mapping[str, dict[str, Any]],
                          f"J_th = {run_thr:.4g}")
             continue
         h = res.histories[0]
-        w["channels"] = {f.name: np.asarray(getattr(h, f.name))
-                         for f in dataclasses.fields(h)}
-        w["summary"] = res.summary(0)
-        w["drawn_threshold"] = float(threshold)
-        w["replayed_from"] = run_thr
+        out[name] = dataclasses.replace(
+            w, channels={f.name: np.asarray(getattr(h, f.name)) for f in dataclasses.fields(h)},
+            summary=res.summary(0), drawn_threshold=float(threshold), replayed_from=run_thr)
+    return out, notes
 
 
 # ------------------------------------------------------------------------------ drawing

@@ -60,7 +60,7 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -216,10 +216,11 @@ def frequency_error_cell(r: Mapping[str, Any]) -> str:
     return f"WRONG bin: {idf:g} Hz" + (f" for {f:.4g} Hz" if f is not None else "")
 
 
-def planned_cases(info: Mapping[str, Any]) -> list[str]:
-    """The ϑ_det cases the campaign planned (from its stage list), in order."""
+def planned_cases(stages: Iterable[str]) -> list[str]:
+    """The ϑ_det cases the campaign planned, in order, from its stage names (the ``stages``
+    of :func:`clearance.campaign.inspect_results`)."""
     out: list[str] = []
-    for s in info.get("stages", {}):
+    for s in stages:
         parts = s.split("/")
         if len(parts) >= 3 and parts[0] == "theta_det" and parts[1] not in out:
             out.append(parts[1])
@@ -253,7 +254,7 @@ def check_requirements(
     elif jd <= jf:
         out.append(f"J_d = {jd:.6g} <= J_f = {jf:.6g}: negative detection gap")
     have = {r.get("case") for r in rows}
-    for c in planned_cases(info):
+    for c in planned_cases(info.get("stages", {})):
         if c not in have:
             out.append(f"row {c}: missing (its stages did not finish)")
     return out
@@ -358,7 +359,8 @@ def markdown_table(
         )
     if info is not None:
         have = {(r["type"], r["frequency_hz"]) for r in rows}
-        miss = [c for c in planned_cases(info) if c not in {r.get("case") for r in rows}]
+        miss = [c for c in planned_cases(info.get("stages", {}))
+                if c not in {r.get("case") for r in rows}]
         for c in miss:
             lines.append(
                 f"| {c} | | | | | not computed (stage missing) | | | |"

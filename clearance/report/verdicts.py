@@ -1,37 +1,38 @@
 """The report's verdicts: one plain PASS / FAIL / NOT ASSESSED line per requirement, from
-the data of :func:`clearance.report.data.collect`."""
+the data of :func:`clearance.report.data.collect` (a :class:`~clearance.report.data.ReportData`)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from typing import Any
 
 from clearance.config import finite_or_none
+from clearance.report.data import ReportData, Verdict
 
 __all__ = ["is_missed", "library_worse", "theta_text", "verdicts"]
 
 _num = finite_or_none
 
 
-def _v(requirement: str, status: str, text: str) -> dict[str, str]:
-    return {"requirement": requirement, "status": status, "text": text}
+_v = Verdict
 
 
-def verdicts(data: Mapping[str, Any]) -> list[dict[str, str]]:
-    """One plain verdict per requirement: ``requirement``, ``status`` (PASS, FAIL, NOT
-    ASSESSED) and ``text``."""
+def verdicts(data: ReportData) -> tuple[Verdict, ...]:
+    """One plain verdict per requirement (no false alarm: J_f < J_th; no missed detection:
+    J_d > J_th; ϑ_det ≤ 1 for every OFC case, eq. 21): ``requirement``, ``status`` (PASS,
+    FAIL, NOT ASSESSED) and ``text``."""
     from clearance.report.table import planned_cases
 
-    info = data["info"]
-    jf, jd, thr = _num(info.get("J_f")), _num(info.get("J_d")), _num(info.get("threshold"))
-    val = info.get("validation", {})
+    info = data.info
+    b = info.bounds
+    jf, jd, thr = _num(b.J_f), _num(b.J_d), _num(b.threshold)
+    val = info.validation
     out = []
 
     def mc(name: str) -> str:
         v = val.get(name)
         if not v:
             return ""
-        return f"; Monte Carlo: {v['text']}"
+        return f"; Monte Carlo: {v.text}"
 
     if jf is None or thr is None:
         out.append(_v("no false alarm", "NOT ASSESSED",
@@ -53,9 +54,9 @@ def verdicts(data: Mapping[str, Any]) -> list[dict[str, str]]:
                       f"t_detec{mc('J_d')}"
                       + ("" if jf is None or jd > jf
                          else f"; NEGATIVE GAP J_d − J_f = {jd - jf:.4g}")))
-    rows = data["rows"]
+    rows = data.rows
     have = {r["case"] for r in rows}
-    miss = [c for c in planned_cases(info) if c not in have]
+    miss = [c for c in planned_cases(info.stages) if c not in have]
     worse = dict(library_worse(data))
     bad = [r for r in rows if not r["identified"] or r["theta_det"] > 1.0
            or worse.get(r["case"], 0.0) > 1.0]
@@ -77,7 +78,7 @@ def verdicts(data: Mapping[str, Any]) -> list[dict[str, str]]:
         out.append(_v("ϑ_det ≤ 1", "PASS",
                       f"all {len(rows)} OFC cases identified within t_detec; worst "
                       f"ϑ_det = {w['theta_det']:.3f} ({w['case']})"))
-    return out
+    return tuple(out)
 
 
 def is_missed(v: Any) -> bool:
@@ -89,19 +90,19 @@ def is_missed(v: Any) -> bool:
 
 
 def theta_text(v: float) -> str:
+    """ϑ_det as text: ``NOT IDENTIFIED`` for a missed identification (:func:`is_missed`)."""
     return "NOT IDENTIFIED" if is_missed(v) else f"ϑ_det = {v:.3f}"
 
 
-def library_worse(data: Mapping[str, Any]) -> list[tuple[str, float]]:
+def library_worse(data: ReportData) -> list[tuple[str, float]]:
     """Fault cases of a tuning file where the residual library's ϑ_det of the chosen design
     is worse than its verification clearance's (the library holds worst cases of earlier
     verifications): (case, library ϑ_det).  The campaign reports the worse of both; the
     report's Table 1 shows the verification's row and this list beside it."""
-    t = data.get("tuning") or {}
-    ch = t.get("chosen") or {}
+    ch = (data.tuning.chosen if data.tuning is not None else None) or {}
     lib = ((ch.get("library") or {}).get("theta_det")) or {}
     out = []
-    for r in data.get("rows", []):
+    for r in data.rows:
         v = _num(lib.get(r["case"]))
         if v is not None and r["identified"] and v > r["theta_det"] + 1e-9:
             out.append((r["case"], v))
