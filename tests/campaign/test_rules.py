@@ -82,11 +82,13 @@ def test_same_runs_with_the_other_rule(quick_results, tmp_path, plant) -> None:
         assert compare_rules(rf, camp, cc, fdd, runner, said.append, recompute=True) == out
     # inspect carries it, and the report's table shows both rules' per-run shares
     from clearance.campaign import inspect_results
+    from clearance.campaign.inspection import ClearanceInspection
     from clearance.report.html import rule_comparison_rows
 
     info = inspect_results(path)
     assert info["criteria"][name]["rule_comparison"] == out
-    row = next(r for r in rule_comparison_rows(info) if r[0] == name)
+    criteria = ClearanceInspection.from_dict(info).criteria
+    row = next(r for r in rule_comparison_rows(criteria) if r[0] == name)
     n = out["rules"][OWN]["runs"]
     assert row[2] == n
     assert row[3].startswith(f"{out['rules'][OWN]['violations']['count']} of {n} (")

@@ -11,6 +11,7 @@ import xml.etree.ElementTree as ET
 import pytest
 
 from clearance.campaign import load_campaign, run_campaign
+from clearance.campaign.inspection import ClearanceInspection
 from clearance.cli import main
 from clearance.report.gating import EVIDENCE, gate, junit_xml
 from clearance.verify import verify_results
@@ -103,7 +104,7 @@ def test_report_shows_the_independent_searches(quick_report):
     md = open(quick_report["markdown"], encoding="utf-8").read()
     assert "## Independent searches" in md
     info = json.loads(open(quick_report["json"], encoding="utf-8").read())["results"]
-    rows = re_search_rows(info)
+    rows = re_search_rows(ClearanceInspection.from_dict(info).criteria)
     assert [r[1] for r in rows if r[0] == "J_f"] == ["de"]  # one row per stage, named once
     stages = [r[1] for r in rows]
     assert "de.r2" in stages and "ga.r2" in stages

@@ -6,11 +6,13 @@ and an interrupted tuning file renders with what is missing."""
 from __future__ import annotations
 
 import base64
+import dataclasses
 import json
 import shutil
 from pathlib import Path
 
 import h5py
+import numpy as np
 import pytest
 
 from clearance.cli import main
@@ -271,18 +273,23 @@ def test_report_of_a_tuning_file_with_an_unfinished_verification(tuning_results,
 def test_library_worse_than_verification_fails_the_verdict():
     """A case the verification found within 1 but the library (earlier verifications' worst
     cases) says is missed must not pass the ϑ_det verdict."""
+    from clearance.campaign.inspection import ClearanceInspection
+    from clearance.report.data import ReportData, TuningData
     from clearance.report.verdicts import library_worse, verdicts
 
     rows = [{"case": "solid-1.5", "identified": True, "theta_det": 0.8},
             {"case": "liquid-7", "identified": True, "theta_det": 0.6}]
-    data = {"info": {"J_f": 0.1, "J_d": 1.2, "threshold": 0.7, "validation": {},
-                     "stages": {"theta_det/solid-1.5/de": "complete",
-                                "theta_det/liquid-7/de": "complete"}},
-            "rows": rows,
-            "tuning": {"chosen": {"library": {"theta_det": {"solid-1.5": 10.0,
-                                                            "liquid-7": 0.5}}}}}
+    info = ClearanceInspection.from_dict(
+        {"J_f": 0.1, "J_d": 1.2, "threshold": 0.7, "validation": {},
+         "stages": {"theta_det/solid-1.5/de": "complete", "theta_det/liquid-7/de": "complete"}})
+    chosen = {"library": {"theta_det": {"solid-1.5": 10.0, "liquid-7": 0.5}}}
+    tuning = TuningData(front=np.zeros((0, 2)), chosen=chosen, paper=None,
+                        population=np.zeros((0, 2)), rule=None, status="complete",
+                        objectives=["gap", "theta_det"], evaluations=0, final_front=True,
+                        front_iteration=None, final_summary=True, speedup=None)
+    data = ReportData(inspection=info, info=info, rows=tuple(rows), tuning=tuning)
     assert library_worse(data) == [("solid-1.5", 10.0)]
-    v = {d["requirement"]: d for d in verdicts(data)}["ϑ_det ≤ 1"]
+    v = dataclasses.asdict({d.requirement: d for d in verdicts(data)}["ϑ_det ≤ 1"])
     assert v["status"] == "FAIL" and "NOT IDENTIFIED" in v["text"]
-    data["tuning"]["chosen"]["library"]["theta_det"]["solid-1.5"] = 0.85
-    assert {d["requirement"]: d for d in verdicts(data)}["ϑ_det ≤ 1"]["status"] == "PASS"
+    chosen["library"]["theta_det"]["solid-1.5"] = 0.85
+    assert {d.requirement: d for d in verdicts(data)}["ϑ_det ≤ 1"].status == "PASS"

@@ -4,6 +4,7 @@ DFT panel), the search figures, and the identified against the true frequency in
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -76,23 +77,22 @@ def test_worst_case_plots_use_the_campaigns_threshold(quick_results, tmp_path, m
         data = collect_from(r)
         j_th = r.bounds.J_th
         fdd_thr = r.campaign().fdd.threshold
-        stored_theta = np.asarray(data["worst"]["J_d"]["channels"]["theta"])
-        worst_at_campaign_threshold(r, data["worst"], data["criterion_attrs"], j_th,
-                                    data["notes"])
-        data["search"] = {}
+        stored_theta = np.asarray(data.worst["J_d"].channels["theta"])
+        worst, _notes = worst_at_campaign_threshold(r, data.worst, data.criterion_attrs, j_th)
+        data = dataclasses.replace(data, worst=worst, search={})
         figures_mod.make_figures(data, tmp_path, lambda _m: None)
     assert j_th is not None and abs(j_th - fdd_thr) > 1e-6  # the test means something
     for name in ("J_f", "J_d"):
         h = handed[f"worst_{name}.png"]
         assert h["threshold"] == j_th
         assert h["summary"]["threshold"] == j_th  # the run drawn was made with it
-        assert data["worst"][name]["replayed_from"] == fdd_thr
+        assert data.worst[name].replayed_from == fdd_thr
     assert handed["worst_J_f.png"]["criterion"] == "false_alarm"
     assert handed["worst_J_d.png"]["criterion"] == "detection"
     # θ does not depend on J_th: the replay's θ is the stored one, and its window max the value
     np.testing.assert_array_equal(handed["worst_J_d.png"]["theta"], stored_theta)
     jd = handed["worst_J_d.png"]["summary"]
-    assert jd["max_theta_window"] == pytest.approx(float(data["worst"]["J_d"]["attrs"]["value"]))
+    assert jd["max_theta_window"] == pytest.approx(float(data.worst["J_d"].attrs["value"]))
     for name, h in handed.items():
         if name.startswith("worst_theta_det"):
             assert h["threshold"] == pytest.approx(j_th) and h["criterion"] == "detection_time"
@@ -105,14 +105,14 @@ def test_worst_case_marks_match_the_stored_criterion(quick_results):
     with clearance.open_results(quick_results) as r:
         data = collect_from(r)
     for name, kind in (("J_f", "false_alarm"), ("J_d", "detection")):
-        w = data["worst"][name]
-        ch = w["channels"]
-        mk = history_marks(ch["t_s"], ch["theta"], ch["abs_y"], w["summary"], 0.8, kind)
-        assert mk["point"]["theta"] == pytest.approx(float(w["attrs"]["value"]), rel=1e-12)
-    assert not history_marks(data["worst"]["J_f"]["channels"]["t_s"],
-                             data["worst"]["J_f"]["channels"]["theta"],
-                             data["worst"]["J_f"]["channels"]["abs_y"],
-                             data["worst"]["J_f"]["summary"], 0.8)["dft_panel"]
+        w = data.worst[name]
+        ch = w.channels
+        mk = history_marks(ch["t_s"], ch["theta"], ch["abs_y"], w.summary, 0.8, kind)
+        assert mk["point"]["theta"] == pytest.approx(float(w.attrs["value"]), rel=1e-12)
+    assert not history_marks(data.worst["J_f"].channels["t_s"],
+                             data.worst["J_f"].channels["theta"],
+                             data.worst["J_f"].channels["abs_y"],
+                             data.worst["J_f"].summary, 0.8)["dft_panel"]
 
 
 def test_search_data_and_the_mach_line(quick_results):
