@@ -734,75 +734,86 @@ def _safe(name: str) -> str:
     return safe_name(name)
 
 
-def _table1(data: ReportData, out_dir: Path) -> str:
-    from clearance.report.table import (
-        PAPER_CITATION,
-        frequency_error_cell,
-        identified_cell,
-        paper_design_cell,
-        planned_cases,
+def _table1_row(r: Mapping[str, Any], pd: bool, fe: bool) -> tuple[Any, ...]:
+    """A computed row of Table 1 (``pd``: with the paper design's column, ``fe``: with the
+    frequency error's)."""
+    from clearance.report.table import frequency_error_cell, identified_cell, paper_design_cell
+
+    ok = r["identified"] and r["theta_det"] <= 1.0
+    return (
+        str(r["type"]).capitalize(),
+        f"{r['frequency_hz']:g} Hz",
+        _fmt(r.get("amplitude_mm"), "g", " mm"),
+        _fmt(r["t_detec_s"], ".3g", " s"),
+        _fmt(r.get("paper_t_detec_s"), "g", " s"),
+        "MISSED" if not r["identified"] else _fmt(r["t_id_minus_tf_s"], ".2f", " s"),
+        _fmt(r.get("paper_t_id_minus_tf_s"), ".2f", " s"),
+        _identified_html(identified_cell(r)),
+        _fmt(r["theta_det"], ".3f"),
+        *((paper_design_cell(r),) if pd else ()),
+        _fmt(r.get("paper_theta_det"), ".2f"),
+        _status("PASS" if ok else "FAIL"),
+        *((_identified_html(frequency_error_cell(r)),) if fe else ()),
     )
+
+
+def _table1_rows(data: ReportData, pd: bool, fe: bool) -> list[tuple[Any, ...]]:
+    """The rows of Table 1: the computed ones, then a planned case that has none."""
+    from clearance.report.table import planned_cases
+
+    rows = [_table1_row(r, pd, fe) for r in data.rows]
+    have = {r["case"] for r in data.rows}
+    missing = _Raw('<span class="fail">not computed (stage missing)</span>')
+    for c in planned_cases(data.info.stages):
+        if c not in have:
+            rows.append((c, "", "", "", "", missing, "", "", "", "", "")
+                        + (("",) if pd else ()) + (("",) if fe else ()))
+    return rows
+
+
+_TABLE1_HEADER = (
+    "OFC type",
+    "frequency",
+    "amplitude",
+    "t_detec ours",
+    "t_detec paper",
+    "t_id − t_f ours",
+    "t_id − t_f paper",
+    "identified bin (ours)",
+    "ϑ_det ours",
+    "ϑ_det paper",
+    "ϑ_det ≤ 1",
+)
+
+
+def _table1_worst_cases(data: ReportData, out_dir: Path) -> list[str]:
+    """The ϑ_det worst cases (summary, scenario, figure) and where their searches went."""
+    out = []
+    for name, w in data.worst.items():
+        if data.kind_of(name) != "detection_time":
+            continue
+        out.append(f"<h3>Worst case of {e(name)}</h3><p>{e(_scenario_summary(w))}.</p>")
+        out.append(_worst_case_body(data, name, w, out_dir))
+    searched = [n for n, d in data.search.items() if d["kind"] == "detection_time"]
+    if searched:
+        out.append("<h3>Where the searches of ϑ_det went</h3>"
+                   + "".join(_details(f"{n}: evaluated scenarios",
+                                      _figs_named(data, f"search_{_safe(n)}.png", out_dir))
+                             for n in searched))
+    return out
+
+
+def _table1(data: ReportData, out_dir: Path) -> str:
+    from clearance.report.table import PAPER_CITATION
 
     pv = data.paper_verification
     pd = pv is not None
     fe = any(r.get("frequency_error") is not None for r in data.rows)
-    rows = []
-    for r in data.rows:
-        ok = r["identified"] and r["theta_det"] <= 1.0
-        rows.append(
-            (
-                str(r["type"]).capitalize(),
-                f"{r['frequency_hz']:g} Hz",
-                _fmt(r.get("amplitude_mm"), "g", " mm"),
-                _fmt(r["t_detec_s"], ".3g", " s"),
-                _fmt(r.get("paper_t_detec_s"), "g", " s"),
-                "MISSED" if not r["identified"] else _fmt(r["t_id_minus_tf_s"], ".2f", " s"),
-                _fmt(r.get("paper_t_id_minus_tf_s"), ".2f", " s"),
-                _identified_html(identified_cell(r)),
-                _fmt(r["theta_det"], ".3f"),
-                *((paper_design_cell(r),) if pd else ()),
-                _fmt(r.get("paper_theta_det"), ".2f"),
-                _status("PASS" if ok else "FAIL"),
-                *((_identified_html(frequency_error_cell(r)),) if fe else ()),
-            )
-        )
-    have = {r["case"] for r in data.rows}
-    for c in planned_cases(data.info.stages):
-        if c not in have:
-            rows.append(
-                (
-                    c,
-                    "",
-                    "",
-                    "",
-                    "",
-                    _Raw('<span class="fail">not computed (stage missing)</span>'),
-                    "",
-                    "",
-                    "",
-                    "",
-                    "",
-                )
-                + (("",) if pd else ())
-                + (("",) if fe else ())
-            )
-    header = [
-        "OFC type",
-        "frequency",
-        "amplitude",
-        "t_detec ours",
-        "t_detec paper",
-        "t_id − t_f ours",
-        "t_id − t_f paper",
-        "identified bin (ours)",
-        "ϑ_det ours",
-        "ϑ_det paper",
-        "ϑ_det ≤ 1",
-    ]
+    header = list(_TABLE1_HEADER)
     if fe:
         header.append("frequency error (all scenarios)")
     intro = ""
-    if pd:
+    if pv is not None:
         header.insert(9, "ϑ_det paper design (our plant)")
         intro = (
             "  Ours is the tuned design; “paper design (our plant)” is the paper's "
@@ -820,22 +831,12 @@ def _table1(data: ReportData, out_dir: Path) -> str:
         + ("; frequency error: whether every scenario of the case's own searches was named "
            "in the right bin (its worst case otherwise)" if fe else "")
         + f".{intro}</p>",
-        _table(header, rows, num_cols=tuple(range(1, len(header) - (2 if fe else 1)))),
+        _table(header, _table1_rows(data, pd, fe),
+               num_cols=tuple(range(1, len(header) - (2 if fe else 1)))),
         _library_worse_note(data),
         _figs_named(data, "table1.png", out_dir),
     ]
-    for name, w in data.worst.items():
-        if data.kind_of(name) != "detection_time":
-            continue
-        out.append(f"<h3>Worst case of {e(name)}</h3><p>{e(_scenario_summary(w))}.</p>")
-        out.append(_worst_case_body(data, name, w, out_dir))
-    searched = [n for n, d in data.search.items() if d["kind"] == "detection_time"]
-    if searched:
-        out.append("<h3>Where the searches of ϑ_det went</h3>"
-                   + "".join(_details(f"{n}: evaluated scenarios",
-                                      _figs_named(data, f"search_{_safe(n)}.png", out_dir))
-                             for n in searched))
-    return "".join(out)
+    return "".join(out + _table1_worst_cases(data, out_dir))
 
 
 def _identified_html(text: str) -> Any:

@@ -272,27 +272,19 @@ def _strip(ax: Any, labels: Sequence[str], value: np.ndarray, sense: str, title:
     ax.grid(True, axis="x", lw=0.3, alpha=0.6)
 
 
-def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
-                  path: str | Path) -> Path:
-    """The search figure of criterion ``name`` (``d``: its entry of :func:`search_data`);
-    ``threshold``: the campaign's J_th (marked on the colour bar of J_f and J_d)."""
-    plt = _pyplot()
-    sense = d["sense"]
-    short = "ϑ_det" if d["kind"] == "detection_time" else name
-    v = np.asarray(d["value"], float)
+def _flight_panel(fig: Any, ax: Any, d: Mapping[str, Any], v: np.ndarray, sense: str,
+                  short: str, threshold: float | None) -> None:
+    """The evaluated flight points in the V_cas–altitude plane coloured by the value ``v``
+    (n,), with the colour bar, the worst evaluation, the Mach limit and the searched box."""
     fin = np.isfinite(v)
-    fig = plt.figure(figsize=(10.5, 10), constrained_layout=True)
-    gs = fig.add_gridspec(2, 2, height_ratios=[1.15, 1.0], width_ratios=[1.15, 1.0])
-    ax = fig.add_subplot(gs[0, 0])
     # the critical points drawn last (on top)
     order = np.argsort(np.where(fin, v, np.nan if sense == "max" else np.inf), kind="stable")
     if sense == "min":
         order = order[::-1]
     order = order[fin[order]]
-    cmap = _cmap(sense)  # the critical values dark, none near white
     big = order.size > 4000
     sc = ax.scatter(d["vcas_kt"][order], d["altitude_ft"][order], c=v[order], s=2 if big else 6,
-                    cmap=cmap, norm=_norm(v[order]), alpha=0.6 if big else 0.85, lw=0)
+                    cmap=_cmap(sense), norm=_norm(v[order]), alpha=0.6 if big else 0.85, lw=0)
     cb = fig.colorbar(sc, ax=ax, shrink=0.9)
     if sc.norm is not None and type(sc.norm).__name__ == "LogNorm":
         _plain_ticks(cb.ax.yaxis, sc.norm.vmax / sc.norm.vmin)
@@ -329,14 +321,13 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
                  f"{d['not_simulated']} outside Π not simulated)", fontsize=9)
     ax.legend(loc="lower left", fontsize=7)
     ax.grid(True, lw=0.3, alpha=0.6)
-    sub = gs[0, 1].subgridspec(2, 1, height_ratios=[1.2, 1.0])
-    worst_word = "max" if sense == "max" else "min"
-    _strip(fig.add_subplot(sub[0]), d["maneuver_kind"], v, sense,
-           f"per manoeuvre kind (◆ {worst_word})", f"{short} [{d['unit']}]", "C0")
-    _strip(fig.add_subplot(sub[1]), d["wind"], v, sense,
-           f"per wind kind / intensity (◆ {worst_word})",
-           f"{short} [{d['unit']}]", "C2", seed=1)
-    ax = fig.add_subplot(gs[1, :])
+
+
+def _parallel_panel(fig: Any, ax: Any, d: Mapping[str, Any], v: np.ndarray, sense: str,
+                    short: str) -> None:
+    """Parallel coordinates of the most critical :data:`TOP_FRACTION` of the evaluations
+    (the worst in blue), each axis over the range the evaluations covered."""
+    plt = _pyplot()
     cols = [(c, lab) for c, lab in PARALLEL_COLUMNS if c in d["parallel"]]
     top = top_fraction(v, sense)
     tied = False
@@ -351,7 +342,7 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
         lo_v, hi_v = float(np.nanmin(v[top])), float(np.nanmax(v[top]))
         tied = hi_v <= lo_v  # e.g. every line a missed identification (the penalty)
         norm = mcolors.Normalize(lo_v, hi_v if not tied else lo_v + 1.0)
-        cm = cmap
+        cm = _cmap(sense)
         for i in top[::-1]:  # the worst drawn last
             ax.plot(xs, Z[i], color=cm(norm(v[i])), lw=1.0, alpha=0.75)
         ax.plot(xs, Z[top[0]], color="k", lw=4.0)
@@ -369,11 +360,32 @@ def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
             sm = plt.cm.ScalarMappable(norm=norm, cmap=cm)
             fig.colorbar(sm, ax=ax, shrink=0.9).set_label(f"{short} [{d['unit']}]", fontsize=8)
     ax.set_title(f"Parallel coordinates of the most critical {100 * TOP_FRACTION:g} % of the "
-                 f"evaluations ({top.size} of {int(fin.sum())}; blue: the worst, "
+                 f"evaluations ({top.size} of {int(np.isfinite(v).sum())}; blue: the worst, "
                  + (f"{v[top[0]]:.4g}" if top.size else "none")
                  + (f"; every line at {v[top[0]]:.4g}" if top.size and tied else "")
                  + ")\neach axis spans the "
                  "range the evaluations covered (bottom: min, top: max)", fontsize=9)
+
+
+def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
+                  path: str | Path) -> Path:
+    """The search figure of criterion ``name`` (``d``: its entry of :func:`search_data`);
+    ``threshold``: the campaign's J_th (marked on the colour bar of J_f and J_d)."""
+    plt = _pyplot()
+    sense = d["sense"]
+    short = "ϑ_det" if d["kind"] == "detection_time" else name
+    v = np.asarray(d["value"], float)
+    fig = plt.figure(figsize=(10.5, 10), constrained_layout=True)
+    gs = fig.add_gridspec(2, 2, height_ratios=[1.15, 1.0], width_ratios=[1.15, 1.0])
+    _flight_panel(fig, fig.add_subplot(gs[0, 0]), d, v, sense, short, threshold)
+    sub = gs[0, 1].subgridspec(2, 1, height_ratios=[1.2, 1.0])
+    worst_word = "max" if sense == "max" else "min"
+    _strip(fig.add_subplot(sub[0]), d["maneuver_kind"], v, sense,
+           f"per manoeuvre kind (◆ {worst_word})", f"{short} [{d['unit']}]", "C0")
+    _strip(fig.add_subplot(sub[1]), d["wind"], v, sense,
+           f"per wind kind / intensity (◆ {worst_word})",
+           f"{short} [{d['unit']}]", "C2", seed=1)
+    _parallel_panel(fig, fig.add_subplot(gs[1, :]), d, v, sense, short)
     fig.suptitle(f"Where the searches of {name} went (every search and the validation)",
                  fontsize=10)
     return _save(fig, path)

@@ -342,39 +342,9 @@ def markdown_table(
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|" + ("---:|" if pd else "") + "---:|:---:|"
         + (":---|" if fe else "")
     )
-    for r in rows:
-        ok = r.get("identified", True) and r["theta_det"] <= 1.0
-        tid = "MISSED" if not r.get("identified", True) else _f(r["t_id_minus_tf_s"], ".2f", " s")
-        lines.append(
-            f"| {str(r['type']).capitalize()} | {r['frequency_hz']:g} Hz "
-            f"| {_f(r.get('amplitude_mm'), 'g', ' mm')} "
-            f"| {_f(r['t_detec_s'], '.3g', ' s')} | {_f(r.get('paper_t_detec_s'), 'g', ' s')} "
-            f"| {tid} | {_f(r.get('paper_t_id_minus_tf_s'), '.2f', ' s')} "
-            f"| {identified_cell(r)} "
-            f"| {_f(r['theta_det'], '.3f')} "
-            + (f"| {paper_design_cell(r)} " if pd else "")
-            + f"| {_f(r.get('paper_theta_det'), '.2f')} "
-            f"| {'yes' if ok else '**NO**'} |"
-            + (f" {frequency_error_cell(r)} |" if fe else "")
-        )
+    lines += [_markdown_row(r, pd, fe) for r in rows]
     if info is not None:
-        have = {(r["type"], r["frequency_hz"]) for r in rows}
-        miss = [c for c in planned_cases(info.get("stages", {}))
-                if c not in {r.get("case") for r in rows}]
-        for c in miss:
-            lines.append(
-                f"| {c} | | | | | not computed (stage missing) | | | |"
-                + (" |" if pd else "")
-                + " | |" + (" |" if fe else "")
-            )
-        absent = [k for k in PAPER_TABLE1 if k not in have]
-        if absent:
-            lines.append("")
-            lines.append(
-                "Paper rows not in this campaign: "
-                + ", ".join(f"{k} {f:g} Hz" for k, f in absent)
-                + "."
-            )
+        lines += _markdown_missing(rows, info, pd, fe)
     lines.append("")
     lines.append(
         "t_detec = 3/f (three periods of the OFC); ϑ_det = sup (t_id − t_f)/t_detec "
@@ -387,6 +357,50 @@ def markdown_table(
            "named in the bin that contains its frequency." if fe else "")
     )
     return "\n".join(lines) + "\n"
+
+
+def _markdown_row(r: Mapping[str, Any], pd: bool, fe: bool) -> str:
+    """A row of :func:`markdown_table` (``pd``: with the paper design's column, ``fe``:
+    with the frequency error's)."""
+    ok = r.get("identified", True) and r["theta_det"] <= 1.0
+    tid = "MISSED" if not r.get("identified", True) else _f(r["t_id_minus_tf_s"], ".2f", " s")
+    return (
+        f"| {str(r['type']).capitalize()} | {r['frequency_hz']:g} Hz "
+        f"| {_f(r.get('amplitude_mm'), 'g', ' mm')} "
+        f"| {_f(r['t_detec_s'], '.3g', ' s')} | {_f(r.get('paper_t_detec_s'), 'g', ' s')} "
+        f"| {tid} | {_f(r.get('paper_t_id_minus_tf_s'), '.2f', ' s')} "
+        f"| {identified_cell(r)} "
+        f"| {_f(r['theta_det'], '.3f')} "
+        + (f"| {paper_design_cell(r)} " if pd else "")
+        + f"| {_f(r.get('paper_theta_det'), '.2f')} "
+        f"| {'yes' if ok else '**NO**'} |"
+        + (f" {frequency_error_cell(r)} |" if fe else "")
+    )
+
+
+def _markdown_missing(rows: Sequence[Mapping[str, Any]], info: Mapping[str, Any], pd: bool,
+                      fe: bool) -> list[str]:
+    """The lines of :func:`markdown_table` for planned cases without a row and the paper's
+    rows the campaign does not have."""
+    lines = []
+    have = {(r["type"], r["frequency_hz"]) for r in rows}
+    miss = [c for c in planned_cases(info.get("stages", {}))
+            if c not in {r.get("case") for r in rows}]
+    for c in miss:
+        lines.append(
+            f"| {c} | | | | | not computed (stage missing) | | | |"
+            + (" |" if pd else "")
+            + " | |" + (" |" if fe else "")
+        )
+    absent = [k for k in PAPER_TABLE1 if k not in have]
+    if absent:
+        lines.append("")
+        lines.append(
+            "Paper rows not in this campaign: "
+            + ", ".join(f"{k} {f:g} Hz" for k, f in absent)
+            + "."
+        )
+    return lines
 
 
 # ------------------------------------------------------------------------------ golden file
