@@ -36,7 +36,6 @@ from clearance.io.view import SubTree
 __all__ = [
     "FILE_KEYS",
     "ROOT_KEYS",
-    "SECTIONS",
     "BandCase",
     "ConvergenceStage",
     "CriterionAttrs",
@@ -56,21 +55,6 @@ __all__ = [
     "collect_from",
     "safe_name",
 ]
-
-#: Sections of a full report, in order (the HTML ids).
-SECTIONS = (
-    "verdict",
-    "provenance",
-    "stages",
-    "lpv",
-    "tuning",
-    "bounds",
-    "table1",
-    "montecarlo",
-    "convergence",
-    "baseline",
-)
-
 
 _num = finite_or_none
 
@@ -556,29 +540,25 @@ def _read_tuning(rf: Any, fallback: Mapping[str, Any] | None = None) -> TuningDa
     )
 
 
-@dataclasses.dataclass
-class _Clearance:
-    """What :func:`_read_clearance` reads of one clearance (built up criterion by criterion)."""
-
-    criterion_attrs: dict[str, CriterionAttrs] = dataclasses.field(default_factory=dict)
-    worst: dict[str, WorstCaseData] = dataclasses.field(default_factory=dict)
-    validation: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
-    convergence: dict[str, tuple[ConvergenceStage, ...]] = dataclasses.field(
-        default_factory=dict)
-    band: dict[str, BandCase] = dataclasses.field(default_factory=dict)
-    notes: list[str] = dataclasses.field(default_factory=list)
-
-
-def _read_clearance(rf: Any) -> _Clearance:
+def _read_clearance(rf: Any) -> tuple[dict[str, dict[str, Any]], list[str]]:
     """The per-criterion contents of one clearance.
 
     ``rf`` is a campaign results file or a :class:`clearance.io.view.SubTree` of a clearance
-    sub-tree.  Reads the criterion attributes, the worst cases (attrs, summary, history
-    channels, scenario text of each complete one), the validation (the feasible Monte Carlo
-    values) and the convergence (best so far of every search stage); what cannot be read
-    becomes a note.
+    sub-tree.
+
+    Returns
+    -------
+    fields
+        The :class:`ReportData` fields ``criterion_attrs``, ``worst`` (each complete worst
+        case: attrs, summary, history channels, scenario text), ``validation`` (the feasible
+        Monte Carlo values), ``convergence`` (best so far of every search stage) and
+        ``band``, criterion -> value each.
+    notes
+        One line per criterion that could not be read completely.
     """
-    out = _Clearance()
+    out: dict[str, dict[str, Any]] = {k: {} for k in ("criterion_attrs", "worst", "validation",
+                                                        "convergence", "band")}
+    notes: list[str] = []
     root = rf.read_attrs("/")
     for name in root.get("criteria", []):
         g = layout.criterion_group(name)
@@ -586,21 +566,21 @@ def _read_clearance(rf: Any) -> _Clearance:
             continue
         try:
             ga = rf.read_attrs(g)
-            out.criterion_attrs[name] = CriterionAttrs(
+            out["criterion_attrs"][name] = CriterionAttrs(
                 **{f.name: ga.get(f.name) for f in dataclasses.fields(CriterionAttrs)})
             worst = _read_worst(rf, f"{g}/worst")
             if worst is not None:
-                out.worst[name] = worst
+                out["worst"][name] = worst
             band = _band_case(ga) if ga.get("kind") == "detection_time" else None
-            out.convergence[name] = _read_stages(rf, out, root, name, band)
+            out["convergence"][name] = _read_stages(rf, out["validation"], root, name, band)
             if band is not None and band["f"]:
-                out.band[name] = BandCase(
+                out["band"][name] = BandCase(
                     case=name.split("/", 1)[-1], a_req_hz=band["a_req_hz"],
                     a_req_mm=band["a_req_mm"], frequency_hz=band["frequency_hz"],
                     f=np.concatenate(band["f"]), theta=np.concatenate(band["theta"]))
         except (KeyError, ValueError, TypeError, StorageError) as exc:
-            out.notes.append(f"{name}: could not be read completely ({exc})")
-    return out
+            notes.append(f"{name}: could not be read completely ({exc})")
+    return out, notes
 
 
 def _read_worst(rf: Any, wg: str) -> WorstCaseData | None:
@@ -623,10 +603,10 @@ def _read_worst(rf: Any, wg: str) -> WorstCaseData | None:
     )
 
 
-def _read_stages(rf: Any, out: _Clearance, root: Mapping[str, Any], name: str,
-                 band: dict[str, Any] | None) -> tuple[ConvergenceStage, ...]:
+def _read_stages(rf: Any, validation: dict[str, np.ndarray], root: Mapping[str, Any],
+                 name: str, band: dict[str, Any] | None) -> tuple[ConvergenceStage, ...]:
     """The stages of criterion ``name``: the convergence history (best so far against
-    evaluations) of each, the Monte Carlo values into ``out.validation`` and, for a band
+    evaluations) of each, the Monte Carlo values into ``validation`` and, for a band
     case, the (frequency, ϑ) points of every feasible evaluation into ``band``."""
     from clearance.search.stage import convergence_history, stage_rows
 
@@ -647,7 +627,7 @@ def _read_stages(rf: Any, out: _Clearance, root: Mapping[str, Any], name: str,
             band["theta"].append(np.asarray(rows["value"][ok], float))
         if s == "validation" and rows is not None:
             vals = rows["value"][rows["feasible"] == 1]
-            out.validation[name] = np.asarray(vals, float)
+            validation[name] = np.asarray(vals, float)
         if sa.get("status") == "complete" and rf.has(f"{sg}/history"):
             hist = rf.read_array(sg, "history")
         else:
@@ -973,8 +953,8 @@ def collect_from(r: Any, *, lpv: str | Path | None = None, tuning: str | Path | 
         except (KeyError, ValueError, TypeError, StorageError) as exc:
             notes.append(f"tuning: the verification clearances could not be read ({exc})")
     fdd_toml = view.read_attrs("/").get("fdd_toml")
-    cl = _read_clearance(view)
-    notes += cl.notes
+    cl, cl_notes = _read_clearance(view)
+    notes += cl_notes
     tuning_data = None
     try:
         tuning_data = _read_tuning(rf, r.info.get("tuning"))
@@ -987,14 +967,12 @@ def collect_from(r: Any, *, lpv: str | Path | None = None, tuning: str | Path | 
             notes.append(f"{tuning}: holds no /tuning/front_F")
     pv = tc.paper_verification if tc is not None else None
     rows = table_rows(info.to_dict())
-    add_right_bin(rows, {k: w.summary for k, w in cl.worst.items()})
+    add_right_bin(rows, {k: w.summary for k, w in cl["worst"].items()})
     _with_paper_design(rows, pv)
     return ReportData(
         inspection=ins, info=info,
         root=RunAttributes(**{k: root.get(k) for k in ROOT_KEYS if k in root}),
-        texts=texts, seeds=seeds, rows=tuple(rows), worst=cl.worst,
-        criterion_attrs=cl.criterion_attrs, validation=cl.validation,
-        convergence=cl.convergence, band=cl.band, fdd_toml=fdd_toml, tuning=tuning_data,
+        texts=texts, seeds=seeds, rows=tuple(rows), **cl, fdd_toml=fdd_toml, tuning=tuning_data,
         lpv=_read_lpv(lpv) if lpv is not None else None,
         missing=(tc.missing if tc is not None
                  else {k: v for k, v in ins.stages.items() if v != "complete"}),

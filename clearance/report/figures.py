@@ -431,6 +431,62 @@ def lpv_figure(models: Mapping[str, Mapping[str, float]], path: str | Path) -> P
 # ------------------------------------------------------------------------------ the set
 
 
+def _worst_title(name: str, kind: Any, a: Mapping[str, Any], val: float, thr_line: float,
+                 t_d_note: str) -> tuple[str, str, str, str]:
+    """Section, figure style, what the run is and title of the plot of criterion ``name``'s
+    worst case (``a``: its attributes, ``val``: its value, ``thr_line``: the J_th drawn)."""
+    case = name.split("/", 1)[-1]
+    if kind == "false_alarm":
+        return ("bounds", "Fig. 2", "fault free",
+                f"Worst case of J_f (fault free): max θ = {val:.4g}; campaign "
+                f"J_th = {thr_line:.4g}{t_d_note}")
+    if kind == "detection":
+        return ("bounds", "Fig. 3", "weakest detection",
+                f"Worst case of J_d: max θ over [t_f, t_f + t_detec] = {val:.4g} "
+                f"({a.get('amplitude_mm', 0):g} mm at {a.get('frequency_hz', 0):g} Hz)"
+                f"; campaign J_th = {thr_line:.4g}{t_d_note}")
+    if kind == "frequency_error":
+        return ("table1", "Fig. 3", "frequency error",
+                f"Worst case of the frequency error, {case}: "
+                + ("named in the right bin" if val == 0.0 else "WRONG frequency bin"))
+    tid, tf = _num(a.get("t_identify_s")), _num(a.get("t_fault_s"))
+    return ("table1", "Fig. 3", "slowest identification",
+            f"Worst case of ϑ_det, {case}: ϑ = {val:.3f}, " + (
+                f"t_id − t_f = {tid - tf:.2f} s"
+                if a.get("identified") and tid is not None and tf is not None
+                else "NOT IDENTIFIED"))
+
+
+#: The figures whose section, file name, title and caption do not depend on the data.
+_FIXED: dict[str, tuple[str, str, str, str]] = {
+    "band": (
+        "table1", "band_theta_det.png",
+        "Worst ϑ_det per frequency over the OFC band (requirement plot)",
+        "Every evaluated scenario of each band case's searches and validation (dots) and "
+        "the worst ϑ_det per frequency interval (line, 30 log-spaced intervals); the "
+        "amplitude is searched above the requirement curve A_req(f) of the campaign; "
+        "ϑ = 1 (dashed) is the requirement of eq. 21, a missed identification counts as "
+        "the missed penalty."),
+    "montecarlo": (
+        "montecarlo", "montecarlo.png", "Monte Carlo validation",
+        "Independent Monte Carlo samples of each criterion against the bound found by "
+        "the searches (orange) and the threshold J_th (red, dashed)."),
+    "convergence": (
+        "convergence", "convergence.png", "Convergence of the worst-case searches",
+        "Most critical value found so far against the number of evaluated points, per "
+        "search stage (sup criteria rise, the inf criterion J_d falls)."),
+    "lpv": (
+        "lpv", "lpv.png", "LPV model quality (held out)",
+        "Held-out output error and fault-free residual RMS of the fitted LPV model, the "
+        "regression start and the constant gain k0 (log scale)."),
+    "baseline": (
+        "baseline", "baseline.png", "DFT bank against the oscillation-counting baseline",
+        "Worst normalised detection time of both monitors on the same scenarios (top) and "
+        "the smallest OFC amplitude each detects within t_detec at the worst-case scenario "
+        "(bottom)."),
+}
+
+
 class _FigureSet:
     """The figures of one report: each method draws one group of them (those the data
     allows) and :meth:`add` records it, or notes why it was not drawn."""
@@ -471,14 +527,7 @@ class _FigureSet:
         """The worst ϑ_det per frequency over each OFC band."""
         data, add = self.data, self.add
         if data.band:
-            add("table1", "band_theta_det.png",
-                "Worst ϑ_det per frequency over the OFC band (requirement plot)",
-                "Every evaluated scenario of each band case's searches and validation (dots) and "
-                "the worst ϑ_det per frequency interval (line, 30 log-spaced intervals); the "
-                "amplitude is searched above the requirement curve A_req(f) of the campaign; "
-                "ϑ = 1 (dashed) is the requirement of eq. 21, a missed identification counts as "
-                "the missed penalty.",
-                band_figure, list(data.band.values()))
+            add(*_FIXED["band"], band_figure, list(data.band.values()))
 
     def worst_cases(self, grid: Any) -> None:
         """The Fig. 2/3-style plot of every stored worst case (``grid``: :meth:`grid`)."""
@@ -499,37 +548,11 @@ class _FigureSet:
                 thr_drawn = _num(w.drawn_threshold)
                 thr_drawn = thr_run if thr_drawn is None else thr_drawn
                 thr_line = thr_run
+                if kind in ("false_alarm", "detection") and thr_campaign is not None:
+                    thr_line = thr_campaign
                 t_d_note = ("" if thr_campaign is None or thr_drawn == thr_campaign
                             else f" (t_d, t_id at the run's J_th = {thr_drawn:.4g})")
-                if kind == "false_alarm":
-                    sec, fig, what = "bounds", "Fig. 2", "fault free"
-                    thr_line = thr_campaign if thr_campaign is not None else thr_run
-                    title = (
-                        f"Worst case of J_f (fault free): max θ = {val:.4g}; campaign "
-                        f"J_th = {thr_line:.4g}{t_d_note}"
-                    )
-                elif kind == "detection":
-                    sec, fig, what = "bounds", "Fig. 3", "weakest detection"
-                    thr_line = thr_campaign if thr_campaign is not None else thr_run
-                    title = (
-                        f"Worst case of J_d: max θ over [t_f, t_f + t_detec] = {val:.4g} "
-                        f"({a.get('amplitude_mm', 0):g} mm at {a.get('frequency_hz', 0):g} Hz)"
-                        f"; campaign J_th = {thr_line:.4g}{t_d_note}"
-                    )
-                elif kind == "frequency_error":
-                    sec, fig, what = "table1", "Fig. 3", "frequency error"
-                    case = name.split("/", 1)[-1]
-                    title = (f"Worst case of the frequency error, {case}: "
-                             + ("named in the right bin" if val == 0.0 else "WRONG frequency bin"))
-                else:
-                    sec, fig, what = "table1", "Fig. 3", "slowest identification"
-                    case = name.split("/", 1)[-1]
-                    tid, tf = _num(a.get("t_identify_s")), _num(a.get("t_fault_s"))
-                    title = f"Worst case of ϑ_det, {case}: ϑ = {val:.3f}, " + (
-                        f"t_id − t_f = {tid - tf:.2f} s"
-                        if a.get("identified") and tid is not None and tf is not None
-                        else "NOT IDENTIFIED"
-                    )
+                sec, fig, what, title = _worst_title(name, kind, a, val, thr_line, t_d_note)
                 add(
                     sec,
                     f"worst_{safe_name(name)}.png",
@@ -631,15 +654,7 @@ class _FigureSet:
                 }
             )
         if panels:
-            add(
-                "montecarlo",
-                "montecarlo.png",
-                "Monte Carlo validation",
-                "Independent Monte Carlo samples of each criterion against the bound found by "
-                "the searches (orange) and the threshold J_th (red, dashed).",
-                montecarlo_figure,
-                panels,
-            )
+            add(*_FIXED["montecarlo"], montecarlo_figure, panels)
 
     def convergence(self) -> None:
         """The convergence of the worst-case searches."""
@@ -670,15 +685,7 @@ class _FigureSet:
                 }
             )
         if conv:
-            add(
-                "convergence",
-                "convergence.png",
-                "Convergence of the worst-case searches",
-                "Most critical value found so far against the number of evaluated points, per "
-                "search stage (sup criteria rise, the inf criterion J_d falls).",
-                convergence_figure,
-                conv,
-            )
+            add(*_FIXED["convergence"], convergence_figure, conv)
 
     def others(self) -> None:
         """The tuning Pareto front, the LPV model quality, the baseline comparison."""
@@ -714,27 +721,10 @@ class _FigureSet:
             )
         lp = data.lpv
         if lp is not None and lp.models:
-            add(
-                "lpv",
-                "lpv.png",
-                "LPV model quality (held out)",
-                "Held-out output error and fault-free residual RMS of the fitted LPV model, the "
-                "regression start and the constant gain k0 (log scale).",
-                lpv_figure,
-                lp.models,
-            )
+            add(*_FIXED["lpv"], lpv_figure, lp.models)
         bl = data.baseline
         if bl is not None and bl.get("cases"):
-            add(
-                "baseline",
-                "baseline.png",
-                "DFT bank against the oscillation-counting baseline",
-                "Worst normalised detection time of both monitors on the same scenarios (top) and "
-                "the smallest OFC amplitude each detects within t_detec at the worst-case scenario "
-                "(bottom).",
-                baseline_figure,
-                bl["cases"],
-            )
+            add(*_FIXED["baseline"], baseline_figure, bl["cases"])
 
 
 def make_figures(
