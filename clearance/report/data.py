@@ -47,6 +47,9 @@ __all__ = [
     "PaperVerification",
     "ReportData",
     "RunAttributes",
+    "SearchBox",
+    "SearchData",
+    "SearchEnvelope",
     "Source",
     "TuningData",
     "Verdict",
@@ -178,6 +181,49 @@ class BandCase:
     frequency_hz: tuple[float, float]
     f: np.ndarray
     theta: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchBox:
+    """The searched V_cas [kt] and altitude [ft] bounds of a criterion (None: not searched)."""
+
+    vcas_kt: tuple[float, float] | None
+    altitude_ft: tuple[float, float] | None
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchEnvelope:
+    """The plant's flight envelope Π: V_cas [kt] and altitude [ft] bounds, the Mach limit
+    M_MO and the envelope parameters (for the Mach limit line)."""
+
+    vcas_kt: tuple[float, float]
+    altitude_ft: tuple[float, float]
+    mach_max: float
+    params: Any
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchData:
+    """What the search figure of one criterion draws
+    (:func:`clearance.report.search_figures.search_data`): its kind, which values are
+    critical (``sense``: ``max`` or ``min``), the value's unit, and per evaluated scenario
+    (n each) the value, V_cas [kt], altitude [ft], manoeuvre kind and wind class names and
+    the varying parameters (column -> (n,)); the searched box, the envelope, the points
+    outside Π (never simulated, left out) and the stages read."""
+
+    kind: str
+    sense: str
+    unit: str
+    value: np.ndarray
+    vcas_kt: np.ndarray
+    altitude_ft: np.ndarray
+    maneuver_kind: list[str]
+    wind: list[str]
+    parallel: Mapping[str, np.ndarray]
+    box: SearchBox
+    envelope: SearchEnvelope
+    not_simulated: int
+    stages: list[str]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -392,7 +438,7 @@ class ReportData:
     source: Source | None = None
     iterations: tuple[Iteration, ...] = ()
     paper_verification: PaperVerification | None = None
-    search: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    search: Mapping[str, SearchData] = dataclasses.field(default_factory=dict)
     baseline: Mapping[str, Any] | None = None
     verdicts: tuple[Verdict, ...] = ()
     figures: tuple[Figure, ...] = ()

@@ -584,11 +584,11 @@ class _FigureSet:
         data, add = self.data, self.add
         thr = _num(data.info.bounds.threshold)
         for name, d in data.search.items():
-            crit = ("max" if d["sense"] == "max" else "min")
-            add("bounds" if d["kind"] in ("false_alarm", "detection") else "table1",
+            crit = ("max" if d.sense == "max" else "min")
+            add("bounds" if d.kind in ("false_alarm", "detection") else "table1",
                 f"search_{safe_name(name)}.png",
                 f"Where the searches of {name} went",
-                f"Every evaluated scenario of {name} ({', '.join(d['stages'])}; points outside "
+                f"Every evaluated scenario of {name} ({', '.join(d.stages)}; points outside "
                 "Π, never simulated, left out).  Top left: the flight points in the "
                 "V_cas–altitude plane coloured by the value, with the searched box, the Mach "
                 "limit M_MO of the envelope and the worst evaluation (star).  Right: the "

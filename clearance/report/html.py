@@ -692,7 +692,7 @@ def _bounds(data: ReportData, out_dir: Path) -> str:
         )
         out.append(_worst_case_body(data, name, w, out_dir))
     for name, d in data.search.items():
-        if d["kind"] in ("false_alarm", "detection"):
+        if d.kind in ("false_alarm", "detection"):
             out.append(f"<h3>Where the searches of {e(name)} went</h3>"
                        + _figs_named(data, f"search_{_safe(name)}.png", out_dir))
     for name in ("J_f", "J_d"):
@@ -794,7 +794,7 @@ def _table1_worst_cases(data: ReportData, out_dir: Path) -> list[str]:
             continue
         out.append(f"<h3>Worst case of {e(name)}</h3><p>{e(_scenario_summary(w))}.</p>")
         out.append(_worst_case_body(data, name, w, out_dir))
-    searched = [n for n, d in data.search.items() if d["kind"] == "detection_time"]
+    searched = [n for n, d in data.search.items() if d.kind == "detection_time"]
     if searched:
         out.append("<h3>Where the searches of ϑ_det went</h3>"
                    + "".join(_details(f"{n}: evaluated scenarios",

@@ -31,6 +31,7 @@ import numpy as np
 
 from clearance.config import finite_or_none
 from clearance.errors import ClearanceError
+from clearance.report.data import SearchBox, SearchData, SearchEnvelope
 
 if TYPE_CHECKING:
     from clearance.report.data import CriterionAttrs, WorstCaseData
@@ -108,20 +109,12 @@ def _bounds(sp: Any, var: str) -> tuple[float, float] | None:
     return float(sp.xl[k]), float(sp.xu[k])
 
 
-def search_data(r: Any, kinds: Sequence[str] = SEARCH_KINDS) -> dict[str, dict[str, Any]]:
+def search_data(r: Any, kinds: Sequence[str] = SEARCH_KINDS) -> dict[str, SearchData]:
     """What the search figures draw, per criterion of the clearance ``r`` shows (an open
-    :class:`clearance.results.Results`).
-
-    Returns
-    -------
-    dict
-        criterion name -> ``kind``, ``sense`` (``max`` or ``min``: which values are
-        critical), ``unit``, ``value`` (n,), ``vcas_kt``, ``altitude_ft`` (n,),
-        ``maneuver_kind``, ``wind`` (n lists of names), ``parallel`` (column -> (n,)),
-        ``box`` (the searched V_cas and altitude bounds), ``envelope`` (the plant's Π box
-        and ``mach_max``), ``not_simulated`` (points outside Π, left out), ``stages``.
-    """
-    out: dict[str, dict[str, Any]] = {}
+    :class:`clearance.results.Results`): criterion name ->
+    :class:`~clearance.report.data.SearchData` (criteria of a kind not in ``kinds`` and
+    without evaluations left out)."""
+    out: dict[str, SearchData] = {}
     camp = r.campaign()
     env = camp.plant.envelope
     for name in r.criteria:
@@ -142,24 +135,24 @@ def search_data(r: Any, kinds: Sequence[str] = SEARCH_KINDS) -> dict[str, dict[s
                 v = _column(rows, col)
                 if np.isfinite(v).any() and np.nanmax(v) > np.nanmin(v):
                     par[col] = v
-        out[name] = {
-            "kind": cc.kind,
-            "sense": "min" if cc.kind == "detection" else "max",
-            "unit": ev.value_unit.split(" (")[0],
-            "value": _column(rows, "value"),
-            "vcas_kt": _column(rows, "flight_vcas_kt"),
-            "altitude_ft": _column(rows, "flight_altitude_ft"),
-            "maneuver_kind": _text(rows, "maneuver_kind"),
-            "wind": wind,
-            "parallel": par,
-            "box": {"vcas_kt": _bounds(sp, "flight.vcas_kt"),
-                    "altitude_ft": _bounds(sp, "flight.altitude_ft")},
-            "envelope": {"vcas_kt": (env.vcas_min_kt, env.vcas_max_kt),
-                         "altitude_ft": (env.altitude_min_ft, env.altitude_max_ft),
-                         "mach_max": float(env.mach_max), "params": env},
-            "not_simulated": int(ev.not_simulated),
-            "stages": list(ev.stages),
-        }
+        out[name] = SearchData(
+            kind=cc.kind,
+            sense="min" if cc.kind == "detection" else "max",
+            unit=ev.value_unit.split(" (")[0],
+            value=_column(rows, "value"),
+            vcas_kt=_column(rows, "flight_vcas_kt"),
+            altitude_ft=_column(rows, "flight_altitude_ft"),
+            maneuver_kind=_text(rows, "maneuver_kind"),
+            wind=wind,
+            parallel=par,
+            box=SearchBox(vcas_kt=_bounds(sp, "flight.vcas_kt"),
+                          altitude_ft=_bounds(sp, "flight.altitude_ft")),
+            envelope=SearchEnvelope(vcas_kt=(env.vcas_min_kt, env.vcas_max_kt),
+                                    altitude_ft=(env.altitude_min_ft, env.altitude_max_ft),
+                                    mach_max=float(env.mach_max), params=env),
+            not_simulated=int(ev.not_simulated),
+            stages=list(ev.stages),
+        )
     return out
 
 
@@ -272,7 +265,7 @@ def _strip(ax: Any, labels: Sequence[str], value: np.ndarray, sense: str, title:
     ax.grid(True, axis="x", lw=0.3, alpha=0.6)
 
 
-def _flight_panel(fig: Any, ax: Any, d: Mapping[str, Any], v: np.ndarray, sense: str,
+def _flight_panel(fig: Any, ax: Any, d: SearchData, v: np.ndarray, sense: str,
                   short: str, threshold: float | None) -> None:
     """The evaluated flight points in the V_cas–altitude plane coloured by the value ``v``
     (n,), with the colour bar, the worst evaluation, the Mach limit and the searched box."""
@@ -283,34 +276,34 @@ def _flight_panel(fig: Any, ax: Any, d: Mapping[str, Any], v: np.ndarray, sense:
         order = order[::-1]
     order = order[fin[order]]
     big = order.size > 4000
-    sc = ax.scatter(d["vcas_kt"][order], d["altitude_ft"][order], c=v[order], s=2 if big else 6,
+    sc = ax.scatter(d.vcas_kt[order], d.altitude_ft[order], c=v[order], s=2 if big else 6,
                     cmap=_cmap(sense), norm=_norm(v[order]), alpha=0.6 if big else 0.85, lw=0)
     cb = fig.colorbar(sc, ax=ax, shrink=0.9)
     if sc.norm is not None and type(sc.norm).__name__ == "LogNorm":
         _plain_ticks(cb.ax.yaxis, sc.norm.vmax / sc.norm.vmin)
-    cb.set_label(f"{short} [{d['unit']}]", fontsize=8)
-    if threshold is not None and d["kind"] in ("false_alarm", "detection"):
+    cb.set_label(f"{short} [{d.unit}]", fontsize=8)
+    if threshold is not None and d.kind in ("false_alarm", "detection"):
         lo, hi = float(np.nanmin(v)), float(np.nanmax(v))
         if lo <= threshold <= hi:
             cb.ax.axhline(threshold, color="C3", lw=2)
             cb.ax.text(1.6, threshold, "J_th", color="C3", fontsize=8, va="center",
                        transform=cb.ax.get_yaxis_transform())
-    if d["kind"] == "detection_time" and np.nanmin(v) <= 1.0 <= np.nanmax(v):
+    if d.kind == "detection_time" and np.nanmin(v) <= 1.0 <= np.nanmax(v):
         cb.ax.axhline(1.0, color="C3", lw=2)
     k = top_fraction(v, sense, 0.0, 1)
     if k.size:
-        ax.plot(d["vcas_kt"][k], d["altitude_ft"][k], "*", ms=18, mfc="none", mec=_WORST,
+        ax.plot(d.vcas_kt[k], d.altitude_ft[k], "*", ms=18, mfc="none", mec=_WORST,
                 mew=2.0, label=f"worst evaluation: {v[k[0]]:.4g}")
-    env = d["envelope"]
-    alo, ahi = env["altitude_ft"]
-    box = d["box"]
-    if box.get("altitude_ft"):
-        alo, ahi = min(alo, box["altitude_ft"][0]), max(ahi, box["altitude_ft"][1])
+    env = d.envelope
+    alo, ahi = env.altitude_ft
+    box = d.box
+    if box.altitude_ft:
+        alo, ahi = min(alo, box.altitude_ft[0]), max(ahi, box.altitude_ft[1])
     h = np.linspace(alo, ahi, 200)
-    vm = mach_limit_line(env["params"], h)
-    ax.plot(vm, h, color="C3", lw=1.6, ls="--", label=f"Mach limit M_MO = {env['mach_max']:g}")
-    if box.get("vcas_kt") and box.get("altitude_ft"):
-        (v0, v1), (h0, h1) = box["vcas_kt"], box["altitude_ft"]
+    vm = mach_limit_line(env.params, h)
+    ax.plot(vm, h, color="C3", lw=1.6, ls="--", label=f"Mach limit M_MO = {env.mach_max:g}")
+    if box.vcas_kt and box.altitude_ft:
+        (v0, v1), (h0, h1) = box.vcas_kt, box.altitude_ft
         ax.plot([v0, v1, v1, v0, v0], [h0, h0, h1, h1, h0], color="k", lw=0.9,
                 label="searched box")
         ax.set_xlim(v0 - 0.04 * (v1 - v0), v1 + 0.04 * (v1 - v0))
@@ -318,23 +311,23 @@ def _flight_panel(fig: Any, ax: Any, d: Mapping[str, Any], v: np.ndarray, sense:
     ax.set_xlabel("V_cas [kt]")
     ax.set_ylabel("altitude [ft]")
     ax.set_title(f"Evaluated flight points (n = {int(fin.sum())}; "
-                 f"{d['not_simulated']} outside Π not simulated)", fontsize=9)
+                 f"{d.not_simulated} outside Π not simulated)", fontsize=9)
     ax.legend(loc="lower left", fontsize=7)
     ax.grid(True, lw=0.3, alpha=0.6)
 
 
-def _parallel_panel(fig: Any, ax: Any, d: Mapping[str, Any], v: np.ndarray, sense: str,
+def _parallel_panel(fig: Any, ax: Any, d: SearchData, v: np.ndarray, sense: str,
                     short: str) -> None:
     """Parallel coordinates of the most critical :data:`TOP_FRACTION` of the evaluations
     (the worst in blue), each axis over the range the evaluations covered."""
     plt = _pyplot()
-    cols = [(c, lab) for c, lab in PARALLEL_COLUMNS if c in d["parallel"]]
+    cols = [(c, lab) for c, lab in PARALLEL_COLUMNS if c in d.parallel]
     top = top_fraction(v, sense)
     tied = False
     if cols and top.size:
-        lo = np.array([np.nanmin(d["parallel"][c]) for c, _ in cols])
-        hi = np.array([np.nanmax(d["parallel"][c]) for c, _ in cols])
-        M = np.column_stack([d["parallel"][c] for c, _ in cols])
+        lo = np.array([np.nanmin(d.parallel[c]) for c, _ in cols])
+        hi = np.array([np.nanmax(d.parallel[c]) for c, _ in cols])
+        M = np.column_stack([d.parallel[c] for c, _ in cols])
         Z = (M - lo) / np.where(hi > lo, hi - lo, 1.0)
         xs = np.arange(len(cols))
         import matplotlib.colors as mcolors
@@ -358,7 +351,7 @@ def _parallel_panel(fig: Any, ax: Any, d: Mapping[str, Any], v: np.ndarray, sens
         ax.set_xlim(-0.3, len(cols) - 0.7)
         if not tied:
             sm = plt.cm.ScalarMappable(norm=norm, cmap=cm)
-            fig.colorbar(sm, ax=ax, shrink=0.9).set_label(f"{short} [{d['unit']}]", fontsize=8)
+            fig.colorbar(sm, ax=ax, shrink=0.9).set_label(f"{short} [{d.unit}]", fontsize=8)
     ax.set_title(f"Parallel coordinates of the most critical {100 * TOP_FRACTION:g} % of the "
                  f"evaluations ({top.size} of {int(np.isfinite(v).sum())}; blue: the worst, "
                  + (f"{v[top[0]]:.4g}" if top.size else "none")
@@ -367,24 +360,24 @@ def _parallel_panel(fig: Any, ax: Any, d: Mapping[str, Any], v: np.ndarray, sens
                  "range the evaluations covered (bottom: min, top: max)", fontsize=9)
 
 
-def search_figure(name: str, d: Mapping[str, Any], threshold: float | None,
+def search_figure(name: str, d: SearchData, threshold: float | None,
                   path: str | Path) -> Path:
     """The search figure of criterion ``name`` (``d``: its entry of :func:`search_data`);
     ``threshold``: the campaign's J_th (marked on the colour bar of J_f and J_d)."""
     plt = _pyplot()
-    sense = d["sense"]
-    short = "ϑ_det" if d["kind"] == "detection_time" else name
-    v = np.asarray(d["value"], float)
+    sense = d.sense
+    short = "ϑ_det" if d.kind == "detection_time" else name
+    v = np.asarray(d.value, float)
     fig = plt.figure(figsize=(10.5, 10), constrained_layout=True)
     gs = fig.add_gridspec(2, 2, height_ratios=[1.15, 1.0], width_ratios=[1.15, 1.0])
     _flight_panel(fig, fig.add_subplot(gs[0, 0]), d, v, sense, short, threshold)
     sub = gs[0, 1].subgridspec(2, 1, height_ratios=[1.2, 1.0])
     worst_word = "max" if sense == "max" else "min"
-    _strip(fig.add_subplot(sub[0]), d["maneuver_kind"], v, sense,
-           f"per manoeuvre kind (◆ {worst_word})", f"{short} [{d['unit']}]", "C0")
-    _strip(fig.add_subplot(sub[1]), d["wind"], v, sense,
+    _strip(fig.add_subplot(sub[0]), d.maneuver_kind, v, sense,
+           f"per manoeuvre kind (◆ {worst_word})", f"{short} [{d.unit}]", "C0")
+    _strip(fig.add_subplot(sub[1]), d.wind, v, sense,
            f"per wind kind / intensity (◆ {worst_word})",
-           f"{short} [{d['unit']}]", "C2", seed=1)
+           f"{short} [{d.unit}]", "C2", seed=1)
     _parallel_panel(fig, fig.add_subplot(gs[1, :]), d, v, sense, short)
     fig.suptitle(f"Where the searches of {name} went (every search and the validation)",
                  fontsize=10)

@@ -122,23 +122,23 @@ def test_search_data_and_the_mach_line(quick_results):
         env = r.campaign().plant.envelope
     assert {"J_f", "J_d"} <= set(sd) and any(k.startswith("theta_det/") for k in sd)
     d = sd["J_f"]
-    assert d["sense"] == "max" and sd["J_d"]["sense"] == "min"
-    assert len(d["value"]) == len(ev) and d["not_simulated"] == ev.not_simulated
-    assert np.nanmax(d["value"]) == pytest.approx(max(row["value"] for row in ev.rows))
+    assert d.sense == "max" and sd["J_d"].sense == "min"
+    assert len(d.value) == len(ev) and d.not_simulated == ev.not_simulated
+    assert np.nanmax(d.value) == pytest.approx(max(row["value"] for row in ev.rows))
     # every evaluated point lies at or below the Mach limit line
-    vmax = mach_limit_line(env, d["altitude_ft"])
-    assert np.all(d["vcas_kt"] <= vmax * (1 + 1e-6))
+    vmax = mach_limit_line(env, d.altitude_ft)
+    assert np.all(d.vcas_kt <= vmax * (1 + 1e-6))
     # the line is the M_MO speed: Mach of (V_cas(h), h) is M_MO
     from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, cas_to_tas, isa
 
     h = np.array([25000.0, 39000.0]) * FT_TO_M
     mach = cas_to_tas(mach_limit_line(env, h / FT_TO_M) * KT_TO_MS, h) / isa(h)[3]
     np.testing.assert_allclose(mach, env.mach_max, rtol=1e-9)
-    top = top_fraction(d["value"], "max")
-    assert top.size == max(5, int(np.ceil(0.01 * np.isfinite(d["value"]).sum())))
-    assert d["value"][top[0]] == np.nanmax(d["value"])
-    assert sd["J_d"]["value"][top_fraction(sd["J_d"]["value"], "min")[0]] == \
-        np.nanmin(sd["J_d"]["value"])
+    top = top_fraction(d.value, "max")
+    assert top.size == max(5, int(np.ceil(0.01 * np.isfinite(d.value).sum())))
+    assert d.value[top[0]] == np.nanmax(d.value)
+    assert sd["J_d"].value[top_fraction(sd["J_d"].value, "min")[0]] == \
+        np.nanmin(sd["J_d"].value)
 
 
 def test_report_has_the_review_figures(quick_report):
