@@ -684,8 +684,9 @@ def _cmd_table(args: argparse.Namespace) -> int:
     from clearance.results import resolve_results
 
     t = table_of(resolve_results(args.campaign, args.results, quiet=args.quiet))
-    rows = [{k: r[k] for k in r} for r in t["rows"]]
-    text = (json.dumps(rows, indent=2, ensure_ascii=False) + "\n" if args.json
+    rows = t["rows"]  # Table1Row records; their to_dict() is the JSON
+    text = (json.dumps([r.to_dict() for r in rows], indent=2, ensure_ascii=False) + "\n"
+            if args.json
             else markdown_table(rows, t["info"]))
     if args.output:
         out = Path(args.output)

@@ -44,6 +44,7 @@ from clearance.campaign.inspection import ValidationRecord
 from clearance.config import finite_or_none
 from clearance.errors import ClearanceError, ConfigError, StorageError
 from clearance.report.data import ReportData, Verdict
+from clearance.report.table import Table1Row
 
 __all__ = ["BOUND_KEYS", "compare_results", "format_compare", "write_compare_html"]
 
@@ -186,20 +187,15 @@ def compare_results(a: str | Path, b: str | Path) -> dict[str, Any]:
         d, rel = _delta(va, vb)
         bounds.append({"quantity": label, "key": key, "a": va, "b": vb, "delta": d,
                        "relative": rel})
-    ra = {r["case"]: r for r in A.data.rows}
-    rb = {r["case"]: r for r in B.data.rows}
+    ra = {r.case: r for r in A.data.rows}
+    rb = {r.case: r for r in B.data.rows}
     table = []
     for case in list(ra) + [c for c in rb if c not in ra]:
         x, y = ra.get(case), rb.get(case)
         ref = x or y
-        d, _ = _delta(_num(x["theta_det"]) if x else None, _num(y["theta_det"]) if y else None)
-        keep = ("theta_det", "t_id_minus_tf_s", "identified", "identified_hz", "right_bin",
-                "frequency_hz", "amplitude_mm", "t_detec_s", "frequency_error")
-        table.append({"case": case, "type": ref["type"],
-                      "a": {k: x.get(k) for k in keep} if x else None,
-                      "b": {k: y.get(k) for k in keep} if y else None,
-                      "delta_theta_det": d,
-                      "paper_theta_det": ref.get("paper_theta_det")})
+        d, _ = _delta(_num(x.theta_det) if x else None, _num(y.theta_det) if y else None)
+        table.append({"case": case, "type": ref.type, "a": _kept(x), "b": _kept(y),
+                      "delta_theta_det": d, "paper_theta_det": ref.paper_theta_det})
     va = {v.requirement: v for v in A.verdicts}
     vb = {v.requirement: v for v in B.verdicts}
     verd = []
@@ -225,6 +221,19 @@ def compare_results(a: str | Path, b: str | Path) -> dict[str, Any]:
             "thresholds": [_num(A.data.info.bounds.threshold),
                            _num(B.data.info.bounds.threshold)],
             "_samples": samples}
+
+
+#: What the comparison keeps of each file's Table 1 row.
+_ROW_KEEP = ("theta_det", "t_id_minus_tf_s", "identified", "identified_hz", "right_bin",
+             "frequency_hz", "amplitude_mm", "t_detec_s", "frequency_error")
+
+
+def _kept(r: Table1Row | None) -> dict[str, Any] | None:
+    """The :data:`_ROW_KEEP` entries of a Table 1 row's JSON (None without a row)."""
+    if r is None:
+        return None
+    d = r.to_dict()
+    return {k: d.get(k) for k in _ROW_KEEP}
 
 
 def _samples(side: _Side, name: str) -> np.ndarray | None:
@@ -260,9 +269,11 @@ def _theta_cell(r: Mapping[str, Any] | None) -> str:
 
 
 def _bin_cell(r: Mapping[str, Any] | None) -> str:
-    from clearance.report.table import identified_cell
+    from clearance.report.table import bin_text
 
-    return "—" if r is None else identified_cell(r)
+    if r is None:
+        return "—"
+    return bin_text(r.get("identified", True), r.get("identified_hz"), r.get("right_bin"))
 
 
 def format_compare(c: Mapping[str, Any]) -> str:

@@ -8,8 +8,8 @@ frozen records that the verdicts (:mod:`clearance.report.verdicts`), the figures
 
 Free-form parts stay JSON as stored (as in :mod:`clearance.campaign.inspection`): the HDF5
 attributes and the simulation summary of a worst case, a tuning file's design summaries, the
-seeds record, the stored baseline comparison and the rows of Table 1 (the records of
-:func:`clearance.report.table.table_rows`, the JSON of ``clearance table --json``).
+seeds record and the stored baseline comparison.  The rows of Table 1 are
+:class:`clearance.report.table.Table1Row` records.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ from clearance.config import finite_or_none
 from clearance.errors import StorageError
 from clearance.io import layout
 from clearance.io.view import SubTree
+from clearance.report.table import Table1Row
 
 __all__ = [
     "FILE_KEYS",
@@ -401,7 +402,7 @@ class ReportData:
         Provenance attributes, stored configuration texts, the seeds record (JSON).
     rows
         Table 1 (:func:`clearance.report.table.table_rows`, with ``right_bin`` and, for a
-        tuning file, ``paper_design_theta_det`` / ``paper_design_identified``).
+        tuning file, the paper design's ϑ_det).
     worst, criterion_attrs, validation, convergence, band
         Per criterion: the stored worst case, its attributes, the feasible Monte Carlo values
         (n,), the search stages' convergence, the OFC band points.
@@ -423,7 +424,7 @@ class ReportData:
     root: RunAttributes = RunAttributes()
     texts: Mapping[str, str] = dataclasses.field(default_factory=dict)
     seeds: Mapping[str, Any] = dataclasses.field(default_factory=dict)
-    rows: tuple[dict[str, Any], ...] = ()
+    rows: tuple[Table1Row, ...] = ()
     worst: Mapping[str, WorstCaseData] = dataclasses.field(default_factory=dict)
     criterion_attrs: Mapping[str, CriterionAttrs] = dataclasses.field(default_factory=dict)
     validation: Mapping[str, np.ndarray] = dataclasses.field(default_factory=dict)
@@ -461,7 +462,7 @@ class ReportData:
         also ``verification``, ``paper_verification`` and ``iterations``."""
         out: dict[str, Any] = {
             "results": self.inspection.to_dict(),
-            "table1": list(self.rows),
+            "table1": [r.to_dict() for r in self.rows],
             "verdicts": [dataclasses.asdict(v) for v in self.verdicts],
             "baseline": self.baseline,
             "missing": dict(self.missing),
@@ -963,12 +964,15 @@ def _root_texts(root: Mapping[str, Any]) -> dict[str, str]:
             if (k.endswith("_toml") or k.startswith("plant_toml_")) and isinstance(v, str)}
 
 
-def _with_paper_design(rows: list[dict[str, Any]], pv: PaperVerification | None) -> None:
-    """Add the paper design's ϑ_det and identification to each Table 1 row (tuning files)."""
-    if pv is not None:
-        for row in rows:
-            row["paper_design_theta_det"] = pv.theta_det.get(row["case"])
-            row["paper_design_identified"] = pv.identified.get(row["case"])
+def _with_paper_design(rows: list[Table1Row], pv: PaperVerification | None
+                       ) -> list[Table1Row]:
+    """The Table 1 rows with the paper design's ϑ_det and identification (tuning files)."""
+    if pv is None:
+        return rows
+    return [dataclasses.replace(r, paper_design=True,
+                                paper_design_theta_det=pv.theta_det.get(r.case),
+                                paper_design_identified=pv.identified.get(r.case))
+            for r in rows]
 
 
 def collect_from(r: Any, *, lpv: str | Path | None = None, tuning: str | Path | None = None
@@ -1012,9 +1016,9 @@ def collect_from(r: Any, *, lpv: str | Path | None = None, tuning: str | Path | 
         if tuning_data is None:
             notes.append(f"{tuning}: holds no /tuning/front_F")
     pv = tc.paper_verification if tc is not None else None
-    rows = table_rows(info.to_dict())
-    add_right_bin(rows, {k: w.summary for k, w in cl["worst"].items()})
-    _with_paper_design(rows, pv)
+    rows = add_right_bin(table_rows(info.to_dict()),
+                         {k: w.summary for k, w in cl["worst"].items()})
+    rows = _with_paper_design(rows, pv)
     return ReportData(
         inspection=ins, info=info,
         root=RunAttributes(**{k: root.get(k) for k in ROOT_KEYS if k in root}),

@@ -20,6 +20,7 @@ from clearance.config import finite_or_none
 from clearance.errors import ClearanceError
 from clearance.report.data import BandCase, Figure, ReportData, safe_name
 from clearance.report.search_figures import DPI, _pyplot, _save
+from clearance.report.table import Table1Row
 
 _num = finite_or_none
 
@@ -102,30 +103,30 @@ _HISTORY_KINDS = ("false_alarm", "detection", "detection_time", "frequency_error
 # ------------------------------------------------------------------------------ Table 1
 
 
-def table1_figure(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path:
+def table1_figure(rows: Sequence[Table1Row], path: str | Path) -> Path:
     """ϑ_det of each OFC case, ours beside the paper's, with the requirement ϑ_det = 1.
 
-    Rows with a ``paper_design_theta_det`` key (the report of a tuning file) get a third bar:
-    the paper's design verified on our plant (empty where that verification is missing).
+    Rows with the paper design's column (the report of a tuning file) get a third bar: the
+    paper's design verified on our plant (empty where that verification is missing).
     """
     plt = _pyplot()
 
     def vals(key: str) -> list[float]:
-        return [np.nan if r.get(key) is None else float(r[key]) for r in rows]
+        return [np.nan if getattr(r, key) is None else float(getattr(r, key)) for r in rows]
 
-    def ident(r: Mapping[str, Any]) -> str:
-        if not r.get("identified", True) or r.get("identified_hz") is None:
+    def ident(r: Table1Row) -> str:
+        if not r.identified or r.identified_hz is None:
             return "id.: MISSED"
-        rb = r.get("right_bin")
-        return f"id.: {r['identified_hz']:.4g} Hz" + (
+        rb = r.right_bin
+        return f"id.: {r.identified_hz:.4g} Hz" + (
             "" if rb is None else (" ✓" if rb else " WRONG"))
 
-    labels = [f"{str(r['type']).capitalize()}\n{r['frequency_hz']:.4g} Hz\n{ident(r)}"
+    labels = [f"{str(r.type).capitalize()}\n{r.frequency_hz:.4g} Hz\n{ident(r)}"
               for r in rows]
-    ours = [float(r["theta_det"]) for r in rows]
+    ours = [float(r.theta_det) for r in rows]
     paper = vals("paper_theta_det")
     series = [(ours, "ours (worst-case search)", "C0")]
-    if any("paper_design_theta_det" in r for r in rows):
+    if any(r.paper_design for r in rows):
         series = [
             (ours, "tuned design (worst-case search)", "C0"),
             (vals("paper_design_theta_det"), "paper's design on our plant", "C2"),
@@ -140,7 +141,7 @@ def table1_figure(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path:
     ax.axhline(1.0, color="C3", ls="--", lw=1.2, label="requirement ϑ_det = 1")
     ax.set_xticks(x, labels, fontsize=8)
     for tick, r in zip(ax.get_xticklabels(), rows):
-        if r.get("right_bin") is False or not r.get("identified", True):
+        if r.right_bin is False or not r.identified:
             tick.set_color("C3")
     ax.set_xlabel("OFC case: true frequency and the identified DFT bin of the worst case "
                   "(✓: the bin contains the true frequency)", fontsize=8)

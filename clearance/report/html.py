@@ -26,6 +26,7 @@ from clearance.report.data import (
     TuningData,
     WorstCaseData,
 )
+from clearance.report.table import Table1Row
 
 __all__ = ["CSS", "present_sections", "render_html", "render_markdown"]
 
@@ -734,24 +735,24 @@ def _safe(name: str) -> str:
     return safe_name(name)
 
 
-def _table1_row(r: Mapping[str, Any], pd: bool, fe: bool) -> tuple[Any, ...]:
+def _table1_row(r: Table1Row, pd: bool, fe: bool) -> tuple[Any, ...]:
     """A computed row of Table 1 (``pd``: with the paper design's column, ``fe``: with the
     frequency error's)."""
     from clearance.report.table import frequency_error_cell, identified_cell, paper_design_cell
 
-    ok = r["identified"] and r["theta_det"] <= 1.0
+    ok = r.identified and r.theta_det <= 1.0
     return (
-        str(r["type"]).capitalize(),
-        f"{r['frequency_hz']:g} Hz",
-        _fmt(r.get("amplitude_mm"), "g", " mm"),
-        _fmt(r["t_detec_s"], ".3g", " s"),
-        _fmt(r.get("paper_t_detec_s"), "g", " s"),
-        "MISSED" if not r["identified"] else _fmt(r["t_id_minus_tf_s"], ".2f", " s"),
-        _fmt(r.get("paper_t_id_minus_tf_s"), ".2f", " s"),
+        str(r.type).capitalize(),
+        f"{r.frequency_hz:g} Hz",
+        _fmt(r.amplitude_mm, "g", " mm"),
+        _fmt(r.t_detec_s, ".3g", " s"),
+        _fmt(r.paper_t_detec_s, "g", " s"),
+        "MISSED" if not r.identified else _fmt(r.t_id_minus_tf_s, ".2f", " s"),
+        _fmt(r.paper_t_id_minus_tf_s, ".2f", " s"),
         _identified_html(identified_cell(r)),
-        _fmt(r["theta_det"], ".3f"),
+        _fmt(r.theta_det, ".3f"),
         *((paper_design_cell(r),) if pd else ()),
-        _fmt(r.get("paper_theta_det"), ".2f"),
+        _fmt(r.paper_theta_det, ".2f"),
         _status("PASS" if ok else "FAIL"),
         *((_identified_html(frequency_error_cell(r)),) if fe else ()),
     )
@@ -762,7 +763,7 @@ def _table1_rows(data: ReportData, pd: bool, fe: bool) -> list[tuple[Any, ...]]:
     from clearance.report.table import planned_cases
 
     rows = [_table1_row(r, pd, fe) for r in data.rows]
-    have = {r["case"] for r in data.rows}
+    have = {r.case for r in data.rows}
     missing = _Raw('<span class="fail">not computed (stage missing)</span>')
     for c in planned_cases(data.info.stages):
         if c not in have:
@@ -808,7 +809,7 @@ def _table1(data: ReportData, out_dir: Path) -> str:
 
     pv = data.paper_verification
     pd = pv is not None
-    fe = any(r.get("frequency_error") is not None for r in data.rows)
+    fe = any(r.frequency_error_value is not None for r in data.rows)
     header = list(_TABLE1_HEADER)
     if fe:
         header.append("frequency error (all scenarios)")

@@ -6,7 +6,8 @@ Varga & Ossmann, *LPV-model based identification approach of oscillatory failure
 from the ``/results/theta_det/<case>`` groups of a campaign results file (through
 :func:`clearance.campaign.inspect_results`).
 
-A row (:func:`table_rows`, the JSON of ``clearance table --json``)::
+A row (a :class:`Table1Row` of :func:`table_rows`; its ``to_dict()`` is the JSON of
+``clearance table --json``)::
 
     {"type", "frequency_hz", "t_detec_s", "t_id_minus_tf_s", "theta_det",   # ours
      "paper_theta_det", "paper_t_detec_s", "paper_t_id_minus_tf_s",         # the paper's
@@ -57,6 +58,7 @@ at it, then regenerate the file on purpose with the command above.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import hashlib
 import json
@@ -81,7 +83,10 @@ __all__ = [
     "table_of",
     "table_rows",
     "write_golden",
+    "FrequencyErrorCell",
+    "Table1Row",
     "add_right_bin",
+    "bin_text",
     "identified_cell",
     "frequency_error_cell",
 ]
@@ -132,8 +137,80 @@ def paper_row(kind: str, frequency_hz: float) -> dict[str, float] | None:
     return None
 
 
+@dataclasses.dataclass(frozen=True)
+class FrequencyErrorCell:
+    """The ``[frequency_error]`` criterion of a Table 1 case: its value (0: every scenario
+    named in the right bin, 1: one was not), and its worst case's true and identified
+    frequency [Hz] (None where not identified)."""
+
+    value: float | None
+    frequency_hz: float | None
+    identified_hz: float | None
+
+
+@dataclasses.dataclass(frozen=True)
+class Table1Row:
+    """A row of Table 1: ours (type, frequency, t_detec = 3/f, t_id − t_f, ϑ_det of eq. 21,
+    amplitude, identified and the identified bin's centre frequency, whether that bin holds
+    the true frequency) beside the paper's; the case's frequency error when the campaign has
+    one; the paper design's ϑ_det on our plant in a tuning file's report
+    (``paper_design``: whether that column is there).  :meth:`to_dict` is the row's JSON
+    (``clearance table --json``, ``report.json``), see the module docstring."""
+
+    type: str
+    frequency_hz: float
+    t_detec_s: float
+    t_id_minus_tf_s: float | None
+    theta_det: float
+    paper_theta_det: float | None
+    paper_t_detec_s: float | None
+    paper_t_id_minus_tf_s: float | None
+    case: str
+    amplitude_mm: float | None
+    identified: bool
+    identified_hz: float | None
+    right_bin: bool | None = None
+    frequency_error: FrequencyErrorCell | None = None
+    paper_design: bool = False
+    paper_design_theta_det: float | None = None
+    paper_design_identified: bool | None = None
+
+    _BASE = ("type", "frequency_hz", "t_detec_s", "t_id_minus_tf_s", "theta_det",
+             "paper_theta_det", "paper_t_detec_s", "paper_t_id_minus_tf_s", "case",
+             "amplitude_mm", "identified", "identified_hz", "right_bin")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The row's JSON: the base keys, the frequency error's where the case has one, the
+        paper design's where the row has that column."""
+        out = {k: getattr(self, k) for k in self._BASE}
+        fe = self.frequency_error
+        if fe is not None:
+            out.update(frequency_error=fe.value, frequency_error_hz=fe.frequency_hz,
+                       frequency_error_identified_hz=fe.identified_hz)
+        if self.paper_design:
+            out.update(paper_design_theta_det=self.paper_design_theta_det,
+                       paper_design_identified=self.paper_design_identified)
+        return out
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Table1Row:
+        """The row of a :meth:`to_dict` dict (``clearance table --json``)."""
+        fe = (FrequencyErrorCell(d["frequency_error"], d.get("frequency_error_hz"),
+                                 d.get("frequency_error_identified_hz"))
+              if "frequency_error" in d else None)
+        return cls(**{k: d.get(k) for k in cls._BASE}, frequency_error=fe,
+                   paper_design="paper_design_theta_det" in d,
+                   paper_design_theta_det=d.get("paper_design_theta_det"),
+                   paper_design_identified=d.get("paper_design_identified"))
+
+    @property
+    def frequency_error_value(self) -> float | None:
+        """The frequency error's value (None when the campaign has none)."""
+        return None if self.frequency_error is None else _num(self.frequency_error.value)
+
+
 def table_rows(info: Mapping[str, Any],
-               worst: Mapping[str, Mapping[str, Any]] | None = None) -> list[dict[str, Any]]:
+               worst: Mapping[str, Mapping[str, Any]] | None = None) -> list[Table1Row]:
     """Table 1 rows of a results file, in the campaign's order.
 
     Parameters
@@ -152,65 +229,69 @@ def table_rows(info: Mapping[str, Any],
         f = float(r["frequency_hz"])
         p = paper_row(kind, f)
         ident = bool(r.get("identified", True))
-        rows.append(
-            {
-                "type": kind,
-                "frequency_hz": f,
-                "t_detec_s": float(r["t_detec_s"]),
-                "t_id_minus_tf_s": _num(r.get("t_id_minus_tf_s")) if ident else None,
-                "theta_det": float(r["theta_det"]),
-                "paper_theta_det": p["theta_det"] if p else None,
-                "paper_t_detec_s": p["t_detec_s"] if p else None,
-                "paper_t_id_minus_tf_s": p["t_id_minus_tf_s"] if p else None,
-                "case": str(r.get("case", f"{kind}-{f:g}")),
-                "amplitude_mm": _num(r.get("amplitude_mm")),
-                "identified": ident,
-                "identified_hz": _num(r.get("identified_hz")) if ident else None,
-                "right_bin": None,
-            }
-        )
-        case = rows[-1]["case"]
+        case = str(r.get("case", f"{kind}-{f:g}"))
+        fe_cell = None
         if case in fe:
-            rows[-1]["frequency_error"] = _num(fe[case].get("frequency_error"))
-            rows[-1]["frequency_error_hz"] = _num(fe[case].get("frequency_hz"))
-            rows[-1]["frequency_error_identified_hz"] = (
-                _num(fe[case].get("identified_hz")) if fe[case].get("identified") else None)
-    if worst is not None:
-        add_right_bin(rows, worst)
-    return rows
+            fe_cell = FrequencyErrorCell(
+                value=_num(fe[case].get("frequency_error")),
+                frequency_hz=_num(fe[case].get("frequency_hz")),
+                identified_hz=(_num(fe[case].get("identified_hz"))
+                               if fe[case].get("identified") else None))
+        rows.append(Table1Row(
+            type=kind,
+            frequency_hz=f,
+            t_detec_s=float(r["t_detec_s"]),
+            t_id_minus_tf_s=_num(r.get("t_id_minus_tf_s")) if ident else None,
+            theta_det=float(r["theta_det"]),
+            paper_theta_det=p["theta_det"] if p else None,
+            paper_t_detec_s=p["t_detec_s"] if p else None,
+            paper_t_id_minus_tf_s=p["t_id_minus_tf_s"] if p else None,
+            case=case,
+            amplitude_mm=_num(r.get("amplitude_mm")),
+            identified=ident,
+            identified_hz=_num(r.get("identified_hz")) if ident else None,
+            frequency_error=fe_cell,
+        ))
+    return rows if worst is None else add_right_bin(rows, worst)
 
 
-def add_right_bin(rows: Sequence[dict[str, Any]],
-                  worst: Mapping[str, Mapping[str, Any]]) -> None:
-    """Set ``right_bin`` of each row from the stored worst case of its ϑ_det criterion:
+def add_right_bin(rows: Sequence[Table1Row],
+                  worst: Mapping[str, Mapping[str, Any]]) -> list[Table1Row]:
+    """The rows with ``right_bin`` from the stored worst case of each one's ϑ_det criterion:
     ``worst`` maps ``theta_det/<case>`` to that run's summary, whose ``frequency_correct``
     says whether the identified bin contains the true OFC frequency (bin edges of the eq. 19
     grid, :func:`clearance.fdd.dft.bin_of_frequency`)."""
+    out = []
     for r in rows:
-        s = worst.get(f"theta_det/{r['case']}")
+        s = worst.get(f"theta_det/{r.case}")
         fc = None if s is None else s.get("frequency_correct")
-        r["right_bin"] = None if fc is None else bool(fc)
+        out.append(dataclasses.replace(r, right_bin=None if fc is None else bool(fc)))
+    return out
 
 
-def identified_cell(r: Mapping[str, Any]) -> str:
-    """The identified bin of a row against the true frequency: ``1.875 Hz (right bin)``,
+def bin_text(identified: bool, identified_hz: float | None, right_bin: bool | None) -> str:
+    """The identified bin against the true frequency: ``1.875 Hz (right bin)``,
     ``0.9375 Hz (WRONG bin)``, ``MISSED``."""
-    if not r.get("identified", True) or r.get("identified_hz") is None:
+    if not identified or identified_hz is None:
         return "MISSED"
-    rb = r.get("right_bin")
-    return (f"{r['identified_hz']:g} Hz"
-            + ("" if rb is None else (" (right bin)" if rb else " (WRONG bin)")))
+    return (f"{identified_hz:g} Hz"
+            + ("" if right_bin is None else (" (right bin)" if right_bin else " (WRONG bin)")))
 
 
-def frequency_error_cell(r: Mapping[str, Any]) -> str:
+def identified_cell(r: Table1Row) -> str:
+    """The identified bin of a row against the true frequency (:func:`bin_text`)."""
+    return bin_text(r.identified, r.identified_hz, r.right_bin)
+
+
+def frequency_error_cell(r: Table1Row) -> str:
     """The ``[frequency_error]`` criterion of a row's case: ``right bin everywhere`` (0) or
     ``WRONG bin: 0.9375 Hz for 0.5 Hz`` (1, its worst case); ``—`` without one."""
-    v = _num(r.get("frequency_error"))
+    v = r.frequency_error_value
     if v is None:
         return "—"
     if v == 0.0:
         return "right bin in every scenario"
-    idf, f = r.get("frequency_error_identified_hz"), r.get("frequency_error_hz")
+    idf, f = r.frequency_error.identified_hz, r.frequency_error.frequency_hz
     if idf is None:
         return "WRONG: not identified" + (f" at {f:.4g} Hz" if f is not None else "")
     return f"WRONG bin: {idf:g} Hz" + (f" for {f:.4g} Hz" if f is not None else "")
@@ -228,7 +309,7 @@ def planned_cases(stages: Iterable[str]) -> list[str]:
 
 
 def check_requirements(
-    info: Mapping[str, Any], rows: Sequence[Mapping[str, Any]] | None = None
+    info: Mapping[str, Any], rows: Sequence[Table1Row] | None = None
 ) -> list[str]:
     """Violations of the clearance requirements shown by the table (empty: all met).
 
@@ -238,14 +319,14 @@ def check_requirements(
     rows = table_rows(info) if rows is None else rows
     out = []
     for r in rows:
-        if not r.get("identified", True):
+        if not r.identified:
             out.append(
-                f"{r['type']} {r['frequency_hz']:g} Hz: the OFC was NOT IDENTIFIED in its "
-                f"worst case (ϑ_det = {r['theta_det']:g})"
+                f"{r.type} {r.frequency_hz:g} Hz: the OFC was NOT IDENTIFIED in its "
+                f"worst case (ϑ_det = {r.theta_det:g})"
             )
-        elif r["theta_det"] > 1.0:
+        elif r.theta_det > 1.0:
             out.append(
-                f"{r['type']} {r['frequency_hz']:g} Hz: ϑ_det = {r['theta_det']:.4g} > 1 "
+                f"{r.type} {r.frequency_hz:g} Hz: ϑ_det = {r.theta_det:.4g} > 1 "
                 "violates the detection-time requirement"
             )
     jf, jd = _num(info.get("J_f")), _num(info.get("J_d"))
@@ -253,7 +334,7 @@ def check_requirements(
         out.append(f"J_f = {jf}, J_d = {jd}: the detection gap is not known (stage missing)")
     elif jd <= jf:
         out.append(f"J_d = {jd:.6g} <= J_f = {jf:.6g}: negative detection gap")
-    have = {r.get("case") for r in rows}
+    have = {r.case for r in rows}
     for c in planned_cases(info.get("stages", {})):
         if c not in have:
             out.append(f"row {c}: missing (its stages did not finish)")
@@ -268,11 +349,11 @@ def _f(v: Any, fmt: str, unit: str = "") -> str:
     return "—" if x is None else f"{x:{fmt}}{unit}"
 
 
-def paper_design_cell(r: Mapping[str, Any]) -> str:
+def paper_design_cell(r: Table1Row) -> str:
     """The paper design's ϑ_det cell of a row (MISSED when it did not identify the OFC)."""
-    if r.get("paper_design_identified") is False:
+    if r.paper_design_identified is False:
         return "MISSED"
-    return _f(r.get("paper_design_theta_det"), ".3f")
+    return _f(r.paper_design_theta_det, ".3f")
 
 
 #: Characters of free text that Markdown (or the raw HTML a Markdown viewer may render)
@@ -297,7 +378,7 @@ def md_code(v: Any) -> str:
 
 
 def markdown_table(
-    rows: Sequence[Mapping[str, Any]],
+    rows: Sequence[Table1Row],
     info: Mapping[str, Any] | None = None,
     *,
     title: bool = True,
@@ -310,12 +391,8 @@ def markdown_table(
     file: the paper's design verified on our plant, ``paper_design_theta_det`` of the rows)
     before the paper's own numbers; None: when a row has that key.
     """
-    pd = (
-        any("paper_design_theta_det" in r for r in rows)
-        if paper_design is None
-        else bool(paper_design)
-    )
-    fe = any(r.get("frequency_error") is not None for r in rows)
+    pd = any(r.paper_design for r in rows) if paper_design is None else bool(paper_design)
+    fe = any(r.frequency_error_value is not None for r in rows)
     lines = []
     if title:
         lines.append("# Table 1 — worst-case analysis results, ours beside the paper's")
@@ -359,33 +436,32 @@ def markdown_table(
     return "\n".join(lines) + "\n"
 
 
-def _markdown_row(r: Mapping[str, Any], pd: bool, fe: bool) -> str:
+def _markdown_row(r: Table1Row, pd: bool, fe: bool) -> str:
     """A row of :func:`markdown_table` (``pd``: with the paper design's column, ``fe``:
     with the frequency error's)."""
-    ok = r.get("identified", True) and r["theta_det"] <= 1.0
-    tid = "MISSED" if not r.get("identified", True) else _f(r["t_id_minus_tf_s"], ".2f", " s")
+    ok = r.identified and r.theta_det <= 1.0
+    tid = "MISSED" if not r.identified else _f(r.t_id_minus_tf_s, ".2f", " s")
     return (
-        f"| {str(r['type']).capitalize()} | {r['frequency_hz']:g} Hz "
-        f"| {_f(r.get('amplitude_mm'), 'g', ' mm')} "
-        f"| {_f(r['t_detec_s'], '.3g', ' s')} | {_f(r.get('paper_t_detec_s'), 'g', ' s')} "
-        f"| {tid} | {_f(r.get('paper_t_id_minus_tf_s'), '.2f', ' s')} "
+        f"| {str(r.type).capitalize()} | {r.frequency_hz:g} Hz "
+        f"| {_f(r.amplitude_mm, 'g', ' mm')} "
+        f"| {_f(r.t_detec_s, '.3g', ' s')} | {_f(r.paper_t_detec_s, 'g', ' s')} "
+        f"| {tid} | {_f(r.paper_t_id_minus_tf_s, '.2f', ' s')} "
         f"| {identified_cell(r)} "
-        f"| {_f(r['theta_det'], '.3f')} "
+        f"| {_f(r.theta_det, '.3f')} "
         + (f"| {paper_design_cell(r)} " if pd else "")
-        + f"| {_f(r.get('paper_theta_det'), '.2f')} "
+        + f"| {_f(r.paper_theta_det, '.2f')} "
         f"| {'yes' if ok else '**NO**'} |"
         + (f" {frequency_error_cell(r)} |" if fe else "")
     )
 
 
-def _markdown_missing(rows: Sequence[Mapping[str, Any]], info: Mapping[str, Any], pd: bool,
+def _markdown_missing(rows: Sequence[Table1Row], info: Mapping[str, Any], pd: bool,
                       fe: bool) -> list[str]:
     """The lines of :func:`markdown_table` for planned cases without a row and the paper's
     rows the campaign does not have."""
     lines = []
-    have = {(r["type"], r["frequency_hz"]) for r in rows}
-    miss = [c for c in planned_cases(info.get("stages", {}))
-            if c not in {r.get("case") for r in rows}]
+    have = {(r.type, r.frequency_hz) for r in rows}
+    miss = [c for c in planned_cases(info.get("stages", {})) if c not in {r.case for r in rows}]
     for c in miss:
         lines.append(
             f"| {c} | | | | | not computed (stage missing) | | | |"
@@ -413,7 +489,7 @@ def _sha256(text: Any) -> str | None:
 
 
 def golden_document(
-    rows: Sequence[Mapping[str, Any]], info: Mapping[str, Any], campaign_toml: str | None = None
+    rows: Sequence[Table1Row], info: Mapping[str, Any], campaign_toml: str | None = None
 ) -> dict[str, Any]:
     """What a golden file holds: rows, bounds, tolerances and where they came from."""
     problems = check_requirements(info, rows)
@@ -440,7 +516,7 @@ def golden_document(
             "J_d": info.get("J_d"),
             "threshold": info.get("threshold"),
         },
-        "rows": [{k: r.get(k) for k in ROW_KEYS + ("case", "identified")} for r in rows],
+        "rows": [{k: getattr(r, k) for k in ROW_KEYS + ("case", "identified")} for r in rows],
     }
 
 
@@ -474,7 +550,7 @@ def load_golden(path: str | Path) -> dict[str, Any]:
 
 
 def compare_golden(
-    rows: Sequence[Mapping[str, Any]],
+    rows: Sequence[Table1Row],
     golden: Mapping[str, Any],
     info: Mapping[str, Any] | None = None,
 ) -> list[str]:
@@ -484,7 +560,7 @@ def compare_golden(
     ts = float(tol.get("ts_s", 0.01))
     ns = float(tol.get("samples", 2))
     out = []
-    key = {(str(r["type"]), round(float(r["frequency_hz"]), 9)): r for r in rows}
+    key = {(str(r.type), round(float(r.frequency_hz), 9)): r for r in rows}
     gkey = {(str(g["type"]), round(float(g["frequency_hz"]), 9)): g for g in golden["rows"]}
     for k in gkey:
         if k not in key:
@@ -497,22 +573,22 @@ def compare_golden(
         if r is None:
             continue
         name = f"row {k[0]} {k[1]:g} Hz"
-        if bool(r.get("identified", True)) != bool(g.get("identified", True)):
-            out.append(f"{name}: identified {r.get('identified')} != golden {g.get('identified')}")
+        if bool(r.identified) != bool(g.get("identified", True)):
+            out.append(f"{name}: identified {r.identified} != golden {g.get('identified')}")
             continue
         td = float(g["t_detec_s"])
-        if abs(float(r["t_detec_s"]) - td) > float(tol.get("t_detec_s_abs", 1e-9)):
-            out.append(f"{name}: t_detec {r['t_detec_s']!r} != golden {td!r}")
-        a, b = _num(r.get("t_id_minus_tf_s")), _num(g.get("t_id_minus_tf_s"))
+        if abs(float(r.t_detec_s) - td) > float(tol.get("t_detec_s_abs", 1e-9)):
+            out.append(f"{name}: t_detec {r.t_detec_s!r} != golden {td!r}")
+        a, b = _num(r.t_id_minus_tf_s), _num(g.get("t_id_minus_tf_s"))
         ttol = float(tol.get("t_id_minus_tf_s_abs", ns * ts)) + 1e-9
         if (a is None) != (b is None) or (a is not None and abs(a - b) > ttol):
             out.append(
                 f"{name}: t_id - t_f {a!r} s differs from golden {b!r} s by more than {ttol:.3g} s"
             )
         thtol = ns * ts / td + 1e-9
-        if abs(float(r["theta_det"]) - float(g["theta_det"])) > thtol:
+        if abs(float(r.theta_det) - float(g["theta_det"])) > thtol:
             out.append(
-                f"{name}: theta_det {float(r['theta_det']):.6g} differs from golden "
+                f"{name}: theta_det {float(r.theta_det):.6g} differs from golden "
                 f"{float(g['theta_det']):.6g} by more than {thtol:.3g} "
                 f"({ns:g} samples / t_detec)"
             )

@@ -55,29 +55,29 @@ def verdicts(data: ReportData) -> tuple[Verdict, ...]:
                       + ("" if jf is None or jd > jf
                          else f"; NEGATIVE GAP J_d − J_f = {jd - jf:.4g}")))
     rows = data.rows
-    have = {r["case"] for r in rows}
+    have = {r.case for r in rows}
     miss = [c for c in planned_cases(info.stages) if c not in have]
     worse = dict(library_worse(data))
-    bad = [r for r in rows if not r["identified"] or r["theta_det"] > 1.0
-           or worse.get(r["case"], 0.0) > 1.0]
+    bad = [r for r in rows if not r.identified or r.theta_det > 1.0
+           or worse.get(r.case, 0.0) > 1.0]
     if not rows and not miss:
         out.append(_v("ϑ_det ≤ 1", "NOT ASSESSED", "the campaign has no detection-time cases"))
     elif bad:
         out.append(_v("ϑ_det ≤ 1", "FAIL", "; ".join(
-            f"{r['case']}: "
-            + ("NOT IDENTIFIED" if not r["identified"] else f"ϑ_det = {r['theta_det']:.3f}")
-            + (f" (the residual library: {theta_text(worse[r['case']])})"
-               if r["case"] in worse else "")
+            f"{r.case}: "
+            + ("NOT IDENTIFIED" if not r.identified else f"ϑ_det = {r.theta_det:.3f}")
+            + (f" (the residual library: {theta_text(worse[r.case])})"
+               if r.case in worse else "")
             for r in bad)))
     elif miss:
         out.append(_v("ϑ_det ≤ 1", "NOT ASSESSED",
                       f"cases not computed (stages missing): {', '.join(miss)}"
                       + (f"; the {len(rows)} computed ones are ≤ 1" if rows else "")))
     else:
-        w = max(rows, key=lambda r: r["theta_det"])
+        w = max(rows, key=lambda r: r.theta_det)
         out.append(_v("ϑ_det ≤ 1", "PASS",
                       f"all {len(rows)} OFC cases identified within t_detec; worst "
-                      f"ϑ_det = {w['theta_det']:.3f} ({w['case']})"))
+                      f"ϑ_det = {w.theta_det:.3f} ({w.case})"))
     return tuple(out)
 
 
@@ -103,7 +103,7 @@ def library_worse(data: ReportData) -> list[tuple[str, float]]:
     lib = ((ch.get("library") or {}).get("theta_det")) or {}
     out = []
     for r in data.rows:
-        v = _num(lib.get(r["case"]))
-        if v is not None and r["identified"] and v > r["theta_det"] + 1e-9:
-            out.append((r["case"], v))
+        v = _num(lib.get(r.case))
+        if v is not None and r.identified and v > r.theta_det + 1e-9:
+            out.append((r.case, v))
     return out

@@ -69,7 +69,7 @@ def test_convergence_is_the_best_so_far(quick_data):
 
 def test_report_json_is_written_from_the_data(quick_report, quick_data):
     rep = json.loads(open(quick_report["json"], encoding="utf-8").read())
-    assert rep["table1"] == jsonable(list(quick_data.rows))
+    assert rep["table1"] == jsonable([r.to_dict() for r in quick_data.rows])
     assert set(rep["worst"]) == set(quick_data.worst)
     for name, w in quick_data.worst.items():
         assert rep["worst"][name]["attrs"] == jsonable(dict(w.attrs))

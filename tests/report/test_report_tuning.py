@@ -275,10 +275,17 @@ def test_library_worse_than_verification_fails_the_verdict():
     cases) says is missed must not pass the ϑ_det verdict."""
     from clearance.campaign.inspection import ClearanceInspection
     from clearance.report.data import ReportData, TuningData
+    from clearance.report.table import Table1Row
     from clearance.report.verdicts import library_worse, verdicts
 
-    rows = [{"case": "solid-1.5", "identified": True, "theta_det": 0.8},
-            {"case": "liquid-7", "identified": True, "theta_det": 0.6}]
+    def row(case, theta):
+        kind, f = case.split("-")
+        return Table1Row(type=kind, frequency_hz=float(f), t_detec_s=3.0 / float(f),
+                         t_id_minus_tf_s=theta * 3.0 / float(f), theta_det=theta,
+                         paper_theta_det=None, paper_t_detec_s=None, paper_t_id_minus_tf_s=None,
+                         case=case, amplitude_mm=None, identified=True, identified_hz=None)
+
+    rows = [row("solid-1.5", 0.8), row("liquid-7", 0.6)]
     info = ClearanceInspection.from_dict(
         {"J_f": 0.1, "J_d": 1.2, "threshold": 0.7, "validation": {},
          "stages": {"theta_det/solid-1.5/de": "complete", "theta_det/liquid-7/de": "complete"}})

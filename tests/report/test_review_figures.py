@@ -174,8 +174,8 @@ def test_table_cells_and_rows():
         "frequency_error": [{"case": "solid-0.5", "frequency_error": 1.0, "identified": True,
                              "identified_hz": 0.9375, "frequency_hz": 0.5}]}
     rows = table_rows(info, {"theta_det/solid-0.5": {"frequency_correct": False}})
-    assert rows[0]["right_bin"] is False and identified_cell(rows[0]) == "0.9375 Hz (WRONG bin)"
-    assert identified_cell(rows[1]) == "MISSED" and rows[1]["right_bin"] is None
+    assert rows[0].right_bin is False and identified_cell(rows[0]) == "0.9375 Hz (WRONG bin)"
+    assert identified_cell(rows[1]) == "MISSED" and rows[1].right_bin is None
     assert frequency_error_cell(rows[0]) == "WRONG bin: 0.9375 Hz for 0.5 Hz"
     assert frequency_error_cell(rows[1]) == "—"
 

@@ -15,6 +15,7 @@ never by these tests.  Besides matching it, the table must satisfy the requireme
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import json
 import shutil
@@ -24,6 +25,7 @@ import pytest
 from clearance.cli import main
 from clearance.report.table import (
     PAPER_TABLE1,
+    Table1Row,
     check_requirements,
     compare_golden,
     load_golden,
@@ -69,7 +71,7 @@ def test_table_meets_requirements(table):
     info, rows = table
     assert len(rows) == 6
     assert not check_requirements(info, rows)
-    assert all(r["theta_det"] <= 1.0 and r["identified"] for r in rows)
+    assert all(r.theta_det <= 1.0 and r.identified for r in rows)
     assert info["J_d"] > info["J_f"]
 
 
@@ -100,16 +102,17 @@ def test_tampered_golden_fails(table, golden):
     # a row missing from ours, and an extra one
     assert any("missing" in p for p in compare_golden(rows[1:], golden, info))
     assert any("not in the golden" in p for p in
-               compare_golden(rows + [dict(rows[0], frequency_hz=3.0)], golden, info))
+               compare_golden(rows + [dataclasses.replace(rows[0], frequency_hz=3.0)], golden,
+                              info))
 
 
 def test_requirement_violations_are_reported(table):
     info, rows = table
-    slow = copy.deepcopy(rows)
-    slow[4]["theta_det"] = 1.2
+    slow = list(rows)
+    slow[4] = dataclasses.replace(slow[4], theta_det=1.2)
     assert any("> 1" in p for p in check_requirements(info, slow))
-    missed = copy.deepcopy(rows)
-    missed[0]["identified"] = False
+    missed = list(rows)
+    missed[0] = dataclasses.replace(missed[0], identified=False)
     assert any("NOT IDENTIFIED" in p for p in check_requirements(info, missed))
     neg = dict(info, J_d=info["J_f"] * 0.9)
     assert any("negative detection gap" in p for p in check_requirements(neg, rows))
@@ -122,7 +125,7 @@ def test_cli_json_and_markdown(quick_results, golden, tmp_path, capsys):
     keys = {"type", "frequency_hz", "t_detec_s", "t_id_minus_tf_s", "theta_det",
             "paper_theta_det"}
     assert all(keys <= set(r) for r in rows) and len(rows) == 6
-    assert not compare_golden(rows, golden)
+    assert not compare_golden([Table1Row.from_dict(r) for r in rows], golden)
     for r in rows:
         assert r["paper_theta_det"] == PAPER_TABLE1[(r["type"], r["frequency_hz"])]["theta_det"]
     md = tmp_path / "t1.md"
@@ -130,7 +133,8 @@ def test_cli_json_and_markdown(quick_results, golden, tmp_path, capsys):
     text = md.read_text(encoding="utf-8")
     assert text.count("\n| Liquid |") == 3 and text.count("\n| Solid |") == 3
     assert "0.82" in text and "Varga" in text  # the paper's values and the citation
-    assert text == markdown_table(rows, inspect_results(quick_results))
+    assert text == markdown_table([Table1Row.from_dict(r) for r in rows],
+                                  inspect_results(quick_results))
 
 
 def test_write_golden_only_on_request(quick_results, golden, tmp_path, capsys):
