@@ -44,6 +44,7 @@ __all__ = [
     "Figure",
     "Iteration",
     "IterationBounds",
+    "VerificationBounds",
     "LpvFit",
     "PaperVerification",
     "ReportData",
@@ -303,9 +304,9 @@ class Design:
 
 @dataclasses.dataclass(frozen=True)
 class IterationBounds:
-    """J_f, J_d, the normalised gap and the worst ϑ_det of a design, by the residual library
-    or by its verification clearance (``status``: the verification's, None for the
-    library)."""
+    """J_f, J_d, the normalised gap (J_d − J_f)/J_d and the worst ϑ_det of a design as the
+    residual library predicts them (:class:`VerificationBounds`: as its verification
+    clearance found them)."""
 
     J_f: float | None
     J_d: float | None
