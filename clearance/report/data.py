@@ -32,7 +32,7 @@ from clearance.config import finite_or_none
 from clearance.errors import StorageError
 from clearance.io import layout
 from clearance.io.view import SubTree
-from clearance.report.table import Table1Row
+from clearance.report.table import Table1Row, add_right_bin, table_rows
 
 __all__ = [
     "FILE_KEYS",
@@ -981,7 +981,6 @@ def collect_from(r: Any, *, lpv: str | Path | None = None, tuning: str | Path | 
     """:func:`collect` of an open :class:`clearance.results.Results` (the file is read
     through it, once)."""
     from clearance.io.storage import open_results
-    from clearance.report.table import add_right_bin, table_rows
 
     path, ins, rf = r.path, r.inspection, r.file
     notes: list[str] = []
@@ -1008,7 +1007,8 @@ def collect_from(r: Any, *, lpv: str | Path | None = None, tuning: str | Path | 
     notes += cl_notes
     tuning_data = None
     try:
-        tuning_data = _read_tuning(rf, r.info.get("tuning"))
+        tuning_data = _read_tuning(rf, ins.tuning if isinstance(ins, TuningInspection)
+                                   else None)
     except (KeyError, ValueError, TypeError, StorageError) as exc:
         notes.append(f"tuning: could not be read ({exc})")
     if tuning is not None and tuning_data is None:
