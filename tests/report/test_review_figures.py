@@ -4,6 +4,7 @@ DFT panel), the search figures, and the identified against the true frequency in
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -76,23 +77,22 @@ def test_worst_case_plots_use_the_campaigns_threshold(quick_results, tmp_path, m
         data = collect_from(r)
         j_th = r.bounds.J_th
         fdd_thr = r.campaign().fdd.threshold
-        stored_theta = np.asarray(data["worst"]["J_d"]["channels"]["theta"])
-        worst_at_campaign_threshold(r, data["worst"], data["criterion_attrs"], j_th,
-                                    data["notes"])
-        data["search"] = {}
+        stored_theta = np.asarray(data.worst["J_d"].channels["theta"])
+        worst, _notes = worst_at_campaign_threshold(r, data.worst, data.criterion_attrs, j_th)
+        data = dataclasses.replace(data, worst=worst, search={})
         figures_mod.make_figures(data, tmp_path, lambda _m: None)
     assert j_th is not None and abs(j_th - fdd_thr) > 1e-6  # the test means something
     for name in ("J_f", "J_d"):
         h = handed[f"worst_{name}.png"]
         assert h["threshold"] == j_th
         assert h["summary"]["threshold"] == j_th  # the run drawn was made with it
-        assert data["worst"][name]["replayed_from"] == fdd_thr
+        assert data.worst[name].replayed_from == fdd_thr
     assert handed["worst_J_f.png"]["criterion"] == "false_alarm"
     assert handed["worst_J_d.png"]["criterion"] == "detection"
     # θ does not depend on J_th: the replay's θ is the stored one, and its window max the value
     np.testing.assert_array_equal(handed["worst_J_d.png"]["theta"], stored_theta)
     jd = handed["worst_J_d.png"]["summary"]
-    assert jd["max_theta_window"] == pytest.approx(float(data["worst"]["J_d"]["attrs"]["value"]))
+    assert jd["max_theta_window"] == pytest.approx(float(data.worst["J_d"].attrs["value"]))
     for name, h in handed.items():
         if name.startswith("worst_theta_det"):
             assert h["threshold"] == pytest.approx(j_th) and h["criterion"] == "detection_time"
@@ -105,14 +105,14 @@ def test_worst_case_marks_match_the_stored_criterion(quick_results):
     with clearance.open_results(quick_results) as r:
         data = collect_from(r)
     for name, kind in (("J_f", "false_alarm"), ("J_d", "detection")):
-        w = data["worst"][name]
-        ch = w["channels"]
-        mk = history_marks(ch["t_s"], ch["theta"], ch["abs_y"], w["summary"], 0.8, kind)
-        assert mk["point"]["theta"] == pytest.approx(float(w["attrs"]["value"]), rel=1e-12)
-    assert not history_marks(data["worst"]["J_f"]["channels"]["t_s"],
-                             data["worst"]["J_f"]["channels"]["theta"],
-                             data["worst"]["J_f"]["channels"]["abs_y"],
-                             data["worst"]["J_f"]["summary"], 0.8)["dft_panel"]
+        w = data.worst[name]
+        ch = w.channels
+        mk = history_marks(ch["t_s"], ch["theta"], ch["abs_y"], w.summary, 0.8, kind)
+        assert mk["point"]["theta"] == pytest.approx(float(w.attrs["value"]), rel=1e-12)
+    assert not history_marks(data.worst["J_f"].channels["t_s"],
+                             data.worst["J_f"].channels["theta"],
+                             data.worst["J_f"].channels["abs_y"],
+                             data.worst["J_f"].summary, 0.8)["dft_panel"]
 
 
 def test_search_data_and_the_mach_line(quick_results):
@@ -122,23 +122,23 @@ def test_search_data_and_the_mach_line(quick_results):
         env = r.campaign().plant.envelope
     assert {"J_f", "J_d"} <= set(sd) and any(k.startswith("theta_det/") for k in sd)
     d = sd["J_f"]
-    assert d["sense"] == "max" and sd["J_d"]["sense"] == "min"
-    assert len(d["value"]) == len(ev) and d["not_simulated"] == ev.not_simulated
-    assert np.nanmax(d["value"]) == pytest.approx(max(row["value"] for row in ev.rows))
+    assert d.sense == "max" and sd["J_d"].sense == "min"
+    assert len(d.value) == len(ev) and d.not_simulated == ev.not_simulated
+    assert np.nanmax(d.value) == pytest.approx(max(row["value"] for row in ev.rows))
     # every evaluated point lies at or below the Mach limit line
-    vmax = mach_limit_line(env, d["altitude_ft"])
-    assert np.all(d["vcas_kt"] <= vmax * (1 + 1e-6))
+    vmax = mach_limit_line(env, d.altitude_ft)
+    assert np.all(d.vcas_kt <= vmax * (1 + 1e-6))
     # the line is the M_MO speed: Mach of (V_cas(h), h) is M_MO
     from clearance.models.atmosphere import FT_TO_M, KT_TO_MS, cas_to_tas, isa
 
     h = np.array([25000.0, 39000.0]) * FT_TO_M
     mach = cas_to_tas(mach_limit_line(env, h / FT_TO_M) * KT_TO_MS, h) / isa(h)[3]
     np.testing.assert_allclose(mach, env.mach_max, rtol=1e-9)
-    top = top_fraction(d["value"], "max")
-    assert top.size == max(5, int(np.ceil(0.01 * np.isfinite(d["value"]).sum())))
-    assert d["value"][top[0]] == np.nanmax(d["value"])
-    assert sd["J_d"]["value"][top_fraction(sd["J_d"]["value"], "min")[0]] == \
-        np.nanmin(sd["J_d"]["value"])
+    top = top_fraction(d.value, "max")
+    assert top.size == max(5, int(np.ceil(0.01 * np.isfinite(d.value).sum())))
+    assert d.value[top[0]] == np.nanmax(d.value)
+    assert sd["J_d"].value[top_fraction(sd["J_d"].value, "min")[0]] == \
+        np.nanmin(sd["J_d"].value)
 
 
 def test_report_has_the_review_figures(quick_report):
@@ -174,8 +174,8 @@ def test_table_cells_and_rows():
         "frequency_error": [{"case": "solid-0.5", "frequency_error": 1.0, "identified": True,
                              "identified_hz": 0.9375, "frequency_hz": 0.5}]}
     rows = table_rows(info, {"theta_det/solid-0.5": {"frequency_correct": False}})
-    assert rows[0]["right_bin"] is False and identified_cell(rows[0]) == "0.9375 Hz (WRONG bin)"
-    assert identified_cell(rows[1]) == "MISSED" and rows[1]["right_bin"] is None
+    assert rows[0].right_bin is False and identified_cell(rows[0]) == "0.9375 Hz (WRONG bin)"
+    assert identified_cell(rows[1]) == "MISSED" and rows[1].right_bin is None
     assert frequency_error_cell(rows[0]) == "WRONG bin: 0.9375 Hz for 0.5 Hz"
     assert frequency_error_cell(rows[1]) == "—"
 
