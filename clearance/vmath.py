@@ -1,29 +1,33 @@
-"""Vectorisable sine, cosine, exponential, logarithm and power for the per-step physics.
+"""Vectorisable sine, cosine, exponential, logarithm and power for the compiled kernel.
 
-The compiled kernel evaluates the aircraft model, the air data and the control law once per
-scenario and step, in loops over a block of scenarios that LLVM vectorises.  Calls to the C
-library's ``sin``, ``cos``, ``exp`` and ``pow`` cannot be vectorised (LLVM has no vector
-math library here), so each of them splits the vector loop into scalar calls; they were
-about half of a closed-loop step (``clearance bench --profile``).  The functions below are
-written in arithmetic, ``floor``/``rint``, ``sqrt``-free polynomials and bit casts only, so
-that they vectorise, and they are *ufunc-only*: the numpy path runs them on arrays (the bit
-casts are ``ndarray.view`` there), the kernel on scalars (the bit casts are LLVM
-``bitcast``; :func:`clearance._jit.jitted` substitutes the ``kernel_impl`` of a function).
+The kernel evaluates the aircraft model, the air data and the control law once per scenario
+and step, in loops over a block of scenarios that LLVM vectorises.  Calls to the C library's
+``sin``, ``cos``, ``exp`` and ``pow`` cannot be vectorised (LLVM has no vector math library
+here): each splits a vector loop into scalar calls.  The ``poly_*`` functions below are
+arithmetic, ``floor``/``rint``, polynomials, selects and bit casts only, so they vectorise;
+they are *ufunc-only* (they also run on numpy arrays, where the bit casts are
+``ndarray.view``; tests/test_vmath.py checks that both give the same bits).
 
-Accuracy (tests/test_vmath.py, against the C library and against exact rational
-arithmetic): ``sin``/``cos`` within 2 ulp for |x| < 1e5 (Cody-Waite reduction by π/2 in
-three parts of 33, 33 and 53 bits, exact for |k| < 2^20, then Taylor polynomials on
-|r| <= π/4 whose truncation is below 1e-18); ``exp`` within 2 ulp (reduction by ln 2 in
-two parts, Taylor through r^13 on |r| <= ln2/2, truncation < 5e-18 relative, the scale
-2^k applied in two halves so that subnormal results and overflow to inf come out right);
-``log`` within 2 ulp for positive normal and subnormal x (exponent from the bits, atanh
-series of the mantissa in [1/√2, √2]); ``pow_pos(x, y) = exp(y log x)`` for x >= 0, whose
-relative error is about |y log x| ulp more (a few ulp for the physics' exponents).  Special
-values follow the C library: NaN in, NaN out; ``exp(+inf) = inf``, ``exp(-inf) = 0``;
-``log(0) = -inf``, ``log(x < 0) = NaN``, ``log(inf) = inf``.
+The physics calls :func:`sincos`, :func:`exp` and :func:`pow_pos`: numpy's functions on the
+numpy path, the ``poly_*`` versions when compiled (:func:`clearance._jit.jitted` substitutes
+a function's ``kernel_impl``; a plain ``numba.njit`` finds the overloads registered here).
+The numpy path is therefore an independent reference of the kernel's elementary functions
+too: the kernel-against-numpy tests (same decisions, θ within 1e-9) see both.
 
-The constants are derived in tests/test_vmath.py from π and ln 2 computed in exact integer
-arithmetic (Machin's formula, the atanh series of ln 2).
+Accuracy (tests/test_vmath.py, against the C library and exact rational arithmetic):
+``poly_sincos`` within 2 ulp for |x| < 1e5 (Cody-Waite reduction by π/2 in three parts of
+33, 33 and 53 bits, exact for |k| < 2^20, then Taylor polynomials on |r| <= π/4 whose
+truncation is below 1e-18; the sign of a zero result is not kept); ``poly_exp`` within
+2 ulp (reduction by ln 2 in two parts, Taylor through r^13 on |r| <= ln2/2, truncation
+< 5e-18 relative, the scale 2^k applied in two halves so that subnormal results and the
+overflow to inf come out right); ``poly_log`` within 2 ulp for positive normal and subnormal
+x (exponent from the bits, atanh series of the mantissa in [1/√2, √2]); ``poly_pow(x, y) =
+exp(y log x)`` for x >= 0, with about |y log x| ulp more (at most 7 ulp measured for bases
+in [0.5, 2] and |y| <= 6, the physics' range).  Special values follow the C library: NaN in,
+NaN out; exp(+inf) = inf, exp(-inf) = 0; log 0 = -inf, log(x < 0) = NaN, log inf = inf.
+
+The constants are checked in tests/test_vmath.py against π and ln 2 computed in exact
+integer arithmetic (Machin's formula, the atanh series of ln 2).
 """
 
 from __future__ import annotations
@@ -222,7 +226,7 @@ def _quadrant(x):
 
 
 @register_jitable
-def sincos(x: Any) -> tuple[Any, Any]:
+def poly_sincos(x: Any) -> tuple[Any, Any]:
     """(sin x, cos x) [x in rad] for |x| < 1e5 (2 ulp; see the module docstring); NaN and
     ±inf give NaN.
 
@@ -243,19 +247,7 @@ def sincos(x: Any) -> tuple[Any, Any]:
 
 
 @register_jitable
-def sin(x: Any) -> Any:
-    """sin x [x in rad] (:func:`sincos`)."""
-    return sincos(x)[0]
-
-
-@register_jitable
-def cos(x: Any) -> Any:
-    """cos x [x in rad] (:func:`sincos`)."""
-    return sincos(x)[1]
-
-
-@register_jitable
-def exp(x: Any) -> Any:
+def poly_exp(x: Any) -> Any:
     """e^x (2 ulp; subnormal results, 0 and inf as the C library; NaN gives NaN).
 
     x is clamped to [−746, 710] (beyond, e^x is 0 or inf in float64 anyway); then x = k ln2
@@ -274,7 +266,7 @@ def exp(x: Any) -> Any:
 
 
 @register_jitable
-def log(x: Any) -> Any:
+def poly_log(x: Any) -> Any:
     """Natural logarithm (2 ulp; log 0 = −inf, log of a negative or NaN = NaN, log inf = inf).
 
     x = 2^e m with m in [1/√2, √2] from the float's bits (subnormal x are scaled by 2^54
@@ -297,8 +289,42 @@ def log(x: Any) -> Any:
 
 
 @register_jitable
-def pow_pos(x: Any, y: Any) -> Any:
-    """x^y for x >= 0 as e^(y log x) (:func:`exp`, :func:`log`; relative error about
+def poly_pow(x: Any, y: Any) -> Any:
+    """x^y for x >= 0 as e^(y log x) (:func:`poly_exp`, :func:`poly_log`; relative error about
     (2 + |y log x|) ulp); 0^y = 0 for y > 0.  Negative x give NaN (the physics' bases are
     temperature, pressure and density ratios and Mach terms, all positive)."""
-    return exp(y * log(x))
+    return poly_exp(y * poly_log(x))
+
+
+# ----------------------------------------------------------------------- the physics' face
+@_kernel_impl(poly_sincos)
+def sincos(x: Any) -> tuple[Any, Any]:
+    """(sin x, cos x): numpy's on the numpy path, :func:`poly_sincos` compiled."""
+    return np.sin(x), np.cos(x)
+
+
+@_kernel_impl(poly_exp)
+def exp(x: Any) -> Any:
+    """e^x: numpy's on the numpy path, :func:`poly_exp` compiled."""
+    return np.exp(x)
+
+
+@_kernel_impl(poly_pow)
+def pow_pos(x: Any, y: Any) -> Any:
+    """x^y for x >= 0: numpy's on the numpy path, :func:`poly_pow` compiled."""
+    return np.power(x, y)
+
+
+@overload(sincos, inline="always")
+def _ov_sincos(x: Any) -> Any:
+    return poly_sincos
+
+
+@overload(exp, inline="always")
+def _ov_exp(x: Any) -> Any:
+    return poly_exp
+
+
+@overload(pow_pos, inline="always")
+def _ov_pow_pos(x: Any, y: Any) -> Any:
+    return poly_pow

@@ -80,10 +80,10 @@ X_LOG = np.concatenate([RNG.uniform(0.0, 4.0, 100_000), 10.0 ** RNG.uniform(-300
 
 
 @pytest.mark.parametrize("name, fn, ref, x", [
-    ("sin", vm.sin, math.sin, X_TRIG),
-    ("cos", vm.cos, math.cos, X_TRIG),
-    ("exp", vm.exp, math.exp, X_EXP),
-    ("log", vm.log, math.log, X_LOG),
+    ("sin", lambda x: vm.poly_sincos(x)[0], math.sin, X_TRIG),
+    ("cos", lambda x: vm.poly_sincos(x)[1], math.cos, X_TRIG),
+    ("exp", vm.poly_exp, math.exp, X_EXP),
+    ("log", vm.poly_log, math.log, X_LOG),
 ])
 def test_within_two_ulp_of_the_c_library(name, fn, ref, x):
     want = np.array([ref(v) for v in x])
@@ -96,20 +96,22 @@ def test_pow_pos_on_the_physics_range():
     the ISA exponent 5.256, Mach terms 2/7 and 3.5): within 8 ulp of x**y."""
     x = RNG.uniform(0.5, 2.0, 100_000)
     y = RNG.uniform(-6.0, 6.0, 100_000)
-    assert _ulps(vm.pow_pos(x, y), x**y).max() <= 8.0
-    assert vm.pow_pos(1.0, 5.3) == 1.0
-    assert vm.pow_pos(0.0, 2.0) == 0.0
+    assert _ulps(vm.poly_pow(x, y), x**y).max() <= 8.0
+    assert vm.poly_pow(1.0, 5.3) == 1.0
+    assert vm.poly_pow(0.0, 2.0) == 0.0
 
 
 def test_special_values_follow_the_c_library():
     with np.errstate(all="ignore"):
-        assert np.isnan(vm.sin(np.nan)) and np.isnan(vm.cos(np.inf))
-        assert vm.exp(np.inf) == np.inf and vm.exp(-np.inf) == 0.0 and np.isnan(vm.exp(np.nan))
-        assert vm.exp(709.79) == np.inf and vm.exp(-746.0) == 0.0
-        assert vm.exp(-745.1) == 5e-324  # the smallest subnormal, as math.exp
-        assert vm.log(0.0) == -np.inf and vm.log(np.inf) == np.inf
-        assert np.isnan(vm.log(-1.0)) and np.isnan(vm.log(np.nan))
-        assert vm.log(5e-324) == math.log(5e-324)
+        s, c = vm.poly_sincos(np.array([np.nan, np.inf]))
+        assert np.isnan(s).all() and np.isnan(c).all()
+        e, lg = vm.poly_exp, vm.poly_log
+        assert e(np.inf) == np.inf and e(-np.inf) == 0.0 and np.isnan(e(np.nan))
+        assert e(709.79) == np.inf and e(-746.0) == 0.0
+        assert e(-745.1) == 5e-324  # the smallest subnormal, as math.exp
+        assert lg(0.0) == -np.inf and lg(np.inf) == np.inf
+        assert np.isnan(lg(-1.0)) and np.isnan(lg(np.nan))
+        assert lg(5e-324) == math.log(5e-324)
 
 
 def _loop(x, y, out):
@@ -118,26 +120,35 @@ def _loop(x, y, out):
         out[0, i] = s
         out[1, i] = c
         out[2, i] = vm.exp(y[i])
-        out[3, i] = vm.log(np.abs(x[i]))
+        out[3, i] = vm.poly_log(np.abs(x[i]))
         out[4, i] = vm.pow_pos(np.abs(x[i]), 0.2857142857142857)
 
 
 @pytest.mark.parametrize("compile_with", ["jitted", "njit"])
 def test_compiled_scalars_equal_numpy_arrays_bit_for_bit(compile_with):
-    """The kernel's path (scalars, compiled; ``jitted`` substitutes the bit casts) and a plain
-    ``numba.njit`` (the overloads) give the numpy path's bits."""
+    """Compiled, the physics' face (sincos, exp, pow_pos) is the poly_* functions: the
+    kernel's path (``jitted`` substitutes them and the bit casts) and a plain ``numba.njit``
+    (the overloads) give the bits of the poly_* functions run by numpy on arrays."""
     x = np.concatenate([X_TRIG[:20_000], [0.0, np.inf, -np.inf, np.nan, 1e-310]])
     y = np.concatenate([X_EXP[:20_000], [0.0, np.inf, -np.inf, np.nan, -745.1]])
     fn = jitted(_loop) if compile_with == "jitted" else numba.njit(_loop)
     out = np.empty((5, x.size))
     fn(x, y, out)
     with np.errstate(all="ignore"):
-        want = [*vm.sincos(x), vm.exp(y), vm.log(np.abs(x)),
-                vm.pow_pos(np.abs(x), 0.2857142857142857)]
+        want = [*vm.poly_sincos(x), vm.poly_exp(y), vm.poly_log(np.abs(x)),
+                vm.poly_pow(np.abs(x), 0.2857142857142857)]
     for k in range(5):
         np.testing.assert_array_equal(out[k], want[k])
 
 
+def test_numpy_path_is_numpy():
+    """On arrays the physics' face is numpy's own functions (the independent reference)."""
+    x = X_TRIG[:1000]
+    np.testing.assert_array_equal(vm.sincos(x)[0], np.sin(x))
+    np.testing.assert_array_equal(vm.exp(x), np.exp(x))
+    np.testing.assert_array_equal(vm.pow_pos(np.abs(x), 5.2559), np.abs(x) ** 5.2559)
+
+
 def test_scalars_come_back_as_scalars():
-    assert np.ndim(vm.sin(0.5)) == 0 and np.ndim(vm.exp(1.0)) == 0
+    assert np.ndim(vm.poly_sincos(0.5)[0]) == 0 and np.ndim(vm.poly_exp(1.0)) == 0
     assert vm.float_bits(1.0) == 0x3FF0000000000000 and vm.bits_float(0x3FF0000000000000) == 1.0
