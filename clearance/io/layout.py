@@ -37,6 +37,7 @@ __all__ = [
     "NOISE_CHECK",
     "ITERATIONS",
     "LIBRARY",
+    "LIBRARY_VALUES",
     "PAPER",
     "PAPER_VERIFICATION",
     "RESULTS",
@@ -79,6 +80,9 @@ TUNING = "tuning"
 ITERATIONS = f"{TUNING}/iterations"
 #: Group of the residual library (``tuning/library/<part>``).
 LIBRARY = f"{TUNING}/library"
+#: Dataset of a library part's residuals (``store_residuals``), ragged: r_0 .. r_n of every
+#: kept scenario back to back (its ``n_steps`` dataset gives each n), appended chunk by chunk.
+LIBRARY_VALUES = "residual_values"
 #: Group of the paper design's prediction.
 PAPER = f"{TUNING}/paper"
 #: Group of the paper design's verification clearance (a clearance tree).

@@ -133,6 +133,8 @@ DATASETS: dict[str, tuple[str, str]] = {
     "x": ("1", "search vector of each library candidate (the criterion's 'variables')"),
     "n_seeds": ("1", "noise seeds simulated per library candidate"),
     "residuals": ("mm", "residual r(t) of every library scenario, shape (n, T+1)"),
+    "residual_values": ("mm", "residuals r_0 .. r_n of every kept library scenario back to "
+                        "back (ragged; n from n_steps)"),
     "n_steps": ("1", "simulated steps per library scenario"),
     "n_f": ("1", "step of the OFC onset per library scenario"),
     "win_steps": ("1", "steps of the J_d window per library scenario"),

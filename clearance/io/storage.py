@@ -670,6 +670,28 @@ class ResultsFile:
             raise self._err(f"cannot read {p} (corrupt file?): {_first_line(exc)}") from None
 
     @_reading
+    def read_into(self, group_path: str, name: str, out: np.ndarray) -> None:
+        """Read the numeric dataset ``group_path/name`` into the preallocated array ``out``
+        (same shape; converted to its dtype), without an intermediate copy: a large dataset
+        (a residual library) is read straight into the buffer that keeps it."""
+        f = self._file()
+        p = f"{_norm_group(group_path).rstrip('/')}/{name}"
+        try:
+            ds = f[p]
+        except KeyError:
+            raise self._err(f"no dataset {p}") from None
+        if not isinstance(ds, h5py.Dataset) or ds.dtype.kind not in "biuf":
+            raise self._err(f"{p} is not a numeric dataset")
+        if tuple(ds.shape) != tuple(out.shape):
+            raise self._err(f"{p} holds shape {tuple(ds.shape)}, expected {tuple(out.shape)}")
+        if out.size == 0:
+            return
+        try:
+            ds.read_direct(out)
+        except OSError as exc:
+            raise self._err(f"cannot read {p} (corrupt file?): {_first_line(exc)}") from None
+
+    @_reading
     def read_attrs(self, group_path: str = "/") -> dict[str, Any]:
         """Attributes of a group or dataset as plain Python values (numeric lists as arrays)."""
         f = self._file()

@@ -6,6 +6,12 @@ the evaluation parameters.  A library holds the residual histories of a set of s
 decision and the DFT identification of any tuning are recomputed from it exactly as the
 simulator computes them (same recursions, same order of operations), vectorised over the
 library and looped over the tunings of a population.
+
+Memory: the residuals are ragged, one flat float64 array holding r_0 .. r_n of every
+scenario back to back (no padding to the longest run: the ϑ_det runs of a band's lowest
+frequency are 14 times as long as a 7 Hz case's), read in place by the compiled passes.  A
+library grows by appending to spare capacity of that array (doubled when exhausted, so
+growing by k scenarios copies only those k, amortised), not by copying the whole library.
 """
 
 from __future__ import annotations
@@ -35,13 +41,58 @@ MISSED_THETA_DET = 10.0
 ROLE_ANY, ROLE_J_F, ROLE_J_D, ROLE_THETA = 0, 1, 2, 3
 
 
+class _Store:
+    """A flat float64 buffer with spare capacity, shared by the libraries viewing its prefix.
+
+    ``data`` (capacity,) holds ``used`` valid values; the libraries built on it view
+    ``data[:n]`` for their own n <= used, so appending beyond ``used`` changes nothing they
+    see.  Spare capacity is allocated but never written before it is used, so it costs
+    address space, not resident memory.
+    """
+
+    __slots__ = ("data", "used")
+
+    def __init__(self, capacity: int):
+        self.data = np.empty(max(int(capacity), 1), np.float64)
+        self.used = 0
+
+    def reserve(self, n: int) -> int:
+        """Make room for ``n`` more values (doubling the capacity when short); returns the
+        start of the room."""
+        need = self.used + int(n)
+        if need > self.data.size:
+            new = np.empty(max(need, 2 * self.data.size), np.float64)
+            new[:self.used] = self.data[:self.used]
+            self.data = new
+        start = self.used
+        self.used = need
+        return start
+
+    def holds_prefix(self, values: np.ndarray) -> bool:
+        """Whether ``values`` is exactly this store's valid prefix (the library may grow in
+        place)."""
+        return (values.size == self.used and values.size > 0
+                and values.__array_interface__["data"][0]
+                == self.data.__array_interface__["data"][0])
+
+
+#: Per-scenario fields of a :class:`ResidualLibrary` (arrays (L,)), besides the offsets.
+_META = ("n_steps", "n_f", "win_steps", "t_detec_s", "case")
+
+
 @dataclasses.dataclass(frozen=True)
 class ResidualLibrary:
     """Residual histories of L scenarios and what the criteria need about them.
 
+    The residuals are ragged: scenario l's r_0 .. r_{n_steps[l]} [mm] are
+    ``values[offsets[l] : offsets[l] + n_steps[l] + 1]`` (:meth:`residual`); nothing is
+    padded.  :meth:`from_dense` builds a library from a zero-padded (L, T+1) array (the
+    simulator's ``record_residuals`` output), :meth:`dense` gives that array back.
+
     Attributes
     ----------
-    residuals : (L, T+1) r_0 .. r_T [mm], zero after a scenario's end.
+    values : (N,) float64 residuals of all scenarios, back to back (N >= Σ (n_steps + 1)).
+    offsets : (L,) int64 start of each scenario's residuals in ``values``.
     n_steps : (L,) steps of each scenario.
     n_f : (L,) fault-onset step (huge without a fault).
     win_steps : (L,) steps of t_detec = three periods (0 without a fault).
@@ -52,7 +103,8 @@ class ResidualLibrary:
     role : (L,) optional ROLE_* of each scenario (None: all ROLE_ANY).
     """
 
-    residuals: np.ndarray
+    values: np.ndarray
+    offsets: np.ndarray
     n_steps: np.ndarray
     n_f: np.ndarray
     win_steps: np.ndarray
@@ -60,10 +112,50 @@ class ResidualLibrary:
     case: np.ndarray
     ts_s: float
     role: np.ndarray | None = None
+    #: the growable buffer whose prefix ``values`` is (set by the constructors below only:
+    #: a library made otherwise, e.g. by ``dataclasses.replace``, never grows in place)
+    _store: _Store | None = dataclasses.field(default=None, init=False, repr=False,
+                                              compare=False)
+
+    def __post_init__(self) -> None:
+        v = np.asarray(self.values)
+        if v.dtype != np.float64 or v.ndim != 1:
+            raise ValueError(f"library values must be a 1-D float64 array, got {v.dtype} "
+                             f"of shape {v.shape}")
+        off = np.asarray(self.offsets, np.int64)
+        n = np.asarray(self.n_steps, np.int64)
+        if off.shape != n.shape or off.ndim != 1:
+            raise ValueError(f"library offsets {off.shape} and n_steps {n.shape} must be "
+                             "equal 1-D shapes")
+        if off.size and (off.min() < 0 or int((off + n).max()) + 1 > v.size
+                         or n.min() < 0):
+            raise ValueError("library offsets/n_steps reach outside its values")
+        object.__setattr__(self, "values", v)
+        object.__setattr__(self, "offsets", off)
+        object.__setattr__(self, "n_steps", n)
 
     @property
     def size(self) -> int:
-        return int(self.residuals.shape[0])
+        return int(self.offsets.shape[0])
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of residuals this library uses (8 Σ (n_steps + 1))."""
+        return int(8 * (self.n_steps + 1).sum())
+
+    def residual(self, l: int) -> np.ndarray:
+        """r_0 .. r_{n_steps[l]} of scenario ``l`` (a view, shape (n_steps[l] + 1,))."""
+        o = int(self.offsets[l])
+        return self.values[o:o + int(self.n_steps[l]) + 1]
+
+    def dense(self) -> np.ndarray:
+        """The residuals as an (L, T+1) array, T = max n_steps, zero after each scenario's
+        end (the layout of the simulator's ``record_residuals``)."""
+        T1 = int(self.n_steps.max()) + 1 if self.size else 1
+        out = np.zeros((self.size, T1))
+        for l in range(self.size):
+            out[l, :int(self.n_steps[l]) + 1] = self.residual(l)
+        return out
 
     def roles(self) -> np.ndarray:
         """(L,) role of every scenario (ROLE_ANY where none is set)."""
@@ -81,26 +173,152 @@ class ResidualLibrary:
         return jf, jd, th
 
     @staticmethod
+    def _on_store(store: _Store, offsets: np.ndarray, meta: dict, ts_s: float,
+                  role: np.ndarray | None) -> ResidualLibrary:
+        lib = ResidualLibrary(values=store.data[:store.used], offsets=offsets, ts_s=ts_s,
+                              role=role, **meta)
+        object.__setattr__(lib, "_store", store)
+        return lib
+
+    @staticmethod
+    def from_dense(residuals: np.ndarray, n_steps: np.ndarray, n_f: np.ndarray,
+                   win_steps: np.ndarray, t_detec_s: np.ndarray, case: np.ndarray,
+                   ts_s: float, role: np.ndarray | None = None, *,
+                   spare: float = 0.0) -> ResidualLibrary:
+        """A library from residuals (L, T+1) padded after each scenario's end (only
+        ``residuals[l, :n_steps[l] + 1]`` is kept), with room for ``spare`` times as many
+        values again to grow into (address space only until used)."""
+        b = LibraryBuilder(ts_s, capacity=int((1.0 + spare) * (np.asarray(n_steps) + 1).sum()))
+        b.add_dense(residuals, n_steps, n_f, win_steps, t_detec_s, case, role)
+        return b.build()
+
+    @staticmethod
     def concatenate(libs: Sequence[ResidualLibrary]) -> ResidualLibrary:
-        """Join libraries (residual arrays padded with zeros to the longest)."""
-        T = max(lb.residuals.shape[1] for lb in libs)
-        res = np.concatenate([np.pad(lb.residuals, ((0, 0), (0, T - lb.residuals.shape[1])))
-                              for lb in libs])
-        cat = {f.name: np.concatenate([getattr(lb, f.name) for lb in libs])
-               for f in dataclasses.fields(ResidualLibrary)
-               if f.name not in ("residuals", "ts_s", "role")}
+        """Join libraries.  When the first one is the newest library of its growable buffer,
+        the others' residuals are appended to that buffer (the first one's residuals are not
+        copied, and it stays valid); otherwise everything is copied into a new buffer."""
+        libs = list(libs)
+        first = libs[0]
+        st = first._store
+        if st is not None and st.holds_prefix(first.values):
+            offs = [first.offsets]
+            rest = libs[1:]
+        else:
+            st = _Store(sum(lb.nbytes // 8 for lb in libs))
+            offs = []
+            rest = libs
+        for lb in rest:
+            offs.append(_copy_segments(lb, st))
+        meta = {f: np.concatenate([np.asarray(getattr(lb, f)) for lb in libs]) for f in _META}
         role = None
         if any(lb.role is not None for lb in libs):
             role = np.concatenate([lb.roles() for lb in libs])
-        return ResidualLibrary(residuals=res, ts_s=libs[0].ts_s, role=role, **cat)
+        return ResidualLibrary._on_store(st, np.concatenate(offs).astype(np.int64), meta,
+                                         first.ts_s, role)
 
     def take(self, idx: np.ndarray) -> ResidualLibrary:
-        """The scenarios ``idx`` (a sub-library)."""
+        """The scenarios ``idx`` (a sub-library viewing the same residuals, no copy)."""
         idx = np.asarray(idx)
-        kw = {f.name: getattr(self, f.name)[idx] for f in dataclasses.fields(ResidualLibrary)
-              if f.name not in ("ts_s", "role")}
-        return ResidualLibrary(ts_s=self.ts_s, role=None if self.role is None
-                               else np.asarray(self.role)[idx], **kw)
+        kw = {f: np.asarray(getattr(self, f))[idx] for f in _META}
+        return ResidualLibrary(values=self.values, offsets=self.offsets[idx], ts_s=self.ts_s,
+                               role=None if self.role is None else np.asarray(self.role)[idx],
+                               **kw)
+
+
+def _copy_segments(lib: ResidualLibrary, store: _Store) -> np.ndarray:
+    """Append the residuals of ``lib`` to ``store``; their offsets there, (L,)."""
+    n1 = lib.n_steps + 1
+    start = store.reserve(int(n1.sum()))
+    new = start + np.concatenate([[0], np.cumsum(n1)[:-1]]).astype(np.int64)
+    if lib.size == 0:
+        return new
+    if np.array_equal(lib.offsets[1:], lib.offsets[:-1] + n1[:-1]):  # already back to back
+        o = int(lib.offsets[0])
+        store.data[start:start + int(n1.sum())] = lib.values[o:o + int(n1.sum())]
+    else:
+        for l in range(lib.size):
+            store.data[new[l]:new[l] + n1[l]] = lib.residual(l)
+    return new
+
+
+class LibraryBuilder:
+    """Collects library scenarios batch by batch into one ragged buffer.
+
+    Parameters
+    ----------
+    ts_s : sample time [s].
+    capacity : values to allocate at once (more are added by doubling when needed);
+        allocating more than needed costs address space only, so size it for the growth
+        expected after :meth:`build` too.
+    """
+
+    def __init__(self, ts_s: float, capacity: int = 0):
+        self.ts_s = float(ts_s)
+        self.store = _Store(capacity)
+        self._offsets: list[np.ndarray] = []
+        self._meta: dict[str, list[np.ndarray]] = {f: [] for f in _META}
+        self._role: list[np.ndarray] = []
+        self._has_role = False
+
+    def add_ragged(self, n_steps: np.ndarray, n_f: np.ndarray, win_steps: np.ndarray,
+                   t_detec_s: np.ndarray, case: np.ndarray,
+                   role: np.ndarray | None = None) -> np.ndarray:
+        """Add k scenarios (per-scenario arrays (k,)) and return the room for their
+        residuals: a writable flat view of the buffer, shape (Σ (n_steps + 1),), to be
+        filled with r_0 .. r_{n_steps[0]} of the first, then the next scenario's, ...."""
+        n = np.asarray(n_steps, np.int64)
+        if n.ndim != 1 or (n.size and n.min() < 0):
+            raise ValueError(f"n_steps must be (k,) non-negative, got {n.shape}")
+        n1 = n + 1
+        tot = int(n1.sum())
+        start = self.store.reserve(tot)
+        self._offsets.append(start + np.concatenate([[0], np.cumsum(n1)[:-1]]).astype(np.int64))
+        for f, v in zip(_META, (n, n_f, win_steps, t_detec_s, case)):
+            v = np.asarray(v)
+            if v.shape != n.shape:
+                raise ValueError(f"{f} {v.shape} does not match n_steps {n.shape}")
+            self._meta[f].append(v)
+        self._role.append(np.zeros(n.size, np.int64) if role is None
+                          else np.asarray(role, np.int64))
+        self._has_role = self._has_role or role is not None
+        return self.store.data[start:start + tot]
+
+    def add_dense(self, residuals: np.ndarray, n_steps: np.ndarray, n_f: np.ndarray,
+                  win_steps: np.ndarray, t_detec_s: np.ndarray, case: np.ndarray,
+                  role: np.ndarray | None = None, *,
+                  rows: np.ndarray | None = None) -> np.ndarray:
+        """Add the k scenarios ``rows`` (default: all) of ``residuals`` (B, T+1), row
+        ``rows[j]`` valid up to ``n_steps[j]``; the other arrays are (k,).  Returns their
+        residuals as one flat array (:meth:`add_ragged`)."""
+        res = np.asarray(residuals)
+        n = np.asarray(n_steps, np.int64)
+        rows = np.arange(res.shape[0]) if rows is None else np.asarray(rows, np.int64)
+        if res.ndim != 2 or rows.shape != n.shape or (n.size and
+                                                      int(n.max()) + 1 > res.shape[1]):
+            raise ValueError(f"residuals {res.shape} do not hold n_steps + 1 values for "
+                             f"each of the {n.size} rows")
+        flat = self.add_ragged(n, n_f, win_steps, t_detec_s, case, role)
+        pos = 0
+        for j, r in enumerate(rows.tolist()):
+            m = int(n[j]) + 1
+            flat[pos:pos + m] = res[r, :m]
+            pos += m
+        return flat
+
+    def build(self) -> ResidualLibrary:
+        """The library of everything added (it may go on growing in place, see
+        :meth:`ResidualLibrary.concatenate`)."""
+        def cat(parts, dt):
+            return np.concatenate(parts).astype(dt) if parts else np.zeros(0, dt)
+
+        meta = {"n_steps": cat(self._meta["n_steps"], np.int64),
+                "n_f": cat(self._meta["n_f"], np.int64),
+                "win_steps": cat(self._meta["win_steps"], np.int64),
+                "t_detec_s": cat(self._meta["t_detec_s"], float),
+                "case": cat(self._meta["case"], np.int64)}
+        role = cat(self._role, np.int64) if self._has_role else None
+        return ResidualLibrary._on_store(self.store, cat(self._offsets, np.int64), meta,
+                                         self.ts_s, role)
 
 
 def build_library(batch: ScenarioBatch, case: np.ndarray, plant: Plant, fdd: FddParams, *,
@@ -115,8 +333,8 @@ def build_library(batch: ScenarioBatch, case: np.ndarray, plant: Plant, fdd: Fdd
     if res.diverged.any():
         bad = np.flatnonzero(res.diverged)
         raise ValueError(f"library scenarios {bad.tolist()} diverged; remove them first")
-    return ResidualLibrary(
-        residuals=res.residuals, n_steps=S.n_steps.copy(), n_f=S.n_f.copy(),
+    return ResidualLibrary.from_dense(
+        res.residuals, n_steps=S.n_steps.copy(), n_f=S.n_f.copy(),
         win_steps=S.win_steps.copy(), t_detec_s=np.asarray(S.t_detec, float),
         case=np.asarray(case, np.int64).copy(), ts_s=S.ts,
     )
@@ -124,25 +342,26 @@ def build_library(batch: ScenarioBatch, case: np.ndarray, plant: Plant, fdd: Fdd
 
 def library_theta(lib: ResidualLibrary, alpha: float, beta: float, gamma_per_s: float
                   ) -> np.ndarray:
-    """θ(t) of every library scenario for one (α, β, γ), shape (L, T+1).
+    """θ(t) of every library scenario for one (α, β, γ), shape (L, T+1) (T = max n_steps;
+    the numpy oracle of the compiled passes: it builds the dense residuals).
 
     ξ_{m} = e^{−γTs} ξ_{m−1} + β(1 − e^{−γTs})/γ · |r_{m−1}| (the exact ZOH discretisation
     of eq. 13, :func:`clearance.fdd.evaluation.narendra_constants`), θ_m = ξ_m + α|r_m|.
     """
     nc = narendra_constants(alpha, beta, gamma_per_s, lib.ts_s)
-    ar = np.abs(lib.residuals)
+    ar = np.abs(lib.dense())
     xi = lfilter([0.0, nc.b_d_s], [1.0, -nc.e_g], ar, axis=1)
     return xi + alpha * ar
 
 
 def _steps_mask(lib: ResidualLibrary) -> np.ndarray:
-    T1 = lib.residuals.shape[1]
+    T1 = int(lib.n_steps.max()) + 1
     m = np.arange(T1)[None, :]
     return (m >= 1) & (m <= lib.n_steps[:, None])
 
 
 def _window_mask(lib: ResidualLibrary) -> np.ndarray:
-    T1 = lib.residuals.shape[1]
+    T1 = int(lib.n_steps.max()) + 1
     m = np.arange(T1)[None, :]
     return (m >= lib.n_f[:, None]) & (m <= (lib.n_f + lib.win_steps)[:, None]) & \
         (m <= lib.n_steps[:, None])
@@ -219,7 +438,8 @@ def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kap
     (the recursion of :func:`library_theta`, which is the simulator's), the running maxima
     over the run and over the detection window; a second pass finds the first crossing of
     each faulty scenario; the DFT bank (the kernel's own update) runs once per distinct
-    (scenario, start).
+    (scenario, start).  The passes read the ragged residuals in place (no copy of them).
+    Memory besides the library: a few (P, L) arrays.
     """
     X = np.atleast_2d(np.asarray(X, float))
     P = X.shape[0]
@@ -228,11 +448,11 @@ def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kap
     faulty = lib.case >= 0
     C = int(n_cases if n_cases is not None else (lib.case.max() + 1 if faulty.any() else 0))
     e_g, b_d, al = _constants(X, lib.ts_s)
-    res = np.ascontiguousarray(lib.residuals, float)
+    vals, offs = lib.values, lib.offsets
     n_steps = np.asarray(lib.n_steps, np.int64)
     n_f = np.asarray(lib.n_f, np.int64)
     win = np.asarray(lib.win_steps, np.int64)
-    mx, mw = _stats(res, n_steps, n_f, win, e_g, b_d, al)
+    mx, mw = _stats(vals, offs, n_steps, n_f, win, e_g, b_d, al)
     wf, jf = _worst_scenario(mx, m_f, np.argmax, 0.0)  # J_f: the largest max θ (eq. 15)
     wd, jd = _worst_scenario(mw, m_d, np.argmin, np.inf)  # J_d: the smallest window max (16)
     if thresholds is not None:
@@ -242,9 +462,9 @@ def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kap
     rows = np.flatnonzero(faulty & (m_d | m_t))
     starts = np.full((P, lib.size), -1, np.int64)
     if rows.size:
-        starts[:, rows] = _first_cross(res, n_steps, rows, e_g, b_d, al, thr)
+        starts[:, rows] = _first_cross(vals, offs, n_steps, rows, e_g, b_d, al, thr)
     st_t = np.where(m_t[None, :], starts, -1)
-    id_step = identify_offline(res, st_t, n_steps, grid, fdd.window)
+    id_step = identify_offline(vals, offs, st_t, n_steps, grid, fdd.window)
     theta_det = np.full((P, C), np.nan)
     for c in range(C):
         sel = m_t & (lib.case == c)
@@ -300,24 +520,27 @@ def evaluate_tunings_reference(lib: ResidualLibrary, X: np.ndarray, fdd: FddPara
     return np.array(out_f), np.array(out_d), np.array(starts)
 
 
-def _stats(res, n_steps, n_f, win, e_g, b_d, al):
+def _stats(values, offsets, n_steps, n_f, win, e_g, b_d, al):
     from clearance._jit import jitted
 
-    return jitted(_stats_loop, parallel=True, top=True)(res, n_steps, n_f, win, e_g, b_d, al)
+    return jitted(_stats_ragged, parallel=True, top=True)(values, offsets, n_steps, n_f, win,
+                                                          e_g, b_d, al)
 
 
-def _first_cross(res, n_steps, rows, e_g, b_d, al, thr):
+def _first_cross(values, offsets, n_steps, rows, e_g, b_d, al, thr):
     from clearance._jit import jitted
 
-    return jitted(_first_cross_loop, parallel=True, top=True)(
-        res, n_steps, np.asarray(rows, np.int64), e_g, b_d, al, np.asarray(thr, float))
+    return jitted(_first_cross_ragged, parallel=True, top=True)(
+        values, offsets, n_steps, np.asarray(rows, np.int64), e_g, b_d, al,
+        np.asarray(thr, float))
 
 
-def _stats_loop(residuals, n_steps, n_f, win, e_g, b_d, alpha):
+def _stats_ragged(values, offsets, n_steps, n_f, win, e_g, b_d, alpha):
     """max θ over the run (m = 1..n_steps) and over the window [n_f, n_f + win] of every
     (tuning, scenario): (P, L) each.  θ_m = ξ_m + α|r_m|, ξ_m = e_g ξ_{m−1} + b_d |r_{m−1}|:
-    the kernel's update, operation for operation."""
-    L = residuals.shape[0]
+    the kernel's update, operation for operation; r_m of scenario l is
+    ``values[offsets[l] + m]``."""
+    L = offsets.shape[0]
     P = e_g.shape[0]
     mx = np.full((P, L), -np.inf)
     mw = np.full((P, L), -np.inf)
@@ -327,9 +550,11 @@ def _stats_loop(residuals, n_steps, n_f, win, e_g, b_d, alpha):
         bw = np.full(P, -np.inf)
         nf = n_f[l]
         ne = nf + win[l]
+        o = offsets[l]
+        rn = abs(values[o])
         for m in range(1, n_steps[l] + 1):
-            ra = abs(residuals[l, m - 1])
-            rn = abs(residuals[l, m])
+            ra = rn
+            rn = abs(values[o + m])
             inw = (m >= nf) & (m <= ne)
             for p in range(P):
                 x = e_g[p] * xi[p] + b_d[p] * ra
@@ -344,7 +569,7 @@ def _stats_loop(residuals, n_steps, n_f, win, e_g, b_d, alpha):
     return mx, mw
 
 
-def _first_cross_loop(residuals, n_steps, rows, e_g, b_d, alpha, thr):
+def _first_cross_ragged(values, offsets, n_steps, rows, e_g, b_d, alpha, thr):
     """First step m in 1..n_steps with θ_m ≥ J_th of each (tuning, scenario ``rows[k]``),
     (P, K), -1 if none (the decision of eq. 14)."""
     K = rows.shape[0]
@@ -352,12 +577,14 @@ def _first_cross_loop(residuals, n_steps, rows, e_g, b_d, alpha, thr):
     out = np.full((P, K), -1, np.int64)
     for k in prange(K):
         l = rows[k]
+        o = offsets[l]
         xi = np.zeros(P)
         first = np.full(P, -1, np.int64)
         left = P
+        rn = abs(values[o])
         for m in range(1, n_steps[l] + 1):
-            ra = abs(residuals[l, m - 1])
-            rn = abs(residuals[l, m])
+            ra = rn
+            rn = abs(values[o + m])
             for p in range(P):
                 x = e_g[p] * xi[p] + b_d[p] * ra
                 xi[p] = x
@@ -371,14 +598,15 @@ def _first_cross_loop(residuals, n_steps, rows, e_g, b_d, alpha, thr):
     return out
 
 
-def identify_offline(residuals: np.ndarray, starts: np.ndarray, n_steps: np.ndarray,
-                     grid: DftGrid, window: str) -> np.ndarray:
+def identify_offline(values: np.ndarray, offsets: np.ndarray, starts: np.ndarray,
+                     n_steps: np.ndarray, grid: DftGrid, window: str) -> np.ndarray:
     """Identification step of each (tuning, scenario) whose bank starts at ``starts``.
 
     The bank is the kernel's own (:func:`clearance.simulation.kernel._dft_update`, compiled),
-    fed r_start, r_start+1, ... exactly as in the simulator.  Returns (P, L) steps, -1 if
-    not identified (or not started).  Pairs with the same (scenario, start) are computed
-    once (in parallel).
+    fed r_start, r_start+1, ... exactly as in the simulator; r_m of scenario l is
+    ``values[offsets[l] + m]`` (a :class:`ResidualLibrary`'s ragged residuals).  Returns
+    (P, L) steps, -1 if not identified (or not started).  Pairs with the same (scenario,
+    start) are computed once (in parallel).
     """
     P, L = starts.shape
     out = np.full((P, L), -1, np.int64)
@@ -386,30 +614,31 @@ def identify_offline(residuals: np.ndarray, starts: np.ndarray, n_steps: np.ndar
     if pi.size == 0:
         return out
     st = starts[pi, li].astype(np.int64)
-    width = int(residuals.shape[1]) + 1
+    width = int(np.max(n_steps)) + 2
     code = li.astype(np.int64) * width + st
     uniq, inv = np.unique(code, return_inverse=True)
     keys = np.column_stack([uniq // width, uniq % width]).astype(np.int64)
-    ids = _identify_pairs(residuals, keys, n_steps, grid, window)
+    ids = _identify_pairs(values, offsets, keys, n_steps, grid, window)
     out[pi, li] = ids[inv.reshape(-1)]
     return out
 
 
-def _identify_pairs(residuals, keys, n_steps, grid, window):
+def _identify_pairs(values, offsets, keys, n_steps, grid, window):
     from clearance._jit import jitted
     from clearance.simulation.kernel_driver import dft_table
 
-    fn = jitted(_identify_loop, parallel=True, top=True)
+    fn = jitted(_identify_ragged, parallel=True, top=True)
     g = grid
-    return fn(np.ascontiguousarray(residuals, float), keys, np.asarray(n_steps, np.int64),
+    return fn(np.asarray(values, np.float64), np.asarray(offsets, np.int64), keys,
+              np.asarray(n_steps, np.int64),
               np.asarray(g.w_re, float), np.asarray(g.w_im, float),
               np.asarray(g.wn_re, float), np.asarray(g.wn_im, float),
               np.asarray(g.n_samples, np.int64), dft_table(g),
               np.asarray(g.min_count, np.int64), window == "sliding")
 
 
-def _identify_loop(residuals, keys, n_steps, w_re, w_im, wn_re, wn_im, n_win, tab, min_count,
-                   sliding):
+def _identify_ragged(values, offsets, keys, n_steps, w_re, w_im, wn_re, wn_im, n_win, tab,
+                     min_count, sliding):
     K = keys.shape[0]
     M = n_win.shape[0]
     nmax = 1
@@ -427,8 +656,9 @@ def _identify_loop(residuals, keys, n_steps, w_re, w_im, wn_re, wn_im, n_win, ta
         aux = np.zeros((1, DFT_AUX_ROWS, M))  # the selective rule's state (kernel._dft_update)
         li = keys[k, 0]
         st = keys[k, 1]
+        o = offsets[li]
         for m1 in range(st, n_steps[li] + 1):
-            best = _dft_update(0, residuals[li, m1], y_re, y_im, s_re, s_im, cnt, n_seen, buf,
+            best = _dft_update(0, values[o + m1], y_re, y_im, s_re, s_im, cnt, n_seen, buf,
                                nmax, w_re, w_im, wn_re, wn_im, n_win, tab, min_count, sliding,
                                aux)
             if best >= 0:

@@ -32,6 +32,7 @@ from clearance.tuning.library import (
     ROLE_J_D,
     ROLE_J_F,
     ROLE_THETA,
+    LibraryBuilder,
     ResidualLibrary,
     evaluate_tunings,
 )
@@ -94,6 +95,32 @@ def _gen_dtype(n_obj: int, n_cases: int) -> np.dtype:
     ])
 
 
+#: Bound on the residuals the kernel records for one simulated chunk of a library part
+#: (its (B, T+1) float64 array, T the chunk's longest run): 64 MiB.
+CHUNK_BYTES = 64 * 2**20
+#: Most scenarios in one simulated chunk.
+CHUNK_MAX = 2048
+
+
+def chunk_bounds(n_steps: np.ndarray, max_bytes: int = CHUNK_BYTES,
+                 max_rows: int = CHUNK_MAX) -> list[tuple[int, int]]:
+    """Consecutive chunks [a, e) of scenarios with steps ``n_steps`` (B,) whose recorded
+    residuals (rows x (longest + 1) float64) stay within ``max_bytes`` (one scenario at
+    least) and at most ``max_rows`` rows.  Per-scenario results do not depend on the chunk
+    (the kernel's results are the same for every batch size)."""
+    out: list[tuple[int, int]] = []
+    a, top = 0, 0
+    for i, n in enumerate(np.asarray(n_steps, np.int64).tolist()):
+        t = max(top, n + 1)
+        if i > a and ((i - a + 1) * t * 8 > max_bytes or i - a >= max_rows):
+            out.append((a, i))
+            a, t = i, n + 1
+        top = t
+    if len(n_steps):
+        out.append((a, len(n_steps)))
+    return out
+
+
 class TuningRun:
     """One run (or resumption) of a tuning campaign into an open results file."""
 
@@ -149,13 +176,25 @@ class TuningRun:
         return (ScenarioBatch.concatenate(batches), np.concatenate(case).astype(np.int64),
                 np.concatenate(role).astype(np.int64))
 
-    def _simulate(self, batch, case, role, chunk: int = 2048):
-        """Residual library of a batch (diverged scenarios dropped) and the time taken."""
-        from clearance.simulation.engine import prepare, simulate
+    def _simulate(self, batch, case, role, *, spare: float = 0.0, stream=None):
+        """Residual library of a batch (diverged scenarios dropped), the kept mask and the
+        time taken.
 
-        libs, kept_all, dt = [], [], 0.0
-        for a in range(0, batch.size, chunk):
-            idx = np.arange(a, min(a + chunk, batch.size))
+        The batch is simulated in chunks of at most :data:`CHUNK_BYTES` of recorded
+        residuals (the kernel's (B, T+1) array of a chunk; :func:`chunk_bounds`), each
+        chunk's runs are copied into the library's ragged buffer (sized for the whole batch
+        plus ``spare`` times as much to grow into, see :class:`LibraryBuilder`) and handed
+        to ``stream(flat, n_steps, n_f, win_steps, t_detec_s)`` (the chunk's kept runs,
+        back to back) as they come; only one chunk's dense array exists at a time.
+        """
+        from clearance.simulation.engine import prepare, simulate, step_counts
+
+        ts = float(self.fdd0.ts_s)
+        n_all = step_counts(batch.duration_s, ts)
+        lb = LibraryBuilder(ts, capacity=int((1.0 + spare) * float((n_all + 1).sum())))
+        kept_all, dt = [], 0.0
+        for a, e in chunk_bounds(n_all):
+            idx = np.arange(a, e)
             b = batch.take(idx)
             t = time.perf_counter()
             res = simulate(b, self.camp.plant, self.fdd0, record_residuals=True)
@@ -163,13 +202,15 @@ class TuningRun:
             S = prepare(b, self.camp.plant, self.fdd0, 0)
             kept = ~np.asarray(res.diverged, bool)
             kept_all.append(kept)
-            libs.append(ResidualLibrary(
-                residuals=res.residuals[kept], n_steps=S.n_steps[kept].copy(),
-                n_f=S.n_f[kept].copy(), win_steps=S.win_steps[kept].copy(),
-                t_detec_s=np.asarray(S.t_detec, float)[kept], case=case[idx][kept],
-                ts_s=S.ts, role=role[idx][kept]))
-        kept = np.concatenate(kept_all)
-        return ResidualLibrary.concatenate(libs), kept, dt
+            k = np.flatnonzero(kept)
+            cols = (S.n_steps[k], S.n_f[k], S.win_steps[k], np.asarray(S.t_detec, float)[k])
+            flat = lb.add_dense(res.residuals, *cols, case=case[idx][k], role=role[idx][k],
+                                rows=k)
+            del res
+            if stream is not None:
+                stream(flat, *cols)
+        kept = np.concatenate(kept_all) if kept_all else np.zeros(0, bool)
+        return lb.build(), kept, dt
 
     def part(self, name: str, candidates) -> ResidualLibrary:
         """Library part ``name`` from ``candidates`` (callable returning (crit, X, n_seeds));
@@ -189,13 +230,19 @@ class TuningRun:
             self.rf.write_array(g, "n_seeds", ns, replace=True)
             self.rf.flush()
         lib = None
-        if len(crit) and done and self.rf.has(f"{g}/residuals"):
+        if len(crit) and done and (self.rf.has(f"{g}/{layout.LIBRARY_VALUES}")
+                                   or self.rf.has(f"{g}/residuals")):
             tab = self.rf.read_array(g, "scenarios")
             lib = self._stored_residuals(g, tab, tab["kept"] == 1)
             self.say(f"library part {name}: {len(crit)} points (stored residuals read)")
         elif len(crit):
             batch, case, role = self._expand(crit, X, ns)
-            lib, kept, dt = self._simulate(batch, case, role)
+            stream = None
+            if not done and self.cfg.store_residuals:
+                stream = self._residual_stream(g)
+            # the first part becomes the library: room to grow into (address space only)
+            lib, kept, dt = self._simulate(batch, case, role, stream=stream,
+                                           spare=1.0 if self.lib is None else 0.0)
             if done:
                 tab = self.rf.read_array(g, "scenarios")
                 if not np.array_equal(tab["kept"] == 1, kept):
@@ -206,10 +253,6 @@ class TuningRun:
             else:
                 self.rf.write_array(g, "scenarios", _scenario_table(batch, case, role, kept),
                                     replace=True)
-                if self.cfg.store_residuals:
-                    self.rf.write_array(g, "residuals", lib.residuals, replace=True)
-                    for f in ("n_steps", "n_f", "win_steps", "t_detec_s"):
-                        self.rf.write_array(g, f, getattr(lib, f), replace=True)
                 n_drop = int((~kept).sum())
                 if n_drop:
                     self.warnings.append(f"library part {name}: {n_drop} scenarios DIVERGED "
@@ -231,16 +274,42 @@ class TuningRun:
         self.rf.flush()
         return self.lib
 
+    def _residual_stream(self, g: str):
+        """A ``stream`` for :meth:`_simulate` appending each chunk's residuals (ragged: r_0 ..
+        r_n of each kept run back to back, ``layout.LIBRARY_VALUES``) and its per-run
+        columns to the datasets of library part ``g`` (emptied first: a part left partial
+        by an interrupted run is simulated again)."""
+        cols = ("n_steps", "n_f", "win_steps", "t_detec_s")
+        for name in (layout.LIBRARY_VALUES, *cols):
+            if self.rf.has(f"{g}/{name}"):
+                self.rf.truncate_rows(g, name, 0)
+
+        def stream(flat, *per_run):
+            self.rf.append_rows(g, layout.LIBRARY_VALUES, np.asarray(flat, np.float64))
+            for name, v in zip(cols, per_run):
+                self.rf.append_rows(g, name, np.asarray(v, np.float64 if name == "t_detec_s"
+                                                        else np.int64))
+        return stream
+
     def _stored_residuals(self, g: str, tab: np.ndarray, kept: np.ndarray) -> ResidualLibrary:
+        """The library part stored in ``g`` (``store_residuals``): ragged values read straight
+        into the library's buffer, or the dense ``residuals`` of files written before."""
         rd = self.rf.read_array
-        return ResidualLibrary(
-            residuals=np.asarray(rd(g, "residuals"), float),
-            n_steps=np.asarray(rd(g, "n_steps"), np.int64),
-            n_f=np.asarray(rd(g, "n_f"), np.int64),
-            win_steps=np.asarray(rd(g, "win_steps"), np.int64),
-            t_detec_s=np.asarray(rd(g, "t_detec_s"), float),
-            case=np.asarray(tab["case"][kept], np.int64), ts_s=float(self.fdd0.ts_s),
-            role=np.asarray(tab["role"][kept], np.int64))
+        n_steps = np.asarray(rd(g, "n_steps"), np.int64)
+        cols = dict(n_f=np.asarray(rd(g, "n_f"), np.int64),
+                    win_steps=np.asarray(rd(g, "win_steps"), np.int64),
+                    t_detec_s=np.asarray(rd(g, "t_detec_s"), float),
+                    case=np.asarray(tab["case"][kept], np.int64),
+                    role=np.asarray(tab["role"][kept], np.int64))
+        ts = float(self.fdd0.ts_s)
+        spare = 1.0 if self.lib is None else 0.0
+        lb = LibraryBuilder(ts, capacity=int((1.0 + spare) * float((n_steps + 1).sum())))
+        if self.rf.has(f"{g}/{layout.LIBRARY_VALUES}"):
+            flat = lb.add_ragged(n_steps, **cols)
+            self.rf.read_into(g, layout.LIBRARY_VALUES, flat)
+        else:  # the dense (n, T+1) array of a file written before the ragged layout
+            lb.add_dense(np.asarray(rd(g, "residuals"), float), n_steps, **cols)
+        return lb.build()
 
     def _pad(self, X: np.ndarray) -> np.ndarray:
         out = np.full((X.shape[0], self.nv_max), np.nan)

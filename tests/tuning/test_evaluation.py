@@ -97,7 +97,7 @@ def test_growth_reevaluates_the_population(setup):
     _, fdd, _, lib = setup
     calls = []
     spike = lib.take(np.flatnonzero(lib.case < 0)[:1])
-    spike = dataclasses.replace(spike, residuals=spike.residuals * 5.0)
+    spike = dataclasses.replace(spike, values=spike.values * 5.0)
 
     def grow(designs, gen):
         calls.append((gen, len(designs)))

@@ -92,8 +92,8 @@ def _constructed(kind: str, ts=0.01) -> ResidualLibrary:
         fa.append(r)
     win = 600 if kind == "spiky_noise" else 30
     L = 12
-    return ResidualLibrary(
-        residuals=np.array(ff + fa), n_steps=np.full(L, T),
+    return ResidualLibrary.from_dense(
+        np.array(ff + fa), n_steps=np.full(L, T),
         n_f=np.array([10**12] * 6 + n_f), win_steps=np.array([0] * 6 + [win] * 6),
         t_detec_s=np.array([np.nan] * 6 + [win * ts] * 6), case=np.array([-1] * 6 + [0] * 6),
         ts_s=ts)
