@@ -57,11 +57,12 @@ class _Store:
         self.used = 0
 
     def reserve(self, n: int) -> int:
-        """Make room for ``n`` more values (doubling the capacity when short); returns the
-        start of the room."""
+        """Make room for ``n`` more values (when short, a new buffer of at least twice the
+        capacity and 1.5 times the need, so appends copy amortised O(1) per value); returns
+        the start of the room."""
         need = self.used + int(n)
         if need > self.data.size:
-            new = np.empty(max(need, 2 * self.data.size), np.float64)
+            new = np.empty(max(need + need // 2, 2 * self.data.size), np.float64)
             new[:self.used] = self.data[:self.used]
             self.data = new
         start = self.used
