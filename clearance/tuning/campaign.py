@@ -53,8 +53,11 @@ Results file layout (the campaign results file of :mod:`clearance.campaign`, roo
     the scenarios of one library part (``sample``, ``grow-<it>-<gen>``, ``verify-<it>``):
     ``x`` (candidates × padded search vector of their criterion), ``criterion``,
     ``n_seeds``; per scenario ``scenarios`` (flight point, manoeuvre, wind, fault, noise
-    seed, duration, case, role, kept); ``residuals`` only with ``store_residuals``.
-    A resumed run re-simulates a stored part (bit for bit the same residuals).
+    seed, duration, case, role, kept); only with ``store_residuals``: ``residual_values``
+    (the kept runs' r_0 .. r_n back to back, appended chunk by chunk as they are simulated)
+    and per kept run ``n_steps``, ``n_f``, ``win_steps``, ``t_detec_s``, read back on
+    resume; without it a resumed run re-simulates a stored part (bit for bit the same
+    residuals).
 ``/tuning/iterations/<it>``
     ``generations`` (every individual of every generation: X, F, G, J_f, J_d, ...),
     ``front_X``, ``front_F``, ``front_tunings``, attrs (chosen design, rule, predictions,
