@@ -8,10 +8,11 @@ simulator computes them (same recursions, same order of operations), vectorised 
 library and looped over the tunings of a population.
 
 Memory: the residuals are ragged, one flat float64 array holding r_0 .. r_n of every
-scenario back to back (no padding to the longest run: the ϑ_det runs of a band's lowest
-frequency are 14 times as long as a 7 Hz case's), read in place by the compiled passes.  A
-library grows by appending to spare capacity of that array (doubled when exhausted, so
-growing by k scenarios copies only those k, amortised), not by copying the whole library.
+scenario back to back, read in place by the compiled passes.  Padding every run to the
+longest (the former (L, T+1) array) cost 3.9 times the residuals on the cruise tuning's
+sample, whose band ϑ_det runs last up to 99 s and its 7 Hz ones 7.7 s.  A library grows by
+appending to spare capacity of that array (a larger buffer when it is exhausted, so growing
+by k scenarios copies only those k, amortised), not by copying the whole library.
 """
 
 from __future__ import annotations
