@@ -307,9 +307,21 @@ def test_stored_residuals_stream_and_read_back(tmp_path, monkeypatch):
             assert g["residual_values"].shape == (int((n + 1).sum()),)
             assert g["residual_values"].attrs["units"] == "mm"
             assert n.size == int(g.attrs["n_kept"])
+    # the sample part as files written before the ragged layout held it: one dense (n, T+1)
+    # array, zero after each run's end; the resume reads that too
+    with h5py.File(out, "a") as f:
+        g = f["tuning/library/sample"]
+        n = g["n_steps"][()]
+        vals = g["residual_values"][()]
+        dense = np.zeros((n.size, n.max() + 1))
+        o = np.concatenate([[0], np.cumsum(n + 1)[:-1]])
+        for i in range(n.size):
+            dense[i, :n[i] + 1] = vals[o[i]:o[i] + n[i] + 1]
+        del g["residual_values"]
+        g["residuals"] = dense
     log = tmp_path / "log.txt"
     info = _run(camp_s, out, log, resume=True)
-    assert "stored residuals read" in log.read_text()
+    assert log.read_text().count("stored residuals read") >= 2
     ta, tb = dict(info_ref["tuning"]), dict(info["tuning"])
     ta.pop("speedup"), tb.pop("speedup")
     assert ta == tb
