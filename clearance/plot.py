@@ -154,22 +154,43 @@ def plot_history(result: Any, i: int = 0, path: str | None = None,
     s = result.summary(i)
     thr = float(result.threshold if threshold is None else threshold)
     mk = history_marks(h.t_s, h.theta, h.abs_y, s, thr, criterion)
-    t = h.t_s
     n_pan = 4 if mk["dft_panel"] else 3
     fig, axes = plt.subplots(n_pan, 1, figsize=(9, 2.4 * n_pan + 0.6), sharex=True,
                              constrained_layout=True)
-    ax = axes[0]
+    _rod_and_residual_panels(axes[0], axes[1], h)
+    _theta_panel(axes[2], h, thr, mk)
+    if mk["dft_panel"]:
+        _dft_panel(axes[3], h, result, mk)
+    axes[-1].set_xlabel("time [s]")
+    _event_lines(fig, axes, mk)
+    for a in axes:
+        a.grid(True, lw=0.3, alpha=0.6)
+    fig.suptitle(_history_title(s) if title is None else title, fontsize=10)
+    fig.marks = mk  # what was drawn (tests and callers read it)
+    if path is not None:
+        from pathlib import Path
+
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110)
+    return fig
+
+
+def _rod_and_residual_panels(ax, ax_r, h: Any) -> None:
+    """Panels 1-2 of :func:`plot_history`: u (and u + f), y; the residual r."""
+    t = h.t_s
     ax.plot(t, h.u_mm, lw=1.0, label="u (command)")
     if not np.allclose(h.u_eff_mm, h.u_mm):
         ax.plot(t, h.u_eff_mm, lw=0.6, alpha=0.6, label="u + f (inside the loop)")
     ax.plot(t, h.y_mm, lw=0.8, label="y (measured)")
     ax.set_ylabel("rod position [mm]")
     ax.legend(loc="best", fontsize=8)
-    ax = axes[1]
-    ax.plot(t, h.r_mm, lw=0.8, color="C3")
-    ax.set_ylabel("residual r [mm]")
-    ax = axes[2]
-    ax.plot(t, h.theta, lw=1.0, color="C2", label="θ")
+    ax_r.plot(t, h.r_mm, lw=0.8, color="C3")
+    ax_r.set_ylabel("residual r [mm]")
+
+
+def _theta_panel(ax, h: Any, thr: float, mk: dict) -> None:
+    """Panel 3 of :func:`plot_history`: θ, J_th and the criterion's sample."""
+    ax.plot(h.t_s, h.theta, lw=1.0, color="C2", label="θ")
     ax.axhline(thr, color="k", ls="--", lw=1.0, label=f"J_th = {thr:.4g}")
     p = mk["point"]
     if p is not None:
@@ -179,28 +200,34 @@ def plot_history(result: Any, i: int = 0, path: str | None = None,
     top = max(thr, float(np.nanmax(h.theta)) if np.isfinite(h.theta).any() else thr)
     ax.set_ylim(min(0.0, float(np.nanmin(h.theta))) - 0.03 * top, 1.45 * top)  # legend room
     ax.legend(loc="upper left", fontsize=8)
-    if mk["dft_panel"]:
-        ax = axes[3]
-        ratio = h.abs_y / result.grid_threshold_mm[None, :]
-        for m, f in enumerate(result.grid_hz):
-            ax.plot(t, ratio[:, m], lw=0.9, label=f"{f:g} Hz")
-        ax.axhline(1.0, color="k", ls="--", lw=1.0, label="J_th,freq")
-        ax.set_ylabel("|Y(ω)| / J_th,freq")
-        top = float(np.nanmax(ratio)) if np.isfinite(ratio).any() else 1.0
-        ax.set_ylim(-0.05 * max(1.0, top), 1.4 * max(1.0, top))  # a free row for the legend
-        ax.legend(loc="upper left", fontsize=7, ncol=len(result.grid_hz) + 1,
-                  columnspacing=1.0, handlelength=1.5)
-        if mk["identified_hz"] is not None:
-            ok = mk["frequency_correct"]
-            ax.set_title(
-                f"identified: {mk['identified_hz']:g} Hz bin"
-                + (f"; true OFC frequency {mk['true_hz']:g} Hz: "
-                   + ("the right bin" if ok else "WRONG bin") if mk["true_hz"] else ""),
-                fontsize=9, loc="right")
-        elif mk["true_hz"] is not None:
-            ax.set_title(f"not identified (true OFC frequency {mk['true_hz']:g} Hz)",
-                         fontsize=9, loc="right")
-    axes[-1].set_xlabel("time [s]")
+
+
+def _dft_panel(ax, h: Any, result: Any, mk: dict) -> None:
+    """Panel 4 of :func:`plot_history`: |Y(ω_ℓ)| / J_th,freq of every bin, the bin named."""
+    ratio = h.abs_y / result.grid_threshold_mm[None, :]
+    for m, f in enumerate(result.grid_hz):
+        ax.plot(h.t_s, ratio[:, m], lw=0.9, label=f"{f:g} Hz")
+    ax.axhline(1.0, color="k", ls="--", lw=1.0, label="J_th,freq")
+    ax.set_ylabel("|Y(ω)| / J_th,freq")
+    top = float(np.nanmax(ratio)) if np.isfinite(ratio).any() else 1.0
+    ax.set_ylim(-0.05 * max(1.0, top), 1.4 * max(1.0, top))  # a free row for the legend
+    ax.legend(loc="upper left", fontsize=7, ncol=len(result.grid_hz) + 1,
+              columnspacing=1.0, handlelength=1.5)
+    if mk["identified_hz"] is not None:
+        ok = mk["frequency_correct"]
+        ax.set_title(
+            f"identified: {mk['identified_hz']:g} Hz bin"
+            + (f"; true OFC frequency {mk['true_hz']:g} Hz: "
+               + ("the right bin" if ok else "WRONG bin") if mk["true_hz"] else ""),
+            fontsize=9, loc="right")
+    elif mk["true_hz"] is not None:
+        ax.set_title(f"not identified (true OFC frequency {mk['true_hz']:g} Hz)",
+                     fontsize=9, loc="right")
+
+
+def _event_lines(fig, axes, mk: dict) -> None:
+    """The criterion's window, the event lines (t_f, t_d, t_id, the deadline) on every panel
+    and their labels on the top panel, in rows that do not overlap."""
     if mk["window"] is not None:
         for a in axes:
             a.axvspan(*mk["window"], color="C1", alpha=0.10, lw=0,
@@ -224,27 +251,19 @@ def plot_history(result: Any, i: int = 0, path: str | None = None,
                          xytext=(2, 3 + 11 * row), textcoords="offset points", color=color,
                          fontsize=8, va="bottom")
     mk["label_rows"] = dict(zip(texts, rows))
-    for a in axes:
-        a.grid(True, lw=0.3, alpha=0.6)
-    if title is None:
-        if s["t_fault_s"] is None:
-            title = "Fault-free scenario" + (" — false alarm" if s["alarm"] else " — no alarm")
-        else:
-            parts = [f"t_f = {s['t_fault_s']:.2f} s"]
-            if s["t_detect_s"] is not None:
-                parts.append(f"t_d − t_f = {s['t_detect_s'] - s['t_fault_s']:.2f} s")
-            if s["t_identify_s"] is not None:
-                parts.append(f"t_id − t_d = {s['t_identify_s'] - s['t_detect_s']:.2f} s")
-                parts.append(f"t_id − t_f = {s['t_identify_s'] - s['t_fault_s']:.2f} s "
-                             f"({s['frequency_hz']:g} Hz bin)")
-            else:
-                parts.append("not identified")
-            title = "OFC: " + ", ".join(parts)
-    fig.suptitle(title, fontsize=10)
-    fig.marks = mk  # what was drawn (tests and callers read it)
-    if path is not None:
-        from pathlib import Path
 
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=110)
-    return fig
+
+def _history_title(s: dict) -> str:
+    """The default title of :func:`plot_history` from the run's summary."""
+    if s["t_fault_s"] is None:
+        return "Fault-free scenario" + (" — false alarm" if s["alarm"] else " — no alarm")
+    parts = [f"t_f = {s['t_fault_s']:.2f} s"]
+    if s["t_detect_s"] is not None:
+        parts.append(f"t_d − t_f = {s['t_detect_s'] - s['t_fault_s']:.2f} s")
+    if s["t_identify_s"] is not None:
+        parts.append(f"t_id − t_d = {s['t_identify_s'] - s['t_detect_s']:.2f} s")
+        parts.append(f"t_id − t_f = {s['t_identify_s'] - s['t_fault_s']:.2f} s "
+                     f"({s['frequency_hz']:g} Hz bin)")
+    else:
+        parts.append("not identified")
+    return "OFC: " + ", ".join(parts)

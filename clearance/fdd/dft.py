@@ -331,9 +331,10 @@ def check_grid_inputs(
 
 
 def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float,
-                       dominance: float) -> None:
+                       dominance: float, dominance_confirmed: float = 0.0) -> None:
     """Refuse an identification rule's inputs out of range (:func:`dft_grid`'s ``min_fill``,
-    ``identification``, ``gate_divisor``, ``dominance``), in that order."""
+    ``identification``, ``gate_divisor``, ``dominance``, ``dominance_confirmed``), in that
+    order."""
     if not (math.isfinite(min_fill) and 0.0 <= min_fill <= 1.0):
         raise RangeError(f"min_fill = {min_fill!r} must lie in [0, 1]", key="min_fill")
     if identification not in IDENTIFICATION_RULES:
@@ -347,6 +348,10 @@ def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float
     if not (math.isfinite(dominance) and dominance >= 0.0):
         raise RangeError(f"dominance = {dominance!r} must be finite and >= 0",
                          key="dft_dominance")
+    if not (math.isfinite(dominance_confirmed) and 0.0 <= dominance_confirmed <= dominance
+            or dominance_confirmed == 0.0):
+        raise RangeError(f"dominance_confirmed = {dominance_confirmed!r} must lie in [0, "
+                         f"dominance = {dominance!r}]", key="dft_dominance_confirmed")
 
 
 def _grid_bins(n1: int, m: int, ts_s: float) -> tuple[np.ndarray, ...]:
@@ -434,12 +439,15 @@ def dft_grid(
         M bins, highest first.
     """
     n1, m = check_grid_inputs(f_min_hz, f_max_hz, ts_s, a_id_mm, j_n, strict=strict)
-    _check_rule_inputs(min_fill, identification, gate_divisor, dominance)
-    if not (math.isfinite(dominance_confirmed) and 0.0 <= dominance_confirmed <= dominance
-            or dominance_confirmed == 0.0):
-        raise RangeError(f"dominance_confirmed = {dominance_confirmed!r} must lie in [0, "
-                         f"dominance = {dominance!r}]", key="dft_dominance_confirmed")
-    selective = identification == "selective"
+    _check_rule_inputs(min_fill, identification, gate_divisor, dominance, dominance_confirmed)
+    return _grid(n1, m, ts_s, a_id_mm, j_n, min_fill, identification == "selective",
+                 gate_divisor, dominance, dominance_confirmed)
+
+
+def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: float,
+          selective: bool, gate_divisor: float, dominance: float,
+          dominance_confirmed: float) -> DftGrid:
+    """The :class:`DftGrid` of checked inputs (:func:`dft_grid`)."""
     n, lower, upper, freq, w, wn = _grid_bins(n1, m, ts_s)
     lag = np.maximum(1, np.round(n / gate_divisor)).astype(np.int64)
     gate_lo, gate_hi, gate_qmin = _gate_constants(lower, upper, lag, ts_s, a_id_mm)
