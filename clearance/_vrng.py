@@ -13,11 +13,10 @@ function of (key, stream, counter) alone.
 from __future__ import annotations
 
 import numpy as np
-from llvmlite import ir as _llvm_ir
 from numba.core import types as _types
-from numba.extending import intrinsic
 
 from clearance.rng import random_word
+from clearance.vmath import bitcast, cos_poly, log_mantissa, sin_poly
 
 _LOW32 = np.uint64(0xFFFFFFFF)
 _S32 = np.uint64(32)
@@ -27,76 +26,10 @@ _ONE_BITS = np.uint64(0x3FF0000000000000)
 _LN2 = 0.6931471805599453
 _TWO_M32 = 2.0**-32
 _SQRT2 = 1.4142135623730951
-# atanh series 2(s + s^3/3 + ...), |s| <= (sqrt2-1)/(sqrt2+1) = 0.1716: through s^21 the
-# truncation is below 1e-17 relative.
-_INV_ODD = tuple(1.0 / (2 * k + 1) for k in range(11))
 
 
-@intrinsic
-def _as_bits(typingctx, x):
-    """The bits of a float64 as a uint64 (a bitcast)."""
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], _llvm_ir.IntType(64))
-
-    return _types.uint64(_types.float64), codegen
-
-
-@intrinsic
-def _as_float(typingctx, b):
-    """The float64 of 64 bits (a bitcast)."""
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], _llvm_ir.DoubleType())
-
-    return _types.float64(_types.uint64), codegen
-
-
-def _log_mantissa(m):
-    """log(m) for m in [1/sqrt2, sqrt2] (atanh series, Horner in s^2)."""
-    s = (m - 1.0) / (m + 1.0)
-    s2 = s * s
-    p = _INV_ODD[10]
-    p = p * s2 + _INV_ODD[9]
-    p = p * s2 + _INV_ODD[8]
-    p = p * s2 + _INV_ODD[7]
-    p = p * s2 + _INV_ODD[6]
-    p = p * s2 + _INV_ODD[5]
-    p = p * s2 + _INV_ODD[4]
-    p = p * s2 + _INV_ODD[3]
-    p = p * s2 + _INV_ODD[2]
-    p = p * s2 + _INV_ODD[1]
-    p = p * s2 + _INV_ODD[0]
-    return 2.0 * s * p
-
-
-def _sin_poly(r):
-    """sin(r), |r| <= π/4 (Taylor through r^17, error < 1e-18)."""
-    r2 = r * r
-    p = 1.0 / 355687428096000.0
-    p = p * r2 - 1.0 / 1307674368000.0
-    p = p * r2 + 1.0 / 6227020800.0
-    p = p * r2 - 1.0 / 39916800.0
-    p = p * r2 + 1.0 / 362880.0
-    p = p * r2 - 1.0 / 5040.0
-    p = p * r2 + 1.0 / 120.0
-    p = p * r2 - 1.0 / 6.0
-    return r * (1.0 + r2 * p)
-
-
-def _cos_poly(r):
-    """cos(r), |r| <= π/4 (Taylor through r^18, error < 1e-18)."""
-    r2 = r * r
-    p = -1.0 / 6402373705728000.0
-    p = p * r2 + 1.0 / 20922789888000.0
-    p = p * r2 - 1.0 / 87178291200.0
-    p = p * r2 + 1.0 / 479001600.0
-    p = p * r2 - 1.0 / 3628800.0
-    p = p * r2 + 1.0 / 40320.0
-    p = p * r2 - 1.0 / 720.0
-    p = p * r2 + 1.0 / 24.0
-    p = p * r2 - 0.5
-    return 1.0 + r2 * p
+_as_bits = bitcast(_types.float64, _types.uint64)
+_as_float = bitcast(_types.uint64, _types.float64)
 
 
 def fill_normal_pairs(keys, i0, nb, stream, counter, f_buf, b_buf, out_c, out_s):
@@ -118,7 +51,7 @@ def fill_normal_pairs(keys, i0, nb, stream, counter, f_buf, b_buf, out_c, out_s)
         big = 1.0 * (m > _SQRT2)
         m = m * (1.0 - 0.5 * big)
         e = e + big
-        log_u1 = (e - 32.0) * _LN2 + _log_mantissa(m)
+        log_u1 = (e - 32.0) * _LN2 + log_mantissa(m)
         rad = np.sqrt(-2.0 * log_u1)
         c, sn = _sincos_cycles(u2)
         out_c[j] = rad * c
@@ -131,8 +64,8 @@ def _sincos_cycles(u):
     quadrant centre's cosine and sine are ±sqrt(1/2) (arithmetic only, vectorises)."""
     qf = np.floor(4.0 * u)
     r = (u - 0.25 * qf - 0.125) * (2.0 * np.pi)
-    sr = _sin_poly(r)
-    cr = _cos_poly(r)
+    sr = sin_poly(r)
+    cr = cos_poly(r)
     odd = qf - 2.0 * np.floor(0.5 * qf)  # q mod 2
     hi = np.floor(0.5 * qf)  # q >= 2
     # (c0, s0) for q = 0, 1, 2, 3: (+,+), (-,+), (-,-), (+,-) times sqrt(1/2)

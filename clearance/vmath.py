@@ -51,8 +51,8 @@ LN2_HI = float.fromhex("0x1.62e42ff000000p-1")
 LN2_LO = -float.fromhex("0x1.718432a1b0e26p-35")
 LOG2E = float.fromhex("0x1.71547652b82fep+0")
 SQRT2 = 1.4142135623730951
-#: 1/n! for n = 0 .. 18 (the Taylor coefficients).
-_INV_FACT = tuple(1.0 / float(np.prod(np.arange(1, n + 1, dtype=float))) for n in range(19))
+#: 1/n! for n = 0 .. 13 (the exponential's Taylor coefficients).
+_INV_FACT = tuple(1.0 / float(np.prod(np.arange(1, n + 1, dtype=float))) for n in range(14))
 #: 1/(2k+1), k = 0 .. 10 (the atanh series of the logarithm).
 _INV_ODD = tuple(1.0 / (2 * k + 1) for k in range(11))
 _TINY = 2.2250738585072014e-308  # smallest normal float64
@@ -60,20 +60,22 @@ _TWO54 = 18014398509481984.0
 
 
 # ----------------------------------------------------------------------- bit casts, select
-@intrinsic
-def _bitcast_to_int(typingctx, x):
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], _llvm_ir.IntType(64))
+def bitcast(src: Any, dst: Any) -> Any:
+    """A numba intrinsic that reinterprets the 64 bits of a ``src`` scalar as ``dst`` (numba
+    types: float64, int64, uint64)."""
+    llvm_dst = _llvm_ir.DoubleType() if dst == _types.float64 else _llvm_ir.IntType(64)
 
-    return _types.int64(_types.float64), codegen
+    def typer(typingctx, x):
+        def codegen(context, builder, signature, args):
+            return builder.bitcast(args[0], llvm_dst)
+
+        return dst(src), codegen
+
+    return intrinsic(typer)
 
 
-@intrinsic
-def _bitcast_to_float(typingctx, b):
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], _llvm_ir.DoubleType())
-
-    return _types.float64(_types.int64), codegen
+_bitcast_to_int = bitcast(_types.float64, _types.int64)
+_bitcast_to_float = bitcast(_types.int64, _types.float64)
 
 
 def _kernel_impl(impl: Any):
@@ -148,32 +150,32 @@ def _ov_select(c, a, b):
 
 # ----------------------------------------------------------------------- polynomials
 @register_jitable
-def _sin_taylor(r):
-    """sin r for |r| <= π/4 + 1e-9: Taylor through r^17 (truncation < 1e-18)."""
+def sin_poly(r):
+    """sin r for |r| <= π/4 (+ rounding): Taylor through r^17 (truncation < 1e-18)."""
     r2 = r * r
-    p = _INV_FACT[17]
-    p = p * r2 - _INV_FACT[15]
-    p = p * r2 + _INV_FACT[13]
-    p = p * r2 - _INV_FACT[11]
-    p = p * r2 + _INV_FACT[9]
-    p = p * r2 - _INV_FACT[7]
-    p = p * r2 + _INV_FACT[5]
-    p = p * r2 - _INV_FACT[3]
-    return r + r * (r2 * p)
+    p = 1.0 / 355687428096000.0
+    p = p * r2 - 1.0 / 1307674368000.0
+    p = p * r2 + 1.0 / 6227020800.0
+    p = p * r2 - 1.0 / 39916800.0
+    p = p * r2 + 1.0 / 362880.0
+    p = p * r2 - 1.0 / 5040.0
+    p = p * r2 + 1.0 / 120.0
+    p = p * r2 - 1.0 / 6.0
+    return r * (1.0 + r2 * p)
 
 
 @register_jitable
-def _cos_taylor(r):
-    """cos r for |r| <= π/4 + 1e-9: Taylor through r^18 (truncation < 1e-18)."""
+def cos_poly(r):
+    """cos r for |r| <= π/4 (+ rounding): Taylor through r^18 (truncation < 1e-18)."""
     r2 = r * r
-    p = -_INV_FACT[18]
-    p = p * r2 + _INV_FACT[16]
-    p = p * r2 - _INV_FACT[14]
-    p = p * r2 + _INV_FACT[12]
-    p = p * r2 - _INV_FACT[10]
-    p = p * r2 + _INV_FACT[8]
-    p = p * r2 - _INV_FACT[6]
-    p = p * r2 + _INV_FACT[4]
+    p = -1.0 / 6402373705728000.0
+    p = p * r2 + 1.0 / 20922789888000.0
+    p = p * r2 - 1.0 / 87178291200.0
+    p = p * r2 + 1.0 / 479001600.0
+    p = p * r2 - 1.0 / 3628800.0
+    p = p * r2 + 1.0 / 40320.0
+    p = p * r2 - 1.0 / 720.0
+    p = p * r2 + 1.0 / 24.0
     p = p * r2 - 0.5
     return 1.0 + r2 * p
 
@@ -197,8 +199,9 @@ def _exp_taylor(r):
 
 
 @register_jitable
-def _log_mantissa(m):
-    """log m for m in [1/√2, √2]: 2 atanh(s), s = (m-1)/(m+1), series through s^21."""
+def log_mantissa(m):
+    """log m for m in [1/√2, √2]: 2 atanh(s), s = (m-1)/(m+1), series through s^21 (Horner
+    in s^2; truncation below 1e-17 relative)."""
     s = (m - 1.0) / (m + 1.0)
     s2 = s * s
     p = _INV_ODD[10]
@@ -211,7 +214,8 @@ def _log_mantissa(m):
     p = p * s2 + _INV_ODD[3]
     p = p * s2 + _INV_ODD[2]
     p = p * s2 + _INV_ODD[1]
-    return 2.0 * s + 2.0 * s * (s2 * p)
+    p = p * s2 + _INV_ODD[0]
+    return 2.0 * s * p
 
 
 # ----------------------------------------------------------------------- the functions
@@ -235,8 +239,8 @@ def poly_sincos(x: Any) -> tuple[Any, Any]:
     and ±1 factors (the terms are finite), so the arithmetic stays branch-free.
     """
     r, q = _quadrant(x)
-    s = _sin_taylor(r)
-    c = _cos_taylor(r)
+    s = sin_poly(r)
+    c = cos_poly(r)
     odd = q - 2.0 * np.floor(0.5 * q)  # k mod 2
     sign_s = 1.0 - 2.0 * np.floor(0.5 * q)  # + for q in {0, 1}, - for {2, 3}
     t = np.floor(0.5 * (q + 1.0))  # 0, 1, 1, 2
@@ -270,7 +274,7 @@ def poly_log(x: Any) -> Any:
     """Natural logarithm (2 ulp; log 0 = −inf, log of a negative or NaN = NaN, log inf = inf).
 
     x = 2^e m with m in [1/√2, √2] from the float's bits (subnormal x are scaled by 2^54
-    first); log x = e ln2 + log m (two-part ln 2, :func:`_log_mantissa`).
+    first); log x = e ln2 + log m (two-part ln 2, :func:`log_mantissa`).
     """
     small = x < _TINY
     xs = select(small, x * _TWO54, x)
@@ -280,7 +284,7 @@ def poly_log(x: Any) -> Any:
     big = m > SQRT2
     m = select(big, 0.5 * m, m)
     e = e + select(big, 1.0, 0.0)
-    y = e * LN2_HI + (e * LN2_LO + _log_mantissa(m))
+    y = e * LN2_HI + (e * LN2_LO + log_mantissa(m))
     # special values: 0 -> -inf, negative or NaN -> NaN, +inf -> inf
     y = select(x == 0.0, -np.inf, y)
     y = select(x < 0.0, np.nan, y)

@@ -650,15 +650,18 @@ class ResultsFile:
         p = _norm_group(path)
         return p == "/" or p in self._file()
 
+    def _dataset(self, group_path: str, name: str) -> tuple[str, Any]:
+        """(path, the HDF5 object at ``group_path/name``), or a StorageError naming it."""
+        p = f"{_norm_group(group_path).rstrip('/')}/{name}"
+        try:
+            return p, self._file()[p]
+        except KeyError:
+            raise self._err(f"no dataset {p}") from None
+
     @_reading
     def read_array(self, group_path: str, name: str) -> Any:
         """The dataset ``group_path/name``: an ndarray, or str / list of str for strings."""
-        f = self._file()
-        p = f"{_norm_group(group_path).rstrip('/')}/{name}"
-        try:
-            ds = f[p]
-        except KeyError:
-            raise self._err(f"no dataset {p}") from None
+        p, ds = self._dataset(group_path, name)
         if not isinstance(ds, h5py.Dataset):
             raise self._err(f"{p} is a group, not a dataset")
         try:
@@ -674,12 +677,7 @@ class ResultsFile:
         """Read the numeric dataset ``group_path/name`` into the preallocated array ``out``
         (same shape; converted to its dtype), without an intermediate copy: a large dataset
         (a residual library) is read straight into the buffer that keeps it."""
-        f = self._file()
-        p = f"{_norm_group(group_path).rstrip('/')}/{name}"
-        try:
-            ds = f[p]
-        except KeyError:
-            raise self._err(f"no dataset {p}") from None
+        p, ds = self._dataset(group_path, name)
         if not isinstance(ds, h5py.Dataset) or ds.dtype.kind not in "biuf":
             raise self._err(f"{p} is not a numeric dataset")
         if tuple(ds.shape) != tuple(out.shape):
