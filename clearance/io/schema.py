@@ -134,7 +134,10 @@ DATASETS: dict[str, tuple[str, str]] = {
     "n_seeds": ("1", "noise seeds simulated per library candidate"),
     "residuals": ("mm", "residual r(t) of every library scenario, shape (n, T+1)"),
     "residual_values": ("mm", "residuals r_0 .. r_n of every kept library scenario back to "
-                        "back (ragged; n from n_steps)"),
+                        "back, each followed by its identification residual r_id,0 .. r_id,n "
+                        "where has_id is 1"),
+    "has_id": ("1", "1 where the library scenario's identification residual r_id (the DFT "
+               "bank's input) follows its r in residual_values"),
     "n_steps": ("1", "simulated steps per library scenario"),
     "n_f": ("1", "step of the OFC onset per library scenario"),
     "win_steps": ("1", "steps of the J_d window per library scenario"),

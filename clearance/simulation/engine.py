@@ -242,6 +242,7 @@ class RawOutputs(NamedTuple):
     rec: np.ndarray | None  # (H, NREC, T+1)
     rec_y: np.ndarray | None  # (H, M, T+1)
     residuals: np.ndarray | None = None  # (B, T+1), r_0 .. r_T of every scenario
+    residuals_id: np.ndarray | None = None  # (B, T+1), the identification residual r_id
 
 
 def simulate(
@@ -284,8 +285,10 @@ def simulate(
         Scenarios per kernel block.
     record_residuals
         Keep the residual r(t) of every scenario (``result.residuals``, shape (B, T+1), zero
-        after a scenario's end): the residual library of the tuning stage (r does not
-        depend on α, β, γ, J_th).
+        after a scenario's end) and the identification residual r_id(t) that feeds its DFT
+        bank (``result.residuals_id``, the same shape; r_id is r without the saturation
+        gate, :func:`clearance.fdd.residual.residual_step_pair`): the residual library of
+        the tuning stage (neither depends on α, β, γ, J_th or the identification rule).
     profile
         A dict: the kernel's profiling build runs and fills it with the CPU cycles per phase
         of a step (``clearance bench --profile``; kernel backend only).
@@ -376,7 +379,8 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
             k, r, rid, xi, theta_e = _fdd_chain(Pl, S, batch, fdd, vcas, h_old, u, y, y_new, r,
                                                 rid, xi)
             if rres is not None:
-                rres[:, n + 1] = np.where(n < n_steps, r, 0.0)
+                rres[:B, n + 1] = np.where(n < n_steps, r, 0.0)
+                rres[B:, n + 1] = np.where(n < n_steps, rid, 0.0)
             x, y = x_new, y_new
 
             bad = live & ~_all_finite(V, alpha, q, theta, h, x, r, xi)
@@ -404,17 +408,19 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
     return RawOutputs(max_theta=max_theta, max_theta_win=max_theta_win, t_det_step=t_det_step,
                       id_step=np.where(ident, bank.id_step, -1),
                       id_bin=np.where(ident, bank.id_bin, -1), div_step=div_step, rec=rec,
-                      rec_y=rec_y, residuals=rres)
+                      rec_y=rec_y, residuals=None if rres is None else rres[:B],
+                      residuals_id=None if rres is None else rres[B:])
 
 
 def _history_arrays(S: Setup, hist_idx: np.ndarray, B: int, record_residuals: bool,
                     initial: tuple) -> tuple:
     """The recorded histories (H, NREC, T+1) with their ``initial`` values at step 0, the
-    DFT bank's |Y_m| (H, M, T+1) and the residuals (B, T+1) when asked for (else None)."""
+    DFT bank's |Y_m| (H, M, T+1) and the residuals r and r_id, (2B, T+1) (r in rows [0, B),
+    r_id in [B, 2B)), when asked for (else None)."""
     H, M, T = hist_idx.size, len(S.grid.freq_hz), S.T
     rec = np.zeros((H, len(REC_NAMES), T + 1)) if H else None
     rec_y = np.zeros((H, M, T + 1)) if H else None
-    rres = np.zeros((B, T + 1)) if record_residuals else None
+    rres = np.zeros((2 * B, T + 1)) if record_residuals else None
     if H:
         _record(rec, hist_idx, 0, None, initial, B)
     return rec, rec_y, rres
@@ -646,6 +652,7 @@ def _finish(batch: ScenarioBatch, fdd: FddParams, S: Setup, raw: RawOutputs,
         ts_s=ts,
         histories=histories,
         residuals=raw.residuals,
+        residuals_id=raw.residuals_id,
         fault_frequency_hz=np.where(has_fault, np.asarray(batch.fault.frequency_hz, float),
                                     np.nan),
         grid_lower_hz=np.asarray(S.grid.lower_hz, float),

@@ -174,7 +174,7 @@ class KernelOutputs(NamedTuple):
     iout: np.ndarray  # (len(IOUT_ROWS), B) int64
     rec: np.ndarray  # (H, NREC, T+1) histories of the scenarios with hist_slot >= 0
     rec_y: np.ndarray  # (H, M, T+1) |Y_m| of those
-    rres: np.ndarray  # (B, T+1) residuals of every scenario, or (1, 1)
+    rres: np.ndarray  # (2B, T+1): r of every scenario, then its r_id; or (1, 1)
     prof: np.ndarray  # (nblocks, NPHASE) uint64 cycles per phase (profiling build), or (1, 1)
 
 
@@ -335,6 +335,7 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
     any_gust = False
     fill_normal_pairs(nkey, i0, nb, STREAM_SENSOR, np.uint64(0), f_buf, b_buf, zs, spare)
     keep_r = rres.shape[1] > 1  # residual histories of every scenario (residual library)
+    n_rows_r = rres.shape[0] // 2  # rows [0, B): the decision residual r; [B, 2B): r_id
     for j in range(nb):
         i = i0 + j
         V[j] = fin[F_V0, i]
@@ -610,6 +611,7 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
                 i = i0 + j
                 if n < ib[I_N_STEPS, j]:
                     rres[i, n + 1] = r[j]
+                    rres[n_rows_r + i, n + 1] = rid[j]
         if PROFILING:
             tk = _tick(pc, P_FDD_CHAIN, tk)
         if any_hist:

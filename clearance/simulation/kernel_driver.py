@@ -137,7 +137,7 @@ def kernel_args(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float,
         iout=np.zeros((len(K.IOUT_ROWS), B), np.int64),
         rec=np.zeros((H, NR, T + 1)) if H else np.zeros((1, NR, 1)),
         rec_y=np.zeros((H, M, T + 1)) if H else np.zeros((1, M, 1)),
-        rres=np.zeros((B, T + 1)) if record_residuals else np.zeros((1, 1)),
+        rres=np.zeros((2 * B, T + 1)) if record_residuals else np.zeros((1, 1)),
         prof=np.zeros((nblk if profiling else 1, len(K.PHASES)), np.uint64),
     )
     return kplant, kfdd, kin, krun, kout
@@ -166,7 +166,8 @@ def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, 
         t_det_step=io[K.IO_T_DET_STEP], id_step=io[K.IO_ID_STEP], id_bin=io[K.IO_ID_BIN],
         div_step=io[K.IO_DIV_STEP], rec=out.rec[:H] if H else None,
         rec_y=out.rec_y[:H] if H else None,
-        residuals=out.rres if record_residuals else None,
+        residuals=out.rres[:B] if record_residuals else None,
+        residuals_id=out.rres[B:] if record_residuals else None,
     )
 
 

@@ -86,6 +86,8 @@ class SimulationResult:
     histories : scenario index -> :class:`TimeHistory`, for the scenarios asked for.
     residuals : (B, T+1) residual r of every scenario when ``record_residuals`` was asked
         (zero after a scenario's end), else None.
+    residuals_id : (B, T+1) identification residual r_id (the DFT bank's input: r without the
+        saturation gate) of every scenario, with ``residuals``; else None.
     """
 
     alarm: np.ndarray
@@ -108,6 +110,7 @@ class SimulationResult:
     ts_s: float
     histories: dict[int, TimeHistory] = dataclasses.field(default_factory=dict)
     residuals: np.ndarray | None = None
+    residuals_id: np.ndarray | None = None
     fault_frequency_hz: np.ndarray | None = None
     grid_lower_hz: np.ndarray | None = None
     grid_upper_hz: np.ndarray | None = None

@@ -7,8 +7,19 @@ decision and the DFT identification of any tuning are recomputed from it exactly
 simulator computes them (same recursions, same order of operations), vectorised over the
 library and looped over the tunings of a population.
 
+Two residuals per faulty scenario: the DFT bank of the simulator is fed the identification
+residual r_id (r without the saturation gate, :func:`clearance.fdd.residual.residual_step_pair`),
+not the decision residual r that θ is computed from.  While a large OFC saturates the
+servo-valve current the gate holds r and the two differ; replayed on r, the identification of
+such a scenario is not the simulator's (measured on the shipped cruise clearance's solid band
+worst case, 1.29 Hz, 1.51 mm: ϑ_det 1.37 on r against the simulated 2.84; its solid 1.5 Hz
+worst case identified at ϑ_det 0.83 on r, not at all in the simulation).  So every scenario
+that counts for ϑ_det stores r_id after its r, and the bank is replayed on it
+(``tests/tuning/test_library_identification.py``).
+
 Memory: the residuals are ragged, one flat float64 array holding r_0 .. r_n of every
-scenario back to back, read in place by the compiled passes.  Padding every run to the
+scenario back to back (followed by r_id,0 .. r_id,n for the ϑ_det scenarios), read in place by
+the compiled passes.  Padding every run to the
 longest (the former (L, T+1) array) cost 3.9 times the residuals on the cruise tuning's
 sample, whose band ϑ_det runs last up to 99 s and its 7 Hz ones 7.7 s.  A library grows by
 appending to spare capacity of that array (a larger buffer when it is exhausted, so growing
@@ -103,6 +114,9 @@ class ResidualLibrary:
         (J_d and ϑ_det of that case).
     ts_s : sample time [s].
     role : (L,) optional ROLE_* of each scenario (None: all ROLE_ANY).
+    id_offsets : (L,) optional int64 start of each scenario's identification residual r_id
+        in ``values`` (the DFT bank's input), -1 where it is not stored (then the bank is
+        replayed on r: a library built before r_id was recorded).  None: none stored.
     """
 
     values: np.ndarray
@@ -114,6 +128,7 @@ class ResidualLibrary:
     case: np.ndarray
     ts_s: float
     role: np.ndarray | None = None
+    id_offsets: np.ndarray | None = None
     #: the growable buffer whose prefix ``values`` is (set by the constructors below only:
     #: a library made otherwise, e.g. by ``dataclasses.replace``, never grows in place)
     _store: _Store | None = dataclasses.field(default=None, init=False, repr=False,
@@ -132,6 +147,14 @@ class ResidualLibrary:
         if off.size and (off.min() < 0 or int((off + n).max()) + 1 > v.size
                          or n.min() < 0):
             raise ValueError("library offsets/n_steps reach outside its values")
+        if self.id_offsets is not None:
+            io = np.asarray(self.id_offsets, np.int64)
+            if io.shape != off.shape:
+                raise ValueError(f"library id_offsets {io.shape} must match offsets {off.shape}")
+            has = io >= 0
+            if has.any() and int((io + n)[has].max()) + 1 > v.size:
+                raise ValueError("library id_offsets/n_steps reach outside its values")
+            object.__setattr__(self, "id_offsets", io)
         object.__setattr__(self, "values", v)
         object.__setattr__(self, "offsets", off)
         object.__setattr__(self, "n_steps", n)
@@ -142,12 +165,33 @@ class ResidualLibrary:
 
     @property
     def nbytes(self) -> int:
-        """Bytes of residuals this library uses (8 Σ (n_steps + 1))."""
-        return int(8 * (self.n_steps + 1).sum())
+        """Bytes of residuals this library uses (8 Σ (n_steps + 1), twice for the scenarios
+        with a stored r_id)."""
+        return int(8 * ((self.n_steps + 1) * (1 + self.has_id())).sum())
+
+    def has_id(self) -> np.ndarray:
+        """(L,) int64: 1 where the scenario's identification residual r_id is stored."""
+        if self.id_offsets is None:
+            return np.zeros(self.size, np.int64)
+        return (np.asarray(self.id_offsets) >= 0).astype(np.int64)
+
+    def identification_offsets(self) -> np.ndarray:
+        """(L,) start of the residual the DFT bank is replayed on: r_id where stored, else
+        r."""
+        if self.id_offsets is None:
+            return self.offsets
+        return np.where(self.id_offsets >= 0, self.id_offsets, self.offsets)
 
     def residual(self, l: int) -> np.ndarray:
         """r_0 .. r_{n_steps[l]} of scenario ``l`` (a view, shape (n_steps[l] + 1,))."""
         o = int(self.offsets[l])
+        return self.values[o:o + int(self.n_steps[l]) + 1]
+
+    def residual_id(self, l: int) -> np.ndarray | None:
+        """r_id,0 .. r_id,n of scenario ``l`` (a view), None when not stored."""
+        if self.id_offsets is None or int(self.id_offsets[l]) < 0:
+            return None
+        o = int(self.id_offsets[l])
         return self.values[o:o + int(self.n_steps[l]) + 1]
 
     def dense(self) -> np.ndarray:
@@ -176,9 +220,10 @@ class ResidualLibrary:
 
     @staticmethod
     def _on_store(store: _Store, offsets: np.ndarray, meta: dict, ts_s: float,
-                  role: np.ndarray | None) -> ResidualLibrary:
+                  role: np.ndarray | None,
+                  id_offsets: np.ndarray | None = None) -> ResidualLibrary:
         lib = ResidualLibrary(values=store.data[:store.used], offsets=offsets, ts_s=ts_s,
-                              role=role, **meta)
+                              role=role, id_offsets=id_offsets, **meta)
         object.__setattr__(lib, "_store", store)
         return lib
 
@@ -186,12 +231,16 @@ class ResidualLibrary:
     def from_dense(residuals: np.ndarray, n_steps: np.ndarray, n_f: np.ndarray,
                    win_steps: np.ndarray, t_detec_s: np.ndarray, case: np.ndarray,
                    ts_s: float, role: np.ndarray | None = None, *,
-                   spare: float = 0.0) -> ResidualLibrary:
+                   spare: float = 0.0,
+                   residuals_id: np.ndarray | None = None) -> ResidualLibrary:
         """A library from residuals (L, T+1) padded after each scenario's end (only
         ``residuals[l, :n_steps[l] + 1]`` is kept), with room for ``spare`` times as many
-        values again to grow into (address space only until used)."""
-        b = LibraryBuilder(ts_s, capacity=int((1.0 + spare) * (np.asarray(n_steps) + 1).sum()))
-        b.add_dense(residuals, n_steps, n_f, win_steps, t_detec_s, case, role)
+        values again to grow into (address space only until used).  ``residuals_id`` (L, T+1):
+        the identification residuals, kept for the ϑ_det scenarios (:func:`needs_id`)."""
+        n1 = np.asarray(n_steps) + 1
+        b = LibraryBuilder(ts_s, capacity=int((1.0 + spare) * 2 * n1.sum()))
+        b.add_dense(residuals, n_steps, n_f, win_steps, t_detec_s, case, role,
+                    residuals_id=residuals_id)
         return b.build()
 
     @staticmethod
@@ -204,19 +253,25 @@ class ResidualLibrary:
         st = first._store
         if st is not None and st.holds_prefix(first.values):
             offs = [first.offsets]
+            ids = [first.id_offsets if first.id_offsets is not None
+                   else np.full(first.size, -1, np.int64)]
             rest = libs[1:]
         else:
             st = _Store(sum(lb.nbytes // 8 for lb in libs))
-            offs = []
+            offs, ids = [], []
             rest = libs
         for lb in rest:
-            offs.append(_copy_segments(lb, st))
+            o, io = _copy_segments(lb, st)
+            offs.append(o)
+            ids.append(io)
         meta = {f: np.concatenate([np.asarray(getattr(lb, f)) for lb in libs]) for f in _META}
         role = None
         if any(lb.role is not None for lb in libs):
             role = np.concatenate([lb.roles() for lb in libs])
+        id_offsets = np.concatenate(ids).astype(np.int64)
         return ResidualLibrary._on_store(st, np.concatenate(offs).astype(np.int64), meta,
-                                         first.ts_s, role)
+                                         first.ts_s, role,
+                                         id_offsets if (id_offsets >= 0).any() else None)
 
     def take(self, idx: np.ndarray) -> ResidualLibrary:
         """The scenarios ``idx`` (a sub-library viewing the same residuals, no copy)."""
@@ -224,23 +279,41 @@ class ResidualLibrary:
         kw = {f: np.asarray(getattr(self, f))[idx] for f in _META}
         return ResidualLibrary(values=self.values, offsets=self.offsets[idx], ts_s=self.ts_s,
                                role=None if self.role is None else np.asarray(self.role)[idx],
-                               **kw)
+                               id_offsets=(None if self.id_offsets is None
+                                           else self.id_offsets[idx]), **kw)
 
 
-def _copy_segments(lib: ResidualLibrary, store: _Store) -> np.ndarray:
-    """Append the residuals of ``lib`` to ``store``; their offsets there, (L,)."""
+def _segment_offsets(start: int, n1: np.ndarray, has_id: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, int]:
+    """Offsets of r and r_id (-1 where none) of scenarios laid out back to back from
+    ``start``, each as r_0 .. r_n then (``has_id``) r_id,0 .. r_id,n; and the values used."""
+    seg = n1 * (1 + has_id)
+    off = start + np.concatenate([[0], np.cumsum(seg)[:-1]]).astype(np.int64)
+    return off, np.where(has_id > 0, off + n1, -1).astype(np.int64), int(seg.sum())
+
+
+def _copy_segments(lib: ResidualLibrary, store: _Store) -> tuple[np.ndarray, np.ndarray]:
+    """Append the residuals (r, and r_id where stored) of ``lib`` to ``store``; their
+    offsets there, two (L,) arrays (r_id: -1 where none)."""
     n1 = lib.n_steps + 1
-    start = store.reserve(int(n1.sum()))
-    new = start + np.concatenate([[0], np.cumsum(n1)[:-1]]).astype(np.int64)
+    has = lib.has_id()
+    seg = n1 * (1 + has)
+    start = store.reserve(int(seg.sum()))
+    new, new_id, tot = _segment_offsets(start, n1, has)
     if lib.size == 0:
-        return new
-    if np.array_equal(lib.offsets[1:], lib.offsets[:-1] + n1[:-1]):  # already back to back
-        o = int(lib.offsets[0])
-        store.data[start:start + int(n1.sum())] = lib.values[o:o + int(n1.sum())]
+        return new, new_id
+    ids = lib.id_offsets if lib.id_offsets is not None else np.full(lib.size, -1, np.int64)
+    o0 = int(lib.offsets[0])
+    if (np.array_equal(lib.offsets - o0, new - start)
+            and np.array_equal(np.where(has > 0, ids - o0, -1),
+                               np.where(has > 0, new_id - start, -1))):  # already back to back
+        store.data[start:start + tot] = lib.values[o0:o0 + tot]
     else:
         for l in range(lib.size):
             store.data[new[l]:new[l] + n1[l]] = lib.residual(l)
-    return new
+            if has[l]:
+                store.data[new_id[l]:new_id[l] + n1[l]] = lib.residual_id(l)
+    return new, new_id
 
 
 class LibraryBuilder:
@@ -258,23 +331,32 @@ class LibraryBuilder:
         self.ts_s = float(ts_s)
         self.store = _Store(capacity)
         self._offsets: list[np.ndarray] = []
+        self._id_offsets: list[np.ndarray] = []
         self._meta: dict[str, list[np.ndarray]] = {f: [] for f in _META}
         self._role: list[np.ndarray] = []
         self._has_role = False
 
     def add_ragged(self, n_steps: np.ndarray, n_f: np.ndarray, win_steps: np.ndarray,
                    t_detec_s: np.ndarray, case: np.ndarray,
-                   role: np.ndarray | None = None) -> np.ndarray:
+                   role: np.ndarray | None = None,
+                   has_id: np.ndarray | None = None) -> np.ndarray:
         """Add k scenarios (per-scenario arrays (k,)) and return the room for their
-        residuals: a writable flat view of the buffer, shape (Σ (n_steps + 1),), to be
-        filled with r_0 .. r_{n_steps[0]} of the first, then the next scenario's, ...."""
+        residuals: a writable flat view of the buffer, shape (Σ (n_steps + 1)(1 + has_id),),
+        to be filled with r_0 .. r_{n_steps[0]} of the first scenario, then (where
+        ``has_id``, (k,) 0/1, default none) its r_id,0 .. r_id,n, then the next scenario's."""
         n = np.asarray(n_steps, np.int64)
         if n.ndim != 1 or (n.size and n.min() < 0):
             raise ValueError(f"n_steps must be (k,) non-negative, got {n.shape}")
+        hid = (np.zeros(n.size, np.int64) if has_id is None
+               else (np.asarray(has_id) > 0).astype(np.int64))
+        if hid.shape != n.shape:
+            raise ValueError(f"has_id {hid.shape} does not match n_steps {n.shape}")
         n1 = n + 1
-        tot = int(n1.sum())
+        tot = int((n1 * (1 + hid)).sum())
         start = self.store.reserve(tot)
-        self._offsets.append(start + np.concatenate([[0], np.cumsum(n1)[:-1]]).astype(np.int64))
+        off, off_id, _ = _segment_offsets(start, n1, hid)
+        self._offsets.append(off)
+        self._id_offsets.append(off_id)
         for f, v in zip(_META, (n, n_f, win_steps, t_detec_s, case)):
             v = np.asarray(v)
             if v.shape != n.shape:
@@ -288,10 +370,13 @@ class LibraryBuilder:
     def add_dense(self, residuals: np.ndarray, n_steps: np.ndarray, n_f: np.ndarray,
                   win_steps: np.ndarray, t_detec_s: np.ndarray, case: np.ndarray,
                   role: np.ndarray | None = None, *,
-                  rows: np.ndarray | None = None) -> np.ndarray:
+                  rows: np.ndarray | None = None,
+                  residuals_id: np.ndarray | None = None) -> np.ndarray:
         """Add the k scenarios ``rows`` (default: all) of ``residuals`` (B, T+1), row
-        ``rows[j]`` valid up to ``n_steps[j]``; the other arrays are (k,).  Returns their
-        residuals as one flat array (:meth:`add_ragged`)."""
+        ``rows[j]`` valid up to ``n_steps[j]``; the other arrays are (k,).  With
+        ``residuals_id`` (B, T+1), the identification residuals of the ϑ_det scenarios
+        (:func:`needs_id`) are kept too.  Returns their residuals as one flat array
+        (:meth:`add_ragged`)."""
         res = np.asarray(residuals)
         n = np.asarray(n_steps, np.int64)
         rows = np.arange(res.shape[0]) if rows is None else np.asarray(rows, np.int64)
@@ -299,12 +384,20 @@ class LibraryBuilder:
                                                       int(n.max()) + 1 > res.shape[1]):
             raise ValueError(f"residuals {res.shape} do not hold n_steps + 1 values for "
                              f"each of the {n.size} rows")
-        flat = self.add_ragged(n, n_f, win_steps, t_detec_s, case, role)
+        hid = (needs_id(case, role) if residuals_id is not None
+               else np.zeros(n.size, np.int64))
+        if residuals_id is not None and np.shape(residuals_id) != res.shape:
+            raise ValueError(f"residuals_id {np.shape(residuals_id)} must match residuals "
+                             f"{res.shape}")
+        flat = self.add_ragged(n, n_f, win_steps, t_detec_s, case, role, has_id=hid)
         pos = 0
         for j, r in enumerate(rows.tolist()):
             m = int(n[j]) + 1
             flat[pos:pos + m] = res[r, :m]
             pos += m
+            if hid[j]:
+                flat[pos:pos + m] = residuals_id[r, :m]
+                pos += m
         return flat
 
     def build(self) -> ResidualLibrary:
@@ -319,8 +412,17 @@ class LibraryBuilder:
                 "t_detec_s": cat(self._meta["t_detec_s"], float),
                 "case": cat(self._meta["case"], np.int64)}
         role = cat(self._role, np.int64) if self._has_role else None
+        ids = cat(self._id_offsets, np.int64)
         return ResidualLibrary._on_store(self.store, cat(self._offsets, np.int64), meta,
-                                         self.ts_s, role)
+                                         self.ts_s, role, ids if (ids >= 0).any() else None)
+
+
+def needs_id(case: np.ndarray, role: np.ndarray | None = None) -> np.ndarray:
+    """(k,) 0/1: the scenarios whose identification residual the library keeps, those that
+    count for ϑ_det (faulty, role ROLE_ANY or ROLE_THETA; :meth:`ResidualLibrary.masks`)."""
+    c = np.asarray(case, np.int64)
+    r = np.zeros(c.shape, np.int64) if role is None else np.asarray(role, np.int64)
+    return ((c >= 0) & ((r == ROLE_ANY) | (r == ROLE_THETA))).astype(np.int64)
 
 
 def build_library(batch: ScenarioBatch, case: np.ndarray, plant: Plant, fdd: FddParams, *,
@@ -338,7 +440,7 @@ def build_library(batch: ScenarioBatch, case: np.ndarray, plant: Plant, fdd: Fdd
     return ResidualLibrary.from_dense(
         res.residuals, n_steps=S.n_steps.copy(), n_f=S.n_f.copy(),
         win_steps=S.win_steps.copy(), t_detec_s=np.asarray(S.t_detec, float),
-        case=np.asarray(case, np.int64).copy(), ts_s=S.ts,
+        case=np.asarray(case, np.int64).copy(), ts_s=S.ts, residuals_id=res.residuals_id,
     )
 
 
@@ -434,7 +536,8 @@ def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kap
     The threshold of each tuning follows from its own gap: J_th = J_f + κ(J_d − J_f)
     (docs/design.md §5), unless ``thresholds`` (P,) are given (e.g. the paper's J_th = 0.7); the
     decision (θ ≥ J_th, eq. 14) starts the DFT bank of the faulty scenarios, whose
-    identification gives ϑ_det (eq. 21).
+    identification (replayed on the identification residual r_id where the library holds it,
+    as the simulator feeds its bank) gives ϑ_det (eq. 21).
 
     Vectorised: one compiled pass over the residuals computes θ of all P tunings at once
     (the recursion of :func:`library_theta`, which is the simulator's), the running maxima
@@ -466,7 +569,8 @@ def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kap
     if rows.size:
         starts[:, rows] = _first_cross(vals, offs, n_steps, rows, e_g, b_d, al, thr)
     st_t = np.where(m_t[None, :], starts, -1)
-    id_step = identify_offline(vals, offs, st_t, n_steps, grid, fdd.window)
+    id_step = identify_offline(vals, lib.identification_offsets(), st_t, n_steps, grid,
+                               fdd.window)
     theta_det = np.full((P, C), np.nan)
     for c in range(C):
         sel = m_t & (lib.case == c)

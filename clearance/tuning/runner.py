@@ -35,6 +35,7 @@ from clearance.tuning.library import (
     LibraryBuilder,
     ResidualLibrary,
     evaluate_tunings,
+    needs_id,
 )
 from clearance.tuning.nsga import decode, design, encode, tune
 from clearance.tuning.reader import (
@@ -181,19 +182,22 @@ class TuningRun:
         time taken.
 
         The batch is simulated in chunks of at most :data:`CHUNK_BYTES` of recorded
-        residuals (the kernel's (B, T+1) array of a chunk; :func:`chunk_bounds`), each
-        chunk's runs are copied into the library's ragged buffer (sized for the whole batch
-        plus ``spare`` times as much to grow into, see :class:`LibraryBuilder`) and handed
-        to ``stream(flat, n_steps, n_f, win_steps, t_detec_s)`` (the chunk's kept runs,
-        back to back) as they come; only one chunk's dense array exists at a time.
+        residuals (the kernel's two (B, T+1) arrays of a chunk, r and r_id;
+        :func:`chunk_bounds`), each chunk's runs are copied into the library's ragged buffer
+        (r, and r_id of the ϑ_det scenarios; sized for the whole batch plus ``spare`` times as
+        much to grow into, see :class:`LibraryBuilder`) and handed to ``stream(flat, n_steps,
+        n_f, win_steps, t_detec_s, has_id)`` (the chunk's kept runs, back to back) as they
+        come; only one chunk's dense arrays exist at a time.
         """
         from clearance.simulation.engine import prepare, simulate, step_counts
 
         ts = float(self.fdd0.ts_s)
         n_all = step_counts(batch.duration_s, ts)
-        lb = LibraryBuilder(ts, capacity=int((1.0 + spare) * float((n_all + 1).sum())))
+        hid_all = needs_id(case, role)
+        lb = LibraryBuilder(ts, capacity=int((1.0 + spare) * float(((n_all + 1)
+                                                                     * (1 + hid_all)).sum())))
         kept_all, dt = [], 0.0
-        for a, e in chunk_bounds(n_all):
+        for a, e in chunk_bounds(n_all, CHUNK_BYTES // 2):
             idx = np.arange(a, e)
             b = batch.take(idx)
             t = time.perf_counter()
@@ -205,10 +209,10 @@ class TuningRun:
             k = np.flatnonzero(kept)
             cols = (S.n_steps[k], S.n_f[k], S.win_steps[k], np.asarray(S.t_detec, float)[k])
             flat = lb.add_dense(res.residuals, *cols, case=case[idx][k], role=role[idx][k],
-                                rows=k)
+                                rows=k, residuals_id=res.residuals_id)
             del res
             if stream is not None:
-                stream(flat, *cols)
+                stream(flat, *cols, needs_id(case[idx][k], role[idx][k]))
         kept = np.concatenate(kept_all) if kept_all else np.zeros(0, bool)
         return lb.build(), kept, dt
 
@@ -279,7 +283,7 @@ class TuningRun:
         r_n of each kept run back to back, ``layout.LIBRARY_VALUES``) and its per-run
         columns to the datasets of library part ``g`` (emptied first: a part left partial
         by an interrupted run is simulated again)."""
-        cols = ("n_steps", "n_f", "win_steps", "t_detec_s")
+        cols = ("n_steps", "n_f", "win_steps", "t_detec_s", "has_id")
         for name in (layout.LIBRARY_VALUES, *cols):
             if self.rf.has(f"{g}/{name}"):
                 self.rf.truncate_rows(g, name, 0)
@@ -305,7 +309,12 @@ class TuningRun:
         spare = 1.0 if self.lib is None else 0.0
         lb = LibraryBuilder(ts, capacity=int((1.0 + spare) * float((n_steps + 1).sum())))
         if self.rf.has(f"{g}/{layout.LIBRARY_VALUES}"):
-            flat = lb.add_ragged(n_steps, **cols)
+            # a part stored before r_id was recorded has no has_id: its bank replays on r
+            hid = (np.asarray(rd(g, "has_id"), np.int64) if self.rf.has(f"{g}/has_id")
+                   else np.zeros(n_steps.size, np.int64))
+            lb = LibraryBuilder(ts, capacity=int((1.0 + spare)
+                                                 * float(((n_steps + 1) * (1 + hid)).sum())))
+            flat = lb.add_ragged(n_steps, **cols, has_id=hid)
             self.rf.read_into(g, layout.LIBRARY_VALUES, flat)
         else:  # the dense (n, T+1) array of a file written before the ragged layout
             lb.add_dense(np.asarray(rd(g, "residuals"), float), n_steps, **cols)

@@ -192,11 +192,13 @@ def test_ragged_evaluation_equals_former_dense(setup, monkeypatch, kw):
 
 
 def test_layouts_hold_the_same_residuals(setup):
-    """Built, grown and permuted libraries hold each scenario's r_0 .. r_n unchanged; no
-    padding is stored (8 bytes per value); their evaluations agree."""
+    """Built, grown and permuted libraries hold each scenario's r_0 .. r_n unchanged (and
+    r_id after it for the ϑ_det scenarios); no padding is stored (8 bytes per value); their
+    evaluations agree."""
     fdd, lib = setup
     v = _variants(lib)
-    n1 = lib.n_steps + 1
+    n1 = (lib.n_steps + 1) * (1 + lib.has_id())
+    assert lib.has_id().sum() == (lib.case >= 0).sum() > 0
     assert lib.values.size == n1.sum() and lib.nbytes == 8 * n1.sum()
     np.testing.assert_array_equal(v["from_dense"].dense(), lib.dense())
     g = v["grown"]
@@ -304,7 +306,8 @@ def test_stored_residuals_stream_and_read_back(tmp_path, monkeypatch):
         for p in parts:
             g = f["tuning/library"][p]
             n = g["n_steps"][()]
-            assert g["residual_values"].shape == (int((n + 1).sum()),)
+            hid = g["has_id"][()]
+            assert g["residual_values"].shape == (int(((n + 1) * (1 + hid)).sum()),)
             assert g["residual_values"].attrs["units"] == "mm"
             assert n.size == int(g.attrs["n_kept"])
     # the sample part as files written before the ragged layout held it: one dense (n, T+1)
@@ -314,10 +317,11 @@ def test_stored_residuals_stream_and_read_back(tmp_path, monkeypatch):
         n = g["n_steps"][()]
         vals = g["residual_values"][()]
         dense = np.zeros((n.size, n.max() + 1))
-        o = np.concatenate([[0], np.cumsum(n + 1)[:-1]])
+        o = np.concatenate([[0], np.cumsum((n + 1) * (1 + g["has_id"][()]))[:-1]])
         for i in range(n.size):
             dense[i, :n[i] + 1] = vals[o[i]:o[i] + n[i] + 1]
         del g["residual_values"]
+        del g["has_id"]  # (those files had no r_id: the bank of that part replays on r)
         g["residuals"] = dense
     log = tmp_path / "log.txt"
     info = _run(camp_s, out, log, resume=True)
