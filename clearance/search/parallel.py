@@ -31,6 +31,8 @@ from clearance.simulation.scenario import ScenarioBatch
 __all__ = ["BACKENDS", "BatchOutputs", "BatchRunner", "simulate_summary"]
 
 BACKENDS = ("serial", "loky", "dask")
+#: Chunks per worker of a batch (:meth:`BatchRunner.chunks`).
+CHUNKS_PER_WORKER = 4
 #: Summary arrays carried back from a worker.
 FIELDS = ("alarm", "identified", "t_identify_s", "max_theta", "max_theta_window", "t_fault_s",
           "t_detec_s", "theta_det", "diverged", "frequency_correct", "false_identification")
@@ -193,10 +195,26 @@ class BatchRunner:
 
     # -- running -------------------------------------------------------------------------
 
-    def chunks(self, size: int) -> list[tuple[int, int]]:
-        """Contiguous ``(start, stop)`` chunks of a batch of ``size`` scenarios."""
-        n = max(1, min(self.n_workers, -(-size // self.min_chunk)))
-        edges = np.linspace(0, size, n + 1).round().astype(int)
+    def chunks(self, size: int, work: np.ndarray | None = None) -> list[tuple[int, int]]:
+        """Contiguous ``(start, stop)`` chunks of a batch of ``size`` scenarios.
+
+        :data:`CHUNKS_PER_WORKER` chunks per worker (each of at least ``min_chunk``
+        scenarios), cut so that each holds about the same ``work`` (B,) (the scenarios'
+        step counts; equal counts without it).  Runs of one criterion differ up to 13-fold
+        in length (the OFC band's ϑ_det runs last 5 + 15/f s), so equal counts left a worker
+        idle while the other finished the longer half; several chunks per worker let the
+        pool hand the next chunk to whichever worker is free.
+        """
+        n = max(1, min(self.n_workers * CHUNKS_PER_WORKER, -(-size // self.min_chunk)))
+        if n == 1:
+            return [(0, size)]
+        if work is None:
+            edges = np.linspace(0, size, n + 1).round().astype(int)
+        else:
+            w = np.asarray(work, float)
+            cum = np.concatenate([[0.0], np.cumsum(w)])
+            edges = np.searchsorted(cum, np.linspace(0.0, cum[-1], n + 1)[1:-1], "left")
+            edges = np.concatenate([[0], edges, [size]]).astype(int)
         return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
 
     def __call__(self, batch: ScenarioBatch, fdd: Any) -> BatchOutputs:
@@ -207,7 +225,7 @@ class BatchRunner:
         self.start()
         from joblib import delayed
 
-        parts = self.chunks(batch.size)
+        parts = self.chunks(batch.size, np.asarray(batch.duration_s, float))
         if len(parts) == 1:
             return simulate_summary(batch, self.plant, fdd, threads=None)
         tasks = [delayed(simulate_summary)(batch.take(np.arange(a, b)), self.plant, fdd, 1)

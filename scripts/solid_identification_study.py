@@ -1,0 +1,117 @@
+"""Why the selective identification is late for some solid OFCs: the lower-bin dominance test.
+
+Draws random solid (or liquid) OFCs of the shipped cruise campaign's band class (level flight
+in the cruise box, light or moderate turbulence, frequency log-uniform over the band,
+amplitude uniform in [1, 1 + spread] x A_req(f), onset 2-5 s, runs of onset + 5 t_detec),
+simulates them with the shipped FDD design at the cruise clearance's derived threshold, and
+again with the dominance test switched off (``dft_dominance = dft_dominance_confirmed = 0``),
+on the same runs (same points, wind and noise).  It prints, per rule, the share of runs with
+ϑ_det > 1, the worst ϑ_det and the share named in a wrong bin, and for the shipped rule's
+late runs the drift of the identification residual r_id over the first 3 s after the onset
+(least-squares slope) against that of the runs identified in time.
+
+    python scripts/solid_identification_study.py [--kind solid] [--n 3000] [--seed 11]
+        [--spread 0.2] [--threshold 0.7210664463450164]
+
+The default threshold is the one the shipped cruise clearance derived (results of
+``clearance run campaigns/cruise-clearance.toml``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import numpy as np
+
+from clearance.config import load_toml
+from clearance.fdd.params import load_fdd
+from clearance.models.atmosphere import cas_to_tas, mach_from_tas
+from clearance.simulation.engine import simulate
+from clearance.simulation.plant import load_plant
+from clearance.simulation.scenario import ScenarioBatch, parse_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+KT, FT = 0.514444, 0.3048
+
+
+def _band(kind: str) -> tuple[list[float], list[float], tuple[float, float]]:
+    camp = load_toml(ROOT / "campaigns" / "cruise-clearance.toml")
+    f = next(q for q in camp["faults"] if q["kind"] == kind
+             and isinstance(q["frequency_hz"], list))
+    return f["a_req"]["frequency_hz"], f["a_req"]["amplitude_mm"], tuple(f["frequency_hz"])
+
+
+def _batch(kind: str, n: int, seed: int, spread: float) -> ScenarioBatch:
+    hz, mm, (f_lo, f_hi) = _band(kind)
+    rng = np.random.default_rng(seed)
+    scen = []
+    while len(scen) < n:
+        v, alt = float(rng.uniform(250, 340)), float(rng.uniform(25000, 39000))
+        if float(mach_from_tas(cas_to_tas(np.array(v * KT), np.array(alt * FT)),
+                               np.array(alt * FT))) >= 0.815:
+            continue  # above the envelope's M_MO (0.82), with a margin
+        f = float(np.exp(rng.uniform(math.log(f_lo), math.log(f_hi))))
+        amp = min(5.0, float(np.interp(f, hz, mm)) * (1.0 + spread * rng.uniform()))
+        onset = float(rng.uniform(2, 5))
+        scen.append(parse_scenario({
+            "flight": {"vcas_kt": v, "altitude_ft": alt,
+                       "mass_kg": float(rng.uniform(1e5, 1.5e5)),
+                       "xcg_frac_mac": float(rng.uniform(0.15, 0.35))},
+            "maneuver": {"kind": "level"},
+            "wind": {"kind": "dryden", "intensity": str(rng.choice(["light", "moderate"])),
+                     "seed": int(rng.integers(1 << 30))},
+            "fault": {"kind": kind, "amplitude_mm": amp, "frequency_hz": f,
+                      "phase_deg": float(rng.uniform(0, 360)), "onset_s": onset},
+            "run": {"duration_s": 5.0 + 15.0 / f + 0.5, "seed": int(rng.integers(1 << 62))},
+        }, source=f"{kind}[{len(scen)}]"))
+    return ScenarioBatch.from_scenarios(scen)
+
+
+def _slopes(res, ts: float) -> np.ndarray:
+    """Least-squares slope of r_id over the 3 s after each run's onset [mm/s]."""
+    out = np.zeros(res.t_fault_s.size)
+    m = int(round(3.0 / ts))
+    t = np.arange(m) * ts
+    tc = t - t.mean()
+    for i, tf in enumerate(res.t_fault_s):
+        k = int(round(tf / ts))
+        seg = res.residuals_id[i, k:k + m]
+        out[i] = float(np.dot(tc[:seg.size], seg - seg.mean()) / np.dot(tc[:seg.size],
+                                                                          tc[:seg.size]))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--kind", default="solid", choices=("solid", "liquid"))
+    ap.add_argument("--n", type=int, default=3000)
+    ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--spread", type=float, default=0.2)
+    ap.add_argument("--threshold", type=float, default=0.7210664463450164)
+    a = ap.parse_args()
+    plant = load_plant()
+    fdd = load_fdd()._replace(threshold=a.threshold)
+    batch = _batch(a.kind, a.n, a.seed, a.spread)
+    print(f"{a.n} {a.kind} OFCs of the band class, A in [1, {1 + a.spread:g}] A_req(f), "
+          f"J_th = {a.threshold:.6g}")
+    for name, f in (("shipped rule", fdd),
+                    ("no dominance test", fdd._replace(dft_dominance=0.0,
+                                                       dft_dominance_confirmed=0.0))):
+        res = simulate(batch, plant, f, record_residuals=name == "shipped rule")
+        th = np.where(np.isfinite(res.theta_det), res.theta_det, np.inf)
+        print(f"  {name:18s} theta_det > 1: {100 * np.mean(th > 1):.2f} %  worst "
+              f"{th.max():.3f}  wrong bin: {100 * np.mean(~res.frequency_correct):.2f} %")
+        if res.residuals_id is not None:
+            s = np.abs(_slopes(res, fdd.ts_s))
+            late = th > 1
+            if late.any():
+                print(f"    |slope of r_id| over 3 s after onset: late runs median "
+                      f"{np.median(s[late]):.2f} mm/s, in-time runs median "
+                      f"{np.median(s[~late]):.2f} mm/s (90 % quantile "
+                      f"{np.quantile(s[~late], 0.9):.2f})")
+
+
+if __name__ == "__main__":
+    main()
