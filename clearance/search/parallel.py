@@ -32,7 +32,7 @@ __all__ = ["BACKENDS", "BatchOutputs", "BatchRunner", "simulate_summary"]
 
 BACKENDS = ("serial", "loky", "dask")
 #: Chunks per worker of a batch (:meth:`BatchRunner.chunks`).
-CHUNKS_PER_WORKER = 4
+CHUNKS_PER_WORKER = 2
 #: Summary arrays carried back from a worker.
 FIELDS = ("alarm", "identified", "t_identify_s", "max_theta", "max_theta_window", "t_fault_s",
           "t_detec_s", "theta_det", "diverged", "frequency_correct", "false_identification")
@@ -203,7 +203,9 @@ class BatchRunner:
         step counts; equal counts without it).  Runs of one criterion differ up to 13-fold
         in length (the OFC band's ϑ_det runs last 5 + 15/f s), so equal counts left a worker
         idle while the other finished the longer half; several chunks per worker let the
-        pool hand the next chunk to whichever worker is free.
+        pool hand the next chunk to whichever worker is free.  Not more: a call costs some
+        milliseconds of set-up (the trim of its flight points), and a DE stage makes a
+        thousand of them.
         """
         n = max(1, min(self.n_workers * CHUNKS_PER_WORKER, -(-size // self.min_chunk)))
         if n == 1:
