@@ -1,8 +1,13 @@
 """Batched simulation across cores (joblib) or a Dask cluster (joblib's Dask backend).
 
-A :class:`BatchRunner` takes one :class:`ScenarioBatch`, splits it into contiguous chunks,
-simulates each chunk with :func:`clearance.simulation.engine.simulate` (``threads=1`` in a
-worker) and concatenates the per-scenario summaries in order.  Because the compiled kernel
+A :class:`BatchRunner` takes one :class:`ScenarioBatch`, orders it by run length, splits it
+into contiguous chunks of equal work, simulates each chunk with
+:func:`clearance.simulation.engine.simulate` (``threads=1`` in a worker) and puts the
+per-scenario summaries back in the batch's order.  The kernel advances a block of scenarios
+in lockstep until its longest run ends, so a block of runs of very different lengths (the OFC
+band's ϑ_det runs last 7.6 to 101 s) computes mostly for finished lanes; ordered by length,
+a band criterion's population of 768 runs took 0.31 s instead of 0.86 s on 2 workers
+(``clearance bench``'s campaign figures).  Because the compiled kernel
 gives a scenario the same result whatever batch, chunk, thread count or process it runs in
 (counter-based noise keyed by the scenario's own seeds), the concatenated arrays are bit for
 bit those of one in-process call: the backend and the number of workers never change a result.
@@ -32,7 +37,7 @@ __all__ = ["BACKENDS", "BatchOutputs", "BatchRunner", "simulate_summary"]
 
 BACKENDS = ("serial", "loky", "dask")
 #: Chunks per worker of a batch (:meth:`BatchRunner.chunks`).
-CHUNKS_PER_WORKER = 2
+CHUNKS_PER_WORKER = 1
 #: Summary arrays carried back from a worker.
 FIELDS = ("alarm", "identified", "t_identify_s", "max_theta", "max_theta_window", "t_fault_s",
           "t_detec_s", "theta_det", "diverged", "frequency_correct", "false_identification")
@@ -58,6 +63,10 @@ class BatchOutputs:
     def concatenate(parts: list[BatchOutputs]) -> BatchOutputs:
         return BatchOutputs(**{f: np.concatenate([getattr(p, f) for p in parts])
                                for f in FIELDS})
+
+    def take(self, idx: np.ndarray) -> BatchOutputs:
+        """The scenarios ``idx`` (any order), every field."""
+        return BatchOutputs(**{f: getattr(self, f)[idx] for f in FIELDS})
 
 
 def simulate_summary(batch: ScenarioBatch, plant: Any, fdd: Any,
@@ -200,12 +209,10 @@ class BatchRunner:
 
         :data:`CHUNKS_PER_WORKER` chunks per worker (each of at least ``min_chunk``
         scenarios), cut so that each holds about the same ``work`` (B,) (the scenarios'
-        step counts; equal counts without it).  Runs of one criterion differ up to 13-fold
-        in length (the OFC band's ϑ_det runs last 5 + 15/f s), so equal counts left a worker
-        idle while the other finished the longer half; several chunks per worker let the
-        pool hand the next chunk to whichever worker is free.  Not more: a call costs some
-        milliseconds of set-up (the trim of its flight points), and a DE stage makes a
-        thousand of them.
+        run lengths; equal counts without it).  The batch comes ordered by run length
+        (:meth:`__call__`), so equal counts would give one worker the short runs and the
+        other the long ones (a sorted band population: 0.50 s against 0.31 s).  More chunks
+        per worker measured no better (0.34 s): a call costs some milliseconds of set-up.
         """
         n = max(1, min(self.n_workers * CHUNKS_PER_WORKER, -(-size // self.min_chunk)))
         if n == 1:
@@ -222,6 +229,16 @@ class BatchRunner:
     def __call__(self, batch: ScenarioBatch, fdd: Any) -> BatchOutputs:
         if batch.size == 0:
             return BatchOutputs(**{f: np.zeros(0) for f in FIELDS})
+        dur = np.asarray(batch.duration_s, float)
+        order = np.argsort(dur, kind="stable")
+        if np.array_equal(order, np.arange(batch.size)):
+            return self._run(batch, fdd)
+        inv = np.empty_like(order)
+        inv[order] = np.arange(order.size)
+        return self._run(batch.take(order), fdd).take(inv)
+
+    def _run(self, batch: ScenarioBatch, fdd: Any) -> BatchOutputs:
+        """The summaries of ``batch`` in its order (chunks to the workers)."""
         if self.backend == "serial" or batch.size < self.min_chunk:
             return simulate_summary(batch, self.plant, fdd, threads=None)
         self.start()
