@@ -2,6 +2,6 @@
 
 import sys
 
-from clearance.cli import main
+from clearance.cli import entry
 
-sys.exit(main())
+sys.exit(entry())

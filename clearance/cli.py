@@ -985,6 +985,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     return code
 
 
+def entry() -> int:
+    """The ``clearance`` command and ``python -m clearance``: :func:`main`, and once the
+    command stops on an interrupt (exit 130), SIGINT and SIGTERM ignored for the rest of the
+    process, so that a second signal, or one arriving while main() returns, cannot cut the
+    closing of files and worker pools at exit (the process would end by the signal instead
+    of with 130)."""
+    import signal
+
+    try:
+        code = main()
+    except KeyboardInterrupt:
+        print("clearance: interrupted", file=sys.stderr)
+        code = 130
+    if code == 130:
+        for name in ("SIGINT", "SIGTERM"):
+            if hasattr(signal, name):
+                signal.signal(getattr(signal, name), signal.SIG_IGN)
+    return code
+
+
 def _broken_pipe() -> int:
     """stdout's reader closed the pipe: no traceback, and none at exit when Python flushes
     stdout again (it is pointed at /dev/null)."""
