@@ -78,7 +78,13 @@ def _interrupt_and_resume(camp: Path, ref: Path, out: Path, sig: int,
                 assert rf.status == "complete", (proc.returncode, err)
         else:
             assert proc.returncode == 130, (proc.returncode, err)
-            assert "clearance: stopped; continue with: clearance run" in err, err
+            if "clearance: stopped; continue with: clearance run" not in err:
+                # the signal arrived after the run, while its summary was computed or printed:
+                # then the run must have finished
+                from clearance.io.storage import open_results
+
+                with open_results(out, "r", allow_incomplete=True) as rf:
+                    assert rf.status == "complete", (proc.returncode, err)
         r = _start(camp, out, "--resume")
         _, err2 = r.communicate(timeout=300)
         assert r.returncode == 0, err2
