@@ -6,8 +6,8 @@ into contiguous chunks of equal work, simulates each chunk with
 per-scenario summaries back in the batch's order.  The kernel advances a block of scenarios
 in lockstep until its longest run ends, so a block of runs of very different lengths (the OFC
 band's ϑ_det runs last 7.6 to 101 s) computes mostly for finished lanes; ordered by length,
-a band criterion's population of 768 runs took 0.31 s instead of 0.86 s on 2 workers
-(``clearance bench``'s campaign figures).  Because the compiled kernel
+a population of 768 random solid band runs took 0.32 s instead of 0.95 s on 2 loky workers
+(medians of 5 interleaved calls; README, the engine section).  Because the compiled kernel
 gives a scenario the same result whatever batch, chunk, thread count or process it runs in
 (counter-based noise keyed by the scenario's own seeds), the concatenated arrays are bit for
 bit those of one in-process call: the backend and the number of workers never change a result.

@@ -307,13 +307,12 @@ class TuningRun:
                     role=np.asarray(tab["role"][kept], np.int64))
         ts = float(self.fdd0.ts_s)
         spare = 1.0 if self.lib is None else 0.0
-        lb = LibraryBuilder(ts, capacity=int((1.0 + spare) * float((n_steps + 1).sum())))
+        # a part stored before r_id was recorded has no has_id: its bank replays on r
+        hid = (np.asarray(rd(g, "has_id"), np.int64) if self.rf.has(f"{g}/has_id")
+               else np.zeros(n_steps.size, np.int64))
+        lb = LibraryBuilder(ts, capacity=int((1.0 + spare)
+                                             * float(((n_steps + 1) * (1 + hid)).sum())))
         if self.rf.has(f"{g}/{layout.LIBRARY_VALUES}"):
-            # a part stored before r_id was recorded has no has_id: its bank replays on r
-            hid = (np.asarray(rd(g, "has_id"), np.int64) if self.rf.has(f"{g}/has_id")
-                   else np.zeros(n_steps.size, np.int64))
-            lb = LibraryBuilder(ts, capacity=int((1.0 + spare)
-                                                 * float(((n_steps + 1) * (1 + hid)).sum())))
             flat = lb.add_ragged(n_steps, **cols, has_id=hid)
             self.rf.read_into(g, layout.LIBRARY_VALUES, flat)
         else:  # the dense (n, T+1) array of a file written before the ragged layout
