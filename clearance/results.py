@@ -515,7 +515,8 @@ class Results:
                               "with evaluations")
         cc = self.campaign(criterion).criterion(name)
         columns, rows, skipped = decode_rows(name, stages, cc.criterion,
-                                             include_unsimulated=include_unsimulated)
+                                             include_unsimulated=include_unsimulated,
+                                             reeval_seeds=tuple(cc.reeval_noise_seeds))
         return Evaluations(criterion=criterion, stages=tuple(s for s, _, _ in stages),
                            columns=tuple(columns), rows=tuple(rows), not_simulated=skipped,
                            noise_seeds=tuple(int(s) for s in cc.criterion.noise_seeds),

@@ -175,7 +175,8 @@ def _verify_clearance(view: Any, root: dict[str, Any], camp: Any, ck: _Checks, l
             ok, n = _check_worst(view, c, camp, fdd, rows_of, worst, ck, pre)
             n_resim += n
             if ok and sample > 0:
-                n_resim += _check_sample(c, camp, fdd, runner, rows_of, sample, rng, ck, pre)
+                n_resim += _check_sample(c, camp, fdd, runner, rows_of, sample, rng, ck, pre,
+                                         lambda st, cc=cc: _stage_criterion(cc, st))
     _check_results(view, camp, ck, pre)
     return n_resim
 
@@ -203,12 +204,25 @@ def _check_structure(va: Mapping[str, Any], root: Mapping[str, Any], camp: Any, 
 
 
 def _planned_stages(cc: Any) -> list[tuple[str, str, dict[str, Any], int]]:
-    """``(stage, method, options, seed)`` of every search and validation stage of ``cc``."""
-    stages = [(s.name, s.method, s.options, cc.search_seeds[s.name]) for s in cc.searches]
-    if cc.validation > 0:
-        stages.append(("validation", "validation", {"samples": cc.validation},
-                       cc.validation_seed))
+    """``(stage, method, options, seed)`` of every search, validation and re-evaluation stage
+    of ``cc`` (a re-evaluation's options without ``samples``, which its source decides)."""
+    opts = {s.name: (s.method, s.options, cc.search_seeds[s.name]) for s in cc.searches}
+    opts["validation"] = ("validation", {"samples": cc.validation}, cc.validation_seed)
+    stages = []
+    for name, method, _crit in cc.stage_plan():
+        if method == "reevaluation":
+            stages.append((name, method, {"points": int(cc.reevaluation_points),
+                                          "noise_seeds": len(cc.reeval_noise_seeds)}, 0))
+        else:
+            stages.append((name, *opts[name]))
     return stages
+
+
+def _stage_criterion(cc: Any, stage: str) -> Any:
+    """The criterion whose noise seeds the runs of ``stage`` used."""
+    from clearance.campaign.spec import reeval_source
+
+    return cc.reeval_criterion if reeval_source(stage) is not None else cc.criterion
 
 
 def _check_stages(view: Any, cc: Any, ck: _Checks, pre: str) -> dict[str, np.ndarray] | None:
@@ -227,9 +241,11 @@ def _check_stages(view: Any, cc: Any, ck: _Checks, pre: str) -> dict[str, np.nda
             ck.add(where, False, f"{where}: stage not complete")
             continue
         sa = view.read_attrs(g)
+        stored_opts = json.loads(sa.get("options_json", "{}")) if method != "validation" else {}
+        if method == "reevaluation":
+            stored_opts.pop("samples", None)
         if str(sa.get("method")) != method or int(sa.get("seed", -1)) != int(seed) or (
-                method != "validation"
-                and json.loads(sa.get("options_json", "{}")) != dict(opts)):
+                method != "validation" and stored_opts != dict(opts)):
             ck.add(where, False, f"{where}: stored method, options or seed are not "
                    "the campaign text's")
             continue
@@ -238,6 +254,11 @@ def _check_stages(view: Any, cc: Any, ck: _Checks, pre: str) -> dict[str, np.nda
             ck.add(where, False, f"{where}: stage integrity: {'; '.join(probs)}")
             continue
         rows = stage_rows(view, g)
+        if method == "reevaluation" and not _reevaluates_its_source(cc, sname, rows, rows_of):
+            ck.add(where, False, f"{where}: its points are not the "
+                   f"{cc.reevaluation_points} most critical distinct candidates of stage "
+                   f"{sname.rsplit('.', 1)[0]}")
+            continue
         b = stage_best(rows, c)
         bv = None if b is None else float(rows["value"][b])
         if b is None or not _same(sa.get("best_value"), bv) or int(
@@ -251,17 +272,36 @@ def _check_stages(view: Any, cc: Any, ck: _Checks, pre: str) -> dict[str, np.nda
     return rows_of if len(rows_of) == len(stages) else None
 
 
+def _reevaluates_its_source(cc: Any, stage: str, rows: np.ndarray,
+                            rows_of: dict[str, np.ndarray]) -> bool:
+    """Whether the points of re-evaluation ``stage`` are exactly the
+    :func:`~clearance.campaign.runner.reevaluation_points` of its (already checked) source."""
+    from clearance.campaign.runner import reevaluation_points
+    from clearance.campaign.spec import reeval_source
+
+    src = rows_of.get(str(reeval_source(stage)))
+    if src is None:
+        return False
+    want = reevaluation_points(src, cc.criterion, cc.reevaluation_points)
+    have = np.asarray(rows["x"], float).reshape(len(rows), -1)
+    return want.shape == have.shape and bool(np.array_equal(want, have))
+
+
 def _check_bound(cc: Any, ca: Mapping[str, Any], rows_of: dict[str, np.ndarray], ck: _Checks,
                  pre: str) -> float | None:
     """Check 3 of a criterion: its stored value and search bound are the most critical of its
     stages' bests; returns the value, or None when the check fails."""
+    from clearance.campaign.spec import reeval_source
     from clearance.search.stage import stage_best
 
     c = cc.criterion
     stage_vals = []
     for sname, method, _opts, _seed in _planned_stages(cc):
+        if cc.reevaluated and method != "reevaluation":
+            continue  # a re-evaluated criterion's bound is that of its re-evaluations
         rows = rows_of[sname]
-        stage_vals.append((method != "validation", float(rows["value"][stage_best(rows, c)])))
+        src = reeval_source(sname) if method == "reevaluation" else sname
+        stage_vals.append((src != "validation", float(rows["value"][stage_best(rows, c)])))
     worst = None
     for _is_search, v in stage_vals:
         if worst is None or c.worse(v, worst):
@@ -312,28 +352,35 @@ def _check_worst(view: Any, c: Any, camp: Any, fdd: Any, rows_of: dict[str, np.n
 
 
 def _check_sample(c: Any, camp: Any, fdd: Any, runner: Any, rows_of: dict[str, np.ndarray],
-                  sample: int, rng: np.random.Generator, ck: _Checks, pre: str) -> int:
+                  sample: int, rng: np.random.Generator, ck: _Checks, pre: str,
+                  crit_of: Callable[[str], Any] | None = None) -> int:
     """Check 5: ``sample`` stored evaluations re-simulated (value, per-seed values and worst
     seed bit for bit); returns the number re-simulated."""
     from clearance.search.criteria import CriterionEvaluator
 
+    crit_of = crit_of or (lambda _s: c)
     pool = [(s, i) for s, r in rows_of.items()
             for i in np.flatnonzero((r["simulated"] == 1) & (r["feasible"] == 1))]
     k = min(sample, len(pool))
     pick = [pool[j] for j in sorted(rng.choice(len(pool), k, replace=False))]
     if not pick:
         return 0
-    X = np.array([rows_of[s]["x"][i] for s, i in pick], float)
-    ev = CriterionEvaluator(c, camp.plant, fdd, runner)(X)
-    for j, (s, i) in enumerate(pick):
-        r = rows_of[s][i]
-        if not (_same(ev.values[j], r["value"])
-                and _same(ev.seed_values[j], r["seed_values"])
-                and int(ev.worst_seed[j]) == int(r["worst_seed"])):
-            ck.add(f"{pre}{c.name} sample", False,
-                   f"{pre}{c.name}/{s}: evaluation row {i} re-simulates "
-                   f"to {float(ev.values[j])!r}, stored {float(r['value'])!r}")
-            return k
+    by_crit: dict[int, tuple[Any, list[tuple[str, int]]]] = {}
+    for s, i in pick:  # each stage's runs with the noise seeds of its own criterion
+        sc = crit_of(s)
+        by_crit.setdefault(id(sc), (sc, []))[1].append((s, i))
+    for sc, part in by_crit.values():
+        X = np.array([rows_of[s]["x"][i] for s, i in part], float)
+        ev = CriterionEvaluator(sc, camp.plant, fdd, runner)(X)
+        for j, (s, i) in enumerate(part):
+            r = rows_of[s][i]
+            if not (_same(ev.values[j], r["value"])
+                    and _same(ev.seed_values[j], r["seed_values"])
+                    and int(ev.worst_seed[j]) == int(r["worst_seed"])):
+                ck.add(f"{pre}{c.name} sample", False,
+                       f"{pre}{c.name}/{s}: evaluation row {i} re-simulates "
+                       f"to {float(ev.values[j])!r}, stored {float(r['value'])!r}")
+                return k
     ck.add(f"{pre}{c.name} sample", True, f"{k} stored evaluations re-simulated bit for bit")
     return k
 

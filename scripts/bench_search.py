@@ -17,6 +17,13 @@ Usage (from the repository root)::
 The ϑ_det criteria need J_th: ``--threshold`` (default: the FDD file's).  Budgets are the
 campaign's; ``--scale`` multiplies population-free budgets (samples, evaluations, starts) and
 generations.  This is a measurement tool: the shipped budgets are chosen from its output.
+
+``--reevaluate K S`` also re-evaluates each run's K most critical distinct candidates with S
+fresh noise draws, as a campaign's ``reevaluation`` stages do
+(:func:`clearance.campaign.reevaluation_points`), and gives the same table for those values
+(its best-known value is the best re-evaluated one).  ``--common-noise W`` replaces the
+criterion by its common-random-numbers variant: every candidate with the criterion's base
+noise seeds themselves and the turbulence realisation ``wind.seed`` restricted to 0..W-1.
 """
 
 from __future__ import annotations
@@ -82,6 +89,58 @@ class BenchProblem:
         return F
 
 
+def _print_table(table: dict[str, Any]) -> None:
+    for name, t in table.items():
+        vs = ", ".join("—" if v is None else f"{v:.4g}" for v in t["values"])
+        rs = ", ".join("—" if v is None else str(v) for v in t["reach_1pct"])
+        print(f"  {name:<10} {t['method']:<24} within 1 %: {t['within_1pct']}/"
+              f"{len(t['values'])}   values {vs}   simulations to 1 %: {rs}")
+
+
+def _common_noise(c: Any, w: int) -> Any:
+    """The common-random-numbers variant of criterion ``c`` (module docstring)."""
+    import dataclasses
+
+    from clearance.search.space import SearchSpace
+
+    sp = SearchSpace(dataclasses.replace(c.space.spec, wind_seed_max=max(0, w - 1)),
+                     c.space.envelope)
+    return dataclasses.replace(c, space=sp, fresh_noise=False)
+
+
+def _reevaluation_criterion(seed: int, c: Any, n: int) -> Any:
+    """``c`` with ``n`` re-evaluation noise seeds of the benchmark's own (fresh per point)."""
+    import dataclasses
+
+    from clearance.search.criteria import noise_seed_set
+
+    seq = np.random.SeedSequence([seed, zlib.crc32(f"bench/{c.name}/reevaluation".encode())])
+    return dataclasses.replace(c, noise_seeds=noise_seed_set(seq, n), fresh_noise=True)
+
+
+def _reevaluate(prob: BenchProblem, c: Any, rc: Any, k: int, fdd: Any, plant: Any,
+                runner: Any) -> dict[str, Any]:
+    """The run's ``k`` most critical distinct candidates re-evaluated with ``rc``."""
+    from clearance.campaign import reevaluation_points
+    from clearance.search.criteria import CriterionEvaluator
+    from clearance.search.stage import row_dtype
+
+    keys = [kk for kk, v in prob.cache.items() if np.isfinite(v)]
+    rows = np.zeros(len(keys), row_dtype(c.space.n_var, 1))
+    for i, kk in enumerate(keys):
+        rows["x"][i] = np.frombuffer(kk, dtype=float)
+        rows["objective"][i] = c.objective(prob.cache[kk])
+    rows["feasible"] = 1
+    rows["simulated"] = 1
+    X = reevaluation_points(rows, c, k)
+    if X.shape[0] == 0:
+        return {"value": None, "simulations": 0}
+    e = CriterionEvaluator(rc, plant, fdd, runner)(X)
+    v = e.values[e.ok]
+    best = (float(v.max()) if c.sense > 0 else float(v.min())) if v.size else None
+    return {"value": best, "simulations": int(e.ok.sum()) * len(rc.noise_seeds)}
+
+
 def _scaled(method: str, options: dict, scale: float) -> dict:
     o = dict(options)
     for k in ("generations", "samples", "evaluations", "starts", "iterations"):
@@ -112,6 +171,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scale", type=float, default=1.0)
     p.add_argument("--threshold", type=float, default=None)
     p.add_argument("--json", default=None, metavar="OUT.json")
+    p.add_argument("--reevaluate", nargs=2, type=int, default=None, metavar=("K", "S"),
+                   help="re-evaluate each run's K best candidates with S fresh noise draws")
+    p.add_argument("--common-noise", type=int, default=None, metavar="W",
+                   help="common random numbers: the base noise seeds for every candidate, "
+                        "wind.seed in 0..W-1")
+    p.add_argument("--n-jobs", type=int, default=1,
+                   help="loky workers (default 1: serial, in this process)")
     a = p.parse_args(argv)
     from clearance.search.criteria import CriterionEvaluator
     from clearance.search.parallel import BatchRunner
@@ -125,11 +191,16 @@ def main(argv: list[str] | None = None) -> int:
         tables.update(parse_searches(load_toml(extra).get("search", {}), extra))
     out: dict[str, Any] = {"campaign": a.campaign, "seeds": a.seeds, "scale": a.scale,
                            "criteria": {}}
-    with BatchRunner(camp.plant, backend="serial") as runner:
+    backend = "serial" if a.n_jobs == 1 else "loky"
+    with BatchRunner(camp.plant, backend=backend, n_jobs=a.n_jobs) as runner:
         for cc in camp.criteria:
             c = cc.criterion
             if a.criteria and c.name not in a.criteria:
                 continue
+            if a.common_noise is not None:
+                c = _common_noise(c, a.common_noise)
+            rc = (_reevaluation_criterion(camp.seed, c, a.reevaluate[1])
+                  if a.reevaluate else None)
             fdd = camp.fdd
             if c.kind == "detection_time" and a.threshold is not None:
                 fdd = fdd._replace(threshold=float(a.threshold))
@@ -149,12 +220,18 @@ def main(argv: list[str] | None = None) -> int:
                     o = run_search(s.method, prob, _scaled(s.method, s.options, a.scale), seed)
                     vals = [v for _, v in prob.trace]
                     best = (max(vals) if c.sense > 0 else min(vals)) if vals else None
-                    runs.append({"search": s.name, "method": s.method, "seed": seed,
-                                 "value": best, "simulations": prob.sims,
-                                 "seconds": time.perf_counter() - t0, "trace": prob.trace,
-                                 "message": o.message})
-                    print(f"{c.name} {s.name} seed {k}: {best!r} ({prob.sims} simulations)",
-                          file=sys.stderr, flush=True)
+                    run = {"search": s.name, "method": s.method, "seed": seed,
+                           "value": best, "simulations": prob.sims,
+                           "seconds": time.perf_counter() - t0, "trace": prob.trace,
+                           "message": o.message}
+                    if rc is not None:
+                        run["reevaluated"] = _reevaluate(prob, c, rc, a.reevaluate[0], fdd,
+                                                         camp.plant, runner)
+                    runs.append(run)
+                    extra = (f", re-evaluated {run['reevaluated']['value']!r}"
+                             if rc is not None else "")
+                    print(f"{c.name} {s.name} seed {k}: {best!r} ({prob.sims} simulations"
+                          f"{extra})", file=sys.stderr, flush=True)
             vals = [r["value"] for r in runs if r["value"] is not None]
             if not vals:
                 continue
@@ -169,11 +246,26 @@ def main(argv: list[str] | None = None) -> int:
                 t["within_1pct"] += r["reach_1pct"] is not None
             out["criteria"][c.name] = {"best_known": known, "searches": table, "runs": runs}
             print(f"\n{c.name}: best known {known:.6g}")
-            for name, t in table.items():
-                vs = ", ".join("—" if v is None else f"{v:.4g}" for v in t["values"])
-                rs = ", ".join("—" if v is None else str(v) for v in t["reach_1pct"])
-                print(f"  {name:<10} {t['method']:<24} within 1 %: {t['within_1pct']}/"
-                      f"{len(t['values'])}   values {vs}   simulations to 1 %: {rs}")
+            _print_table(table)
+            if rc is not None:
+                rv = [r["reevaluated"]["value"] for r in runs
+                      if r["reevaluated"]["value"] is not None]
+                rknown = max(rv) if c.sense > 0 else min(rv)
+                rtable: dict[str, Any] = {}
+                for r in runs:
+                    v = r["reevaluated"]["value"]
+                    t = rtable.setdefault(r["search"], {"method": r["method"], "values": [],
+                                                        "reach_1pct": [], "within_1pct": 0})
+                    ok = v is not None and abs(v - rknown) <= REACH * abs(rknown)
+                    t["values"].append(v)
+                    t["reach_1pct"].append(r["simulations"] + r["reevaluated"]["simulations"]
+                                           if ok else None)
+                    t["within_1pct"] += ok
+                out["criteria"][c.name].update(reevaluated_best_known=rknown,
+                                               reevaluated=rtable)
+                print(f"{c.name} re-evaluated ({a.reevaluate[0]} points x "
+                      f"{a.reevaluate[1]} draws): best known {rknown:.6g}")
+                _print_table(rtable)
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2), encoding="utf-8")
     return 0

@@ -36,3 +36,30 @@ def test_bench_search_tiny(tmp_path, capsys):
             assert r is None or r % 2 == 0  # candidates x 2 noise seeds
     assert len({r["seed"] for r in c["runs"]}) == 4
     assert "J_d: best known" in capsys.readouterr().out
+
+
+def test_bench_search_reevaluation_and_common_noise(tmp_path, capsys):
+    """--reevaluate K S: each run's K best re-evaluated with S fresh draws, with its own table;
+    --common-noise W: the criterion with the base noise seeds for every candidate."""
+    out = tmp_path / "r.json"
+    mod = _script()
+    code = mod.main([str(tiny(tmp_path)), "--criteria", "J_f", "--searches", "de",
+                     "--seeds", "2", "--reevaluate", "3", "4", "--json", str(out)])
+    assert code == 0
+    c = json.loads(out.read_text())["criteria"]["J_f"]
+    rv = [r["reevaluated"]["value"] for r in c["runs"]]
+    assert c["reevaluated_best_known"] == max(rv)
+    assert all(r["reevaluated"]["simulations"] == 3 * 4 for r in c["runs"])
+    assert c["reevaluated"]["de"]["within_1pct"] >= 1
+    assert "re-evaluated (3 points x 4 draws)" in capsys.readouterr().out
+    # common random numbers: the same seeds for every candidate, a bounded wind seed
+    from clearance.campaign import load_campaign
+
+    crit = load_campaign(tiny(tmp_path)).criterion("J_f").criterion
+    crn = mod._common_noise(crit, 4)
+    import numpy as np
+
+    X = np.vstack([crn.space.xl, crn.space.xu])
+    assert (crn.seeds_of(X) == np.asarray(crit.noise_seeds)).all()
+    i = crn.space.names.index("wind.seed")
+    assert crn.space.xu[i] == 3

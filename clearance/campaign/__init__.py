@@ -44,6 +44,10 @@ Results file layout (plain datasets and attributes, readable with h5py alone):
 ``/stages/<criterion>/<stage>``
     ``evaluations`` (every evaluated point, see :mod:`clearance.search.stage`), ``history``
     (best so far per generation), attrs (method, options, seed, status, best_*, counts).
+    With ``reevaluation = { points, noise_seeds }`` each search and the validation have a
+    stage ``<stage>.reeval`` (method ``reevaluation``, attr ``source``): their best distinct
+    candidates simulated again with the re-evaluation noise seeds; the criterion's value is
+    then the most critical re-evaluated one (:func:`~clearance.campaign.runner.run_reevaluation`).
 ``/stages/<criterion>/worst``
     attrs (value, replay_value, stage, index, noise_seed, x, t_* of the run),
     ``scenario_toml`` (replayable with ``clearance simulate``), ``history/<channel>``.

@@ -286,7 +286,7 @@ def unit_suffixed(key: str, unit: str) -> str:
 
 
 def decode_rows(name: str, stages: list[tuple[str, Any, np.ndarray]], criterion: Any, *,
-                include_unsimulated: bool = False
+                include_unsimulated: bool = False, reeval_seeds: tuple[int, ...] = ()
                 ) -> tuple[list[str], list[dict[str, Any]], int]:
     """Decode the stored rows of criterion ``name``'s stages into table rows.
 
@@ -300,6 +300,9 @@ def decode_rows(name: str, stages: list[tuple[str, Any, np.ndarray]], criterion:
     criterion
         The criterion (:class:`clearance.search.criteria.Criterion`): its search space
         decodes x, its noise seeds name the per-seed columns.
+    reeval_seeds
+        The noise seeds of the criterion's re-evaluation stages (``<stage>.reeval``): their
+        per-seed columns follow the searches' (each row fills those of its own stage).
 
     Returns
     -------
@@ -316,6 +319,7 @@ def decode_rows(name: str, stages: list[tuple[str, Any, np.ndarray]], criterion:
     columns = (["criterion", "stage", "method", "generation", "row", "simulated", "feasible",
                 "diverged", "value", "objective", "worst_noise_seed"]
                + [f"value_seed_{s}" for s in seeds]
+               + [f"value_seed_{s}" for s in reeval_seeds if s not in seeds]
                + [f"flight_{k}" for k in FLIGHT] + [f"errors_{k}" for k in FLIGHT]
                + ["maneuver_kind"] + [col for col, _ in man_cols.values()]
                + ["wind_kind", "wind_intensity", "wind_seed", "fault_case", "fault_kind",
@@ -332,9 +336,10 @@ def decode_rows(name: str, stages: list[tuple[str, Any, np.ndarray]], criterion:
         # one decode of the stage's points (SearchSpace.scenario_tables), not one per row
         X = np.asarray(ev["x"], float).reshape(len(ev), -1)[keep]
         tables = space.scenario_tables(X, seeds[0] if seeds else 0) if keep.size else []
+        own = tuple(int(x) for x in reeval_seeds) if str(method) == "reevaluation" else seeds
         for i, tab in zip(keep, tables):
             rows.append(_row(name, stage, str(method), ev[i], int(i), bool(sim[i]), space,
-                             seeds, man_cols, SimpleNamespace(**tab)))
+                             own, man_cols, SimpleNamespace(**tab)))
     return columns, rows, skipped
 
 

@@ -30,7 +30,14 @@ from clearance.campaign.reader import (
     stage_attrs,
 )
 from clearance.campaign.rules import compare_rules
-from clearance.campaign.spec import REACH, REPEATED_METHODS, Campaign, CriterionConfig
+from clearance.campaign.spec import (
+    REACH,
+    REPEATED_METHODS,
+    Campaign,
+    CriterionConfig,
+    reeval_source,
+    reeval_stage,
+)
 from clearance.config import (
     finite_or_none,
 )
@@ -60,6 +67,9 @@ __all__ = [
     "process_tree_cpu_s",
     "re_search_stats",
     "reach_count",
+    "reeval_reach",
+    "reevaluation_points",
+    "run_reevaluation",
     "resolve_parallel",
     "run_campaign",
     "run_criterion",
@@ -364,6 +374,12 @@ def campaign_cost(campaign: Campaign) -> dict[str, int]:
             out[f"{c.name}/{s.name}"] = expected_evaluations(s.method, s.options, c.space) * per
         if cc.validation:
             out[f"{c.name}/validation"] = cc.validation * per
+        if cc.reevaluated:
+            steps = int(round(c.space.max_duration_s() / campaign.fdd.ts_s))
+            re = cc.reevaluation_points * len(cc.reeval_noise_seeds) * steps
+            for st, method, _c in cc.stage_plan():
+                if method == "reevaluation":
+                    out[f"{c.name}/{st}"] = re
     return out
 
 
@@ -409,7 +425,7 @@ def _stage_warnings(rf: Any, cc: CriterionConfig) -> list[str]:
     c = cc.criterion
     cg = layout.criterion_group(c.name)
     warnings: list[str] = []
-    for s in [x.name for x in cc.searches] + (["validation"] if cc.validation > 0 else []):
+    for s in [st for st, _m, _c in cc.stage_plan()]:
         sa = stage_attrs(rf, f"{cg}/{s}")
         if sa.get("n_diverged", 0):
             warnings.append(f"{c.name}: {sa['n_diverged']} simulations DIVERGED in stage {s} "
@@ -440,8 +456,25 @@ def run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, ru
         rf.write_attrs(cg, _criterion_group_attrs(cc))
     rf.write_attrs(cg, {"threshold_used": float(fdd.threshold)})
     evaluator = CriterionEvaluator(c, campaign.plant, fdd, runner)
+    re_eval = (CriterionEvaluator(cc.reeval_criterion, campaign.plant, fdd, runner)
+               if cc.reevaluated else None)
     done: list[tuple[str, str, float | None]] = []
     ran = False  # a stage (re)computed now: the worst case is taken again
+
+    def reevaluate(src: str, method: str) -> None:
+        # the bound of a re-evaluated criterion: its searches' best candidates again
+        nonlocal ran
+        if stage_attrs(rf, f"{cg}/{src}").get("best_index", -1) < 0:
+            done.append((src, method, None))  # no feasible point: nothing to re-evaluate
+            return
+        g = f"{cg}/{reeval_stage(src)}"
+        a = recheck_on_resume(rf, g, c.space, say)
+        if a.get("status") != "complete":
+            ran = True
+            a = run_reevaluation(rf, cc, f"{cg}/{src}", g, re_eval, bar)
+        done.append((src, method, a.get("best_value") if a.get("best_index", -1) >= 0
+                     else None))
+
     for s in cc.searches:
         g = f"{cg}/{s.name}"
         a = recheck_on_resume(rf, g, c.space, say)
@@ -455,8 +488,11 @@ def run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, ru
             out = run_search(s.method, prob, s.options, cc.search_seeds[s.name])
             a = prob.finish(out)
             pb.close(best_note(a))
-        done.append((s.name, s.method, a.get("best_value") if a.get("best_index", -1) >= 0
-                     else None))
+        if cc.reevaluated:
+            reevaluate(s.name, s.method)
+        else:
+            done.append((s.name, s.method, a.get("best_value") if a.get("best_index", -1) >= 0
+                         else None))
     bounds = [v for _, _, v in done if v is not None]
     if not bounds:
         raise ConfigError(f"{c.name}: no search found a feasible point inside the envelope")
@@ -474,19 +510,38 @@ def run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, ru
             out = run_validation(prob, cc.validation, cc.validation_seed, cc.validation_batch)
             a = prob.finish(out)
             pb.close(best_note(a))
+        if cc.reevaluated:  # the validation's most critical points, re-evaluated alike
+            reevaluate("validation", "validation")
+            done.pop()
+            g = f"{cg}/{reeval_stage('validation')}"
         rows = stage_rows(rf, g)
         vals = rows["value"][rows["feasible"] == 1]
-        report = exceedance_report(vals, search_bound, c.sense)
+        report = exceedance_report(vals, search_bound, c.sense,
+                                   campaign.spread_tolerance if cc.reevaluated else 0.0)
+        if cc.reevaluated:  # K points selected from the sample: no 3/n bound
+            report["p95_upper"] = None
+            head = (f"the {report['n']} most critical of the validation's {cc.validation} "
+                    f"points re-evaluated with {len(cc.reeval_noise_seeds)} fresh noise draws")
+            report["text"] = (
+                f"{head}: worst {report['worst']:.6g}, not more critical than the search "
+                f"bound {search_bound:.6g} beyond {campaign.spread_tolerance:.0%}"
+                if report["exceedances"] == 0 else
+                f"{head}: {report['exceedances']} EXCEED the search bound {search_bound:.6g} "
+                f"(worst {report['worst']:.6g}): the searches missed the worst case")
         done.append(("validation", "validation", report["worst"]))
-    warnings = compare_searches(c.name, c.sense, done)
+    warnings = compare_searches(c.name, c.sense, done,
+                                campaign.spread_tolerance if cc.reevaluated else 0.0)
     warnings += _stage_warnings(rf, cc)
     if report is not None and report["exceedances"] > 0:
         warnings.append(f"{c.name}: validation: {report['text']}")
-    # the criterion's worst case over all its stages (the validation included)
+    # the criterion's worst case over all its stages (the validation included; of a
+    # re-evaluated criterion, over the re-evaluation stages)
     best_stage, best_val = None, None
     for name, _m, v in done:
         if v is not None and (best_val is None or c.worse(v, best_val)):
             best_stage, best_val = name, v
+    if cc.reevaluated and best_stage is not None:
+        best_stage = reeval_stage(best_stage)
     rs = re_search_stats(rf, cc, float(best_val), campaign.spread_tolerance)
     if rs["warning"]:
         warnings.append(rs["warning"])
@@ -509,6 +564,58 @@ def run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, ru
         warnings += _noise_check(rf, cc, fdd, runner, best_stage, say)
     compare_rules(rf, campaign, cc, fdd, runner, say, recompute=ran)
     return warnings
+
+
+def reevaluation_points(rows: np.ndarray, criterion: Any, k: int) -> np.ndarray:
+    """The ``k`` most critical distinct feasible candidates of a stage's rows, most critical
+    first (ties in row order): shape (<= k, n_var).
+
+    A search's best value is the most critical of many noisy estimates (an order statistic
+    of S noise draws per candidate), so it is biased by the selection; the re-evaluation
+    simulates these candidates again with fresh draws (:attr:`CriterionConfig.reeval_criterion`).
+    """
+    if rows is None or len(rows) == 0:
+        return np.zeros((0, criterion.space.n_var))
+    ok = np.flatnonzero((rows["feasible"] == 1) & (rows["simulated"] == 1))
+    order = ok[np.argsort(rows["objective"][ok], kind="stable")]
+    out, seen = [], set()
+    for i in order:
+        key = np.asarray(rows["x"][i], float).tobytes()
+        if key in seen:
+            continue
+        seen.add(key)
+        out.append(np.asarray(rows["x"][i], float))
+        if len(out) == int(k):
+            break
+    return np.array(out, float).reshape(-1, criterion.space.n_var)
+
+
+def run_reevaluation(rf: Any, cc: CriterionConfig, src_group: str, group: str, evaluator: Any,
+                     bar: Callable) -> dict[str, Any]:
+    """Stage ``group``: the :func:`reevaluation_points` of the complete stage ``src_group``
+    simulated with the re-evaluation noise seeds (one batch per 64 points); returns its
+    summary attributes.
+
+    Its method is ``"reevaluation"`` with options ``points``, ``noise_seeds`` and
+    ``samples`` (the number of points taken), so that the stage checks
+    (:func:`clearance.search.stage.check_stage`) know how many rows it must hold.
+    """
+    from clearance.search.stage import RecordedProblem, stage_rows
+
+    rc = cc.reeval_criterion
+    X = reevaluation_points(stage_rows(rf, src_group), rc, cc.reevaluation_points)
+    name = group.rsplit("/", 1)[-1]
+    pb = bar(f"{cc.name}/{name}", X.shape[0])
+    opts = {"points": int(cc.reevaluation_points), "noise_seeds": len(rc.noise_seeds),
+            "samples": int(X.shape[0])}
+    prob = RecordedProblem(rc, evaluator, rf, group, progress=pb, attrs={
+        "method": "reevaluation", "options_json": json.dumps(opts, sort_keys=True),
+        "seed": 0, "source": src_group.rsplit("/", 1)[-1]})
+    for i in range(0, X.shape[0], 64):
+        prob.evaluate(X[i:i + 64])
+    a = prob.finish()
+    pb.close(best_note(a))
+    return a
 
 
 def _noise_check(rf: Any, cc: CriterionConfig, fdd: Any, runner: Any, stage: str,
@@ -556,6 +663,27 @@ def reach_count(rows: np.ndarray, bound: float, sense: int, n_seeds: int,
     return int(np.cumsum(rows["simulated"])[idx[0]]) * int(n_seeds)
 
 
+def reeval_reach(rows: np.ndarray | None, rrows: np.ndarray | None, bound: float, sense: int,
+                 n_seeds: int, n_reeval: int, reach: float = REACH) -> int | None:
+    """Simulations a re-evaluated search needed to come within ``reach`` of ``bound``: those of
+    the search up to the first candidate whose re-evaluation is within ``reach`` of the bound,
+    plus the re-evaluation's ``n_reeval``; None when no re-evaluated candidate is."""
+    if rows is None or rrows is None or len(rrows) == 0:
+        return None
+    ok = rrows["feasible"] == 1
+    v = np.where(ok, rrows["value"], -np.inf if sense > 0 else np.inf)
+    tol = reach * max(abs(float(bound)), 1e-12)
+    hit = np.flatnonzero((v >= bound - tol) if sense > 0 else (v <= bound + tol))
+    if hit.size == 0:
+        return None
+    first = {}
+    for i, x in enumerate(np.asarray(rows["x"], float)):
+        first.setdefault(x.tobytes(), i)
+    cum = np.cumsum(rows["simulated"])
+    at = min(first[np.asarray(rrows["x"][j], float).tobytes()] for j in hit)
+    return int(cum[at]) * int(n_seeds) + int(n_reeval)
+
+
 def re_search_stats(rf: Any, cc: CriterionConfig, bound: float, tolerance: float
                     ) -> dict[str, Any]:
     """The independent searches of a criterion against its final ``bound``: each search's
@@ -565,18 +693,28 @@ def re_search_stats(rf: Any, cc: CriterionConfig, bound: float, tolerance: float
     from clearance.search.stage import stage_rows
 
     c = cc.criterion
+    S = len(c.noise_seeds)
     out = []
     for s in cc.searches:
         g = layout.stage_group(c.name, s.name)
         a = stage_attrs(rf, g)
         rows = stage_rows(rf, g)
         v = _num(a.get("best_value")) if a.get("best_index", -1) >= 0 else None
-        out.append({"stage": s.name, "method": s.method, "repeat": s.repeat,
-                    "seed": int(cc.search_seeds[s.name]), "value": v,
-                    "simulations": int(rows["simulated"].sum()) * len(c.noise_seeds)
-                    if rows is not None else 0,
-                    "reach_1pct": (reach_count(rows, bound, c.sense, len(c.noise_seeds))
-                                   if rows is not None else None)})
+        sims = int(rows["simulated"].sum()) * S if rows is not None else 0
+        reach = reach_count(rows, bound, c.sense, S) if rows is not None else None
+        rec: dict[str, Any] = {"stage": s.name, "method": s.method, "repeat": s.repeat,
+                               "seed": int(cc.search_seeds[s.name])}
+        if cc.reevaluated:  # the search's value is that of its re-evaluated candidates
+            rg = layout.stage_group(c.name, reeval_stage(s.name))
+            ra, rrows = stage_attrs(rf, rg), stage_rows(rf, rg)
+            rec["search_value"] = v
+            v = _num(ra.get("best_value")) if ra.get("best_index", -1) >= 0 else None
+            n_re = (int(rrows["simulated"].sum()) * len(cc.reeval_noise_seeds)
+                    if rrows is not None else 0)
+            sims += n_re
+            reach = reeval_reach(rows, rrows, bound, c.sense, S, n_re)
+        rec.update({"value": v, "simulations": sims, "reach_1pct": reach})
+        out.append(rec)
     # the spread is that of the optimizers (the samplers are checks on them: "beaten by"),
     # or of the seeded samplers when no optimizer runs
     pool = [r for r in out if r["method"] in OPTIMIZERS] or [
@@ -596,7 +734,7 @@ def re_search_stats(rf: Any, cc: CriterionConfig, bound: float, tolerance: float
                    + f"); {reached} of {len(pool)} came within 1 % of the bound {bound:.6g}")
     return {"searches": out, "spread_of": [r["stage"] for r in pool], "spread": spread,
             "tolerance": float(tolerance), "reached": reached, "n": len(pool),
-            "warning": warning}
+            "reevaluated": bool(cc.reevaluated), "warning": warning}
 
 
 def best_note(a: Mapping[str, Any]) -> str:
@@ -611,10 +749,11 @@ def _worst_case(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, stag
     from clearance.simulation.engine import simulate
     from clearance.simulation.result import TimeHistory
 
-    c = cc.criterion
-    g = layout.worst_group(c.name)
+    g = layout.worst_group(cc.name)
     if stage_attrs(rf, g).get("status") == "complete":
         return
+    # the stage's own criterion: a re-evaluation stage's runs have its noise seeds
+    c = cc.reeval_criterion if reeval_source(stage) is not None else cc.criterion
     sa = rf.read_attrs(layout.stage_group(c.name, stage))
     x = np.asarray(sa["best_x"], float)
     seed_idx = int(sa["best_worst_seed"])

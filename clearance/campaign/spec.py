@@ -75,6 +75,9 @@ __all__ = [
     "parse_str_list",
     "seed32",
     "with_fresh_seeds",
+    "REEVAL_SUFFIX",
+    "reeval_stage",
+    "reeval_source",
 ]
 
 
@@ -133,10 +136,42 @@ class CriterionConfig:
     search_seeds: dict[str, int]
     case: FaultCase | None = None
     noise_check: int = 0
+    #: Re-evaluation of each search's best candidates (``reevaluation = { points = K,
+    #: noise_seeds = S }`` of the criterion's table; 0: none): the K most critical distinct
+    #: candidates of every search and of the validation, simulated again with S fresh noise
+    #: draws (:attr:`reeval_criterion`); the bound is then taken over those re-evaluations.
+    reevaluation_points: int = 0
+    reeval_noise_seeds: tuple[int, ...] = ()
 
     @property
     def name(self) -> str:
         return self.criterion.name
+
+    @property
+    def reevaluated(self) -> bool:
+        """Whether the bound comes from re-evaluated candidates (:attr:`reevaluation_points`)."""
+        return self.reevaluation_points > 0
+
+    @property
+    def reeval_criterion(self) -> Criterion:
+        """The criterion of the re-evaluation stages: the same space, order statistic (q, c)
+        and penalties, with the S re-evaluation noise seeds (mixed with each candidate's
+        coordinates, as the searches' are, so independent of every search's draws)."""
+        return dataclasses.replace(self.criterion, noise_seeds=self.reeval_noise_seeds)
+
+    def stage_plan(self) -> list[tuple[str, str, Criterion]]:
+        """``(stage, method, criterion)`` of every stage of the criterion, in run order: each
+        search, followed by its re-evaluation ``<search>.reeval`` (when
+        :attr:`reevaluated`), then the validation and its re-evaluation."""
+        out: list[tuple[str, str, Criterion]] = []
+        srcs = [(s.name, s.method) for s in self.searches]
+        if self.validation > 0:
+            srcs.append(("validation", "validation"))
+        for name, method in srcs:
+            out.append((name, method, self.criterion))
+            if self.reevaluated:
+                out.append((reeval_stage(name), "reevaluation", self.reeval_criterion))
+        return out
 
     @property
     def noise_check_seed(self) -> int:
@@ -144,11 +179,23 @@ class CriterionConfig:
         return seed32(self.validation_seed, self.name, "noise_check")
 
     def stage_names(self) -> list[str]:
-        out = [f"{self.name}/{s.name}" for s in self.searches]
-        if self.validation > 0:
-            out.append(f"{self.name}/validation")
+        out = [f"{self.name}/{st}" for st, _m, _c in self.stage_plan()]
         out.append(f"{self.name}/worst")
         return out
+
+
+#: Suffix of a re-evaluation stage: ``de.reeval`` re-evaluates the best candidates of ``de``.
+REEVAL_SUFFIX = ".reeval"
+
+
+def reeval_stage(source: str) -> str:
+    """Name of the re-evaluation stage of stage ``source``."""
+    return source + REEVAL_SUFFIX
+
+
+def reeval_source(stage: str) -> str | None:
+    """The stage a re-evaluation stage re-evaluates, None for any other stage."""
+    return stage[: -len(REEVAL_SUFFIX)] if stage.endswith(REEVAL_SUFFIX) else None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -279,13 +326,18 @@ def campaign_from_texts(root: Mapping[str, Any]) -> Campaign:
 def with_fresh_seeds(campaign: Campaign, *words: str) -> Campaign:
     """The campaign with every search and validation seed drawn afresh from (campaign seed,
     criterion, stage, ``words``): an independent clearance (the tuning's verifications use it,
-    ``words`` naming the verification), same criteria and noise seeds."""
+    ``words`` naming the verification), same criteria and noise seeds; the re-evaluation
+    noise seeds are drawn afresh too."""
     crits = []
     for cc in campaign.criteria:
         seeds = {s.name: seed32(campaign.seed, cc.name, s.name, *words) for s in cc.searches}
+        re_seeds = (noise_seed_set(_seq(campaign.seed, cc.name, "reevaluation", *words),
+                                   len(cc.reeval_noise_seeds))
+                    if cc.reevaluated else ())
         crits.append(dataclasses.replace(
             cc, search_seeds=seeds,
-            validation_seed=seed32(campaign.seed, cc.name, "validation", *words)))
+            validation_seed=seed32(campaign.seed, cc.name, "validation", *words),
+            reeval_noise_seeds=re_seeds))
     return dataclasses.replace(campaign, criteria=tuple(crits))
 
 
@@ -382,8 +434,8 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
     if "detection_time" in data:
         t = get_table(data, "detection_time", source)
         check_keys(t, ("maneuvers", "wind", "onset_s", "phase_deg", "periods_after", "cases",
-                       "searches", "validation"), required=("searches",), source=source,
-                   prefix="detection_time.")
+                       "searches", "validation", "reevaluation"), required=("searches",),
+                   source=source, prefix="detection_time.")
         crits += _case_criteria(t, "detection_time", "theta_det", faults, case_names, common,
                                 opts, source)
     if "frequency_error" in data:
@@ -530,7 +582,7 @@ def _parse_false_alarm(data: Mapping[str, Any], common: dict, opts: dict, source
     """The J_f criterion of ``[false_alarm]``."""
     t = get_table(data, "false_alarm", source)
     check_keys(t, ("duration_s", "maneuvers", "wind", "gust", "searches", "validation",
-                   "noise_check"),
+                   "noise_check", "reevaluation"),
                required=("duration_s", "searches"), source=source, prefix="false_alarm.")
     dur = check_number(t["duration_s"], key="false_alarm.duration_s", source=source,
                        lo=0.5, hi=3600.0)
@@ -547,7 +599,7 @@ def _parse_detection(data: Mapping[str, Any], faults: tuple[FaultCase, ...],
     """The J_d criterion of ``[detection]`` (its fault class from ``[[faults]]``)."""
     t = get_table(data, "detection", source)
     check_keys(t, ("maneuvers", "onset_s", "phase_deg", "faults", "searches", "validation",
-                   "noise_check"),
+                   "noise_check", "reevaluation"),
                required=("searches",), source=source, prefix="detection.")
     if not faults:
         raise ConfigError("[detection] needs the fault class: at least one [[faults]]",
@@ -904,4 +956,29 @@ def _criterion(name: str, kind: str, spec: SpaceSpec, t: Mapping, prefix: str, o
              for s in searches}
     nchk = int(check_number(t.get("noise_check", 0), key=f"{prefix}.noise_check",
                             source=source, lo=0, hi=10**7, integer=True))
-    return CriterionConfig(crit, tuple(searches), nval, vseed, vbatch, seeds, case, nchk)
+    k_re, re_seeds = _reevaluation(t, name, prefix, o)
+    return CriterionConfig(crit, tuple(searches), nval, vseed, vbatch, seeds, case, nchk,
+                           k_re, re_seeds)
+
+
+def _reevaluation(t: Mapping, name: str, prefix: str, o: dict) -> tuple[int, tuple[int, ...]]:
+    """``reevaluation = { points = K, noise_seeds = S }`` of a criterion table: (K, the S
+    re-evaluation noise seeds); (0, ()) when absent.  S must admit the campaign's noise
+    order statistic (q, c)."""
+    source = o["source"]
+    r = t.get("reevaluation")
+    if r is None:
+        return 0, ()
+    key = f"{prefix}.reevaluation"
+    if not isinstance(r, Mapping):
+        raise ConfigError("expected a table { points = K, noise_seeds = S }", source=source,
+                          key=key)
+    check_keys(r, ("points", "noise_seeds"), required=("points", "noise_seeds"), source=source,
+               prefix=f"{key}.")
+    k = _int(r, "points", 0, source, f"{key}.", 1, 10**5)
+    n = _int(r, "noise_seeds", 0, source, f"{key}.", 1, 10**5)
+    try:
+        order_rank(n, o["quantile"], o["confidence"])
+    except ValueError as exc:
+        raise RangeError(str(exc), source=source, key=f"{key}.noise_seeds") from None
+    return k, noise_seed_set(_seq(o["seed"], name, "reevaluation"), n)

@@ -19,11 +19,14 @@ criterion's noise seeds; -1 outside Π, -2 for a point inside Π that could not 
 
 Integrity (:func:`check_stage`): a stage is marked complete only if its rows are what its
 method and budget imply -- every requested point committed, the number of points and of
-generations its budget gives (exactly for the samplers and the validation, at most for the
-optimizers), distinct points where the method draws them (a sampler, an initial population),
-stored envelope margins equal to the margins recomputed from x, and a share of points outside
-Π that the space explains (none in a validation sample; for a uniform sampler within 6 σ of
-the share of an independent uniform sample).  The check runs when the stage is written
+generations its budget gives (exactly for the samplers, the validation and a re-evaluation --
+method ``"reevaluation"``, whose options hold ``samples``, the points it took -- at most for
+the optimizers), distinct points where the method draws them (a sampler, an initial
+population, a re-evaluation), stored envelope margins equal to the margins recomputed from x,
+and a share of points outside Π that the space explains (none in a validation sample or a
+re-evaluation; for a uniform sampler within 6 σ of the share of an independent uniform
+sample).  That a re-evaluation holds exactly the best candidates of its source stage is
+checked by ``clearance verify`` (:mod:`clearance.verify`).  The check runs when the stage is written
 (:meth:`RecordedProblem.finish` refuses to mark it complete) and again on ``--resume`` and in
 ``clearance verify``.  Appending a batch with its ``n_committed`` counter and writing the
 summary run with SIGINT / SIGTERM deferred (:mod:`clearance.interrupts`).
@@ -352,6 +355,11 @@ def _envelope_share(space: Any, n: int = 4096) -> float:
     return float((space.margin(_from_unit(space, U)) > 0.0).mean())
 
 
+#: Stage methods of the campaign layer (not optimizers): the uniform validation sample and
+#: the re-evaluation of a stage's best candidates; both store ``samples``, their row count.
+_OWN_METHODS = ("validation", "reevaluation")
+
+
 def _n_distinct(X: np.ndarray) -> int:
     return len({r.tobytes() for r in np.ascontiguousarray(X)})
 
@@ -381,9 +389,9 @@ def check_stage(rows: np.ndarray, method: str, options: dict[str, Any], space: A
     n = int(len(rows))
     if n == 0:
         return ["no point evaluated"]
-    if method != "validation" and method not in METHOD_OPTIONS:
+    if method not in _OWN_METHODS and method not in METHOD_OPTIONS:
         return [f"unknown method {method!r}"]
-    o = options if method == "validation" else options_with_defaults(method, options)
+    o = options if method in _OWN_METHODS else options_with_defaults(method, options)
     gens = np.asarray(rows["generation"], np.int64)
     if gens[0] != 0 or np.any(np.diff(gens) < 0) or np.any(np.diff(gens) > 1):
         out.append("generations are not numbered 0, 1, 2, ... in order")
@@ -434,7 +442,7 @@ def _budget_problems(method: str, o: dict[str, Any], n: int, gens: np.ndarray, s
         exact = grid_size(space, int(o["levels"]), o["variables"])
     elif method == "montecarlo":
         exact = int(o["samples"])
-    elif method == "validation":
+    elif method in _OWN_METHODS:
         exact = int(o["samples"])
     elif method in ("differential_evolution", "pymoo_ga", "pymoo_de"):
         most = int(o["population"]) * (int(o["generations"]) + 1)
@@ -462,7 +470,7 @@ def _distinct_problems(method: str, X: np.ndarray, gens: np.ndarray, space: Any)
     out: list[str] = []
     n = X.shape[0]
     continuous = bool((~space.integrality & (space.xu > space.xl)).any())
-    if method in ("grid",) or (continuous and method in _UNIFORM):
+    if method in ("grid", "reevaluation") or (continuous and method in _UNIFORM):
         k = _n_distinct(X)
         if k != n:
             out.append(f"only {k} distinct points among {n} (a sampler must not repeat)")
@@ -480,8 +488,8 @@ def _envelope_share_problems(method: str, G: np.ndarray, n: int, space: Any) -> 
     """The share of points outside Π (margins ``G``) against what the method draws there."""
     out: list[str] = []
     n_out = int((G > 0.0).sum())
-    if method == "validation" and n_out:
-        out.append(f"{n_out} validation points outside the envelope (it draws inside only)")
+    if method in _OWN_METHODS and n_out:
+        out.append(f"{n_out} {method} points outside the envelope (it draws inside only)")
     elif method == "montecarlo" and n >= 16:
         p = _envelope_share(space)
         sd = np.sqrt(max(p * (1.0 - p), 1.0 / n) / n)

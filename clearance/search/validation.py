@@ -23,8 +23,10 @@ from clearance.search.optimizers import OPTIMIZERS, SearchOutcome, sample_unit
 __all__ = ["compare_searches", "exceedance_report", "run_validation", "tolerance"]
 
 
-def exceedance_report(values: np.ndarray, bound: float, sense: int) -> dict[str, Any]:
-    """Exceedances of ``values`` over ``bound`` (sense +1: larger is worse; -1: smaller).
+def exceedance_report(values: np.ndarray, bound: float, sense: int,
+                      rel_tol: float = 0.0) -> dict[str, Any]:
+    """Exceedances of ``values`` over ``bound`` (sense +1: larger is worse; -1: smaller),
+    beyond the round-off :func:`tolerance` or ``rel_tol`` of the bound (re-evaluated values).
 
     Returns ``n``, ``exceedances``, ``worst`` (most critical sample), ``bound``,
     ``p95_upper`` (3/n without exceedance, else None) and a one-line ``text``.
@@ -35,7 +37,7 @@ def exceedance_report(values: np.ndarray, bound: float, sense: int) -> dict[str,
     if n == 0:
         return {"n": 0, "exceedances": 0, "worst": None, "bound": float(bound),
                 "p95_upper": None, "text": "no validation sample"}
-    tol = tolerance(bound)
+    tol = max(tolerance(bound), float(rel_tol) * abs(float(bound)))
     exc = int((v > bound + tol).sum()) if sense > 0 else int((v < bound - tol).sum())
     worst = float(v.max()) if sense > 0 else float(v.min())
     p95 = 3.0 / n if exc == 0 else None
@@ -86,13 +88,14 @@ def tolerance(bound: float) -> float:
     return 1e-9 * max(1.0, abs(float(bound)))
 
 
-def compare_searches(name: str, sense: int, stages: Sequence[tuple[str, str, float | None]]
-                     ) -> list[str]:
+def compare_searches(name: str, sense: int, stages: Sequence[tuple[str, str, float | None]],
+                     rel_tol: float = 0.0) -> list[str]:
     """Warnings for every optimizer beaten by a sampler.
 
     ``stages``: (stage name, method, best value) with method ``validation`` for the validation
     sample.  An optimizer is beaten when a grid, Monte Carlo or validation stage found a value
-    more critical than its own (beyond the round-off :func:`tolerance`).
+    more critical than its own beyond the round-off :func:`tolerance`, or beyond ``rel_tol``
+    of its value (re-evaluated values are estimates: the campaign's spread tolerance).
     """
     out = []
     samplers = [(s, m, v) for s, m, v in stages if m not in OPTIMIZERS and v is not None]
@@ -100,7 +103,7 @@ def compare_searches(name: str, sense: int, stages: Sequence[tuple[str, str, flo
         if m not in OPTIMIZERS or v is None:
             continue
         for s2, m2, v2 in samplers:
-            tol = tolerance(v)
+            tol = max(tolerance(v), float(rel_tol) * abs(v))
             if (v2 > v + tol) if sense > 0 else (v2 < v - tol):
                 out.append(f"{name}: optimizer {m} (stage {s}, {v:.6g}) was BEATEN by {m2} "
                            f"(stage {s2}, {v2:.6g})")

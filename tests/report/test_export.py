@@ -32,16 +32,33 @@ def test_csv_rows_match_the_file(quick_results, tmp_path, crit):
     n_all = sum(len(r) for r in rows.values())
     assert len(df) == n_sim == summary["rows"] and summary["not_simulated"] == n_all - n_sim
     assert set(df["stage"]) == {s for s, r in rows.items() if r["simulated"].any()}
-    # the criterion's bound is the worst exported value (max for J_f/theta, min for J_d)
-    best = df["value"].max() if attrs["sense"] > 0 else df["value"].min()
+    # the criterion's bound is the worst exported value (max for J_f/theta, min for J_d); of a
+    # re-evaluated criterion, the worst of its re-evaluation stages' rows
+    from clearance.results import open_results
+
+    with open_results(quick_results) as r:
+        cc = r.campaign(crit).criterion(crit)
+    re = df["method"].eq("reevaluation")
+    assert re.any() == cc.reevaluated
+    pool = df[re] if cc.reevaluated else df
+    best = pool["value"].max() if attrs["sense"] > 0 else pool["value"].min()
     assert best == pytest.approx(float(attrs["value"]), rel=0, abs=1e-12)
-    # per-seed columns: the value is their worst
-    seed_cols = [c for c in df.columns if c.startswith("value_seed_")]
-    assert len(seed_cols) == len(attrs["noise_seeds"])
-    agg = df[seed_cols].max(axis=1) if attrs["sense"] > 0 else df[seed_cols].min(axis=1)
-    np.testing.assert_allclose(df["value"], agg, rtol=0, atol=1e-12)
+    # per-seed columns: the value is the order statistic of the row's own stage's seeds
+    own = [f"value_seed_{s}" for s in attrs["noise_seeds"]]
+    extra = [f"value_seed_{s}" for s in cc.reeval_noise_seeds]
+    assert [c for c in df.columns if c.startswith("value_seed_")] == own + extra
+    parts = [(df[~re], own, cc.criterion)]
+    if cc.reevaluated:
+        parts.append((df[re], extra, cc.reeval_criterion))
+    for part, cols, crit_ in parts:
+        assert part[[c for c in df.columns if c.startswith("value_seed_")
+                     and c not in cols]].isna().all().all()
+        sv = part[cols].to_numpy(float)
+        srt = np.sort(sv, axis=1)  # ascending: the k-th largest is srt[:, -k]
+        agg = srt[:, -crit_.rank] if attrs["sense"] > 0 else srt[:, crit_.rank - 1]
+        np.testing.assert_allclose(part["value"], agg, rtol=0, atol=1e-12)
     # the worst row's scenario columns are the stored worst case's scenario (file units)
-    w = df.loc[df["value"].idxmax() if attrs["sense"] > 0 else df["value"].idxmin()]
+    w = pool.loc[pool["value"].idxmax() if attrs["sense"] > 0 else pool["value"].idxmin()]
     for k, v in worst["flight"].items():
         assert w[f"flight_{k}"] == pytest.approx(v, rel=1e-12)
     assert w["maneuver_kind"] == worst["maneuver"]["kind"]

@@ -1,0 +1,225 @@
+"""Re-evaluation of the searches' best candidates (``reevaluation = { points, noise_seeds }``):
+the stage plan, the choice of the points, the bound taken over the re-evaluations, the worst
+case, ``verify`` on an untouched and a tampered file, and bad input."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from clearance.campaign import (
+    load_campaign,
+    reeval_reach,
+    reeval_source,
+    reeval_stage,
+    reevaluation_points,
+    run_campaign,
+    with_fresh_seeds,
+)
+from clearance.cli import main
+from clearance.io.storage import open_results
+from clearance.search.stage import row_dtype, stage_rows
+from clearance.verify import verify_results
+from tests.test_campaign import TINY
+
+#: the tiny campaign with the J_f and J_d bounds taken over re-evaluations
+REEVAL = "reevaluation = {{ points = 3, noise_seeds = 5 }}\n"
+
+
+def _text(validation: int = 16) -> str:
+    t = TINY.replace("[detection]\n", REEVAL + "\n[detection]\n", 1)
+    t = t.replace("validation = 16\n\n[detection_time]", "validation = 16\n" + REEVAL
+                  + "\n[detection_time]", 1)
+    return t.format(backend="serial", mc=24, mc_batch=8, validation=validation)
+
+
+@pytest.fixture(scope="module")
+def reevaluated(tmp_path_factory) -> tuple[object, Path]:
+    d = tmp_path_factory.mktemp("reeval")
+    camp = d / "tiny-reeval.toml"
+    camp.write_text(_text(), encoding="utf-8")
+    out = d / "tiny-reeval.h5"
+    c = load_campaign(camp)
+    run_campaign(c, out, quiet=True, stream=open(os.devnull, "w"))
+    return c, out
+
+
+def _rows(n_var: int, xs, objectives, feasible=None, simulated=None) -> np.ndarray:
+    rows = np.zeros(len(xs), row_dtype(n_var, 2))
+    rows["x"] = np.asarray(xs, float).reshape(len(xs), n_var)
+    rows["objective"] = objectives
+    rows["value"] = -np.asarray(objectives, float)
+    rows["feasible"] = 1 if feasible is None else feasible
+    rows["simulated"] = 1 if simulated is None else simulated
+    return rows
+
+
+def test_stage_plan_and_names(reevaluated):
+    c, _ = reevaluated
+    jf = c.criterion("J_f")
+    plan = [(s, m) for s, m, _ in jf.stage_plan()]
+    assert plan == [("de", "differential_evolution"), ("de.reeval", "reevaluation"),
+                    ("de.r2", "differential_evolution"), ("de.r2.reeval", "reevaluation"),
+                    ("grid", "grid"), ("grid.reeval", "reevaluation"),
+                    ("mc", "montecarlo"), ("mc.reeval", "reevaluation"),
+                    ("mc.r2", "montecarlo"), ("mc.r2.reeval", "reevaluation"),
+                    ("validation", "validation"), ("validation.reeval", "reevaluation")]
+    assert reeval_source("de.r2.reeval") == "de.r2" and reeval_source("de.r2") is None
+    assert reeval_stage("validation") == "validation.reeval"
+    # its own noise seeds, independent of the searches'; the same order statistic
+    rc = jf.reeval_criterion
+    assert len(rc.noise_seeds) == 5 and not set(rc.noise_seeds) & set(jf.criterion.noise_seeds)
+    assert (rc.quantile, rc.confidence, rc.space) == (jf.criterion.quantile,
+                                                      jf.criterion.confidence, jf.criterion.space)
+    # a criterion without the key has none
+    td = c.criteria[-1]
+    assert not td.reevaluated and all(m != "reevaluation" for _, m, _ in td.stage_plan())
+    # the budget message counts the re-evaluations: K x S x the longest run
+    from clearance.campaign import campaign_cost
+
+    cost = campaign_cost(c)
+    steps = round(jf.criterion.space.max_duration_s() / c.fdd.ts_s)
+    assert cost["J_f/de.reeval"] == cost["J_f/validation.reeval"] == 3 * 5 * steps
+    assert "theta_det/liquid-1.5/ga.reeval" not in cost
+    # a verification's fresh seeds draw fresh re-evaluation seeds too
+    fresh = with_fresh_seeds(c, "verification-1").criterion("J_f")
+    assert len(fresh.reeval_noise_seeds) == 5
+    assert fresh.reeval_noise_seeds != jf.reeval_noise_seeds
+
+
+def test_reevaluation_points_choice():
+    """The K most critical distinct feasible simulated candidates, most critical first, ties
+    in row order; duplicates (a search's repeated points) once."""
+    from clearance.search.space import SearchSpace
+
+    c = load_campaign_text(_text()).criterion("J_f")
+    n = c.criterion.space.n_var
+    x = [np.full(n, 0.1 * i) for i in range(6)]
+    rows = _rows(n, [x[0], x[1], x[1], x[2], x[3], x[4], x[5]],
+                 [-1.0, -3.0, -3.0, -2.0, -5.0, -2.0, -9.0],
+                 feasible=[1, 1, 1, 1, 1, 1, 0], simulated=[1, 1, 0, 1, 1, 1, 0])
+    got = reevaluation_points(rows, c.criterion, 3)
+    assert np.array_equal(got, np.array([x[3], x[1], x[2]]))
+    got = reevaluation_points(rows, c.criterion, 10)
+    assert np.array_equal(got, np.array([x[3], x[1], x[2], x[4], x[0]]))
+    assert reevaluation_points(None, c.criterion, 3).shape == (0, n)
+    assert isinstance(c.criterion.space, SearchSpace)
+
+
+def load_campaign_text(text: str):
+    from clearance.campaign import parse_campaign
+    from clearance.config import tomllib
+
+    return parse_campaign(tomllib.loads(text), source="tiny-reeval.toml")
+
+
+def test_reach_counts_the_search_and_the_reevaluation():
+    n = 1
+    src = _rows(n, [[0.0], [1.0], [2.0], [1.0], [3.0]], [-1, -2, -3, -2, -4],
+                simulated=[1, 1, 1, 0, 1])
+    re = _rows(n, [[3.0], [2.0], [1.0]], [-0.5, -0.99, -0.2])  # values 0.5, 0.99, 0.2
+    # within 1 % of 1.0: only x = 2 (row 2 of the search: 3 simulated rows so far)
+    assert reeval_reach(src, re, 1.0, +1, n_seeds=4, n_reeval=15) == 3 * 4 + 15
+    assert reeval_reach(src, re, 2.0, +1, n_seeds=4, n_reeval=15) is None
+    assert reeval_reach(src, None, 1.0, +1, 4, 15) is None
+
+
+def test_bounds_come_from_the_reevaluations(reevaluated):
+    c, out = reevaluated
+    rf = open_results(out, "r")
+    try:
+        for name in ("J_f", "J_d"):
+            cc = c.criterion(name)
+            ca = rf.read_attrs(f"stages/{name}")
+            crit = cc.criterion
+            vals = {}
+            for st, method, _sc in cc.stage_plan():
+                rows = stage_rows(rf, f"stages/{name}/{st}")
+                ok = rows["feasible"] == 1
+                v = rows["value"][ok]
+                vals[st] = v.max() if crit.sense > 0 else v.min()
+                if method == "reevaluation":
+                    src = stage_rows(rf, f"stages/{name}/{reeval_source(st)}")
+                    want = reevaluation_points(src, crit, 3)
+                    assert np.array_equal(np.asarray(rows["x"], float), want), st
+                    assert rows["seed_values"].shape[1] == 5
+                    # fresh draws: not the searches' values for the same points
+                    assert not np.array_equal(rows["value"], src["value"][:len(rows)])
+            re_vals = [v for st, v in vals.items() if reeval_source(st) is not None]
+            bound = max(re_vals) if crit.sense > 0 else min(re_vals)
+            assert ca["value"] == bound
+            wa = rf.read_attrs(f"stages/{name}/worst")
+            assert reeval_source(str(wa["stage"])) is not None
+            assert wa["replay_value"] == wa["value"] == bound
+        # the bounds of /results are the re-evaluated ones
+        res = rf.read_attrs("results")
+        assert res["J_f"] == rf.read_attrs("stages/J_f")["value"]
+    finally:
+        rf.close()
+
+
+def test_verify_passes_and_catches_a_reevaluation_of_other_points(reevaluated, tmp_path):
+    _, out = reevaluated
+    ok = verify_results(out, sample=16, seed=2)
+    assert ok["ok"], ok["first_mismatch"]
+    assert any(c["check"] == "J_f/de.reeval" for c in ok["checks"])
+    bad = tmp_path / "bad.h5"
+    shutil.copy(out, bad)
+    with h5py.File(bad, "r+") as f:  # re-evaluate another point of the search than its best
+        g = "stages/J_f/de.reeval"
+        src = f["stages/J_f/de/evaluations"][:]
+        ds = f[f"{g}/evaluations"]
+        r = ds[0]
+        taken = {np.asarray(x).tobytes() for x in ds["x"]}
+        other = next(o for o in src if o["feasible"] == 1
+                     and np.asarray(o["x"]).tobytes() not in taken)
+        r["x"], r["margin"] = other["x"], other["margin"]  # a coherent row, the wrong point
+        ds[0] = r
+    res = verify_results(bad, sample=0, seed=0)
+    assert not res["ok"] and "most critical distinct candidates" in res["first_mismatch"]
+
+
+@pytest.mark.parametrize("table,key", [
+    ("{ points = 0, noise_seeds = 5 }", "false_alarm.reevaluation.points"),
+    ("{ points = 3 }", "false_alarm.reevaluation"),
+    ("{ points = 3, noise_seeds = 5, seeds = 2 }", "false_alarm.reevaluation"),
+    ("{ points = 3, noise_seeds = 1 }", "false_alarm.reevaluation.noise_seeds"),
+    ("3", "false_alarm.reevaluation"),
+])
+def test_bad_reevaluation_exits_2(tmp_path, capsys, table, key):
+    text = TINY.format(backend="serial", mc=24, mc_batch=8, validation=16).replace(
+        "[detection]\n", f"reevaluation = {table}\n\n[detection]\n", 1)
+    p = tmp_path / "bad.toml"
+    p.write_text(text, encoding="utf-8")
+    code = main(["run", str(p), "-o", str(tmp_path / "bad.h5")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and key in err[0] and "bad.toml" in err[0], err
+    assert not (tmp_path / "bad.h5").exists()
+
+
+
+def test_inspect_report_and_export_read_a_reevaluated_file(reevaluated, tmp_path, capsys):
+    """The readers know the re-evaluation stages: inspect lists them and gives the re-search
+    values of the re-evaluations, the report is written, the export labels each row's seeds."""
+    import json
+
+    _, out = reevaluated
+    assert main(["inspect", str(out), "--json"]) == 0
+    js = json.loads(capsys.readouterr().out)
+    jf = js["criteria"]["J_f"]
+    assert "de.reeval" in jf["stages"] and "validation.reeval" in jf["stages"]
+    rs = jf["re_search"]
+    assert rs["reevaluated"] is True
+    assert all("search_value" in s for s in rs["searches"])
+    assert max(s["value"] for s in rs["searches"]) <= jf["value"] + 1e-15
+    assert main(["report", str(out), "-o", str(tmp_path / "rep"), "--quiet"]) == 0
+    assert (tmp_path / "rep" / "report.html").exists()
+    csv = tmp_path / "ev.csv"
+    assert main(["export-evaluations", str(out), "J_f", "-o", str(csv)]) == 0
+    head = csv.read_text(encoding="utf-8").splitlines()[0].split(",")
+    assert sum(h.startswith("value_seed_") for h in head) == 2 + 5
