@@ -8,7 +8,10 @@ again with the dominance test switched off (``dft_dominance = dft_dominance_conf
 on the same runs (same points, wind and noise).  It prints, per rule, the share of runs with
 ϑ_det > 1, the worst ϑ_det and the share named in a wrong bin, and for the shipped rule's
 late runs the drift of the identification residual r_id over the first 3 s after the onset
-(least-squares slope) against that of the runs identified in time.
+(least-squares slope) against that of the runs identified in time.  For the runs the rule
+without the dominance test names in a wrong bin it also gives the harmonic content of r_id:
+a least-squares fit of a quadratic trend plus the first five harmonics of the OFC frequency
+over four periods from the onset, the 2nd-5th harmonic amplitudes against the fundamental's.
 
     python scripts/solid_identification_study.py [--kind solid] [--n 3000] [--seed 11]
         [--spread 0.2] [--threshold 0.7210664463450164]
@@ -83,6 +86,22 @@ def _slopes(res, ts: float) -> np.ndarray:
     return out
 
 
+def _harmonics(res, idx: np.ndarray, freq: np.ndarray, ts: float) -> np.ndarray:
+    """Amplitudes of harmonics 1..5 of each run ``idx`` of r_id (module docstring), (n, 5)."""
+    out = np.zeros((idx.size, 5))
+    for j, i in enumerate(idx):
+        k = int(round(res.t_fault_s[i] / ts))
+        seg = res.residuals_id[i, k:k + int(round(4.0 / freq[i] / ts))]
+        t = np.arange(seg.size) * ts
+        cols = [np.ones_like(t), t, t * t]
+        for h in range(1, 6):
+            w = 2.0 * np.pi * h * freq[i] * t
+            cols += [np.cos(w), np.sin(w)]
+        c = np.linalg.lstsq(np.vstack(cols).T, seg, rcond=None)[0]
+        out[j] = np.hypot(c[3::2], c[4::2])
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--kind", default="solid", choices=("solid", "liquid"))
@@ -99,11 +118,30 @@ def main() -> None:
     for name, f in (("shipped rule", fdd),
                     ("no dominance test", fdd._replace(dft_dominance=0.0,
                                                        dft_dominance_confirmed=0.0))):
-        res = simulate(batch, plant, f, record_residuals=name == "shipped rule")
+        res = simulate(batch, plant, f, record_residuals=True)
         th = np.where(np.isfinite(res.theta_det), res.theta_det, np.inf)
         print(f"  {name:18s} theta_det > 1: {100 * np.mean(th > 1):.2f} %  worst "
               f"{th.max():.3f}  wrong bin: {100 * np.mean(~res.frequency_correct):.2f} %")
-        if res.residuals_id is not None:
+        if name == "no dominance test" and (~res.frequency_correct).any():
+            wrong = np.flatnonzero(~res.frequency_correct)
+            h = _harmonics(res, wrong, batch.fault.frequency_hz, fdd.ts_s)
+            rel = h[:, 1:].max(axis=1) / h[:, 0]
+            print(f"    its {wrong.size} wrong-bin runs: fundamental of r_id "
+                  f"{np.median(h[:, 0]):.2f} mm (median), largest of harmonics 2-5 / "
+                  f"fundamental: median {np.median(rel):.3f}, 90 % {np.quantile(rel, 0.9):.3f}, "
+                  f"max {rel.max():.3f}")
+            from clearance.fdd.dft import dft_grid_from_params
+
+            grid = dft_grid_from_params(f)
+            named = res.id_bin[wrong]
+            ok = named >= 0
+            cyc = (batch.fault.frequency_hz[wrong][ok]
+                   * grid.n_samples[named[ok]] * f.ts_s)
+            higher = grid.freq_hz[named[ok]] > batch.fault.frequency_hz[wrong][ok]
+            print(f"    named a higher bin in {int(higher.sum())} of {int(ok.sum())}; periods of "
+                  f"the OFC in the named bin's window: median {np.median(cyc):.2f}, 90 % "
+                  f"{np.quantile(cyc, 0.9):.2f}, max {cyc.max():.2f}")
+        if name == "shipped rule":
             s = np.abs(_slopes(res, fdd.ts_s))
             late = th > 1
             if late.any():

@@ -437,7 +437,7 @@ def format_summary(info: ClearanceInspection | Mapping[str, Any]) -> str:
 def _criteria_lines(rec: ClearanceInspection) -> list[str]:
     """The stage table of the summary: every stage of every criterion (points simulated
     inside Π, points outside it, worst value, run time), its validation and re-searches."""
-    lines = [f"{'criterion':<22} {'stage':<14} {'method':<24} {'evals':>7} {'outside':>7} "
+    lines = [f"{'criterion':<22} {'stage':<17} {'method':<24} {'evals':>7} {'outside':>7} "
              f"{'worst':>12} {'time':>8}"]
     # evals: points simulated (inside Π); outside: points outside Π, never simulated
     for name, c in rec.criteria.items():
@@ -449,18 +449,18 @@ def _criteria_lines(rec: ClearanceInspection) -> list[str]:
             if d.status != "complete":
                 mark += f" ({d.status})"
             out_pi = int(d.outside_envelope)
-            lines.append(f"{name if first else '':<22} {s:<14} {str(d.method):<24} "
+            lines.append(f"{name if first else '':<22} {s:<17} {str(d.method):<24} "
                          f"{d.evaluations - out_pi:>7} {out_pi:>7} {w:>12} {t:>8}{mark}")
             first = False
         v = rec.validation.get(name)
         if v:
-            lines.append(f"{'':<22} {'':<14} {v.text}")
+            lines.append(f"{'':<22} {'':<17} {v.text}")
         rsj = c.re_search
         if rsj and rsj.get("spread") is not None:
             reach = ", ".join(f"{r['stage']} " + ("—" if r["reach_1pct"] is None
                                                   else f"{r['reach_1pct']}")
                               for r in rsj["searches"])
-            lines.append(f"{'':<22} {'':<14} {rsj['n']} independent searches "
+            lines.append(f"{'':<22} {'':<17} {rsj['n']} independent searches "
                          f"({', '.join(rsj.get('spread_of', []))}), spread "
                          f"{rsj['spread']:.2%} (tolerance {rsj['tolerance']:.2%}); "
                          f"simulations to within 1 % of the bound: {reach}")
@@ -470,7 +470,7 @@ def _criteria_lines(rec: ClearanceInspection) -> list[str]:
                 f"{rule} rule {st['violations']['count']} "
                 f"({100 * st['violations']['fraction']:.3g} %), median {st['median']:.3g}"
                 for rule, st in rc["rules"].items() if st["runs"])
-            lines.append(f"{'':<22} {'':<14} {rc['violation']} in the same "
+            lines.append(f"{'':<22} {'':<17} {rc['violation']} in the same "
                          f"{rc['rules'][rc['own_rule']]['runs']} validation runs: {per}")
     return lines
 

@@ -522,6 +522,7 @@ def run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, ru
             report["p95_upper"] = None
             head = (f"the {report['n']} most critical of the validation's {cc.validation} "
                     f"points re-evaluated with {len(cc.reeval_noise_seeds)} fresh noise draws")
+            report["n"] = int(cc.validation)  # the sample's size; its worst re-evaluated
             report["text"] = (
                 f"{head}: worst {report['worst']:.6g}, not more critical than the search "
                 f"bound {search_bound:.6g} beyond {campaign.spread_tolerance:.0%}"

@@ -81,10 +81,15 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    m whose current window is partial (``K_m < N_m`` samples), ``rho_m = |Y_m - mean_m C_K|
    /(K_m/2)`` with ``C_K = sum_{i<K} W_m^i = (1 - W_m^K)/(1 - W_m)`` (from the bin's phase
    factor ``s = W^K``: O(1) per bin, no stored window).  A short bin's window sees only a
-   fraction of a slow oscillation; the fast edges, harmonics and drift of a slow OFC's
-   residual (a solid OFC's: the control law's reaction) then pass its amplitude test and bias
-   its gate, while the longer bins, still filling, already hold more of the slow component.
-   The test defers the short bin until the longer ones have spoken.  A bin one of whose
+   fraction of a slow oscillation: without the test, slow solid OFCs of the cruise band at
+   1-1.2 A_req(f) were named by a higher bin whose window held 0.84 periods of the OFC in the
+   median (450 of 453 wrong-bin runs; ``scripts/solid_identification_study.py``).  The
+   residual's leakage into that window passes the amplitude test, and the gate, whose terms
+   in a first window cover only its last L samples, misjudges the frequency; the harmonics
+   of those residuals are small (the largest of the 2nd-5th: 3.8 % of the fundamental in the
+   median, 13.8 % at most), so they are not the cause.  The longer bins, still filling,
+   already hold more of the slow component, and the test defers the short bin until they
+   have spoken.  A bin one of whose
    earlier full windows passed the amplitude and gate tests is *confirmed* and is tested with
    the smaller factor ``lambda_c`` (``dominance_confirmed``, ``dft_dominance_confirmed`` of the
    FDD file, in [0, lambda]; 0.4 shipped; 0 waives the test): with lambda a slow drift under a

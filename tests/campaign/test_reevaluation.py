@@ -156,6 +156,12 @@ def test_bounds_come_from_the_reevaluations(reevaluated):
             wa = rf.read_attrs(f"stages/{name}/worst")
             assert reeval_source(str(wa["stage"])) is not None
             assert wa["replay_value"] == wa["value"] == bound
+        # the validation record: the sample's size, its re-evaluated worst, no 3/n bound
+        ca = rf.read_attrs("stages/J_f")
+        vre = stage_rows(rf, "stages/J_f/validation.reeval")
+        assert ca["validation_n"] == 16 and ca["validation_worst"] == vre["value"].max()
+        assert not np.isfinite(ca["validation_p95_upper"])
+        assert "re-evaluated with 5 fresh noise draws" in str(ca["validation_text"])
         # the bounds of /results are the re-evaluated ones
         res = rf.read_attrs("results")
         assert res["J_f"] == rf.read_attrs("stages/J_f")["value"]
