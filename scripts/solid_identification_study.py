@@ -14,7 +14,7 @@ a least-squares fit of a quadratic trend plus the first five harmonics of the OF
 over four periods from the onset, the 2nd-5th harmonic amplitudes against the fundamental's.
 
     python scripts/solid_identification_study.py [--kind solid] [--n 3000] [--seed 11]
-        [--spread 0.2] [--threshold 0.7210664463450164]
+        [--spread 0.2] [--threshold 0.704498437394672]
 
 The default threshold is the one the shipped cruise clearance derived (results of
 ``clearance run campaigns/cruise-clearance.toml``).
@@ -108,7 +108,7 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=3000)
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--spread", type=float, default=0.2)
-    ap.add_argument("--threshold", type=float, default=0.7210664463450164)
+    ap.add_argument("--threshold", type=float, default=0.704498437394672)
     a = ap.parse_args()
     plant = load_plant()
     fdd = load_fdd()._replace(threshold=a.threshold)

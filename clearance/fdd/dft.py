@@ -82,8 +82,8 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    /(K_m/2)`` with ``C_K = sum_{i<K} W_m^i = (1 - W_m^K)/(1 - W_m)`` (from the bin's phase
    factor ``s = W^K``: O(1) per bin, no stored window).  A short bin's window sees only a
    fraction of a slow oscillation: without the test, slow solid OFCs of the cruise band at
-   1-1.2 A_req(f) were named by a higher bin whose window held 0.84 periods of the OFC in the
-   median (450 of 453 wrong-bin runs; ``scripts/solid_identification_study.py``).  The
+   1-1.2 A_req(f) were named by a higher bin whose window held 0.85 periods of the OFC in the
+   median (446 of 449 wrong-bin runs; ``scripts/solid_identification_study.py``).  The
    residual's leakage into that window passes the amplitude test, and the gate, whose terms
    in a first window cover only its last L samples, misjudges the frequency; the harmonics
    of those residuals are small (the largest of the 2nd-5th: 3.8 % of the fundamental in the
