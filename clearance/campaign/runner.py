@@ -461,19 +461,18 @@ def run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, ru
     done: list[tuple[str, str, float | None]] = []
     ran = False  # a stage (re)computed now: the worst case is taken again
 
-    def reevaluate(src: str, method: str) -> None:
-        # the bound of a re-evaluated criterion: its searches' best candidates again
+    def reevaluated(src: str) -> float | None:
+        # the value of stage src's re-evaluation (run now unless complete); None when src
+        # has no feasible point to re-evaluate
         nonlocal ran
         if stage_attrs(rf, f"{cg}/{src}").get("best_index", -1) < 0:
-            done.append((src, method, None))  # no feasible point: nothing to re-evaluate
-            return
+            return None
         g = f"{cg}/{reeval_stage(src)}"
         a = recheck_on_resume(rf, g, c.space, say)
         if a.get("status") != "complete":
             ran = True
             a = run_reevaluation(rf, cc, f"{cg}/{src}", g, re_eval, bar)
-        done.append((src, method, a.get("best_value") if a.get("best_index", -1) >= 0
-                     else None))
+        return a.get("best_value") if a.get("best_index", -1) >= 0 else None
 
     for s in cc.searches:
         g = f"{cg}/{s.name}"
@@ -488,11 +487,8 @@ def run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, ru
             out = run_search(s.method, prob, s.options, cc.search_seeds[s.name])
             a = prob.finish(out)
             pb.close(best_note(a))
-        if cc.reevaluated:
-            reevaluate(s.name, s.method)
-        else:
-            done.append((s.name, s.method, a.get("best_value") if a.get("best_index", -1) >= 0
-                         else None))
+        own = a.get("best_value") if a.get("best_index", -1) >= 0 else None
+        done.append((s.name, s.method, reevaluated(s.name) if cc.reevaluated else own))
     bounds = [v for _, _, v in done if v is not None]
     if not bounds:
         raise ConfigError(f"{c.name}: no search found a feasible point inside the envelope")
@@ -511,8 +507,7 @@ def run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, ru
             a = prob.finish(out)
             pb.close(best_note(a))
         if cc.reevaluated:  # the validation's most critical points, re-evaluated alike
-            reevaluate("validation", "validation")
-            done.pop()
+            reevaluated("validation")
             g = f"{cg}/{reeval_stage('validation')}"
         rows = stage_rows(rf, g)
         vals = rows["value"][rows["feasible"] == 1]
