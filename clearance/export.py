@@ -12,6 +12,8 @@ table opens in pandas, a spreadsheet or any CSV reader without this package::
     maneuver_kind, maneuver_start_s,           the manoeuvre by name, its parameters in
     maneuver_amplitude_stick, ...              physical units (empty where the kind has none)
     wind_kind, wind_intensity, wind_seed       "none" / "dryden", "light" | "moderate" | ...
+    gust_length_m, gust_onset_s,               the 1-cosine gust, of a criterion with a gust
+    gust_vertical_frac_uds, ...                class (fractions of U_ds; empty without one)
     fault_case, fault_kind, fault_amplitude_mm,
     fault_frequency_hz, fault_phase_deg,       the OFC (empty for the false-alarm criterion)
     fault_onset_s, t_detec_s

@@ -285,6 +285,13 @@ def unit_suffixed(key: str, unit: str) -> str:
     return key if not suf or key.endswith(suf) else key + suf
 
 
+#: Export columns of the discrete gust of a criterion with a gust class (the scenario's
+#: ``[wind]`` keys: gradient distance [m], onset [s], vertical and longitudinal as signed
+#: fractions of the design gust velocity U_ds).
+GUST_COLUMNS = {"gust_length_m": "length_m", "gust_onset_s": "onset_s",
+                "gust_vertical_frac_uds": "vertical", "gust_longitudinal_frac_uds": "longitudinal"}
+
+
 def decode_rows(name: str, stages: list[tuple[str, Any, np.ndarray]], criterion: Any, *,
                 include_unsimulated: bool = False, reeval_seeds: tuple[int, ...] = ()
                 ) -> tuple[list[str], list[dict[str, Any]], int]:
@@ -322,7 +329,9 @@ def decode_rows(name: str, stages: list[tuple[str, Any, np.ndarray]], criterion:
                + [f"value_seed_{s}" for s in reeval_seeds if s not in seeds]
                + [f"flight_{k}" for k in FLIGHT] + [f"errors_{k}" for k in FLIGHT]
                + ["maneuver_kind"] + [col for col, _ in man_cols.values()]
-               + ["wind_kind", "wind_intensity", "wind_seed", "fault_case", "fault_kind",
+               + ["wind_kind", "wind_intensity", "wind_seed"]
+               + (list(GUST_COLUMNS) if space.spec.gust else [])
+               + ["fault_case", "fault_kind",
                   "fault_amplitude_mm", "fault_frequency_hz", "fault_phase_deg",
                   "fault_onset_s", "t_detec_s"])
     rows: list[dict[str, Any]] = []
@@ -374,6 +383,9 @@ def _row(name: str, stage: str, method: str, r: Any, i: int, simulated: bool, sp
     out["wind_kind"] = w["kind"]
     out["wind_intensity"] = w.get("intensity", "none")
     out["wind_seed"] = int(w["seed"])
+    if space.spec.gust:  # the 1-cosine gust (empty when the row has none)
+        for col, key in GUST_COLUMNS.items():
+            out[col] = w.get(key)
     f = scen.fault
     out["fault_kind"] = f["kind"]
     if f["kind"] == "none":

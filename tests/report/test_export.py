@@ -63,6 +63,13 @@ def test_csv_rows_match_the_file(quick_results, tmp_path, crit):
         assert w[f"flight_{k}"] == pytest.approx(v, rel=1e-12)
     assert w["maneuver_kind"] == worst["maneuver"]["kind"]
     assert w["wind_kind"] == worst["wind"]["kind"]
+    # a criterion with a gust class exports the gust (quick.toml's J_f has one)
+    gust_cols = ["gust_length_m", "gust_onset_s", "gust_vertical_frac_uds",
+                 "gust_longitudinal_frac_uds"]
+    assert all(c in df.columns for c in gust_cols) == (crit == "J_f")
+    if crit == "J_f" and "length_m" in worst["wind"]:
+        assert w["gust_length_m"] == pytest.approx(worst["wind"]["length_m"], rel=1e-12)
+        assert w["gust_vertical_frac_uds"] == pytest.approx(worst["wind"]["vertical"], rel=1e-12)
     if crit == "J_f":
         assert df["fault_kind"].eq("none").all() and df["fault_amplitude_mm"].isna().all()
     else:
