@@ -229,3 +229,33 @@ def test_inspect_report_and_export_read_a_reevaluated_file(reevaluated, tmp_path
     assert main(["export-evaluations", str(out), "J_f", "-o", str(csv)]) == 0
     head = csv.read_text(encoding="utf-8").splitlines()[0].split(",")
     assert sum(h.startswith("value_seed_") for h in head) == 2 + 5
+
+
+def test_an_interrupted_reevaluation_resumes_to_the_same_bound(reevaluated, tmp_path):
+    """A re-evaluation stage cut after its first committed row (a stopped run) is continued by
+    --resume: its points replay the stored row, and the bound and the stage rows are those of
+    the uninterrupted run, bit for bit."""
+    c, out = reevaluated
+    stopped = tmp_path / "stopped.h5"
+    shutil.copy(out, stopped)
+    with h5py.File(stopped, "r+") as f:
+        g = f["stages/J_f/de.r2.reeval"]
+        g.attrs["status"] = "partial"
+        g.attrs["n_committed"] = 1
+        del g["history"]
+        del f["stages/J_f/worst"]
+        f.attrs["status"] = "running"
+    run_campaign(c, stopped, resume=True, quiet=True, stream=open(os.devnull, "w"))
+    a, b = open_results(out, "r"), open_results(stopped, "r")
+    try:
+        ra = stage_rows(a, "stages/J_f/de.r2.reeval")
+        rb = stage_rows(b, "stages/J_f/de.r2.reeval")
+        assert len(rb) == len(ra) == 3
+        assert np.array_equal(ra["x"], rb["x"]) and np.array_equal(ra["seed_values"],
+                                                                   rb["seed_values"])
+        assert a.read_attrs("stages/J_f")["value"] == b.read_attrs("stages/J_f")["value"]
+        assert b.read_attrs("stages/J_f/worst")["value"] == a.read_attrs(
+            "stages/J_f/worst")["value"]
+    finally:
+        a.close()
+        b.close()
