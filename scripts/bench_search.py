@@ -21,9 +21,13 @@ generations.  This is a measurement tool: the shipped budgets are chosen from it
 ``--reevaluate K S`` also re-evaluates each run's K most critical distinct candidates with S
 fresh noise draws, as a campaign's ``reevaluation`` stages do
 (:func:`clearance.campaign.reevaluation_points`), and gives the same table for those values
-(its best-known value is the best re-evaluated one).  ``--common-noise W`` replaces the
-criterion by its common-random-numbers variant: every candidate with the criterion's base
-noise seeds themselves and the turbulence realisation ``wind.seed`` restricted to 0..W-1.
+(its best-known value is the best re-evaluated one).  With ``--reevaluate-wind W`` each
+candidate is re-evaluated in W fresh turbulence realisations (its ``wind.seed`` replaced) x S
+noise draws, and its value is the (q, c) order statistic over all W·S runs: the turbulence
+treated as a random disturbance like the noise, not as a searched realisation.
+``--common-noise W`` replaces the criterion by its common-random-numbers variant: every
+candidate with the criterion's base noise seeds themselves and the turbulence realisation
+``wind.seed`` restricted to 0..W-1.
 """
 
 from __future__ import annotations
@@ -119,8 +123,9 @@ def _reevaluation_criterion(seed: int, c: Any, n: int) -> Any:
 
 
 def _reevaluate(prob: BenchProblem, c: Any, rc: Any, k: int, fdd: Any, plant: Any,
-                runner: Any) -> dict[str, Any]:
-    """The run's ``k`` most critical distinct candidates re-evaluated with ``rc``."""
+                runner: Any, winds: int = 0) -> dict[str, Any]:
+    """The run's ``k`` most critical distinct candidates re-evaluated with ``rc`` (in ``winds``
+    fresh turbulence realisations each when > 0, module docstring)."""
     from clearance.campaign import reevaluation_points
     from clearance.search.criteria import CriterionEvaluator
     from clearance.search.stage import row_dtype
@@ -135,8 +140,35 @@ def _reevaluate(prob: BenchProblem, c: Any, rc: Any, k: int, fdd: Any, plant: An
     X = reevaluation_points(rows, c, k)
     if X.shape[0] == 0:
         return {"value": None, "simulations": 0}
+    if winds > 0:
+        return _reevaluate_winds(X, c, rc, winds, fdd, plant, runner)
     e = CriterionEvaluator(rc, plant, fdd, runner)(X)
     v = e.values[e.ok]
+    best = (float(v.max()) if c.sense > 0 else float(v.min())) if v.size else None
+    return {"value": best, "simulations": int(e.ok.sum()) * len(rc.noise_seeds)}
+
+
+def _reevaluate_winds(X: np.ndarray, c: Any, rc: Any, winds: int, fdd: Any, plant: Any,
+                      runner: Any) -> dict[str, Any]:
+    """:func:`_reevaluate` over ``winds`` fresh turbulence realisations per candidate: the
+    (q, c) order statistic of all winds x noise draws of each candidate, the most critical."""
+    from clearance.search.criteria import CriterionEvaluator, order_rank
+
+    names = list(c.space.names)
+    if "wind.seed" not in names:
+        raise SystemExit(f"{c.name}: no wind.seed variable to redraw (--reevaluate-wind)")
+    j = names.index("wind.seed")
+    rng = np.random.default_rng(zlib.crc32(f"bench/{c.name}/winds".encode()))
+    Xw = np.repeat(X, winds, axis=0)
+    Xw[:, j] = rng.integers(0, int(c.space.xu[j]) + 1, size=Xw.shape[0])
+    e = CriterionEvaluator(rc, plant, fdd, runner)(Xw)
+    sv = e.seed_values.reshape(X.shape[0], winds * len(rc.noise_seeds))
+    ok = e.ok.reshape(X.shape[0], winds).all(axis=1)
+    rank = order_rank(sv.shape[1], float(rc.quantile), float(rc.confidence or 0.0)) \
+        if rc.quantile is not None else 1
+    srt = np.sort(sv, axis=1)
+    val = srt[:, -rank] if c.sense > 0 else srt[:, rank - 1]
+    v = val[ok]
     best = (float(v.max()) if c.sense > 0 else float(v.min())) if v.size else None
     return {"value": best, "simulations": int(e.ok.sum()) * len(rc.noise_seeds)}
 
@@ -173,6 +205,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", default=None, metavar="OUT.json")
     p.add_argument("--reevaluate", nargs=2, type=int, default=None, metavar=("K", "S"),
                    help="re-evaluate each run's K best candidates with S fresh noise draws")
+    p.add_argument("--reevaluate-wind", type=int, default=0, metavar="W",
+                   help="with --reevaluate: W fresh turbulence realisations per candidate")
     p.add_argument("--common-noise", type=int, default=None, metavar="W",
                    help="common random numbers: the base noise seeds for every candidate, "
                         "wind.seed in 0..W-1")
@@ -226,7 +260,8 @@ def main(argv: list[str] | None = None) -> int:
                            "message": o.message}
                     if rc is not None:
                         run["reevaluated"] = _reevaluate(prob, c, rc, a.reevaluate[0], fdd,
-                                                         camp.plant, runner)
+                                                         camp.plant, runner,
+                                                         a.reevaluate_wind)
                     runs.append(run)
                     extra = (f", re-evaluated {run['reevaluated']['value']!r}"
                              if rc is not None else "")
@@ -263,7 +298,9 @@ def main(argv: list[str] | None = None) -> int:
                     t["within_1pct"] += ok
                 out["criteria"][c.name].update(reevaluated_best_known=rknown,
                                                reevaluated=rtable)
-                print(f"{c.name} re-evaluated ({a.reevaluate[0]} points x "
+                winds = (f"{a.reevaluate_wind} fresh turbulence realisations x "
+                         if a.reevaluate_wind else "")
+                print(f"{c.name} re-evaluated ({a.reevaluate[0]} points x {winds}"
                       f"{a.reevaluate[1]} draws): best known {rknown:.6g}")
                 _print_table(rtable)
     if a.json:

@@ -63,3 +63,15 @@ def test_bench_search_reevaluation_and_common_noise(tmp_path, capsys):
     assert (crn.seeds_of(X) == np.asarray(crit.noise_seeds)).all()
     i = crn.space.names.index("wind.seed")
     assert crn.space.xu[i] == 3
+
+
+def test_bench_search_reevaluation_over_fresh_winds(tmp_path):
+    """--reevaluate-wind W: each re-evaluated candidate in W fresh turbulence realisations x S
+    noise draws (K x W x S simulations), its value an order statistic over all W·S runs."""
+    out = tmp_path / "w.json"
+    code = _script().main([str(tiny(tmp_path)), "--criteria", "J_f", "--searches", "de",
+                           "--seeds", "1", "--reevaluate", "2", "3", "--reevaluate-wind", "2",
+                           "--json", str(out)])
+    assert code == 0
+    r = json.loads(out.read_text())["criteria"]["J_f"]["runs"][0]["reevaluated"]
+    assert r["simulations"] == 2 * 2 * 3 and r["value"] is not None
