@@ -176,7 +176,7 @@ def _verify_clearance(view: Any, root: dict[str, Any], camp: Any, ck: _Checks, l
             n_resim += n
             if ok and sample > 0:
                 n_resim += _check_sample(c, camp, fdd, runner, rows_of, sample, rng, ck, pre,
-                                         lambda st, cc=cc: _stage_criterion(cc, st))
+                                         cc.stage_criterion)
     _check_results(view, camp, ck, pre)
     return n_resim
 
@@ -216,13 +216,6 @@ def _planned_stages(cc: Any) -> list[tuple[str, str, dict[str, Any], int]]:
         else:
             stages.append((name, *opts[name]))
     return stages
-
-
-def _stage_criterion(cc: Any, stage: str) -> Any:
-    """The criterion whose noise seeds the runs of ``stage`` used."""
-    from clearance.campaign.spec import reeval_source
-
-    return cc.reeval_criterion if reeval_source(stage) is not None else cc.criterion
 
 
 def _check_stages(view: Any, cc: Any, ck: _Checks, pre: str) -> dict[str, np.ndarray] | None:

@@ -152,7 +152,9 @@ def _reevaluate_winds(X: np.ndarray, c: Any, rc: Any, winds: int, fdd: Any, plan
                       runner: Any) -> dict[str, Any]:
     """:func:`_reevaluate` over ``winds`` fresh turbulence realisations per candidate: the
     (q, c) order statistic of all winds x noise draws of each candidate, the most critical."""
-    from clearance.search.criteria import CriterionEvaluator, order_rank
+    import dataclasses
+
+    from clearance.search.criteria import CriterionEvaluator
 
     names = list(c.space.names)
     if "wind.seed" not in names:
@@ -164,11 +166,9 @@ def _reevaluate_winds(X: np.ndarray, c: Any, rc: Any, winds: int, fdd: Any, plan
     e = CriterionEvaluator(rc, plant, fdd, runner)(Xw)
     sv = e.seed_values.reshape(X.shape[0], winds * len(rc.noise_seeds))
     ok = e.ok.reshape(X.shape[0], winds).all(axis=1)
-    rank = order_rank(sv.shape[1], float(rc.quantile), float(rc.confidence or 0.0)) \
-        if rc.quantile is not None else 1
-    srt = np.sort(sv, axis=1)
-    val = srt[:, -rank] if c.sense > 0 else srt[:, rank - 1]
-    v = val[ok]
+    # the criterion's own order statistic, over all winds x noise draws of a candidate
+    pooled = dataclasses.replace(rc, noise_seeds=tuple(range(1, sv.shape[1] + 1)))
+    v = pooled.reduce(sv[ok])[0]
     best = (float(v.max()) if c.sense > 0 else float(v.min())) if v.size else None
     return {"value": best, "simulations": int(e.ok.sum()) * len(rc.noise_seeds)}
 

@@ -35,7 +35,6 @@ from clearance.campaign.spec import (
     REPEATED_METHODS,
     Campaign,
     CriterionConfig,
-    reeval_source,
     reeval_stage,
 )
 from clearance.config import (
@@ -748,8 +747,7 @@ def _worst_case(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, stag
     g = layout.worst_group(cc.name)
     if stage_attrs(rf, g).get("status") == "complete":
         return
-    # the stage's own criterion: a re-evaluation stage's runs have its noise seeds
-    c = cc.reeval_criterion if reeval_source(stage) is not None else cc.criterion
+    c = cc.stage_criterion(stage)  # a re-evaluation stage's runs have its noise seeds
     sa = rf.read_attrs(layout.stage_group(c.name, stage))
     x = np.asarray(sa["best_x"], float)
     seed_idx = int(sa["best_worst_seed"])

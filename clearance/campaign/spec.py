@@ -159,6 +159,11 @@ class CriterionConfig:
         coordinates, as the searches' are, so independent of every search's draws)."""
         return dataclasses.replace(self.criterion, noise_seeds=self.reeval_noise_seeds)
 
+    def stage_criterion(self, stage: str) -> Criterion:
+        """The criterion whose noise seeds the runs of ``stage`` used: the re-evaluation
+        criterion for a ``<stage>.reeval``, the criterion itself for any other stage."""
+        return self.reeval_criterion if reeval_source(stage) is not None else self.criterion
+
     def stage_plan(self) -> list[tuple[str, str, Criterion]]:
         """``(stage, method, criterion)`` of every stage of the criterion, in run order: each
         search, followed by its re-evaluation ``<search>.reeval`` (when
