@@ -281,11 +281,10 @@ class WorstCase:
         result : clearance.simulation.result.SimulationResult
             The run (one scenario; with its time history when ``history``).
         """
-        from clearance.search.space import SearchSpace
         from clearance.simulation.engine import simulate
 
-        c = self.campaign.criterion(self.criterion).criterion
-        batch = SearchSpace.with_noise(c.space.decode(self.x[None, :]), [self.noise_seed])
+        c = self.campaign.criterion(self.criterion).stage_criterion(self.stage)
+        batch = c.batch(self.x[None, :], [[self.noise_seed]])
         fdd = self.campaign.fdd._replace(threshold=float(self.threshold))
         res = simulate(batch, self.campaign.plant, fdd, history=[0] if history else ())
         return float(c.scenario_values(res)[0]), res
@@ -516,7 +515,8 @@ class Results:
         cc = self.campaign(criterion).criterion(name)
         columns, rows, skipped = decode_rows(name, stages, cc.criterion,
                                              include_unsimulated=include_unsimulated,
-                                             reeval_seeds=tuple(cc.reeval_noise_seeds))
+                                             reeval_seeds=tuple(cc.reeval_noise_seeds),
+                                             reeval_fresh_wind=cc.reeval_fresh_wind)
         return Evaluations(criterion=criterion, stages=tuple(s for s, _, _ in stages),
                            columns=tuple(columns), rows=tuple(rows), not_simulated=skipped,
                            noise_seeds=tuple(int(s) for s in cc.criterion.noise_seeds),

@@ -172,7 +172,7 @@ def _verify_clearance(view: Any, root: dict[str, Any], camp: Any, ck: _Checks, l
             worst = _check_bound(cc, ca, rows_of, ck, pre)
             if worst is None:
                 continue
-            ok, n = _check_worst(view, c, camp, fdd, rows_of, worst, ck, pre)
+            ok, n = _check_worst(view, cc, camp, fdd, rows_of, worst, ck, pre)
             n_resim += n
             if ok and sample > 0:
                 n_resim += _check_sample(c, camp, fdd, runner, rows_of, sample, rng, ck, pre,
@@ -211,8 +211,11 @@ def _planned_stages(cc: Any) -> list[tuple[str, str, dict[str, Any], int]]:
     stages = []
     for name, method, _crit in cc.stage_plan():
         if method == "reevaluation":
-            stages.append((name, method, {"points": int(cc.reevaluation_points),
-                                          "noise_seeds": len(cc.reeval_noise_seeds)}, 0))
+            ro = {"points": int(cc.reevaluation_points),
+                  "noise_seeds": len(cc.reeval_noise_seeds)}
+            if cc.reeval_fresh_wind:
+                ro["fresh_wind"] = True
+            stages.append((name, method, ro, 0))
         else:
             stages.append((name, *opts[name]))
     return stages
@@ -311,13 +314,13 @@ def _check_bound(cc: Any, ca: Mapping[str, Any], rows_of: dict[str, np.ndarray],
     return worst
 
 
-def _check_worst(view: Any, c: Any, camp: Any, fdd: Any, rows_of: dict[str, np.ndarray],
+def _check_worst(view: Any, cc: Any, camp: Any, fdd: Any, rows_of: dict[str, np.ndarray],
                  worst: float, ck: _Checks, pre: str) -> tuple[bool, int]:
-    """Check 4: the stored worst case is a row of the stage it names and re-simulates to the
-    stored value and bound; returns (passed, simulations run)."""
-    from clearance.search.space import SearchSpace
+    """Check 4: the stored worst case is a row of the stage it names and re-simulates (with
+    that stage's criterion) to the stored value and bound; returns (passed, simulations run)."""
     from clearance.simulation.engine import simulate
 
+    c = cc.criterion
     wg = layout.worst_group(c.name)
     if not view.has(wg) or view.read_attrs(wg).get("status") != "complete":
         ck.add(f"{pre}{c.name}/worst", False, f"{pre}{c.name}: worst case not stored")
@@ -331,7 +334,7 @@ def _check_worst(view: Any, c: Any, camp: Any, fdd: Any, rows_of: dict[str, np.n
                f"is not row {idx} of stage {wa.get('stage')}")
         return False, 0
     ns = int(wa.get("noise_seed", -1))
-    batch = SearchSpace.with_noise(c.space.decode(x[None, :]), [ns])
+    batch = cc.stage_criterion(str(wa.get("stage"))).batch(x[None, :], [[ns]])
     wfdd = fdd._replace(threshold=float(wa.get("threshold", fdd.threshold)))
     res = simulate(batch, camp.plant, wfdd, history=[0])
     got = float(c.scenario_values(res)[0])

@@ -25,6 +25,8 @@ fresh noise draws, as a campaign's ``reevaluation`` stages do
 candidate is re-evaluated in W fresh turbulence realisations (its ``wind.seed`` replaced) x S
 noise draws, and its value is the (q, c) order statistic over all W·S runs: the turbulence
 treated as a random disturbance like the noise, not as a searched realisation.
+``--fresh-wind`` (with ``--reevaluate K S``) draws each of the S runs in its own turbulence
+realisation, exactly as a campaign's ``reevaluation = { ..., fresh_wind = true }`` does.
 ``--common-noise W`` replaces the criterion by its common-random-numbers variant: every
 candidate with the criterion's base noise seeds themselves and the turbulence realisation
 ``wind.seed`` restricted to 0..W-1.
@@ -112,14 +114,17 @@ def _common_noise(c: Any, w: int) -> Any:
     return dataclasses.replace(c, space=sp, fresh_noise=False)
 
 
-def _reevaluation_criterion(seed: int, c: Any, n: int) -> Any:
-    """``c`` with ``n`` re-evaluation noise seeds of the benchmark's own (fresh per point)."""
+def _reevaluation_criterion(seed: int, c: Any, n: int, fresh_wind: bool = False) -> Any:
+    """``c`` with ``n`` re-evaluation noise seeds of the benchmark's own (fresh per point);
+    with ``fresh_wind`` each draw in its own turbulence realisation, as a campaign's
+    ``reevaluation = { ..., fresh_wind = true }`` (:attr:`Criterion.fresh_wind`)."""
     import dataclasses
 
     from clearance.search.criteria import noise_seed_set
 
     seq = np.random.SeedSequence([seed, zlib.crc32(f"bench/{c.name}/reevaluation".encode())])
-    return dataclasses.replace(c, noise_seeds=noise_seed_set(seq, n), fresh_noise=True)
+    return dataclasses.replace(c, noise_seeds=noise_seed_set(seq, n), fresh_noise=True,
+                               fresh_wind=bool(fresh_wind))
 
 
 def _reevaluate(prob: BenchProblem, c: Any, rc: Any, k: int, fdd: Any, plant: Any,
@@ -207,6 +212,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="re-evaluate each run's K best candidates with S fresh noise draws")
     p.add_argument("--reevaluate-wind", type=int, default=0, metavar="W",
                    help="with --reevaluate: W fresh turbulence realisations per candidate")
+    p.add_argument("--fresh-wind", action="store_true",
+                   help="with --reevaluate: each of the S draws in its own turbulence "
+                        "realisation (the campaign's reevaluation fresh_wind = true)")
     p.add_argument("--common-noise", type=int, default=None, metavar="W",
                    help="common random numbers: the base noise seeds for every candidate, "
                         "wind.seed in 0..W-1")
@@ -233,7 +241,10 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             if a.common_noise is not None:
                 c = _common_noise(c, a.common_noise)
-            rc = (_reevaluation_criterion(camp.seed, c, a.reevaluate[1])
+            if a.fresh_wind and (not a.reevaluate or "wind.seed" not in c.space.names):
+                raise SystemExit(f"{c.name}: --fresh-wind needs --reevaluate and a "
+                                 "turbulence class (a wind.seed variable)")
+            rc = (_reevaluation_criterion(camp.seed, c, a.reevaluate[1], a.fresh_wind)
                   if a.reevaluate else None)
             fdd = camp.fdd
             if c.kind == "detection_time" and a.threshold is not None:
@@ -299,7 +310,8 @@ def main(argv: list[str] | None = None) -> int:
                 out["criteria"][c.name].update(reevaluated_best_known=rknown,
                                                reevaluated=rtable)
                 winds = (f"{a.reevaluate_wind} fresh turbulence realisations x "
-                         if a.reevaluate_wind else "")
+                         if a.reevaluate_wind else
+                         "a fresh turbulence realisation per draw, " if a.fresh_wind else "")
                 print(f"{c.name} re-evaluated ({a.reevaluate[0]} points x {winds}"
                       f"{a.reevaluate[1]} draws): best known {rknown:.6g}")
                 _print_table(rtable)

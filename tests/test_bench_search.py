@@ -75,3 +75,21 @@ def test_bench_search_reevaluation_over_fresh_winds(tmp_path):
     assert code == 0
     r = json.loads(out.read_text())["criteria"]["J_f"]["runs"][0]["reevaluated"]
     assert r["simulations"] == 2 * 2 * 3 and r["value"] is not None
+
+
+def test_bench_search_fresh_wind_is_the_campaigns_reevaluation(tmp_path):
+    """--fresh-wind: the re-evaluation criterion is the campaign's fresh-wind one (each draw in
+    its own realisation): K x S simulations, and a value other than the plain re-evaluation's
+    of the same points and noise seeds."""
+    vals = {}
+    for flag in ([], ["--fresh-wind"]):
+        out = tmp_path / f"f{len(flag)}.json"
+        code = _script().main([str(tiny(tmp_path)), "--criteria", "J_f", "--searches", "de",
+                               "--seeds", "1", "--reevaluate", "2", "5", "--json", str(out),
+                               *flag])
+        assert code == 0
+        r = json.loads(out.read_text())["criteria"]["J_f"]["runs"][0]
+        assert r["reevaluated"]["simulations"] == 2 * 5
+        vals[bool(flag)] = (r["value"], r["reevaluated"]["value"])
+    assert vals[True][0] == vals[False][0]  # the same search
+    assert vals[True][1] != vals[False][1]  # re-evaluated in other realisations

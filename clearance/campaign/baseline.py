@@ -158,9 +158,8 @@ def _criterion_runs(
 ) -> dict[str, np.ndarray]:
     """Simulate the points X with every noise seed; both monitors' per-run outputs."""
     from clearance.fdd.baseline import baseline_detect, baseline_filters
-    from clearance.search.space import SearchSpace
 
-    batch = SearchSpace.with_noise(c.space.decode(X), c.seeds_of(X))
+    batch = c.batch(X)
     res = _simulate(batch, plant, fdd)
     ts = float(fdd.ts_s)
     n, nf, win = _steps(batch, ts)
@@ -454,7 +453,8 @@ def baseline_clearance(
             out["cases"].append(entry)
             w = _complete_worst(rf, c.name)
             if amplitudes and w is not None:
-                amp_cases.append((entry, _amplitude_case(c, w, camp.fdd)))
+                amp_cases.append((entry, _amplitude_case(cc.stage_criterion(str(w["stage"])),
+                                                         w, camp.fdd)))
     if amp_cases:
         say(f"baseline: smallest detectable amplitudes of {len(amp_cases)} cases")
         _add_amplitudes(amp_cases, camp.plant, params)
@@ -524,10 +524,7 @@ def _complete_worst(rf: Any, name: str) -> dict[str, Any] | None:
 def _amplitude_case(c: Any, w: Mapping[str, Any], fdd: Any) -> dict[str, Any]:
     """The amplitude scan's case of a ϑ_det criterion: its stored worst scenario (point and
     noise seed), amplitude and FDD at the worst case's threshold."""
-    from clearance.search.space import SearchSpace
-
-    b1 = SearchSpace.with_noise(c.space.decode(np.asarray(w["x"], float)[None, :]),
-                                [int(w["noise_seed"])])
+    b1 = c.batch(np.asarray(w["x"], float)[None, :], [[int(w["noise_seed"])]])
     return {"batch": b1, "amplitude_mm": float(w["amplitude_mm"]),
             "fdd": fdd._replace(threshold=float(w["threshold"]))}
 

@@ -293,7 +293,8 @@ GUST_COLUMNS = {"gust_length_m": "length_m", "gust_onset_s": "onset_s",
 
 
 def decode_rows(name: str, stages: list[tuple[str, Any, np.ndarray]], criterion: Any, *,
-                include_unsimulated: bool = False, reeval_seeds: tuple[int, ...] = ()
+                include_unsimulated: bool = False, reeval_seeds: tuple[int, ...] = (),
+                reeval_fresh_wind: bool = False
                 ) -> tuple[list[str], list[dict[str, Any]], int]:
     """Decode the stored rows of criterion ``name``'s stages into table rows.
 
@@ -310,6 +311,9 @@ def decode_rows(name: str, stages: list[tuple[str, Any, np.ndarray]], criterion:
     reeval_seeds
         The noise seeds of the criterion's re-evaluation stages (``<stage>.reeval``): their
         per-seed columns follow the searches' (each row fills those of its own stage).
+    reeval_fresh_wind
+        Whether those stages ran each draw in a fresh turbulence realisation
+        (``fresh_wind``): their rows then have no single ``wind_seed`` (empty).
 
     Returns
     -------
@@ -345,10 +349,13 @@ def decode_rows(name: str, stages: list[tuple[str, Any, np.ndarray]], criterion:
         # one decode of the stage's points (SearchSpace.scenario_tables), not one per row
         X = np.asarray(ev["x"], float).reshape(len(ev), -1)[keep]
         tables = space.scenario_tables(X, seeds[0] if seeds else 0) if keep.size else []
-        own = tuple(int(x) for x in reeval_seeds) if str(method) == "reevaluation" else seeds
+        re = str(method) == "reevaluation"
+        own = tuple(int(x) for x in reeval_seeds) if re else seeds
         for i, tab in zip(keep, tables):
             rows.append(_row(name, stage, str(method), ev[i], int(i), bool(sim[i]), space,
                              own, man_cols, SimpleNamespace(**tab)))
+            if re and reeval_fresh_wind:  # every draw had its own realisation
+                rows[-1]["wind_seed"] = None
     return columns, rows, skipped
 
 

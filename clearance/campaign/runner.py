@@ -50,7 +50,6 @@ from clearance.search.optimizers import (
     expected_evaluations,
     run_search,
 )
-from clearance.search.space import SearchSpace
 
 _num = finite_or_none
 
@@ -515,7 +514,9 @@ def run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, ru
         if cc.reevaluated:  # K points selected from the sample: no 3/n bound
             report["p95_upper"] = None
             head = (f"the {report['n']} most critical of the validation's {cc.validation} "
-                    f"points re-evaluated with {len(cc.reeval_noise_seeds)} fresh noise draws")
+                    f"points re-evaluated with {len(cc.reeval_noise_seeds)} fresh noise draws"
+                    + (" (each in a fresh turbulence realisation)" if cc.reeval_fresh_wind
+                       else ""))
             report["n"] = int(cc.validation)  # the sample's size; its worst re-evaluated
             report["text"] = (
                 f"{head}: worst {report['worst']:.6g}, not more critical than the search "
@@ -591,9 +592,10 @@ def run_reevaluation(rf: Any, cc: CriterionConfig, src_group: str, group: str, e
     simulated with the re-evaluation noise seeds (one batch per 64 points); returns its
     summary attributes.
 
-    Its method is ``"reevaluation"`` with options ``points``, ``noise_seeds`` and
-    ``samples`` (the number of points taken), so that the stage checks
-    (:func:`clearance.search.stage.check_stage`) know how many rows it must hold.
+    Its method is ``"reevaluation"`` with options ``points``, ``noise_seeds``,
+    ``samples`` (the number of points taken) and ``fresh_wind`` (when true), so that the
+    stage checks (:func:`clearance.search.stage.check_stage`) know how many rows it must
+    hold.
     """
     from clearance.search.stage import RecordedProblem, stage_rows
 
@@ -603,6 +605,8 @@ def run_reevaluation(rf: Any, cc: CriterionConfig, src_group: str, group: str, e
     pb = bar(f"{cc.name}/{name}", X.shape[0])
     opts = {"points": int(cc.reevaluation_points), "noise_seeds": len(rc.noise_seeds),
             "samples": int(X.shape[0])}
+    if rc.fresh_wind:  # each draw in its own turbulence realisation (Criterion.fresh_wind)
+        opts["fresh_wind"] = True
     prob = RecordedProblem(rc, evaluator, rf, group, progress=pb, attrs={
         "method": "reevaluation", "options_json": json.dumps(opts, sort_keys=True),
         "seed": 0, "source": src_group.rsplit("/", 1)[-1]})
@@ -624,19 +628,23 @@ def _noise_check(rf: Any, cc: CriterionConfig, fdd: Any, runner: Any, stage: str
     if a.get("status") != "complete":
         sa = rf.read_attrs(layout.stage_group(c.name, stage))
         bound = float(rf.read_attrs(layout.criterion_group(c.name))["value"])
-        res = noise_check(c, np.asarray(sa["best_x"], float), bound, cc.noise_check,
+        # the worst stage's criterion: with fresh_wind the draws also redraw the turbulence
+        res = noise_check(cc.stage_criterion(stage), np.asarray(sa["best_x"], float), bound,
+                          cc.noise_check,
                           cc.noise_check_seed, runner, fdd)
         rf.write_attrs(g, {"json": json.dumps(res), "status": "complete"})
         rf.flush()
         a = stage_attrs(rf, g)
     res = json.loads(a["json"])
     b = res["beyond_bound"]
-    say(f"{c.name}: noise check at the worst case, {res['draws']} fresh noise draws: "
+    what = ("noise and turbulence draws" if cc.stage_criterion(stage).fresh_wind
+            else "noise draws")
+    say(f"{c.name}: noise check at the worst case, {res['draws']} fresh {what}: "
         f"{b['count']} beyond the bound ({100 * b['fraction']:.2f} %, 95 % CI "
         f"{100 * b['ci95'][0]:.2f}-{100 * b['ci95'][1]:.2f} %; the stated quantile allows "
         f"{100 * (res['expected_at_most'] or 0):.0f} %)")
     if not res["consistent"]:
-        return [f"{c.name}: noise check: {100 * b['fraction']:.2f} % of fresh noise draws at the "
+        return [f"{c.name}: noise check: {100 * b['fraction']:.2f} % of fresh {what} at the "
                 f"worst case exceed the bound, more than the stated quantile allows "
                 f"({100 * res['expected_at_most']:.0f} %)"]
     return []
@@ -752,13 +760,13 @@ def _worst_case(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, stag
     x = np.asarray(sa["best_x"], float)
     seed_idx = int(sa["best_worst_seed"])
     noise_seed = int(c.seeds_of(x[None, :])[0, seed_idx])
-    batch = SearchSpace.with_noise(c.space.decode(x[None, :]), [noise_seed])
+    batch = c.batch(x[None, :], [[noise_seed]])
     res = simulate(batch, campaign.plant, fdd, history=[0])
     replay = float(c.scenario_values(res)[0])
     stored = float(sa["best_value"])
     if replay != stored:
         say(f"WARNING: {c.name}: the worst case replays to {replay!r}, stored {stored!r}")
-    scen = c.space.scenario(x, noise_seed)
+    scen = c.scenario(x, noise_seed)
     header = (f"Worst case of {c.name} ({c.label}) of campaign {campaign.name}\n"
               f"value {stored!r} (stage {stage}); replay with: clearance export-scenario "
               f"RESULTS.h5 {c.name} -o wc.toml && clearance simulate wc.toml\n"

@@ -142,6 +142,11 @@ class CriterionConfig:
     #: draws (:attr:`reeval_criterion`); the bound is then taken over those re-evaluations.
     reevaluation_points: int = 0
     reeval_noise_seeds: tuple[int, ...] = ()
+    #: ``reevaluation = { ..., fresh_wind = true }``: each re-evaluation draw also runs in a
+    #: fresh turbulence realisation (:attr:`Criterion.fresh_wind`), so the re-evaluated value
+    #: is a quantile over (realisation, noise) instead of over the noise at the searched
+    #: ``wind.seed``.
+    reeval_fresh_wind: bool = False
 
     @property
     def name(self) -> str:
@@ -156,8 +161,10 @@ class CriterionConfig:
     def reeval_criterion(self) -> Criterion:
         """The criterion of the re-evaluation stages: the same space, order statistic (q, c)
         and penalties, with the S re-evaluation noise seeds (mixed with each candidate's
-        coordinates, as the searches' are, so independent of every search's draws)."""
-        return dataclasses.replace(self.criterion, noise_seeds=self.reeval_noise_seeds)
+        coordinates, as the searches' are, so independent of every search's draws); with
+        :attr:`reeval_fresh_wind` each draw in a fresh turbulence realisation too."""
+        return dataclasses.replace(self.criterion, noise_seeds=self.reeval_noise_seeds,
+                                   fresh_wind=self.reeval_fresh_wind)
 
     def stage_criterion(self, stage: str) -> Criterion:
         """The criterion whose noise seeds the runs of ``stage`` used: the re-evaluation
@@ -961,29 +968,37 @@ def _criterion(name: str, kind: str, spec: SpaceSpec, t: Mapping, prefix: str, o
              for s in searches}
     nchk = int(check_number(t.get("noise_check", 0), key=f"{prefix}.noise_check",
                             source=source, lo=0, hi=10**7, integer=True))
-    k_re, re_seeds = _reevaluation(t, name, prefix, o)
+    k_re, re_seeds, fresh_wind = _reevaluation(t, name, prefix, o)
+    if fresh_wind and crit.space.spec.wind_max == 0:
+        raise ConfigError("fresh_wind = true needs a turbulence class (the criterion's wind "
+                          "is 'none')", source=source, key=f"{prefix}.reevaluation.fresh_wind")
     return CriterionConfig(crit, tuple(searches), nval, vseed, vbatch, seeds, case, nchk,
-                           k_re, re_seeds)
+                           k_re, re_seeds, fresh_wind)
 
 
-def _reevaluation(t: Mapping, name: str, prefix: str, o: dict) -> tuple[int, tuple[int, ...]]:
-    """``reevaluation = { points = K, noise_seeds = S }`` of a criterion table: (K, the S
-    re-evaluation noise seeds); (0, ()) when absent.  S must admit the campaign's noise
-    order statistic (q, c)."""
+def _reevaluation(t: Mapping, name: str, prefix: str, o: dict
+                  ) -> tuple[int, tuple[int, ...], bool]:
+    """``reevaluation = { points = K, noise_seeds = S [, fresh_wind = B] }`` of a criterion
+    table: (K, the S re-evaluation noise seeds, B); (0, (), False) when absent.  S must admit
+    the campaign's noise order statistic (q, c)."""
     source = o["source"]
     r = t.get("reevaluation")
     if r is None:
-        return 0, ()
+        return 0, (), False
     key = f"{prefix}.reevaluation"
     if not isinstance(r, Mapping):
         raise ConfigError("expected a table { points = K, noise_seeds = S }", source=source,
                           key=key)
-    check_keys(r, ("points", "noise_seeds"), required=("points", "noise_seeds"), source=source,
-               prefix=f"{key}.")
+    check_keys(r, ("points", "noise_seeds", "fresh_wind"), required=("points", "noise_seeds"),
+               source=source, prefix=f"{key}.")
     k = _int(r, "points", 0, source, f"{key}.", 1, 10**5)
     n = _int(r, "noise_seeds", 0, source, f"{key}.", 1, 10**5)
     try:
         order_rank(n, o["quantile"], o["confidence"])
     except ValueError as exc:
         raise RangeError(str(exc), source=source, key=f"{key}.noise_seeds") from None
-    return k, noise_seed_set(_seq(o["seed"], name, "reevaluation"), n)
+    fw = r.get("fresh_wind", False)
+    if not isinstance(fw, bool):
+        raise ConfigError(f"expected true or false, got {fw!r}", source=source,
+                          key=f"{key}.fresh_wind")
+    return k, noise_seed_set(_seq(o["seed"], name, "reevaluation"), n), fw

@@ -31,6 +31,15 @@ distribution with probability >= c (for J_d: the k-th smallest below the (1 - q)
 the S draws) bounds the q-quantile with confidence ``1 - q^S``.  The criterion over the whole
 class is then the worst case over (Π, U, D) of that quantile bound.
 
+A criterion with ``fresh_wind`` (the re-evaluation of a false-alarm bound,
+``reevaluation = { ..., fresh_wind = true }``) treats the Dryden turbulence *realisation* like
+the noise: draw ``s`` of a candidate runs in its own realisation, seed
+:func:`fresh_wind_seed` of the draw's noise seed, in place of the candidate's ``wind.seed``;
+the order statistic is then a quantile over (realisation, noise), and the sup is over Π, U and
+the rest of D (turbulence intensity, discrete gust, manoeuvre).  :meth:`Criterion.batch` and
+:meth:`Criterion.scenario` are the only ways scenarios are built from points and seeds, so
+replays, exports and ``clearance verify`` apply the same rule.
+
 Optimizers minimise: the objective of a candidate is ``F = -sense * value`` with ``sense = +1``
 for a sup criterion and ``-1`` for an inf criterion.
 """
@@ -52,6 +61,7 @@ __all__ = [
     "detection_time_values",
     "detection_values",
     "false_alarm_values",
+    "fresh_wind_seed",
     "frequency_error_values",
 ]
 
@@ -116,6 +126,9 @@ class Criterion:
         bound (module docstring); ``quantile = None``: the worst of the S draws (k = 1).
     fresh_noise : False: every candidate uses the base seeds themselves (common random
         numbers; used by the tuning's residual library).
+    fresh_wind : True: each noise draw also runs in a fresh turbulence realisation
+        (:func:`fresh_wind_seed` of its noise seed) instead of the candidate's ``wind.seed``
+        (module docstring).
     """
 
     name: str
@@ -127,6 +140,7 @@ class Criterion:
     quantile: float | None = None
     confidence: float | None = None
     fresh_noise: bool = True
+    fresh_wind: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in CRITERION_KINDS:
@@ -187,6 +201,32 @@ class Criterion:
         if not self.fresh_noise:
             return np.tile(base, (X.shape[0], 1))
         return candidate_noise_seeds(X, base)
+
+    def batch(self, X: np.ndarray, noise_seeds: np.ndarray | None = None) -> Any:
+        """The runs of the candidates ``X`` (n, n_var): each candidate once per noise seed,
+        candidate-major (:meth:`SearchSpace.with_noise`), with ``noise_seeds`` (n, S') or, by
+        default, :meth:`seeds_of`; with :attr:`fresh_wind` each run's turbulence seed is
+        :func:`fresh_wind_seed` of its noise seed.  Returns a ScenarioBatch of n·S' runs."""
+        X = np.asarray(X, float).reshape(-1, self.space.n_var)
+        seeds = self.seeds_of(X) if noise_seeds is None else np.asarray(noise_seeds, np.int64)
+        b = SearchSpace.with_noise(self.space.decode(X), seeds)
+        if self.fresh_wind:
+            b = dataclasses.replace(b, wind_seed=fresh_wind_seed(
+                b.noise_seed, int(self.space.spec.wind_seed_max)))
+        return b
+
+    def scenario(self, x: np.ndarray, noise_seed: int) -> Any:
+        """The run of point ``x`` with ``noise_seed`` as a validated Scenario (file units):
+        ``ScenarioBatch.from_scenarios([s])`` equals ``batch(x, [[noise_seed]])`` exactly, so
+        ``clearance simulate`` of its TOML replays the run."""
+        from clearance.simulation.scenario import parse_scenario
+
+        tables = self.space.scenario_tables(np.asarray(x, float).reshape(1, -1),
+                                            int(noise_seed))[0]
+        if self.fresh_wind:
+            tables["wind"]["seed"] = int(fresh_wind_seed(
+                np.array([noise_seed], np.int64), int(self.space.spec.wind_seed_max))[0])
+        return parse_scenario(tables, source="<search space>")
 
     def objective(self, values: np.ndarray) -> np.ndarray:
         """Minimisation objective F = -sense * value."""
@@ -273,7 +313,7 @@ class CriterionEvaluator:
     def _evaluate(self, X: np.ndarray) -> Evaluation:
         c = self.criterion
         n, S = X.shape[0], len(c.noise_seeds)
-        batch = SearchSpace.with_noise(c.space.decode(X), c.seeds_of(X))
+        batch = c.batch(X)
         out = self.runner(batch, self.fdd)
         sv = c.scenario_values(out).reshape(n, S)
         values, worst = c.reduce(sv)
@@ -368,6 +408,25 @@ def candidate_noise_seeds(X: np.ndarray, base: np.ndarray) -> np.ndarray:
             h = _mix64(h + _GOLDEN + bits[:, j])
         z = _mix64(h[:, None] + np.asarray(base, np.int64).astype(np.uint64)[None, :] * _GOLDEN)
     return (z >> np.uint64(1)).astype(np.int64)
+
+
+def fresh_wind_seed(noise_seeds: np.ndarray, wind_seed_max: int) -> np.ndarray:
+    """Turbulence seed of a run with a fresh realisation (:attr:`Criterion.fresh_wind`): a
+    SplitMix64 mix of the run's noise seed, in [0, ``wind_seed_max``].
+
+    Parameters
+    ----------
+    noise_seeds : ndarray (B,) int64, non-negative
+    wind_seed_max : int, >= 0
+
+    Returns
+    -------
+    ndarray (B,) int64
+    """
+    z = np.asarray(noise_seeds, np.int64).astype(np.uint64)
+    with np.errstate(over="ignore"):
+        z = _mix64(z ^ np.uint64(0x7475726275)) >> np.uint64(1)
+    return (z % np.uint64(int(wind_seed_max) + 1)).astype(np.int64)
 
 
 def noise_seed_set(seed_sequence: Any, n: int) -> tuple[int, ...]:

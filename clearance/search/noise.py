@@ -106,10 +106,9 @@ def noise_check(criterion: Any, x: np.ndarray, bound: float, n_draws: int, seed:
     ci95), ``expected_at_most`` (1 - q), ``consistent``, ``values_quantiles`` (5, 50, 95, 100 %).
     """
     from clearance.search.criteria import noise_seed_set
-    from clearance.search.space import SearchSpace
 
     seeds = noise_seed_set(np.random.SeedSequence([int(seed), 0x6E6F697365]), int(n_draws))
-    batch = SearchSpace.with_noise(criterion.space.decode(np.asarray(x, float)[None, :]), seeds)
+    batch = criterion.batch(np.asarray(x, float)[None, :], np.asarray(seeds, np.int64)[None, :])
     vals = criterion.scenario_values(runner(batch, fdd))
     k = int((vals > bound).sum()) if criterion.sense > 0 else int((vals < bound).sum())
     out = _frac(k, int(vals.size))

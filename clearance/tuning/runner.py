@@ -27,7 +27,6 @@ from clearance.errors import ConfigError, StorageError
 from clearance.io import layout
 from clearance.io.view import SubTree
 from clearance.search.optimizers import expected_evaluations, run_search
-from clearance.search.space import SearchSpace
 from clearance.tuning.library import (
     ROLE_J_D,
     ROLE_J_F,
@@ -160,7 +159,7 @@ class TuningRun:
                 # the criterion's own noise draws of each point (fresh per candidate), so a
                 # library scenario is the run the clearance evaluated
                 seeds = c.seeds_of(Xc)[:, :int(ns)]
-                b = SearchSpace.with_noise(sp.decode(Xc), seeds)
+                b = c.batch(Xc, seeds)
                 S = seeds.shape[1]
                 if c.kind == "false_alarm":
                     cs = np.full(len(s2), -1)

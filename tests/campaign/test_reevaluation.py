@@ -259,3 +259,101 @@ def test_an_interrupted_reevaluation_resumes_to_the_same_bound(reevaluated, tmp_
     finally:
         a.close()
         b.close()
+
+
+# ------------------------------------------------- re-evaluation in fresh turbulence realisations
+
+FRESH = "reevaluation = {{ points = 3, noise_seeds = 5, fresh_wind = true }}\n"
+
+
+@pytest.fixture(scope="module")
+def fresh_wind(tmp_path_factory) -> tuple[object, Path]:
+    """The tiny campaign with J_f re-evaluated in fresh turbulence realisations (J_d as in
+    :func:`reevaluated`, which has no turbulence)."""
+    d = tmp_path_factory.mktemp("fresh-wind")
+    camp = d / "tiny-fresh.toml"
+    t = TINY.replace("[detection]\n", FRESH + "\n[detection]\n", 1)
+    camp.write_text(t.format(backend="serial", mc=24, mc_batch=8, validation=16),
+                    encoding="utf-8")
+    out = d / "tiny-fresh.h5"
+    c = load_campaign(camp)
+    run_campaign(c, out, quiet=True, stream=open(os.devnull, "w"))
+    return c, out
+
+
+def test_fresh_wind_reevaluates_the_same_points_in_new_realisations(fresh_wind, reevaluated):
+    """Same searches, same points, same re-evaluation noise seeds: only the turbulence of each
+    draw differs, so the re-evaluated values differ; the bound is theirs and the stage says
+    how it was drawn."""
+    c, out = fresh_wind
+    _, out0 = reevaluated
+    cc = c.criterion("J_f")
+    assert cc.reeval_fresh_wind and cc.reeval_criterion.fresh_wind
+    assert not cc.criterion.fresh_wind  # the searches keep the searched realisation
+    a, b = open_results(out, "r"), open_results(out0, "r")
+    try:
+        ra, rb = stage_rows(a, "stages/J_f/de.reeval"), stage_rows(b, "stages/J_f/de.reeval")
+        assert np.array_equal(ra["x"], rb["x"])
+        assert not np.array_equal(ra["seed_values"], rb["seed_values"])
+        import json
+
+        opts = json.loads(a.read_attrs("stages/J_f/de.reeval")["options_json"])
+        assert opts["fresh_wind"] is True
+        re_best = max(stage_rows(a, f"stages/J_f/{s}")["value"].max()
+                      for s, m, _ in cc.stage_plan() if m == "reevaluation")
+        assert a.read_attrs("stages/J_f")["value"] == re_best
+    finally:
+        a.close()
+        b.close()
+
+
+def test_fresh_wind_worst_case_replays_and_verifies(fresh_wind, tmp_path, capsys):
+    """The stored worst case ran in a redrawn realisation: the exported scenario names that
+    seed and the plain ``clearance simulate`` reproduces the bound bit for bit; ``verify``
+    passes, and fails once the stage no longer says it redrew the turbulence."""
+    import json
+
+    from clearance.search.criteria import fresh_wind_seed
+
+    c, out = fresh_wind
+    wc = tmp_path / "wc.toml"
+    assert main(["export-scenario", str(out), "J_f", "-o", str(wc)]) == 0
+    capsys.readouterr()
+    with h5py.File(out, "r") as f:
+        wa = dict(f["stages/J_f/worst"].attrs)
+    from clearance.config import load_toml
+
+    seed = int(load_toml(wc)["wind"]["seed"])
+    assert seed == int(fresh_wind_seed(np.array([int(wa["noise_seed"])]), 2**31 - 1)[0])
+    x = np.asarray(wa["x"], float)
+    assert seed != int(x[list(c.criterion("J_f").criterion.space.names).index("wind.seed")])
+    assert main(["simulate", str(wc), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["max_theta"] == float(wa["value"])
+    ok = verify_results(out, sample=8, seed=1)
+    assert ok["ok"], ok["first_mismatch"]
+    bad = tmp_path / "bad.h5"
+    shutil.copy(out, bad)
+    with h5py.File(bad, "r+") as f:
+        g = f["stages/J_f/de.reeval"]
+        o = json.loads(g.attrs["options_json"])
+        del o["fresh_wind"]
+        g.attrs["options_json"] = json.dumps(o, sort_keys=True)
+    res = verify_results(bad, sample=0, seed=0)
+    assert not res["ok"] and "de.reeval" in res["first_mismatch"]
+
+
+@pytest.mark.parametrize("where,table,key", [
+    ("[detection]\n", "{ points = 3, noise_seeds = 5, fresh_wind = 1 }",
+     "false_alarm.reevaluation.fresh_wind"),
+    ("[detection_time]\n", "{ points = 3, noise_seeds = 5, fresh_wind = true }",
+     "detection.reevaluation.fresh_wind"),
+])
+def test_bad_fresh_wind_exits_2(tmp_path, capsys, where, table, key):
+    """A non-boolean, or fresh turbulence on a criterion without turbulence: one line, exit 2."""
+    text = TINY.format(backend="serial", mc=24, mc_batch=8, validation=16).replace(
+        where, f"reevaluation = {table}\n\n{where}", 1)
+    p = tmp_path / "bad.toml"
+    p.write_text(text, encoding="utf-8")
+    code = main(["run", str(p), "-o", str(tmp_path / "bad.h5")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and key in err[0] and "bad.toml" in err[0], err

@@ -186,3 +186,46 @@ def test_untrimmable_points_are_not_simulated(plant, fdd, space, monkeypatch):
     assert rows["worst_seed"][1] == -2 and np.isnan(rows["value"][1])
     assert F[1] > F[[0, 2, 3, 4]].max()  # worse than every simulated point
     assert np.all(np.isfinite(rows["value"][[0, 2, 3, 4]]))
+
+
+# ------------------------------------------------------------------ fresh turbulence draws
+
+
+def test_fresh_wind_redraws_the_realisation_of_every_draw(space, plant, fdd):
+    """With ``fresh_wind`` each noise draw runs in its own turbulence realisation: the seed is
+    a function of the draw's noise seed alone (replays need nothing else), in range, distinct
+    between draws, and independent of the candidate's ``wind.seed``; everything else of the
+    run is the plain criterion's.  ``scenario`` gives the same run as ``batch``."""
+    import dataclasses
+
+    from clearance.search.criteria import fresh_wind_seed
+    from clearance.simulation.engine import simulate
+    from clearance.simulation.scenario import ScenarioBatch
+
+    plain = Criterion("J_f", "false_alarm", space, tuple(range(11, 75)))
+    fresh = dataclasses.replace(plain, fresh_wind=True)
+    rng = np.random.default_rng(5)
+    X = space.from_unit(rng.random((64, space.n_var)))
+    X = X[space.margin(X) <= 0][:3]  # inside the Mach limit
+    j = list(space.names).index("wind.seed")
+    X[:, j] = [0, 0, 7]
+    bp, bf = plain.batch(X), fresh.batch(X)
+    assert bp.size == bf.size == 3 * 64
+    np.testing.assert_array_equal(bp.noise_seed, bf.noise_seed)
+    np.testing.assert_array_equal(bp.wind_seed, np.repeat(X[:, j], 64))
+    ws = bf.wind_seed.reshape(3, 64)
+    np.testing.assert_array_equal(ws.ravel(), fresh_wind_seed(bf.noise_seed, 2**31 - 1))
+    assert ws.min() >= 0 and ws.max() <= 2**31 - 1
+    assert all(len(set(r)) == 64 for r in ws)  # every draw its own realisation
+    # two candidates with the same wind.seed still get different realisations
+    assert not set(ws[0]) & set(ws[1])
+    # nothing but the wind seed differs
+    for f in ("vcas_kt", "altitude_ft", "mass_kg", "wind_intensity"):
+        np.testing.assert_array_equal(getattr(bp, f), getattr(bf, f))
+    # the exported scenario is the run, bit for bit
+    ns = int(bf.noise_seed[5])
+    one = ScenarioBatch.from_scenarios([fresh.scenario(X[0], ns)])
+    assert int(one.wind_seed[0]) == int(bf.wind_seed[5])
+    a = simulate(one, plant, fdd)
+    b = simulate(fresh.batch(X[:1], [[ns]]), plant, fdd)
+    assert float(a.max_theta[0]) == float(b.max_theta[0])
