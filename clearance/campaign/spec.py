@@ -446,7 +446,8 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
     if "detection_time" in data:
         t = get_table(data, "detection_time", source)
         check_keys(t, ("maneuvers", "wind", "onset_s", "phase_deg", "periods_after", "cases",
-                       "searches", "validation", "reevaluation"), required=("searches",),
+                       "searches", "validation", "reevaluation", "noise_seeds"),
+                   required=("searches",),
                    source=source, prefix="detection_time.")
         crits += _case_criteria(t, "detection_time", "theta_det", faults, case_names, common,
                                 opts, source)
@@ -594,7 +595,7 @@ def _parse_false_alarm(data: Mapping[str, Any], common: dict, opts: dict, source
     """The J_f criterion of ``[false_alarm]``."""
     t = get_table(data, "false_alarm", source)
     check_keys(t, ("duration_s", "maneuvers", "wind", "gust", "searches", "validation",
-                   "noise_check", "reevaluation"),
+                   "noise_check", "reevaluation", "noise_seeds"),
                required=("duration_s", "searches"), source=source, prefix="false_alarm.")
     dur = check_number(t["duration_s"], key="false_alarm.duration_s", source=source,
                        lo=0.5, hi=3600.0)
@@ -611,7 +612,7 @@ def _parse_detection(data: Mapping[str, Any], faults: tuple[FaultCase, ...],
     """The J_d criterion of ``[detection]`` (its fault class from ``[[faults]]``)."""
     t = get_table(data, "detection", source)
     check_keys(t, ("maneuvers", "onset_s", "phase_deg", "faults", "searches", "validation",
-                   "noise_check", "reevaluation"),
+                   "noise_check", "reevaluation", "noise_seeds"),
                required=("searches",), source=source, prefix="detection.")
     if not faults:
         raise ConfigError("[detection] needs the fault class: at least one [[faults]]",
@@ -919,8 +920,14 @@ def _criterion(name: str, kind: str, spec: SpaceSpec, t: Mapping, prefix: str, o
     if space.n_var == 0:
         raise ConfigError(f"{name}: empty search space (every parameter is fixed); give "
                           "bounds [lo, hi] to at least one parameter", source=source, key=prefix)
+    # the criterion's own number of noise draws per candidate (default: [campaign]'s)
+    n_noise = _int(t, "noise_seeds", o["n_noise"], source, f"{prefix}.", 1, 1000)
+    try:
+        order_rank(n_noise, o["quantile"], o["confidence"])
+    except ValueError as exc:
+        raise RangeError(str(exc), source=source, key=f"{prefix}.noise_seeds") from None
     crit = Criterion(name=name, kind=kind, space=space,
-                     noise_seeds=noise_seed_set(_seq(o["seed"], name, "noise"), o["n_noise"]),
+                     noise_seeds=noise_seed_set(_seq(o["seed"], name, "noise"), n_noise),
                      missed_penalty=o["missed"], diverged_theta=o["div"],
                      quantile=o["quantile"], confidence=o["confidence"])
     names = parse_str_list(t["searches"], f"{prefix}.searches", source, list(o["searches"]))

@@ -357,3 +357,27 @@ def test_bad_fresh_wind_exits_2(tmp_path, capsys, where, table, key):
     code = main(["run", str(p), "-o", str(tmp_path / "bad.h5")])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and key in err[0] and "bad.toml" in err[0], err
+
+
+def test_a_criterion_may_draw_more_noise_seeds_than_the_campaign(tmp_path, capsys):
+    """``noise_seeds`` in a criterion's table sets that criterion's draws per candidate (the
+    others keep [campaign]'s); one too small for the order statistic is one line, exit 2."""
+    base = TINY.format(backend="serial", mc=24, mc_batch=8, validation=16)
+    p = tmp_path / "more.toml"
+    p.write_text(base.replace("[detection]\n", "[detection]\nnoise_seeds = 12\n", 1),
+                 encoding="utf-8")
+    c = load_campaign(p)
+    n0 = len(load_campaign_text(base, tmp_path).criterion("J_f").criterion.noise_seeds)
+    assert len(c.criterion("J_d").criterion.noise_seeds) == 12
+    assert len(c.criterion("J_f").criterion.noise_seeds) == n0 != 12
+    p.write_text(base.replace("[detection]\n", "[detection]\nnoise_seeds = 0\n", 1),
+                 encoding="utf-8")
+    code = main(["run", str(p), "-o", str(tmp_path / "x.h5")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "detection.noise_seeds" in err[0], err
+
+
+def load_campaign_text(text: str, d: Path):
+    q = d / "base.toml"
+    q.write_text(text, encoding="utf-8")
+    return load_campaign(q)
