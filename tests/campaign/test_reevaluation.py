@@ -367,7 +367,7 @@ def test_a_criterion_may_draw_more_noise_seeds_than_the_campaign(tmp_path, capsy
     p.write_text(base.replace("[detection]\n", "[detection]\nnoise_seeds = 12\n", 1),
                  encoding="utf-8")
     c = load_campaign(p)
-    n0 = len(load_campaign_text(base, tmp_path).criterion("J_f").criterion.noise_seeds)
+    n0 = len(load_campaign_text(base).criterion("J_f").criterion.noise_seeds)
     assert len(c.criterion("J_d").criterion.noise_seeds) == 12
     assert len(c.criterion("J_f").criterion.noise_seeds) == n0 != 12
     p.write_text(base.replace("[detection]\n", "[detection]\nnoise_seeds = 0\n", 1),
@@ -375,9 +375,3 @@ def test_a_criterion_may_draw_more_noise_seeds_than_the_campaign(tmp_path, capsy
     code = main(["run", str(p), "-o", str(tmp_path / "x.h5")])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "detection.noise_seeds" in err[0], err
-
-
-def load_campaign_text(text: str, d: Path):
-    q = d / "base.toml"
-    q.write_text(text, encoding="utf-8")
-    return load_campaign(q)
