@@ -2,26 +2,19 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
-from pathlib import Path
 
 import numpy as np
 
 from clearance.campaign import load_campaign, run_campaign
 from clearance.results import open_results
+from tests.helpers import load_script
 from tests.test_campaign import tiny
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("worst_case_scan",
-                                                  ROOT / "scripts" / "worst_case_scan.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("worst_case_scan")
 
 
 def test_scan_of_the_tiny_j_d(tmp_path, capsys):
