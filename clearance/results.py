@@ -218,7 +218,8 @@ class StageInfo:
     ...); ``value`` the most critical value among its points (of a partial stage, so far);
     ``evaluations`` every requested point, ``outside_envelope`` of them outside Π (never
     simulated); ``integrity`` the problems :func:`clearance.search.stage.check_stage` finds
-    in the stored rows (empty: the rows are what the method and budget imply).
+    in the stored rows (empty: the rows are what the method and budget imply); ``best_x``
+    the search vector of its most critical point (None without a feasible one).
     """
 
     criterion: str
@@ -232,6 +233,7 @@ class StageInfo:
     outside_envelope: int
     elapsed_s: float | None
     integrity: tuple[str, ...]
+    best_x: np.ndarray | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -462,7 +464,9 @@ class Results:
                     budget=stage_options(a), seed=(int(a["seed"]) if "seed" in a else None),
                     value=d["worst"], evaluations=int(d["evaluations"]),
                     outside_envelope=int(d["outside_envelope"]), elapsed_s=d["elapsed_s"],
-                    integrity=problems)
+                    integrity=problems,
+                    best_x=(np.asarray(a["best_x"], float)
+                            if int(a.get("best_index", -1)) >= 0 and "best_x" in a else None))
         return out
 
     def campaign(self, which: str | None = None) -> Campaign:

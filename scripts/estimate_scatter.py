@@ -1,0 +1,97 @@
+"""How much one estimate of a noisy bound scatters: re-draw the best point of each stage.
+
+Reads a finished results file (through :class:`clearance.results.Results`) and, for each
+chosen stage of a criterion (default: every re-evaluation stage ``<search>.reeval``), takes the
+stage's most critical point and evaluates it again with ``--sets`` independent sets of draws,
+each of the size and kind the stage used (its criterion: the same order statistic (q, c),
+``fresh_wind`` when the stage had it).  Prints per stage the stored value, then the mean,
+standard deviation, minimum and maximum of the fresh estimates.
+
+It separates the two reasons two searches' values differ: the scatter of one estimate (the
+standard deviation here) and a difference of the points (their means).  And it shows the
+selection: a stage's stored value is the most critical of its K re-evaluations, so it sits
+above its point's mean.
+
+    python scripts/estimate_scatter.py results/cruise-clearance.h5 J_f [--sets 16]
+        [--stages de.reeval de.r2.reeval] [--n-jobs 2] [--json OUT.json]
+
+A measurement tool; it writes nothing into the results file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from clearance.campaign import reeval_source  # noqa: E402
+from clearance.errors import ClearanceError  # noqa: E402
+from clearance.results import open_results  # noqa: E402
+from clearance.search.criteria import CriterionEvaluator, noise_seed_set  # noqa: E402
+from clearance.search.parallel import BatchRunner  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("results")
+    ap.add_argument("criterion")
+    ap.add_argument("--stages", nargs="*", default=None,
+                    help="stages whose best point is re-drawn (default: the re-evaluations)")
+    ap.add_argument("--sets", type=int, default=16, help="independent sets of draws")
+    ap.add_argument("--seed", type=int, default=99)
+    ap.add_argument("--n-jobs", type=int, default=1)
+    ap.add_argument("--json", default=None, metavar="OUT.json")
+    a = ap.parse_args(argv)
+    try:
+        with open_results(a.results) as res:
+            w = res.worst(a.criterion)
+            camp = w.campaign
+            stages = {s.name: s for s in res.stages.values() if s.criterion == a.criterion}
+        cc = camp.criterion(a.criterion)
+    except (ClearanceError, KeyError) as exc:  # one line, never a traceback
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    names = a.stages or [s for s in stages if reeval_source(s) is not None]
+    missing = [s for s in names if s not in stages or stages[s].best_x is None]
+    if missing or not names:
+        print(f"error: {a.results}: {a.criterion} has no stage with a best point named "
+              f"{missing or names}", file=sys.stderr)
+        return 2
+    fdd = camp.fdd._replace(threshold=float(w.threshold))
+    out: dict[str, Any] = {"criterion": a.criterion, "sets": int(a.sets), "stages": {}}
+    backend = "serial" if a.n_jobs == 1 else "loky"
+    with BatchRunner(camp.plant, backend=backend, n_jobs=a.n_jobs) as runner:
+        for name in names:
+            c0 = cc.stage_criterion(name)
+            x = np.asarray(stages[name].best_x, float)[None, :]
+            vals = []
+            for r in range(int(a.sets)):
+                c = dataclasses.replace(c0, noise_seeds=noise_seed_set(
+                    np.random.SeedSequence([int(a.seed), r]), len(c0.noise_seeds)))
+                vals.append(float(CriterionEvaluator(c, camp.plant, fdd, runner)(x).values[0]))
+            v = np.array(vals)
+            rec = {"stored": stages[name].value, "draws": len(c0.noise_seeds),
+                   "fresh_wind": bool(c0.fresh_wind), "mean": float(v.mean()),
+                   "sd": float(v.std(ddof=1)) if v.size > 1 else None,
+                   "min": float(v.min()), "max": float(v.max()), "values": vals}
+            out["stages"][name] = rec
+            sd = rec["sd"] or 0.0
+            print(f"{a.criterion} {name:18s} stored {rec['stored']:.5f}  {a.sets} fresh sets "
+                  f"of {rec['draws']}: mean {rec['mean']:.5f}, sd {sd:.5f} "
+                  f"({100 * sd / abs(rec['mean']):.2f} %), {rec['min']:.5f}-{rec['max']:.5f}")
+    if a.json:
+        Path(a.json).write_text(json.dumps(out, indent=2), encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
