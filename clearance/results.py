@@ -233,7 +233,7 @@ class StageInfo:
     outside_envelope: int
     elapsed_s: float | None
     integrity: tuple[str, ...]
-    best_x: np.ndarray | None = None
+    best_x: tuple[float, ...] | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -465,7 +465,7 @@ class Results:
                     value=d["worst"], evaluations=int(d["evaluations"]),
                     outside_envelope=int(d["outside_envelope"]), elapsed_s=d["elapsed_s"],
                     integrity=problems,
-                    best_x=(np.asarray(a["best_x"], float)
+                    best_x=(tuple(float(v) for v in np.asarray(a["best_x"], float))
                             if int(a.get("best_index", -1)) >= 0 and "best_x" in a else None))
         return out
 

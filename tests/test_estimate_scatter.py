@@ -29,7 +29,7 @@ def test_scatter_of_the_reevaluated_tiny_j_f(tmp_path, capsys):
     cc = camp.criterion("J_f")
     with BatchRunner(camp.plant, backend="serial") as runner:
         e = CriterionEvaluator(cc.stage_criterion("de.reeval"), camp.plant, camp.fdd,
-                               runner)(st.best_x[None, :])
+                               runner)(np.asarray(st.best_x)[None, :])
     assert float(e.values[0]) == st.value
     js = tmp_path / "s.json"
     mod = load_script("estimate_scatter")
