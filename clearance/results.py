@@ -86,6 +86,7 @@ __all__ = [
     "load_campaign_file",
     "open_results",
     "resolve_results",
+    "stored_criterion",
     "run_campaign_file",
 ]
 
@@ -552,6 +553,26 @@ def open_results(path: str | Path) -> Results:
     one-line :class:`clearance.errors.StorageError`.
     """
     return Results(path)
+
+
+def stored_criterion(path: str | Path, criterion: str
+                     ) -> tuple[WorstCase, Campaign, Any, dict[str, StageInfo]]:
+    """A finished criterion of a results file, for tools that simulate around it: its stored
+    worst case, the run's campaign (from the stored texts), the criterion's configuration
+    (:class:`clearance.campaign.CriterionConfig`) and its stages by name.
+
+    A missing file, an unfinished worst case or an unknown criterion is a one-line
+    :class:`clearance.errors.ClearanceError`.
+    """
+    with open_results(path) as res:
+        w = res.worst(criterion)
+        camp = w.campaign
+        stages = {s.name: s for s in res.stages.values() if s.criterion == w.criterion}
+    try:
+        cc = camp.criterion(w.criterion)
+    except KeyError:
+        raise StorageError(f"{path}: the campaign has no criterion {criterion!r}") from None
+    return w, camp, cc, stages
 
 
 # ================================================================================ running

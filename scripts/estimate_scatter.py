@@ -35,7 +35,7 @@ if str(ROOT) not in sys.path:
 
 from clearance.campaign import reeval_source  # noqa: E402
 from clearance.errors import ClearanceError  # noqa: E402
-from clearance.results import open_results  # noqa: E402
+from clearance.results import stored_criterion  # noqa: E402
 from clearance.search.criteria import CriterionEvaluator, noise_seed_set  # noqa: E402
 from clearance.search.parallel import BatchRunner  # noqa: E402
 
@@ -52,12 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None, metavar="OUT.json")
     a = ap.parse_args(argv)
     try:
-        with open_results(a.results) as res:
-            w = res.worst(a.criterion)
-            camp = w.campaign
-            stages = {s.name: s for s in res.stages.values() if s.criterion == a.criterion}
-        cc = camp.criterion(a.criterion)
-    except (ClearanceError, KeyError) as exc:  # one line, never a traceback
+        w, camp, cc, stages = stored_criterion(a.results, a.criterion)
+    except ClearanceError as exc:  # one line, never a traceback
         print(f"error: {exc}", file=sys.stderr)
         return 2
     names = a.stages or [s for s in stages if reeval_source(s) is not None]
