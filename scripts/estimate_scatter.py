@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -30,32 +29,26 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+for _p in (ROOT, ROOT / "scripts"):
+    if str(_p) not in sys.path:
+        sys.path.insert(0, str(_p))
+
+from _tool import finish, parse_stored  # noqa: E402
 
 from clearance.campaign import reeval_source  # noqa: E402
-from clearance.errors import ClearanceError  # noqa: E402
-from clearance.results import stored_criterion  # noqa: E402
 from clearance.search.criteria import CriterionEvaluator, noise_seed_set  # noqa: E402
 from clearance.search.parallel import BatchRunner  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("results")
-    ap.add_argument("criterion")
     ap.add_argument("--stages", nargs="*", default=None,
                     help="stages whose best point is re-drawn (default: the re-evaluations)")
     ap.add_argument("--sets", type=int, default=16, help="independent sets of draws")
-    ap.add_argument("--seed", type=int, default=99)
-    ap.add_argument("--n-jobs", type=int, default=1)
-    ap.add_argument("--json", default=None, metavar="OUT.json")
-    a = ap.parse_args(argv)
-    try:
-        w, camp, cc, stages = stored_criterion(a.results, a.criterion)
-    except ClearanceError as exc:  # one line, never a traceback
-        print(f"error: {exc}", file=sys.stderr)
+    a, got = parse_stored(ap, argv, seed=99)
+    if a is None:
         return 2
+    w, camp, cc, stages = got
     names = a.stages or [s for s in stages if reeval_source(s) is not None]
     missing = [s for s in names if s not in stages or stages[s].best_x is None]
     if missing or not names:
@@ -84,9 +77,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{a.criterion} {name:18s} stored {rec['stored']:.5f}  {a.sets} fresh sets "
                   f"of {rec['draws']}: mean {rec['mean']:.5f}, sd {sd:.5f} "
                   f"({100 * sd / abs(rec['mean']):.2f} %), {rec['min']:.5f}-{rec['max']:.5f}")
-    if a.json:
-        Path(a.json).write_text(json.dumps(out, indent=2), encoding="utf-8")
-    return 0
+    return finish(a, out)
 
 
 if __name__ == "__main__":

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -30,11 +29,12 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+for _p in (ROOT, ROOT / "scripts"):
+    if str(_p) not in sys.path:
+        sys.path.insert(0, str(_p))
 
-from clearance.errors import ClearanceError  # noqa: E402
-from clearance.results import stored_criterion  # noqa: E402
+from _tool import finish, parse_stored  # noqa: E402
+
 from clearance.search.criteria import CriterionEvaluator, noise_seed_set  # noqa: E402
 from clearance.search.parallel import BatchRunner  # noqa: E402
 
@@ -61,19 +61,12 @@ def scan_points(space: Any, x0: np.ndarray, levels: int) -> tuple[np.ndarray, li
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("results")
-    ap.add_argument("criterion")
     ap.add_argument("--draws", type=int, default=64, help="noise draws per point")
     ap.add_argument("--levels", type=int, default=9, help="values per variable")
-    ap.add_argument("--seed", type=int, default=5)
-    ap.add_argument("--n-jobs", type=int, default=1)
-    ap.add_argument("--json", default=None, metavar="OUT.json")
-    a = ap.parse_args(argv)
-    try:
-        w, camp, cc, stages = stored_criterion(a.results, a.criterion)
-    except ClearanceError as exc:  # one line, never a traceback
-        print(f"error: {exc}", file=sys.stderr)
+    a, got = parse_stored(ap, argv, seed=5)
+    if a is None:
         return 2
+    w, camp, cc, stages = got
     c = cc.stage_criterion(w.stage)
     c = dataclasses.replace(c, noise_seeds=noise_seed_set(
         np.random.SeedSequence([int(a.seed), 0x7363616E]), int(a.draws)))
@@ -105,9 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         rr = "—" if rel is None else f"{100 * rel:.1f} %"
         print(f"  {name:24s} [{sp.xl[j]:.4g}, {sp.xu[j]:.4g}] at {w.x[j]:.4g}  range {rr:>7s}"
               f"  {cells}")
-    if a.json:
-        Path(a.json).write_text(json.dumps(out, indent=2), encoding="utf-8")
-    return 0
+    return finish(a, out)
 
 
 if __name__ == "__main__":
