@@ -211,11 +211,7 @@ def _planned_stages(cc: Any) -> list[tuple[str, str, dict[str, Any], int]]:
     stages = []
     for name, method, _crit in cc.stage_plan():
         if method == "reevaluation":
-            ro = {"points": int(cc.reevaluation_points),
-                  "noise_seeds": len(cc.reeval_noise_seeds)}
-            if cc.reeval_fresh_wind:
-                ro["fresh_wind"] = True
-            stages.append((name, method, ro, 0))
+            stages.append((name, method, cc.reeval_options(), 0))
         else:
             stages.append((name, *opts[name]))
     return stages

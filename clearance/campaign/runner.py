@@ -603,10 +603,7 @@ def run_reevaluation(rf: Any, cc: CriterionConfig, src_group: str, group: str, e
     X = reevaluation_points(stage_rows(rf, src_group), rc, cc.reevaluation_points)
     name = group.rsplit("/", 1)[-1]
     pb = bar(f"{cc.name}/{name}", X.shape[0])
-    opts = {"points": int(cc.reevaluation_points), "noise_seeds": len(rc.noise_seeds),
-            "samples": int(X.shape[0])}
-    if rc.fresh_wind:  # each draw in its own turbulence realisation (Criterion.fresh_wind)
-        opts["fresh_wind"] = True
+    opts = dict(cc.reeval_options(), samples=int(X.shape[0]))
     prob = RecordedProblem(rc, evaluator, rf, group, progress=pb, attrs={
         "method": "reevaluation", "options_json": json.dumps(opts, sort_keys=True),
         "seed": 0, "source": src_group.rsplit("/", 1)[-1]})

@@ -166,6 +166,15 @@ class CriterionConfig:
         return dataclasses.replace(self.criterion, noise_seeds=self.reeval_noise_seeds,
                                    fresh_wind=self.reeval_fresh_wind)
 
+    def reeval_options(self) -> dict[str, Any]:
+        """The stored options of every re-evaluation stage but ``samples`` (the number of
+        points its source gave): ``points``, ``noise_seeds`` and ``fresh_wind`` when true."""
+        o: dict[str, Any] = {"points": int(self.reevaluation_points),
+                             "noise_seeds": len(self.reeval_noise_seeds)}
+        if self.reeval_fresh_wind:
+            o["fresh_wind"] = True
+        return o
+
     def stage_criterion(self, stage: str) -> Criterion:
         """The criterion whose noise seeds the runs of ``stage`` used: the re-evaluation
         criterion for a ``<stage>.reeval``, the criterion itself for any other stage."""

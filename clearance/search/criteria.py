@@ -219,14 +219,10 @@ class Criterion:
         """The run of point ``x`` with ``noise_seed`` as a validated Scenario (file units):
         ``ScenarioBatch.from_scenarios([s])`` equals ``batch(x, [[noise_seed]])`` exactly, so
         ``clearance simulate`` of its TOML replays the run."""
-        from clearance.simulation.scenario import parse_scenario
-
-        tables = self.space.scenario_tables(np.asarray(x, float).reshape(1, -1),
-                                            int(noise_seed))[0]
-        if self.fresh_wind:
-            tables["wind"]["seed"] = int(fresh_wind_seed(
-                np.array([noise_seed], np.int64), int(self.space.spec.wind_seed_max))[0])
-        return parse_scenario(tables, source="<search space>")
+        ws = (int(fresh_wind_seed(np.array([noise_seed], np.int64),
+                                  int(self.space.spec.wind_seed_max))[0])
+              if self.fresh_wind else None)
+        return self.space.scenario(x, int(noise_seed), wind_seed=ws)
 
     def objective(self, values: np.ndarray) -> np.ndarray:
         """Minimisation objective F = -sense * value."""

@@ -608,11 +608,16 @@ class SearchSpace:
 
     # ------------------------------------------------------------------------------ export
 
-    def scenario(self, x: np.ndarray, noise_seed: int) -> Scenario:
+    def scenario(self, x: np.ndarray, noise_seed: int, wind_seed: int | None = None
+                 ) -> Scenario:
         """The scenario of one point as a validated :class:`Scenario` (file units), with its
         noise seed: ``ScenarioBatch.from_scenarios([s])`` equals ``with_noise(decode(x))``
-        exactly, so ``clearance simulate`` of its TOML replays the point."""
+        exactly, so ``clearance simulate`` of its TOML replays the point.  ``wind_seed``
+        replaces the point's turbulence seed (a run in a fresh realisation,
+        :attr:`clearance.search.criteria.Criterion.fresh_wind`)."""
         tables = self.scenario_tables(np.asarray(x, float).reshape(1, -1), noise_seed)[0]
+        if wind_seed is not None:
+            tables["wind"]["seed"] = int(wind_seed)
         return parse_scenario(tables, source="<search space>")
 
     def scenario_tables(self, X: np.ndarray, noise_seed: int) -> list[dict[str, Any]]:
