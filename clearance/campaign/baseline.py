@@ -139,7 +139,7 @@ def _band_peaks(
 def _simulate(batch: Any, plant: Any, fdd: Any) -> Any:
     from clearance.simulation.engine import simulate
 
-    return simulate(batch, plant, fdd, record_residuals=True)
+    return simulate(batch.whole_runs(), plant, fdd, record_residuals=True)
 
 
 def _steps(batch: Any, ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

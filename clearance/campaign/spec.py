@@ -648,7 +648,8 @@ def _case_criteria(t: Mapping, kind: str, name: str, faults, case_names, common:
         if f.name not in sel:
             continue
         spec = SpaceSpec(maneuvers=kinds, wind_max=wind, faults=(f,), phase_deg=phase,
-                         onset_s=onset, periods_after=per, extra_s=0.5, **common)
+                         onset_s=onset, periods_after=per, extra_s=0.5,
+                         stop_at_identification=True, **common)
         out.append(_criterion(f"{name}/{f.name}", kind, spec, t, kind, opts, case=f))
     return out
 

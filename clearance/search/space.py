@@ -169,6 +169,9 @@ class SpaceSpec:
     scenarios of ``duration_s``; otherwise each scenario lasts
     ``onset_s[1] + periods_after * 3/f + extra_s`` (rounded up to 10 ms), so that the detection
     window [t_f, t_f + t_detec] (and, for ϑ_det, the identification) fits in the run.
+    ``stop_at_identification``: each run ends at its OFC's identification
+    (:class:`~clearance.simulation.scenario.ScenarioBatch`; the ϑ_det and frequency-error
+    criteria, whose values are complete then).
     """
 
     flight: Mapping[str, tuple[float, float]]
@@ -186,6 +189,7 @@ class SpaceSpec:
     duration_s: float = 10.0
     periods_after: float = 1.0
     extra_s: float = 0.5
+    stop_at_identification: bool = False
 
 
 def _range_of(b: tuple[float, float]) -> bool:
@@ -442,7 +446,8 @@ class SearchSpace:
         return ScenarioBatch(
             col["flight.vcas_kt"], col["flight.altitude_ft"], col["flight.mass_kg"],
             col["flight.xcg_frac_mac"], err["vcas_kt"], err["altitude_ft"], err["mass_kg"],
-            err["xcg_frac_mac"], man, fault, inten, wseed, np.zeros(n, np.int64), dur, gust)
+            err["xcg_frac_mac"], man, fault, inten, wseed, np.zeros(n, np.int64), dur, gust,
+            np.full(n, bool(sp.stop_at_identification)))
 
     def _frac(self, X: np.ndarray, name: str) -> np.ndarray:
         if name in self._index:
@@ -664,6 +669,8 @@ class SearchSpace:
             out.append({"flight": {k: float(v[i]) for k, v in flight.items()},
                         "errors": {k: float(v[i]) for k, v in errors.items()},
                         "maneuver": man, "wind": wind, "fault": fault,
-                        "run": {"duration_s": float(b.duration_s[i]), "seed": int(noise_seed)}})
+                        "run": {"duration_s": float(b.duration_s[i]), "seed": int(noise_seed),
+                                **({"stop_at_identification": True}
+                                   if self.spec.stop_at_identification else {})}})
         return out
 

@@ -127,6 +127,7 @@ class Setup(NamedTuple):
     grid: DftGrid
     rc: tuple
     nc: tuple
+    stop_id: np.ndarray
 
 
 def step_counts(duration_s: np.ndarray, ts_s: float) -> np.ndarray:
@@ -227,6 +228,7 @@ def prepare(batch: ScenarioBatch, plant: Plant, fdd: FddParams, campaign_seed: i
         grid=dft_grid_from_params(fdd),
         rc=residual_constants(fdd.a_per_s, fdd.k0_per_s, ts, fdd.saturation_gate_mm),
         nc=narendra_constants(fdd.alpha, fdd.beta, fdd.gamma_per_s, ts),
+        stop_id=np.asarray(batch.stop_at_identification, bool) & has_fault,
     )
 
 
@@ -311,6 +313,9 @@ def simulate(
         raise SimulationError(f"history indices must lie in [0, {B - 1}]")
     if len(set(hist_idx.tolist())) != hist_idx.size:
         raise SimulationError("history indices must be distinct")
+    if record_residuals and np.any(batch.stop_at_identification):
+        raise SimulationError("record_residuals needs whole runs: the batch has runs that stop "
+                              "at their identification (stop_at_identification)")
     setup = prepare(batch, plant, fdd, campaign_seed)
     ol = mode == "open_loop"
     if backend == "numpy":
@@ -354,7 +359,8 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         for n in range(T):
             t = n * ts
-            live = (n < n_steps) & ~diverged
+            live = (n < n_steps) & ~diverged & ~(S.stop_id & bank.identified
+                                                 & (bank.id_step >= n_f))
             dry, ug, wg, (stick, fpa_mode, gamma_cmd, phi, dvcas) = _wind_and_pilot(
                 S, man, dry, prof_cur, n, t)
             if open_loop:
@@ -622,10 +628,13 @@ def _finish(batch: ScenarioBatch, fdd: FddParams, S: Setup, raw: RawOutputs,
     max_theta = np.where(diverged, np.inf, raw.max_theta)
     mtw = np.where(has_fault & ~diverged & np.isfinite(raw.max_theta_win), raw.max_theta_win,
                    np.nan)
+    # the simulated length: a run with stop_at_identification ends at its identification
+    n_end = np.where(S.stop_id & (raw.id_step >= S.n_f), np.minimum(raw.id_step, S.n_steps),
+                     S.n_steps)
     histories = {}
     if raw.rec is not None:
         for j, i in enumerate(hist_idx.tolist()):
-            Ti = int(S.n_steps[i]) + 1
+            Ti = int(n_end[i]) + 1
             ser = {name: raw.rec[j, k, :Ti].copy() for k, name in enumerate(REC_NAMES)}
             for name in _INPUT_CHANNELS:  # inputs of the last step repeat to length T+1
                 ser[name][Ti - 1] = ser[name][Ti - 2] if Ti > 1 else ser[name][0]
@@ -648,7 +657,7 @@ def _finish(batch: ScenarioBatch, fdd: FddParams, S: Setup, raw: RawOutputs,
         threshold=float(fdd.threshold),
         grid_hz=np.asarray(S.grid.freq_hz, float),
         grid_threshold_mm=np.asarray(S.grid.threshold_mm, float),
-        duration_s=S.n_steps * ts,
+        duration_s=np.where(n_end < S.n_steps, np.round(n_end * ts, 9), S.n_steps * ts),
         ts_s=ts,
         histories=histories,
         residuals=raw.residuals,

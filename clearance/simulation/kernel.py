@@ -67,8 +67,8 @@ FIN_ROWS = (
  F_MAN_P2, F_MAN_P3, F_F_AMP, F_F_FREQ, F_F_PHASE, F_F_OFFSET, F_F_HOLD, F_ROD_PER_RAD,
  F_QBAR_HINGE0, F_ALPHA_T0, F_G_ONSET, F_G_RATE, F_G_AMP_U, F_G_AMP_W) = range(len(FIN_ROWS))
 #: Rows of the per-scenario integer inputs ``KernelInputs.iin`` (shape (NIIN, B)).
-IIN_ROWS = ("man_kind", "f_kind", "n_f", "win", "n_steps", "hist_slot")
-I_MAN_KIND, I_F_KIND, I_N_F, I_WIN, I_N_STEPS, I_HIST_SLOT = range(len(IIN_ROWS))
+IIN_ROWS = ("man_kind", "f_kind", "n_f", "win", "n_steps", "hist_slot", "stop_id")
+I_MAN_KIND, I_F_KIND, I_N_F, I_WIN, I_N_STEPS, I_HIST_SLOT, I_STOP_ID = range(len(IIN_ROWS))
 #: Rows of the float outputs ``KernelOutputs.fout`` (shape (NFOUT, B)).
 FOUT_ROWS = ("max_theta", "max_theta_win")
 FO_MAX_THETA, FO_MAX_THETA_WIN = range(len(FOUT_ROWS))
@@ -683,6 +683,11 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
                         active[j] = False
                         iout[IO_ID_STEP, i] = m1
                         iout[IO_ID_BIN, i] = best_m
+                        # the run ends at its identification (not at a false one, before
+                        # the onset: that run goes on, as its summary reports its length)
+                        if ib[I_STOP_ID, j] != 0 and m1 >= ib[I_N_F, j]:
+                            live[j] = False
+                            n_live -= 1
             if PROFILING:
                 tk = _tick(pc, P_DFT_BANK, tk)
         if any_hist:

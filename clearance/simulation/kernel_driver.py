@@ -96,7 +96,7 @@ def pack(batch, plant, fdd, S, hist_idx, open_loop: bool):
     slot = np.full(B, -1, np.int64)
     slot[hist_idx] = np.arange(hist_idx.size)
     irows = {"man_kind": man.kind, "f_kind": fault.kind, "n_f": S.n_f, "win": S.win_steps,
-             "n_steps": S.n_steps, "hist_slot": slot}
+             "n_steps": S.n_steps, "hist_slot": slot, "stop_id": S.stop_id.astype(np.int64)}
     iin = np.empty((K.NIIN, B), np.int64)
     for k, name in enumerate(K.IIN_ROWS):
         iin[k] = irows[name]

@@ -265,6 +265,8 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
             b = bank.update(rid)
             if b >= 0:
                 active, id_step, id_bin = False, m1, b
+                if S.stop_id[i] and m1 >= n_f:  # the run ends at its identification
+                    break
     return max_theta, max_win, t_det, id_step, id_bin, div_step
 
 

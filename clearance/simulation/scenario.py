@@ -15,6 +15,7 @@ A scenario file has these tables (units in the key names; unknown keys are an er
     [fault]    kind = none|liquid|solid, amplitude_mm, frequency_hz, phase_deg, onset_s,
                offset_mm (solid only, optional)                       (optional, default none)
     [run]      duration_s, seed (sensor-noise seed)                   (required)
+               stop_at_identification = true: end at the OFC's identification (optional)
     [files]    plant, fdd: configuration files the scenario needs, paths relative to the
                scenario file (optional; ``clearance simulate --plant/--fdd`` override them)
 
@@ -177,14 +178,22 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<scenario>",
     }
 
     run_t = _table(data, "run", source)
-    check_keys(run_t, ("duration_s", "seed"), required=("duration_s",), source=source,
-               prefix="run.")
+    check_keys(run_t, ("duration_s", "seed", "stop_at_identification"), required=("duration_s",),
+               source=source, prefix="run.")
     run = {
         "duration_s": check_number(run_t["duration_s"], key="run.duration_s", source=source,
                                    lo=0.1, hi=3600.0),
         "seed": check_number(run_t.get("seed", 0), key="run.seed", source=source, lo=0,
                              hi=2**63 - 1, integer=True),
     }
+    if "stop_at_identification" in run_t:
+        stop = run_t["stop_at_identification"]
+        if not isinstance(stop, bool):
+            raise ConfigError(f"{stop!r} is not a boolean, expected true or false (end the run "
+                              "at the OFC's identification)", source=source,
+                              key="run.stop_at_identification")
+        if stop:
+            run["stop_at_identification"] = True
 
     if base_dir is None and not source.startswith("<"):
         base_dir = Path(source).parent
@@ -402,6 +411,12 @@ class ScenarioBatch:
     wind_seed, noise_seed : (B,) int64 seeds of the turbulence and the sensor noise.
     duration_s : (B,) run length.
     gust : GustBatch, the discrete gusts (``GustBatch.none(B)`` when not given).
+    stop_at_identification : (B,) bool, the run ends at the step its OFC is identified (the
+        ``[run] stop_at_identification`` key; all False when not given).  Nothing a ϑ_det or
+        frequency-error value reads (eq. 21: t_id, the bin, t_det <= t_id) changes after that
+        step, so the criteria of those kinds stop there; the outputs that would (max θ, a
+        divergence later in the run) then cover the run up to it, and ``duration_s`` of the
+        result is the simulated length.
     """
 
     vcas_kt: np.ndarray
@@ -419,10 +434,14 @@ class ScenarioBatch:
     noise_seed: np.ndarray
     duration_s: np.ndarray
     gust: GustBatch | None = None
+    stop_at_identification: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.gust is None:
             object.__setattr__(self, "gust", GustBatch.none(int(self.vcas_kt.shape[0])))
+        if self.stop_at_identification is None:
+            object.__setattr__(self, "stop_at_identification",
+                               np.zeros(int(self.vcas_kt.shape[0]), bool))
 
     @property
     def size(self) -> int:
@@ -430,6 +449,11 @@ class ScenarioBatch:
 
     def __len__(self) -> int:
         return self.size
+
+    def whole_runs(self) -> ScenarioBatch:
+        """The same scenarios, each run to its ``duration_s`` (no stop at the identification:
+        what the residual recordings of the tuning library and the baseline monitor need)."""
+        return dataclasses.replace(self, stop_at_identification=np.zeros(self.size, bool))
 
     def take(self, idx: Sequence[int] | np.ndarray) -> ScenarioBatch:
         """Sub-batch of the given indices (any order, repeats allowed)."""
@@ -526,6 +550,7 @@ class ScenarioBatch:
             np.array([s.run["seed"] for s in scenarios], np.int64),
             np.array([s.run["duration_s"] for s in scenarios], float),
             gust,
+            np.array([bool(s.run.get("stop_at_identification", False)) for s in scenarios]),
         )
 
 

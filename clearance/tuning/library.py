@@ -431,7 +431,8 @@ def build_library(batch: ScenarioBatch, case: np.ndarray, plant: Plant, fdd: Fdd
 
     ``case`` (B,): -1 for fault-free scenarios, else a fault-case index.
     """
-    res = simulate(batch, plant, fdd, campaign_seed=campaign_seed, record_residuals=True,
+    res = simulate(batch.whole_runs(), plant, fdd, campaign_seed=campaign_seed,
+                   record_residuals=True,
                    threads=threads)
     S = prepare(batch, plant, fdd, campaign_seed)
     if res.diverged.any():

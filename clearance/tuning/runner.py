@@ -200,7 +200,7 @@ class TuningRun:
             idx = np.arange(a, e)
             b = batch.take(idx)
             t = time.perf_counter()
-            res = simulate(b, self.camp.plant, self.fdd0, record_residuals=True)
+            res = simulate(b.whole_runs(), self.camp.plant, self.fdd0, record_residuals=True)
             dt += time.perf_counter() - t
             S = prepare(b, self.camp.plant, self.fdd0, 0)
             kept = ~np.asarray(res.diverged, bool)
