@@ -9,6 +9,9 @@ kinds and OFC cases, with sensor noise and moderate Dryden turbulence on.
 * the same two modes on the kernel's fast-math build (``fastmath_*``; the strict build is the
   one campaigns use, tests/simulation/test_fastmath.py shows the two take the same
   decisions);
+* the faulty runs of the batch whole and ending at their identification
+  (``stop_at_identification_*``, the ϑ_det and frequency-error criteria's runs): the
+  speed-up and whether the decisions were the same;
 * baselines, same scenarios: the numpy-vectorised-over-the-batch loop (same batch, a shorter
   duration: its cost per step does not depend on the duration) and the per-scenario
   ``solve_ivp`` + Python-FDD path (a few scenarios, a few seconds); the speed-ups are the
@@ -125,6 +128,9 @@ def run_bench(batch: int = 4096, duration_s: float = 30.0, repeats: int = 5,
     fm_ol = statistics.median(_time(lambda: simulate(b, plant, fdd, mode="open_loop",
                                                      fastmath=True)) for _ in range(repeats))
 
+    say("runs that end at their identification")
+    stop = _stop_at_identification(b, plant, fdd, repeats)
+
     say("baseline: numpy over the batch")
     bn = bench_batch(batch, baseline_numpy_s)
     n_steps_np = int(round(baseline_numpy_s / fdd.ts_s))
@@ -153,6 +159,7 @@ def run_bench(batch: int = 4096, duration_s: float = 30.0, repeats: int = 5,
         "solve_ivp_steps_per_s": ivp_sps,
         "speedup_vs_numpy": full_sps / np_sps,
         "speedup_vs_solve_ivp": full_sps / ivp_sps,
+        **stop,
         "compile_s": compile_s,
         "peak_rss_mb": rss_kb / 1024.0,
         "threads": numba.get_num_threads(),
@@ -161,6 +168,32 @@ def run_bench(batch: int = 4096, duration_s: float = 30.0, repeats: int = 5,
         "python_version": sys.version.split()[0],
         "machine": platform.machine(),
     }
+
+
+def _stop_at_identification(b: ScenarioBatch, plant: Plant, fdd: FddParams,
+                            repeats: int) -> dict[str, Any]:
+    """The faulty runs of the bench batch as whole runs and ending at their identification
+    (what the ϑ_det and frequency-error criteria run): medians of ``repeats``, the speed-up
+    (whole / stopping) and whether every decision of eq. (21) was the same."""
+    import dataclasses
+
+    idx = np.flatnonzero(b.fault.kind != 0)
+    fb = b.take(idx)
+    sb = dataclasses.replace(fb, stop_at_identification=np.ones(fb.size, bool))
+    whole = statistics.median(_time(lambda: simulate(fb, plant, fdd)) for _ in range(repeats))
+    stopping = statistics.median(_time(lambda: simulate(sb, plant, fdd))
+                                 for _ in range(repeats))
+    rw, rs = simulate(fb, plant, fdd), simulate(sb, plant, fdd)
+    same = all(np.array_equal(np.asarray(getattr(rw, k)), np.asarray(getattr(rs, k)),
+                              equal_nan=True)
+               for k in ("alarm", "t_detect_s", "identified", "t_identify_s", "id_bin",
+                         "theta_det", "frequency_correct"))
+    return {"stop_at_identification_runs": int(fb.size),
+            "stop_at_identification_whole_s": whole,
+            "stop_at_identification_s": stopping,
+            "stop_at_identification_speedup": whole / stopping,
+            "stop_at_identification_identified": float(np.mean(rs.identified)),
+            "stop_at_identification_decisions_equal": bool(same)}
 
 
 def run_scaling(plant: Plant | None = None, fdd: FddParams | None = None,

@@ -411,6 +411,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     print(f"  fast-math build: closed loop  {out['fastmath_full_steps_per_s'] / m:8.2f} M steps/s")
     print(f"  fast-math build: open loop    {out['fastmath_open_loop_steps_per_s'] / m:8.2f}"
           f" M steps/s")
+    print(f"  runs ending at identification {out['stop_at_identification_speedup']:8.2f}x"
+          f" faster ({out['stop_at_identification_runs']} faulty runs, "
+          f"{100 * out['stop_at_identification_identified']:.0f} % identified; same "
+          f"decisions: {out['stop_at_identification_decisions_equal']})")
     print(f"  peak RSS                      {out['peak_rss_mb']:8.0f} MB")
     if "anchor_fraction" in out:
         print(f"  anchor ({out['anchor_note']}): open loop "

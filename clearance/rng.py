@@ -59,11 +59,13 @@ def scenario_keys(campaign_seed: int, scenario_seeds: np.ndarray, purpose: int =
     """Vector of :func:`scenario_key` for an array of scenario seeds, shape (B,) uint64.
 
     Bit-identical to calling :func:`scenario_key` per seed (tests/test_rng.py checks it
-    against :class:`numpy.random.SeedSequence`), but for the usual case -- every seed and
-    the campaign seed and purpose below 2**32, i.e. one 32-bit entropy word each -- the
-    SeedSequence hash is evaluated over the whole array at once (:func:`_seedseq_keys_32`):
-    a Python loop of B SeedSequence objects costs ~10 µs per scenario, a noticeable part of a
-    short simulation of a large batch.  Other seeds take the per-seed path.
+    against :class:`numpy.random.SeedSequence`), but for the usual case -- the campaign seed
+    and purpose below 2**32 (one 32-bit entropy word each) and every scenario seed below
+    2**64 (one or two words: the searches' per-candidate seeds are 63-bit) -- the
+    SeedSequence hash is evaluated over the whole array at once (:func:`_seedseq_keys`): a
+    Python loop of B SeedSequence objects costs ~11 µs per scenario, 8 % of a ϑ_det search
+    that ends its runs at the identification (cProfile of ``scripts/bench_search.py`` on
+    theta_det/liquid-0.5).  Other seeds take the per-seed path.
     """
     seeds = np.asarray(scenario_seeds).reshape(-1)
     if seeds.size == 0:
@@ -73,10 +75,10 @@ def scenario_keys(campaign_seed: int, scenario_seeds: np.ndarray, purpose: int =
     lo, hi = int(seeds.min()), int(seeds.max())
     if lo < 0:
         raise ConfigError(f"scenario seeds must be non-negative, got {lo}")
-    small = max(hi, int(campaign_seed), int(purpose)) < 2**32 and min(
-        int(campaign_seed), int(purpose)) >= 0
+    small = max(int(campaign_seed), int(purpose)) < 2**32 and min(
+        int(campaign_seed), int(purpose)) >= 0 and hi < 2**64
     if small:
-        return _seedseq_keys_32(int(campaign_seed), seeds.astype(np.uint32), int(purpose))
+        return _seedseq_keys(int(campaign_seed), seeds.astype(np.uint64), int(purpose))
     return np.array(
         [scenario_key(campaign_seed, int(s), purpose) for s in seeds], dtype=np.uint64
     )
@@ -95,8 +97,14 @@ _SS_MIX_R = 0x4973F715
 _SS_POOL = 4
 
 
-def _seedseq_keys_32(campaign_seed: int, seeds: np.ndarray, purpose: int) -> np.ndarray:
-    """:func:`scenario_key` for uint32 scenario seeds (B,), vectorised; returns (B,) uint64."""
+def _seedseq_keys(campaign_seed: int, seeds: np.ndarray, purpose: int) -> np.ndarray:
+    """:func:`scenario_key` for uint64 scenario seeds (B,), vectorised; returns (B,) uint64.
+
+    SeedSequence turns each entropy integer into its 32-bit words, least significant first
+    (one word below 2**32, two from there), so the entropy is [campaign, seed, purpose] +
+    one zero pad word for a one-word seed and [campaign, seed_lo, seed_hi, purpose] for a
+    two-word seed: four words either way, the pool size, and the hash constant advances per
+    word position, not per value -- so both cases are one array pass, word by word."""
     u32 = np.uint32
     mask = 0xFFFFFFFF
     n = seeds.shape[0]
@@ -110,8 +118,12 @@ def _seedseq_keys_32(campaign_seed: int, seeds: np.ndarray, purpose: int) -> np.
         return v ^ (v >> u32(16))
 
     with np.errstate(over="ignore"):
-        entropy = [np.full(n, campaign_seed, u32), seeds.astype(u32),
-                   np.full(n, purpose, u32), np.zeros(n, u32)]
+        two = seeds >= np.uint64(2**32)
+        lo = (seeds & np.uint64(mask)).astype(u32)
+        hi = (seeds >> np.uint64(32)).astype(u32)
+        p = np.full(n, purpose, u32)
+        entropy = [np.full(n, campaign_seed, u32), lo, np.where(two, hi, p),
+                   np.where(two, p, u32(0))]
         pool = [hashmix(e) for e in entropy]
         for src in range(_SS_POOL):
             for dst in range(_SS_POOL):

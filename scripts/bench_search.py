@@ -27,6 +27,9 @@ noise draws, and its value is the (q, c) order statistic over all W·S runs: the
 treated as a random disturbance like the noise, not as a searched realisation.
 ``--fresh-wind`` (with ``--reevaluate K S``) draws each of the S runs in its own turbulence
 realisation, exactly as a campaign's ``reevaluation = { ..., fresh_wind = true }`` does.
+``--search-fresh-wind`` makes the searched criterion itself random in the realisation: no
+``wind.seed`` variable, each of a candidate's noise draws in its own fresh realisation (what
+the re-evaluation with ``fresh_wind`` does, now inside the search).
 ``--common-noise W`` replaces the criterion by its common-random-numbers variant: every
 candidate with the criterion's base noise seeds themselves and the turbulence realisation
 ``wind.seed`` restricted to 0..W-1.
@@ -112,6 +115,17 @@ def _common_noise(c: Any, w: int) -> Any:
     sp = SearchSpace(dataclasses.replace(c.space.spec, wind_seed_max=max(0, w - 1)),
                      c.space.envelope)
     return dataclasses.replace(c, space=sp, fresh_noise=False)
+
+
+def _search_fresh_wind(c: Any) -> Any:
+    """Criterion ``c`` with its turbulence realisation random inside the search (module
+    docstring): the space without ``wind.seed``, every draw in a fresh realisation."""
+    import dataclasses
+
+    from clearance.search.space import SearchSpace
+
+    sp = SearchSpace(dataclasses.replace(c.space.spec, wind_seed_max=0), c.space.envelope)
+    return dataclasses.replace(c, space=sp, fresh_wind=True)
 
 
 def _reevaluation_criterion(seed: int, c: Any, n: int, fresh_wind: bool = False) -> Any:
@@ -215,6 +229,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fresh-wind", action="store_true",
                    help="with --reevaluate: each of the S draws in its own turbulence "
                         "realisation (the campaign's reevaluation fresh_wind = true)")
+    p.add_argument("--search-fresh-wind", action="store_true",
+                   help="search without a wind.seed variable, each noise draw of a candidate "
+                        "in its own fresh turbulence realisation")
     p.add_argument("--common-noise", type=int, default=None, metavar="W",
                    help="common random numbers: the base noise seeds for every candidate, "
                         "wind.seed in 0..W-1")
@@ -241,7 +258,11 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             if a.common_noise is not None:
                 c = _common_noise(c, a.common_noise)
-            if a.fresh_wind and (not a.reevaluate or "wind.seed" not in c.space.names):
+            if a.search_fresh_wind:
+                if c.space.spec.wind_max == 0:
+                    raise SystemExit(f"{c.name}: --search-fresh-wind needs a turbulence class")
+                c = _search_fresh_wind(c)
+            elif a.fresh_wind and (not a.reevaluate or "wind.seed" not in c.space.names):
                 raise SystemExit(f"{c.name}: --fresh-wind needs --reevaluate and a "
                                  "turbulence class (a wind.seed variable)")
             rc = (_reevaluation_criterion(camp.seed, c, a.reevaluate[1], a.fresh_wind)

@@ -86,3 +86,26 @@ def test_bench_search_fresh_wind_is_the_campaigns_reevaluation(tmp_path):
         vals[bool(flag)] = (r["value"], r["reevaluated"]["value"])
     assert vals[True][0] == vals[False][0]  # the same search
     assert vals[True][1] != vals[False][1]  # re-evaluated in other realisations
+
+
+def test_bench_search_search_fresh_wind(tmp_path):
+    """--search-fresh-wind: the searched criterion has no wind.seed variable and runs every
+    noise draw in its own realisation (the draws of one candidate differ in wind seed)."""
+    from clearance.campaign import load_campaign
+
+    mod = _script()
+    crit = load_campaign(tiny(tmp_path)).criterion("J_f").criterion
+    c = mod._search_fresh_wind(crit)
+    assert "wind.seed" in crit.space.names and "wind.seed" not in c.space.names
+    assert c.fresh_wind and c.space.n_var == crit.space.n_var - 1
+    import numpy as np
+
+    b = c.batch(c.space.xl[None, :])
+    assert b.size == len(c.noise_seeds) and len(set(b.wind_seed.tolist())) == b.size
+    out = tmp_path / "s.json"
+    code = mod.main([str(tiny(tmp_path)), "--criteria", "J_f", "--searches", "de",
+                     "--seeds", "1", "--search-fresh-wind", "--reevaluate", "2", "3",
+                     "--fresh-wind", "--json", str(out)])
+    assert code == 0
+    r = json.loads(out.read_text())["criteria"]["J_f"]["runs"][0]
+    assert r["value"] is not None and np.isfinite(r["reevaluated"]["value"])

@@ -24,11 +24,28 @@ def test_vectorised_keys_equal_seedsequence(campaign_seed, purpose):
     np.testing.assert_array_equal(got, _reference(campaign_seed, seeds, purpose))
 
 
-def test_large_seeds_take_the_per_seed_path():
+@pytest.mark.parametrize("campaign_seed", [0, 20240601, 2**32 - 1])
+@pytest.mark.parametrize("purpose", [0, 1])
+def test_two_word_seeds_vectorised(campaign_seed, purpose):
+    """Seeds from 2**32 to 2**63 - 1 (the searches' per-candidate noise seeds), mixed with
+    one-word seeds in one array, and the word boundaries."""
+    rng = np.random.default_rng(3 + purpose)
+    seeds = np.r_[rng.integers(2**32, 2**63 - 1, 300, dtype=np.int64), np.arange(5),
+                  2**32 - 1, 2**32, 2**32 + 1, 2**63 - 1, rng.integers(0, 2**32, 40)]
+    np.testing.assert_array_equal(scenario_keys(campaign_seed, seeds, purpose),
+                                  _reference(campaign_seed, seeds, purpose))
+    u = np.array([2**64 - 1, 2**63, 2**40], np.uint64)
+    np.testing.assert_array_equal(scenario_keys(campaign_seed, u, purpose),
+                                  _reference(campaign_seed, u, purpose))
+
+
+def test_large_campaign_seeds_take_the_per_seed_path():
     seeds = np.array([2**32, 2**40 + 7, 3], np.int64)
     np.testing.assert_array_equal(scenario_keys(5, seeds), _reference(5, seeds, 0))
     np.testing.assert_array_equal(scenario_keys(2**33, np.array([1, 2])),
                                   _reference(2**33, [1, 2], 0))
+    np.testing.assert_array_equal(scenario_keys(2**40, np.array([2**35, 2])),
+                                  _reference(2**40, [2**35, 2], 0))
     assert scenario_keys(5, np.array([9]))[0] == scenario_key(5, 9)
 
 

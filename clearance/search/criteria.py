@@ -34,7 +34,8 @@ class is then the worst case over (Π, U, D) of that quantile bound.
 A criterion with ``fresh_wind`` (the re-evaluation of a false-alarm bound,
 ``reevaluation = { ..., fresh_wind = true }``) treats the Dryden turbulence *realisation* like
 the noise: draw ``s`` of a candidate runs in its own realisation, seed
-:func:`fresh_wind_seed` of the draw's noise seed, in place of the candidate's ``wind.seed``;
+:func:`fresh_wind_seed` of the draw's noise seed (over the whole seed range, whatever
+``wind.seed`` range the space searches), in place of the candidate's ``wind.seed``;
 the order statistic is then a quantile over (realisation, noise), and the sup is over Π, U and
 the rest of D (turbulence intensity, discrete gust, manoeuvre).  :meth:`Criterion.batch` and
 :meth:`Criterion.scenario` are the only ways scenarios are built from points and seeds, so
@@ -51,7 +52,7 @@ from typing import Any
 
 import numpy as np
 
-from clearance.search.space import SearchSpace
+from clearance.search.space import WIND_SEED_MAX, SearchSpace
 
 __all__ = [
     "CRITERION_KINDS",
@@ -211,16 +212,14 @@ class Criterion:
         seeds = self.seeds_of(X) if noise_seeds is None else np.asarray(noise_seeds, np.int64)
         b = SearchSpace.with_noise(self.space.decode(X), seeds)
         if self.fresh_wind:
-            b = dataclasses.replace(b, wind_seed=fresh_wind_seed(
-                b.noise_seed, int(self.space.spec.wind_seed_max)))
+            b = dataclasses.replace(b, wind_seed=fresh_wind_seed(b.noise_seed, WIND_SEED_MAX))
         return b
 
     def scenario(self, x: np.ndarray, noise_seed: int) -> Any:
         """The run of point ``x`` with ``noise_seed`` as a validated Scenario (file units):
         ``ScenarioBatch.from_scenarios([s])`` equals ``batch(x, [[noise_seed]])`` exactly, so
         ``clearance simulate`` of its TOML replays the run."""
-        ws = (int(fresh_wind_seed(np.array([noise_seed], np.int64),
-                                  int(self.space.spec.wind_seed_max))[0])
+        ws = (int(fresh_wind_seed(np.array([noise_seed], np.int64), WIND_SEED_MAX)[0])
               if self.fresh_wind else None)
         return self.space.scenario(x, int(noise_seed), wind_seed=ws)
 

@@ -39,7 +39,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from clearance.errors import SimulationError
+from clearance.errors import FlightPointError, SimulationError
 from clearance.fdd.dft import DftGrid, dft_bank_init, dft_bank_update, dft_grid_from_params
 from clearance.fdd.evaluation import narendra_constants, narendra_step
 from clearance.fdd.lpv import lpv_coefficients_at, lpv_gain
@@ -173,6 +173,27 @@ def wind_equilibrium_state(tp: TrimPoint, dry_c, dry0: tuple, gust_onset: np.nda
     return v0, np.asarray(tp.alpha_rad, float) - wg0 / v0
 
 
+def trim_points(P, env, batch: ScenarioBatch) -> TrimPoint:
+    """:func:`~clearance.models.aircraft.trim` of the batch's flight points, each distinct
+    point once: a search's candidate runs its S noise draws at one flight point, so a batch
+    holds each point S times.  The vectorised Newton freezes a point once it has converged
+    and solves each point's Jacobian apart, so a point's trim does not depend on the others
+    in its call and the result is bit for bit the full batch's (the batch-independence tests
+    of tests/simulation).  An infeasible point is reported as the full batch's call reports
+    it (that call is made again on the error path only)."""
+    cols = (batch.vcas_kt, batch.altitude_ft, batch.mass_kg, batch.xcg_frac_mac)
+    pts = np.stack([np.asarray(c, float) for c in cols], axis=1)
+    _, first, inv = np.unique(pts, axis=0, return_index=True, return_inverse=True)
+    if first.size == batch.size:
+        return trim(P, env, *cols)
+    try:
+        tu = trim(P, env, *(pts[first, k] for k in range(4)))
+    except FlightPointError:
+        return trim(P, env, *cols)  # raises, naming the batch's first infeasible point
+    inv = np.asarray(inv).reshape(-1)
+    return TrimPoint(*(np.asarray(a)[inv] for a in tu))
+
+
 def prepare(batch: ScenarioBatch, plant: Plant, fdd: FddParams, campaign_seed: int = 0) -> Setup:
     """Trim every scenario and derive seeds, constants and per-scenario arrays.
 
@@ -192,8 +213,7 @@ def prepare(batch: ScenarioBatch, plant: Plant, fdd: FddParams, campaign_seed: i
         t_detec = np.where(has_fault, 3.0 / np.maximum(fault.frequency_hz, 1e-12), np.nan)
     win_steps = np.where(has_fault, np.ceil(np.nan_to_num(t_detec) / ts - 1e-9), 0).astype(
         np.int64)
-    tp = trim(Pa, plant.envelope, batch.vcas_kt, batch.altitude_ft, batch.mass_kg,
-              batch.xcg_frac_mac)
+    tp = trim_points(Pa, plant.envelope, batch)
     rod_per_rad = 1000.0 * Pact.lever_arm_m
     x0 = tp.de_rad * rod_per_rad
     zeros = np.zeros(B)

@@ -139,3 +139,33 @@ def test_closed_loop_stable_over_envelope(plant, fdd):
         assert np.max(np.abs(h.q_rad_s)) < 0.01
         assert np.ptp(h.h_m) < 30.0
         assert np.ptp(h.v_tas_ms) < 1.0
+
+
+def test_trim_points_once_per_distinct_point(plant):
+    """prepare() trims each distinct flight point once; bit for bit the full batch's trim,
+    and an infeasible point is reported as the full batch's call reports it."""
+    import dataclasses
+
+    from clearance.errors import FlightPointError
+    from clearance.models.aircraft import trim
+    from clearance.simulation.engine import trim_points
+
+    pts = [(300.0, 30000.0, 130000.0, 0.30), (250.0, 20000.0, 110000.0, 0.20),
+           (320.0, 25000.0, 145000.0, 0.33)]
+    rows = [pts[i % 3] for i in (0, 1, 1, 2, 0, 0, 2, 1)]
+    scen = [parse_scenario({"flight": dict(zip(("vcas_kt", "altitude_ft", "mass_kg",
+                                                 "xcg_frac_mac"), r)),
+                            "run": {"duration_s": 1.0, "seed": i}}) for i, r in enumerate(rows)]
+    b = ScenarioBatch.from_scenarios(scen)
+    got = trim_points(plant.aircraft, plant.envelope, b)
+    want = trim(plant.aircraft, plant.envelope, b.vcas_kt, b.altitude_ft, b.mass_kg,
+                b.xcg_frac_mac)
+    for name, g, w in zip(want._fields, got, want):
+        assert np.asarray(g).tobytes() == np.asarray(w).tobytes(), name
+    bad = dataclasses.replace(b, mass_kg=np.where(np.arange(8) == 5, 1e7, b.mass_kg))
+    with pytest.raises(FlightPointError) as e1:
+        trim(plant.aircraft, plant.envelope, bad.vcas_kt, bad.altitude_ft, bad.mass_kg,
+             bad.xcg_frac_mac)
+    with pytest.raises(FlightPointError) as e2:
+        trim_points(plant.aircraft, plant.envelope, bad)
+    assert str(e1.value) == str(e2.value)

@@ -130,3 +130,16 @@ def test_scenario_key_and_errors(plant, fdd):
     with pytest.raises(SimulationError, match="whole runs"):
         simulate(b, plant, fdd, record_residuals=True)
     assert not simulate(b.whole_runs(), plant, fdd, record_residuals=True).diverged[0]
+
+
+def test_bench_figure(plant, fdd):
+    """``clearance bench``'s stop-at-identification figure: the faulty runs of the bench
+    batch, the same decisions, a speed-up measured (not asserted: speed is not a unit
+    test)."""
+    from clearance.bench import _stop_at_identification, bench_batch
+
+    out = _stop_at_identification(bench_batch(16, 12.0), plant, fdd, 1)
+    assert out["stop_at_identification_runs"] == 8  # half the bench batch is faulty
+    assert out["stop_at_identification_decisions_equal"] is True
+    assert out["stop_at_identification_identified"] > 0.5
+    assert out["stop_at_identification_speedup"] > 0.0
