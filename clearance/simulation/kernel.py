@@ -385,6 +385,9 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
             rec[hs, CH_PITCH_RAD, 0] = th[j]
             rec[hs, CH_H_M, 0] = h[j]
     n_live = nb
+    na = nb  # lanes still in the block: the first na (see the compaction at a step's end)
+    sid = np.arange(nb)  # lane j holds scenario i0 + sid[j]
+    compact = not keep_r
     # the block's rows of the per-scenario inputs, copied: arrays the kernel allocates are
     # known to LLVM not to overlap, so the loops over the block that read these copies (and
     # not the caller's arrays) need no run-time overlap checks and vectorise
@@ -412,17 +415,17 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         # ---- phase 1: inputs, control law, fault, load condition ---------------------
         if PROFILING:
             tk = _cycles()
-        fill_normal_pairs(wkb, 0, nb, STREAM_TURBULENCE, un, f_buf, b_buf, zu_a, zw_a)
+        fill_normal_pairs(wkb, 0, na, STREAM_TURBULENCE, un, f_buf, b_buf, zu_a, zw_a)
         if PROFILING:
             tk = _tick(pc, P_RNG_WIND, tk)
         if any_profile:
-            for j in range(nb):
-                i = i0 + j
+            for j in range(na):
+                i = i0 + sid[j]
                 prof_a[j] = 0.0
                 if ib[I_MAN_KIND, j] == PROFILE_KIND:
                     prof_a[j] = _profile_at(bp_t, bp_v, prof_cur, j, i, t - fb[F_MAN_START, j])
         # turbulence and manoeuvre inputs (branch-free over the block)
-        for j in range(nb):
+        for j in range(na):
             ds, ug, wg = dryden_step((dry[0, j], dry[1, j], dry[2, j]),
                                      (dcb[0, j], dcb[1, j], dcb[2, j], dcb[3, j], dcb[4, j],
                                       dcb[5, j], dcb[6, j], dcb[7, j]),
@@ -435,25 +438,25 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         # the discrete gust's cosines only in a block that has a gust: with a zero amplitude
         # A, discrete_gust is (0.5 A)(1 - cos) with 1 - cos >= 0, i.e. 0.0 * A (bit for bit)
         if any_gust:
-            for j in range(nb):
+            for j in range(na):
                 gust[0, j] = gust[0, j] + discrete_gust(t, fb[F_G_ONSET, j], fb[F_G_RATE, j],
                                                         fb[F_G_AMP_U, j])
                 gust[1, j] = gust[1, j] + discrete_gust(t, fb[F_G_ONSET, j], fb[F_G_RATE, j],
                                                         fb[F_G_AMP_W, j])
         else:
-            for j in range(nb):
+            for j in range(na):
                 gust[0, j] = gust[0, j] + 0.0 * fb[F_G_AMP_U, j]
                 gust[1, j] = gust[1, j] + 0.0 * fb[F_G_AMP_W, j]
         if PROFILING:
             tk = _tick(pc, P_WIND, tk)
         if open_loop:  # the stick alone: the autopilot modes act on the aircraft only
-            for j in range(nb):
+            for j in range(na):
                 stick_a[j] = maneuver_inputs_at(
                     ib[I_MAN_KIND, j], fb[F_MAN_START, j], fb[F_MAN_P1, j],
                     fb[F_MAN_P2, j], man_c[0, j], man_c[1, j], man_c[2, j], man_c[3, j],
                     man_c[4, j], prof_a[j], t)[0]
         else:
-            for j in range(nb):
+            for j in range(na):
                 stick, fpa_mode, gamma_cmd, phi, dvcas = maneuver_inputs_at(
                     ib[I_MAN_KIND, j], fb[F_MAN_START, j], fb[F_MAN_P1, j],
                     fb[F_MAN_P2, j], man_c[0, j], man_c[1, j], man_c[2, j], man_c[3, j],
@@ -466,7 +469,7 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         if PROFILING:
             tk = _tick(pc, P_MANEUVER, tk)
         if open_loop:
-            for j in range(nb):
+            for j in range(na):
                 u = fb[F_X0, j] + ol_gain_mm * stick_a[j]
                 u_a[j] = min(max(u, Pact.rod_min_mm), Pact.rod_max_mm)
                 at_a[j] = fb[F_ALPHA_T0, j] + gust[1, j] / V[j]
@@ -474,7 +477,7 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
             # two loops, each simple enough for LLVM to vectorise (one loop holding the
             # models and the control law did not vectorise: too many arrays to check for
             # overlap); the values are the same, the law re-derives cos(theta), cos(phi)
-            for j in range(nb):
+            for j in range(na):
                 # the state is read once: numba's arrays carry no aliasing information, so a
                 # value re-read after a store is a new value to LLVM, and the ISA atmosphere
                 # at h, sin/cos(theta) ... of the models below would be computed again;
@@ -494,7 +497,7 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
                 qb, at = hinge_condition(Pa, Vj, alj, qj, hj, ug, wg)
                 qb_a[j] = qb
                 at_a[j] = at
-            for j in range(nb):
+            for j in range(na):
                 fs, de_cmd, thrust_next = fcs_step_scheduled(
                     Pa, (fsb[0, j], fsb[1, j], fsb[2, j], fsb[3, j], fsb[4, j], fsb[5, j],
                          fsb[6, j], fsb[7, j], fsb[8, j]),
@@ -513,7 +516,7 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         if PROFILING:
             tk = _tick(pc, P_CONTROL_LAW, tk)
         # OFC (branch-free; the sinusoid from the cycle fraction, exact range reduction)
-        for j in range(nb):
+        for j in range(na):
             nf = ib[I_N_F, j]
             act = 1.0 * (n >= nf)
             first = 1.0 * (n == nf) * (ib[I_F_KIND, j] == SOLID) * (fb[F_F_HOLD, j] > 0.0)
@@ -527,7 +530,7 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         if PROFILING:
             tk = _tick(pc, P_FAULT, tk)
         if any_hist:
-            for j in range(nb):
+            for j in range(na):
                 hs = ib[I_HIST_SLOT, j]
                 if hs >= 0:
                     rec[hs, CH_STICK, n] = stick_a[j]
@@ -541,13 +544,13 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
                 tk = _tick(pc, P_RECORD, tk)
         # ---- phase 2: actuator sub-steps (vectorisable over the block) -----------------
         for _ in range(nsub):
-            for j in range(nb):
+            for j in range(na):
                 xn[j] = actuator_substep(Pact, xn[j], ue_a[j], qb_a[j], at_a[j], hsub)
         if PROFILING:
             tk = _tick(pc, P_ACTUATOR, tk)
         # ---- phase 3: airframe (Heun, elevator at x_n then x_{n+1}) --------------------
         if not open_loop:
-            for j in range(nb):
+            for j in range(na):
                 rpr = fb[F_ROD_PER_RAD, j]
                 sp0 = V[j] + ts * k1[0, j]
                 sp1 = al[j] + ts * k1[1, j]
@@ -570,10 +573,10 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
                 tk = _tick(pc, P_AIRFRAME, tk)
         # ---- phase 4a: sensor noise (draw n+1: a new pair when n+1 is even) ------------
         if (n + 1) % 2 == 0:
-            fill_normal_pairs(nkb, 0, nb, STREAM_SENSOR, np.uint64((n + 1) // 2), f_buf, b_buf,
+            fill_normal_pairs(nkb, 0, na, STREAM_SENSOR, np.uint64((n + 1) // 2), f_buf, b_buf,
                               zs, spare)
         else:
-            for j in range(nb):
+            for j in range(na):
                 zs[j] = spare[j]
         if PROFILING:
             tk = _tick(pc, P_RNG_SENSOR, tk)
@@ -582,7 +585,7 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         # the trim point throughout (set before the loop), so the coefficients are computed
         # once
         if n == 0 or not open_loop:
-            for j in range(nb):
+            for j in range(na):
                 vkt = vcas_a[j] / KT_TO_MS + fb[F_ERR_VCAS_KT, j]
                 hft = k1[4, j] / FT_TO_M + fb[F_ERR_H_FT, j]
                 c0, c1, c2 = lpv_coefficients_at(Pl, vkt, hft, fb[F_M_EST, j],
@@ -590,7 +593,7 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
                 lc0[j] = c0
                 lc1[j] = c1
                 lc2[j] = c2
-        for j in range(nb):
+        for j in range(na):
             y_new = xn[j] + sigma * zs[j]
             if quant > 0.0:
                 y_new = quant * np.round(y_new / quant)
@@ -607,15 +610,15 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
             y[j] = y_new
             kl_a[j] = kl
         if keep_r:  # apart: a conditional store in the loop above would keep it scalar
-            for j in range(nb):
-                i = i0 + j
+            for j in range(na):
+                i = i0 + sid[j]
                 if n < ib[I_N_STEPS, j]:
                     rres[i, n + 1] = r[j]
                     rres[n_rows_r + i, n + 1] = rid[j]
         if PROFILING:
             tk = _tick(pc, P_FDD_CHAIN, tk)
         if any_hist:
-            for j in range(nb):
+            for j in range(na):
                 hs = ib[I_HIST_SLOT, j]
                 if hs >= 0:
                     rec[hs, CH_K_LPV, n] = kl_a[j]
@@ -624,7 +627,7 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         n_bad = 0
         n_live = 0
         n_act = 0
-        for j in range(nb):
+        for j in range(na):
             lv = live[j] & (m1 <= ns_a[j])
             # a sum is finite only if every term is; tested on its bits (exponent not all
             # ones), which no fast-math flag of a float operation can fold away
@@ -652,9 +655,9 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
             active[j] = ac
             n_act += ac
         if n_bad > 0:
-            for j in range(nb):
+            for j in range(na):
                 if bad_a[j]:
-                    i = i0 + j
+                    i = i0 + sid[j]
                     iout[IO_DIV_STEP, i] = m1
                     V[j] = fb[F_V0, j]
                     al[j] = fb[F_ALPHA0, j]
@@ -673,9 +676,9 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         if PROFILING:
             tk = _tick(pc, P_DECISION, tk)
         if n_act > 0:
-            for j in range(nb):
+            for j in range(na):
                 if active[j]:
-                    i = i0 + j
+                    i = i0 + sid[j]
                     best_m = _dft_update(j, rid[j], y_re, y_im, s_re, s_im, cnt, n_seen, buf,
                                          nmax, fdd.w_re, fdd.w_im, fdd.wn_re, fdd.wn_im, n_win,
                                          thr2, fdd.min_count, fdd.sliding, dft_aux)
@@ -691,7 +694,7 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
             if PROFILING:
                 tk = _tick(pc, P_DFT_BANK, tk)
         if any_hist:
-            for j in range(nb):
+            for j in range(na):
                 hs = ib[I_HIST_SLOT, j]
                 if hs >= 0 and m1 <= ib[I_N_STEPS, j]:
                     rec[hs, CH_X_MM, m1] = x[j]
@@ -707,14 +710,70 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
                         rec_y[hs, m, m1] = np.hypot(y_re[j, m], y_im[j, m])
             if PROFILING:
                 tk = _tick(pc, P_RECORD, tk)
-    for j in range(nb):
-        i = i0 + j
+        # ---- lanes whose run has ended leave the block (stable compaction) -------------
+        # a finished, stopped or diverged run's outputs are final: they are written now
+        # and the live lanes move down, so every loop above runs over live runs only.  A
+        # lane carries all its state with it and the strict build takes the same IEEE
+        # operations in every lane, so no result depends on the move (the batch-, block-
+        # and thread-independence tests).  Not while residuals are recorded (they are kept
+        # to the run's end) and never for a lane whose history is recorded.
+        if compact and n_live < na:
+            w = 0
+            for j in range(na):
+                if live[j] or ib[I_HIST_SLOT, j] >= 0:
+                    if w != j:
+                        _move_lane(j, w, (V, al, q, th, h, x, y, thrust, r, rid, xi, theta_e,
+                                          offset, mt_a, mw_a, spare, lc0, lc1, lc2, vcas_a,
+                                          qb_a, at_a),
+                                   (prof_cur, tdet_a, nf_a, nw_a, ns_a, n_seen, sid),
+                                   (alarm, live, started, active), (nkb, wkb),
+                                   (fcs, dry, man_c, fb, dcb, fsb, k1), (ib,),
+                                   (y_re, y_im, s_re, s_im, buf), (cnt,), dft_aux)
+                    w += 1
+                else:
+                    i = i0 + sid[j]
+                    fout[FO_MAX_THETA, i] = mt_a[j]
+                    fout[FO_MAX_THETA_WIN, i] = mw_a[j]
+                    iout[IO_T_DET_STEP, i] = tdet_a[j]
+            na = w
+    for j in range(na):
+        i = i0 + sid[j]
         fout[FO_MAX_THETA, i] = mt_a[j]
         fout[FO_MAX_THETA_WIN, i] = mw_a[j]
         iout[IO_T_DET_STEP, i] = tdet_a[j]
     if PROFILING:
         for k in range(len(PHASES)):
             out.prof[bk, k] = pc[k]
+
+
+def _move_lane(src, dst, f1, i1, b1, u1, f2, i2, g2, c2, a3):
+    """Copy lane ``src`` of a block into lane ``dst``: the lane arrays (…, nb) of the tuples
+    ``f1`` (float), ``i1`` (int), ``b1`` (bool), ``u1`` (uint64), the (rows, nb) arrays ``f2``
+    (float) and ``i2`` (int), the (nb, cols) arrays ``g2`` (float) and ``c2`` (int) and the
+    (nb, rows, cols) array ``a3``."""
+    for a in f1:
+        a[dst] = a[src]
+    for a in i1:
+        a[dst] = a[src]
+    for a in b1:
+        a[dst] = a[src]
+    for a in u1:
+        a[dst] = a[src]
+    for a in f2:
+        for k in range(a.shape[0]):
+            a[k, dst] = a[k, src]
+    for a in i2:
+        for k in range(a.shape[0]):
+            a[k, dst] = a[k, src]
+    for a in g2:
+        for k in range(a.shape[1]):
+            a[dst, k] = a[src, k]
+    for a in c2:
+        for k in range(a.shape[1]):
+            a[dst, k] = a[src, k]
+    for k in range(a3.shape[1]):
+        for m in range(a3.shape[2]):
+            a3[dst, k, m] = a3[src, k, m]
 
 
 def _dft_recursion(rr, r_old, yr, yi, sr, si, c, ns, n_win, w_re, w_im, wn_re, wn_im, sliding):

@@ -143,3 +143,39 @@ def test_bench_figure(plant, fdd):
     assert out["stop_at_identification_decisions_equal"] is True
     assert out["stop_at_identification_identified"] > 0.5
     assert out["stop_at_identification_speedup"] > 0.0
+
+
+def test_lanes_leave_the_block_mixed_lengths(plant, fdd):
+    """Runs of different lengths, some stopping at their identification, some recorded: the
+    kernel moves ended runs out of its blocks; every scenario's result is still the numpy
+    path's (decisions, event steps, lengths; θ to 1e-9) and bit-identical across block sizes,
+    threads and positions, with and without recorded histories."""
+    scen = mixed(20, duration=10.0)
+    out = []
+    for i, s in enumerate(scen):
+        d = s.to_dict()
+        d["run"] = {**d["run"], "duration_s": 3.0 + (i * 7) % 8,
+                    "stop_at_identification": i % 3 != 0}
+        for k in ("onset_s",):
+            if k in d["fault"]:
+                d["fault"][k] = min(d["fault"][k], 1.0)
+        if "start_s" in d["maneuver"]:
+            d["maneuver"]["start_s"] = min(d["maneuver"]["start_s"], 1.0)
+        out.append(parse_scenario(d))
+    b = ScenarioBatch.from_scenarios(out)
+    k = simulate(b, plant, fdd, block=8)
+    n = simulate(b, plant, fdd, backend="numpy")
+    for name in DECISION + ("duration_s", "diverged"):
+        np.testing.assert_array_equal(np.asarray(getattr(k, name)),
+                                      np.asarray(getattr(n, name)), err_msg=name)
+    np.testing.assert_allclose(k.max_theta, n.max_theta, rtol=1e-9)
+    assert (k.duration_s < 10.0).sum() >= 10 and k.identified.sum() >= 4
+    perm = np.random.default_rng(7).permutation(b.size)
+    for res in (simulate(b.take(perm), plant, fdd, block=3, threads=1),
+                simulate(b.take(perm), plant, fdd, block=64, history=[0, 5]),
+                simulate(b.take(perm), plant, fdd, block=5, threads=2)):
+        for name in DECISION + ("duration_s", "max_theta", "max_theta_window"):
+            np.testing.assert_array_equal(np.asarray(getattr(res, name)),
+                                          np.asarray(getattr(k, name))[perm], err_msg=name)
+    h = simulate(b, plant, fdd, history=[4])
+    assert len(h.histories[4].t_s) == round(h.duration_s[4] / h.ts_s) + 1
