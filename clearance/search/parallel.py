@@ -1,7 +1,7 @@
 """Batched simulation across cores (joblib) or a Dask cluster (joblib's Dask backend).
 
-A :class:`BatchRunner` takes one :class:`ScenarioBatch`, orders it by run length, splits it
-into contiguous chunks of equal work, simulates each chunk with
+A :class:`BatchRunner` takes one :class:`ScenarioBatch`, orders it by run length, deals its
+kernel blocks to the workers (:meth:`BatchRunner.groups`), simulates each worker's part with
 :func:`clearance.simulation.engine.simulate` (``threads=1`` in a worker) and puts the
 per-scenario summaries back in the batch's order.  The kernel advances a block of scenarios
 in lockstep until its longest run ends, so a block of runs of very different lengths (the OFC
@@ -36,7 +36,7 @@ from clearance.simulation.scenario import ScenarioBatch
 __all__ = ["BACKENDS", "BatchOutputs", "BatchRunner", "simulate_summary"]
 
 BACKENDS = ("serial", "loky", "dask")
-#: Chunks per worker of a batch (:meth:`BatchRunner.chunks`).
+#: Tasks per worker of a batch (:meth:`BatchRunner.groups`).
 CHUNKS_PER_WORKER = 1
 #: Summary arrays carried back from a worker.
 FIELDS = ("alarm", "identified", "t_identify_s", "max_theta", "max_theta_window", "t_fault_s",
@@ -204,27 +204,36 @@ class BatchRunner:
 
     # -- running -------------------------------------------------------------------------
 
-    def chunks(self, size: int, work: np.ndarray | None = None) -> list[tuple[int, int]]:
-        """Contiguous ``(start, stop)`` chunks of a batch of ``size`` scenarios.
+    def groups(self, size: int, block: int | None = None) -> list[np.ndarray]:
+        """The scenarios of each worker's task: the batch's kernel blocks (``block``
+        scenarios, default the kernel's :data:`~clearance.simulation.engine.BLOCK_SIZE`)
+        dealt to the workers in snake order (0, 1, 1, 0, 0, 1, ... for two), so that each task
+        holds whole blocks and about the same mix of short and long runs of the batch,
+        ordered by length (:meth:`__call__`).  Measured against the former split, contiguous
+        chunks cut at equal nominal work (12 populations of 96 random candidates x 8 draws
+        of the cruise class, 2 loky workers, medians of 3, bit-identical summaries): the
+        solid band's ϑ_det 0.73 s against 0.79 s, liquid 0.5 Hz 0.87 against 0.88 s, liquid
+        7 Hz 0.40 against 0.41 s, J_f 4.06 against 3.98 s (its three runs of each scatter
+        over 3.8-4.1 s).  Runs that end at their identification make a chunk's real work
+        unpredictable from the nominal run lengths, and a worker that finishes first
+        idles."""
+        from clearance.simulation.engine import BLOCK_SIZE
 
-        :data:`CHUNKS_PER_WORKER` chunks per worker (each of at least ``min_chunk``
-        scenarios), cut so that each holds about the same ``work`` (B,) (the scenarios'
-        run lengths; equal counts without it).  The batch comes ordered by run length
-        (:meth:`__call__`), so equal counts would give one worker the short runs and the
-        other the long ones (a sorted band population: 0.50 s against 0.31 s).  More chunks
-        per worker measured no better (0.34 s): a call costs some milliseconds of set-up.
-        """
-        n = max(1, min(self.n_workers * CHUNKS_PER_WORKER, -(-size // self.min_chunk)))
-        if n == 1:
-            return [(0, size)]
-        if work is None:
-            edges = np.linspace(0, size, n + 1).round().astype(int)
-        else:
-            w = np.asarray(work, float)
-            cum = np.concatenate([[0.0], np.cumsum(w)])
-            edges = np.searchsorted(cum, np.linspace(0.0, cum[-1], n + 1)[1:-1], "left")
-            edges = np.concatenate([[0], edges, [size]]).astype(int)
-        return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+        blk = int(block or BLOCK_SIZE)
+        nblk = -(-size // blk)
+        n = max(1, min(self.n_workers * CHUNKS_PER_WORKER, nblk,
+                       -(-size // self.min_chunk)))
+        owner = np.empty(nblk, np.int64)
+        for b in range(nblk):
+            k, r = divmod(b, n)
+            owner[b] = r if k % 2 == 0 else n - 1 - r
+        out = []
+        for w in range(n):
+            bl = np.flatnonzero(owner == w)
+            if bl.size:
+                out.append(np.concatenate([np.arange(b * blk, min(size, (b + 1) * blk))
+                                           for b in bl]))
+        return out
 
     def __call__(self, batch: ScenarioBatch, fdd: Any) -> BatchOutputs:
         if batch.size == 0:
@@ -238,15 +247,17 @@ class BatchRunner:
         return self._run(batch.take(order), fdd).take(inv)
 
     def _run(self, batch: ScenarioBatch, fdd: Any) -> BatchOutputs:
-        """The summaries of ``batch`` in its order (chunks to the workers)."""
+        """The summaries of ``batch`` in its order (its blocks dealt to the workers)."""
         if self.backend == "serial" or batch.size < self.min_chunk:
             return simulate_summary(batch, self.plant, fdd, threads=None)
         self.start()
         from joblib import delayed
 
-        parts = self.chunks(batch.size, np.asarray(batch.duration_s, float))
-        if len(parts) == 1:
+        groups = self.groups(batch.size)
+        if len(groups) == 1:
             return simulate_summary(batch, self.plant, fdd, threads=None)
-        tasks = [delayed(simulate_summary)(batch.take(np.arange(a, b)), self.plant, fdd, 1)
-                 for a, b in parts]
-        return BatchOutputs.concatenate(list(self._parallel(tasks)))
+        tasks = [delayed(simulate_summary)(batch.take(g), self.plant, fdd, 1) for g in groups]
+        idx = np.concatenate(groups)
+        inv = np.empty_like(idx)
+        inv[idx] = np.arange(idx.size)
+        return BatchOutputs.concatenate(list(self._parallel(tasks))).take(inv)

@@ -1,4 +1,4 @@
-"""Chunking of a batch across workers (clearance.search.parallel.BatchRunner.chunks)."""
+"""Splitting a batch across workers (clearance.search.parallel.BatchRunner.groups)."""
 
 from __future__ import annotations
 
@@ -8,39 +8,50 @@ import pytest
 from clearance.search.parallel import CHUNKS_PER_WORKER, BatchRunner
 
 
-def _check_cover(parts: list[tuple[int, int]], size: int) -> None:
-    assert parts[0][0] == 0 and parts[-1][1] == size
-    assert all(b > a for a, b in parts)
-    assert all(parts[k][1] == parts[k + 1][0] for k in range(len(parts) - 1))
+def _check_groups(groups, size: int, block: int) -> None:
+    """Each scenario in exactly one group, every group whole blocks of ``block``."""
+    allidx = np.sort(np.concatenate(groups))
+    np.testing.assert_array_equal(allidx, np.arange(size))
+    for g in groups:
+        starts = g[::block]
+        assert (starts % block == 0).all()
+        for s0 in starts:
+            blk = g[(g >= s0) & (g < s0 + block)]
+            np.testing.assert_array_equal(blk, np.arange(s0, min(size, s0 + block)))
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_chunks_balance_the_work(seed: int) -> None:
-    """Contiguous chunks covering the batch, each within one scenario's work of the mean
-    (the best a contiguous cut can do), where equal counts are off by far more on runs of
-    very different lengths (the OFC band's 7.6-101 s)."""
+def test_groups_balance_the_work(seed: int) -> None:
+    """The blocks dealt in snake order: whole blocks, every scenario once, and on a batch
+    ordered by run length (the OFC band's 7.6-101 s) each worker's work within two blocks'
+    work of the mean, where contiguous halves of equal counts are off by far more."""
     rng = np.random.default_rng(seed)
     work = np.where(rng.uniform(size=768) < 0.5, 7.6, 101.0) * rng.uniform(0.5, 1.0, 768)
     work = np.sort(work)  # the batch comes ordered by run length
     r = BatchRunner(None, backend="serial", min_chunk=8)
     r.n_workers = 2
-    parts = r.chunks(work.size, work)
-    _check_cover(parts, work.size)
-    assert len(parts) == 2 * CHUNKS_PER_WORKER
-    per = np.array([work[a:b].sum() for a, b in parts])
-    assert np.abs(per - work.sum() / len(parts)).max() <= work.max()
-    even = np.array([work[a:b].sum() for a, b in r.chunks(work.size)])
-    assert np.abs(even - work.sum() / len(parts)).max() > 3 * work.max()
+    groups = r.groups(work.size, block=64)
+    _check_groups(groups, work.size, 64)
+    assert len(groups) == 2 * CHUNKS_PER_WORKER
+    per = np.array([work[g].sum() for g in groups])
+    blocks = np.array([work[k:k + 64].sum() for k in range(0, work.size, 64)])
+    assert np.abs(per - work.sum() / len(groups)).max() <= 2 * blocks.max()
+    halves = np.array([work[:384].sum(), work[384:].sum()])
+    assert np.abs(halves - work.sum() / 2).max() > 3 * np.abs(per - work.sum() / 2).max()
 
 
-def test_chunks_respect_min_chunk() -> None:
+def test_groups_respect_min_chunk_and_blocks() -> None:
     r = BatchRunner(None, backend="serial", min_chunk=32)
     r.n_workers = 2
-    assert r.chunks(64, np.ones(64)) == [(0, 32), (32, 64)]
-    assert r.chunks(20, np.ones(20)) == [(0, 20)]
-    parts = r.chunks(1000, np.ones(1000))
-    _check_cover(parts, 1000)
-    assert len(parts) == 2 * CHUNKS_PER_WORKER
+    assert [g.tolist() for g in r.groups(64, block=32)] == [list(range(32)),
+                                                          list(range(32, 64))]
+    assert [g.size for g in r.groups(20, block=64)] == [20]
+    g3 = r.groups(1000, block=64)
+    _check_groups(g3, 1000, 64)
+    assert len(g3) == 2 * CHUNKS_PER_WORKER
+    r.n_workers = 3  # snake order: blocks 0 1 2 2 1 0 0 1 ...
+    gs = r.groups(90, block=10)
+    assert gs[0].tolist() == [*range(0, 10), *range(50, 70)]
 
 
 def test_ordering_by_length_changes_no_result(plant, fdd) -> None:
