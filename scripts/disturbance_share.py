@@ -36,9 +36,7 @@ for _p in (ROOT, ROOT / "scripts"):
     if str(_p) not in sys.path:
         sys.path.insert(0, str(_p))
 
-from _tool import finish, parse_stored  # noqa: E402
-
-from clearance.campaign import reeval_source  # noqa: E402
+from _tool import finish, parse_stages  # noqa: E402
 
 CASES = ("as stored", "no turbulence or gust", "no sensor noise", "neither")
 
@@ -55,21 +53,12 @@ def _calm(batch: Any) -> Any:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--stages", nargs="*", default=None,
-                    help="stages whose best point is re-drawn (default: the re-evaluations)")
-    a, got = parse_stored(ap, argv, seed=0)
-    if a is None:
+    parsed = parse_stages(ap, argv, seed=0)
+    if parsed is None:
         return 2
-    w, camp, cc, stages = got
-    names = a.stages or [s for s in stages if reeval_source(s) is not None]
-    missing = [s for s in names if s not in stages or stages[s].best_x is None]
-    if missing or not names:
-        print(f"error: {a.results}: {a.criterion} has no stage with a best point named "
-              f"{missing or names}", file=sys.stderr)
-        return 2
+    a, (w, camp, cc, stages), names, fdd = parsed
     from clearance.search.parallel import BatchRunner
 
-    fdd = camp.fdd._replace(threshold=float(w.threshold))
     plant = camp.plant
     quiet = dataclasses.replace(plant, sensor=plant.sensor._replace(rod_noise_std_mm=0.0))
     out: dict[str, Any] = {"criterion": a.criterion, "stages": {}}

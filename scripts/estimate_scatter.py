@@ -33,29 +33,19 @@ for _p in (ROOT, ROOT / "scripts"):
     if str(_p) not in sys.path:
         sys.path.insert(0, str(_p))
 
-from _tool import finish, parse_stored  # noqa: E402
+from _tool import finish, parse_stages  # noqa: E402
 
-from clearance.campaign import reeval_source  # noqa: E402
 from clearance.search.criteria import CriterionEvaluator, noise_seed_set  # noqa: E402
 from clearance.search.parallel import BatchRunner  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--stages", nargs="*", default=None,
-                    help="stages whose best point is re-drawn (default: the re-evaluations)")
     ap.add_argument("--sets", type=int, default=16, help="independent sets of draws")
-    a, got = parse_stored(ap, argv, seed=99)
-    if a is None:
+    parsed = parse_stages(ap, argv, seed=99)
+    if parsed is None:
         return 2
-    w, camp, cc, stages = got
-    names = a.stages or [s for s in stages if reeval_source(s) is not None]
-    missing = [s for s in names if s not in stages or stages[s].best_x is None]
-    if missing or not names:
-        print(f"error: {a.results}: {a.criterion} has no stage with a best point named "
-              f"{missing or names}", file=sys.stderr)
-        return 2
-    fdd = camp.fdd._replace(threshold=float(w.threshold))
+    a, (w, camp, cc, stages), names, fdd = parsed
     out: dict[str, Any] = {"criterion": a.criterion, "sets": int(a.sets), "stages": {}}
     backend = "serial" if a.n_jobs == 1 else "loky"
     with BatchRunner(camp.plant, backend=backend, n_jobs=a.n_jobs) as runner:
