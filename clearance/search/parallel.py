@@ -114,6 +114,19 @@ def quiet_worker_start() -> bool:
     return True
 
 
+def _after_interrupt(exc: BaseException) -> bool:
+    """Whether ``exc`` was raised while a ``KeyboardInterrupt`` was being handled (one is in
+    its chain of ``__context__`` / ``__cause__``)."""
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
+
+
 class BatchRunner:
     """Callable ``runner(batch, fdd) -> BatchOutputs`` on the chosen backend.
 
@@ -147,6 +160,7 @@ class BatchRunner:
         self._client = None
         self._parallel = None
         self._config = None
+        self._interrupted = False
         self.n_workers = 1
 
     # -- lifecycle -----------------------------------------------------------------------
@@ -193,6 +207,11 @@ class BatchRunner:
         if self._parallel is not None:
             try:
                 self._parallel.__exit__(None, None, None)
+            except RuntimeError:
+                # a pool an interrupt stopped while it started (see :meth:`_run`) may not
+                # shut down cleanly; its workers were already terminated by joblib's abort
+                if not self._interrupted:
+                    raise
             finally:
                 self._parallel = None
         if self._config is not None:
@@ -260,4 +279,17 @@ class BatchRunner:
         idx = np.concatenate(groups)
         inv = np.empty_like(idx)
         inv[idx] = np.arange(idx.size)
-        return BatchOutputs.concatenate(list(self._parallel(tasks))).take(inv)
+        try:
+            parts = list(self._parallel(tasks))
+        except KeyboardInterrupt:
+            self._interrupted = True
+            raise
+        except Exception as exc:
+            if not _after_interrupt(exc):
+                raise
+            # joblib failed while it handled the interrupt (e.g. a Ctrl-C while it started
+            # its executor's manager thread, then "cannot join thread before it is started"
+            # from its abort): that is the interrupt, and the pool is not usable any more
+            self._interrupted = True
+            raise KeyboardInterrupt from None
+        return BatchOutputs.concatenate(parts).take(inv)

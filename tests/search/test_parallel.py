@@ -77,3 +77,44 @@ def test_ordering_by_length_changes_no_result(plant, fdd) -> None:
     got = BatchRunner(plant, backend="serial")(batch, fdd)
     for f in ("alarm", "identified", "t_identify_s", "max_theta", "theta_det", "t_fault_s"):
         np.testing.assert_array_equal(getattr(got, f), getattr(want, f))
+
+
+def test_joblib_failing_during_an_interrupt_is_the_interrupt(plant, fdd) -> None:
+    """A Ctrl-C while joblib starts its executor's manager thread made joblib's abort raise
+    ``RuntimeError: cannot join thread before it is started`` (seen in
+    tests/faults/test_interrupts.py): the runner turns an error raised while an interrupt
+    was handled into that interrupt, and closing the broken pool does not raise; any other
+    error passes unchanged."""
+    from clearance.bench import bench_batch
+
+    class Broken:
+        def __init__(self, during_interrupt: bool):
+            self.during = during_interrupt
+
+        def __call__(self, tasks):
+            if not self.during:
+                raise RuntimeError("plain failure")
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt:
+                raise RuntimeError("cannot join thread before it is started") from None
+
+        def __exit__(self, *a):
+            raise RuntimeError("cannot join thread before it is started")
+
+    b = bench_batch(256, 1.0)
+    r = BatchRunner(plant, backend="loky", n_jobs=2)
+    r.n_workers = 2
+    r.start = lambda: None  # noqa: E731 - no real pool
+    r._parallel = Broken(True)
+    with pytest.raises(KeyboardInterrupt):
+        r._run(b, fdd)
+    r.close()  # the broken pool's shutdown error is not raised after an interrupt
+    r2 = BatchRunner(plant, backend="loky", n_jobs=2)
+    r2.n_workers = 2
+    r2.start = lambda: None  # noqa: E731
+    r2._parallel = Broken(False)
+    with pytest.raises(RuntimeError, match="plain failure"):
+        r2._run(b, fdd)
+    with pytest.raises(RuntimeError, match="cannot join"):
+        r2.close()  # without an interrupt nothing is hidden
