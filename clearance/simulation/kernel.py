@@ -251,7 +251,10 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
     Each step runs in phases, each a loop over the block: (1) inputs, control law, fault and
     load condition; (2) the actuator sub-steps, sub-step loop outside and the block inside so
     that the arithmetic vectorises; (3) the airframe update; (4) sensor, residual and
-    evaluation; (5) bookkeeping, decision and the DFT bank for the scenarios where it runs.
+    evaluation; (5) bookkeeping, decision and the DFT bank for the scenarios where it runs;
+    then the runs that have ended leave the block (their outputs written, the live lanes
+    moved down with their state, :func:`_move_lane`), so that the loops run over the first
+    ``na`` lanes, the live ones.
     """
     Pa, Pact, Pl = plant.aircraft, plant.actuator, plant.lpv
     sigma, quant = plant.sensor_std_mm, plant.sensor_quant_mm
@@ -750,7 +753,8 @@ def _move_lane(src, dst, f1, i1, b1, u1, f2, i2, g2, c2, a3):
     """Copy lane ``src`` of a block into lane ``dst``: the lane arrays (…, nb) of the tuples
     ``f1`` (float), ``i1`` (int), ``b1`` (bool), ``u1`` (uint64), the (rows, nb) arrays ``f2``
     (float) and ``i2`` (int), the (nb, cols) arrays ``g2`` (float) and ``c2`` (int) and the
-    (nb, rows, cols) array ``a3``."""
+    (nb, rows, cols) array ``a3``.  One loop per kind: numba iterates a tuple only when its
+    arrays share one type."""
     for a in f1:
         a[dst] = a[src]
     for a in i1:
