@@ -703,7 +703,9 @@ def _cmd_table(args: argparse.Namespace) -> int:
     else:
         print(text, end="")
     if args.write_golden:
-        g = write_golden(args.write_golden, golden_document(rows, t["info"], t["campaign_toml"]))
+        g = write_golden(args.write_golden,
+                         golden_document(rows, t["info"], t["campaign_toml"],
+                                         record_violations=args.record_violations))
         print(f"golden table written to {g}")
     for p in t["problems"]:
         print(f"clearance: warning: {p}", file=sys.stderr)
@@ -748,6 +750,10 @@ def _add_report_commands(sub) -> None:
                         "theta_det, paper_theta_det, ...}")
     t.add_argument("--write-golden", metavar="GOLDEN.json", default=None,
                    help="also write the golden file of the tests (only on purpose)")
+    t.add_argument("--record-violations", action="store_true",
+                   help="with --write-golden: write a table that violates requirements, "
+                        "recording its violations (a clearance's golden table; without it "
+                        "such a table is refused)")
     t.add_argument("--quiet", action="store_true", help="no progress bars if a campaign runs")
     t.set_defaults(func=_cmd_table)
 

@@ -30,6 +30,23 @@ realisation, exactly as a campaign's ``reevaluation = { ..., fresh_wind = true }
 ``--search-fresh-wind`` makes the searched criterion itself random in the realisation: no
 ``wind.seed`` variable, each of a candidate's noise draws in its own fresh realisation (what
 the re-evaluation with ``fresh_wind`` does, now inside the search).
+``--reevaluate-quantile Q`` makes the re-evaluation (and the confirmation) bound the Q
+quantile; by default it is the criterion's campaign ``reevaluation = { ..., quantile }``, else
+the campaign's ``noise_quantile``.
+``--confirm C`` (with ``--reevaluate``) draws each run's re-evaluated best point once more
+with C draws of its own (fresh noise, and a fresh turbulence realisation per draw with
+``--fresh-wind``), none of which the run or its re-evaluation used, and gives the table for
+those values too.  A re-evaluated best is the most critical of K estimates, each with its
+own scatter, so it lies above its point's value (the winner's curse); the confirmed value is
+an unbiased estimate of the point's (q, c) statistic, so its table says whether a search
+found a point as critical as the best-known one rather than a lucky estimate.
+``--combined R`` also scores the *campaign's* bound rather than one search: a campaign runs
+every search of a criterion ``repeats`` = R times with independent seeds and takes the most
+critical of their values.  With ``--seeds`` a multiple of R, campaign seed g combines seeds
+gR .. gR + R - 1 of every chosen search; its value is the most critical of those runs' (own,
+re-evaluated and confirmed) values, and the tables ``combined`` count how many of the
+``seeds / R`` campaign seeds came within 1 % of the best-known value (the same pool of runs,
+so the same best-known value).
 ``--common-noise W`` replaces the criterion by its common-random-numbers variant: every
 candidate with the criterion's base noise seeds themselves and the turbulence realisation
 ``wind.seed`` restricted to 0..W-1.
@@ -128,7 +145,8 @@ def _search_fresh_wind(c: Any) -> Any:
     return dataclasses.replace(c, space=sp, fresh_wind=True)
 
 
-def _reevaluation_criterion(seed: int, c: Any, n: int, fresh_wind: bool = False) -> Any:
+def _reevaluation_criterion(seed: int, c: Any, n: int, fresh_wind: bool = False,
+                            quantile: float | None = None) -> Any:
     """``c`` with ``n`` re-evaluation noise seeds of the benchmark's own (fresh per point);
     with ``fresh_wind`` each draw in its own turbulence realisation, as a campaign's
     ``reevaluation = { ..., fresh_wind = true }`` (:attr:`Criterion.fresh_wind`)."""
@@ -137,8 +155,11 @@ def _reevaluation_criterion(seed: int, c: Any, n: int, fresh_wind: bool = False)
     from clearance.search.criteria import noise_seed_set
 
     seq = np.random.SeedSequence([seed, zlib.crc32(f"bench/{c.name}/reevaluation".encode())])
-    return dataclasses.replace(c, noise_seeds=noise_seed_set(seq, n), fresh_noise=True,
-                               fresh_wind=bool(fresh_wind))
+    # a criterion whose realisation is random (wind_realisation = "random") has no searched
+    # one to keep: its re-evaluation draws the realisation too
+    out = dataclasses.replace(c, noise_seeds=noise_seed_set(seq, n), fresh_noise=True,
+                              fresh_wind=bool(fresh_wind) or bool(c.fresh_wind))
+    return out if quantile is None else dataclasses.replace(out, quantile=float(quantile))
 
 
 def _reevaluate(prob: BenchProblem, c: Any, rc: Any, k: int, fdd: Any, plant: Any,
@@ -162,9 +183,21 @@ def _reevaluate(prob: BenchProblem, c: Any, rc: Any, k: int, fdd: Any, plant: An
     if winds > 0:
         return _reevaluate_winds(X, c, rc, winds, fdd, plant, runner)
     e = CriterionEvaluator(rc, plant, fdd, runner)(X)
-    v = e.values[e.ok]
-    best = (float(v.max()) if c.sense > 0 else float(v.min())) if v.size else None
-    return {"value": best, "simulations": int(e.ok.sum()) * len(rc.noise_seeds)}
+    v = np.where(e.ok, e.values, -np.inf * c.sense)
+    if not e.ok.any():
+        return {"value": None, "simulations": 0}
+    i = int(np.argmax(v) if c.sense > 0 else np.argmin(v))
+    return {"value": float(v[i]), "simulations": int(e.ok.sum()) * len(rc.noise_seeds),
+            "x": X[i].tolist()}
+
+
+def _confirm(x: list[float], c: Any, cc: Any, fdd: Any, plant: Any, runner: Any
+             ) -> float | None:
+    """The criterion ``cc`` (``C`` confirmation draws of its own) at the point ``x``."""
+    from clearance.search.criteria import CriterionEvaluator
+
+    e = CriterionEvaluator(cc, plant, fdd, runner)(np.asarray([x], float))
+    return float(e.values[0]) if e.ok[0] else None
 
 
 def _reevaluate_winds(X: np.ndarray, c: Any, rc: Any, winds: int, fdd: Any, plant: Any,
@@ -190,6 +223,33 @@ def _reevaluate_winds(X: np.ndarray, c: Any, rc: Any, winds: int, fdd: Any, plan
     v = pooled.reduce(sv[ok])[0]
     best = (float(v.max()) if c.sense > 0 else float(v.min())) if v.size else None
     return {"value": best, "simulations": int(e.ok.sum()) * len(rc.noise_seeds)}
+
+
+def _combined(runs: list[dict[str, Any]], sense: int, r: int, seeds: int, name: str
+              ) -> dict[str, Any]:
+    """The campaign-seed scores of ``--combined R`` (module docstring): per kind of value
+    (own, re-evaluated, confirmed), each campaign seed's most critical value over its runs and
+    how many came within 1 % of the best-known value of all runs."""
+    kinds = {"value": lambda x: x.get("value"),
+             "reevaluated": lambda x: (x.get("reevaluated") or {}).get("value"),
+             "confirmed": lambda x: x.get("confirmed")}
+    pick = max if sense > 0 else min
+    out: dict[str, Any] = {"repeats": r, "campaign_seeds": seeds // r}
+    for kind, get in kinds.items():
+        allv = [get(x) for x in runs if get(x) is not None]
+        if not allv:
+            continue
+        known = pick(allv)
+        vals = []
+        for g in range(seeds // r):
+            v = [get(x) for x in runs if g * r <= x["k"] < (g + 1) * r and get(x) is not None]
+            vals.append(pick(v) if v else None)
+        ok = sum(v is not None and abs(v - known) <= REACH * abs(known) for v in vals)
+        out[kind] = {"best_known": known, "values": vals, "within_1pct": ok}
+        print(f"{name} combined ({kind}; {seeds // r} campaign seeds of {r} repeats of every "
+              f"search): within 1 %: {ok}/{seeds // r} of {known:.6g}   values "
+              + ", ".join("—" if v is None else f"{v:.4g}" for v in vals))
+    return out
 
 
 def _scaled(method: str, options: dict, scale: float) -> dict:
@@ -232,12 +292,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--search-fresh-wind", action="store_true",
                    help="search without a wind.seed variable, each noise draw of a candidate "
                         "in its own fresh turbulence realisation")
+    p.add_argument("--reevaluate-quantile", type=float, default=None, metavar="Q",
+                   help="with --reevaluate: the re-evaluation bounds the Q quantile (default: "
+                        "the campaign's reevaluation quantile, else its noise_quantile)")
+    p.add_argument("--confirm", type=int, default=0, metavar="C",
+                   help="with --reevaluate: draw each run's re-evaluated best point once more "
+                        "with C fresh draws (unbiased by the choice of the best)")
+    p.add_argument("--combined", type=int, default=0, metavar="R",
+                   help="also score campaign seeds: seeds gR..gR+R-1 of every chosen search "
+                        "combined, as a campaign with repeats = R takes the most critical")
     p.add_argument("--common-noise", type=int, default=None, metavar="W",
                    help="common random numbers: the base noise seeds for every candidate, "
                         "wind.seed in 0..W-1")
     p.add_argument("--n-jobs", type=int, default=1,
                    help="loky workers (default 1: serial, in this process)")
     a = p.parse_args(argv)
+    if a.combined and (a.combined < 1 or a.seeds % a.combined):
+        p.error(f"--combined {a.combined}: --seeds ({a.seeds}) must be a multiple of it")
     from clearance.search.criteria import CriterionEvaluator
     from clearance.search.parallel import BatchRunner
 
@@ -262,11 +333,19 @@ def main(argv: list[str] | None = None) -> int:
                 if c.space.spec.wind_max == 0:
                     raise SystemExit(f"{c.name}: --search-fresh-wind needs a turbulence class")
                 c = _search_fresh_wind(c)
-            elif a.fresh_wind and (not a.reevaluate or "wind.seed" not in c.space.names):
+            elif a.fresh_wind and (not a.reevaluate or ("wind.seed" not in c.space.names
+                                                          and not c.fresh_wind)):
                 raise SystemExit(f"{c.name}: --fresh-wind needs --reevaluate and a "
                                  "turbulence class (a wind.seed variable)")
-            rc = (_reevaluation_criterion(camp.seed, c, a.reevaluate[1], a.fresh_wind)
+            # the re-evaluation's quantile: the option, else the campaign's own for this
+            # criterion (reevaluation = { ..., quantile = Q }), else the criterion's
+            rq = a.reevaluate_quantile if a.reevaluate_quantile else cc.reeval_quantile
+            rc = (_reevaluation_criterion(camp.seed, c, a.reevaluate[1], a.fresh_wind, rq)
                   if a.reevaluate else None)
+            if a.confirm and (rc is None or a.reevaluate_wind):
+                raise SystemExit("--confirm needs --reevaluate (and not --reevaluate-wind)")
+            conf_c = (_reevaluation_criterion(camp.seed + 1, c, a.confirm, a.fresh_wind, rq)
+                      if a.confirm else None)
             fdd = camp.fdd
             if c.kind == "detection_time" and a.threshold is not None:
                 fdd = fdd._replace(threshold=float(a.threshold))
@@ -286,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
                     o = run_search(s.method, prob, _scaled(s.method, s.options, a.scale), seed)
                     vals = [v for _, v in prob.trace]
                     best = (max(vals) if c.sense > 0 else min(vals)) if vals else None
-                    run = {"search": s.name, "method": s.method, "seed": seed,
+                    run = {"search": s.name, "method": s.method, "seed": seed, "k": k,
                            "value": best, "simulations": prob.sims,
                            "seconds": time.perf_counter() - t0, "trace": prob.trace,
                            "message": o.message}
@@ -294,9 +373,14 @@ def main(argv: list[str] | None = None) -> int:
                         run["reevaluated"] = _reevaluate(prob, c, rc, a.reevaluate[0], fdd,
                                                          camp.plant, runner,
                                                          a.reevaluate_wind)
+                        if conf_c is not None and "x" in run["reevaluated"]:
+                            run["confirmed"] = _confirm(run["reevaluated"]["x"], c, conf_c,
+                                                        fdd, camp.plant, runner)
                     runs.append(run)
                     extra = (f", re-evaluated {run['reevaluated']['value']!r}"
                              if rc is not None else "")
+                    if "confirmed" in run:
+                        extra += f", confirmed {run['confirmed']!r}"
                     print(f"{c.name} {s.name} seed {k}: {best!r} ({prob.sims} simulations"
                           f"{extra})", file=sys.stderr, flush=True)
             vals = [r["value"] for r in runs if r["value"] is not None]
@@ -336,6 +420,26 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{c.name} re-evaluated ({a.reevaluate[0]} points x {winds}"
                       f"{a.reevaluate[1]} draws): best known {rknown:.6g}")
                 _print_table(rtable)
+            cv = [r.get("confirmed") for r in runs if r.get("confirmed") is not None]
+            if cv:
+                cknown = max(cv) if c.sense > 0 else min(cv)
+                ctable: dict[str, Any] = {}
+                for r in runs:
+                    v = r.get("confirmed")
+                    t = ctable.setdefault(r["search"], {"method": r["method"], "values": [],
+                                                        "reach_1pct": [], "within_1pct": 0})
+                    ok = v is not None and abs(v - cknown) <= REACH * abs(cknown)
+                    t["values"].append(v)
+                    t["reach_1pct"].append(r["simulations"] + r["reevaluated"]["simulations"]
+                                           if ok else None)
+                    t["within_1pct"] += ok
+                out["criteria"][c.name].update(confirmed_best_known=cknown, confirmed=ctable)
+                print(f"{c.name} confirmed (each run's re-evaluated best with {a.confirm} "
+                      f"fresh draws): best known {cknown:.6g}")
+                _print_table(ctable)
+            if a.combined:
+                out["criteria"][c.name]["combined"] = _combined(runs, c.sense, a.combined,
+                                                                a.seeds, c.name)
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2), encoding="utf-8")
     return 0

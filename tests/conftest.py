@@ -36,6 +36,10 @@ def fdd():
 ROOT = Path(__file__).resolve().parents[1]
 QUICK = ROOT / "campaigns" / "quick.toml"
 GOLDEN = ROOT / "tests" / "golden" / "table1_quick.json"
+CRUISE = ROOT / "campaigns" / "cruise-clearance.toml"
+CRUISE_GOLDEN = ROOT / "tests" / "golden" / "table1_cruise.json"
+#: The full cruise clearance's results (``.ci/run`` writes it; the ``cruise`` tests read it)
+CRUISE_RESULTS = ROOT / "results" / "cruise-clearance.h5"
 
 
 def _usable(path: Path) -> bool:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from tests.helpers import load_script
 from tests.test_campaign import tiny
 
@@ -109,3 +111,58 @@ def test_bench_search_search_fresh_wind(tmp_path):
     assert code == 0
     r = json.loads(out.read_text())["criteria"]["J_f"]["runs"][0]
     assert r["value"] is not None and np.isfinite(r["reevaluated"]["value"])
+
+
+def test_bench_search_confirm(tmp_path, capsys):
+    """--confirm C: each run's re-evaluated best point drawn again with C fresh draws -- the
+    value of that point under draws neither the search nor its re-evaluation used (checked
+    against the criterion evaluated directly there with the same confirmation seeds)."""
+    import numpy as np
+
+    from clearance.campaign import load_campaign
+    from clearance.search.criteria import CriterionEvaluator
+    from clearance.search.parallel import BatchRunner
+
+    mod = _script()
+    out = tmp_path / "c.json"
+    code = mod.main([str(tiny(tmp_path)), "--criteria", "J_f", "--searches", "de",
+                     "--seeds", "2", "--reevaluate", "3", "4", "--confirm", "6",
+                     "--json", str(out)])
+    assert code == 0
+    c = json.loads(out.read_text())["criteria"]["J_f"]
+    conf = [r["confirmed"] for r in c["runs"]]
+    assert all(v is not None for v in conf) and c["confirmed_best_known"] == max(conf)
+    assert c["confirmed"]["de"]["within_1pct"] >= 1
+    assert "confirmed (each run's re-evaluated best with 6 fresh draws)" in capsys.readouterr().out
+    camp = load_campaign(tiny(tmp_path))
+    crit = camp.criterion("J_f").criterion
+    r = c["runs"][0]
+    x = np.asarray([r["reevaluated"]["x"]])
+    with BatchRunner(camp.plant, backend="serial") as runner:
+        cc = mod._reevaluation_criterion(camp.seed + 1, crit, 6)
+        assert float(CriterionEvaluator(cc, camp.plant, camp.fdd, runner)(x).values[0]) == (
+            r["confirmed"])
+        rc = mod._reevaluation_criterion(camp.seed, crit, 4)
+        # the point is the re-evaluation's best, with the re-evaluation's own draws
+        assert float(CriterionEvaluator(rc, camp.plant, camp.fdd, runner)(x).values[0]) == (
+            r["reevaluated"]["value"])
+    with pytest.raises(SystemExit):
+        mod.main([str(tiny(tmp_path)), "--criteria", "J_f", "--confirm", "4"])
+
+
+def test_bench_search_combined(tmp_path, capsys):
+    """--combined R: campaign seed g is the most critical of seeds gR..gR+R-1 of every search."""
+    out = tmp_path / "m.json"
+    mod = _script()
+    code = mod.main([str(tiny(tmp_path)), "--criteria", "J_d", "--searches", "de", "mc",
+                     "--seeds", "4", "--combined", "2", "--json", str(out)])
+    assert code == 0
+    c = json.loads(out.read_text())["criteria"]["J_d"]
+    comb = c["combined"]["value"]
+    assert comb["best_known"] == c["best_known"] and len(comb["values"]) == 2
+    for g, v in enumerate(comb["values"]):
+        assert v == min(r["value"] for r in c["runs"] if g * 2 <= r["k"] < g * 2 + 2)
+    assert comb["within_1pct"] == sum(v <= c["best_known"] * 1.01 for v in comb["values"])
+    assert "combined (value; 2 campaign seeds of 2 repeats" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        mod.main([str(tiny(tmp_path)), "--seeds", "3", "--combined", "2"])

@@ -54,7 +54,10 @@ def test_results_state_the_quantile_the_run_statistics_and_the_noise_check(gusty
     _, out, _ = gusty
     d = inspect_results(out)
     jf = d["criteria"]["J_f"]
-    assert jf["noise"] == {"seeds": 2, "quantile": 0.5, "confidence": 0.7, "rank": 1}
+    # the searches' statistic; no re-evaluation, so no separate statistic of the bound
+    assert jf["noise"] == {"seeds": 2, "quantile": 0.5, "confidence": 0.7, "rank": 1,
+                           "bound_seeds": None, "bound_quantile": None, "bound_rank": None,
+                           "bound_fresh_wind": None}
     st = jf["run_statistics"]
     assert st["runs"] == 16 * 2 and st["threshold"] == pytest.approx(d["threshold"])
     lo, hi = st["beyond_threshold"]["ci95"]

@@ -95,6 +95,27 @@ class NoiseQuantile:
     quantile: float | None
     confidence: float | None
     rank: int
+    #: When the bound comes from re-evaluations (``reevaluation``): their draws per point, the
+    #: quantile they bound, the rank of their order statistic and whether each draw ran in a
+    #: fresh turbulence realisation (None: the bound is the searches' own statistic above).
+    bound_seeds: int | None = None
+    bound_quantile: float | None = None
+    bound_rank: int | None = None
+    bound_fresh_wind: bool | None = None
+
+    def text(self) -> str:
+        """``q = 0.7 at 90 % (8 draws, rank 1)``, with the re-evaluation's statistic first
+        when the bound is taken over re-evaluations."""
+        own = (f"q = {self.quantile:g} at {100 * (self.confidence or 0):g} % ({self.seeds} "
+               f"draws, rank {self.rank})" if self.quantile is not None
+               else f"worst of {self.seeds} draws")
+        if self.bound_seeds is None:
+            return own
+        q = self.quantile if self.bound_quantile is None else self.bound_quantile
+        return (f"bound: q = {q:g} at {100 * (self.confidence or 0):g} % "
+                f"({self.bound_seeds} draws per re-evaluated point, rank {self.bound_rank}"
+                + (", each in a fresh turbulence realisation" if self.bound_fresh_wind else "")
+                + f"); searches: {own}")
 
 
 @dataclasses.dataclass(frozen=True)

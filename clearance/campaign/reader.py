@@ -220,7 +220,13 @@ def _criterion_record(rf: Any, name: str, ca: Mapping[str, Any],
         noise=NoiseQuantile(seeds=len(ca.get("noise_seeds", [])),
                           quantile=_num(ca.get("noise_quantile")),
                           confidence=_num(ca.get("noise_confidence")),
-                          rank=int(ca.get("noise_rank", 1))),
+                          rank=int(ca.get("noise_rank", 1)),
+                          bound_seeds=(int(ca["bound_noise_draws"]) if "bound_noise_draws" in ca
+                                       else None),
+                          bound_quantile=_num(ca.get("bound_quantile")),
+                          bound_rank=(int(ca["bound_rank"]) if "bound_rank" in ca else None),
+                          bound_fresh_wind=(bool(ca["bound_fresh_wind"])
+                                            if "bound_fresh_wind" in ca else None)),
         noise_check=json.loads(nc["json"]) if nc.get("status") == "complete" else None,
         run_statistics=(json.loads(ra["run_statistics_json"]) if "run_statistics_json" in ra
                         else None),
@@ -354,8 +360,8 @@ def decode_rows(name: str, stages: list[tuple[str, Any, np.ndarray]], criterion:
         for i, tab in zip(keep, tables):
             rows.append(_row(name, stage, str(method), ev[i], int(i), bool(sim[i]), space,
                              own, man_cols, SimpleNamespace(**tab)))
-            if re and reeval_fresh_wind:  # every draw had its own realisation
-                rows[-1]["wind_seed"] = None
+            if (re and reeval_fresh_wind) or criterion.fresh_wind:
+                rows[-1]["wind_seed"] = None  # every draw had its own realisation
     return columns, rows, skipped
 
 

@@ -414,6 +414,10 @@ def _criterion_group_attrs(cc: CriterionConfig) -> dict[str, Any]:
         "validation_seed": int(cc.validation_seed), "validation_samples": int(cc.validation),
         "max_duration_s": float(sp.max_duration_s()),
         "horizon_t_detec": float(sp.spec.periods_after) if c.kind == "detection_time" else 0.0,
+        **({"bound_noise_draws": len(cc.reeval_noise_seeds),
+            "bound_quantile": float(cc.reeval_criterion.quantile),
+            "bound_rank": int(cc.reeval_criterion.rank),
+            "bound_fresh_wind": bool(cc.reeval_fresh_wind)} if cc.reevaluated else {}),
     }
 
 
@@ -516,7 +520,9 @@ def run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, ru
             head = (f"the {report['n']} most critical of the validation's {cc.validation} "
                     f"points re-evaluated with {len(cc.reeval_noise_seeds)} fresh noise draws"
                     + (" (each in a fresh turbulence realisation)" if cc.reeval_fresh_wind
-                       else ""))
+                       else "")
+                    + (f", bounding their {cc.reeval_quantile:g} quantile"
+                       if cc.reeval_quantile is not None else ""))
             report["n"] = int(cc.validation)  # the sample's size; its worst re-evaluated
             report["text"] = (
                 f"{head}: worst {report['worst']:.6g}, not more critical than the search "

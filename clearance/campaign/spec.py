@@ -98,6 +98,11 @@ REPEATS = 2
 SPREAD_TOLERANCE = 0.01
 #: "Within 1 %": a search has reached the bound when its best is within this of it.
 REACH = 0.01
+#: ``wind_realisation`` of a criterion table: ``"searched"`` (the turbulence realisation is
+#: the search variable ``wind.seed``; the default) or ``"random"`` (no such variable: each noise
+#: draw of a candidate runs in its own fresh realisation, :attr:`Criterion.fresh_wind`, so the
+#: criterion is the (q, c) statistic over the realisation and the noise together).
+WIND_REALISATIONS = ("searched", "random")
 #: Default and least run horizon of the ϑ_det scenarios after the latest onset, in t_detec
 #: (``[detection_time] periods_after``): an identification later than that is not censored
 #: into a value below it, and a miss within it is a real miss (ϑ_det ≥ this, a violation).
@@ -147,6 +152,12 @@ class CriterionConfig:
     #: is a quantile over (realisation, noise) instead of over the noise at the searched
     #: ``wind.seed``.
     reeval_fresh_wind: bool = False
+    #: ``reevaluation = { ..., quantile = Q }``: the re-evaluation's order statistic bounds the
+    #: Q quantile (at the campaign's confidence) instead of the campaign's ``noise_quantile``
+    #: (None): a bound with no margin above it (ϑ_det ≤ 1) can be stated for nearly every
+    #: flight (Q = 0.99: the largest of 256 draws) while the searches rank their candidates
+    #: by the campaign's statistic of a few draws.
+    reeval_quantile: float | None = None
 
     @property
     def name(self) -> str:
@@ -163,8 +174,11 @@ class CriterionConfig:
         and penalties, with the S re-evaluation noise seeds (mixed with each candidate's
         coordinates, as the searches' are, so independent of every search's draws); with
         :attr:`reeval_fresh_wind` each draw in a fresh turbulence realisation too."""
-        return dataclasses.replace(self.criterion, noise_seeds=self.reeval_noise_seeds,
-                                   fresh_wind=self.reeval_fresh_wind)
+        c = dataclasses.replace(self.criterion, noise_seeds=self.reeval_noise_seeds,
+                                fresh_wind=self.reeval_fresh_wind)
+        if self.reeval_quantile is not None:
+            c = dataclasses.replace(c, quantile=float(self.reeval_quantile))
+        return c
 
     def reeval_options(self) -> dict[str, Any]:
         """The stored options of every re-evaluation stage but ``samples`` (the number of
@@ -173,6 +187,8 @@ class CriterionConfig:
                              "noise_seeds": len(self.reeval_noise_seeds)}
         if self.reeval_fresh_wind:
             o["fresh_wind"] = True
+        if self.reeval_quantile is not None:
+            o["quantile"] = float(self.reeval_quantile)
         return o
 
     def stage_criterion(self, stage: str) -> Criterion:
@@ -455,7 +471,8 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
     if "detection_time" in data:
         t = get_table(data, "detection_time", source)
         check_keys(t, ("maneuvers", "wind", "onset_s", "phase_deg", "periods_after", "cases",
-                       "searches", "validation", "reevaluation", "noise_seeds"),
+                       "searches", "validation", "reevaluation", "noise_seeds",
+                       "wind_realisation"),
                    required=("searches",),
                    source=source, prefix="detection_time.")
         crits += _case_criteria(t, "detection_time", "theta_det", faults, case_names, common,
@@ -604,7 +621,7 @@ def _parse_false_alarm(data: Mapping[str, Any], common: dict, opts: dict, source
     """The J_f criterion of ``[false_alarm]``."""
     t = get_table(data, "false_alarm", source)
     check_keys(t, ("duration_s", "maneuvers", "wind", "gust", "searches", "validation",
-                   "noise_check", "reevaluation", "noise_seeds"),
+                   "noise_check", "reevaluation", "noise_seeds", "wind_realisation"),
                required=("duration_s", "searches"), source=source, prefix="false_alarm.")
     dur = check_number(t["duration_s"], key="false_alarm.duration_s", source=source,
                        lo=0.5, hi=3600.0)
@@ -678,7 +695,8 @@ def _parse_frequency_error(data: Mapping, faults, case_names, seed: int, common:
     run with the campaign's J_th."""
     t = get_table(data, "frequency_error", source)
     check_keys(t, ("maneuvers", "wind", "onset_s", "phase_deg", "periods_after", "cases",
-                   "searches", "validation"), required=("searches",), source=source,
+                   "searches", "validation", "wind_realisation"), required=("searches",),
+               source=source,
                prefix="frequency_error.")
     return _case_criteria(t, "frequency_error", "frequency_error", faults, case_names, common,
                           opts, source)
@@ -930,6 +948,20 @@ def _criterion(name: str, kind: str, spec: SpaceSpec, t: Mapping, prefix: str, o
     if space.n_var == 0:
         raise ConfigError(f"{name}: empty search space (every parameter is fixed); give "
                           "bounds [lo, hi] to at least one parameter", source=source, key=prefix)
+    # the turbulence realisation: searched (the variable wind.seed, the default) or random
+    # (every draw of a candidate in its own fresh realisation, Criterion.fresh_wind)
+    realisation = t.get("wind_realisation", "searched")
+    if realisation not in WIND_REALISATIONS:
+        raise ConfigError(f"expected one of {', '.join(map(repr, WIND_REALISATIONS))}, got "
+                          f"{realisation!r}", source=source, key=f"{prefix}.wind_realisation")
+    random_wind = realisation == "random"
+    if random_wind:
+        if spec.wind_max == 0:
+            raise ConfigError("wind_realisation = 'random' needs a turbulence class (the "
+                              "criterion's wind is 'none')", source=source,
+                              key=f"{prefix}.wind_realisation")
+        spec = dataclasses.replace(spec, wind_seed_max=0)
+        space = SearchSpace(spec, o["env"])
     # the criterion's own number of noise draws per candidate (default: [campaign]'s)
     n_noise = _int(t, "noise_seeds", o["n_noise"], source, f"{prefix}.", 1, 1000)
     try:
@@ -939,7 +971,8 @@ def _criterion(name: str, kind: str, spec: SpaceSpec, t: Mapping, prefix: str, o
     crit = Criterion(name=name, kind=kind, space=space,
                      noise_seeds=noise_seed_set(_seq(o["seed"], name, "noise"), n_noise),
                      missed_penalty=o["missed"], diverged_theta=o["div"],
-                     quantile=o["quantile"], confidence=o["confidence"])
+                     quantile=o["quantile"], confidence=o["confidence"],
+                     fresh_wind=random_wind)
     names = parse_str_list(t["searches"], f"{prefix}.searches", source, list(o["searches"]))
     searches = []
     for s in names:
@@ -985,37 +1018,50 @@ def _criterion(name: str, kind: str, spec: SpaceSpec, t: Mapping, prefix: str, o
              for s in searches}
     nchk = int(check_number(t.get("noise_check", 0), key=f"{prefix}.noise_check",
                             source=source, lo=0, hi=10**7, integer=True))
-    k_re, re_seeds, fresh_wind = _reevaluation(t, name, prefix, o)
+    k_re, re_seeds, fresh_wind, re_q = _reevaluation(t, name, prefix, o)
     if fresh_wind and crit.space.spec.wind_max == 0:
         raise ConfigError("fresh_wind = true needs a turbulence class (the criterion's wind "
                           "is 'none')", source=source, key=f"{prefix}.reevaluation.fresh_wind")
+    if random_wind and k_re and not fresh_wind:
+        if isinstance(t.get("reevaluation"), Mapping) and "fresh_wind" in t["reevaluation"]:
+            raise ConfigError("with wind_realisation = 'random' there is no searched "
+                              "realisation to re-evaluate in: fresh_wind must be true",
+                              source=source, key=f"{prefix}.reevaluation.fresh_wind")
+        fresh_wind = True  # the re-evaluation draws the realisation as the search did
     return CriterionConfig(crit, tuple(searches), nval, vseed, vbatch, seeds, case, nchk,
-                           k_re, re_seeds, fresh_wind)
+                           k_re, re_seeds, fresh_wind, re_q)
 
 
 def _reevaluation(t: Mapping, name: str, prefix: str, o: dict
-                  ) -> tuple[int, tuple[int, ...], bool]:
-    """``reevaluation = { points = K, noise_seeds = S [, fresh_wind = B] }`` of a criterion
-    table: (K, the S re-evaluation noise seeds, B); (0, (), False) when absent.  S must admit
-    the campaign's noise order statistic (q, c)."""
+                  ) -> tuple[int, tuple[int, ...], bool, float | None]:
+    """``reevaluation = { points = K, noise_seeds = S [, fresh_wind = B] [, quantile = Q] }``
+    of a criterion table: (K, the S re-evaluation noise seeds, B, Q or None); (0, (), False,
+    None) when absent.  S must admit the order statistic (Q or the campaign's noise quantile,
+    at the campaign's confidence)."""
     source = o["source"]
     r = t.get("reevaluation")
     if r is None:
-        return 0, (), False
+        return 0, (), False, None
     key = f"{prefix}.reevaluation"
     if not isinstance(r, Mapping):
         raise ConfigError("expected a table { points = K, noise_seeds = S }", source=source,
                           key=key)
-    check_keys(r, ("points", "noise_seeds", "fresh_wind"), required=("points", "noise_seeds"),
-               source=source, prefix=f"{key}.")
+    check_keys(r, ("points", "noise_seeds", "fresh_wind", "quantile"),
+               required=("points", "noise_seeds"), source=source, prefix=f"{key}.")
     k = _int(r, "points", 0, source, f"{key}.", 1, 10**5)
     n = _int(r, "noise_seeds", 0, source, f"{key}.", 1, 10**5)
+    q = None
+    if "quantile" in r:
+        q = check_number(r["quantile"], key=f"{key}.quantile", source=source, lo=0.0, hi=1.0)
+        if not 0.0 < q < 1.0:
+            raise RangeError(f"expected a quantile in (0, 1), got {q:g}", source=source,
+                             key=f"{key}.quantile")
     try:
-        order_rank(n, o["quantile"], o["confidence"])
+        order_rank(n, o["quantile"] if q is None else q, o["confidence"])
     except ValueError as exc:
         raise RangeError(str(exc), source=source, key=f"{key}.noise_seeds") from None
     fw = r.get("fresh_wind", False)
     if not isinstance(fw, bool):
         raise ConfigError(f"expected true or false, got {fw!r}", source=source,
                           key=f"{key}.fresh_wind")
-    return k, noise_seed_set(_seq(o["seed"], name, "reevaluation"), n), fw
+    return k, noise_seed_set(_seq(o["seed"], name, "reevaluation"), n), fw, q

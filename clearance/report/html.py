@@ -967,9 +967,7 @@ def run_statistics_rows(criteria: Mapping[str, CriterionRecord]) -> list[tuple[A
         st, nc, nz = c.run_statistics, c.noise_check, c.noise
         if not st and not nc:
             continue
-        q = nz.quantile
-        qtxt = (f"q = {q:g} at {100 * nz.confidence:g} % ({nz.seeds} draws, rank "
-                f"{nz.rank})" if q is not None else f"worst of {nz.seeds} draws")
+        qtxt = nz.text()
         chk = "—"
         if nc:
             allowed = nc.get("expected_at_most")

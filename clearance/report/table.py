@@ -27,12 +27,26 @@ of its searches was named in the right bin, 1 when one was not (``frequency_erro
 campaign's missed-identification penalty, a violation); the paper's values are ``None`` for a
 case the paper does not list.
 
-Golden file (``tests/golden/table1_quick.json``)
-------------------------------------------------
-The rows computed from the quick campaign, the bounds J_f, J_d, J_th, and the
-:data:`TOLERANCES` with which :func:`compare_golden` compares a new table to it.  It is
-written only by the explicit command::
+Golden files (``tests/golden/table1_cruise.json``, ``tests/golden/table1_quick.json``)
+-----------------------------------------------------------------------------------
+The rows computed from a campaign, the bounds J_f, J_d, J_th, and the :data:`TOLERANCES` with
+which :func:`compare_golden` compares a new table to it.
 
+- ``table1_cruise.json``: the **clearance's** Table 1, from the full budgets of
+  ``campaigns/cruise-clearance.toml`` (the table of the README).  CI runs that campaign and
+  ``tests/report/test_table_cruise.py`` (marker ``cruise``) compares its table with this file.
+  Its violations (ϑ_det > 1, missed identifications) are recorded in the file
+  (``violations``, written with ``--record-violations``) and compared as verdicts: a row whose
+  requirement is met in one table and violated in the other is a difference, whatever the
+  tolerance.
+- ``table1_quick.json``: the quick campaign's table, a **smoke test, not a clearance** (its
+  budgets are far too small to find the worst cases): it checks that the chain runs and
+  reproduces itself; it must meet every requirement.
+
+Each is written only by the explicit command::
+
+    clearance table --results results/cruise-clearance.h5 --record-violations \
+        --write-golden tests/golden/table1_cruise.json
     clearance table --results results/quick.h5 --write-golden tests/golden/table1_quick.json
 
 never by a test.  The tolerances and why (Ts = 0.01 s is the FDD sample time):
@@ -70,6 +84,7 @@ from clearance.config import finite_or_none
 from clearance.errors import ConfigError
 
 __all__ = [
+    "CRUISE_GOLDEN_COMMAND",
     "GOLDEN_COMMAND",
     "PAPER_CITATION",
     "PAPER_TABLE1",
@@ -121,6 +136,11 @@ TOLERANCES: dict[str, Any] = {
 
 GOLDEN_COMMAND = (
     "clearance table --results results/quick.h5 --write-golden tests/golden/table1_quick.json"
+)
+#: The command that writes the clearance's golden table (:mod:`module docstring <.table>`).
+CRUISE_GOLDEN_COMMAND = (
+    "clearance table --results results/cruise-clearance.h5 --record-violations "
+    "--write-golden tests/golden/table1_cruise.json"
 )
 
 ROW_KEYS = ("type", "frequency_hz", "t_detec_s", "t_id_minus_tf_s", "theta_det", "paper_theta_det")
@@ -407,6 +427,11 @@ def markdown_table(
             f"{_f(info.get('threshold'), '.4g')}."
         )
         lines.append("")
+        if info.get("smoke_test"):
+            from clearance.campaign import SMOKE_NOTE
+
+            lines.append(f"**{SMOKE_NOTE}.**")
+            lines.append("")
     lines.append(f"Paper: {PAPER_CITATION}.")
     lines.append("")
     lines.append(
@@ -489,24 +514,50 @@ def _sha256(text: Any) -> str | None:
 
 
 def golden_document(
-    rows: Sequence[Table1Row], info: Mapping[str, Any], campaign_toml: str | None = None
+    rows: Sequence[Table1Row],
+    info: Mapping[str, Any],
+    campaign_toml: str | None = None,
+    *,
+    record_violations: bool = False,
+    regenerate: str | None = None,
 ) -> dict[str, Any]:
-    """What a golden file holds: rows, bounds, tolerances and where they came from."""
+    """What a golden file holds: rows, bounds, tolerances and where they came from.
+
+    Parameters
+    ----------
+    rows, info
+        The table (:func:`table_rows`) and :func:`clearance.campaign.inspect_results` of the
+        results file.
+    campaign_toml
+        The campaign file's text stored in the results (its SHA-256 goes into the file).
+    record_violations
+        False (default): refuse a table that violates a requirement (a smoke-test golden must
+        meet them).  True: record the violations (``violations``, the strings of
+        :func:`check_requirements`) -- a clearance's table shows its violations, and the
+        golden file must hold what the clearance found.
+    regenerate
+        The command to print in the file (default: the quick campaign's, or the cruise
+        clearance's with ``record_violations``).
+    """
     problems = check_requirements(info, rows)
-    if problems:
+    if problems and not record_violations:
         raise ConfigError(
             "refusing to write a golden table that violates the requirements: "
             + "; ".join(problems)
+            + " (--record-violations writes them into the golden file)"
         )
+    if regenerate is None:
+        regenerate = CRUISE_GOLDEN_COMMAND if record_violations else GOLDEN_COMMAND
+    camp = info.get("campaign")
     return {
-        "description": "Table 1 reproduced by the quick campaign (clearance table); compared "
-        "by tests/report/test_table.py with the tolerances below (argued in "
+        "description": f"Table 1 reproduced by the campaign {camp!r} (clearance table); "
+        "compared by the tests of tests/report/ with the tolerances below (argued in "
         "clearance/report/table.py).  Regenerate ONLY on purpose with the "
         "command below, never from a test.",
-        "regenerate": GOLDEN_COMMAND,
+        "regenerate": regenerate,
         "written_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "source_file": str(info.get("file")),
-        "campaign": info.get("campaign"),
+        "campaign": camp,
         "campaign_toml_sha256": _sha256(campaign_toml),
         "package_version": info.get("package_version"),
         "host": info.get("host"),
@@ -516,6 +567,7 @@ def golden_document(
             "J_d": info.get("J_d"),
             "threshold": info.get("threshold"),
         },
+        "violations": list(problems),
         "rows": [{k: getattr(r, k) for k in ROW_KEYS + ("case", "identified")} for r in rows],
     }
 
@@ -560,19 +612,32 @@ def compare_golden(
     ts = float(tol.get("ts_s", 0.01))
     ns = float(tol.get("samples", 2))
     out = []
-    key = {(str(r.type), round(float(r.frequency_hz), 9)): r for r in rows}
-    gkey = {(str(g["type"]), round(float(g["frequency_hz"]), 9)): g for g in golden["rows"]}
+    # a row is its fault case (a band's row has its worst case's frequency, found by a search);
+    # golden files without case names key on (type, frequency)
+    by_case = all(g.get("case") for g in golden["rows"]) and all(r.case for r in rows)
+
+    def _key(kind: str, f: float, case: str | None) -> tuple:
+        return (str(case),) if by_case else (str(kind), round(float(f), 9))
+
+    def _label(k: tuple) -> str:
+        return f"row {k[0]}" if by_case else f"row {k[0]} {k[1]:g} Hz"
+
+    key = {_key(r.type, r.frequency_hz, r.case): r for r in rows}
+    gkey = {_key(g["type"], g["frequency_hz"], g.get("case")): g for g in golden["rows"]}
     for k in gkey:
         if k not in key:
-            out.append(f"row {k[0]} {k[1]:g} Hz: missing")
+            out.append(f"{_label(k)}: missing")
     for k in key:
         if k not in gkey:
-            out.append(f"row {k[0]} {k[1]:g} Hz: not in the golden file")
+            out.append(f"{_label(k)}: not in the golden file")
     for k, g in gkey.items():
         r = key.get(k)
         if r is None:
             continue
-        name = f"row {k[0]} {k[1]:g} Hz"
+        name = _label(k)
+        gf = float(g["frequency_hz"])
+        if abs(float(r.frequency_hz) - gf) > 1e-9 * max(1.0, abs(gf)):
+            out.append(f"{name}: frequency {float(r.frequency_hz):.9g} Hz != golden {gf:.9g} Hz")
         if bool(r.identified) != bool(g.get("identified", True)):
             out.append(f"{name}: identified {r.identified} != golden {g.get('identified')}")
             continue
@@ -586,6 +651,13 @@ def compare_golden(
                 f"{name}: t_id - t_f {a!r} s differs from golden {b!r} s by more than {ttol:.3g} s"
             )
         thtol = ns * ts / td + 1e-9
+        th, gth = float(r.theta_det), float(g["theta_det"])
+        if (th > 1.0) != (gth > 1.0):
+            verdict = {True: "violated", False: "met"}
+            out.append(
+                f"{name}: the detection-time requirement is {verdict[th > 1.0]} (theta_det "
+                f"{th:.6g}), in the golden file {verdict[gth > 1.0]} ({gth:.6g})"
+            )
         if abs(float(r.theta_det) - float(g["theta_det"])) > thtol:
             out.append(
                 f"{name}: theta_det {float(r.theta_det):.6g} differs from golden "

@@ -375,3 +375,128 @@ def test_a_criterion_may_draw_more_noise_seeds_than_the_campaign(tmp_path, capsy
     code = main(["run", str(p), "-o", str(tmp_path / "x.h5")])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "detection.noise_seeds" in err[0], err
+
+
+def _random_wind_text() -> str:
+    """The tiny campaign with a ϑ_det criterion in light turbulence whose realisation is random
+    (``wind_realisation = "random"``), re-evaluated."""
+    base = TINY.format(backend="serial", mc=24, mc_batch=8, validation=16)
+    return base.replace('[detection_time]\ncases = ["liquid-1.5"]\n',
+                        '[detection_time]\ncases = ["liquid-1.5"]\nwind = "light"\n'
+                        'wind_realisation = "random"\n'
+                        "reevaluation = { points = 3, noise_seeds = 5 }\n", 1)
+
+
+def test_random_wind_realisation(tmp_path, capsys):
+    """``wind_realisation = "random"``: no ``wind.seed`` variable, every draw of a candidate in
+    its own realisation (the searches and, implied, the re-evaluation); the worst case replays
+    with the plain ``clearance simulate`` to the stored value, and ``verify`` passes."""
+    import json
+
+    from clearance.config import load_toml
+    from clearance.search.criteria import fresh_wind_seed
+
+    p = tmp_path / "rw.toml"
+    p.write_text(_random_wind_text(), encoding="utf-8")
+    c = load_campaign(p)
+    cc = c.criterion("theta_det/liquid-1.5")
+    assert "wind.seed" not in cc.criterion.space.names and cc.criterion.fresh_wind
+    assert cc.reeval_fresh_wind and cc.reeval_criterion.fresh_wind
+    assert "wind.seed" in c.criterion("J_f").criterion.space.names  # the default: searched
+    b = cc.criterion.batch(cc.criterion.space.xl[None, :])
+    assert len(set(b.wind_seed.tolist())) == b.size  # one realisation per draw
+    out = tmp_path / "rw.h5"
+    run_campaign(c, out, quiet=True, stream=open(os.devnull, "w"))
+    wc = tmp_path / "wc.toml"
+    assert main(["export-scenario", str(out), "theta_det/liquid-1.5", "-o", str(wc)]) == 0
+    capsys.readouterr()
+    with h5py.File(out, "r") as f:
+        wa = dict(f["stages/theta_det/liquid-1.5/worst"].attrs)
+    assert int(load_toml(wc)["wind"]["seed"]) == int(
+        fresh_wind_seed(np.array([int(wa["noise_seed"])]), 2**31 - 1)[0])
+    assert main(["simulate", str(wc), "--json"]) == 0
+    js = json.loads(capsys.readouterr().out)
+    assert js["normalized_detection_time"] == float(wa["value"])
+    ok = verify_results(out, sample=8, seed=1)
+    assert ok["ok"], ok["first_mismatch"]
+
+
+@pytest.mark.parametrize("edit,key", [
+    (lambda t: t.replace('wind_realisation = "random"', 'wind_realisation = "fresh"'),
+     "detection_time.wind_realisation"),
+    (lambda t: t.replace("reevaluation = { points = 3, noise_seeds = 5 }\n",
+                         "reevaluation = { points = 3, noise_seeds = 5, fresh_wind = false }\n"),
+     "detection_time.reevaluation.fresh_wind"),
+    (lambda t: t.replace('wind = "light"\n', 'wind = "none"\n'),
+     "detection_time.wind_realisation"),
+])
+def test_bad_wind_realisation_exits_2(tmp_path, capsys, edit, key):
+    """An unknown value, a re-evaluation in a searched realisation that does not exist, or a
+    random realisation without turbulence: one line naming the key, exit 2."""
+    p = tmp_path / "bad.toml"
+    p.write_text(edit(_random_wind_text()), encoding="utf-8")
+    code = main(["run", str(p), "-o", str(tmp_path / "bad.h5")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and key in err[0] and "bad.toml" in err[0], err
+
+
+def test_reevaluation_quantile(tmp_path, capsys):
+    """``reevaluation = { ..., quantile = Q }``: the re-evaluation stages reduce their draws
+    with the Q quantile's order statistic (here the largest of 8: 1 - 0.8^8 >= 0.7), the
+    searches keep the campaign's (0.5 at 0.7); the stage options say so, the bound is the most
+    critical re-evaluated value and ``verify`` re-simulates it."""
+    import json
+
+    from clearance.search.criteria import order_rank
+
+    base = TINY.format(backend="serial", mc=24, mc_batch=8, validation=16)
+    text = base.replace("[detection]\n", "reevaluation = { points = 3, noise_seeds = 8, "
+                        "quantile = 0.8 }\n\n[detection]\n", 1)
+    p = tmp_path / "q.toml"
+    p.write_text(text, encoding="utf-8")
+    c = load_campaign(p)
+    cc = c.criterion("J_f")
+    assert cc.reeval_quantile == 0.8 and cc.reeval_criterion.quantile == 0.8
+    assert cc.criterion.quantile == 0.5  # the searches' statistic is the campaign's
+    assert order_rank(8, 0.8, 0.7) == 1 < order_rank(8, 0.5, 0.7)
+    out = tmp_path / "q.h5"
+    run_campaign(c, out, quiet=True, stream=open(os.devnull, "w"))
+    with open_results(out, "r") as rf:
+        rows = stage_rows(rf, "stages/J_f/de.reeval")
+        opts = json.loads(rf.read_attrs("stages/J_f/de.reeval")["options_json"])
+        bound = rf.read_attrs("stages/J_f")["value"]
+        re_best = max(stage_rows(rf, f"stages/J_f/{s}")["value"].max()
+                      for s, m, _ in cc.stage_plan() if m == "reevaluation")
+    assert opts["quantile"] == 0.8
+    ok = rows["feasible"] == 1
+    # each re-evaluated value is the largest of its 8 draws, not the campaign's statistic
+    assert np.array_equal(rows["value"][ok], rows["seed_values"][ok].max(axis=1))
+    import dataclasses
+
+    campaign_q = dataclasses.replace(cc.reeval_criterion, quantile=0.5)
+    assert not np.array_equal(campaign_q.reduce(rows["seed_values"][ok])[0], rows["value"][ok])
+    assert bound == re_best
+    from clearance.results import inspect_results
+
+    nz = inspect_results(out)["criteria"]["J_f"]["noise"]
+    assert (nz["bound_seeds"], nz["bound_quantile"], nz["bound_rank"]) == (8, 0.8, 1)
+    assert nz["quantile"] == 0.5  # the searches' own
+    res = verify_results(out, sample=8, seed=1)
+    assert res["ok"], res["first_mismatch"]
+
+
+@pytest.mark.parametrize("table,key", [
+    ("{ points = 3, noise_seeds = 5, quantile = 1.5 }", "false_alarm.reevaluation.quantile"),
+    ("{ points = 3, noise_seeds = 5, quantile = 0.99 }",
+     "false_alarm.reevaluation.noise_seeds"),
+    ("{ points = 3, noise_seeds = 5, quantile = \"high\" }", "false_alarm.reevaluation.quantile"),
+])
+def test_bad_reevaluation_quantile_exits_2(tmp_path, capsys, table, key):
+    """A quantile outside (0, 1), not a number, or too few draws for it: one line, exit 2."""
+    text = TINY.format(backend="serial", mc=24, mc_batch=8, validation=16).replace(
+        "[detection]\n", f"reevaluation = {table}\n\n[detection]\n", 1)
+    p = tmp_path / "bad.toml"
+    p.write_text(text, encoding="utf-8")
+    code = main(["run", str(p), "-o", str(tmp_path / "bad.h5")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and key in err[0] and "bad.toml" in err[0], err

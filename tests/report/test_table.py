@@ -102,8 +102,18 @@ def test_tampered_golden_fails(table, golden):
     # a row missing from ours, and an extra one
     assert any("missing" in p for p in compare_golden(rows[1:], golden, info))
     assert any("not in the golden" in p for p in
-               compare_golden(rows + [dataclasses.replace(rows[0], frequency_hz=3.0)], golden,
-                              info))
+               compare_golden(rows + [dataclasses.replace(rows[0], frequency_hz=3.0,
+                                                          case="liquid-3")], golden, info))
+    # a row is its case: the same case at another frequency is a difference, not a new row
+    moved = [dataclasses.replace(rows[0], frequency_hz=0.6)] + list(rows[1:])
+    assert any("frequency" in p for p in compare_golden(moved, golden, info))
+    # a verdict that flips is a difference even within the tolerance
+    flip = copy.deepcopy(golden)
+    r = flip["rows"][0]
+    r["theta_det"] = 1.0 + 1e-6 if r["theta_det"] <= 1.0 else 1.0
+    row0 = dataclasses.replace(rows[0], theta_det=r["theta_det"] + (-2e-6 if r["theta_det"] > 1
+                                                                     else 2e-6))
+    assert any("requirement" in p for p in compare_golden([row0] + list(rows[1:]), flip, info))
 
 
 def test_requirement_violations_are_reported(table):
@@ -133,6 +143,7 @@ def test_cli_json_and_markdown(quick_results, golden, tmp_path, capsys):
     text = md.read_text(encoding="utf-8")
     assert text.count("\n| Liquid |") == 3 and text.count("\n| Solid |") == 3
     assert "0.82" in text and "Varga" in text  # the paper's values and the citation
+    assert "SMOKE TEST, NOT A CLEARANCE" in text  # the quick campaign's table says what it is
     assert text == markdown_table([Table1Row.from_dict(r) for r in rows],
                                   inspect_results(quick_results))
 
