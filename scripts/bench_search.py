@@ -40,6 +40,11 @@ those values too.  A re-evaluated best is the most critical of K estimates, each
 own scatter, so it lies above its point's value (the winner's curse); the confirmed value is
 an unbiased estimate of the point's (q, c) statistic, so its table says whether a search
 found a point as critical as the best-known one rather than a lucky estimate.
+``--search-noise-off`` (with ``--reevaluate``) searches the criterion without sensor noise
+(the plant's ``rod_noise_std_mm`` = 0, one draw per candidate: the disturbance's share of the
+criterion, deterministic for a given turbulence realisation) and re-evaluates the K most
+critical candidates with the noise on: a search of the manoeuvres, gusts and flight points
+that make the disturbance largest, at an eighth of the simulations per candidate.
 ``--combined R`` also scores the *campaign's* bound rather than one search: a campaign runs
 every search of a criterion ``repeats`` = R times with independent seeds and takes the most
 critical of their values.  With ``--seeds`` a multiple of R, campaign seed g combines seeds
@@ -298,6 +303,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--confirm", type=int, default=0, metavar="C",
                    help="with --reevaluate: draw each run's re-evaluated best point once more "
                         "with C fresh draws (unbiased by the choice of the best)")
+    p.add_argument("--search-noise-off", action="store_true",
+                   help="with --reevaluate: search without sensor noise (one draw per "
+                        "candidate), re-evaluate the best with it")
     p.add_argument("--combined", type=int, default=0, metavar="R",
                    help="also score campaign seeds: seeds gR..gR+R-1 of every chosen search "
                         "combined, as a campaign with repeats = R takes the most critical")
@@ -307,6 +315,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n-jobs", type=int, default=1,
                    help="loky workers (default 1: serial, in this process)")
     a = p.parse_args(argv)
+    if a.search_noise_off and not a.reevaluate:
+        p.error("--search-noise-off needs --reevaluate (the bound is taken with the noise on)")
     if a.combined and (a.combined < 1 or a.seeds % a.combined):
         p.error(f"--combined {a.combined}: --seeds ({a.seeds}) must be a multiple of it")
     from clearance.search.criteria import CriterionEvaluator
@@ -322,7 +332,17 @@ def main(argv: list[str] | None = None) -> int:
     out: dict[str, Any] = {"campaign": a.campaign, "seeds": a.seeds, "scale": a.scale,
                            "criteria": {}}
     backend = "serial" if a.n_jobs == 1 else "loky"
-    with BatchRunner(camp.plant, backend=backend, n_jobs=a.n_jobs) as runner:
+    import contextlib
+    import dataclasses
+
+    quiet = dataclasses.replace(camp.plant,
+                                sensor=camp.plant.sensor._replace(rod_noise_std_mm=0.0))
+    with contextlib.ExitStack() as stack:
+        runner = stack.enter_context(BatchRunner(camp.plant, backend=backend,
+                                                 n_jobs=a.n_jobs))
+        runner_quiet = (stack.enter_context(BatchRunner(quiet, backend=backend,
+                                                        n_jobs=a.n_jobs))
+                        if a.search_noise_off else None)
         for cc in camp.criteria:
             c = cc.criterion
             if a.criteria and c.name not in a.criteria:
@@ -360,7 +380,13 @@ def main(argv: list[str] | None = None) -> int:
                     seed = int(np.random.SeedSequence(
                         [camp.seed, zlib.crc32(f"bench/{c.name}/{s.name}".encode()), k])
                         .generate_state(1, np.uint32)[0])
-                    prob = BenchProblem(c, CriterionEvaluator(c, camp.plant, fdd, runner))
+                    if a.search_noise_off:  # the disturbance's share: no noise, one draw
+                        cq = dataclasses.replace(c, noise_seeds=tuple(c.noise_seeds[:1]),
+                                                 quantile=None)
+                        prob = BenchProblem(cq, CriterionEvaluator(cq, quiet, fdd,
+                                                                   runner_quiet))
+                    else:
+                        prob = BenchProblem(c, CriterionEvaluator(c, camp.plant, fdd, runner))
                     t0 = time.perf_counter()
                     o = run_search(s.method, prob, _scaled(s.method, s.options, a.scale), seed)
                     vals = [v for _, v in prob.trace]

@@ -166,3 +166,20 @@ def test_bench_search_combined(tmp_path, capsys):
     assert "combined (value; 2 campaign seeds of 2 repeats" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         mod.main([str(tiny(tmp_path)), "--seeds", "3", "--combined", "2"])
+
+
+def test_bench_search_noise_off(tmp_path):
+    """--search-noise-off: the search sees one noise-free draw per candidate (its
+    simulations count one run per candidate) and the re-evaluation draws the noise again."""
+    out = tmp_path / "n.json"
+    mod = _script()
+    code = mod.main([str(tiny(tmp_path)), "--criteria", "J_f", "--searches", "de",
+                     "--seeds", "1", "--search-noise-off", "--reevaluate", "2", "3",
+                     "--json", str(out)])
+    assert code == 0
+    r = json.loads(out.read_text())["criteria"]["J_f"]["runs"][0]
+    # noise off: far below the noisy re-evaluation of the same kind of points
+    assert r["value"] < r["reevaluated"]["value"]
+    assert r["reevaluated"]["simulations"] == 2 * 3
+    with pytest.raises(SystemExit):
+        mod.main([str(tiny(tmp_path)), "--criteria", "J_f", "--search-noise-off"])
