@@ -230,6 +230,22 @@ def _reevaluate_winds(X: np.ndarray, c: Any, rc: Any, winds: int, fdd: Any, plan
     return {"value": best, "simulations": int(e.ok.sum()) * len(rc.noise_seeds)}
 
 
+def _value_table(runs: list[dict[str, Any]], get: Any, known: float) -> dict[str, Any]:
+    """Per search: the runs' values ``get(run)`` (re-evaluated or confirmed), how many lie
+    within 1 % of ``known``, and the simulations (search + re-evaluation) of those that do."""
+    table: dict[str, Any] = {}
+    for r in runs:
+        v = get(r)
+        t = table.setdefault(r["search"], {"method": r["method"], "values": [],
+                                           "reach_1pct": [], "within_1pct": 0})
+        ok = v is not None and abs(v - known) <= REACH * abs(known)
+        t["values"].append(v)
+        t["reach_1pct"].append(r["simulations"] + r["reevaluated"]["simulations"]
+                               if ok else None)
+        t["within_1pct"] += ok
+    return table
+
+
 def _combined(runs: list[dict[str, Any]], sense: int, r: int, seeds: int, name: str
               ) -> dict[str, Any]:
     """The campaign-seed scores of ``--combined R`` (module docstring): per kind of value
@@ -428,16 +444,7 @@ def main(argv: list[str] | None = None) -> int:
                 rv = [r["reevaluated"]["value"] for r in runs
                       if r["reevaluated"]["value"] is not None]
                 rknown = max(rv) if c.sense > 0 else min(rv)
-                rtable: dict[str, Any] = {}
-                for r in runs:
-                    v = r["reevaluated"]["value"]
-                    t = rtable.setdefault(r["search"], {"method": r["method"], "values": [],
-                                                        "reach_1pct": [], "within_1pct": 0})
-                    ok = v is not None and abs(v - rknown) <= REACH * abs(rknown)
-                    t["values"].append(v)
-                    t["reach_1pct"].append(r["simulations"] + r["reevaluated"]["simulations"]
-                                           if ok else None)
-                    t["within_1pct"] += ok
+                rtable = _value_table(runs, lambda r: r["reevaluated"]["value"], rknown)
                 out["criteria"][c.name].update(reevaluated_best_known=rknown,
                                                reevaluated=rtable)
                 winds = (f"{a.reevaluate_wind} fresh turbulence realisations x "
@@ -449,16 +456,7 @@ def main(argv: list[str] | None = None) -> int:
             cv = [r.get("confirmed") for r in runs if r.get("confirmed") is not None]
             if cv:
                 cknown = max(cv) if c.sense > 0 else min(cv)
-                ctable: dict[str, Any] = {}
-                for r in runs:
-                    v = r.get("confirmed")
-                    t = ctable.setdefault(r["search"], {"method": r["method"], "values": [],
-                                                        "reach_1pct": [], "within_1pct": 0})
-                    ok = v is not None and abs(v - cknown) <= REACH * abs(cknown)
-                    t["values"].append(v)
-                    t["reach_1pct"].append(r["simulations"] + r["reevaluated"]["simulations"]
-                                           if ok else None)
-                    t["within_1pct"] += ok
+                ctable = _value_table(runs, lambda r: r.get("confirmed"), cknown)
                 out["criteria"][c.name].update(confirmed_best_known=cknown, confirmed=ctable)
                 print(f"{c.name} confirmed (each run's re-evaluated best with {a.confirm} "
                       f"fresh draws): best known {cknown:.6g}")

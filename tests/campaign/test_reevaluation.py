@@ -196,6 +196,12 @@ def test_verify_passes_and_catches_a_reevaluation_of_other_points(reevaluated, t
     ("{ points = 3, noise_seeds = 5, seeds = 2 }", "false_alarm.reevaluation"),
     ("{ points = 3, noise_seeds = 1 }", "false_alarm.reevaluation.noise_seeds"),
     ("3", "false_alarm.reevaluation"),
+    # the re-evaluation's quantile: outside (0, 1), not a number, too few draws for it
+    ("{ points = 3, noise_seeds = 5, quantile = 1.5 }", "false_alarm.reevaluation.quantile"),
+    ("{ points = 3, noise_seeds = 5, quantile = \"high\" }",
+     "false_alarm.reevaluation.quantile"),
+    ("{ points = 3, noise_seeds = 5, quantile = 0.99 }",
+     "false_alarm.reevaluation.noise_seeds"),
 ])
 def test_bad_reevaluation_exits_2(tmp_path, capsys, table, key):
     text = TINY.format(backend="serial", mc=24, mc_batch=8, validation=16).replace(
@@ -483,20 +489,3 @@ def test_reevaluation_quantile(tmp_path, capsys):
     assert nz["quantile"] == 0.5  # the searches' own
     res = verify_results(out, sample=8, seed=1)
     assert res["ok"], res["first_mismatch"]
-
-
-@pytest.mark.parametrize("table,key", [
-    ("{ points = 3, noise_seeds = 5, quantile = 1.5 }", "false_alarm.reevaluation.quantile"),
-    ("{ points = 3, noise_seeds = 5, quantile = 0.99 }",
-     "false_alarm.reevaluation.noise_seeds"),
-    ("{ points = 3, noise_seeds = 5, quantile = \"high\" }", "false_alarm.reevaluation.quantile"),
-])
-def test_bad_reevaluation_quantile_exits_2(tmp_path, capsys, table, key):
-    """A quantile outside (0, 1), not a number, or too few draws for it: one line, exit 2."""
-    text = TINY.format(backend="serial", mc=24, mc_batch=8, validation=16).replace(
-        "[detection]\n", f"reevaluation = {table}\n\n[detection]\n", 1)
-    p = tmp_path / "bad.toml"
-    p.write_text(text, encoding="utf-8")
-    code = main(["run", str(p), "-o", str(tmp_path / "bad.h5")])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and len(err) == 1 and key in err[0] and "bad.toml" in err[0], err
