@@ -274,7 +274,9 @@ def _combined(runs: list[dict[str, Any]], sense: int, r: int, seeds: int, name: 
 
 
 def _scaled(method: str, options: dict, scale: float) -> dict:
-    o = dict(options)
+    from clearance.campaign import SEARCH_KEYS
+
+    o = {k: v for k, v in options.items() if k not in SEARCH_KEYS}
     for k in ("generations", "samples", "evaluations", "starts", "iterations"):
         if k in o:
             o[k] = max(1, int(round(o[k] * scale)))

@@ -367,9 +367,11 @@ def campaign_cost(campaign: Campaign) -> dict[str, int]:
     out = {}
     for cc in campaign.criteria:
         c = cc.criterion
-        per = len(c.noise_seeds) * int(round(c.space.max_duration_s() / campaign.fdd.ts_s))
+        steps = int(round(c.space.max_duration_s() / campaign.fdd.ts_s))
+        per = len(c.noise_seeds) * steps
         for s in cc.searches:
-            out[f"{c.name}/{s.name}"] = expected_evaluations(s.method, s.options, c.space) * per
+            out[f"{c.name}/{s.name}"] = (expected_evaluations(s.method, s.method_options, c.space)
+                                         * len(cc.stage_criterion(s.name).noise_seeds) * steps)
         if cc.validation:
             out[f"{c.name}/validation"] = cc.validation * per
         if cc.reevaluated:
@@ -481,12 +483,14 @@ def run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, ru
         a = recheck_on_resume(rf, g, c.space, say)
         if a.get("status") != "complete":
             ran = True
-            total = expected_evaluations(s.method, s.options, c.space)
+            total = expected_evaluations(s.method, s.method_options, c.space)
             pb = bar(f"{c.name}/{s.name}", total)
-            prob = RecordedProblem(c, evaluator, rf, g, progress=pb, attrs={
+            sc = cc.stage_criterion(s.name)  # without sensor noise for sensor_noise = false
+            ev = evaluator if sc is c else CriterionEvaluator(sc, campaign.plant, fdd, runner)
+            prob = RecordedProblem(sc, ev, rf, g, progress=pb, attrs={
                 "method": s.method, "options_json": json.dumps(s.options, sort_keys=True),
                 "seed": int(cc.search_seeds[s.name])})
-            out = run_search(s.method, prob, s.options, cc.search_seeds[s.name])
+            out = run_search(s.method, prob, s.method_options, cc.search_seeds[s.name])
             a = prob.finish(out)
             pb.close(best_note(a))
         own = a.get("best_value") if a.get("best_index", -1) >= 0 else None

@@ -61,6 +61,7 @@ __all__ = [
     "REPEATED_METHODS",
     "REPEATS",
     "SEARCHABLE_KINDS",
+    "SEARCH_KEYS",
     "SMOKE_NOTE",
     "SPREAD_TOLERANCE",
     "SearchConfig",
@@ -103,6 +104,9 @@ REACH = 0.01
 #: draw of a candidate runs in its own fresh realisation, :attr:`Criterion.fresh_wind`, so the
 #: criterion is the (q, c) statistic over the realisation and the noise together).
 WIND_REALISATIONS = ("searched", "random")
+#: Keys of a ``[search.NAME]`` table besides its method's options: ``sensor_noise = false``
+#: runs the search without sensor noise (its candidates are re-evaluated with it).
+SEARCH_KEYS = ("sensor_noise",)
 #: Default and least run horizon of the ϑ_det scenarios after the latest onset, in t_detec
 #: (``[detection_time] periods_after``): an identification later than that is not censored
 #: into a value below it, and a miss within it is a real miss (ϑ_det ≥ this, a violation).
@@ -127,6 +131,17 @@ class SearchConfig:
     method: str
     options: dict[str, Any]
     repeat: int = 1
+
+    @property
+    def sensor_noise(self) -> bool:
+        """False (``sensor_noise = false`` in its table): the search runs without sensor
+        noise, one draw per candidate (:meth:`Criterion.without_sensor_noise`)."""
+        return bool(self.options.get("sensor_noise", True))
+
+    @property
+    def method_options(self) -> dict[str, Any]:
+        """The options the method itself takes (:data:`METHOD_OPTIONS`)."""
+        return {k: v for k, v in self.options.items() if k not in SEARCH_KEYS}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -193,8 +208,14 @@ class CriterionConfig:
 
     def stage_criterion(self, stage: str) -> Criterion:
         """The criterion whose noise seeds the runs of ``stage`` used: the re-evaluation
-        criterion for a ``<stage>.reeval``, the criterion itself for any other stage."""
-        return self.reeval_criterion if reeval_source(stage) is not None else self.criterion
+        criterion for a ``<stage>.reeval``, the noise-free one for a search with
+        ``sensor_noise = false``, the criterion itself for any other stage."""
+        if reeval_source(stage) is not None:
+            return self.reeval_criterion
+        for s in self.searches:
+            if s.name == stage and not s.sensor_noise:
+                return self.criterion.without_sensor_noise()
+        return self.criterion
 
     def stage_plan(self) -> list[tuple[str, str, Criterion]]:
         """``(stage, method, criterion)`` of every stage of the criterion, in run order: each
@@ -853,8 +874,14 @@ def parse_searches(t: Mapping, source: str) -> dict[str, tuple[str, dict]]:
             raise ConfigError(f"unknown method {method!r}{did_you_mean(str(method), METHODS)}",
                               source=source, key=f"{key}.method")
         spec = METHOD_OPTIONS[method]
-        check_keys(s, ["method"] + list(spec), source=source, prefix=f"{key}.")
+        check_keys(s, ["method", *SEARCH_KEYS] + list(spec), source=source, prefix=f"{key}.")
         opts = {}
+        if "sensor_noise" in s:
+            if not isinstance(s["sensor_noise"], bool):
+                raise ConfigError(f"expected true or false, got {s['sensor_noise']!r}",
+                                  source=source, key=f"{key}.sensor_noise")
+            if not s["sensor_noise"]:
+                opts["sensor_noise"] = False
         for k, o in spec.items():
             if k not in s:
                 continue
@@ -1022,6 +1049,12 @@ def _criterion(name: str, kind: str, spec: SpaceSpec, t: Mapping, prefix: str, o
     if fresh_wind and crit.space.spec.wind_max == 0:
         raise ConfigError("fresh_wind = true needs a turbulence class (the criterion's wind "
                           "is 'none')", source=source, key=f"{prefix}.reevaluation.fresh_wind")
+    quiet = [s.name for s in searches if not s.sensor_noise]
+    if quiet and not k_re:
+        raise ConfigError(f"search {quiet[0]!r} runs without sensor noise (sensor_noise = "
+                          "false): the criterion needs a reevaluation = { points, noise_seeds } "
+                          "to bound it with the noise", source=source,
+                          key=f"{prefix}.reevaluation")
     if random_wind and k_re and not fresh_wind:
         if isinstance(t.get("reevaluation"), Mapping) and "fresh_wind" in t["reevaluation"]:
             raise ConfigError("with wind_realisation = 'random' there is no searched "

@@ -63,6 +63,7 @@ __all__ = [
     "detection_values",
     "false_alarm_values",
     "fresh_wind_seed",
+    "quiet_plant",
     "frequency_error_values",
 ]
 
@@ -142,6 +143,12 @@ class Criterion:
     confidence: float | None = None
     fresh_noise: bool = True
     fresh_wind: bool = False
+    #: False: the runs are simulated without sensor noise (the plant's ``rod_noise_std_mm`` =
+    #: 0, :func:`quiet_plant`), one draw per candidate: the disturbance's share of the
+    #: criterion, which a search of the manoeuvres, gusts and flight points can resolve where
+    #: the noise's scatter hides it (:meth:`without_sensor_noise`; a search option
+    #: ``sensor_noise = false``, whose best candidates are re-evaluated with the noise).
+    sensor_noise: bool = True
 
     def __post_init__(self) -> None:
         if self.kind not in CRITERION_KINDS:
@@ -153,6 +160,13 @@ class Criterion:
         if (self.kind == "false_alarm") == self.space.faulty:
             what = "faulty" if self.space.faulty else "fault-free"
             raise ValueError(f"{self.kind} criterion on a {what} space")
+
+    def without_sensor_noise(self) -> Criterion:
+        """The criterion without sensor noise: one draw per candidate (the first base noise
+        seed, which still draws the turbulence realisation of a random-wind criterion), the
+        worst of it as the value, the plant's sensor noise off in the runs."""
+        return dataclasses.replace(self, noise_seeds=tuple(self.noise_seeds[:1]), quantile=None,
+                                   sensor_noise=False)
 
     @property
     def sense(self) -> int:
@@ -309,7 +323,8 @@ class CriterionEvaluator:
         c = self.criterion
         n, S = X.shape[0], len(c.noise_seeds)
         batch = c.batch(X)
-        out = self.runner(batch, self.fdd)
+        out = (self.runner(batch, self.fdd) if c.sensor_noise
+               else self.runner(batch, self.fdd, plant=quiet_plant(self.plant)))
         sv = c.scenario_values(out).reshape(n, S)
         values, worst = c.reduce(sv)
         div = np.asarray(out.diverged, bool).reshape(n, S).sum(axis=1)
@@ -319,6 +334,11 @@ class CriterionEvaluator:
                   "identified", "frequency_correct", "false_identification")
                  if hasattr(out, k)}
         return Evaluation(values, sv, worst.astype(np.int64), div.astype(np.int64), extra)
+
+
+def quiet_plant(plant: Any) -> Any:
+    """``plant`` without sensor noise (``rod_noise_std_mm`` = 0; the quantisation kept)."""
+    return dataclasses.replace(plant, sensor=plant.sensor._replace(rod_noise_std_mm=0.0))
 
 
 def trimmable(batch: Any, plant: Any) -> np.ndarray:

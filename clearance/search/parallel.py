@@ -254,28 +254,32 @@ class BatchRunner:
                                            for b in bl]))
         return out
 
-    def __call__(self, batch: ScenarioBatch, fdd: Any) -> BatchOutputs:
+    def __call__(self, batch: ScenarioBatch, fdd: Any, plant: Any = None) -> BatchOutputs:
+        """The summaries of ``batch`` with ``fdd`` on the runner's plant (or on ``plant``,
+        e.g. :func:`clearance.search.criteria.quiet_plant` of it)."""
         if batch.size == 0:
             return BatchOutputs(**{f: np.zeros(0) for f in FIELDS})
+        plant = self.plant if plant is None else plant
         dur = np.asarray(batch.duration_s, float)
         order = np.argsort(dur, kind="stable")
         if np.array_equal(order, np.arange(batch.size)):
-            return self._run(batch, fdd)
+            return self._run(batch, fdd, plant)
         inv = np.empty_like(order)
         inv[order] = np.arange(order.size)
-        return self._run(batch.take(order), fdd).take(inv)
+        return self._run(batch.take(order), fdd, plant).take(inv)
 
-    def _run(self, batch: ScenarioBatch, fdd: Any) -> BatchOutputs:
+    def _run(self, batch: ScenarioBatch, fdd: Any, plant: Any = None) -> BatchOutputs:
         """The summaries of ``batch`` in its order (its blocks dealt to the workers)."""
+        plant = self.plant if plant is None else plant
         if self.backend == "serial" or batch.size < self.min_chunk:
-            return simulate_summary(batch, self.plant, fdd, threads=None)
+            return simulate_summary(batch, plant, fdd, threads=None)
         self.start()
         from joblib import delayed
 
         groups = self.groups(batch.size)
         if len(groups) == 1:
-            return simulate_summary(batch, self.plant, fdd, threads=None)
-        tasks = [delayed(simulate_summary)(batch.take(g), self.plant, fdd, 1) for g in groups]
+            return simulate_summary(batch, plant, fdd, threads=None)
+        tasks = [delayed(simulate_summary)(batch.take(g), plant, fdd, 1) for g in groups]
         idx = np.concatenate(groups)
         inv = np.empty_like(idx)
         inv[idx] = np.arange(idx.size)

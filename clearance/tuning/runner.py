@@ -404,12 +404,12 @@ class TuningRun:
                                      str(k), c.name)
                     ev = CriterionEvaluator(c, self.camp.plant, fdd, self.runner)
                     pb = self.bar(f"grow {it}/{gen}/{k} {c.name}",
-                                  expected_evaluations(s.method, s.options, c.space))
+                                  expected_evaluations(s.method, s.method_options, c.space))
                     prob = RecordedProblem(c, ev, self.rf, g, progress=pb, attrs={
                         "method": s.method, "options_json": json.dumps(s.options,
                                                                        sort_keys=True),
                         "seed": int(seed), "design_json": json.dumps(jsonable(d))})
-                    out = run_search(s.method, prob, s.options, seed)
+                    out = run_search(s.method, prob, s.method_options, seed)
                     a = prob.finish(out)
                     pb.close(C.best_note(a))
                 found.setdefault(ci, []).append(

@@ -489,3 +489,79 @@ def test_reevaluation_quantile(tmp_path, capsys):
     assert nz["quantile"] == 0.5  # the searches' own
     res = verify_results(out, sample=8, seed=1)
     assert res["ok"], res["first_mismatch"]
+
+
+def _quiet_text() -> str:
+    """The tiny campaign whose J_f has a second DE search without sensor noise, re-evaluated."""
+    base = TINY.format(backend="serial", mc=24, mc_batch=8, validation=16)
+    t = base.replace('searches = ["de", "grid", "mc"]',
+                     'searches = ["de", "grid", "mc", "de_q"]', 1)
+    t = t.replace("[detection]\n", "reevaluation = { points = 3, noise_seeds = 5 }\n\n"
+                  "[detection]\n", 1)
+    return t + ('\n[search.de_q]\nmethod = "differential_evolution"\npopulation = 8\n'
+                "generations = 2\nsensor_noise = false\n")
+
+
+def test_search_without_sensor_noise(tmp_path, capsys):
+    """``sensor_noise = false``: the search's runs have no sensor noise and one draw per
+    candidate (its stored values re-simulate bit for bit on the noise-free plant and lie below
+    the same points with noise), its best candidates are re-evaluated with the noise, the
+    bound is taken over the re-evaluations, and ``verify`` passes."""
+    import dataclasses
+    import json
+
+    from clearance.search.criteria import CriterionEvaluator, quiet_plant
+    from clearance.search.parallel import BatchRunner
+
+    p = tmp_path / "q.toml"
+    p.write_text(_quiet_text(), encoding="utf-8")
+    c = load_campaign(p)
+    cc = c.criterion("J_f")
+    s = next(x for x in cc.searches if x.name == "de_q")
+    assert not s.sensor_noise and "sensor_noise" not in s.method_options
+    qc = cc.stage_criterion("de_q")
+    assert not qc.sensor_noise and len(qc.noise_seeds) == 1 and qc.quantile is None
+    assert cc.stage_criterion("de").sensor_noise
+    assert any(st == "de_q.reeval" for st, _m, _c in cc.stage_plan())
+    out = tmp_path / "q.h5"
+    run_campaign(c, out, quiet=True, stream=open(os.devnull, "w"))
+    with open_results(out, "r") as rf:
+        rows = stage_rows(rf, "stages/J_f/de_q")
+        opts = json.loads(rf.read_attrs("stages/J_f/de_q")["options_json"])
+        bound = rf.read_attrs("stages/J_f")["value"]
+        re_best = max(stage_rows(rf, f"stages/J_f/{st}")["value"].max()
+                      for st, m, _ in cc.stage_plan() if m == "reevaluation")
+    assert opts["sensor_noise"] is False and rows["seed_values"].shape[1] == 1
+    assert bound == re_best
+    ok = np.flatnonzero(rows["feasible"] == 1)[:4]
+    X = rows["x"][ok]
+    with BatchRunner(c.plant, backend="serial") as runner:
+        quiet = CriterionEvaluator(qc, c.plant, c.fdd, runner)(X)
+        assert np.array_equal(quiet.values, rows["value"][ok])
+        # the same draw with the noise on is more critical (the noise's share of theta)
+        noisy = CriterionEvaluator(dataclasses.replace(qc, sensor_noise=True), c.plant, c.fdd,
+                                   runner)(X)
+        assert (noisy.values > quiet.values).all()
+    # the same as a runner of the plant without sensor noise
+    with BatchRunner(quiet_plant(c.plant), backend="serial") as runner_q:
+        direct = CriterionEvaluator(dataclasses.replace(qc, sensor_noise=True),
+                                    quiet_plant(c.plant), c.fdd, runner_q)(X)
+    assert np.array_equal(direct.values, quiet.values)
+    res = verify_results(out, sample=16, seed=3)
+    assert res["ok"], res["first_mismatch"]
+    assert main(["export-evaluations", str(out), "J_f", "-o", str(tmp_path / "e.csv")]) == 0
+
+
+@pytest.mark.parametrize("edit,key", [
+    (lambda t: t.replace("sensor_noise = false", "sensor_noise = 0"), "search.de_q.sensor_noise"),
+    (lambda t: t.replace("reevaluation = { points = 3, noise_seeds = 5 }\n\n[detection]",
+                         "[detection]"), "false_alarm.reevaluation"),
+])
+def test_bad_sensor_noise_exits_2(tmp_path, capsys, edit, key):
+    """Not a boolean, or a noise-free search with nothing to re-evaluate its candidates with
+    the noise: one line naming the key, exit 2."""
+    p = tmp_path / "bad.toml"
+    p.write_text(edit(_quiet_text()), encoding="utf-8")
+    code = main(["run", str(p), "-o", str(tmp_path / "bad.h5")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and key in err[0] and "bad.toml" in err[0], err
