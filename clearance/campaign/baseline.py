@@ -483,7 +483,10 @@ def _criterion_points(rf: Any, cc: Any, points: int, notes: list[str]
             "campaign text; left out"
         )
         return None
-    stages = [s.name for s in cc.searches] + (["validation"] if cc.validation else [])
+    # the stages whose stored values are the criterion's own (a search without sensor noise,
+    # sensor_noise = false, stores the noise-free values of its candidates: left out)
+    stages = ([s.name for s in cc.searches if s.sensor_noise]
+              + (["validation"] if cc.validation else []))
     rows = [stage_rows(rf, f"{g}/{s}") if rf.has(f"{g}/{s}") else None for s in stages]
     X, stored = select_points(rows, points)
     if X.shape[0] == 0:

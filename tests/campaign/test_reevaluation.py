@@ -499,7 +499,8 @@ def _quiet_text() -> str:
     t = t.replace("[detection]\n", "reevaluation = { points = 3, noise_seeds = 5 }\n\n"
                   "[detection]\n", 1)
     return t + ('\n[search.de_q]\nmethod = "differential_evolution"\npopulation = 8\n'
-                "generations = 2\nsensor_noise = false\n")
+                "generations = 2\nsensor_noise = false\n\n[baseline]\npoints = 4\n"
+                "amplitudes = false\n")
 
 
 def test_search_without_sensor_noise(tmp_path, capsys):
@@ -550,6 +551,9 @@ def test_search_without_sensor_noise(tmp_path, capsys):
     res = verify_results(out, sample=16, seed=3)
     assert res["ok"], res["first_mismatch"]
     assert main(["export-evaluations", str(out), "J_f", "-o", str(tmp_path / "e.csv")]) == 0
+    # the baseline stage replays the criterion's own evaluations, not the noise-free ones
+    with open_results(out, "r") as rf:
+        assert rf.read_attrs("/")["status"] == "complete" and rf.has("baseline")
 
 
 @pytest.mark.parametrize("edit,key", [
