@@ -446,12 +446,26 @@ def test_bad_wind_realisation_exits_2(tmp_path, capsys, edit, key):
     assert code == 2 and len(err) == 1 and key in err[0] and "bad.toml" in err[0], err
 
 
+def _run_j_f(c, cc, out: Path, stage: str):
+    """Run campaign ``c`` into ``out``; J_f's ``stage`` rows and options, the bound and the
+    most critical re-evaluated value."""
+    import json
+
+    run_campaign(c, out, quiet=True, stream=open(os.devnull, "w"))
+    with open_results(out, "r") as rf:
+        rows = stage_rows(rf, f"stages/J_f/{stage}")
+        opts = json.loads(rf.read_attrs(f"stages/J_f/{stage}")["options_json"])
+        bound = rf.read_attrs("stages/J_f")["value"]
+        re_best = max(stage_rows(rf, f"stages/J_f/{st}")["value"].max()
+                      for st, m, _ in cc.stage_plan() if m == "reevaluation")
+    return rows, opts, bound, re_best
+
+
 def test_reevaluation_quantile(tmp_path, capsys):
     """``reevaluation = { ..., quantile = Q }``: the re-evaluation stages reduce their draws
     with the Q quantile's order statistic (here the largest of 8: 1 - 0.8^8 >= 0.7), the
     searches keep the campaign's (0.5 at 0.7); the stage options say so, the bound is the most
     critical re-evaluated value and ``verify`` re-simulates it."""
-    import json
 
     from clearance.search.criteria import order_rank
 
@@ -466,13 +480,7 @@ def test_reevaluation_quantile(tmp_path, capsys):
     assert cc.criterion.quantile == 0.5  # the searches' statistic is the campaign's
     assert order_rank(8, 0.8, 0.7) == 1 < order_rank(8, 0.5, 0.7)
     out = tmp_path / "q.h5"
-    run_campaign(c, out, quiet=True, stream=open(os.devnull, "w"))
-    with open_results(out, "r") as rf:
-        rows = stage_rows(rf, "stages/J_f/de.reeval")
-        opts = json.loads(rf.read_attrs("stages/J_f/de.reeval")["options_json"])
-        bound = rf.read_attrs("stages/J_f")["value"]
-        re_best = max(stage_rows(rf, f"stages/J_f/{s}")["value"].max()
-                      for s, m, _ in cc.stage_plan() if m == "reevaluation")
+    rows, opts, bound, re_best = _run_j_f(c, cc, out, "de.reeval")
     assert opts["quantile"] == 0.8
     ok = rows["feasible"] == 1
     # each re-evaluated value is the largest of its 8 draws, not the campaign's statistic
@@ -509,7 +517,6 @@ def test_search_without_sensor_noise(tmp_path, capsys):
     the same points with noise), its best candidates are re-evaluated with the noise, the
     bound is taken over the re-evaluations, and ``verify`` passes."""
     import dataclasses
-    import json
 
     from clearance.search.criteria import CriterionEvaluator, quiet_plant
     from clearance.search.parallel import BatchRunner
@@ -525,13 +532,7 @@ def test_search_without_sensor_noise(tmp_path, capsys):
     assert cc.stage_criterion("de").sensor_noise
     assert any(st == "de_q.reeval" for st, _m, _c in cc.stage_plan())
     out = tmp_path / "q.h5"
-    run_campaign(c, out, quiet=True, stream=open(os.devnull, "w"))
-    with open_results(out, "r") as rf:
-        rows = stage_rows(rf, "stages/J_f/de_q")
-        opts = json.loads(rf.read_attrs("stages/J_f/de_q")["options_json"])
-        bound = rf.read_attrs("stages/J_f")["value"]
-        re_best = max(stage_rows(rf, f"stages/J_f/{st}")["value"].max()
-                      for st, m, _ in cc.stage_plan() if m == "reevaluation")
+    rows, opts, bound, re_best = _run_j_f(c, cc, out, "de_q")
     assert opts["sensor_noise"] is False and rows["seed_values"].shape[1] == 1
     assert bound == re_best
     ok = np.flatnonzero(rows["feasible"] == 1)[:4]
