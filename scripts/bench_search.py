@@ -350,17 +350,7 @@ def main(argv: list[str] | None = None) -> int:
     out: dict[str, Any] = {"campaign": a.campaign, "seeds": a.seeds, "scale": a.scale,
                            "criteria": {}}
     backend = "serial" if a.n_jobs == 1 else "loky"
-    import contextlib
-    import dataclasses
-
-    quiet = dataclasses.replace(camp.plant,
-                                sensor=camp.plant.sensor._replace(rod_noise_std_mm=0.0))
-    with contextlib.ExitStack() as stack:
-        runner = stack.enter_context(BatchRunner(camp.plant, backend=backend,
-                                                 n_jobs=a.n_jobs))
-        runner_quiet = (stack.enter_context(BatchRunner(quiet, backend=backend,
-                                                        n_jobs=a.n_jobs))
-                        if a.search_noise_off else None)
+    with BatchRunner(camp.plant, backend=backend, n_jobs=a.n_jobs) as runner:
         for cc in camp.criteria:
             c = cc.criterion
             if a.criteria and c.name not in a.criteria:
@@ -398,13 +388,10 @@ def main(argv: list[str] | None = None) -> int:
                     seed = int(np.random.SeedSequence(
                         [camp.seed, zlib.crc32(f"bench/{c.name}/{s.name}".encode()), k])
                         .generate_state(1, np.uint32)[0])
-                    if a.search_noise_off:  # the disturbance's share: no noise, one draw
-                        cq = dataclasses.replace(c, noise_seeds=tuple(c.noise_seeds[:1]),
-                                                 quantile=None)
-                        prob = BenchProblem(cq, CriterionEvaluator(cq, quiet, fdd,
-                                                                   runner_quiet))
-                    else:
-                        prob = BenchProblem(c, CriterionEvaluator(c, camp.plant, fdd, runner))
+                    # --search-noise-off: the disturbance's share (no noise, one draw), as a
+                    # campaign's sensor_noise = false search
+                    cs = c.without_sensor_noise() if a.search_noise_off else c
+                    prob = BenchProblem(cs, CriterionEvaluator(cs, camp.plant, fdd, runner))
                     t0 = time.perf_counter()
                     o = run_search(s.method, prob, _scaled(s.method, s.options, a.scale), seed)
                     vals = [v for _, v in prob.trace]

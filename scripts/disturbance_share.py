@@ -57,10 +57,11 @@ def main(argv: list[str] | None = None) -> int:
     if parsed is None:
         return 2
     a, (w, camp, cc, stages), names, fdd = parsed
+    from clearance.search.criteria import quiet_plant
     from clearance.search.parallel import BatchRunner
 
     plant = camp.plant
-    quiet = dataclasses.replace(plant, sensor=plant.sensor._replace(rod_noise_std_mm=0.0))
+    quiet = quiet_plant(plant)
     out: dict[str, Any] = {"criterion": a.criterion, "stages": {}}
     backend = "serial" if a.n_jobs == 1 else "loky"
     with BatchRunner(plant, backend=backend, n_jobs=a.n_jobs) as r_on, \
