@@ -265,6 +265,7 @@ class RawOutputs(NamedTuple):
     rec_y: np.ndarray | None  # (H, M, T+1)
     residuals: np.ndarray | None = None  # (B, T+1), r_0 .. r_T of every scenario
     residuals_id: np.ndarray | None = None  # (B, T+1), the identification residual r_id
+    rod_measured: np.ndarray | None = None  # (B, T+1), the measured rod position y
 
 
 def simulate(
@@ -282,6 +283,7 @@ def simulate(
     record_residuals: bool = False,
     profile: dict | None = None,
     fastmath: bool = False,
+    record_rod: bool = False,
 ) -> SimulationResult:
     """Simulate a batch of scenarios with the FDD chain.
 
@@ -311,6 +313,11 @@ def simulate(
         bank (``result.residuals_id``, the same shape; r_id is r without the saturation
         gate, :func:`clearance.fdd.residual.residual_step_pair`): the residual library of
         the tuning stage (neither depends on α, β, γ, J_th or the identification rule).
+    record_rod
+        With ``record_residuals``: keep also the measured rod position y(t) that the residual
+        generator reads (sensor noise and quantisation included; ``result.rod_measured``,
+        shape (B, T+1), y_0 .. y_T, zero after a scenario's end), e.g. to study an
+        identification on other signals offline (``scripts/identification_replay.py``).
     profile
         A dict: the kernel's profiling build runs and fills it with the CPU cycles per phase
         of a step (``clearance bench --profile``; kernel backend only).
@@ -333,6 +340,8 @@ def simulate(
         raise SimulationError(f"history indices must lie in [0, {B - 1}]")
     if len(set(hist_idx.tolist())) != hist_idx.size:
         raise SimulationError("history indices must be distinct")
+    if record_rod and not record_residuals:
+        raise SimulationError("record_rod needs record_residuals")
     if record_residuals and np.any(batch.stop_at_identification):
         raise SimulationError("record_residuals needs whole runs: the batch has runs that stop "
                               "at their identification (stop_at_identification)")
@@ -340,20 +349,20 @@ def simulate(
     ol = mode == "open_loop"
     if backend == "numpy":
         raw = _run_numpy(batch, plant, fdd, setup, hist_idx, ol, open_loop_gain_mm,
-                         record_residuals)
+                         record_residuals, record_rod)
     else:
         from clearance.simulation.kernel_driver import run_kernel
 
         raw = RawOutputs(**run_kernel(batch, plant, fdd, setup, hist_idx, ol, open_loop_gain_mm,
                                       threads=threads, block=block,
                                       record_residuals=record_residuals, profile=profile,
-                                      fastmath=fastmath))
+                                      fastmath=fastmath, record_rod=record_rod))
     return _finish(batch, fdd, setup, raw, hist_idx)
 
 
 def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
                hist_idx: np.ndarray, open_loop: bool, ol_gain: float,
-               record_residuals: bool = False) -> RawOutputs:
+               record_residuals: bool = False, record_rod: bool = False) -> RawOutputs:
     """numpy over the batch, Python loop over time (reference path)."""
     B = batch.size
     ts = S.ts
@@ -371,9 +380,11 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
     t_det_step, div_step = np.full(B, -1, np.int64), np.full(B, -1, np.int64)
     max_theta, max_theta_win = np.zeros(B), np.full(B, -np.inf)
     H, T = hist_idx.size, S.T
-    rec, rec_y, rres = _history_arrays(S, hist_idx, B, record_residuals, (
+    rec, rec_y, rres = _history_arrays(S, hist_idx, B, record_residuals, record_rod, (
         ("x_mm", x), ("y_mm", y), ("u_mm", x), ("u_eff_mm", x), ("v_tas_ms", V),
         ("alpha_rad", alpha), ("pitch_rad", theta), ("h_m", h)))
+    if record_rod:
+        rres[2 * B:, 0] = y
 
     prof_cur = np.zeros(B, np.int64)  # profile cursors (segment index per scenario)
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
@@ -406,7 +417,9 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
                                                 rid, xi)
             if rres is not None:
                 rres[:B, n + 1] = np.where(n < n_steps, r, 0.0)
-                rres[B:, n + 1] = np.where(n < n_steps, rid, 0.0)
+                rres[B:2 * B, n + 1] = np.where(n < n_steps, rid, 0.0)
+                if record_rod:
+                    rres[2 * B:, n + 1] = np.where(n < n_steps, y_new, 0.0)
             x, y = x_new, y_new
 
             bad = live & ~_all_finite(V, alpha, q, theta, h, x, r, xi)
@@ -435,18 +448,20 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
                       id_step=np.where(ident, bank.id_step, -1),
                       id_bin=np.where(ident, bank.id_bin, -1), div_step=div_step, rec=rec,
                       rec_y=rec_y, residuals=None if rres is None else rres[:B],
-                      residuals_id=None if rres is None else rres[B:])
+                      residuals_id=None if rres is None else rres[B:2 * B],
+                      rod_measured=rres[2 * B:] if record_rod else None)
 
 
 def _history_arrays(S: Setup, hist_idx: np.ndarray, B: int, record_residuals: bool,
-                    initial: tuple) -> tuple:
+                    record_rod: bool, initial: tuple) -> tuple:
     """The recorded histories (H, NREC, T+1) with their ``initial`` values at step 0, the
     DFT bank's |Y_m| (H, M, T+1) and the residuals r and r_id, (2B, T+1) (r in rows [0, B),
-    r_id in [B, 2B)), when asked for (else None)."""
+    r_id in [B, 2B); with ``record_rod`` (3B, T+1), the measured rod position y in [2B, 3B)),
+    when asked for (else None)."""
     H, M, T = hist_idx.size, len(S.grid.freq_hz), S.T
     rec = np.zeros((H, len(REC_NAMES), T + 1)) if H else None
     rec_y = np.zeros((H, M, T + 1)) if H else None
-    rres = np.zeros((2 * B, T + 1)) if record_residuals else None
+    rres = np.zeros(((3 if record_rod else 2) * B, T + 1)) if record_residuals else None
     if H:
         _record(rec, hist_idx, 0, None, initial, B)
     return rec, rec_y, rres
@@ -682,6 +697,7 @@ def _finish(batch: ScenarioBatch, fdd: FddParams, S: Setup, raw: RawOutputs,
         histories=histories,
         residuals=raw.residuals,
         residuals_id=raw.residuals_id,
+        rod_measured=raw.rod_measured,
         fault_frequency_hz=np.where(has_fault, np.asarray(batch.fault.frequency_hz, float),
                                     np.nan),
         grid_lower_hz=np.asarray(S.grid.lower_hz, float),

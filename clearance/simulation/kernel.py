@@ -174,7 +174,8 @@ class KernelOutputs(NamedTuple):
     iout: np.ndarray  # (len(IOUT_ROWS), B) int64
     rec: np.ndarray  # (H, NREC, T+1) histories of the scenarios with hist_slot >= 0
     rec_y: np.ndarray  # (H, M, T+1) |Y_m| of those
-    rres: np.ndarray  # (2B, T+1): r of every scenario, then its r_id; or (1, 1)
+    rres: np.ndarray  # (2B, T+1): r of every scenario, then its r_id (and, (3B, T+1), its
+    # measured rod position y); or (1, 1)
     prof: np.ndarray  # (nblocks, NPHASE) uint64 cycles per phase (profiling build), or (1, 1)
 
 
@@ -338,7 +339,8 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
     any_gust = False
     fill_normal_pairs(nkey, i0, nb, STREAM_SENSOR, np.uint64(0), f_buf, b_buf, zs, spare)
     keep_r = rres.shape[1] > 1  # residual histories of every scenario (residual library)
-    n_rows_r = rres.shape[0] // 2  # rows [0, B): the decision residual r; [B, 2B): r_id
+    n_rows_r = fout.shape[1]  # rows [0, B): the decision residual r; [B, 2B): r_id
+    keep_rod = keep_r and rres.shape[0] == 3 * n_rows_r  # rows [2B, 3B): measured y
     for j in range(nb):
         i = i0 + j
         V[j] = fin[F_V0, i]
@@ -364,6 +366,8 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
         y[j] = x[j] + sigma * zs[j]
         if quant > 0.0:
             y[j] = quant * np.round(y[j] / quant)
+        if keep_rod:
+            rres[2 * n_rows_r + i, 0] = y[j]
         mt_a[j] = 0.0
         mw_a[j] = -np.inf
         tdet_a[j] = -1
@@ -618,6 +622,8 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
                 if n < ib[I_N_STEPS, j]:
                     rres[i, n + 1] = r[j]
                     rres[n_rows_r + i, n + 1] = rid[j]
+                    if keep_rod:
+                        rres[2 * n_rows_r + i, n + 1] = y[j]
         if PROFILING:
             tk = _tick(pc, P_FDD_CHAIN, tk)
         if any_hist:

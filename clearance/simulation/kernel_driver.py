@@ -104,7 +104,8 @@ def pack(batch, plant, fdd, S, hist_idx, open_loop: bool):
 
 
 def kernel_args(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, *,
-                block: int = 64, record_residuals: bool = False, profiling: bool = False):
+                block: int = 64, record_residuals: bool = False, profiling: bool = False,
+                record_rod: bool = False):
     """The kernel's five arguments (:class:`~clearance.simulation.kernel.KernelPlant`,
     ``KernelFdd``, ``KernelInputs``, ``KernelRun``, ``KernelOutputs``) for a prepared batch;
     the outputs allocated (histories only for ``hist_idx``)."""
@@ -137,7 +138,8 @@ def kernel_args(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float,
         iout=np.zeros((len(K.IOUT_ROWS), B), np.int64),
         rec=np.zeros((H, NR, T + 1)) if H else np.zeros((1, NR, 1)),
         rec_y=np.zeros((H, M, T + 1)) if H else np.zeros((1, M, 1)),
-        rres=np.zeros((2 * B, T + 1)) if record_residuals else np.zeros((1, 1)),
+        rres=(np.zeros(((3 if record_rod else 2) * B, T + 1)) if record_residuals
+              else np.zeros((1, 1))),
         prof=np.zeros((nblk if profiling else 1, len(K.PHASES)), np.uint64),
     )
     return kplant, kfdd, kin, krun, kout
@@ -145,7 +147,8 @@ def kernel_args(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float,
 
 def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, *,
                threads: int | None = None, block: int = 64, fastmath: bool = False,
-               record_residuals: bool = False, profile: dict | None = None) -> dict:
+               record_residuals: bool = False, profile: dict | None = None,
+               record_rod: bool = False) -> dict:
     """Run the compiled kernel on a prepared batch; returns the fields of engine.RawOutputs.
 
     With a dict ``profile``, the profiling build runs and ``profile`` receives the CPU
@@ -153,7 +156,8 @@ def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, 
     """
     H = hist_idx.size
     args = kernel_args(batch, plant, fdd, S, hist_idx, open_loop, ol_gain, block=block,
-                       record_residuals=record_residuals, profiling=profile is not None)
+                       record_residuals=record_residuals, profiling=profile is not None,
+                       record_rod=record_rod)
     out = args[-1]
     fn = compiled_kernel(fastmath, profiling=profile is not None)
     B, blk = batch.size, int(block)
@@ -167,7 +171,8 @@ def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, 
         div_step=io[K.IO_DIV_STEP], rec=out.rec[:H] if H else None,
         rec_y=out.rec_y[:H] if H else None,
         residuals=out.rres[:B] if record_residuals else None,
-        residuals_id=out.rres[B:] if record_residuals else None,
+        residuals_id=out.rres[B:2 * B] if record_residuals else None,
+        rod_measured=out.rres[2 * B:] if record_rod else None,
     )
 
 

@@ -88,6 +88,8 @@ class SimulationResult:
         (zero after a scenario's end), else None.
     residuals_id : (B, T+1) identification residual r_id (the DFT bank's input: r without the
         saturation gate) of every scenario, with ``residuals``; else None.
+    rod_measured : (B, T+1) measured rod position y (the residual generator's input, sensor
+        noise included) of every scenario when ``record_rod`` was asked, else None.
     """
 
     alarm: np.ndarray
@@ -111,6 +113,7 @@ class SimulationResult:
     histories: dict[int, TimeHistory] = dataclasses.field(default_factory=dict)
     residuals: np.ndarray | None = None
     residuals_id: np.ndarray | None = None
+    rod_measured: np.ndarray | None = None
     fault_frequency_hz: np.ndarray | None = None
     grid_lower_hz: np.ndarray | None = None
     grid_upper_hz: np.ndarray | None = None

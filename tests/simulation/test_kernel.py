@@ -180,6 +180,30 @@ def test_residual_library_recording(plant, fdd):
     assert simulate(b, plant, fdd).residuals is None
 
 
+def test_rod_recording(plant, fdd):
+    """record_rod keeps the measured rod position y(t) beside r and r_id: the recorded
+    history's y (step 0 included), the numpy path's (round-off), zero after each scenario's
+    end; it changes neither r, r_id nor a decision; and it needs record_residuals."""
+    from clearance.errors import SimulationError
+
+    scen = mixed(6)
+    scen[3] = parse_scenario({**scen[3].to_dict(), "run": {"duration_s": 3.0, "seed": 1}})
+    b = ScenarioBatch.from_scenarios(scen)
+    k = simulate(b, plant, fdd, record_residuals=True, record_rod=True, history=[2, 3])
+    n = simulate(b, plant, fdd, backend="numpy", record_residuals=True, record_rod=True)
+    plain = simulate(b, plant, fdd, record_residuals=True)
+    assert k.rod_measured.shape == (6, 601) and plain.rod_measured is None
+    np.testing.assert_array_equal(k.rod_measured[2], k.histories[2].y_mm)
+    np.testing.assert_array_equal(k.rod_measured[3, :301], k.histories[3].y_mm)
+    assert not k.rod_measured[3, 301:].any() and k.rod_measured[3, :301].all()
+    np.testing.assert_allclose(k.rod_measured, n.rod_measured, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(k.residuals, plain.residuals)
+    np.testing.assert_array_equal(k.residuals_id, plain.residuals_id)
+    np.testing.assert_array_equal(k.id_bin, plain.id_bin)
+    with pytest.raises(SimulationError, match="record_residuals"):
+        simulate(b, plant, fdd, record_rod=True)
+
+
 def test_open_loop_kernel_equals_numpy_path(plant, fdd, batch):
     """Open-loop mode (actuator and FDD, u = x_trim + gain·stick, the load condition at trim
     with the gusts): kernel and numpy path agree as in closed loop (1e-9 on θ, identical

@@ -1,0 +1,255 @@
+"""Offline replay of the selective identification rule on recorded closed-loop runs, and of
+variants of it, to study the rule without re-simulating.
+
+The simulator records the identification residual r_id, the measured rod position y and the
+alarm step of every run (``simulate(..., record_residuals=True, record_rod=True)``); the DFT
+bank starts at the alarm and sees nothing else, so any rule that reads those signals can be
+replayed on them.  :func:`replay` implements the restart-window selective rule of
+``clearance/fdd/dft.py`` window by window (a matrix of windows times the DFT basis, cumulative
+sums for the gate, no recursion), an implementation independent of the bank's recursive one;
+with the shipped options it names the same bin at the same step as the compiled kernel on
+every run (checked by ``tests/fdd/test_identification_replay.py`` and printed as
+``agrees with the kernel`` below).
+
+Variants (:class:`Rule`):
+
+- ``dominance``, ``dominance_confirmed``: the lower-bin dominance factors lambda, lambda_c
+  (``dft_dominance``, ``dft_dominance_confirmed``; 0 switches the test off);
+- ``signal = "select"``: per bin and window, the frequency gate and the dominance test read
+  the measured rod position y instead of r_id when y's lower-bin content (the largest
+  normalised magnitude of the lower bins' partial windows, as in the dominance test) is below
+  ``select_factor`` times r_id's; the amplitude test stays on r_id.  The idea: under a solid
+  OFC the rod follows the oscillation and not the command, so r_id carries the control law's
+  whole command (its drift defers the right bin, its reaction to the onset opens a higher
+  bin's gate), while y is the OFC alone; under a liquid OFC r_id is the clean one.
+
+    python scripts/identification_replay.py [--kind solid] [--n 3000] [--seed 11]
+        [--spread 0.2] [--threshold 0.71] [--traces FILE.npz] [--select 0.05 0.5 1]
+
+The runs are those of ``scripts/solid_identification_study.py`` (the cruise band class in
+level flight, light or moderate turbulence, amplitude in [1, 1 + spread] A_req(f)); with
+``--traces`` they are simulated once and stored there, later calls read them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from clearance.fdd.dft import DftGrid, bin_of_frequency, dft_grid_from_params
+from clearance.fdd.params import load_fdd
+from clearance.simulation.engine import simulate
+from clearance.simulation.plant import load_plant
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from solid_identification_study import _batch  # noqa: E402  (the same run class)
+
+KEYS = ("rid", "rod", "det", "n_steps", "t_fault_s", "t_detec_s", "f_hz", "id_step", "id_bin")
+
+
+class Rule(NamedTuple):
+    """A variant of the selective rule (module docstring); the defaults are the shipped
+    ``configs/fdd.toml`` values."""
+
+    dominance: float = 1.0
+    dominance_confirmed: float = 0.4
+    signal: str = "r"  # "r" (shipped) or "select"
+    select_factor: float = 1.0
+
+
+#: The shipped rule.
+SHIPPED = Rule()
+
+
+def record(batch, plant, fdd) -> dict:
+    """Simulate ``batch`` on the kernel and keep what a replay needs (arrays over runs)."""
+    res = simulate(batch, plant, fdd, record_residuals=True, record_rod=True)
+    ts = fdd.ts_s
+    det = np.where(np.isfinite(res.t_detect_s), np.round(res.t_detect_s / ts), -1)
+    ident = res.identified
+    return dict(
+        rid=res.residuals_id, rod=res.rod_measured, det=det.astype(np.int64),
+        n_steps=np.round(res.duration_s / ts).astype(np.int64), t_fault_s=res.t_fault_s,
+        t_detec_s=res.t_detec_s, f_hz=np.asarray(batch.fault.frequency_hz, float),
+        id_step=np.where(ident, np.round(res.t_identify_s / ts), -1).astype(np.int64),
+        id_bin=np.asarray(res.id_bin, np.int64),
+    )
+
+
+def _window_dft(seg: np.ndarray, w: float) -> np.ndarray:
+    """Mean-removed DFT at angle ``w`` per sample of windows ``seg`` (..., K): (...,)."""
+    x = seg - seg.mean(axis=-1, keepdims=True)
+    return x @ np.exp(-1j * w * np.arange(seg.shape[-1]))
+
+
+def _gate(c: np.ndarray, h: int, q_win: int, n: int, lag: int, grid: DftGrid, ell: int):
+    """The frequency gate of bin ``ell`` over its windows: True where it passes, (B', Q).
+
+    ``c`` (B', h + J) holds the running sums of the signal, aligned so that ``c[:, h + k]`` is
+    the sum of samples 0..k since the bank start (k < 0: zero); terms k >= 5 L only."""
+    k = np.arange(q_win * n)
+
+    def box(i):
+        return c[:, h + i] - c[:, h + i - lag]
+
+    e0 = box(k) - 2.0 * box(k - lag) + box(k - 2 * lag)
+    e1 = box(k - lag) - 2.0 * box(k - 2 * lag) + box(k - 3 * lag)
+    e2 = box(k - 2 * lag) - 2.0 * box(k - 3 * lag) + box(k - 4 * lag)
+    on = k >= 5 * lag
+    pp = np.where(on, e1 * (e0 + e2), 0.0).reshape(-1, q_win, n).sum(-1)
+    qq = np.where(on, e1 * e1, 0.0).reshape(-1, q_win, n).sum(-1)
+    nt = on.reshape(q_win, n).sum(-1)[None, :]
+    return ((qq > grid.gate_qmin[ell] * nt) & (nt > 0) & (pp >= grid.gate_hi[ell] * qq)
+            & (pp <= grid.gate_lo[ell] * qq))
+
+
+def _below(x: np.ndarray, h: int, ell: int, n: int, q_win: int, grid: DftGrid) -> np.ndarray:
+    """The dominance test's largest rho_m^2 over the lower bins m > ell whose window is
+    partial at the end of each window of bin ``ell`` (B', Q)."""
+    out = np.zeros((x.shape[0], q_win))
+    for m in range(ell + 1, len(grid.freq_hz)):
+        nm = int(grid.n_samples[m])
+        wm = 2.0 * np.pi * grid.freq_hz[m] * grid.ts_s
+        for q in range(q_win):
+            e = (q + 1) * n
+            kk = e % nm
+            if kk:
+                z = _window_dft(x[:, h + e - kk:h + e], wm)
+                out[:, q] = np.maximum(out[:, q], (z.real ** 2 + z.imag ** 2) / (kk / 2) ** 2)
+    return out
+
+
+def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
+    """Identification step and bin of every run under ``rule`` (module docstring).
+
+    Returns ``(id_step, id_bin)``, arrays (B,) of int64, -1 where nothing is identified
+    within the run."""
+    nbins = len(grid.freq_hz)
+    thr2 = grid.threshold_mm ** 2
+    det, n_steps = tr["det"], tr["n_steps"]
+    n_runs = det.size
+    h = int(5 * grid.lag.max()) + 1
+    span = int((n_steps - np.where(det >= 0, det, n_steps)).max()) + 1
+    id_step = np.full(n_runs, -1, np.int64)
+    id_bin = np.full(n_runs, -1, np.int64)
+    use_rod = rule.signal == "select"
+    for c0 in range(0, n_runs, chunk):
+        rows = np.arange(c0, min(n_runs, c0 + chunk))
+        rows = rows[det[rows] >= 0]
+        if rows.size == 0:
+            continue
+        sigs = {"r": np.zeros((rows.size, h + span))}
+        if use_rod:
+            sigs["y"] = np.zeros((rows.size, h + span))
+        length = np.zeros(rows.size, np.int64)
+        for j, i in enumerate(rows):
+            s0 = det[i]
+            length[j] = n_steps[i] - s0 + 1
+            sigs["r"][j, h:h + length[j]] = tr["rid"][i, s0:s0 + length[j]]
+            if use_rod:
+                sigs["y"][j, h:h + length[j]] = tr["rod"][i, s0:s0 + length[j]]
+        csum = {k: np.cumsum(v, axis=1) for k, v in sigs.items()}
+        best_e = np.full(rows.size, np.iinfo(np.int64).max)
+        best_bin = np.full(rows.size, -1)
+        best_ratio = np.zeros(rows.size)
+        for ell in range(nbins):
+            n, lag = int(grid.n_samples[ell]), int(grid.lag[ell])
+            q_win = span // n
+            if q_win == 0:
+                continue
+            w = 2.0 * np.pi * grid.freq_hz[ell] * grid.ts_s
+            z = {k: _window_dft(v[:, h:h + q_win * n].reshape(-1, q_win, n), w)
+                 for k, v in sigs.items()}
+            own = {k: (v.real ** 2 + v.imag ** 2) / (n / 2) ** 2 for k, v in z.items()}
+            gate = {k: _gate(csum[k], h, q_win, n, lag, grid, ell) for k in sigs}
+            end = (np.arange(q_win) + 1) * n - 1
+            amp = ((z["r"].real ** 2 + z["r"].imag ** 2) > thr2[ell]) & (
+                end[None, :] < length[:, None])
+            if rule.dominance > 0.0 or use_rod:
+                below = {k: _below(sigs[k], h, ell, n, q_win, grid) for k in sigs}
+            if use_rod:
+                pick = below["y"] < rule.select_factor * below["r"]
+                g_ok = np.where(pick, gate["y"], gate["r"])
+                o, b = (np.where(pick, own["y"], own["r"]), np.where(pick, below["y"],
+                                                                       below["r"]))
+            else:
+                g_ok = gate["r"]
+                if rule.dominance > 0.0:
+                    o, b = own["r"], below["r"]
+            ok = amp & g_ok
+            if rule.dominance > 0.0:
+                confirmed = np.zeros_like(ok)
+                confirmed[:, 1:] = np.logical_or.accumulate(ok[:, :-1], axis=1)
+                lam2 = np.where(confirmed, rule.dominance_confirmed ** 2, rule.dominance ** 2)
+                ok &= o >= lam2 * b
+            ratio = (z["r"].real ** 2 + z["r"].imag ** 2) / thr2[ell]
+            first = np.where(ok.any(axis=1), ok.argmax(axis=1), -1)
+            has = first >= 0
+            e = np.where(has, end[np.maximum(first, 0)], np.iinfo(np.int64).max)
+            rat = np.where(has, ratio[np.arange(rows.size), np.maximum(first, 0)], 0.0)
+            better = has & ((e < best_e) | ((e == best_e) & (rat > best_ratio)))
+            best_e = np.where(better, e, best_e)
+            best_bin = np.where(better, ell, best_bin)
+            best_ratio = np.where(better, rat, best_ratio)
+        found = best_bin >= 0
+        id_step[rows[found]] = det[rows[found]] + best_e[found]
+        id_bin[rows[found]] = best_bin[found]
+    return id_step, id_bin
+
+
+def summary(tr: dict, grid: DftGrid, id_step: np.ndarray, id_bin: np.ndarray) -> dict:
+    """Share of runs with theta_det > 1 (missed included), worst theta_det and share named in
+    a wrong bin (missed included), as ``clearance simulate`` counts them."""
+    ident = id_bin >= 0
+    theta = np.where(ident, (id_step * grid.ts_s - tr["t_fault_s"]) / tr["t_detec_s"], np.inf)
+    lo, hi = bin_of_frequency(grid, tr["f_hz"])
+    right = ident & (lo >= 0) & (id_bin >= lo) & (id_bin <= hi)
+    return dict(late=float(np.mean(theta > 1.0)), worst=float(theta.max()),
+                wrong=float(np.mean(~right)))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--kind", default="solid", choices=("solid", "liquid"))
+    ap.add_argument("--n", type=int, default=3000)
+    ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--spread", type=float, default=0.2)
+    ap.add_argument("--threshold", type=float, default=0.7100)
+    ap.add_argument("--traces", type=Path, help="npz file of recorded runs (made if missing)")
+    ap.add_argument("--select", type=float, nargs="*", default=[0.05, 0.5, 1.0],
+                    help="select_factor values of the rod-selecting variant")
+    a = ap.parse_args()
+    fdd = load_fdd()._replace(threshold=a.threshold)
+    grid = dft_grid_from_params(fdd)
+    if a.traces is not None and a.traces.exists():
+        with np.load(a.traces) as z:
+            tr = {k: z[k] for k in KEYS}
+    else:
+        tr = record(_batch(a.kind, a.n, a.seed, a.spread), load_plant(), fdd)
+        if a.traces is not None:
+            np.savez(a.traces, **tr)
+    print(f"{tr['det'].size} {a.kind} OFCs of the band class, A in [1, {1 + a.spread:g}] "
+          f"A_req(f), J_th = {a.threshold:.6g}")
+    rules = {"shipped rule": SHIPPED, "no dominance test": Rule(0.0, 0.0)}
+    rules.update({f"rod-selected, factor {c:g}": Rule(signal="select", select_factor=c)
+                  for c in a.select})
+    for name, rule in rules.items():
+        t0 = time.perf_counter()
+        step, b = replay(tr, grid, rule)
+        s = summary(tr, grid, step, b)
+        extra = ""
+        if rule == SHIPPED:
+            same = np.mean((step == tr["id_step"]) & (b == tr["id_bin"]))
+            extra = f"  (agrees with the kernel on {100 * same:.2f} % of the runs)"
+        print(f"  {name:28s} theta_det > 1: {100 * s['late']:.2f} %  worst {s['worst']:.3f}"
+              f"  wrong bin: {100 * s['wrong']:.2f} %  [{time.perf_counter() - t0:.0f} s]"
+              f"{extra}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,60 @@
+"""scripts/identification_replay.py: the selective rule, window by window, against the compiled
+kernel's recursive bank on closed-loop runs.
+
+The replay computes every window's mean-removed DFT as a matrix product with the DFT basis and
+the gate from cumulative sums, an implementation independent of the kernel's recursion
+(``clearance/fdd/dft.py``, ``clearance/simulation/kernel.py``), and must name the same bin at
+the same step on every run: the shipped rule (lower-bin dominance 1.0 / 0.4) and the rule
+without the dominance test, on solid and liquid OFCs of the cruise band class in turbulence,
+where the dominance test, the gate and the confirmation all decide some runs.  The kernel's
+decisions are exact integers (step, bin), so the comparison is exact; the two sums differ in
+round-off only, which could flip a decision only within ~1e-12 of a threshold.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from clearance.fdd.dft import dft_grid_from_params
+from clearance.fdd.params import load_fdd
+from clearance.simulation.plant import load_plant
+from tests.helpers import load_script
+
+replay_mod = load_script("identification_replay")
+
+
+@pytest.fixture(scope="module")
+def runs():
+    plant = load_plant()
+    fdd = load_fdd()._replace(threshold=0.71)
+    out = {}
+    for kind, seed in (("solid", 5), ("liquid", 6)):
+        batch = replay_mod._batch(kind, 40, seed, 1.0)
+        out[kind, "shipped"] = replay_mod.record(batch, plant, fdd)
+        off = fdd._replace(dft_dominance=0.0, dft_dominance_confirmed=0.0)
+        out[kind, "off"] = replay_mod.record(batch, plant, off)
+    return out, dft_grid_from_params(fdd)
+
+
+@pytest.mark.parametrize("kind", ["solid", "liquid"])
+def test_replay_names_the_kernels_bin_at_the_kernels_step(runs, kind):
+    traces, grid = runs
+    for rule, key in ((replay_mod.Rule(), "shipped"), (replay_mod.Rule(0.0, 0.0), "off")):
+        tr = traces[kind, key]
+        step, b = replay_mod.replay(tr, grid, rule)
+        assert (b >= 0).sum() >= 35  # nearly every run is identified
+        np.testing.assert_array_equal(b, tr["id_bin"], err_msg=f"{kind}, {key}")
+        np.testing.assert_array_equal(step, tr["id_step"], err_msg=f"{kind}, {key}")
+    # the dominance test decides some of these runs (else the comparison shows little)
+    if kind == "solid":
+        assert (traces[kind, "shipped"]["id_step"] != traces[kind, "off"]["id_step"]).any()
+
+
+def test_replay_is_not_blind_to_the_rule(runs):
+    """A replay with another rule than the simulated one disagrees somewhere: the test above
+    can fail."""
+    traces, grid = runs
+    tr = traces["solid", "shipped"]
+    step, b = replay_mod.replay(tr, grid, replay_mod.Rule(0.0, 0.0))
+    assert ((step != tr["id_step"]) | (b != tr["id_bin"])).any()
