@@ -47,7 +47,7 @@ from clearance.simulation.engine import simulate
 from clearance.simulation.plant import load_plant
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from solid_identification_study import _batch  # noqa: E402  (the same run class)
+from solid_identification_study import _batch, class_arguments  # noqa: E402  (same class)
 
 KEYS = ("rid", "rod", "det", "n_steps", "t_fault_s", "t_detec_s", "f_hz", "id_step", "id_bin")
 
@@ -215,11 +215,7 @@ def summary(tr: dict, grid: DftGrid, id_step: np.ndarray, id_bin: np.ndarray) ->
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--kind", default="solid", choices=("solid", "liquid"))
-    ap.add_argument("--n", type=int, default=3000)
-    ap.add_argument("--seed", type=int, default=11)
-    ap.add_argument("--spread", type=float, default=0.2)
-    ap.add_argument("--threshold", type=float, default=0.7100)
+    class_arguments(ap, 0.7100)
     ap.add_argument("--traces", type=Path, help="npz file of recorded runs (made if missing)")
     ap.add_argument("--select", type=float, nargs="*", default=[0.05, 0.5, 1.0],
                     help="select_factor values of the rod-selecting variant")

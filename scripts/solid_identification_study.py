@@ -102,13 +102,18 @@ def _harmonics(res, idx: np.ndarray, freq: np.ndarray, ts: float) -> np.ndarray:
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def class_arguments(ap: argparse.ArgumentParser, threshold: float) -> None:
+    """The run class's options (module docstring), shared with identification_replay.py."""
     ap.add_argument("--kind", default="solid", choices=("solid", "liquid"))
     ap.add_argument("--n", type=int, default=3000)
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--spread", type=float, default=0.2)
-    ap.add_argument("--threshold", type=float, default=0.704498437394672)
+    ap.add_argument("--threshold", type=float, default=threshold)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    class_arguments(ap, 0.704498437394672)
     a = ap.parse_args()
     plant = load_plant()
     fdd = load_fdd()._replace(threshold=a.threshold)
