@@ -15,6 +15,9 @@ Variants (:class:`Rule`):
 
 - ``dominance``, ``dominance_confirmed``: the lower-bin dominance factors lambda, lambda_c
   (``dft_dominance``, ``dft_dominance_confirmed``; 0 switches the test off);
+- ``neighbour``: ``dft_neighbour_rule``, how two neighbouring bins passing at the same step
+  are told apart (``"gate"``: the lower bin's gate; ``"ratio"``: the larger ratio, the rule
+  before it);
 - ``signal = "select"``: per bin and window, the frequency gate and the dominance test read
   the measured rod position y instead of r_id when y's lower-bin content (the largest
   normalised magnitude of the lower bins' partial windows, as in the dominance test) is below
@@ -60,6 +63,7 @@ class Rule(NamedTuple):
     dominance_confirmed: float = 0.4
     signal: str = "r"  # "r" (shipped) or "select"
     select_factor: float = 1.0
+    neighbour: str = "gate"  # dft_neighbour_rule: "gate" (shipped) or "ratio"
 
 
 #: The shipped rule.
@@ -88,7 +92,8 @@ def _window_dft(seg: np.ndarray, w: float) -> np.ndarray:
 
 
 def _gate(c: np.ndarray, h: int, q_win: int, n: int, lag: int, grid: DftGrid, ell: int):
-    """The frequency gate of bin ``ell`` over its windows: True where it passes, (B', Q).
+    """The frequency gate of bin ``ell`` over its windows: True where it passes, and True
+    where its frequency lies above the bin's upper edge (the neighbour rule), both (B', Q).
 
     ``c`` (B', h + J) holds the running sums of the signal, aligned so that ``c[:, h + k]`` is
     the sum of samples 0..k since the bank start (k < 0: zero); terms k >= 5 L only."""
@@ -105,7 +110,7 @@ def _gate(c: np.ndarray, h: int, q_win: int, n: int, lag: int, grid: DftGrid, el
     qq = np.where(on, e1 * e1, 0.0).reshape(-1, q_win, n).sum(-1)
     nt = on.reshape(q_win, n).sum(-1)[None, :]
     return ((qq > grid.gate_qmin[ell] * nt) & (nt > 0) & (pp >= grid.gate_hi[ell] * qq)
-            & (pp <= grid.gate_lo[ell] * qq))
+            & (pp <= grid.gate_lo[ell] * qq)), pp < grid.edge_hi[ell] * qq
 
 
 def _below(x: np.ndarray, h: int, ell: int, n: int, q_win: int, grid: DftGrid) -> np.ndarray:
@@ -154,9 +159,7 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
             if use_rod:
                 sigs["y"][j, h:h + length[j]] = tr["rod"][i, s0:s0 + length[j]]
         csum = {k: np.cumsum(v, axis=1) for k, v in sigs.items()}
-        best_e = np.full(rows.size, np.iinfo(np.int64).max)
-        best_bin = np.full(rows.size, -1)
-        best_ratio = np.zeros(rows.size)
+        cands = {}  # per bin: (passes, ratio, window ends, gate frequency above upper edge)
         for ell in range(nbins):
             n, lag = int(grid.n_samples[ell]), int(grid.lag[ell])
             q_win = span // n
@@ -174,11 +177,12 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
                 below = {k: _below(sigs[k], h, ell, n, q_win, grid) for k in sigs}
             if use_rod:
                 pick = below["y"] < rule.select_factor * below["r"]
-                g_ok = np.where(pick, gate["y"], gate["r"])
+                g_ok = np.where(pick, gate["y"][0], gate["r"][0])
+                g_above = np.where(pick, gate["y"][1], gate["r"][1])
                 o, b = (np.where(pick, own["y"], own["r"]), np.where(pick, below["y"],
                                                                        below["r"]))
             else:
-                g_ok = gate["r"]
+                g_ok, g_above = gate["r"]
                 if rule.dominance > 0.0:
                     o, b = own["r"], below["r"]
             ok = amp & g_ok
@@ -188,6 +192,26 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
                 lam2 = np.where(confirmed, rule.dominance_confirmed ** 2, rule.dominance ** 2)
                 ok &= o >= lam2 * b
             ratio = (z["r"].real ** 2 + z["r"].imag ** 2) / thr2[ell]
+            cands[ell] = (ok, ratio, end, g_above)
+        if rule.neighbour == "gate":
+            # two neighbours passing at the same step (a window end of both: window q of the
+            # lower bin ends with window 2q + 1 of the upper one): the lower one's gate decides
+            before = {ell: c[0].copy() for ell, c in cands.items()}
+            for ell in range(nbins - 1):
+                if ell not in cands or ell + 1 not in cands:
+                    continue
+                q = np.arange(before[ell + 1].shape[1])
+                qa = 2 * q + 1
+                v = qa < before[ell].shape[1]
+                q, qa = q[v], qa[v]
+                both = before[ell][:, qa] & before[ell + 1][:, q]
+                above = cands[ell + 1][3][:, q]
+                cands[ell][0][:, qa] &= ~(both & ~above)
+                cands[ell + 1][0][:, q] &= ~(both & above)
+        best_e = np.full(rows.size, np.iinfo(np.int64).max)
+        best_bin = np.full(rows.size, -1)
+        best_ratio = np.zeros(rows.size)
+        for ell, (ok, ratio, end, _) in cands.items():
             first = np.where(ok.any(axis=1), ok.argmax(axis=1), -1)
             has = first >= 0
             e = np.where(has, end[np.maximum(first, 0)], np.iinfo(np.int64).max)
@@ -231,7 +255,8 @@ def main() -> None:
             np.savez(a.traces, **tr)
     print(f"{tr['det'].size} {a.kind} OFCs of the band class, A in [1, {1 + a.spread:g}] "
           f"A_req(f), J_th = {a.threshold:.6g}")
-    rules = {"shipped rule": SHIPPED, "no dominance test": Rule(0.0, 0.0)}
+    rules = {"shipped rule": SHIPPED, "neighbours by ratio": Rule(neighbour="ratio"),
+             "no dominance test": Rule(0.0, 0.0)}
     rules.update({f"rod-selected, factor {c:g}": Rule(signal="select", select_factor=c)
                   for c in a.select})
     for name, rule in rules.items():

@@ -176,6 +176,7 @@ __all__ = [
     "DftGrid",
     "IDENTIFICATION_RULES",
     "MAX_SAMPLES",
+    "NEIGHBOUR_RULES",
     "bin_of_frequency",
     "check_grid_inputs",
     "dft_bank_init",
@@ -205,6 +206,11 @@ GATE_LAG_DIVISOR = 6.0
 GATE_MIN_AMPLITUDE = 0.05
 #: Identification rules: the paper's (any bin over its threshold) and the frequency-selective one.
 IDENTIFICATION_RULES = ("selective", "paper")
+#: Selective rule: how two neighbouring bins that pass at the same step are told apart
+#: (``dft_neighbour_rule``): ``"ratio"`` (the larger ``|Y'|/J_th,freq`` wins, as any other
+#: bins) or ``"gate"`` (the lower bin's frequency gate decides on which side of the shared
+#: edge the oscillation lies; module docstring).
+NEIGHBOUR_RULES = ("ratio", "gate")
 
 
 class DftGrid(NamedTuple):
@@ -245,6 +251,12 @@ class DftGrid(NamedTuple):
     cy_re, cy_im : ndarray, shape (M,)
         ``C_Y = sum_{i<N} W^i``: the window's response to a unit constant, subtracted with the
         window mean (selective rule).
+    neighbour_gate : bool
+        Selective rule: two neighbouring bins passing at the same step are told apart by the
+        lower bin's gate (``dft_neighbour_rule = "gate"``) instead of by their ratios.
+    edge_hi : ndarray, shape (M,)
+        Selective rule: ``2 cos(2 pi upper_l L_l Ts)``, the bound on ``P/Q`` at the bin's own
+        upper edge (not widened): ``P < edge_hi Q`` puts the gate's frequency above it.
     """
 
     freq_hz: np.ndarray
@@ -270,6 +282,8 @@ class DftGrid(NamedTuple):
     cy_re: np.ndarray | None = None
     cy_im: np.ndarray | None = None
     dominance_confirmed: float = 0.0
+    neighbour_gate: bool = False
+    edge_hi: np.ndarray | None = None
 
 
 def check_grid_inputs(
@@ -336,10 +350,11 @@ def check_grid_inputs(
 
 
 def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float,
-                       dominance: float, dominance_confirmed: float = 0.0) -> None:
+                       dominance: float, dominance_confirmed: float = 0.0,
+                       neighbour_rule: str = "ratio") -> None:
     """Refuse an identification rule's inputs out of range (:func:`dft_grid`'s ``min_fill``,
-    ``identification``, ``gate_divisor``, ``dominance``, ``dominance_confirmed``), in that
-    order."""
+    ``identification``, ``gate_divisor``, ``dominance``, ``dominance_confirmed``,
+    ``neighbour_rule``), in that order."""
     if not (math.isfinite(min_fill) and 0.0 <= min_fill <= 1.0):
         raise RangeError(f"min_fill = {min_fill!r} must lie in [0, 1]", key="min_fill")
     if identification not in IDENTIFICATION_RULES:
@@ -357,6 +372,9 @@ def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float
             or dominance_confirmed == 0.0):
         raise RangeError(f"dominance_confirmed = {dominance_confirmed!r} must lie in [0, "
                          f"dominance = {dominance!r}]", key="dft_dominance_confirmed")
+    if neighbour_rule not in NEIGHBOUR_RULES:
+        raise RangeError(f"unknown neighbour rule {neighbour_rule!r}, expected one of "
+                         f"{NEIGHBOUR_RULES}", key="dft_neighbour_rule")
 
 
 def _grid_bins(n1: int, m: int, ts_s: float) -> tuple[np.ndarray, ...]:
@@ -405,6 +423,7 @@ def dft_grid(
     gate_divisor: float = GATE_LAG_DIVISOR,
     dominance: float = 0.0,
     dominance_confirmed: float = 0.0,
+    neighbour_rule: str = "ratio",
 ) -> DftGrid:
     """Frequency grid of eq. (19) covering [f_min, f_max] (see the module docstring).
 
@@ -437,6 +456,9 @@ def dft_grid(
     dominance_confirmed
         Selective rule: the factor lambda_c in [0, lambda] of the dominance test for a bin one
         of whose earlier full windows passed (confirmed); 0 (default) waives the test there.
+    neighbour_rule
+        Selective rule: ``"ratio"`` (default) or ``"gate"``, how two neighbouring bins that
+        pass at the same step are told apart (:data:`NEIGHBOUR_RULES`, module docstring).
 
     Returns
     -------
@@ -444,14 +466,15 @@ def dft_grid(
         M bins, highest first.
     """
     n1, m = check_grid_inputs(f_min_hz, f_max_hz, ts_s, a_id_mm, j_n, strict=strict)
-    _check_rule_inputs(min_fill, identification, gate_divisor, dominance, dominance_confirmed)
+    _check_rule_inputs(min_fill, identification, gate_divisor, dominance, dominance_confirmed,
+                       neighbour_rule)
     return _grid(n1, m, ts_s, a_id_mm, j_n, min_fill, identification == "selective",
-                 gate_divisor, dominance, dominance_confirmed)
+                 gate_divisor, dominance, dominance_confirmed, neighbour_rule == "gate")
 
 
 def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: float,
           selective: bool, gate_divisor: float, dominance: float,
-          dominance_confirmed: float) -> DftGrid:
+          dominance_confirmed: float, neighbour_gate: bool = False) -> DftGrid:
     """The :class:`DftGrid` of checked inputs (:func:`dft_grid`)."""
     n, lower, upper, freq, w, wn = _grid_bins(n1, m, ts_s)
     lag = np.maximum(1, np.round(n / gate_divisor)).astype(np.int64)
@@ -483,6 +506,8 @@ def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: fl
         dominance_confirmed=float(dominance_confirmed) if selective else 0.0,
         inv_re=inv.real.copy(),
         inv_im=inv.imag.copy(),
+        neighbour_gate=bool(neighbour_gate) and selective,
+        edge_hi=2.0 * np.cos(2.0 * np.pi * upper * lag * ts_s),
     )
 
 
@@ -537,6 +562,7 @@ def dft_grid_from_params(p: Any, *, strict: bool = False) -> DftGrid:
         min_fill=p.dft_min_fill, identification=p.identification,
         gate_divisor=p.dft_gate_divisor, dominance=p.dft_dominance,
         dominance_confirmed=getattr(p, "dft_dominance_confirmed", 0.0),
+        neighbour_rule=getattr(p, "dft_neighbour_rule", "ratio"),
     )
 
 
@@ -865,4 +891,24 @@ def _selective_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: 
         dom = _dominant(yr, yi, sr, si, sm, cnt, p2, grid, prev)
         state.aux[idx, 4] = (passed | prev).astype(float)
         ratio = np.where(dom, ratio, 0.0)
+    if grid.neighbour_gate:
+        ratio = _neighbours(ratio, pp, qq, grid)
     return ratio
+
+
+def _neighbours(ratio: np.ndarray, pp: np.ndarray, qq: np.ndarray, grid: DftGrid) -> np.ndarray:
+    """The neighbour decision of the selective rule (``dft_neighbour_rule = "gate"``, module
+    docstring) on this step's candidates ``ratio`` (B', M; > 1: the bin passed every test):
+    where bins l and l+1 both pass, the lower bin's gate sums ``pp``, ``qq`` (B', M) decide,
+    ``P_{l+1} < edge_hi_{l+1} Q_{l+1}`` (its frequency above the shared edge) for bin l, else
+    bin l+1; the other one is dropped.  Every pair is judged on the candidates before any is
+    dropped."""
+    passed = ratio > 1.0
+    both = passed[:, :-1] & passed[:, 1:]
+    if not both.any():
+        return ratio
+    above = pp[:, 1:] < grid.edge_hi[None, 1:] * qq[:, 1:]
+    out = ratio.copy()
+    out[:, :-1] = np.where(both & ~above, 0.0, out[:, :-1])
+    out[:, 1:] = np.where(both & above, 0.0, out[:, 1:])
+    return out

@@ -22,7 +22,7 @@ from clearance.config import (
     record_to_dict,
 )
 from clearance.errors import ConfigError, RangeError
-from clearance.fdd.dft import IDENTIFICATION_RULES, check_grid_inputs
+from clearance.fdd.dft import IDENTIFICATION_RULES, NEIGHBOUR_RULES, check_grid_inputs
 
 __all__ = ["FddParams", "fdd_from_table", "fdd_to_toml", "load_fdd", "WINDOW_POLICIES"]
 
@@ -84,6 +84,11 @@ class FddParams(NamedTuple):
         Selective rule only: the dominance factor lambda_c <= lambda for a *confirmed* bin (one
         of whose earlier full windows passed); 0 (default for files without the key) waives the
         test for it.  See :mod:`clearance.fdd.dft`.
+    dft_neighbour_rule
+        Selective rule only: how two neighbouring bins that pass at the same step are told
+        apart: ``"ratio"`` (default for files without the key: the larger |Y'|/J_th,freq wins)
+        or ``"gate"`` (the lower bin's frequency gate decides on which side of their shared
+        edge the oscillation lies).  See :mod:`clearance.fdd.dft`.
     """
 
     a_per_s: float
@@ -104,6 +109,7 @@ class FddParams(NamedTuple):
     saturation_gate_mm: float = 0.0
     dft_dominance: float = 0.0
     dft_dominance_confirmed: float = 0.0
+    dft_neighbour_rule: str = "ratio"
 
     BOUNDS = {  # class attributes read by build_record (not fields)
         "a_per_s": (1e-3, 1e4),
@@ -123,7 +129,8 @@ class FddParams(NamedTuple):
         "dft_dominance": (0.0, 100.0),
         "dft_dominance_confirmed": (0.0, 100.0),
     }
-    CHOICES = {"window": WINDOW_POLICIES, "identification": IDENTIFICATION_RULES}
+    CHOICES = {"window": WINDOW_POLICIES, "identification": IDENTIFICATION_RULES,
+               "dft_neighbour_rule": NEIGHBOUR_RULES}
 
 
 def _check_cross(p: FddParams, source: str | None, prefix: str) -> None:
