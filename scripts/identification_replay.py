@@ -18,6 +18,8 @@ Variants (:class:`Rule`):
 - ``neighbour``: ``dft_neighbour_rule``, how two neighbouring bins passing at the same step
   are told apart (``"gate"``: the lower bin's gate; ``"ratio"``: the larger ratio, the rule
   before it);
+- ``deferral``: ``dft_edge_deferral`` delta (0: none): a bin whose gate puts the frequency
+  less than delta above its lower edge waits for a window end of the bin below;
 - ``signal = "select"``: per bin and window, the frequency gate and the dominance test read
   the measured rod position y instead of r_id when y's lower-bin content (the largest
   normalised magnitude of the lower bins' partial windows, as in the dominance test) is below
@@ -64,6 +66,7 @@ class Rule(NamedTuple):
     signal: str = "r"  # "r" (shipped) or "select"
     select_factor: float = 1.0
     neighbour: str = "gate"  # dft_neighbour_rule: "gate" (shipped) or "ratio"
+    deferral: float = 0.05  # dft_edge_deferral delta (0: none)
 
 
 #: The shipped rule.
@@ -91,9 +94,11 @@ def _window_dft(seg: np.ndarray, w: float) -> np.ndarray:
     return x @ np.exp(-1j * w * np.arange(seg.shape[-1]))
 
 
-def _gate(c: np.ndarray, h: int, q_win: int, n: int, lag: int, grid: DftGrid, ell: int):
+def _gate(c: np.ndarray, h: int, q_win: int, n: int, lag: int, grid: DftGrid, ell: int,
+          deferral: float = 0.0):
     """The frequency gate of bin ``ell`` over its windows: True where it passes, and True
-    where its frequency lies above the bin's upper edge (the neighbour rule), both (B', Q).
+    where its frequency lies above the bin's upper edge (the neighbour rule) or less than
+    the deferral above its lower edge, all (B', Q).
 
     ``c`` (B', h + J) holds the running sums of the signal, aligned so that ``c[:, h + k]`` is
     the sum of samples 0..k since the bank start (k < 0: zero); terms k >= 5 L only."""
@@ -110,7 +115,8 @@ def _gate(c: np.ndarray, h: int, q_win: int, n: int, lag: int, grid: DftGrid, el
     qq = np.where(on, e1 * e1, 0.0).reshape(-1, q_win, n).sum(-1)
     nt = on.reshape(q_win, n).sum(-1)[None, :]
     return ((qq > grid.gate_qmin[ell] * nt) & (nt > 0) & (pp >= grid.gate_hi[ell] * qq)
-            & (pp <= grid.gate_lo[ell] * qq)), pp < grid.edge_hi[ell] * qq
+            & (pp <= grid.gate_lo[ell] * qq)), pp < grid.edge_hi[ell] * qq, pp >= 2.0 * np.cos(
+        2.0 * np.pi * grid.lower_hz[ell] * (1.0 + deferral) * lag * grid.ts_s) * qq
 
 
 def _below(x: np.ndarray, h: int, ell: int, n: int, q_win: int, grid: DftGrid) -> np.ndarray:
@@ -169,7 +175,7 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
             z = {k: _window_dft(v[:, h:h + q_win * n].reshape(-1, q_win, n), w)
                  for k, v in sigs.items()}
             own = {k: (v.real ** 2 + v.imag ** 2) / (n / 2) ** 2 for k, v in z.items()}
-            gate = {k: _gate(csum[k], h, q_win, n, lag, grid, ell) for k in sigs}
+            gate = {k: _gate(csum[k], h, q_win, n, lag, grid, ell, rule.deferral) for k in sigs}
             end = (np.arange(q_win) + 1) * n - 1
             amp = ((z["r"].real ** 2 + z["r"].imag ** 2) > thr2[ell]) & (
                 end[None, :] < length[:, None])
@@ -179,10 +185,11 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
                 pick = below["y"] < rule.select_factor * below["r"]
                 g_ok = np.where(pick, gate["y"][0], gate["r"][0])
                 g_above = np.where(pick, gate["y"][1], gate["r"][1])
+                g_near = np.where(pick, gate["y"][2], gate["r"][2])
                 o, b = (np.where(pick, own["y"], own["r"]), np.where(pick, below["y"],
                                                                        below["r"]))
             else:
-                g_ok, g_above = gate["r"]
+                g_ok, g_above, g_near = gate["r"]
                 if rule.dominance > 0.0:
                     o, b = own["r"], below["r"]
             ok = amp & g_ok
@@ -192,6 +199,9 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
                 lam2 = np.where(confirmed, rule.dominance_confirmed ** 2, rule.dominance ** 2)
                 ok &= o >= lam2 * b
             ratio = (z["r"].real ** 2 + z["r"].imag ** 2) / thr2[ell]
+            if rule.deferral > 0.0 and ell < nbins - 1:
+                # next to its lower edge a bin waits for a window end of the bin below (q odd)
+                ok &= ~(g_near & (np.arange(q_win) % 2 == 0)[None, :])
             cands[ell] = (ok, ratio, end, g_above)
         if rule.neighbour == "gate":
             # two neighbours passing at the same step (a window end of both: window q of the
@@ -255,7 +265,8 @@ def main() -> None:
             np.savez(a.traces, **tr)
     print(f"{tr['det'].size} {a.kind} OFCs of the band class, A in [1, {1 + a.spread:g}] "
           f"A_req(f), J_th = {a.threshold:.6g}")
-    rules = {"shipped rule": SHIPPED, "neighbours by ratio": Rule(neighbour="ratio"),
+    rules = {"shipped rule": SHIPPED, "no edge deferral": Rule(deferral=0.0),
+             "neighbours by ratio": Rule(neighbour="ratio", deferral=0.0),
              "no dominance test": Rule(0.0, 0.0)}
     rules.update({f"rod-selected, factor {c:g}": Rule(signal="select", select_factor=c)
                   for c in a.select})

@@ -4,8 +4,10 @@ Draws random solid (or liquid) OFCs of the shipped cruise campaign's band class 
 in the cruise box, light or moderate turbulence, frequency log-uniform over the band,
 amplitude uniform in [1, 1 + spread] x A_req(f), onset 2-5 s, runs of onset + 5 t_detec),
 simulates them with the shipped FDD design at the cruise clearance's derived threshold, and
-again with the dominance test switched off (``dft_dominance = dft_dominance_confirmed = 0``),
-on the same runs (same points, wind and noise).  It prints, per rule, the share of runs with
+again with two neighbouring bins told apart by their ratios instead of the lower one's gate
+(``dft_neighbour_rule = "ratio"``, the rule before) and with the dominance test switched off
+(``dft_dominance = dft_dominance_confirmed = 0``), on the same runs (same points, wind and
+noise).  It prints, per rule, the share of runs with
 ϑ_det > 1, the worst ϑ_det and the share named in a wrong bin, and for the shipped rule's
 late runs the drift of the identification residual r_id over the first 3 s after the onset
 (least-squares slope) against that of the runs identified in time.  For the runs the rule
@@ -121,11 +123,12 @@ def main() -> None:
     print(f"{a.n} {a.kind} OFCs of the band class, A in [1, {1 + a.spread:g}] A_req(f), "
           f"J_th = {a.threshold:.6g}")
     for name, f in (("shipped rule", fdd),
+                    ("neighbours by ratio", fdd._replace(dft_neighbour_rule="ratio")),
                     ("no dominance test", fdd._replace(dft_dominance=0.0,
                                                        dft_dominance_confirmed=0.0))):
         res = simulate(batch, plant, f, record_residuals=True)
         th = np.where(np.isfinite(res.theta_det), res.theta_det, np.inf)
-        print(f"  {name:18s} theta_det > 1: {100 * np.mean(th > 1):.2f} %  worst "
+        print(f"  {name:19s} theta_det > 1: {100 * np.mean(th > 1):.2f} %  worst "
               f"{th.max():.3f}  wrong bin: {100 * np.mean(~res.frequency_correct):.2f} %")
         if name == "no dominance test" and (~res.frequency_correct).any():
             wrong = np.flatnonzero(~res.frequency_correct)

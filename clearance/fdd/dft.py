@@ -104,8 +104,31 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    lower bin edge may wait for a second window of its bin (14 % of those runs): worst delay
    2.36 periods instead of 2.00.
 
-Several bins passing at the same step: the largest ``|Y'|/J_th,freq`` wins.  The selective rule
-needs ``window = "restart"`` (checked).  For a mixture the gate measures the e-energy-weighted
+4. **Neighbour decision** (``dft_neighbour_rule = "gate"``, shipped; ``"ratio"`` is the rule
+   before it and the default for files without the key): the windows of bin l + 1 are twice
+   as long as those of bin l and start with them, so each window end of bin l + 1 is also
+   one of bin l.  When both pass every test above at that step, bin l + 1's gate -- the
+   longer window, twice the gate terms -- decides on which side of their shared edge the
+   oscillation lies: ``P_{l+1} < 2 cos(2 pi upper_{l+1} L_{l+1} Ts) Q_{l+1}`` (frequency
+   above the edge, not widened) keeps bin l, otherwise bin l + 1, and the other is dropped
+   (each adjacent pair judged on the candidates before any is dropped).  It costs no delay:
+   the pair is decided at the step where both passed.  Why: the gate's estimate is an
+   energy-weighted mean over the e-filtered spectrum, and the filter weights the upper part
+   of a bin most (``gate_gain`` rises like ``sin^3``), so harmonics, noise and the loop's
+   reaction bias a window's frequency away from the tone -- upwards for the closed-loop liquid
+   OFCs: over 3000 recorded runs of the cruise band at 1-1.2 A_req(f), each of the 13 wrong
+   bins under the ratio rule was bin l at the window end it shares with bin l + 1, for a tone
+   2-5 % below their edge; that window's gate read 0.1-5.6 % above the tone's frequency and
+   the gate over the whole run 0.5-2.2 % above it, while numpy.fft of the run peaks at the
+   tone (a session script on the recordings of ``scripts/identification_replay.py``,
+   solid and liquid seeds 11 and 12); the larger ratio was bin l's.  Measured on fresh closed-loop runs (``python
+   scripts/solid_identification_study.py --n 10000 --threshold 0.71``, liquid seed 41, solid
+   seed 42, A in [1, 1.2] A_req(f)): named in a wrong bin, liquid 0.01 % (ratio rule 0.30 %),
+   solid 1.21 % (1.93 %), the share late and the worst theta_det unchanged (liquid 0 / 0.903,
+   solid 0.78 % / 1.449).
+
+Several bins still passing at the same step: the largest ``|Y'|/J_th,freq`` wins.  The
+selective rule needs ``window = "restart"`` (checked).  For a mixture the gate measures the e-energy-weighted
 mean of ``2 cos(2 pi f L Ts)``: two strong tones in different bins may be named by a bin in
 between (not a case of the OFC class, one oscillation).  A tone far above a bin,
 ``2 pi f L Ts > pi``, aliases in the gate; it needs ``|Y'|`` over the threshold there too and is
@@ -206,6 +229,9 @@ GATE_LAG_DIVISOR = 6.0
 GATE_MIN_AMPLITUDE = 0.05
 #: Identification rules: the paper's (any bin over its threshold) and the frequency-selective one.
 IDENTIFICATION_RULES = ("selective", "paper")
+#: Selective rule: the largest edge deferral delta (``dft_edge_deferral``), relative to the bin's
+#: lower edge; beyond a quarter of the bin the deferral would reach its centre.
+MAX_DEFERRAL = 0.25
 #: Selective rule: how two neighbouring bins that pass at the same step are told apart
 #: (``dft_neighbour_rule``): ``"ratio"`` (the larger ``|Y'|/J_th,freq`` wins, as any other
 #: bins) or ``"gate"`` (the lower bin's frequency gate decides on which side of the shared
@@ -257,6 +283,11 @@ class DftGrid(NamedTuple):
     edge_hi : ndarray, shape (M,)
         Selective rule: ``2 cos(2 pi upper_l L_l Ts)``, the bound on ``P/Q`` at the bin's own
         upper edge (not widened): ``P < edge_hi Q`` puts the gate's frequency above it.
+    deferral : float
+        Selective rule: the edge deferral delta (``dft_edge_deferral``; 0: none).
+    defer_lo : ndarray, shape (M,)
+        Selective rule: ``2 cos(2 pi lower_l (1 + delta) L_l Ts)``: ``P >= defer_lo Q`` puts the
+        gate's frequency less than delta above the bin's lower edge (unused for the last bin).
     """
 
     freq_hz: np.ndarray
@@ -284,6 +315,8 @@ class DftGrid(NamedTuple):
     dominance_confirmed: float = 0.0
     neighbour_gate: bool = False
     edge_hi: np.ndarray | None = None
+    deferral: float = 0.0
+    defer_lo: np.ndarray | None = None
 
 
 def check_grid_inputs(
@@ -351,10 +384,10 @@ def check_grid_inputs(
 
 def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float,
                        dominance: float, dominance_confirmed: float = 0.0,
-                       neighbour_rule: str = "ratio") -> None:
+                       neighbour_rule: str = "ratio", deferral: float = 0.0) -> None:
     """Refuse an identification rule's inputs out of range (:func:`dft_grid`'s ``min_fill``,
     ``identification``, ``gate_divisor``, ``dominance``, ``dominance_confirmed``,
-    ``neighbour_rule``), in that order."""
+    ``neighbour_rule``, ``deferral``), in that order."""
     if not (math.isfinite(min_fill) and 0.0 <= min_fill <= 1.0):
         raise RangeError(f"min_fill = {min_fill!r} must lie in [0, 1]", key="min_fill")
     if identification not in IDENTIFICATION_RULES:
@@ -375,6 +408,9 @@ def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float
     if neighbour_rule not in NEIGHBOUR_RULES:
         raise RangeError(f"unknown neighbour rule {neighbour_rule!r}, expected one of "
                          f"{NEIGHBOUR_RULES}", key="dft_neighbour_rule")
+    if not (math.isfinite(deferral) and 0.0 <= deferral <= MAX_DEFERRAL):
+        raise RangeError(f"edge deferral = {deferral!r} must lie in [0, {MAX_DEFERRAL}] "
+                         "(relative to the bin's lower edge)", key="dft_edge_deferral")
 
 
 def _grid_bins(n1: int, m: int, ts_s: float) -> tuple[np.ndarray, ...]:
@@ -424,6 +460,7 @@ def dft_grid(
     dominance: float = 0.0,
     dominance_confirmed: float = 0.0,
     neighbour_rule: str = "ratio",
+    deferral: float = 0.0,
 ) -> DftGrid:
     """Frequency grid of eq. (19) covering [f_min, f_max] (see the module docstring).
 
@@ -459,6 +496,9 @@ def dft_grid(
     neighbour_rule
         Selective rule: ``"ratio"`` (default) or ``"gate"``, how two neighbouring bins that
         pass at the same step are told apart (:data:`NEIGHBOUR_RULES`, module docstring).
+    deferral
+        Selective rule: the edge deferral delta in [0, :data:`MAX_DEFERRAL`] (module
+        docstring); 0 (default) defers nothing.
 
     Returns
     -------
@@ -467,14 +507,16 @@ def dft_grid(
     """
     n1, m = check_grid_inputs(f_min_hz, f_max_hz, ts_s, a_id_mm, j_n, strict=strict)
     _check_rule_inputs(min_fill, identification, gate_divisor, dominance, dominance_confirmed,
-                       neighbour_rule)
+                       neighbour_rule, deferral)
     return _grid(n1, m, ts_s, a_id_mm, j_n, min_fill, identification == "selective",
-                 gate_divisor, dominance, dominance_confirmed, neighbour_rule == "gate")
+                 gate_divisor, dominance, dominance_confirmed, neighbour_rule == "gate",
+                 deferral)
 
 
 def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: float,
           selective: bool, gate_divisor: float, dominance: float,
-          dominance_confirmed: float, neighbour_gate: bool = False) -> DftGrid:
+          dominance_confirmed: float, neighbour_gate: bool = False,
+          deferral: float = 0.0) -> DftGrid:
     """The :class:`DftGrid` of checked inputs (:func:`dft_grid`)."""
     n, lower, upper, freq, w, wn = _grid_bins(n1, m, ts_s)
     lag = np.maximum(1, np.round(n / gate_divisor)).astype(np.int64)
@@ -508,6 +550,8 @@ def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: fl
         inv_im=inv.imag.copy(),
         neighbour_gate=bool(neighbour_gate) and selective,
         edge_hi=2.0 * np.cos(2.0 * np.pi * upper * lag * ts_s),
+        deferral=float(deferral) if selective else 0.0,
+        defer_lo=2.0 * np.cos(2.0 * np.pi * lower * (1.0 + deferral) * lag * ts_s),
     )
 
 
@@ -563,6 +607,7 @@ def dft_grid_from_params(p: Any, *, strict: bool = False) -> DftGrid:
         gate_divisor=p.dft_gate_divisor, dominance=p.dft_dominance,
         dominance_confirmed=getattr(p, "dft_dominance_confirmed", 0.0),
         neighbour_rule=getattr(p, "dft_neighbour_rule", "ratio"),
+        deferral=getattr(p, "dft_edge_deferral", 0.0),
     )
 
 
@@ -891,9 +936,26 @@ def _selective_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: 
         dom = _dominant(yr, yi, sr, si, sm, cnt, p2, grid, prev)
         state.aux[idx, 4] = (passed | prev).astype(float)
         ratio = np.where(dom, ratio, 0.0)
+    if grid.deferral > 0.0:
+        ratio = _deferred(ratio, pp, qq, cnt, grid)
     if grid.neighbour_gate:
         ratio = _neighbours(ratio, pp, qq, grid)
     return ratio
+
+
+def _deferred(ratio: np.ndarray, pp: np.ndarray, qq: np.ndarray, cnt: np.ndarray,
+              grid: DftGrid) -> np.ndarray:
+    """The edge deferral of the selective rule (``dft_edge_deferral``, module docstring) on
+    this step's candidates ``ratio`` (B', M): a candidate l < M - 1 whose gate sums put the
+    frequency less than delta above its lower edge (``P_l >= defer_lo_l Q_l``) is dropped
+    unless bin l + 1's window ends at this step too (``cnt`` (B', M) full)."""
+    near = (ratio[:, :-1] > 1.0) & (pp[:, :-1] >= grid.defer_lo[None, :-1] * qq[:, :-1])
+    wait = near & (cnt[:, 1:] < grid.n_samples[None, 1:])
+    if not wait.any():
+        return ratio
+    out = ratio.copy()
+    out[:, :-1] = np.where(wait, 0.0, out[:, :-1])
+    return out
 
 
 def _neighbours(ratio: np.ndarray, pp: np.ndarray, qq: np.ndarray, grid: DftGrid) -> np.ndarray:

@@ -89,6 +89,11 @@ class FddParams(NamedTuple):
         apart: ``"ratio"`` (default for files without the key: the larger |Y'|/J_th,freq wins)
         or ``"gate"`` (the lower bin's frequency gate decides on which side of their shared
         edge the oscillation lies).  See :mod:`clearance.fdd.dft`.
+    dft_edge_deferral
+        Selective rule only: the edge deferral delta in [0, 0.25] (relative): a bin whose gate
+        puts the frequency less than delta above its lower edge (shared with a lower bin) may
+        name it only at a window end of that bin, where the neighbour decision applies; 0
+        (default for files without the key) defers nothing.  See :mod:`clearance.fdd.dft`.
     """
 
     a_per_s: float
@@ -110,6 +115,7 @@ class FddParams(NamedTuple):
     dft_dominance: float = 0.0
     dft_dominance_confirmed: float = 0.0
     dft_neighbour_rule: str = "ratio"
+    dft_edge_deferral: float = 0.0
 
     BOUNDS = {  # class attributes read by build_record (not fields)
         "a_per_s": (1e-3, 1e4),
@@ -128,6 +134,7 @@ class FddParams(NamedTuple):
         "saturation_gate_mm": (0.0, 1e3),
         "dft_dominance": (0.0, 100.0),
         "dft_dominance_confirmed": (0.0, 100.0),
+        "dft_edge_deferral": (0.0, 0.25),
     }
     CHOICES = {"window": WINDOW_POLICIES, "identification": IDENTIFICATION_RULES,
                "dft_neighbour_rule": NEIGHBOUR_RULES}

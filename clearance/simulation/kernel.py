@@ -86,10 +86,10 @@ REC_CHANNELS = ("stick", "u_mm", "u_eff_mm", "x_mm", "y_mm", "fault_mm", "r_mm",
 #: Rows of the DFT constants table ``KernelFdd.tab`` (see kernel_driver.dft_table).
 DFT_TABLE_ROWS = ("thr2", "selective", "lag", "gate_lo", "gate_hi", "cy_re", "cy_im",
                   "gate_qmin", "dominance", "inv_re", "inv_im", "dominance_confirmed",
-                  "neighbour", "edge_hi")
+                  "neighbour", "edge_hi", "deferral", "defer_lo")
 (T_THR2, T_SELECTIVE, T_LAG, T_GATE_LO, T_GATE_HI, T_CY_RE, T_CY_IM,
  T_GATE_QMIN, T_DOMINANCE, T_INV_RE, T_INV_IM, T_DOMINANCE_CONFIRMED,
- T_NEIGHBOUR, T_EDGE_HI) = range(len(DFT_TABLE_ROWS))
+ T_NEIGHBOUR, T_EDGE_HI, T_DEFERRAL, T_DEFER_LO) = range(len(DFT_TABLE_ROWS))
 #: Rows of the selective rule's per-bin state ``aux`` of :func:`_dft_update`: the gate sums P
 #: and Q, the window sum of r, the number of gate terms, this step's candidate ratio (a scratch
 #: row of the dominance test) and whether one of the bin's full windows passed (the
@@ -849,15 +849,18 @@ def _selective_ratio(yr, yi, c, pp, qq, sm, nt, n_win, qmin, gate_hi, gate_lo, c
 
 
 def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win, tab, aux):
-    """Lower-bin dominance (:func:`clearance.fdd.dft._dominant`) and the neighbour decision
-    (:func:`clearance.fdd.dft._neighbours`, row ``neighbour`` of ``tab``) over this step's
-    candidates (row 4 of ``aux``); the identified (ratio, bin) after them.
+    """Lower-bin dominance (:func:`clearance.fdd.dft._dominant`), the edge deferral
+    (:func:`clearance.fdd.dft._deferred`, rows ``deferral``, ``defer_lo`` of ``tab``) and the
+    neighbour decision (:func:`clearance.fdd.dft._neighbours`, row ``neighbour``) over this
+    step's candidates (row 4 of ``aux``); the identified (ratio, bin) after them.
 
     Only at a step with a candidate (a full window that passed): from the lowest bin up,
     ``run`` is the largest partial-window rho^2 of the bins below m, from the bank's state
     after this update; a candidate that fails is cleared in row 4.  Row 5 remembers that a
     bin passed: it is then confirmed and its test uses lambda_c (row ``dominance_confirmed``
-    of ``tab``; 0: no test).  Then, where bins m and m+1 both remain, bin m+1's gate sums
+    of ``tab``; 0: no test).  A candidate m < M - 1 whose gate sums put its frequency less
+    than delta above its lower edge waits unless bin m+1's window ends at this step too.
+    Then, where bins m and m+1 both remain, bin m+1's gate sums
     (rows 0, 1) decide between them (each pair judged on the candidates before the
     decision), and the largest remaining ratio wins; ties go to the lowest m, as numpy's
     argmax.
@@ -895,6 +898,11 @@ def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win
             qi = yi - mean_k * ck_i
             half = 0.5 * k
             run = max(run, (qr * qr + qi * qi) / (half * half))
+    if tab[T_DEFERRAL, 0] > 0.0:
+        for m in range(M - 1):
+            if (aux[j, 4, m] > 1.0 and cnt[j, m + 1] < n_win[m + 1]
+                    and aux[j, 0, m] >= tab[T_DEFER_LO, m] * aux[j, 1, m]):
+                aux[j, 4, m] = 0.0
     if tab[T_NEIGHBOUR, 0] > 0.5:
         pre_next = aux[j, 4, M - 1] > 1.0
         for mm in range(1, M):
@@ -934,7 +942,8 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
     best_m = -1
     selective = tab[T_SELECTIVE, 0] > 0.5
     dominance = tab[T_DOMINANCE, 0]
-    decide = dominance > 0.0 or tab[T_NEIGHBOUR, 0] > 0.5  # candidates go to _dominant_bin
+    # candidates go to _dominant_bin
+    decide = dominance > 0.0 or tab[T_NEIGHBOUR, 0] > 0.5 or tab[T_DEFERRAL, 0] > 0.0
     n_cand = 0
     c0 = 0.0
     if selective:  # buf holds the running sum C_k = r_0 + ... + r_k since the bank start

@@ -179,8 +179,8 @@ def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, 
 def dft_table(g: Any) -> np.ndarray:
     """The DFT constants of the kernel's ``_dft_update``, shape (len(DFT_TABLE_ROWS), M):
     squared thresholds, the rule flag and the selective rule's lag, gate bounds, C_Y, gate
-    energy floor, dominance factor, 1/(1 - W), the neighbour rule's flag and upper-edge bound
-    (see :mod:`clearance.fdd.dft`)."""
+    energy floor, dominance factor, 1/(1 - W), the neighbour rule's flag and upper-edge
+    bound, the edge deferral and its bound (see :mod:`clearance.fdd.dft`)."""
     M = len(g.freq_hz)
     tab = np.zeros((len(K.DFT_TABLE_ROWS), M))
     tab[K.T_THR2] = np.asarray(g.threshold_mm, float) ** 2
@@ -194,5 +194,7 @@ def dft_table(g: Any) -> np.ndarray:
         tab[K.T_DOMINANCE_CONFIRMED] = g.dominance_confirmed
         tab[K.T_NEIGHBOUR] = 1.0 if getattr(g, "neighbour_gate", False) else 0.0
         tab[K.T_EDGE_HI] = g.edge_hi
+        tab[K.T_DEFERRAL] = getattr(g, "deferral", 0.0)
+        tab[K.T_DEFER_LO] = g.defer_lo
         tab[K.T_INV_RE], tab[K.T_INV_IM] = g.inv_re, g.inv_im
     return np.ascontiguousarray(tab)

@@ -52,12 +52,13 @@ class ScalarDftBank:
 
     def __init__(self, freq_hz, n_samples, threshold_mm, min_count, ts_s, window,
                  selective=False, lower_hz=(), upper_hz=(), gate_qmin=(), lag=(),
-                 dominance=0.0, dominance_confirmed=0.0, neighbour_gate=False):
+                 dominance=0.0, dominance_confirmed=0.0, neighbour_gate=False, deferral=0.0):
         self.w = [cmath.exp(-2j * math.pi * f * ts_s) for f in freq_hz]
         self.selective = bool(selective)
         self.dominance = float(dominance)
         self.dominance_confirmed = float(dominance_confirmed)
         self.neighbour_gate = bool(neighbour_gate)
+        self.deferral = float(deferral)
         self.qmin = [float(v) for v in gate_qmin]
         self.lag = [int(v) for v in lag]
         # the gate's edges, widened by GATE_MARGIN, the band's outer ones by OUTER_GATE_MARGIN
@@ -73,6 +74,9 @@ class ScalarDftBank:
         # the neighbour rule: the gate's P/Q at the bin's own upper edge (not widened)
         self.edge = [2.0 * math.cos(2.0 * math.pi * float(v) * L * ts_s)
                      for v, L in zip(upper_hz, self.lag)]
+        # the edge deferral: P/Q at delta above the bin's lower edge
+        self.defer = [2.0 * math.cos(2.0 * math.pi * float(v) * (1.0 + self.deferral) * L * ts_s)
+                      for v, L in zip(lower_hz, self.lag)]
         self.n = [int(v) for v in n_samples]
         self.thr = [float(v) for v in threshold_mm]
         self.min_count = [int(v) for v in min_count]
@@ -104,6 +108,7 @@ class ScalarDftBank:
         best, best_m = 0.0, -1
         cand = [0.0] * len(self.n)  # selective rule: this step's candidates
         above = [False] * len(self.n)  # ... and whether the gate's frequency is above upper_m
+        near = [False] * len(self.n)  # ... or less than delta above lower_m
         for m in range(len(self.n)):
             c = counts[m]
             if self.selective:
@@ -132,6 +137,7 @@ class ScalarDftBank:
                     if len(ks) and Q > self.qmin[m] * len(ks) and lo_b * Q <= P <= hi_b * Q:
                         ratio = abs(y) ** 2 / self.thr[m] ** 2
                     above[m] = P < self.edge[m] * Q
+                    near[m] = P >= self.defer[m] * Q
                     if self.dominance > 0.0:
                         # confirmed (passed in one of the bin's earlier windows): the test
                         # with lambda_c (0: none)
@@ -146,6 +152,11 @@ class ScalarDftBank:
             if c >= self.min_count[m] and ratio > 1.0 and ratio > best:
                 best, best_m = ratio, m
         if self.selective:
+            if self.deferral > 0.0:
+                # next to its lower edge a bin waits for a window end of the bin below
+                for m in range(len(self.n) - 1):
+                    if cand[m] > 1.0 and near[m] and counts[m + 1] < self.n[m + 1]:
+                        cand[m] = 0.0
             if self.neighbour_gate:
                 # two neighbours passing: the lower one's gate says which side of the edge
                 passed = [v > 1.0 for v in cand]
@@ -230,7 +241,7 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
     offset = fl(fault.offset_mm)
     bank = ScalarDftBank(g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, ts, fdd.window,
                          g.selective, g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance,
-                         g.dominance_confirmed, g.neighbour_gate)
+                         g.dominance_confirmed, g.neighbour_gate, g.deferral)
     r = rid = xi = 0.0
     alarm, started, active = False, False, False
     t_det = id_step = id_bin = div_step = -1

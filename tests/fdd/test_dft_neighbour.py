@@ -28,7 +28,7 @@ def _reference(r: np.ndarray, g: DftGrid) -> tuple[list[int], list[int]]:
     return _first_identification(r, lambda: ScalarDftBank(
         g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, TS, "restart", g.selective,
         g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance, g.dominance_confirmed,
-        g.neighbour_gate).update)
+        g.neighbour_gate, g.deferral).update)
 
 
 def _near_edges(per_edge_phases: int = 6, seed: int = 3) -> tuple[np.ndarray, np.ndarray]:
@@ -54,13 +54,15 @@ def _near_edges(per_edge_phases: int = 6, seed: int = 3) -> tuple[np.ndarray, np
     return np.array(rows), np.array(freqs)
 
 
-@pytest.mark.parametrize("lam, lam_c", [(0.0, 0.0), (1.0, 0.4)])
-def test_bank_equals_direct_sum_reference_and_kernel(lam: float, lam_c: float) -> None:
+@pytest.mark.parametrize("lam, lam_c, delta", [(0.0, 0.0, 0.0), (1.0, 0.4, 0.0),
+                                               (1.0, 0.4, 0.05), (0.0, 0.0, 0.08)])
+def test_bank_equals_direct_sum_reference_and_kernel(lam: float, lam_c: float,
+                                                     delta: float) -> None:
     """numpy bank == compiled kernel's bank == direct-sum reference, step and bin, with the
-    neighbour decision (and with and without the dominance test)."""
+    neighbour decision (with and without the dominance test and the edge deferral)."""
     r, _ = _near_edges(per_edge_phases=1)
-    g = _grid(dominance=lam, dominance_confirmed=lam_c, neighbour_rule="gate")
-    assert g.neighbour_gate
+    g = _grid(dominance=lam, dominance_confirmed=lam_c, neighbour_rule="gate", deferral=delta)
+    assert g.neighbour_gate and g.deferral == delta
     st = _run(r, g)
     ref_s, ref_b = _reference(r, g)
     ker_s, ker_b = _kernel(r, g)
@@ -86,6 +88,46 @@ def test_gate_decides_the_side_of_the_edge() -> None:
     # the decision takes no time: a pair is decided at the step where both passed
     np.testing.assert_array_equal(out["ratio"][0][differ], out["gate"][0][differ])
     assert (~out["gate"][2]).sum() < (~out["ratio"][2]).sum()
+
+
+def test_stationary_sinusoids_keep_their_guarantee() -> None:
+    """The shipped rule (lambda 1, lambda_c 0.4, neighbours by the gate) on the stationary
+    sinusoids of test_dft_dominance (60 log-spaced frequencies over the band, 12 phases,
+    1.3-10 A_id): every one identified in its own bin within 2.36 periods of f, as before the
+    neighbour decision."""
+    g = _grid(dominance=1.0, dominance_confirmed=0.4, neighbour_rule="gate")
+    freqs = np.geomspace(g.covered_min_hz, 10.0, 60)
+    phases = np.linspace(0.0, 2 * np.pi, 12, endpoint=False)
+    n = 2 * int(g.n_samples.max()) + 5
+    f, p, a = (v.ravel() for v in np.meshgrid(freqs, phases, np.array([1.3, 3.0, 10.0]) * A_ID,
+                                              indexing="ij"))
+    t = np.arange(n) * TS
+    st = _run(a[:, None] * np.sin(2 * np.pi * f[:, None] * t + p[:, None]), g)
+    lo, hi = bin_of_frequency(g, f)
+    assert st.identified.all()
+    assert np.all((st.id_bin == lo) | (st.id_bin == hi))
+    assert ((st.id_step + 1) * TS * f).max() <= 2.36
+
+
+def test_edge_deferral_waits_for_the_lower_bin() -> None:
+    """With the deferral an upper bin never names a tone whose gate reads it less than delta
+    above the bin's lower edge at a window end the lower bin does not share: every
+    identification that changes is later, never earlier, and lands on a shared window end
+    (an even number of the upper bin's windows)."""
+    r, f = _near_edges()
+    # without the dominance test, which already defers most of these first windows
+    g0 = _grid(neighbour_rule="gate")
+    g1 = _grid(neighbour_rule="gate", deferral=0.05)
+    s0, s1 = _run(r, g0), _run(r, g1)
+    moved = (s0.id_step != s1.id_step) | (s0.id_bin != s1.id_bin)
+    assert moved.sum() >= 3
+    assert np.all(s1.id_step[moved] > s0.id_step[moved])
+    # deferred: the bin named without the deferral was an upper bin at a non-shared window end
+    b0 = s0.id_bin[moved]
+    ends0 = (s0.id_step[moved] + 1) // g0.n_samples[b0]
+    assert np.all(b0 < len(g0.freq_hz) - 1) and np.all(ends0 % 2 == 1)
+    with pytest.raises(RangeError, match="dft_edge_deferral"):
+        _grid(deferral=0.3)
 
 
 def test_neighbour_rule_key(tmp_path) -> None:
