@@ -4,8 +4,9 @@ Draws random solid (or liquid) OFCs of the shipped cruise campaign's band class 
 in the cruise box, light or moderate turbulence, frequency log-uniform over the band,
 amplitude uniform in [1, 1 + spread] x A_req(f), onset 2-5 s, runs of onset + 5 t_detec),
 simulates them with the shipped FDD design at the cruise clearance's derived threshold, and
-again with two neighbouring bins told apart by their ratios instead of the lower one's gate
-(``dft_neighbour_rule = "ratio"``, the rule before) and with the dominance test switched off
+again without the edge deferral (``dft_edge_deferral = 0``), with two neighbouring bins also
+told apart by their ratios instead of the lower one's gate (``dft_neighbour_rule = "ratio"``,
+the rule before both) and with the dominance test switched off
 (``dft_dominance = dft_dominance_confirmed = 0``), on the same runs (same points, wind and
 noise).  It prints, per rule, the share of runs with
 ϑ_det > 1, the worst ϑ_det and the share named in a wrong bin, and for the shipped rule's
@@ -123,7 +124,9 @@ def main() -> None:
     print(f"{a.n} {a.kind} OFCs of the band class, A in [1, {1 + a.spread:g}] A_req(f), "
           f"J_th = {a.threshold:.6g}")
     for name, f in (("shipped rule", fdd),
-                    ("neighbours by ratio", fdd._replace(dft_neighbour_rule="ratio")),
+                    ("no edge deferral", fdd._replace(dft_edge_deferral=0.0)),
+                    ("neighbours by ratio", fdd._replace(dft_neighbour_rule="ratio",
+                                                         dft_edge_deferral=0.0)),
                     ("no dominance test", fdd._replace(dft_dominance=0.0,
                                                        dft_dominance_confirmed=0.0))):
         res = simulate(batch, plant, f, record_residuals=True)

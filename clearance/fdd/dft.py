@@ -120,16 +120,37 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    bins under the ratio rule was bin l at the window end it shares with bin l + 1, for a tone
    2-5 % below their edge; that window's gate read 0.1-5.6 % above the tone's frequency and
    the gate over the whole run 0.5-2.2 % above it, while numpy.fft of the run peaks at the
-   tone (a session script on the recordings of ``scripts/identification_replay.py``,
-   solid and liquid seeds 11 and 12); the larger ratio was bin l's.  Measured on fresh closed-loop runs (``python
-   scripts/solid_identification_study.py --n 10000 --threshold 0.71``, liquid seed 41, solid
-   seed 42, A in [1, 1.2] A_req(f)): named in a wrong bin, liquid 0.01 % (ratio rule 0.30 %),
-   solid 1.21 % (1.93 %), the share late and the worst theta_det unchanged (liquid 0 / 0.903,
-   solid 0.78 % / 1.449).
+   tone (a session script on the recordings of ``scripts/identification_replay.py``, seed
+   12); the larger ratio was bin l's.
+5. **Edge deferral** (``dft_edge_deferral`` = delta, 0.05 shipped, 0 = none and the default
+   for files without the key; at most :data:`MAX_DEFERRAL`): a bin l < M - 1 whose passing
+   window's gate puts the frequency less than delta above its lower edge, ``P_l >=
+   2 cos(2 pi lower_l (1 + delta) L_l Ts) Q_l``, does not name it at a window end that bin
+   l + 1 does not share; at the next one, which it shares, the neighbour decision applies.
+   For a tone at that edge the delay grows from one window of bin l (one period) to two.
+
+Measured with both on fresh closed-loop runs of the cruise band (10 000 per kind, A in
+[1, 1.2] A_req(f), J_th 0.71: ``python scripts/solid_identification_study.py --kind liquid
+--n 10000 --seed 41 --threshold 0.71`` and ``--kind solid --seed 42``; the same runs for each
+rule), named in a wrong bin / late / worst theta_det:
+
+==========================  =======================  =======================
+rule                        liquid                   solid
+==========================  =======================  =======================
+shipped (gate, delta 0.05)  0.01 % / 0 / 0.906       1.04 % / 0.79 % / 1.499
+no edge deferral            0.01 % / 0 / 0.903       1.21 % / 0.78 % / 1.449
+neighbours by ratio         0.30 % / 0 / 0.903       1.93 % / 0.78 % / 1.449
+==========================  =======================  =======================
+
+and over the cruise band of ``campaigns/band-identification.toml`` (A_req(f) to 5 mm, up to
+moderate turbulence, 10 000 fresh validation runs per kind and criterion): wrong bin liquid
+10 -> 0 (delta 0 -> 0.05), solid 44 -> 39; late liquid 0, solid 16 either way; the worst
+theta_det searched liquid 0.903 -> 0.916, solid 1.445 -> 1.430.
 
 Several bins still passing at the same step: the largest ``|Y'|/J_th,freq`` wins.  The
-selective rule needs ``window = "restart"`` (checked).  For a mixture the gate measures the e-energy-weighted
-mean of ``2 cos(2 pi f L Ts)``: two strong tones in different bins may be named by a bin in
+selective rule needs ``window = "restart"`` (checked).  For a mixture the gate measures the
+e-energy-weighted mean of ``2 cos(2 pi f L Ts)``: two strong tones in different bins may be
+named by a bin in
 between (not a case of the OFC class, one oscillation).  A tone far above a bin,
 ``2 pi f L Ts > pi``, aliases in the gate; it needs ``|Y'|`` over the threshold there too and is
 identified earlier by its own, shorter, bin.
