@@ -33,6 +33,9 @@ def test_one_channel_list():
     assert set(K.REC_CHANNELS) <= fields
 
 
+# slow: the profiling build is a kernel compile of its own (about 58 s of CPU in CI, which
+# stays under 20 minutes only without it); `python -m pytest -m slow` runs it
+@pytest.mark.slow
 def test_profiling_build_times_the_phases_and_changes_nothing(plant, fdd):
     b = bench_batch(96, 6.0)
     for mode in ("closed_loop", "open_loop"):
