@@ -41,7 +41,8 @@ def _first_identification(r: np.ndarray, new_bank) -> tuple[list[int], list[int]
 def _reference(r: np.ndarray, g: DftGrid) -> tuple[list[int], list[int]]:
     return _first_identification(r, lambda: ScalarDftBank(
         g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, TS, "restart", g.selective,
-        g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance, g.dominance_confirmed).update)
+        g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance, g.dominance_confirmed,
+        g.neighbour_gate, g.deferral).update)
 
 
 def _kernel(r: np.ndarray, g: DftGrid) -> tuple[list[int], list[int]]:
@@ -120,19 +121,26 @@ def test_bank_equals_direct_sum_reference_and_kernel(lam: float, lam_c: float) -
         assert np.any((stw.id_step != st.id_step) | (stw.id_bin != st.id_bin))
 
 
-def test_stationary_sinusoids_right_bin_and_delay() -> None:
-    """60 log-spaced frequencies over the band, 12 phases, 1.3-10 A_id, lambda = 1: all
-    identified in the right bin, within 2.36 periods of f (without the test: 2.00); a tone
-    within ~15 % above a lower bin edge may wait for a second window of its bin (14 % of
-    these runs)."""
-    g = _grid(dominance=1.0)
+def stationary_sinusoids(g: DftGrid) -> tuple[np.ndarray, np.ndarray]:
+    """Unit-phase grid of stationary sinusoids started with the bank: 60 log-spaced
+    frequencies over the band x 12 phases x amplitudes 1.3, 3, 10 A_id, two of the longest
+    windows long; rows (B, T) and their frequencies (B,)."""
     freqs = np.geomspace(g.covered_min_hz, 10.0, 60)
     phases = np.linspace(0.0, 2 * np.pi, 12, endpoint=False)
     n = 2 * int(g.n_samples.max()) + 5
     f, p, a = (v.ravel() for v in np.meshgrid(freqs, phases, np.array([1.3, 3.0, 10.0]) * A_ID,
                                               indexing="ij"))
     t = np.arange(n) * TS
-    r = a[:, None] * np.sin(2 * np.pi * f[:, None] * t + p[:, None])
+    return a[:, None] * np.sin(2 * np.pi * f[:, None] * t + p[:, None]), f
+
+
+def test_stationary_sinusoids_right_bin_and_delay() -> None:
+    """60 log-spaced frequencies over the band, 12 phases, 1.3-10 A_id, lambda = 1: all
+    identified in the right bin, within 2.36 periods of f (without the test: 2.00); a tone
+    within ~15 % above a lower bin edge may wait for a second window of its bin (14 % of
+    these runs)."""
+    g = _grid(dominance=1.0)
+    r, f = stationary_sinusoids(g)
     st = _run(r, g)
     lo, hi = bin_of_frequency(g, f)
     assert st.identified.all()

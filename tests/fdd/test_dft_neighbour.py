@@ -17,18 +17,10 @@ import numpy as np
 import pytest
 
 from clearance.errors import ConfigError, RangeError
-from clearance.fdd.dft import DftGrid, bin_of_frequency, dft_grid_from_params
+from clearance.fdd.dft import bin_of_frequency, dft_grid_from_params
 from clearance.fdd.params import load_fdd
-from clearance.simulation.reference import ScalarDftBank
-from tests.fdd.test_dft_dominance import _first_identification, _kernel
+from tests.fdd.test_dft_dominance import _same_as_reference_and_kernel, stationary_sinusoids
 from tests.fdd.test_dft_selective import A_ID, TS, _grid, _run
-
-
-def _reference(r: np.ndarray, g: DftGrid) -> tuple[list[int], list[int]]:
-    return _first_identification(r, lambda: ScalarDftBank(
-        g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, TS, "restart", g.selective,
-        g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance, g.dominance_confirmed,
-        g.neighbour_gate, g.deferral).update)
 
 
 def _near_edges(per_edge_phases: int = 6, seed: int = 3) -> tuple[np.ndarray, np.ndarray]:
@@ -63,13 +55,7 @@ def test_bank_equals_direct_sum_reference_and_kernel(lam: float, lam_c: float,
     r, _ = _near_edges(per_edge_phases=1)
     g = _grid(dominance=lam, dominance_confirmed=lam_c, neighbour_rule="gate", deferral=delta)
     assert g.neighbour_gate and g.deferral == delta
-    st = _run(r, g)
-    ref_s, ref_b = _reference(r, g)
-    ker_s, ker_b = _kernel(r, g)
-    np.testing.assert_array_equal(st.id_step, ref_s)
-    np.testing.assert_array_equal(st.id_bin, ref_b)
-    np.testing.assert_array_equal(st.id_step, ker_s)
-    np.testing.assert_array_equal(st.id_bin, ker_b)
+    _same_as_reference_and_kernel(r, g)
 
 
 def test_gate_decides_the_side_of_the_edge() -> None:
@@ -96,13 +82,8 @@ def test_stationary_sinusoids_keep_their_guarantee() -> None:
     1.3-10 A_id): every one identified in its own bin within 2.36 periods of f, as before the
     neighbour decision."""
     g = _grid(dominance=1.0, dominance_confirmed=0.4, neighbour_rule="gate")
-    freqs = np.geomspace(g.covered_min_hz, 10.0, 60)
-    phases = np.linspace(0.0, 2 * np.pi, 12, endpoint=False)
-    n = 2 * int(g.n_samples.max()) + 5
-    f, p, a = (v.ravel() for v in np.meshgrid(freqs, phases, np.array([1.3, 3.0, 10.0]) * A_ID,
-                                              indexing="ij"))
-    t = np.arange(n) * TS
-    st = _run(a[:, None] * np.sin(2 * np.pi * f[:, None] * t + p[:, None]), g)
+    r, f = stationary_sinusoids(g)
+    st = _run(r, g)
     lo, hi = bin_of_frequency(g, f)
     assert st.identified.all()
     assert np.all((st.id_bin == lo) | (st.id_bin == hi))

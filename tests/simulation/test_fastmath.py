@@ -25,6 +25,11 @@ from clearance.simulation.engine import simulate
 from clearance.simulation.scenario import ScenarioBatch
 from tests.simulation.test_kernel import mixed
 
+# slow: the fast-math build is a kernel compile of its own (about a minute of CPU); CI, which
+# must stay under 20 minutes on 2 cores beside the full cruise clearance, leaves it to
+# `python -m pytest -m slow`, as `clearance bench` leaves its timing
+pytestmark = pytest.mark.slow
+
 DECISIONS = ("alarm", "identified", "id_bin", "diverged", "frequency_correct",
              "false_identification")
 EVENTS = ("t_detect_s", "t_identify_s", "diverged_step")
