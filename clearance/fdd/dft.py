@@ -219,6 +219,7 @@ __all__ = [
     "DftBankState",
     "DftGrid",
     "IDENTIFICATION_RULES",
+    "MAX_DEFERRAL",
     "MAX_SAMPLES",
     "NEIGHBOUR_RULES",
     "bin_of_frequency",

@@ -22,7 +22,12 @@ from clearance.config import (
     record_to_dict,
 )
 from clearance.errors import ConfigError, RangeError
-from clearance.fdd.dft import IDENTIFICATION_RULES, NEIGHBOUR_RULES, check_grid_inputs
+from clearance.fdd.dft import (
+    IDENTIFICATION_RULES,
+    MAX_DEFERRAL,
+    NEIGHBOUR_RULES,
+    check_grid_inputs,
+)
 
 __all__ = ["FddParams", "fdd_from_table", "fdd_to_toml", "load_fdd", "WINDOW_POLICIES"]
 
@@ -134,7 +139,7 @@ class FddParams(NamedTuple):
         "saturation_gate_mm": (0.0, 1e3),
         "dft_dominance": (0.0, 100.0),
         "dft_dominance_confirmed": (0.0, 100.0),
-        "dft_edge_deferral": (0.0, 0.25),
+        "dft_edge_deferral": (0.0, MAX_DEFERRAL),
     }
     CHOICES = {"window": WINDOW_POLICIES, "identification": IDENTIFICATION_RULES,
                "dft_neighbour_rule": NEIGHBOUR_RULES}

@@ -192,9 +192,9 @@ def dft_table(g: Any) -> np.ndarray:
         tab[K.T_GATE_QMIN] = g.gate_qmin
         tab[K.T_DOMINANCE] = g.dominance
         tab[K.T_DOMINANCE_CONFIRMED] = g.dominance_confirmed
-        tab[K.T_NEIGHBOUR] = 1.0 if getattr(g, "neighbour_gate", False) else 0.0
+        tab[K.T_NEIGHBOUR] = 1.0 if g.neighbour_gate else 0.0
         tab[K.T_EDGE_HI] = g.edge_hi
-        tab[K.T_DEFERRAL] = getattr(g, "deferral", 0.0)
+        tab[K.T_DEFERRAL] = g.deferral
         tab[K.T_DEFER_LO] = g.defer_lo
         tab[K.T_INV_RE], tab[K.T_INV_IM] = g.inv_re, g.inv_im
     return np.ascontiguousarray(tab)

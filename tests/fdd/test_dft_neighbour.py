@@ -93,8 +93,8 @@ def test_stationary_sinusoids_keep_their_guarantee() -> None:
 def test_edge_deferral_waits_for_the_lower_bin() -> None:
     """With the deferral an upper bin never names a tone whose gate reads it less than delta
     above the bin's lower edge at a window end the lower bin does not share: every
-    identification that changes is later, never earlier, and lands on a shared window end
-    (an even number of the upper bin's windows)."""
+    identification that changes is later, never earlier, and what it replaces was an upper
+    bin's identification at such a non-shared window end (an odd number of its windows)."""
     r, f = _near_edges()
     # without the dominance test, which already defers most of these first windows
     g0 = _grid(neighbour_rule="gate")
