@@ -20,6 +20,10 @@ Variants (:class:`Rule`):
   before it);
 - ``deferral``: ``dft_edge_deferral`` delta (0: none): a bin whose gate puts the frequency
   less than delta above its lower edge waits for a window end of the bin below;
+- ``signal = "least_drift"``: ``dft_dominance_signal = "least_drift"`` (the shipped rule):
+  per bin and window, the dominance test reads whichever of r_id and y has the smaller
+  lower-bin content (its own normalised magnitude and that reference); the gate and the
+  amplitude test stay on r_id;
 - ``signal = "select"``: per bin and window, the frequency gate and the dominance test read
   the measured rod position y instead of r_id when y's lower-bin content (the largest
   normalised magnitude of the lower bins' partial windows, as in the dominance test) is below
@@ -63,7 +67,8 @@ class Rule(NamedTuple):
 
     dominance: float = 1.0
     dominance_confirmed: float = 0.4
-    signal: str = "r"  # "r" (shipped) or "select"
+    signal: str = "least_drift"  # "r" (dft_dominance_signal "residual"), "least_drift"
+    # (shipped) or "select"
     select_factor: float = 1.0
     neighbour: str = "gate"  # dft_neighbour_rule: "gate" (shipped) or "ratio"
     deferral: float = 0.05  # dft_edge_deferral delta (0: none)
@@ -148,7 +153,7 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
     span = int((n_steps - np.where(det >= 0, det, n_steps)).max()) + 1
     id_step = np.full(n_runs, -1, np.int64)
     id_bin = np.full(n_runs, -1, np.int64)
-    use_rod = rule.signal == "select"
+    use_rod = rule.signal in ("select", "least_drift")
     for c0 in range(0, n_runs, chunk):
         rows = np.arange(c0, min(n_runs, c0 + chunk))
         rows = rows[det[rows] >= 0]
@@ -181,7 +186,12 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
                 end[None, :] < length[:, None])
             if rule.dominance > 0.0 or use_rod:
                 below = {k: _below(sigs[k], h, ell, n, q_win, grid) for k in sigs}
-            if use_rod:
+            if rule.signal == "least_drift":
+                g_ok, g_above, g_near = gate["r"]
+                pick = below["y"] < below["r"]
+                o = np.where(pick, own["y"], own["r"])
+                b = np.where(pick, below["y"], below["r"])
+            elif use_rod:
                 pick = below["y"] < rule.select_factor * below["r"]
                 g_ok = np.where(pick, gate["y"][0], gate["r"][0])
                 g_above = np.where(pick, gate["y"][1], gate["r"][1])
@@ -265,9 +275,11 @@ def main() -> None:
             np.savez(a.traces, **tr)
     print(f"{tr['det'].size} {a.kind} OFCs of the band class, A in [1, {1 + a.spread:g}] "
           f"A_req(f), J_th = {a.threshold:.6g}")
-    rules = {"shipped rule": SHIPPED, "no edge deferral": Rule(deferral=0.0),
-             "neighbours by ratio": Rule(neighbour="ratio", deferral=0.0),
-             "no dominance test": Rule(0.0, 0.0)}
+    rules = {"shipped rule": SHIPPED,
+             "dominance on r_id alone": Rule(signal="r"),
+             "no edge deferral": Rule(deferral=0.0),
+             "neighbours by ratio": Rule(signal="r", neighbour="ratio", deferral=0.0),
+             "no dominance test": Rule(0.0, 0.0, signal="r")}
     rules.update({f"rod-selected, factor {c:g}": Rule(signal="select", select_factor=c)
                   for c in a.select})
     for name, rule in rules.items():

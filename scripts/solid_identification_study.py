@@ -4,9 +4,11 @@ Draws random solid (or liquid) OFCs of the shipped cruise campaign's band class 
 in the cruise box, light or moderate turbulence, frequency log-uniform over the band,
 amplitude uniform in [1, 1 + spread] x A_req(f), onset 2-5 s, runs of onset + 5 t_detec),
 simulates them with the shipped FDD design at the cruise clearance's derived threshold, and
-again without the edge deferral (``dft_edge_deferral = 0``), with two neighbouring bins also
-told apart by their ratios instead of the lower one's gate (``dft_neighbour_rule = "ratio"``,
-the rule before both) and with the dominance test switched off
+again with the dominance test on r_id alone (``dft_dominance_signal = "residual"``), without
+the edge deferral (``dft_edge_deferral = 0``), with two neighbouring bins also told apart by
+their ratios instead of the lower one's gate and the dominance test on r_id
+(``dft_neighbour_rule = "ratio"``, the rule before all three) and with the dominance test
+switched off
 (``dft_dominance = dft_dominance_confirmed = 0``), on the same runs (same points, wind and
 noise).  It prints, per rule, the share of runs with
 ϑ_det > 1, the worst ϑ_det and the share named in a wrong bin, and for the shipped rule's
@@ -123,15 +125,17 @@ def main() -> None:
     batch = _batch(a.kind, a.n, a.seed, a.spread)
     print(f"{a.n} {a.kind} OFCs of the band class, A in [1, {1 + a.spread:g}] A_req(f), "
           f"J_th = {a.threshold:.6g}")
+    on_r = fdd._replace(dft_dominance_signal="residual")
     for name, f in (("shipped rule", fdd),
+                    ("dominance on r_id alone", on_r),
                     ("no edge deferral", fdd._replace(dft_edge_deferral=0.0)),
-                    ("neighbours by ratio", fdd._replace(dft_neighbour_rule="ratio",
-                                                         dft_edge_deferral=0.0)),
+                    ("neighbours by ratio", on_r._replace(dft_neighbour_rule="ratio",
+                                                          dft_edge_deferral=0.0)),
                     ("no dominance test", fdd._replace(dft_dominance=0.0,
                                                        dft_dominance_confirmed=0.0))):
         res = simulate(batch, plant, f, record_residuals=True)
         th = np.where(np.isfinite(res.theta_det), res.theta_det, np.inf)
-        print(f"  {name:19s} theta_det > 1: {100 * np.mean(th > 1):.2f} %  worst "
+        print(f"  {name:23s} theta_det > 1: {100 * np.mean(th > 1):.2f} %  worst "
               f"{th.max():.3f}  wrong bin: {100 * np.mean(~res.frequency_correct):.2f} %")
         if name == "no dominance test" and (~res.frequency_correct).any():
             wrong = np.flatnonzero(~res.frequency_correct)

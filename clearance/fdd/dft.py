@@ -128,6 +128,26 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    2 cos(2 pi lower_l (1 + delta) L_l Ts) Q_l``, does not name it at a window end that bin
    l + 1 does not share; at the next one, which it shares, the neighbour decision applies.
    For a tone at that edge the delay grows from one window of bin l (one period) to two.
+6. **Dominance signal** (``dft_dominance_signal = "least_drift"``, shipped; ``"residual"`` is
+   the rule before it and the default for files without the key): the bank also runs the
+   measured rod position y through the same windows and phasors (its DFT and window sums, two
+   more complex sums per bin: still O(M) per sample), and the dominance test of item 3 reads,
+   per bin and window end, whichever of r_id and y has the smaller reference (the largest
+   ``rho_m`` of the lower bins' partial windows) -- its own ``rho_l`` and that reference.  The
+   amplitude test and the gate stay on r_id.  Why: under a solid OFC the rod follows the OFC,
+   not the command, so r_id = y - (model of the command) carries the control law's command
+   running away from the rod (in the cruise clearance's solid band worst case u went from -6
+   to +17 mm in 14 s while y stayed within -7.5..-4.8 mm), and the lower bins' partial windows
+   of r_id see that drift and defer the right bin; y carries the OFC alone.  Under a liquid OFC
+   r_id is the clean one and y carries the command.  A slow OFC is in both, so the test still
+   defers a higher bin for it.  Replayed on the recorded runs of
+   ``scripts/identification_replay.py`` (the cruise band, level flight, light or moderate
+   turbulence, J_th 0.71, the rule with items 4 and 5; late / worst theta_det / wrong bin):
+   3000 solid runs at 1-1.2 A_req(f) (seed 11) 0.60 % / 1.441 / 1.00 % on r_id, 0 / 0.917 /
+   0.63 % with this signal; 4000 solid runs at 1-3 A_req(f) (seed 21) 0.35 % / 1.449 / 0.47 %
+   against 0 / 0.913 / 0.35 %; 3000 liquid runs (seed 12) 0 / 0.903 / 0 against 0 / 0.929 / 0.
+   Reading y for the gate too (where it is the quieter signal) named more liquid OFCs in a
+   wrong bin (0.23-1.23 % instead of 0, the same replay), so the gate stays on r_id.
 
 Measured with both on fresh closed-loop runs of the cruise band (10 000 per kind, A in
 [1, 1.2] A_req(f), J_th 0.71: ``python scripts/solid_identification_study.py --kind liquid
@@ -217,6 +237,7 @@ from clearance.errors import RangeError
 
 __all__ = [
     "DftBankState",
+    "DOMINANCE_SIGNALS",
     "DftGrid",
     "IDENTIFICATION_RULES",
     "MAX_DEFERRAL",
@@ -259,6 +280,10 @@ MAX_DEFERRAL = 0.25
 #: bins) or ``"gate"`` (the lower bin's frequency gate decides on which side of the shared
 #: edge the oscillation lies; module docstring).
 NEIGHBOUR_RULES = ("ratio", "gate")
+#: Selective rule: the signal the lower-bin dominance test reads (``dft_dominance_signal``):
+#: ``"residual"`` (r_id, the rule before) or ``"least_drift"`` (per window, whichever of r_id
+#: and the measured rod position y has the smaller lower-bin content; module docstring).
+DOMINANCE_SIGNALS = ("residual", "least_drift")
 
 
 class DftGrid(NamedTuple):
@@ -310,6 +335,10 @@ class DftGrid(NamedTuple):
     defer_lo : ndarray, shape (M,)
         Selective rule: ``2 cos(2 pi lower_l (1 + delta) L_l Ts)``: ``P >= defer_lo Q`` puts the
         gate's frequency less than delta above the bin's lower edge (unused for the last bin).
+    dominance_rod : bool
+        Selective rule: the dominance test reads, per window, whichever of r_id and the
+        measured rod position y has the smaller lower-bin content
+        (``dft_dominance_signal = "least_drift"``) instead of r_id alone; the bank then needs y.
     """
 
     freq_hz: np.ndarray
@@ -339,6 +368,7 @@ class DftGrid(NamedTuple):
     edge_hi: np.ndarray | None = None
     deferral: float = 0.0
     defer_lo: np.ndarray | None = None
+    dominance_rod: bool = False
 
 
 def check_grid_inputs(
@@ -406,10 +436,11 @@ def check_grid_inputs(
 
 def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float,
                        dominance: float, dominance_confirmed: float = 0.0,
-                       neighbour_rule: str = "ratio", deferral: float = 0.0) -> None:
+                       neighbour_rule: str = "ratio", deferral: float = 0.0,
+                       dominance_signal: str = "residual") -> None:
     """Refuse an identification rule's inputs out of range (:func:`dft_grid`'s ``min_fill``,
     ``identification``, ``gate_divisor``, ``dominance``, ``dominance_confirmed``,
-    ``neighbour_rule``, ``deferral``), in that order."""
+    ``neighbour_rule``, ``deferral``, ``dominance_signal``), in that order."""
     if not (math.isfinite(min_fill) and 0.0 <= min_fill <= 1.0):
         raise RangeError(f"min_fill = {min_fill!r} must lie in [0, 1]", key="min_fill")
     if identification not in IDENTIFICATION_RULES:
@@ -433,6 +464,9 @@ def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float
     if not (math.isfinite(deferral) and 0.0 <= deferral <= MAX_DEFERRAL):
         raise RangeError(f"edge deferral = {deferral!r} must lie in [0, {MAX_DEFERRAL}] "
                          "(relative to the bin's lower edge)", key="dft_edge_deferral")
+    if dominance_signal not in DOMINANCE_SIGNALS:
+        raise RangeError(f"unknown dominance signal {dominance_signal!r}, expected one of "
+                         f"{DOMINANCE_SIGNALS}", key="dft_dominance_signal")
 
 
 def _grid_bins(n1: int, m: int, ts_s: float) -> tuple[np.ndarray, ...]:
@@ -483,6 +517,7 @@ def dft_grid(
     dominance_confirmed: float = 0.0,
     neighbour_rule: str = "ratio",
     deferral: float = 0.0,
+    dominance_signal: str = "residual",
 ) -> DftGrid:
     """Frequency grid of eq. (19) covering [f_min, f_max] (see the module docstring).
 
@@ -521,6 +556,9 @@ def dft_grid(
     deferral
         Selective rule: the edge deferral delta in [0, :data:`MAX_DEFERRAL`] (module
         docstring); 0 (default) defers nothing.
+    dominance_signal
+        Selective rule: ``"residual"`` (default) or ``"least_drift"``, the signal the
+        dominance test reads (:data:`DOMINANCE_SIGNALS`, module docstring).
 
     Returns
     -------
@@ -529,16 +567,16 @@ def dft_grid(
     """
     n1, m = check_grid_inputs(f_min_hz, f_max_hz, ts_s, a_id_mm, j_n, strict=strict)
     _check_rule_inputs(min_fill, identification, gate_divisor, dominance, dominance_confirmed,
-                       neighbour_rule, deferral)
+                       neighbour_rule, deferral, dominance_signal)
     return _grid(n1, m, ts_s, a_id_mm, j_n, min_fill, identification == "selective",
                  gate_divisor, dominance, dominance_confirmed, neighbour_rule == "gate",
-                 deferral)
+                 deferral, dominance_signal == "least_drift")
 
 
 def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: float,
           selective: bool, gate_divisor: float, dominance: float,
           dominance_confirmed: float, neighbour_gate: bool = False,
-          deferral: float = 0.0) -> DftGrid:
+          deferral: float = 0.0, dominance_rod: bool = False) -> DftGrid:
     """The :class:`DftGrid` of checked inputs (:func:`dft_grid`)."""
     n, lower, upper, freq, w, wn = _grid_bins(n1, m, ts_s)
     lag = np.maximum(1, np.round(n / gate_divisor)).astype(np.int64)
@@ -574,6 +612,7 @@ def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: fl
         edge_hi=2.0 * np.cos(2.0 * np.pi * upper * lag * ts_s),
         deferral=float(deferral) if selective else 0.0,
         defer_lo=2.0 * np.cos(2.0 * np.pi * lower * (1.0 + deferral) * lag * ts_s),
+        dominance_rod=bool(dominance_rod) and selective and dominance > 0.0,
     )
 
 
@@ -630,6 +669,7 @@ def dft_grid_from_params(p: Any, *, strict: bool = False) -> DftGrid:
         dominance_confirmed=getattr(p, "dft_dominance_confirmed", 0.0),
         neighbour_rule=getattr(p, "dft_neighbour_rule", "ratio"),
         deferral=getattr(p, "dft_edge_deferral", 0.0),
+        dominance_signal=getattr(p, "dft_dominance_signal", "residual"),
     )
 
 
@@ -658,11 +698,13 @@ class DftBankState(NamedTuple):
         Samples processed since the start.
     buf : ndarray, shape (B, N_max) for ``"sliding"``, (B, 0) for ``"restart"``
         Ring buffer of past residual samples; sample ``i`` (since start) at ``i % N_max``.
-    aux : ndarray, shape (B, 5, M)
+    aux : ndarray, shape (B, 8, M)
         Selective rule: the gate sums P (row 0) and Q (row 1), the window sum of r (row 2) and
-        the number of gate terms (row 3) of the current window, and whether one of the bin's full
-        windows passed the amplitude and gate tests (row 4, the dominance test's confirmation).
-        Unused by the paper's rule.
+        the number of gate terms (row 3) of the current window, whether one of the bin's full
+        windows passed the amplitude and gate tests (row 4, the dominance test's confirmation),
+        and, with ``grid.dominance_rod``, the DFT sum of the rod position y (rows 5, 6: real and
+        imaginary part, same phasor as r's) and its window sum (row 7).  Unused by the paper's
+        rule.
     """
 
     Y_re: np.ndarray
@@ -680,15 +722,11 @@ class DftBankState(NamedTuple):
     aux: np.ndarray
 
 
-def _dominant(yr, yi, sr, si, sm, cnt, p2, grid: DftGrid, confirmed: np.ndarray) -> np.ndarray:
-    """Lower-bin dominance test of the selective rule (module docstring), shape (B', M).
-
-    Bin l passes if ``rho_l^2 >= lambda^2 rho_m^2`` (``lambda_c`` for a ``confirmed`` bin,
-    (B', M) bool) for every lower-frequency bin m > l whose
-    current window is partial (``K_m < N_m``): ``rho_l^2 = |Y'_l|^2 / (N_l/2)^2`` (full,
-    mean-removed) and ``rho_m^2 = |Y_m - mean_m C_K|^2 / (K_m/2)^2`` with ``C_K = (1 - W^K)/(1
-    - W)`` from the phase factor ``s = W^K`` (after the update).
-    """
+def _lower_content(yr, yi, sr, si, sm, cnt, grid: DftGrid) -> np.ndarray:
+    """The dominance test's reference of every bin l, shape (B', M): the largest
+    ``rho_m^2 = |Y_m - mean_m C_K|^2 / (K_m/2)^2`` over the lower-frequency bins m > l whose
+    current window is partial (``K_m < N_m``), with ``C_K = (1 - W^K)/(1 - W)`` from the
+    phase factor ``s = W^K`` (after the update); 0 where there is none."""
     n_win = grid.n_samples[None, :]
     k = cnt.astype(float)
     mean = sm / np.maximum(k, 1.0)
@@ -707,8 +745,32 @@ def _dominant(yr, yi, sr, si, sm, cnt, p2, grid: DftGrid, confirmed: np.ndarray)
     for m in range(rho2.shape[1] - 1, -1, -1):
         below[:, m] = run
         run = np.maximum(run, rho2[:, m])
-    hn = 0.5 * n_win
+    return below
+
+
+def _dominant(yr, yi, sr, si, sm, cnt, p2, grid: DftGrid, confirmed: np.ndarray,
+              rod: np.ndarray | None = None) -> np.ndarray:
+    """Lower-bin dominance test of the selective rule (module docstring), shape (B', M).
+
+    Bin l passes if ``rho_l^2 >= lambda^2 rho_m^2`` (``lambda_c`` for a ``confirmed`` bin,
+    (B', M) bool) for every lower-frequency bin m > l whose current window is partial
+    (:func:`_lower_content`), ``rho_l^2 = |Y'_l|^2 / (N_l/2)^2`` (full, mean-removed).  With
+    ``rod`` (B', 3, M: the DFT sum of the rod position y, real and imaginary, and its window
+    sum; ``grid.dominance_rod``) the test reads, per bin, y's ``rho`` instead of r's where y's
+    reference is the smaller one (item 6 of the module docstring).
+    """
+    hn = 0.5 * grid.n_samples[None, :]
+    below = _lower_content(yr, yi, sr, si, sm, cnt, grid)
     own = p2 / (hn * hn)
+    if rod is not None:
+        gr, gi, gs = rod[:, 0], rod[:, 1], rod[:, 2]
+        below_y = _lower_content(gr, gi, sr, si, gs, cnt, grid)
+        mean = gs / grid.n_samples[None, :]
+        qr = gr - mean * grid.cy_re
+        qi = gi - mean * grid.cy_im
+        pick = below_y < below
+        own = np.where(pick, (qr * qr + qi * qi) / (hn * hn), own)
+        below = np.where(pick, below_y, below)
     lam2 = np.where(confirmed, grid.dominance_confirmed * grid.dominance_confirmed,
                     grid.dominance * grid.dominance)
     return own >= lam2 * below
@@ -758,8 +820,12 @@ def dft_bank_init(n_batch: int, grid: DftGrid, window: str = "restart") -> DftBa
     )
 
 
+#: Rows of :attr:`DftBankState.aux` (see there).
+AUX_ROWS = 8
+
+
 def _aux_init(b: int, m: int) -> np.ndarray:
-    return np.zeros((b, 5, m))
+    return np.zeros((b, AUX_ROWS, m))
 
 
 def dft_bank_update(
@@ -769,6 +835,7 @@ def dft_bank_update(
     step_index: int,
     grid: DftGrid,
     window: str = "restart",
+    rod: np.ndarray | None = None,
 ) -> np.ndarray:
     """Advance the DFT banks by one sample, in place (eq. 18, 20).
 
@@ -787,6 +854,9 @@ def dft_bank_update(
         Frequency grid.
     window
         ``"restart"`` or ``"sliding"``.
+    rod : array_like, shape (B,), optional
+        Measured rod positions y_n [mm], read by the dominance test of
+        ``grid.dominance_rod`` (required there, ignored otherwise).
 
     Returns
     -------
@@ -795,7 +865,11 @@ def dft_bank_update(
     """
     _check_window(window, grid)
     b = state.active.shape[0]
+    if grid.dominance_rod and rod is None:
+        raise RangeError("dft_dominance_signal = \"least_drift\" needs the rod position y "
+                         "in every update", key="dft_dominance_signal")
     r = np.broadcast_to(np.asarray(r, dtype=float), (b,))
+    rod = None if not grid.dominance_rod else np.broadcast_to(np.asarray(rod, float), (b,))
     start_mask = np.broadcast_to(np.asarray(start_mask, dtype=bool), (b,))
     newly = np.zeros(b, dtype=bool)
     _start_banks(state, start_mask, step_index)
@@ -807,7 +881,7 @@ def dft_bank_update(
     n = state.n_seen[idx]
     aux = None
     if window == "restart":
-        cnt, aux = _restart_window_step(state, idx, r, yr, yi, sr, si, n, grid)
+        cnt, aux = _restart_window_step(state, idx, r, yr, yi, sr, si, n, grid, rod)
     else:
         cnt = _sliding_window_step(state, idx, r, yr, yi, sr, si, n, grid)
 
@@ -859,13 +933,15 @@ def _start_banks(state: DftBankState, start_mask: np.ndarray, step_index: int) -
 
 def _restart_window_step(state: DftBankState, idx: np.ndarray, r: np.ndarray, yr: np.ndarray,
                          yi: np.ndarray, sr: np.ndarray, si: np.ndarray, n: np.ndarray,
-                         grid: DftGrid) -> tuple[np.ndarray, np.ndarray | None]:
+                         grid: DftGrid, rod: np.ndarray | None = None
+                         ) -> tuple[np.ndarray, np.ndarray | None]:
     """The restarting window's update (eq. 18) of the active banks ``idx``: a full window
     starts again, then ``r`` is added; ``yr``, ``yi``, ``sr``, ``si`` (B', M) in place.
 
     Returns the new counts (B', M) and, for the selective rule, the banks' updated rule state
-    (B', 5, M: the gate sums P and Q, the window sum, the gate-term count, the confirmation
-    flag), also written back into ``state`` with the running sums of ``buf``; else None.
+    (B', AUX_ROWS, M: the gate sums P and Q, the window sum, the gate-term count, the
+    confirmation flag, and with ``grid.dominance_rod`` the DFT and window sums of ``rod``),
+    also written back into ``state`` with the running sums of ``buf``; else None.
     """
     n_win = grid.n_samples[None, :]
     rr = r[idx][:, None]
@@ -887,6 +963,15 @@ def _restart_window_step(state: DftBankState, idx: np.ndarray, r: np.ndarray, yr
     qq[full] = 0.0
     sm[full] = 0.0
     nt[full] = 0.0
+    if grid.dominance_rod:  # y through the same window and phasor as r
+        gr, gi, gs = aux[:, 5], aux[:, 6], aux[:, 7]
+        gr[full] = 0.0
+        gi[full] = 0.0
+        gs[full] = 0.0
+        ry = rod[idx][:, None]
+        gr += ry * sr
+        gi += ry * si
+        gs += ry
     # buf holds the running sum C_k = r_0 + ... + r_k since the bank start
     n_buf = state.buf.shape[1]
     c_prev = np.where(n > 0, state.buf[idx, (n - 1) % n_buf], 0.0)
@@ -955,7 +1040,8 @@ def _selective_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: 
         # a bin that passed in one of its earlier windows is confirmed: the dominance test
         # with lambda_c (0: none)
         prev = state.aux[idx, 4] > 0.5
-        dom = _dominant(yr, yi, sr, si, sm, cnt, p2, grid, prev)
+        dom = _dominant(yr, yi, sr, si, sm, cnt, p2, grid, prev,
+                        aux[:, 5:8] if grid.dominance_rod else None)
         state.aux[idx, 4] = (passed | prev).astype(float)
         ratio = np.where(dom, ratio, 0.0)
     if grid.deferral > 0.0:

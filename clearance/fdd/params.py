@@ -23,6 +23,7 @@ from clearance.config import (
 )
 from clearance.errors import ConfigError, RangeError
 from clearance.fdd.dft import (
+    DOMINANCE_SIGNALS,
     IDENTIFICATION_RULES,
     MAX_DEFERRAL,
     NEIGHBOUR_RULES,
@@ -99,6 +100,11 @@ class FddParams(NamedTuple):
         puts the frequency less than delta above its lower edge (shared with a lower bin) may
         name it only at a window end of that bin, where the neighbour decision applies; 0
         (default for files without the key) defers nothing.  See :mod:`clearance.fdd.dft`.
+    dft_dominance_signal
+        Selective rule only: what the lower-bin dominance test reads: ``"residual"`` (default
+        for files without the key: r_id) or ``"least_drift"`` (per window, whichever of r_id
+        and the measured rod position y has the smaller lower-bin content).  See
+        :mod:`clearance.fdd.dft`.
     """
 
     a_per_s: float
@@ -121,6 +127,7 @@ class FddParams(NamedTuple):
     dft_dominance_confirmed: float = 0.0
     dft_neighbour_rule: str = "ratio"
     dft_edge_deferral: float = 0.0
+    dft_dominance_signal: str = "residual"
 
     BOUNDS = {  # class attributes read by build_record (not fields)
         "a_per_s": (1e-3, 1e4),
@@ -142,7 +149,8 @@ class FddParams(NamedTuple):
         "dft_edge_deferral": (0.0, MAX_DEFERRAL),
     }
     CHOICES = {"window": WINDOW_POLICIES, "identification": IDENTIFICATION_RULES,
-               "dft_neighbour_rule": NEIGHBOUR_RULES}
+               "dft_neighbour_rule": NEIGHBOUR_RULES,
+               "dft_dominance_signal": DOMINANCE_SIGNALS}
 
 
 def _check_cross(p: FddParams, source: str | None, prefix: str) -> None:

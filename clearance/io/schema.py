@@ -135,9 +135,11 @@ DATASETS: dict[str, tuple[str, str]] = {
     "residuals": ("mm", "residual r(t) of every library scenario, shape (n, T+1)"),
     "residual_values": ("mm", "residuals r_0 .. r_n of every kept library scenario back to "
                         "back, each followed by its identification residual r_id,0 .. r_id,n "
-                        "where has_id is 1"),
-    "has_id": ("1", "1 where the library scenario's identification residual r_id (the DFT "
-               "bank's input) follows its r in residual_values"),
+                        "where has_id is 1 or 2 and then by its measured rod position "
+                        "y_0 .. y_n where has_id is 2"),
+    "has_id": ("1", "segments after the library scenario's r in residual_values: 1 for its "
+               "identification residual r_id (the DFT bank's input), 2 for r_id and the "
+               "measured rod position y (read by dft_dominance_signal = \"least_drift\")"),
     "n_steps": ("1", "simulated steps per library scenario"),
     "n_f": ("1", "step of the OFC onset per library scenario"),
     "win_steps": ("1", "steps of the J_d window per library scenario"),

@@ -433,7 +433,7 @@ def _run_numpy(batch: ScenarioBatch, plant: Plant, fdd: FddParams, S: Setup,
             m1 = n + 1
             max_theta, max_theta_win, t_det_step = _decide(
                 S, fdd, live, m1, theta_e, alarm, max_theta, max_theta_win, t_det_step)
-            dft_bank_update(bank, rid, alarm & live, m1, S.grid, fdd.window)
+            dft_bank_update(bank, rid, alarm & live, m1, S.grid, fdd.window, rod=y)
 
             if H:
                 _record(rec, hist_idx, n, None, (

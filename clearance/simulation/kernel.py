@@ -86,15 +86,16 @@ REC_CHANNELS = ("stick", "u_mm", "u_eff_mm", "x_mm", "y_mm", "fault_mm", "r_mm",
 #: Rows of the DFT constants table ``KernelFdd.tab`` (see kernel_driver.dft_table).
 DFT_TABLE_ROWS = ("thr2", "selective", "lag", "gate_lo", "gate_hi", "cy_re", "cy_im",
                   "gate_qmin", "dominance", "inv_re", "inv_im", "dominance_confirmed",
-                  "neighbour", "edge_hi", "deferral", "defer_lo")
+                  "neighbour", "edge_hi", "deferral", "defer_lo", "dominance_rod")
 (T_THR2, T_SELECTIVE, T_LAG, T_GATE_LO, T_GATE_HI, T_CY_RE, T_CY_IM,
  T_GATE_QMIN, T_DOMINANCE, T_INV_RE, T_INV_IM, T_DOMINANCE_CONFIRMED,
- T_NEIGHBOUR, T_EDGE_HI, T_DEFERRAL, T_DEFER_LO) = range(len(DFT_TABLE_ROWS))
+ T_NEIGHBOUR, T_EDGE_HI, T_DEFERRAL, T_DEFER_LO, T_DOMINANCE_ROD) = range(len(DFT_TABLE_ROWS))
 #: Rows of the selective rule's per-bin state ``aux`` of :func:`_dft_update`: the gate sums P
 #: and Q, the window sum of r, the number of gate terms, this step's candidate ratio (a scratch
-#: row of the dominance test) and whether one of the bin's full windows passed (the
-#: confirmation that waives the test).
-DFT_AUX_ROWS = 6
+#: row of the dominance test), whether one of the bin's full windows passed (the
+#: confirmation that waives the test) and, for ``dft_dominance_signal = "least_drift"``, the
+#: DFT sum of the measured rod position y (real, imaginary; the phasor of r's) and its window sum.
+DFT_AUX_ROWS = 9
 #: Phases of one step, as timed by the profiling build (``clearance bench --profile``):
 #: ``KernelOutputs.prof`` (nblocks, NPHASE) holds the CPU cycles each block spent in each.
 PHASES = ("rng_wind", "wind", "maneuver", "control_law", "fault", "actuator", "airframe",
@@ -690,9 +691,9 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
             for j in range(na):
                 if active[j]:
                     i = i0 + sid[j]
-                    best_m = _dft_update(j, rid[j], y_re, y_im, s_re, s_im, cnt, n_seen, buf,
-                                         nmax, fdd.w_re, fdd.w_im, fdd.wn_re, fdd.wn_im, n_win,
-                                         thr2, fdd.min_count, fdd.sliding, dft_aux)
+                    best_m = _dft_update(j, rid[j], y[j], y_re, y_im, s_re, s_im, cnt, n_seen,
+                                         buf, nmax, fdd.w_re, fdd.w_im, fdd.wn_re, fdd.wn_im,
+                                         n_win, thr2, fdd.min_count, fdd.sliding, dft_aux)
                     if best_m >= 0:
                         active[j] = False
                         iout[IO_ID_STEP, i] = m1
@@ -849,6 +850,8 @@ def _selective_ratio(yr, yi, c, pp, qq, sm, nt, n_win, qmin, gate_hi, gate_lo, c
 
 
 def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win, tab, aux):
+    # (dft.py: _dominant, _lower_content; with row ``dominance_rod`` the test reads y's rho
+    # where y's reference is the smaller one, aux rows 6-8)
     """Lower-bin dominance (:func:`clearance.fdd.dft._dominant`), the edge deferral
     (:func:`clearance.fdd.dft._deferred`, rows ``deferral``, ``defer_lo`` of ``tab``) and the
     neighbour decision (:func:`clearance.fdd.dft._neighbours`, row ``neighbour``) over this
@@ -856,7 +859,9 @@ def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win
 
     Only at a step with a candidate (a full window that passed): from the lowest bin up,
     ``run`` is the largest partial-window rho^2 of the bins below m, from the bank's state
-    after this update; a candidate that fails is cleared in row 4.  Row 5 remembers that a
+    after this update (``run_y`` the same of the rod position y, rows 6-8, with row
+    ``dominance_rod``: a candidate then reads y's rho and ``run_y`` where ``run_y < run``);
+    a candidate that fails is cleared in row 4.  Row 5 remembers that a
     bin passed: it is then confirmed and its test uses lambda_c (row ``dominance_confirmed``
     of ``tab``; 0: no test).  A candidate m < M - 1 whose gate sums put its frequency less
     than delta above its lower edge waits unless bin m+1's window ends at this step too.
@@ -869,7 +874,9 @@ def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win
     lam2 = dominance * dominance
     lamc = tab[T_DOMINANCE_CONFIRMED, 0]
     lamc2 = lamc * lamc
+    rod = tab[T_DOMINANCE_ROD, 0] > 0.5
     run = 0.0
+    run_y = 0.0
     for mm in range(M):
         m = M - 1 - mm
         c = cnt[j, m]
@@ -883,8 +890,15 @@ def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win
             pi_ = yi - mean * tab[T_CY_IM, m]
             hn = 0.5 * n_win[m]
             own = (pr * pr + pi_ * pi_) / (hn * hn)
+            ref = run
+            if rod and run_y < run:
+                mean = aux[j, 8, m] / n_win[m]
+                pr = aux[j, 6, m] - mean * tab[T_CY_RE, m]
+                pi_ = aux[j, 7, m] - mean * tab[T_CY_IM, m]
+                own = (pr * pr + pi_ * pi_) / (hn * hn)
+                ref = run_y
             lim = lamc2 if aux[j, 5, m] > 0.5 else lam2
-            if not own >= lim * run:
+            if not own >= lim * ref:
                 aux[j, 4, m] = 0.0
             aux[j, 5, m] = 1.0
         elif c < n_win[m]:
@@ -898,6 +912,11 @@ def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win
             qi = yi - mean_k * ck_i
             half = 0.5 * k
             run = max(run, (qr * qr + qi * qi) / (half * half))
+            if rod:
+                mean_k = aux[j, 8, m] / max(k, 1.0)
+                qr = aux[j, 6, m] - mean_k * ck_r
+                qi = aux[j, 7, m] - mean_k * ck_i
+                run_y = max(run_y, (qr * qr + qi * qi) / (half * half))
     if tab[T_DEFERRAL, 0] > 0.0:
         for m in range(M - 1):
             if (aux[j, 4, m] > 1.0 and cnt[j, m + 1] < n_win[m + 1]
@@ -923,9 +942,12 @@ def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win
     return best, best_m
 
 
-def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_im, wn_re,
+def _dft_update(j, rr, ry, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_im, wn_re,
                 wn_im, n_win, tab, min_count, sliding, aux):
     """One sample into scenario j's DFT bank (eq. 18, 20); the identified bin or -1.
+
+    ``rr`` is the residual sample r_id, ``ry`` the measured rod position y (read only with the
+    table's row ``dominance_rod``: the dominance test's second signal, aux rows 6-8).
 
     Same order of operations as :func:`clearance.fdd.dft.dft_bank_update`.  ``tab`` is the
     (len(DFT_TABLE_ROWS), M) table of constants (squared thresholds, the selective rule's
@@ -944,6 +966,7 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
     dominance = tab[T_DOMINANCE, 0]
     # candidates go to _dominant_bin
     decide = dominance > 0.0 or tab[T_NEIGHBOUR, 0] > 0.5 or tab[T_DEFERRAL, 0] > 0.0
+    rod = tab[T_DOMINANCE_ROD, 0] > 0.5
     n_cand = 0
     c0 = 0.0
     if selective:  # buf holds the running sum C_k = r_0 + ... + r_k since the bank start
@@ -953,6 +976,8 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
         r_old = 0.0
         if sliding and ns >= n_win[m]:
             r_old = buf[j, (ns - n_win[m]) % nmax]
+        sr0 = s_re[j, m]  # the phasor this sample is weighted with (1 after a restart)
+        si0 = s_im[j, m]
         yr, yi, sr2, si2, c, restart = _dft_recursion(
             rr, r_old, y_re[j, m], y_im[j, m], s_re[j, m], s_im[j, m], cnt[j, m], ns, n_win[m],
             w_re[m], w_im[m], wn_re[m], wn_im[m], sliding)
@@ -978,6 +1003,19 @@ def _dft_update(j, rr, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_i
                     buf[j, (ns - 3 * lag) % nmax], buf[j, (ns - 4 * lag) % nmax],
                     buf[j, (ns - 5 * lag) % nmax])
             sm += rr
+            if rod:
+                gr = aux[j, 6, m]
+                gi = aux[j, 7, m]
+                gs = aux[j, 8, m]
+                if restart:
+                    gr = 0.0
+                    gi = 0.0
+                    gs = 0.0
+                    sr0 = 1.0
+                    si0 = 0.0
+                aux[j, 6, m] = gr + ry * sr0
+                aux[j, 7, m] = gi + ry * si0
+                aux[j, 8, m] = gs + ry
             aux[j, 0, m] = pp
             aux[j, 1, m] = qq
             aux[j, 2, m] = sm

@@ -180,7 +180,8 @@ def dft_table(g: Any) -> np.ndarray:
     """The DFT constants of the kernel's ``_dft_update``, shape (len(DFT_TABLE_ROWS), M):
     squared thresholds, the rule flag and the selective rule's lag, gate bounds, C_Y, gate
     energy floor, dominance factor, 1/(1 - W), the neighbour rule's flag and upper-edge
-    bound, the edge deferral and its bound (see :mod:`clearance.fdd.dft`)."""
+    bound, the edge deferral and its bound, the dominance signal's flag (see
+    :mod:`clearance.fdd.dft`)."""
     M = len(g.freq_hz)
     tab = np.zeros((len(K.DFT_TABLE_ROWS), M))
     tab[K.T_THR2] = np.asarray(g.threshold_mm, float) ** 2
@@ -196,5 +197,6 @@ def dft_table(g: Any) -> np.ndarray:
         tab[K.T_EDGE_HI] = g.edge_hi
         tab[K.T_DEFERRAL] = g.deferral
         tab[K.T_DEFER_LO] = g.defer_lo
+        tab[K.T_DOMINANCE_ROD] = 1.0 if g.dominance_rod else 0.0
         tab[K.T_INV_RE], tab[K.T_INV_IM] = g.inv_re, g.inv_im
     return np.ascontiguousarray(tab)

@@ -47,18 +47,23 @@ class ScalarDftBank:
     ``selective``: the frequency-selective rule of :mod:`clearance.fdd.dft`, evaluated here
     directly from the stored window at its end (mean removed sample by sample, the DFT sum
     and the gate's second differences recomputed), not recursively.  ``lower_hz``,
-    ``upper_hz``: the bin edges (needed by the selective rule).
+    ``upper_hz``: the bin edges (needed by the selective rule).  ``dominance_rod``: the
+    dominance test reads the stored rod positions too (``dft_dominance_signal =
+    "least_drift"``).
     """
 
     def __init__(self, freq_hz, n_samples, threshold_mm, min_count, ts_s, window,
                  selective=False, lower_hz=(), upper_hz=(), gate_qmin=(), lag=(),
-                 dominance=0.0, dominance_confirmed=0.0, neighbour_gate=False, deferral=0.0):
+                 dominance=0.0, dominance_confirmed=0.0, neighbour_gate=False, deferral=0.0,
+                 dominance_rod=False):
         self.w = [cmath.exp(-2j * math.pi * f * ts_s) for f in freq_hz]
         self.selective = bool(selective)
         self.dominance = float(dominance)
         self.dominance_confirmed = float(dominance_confirmed)
         self.neighbour_gate = bool(neighbour_gate)
         self.deferral = float(deferral)
+        self.dominance_rod = bool(dominance_rod)
+        self.rod_history: list[float] = []
         self.qmin = [float(v) for v in gate_qmin]
         self.lag = [int(v) for v in lag]
         # the gate's edges, widened by GATE_MARGIN, the band's outer ones by OUTER_GATE_MARGIN
@@ -87,9 +92,11 @@ class ScalarDftBank:
         self.passed = [False] * len(self.n)
         self.history: list[float] = []
 
-    def update(self, r: float) -> int:
-        """Add one sample; return the identified bin or -1 (eq. 18, 20)."""
+    def update(self, r: float, y: float = 0.0) -> int:
+        """Add one sample r (and the measured rod position y, read by the ``dominance_rod``
+        test only); return the identified bin or -1 (eq. 18, 20)."""
         self.history.append(r)
+        self.rod_history.append(y)
         counts = []
         for m in range(len(self.n)):
             if self.window == "sliding":
@@ -168,20 +175,26 @@ class ScalarDftBank:
                     best, best_m = ratio, m
         return best_m
 
+    def _rho(self, hist: list[float], m: int, K: int) -> float:
+        """``|Y'|/(K/2)`` of bin m over the last K samples of ``hist``, mean removed."""
+        seg = hist[-K:]
+        mean = sum(seg) / K
+        return abs(sum((v - mean) * self.w[m] ** k for k, v in enumerate(seg))) / (0.5 * K)
+
     def _dominant(self, m: int, y: complex, counts: list[int], lam: float) -> bool:
         """Lower-bin dominance, recomputed from the stored partial windows of the bins below
-        m: ``|Y'_m|/(N_m/2) >= lam |Y'_K|/(K/2)`` for each of them with ``K < N``."""
+        m: ``|Y'_m|/(N_m/2) >= lam |Y'_K|/(K/2)`` for each of them with ``K < N``; with
+        ``dominance_rod`` on the rod positions instead where their largest ``|Y'_K|/(K/2)``
+        is the smaller one."""
         own = abs(y) / (0.5 * self.n[m])
-        for m2 in range(m + 1, len(self.n)):
-            K = counts[m2]
-            if K >= self.n[m2]:
-                continue
-            seg = self.history[-K:]
-            mean = sum(seg) / K
-            y2 = sum((v - mean) * self.w[m2] ** k for k, v in enumerate(seg))
-            if own < lam * abs(y2) / (0.5 * K) * (1.0 - 1e-12):
-                return False
-        return True
+        lower = [(m2, counts[m2]) for m2 in range(m + 1, len(self.n))
+                 if counts[m2] < self.n[m2]]
+        ref = max((self._rho(self.history, m2, K) for m2, K in lower), default=0.0)
+        if self.dominance_rod:
+            ref_y = max((self._rho(self.rod_history, m2, K) for m2, K in lower), default=0.0)
+            if ref_y < ref:
+                own, ref = self._rho(self.rod_history, m, self.n[m]), ref_y
+        return not own < lam * ref * (1.0 - 1e-12)
 
 
 def simulate_reference(batch: ScenarioBatch, plant: Plant, fdd: FddParams, *,
@@ -241,7 +254,8 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
     offset = fl(fault.offset_mm)
     bank = ScalarDftBank(g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, ts, fdd.window,
                          g.selective, g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance,
-                         g.dominance_confirmed, g.neighbour_gate, g.deferral)
+                         g.dominance_confirmed, g.neighbour_gate, g.deferral,
+                         g.dominance_rod)
     r = rid = xi = 0.0
     alarm, started, active = False, False, False
     t_det = id_step = id_bin = div_step = -1
@@ -289,7 +303,7 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
         if alarm and not started:
             started = active = True
         if active:
-            b = bank.update(rid)
+            b = bank.update(rid, y)
             if b >= 0:
                 active, id_step, id_bin = False, m1, b
                 if S.stop_id[i] and m1 >= n_f:  # the run ends at its identification

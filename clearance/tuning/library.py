@@ -15,7 +15,10 @@ such a scenario is not the simulator's (measured on the shipped cruise clearance
 worst case, 1.29 Hz, 1.51 mm: ϑ_det 1.37 on r against the simulated 2.84; its solid 1.5 Hz
 worst case identified at ϑ_det 0.83 on r, not at all in the simulation).  So every scenario
 that counts for ϑ_det stores r_id after its r, and the bank is replayed on it
-(``tests/tuning/test_library_identification.py``).
+(``tests/tuning/test_library_identification.py``).  The selective rule's dominance test of
+``dft_dominance_signal = "least_drift"`` also reads the measured rod position y, so those
+scenarios store y after r_id too (the library's ``has_id`` counts the segments after r: 1 for
+r_id, 2 for r_id and y).
 
 Memory: the residuals are ragged, one flat float64 array holding r_0 .. r_n of every
 scenario back to back (followed by r_id,0 .. r_id,n for the ϑ_det scenarios), read in place by
@@ -117,6 +120,9 @@ class ResidualLibrary:
     id_offsets : (L,) optional int64 start of each scenario's identification residual r_id
         in ``values`` (the DFT bank's input), -1 where it is not stored (then the bank is
         replayed on r: a library built before r_id was recorded).  None: none stored.
+    rod_offsets : (L,) optional int64 start of each scenario's measured rod position y in
+        ``values`` (the second input of the bank's ``least_drift`` dominance test), -1 where
+        it is not stored.  None: none stored.
     """
 
     values: np.ndarray
@@ -129,6 +135,7 @@ class ResidualLibrary:
     ts_s: float
     role: np.ndarray | None = None
     id_offsets: np.ndarray | None = None
+    rod_offsets: np.ndarray | None = None
     #: the growable buffer whose prefix ``values`` is (set by the constructors below only:
     #: a library made otherwise, e.g. by ``dataclasses.replace``, never grows in place)
     _store: _Store | None = dataclasses.field(default=None, init=False, repr=False,
@@ -155,6 +162,14 @@ class ResidualLibrary:
             if has.any() and int((io + n)[has].max()) + 1 > v.size:
                 raise ValueError("library id_offsets/n_steps reach outside its values")
             object.__setattr__(self, "id_offsets", io)
+        if self.rod_offsets is not None:
+            ro = np.asarray(self.rod_offsets, np.int64)
+            if ro.shape != off.shape:
+                raise ValueError(f"library rod_offsets {ro.shape} must match offsets {off.shape}")
+            has = ro >= 0
+            if has.any() and int((ro + n)[has].max()) + 1 > v.size:
+                raise ValueError("library rod_offsets/n_steps reach outside its values")
+            object.__setattr__(self, "rod_offsets", ro)
         object.__setattr__(self, "values", v)
         object.__setattr__(self, "offsets", off)
         object.__setattr__(self, "n_steps", n)
@@ -165,15 +180,30 @@ class ResidualLibrary:
 
     @property
     def nbytes(self) -> int:
-        """Bytes of residuals this library uses (8 Σ (n_steps + 1), twice for the scenarios
-        with a stored r_id)."""
+        """Bytes of residuals this library uses (8 Σ (n_steps + 1) (1 + has_id): r, and r_id
+        and y where stored)."""
         return int(8 * ((self.n_steps + 1) * (1 + self.has_id())).sum())
 
     def has_id(self) -> np.ndarray:
-        """(L,) int64: 1 where the scenario's identification residual r_id is stored."""
+        """(L,) int64: the segments stored after the scenario's r: 0, 1 (its identification
+        residual r_id) or 2 (r_id and the measured rod position y)."""
         if self.id_offsets is None:
             return np.zeros(self.size, np.int64)
-        return (np.asarray(self.id_offsets) >= 0).astype(np.int64)
+        h = (np.asarray(self.id_offsets) >= 0).astype(np.int64)
+        if self.rod_offsets is not None:
+            h = h + (np.asarray(self.rod_offsets) >= 0)
+        return h
+
+    def rod_input_offsets(self) -> np.ndarray:
+        """(L,) start of the signal the bank's ``least_drift`` dominance test reads as the
+        measured rod position y: y where stored, else the bank's own input
+        (:meth:`identification_offsets`), which makes that test the one on r_id alone (a
+        library of synthetic residuals; the tuning runner refuses stored parts without y
+        for that rule)."""
+        ident = self.identification_offsets()
+        if self.rod_offsets is None:
+            return ident
+        return np.where(self.rod_offsets >= 0, self.rod_offsets, ident).astype(np.int64)
 
     def identification_offsets(self) -> np.ndarray:
         """(L,) start of the residual the DFT bank is replayed on: r_id where stored, else
@@ -192,6 +222,14 @@ class ResidualLibrary:
         if self.id_offsets is None or int(self.id_offsets[l]) < 0:
             return None
         o = int(self.id_offsets[l])
+        return self.values[o:o + int(self.n_steps[l]) + 1]
+
+    def residual_rod(self, l: int) -> np.ndarray | None:
+        """y_0 .. y_n (measured rod position) of scenario ``l`` (a view), None when not
+        stored."""
+        if self.rod_offsets is None or int(self.rod_offsets[l]) < 0:
+            return None
+        o = int(self.rod_offsets[l])
         return self.values[o:o + int(self.n_steps[l]) + 1]
 
     def dense(self) -> np.ndarray:
@@ -221,9 +259,11 @@ class ResidualLibrary:
     @staticmethod
     def _on_store(store: _Store, offsets: np.ndarray, meta: dict, ts_s: float,
                   role: np.ndarray | None,
-                  id_offsets: np.ndarray | None = None) -> ResidualLibrary:
+                  id_offsets: np.ndarray | None = None,
+                  rod_offsets: np.ndarray | None = None) -> ResidualLibrary:
         lib = ResidualLibrary(values=store.data[:store.used], offsets=offsets, ts_s=ts_s,
-                              role=role, id_offsets=id_offsets, **meta)
+                              role=role, id_offsets=id_offsets, rod_offsets=rod_offsets,
+                              **meta)
         object.__setattr__(lib, "_store", store)
         return lib
 
@@ -232,15 +272,17 @@ class ResidualLibrary:
                    win_steps: np.ndarray, t_detec_s: np.ndarray, case: np.ndarray,
                    ts_s: float, role: np.ndarray | None = None, *,
                    spare: float = 0.0,
-                   residuals_id: np.ndarray | None = None) -> ResidualLibrary:
+                   residuals_id: np.ndarray | None = None,
+                   rod_measured: np.ndarray | None = None) -> ResidualLibrary:
         """A library from residuals (L, T+1) padded after each scenario's end (only
         ``residuals[l, :n_steps[l] + 1]`` is kept), with room for ``spare`` times as many
         values again to grow into (address space only until used).  ``residuals_id`` (L, T+1):
-        the identification residuals, kept for the ϑ_det scenarios (:func:`needs_id`)."""
+        the identification residuals, kept for the ϑ_det scenarios (:func:`needs_id`), and
+        with them ``rod_measured`` (L, T+1), the measured rod positions, if given."""
         n1 = np.asarray(n_steps) + 1
-        b = LibraryBuilder(ts_s, capacity=int((1.0 + spare) * 2 * n1.sum()))
+        b = LibraryBuilder(ts_s, capacity=int((1.0 + spare) * 3 * n1.sum()))
         b.add_dense(residuals, n_steps, n_f, win_steps, t_detec_s, case, role,
-                    residuals_id=residuals_id)
+                    residuals_id=residuals_id, rod_measured=rod_measured)
         return b.build()
 
     @staticmethod
@@ -255,23 +297,28 @@ class ResidualLibrary:
             offs = [first.offsets]
             ids = [first.id_offsets if first.id_offsets is not None
                    else np.full(first.size, -1, np.int64)]
+            rods = [first.rod_offsets if first.rod_offsets is not None
+                    else np.full(first.size, -1, np.int64)]
             rest = libs[1:]
         else:
             st = _Store(sum(lb.nbytes // 8 for lb in libs))
-            offs, ids = [], []
+            offs, ids, rods = [], [], []
             rest = libs
         for lb in rest:
-            o, io = _copy_segments(lb, st)
+            o, io, ro = _copy_segments(lb, st)
             offs.append(o)
             ids.append(io)
+            rods.append(ro)
         meta = {f: np.concatenate([np.asarray(getattr(lb, f)) for lb in libs]) for f in _META}
         role = None
         if any(lb.role is not None for lb in libs):
             role = np.concatenate([lb.roles() for lb in libs])
         id_offsets = np.concatenate(ids).astype(np.int64)
+        rod_offsets = np.concatenate(rods).astype(np.int64)
         return ResidualLibrary._on_store(st, np.concatenate(offs).astype(np.int64), meta,
                                          first.ts_s, role,
-                                         id_offsets if (id_offsets >= 0).any() else None)
+                                         id_offsets if (id_offsets >= 0).any() else None,
+                                         rod_offsets if (rod_offsets >= 0).any() else None)
 
     def take(self, idx: np.ndarray) -> ResidualLibrary:
         """The scenarios ``idx`` (a sub-library viewing the same residuals, no copy)."""
@@ -280,40 +327,50 @@ class ResidualLibrary:
         return ResidualLibrary(values=self.values, offsets=self.offsets[idx], ts_s=self.ts_s,
                                role=None if self.role is None else np.asarray(self.role)[idx],
                                id_offsets=(None if self.id_offsets is None
-                                           else self.id_offsets[idx]), **kw)
+                                           else self.id_offsets[idx]),
+                               rod_offsets=(None if self.rod_offsets is None
+                                            else self.rod_offsets[idx]), **kw)
 
 
 def _segment_offsets(start: int, n1: np.ndarray, has_id: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray, int]:
-    """Offsets of r and r_id (-1 where none) of scenarios laid out back to back from
-    ``start``, each as r_0 .. r_n then (``has_id``) r_id,0 .. r_id,n; and the values used."""
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Offsets of r, r_id and y (-1 where none) of scenarios laid out back to back from
+    ``start``, each as r_0 .. r_n, then r_id,0 .. r_id,n (``has_id`` >= 1), then y_0 .. y_n
+    (``has_id`` = 2); and the values used."""
     seg = n1 * (1 + has_id)
     off = start + np.concatenate([[0], np.cumsum(seg)[:-1]]).astype(np.int64)
-    return off, np.where(has_id > 0, off + n1, -1).astype(np.int64), int(seg.sum())
+    return (off, np.where(has_id > 0, off + n1, -1).astype(np.int64),
+            np.where(has_id > 1, off + 2 * n1, -1).astype(np.int64), int(seg.sum()))
 
 
-def _copy_segments(lib: ResidualLibrary, store: _Store) -> tuple[np.ndarray, np.ndarray]:
-    """Append the residuals (r, and r_id where stored) of ``lib`` to ``store``; their
-    offsets there, two (L,) arrays (r_id: -1 where none)."""
+def _copy_segments(lib: ResidualLibrary, store: _Store
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Append the residuals (r, and r_id and y where stored) of ``lib`` to ``store``; their
+    offsets there, three (L,) arrays (r_id, y: -1 where none)."""
     n1 = lib.n_steps + 1
     has = lib.has_id()
     seg = n1 * (1 + has)
     start = store.reserve(int(seg.sum()))
-    new, new_id, tot = _segment_offsets(start, n1, has)
+    new, new_id, new_rod, tot = _segment_offsets(start, n1, has)
     if lib.size == 0:
-        return new, new_id
+        return new, new_id, new_rod
     ids = lib.id_offsets if lib.id_offsets is not None else np.full(lib.size, -1, np.int64)
+    rods = lib.rod_offsets if lib.rod_offsets is not None else np.full(lib.size, -1, np.int64)
     o0 = int(lib.offsets[0])
     if (np.array_equal(lib.offsets - o0, new - start)
             and np.array_equal(np.where(has > 0, ids - o0, -1),
-                               np.where(has > 0, new_id - start, -1))):  # already back to back
+                               np.where(has > 0, new_id - start, -1))
+            and np.array_equal(np.where(has > 1, rods - o0, -1),
+                               np.where(has > 1, new_rod - start, -1))):  # back to back
         store.data[start:start + tot] = lib.values[o0:o0 + tot]
     else:
         for l in range(lib.size):
             store.data[new[l]:new[l] + n1[l]] = lib.residual(l)
             if has[l]:
                 store.data[new_id[l]:new_id[l] + n1[l]] = lib.residual_id(l)
-    return new, new_id
+            if has[l] > 1:
+                store.data[new_rod[l]:new_rod[l] + n1[l]] = lib.residual_rod(l)
+    return new, new_id, new_rod
 
 
 class LibraryBuilder:
@@ -332,6 +389,7 @@ class LibraryBuilder:
         self.store = _Store(capacity)
         self._offsets: list[np.ndarray] = []
         self._id_offsets: list[np.ndarray] = []
+        self._rod_offsets: list[np.ndarray] = []
         self._meta: dict[str, list[np.ndarray]] = {f: [] for f in _META}
         self._role: list[np.ndarray] = []
         self._has_role = False
@@ -343,20 +401,22 @@ class LibraryBuilder:
         """Add k scenarios (per-scenario arrays (k,)) and return the room for their
         residuals: a writable flat view of the buffer, shape (Σ (n_steps + 1)(1 + has_id),),
         to be filled with r_0 .. r_{n_steps[0]} of the first scenario, then (where
-        ``has_id``, (k,) 0/1, default none) its r_id,0 .. r_id,n, then the next scenario's."""
+        ``has_id``, (k,) 0/1/2, default none, is 1 or 2) its r_id,0 .. r_id,n, then (where it
+        is 2) its y_0 .. y_n, then the next scenario's."""
         n = np.asarray(n_steps, np.int64)
         if n.ndim != 1 or (n.size and n.min() < 0):
             raise ValueError(f"n_steps must be (k,) non-negative, got {n.shape}")
         hid = (np.zeros(n.size, np.int64) if has_id is None
-               else (np.asarray(has_id) > 0).astype(np.int64))
+               else np.clip(np.asarray(has_id, np.int64), 0, 2))
         if hid.shape != n.shape:
             raise ValueError(f"has_id {hid.shape} does not match n_steps {n.shape}")
         n1 = n + 1
         tot = int((n1 * (1 + hid)).sum())
         start = self.store.reserve(tot)
-        off, off_id, _ = _segment_offsets(start, n1, hid)
+        off, off_id, off_rod, _ = _segment_offsets(start, n1, hid)
         self._offsets.append(off)
         self._id_offsets.append(off_id)
+        self._rod_offsets.append(off_rod)
         for f, v in zip(_META, (n, n_f, win_steps, t_detec_s, case)):
             v = np.asarray(v)
             if v.shape != n.shape:
@@ -371,12 +431,14 @@ class LibraryBuilder:
                   win_steps: np.ndarray, t_detec_s: np.ndarray, case: np.ndarray,
                   role: np.ndarray | None = None, *,
                   rows: np.ndarray | None = None,
-                  residuals_id: np.ndarray | None = None) -> np.ndarray:
+                  residuals_id: np.ndarray | None = None,
+                  rod_measured: np.ndarray | None = None) -> np.ndarray:
         """Add the k scenarios ``rows`` (default: all) of ``residuals`` (B, T+1), row
         ``rows[j]`` valid up to ``n_steps[j]``; the other arrays are (k,).  With
         ``residuals_id`` (B, T+1), the identification residuals of the ϑ_det scenarios
-        (:func:`needs_id`) are kept too.  Returns their residuals as one flat array
-        (:meth:`add_ragged`)."""
+        (:func:`needs_id`) are kept too, and with ``rod_measured`` (B, T+1, needs
+        ``residuals_id``) their measured rod positions.  Returns their residuals as one flat
+        array (:meth:`add_ragged`)."""
         res = np.asarray(residuals)
         n = np.asarray(n_steps, np.int64)
         rows = np.arange(res.shape[0]) if rows is None else np.asarray(rows, np.int64)
@@ -384,11 +446,15 @@ class LibraryBuilder:
                                                       int(n.max()) + 1 > res.shape[1]):
             raise ValueError(f"residuals {res.shape} do not hold n_steps + 1 values for "
                              f"each of the {n.size} rows")
-        hid = (needs_id(case, role) if residuals_id is not None
-               else np.zeros(n.size, np.int64))
+        hid = (needs_id(case, role, rod=rod_measured is not None)
+               if residuals_id is not None else np.zeros(n.size, np.int64))
         if residuals_id is not None and np.shape(residuals_id) != res.shape:
             raise ValueError(f"residuals_id {np.shape(residuals_id)} must match residuals "
                              f"{res.shape}")
+        if rod_measured is not None and (residuals_id is None
+                                         or np.shape(rod_measured) != res.shape):
+            raise ValueError(f"rod_measured {np.shape(rod_measured)} needs residuals_id and "
+                             f"must match residuals {res.shape}")
         flat = self.add_ragged(n, n_f, win_steps, t_detec_s, case, role, has_id=hid)
         pos = 0
         for j, r in enumerate(rows.tolist()):
@@ -397,6 +463,9 @@ class LibraryBuilder:
             pos += m
             if hid[j]:
                 flat[pos:pos + m] = residuals_id[r, :m]
+                pos += m
+            if hid[j] > 1:
+                flat[pos:pos + m] = rod_measured[r, :m]
                 pos += m
         return flat
 
@@ -413,16 +482,21 @@ class LibraryBuilder:
                 "case": cat(self._meta["case"], np.int64)}
         role = cat(self._role, np.int64) if self._has_role else None
         ids = cat(self._id_offsets, np.int64)
+        rods = cat(self._rod_offsets, np.int64)
         return ResidualLibrary._on_store(self.store, cat(self._offsets, np.int64), meta,
-                                         self.ts_s, role, ids if (ids >= 0).any() else None)
+                                         self.ts_s, role, ids if (ids >= 0).any() else None,
+                                         rods if (rods >= 0).any() else None)
 
 
-def needs_id(case: np.ndarray, role: np.ndarray | None = None) -> np.ndarray:
-    """(k,) 0/1: the scenarios whose identification residual the library keeps, those that
+def needs_id(case: np.ndarray, role: np.ndarray | None = None, *,
+             rod: bool = False) -> np.ndarray:
+    """(k,) 0/1 (0/2 with ``rod``): the segments the library keeps after r, the
+    identification residual r_id (and the measured rod position y) of the scenarios that
     count for ϑ_det (faulty, role ROLE_ANY or ROLE_THETA; :meth:`ResidualLibrary.masks`)."""
     c = np.asarray(case, np.int64)
     r = np.zeros(c.shape, np.int64) if role is None else np.asarray(role, np.int64)
-    return ((c >= 0) & ((r == ROLE_ANY) | (r == ROLE_THETA))).astype(np.int64)
+    keep = ((c >= 0) & ((r == ROLE_ANY) | (r == ROLE_THETA))).astype(np.int64)
+    return keep * 2 if rod else keep
 
 
 def build_library(batch: ScenarioBatch, case: np.ndarray, plant: Plant, fdd: FddParams, *,
@@ -432,7 +506,7 @@ def build_library(batch: ScenarioBatch, case: np.ndarray, plant: Plant, fdd: Fdd
     ``case`` (B,): -1 for fault-free scenarios, else a fault-case index.
     """
     res = simulate(batch.whole_runs(), plant, fdd, campaign_seed=campaign_seed,
-                   record_residuals=True,
+                   record_residuals=True, record_rod=True,
                    threads=threads)
     S = prepare(batch, plant, fdd, campaign_seed)
     if res.diverged.any():
@@ -442,6 +516,7 @@ def build_library(batch: ScenarioBatch, case: np.ndarray, plant: Plant, fdd: Fdd
         res.residuals, n_steps=S.n_steps.copy(), n_f=S.n_f.copy(),
         win_steps=S.win_steps.copy(), t_detec_s=np.asarray(S.t_detec, float),
         case=np.asarray(case, np.int64).copy(), ts_s=S.ts, residuals_id=res.residuals_id,
+        rod_measured=res.rod_measured,
     )
 
 
@@ -571,7 +646,7 @@ def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kap
         starts[:, rows] = _first_cross(vals, offs, n_steps, rows, e_g, b_d, al, thr)
     st_t = np.where(m_t[None, :], starts, -1)
     id_step = identify_offline(vals, lib.identification_offsets(), st_t, n_steps, grid,
-                               fdd.window)
+                               fdd.window, lib.rod_input_offsets())
     theta_det = np.full((P, C), np.nan)
     for c in range(C):
         sel = m_t & (lib.case == c)
@@ -706,12 +781,16 @@ def _first_cross_ragged(values, offsets, n_steps, rows, e_g, b_d, alpha, thr):
 
 
 def identify_offline(values: np.ndarray, offsets: np.ndarray, starts: np.ndarray,
-                     n_steps: np.ndarray, grid: DftGrid, window: str) -> np.ndarray:
+                     n_steps: np.ndarray, grid: DftGrid, window: str,
+                     rod_offsets: np.ndarray | None = None) -> np.ndarray:
     """Identification step of each (tuning, scenario) whose bank starts at ``starts``.
 
     The bank is the kernel's own (:func:`clearance.simulation.kernel._dft_update`, compiled),
     fed r_start, r_start+1, ... exactly as in the simulator; r_m of scenario l is
-    ``values[offsets[l] + m]`` (a :class:`ResidualLibrary`'s ragged residuals).  Returns
+    ``values[offsets[l] + m]`` (a :class:`ResidualLibrary`'s ragged residuals), its measured
+    rod position y_m ``values[rod_offsets[l] + m]`` (:meth:`ResidualLibrary.rod_input_offsets`;
+    0 where ``rod_offsets`` is None or -1; read only by the ``least_drift`` dominance test).
+    Returns
     (P, L) steps, -1 if not identified (or not started).  Pairs with the same (scenario,
     start) are computed once (in parallel).
     """
@@ -725,18 +804,21 @@ def identify_offline(values: np.ndarray, offsets: np.ndarray, starts: np.ndarray
     code = li.astype(np.int64) * width + st
     uniq, inv = np.unique(code, return_inverse=True)
     keys = np.column_stack([uniq // width, uniq % width]).astype(np.int64)
-    ids = _identify_pairs(values, offsets, keys, n_steps, grid, window)
+    rod = (np.full(offsets.shape, -1, np.int64) if rod_offsets is None
+           else np.asarray(rod_offsets, np.int64))
+    ids = _identify_pairs(values, offsets, rod, keys, n_steps, grid, window)
     out[pi, li] = ids[inv.reshape(-1)]
     return out
 
 
-def _identify_pairs(values, offsets, keys, n_steps, grid, window):
+def _identify_pairs(values, offsets, rod_offsets, keys, n_steps, grid, window):
     from clearance._jit import jitted
     from clearance.simulation.kernel_driver import dft_table
 
     fn = jitted(_identify_ragged, parallel=True, top=True)
     g = grid
-    return fn(np.asarray(values, np.float64), np.asarray(offsets, np.int64), keys,
+    return fn(np.asarray(values, np.float64), np.asarray(offsets, np.int64),
+              np.asarray(rod_offsets, np.int64), keys,
               np.asarray(n_steps, np.int64),
               np.asarray(g.w_re, float), np.asarray(g.w_im, float),
               np.asarray(g.wn_re, float), np.asarray(g.wn_im, float),
@@ -744,8 +826,8 @@ def _identify_pairs(values, offsets, keys, n_steps, grid, window):
               np.asarray(g.min_count, np.int64), window == "sliding")
 
 
-def _identify_ragged(values, offsets, keys, n_steps, w_re, w_im, wn_re, wn_im, n_win, tab,
-                     min_count, sliding):
+def _identify_ragged(values, offsets, rod_offsets, keys, n_steps, w_re, w_im, wn_re, wn_im,
+                     n_win, tab, min_count, sliding):
     K = keys.shape[0]
     M = n_win.shape[0]
     nmax = 1
@@ -764,10 +846,12 @@ def _identify_ragged(values, offsets, keys, n_steps, w_re, w_im, wn_re, wn_im, n
         li = keys[k, 0]
         st = keys[k, 1]
         o = offsets[li]
+        ro = rod_offsets[li]
         for m1 in range(st, n_steps[li] + 1):
-            best = _dft_update(0, values[o + m1], y_re, y_im, s_re, s_im, cnt, n_seen, buf,
-                               nmax, w_re, w_im, wn_re, wn_im, n_win, tab, min_count, sliding,
-                               aux)
+            ry = values[ro + m1] if ro >= 0 else 0.0
+            best = _dft_update(0, values[o + m1], ry, y_re, y_im, s_re, s_im, cnt, n_seen,
+                               buf, nmax, w_re, w_im, wn_re, wn_im, n_win, tab, min_count,
+                               sliding, aux)
             if best >= 0:
                 out[k] = m1
                 break

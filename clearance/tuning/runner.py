@@ -181,9 +181,10 @@ class TuningRun:
         time taken.
 
         The batch is simulated in chunks of at most :data:`CHUNK_BYTES` of recorded
-        residuals (the kernel's two (B, T+1) arrays of a chunk, r and r_id;
-        :func:`chunk_bounds`), each chunk's runs are copied into the library's ragged buffer
-        (r, and r_id of the ϑ_det scenarios; sized for the whole batch plus ``spare`` times as
+        residuals (the kernel's two (B, T+1) arrays of a chunk, r and r_id, and a third, the
+        rod position y, for the ``least_drift`` dominance test; :func:`chunk_bounds`), each
+        chunk's runs are copied into the library's ragged buffer (r, and r_id (and y) of the
+        ϑ_det scenarios; sized for the whole batch plus ``spare`` times as
         much to grow into, see :class:`LibraryBuilder`) and handed to ``stream(flat, n_steps,
         n_f, win_steps, t_detec_s, has_id)`` (the chunk's kept runs, back to back) as they
         come; only one chunk's dense arrays exist at a time.
@@ -192,15 +193,18 @@ class TuningRun:
 
         ts = float(self.fdd0.ts_s)
         n_all = step_counts(batch.duration_s, ts)
-        hid_all = needs_id(case, role)
+        # the least_drift dominance test reads the rod position too: keep it with r_id
+        rod = getattr(self.fdd0, "dft_dominance_signal", "residual") == "least_drift"
+        hid_all = needs_id(case, role, rod=rod)
         lb = LibraryBuilder(ts, capacity=int((1.0 + spare) * float(((n_all + 1)
                                                                      * (1 + hid_all)).sum())))
         kept_all, dt = [], 0.0
-        for a, e in chunk_bounds(n_all, CHUNK_BYTES // 2):
+        for a, e in chunk_bounds(n_all, CHUNK_BYTES // (3 if rod else 2)):
             idx = np.arange(a, e)
             b = batch.take(idx)
             t = time.perf_counter()
-            res = simulate(b.whole_runs(), self.camp.plant, self.fdd0, record_residuals=True)
+            res = simulate(b.whole_runs(), self.camp.plant, self.fdd0, record_residuals=True,
+                           record_rod=rod)
             dt += time.perf_counter() - t
             S = prepare(b, self.camp.plant, self.fdd0, 0)
             kept = ~np.asarray(res.diverged, bool)
@@ -208,10 +212,11 @@ class TuningRun:
             k = np.flatnonzero(kept)
             cols = (S.n_steps[k], S.n_f[k], S.win_steps[k], np.asarray(S.t_detec, float)[k])
             flat = lb.add_dense(res.residuals, *cols, case=case[idx][k], role=role[idx][k],
-                                rows=k, residuals_id=res.residuals_id)
+                                rows=k, residuals_id=res.residuals_id,
+                                rod_measured=res.rod_measured)
             del res
             if stream is not None:
-                stream(flat, *cols, needs_id(case[idx][k], role[idx][k]))
+                stream(flat, *cols, needs_id(case[idx][k], role[idx][k], rod=rod))
         kept = np.concatenate(kept_all) if kept_all else np.zeros(0, bool)
         return lb.build(), kept, dt
 
@@ -309,6 +314,11 @@ class TuningRun:
         # a part stored before r_id was recorded has no has_id: its bank replays on r
         hid = (np.asarray(rd(g, "has_id"), np.int64) if self.rf.has(f"{g}/has_id")
                else np.zeros(n_steps.size, np.int64))
+        rod = getattr(self.fdd0, "dft_dominance_signal", "residual") == "least_drift"
+        if rod and np.any(hid[needs_id(cols["case"], cols["role"]) > 0] < 2):
+            raise StorageError(f"{self.rf.path}: library part {g} holds no rod positions, "
+                               "which dft_dominance_signal = \"least_drift\" reads (stored "
+                               "by another version); start again with --overwrite")
         lb = LibraryBuilder(ts, capacity=int((1.0 + spare)
                                              * float(((n_steps + 1) * (1 + hid)).sum())))
         if self.rf.has(f"{g}/{layout.LIBRARY_VALUES}"):

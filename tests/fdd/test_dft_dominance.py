@@ -21,15 +21,18 @@ from clearance.simulation.reference import ScalarDftBank
 from tests.fdd.test_dft_selective import A_ID, TS, _grid, _run
 
 
-def _first_identification(r: np.ndarray, new_bank) -> tuple[list[int], list[int]]:
+def _first_identification(r: np.ndarray, new_bank, y: np.ndarray | None = None
+                          ) -> tuple[list[int], list[int]]:
     """(step, bin) of the first identification of each row of r by a fresh scalar bank
-    ``new_bank()`` (a callable sample -> bin or -1); (-1, -1) if none."""
+    ``new_bank()`` (a callable (sample, rod sample) -> bin or -1; the rod samples are the
+    rows of ``y``, 0 without); (-1, -1) if none."""
     steps, bins = [], []
-    for row in r:
+    y = np.zeros_like(r) if y is None else y
+    for row, yrow in zip(r, y):
         update = new_bank()
         s, b = -1, -1
-        for i, v in enumerate(row):
-            m = update(float(v))
+        for i, (v, yv) in enumerate(zip(row, yrow)):
+            m = update(float(v), float(yv))
             if m >= 0:
                 s, b = i, m
                 break
@@ -38,14 +41,16 @@ def _first_identification(r: np.ndarray, new_bank) -> tuple[list[int], list[int]
     return steps, bins
 
 
-def _reference(r: np.ndarray, g: DftGrid) -> tuple[list[int], list[int]]:
+def _reference(r: np.ndarray, g: DftGrid, y: np.ndarray | None = None
+               ) -> tuple[list[int], list[int]]:
     return _first_identification(r, lambda: ScalarDftBank(
         g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, TS, "restart", g.selective,
         g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance, g.dominance_confirmed,
-        g.neighbour_gate, g.deferral).update)
+        g.neighbour_gate, g.deferral, g.dominance_rod).update, y)
 
 
-def _kernel(r: np.ndarray, g: DftGrid) -> tuple[list[int], list[int]]:
+def _kernel(r: np.ndarray, g: DftGrid, y: np.ndarray | None = None
+            ) -> tuple[list[int], list[int]]:
     """The compiled kernel's own bank (interpreted here: same function, same operations)."""
     M = len(g.freq_hz)
     nmax = int(g.n_samples.max())
@@ -55,18 +60,19 @@ def _kernel(r: np.ndarray, g: DftGrid) -> tuple[list[int], list[int]]:
         st = [np.zeros((1, M)), np.zeros((1, M)), np.ones((1, M)), np.zeros((1, M)),
               np.zeros((1, M), np.int64), np.zeros(1, np.int64), np.zeros((1, nmax))]
         aux = np.zeros((1, DFT_AUX_ROWS, M))
-        return lambda v: _dft_update(0, v, *st, nmax, g.w_re, g.w_im, g.wn_re, g.wn_im,
-                                     g.n_samples, tab, g.min_count, False, aux)
+        return lambda v, yv: _dft_update(0, v, yv, *st, nmax, g.w_re, g.w_im, g.wn_re, g.wn_im,
+                                         g.n_samples, tab, g.min_count, False, aux)
 
-    return _first_identification(r, new_bank)
+    return _first_identification(r, new_bank, y)
 
 
-def _same_as_reference_and_kernel(r: np.ndarray, g: DftGrid):
-    """The numpy bank's final state over r, after checking that the kernel's bank and the
-    direct-sum reference identify every row at the same step in the same bin."""
-    st = _run(r, g)
-    ref_s, ref_b = _reference(r, g)
-    ker_s, ker_b = _kernel(r, g)
+def _same_as_reference_and_kernel(r: np.ndarray, g: DftGrid, y: np.ndarray | None = None):
+    """The numpy bank's final state over r (and rod positions y), after checking that the
+    kernel's bank and the direct-sum reference identify every row at the same step in the
+    same bin."""
+    st = _run(r, g, y)
+    ref_s, ref_b = _reference(r, g, y)
+    ker_s, ker_b = _kernel(r, g, y)
     np.testing.assert_array_equal(st.id_step, ref_s)
     np.testing.assert_array_equal(st.id_bin, ref_b)
     np.testing.assert_array_equal(st.id_step, ker_s)

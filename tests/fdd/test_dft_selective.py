@@ -30,13 +30,14 @@ def _grid(**kw) -> DftGrid:
     return dft_grid(0.15, 10.0, TS, A_ID, **kw)
 
 
-def _run(r: np.ndarray, grid: DftGrid):
-    """Bank started at step 0 over r (B, T); the final state."""
+def _run(r: np.ndarray, grid: DftGrid, y: np.ndarray | None = None):
+    """Bank started at step 0 over r (B, T) (and rod positions y (B, T), 0 without); the
+    final state."""
     b, n = r.shape
     st = dft_bank_init(b, grid)
     on = np.ones(b, bool)
     for i in range(n):
-        dft_bank_update(st, r[:, i], on, i, grid)
+        dft_bank_update(st, r[:, i], on, i, grid, rod=None if y is None else y[:, i])
     return st
 
 

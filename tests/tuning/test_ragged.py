@@ -95,8 +95,8 @@ def _former_first_cross_loop(residuals, n_steps, rows, e_g, b_d, alpha, thr):
     return out
 
 
-def _former_identify_loop(residuals, keys, n_steps, w_re, w_im, wn_re, wn_im, n_win, tab,
-                          min_count, sliding):
+def _former_identify_loop(residuals, rods, keys, n_steps, w_re, w_im, wn_re, wn_im, n_win,
+                          tab, min_count, sliding):
     K = keys.shape[0]
     M = n_win.shape[0]
     nmax = 1
@@ -115,9 +115,9 @@ def _former_identify_loop(residuals, keys, n_steps, w_re, w_im, wn_re, wn_im, n_
         li = keys[k, 0]
         st = keys[k, 1]
         for m1 in range(st, n_steps[li] + 1):
-            best = _dft_update(0, residuals[li, m1], y_re, y_im, s_re, s_im, cnt, n_seen, buf,
-                               nmax, w_re, w_im, wn_re, wn_im, n_win, tab, min_count, sliding,
-                               aux)
+            best = _dft_update(0, residuals[li, m1], rods[li, m1], y_re, y_im, s_re, s_im, cnt,
+                               n_seen, buf, nmax, w_re, w_im, wn_re, wn_im, n_win, tab,
+                               min_count, sliding, aux)
             if best >= 0:
                 out[k] = m1
                 break
@@ -144,8 +144,11 @@ def _former_evaluation(lib: ResidualLibrary, X, fdd, monkeypatch, **kw):
         return cross(dense, n_steps, np.asarray(rows, np.int64), e_g, b_d, al,
                      np.asarray(thr, float))
 
-    def f_pairs(values, offsets, keys, n_steps, g, window):
-        return ident(dense, keys, np.asarray(n_steps, np.int64), np.asarray(g.w_re, float),
+    def f_pairs(values, offsets, rod_offsets, keys, n_steps, g, window):
+        rods = np.zeros_like(dense)  # the rod positions the dominance test reads, dense
+        for l, o in enumerate(rod_offsets):
+            rods[l, :lib.n_steps[l] + 1] = values[o:o + lib.n_steps[l] + 1]
+        return ident(dense, rods, keys, np.asarray(n_steps, np.int64), np.asarray(g.w_re, float),
                      np.asarray(g.w_im, float), np.asarray(g.wn_re, float),
                      np.asarray(g.wn_im, float), np.asarray(g.n_samples, np.int64),
                      dft_table(g), np.asarray(g.min_count, np.int64), window == "sliding")
@@ -193,18 +196,24 @@ def test_ragged_evaluation_equals_former_dense(setup, monkeypatch, kw):
 
 def test_layouts_hold_the_same_residuals(setup):
     """Built, grown and permuted libraries hold each scenario's r_0 .. r_n unchanged (and
-    r_id after it for the ϑ_det scenarios); no padding is stored (8 bytes per value); their
-    evaluations agree."""
+    r_id and the rod position y after it for the ϑ_det scenarios); no padding is stored (8
+    bytes per value); their evaluations agree."""
     fdd, lib = setup
     v = _variants(lib)
     n1 = (lib.n_steps + 1) * (1 + lib.has_id())
-    assert lib.has_id().sum() == (lib.case >= 0).sum() > 0
+    assert lib.has_id().sum() == 2 * (lib.case >= 0).sum() > 0
+    perm = np.random.default_rng(5).permutation(lib.size)
+    # r_id and y travel with their scenario when the library grows (copied beyond the spare)
+    tail, want = v["grown"].take(np.arange(lib.size, 2 * lib.size)), lib.take(perm)
+    for l in np.flatnonzero(want.case >= 0):
+        np.testing.assert_array_equal(tail.residual_id(l), want.residual_id(l))
+        np.testing.assert_array_equal(tail.residual_rod(l), want.residual_rod(l))
+        assert not np.array_equal(want.residual_rod(l), want.residual_id(l))
     assert lib.values.size == n1.sum() and lib.nbytes == 8 * n1.sum()
     np.testing.assert_array_equal(v["from_dense"].dense(), lib.dense())
     g = v["grown"]
     assert g.size == 2 * lib.size
     np.testing.assert_array_equal(g.take(np.arange(lib.size)).dense(), lib.dense())
-    perm = np.random.default_rng(5).permutation(lib.size)
     np.testing.assert_array_equal(g.take(np.arange(lib.size, 2 * lib.size)).dense(),
                                   lib.take(perm).dense())
     ref = evaluate_tunings(lib, TUNINGS, fdd)
@@ -282,6 +291,18 @@ def test_stored_residuals_stream_and_read_back(tmp_path, monkeypatch):
     from tests.tuning.test_tuning_campaign import _run, tiny_tuning
 
     camp = tiny_tuning(tmp_path, grow_every=2)
+    # files written before the ragged layout held no rod positions, which the shipped
+    # dominance test (dft_dominance_signal = "least_drift") reads and whose absence the
+    # resume refuses; so this campaign's FDD reads r_id alone
+    from clearance.config import default_config_path
+
+    shipped = default_config_path("fdd.toml").read_text(encoding="utf-8")
+    key = 'dft_dominance_signal = "least_drift"'
+    assert key in shipped
+    (tmp_path / "fdd-r.toml").write_text(
+        shipped.replace(key, 'dft_dominance_signal = "residual"'), encoding="utf-8")
+    camp.write_text(camp.read_text(encoding="utf-8").replace(
+        "[campaign]\n", '[campaign]\nfdd = "fdd-r.toml"\n', 1), encoding="utf-8")
     ref = tmp_path / "ref.h5"
     info_ref = _run(camp, ref)
     assert info_ref["tuning"]["iterations"] >= 2
