@@ -20,10 +20,9 @@ Variants (:class:`Rule`):
   before it);
 - ``deferral``: ``dft_edge_deferral`` delta (0: none): a bin whose gate puts the frequency
   less than delta above its lower edge waits for a window end of the bin below;
-- ``signal = "least_drift"``: ``dft_dominance_signal = "least_drift"`` (the shipped rule):
-  per bin and window, the dominance test reads whichever of r_id and y has the smaller
-  lower-bin content (its own normalised magnitude and that reference); the gate and the
-  amplitude test stay on r_id;
+- ``signal = "residual_or_rod"``: ``dft_dominance_signal = "residual_or_rod"`` (the shipped
+  rule): a bin passes the dominance test where it passes it on r_id or on y; the gate and
+  the amplitude test stay on r_id;
 - ``signal = "select"``: per bin and window, the frequency gate and the dominance test read
   the measured rod position y instead of r_id when y's lower-bin content (the largest
   normalised magnitude of the lower bins' partial windows, as in the dominance test) is below
@@ -67,7 +66,7 @@ class Rule(NamedTuple):
 
     dominance: float = 1.0
     dominance_confirmed: float = 0.4
-    signal: str = "least_drift"  # "r" (dft_dominance_signal "residual"), "least_drift"
+    signal: str = "residual_or_rod"  # "r" (dft_dominance_signal "residual"), "residual_or_rod"
     # (shipped) or "select"
     select_factor: float = 1.0
     neighbour: str = "gate"  # dft_neighbour_rule: "gate" (shipped) or "ratio"
@@ -153,7 +152,7 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
     span = int((n_steps - np.where(det >= 0, det, n_steps)).max()) + 1
     id_step = np.full(n_runs, -1, np.int64)
     id_bin = np.full(n_runs, -1, np.int64)
-    use_rod = rule.signal in ("select", "least_drift")
+    use_rod = rule.signal in ("select", "residual_or_rod")
     for c0 in range(0, n_runs, chunk):
         rows = np.arange(c0, min(n_runs, c0 + chunk))
         rows = rows[det[rows] >= 0]
@@ -186,11 +185,8 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
                 end[None, :] < length[:, None])
             if rule.dominance > 0.0 or use_rod:
                 below = {k: _below(sigs[k], h, ell, n, q_win, grid) for k in sigs}
-            if rule.signal == "least_drift":
+            if rule.signal == "residual_or_rod":
                 g_ok, g_above, g_near = gate["r"]
-                pick = below["y"] < below["r"]
-                o = np.where(pick, own["y"], own["r"])
-                b = np.where(pick, below["y"], below["r"])
             elif use_rod:
                 pick = below["y"] < rule.select_factor * below["r"]
                 g_ok = np.where(pick, gate["y"][0], gate["r"][0])
@@ -207,7 +203,10 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
                 confirmed = np.zeros_like(ok)
                 confirmed[:, 1:] = np.logical_or.accumulate(ok[:, :-1], axis=1)
                 lam2 = np.where(confirmed, rule.dominance_confirmed ** 2, rule.dominance ** 2)
-                ok &= o >= lam2 * b
+                if rule.signal == "residual_or_rod":
+                    ok &= (own["r"] >= lam2 * below["r"]) | (own["y"] >= lam2 * below["y"])
+                else:
+                    ok &= o >= lam2 * b
             ratio = (z["r"].real ** 2 + z["r"].imag ** 2) / thr2[ell]
             if rule.deferral > 0.0 and ell < nbins - 1:
                 # next to its lower edge a bin waits for a window end of the bin below (q odd)

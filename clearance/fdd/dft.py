@@ -128,7 +128,7 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    2 cos(2 pi lower_l (1 + delta) L_l Ts) Q_l``, does not name it at a window end that bin
    l + 1 does not share; at the next one, which it shares, the neighbour decision applies.
    For a tone at that edge the delay grows from one window of bin l (one period) to two.
-6. **Dominance signal** (``dft_dominance_signal = "least_drift"``, shipped; ``"residual"`` is
+6. **Dominance signal** (``dft_dominance_signal = "residual_or_rod"``, shipped; ``"residual"`` is
    the rule before it and the default for files without the key): the bank also runs the
    measured rod position y through the same windows and phasors (its DFT and window sums, two
    more complex sums per bin: still O(M) per sample), and the dominance test of item 3 reads,
@@ -281,9 +281,9 @@ MAX_DEFERRAL = 0.25
 #: edge the oscillation lies; module docstring).
 NEIGHBOUR_RULES = ("ratio", "gate")
 #: Selective rule: the signal the lower-bin dominance test reads (``dft_dominance_signal``):
-#: ``"residual"`` (r_id, the rule before) or ``"least_drift"`` (per window, whichever of r_id
-#: and the measured rod position y has the smaller lower-bin content; module docstring).
-DOMINANCE_SIGNALS = ("residual", "least_drift")
+#: ``"residual"`` (r_id, the rule before) or ``"residual_or_rod"`` (a bin passes if it dominates
+#: the lower bins in r_id or in the measured rod position y; module docstring).
+DOMINANCE_SIGNALS = ("residual", "residual_or_rod")
 
 
 class DftGrid(NamedTuple):
@@ -336,9 +336,9 @@ class DftGrid(NamedTuple):
         Selective rule: ``2 cos(2 pi lower_l (1 + delta) L_l Ts)``: ``P >= defer_lo Q`` puts the
         gate's frequency less than delta above the bin's lower edge (unused for the last bin).
     dominance_rod : bool
-        Selective rule: the dominance test reads, per window, whichever of r_id and the
-        measured rod position y has the smaller lower-bin content
-        (``dft_dominance_signal = "least_drift"``) instead of r_id alone; the bank then needs y.
+        Selective rule: a bin passes the dominance test if it passes it on r_id or on the
+        measured rod position y (``dft_dominance_signal = "residual_or_rod"``) instead of on
+        r_id alone; the bank then needs y.
     """
 
     freq_hz: np.ndarray
@@ -557,7 +557,7 @@ def dft_grid(
         Selective rule: the edge deferral delta in [0, :data:`MAX_DEFERRAL`] (module
         docstring); 0 (default) defers nothing.
     dominance_signal
-        Selective rule: ``"residual"`` (default) or ``"least_drift"``, the signal the
+        Selective rule: ``"residual"`` (default) or ``"residual_or_rod"``, the signal the
         dominance test reads (:data:`DOMINANCE_SIGNALS`, module docstring).
 
     Returns
@@ -570,7 +570,7 @@ def dft_grid(
                        neighbour_rule, deferral, dominance_signal)
     return _grid(n1, m, ts_s, a_id_mm, j_n, min_fill, identification == "selective",
                  gate_divisor, dominance, dominance_confirmed, neighbour_rule == "gate",
-                 deferral, dominance_signal == "least_drift")
+                 deferral, dominance_signal == "residual_or_rod")
 
 
 def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: float,
@@ -756,24 +756,21 @@ def _dominant(yr, yi, sr, si, sm, cnt, p2, grid: DftGrid, confirmed: np.ndarray,
     (B', M) bool) for every lower-frequency bin m > l whose current window is partial
     (:func:`_lower_content`), ``rho_l^2 = |Y'_l|^2 / (N_l/2)^2`` (full, mean-removed).  With
     ``rod`` (B', 3, M: the DFT sum of the rod position y, real and imaginary, and its window
-    sum; ``grid.dominance_rod``) the test reads, per bin, y's ``rho`` instead of r's where y's
-    reference is the smaller one (item 6 of the module docstring).
+    sum; ``grid.dominance_rod``) a bin also passes where the same test holds on y (item 6 of
+    the module docstring).
     """
     hn = 0.5 * grid.n_samples[None, :]
-    below = _lower_content(yr, yi, sr, si, sm, cnt, grid)
-    own = p2 / (hn * hn)
+    lam2 = np.where(confirmed, grid.dominance_confirmed * grid.dominance_confirmed,
+                    grid.dominance * grid.dominance)
+    ok = p2 / (hn * hn) >= lam2 * _lower_content(yr, yi, sr, si, sm, cnt, grid)
     if rod is not None:
         gr, gi, gs = rod[:, 0], rod[:, 1], rod[:, 2]
-        below_y = _lower_content(gr, gi, sr, si, gs, cnt, grid)
         mean = gs / grid.n_samples[None, :]
         qr = gr - mean * grid.cy_re
         qi = gi - mean * grid.cy_im
-        pick = below_y < below
-        own = np.where(pick, (qr * qr + qi * qi) / (hn * hn), own)
-        below = np.where(pick, below_y, below)
-    lam2 = np.where(confirmed, grid.dominance_confirmed * grid.dominance_confirmed,
-                    grid.dominance * grid.dominance)
-    return own >= lam2 * below
+        ok |= (qr * qr + qi * qi) / (hn * hn) >= lam2 * _lower_content(gr, gi, sr, si, gs,
+                                                                      cnt, grid)
+    return ok
 
 
 def _check_window(window: str, grid: DftGrid | None = None) -> None:
@@ -866,7 +863,7 @@ def dft_bank_update(
     _check_window(window, grid)
     b = state.active.shape[0]
     if grid.dominance_rod and rod is None:
-        raise RangeError("dft_dominance_signal = \"least_drift\" needs the rod position y "
+        raise RangeError("dft_dominance_signal = \"residual_or_rod\" needs the rod position y "
                          "in every update", key="dft_dominance_signal")
     r = np.broadcast_to(np.asarray(r, dtype=float), (b,))
     rod = None if not grid.dominance_rod else np.broadcast_to(np.asarray(rod, float), (b,))

@@ -102,8 +102,8 @@ class FddParams(NamedTuple):
         (default for files without the key) defers nothing.  See :mod:`clearance.fdd.dft`.
     dft_dominance_signal
         Selective rule only: what the lower-bin dominance test reads: ``"residual"`` (default
-        for files without the key: r_id) or ``"least_drift"`` (per window, whichever of r_id
-        and the measured rod position y has the smaller lower-bin content).  See
+        for files without the key: r_id) or ``"residual_or_rod"`` (a bin passes if it
+        dominates the lower bins in r_id or in the measured rod position y).  See
         :mod:`clearance.fdd.dft`.
     """
 

@@ -139,7 +139,7 @@ DATASETS: dict[str, tuple[str, str]] = {
                         "y_0 .. y_n where has_id is 2"),
     "has_id": ("1", "segments after the library scenario's r in residual_values: 1 for its "
                "identification residual r_id (the DFT bank's input), 2 for r_id and the "
-               "measured rod position y (read by dft_dominance_signal = \"least_drift\")"),
+               "measured rod position y (read by dft_dominance_signal = \"residual_or_rod\")"),
     "n_steps": ("1", "simulated steps per library scenario"),
     "n_f": ("1", "step of the OFC onset per library scenario"),
     "win_steps": ("1", "steps of the J_d window per library scenario"),

@@ -93,7 +93,7 @@ DFT_TABLE_ROWS = ("thr2", "selective", "lag", "gate_lo", "gate_hi", "cy_re", "cy
 #: Rows of the selective rule's per-bin state ``aux`` of :func:`_dft_update`: the gate sums P
 #: and Q, the window sum of r, the number of gate terms, this step's candidate ratio (a scratch
 #: row of the dominance test), whether one of the bin's full windows passed (the
-#: confirmation that waives the test) and, for ``dft_dominance_signal = "least_drift"``, the
+#: confirmation that waives the test) and, for ``dft_dominance_signal = "residual_or_rod"``, the
 #: DFT sum of the measured rod position y (real, imaginary; the phasor of r's) and its window sum.
 DFT_AUX_ROWS = 9
 #: Phases of one step, as timed by the profiling build (``clearance bench --profile``):
@@ -850,8 +850,8 @@ def _selective_ratio(yr, yi, c, pp, qq, sm, nt, n_win, qmin, gate_hi, gate_lo, c
 
 
 def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win, tab, aux):
-    # (dft.py: _dominant, _lower_content; with row ``dominance_rod`` the test reads y's rho
-    # where y's reference is the smaller one, aux rows 6-8)
+    # (dft.py: _dominant, _lower_content; with row ``dominance_rod`` a bin also passes on
+    # the rod position y, aux rows 6-8)
     """Lower-bin dominance (:func:`clearance.fdd.dft._dominant`), the edge deferral
     (:func:`clearance.fdd.dft._deferred`, rows ``deferral``, ``defer_lo`` of ``tab``) and the
     neighbour decision (:func:`clearance.fdd.dft._neighbours`, row ``neighbour``) over this
@@ -860,7 +860,7 @@ def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win
     Only at a step with a candidate (a full window that passed): from the lowest bin up,
     ``run`` is the largest partial-window rho^2 of the bins below m, from the bank's state
     after this update (``run_y`` the same of the rod position y, rows 6-8, with row
-    ``dominance_rod``: a candidate then reads y's rho and ``run_y`` where ``run_y < run``);
+    ``dominance_rod``: a candidate then also passes if y's rho passes against ``run_y``);
     a candidate that fails is cleared in row 4.  Row 5 remembers that a
     bin passed: it is then confirmed and its test uses lambda_c (row ``dominance_confirmed``
     of ``tab``; 0: no test).  A candidate m < M - 1 whose gate sums put its frequency less
@@ -890,15 +890,14 @@ def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win
             pi_ = yi - mean * tab[T_CY_IM, m]
             hn = 0.5 * n_win[m]
             own = (pr * pr + pi_ * pi_) / (hn * hn)
-            ref = run
-            if rod and run_y < run:
+            lim = lamc2 if aux[j, 5, m] > 0.5 else lam2
+            ok = own >= lim * run
+            if rod:
                 mean = aux[j, 8, m] / n_win[m]
                 pr = aux[j, 6, m] - mean * tab[T_CY_RE, m]
                 pi_ = aux[j, 7, m] - mean * tab[T_CY_IM, m]
-                own = (pr * pr + pi_ * pi_) / (hn * hn)
-                ref = run_y
-            lim = lamc2 if aux[j, 5, m] > 0.5 else lam2
-            if not own >= lim * ref:
+                ok = ok or (pr * pr + pi_ * pi_) / (hn * hn) >= lim * run_y
+            if not ok:
                 aux[j, 4, m] = 0.0
             aux[j, 5, m] = 1.0
         elif c < n_win[m]:

@@ -49,7 +49,7 @@ class ScalarDftBank:
     and the gate's second differences recomputed), not recursively.  ``lower_hz``,
     ``upper_hz``: the bin edges (needed by the selective rule).  ``dominance_rod``: the
     dominance test reads the stored rod positions too (``dft_dominance_signal =
-    "least_drift"``).
+    "residual_or_rod"``).
     """
 
     def __init__(self, freq_hz, n_samples, threshold_mm, min_count, ts_s, window,
@@ -184,17 +184,18 @@ class ScalarDftBank:
     def _dominant(self, m: int, y: complex, counts: list[int], lam: float) -> bool:
         """Lower-bin dominance, recomputed from the stored partial windows of the bins below
         m: ``|Y'_m|/(N_m/2) >= lam |Y'_K|/(K/2)`` for each of them with ``K < N``; with
-        ``dominance_rod`` on the rod positions instead where their largest ``|Y'_K|/(K/2)``
-        is the smaller one."""
+        ``dominance_rod`` it also passes where that holds on the rod positions."""
         own = abs(y) / (0.5 * self.n[m])
         lower = [(m2, counts[m2]) for m2 in range(m + 1, len(self.n))
                  if counts[m2] < self.n[m2]]
         ref = max((self._rho(self.history, m2, K) for m2, K in lower), default=0.0)
+        if not own < lam * ref * (1.0 - 1e-12):
+            return True
         if self.dominance_rod:
             ref_y = max((self._rho(self.rod_history, m2, K) for m2, K in lower), default=0.0)
-            if ref_y < ref:
-                own, ref = self._rho(self.rod_history, m, self.n[m]), ref_y
-        return not own < lam * ref * (1.0 - 1e-12)
+            own_y = self._rho(self.rod_history, m, self.n[m])
+            return not own_y < lam * ref_y * (1.0 - 1e-12)
+        return False
 
 
 def simulate_reference(batch: ScenarioBatch, plant: Plant, fdd: FddParams, *,

@@ -16,7 +16,7 @@ worst case, 1.29 Hz, 1.51 mm: ϑ_det 1.37 on r against the simulated 2.84; its s
 worst case identified at ϑ_det 0.83 on r, not at all in the simulation).  So every scenario
 that counts for ϑ_det stores r_id after its r, and the bank is replayed on it
 (``tests/tuning/test_library_identification.py``).  The selective rule's dominance test of
-``dft_dominance_signal = "least_drift"`` also reads the measured rod position y, so those
+``dft_dominance_signal = "residual_or_rod"`` also reads the measured rod position y, so those
 scenarios store y after r_id too (the library's ``has_id`` counts the segments after r: 1 for
 r_id, 2 for r_id and y).
 
@@ -121,7 +121,7 @@ class ResidualLibrary:
         in ``values`` (the DFT bank's input), -1 where it is not stored (then the bank is
         replayed on r: a library built before r_id was recorded).  None: none stored.
     rod_offsets : (L,) optional int64 start of each scenario's measured rod position y in
-        ``values`` (the second input of the bank's ``least_drift`` dominance test), -1 where
+        ``values`` (the second input of the bank's ``residual_or_rod`` dominance test), -1 where
         it is not stored.  None: none stored.
     """
 
@@ -195,7 +195,7 @@ class ResidualLibrary:
         return h
 
     def rod_input_offsets(self) -> np.ndarray:
-        """(L,) start of the signal the bank's ``least_drift`` dominance test reads as the
+        """(L,) start of the signal the bank's ``residual_or_rod`` dominance test reads as the
         measured rod position y: y where stored, else the bank's own input
         (:meth:`identification_offsets`), which makes that test the one on r_id alone (a
         library of synthetic residuals; the tuning runner refuses stored parts without y
@@ -789,7 +789,7 @@ def identify_offline(values: np.ndarray, offsets: np.ndarray, starts: np.ndarray
     fed r_start, r_start+1, ... exactly as in the simulator; r_m of scenario l is
     ``values[offsets[l] + m]`` (a :class:`ResidualLibrary`'s ragged residuals), its measured
     rod position y_m ``values[rod_offsets[l] + m]`` (:meth:`ResidualLibrary.rod_input_offsets`;
-    0 where ``rod_offsets`` is None or -1; read only by the ``least_drift`` dominance test).
+    0 where ``rod_offsets`` is None or -1; read only by the ``residual_or_rod`` dominance test).
     Returns
     (P, L) steps, -1 if not identified (or not started).  Pairs with the same (scenario,
     start) are computed once (in parallel).

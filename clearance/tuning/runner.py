@@ -182,7 +182,7 @@ class TuningRun:
 
         The batch is simulated in chunks of at most :data:`CHUNK_BYTES` of recorded
         residuals (the kernel's two (B, T+1) arrays of a chunk, r and r_id, and a third, the
-        rod position y, for the ``least_drift`` dominance test; :func:`chunk_bounds`), each
+        rod position y, for the ``residual_or_rod`` dominance test; :func:`chunk_bounds`), each
         chunk's runs are copied into the library's ragged buffer (r, and r_id (and y) of the
         ϑ_det scenarios; sized for the whole batch plus ``spare`` times as
         much to grow into, see :class:`LibraryBuilder`) and handed to ``stream(flat, n_steps,
@@ -193,8 +193,8 @@ class TuningRun:
 
         ts = float(self.fdd0.ts_s)
         n_all = step_counts(batch.duration_s, ts)
-        # the least_drift dominance test reads the rod position too: keep it with r_id
-        rod = getattr(self.fdd0, "dft_dominance_signal", "residual") == "least_drift"
+        # the residual_or_rod dominance test reads the rod position too: keep it with r_id
+        rod = getattr(self.fdd0, "dft_dominance_signal", "residual") == "residual_or_rod"
         hid_all = needs_id(case, role, rod=rod)
         lb = LibraryBuilder(ts, capacity=int((1.0 + spare) * float(((n_all + 1)
                                                                      * (1 + hid_all)).sum())))
@@ -314,10 +314,10 @@ class TuningRun:
         # a part stored before r_id was recorded has no has_id: its bank replays on r
         hid = (np.asarray(rd(g, "has_id"), np.int64) if self.rf.has(f"{g}/has_id")
                else np.zeros(n_steps.size, np.int64))
-        rod = getattr(self.fdd0, "dft_dominance_signal", "residual") == "least_drift"
+        rod = getattr(self.fdd0, "dft_dominance_signal", "residual") == "residual_or_rod"
         if rod and np.any(hid[needs_id(cols["case"], cols["role"]) > 0] < 2):
             raise StorageError(f"{self.rf.path}: library part {g} holds no rod positions, "
-                               "which dft_dominance_signal = \"least_drift\" reads (stored "
+                               "which dft_dominance_signal = \"residual_or_rod\" reads (stored "
                                "by another version); start again with --overwrite")
         lb = LibraryBuilder(ts, capacity=int((1.0 + spare)
                                              * float(((n_steps + 1) * (1 + hid)).sum())))

@@ -1,10 +1,10 @@
 """The dominance test's signal (``dft_dominance_signal``, :mod:`clearance.fdd.dft` item 6).
 
-With ``"least_drift"`` the lower-bin dominance test reads, per bin and window, whichever of the
-identification residual r_id and the measured rod position y has the smaller lower-bin content
-(the largest normalised magnitude of the lower bins' partial windows): under a solid OFC r_id
-carries the control law's drifting command and y the OFC, under a liquid OFC the other way
-round, and a slow OFC is in both.  Checked against the direct-sum reference
+With ``"residual_or_rod"`` a bin passes the lower-bin dominance test if it passes it on the
+identification residual r_id or on the measured rod position y (its normalised magnitude
+against the largest of the lower bins' partial windows, in the same signal): under a solid OFC
+r_id carries the control law's drifting command and y the OFC, under a liquid OFC the other
+way round, and a slow OFC is in both.  Checked against the direct-sum reference
 (:class:`clearance.simulation.reference.ScalarDftBank`) and the compiled kernel's bank, then
 for what it is for: an oscillation under a drift that only one of the two signals carries, and
 slow OFCs that both carry and that must still not be named by a higher bin.
@@ -49,14 +49,14 @@ def _drifting(n: int, seed: int = 7, per_freq: int = 4):
                                 SHIPPED])
 def test_bank_equals_direct_sum_reference_and_kernel(kw) -> None:
     """numpy bank == compiled kernel's bank == direct-sum reference, step and bin, on drifting
-    pairs (the rod signal chosen), swapped pairs (r_id chosen) and slow OFCs in both."""
+    pairs (passing on the rod signal), swapped pairs (on r_id) and slow OFCs in both."""
     n = 700
     r, y, _ = _drifting(n, per_freq=1)
     slow, f, _ = _slow_ofcs(n)
     slow = slow[::4]
     rr = np.concatenate([r, y, slow])
     yy = np.concatenate([y, r, slow + 0.1 * np.sin(2 * np.pi * 3.0 * np.arange(n) * TS)])
-    g = _grid(dominance_signal="least_drift", **kw)
+    g = _grid(dominance_signal="residual_or_rod", **kw)
     assert g.dominance_rod
     st = _same_as_reference_and_kernel(rr, g, yy)
     assert st.identified.sum() >= 12  # not vacuous
@@ -68,12 +68,12 @@ def test_bank_equals_direct_sum_reference_and_kernel(kw) -> None:
 def test_drift_on_one_signal_no_longer_defers() -> None:
     """A band tone under a drift that r_id carries and y does not: read on r_id the dominance
     test defers some of them beyond three periods (the slowest, 0.5 Hz: 3.2 periods); with
-    "least_drift" every one is named in its bin within 2.3 periods.  Swapping the signals
-    (the liquid OFC's case) gives the same identifications: the rule reads whichever is the
-    quieter."""
+    "residual_or_rod" every one is named in its bin within 2.3 periods.  Swapping the signals
+    (the liquid OFC's case) gives the same identifications here: the test passes on the
+    signal without the drift."""
     r, y, f = _drifting(1200)
     lo, hi = bin_of_frequency(_grid(), f)
-    g0, g1 = _grid(**SHIPPED), _grid(dominance_signal="least_drift", **SHIPPED)
+    g0, g1 = _grid(**SHIPPED), _grid(dominance_signal="residual_or_rod", **SHIPPED)
 
     def periods_and_right(st):
         right = st.identified & ((st.id_bin == lo) | (st.id_bin == hi))
@@ -100,7 +100,7 @@ def test_slow_ofcs_in_both_signals_keep_their_protection() -> None:
     y = r - 1.5 * t + 0.02 * A_ID * np.random.default_rng(2).standard_normal(r.shape)
     lo, hi = bin_of_frequency(_grid(), f)
     s0 = _run(r, _grid(dominance=1.0))
-    s1 = _run(r, _grid(dominance=1.0, dominance_signal="least_drift"), y)
+    s1 = _run(r, _grid(dominance=1.0, dominance_signal="residual_or_rod"), y)
     ok0 = s0.identified & ((s0.id_bin == lo) | (s0.id_bin == hi))
     ok1 = s1.identified & ((s1.id_bin == lo) | (s1.id_bin == hi))
     assert ok1[h3 == 0].all()
@@ -112,31 +112,31 @@ def test_slow_ofcs_in_both_signals_keep_their_protection() -> None:
 
 
 def test_dominance_signal_key(tmp_path) -> None:
-    """The FDD key: "residual" for files without it, "least_drift" shipped; anything else is
+    """The FDD key: "residual" for files without it, "residual_or_rod" shipped; anything else is
     one error naming the file and the key; a bank of that rule refuses updates without y."""
     assert _grid(dominance=1.0).dominance_rod is False
     assert dft_grid_from_params(load_fdd()).dominance_rod is True
     # it needs the dominance test and the selective rule
-    assert _grid(dominance_signal="least_drift").dominance_rod is False
+    assert _grid(dominance_signal="residual_or_rod").dominance_rod is False
     assert _grid(identification="paper", dominance=1.0,
-                 dominance_signal="least_drift").dominance_rod is False
+                 dominance_signal="residual_or_rod").dominance_rod is False
     with pytest.raises(RangeError, match="dft_dominance_signal"):
         _grid(dominance=1.0, dominance_signal="rod")
     from clearance.config import default_config_path
 
     text = Path(default_config_path("fdd.toml")).read_text(encoding="utf-8")
-    key = 'dft_dominance_signal = "least_drift"'
+    key = 'dft_dominance_signal = "residual_or_rod"'
     assert key in text
     p = tmp_path / "fdd.toml"
     p.write_text(text.replace(key, 'dft_dominance_signal = "least_drfit"'), encoding="utf-8")
     with pytest.raises(ConfigError) as e:
         load_fdd(p)
     msg = str(e.value)
-    assert "fdd.dft_dominance_signal" in msg and str(p) in msg and "least_drift" in msg
+    assert "fdd.dft_dominance_signal" in msg and str(p) in msg and "residual_or_rod" in msg
     p.write_text("\n".join(ln for ln in text.splitlines()
                            if not ln.startswith("dft_dominance_signal")), encoding="utf-8")
     assert load_fdd(p).dft_dominance_signal == "residual"
-    g = _grid(dominance=1.0, dominance_signal="least_drift")
+    g = _grid(dominance=1.0, dominance_signal="residual_or_rod")
     st = dft_bank_init(2, g)
     with pytest.raises(RangeError, match="dft_dominance_signal"):
         dft_bank_update(st, np.zeros(2), np.ones(2, bool), 0, g)

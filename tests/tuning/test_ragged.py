@@ -292,12 +292,12 @@ def test_stored_residuals_stream_and_read_back(tmp_path, monkeypatch):
 
     camp = tiny_tuning(tmp_path, grow_every=2)
     # files written before the ragged layout held no rod positions, which the shipped
-    # dominance test (dft_dominance_signal = "least_drift") reads and whose absence the
+    # dominance test (dft_dominance_signal = "residual_or_rod") reads and whose absence the
     # resume refuses; so this campaign's FDD reads r_id alone
     from clearance.config import default_config_path
 
     shipped = default_config_path("fdd.toml").read_text(encoding="utf-8")
-    key = 'dft_dominance_signal = "least_drift"'
+    key = 'dft_dominance_signal = "residual_or_rod"'
     assert key in shipped
     (tmp_path / "fdd-r.toml").write_text(
         shipped.replace(key, 'dft_dominance_signal = "residual"'), encoding="utf-8")
