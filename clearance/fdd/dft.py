@@ -128,26 +128,29 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    2 cos(2 pi lower_l (1 + delta) L_l Ts) Q_l``, does not name it at a window end that bin
    l + 1 does not share; at the next one, which it shares, the neighbour decision applies.
    For a tone at that edge the delay grows from one window of bin l (one period) to two.
-6. **Dominance signal** (``dft_dominance_signal = "residual_or_rod"``, shipped; ``"residual"`` is
-   the rule before it and the default for files without the key): the bank also runs the
+6. **Dominance signal** (``dft_dominance_signal = "residual_or_rod"``, shipped; ``"residual"``
+   is the rule before it and the default for files without the key): the bank also runs the
    measured rod position y through the same windows and phasors (its DFT and window sums, two
-   more complex sums per bin: still O(M) per sample), and the dominance test of item 3 reads,
-   per bin and window end, whichever of r_id and y has the smaller reference (the largest
-   ``rho_m`` of the lower bins' partial windows) -- its own ``rho_l`` and that reference.  The
-   amplitude test and the gate stay on r_id.  Why: under a solid OFC the rod follows the OFC,
-   not the command, so r_id = y - (model of the command) carries the control law's command
-   running away from the rod (in the cruise clearance's solid band worst case u went from -6
-   to +17 mm in 14 s while y stayed within -7.5..-4.8 mm), and the lower bins' partial windows
-   of r_id see that drift and defer the right bin; y carries the OFC alone.  Under a liquid OFC
-   r_id is the clean one and y carries the command.  A slow OFC is in both, so the test still
-   defers a higher bin for it.  Replayed on the recorded runs of
+   more complex sums per bin: still O(M) per sample), and a bin passes the dominance test of
+   item 3 if it passes it on r_id *or* on y (its ``rho_l`` against the largest ``rho_m`` of
+   the lower bins' partial windows, both of the same signal).  The amplitude test and the gate
+   stay on r_id.  Why: under a solid OFC the rod follows the OFC, not the command, so r_id =
+   y - (model of the command) carries the control law's command running away from the rod
+   (in the cruise clearance's solid band worst case u went from -6 to +17 mm in 14 s while y
+   stayed within -7.5..-4.8 mm), and the lower bins' partial windows of r_id see that drift and
+   defer the right bin, while y carries the OFC alone; under a liquid OFC r_id is the clean
+   one and y carries the command.  A slow OFC is in both signals, so the test still defers a
+   higher bin for it in both.  Replayed on the recorded runs of
    ``scripts/identification_replay.py`` (the cruise band, level flight, light or moderate
-   turbulence, J_th 0.71, the rule with items 4 and 5; late / worst theta_det / wrong bin):
-   3000 solid runs at 1-1.2 A_req(f) (seed 11) 0.60 % / 1.441 / 1.00 % on r_id, 0 / 0.917 /
-   0.63 % with this signal; 4000 solid runs at 1-3 A_req(f) (seed 21) 0.35 % / 1.449 / 0.47 %
-   against 0 / 0.913 / 0.35 %; 3000 liquid runs (seed 12) 0 / 0.903 / 0 against 0 / 0.929 / 0.
-   Reading y for the gate too (where it is the quieter signal) named more liquid OFCs in a
-   wrong bin (0.23-1.23 % instead of 0, the same replay), so the gate stays on r_id.
+   turbulence, J_th 0.71, with items 4 and 5; late / worst theta_det / wrong bin): 3000 solid
+   runs at 1-1.2 A_req(f) (seed 11) 0.60 % / 1.441 / 1.00 % on r_id alone, 0 / 0.906 / 0.90 %
+   on r_id or y; 3000 liquid runs (seed 12) 0 / 0.903 / 0 either way.  Two variants measured
+   and not shipped: the test on whichever signal has the smaller lower-bin content (solid
+   0 / 0.917 / 0.63 % in that replay, but in the cruise clearance it made liquid worst cases
+   late: liquid 0.5 Hz theta_det 0.603 -> 1.137, 7 Hz 0.630 -> 1.097, the band 0.614 ->
+   1.069, replayed on those worst cases: there y, read for its smaller lower-bin content,
+   failed the test that r_id passed), and the gate on y as well (0.23-1.23 % of the liquid runs
+   named in a wrong bin instead of 0).
 
 Measured with both on fresh closed-loop runs of the cruise band (10 000 per kind, A in
 [1, 1.2] A_req(f), J_th 0.71: ``python scripts/solid_identification_study.py --kind liquid
