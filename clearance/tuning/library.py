@@ -154,22 +154,16 @@ class ResidualLibrary:
         if off.size and (off.min() < 0 or int((off + n).max()) + 1 > v.size
                          or n.min() < 0):
             raise ValueError("library offsets/n_steps reach outside its values")
-        if self.id_offsets is not None:
-            io = np.asarray(self.id_offsets, np.int64)
+        for name in ("id_offsets", "rod_offsets"):  # the segments after r (-1: none)
+            if getattr(self, name) is None:
+                continue
+            io = np.asarray(getattr(self, name), np.int64)
             if io.shape != off.shape:
-                raise ValueError(f"library id_offsets {io.shape} must match offsets {off.shape}")
+                raise ValueError(f"library {name} {io.shape} must match offsets {off.shape}")
             has = io >= 0
             if has.any() and int((io + n)[has].max()) + 1 > v.size:
-                raise ValueError("library id_offsets/n_steps reach outside its values")
-            object.__setattr__(self, "id_offsets", io)
-        if self.rod_offsets is not None:
-            ro = np.asarray(self.rod_offsets, np.int64)
-            if ro.shape != off.shape:
-                raise ValueError(f"library rod_offsets {ro.shape} must match offsets {off.shape}")
-            has = ro >= 0
-            if has.any() and int((ro + n)[has].max()) + 1 > v.size:
-                raise ValueError("library rod_offsets/n_steps reach outside its values")
-            object.__setattr__(self, "rod_offsets", ro)
+                raise ValueError(f"library {name}/n_steps reach outside its values")
+            object.__setattr__(self, name, io)
         object.__setattr__(self, "values", v)
         object.__setattr__(self, "offsets", off)
         object.__setattr__(self, "n_steps", n)
