@@ -850,8 +850,6 @@ def _selective_ratio(yr, yi, c, pp, qq, sm, nt, n_win, qmin, gate_hi, gate_lo, c
 
 
 def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win, tab, aux):
-    # (dft.py: _dominant, _lower_content; with row ``dominance_rod`` a bin also passes on
-    # the rod position y, aux rows 6-8)
     """Lower-bin dominance (:func:`clearance.fdd.dft._dominant`), the edge deferral
     (:func:`clearance.fdd.dft._deferred`, rows ``deferral``, ``defer_lo`` of ``tab``) and the
     neighbour decision (:func:`clearance.fdd.dft._neighbours`, row ``neighbour``) over this
