@@ -350,3 +350,42 @@ def test_stored_residuals_stream_and_read_back(tmp_path, monkeypatch):
     ta, tb = dict(info_ref["tuning"]), dict(info["tuning"])
     ta.pop("speedup"), tb.pop("speedup")
     assert ta == tb
+
+
+def test_resume_refuses_stored_parts_without_rod_positions(tmp_path, monkeypatch, capsys):
+    """The shipped rule (dft_dominance_signal = "residual_or_rod") replays the DFT bank on
+    r_id and the rod position y: a stored library part that holds r_id but no y (written by a
+    version that did not record it) cannot be replayed, and resuming on it is one line naming
+    the file and the part, exit 2 -- never a library silently replayed on r_id alone."""
+    from clearance import campaign as C
+    from clearance.cli import main
+    from tests.tuning.test_tuning_campaign import _run, tiny_tuning
+
+    camp = tiny_tuning(tmp_path, grow_every=2)
+    camp.write_text(camp.read_text().replace("[tuning]\n", "[tuning]\nstore_residuals = true\n"),
+                    encoding="utf-8")
+    orig = C.run_criterion
+
+    def stop(rf, campaign, cc, *a, **k):
+        if campaign.name.endswith("iteration-1") and cc.name == "J_d":
+            raise KeyboardInterrupt
+        return orig(rf, campaign, cc, *a, **k)
+
+    out = tmp_path / "stored.h5"
+    monkeypatch.setattr(C, "run_criterion", stop)
+    with pytest.raises(KeyboardInterrupt):
+        _run(camp, out)
+    monkeypatch.setattr(C, "run_criterion", orig)
+    with h5py.File(out, "a") as f:
+        g = f["tuning/library/sample"]
+        hid = g["has_id"][()]
+        assert (hid == 2).any()  # this rule stores y after r_id
+        # as an older version stored it: r_id only (the values are not read before the check)
+        g["has_id"][...] = np.minimum(hid, 1)
+    assert main(["run", str(camp), "-o", str(out), "--resume", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    line = [ln for ln in err.splitlines() if "holds no rod positions" in ln]
+    assert len(line) == 1, err  # the resume's progress lines ("resuming ...") and this one
+    assert str(out) in line[0] and "tuning/library/sample" in line[0]
+    assert "--overwrite" in line[0]
