@@ -23,6 +23,13 @@ Variants (:class:`Rule`):
 - ``signal = "residual_or_rod"``: ``dft_dominance_signal = "residual_or_rod"`` (the shipped
   rule): a bin passes the dominance test where it passes it on r_id or on y; the gate and
   the amplitude test stay on r_id;
+- ``gate = "residual_or_rod"`` (with ``signal = "residual_or_rod"``): the frequency gate
+  passes where it passes on r_id or on y (the neighbour and deferral decisions then read the
+  signal whose gate passed, r_id first).  Tried on 2026-12-24 and rejected: over 3000 solid
+  runs (``--kind solid --n 3000 --seed 61``) it removed the late runs (0.03 % -> 0, worst
+  theta_det 1.024 -> 0.899, wrong bins 0.70 % -> 0.47 %), but over 3000 liquid runs
+  (``--kind liquid --seed 62``) it named 0.83 % in a wrong bin against 0.03 %: a liquid OFC's
+  y carries the loop's rod motion too, whose gate opens in a neighbour bin of the tone;
 - ``signal = "select"``: per bin and window, the frequency gate and the dominance test read
   the measured rod position y instead of r_id when y's lower-bin content (the largest
   normalised magnitude of the lower bins' partial windows, as in the dominance test) is below
@@ -33,6 +40,15 @@ Variants (:class:`Rule`):
 
     python scripts/identification_replay.py [--kind solid] [--n 3000] [--seed 11]
         [--spread 0.2] [--threshold 0.71] [--traces FILE.npz] [--select 0.05 0.5 1]
+    python scripts/identification_replay.py --scenario WC.toml [--windows 8]
+
+With ``--scenario`` (e.g. a worst case written by ``clearance export-scenario``, simulated
+with the FDD and plant files its ``[files]`` table names, to its full duration) it prints,
+for every bin and each of its first windows after the alarm, what the shipped rule's tests
+see at that window end: the amplitude test's ratio |Y'|^2 / J_th,freq^2 (passes above 1),
+the gate's frequency estimate from P/Q (``arccos(P/(2Q)) / (2 pi L Ts)``; the gate passes
+inside the bin's edges, widened by 2 % at shared edges) and the dominance test's
+rho_l^2 against the largest rho_m^2 of the lower bins' partial windows, on r_id and on y.
 
 The runs are those of ``scripts/solid_identification_study.py`` (the cruise band class in
 level flight, light or moderate turbulence, amplitude in [1, 1 + spread] A_req(f)); with
@@ -71,6 +87,7 @@ class Rule(NamedTuple):
     select_factor: float = 1.0
     neighbour: str = "gate"  # dft_neighbour_rule: "gate" (shipped) or "ratio"
     deferral: float = 0.05  # dft_edge_deferral delta (0: none)
+    gate: str = "residual"  # the gate's signal: "residual" (shipped) or "residual_or_rod"
 
 
 #: The shipped rule.
@@ -185,7 +202,12 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
                 end[None, :] < length[:, None])
             if rule.dominance > 0.0 or use_rod:
                 below = {k: _below(sigs[k], h, ell, n, q_win, grid) for k in sigs}
-            if rule.signal == "residual_or_rod":
+            if rule.signal == "residual_or_rod" and rule.gate == "residual_or_rod":
+                gr, gy = gate["r"], gate["y"]
+                g_ok = gr[0] | gy[0]
+                g_above = np.where(gr[0], gr[1], gy[1])
+                g_near = np.where(gr[0], gr[2], gy[2])
+            elif rule.signal == "residual_or_rod":
                 g_ok, g_above, g_near = gate["r"]
             elif use_rod:
                 pick = below["y"] < rule.select_factor * below["r"]
@@ -256,13 +278,80 @@ def summary(tr: dict, grid: DftGrid, id_step: np.ndarray, id_bin: np.ndarray) ->
                 wrong=float(np.mean(~right)))
 
 
+def windows(path: Path, n_windows: int = 8) -> None:
+    """Print the tests of the shipped rule at each window end of one scenario (module
+    docstring, ``--scenario``)."""
+    import dataclasses
+
+    from clearance.simulation.scenario import ScenarioBatch, load_scenario
+
+    sc = load_scenario(path)
+    sc = dataclasses.replace(sc, run={**sc.run, "stop_at_identification": False})
+    fdd = load_fdd(sc.config_path("fdd"))
+    grid = dft_grid_from_params(fdd)
+    res = simulate(ScenarioBatch.from_scenarios([sc]), load_plant(sc.config_path("plant")),
+                   fdd, record_residuals=True, record_rod=True)
+    ts = fdd.ts_s
+    print(f"{path}: OFC {sc.fault.get('kind')} {float(sc.fault.get('frequency_hz', 0)):g} Hz, "
+          f"t_f {res.t_fault_s[0]:.2f} s, alarm {res.t_detect_s[0]:.2f} s, identified "
+          f"{res.t_identify_s[0]:.2f} s in bin {int(res.id_bin[0])}, theta_det "
+          f"{res.theta_det[0]:.3f} (t_detec {res.t_detec_s[0]:.3f} s)")
+    if not np.isfinite(res.t_detect_s[0]):
+        return
+    det = int(round(res.t_detect_s[0] / ts))
+    h = int(5 * grid.lag.max()) + 1
+    sig = {k: np.concatenate([np.zeros(h), np.asarray(v, float)[0, det:]])
+           for k, v in (("r", res.residuals_id), ("y", res.rod_measured))}
+    span = sig["r"].size - h
+    thr2 = grid.threshold_mm ** 2
+    for ell in range(len(grid.freq_hz)):
+        n, lag = int(grid.n_samples[ell]), int(grid.lag[ell])
+        q_win = min(span // n, n_windows)
+        if q_win == 0:
+            continue
+        w = 2.0 * np.pi * grid.freq_hz[ell] * ts
+        own, below = {}, {}
+        for k, v in sig.items():
+            z = _window_dft(v[h:h + q_win * n].reshape(1, q_win, n), w)[0]
+            own[k] = (z.real ** 2 + z.imag ** 2) / (n / 2) ** 2
+            below[k] = _below(v[None, :], h, ell, n, q_win, grid)[0]
+            if k == "r":
+                amp = (z.real ** 2 + z.imag ** 2) / thr2[ell]
+        c = np.cumsum(sig["r"])
+        k = np.arange(q_win * n)
+
+        def box(i, c=c, lag=lag):
+            return c[h + i] - c[h + i - lag]
+
+        e0 = box(k) - 2.0 * box(k - lag) + box(k - 2 * lag)
+        e1 = box(k - lag) - 2.0 * box(k - 2 * lag) + box(k - 3 * lag)
+        e2 = box(k - 2 * lag) - 2.0 * box(k - 3 * lag) + box(k - 4 * lag)
+        on = k >= 5 * lag
+        pp = np.where(on, e1 * (e0 + e2), 0.0).reshape(q_win, n).sum(-1)
+        qq = np.where(on, e1 * e1, 0.0).reshape(q_win, n).sum(-1)
+        f_gate = np.arccos(np.clip(pp / np.maximum(qq, 1e-300) / 2.0, -1.0, 1.0)) / (
+            2.0 * np.pi * lag * ts)
+        print(f"bin {ell}: {grid.freq_hz[ell]:g} Hz [{grid.lower_hz[ell]:g}, "
+              f"{grid.upper_hz[ell]:g}], N = {n}")
+        for q in range(q_win):
+            print(f"  window {q} ends {(det + (q + 1) * n - 1) * ts:6.2f} s: amplitude "
+                  f"{amp[q]:6.3f}  gate {f_gate[q]:7.4f} Hz  dominance r_id {own['r'][q]:.3f}"
+                  f" / {below['r'][q]:.3f}  y {own['y'][q]:.3f} / {below['y'][q]:.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     class_arguments(ap, 0.7100)
     ap.add_argument("--traces", type=Path, help="npz file of recorded runs (made if missing)")
     ap.add_argument("--select", type=float, nargs="*", default=[0.05, 0.5, 1.0],
                     help="select_factor values of the rod-selecting variant")
+    ap.add_argument("--scenario", type=Path,
+                    help="print the rule's tests at each window end of this scenario")
+    ap.add_argument("--windows", type=int, default=8, help="windows per bin (--scenario)")
     a = ap.parse_args()
+    if a.scenario is not None:
+        windows(a.scenario, a.windows)
+        return
     fdd = load_fdd()._replace(threshold=a.threshold)
     grid = dft_grid_from_params(fdd)
     if a.traces is not None and a.traces.exists():
@@ -276,6 +365,7 @@ def main() -> None:
           f"A_req(f), J_th = {a.threshold:.6g}")
     rules = {"shipped rule": SHIPPED,
              "dominance on r_id alone": Rule(signal="r"),
+             "gate on r_id or y": Rule(gate="residual_or_rod"),
              "no edge deferral": Rule(deferral=0.0),
              "neighbours by ratio": Rule(signal="r", neighbour="ratio", deferral=0.0),
              "no dominance test": Rule(0.0, 0.0, signal="r")}

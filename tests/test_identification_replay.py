@@ -58,3 +58,31 @@ def test_replay_is_not_blind_to_the_rule(runs):
     tr = traces["solid", "shipped"]
     step, b = replay_mod.replay(tr, grid, replay_mod.Rule(0.0, 0.0))
     assert ((step != tr["id_step"]) | (b != tr["id_bin"])).any()
+
+
+@pytest.mark.parametrize("name", ["solid-1p5hz.toml", "liquid-0p5hz.toml"])
+def test_window_table_shows_the_window_that_identified(name, capsys):
+    """``--scenario``: the printed window ends line up with the bank's windows: the window of
+    the identified bin that ends at the identification step passes the amplitude test and its
+    gate reads a frequency inside the bin (widened by the 2 % of a shared edge)."""
+    import re
+
+    from clearance.config import CHECKOUT
+
+    replay_mod.windows(CHECKOUT / "configs" / "scenarios" / name, n_windows=64)
+    out = capsys.readouterr().out.splitlines()
+    head = re.search(r"identified ([\d.]+) s in bin (\d+)", out[0])
+    assert head, out[0]
+    t_id, b = float(head.group(1)), int(head.group(2))
+    grid = dft_grid_from_params(load_fdd())
+    start = out.index(next(ln for ln in out if ln.startswith(f"bin {b}:")))
+    rows = []
+    for ln in out[start + 1:]:
+        if not ln.startswith("  window"):
+            break
+        rows.append(ln)
+    row = next(ln for ln in rows if f"ends {t_id:6.2f} s" in ln)
+    amp = float(re.search(r"amplitude\s+([\d.]+)", row).group(1))
+    f_gate = float(re.search(r"gate\s+([\d.]+) Hz", row).group(1))
+    assert amp > 1.0
+    assert 0.98 * grid.lower_hz[b] <= f_gate <= 1.02 * grid.upper_hz[b], row

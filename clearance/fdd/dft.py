@@ -150,7 +150,10 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    late: liquid 0.5 Hz theta_det 0.603 -> 1.137, 7 Hz 0.630 -> 1.097, the band 0.614 ->
    1.069, replayed on those worst cases: there y, read for its smaller lower-bin content,
    failed the test that r_id passed), and the gate on y as well (0.23-1.23 % of the liquid runs
-   named in a wrong bin instead of 0).
+   named in a wrong bin instead of 0); with the shipped rule, a gate that passes on r_id or
+   on y (``Rule(gate="residual_or_rod")`` of the replay) names 0.83 % of 3000 liquid runs
+   (seed 62) in a wrong bin against 0.03 %, though it removes the solid late runs (seed 61:
+   0.03 % -> 0).
 
 Measured with both on fresh closed-loop runs of the cruise band (10 000 per kind, A in
 [1, 1.2] A_req(f), J_th 0.71: ``python scripts/solid_identification_study.py --kind liquid
