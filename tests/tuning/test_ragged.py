@@ -287,8 +287,11 @@ def test_stored_residuals_stream_and_read_back(tmp_path, monkeypatch):
     chunk (ragged: Σ (n_steps + 1) values, with units), and a run interrupted in its second
     verification and resumed reads them back into the library: the same tuning as an
     uninterrupted run without stored residuals."""
-    from clearance import campaign as C
-    from tests.tuning.test_tuning_campaign import _run, tiny_tuning
+    from tests.tuning.test_tuning_campaign import (
+        _run,
+        interrupted_in_second_verification,
+        tiny_tuning,
+    )
 
     camp = tiny_tuning(tmp_path, grow_every=2)
     # files written before the ragged layout held no rod positions, which the shipped
@@ -309,18 +312,8 @@ def test_stored_residuals_stream_and_read_back(tmp_path, monkeypatch):
     camp_s = tmp_path / "ts.toml"
     camp_s.write_text(camp.read_text().replace("[tuning]\n", "[tuning]\nstore_residuals = true\n"),
                       encoding="utf-8")
-    orig = C.run_criterion
-
-    def stop(rf, campaign, cc, *a, **k):
-        if campaign.name.endswith("iteration-1") and cc.name == "J_d":
-            raise KeyboardInterrupt
-        return orig(rf, campaign, cc, *a, **k)
-
     out = tmp_path / "stored.h5"
-    monkeypatch.setattr(C, "run_criterion", stop)
-    with pytest.raises(KeyboardInterrupt):
-        _run(camp_s, out)
-    monkeypatch.setattr(C, "run_criterion", orig)
+    interrupted_in_second_verification(camp_s, out, monkeypatch)
     with h5py.File(out, "r") as f:
         parts = list(f["tuning/library"])
         assert len(parts) >= 2
@@ -357,25 +350,14 @@ def test_resume_refuses_stored_parts_without_rod_positions(tmp_path, monkeypatch
     r_id and the rod position y: a stored library part that holds r_id but no y (written by a
     version that did not record it) cannot be replayed, and resuming on it is one line naming
     the file and the part, exit 2 -- never a library silently replayed on r_id alone."""
-    from clearance import campaign as C
     from clearance.cli import main
-    from tests.tuning.test_tuning_campaign import _run, tiny_tuning
+    from tests.tuning.test_tuning_campaign import interrupted_in_second_verification, tiny_tuning
 
     camp = tiny_tuning(tmp_path, grow_every=2)
     camp.write_text(camp.read_text().replace("[tuning]\n", "[tuning]\nstore_residuals = true\n"),
                     encoding="utf-8")
-    orig = C.run_criterion
-
-    def stop(rf, campaign, cc, *a, **k):
-        if campaign.name.endswith("iteration-1") and cc.name == "J_d":
-            raise KeyboardInterrupt
-        return orig(rf, campaign, cc, *a, **k)
-
     out = tmp_path / "stored.h5"
-    monkeypatch.setattr(C, "run_criterion", stop)
-    with pytest.raises(KeyboardInterrupt):
-        _run(camp, out)
-    monkeypatch.setattr(C, "run_criterion", orig)
+    interrupted_in_second_verification(camp, out, monkeypatch)
     with h5py.File(out, "a") as f:
         g = f["tuning/library/sample"]
         hid = g["has_id"][()]

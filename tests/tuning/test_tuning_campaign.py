@@ -67,6 +67,26 @@ def _run(camp: Path, out: Path, log: Path | None = None, **kw):
         return run_tuning(load_tuning_campaign(camp), out, quiet=True, stream=f, **kw)
 
 
+def interrupted_in_second_verification(camp: Path, out: Path, monkeypatch) -> int:
+    """Run ``camp`` into ``out`` and stop it with a Ctrl-C (KeyboardInterrupt) where the
+    second verification (iteration 1) starts its J_d criterion; returns the interrupts
+    raised (1)."""
+    orig = C.run_criterion
+    calls = {"n": 0}
+
+    def stop(rf, campaign, cc, *a, **k):
+        if campaign.name.endswith("iteration-1") and cc.name == "J_d":
+            calls["n"] += 1
+            raise KeyboardInterrupt
+        return orig(rf, campaign, cc, *a, **k)
+
+    monkeypatch.setattr(C, "run_criterion", stop)
+    with pytest.raises(KeyboardInterrupt):
+        _run(camp, out)
+    monkeypatch.setattr(C, "run_criterion", orig)
+    return calls["n"]
+
+
 @pytest.fixture(scope="module")
 def optimistic(tmp_path_factory):
     """A tuning whose library holds one fault-free scenario (the J_f worst case withheld)
@@ -218,21 +238,9 @@ def test_resume_after_interrupt(tmp_path, monkeypatch):
     ref = tmp_path / "ref.h5"
     info_ref = _run(camp, ref)
     assert info_ref["tuning"]["iterations"] >= 2
-    calls = {"n": 0}
-    orig = C.run_criterion
-
-    def stop(rf, campaign, cc, *a, **k):
-        if campaign.name.endswith("iteration-1") and cc.name == "J_d":
-            calls["n"] += 1
-            raise KeyboardInterrupt
-        return orig(rf, campaign, cc, *a, **k)
-
     out = tmp_path / "cut.h5"
-    monkeypatch.setattr(C, "run_criterion", stop)
-    with pytest.raises(KeyboardInterrupt):
-        _run(camp, out)
-    monkeypatch.setattr(C, "run_criterion", orig)
-    assert calls["n"] == 1 and inspect_results(out)["status"] == "running"
+    assert interrupted_in_second_verification(camp, out, monkeypatch) == 1
+    assert inspect_results(out)["status"] == "running"
     info = _run(camp, out, resume=True)
     a, b = _datasets(ref), _datasets(out)
     assert set(a) == set(b)
