@@ -115,11 +115,9 @@ def _window_dft(seg: np.ndarray, w: float) -> np.ndarray:
     return x @ np.exp(-1j * w * np.arange(seg.shape[-1]))
 
 
-def _gate(c: np.ndarray, h: int, q_win: int, n: int, lag: int, grid: DftGrid, ell: int,
-          deferral: float = 0.0):
-    """The frequency gate of bin ``ell`` over its windows: True where it passes, and True
-    where its frequency lies above the bin's upper edge (the neighbour rule) or less than
-    the deferral above its lower edge, all (B', Q).
+def _gate_sums(c: np.ndarray, h: int, q_win: int, n: int, lag: int):
+    """The gate's sums P and Q over each window and their number of terms, (B', Q), (B', Q),
+    (1, Q).
 
     ``c`` (B', h + J) holds the running sums of the signal, aligned so that ``c[:, h + k]`` is
     the sum of samples 0..k since the bank start (k < 0: zero); terms k >= 5 L only."""
@@ -134,7 +132,15 @@ def _gate(c: np.ndarray, h: int, q_win: int, n: int, lag: int, grid: DftGrid, el
     on = k >= 5 * lag
     pp = np.where(on, e1 * (e0 + e2), 0.0).reshape(-1, q_win, n).sum(-1)
     qq = np.where(on, e1 * e1, 0.0).reshape(-1, q_win, n).sum(-1)
-    nt = on.reshape(q_win, n).sum(-1)[None, :]
+    return pp, qq, on.reshape(q_win, n).sum(-1)[None, :]
+
+
+def _gate(c: np.ndarray, h: int, q_win: int, n: int, lag: int, grid: DftGrid, ell: int,
+          deferral: float = 0.0):
+    """The frequency gate of bin ``ell`` over its windows: True where it passes, and True
+    where its frequency lies above the bin's upper edge (the neighbour rule) or less than
+    the deferral above its lower edge, all (B', Q); ``c`` as in :func:`_gate_sums`."""
+    pp, qq, nt = _gate_sums(c, h, q_win, n, lag)
     return ((qq > grid.gate_qmin[ell] * nt) & (nt > 0) & (pp >= grid.gate_hi[ell] * qq)
             & (pp <= grid.gate_lo[ell] * qq)), pp < grid.edge_hi[ell] * qq, pp >= 2.0 * np.cos(
         2.0 * np.pi * grid.lower_hz[ell] * (1.0 + deferral) * lag * grid.ts_s) * qq
@@ -317,18 +323,8 @@ def windows(path: Path, n_windows: int = 8) -> None:
             below[k] = _below(v[None, :], h, ell, n, q_win, grid)[0]
             if k == "r":
                 amp = (z.real ** 2 + z.imag ** 2) / thr2[ell]
-        c = np.cumsum(sig["r"])
-        k = np.arange(q_win * n)
-
-        def box(i, c=c, lag=lag):
-            return c[h + i] - c[h + i - lag]
-
-        e0 = box(k) - 2.0 * box(k - lag) + box(k - 2 * lag)
-        e1 = box(k - lag) - 2.0 * box(k - 2 * lag) + box(k - 3 * lag)
-        e2 = box(k - 2 * lag) - 2.0 * box(k - 3 * lag) + box(k - 4 * lag)
-        on = k >= 5 * lag
-        pp = np.where(on, e1 * (e0 + e2), 0.0).reshape(q_win, n).sum(-1)
-        qq = np.where(on, e1 * e1, 0.0).reshape(q_win, n).sum(-1)
+        pp, qq, _ = _gate_sums(np.cumsum(sig["r"])[None, :], h, q_win, n, lag)
+        pp, qq = pp[0], qq[0]
         f_gate = np.arccos(np.clip(pp / np.maximum(qq, 1e-300) / 2.0, -1.0, 1.0)) / (
             2.0 * np.pi * lag * ts)
         print(f"bin {ell}: {grid.freq_hz[ell]:g} Hz [{grid.lower_hz[ell]:g}, "
