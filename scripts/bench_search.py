@@ -341,7 +341,7 @@ def main(argv: list[str] | None = None) -> int:
     from clearance.search.parallel import BatchRunner
 
     camp = load_campaign(a.campaign)
-    from clearance.campaign import SearchConfig, parse_searches
+    from clearance.campaign import SearchConfig, parse_searches, search_box
     from clearance.config import load_toml
 
     tables = parse_searches(load_toml(a.campaign).get("search", {}), a.campaign)
@@ -382,7 +382,11 @@ def main(argv: list[str] | None = None) -> int:
                       and (not a.searches or s.name in a.searches)]
             for name in a.searches or []:  # any [search.NAME] of the file, on this criterion
                 if name in tables and name not in [s.name for s in chosen]:
-                    chosen.append(SearchConfig(name, tables[name][0], dict(tables[name][1])))
+                    opts = dict(tables[name][1])
+                    if "bounds" in opts:  # the search's own box, as the campaign checks it
+                        opts["bounds"] = search_box(c.space, opts["bounds"], a.campaign,
+                                                    f"search.{name}.bounds", c.name)
+                    chosen.append(SearchConfig(name, tables[name][0], opts))
             for s in chosen:
                 for k in range(a.seeds):
                     seed = int(np.random.SeedSequence(
@@ -392,6 +396,7 @@ def main(argv: list[str] | None = None) -> int:
                     # campaign's sensor_noise = false search
                     cs = c.without_sensor_noise() if a.search_noise_off else c
                     prob = BenchProblem(cs, CriterionEvaluator(cs, camp.plant, fdd, runner))
+                    prob.xl, prob.xu = s.box(c.space)  # a [search.NAME] table's bounds
                     t0 = time.perf_counter()
                     o = run_search(s.method, prob, _scaled(s.method, s.options, a.scale), seed)
                     vals = [v for _, v in prob.trace]

@@ -30,6 +30,16 @@ Variants (:class:`Rule`):
   theta_det 1.024 -> 0.899, wrong bins 0.70 % -> 0.47 %), but over 3000 liquid runs
   (``--kind liquid --seed 62``) it named 0.83 % in a wrong bin against 0.03 %: a liquid OFC's
   y carries the loop's rod motion too, whose gate opens in a neighbour bin of the tone;
+- ``gate_order`` (2 shipped), ``gate_divisor`` (``dft_gate_divisor``, 6 shipped): the gate's
+  difference order and lag ``L = round(N / gate_divisor)``; order 3 differences the boxed
+  signal once more (``b_k - 3 b_{k-L} + 3 b_{k-2L} - b_{k-3L}``: a quadratic drift gives 0,
+  a sinusoid still ``P/Q = 2 cos(2 pi f L Ts)``) and needs taps 6 L back, so it takes the
+  lag N/8 (a quarter of a first window keeps gate terms, against N/6 with order 2 and lag N/6);
+  its energy floor carries the extra factor of the filter's gain at the lower edge.  Tried
+  on 2026-12-24 and rejected (the same 3000-run recordings as the line above, shipped rule
+  otherwise; late / worst theta_det / wrong bin): solid order 3 with N/8 0.53 % / 1.873 /
+  2.03 % and order 2 with N/8 0.03 % / 1.024 / 1.23 % against the shipped 0.03 % / 1.024 /
+  0.70 %; liquid 0.23 % / 1.425 / 1.13 % and 0 / 0.906 / 0.03 % against 0 / 0.906 / 0.03 %;
 - ``signal = "select"``: per bin and window, the frequency gate and the dominance test read
   the measured rod position y instead of r_id when y's lower-bin content (the largest
   normalised magnitude of the lower bins' partial windows, as in the dominance test) is below
@@ -88,6 +98,8 @@ class Rule(NamedTuple):
     neighbour: str = "gate"  # dft_neighbour_rule: "gate" (shipped) or "ratio"
     deferral: float = 0.05  # dft_edge_deferral delta (0: none)
     gate: str = "residual"  # the gate's signal: "residual" (shipped) or "residual_or_rod"
+    gate_order: int = 2  # the gate's difference order: 2 (shipped) or 3
+    gate_divisor: float = 6.0  # dft_gate_divisor: the gate's lag round(N / divisor)
 
 
 #: The shipped rule.
@@ -115,33 +127,47 @@ def _window_dft(seg: np.ndarray, w: float) -> np.ndarray:
     return x @ np.exp(-1j * w * np.arange(seg.shape[-1]))
 
 
-def _gate_sums(c: np.ndarray, h: int, q_win: int, n: int, lag: int):
+#: The gate's difference at lag L of the boxed signal b, per order: e_k = sum_i a_i b_{k-iL}.
+_DIFFERENCE = {2: (1.0, -2.0, 1.0), 3: (1.0, -3.0, 3.0, -1.0)}
+
+
+def _gate_sums(c: np.ndarray, h: int, q_win: int, n: int, lag: int, order: int = 2):
     """The gate's sums P and Q over each window and their number of terms, (B', Q), (B', Q),
     (1, Q).
 
     ``c`` (B', h + J) holds the running sums of the signal, aligned so that ``c[:, h + k]`` is
-    the sum of samples 0..k since the bank start (k < 0: zero); terms k >= 5 L only."""
+    the sum of samples 0..k since the bank start (k < 0: zero); terms k >= (order + 3) L only
+    (``order``: the difference's, 2 shipped; :class:`Rule`)."""
     k = np.arange(q_win * n)
+    coef = _DIFFERENCE[order]
 
     def box(i):
         return c[:, h + i] - c[:, h + i - lag]
 
-    e0 = box(k) - 2.0 * box(k - lag) + box(k - 2 * lag)
-    e1 = box(k - lag) - 2.0 * box(k - 2 * lag) + box(k - 3 * lag)
-    e2 = box(k - 2 * lag) - 2.0 * box(k - 3 * lag) + box(k - 4 * lag)
-    on = k >= 5 * lag
+    def diff(j):
+        out = coef[0] * box(k - j * lag)
+        for i, a in enumerate(coef[1:], start=1):
+            out = out + a * box(k - (j + i) * lag)
+        return out
+
+    e0, e1, e2 = diff(0), diff(1), diff(2)
+    on = k >= (order + 3) * lag
     pp = np.where(on, e1 * (e0 + e2), 0.0).reshape(-1, q_win, n).sum(-1)
     qq = np.where(on, e1 * e1, 0.0).reshape(-1, q_win, n).sum(-1)
     return pp, qq, on.reshape(q_win, n).sum(-1)[None, :]
 
 
 def _gate(c: np.ndarray, h: int, q_win: int, n: int, lag: int, grid: DftGrid, ell: int,
-          deferral: float = 0.0):
+          deferral: float = 0.0, order: int = 2):
     """The frequency gate of bin ``ell`` over its windows: True where it passes, and True
     where its frequency lies above the bin's upper edge (the neighbour rule) or less than
     the deferral above its lower edge, all (B', Q); ``c`` as in :func:`_gate_sums`."""
-    pp, qq, nt = _gate_sums(c, h, q_win, n, lag)
-    return ((qq > grid.gate_qmin[ell] * nt) & (nt > 0) & (pp >= grid.gate_hi[ell] * qq)
+    pp, qq, nt = _gate_sums(c, h, q_win, n, lag, order)
+    # each further difference multiplies the filter's gain by 2 sin(pi f L Ts), least at the
+    # lower edge
+    qmin = grid.gate_qmin[ell] * (2.0 * np.sin(np.pi * grid.lower_hz[ell] * lag * grid.ts_s)
+                                  ) ** (2 * (order - 2))
+    return ((qq > qmin * nt) & (nt > 0) & (pp >= grid.gate_hi[ell] * qq)
             & (pp <= grid.gate_lo[ell] * qq)), pp < grid.edge_hi[ell] * qq, pp >= 2.0 * np.cos(
         2.0 * np.pi * grid.lower_hz[ell] * (1.0 + deferral) * lag * grid.ts_s) * qq
 
@@ -165,13 +191,14 @@ def _below(x: np.ndarray, h: int, ell: int, n: int, q_win: int, grid: DftGrid) -
 def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
     """Identification step and bin of every run under ``rule`` (module docstring).
 
+    ``grid`` carries the rule's gate lag (``rule.gate_divisor``: :func:`rule_grid`).
     Returns ``(id_step, id_bin)``, arrays (B,) of int64, -1 where nothing is identified
     within the run."""
     nbins = len(grid.freq_hz)
     thr2 = grid.threshold_mm ** 2
     det, n_steps = tr["det"], tr["n_steps"]
     n_runs = det.size
-    h = int(5 * grid.lag.max()) + 1
+    h = int(max(5, rule.gate_order + 3) * grid.lag.max()) + 1
     span = int((n_steps - np.where(det >= 0, det, n_steps)).max()) + 1
     id_step = np.full(n_runs, -1, np.int64)
     id_bin = np.full(n_runs, -1, np.int64)
@@ -202,7 +229,8 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
             z = {k: _window_dft(v[:, h:h + q_win * n].reshape(-1, q_win, n), w)
                  for k, v in sigs.items()}
             own = {k: (v.real ** 2 + v.imag ** 2) / (n / 2) ** 2 for k, v in z.items()}
-            gate = {k: _gate(csum[k], h, q_win, n, lag, grid, ell, rule.deferral) for k in sigs}
+            gate = {k: _gate(csum[k], h, q_win, n, lag, grid, ell, rule.deferral, rule.gate_order)
+                    for k in sigs}
             end = (np.arange(q_win) + 1) * n - 1
             amp = ((z["r"].real ** 2 + z["r"].imag ** 2) > thr2[ell]) & (
                 end[None, :] < length[:, None])
@@ -271,6 +299,11 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
         id_step[rows[found]] = det[rows[found]] + best_e[found]
         id_bin[rows[found]] = best_bin[found]
     return id_step, id_bin
+
+
+def rule_grid(fdd, rule: Rule) -> DftGrid:
+    """The DFT grid of ``fdd`` with the gate lag of ``rule`` (``rule.gate_divisor``)."""
+    return dft_grid_from_params(fdd._replace(dft_gate_divisor=float(rule.gate_divisor)))
 
 
 def summary(tr: dict, grid: DftGrid, id_step: np.ndarray, id_bin: np.ndarray) -> dict:
@@ -362,6 +395,8 @@ def main() -> None:
     rules = {"shipped rule": SHIPPED,
              "dominance on r_id alone": Rule(signal="r"),
              "gate on r_id or y": Rule(gate="residual_or_rod"),
+             "gate lag N/8": Rule(gate_divisor=8.0),
+             "third difference, lag N/8": Rule(gate_order=3, gate_divisor=8.0),
              "no edge deferral": Rule(deferral=0.0),
              "neighbours by ratio": Rule(signal="r", neighbour="ratio", deferral=0.0),
              "no dominance test": Rule(0.0, 0.0, signal="r")}
@@ -369,7 +404,7 @@ def main() -> None:
                   for c in a.select})
     for name, rule in rules.items():
         t0 = time.perf_counter()
-        step, b = replay(tr, grid, rule)
+        step, b = replay(tr, rule_grid(fdd, rule), rule)
         s = summary(tr, grid, step, b)
         extra = ""
         if rule == SHIPPED:

@@ -183,3 +183,21 @@ def test_bench_search_noise_off(tmp_path):
     assert r["reevaluated"]["simulations"] == 2 * 3
     with pytest.raises(SystemExit):
         mod.main([str(tiny(tmp_path)), "--criteria", "J_f", "--search-noise-off"])
+
+
+def test_bench_search_keeps_a_search_in_its_own_box(tmp_path):
+    """A [search.NAME] table's bounds hold in the benchmark as in the campaign: the best
+    point each run re-evaluates lies inside the search's box."""
+    from clearance.campaign import load_campaign
+    from tests.campaign.test_search_box import _sub_campaign
+
+    p = _sub_campaign(tmp_path)
+    names = load_campaign(p).criterion("J_f").criterion.space.names
+    out = tmp_path / "s.json"
+    assert _script().main([str(p), "--criteria", "J_f", "--searches", "sub", "--seeds", "2",
+                           "--reevaluate", "2", "2", "--json", str(out)]) == 0
+    runs = json.loads(out.read_text())["criteria"]["J_f"]["runs"]
+    assert len(runs) == 2
+    for r in runs:
+        x = dict(zip(names, r["reevaluated"]["x"]))
+        assert 300.0 <= x["flight.vcas_kt"] <= 310.0 and x["wind.intensity"] == 0.0

@@ -86,3 +86,25 @@ def test_window_table_shows_the_window_that_identified(name, capsys):
     f_gate = float(re.search(r"gate\s+([\d.]+) Hz", row).group(1))
     assert amp > 1.0
     assert 0.98 * grid.lower_hz[b] <= f_gate <= 1.02 * grid.upper_hz[b], row
+
+
+@pytest.mark.parametrize("order", [2, 3])
+def test_gate_variants_read_a_sinusoid_under_a_drift(order):
+    """The replay's gate of either difference order reads a sinusoid's frequency exactly
+    (P/Q = 2 cos(2 pi f L Ts), an analytic identity for any linear filter of a sinusoid)
+    under the drift that order removes (a ramp for 2, a quadratic for 3), and a third order
+    gate does so where the second order's is pulled off by the quadratic."""
+    fdd = load_fdd()
+    ts, n, lag = fdd.ts_s, 160, 20  # the 1.875 Hz bin's window, lag N/8
+    k = np.arange(4 * n)
+    f = 1.7
+    t = k * ts
+    x = np.sin(2 * np.pi * f * t + 0.4) + 0.3 + 0.8 * t + (1.5 * t * t if order == 3 else 0.0)
+    c = np.concatenate([np.zeros(8 * lag), np.cumsum(x)])[None, :]
+    pp, qq, nt = replay_mod._gate_sums(c, 8 * lag, 4, n, lag, order)
+    assert nt[0, 0] == n - (order + 3) * lag and (nt[0, 1:] == n).all()
+    np.testing.assert_allclose(pp / qq, 2 * np.cos(2 * np.pi * f * lag * ts), rtol=0,
+                               atol=1e-9)
+    if order == 3:  # the shipped second difference does not remove the quadratic
+        pp2, qq2, _ = replay_mod._gate_sums(c, 8 * lag, 4, n, lag, 2)
+        assert np.abs(pp2 / qq2 - 2 * np.cos(2 * np.pi * f * lag * ts)).max() > 1e-3

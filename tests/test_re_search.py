@@ -42,6 +42,31 @@ def test_repeats_are_stages_with_independent_seeds(tmp_path, capsys):
     assert "[search.de.r2]" in capsys.readouterr().err
 
 
+def test_a_search_table_sets_its_own_repeats(tmp_path, capsys):
+    base = load_campaign(tiny(tmp_path)).criterion("J_f")
+    p = tiny(tmp_path, name="r4.toml")
+    p.write_text(p.read_text().replace('[search.de]\nmethod = "differential_evolution"',
+                                       '[search.de]\nmethod = "differential_evolution"\n'
+                                       'repeats = 4'))
+    jf = load_campaign(p).criterion("J_f")
+    assert [s.name for s in jf.searches] == ["de", "de.r2", "de.r3", "de.r4", "grid", "mc",
+                                             "mc.r2"]
+    seeds = jf.search_seeds
+    assert len({seeds[f"de{r}"] for r in ("", ".r2", ".r3", ".r4")}) == 4
+    for s in ("de", "de.r2", "mc", "mc.r2"):  # seeds keyed by stage name: unchanged
+        assert seeds[s] == base.search_seeds[s]
+    assert all("repeats" not in s.method_options for s in jf.searches)
+    for text, key in (('[search.grid]\nmethod = "grid"', "search.grid.repeats"),
+                      ('[search.de]\nmethod = "differential_evolution"',
+                       "search.de.repeats")):
+        bad = tiny(tmp_path, name="bad.toml")
+        value = "2" if "grid" in key else "0"  # grid has no seed; 0 repeats is out of range
+        bad.write_text(bad.read_text().replace(text, f"{text}\nrepeats = {value}"))
+        assert main(["run", str(bad), "-o", str(tmp_path / "b.h5"), "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert key in err and len(err.strip().splitlines()) == 1, err
+
+
 def test_reach_count():
     rows = np.zeros(5, row_dtype(1, 2))
     rows["feasible"] = [1, 1, 0, 1, 1]

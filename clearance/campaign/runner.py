@@ -487,7 +487,7 @@ def run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, ru
             pb = bar(f"{c.name}/{s.name}", total)
             sc = cc.stage_criterion(s.name)  # without sensor noise for sensor_noise = false
             ev = evaluator if sc is c else CriterionEvaluator(sc, campaign.plant, fdd, runner)
-            prob = RecordedProblem(sc, ev, rf, g, progress=pb, attrs={
+            prob = RecordedProblem(sc, ev, rf, g, progress=pb, box=s.box(c.space), attrs={
                 "method": s.method, "options_json": json.dumps(s.options, sort_keys=True),
                 "seed": int(cc.search_seeds[s.name])})
             out = run_search(s.method, prob, s.method_options, cc.search_seeds[s.name])

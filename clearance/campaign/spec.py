@@ -62,6 +62,7 @@ __all__ = [
     "REPEATS",
     "SEARCHABLE_KINDS",
     "SEARCH_KEYS",
+    "BOUNDED_METHODS",
     "SMOKE_NOTE",
     "SPREAD_TOLERANCE",
     "SearchConfig",
@@ -73,6 +74,7 @@ __all__ = [
     "parse_bounds",
     "parse_campaign",
     "parse_searches",
+    "search_box",
     "parse_str_list",
     "seed32",
     "with_fresh_seeds",
@@ -105,8 +107,15 @@ REACH = 0.01
 #: criterion is the (q, c) statistic over the realisation and the noise together).
 WIND_REALISATIONS = ("searched", "random")
 #: Keys of a ``[search.NAME]`` table besides its method's options: ``sensor_noise = false``
-#: runs the search without sensor noise (its candidates are re-evaluated with it).
-SEARCH_KEYS = ("sensor_noise",)
+#: runs the search without sensor noise (its candidates are re-evaluated with it);
+#: ``repeats = R`` runs a seeded search R times (stages NAME, NAME.r2 ... NAME.rR) instead of
+#: ``campaign.repeats`` times; ``bounds = { VARIABLE = value or [lo, hi], ... }`` searches a
+#: box of its own inside the criterion's (:meth:`SearchConfig.box`).
+SEARCH_KEYS = ("sensor_noise", "repeats", "bounds")
+#: Methods that take a box of their own (``bounds``): those that draw and move their points
+#: inside the problem's bounds (the grid's levels and the multi-start's and DIRECT's steps
+#: are defined on the criterion's box).
+BOUNDED_METHODS = ("differential_evolution", "pymoo_ga", "pymoo_de", "montecarlo")
 #: Default and least run horizon of the ϑ_det scenarios after the latest onset, in t_detec
 #: (``[detection_time] periods_after``): an identification later than that is not censored
 #: into a value below it, and a miss within it is a real miss (ϑ_det ≥ this, a violation).
@@ -137,6 +146,18 @@ class SearchConfig:
         """False (``sensor_noise = false`` in its table): the search runs without sensor
         noise, one draw per candidate (:meth:`Criterion.without_sensor_noise`)."""
         return bool(self.options.get("sensor_noise", True))
+
+    def box(self, space: SearchSpace) -> tuple[np.ndarray, np.ndarray]:
+        """The search's bounds ``(xl, xu)`` (each (n_var,)): the criterion's box ``space``,
+        narrowed by the ``bounds`` table (validated against that space when the campaign was
+        loaded).  A search in a smaller box explores a sub-class of the criterion's class: a
+        value it finds is one of the class (a lower bound of its worst case like any
+        search's); the other searches cover the rest of the box."""
+        xl, xu = np.array(space.xl, float), np.array(space.xu, float)
+        for name, (lo, hi) in self.options.get("bounds", {}).items():
+            j = space.names.index(name)
+            xl[j], xu[j] = lo, hi
+        return xl, xu
 
     @property
     def method_options(self) -> dict[str, Any]:
@@ -860,6 +881,50 @@ def _a_req(t: Any, fr: tuple[float, float], am: tuple[float, float], key: str,
     return hz, mm
 
 
+def search_box(space: SearchSpace, raw: Mapping, source: str, key: str, crit: str
+               ) -> dict[str, list[float]]:
+    """A search's ``bounds`` table checked against the criterion's variables: name ->
+    ``[lo, hi]`` in the space's values (a level's name of an integer variable with named
+    levels, e.g. ``"wind.intensity" = "none"``, is its index; a single value fixes the
+    variable).  One line naming the key on anything else."""
+    out = {}
+    for name, v in raw.items():
+        k = f"{key}.{name}"
+        if name not in space.names:
+            raise ConfigError(f"{name!r} is not a variable of {crit}"
+                              f"{did_you_mean(name, list(space.names))}", source=source,
+                              key=k)
+        var = space.variables[space.names.index(name)]
+        vals = list(v) if isinstance(v, list) else [v, v]
+        if len(vals) != 2:
+            raise ConfigError(f"expected a value or [lo, hi], got {v!r}", source=source,
+                              key=k)
+        num = []
+        for x in vals:
+            if isinstance(x, str):
+                if x not in var.choices:
+                    raise ConfigError(f"unknown value {x!r}"
+                                      f"{did_you_mean(x, list(var.choices))}"
+                                      if var.choices else
+                                      f"expected a number, got {x!r}", source=source, key=k)
+                num.append(float(var.choices.index(x)))
+            elif isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x):
+                num.append(float(x))
+            else:
+                raise ConfigError(f"expected a number or a level name, got {x!r}",
+                                  source=source, key=k)
+        lo, hi = num
+        if var.integer and (lo != round(lo) or hi != round(hi)):
+            raise ConfigError(f"expected integer values of {name}, got {v!r}",
+                              source=source, key=k)
+        if not var.lo <= lo <= hi <= var.hi:
+            raise ConfigError(f"expected {var.lo:g} <= lo <= hi <= {var.hi:g} (the "
+                              f"criterion's range of {name}), got {v!r}", source=source,
+                              key=k)
+        out[name] = [lo, hi]
+    return out
+
+
 def parse_searches(t: Mapping, source: str) -> dict[str, tuple[str, dict]]:
     out = {}
     for name, s in t.items():
@@ -882,6 +947,23 @@ def parse_searches(t: Mapping, source: str) -> dict[str, tuple[str, dict]]:
                                   source=source, key=f"{key}.sensor_noise")
             if not s["sensor_noise"]:
                 opts["sensor_noise"] = False
+        if "repeats" in s:
+            if method not in REPEATED_METHODS:
+                raise ConfigError(f"method {method!r} has no seed to repeat with: expected no "
+                                  f"repeats key (seeded methods: {', '.join(REPEATED_METHODS)})",
+                                  source=source, key=f"{key}.repeats")
+            opts["repeats"] = _int(s, "repeats", REPEATS, source, f"{key}.", 1, 100)
+        if "bounds" in s:
+            if method not in BOUNDED_METHODS:
+                raise ConfigError(f"method {method!r} searches the criterion's whole box: "
+                                  "expected no bounds key (methods with a box of their own: "
+                                  f"{', '.join(BOUNDED_METHODS)})", source=source,
+                                  key=f"{key}.bounds")
+            if not isinstance(s["bounds"], Mapping) or not s["bounds"]:
+                raise ConfigError("expected a table of VARIABLE = value or [lo, hi]",
+                                  source=source, key=f"{key}.bounds")
+            # checked against each criterion's variables when its searches are built
+            opts["bounds"] = {str(k): v for k, v in s["bounds"].items()}
         for k, o in spec.items():
             if k not in s:
                 continue
@@ -1017,13 +1099,16 @@ def _criterion(name: str, kind: str, spec: SpaceSpec, t: Mapping, prefix: str, o
                 raise ConfigError(f"grid of {n} points for {name} exceeds max_points = {mx}; "
                                   "reduce levels or list the gridded variables", source=source,
                                   key=f"search.{s}")
+        if "bounds" in opts:
+            opts = {**opts, "bounds": search_box(space, opts["bounds"], source,
+                                                 f"search.{s}.bounds", name)}
         searches.append(SearchConfig(s, method, dict(opts)))
         if method in REPEATED_METHODS:
-            for k in range(2, int(o["repeats"]) + 1):
+            for k in range(2, int(opts.get("repeats", o["repeats"])) + 1):
                 rname = f"{s}.r{k}"
                 if rname in o["searches"]:
                     raise ConfigError(f"search name {rname!r} is taken by repeat {k} of "
-                                      f"search {s!r} (campaign.repeats); rename it",
+                                      f"search {s!r} (repeats); rename it",
                                       source=source, key=f"search.{rname}")
                 searches.append(SearchConfig(rname, method, dict(opts), repeat=k))
     if not searches:

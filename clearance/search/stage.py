@@ -95,10 +95,14 @@ class RecordedProblem:
         Attributes written when the stage starts (method, options, seed, ...).
     progress
         Object with ``update(n)`` (points done), or None.
+    box
+        ``(xl, xu)``, the search's own bounds inside the criterion's box (each (n_var,);
+        a ``[search.NAME]`` table's ``bounds``), or None: the criterion's box.
     """
 
     def __init__(self, criterion: Criterion, evaluator: Any, rf: Any, group: str, *,
-                 attrs: dict[str, Any] | None = None, progress: Any = None):
+                 attrs: dict[str, Any] | None = None, progress: Any = None,
+                 box: tuple[np.ndarray, np.ndarray] | None = None):
         self.criterion = criterion
         self.space = criterion.space
         self.evaluator = evaluator
@@ -109,6 +113,11 @@ class RecordedProblem:
         self.n_var = sp.n_var
         self.names = list(sp.names)
         self.xl, self.xu, self.integrality = sp.xl, sp.xu, sp.integrality
+        if box is not None:
+            xl, xu = (np.asarray(b, float) for b in box)
+            if not ((sp.xl <= xl) & (xl <= xu) & (xu <= sp.xu)).all():
+                raise ValueError("a search's box must lie inside the criterion's")
+            self.xl, self.xu = xl, xu
         self.dtype = row_dtype(sp.n_var, len(criterion.noise_seeds))
         self.calls = 0
         self.n_requested = 0

@@ -147,6 +147,10 @@ def parse_tuning_campaign(data: Mapping[str, Any], *, text: str = "",
         if not isinstance(gs, str) or gs not in searches:
             raise ConfigError(f"unknown search {gs!r}{did_you_mean(str(gs), list(searches))}",
                               source=source, key="tuning.grow_search")
+        if "bounds" in searches[gs][1]:
+            raise ConfigError("the grow search runs over every criterion's whole box: "
+                              "expected no bounds key", source=source,
+                              key=f"search.{gs}.bounds")
         grow_search = C.SearchConfig(gs, searches[gs][0], dict(searches[gs][1]))
     elif ge > 0:
         raise ConfigError("grow_every > 0 needs grow_search (a [search.NAME] table)",

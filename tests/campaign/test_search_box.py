@@ -1,0 +1,95 @@
+"""A search with a box of its own (``bounds`` of a ``[search.NAME]`` table): it explores a
+sub-class of its criterion's class (e.g. the J_f class without turbulence), every point it
+stores lies inside that box, the other searches still cover the whole box, the file verifies,
+and a bad table is one line naming the key (exit 2)."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from clearance.campaign import load_campaign, run_campaign
+from clearance.cli import main
+from clearance.results import open_results
+from tests.test_campaign import tiny
+
+SUB = ('\n[search.sub]\nmethod = "differential_evolution"\npopulation = 8\ngenerations = 2\n'
+       'bounds = { "flight.vcas_kt" = [300, 310], "wind.intensity" = "none", '
+       '"maneuver.kind" = "pitch_doublet" }\n')
+
+
+def _sub_campaign(tmp_path, name="sub.toml", bounds=None):
+    p = tiny(tmp_path, name=name, extra=SUB if bounds is None else SUB.replace(
+        SUB[SUB.index("bounds"):-1], bounds))
+    p.write_text(p.read_text().replace('searches = ["de", "grid", "mc"]',
+                                       'searches = ["sub", "grid"]', 1))
+    return p
+
+
+def test_the_box_is_parsed_into_the_space_values(tmp_path):
+    jf = load_campaign(_sub_campaign(tmp_path)).criterion("J_f")
+    sp = jf.criterion.space
+    sub = next(s for s in jf.searches if s.name == "sub")
+    xl, xu = sub.box(sp)
+    j = {n: i for i, n in enumerate(sp.names)}
+    assert (xl[j["flight.vcas_kt"]], xu[j["flight.vcas_kt"]]) == (300.0, 310.0)
+    assert xl[j["wind.intensity"]] == xu[j["wind.intensity"]] == 0.0  # "none"
+    k = sp.variables[j["maneuver.kind"]].choices.index("pitch_doublet")
+    assert xl[j["maneuver.kind"]] == xu[j["maneuver.kind"]] == k
+    others = [i for n, i in j.items() if n not in ("flight.vcas_kt", "wind.intensity",
+                                                      "maneuver.kind")]
+    assert np.array_equal(xl[others], sp.xl[others]) and np.array_equal(xu[others],
+                                                                         sp.xu[others])
+    grid = next(s for s in jf.searches if s.name == "grid")
+    assert all(np.array_equal(a, b) for a, b in zip(grid.box(sp), (sp.xl, sp.xu)))
+    assert "bounds" not in sub.method_options
+
+
+def test_a_search_with_its_own_box_stores_points_inside_it(tmp_path):
+    p = _sub_campaign(tmp_path)
+    out = tmp_path / "sub.h5"
+    run_campaign(load_campaign(p), out, quiet=True, stream=open(os.devnull, "w"))
+    with open_results(out) as res:
+        for stage in ("sub", "sub.r2"):
+            ev = res.evaluations("J_f", stage, include_unsimulated=True).array
+            assert len(ev) > 0
+            assert ((ev["flight_vcas_kt"] >= 300.0) & (ev["flight_vcas_kt"] <= 310.0)).all()
+            assert (ev["wind_intensity"] == "none").all()
+            assert (ev["maneuver_kind"] == "pitch_doublet").all()
+        grid = res.evaluations("J_f", "grid", include_unsimulated=True).array
+        assert {250.0, 340.0} <= set(grid["flight_vcas_kt"])  # the grid: the whole box
+    assert main(["verify", str(out), "--sample", "4"]) == 0
+
+
+@pytest.mark.parametrize("bounds, key, says", [
+    ('bounds = { "flight.vcas" = [300, 310] }', "search.sub.bounds.flight.vcas",
+     "did you mean"),
+    ('bounds = { "wind.intensity" = "stormy" }', "search.sub.bounds.wind.intensity",
+     "unknown value"),
+    ('bounds = { "flight.vcas_kt" = [200, 310] }', "search.sub.bounds.flight.vcas_kt",
+     "<= lo <= hi <="),
+    ('bounds = { "flight.vcas_kt" = [310, 300] }', "search.sub.bounds.flight.vcas_kt",
+     "<= lo <= hi <="),
+    ('bounds = { "flight.vcas_kt" = [300, 305, 310] }', "search.sub.bounds.flight.vcas_kt",
+     "[lo, hi]"),
+    ('bounds = { "wind.intensity" = 0.5 }', "search.sub.bounds.wind.intensity", "integer"),
+    ('bounds = 3', "search.sub.bounds", "expected a table"),
+])
+def test_bad_bounds_are_one_line_naming_the_key(tmp_path, capsys, bounds, key, says):
+    p = _sub_campaign(tmp_path, bounds=bounds)
+    assert main(["run", str(p), "-o", str(tmp_path / "b.h5"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and key in err and says in err, err
+    assert not (tmp_path / "b.h5").exists()
+
+
+def test_bounds_on_a_method_without_a_box_of_its_own(tmp_path, capsys):
+    p = tiny(tmp_path, name="g.toml")
+    p.write_text(p.read_text().replace('[search.grid]\nmethod = "grid"',
+                                       '[search.grid]\nmethod = "grid"\n'
+                                       'bounds = { "flight.vcas_kt" = [300, 310] }'))
+    assert main(["run", str(p), "-o", str(tmp_path / "g.h5"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "search.grid.bounds" in err and len(err.splitlines()) == 1, err
