@@ -75,7 +75,9 @@ class Bounds:
 class StageRecord:
     """A search or validation stage: method, status, points requested (``evaluations``), of
     them outside Π (never simulated), its worst value (the best so far of a partial stage)
-    and run time."""
+    and run time; ``box``: a search's own bounds inside the criterion's box (variable ->
+    ``[lo, hi]`` in the search space's values, the ``bounds`` of its ``[search.NAME]``
+    table), None for a search of the whole box."""
 
     method: str | None
     status: str | None
@@ -83,6 +85,7 @@ class StageRecord:
     outside_envelope: int
     worst: float | None
     elapsed_s: float | None
+    box: dict[str, list[float]] | None = None
 
 
 @dataclasses.dataclass(frozen=True)

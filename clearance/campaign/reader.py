@@ -197,9 +197,10 @@ def _stage_records(rf: Any, name: str, planned: list[str], stages: Mapping[str, 
             outside = int((~ok).sum())
             if ok.any():
                 worst = float(rows["value"][ok][np.argmin(rows["objective"][ok])])
+        box = json.loads(sa.get("options_json") or "{}").get("bounds")
         per[s] = StageRecord(method=sa.get("method"), status=stages.get(f"{name}/{s}"),
                              evaluations=n, outside_envelope=outside, worst=worst,
-                             elapsed_s=_num(sa.get("elapsed_s")))
+                             elapsed_s=_num(sa.get("elapsed_s")), box=box or None)
     return per
 
 
@@ -477,6 +478,15 @@ def _criteria_lines(rec: ClearanceInspection) -> list[str]:
             lines.append(f"{name if first else '':<22} {s:<17} {str(d.method):<24} "
                          f"{d.evaluations - out_pi:>7} {out_pi:>7} {w:>12} {t:>8}{mark}")
             first = False
+        boxes: dict[str, list[str]] = {}
+        for s, d in c.stages.items():
+            if d.box:
+                text = ", ".join(f"{k} = {lo:g}" if lo == hi else f"{k} in [{lo:g}, {hi:g}]"
+                                 for k, (lo, hi) in d.box.items())
+                boxes.setdefault(text, []).append(s)
+        for text, names in boxes.items():
+            lines.append(f"{'':<22} {'':<17} {', '.join(names)}: searched a sub-class, the box "
+                         f"with {text} (search bounds)")
         v = rec.validation.get(name)
         if v:
             lines.append(f"{'':<22} {'':<17} {v.text}")

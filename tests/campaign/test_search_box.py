@@ -10,7 +10,7 @@ import os
 import numpy as np
 import pytest
 
-from clearance.campaign import load_campaign, run_campaign
+from clearance.campaign import format_summary, inspect_clearance, load_campaign, run_campaign
 from clearance.cli import main
 from clearance.results import open_results
 from tests.test_campaign import tiny
@@ -61,6 +61,13 @@ def test_a_search_with_its_own_box_stores_points_inside_it(tmp_path):
         grid = res.evaluations("J_f", "grid", include_unsimulated=True).array
         assert {250.0, 340.0} <= set(grid["flight_vcas_kt"])  # the grid: the whole box
     assert main(["verify", str(out), "--sample", "4"]) == 0
+    info = inspect_clearance(out)  # inspect names the box of each such stage
+    stages = info["criteria"]["J_f"]["stages"]
+    assert stages["sub"]["box"] == {"flight.vcas_kt": [300.0, 310.0],
+                                    "wind.intensity": [0.0, 0.0], "maneuver.kind": [1.0, 1.0]}
+    assert stages["grid"]["box"] is None
+    assert "sub, sub.r2: searched a sub-class, the box with flight.vcas_kt in [300, 310]" in (
+        format_summary(info))
 
 
 @pytest.mark.parametrize("bounds, key, says", [
