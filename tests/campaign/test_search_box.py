@@ -6,13 +6,16 @@ and a bad table is one line naming the key (exit 2)."""
 from __future__ import annotations
 
 import os
+import shutil
 
+import h5py
 import numpy as np
 import pytest
 
 from clearance.campaign import format_summary, inspect_clearance, load_campaign, run_campaign
 from clearance.cli import main
 from clearance.results import open_results
+from clearance.verify import verify_results
 from tests.test_campaign import tiny
 
 SUB = ('\n[search.sub]\nmethod = "differential_evolution"\npopulation = 8\ngenerations = 2\n'
@@ -61,6 +64,17 @@ def test_a_search_with_its_own_box_stores_points_inside_it(tmp_path):
         grid = res.evaluations("J_f", "grid", include_unsimulated=True).array
         assert {250.0, 340.0} <= set(grid["flight_vcas_kt"])  # the grid: the whole box
     assert main(["verify", str(out), "--sample", "4"]) == 0
+    bad = tmp_path / "bad.h5"  # a point of the class, outside the search's box: refused
+    shutil.copy(out, bad)
+    j = load_campaign(p).criterion("J_f").criterion.space.names.index("wind.intensity")
+    with h5py.File(bad, "r+") as f:
+        ds = f["stages/J_f/sub.r2/evaluations"]
+        r = ds[1]
+        r["x"][j] = 1.0  # light turbulence: of the criterion's class, not of the box
+        ds[1] = r
+    v = verify_results(bad, sample=0, seed=0)
+    assert not v["ok"] and "J_f/sub.r2: row 1 lies outside the search's own box" in (
+        v["first_mismatch"]), v["first_mismatch"]
     info = inspect_clearance(out)  # inspect names the box of each such stage
     stages = info["criteria"]["J_f"]["stages"]
     assert stages["sub"]["box"] == {"flight.vcas_kt": [300.0, 310.0],
