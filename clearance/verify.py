@@ -246,13 +246,6 @@ def _check_stages(view: Any, cc: Any, ck: _Checks, pre: str) -> dict[str, np.nda
             ck.add(where, False, f"{where}: stage integrity: {'; '.join(probs)}")
             continue
         rows = stage_rows(view, g)
-        if method != "validation" and opts.get("bounds"):  # a search's own box
-            xl, xu = next(s for s in cc.searches if s.name == sname).box(c.space)
-            out = ((rows["x"] < xl) | (rows["x"] > xu)).any(axis=1)
-            if out.any():
-                ck.add(where, False, f"{where}: row {int(np.flatnonzero(out)[0])} lies "
-                       "outside the search's own box (its bounds)")
-                continue
         if method == "reevaluation" and not _reevaluates_its_source(cc, sname, rows, rows_of):
             ck.add(where, False, f"{where}: its points are not the "
                    f"{cc.reevaluation_points} most critical distinct candidates of stage "

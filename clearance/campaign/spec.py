@@ -39,6 +39,7 @@ from clearance.search.optimizers import (
     grid_size,
 )
 from clearance.search.space import FaultCase, SearchSpace, SpaceSpec
+from clearance.search.stage import search_bounds
 from clearance.simulation.maneuvers import MANEUVER_KEYS, MANEUVER_KINDS
 from clearance.simulation.scenario import (
     FAULT_BOUNDS,
@@ -153,11 +154,7 @@ class SearchConfig:
         loaded).  A search in a smaller box explores a sub-class of the criterion's class: a
         value it finds is one of the class (a lower bound of its worst case like any
         search's); the other searches cover the rest of the box."""
-        xl, xu = np.array(space.xl, float), np.array(space.xu, float)
-        for name, (lo, hi) in self.options.get("bounds", {}).items():
-            j = space.names.index(name)
-            xl[j], xu[j] = lo, hi
-        return xl, xu
+        return search_bounds(space, self.options)
 
     @property
     def method_options(self) -> dict[str, Any]:

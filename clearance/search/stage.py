@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import json
 import time
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -356,12 +357,27 @@ def stage_options(attrs: dict[str, Any]) -> dict[str, Any]:
 _UNIFORM = ("montecarlo", "validation")
 
 
-def _envelope_share(space: Any, n: int = 4096) -> float:
-    """Share of uniformly drawn points of the box outside Π (fixed seed: reproducible)."""
+def search_bounds(space: Any, options: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """The bounds ``(xl, xu)`` (each (n_var,)) a stage searched: the space's box, narrowed by
+    the ``bounds`` of its options (variable -> ``[lo, hi]``, a ``[search.NAME]`` table's
+    box of its own, as the campaign stores it in ``options_json``)."""
+    xl, xu = np.array(space.xl, float), np.array(space.xu, float)
+    for name, (lo, hi) in (options.get("bounds") or {}).items():
+        j = list(space.names).index(name)
+        xl[j], xu[j] = float(lo), float(hi)
+    return xl, xu
+
+
+def _envelope_share(space: Any, n: int = 4096, box: tuple[np.ndarray, np.ndarray] | None = None
+                    ) -> float:
+    """Share of uniformly drawn points of the box (``box``: the stage's own bounds, default
+    the space's) outside Π (fixed seed: reproducible)."""
     from clearance.search.optimizers import _from_unit
 
+    xl, xu = box if box is not None else (space.xl, space.xu)
+    b = SimpleNamespace(xl=xl, xu=xu, integrality=space.integrality)
     U = np.random.default_rng(np.random.SeedSequence([13, space.n_var])).random((n, space.n_var))
-    return float((space.margin(_from_unit(space, U)) > 0.0).mean())
+    return float((space.margin(_from_unit(b, U)) > 0.0).mean())
 
 
 #: Stage methods of the campaign layer (not optimizers): the uniform validation sample and
@@ -409,9 +425,15 @@ def check_stage(rows: np.ndarray, method: str, options: dict[str, Any], space: A
         return out + [f"rows of {X.shape[1]} variables, the space has {space.n_var}"]
     G = space.margin(X)
     out += _point_problems(rows, X, G, space)
+    box = search_bounds(space, options) if options.get("bounds") else None
+    if box is not None:  # a search with a box of its own stores only points inside it
+        outside = ((X < box[0]) | (X > box[1])).any(axis=1)
+        if outside.any():
+            out.append(f"row {int(np.flatnonzero(outside)[0])} lies outside the search's own "
+                       "box (its bounds)")
     out += _budget_problems(method, o, n, gens, space, grid_size)
     out += _distinct_problems(method, X, gens, space)
-    out += _envelope_share_problems(method, G, n, space)
+    out += _envelope_share_problems(method, G, n, space, box)
     return out
 
 
@@ -493,14 +515,16 @@ def _distinct_problems(method: str, X: np.ndarray, gens: np.ndarray, space: Any)
     return out
 
 
-def _envelope_share_problems(method: str, G: np.ndarray, n: int, space: Any) -> list[str]:
-    """The share of points outside Π (margins ``G``) against what the method draws there."""
+def _envelope_share_problems(method: str, G: np.ndarray, n: int, space: Any,
+                             box: tuple[np.ndarray, np.ndarray] | None = None) -> list[str]:
+    """The share of points outside Π (margins ``G``) against what the method draws there
+    (in ``box``, the stage's own bounds, when it has them)."""
     out: list[str] = []
     n_out = int((G > 0.0).sum())
     if method in _OWN_METHODS and n_out:
         out.append(f"{n_out} {method} points outside the envelope (it draws inside only)")
     elif method == "montecarlo" and n >= 16:
-        p = _envelope_share(space)
+        p = _envelope_share(space, box=box)
         sd = np.sqrt(max(p * (1.0 - p), 1.0 / n) / n)
         if abs(n_out / n - p) > 6.0 * sd + 0.02:
             out.append(f"{n_out} of {n} points outside the envelope ({n_out / n:.1%}); a "

@@ -5,6 +5,7 @@ and a bad table is one line naming the key (exit 2)."""
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 
@@ -15,6 +16,7 @@ import pytest
 from clearance.campaign import format_summary, inspect_clearance, load_campaign, run_campaign
 from clearance.cli import main
 from clearance.results import open_results
+from clearance.search.stage import check_stage
 from clearance.verify import verify_results
 from tests.test_campaign import tiny
 
@@ -73,8 +75,8 @@ def test_a_search_with_its_own_box_stores_points_inside_it(tmp_path):
         r["x"][j] = 1.0  # light turbulence: of the criterion's class, not of the box
         ds[1] = r
     v = verify_results(bad, sample=0, seed=0)
-    assert not v["ok"] and "J_f/sub.r2: row 1 lies outside the search's own box" in (
-        v["first_mismatch"]), v["first_mismatch"]
+    why = "J_f/sub.r2: stage integrity: row 1 lies outside the search's own box"
+    assert not v["ok"] and why in v["first_mismatch"], v["first_mismatch"]
     info = inspect_clearance(out)  # inspect names the box of each such stage
     stages = info["criteria"]["J_f"]["stages"]
     assert stages["sub"]["box"] == {"flight.vcas_kt": [300.0, 310.0],
@@ -82,6 +84,31 @@ def test_a_search_with_its_own_box_stores_points_inside_it(tmp_path):
     assert stages["grid"]["box"] is None
     assert "sub, sub.r2: searched a sub-class, the box with flight.vcas_kt in [300, 310]" in (
         format_summary(info))
+
+
+def test_a_sampler_in_its_own_box_is_judged_against_that_box(tmp_path):
+    """Stage integrity compares a Monte Carlo sample's share of points outside the envelope
+    with a uniform sample of the box it drew from: the slow, low corner of the J_f box lies
+    inside the envelope (the whole box: 46 % outside), and its sample is complete."""
+    p = tiny(tmp_path, name="low.toml", extra=(
+        '\n[search.low]\nmethod = "montecarlo"\nsampler = "sobol"\nsamples = 64\nbatch = 32\n'
+        'bounds = { "flight.vcas_kt" = [250, 260], "flight.altitude_ft" = [25000, 27000] }\n'))
+    p.write_text(p.read_text().replace('searches = ["de", "grid", "mc"]',
+                                       'searches = ["low", "grid"]', 1))
+    camp = load_campaign(p)
+    out = tmp_path / "low.h5"
+    run_campaign(camp, out, quiet=True, stream=open(os.devnull, "w"))
+    sp = camp.criterion("J_f").criterion.space
+    with h5py.File(out, "r") as f:
+        g = f["stages/J_f/low"]
+        assert g.attrs["status"] == "complete"
+        rows = g["evaluations"][: int(g.attrs["n_committed"])]
+        opts = json.loads(g.attrs["options_json"])
+    assert len(rows) == 64 and (rows["feasible"] == 1).all()
+    assert check_stage(rows, "montecarlo", opts, sp) == []
+    whole = {k: v for k, v in opts.items() if k != "bounds"}  # judged against the whole box
+    assert any("outside the envelope" in m and "uniform sample of the box has 46" in m
+               for m in check_stage(rows, "montecarlo", whole, sp))
 
 
 @pytest.mark.parametrize("bounds, key, says", [
