@@ -33,6 +33,7 @@ from clearance.errors import StorageError
 from clearance.io import layout
 from clearance.io.lock import raise_if_held
 from clearance.io.storage import open_results
+from clearance.search.stage import stage_options
 
 __all__ = ["RESULTS_KIND", "decode_rows", "format_summary", "inspect_clearance", "inspect_file",
            "inspect_record", "open_read", "stage_attrs", "summary_tail", "unit_suffixed"]
@@ -197,7 +198,7 @@ def _stage_records(rf: Any, name: str, planned: list[str], stages: Mapping[str, 
             outside = int((~ok).sum())
             if ok.any():
                 worst = float(rows["value"][ok][np.argmin(rows["objective"][ok])])
-        box = json.loads(sa.get("options_json") or "{}").get("bounds")
+        box = stage_options(sa).get("bounds")
         per[s] = StageRecord(method=sa.get("method"), status=stages.get(f"{name}/{s}"),
                              evaluations=n, outside_envelope=outside, worst=worst,
                              elapsed_s=_num(sa.get("elapsed_s")), box=box or None)
