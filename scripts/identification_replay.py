@@ -40,6 +40,21 @@ Variants (:class:`Rule`):
   otherwise; late / worst theta_det / wrong bin): solid order 3 with N/8 0.53 % / 1.873 /
   2.03 % and order 2 with N/8 0.03 % / 1.024 / 1.23 % against the shipped 0.03 % / 1.024 /
   0.70 %; liquid 0.23 % / 1.425 / 1.13 % and 0 / 0.906 / 0.03 % against 0 / 0.906 / 0.03 %;
+- ``gate_history = True``: the gate's taps reach before the bank start (the running sums of
+  r_id kept from the run's start, so that a first window has all N gate terms instead of its
+  last N - 5L, about N/6); ``first_divisor`` D > 0: a bin's first window judged with the gate
+  lag ``round(N / D)`` (and that lag's bounds and energy floor), its later windows with the
+  shipped N/6.  Both tried on 2026-12-24 for the cruise clearance's late solid worst cases
+  (r_id's gate in a bin's first window) and rejected (the recordings above, J_th 0.71; late /
+  worst theta_det / wrong bin): taps before the alarm, solid 0.03 % / 1.008 / 1.37 %, liquid
+  0.03 % / 1.310 / 1.83 %; first-window lag N/9, solid 0.03 % / 1.024 / 0.93 %, liquid 0 /
+  0.906 / 0.13 %; N/12, solid 0.30 % / 1.427 / 3.93 %, liquid 0.03 % / 1.412 / 1.00 %
+  (shipped: solid 0.03 % / 1.024 / 0.70 %, liquid 0 / 0.906 / 0.03 %).  The samples before
+  the alarm carry the pre-onset residual (manoeuvre, turbulence) into the estimate, and a
+  shorter lag weakens the second difference against noise; on the exported worst cases of
+  the cruise clearance the lag N/9-N/16 names the solid band's (2.374 Hz) at theta_det 0.665
+  instead of 1.298, but leaves solid 0.5 Hz at 1.123 (``--scenario WC.toml`` replays every
+  rule on the worst case, recorded to its end);
 - ``signal = "select"``: per bin and window, the frequency gate and the dominance test read
   the measured rod position y instead of r_id when y's lower-bin content (the largest
   normalised magnitude of the lower bins' partial windows, as in the dominance test) is below
@@ -58,7 +73,9 @@ for every bin and each of its first windows after the alarm, what the shipped ru
 see at that window end: the amplitude test's ratio |Y'|^2 / J_th,freq^2 (passes above 1),
 the gate's frequency estimate from P/Q (``arccos(P/(2Q)) / (2 pi L Ts)``; the gate passes
 inside the bin's edges, widened by 2 % at shared edges) and the dominance test's
-rho_l^2 against the largest rho_m^2 of the lower bins' partial windows, on r_id and on y.
+rho_l^2 against the largest rho_m^2 of the lower bins' partial windows, on r_id and on y;
+before that, the identification step, bin and theta_det of the run under every rule of
+:func:`variants`.
 
 The runs are those of ``scripts/solid_identification_study.py`` (the cruise band class in
 level flight, light or moderate turbulence, amplitude in [1, 1 + spread] A_req(f)); with
@@ -100,6 +117,8 @@ class Rule(NamedTuple):
     gate: str = "residual"  # the gate's signal: "residual" (shipped) or "residual_or_rod"
     gate_order: int = 2  # the gate's difference order: 2 (shipped) or 3
     gate_divisor: float = 6.0  # dft_gate_divisor: the gate's lag round(N / divisor)
+    gate_history: bool = False  # the gate's taps reach before the bank start (shipped: not)
+    first_divisor: float = 0.0  # the gate's lag divisor in a bin's first window (0: the same)
 
 
 #: The shipped rule.
@@ -131,7 +150,8 @@ def _window_dft(seg: np.ndarray, w: float) -> np.ndarray:
 _DIFFERENCE = {2: (1.0, -2.0, 1.0), 3: (1.0, -3.0, 3.0, -1.0)}
 
 
-def _gate_sums(c: np.ndarray, h: int, q_win: int, n: int, lag: int, order: int = 2):
+def _gate_sums(c: np.ndarray, h: int, q_win: int, n: int, lag: int, order: int = 2,
+               history: bool = False):
     """The gate's sums P and Q over each window and their number of terms, (B', Q), (B', Q),
     (1, Q).
 
@@ -151,18 +171,18 @@ def _gate_sums(c: np.ndarray, h: int, q_win: int, n: int, lag: int, order: int =
         return out
 
     e0, e1, e2 = diff(0), diff(1), diff(2)
-    on = k >= (order + 3) * lag
+    on = k >= (0 if history else (order + 3) * lag)
     pp = np.where(on, e1 * (e0 + e2), 0.0).reshape(-1, q_win, n).sum(-1)
     qq = np.where(on, e1 * e1, 0.0).reshape(-1, q_win, n).sum(-1)
     return pp, qq, on.reshape(q_win, n).sum(-1)[None, :]
 
 
 def _gate(c: np.ndarray, h: int, q_win: int, n: int, lag: int, grid: DftGrid, ell: int,
-          deferral: float = 0.0, order: int = 2):
+          deferral: float = 0.0, order: int = 2, history: bool = False):
     """The frequency gate of bin ``ell`` over its windows: True where it passes, and True
     where its frequency lies above the bin's upper edge (the neighbour rule) or less than
     the deferral above its lower edge, all (B', Q); ``c`` as in :func:`_gate_sums`."""
-    pp, qq, nt = _gate_sums(c, h, q_win, n, lag, order)
+    pp, qq, nt = _gate_sums(c, h, q_win, n, lag, order, history)
     # each further difference multiplies the filter's gain by 2 sin(pi f L Ts), least at the
     # lower edge
     qmin = grid.gate_qmin[ell] * (2.0 * np.sin(np.pi * grid.lower_hz[ell] * lag * grid.ts_s)
@@ -188,7 +208,8 @@ def _below(x: np.ndarray, h: int, ell: int, n: int, q_win: int, grid: DftGrid) -
     return out
 
 
-def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
+def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256,
+           first_grid: DftGrid | None = None):
     """Identification step and bin of every run under ``rule`` (module docstring).
 
     ``grid`` carries the rule's gate lag (``rule.gate_divisor``: :func:`rule_grid`).
@@ -218,6 +239,12 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
             sigs["r"][j, h:h + length[j]] = tr["rid"][i, s0:s0 + length[j]]
             if use_rod:
                 sigs["y"][j, h:h + length[j]] = tr["rod"][i, s0:s0 + length[j]]
+            if rule.gate_history:
+                # the samples before the alarm, back to the run's start (zero before it)
+                m = min(h, int(s0))
+                sigs["r"][j, h - m:h] = tr["rid"][i, s0 - m:s0]
+                if use_rod:
+                    sigs["y"][j, h - m:h] = tr["rod"][i, s0 - m:s0]
         csum = {k: np.cumsum(v, axis=1) for k, v in sigs.items()}
         cands = {}  # per bin: (passes, ratio, window ends, gate frequency above upper edge)
         for ell in range(nbins):
@@ -229,8 +256,17 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256):
             z = {k: _window_dft(v[:, h:h + q_win * n].reshape(-1, q_win, n), w)
                  for k, v in sigs.items()}
             own = {k: (v.real ** 2 + v.imag ** 2) / (n / 2) ** 2 for k, v in z.items()}
-            gate = {k: _gate(csum[k], h, q_win, n, lag, grid, ell, rule.deferral, rule.gate_order)
+            gate = {k: _gate(csum[k], h, q_win, n, lag, grid, ell, rule.deferral, rule.gate_order,
+                             rule.gate_history)
                     for k in sigs}
+            if first_grid is not None:
+                # a bin's first window judged with the gate lag of ``first_grid``
+                lag1 = int(first_grid.lag[ell])
+                for k in sigs:
+                    g1 = _gate(csum[k], h, 1, n, lag1, first_grid, ell, rule.deferral,
+                               rule.gate_order, rule.gate_history)
+                    gate[k] = tuple(np.concatenate([a[:, :1], b[:, 1:]], axis=1)
+                                    for a, b in zip(g1, gate[k]))
             end = (np.arange(q_win) + 1) * n - 1
             amp = ((z["r"].real ** 2 + z["r"].imag ** 2) > thr2[ell]) & (
                 end[None, :] < length[:, None])
@@ -306,6 +342,31 @@ def rule_grid(fdd, rule: Rule) -> DftGrid:
     return dft_grid_from_params(fdd._replace(dft_gate_divisor=float(rule.gate_divisor)))
 
 
+def variants(select=(0.05, 0.5, 1.0)) -> dict:
+    """The rules the replay compares, by name (the shipped one first; module docstring)."""
+    rules = {"shipped rule": SHIPPED,
+             "dominance on r_id alone": Rule(signal="r"),
+             "gate on r_id or y": Rule(gate="residual_or_rod"),
+             "gate lag N/8": Rule(gate_divisor=8.0),
+             "third difference, lag N/8": Rule(gate_order=3, gate_divisor=8.0),
+             "gate taps before the alarm": Rule(gate_history=True),
+             "first-window gate lag N/9": Rule(first_divisor=9.0),
+             "first-window gate lag N/12": Rule(first_divisor=12.0),
+             "no edge deferral": Rule(deferral=0.0),
+             "neighbours by ratio": Rule(signal="r", neighbour="ratio", deferral=0.0),
+             "no dominance test": Rule(0.0, 0.0, signal="r")}
+    rules.update({f"rod-selected, factor {c:g}": Rule(signal="select", select_factor=c)
+                  for c in select})
+    return rules
+
+
+def run_rule(tr: dict, fdd, rule: Rule):
+    """:func:`replay` of ``rule`` with the grids it needs (its gate lags) from ``fdd``."""
+    first = (rule_grid(fdd, rule._replace(gate_divisor=rule.first_divisor))
+             if rule.first_divisor > 0 else None)
+    return replay(tr, rule_grid(fdd, rule), rule, first_grid=first)
+
+
 def summary(tr: dict, grid: DftGrid, id_step: np.ndarray, id_bin: np.ndarray) -> dict:
     """Share of runs with theta_det > 1 (missed included), worst theta_det and share named in
     a wrong bin (missed included), as ``clearance simulate`` counts them."""
@@ -337,6 +398,12 @@ def windows(path: Path, n_windows: int = 8) -> None:
           f"{res.theta_det[0]:.3f} (t_detec {res.t_detec_s[0]:.3f} s)")
     if not np.isfinite(res.t_detect_s[0]):
         return
+    tr = record(ScenarioBatch.from_scenarios([sc]), load_plant(sc.config_path("plant")), fdd)
+    for name, rule in variants().items():
+        step, b = run_rule(tr, fdd, rule)
+        th = (step[0] * ts - tr["t_fault_s"][0]) / tr["t_detec_s"][0] if step[0] >= 0 else np.inf
+        print(f"  {name:28s} identified {step[0] * ts:7.2f} s in bin {int(b[0])}: theta_det "
+              f"{th:.3f}")
     det = int(round(res.t_detect_s[0] / ts))
     h = int(5 * grid.lag.max()) + 1
     sig = {k: np.concatenate([np.zeros(h), np.asarray(v, float)[0, det:]])
@@ -392,19 +459,10 @@ def main() -> None:
             np.savez(a.traces, **tr)
     print(f"{tr['det'].size} {a.kind} OFCs of the band class, A in [1, {1 + a.spread:g}] "
           f"A_req(f), J_th = {a.threshold:.6g}")
-    rules = {"shipped rule": SHIPPED,
-             "dominance on r_id alone": Rule(signal="r"),
-             "gate on r_id or y": Rule(gate="residual_or_rod"),
-             "gate lag N/8": Rule(gate_divisor=8.0),
-             "third difference, lag N/8": Rule(gate_order=3, gate_divisor=8.0),
-             "no edge deferral": Rule(deferral=0.0),
-             "neighbours by ratio": Rule(signal="r", neighbour="ratio", deferral=0.0),
-             "no dominance test": Rule(0.0, 0.0, signal="r")}
-    rules.update({f"rod-selected, factor {c:g}": Rule(signal="select", select_factor=c)
-                  for c in a.select})
+    rules = variants(a.select)
     for name, rule in rules.items():
         t0 = time.perf_counter()
-        step, b = replay(tr, rule_grid(fdd, rule), rule)
+        step, b = run_rule(tr, fdd, rule)
         s = summary(tr, grid, step, b)
         extra = ""
         if rule == SHIPPED:

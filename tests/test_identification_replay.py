@@ -108,3 +108,28 @@ def test_gate_variants_read_a_sinusoid_under_a_drift(order):
     if order == 3:  # the shipped second difference does not remove the quadratic
         pp2, qq2, _ = replay_mod._gate_sums(c, 8 * lag, 4, n, lag, 2)
         assert np.abs(pp2 / qq2 - 2 * np.cos(2 * np.pi * f * lag * ts)).max() > 1e-3
+
+
+def test_gate_with_history_uses_every_term_of_a_first_window():
+    """With ``gate_history`` the gate's taps reach before the bank start: a sinusoid that
+    was there before it gives all N terms of a first window (not N - 5L) and still reads
+    P/Q = 2 cos(2 pi f L Ts); with the history zeroed (the shipped bank) the same sums over
+    all N terms would see the zeros and read another frequency."""
+    fdd = load_fdd()
+    ts, n, lag = fdd.ts_s, 160, 27  # the 1.875 Hz bin's window, lag round(N/6)
+    h = 5 * lag + 1
+    f = 2.2
+    t = (np.arange(h + 2 * n) - h) * ts
+    x = np.sin(2 * np.pi * f * t + 1.1) + 0.5 * t
+    c = np.cumsum(x)[None, :]
+    pp, qq, nt = replay_mod._gate_sums(c, h, 2, n, lag, 2, history=True)
+    assert (nt == n).all()
+    np.testing.assert_allclose(pp / qq, 2 * np.cos(2 * np.pi * f * lag * ts), rtol=0,
+                               atol=1e-9)
+    zeroed = np.cumsum(np.where(t < 0, 0.0, x))[None, :]
+    pz, qz, _ = replay_mod._gate_sums(zeroed, h, 2, n, lag, 2, history=True)
+    assert abs(pz[0, 0] / qz[0, 0] - 2 * np.cos(2 * np.pi * f * lag * ts)) > 1e-2
+    ps, qs, ns = replay_mod._gate_sums(zeroed, h, 2, n, lag, 2)  # shipped: no history terms
+    assert ns[0, 0] == n - 5 * lag
+    np.testing.assert_allclose(ps / qs, 2 * np.cos(2 * np.pi * f * lag * ts), atol=1e-9)
+
