@@ -55,6 +55,19 @@ Variants (:class:`Rule`):
   the cruise clearance the lag N/9-N/16 names the solid band's (2.374 Hz) at theta_det 0.665
   instead of 1.298, but leaves solid 0.5 Hz at 1.123 (``--scenario WC.toml`` replays every
   rule on the worst case, recorded to its end);
+- ``gate = "residual_or_rod_first"``: the gate passes on r_id or y in a bin's first window,
+  on r_id alone later; ``gate = "purest"``: per bin and window, the gate (and the neighbour
+  and deferral decisions) of y where y's window holds more than ``select_factor`` times
+  r_id's share of its energy in the bin (|Y'|^2 / (N/2)^2 against twice the window's
+  variance), else r_id's.  Tried on 2026-12-24 and rejected (the same recordings, late /
+  worst theta_det / wrong bin): y's gate in first windows, solid 0 / 0.899 / 0.47 %, liquid
+  0 / 0.906 / 0.83 % (as y's gate in every window: the liquid wrong bins come from first
+  windows); the purer signal's gate with factor 1, solid 0 / 0.899 / 0.37 %, liquid
+  0.03 % / 1.412 / 0.90 %; factor 2, solid 0 / 0.899 / 0.60 %, liquid 0 / 0.906 / 0.17 %;
+  factor 4, solid 0.03 % / 1.024 / 0.67 %, liquid as shipped.  On the cruise clearance's
+  worst cases (``--scenario``) factor 1 names solid 0.5 Hz at theta_det 0.590 and the solid
+  band at 0.665 (shipped 1.123 and 1.298), factor 2 only the band (0.665), factor 4
+  neither; none changes solid 1.5 Hz, 1 mm (4.035, below A_req(f));
 - ``signal = "select"``: per bin and window, the frequency gate and the dominance test read
   the measured rod position y instead of r_id when y's lower-bin content (the largest
   normalised magnitude of the lower bins' partial windows, as in the dominance test) is below
@@ -272,8 +285,21 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256,
                 end[None, :] < length[:, None])
             if rule.dominance > 0.0 or use_rod:
                 below = {k: _below(sigs[k], h, ell, n, q_win, grid) for k in sigs}
-            if rule.signal == "residual_or_rod" and rule.gate == "residual_or_rod":
+            if rule.signal == "residual_or_rod" and rule.gate == "purest":
+                # the gate of the signal whose window holds the larger share of its
+                # (mean-removed) energy in the bin: |Y'|^2 / (N/2)^2 against 2 var
+                pur = {}
+                for k, v in sigs.items():
+                    seg = v[:, h:h + q_win * n].reshape(-1, q_win, n)
+                    pur[k] = own[k] / np.maximum(2.0 * seg.var(axis=-1), 1e-300)
+                pick = pur["y"] > rule.select_factor * pur["r"]
+                g_ok, g_above, g_near = (np.where(pick, a, b)
+                                         for a, b in zip(gate["y"], gate["r"]))
+            elif rule.signal == "residual_or_rod" and rule.gate in ("residual_or_rod",
+                                                                 "residual_or_rod_first"):
                 gr, gy = gate["r"], gate["y"]
+                if rule.gate == "residual_or_rod_first":  # y's gate in first windows only
+                    gy = tuple(np.where(np.arange(q_win)[None, :] == 0, a, False) for a in gy)
                 g_ok = gr[0] | gy[0]
                 g_above = np.where(gr[0], gr[1], gy[1])
                 g_near = np.where(gr[0], gr[2], gy[2])
@@ -347,11 +373,15 @@ def variants(select=(0.05, 0.5, 1.0)) -> dict:
     rules = {"shipped rule": SHIPPED,
              "dominance on r_id alone": Rule(signal="r"),
              "gate on r_id or y": Rule(gate="residual_or_rod"),
+             "gate on r_id or y, first windows": Rule(gate="residual_or_rod_first"),
              "gate lag N/8": Rule(gate_divisor=8.0),
              "third difference, lag N/8": Rule(gate_order=3, gate_divisor=8.0),
              "gate taps before the alarm": Rule(gate_history=True),
              "first-window gate lag N/9": Rule(first_divisor=9.0),
              "first-window gate lag N/12": Rule(first_divisor=12.0),
+             "gate on the purer signal x1": Rule(gate="purest"),
+             "gate on the purer signal x2": Rule(gate="purest", select_factor=2.0),
+             "gate on the purer signal x4": Rule(gate="purest", select_factor=4.0),
              "no edge deferral": Rule(deferral=0.0),
              "neighbours by ratio": Rule(signal="r", neighbour="ratio", deferral=0.0),
              "no dominance test": Rule(0.0, 0.0, signal="r")}
@@ -402,7 +432,7 @@ def windows(path: Path, n_windows: int = 8) -> None:
     for name, rule in variants().items():
         step, b = run_rule(tr, fdd, rule)
         th = (step[0] * ts - tr["t_fault_s"][0]) / tr["t_detec_s"][0] if step[0] >= 0 else np.inf
-        print(f"  {name:28s} identified {step[0] * ts:7.2f} s in bin {int(b[0])}: theta_det "
+        print(f"  {name:32s} identified {step[0] * ts:7.2f} s in bin {int(b[0])}: theta_det "
               f"{th:.3f}")
     det = int(round(res.t_detect_s[0] / ts))
     h = int(5 * grid.lag.max()) + 1
@@ -468,7 +498,7 @@ def main() -> None:
         if rule == SHIPPED:
             same = np.mean((step == tr["id_step"]) & (b == tr["id_bin"]))
             extra = f"  (agrees with the kernel on {100 * same:.2f} % of the runs)"
-        print(f"  {name:28s} theta_det > 1: {100 * s['late']:.2f} %  worst {s['worst']:.3f}"
+        print(f"  {name:32s} theta_det > 1: {100 * s['late']:.2f} %  worst {s['worst']:.3f}"
               f"  wrong bin: {100 * s['wrong']:.2f} %  [{time.perf_counter() - t0:.0f} s]"
               f"{extra}")
 
