@@ -18,7 +18,12 @@ Methods (``method`` key of a ``[search.NAME]`` table of a campaign):
     x of shape (n_var, S)), ``integrality`` for the integer variables, a Latin-hypercube
     initial population of ``population`` members, ``generations`` generations, no polishing.
     The Mach limit is a ``NonlinearConstraint`` (scipy never evaluates an infeasible trial:
-    feasibility comes first in its selection).
+    feasibility comes first in its selection).  With ``refine`` = K > 0 the DE is followed by
+    the compass search of ``multistart`` (below) from the K best distinct points it evaluated,
+    ``refine_iterations`` poll iterations from the step ``refine_step``, except that a poll
+    beyond the box polls the bound itself (if the point is not already on it): a DE converges
+    into a basin but approaches the box's faces and corners, where the worst cases of a
+    clearance often lie, only slowly (*A DE finished by a compass search* in the README).
 ``direct``
     :func:`scipy.optimize.direct` (DIRECT-L by default) on the continuous relaxation (integer
     variables rounded, see :meth:`SearchSpace.quantize`); the Mach limit as a penalty.  DIRECT
@@ -93,6 +98,13 @@ METHOD_OPTIONS: dict[str, dict[str, Option]] = {
         "recombination": Option(0.7, float, 0.0, 1.0, help="crossover probability CR"),
         "tol": Option(0.0, float, 0.0, 1.0, help="relative convergence tolerance (0: use the "
                                                   "whole budget)"),
+        "refine": Option(0, int, 0, 10000, help="best distinct points refined by a compass "
+                                                "search after the DE (0: none)"),
+        "refine_iterations": Option(30, int, 0, 100000,
+                                    help="poll iterations of that compass search"),
+        "refine_step": Option(0.05, float, 1e-9, 1.0,
+                              help="its initial step, fraction of each range"),
+        "refine_min_step": Option(1e-3, float, 0.0, 1.0, help="stop refining below this step"),
     },
     "direct": {
         "evaluations": Option(200, int, 1, 10**7, help="maximum number of points"),
@@ -248,12 +260,16 @@ def _de(problem: Any, o: dict, seed: int) -> SearchOutcome:
         U = qmc.LatinHypercube(d=d, rng=np.random.default_rng(seed)).random(n)
     init = lo + U * (hi - lo)
     state: dict = {"calls": 0}
+    k_refine = int(o["refine"])
+    seen: list[tuple[np.ndarray, np.ndarray]] = []  # the evaluated points, to refine from
 
     def func(x):  # x: (n_var, S)
         X = _quantize(problem, np.asarray(x).T)
         F = problem.evaluate(X)
         state["calls"] += 1
         _best(X, F, state)
+        if k_refine > 0:
+            seen.append((X, np.asarray(F, float).copy()))
         return F
 
     def cfun(x):
@@ -271,8 +287,79 @@ def _de(problem: Any, o: dict, seed: int) -> SearchOutcome:
         recombination=float(o["recombination"]), rng=np.random.default_rng(seed),
         polish=False, init=init, updating="deferred", vectorized=True, constraints=con,
         integrality=integ)
+    message = str(res.message)
+    if k_refine > 0 and seen:
+        X = np.concatenate([a for a, _ in seen])
+        F = np.concatenate([b for _, b in seen])
+        order = np.argsort(F, kind="stable")
+        starts: list[int] = []
+        for i in order:  # the K best distinct points, best first
+            if not np.isfinite(F[i]):
+                break
+            if all(not np.array_equal(X[i], X[j]) for j in starts):
+                starts.append(int(i))
+            if len(starts) == k_refine:
+                break
+        if starts:
+            state["calls"] += _compass(problem, X[starts].copy(), F[starts].copy(),
+                                       int(o["refine_iterations"]), float(o["refine_step"]),
+                                       float(o["refine_min_step"]), state, to_bounds=True)
+            message += f"; {len(starts)} best refined by a compass search"
     return SearchOutcome("differential_evolution", state.get("x"), state.get("f", np.inf),
-                         state["calls"], str(res.message))
+                         state["calls"], message)
+
+
+def _compass(problem: Any, x: np.ndarray, f: np.ndarray, iterations: int, step0: float,
+             min_step: float, state: dict, to_bounds: bool = False) -> int:
+    """Batched compass (pattern) search from the rows of ``x`` (K, n_var) with objectives
+    ``f`` (K,): each iteration polls x ± step·(xu − xl)·e_j (± 1 for integers) of every
+    active start in one :meth:`evaluate` call, moves a start to its best improving poll and
+    halves its step otherwise; a start stops below ``min_step``.  A poll outside the box is
+    skipped, or with ``to_bounds`` replaced by the bound it crossed (skipped if the start is
+    on it).  Returns the number of calls; ``state`` keeps the best point (:func:`_best`)."""
+    k, d = x.shape
+    span = problem.xu - problem.xl
+    step = np.full(k, float(step0))
+    ints = problem.integrality
+    calls = 0
+    for _ in range(int(iterations)):
+        active = np.flatnonzero(step >= float(min_step))
+        if active.size == 0:
+            break
+        polls, owner = [], []
+        for i in active:
+            for jv in range(d):
+                if span[jv] <= 0:
+                    continue
+                delta = 1.0 if ints[jv] else step[i] * span[jv]
+                for sgn in (1.0, -1.0):
+                    y = x[i].copy()
+                    y[jv] += sgn * delta
+                    if to_bounds:
+                        y[jv] = min(max(y[jv], problem.xl[jv]), problem.xu[jv])
+                        if y[jv] == x[i, jv]:
+                            continue
+                    if problem.xl[jv] <= y[jv] <= problem.xu[jv]:
+                        polls.append(y)
+                        owner.append(i)
+        if not polls:
+            break
+        P = np.array(polls)
+        owner_a = np.array(owner)
+        FP = problem.evaluate(P)
+        calls += 1
+        _best(P, FP, state)
+        for i in active:
+            mine = np.flatnonzero(owner_a == i)
+            if mine.size == 0:
+                step[i] = 0.0
+                continue
+            b = mine[np.argmin(FP[mine])]
+            if FP[b] < f[i]:
+                x[i], f[i] = P[b], FP[b]
+            else:
+                step[i] *= 0.5
+    return calls
 
 
 def _direct(problem: Any, o: dict, seed: int) -> SearchOutcome:
@@ -365,43 +452,8 @@ def _multistart(problem: Any, o: dict, seed: int) -> SearchOutcome:
     _best(X0, F0, state)
     k = min(int(o["refine"]), X0.shape[0])
     order = np.argsort(F0, kind="stable")[:k]
-    x, f = X0[order].copy(), F0[order].copy()
-    span = problem.xu - problem.xl
-    step = np.full(k, float(o["step"]))
-    ints = problem.integrality
-    for _ in range(int(o["iterations"])):
-        active = np.flatnonzero(step >= float(o["min_step"]))
-        if active.size == 0:
-            break
-        polls, owner = [], []
-        for i in active:
-            for jv in range(d):
-                if span[jv] <= 0:
-                    continue
-                delta = 1.0 if ints[jv] else step[i] * span[jv]
-                for sgn in (1.0, -1.0):
-                    y = x[i].copy()
-                    y[jv] += sgn * delta
-                    if problem.xl[jv] <= y[jv] <= problem.xu[jv]:
-                        polls.append(y)
-                        owner.append(i)
-        if not polls:
-            break
-        P = np.array(polls)
-        owner = np.array(owner)
-        FP = problem.evaluate(P)
-        calls += 1
-        _best(P, FP, state)
-        for i in active:
-            mine = np.flatnonzero(owner == i)
-            if mine.size == 0:
-                step[i] = 0.0
-                continue
-            b = mine[np.argmin(FP[mine])]
-            if FP[b] < f[i]:
-                x[i], f[i] = P[b], FP[b]
-            else:
-                step[i] *= 0.5
+    calls += _compass(problem, X0[order].copy(), F0[order].copy(), int(o["iterations"]),
+                      float(o["step"]), float(o["min_step"]), state)
     return SearchOutcome("multistart", state.get("x"), state.get("f", np.inf), calls,
                          f"{k} starts refined")
 
@@ -531,7 +583,8 @@ def expected_evaluations(method: str, options: Mapping[str, Any], problem: Any) 
     o = options_with_defaults(method, options)
     d = problem.n_var
     if method == "differential_evolution":
-        return int(o["population"]) * (int(o["generations"]) + 1)
+        return int(o["population"]) * (int(o["generations"]) + 1) + int(
+            o["refine_iterations"]) * int(o["refine"]) * 2 * d
     if method == "direct":
         return int(o["evaluations"])
     if method in ("pymoo_ga", "pymoo_de"):

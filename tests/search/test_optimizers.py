@@ -107,3 +107,37 @@ def test_grid_points_and_fixed_centre():
     np.testing.assert_array_equal(np.unique(G[:, 0]), [0.0, 5.0, 10.0])
     with pytest.raises(ValueError, match="not variables"):
         grid_points(p, 3, ["nope"])
+
+
+def corner(X):  # minimum -d at the corner x = 1 of [0, 1]^d, a 10 % bump away from it
+    return -X.sum(axis=1) + 0.1 * np.exp(-((X - 0.7) ** 2).sum(axis=1) / 0.01)
+
+
+def test_de_refine_reaches_the_corner_the_de_approaches():
+    """``refine``: the DE's best point finished by a compass search that polls the bound
+    itself.  On a criterion whose worst case is the box's corner the DE alone ends short of
+    it (each of 8 variables a little inside), the refined search ends on it exactly; the
+    points stay in the box, the calls add at most ``refine_iterations`` batches of
+    2·refine·n_var polls, and the same seed gives the same path."""
+    d = 8
+    base = {"population": 16, "generations": 15}
+    p0 = FunctionProblem(corner, [0.0] * d, [1.0] * d)
+    plain = run_search("differential_evolution", p0, base, seed=4)
+    assert plain.f > -d + 1e-3  # the DE alone is not on the corner
+    opts = {**base, "refine": 2, "refine_iterations": 40, "refine_step": 0.05}
+    paths = []
+    for _ in range(2):
+        p = FunctionProblem(corner, [0.0] * d, [1.0] * d)
+        out = run_search("differential_evolution", p, opts, seed=4)
+        paths.append(np.vstack(p.points))
+    np.testing.assert_array_equal(paths[0], paths[1])
+    np.testing.assert_array_equal(out.x, np.ones(d))
+    assert out.f == -d
+    P = paths[0]
+    assert (P >= 0.0).all() and (P <= 1.0).all()
+    sizes = [len(x) for x in p.points]
+    assert sizes[:16] == [16] * 16 and len(sizes) <= 16 + 40
+    assert max(sizes[16:]) <= 2 * 2 * d and out.calls == len(sizes)
+    assert P.shape[0] <= expected_evaluations("differential_evolution", opts, p)
+    # the first 16 batches are the plain DE's, point for point
+    np.testing.assert_array_equal(P[:16 * 16], np.vstack(p0.points))
