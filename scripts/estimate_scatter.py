@@ -26,6 +26,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import clearance  # noqa: F401  (before numpy: keeps it off its AVX-512 kernels, README)
+
+# isort: split
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -103,6 +103,9 @@ import time
 from pathlib import Path
 from typing import NamedTuple
 
+import clearance  # noqa: F401  (before numpy: keeps it off its AVX-512 kernels, README)
+
+# isort: split
 import numpy as np
 
 from clearance.fdd.dft import DftGrid, bin_of_frequency, dft_grid_from_params

@@ -16,6 +16,9 @@ import argparse
 import copy
 import re
 
+import clearance  # noqa: F401  (before numpy: keeps it off its AVX-512 kernels, README)
+
+# isort: split
 import numpy as np
 
 from clearance.config import load_toml

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from clearance import numpy_simd_pinned
 from clearance.campaign.baseline import run_baseline
 from clearance.campaign.reader import (
     RESULTS_KIND,
@@ -99,6 +100,7 @@ def _root_attrs(campaign: Campaign) -> dict[str, Any]:
         "campaign_seed": int(campaign.seed), "host": socket.gethostname(),
         "python_version": sys.version.split()[0], "numpy_version": np.__version__,
         "numba_version": numba.__version__, "platform": platform.platform(),
+        "numpy_avx512_off": bool(numpy_simd_pinned()),
         "stages": campaign.stage_names(), "criteria": [c.name for c in campaign.criteria],
         "started_utc": now_utc(), "resumes": 0, "smoke_test": bool(campaign.smoke_test),
         "seeds_json": json.dumps({cc.name: {
@@ -270,6 +272,11 @@ def run_campaign(campaign: Campaign, output: str | Path | None = None, *, resume
     cost = campaign_cost(campaign)
     say(f"campaign {campaign.name}: {len(campaign.stage_names())} stages, at most "
         f"{sum(cost.values()) / 1e6:.4g} M scenario-steps of 10 ms ({campaign.source})")
+    if not numpy_simd_pinned():
+        print("clearance: warning: numpy runs its AVX-512 kernels (imported before clearance, "
+              "or NPY_DISABLE_CPU_FEATURES set otherwise): the results can differ from those "
+              "of another CPU and from the goldens (README, \"Reproducible on any x86-64 "
+              "CPU\")", file=sys.stderr)
     try:
         warm_up(campaign, say)
         with BatchRunner(campaign.plant, backend=backend, n_jobs=par.n_jobs, scheduler=sched,
