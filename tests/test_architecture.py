@@ -111,8 +111,8 @@ def test_no_import_cycle():
 
 #: The layers of the package (README "Architecture"), top first: a module imports only from
 #: its own layer's package or from layers below it.  Modules not named here (io, config,
-#: errors, rng, vmath, interrupts, examples, _jit, _vrng, _version) stand beside the layers and may
-#: be imported from anywhere.
+#: errors, rng, vmath, interrupts, examples, simd, _jit, _vrng, _version) stand beside the
+#: layers and may be imported from anywhere.
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("cli", "__main__"),
     ("report", "verify", "export", "bench"),

@@ -22,7 +22,6 @@ from typing import Any
 
 import numpy as np
 
-from clearance import numpy_simd_pinned
 from clearance.campaign.baseline import run_baseline
 from clearance.campaign.reader import (
     RESULTS_KIND,
@@ -51,6 +50,7 @@ from clearance.search.optimizers import (
     expected_evaluations,
     run_search,
 )
+from clearance.simd import numpy_simd_pinned
 
 _num = finite_or_none
 
