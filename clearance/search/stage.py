@@ -476,18 +476,20 @@ def _budget_problems(method: str, o: dict[str, Any], n: int, gens: np.ndarray, s
     elif method in _OWN_METHODS:
         exact = int(o["samples"])
     elif method in ("differential_evolution", "pymoo_ga", "pymoo_de"):
-        most = int(o["population"]) * (int(o["generations"]) + 1)
+        from clearance.search.optimizers import expected_evaluations
+
+        most = expected_evaluations(method, o, space)  # a DE's compass search included
         n_most = int(o["generations"]) + 1
-        if method == "differential_evolution" and int(o.get("refine", 0)) > 0:
-            # the compass search after the DE: at most refine_iterations more calls
-            most += int(o["refine_iterations"]) * int(o["refine"]) * 2 * space.n_var
-            n_most += int(o["refine_iterations"])
+        if method == "differential_evolution" and int(o["refine"]) > 0:
+            n_most += int(o["refine_iterations"])  # at most one call per poll iteration
         if method != "differential_evolution" and n_gen != int(o["generations"]) + 1:
             out.append(f"{n_gen} generations, the budget gives {int(o['generations']) + 1}")
         if n_gen > n_most:
             out.append(f"{n_gen} generations, more than the budget's {n_most}")
     elif method == "multistart":
-        most = int(o["starts"]) + int(o["iterations"]) * int(o["refine"]) * 2 * space.n_var
+        from clearance.search.optimizers import expected_evaluations
+
+        most = expected_evaluations(method, o, space)
         if int((gens == 0).sum()) != int(o["starts"]):
             out.append(f"{int((gens == 0).sum())} starting points, the budget gives "
                        f"{int(o['starts'])}")
