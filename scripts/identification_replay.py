@@ -52,9 +52,12 @@ Variants (:class:`Rule`):
   (shipped: solid 0.03 % / 1.024 / 0.70 %, liquid 0 / 0.906 / 0.03 %).  The samples before
   the alarm carry the pre-onset residual (manoeuvre, turbulence) into the estimate, and a
   shorter lag weakens the second difference against noise; on the exported worst cases of
-  the cruise clearance the lag N/9-N/16 names the solid band's (2.374 Hz) at theta_det 0.665
-  instead of 1.298, but leaves solid 0.5 Hz at 1.123 (``--scenario WC.toml`` replays every
-  rule on the worst case, recorded to its end);
+  the cruise clearance of commit 41c8ffc (J_th 0.7271) the lag N/9-N/16 names the solid
+  band's (2.374 Hz) at theta_det 0.665 instead of 1.298, but leaves solid 0.5 Hz at 1.123;
+  on those of the shipped clearance (J_th 0.7335) the lag N/9 names solid 0.5, 1.5 and 7 Hz
+  at their first window (0.550, 0.475, 0.653 against 1.083, 3.675, 1.120) and leaves the
+  solid band (9.93 Hz) at 1.522 (``--scenario WC.toml`` replays every rule on the worst
+  case, recorded to its end);
 - ``gate = "residual_or_rod_first"``: the gate passes on r_id or y in a bin's first window,
   on r_id alone later; ``gate = "purest"``: per bin and window, the gate (and the neighbour
   and deferral decisions) of y where y's window holds more than ``select_factor`` times
@@ -64,10 +67,12 @@ Variants (:class:`Rule`):
   0 / 0.906 / 0.83 % (as y's gate in every window: the liquid wrong bins come from first
   windows); the purer signal's gate with factor 1, solid 0 / 0.899 / 0.37 %, liquid
   0.03 % / 1.412 / 0.90 %; factor 2, solid 0 / 0.899 / 0.60 %, liquid 0 / 0.906 / 0.17 %;
-  factor 4, solid 0.03 % / 1.024 / 0.67 %, liquid as shipped.  On the cruise clearance's
-  worst cases (``--scenario``) factor 1 names solid 0.5 Hz at theta_det 0.590 and the solid
-  band at 0.665 (shipped 1.123 and 1.298), factor 2 only the band (0.665), factor 4
-  neither; none changes solid 1.5 Hz, 1 mm (4.035, below A_req(f));
+  factor 4, solid 0.03 % / 1.024 / 0.67 %, liquid as shipped.  On the worst cases of the
+  cruise clearance of commit 41c8ffc (``--scenario``) factor 1 names solid 0.5 Hz at
+  theta_det 0.590 and the solid band at 0.665 (shipped 1.123 and 1.298), factor 2 only the
+  band (0.665), factor 4 neither; none changes solid 1.5 Hz, 1 mm (4.035, below A_req(f));
+  on the shipped clearance's, factor 1 names solid 1.5 Hz at 0.475 (3.675) and leaves
+  solid 0.5 and 7 Hz and the band at 1.083, 1.120 and 1.522;
 - ``signal = "select"``: per bin and window, the frequency gate and the dominance test read
   the measured rod position y instead of r_id when y's lower-bin content (the largest
   normalised magnitude of the lower bins' partial windows, as in the dominance test) is below
