@@ -548,6 +548,18 @@ def _cmd_export_scenario(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export_known(args: argparse.Namespace) -> int:
+    from clearance.export import export_known
+
+    out = export_known(args.results, args.output, merge=args.merge, overwrite=args.overwrite,
+                       criteria=args.criteria or None)
+    print(f"{len(out['criteria'])} worst cases read ({', '.join(out['criteria'])}); "
+          f"{out['added']} added to {out['output']} ({out['cases']} cases, {out['kept']} "
+          "kept from before)")
+    print(f"name it in a campaign: [campaign] known_cases = \"{Path(out['output']).name}\"")
+    return 0
+
+
 def _cmd_export_fdd(args: argparse.Namespace) -> int:
     from clearance.results import export_fdd
 
@@ -635,6 +647,20 @@ def _add_campaign_commands(sub) -> None:
     e.add_argument("--overwrite", action="store_true",
                    help="replace existing output files (SCENARIO.toml, SCENARIO.fdd.toml)")
     e.set_defaults(func=_cmd_export_scenario)
+
+    k = sub.add_parser("export-known",
+                       help="write the stored worst cases as a known-cases file that a "
+                            "campaign re-simulates in every run ([campaign] known_cases)")
+    k.add_argument("results", help="results file (HDF5)")
+    k.add_argument("-o", "--output", metavar="KNOWN.toml", required=True)
+    k.add_argument("--merge", action="store_true",
+                   help="keep the cases of an existing KNOWN.toml and append the new ones "
+                        "(a case with the same criterion and scenario is not repeated)")
+    k.add_argument("--overwrite", action="store_true", help="replace an existing KNOWN.toml")
+    k.add_argument("--criteria", nargs="+", metavar="NAME",
+                   help="only these criteria (a name or a prefix: J_f, theta_det/solid-7, "
+                        "theta_det)")
+    k.set_defaults(func=_cmd_export_known)
 
     x = sub.add_parser("export-fdd",
                        help="write the tuned (and verified) design of a tuning results file as "

@@ -38,7 +38,8 @@ from clearance.campaign.reader import unit_suffixed
 from clearance.errors import ConfigError, StorageError
 from clearance.io import layout
 
-__all__ = ["evaluation_rows", "export_evaluations", "export_scenario", "unit_suffixed"]
+__all__ = ["evaluation_rows", "export_evaluations", "export_known", "export_scenario",
+           "unit_suffixed"]
 
 def evaluation_rows(path: str | Path, which: str, *, include_unsimulated: bool = False
                     ) -> tuple[list[str], list[dict[str, Any]], dict[str, Any]]:
@@ -195,3 +196,67 @@ def _plant_files(root: Mapping[str, Any], path: Any) -> dict[str, str]:
         files["plant.toml"] = dict_to_toml({"plant": names}, header=(
             f"plant of {path} (the stored part files, beside this one)"))
     return files
+
+
+def export_known(path: str | Path, output: str | Path, *, merge: bool = False,
+                 overwrite: bool = False, criteria: list[str] | None = None
+                 ) -> dict[str, Any]:
+    """Write the stored worst case of every criterion of a results file (or of those whose
+    name starts with one of ``criteria``) as the ``[[case]]`` tables of a known-cases file
+    (:mod:`clearance.campaign.known`), for a campaign's ``known_cases``.
+
+    ``merge``: ``output`` exists and its cases are kept, the new ones appended unless the
+    same criterion and scenario is there already; otherwise an existing ``output`` is refused
+    unless ``overwrite``.  Returns the output, the criteria exported and the counts.
+    """
+    import datetime as dt
+
+    from clearance.campaign.known import case_table, load_known, merge_cases
+    from clearance.config import check_writable, dict_to_toml, tomllib, write_text_file
+    from clearance.results import open_results
+
+    out = Path(output)
+    old: list[dict[str, Any]] = []
+    if merge and out.exists():
+        known = load_known(out)  # validates the file before anything is written
+        old = list(tomllib.loads(known.text).get("case", []))
+    elif not overwrite:
+        check_writable([out], overwrite=False)
+    new, names = [], []
+    with open_results(path) as r:
+        all_names = list(r.criteria)
+        if not all_names:
+            raise StorageError(f"{path}: holds no criterion yet")
+        root = r.root_of(all_names[0])
+        when = str(root.get("completed_utc", root.get("started_utc", "")))
+        found = (f"{Path(path).name} (campaign {root.get('campaign_name', '?')}, "
+                 f"{when}, package {root.get('package_version', '?')})")
+        for name in all_names:
+            if criteria and not any(name == c or name.startswith(c.rstrip("/") + "/")
+                                    or name.startswith(c) for c in criteria):
+                continue
+            try:
+                wc = r.worst(name)
+            except StorageError:
+                continue  # no worst case yet (an unfinished run): nothing known
+            space = r.campaign(name).criterion(wc.criterion).criterion.space
+            try:
+                scen = tomllib.loads(wc.scenario_toml)
+            except tomllib.TOMLDecodeError as exc:
+                raise StorageError(f"{path}: the worst case of {name} is not valid TOML "
+                                   f"({exc})") from None
+            new.append(case_table(wc.criterion, space.names, wc.x, scen, wc.value, wc.stage,
+                                  found))
+            names.append(wc.criterion)
+    if criteria and not names:
+        raise ConfigError(f"{path}: no worst case of a criterion matching "
+                          f"{', '.join(criteria)}")
+    cases, added = merge_cases(old, new)
+    header = ("Known worst cases: every run of a campaign naming this file in [campaign]\n"
+              "known_cases simulates them again beside its searches (clearance.campaign.known).\n"
+              f"Written by clearance export-known on "
+              f"{dt.datetime.now(dt.timezone.utc).strftime('%Y-%m-%d')}.")
+    write_text_file(out, dict_to_toml({"case": cases}, header=header),
+                    overwrite=overwrite or merge)
+    return {"output": str(out), "criteria": names, "added": added, "kept": len(old),
+            "cases": len(cases)}

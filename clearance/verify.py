@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from clearance.campaign.spec import KNOWN_TEXT_ATTR
 from clearance.errors import StorageError
 from clearance.io import layout
 
@@ -104,6 +105,10 @@ def _campaign_of(root: dict[str, Any], fdd_text: str, tuning: bool, tmp: Path) -
     data = tomllib.loads(text)
     c = dict(data.get("campaign", {}))
     c["plant"], c["fdd"] = str(plant), str(fdd)
+    known_text = root.get(KNOWN_TEXT_ATTR)
+    if isinstance(known_text, str):  # the known worst cases the run simulated
+        (tmp / "known.toml").write_text(known_text, encoding="utf-8")
+        c["known_cases"] = str(tmp / "known.toml")
     data["campaign"] = c
     src = f"{root.get('campaign_source', '<stored campaign>')} (stored text)"
     if tuning:
@@ -115,7 +120,8 @@ def _campaign_of(root: dict[str, Any], fdd_text: str, tuning: bool, tmp: Path) -
 
 def _check_texts(root: dict[str, Any], ck: _Checks) -> None:
     texts = {k: v for k, v in root.items()
-             if (k in ("campaign_toml", "fdd_toml") or k.startswith("plant_toml_"))}
+             if (k in ("campaign_toml", "fdd_toml", KNOWN_TEXT_ATTR)
+                 or k.startswith("plant_toml_"))}
     stored = root.get("config_sha256_json")
     if not isinstance(stored, str):
         ck.add("config hashes", False, "the file stores no hashes of its configuration texts "

@@ -31,6 +31,7 @@ from clearance.campaign.reader import (
 )
 from clearance.campaign.rules import compare_rules
 from clearance.campaign.spec import (
+    KNOWN_TEXT_ATTR,
     REACH,
     REPEATED_METHODS,
     Campaign,
@@ -89,6 +90,8 @@ def _texts(campaign: Campaign) -> dict[str, str]:
     out = {"campaign_toml": campaign.text, "fdd_toml": campaign.fdd_text}
     for part, text in campaign.plant.texts:
         out[f"plant_toml_{part}"] = text
+    if campaign.known is not None:
+        out[KNOWN_TEXT_ATTR] = campaign.known.text
     return out
 
 

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from clearance.campaign.known import KNOWN_METHOD, KNOWN_STAGE, known_points, load_known
 from clearance.config import (
     check_keys,
     check_number,
@@ -80,6 +81,7 @@ __all__ = [
     "seed32",
     "with_fresh_seeds",
     "REEVAL_SUFFIX",
+    "KNOWN_TEXT_ATTR",
     "reeval_stage",
     "reeval_source",
 ]
@@ -93,7 +95,8 @@ TOP_TABLES = ("campaign", "parallel", "envelope", "maneuvers", "faults", "false_
 BASELINE_KEYS = ("points", "config", "amplitudes")
 CAMPAIGN_KEYS = ("name", "description", "seed", "plant", "fdd", "noise_seeds", "noise_quantile",
                  "noise_confidence", "kappa", "threshold", "missed_penalty", "diverged_theta",
-                 "smoke_test", "repeats", "spread_tolerance", "compare_identification")
+                 "smoke_test", "repeats", "spread_tolerance", "compare_identification",
+                 "known_cases")
 #: Independent runs of every optimizer and Monte Carlo search of a criterion (``repeats``):
 #: repeat k > 1 of search NAME is stage ``NAME.rK`` with its own seed.
 REPEATS = 2
@@ -262,6 +265,8 @@ class CriterionConfig:
 
 #: Suffix of a re-evaluation stage: ``de.reeval`` re-evaluates the best candidates of ``de``.
 REEVAL_SUFFIX = ".reeval"
+#: Root attribute of a results file holding the known-cases text (``[campaign] known_cases``).
+KNOWN_TEXT_ATTR = "known_toml"
 
 
 def reeval_stage(source: str) -> str:
@@ -344,6 +349,10 @@ class Campaign:
     #: runs of every ϑ_det and frequency-error criterion (:mod:`clearance.campaign.rules`).
     compare_identification: str | None = None
     baseline: BaselineConfig | None = None  # the [baseline] table, None without one
+    #: ``[campaign] known_cases``: the known worst cases re-simulated by every run
+    #: (:class:`clearance.campaign.known.KnownCases`; its text is embedded in the results as
+    #: :data:`KNOWN_TEXT_ATTR`), None without one.
+    known: Any = None
 
     def stage_names(self) -> list[str]:
         out: list[str] = []
@@ -393,6 +402,10 @@ def campaign_from_texts(root: Mapping[str, Any]) -> Campaign:
         camp_table = dict(data.get("campaign", {}))
         camp_table["plant"] = str(base / "plant.toml")
         camp_table["fdd"] = str(base / "fdd.toml")
+        known_text = root.get(KNOWN_TEXT_ATTR)
+        if isinstance(known_text, str):
+            (base / "known.toml").write_text(known_text, encoding="utf-8")
+            camp_table["known_cases"] = str(base / "known.toml")
         data = dict(data, campaign=camp_table)
         return parse_campaign(
             data, text=text, source=str(root.get("campaign_source", "")), base_dir=base
@@ -489,6 +502,7 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
     check_keys(c, CAMPAIGN_KEYS, required=("name", "seed"), source=source, prefix="campaign.")
     h = _parse_campaign_table(c, source)
     plant, fdd, fdd_text = _parse_configs(c, Path(base_dir), source)
+    known = _parse_known(c, Path(base_dir), source)
     compare_rule = _parse_compare_identification(c, fdd, source)
     parallel = _parse_parallel(data, source)
     env = plant.envelope
@@ -501,7 +515,11 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
     common = dict(flight=flight, errors=errors, start_s=start_s, maneuver_bounds=man_bounds)
     opts = dict(seed=h["seed"], n_noise=h["n_noise"], quantile=h["quantile"],
                 confidence=h["confidence"], missed=h["missed"], div=h["div_theta"],
-                searches=searches, source=source, env=env, repeats=h["repeats"])
+                searches=searches, source=source, env=env, repeats=h["repeats"], known=known)
+    if known is not None and KNOWN_STAGE in searches:
+        raise ConfigError(f"the search name {KNOWN_STAGE!r} is the stage of the known cases "
+                          "(campaign.known_cases); rename the search", source=source,
+                          key=f"search.{KNOWN_STAGE}")
     if "false_alarm" in data:
         crits.append(_parse_false_alarm(data, common, opts, source))
     case_names = [f.name for f in faults]
@@ -522,6 +540,8 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
     if not crits:
         raise ConfigError("nothing to do: give at least one of [false_alarm], [detection], "
                           "[detection_time], [frequency_error]", source=source)
+    if known is not None:
+        known.check_criteria([cc.name for cc in crits])
     thr = h["threshold"]
     has = {cc.criterion.kind for cc in crits}
     if (has & {"detection_time", "frequency_error"} and thr == "derived"
@@ -536,7 +556,22 @@ def parse_campaign(data: Mapping[str, Any], *, text: str = "", source: str = "<c
                     spread_tolerance=h["spread_tolerance"],
                     compare_identification=compare_rule,
                     baseline=(parse_baseline(data["baseline"], source, base_dir)
-                              if "baseline" in data else None))
+                              if "baseline" in data else None),
+                    known=known)
+
+
+def _parse_known(c: Mapping[str, Any], base: Path, source: str) -> Any:
+    """``[campaign] known_cases``: the known worst cases (relative to the campaign file)."""
+    v = c.get("known_cases")
+    if v is None:
+        return None
+    if not isinstance(v, str) or not v:
+        raise ConfigError("expected a path (a known-cases TOML file, relative to the campaign "
+                          "file)", source=source, key="campaign.known_cases")
+    path = base / v
+    if not path.is_file():
+        raise ConfigError(f"no such file: {path}", source=source, key="campaign.known_cases")
+    return load_known(path)
 
 
 def _parse_compare_identification(c: Mapping[str, Any], fdd: Any, source: str) -> str | None:
@@ -1110,6 +1145,12 @@ def _criterion(name: str, kind: str, spec: SpaceSpec, t: Mapping, prefix: str, o
                 searches.append(SearchConfig(rname, method, dict(opts), repeat=k))
     if not searches:
         raise ConfigError("at least one search", source=source, key=f"{prefix}.searches")
+    known = o.get("known")
+    if known is not None and known.of(name):
+        P = known_points(known, crit)
+        if P.shape[0]:  # after the searches (a tie names the search that found it again)
+            searches.append(SearchConfig(KNOWN_STAGE, KNOWN_METHOD, {
+                "samples": int(P.shape[0]), "points": P.tolist()}))
     v = t.get("validation", 0)
     vseed = seed32(o["seed"], name, "validation")
     vbatch = 256

@@ -66,6 +66,7 @@ __all__ = [
     "METHODS",
     "METHOD_OPTIONS",
     "OPTIMIZERS",
+    "POINTS_METHOD",
     "SAMPLERS",
     "FunctionProblem",
     "SearchOutcome",
@@ -146,6 +147,9 @@ METHODS = tuple(METHOD_OPTIONS)
 #: Methods that optimise (as opposed to the samplers, which they should never lose against).
 OPTIMIZERS = ("differential_evolution", "direct", "pymoo_ga", "pymoo_de", "multistart")
 SAMPLERS = ("grid", "montecarlo")
+#: The method of a criterion's known worst cases (:mod:`clearance.campaign.known`): it
+#: evaluates the given ``points`` (n, n_var) once, as one batch; not a ``[search]`` method.
+POINTS_METHOD = "known"
 
 
 def options_with_defaults(method: str, options: Mapping[str, Any]) -> dict[str, Any]:
@@ -543,6 +547,16 @@ def _montecarlo(problem: Any, o: dict, seed: int) -> SearchOutcome:
                          f"{n} {o['sampler']} samples")
 
 
+def _points(problem: Any, o: dict) -> SearchOutcome:
+    """The given points ``o["points"]`` (n, n_var), evaluated in one batch."""
+    X = np.asarray(o.get("points", []), float).reshape(-1, problem.n_var)
+    state: dict = {}
+    if X.shape[0]:
+        _best(X, problem.evaluate(X), state)
+    return SearchOutcome(POINTS_METHOD, state.get("x"), state.get("f", np.inf),
+                         1 if X.shape[0] else 0, f"{X.shape[0]} known points")
+
+
 def run_search(method: str, problem: Any, options: Mapping[str, Any] | None = None,
                seed: int = 0) -> SearchOutcome:
     """Run one search method on a batch problem (see the module docstring).
@@ -558,6 +572,8 @@ def run_search(method: str, problem: Any, options: Mapping[str, Any] | None = No
     seed
         Seed of the method's random numbers (the same seed gives the same path).
     """
+    if method == POINTS_METHOD:
+        return _points(problem, dict(options or {}))
     if method not in METHOD_OPTIONS:
         raise ValueError(f"unknown search method {method!r}")
     o = options_with_defaults(method, options or {})
@@ -580,6 +596,8 @@ def run_search(method: str, problem: Any, options: Mapping[str, Any] | None = No
 
 def expected_evaluations(method: str, options: Mapping[str, Any], problem: Any) -> int:
     """Number of points a method will evaluate (an upper bound; for the progress display)."""
+    if method == POINTS_METHOD:
+        return len(options.get("points", []))
     o = options_with_defaults(method, options)
     d = problem.n_var
     if method == "differential_evolution":

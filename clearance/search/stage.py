@@ -382,7 +382,7 @@ def _envelope_share(space: Any, n: int = 4096, box: tuple[np.ndarray, np.ndarray
 
 #: Stage methods of the campaign layer (not optimizers): the uniform validation sample and
 #: the re-evaluation of a stage's best candidates; both store ``samples``, their row count.
-_OWN_METHODS = ("validation", "reevaluation")
+_OWN_METHODS = ("validation", "reevaluation", "known")
 
 
 def _n_distinct(X: np.ndarray) -> int:
@@ -432,6 +432,10 @@ def check_stage(rows: np.ndarray, method: str, options: dict[str, Any], space: A
             out.append(f"row {int(np.flatnonzero(outside)[0])} lies outside the search's own "
                        "box (its bounds)")
     out += _budget_problems(method, o, n, gens, space, grid_size)
+    if method == "known" and "points" in o:  # the known worst cases it was given, in order
+        P = np.asarray(o["points"], float).reshape(-1, space.n_var)
+        if P.shape != X.shape or not np.array_equal(P, X):
+            out.append("the stored points are not the known cases of its options")
     out += _distinct_problems(method, X, gens, space)
     out += _envelope_share_problems(method, G, n, space, box)
     return out
@@ -507,7 +511,7 @@ def _distinct_problems(method: str, X: np.ndarray, gens: np.ndarray, space: Any)
     out: list[str] = []
     n = X.shape[0]
     continuous = bool((~space.integrality & (space.xu > space.xl)).any())
-    if method in ("grid", "reevaluation") or (continuous and method in _UNIFORM):
+    if method in ("grid", "reevaluation", "known") or (continuous and method in _UNIFORM):
         k = _n_distinct(X)
         if k != n:
             out.append(f"only {k} distinct points among {n} (a sampler must not repeat)")

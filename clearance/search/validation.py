@@ -90,7 +90,8 @@ def tolerance(bound: float) -> float:
 
 def compare_searches(name: str, sense: int, stages: Sequence[tuple[str, str, float | None]],
                      rel_tol: float = 0.0) -> list[str]:
-    """Warnings for every optimizer beaten by a sampler.
+    """Warnings for every optimizer beaten by a sampler (or by a criterion's known worst
+    cases, method ``known``: :mod:`clearance.campaign.known`).
 
     ``stages``: (stage name, method, best value) with method ``validation`` for the validation
     sample.  An optimizer is beaten when a grid, Monte Carlo or validation stage found a value
@@ -105,6 +106,8 @@ def compare_searches(name: str, sense: int, stages: Sequence[tuple[str, str, flo
         for s2, m2, v2 in samplers:
             tol = max(tolerance(v), float(rel_tol) * abs(v))
             if (v2 > v + tol) if sense > 0 else (v2 < v - tol):
-                out.append(f"{name}: optimizer {m} (stage {s}, {v:.6g}) was BEATEN by {m2} "
-                           f"(stage {s2}, {v2:.6g})")
+                by = (f"a known worst case (stage {s2}, {v2:.6g}: an earlier run's, "
+                      "re-simulated; the search did not find it again)" if m2 == "known"
+                      else f"{m2} (stage {s2}, {v2:.6g})")
+                out.append(f"{name}: optimizer {m} (stage {s}, {v:.6g}) was BEATEN by {by}")
     return out
