@@ -53,7 +53,8 @@ def list_examples() -> list[dict[str, Any]]:
             if not p.is_file() or p.suffix not in (".toml", ".csv") or "__pycache__" in p.parts:
                 continue
             rel = Path(folder) / p.relative_to(root)
-            kind = ("campaign" if folder == "campaigns"
+            kind = ("known cases" if rel.parts[:2] == ("campaigns", "known")
+                    else "campaign" if folder == "campaigns"
                     else "scenario" if rel.parts[1:2] == ("scenarios",) else "config")
             out.append({"path": rel.as_posix(), "kind": kind, "description": describe(p),
                         "source": str(p)})
