@@ -7,7 +7,8 @@ A campaign file (``campaigns/NAME.toml``) says what to search and how; see
     [campaign]        name, seed, description, plant, fdd, noise_seeds, noise_quantile,
                       noise_confidence, kappa, threshold, missed_penalty, diverged_theta,
                       smoke_test, repeats (independent runs of each seeded search),
-                      spread_tolerance
+                      spread_tolerance, compare_identification, known_cases (a file of
+                      known worst cases re-simulated by every run: clearance.campaign.known)
     [parallel]        backend (serial|loky|dask), n_jobs, min_chunk; scheduler only with
                       --allow-scheduler-from-file (else --scheduler or $CLEARANCE_SCHEDULER)
     [envelope]        vcas_kt, altitude_ft, mass_kg, xcg_frac_mac (a number fixes, [lo, hi]
@@ -22,7 +23,8 @@ A campaign file (``campaigns/NAME.toml``) says what to search and how; see
 
 Stages (each a group ``stages/<criterion>/<stage>`` of the results file): for every criterion
 (``J_f``, ``J_d``, ``theta_det/<case>``) its searches in the listed order, the Monte Carlo
-``validation`` and the ``worst`` case (the most critical point of all its stages, simulated
+``validation`` (with ``known_cases``, a stage ``known`` after the searches: the criterion's
+known worst cases simulated again) and the ``worst`` case (the most critical point of all its stages, simulated
 again with time histories).  The threshold J_th = J_f + κ (J_d − J_f) is fixed after J_f and
 J_d and used for the ϑ_det stages (``threshold = "derived"``; or ``"fdd"``: the FDD file's,
 or a number).
@@ -34,8 +36,8 @@ Results file layout (plain datasets and attributes, readable with h5py alone):
     (``"campaign"``) -- from :mod:`clearance.io.storage` -- and campaign_name, campaign_source,
     campaign_toml, fdd_toml, plant_toml_<part>, campaign_seed, host, python/numpy/numba
     versions, stages (planned), criteria, started_utc, finished_utc, elapsed_s, resumes,
-    smoke_test, config_sha256_json (SHA-256 of each embedded text, checked by
-    ``clearance verify``).
+    smoke_test, known_toml (the known cases' text, with ``known_cases``), config_sha256_json
+    (SHA-256 of each embedded text, checked by ``clearance verify``).
 ``/stages/<criterion>`` attrs
     kind, sense, label, variables and their bounds, fixed parameters, noise_seeds,
     noise_quantile, noise_confidence, noise_rank, value (the criterion's worst case),
