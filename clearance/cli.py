@@ -556,7 +556,8 @@ def _cmd_export_known(args: argparse.Namespace) -> int:
     print(f"{len(out['criteria'])} worst cases read ({', '.join(out['criteria'])}); "
           f"{out['added']} added to {out['output']} ({out['cases']} cases, {out['kept']} "
           "kept from before)")
-    print(f"name it in a campaign: [campaign] known_cases = \"{Path(out['output']).name}\"")
+    print(f"name it in a campaign's [campaign] table: known_cases = \"{out['output']}\" "
+          "(a path relative to the campaign file)")
     return 0
 
 
