@@ -54,7 +54,8 @@ Variants (:class:`Rule`):
   shorter lag weakens the second difference against noise; on the exported worst cases of
   the cruise clearance of commit 41c8ffc (J_th 0.7271) the lag N/9-N/16 names the solid
   band's (2.374 Hz) at theta_det 0.665 instead of 1.298, but leaves solid 0.5 Hz at 1.123;
-  on those of the shipped clearance (J_th 0.7335) the lag N/9 names solid 0.5, 1.5 and 7 Hz
+  on those of the clearance of commit ab263b6 (J_th 0.7335; known cases of the shipped
+  campaign since) the lag N/9 names solid 0.5, 1.5 and 7 Hz
   at their first window (0.550, 0.475, 0.653 against 1.083, 3.675, 1.120) and leaves the
   solid band (9.93 Hz) at 1.522 (``--scenario WC.toml`` replays every rule on the worst
   case, recorded to its end);
