@@ -24,10 +24,10 @@ A campaign file (``campaigns/NAME.toml``) says what to search and how; see
 Stages (each a group ``stages/<criterion>/<stage>`` of the results file): for every criterion
 (``J_f``, ``J_d``, ``theta_det/<case>``) its searches in the listed order, the Monte Carlo
 ``validation`` (with ``known_cases``, a stage ``known`` after the searches: the criterion's
-known worst cases simulated again) and the ``worst`` case (the most critical point of all its stages, simulated
-again with time histories).  The threshold J_th = J_f + κ (J_d − J_f) is fixed after J_f and
-J_d and used for the ϑ_det stages (``threshold = "derived"``; or ``"fdd"``: the FDD file's,
-or a number).
+known worst cases simulated again) and the ``worst`` case (the most critical point of all
+its stages, simulated again with time histories).  The threshold J_th = J_f + κ (J_d − J_f)
+is fixed after J_f and J_d and used for the ϑ_det stages (``threshold = "derived"``; or
+``"fdd"``: the FDD file's, or a number).
 
 Results file layout (plain datasets and attributes, readable with h5py alone):
 

@@ -60,6 +60,7 @@ __all__ = [
     "KNOWN_STAGE",
     "KnownCase",
     "KnownCases",
+    "case_points",
     "case_table",
     "known_points",
     "load_known",
@@ -203,11 +204,23 @@ def known_points(known: KnownCases, criterion: Any) -> np.ndarray:
         A case whose scenario is invalid, outside the criterion's class or outside the
         envelope Π, naming the case.
     """
+    out: list[np.ndarray] = []
+    seen: set[bytes] = set()
+    for _c, x in case_points(known, criterion):
+        b = np.ascontiguousarray(x).tobytes()
+        if b not in seen:
+            seen.add(b)
+            out.append(x)
+    return np.array(out, float).reshape(-1, criterion.space.n_var)
+
+
+def case_points(known: KnownCases, criterion: Any) -> list[tuple[KnownCase, np.ndarray]]:
+    """Each known case of ``criterion`` with its point (n_var,), in file order (two cases may
+    share a point); the errors of :func:`known_points`."""
     from clearance.simulation.scenario import ScenarioBatch, parse_scenario
 
     space = criterion.space
-    out: list[np.ndarray] = []
-    seen: set[bytes] = set()
+    out: list[tuple[KnownCase, np.ndarray]] = []
     for c in known.of(criterion.name):
         key = f"case[{c.index}]"
         x = None
@@ -232,12 +245,8 @@ def known_points(known: KnownCases, criterion: Any) -> np.ndarray:
         if float(space.margin(x[None, :])[0]) > 0.0:
             raise ConfigError(f"{c.criterion}: the case's flight point lies outside the "
                               "envelope Π", source=known.source, key=f"{key}.scenario.flight")
-        b = np.ascontiguousarray(x).tobytes()
-        if b in seen:
-            continue
-        seen.add(b)
-        out.append(x)
-    return np.array(out, float).reshape(-1, space.n_var)
+        out.append((c, x))
+    return out
 
 
 def case_table(criterion: str, names: Sequence[str], x: np.ndarray, scenario: Mapping,

@@ -500,6 +500,12 @@ def _criteria_lines(rec: ClearanceInspection) -> list[str]:
                          f"({', '.join(rsj.get('spread_of', []))}), spread "
                          f"{rsj['spread']:.2%} (tolerance {rsj['tolerance']:.2%}); "
                          f"simulations to within 1 % of the bound: {reach}")
+        if rsj and rsj.get("known"):
+            cases = "; ".join(
+                f"case {k['case']} " + ("—" if k["value"] is None else f"{k['value']:.6g}")
+                + ("" if k["recorded"] is None else f" (found {k['recorded']:.6g})")
+                for k in rsj["known"])
+            lines.append(f"{'':<22} {'':<17} known worst cases re-simulated: {cases}")
         rc = c.rule_comparison
         if rc:
             per = "; ".join(

@@ -558,7 +558,7 @@ def run_criterion(rf: Any, campaign: Campaign, cc: CriterionConfig, fdd: Any, ru
             best_stage, best_val = name, v
     if cc.reevaluated and best_stage is not None:
         best_stage = reeval_stage(best_stage)
-    rs = re_search_stats(rf, cc, float(best_val), campaign.spread_tolerance)
+    rs = re_search_stats(rf, cc, float(best_val), campaign.spread_tolerance, campaign.known)
     if rs["warning"]:
         warnings.append(rs["warning"])
     attrs: dict[str, Any] = {"value": float(best_val), "worst_stage": best_stage,
@@ -704,12 +704,15 @@ def reeval_reach(rows: np.ndarray | None, rrows: np.ndarray | None, bound: float
     return int(cum[at]) * int(n_seeds) + int(n_reeval)
 
 
-def re_search_stats(rf: Any, cc: CriterionConfig, bound: float, tolerance: float
-                    ) -> dict[str, Any]:
+def re_search_stats(rf: Any, cc: CriterionConfig, bound: float, tolerance: float,
+                    known: Any = None) -> dict[str, Any]:
     """The independent searches of a criterion against its final ``bound``: each search's
     value and the simulations it needed to come within 1 % of the bound (``reach``), the
     relative spread (max − min)/|bound| of their values, the tolerance and, when the spread
-    exceeds it (or only one search ran), the warning."""
+    exceeds it (or only one search ran), the warning; with the campaign's ``known`` cases
+    (:class:`clearance.campaign.known.KnownCases`), each case of the criterion (``known``:
+    its number in the file, the value recorded when it was found, where, and its value in
+    this run)."""
     from clearance.search.stage import stage_rows
 
     c = cc.criterion
@@ -752,9 +755,32 @@ def re_search_stats(rf: Any, cc: CriterionConfig, bound: float, tolerance: float
                    + ", ".join(f"{r['stage']} {r['value']:.6g}" for r in pool
                                if r["value"] is not None)
                    + f"); {reached} of {len(pool)} came within 1 % of the bound {bound:.6g}")
-    return {"searches": out, "spread_of": [r["stage"] for r in pool], "spread": spread,
-            "tolerance": float(tolerance), "reached": reached, "n": len(pool),
-            "reevaluated": bool(cc.reevaluated), "warning": warning}
+    res = {"searches": out, "spread_of": [r["stage"] for r in pool], "spread": spread,
+           "tolerance": float(tolerance), "reached": reached, "n": len(pool),
+           "reevaluated": bool(cc.reevaluated), "warning": warning}
+    if known is not None and known.of(c.name):
+        res["known"] = _known_case_values(rf, cc, known)
+    return res
+
+
+def _known_case_values(rf: Any, cc: CriterionConfig, known: Any) -> list[dict[str, Any]]:
+    """Each known case of the criterion: its number, recorded value, where it was found, and
+    its value in this run (of its re-evaluation when the criterion is re-evaluated)."""
+    from clearance.campaign.known import KNOWN_STAGE, case_points
+    from clearance.search.stage import stage_rows
+
+    name = reeval_stage(KNOWN_STAGE) if cc.reevaluated else KNOWN_STAGE
+    rows = stage_rows(rf, layout.stage_group(cc.name, name))
+    vals: dict[bytes, float] = {}
+    if rows is not None:
+        for r in rows:
+            if r["feasible"] == 1:
+                vals[np.ascontiguousarray(np.asarray(r["x"], float)).tobytes()] = float(
+                    r["value"])
+    return [{"case": c.index, "recorded": c.value, "found_in": c.found_in,
+             "found_stage": c.stage,
+             "value": vals.get(np.ascontiguousarray(x).tobytes())}
+            for c, x in case_points(known, cc.criterion)]
 
 
 def best_note(a: Mapping[str, Any]) -> str:

@@ -1029,6 +1029,22 @@ def re_search_rows(criteria: Mapping[str, CriterionRecord]
     return rows
 
 
+def known_case_rows(criteria: Mapping[str, CriterionRecord]
+                    ) -> list[tuple[str, str, str, str, str]]:
+    """Rows (criterion, case number, value when found, where it was found, value in this run)
+    of the known worst cases each criterion re-simulated (``[campaign] known_cases``,
+    :mod:`clearance.campaign.known`)."""
+    rows = []
+    for name, c in criteria.items():
+        for k, r in enumerate((c.re_search or {}).get("known", [])):
+            rows.append((name if k == 0 else "", str(r["case"]),
+                         "—" if r.get("recorded") is None else f"{r['recorded']:.6g}",
+                         " ".join(x for x in (r.get("found_in") or "", r.get("found_stage") or "")
+                                  if x) or "—",
+                         "—" if r.get("value") is None else f"{r['value']:.6g}"))
+    return rows
+
+
 def _convergence(data: ReportData, out_dir: Path) -> str:
     warns = [w for w in data.info.warnings if "BEATEN" in w]
     out = [_source(data), _figs(data, "convergence", out_dir)]
@@ -1041,6 +1057,15 @@ def _convergence(data: ReportData, out_dir: Path) -> str:
             "against the campaign's tolerance):</p>"
             + _table(["criterion", "stage", "method", "value", "simulations to 1 %",
                       "spread / tolerance"], rows, num_cols=(3, 4))
+        )
+    krows = known_case_rows(data.info.criteria)
+    if krows:
+        out.append(
+            "<p>Known worst cases (the campaign's <code>known_cases</code>: found by earlier "
+            "runs, simulated again by this one beside its searches; the bound is never below "
+            "them, and a search that misses one is reported beaten):</p>"
+            + _table(["criterion", "case", "value when found", "found in (stage)",
+                      "value in this run"], krows, num_cols=(2, 4))
         )
     if warns:
         out.append(
@@ -1438,6 +1463,14 @@ def render_markdown(data: ReportData) -> str:
               "| criterion | stage | method | value | simulations to 1 % | spread / tolerance |",
               "|---|---|---|---|---|---|"]
         L += ["| " + " | ".join(_md(c) for c in r) + " |" for r in rsr] + [""]
+    krows = known_case_rows(info.criteria)
+    if krows:
+        L += ["## Known worst cases", "",
+              "Found by earlier runs (the campaign's `known_cases`), simulated again by this "
+              "one beside its searches:", "",
+              "| criterion | case | value when found | found in (stage) | value in this run |",
+              "|---|---|---|---|---|"]
+        L += ["| " + " | ".join(_md(c) for c in r) + " |" for r in krows] + [""]
     if info.validation:
         L += ["## Monte Carlo validation", ""]
         for name, v in info.validation.items():

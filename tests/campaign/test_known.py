@@ -84,6 +84,25 @@ def test_known_stage_reproduces_the_worst_cases(runs):
         assert camp.known.text == (runs / "known.toml").read_text(encoding="utf-8")
 
 
+def test_inspect_and_report_list_each_known_case(runs, tmp_path, capsys):
+    import json
+
+    code, out, _ = _cli(["inspect", runs / "b.h5", "--json"], capsys)
+    assert code == 0
+    crit = json.loads(out)["criteria"]
+    known = load_known(runs / "known.toml")
+    for c in known.cases:
+        (rec,) = crit[c.criterion]["re_search"]["known"]
+        assert rec["case"] == c.index and rec["recorded"] == c.value
+        assert rec["value"] == c.value  # re-simulated in the same campaign: the same value
+    code, _, _ = _cli(["report", runs / "b.h5", "-o", tmp_path / "rep", "--no-baseline"],
+                      capsys)
+    assert code == 0
+    md = (tmp_path / "rep" / "summary.md").read_text(encoding="utf-8")
+    assert "## Known worst cases" in md
+    assert "Known worst cases" in (tmp_path / "rep" / "report.html").read_text(encoding="utf-8")
+
+
 def test_verify_passes_and_fails_on_altered_known_cases(runs, tmp_path, capsys):
     code, out, _ = _cli(["verify", runs / "b.h5", "--sample", "4"], capsys)
     assert code == 0, out
