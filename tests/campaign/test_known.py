@@ -224,3 +224,26 @@ def test_export_known_refuses_an_existing_file_and_merges_without_repeats(runs, 
     assert code == 0
     assert [c.criterion for c in load_known(tmp_path / "j.toml").cases] == [
         "theta_det/liquid-1.5"]
+
+
+def test_a_tuning_campaign_re_simulates_the_known_cases_in_its_verifications(runs, tmp_path,
+                                                                            capsys):
+    """The known cases of a tuning campaign's clearance part run in every verification
+    clearance of the tuned designs, and the tuning file verifies."""
+    from clearance.tuning.campaign import load_tuning_campaign, run_tuning
+    from tests.tuning.test_tuning_campaign import tiny_tuning
+
+    shutil.copy(runs / "known.toml", tmp_path / "known.toml")
+    camp = tiny_tuning(tmp_path)
+    camp.write_text(camp.read_text(encoding="utf-8").replace(
+        'name = "tiny-tuning"', 'name = "tiny-tuning"\nknown_cases = "known.toml"', 1),
+        encoding="utf-8")
+    out = tmp_path / "tt.h5"
+    with open(os.devnull, "w") as devnull:
+        run_tuning(load_tuning_campaign(camp), out, quiet=True, stream=devnull)
+    with open_results(out) as r:
+        known = [k for k in r.stages if k.endswith("/known")]
+        assert sorted(known) == sorted(f"{c}/known" for c in r.criteria)
+        assert all(r.stages[k].status == "complete" for k in known)
+    code, text, _ = _cli(["verify", out, "--sample", "2"], capsys)
+    assert code == 0, text
