@@ -332,8 +332,9 @@ def test_kill_and_resume(tmp_path):
 
 
 def test_loky_and_dask_identical(tmp_path, finished):
-    """The same campaign in-process (numba threads), on 2 loky processes and on a local Dask
-    cluster of 2 processes: every evaluated point and value bit for bit the same."""
+    """The same campaign in-process (numba threads: serial and threads), on 2 loky processes
+    and on a local Dask cluster of 2 processes: every evaluated point and value bit for bit
+    the same."""
     distributed = pytest.importorskip("distributed")
     camp_l = tiny(tmp_path, "loky.toml", backend="loky")
     out_l = tmp_path / "loky.h5"
@@ -346,13 +347,20 @@ def test_loky_and_dask_identical(tmp_path, finished):
     assert info_d["parallel_backend"] == "dask"
     info_l = inspect_results(out_l)
     assert info_l["parallel_backend"] == "loky"
+    camp_t = tiny(tmp_path, "threads.toml", backend="threads")
+    out_t = tmp_path / "threads.h5"
+    run_campaign(load_campaign(camp_t), out_t, quiet=True, stream=open(os.devnull, "w"))
+    info_t = inspect_results(out_t)
+    assert info_t["parallel_backend"] == "threads"
     a, b, c = _evaluations(out_l), _evaluations(out_d), _evaluations(finished[1])
-    assert set(a) == set(b) == set(c) and a
+    t = _evaluations(out_t)
+    assert set(a) == set(b) == set(c) == set(t) and a
     for k in a:
         _same_rows(a[k], b[k], k)
         _same_rows(a[k], c[k], k)
+        _same_rows(a[k], t[k], k)
     for k in ("J_f", "J_d", "theta_det", "montecarlo"):
-        assert info_l[k] == info_d[k] == finished[2][k]
+        assert info_l[k] == info_d[k] == info_t[k] == finished[2][k]
 
 
 def test_quick_campaign_optimizer_vs_samplers(tmp_path):

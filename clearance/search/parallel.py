@@ -15,6 +15,10 @@ bit those of one in-process call: the backend and the number of workers never ch
 Backends:
 
 * ``"serial"`` -- in-process, numba threads (all cores);
+* ``"threads"`` -- in-process, ``n_jobs`` numba threads (-1 = all cores): no process hop,
+  the kernel's blocks of a batch taken from one queue by the threads.  For the small batches
+  of a DE population it is the fastest: 96 noise-free J_f runs of 60 s took 48.7 ms on 2
+  threads against about 80 ms per call through 2 loky workers (README, "Speed");
 * ``"loky"`` -- joblib's default process backend, ``n_jobs`` workers;
 * ``"dask"`` -- ``joblib.parallel_config(backend="dask")`` with a ``distributed.Client``
   connected to ``scheduler`` (e.g. ``tcp://10.0.0.5:8786``).
@@ -35,7 +39,9 @@ from clearance.simulation.scenario import ScenarioBatch
 
 __all__ = ["BACKENDS", "BatchOutputs", "BatchRunner", "simulate_summary"]
 
-BACKENDS = ("serial", "loky", "dask")
+BACKENDS = ("serial", "threads", "loky", "dask")
+#: The backends that simulate in this process.
+IN_PROCESS = ("serial", "threads")
 #: Tasks per worker of a batch (:meth:`BatchRunner.groups`).
 CHUNKS_PER_WORKER = 1
 #: Summary arrays carried back from a worker.
@@ -135,9 +141,10 @@ class BatchRunner:
     plant
         The plant (sent once per task; it is small).
     backend
-        ``"serial"``, ``"loky"`` or ``"dask"``.
+        ``"serial"``, ``"threads"``, ``"loky"`` or ``"dask"``.
     n_jobs
-        Workers (loky: processes, -1 = all cores; dask: ignored, the cluster decides).
+        Workers (loky: processes, threads: threads, -1 = all cores; dask: ignored, the
+        cluster decides).
     scheduler
         Dask scheduler address (backend ``"dask"``).
     min_chunk
@@ -173,7 +180,11 @@ class BatchRunner:
         self.close()
 
     def start(self) -> None:
-        if self.backend == "serial" or self._parallel is not None:
+        if self.backend in IN_PROCESS or self._parallel is not None:
+            if self.backend == "threads":
+                import joblib
+
+                self.n_workers = self.n_jobs if self.n_jobs > 0 else (joblib.cpu_count() or 1)
             return
         import joblib
 
@@ -271,6 +282,9 @@ class BatchRunner:
     def _run(self, batch: ScenarioBatch, fdd: Any, plant: Any = None) -> BatchOutputs:
         """The summaries of ``batch`` in its order (its blocks dealt to the workers)."""
         plant = self.plant if plant is None else plant
+        if self.backend == "threads":
+            self.start()
+            return simulate_summary(batch, plant, fdd, threads=self.n_workers)
         if self.backend == "serial" or batch.size < self.min_chunk:
             return simulate_summary(batch, plant, fdd, threads=None)
         self.start()

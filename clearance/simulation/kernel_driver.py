@@ -42,9 +42,21 @@ def n_threads(threads: int | None = None) -> int:
     return max(1, int(threads) if threads is not None else numba.get_num_threads())
 
 
-def run_threads(fn, args, nblk: int, threads: int | None = None) -> None:
+#: Compiled builds that have run once in this process (:func:`run_threads`).
+_WARM: set[int] = set()
+
+
+def run_threads(fn, args, nblk: int, threads: int | None = None, build: Any = None) -> None:
     """``fn(b, *args)`` for the blocks b = 0 .. nblk-1 on ``threads`` threads, a block at a
-    time from a shared queue (a block's result does not depend on the thread that runs it)."""
+    time from a shared queue (a block's result does not depend on the thread that runs it).
+
+    The first call of a compiled ``build`` in the process runs block 0 alone first (it
+    compiles or loads the build, never in two threads at once); later calls start every block
+    in the pool.  Running block 0 alone on every call serialised small batches: a population
+    of 96 noise-free J_f runs (two blocks) took 82 ms on 2 threads against 87 ms on one, and
+    55 ms without it (48.7 ms with the blocks balanced, :func:`balanced_block`; medians of 7,
+    identical results).
+    """
     nt = min(n_threads(threads), nblk)
     if nt <= 1:
         for b in range(nblk):
@@ -52,13 +64,37 @@ def run_threads(fn, args, nblk: int, threads: int | None = None) -> None:
         return
     from concurrent.futures import ThreadPoolExecutor
 
-    fn(0, *args)  # compiles or loads the build here, never in two threads at once
+    first = 0
+    if build is None or id(build) not in _WARM:
+        fn(0, *args)  # compiles or loads the build here, never in two threads at once
+        first = 1
+        if build is not None:
+            _WARM.add(id(build))
     ex = ThreadPoolExecutor(nt)
     try:
-        for f in [ex.submit(fn, b, *args) for b in range(1, nblk)]:
+        for f in [ex.submit(fn, b, *args) for b in range(first, nblk)]:
             f.result()
     finally:  # an interrupt (Ctrl-C) drops the blocks not started yet
         ex.shutdown(wait=True, cancel_futures=True)
+
+
+#: Lanes of a balanced block are a multiple of this (the kernel's SIMD width in float64 on
+#: AVX-512, twice AVX2's).
+BLOCK_QUANTUM = 8
+
+
+def balanced_block(B: int, block: int, threads: int) -> int:
+    """The block size for ``B`` scenarios on ``threads`` threads: ``block``, unless the batch
+    has fewer than two blocks per thread; then about ``B / threads`` scenarios (rounded up to
+    :data:`BLOCK_QUANTUM`), so that no thread waits for one that got the only full block (96
+    scenarios on 2 threads: two blocks of 48 instead of 64 + 32).  A scenario's result does not
+    depend on its block (``tests/simulation/test_kernel.py``)."""
+    nt = max(1, int(threads))
+    blk = int(block)
+    if nt <= 1 or -(-B // blk) >= 2 * nt:
+        return blk
+    per = -(-B // nt)
+    return max(1, min(blk, -(-per // BLOCK_QUANTUM) * BLOCK_QUANTUM))
 
 
 def block_runner(fn, B: int, block: int):
@@ -155,13 +191,14 @@ def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, 
     cycles per phase of a step, summed over the blocks (:data:`kernel.PHASES`).
     """
     H = hist_idx.size
+    block = balanced_block(batch.size, block, n_threads(threads))
     args = kernel_args(batch, plant, fdd, S, hist_idx, open_loop, ol_gain, block=block,
                        record_residuals=record_residuals, profiling=profile is not None,
                        record_rod=record_rod)
     out = args[-1]
     fn = compiled_kernel(fastmath, profiling=profile is not None)
     B, blk = batch.size, int(block)
-    run_threads(block_runner(fn, B, blk), args, (B + blk - 1) // blk, threads)
+    run_threads(block_runner(fn, B, blk), args, (B + blk - 1) // blk, threads, build=fn)
     if profile is not None:
         profile.update(zip(K.PHASES, (int(c) for c in out.prof.sum(axis=0))))
     fo, io = out.fout, out.iout
