@@ -15,10 +15,10 @@ bit those of one in-process call: the backend and the number of workers never ch
 Backends:
 
 * ``"serial"`` -- in-process, numba threads (all cores);
-* ``"threads"`` -- in-process, ``n_jobs`` numba threads (-1 = all cores): no process hop,
-  the kernel's blocks of a batch taken from one queue by the threads.  For the small batches
-  of a DE population it is the fastest: 96 noise-free J_f runs of 60 s took 48.7 ms on 2
-  threads against about 80 ms per call through 2 loky workers (README, "Speed");
+* ``"threads"`` -- in-process, ``n_jobs`` numba threads (-1 = all cores): no worker
+  processes, no pickling, the kernel's blocks of a batch taken from one queue by the threads.
+  On 2 cores it is as fast as loky: the cruise clearance ran 412.6 s against 414.5 s, its
+  stages 1-7 % faster, every stage's evaluations bit for bit the same (README, "Speed");
 * ``"loky"`` -- joblib's default process backend, ``n_jobs`` workers;
 * ``"dask"`` -- ``joblib.parallel_config(backend="dask")`` with a ``distributed.Client``
   connected to ``scheduler`` (e.g. ``tcp://10.0.0.5:8786``).
