@@ -9,6 +9,10 @@ kinds and OFC cases, with sensor noise and moderate Dryden turbulence on.
 * the same two modes on the kernel's fast-math build (``fastmath_*``; the strict build is the
   one campaigns use, tests/simulation/test_fastmath.py shows the two take the same
   decisions);
+* a DE population: the first :data:`POPULATION` scenarios of the batch alone, on all
+  threads and on one (``population_*``; ``population_fraction`` is its throughput over the
+  full batch's): a campaign's optimizer simulates batches this small, and the kernel's cost
+  per step does not fall with the lanes of a block;
 * the faulty runs of the batch whole and ending at their identification
   (``stop_at_identification_*``, the ϑ_det and frequency-error criteria's runs): the
   speed-up and whether the decisions were the same;
@@ -91,6 +95,10 @@ def _time(fn) -> float:
     return time.perf_counter() - t
 
 
+#: Scenarios of the population measurement (the cruise campaign's DE populations: 96).
+POPULATION = 96
+
+
 def run_bench(batch: int = 4096, duration_s: float = 30.0, repeats: int = 5,
               plant: Plant | None = None, fdd: FddParams | None = None,
               baseline_numpy_s: float = 2.0, baseline_ivp_scenarios: int = 2,
@@ -128,6 +136,13 @@ def run_bench(batch: int = 4096, duration_s: float = 30.0, repeats: int = 5,
     fm_ol = statistics.median(_time(lambda: simulate(b, plant, fdd, mode="open_loop",
                                                      fastmath=True)) for _ in range(repeats))
 
+    say("a DE population")
+    pop = b.take(np.arange(min(POPULATION, batch)))
+    pop_t = statistics.median(_time(lambda: simulate(pop, plant, fdd)) for _ in range(repeats))
+    pop1_t = statistics.median(_time(lambda: simulate(pop, plant, fdd, threads=1))
+                               for _ in range(repeats))
+    pop_sps = pop.size * steps / pop_t
+
     say("runs that end at their identification")
     stop = _stop_at_identification(b, plant, fdd, repeats)
 
@@ -155,6 +170,10 @@ def run_bench(batch: int = 4096, duration_s: float = 30.0, repeats: int = 5,
         "open_loop_run_s": ol_all,
         "fastmath_full_steps_per_s": batch * steps / fm_full,
         "fastmath_open_loop_steps_per_s": batch * steps / fm_ol,
+        "population": int(pop.size),
+        "population_steps_per_s": pop_sps,
+        "population_single_thread_steps_per_s": pop.size * steps / pop1_t,
+        "population_fraction": pop_sps / full_sps,
         "numpy_steps_per_s": np_sps,
         "solve_ivp_steps_per_s": ivp_sps,
         "speedup_vs_numpy": full_sps / np_sps,

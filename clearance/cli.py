@@ -411,6 +411,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     print(f"  fast-math build: closed loop  {out['fastmath_full_steps_per_s'] / m:8.2f} M steps/s")
     print(f"  fast-math build: open loop    {out['fastmath_open_loop_steps_per_s'] / m:8.2f}"
           f" M steps/s")
+    print(f"  a population of {out['population']:<4d}         "
+          f"{out['population_steps_per_s'] / m:8.2f} M steps/s (1 thread "
+          f"{out['population_single_thread_steps_per_s'] / m:.2f}; "
+          f"{out['population_fraction']:.2f} of the full batch's)")
     print(f"  runs ending at identification {out['stop_at_identification_speedup']:8.2f}x"
           f" faster ({out['stop_at_identification_runs']} faulty runs, "
           f"{100 * out['stop_at_identification_identified']:.0f} % identified; same "

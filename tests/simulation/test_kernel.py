@@ -115,6 +115,30 @@ def test_determinism_bitwise(plant, fdd, batch):
             getattr(r2.histories[3], f.name).tobytes()
 
 
+def test_balanced_blocks_and_their_results(plant, fdd, batch):
+    """A batch of fewer than two blocks per thread is split into balanced blocks (a multiple
+    of the SIMD quantum, never larger than the block asked for), and the results do not
+    change: the batch on 2 threads (balanced blocks), on 1 thread (one block) and in blocks of
+    5 are bit for bit the same."""
+    from clearance.simulation.kernel_driver import BLOCK_QUANTUM, balanced_block
+
+    assert balanced_block(96, 64, 2) == 48  # 48 + 48 instead of 64 + 32
+    assert balanced_block(130, 64, 2) == 64  # 65 per thread: not above the block asked for
+    assert balanced_block(60, 64, 2) == 32
+    assert balanced_block(256, 64, 2) == 64  # four blocks: as asked
+    assert balanced_block(4096, 64, 2) == 64
+    assert balanced_block(96, 64, 1) == 64  # one thread: as asked
+    assert balanced_block(10, 3, 4) == 3  # never more than asked
+    for B in range(1, 300, 7):
+        for nt in (2, 3, 4):
+            blk = balanced_block(B, 64, nt)
+            assert 1 <= blk <= 64 and (blk == 64 or blk % BLOCK_QUANTUM == 0)
+    two = simulate(batch, plant, fdd, threads=2)
+    one = simulate(batch, plant, fdd, threads=1)
+    five = simulate(batch, plant, fdd, threads=2, block=5)
+    assert _bytes(two) == _bytes(one) == _bytes(five)
+
+
 def test_batch_position_size_block_and_threads(plant, fdd, batch):
     """A scenario's result is bit-identical whatever batch it is in, its position, the batch
     size, the block size and the number of threads."""
