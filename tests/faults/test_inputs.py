@@ -229,7 +229,7 @@ def test_shipped_campaigns_still_load():
         if "[tuning]" in p.read_text(encoding="utf-8"):
             continue
         c = load_campaign(p)
-        assert resolve_parallel(c)[0] in ("serial", "loky")
+        assert resolve_parallel(c)[0] in ("serial", "threads", "loky")  # no scheduler needed
 
 
 def test_tuning_campaign_scheduler_from_file_refused(tmp_path, capsys, monkeypatch):
