@@ -308,6 +308,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scale", type=float, default=1.0)
     p.add_argument("--threshold", type=float, default=None)
     p.add_argument("--json", default=None, metavar="OUT.json")
+    p.add_argument("--known-out", default=None, metavar="KNOWN.toml",
+                   help="with --reevaluate: append each criterion's most critical re-evaluated "
+                        "point to this known-cases file (created if missing; a case already "
+                        "there is not repeated), for a campaign's known_cases")
     p.add_argument("--reevaluate", nargs=2, type=int, default=None, metavar=("K", "S"),
                    help="re-evaluate each run's K best candidates with S fresh noise draws")
     p.add_argument("--reevaluate-wind", type=int, default=0, metavar="W",
@@ -350,6 +354,7 @@ def main(argv: list[str] | None = None) -> int:
     tables = parse_searches(load_toml(a.campaign).get("search", {}), a.campaign)
     for extra in a.search_file or []:  # more [search.NAME] tables, same schema
         tables.update(parse_searches(load_toml(extra).get("search", {}), extra))
+    known_cases: list = []
     out: dict[str, Any] = {"campaign": a.campaign, "seeds": a.seeds, "scale": a.scale,
                            "criteria": {}}
     backend = "serial" if a.n_jobs == 1 else "loky"
@@ -461,9 +466,41 @@ def main(argv: list[str] | None = None) -> int:
             if a.combined:
                 out["criteria"][c.name]["combined"] = _combined(runs, c.sense, a.combined,
                                                                 a.seeds, c.name)
+            if a.known_out and rc is not None:
+                known_cases.append(_known_case(runs, c, rc, a, rknown))
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2), encoding="utf-8")
+    if a.known_out and known_cases:
+        _write_known(a.known_out, [k for k in known_cases if k is not None])
     return 0
+
+
+def _known_case(runs: list, c, rc, a, rknown: float):
+    """The ``[[case]]`` table of the run whose re-evaluated best is ``rknown``."""
+    from clearance.campaign.known import case_table
+
+    for r in runs:
+        re_ = r.get("reevaluated") or {}
+        if re_.get("value") == rknown and "x" in re_:
+            x = np.asarray(re_["x"], float)
+            scen = c.space.scenario_tables(x[None, :], int(rc.noise_seeds[0]))[0]
+            return case_table(c.name, c.space.names, x, scen, rknown,
+                              f"bench {r['search']} seed {r['k']}",
+                              "scripts/bench_search.py " + " ".join(sys.argv[1:]))
+    return None
+
+
+def _write_known(path: str, cases: list) -> None:
+    from clearance.campaign.known import load_known, merge_cases
+    from clearance.config import dict_to_toml, tomllib
+
+    p = Path(path)
+    old = (list(tomllib.loads(load_known(p).text).get("case", [])) if p.exists() else [])
+    merged, added = merge_cases(old, cases)
+    header = ("Known worst cases: every run of a campaign naming this file in [campaign]\n"
+              "known_cases simulates them again beside its searches (clearance.campaign.known).")
+    p.write_text(dict_to_toml({"case": merged}, header=header), encoding="utf-8")
+    print(f"{added} known cases added to {p} ({len(merged)} cases)", file=sys.stderr)
 
 
 if __name__ == "__main__":
