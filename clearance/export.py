@@ -211,15 +211,13 @@ def export_known(path: str | Path, output: str | Path, *, merge: bool = False,
     """
     import datetime as dt
 
-    from clearance.campaign.known import case_table, load_known, merge_cases
-    from clearance.config import check_writable, dict_to_toml, tomllib, write_text_file
+    from clearance.campaign.known import case_table, load_known, write_known
+    from clearance.config import check_writable, tomllib
     from clearance.results import open_results
 
     out = Path(output)
-    old: list[dict[str, Any]] = []
     if merge and out.exists():
-        known = load_known(out)  # validates the file before anything is written
-        old = list(tomllib.loads(known.text).get("case", []))
+        load_known(out)  # validates the file before the results are read
     elif not overwrite:
         check_writable([out], overwrite=False)
     new, names = [], []
@@ -232,8 +230,7 @@ def export_known(path: str | Path, output: str | Path, *, merge: bool = False,
         found = (f"{Path(path).name} (campaign {root.get('campaign_name', '?')}, "
                  f"{when}, package {root.get('package_version', '?')})")
         for name in all_names:
-            if criteria and not any(name == c or name.startswith(c.rstrip("/") + "/")
-                                    or name.startswith(c) for c in criteria):
+            if criteria and not any(name.startswith(c) for c in criteria):
                 continue
             try:
                 wc = r.worst(name)
@@ -251,12 +248,7 @@ def export_known(path: str | Path, output: str | Path, *, merge: bool = False,
     if criteria and not names:
         raise ConfigError(f"{path}: no worst case of a criterion matching "
                           f"{', '.join(criteria)}")
-    cases, added = merge_cases(old, new)
-    header = ("Known worst cases: every run of a campaign naming this file in [campaign]\n"
-              "known_cases simulates them again beside its searches (clearance.campaign.known).\n"
-              f"Written by clearance export-known on "
-              f"{dt.datetime.now(dt.timezone.utc).strftime('%Y-%m-%d')}.")
-    write_text_file(out, dict_to_toml({"case": cases}, header=header),
-                    overwrite=overwrite or merge)
-    return {"output": str(out), "criteria": names, "added": added, "kept": len(old),
-            "cases": len(cases)}
+    counts = write_known(out, new, keep_existing=merge, overwrite=overwrite, note=(
+        "Written by clearance export-known on "
+        f"{dt.datetime.now(dt.timezone.utc).strftime('%Y-%m-%d')}."))
+    return {"output": str(out), "criteria": names, **counts}

@@ -491,16 +491,10 @@ def _known_case(runs: list, c, rc, a, rknown: float):
 
 
 def _write_known(path: str, cases: list) -> None:
-    from clearance.campaign.known import load_known, merge_cases
-    from clearance.config import dict_to_toml, tomllib
+    from clearance.campaign.known import write_known
 
-    p = Path(path)
-    old = (list(tomllib.loads(load_known(p).text).get("case", [])) if p.exists() else [])
-    merged, added = merge_cases(old, cases)
-    header = ("Known worst cases: every run of a campaign naming this file in [campaign]\n"
-              "known_cases simulates them again beside its searches (clearance.campaign.known).")
-    p.write_text(dict_to_toml({"case": merged}, header=header), encoding="utf-8")
-    print(f"{added} known cases added to {p} ({len(merged)} cases)", file=sys.stderr)
+    n = write_known(path, cases, keep_existing=True)
+    print(f"{n['added']} known cases added to {path} ({n['cases']} cases)", file=sys.stderr)
 
 
 if __name__ == "__main__":

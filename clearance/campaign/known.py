@@ -66,6 +66,7 @@ __all__ = [
     "load_known",
     "merge_cases",
     "parse_known",
+    "write_known",
 ]
 
 #: Stage name and method of a criterion's known worst cases.
@@ -274,6 +275,34 @@ def merge_cases(old: Sequence[Mapping[str, Any]], new: Sequence[Mapping[str, Any
         out.append(dict(t))
         added += 1
     return out, added
+
+
+#: First lines of every known-cases file this package writes.
+KNOWN_HEADER = ("Known worst cases: every run of a campaign naming this file in [campaign]\n"
+                "known_cases simulates them again beside its searches "
+                "(clearance.campaign.known).")
+
+
+def write_known(path: str | Path, new: Sequence[Mapping[str, Any]], *, keep_existing: bool,
+                overwrite: bool = False, note: str = "") -> dict[str, int]:
+    """Write the ``[[case]]`` tables ``new`` (:func:`case_table`) to the known-cases file
+    ``path`` (atomically), after its existing cases when ``keep_existing`` (the file is read
+    and validated first; a case already there is not repeated, :func:`merge_cases`).  Without
+    ``keep_existing`` an existing file is refused unless ``overwrite``.  ``note`` is added to
+    the header.  Returns the counts ``added``, ``kept`` and ``cases``."""
+    from clearance.config import check_writable, dict_to_toml, tomllib, write_text_file
+
+    path = Path(path)
+    old: list[dict[str, Any]] = []
+    if keep_existing and path.exists():
+        old = list(tomllib.loads(load_known(path).text).get("case", []))
+    elif not overwrite:
+        check_writable([path], overwrite=False)
+    cases, added = merge_cases(old, new)
+    header = KNOWN_HEADER + (f"\n{note}" if note else "")
+    write_text_file(path, dict_to_toml({"case": cases}, header=header),
+                    overwrite=overwrite or keep_existing)
+    return {"added": added, "kept": len(old), "cases": len(cases)}
 
 
 def _strip(s: Mapping[str, Any]) -> dict[str, Any]:
