@@ -136,11 +136,17 @@ class Rule(NamedTuple):
     select_factor: float = 1.0
     neighbour: str = "gate"  # dft_neighbour_rule: "gate" (shipped) or "ratio"
     deferral: float = 0.05  # dft_edge_deferral delta (0: none)
-    gate: str = "residual"  # the gate's signal: "residual" (shipped) or "residual_or_rod"
+    gate: str = "veto"  # the gate's signal: "veto" (shipped: r_id's, vetoed by y's;
+    # ``dft_rod_veto``), "residual" (r_id's alone, the rule before) or "residual_or_rod"
     gate_order: int = 2  # the gate's difference order: 2 (shipped) or 3
     gate_divisor: float = 6.0  # dft_gate_divisor: the gate's lag round(N / divisor)
     gate_history: bool = False  # the gate's taps reach before the bank start (shipped: not)
     first_divisor: float = 0.0  # the gate's lag divisor in a bin's first window (0: the same)
+    first_deferral: float = 0.0  # the edge deferral in a bin's first window (0: ``deferral``)
+    veto_k: float = 0.25  # gate "veto": y vetoes where 1 - rho_y^2 < veto_k (1 - rho_r^2)
+    # (``dft_rod_veto``, 0.25 shipped)
+    veto_reach: float = 0.0  # gate "veto": only where y's frequency lies at most this far
+    # (relative) beyond one of the bin's edges (0: anywhere)
 
 
 #: The shipped rule.
@@ -173,7 +179,7 @@ _DIFFERENCE = {2: (1.0, -2.0, 1.0), 3: (1.0, -3.0, 3.0, -1.0)}
 
 
 def _gate_sums(c: np.ndarray, h: int, q_win: int, n: int, lag: int, order: int = 2,
-               history: bool = False):
+               history: bool = False, coherence: bool = False):
     """The gate's sums P and Q over each window and their number of terms, (B', Q), (B', Q),
     (1, Q).
 
@@ -196,6 +202,9 @@ def _gate_sums(c: np.ndarray, h: int, q_win: int, n: int, lag: int, order: int =
     on = k >= (0 if history else (order + 3) * lag)
     pp = np.where(on, e1 * (e0 + e2), 0.0).reshape(-1, q_win, n).sum(-1)
     qq = np.where(on, e1 * e1, 0.0).reshape(-1, q_win, n).sum(-1)
+    if coherence:
+        ss = np.where(on, (e0 + e2) ** 2, 0.0).reshape(-1, q_win, n).sum(-1)
+        return pp, qq, on.reshape(q_win, n).sum(-1)[None, :], ss
     return pp, qq, on.reshape(q_win, n).sum(-1)[None, :]
 
 
@@ -211,7 +220,9 @@ def _gate(c: np.ndarray, h: int, q_win: int, n: int, lag: int, grid: DftGrid, el
                                   ) ** (2 * (order - 2))
     return ((qq > qmin * nt) & (nt > 0) & (pp >= grid.gate_hi[ell] * qq)
             & (pp <= grid.gate_lo[ell] * qq)), pp < grid.edge_hi[ell] * qq, pp >= 2.0 * np.cos(
-        2.0 * np.pi * grid.lower_hz[ell] * (1.0 + deferral) * lag * grid.ts_s) * qq
+        2.0 * np.pi * grid.lower_hz[ell] * (1.0 + deferral) * lag * grid.ts_s) * qq, (
+        pp < 2.0 * np.cos(2.0 * np.pi * grid.lower_hz[ell] * lag * grid.ts_s) * qq), np.broadcast_to(
+        nt, pp.shape)
 
 
 def _below(x: np.ndarray, h: int, ell: int, n: int, q_win: int, grid: DftGrid) -> np.ndarray:
@@ -302,8 +313,53 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256,
                     seg = v[:, h:h + q_win * n].reshape(-1, q_win, n)
                     pur[k] = own[k] / np.maximum(2.0 * seg.var(axis=-1), 1e-300)
                 pick = pur["y"] > rule.select_factor * pur["r"]
-                g_ok, g_above, g_near = (np.where(pick, a, b)
-                                         for a, b in zip(gate["y"], gate["r"]))
+                g_ok, g_above, g_near, g_low, g_nt = (np.where(pick, a, b)
+                                                      for a, b in zip(gate["y"], gate["r"]))
+            elif rule.signal == "residual_or_rod" and rule.gate == "coherent":
+                # per bin and window the gate of the signal whose e-filtered window is the
+                # better single-sinusoid fit: rho^2 = P^2 / (Q S), S = sum (e_k + e_{k-2L})^2
+                coh = {}
+                for k in sigs:
+                    pp_, qq_, _, ss_ = _gate_sums(csum[k], h, q_win, n, lag, rule.gate_order,
+                                                  rule.gate_history, coherence=True)
+                    coh[k] = pp_ * pp_ / np.maximum(qq_ * ss_, 1e-300)
+                pick = coh["y"] > rule.select_factor * coh["r"]
+                g_ok, g_above, g_near, g_low, g_nt = (np.where(pick, a, b)
+                                                      for a, b in zip(gate["y"], gate["r"]))
+            elif rule.signal == "residual_or_rod" and rule.gate == "drift":
+                # the gate of the signal with the smaller lower-bin content (the dominance
+                # test's largest rho_m^2 of the lower bins' partial windows): y where it is
+                # below select_factor times r_id's
+                pick = below["y"] < rule.select_factor * below["r"]
+                g_ok, g_above, g_near, g_low, g_nt = (np.where(pick, a, b)
+                                                      for a, b in zip(gate["y"], gate["r"]))
+            elif rule.signal == "residual_or_rod" and rule.gate == "veto":
+                # r_id's gate, vetoed where y's gate fails and y's e-filtered window is the
+                # better single-sinusoid fit (rho^2 as in "coherent")
+                coh = {}
+                for k in sigs:
+                    pp_, qq_, _, ss_ = _gate_sums(csum[k], h, q_win, n, lag, rule.gate_order,
+                                                  rule.gate_history, coherence=True)
+                    coh[k] = pp_ * pp_ / np.maximum(qq_ * ss_, 1e-300)
+                g_ok, g_above, g_near, g_low, g_nt = gate["r"]
+                veto = ~gate["y"][0] & ((1.0 - coh["y"]) < rule.veto_k * (1.0 - coh["r"]))
+                if rule.veto_reach > 0.0:
+                    # y's frequency just beyond an edge: P/Q between the bounds at the edge
+                    # (widened by GATE_MARGIN) and at the edge moved out by veto_reach
+                    pp_, qq_, *_ = _gate_sums(csum["y"], h, q_win, n, lag, rule.gate_order,
+                                              rule.gate_history, coherence=True)
+                    wl = 2.0 * np.pi * lag * grid.ts_s
+                    lo_far = 2.0 * np.cos(wl * grid.lower_hz[ell] * (1.0 - rule.veto_reach))
+                    hi_far = 2.0 * np.cos(min(np.pi, wl * grid.upper_hz[ell]
+                                              * (1.0 + rule.veto_reach)))
+                    near = (((pp_ > grid.gate_lo[ell] * qq_) & (pp_ <= lo_far * qq_))
+                            | ((pp_ < grid.gate_hi[ell] * qq_) & (pp_ >= hi_far * qq_)))
+                    veto &= near
+                g_ok = g_ok & ~veto
+            elif rule.signal == "residual_or_rod" and rule.gate == "both":
+                # the gate must pass on r_id and on y; the decisions read r_id's
+                g_ok = gate["r"][0] & gate["y"][0]
+                _, g_above, g_near, g_low, g_nt = gate["r"]
             elif rule.signal == "residual_or_rod" and rule.gate in ("residual_or_rod",
                                                                  "residual_or_rod_first"):
                 gr, gy = gate["r"], gate["y"]
@@ -312,17 +368,21 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256,
                 g_ok = gr[0] | gy[0]
                 g_above = np.where(gr[0], gr[1], gy[1])
                 g_near = np.where(gr[0], gr[2], gy[2])
+                g_low = np.where(gr[0], gr[3], gy[3])
+                g_nt = np.where(gr[0], gr[4], gy[4])
             elif rule.signal == "residual_or_rod":
-                g_ok, g_above, g_near = gate["r"]
+                g_ok, g_above, g_near, g_low, g_nt = gate["r"]
             elif use_rod:
                 pick = below["y"] < rule.select_factor * below["r"]
                 g_ok = np.where(pick, gate["y"][0], gate["r"][0])
                 g_above = np.where(pick, gate["y"][1], gate["r"][1])
                 g_near = np.where(pick, gate["y"][2], gate["r"][2])
+                g_low = np.where(pick, gate["y"][3], gate["r"][3])
+                g_nt = np.where(pick, gate["y"][4], gate["r"][4])
                 o, b = (np.where(pick, own["y"], own["r"]), np.where(pick, below["y"],
                                                                        below["r"]))
             else:
-                g_ok, g_above, g_near = gate["r"]
+                g_ok, g_above, g_near, g_low, g_nt = gate["r"]
                 if rule.dominance > 0.0:
                     o, b = own["r"], below["r"]
             ok = amp & g_ok
@@ -335,11 +395,18 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256,
                 else:
                     ok &= o >= lam2 * b
             ratio = (z["r"].real ** 2 + z["r"].imag ** 2) / thr2[ell]
+            if rule.first_deferral > 0.0 and ell < nbins - 1:
+                # a bin's first window, whose gate has only its last N - 5 L terms, defers
+                # with the larger first_deferral
+                g1 = _gate(csum["r"], h, q_win, n, lag, grid, ell, rule.first_deferral,
+                           rule.gate_order, rule.gate_history)
+                g_near = g_near.copy()
+                g_near[:, 0] = g1[2][:, 0]
             if rule.deferral > 0.0 and ell < nbins - 1:
                 # next to its lower edge a bin waits for a window end of the bin below (q odd)
                 ok &= ~(g_near & (np.arange(q_win) % 2 == 0)[None, :])
-            cands[ell] = (ok, ratio, end, g_above)
-        if rule.neighbour == "gate":
+            cands[ell] = (ok, ratio, end, g_above, g_low, g_nt)
+        if rule.neighbour in ("gate", "terms"):
             # two neighbours passing at the same step (a window end of both: window q of the
             # lower bin ends with window 2q + 1 of the upper one): the lower one's gate decides
             before = {ell: c[0].copy() for ell, c in cands.items()}
@@ -352,12 +419,17 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256,
                 q, qa = q[v], qa[v]
                 both = before[ell][:, qa] & before[ell + 1][:, q]
                 above = cands[ell + 1][3][:, q]
+                if rule.neighbour == "terms":
+                    # the gate with more terms decides: in the lower bin's first window the
+                    # upper bin's (its frequency above its lower edge, the shared one)
+                    up = cands[ell][5][:, qa] > cands[ell + 1][5][:, q]
+                    above = np.where(up, cands[ell][4][:, qa], above)
                 cands[ell][0][:, qa] &= ~(both & ~above)
                 cands[ell + 1][0][:, q] &= ~(both & above)
         best_e = np.full(rows.size, np.iinfo(np.int64).max)
         best_bin = np.full(rows.size, -1)
         best_ratio = np.zeros(rows.size)
-        for ell, (ok, ratio, end, _) in cands.items():
+        for ell, (ok, ratio, end, *_) in cands.items():
             first = np.where(ok.any(axis=1), ok.argmax(axis=1), -1)
             has = first >= 0
             e = np.where(has, end[np.maximum(first, 0)], np.iinfo(np.int64).max)
@@ -380,6 +452,9 @@ def rule_grid(fdd, rule: Rule) -> DftGrid:
 def variants(select=(0.05, 0.5, 1.0)) -> dict:
     """The rules the replay compares, by name (the shipped one first; module docstring)."""
     rules = {"shipped rule": SHIPPED,
+             "no rod veto (the rule before)": Rule(gate="residual"),
+             "rod veto k = 1": Rule(veto_k=1.0),
+             "rod veto within 25 % of an edge": Rule(veto_reach=0.25),
              "dominance on r_id alone": Rule(signal="r"),
              "gate on r_id or y": Rule(gate="residual_or_rod"),
              "gate on r_id or y, first windows": Rule(gate="residual_or_rod_first"),

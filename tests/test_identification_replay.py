@@ -32,7 +32,7 @@ def runs():
     for kind, seed in (("solid", 5), ("liquid", 6)):
         batch = replay_mod._batch(kind, 40, seed, 1.0)
         out[kind, "shipped"] = replay_mod.record(batch, plant, fdd)
-        off = fdd._replace(dft_dominance=0.0, dft_dominance_confirmed=0.0)
+        off = fdd._replace(dft_dominance=0.0, dft_dominance_confirmed=0.0, dft_rod_veto=0.0)
         out[kind, "off"] = replay_mod.record(batch, plant, off)
     return out, dft_grid_from_params(fdd)
 
@@ -40,7 +40,8 @@ def runs():
 @pytest.mark.parametrize("kind", ["solid", "liquid"])
 def test_replay_names_the_kernels_bin_at_the_kernels_step(runs, kind):
     traces, grid = runs
-    for rule, key in ((replay_mod.Rule(), "shipped"), (replay_mod.Rule(0.0, 0.0), "off")):
+    for rule, key in ((replay_mod.Rule(), "shipped"),
+                      (replay_mod.Rule(0.0, 0.0, gate="residual"), "off")):
         tr = traces[kind, key]
         step, b = replay_mod.replay(tr, grid, rule)
         assert (b >= 0).sum() >= 35  # nearly every run is identified
@@ -56,7 +57,7 @@ def test_replay_is_not_blind_to_the_rule(runs):
     can fail."""
     traces, grid = runs
     tr = traces["solid", "shipped"]
-    step, b = replay_mod.replay(tr, grid, replay_mod.Rule(0.0, 0.0))
+    step, b = replay_mod.replay(tr, grid, replay_mod.Rule(0.0, 0.0, gate="residual"))
     assert ((step != tr["id_step"]) | (b != tr["id_bin"])).any()
 
 

@@ -345,6 +345,10 @@ class DftGrid(NamedTuple):
         Selective rule: a bin passes the dominance test if it passes it on r_id or on the
         measured rod position y (``dft_dominance_signal = "residual_or_rod"``) instead of on
         r_id alone; the bank then needs y.
+    rod_veto : float
+        Selective rule: the rod veto factor k (``dft_rod_veto``; 0: no veto; only with
+        ``dominance_rod``): a candidate is dropped where y's gate fails and ``1 - rho_y^2 <
+        k (1 - rho_r^2)`` (module docstring, item 7).
     """
 
     freq_hz: np.ndarray
@@ -375,6 +379,7 @@ class DftGrid(NamedTuple):
     deferral: float = 0.0
     defer_lo: np.ndarray | None = None
     dominance_rod: bool = False
+    rod_veto: float = 0.0
 
 
 def check_grid_inputs(
@@ -443,7 +448,7 @@ def check_grid_inputs(
 def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float,
                        dominance: float, dominance_confirmed: float = 0.0,
                        neighbour_rule: str = "ratio", deferral: float = 0.0,
-                       dominance_signal: str = "residual") -> None:
+                       dominance_signal: str = "residual", rod_veto: float = 0.0) -> None:
     """Refuse an identification rule's inputs out of range (:func:`dft_grid`'s ``min_fill``,
     ``identification``, ``gate_divisor``, ``dominance``, ``dominance_confirmed``,
     ``neighbour_rule``, ``deferral``, ``dominance_signal``), in that order."""
@@ -473,6 +478,8 @@ def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float
     if dominance_signal not in DOMINANCE_SIGNALS:
         raise RangeError(f"unknown dominance signal {dominance_signal!r}, expected one of "
                          f"{DOMINANCE_SIGNALS}", key="dft_dominance_signal")
+    if not (math.isfinite(rod_veto) and 0.0 <= rod_veto <= 1.0):
+        raise RangeError(f"rod veto = {rod_veto!r} must lie in [0, 1]", key="dft_rod_veto")
 
 
 def _grid_bins(n1: int, m: int, ts_s: float) -> tuple[np.ndarray, ...]:
@@ -524,6 +531,7 @@ def dft_grid(
     neighbour_rule: str = "ratio",
     deferral: float = 0.0,
     dominance_signal: str = "residual",
+    rod_veto: float = 0.0,
 ) -> DftGrid:
     """Frequency grid of eq. (19) covering [f_min, f_max] (see the module docstring).
 
@@ -565,6 +573,12 @@ def dft_grid(
     dominance_signal
         Selective rule: ``"residual"`` (default) or ``"residual_or_rod"``, the signal the
         dominance test reads (:data:`DOMINANCE_SIGNALS`, module docstring).
+    rod_veto
+        Selective rule: the rod veto factor k in [0, 1] (module docstring, item 7); 0
+        (default) vetoes nothing.  It reads y, which the bank takes only with ``dominance >
+        0`` and ``dominance_signal = "residual_or_rod"``: without them the grid's
+        ``rod_veto`` is 0 (an FDD file that asks for both is refused by
+        :func:`clearance.fdd.params.fdd_from_table`).
 
     Returns
     -------
@@ -573,16 +587,17 @@ def dft_grid(
     """
     n1, m = check_grid_inputs(f_min_hz, f_max_hz, ts_s, a_id_mm, j_n, strict=strict)
     _check_rule_inputs(min_fill, identification, gate_divisor, dominance, dominance_confirmed,
-                       neighbour_rule, deferral, dominance_signal)
+                       neighbour_rule, deferral, dominance_signal, rod_veto)
     return _grid(n1, m, ts_s, a_id_mm, j_n, min_fill, identification == "selective",
                  gate_divisor, dominance, dominance_confirmed, neighbour_rule == "gate",
-                 deferral, dominance_signal == "residual_or_rod")
+                 deferral, dominance_signal == "residual_or_rod", rod_veto)
 
 
 def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: float,
           selective: bool, gate_divisor: float, dominance: float,
           dominance_confirmed: float, neighbour_gate: bool = False,
-          deferral: float = 0.0, dominance_rod: bool = False) -> DftGrid:
+          deferral: float = 0.0, dominance_rod: bool = False,
+          rod_veto: float = 0.0) -> DftGrid:
     """The :class:`DftGrid` of checked inputs (:func:`dft_grid`)."""
     n, lower, upper, freq, w, wn = _grid_bins(n1, m, ts_s)
     lag = np.maximum(1, np.round(n / gate_divisor)).astype(np.int64)
@@ -619,6 +634,8 @@ def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: fl
         deferral=float(deferral) if selective else 0.0,
         defer_lo=2.0 * np.cos(2.0 * np.pi * lower * (1.0 + deferral) * lag * ts_s),
         dominance_rod=bool(dominance_rod) and selective and dominance > 0.0,
+        rod_veto=(float(rod_veto) if bool(dominance_rod) and selective and dominance > 0.0
+                  else 0.0),
     )
 
 
@@ -676,6 +693,7 @@ def dft_grid_from_params(p: Any, *, strict: bool = False) -> DftGrid:
         neighbour_rule=getattr(p, "dft_neighbour_rule", "ratio"),
         deferral=getattr(p, "dft_edge_deferral", 0.0),
         dominance_signal=getattr(p, "dft_dominance_signal", "residual"),
+        rod_veto=getattr(p, "dft_rod_veto", 0.0),
     )
 
 
@@ -702,15 +720,19 @@ class DftBankState(NamedTuple):
         ``step_index`` at which the bank started (first ``start_mask``), -1 if not started.
     n_seen : ndarray of int64, shape (B,)
         Samples processed since the start.
-    buf : ndarray, shape (B, N_max) for ``"sliding"``, (B, 0) for ``"restart"``
-        Ring buffer of past residual samples; sample ``i`` (since start) at ``i % N_max``.
+    buf : ndarray, shape (B, N_max) (B, 2 N_max with ``grid.rod_veto``), (B, 0) for the paper's
+        ``"restart"``
+        Ring buffer of past residual samples (sliding) or of their running sums since the
+        bank start (selective rule), sample ``i`` at ``i % N_max``; with ``grid.rod_veto`` the
+        running sums of y follow at ``N_max + i % N_max``.
     aux : ndarray, shape (B, 8, M)
         Selective rule: the gate sums P (row 0) and Q (row 1), the window sum of r (row 2) and
         the number of gate terms (row 3) of the current window, whether one of the bin's full
         windows passed the amplitude and gate tests (row 4, the dominance test's confirmation),
         and, with ``grid.dominance_rod``, the DFT sum of the rod position y (rows 5, 6: real and
-        imaginary part, same phasor as r's) and its window sum (row 7).  Unused by the paper's
-        rule.
+        imaginary part, same phasor as r's) and its window sum (row 7); with ``grid.rod_veto``
+        the gate sums of y, P_y (row 8) and Q_y (row 9), and the sums S = sum (e_k +
+        e_{k-2L})^2 of r (row 10) and of y (row 11).  Unused by the paper's rule.
     """
 
     Y_re: np.ndarray
@@ -806,6 +828,8 @@ def dft_bank_init(n_batch: int, grid: DftGrid, window: str = "restart") -> DftBa
     _check_window(window, grid)
     b, m = int(n_batch), len(grid.freq_hz)
     n_buf = int(grid.n_samples.max()) if (window == "sliding" or grid.selective) else 0
+    if grid.rod_veto > 0.0:
+        n_buf *= 2  # the running sums of y after those of r
     return DftBankState(
         Y_re=np.zeros((b, m)),
         Y_im=np.zeros((b, m)),
@@ -824,7 +848,7 @@ def dft_bank_init(n_batch: int, grid: DftGrid, window: str = "restart") -> DftBa
 
 
 #: Rows of :attr:`DftBankState.aux` (see there).
-AUX_ROWS = 8
+AUX_ROWS = 12
 
 
 def _aux_init(b: int, m: int) -> np.ndarray:
@@ -975,10 +999,18 @@ def _restart_window_step(state: DftBankState, idx: np.ndarray, r: np.ndarray, yr
         gr += ry * sr
         gi += ry * si
         gs += ry
-    # buf holds the running sum C_k = r_0 + ... + r_k since the bank start
-    n_buf = state.buf.shape[1]
+    veto = grid.rod_veto > 0.0
+    if veto:
+        py_, qy_, sr_, sy_ = aux[:, 8], aux[:, 9], aux[:, 10], aux[:, 11]
+        for a_ in (py_, qy_, sr_, sy_):
+            a_[full] = 0.0
+    # buf holds the running sum C_k = r_0 + ... + r_k since the bank start (and, with the
+    # rod veto, that of y after it)
+    n_buf = state.buf.shape[1] // 2 if veto else state.buf.shape[1]
     c_prev = np.where(n > 0, state.buf[idx, (n - 1) % n_buf], 0.0)
     c0 = c_prev + r[idx]
+    if veto:
+        cy0 = np.where(n > 0, state.buf[idx, n_buf + (n - 1) % n_buf], 0.0) + rod[idx]
     for m_ in range(n_win.shape[1]):
         lag = int(grid.lag[m_])
         on = n >= 5 * lag
@@ -993,9 +1025,21 @@ def _restart_window_step(state: DftBankState, idx: np.ndarray, r: np.ndarray, yr
         pp[on, m_] += e1 * (e0 + e2)
         qq[on, m_] += e1 * e1
         nt[on, m_] += 1.0
+        if veto:
+            sr_[on, m_] += (e0 + e2) * (e0 + e2)
+            d1, d2, d3, d4, d5 = (state.buf[rows_, n_buf + (ns_ - k * lag) % n_buf]
+                                  for k in (1, 2, 3, 4, 5))
+            f0 = ((cy0[on] - 3.0 * d1) + 3.0 * d2) - d3
+            f1 = ((d1 - 3.0 * d2) + 3.0 * d3) - d4
+            f2 = ((d2 - 3.0 * d3) + 3.0 * d4) - d5
+            py_[on, m_] += f1 * (f0 + f2)
+            qy_[on, m_] += f1 * f1
+            sy_[on, m_] += (f0 + f2) * (f0 + f2)
     sm += rr
     state.aux[idx] = aux
     state.buf[idx, n % n_buf] = c0
+    if veto:
+        state.buf[idx, n_buf + n % n_buf] = cy0
     return cnt, aux
 
 
@@ -1038,6 +1082,8 @@ def _selective_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: 
     gate = ((qq > grid.gate_qmin * nt) & (nt > 0.0) & (pp >= grid.gate_hi * qq)
             & (pp <= grid.gate_lo * qq))
     ratio = np.where((cnt >= n_win) & gate, ratio, 0.0)
+    if grid.rod_veto > 0.0:
+        ratio = np.where(_rod_veto(aux, grid), 0.0, ratio)
     passed = ratio > 1.0  # only full windows: ratio is 0 elsewhere
     if grid.dominance > 0.0 and passed.any():
         # a bin that passed in one of its earlier windows is confirmed: the dominance test
@@ -1052,6 +1098,22 @@ def _selective_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: 
     if grid.neighbour_gate:
         ratio = _neighbours(ratio, pp, qq, grid)
     return ratio
+
+
+def _rod_veto(aux: np.ndarray, grid: DftGrid) -> np.ndarray:
+    """The rod veto of the selective rule (``dft_rod_veto`` = k, module docstring item 7),
+    shape (B', M): True where the frequency gate of the rod position y fails and y's gated
+    window is the better single-sinusoid fit, ``1 - rho_y^2 < k (1 - rho_r^2)`` with
+    ``rho^2 = P^2 / (Q S)``, evaluated as ``(Q_y S_y - P_y^2) Q_r S_r < k (Q_r S_r - P_r^2)
+    Q_y S_y`` (no division; both sides >= 0 by Cauchy-Schwarz).  ``aux`` (B', AUX_ROWS, M)
+    after the update."""
+    pp, qq, nt = aux[:, 0], aux[:, 1], aux[:, 3]
+    py, qy, sr, sy = aux[:, 8], aux[:, 9], aux[:, 10], aux[:, 11]
+    gate_y = ((qy > grid.gate_qmin * nt) & (nt > 0.0) & (py >= grid.gate_hi * qy)
+              & (py <= grid.gate_lo * qy))
+    qs_r = qq * sr
+    qs_y = qy * sy
+    return ~gate_y & ((qs_y - py * py) * qs_r < grid.rod_veto * (qs_r - pp * pp) * qs_y)
 
 
 def _deferred(ratio: np.ndarray, pp: np.ndarray, qq: np.ndarray, cnt: np.ndarray,

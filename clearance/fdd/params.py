@@ -105,6 +105,13 @@ class FddParams(NamedTuple):
         for files without the key: r_id) or ``"residual_or_rod"`` (a bin passes if it
         dominates the lower bins in r_id or in the measured rod position y).  See
         :mod:`clearance.fdd.dft`.
+    dft_rod_veto
+        Selective rule only: the rod veto factor k in [0, 1] (item 7 of
+        :mod:`clearance.fdd.dft`): a bin that passes on r_id is dropped where the frequency
+        gate of the measured rod position y fails and y's gated window is the clearly better
+        single-sinusoid fit, ``1 - rho_y^2 < k (1 - rho_r^2)``; 0 (default for files without
+        the key) vetoes nothing.  Needs ``dft_dominance_signal = "residual_or_rod"`` (the bank
+        then reads y).
     """
 
     a_per_s: float
@@ -128,6 +135,7 @@ class FddParams(NamedTuple):
     dft_neighbour_rule: str = "ratio"
     dft_edge_deferral: float = 0.0
     dft_dominance_signal: str = "residual"
+    dft_rod_veto: float = 0.0
 
     BOUNDS = {  # class attributes read by build_record (not fields)
         "a_per_s": (1e-3, 1e4),
@@ -147,6 +155,7 @@ class FddParams(NamedTuple):
         "dft_dominance": (0.0, 100.0),
         "dft_dominance_confirmed": (0.0, 100.0),
         "dft_edge_deferral": (0.0, MAX_DEFERRAL),
+        "dft_rod_veto": (0.0, 1.0),
     }
     CHOICES = {"window": WINDOW_POLICIES, "identification": IDENTIFICATION_RULES,
                "dft_neighbour_rule": NEIGHBOUR_RULES,
@@ -165,6 +174,13 @@ def _check_cross(p: FddParams, source: str | None, prefix: str) -> None:
                           f"dft_dominance = {p.dft_dominance!r}; expected a factor <= "
                           "dft_dominance (a confirmed bin needs no more than an unconfirmed one)",
                           source=source, key=f"{prefix}dft_dominance_confirmed")
+    if p.dft_rod_veto > 0.0 and not (p.identification == "selective" and p.dft_dominance > 0.0
+                                     and p.dft_dominance_signal == "residual_or_rod"):
+        raise ConfigError(f"dft_rod_veto = {p.dft_rod_veto!r} reads the rod position y, which "
+                          "the bank takes only with identification = \"selective\", "
+                          "dft_dominance > 0 and dft_dominance_signal = \"residual_or_rod\"; "
+                          "expected 0 here or those settings", source=source,
+                          key=f"{prefix}dft_rod_veto")
     if p.threshold <= 0.0:
         raise ConfigError(f"threshold = {p.threshold!r}: with J_th <= 0 every run alarms "
                           "(theta >= 0 always); expected J_th > 0", source=source,

@@ -86,16 +86,19 @@ REC_CHANNELS = ("stick", "u_mm", "u_eff_mm", "x_mm", "y_mm", "fault_mm", "r_mm",
 #: Rows of the DFT constants table ``KernelFdd.tab`` (see kernel_driver.dft_table).
 DFT_TABLE_ROWS = ("thr2", "selective", "lag", "gate_lo", "gate_hi", "cy_re", "cy_im",
                   "gate_qmin", "dominance", "inv_re", "inv_im", "dominance_confirmed",
-                  "neighbour", "edge_hi", "deferral", "defer_lo", "dominance_rod")
+                  "neighbour", "edge_hi", "deferral", "defer_lo", "dominance_rod", "rod_veto")
 (T_THR2, T_SELECTIVE, T_LAG, T_GATE_LO, T_GATE_HI, T_CY_RE, T_CY_IM,
  T_GATE_QMIN, T_DOMINANCE, T_INV_RE, T_INV_IM, T_DOMINANCE_CONFIRMED,
- T_NEIGHBOUR, T_EDGE_HI, T_DEFERRAL, T_DEFER_LO, T_DOMINANCE_ROD) = range(len(DFT_TABLE_ROWS))
+ T_NEIGHBOUR, T_EDGE_HI, T_DEFERRAL, T_DEFER_LO, T_DOMINANCE_ROD,
+ T_ROD_VETO) = range(len(DFT_TABLE_ROWS))
 #: Rows of the selective rule's per-bin state ``aux`` of :func:`_dft_update`: the gate sums P
 #: and Q, the window sum of r, the number of gate terms, this step's candidate ratio (a scratch
 #: row of the dominance test), whether one of the bin's full windows passed (the
 #: confirmation that waives the test) and, for ``dft_dominance_signal = "residual_or_rod"``, the
-#: DFT sum of the measured rod position y (real, imaginary; the phasor of r's) and its window sum.
-DFT_AUX_ROWS = 9
+#: DFT sum of the measured rod position y (real, imaginary; the phasor of r's) and its window sum;
+#: for ``dft_rod_veto`` > 0 the gate sums of y, P_y and Q_y, and the sums S = sum (e_k +
+#: e_{k-2L})^2 of r and of y (rows 9-12).
+DFT_AUX_ROWS = 13
 #: Phases of one step, as timed by the profiling build (``clearance bench --profile``):
 #: ``KernelOutputs.prof`` (nblocks, NPHASE) holds the CPU cycles each block spent in each.
 PHASES = ("rng_wind", "wind", "maneuver", "control_law", "fault", "actuator", "airframe",
@@ -335,7 +338,9 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
     started = np.zeros(nb, np.bool_)
     active = np.zeros(nb, np.bool_)
     n_seen = np.zeros(nb, np.int64)
-    buf = np.zeros((nb, nmax if (fdd.sliding or thr2[T_SELECTIVE, 0] > 0.5) else 1))
+    # selective rule: the running sums of r, then (rod veto) those of y
+    buf = np.zeros((nb, 2 * nmax if thr2[T_SELECTIVE, 0] > 0.5 else (nmax if fdd.sliding
+                                                                      else 1)))
     dft_aux = np.zeros((nb, DFT_AUX_ROWS, M))  # selective rule: gate sums, window sum, scratch
     any_hist = False
     any_profile = False
@@ -833,6 +838,28 @@ def _gate_terms(pp, qq, nt, c0, c1, c2, c3, c4, c5):
     return pp, qq, nt
 
 
+def _gate_terms_s(pp, qq, nt, ss, c0, c1, c2, c3, c4, c5):
+    """:func:`_gate_terms` and the sum S = sum (e_k + e_{k-2L})^2 of the rod veto (scalars)."""
+    e0 = ((c0 - 3.0 * c1) + 3.0 * c2) - c3
+    e1 = ((c1 - 3.0 * c2) + 3.0 * c3) - c4
+    e2 = ((c2 - 3.0 * c3) + 3.0 * c4) - c5
+    pp += e1 * (e0 + e2)
+    qq += e1 * e1
+    nt += 1.0
+    ss += (e0 + e2) * (e0 + e2)
+    return pp, qq, nt, ss
+
+
+def _rod_vetoed(pp, qq, nt, py, qy, sr, sy, qmin, gate_hi, gate_lo, k):
+    """The rod veto (:func:`clearance.fdd.dft._rod_veto`, scalars): y's gate fails and
+    ``(Q_y S_y - P_y^2) Q_r S_r < k (Q_r S_r - P_r^2) Q_y S_y``."""
+    if qy > qmin * nt and nt > 0.0 and py >= gate_hi * qy and py <= gate_lo * qy:
+        return False
+    qs_r = qq * sr
+    qs_y = qy * sy
+    return (qs_y - py * py) * qs_r < k * (qs_r - pp * pp) * qs_y
+
+
 def _selective_ratio(yr, yi, c, pp, qq, sm, nt, n_win, qmin, gate_hi, gate_lo, cy_re, cy_im,
                      thr2):
     """The selective rule's test of one bin (:func:`clearance.fdd.dft._selective`, scalars):
@@ -966,9 +993,13 @@ def _dft_update(j, rr, ry, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re,
     rod = tab[T_DOMINANCE_ROD, 0] > 0.5
     n_cand = 0
     c0 = 0.0
+    cy0 = 0.0
+    veto = tab[T_ROD_VETO, 0] > 0.0
     if selective:  # buf holds the running sum C_k = r_0 + ... + r_k since the bank start
         c_prev = buf[j, (ns - 1) % nmax] if ns > 0 else 0.0
         c0 = c_prev + rr
+        if veto:  # and, after it, that of y
+            cy0 = (buf[j, nmax + (ns - 1) % nmax] if ns > 0 else 0.0) + ry
     for m in range(M):
         r_old = 0.0
         if sliding and ns >= n_win[m]:
@@ -994,7 +1025,26 @@ def _dft_update(j, rr, ry, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re,
                 sm = 0.0
                 nt = 0.0
             lag = int(tab[T_LAG, m])
-            if ns >= 5 * lag:
+            if veto:
+                if restart:
+                    for row in range(9, 13):
+                        aux[j, row, m] = 0.0
+                if ns >= 5 * lag:
+                    pp, qq, nt, ss = _gate_terms_s(
+                        pp, qq, nt, aux[j, 11, m], c0, buf[j, (ns - lag) % nmax],
+                        buf[j, (ns - 2 * lag) % nmax], buf[j, (ns - 3 * lag) % nmax],
+                        buf[j, (ns - 4 * lag) % nmax], buf[j, (ns - 5 * lag) % nmax])
+                    aux[j, 11, m] = ss
+                    py, qy, _nty, sy = _gate_terms_s(
+                        aux[j, 9, m], aux[j, 10, m], 0.0, aux[j, 12, m], cy0,
+                        buf[j, nmax + (ns - lag) % nmax], buf[j, nmax + (ns - 2 * lag) % nmax],
+                        buf[j, nmax + (ns - 3 * lag) % nmax],
+                        buf[j, nmax + (ns - 4 * lag) % nmax],
+                        buf[j, nmax + (ns - 5 * lag) % nmax])
+                    aux[j, 9, m] = py
+                    aux[j, 10, m] = qy
+                    aux[j, 12, m] = sy
+            elif ns >= 5 * lag:
                 pp, qq, nt = _gate_terms(
                     pp, qq, nt, c0, buf[j, (ns - lag) % nmax], buf[j, (ns - 2 * lag) % nmax],
                     buf[j, (ns - 3 * lag) % nmax], buf[j, (ns - 4 * lag) % nmax],
@@ -1020,6 +1070,11 @@ def _dft_update(j, rr, ry, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re,
             ratio = _selective_ratio(yr, yi, c, pp, qq, sm, nt, n_win[m], tab[T_GATE_QMIN, m],
                                      tab[T_GATE_HI, m], tab[T_GATE_LO, m], tab[T_CY_RE, m],
                                      tab[T_CY_IM, m], tab[T_THR2, m])
+            if veto and ratio > 1.0 and _rod_vetoed(
+                    pp, qq, nt, aux[j, 9, m], aux[j, 10, m], aux[j, 11, m], aux[j, 12, m],
+                    tab[T_GATE_QMIN, m], tab[T_GATE_HI, m], tab[T_GATE_LO, m],
+                    tab[T_ROD_VETO, 0]):
+                ratio = 0.0
             if decide:
                 aux[j, 4, m] = ratio  # this step's candidate, decided in _dominant_bin
                 n_cand += ratio > 1.0
@@ -1038,5 +1093,7 @@ def _dft_update(j, rr, ry, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re,
         buf[j, ns % nmax] = rr
     elif selective:
         buf[j, ns % nmax] = c0
+        if veto:
+            buf[j, nmax + ns % nmax] = cy0
     n_seen[j] = ns + 1
     return best_m

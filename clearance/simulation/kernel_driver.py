@@ -217,7 +217,7 @@ def dft_table(g: Any) -> np.ndarray:
     """The DFT constants of the kernel's ``_dft_update``, shape (len(DFT_TABLE_ROWS), M):
     squared thresholds, the rule flag and the selective rule's lag, gate bounds, C_Y, gate
     energy floor, dominance factor, 1/(1 - W), the neighbour rule's flag and upper-edge
-    bound, the edge deferral and its bound, the dominance signal's flag (see
+    bound, the edge deferral and its bound, the dominance signal's flag, the rod veto (see
     :mod:`clearance.fdd.dft`)."""
     M = len(g.freq_hz)
     tab = np.zeros((len(K.DFT_TABLE_ROWS), M))
@@ -235,5 +235,6 @@ def dft_table(g: Any) -> np.ndarray:
         tab[K.T_DEFERRAL] = g.deferral
         tab[K.T_DEFER_LO] = g.defer_lo
         tab[K.T_DOMINANCE_ROD] = 1.0 if g.dominance_rod else 0.0
+        tab[K.T_ROD_VETO] = getattr(g, "rod_veto", 0.0)
         tab[K.T_INV_RE], tab[K.T_INV_IM] = g.inv_re, g.inv_im
     return np.ascontiguousarray(tab)

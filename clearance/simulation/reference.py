@@ -49,13 +49,15 @@ class ScalarDftBank:
     and the gate's second differences recomputed), not recursively.  ``lower_hz``,
     ``upper_hz``: the bin edges (needed by the selective rule).  ``dominance_rod``: the
     dominance test reads the stored rod positions too (``dft_dominance_signal =
-    "residual_or_rod"``).
+    "residual_or_rod"``).  ``rod_veto``: the rod veto factor k (``dft_rod_veto``): a candidate
+    whose gate recomputed on the stored rod positions fails, with ``1 - rho_y^2 < k (1 -
+    rho_r^2)``, ``rho^2 = P^2/(Q S)``, is dropped.
     """
 
     def __init__(self, freq_hz, n_samples, threshold_mm, min_count, ts_s, window,
                  selective=False, lower_hz=(), upper_hz=(), gate_qmin=(), lag=(),
                  dominance=0.0, dominance_confirmed=0.0, neighbour_gate=False, deferral=0.0,
-                 dominance_rod=False):
+                 dominance_rod=False, rod_veto=0.0):
         self.w = [cmath.exp(-2j * math.pi * f * ts_s) for f in freq_hz]
         self.selective = bool(selective)
         self.dominance = float(dominance)
@@ -63,6 +65,7 @@ class ScalarDftBank:
         self.neighbour_gate = bool(neighbour_gate)
         self.deferral = float(deferral)
         self.dominance_rod = bool(dominance_rod)
+        self.rod_veto = float(rod_veto)
         self.rod_history: list[float] = []
         self.qmin = [float(v) for v in gate_qmin]
         self.lag = [int(v) for v in lag]
@@ -131,18 +134,31 @@ class ScalarDftBank:
                     h = self.history
                     t0 = len(h) - N
 
-                    def box(k, h=h, L=L):  # r_{k-L+1} + ... + r_k
-                        return math.fsum(h[max(k - L + 1, 0):k + 1])
+                    def sums(h, L=L, t0=t0):
+                        """The gate's P, Q and S = sum (e_k + e_{k-2L})^2 over signal h."""
 
-                    def e(k, box=box, L=L):
-                        return box(k) - 2.0 * box(k - L) + box(k - 2 * L)
+                        def box(k):  # h_{k-L+1} + ... + h_k
+                            return math.fsum(h[max(k - L + 1, 0):k + 1])
 
-                    ks = [k for k in range(t0, len(h)) if k >= 5 * L]
-                    P = sum(e(k - L) * (e(k) + e(k - 2 * L)) for k in ks)
-                    Q = sum(e(k - L) ** 2 for k in ks)
+                        def e(k):
+                            return box(k) - 2.0 * box(k - L) + box(k - 2 * L)
+
+                        ks = [k for k in range(t0, len(h)) if k >= 5 * L]
+                        return (sum(e(k - L) * (e(k) + e(k - 2 * L)) for k in ks),
+                                sum(e(k - L) ** 2 for k in ks),
+                                sum((e(k) + e(k - 2 * L)) ** 2 for k in ks), len(ks))
+
+                    P, Q, S, nk = sums(h)
                     lo_b, hi_b = self.bounds[m]
-                    if len(ks) and Q > self.qmin[m] * len(ks) and lo_b * Q <= P <= hi_b * Q:
+                    if nk and Q > self.qmin[m] * nk and lo_b * Q <= P <= hi_b * Q:
                         ratio = abs(y) ** 2 / self.thr[m] ** 2
+                        if self.rod_veto > 0.0 and ratio > 1.0:
+                            # the rod veto: y's gate fails and y is the better sinusoid fit
+                            Py, Qy, Sy, _ = sums(self.rod_history)
+                            gate_y = Qy > self.qmin[m] * nk and lo_b * Qy <= Py <= hi_b * Qy
+                            fit_y = 1.0 - Py * Py / (Qy * Sy) if Qy * Sy > 0.0 else 1.0
+                            if not gate_y and fit_y < self.rod_veto * (1.0 - P * P / (Q * S)):
+                                ratio = 0.0
                     above[m] = P < self.edge[m] * Q
                     near[m] = P >= self.defer[m] * Q
                     if self.dominance > 0.0:
@@ -256,7 +272,7 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
     bank = ScalarDftBank(g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, ts, fdd.window,
                          g.selective, g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance,
                          g.dominance_confirmed, g.neighbour_gate, g.deferral,
-                         g.dominance_rod)
+                         g.dominance_rod, g.rod_veto)
     r = rid = xi = 0.0
     alarm, started, active = False, False, False
     t_det = id_step = id_bin = div_step = -1

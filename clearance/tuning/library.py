@@ -835,7 +835,7 @@ def _identify_ragged(values, offsets, rod_offsets, keys, n_steps, w_re, w_im, wn
         s_im = np.zeros((1, M))
         cnt = np.zeros((1, M), np.int64)
         n_seen = np.zeros(1, np.int64)
-        buf = np.zeros((1, nmax if (sliding or tab[1, 0] > 0.5) else 1))
+        buf = np.zeros((1, 2 * nmax if tab[1, 0] > 0.5 else (nmax if sliding else 1)))
         aux = np.zeros((1, DFT_AUX_ROWS, M))  # the selective rule's state (kernel._dft_update)
         li = keys[k, 0]
         st = keys[k, 1]

@@ -46,7 +46,7 @@ def _reference(r: np.ndarray, g: DftGrid, y: np.ndarray | None = None
     return _first_identification(r, lambda: ScalarDftBank(
         g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, TS, "restart", g.selective,
         g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance, g.dominance_confirmed,
-        g.neighbour_gate, g.deferral, g.dominance_rod).update, y)
+        g.neighbour_gate, g.deferral, g.dominance_rod, g.rod_veto).update, y)
 
 
 def _kernel(r: np.ndarray, g: DftGrid, y: np.ndarray | None = None
@@ -58,7 +58,7 @@ def _kernel(r: np.ndarray, g: DftGrid, y: np.ndarray | None = None
 
     def new_bank():
         st = [np.zeros((1, M)), np.zeros((1, M)), np.ones((1, M)), np.zeros((1, M)),
-              np.zeros((1, M), np.int64), np.zeros(1, np.int64), np.zeros((1, nmax))]
+              np.zeros((1, M), np.int64), np.zeros(1, np.int64), np.zeros((1, 2 * nmax))]
         aux = np.zeros((1, DFT_AUX_ROWS, M))
         return lambda v, yv: _dft_update(0, v, yv, *st, nmax, g.w_re, g.w_im, g.wn_re, g.wn_im,
                                          g.n_samples, tab, g.min_count, False, aux)

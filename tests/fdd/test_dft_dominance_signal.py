@@ -133,8 +133,10 @@ def test_dominance_signal_key(tmp_path) -> None:
         load_fdd(p)
     msg = str(e.value)
     assert "fdd.dft_dominance_signal" in msg and str(p) in msg and "residual_or_rod" in msg
+    # without the key (and without the rod veto, which reads y: tests/fdd/test_dft_rod_veto.py)
     p.write_text("\n".join(ln for ln in text.splitlines()
-                           if not ln.startswith("dft_dominance_signal")), encoding="utf-8")
+                           if not ln.startswith(("dft_dominance_signal", "dft_rod_veto"))),
+                 encoding="utf-8")
     assert load_fdd(p).dft_dominance_signal == "residual"
     g = _grid(dominance=1.0, dominance_signal="residual_or_rod")
     st = dft_bank_init(2, g)

@@ -110,7 +110,7 @@ def _former_identify_loop(residuals, rods, keys, n_steps, w_re, w_im, wn_re, wn_
         s_im = np.zeros((1, M))
         cnt = np.zeros((1, M), np.int64)
         n_seen = np.zeros(1, np.int64)
-        buf = np.zeros((1, nmax if (sliding or tab[1, 0] > 0.5) else 1))
+        buf = np.zeros((1, 2 * nmax if tab[1, 0] > 0.5 else (nmax if sliding else 1)))
         aux = np.zeros((1, DFT_AUX_ROWS, M))
         li = keys[k, 0]
         st = keys[k, 1]
@@ -302,6 +302,8 @@ def test_stored_residuals_stream_and_read_back(tmp_path, monkeypatch):
     shipped = default_config_path("fdd.toml").read_text(encoding="utf-8")
     key = 'dft_dominance_signal = "residual_or_rod"'
     assert key in shipped
+    # (and without the rod veto, which reads y as well)
+    shipped = "\n".join(ln for ln in shipped.splitlines() if not ln.startswith("dft_rod_veto"))
     (tmp_path / "fdd-r.toml").write_text(
         shipped.replace(key, 'dft_dominance_signal = "residual"'), encoding="utf-8")
     camp.write_text(camp.read_text(encoding="utf-8").replace(
