@@ -211,18 +211,20 @@ def _gate_sums(c: np.ndarray, h: int, q_win: int, n: int, lag: int, order: int =
 def _gate(c: np.ndarray, h: int, q_win: int, n: int, lag: int, grid: DftGrid, ell: int,
           deferral: float = 0.0, order: int = 2, history: bool = False):
     """The frequency gate of bin ``ell`` over its windows: True where it passes, and True
-    where its frequency lies above the bin's upper edge (the neighbour rule) or less than
-    the deferral above its lower edge, all (B', Q); ``c`` as in :func:`_gate_sums`."""
+    where its frequency lies above the bin's upper edge (the neighbour rule), less than the
+    deferral above its lower edge, or above its lower edge (the ``"terms"`` neighbour
+    variant), all (B', Q), and the number of gate terms per window; ``c`` as in
+    :func:`_gate_sums`."""
     pp, qq, nt = _gate_sums(c, h, q_win, n, lag, order, history)
     # each further difference multiplies the filter's gain by 2 sin(pi f L Ts), least at the
     # lower edge
     qmin = grid.gate_qmin[ell] * (2.0 * np.sin(np.pi * grid.lower_hz[ell] * lag * grid.ts_s)
                                   ) ** (2 * (order - 2))
-    return ((qq > qmin * nt) & (nt > 0) & (pp >= grid.gate_hi[ell] * qq)
-            & (pp <= grid.gate_lo[ell] * qq)), pp < grid.edge_hi[ell] * qq, pp >= 2.0 * np.cos(
-        2.0 * np.pi * grid.lower_hz[ell] * (1.0 + deferral) * lag * grid.ts_s) * qq, (
-        pp < 2.0 * np.cos(2.0 * np.pi * grid.lower_hz[ell] * lag * grid.ts_s) * qq), np.broadcast_to(
-        nt, pp.shape)
+    wl = 2.0 * np.pi * grid.lower_hz[ell] * lag * grid.ts_s
+    passes = ((qq > qmin * nt) & (nt > 0) & (pp >= grid.gate_hi[ell] * qq)
+              & (pp <= grid.gate_lo[ell] * qq))
+    return (passes, pp < grid.edge_hi[ell] * qq, pp >= 2.0 * np.cos(wl * (1.0 + deferral)) * qq,
+            pp < 2.0 * np.cos(wl) * qq, np.broadcast_to(nt, pp.shape))
 
 
 def _below(x: np.ndarray, h: int, ell: int, n: int, q_win: int, grid: DftGrid) -> np.ndarray:

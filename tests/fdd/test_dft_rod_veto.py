@@ -15,10 +15,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from clearance.config import record_to_dict
 from clearance.errors import ConfigError, RangeError
 from clearance.fdd.dft import bin_of_frequency, dft_grid
 from clearance.fdd.params import fdd_from_table, load_fdd
-from clearance.config import record_to_dict
 from tests.fdd.test_dft_dominance import _same_as_reference_and_kernel
 from tests.fdd.test_dft_selective import A_ID, TS, _run
 
@@ -64,8 +64,9 @@ def test_bank_equals_direct_sum_reference_and_kernel() -> None:
 def test_gate_sums_of_a_sinusoid_fit_it_exactly() -> None:
     """For a sinusoid plus ramp, ``P^2 = Q S`` (rho^2 = 1) at every window end of every bin
     (relative 1e-9: the sums are of O(1e2) terms of round-off 1e-16); with a second tone,
-    rho^2 < 1 - 1e-5 in every bin and below 0.9 in the bins that pass it best.  Amplitudes below A_id, so that no bank stops at an identification
-    and the last window of every bin is in the state."""
+    rho^2 < 1 - 1e-5 in every bin and below 0.9 in the bins that pass it best.  Amplitudes
+    below A_id, so that no bank stops at an identification and the last window of every bin
+    is in the state."""
     g = _grid(0.25)
     n = int(g.n_samples.max())
     t = np.arange(n) * TS
