@@ -74,6 +74,17 @@ Variants (:class:`Rule`):
   band (0.665), factor 4 neither; none changes solid 1.5 Hz, 1 mm (4.035, below A_req(f));
   on the shipped clearance's, factor 1 names solid 1.5 Hz at 0.475 (3.675) and leaves
   solid 0.5 and 7 Hz and the band at 1.083, 1.120 and 1.522;
+- ``gate = "veto"`` (shipped, ``dft_rod_veto``, ``veto_k`` = 0.25): r_id's gate, and a bin
+  that passes is dropped where y's gate fails and ``1 - rho_y^2 < veto_k (1 - rho_r^2)``,
+  ``rho^2 = P^2/(Q S)`` with ``S = sum (e_k + e_{k-2L})^2`` (``clearance/fdd/dft.py`` item 7,
+  where the measurements are); ``veto_reach`` > 0 limits it to y's frequency at most that far
+  beyond an edge.  Measured and rejected on 2026-12-25 (the figures in that item):
+  ``gate = "both"`` (both gates must pass), ``gate = "coherent"`` (per window the gate of the
+  better-fitting signal), ``gate = "drift"`` (the gate of the signal with the smaller lower-bin
+  content, ``select_factor`` times), ``neighbour = "terms"`` (the neighbour decision read from
+  the gate with more terms: the upper bin's in the lower bin's first window) and a larger
+  edge deferral (``deferral = 0.1``: solid 0.93 % wrong against 0.97 %, worst theta_det 1.372;
+  ``first_deferral`` applies one in a bin's first window only, not measured);
 - ``signal = "select"``: per bin and window, the frequency gate and the dominance test read
   the measured rod position y instead of r_id when y's lower-bin content (the largest
   normalised magnitude of the lower bins' partial windows, as in the dominance test) is below
