@@ -156,6 +156,8 @@ class Rule(NamedTuple):
     first_deferral: float = 0.0  # the edge deferral in a bin's first window (0: ``deferral``)
     veto_k: float = 0.25  # gate "veto": y vetoes where 1 - rho_y^2 < veto_k (1 - rho_r^2)
     # (``dft_rod_veto``, 0.25 shipped)
+    veto_abs: float = 0.005  # gate "veto": and only where 1 - rho_y^2 < veto_abs (0: any;
+    # ``dft_rod_veto_misfit``, 0.005 shipped)
     veto_reach: float = 0.0  # gate "veto": only where y's frequency lies at most this far
     # (relative) beyond one of the bin's edges (0: anywhere)
 
@@ -356,6 +358,8 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256,
                     coh[k] = pp_ * pp_ / np.maximum(qq_ * ss_, 1e-300)
                 g_ok, g_above, g_near, g_low, g_nt = gate["r"]
                 veto = ~gate["y"][0] & ((1.0 - coh["y"]) < rule.veto_k * (1.0 - coh["r"]))
+                if rule.veto_abs > 0.0:
+                    veto &= (1.0 - coh["y"]) < rule.veto_abs
                 if rule.veto_reach > 0.0:
                     # y's frequency just beyond an edge: P/Q between the bounds at the edge
                     # (widened by GATE_MARGIN) and at the edge moved out by veto_reach
@@ -466,7 +470,8 @@ def variants(select=(0.05, 0.5, 1.0)) -> dict:
     """The rules the replay compares, by name (the shipped one first; module docstring)."""
     rules = {"shipped rule": SHIPPED,
              "no rod veto (the rule before)": Rule(gate="residual"),
-             "rod veto k = 1": Rule(veto_k=1.0),
+             "rod veto k = 1, no misfit floor": Rule(veto_k=1.0, veto_abs=0.0),
+             "rod veto without the misfit floor": Rule(veto_abs=0.0),
              "rod veto within 25 % of an edge": Rule(veto_reach=0.25),
              "dominance on r_id alone": Rule(signal="r"),
              "gate on r_id or y": Rule(gate="residual_or_rod"),

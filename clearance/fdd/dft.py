@@ -379,6 +379,8 @@ class DftGrid(NamedTuple):
         Selective rule: the rod veto factor k (``dft_rod_veto``; 0: no veto; only with
         ``dominance_rod``): a candidate is dropped where y's gate fails and ``1 - rho_y^2 <
         k (1 - rho_r^2)`` (module docstring, item 7).
+    rod_veto_misfit : float
+        Selective rule: ... and ``1 - rho_y^2 < rod_veto_misfit`` (``dft_rod_veto_misfit``).
     """
 
     freq_hz: np.ndarray
@@ -410,6 +412,7 @@ class DftGrid(NamedTuple):
     defer_lo: np.ndarray | None = None
     dominance_rod: bool = False
     rod_veto: float = 0.0
+    rod_veto_misfit: float = 1.0
 
 
 def check_grid_inputs(
@@ -478,7 +481,8 @@ def check_grid_inputs(
 def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float,
                        dominance: float, dominance_confirmed: float = 0.0,
                        neighbour_rule: str = "ratio", deferral: float = 0.0,
-                       dominance_signal: str = "residual", rod_veto: float = 0.0) -> None:
+                       dominance_signal: str = "residual", rod_veto: float = 0.0,
+                       rod_veto_misfit: float = 1.0) -> None:
     """Refuse an identification rule's inputs out of range (:func:`dft_grid`'s ``min_fill``,
     ``identification``, ``gate_divisor``, ``dominance``, ``dominance_confirmed``,
     ``neighbour_rule``, ``deferral``, ``dominance_signal``), in that order."""
@@ -510,6 +514,9 @@ def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float
                          f"{DOMINANCE_SIGNALS}", key="dft_dominance_signal")
     if not (math.isfinite(rod_veto) and 0.0 <= rod_veto <= 1.0):
         raise RangeError(f"rod veto = {rod_veto!r} must lie in [0, 1]", key="dft_rod_veto")
+    if not (math.isfinite(rod_veto_misfit) and 1e-6 <= rod_veto_misfit <= 1.0):
+        raise RangeError(f"rod veto misfit = {rod_veto_misfit!r} must lie in [1e-6, 1]",
+                         key="dft_rod_veto_misfit")
 
 
 def _grid_bins(n1: int, m: int, ts_s: float) -> tuple[np.ndarray, ...]:
@@ -562,6 +569,7 @@ def dft_grid(
     deferral: float = 0.0,
     dominance_signal: str = "residual",
     rod_veto: float = 0.0,
+    rod_veto_misfit: float = 1.0,
 ) -> DftGrid:
     """Frequency grid of eq. (19) covering [f_min, f_max] (see the module docstring).
 
@@ -609,6 +617,9 @@ def dft_grid(
         0`` and ``dominance_signal = "residual_or_rod"``: without them the grid's
         ``rod_veto`` is 0 (an FDD file that asks for both is refused by
         :func:`clearance.fdd.params.fdd_from_table`).
+    rod_veto_misfit
+        Selective rule: the rod veto acts only where ``1 - rho_y^2`` is below this value too,
+        in [1e-6, 1] (1, default: no floor).
 
     Returns
     -------
@@ -617,17 +628,17 @@ def dft_grid(
     """
     n1, m = check_grid_inputs(f_min_hz, f_max_hz, ts_s, a_id_mm, j_n, strict=strict)
     _check_rule_inputs(min_fill, identification, gate_divisor, dominance, dominance_confirmed,
-                       neighbour_rule, deferral, dominance_signal, rod_veto)
+                       neighbour_rule, deferral, dominance_signal, rod_veto, rod_veto_misfit)
     return _grid(n1, m, ts_s, a_id_mm, j_n, min_fill, identification == "selective",
                  gate_divisor, dominance, dominance_confirmed, neighbour_rule == "gate",
-                 deferral, dominance_signal == "residual_or_rod", rod_veto)
+                 deferral, dominance_signal == "residual_or_rod", rod_veto, rod_veto_misfit)
 
 
 def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: float,
           selective: bool, gate_divisor: float, dominance: float,
           dominance_confirmed: float, neighbour_gate: bool = False,
           deferral: float = 0.0, dominance_rod: bool = False,
-          rod_veto: float = 0.0) -> DftGrid:
+          rod_veto: float = 0.0, rod_veto_misfit: float = 1.0) -> DftGrid:
     """The :class:`DftGrid` of checked inputs (:func:`dft_grid`)."""
     n, lower, upper, freq, w, wn = _grid_bins(n1, m, ts_s)
     lag = np.maximum(1, np.round(n / gate_divisor)).astype(np.int64)
@@ -666,6 +677,7 @@ def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: fl
         dominance_rod=bool(dominance_rod) and selective and dominance > 0.0,
         rod_veto=(float(rod_veto) if bool(dominance_rod) and selective and dominance > 0.0
                   else 0.0),
+        rod_veto_misfit=float(rod_veto_misfit),
     )
 
 
@@ -724,6 +736,7 @@ def dft_grid_from_params(p: Any, *, strict: bool = False) -> DftGrid:
         deferral=getattr(p, "dft_edge_deferral", 0.0),
         dominance_signal=getattr(p, "dft_dominance_signal", "residual"),
         rod_veto=getattr(p, "dft_rod_veto", 0.0),
+        rod_veto_misfit=getattr(p, "dft_rod_veto_misfit", 1.0),
     )
 
 
@@ -1135,15 +1148,18 @@ def _rod_veto(aux: np.ndarray, grid: DftGrid) -> np.ndarray:
     shape (B', M): True where the frequency gate of the rod position y fails and y's gated
     window is the better single-sinusoid fit, ``1 - rho_y^2 < k (1 - rho_r^2)`` with
     ``rho^2 = P^2 / (Q S)``, evaluated as ``(Q_y S_y - P_y^2) Q_r S_r < k (Q_r S_r - P_r^2)
-    Q_y S_y`` (no division; both sides >= 0 by Cauchy-Schwarz).  ``aux`` (B', AUX_ROWS, M)
-    after the update."""
+    Q_y S_y`` (no division; both sides >= 0 by Cauchy-Schwarz), and a good one, ``1 -
+    rho_y^2 < grid.rod_veto_misfit``, as ``Q_y S_y - P_y^2 < misfit Q_y S_y``.  ``aux``
+    (B', AUX_ROWS, M) after the update."""
     pp, qq, nt = aux[:, 0], aux[:, 1], aux[:, 3]
     py, qy, sr, sy = aux[:, 8], aux[:, 9], aux[:, 10], aux[:, 11]
     gate_y = ((qy > grid.gate_qmin * nt) & (nt > 0.0) & (py >= grid.gate_hi * qy)
               & (py <= grid.gate_lo * qy))
     qs_r = qq * sr
     qs_y = qy * sy
-    return ~gate_y & ((qs_y - py * py) * qs_r < grid.rod_veto * (qs_r - pp * pp) * qs_y)
+    misfit_y = qs_y - py * py  # (1 - rho_y^2) Q_y S_y
+    return (~gate_y & (misfit_y * qs_r < grid.rod_veto * (qs_r - pp * pp) * qs_y)
+            & (misfit_y < grid.rod_veto_misfit * qs_y))
 
 
 def _deferred(ratio: np.ndarray, pp: np.ndarray, qq: np.ndarray, cnt: np.ndarray,

@@ -112,6 +112,10 @@ class FddParams(NamedTuple):
         single-sinusoid fit, ``1 - rho_y^2 < k (1 - rho_r^2)``; 0 (default for files without
         the key) vetoes nothing.  Needs ``dft_dominance_signal = "residual_or_rod"`` (the bank
         then reads y).
+    dft_rod_veto_misfit
+        Selective rule only: the rod veto acts only where y's misfit ``1 - rho_y^2`` is also
+        below this value, in (0, 1] (1: no such floor, the default for files without the key;
+        0.005 shipped).  See :mod:`clearance.fdd.dft`, item 7.
     """
 
     a_per_s: float
@@ -136,6 +140,7 @@ class FddParams(NamedTuple):
     dft_edge_deferral: float = 0.0
     dft_dominance_signal: str = "residual"
     dft_rod_veto: float = 0.0
+    dft_rod_veto_misfit: float = 1.0
 
     BOUNDS = {  # class attributes read by build_record (not fields)
         "a_per_s": (1e-3, 1e4),
@@ -156,6 +161,7 @@ class FddParams(NamedTuple):
         "dft_dominance_confirmed": (0.0, 100.0),
         "dft_edge_deferral": (0.0, MAX_DEFERRAL),
         "dft_rod_veto": (0.0, 1.0),
+        "dft_rod_veto_misfit": (1e-6, 1.0),
     }
     CHOICES = {"window": WINDOW_POLICIES, "identification": IDENTIFICATION_RULES,
                "dft_neighbour_rule": NEIGHBOUR_RULES,

@@ -86,11 +86,12 @@ REC_CHANNELS = ("stick", "u_mm", "u_eff_mm", "x_mm", "y_mm", "fault_mm", "r_mm",
 #: Rows of the DFT constants table ``KernelFdd.tab`` (see kernel_driver.dft_table).
 DFT_TABLE_ROWS = ("thr2", "selective", "lag", "gate_lo", "gate_hi", "cy_re", "cy_im",
                   "gate_qmin", "dominance", "inv_re", "inv_im", "dominance_confirmed",
-                  "neighbour", "edge_hi", "deferral", "defer_lo", "dominance_rod", "rod_veto")
+                  "neighbour", "edge_hi", "deferral", "defer_lo", "dominance_rod", "rod_veto",
+                  "rod_veto_misfit")
 (T_THR2, T_SELECTIVE, T_LAG, T_GATE_LO, T_GATE_HI, T_CY_RE, T_CY_IM,
  T_GATE_QMIN, T_DOMINANCE, T_INV_RE, T_INV_IM, T_DOMINANCE_CONFIRMED,
  T_NEIGHBOUR, T_EDGE_HI, T_DEFERRAL, T_DEFER_LO, T_DOMINANCE_ROD,
- T_ROD_VETO) = range(len(DFT_TABLE_ROWS))
+ T_ROD_VETO, T_ROD_VETO_MISFIT) = range(len(DFT_TABLE_ROWS))
 #: Rows of the selective rule's per-bin state ``aux`` of :func:`_dft_update`: the gate sums P
 #: and Q, the window sum of r, the number of gate terms, this step's candidate ratio (a scratch
 #: row of the dominance test), whether one of the bin's full windows passed (the
@@ -850,14 +851,16 @@ def _gate_terms_s(pp, qq, nt, ss, c0, c1, c2, c3, c4, c5):
     return pp, qq, nt, ss
 
 
-def _rod_vetoed(pp, qq, nt, py, qy, sr, sy, qmin, gate_hi, gate_lo, k):
-    """The rod veto (:func:`clearance.fdd.dft._rod_veto`, scalars): y's gate fails and
-    ``(Q_y S_y - P_y^2) Q_r S_r < k (Q_r S_r - P_r^2) Q_y S_y``."""
+def _rod_vetoed(pp, qq, nt, py, qy, sr, sy, qmin, gate_hi, gate_lo, k, misfit):
+    """The rod veto (:func:`clearance.fdd.dft._rod_veto`, scalars): y's gate fails,
+    ``(Q_y S_y - P_y^2) Q_r S_r < k (Q_r S_r - P_r^2) Q_y S_y`` and ``Q_y S_y - P_y^2 <
+    misfit Q_y S_y``."""
     if qy > qmin * nt and nt > 0.0 and py >= gate_hi * qy and py <= gate_lo * qy:
         return False
     qs_r = qq * sr
     qs_y = qy * sy
-    return (qs_y - py * py) * qs_r < k * (qs_r - pp * pp) * qs_y
+    mis_y = qs_y - py * py
+    return mis_y * qs_r < k * (qs_r - pp * pp) * qs_y and mis_y < misfit * qs_y
 
 
 def _selective_ratio(yr, yi, c, pp, qq, sm, nt, n_win, qmin, gate_hi, gate_lo, cy_re, cy_im,
@@ -1073,7 +1076,7 @@ def _dft_update(j, rr, ry, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re,
             if veto and ratio > 1.0 and _rod_vetoed(
                     pp, qq, nt, aux[j, 9, m], aux[j, 10, m], aux[j, 11, m], aux[j, 12, m],
                     tab[T_GATE_QMIN, m], tab[T_GATE_HI, m], tab[T_GATE_LO, m],
-                    tab[T_ROD_VETO, 0]):
+                    tab[T_ROD_VETO, 0], tab[T_ROD_VETO_MISFIT, 0]):
                 ratio = 0.0
             if decide:
                 aux[j, 4, m] = ratio  # this step's candidate, decided in _dominant_bin

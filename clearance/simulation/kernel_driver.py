@@ -236,5 +236,6 @@ def dft_table(g: Any) -> np.ndarray:
         tab[K.T_DEFER_LO] = g.defer_lo
         tab[K.T_DOMINANCE_ROD] = 1.0 if g.dominance_rod else 0.0
         tab[K.T_ROD_VETO] = getattr(g, "rod_veto", 0.0)
+        tab[K.T_ROD_VETO_MISFIT] = getattr(g, "rod_veto_misfit", 1.0)
         tab[K.T_INV_RE], tab[K.T_INV_IM] = g.inv_re, g.inv_im
     return np.ascontiguousarray(tab)

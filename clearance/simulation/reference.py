@@ -51,13 +51,13 @@ class ScalarDftBank:
     dominance test reads the stored rod positions too (``dft_dominance_signal =
     "residual_or_rod"``).  ``rod_veto``: the rod veto factor k (``dft_rod_veto``): a candidate
     whose gate recomputed on the stored rod positions fails, with ``1 - rho_y^2 < k (1 -
-    rho_r^2)``, ``rho^2 = P^2/(Q S)``, is dropped.
+    rho_r^2)``, ``rho^2 = P^2/(Q S)``, and ``1 - rho_y^2 < rod_veto_misfit``, is dropped.
     """
 
     def __init__(self, freq_hz, n_samples, threshold_mm, min_count, ts_s, window,
                  selective=False, lower_hz=(), upper_hz=(), gate_qmin=(), lag=(),
                  dominance=0.0, dominance_confirmed=0.0, neighbour_gate=False, deferral=0.0,
-                 dominance_rod=False, rod_veto=0.0):
+                 dominance_rod=False, rod_veto=0.0, rod_veto_misfit=1.0):
         self.w = [cmath.exp(-2j * math.pi * f * ts_s) for f in freq_hz]
         self.selective = bool(selective)
         self.dominance = float(dominance)
@@ -66,6 +66,7 @@ class ScalarDftBank:
         self.deferral = float(deferral)
         self.dominance_rod = bool(dominance_rod)
         self.rod_veto = float(rod_veto)
+        self.rod_veto_misfit = float(rod_veto_misfit)
         self.rod_history: list[float] = []
         self.qmin = [float(v) for v in gate_qmin]
         self.lag = [int(v) for v in lag]
@@ -157,7 +158,8 @@ class ScalarDftBank:
                             Py, Qy, Sy, _ = sums(self.rod_history)
                             gate_y = Qy > self.qmin[m] * nk and lo_b * Qy <= Py <= hi_b * Qy
                             fit_y = 1.0 - Py * Py / (Qy * Sy) if Qy * Sy > 0.0 else 1.0
-                            if not gate_y and fit_y < self.rod_veto * (1.0 - P * P / (Q * S)):
+                            if (not gate_y and fit_y < self.rod_veto * (1.0 - P * P / (Q * S))
+                                    and fit_y < self.rod_veto_misfit):
                                 ratio = 0.0
                     above[m] = P < self.edge[m] * Q
                     near[m] = P >= self.defer[m] * Q
@@ -272,7 +274,7 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
     bank = ScalarDftBank(g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, ts, fdd.window,
                          g.selective, g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance,
                          g.dominance_confirmed, g.neighbour_gate, g.deferral,
-                         g.dominance_rod, g.rod_veto)
+                         g.dominance_rod, g.rod_veto, g.rod_veto_misfit)
     r = rid = xi = 0.0
     alarm, started, active = False, False, False
     t_det = id_step = id_bin = div_step = -1

@@ -46,7 +46,8 @@ def _reference(r: np.ndarray, g: DftGrid, y: np.ndarray | None = None
     return _first_identification(r, lambda: ScalarDftBank(
         g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, TS, "restart", g.selective,
         g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance, g.dominance_confirmed,
-        g.neighbour_gate, g.deferral, g.dominance_rod, g.rod_veto).update, y)
+        g.neighbour_gate, g.deferral, g.dominance_rod, g.rod_veto,
+        g.rod_veto_misfit).update, y)
 
 
 def _kernel(r: np.ndarray, g: DftGrid, y: np.ndarray | None = None

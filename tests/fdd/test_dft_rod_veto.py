@@ -26,8 +26,8 @@ SHIPPED = dict(dominance=1.0, dominance_confirmed=0.4, neighbour_rule="gate", de
                dominance_signal="residual_or_rod")
 
 
-def _grid(k: float = 0.0):
-    return dft_grid(0.15, 10.0, TS, A_ID, rod_veto=k, **SHIPPED)
+def _grid(k: float = 0.0, misfit: float = 1.0):
+    return dft_grid(0.15, 10.0, TS, A_ID, rod_veto=k, rod_veto_misfit=misfit, **SHIPPED)
 
 
 def _pairs(n: int, freqs=(0.29, 0.30, 0.60, 0.65, 1.2, 1.3, 2.4, 2.6), n_phase: int = 6,
@@ -55,10 +55,11 @@ def test_bank_equals_direct_sum_reference_and_kernel() -> None:
     identifications, so the comparison covers it."""
     r, y, _ = _pairs(700, freqs=(0.30, 0.65, 1.2, 2.6), n_phase=2)
     rr, yy = np.concatenate([r, y]), np.concatenate([y, r])
-    with_veto = _same_as_reference_and_kernel(rr, _grid(0.25), yy)
     without = _same_as_reference_and_kernel(rr, _grid(0.0), yy)
-    changed = (with_veto.id_bin != without.id_bin) | (with_veto.id_step != without.id_step)
-    assert changed.any()
+    for misfit in (1.0, 0.005):
+        with_veto = _same_as_reference_and_kernel(rr, _grid(0.25, misfit), yy)
+        changed = (with_veto.id_bin != without.id_bin) | (with_veto.id_step != without.id_step)
+        assert changed.any()
 
 
 def test_gate_sums_of_a_sinusoid_fit_it_exactly() -> None:
@@ -99,6 +100,24 @@ def test_the_tone_y_carries_alone_is_named_in_its_bin() -> None:
     assert right[0.25].all()
 
 
+def test_the_misfit_floor_limits_the_veto_to_a_clean_rod_signal() -> None:
+    """The same solid-like pairs with white noise of 1 mm added to y: with the misfit floor
+    0.005 the veto acts on fewer of them than without a floor (measured: 7 against 11 of
+    96), and on none when the floor is 1e-6 (below the misfit of any of these noisy
+    windows)."""
+    r, y, f = _pairs(1400)
+    rng = np.random.default_rng(5)
+    y = y + 1.0 * rng.standard_normal(y.shape)
+    base = _run(r, _grid(0.0), y)
+
+    def changed(misfit):
+        st = _run(r, _grid(0.25, misfit), y)
+        return int(((st.id_bin != base.id_bin) | (st.id_step != base.id_step)).sum())
+
+    assert changed(1.0) > changed(0.005)
+    assert changed(1e-6) == 0
+
+
 def test_a_pure_residual_is_named_as_without_the_veto() -> None:
     """Liquid-like pairs (r_id = tone, y = tone + the command's extra content): the veto
     drops nothing (y is never the better fit), same steps and bins as without it."""
@@ -116,6 +135,8 @@ def test_bad_veto_settings_name_the_key() -> None:
         fdd_from_table({**table, "dft_rod_veto": 0.25, "dft_dominance_signal": "residual"},
                        source="f.toml")
     assert "f.toml" in str(e.value)
+    with pytest.raises((ConfigError, RangeError), match="dft_rod_veto_misfit"):
+        fdd_from_table({**table, "dft_rod_veto_misfit": 0.0}, source="f.toml")
     with pytest.raises(RangeError, match="dft_rod_veto"):
         dft_grid(0.15, 10.0, TS, A_ID, rod_veto=-0.1, **SHIPPED)
     # a grid built in code without y in the bank has no veto (nothing to read)

@@ -136,7 +136,8 @@ def test_shipped_paper_fdd_config_has_paper_values() -> None:
                       dft_neighbour_rule=p.dft_neighbour_rule,
                       dft_edge_deferral=p.dft_edge_deferral,
                       dft_dominance_signal=p.dft_dominance_signal,
-                      dft_rod_veto=p.dft_rod_veto) == p
+                      dft_rod_veto=p.dft_rod_veto,
+                      dft_rod_veto_misfit=p.dft_rod_veto_misfit) == p
     assert d.alpha > 0 and d.beta > 0 and d.gamma_per_s > 0 and d.threshold > 0
     assert (p.f_min_hz, p.f_max_hz, p.ts_s, p.k0_per_s) == (0.15, 10.0, 0.01, 14.0)
     assert p.window in ("restart", "sliding") and p.a_id_mm > 0
