@@ -74,7 +74,9 @@ Variants (:class:`Rule`):
   band (0.665), factor 4 neither; none changes solid 1.5 Hz, 1 mm (4.035, below A_req(f));
   on the shipped clearance's, factor 1 names solid 1.5 Hz at 0.475 (3.675) and leaves
   solid 0.5 and 7 Hz and the band at 1.083, 1.120 and 1.522;
-- ``gate = "veto"`` (shipped, ``dft_rod_veto``, ``veto_k`` = 0.25): r_id's gate, and a bin
+- ``gate = "veto"`` (``dft_rod_veto``, not shipped; ``veto_k`` = 0.25, ``veto_abs`` = 0.005, the
+  misfit floor ``dft_rod_veto_misfit``; ``veto_own``, ``veto_quiet``: the further conditions
+  measured below): r_id's gate, and a bin
   that passes is dropped where y's gate fails and ``1 - rho_y^2 < veto_k (1 - rho_r^2)``,
   ``rho^2 = P^2/(Q S)`` with ``S = sum (e_k + e_{k-2L})^2`` (``clearance/fdd/dft.py`` item 7,
   where the measurements are); ``veto_reach`` > 0 limits it to y's frequency at most that far
@@ -84,7 +86,16 @@ Variants (:class:`Rule`):
   content, ``select_factor`` times), ``neighbour = "terms"`` (the neighbour decision read from
   the gate with more terms: the upper bin's in the lower bin's first window) and a larger
   edge deferral (``deferral = 0.1``: solid 0.93 % wrong against 0.97 %, worst theta_det 1.372;
-  ``first_deferral`` applies one in a bin's first window only, not measured);
+  ``first_deferral`` applies one in a bin's first window only, not measured).  With the veto
+  at k = 0.25 and the misfit floor 0.005 the cruise clearance made liquid 0.5 Hz late (item 7
+  of ``clearance/fdd/dft.py``); two further conditions keep that worst case and the one
+  before it from being vetoed (y's magnitude in the bin 0.155 and 0.080 against r_id's
+  0.917 and 0.915; y's lower-bin content 0.0007 and 0.0004 against 0.067 and 0.067), and
+  were measured on the four recordings (wrong bin, solid seeds 71 / 81; the liquid sets
+  unchanged by both): ``veto_own = 0.25`` (y's rho_l^2 at least a quarter of r_id's) 0.50 % /
+  0.27 %, ``veto_quiet`` (y's lower-bin content below r_id's, without the misfit floor)
+  0.17 % with seed 81 -- so y's magnitude takes back most of what the veto gains and the
+  quiet condition does not stop the clearance's case;
 - ``signal = "select"``: per bin and window, the frequency gate and the dominance test read
   the measured rod position y instead of r_id when y's lower-bin content (the largest
   normalised magnitude of the lower bins' partial windows, as in the dominance test) is below
@@ -147,17 +158,20 @@ class Rule(NamedTuple):
     select_factor: float = 1.0
     neighbour: str = "gate"  # dft_neighbour_rule: "gate" (shipped) or "ratio"
     deferral: float = 0.05  # dft_edge_deferral delta (0: none)
-    gate: str = "veto"  # the gate's signal: "veto" (shipped: r_id's, vetoed by y's;
-    # ``dft_rod_veto``), "residual" (r_id's alone, the rule before) or "residual_or_rod"
+    gate: str = "residual"  # the gate's signal: "residual" (shipped: r_id's), "veto" (r_id's,
+    # vetoed by y's; ``dft_rod_veto``, not shipped) or "residual_or_rod"
     gate_order: int = 2  # the gate's difference order: 2 (shipped) or 3
     gate_divisor: float = 6.0  # dft_gate_divisor: the gate's lag round(N / divisor)
     gate_history: bool = False  # the gate's taps reach before the bank start (shipped: not)
     first_divisor: float = 0.0  # the gate's lag divisor in a bin's first window (0: the same)
     first_deferral: float = 0.0  # the edge deferral in a bin's first window (0: ``deferral``)
     veto_k: float = 0.25  # gate "veto": y vetoes where 1 - rho_y^2 < veto_k (1 - rho_r^2)
-    # (``dft_rod_veto``, 0.25 shipped)
+    # (``dft_rod_veto``; 0.25 measured in the cruise clearance)
     veto_abs: float = 0.005  # gate "veto": and only where 1 - rho_y^2 < veto_abs (0: any;
-    # ``dft_rod_veto_misfit``, 0.005 shipped)
+    # ``dft_rod_veto_misfit``; 0.005 measured in the cruise clearance)
+    veto_own: float = 0.0  # gate "veto": and only where y's rho_l^2 >= veto_own r_id's
+    veto_quiet: bool = False  # gate "veto": and only where y's lower-bin content is below
+    # r_id's
     veto_reach: float = 0.0  # gate "veto": only where y's frequency lies at most this far
     # (relative) beyond one of the bin's edges (0: anywhere)
 
@@ -360,6 +374,12 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256,
                 veto = ~gate["y"][0] & ((1.0 - coh["y"]) < rule.veto_k * (1.0 - coh["r"]))
                 if rule.veto_abs > 0.0:
                     veto &= (1.0 - coh["y"]) < rule.veto_abs
+                if rule.veto_own > 0.0:
+                    # and y's own normalised magnitude in the bin at least veto_own times r_id's
+                    veto &= own["y"] >= rule.veto_own * own["r"]
+                if rule.veto_quiet:
+                    # and y's lower-bin content (the dominance test's) below r_id's
+                    veto &= below["y"] < below["r"]
                 if rule.veto_reach > 0.0:
                     # y's frequency just beyond an edge: P/Q between the bounds at the edge
                     # (widened by GATE_MARGIN) and at the edge moved out by veto_reach
@@ -469,10 +489,10 @@ def rule_grid(fdd, rule: Rule) -> DftGrid:
 def variants(select=(0.05, 0.5, 1.0)) -> dict:
     """The rules the replay compares, by name (the shipped one first; module docstring)."""
     rules = {"shipped rule": SHIPPED,
-             "no rod veto (the rule before)": Rule(gate="residual"),
-             "rod veto k = 1, no misfit floor": Rule(veto_k=1.0, veto_abs=0.0),
-             "rod veto without the misfit floor": Rule(veto_abs=0.0),
-             "rod veto within 25 % of an edge": Rule(veto_reach=0.25),
+             "rod veto k = 0.25, misfit floor 0.005": Rule(gate="veto"),
+             "rod veto k = 0.25, no misfit floor": Rule(gate="veto", veto_abs=0.0),
+             "rod veto k = 1, no misfit floor": Rule(gate="veto", veto_k=1.0, veto_abs=0.0),
+             "rod veto within 25 % of an edge": Rule(gate="veto", veto_abs=0.0, veto_reach=0.25),
              "dominance on r_id alone": Rule(signal="r"),
              "gate on r_id or y": Rule(gate="residual_or_rod"),
              "gate on r_id or y, first windows": Rule(gate="residual_or_rod_first"),

@@ -41,7 +41,7 @@ def runs():
 def test_replay_names_the_kernels_bin_at_the_kernels_step(runs, kind):
     traces, grid = runs
     for rule, key in ((replay_mod.Rule(), "shipped"),
-                      (replay_mod.Rule(0.0, 0.0, gate="residual"), "off")):
+                      (replay_mod.Rule(0.0, 0.0), "off")):
         tr = traces[kind, key]
         step, b = replay_mod.replay(tr, grid, rule)
         assert (b >= 0).sum() >= 35  # nearly every run is identified
@@ -57,7 +57,7 @@ def test_replay_is_not_blind_to_the_rule(runs):
     can fail."""
     traces, grid = runs
     tr = traces["solid", "shipped"]
-    step, b = replay_mod.replay(tr, grid, replay_mod.Rule(0.0, 0.0, gate="residual"))
+    step, b = replay_mod.replay(tr, grid, replay_mod.Rule(0.0, 0.0))
     assert ((step != tr["id_step"]) | (b != tr["id_bin"])).any()
 
 

@@ -115,7 +115,7 @@ class FddParams(NamedTuple):
     dft_rod_veto_misfit
         Selective rule only: the rod veto acts only where y's misfit ``1 - rho_y^2`` is also
         below this value, in (0, 1] (1: no such floor, the default for files without the key;
-        0.005 shipped).  See :mod:`clearance.fdd.dft`, item 7.
+        0.005 measured with k = 0.25).  See :mod:`clearance.fdd.dft`, item 7.
     """
 
     a_per_s: float
