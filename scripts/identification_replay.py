@@ -254,6 +254,17 @@ def _gate(c: np.ndarray, h: int, q_win: int, n: int, lag: int, grid: DftGrid, el
             pp < 2.0 * np.cos(wl) * qq, np.broadcast_to(nt, pp.shape))
 
 
+def _fit(csum: dict, h: int, q_win: int, n: int, lag: int, rule) -> dict:
+    """rho^2 = P^2 / (Q S) of each signal's gate over each window (the rod veto's fit), by
+    signal name: arrays (B', Q)."""
+    out = {}
+    for k, c in csum.items():
+        pp, qq, _, ss = _gate_sums(c, h, q_win, n, lag, rule.gate_order, rule.gate_history,
+                                   coherence=True)
+        out[k] = pp * pp / np.maximum(qq * ss, 1e-300)
+    return out
+
+
 def _below(x: np.ndarray, h: int, ell: int, n: int, q_win: int, grid: DftGrid) -> np.ndarray:
     """The dominance test's largest rho_m^2 over the lower bins m > ell whose window is
     partial at the end of each window of bin ``ell`` (B', Q)."""
@@ -347,11 +358,7 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256,
             elif rule.signal == "residual_or_rod" and rule.gate == "coherent":
                 # per bin and window the gate of the signal whose e-filtered window is the
                 # better single-sinusoid fit: rho^2 = P^2 / (Q S), S = sum (e_k + e_{k-2L})^2
-                coh = {}
-                for k in sigs:
-                    pp_, qq_, _, ss_ = _gate_sums(csum[k], h, q_win, n, lag, rule.gate_order,
-                                                  rule.gate_history, coherence=True)
-                    coh[k] = pp_ * pp_ / np.maximum(qq_ * ss_, 1e-300)
+                coh = _fit(csum, h, q_win, n, lag, rule)
                 pick = coh["y"] > rule.select_factor * coh["r"]
                 g_ok, g_above, g_near, g_low, g_nt = (np.where(pick, a, b)
                                                       for a, b in zip(gate["y"], gate["r"]))
@@ -365,11 +372,7 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256,
             elif rule.signal == "residual_or_rod" and rule.gate == "veto":
                 # r_id's gate, vetoed where y's gate fails and y's e-filtered window is the
                 # better single-sinusoid fit (rho^2 as in "coherent")
-                coh = {}
-                for k in sigs:
-                    pp_, qq_, _, ss_ = _gate_sums(csum[k], h, q_win, n, lag, rule.gate_order,
-                                                  rule.gate_history, coherence=True)
-                    coh[k] = pp_ * pp_ / np.maximum(qq_ * ss_, 1e-300)
+                coh = _fit(csum, h, q_win, n, lag, rule)
                 g_ok, g_above, g_near, g_low, g_nt = gate["r"]
                 veto = ~gate["y"][0] & ((1.0 - coh["y"]) < rule.veto_k * (1.0 - coh["r"]))
                 if rule.veto_abs > 0.0:

@@ -1071,27 +1071,26 @@ def _restart_window_step(state: DftBankState, idx: np.ndarray, r: np.ndarray, yr
     c0 = c_prev + r[idx]
     if veto:
         cy0 = np.where(n > 0, state.buf[idx, n_buf + (n - 1) % n_buf], 0.0) + rod[idx]
+    def differences(c_now, rows_, ns_, lag, offset):
+        """e_k, e_{k-L}, e_{k-2L} of the running sums in ``buf`` from column ``offset``."""
+        c1, c2, c3, c4, c5 = (state.buf[rows_, offset + (ns_ - k * lag) % n_buf]
+                              for k in (1, 2, 3, 4, 5))
+        return (((c_now - 3.0 * c1) + 3.0 * c2) - c3, ((c1 - 3.0 * c2) + 3.0 * c3) - c4,
+                ((c2 - 3.0 * c3) + 3.0 * c4) - c5)
+
     for m_ in range(n_win.shape[1]):
         lag = int(grid.lag[m_])
         on = n >= 5 * lag
         if not on.any():
             continue
         rows_, ns_ = idx[on], n[on]
-        c1, c2, c3, c4, c5 = (state.buf[rows_, (ns_ - k * lag) % n_buf]
-                              for k in (1, 2, 3, 4, 5))
-        e0 = ((c0[on] - 3.0 * c1) + 3.0 * c2) - c3
-        e1 = ((c1 - 3.0 * c2) + 3.0 * c3) - c4
-        e2 = ((c2 - 3.0 * c3) + 3.0 * c4) - c5
+        e0, e1, e2 = differences(c0[on], rows_, ns_, lag, 0)
         pp[on, m_] += e1 * (e0 + e2)
         qq[on, m_] += e1 * e1
         nt[on, m_] += 1.0
         if veto:
             sr_[on, m_] += (e0 + e2) * (e0 + e2)
-            d1, d2, d3, d4, d5 = (state.buf[rows_, n_buf + (ns_ - k * lag) % n_buf]
-                                  for k in (1, 2, 3, 4, 5))
-            f0 = ((cy0[on] - 3.0 * d1) + 3.0 * d2) - d3
-            f1 = ((d1 - 3.0 * d2) + 3.0 * d3) - d4
-            f2 = ((d2 - 3.0 * d3) + 3.0 * d4) - d5
+            f0, f1, f2 = differences(cy0[on], rows_, ns_, lag, n_buf)
             py_[on, m_] += f1 * (f0 + f2)
             qy_[on, m_] += f1 * f1
             sy_[on, m_] += (f0 + f2) * (f0 + f2)

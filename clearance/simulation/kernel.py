@@ -840,15 +840,11 @@ def _gate_terms(pp, qq, nt, c0, c1, c2, c3, c4, c5):
 
 
 def _gate_terms_s(pp, qq, nt, ss, c0, c1, c2, c3, c4, c5):
-    """:func:`_gate_terms` and the sum S = sum (e_k + e_{k-2L})^2 of the rod veto (scalars)."""
-    e0 = ((c0 - 3.0 * c1) + 3.0 * c2) - c3
-    e1 = ((c1 - 3.0 * c2) + 3.0 * c3) - c4
-    e2 = ((c2 - 3.0 * c3) + 3.0 * c4) - c5
-    pp += e1 * (e0 + e2)
-    qq += e1 * e1
-    nt += 1.0
-    ss += (e0 + e2) * (e0 + e2)
-    return pp, qq, nt, ss
+    """:func:`_gate_terms` and the sum S = sum (e_k + e_{k-2L})^2 of the rod veto (scalars;
+    e0 + e2 formed as there)."""
+    pp, qq, nt = _gate_terms(pp, qq, nt, c0, c1, c2, c3, c4, c5)
+    e02 = (((c0 - 3.0 * c1) + 3.0 * c2) - c3) + (((c2 - 3.0 * c3) + 3.0 * c4) - c5)
+    return pp, qq, nt, ss + e02 * e02
 
 
 def _rod_vetoed(pp, qq, nt, py, qy, sr, sy, qmin, gate_hi, gate_lo, k, misfit):
