@@ -339,9 +339,9 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
     started = np.zeros(nb, np.bool_)
     active = np.zeros(nb, np.bool_)
     n_seen = np.zeros(nb, np.int64)
-    # selective rule: the running sums of r, then (rod veto) those of y
-    buf = np.zeros((nb, 2 * nmax if thr2[T_SELECTIVE, 0] > 0.5 else (nmax if fdd.sliding
-                                                                      else 1)))
+    # selective rule: the running sums of r, and with the rod veto those of y after them
+    n_buf = nmax if (fdd.sliding or thr2[T_SELECTIVE, 0] > 0.5) else 1
+    buf = np.zeros((nb, 2 * n_buf if thr2[T_ROD_VETO, 0] > 0.0 else n_buf))
     dft_aux = np.zeros((nb, DFT_AUX_ROWS, M))  # selective rule: gate sums, window sum, scratch
     any_hist = False
     any_profile = False

@@ -835,7 +835,9 @@ def _identify_ragged(values, offsets, rod_offsets, keys, n_steps, w_re, w_im, wn
         s_im = np.zeros((1, M))
         cnt = np.zeros((1, M), np.int64)
         n_seen = np.zeros(1, np.int64)
-        buf = np.zeros((1, 2 * nmax if tab[1, 0] > 0.5 else (nmax if sliding else 1)))
+        n_buf = nmax if (sliding or tab[1, 0] > 0.5) else 1
+        # with the rod veto the running sums of y follow those of r (kernel._dft_update)
+        buf = np.zeros((1, 2 * n_buf if tab[T_ROD_VETO, 0] > 0.0 else n_buf))
         aux = np.zeros((1, DFT_AUX_ROWS, M))  # the selective rule's state (kernel._dft_update)
         li = keys[k, 0]
         st = keys[k, 1]
@@ -854,4 +856,8 @@ def _identify_ragged(values, offsets, rod_offsets, keys, n_steps, w_re, w_im, wn
 
 prange = range  # the compiled loops get numba.prange (clearance._jit.jitted(parallel=True))
 
-from clearance.simulation.kernel import DFT_AUX_ROWS, _dft_update  # noqa: E402  (the kernel's bank)
+from clearance.simulation.kernel import (  # noqa: E402  (the kernel's bank)
+    DFT_AUX_ROWS,
+    T_ROD_VETO,
+    _dft_update,
+)
