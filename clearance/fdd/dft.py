@@ -165,42 +165,43 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    rho_r^2)`` and ``1 - rho_y^2 < m``: y's window is the clearly better single-sinusoid fit and
    puts the frequency outside the bin.  Why: under a solid OFC y carries the OFC alone (the
    actuator follows the oscillation, not the command) and r_id carries the control law's
-   reaction as well; in the solid runs named in a wrong bin (29 runs of seed 71 below), r_id's
-   gate read the frequency 3-30 % off in the window that named it (across the edge next to the
-   tone), y's within 5 % in 27 of them (near 0 Hz in the other two), with rho^2 0.996-1.000 on y
-   in those 27 and 0.12-0.998 on r_id.  Under a liquid OFC r_id is the pure one and y carries
-   the command's motion, so y is rarely the better fit and the veto rarely acts (it cannot open
-   a bin, only close one). Replayed on recorded runs of the cruise band (level flight, light or
-   moderate turbulence, J_th 0.736; ``python scripts/identification_replay.py`` rules, 3000 runs
-   per set; wrong bin / theta_det > 1 / worst theta_det, without -> with the veto at k = 0.25):
-   solid at 1-1.2 A_req(f) (seed 71) 0.97 % / 0.03 % / 1.033 -> 0.10 % / 0.17 % / 1.344; solid
-   at 1-4 A_req(f) (seed 81) 0.50 % / 0 / 0.907 -> 0.03 % / 0 / 0.907; liquid at 1-1.2 A_req(f)
-   (seed 72) 0 / 0 / 0.888 -> 0 / 0 / 0.944; liquid at 1-4 A_req(f) (seed 82) 0 / 0 / 0.874,
-   unchanged.  With k = 1 the solid figures were alike but liquid runs waited a window more
-   (worst 0.995 and 1.021); k = 0.5 gave k = 1's liquid figures.  Measured and rejected on the
-   same recordings: the gate on r_id *and* y (solid 0.03 % wrong, but liquid 0.13 % wrong and
-   0.30 % late), per window the gate of the better-fitting signal (liquid 0.13 % wrong: in a
-   bin's first window, whose gate has only its last N - 5L terms, y looked the better fit by
-   chance), the gate of the signal with the smaller lower-bin content (liquid 0.90 % wrong), the
-   neighbour decision by the gate with more terms (solid 4.73 % wrong against 0.97 %: the upper
-   bin's gate, whose filter weights the upper part of its bin, is biased upwards at its lower
-   edge), and a veto only within 25 % beyond an edge (solid 0.17 % and 0.07 % wrong). In the
-   cruise clearance (``clearance run campaigns/cruise-clearance.toml``, 2026-12-25: k = 0.25 on
-   commit fa5c670, k = 0.25 and m = 0.005 on d24ad5d; per criterion 8000 fresh validation runs
-   of the frequency error) the veto named every validation run of solid 0.5 and 1.5 Hz in the
-   right bin (8 and 5 wrong before; 3 and 0 with m), the solid band's wrong bins fell from 48 to
-   14 (and, with k alone, the frequency-error searches of both solid point cases found no wrong
-   bin), but liquid 0.5 Hz became late: theta_det 0.608 -> 1.140 with and without m (both
-   searches, and the validation's re-evaluation at 1.138). Its worst case (exported, simulated
-   again and its windows recomputed): the 0.47 Hz bin's first window, r_id's gate at 0.496 Hz
-   with misfit 0.079 and y's at 0.655 Hz with misfit 0.0009 -- 55 gate terms of a first window
-   that a smooth signal fits with a sinusoid by chance -- so y vetoed the right bin; without m
-   the case of the run before had y's misfit 0.0114, which m = 0.005 stops.  The random runs of
-   the replay hold no such case (with m the liquid sets were unchanged): the searches found it.
-   So the rule is implemented, tested and off: a design that trades a liquid OFC's
-   identification time for the solid OFCs' frequency is not one the clearance can ship.  The
-   replay script lists two further conditions measured (y's magnitude in the bin, y's lower-bin
-   content), neither usable.
+   reaction as well; in the solid runs named in a wrong bin (29 runs of seed 71 below), 25 were
+   named across an edge within 12 % of their frequency, where r_id's gate read it 3-32 % off in
+   the window that named it (the other four, slow tones named one or two bins up, 2.5-4.9 times
+   the frequency); y's within 5 % in 27 of them (near 0 Hz in the other two), with rho^2
+   0.996-1.000 on y in those 27 and 0.12-0.998 on r_id.  Under a liquid OFC r_id is the pure one
+   and y carries the command's motion, so y is rarely the better fit and the veto rarely acts
+   (it cannot open a bin, only close one). Replayed on recorded runs of the cruise band (level
+   flight, light or moderate turbulence, J_th 0.736; ``python scripts/identification_replay.py``
+   rules, 3000 runs per set; wrong bin / theta_det > 1 / worst theta_det, without -> with the
+   veto at k = 0.25): solid at 1-1.2 A_req(f) (seed 71) 0.97 % / 0.03 % / 1.033 -> 0.10 % / 0.17
+   % / 1.344; solid at 1-4 A_req(f) (seed 81) 0.50 % / 0 / 0.907 -> 0.03 % / 0 / 0.907; liquid
+   at 1-1.2 A_req(f) (seed 72) 0 / 0 / 0.888 -> 0 / 0 / 0.944; liquid at 1-4 A_req(f) (seed 82)
+   0 / 0 / 0.874, unchanged.  With k = 1 the solid figures were alike but liquid runs waited a
+   window more (worst 0.995 and 1.021); k = 0.5 gave k = 1's liquid figures.  Measured and
+   rejected on the same recordings: the gate on r_id *and* y (solid 0.03 % wrong, but liquid
+   0.13 % wrong and 0.30 % late), per window the gate of the better-fitting signal (liquid 0.13
+   % wrong: in a bin's first window, whose gate has only its last N - 5L terms, y looked the
+   better fit by chance), the gate of the signal with the smaller lower-bin content (liquid 0.90
+   % wrong), the neighbour decision by the gate with more terms (solid 4.73 % wrong against 0.97
+   %: the upper bin's gate, whose filter weights the upper part of its bin, is biased upwards at
+   its lower edge), and a veto only within 25 % beyond an edge (solid 0.17 % and 0.07 % wrong).
+   In the cruise clearance (``clearance run campaigns/cruise-clearance.toml``, 2026-12-25: k =
+   0.25 on commit fa5c670, k = 0.25 and m = 0.005 on d24ad5d; per criterion 8000 fresh
+   validation runs of the frequency error) the veto named every validation run of solid 0.5 and
+   1.5 Hz in the right bin (8 and 5 wrong before; 3 and 0 with m), the solid band's wrong bins
+   fell from 48 to 14 (and, with k alone, the frequency-error searches of both solid point cases
+   found no wrong bin), but liquid 0.5 Hz became late: theta_det 0.608 -> 1.140 with and without
+   m (both searches, and the validation's re-evaluation at 1.138). Its worst case (exported,
+   simulated again and its windows recomputed): the 0.47 Hz bin's first window, r_id's gate at
+   0.496 Hz with misfit 0.079 and y's at 0.655 Hz with misfit 0.0009 -- 55 gate terms of a first
+   window that a smooth signal fits with a sinusoid by chance -- so y vetoed the right bin;
+   without m the case of the run before had y's misfit 0.0114, which m = 0.005 stops.  The
+   random runs of the replay hold no such case (with m the liquid sets were unchanged): the
+   searches found it. So the rule is implemented, tested and off: a design that trades a liquid
+   OFC's identification time for the solid OFCs' frequency is not one the clearance can ship.
+   The replay script lists two further conditions measured (y's magnitude in the bin, y's
+   lower-bin content), neither usable.
 
 Measured with both on fresh closed-loop runs of the cruise band (10 000 per kind, A in
 [1, 1.2] A_req(f), J_th 0.71: ``python scripts/solid_identification_study.py --kind liquid
