@@ -85,8 +85,8 @@ Variants (:class:`Rule`):
   better-fitting signal), ``gate = "drift"`` (the gate of the signal with the smaller lower-bin
   content, ``select_factor`` times), ``neighbour = "terms"`` (the neighbour decision read from
   the gate with more terms: the upper bin's in the lower bin's first window) and a larger
-  edge deferral (``deferral = 0.1``: solid 0.93 % wrong against 0.97 %, worst theta_det 1.372;
-  ``first_deferral`` applies one in a bin's first window only, not measured).  With the veto
+  edge deferral (``deferral = 0.1``: solid 0.93 % wrong against 0.97 %, worst theta_det
+  1.372).  With the veto
   at k = 0.25 and the misfit floor 0.005 the cruise clearance made liquid 0.5 Hz late (item 7
   of ``clearance/fdd/dft.py``); two further conditions keep that worst case and the one
   before it from being vetoed (y's magnitude in the bin 0.155 and 0.080 against r_id's
@@ -164,7 +164,6 @@ class Rule(NamedTuple):
     gate_divisor: float = 6.0  # dft_gate_divisor: the gate's lag round(N / divisor)
     gate_history: bool = False  # the gate's taps reach before the bank start (shipped: not)
     first_divisor: float = 0.0  # the gate's lag divisor in a bin's first window (0: the same)
-    first_deferral: float = 0.0  # the edge deferral in a bin's first window (0: ``deferral``)
     veto_k: float = 0.25  # gate "veto": y vetoes where 1 - rho_y^2 < veto_k (1 - rho_r^2)
     # (``dft_rod_veto``; 0.25 measured in the cruise clearance)
     veto_abs: float = 0.005  # gate "veto": and only where 1 - rho_y^2 < veto_abs (0: any;
@@ -435,13 +434,6 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256,
                 else:
                     ok &= o >= lam2 * b
             ratio = (z["r"].real ** 2 + z["r"].imag ** 2) / thr2[ell]
-            if rule.first_deferral > 0.0 and ell < nbins - 1:
-                # a bin's first window, whose gate has only its last N - 5 L terms, defers
-                # with the larger first_deferral
-                g1 = _gate(csum["r"], h, q_win, n, lag, grid, ell, rule.first_deferral,
-                           rule.gate_order, rule.gate_history)
-                g_near = g_near.copy()
-                g_near[:, 0] = g1[2][:, 0]
             if rule.deferral > 0.0 and ell < nbins - 1:
                 # next to its lower edge a bin waits for a window end of the bin below (q odd)
                 ok &= ~(g_near & (np.arange(q_win) % 2 == 0)[None, :])

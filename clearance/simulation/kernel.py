@@ -827,24 +827,24 @@ def _dft_recursion(rr, r_old, yr, yi, sr, si, c, ns, n_win, w_re, w_im, wn_re, w
     return yr, yi, sr2, si2, c, restart
 
 
+def _gate_differences(c0, c1, c2, c3, c4, c5):
+    """Third differences e0, e1, e2 of the running sums C_k at lags 0..5 of the bin's lag
+    (scalars): the boxed signal's second differences e_k, e_{k-L}, e_{k-2L}."""
+    return (((c0 - 3.0 * c1) + 3.0 * c2) - c3, ((c1 - 3.0 * c2) + 3.0 * c3) - c4,
+            ((c2 - 3.0 * c3) + 3.0 * c4) - c5)
+
+
 def _gate_terms(pp, qq, nt, c0, c1, c2, c3, c4, c5):
-    """The selective rule's gate sums P, Q and term count after one more term (scalars):
-    third differences e0, e1, e2 of the running sums C_k at lags 0..5 of the bin's lag."""
-    e0 = ((c0 - 3.0 * c1) + 3.0 * c2) - c3
-    e1 = ((c1 - 3.0 * c2) + 3.0 * c3) - c4
-    e2 = ((c2 - 3.0 * c3) + 3.0 * c4) - c5
-    pp += e1 * (e0 + e2)
-    qq += e1 * e1
-    nt += 1.0
-    return pp, qq, nt
+    """The selective rule's gate sums P, Q and term count after one more term (scalars)."""
+    e0, e1, e2 = _gate_differences(c0, c1, c2, c3, c4, c5)
+    return pp + e1 * (e0 + e2), qq + e1 * e1, nt + 1.0
 
 
 def _gate_terms_s(pp, qq, nt, ss, c0, c1, c2, c3, c4, c5):
-    """:func:`_gate_terms` and the sum S = sum (e_k + e_{k-2L})^2 of the rod veto (scalars;
-    e0 + e2 formed as there)."""
-    pp, qq, nt = _gate_terms(pp, qq, nt, c0, c1, c2, c3, c4, c5)
-    e02 = (((c0 - 3.0 * c1) + 3.0 * c2) - c3) + (((c2 - 3.0 * c3) + 3.0 * c4) - c5)
-    return pp, qq, nt, ss + e02 * e02
+    """:func:`_gate_terms` and the sum S = sum (e_k + e_{k-2L})^2 of the rod veto (scalars),
+    from one set of differences."""
+    e0, e1, e2 = _gate_differences(c0, c1, c2, c3, c4, c5)
+    return pp + e1 * (e0 + e2), qq + e1 * e1, nt + 1.0, ss + (e0 + e2) * (e0 + e2)
 
 
 def _rod_vetoed(pp, qq, nt, py, qy, sr, sy, qmin, gate_hi, gate_lo, k, misfit):
