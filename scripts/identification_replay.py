@@ -173,6 +173,11 @@ class Rule(NamedTuple):
     # r_id's
     veto_reach: float = 0.0  # gate "veto": only where y's frequency lies at most this far
     # (relative) beyond one of the bin's edges (0: anywhere)
+    hop: int = 1  # overlapping windows: each bin judges windows of N samples every N / hop
+    # samples (1: the shipped restart windows; :func:`replay_overlapping`)
+    first_deferral: float = 0.0  # in a window whose gate has fewer than N terms, a bin whose
+    # gate reads less than this far above its lower edge waits for a window end shared with
+    # the bin below (0: none; :func:`replay_overlapping`)
 
 
 #: The shipped rule.
@@ -476,6 +481,196 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256,
     return id_step, id_bin
 
 
+def _phasor_sums(x: np.ndarray, w: float) -> np.ndarray:
+    """Cumulative sums of ``x_k e^{-i w k}`` with a leading zero column: (B', T + 1)."""
+    out = np.zeros((x.shape[0], x.shape[1] + 1), complex)
+    np.cumsum(x * np.exp(-1j * w * np.arange(x.shape[1]))[None, :], axis=1, out=out[:, 1:])
+    return out
+
+
+def _sums(x: np.ndarray) -> np.ndarray:
+    """Cumulative sums along the last axis with a leading zero column: (B', T + 1)."""
+    out = np.zeros((x.shape[0], x.shape[1] + 1))
+    np.cumsum(x, axis=1, out=out[:, 1:])
+    return out
+
+
+def _window_power(cw: np.ndarray, cs: np.ndarray, a: np.ndarray, e: np.ndarray,
+                  w: float) -> np.ndarray:
+    """|mean-removed DFT|^2 at angle ``w`` over the samples ``a..e`` of every run, from the
+    cumulative sums of :func:`_phasor_sums` and :func:`_sums` (``a``, ``e``: (Q,)): (B', Q).
+
+    ``sum_{k=a}^{e} (x_k - mu) e^{-i w (k - a)}`` has the magnitude of
+    ``S_e - S_{a-1} - mu e^{-i w a} C_K`` with ``C_K = sum_{j<K} e^{-i w j}``, K = e - a + 1."""
+    kk = (e - a + 1).astype(float)
+    mu = (cs[:, e + 1] - cs[:, a]) / kk
+    ck = (1.0 - np.exp(-1j * w * kk)) / (1.0 - np.exp(-1j * w))
+    z = cw[:, e + 1] - cw[:, a] - mu * (np.exp(-1j * w * a) * ck)
+    return z.real ** 2 + z.imag ** 2
+
+
+def _gate_term_sums(c: np.ndarray, h: int, span: int, lag: int) -> tuple[np.ndarray, ...]:
+    """Cumulative sums (leading zero column) over k since the bank start of the gate's terms
+    ``e_{k-L} (e_k + e_{k-2L})``, ``e_{k-L}^2``, ``(e_k + e_{k-2L})^2`` and of their count
+    (terms k >= 5L only, as in the bank); ``c`` as in :func:`_gate_sums`."""
+    k = np.arange(span)
+
+    def box(i):
+        return c[:, h + i] - c[:, h + i - lag]
+
+    def diff(j):
+        return box(k - j * lag) - 2.0 * box(k - (j + 1) * lag) + box(k - (j + 2) * lag)
+
+    e0, e1, e2 = diff(0), diff(1), diff(2)
+    on = k >= 5 * lag
+    return (_sums(np.where(on, e1 * (e0 + e2), 0.0)), _sums(np.where(on, e1 * e1, 0.0)),
+            _sums(np.where(on, (e0 + e2) ** 2, 0.0)), _sums(on[None, :].astype(float)))
+
+
+def replay_overlapping(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 128):
+    """Identification step and bin of every run under ``rule`` on overlapping windows.
+
+    Bin l judges the windows ``[i H, i H + N)`` after the bank start, ``H = N / rule.hop``
+    (``rule.hop`` staggered restart banks; ``hop = 1`` is the shipped rule and names the same
+    bin at the same step as :func:`replay`).  Every window is judged as a window of the
+    shipped rule (amplitude, gate with its taps back to the bank start, so that the window
+    ending at ``N + i H`` has ``min(N, N - 5L + i H)`` gate terms; lower-bin dominance on r_id
+    or y, with the confirmed factor once an earlier window of the bin passed the amplitude and
+    gate tests; the rod veto with ``gate = "veto"``).  The dominance test reads, per lower bin
+    m, the longest of its windows still partial at that step (the bank start's while m has no
+    full window yet, else the one started ``N_m - H_m + ((e + 1) mod H_m)`` samples ago); at a
+    step where bin m completes a window it is a candidate itself, not a partial window.  Bin
+    l + 1's window ends are those of bin l with ``i >= hop`` and ``hop + i`` even (shared
+    ends): there the neighbour decision applies, and the edge deferral waits for them (with
+    ``rule.first_deferral`` also in windows whose gate has fewer than N terms).  Sums from
+    cumulative sums over the run (round-off ~1e-13 of the signal), an implementation
+    independent of the kernel's recursion.  Supported: ``signal = "residual_or_rod"``,
+    ``neighbour = "gate"``, ``gate`` ``"residual"`` or ``"veto"`` (without ``veto_own``,
+    ``veto_quiet``, ``veto_reach``), gate order 2 without history; else ValueError.
+
+    Returns ``(id_step, id_bin)``, arrays (B,) of int64, -1 where nothing is identified."""
+    if (rule.signal != "residual_or_rod" or rule.neighbour != "gate"
+            or rule.gate not in ("residual", "veto") or rule.gate_order != 2
+            or rule.gate_history or rule.first_divisor > 0 or rule.veto_own > 0
+            or rule.veto_quiet or rule.veto_reach > 0 or rule.hop < 1):
+        raise ValueError(f"replay_overlapping does not implement {rule}")
+    hop = int(rule.hop)
+    nbins = len(grid.freq_hz)
+    if any(int(n) % hop for n in grid.n_samples):
+        raise ValueError(f"hop {hop} does not divide every window length {grid.n_samples}")
+    thr2 = grid.threshold_mm ** 2
+    det, n_steps = tr["det"], tr["n_steps"]
+    n_runs = det.size
+    h = int(5 * grid.lag.max()) + 1
+    span = int((n_steps - np.where(det >= 0, det, n_steps)).max()) + 1
+    id_step = np.full(n_runs, -1, np.int64)
+    id_bin = np.full(n_runs, -1, np.int64)
+    veto_on = rule.gate == "veto"
+    big = np.iinfo(np.int64).max
+    for c0 in range(0, n_runs, chunk):
+        rows = np.arange(c0, min(n_runs, c0 + chunk))
+        rows = rows[det[rows] >= 0]
+        if rows.size == 0:
+            continue
+        sig = {"r": np.zeros((rows.size, h + span)), "y": np.zeros((rows.size, h + span))}
+        length = np.zeros(rows.size, np.int64)
+        for j, i in enumerate(rows):
+            s0 = det[i]
+            length[j] = n_steps[i] - s0 + 1
+            sig["r"][j, h:h + length[j]] = tr["rid"][i, s0:s0 + length[j]]
+            sig["y"][j, h:h + length[j]] = tr["rod"][i, s0:s0 + length[j]]
+        csum = {k: np.cumsum(v, axis=1) for k, v in sig.items()}
+        cs = {k: _sums(v[:, h:]) for k, v in sig.items()}
+        cw = {(k, m): _phasor_sums(v[:, h:], 2.0 * np.pi * grid.freq_hz[m] * grid.ts_s)
+              for k, v in sig.items() for m in range(nbins)}
+        cands = {}  # per bin: (passes, ratio, window ends, gate frequency above upper edge)
+        for ell in range(nbins):
+            n, lag = int(grid.n_samples[ell]), int(grid.lag[ell])
+            hh = n // hop
+            if span < n:
+                continue
+            q_win = (span - n) // hh + 1
+            a = np.arange(q_win) * hh
+            e = a + n - 1
+            w = 2.0 * np.pi * grid.freq_hz[ell] * grid.ts_s
+            own = {k: _window_power(cw[k, ell], cs[k], a, e, w) / (n / 2) ** 2 for k in sig}
+            amp = (own["r"] * (n / 2) ** 2 > thr2[ell]) & (e[None, :] < length[:, None])
+            gsum = {k: tuple(t[:, e + 1] - t[:, a] for t in _gate_term_sums(csum[k], h, span, lag))
+                    for k in (("r", "y") if veto_on else ("r",))}
+            pp, qq, ss, nt = gsum["r"]
+
+            def gate_passes(pp_, qq_, nt_, ell=ell):
+                return ((qq_ > grid.gate_qmin[ell] * nt_) & (nt_ > 0)
+                        & (pp_ >= grid.gate_hi[ell] * qq_) & (pp_ <= grid.gate_lo[ell] * qq_))
+
+            g_ok = gate_passes(pp, qq, nt)
+            if veto_on:
+                py, qy, sy, _ = gsum["y"]
+                misfit_r = 1.0 - pp * pp / np.maximum(qq * ss, 1e-300)
+                misfit_y = 1.0 - py * py / np.maximum(qy * sy, 1e-300)
+                veto = ~gate_passes(py, qy, nt) & (misfit_y < rule.veto_k * misfit_r)
+                if rule.veto_abs > 0.0:
+                    veto &= misfit_y < rule.veto_abs
+                g_ok &= ~veto
+            below = {k: np.zeros((rows.size, q_win)) for k in sig}
+            for m in range(ell + 1, nbins):
+                nm = int(grid.n_samples[m])
+                hm = nm // hop
+                wm = 2.0 * np.pi * grid.freq_hz[m] * grid.ts_s
+                kk = np.where(e + 1 < nm, e + 1, nm - hm + (e + 1) % hm)
+                use = ~((e + 1 >= nm) & ((e + 1) % hm == 0))
+                if not use.any():
+                    continue
+                for k in sig:
+                    v = _window_power(cw[k, m], cs[k], (e - kk + 1)[use], e[use], wm)
+                    below[k][:, use] = np.maximum(below[k][:, use], v / (kk[use] / 2.0) ** 2)
+            ok = amp & g_ok
+            confirmed = np.zeros_like(ok)
+            confirmed[:, 1:] = np.logical_or.accumulate(ok[:, :-1], axis=1)
+            lam2 = np.where(confirmed, rule.dominance_confirmed ** 2, rule.dominance ** 2)
+            if rule.dominance > 0.0:
+                ok &= (own["r"] >= lam2 * below["r"]) | (own["y"] >= lam2 * below["y"])
+            ratio = own["r"] * (n / 2) ** 2 / thr2[ell]
+            if ell < nbins - 1:
+                idx = np.arange(q_win)
+                shared = ((idx >= hop) & ((hop + idx) % 2 == 0))[None, :]
+                wl = 2.0 * np.pi * grid.lower_hz[ell] * lag * grid.ts_s
+                if rule.deferral > 0.0:
+                    ok &= ~((pp >= 2.0 * np.cos(wl * (1.0 + rule.deferral)) * qq) & ~shared)
+                if rule.first_deferral > 0.0:
+                    near = pp >= 2.0 * np.cos(wl * (1.0 + rule.first_deferral)) * qq
+                    ok &= ~(near & (nt < n) & ~shared)
+            cands[ell] = (ok, ratio, e, pp < grid.edge_hi[ell] * qq)
+        before = {ell: c[0].copy() for ell, c in cands.items()}
+        for ell in range(nbins - 1):  # window i of bin l ends with window j of bin l + 1
+            if ell not in cands or ell + 1 not in cands:
+                continue
+            j = np.arange(before[ell + 1].shape[1])
+            i = hop + 2 * j
+            v = i < before[ell].shape[1]
+            j, i = j[v], i[v]
+            both = before[ell][:, i] & before[ell + 1][:, j]
+            above = cands[ell + 1][3][:, j]
+            cands[ell][0][:, i] &= ~(both & ~above)
+            cands[ell + 1][0][:, j] &= ~(both & above)
+        best_e = np.full(rows.size, big)
+        best_bin = np.full(rows.size, -1)
+        best_ratio = np.zeros(rows.size)
+        for ell, (ok, ratio, e, _) in cands.items():
+            first = np.where(ok.any(axis=1), ok.argmax(axis=1), -1)
+            has = first >= 0
+            ee = np.where(has, e[np.maximum(first, 0)], big)
+            rat = np.where(has, ratio[np.arange(rows.size), np.maximum(first, 0)], 0.0)
+            better = has & ((ee < best_e) | ((ee == best_e) & (rat > best_ratio)))
+            best_e = np.where(better, ee, best_e)
+            best_bin = np.where(better, ell, best_bin)
+            best_ratio = np.where(better, rat, best_ratio)
+        found = best_bin >= 0
+        id_step[rows[found]] = det[rows[found]] + best_e[found]
+        id_bin[rows[found]] = best_bin[found]
+    return id_step, id_bin
+
+
 def rule_grid(fdd, rule: Rule) -> DftGrid:
     """The DFT grid of ``fdd`` with the gate lag of ``rule`` (``rule.gate_divisor``)."""
     return dft_grid_from_params(fdd._replace(dft_gate_divisor=float(rule.gate_divisor)))
@@ -488,6 +683,12 @@ def variants(select=(0.05, 0.5, 1.0)) -> dict:
              "rod veto k = 0.25, no misfit floor": Rule(gate="veto", veto_abs=0.0),
              "rod veto k = 1, no misfit floor": Rule(gate="veto", veto_k=1.0, veto_abs=0.0),
              "rod veto within 25 % of an edge": Rule(gate="veto", veto_abs=0.0, veto_reach=0.25),
+             "windows every N/2": Rule(hop=2),
+             "windows every N/4": Rule(hop=4),
+             "every N/2, rod veto, first deferral 0.15": Rule(
+                 hop=2, gate="veto", veto_abs=0.0, first_deferral=0.15),
+             "every N/4, rod veto, first deferral 0.25": Rule(
+                 hop=4, gate="veto", veto_abs=0.0, first_deferral=0.25),
              "dominance on r_id alone": Rule(signal="r"),
              "gate on r_id or y": Rule(gate="residual_or_rod"),
              "gate on r_id or y, first windows": Rule(gate="residual_or_rod_first"),
@@ -508,7 +709,10 @@ def variants(select=(0.05, 0.5, 1.0)) -> dict:
 
 
 def run_rule(tr: dict, fdd, rule: Rule):
-    """:func:`replay` of ``rule`` with the grids it needs (its gate lags) from ``fdd``."""
+    """:func:`replay` (:func:`replay_overlapping` for ``hop > 1`` or a ``first_deferral``) of
+    ``rule`` with the grids it needs (its gate lags) from ``fdd``."""
+    if rule.hop > 1 or rule.first_deferral > 0:
+        return replay_overlapping(tr, rule_grid(fdd, rule), rule)
     first = (rule_grid(fdd, rule._replace(gate_divisor=rule.first_divisor))
              if rule.first_divisor > 0 else None)
     return replay(tr, rule_grid(fdd, rule), rule, first_grid=first)

@@ -134,3 +134,70 @@ def test_gate_with_history_uses_every_term_of_a_first_window():
     assert ns[0, 0] == n - 5 * lag
     np.testing.assert_allclose(ps / qs, 2 * np.cos(2 * np.pi * f * lag * ts), atol=1e-9)
 
+
+
+@pytest.mark.parametrize("kind", ["solid", "liquid"])
+def test_overlapping_replay_with_one_window_per_n_is_the_shipped_rule(runs, kind):
+    """:func:`replay_overlapping` (cumulative sums over the run, its own window indexing,
+    dominance and neighbour bookkeeping) with ``hop = 1`` names the kernel's bin at the
+    kernel's step on every run, with and without the dominance test; with the rod veto it
+    names what :func:`replay`'s veto names."""
+    traces, grid = runs
+    for rule, key in ((replay_mod.Rule(), "shipped"), (replay_mod.Rule(0.0, 0.0), "off")):
+        tr = traces[kind, key]
+        step, b = replay_mod.replay_overlapping(tr, grid, rule)
+        np.testing.assert_array_equal(b, tr["id_bin"], err_msg=f"{kind}, {key}")
+        np.testing.assert_array_equal(step, tr["id_step"], err_msg=f"{kind}, {key}")
+    veto = replay_mod.Rule(gate="veto", veto_abs=0.0)
+    tr = traces[kind, "shipped"]
+    s1, b1 = replay_mod.replay(tr, grid, veto)
+    s2, b2 = replay_mod.replay_overlapping(tr, grid, veto)
+    np.testing.assert_array_equal(b1, b2)
+    np.testing.assert_array_equal(s1, s2)
+
+
+def test_overlapping_windows_name_at_their_own_window_ends(runs):
+    """With ``hop = 4`` every identification lies at the end of a window of the named bin,
+    ``N - 1 + i N/4`` samples after the alarm, some of them between the restart windows'
+    ends (else the hop changed nothing), never later than the shipped rule's on these runs
+    where both name the same bin; a hop that does not divide every window is refused."""
+    traces, grid = runs
+    tr = traces["solid", "shipped"]
+    step, b = replay_mod.replay_overlapping(tr, grid, replay_mod.Rule(hop=4))
+    ident = b >= 0
+    assert ident.sum() >= 35
+    n = grid.n_samples[b[ident]]
+    k = step[ident] - tr["det"][ident]
+    assert (k >= n - 1).all() and ((k + 1 - n) % (n // 4) == 0).all()
+    assert ((k + 1) % n != 0).any()
+    same = ident & (b == tr["id_bin"])
+    assert (step[same] <= tr["id_step"][same]).all()
+    with pytest.raises(ValueError, match="hop 3"):
+        replay_mod.replay_overlapping(tr, grid, replay_mod.Rule(hop=3))
+    with pytest.raises(ValueError, match="does not implement"):
+        replay_mod.replay_overlapping(tr, grid, replay_mod.Rule(neighbour="ratio"))
+
+
+def test_first_deferral_waits_in_windows_with_few_gate_terms():
+    """A tone 8 % above a bin's lower edge, alone in the residual from the alarm on (the
+    dominance test off: it would defer such a tone too): without the first-window deferral
+    its bin names it at the end of its first window (whose gate has N - 5L terms, exact for a
+    sinusoid); with it, at a later window end shared with the bin below, and still in that
+    bin."""
+    fdd = load_fdd()
+    grid = dft_grid_from_params(fdd)
+    ell = 2  # the 1.875 Hz bin, [1.25, 2.5] Hz
+    f = grid.lower_hz[ell] * 1.08
+    ts, n_steps, det = fdd.ts_s, 1200, 100
+    t = np.arange(n_steps + 1) * ts
+    on = np.arange(n_steps + 1) >= det
+    x = np.where(on, 3.0 * fdd.a_id_mm * np.sin(2 * np.pi * f * t + 0.3), 0.0)[None, :]
+    tr = dict(rid=x, rod=x.copy(), det=np.array([det]), n_steps=np.array([n_steps]))
+    base = replay_mod.Rule(0.0, 0.0, hop=2, deferral=0.0)
+    s0, b0 = replay_mod.replay_overlapping(tr, grid, base)
+    s1, b1 = replay_mod.replay_overlapping(tr, grid, base._replace(first_deferral=0.15))
+    n = int(grid.n_samples[ell])
+    assert b0[0] == ell and s0[0] - det == n - 1
+    assert b1[0] == ell and s1[0] > s0[0]
+    k = s1[0] - det + 1  # a window end of the bin below: 2 N + j N
+    assert k >= 2 * n and k % n == 0

@@ -399,6 +399,15 @@ class DftGrid(NamedTuple):
         k (1 - rho_r^2)`` (module docstring, item 7).
     rod_veto_misfit : float
         Selective rule: ... and ``1 - rho_y^2 < rod_veto_misfit`` (``dft_rod_veto_misfit``).
+    hop : int
+        Selective rule: windows per N (``dft_hop``, item 8 of the module docstring): bin l
+        judges the windows ``[i N_l/hop, i N_l/hop + N_l)`` after the bank start, as ``hop``
+        staggered restart windows (the bank's columns ``l hop + s``, :func:`bank_columns`);
+        1: the restart window alone.
+    first_deferral : float
+        Selective rule: the first-window deferral delta_1 (``dft_first_deferral``; 0: none).
+    defer1_lo : ndarray, shape (M,)
+        Selective rule: ``2 cos(2 pi lower_l (1 + delta_1) L_l Ts)`` (as ``defer_lo``).
     """
 
     freq_hz: np.ndarray
@@ -431,6 +440,9 @@ class DftGrid(NamedTuple):
     dominance_rod: bool = False
     rod_veto: float = 0.0
     rod_veto_misfit: float = 1.0
+    hop: int = 1
+    first_deferral: float = 0.0
+    defer1_lo: np.ndarray | None = None
 
 
 def check_grid_inputs(
@@ -500,7 +512,8 @@ def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float
                        dominance: float, dominance_confirmed: float = 0.0,
                        neighbour_rule: str = "ratio", deferral: float = 0.0,
                        dominance_signal: str = "residual", rod_veto: float = 0.0,
-                       rod_veto_misfit: float = 1.0) -> None:
+                       rod_veto_misfit: float = 1.0, hop: int = 1,
+                       first_deferral: float = 0.0, n1: int = 1) -> None:
     """Refuse an identification rule's inputs out of range (:func:`dft_grid`'s ``min_fill``,
     ``identification``, ``gate_divisor``, ``dominance``, ``dominance_confirmed``,
     ``neighbour_rule``, ``deferral``, ``dominance_signal``), in that order."""
@@ -535,6 +548,14 @@ def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float
     if not (math.isfinite(rod_veto_misfit) and 1e-6 <= rod_veto_misfit <= 1.0):
         raise RangeError(f"rod veto misfit = {rod_veto_misfit!r} must lie in [1e-6, 1]",
                          key="dft_rod_veto_misfit")
+    if int(hop) != hop or not 1 <= hop <= 20 or n1 % int(hop):
+        raise RangeError(f"hop = {hop!r} must be an integer in [1, 20] that divides the top "
+                         f"bin's window N_1 = {n1}", key="dft_hop")
+    if hop > 1 and identification != "selective":
+        raise RangeError("hop > 1 is a setting of the selective rule", key="dft_hop")
+    if not (math.isfinite(first_deferral) and 0.0 <= first_deferral <= MAX_DEFERRAL):
+        raise RangeError(f"first-window deferral = {first_deferral!r} must lie in [0, "
+                         f"{MAX_DEFERRAL}]", key="dft_first_deferral")
 
 
 def _grid_bins(n1: int, m: int, ts_s: float) -> tuple[np.ndarray, ...]:
@@ -588,6 +609,8 @@ def dft_grid(
     dominance_signal: str = "residual",
     rod_veto: float = 0.0,
     rod_veto_misfit: float = 1.0,
+    hop: int = 1,
+    first_deferral: float = 0.0,
 ) -> DftGrid:
     """Frequency grid of eq. (19) covering [f_min, f_max] (see the module docstring).
 
@@ -638,6 +661,12 @@ def dft_grid(
     rod_veto_misfit
         Selective rule: the rod veto acts only where ``1 - rho_y^2`` is below this value too,
         in [1e-6, 1] (1, default: no floor).
+    hop
+        Selective rule: windows per N (module docstring, item 8), an integer in [1, 20] that
+        divides N_1; 1 (default): the restart window alone.
+    first_deferral
+        Selective rule: the first-window deferral in [0, :data:`MAX_DEFERRAL`] (item 8); 0
+        (default) defers nothing.
 
     Returns
     -------
@@ -646,17 +675,20 @@ def dft_grid(
     """
     n1, m = check_grid_inputs(f_min_hz, f_max_hz, ts_s, a_id_mm, j_n, strict=strict)
     _check_rule_inputs(min_fill, identification, gate_divisor, dominance, dominance_confirmed,
-                       neighbour_rule, deferral, dominance_signal, rod_veto, rod_veto_misfit)
+                       neighbour_rule, deferral, dominance_signal, rod_veto, rod_veto_misfit,
+                       hop, first_deferral, n1)
     return _grid(n1, m, ts_s, a_id_mm, j_n, min_fill, identification == "selective",
                  gate_divisor, dominance, dominance_confirmed, neighbour_rule == "gate",
-                 deferral, dominance_signal == "residual_or_rod", rod_veto, rod_veto_misfit)
+                 deferral, dominance_signal == "residual_or_rod", rod_veto, rod_veto_misfit,
+                 int(hop), first_deferral)
 
 
 def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: float,
           selective: bool, gate_divisor: float, dominance: float,
           dominance_confirmed: float, neighbour_gate: bool = False,
           deferral: float = 0.0, dominance_rod: bool = False,
-          rod_veto: float = 0.0, rod_veto_misfit: float = 1.0) -> DftGrid:
+          rod_veto: float = 0.0, rod_veto_misfit: float = 1.0, hop: int = 1,
+          first_deferral: float = 0.0) -> DftGrid:
     """The :class:`DftGrid` of checked inputs (:func:`dft_grid`)."""
     n, lower, upper, freq, w, wn = _grid_bins(n1, m, ts_s)
     lag = np.maximum(1, np.round(n / gate_divisor)).astype(np.int64)
@@ -696,6 +728,9 @@ def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: fl
         rod_veto=(float(rod_veto) if bool(dominance_rod) and selective and dominance > 0.0
                   else 0.0),
         rod_veto_misfit=float(rod_veto_misfit),
+        hop=int(hop) if selective else 1,
+        first_deferral=float(first_deferral) if selective else 0.0,
+        defer1_lo=2.0 * np.cos(2.0 * np.pi * lower * (1.0 + first_deferral) * lag * ts_s),
     )
 
 
@@ -755,6 +790,8 @@ def dft_grid_from_params(p: Any, *, strict: bool = False) -> DftGrid:
         dominance_signal=getattr(p, "dft_dominance_signal", "residual"),
         rod_veto=getattr(p, "dft_rod_veto", 0.0),
         rod_veto_misfit=getattr(p, "dft_rod_veto_misfit", 1.0),
+        hop=getattr(p, "dft_hop", 1),
+        first_deferral=getattr(p, "dft_first_deferral", 0.0),
     )
 
 
@@ -887,7 +924,7 @@ def dft_bank_init(n_batch: int, grid: DftGrid, window: str = "restart") -> DftBa
         ``"restart"`` or ``"sliding"`` (the latter allocates a (B, N_max) ring buffer).
     """
     _check_window(window, grid)
-    b, m = int(n_batch), len(grid.freq_hz)
+    b, m = int(n_batch), len(grid.freq_hz) * grid.hop
     n_buf = int(grid.n_samples.max()) if (window == "sliding" or grid.selective) else 0
     if grid.rod_veto > 0.0:
         n_buf *= 2  # the running sums of y after those of r
@@ -896,7 +933,7 @@ def dft_bank_init(n_batch: int, grid: DftGrid, window: str = "restart") -> DftBa
         Y_im=np.zeros((b, m)),
         s_re=np.ones((b, m)),
         s_im=np.zeros((b, m)),
-        count=np.zeros((b, m), dtype=np.int64),
+        count=np.broadcast_to(-bank_columns(grid)[1], (b, m)).copy(),
         active=np.zeros(b, dtype=bool),
         identified=np.zeros(b, dtype=bool),
         id_step=np.full(b, -1, dtype=np.int64),
@@ -960,7 +997,9 @@ def dft_bank_update(
     rod = None if not grid.dominance_rod else np.broadcast_to(np.asarray(rod, float), (b,))
     start_mask = np.broadcast_to(np.asarray(start_mask, dtype=bool), (b,))
     newly = np.zeros(b, dtype=bool)
-    _start_banks(state, start_mask, step_index)
+    _start_banks(state, start_mask, step_index, grid)
+    if grid.hop > 1:
+        return _hop_update(state, r, rod, newly, step_index, grid)
     idx = np.flatnonzero(state.active)
     if idx.size == 0:
         return newly
@@ -1001,9 +1040,11 @@ def dft_bank_update(
     return newly
 
 
-def _start_banks(state: DftBankState, start_mask: np.ndarray, step_index: int) -> None:
+def _start_banks(state: DftBankState, start_mask: np.ndarray, step_index: int,
+                 grid: DftGrid) -> None:
     """Start the banks whose start condition (eq. 14's decision) holds for the first time:
-    reset their sums, phasors, counts and buffers, mark them active at ``step_index``."""
+    reset their sums, phasors, counts (minus each column's offset, :func:`bank_columns`) and
+    buffers, mark them active at ``step_index``."""
     start = start_mask & (state.start_step < 0)
     if start.any():
         rows = np.flatnonzero(start)
@@ -1011,7 +1052,7 @@ def _start_banks(state: DftBankState, start_mask: np.ndarray, step_index: int) -
         state.Y_im[rows] = 0.0
         state.s_re[rows] = 1.0
         state.s_im[rows] = 0.0
-        state.count[rows] = 0
+        state.count[rows] = -bank_columns(grid)[1]
         state.n_seen[rows] = 0
         state.buf[rows] = 0.0
         state.aux[rows] = _aux_init(rows.size, state.aux.shape[2])
@@ -1210,3 +1251,161 @@ def _neighbours(ratio: np.ndarray, pp: np.ndarray, qq: np.ndarray, grid: DftGrid
     out[:, :-1] = np.where(both & ~above, 0.0, out[:, :-1])
     out[:, 1:] = np.where(both & above, 0.0, out[:, 1:])
     return out
+
+
+def bank_columns(grid: DftGrid) -> tuple[DftGrid, np.ndarray]:
+    """The bank's columns (item 8 of the module docstring): ``grid.hop`` staggered restart
+    windows per bin, column ``l hop + s`` of bin l starting ``s N_l / hop`` samples after the
+    bank start.
+
+    Returns
+    -------
+    columns : DftGrid
+        ``grid`` with every per-bin array repeated ``hop`` times (M hop columns); ``grid``
+        itself for ``hop = 1``.
+    offset : ndarray of int64, shape (M hop,)
+        Samples after the bank start at which each column's first window starts (its count
+        starts at ``-offset``).
+    """
+    d = int(grid.hop)
+    n = np.asarray(grid.n_samples, np.int64)
+    offset = (np.repeat(n // d, d) * np.tile(np.arange(d), n.size)).astype(np.int64)
+    if d == 1:
+        return grid, offset
+    rep = {f: np.repeat(np.asarray(v), d) for f, v in grid._asdict().items()
+           if isinstance(v, np.ndarray) and v.shape == n.shape}
+    return grid._replace(**rep), offset
+
+
+def _hop_update(state: DftBankState, r: np.ndarray, rod: np.ndarray | None,
+                newly: np.ndarray, step_index: int, grid: DftGrid) -> np.ndarray:
+    """:func:`dft_bank_update` with ``grid.hop > 1`` (item 8 of the module docstring): each
+    column (:func:`bank_columns`) is a restart window of its bin, updated by
+    :func:`_restart_window_step` once its count has reached 0 (before that it stays empty);
+    the decision of :func:`_hop_ratios` is per bin."""
+    idx = np.flatnonzero(state.active)
+    if idx.size == 0:
+        return newly
+    cols, _ = bank_columns(grid)
+    live = state.count[idx] >= 0
+    yr, yi = state.Y_re[idx], state.Y_im[idx]
+    sr, si = state.s_re[idx], state.s_im[idx]
+    n = state.n_seen[idx]
+    cnt, aux = _restart_window_step(state, idx, r, yr, yi, sr, si, n, cols, rod)
+    sr, si = sr * cols.w_re - si * cols.w_im, sr * cols.w_im + si * cols.w_re
+    # a column before its first window stays as it started: nothing summed, phasor 1
+    yr = np.where(live, yr, 0.0)
+    yi = np.where(live, yi, 0.0)
+    sr = np.where(live, sr, 1.0)
+    si = np.where(live, si, 0.0)
+    aux = np.where(live[:, None, :], aux, 0.0)
+    state.aux[idx] = aux
+    state.Y_re[idx], state.Y_im[idx] = yr, yi
+    state.s_re[idx], state.s_im[idx] = sr, si
+    state.count[idx] = cnt
+    state.n_seen[idx] = n + 1
+    ratio = _hop_ratios(state, idx, yr, yi, sr, si, cnt, aux, cols, grid)
+    hit = (ratio > 1.0).any(axis=1)
+    if hit.any():
+        rows = idx[hit]
+        state.identified[rows] = True
+        state.active[rows] = False
+        state.id_step[rows] = step_index
+        state.id_bin[rows] = np.argmax(ratio[hit], axis=1)
+        newly[rows] = True
+    return newly
+
+
+def _hop_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: np.ndarray,
+                sr: np.ndarray, si: np.ndarray, cnt: np.ndarray, aux: np.ndarray,
+                cols: DftGrid, grid: DftGrid) -> np.ndarray:
+    """The selective rule's decision with staggered windows (item 8), per bin (B', M).
+
+    Per column, the amplitude and gate tests and the rod veto of :func:`_selective_ratios`
+    at a full window; per bin, the column whose window ends at this step (at most one) is
+    the bin's candidate, and the dominance test reads for each lower bin its longest window
+    still partial (none where one of its windows ends now: that bin is a candidate itself).
+    A bin is confirmed once a window of any of its columns passed the amplitude and gate
+    tests (row 4 of its first column).  The edge deferral and, with ``grid.first_deferral``,
+    the first-window deferral (a candidate whose gate has fewer than N terms) wait for a
+    window end of the bin below; then the neighbour decision on the candidates' gate sums."""
+    d, M = grid.hop, len(grid.freq_hz)
+    nb = idx.size
+    n_win = cols.n_samples[None, :]
+    pp, qq, sm, nt = aux[:, 0], aux[:, 1], aux[:, 2], aux[:, 3]
+    mean = sm / n_win
+    pr = yr - mean * cols.cy_re
+    pi_ = yi - mean * cols.cy_im
+    p2 = pr * pr + pi_ * pi_
+    ratio_c = p2 / (cols.threshold_mm * cols.threshold_mm)
+    gate = ((qq > cols.gate_qmin * nt) & (nt > 0.0) & (pp >= cols.gate_hi * qq)
+            & (pp <= cols.gate_lo * qq))
+    full = cnt >= n_win
+    ratio_c = np.where(full & gate, ratio_c, 0.0)
+    if cols.rod_veto > 0.0:
+        ratio_c = np.where(_rod_veto(aux, cols), 0.0, ratio_c)
+    full3 = full.reshape(nb, M, d)
+    ends = full3.any(axis=2)  # a window of the bin ends at this step
+    base = (np.arange(M) * d)[None, :]
+    col = base + np.argmax(full3, axis=2)
+
+    def at(a, c=col):
+        return np.take_along_axis(a, c, axis=1)
+
+    ratio = np.where(ends, at(ratio_c), 0.0)
+    ppc, qqc, ntc = at(pp), at(qq), at(nt)
+    passed = ratio > 1.0
+    if grid.dominance > 0.0 and passed.any():
+        first = state.aux[idx, 4][:, ::d] > 0.5
+        # each lower bin's longest partial window (none where one of its windows ends now)
+        part = np.where((cnt > 0) & (cnt < n_win), cnt, 0).reshape(nb, M, d)
+        lp = base + np.argmax(part, axis=2)
+        has = (part.max(axis=2) > 0) & ~ends
+
+        def content(gr, gi, gs):
+            k = at(cnt, lp).astype(float)
+            mean_k = at(gs, lp) / np.maximum(k, 1.0)
+            om_r = 1.0 - at(sr, lp)
+            om_i = -at(si, lp)
+            ck_r = om_r * grid.inv_re - om_i * grid.inv_im
+            ck_i = om_r * grid.inv_im + om_i * grid.inv_re
+            qr_ = at(gr, lp) - mean_k * ck_r
+            qi_ = at(gi, lp) - mean_k * ck_i
+            half = 0.5 * k
+            rho2 = np.where(has, (qr_ * qr_ + qi_ * qi_) / (half * half), 0.0)
+            below = np.zeros_like(rho2)
+            run = np.zeros(nb)
+            for m in range(M - 1, -1, -1):
+                below[:, m] = run
+                run = np.maximum(run, rho2[:, m])
+            return below
+
+        hn = 0.5 * grid.n_samples[None, :]
+        lam2 = np.where(first, grid.dominance_confirmed * grid.dominance_confirmed,
+                        grid.dominance * grid.dominance)
+        ok = at(p2) / (hn * hn) >= lam2 * content(yr, yi, sm)
+        if grid.dominance_rod:
+            gr, gi, gs = aux[:, 5], aux[:, 6], aux[:, 7]
+            mean_y = at(gs) / grid.n_samples[None, :]
+            qr_ = at(gr) - mean_y * grid.cy_re
+            qi_ = at(gi) - mean_y * grid.cy_im
+            ok |= (qr_ * qr_ + qi_ * qi_) / (hn * hn) >= lam2 * content(gr, gi, gs)
+        flags = state.aux[idx, 4]
+        flags[:, ::d] = (passed | first).astype(float)
+        state.aux[idx, 4] = flags
+        ratio = np.where(ok, ratio, 0.0)
+    if grid.deferral > 0.0 or grid.first_deferral > 0.0:
+        cand = ratio[:, :-1] > 1.0
+        wait = np.zeros_like(cand)
+        if grid.deferral > 0.0:
+            wait |= cand & (ppc[:, :-1] >= grid.defer_lo[None, :-1] * qqc[:, :-1])
+        if grid.first_deferral > 0.0:
+            wait |= cand & (ntc[:, :-1] < grid.n_samples[None, :-1]) & (
+                ppc[:, :-1] >= grid.defer1_lo[None, :-1] * qqc[:, :-1])
+        wait &= ~ends[:, 1:]
+        if wait.any():
+            ratio = ratio.copy()
+            ratio[:, :-1] = np.where(wait, 0.0, ratio[:, :-1])
+    if grid.neighbour_gate:
+        ratio = _neighbours(ratio, ppc, qqc, grid)
+    return ratio

@@ -116,6 +116,16 @@ class FddParams(NamedTuple):
         Selective rule only: the rod veto acts only where y's misfit ``1 - rho_y^2`` is also
         below this value, in (0, 1] (1: no such floor, the default for files without the key;
         0.005 measured with k = 0.25).  See :mod:`clearance.fdd.dft`, item 7.
+    dft_hop
+        Selective rule only: overlapping windows (item 8 of :mod:`clearance.fdd.dft`): each
+        bin judges a window of its N samples every N / dft_hop samples (dft_hop staggered
+        restart windows per bin); an integer in [1, 20] that divides the top bin's N; 1
+        (default for files without the key) is the restart window of the rule before.
+    dft_first_deferral
+        Selective rule only: in a window whose gate has fewer than N terms (the first windows
+        after the alarm), a bin whose gate puts the frequency less than this far above its
+        lower edge waits for a window end it shares with the bin below, in [0, 0.25]; 0
+        (default for files without the key) defers nothing.  See :mod:`clearance.fdd.dft`.
     """
 
     a_per_s: float
@@ -141,6 +151,8 @@ class FddParams(NamedTuple):
     dft_dominance_signal: str = "residual"
     dft_rod_veto: float = 0.0
     dft_rod_veto_misfit: float = 1.0
+    dft_hop: int = 1
+    dft_first_deferral: float = 0.0
 
     BOUNDS = {  # class attributes read by build_record (not fields)
         "a_per_s": (1e-3, 1e4),
@@ -162,7 +174,10 @@ class FddParams(NamedTuple):
         "dft_edge_deferral": (0.0, MAX_DEFERRAL),
         "dft_rod_veto": (0.0, 1.0),
         "dft_rod_veto_misfit": (1e-6, 1.0),
+        "dft_hop": (1, 20),
+        "dft_first_deferral": (0.0, MAX_DEFERRAL),
     }
+    INTEGERS = frozenset({"dft_hop"})
     CHOICES = {"window": WINDOW_POLICIES, "identification": IDENTIFICATION_RULES,
                "dft_neighbour_rule": NEIGHBOUR_RULES,
                "dft_dominance_signal": DOMINANCE_SIGNALS}
@@ -187,13 +202,23 @@ def _check_cross(p: FddParams, source: str | None, prefix: str) -> None:
                           "dft_dominance > 0 and dft_dominance_signal = \"residual_or_rod\"; "
                           "expected 0 here or those settings", source=source,
                           key=f"{prefix}dft_rod_veto")
+    if (p.dft_hop > 1 or p.dft_first_deferral > 0.0) and p.identification != "selective":
+        key = "dft_hop" if p.dft_hop > 1 else "dft_first_deferral"
+        raise ConfigError(f"{key} = {getattr(p, key)!r} is a setting of the selective rule; "
+                          f"expected identification = \"selective\" or the key's default",
+                          source=source, key=f"{prefix}{key}")
     if p.threshold <= 0.0:
         raise ConfigError(f"threshold = {p.threshold!r}: with J_th <= 0 every run alarms "
                           "(theta >= 0 always); expected J_th > 0", source=source,
                           key=f"{prefix}threshold")
-    check_grid_inputs(
+    n1, _ = check_grid_inputs(
         p.f_min_hz, p.f_max_hz, p.ts_s, p.a_id_mm, p.j_n, source=source, prefix=prefix
     )
+    if n1 % p.dft_hop:
+        ok = [d for d in range(1, 21) if n1 % d == 0]
+        raise RangeError(f"dft_hop = {p.dft_hop} does not divide the top bin's window N_1 = "
+                         f"{n1} samples; expected one of {ok}", source=source,
+                         key=f"{prefix}dft_hop")
     if p.identification == "selective" and p.window != "restart":
         raise RangeError(
             f'identification = "selective" needs window = "restart", got {p.window!r}',
@@ -252,7 +277,8 @@ def fdd_to_toml(p: FddParams, header: str = "FDD parameters (written by clearanc
 
     ``fdd_from_table(tomllib.loads(fdd_to_toml(p))["fdd"]) == p``.
     """
-    table = {k: v if isinstance(v, str) else float(v) for k, v in record_to_dict(p).items()}
+    table = {k: v if isinstance(v, str) else int(v) if k in FddParams.INTEGERS else float(v)
+             for k, v in record_to_dict(p).items()}
     if not cleared:
         return dict_to_toml({"fdd": table}, header=header)
     import tomli_w

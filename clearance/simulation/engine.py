@@ -508,8 +508,10 @@ def _record_end_of_step(rec: np.ndarray, rec_y: np.ndarray, hist_idx: np.ndarray
     scenarios not yet at their end."""
     keep = m1 <= n_steps[hist_idx]
     _record(rec, hist_idx, m1, keep, values, 0)
+    hop = bank.Y_re.shape[1] // rec_y.shape[1]  # a bin's first column (dft_hop)
     rec_y[:, :, m1] = np.where(keep[:, None],
-                               np.hypot(bank.Y_re[hist_idx], bank.Y_im[hist_idx]),
+                               np.hypot(bank.Y_re[hist_idx][:, ::hop],
+                                        bank.Y_im[hist_idx][:, ::hop]),
                                rec_y[:, :, m1])
 
 

@@ -87,11 +87,12 @@ REC_CHANNELS = ("stick", "u_mm", "u_eff_mm", "x_mm", "y_mm", "fault_mm", "r_mm",
 DFT_TABLE_ROWS = ("thr2", "selective", "lag", "gate_lo", "gate_hi", "cy_re", "cy_im",
                   "gate_qmin", "dominance", "inv_re", "inv_im", "dominance_confirmed",
                   "neighbour", "edge_hi", "deferral", "defer_lo", "dominance_rod", "rod_veto",
-                  "rod_veto_misfit")
+                  "rod_veto_misfit", "hop", "first_deferral", "defer1_lo", "offset")
 (T_THR2, T_SELECTIVE, T_LAG, T_GATE_LO, T_GATE_HI, T_CY_RE, T_CY_IM,
  T_GATE_QMIN, T_DOMINANCE, T_INV_RE, T_INV_IM, T_DOMINANCE_CONFIRMED,
  T_NEIGHBOUR, T_EDGE_HI, T_DEFERRAL, T_DEFER_LO, T_DOMINANCE_ROD,
- T_ROD_VETO, T_ROD_VETO_MISFIT) = range(len(DFT_TABLE_ROWS))
+ T_ROD_VETO, T_ROD_VETO_MISFIT, T_HOP, T_FIRST_DEFERRAL, T_DEFER1_LO,
+ T_OFFSET) = range(len(DFT_TABLE_ROWS))
 #: Rows of the selective rule's per-bin state ``aux`` of :func:`_dft_update`: the gate sums P
 #: and Q, the window sum of r, the number of gate terms, this step's candidate ratio (a scratch
 #: row of the dominance test), whether one of the bin's full windows passed (the
@@ -336,6 +337,9 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
     s_re = np.ones((nb, M))
     s_im = np.zeros((nb, M))
     cnt = np.zeros((nb, M), np.int64)
+    for m in range(M):  # a staggered column starts its first window later (dft_hop)
+        for j in range(nb):
+            cnt[j, m] = -int(thr2[T_OFFSET, m])
     started = np.zeros(nb, np.bool_)
     active = np.zeros(nb, np.bool_)
     n_seen = np.zeros(nb, np.int64)
@@ -724,8 +728,9 @@ def run_block(bk, i0, nb, plant, fdd, inp, run, out):
                     rec[hs, CH_Q_RAD_S, m1] = q[j]
                     rec[hs, CH_PITCH_RAD, m1] = th[j]
                     rec[hs, CH_H_M, m1] = h[j]
-                    for m in range(M):
-                        rec_y[hs, m, m1] = np.hypot(y_re[j, m], y_im[j, m])
+                    hop = int(thr2[T_HOP, 0]) if thr2[T_SELECTIVE, 0] > 0.5 else 1
+                    for m in range(rec_y.shape[1]):  # a bin's first column (dft_hop)
+                        rec_y[hs, m, m1] = np.hypot(y_re[j, m * hop], y_im[j, m * hop])
             if PROFILING:
                 tk = _tick(pc, P_RECORD, tk)
         # ---- lanes whose run has ended leave the block (stable compaction) -------------
@@ -965,6 +970,117 @@ def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win
     return best, best_m
 
 
+def _ending_column(j, m, hop, cnt, n_win):
+    """The column of bin m whose window ends at this step (count full), or -1 (dft_hop)."""
+    for s in range(hop):
+        v = m * hop + s
+        if cnt[j, v] >= n_win[v]:
+            return v
+    return -1
+
+
+def _dominant_bin_hop(j, dominance, y_re, y_im, s_re, s_im, cnt, n_win, tab, aux, hop):
+    """:func:`_dominant_bin` with staggered windows (``dft_hop`` > 1;
+    :func:`clearance.fdd.dft._hop_ratios`): per bin, the column whose window ends at this step
+    is its candidate (its ratio in row 4), the dominance test reads each lower bin's longest
+    partial window (none where one of its windows ends now), the confirmation flag is row 5
+    of a bin's first column, and the edge and first-window deferrals and the neighbour
+    decision read the candidate column's gate sums.  Row 4 of a bin's first column then
+    holds the bin's candidate ratio; returns the identified (ratio, bin)."""
+    M = n_win.shape[0] // hop
+    lam2 = dominance * dominance
+    lamc = tab[T_DOMINANCE_CONFIRMED, 0]
+    lamc2 = lamc * lamc
+    rod = tab[T_DOMINANCE_ROD, 0] > 0.5
+    run = 0.0
+    run_y = 0.0
+    # candidates first (before any row 4 of a first column is overwritten)
+    for m in range(M):
+        v = _ending_column(j, m, hop, cnt, n_win)
+        aux[j, 4, m * hop] = aux[j, 4, v] if v >= 0 else 0.0
+    for mm in range(M):
+        m = M - 1 - mm
+        v = _ending_column(j, m, hop, cnt, n_win)
+        ratio = aux[j, 4, m * hop]
+        if ratio > 1.0 and dominance > 0.0:
+            mean = aux[j, 2, v] / n_win[v]
+            pr = y_re[j, v] - mean * tab[T_CY_RE, v]
+            pi_ = y_im[j, v] - mean * tab[T_CY_IM, v]
+            hn = 0.5 * n_win[v]
+            own = (pr * pr + pi_ * pi_) / (hn * hn)
+            first = m * hop
+            lim = lamc2 if aux[j, 5, first] > 0.5 else lam2
+            ok = own >= lim * run
+            if rod:
+                mean = aux[j, 8, v] / n_win[v]
+                pr = aux[j, 6, v] - mean * tab[T_CY_RE, v]
+                pi_ = aux[j, 7, v] - mean * tab[T_CY_IM, v]
+                ok = ok or (pr * pr + pi_ * pi_) / (hn * hn) >= lim * run_y
+            if not ok:
+                aux[j, 4, first] = 0.0
+            aux[j, 5, first] = 1.0
+        elif v < 0:
+            lp = -1
+            kmax = 0
+            for s in range(hop):
+                u = m * hop + s
+                c = cnt[j, u]
+                if c > 0 and c < n_win[u] and c > kmax:
+                    kmax = c
+                    lp = u
+            if lp >= 0:
+                k = float(kmax)
+                mean_k = aux[j, 2, lp] / max(k, 1.0)
+                om_r = 1.0 - s_re[j, lp]
+                om_i = -s_im[j, lp]
+                ck_r = om_r * tab[T_INV_RE, lp] - om_i * tab[T_INV_IM, lp]
+                ck_i = om_r * tab[T_INV_IM, lp] + om_i * tab[T_INV_RE, lp]
+                qr = y_re[j, lp] - mean_k * ck_r
+                qi = y_im[j, lp] - mean_k * ck_i
+                half = 0.5 * k
+                run = max(run, (qr * qr + qi * qi) / (half * half))
+                if rod:
+                    mean_k = aux[j, 8, lp] / max(k, 1.0)
+                    qr = aux[j, 6, lp] - mean_k * ck_r
+                    qi = aux[j, 7, lp] - mean_k * ck_i
+                    run_y = max(run_y, (qr * qr + qi * qi) / (half * half))
+    deferral = tab[T_DEFERRAL, 0]
+    first_deferral = tab[T_FIRST_DEFERRAL, 0]
+    if deferral > 0.0 or first_deferral > 0.0:
+        for m in range(M - 1):
+            if aux[j, 4, m * hop] > 1.0 and _ending_column(j, m + 1, hop, cnt, n_win) < 0:
+                v = _ending_column(j, m, hop, cnt, n_win)
+                pp = aux[j, 0, v]
+                qq = aux[j, 1, v]
+                wait = deferral > 0.0 and pp >= tab[T_DEFER_LO, v] * qq
+                if (first_deferral > 0.0 and aux[j, 3, v] < n_win[v]
+                        and pp >= tab[T_DEFER1_LO, v] * qq):
+                    wait = True
+                if wait:
+                    aux[j, 4, m * hop] = 0.0
+    if tab[T_NEIGHBOUR, 0] > 0.5:
+        pre_next = aux[j, 4, (M - 1) * hop] > 1.0
+        for mm in range(1, M):
+            m = M - 1 - mm
+            pre = aux[j, 4, m * hop] > 1.0
+            if pre and pre_next:
+                v = _ending_column(j, m + 1, hop, cnt, n_win)
+                if aux[j, 0, v] < tab[T_EDGE_HI, v] * aux[j, 1, v]:
+                    aux[j, 4, (m + 1) * hop] = 0.0
+                else:
+                    aux[j, 4, m * hop] = 0.0
+            pre_next = pre
+    best = 0.0
+    best_m = -1
+    for mm in range(M):
+        m = M - 1 - mm
+        ratio = aux[j, 4, m * hop]
+        if ratio > 1.0 and ratio >= best:
+            best = ratio
+            best_m = m
+    return best, best_m
+
+
 def _dft_update(j, rr, ry, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re, w_im, wn_re,
                 wn_im, n_win, tab, min_count, sliding, aux):
     """One sample into scenario j's DFT bank (eq. 18, 20); the identified bin or -1.
@@ -988,7 +1104,9 @@ def _dft_update(j, rr, ry, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re,
     selective = tab[T_SELECTIVE, 0] > 0.5
     dominance = tab[T_DOMINANCE, 0]
     # candidates go to _dominant_bin
-    decide = dominance > 0.0 or tab[T_NEIGHBOUR, 0] > 0.5 or tab[T_DEFERRAL, 0] > 0.0
+    hop = int(tab[T_HOP, 0]) if selective else 1
+    decide = (dominance > 0.0 or tab[T_NEIGHBOUR, 0] > 0.5 or tab[T_DEFERRAL, 0] > 0.0
+              or hop > 1)
     rod = tab[T_DOMINANCE_ROD, 0] > 0.5
     n_cand = 0
     c0 = 0.0
@@ -1000,6 +1118,10 @@ def _dft_update(j, rr, ry, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re,
         if veto:  # and, after it, that of y
             cy0 = (buf[j, nmax + (ns - 1) % nmax] if ns > 0 else 0.0) + ry
     for m in range(M):
+        if hop > 1 and cnt[j, m] < 0:  # a staggered column before its first window
+            cnt[j, m] += 1
+            aux[j, 4, m] = 0.0
+            continue
         r_old = 0.0
         if sliding and ns >= n_win[m]:
             r_old = buf[j, (ns - n_win[m]) % nmax]
@@ -1086,8 +1208,12 @@ def _dft_update(j, rr, ry, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re,
                 best = ratio
                 best_m = m
     if selective and n_cand > 0:
-        best, best_m = _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt,
-                                     n_win, tab, aux)
+        if hop > 1:
+            best, best_m = _dominant_bin_hop(j, dominance, y_re, y_im, s_re, s_im, cnt,
+                                             n_win, tab, aux, hop)
+        else:
+            best, best_m = _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im,
+                                         cnt, n_win, tab, aux)
     if sliding:
         buf[j, ns % nmax] = rr
     elif selective:

@@ -157,10 +157,7 @@ def kernel_args(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float,
                            float(plant.sensor.rod_noise_std_mm),
                            float(plant.sensor.rod_quantization_mm))
     kfdd = K.KernelFdd(S.rc, S.nc, float(fdd.alpha), float(fdd.threshold),
-                       np.asarray(g.w_re, float), np.asarray(g.w_im, float),
-                       np.asarray(g.wn_re, float), np.asarray(g.wn_im, float),
-                       np.asarray(g.n_samples, np.int64), dft_table(g),
-                       np.asarray(g.min_count, np.int64), fdd.window == "sliding")
+                       *bank_arrays(g), fdd.window == "sliding")
     kin = K.KernelInputs(fin, iin, rows(S.fcs0), rows(S.fcs_sched), rows(S.dry0), rows(S.dry_c),
                          np.ascontiguousarray(batch.maneuver.bp_t_s, dtype=float),
                          np.ascontiguousarray(batch.maneuver.bp_v, dtype=float),
@@ -214,28 +211,51 @@ def run_kernel(batch, plant, fdd, S, hist_idx, open_loop: bool, ol_gain: float, 
 
 
 def dft_table(g: Any) -> np.ndarray:
-    """The DFT constants of the kernel's ``_dft_update``, shape (len(DFT_TABLE_ROWS), M):
+    """The DFT constants of the kernel's ``_dft_update``, shape (len(DFT_TABLE_ROWS), M hop):
     squared thresholds, the rule flag and the selective rule's lag, gate bounds, C_Y, gate
     energy floor, dominance factor, 1/(1 - W), the neighbour rule's flag and upper-edge
-    bound, the edge deferral and its bound, the dominance signal's flag, the rod veto (see
-    :mod:`clearance.fdd.dft`)."""
-    M = len(g.freq_hz)
+    bound, the edge deferral and its bound, the dominance signal's flag, the rod veto, the
+    windows per N and the first-window deferral with its bound, and each column's start
+    offset, per column of the bank (:func:`clearance.fdd.dft.bank_columns`; the bins
+    themselves for ``hop = 1``; see :mod:`clearance.fdd.dft`)."""
+    from clearance.fdd.dft import bank_columns
+
+    c, offset = bank_columns(g) if g.selective else (g, np.zeros(len(g.freq_hz), np.int64))
+    M = len(c.freq_hz)
     tab = np.zeros((len(K.DFT_TABLE_ROWS), M))
-    tab[K.T_THR2] = np.asarray(g.threshold_mm, float) ** 2
+    tab[K.T_THR2] = np.asarray(c.threshold_mm, float) ** 2
+    tab[K.T_OFFSET] = offset
+    tab[K.T_HOP] = float(getattr(g, "hop", 1)) if g.selective else 1.0
     if g.selective:
         tab[K.T_SELECTIVE] = 1.0
-        tab[K.T_LAG] = g.lag
-        tab[K.T_GATE_LO], tab[K.T_GATE_HI] = g.gate_lo, g.gate_hi
-        tab[K.T_CY_RE], tab[K.T_CY_IM] = g.cy_re, g.cy_im
-        tab[K.T_GATE_QMIN] = g.gate_qmin
+        tab[K.T_LAG] = c.lag
+        tab[K.T_GATE_LO], tab[K.T_GATE_HI] = c.gate_lo, c.gate_hi
+        tab[K.T_CY_RE], tab[K.T_CY_IM] = c.cy_re, c.cy_im
+        tab[K.T_GATE_QMIN] = c.gate_qmin
         tab[K.T_DOMINANCE] = g.dominance
         tab[K.T_DOMINANCE_CONFIRMED] = g.dominance_confirmed
         tab[K.T_NEIGHBOUR] = 1.0 if g.neighbour_gate else 0.0
-        tab[K.T_EDGE_HI] = g.edge_hi
+        tab[K.T_EDGE_HI] = c.edge_hi
         tab[K.T_DEFERRAL] = g.deferral
-        tab[K.T_DEFER_LO] = g.defer_lo
+        tab[K.T_DEFER_LO] = c.defer_lo
         tab[K.T_DOMINANCE_ROD] = 1.0 if g.dominance_rod else 0.0
         tab[K.T_ROD_VETO] = getattr(g, "rod_veto", 0.0)
         tab[K.T_ROD_VETO_MISFIT] = getattr(g, "rod_veto_misfit", 1.0)
-        tab[K.T_INV_RE], tab[K.T_INV_IM] = g.inv_re, g.inv_im
+        tab[K.T_FIRST_DEFERRAL] = getattr(g, "first_deferral", 0.0)
+        if getattr(c, "defer1_lo", None) is not None:
+            tab[K.T_DEFER1_LO] = c.defer1_lo
+        tab[K.T_INV_RE], tab[K.T_INV_IM] = c.inv_re, c.inv_im
     return np.ascontiguousarray(tab)
+
+
+def bank_arrays(g: Any) -> tuple:
+    """The bank's per-column arrays of the kernel's ``_dft_update`` for grid ``g``: ``W``
+    (re, im), ``W^-N`` (re, im), the window lengths, :func:`dft_table` and the minimum
+    counts, over the bank's columns (:func:`clearance.fdd.dft.bank_columns`)."""
+    from clearance.fdd.dft import bank_columns
+
+    c = bank_columns(g)[0] if g.selective else g
+    return (np.asarray(c.w_re, float), np.asarray(c.w_im, float),
+            np.asarray(c.wn_re, float), np.asarray(c.wn_im, float),
+            np.asarray(c.n_samples, np.int64), dft_table(g),
+            np.asarray(c.min_count, np.int64))

@@ -807,17 +807,13 @@ def identify_offline(values: np.ndarray, offsets: np.ndarray, starts: np.ndarray
 
 def _identify_pairs(values, offsets, rod_offsets, keys, n_steps, grid, window):
     from clearance._jit import jitted
-    from clearance.simulation.kernel_driver import dft_table
+    from clearance.simulation.kernel_driver import bank_arrays
 
     fn = jitted(_identify_ragged, parallel=True, top=True)
     g = grid
     return fn(np.asarray(values, np.float64), np.asarray(offsets, np.int64),
               np.asarray(rod_offsets, np.int64), keys,
-              np.asarray(n_steps, np.int64),
-              np.asarray(g.w_re, float), np.asarray(g.w_im, float),
-              np.asarray(g.wn_re, float), np.asarray(g.wn_im, float),
-              np.asarray(g.n_samples, np.int64), dft_table(g),
-              np.asarray(g.min_count, np.int64), window == "sliding")
+              np.asarray(n_steps, np.int64), *bank_arrays(g), window == "sliding")
 
 
 def _identify_ragged(values, offsets, rod_offsets, keys, n_steps, w_re, w_im, wn_re, wn_im,
@@ -834,6 +830,8 @@ def _identify_ragged(values, offsets, rod_offsets, keys, n_steps, w_re, w_im, wn
         s_re = np.ones((1, M))
         s_im = np.zeros((1, M))
         cnt = np.zeros((1, M), np.int64)
+        for m in range(M):  # a staggered column starts later (dft_hop)
+            cnt[0, m] = -int(tab[T_OFFSET, m])
         n_seen = np.zeros(1, np.int64)
         n_buf = nmax if (sliding or tab[1, 0] > 0.5) else 1
         # with the rod veto the running sums of y follow those of r (kernel._dft_update)
@@ -858,6 +856,7 @@ prange = range  # the compiled loops get numba.prange (clearance._jit.jitted(par
 
 from clearance.simulation.kernel import (  # noqa: E402  (the kernel's bank)
     DFT_AUX_ROWS,
+    T_OFFSET,
     T_ROD_VETO,
     _dft_update,
 )

@@ -71,6 +71,23 @@ def test_library_theta_det_is_the_simulators(plant, fdd) -> None:
     assert (np.abs(ev_r.theta_det[0] - want) > 1e-6).any()
 
 
+def test_library_with_staggered_windows_is_the_simulator(plant, fdd) -> None:
+    """The same with the bank's staggered windows, the rod veto and the first-window
+    deferral (``dft_hop`` = 4; the library's bank is the kernel's, with its columns)."""
+    fdd = fdd._replace(dft_hop=4, dft_rod_veto=0.25, dft_first_deferral=0.25)
+    batch = _batch()
+    sim = simulate(batch, plant, fdd)
+    lib = build_library(batch, np.arange(batch.size), plant, fdd)
+    X = np.array([[fdd.alpha, fdd.beta, fdd.gamma_per_s]])
+    ev = evaluate_tunings(lib, X, fdd, thresholds=np.array([fdd.threshold]),
+                          n_cases=batch.size)
+    want = np.where(np.isfinite(sim.theta_det), sim.theta_det, 10.0)
+    np.testing.assert_allclose(ev.theta_det[0], want, rtol=1e-12, atol=0)
+    plain = simulate(batch, plant, fdd._replace(dft_hop=1, dft_first_deferral=0.0))
+    assert (np.abs(np.where(np.isfinite(plain.theta_det), plain.theta_det, 10.0) - want)
+            > 1e-6).any()
+
+
 def test_ragged_layout_keeps_r_and_r_id_apart() -> None:
     """r and r_id of each ϑ_det scenario back to back; concatenate/take keep both views."""
     rng = np.random.default_rng(3)
