@@ -96,6 +96,13 @@ Variants (:class:`Rule`):
   0.27 %, ``veto_quiet`` (y's lower-bin content below r_id's, without the misfit floor)
   0.17 % with seed 81 -- so y's magnitude takes back most of what the veto gains and the
   quiet condition does not stop the clearance's case;
+- ``hop`` = d > 1 and ``first_deferral`` = delta_1 (``dft_hop``, ``dft_first_deferral``; item 8
+  of ``clearance/fdd/dft.py``, where the figures are): :func:`replay_overlapping` judges each
+  bin's windows every N/d samples, from cumulative sums over the run (an implementation
+  independent of the bank's columns, its reference in ``tests/fdd/test_dft_hop.py``); measured
+  on 2026-12-25 on the four recordings: d = 4 with the veto (k = 0.25, no misfit floor) and
+  delta_1 = 0.25 names every run in its bin within theta_det 0.942, the restart windows 0.97 %
+  of the solid runs of seed 71 in a wrong bin;
 - ``signal = "select"``: per bin and window, the frequency gate and the dominance test read
   the measured rod position y instead of r_id when y's lower-bin content (the largest
   normalised magnitude of the lower bins' partial windows, as in the dominance test) is below

@@ -202,6 +202,58 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    OFC's identification time for the solid OFCs' frequency is not one the clearance can ship.
    The replay script lists two further conditions measured (y's magnitude in the bin, y's
    lower-bin content), neither usable.
+8. **Staggered windows** (``dft_hop`` = d, ``dft_first_deferral`` = delta_1): each bin keeps d
+   restart windows, started N/d samples apart after the bank start (the bank's columns ``l d +
+   s``, :func:`bank_columns`; d times the per-bin state, still O(M d) work per sample), so bin l
+   judges a full window ``[i N/d, i N/d + N)`` every N/d samples instead of every N.  Every
+   window is judged as in items 1-7 (its gate's taps reach back to the bank start, so the window
+   ending at ``N + i N/d`` has ``min(N, N - 5L + i N/d)`` gate terms); per bin, the column whose
+   window ends at this step is the candidate; the dominance test reads, per lower bin, its
+   longest window still partial (none where one of its windows ends now); a bin is confirmed
+   once a window of any of its columns passed; the window ends of bin l + 1 are those of bin l
+   with ``i >= d`` and ``d + i`` even, where the neighbour decision applies and the deferrals
+   wait.  With delta_1 > 0 a candidate whose gate has fewer than N terms (the first windows
+   after the alarm) and reads the frequency less than delta_1 above its lower edge waits for
+   such a shared window end too.  Why: the late and wrong-bin identifications of items 3-7 are
+   decided in a bin's first window, whose gate has only N - 5L terms (about N/6); with restart
+   windows a bin that waits loses a whole window (one to two periods), with staggered windows
+   N/d, so the rule can afford to wait where the first window is ambiguous, and the rod veto
+   (item 7, without its misfit floor) costs a liquid OFC a quarter window instead of a
+   window.  Replayed on the recorded runs of item 7 (``python scripts/identification_replay.py``,
+   :func:`replay_overlapping`; J_th 0.736, 3000 runs per set; wrong bin / theta_det > 1 / worst /
+   median theta_det):
+
+   ========================  ==============================  ==============================
+   rule                      solid, 1-1.2 A_req (seed 71)    solid, 1-4 A_req (seed 81)
+   ========================  ==============================  ==============================
+   restart windows           0.97 % / 0.03 % / 1.033 / 0.565  0.50 % / 0 / 0.907 / 0.554
+   d = 4                     4.40 % / 0 / 0.853 / 0.533       1.33 % / 0 / 0.832 / 0.524
+   d = 4, k = 0.25, 0.25     0 / 0 / 0.928 / 0.612            0 / 0 / 0.899 / 0.596
+   ========================  ==============================  ==============================
+
+   ========================  ==============================  ==============================
+   rule                      liquid, 1-1.2 A_req (seed 72)   liquid, 1-4 A_req (seed 82)
+   ========================  ==============================  ==============================
+   restart windows           0 / 0 / 0.888 / 0.564            0 / 0 / 0.874 / 0.539
+   d = 4                     0.10 % / 0 / 0.860 / 0.547       0.07 % / 0 / 0.829 / 0.521
+   d = 4, k = 0.25, 0.25     0 / 0 / 0.942 / 0.626            0 / 0 / 0.922 / 0.598
+   ========================  ==============================  ==============================
+
+   (``k = 0.25, 0.25``: the rod veto k = 0.25 without the misfit floor and delta_1 = 0.25.)
+   The staggered windows alone name more runs early and more in a wrong bin (more windows,
+   more chances); with the veto and delta_1 every set is named right and in time.  Also
+   measured: d = 2 with the veto and delta_1 = 0.15 (solid 0.03 % / 0.03 % / 1.018 and 0 / 0 /
+   0.875, liquid 0 / 0 / 0.919 and 0 / 0 / 0.880), d = 4 with delta_1 = 0.15 or 0.2 (solid
+   seed 71: 0.10 % and 0.07 % wrong), d = 4, k = 0.25, delta_1 = 0.25 with the misfit floor
+   0.005 (solid seed 71: 0.20 % wrong), and a minimum number of gate terms instead of delta_1
+   (0.4 N: solid 1.47 % late, 2.07 % wrong).  The shipped clearance's worst cases (exported,
+   simulated to their end and replayed): solid 0.5 Hz 1.083 -> 0.683, solid 1.5 Hz (1 mm)
+   3.675 -> 0.675, solid 7 Hz 1.120 -> 0.770, the solid band's 10.0 Hz case 2.166 -> 1.000,
+   liquid 0.5 / 1.5 / 7 Hz 0.608 / 0.855 / 0.653 unchanged, the liquid band 0.958 -> 0.631,
+   and every frequency-error worst case (solid 0.5 and 1.5 Hz, both bands) named in its bin;
+   the liquid 0.5 Hz case that the veto made late on restart windows (1.140) 0.740.
+   ``tests/fdd/test_dft_hop.py`` checks the kernel and the numpy bank against
+   :func:`replay_overlapping` on closed-loop runs and sinusoids over every bin.
 
 Measured with both on fresh closed-loop runs of the cruise band (10 000 per kind, A in
 [1, 1.2] A_req(f), J_th 0.71: ``python scripts/solid_identification_study.py --kind liquid
@@ -548,11 +600,11 @@ def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float
     if not (math.isfinite(rod_veto_misfit) and 1e-6 <= rod_veto_misfit <= 1.0):
         raise RangeError(f"rod veto misfit = {rod_veto_misfit!r} must lie in [1e-6, 1]",
                          key="dft_rod_veto_misfit")
-    if int(hop) != hop or not 1 <= hop <= 20 or n1 % int(hop):
+    # (the paper's rule has no staggered windows: its grid ignores hop, as the dominance)
+    if identification == "selective" and (int(hop) != hop or not 1 <= hop <= 20
+                                          or n1 % int(hop)):
         raise RangeError(f"hop = {hop!r} must be an integer in [1, 20] that divides the top "
                          f"bin's window N_1 = {n1}", key="dft_hop")
-    if hop > 1 and identification != "selective":
-        raise RangeError("hop > 1 is a setting of the selective rule", key="dft_hop")
     if not (math.isfinite(first_deferral) and 0.0 <= first_deferral <= MAX_DEFERRAL):
         raise RangeError(f"first-window deferral = {first_deferral!r} must lie in [0, "
                          f"{MAX_DEFERRAL}]", key="dft_first_deferral")
