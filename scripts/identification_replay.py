@@ -155,8 +155,9 @@ KEYS = ("rid", "rod", "det", "n_steps", "t_fault_s", "t_detec_s", "f_hz", "id_st
 
 
 class Rule(NamedTuple):
-    """A variant of the selective rule (module docstring); the defaults are the shipped
-    ``configs/fdd.toml`` values."""
+    """A variant of the selective rule (module docstring); the defaults are the rule on
+    restart windows that ``configs/fdd.toml`` shipped before 2026-12-25 (no rod veto, no
+    staggered windows), :data:`SHIPPED` is the shipped one."""
 
     dominance: float = 1.0
     dominance_confirmed: float = 0.4
@@ -187,8 +188,11 @@ class Rule(NamedTuple):
     # the bin below (0: none; :func:`replay_overlapping`)
 
 
-#: The shipped rule.
-SHIPPED = Rule()
+#: The rule on restart windows (``dft_hop = 1``, no rod veto), shipped until 2026-12-25.
+RESTART = Rule()
+#: The shipped rule (``configs/fdd.toml``): staggered windows every N/4, the first-window
+#: deferral 0.25 and the rod veto k = 0.25 without the misfit floor.
+SHIPPED = Rule(hop=4, gate="veto", veto_abs=0.0, first_deferral=0.25)
 
 
 def record(batch, plant, fdd) -> dict:
@@ -292,13 +296,16 @@ def _below(x: np.ndarray, h: int, ell: int, n: int, q_win: int, grid: DftGrid) -
     return out
 
 
-def replay(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int = 256,
+def replay(tr: dict, grid: DftGrid, rule: Rule = RESTART, chunk: int = 256,
            first_grid: DftGrid | None = None):
     """Identification step and bin of every run under ``rule`` (module docstring).
 
     ``grid`` carries the rule's gate lag (``rule.gate_divisor``: :func:`rule_grid`).
     Returns ``(id_step, id_bin)``, arrays (B,) of int64, -1 where nothing is identified
-    within the run."""
+    within the run.  A rule with ``hop > 1`` or a ``first_deferral`` goes to
+    :func:`replay_overlapping`."""
+    if rule.hop > 1 or rule.first_deferral > 0:
+        return replay_overlapping(tr, grid, rule)
     nbins = len(grid.freq_hz)
     thr2 = grid.threshold_mm ** 2
     det, n_steps = tr["det"], tr["n_steps"]
@@ -686,6 +693,7 @@ def rule_grid(fdd, rule: Rule) -> DftGrid:
 def variants(select=(0.05, 0.5, 1.0)) -> dict:
     """The rules the replay compares, by name (the shipped one first; module docstring)."""
     rules = {"shipped rule": SHIPPED,
+             "restart windows (shipped before 2026-12-25)": RESTART,
              "rod veto k = 0.25, misfit floor 0.005": Rule(gate="veto"),
              "rod veto k = 0.25, no misfit floor": Rule(gate="veto", veto_abs=0.0),
              "rod veto k = 1, no misfit floor": Rule(gate="veto", veto_k=1.0, veto_abs=0.0),
@@ -694,8 +702,6 @@ def variants(select=(0.05, 0.5, 1.0)) -> dict:
              "windows every N/4": Rule(hop=4),
              "every N/2, rod veto, first deferral 0.15": Rule(
                  hop=2, gate="veto", veto_abs=0.0, first_deferral=0.15),
-             "every N/4, rod veto, first deferral 0.25": Rule(
-                 hop=4, gate="veto", veto_abs=0.0, first_deferral=0.25),
              "dominance on r_id alone": Rule(signal="r"),
              "gate on r_id or y": Rule(gate="residual_or_rod"),
              "gate on r_id or y, first windows": Rule(gate="residual_or_rod_first"),
@@ -737,8 +743,8 @@ def summary(tr: dict, grid: DftGrid, id_step: np.ndarray, id_bin: np.ndarray) ->
 
 
 def windows(path: Path, n_windows: int = 8) -> None:
-    """Print the tests of the shipped rule at each window end of one scenario (module
-    docstring, ``--scenario``)."""
+    """Print the tests of the scenario's rule at each window end of one scenario (module
+    docstring, ``--scenario``): with ``dft_hop`` = d the windows end every N/d samples."""
     import dataclasses
 
     from clearance.simulation.scenario import ScenarioBatch, load_scenario
@@ -764,31 +770,43 @@ def windows(path: Path, n_windows: int = 8) -> None:
               f"{th:.3f}")
     det = int(round(res.t_detect_s[0] / ts))
     h = int(5 * grid.lag.max()) + 1
-    sig = {k: np.concatenate([np.zeros(h), np.asarray(v, float)[0, det:]])
+    sig = {k: np.concatenate([np.zeros(h), np.asarray(v, float)[0, det:]])[None, :]
            for k, v in (("r", res.residuals_id), ("y", res.rod_measured))}
-    span = sig["r"].size - h
+    span = sig["r"].shape[1] - h
+    hop = int(grid.hop)
     thr2 = grid.threshold_mm ** 2
+    cs = {k: _sums(v[:, h:]) for k, v in sig.items()}
+    cw = {(k, m): _phasor_sums(v[:, h:], 2.0 * np.pi * grid.freq_hz[m] * ts)
+          for k, v in sig.items() for m in range(len(grid.freq_hz))}
     for ell in range(len(grid.freq_hz)):
         n, lag = int(grid.n_samples[ell]), int(grid.lag[ell])
-        q_win = min(span // n, n_windows)
-        if q_win == 0:
+        if span < n:
             continue
+        q_win = min((span - n) // (n // hop) + 1, n_windows)
+        a = np.arange(q_win) * (n // hop)
+        e = a + n - 1
         w = 2.0 * np.pi * grid.freq_hz[ell] * ts
-        own, below = {}, {}
-        for k, v in sig.items():
-            z = _window_dft(v[h:h + q_win * n].reshape(1, q_win, n), w)[0]
-            own[k] = (z.real ** 2 + z.imag ** 2) / (n / 2) ** 2
-            below[k] = _below(v[None, :], h, ell, n, q_win, grid)[0]
-            if k == "r":
-                amp = (z.real ** 2 + z.imag ** 2) / thr2[ell]
-        pp, qq, _ = _gate_sums(np.cumsum(sig["r"])[None, :], h, q_win, n, lag)
-        pp, qq = pp[0], qq[0]
+        own = {k: _window_power(cw[k, ell], cs[k], a, e, w)[0] / (n / 2) ** 2 for k in sig}
+        below = {k: np.zeros(q_win) for k in sig}
+        for m in range(ell + 1, len(grid.freq_hz)):
+            nm = int(grid.n_samples[m])
+            hm = nm // hop
+            kk = np.where(e + 1 < nm, e + 1, nm - hm + (e + 1) % hm)
+            use = ~((e + 1 >= nm) & ((e + 1) % hm == 0))
+            if use.any():
+                wm = 2.0 * np.pi * grid.freq_hz[m] * ts
+                for k in sig:
+                    v = _window_power(cw[k, m], cs[k], (e - kk + 1)[use], e[use], wm)[0]
+                    below[k][use] = np.maximum(below[k][use], v / (kk[use] / 2.0) ** 2)
+        pp, qq, _, _ = (t[0, e + 1] - t[0, a]
+                        for t in _gate_term_sums(np.cumsum(sig["r"], axis=1), h, span, lag))
         f_gate = np.arccos(np.clip(pp / np.maximum(qq, 1e-300) / 2.0, -1.0, 1.0)) / (
             2.0 * np.pi * lag * ts)
+        amp = own["r"] * (n / 2) ** 2 / thr2[ell]
         print(f"bin {ell}: {grid.freq_hz[ell]:g} Hz [{grid.lower_hz[ell]:g}, "
-              f"{grid.upper_hz[ell]:g}], N = {n}")
+              f"{grid.upper_hz[ell]:g}], N = {n}, a window every {n // hop} samples")
         for q in range(q_win):
-            print(f"  window {q} ends {(det + (q + 1) * n - 1) * ts:6.2f} s: amplitude "
+            print(f"  window {q} ends {(det + e[q]) * ts:6.2f} s: amplitude "
                   f"{amp[q]:6.3f}  gate {f_gate[q]:7.4f} Hz  dominance r_id {own['r'][q]:.3f}"
                   f" / {below['r'][q]:.3f}  y {own['y'][q]:.3f} / {below['y'][q]:.3f}")
 

@@ -27,7 +27,10 @@ replay_mod = load_script("identification_replay")
 @pytest.fixture(scope="module")
 def runs():
     plant = load_plant()
-    fdd = load_fdd()._replace(threshold=0.71)
+    # the rule on restart windows that Rule() describes (shipped before 2026-12-25; the
+    # staggered windows of the shipped file are tests/fdd/test_dft_hop.py's)
+    fdd = load_fdd()._replace(threshold=0.71, dft_hop=1, dft_first_deferral=0.0,
+                              dft_rod_veto=0.0)
     out = {}
     for kind, seed in (("solid", 5), ("liquid", 6)):
         batch = replay_mod._batch(kind, 40, seed, 1.0)
@@ -40,7 +43,7 @@ def runs():
 @pytest.mark.parametrize("kind", ["solid", "liquid"])
 def test_replay_names_the_kernels_bin_at_the_kernels_step(runs, kind):
     traces, grid = runs
-    for rule, key in ((replay_mod.Rule(), "shipped"),
+    for rule, key in ((replay_mod.RESTART, "shipped"),
                       (replay_mod.Rule(0.0, 0.0), "off")):
         tr = traces[kind, key]
         step, b = replay_mod.replay(tr, grid, rule)

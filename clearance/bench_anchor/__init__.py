@@ -157,6 +157,9 @@ def run_open_loop(lib: ctypes.CDLL, batch, plant, fdd, threads: int | None = Non
         kf.threshold, *(_ptr(a) for a in keep))
     if kf.sliding:
         raise ValueError("the anchor implements the restart window only")
+    # the C source's table rows (its enums) must be the kernel's
+    if (K.T_THR2, K.T_LAG, K.T_GATE_QMIN, K.T_HOP, K.T_OFFSET) != (0, 2, 7, 19, 22):
+        raise ValueError("open_loop.c's DFT table rows differ from kernel.DFT_TABLE_ROWS")
     blk = lib.anchor_block_size()
     nblk = (B + blk - 1) // blk
 

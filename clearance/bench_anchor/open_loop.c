@@ -6,7 +6,8 @@
  * Dryden filter, the stick of the manoeuvre, the rod command, the OFC, the explicit-midpoint
  * sub-steps of eq. (2), the sensor draw, the LPV gain of eq. (3), the residual generator
  * (eq. 10/11), the Narendra evaluation (eq. 13), the decision (eq. 14) and the recursive DFT
- * bank (eq. 18-20, restart windows, paper or selective rule) of the scenarios where it runs.
+ * bank (eq. 18-20, restart windows, paper or selective rule; the staggered columns of dft_hop
+ * start at their offsets, a column names its bin) of the scenarios where it runs.
  * Each phase is a loop over a block of ANCHOR_BLOCK scenarios that the C compiler vectorises;
  * the DFT bank is a masked pass over the block, bin by bin.
  *
@@ -49,6 +50,8 @@ enum { S_X0, S_V0, S_QBAR, S_ALPHA_T0, S_MAN_START, S_P1, S_P2, S_P3, S_F_AMP, S
        NSC };
 enum { I_MAN_KIND, I_F_KIND, I_N_F, I_WIN, I_N_STEPS, NSI };
 enum { T_THR2, T_SELECTIVE, T_LAG, T_GATE_LO, T_GATE_HI, T_CY_RE, T_CY_IM, T_GATE_QMIN };
+/* rows of the staggered windows (dft_hop): windows per N, and each column's start offset */
+enum { T_HOP = 19, T_OFFSET = 22 };
 
 static inline uint64_t mix64(uint64_t z)
 {
@@ -193,7 +196,7 @@ static void run_block(const anchor_args *a, int64_t i0, int nb)
         LANES {
             yre[m][j] = yim[m][j] = sim[m][j] = 0.0;
             sre[m][j] = 1.0;
-            cnt[m][j] = 0;
+            cnt[m][j] = -(int64_t)a->tab[T_OFFSET * M + m]; /* a staggered column starts later */
             aux[0][m][j] = aux[1][m][j] = aux[2][m][j] = aux[3][m][j] = 0.0;
         }
     int n_live = nb;
@@ -299,6 +302,7 @@ static void run_block(const anchor_args *a, int64_t i0, int nb)
         /* the DFT bank: a masked pass over the block, bin by bin (eq. 18, 20) */
         double c0[BLK], best[BLK];
         int64_t bestm[BLK];
+        const int64_t hop = a->selective ? (int64_t)a->tab[T_HOP * M] : 1;
         LANES {
             int64_t ns = nseen[j];
             double cp = ns > 0 ? buf[j * nmax + (ns - 1) % nmax] : 0.0;
@@ -314,6 +318,7 @@ static void run_block(const anchor_args *a, int64_t i0, int nb)
                 const double rr = r[j];
                 double yr = yre[m][j], yi = yim[m][j], sr = sre[m][j], sg = sim[m][j];
                 int64_t c = cnt[m][j];
+                if (c < 0) { cnt[m][j] = c + 1; continue; } /* before its first window */
                 int restart = c >= N;
                 if (restart) { yr = yi = sg = 0.0; sr = 1.0; c = 0; }
                 yr += rr * sr;
@@ -366,7 +371,7 @@ static void run_block(const anchor_args *a, int64_t i0, int nb)
             if (bestm[j] >= 0) {
                 active[j] = 0;
                 idst[j] = m1;
-                idbin[j] = bestm[j];
+                idbin[j] = bestm[j] / hop; /* the bin of the column */
             }
         }
     }

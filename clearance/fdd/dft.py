@@ -253,7 +253,11 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    and every frequency-error worst case (solid 0.5 and 1.5 Hz, both bands) named in its bin;
    the liquid 0.5 Hz case that the veto made late on restart windows (1.140) 0.740.
    ``tests/fdd/test_dft_hop.py`` checks the kernel and the numpy bank against
-   :func:`replay_overlapping` on closed-loop runs and sinusoids over every bin.
+   :func:`replay_overlapping` (``scripts/identification_replay.py``) on closed-loop runs, and
+   that stationary sinusoids of 1.5, 3 and 10 A_id at 12 phases, at 2 %, 50 % and 98 % of every
+   bin, are named in their bin (or across an edge within its 2 %) never later than on restart
+   windows alone: the guarantees below, measured on restart windows, hold for the staggered
+   ones on those sinusoids.
 
 Measured with both on fresh closed-loop runs of the cruise band (10 000 per kind, A in
 [1, 1.2] A_req(f), J_th 0.71: ``python scripts/solid_identification_study.py --kind liquid

@@ -52,13 +52,22 @@ class ScalarDftBank:
     "residual_or_rod"``).  ``rod_veto``: the rod veto factor k (``dft_rod_veto``): a candidate
     whose gate recomputed on the stored rod positions fails, with ``1 - rho_y^2 < k (1 -
     rho_r^2)``, ``rho^2 = P^2/(Q S)``, and ``1 - rho_y^2 < rod_veto_misfit``, is dropped.
+    ``hop`` (``dft_hop``, selective rule): a bin judges the window of its last N samples
+    whenever ``k >= N`` samples have been seen and ``(k - N)`` is a multiple of ``N / hop``
+    (no columns here: the window is taken from the stored samples); the dominance test reads
+    each lower bin's longest window still partial, and the edge deferral and
+    ``first_deferral`` (a window whose gate has fewer than N terms) wait for a step where the
+    bin below judges a window too.
     """
 
     def __init__(self, freq_hz, n_samples, threshold_mm, min_count, ts_s, window,
                  selective=False, lower_hz=(), upper_hz=(), gate_qmin=(), lag=(),
                  dominance=0.0, dominance_confirmed=0.0, neighbour_gate=False, deferral=0.0,
-                 dominance_rod=False, rod_veto=0.0, rod_veto_misfit=1.0):
+                 dominance_rod=False, rod_veto=0.0, rod_veto_misfit=1.0, hop=1,
+                 first_deferral=0.0):
         self.w = [cmath.exp(-2j * math.pi * f * ts_s) for f in freq_hz]
+        self.hop = int(hop) if selective else 1
+        self.first_deferral = float(first_deferral)
         self.selective = bool(selective)
         self.dominance = float(dominance)
         self.dominance_confirmed = float(dominance_confirmed)
@@ -86,6 +95,8 @@ class ScalarDftBank:
         # the edge deferral: P/Q at delta above the bin's lower edge
         self.defer = [2.0 * math.cos(2.0 * math.pi * float(v) * (1.0 + self.deferral) * L * ts_s)
                       for v, L in zip(lower_hz, self.lag)]
+        self.defer1 = [2.0 * math.cos(2.0 * math.pi * float(v) * (1.0 + self.first_deferral) * L
+                                      * ts_s) for v, L in zip(lower_hz, self.lag)]
         self.n = [int(v) for v in n_samples]
         self.thr = [float(v) for v in threshold_mm]
         self.min_count = [int(v) for v in min_count]
@@ -120,12 +131,21 @@ class ScalarDftBank:
         cand = [0.0] * len(self.n)  # selective rule: this step's candidates
         above = [False] * len(self.n)  # ... and whether the gate's frequency is above upper_m
         near = [False] * len(self.n)  # ... or less than delta above lower_m
+        few = [False] * len(self.n)  # ... or a gate of fewer than N terms, near lower_m
+        # a window of bin m ends now, and the length of its longest partial window (0: none)
+        k_seen = len(self.history)
+        ends, partial = [], []
+        for m in range(len(self.n)):
+            N, H = self.n[m], self.n[m] // self.hop
+            e = k_seen >= N and (k_seen - N) % H == 0
+            ends.append(e)
+            partial.append(0 if e else k_seen if k_seen < N else N - H + k_seen % H)
         for m in range(len(self.n)):
             c = counts[m]
             if self.selective:
                 ratio = 0.0
                 N = self.n[m]
-                if c >= N:
+                if ends[m]:
                     seg = self.history[-N:]
                     mean = sum(seg) / N
                     y = sum((v - mean) * self.w[m] ** k for k, v in enumerate(seg))
@@ -163,13 +183,15 @@ class ScalarDftBank:
                                 ratio = 0.0
                     above[m] = P < self.edge[m] * Q
                     near[m] = P >= self.defer[m] * Q
+                    few[m] = self.first_deferral > 0.0 and nk < N and P >= self.defer1[m] * Q
                     if self.dominance > 0.0:
                         # confirmed (passed in one of the bin's earlier windows): the test
                         # with lambda_c (0: none)
                         prev = self.passed[m]
                         self.passed[m] = prev or ratio > 1.0
                         lam = self.dominance_confirmed if prev else self.dominance
-                        if ratio > 1.0 and lam > 0.0 and not self._dominant(m, y, counts, lam):
+                        if ratio > 1.0 and lam > 0.0 and not self._dominant(m, y, partial,
+                                                                            lam):
                             ratio = 0.0
                 cand[m] = ratio
                 continue
@@ -177,10 +199,11 @@ class ScalarDftBank:
             if c >= self.min_count[m] and ratio > 1.0 and ratio > best:
                 best, best_m = ratio, m
         if self.selective:
-            if self.deferral > 0.0:
+            if self.deferral > 0.0 or self.first_deferral > 0.0:
                 # next to its lower edge a bin waits for a window end of the bin below
                 for m in range(len(self.n) - 1):
-                    if cand[m] > 1.0 and near[m] and counts[m + 1] < self.n[m + 1]:
+                    wait = (self.deferral > 0.0 and near[m]) or few[m]
+                    if cand[m] > 1.0 and wait and not ends[m + 1]:
                         cand[m] = 0.0
             if self.neighbour_gate:
                 # two neighbours passing: the lower one's gate says which side of the edge
@@ -199,13 +222,13 @@ class ScalarDftBank:
         mean = sum(seg) / K
         return abs(sum((v - mean) * self.w[m] ** k for k, v in enumerate(seg))) / (0.5 * K)
 
-    def _dominant(self, m: int, y: complex, counts: list[int], lam: float) -> bool:
+    def _dominant(self, m: int, y: complex, partial: list[int], lam: float) -> bool:
         """Lower-bin dominance, recomputed from the stored partial windows of the bins below
-        m: ``|Y'_m|/(N_m/2) >= lam |Y'_K|/(K/2)`` for each of them with ``K < N``; with
-        ``dominance_rod`` it also passes where that holds on the rod positions."""
+        m: ``|Y'_m|/(N_m/2) >= lam |Y'_K|/(K/2)`` for each of them with a partial window of K
+        samples (``partial``; 0: none, a window of that bin ends now); with ``dominance_rod``
+        it also passes where that holds on the rod positions."""
         own = abs(y) / (0.5 * self.n[m])
-        lower = [(m2, counts[m2]) for m2 in range(m + 1, len(self.n))
-                 if counts[m2] < self.n[m2]]
+        lower = [(m2, partial[m2]) for m2 in range(m + 1, len(self.n)) if partial[m2] > 0]
         ref = max((self._rho(self.history, m2, K) for m2, K in lower), default=0.0)
         if not own < lam * ref * (1.0 - 1e-12):
             return True
@@ -274,7 +297,8 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
     bank = ScalarDftBank(g.freq_hz, g.n_samples, g.threshold_mm, g.min_count, ts, fdd.window,
                          g.selective, g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance,
                          g.dominance_confirmed, g.neighbour_gate, g.deferral,
-                         g.dominance_rod, g.rod_veto, g.rod_veto_misfit)
+                         g.dominance_rod, g.rod_veto, g.rod_veto_misfit, g.hop,
+                         g.first_deferral)
     r = rid = xi = 0.0
     alarm, started, active = False, False, False
     t_det = id_step = id_bin = div_step = -1

@@ -32,6 +32,14 @@ HOP = dict(dft_hop=4, dft_rod_veto=0.25, dft_first_deferral=0.25)
 RULE = replay_mod.Rule(hop=4, gate="veto", veto_abs=0.0, first_deferral=0.25)
 
 
+def test_the_shipped_rule_is_the_one_tested_here():
+    """The shipped FDD file's staggered-window settings are those tested below, and the
+    replay's ``SHIPPED`` rule is :data:`RULE`."""
+    p = load_fdd()
+    assert {k: getattr(p, k) for k in HOP} == HOP and p.dft_rod_veto_misfit == 1.0
+    assert replay_mod.SHIPPED == RULE
+
+
 @pytest.fixture(scope="module")
 def closed_loop():
     plant = load_plant()
@@ -133,7 +141,7 @@ def test_bad_keys_name_the_key(tmp_path, edit, key):
 
 
 def test_hop_needs_the_selective_rule(tmp_path):
-    text = fdd_to_toml(load_fdd(None)._replace(dft_hop=2))
+    text = fdd_to_toml(load_fdd(None)._replace(dft_hop=2, dft_rod_veto=0.0))
     text = text.replace('identification = "selective"', 'identification = "paper"')
     f = tmp_path / "fdd.toml"
     f.write_text(text)

@@ -15,7 +15,7 @@ import pytest
 from clearance._jit import jitted
 from clearance.fdd.params import load_fdd
 from clearance.simulation.engine import step_counts
-from clearance.simulation.kernel import DFT_AUX_ROWS, _dft_update
+from clearance.simulation.kernel import DFT_AUX_ROWS, T_OFFSET, _dft_update
 from clearance.simulation.plant import load_plant
 from clearance.simulation.scenario import ScenarioBatch
 from clearance.tuning import library as LB
@@ -109,6 +109,8 @@ def _former_identify_loop(residuals, rods, keys, n_steps, w_re, w_im, wn_re, wn_
         s_re = np.ones((1, M))
         s_im = np.zeros((1, M))
         cnt = np.zeros((1, M), np.int64)
+        for m in range(M):  # the staggered columns start later (dft_hop)
+            cnt[0, m] = -int(tab[T_OFFSET, m])
         n_seen = np.zeros(1, np.int64)
         buf = np.zeros((1, 2 * nmax if tab[1, 0] > 0.5 else (nmax if sliding else 1)))
         aux = np.zeros((1, DFT_AUX_ROWS, M))
@@ -130,7 +132,7 @@ prange = range  # the former loops ran their prange in parallel; serial here (sa
 def _former_evaluation(lib: ResidualLibrary, X, fdd, monkeypatch, **kw):
     """evaluate_tunings with its three compiled passes replaced by the former dense ones
     on ``lib.dense()`` (the zero-padded array the library used to hold)."""
-    from clearance.simulation.kernel_driver import dft_table
+    from clearance.simulation.kernel_driver import bank_arrays
 
     dense = lib.dense()
     stats = jitted(_former_stats_loop)
@@ -148,10 +150,8 @@ def _former_evaluation(lib: ResidualLibrary, X, fdd, monkeypatch, **kw):
         rods = np.zeros_like(dense)  # the rod positions the dominance test reads, dense
         for l, o in enumerate(rod_offsets):
             rods[l, :lib.n_steps[l] + 1] = values[o:o + lib.n_steps[l] + 1]
-        return ident(dense, rods, keys, np.asarray(n_steps, np.int64), np.asarray(g.w_re, float),
-                     np.asarray(g.w_im, float), np.asarray(g.wn_re, float),
-                     np.asarray(g.wn_im, float), np.asarray(g.n_samples, np.int64),
-                     dft_table(g), np.asarray(g.min_count, np.int64), window == "sliding")
+        return ident(dense, rods, keys, np.asarray(n_steps, np.int64), *bank_arrays(g),
+                     window == "sliding")
 
     with monkeypatch.context() as m:
         m.setattr(LB, "_stats", f_stats)
