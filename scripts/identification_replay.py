@@ -296,6 +296,30 @@ def _below(x: np.ndarray, h: int, ell: int, n: int, q_win: int, grid: DftGrid) -
     return out
 
 
+def _name_first(cands: dict, rows: np.ndarray, det: np.ndarray, id_step: np.ndarray,
+                id_bin: np.ndarray) -> None:
+    """Per run of ``rows``, the earliest passing window end over the bins of ``cands`` (bin ->
+    (passes (B', Q), ratio (B', Q), window ends (Q,), ...)), ties to the larger ratio, then to
+    the higher bin; written into ``id_step`` (the alarm step ``det`` plus the end) and
+    ``id_bin``."""
+    big = np.iinfo(np.int64).max
+    best_e = np.full(rows.size, big)
+    best_bin = np.full(rows.size, -1)
+    best_ratio = np.zeros(rows.size)
+    for ell, (ok, ratio, end, *_) in cands.items():
+        first = np.where(ok.any(axis=1), ok.argmax(axis=1), -1)
+        has = first >= 0
+        e = np.where(has, end[np.maximum(first, 0)], big)
+        rat = np.where(has, ratio[np.arange(rows.size), np.maximum(first, 0)], 0.0)
+        better = has & ((e < best_e) | ((e == best_e) & (rat > best_ratio)))
+        best_e = np.where(better, e, best_e)
+        best_bin = np.where(better, ell, best_bin)
+        best_ratio = np.where(better, rat, best_ratio)
+    found = best_bin >= 0
+    id_step[rows[found]] = det[rows[found]] + best_e[found]
+    id_bin[rows[found]] = best_bin[found]
+
+
 def replay(tr: dict, grid: DftGrid, rule: Rule = RESTART, chunk: int = 256,
            first_grid: DftGrid | None = None):
     """Identification step and bin of every run under ``rule`` (module docstring).
@@ -477,21 +501,7 @@ def replay(tr: dict, grid: DftGrid, rule: Rule = RESTART, chunk: int = 256,
                     above = np.where(up, cands[ell][4][:, qa], above)
                 cands[ell][0][:, qa] &= ~(both & ~above)
                 cands[ell + 1][0][:, q] &= ~(both & above)
-        best_e = np.full(rows.size, np.iinfo(np.int64).max)
-        best_bin = np.full(rows.size, -1)
-        best_ratio = np.zeros(rows.size)
-        for ell, (ok, ratio, end, *_) in cands.items():
-            first = np.where(ok.any(axis=1), ok.argmax(axis=1), -1)
-            has = first >= 0
-            e = np.where(has, end[np.maximum(first, 0)], np.iinfo(np.int64).max)
-            rat = np.where(has, ratio[np.arange(rows.size), np.maximum(first, 0)], 0.0)
-            better = has & ((e < best_e) | ((e == best_e) & (rat > best_ratio)))
-            best_e = np.where(better, e, best_e)
-            best_bin = np.where(better, ell, best_bin)
-            best_ratio = np.where(better, rat, best_ratio)
-        found = best_bin >= 0
-        id_step[rows[found]] = det[rows[found]] + best_e[found]
-        id_bin[rows[found]] = best_bin[found]
+        _name_first(cands, rows, det, id_step, id_bin)
     return id_step, id_bin
 
 
@@ -580,7 +590,6 @@ def replay_overlapping(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int
     id_step = np.full(n_runs, -1, np.int64)
     id_bin = np.full(n_runs, -1, np.int64)
     veto_on = rule.gate == "veto"
-    big = np.iinfo(np.int64).max
     for c0 in range(0, n_runs, chunk):
         rows = np.arange(c0, min(n_runs, c0 + chunk))
         rows = rows[det[rows] >= 0]
@@ -667,21 +676,7 @@ def replay_overlapping(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int
             above = cands[ell + 1][3][:, j]
             cands[ell][0][:, i] &= ~(both & ~above)
             cands[ell + 1][0][:, j] &= ~(both & above)
-        best_e = np.full(rows.size, big)
-        best_bin = np.full(rows.size, -1)
-        best_ratio = np.zeros(rows.size)
-        for ell, (ok, ratio, e, _) in cands.items():
-            first = np.where(ok.any(axis=1), ok.argmax(axis=1), -1)
-            has = first >= 0
-            ee = np.where(has, e[np.maximum(first, 0)], big)
-            rat = np.where(has, ratio[np.arange(rows.size), np.maximum(first, 0)], 0.0)
-            better = has & ((ee < best_e) | ((ee == best_e) & (rat > best_ratio)))
-            best_e = np.where(better, ee, best_e)
-            best_bin = np.where(better, ell, best_bin)
-            best_ratio = np.where(better, rat, best_ratio)
-        found = best_bin >= 0
-        id_step[rows[found]] = det[rows[found]] + best_e[found]
-        id_bin[rows[found]] = best_bin[found]
+        _name_first(cands, rows, det, id_step, id_bin)
     return id_step, id_bin
 
 

@@ -1085,6 +1085,13 @@ def dft_bank_update(
     else:
         ratio = (yr * yr + yi * yi) / (grid.threshold_mm * grid.threshold_mm)
         ratio = np.where(cnt >= grid.min_count, ratio, 0.0)
+    return _identify(state, idx, ratio, newly, step_index)
+
+
+def _identify(state: DftBankState, idx: np.ndarray, ratio: np.ndarray, newly: np.ndarray,
+              step_index: int) -> np.ndarray:
+    """Mark the banks ``idx`` with a bin over its threshold (``ratio`` (B', M) > 1) identified
+    at ``step_index`` in the bin of the largest ratio; ``newly`` (B,) marks them too."""
     hit = (ratio > 1.0).any(axis=1)
     if hit.any():
         rows = idx[hit]
@@ -1222,15 +1229,13 @@ def _sliding_window_step(state: DftBankState, idx: np.ndarray, r: np.ndarray, yr
     return np.minimum(n[:, None] + 1, n_win)
 
 
-def _selective_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: np.ndarray,
-                      sr: np.ndarray, si: np.ndarray, cnt: np.ndarray, aux: np.ndarray,
-                      grid: DftGrid) -> np.ndarray:
-    """The selective rule's rho^2 over the squared threshold per bin (B', M), after the
-    update: the mean-removed full-window sum, 0 where the window is partial or the frequency
-    gate (module docstring) fails, and where the lower-bin dominance test fails (with
-    ``grid.dominance`` > 0; a bin that passed in an earlier window is confirmed)."""
-    n_win = grid.n_samples[None, :]
+def _full_windows(yr: np.ndarray, yi: np.ndarray, cnt: np.ndarray, aux: np.ndarray,
+                  grid: DftGrid) -> tuple[np.ndarray, np.ndarray]:
+    """The amplitude and gate tests of the selective rule per bin (or column), (B', M): the
+    mean-removed ``|Y'|^2`` and its ratio to the squared threshold, 0 where the window is
+    partial or the frequency gate fails (module docstring, items 1 and 2)."""
     pp, qq, sm, nt = aux[:, 0], aux[:, 1], aux[:, 2], aux[:, 3]
+    n_win = grid.n_samples[None, :]
     mean = sm / n_win
     pr = yr - mean * grid.cy_re
     pi_ = yi - mean * grid.cy_im
@@ -1238,7 +1243,18 @@ def _selective_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: 
     ratio = p2 / (grid.threshold_mm * grid.threshold_mm)
     gate = ((qq > grid.gate_qmin * nt) & (nt > 0.0) & (pp >= grid.gate_hi * qq)
             & (pp <= grid.gate_lo * qq))
-    ratio = np.where((cnt >= n_win) & gate, ratio, 0.0)
+    return p2, np.where((cnt >= n_win) & gate, ratio, 0.0)
+
+
+def _selective_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: np.ndarray,
+                      sr: np.ndarray, si: np.ndarray, cnt: np.ndarray, aux: np.ndarray,
+                      grid: DftGrid) -> np.ndarray:
+    """The selective rule's rho^2 over the squared threshold per bin (B', M), after the
+    update: the mean-removed full-window sum, 0 where the window is partial or the frequency
+    gate (module docstring) fails, and where the lower-bin dominance test fails (with
+    ``grid.dominance`` > 0; a bin that passed in an earlier window is confirmed)."""
+    pp, qq, sm = aux[:, 0], aux[:, 1], aux[:, 2]
+    p2, ratio = _full_windows(yr, yi, cnt, aux, grid)
     if grid.rod_veto > 0.0:
         ratio = np.where(_rod_veto(aux, grid), 0.0, ratio)
     passed = ratio > 1.0  # only full windows: ratio is 0 elsewhere
@@ -1361,15 +1377,7 @@ def _hop_update(state: DftBankState, r: np.ndarray, rod: np.ndarray | None,
     state.count[idx] = cnt
     state.n_seen[idx] = n + 1
     ratio = _hop_ratios(state, idx, yr, yi, sr, si, cnt, aux, cols, grid)
-    hit = (ratio > 1.0).any(axis=1)
-    if hit.any():
-        rows = idx[hit]
-        state.identified[rows] = True
-        state.active[rows] = False
-        state.id_step[rows] = step_index
-        state.id_bin[rows] = np.argmax(ratio[hit], axis=1)
-        newly[rows] = True
-    return newly
+    return _identify(state, idx, ratio, newly, step_index)
 
 
 def _hop_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: np.ndarray,
@@ -1389,15 +1397,8 @@ def _hop_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: np.nda
     nb = idx.size
     n_win = cols.n_samples[None, :]
     pp, qq, sm, nt = aux[:, 0], aux[:, 1], aux[:, 2], aux[:, 3]
-    mean = sm / n_win
-    pr = yr - mean * cols.cy_re
-    pi_ = yi - mean * cols.cy_im
-    p2 = pr * pr + pi_ * pi_
-    ratio_c = p2 / (cols.threshold_mm * cols.threshold_mm)
-    gate = ((qq > cols.gate_qmin * nt) & (nt > 0.0) & (pp >= cols.gate_hi * qq)
-            & (pp <= cols.gate_lo * qq))
+    p2, ratio_c = _full_windows(yr, yi, cnt, aux, cols)
     full = cnt >= n_win
-    ratio_c = np.where(full & gate, ratio_c, 0.0)
     if cols.rod_veto > 0.0:
         ratio_c = np.where(_rod_veto(aux, cols), 0.0, ratio_c)
     full3 = full.reshape(nb, M, d)

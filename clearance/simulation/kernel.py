@@ -880,6 +880,51 @@ def _selective_ratio(yr, yi, c, pp, qq, sm, nt, n_win, qmin, gate_hi, gate_lo, c
     return ratio
 
 
+def _dominance_factors(dominance, tab):
+    """lambda^2, lambda_c^2 and whether the dominance test reads y too (table rows)."""
+    lamc = tab[T_DOMINANCE_CONFIRMED, 0]
+    return dominance * dominance, lamc * lamc, tab[T_DOMINANCE_ROD, 0] > 0.5
+
+
+def _dominates(j, v, lim, run, run_y, rod, y_re, y_im, n_win, tab, aux):
+    """The dominance test of column v's full window (:func:`_dominant_bin`): its mean-removed
+    rho^2 against ``lim`` times the lower bins' largest partial rho^2 ``run`` on r_id, or, with
+    ``rod``, the same on y against ``run_y``."""
+    mean = aux[j, 2, v] / n_win[v]
+    pr = y_re[j, v] - mean * tab[T_CY_RE, v]
+    pi_ = y_im[j, v] - mean * tab[T_CY_IM, v]
+    hn = 0.5 * n_win[v]
+    own = (pr * pr + pi_ * pi_) / (hn * hn)
+    ok = own >= lim * run
+    if rod:
+        mean = aux[j, 8, v] / n_win[v]
+        pr = aux[j, 6, v] - mean * tab[T_CY_RE, v]
+        pi_ = aux[j, 7, v] - mean * tab[T_CY_IM, v]
+        ok = ok or (pr * pr + pi_ * pi_) / (hn * hn) >= lim * run_y
+    return ok
+
+
+def _partial_content(j, u, c, run, run_y, rod, y_re, y_im, s_re, s_im, tab, aux):
+    """``run`` and ``run_y`` raised to column u's partial window of ``c`` samples (its
+    mean-removed rho^2 with ``C_K = (1 - W^K)/(1 - W)`` from the phasor; of y with ``rod``)."""
+    k = float(c)
+    mean_k = aux[j, 2, u] / max(k, 1.0)
+    om_r = 1.0 - s_re[j, u]
+    om_i = -s_im[j, u]
+    ck_r = om_r * tab[T_INV_RE, u] - om_i * tab[T_INV_IM, u]
+    ck_i = om_r * tab[T_INV_IM, u] + om_i * tab[T_INV_RE, u]
+    qr = y_re[j, u] - mean_k * ck_r
+    qi = y_im[j, u] - mean_k * ck_i
+    half = 0.5 * k
+    run = max(run, (qr * qr + qi * qi) / (half * half))
+    if rod:
+        mean_k = aux[j, 8, u] / max(k, 1.0)
+        qr = aux[j, 6, u] - mean_k * ck_r
+        qi = aux[j, 7, u] - mean_k * ck_i
+        run_y = max(run_y, (qr * qr + qi * qi) / (half * half))
+    return run, run_y
+
+
 def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win, tab, aux):
     """Lower-bin dominance (:func:`clearance.fdd.dft._dominant`), the edge deferral
     (:func:`clearance.fdd.dft._deferred`, rows ``deferral``, ``defer_lo`` of ``tab``) and the
@@ -900,51 +945,21 @@ def _dominant_bin(j, best, best_m, dominance, y_re, y_im, s_re, s_im, cnt, n_win
     argmax.
     """
     M = n_win.shape[0]
-    lam2 = dominance * dominance
-    lamc = tab[T_DOMINANCE_CONFIRMED, 0]
-    lamc2 = lamc * lamc
-    rod = tab[T_DOMINANCE_ROD, 0] > 0.5
+    lam2, lamc2, rod = _dominance_factors(dominance, tab)
     run = 0.0
     run_y = 0.0
     for mm in range(M):
         m = M - 1 - mm
         c = cnt[j, m]
-        sm = aux[j, 2, m]
-        yr = y_re[j, m]
-        yi = y_im[j, m]
         ratio = aux[j, 4, m]
         if ratio > 1.0:
-            mean = sm / n_win[m]
-            pr = yr - mean * tab[T_CY_RE, m]
-            pi_ = yi - mean * tab[T_CY_IM, m]
-            hn = 0.5 * n_win[m]
-            own = (pr * pr + pi_ * pi_) / (hn * hn)
             lim = lamc2 if aux[j, 5, m] > 0.5 else lam2
-            ok = own >= lim * run
-            if rod:
-                mean = aux[j, 8, m] / n_win[m]
-                pr = aux[j, 6, m] - mean * tab[T_CY_RE, m]
-                pi_ = aux[j, 7, m] - mean * tab[T_CY_IM, m]
-                ok = ok or (pr * pr + pi_ * pi_) / (hn * hn) >= lim * run_y
-            if not ok:
+            if not _dominates(j, m, lim, run, run_y, rod, y_re, y_im, n_win, tab, aux):
                 aux[j, 4, m] = 0.0
             aux[j, 5, m] = 1.0
         elif c < n_win[m]:
-            k = float(c)
-            mean_k = sm / max(k, 1.0)
-            om_r = 1.0 - s_re[j, m]
-            om_i = -s_im[j, m]
-            ck_r = om_r * tab[T_INV_RE, m] - om_i * tab[T_INV_IM, m]
-            ck_i = om_r * tab[T_INV_IM, m] + om_i * tab[T_INV_RE, m]
-            qr = yr - mean_k * ck_r
-            qi = yi - mean_k * ck_i
-            half = 0.5 * k
-            run = max(run, (qr * qr + qi * qi) / (half * half))
-            if rod:
-                mean_k = aux[j, 8, m] / max(k, 1.0)
-                qr = aux[j, 6, m] - mean_k * ck_r
-                qi = aux[j, 7, m] - mean_k * ck_i
-                run_y = max(run_y, (qr * qr + qi * qi) / (half * half))
+            run, run_y = _partial_content(j, m, c, run, run_y, rod, y_re, y_im, s_re, s_im,
+                                          tab, aux)
     if tab[T_DEFERRAL, 0] > 0.0:
         for m in range(M - 1):
             if (aux[j, 4, m] > 1.0 and cnt[j, m + 1] < n_win[m + 1]
@@ -988,10 +1003,7 @@ def _dominant_bin_hop(j, dominance, y_re, y_im, s_re, s_im, cnt, n_win, tab, aux
     decision read the candidate column's gate sums.  Row 4 of a bin's first column then
     holds the bin's candidate ratio; returns the identified (ratio, bin)."""
     M = n_win.shape[0] // hop
-    lam2 = dominance * dominance
-    lamc = tab[T_DOMINANCE_CONFIRMED, 0]
-    lamc2 = lamc * lamc
-    rod = tab[T_DOMINANCE_ROD, 0] > 0.5
+    lam2, lamc2, rod = _dominance_factors(dominance, tab)
     run = 0.0
     run_y = 0.0
     # candidates first (before any row 4 of a first column is overwritten)
@@ -1003,20 +1015,9 @@ def _dominant_bin_hop(j, dominance, y_re, y_im, s_re, s_im, cnt, n_win, tab, aux
         v = _ending_column(j, m, hop, cnt, n_win)
         ratio = aux[j, 4, m * hop]
         if ratio > 1.0 and dominance > 0.0:
-            mean = aux[j, 2, v] / n_win[v]
-            pr = y_re[j, v] - mean * tab[T_CY_RE, v]
-            pi_ = y_im[j, v] - mean * tab[T_CY_IM, v]
-            hn = 0.5 * n_win[v]
-            own = (pr * pr + pi_ * pi_) / (hn * hn)
             first = m * hop
             lim = lamc2 if aux[j, 5, first] > 0.5 else lam2
-            ok = own >= lim * run
-            if rod:
-                mean = aux[j, 8, v] / n_win[v]
-                pr = aux[j, 6, v] - mean * tab[T_CY_RE, v]
-                pi_ = aux[j, 7, v] - mean * tab[T_CY_IM, v]
-                ok = ok or (pr * pr + pi_ * pi_) / (hn * hn) >= lim * run_y
-            if not ok:
+            if not _dominates(j, v, lim, run, run_y, rod, y_re, y_im, n_win, tab, aux):
                 aux[j, 4, first] = 0.0
             aux[j, 5, first] = 1.0
         elif v < 0:
@@ -1029,21 +1030,8 @@ def _dominant_bin_hop(j, dominance, y_re, y_im, s_re, s_im, cnt, n_win, tab, aux
                     kmax = c
                     lp = u
             if lp >= 0:
-                k = float(kmax)
-                mean_k = aux[j, 2, lp] / max(k, 1.0)
-                om_r = 1.0 - s_re[j, lp]
-                om_i = -s_im[j, lp]
-                ck_r = om_r * tab[T_INV_RE, lp] - om_i * tab[T_INV_IM, lp]
-                ck_i = om_r * tab[T_INV_IM, lp] + om_i * tab[T_INV_RE, lp]
-                qr = y_re[j, lp] - mean_k * ck_r
-                qi = y_im[j, lp] - mean_k * ck_i
-                half = 0.5 * k
-                run = max(run, (qr * qr + qi * qi) / (half * half))
-                if rod:
-                    mean_k = aux[j, 8, lp] / max(k, 1.0)
-                    qr = aux[j, 6, lp] - mean_k * ck_r
-                    qi = aux[j, 7, lp] - mean_k * ck_i
-                    run_y = max(run_y, (qr * qr + qi * qi) / (half * half))
+                run, run_y = _partial_content(j, lp, kmax, run, run_y, rod, y_re, y_im, s_re,
+                                              s_im, tab, aux)
     deferral = tab[T_DEFERRAL, 0]
     first_deferral = tab[T_FIRST_DEFERRAL, 0]
     if deferral > 0.0 or first_deferral > 0.0:
