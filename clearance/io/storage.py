@@ -316,6 +316,18 @@ def _read_attr(value: Any) -> Any:
     return value
 
 
+def _is_text(value: Any) -> bool:
+    """False for a str (or list of str) holding bytes that were not UTF-8 (h5py hands them
+    over as surrogates: a corrupt file); True for anything else."""
+    try:
+        for v in value if isinstance(value, list) else (value,):
+            if isinstance(v, str):
+                v.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
 def _check_numeric_dtype(dt: np.dtype, what: str) -> None:
     if dt.fields is not None:
         for name, (sub, *_rest) in dt.fields.items():
@@ -669,7 +681,7 @@ class ResultsFile:
                 val = ds.asstr()[()]
                 return val if isinstance(val, str) else np.asarray(val, dtype=object).tolist()
             return ds[()]
-        except OSError as exc:
+        except (OSError, UnicodeDecodeError) as exc:
             raise self._err(f"cannot read {p} (corrupt file?): {_first_line(exc)}") from None
 
     @_reading
@@ -698,7 +710,15 @@ class ResultsFile:
             obj = f[p]
         except KeyError:
             raise self._err(f"no group or dataset {p}") from None
-        return {k: _read_attr(v) for k, v in obj.attrs.items() if k not in SCHEMA_ATTRS}
+        out = {}
+        for k, v in obj.attrs.items():
+            if k in SCHEMA_ATTRS:
+                continue
+            out[k] = _read_attr(v)
+            if not _is_text(out[k]):
+                raise self._err(f"attribute {k!r} of {p} is not valid UTF-8 text (corrupt "
+                                "file?)")
+        return out
 
     @_reading
     def list(self, group_path: str = "/") -> list[str]:

@@ -104,10 +104,18 @@ def _libhdf5_hangs(path: Path, timeout_s: float = 15.0) -> bool:
     HDF5 global heap (where h5py keeps string attributes) send libhdf5's heap decoder into a
     loop that never returns to Python, so no reader can turn it into an error; measured on
     one offset of this test's file (``stages/J_f/de.r2`` ``attribute_units``).  Such a
-    corruption is counted apart, never read by the CLI here."""
+    corruption is counted apart, never read by the CLI here.  The walk runs with its address
+    space capped at 2 GiB: another inverted length field made libhdf5 allocate 4.2 GB for one
+    attribute (``.ci/run`` of 2026-12-25, commit 0c45b92); capped, that allocation fails and
+    the walk goes on."""
+    import resource
+
+    def cap() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (2 << 30, 2 << 30))
+
     try:
         subprocess.run([sys.executable, "-c", _RAW_WALK, str(path)], capture_output=True,
-                       timeout=timeout_s)
+                       timeout=timeout_s, preexec_fn=cap)
     except subprocess.TimeoutExpired:
         return True
     return False

@@ -138,6 +138,24 @@ def test_random_bytes_file(tmp_path) -> None:
         open_results(tmp_path / "missing.h5")
 
 
+def test_text_that_is_not_utf8_is_an_error(tmp_path) -> None:
+    """A string attribute or dataset whose bytes are not UTF-8 (h5py hands them over as
+    surrogates, which no writer of a report or scenario can encode) is a one-line
+    StorageError naming the file and the attribute, not text passed on."""
+    path = tmp_path / "bad.h5"
+    _write_example(path)
+    with h5py.File(path, "r+") as f:
+        f["coefficients/fit"].attrs.create("name", b"x\xffy", dtype=h5py.string_dtype("utf-8"))
+        del f["config/plant"]
+        f["config"].create_dataset("plant", data=b"a\xfeb", dtype=h5py.string_dtype("utf-8"))
+    with open_results(path) as rf:
+        with pytest.raises(StorageError, match=r"bad\.h5.*attribute 'name' of "
+                                               r"/coefficients/fit is not valid UTF-8"):
+            rf.read_attrs("coefficients/fit")
+        with pytest.raises(StorageError, match=r"bad\.h5.*cannot read /config/plant"):
+            rf.read_array("config", "plant")
+        assert rf.read_array("config", "names") == ["a", "bé", "c"]  # valid text still reads
+
 def test_foreign_hdf5_file(tmp_path) -> None:
     path = tmp_path / "foreign.h5"
     with h5py.File(path, "w") as f:
