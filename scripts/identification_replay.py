@@ -103,6 +103,11 @@ Variants (:class:`Rule`):
   on 2026-12-25 on the four recordings: d = 4 with the veto (k = 0.25, no misfit floor) and
   delta_1 = 0.25 names every run in its bin within theta_det 0.942, the restart windows 0.97 %
   of the solid runs of seed 71 in a wrong bin;
+- ``first_clear`` = kappa (``dft_first_clear``; item 9 of ``clearance/fdd/dft.py``): the
+  first-window deferral does not hold a candidate whose window dominates every lower bin's
+  partial window by kappa on r_id or y; measured on the four recordings with A_id = 0.7 mm:
+  kappa = 1.5 names every run in its bin within theta_det 0.863 (solid, seed 71; 0.928
+  without it);
 - ``signal = "select"``: per bin and window, the frequency gate and the dominance test read
   the measured rod position y instead of r_id when y's lower-bin content (the largest
   normalised magnitude of the lower bins' partial windows, as in the dominance test) is below
@@ -186,13 +191,16 @@ class Rule(NamedTuple):
     first_deferral: float = 0.0  # in a window whose gate has fewer than N terms, a bin whose
     # gate reads less than this far above its lower edge waits for a window end shared with
     # the bin below (0: none; :func:`replay_overlapping`)
+    first_clear: float = 0.0  # ... unless its window dominates every lower bin's partial
+    # window by this factor on r_id or y (0: never; ``dft_first_clear``)
 
 
 #: The rule on restart windows (``dft_hop = 1``, no rod veto), shipped until 2026-12-25.
 RESTART = Rule()
 #: The shipped rule (``configs/fdd.toml``): staggered windows every N/4, the first-window
-#: deferral 0.25 and the rod veto k = 0.25 without the misfit floor.
-SHIPPED = Rule(hop=4, gate="veto", veto_abs=0.0, first_deferral=0.25)
+#: deferral 0.25 with the clear-dominance exemption 1.5 (since 2026-12-25) and the rod veto
+#: k = 0.25 without the misfit floor.
+SHIPPED = Rule(hop=4, gate="veto", veto_abs=0.0, first_deferral=0.25, first_clear=1.5)
 
 
 def record(batch, plant, fdd) -> dict:
@@ -662,6 +670,9 @@ def replay_overlapping(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int
                     ok &= ~((pp >= 2.0 * np.cos(wl * (1.0 + rule.deferral)) * qq) & ~shared)
                 if rule.first_deferral > 0.0:
                     near = pp >= 2.0 * np.cos(wl * (1.0 + rule.first_deferral)) * qq
+                    if rule.first_clear > 0.0 and rule.dominance > 0.0:
+                        k2 = rule.first_clear ** 2
+                        near &= ~((own["r"] >= k2 * below["r"]) | (own["y"] >= k2 * below["y"]))
                     ok &= ~(near & (nt < n) & ~shared)
             cands[ell] = (ok, ratio, e, pp < grid.edge_hi[ell] * qq)
         before = {ell: c[0].copy() for ell, c in cands.items()}
@@ -689,6 +700,8 @@ def variants(select=(0.05, 0.5, 1.0)) -> dict:
     """The rules the replay compares, by name (the shipped one first; module docstring)."""
     rules = {"shipped rule": SHIPPED,
              "restart windows (shipped before 2026-12-25)": RESTART,
+             "first deferral without the exemption (shipped before)": SHIPPED._replace(
+                 first_clear=0.0),
              "rod veto k = 0.25, misfit floor 0.005": Rule(gate="veto"),
              "rod veto k = 0.25, no misfit floor": Rule(gate="veto", veto_abs=0.0),
              "rod veto k = 1, no misfit floor": Rule(gate="veto", veto_k=1.0, veto_abs=0.0),

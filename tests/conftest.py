@@ -34,6 +34,9 @@ def fdd():
 
 
 ROOT = Path(__file__).resolve().parents[1]
+#: The residual amplitude [mm] the campaigns' requirement curve A_req(f) is stated with
+#: (campaigns/cruise-clearance.toml, [faults.a_req]): fixed, not the design's A_id.
+A_REF_MM = 0.8
 QUICK = ROOT / "campaigns" / "quick.toml"
 GOLDEN = ROOT / "tests" / "golden" / "table1_quick.json"
 CRUISE = ROOT / "campaigns" / "cruise-clearance.toml"

@@ -258,6 +258,32 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    bin, are named in their bin (or across an edge within its 2 %) never later than on restart
    windows alone: the guarantees below, measured on restart windows, hold for the staggered
    ones on those sinusoids.
+9. **Clear-dominance exemption** (``dft_first_clear`` = kappa, with delta_1 > 0): a candidate
+   whose full window's mean-removed magnitude ``|Y'|/(N/2)`` is at least kappa times every
+   lower bin's partial one (the dominance test's magnitudes, on r_id or, with
+   ``dominance_rod``, on y) is not held by the first-window deferral of item 8.  Why: the
+   deferral waits for the bin below's first full window, up to N_{l+1} = 2 N_l samples after
+   the alarm, more than three periods of an OFC some 25 % above the edge once the alarm took
+   a quarter of them.  The cruise clearance's solid band worst case with A_id = 0.7 mm
+   (3.145 Hz, 1.51 mm, alarmed 0.25 s after its onset) passed the 3.75 Hz bin's amplitude
+   test 5.3-fold in its first full window with the gate reading 3.02 Hz, waited 0.4 s and was
+   named 1.04 s after the onset (theta_det 1.090).  In its first three full windows the
+   candidate's magnitude is 1.42, 0.90 and 1.38 times the lower bins' partial ones on r_id
+   and 1.31, 1.42 and 3.30 on y, so with kappa = 1.5 it is named at the third, 0.84 s after
+   the onset (theta_det 0.881; ``tests/fdd/test_dft_first_clear.py``).  An OFC below the edge, whose
+   first windows' gate reads it above the edge, leaks into the lower bin's partial window at
+   more than into the candidate's, so the exemption does not reach it (mean-removed
+   magnitudes per unit amplitude, mean over 24 phases, of the 40-sample windows at 3.75 and
+   1.875 Hz: a 2.3 Hz tone 0.56 and 0.94, a 2.5 Hz tone 0.64 and 0.91, a 3.145 Hz tone 0.87 and
+   0.68; a numpy sum over the samples).  Replayed on the recordings of item 7 with A_id = 0.7 mm
+   (``scripts/identification_replay.py``, ``Rule(first_clear=...)``; wrong bin / theta_det >
+   1 / worst / median, kappa = 0 -> 1.5): solid seed 71 0 / 0 / 0.928 / 0.612 -> 0 / 0 /
+   0.863 / 0.592, seed 81 0 / 0 / 0.899 / 0.596 -> 0 / 0 / 0.846 / 0.577, liquid seed 72
+   0 / 0 / 0.942 / 0.626 -> 0 / 0 / 0.860 / 0.596, seed 82 0 / 0 / 0.922 / 0.598 -> 0 / 0 /
+   0.829 / 0.573; kappa = 2 on r_id or y 0 wrong, worst 0.866 (seed 71), on r_id alone 0.905.
+   Also measured and not shipped: delta_1 = 0.2 or 0.15 without the exemption (seed 71: 2 and
+   3 of 3000 runs in a wrong bin), and delta_1 shrinking linearly with the gate's terms (3 of
+   3000 wrong).
 
 Measured with both on fresh closed-loop runs of the cruise band (10 000 per kind, A in
 [1, 1.2] A_req(f), J_th 0.71: ``python scripts/solid_identification_study.py --kind liquid
@@ -385,6 +411,8 @@ IDENTIFICATION_RULES = ("selective", "paper")
 #: Selective rule: the largest edge deferral delta (``dft_edge_deferral``), relative to the bin's
 #: lower edge; beyond a quarter of the bin the deferral would reach its centre.
 MAX_DEFERRAL = 0.25
+#: Selective rule: the largest clear-dominance factor (``dft_first_clear``, item 9).
+MAX_FIRST_CLEAR = 10.0
 #: Selective rule: how two neighbouring bins that pass at the same step are told apart
 #: (``dft_neighbour_rule``): ``"ratio"`` (the larger ``|Y'|/J_th,freq`` wins, as any other
 #: bins) or ``"gate"`` (the lower bin's frequency gate decides on which side of the shared
@@ -464,6 +492,11 @@ class DftGrid(NamedTuple):
         Selective rule: the first-window deferral delta_1 (``dft_first_deferral``; 0: none).
     defer1_lo : ndarray, shape (M,)
         Selective rule: ``2 cos(2 pi lower_l (1 + delta_1) L_l Ts)`` (as ``defer_lo``).
+    first_clear : float
+        Selective rule: the clear-dominance factor kappa of item 9 (``dft_first_clear``; 0:
+        none): a candidate whose mean-removed window magnitude is at least kappa times every
+        lower bin's partial one (on r_id, or on y with ``dominance_rod``) is not held by the
+        first-window deferral.
     """
 
     freq_hz: np.ndarray
@@ -499,6 +532,7 @@ class DftGrid(NamedTuple):
     hop: int = 1
     first_deferral: float = 0.0
     defer1_lo: np.ndarray | None = None
+    first_clear: float = 0.0
 
 
 def check_grid_inputs(
@@ -569,7 +603,8 @@ def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float
                        neighbour_rule: str = "ratio", deferral: float = 0.0,
                        dominance_signal: str = "residual", rod_veto: float = 0.0,
                        rod_veto_misfit: float = 1.0, hop: int = 1,
-                       first_deferral: float = 0.0, n1: int = 1) -> None:
+                       first_deferral: float = 0.0, n1: int = 1,
+                       first_clear: float = 0.0) -> None:
     """Refuse an identification rule's inputs out of range (:func:`dft_grid`'s ``min_fill``,
     ``identification``, ``gate_divisor``, ``dominance``, ``dominance_confirmed``,
     ``neighbour_rule``, ``deferral``, ``dominance_signal``), in that order."""
@@ -612,6 +647,9 @@ def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float
     if not (math.isfinite(first_deferral) and 0.0 <= first_deferral <= MAX_DEFERRAL):
         raise RangeError(f"first-window deferral = {first_deferral!r} must lie in [0, "
                          f"{MAX_DEFERRAL}]", key="dft_first_deferral")
+    if not (math.isfinite(first_clear) and 0.0 <= first_clear <= MAX_FIRST_CLEAR):
+        raise RangeError(f"first-window clear-dominance factor = {first_clear!r} must lie in "
+                         f"[0, {MAX_FIRST_CLEAR}]", key="dft_first_clear")
 
 
 def _grid_bins(n1: int, m: int, ts_s: float) -> tuple[np.ndarray, ...]:
@@ -667,6 +705,7 @@ def dft_grid(
     rod_veto_misfit: float = 1.0,
     hop: int = 1,
     first_deferral: float = 0.0,
+    first_clear: float = 0.0,
 ) -> DftGrid:
     """Frequency grid of eq. (19) covering [f_min, f_max] (see the module docstring).
 
@@ -723,6 +762,10 @@ def dft_grid(
     first_deferral
         Selective rule: the first-window deferral in [0, :data:`MAX_DEFERRAL`] (item 8); 0
         (default) defers nothing.
+    first_clear
+        Selective rule: the clear-dominance factor in [0, :data:`MAX_FIRST_CLEAR`] that
+        exempts a candidate from the first-window deferral (item 9); 0 (default) exempts
+        nothing.  Acts only with ``first_deferral > 0`` and ``dominance > 0``.
 
     Returns
     -------
@@ -732,11 +775,11 @@ def dft_grid(
     n1, m = check_grid_inputs(f_min_hz, f_max_hz, ts_s, a_id_mm, j_n, strict=strict)
     _check_rule_inputs(min_fill, identification, gate_divisor, dominance, dominance_confirmed,
                        neighbour_rule, deferral, dominance_signal, rod_veto, rod_veto_misfit,
-                       hop, first_deferral, n1)
+                       hop, first_deferral, n1, first_clear)
     return _grid(n1, m, ts_s, a_id_mm, j_n, min_fill, identification == "selective",
                  gate_divisor, dominance, dominance_confirmed, neighbour_rule == "gate",
                  deferral, dominance_signal == "residual_or_rod", rod_veto, rod_veto_misfit,
-                 int(hop), first_deferral)
+                 int(hop), first_deferral, first_clear)
 
 
 def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: float,
@@ -744,7 +787,7 @@ def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: fl
           dominance_confirmed: float, neighbour_gate: bool = False,
           deferral: float = 0.0, dominance_rod: bool = False,
           rod_veto: float = 0.0, rod_veto_misfit: float = 1.0, hop: int = 1,
-          first_deferral: float = 0.0) -> DftGrid:
+          first_deferral: float = 0.0, first_clear: float = 0.0) -> DftGrid:
     """The :class:`DftGrid` of checked inputs (:func:`dft_grid`)."""
     n, lower, upper, freq, w, wn = _grid_bins(n1, m, ts_s)
     lag = np.maximum(1, np.round(n / gate_divisor)).astype(np.int64)
@@ -787,6 +830,8 @@ def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: fl
         hop=int(hop) if selective else 1,
         first_deferral=float(first_deferral) if selective else 0.0,
         defer1_lo=2.0 * np.cos(2.0 * np.pi * lower * (1.0 + first_deferral) * lag * ts_s),
+        first_clear=(float(first_clear) if selective and first_deferral > 0.0
+                     and dominance > 0.0 else 0.0),
     )
 
 
@@ -848,6 +893,7 @@ def dft_grid_from_params(p: Any, *, strict: bool = False) -> DftGrid:
         rod_veto_misfit=getattr(p, "dft_rod_veto_misfit", 1.0),
         hop=getattr(p, "dft_hop", 1),
         first_deferral=getattr(p, "dft_first_deferral", 0.0),
+        first_clear=getattr(p, "dft_first_clear", 0.0),
     )
 
 
@@ -1412,6 +1458,7 @@ def _hop_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: np.nda
     ratio = np.where(ends, at(ratio_c), 0.0)
     ppc, qqc, ntc = at(pp), at(qq), at(nt)
     passed = ratio > 1.0
+    clear = None  # item 9: candidates the first-window deferral does not hold
     if grid.dominance > 0.0 and passed.any():
         first = state.aux[idx, 4][:, ::d] > 0.5
         # each lower bin's longest partial window (none where one of its windows ends now)
@@ -1440,13 +1487,19 @@ def _hop_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: np.nda
         hn = 0.5 * grid.n_samples[None, :]
         lam2 = np.where(first, grid.dominance_confirmed * grid.dominance_confirmed,
                         grid.dominance * grid.dominance)
-        ok = at(p2) / (hn * hn) >= lam2 * content(yr, yi, sm)
+        own_r, below_r = at(p2) / (hn * hn), content(yr, yi, sm)
+        ok = own_r >= lam2 * below_r
+        k2 = grid.first_clear * grid.first_clear
+        clear = own_r >= k2 * below_r if k2 > 0.0 else None
         if grid.dominance_rod:
             gr, gi, gs = aux[:, 5], aux[:, 6], aux[:, 7]
             mean_y = at(gs) / grid.n_samples[None, :]
             qr_ = at(gr) - mean_y * grid.cy_re
             qi_ = at(gi) - mean_y * grid.cy_im
-            ok |= (qr_ * qr_ + qi_ * qi_) / (hn * hn) >= lam2 * content(gr, gi, gs)
+            own_y, below_y = (qr_ * qr_ + qi_ * qi_) / (hn * hn), content(gr, gi, gs)
+            ok |= own_y >= lam2 * below_y
+            if clear is not None:
+                clear |= own_y >= k2 * below_y
         flags = state.aux[idx, 4]
         flags[:, ::d] = (passed | first).astype(float)
         state.aux[idx, 4] = flags
@@ -1457,8 +1510,11 @@ def _hop_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: np.nda
         if grid.deferral > 0.0:
             wait |= cand & (ppc[:, :-1] >= grid.defer_lo[None, :-1] * qqc[:, :-1])
         if grid.first_deferral > 0.0:
-            wait |= cand & (ntc[:, :-1] < grid.n_samples[None, :-1]) & (
+            few = cand & (ntc[:, :-1] < grid.n_samples[None, :-1]) & (
                 ppc[:, :-1] >= grid.defer1_lo[None, :-1] * qqc[:, :-1])
+            if clear is not None:
+                few &= ~clear[:, :-1]
+            wait |= few
         wait &= ~ends[:, 1:]
         if wait.any():
             ratio = ratio.copy()

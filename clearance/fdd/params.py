@@ -126,6 +126,12 @@ class FddParams(NamedTuple):
         after the alarm), a bin whose gate puts the frequency less than this far above its
         lower edge waits for a window end it shares with the bin below, in [0, 0.25]; 0
         (default for files without the key) defers nothing.  See :mod:`clearance.fdd.dft`.
+    dft_first_clear
+        Selective rule only: a candidate whose full window dominates every lower bin's
+        partial window by this factor (mean-removed magnitude, on r_id or, with the rod
+        signal, on y) does not wait for the first-window deferral, in [0, 10]; 0 (default
+        for files without the key) exempts nothing.  Needs ``dft_first_deferral > 0`` and
+        ``dft_dominance > 0``.  See :mod:`clearance.fdd.dft`, item 9.
     """
 
     a_per_s: float
@@ -153,6 +159,7 @@ class FddParams(NamedTuple):
     dft_rod_veto_misfit: float = 1.0
     dft_hop: int = 1
     dft_first_deferral: float = 0.0
+    dft_first_clear: float = 0.0
 
     BOUNDS = {  # class attributes read by build_record (not fields)
         "a_per_s": (1e-3, 1e4),
@@ -176,6 +183,7 @@ class FddParams(NamedTuple):
         "dft_rod_veto_misfit": (1e-6, 1.0),
         "dft_hop": (1, 20),
         "dft_first_deferral": (0.0, MAX_DEFERRAL),
+        "dft_first_clear": (0.0, 10.0),
     }
     INTEGERS = frozenset({"dft_hop"})
     CHOICES = {"window": WINDOW_POLICIES, "identification": IDENTIFICATION_RULES,
@@ -207,6 +215,11 @@ def _check_cross(p: FddParams, source: str | None, prefix: str) -> None:
         raise ConfigError(f"{key} = {getattr(p, key)!r} is a setting of the selective rule; "
                           f"expected identification = \"selective\" or the key's default",
                           source=source, key=f"{prefix}{key}")
+    if p.dft_first_clear > 0.0 and not (p.dft_first_deferral > 0.0 and p.dft_dominance > 0.0):
+        raise ConfigError(f"dft_first_clear = {p.dft_first_clear!r} exempts candidates from the "
+                          "first-window deferral by the dominance test's magnitudes; expected "
+                          "0 here or dft_first_deferral > 0 and dft_dominance > 0",
+                          source=source, key=f"{prefix}dft_first_clear")
     if p.threshold <= 0.0:
         raise ConfigError(f"threshold = {p.threshold!r}: with J_th <= 0 every run alarms "
                           "(theta >= 0 always); expected J_th > 0", source=source,

@@ -87,12 +87,13 @@ REC_CHANNELS = ("stick", "u_mm", "u_eff_mm", "x_mm", "y_mm", "fault_mm", "r_mm",
 DFT_TABLE_ROWS = ("thr2", "selective", "lag", "gate_lo", "gate_hi", "cy_re", "cy_im",
                   "gate_qmin", "dominance", "inv_re", "inv_im", "dominance_confirmed",
                   "neighbour", "edge_hi", "deferral", "defer_lo", "dominance_rod", "rod_veto",
-                  "rod_veto_misfit", "hop", "first_deferral", "defer1_lo", "offset")
+                  "rod_veto_misfit", "hop", "first_deferral", "defer1_lo", "offset",
+                  "first_clear")
 (T_THR2, T_SELECTIVE, T_LAG, T_GATE_LO, T_GATE_HI, T_CY_RE, T_CY_IM,
  T_GATE_QMIN, T_DOMINANCE, T_INV_RE, T_INV_IM, T_DOMINANCE_CONFIRMED,
  T_NEIGHBOUR, T_EDGE_HI, T_DEFERRAL, T_DEFER_LO, T_DOMINANCE_ROD,
  T_ROD_VETO, T_ROD_VETO_MISFIT, T_HOP, T_FIRST_DEFERRAL, T_DEFER1_LO,
- T_OFFSET) = range(len(DFT_TABLE_ROWS))
+ T_OFFSET, T_FIRST_CLEAR) = range(len(DFT_TABLE_ROWS))
 #: Rows of the selective rule's per-bin state ``aux`` of :func:`_dft_update`: the gate sums P
 #: and Q, the window sum of r, the number of gate terms, this step's candidate ratio (a scratch
 #: row of the dominance test), whether one of the bin's full windows passed (the
@@ -1000,10 +1001,15 @@ def _dominant_bin_hop(j, dominance, y_re, y_im, s_re, s_im, cnt, n_win, tab, aux
     is its candidate (its ratio in row 4), the dominance test reads each lower bin's longest
     partial window (none where one of its windows ends now), the confirmation flag is row 5
     of a bin's first column, and the edge and first-window deferrals and the neighbour
-    decision read the candidate column's gate sums.  Row 4 of a bin's first column then
-    holds the bin's candidate ratio; returns the identified (ratio, bin)."""
+    decision read the candidate column's gate sums; a candidate that passes the dominance
+    test with the factor ``dft_first_clear`` (row T_FIRST_CLEAR, item 9 of
+    :mod:`clearance.fdd.dft`) is not held by the first-window deferral.  Row 4 of a bin's
+    first column then holds the bin's candidate ratio; returns the identified (ratio, bin)."""
     M = n_win.shape[0] // hop
     lam2, lamc2, rod = _dominance_factors(dominance, tab)
+    clear_f = tab[T_FIRST_CLEAR, 0]
+    clear2 = clear_f * clear_f
+    clear_bits = 0  # bit m: bin m's candidate dominates clearly (item 9)
     run = 0.0
     run_y = 0.0
     # candidates first (before any row 4 of a first column is overwritten)
@@ -1019,6 +1025,9 @@ def _dominant_bin_hop(j, dominance, y_re, y_im, s_re, s_im, cnt, n_win, tab, aux
             lim = lamc2 if aux[j, 5, first] > 0.5 else lam2
             if not _dominates(j, v, lim, run, run_y, rod, y_re, y_im, n_win, tab, aux):
                 aux[j, 4, first] = 0.0
+            elif clear2 > 0.0 and _dominates(j, v, clear2, run, run_y, rod, y_re, y_im, n_win,
+                                             tab, aux):
+                clear_bits |= 1 << m
             aux[j, 5, first] = 1.0
         elif v < 0:
             lp = -1
@@ -1042,7 +1051,7 @@ def _dominant_bin_hop(j, dominance, y_re, y_im, s_re, s_im, cnt, n_win, tab, aux
                 qq = aux[j, 1, v]
                 wait = deferral > 0.0 and pp >= tab[T_DEFER_LO, v] * qq
                 if (first_deferral > 0.0 and aux[j, 3, v] < n_win[v]
-                        and pp >= tab[T_DEFER1_LO, v] * qq):
+                        and pp >= tab[T_DEFER1_LO, v] * qq and not (clear_bits >> m) & 1):
                     wait = True
                 if wait:
                     aux[j, 4, m * hop] = 0.0

@@ -57,15 +57,17 @@ class ScalarDftBank:
     (no columns here: the window is taken from the stored samples); the dominance test reads
     each lower bin's longest window still partial, and the edge deferral and
     ``first_deferral`` (a window whose gate has fewer than N terms) wait for a step where the
-    bin below judges a window too.
+    bin below judges a window too.  ``first_clear`` (``dft_first_clear``): a candidate that
+    passes the dominance test with this factor is not held by ``first_deferral``.
     """
 
     def __init__(self, freq_hz, n_samples, threshold_mm, min_count, ts_s, window,
                  selective=False, lower_hz=(), upper_hz=(), gate_qmin=(), lag=(),
                  dominance=0.0, dominance_confirmed=0.0, neighbour_gate=False, deferral=0.0,
                  dominance_rod=False, rod_veto=0.0, rod_veto_misfit=1.0, hop=1,
-                 first_deferral=0.0):
+                 first_deferral=0.0, first_clear=0.0):
         self.w = [cmath.exp(-2j * math.pi * f * ts_s) for f in freq_hz]
+        self.first_clear = float(first_clear)
         self.hop = int(hop) if selective else 1
         self.first_deferral = float(first_deferral)
         self.selective = bool(selective)
@@ -193,6 +195,9 @@ class ScalarDftBank:
                         if ratio > 1.0 and lam > 0.0 and not self._dominant(m, y, partial,
                                                                             lam):
                             ratio = 0.0
+                        if (few[m] and ratio > 1.0 and self.first_clear > 0.0
+                                and self._dominant(m, y, partial, self.first_clear)):
+                            few[m] = False  # item 9: it dominates clearly
                 cand[m] = ratio
                 continue
             ratio = abs(self.Y[m]) ** 2 / self.thr[m] ** 2
@@ -298,7 +303,7 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
                          g.selective, g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance,
                          g.dominance_confirmed, g.neighbour_gate, g.deferral,
                          g.dominance_rod, g.rod_veto, g.rod_veto_misfit, g.hop,
-                         g.first_deferral)
+                         g.first_deferral, getattr(g, "first_clear", 0.0))
     r = rid = xi = 0.0
     alarm, started, active = False, False, False
     t_det = id_step = id_bin = div_step = -1

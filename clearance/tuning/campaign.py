@@ -19,7 +19,11 @@ A tuning campaign file is a clearance campaign file (:mod:`clearance.campaign`: 
    J_f ≤ J_d.  Every ``grow_every`` generations, worst-case searches (``grow_search``, the
    clearance machinery, recorded) for ``grow_designs`` designs of the current front add
    their ``grow_points`` worst points per criterion (× noise seeds) to the library, and the
-   population is re-evaluated on it.
+   population is re-evaluated on it.  Optionally (``[tuning.variables]``,
+   docs/tuning-variables.md) the DFT identification's own parameters (A_id, the selective
+   rule's factors) are further search variables, replayed on the library with each
+   candidate's own bank; then a design whose replay names a ϑ_det scenario wrongly is
+   infeasible, and the objective ``frequency_error`` is available.
 3. **Choice** (:func:`clearance.tuning.nsga.choose`): among the front designs with a
    positive gap and ϑ_det ≤ ``theta_max``, the largest normalised gap; if none meets
    ``theta_max``, the same with the requirement ϑ_det ≤ 1; if none meets that, the largest
@@ -59,13 +63,18 @@ Results file layout (the campaign results file of :mod:`clearance.campaign`, roo
     resume; without it a resumed run re-simulates a stored part (bit for bit the same
     residuals).
 ``/tuning/iterations/<it>``
-    ``generations`` (every individual of every generation: X, F, G, J_f, J_d, ...),
-    ``front_X``, ``front_F``, ``front_tunings``, attrs (chosen design, rule, predictions,
+    ``generations`` (every individual of every generation: X, F, G, J_f, J_d, ...; with
+    tuned DFT variables also ``variables``, ``wrong_bins``, ``frequency_error``, X and G
+    wider), ``front_X``, ``front_F``, ``front_tunings`` (and ``front_variables`` with tuned
+    variables), attrs (chosen design, rule, predictions,
     verification verdict, failed criteria); ``grow/<gen>/<k>/<criterion>`` the growth
     searches (stages as in a clearance); ``verification`` a clearance sub-tree
     (``stages/<criterion>/<stage>``, ``results``) of the chosen design.
-``/tuning/front_X``, ``/tuning/front_F``
-    the final front; ``/tuning/paper/verification`` the paper design's clearance.
+``/tuning/front_X``, ``/tuning/front_F`` (``/tuning/front_variables``)
+    the final front; ``/tuning/paper/verification`` the paper design's clearance.  With
+    tuned variables, ``/tuning`` attrs ``variables`` (names) and ``variable_bounds``, and the
+    designs (``chosen_json``, ``summary_json``) a ``variables`` object; a file without them
+    has none of these (and reads as before).
 
 A killed run resumes with ``--resume``: the search is replayed (each stored generation is
 checked point by point), recorded stages continue from their rows, complete ones are skipped.

@@ -5,7 +5,11 @@ the evaluation parameters.  A library holds the residual histories of a set of s
 (a space-filling sample plus the worst cases found so far); the evaluation signal θ, the
 decision and the DFT identification of any tuning are recomputed from it exactly as the
 simulator computes them (same recursions, same order of operations), vectorised over the
-library and looped over the tunings of a population.
+library and looped over the tunings of a population.  The DFT identification's own parameters
+(:data:`BANK_VARIABLES`: A_id and the selective rule's factors) act on the bank only, so a
+tuning may carry its own (``evaluate_tunings(variables=...)``, docs/tuning-variables.md): the
+bank is replayed with each tuning's grid, and the bin it names is checked against the OFC
+frequency (``wrong_bins``, ``frequency_error``).
 
 Two residuals per faulty scenario: the DFT bank of the simulator is fed the identification
 residual r_id (r without the saturation gate, :func:`clearance.fdd.residual.residual_step_pair`),
@@ -33,12 +37,12 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 from scipy.signal import lfilter
 
-from clearance.fdd.dft import DftGrid, dft_grid_from_params
+from clearance.fdd.dft import DftGrid, bin_of_frequency, dft_grid_from_params
 from clearance.fdd.evaluation import narendra_constants
 from clearance.fdd.params import FddParams
 from clearance.simulation.engine import prepare, simulate
@@ -54,6 +58,14 @@ MISSED_THETA_DET = 10.0
 #: J_d's runs end one detection window after t_f, too early for the identification, and
 #: ϑ_det's may have turbulence, which eq. (16) excludes).
 ROLE_ANY, ROLE_J_F, ROLE_J_D, ROLE_THETA = 0, 1, 2, 3
+
+#: The :class:`~clearance.fdd.params.FddParams` fields of the DFT identification that a tuning
+#: may vary per candidate (``[tuning.variables]``, docs/tuning-variables.md): they act on the
+#: bank only (its per-bin thresholds A_id (N/2) J_n and the selective rule's factors), never on
+#: θ, the decision or the residual, so the library's residuals hold for every value.  The
+#: detector pole ``a_per_s`` is not among them: it changes r itself.
+BANK_VARIABLES = ("a_id_mm", "dft_first_deferral", "dft_rod_veto", "dft_edge_deferral",
+                  "dft_dominance", "dft_dominance_confirmed", "dft_first_clear")
 
 
 class _Store:
@@ -554,6 +566,13 @@ class TuningEvaluation:
     over the faulty scenarios [s] (inf if an alarm is missed); tdn_worst : (P,) the same
     normalised by t_detec, (t_d − t_f)/t_detec (a missed alarm = MISSED_THETA_DET);
     worst_f, worst_d : (P,) library indices of the worst scenarios.
+    wrong_bins : (P,) ϑ_det scenarios the bank names wrongly: identified in a bin that does
+    not contain the OFC frequency 3/t_detec, or before the onset (a false identification);
+    what the simulator's ``frequency_correct`` calls not correct among the identified runs;
+    frequency_error : (P,) their share of the library's ϑ_det scenarios (0 without any);
+    id_bin : (P, L) the bin each ϑ_det scenario is named in (-1: not identified, or not a
+    ϑ_det scenario) and wrong_bin : (P, L) bool which of them are named wrongly, only when
+    :func:`evaluate_tunings` is asked for them (``bins=True``).
     """
 
     J_f: np.ndarray
@@ -567,6 +586,10 @@ class TuningEvaluation:
     worst_f: np.ndarray
     worst_d: np.ndarray
     tdn_worst: np.ndarray | None = None
+    wrong_bins: np.ndarray | None = None
+    frequency_error: np.ndarray | None = None
+    id_bin: np.ndarray | None = None
+    wrong_bin: np.ndarray | None = None
 
     def row(self, p: int) -> dict:
         """Tuning ``p`` as a dict of plain floats (theta_det as a list)."""
@@ -598,27 +621,61 @@ def _worst_scenario(stat: np.ndarray, mask: np.ndarray, pick: Callable[..., np.n
     return w, stat[np.arange(P), w]
 
 
+def bank_groups(fdd: FddParams, variables: Mapping[str, np.ndarray] | None, P: int,
+                grid: DftGrid | None = None) -> tuple[list[DftGrid], np.ndarray]:
+    """The distinct DFT grids of P candidates and each candidate's group, (grids, (P,) int64).
+
+    ``variables`` maps :data:`BANK_VARIABLES` names to (P,) values (or scalars); each distinct
+    vector of them is one grid, ``dft_grid_from_params(fdd._replace(**values))``, built once.
+    Without ``variables``: the one grid of ``fdd`` (or ``grid``), every candidate in group 0.
+    """
+    if not variables:
+        return [grid or dft_grid_from_params(fdd)], np.zeros(P, np.int64)
+    if grid is not None:
+        raise ValueError("give either grid or variables (each candidate's grid follows from "
+                         "its variables)")
+    names = list(variables)
+    bad = [n for n in names if n not in BANK_VARIABLES]
+    if bad:
+        raise ValueError(f"not a DFT bank variable: {bad} (expected some of {BANK_VARIABLES})")
+    V = np.column_stack([np.broadcast_to(np.asarray(variables[n], float), (P,))
+                         for n in names])
+    uniq, inv = np.unique(V, axis=0, return_inverse=True)
+    grids = [dft_grid_from_params(fdd._replace(**{n: float(u[j]) for j, n in enumerate(names)}))
+             for u in uniq]
+    return grids, np.asarray(inv, np.int64).reshape(-1)
+
+
 def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kappa: float = 0.5,
                      n_cases: int | None = None, grid: DftGrid | None = None,
-                     thresholds: np.ndarray | None = None) -> TuningEvaluation:
+                     thresholds: np.ndarray | None = None,
+                     variables: Mapping[str, np.ndarray] | None = None,
+                     bins: bool = False) -> TuningEvaluation:
     """Evaluate a population of tunings X (P, 3) = (α, β, γ [1/s]) on the library.
 
     The threshold of each tuning follows from its own gap: J_th = J_f + κ(J_d − J_f)
     (docs/design.md §5), unless ``thresholds`` (P,) are given (e.g. the paper's J_th = 0.7); the
     decision (θ ≥ J_th, eq. 14) starts the DFT bank of the faulty scenarios, whose
     identification (replayed on the identification residual r_id where the library holds it,
-    as the simulator feeds its bank) gives ϑ_det (eq. 21).
+    as the simulator feeds its bank) gives ϑ_det (eq. 21) and the bin it names
+    (``wrong_bins``, ``frequency_error``; per scenario ``id_bin`` and ``wrong_bin`` with
+    ``bins``).
+
+    ``variables`` ({name: (P,) values} of :data:`BANK_VARIABLES`, docs/tuning-variables.md):
+    each tuning's own DFT identification parameters, ``fdd._replace(**values)``; they change
+    only the bank (θ, J_f, J_d and the alarms are those of (α, β, γ)).  None: ``fdd``'s (or
+    ``grid``) for every tuning.
 
     Vectorised: one compiled pass over the residuals computes θ of all P tunings at once
     (the recursion of :func:`library_theta`, which is the simulator's), the running maxima
     over the run and over the detection window; a second pass finds the first crossing of
     each faulty scenario; the DFT bank (the kernel's own update) runs once per distinct
-    (scenario, start).  The passes read the ragged residuals in place (no copy of them).
-    Memory besides the library: a few (P, L) arrays.
+    (scenario, start, bank parameters) (:func:`identify_offline`).  The passes read the ragged
+    residuals in place (no copy of them).  Memory besides the library: a few (P, L) arrays.
     """
     X = np.atleast_2d(np.asarray(X, float))
     P = X.shape[0]
-    grid = grid or dft_grid_from_params(fdd)
+    grids, group = bank_groups(fdd, variables, P, grid)
     m_f, m_d, m_t = lib.masks()
     faulty = lib.case >= 0
     C = int(n_cases if n_cases is not None else (lib.case.max() + 1 if faulty.any() else 0))
@@ -639,8 +696,9 @@ def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kap
     if rows.size:
         starts[:, rows] = _first_cross(vals, offs, n_steps, rows, e_g, b_d, al, thr)
     st_t = np.where(m_t[None, :], starts, -1)
-    id_step = identify_offline(vals, lib.identification_offsets(), st_t, n_steps, grid,
-                               fdd.window, lib.rod_input_offsets())
+    id_step, id_bin = identify_offline(vals, lib.identification_offsets(), st_t, n_steps,
+                                       grids, fdd.window, lib.rod_input_offsets(),
+                                       group=group, bins=True)
     theta_det = np.full((P, C), np.nan)
     for c in range(C):
         sel = m_t & (lib.case == c)
@@ -649,6 +707,10 @@ def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kap
         ok = id_step[:, sel] >= 0
         val = (id_step[:, sel] - n_f[sel][None, :]) * lib.ts_s / lib.t_detec_s[sel][None, :]
         theta_det[:, c] = np.where(ok, val, MISSED_THETA_DET).max(axis=1)
+    wrong = named_wrongly(grids[0], id_step, id_bin, lib, m_t)
+    n_t = int(m_t.sum())
+    wrong_bins = wrong.sum(axis=1).astype(np.int64)
+    freq_err = wrong_bins / n_t if n_t else np.zeros(P)
     sel = faulty & (m_d | m_t)
     if sel.any():
         d = (starts[:, sel] - n_f[sel][None, :]) * lib.ts_s
@@ -670,7 +732,32 @@ def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kap
     return TuningEvaluation(
         J_f=jf, J_d=jd, gap=gap, gap_normalized=gn, threshold=thr, theta_det=theta_det,
         theta_det_worst=tw, td_worst=tdw, worst_f=wf, worst_d=wd, tdn_worst=tdn,
+        wrong_bins=wrong_bins, frequency_error=np.asarray(freq_err, float),
+        id_bin=np.where(m_t[None, :], id_bin, -1) if bins else None,
+        wrong_bin=wrong if bins else None,
     )
+
+
+def true_frequency_hz(lib: ResidualLibrary) -> np.ndarray:
+    """(L,) the OFC frequency of each faulty scenario, 3 / t_detec (t_detec is three periods,
+    :func:`clearance.simulation.engine.prepare`), NaN without a fault."""
+    t = np.asarray(lib.t_detec_s, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where((lib.case >= 0) & np.isfinite(t) & (t > 0), 3.0 / t, np.nan)
+
+
+def named_wrongly(grid: DftGrid, id_step: np.ndarray, id_bin: np.ndarray, lib: ResidualLibrary,
+                  mask: np.ndarray) -> np.ndarray:
+    """(P, L) bool: the scenarios ``mask`` that the bank names (``id_step`` >= 0) but not as the
+    simulator's ``frequency_correct`` counts right: before the onset (a false identification)
+    or in a bin that does not contain the true frequency (:func:`true_frequency_hz`; the bins
+    of :func:`clearance.fdd.dft.bin_of_frequency`, edges widened by the gate's margin, as the
+    simulator's ``SimulationResult.true_bins``).  The bins' edges depend on the band and Ts
+    only, the same for every tuning."""
+    lo, hi = bin_of_frequency(grid, true_frequency_hz(lib))
+    right = (id_step >= np.asarray(lib.n_f, np.int64)[None, :]) & (lo >= 0)[None, :] & (
+        (id_bin == lo[None, :]) | (id_bin == hi[None, :]))
+    return (id_step >= 0) & ~right & np.asarray(mask, bool)[None, :]
 
 
 def evaluate_tunings_reference(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *,
@@ -775,8 +862,9 @@ def _first_cross_ragged(values, offsets, n_steps, rows, e_g, b_d, alpha, thr):
 
 
 def identify_offline(values: np.ndarray, offsets: np.ndarray, starts: np.ndarray,
-                     n_steps: np.ndarray, grid: DftGrid, window: str,
-                     rod_offsets: np.ndarray | None = None) -> np.ndarray:
+                     n_steps: np.ndarray, grid: DftGrid | Sequence[DftGrid], window: str,
+                     rod_offsets: np.ndarray | None = None, *,
+                     group: np.ndarray | None = None, bins: bool = False):
     """Identification step of each (tuning, scenario) whose bank starts at ``starts``.
 
     The bank is the kernel's own (:func:`clearance.simulation.kernel._dft_update`, compiled),
@@ -784,36 +872,57 @@ def identify_offline(values: np.ndarray, offsets: np.ndarray, starts: np.ndarray
     ``values[offsets[l] + m]`` (a :class:`ResidualLibrary`'s ragged residuals), its measured
     rod position y_m ``values[rod_offsets[l] + m]`` (:meth:`ResidualLibrary.rod_input_offsets`;
     0 where ``rod_offsets`` is None or -1; read only by the ``residual_or_rod`` dominance test).
+
+    ``grid``: the bank's grid, or a sequence of grids with ``group`` (P,) the index of each
+    tuning's grid (its own DFT parameters, :func:`bank_groups`); the bank's arrays are built
+    once per grid.
+
     Returns
-    (P, L) steps, -1 if not identified (or not started).  Pairs with the same (scenario,
-    start) are computed once (in parallel).
+    -------
+    (P, L) steps, -1 if not identified (or not started); with ``bins`` also (P, L) the bin
+    named (the kernel's return value: a bin of the grid, also with staggered windows, whose
+    columns ``l hop + s`` :func:`~clearance.simulation.kernel._dominant_bin_hop` folds to
+    their bin l), -1 where none.  Pairs with the same (scenario, start, grid) are computed
+    once (in parallel, one compiled call per distinct grid).
     """
     P, L = starts.shape
+    grids = [grid] if isinstance(grid, DftGrid) else list(grid)
     out = np.full((P, L), -1, np.int64)
+    out_bin = np.full((P, L), -1, np.int64)
     pi, li = np.nonzero(starts >= 0)
     if pi.size == 0:
-        return out
+        return (out, out_bin) if bins else out
     st = starts[pi, li].astype(np.int64)
+    gi = (np.zeros(pi.size, np.int64) if group is None
+          else np.asarray(group, np.int64)[pi])
     width = int(np.max(n_steps)) + 2
-    code = li.astype(np.int64) * width + st
+    code = (gi * L + li.astype(np.int64)) * width + st
     uniq, inv = np.unique(code, return_inverse=True)
-    keys = np.column_stack([uniq // width, uniq % width]).astype(np.int64)
+    keys = np.column_stack([(uniq // width) % L, uniq % width]).astype(np.int64)
+    ugrp = uniq // (width * L)
     rod = (np.full(offsets.shape, -1, np.int64) if rod_offsets is None
            else np.asarray(rod_offsets, np.int64))
-    ids = _identify_pairs(values, offsets, rod, keys, n_steps, grid, window)
+    ids = np.full(uniq.size, -1, np.int64)
+    ib = np.full(uniq.size, -1, np.int64)
+    # uniq is sorted by group first: each grid's pairs are one contiguous run
+    edges = np.flatnonzero(np.diff(ugrp)) + 1
+    for a, e in zip(np.concatenate([[0], edges]), np.concatenate([edges, [uniq.size]])):
+        ids[a:e], ib[a:e] = _identify_pairs(values, offsets, rod, keys[a:e], n_steps,
+                                            grids[int(ugrp[a])], window)
     out[pi, li] = ids[inv.reshape(-1)]
-    return out
+    out_bin[pi, li] = ib[inv.reshape(-1)]
+    return (out, out_bin) if bins else out
 
 
 def _identify_pairs(values, offsets, rod_offsets, keys, n_steps, grid, window):
+    """(steps, bins) of the pairs ``keys`` (K, 2) = (scenario, start) on one grid."""
     from clearance._jit import jitted
     from clearance.simulation.kernel_driver import bank_arrays
 
     fn = jitted(_identify_ragged, parallel=True, top=True)
-    g = grid
     return fn(np.asarray(values, np.float64), np.asarray(offsets, np.int64),
-              np.asarray(rod_offsets, np.int64), keys,
-              np.asarray(n_steps, np.int64), *bank_arrays(g), window == "sliding")
+              np.asarray(rod_offsets, np.int64), np.ascontiguousarray(keys, np.int64),
+              np.asarray(n_steps, np.int64), *bank_arrays(grid), window == "sliding")
 
 
 def _identify_ragged(values, offsets, rod_offsets, keys, n_steps, w_re, w_im, wn_re, wn_im,
@@ -824,6 +933,7 @@ def _identify_ragged(values, offsets, rod_offsets, keys, n_steps, w_re, w_im, wn
     for m in range(M):
         nmax = max(nmax, n_win[m])
     out = np.full(K, -1, np.int64)
+    out_bin = np.full(K, -1, np.int64)
     for k in prange(K):
         y_re = np.zeros((1, M))
         y_im = np.zeros((1, M))
@@ -848,8 +958,9 @@ def _identify_ragged(values, offsets, rod_offsets, keys, n_steps, w_re, w_im, wn
                                sliding, aux)
             if best >= 0:
                 out[k] = m1
+                out_bin[k] = best  # the bin (kernel: iout[IO_ID_BIN] = best_m)
                 break
-    return out
+    return out, out_bin
 
 
 prange = range  # the compiled loops get numba.prange (clearance._jit.jitted(parallel=True))

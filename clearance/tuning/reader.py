@@ -180,6 +180,8 @@ def _tuning_summary(rf: Any, t: Mapping[str, Any], its: list[int]) -> dict[str, 
                                 "gamma": d["gamma_per_s"], "J_th": d["threshold"],
                                 "gap_normalized": d["gap_normalized"], "verified": None,
                                 "library": design_prediction(d, list(t.get("case_names", [])))})
+                if "variables" in d:  # tuned DFT variables (files without have none)
+                    summary["variables"] = dict(d["variables"])
                 break
     summary["status"] = t.get("status", "missing")
     return summary
@@ -215,6 +217,11 @@ def format_tuning_summary(info: TuningInspection | Mapping[str, Any]) -> str:
                      f"{f(d.get('iterations'), 'd'):>4} {f(d.get('library_size'), 'd'):>7}")
     lines.append("(J_f, J_d, gap and theta_det: the worse of the library's prediction and the "
                  "fresh verification clearance)")
+    if t.get("variables"):
+        lines.append("tuned DFT variables: " + ", ".join(f"{k} = {f(v)}" for k, v in
+                                                         t["variables"].items())
+                     + (f"; library: {t['wrong_bins']} theta_det scenarios named wrongly"
+                        if t.get("wrong_bins") is not None else ""))
     for h in t.get("history", []):
         lib, ver = h["library"], h["verification"]
         lines.append(f"iteration {h['iteration']}: library J_f {f(lib['J_f'])}, J_d "
@@ -255,6 +262,10 @@ def _tuned_fdd_header(root: Mapping[str, Any], s: Mapping[str, Any], cmd: str) -
         "alpha, beta (Narendra weights, eq. 12), gamma_per_s (forgetting factor [1/s], eq. 13)",
         "and threshold J_th = J_f + kappa (J_d - J_f) (eq. 14), with (alpha, beta) scaled so that",
         f"J_th = {g(s['J_th'])}.  Choice rule: {s.get('rule')}.",
+        *([("Also tuned, the DFT identification ([tuning.variables], docs/tuning-variables.md): "
+            + ", ".join(f"{k} = {g(v)}" for k, v in s["variables"].items())
+            + f"; on the library {s.get('wrong_bins')} theta_det scenarios named wrongly (a "
+            "wrong bin or before the onset).")] if s.get("variables") else []),
         f"Verified by a fresh worst-case clearance: {'yes' if s.get('verified') else 'NO'} "
         f"({s.get('iterations')} iteration(s), library of {s.get('library_size')} scenarios):",
         f"J_f = {g(s.get('J_f'))}, J_d = {g(s.get('J_d'))}, (J_d - J_f)/J_d = "
@@ -265,7 +276,8 @@ def _tuned_fdd_header(root: Mapping[str, Any], s: Mapping[str, Any], cmd: str) -
         f"{g(p.get('J_f'))}, J_d = {g(p.get('J_d'))},",
         f"(J_d - J_f)/J_d = {g(p.get('gap_normalized'), '.4f')}, worst theta_det = "
         f"{g(p.get('theta_det_worst'), '.3f')}." if p else "",
-        "All other parameters are those of the campaign's FDD file (stored in the results file):",
+        ("All other parameters are those of the campaign's FDD file (stored in the results file)"
+         + (" (for a tuned one above, the tuned value):" if s.get("variables") else ":")),
         "a_per_s detector pole a [1/s] (eq. 7; chosen here, trade-off 7 Hz pass-band vs noise",
         "gain a/k0), k0_per_s nominal actuator gain (paper sec. 3: 14), f_min_hz/f_max_hz DFT",
         "band [Hz] (paper sec. 6: [0.15, 10]), a_id_mm smallest residual oscillation amplitude to",
@@ -282,8 +294,9 @@ def export_tuning_fdd(path: str | Path, output: str | Path, *, allow_unverified:
                       command: str | None = None, overwrite: bool = False) -> dict[str, Any]:
     """Write the chosen design of a finished tuning results file as an FDD TOML file
     (``clearance simulate --fdd``, ``[campaign] fdd``): the campaign's FDD parameters with the
-    tuned α, β, γ and J_th.  An unverified design is refused unless ``allow_unverified``; an
-    existing ``output`` unless ``overwrite``."""
+    tuned α, β, γ and J_th (and the tuned DFT variables of ``[tuning.variables]``, if any).
+    An unverified design is refused unless ``allow_unverified``; an existing ``output`` unless
+    ``overwrite``."""
     from clearance.config import check_writable, tomllib, write_text_file
     from clearance.fdd.params import fdd_from_table, fdd_to_toml
 
@@ -313,11 +326,15 @@ def export_tuning_fdd(path: str | Path, output: str | Path, *, allow_unverified:
     except (tomllib.TOMLDecodeError, KeyError, TypeError):
         raise StorageError(f"{path}: the stored FDD configuration is not readable") from None
     fdd = base._replace(alpha=s["alpha"], beta=s["beta"], gamma_per_s=s["gamma"],
-                        threshold=s["J_th"])
+                        threshold=s["J_th"],
+                        **{k: float(v) for k, v in (s.get("variables") or {}).items()})
     cmd = command or f"clearance export-fdd {path} -o {output}"
     header = _tuned_fdd_header(root, s, cmd)
     text = fdd_to_toml(fdd, header=header, cleared=cleared)
     out = write_text_file(output, text, overwrite=overwrite)
-    return {"output": str(out), "alpha": fdd.alpha, "beta": fdd.beta,
-            "gamma_per_s": fdd.gamma_per_s, "threshold": fdd.threshold,
-            "verified": bool(s.get("verified"))}
+    out_d = {"output": str(out), "alpha": fdd.alpha, "beta": fdd.beta,
+             "gamma_per_s": fdd.gamma_per_s, "threshold": fdd.threshold,
+             "verified": bool(s.get("verified"))}
+    if s.get("variables"):
+        out_d["variables"] = {k: getattr(fdd, k) for k in s["variables"]}
+    return out_d

@@ -36,7 +36,14 @@ from clearance.tuning.library import (
     evaluate_tunings,
     needs_id,
 )
-from clearance.tuning.nsga import decode, design, encode, tune
+from clearance.tuning.nsga import (
+    decode,
+    decode_variables,
+    design,
+    encode,
+    tune,
+    with_variables,
+)
 from clearance.tuning.reader import (
     PAPER_VERIFICATION,
     design_prediction,
@@ -85,14 +92,23 @@ def _scenario_table(batch: Any, case: np.ndarray, role: np.ndarray,
     return out
 
 
-def _gen_dtype(n_obj: int, n_cases: int) -> np.dtype:
-    return np.dtype([
-        ("generation", "<i8"), ("library_size", "<i8"), ("x", "<f8", (2,)),
+def _gen_dtype(n_obj: int, n_cases: int, n_variables: int = 0) -> np.dtype:
+    """The rows of a generation; with ``n_variables`` tuned DFT variables, ``x`` holds them
+    after (w, log10 γ), ``variables`` their values as evaluated, ``G`` both constraints and
+    ``wrong_bins``, ``frequency_error`` the library's wrong identifications (files of runs
+    without tuned variables have none of these columns)."""
+    fields = [
+        ("generation", "<i8"), ("library_size", "<i8"), ("x", "<f8", (2 + n_variables,)),
         ("alpha", "<f8"), ("beta", "<f8"), ("gamma_per_s", "<f8"), ("F", "<f8", (n_obj,)),
-        ("G", "<f8"), ("J_f", "<f8"), ("J_d", "<f8"), ("gap_normalized", "<f8"),
+        ("G", "<f8", (2,)) if n_variables else ("G", "<f8"), ("J_f", "<f8"), ("J_d", "<f8"),
+        ("gap_normalized", "<f8"),
         ("threshold", "<f8"), ("theta_det_worst", "<f8"), ("tdn_worst", "<f8"),
         ("theta_det", "<f8", (max(n_cases, 1),)),
-    ])
+    ]
+    if n_variables:
+        fields += [("variables", "<f8", (n_variables,)), ("wrong_bins", "<i8"),
+                   ("frequency_error", "<f8")]
+    return np.dtype(fields)
 
 
 #: Bound on the residuals the kernel records for one simulated chunk of a library part
@@ -391,10 +407,25 @@ class TuningRun:
 
     # ------------------------------------------------------------------ designs
 
-    def fdd_of(self, d: Mapping[str, float]):
+    def fdd_of(self, d: Mapping[str, Any]):
+        """The FDD parameters of design ``d``: the campaign's, with its (α, β, γ, J_th) and
+        its tuned DFT variables (``d["variables"]``, when tuned)."""
         return self.fdd0._replace(alpha=float(d["alpha"]), beta=float(d["beta"]),
                                   gamma_per_s=float(d["gamma_per_s"]),
-                                  threshold=float(d["threshold"]))
+                                  threshold=float(d["threshold"]),
+                                  **{k: float(v) for k, v in d.get("variables", {}).items()})
+
+    def variables_of(self, X: np.ndarray) -> dict[str, np.ndarray] | None:
+        """The tuned DFT variables of search vectors X (:func:`decode_variables`), None when
+        none are tuned (every candidate has the FDD file's)."""
+        if not self.cfg.variables:
+            return None
+        return decode_variables(X, self.cfg.variables)
+
+    def variables_matrix(self, X: np.ndarray) -> np.ndarray:
+        """(n, k) the tuned DFT variables of search vectors X, in the campaign's order."""
+        v = decode_variables(X, self.cfg.variables)
+        return np.column_stack([v[n] for n, _, _ in self.cfg.variables])
 
     def grow(self, it: int, gen: int, designs: list[dict]) -> ResidualLibrary:
         """Worst-case searches for ``designs`` (recorded stages) and their worst points as a
@@ -457,7 +488,8 @@ class TuningRun:
         if a.get("status") != "complete":
             self.say(f"verification of {label}: alpha = {fdd.alpha:.6g}, beta = "
                      f"{fdd.beta:.6g}, gamma = {fdd.gamma_per_s:.6g} 1/s, J_th = "
-                     f"{fdd.threshold:.6g}")
+                     f"{fdd.threshold:.6g}" + _variables_text(
+                         {n: getattr(fdd, n) for n, _, _ in self.cfg.variables}))
             t0 = time.perf_counter()
             sub.write_attrs("/", {"status": "running", "campaign_name": camp.name,
                                   "stages": camp.stage_names(),
@@ -519,13 +551,17 @@ class TuningRun:
         batch, _, _ = self._expand(crit, Xs, ns)
         lib = self.lib
         T = decode(X)
+        var = self.variables_of(X)
         evaluate_tunings(lib, T[:2], self.fdd0, kappa=self.camp.kappa,
-                         n_cases=self.n_cases)  # compile / warm up
+                         n_cases=self.n_cases,
+                         variables=self.variables_of(X[:2]))  # compile / warm up
         t = time.perf_counter()
-        evaluate_tunings(lib, T, self.fdd0, kappa=self.camp.kappa, n_cases=self.n_cases)
+        evaluate_tunings(lib, T, self.fdd0, kappa=self.camp.kappa, n_cases=self.n_cases,
+                         variables=var)
         t_eval = time.perf_counter() - t
         fdd = self.fdd0._replace(alpha=float(T[0, 0]), beta=float(T[0, 1]),
-                                 gamma_per_s=float(T[0, 2]))
+                                 gamma_per_s=float(T[0, 2]),
+                                 **{k: float(v[0]) for k, v in (var or {}).items()})
         t = time.perf_counter()
         simulate(batch, self.camp.plant, fdd)
         t_sim = time.perf_counter() - t
@@ -550,6 +586,10 @@ class TuningRun:
                                        "threshold_scale": float(cfg.threshold_scale),
                                        "case_names": list(self.tc.case_names) or [""],
                                        "max_iterations": int(cfg.max_iterations)})
+        if cfg.variables:  # only a run with tuned DFT variables has these attributes
+            self.rf.write_attrs("tuning", {
+                "variables": [n for n, _, _ in cfg.variables],
+                "variable_bounds": np.array([[lo, hi] for _, lo, hi in cfg.variables])})
         self.part("sample", self.sample_candidates)
         if self.lib is None:
             raise ConfigError("the library is empty: give [tuning.library] samples > 0")
@@ -557,6 +597,8 @@ class TuningRun:
         if cfg.paper is not None:
             p = cfg.paper
             paper_x = encode(p["alpha"], p["beta"], p["gamma_per_s"])[None, :]
+            if cfg.variables:  # the paper's design has the FDD file's DFT parameters
+                paper_x = with_variables(paper_x, self.fdd0, cfg.variables)
         initial = paper_x
         chosen = None
         verified = False
@@ -605,6 +647,15 @@ class TuningRun:
                                  if x is not None])
         self.rf.write_array("tuning", "front_X", res.front_X, replace=True)
         self.rf.write_array("tuning", "front_F", res.front_F, replace=True)
+        if cfg.variables:
+            self.rf.write_array("tuning", "front_variables",
+                                self.variables_matrix(res.front_X), replace=True)
+        if cfg.variables:
+            self.warnings.append(
+                "DFT variables tuned (" + ", ".join(n for n, _, _ in cfg.variables) + "): the "
+                "verification clearance bounds theta_det, not the frequency error of its fresh "
+                "runs; clear the exported design with a clearance campaign that has "
+                "[frequency_error]")
         paper = None
         if cfg.paper is not None:
             paper = self.paper_design()
@@ -624,7 +675,7 @@ class TuningRun:
         cfg = self.cfg
         ig = layout.iteration_group(it)
         lib0 = self.lib.size
-        dt = _gen_dtype(len(cfg.objectives), self.n_cases)
+        dt = _gen_dtype(len(cfg.objectives), self.n_cases, len(cfg.variables))
         stored = None
         if self.rf.has(f"{ig}/generations"):
             n = int(stage_attrs(self.rf, ig).get("n_committed", 0))
@@ -634,7 +685,8 @@ class TuningRun:
         pb = self.bar(f"tuning {it}: NSGA-II", cfg.generations)
 
         def on_generation(gen, X, F, G, ev, lib):
-            rows = _generation_rows(dt, gen, X, F, G, ev, lib.size, self.n_cases)
+            rows = _generation_rows(dt, gen, X, F, G, ev, lib.size, self.n_cases,
+                                    cfg.variables)
             if stored is not None and np.any(stored["generation"] == gen):
                 old = stored[stored["generation"] == gen]
                 if old["x"].tobytes() != rows["x"].tobytes():
@@ -659,7 +711,7 @@ class TuningRun:
                    objectives=cfg.objectives, theta_max=cfg.theta_max,
                    grow_every=cfg.grow_every if cfg.grow_search else 0, grow=grow,
                    grow_designs=cfg.grow_designs, on_generation=on_generation,
-                   gamma_range=cfg.gamma_range)
+                   gamma_range=cfg.gamma_range, variables=cfg.variables)
         pb.close(f"front of {len(res.front_X)}")
         self.lib = res.library
         ch = res.chosen
@@ -671,9 +723,15 @@ class TuningRun:
             rule = rule.replace(f"fault cases {exc}",
                                 "fault cases " + ", ".join(self.tc.case_names[i] for i in exc))
         self.write_front(ig, res, ch, rule, seed)
+        if ch.get("wrong_bins"):
+            self.warnings.append(
+                f"tuning {it}: no design of the front names every theta_det scenario of the "
+                f"library in its bin: the chosen one names {ch['wrong_bins']} wrongly "
+                f"(frequency error {ch['frequency_error']:.3g}); widen [tuning.variables]")
         self.say(f"tuning {it}: {rule}: alpha = {ch['alpha']:.6g}, beta = "
                  f"{ch['beta']:.6g}, gamma = {ch['gamma_per_s']:.6g} 1/s, J_th = "
-                 f"{ch['threshold']:.6g}; library J_f = {ch['J_f']:.6g}, J_d = "
+                 f"{ch['threshold']:.6g}{_variables_text(ch.get('variables'))}; library "
+                 f"J_f = {ch['J_f']:.6g}, J_d = "
                  f"{ch['J_d']:.6g}, normalised gap {ch['gap_normalized']:.4f}, "
                  f"theta_det {ch['theta_det_worst']:.3f} ({self.lib.size} scenarios)")
         return res, ch
@@ -689,6 +747,9 @@ class TuningRun:
         self.rf.write_array(ig, "front_X", res.front_X, replace=True)
         self.rf.write_array(ig, "front_F", res.front_F, replace=True)
         self.rf.write_array(ig, "front_tunings", tun, replace=True)
+        if self.cfg.variables:  # the tuned DFT variables of each front design, as evaluated
+            self.rf.write_array(ig, "front_variables", self.variables_matrix(res.front_X),
+                                replace=True)
         self.rf.write_attrs(ig, {"chosen_json": json.dumps(jsonable(ch)), "rule": rule,
                                  "library_size": int(self.lib.size),
                                  "evaluations": int(res.evaluations),
@@ -708,9 +769,11 @@ class TuningRun:
         from clearance.tuning.nsga import effective_theta, rule_tier
 
         cfg = self.cfg
-        x = np.array([[prev["w"], prev["log10_gamma"]], [ch["w"], ch["log10_gamma"]]])
+        names = [n for n, _, _ in cfg.variables]
+        x = np.array([[prev["w"], prev["log10_gamma"], *[prev["variables"][n] for n in names]],
+                      [ch["w"], ch["log10_gamma"], *[ch["variables"][n] for n in names]]])
         ev = evaluate_tunings(self.lib, decode(x), self.fdd0, kappa=self.camp.kappa,
-                              n_cases=self.n_cases)
+                              n_cases=self.n_cases, variables=self.variables_of(x))
         cases = np.ones(self.n_cases, bool)
         cases[list(ch.get("excluded_cases", []))] = False
         tier = rule_tier(ev, cfg.theta_max, cases)
@@ -719,8 +782,10 @@ class TuningRun:
             cfg.keep_tolerance
         if ok and tier[1] == 2:
             ok = bool(th[0] <= th[1] + cfg.keep_tolerance)
+        if ok and cfg.variables:  # no more wrong identifications than the new choice
+            ok = bool(ev.wrong_bins[0] <= ev.wrong_bins[1])
         if ok:
-            d = design(x, ev, 0, cfg.threshold_scale)
+            d = design(x, ev, 0, cfg.threshold_scale, cfg.variables)
             d["excluded_cases"] = list(ch.get("excluded_cases", []))
             return d, (f"{rule}; the previous design kept (normalised gap "
                        f"{ev.gap_normalized[0]:.4f}, theta_det {th[0]:.3f}, against the new "
@@ -760,7 +825,9 @@ class TuningRun:
                            "alpha": h["design"]["alpha"], "beta": h["design"]["beta"],
                            "gamma": h["design"]["gamma_per_s"],
                            "library": design_prediction(h["design"], self.tc.case_names),
-                           "verification": _ver_short(h["verification"])}
+                           "verification": _ver_short(h["verification"]),
+                           **({"variables": h["design"]["variables"]}
+                              if "variables" in h["design"] else {})}
                           for h in history]
         out["objectives"] = list(self.cfg.objectives)
         out["rule"] = stage_attrs(self.rf, layout.iteration_group(last['iteration'])).get("rule")
@@ -778,6 +845,11 @@ class TuningRun:
                                                   paper["library_size"], self.tc.case_names)
         out["warnings"] = list(self.warnings)
         return out
+
+
+def _variables_text(v: Mapping[str, float] | None) -> str:
+    """", a_id_mm = 0.7, ..." of tuned DFT variables ("" without)."""
+    return "".join(f", {k} = {float(x):.6g}" for k, x in (v or {}).items())
 
 
 def _ver_short(v: Mapping) -> dict[str, Any]:
@@ -798,7 +870,7 @@ def _design_summary(d: Mapping, ver: Mapping, verified: bool, iterations: int,
         ths[n] = max(vals) if vals else None
     tw = [v for v in ths.values() if v is not None]
     thr = float(d["threshold"])
-    return {
+    out = {
         "alpha": float(d["alpha"]), "beta": float(d["beta"]), "gamma": float(d["gamma_per_s"]),
         "J_th": thr, "gap_normalized": (jd - jf) / jd if jd > 0 else None,
         "verified": bool(verified), "iterations": int(iterations),
@@ -809,6 +881,12 @@ def _design_summary(d: Mapping, ver: Mapping, verified: bool, iterations: int,
         "excluded_cases": [list(names)[i] for i in d.get("excluded_cases", [])],
         "library": pred, "verification": _ver_short(ver),
     }
+    if "variables" in d:  # tuned DFT variables: their values and the library's wrong names
+        out.update({"variables": dict(d["variables"]), "wrong_bins": d.get("wrong_bins"),
+                    "frequency_error": d.get("frequency_error")})
+        if d.get("wrong_bins"):  # the library names a ϑ_det scenario wrongly
+            out["requirements_met"] = False
+    return out
 
 
 def run_tuning(tc: TuningCampaign, output: str | Path | None = None, *, resume: bool = False,
@@ -860,7 +938,8 @@ def run_tuning(tc: TuningCampaign, output: str | Path | None = None, *, resume: 
 
 
 def _generation_rows(dt: np.dtype, gen: int, X: np.ndarray, F: np.ndarray, G: np.ndarray,
-                     ev: Any, library_size: int, n_cases: int) -> np.ndarray:
+                     ev: Any, library_size: int, n_cases: int,
+                     variables: tuple = ()) -> np.ndarray:
     """The rows (dtype ``dt``) of one NSGA-II generation: search vectors, tunings, objectives,
     constraint and the library evaluation of every design."""
     T = decode(X)
@@ -870,7 +949,12 @@ def _generation_rows(dt: np.dtype, gen: int, X: np.ndarray, F: np.ndarray, G: np
     rows["x"] = X
     rows["alpha"], rows["beta"], rows["gamma_per_s"] = T[:, 0], T[:, 1], T[:, 2]
     rows["F"] = F
-    rows["G"] = G[:, 0]
+    rows["G"] = G if variables else G[:, 0]
+    if variables:
+        vals = decode_variables(X, variables)
+        rows["variables"] = np.column_stack([vals[n] for n, _, _ in variables])
+        rows["wrong_bins"] = ev.wrong_bins
+        rows["frequency_error"] = ev.frequency_error
     rows["J_f"], rows["J_d"] = ev.J_f, ev.J_d
     rows["gap_normalized"] = ev.gap_normalized
     rows["threshold"] = ev.threshold

@@ -1,6 +1,11 @@
 """The tuning campaign file: a clearance campaign file (:mod:`clearance.campaign.spec`) plus a
 ``[tuning]`` table, parsed and validated into a :class:`TuningCampaign` (the method is
 described in :mod:`clearance.tuning.campaign`).
+
+``[tuning.variables]`` (optional, docs/tuning-variables.md): the DFT identification's own
+parameters to tune beside (α, β, γ), one ``KEY = [lo, hi]`` per variable, KEY one of
+:data:`~clearance.tuning.library.BANK_VARIABLES`; every value of the range must be one the FDD
+file accepts (:func:`clearance.fdd.params.fdd_from_table` with the campaign's FDD file).
 """
 
 from __future__ import annotations
@@ -10,6 +15,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from clearance import campaign as C
 from clearance.config import (
     check_keys,
@@ -17,10 +24,13 @@ from clearance.config import (
     did_you_mean,
     finite_or_none,
     load_toml,
+    record_to_dict,
 )
 from clearance.errors import ConfigError
+from clearance.fdd.params import FddParams, fdd_from_table
 from clearance.io import layout
-from clearance.tuning.nsga import GAMMA_RANGE, OBJECTIVES
+from clearance.tuning.library import BANK_VARIABLES
+from clearance.tuning.nsga import GAMMA_RANGE, OBJECTIVES, decode_variables
 
 _num = finite_or_none
 
@@ -31,6 +41,7 @@ __all__ = [
     "PAPER_DESIGN",
     "PAPER_KEYS",
     "TUNING_KEYS",
+    "VARIABLE_KEYS",
     "TuningCampaign",
     "TuningConfig",
     "is_tuning_campaign",
@@ -43,7 +54,11 @@ CAMPAIGN_TYPE = layout.TUNING_TYPE
 TUNING_KEYS = ("objectives", "population", "generations", "seed", "threshold_scale",
                "theta_max", "gamma_range", "keep_tolerance", "grow_every", "grow_designs",
                "grow_points", "grow_search",
-               "max_iterations", "tolerance", "store_residuals", "speedup", "library", "paper")
+               "max_iterations", "tolerance", "store_residuals", "speedup", "library", "paper",
+               "variables")
+#: The keys of ``[tuning.variables]``: the DFT identification's parameters that a tuning may
+#: vary (:data:`clearance.tuning.library.BANK_VARIABLES`).
+VARIABLE_KEYS = BANK_VARIABLES
 LIBRARY_KEYS = ("samples", "sampler", "noise_seeds")
 PAPER_KEYS = ("enabled", "alpha", "beta", "gamma_per_s", "threshold")
 #: The paper's design (sec. 7): α, β, γ [1/s], J_th.
@@ -78,6 +93,9 @@ class TuningConfig:
     sampler: str
     library_noise_seeds: int | None
     paper: dict[str, float] | None
+    #: ``[tuning.variables]``: (FddParams field, lo, hi) per tuned DFT variable, in the file's
+    #: order (the search vector's columns 2, 3, ...); () without the table.
+    variables: tuple[tuple[str, float, float], ...] = ()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,9 +154,10 @@ def parse_tuning_campaign(data: Mapping[str, Any], *, text: str = "",
     if not objs or objs[0] != "gap":
         raise ConfigError("the first objective must be \"gap\"", source=source,
                           key="tuning.objectives")
-    if "detection_time" not in kinds and "theta_det" in objs:
-        raise ConfigError("objective \"theta_det\" needs [detection_time]", source=source,
-                          key="tuning.objectives")
+    for o in ("theta_det", "frequency_error"):
+        if "detection_time" not in kinds and o in objs:
+            raise ConfigError(f"objective \"{o}\" needs [detection_time]", source=source,
+                              key="tuning.objectives")
     searches = C.parse_searches(C.get_table(data, "search", source), source)
     ge = int(num("grow_every", 0, 0, 10**6, True))
     gs = t.get("grow_search")
@@ -157,6 +176,7 @@ def parse_tuning_campaign(data: Mapping[str, Any], *, text: str = "",
                           source=source, key="tuning.grow_search")
     samples, sampler, lns = _parse_library(t, source)
     paper = _parse_paper(t, source)
+    variables = _parse_variables(t, camp.fdd, "detection_time" in kinds, source)
     for k in ("store_residuals", "speedup"):
         if k in t and not isinstance(t[k], bool):
             raise ConfigError("expected true or false", source=source, key=f"tuning.{k}")
@@ -184,6 +204,7 @@ def parse_tuning_campaign(data: Mapping[str, Any], *, text: str = "",
         store_residuals=bool(t.get("store_residuals", False)),
         speedup=bool(t.get("speedup", True)),
         samples=samples, sampler=sampler, library_noise_seeds=lns, paper=paper,
+        variables=variables,
     )
     names: list[str] = []
     for cc in camp.criteria:
@@ -237,3 +258,59 @@ def _parse_paper(t: Mapping[str, Any], source: str) -> dict[str, float] | None:
     else:
         raise ConfigError("expected true, false or a table", source=source, key="tuning.paper")
     return paper
+
+
+def _parse_variables(t: Mapping[str, Any], fdd: FddParams, has_theta: bool,
+                     source: str) -> tuple[tuple[str, float, float], ...]:
+    """``[tuning.variables]``: ``KEY = [lo, hi]`` per tuned DFT variable (lo < hi).
+
+    Every value a candidate can take must be one the FDD file accepts.  Each end of every
+    range is validated on the campaign's FDD file (:func:`clearance.fdd.params.fdd_from_table`)
+    with the other tuned variables all at their lower, then all at their upper ends: the FDD
+    file's bounds are per key and its cross-field rules (the rod veto needs dft_dominance > 0,
+    dft_dominance_confirmed <= dft_dominance) are monotone in a pair of keys, so this covers
+    every combination (with both dominance factors tuned the confirmed one is capped at the
+    other, :func:`clearance.tuning.nsga.decode_variables`).  An error names
+    ``tuning.variables.KEY``.
+    """
+    vt = t.get("variables", {})
+    if not isinstance(vt, Mapping):
+        raise ConfigError("expected a table of KEY = [lo, hi]", source=source,
+                          key="tuning.variables")
+    check_keys(vt, VARIABLE_KEYS, source=source, prefix="tuning.variables.")
+    out: list[tuple[str, float, float]] = []
+    for name, v in vt.items():
+        key = f"tuning.variables.{name}"
+        if not isinstance(v, (list, tuple)) or len(v) != 2:
+            raise ConfigError(f"expected [lo, hi], got {v!r}"[:200], source=source, key=key)
+        lo, hi = (check_number(x, key=key, source=source) for x in v)
+        if not lo < hi:
+            raise ConfigError(f"expected [lo, hi] with lo < hi, got [{lo:g}, {hi:g}] (a fixed "
+                              "value belongs in the FDD file)", source=source, key=key)
+        out.append((name, float(lo), float(hi)))
+    if not out:
+        return ()
+    if not has_theta:
+        raise ConfigError("the DFT identification's parameters act on theta_det only: tuning "
+                          "them needs [detection_time]", source=source, key="tuning.variables")
+    for name, _, _ in out:
+        if name != "a_id_mm" and fdd.identification != "selective":
+            raise ConfigError(f"{name} is a parameter of the selective rule, which the FDD file "
+                              f"does not use (identification = {fdd.identification!r})",
+                              source=source, key=f"tuning.variables.{name}")
+    ends = [(lo, hi) for _, lo, hi in out]
+    for j, (name, lo, hi) in enumerate(out):
+        for v in (lo, hi):
+            for side in (0, 1):
+                x = [e[side] for e in ends]
+                x[j] = v
+                vals = decode_variables(np.array([[0.5, 0.0, *x]]), out)
+                cand = fdd._replace(**{n: float(a[0]) for n, a in vals.items()})
+                try:
+                    fdd_from_table(record_to_dict(cand), source=None, prefix="")
+                except ConfigError as exc:
+                    raise ConfigError(
+                        f"[{lo:g}, {hi:g}] reaches {name} = {v:g}, which the FDD file does not "
+                        f"accept: {exc}", source=source, key=f"tuning.variables.{name}"
+                    ) from None
+    return tuple(out)

@@ -3,13 +3,17 @@
 A_req(f) is the smallest OFC that must be identified at f.  The selective identification names
 a sinusoidal residual of amplitude >= 1.256 A_id in its own bin within the bin's first window
 at any phase (clearance/fdd/dft.py, its guarantees), so the curve is stated as A_req(f) >=
-1.256 A_id / g(f), g(f) the smallest residual amplitude per mm of OFC over the cruise box in
-level flight without wind: for a liquid OFC g ~ |R_f(j 2 pi f)|, for a solid one the closed loop
-lowers it (0.66 at 1.5-2 Hz, 0.41 at 10 Hz; amplifies it below 0.6 Hz).  Here g is measured
-independently of the DFT bank: the residual's Fourier coefficient at f over six whole periods
-(the mean removed), two periods after the onset.  The campaigns' curves were set from 64 points
-per frequency at 37 frequencies with a 3 % margin (docs/design.md, A_req); this test re-draws
+1.256 A_ref / g(f) with the requirement's reference amplitude A_ref = 0.8 mm, g(f) the
+smallest residual amplitude per mm of OFC over the cruise box in level flight without wind:
+for a liquid OFC g ~ |R_f(j 2 pi f)|, for a solid one the closed loop lowers it (0.66 at
+1.5-2 Hz, 0.41 at 10 Hz; amplifies it below 0.6 Hz).  Here g is measured independently of
+the DFT bank: the residual's Fourier coefficient at f over six whole periods (the mean
+removed), two periods after the onset.  The campaigns' curves were set from 64 points per
+frequency at 37 frequencies with a 3 % margin (docs/design.md, A_req); this test re-draws
 fresh points at a few frequencies, including the solid curve's plateau and the band's top.
+The requirement does not follow the design: A_ref is fixed, and the shipped design's A_id must
+not exceed it (configs/fdd.toml ships 0.7 mm, which names the solid band's top-edge worst case
+within three periods where 0.8 mm did not).
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ import pytest
 from clearance.campaign import load_campaign
 from clearance.simulation.engine import simulate
 from clearance.simulation.scenario import ScenarioBatch, parse_scenario
-from tests.conftest import ROOT
+from tests.conftest import A_REF_MM, ROOT
 
 K_GUARANTEE = 1.256
 
@@ -66,7 +70,8 @@ def test_a_req_reaches_the_identification_guarantee(plant, kind, f) -> None:
     c = specs[kind]
     g = _residual_gain(c, plant, camp.fdd, kind, f, n=8, seed=int(f * 1000) + len(kind))
     a_req = float(c.space.spec.faults[0].a_req(np.array([f]))[0])
-    need = K_GUARANTEE * camp.fdd.a_id_mm / g.min()
+    assert camp.fdd.a_id_mm <= A_REF_MM  # the design identifies at least what A_req assumes
+    need = K_GUARANTEE * A_REF_MM / g.min()
     assert a_req >= need, (kind, f, a_req, need)
     # and not absurdly conservative: within 15 % of the need over these fresh points
     assert a_req <= 1.15 * need + 0.05, (kind, f, a_req, need)

@@ -24,6 +24,7 @@ from clearance.fdd.baseline import (
 )
 from clearance.fdd.dft import dft_grid_from_params
 from clearance.fdd.params import load_fdd
+from tests.conftest import A_REF_MM
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -70,8 +71,9 @@ def test_default_bands_are_the_dft_grid(params: BaselineParams) -> None:
     f = baseline_filters(params, TS)
     assert f.sos.shape == (6, 1, 6)
     np.testing.assert_array_equal(f.timeout_steps, np.round(1.0 / (f.lower_hz * TS)))
-    # the threshold lets every oscillation of the DFT's A_id be counted in some band
-    assert load_fdd().a_id_mm / math.sqrt(2.0) > params.threshold_mm
+    # the threshold lets every oscillation of the requirement's reference amplitude (0.8 mm,
+    # tests/campaign/test_a_req.py) be counted in some band
+    assert A_REF_MM / math.sqrt(2.0) > params.threshold_mm
 
 
 def test_config_round_trip(tmp_path, params: BaselineParams) -> None:

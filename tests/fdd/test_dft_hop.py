@@ -28,8 +28,8 @@ from tests.helpers import load_script
 
 replay_mod = load_script("identification_replay")
 
-HOP = dict(dft_hop=4, dft_rod_veto=0.25, dft_first_deferral=0.25)
-RULE = replay_mod.Rule(hop=4, gate="veto", veto_abs=0.0, first_deferral=0.25)
+HOP = dict(dft_hop=4, dft_rod_veto=0.25, dft_first_deferral=0.25, dft_first_clear=1.5)
+RULE = replay_mod.Rule(hop=4, gate="veto", veto_abs=0.0, first_deferral=0.25, first_clear=1.5)
 
 
 def test_the_shipped_rule_is_the_one_tested_here():
@@ -87,7 +87,8 @@ def test_sinusoids_are_named_in_their_bin_at_every_phase(f_rel):
     restart windows alone, at a window end of the staggered grid."""
     fdd = load_fdd()._replace(**HOP)
     grid = dft_grid_from_params(fdd)
-    one = dft_grid_from_params(fdd._replace(dft_hop=1, dft_first_deferral=0.0))
+    one = dft_grid_from_params(fdd._replace(dft_hop=1, dft_first_deferral=0.0,
+                                            dft_first_clear=0.0))
     t = np.arange(2600) * fdd.ts_s
     for ell in range(len(grid.freq_hz)):
         f = grid.lower_hz[ell] + f_rel * (grid.upper_hz[ell] - grid.lower_hz[ell])
@@ -128,6 +129,9 @@ def test_columns_and_offsets():
     ({"dft_hop": "0"}, "fdd.dft_hop"),
     ({"dft_hop": "2.5"}, "fdd.dft_hop"),
     ({"dft_first_deferral": "0.3"}, "fdd.dft_first_deferral"),
+    ({"dft_first_clear": "11"}, "fdd.dft_first_clear"),
+    ({"dft_first_clear": "-1"}, "fdd.dft_first_clear"),
+    ({"dft_first_deferral": "0.0"}, "fdd.dft_first_clear"),
 ])
 def test_bad_keys_name_the_key(tmp_path, edit, key):
     text = fdd_to_toml(load_fdd()._replace(**HOP))
@@ -141,7 +145,7 @@ def test_bad_keys_name_the_key(tmp_path, edit, key):
 
 
 def test_hop_needs_the_selective_rule(tmp_path):
-    text = fdd_to_toml(load_fdd(None)._replace(dft_hop=2, dft_rod_veto=0.0))
+    text = fdd_to_toml(load_fdd(None)._replace(dft_hop=2, dft_rod_veto=0.0, dft_first_clear=0.0))
     text = text.replace('identification = "selective"', 'identification = "paper"')
     f = tmp_path / "fdd.toml"
     f.write_text(text)

@@ -123,14 +123,17 @@ def test_njit_compiled_matches_numpy() -> None:
 def test_shipped_paper_fdd_config_has_paper_values() -> None:
     p = load_fdd(CONFIGS / "fdd-paper.toml")
     assert (p.alpha, p.beta, p.gamma_per_s, p.threshold) == (0.85, 0.8, 0.08, 0.7)
-    # the shipped default (the tuned design) differs from it in the tuned values and the
-    # identification rule only (the paper's file keeps the paper's rule; the selective rule's
-    # dominance test and its signal, neighbour rule, edge deferral, rod veto and staggered
-    # windows do not apply to it)
+    # the shipped default (the tuned design) differs from it in the tuned values (alpha, beta,
+    # gamma, J_th and, since 2026-12-25, A_id: 0.7 mm against the 0.8 mm the paper's file
+    # keeps) and the identification rule only (the paper's file keeps the paper's rule; the
+    # selective rule's dominance test and its signal, neighbour rule, edge deferral, rod veto
+    # and staggered windows do not apply to it)
     d = load_fdd()
     assert p.identification == "paper" and d.identification == "selective"
+    assert (p.a_id_mm, d.a_id_mm) == (0.8, 0.7)
     assert d._replace(alpha=p.alpha, beta=p.beta, gamma_per_s=p.gamma_per_s,
                       threshold=p.threshold, identification=p.identification,
+                      a_id_mm=p.a_id_mm,
                       dft_dominance=p.dft_dominance,
                       dft_dominance_confirmed=p.dft_dominance_confirmed,
                       dft_neighbour_rule=p.dft_neighbour_rule,
@@ -138,7 +141,8 @@ def test_shipped_paper_fdd_config_has_paper_values() -> None:
                       dft_dominance_signal=p.dft_dominance_signal,
                       dft_rod_veto=p.dft_rod_veto,
                       dft_rod_veto_misfit=p.dft_rod_veto_misfit, dft_hop=p.dft_hop,
-                      dft_first_deferral=p.dft_first_deferral) == p
+                      dft_first_deferral=p.dft_first_deferral,
+                      dft_first_clear=p.dft_first_clear) == p
     assert d.alpha > 0 and d.beta > 0 and d.gamma_per_s > 0 and d.threshold > 0
     assert (p.f_min_hz, p.f_max_hz, p.ts_s, p.k0_per_s) == (0.15, 10.0, 0.01, 14.0)
     assert p.window in ("restart", "sliding") and p.a_id_mm > 0
@@ -151,7 +155,7 @@ def test_shipped_paper_fdd_config_has_paper_values() -> None:
 def test_fdd_toml_round_trip(tmp_path) -> None:
     p = load_fdd()._replace(alpha=0.123456789012345, window="sliding", gamma_per_s=1 / 3,
                             identification="paper", dft_rod_veto=0.0, dft_hop=1,
-                            dft_first_deferral=0.0)
+                            dft_first_deferral=0.0, dft_first_clear=0.0)
     path = tmp_path / "fdd.toml"
     path.write_text(fdd_to_toml(p), encoding="utf-8")
     q = load_fdd(path)

@@ -103,6 +103,7 @@ def _former_identify_loop(residuals, rods, keys, n_steps, w_re, w_im, wn_re, wn_
     for m in range(M):
         nmax = max(nmax, n_win[m])
     out = np.full(K, -1, np.int64)
+    out_bin = np.full(K, -1, np.int64)  # (added: the bin, which the library now returns too)
     for k in prange(K):
         y_re = np.zeros((1, M))
         y_im = np.zeros((1, M))
@@ -122,8 +123,9 @@ def _former_identify_loop(residuals, rods, keys, n_steps, w_re, w_im, wn_re, wn_
                                min_count, sliding, aux)
             if best >= 0:
                 out[k] = m1
+                out_bin[k] = best
                 break
-    return out
+    return out, out_bin
 
 
 prange = range  # the former loops ran their prange in parallel; serial here (same values)
@@ -131,7 +133,8 @@ prange = range  # the former loops ran their prange in parallel; serial here (sa
 
 def _former_evaluation(lib: ResidualLibrary, X, fdd, monkeypatch, **kw):
     """evaluate_tunings with its three compiled passes replaced by the former dense ones
-    on ``lib.dense()`` (the zero-padded array the library used to hold)."""
+    on ``lib.dense()`` (the zero-padded array the library used to hold; the identification
+    pass returns the named bin too)."""
     from clearance.simulation.kernel_driver import bank_arrays
 
     dense = lib.dense()
@@ -162,7 +165,8 @@ def _former_evaluation(lib: ResidualLibrary, X, fdd, monkeypatch, **kw):
 
 def _assert_same(a, b):
     for f in ("J_f", "J_d", "gap", "gap_normalized", "threshold", "theta_det",
-              "theta_det_worst", "td_worst", "worst_f", "worst_d", "tdn_worst"):
+              "theta_det_worst", "td_worst", "worst_f", "worst_d", "tdn_worst", "wrong_bins",
+              "frequency_error"):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
 
 
