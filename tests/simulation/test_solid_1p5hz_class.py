@@ -8,10 +8,14 @@ prints them).
    not A_id.
 2. In closed loop (2000 random level-cruise runs, light turbulence, random phase and onset)
    the residual's 1.5 Hz component over [t_f, t_f + 2 s] is 0.52-1.09 mm (1 % quantile to
-   max, median 0.73); right bin 99.30 % (selective, shipped configs/fdd.toml) against 90.65 %
-   (paper rule); ϑ > 1 in 5.55 % (selective) against 0.1 % (paper rule).
+   max, median 0.73); with the shipped configs/fdd.toml of 2026-12-25 (A_id 0.7 mm, staggered
+   windows, the first-window deferral and its clear-dominance exemption) right bin 100 %
+   (selective) against 88.7 % (the paper's rule at the same A_id); ϑ > 1 in 0.2 % (median
+   0.545) against 0.1 % (median 0.435).  (With the rule and A_id 0.8 mm of 2026-12-15: 99.30 %
+   against 90.65 %, ϑ > 1 in 5.55 % against 0.1 %.)
 3. Solid 0.5 Hz and liquid 0.3 Hz 1 mm OFCs of the same class: the right bin's share with the
-   selective rule (99.67 % and 100 %) against the paper rule (full windows: 0 % and 28.7 %).
+   selective rule (100 % and 100 %) against the paper rule (full windows: 0 % and 0 %; 0 % and
+   28.7 % at A_id 0.8 mm).
 """
 
 from __future__ import annotations
@@ -106,8 +110,9 @@ def test_solid_1p5hz_class_in_closed_loop() -> None:
     lo, med, hi = out["residual_1p5hz_mm"]  # 1 % quantile, median, max
     assert 0.45 < lo < 0.6 and 0.7 < med < 0.77 and 0.95 < hi < 1.15
     # the dominance test (configs/fdd.toml: dft_dominance = 1) defers some windows of this
-    # class (1.5 Hz lies 20 % above the 1.25 Hz bin edge): 5.55 % late (5.40 % with
-    # dft_dominance_confirmed = 0), against 1.8 % without the test
+    # class (1.5 Hz lies 20 % above the 1.25 Hz bin edge): 5.55 % late with the restart
+    # windows and A_id 0.8 mm (5.40 % with dft_dominance_confirmed = 0, 1.8 % without the
+    # test); 0.2 % with the shipped file of 2026-12-25
     assert out["selective"]["p_gt_1"] < 0.06 and out["paper"]["p_gt_1"] < 0.005
     assert out["selective"]["right"] > 0.985 and out["paper"]["right"] < 0.95
 
