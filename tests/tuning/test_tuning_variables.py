@@ -202,7 +202,7 @@ def test_quick_tuning_example_block_parses(tmp_path):
         if not line.startswith("# "):
             break
         block.append(line[2:])
-    assert len(block) == 1 + 6
+    assert len([b for b in block if not b.startswith(" ")]) == 1 + len(VARIABLE_KEYS)
     p = tmp_path / "qt.toml"
     p.write_text("\n".join(lines[:start] + block + lines[start + len(block):]) + "\n",
                  encoding="utf-8")
