@@ -283,7 +283,12 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    0.829 / 0.573; kappa = 2 on r_id or y 0 wrong, worst 0.866 (seed 71), on r_id alone 0.905.
    Also measured and not shipped: delta_1 = 0.2 or 0.15 without the exemption (seed 71: 2 and
    3 of 3000 runs in a wrong bin), and delta_1 shrinking linearly with the gate's terms (3 of
-   3000 wrong).
+   3000 wrong).  Its cost next to the bin edges (``scripts/edge_identification_study.py``:
+   20 000 OFCs within 5 % of an inner edge at 1-1.2 A_req(f), moderate turbulence, the same
+   runs with kappa = 0 and 1.5): solid named in a wrong bin 1.070 % -> 1.095 %, liquid 0 ->
+   0.010 %, the late share unchanged (solid 0.035 %, liquid 0).  Next to the edges the solid
+   wrong-bin share is more than ten times the band's (0.08 % in the clearance's validation): the
+   gate's frequency estimate under the loop's response to a solid OFC's onset, open.
 
 Measured with both on fresh closed-loop runs of the cruise band (10 000 per kind, A in
 [1, 1.2] A_req(f), J_th 0.71: ``python scripts/solid_identification_study.py --kind liquid
