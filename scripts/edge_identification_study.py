@@ -22,6 +22,7 @@ over all runs and per edge and side.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import clearance  # noqa: F401  (before numpy: keeps it off its AVX-512 kernels, README)
@@ -32,13 +33,14 @@ import numpy as np
 from clearance.config import load_toml
 from clearance.fdd.dft import dft_grid_from_params
 from clearance.fdd.params import load_fdd
-from clearance.models.atmosphere import cas_to_tas, mach_from_tas
 from clearance.simulation.engine import simulate
 from clearance.simulation.plant import load_plant
 from clearance.simulation.scenario import ScenarioBatch, parse_scenario
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from solid_identification_study import cruise_point, level_flight  # noqa: E402  (same class)
+
 ROOT = Path(__file__).resolve().parents[1]
-KT, FT = 0.514444, 0.3048
 
 
 def _a_req(kind: str) -> tuple[list[float], list[float]]:
@@ -53,19 +55,13 @@ def _batch(kind: str, n: int, seed: int, width: float, spread: float, edges: np.
     rng = np.random.default_rng(seed)
     scen, f_hz, edge = [], [], []
     while len(scen) < n:
-        v, alt = float(rng.uniform(250, 340)), float(rng.uniform(25000, 39000))
-        if float(mach_from_tas(cas_to_tas(np.array(v * KT), np.array(alt * FT)),
-                               np.array(alt * FT))) >= 0.815:
-            continue  # above the envelope's M_MO (0.82), with a margin
+        v, alt = cruise_point(rng)
         e = float(edges[int(rng.integers(edges.size))])
         f = e * float(rng.uniform(1.0 - width, 1.0 + width))
         amp = min(5.0, float(np.interp(f, hz, mm)) * float(rng.uniform(1.0, 1.0 + spread)))
         onset = float(rng.uniform(2, 5))
         scen.append(parse_scenario({
-            "flight": {"vcas_kt": v, "altitude_ft": alt,
-                       "mass_kg": float(rng.uniform(1e5, 1.5e5)),
-                       "xcg_frac_mac": float(rng.uniform(0.15, 0.35))},
-            "maneuver": {"kind": "level"},
+            **level_flight(rng, v, alt),
             "wind": {"kind": "dryden", "intensity": "moderate",
                      "seed": int(rng.integers(1 << 30))},
             "fault": {"kind": kind, "amplitude_mm": amp, "frequency_hz": f,

@@ -54,23 +54,36 @@ def _band(kind: str) -> tuple[list[float], list[float], tuple[float, float]]:
     return f["a_req"]["frequency_hz"], f["a_req"]["amplitude_mm"], tuple(f["frequency_hz"])
 
 
+def cruise_point(rng: np.random.Generator) -> tuple[float, float]:
+    """A random (CAS [kt], altitude [ft]) of the cruise box below M 0.815 (the envelope's
+    M_MO 0.82 with a margin), drawn again until it is."""
+    while True:
+        v, alt = float(rng.uniform(250, 340)), float(rng.uniform(25000, 39000))
+        if float(mach_from_tas(cas_to_tas(np.array(v * KT), np.array(alt * FT)),
+                               np.array(alt * FT))) < 0.815:
+            return v, alt
+
+
+def level_flight(rng: np.random.Generator, v: float, alt: float) -> dict:
+    """The ``[flight]`` (random mass and centre of gravity of the box) and ``[maneuver]``
+    tables of a level-flight scenario at (v, alt)."""
+    return {"flight": {"vcas_kt": v, "altitude_ft": alt,
+                       "mass_kg": float(rng.uniform(1e5, 1.5e5)),
+                       "xcg_frac_mac": float(rng.uniform(0.15, 0.35))},
+            "maneuver": {"kind": "level"}}
+
+
 def _batch(kind: str, n: int, seed: int, spread: float) -> ScenarioBatch:
     hz, mm, (f_lo, f_hi) = _band(kind)
     rng = np.random.default_rng(seed)
     scen = []
     while len(scen) < n:
-        v, alt = float(rng.uniform(250, 340)), float(rng.uniform(25000, 39000))
-        if float(mach_from_tas(cas_to_tas(np.array(v * KT), np.array(alt * FT)),
-                               np.array(alt * FT))) >= 0.815:
-            continue  # above the envelope's M_MO (0.82), with a margin
+        v, alt = cruise_point(rng)
         f = float(np.exp(rng.uniform(math.log(f_lo), math.log(f_hi))))
         amp = min(5.0, float(np.interp(f, hz, mm)) * (1.0 + spread * rng.uniform()))
         onset = float(rng.uniform(2, 5))
         scen.append(parse_scenario({
-            "flight": {"vcas_kt": v, "altitude_ft": alt,
-                       "mass_kg": float(rng.uniform(1e5, 1.5e5)),
-                       "xcg_frac_mac": float(rng.uniform(0.15, 0.35))},
-            "maneuver": {"kind": "level"},
+            **level_flight(rng, v, alt),
             "wind": {"kind": "dryden", "intensity": str(rng.choice(["light", "moderate"])),
                      "seed": int(rng.integers(1 << 30))},
             "fault": {"kind": kind, "amplitude_mm": amp, "frequency_hz": f,
