@@ -271,7 +271,7 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    candidate's magnitude is 1.42, 0.90 and 1.38 times the lower bins' partial ones on r_id
    and 1.31, 1.42 and 3.30 on y, so with kappa = 1.5 it is named at the third, 0.84 s after
    the onset (theta_det 0.881; ``tests/fdd/test_dft_first_clear.py``).  An OFC below the edge, whose
-   first windows' gate reads it above the edge, leaks into the lower bin's partial window at
+   first windows' gate reads it above the edge, leaks into the lower bin's partial window
    more than into the candidate's, so the exemption does not reach it (mean-removed
    magnitudes per unit amplitude, mean over 24 phases, of the 40-sample windows at 3.75 and
    1.875 Hz: a 2.3 Hz tone 0.56 and 0.94, a 2.5 Hz tone 0.64 and 0.91, a 3.145 Hz tone 0.87 and

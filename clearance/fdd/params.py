@@ -26,6 +26,7 @@ from clearance.fdd.dft import (
     DOMINANCE_SIGNALS,
     IDENTIFICATION_RULES,
     MAX_DEFERRAL,
+    MAX_FIRST_CLEAR,
     NEIGHBOUR_RULES,
     check_grid_inputs,
 )
@@ -183,7 +184,7 @@ class FddParams(NamedTuple):
         "dft_rod_veto_misfit": (1e-6, 1.0),
         "dft_hop": (1, 20),
         "dft_first_deferral": (0.0, MAX_DEFERRAL),
-        "dft_first_clear": (0.0, 10.0),
+        "dft_first_clear": (0.0, MAX_FIRST_CLEAR),
     }
     INTEGERS = frozenset({"dft_hop"})
     CHOICES = {"window": WINDOW_POLICIES, "identification": IDENTIFICATION_RULES,
