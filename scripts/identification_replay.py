@@ -148,7 +148,7 @@ import clearance  # noqa: F401  (before numpy: keeps it off its AVX-512 kernels,
 # isort: split
 import numpy as np
 
-from clearance.fdd.dft import DftGrid, bin_of_frequency, dft_grid_from_params
+from clearance.fdd.dft import OUTER_GATE_MARGIN, DftGrid, bin_of_frequency, dft_grid_from_params
 from clearance.fdd.params import load_fdd
 from clearance.simulation.engine import simulate
 from clearance.simulation.plant import load_plant
@@ -193,14 +193,26 @@ class Rule(NamedTuple):
     # the bin below (0: none; :func:`replay_overlapping`)
     first_clear: float = 0.0  # ... unless its window dominates every lower bin's partial
     # window by this factor on r_id or y (0: never; ``dft_first_clear``)
+    rescue_k: float = 0.0  # gate "veto": a window whose r_id gate fails passes where y's gate
+    # passes and 1 - rho_y^2 < rescue_k (1 - rho_r^2) (0: never; :func:`replay_overlapping`)
+    veto_margin: float = -1.0  # gate "veto": y's gate widened by this relative margin at the
+    # shared edges (< 0: GATE_MARGIN, as r_id's)
+    first_deferral_y: bool = False  # the first-window deferral also where y's gate reads the
+    # frequency less than first_deferral above the lower edge (gate "veto" only)
+    neighbour_wait: float = 0.0  # at a shared window end where both pass, both wait while bin
+    # l + 1's gate has fewer than neighbour_wait N_{l+1} terms (0: never)
+    neighbour_k: float = 0.0  # the neighbour decision on y's gate of bin l + 1 where y's
+    # misfit in bin l's window is below neighbour_k times r_id's (0: r_id's always)
 
 
 #: The rule on restart windows (``dft_hop = 1``, no rod veto), shipped until 2026-12-25.
 RESTART = Rule()
 #: The shipped rule (``configs/fdd.toml``): staggered windows every N/4, the first-window
 #: deferral 0.25 with the clear-dominance exemption 1.5 (since 2026-12-25) and the rod veto
-#: k = 0.25 without the misfit floor.
-SHIPPED = Rule(hop=4, gate="veto", veto_abs=0.0, first_deferral=0.25, first_clear=1.5)
+#: k = 0.25 without the misfit floor, with the rod rescue 0.25 and the first-window deferral on
+#: r_id's or y's gate (item 10 of ``clearance/fdd/dft.py``, since 2026-12-25).
+SHIPPED = Rule(hop=4, gate="veto", veto_abs=0.0, first_deferral=0.25, first_clear=1.5,
+               rescue_k=0.25, first_deferral_y=True)
 
 
 def record(batch, plant, fdd) -> dict:
@@ -639,10 +651,23 @@ def replay_overlapping(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int
                 py, qy, sy, _ = gsum["y"]
                 misfit_r = 1.0 - pp * pp / np.maximum(qq * ss, 1e-300)
                 misfit_y = 1.0 - py * py / np.maximum(qy * sy, 1e-300)
-                veto = ~gate_passes(py, qy, nt) & (misfit_y < rule.veto_k * misfit_r)
+                if rule.veto_margin >= 0.0:
+                    lo_e = grid.lower_hz[ell] * (1.0 - (rule.veto_margin if ell < nbins - 1
+                                                        else OUTER_GATE_MARGIN))
+                    hi_e = grid.upper_hz[ell] * (1.0 + (rule.veto_margin if ell > 0
+                                                        else OUTER_GATE_MARGIN))
+                    g_lo = 2.0 * np.cos(2.0 * np.pi * lo_e * lag * grid.ts_s)
+                    g_hi = 2.0 * np.cos(2.0 * np.pi * hi_e * lag * grid.ts_s)
+                    y_in = ((qy > grid.gate_qmin[ell] * nt) & (nt > 0) & (py >= g_hi * qy)
+                            & (py <= g_lo * qy))
+                else:
+                    y_in = gate_passes(py, qy, nt)
+                veto = ~y_in & (misfit_y < rule.veto_k * misfit_r)
                 if rule.veto_abs > 0.0:
                     veto &= misfit_y < rule.veto_abs
                 g_ok &= ~veto
+                if rule.rescue_k > 0.0:
+                    g_ok |= y_in & (misfit_y < rule.rescue_k * misfit_r)
             below = {k: np.zeros((rows.size, q_win)) for k in sig}
             for m in range(ell + 1, nbins):
                 nm = int(grid.n_samples[m])
@@ -670,11 +695,17 @@ def replay_overlapping(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int
                     ok &= ~((pp >= 2.0 * np.cos(wl * (1.0 + rule.deferral)) * qq) & ~shared)
                 if rule.first_deferral > 0.0:
                     near = pp >= 2.0 * np.cos(wl * (1.0 + rule.first_deferral)) * qq
+                    if rule.first_deferral_y and veto_on:
+                        near |= (gsum["y"][0]
+                                 >= 2.0 * np.cos(wl * (1.0 + rule.first_deferral)) * gsum["y"][1])
                     if rule.first_clear > 0.0 and rule.dominance > 0.0:
                         k2 = rule.first_clear ** 2
                         near &= ~((own["r"] >= k2 * below["r"]) | (own["y"] >= k2 * below["y"]))
                     ok &= ~(near & (nt < n) & ~shared)
-            cands[ell] = (ok, ratio, e, pp < grid.edge_hi[ell] * qq)
+            above_y = (gsum["y"][0] < grid.edge_hi[ell] * gsum["y"][1]) if veto_on else None
+            fit = (misfit_r, misfit_y) if veto_on else None
+            cands[ell] = (ok, ratio, e, pp < grid.edge_hi[ell] * qq, above_y, fit,
+                          nt < rule.neighbour_wait * n)
         before = {ell: c[0].copy() for ell, c in cands.items()}
         for ell in range(nbins - 1):  # window i of bin l ends with window j of bin l + 1
             if ell not in cands or ell + 1 not in cands:
@@ -685,8 +716,13 @@ def replay_overlapping(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int
             j, i = j[v], i[v]
             both = before[ell][:, i] & before[ell + 1][:, j]
             above = cands[ell + 1][3][:, j]
-            cands[ell][0][:, i] &= ~(both & ~above)
-            cands[ell + 1][0][:, j] &= ~(both & above)
+            if rule.neighbour_k > 0.0 and veto_on:
+                mr, my = cands[ell][5]
+                use_y = my[:, i] < rule.neighbour_k * mr[:, i]
+                above = np.where(use_y, cands[ell + 1][4][:, j], above)
+            few = cands[ell + 1][6][:, j]
+            cands[ell][0][:, i] &= ~(both & (~above | few))
+            cands[ell + 1][0][:, j] &= ~(both & (above | few))
         _name_first(cands, rows, det, id_step, id_bin)
     return id_step, id_bin
 

@@ -502,6 +502,14 @@ class DftGrid(NamedTuple):
         none): a candidate whose mean-removed window magnitude is at least kappa times every
         lower bin's partial one (on r_id, or on y with ``dominance_rod``) is not held by the
         first-window deferral.
+    rod_rescue : float
+        Selective rule: the rod rescue factor k_r of item 10 (``dft_rod_rescue``; 0: none;
+        only with ``rod_veto``): a full window whose r_id gate fails passes the gate where
+        y's gate passes and ``1 - rho_y^2 < k_r (1 - rho_r^2)``.
+    first_deferral_rod : bool
+        Selective rule: the first-window deferral also holds a candidate whose gate on y reads
+        the frequency less than delta_1 above the lower edge (``dft_first_deferral_signal =
+        "residual_or_rod"``, item 10; only with ``rod_veto`` and ``first_deferral``).
     """
 
     freq_hz: np.ndarray
@@ -538,6 +546,8 @@ class DftGrid(NamedTuple):
     first_deferral: float = 0.0
     defer1_lo: np.ndarray | None = None
     first_clear: float = 0.0
+    rod_rescue: float = 0.0
+    first_deferral_rod: bool = False
 
 
 def check_grid_inputs(
@@ -609,7 +619,8 @@ def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float
                        dominance_signal: str = "residual", rod_veto: float = 0.0,
                        rod_veto_misfit: float = 1.0, hop: int = 1,
                        first_deferral: float = 0.0, n1: int = 1,
-                       first_clear: float = 0.0) -> None:
+                       first_clear: float = 0.0, rod_rescue: float = 0.0,
+                       first_deferral_signal: str = "residual") -> None:
     """Refuse an identification rule's inputs out of range (:func:`dft_grid`'s ``min_fill``,
     ``identification``, ``gate_divisor``, ``dominance``, ``dominance_confirmed``,
     ``neighbour_rule``, ``deferral``, ``dominance_signal``), in that order."""
@@ -655,6 +666,12 @@ def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float
     if not (math.isfinite(first_clear) and 0.0 <= first_clear <= MAX_FIRST_CLEAR):
         raise RangeError(f"first-window clear-dominance factor = {first_clear!r} must lie in "
                          f"[0, {MAX_FIRST_CLEAR}]", key="dft_first_clear")
+    if not (math.isfinite(rod_rescue) and 0.0 <= rod_rescue <= 1.0):
+        raise RangeError(f"rod rescue = {rod_rescue!r} must lie in [0, 1]", key="dft_rod_rescue")
+    if first_deferral_signal not in DOMINANCE_SIGNALS:
+        raise RangeError(f"unknown first-window deferral signal {first_deferral_signal!r}, "
+                         f"expected one of {DOMINANCE_SIGNALS}",
+                         key="dft_first_deferral_signal")
 
 
 def _grid_bins(n1: int, m: int, ts_s: float) -> tuple[np.ndarray, ...]:
@@ -711,6 +728,8 @@ def dft_grid(
     hop: int = 1,
     first_deferral: float = 0.0,
     first_clear: float = 0.0,
+    rod_rescue: float = 0.0,
+    first_deferral_signal: str = "residual",
 ) -> DftGrid:
     """Frequency grid of eq. (19) covering [f_min, f_max] (see the module docstring).
 
@@ -771,6 +790,13 @@ def dft_grid(
         Selective rule: the clear-dominance factor in [0, :data:`MAX_FIRST_CLEAR`] that
         exempts a candidate from the first-window deferral (item 9); 0 (default) exempts
         nothing.  Acts only with ``first_deferral > 0`` and ``dominance > 0``.
+    rod_rescue
+        Selective rule: the rod rescue factor in [0, 1] (item 10); 0 (default) rescues
+        nothing.  Acts only with the rod veto (``rod_veto > 0`` in the grid).
+    first_deferral_signal
+        Selective rule: ``"residual"`` (default) or ``"residual_or_rod"``: the gate(s) the
+        first-window deferral reads (item 10).  ``"residual_or_rod"`` acts only with the rod
+        veto and ``first_deferral > 0``.
 
     Returns
     -------
@@ -780,11 +806,12 @@ def dft_grid(
     n1, m = check_grid_inputs(f_min_hz, f_max_hz, ts_s, a_id_mm, j_n, strict=strict)
     _check_rule_inputs(min_fill, identification, gate_divisor, dominance, dominance_confirmed,
                        neighbour_rule, deferral, dominance_signal, rod_veto, rod_veto_misfit,
-                       hop, first_deferral, n1, first_clear)
+                       hop, first_deferral, n1, first_clear, rod_rescue, first_deferral_signal)
     return _grid(n1, m, ts_s, a_id_mm, j_n, min_fill, identification == "selective",
                  gate_divisor, dominance, dominance_confirmed, neighbour_rule == "gate",
                  deferral, dominance_signal == "residual_or_rod", rod_veto, rod_veto_misfit,
-                 int(hop), first_deferral, first_clear)
+                 int(hop), first_deferral, first_clear, rod_rescue,
+                 first_deferral_signal == "residual_or_rod")
 
 
 def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: float,
@@ -792,13 +819,15 @@ def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: fl
           dominance_confirmed: float, neighbour_gate: bool = False,
           deferral: float = 0.0, dominance_rod: bool = False,
           rod_veto: float = 0.0, rod_veto_misfit: float = 1.0, hop: int = 1,
-          first_deferral: float = 0.0, first_clear: float = 0.0) -> DftGrid:
+          first_deferral: float = 0.0, first_clear: float = 0.0, rod_rescue: float = 0.0,
+          first_deferral_rod: bool = False) -> DftGrid:
     """The :class:`DftGrid` of checked inputs (:func:`dft_grid`)."""
     n, lower, upper, freq, w, wn = _grid_bins(n1, m, ts_s)
     lag = np.maximum(1, np.round(n / gate_divisor)).astype(np.int64)
     gate_lo, gate_hi, gate_qmin = _gate_constants(lower, upper, lag, ts_s, a_id_mm)
     cy = _constant_response(w, n)
     inv = 1.0 / (1.0 - np.exp(-1j * w))  # 1/(1 - W): C_K = (1 - W^K)/(1 - W)
+    veto_on = bool(dominance_rod) and selective and dominance > 0.0 and rod_veto > 0.0
     return DftGrid(
         freq_hz=freq,
         n_samples=n,
@@ -837,6 +866,8 @@ def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: fl
         defer1_lo=2.0 * np.cos(2.0 * np.pi * lower * (1.0 + first_deferral) * lag * ts_s),
         first_clear=(float(first_clear) if selective and first_deferral > 0.0
                      and dominance > 0.0 else 0.0),
+        rod_rescue=float(rod_rescue) if veto_on else 0.0,
+        first_deferral_rod=bool(first_deferral_rod) and veto_on and first_deferral > 0.0,
     )
 
 
@@ -899,6 +930,8 @@ def dft_grid_from_params(p: Any, *, strict: bool = False) -> DftGrid:
         hop=getattr(p, "dft_hop", 1),
         first_deferral=getattr(p, "dft_first_deferral", 0.0),
         first_clear=getattr(p, "dft_first_clear", 0.0),
+        rod_rescue=getattr(p, "dft_rod_rescue", 0.0),
+        first_deferral_signal=getattr(p, "dft_first_deferral_signal", "residual"),
     )
 
 
@@ -1308,6 +1341,8 @@ def _selective_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: 
     p2, ratio = _full_windows(yr, yi, cnt, aux, grid)
     if grid.rod_veto > 0.0:
         ratio = np.where(_rod_veto(aux, grid), 0.0, ratio)
+    if grid.rod_rescue > 0.0:
+        ratio = _rescued(ratio, p2, cnt, aux, grid)
     passed = ratio > 1.0  # only full windows: ratio is 0 elsewhere
     if grid.dominance > 0.0 and passed.any():
         # a bin that passed in one of its earlier windows is confirmed: the dominance test
@@ -1341,6 +1376,25 @@ def _rod_veto(aux: np.ndarray, grid: DftGrid) -> np.ndarray:
     misfit_y = qs_y - py * py  # (1 - rho_y^2) Q_y S_y
     return (~gate_y & (misfit_y * qs_r < grid.rod_veto * (qs_r - pp * pp) * qs_y)
             & (misfit_y < grid.rod_veto_misfit * qs_y))
+
+
+def _rescued(ratio: np.ndarray, p2: np.ndarray, cnt: np.ndarray, aux: np.ndarray,
+             grid: DftGrid) -> np.ndarray:
+    """The rod rescue of the selective rule (``dft_rod_rescue`` = k_r, module docstring item
+    10) on the candidates ``ratio`` (B', M) of :func:`_full_windows` after the rod veto: a
+    full window whose r_id gate failed gets its amplitude ratio ``p2 / J_th,freq^2`` back
+    where y's gate passes and y's gated window is the clearly better single-sinusoid fit,
+    ``(Q_y S_y - P_y^2) Q_r S_r < k_r (Q_r S_r - P_r^2) Q_y S_y`` (:func:`_rod_veto`'s form)."""
+    pp, qq, nt = aux[:, 0], aux[:, 1], aux[:, 3]
+    py, qy, sr, sy = aux[:, 8], aux[:, 9], aux[:, 10], aux[:, 11]
+    gate_y = ((qy > grid.gate_qmin * nt) & (nt > 0.0) & (py >= grid.gate_hi * qy)
+              & (py <= grid.gate_lo * qy))
+    qs_r = qq * sr
+    qs_y = qy * sy
+    fit = (qs_y - py * py) * qs_r < grid.rod_rescue * (qs_r - pp * pp) * qs_y
+    full = cnt >= grid.n_samples[None, :]
+    amp = p2 / (grid.threshold_mm * grid.threshold_mm)
+    return np.where(full & gate_y & fit, amp, ratio)
 
 
 def _deferred(ratio: np.ndarray, pp: np.ndarray, qq: np.ndarray, cnt: np.ndarray,
@@ -1452,6 +1506,8 @@ def _hop_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: np.nda
     full = cnt >= n_win
     if cols.rod_veto > 0.0:
         ratio_c = np.where(_rod_veto(aux, cols), 0.0, ratio_c)
+    if cols.rod_rescue > 0.0:
+        ratio_c = _rescued(ratio_c, p2, cnt, aux, cols)
     full3 = full.reshape(nb, M, d)
     ends = full3.any(axis=2)  # a window of the bin ends at this step
     base = (np.arange(M) * d)[None, :]
@@ -1515,8 +1571,10 @@ def _hop_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: np.nda
         if grid.deferral > 0.0:
             wait |= cand & (ppc[:, :-1] >= grid.defer_lo[None, :-1] * qqc[:, :-1])
         if grid.first_deferral > 0.0:
-            few = cand & (ntc[:, :-1] < grid.n_samples[None, :-1]) & (
-                ppc[:, :-1] >= grid.defer1_lo[None, :-1] * qqc[:, :-1])
+            near = ppc[:, :-1] >= grid.defer1_lo[None, :-1] * qqc[:, :-1]
+            if grid.first_deferral_rod:  # item 10: or y's gate reads it there
+                near |= at(aux[:, 8])[:, :-1] >= grid.defer1_lo[None, :-1] * at(aux[:, 9])[:, :-1]
+            few = cand & (ntc[:, :-1] < grid.n_samples[None, :-1]) & near
             if clear is not None:
                 few &= ~clear[:, :-1]
             wait |= few

@@ -133,6 +133,17 @@ class FddParams(NamedTuple):
         signal, on y) does not wait for the first-window deferral, in [0, 10]; 0 (default
         for files without the key) exempts nothing.  Needs ``dft_first_deferral > 0`` and
         ``dft_dominance > 0``.  See :mod:`clearance.fdd.dft`, item 9.
+    dft_rod_rescue
+        Selective rule only: the rod rescue factor k_r in [0, 1]: a full window whose gate
+        fails on r_id passes it where y's gate passes and y's gated window is the clearly
+        better sinusoid fit, ``1 - rho_y^2 < k_r (1 - rho_r^2)``; 0 (default for files without
+        the key) rescues nothing.  Needs ``dft_rod_veto > 0``.  See :mod:`clearance.fdd.dft`,
+        item 10.
+    dft_first_deferral_signal
+        Selective rule only: ``"residual"`` (default for files without the key: the
+        first-window deferral reads r_id's gate) or ``"residual_or_rod"`` (it also holds a
+        candidate whose gate on y reads the frequency near the lower edge).  Needs
+        ``dft_rod_veto > 0`` and ``dft_first_deferral > 0``.  Item 10.
     """
 
     a_per_s: float
@@ -161,6 +172,8 @@ class FddParams(NamedTuple):
     dft_hop: int = 1
     dft_first_deferral: float = 0.0
     dft_first_clear: float = 0.0
+    dft_rod_rescue: float = 0.0
+    dft_first_deferral_signal: str = "residual"
 
     BOUNDS = {  # class attributes read by build_record (not fields)
         "a_per_s": (1e-3, 1e4),
@@ -185,11 +198,13 @@ class FddParams(NamedTuple):
         "dft_hop": (1, 20),
         "dft_first_deferral": (0.0, MAX_DEFERRAL),
         "dft_first_clear": (0.0, MAX_FIRST_CLEAR),
+        "dft_rod_rescue": (0.0, 1.0),
     }
     INTEGERS = frozenset({"dft_hop"})
     CHOICES = {"window": WINDOW_POLICIES, "identification": IDENTIFICATION_RULES,
                "dft_neighbour_rule": NEIGHBOUR_RULES,
-               "dft_dominance_signal": DOMINANCE_SIGNALS}
+               "dft_dominance_signal": DOMINANCE_SIGNALS,
+               "dft_first_deferral_signal": DOMINANCE_SIGNALS}
 
 
 def _check_cross(p: FddParams, source: str | None, prefix: str) -> None:
@@ -221,6 +236,17 @@ def _check_cross(p: FddParams, source: str | None, prefix: str) -> None:
                           "first-window deferral by the dominance test's magnitudes; expected "
                           "0 here or dft_first_deferral > 0 and dft_dominance > 0",
                           source=source, key=f"{prefix}dft_first_clear")
+    if p.dft_rod_rescue > 0.0 and not p.dft_rod_veto > 0.0:
+        raise ConfigError(f"dft_rod_rescue = {p.dft_rod_rescue!r} reads the rod position's gate "
+                          "sums, which the bank keeps only with dft_rod_veto > 0; expected 0 "
+                          "here or dft_rod_veto > 0", source=source,
+                          key=f"{prefix}dft_rod_rescue")
+    if p.dft_first_deferral_signal != "residual" and not (p.dft_rod_veto > 0.0
+                                                         and p.dft_first_deferral > 0.0):
+        raise ConfigError(f"dft_first_deferral_signal = {p.dft_first_deferral_signal!r} reads "
+                          "the rod position's gate in the first-window deferral; expected "
+                          "\"residual\" here or dft_rod_veto > 0 and dft_first_deferral > 0",
+                          source=source, key=f"{prefix}dft_first_deferral_signal")
     if p.threshold <= 0.0:
         raise ConfigError(f"threshold = {p.threshold!r}: with J_th <= 0 every run alarms "
                           "(theta >= 0 always); expected J_th > 0", source=source,

@@ -88,12 +88,12 @@ DFT_TABLE_ROWS = ("thr2", "selective", "lag", "gate_lo", "gate_hi", "cy_re", "cy
                   "gate_qmin", "dominance", "inv_re", "inv_im", "dominance_confirmed",
                   "neighbour", "edge_hi", "deferral", "defer_lo", "dominance_rod", "rod_veto",
                   "rod_veto_misfit", "hop", "first_deferral", "defer1_lo", "offset",
-                  "first_clear")
+                  "first_clear", "rod_rescue", "first_deferral_rod")
 (T_THR2, T_SELECTIVE, T_LAG, T_GATE_LO, T_GATE_HI, T_CY_RE, T_CY_IM,
  T_GATE_QMIN, T_DOMINANCE, T_INV_RE, T_INV_IM, T_DOMINANCE_CONFIRMED,
  T_NEIGHBOUR, T_EDGE_HI, T_DEFERRAL, T_DEFER_LO, T_DOMINANCE_ROD,
  T_ROD_VETO, T_ROD_VETO_MISFIT, T_HOP, T_FIRST_DEFERRAL, T_DEFER1_LO,
- T_OFFSET, T_FIRST_CLEAR) = range(len(DFT_TABLE_ROWS))
+ T_OFFSET, T_FIRST_CLEAR, T_ROD_RESCUE, T_FIRST_DEFERRAL_ROD) = range(len(DFT_TABLE_ROWS))
 #: Rows of the selective rule's per-bin state ``aux`` of :func:`_dft_update`: the gate sums P
 #: and Q, the window sum of r, the number of gate terms, this step's candidate ratio (a scratch
 #: row of the dominance test), whether one of the bin's full windows passed (the
@@ -865,6 +865,25 @@ def _rod_vetoed(pp, qq, nt, py, qy, sr, sy, qmin, gate_hi, gate_lo, k, misfit):
     return mis_y * qs_r < k * (qs_r - pp * pp) * qs_y and mis_y < misfit * qs_y
 
 
+def _rod_rescued(pp, qq, nt, py, qy, sr, sy, qmin, gate_hi, gate_lo, k):
+    """The rod rescue (:func:`clearance.fdd.dft._rescued`, scalars): y's gate passes and
+    ``(Q_y S_y - P_y^2) Q_r S_r < k (Q_r S_r - P_r^2) Q_y S_y``."""
+    if not (qy > qmin * nt and nt > 0.0 and py >= gate_hi * qy and py <= gate_lo * qy):
+        return False
+    qs_r = qq * sr
+    qs_y = qy * sy
+    return (qs_y - py * py) * qs_r < k * (qs_r - pp * pp) * qs_y
+
+
+def _window_ratio(yr, yi, sm, n_win, cy_re, cy_im, thr2):
+    """The amplitude test's ratio of a full window without its gate (:func:`_selective_ratio`
+    with the gate passed): mean-removed ``|Y'|^2`` over ``thr2``."""
+    mean = sm / n_win
+    pr = yr - mean * cy_re
+    pi_ = yi - mean * cy_im
+    return (pr * pr + pi_ * pi_) / thr2
+
+
 def _selective_ratio(yr, yi, c, pp, qq, sm, nt, n_win, qmin, gate_hi, gate_lo, cy_re, cy_im,
                      thr2):
     """The selective rule's test of one bin (:func:`clearance.fdd.dft._selective`, scalars):
@@ -1050,8 +1069,11 @@ def _dominant_bin_hop(j, dominance, y_re, y_im, s_re, s_im, cnt, n_win, tab, aux
                 pp = aux[j, 0, v]
                 qq = aux[j, 1, v]
                 wait = deferral > 0.0 and pp >= tab[T_DEFER_LO, v] * qq
-                if (first_deferral > 0.0 and aux[j, 3, v] < n_win[v]
-                        and pp >= tab[T_DEFER1_LO, v] * qq and not (clear_bits >> m) & 1):
+                near1 = pp >= tab[T_DEFER1_LO, v] * qq or (
+                    tab[T_FIRST_DEFERRAL_ROD, 0] > 0.5
+                    and aux[j, 9, v] >= tab[T_DEFER1_LO, v] * aux[j, 10, v])  # item 10
+                if (first_deferral > 0.0 and aux[j, 3, v] < n_win[v] and near1
+                        and not (clear_bits >> m) & 1):
                     wait = True
                 if wait:
                     aux[j, 4, m * hop] = 0.0
@@ -1193,6 +1215,12 @@ def _dft_update(j, rr, ry, y_re, y_im, s_re, s_im, cnt, n_seen, buf, nmax, w_re,
                     tab[T_GATE_QMIN, m], tab[T_GATE_HI, m], tab[T_GATE_LO, m],
                     tab[T_ROD_VETO, 0], tab[T_ROD_VETO_MISFIT, 0]):
                 ratio = 0.0
+            elif (veto and ratio <= 1.0 and c >= n_win[m] and tab[T_ROD_RESCUE, 0] > 0.0
+                  and _rod_rescued(pp, qq, nt, aux[j, 9, m], aux[j, 10, m], aux[j, 11, m],
+                                   aux[j, 12, m], tab[T_GATE_QMIN, m], tab[T_GATE_HI, m],
+                                   tab[T_GATE_LO, m], tab[T_ROD_RESCUE, 0])):
+                ratio = _window_ratio(yr, yi, sm, n_win[m], tab[T_CY_RE, m], tab[T_CY_IM, m],
+                                      tab[T_THR2, m])  # item 10: y's gate for r_id's
             if decide:
                 aux[j, 4, m] = ratio  # this step's candidate, decided in _dominant_bin
                 n_cand += ratio > 1.0

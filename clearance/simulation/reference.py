@@ -59,14 +59,22 @@ class ScalarDftBank:
     ``first_deferral`` (a window whose gate has fewer than N terms) wait for a step where the
     bin below judges a window too.  ``first_clear`` (``dft_first_clear``): a candidate that
     passes the dominance test with this factor is not held by ``first_deferral``.
+    ``rod_rescue`` (``dft_rod_rescue``, with ``rod_veto``): a full window whose gate fails on
+    r but passes on the stored rod positions, with ``1 - rho_y^2 < rod_rescue (1 - rho_r^2)``,
+    passes the gate.  ``first_deferral_rod`` (``dft_first_deferral_signal =
+    "residual_or_rod"``): ``first_deferral`` also holds a window whose gate on the rod
+    positions reads the frequency less than ``first_deferral`` above the lower edge.
     """
 
     def __init__(self, freq_hz, n_samples, threshold_mm, min_count, ts_s, window,
                  selective=False, lower_hz=(), upper_hz=(), gate_qmin=(), lag=(),
                  dominance=0.0, dominance_confirmed=0.0, neighbour_gate=False, deferral=0.0,
                  dominance_rod=False, rod_veto=0.0, rod_veto_misfit=1.0, hop=1,
-                 first_deferral=0.0, first_clear=0.0):
+                 first_deferral=0.0, first_clear=0.0, rod_rescue=0.0,
+                 first_deferral_rod=False):
         self.w = [cmath.exp(-2j * math.pi * f * ts_s) for f in freq_hz]
+        self.rod_rescue = float(rod_rescue)
+        self.first_deferral_rod = bool(first_deferral_rod)
         self.first_clear = float(first_clear)
         self.hop = int(hop) if selective else 1
         self.first_deferral = float(first_deferral)
@@ -173,6 +181,8 @@ class ScalarDftBank:
 
                     P, Q, S, nk = sums(h)
                     lo_b, hi_b = self.bounds[m]
+                    rod_sums = (sums(self.rod_history)
+                                if self.rod_rescue > 0.0 or self.first_deferral_rod else None)
                     if nk and Q > self.qmin[m] * nk and lo_b * Q <= P <= hi_b * Q:
                         ratio = abs(y) ** 2 / self.thr[m] ** 2
                         if self.rod_veto > 0.0 and ratio > 1.0:
@@ -183,9 +193,19 @@ class ScalarDftBank:
                             if (not gate_y and fit_y < self.rod_veto * (1.0 - P * P / (Q * S))
                                     and fit_y < self.rod_veto_misfit):
                                 ratio = 0.0
+                    elif self.rod_rescue > 0.0 and nk:
+                        # the rod rescue: y's gate passes and y is the clearly better fit
+                        Py, Qy, Sy, _ = rod_sums
+                        gate_y = Qy > self.qmin[m] * nk and lo_b * Qy <= Py <= hi_b * Qy
+                        fit_y = 1.0 - Py * Py / (Qy * Sy) if Qy * Sy > 0.0 else 1.0
+                        fit_r = 1.0 - P * P / (Q * S) if Q * S > 0.0 else 0.0
+                        if gate_y and fit_y < self.rod_rescue * fit_r:
+                            ratio = abs(y) ** 2 / self.thr[m] ** 2
                     above[m] = P < self.edge[m] * Q
                     near[m] = P >= self.defer[m] * Q
-                    few[m] = self.first_deferral > 0.0 and nk < N and P >= self.defer1[m] * Q
+                    near1 = P >= self.defer1[m] * Q or (
+                        self.first_deferral_rod and rod_sums[0] >= self.defer1[m] * rod_sums[1])
+                    few[m] = self.first_deferral > 0.0 and nk < N and near1
                     if self.dominance > 0.0:
                         # confirmed (passed in one of the bin's earlier windows): the test
                         # with lambda_c (0: none)
@@ -303,7 +323,8 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
                          g.selective, g.lower_hz, g.upper_hz, g.gate_qmin, g.lag, g.dominance,
                          g.dominance_confirmed, g.neighbour_gate, g.deferral,
                          g.dominance_rod, g.rod_veto, g.rod_veto_misfit, g.hop,
-                         g.first_deferral, getattr(g, "first_clear", 0.0))
+                         g.first_deferral, getattr(g, "first_clear", 0.0),
+                         getattr(g, "rod_rescue", 0.0), getattr(g, "first_deferral_rod", False))
     r = rid = xi = 0.0
     alarm, started, active = False, False, False
     t_det = id_step = id_bin = div_step = -1
