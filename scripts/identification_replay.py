@@ -197,8 +197,9 @@ class Rule(NamedTuple):
     # passes and 1 - rho_y^2 < rescue_k (1 - rho_r^2) (0: never; :func:`replay_overlapping`)
     veto_margin: float = -1.0  # gate "veto": y's gate widened by this relative margin at the
     # shared edges (< 0: GATE_MARGIN, as r_id's)
-    first_deferral_y: bool = False  # the first-window deferral also where y's gate reads the
-    # frequency less than first_deferral above the lower edge (gate "veto" only)
+    first_deferral_y: float = 0.0  # the first-window deferral also where y's gate reads the
+    # frequency less than this far above the lower edge (gate "veto" only; 0: not; True: as
+    # first_deferral)
     neighbour_wait: float = 0.0  # at a shared window end where both pass, both wait while bin
     # l + 1's gate has fewer than neighbour_wait N_{l+1} terms (0: never)
     neighbour_k: float = 0.0  # the neighbour decision on y's gate of bin l + 1 where y's
@@ -210,9 +211,9 @@ RESTART = Rule()
 #: The shipped rule (``configs/fdd.toml``): staggered windows every N/4, the first-window
 #: deferral 0.25 with the clear-dominance exemption 1.5 (since 2026-12-25) and the rod veto
 #: k = 0.25 without the misfit floor, with the rod rescue 0.25 and the first-window deferral on
-#: r_id's or y's gate (item 10 of ``clearance/fdd/dft.py``, since 2026-12-25).
+#: y's gate within 10 % of the edge (item 10 of ``clearance/fdd/dft.py``, since 2026-12-25).
 SHIPPED = Rule(hop=4, gate="veto", veto_abs=0.0, first_deferral=0.25, first_clear=1.5,
-               rescue_k=0.25, first_deferral_y=True)
+               rescue_k=0.25, first_deferral_y=0.1)
 
 
 def record(batch, plant, fdd) -> dict:
@@ -696,8 +697,9 @@ def replay_overlapping(tr: dict, grid: DftGrid, rule: Rule = SHIPPED, chunk: int
                 if rule.first_deferral > 0.0:
                     near = pp >= 2.0 * np.cos(wl * (1.0 + rule.first_deferral)) * qq
                     if rule.first_deferral_y and veto_on:
-                        near |= (gsum["y"][0]
-                                 >= 2.0 * np.cos(wl * (1.0 + rule.first_deferral)) * gsum["y"][1])
+                        reach = (rule.first_deferral if rule.first_deferral_y is True
+                                 else float(rule.first_deferral_y))
+                        near |= gsum["y"][0] >= 2.0 * np.cos(wl * (1.0 + reach)) * gsum["y"][1]
                     if rule.first_clear > 0.0 and rule.dominance > 0.0:
                         k2 = rule.first_clear ** 2
                         near &= ~((own["r"] >= k2 * below["r"]) | (own["y"] >= k2 * below["y"]))

@@ -289,6 +289,57 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    0.010 %, the late share unchanged (solid 0.035 %, liquid 0).  Next to the edges the solid
    wrong-bin share is more than ten times the band's (0.08 % in the clearance's validation): the
    gate's frequency estimate under the loop's response to a solid OFC's onset, open.
+10. **The rod's gate in the decision** (``dft_rod_rescue`` = k_r, 0.25 shipped, and
+   ``dft_first_deferral_rod`` = delta_y, 0.1 shipped; 0 for files without the keys; both only
+   with the rod veto of item 7, whose y gate sums they read, the second only with delta_1 > 0):
+   a full window whose gate fails on r_id passes the gate where y's gate passes and y's gated
+   window is the clearly better single-sinusoid fit, ``1 - rho_y^2 < k_r (1 - rho_r^2)`` (the
+   *rescue*: the rod veto's test the other way round, so a window is judged by y's gate
+   exactly where y is the clearly purer signal), and the first-window deferral of item 8 also
+   holds a candidate whose gate on y reads the frequency less than delta_y above its lower
+   edge.  Why: the clearance of 2026-12-25 (commit 3aca2c7) bounded the solid band at
+   theta_det 1.343, a solid 1.196 Hz, 1.49 mm OFC 4 % below the 1.25 Hz edge: the 0.9375 Hz
+   bin's r_id gate read 1.32 Hz (misfit 0.017) in its window ending 1.99 s after the alarm and
+   1.196 Hz only in the one ending 3.19 s after it, y's 1.196 Hz in both with misfit below
+   0.001 (``tests/fdd/test_dft_rod_rescue.py``: 0.865 with the rescue).  In 512 fresh
+   turbulence and noise draws of that case (a session script: ``simulate`` with fresh
+   ``wind.seed`` and ``run.seed``) 37 were named in the 1.875 Hz bin, in its first windows (15
+   or 35 gate terms), where r_id's gate read 1.58-1.79 Hz with misfit up to 0.98 and y's
+   1.25-1.29 Hz.  Replayed (``scripts/identification_replay.py``, J_th 0.736; runs late /
+   named in a wrong bin / worst theta_det, before -> after item 10):
+
+   ===================================================  =======================  ==================
+   recorded runs                                        before                   after
+   ===================================================  =======================  ==================
+   solid 1-1.2 A_req(f), 3000 (seed 71)                 0 / 0 / 0.863            0 / 0 / 0.855
+   solid 1-4 A_req(f), 3000 (seed 81)                   0 / 0 / 0.846            0 / 0 / 0.846
+   liquid 1-1.2 A_req(f), 3000 (seed 72)                0 / 0 / 0.860            unchanged
+   liquid 1-4 A_req(f), 3000 (seed 82)                  0 / 0 / 0.829            unchanged
+   solid within 5 % of an inner edge, 6000 (seed 21)    5 / 70 / 1.151           0 / 63 / 0.958
+   liquid within 5 % of an inner edge, 6000 (seed 23)   0 / 0 / 0.853            unchanged
+   the 1.196 Hz case, 512 draws                         6 / 37 / 1.307           1 / 3 / 1.307
+   the 5.103 Hz frequency-error case, 512 draws         0 / 26 / 0.748           unchanged
+   solid 1.5 Hz, 1 mm (below A_req), 512 draws          7 / 0 / 1.510            unchanged
+   ===================================================  =======================  ==================
+
+   (the edge sets: ``scripts/edge_identification_study.py``'s draws, 1-1.2 A_req(f), moderate
+   turbulence, recorded with ``record``; the last row: the worst case of the clearance run with
+   delta_y = 0.25).  The rescue alone: the edge set 0 / 70, the 1.196 Hz draws 1 / 43; the
+   deferral on y alone (reach 0.25): 6 / 63 and 6 / 3.  delta_y = 0.05 and 0.25 gave delta_y = 0.1's
+   figures on every set but the last, where 0.25 made 11 draws late, and the clearance run with
+   0.25 (commit 38aedcc) found that case: solid 1.5 Hz at 1 mm, the 1.875 Hz bin's first window
+   passing at 0.79 s with y's gate at 1.504 Hz (20 % above the edge, so held), then held by the
+   dominance test until the 0.47 Hz bin named the loop's slow response at 3.19 s (theta_det
+   1.680, wrong bin; 0.480 with delta_y = 0.1 and before); y's readings of the 1.196 Hz draws
+   lie 0-3.2 % above the edge, within 0.1.  k_r = 0.1 gave k_r = 0.25's figures on every set.
+   Measured and not shipped: y's veto on the bin's unwidened edges (solid edge set 5 / 34,
+   solid 1-4 A_req(f) 1 late at 1.013), the veto whenever y is the better fit (k = 1) with the
+   neighbour decision on y's gate where y fits bin l's window better (solid edge set 6 / 4, but
+   liquid edge set 2 / 19), and a neighbour decision that waits while bin l + 1's gate has
+   fewer than N/4 terms (solid edge set 8 / 18, liquid edge set 1 late, worst liquid 0.995 and
+   1.001).  What remains next to the edges is mostly the neighbour decision at the first shared
+   window end, where bin l + 1's gate has ``2 N_l - 5 L_{l+1}`` terms (5 of 40 for the 3.75 Hz
+   bin) and both signals' fits are near perfect by construction: open.
 
 Measured with both on fresh closed-loop runs of the cruise band (10 000 per kind, A in
 [1, 1.2] A_req(f), J_th 0.71: ``python scripts/solid_identification_study.py --kind liquid
@@ -506,10 +557,12 @@ class DftGrid(NamedTuple):
         Selective rule: the rod rescue factor k_r of item 10 (``dft_rod_rescue``; 0: none;
         only with ``rod_veto``): a full window whose r_id gate fails passes the gate where
         y's gate passes and ``1 - rho_y^2 < k_r (1 - rho_r^2)``.
-    first_deferral_rod : bool
-        Selective rule: the first-window deferral also holds a candidate whose gate on y reads
-        the frequency less than delta_1 above the lower edge (``dft_first_deferral_signal =
-        "residual_or_rod"``, item 10; only with ``rod_veto`` and ``first_deferral``).
+    first_deferral_rod : float
+        Selective rule: delta_y of item 10 (``dft_first_deferral_rod``; 0: none; only with
+        ``rod_veto`` and ``first_deferral``): the first-window deferral also holds a candidate
+        whose gate on y reads the frequency less than delta_y above the lower edge.
+    defer1y_lo : ndarray, shape (M,)
+        Selective rule: ``2 cos(2 pi lower_l (1 + delta_y) L_l Ts)`` (as ``defer1_lo``).
     """
 
     freq_hz: np.ndarray
@@ -547,7 +600,8 @@ class DftGrid(NamedTuple):
     defer1_lo: np.ndarray | None = None
     first_clear: float = 0.0
     rod_rescue: float = 0.0
-    first_deferral_rod: bool = False
+    first_deferral_rod: float = 0.0
+    defer1y_lo: np.ndarray | None = None
 
 
 def check_grid_inputs(
@@ -620,7 +674,7 @@ def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float
                        rod_veto_misfit: float = 1.0, hop: int = 1,
                        first_deferral: float = 0.0, n1: int = 1,
                        first_clear: float = 0.0, rod_rescue: float = 0.0,
-                       first_deferral_signal: str = "residual") -> None:
+                       first_deferral_rod: float = 0.0) -> None:
     """Refuse an identification rule's inputs out of range (:func:`dft_grid`'s ``min_fill``,
     ``identification``, ``gate_divisor``, ``dominance``, ``dominance_confirmed``,
     ``neighbour_rule``, ``deferral``, ``dominance_signal``), in that order."""
@@ -668,10 +722,9 @@ def _check_rule_inputs(min_fill: float, identification: str, gate_divisor: float
                          f"[0, {MAX_FIRST_CLEAR}]", key="dft_first_clear")
     if not (math.isfinite(rod_rescue) and 0.0 <= rod_rescue <= 1.0):
         raise RangeError(f"rod rescue = {rod_rescue!r} must lie in [0, 1]", key="dft_rod_rescue")
-    if first_deferral_signal not in DOMINANCE_SIGNALS:
-        raise RangeError(f"unknown first-window deferral signal {first_deferral_signal!r}, "
-                         f"expected one of {DOMINANCE_SIGNALS}",
-                         key="dft_first_deferral_signal")
+    if not (math.isfinite(first_deferral_rod) and 0.0 <= first_deferral_rod <= MAX_DEFERRAL):
+        raise RangeError(f"first-window deferral on y = {first_deferral_rod!r} must lie in [0, "
+                         f"{MAX_DEFERRAL}]", key="dft_first_deferral_rod")
 
 
 def _grid_bins(n1: int, m: int, ts_s: float) -> tuple[np.ndarray, ...]:
@@ -729,7 +782,7 @@ def dft_grid(
     first_deferral: float = 0.0,
     first_clear: float = 0.0,
     rod_rescue: float = 0.0,
-    first_deferral_signal: str = "residual",
+    first_deferral_rod: float = 0.0,
 ) -> DftGrid:
     """Frequency grid of eq. (19) covering [f_min, f_max] (see the module docstring).
 
@@ -793,10 +846,10 @@ def dft_grid(
     rod_rescue
         Selective rule: the rod rescue factor in [0, 1] (item 10); 0 (default) rescues
         nothing.  Acts only with the rod veto (``rod_veto > 0`` in the grid).
-    first_deferral_signal
-        Selective rule: ``"residual"`` (default) or ``"residual_or_rod"``: the gate(s) the
-        first-window deferral reads (item 10).  ``"residual_or_rod"`` acts only with the rod
-        veto and ``first_deferral > 0``.
+    first_deferral_rod
+        Selective rule: delta_y in [0, :data:`MAX_DEFERRAL`] (item 10): the first-window
+        deferral also reads y's gate, with this reach; 0 (default) reads r_id's alone.  Acts
+        only with the rod veto and ``first_deferral > 0``.
 
     Returns
     -------
@@ -806,12 +859,11 @@ def dft_grid(
     n1, m = check_grid_inputs(f_min_hz, f_max_hz, ts_s, a_id_mm, j_n, strict=strict)
     _check_rule_inputs(min_fill, identification, gate_divisor, dominance, dominance_confirmed,
                        neighbour_rule, deferral, dominance_signal, rod_veto, rod_veto_misfit,
-                       hop, first_deferral, n1, first_clear, rod_rescue, first_deferral_signal)
+                       hop, first_deferral, n1, first_clear, rod_rescue, first_deferral_rod)
     return _grid(n1, m, ts_s, a_id_mm, j_n, min_fill, identification == "selective",
                  gate_divisor, dominance, dominance_confirmed, neighbour_rule == "gate",
                  deferral, dominance_signal == "residual_or_rod", rod_veto, rod_veto_misfit,
-                 int(hop), first_deferral, first_clear, rod_rescue,
-                 first_deferral_signal == "residual_or_rod")
+                 int(hop), first_deferral, first_clear, rod_rescue, first_deferral_rod)
 
 
 def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: float,
@@ -820,7 +872,7 @@ def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: fl
           deferral: float = 0.0, dominance_rod: bool = False,
           rod_veto: float = 0.0, rod_veto_misfit: float = 1.0, hop: int = 1,
           first_deferral: float = 0.0, first_clear: float = 0.0, rod_rescue: float = 0.0,
-          first_deferral_rod: bool = False) -> DftGrid:
+          first_deferral_rod: float = 0.0) -> DftGrid:
     """The :class:`DftGrid` of checked inputs (:func:`dft_grid`)."""
     n, lower, upper, freq, w, wn = _grid_bins(n1, m, ts_s)
     lag = np.maximum(1, np.round(n / gate_divisor)).astype(np.int64)
@@ -867,7 +919,9 @@ def _grid(n1: int, m: int, ts_s: float, a_id_mm: float, j_n: float, min_fill: fl
         first_clear=(float(first_clear) if selective and first_deferral > 0.0
                      and dominance > 0.0 else 0.0),
         rod_rescue=float(rod_rescue) if veto_on else 0.0,
-        first_deferral_rod=bool(first_deferral_rod) and veto_on and first_deferral > 0.0,
+        first_deferral_rod=(float(first_deferral_rod) if veto_on and first_deferral > 0.0
+                            else 0.0),
+        defer1y_lo=2.0 * np.cos(2.0 * np.pi * lower * (1.0 + first_deferral_rod) * lag * ts_s),
     )
 
 
@@ -931,7 +985,7 @@ def dft_grid_from_params(p: Any, *, strict: bool = False) -> DftGrid:
         first_deferral=getattr(p, "dft_first_deferral", 0.0),
         first_clear=getattr(p, "dft_first_clear", 0.0),
         rod_rescue=getattr(p, "dft_rod_rescue", 0.0),
-        first_deferral_signal=getattr(p, "dft_first_deferral_signal", "residual"),
+        first_deferral_rod=getattr(p, "dft_first_deferral_rod", 0.0),
     )
 
 
@@ -1572,8 +1626,9 @@ def _hop_ratios(state: DftBankState, idx: np.ndarray, yr: np.ndarray, yi: np.nda
             wait |= cand & (ppc[:, :-1] >= grid.defer_lo[None, :-1] * qqc[:, :-1])
         if grid.first_deferral > 0.0:
             near = ppc[:, :-1] >= grid.defer1_lo[None, :-1] * qqc[:, :-1]
-            if grid.first_deferral_rod:  # item 10: or y's gate reads it there
-                near |= at(aux[:, 8])[:, :-1] >= grid.defer1_lo[None, :-1] * at(aux[:, 9])[:, :-1]
+            if grid.first_deferral_rod > 0.0:  # item 10: or y's gate reads it there
+                near |= (at(aux[:, 8])[:, :-1]
+                         >= grid.defer1y_lo[None, :-1] * at(aux[:, 9])[:, :-1])
             few = cand & (ntc[:, :-1] < grid.n_samples[None, :-1]) & near
             if clear is not None:
                 few &= ~clear[:, :-1]

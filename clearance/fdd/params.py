@@ -139,11 +139,11 @@ class FddParams(NamedTuple):
         better sinusoid fit, ``1 - rho_y^2 < k_r (1 - rho_r^2)``; 0 (default for files without
         the key) rescues nothing.  Needs ``dft_rod_veto > 0``.  See :mod:`clearance.fdd.dft`,
         item 10.
-    dft_first_deferral_signal
-        Selective rule only: ``"residual"`` (default for files without the key: the
-        first-window deferral reads r_id's gate) or ``"residual_or_rod"`` (it also holds a
-        candidate whose gate on y reads the frequency near the lower edge).  Needs
-        ``dft_rod_veto > 0`` and ``dft_first_deferral > 0``.  Item 10.
+    dft_first_deferral_rod
+        Selective rule only: the first-window deferral also holds a candidate whose gate on y
+        reads the frequency less than this far above the bin's lower edge, in [0, 0.25]; 0
+        (default for files without the key) reads r_id's gate alone.  Needs ``dft_rod_veto >
+        0`` and ``dft_first_deferral > 0``.  Item 10.
     """
 
     a_per_s: float
@@ -173,7 +173,7 @@ class FddParams(NamedTuple):
     dft_first_deferral: float = 0.0
     dft_first_clear: float = 0.0
     dft_rod_rescue: float = 0.0
-    dft_first_deferral_signal: str = "residual"
+    dft_first_deferral_rod: float = 0.0
 
     BOUNDS = {  # class attributes read by build_record (not fields)
         "a_per_s": (1e-3, 1e4),
@@ -199,12 +199,12 @@ class FddParams(NamedTuple):
         "dft_first_deferral": (0.0, MAX_DEFERRAL),
         "dft_first_clear": (0.0, MAX_FIRST_CLEAR),
         "dft_rod_rescue": (0.0, 1.0),
+        "dft_first_deferral_rod": (0.0, MAX_DEFERRAL),
     }
     INTEGERS = frozenset({"dft_hop"})
     CHOICES = {"window": WINDOW_POLICIES, "identification": IDENTIFICATION_RULES,
                "dft_neighbour_rule": NEIGHBOUR_RULES,
-               "dft_dominance_signal": DOMINANCE_SIGNALS,
-               "dft_first_deferral_signal": DOMINANCE_SIGNALS}
+               "dft_dominance_signal": DOMINANCE_SIGNALS}
 
 
 def _check_cross(p: FddParams, source: str | None, prefix: str) -> None:
@@ -241,12 +241,12 @@ def _check_cross(p: FddParams, source: str | None, prefix: str) -> None:
                           "sums, which the bank keeps only with dft_rod_veto > 0; expected 0 "
                           "here or dft_rod_veto > 0", source=source,
                           key=f"{prefix}dft_rod_rescue")
-    if p.dft_first_deferral_signal != "residual" and not (p.dft_rod_veto > 0.0
-                                                         and p.dft_first_deferral > 0.0):
-        raise ConfigError(f"dft_first_deferral_signal = {p.dft_first_deferral_signal!r} reads "
-                          "the rod position's gate in the first-window deferral; expected "
-                          "\"residual\" here or dft_rod_veto > 0 and dft_first_deferral > 0",
-                          source=source, key=f"{prefix}dft_first_deferral_signal")
+    if p.dft_first_deferral_rod > 0.0 and not (p.dft_rod_veto > 0.0
+                                               and p.dft_first_deferral > 0.0):
+        raise ConfigError(f"dft_first_deferral_rod = {p.dft_first_deferral_rod!r} reads the "
+                          "rod position's gate in the first-window deferral; expected 0 here or "
+                          "dft_rod_veto > 0 and dft_first_deferral > 0", source=source,
+                          key=f"{prefix}dft_first_deferral_rod")
     if p.threshold <= 0.0:
         raise ConfigError(f"threshold = {p.threshold!r}: with J_th <= 0 every run alarms "
                           "(theta >= 0 always); expected J_th > 0", source=source,

@@ -88,12 +88,13 @@ DFT_TABLE_ROWS = ("thr2", "selective", "lag", "gate_lo", "gate_hi", "cy_re", "cy
                   "gate_qmin", "dominance", "inv_re", "inv_im", "dominance_confirmed",
                   "neighbour", "edge_hi", "deferral", "defer_lo", "dominance_rod", "rod_veto",
                   "rod_veto_misfit", "hop", "first_deferral", "defer1_lo", "offset",
-                  "first_clear", "rod_rescue", "first_deferral_rod")
+                  "first_clear", "rod_rescue", "first_deferral_rod", "defer1y_lo")
 (T_THR2, T_SELECTIVE, T_LAG, T_GATE_LO, T_GATE_HI, T_CY_RE, T_CY_IM,
  T_GATE_QMIN, T_DOMINANCE, T_INV_RE, T_INV_IM, T_DOMINANCE_CONFIRMED,
  T_NEIGHBOUR, T_EDGE_HI, T_DEFERRAL, T_DEFER_LO, T_DOMINANCE_ROD,
  T_ROD_VETO, T_ROD_VETO_MISFIT, T_HOP, T_FIRST_DEFERRAL, T_DEFER1_LO,
- T_OFFSET, T_FIRST_CLEAR, T_ROD_RESCUE, T_FIRST_DEFERRAL_ROD) = range(len(DFT_TABLE_ROWS))
+ T_OFFSET, T_FIRST_CLEAR, T_ROD_RESCUE, T_FIRST_DEFERRAL_ROD,
+ T_DEFER1Y_LO) = range(len(DFT_TABLE_ROWS))
 #: Rows of the selective rule's per-bin state ``aux`` of :func:`_dft_update`: the gate sums P
 #: and Q, the window sum of r, the number of gate terms, this step's candidate ratio (a scratch
 #: row of the dominance test), whether one of the bin's full windows passed (the
@@ -1070,8 +1071,8 @@ def _dominant_bin_hop(j, dominance, y_re, y_im, s_re, s_im, cnt, n_win, tab, aux
                 qq = aux[j, 1, v]
                 wait = deferral > 0.0 and pp >= tab[T_DEFER_LO, v] * qq
                 near1 = pp >= tab[T_DEFER1_LO, v] * qq or (
-                    tab[T_FIRST_DEFERRAL_ROD, 0] > 0.5
-                    and aux[j, 9, v] >= tab[T_DEFER1_LO, v] * aux[j, 10, v])  # item 10
+                    tab[T_FIRST_DEFERRAL_ROD, 0] > 0.0
+                    and aux[j, 9, v] >= tab[T_DEFER1Y_LO, v] * aux[j, 10, v])  # item 10
                 if (first_deferral > 0.0 and aux[j, 3, v] < n_win[v] and near1
                         and not (clear_bits >> m) & 1):
                     wait = True

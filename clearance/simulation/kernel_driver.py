@@ -244,7 +244,9 @@ def dft_table(g: Any) -> np.ndarray:
         tab[K.T_FIRST_DEFERRAL] = getattr(g, "first_deferral", 0.0)
         tab[K.T_FIRST_CLEAR] = getattr(g, "first_clear", 0.0)
         tab[K.T_ROD_RESCUE] = getattr(g, "rod_rescue", 0.0)
-        tab[K.T_FIRST_DEFERRAL_ROD] = 1.0 if getattr(g, "first_deferral_rod", False) else 0.0
+        tab[K.T_FIRST_DEFERRAL_ROD] = getattr(g, "first_deferral_rod", 0.0)
+        if getattr(c, "defer1y_lo", None) is not None:
+            tab[K.T_DEFER1Y_LO] = c.defer1y_lo
         if getattr(c, "defer1_lo", None) is not None:
             tab[K.T_DEFER1_LO] = c.defer1_lo
         tab[K.T_INV_RE], tab[K.T_INV_IM] = c.inv_re, c.inv_im

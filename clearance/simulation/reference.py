@@ -61,9 +61,9 @@ class ScalarDftBank:
     passes the dominance test with this factor is not held by ``first_deferral``.
     ``rod_rescue`` (``dft_rod_rescue``, with ``rod_veto``): a full window whose gate fails on
     r but passes on the stored rod positions, with ``1 - rho_y^2 < rod_rescue (1 - rho_r^2)``,
-    passes the gate.  ``first_deferral_rod`` (``dft_first_deferral_signal =
-    "residual_or_rod"``): ``first_deferral`` also holds a window whose gate on the rod
-    positions reads the frequency less than ``first_deferral`` above the lower edge.
+    passes the gate.  ``first_deferral_rod`` (``dft_first_deferral_rod``): ``first_deferral``
+    also holds a window whose gate on the rod positions reads the frequency less than this far
+    above the lower edge.
     """
 
     def __init__(self, freq_hz, n_samples, threshold_mm, min_count, ts_s, window,
@@ -71,10 +71,10 @@ class ScalarDftBank:
                  dominance=0.0, dominance_confirmed=0.0, neighbour_gate=False, deferral=0.0,
                  dominance_rod=False, rod_veto=0.0, rod_veto_misfit=1.0, hop=1,
                  first_deferral=0.0, first_clear=0.0, rod_rescue=0.0,
-                 first_deferral_rod=False):
+                 first_deferral_rod=0.0):
         self.w = [cmath.exp(-2j * math.pi * f * ts_s) for f in freq_hz]
         self.rod_rescue = float(rod_rescue)
-        self.first_deferral_rod = bool(first_deferral_rod)
+        self.first_deferral_rod = float(first_deferral_rod)
         self.first_clear = float(first_clear)
         self.hop = int(hop) if selective else 1
         self.first_deferral = float(first_deferral)
@@ -107,6 +107,8 @@ class ScalarDftBank:
                       for v, L in zip(lower_hz, self.lag)]
         self.defer1 = [2.0 * math.cos(2.0 * math.pi * float(v) * (1.0 + self.first_deferral) * L
                                       * ts_s) for v, L in zip(lower_hz, self.lag)]
+        self.defer1y = [2.0 * math.cos(2.0 * math.pi * float(v) * (1.0 + self.first_deferral_rod)
+                                       * L * ts_s) for v, L in zip(lower_hz, self.lag)]
         self.n = [int(v) for v in n_samples]
         self.thr = [float(v) for v in threshold_mm]
         self.min_count = [int(v) for v in min_count]
@@ -182,7 +184,8 @@ class ScalarDftBank:
                     P, Q, S, nk = sums(h)
                     lo_b, hi_b = self.bounds[m]
                     rod_sums = (sums(self.rod_history)
-                                if self.rod_rescue > 0.0 or self.first_deferral_rod else None)
+                                if self.rod_rescue > 0.0 or self.first_deferral_rod > 0.0
+                                else None)
                     if nk and Q > self.qmin[m] * nk and lo_b * Q <= P <= hi_b * Q:
                         ratio = abs(y) ** 2 / self.thr[m] ** 2
                         if self.rod_veto > 0.0 and ratio > 1.0:
@@ -204,7 +207,8 @@ class ScalarDftBank:
                     above[m] = P < self.edge[m] * Q
                     near[m] = P >= self.defer[m] * Q
                     near1 = P >= self.defer1[m] * Q or (
-                        self.first_deferral_rod and rod_sums[0] >= self.defer1[m] * rod_sums[1])
+                        self.first_deferral_rod > 0.0
+                        and rod_sums[0] >= self.defer1y[m] * rod_sums[1])
                     few[m] = self.first_deferral > 0.0 and nk < N and near1
                     if self.dominance > 0.0:
                         # confirmed (passed in one of the bin's earlier windows): the test
@@ -324,7 +328,7 @@ def _one(batch, plant, fdd, S, i, rtol, atol, method):
                          g.dominance_confirmed, g.neighbour_gate, g.deferral,
                          g.dominance_rod, g.rod_veto, g.rod_veto_misfit, g.hop,
                          g.first_deferral, getattr(g, "first_clear", 0.0),
-                         getattr(g, "rod_rescue", 0.0), getattr(g, "first_deferral_rod", False))
+                         getattr(g, "rod_rescue", 0.0), getattr(g, "first_deferral_rod", 0.0))
     r = rid = xi = 0.0
     alarm, started, active = False, False, False
     t_det = id_step = id_bin = div_step = -1

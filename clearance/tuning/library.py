@@ -65,7 +65,8 @@ ROLE_ANY, ROLE_J_F, ROLE_J_D, ROLE_THETA = 0, 1, 2, 3
 #: θ, the decision or the residual, so the library's residuals hold for every value.  The
 #: detector pole ``a_per_s`` is not among them: it changes r itself.
 BANK_VARIABLES = ("a_id_mm", "dft_first_deferral", "dft_rod_veto", "dft_edge_deferral",
-                  "dft_dominance", "dft_dominance_confirmed", "dft_first_clear")
+                  "dft_dominance", "dft_dominance_confirmed", "dft_first_clear",
+                  "dft_rod_rescue")
 
 
 class _Store:

@@ -135,7 +135,8 @@ def test_dominance_signal_key(tmp_path) -> None:
     assert "fdd.dft_dominance_signal" in msg and str(p) in msg and "residual_or_rod" in msg
     # without the key (and without the rod veto, which reads y: tests/fdd/test_dft_rod_veto.py)
     p.write_text("\n".join(ln for ln in text.splitlines()
-                           if not ln.startswith(("dft_dominance_signal", "dft_rod_veto"))),
+                           if not ln.startswith(("dft_dominance_signal", "dft_rod_veto",
+                                                 "dft_rod_rescue", "dft_first_deferral_rod"))),
                  encoding="utf-8")
     assert load_fdd(p).dft_dominance_signal == "residual"
     g = _grid(dominance=1.0, dominance_signal="residual_or_rod")

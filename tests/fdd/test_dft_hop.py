@@ -29,9 +29,9 @@ from tests.helpers import load_script
 replay_mod = load_script("identification_replay")
 
 HOP = dict(dft_hop=4, dft_rod_veto=0.25, dft_first_deferral=0.25, dft_first_clear=1.5,
-           dft_rod_rescue=0.25, dft_first_deferral_signal="residual_or_rod")
+           dft_rod_rescue=0.25, dft_first_deferral_rod=0.1)
 RULE = replay_mod.Rule(hop=4, gate="veto", veto_abs=0.0, first_deferral=0.25, first_clear=1.5,
-                       rescue_k=0.25, first_deferral_y=True)
+                       rescue_k=0.25, first_deferral_y=0.1)
 
 
 def test_the_shipped_rule_is_the_one_tested_here():
@@ -147,7 +147,9 @@ def test_bad_keys_name_the_key(tmp_path, edit, key):
 
 
 def test_hop_needs_the_selective_rule(tmp_path):
-    text = fdd_to_toml(load_fdd(None)._replace(dft_hop=2, dft_rod_veto=0.0, dft_first_clear=0.0))
+    text = fdd_to_toml(load_fdd(None)._replace(dft_hop=2, dft_rod_veto=0.0, dft_first_clear=0.0,
+                                               dft_rod_rescue=0.0,
+                                               dft_first_deferral_rod=0.0))
     text = text.replace('identification = "selective"', 'identification = "paper"')
     f = tmp_path / "fdd.toml"
     f.write_text(text)

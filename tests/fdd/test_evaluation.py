@@ -142,7 +142,8 @@ def test_shipped_paper_fdd_config_has_paper_values() -> None:
                       dft_rod_veto=p.dft_rod_veto,
                       dft_rod_veto_misfit=p.dft_rod_veto_misfit, dft_hop=p.dft_hop,
                       dft_first_deferral=p.dft_first_deferral,
-                      dft_first_clear=p.dft_first_clear) == p
+                      dft_first_clear=p.dft_first_clear, dft_rod_rescue=p.dft_rod_rescue,
+                      dft_first_deferral_rod=p.dft_first_deferral_rod) == p
     assert d.alpha > 0 and d.beta > 0 and d.gamma_per_s > 0 and d.threshold > 0
     assert (p.f_min_hz, p.f_max_hz, p.ts_s, p.k0_per_s) == (0.15, 10.0, 0.01, 14.0)
     assert p.window in ("restart", "sliding") and p.a_id_mm > 0
@@ -155,7 +156,8 @@ def test_shipped_paper_fdd_config_has_paper_values() -> None:
 def test_fdd_toml_round_trip(tmp_path) -> None:
     p = load_fdd()._replace(alpha=0.123456789012345, window="sliding", gamma_per_s=1 / 3,
                             identification="paper", dft_rod_veto=0.0, dft_hop=1,
-                            dft_first_deferral=0.0, dft_first_clear=0.0)
+                            dft_first_deferral=0.0, dft_first_clear=0.0, dft_rod_rescue=0.0,
+                            dft_first_deferral_rod=0.0)
     path = tmp_path / "fdd.toml"
     path.write_text(fdd_to_toml(p), encoding="utf-8")
     q = load_fdd(path)

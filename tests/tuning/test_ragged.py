@@ -307,7 +307,8 @@ def test_stored_residuals_stream_and_read_back(tmp_path, monkeypatch):
     key = 'dft_dominance_signal = "residual_or_rod"'
     assert key in shipped
     # (and without the rod veto, which reads y as well)
-    shipped = "\n".join(ln for ln in shipped.splitlines() if not ln.startswith("dft_rod_veto"))
+    shipped = "\n".join(ln for ln in shipped.splitlines() if not ln.startswith(
+        ("dft_rod_veto", "dft_rod_rescue", "dft_first_deferral_rod")))
     (tmp_path / "fdd-r.toml").write_text(
         shipped.replace(key, 'dft_dominance_signal = "residual"'), encoding="utf-8")
     camp.write_text(camp.read_text(encoding="utf-8").replace(
