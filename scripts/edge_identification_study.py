@@ -9,8 +9,10 @@ uniform in [1, 1 + spread] x A_req(f) of ``campaigns/cruise-clearance.toml``, le
 random points of the cruise box below M 0.815, moderate turbulence, random phase and onset
 (2-5 s), runs of onset + 5 t_detec + 0.5 s that stop at the identification.  It simulates them
 with the shipped ``configs/fdd.toml`` at the cruise clearance's derived threshold, and on the
-same runs (same points, wind and noise) with the clear-dominance exemption off
-(``dft_first_clear = 0``), and prints per rule the share late (ϑ_det > 1, a miss included),
+same runs (same points, wind and noise) without the rod rescue and the deferral on y's gate
+(item 10 of ``clearance/fdd/dft.py``: ``dft_rod_rescue = dft_first_deferral_rod = 0``) and
+without the clear-dominance exemption as well (item 9, ``dft_first_clear = 0``), and prints
+per rule the share late (ϑ_det > 1, a miss included),
 the worst and median ϑ_det and the share named in a wrong bin (``frequency_correct`` false:
 the edges are widened by 2 %, so a frequency within 2 % of an edge is right in either bin),
 over all runs and per edge and side.
@@ -91,12 +93,18 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{a.n} {a.kind} OFCs within {100 * a.width:g} % of the edges "
           f"{', '.join(f'{e:g}' for e in edges[::-1])} Hz, A in [1, {1 + a.spread:g}] A_req(f), "
           f"moderate turbulence, J_th = {a.threshold:.6g}")
-    for name, f in (("shipped", fdd), ("without the exemption", fdd._replace(dft_first_clear=0.0))):
+    rules = (("shipped", fdd),
+             ("without item 10", fdd._replace(dft_rod_rescue=0.0, dft_first_deferral_rod=0.0)),
+             ("without items 9 and 10", fdd._replace(dft_first_clear=0.0, dft_rod_rescue=0.0,
+                                                     dft_first_deferral_rod=0.0)))
+    for name, f in rules:
         res = simulate(batch, plant, f)
         th = np.where(np.isfinite(res.theta_det), res.theta_det, np.inf)
         wrong = ~np.asarray(res.frequency_correct, bool)
         late = th > 1.0
-        print(f"{name} (dft_first_clear = {f.dft_first_clear:g}): late {100 * late.mean():.3f} % "
+        print(f"{name} (dft_first_clear = {f.dft_first_clear:g}, dft_rod_rescue = "
+              f"{f.dft_rod_rescue:g}, dft_first_deferral_rod = {f.dft_first_deferral_rod:g}): "
+              f"late {100 * late.mean():.3f} % "
               f"({int(late.sum())}), worst {th.max():.3f}, median {np.median(th):.3f}, wrong "
               f"bin {100 * wrong.mean():.3f} % ({int(wrong.sum())})")
         for e in edges[::-1]:

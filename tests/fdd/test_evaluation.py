@@ -130,7 +130,7 @@ def test_shipped_paper_fdd_config_has_paper_values() -> None:
     # and staggered windows do not apply to it)
     d = load_fdd()
     assert p.identification == "paper" and d.identification == "selective"
-    assert (p.a_id_mm, d.a_id_mm) == (0.8, 0.7)
+    assert (p.a_id_mm, d.a_id_mm) == (0.8, 0.6)
     assert d._replace(alpha=p.alpha, beta=p.beta, gamma_per_s=p.gamma_per_s,
                       threshold=p.threshold, identification=p.identification,
                       a_id_mm=p.a_id_mm,
