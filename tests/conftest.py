@@ -37,6 +37,9 @@ ROOT = Path(__file__).resolve().parents[1]
 #: The residual amplitude [mm] the campaigns' requirement curve A_req(f) is stated with
 #: (campaigns/cruise-clearance.toml, [faults.a_req]): fixed, not the design's A_id.
 A_REF_MM = 0.8
+#: The shipped clearance's derived threshold J_th (configs/fdd.toml, [cleared]), at which the
+#: exported worst cases of the identification tests were found.
+CLEARED_J_TH = 0.7359785258445526
 QUICK = ROOT / "campaigns" / "quick.toml"
 GOLDEN = ROOT / "tests" / "golden" / "table1_quick.json"
 CRUISE = ROOT / "campaigns" / "cruise-clearance.toml"

@@ -1421,15 +1421,22 @@ def _rod_veto(aux: np.ndarray, grid: DftGrid) -> np.ndarray:
     Q_y S_y`` (no division; both sides >= 0 by Cauchy-Schwarz), and a good one, ``1 -
     rho_y^2 < grid.rod_veto_misfit``, as ``Q_y S_y - P_y^2 < misfit Q_y S_y``.  ``aux``
     (B', AUX_ROWS, M) after the update."""
+    gate_y, misfit_y, qs_y, better = _rod_fit(aux, grid, grid.rod_veto)
+    return ~gate_y & better & (misfit_y < grid.rod_veto_misfit * qs_y)
+
+
+def _rod_fit(aux: np.ndarray, grid: DftGrid, k: float) -> tuple[np.ndarray, ...]:
+    """y's gate and its fit against r_id's (items 7 and 10), each (B', M): whether y's gate
+    passes, ``Q_y S_y - P_y^2`` (= (1 - rho_y^2) Q_y S_y), ``Q_y S_y``, and whether y is the
+    better fit by the factor ``k``, ``(Q_y S_y - P_y^2) Q_r S_r < k (Q_r S_r - P_r^2) Q_y S_y``."""
     pp, qq, nt = aux[:, 0], aux[:, 1], aux[:, 3]
     py, qy, sr, sy = aux[:, 8], aux[:, 9], aux[:, 10], aux[:, 11]
     gate_y = ((qy > grid.gate_qmin * nt) & (nt > 0.0) & (py >= grid.gate_hi * qy)
               & (py <= grid.gate_lo * qy))
     qs_r = qq * sr
     qs_y = qy * sy
-    misfit_y = qs_y - py * py  # (1 - rho_y^2) Q_y S_y
-    return (~gate_y & (misfit_y * qs_r < grid.rod_veto * (qs_r - pp * pp) * qs_y)
-            & (misfit_y < grid.rod_veto_misfit * qs_y))
+    misfit_y = qs_y - py * py
+    return gate_y, misfit_y, qs_y, misfit_y * qs_r < k * (qs_r - pp * pp) * qs_y
 
 
 def _rescued(ratio: np.ndarray, p2: np.ndarray, cnt: np.ndarray, aux: np.ndarray,
@@ -1438,14 +1445,8 @@ def _rescued(ratio: np.ndarray, p2: np.ndarray, cnt: np.ndarray, aux: np.ndarray
     10) on the candidates ``ratio`` (B', M) of :func:`_full_windows` after the rod veto: a
     full window whose r_id gate failed gets its amplitude ratio ``p2 / J_th,freq^2`` back
     where y's gate passes and y's gated window is the clearly better single-sinusoid fit,
-    ``(Q_y S_y - P_y^2) Q_r S_r < k_r (Q_r S_r - P_r^2) Q_y S_y`` (:func:`_rod_veto`'s form)."""
-    pp, qq, nt = aux[:, 0], aux[:, 1], aux[:, 3]
-    py, qy, sr, sy = aux[:, 8], aux[:, 9], aux[:, 10], aux[:, 11]
-    gate_y = ((qy > grid.gate_qmin * nt) & (nt > 0.0) & (py >= grid.gate_hi * qy)
-              & (py <= grid.gate_lo * qy))
-    qs_r = qq * sr
-    qs_y = qy * sy
-    fit = (qs_y - py * py) * qs_r < grid.rod_rescue * (qs_r - pp * pp) * qs_y
+    ``(Q_y S_y - P_y^2) Q_r S_r < k_r (Q_r S_r - P_r^2) Q_y S_y`` (:func:`_rod_fit`)."""
+    gate_y, _, _, fit = _rod_fit(aux, grid, grid.rod_rescue)
     full = cnt >= grid.n_samples[None, :]
     amp = p2 / (grid.threshold_mm * grid.threshold_mm)
     return np.where(full & gate_y & fit, amp, ratio)

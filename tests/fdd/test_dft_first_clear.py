@@ -5,44 +5,35 @@ The cruise clearance with A_id = 0.7 mm (2026-12-25) found a solid 3.145 Hz, 1.5
 moderate turbulence whose 3.75 Hz bin passes the amplitude test 5.3-fold in its first full
 window, but whose gate reads 3.02 Hz there, within the deferral's 25 % above the 2.5 Hz edge:
 the deferral waited for the 1.875 Hz bin's first full window and named it 1.04 s after the
-onset, later than its three periods (0.954 s).  The scenario below is that worst case as
-``clearance export-scenario`` wrote it; it must be late without the exemption (so the test
-can fail) and in time with it, in the kernel, the numpy bank and the independent replay.
+onset, later than its three periods (0.954 s).  ``tests/data/solid-3.145Hz-deferred.toml`` is
+that worst case as ``clearance export-scenario`` wrote it; it must be late without the
+exemption (so the test can fail) and in time with it, in the kernel, the numpy bank and the
+independent replay.
 """
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from clearance.fdd.dft import dft_grid_from_params
 from clearance.fdd.params import load_fdd
 from clearance.simulation.engine import simulate
-from clearance.simulation.scenario import ScenarioBatch, parse_scenario
-from tests.helpers import load_script
+from clearance.simulation.scenario import ScenarioBatch, load_scenario
+from tests.conftest import CLEARED_J_TH, ROOT
+from tests.helpers import assert_banks_agree, load_script
 
 replay_mod = load_script("identification_replay")
 
 #: The clearance's threshold J_th (configs/fdd.toml, [cleared]).
-J_TH = 0.7359785258445526
+J_TH = CLEARED_J_TH
 
-CASE = {
-    "flight": {"vcas_kt": 257.8533715195409, "altitude_ft": 35656.95878076878,
-               "mass_kg": 100864.74820204097, "xcg_frac_mac": 0.3258967836013131},
-    "errors": {"vcas_kt": 0.7613078332019432, "altitude_ft": 82.3038787490088,
-               "mass_kg": -1028.1310035332676, "xcg_frac_mac": -0.012817226372210175},
-    "maneuver": {"kind": "level", "start_s": 1.0},
-    "wind": {"kind": "dryden", "intensity": "moderate", "seed": 1059572835},
-    "fault": {"kind": "solid", "amplitude_mm": 1.5063112834014527,
-              "frequency_hz": 3.1452179077001774, "phase_deg": 124.67653715581002,
-              "onset_s": 4.5422040961384536},
-    "run": {"duration_s": 10.27, "seed": 837148552520608924},
-}
+#: The worst case as ``clearance export-scenario`` wrote it.
+CASE = ROOT / "tests" / "data" / "solid-3.145Hz-deferred.toml"
 
 
 @pytest.fixture(scope="module")
 def case_runs(plant):
-    batch = ScenarioBatch.from_scenarios([parse_scenario(CASE, source="solid-3.145Hz")])
+    batch = ScenarioBatch.from_scenarios([load_scenario(CASE)])
     fdd = load_fdd()._replace(threshold=J_TH)
     assert fdd.dft_first_clear == 1.5 and fdd.dft_first_deferral == 0.25
     runs = {}
@@ -71,13 +62,7 @@ def test_the_exemption_names_the_case_in_time(case_runs):
 def test_numpy_bank_and_replay_equal_the_kernel(case_runs, plant, kappa):
     batch, runs = case_runs
     f, res, tr = runs[kappa]
-    ref = simulate(batch, plant, f, backend="numpy")
-    assert int(ref.id_bin[0]) == int(res.id_bin[0])
-    assert ref.t_identify_s[0] == pytest.approx(res.t_identify_s[0], abs=1e-9)
-    rule = replay_mod.SHIPPED._replace(first_clear=kappa)
-    step, b = replay_mod.replay_overlapping(tr, dft_grid_from_params(f), rule)
-    np.testing.assert_array_equal(b, tr["id_bin"])
-    np.testing.assert_array_equal(step, tr["id_step"])
+    assert_banks_agree(batch, plant, f, res, tr, replay_mod.SHIPPED._replace(first_clear=kappa))
 
 
 def test_the_grid_drops_the_factor_without_a_deferral():

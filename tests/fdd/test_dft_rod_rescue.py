@@ -7,9 +7,10 @@ a solid 1.196 Hz, 1.49 mm OFC, 4 % below the 1.25 Hz edge, in moderate turbulenc
 0.9375 Hz bin's gate on r_id read 1.32 Hz in its window ending 1.99 s after the alarm (above
 the bin, misfit 1 - rho^2 = 0.017) and the right frequency only in the window ending 3.19 s
 after it, so the rule named it late (theta_det 1.343); y's gate read 1.196 Hz in both, misfit
-below 0.001.  The scenario below is that worst case as ``clearance export-scenario`` wrote it:
-late without the rescue (so the test can fail), in time with it, in the same bin, in the
-kernel, the numpy bank and the independent replay (``scripts/identification_replay.py``).
+below 0.001.  ``tests/data/solid-1.196Hz-gate.toml`` is that worst case as ``clearance
+export-scenario`` wrote it: late without the rescue (so the test can fail), in time with it, in
+the same bin, in the kernel, the numpy bank and the independent replay
+(``scripts/identification_replay.py``).
 """
 
 from __future__ import annotations
@@ -23,27 +24,18 @@ from clearance.errors import ClearanceError
 from clearance.fdd.dft import dft_grid_from_params
 from clearance.fdd.params import fdd_from_table, load_fdd, record_to_dict
 from clearance.simulation.engine import simulate
-from clearance.simulation.scenario import ScenarioBatch, parse_scenario
-from tests.helpers import load_script
+from clearance.simulation.scenario import ScenarioBatch, load_scenario
+from tests.conftest import CLEARED_J_TH, ROOT
+from tests.helpers import assert_banks_agree, load_script
 
 replay_mod = load_script("identification_replay")
 edge_mod = load_script("edge_identification_study")
 
 #: The clearance's threshold J_th (configs/fdd.toml, [cleared]).
-J_TH = 0.7359785258445526
+J_TH = CLEARED_J_TH
 
-CASE = {
-    "flight": {"vcas_kt": 250.09908338818974, "altitude_ft": 28060.001394667022,
-               "mass_kg": 103839.36269873541, "xcg_frac_mac": 0.2604212089921651},
-    "errors": {"vcas_kt": 2.4361828987201184, "altitude_ft": 41.822010723195646,
-               "mass_kg": 89.9046353014794, "xcg_frac_mac": 0.013312877416155305},
-    "maneuver": {"kind": "level", "start_s": 1.0},
-    "wind": {"kind": "dryden", "intensity": "moderate", "seed": 78799214},
-    "fault": {"kind": "solid", "amplitude_mm": 1.4902974733278624,
-              "frequency_hz": 1.1958354693867304, "phase_deg": 132.42269088261477,
-              "onset_s": 3.440228948502143},
-    "run": {"duration_s": 18.05, "seed": 5035044436452988970},
-}
+#: The worst case as ``clearance export-scenario`` wrote it.
+CASE = ROOT / "tests" / "data" / "solid-1.196Hz-gate.toml"
 
 #: Item 10 off, the rescue alone, the deferral on y alone, both (shipped).
 VARIANTS = {
@@ -67,7 +59,7 @@ def test_the_shipped_file_has_item_10():
 
 @pytest.fixture(scope="module")
 def case_runs(plant):
-    batch = ScenarioBatch.from_scenarios([parse_scenario(CASE, source="solid-1.196Hz")])
+    batch = ScenarioBatch.from_scenarios([load_scenario(CASE)])
     fdd = load_fdd()._replace(threshold=J_TH)
     runs = {}
     for name, kw in VARIANTS.items():
@@ -93,12 +85,7 @@ def test_the_rescue_names_the_case_in_time(case_runs):
 def test_numpy_bank_and_replay_equal_the_kernel(case_runs, plant, name):
     batch, runs = case_runs
     f, res, tr = runs[name]
-    ref = simulate(batch, plant, f, backend="numpy")
-    assert int(ref.id_bin[0]) == int(res.id_bin[0])
-    assert ref.t_identify_s[0] == pytest.approx(res.t_identify_s[0], abs=1e-9)
-    step, b = replay_mod.replay_overlapping(tr, dft_grid_from_params(f), RULES[name])
-    np.testing.assert_array_equal(b, tr["id_bin"])
-    np.testing.assert_array_equal(step, tr["id_step"])
+    assert_banks_agree(batch, plant, f, res, tr, RULES[name])
 
 
 @pytest.fixture(scope="module")
