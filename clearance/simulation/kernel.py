@@ -858,22 +858,30 @@ def _rod_vetoed(pp, qq, nt, py, qy, sr, sy, qmin, gate_hi, gate_lo, k, misfit):
     """The rod veto (:func:`clearance.fdd.dft._rod_veto`, scalars): y's gate fails,
     ``(Q_y S_y - P_y^2) Q_r S_r < k (Q_r S_r - P_r^2) Q_y S_y`` and ``Q_y S_y - P_y^2 <
     misfit Q_y S_y``."""
-    if qy > qmin * nt and nt > 0.0 and py >= gate_hi * qy and py <= gate_lo * qy:
+    if _y_gate_passes(nt, py, qy, qmin, gate_hi, gate_lo):
         return False
+    return (_y_fits_better(pp, qq, py, qy, sr, sy, k)
+            and qy * sy - py * py < misfit * qy * sy)
+
+
+def _y_gate_passes(nt, py, qy, qmin, gate_hi, gate_lo):
+    """y's frequency gate (the bin's bounds on P_y / Q_y and the energy floor), scalars."""
+    return qy > qmin * nt and nt > 0.0 and py >= gate_hi * qy and py <= gate_lo * qy
+
+
+def _y_fits_better(pp, qq, py, qy, sr, sy, k):
+    """``(Q_y S_y - P_y^2) Q_r S_r < k (Q_r S_r - P_r^2) Q_y S_y``: y's gated window is the
+    better single-sinusoid fit by the factor k (items 7 and 10)."""
     qs_r = qq * sr
     qs_y = qy * sy
-    mis_y = qs_y - py * py
-    return mis_y * qs_r < k * (qs_r - pp * pp) * qs_y and mis_y < misfit * qs_y
+    return (qs_y - py * py) * qs_r < k * (qs_r - pp * pp) * qs_y
 
 
 def _rod_rescued(pp, qq, nt, py, qy, sr, sy, qmin, gate_hi, gate_lo, k):
     """The rod rescue (:func:`clearance.fdd.dft._rescued`, scalars): y's gate passes and
     ``(Q_y S_y - P_y^2) Q_r S_r < k (Q_r S_r - P_r^2) Q_y S_y``."""
-    if not (qy > qmin * nt and nt > 0.0 and py >= gate_hi * qy and py <= gate_lo * qy):
-        return False
-    qs_r = qq * sr
-    qs_y = qy * sy
-    return (qs_y - py * py) * qs_r < k * (qs_r - pp * pp) * qs_y
+    return (_y_gate_passes(nt, py, qy, qmin, gate_hi, gate_lo)
+            and _y_fits_better(pp, qq, py, qy, sr, sy, k))
 
 
 def _window_ratio(yr, yi, sm, n_win, cy_re, cy_im, thr2):
@@ -894,10 +902,7 @@ def _selective_ratio(yr, yi, c, pp, qq, sm, nt, n_win, qmin, gate_hi, gate_lo, c
     ratio = 0.0
     if (c >= n_win and qq > qmin * nt and nt > 0.0
             and pp >= gate_hi * qq and pp <= gate_lo * qq):
-        mean = sm / n_win
-        pr = yr - mean * cy_re
-        pi_ = yi - mean * cy_im
-        ratio = (pr * pr + pi_ * pi_) / thr2
+        ratio = _window_ratio(yr, yi, sm, n_win, cy_re, cy_im, thr2)
     return ratio
 
 
