@@ -15,10 +15,13 @@ without the clear-dominance exemption as well (item 9, ``dft_first_clear = 0``),
 per rule the share late (ϑ_det > 1, a miss included),
 the worst and median ϑ_det and the share named in a wrong bin (``frequency_correct`` false:
 the edges are widened by 2 %, so a frequency within 2 % of an edge is right in either bin),
-over all runs and per edge and side.
+over all runs and per edge and side, and the wrong runs by how far their frequency lies
+outside the named bin (``frequency_offset``, relative to the bin's nearer edge), the figure
+a campaign's ``[frequency_error] edge_tolerance`` is compared with.  ``--shipped-only``
+simulates the shipped rule alone.
 
     python scripts/edge_identification_study.py [--kind solid] [--n 20000] [--seed 12]
-        [--width 0.05] [--spread 0.2] [--threshold 0.7359785258445526]
+        [--width 0.05] [--spread 0.2] [--threshold 0.7359785258445526] [--shipped-only]
 """
 
 from __future__ import annotations
@@ -84,6 +87,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--width", type=float, default=0.05)
     ap.add_argument("--spread", type=float, default=0.2)
     ap.add_argument("--threshold", type=float, default=0.7359785258445526)
+    ap.add_argument("--shipped-only", action="store_true", help="the shipped rule alone")
     a = ap.parse_args(argv)
     fdd = load_fdd()._replace(threshold=a.threshold)
     grid = dft_grid_from_params(fdd)
@@ -97,6 +101,8 @@ def main(argv: list[str] | None = None) -> None:
              ("without item 10", fdd._replace(dft_rod_rescue=0.0, dft_first_deferral_rod=0.0)),
              ("without items 9 and 10", fdd._replace(dft_first_clear=0.0, dft_rod_rescue=0.0,
                                                      dft_first_deferral_rod=0.0)))
+    if a.shipped_only:
+        rules = rules[:1]
     for name, f in rules:
         res = simulate(batch, plant, f)
         th = np.where(np.isfinite(res.theta_det), res.theta_det, np.inf)
@@ -113,6 +119,15 @@ def main(argv: list[str] | None = None) -> None:
                 if sel.any():
                     print(f"  {e:g} Hz {side}: {int(sel.sum())} runs, late {int(late[sel].sum())}, "
                           f"wrong bin {int(wrong[sel].sum())}, worst {th[sel].max():.3f}")
+        off = np.asarray(res.frequency_offset, float)
+        off = np.where(np.isfinite(off), off, np.inf)
+        br = (0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.10, 0.12, np.inf)
+        parts = [f"{100 * lo:g}-{100 * hi:g} %: {int(((off > lo) & (off <= hi)).sum())}"
+                 for lo, hi in zip(br[:-1], br[1:])]
+        print("  wrong runs by their frequency's offset outside the named bin: "
+              + ", ".join(parts).replace("-inf %", " % and more")
+              + (f"; largest finite {100 * off[np.isfinite(off) & wrong].max():.3g} %"
+                 if (np.isfinite(off) & wrong).any() else ""))
 
 
 if __name__ == "__main__":

@@ -44,8 +44,10 @@ def cleared_record(rf: Any, path: Path, campaign_name: str) -> dict[str, Any]:
     classes U and D),
     ``gust`` (the discrete-gust class, when there is one), ``faults`` (kind, frequency and
     amplitude ranges of J_d's fault class), ``J_f``, ``J_d``, ``J_th``, ``noise_quantile``,
-    ``noise_confidence``, ``violations`` (the ϑ_det and frequency-error cases that failed) and
-    ``requirements_met``.  Read back by :func:`in_cleared_domain`.
+    ``noise_confidence``, ``violations`` (the ϑ_det and frequency-error cases that failed),
+    ``not_required`` (when there are any: the Table 1 points below A_req(f), with their
+    ϑ_det; reported, not required) and ``requirements_met``.  Read back by
+    :func:`in_cleared_domain`.
     """
     import hashlib
 
@@ -84,16 +86,22 @@ def cleared_record(rf: Any, path: Path, campaign_name: str) -> dict[str, Any]:
     if q is not None:
         rec["noise_quantile"], rec["noise_confidence"] = float(q), float(c)
     # what did not clear: the detection-time and frequency-error cases that failed
-    bad = []
+    bad, extra = [], []
     for name in rf.read_attrs("/").get("criteria", []):
         if (name.startswith(("theta_det/", "frequency_error/"))
                 and rf.has(layout.result_group(name))):
             ra = rf.read_attrs(layout.result_group(name))
+            if name.startswith("theta_det/") and not bool(ra.get("required", True)):
+                # a Table 1 point below A_req(f): reported, not required
+                v = _num(ra.get("theta_det"))
+                extra.append(name + (f" = {v:.4g}" if v is not None else ""))
             if bool(ra.get("violation")):
                 v = _num(ra.get("theta_det"))
                 bad.append(name + (f" = {v:.4g}" if v is not None and name.startswith("theta")
                                    else ""))
     rec["violations"] = bad
+    if extra:
+        rec["not_required"] = extra
     rec["requirements_met"] = bool(not bad and rec.get("J_f", np.inf) < rec.get("J_th", 0.0)
                                    < rec.get("J_d", -np.inf))
     return rec

@@ -206,26 +206,40 @@ class ThetaDetRow:
     missed_lower_bound: float | None = None
     n_missed: int = 0
     horizon_t_detec: float | None = None
+    #: A Table 1 point below its kind's A_req(f): that A_req [mm] (reported, not required;
+    #: ``FaultCase.below_a_req_mm``); None for a requirement.
+    a_req_mm: float | None = None
 
     _BASE = ("case", "type", "frequency_hz", "amplitude_mm", "t_detec_s", "t_id_minus_tf_s",
              "theta_det", "identified", "identified_hz")
     _DERIVED = ("missed_lower_bound", "n_missed", "horizon_t_detec")
 
+    @property
+    def required(self) -> bool:
+        """Whether ϑ_det ≤ 1 is required of the case (not a point below A_req(f))."""
+        return self.a_req_mm is None
+
     def to_dict(self) -> dict[str, Any]:
         keys = self._BASE + (self._DERIVED if self.derived else ())
-        return {k: getattr(self, k) for k in keys}
+        out = {k: getattr(self, k) for k in keys}
+        if self.a_req_mm is not None:
+            out["a_req_mm"] = self.a_req_mm
+        return out
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> ThetaDetRow:
         derived = "n_missed" in d
         return cls(**{k: d[k] for k in cls._BASE + (cls._DERIVED if derived else ())},
-                   derived=derived)
+                   derived=derived, a_req_mm=d.get("a_req_mm"))
 
 
 @dataclasses.dataclass(frozen=True)
 class FrequencyErrorRow:
     """An OFC case's frequency error at its worst case: whether the identified bin holds the
-    OFC's frequency (``violation`` when it does not or nothing was identified)."""
+    OFC's frequency (``violation`` when it does not or nothing was identified, and the case
+    is required).  ``frequency_offset``: how far (relative) the true frequency lies outside
+    the named bin; ``edge_tolerance``: the criterion's tolerance on it (None: the simulator's
+    2 %); ``required``: False for a Table 1 point below A_req(f) (reported only)."""
 
     case: str
     type: str
@@ -235,6 +249,9 @@ class FrequencyErrorRow:
     identified: bool
     identified_hz: float | None
     violation: bool
+    frequency_offset: float | None = None
+    edge_tolerance: float | None = None
+    required: bool = True
 
 
 @dataclasses.dataclass(frozen=True)

@@ -160,7 +160,10 @@ def _frequency_error_rows(rf: Any, crits: Mapping[str, CriterionRecord]
                                          frequency_error=ra["frequency_error"],
                                          identified=bool(ra["identified"]),
                                          identified_hz=_num(ra.get("identified_hz")),
-                                         violation=bool(ra["violation"])))
+                                         violation=bool(ra["violation"]),
+                                         frequency_offset=_num(ra.get("frequency_offset")),
+                                         edge_tolerance=_num(ra.get("edge_tolerance")),
+                                         required=bool(ra.get("required", True))))
     return out
 
 
@@ -255,7 +258,8 @@ def _theta_row(rf: Any, name: str, ca: Mapping[str, Any]) -> ThetaDetRow | None:
                            identified_hz=_num(ra.get("identified_hz")), derived=True,
                            missed_lower_bound=_num(ra.get("missed_lower_bound")),
                            n_missed=int(ra.get("n_missed", 0)),
-                           horizon_t_detec=_num(ra.get("horizon_t_detec")))
+                           horizon_t_detec=_num(ra.get("horizon_t_detec")),
+                           a_req_mm=_num(ra.get("a_req_mm")))
     if rf.has(wg) and rf.read_attrs(wg).get("status") == "complete":
         wa = rf.read_attrs(wg)
         return ThetaDetRow(**_case_fields(name, wa, name.split("/")[1].split("-")[0]),
@@ -452,12 +456,8 @@ def format_summary(info: ClearanceInspection | Mapping[str, Any]) -> str:
         lines.append(f"{'OFC type':<9} {'frequency':>10} {'amplitude':>10}  frequency error "
                      "of the worst case")
         for r in rec.frequency_error:
-            hz = r.identified_hz
-            what = ("right bin" if not r.violation else
-                    f"WRONG: named {hz:g} Hz" if r.identified and hz is not None else
-                    "WRONG: not identified")
             lines.append(f"{r.type:<9} {r.frequency_hz:>7.3g} Hz "
-                         f"{r.amplitude_mm:>7.3g} mm  {what}")
+                         f"{r.amplitude_mm:>7.3g} mm  {frequency_error_text(r)}")
     return "\n".join(lines + summary_tail(rec))
 
 
@@ -517,6 +517,27 @@ def _criteria_lines(rec: ClearanceInspection) -> list[str]:
     return lines
 
 
+def frequency_error_text(r: FrequencyErrorRow) -> str:
+    """The worst case of a frequency-error criterion as text: ``right bin``, ``right bin
+    (within the 5 % edge tolerance: 2.06 % outside)``, ``WRONG: named 3.75 Hz, 2.06 %
+    outside its bin``, ``WRONG: not identified``; ``(below A_req, not required)`` appended
+    for a point below the requirement curve."""
+    hz = r.identified_hz
+    off = r.frequency_offset
+    tol = "" if r.edge_tolerance is None else f" (tolerance {100 * r.edge_tolerance:g} %)"
+    wrong = bool(_num(r.frequency_error) or 0.0)
+    if not wrong:
+        what = "right bin"
+        if off:
+            what += f" (true frequency {100 * off:.3g} % outside it{tol})"
+    elif r.identified and hz is not None:
+        what = f"WRONG: named {hz:g} Hz" + ("" if off is None else
+                                            f", {100 * off:.3g} % outside its bin") + tol
+    else:
+        what = "WRONG: not identified"
+    return what + ("" if r.required else " (below A_req(f): reported, not required)")
+
+
 def _theta_det_lines(rows: tuple[ThetaDetRow, ...]) -> list[str]:
     """Table 1 of the summary: ϑ_det and t_id − t_f per OFC case, and the run horizon."""
     lines = [f"{'OFC type':<9} {'frequency':>10} {'amplitude':>10} {'t_detec':>9} "
@@ -529,7 +550,9 @@ def _theta_det_lines(rows: tuple[ThetaDetRow, ...]) -> list[str]:
         lines.append(f"{r.type:<9} {r.frequency_hz:>7.3g} Hz "
                      f"{r.amplitude_mm:>7.3g} mm "
                      f"{r.t_detec_s:>7.3g} s {tid:>11} {r.theta_det:>10.3f}  "
-                     f"{'—' if hz is None else f'{hz:g} Hz'}")
+                     f"{'—' if hz is None else f'{hz:g} Hz'}"
+                     + ("" if r.required else f"  (below A_req = {r.a_req_mm:.3g} mm: "
+                        "reported beside the paper's, not required)"))
     miss = sum(int(r.n_missed or 0) for r in rows)
     hor = [r.horizon_t_detec for r in rows if r.horizon_t_detec]
     if hor:

@@ -934,7 +934,13 @@ def write_results(rf: Any, campaign: Campaign, thr: dict, warnings: list[str]) -
             "amplitude_mm": float(w["amplitude_mm"]), "t_detec_s": td,
             "t_id_minus_tf_s": (round(float(w["t_identify_s"]) - float(w["t_fault_s"]), 9)
                                 if ident else np.nan), "theta_det": v,
-            "identified": ident, "violation": bool(v > 1.0)})
+            "identified": ident, "required": bool(cc.case.required),
+            "a_req_mm": (float(cc.case.below_a_req_mm) if cc.case.below_a_req_mm is not None
+                         else np.nan),
+            "violation": bool(v > 1.0 and cc.case.required)})
+        if not cc.case.required:
+            # a Table 1 point below A_req(f): reported beside the paper's, not a requirement
+            continue
         if not ident:
             lb = "" if lower is None else f"ϑ_det ≥ {float(lower):.3g}, "
             warnings.append(f"{c.name}: the OFC was NOT IDENTIFIED in its worst case within "
@@ -954,16 +960,28 @@ def _write_frequency_error(rf: Any, name: str, cc: CriterionConfig) -> list[str]
     v = float(rf.read_attrs(layout.criterion_group(name))["value"])
     summ = json.loads(w["summary_json"])
     ident_hz = summ.get("frequency_hz")
+    tol = cc.criterion.edge_tolerance
+    off = summ.get("frequency_offset")
+    required = cc.case.required
     rf.write_attrs(layout.result_group(name), {
         "type": cc.case.kind, "frequency_hz": float(w["frequency_hz"]),
         "amplitude_mm": float(w["amplitude_mm"]), "frequency_error": v,
         "identified_hz": float(ident_hz) if ident_hz is not None else np.nan,
         "identified": bool(w["identified"]),
         "false_identification": bool(summ.get("false_identification", False)),
-        "violation": bool(v > 0.0)})
+        "frequency_offset": float(off) if off is not None else np.nan,
+        "edge_tolerance": float(tol) if tol is not None else np.nan,
+        "required": bool(required),
+        "violation": bool(v > 0.0 and required)})
     if v > 0.0:
         named = (f"named {ident_hz:g} Hz" if ident_hz is not None and w["identified"]
                  else "not identified")
+        if off is not None:
+            named += f", {100 * float(off):.3g} % outside its bin"
+        if tol is not None:
+            named += f" (tolerance {100 * float(tol):g} %)"
+        if not required:
+            return []
         return [f"{name}: a {float(w['frequency_hz']):g} Hz OFC of the class is {named} "
                 "(wrong frequency bin: a violation)"]
     return []

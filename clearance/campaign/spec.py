@@ -766,12 +766,18 @@ def _parse_frequency_error(data: Mapping, faults, case_names, seed: int, common:
                            opts: dict, source: str) -> list[CriterionConfig]:
     """``[frequency_error]``: per fault case, the worst frequency error (0: the OFC is named in
     the bin of its frequency, 1: not) over the same class as ``[detection_time]`` (same keys),
-    run with the campaign's J_th."""
+    run with the campaign's J_th.  ``edge_tolerance`` (relative, 0-0.25): how far outside the
+    named bin the true frequency may lie and still count as named right
+    (:func:`clearance.search.criteria.frequency_error_values`); without it the simulator's
+    ``frequency_correct`` (2 %)."""
     t = get_table(data, "frequency_error", source)
     check_keys(t, ("maneuvers", "wind", "onset_s", "phase_deg", "periods_after", "cases",
-                   "searches", "validation", "wind_realisation"), required=("searches",),
-               source=source,
-               prefix="frequency_error.")
+                   "searches", "validation", "wind_realisation", "edge_tolerance"),
+               required=("searches",), source=source, prefix="frequency_error.")
+    if "edge_tolerance" in t:
+        # below a third of an octave bin: a larger one would accept a neighbour's centre
+        check_number(t["edge_tolerance"], key="frequency_error.edge_tolerance", source=source,
+                     lo=0.0, hi=0.25)
     return _case_criteria(t, "frequency_error", "frequency_error", faults, case_names, common,
                           opts, source)
 
@@ -866,11 +872,32 @@ def _parse_faults(v: Any, source: str, fdd: Any = None) -> tuple[FaultCase, ...]
                     f"the FDD file): expected frequencies the bank can name",
                     source=source, key=f"{key}.frequency_hz")
         out.append(FaultCase(kind, fr, am, req_hz, req_mm))
+    out = [_below_requirement(c, out) for c in out]
     names = [c.name for c in out]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise ConfigError(f"repeated fault cases {dup}", source=source, key="faults")
     return tuple(out)
+
+
+def _below_requirement(case: FaultCase, cases: list[FaultCase]) -> FaultCase:
+    """``case`` marked as below the requirement when it is a point case (not a band) whose
+    largest amplitude lies below A_req(f) of a band case of the same kind covering its
+    frequencies (``FaultCase.below_a_req_mm``): the band's A_req(f) defines which OFCs must
+    be identified within three periods, and a smaller Table 1 point is a comparison with the
+    paper, not a requirement."""
+    if case.band:
+        return case
+    for b in cases:
+        if not b.band or b.kind != case.kind:
+            continue
+        if not (b.frequency_hz[0] <= case.frequency_hz[0] and case.frequency_hz[1]
+                <= b.frequency_hz[1]):
+            continue
+        req = float(np.max(b.a_req(np.asarray(case.frequency_hz, float))))
+        if case.amplitude_mm[1] < req:
+            return dataclasses.replace(case, below_a_req_mm=req)
+    return case
 
 
 def _a_req(t: Any, fr: tuple[float, float], am: tuple[float, float], key: str,
@@ -1113,7 +1140,10 @@ def _criterion(name: str, kind: str, spec: SpaceSpec, t: Mapping, prefix: str, o
                      noise_seeds=noise_seed_set(_seq(o["seed"], name, "noise"), n_noise),
                      missed_penalty=o["missed"], diverged_theta=o["div"],
                      quantile=o["quantile"], confidence=o["confidence"],
-                     fresh_wind=random_wind)
+                     fresh_wind=random_wind,
+                     edge_tolerance=(float(t["edge_tolerance"])
+                                     if kind == "frequency_error" and "edge_tolerance" in t
+                                     else None))
     names = parse_str_list(t["searches"], f"{prefix}.searches", source, list(o["searches"]))
     searches = []
     for s in names:

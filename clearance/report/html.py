@@ -753,7 +753,8 @@ def _table1_row(r: Table1Row, pd: bool, fe: bool) -> tuple[Any, ...]:
         _fmt(r.theta_det, ".3f"),
         *((paper_design_cell(r),) if pd else ()),
         _fmt(r.paper_theta_det, ".2f"),
-        _status("PASS" if ok else "FAIL"),
+        (_status("PASS" if ok else "FAIL") if ok or r.required
+         else f"not required (below A_req = {r.a_req_mm:.3g} mm)"),
         *((_identified_html(frequency_error_cell(r)),) if fe else ()),
     )
 

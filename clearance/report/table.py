@@ -194,6 +194,9 @@ class Table1Row:
     paper_design: bool = False
     paper_design_theta_det: float | None = None
     paper_design_identified: bool | None = None
+    #: A Table 1 point below its kind's A_req(f): that A_req [mm]; reported beside the
+    #: paper's, not a requirement (None: a requirement).
+    a_req_mm: float | None = None
 
     _BASE = ("type", "frequency_hz", "t_detec_s", "t_id_minus_tf_s", "theta_det",
              "paper_theta_det", "paper_t_detec_s", "paper_t_id_minus_tf_s", "case",
@@ -210,7 +213,14 @@ class Table1Row:
         if self.paper_design:
             out.update(paper_design_theta_det=self.paper_design_theta_det,
                        paper_design_identified=self.paper_design_identified)
+        if self.a_req_mm is not None:
+            out["a_req_mm"] = self.a_req_mm
         return out
+
+    @property
+    def required(self) -> bool:
+        """Whether ϑ_det ≤ 1 is required of the row (not a point below A_req(f))."""
+        return self.a_req_mm is None
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> Table1Row:
@@ -221,7 +231,8 @@ class Table1Row:
         return cls(**{k: d.get(k) for k in cls._BASE}, frequency_error=fe,
                    paper_design="paper_design_theta_det" in d,
                    paper_design_theta_det=d.get("paper_design_theta_det"),
-                   paper_design_identified=d.get("paper_design_identified"))
+                   paper_design_identified=d.get("paper_design_identified"),
+                   a_req_mm=d.get("a_req_mm"))
 
     @property
     def frequency_error_value(self) -> float | None:
@@ -271,6 +282,7 @@ def table_rows(info: Mapping[str, Any],
             identified=ident,
             identified_hz=_num(r.get("identified_hz")) if ident else None,
             frequency_error=fe_cell,
+            a_req_mm=_num(r.get("a_req_mm")),
         ))
     return rows if worst is None else add_right_bin(rows, worst)
 
@@ -333,12 +345,15 @@ def check_requirements(
 ) -> list[str]:
     """Violations of the clearance requirements shown by the table (empty: all met).
 
-    A ϑ_det > 1 (or a missed identification), J_d ≤ J_f (no constant threshold separates
+    A ϑ_det > 1 (or a missed identification) of a required case (a Table 1 point below its
+    kind's A_req(f) is reported, not required), J_d ≤ J_f (no constant threshold separates
     faulty from fault-free), a missing J_f or J_d, and a planned ϑ_det case without a row.
     """
     rows = table_rows(info) if rows is None else rows
     out = []
     for r in rows:
+        if not r.required:
+            continue
         if not r.identified:
             out.append(
                 f"{r.type} {r.frequency_hz:g} Hz: the OFC was NOT IDENTIFIED in its "
@@ -475,9 +490,19 @@ def _markdown_row(r: Table1Row, pd: bool, fe: bool) -> str:
         f"| {_f(r.theta_det, '.3f')} "
         + (f"| {paper_design_cell(r)} " if pd else "")
         + f"| {_f(r.paper_theta_det, '.2f')} "
-        f"| {'yes' if ok else '**NO**'} |"
+        f"| {_requirement_cell(r, ok)} |"
         + (f" {frequency_error_cell(r)} |" if fe else "")
     )
+
+
+def _requirement_cell(r: Table1Row, ok: bool) -> str:
+    """The ϑ_det ≤ 1 cell: ``yes``, ``**NO**``, or for a point below A_req(f) ``no (below
+    A_req = 1.55 mm: not required)``."""
+    if ok:
+        return "yes"
+    if r.required:
+        return "**NO**"
+    return f"no (below A_req = {r.a_req_mm:.3g} mm: not required)"
 
 
 def _markdown_missing(rows: Sequence[Table1Row], info: Mapping[str, Any], pd: bool,

@@ -18,8 +18,10 @@ _v = Verdict
 
 def verdicts(data: ReportData) -> tuple[Verdict, ...]:
     """One plain verdict per requirement (no false alarm: J_f < J_th; no missed detection:
-    J_d > J_th; ϑ_det ≤ 1 for every OFC case, eq. 21): ``requirement``, ``status`` (PASS,
-    FAIL, NOT ASSESSED) and ``text``."""
+    J_d > J_th; ϑ_det ≤ 1 for every required OFC case, eq. 21; with ``[frequency_error]``
+    criteria, the right frequency): ``requirement``, ``status`` (PASS, FAIL, NOT ASSESSED)
+    and ``text``.  A Table 1 point below its kind's A_req(f) is reported beside the paper's,
+    not required: it never fails a verdict, and the ϑ_det text names it."""
     from clearance.report.table import planned_cases
 
     info = data.info
@@ -58,6 +60,12 @@ def verdicts(data: ReportData) -> tuple[Verdict, ...]:
     have = {r.case for r in rows}
     miss = [c for c in planned_cases(info.stages) if c not in have]
     worse = dict(library_worse(data))
+    extra = [r for r in rows if not r.required]
+    rows = [r for r in rows if r.required]
+    note = "".join(
+        f"; not required (below A_req = {r.a_req_mm:.3g} mm): {r.case} "
+        + ("NOT IDENTIFIED" if not r.identified else f"ϑ_det = {r.theta_det:.3f}")
+        for r in extra)
     bad = [r for r in rows if not r.identified or r.theta_det > 1.0
            or worse.get(r.case, 0.0) > 1.0]
     if not rows and not miss:
@@ -68,7 +76,7 @@ def verdicts(data: ReportData) -> tuple[Verdict, ...]:
             + ("NOT IDENTIFIED" if not r.identified else f"ϑ_det = {r.theta_det:.3f}")
             + (f" (the residual library: {theta_text(worse[r.case])})"
                if r.case in worse else "")
-            for r in bad)))
+            for r in bad) + note))
     elif miss:
         out.append(_v("ϑ_det ≤ 1", "NOT ASSESSED",
                       f"cases not computed (stages missing): {', '.join(miss)}"
@@ -76,9 +84,59 @@ def verdicts(data: ReportData) -> tuple[Verdict, ...]:
     else:
         w = max(rows, key=lambda r: r.theta_det)
         out.append(_v("ϑ_det ≤ 1", "PASS",
-                      f"all {len(rows)} OFC cases identified within t_detec; worst "
-                      f"ϑ_det = {w.theta_det:.3f} ({w.case})"))
+                      f"all {len(rows)} required OFC cases identified within t_detec; worst "
+                      f"ϑ_det = {w.theta_det:.3f} ({w.case}){note}"))
+    fv = frequency_verdict(data)
+    if fv is not None:
+        out.append(fv)
     return tuple(out)
+
+
+#: The share of fresh validation runs that may be named in a wrong bin (issue 12: at least
+#: 99.9 % right in a Monte Carlo of >= 10^4 random faulty runs).
+WRONG_BIN_SHARE = 1e-3
+
+
+def frequency_verdict(data: ReportData) -> Verdict | None:
+    """The verdict "right frequency" of a campaign with ``[frequency_error]`` criteria (None
+    without): FAIL when the worst case of a required case is named outside its bin (beyond
+    the criterion's edge tolerance) or not identified, or when more than
+    :data:`WRONG_BIN_SHARE` of a criterion's fresh validation runs are; PASS otherwise."""
+    fe = list(getattr(data.info, "frequency_error", ()) or ())
+    if not fe:
+        return None
+    crits = data.info.criteria
+    bad, mc = [], []
+    for r in fe:
+        name = f"frequency_error/{r.case}"
+        if r.required and r.violation:
+            bad.append(f"{r.case}: a {r.frequency_hz:.4g} Hz OFC "
+                       + (f"named {r.identified_hz:g} Hz" if r.identified and r.identified_hz
+                          else "not identified")
+                       + ("" if r.frequency_offset is None
+                          else f" ({100 * r.frequency_offset:.3g} % outside its bin)"))
+        st = getattr(crits.get(name), "run_statistics", None) if crits else None
+        if st and r.required:
+            k, n = int(st["beyond_threshold"]["count"]), int(st["runs"])
+            mc.append((r.case, k, n))
+            if n and k / n > WRONG_BIN_SHARE:
+                bad.append(f"{r.case}: {k} of {n} fresh runs in a wrong bin "
+                           f"({100 * k / n:.3g} % > {100 * WRONG_BIN_SHARE:g} %)")
+    tols = {r.edge_tolerance for r in fe if r.edge_tolerance is not None}
+    tol = (f" (edge tolerance {', '.join(f'{100 * t:g} %' for t in sorted(tols))})" if tols
+           else " (edges widened by 2 %)")
+    runs = sum(n for _c, _k, n in mc)
+    wrong = sum(k for _c, k, _n in mc)
+    mc_text = (f"; Monte Carlo: {wrong} of {runs} fresh faulty runs named in a wrong bin"
+               + ("" if not runs else f" ({100 * wrong / runs:.3g} %), worst case "
+                  + max(((c, k / n) for c, k, n in mc if n), key=lambda t: t[1])[0]
+                  + f" {100 * max(k / n for _c, k, n in mc if n):.3g} %")) if mc else ""
+    n_req = sum(1 for r in fe if r.required)
+    if bad:
+        return _v("right frequency", "FAIL", "; ".join(bad) + tol + mc_text)
+    return _v("right frequency", "PASS",
+              f"the worst case of all {n_req} required OFC cases named in its bin{tol}"
+              + mc_text)
 
 
 def is_missed(v: Any) -> bool:

@@ -8,7 +8,9 @@ anything with the same arrays):
 * :func:`detection_time_values` -- (t_id − t_f)/t_detec (eq. 21), a missed identification
   counted as the finite penalty ``missed_penalty`` (> 1: a violation), never NaN;
 * :func:`frequency_error_values` -- 0 when the OFC is identified after t_f in the bin that
-  contains its frequency, 1 otherwise (wrong bin, missed, false identification, diverged).
+  contains its frequency (edges widened by the 2 % margin of ``frequency_correct``, or by the
+  criterion's ``edge_tolerance``), 1 otherwise (wrong bin, missed, false identification,
+  diverged).
 
 A run that diverged (a state became non-finite) is given the value that is worst for the
 criterion (``diverged_theta`` for J_f, 0 for J_d, ``missed_penalty`` for ϑ_det) and is counted,
@@ -103,12 +105,29 @@ def detection_time_values(res: Any, missed_penalty: float = MISSED_PENALTY) -> n
     return np.where(bad, float(missed_penalty), v)
 
 
-def frequency_error_values(res: Any) -> np.ndarray:
-    """Frequency error of each faulty scenario: 0.0 when ``frequency_correct`` (identified after
-    t_f in a bin containing the true frequency, edges of the eq. 19 grid), 1.0 otherwise -- a
-    wrong bin, a missed or false identification or a diverged run.  A sup criterion: its bound
-    over the class is 1 as soon as one scenario is named wrongly."""
-    ok = np.asarray(res.frequency_correct, bool) & ~np.asarray(res.diverged, bool)
+def frequency_error_values(res: Any, edge_tolerance: float | None = None) -> np.ndarray:
+    """Frequency error of each faulty scenario, 0.0 or 1.0 (B,).
+
+    0.0 when the OFC is identified after t_f in a bin containing its frequency: with
+    ``edge_tolerance = None`` the simulator's ``frequency_correct`` (edges of the eq. 19 grid
+    widened by 2 %, :data:`clearance.fdd.dft.GATE_MARGIN`); with a number δ, when the true
+    frequency lies at most δ (relative) outside the named bin, ``frequency_offset <= δ``.
+    1.0 otherwise -- a wrong bin, a missed or false identification or a diverged run.  A sup
+    criterion: its bound over the class is 1 as soon as one scenario is named wrongly.
+
+    Why a tolerance at all: the probability that the bank names the bin below an edge f_e is
+    continuous in the OFC frequency (the runs are continuous in f, the noise has a density),
+    so at f_e it is some p and, on the two sides of the edge arbitrarily close to it, the
+    wrong-bin probability tends to p and to 1 - p: one of them is at least 1/2.  No rule can
+    name the right bin everywhere next to an edge; a clearance states the tolerance.
+    """
+    if edge_tolerance is None:
+        ok = np.asarray(res.frequency_correct, bool)
+    else:
+        off = np.asarray(res.frequency_offset, float)
+        with np.errstate(invalid="ignore"):
+            ok = np.isfinite(off) & (off <= float(edge_tolerance))
+    ok = ok & ~np.asarray(res.diverged, bool)
     return np.where(ok, 0.0, 1.0)
 
 
@@ -149,6 +168,10 @@ class Criterion:
     #: the noise's scatter hides it (:meth:`without_sensor_noise`; a search option
     #: ``sensor_noise = false``, whose best candidates are re-evaluated with the noise).
     sensor_noise: bool = True
+    #: ``frequency_error`` criteria: the relative distance outside the named bin that still
+    #: counts as the right frequency (:func:`frequency_error_values`); None: the simulator's
+    #: ``frequency_correct`` (2 %).
+    edge_tolerance: float | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in CRITERION_KINDS:
@@ -187,7 +210,7 @@ class Criterion:
         if self.kind == "detection":
             return detection_values(res)
         if self.kind == "frequency_error":
-            return frequency_error_values(res)
+            return frequency_error_values(res, self.edge_tolerance)
         return detection_time_values(res, self.missed_penalty)
 
     @property

@@ -46,7 +46,8 @@ IN_PROCESS = ("serial", "threads")
 CHUNKS_PER_WORKER = 1
 #: Summary arrays carried back from a worker.
 FIELDS = ("alarm", "identified", "t_identify_s", "max_theta", "max_theta_window", "t_fault_s",
-          "t_detec_s", "theta_det", "diverged", "frequency_correct", "false_identification")
+          "t_detec_s", "theta_det", "diverged", "frequency_correct", "false_identification",
+          "frequency_offset")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,6 +65,7 @@ class BatchOutputs:
     diverged: np.ndarray
     frequency_correct: np.ndarray
     false_identification: np.ndarray
+    frequency_offset: np.ndarray
 
     @staticmethod
     def concatenate(parts: list[BatchOutputs]) -> BatchOutputs:

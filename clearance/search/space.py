@@ -117,6 +117,16 @@ class FaultCase:
     amplitude_mm: tuple[float, float]
     a_req_hz: tuple[float, ...] = ()
     a_req_mm: tuple[float, ...] = ()
+    #: A point case below the requirement curve of a band case of its kind (a Table 1 point of
+    #: the paper smaller than A_req(f)): that A_req(f) [mm].  Its ϑ_det and frequency error
+    #: are computed and reported beside the paper's, not required (:attr:`required`).
+    below_a_req_mm: float | None = None
+
+    @property
+    def required(self) -> bool:
+        """Whether the case is a requirement (ϑ_det ≤ 1, right bin): every case that is not
+        a point below the A_req(f) of its kind's band (:attr:`below_a_req_mm`)."""
+        return self.below_a_req_mm is None
 
     @property
     def band(self) -> bool:

@@ -67,6 +67,9 @@ SUMMARY_FIELDS = {
                             "fault: a violation, the OFC itself is then not identified",
     "frequency_correct": "identified after t_f in a bin containing the true OFC frequency "
                          "(edges of the eq. 19 grid; on an edge either bin); False otherwise",
+    "frequency_offset": "relative distance of the true OFC frequency outside the identified "
+                        "bin, |f - f_e|/f_e to its nearer edge f_e (0 inside the bin); NaN "
+                        "when not identified after t_f or without a fault",
 }
 
 
@@ -160,6 +163,37 @@ class SimulationResult:
         ok = np.asarray(self.identified, bool) & ~self.false_identification
         return ok & (lo >= 0) & ((b == lo) | (b == hi))
 
+    @property
+    def frequency_offset(self) -> np.ndarray:
+        """(B,) float: how far the true OFC frequency f lies outside the identified bin
+        [a_l, b_l] (edges of the eq. 19 grid), relative to the nearer edge:
+        ``max(0, f/b_l - 1, 1 - f/a_l)``; 0 inside the bin, NaN when the OFC was not identified
+        after t_f (missed, a false identification) or without a fault.
+
+        ``frequency_correct`` is ``frequency_offset <= GATE_MARGIN`` (2 %, the edges'
+        margin of :func:`clearance.fdd.dft.bin_of_frequency`) for frequencies inside the grid;
+        a campaign's ``[frequency_error] edge_tolerance`` compares it with its own tolerance.
+        """
+        lower = self.grid_lower_hz
+        upper = self.grid_upper_hz
+        if lower is None or upper is None:
+            upper = np.asarray(self.grid_hz, float) / 0.75
+            lower = 0.5 * upper
+        f = self.fault_frequency_hz
+        if f is None:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                f = 3.0 / np.asarray(self.t_detec_s, float)
+        f = np.asarray(f, float)
+        b = np.asarray(self.id_bin, np.int64)
+        ok = (np.asarray(self.identified, bool) & ~self.false_identification & (b >= 0)
+              & np.isfinite(f))
+        bi = np.where(ok, b, 0)
+        a_l = np.asarray(lower, float)[bi]
+        b_l = np.asarray(upper, float)[bi]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            off = np.maximum(0.0, np.maximum(f / b_l - 1.0, 1.0 - f / a_l))
+        return np.where(ok, off, np.nan)
+
     def summary(self, i: int = 0) -> dict[str, Any]:
         """JSON-ready summary of scenario ``i`` (times ``None`` when the event did not happen).
 
@@ -197,6 +231,7 @@ class SimulationResult:
             "identification_missed": missed,
             "false_identification": false_id,
             "frequency_correct": bool(self.frequency_correct[i]) if has_fault else None,
+            "frequency_offset": num(self.frequency_offset[i]),
             "t_fault_s": num(self.t_fault_s[i]),
             "t_detec_s": num(self.t_detec_s[i]),
             "max_theta_window": num(self.max_theta_window[i]),
