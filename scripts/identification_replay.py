@@ -212,8 +212,8 @@ RESTART = Rule()
 #: deferral 0.25 with the clear-dominance exemption 1.5 (since 2026-12-25) and the rod veto
 #: k = 0.25 without the misfit floor, with the rod rescue 0.25 and the first-window deferral on
 #: y's gate within 10 % of the edge (item 10 of ``clearance/fdd/dft.py``, since 2026-12-25).
-SHIPPED = Rule(hop=4, gate="veto", veto_abs=0.0, first_deferral=0.25, first_clear=1.5,
-               rescue_k=0.25, first_deferral_y=0.1)
+SHIPPED = Rule(hop=4, gate="veto", veto_k=0.5, veto_abs=0.0, first_deferral=0.25,
+               first_clear=1.5, rescue_k=0.25, first_deferral_y=0.1)
 
 
 def record(batch, plant, fdd) -> dict:

@@ -340,6 +340,25 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    1.001).  What remains next to the edges is mostly the neighbour decision at the first shared
    window end, where bin l + 1's gate has ``2 N_l - 5 L_{l+1}`` terms (5 of 40 for the 3.75 Hz
    bin) and both signals' fits are near perfect by construction: open.
+11. **The rod veto at k = 0.5** (``dft_rod_veto``, 0.25 shipped from item 8 until 2026-12-25).
+   A study of 20 000 solid OFCs within 12 % of an inner edge (``python
+   scripts/edge_identification_study.py --kind solid --n 20000 --seed 31 --width 0.12
+   --shipped-only``, k = 0.25) named two OFCs an octave away: 2.63 and 2.66 Hz in the 7.5 Hz
+   bin, whose 20-sample window spans half a period.  There r_id's gate read 5.08 and 5.79 Hz
+   with misfits 1 - rho^2 = 0.53 and 0.63 (no sinusoid), y's 3.32 and 4.27 Hz (failing the
+   gate) with misfits 0.165 and 0.304: y was the better fit, but not by the factor 4 of k =
+   0.25.  A third, 4.695 Hz named in the 7.5 Hz bin (6.1 % below its edge), had misfits 0.087
+   and 0.024.  Replayed (``scripts/identification_replay.py``, A_id 0.6 mm, J_th 0.736; late /
+   wrong bin per set, k = 0.25 -> 0.35 -> 0.5 -> 0.75): the three runs 0 / 3 -> 0 / 1 -> 0 / 0
+   -> 0 / 0; the 5.103 Hz frequency-error case's 512 draws 0 / 26 -> 24 -> 21 -> 19; the 6000
+   solid runs within 5 % of an edge 0 / 64 -> 61 -> 59 -> 53 (worst theta_det 0.958 -> 0.958 ->
+   0.964 -> 0.964); the 6000 liquid ones 0 / 0 at every k, but the worst theta_det 0.853 at
+   0.25-0.5 and 0.967 at 0.75; the recorded sets at 1-1.2 and 1-4 A_req(f) (3000 each, solid
+   and liquid), the 1.196 Hz, solid 1.5 Hz and 9.995 Hz draws and 512 fresh draws of each
+   Table 1 worst case of the clearance before (liquid 0.5, 1.5 and 7 Hz, the liquid band,
+   solid 0.5 and 7 Hz) unchanged at 0.5 (and at k = 1 on the worst cases' draws).  So k = 0.5:
+   with the staggered windows a vetoed bin waits N/4, and the liquid cost that k = 1 had on
+   restart windows (item 7) does not appear below 0.75.
 
 Measured with both on fresh closed-loop runs of the cruise band (10 000 per kind, A in
 [1, 1.2] A_req(f), J_th 0.71: ``python scripts/solid_identification_study.py --kind liquid

@@ -28,10 +28,10 @@ from tests.helpers import load_script
 
 replay_mod = load_script("identification_replay")
 
-HOP = dict(dft_hop=4, dft_rod_veto=0.25, dft_first_deferral=0.25, dft_first_clear=1.5,
+HOP = dict(dft_hop=4, dft_rod_veto=0.5, dft_first_deferral=0.25, dft_first_clear=1.5,
            dft_rod_rescue=0.25, dft_first_deferral_rod=0.1)
-RULE = replay_mod.Rule(hop=4, gate="veto", veto_abs=0.0, first_deferral=0.25, first_clear=1.5,
-                       rescue_k=0.25, first_deferral_y=0.1)
+RULE = replay_mod.Rule(hop=4, gate="veto", veto_k=0.5, veto_abs=0.0, first_deferral=0.25,
+                       first_clear=1.5, rescue_k=0.25, first_deferral_y=0.1)
 
 
 def test_the_shipped_rule_is_the_one_tested_here():
