@@ -358,7 +358,14 @@ identify only at the end of a *full* window (K = N) and only if these tests pass
    Table 1 worst case of the clearance before (liquid 0.5, 1.5 and 7 Hz, the liquid band,
    solid 0.5 and 7 Hz) unchanged at 0.5 (and at k = 1 on the worst cases' draws).  So k = 0.5:
    with the staggered windows a vetoed bin waits N/4, and the liquid cost that k = 1 had on
-   restart windows (item 7) does not appear below 0.75.
+   restart windows (item 7) does not appear below 0.75 on those sets.  The cruise clearance
+   with k = 0.5 (commit bccc418) found its cost below A_req(f): the liquid 0.5 Hz, 1 mm point
+   (A_req 1.05 mm) at 0.998, where k = 0.25 gives 0.865 at the same point and draw (y's gate
+   0.943 Hz, misfit 0.031; r_id's 0.500 Hz, 0.064: a ratio of 0.49).  8000 liquid OFCs at
+   0.3-0.7 Hz (``python scripts/rod_veto_study.py``): at 1 mm 1 late (1.158) against none
+   (worst 0.811); at 1-1.2 A_req(f) the same runs at both k (none late, worst 0.792).  The
+   three solid runs need k > 0.31, 0.480 and 0.28, the liquid one is vetoed from k > 0.488: no k
+   separates them with a margin.
 
 Measured with both on fresh closed-loop runs of the cruise band (10 000 per kind, A in
 [1, 1.2] A_req(f), J_th 0.71: ``python scripts/solid_identification_study.py --kind liquid

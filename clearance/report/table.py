@@ -471,7 +471,10 @@ def markdown_table(
         "that named the OFC in the worst case, and whether that bin contains the true "
         "frequency (the paper does not list it)."
         + ("  Frequency error: the worst case over the same class of whether the OFC is "
-           "named in the bin that contains its frequency." if fe else "")
+           "named in the bin that contains its frequency (within the campaign's "
+           "`edge_tolerance` of the bin's edges)." if fe else "")
+        + ("  A point below its kind's A_req(f) (the band's requirement curve) is reported "
+           "beside the paper's, not required." if any(not r.required for r in rows) else "")
     )
     return "\n".join(lines) + "\n"
 

@@ -127,10 +127,14 @@ def frequency_verdict(data: ReportData) -> Verdict | None:
            else " (edges widened by 2 %)")
     runs = sum(n for _c, _k, n in mc)
     wrong = sum(k for _c, k, _n in mc)
-    mc_text = (f"; Monte Carlo: {wrong} of {runs} fresh faulty runs named in a wrong bin"
-               + ("" if not runs else f" ({100 * wrong / runs:.3g} %), worst case "
-                  + max(((c, k / n) for c, k, n in mc if n), key=lambda t: t[1])[0]
-                  + f" {100 * max(k / n for _c, k, n in mc if n):.3g} %")) if mc else ""
+    mc_text = ""
+    if mc:
+        mc_text = f"; Monte Carlo: {wrong} of {runs} fresh faulty runs named in a wrong bin"
+        if runs:
+            mc_text += f" ({100 * wrong / runs:.3g} %)"
+        if wrong:
+            c, share = max(((c, k / n) for c, k, n in mc if n), key=lambda t: t[1])
+            mc_text += f", the most in {c}: {100 * share:.3g} %"
     n_req = sum(1 for r in fe if r.required)
     if bad:
         return _v("right frequency", "FAIL", "; ".join(bad) + tol + mc_text)
