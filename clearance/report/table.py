@@ -596,7 +596,8 @@ def golden_document(
             "threshold": info.get("threshold"),
         },
         "violations": list(problems),
-        "rows": [{k: getattr(r, k) for k in ROW_KEYS + ("case", "identified")} for r in rows],
+        "rows": [{**{k: getattr(r, k) for k in ROW_KEYS + ("case", "identified")},
+                  **({} if r.a_req_mm is None else {"a_req_mm": r.a_req_mm})} for r in rows],
     }
 
 
@@ -669,6 +670,10 @@ def compare_golden(
         if bool(r.identified) != bool(g.get("identified", True)):
             out.append(f"{name}: identified {r.identified} != golden {g.get('identified')}")
             continue
+        if (r.a_req_mm is None) != (g.get("a_req_mm") is None):
+            out.append(f"{name}: {'not ' if r.a_req_mm is not None else ''}required (below "
+                       f"A_req) != golden {'not ' if g.get('a_req_mm') is not None else ''}"
+                       "required")
         td = float(g["t_detec_s"])
         if abs(float(r.t_detec_s) - td) > float(tol.get("t_detec_s_abs", 1e-9)):
             out.append(f"{name}: t_detec {r.t_detec_s!r} != golden {td!r}")

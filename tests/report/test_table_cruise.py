@@ -56,11 +56,22 @@ def test_cruise_golden_is_the_current_campaign(golden):
              if (r["type"], r["frequency_hz"]) in PAPER_TABLE1}
     assert paper == set(PAPER_TABLE1)  # the six Table 1 cases, plus the band rows
     assert golden["bounds"]["J_d"] > golden["bounds"]["J_f"]
+    # a row below its kind's A_req(f) ("a_req_mm") is reported, not required
     violated = {r["case"] for r in golden["rows"]
-                if not r["identified"] or r["theta_det"] > 1.0}
+                if (not r["identified"] or r["theta_det"] > 1.0) and r.get("a_req_mm") is None}
     # every violated row is listed among the recorded violations, and nothing else
     rows_listed = [v for v in golden["violations"] if "Hz:" in v]
     assert len(rows_listed) == len(violated)
+    # and a row is "not required" exactly when its case lies below its kind's A_req(f)
+    from clearance.campaign import load_campaign
+
+    cases = {cc.case.name: cc.case for cc in load_campaign(CRUISE).criteria
+             if cc.case is not None}
+    for r in golden["rows"]:
+        c = cases[r["case"]]
+        assert (r.get("a_req_mm") is None) == c.required, r
+        if not c.required:
+            assert c.amplitude_mm[1] < r["a_req_mm"] == pytest.approx(c.below_a_req_mm)
 
 
 def _readme_table() -> list[list[str]]:
@@ -89,7 +100,12 @@ def test_readme_table1_is_the_golden(golden):
         else:
             assert cells[5] == "MISSED"
         assert float(cells[8]) == pytest.approx(g["theta_det"], abs=0.0005)
-        assert ("NO" in cells[10]) == (not g["identified"] or g["theta_det"] > 1.0)
+        late = not g["identified"] or g["theta_det"] > 1.0
+        if g.get("a_req_mm") is None:
+            assert ("NO" in cells[10]) == late
+        else:  # below A_req(f): reported, not required
+            assert cells[10] == ("yes" if not late else
+                                 f"no (below A_req = {g['a_req_mm']:.3g} mm: not required)")
 
 
 @pytest.mark.cruise
