@@ -574,6 +574,11 @@ class TuningEvaluation:
     id_bin : (P, L) the bin each ϑ_det scenario is named in (-1: not identified, or not a
     ϑ_det scenario) and wrong_bin : (P, L) bool which of them are named wrongly, only when
     :func:`evaluate_tunings` is asked for them (``bins=True``).
+    required : (C,) bool, the fault cases that are requirements (a Table 1 point below its
+    kind's A_req(f) is not: ``FaultCase.required``); None: every case.  ``theta_det`` holds
+    every case; ``theta_det_worst``, ``wrong_bins`` and ``frequency_error`` count the
+    required ones only, and the choice (:func:`clearance.tuning.nsga.choose`) ignores the
+    others.
     """
 
     J_f: np.ndarray
@@ -591,6 +596,7 @@ class TuningEvaluation:
     frequency_error: np.ndarray | None = None
     id_bin: np.ndarray | None = None
     wrong_bin: np.ndarray | None = None
+    required: np.ndarray | None = None
 
     def row(self, p: int) -> dict:
         """Tuning ``p`` as a dict of plain floats (theta_det as a list)."""
@@ -651,7 +657,8 @@ def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kap
                      n_cases: int | None = None, grid: DftGrid | None = None,
                      thresholds: np.ndarray | None = None,
                      variables: Mapping[str, np.ndarray] | None = None,
-                     bins: bool = False) -> TuningEvaluation:
+                     bins: bool = False,
+                     required: np.ndarray | None = None) -> TuningEvaluation:
     """Evaluate a population of tunings X (P, 3) = (α, β, γ [1/s]) on the library.
 
     The threshold of each tuning follows from its own gap: J_th = J_f + κ(J_d − J_f)
@@ -666,6 +673,9 @@ def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kap
     each tuning's own DFT identification parameters, ``fdd._replace(**values)``; they change
     only the bank (θ, J_f, J_d and the alarms are those of (α, β, γ)).  None: ``fdd``'s (or
     ``grid``) for every tuning.
+
+    ``required`` (C,) bool: the fault cases that are requirements (:class:`TuningEvaluation`);
+    None: all of them.
 
     Vectorised: one compiled pass over the residuals computes θ of all P tunings at once
     (the recursion of :func:`library_theta`, which is the simulator's), the running maxima
@@ -708,8 +718,14 @@ def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kap
         ok = id_step[:, sel] >= 0
         val = (id_step[:, sel] - n_f[sel][None, :]) * lib.ts_s / lib.t_detec_s[sel][None, :]
         theta_det[:, c] = np.where(ok, val, MISSED_THETA_DET).max(axis=1)
-    wrong = named_wrongly(grids[0], id_step, id_bin, lib, m_t)
-    n_t = int(m_t.sum())
+    req = (np.ones(C, bool) if required is None
+           else np.asarray(required, bool).reshape(-1))
+    if req.size != C:
+        raise ValueError(f"required has {req.size} entries for {C} fault cases")
+    m_req = m_t & np.where(lib.case >= 0, req[np.clip(lib.case, 0, None)] if C else False,
+                           False)
+    wrong = named_wrongly(grids[0], id_step, id_bin, lib, m_req)
+    n_t = int(m_req.sum())
     wrong_bins = wrong.sum(axis=1).astype(np.int64)
     freq_err = wrong_bins / n_t if n_t else np.zeros(P)
     sel = faulty & (m_d | m_t)
@@ -727,7 +743,8 @@ def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kap
     if C:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # a case without scenarios: NaN
-            tw = np.nanmax(theta_det, axis=1)
+            tw = (np.nanmax(theta_det[:, req], axis=1) if req.any()
+                  else np.zeros(P))
     else:
         tw = np.zeros(P)
     return TuningEvaluation(
@@ -736,6 +753,7 @@ def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kap
         wrong_bins=wrong_bins, frequency_error=np.asarray(freq_err, float),
         id_bin=np.where(m_t[None, :], id_bin, -1) if bins else None,
         wrong_bin=wrong if bins else None,
+        required=None if required is None else req,
     )
 
 

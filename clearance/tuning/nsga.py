@@ -142,7 +142,7 @@ class TuningResult:
 def make_problem(lib: ResidualLibrary, fdd: FddParams, kappa: float, n_cases: int,
                  objectives: tuple[str, ...] = ("gap", "theta_det"),
                  gamma_range: tuple[float, float] = GAMMA_RANGE,
-                 variables: Sequence[Variable] = ()):
+                 variables: Sequence[Variable] = (), required: np.ndarray | None = None):
     """The pymoo Problem: ``_evaluate`` receives the whole population (n, 2 + k), k the
     tuned DFT ``variables`` (their columns of X, :func:`decode_variables`).
 
@@ -182,7 +182,8 @@ def make_problem(lib: ResidualLibrary, fdd: FddParams, kappa: float, n_cases: in
         def _evaluate(self, X, out, *args, **kwargs):
             t = time.perf_counter()
             ev = evaluate_tunings(self.lib, decode(X), fdd, kappa=kappa, n_cases=n_cases,
-                                  variables=decode_variables(X, variables) if tuned else None)
+                                  variables=decode_variables(X, variables) if tuned else None,
+                                  required=required)
             self.eval_seconds += time.perf_counter() - t
             self.n_evals += X.shape[0]
             self.last = (np.array(X, float), ev)
@@ -202,7 +203,10 @@ def achievable_cases(ev: TuningEvaluation, limit: float = 1.0) -> np.ndarray:
     th = np.where(np.isfinite(ev.theta_det), ev.theta_det, np.inf)
     if th.size == 0:
         return np.zeros(th.shape[1] if th.ndim == 2 else 0, bool)
-    return th.min(axis=0) <= limit
+    ok = th.min(axis=0) <= limit
+    req = getattr(ev, "required", None)
+    # a case that is not a requirement (below A_req(f)) is never chased by the choice
+    return ok if req is None else ok & np.asarray(req, bool)
 
 
 def effective_theta(ev: TuningEvaluation, cases: np.ndarray | None = None) -> np.ndarray:
@@ -255,8 +259,10 @@ def choose(front_X: np.ndarray, ev: TuningEvaluation, threshold_scale: float, *,
         rule = (f"no design meets theta_det <= {max(theta_max, 1.0):g}: the largest normalised "
                 "gap among the designs of the smallest theta_det")
     excluded = [int(c) for c in np.flatnonzero(~cases)]
-    if excluded:
-        rule += (f" (fault cases {excluded} excluded: no front design meets theta_det <= 1 "
+    req = getattr(ev, "required", None)
+    unmet = [c for c in excluded if req is None or bool(req[c])]
+    if unmet:
+        rule += (f" (fault cases {unmet} excluded: no front design meets theta_det <= 1 "
                  "there)")
     d = design(front_X, ev, k, threshold_scale, variables)
     d["excluded_cases"] = excluded
@@ -304,14 +310,20 @@ def pick_designs(front_X: np.ndarray, ev: TuningEvaluation, n: int, threshold_sc
     return out[:n]
 
 
+#: TuningEvaluation fields that are not per design (kept whole by _take and _stack).
+_PER_CASE = ("required",)
+
+
 def _take(ev: TuningEvaluation, idx) -> TuningEvaluation:
     return TuningEvaluation(**{f.name: (None if getattr(ev, f.name) is None
+                                        else getattr(ev, f.name) if f.name in _PER_CASE
                                         else getattr(ev, f.name)[idx])
                                for f in dataclasses.fields(TuningEvaluation)})
 
 
 def _stack(parts: list[TuningEvaluation]) -> TuningEvaluation:
     return TuningEvaluation(**{f.name: (None if getattr(parts[0], f.name) is None else
+                                        getattr(parts[0], f.name) if f.name in _PER_CASE else
                                         np.concatenate([getattr(p, f.name) for p in parts]))
                                for f in dataclasses.fields(TuningEvaluation)})
 
@@ -362,7 +374,8 @@ def tune(lib: ResidualLibrary, fdd: FddParams, *, kappa: float = 0.5, n_cases: i
          objectives: tuple[str, ...] = ("gap", "theta_det"), theta_max: float = 1.0,
          grow_every: int = 0, grow=None, grow_designs: int = 1,
          on_generation=None, gamma_range: tuple[float, float] = GAMMA_RANGE,
-         variables: Sequence[Variable] = ()) -> TuningResult:
+         variables: Sequence[Variable] = (),
+         required: np.ndarray | None = None) -> TuningResult:
     """NSGA-II over (w, log10 γ) and the tuned DFT ``variables`` on the library; the chosen
     design per :func:`choose`.
 
@@ -387,6 +400,10 @@ def tune(lib: ResidualLibrary, fdd: FddParams, *, kappa: float = 0.5, n_cases: i
         The tuned DFT variables, (name, lo, hi) of
         :data:`~clearance.tuning.library.BANK_VARIABLES` (columns 2, 3, ... of X); with any,
         the second constraint of :func:`constraint_matrix`.
+    required
+        (C,) bool: the fault cases that are requirements (``FaultCase.required``); the others
+        are evaluated and reported but neither an objective nor part of the choice.  None:
+        every case.
     """
     from pymoo.algorithms.moo.nsga2 import NSGA2
 
@@ -396,7 +413,8 @@ def tune(lib: ResidualLibrary, fdd: FddParams, *, kappa: float = 0.5, n_cases: i
     objectives = tuple(objectives)
     if not objectives or objectives[0] != "gap":
         raise ValueError("the first objective must be 'gap'")
-    problem = make_problem(lib, fdd, kappa, n_cases, objectives, gamma_range, variables)
+    problem = make_problem(lib, fdd, kappa, n_cases, objectives, gamma_range, variables,
+                           required)
     kw = {}
     if initial is not None:  # seed the first population with known designs (e.g. the paper's)
         if tuned:

@@ -152,6 +152,8 @@ class TuningRun:
         self.crits = list(self.camp.criteria)
         self.case_index = {n: i for i, n in enumerate(tc.case_names)}
         self.n_cases = len(tc.case_names)
+        #: (C,) the cases that are requirements (the others: points below A_req(f))
+        self.required = tc.required_mask
         self.nv_max = max(cc.criterion.space.n_var for cc in self.crits)
         self.parts: list[str] = []
         self.lib: ResidualLibrary | None = None
@@ -511,16 +513,17 @@ class TuningRun:
 
     def compare(self, pred: Mapping[str, Any], ver: Mapping[str, Any]) -> list[str]:
         """:func:`clearance.tuning.verification.compare_to_library` of this campaign."""
-        return compare_to_library(pred, ver, self.tc.case_names, self.cfg.tolerance)
+        return compare_to_library(pred, ver, self.tc.case_names, self.cfg.tolerance,
+                                  required=self.required)
 
     def disagreements(self, prefix: str, pred: Mapping[str, Any]) -> list[str]:
         """:func:`clearance.tuning.verification.search_disagreements` of this campaign."""
         return search_disagreements(self.rf, prefix, [cc.name for cc in self.camp.criteria],
-                                    self.tc.case_names, pred)
+                                    self.tc.case_names, pred, required=self.required)
 
     def unachievable(self, pred: Mapping[str, Any], ver: Mapping[str, Any]) -> list[str]:
         """:func:`clearance.tuning.verification.unachievable_cases` of this campaign."""
-        return unachievable_cases(pred, ver, self.tc.case_names)
+        return unachievable_cases(pred, ver, self.tc.case_names, required=self.required)
 
 
     def verification_points(self, prefix: str):
@@ -553,11 +556,11 @@ class TuningRun:
         T = decode(X)
         var = self.variables_of(X)
         evaluate_tunings(lib, T[:2], self.fdd0, kappa=self.camp.kappa,
-                         n_cases=self.n_cases,
-                         variables=self.variables_of(X[:2]))  # compile / warm up
+                         n_cases=self.n_cases, variables=self.variables_of(X[:2]),
+                         required=self.required)  # compile / warm up
         t = time.perf_counter()
         evaluate_tunings(lib, T, self.fdd0, kappa=self.camp.kappa, n_cases=self.n_cases,
-                         variables=var)
+                         variables=var, required=self.required)
         t_eval = time.perf_counter() - t
         fdd = self.fdd0._replace(alpha=float(T[0, 0]), beta=float(T[0, 1]),
                                  gamma_per_s=float(T[0, 2]),
@@ -711,14 +714,15 @@ class TuningRun:
                    objectives=cfg.objectives, theta_max=cfg.theta_max,
                    grow_every=cfg.grow_every if cfg.grow_search else 0, grow=grow,
                    grow_designs=cfg.grow_designs, on_generation=on_generation,
-                   gamma_range=cfg.gamma_range, variables=cfg.variables)
+                   gamma_range=cfg.gamma_range, variables=cfg.variables,
+                   required=self.required)
         pb.close(f"front of {len(res.front_X)}")
         self.lib = res.library
         ch = res.chosen
         rule = res.rule
         if previous is not None:
             ch, rule = self.keep_previous(previous, ch, rule)
-        exc = list(ch.get("excluded_cases", []))
+        exc = [int(i) for i in ch.get("excluded_cases", []) if self.required[int(i)]]
         if exc:
             rule = rule.replace(f"fault cases {exc}",
                                 "fault cases " + ", ".join(self.tc.case_names[i] for i in exc))
@@ -773,8 +777,9 @@ class TuningRun:
         x = np.array([[prev["w"], prev["log10_gamma"], *[prev["variables"][n] for n in names]],
                       [ch["w"], ch["log10_gamma"], *[ch["variables"][n] for n in names]]])
         ev = evaluate_tunings(self.lib, decode(x), self.fdd0, kappa=self.camp.kappa,
-                              n_cases=self.n_cases, variables=self.variables_of(x))
-        cases = np.ones(self.n_cases, bool)
+                              n_cases=self.n_cases, variables=self.variables_of(x),
+                              required=self.required)
+        cases = np.array(self.required, bool)
         cases[list(ch.get("excluded_cases", []))] = False
         tier = rule_tier(ev, cfg.theta_max, cases)
         th = effective_theta(ev, cases)
@@ -797,7 +802,7 @@ class TuningRun:
         p = self.cfg.paper
         ev = evaluate_tunings(self.lib, np.array([[p["alpha"], p["beta"], p["gamma_per_s"]]]),
                               self.fdd0, kappa=self.camp.kappa, n_cases=self.n_cases,
-                              thresholds=np.array([p["threshold"]]))
+                              thresholds=np.array([p["threshold"]]), required=self.required)
         pred = ev.row(0)
         fdd = self.fdd0._replace(alpha=p["alpha"], beta=p["beta"],
                                  gamma_per_s=p["gamma_per_s"], threshold=p["threshold"])
@@ -819,7 +824,7 @@ class TuningRun:
         a = stage_attrs(self.rf, "tuning")
         last = history[-1]
         out = _design_summary(chosen, last["verification"], verified, len(history),
-                              int(self.lib.size), self.tc.case_names)
+                              int(self.lib.size), self.tc.case_names, self.required)
         out["history"] = [{"iteration": h["iteration"], "verified": h["verified"],
                            "fails": h["fails"], "library_size": h["library_size"],
                            "alpha": h["design"]["alpha"], "beta": h["design"]["beta"],
@@ -842,7 +847,8 @@ class TuningRun:
         if paper is not None:
             out["paper_design"] = _design_summary(paper["design"], paper["verification"],
                                                   paper["verified"], 1,
-                                                  paper["library_size"], self.tc.case_names)
+                                                  paper["library_size"], self.tc.case_names,
+                                                  self.required)
         out["warnings"] = list(self.warnings)
         return out
 
@@ -858,8 +864,10 @@ def _ver_short(v: Mapping) -> dict[str, Any]:
 
 
 def _design_summary(d: Mapping, ver: Mapping, verified: bool, iterations: int,
-                    library_size: int, names) -> dict[str, Any]:
-    """The reported numbers of a design: the worse of library and verification."""
+                    library_size: int, names, required=None) -> dict[str, Any]:
+    """The reported numbers of a design: the worse of library and verification
+    (``theta_det_worst`` and ``requirements_met`` over the ``required`` cases, (C,) bool;
+    None: all; ``theta_det`` lists every case)."""
     pred = design_prediction(d, names)
     jf = max(pred["J_f"], ver["J_f"])
     jd = min(pred["J_d"], ver["J_d"])
@@ -868,7 +876,9 @@ def _design_summary(d: Mapping, ver: Mapping, verified: bool, iterations: int,
         vals = [v for v in (pred["theta_det"].get(n), ver["theta_det"].get(n))
                 if v is not None and math.isfinite(v)]
         ths[n] = max(vals) if vals else None
-    tw = [v for v in ths.values() if v is not None]
+    req = dict(zip(names, [True] * len(names) if required is None else
+                   [bool(r) for r in required]))
+    tw = [v for n, v in ths.items() if v is not None and req.get(n, True)]
     thr = float(d["threshold"])
     out = {
         "alpha": float(d["alpha"]), "beta": float(d["beta"]), "gamma": float(d["gamma_per_s"]),

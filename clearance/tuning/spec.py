@@ -105,6 +105,16 @@ class TuningCampaign:
     campaign: C.Campaign
     tuning: TuningConfig
     case_names: tuple[str, ...]
+    #: Per case of ``case_names``: whether it is a requirement (a Table 1 point below its
+    #: kind's A_req(f) is not, ``FaultCase.required``); empty: every case.
+    required: tuple[bool, ...] = ()
+
+    @property
+    def required_mask(self) -> np.ndarray:
+        """(C,) bool of :attr:`required` (all True when it is empty)."""
+        if not self.required:
+            return np.ones(len(self.case_names), bool)
+        return np.asarray(self.required, bool)
 
     @property
     def name(self) -> str:
@@ -207,11 +217,14 @@ def parse_tuning_campaign(data: Mapping[str, Any], *, text: str = "",
         variables=variables,
     )
     names: list[str] = []
+    required: list[bool] = []
     for cc in camp.criteria:
         for f in cc.criterion.space.spec.faults:
             if f.name not in names:
                 names.append(f.name)
-    return TuningCampaign(campaign=camp, tuning=cfg, case_names=tuple(names))
+                required.append(bool(f.required))
+    return TuningCampaign(campaign=camp, tuning=cfg, case_names=tuple(names),
+                          required=tuple(required))
 
 
 def _parse_library(t: Mapping[str, Any], source: str) -> tuple[dict[str, int], str, int | None]:

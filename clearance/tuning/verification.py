@@ -20,17 +20,28 @@ from clearance.io import layout
 __all__ = ["compare_to_library", "fail_text", "search_disagreements", "unachievable_cases"]
 
 
+def _not_required(case_names: Sequence[str], required: Sequence[bool] | None) -> set[int]:
+    """Indices of the cases that are not requirements (points below A_req(f))."""
+    if required is None:
+        return set()
+    return {c for c, r in enumerate(required) if not bool(r)}
+
+
 def compare_to_library(pred: Mapping[str, Any], ver: Mapping[str, Any],
-                       case_names: Sequence[str], tolerance: float) -> list[str]:
+                       case_names: Sequence[str], tolerance: float,
+                       required: Sequence[bool] | None = None) -> list[str]:
     """Criteria whose fresh value is worse than the library's prediction.
 
     The fault cases of the design's ``excluded_cases`` (no design of the front meets
     ϑ_det ≤ 1 there on the library, so the choice rule ignored them) are not compared:
     a worse fresh ϑ_det there is a violation of the requirement, which re-tuning cannot
     remove, not an optimistic library; :func:`unachievable_cases` lists them and the campaign
-    reports them as violations (``requirements_met`` is false)."""
+    reports them as violations (``requirements_met`` is false).  The cases that are not
+    requirements (``required`` false: Table 1 points below A_req(f)) are not compared
+    either: they are reported, never a reason to re-tune."""
     tol = tolerance
     excluded = set(int(c) for c in pred.get("excluded_cases", []))
+    excluded |= _not_required(case_names, required)
 
     def t(v):
         return tol * max(1.0, abs(v))
@@ -51,14 +62,16 @@ def compare_to_library(pred: Mapping[str, Any], ver: Mapping[str, Any],
 
 
 def search_disagreements(rf: Any, prefix: str, criteria: Sequence[str],
-                         case_names: Sequence[str], pred: Mapping[str, Any]) -> list[str]:
+                         case_names: Sequence[str], pred: Mapping[str, Any],
+                         required: Sequence[bool] | None = None) -> list[str]:
     """``spread:<criterion>`` for every criterion of the verification clearance at
     ``prefix`` whose independent searches disagree beyond the campaign's
     ``spread_tolerance`` (:func:`clearance.campaign.re_search_stats`): such a
     verification cannot confirm the library ("verified" means within that tolerance).
     The excluded fault cases (see :func:`compare_to_library`) are left out."""
     excluded = {f"theta_det/{case_names[int(c)]}"
-                for c in pred.get("excluded_cases", [])}
+                for c in set(int(c) for c in pred.get("excluded_cases", []))
+                | _not_required(case_names, required)}
     out = []
     for name in criteria:
         a = stage_attrs(rf, f"{prefix}/{layout.criterion_group(name)}")
@@ -74,10 +87,15 @@ def search_disagreements(rf: Any, prefix: str, criteria: Sequence[str],
 
 
 def unachievable_cases(pred: Mapping[str, Any], ver: Mapping[str, Any],
-                       case_names: Sequence[str]) -> list[str]:
-    """Text per excluded fault case (see :func:`compare_to_library`): library and fresh ϑ_det."""
+                       case_names: Sequence[str],
+                       required: Sequence[bool] | None = None) -> list[str]:
+    """Text per excluded fault case (see :func:`compare_to_library`): library and fresh ϑ_det
+    (the cases that are not requirements are left out: they are reported as such)."""
     out = []
+    skip = _not_required(case_names, required)
     for c in pred.get("excluded_cases", []):
+        if int(c) in skip:
+            continue
         name = case_names[int(c)]
         p = pred["theta_det"][int(c)] if int(c) < len(pred["theta_det"]) else None
         v = ver["theta_det"].get(name)

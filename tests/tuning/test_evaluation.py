@@ -157,3 +157,36 @@ def test_choice_ignores_a_case_no_design_meets():
     th[2, 0] = 1.5  # now case 0 too is only met by designs 0 and 1; design 2 falls out
     ev = dataclasses.replace(ev, theta_det=th, theta_det_worst=th.max(axis=1))
     assert choose(X, ev, 0.7, theta_max=0.9)[0]["index"] == 1
+
+
+def test_choice_ignores_a_case_that_is_not_required():
+    """A fault case that is not a requirement (a Table 1 point below A_req(f)) does not steer
+    the choice even when a design meets it, and it is not named as excluded; the library's
+    theta_det_worst and wrong-bin counts leave it out too."""
+    from clearance.tuning.nsga import _stack, _take, choose
+
+    X = np.array([[0.2, -1.0], [0.5, -0.5], [0.8, 0.0]])
+    th = np.column_stack([[0.5, 0.8, 0.85], [0.9, 1.5, 3.0]])
+    ev = dataclasses.replace(_ev([0.5, 0.6, 0.7], th.max(axis=1)), theta_det=th)
+    # required: case 1 (met by design 0 only) decides
+    assert choose(X, ev, 0.7, theta_max=0.9)[0]["index"] == 0
+    ev_r = dataclasses.replace(ev, required=np.array([True, False]))
+    d, rule = choose(X, ev_r, 0.7, theta_max=0.9)
+    assert d["index"] == 2 and d["excluded_cases"] == [1] and "excluded" not in rule
+    # the per-case mask survives taking and stacking designs
+    part = _stack([_take(ev_r, [0]), _take(ev_r, [2])])
+    assert part.required.tolist() == [True, False] and part.J_f.shape == (2,)
+
+
+def test_evaluation_leaves_out_cases_that_are_not_required(setup):
+    _, fdd, _, lib = setup
+    C = int(lib.case.max()) + 1
+    ev = evaluate_tunings(lib, TUNINGS, fdd, kappa=0.3)
+    off = evaluate_tunings(lib, TUNINGS, fdd, kappa=0.3, required=np.zeros(C, bool))
+    np.testing.assert_array_equal(off.theta_det, ev.theta_det)  # every case still evaluated
+    assert np.all(off.theta_det_worst == 0.0) and np.all(off.wrong_bins == 0)
+    on = evaluate_tunings(lib, TUNINGS, fdd, kappa=0.3, required=np.ones(C, bool))
+    np.testing.assert_array_equal(on.theta_det_worst, ev.theta_det_worst)
+    np.testing.assert_array_equal(on.wrong_bins, ev.wrong_bins)
+    with pytest.raises(ValueError, match="required"):
+        evaluate_tunings(lib, TUNINGS, fdd, kappa=0.3, required=np.ones(C + 1, bool))

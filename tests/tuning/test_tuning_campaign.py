@@ -314,6 +314,7 @@ def test_compare_skips_unachievable_cases_and_reports_them():
     run = object.__new__(TC.TuningRun)
     run.cfg = SimpleNamespace(tolerance=1e-9)
     run.tc = SimpleNamespace(case_names=("liquid-1.5", "solid-1.5"))
+    run.required = np.array([True, True])
     pred = {"J_f": 0.2, "J_d": 1.2, "theta_det": [0.5, 2.5], "excluded_cases": [1]}
     ver = {"J_f": 0.2, "J_d": 1.2, "theta_det": {"liquid-1.5": 0.5, "solid-1.5": 10.0}}
     assert run.compare(pred, ver) == []
@@ -324,6 +325,10 @@ def test_compare_skips_unachievable_cases_and_reports_them():
     # an included case that got worse still fails, J_f / J_d too
     worse = {**ver, "J_f": 0.21, "theta_det": {"liquid-1.5": 0.6, "solid-1.5": 10.0}}
     assert run.compare(pred, worse) == ["J_f", "theta_det/liquid-1.5"]
+    # a case that is not a requirement (below A_req(f)) is neither compared nor a violation
+    run.required = np.array([True, False])
+    assert run.compare({**pred, "excluded_cases": []}, ver) == []
+    assert run.unachievable(pred, ver) == []
 
 
 def test_frequency_error_is_not_a_tuning_criterion(tmp_path):
@@ -336,3 +341,16 @@ def test_frequency_error_is_not_a_tuning_criterion(tmp_path):
     p.write_text(text.replace('"../configs/', f'"{ROOT}/configs/'), encoding="utf-8")
     with pytest.raises(ConfigError, match=r"\[frequency_error\]"):
         load_tuning_campaign(p)
+
+
+def test_tuning_campaign_marks_the_points_below_a_req():
+    """The cruise tuning's cases: the Table 1 points below their kind's A_req(f) are not
+    requirements of the tuning either (the clearance's rule, FaultCase.required)."""
+    from clearance.tuning.spec import load_tuning_campaign
+    from tests.conftest import ROOT
+
+    tc = load_tuning_campaign(ROOT / "campaigns" / "cruise-tuning.toml")
+    req = dict(zip(tc.case_names, tc.required_mask.tolist()))
+    cases = {cc.case.name: cc.case for cc in tc.campaign.criteria if cc.case is not None}
+    assert req == {n: cases[n].required for n in tc.case_names}
+    assert any(req.values())
