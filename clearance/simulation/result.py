@@ -142,6 +142,13 @@ class SimulationResult:
         :func:`clearance.fdd.dft.bin_of_frequency` (-1: no fault or outside the grid)."""
         from clearance.fdd.dft import bin_of_frequency
 
+        lower, upper, f = self._edges_and_frequency()
+        edges = _Edges(lower, upper, np.asarray(self.grid_hz, float))
+        return bin_of_frequency(edges, f)
+
+    def _edges_and_frequency(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The bins' lower and upper edges (M,) and the true OFC frequency (B,): as given,
+        else from ``grid_hz = 0.75 upper`` (eq. 19) and ``t_detec_s = 3/f``."""
         lower = self.grid_lower_hz
         upper = self.grid_upper_hz
         if lower is None or upper is None:
@@ -151,9 +158,7 @@ class SimulationResult:
         if f is None:
             with np.errstate(divide="ignore", invalid="ignore"):
                 f = 3.0 / np.asarray(self.t_detec_s, float)
-        edges = _Edges(np.asarray(lower, float), np.asarray(upper, float),
-                       np.asarray(self.grid_hz, float))
-        return bin_of_frequency(edges, np.asarray(f, float))
+        return np.asarray(lower, float), np.asarray(upper, float), np.asarray(f, float)
 
     @property
     def frequency_correct(self) -> np.ndarray:
@@ -174,22 +179,13 @@ class SimulationResult:
         margin of :func:`clearance.fdd.dft.bin_of_frequency`) for frequencies inside the grid;
         a campaign's ``[frequency_error] edge_tolerance`` compares it with its own tolerance.
         """
-        lower = self.grid_lower_hz
-        upper = self.grid_upper_hz
-        if lower is None or upper is None:
-            upper = np.asarray(self.grid_hz, float) / 0.75
-            lower = 0.5 * upper
-        f = self.fault_frequency_hz
-        if f is None:
-            with np.errstate(divide="ignore", invalid="ignore"):
-                f = 3.0 / np.asarray(self.t_detec_s, float)
-        f = np.asarray(f, float)
+        lower, upper, f = self._edges_and_frequency()
         b = np.asarray(self.id_bin, np.int64)
         ok = (np.asarray(self.identified, bool) & ~self.false_identification & (b >= 0)
               & np.isfinite(f))
         bi = np.where(ok, b, 0)
-        a_l = np.asarray(lower, float)[bi]
-        b_l = np.asarray(upper, float)[bi]
+        a_l = lower[bi]
+        b_l = upper[bi]
         with np.errstate(divide="ignore", invalid="ignore"):
             off = np.maximum(0.0, np.maximum(f / b_l - 1.0, 1.0 - f / a_l))
         return np.where(ok, off, np.nan)
