@@ -893,7 +893,8 @@ def write_results(rf: Any, campaign: Campaign, thr: dict, warnings: list[str]) -
                 "theta_det > 1"
             rf.write_attrs(layout.result_group(c.name), {"run_statistics_json": json.dumps(st)})
             k = st["beyond_threshold"]["count"]
-            if k:
+            # a Table 1 point below A_req(f) is reported (its statistics stored), not required
+            if k and cc.case.required:
                 lo, hi = st["beyond_threshold"]["ci95"]
                 warnings.append(f"{c.name}: {k} of {st['runs']} fresh validation runs "
                                 f"{'named in a WRONG BIN' if lim == 0.5 else 'LATE (ϑ > 1)'} "
