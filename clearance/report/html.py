@@ -738,7 +738,12 @@ def _safe(name: str) -> str:
 def _table1_row(r: Table1Row, pd: bool, fe: bool) -> tuple[Any, ...]:
     """A computed row of Table 1 (``pd``: with the paper design's column, ``fe``: with the
     frequency error's)."""
-    from clearance.report.table import frequency_error_cell, identified_cell, paper_design_cell
+    from clearance.report.table import (
+        frequency_error_cell,
+        identified_cell,
+        not_required_text,
+        paper_design_cell,
+    )
 
     ok = r.identified and r.theta_det <= 1.0
     return (
@@ -753,8 +758,7 @@ def _table1_row(r: Table1Row, pd: bool, fe: bool) -> tuple[Any, ...]:
         _fmt(r.theta_det, ".3f"),
         *((paper_design_cell(r),) if pd else ()),
         _fmt(r.paper_theta_det, ".2f"),
-        (_status("PASS" if ok else "FAIL") if ok or r.required
-         else f"not required (below A_req = {r.a_req_mm:.3g} mm)"),
+        (_status("PASS" if ok else "FAIL") if ok or r.required else not_required_text(r)),
         *((_identified_html(frequency_error_cell(r)),) if fe else ()),
     )
 

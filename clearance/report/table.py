@@ -89,21 +89,22 @@ __all__ = [
     "PAPER_CITATION",
     "PAPER_TABLE1",
     "TOLERANCES",
-    "check_requirements",
-    "compare_golden",
-    "golden_document",
-    "load_golden",
-    "markdown_table",
-    "paper_design_cell",
-    "table_of",
-    "table_rows",
-    "write_golden",
     "FrequencyErrorCell",
     "Table1Row",
     "add_right_bin",
     "bin_text",
-    "identified_cell",
+    "check_requirements",
+    "compare_golden",
     "frequency_error_cell",
+    "golden_document",
+    "identified_cell",
+    "load_golden",
+    "markdown_table",
+    "not_required_text",
+    "paper_design_cell",
+    "table_of",
+    "table_rows",
+    "write_golden",
 ]
 
 #: Where the paper's numbers come from.
@@ -498,14 +499,19 @@ def _markdown_row(r: Table1Row, pd: bool, fe: bool) -> str:
     )
 
 
+def not_required_text(r: Table1Row) -> str:
+    """``below A_req = 1.54 mm: not required`` for a point below its kind's A_req(f)."""
+    return f"below A_req = {r.a_req_mm:.3g} mm: not required"
+
+
 def _requirement_cell(r: Table1Row, ok: bool) -> str:
     """The ϑ_det ≤ 1 cell: ``yes``, ``**NO**``, or for a point below A_req(f) ``no (below
-    A_req = 1.55 mm: not required)``."""
+    A_req = 1.54 mm: not required)``."""
     if ok:
         return "yes"
     if r.required:
         return "**NO**"
-    return f"no (below A_req = {r.a_req_mm:.3g} mm: not required)"
+    return f"no ({not_required_text(r)})"
 
 
 def _markdown_missing(rows: Sequence[Table1Row], info: Mapping[str, Any], pd: bool,

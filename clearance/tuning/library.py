@@ -722,8 +722,9 @@ def evaluate_tunings(lib: ResidualLibrary, X: np.ndarray, fdd: FddParams, *, kap
            else np.asarray(required, bool).reshape(-1))
     if req.size != C:
         raise ValueError(f"required has {req.size} entries for {C} fault cases")
-    m_req = m_t & np.where(lib.case >= 0, req[np.clip(lib.case, 0, None)] if C else False,
-                           False)
+    case_req = np.zeros(lib.size, bool)  # per scenario: a faulty one of a required case
+    case_req[faulty] = req[lib.case[faulty]]
+    m_req = m_t & case_req
     wrong = named_wrongly(grids[0], id_step, id_bin, lib, m_req)
     n_t = int(m_req.sum())
     wrong_bins = wrong.sum(axis=1).astype(np.int64)

@@ -20,7 +20,7 @@ from clearance.io import layout
 __all__ = ["compare_to_library", "fail_text", "search_disagreements", "unachievable_cases"]
 
 
-def _not_required(case_names: Sequence[str], required: Sequence[bool] | None) -> set[int]:
+def _not_required(required: Sequence[bool] | None) -> set[int]:
     """Indices of the cases that are not requirements (points below A_req(f))."""
     if required is None:
         return set()
@@ -41,7 +41,7 @@ def compare_to_library(pred: Mapping[str, Any], ver: Mapping[str, Any],
     either: they are reported, never a reason to re-tune."""
     tol = tolerance
     excluded = set(int(c) for c in pred.get("excluded_cases", []))
-    excluded |= _not_required(case_names, required)
+    excluded |= _not_required(required)
 
     def t(v):
         return tol * max(1.0, abs(v))
@@ -71,7 +71,7 @@ def search_disagreements(rf: Any, prefix: str, criteria: Sequence[str],
     The excluded fault cases (see :func:`compare_to_library`) are left out."""
     excluded = {f"theta_det/{case_names[int(c)]}"
                 for c in set(int(c) for c in pred.get("excluded_cases", []))
-                | _not_required(case_names, required)}
+                | _not_required(required)}
     out = []
     for name in criteria:
         a = stage_attrs(rf, f"{prefix}/{layout.criterion_group(name)}")
@@ -92,7 +92,7 @@ def unachievable_cases(pred: Mapping[str, Any], ver: Mapping[str, Any],
     """Text per excluded fault case (see :func:`compare_to_library`): library and fresh ϑ_det
     (the cases that are not requirements are left out: they are reported as such)."""
     out = []
-    skip = _not_required(case_names, required)
+    skip = _not_required(required)
     for c in pred.get("excluded_cases", []):
         if int(c) in skip:
             continue
